@@ -1,0 +1,11 @@
+// The sub-commands of the `headloc` program. Each takes the arguments after its name
+// (argv[0] is the command name) and returns the process exit code; each prints its own --help.
+#pragma once
+
+namespace headloc::app {
+
+int rectify_command(int argc, char** argv);
+int disparity_command(int argc, char** argv);
+int eval_disparity_command(int argc, char** argv);
+
+}  // namespace headloc::app

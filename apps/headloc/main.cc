@@ -1,0 +1,59 @@
+// headloc: offline tools for recorded stereo data. `headloc COMMAND --help` for each command.
+#include <cstring>
+#include <exception>
+#include <iostream>
+#include <string>
+
+#include "commands.h"
+#include "headloc/core/error.h"
+
+namespace {
+
+struct Command {
+  const char* name;
+  const char* summary;
+  int (*run)(int, char**);
+};
+
+constexpr Command kCommands[] = {
+    {"rectify", "rectify a raw stereo pair with a rig file", headloc::app::rectify_command},
+    {"disparity", "dense disparity (and depth, point cloud) of a stereo pair",
+     headloc::app::disparity_command},
+    {"eval-disparity", "score headloc, StereoBM and StereoSGBM on Middlebury scenes",
+     headloc::app::eval_disparity_command},
+};
+
+void usage(std::ostream& os) {
+  os << "usage: headloc COMMAND [OPTIONS]\n\ncommands:\n";
+  for (const Command& c : kCommands) os << "  " << c.name << std::string(16 - std::strlen(c.name), ' ') << c.summary << "\n";
+  os << "\n`headloc COMMAND --help` describes a command's options.\n";
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    usage(std::cerr);
+    return 2;
+  }
+  const std::string name = argv[1];
+  if (name == "--help" || name == "-h" || name == "help") {
+    usage(std::cout);
+    return 0;
+  }
+  for (const Command& c : kCommands) {
+    if (name != c.name) continue;
+    try {
+      return c.run(argc - 1, argv + 1);
+    } catch (const headloc::Error& e) {
+      std::cerr << "headloc " << name << ": error: " << e.what() << "\n";
+      return 1;
+    } catch (const std::exception& e) {
+      std::cerr << "headloc " << name << ": unexpected error: " << e.what() << "\n";
+      return 3;
+    }
+  }
+  std::cerr << "headloc: unknown command '" << name << "'\n\n";
+  usage(std::cerr);
+  return 2;
+}

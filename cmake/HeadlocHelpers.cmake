@@ -1,0 +1,64 @@
+# Small helpers so every module, app, test and benchmark is declared the same way.
+
+set(HEADLOC_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast
+    -Wcast-align -Woverloaded-virtual -Wnull-dereference -Wdouble-promotion -Wformat=2)
+
+function(headloc_common_flags target)
+  target_compile_options(${target} PRIVATE ${HEADLOC_WARNINGS})
+  if(HEADLOC_WERROR)
+    target_compile_options(${target} PRIVATE -Werror)
+  endif()
+  if(HEADLOC_NATIVE)
+    target_compile_options(${target} PRIVATE -march=native)
+  endif()
+  if(HEADLOC_SANITIZE)
+    target_compile_options(${target} PRIVATE -fsanitize=address,undefined -fno-omit-frame-pointer
+                                             -fno-sanitize-recover=undefined)
+    target_link_options(${target} PRIVATE -fsanitize=address,undefined)
+  endif()
+endfunction()
+
+# headloc_add_library(module SOURCES a.cc b.cc DEPS headloc::core ... [PRIVATE_DEPS ...])
+# builds headloc_<module> with the alias headloc::<module>; headers live in
+# lib/<module>/include/headloc/<module>/ and are included as "headloc/<module>/x.h".
+function(headloc_add_library module)
+  cmake_parse_arguments(ARG "" "" "SOURCES;DEPS;PRIVATE_DEPS" ${ARGN})
+  set(target headloc_${module})
+  add_library(${target} STATIC ${ARG_SOURCES})
+  add_library(headloc::${module} ALIAS ${target})
+  target_include_directories(${target} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+  target_link_libraries(${target} PUBLIC ${ARG_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
+  set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  headloc_common_flags(${target})
+endfunction()
+
+# headloc_add_app(name SOURCES main.cc DEPS ...): a program in build/bin/.
+function(headloc_add_app name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;DEPS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_DEPS})
+  headloc_common_flags(${name})
+endfunction()
+
+# headloc_add_test(name SOURCES x_test.cc DEPS ...): a GoogleTest program registered with CTest.
+# Tests run from the source tree's root so that data/ paths resolve.
+function(headloc_add_test name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;DEPS;LABELS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_DEPS} GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                             HEADLOC_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  headloc_common_flags(${name})
+  include(GoogleTest)
+  gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} DISCOVERY_TIMEOUT 60
+                       PROPERTIES LABELS "${ARG_LABELS}")
+endfunction()
+
+# headloc_add_bench(name SOURCES x_bench.cc DEPS ...): a Google Benchmark program.
+function(headloc_add_bench name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;DEPS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES})
+  target_link_libraries(${name} PRIVATE ${ARG_DEPS} benchmark::benchmark)
+  target_compile_definitions(${name} PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  headloc_common_flags(${name})
+endfunction()

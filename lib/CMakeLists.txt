@@ -1,0 +1,7 @@
+# Dependency layers, lowest first: core <- calib, stereo, skin <- head <- track <- monitor; io <- core.
+add_subdirectory(core)
+foreach(module calib stereo skin head track monitor io testing)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
+    add_subdirectory(${module})
+  endif()
+endforeach()

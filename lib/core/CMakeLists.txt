@@ -1,0 +1,3 @@
+headloc_add_library(core
+  SOURCES src/error.cc src/rig.cc src/pfm.cc src/image_io.cc src/atomic_file.cc
+  DEPS opencv_core opencv_imgproc opencv_imgcodecs Eigen3::Eigen)

@@ -1,0 +1,74 @@
+// Dense disparity from a rectified pair: SAD block matching (stereo-color-face-localization.txt
+// eq. 6) with the seed's three refinements (interest operator eq. 7, left-right check,
+// interpolation) and parabolic sub-pixel refinement.
+//
+// Output convention (DESIGN.md): float32 pixels, left pixel (x, y) matches right pixel (x - d, y),
+// invalid = +inf.
+#pragma once
+
+#include <limits>
+#include <memory>
+
+#include <opencv2/core.hpp>
+
+namespace headloc {
+
+inline constexpr float kInvalidDisparity = std::numeric_limits<float>::infinity();
+
+struct DisparityOptions {
+  int max_disparity = 64;         // N: disparities 0..N-1 are searched; 1..1024, < image width
+  int block = 9;                  // B: SAD window side, pixels; odd, 3..31
+  int interest_k = 1;             // k of eq. 7 (block side of the W_j masks); 1, 3, 9 or 27
+  float interest_threshold = 4;   // t of eq. 7, grey levels; a pixel is kept if min_j|I*W_j|/k^2 > t
+                                  // averaged over the SAD window; 0 disables the operator
+  bool left_right_check = true;   // refinement (b)
+  float left_right_tolerance = 1.0f;  // pixels; |d_left(x) - d_right(x - d)| above this is dropped
+  float uniqueness = 0.0f;        // reject when second-best cost (|d - d_best| > 1) < (1+u) * best; 0..1
+  bool interpolate = true;        // refinement (c): fill holes so the output is dense
+  bool subpixel = true;           // parabola through the costs at d-1, d, d+1
+  int threads = 2;                // rows are split across this many threads; 1..64
+
+  // Throws OptionError naming the field and the value.
+  void validate() const;
+};
+
+struct DisparityTiming {
+  double cost_ms = 0;         // SAD volume and winner-take-all
+  double interest_ms = 0;     // interest operator
+  double refine_ms = 0;       // left-right check, sub-pixel
+  double interpolate_ms = 0;  // hole filling
+  double total_ms = 0;
+};
+
+struct DisparityResult {
+  cv::Mat disparity;  // CV_32FC1, final (dense where interpolate is on); +inf where invalid
+  cv::Mat measured;   // CV_32FC1, before interpolation; +inf where no measurement survived
+  cv::Mat valid;      // CV_8UC1, 255 where measured is finite (the pixel was measured)
+  double coverage = 0;           // share of pixels with a finite final disparity, 0..1
+  double measured_coverage = 0;  // share of pixels measured, 0..1
+  DisparityTiming timing;
+};
+
+// Computes disparity maps; owns its working buffers so that, after the first frame of a given
+// size, compute() allocates nothing. Not thread-safe: one engine per thread of callers.
+class DisparityEngine {
+ public:
+  explicit DisparityEngine(const DisparityOptions& options = {});
+  ~DisparityEngine();
+  DisparityEngine(DisparityEngine&&) noexcept;
+  DisparityEngine& operator=(DisparityEngine&&) noexcept;
+
+  // left, right: rectified 8-bit grey (or BGR, converted) of the same size. Throws Error on
+  // mismatched or empty images and on a max_disparity not below the width. The returned reference
+  // stays valid until the next compute().
+  const DisparityResult& compute(const cv::Mat& left, const cv::Mat& right);
+
+  const DisparityOptions& options() const { return options_; }
+
+ private:
+  struct Buffers;
+  DisparityOptions options_;
+  std::unique_ptr<Buffers> buffers_;
+};
+
+}  // namespace headloc
