@@ -104,8 +104,18 @@ void write_skin_model(const SkinModel& model, const std::filesystem::path& path)
 // bucket_count() values. For kNonEmptyBucket models the value is +1 for non-empty, -1 for empty.
 std::vector<float> skin_bucket_scores(const SkinModel& model);
 
+// The colour space coordinates of one 8-bit colour, each in [0, 1] (axis order as listed in
+// SkinColorSpace). Black maps to (0, 0, 0) in kNormalizedRgb and (1/3, 1/3, 0) in
+// kNormalizedRgIntensity.
+std::array<double, 3> skin_color_coords(SkinColorSpace space, double b, double g, double r);
+
 // Maps one BGR colour to the model's bucket index (0..bucket_count()-1).
 int skin_bucket_index(const SkinModel& model, uint8_t b, uint8_t g, uint8_t r);
+
+// The score of every cell of a look-up table with lut_bits bits per channel (index
+// (b_q << 2 lut_bits) | (g_q << lut_bits) | r_q, v_q = v >> (8 - lut_bits)), evaluated at the
+// cell's centre colour: the same numbers the classifier thresholds. lut_bits 5..8.
+std::vector<float> skin_lut_scores(const SkinModel& model, int lut_bits);
 
 enum class SkinMethod {
   kModel,  // the trained histogram model (its decision rule and threshold)
@@ -165,12 +175,16 @@ class SkinClassifier {
   bool uses_gray_world() const { return use_gray_world_; }
 
  private:
-  SkinClassifier(const SkinClassifierOptions& options, std::vector<uint8_t> lut);
+  SkinClassifier() = default;
   SkinClassifierOptions options_;
   bool use_gray_world_ = false;
   std::vector<uint8_t> lut_;  // 2^(3*lut_bits) entries, 255 = skin; empty for kRule
-  cv::Mat kernel_;
 };
+
+// Dilates a CV_8UC1 0/255 mask in place with a size x size square (size odd, 3..31), exactly as
+// cv::dilate with a rectangular kernel and the default border (pixels outside are ignored), but
+// without allocating.
+void dilate_mask_in_place(cv::Mat& mask, int size);
 
 // The rule of kinect-depth-skin-face-detection.txt III.D for one pixel (reference version).
 inline bool skin_rule(int r, int g, int b) {

@@ -1,0 +1,217 @@
+#include <algorithm>
+#include <cstring>
+
+#include "channel_tables.h"
+#include "headloc/core/error.h"
+#include "headloc/core/image_io.h"
+#include "headloc/skin/skin_model.h"
+
+namespace headloc {
+namespace {
+
+constexpr int kMinLutBits = 5;
+constexpr int kMaxLutBits = 8;
+constexpr int kMaxDilation = 31;
+// Gray-World: a channel whose mean is below this many grey levels is left unscaled.
+constexpr double kMinChannelMean = 1.0;
+
+void require_bgr(const cv::Mat& bgr) {
+  if (bgr.empty() || bgr.type() != CV_8UC3)
+    throw Error("skin classifier: expected a non-empty 8-bit BGR image, got " + describe(bgr));
+}
+
+// The rule with R > G and R > B already known: max = R, and |R - G| > 15 then implies
+// max - min > 15 (tests check equality with skin_rule over all 2^24 colours).
+inline uint8_t rule_fast(int b, int g, int r) {
+  const bool s = (r > 95) & (g > 40) & (b > 20) & (r - g > 15) & (r > b);
+  return static_cast<uint8_t>(-static_cast<int>(s));
+}
+
+}  // namespace
+
+void SkinClassifierOptions::validate() const {
+  require_option(dilation_size >= 3 && dilation_size <= kMaxDilation && dilation_size % 2 == 1,
+                 "dilation_size", std::to_string(dilation_size), "an odd number 3..31");
+  require_option(lut_bits >= kMinLutBits && lut_bits <= kMaxLutBits, "lut_bits",
+                 std::to_string(lut_bits), "5..8");
+  require_option(!override_threshold || std::isfinite(threshold), "threshold",
+                 std::to_string(threshold), "a finite log-likelihood ratio");
+}
+
+ChannelGains gray_world_gains(const cv::Mat& bgr) {
+  require_bgr(bgr);
+  uint64_t sum[3] = {0, 0, 0};
+  for (int y = 0; y < bgr.rows; ++y) {
+    const uint8_t* p = bgr.ptr<uint8_t>(y);
+    uint64_t sb = 0, sg = 0, sr = 0;
+    for (int x = 0; x < bgr.cols; ++x) {
+      sb += p[3 * x];
+      sg += p[3 * x + 1];
+      sr += p[3 * x + 2];
+    }
+    sum[0] += sb;
+    sum[1] += sg;
+    sum[2] += sr;
+  }
+  const double n = static_cast<double>(bgr.total());
+  const double a[3] = {static_cast<double>(sum[0]) / n, static_cast<double>(sum[1]) / n,
+                       static_cast<double>(sum[2]) / n};
+  const double t = (a[0] + a[1] + a[2]) / 3;  // eq. 7: the achromatic target t_n
+  ChannelGains g;
+  for (size_t c = 0; c < 3; ++c)
+    g.bgr[c] = a[c] < kMinChannelMean ? 1.0f : static_cast<float>(t / a[c]);
+  return g;
+}
+
+SkinClassifier::SkinClassifier(const SkinModel& model, const SkinClassifierOptions& options)
+    : options_(options) {
+  options_.validate();
+  if (options_.method == SkinMethod::kRule) {
+    use_gray_world_ = options_.gray_world == GrayWorldMode::kEveryFrame;
+    return;
+  }
+  model.validate();
+  use_gray_world_ = options_.gray_world == GrayWorldMode::kEveryFrame ||
+                    (options_.gray_world == GrayWorldMode::kFromModel && model.gray_world);
+  const std::vector<float> scores = skin_lut_scores(model, options_.lut_bits);
+  const double threshold = model.decision == SkinDecision::kNonEmptyBucket ? 0.0
+                           : options_.override_threshold                   ? options_.threshold
+                                                                           : model.threshold;
+  lut_.resize(scores.size());
+  for (size_t i = 0; i < scores.size(); ++i)
+    lut_[i] = static_cast<double>(scores[i]) > threshold ? 255 : 0;
+}
+
+SkinClassifier SkinClassifier::rule_based(SkinClassifierOptions options) {
+  options.method = SkinMethod::kRule;
+  options.validate();
+  SkinClassifier c;
+  c.options_ = options;
+  c.use_gray_world_ = options.gray_world == GrayWorldMode::kEveryFrame;
+  return c;
+}
+
+void SkinClassifier::classify(const cv::Mat& bgr, cv::Mat& mask) const {
+  require_bgr(bgr);
+  classify(bgr, mask, use_gray_world_ ? gray_world_gains(bgr) : ChannelGains{});
+}
+
+void SkinClassifier::classify(const cv::Mat& bgr, cv::Mat& mask, const ChannelGains& gains) const {
+  classify_pixels(bgr, mask, gains);
+  if (options_.dilate) dilate_mask_in_place(mask, options_.dilation_size);
+}
+
+void SkinClassifier::classify_pixels(const cv::Mat& bgr, cv::Mat& mask,
+                                     const ChannelGains& gains) const {
+  require_bgr(bgr);
+  mask.create(bgr.size(), CV_8UC1);
+  const int rows = bgr.rows, cols = bgr.cols;
+  const bool plain = skin_detail::unit_gains(gains);
+  if (options_.method == SkinMethod::kModel) {
+    const uint8_t* lut = lut_.data();
+    const int k = options_.lut_bits;
+    const int shift = 8 - k;
+    if (plain) {
+      for (int y = 0; y < rows; ++y) {
+        const uint8_t* p = bgr.ptr<uint8_t>(y);
+        uint8_t* m = mask.ptr<uint8_t>(y);
+        for (int x = 0; x < cols; ++x) {
+          const uint32_t idx = (static_cast<uint32_t>(p[3 * x] >> shift) << (2 * k)) |
+                               (static_cast<uint32_t>(p[3 * x + 1] >> shift) << k) |
+                               static_cast<uint32_t>(p[3 * x + 2] >> shift);
+          m[x] = lut[idx];
+        }
+      }
+    } else {
+      skin_detail::ChannelTables t;
+      skin_detail::make_channel_tables(gains, k, t);
+      for (int y = 0; y < rows; ++y) {
+        const uint8_t* p = bgr.ptr<uint8_t>(y);
+        uint8_t* m = mask.ptr<uint8_t>(y);
+        for (int x = 0; x < cols; ++x)
+          m[x] = lut[t.index[0][p[3 * x]] | t.index[1][p[3 * x + 1]] | t.index[2][p[3 * x + 2]]];
+      }
+    }
+    return;
+  }
+  if (plain) {
+    for (int y = 0; y < rows; ++y) {
+      const uint8_t* p = bgr.ptr<uint8_t>(y);
+      uint8_t* m = mask.ptr<uint8_t>(y);
+      for (int x = 0; x < cols; ++x) m[x] = rule_fast(p[3 * x], p[3 * x + 1], p[3 * x + 2]);
+    }
+  } else {
+    skin_detail::ChannelTables t;
+    skin_detail::make_channel_tables(gains, 8, t);
+    for (int y = 0; y < rows; ++y) {
+      const uint8_t* p = bgr.ptr<uint8_t>(y);
+      uint8_t* m = mask.ptr<uint8_t>(y);
+      for (int x = 0; x < cols; ++x)
+        m[x] = rule_fast(t.value[0][p[3 * x]], t.value[1][p[3 * x + 1]], t.value[2][p[3 * x + 2]]);
+    }
+  }
+}
+
+// Two passes, both in place. Horizontal: each row is processed in chunks copied to a stack
+// buffer (with the window's margins), so the row can be overwritten with the running maximum.
+// Vertical: the horizontal result of a row is kept in bit 0 while bit 7 receives the vertical
+// maximum; a row is turned into 0/255 once no later row needs its bit 0.
+void dilate_mask_in_place(cv::Mat& mask, int size) {
+  require_option(size >= 3 && size <= kMaxDilation && size % 2 == 1, "dilation_size",
+                 std::to_string(size), "an odd number 3..31");
+  if (mask.empty()) return;
+  if (mask.type() != CV_8UC1)
+    throw Error("dilate_mask_in_place: expected a CV_8UC1 mask, got " + describe(mask));
+  const int r = size / 2;
+  const int rows = mask.rows, cols = mask.cols;
+  constexpr int kChunk = 2048;
+  uint8_t buf[kChunk + 2 * kMaxDilation];
+  uint8_t carry[kMaxDilation];  // original values of the r pixels left of the current chunk
+  for (int y = 0; y < rows; ++y) {
+    uint8_t* m = mask.ptr<uint8_t>(y);
+    int have_carry = 0;
+    for (int x0 = 0; x0 < cols; x0 += kChunk) {
+      const int n = std::min(kChunk, cols - x0);
+      // buf[j] holds the original value at x0 - r + j (0 outside the row).
+      const int left = std::min(r, x0);
+      std::memset(buf, 0, static_cast<size_t>(r - left));
+      std::memcpy(buf + (r - left), carry + (r - have_carry) + (have_carry - left),
+                  static_cast<size_t>(left));
+      const int right_avail = std::min(n + r, cols - x0);
+      std::memcpy(buf + r, m + x0, static_cast<size_t>(right_avail));
+      std::memset(buf + r + right_avail, 0, static_cast<size_t>(n + r - right_avail));
+      // Save the originals the next chunk needs before they are overwritten.
+      have_carry = std::min(r, x0 + n);
+      std::memcpy(carry + (r - have_carry), buf + r + n - have_carry,
+                  static_cast<size_t>(have_carry));
+      uint8_t* __restrict out = m + x0;
+      const uint8_t* __restrict in = buf;
+      for (int x = 0; x < n; ++x) out[x] = in[x];
+      for (int k = 1; k < size; ++k)
+        for (int x = 0; x < n; ++x) out[x] = std::max(out[x], in[x + k]);
+    }
+  }
+  // Vertical pass. Values are now 0 or 255; bit 0 of an unfinished row is its horizontal result.
+  for (int y = 0; y < rows; ++y) {
+    const int y0 = std::max(0, y - r), y1 = std::min(rows - 1, y + r);
+    uint8_t* __restrict out = mask.ptr<uint8_t>(y);
+    for (int yy = y0; yy <= y1; ++yy) {
+      if (yy == y) continue;
+      const uint8_t* __restrict in = mask.ptr<uint8_t>(yy);
+      for (int x = 0; x < cols; ++x) out[x] = static_cast<uint8_t>(out[x] | ((in[x] & 1u) << 7));
+    }
+    // Own row: bit 7 set if its own horizontal result is set (255 already has bit 7).
+    for (int x = 0; x < cols; ++x) out[x] = static_cast<uint8_t>(out[x] | ((out[x] & 1u) << 7));
+    const int done = y - r;  // no row after y reads row y - r
+    if (done >= 0) {
+      uint8_t* d = mask.ptr<uint8_t>(done);
+      for (int x = 0; x < cols; ++x) d[x] = (d[x] & 0x80u) ? 255 : 0;
+    }
+  }
+  for (int y = std::max(0, rows - r); y < rows; ++y) {
+    uint8_t* d = mask.ptr<uint8_t>(y);
+    for (int x = 0; x < cols; ++x) d[x] = (d[x] & 0x80u) ? 255 : 0;
+  }
+}
+
+}  // namespace headloc
