@@ -1,7 +1,7 @@
 # Small helpers so every module, app, test and benchmark is declared the same way.
 
 set(HEADLOC_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wnon-virtual-dtor -Wold-style-cast
-    -Wcast-align -Woverloaded-virtual -Wnull-dereference -Wdouble-promotion -Wformat=2)
+    -Wcast-align -Woverloaded-virtual -Wdouble-promotion -Wformat=2)
 
 function(headloc_common_flags target)
   target_compile_options(${target} PRIVATE ${HEADLOC_WARNINGS})

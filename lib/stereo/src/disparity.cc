@@ -1,0 +1,131 @@
+#include "headloc/stereo/disparity.h"
+
+#include <algorithm>
+#include <string>
+#include <vector>
+
+#include <opencv2/core/utility.hpp>
+
+#include "headloc/core/error.h"
+#include "headloc/core/image_io.h"
+#include "headloc/core/timer.h"
+#include "headloc/stereo/interest.h"
+#include "headloc/stereo/interpolation.h"
+#include "sad_kernel.h"
+
+namespace headloc {
+namespace {
+
+double finite_share(const cv::Mat& disparity) {
+  size_t finite = 0;
+  for (int y = 0; y < disparity.rows; ++y) {
+    const float* p = disparity.ptr<float>(y);
+    for (int x = 0; x < disparity.cols; ++x) finite += p[x] != kInvalidDisparity ? 1 : 0;
+  }
+  return static_cast<double>(finite) / static_cast<double>(disparity.total());
+}
+
+}  // namespace
+
+void DisparityOptions::validate() const {
+  require_option(max_disparity >= 1 && max_disparity <= 1024, "max_disparity",
+                 std::to_string(max_disparity), "1..1024");
+  require_option(block >= 3 && block <= 15 && block % 2 == 1, "block", std::to_string(block),
+                 "an odd window side in 3..15 (16-bit costs hold B^2 * 255 for B <= 15)");
+  require_option(interest_k == 1 || interest_k == 3 || interest_k == 9 || interest_k == 27,
+                 "interest_k", std::to_string(interest_k), "a power of 3: 1, 3, 9 or 27");
+  require_option(interest_threshold >= 0, "interest_threshold", std::to_string(interest_threshold),
+                 ">= 0 grey levels (0 disables the interest operator)");
+  require_option(left_right_tolerance >= 0, "left_right_tolerance",
+                 std::to_string(left_right_tolerance), ">= 0 pixels");
+  require_option(uniqueness >= 0 && uniqueness <= 1, "uniqueness", std::to_string(uniqueness),
+                 "0..1");
+  require_option(threads >= 1 && threads <= 64, "threads", std::to_string(threads), "1..64");
+}
+
+struct DisparityEngine::Buffers {
+  cv::Mat left_gray, right_gray, interest;
+  std::vector<detail::SadScratch> scratch;
+  detail::SadBandFn band = nullptr;
+  DisparityResult result;
+};
+
+DisparityEngine::DisparityEngine(const DisparityOptions& options)
+    : options_(options), buffers_(std::make_unique<Buffers>()) {
+  options_.validate();
+  buffers_->band = detail::select_sad_band();
+  buffers_->scratch.resize(static_cast<size_t>(options_.threads));
+}
+
+DisparityEngine::~DisparityEngine() = default;
+DisparityEngine::DisparityEngine(DisparityEngine&&) noexcept = default;
+DisparityEngine& DisparityEngine::operator=(DisparityEngine&&) noexcept = default;
+
+const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::Mat& right) {
+  Stopwatch total;
+  require_same_shape(left, right, "disparity");
+  if (left.depth() != CV_8U)
+    throw Error("disparity: images must be 8-bit grey or BGR, got " + describe(left));
+  const DisparityOptions& o = options_;
+  const int r = o.block / 2;
+  if (o.max_disparity >= left.cols)
+    throw OptionError("max_disparity = " + std::to_string(o.max_disparity) +
+                      ": expected less than the image width " + std::to_string(left.cols));
+  if (left.cols < o.block + 1 || left.rows < o.block + 1)
+    throw OptionError("block = " + std::to_string(o.block) + ": the image (" + describe(left) +
+                      ") must be larger than the window");
+  Buffers& b = *buffers_;
+  const cv::Mat& lg = left.channels() == 1 ? left : (b.left_gray = to_gray(left));
+  const cv::Mat& rg = right.channels() == 1 ? right : (b.right_gray = to_gray(right));
+  DisparityResult& res = b.result;
+  res.timing = {};
+
+  Stopwatch watch;
+  if (o.interest_threshold > 0) {
+    interest_mask(lg, {o.interest_k, o.interest_threshold, o.block}, b.interest);
+  } else {
+    b.interest.release();
+  }
+  res.timing.interest_ms = watch.elapsed_ms();
+
+  watch.restart();
+  res.measured.create(lg.size(), CV_32FC1);
+  res.measured.rowRange(0, r).setTo(kInvalidDisparity);
+  res.measured.rowRange(lg.rows - r, lg.rows).setTo(kInvalidDisparity);
+  detail::SadParams params{o.max_disparity, r, o.left_right_check ? o.left_right_tolerance : -1.0f,
+                           o.uniqueness, o.subpixel};
+  const int rows = lg.rows - 2 * r;
+  const int bands = std::min(o.threads, std::max(1, rows / (4 * o.block)));
+  const auto run_band = [&](int i) {
+    const int y0 = r + rows * i / bands, y1 = r + rows * (i + 1) / bands;
+    b.band(lg, rg, b.interest, params, y0, y1, b.scratch[static_cast<size_t>(i)], res.measured);
+  };
+  if (bands == 1) {
+    run_band(0);
+  } else {
+    cv::parallel_for_(cv::Range(0, bands), [&](const cv::Range& range) {
+      for (int i = range.start; i < range.end; ++i) run_band(i);
+    }, bands);
+  }
+  res.timing.cost_ms = watch.elapsed_ms();
+
+  watch.restart();
+  cv::compare(res.measured, kInvalidDisparity, res.valid, cv::CMP_NE);
+  res.measured_coverage = static_cast<double>(cv::countNonZero(res.valid)) /
+                          static_cast<double>(res.valid.total());
+  res.timing.refine_ms = watch.elapsed_ms();
+
+  watch.restart();
+  if (o.interpolate) {
+    fill_disparity_holes(res.measured, res.disparity);
+    res.coverage = finite_share(res.disparity);
+  } else {
+    res.measured.copyTo(res.disparity);
+    res.coverage = res.measured_coverage;
+  }
+  res.timing.interpolate_ms = watch.elapsed_ms();
+  res.timing.total_ms = total.elapsed_ms();
+  return res;
+}
+
+}  // namespace headloc

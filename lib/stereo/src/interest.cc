@@ -1,0 +1,73 @@
+#include "headloc/stereo/interest.h"
+
+#include <algorithm>
+#include <string>
+
+#include <opencv2/imgproc.hpp>
+
+#include "headloc/core/error.h"
+
+namespace headloc {
+
+void InterestOptions::validate() const {
+  require_option(k == 1 || k == 3 || k == 9 || k == 27, "interest_k", std::to_string(k),
+                 "a power of 3: 1, 3, 9 or 27");
+  require_option(window >= 1 && window % 2 == 1, "interest window", std::to_string(window),
+                 "an odd size >= 1");
+}
+
+cv::Mat interest_response(const cv::Mat& gray, const InterestOptions& o) {
+  o.validate();
+  CV_Assert(gray.type() == CV_8UC1);
+  const int w = gray.cols, h = gray.rows, k = o.k;
+  cv::Mat block;  // S: k x k block sums, as float (exact for k <= 27: 729 * 255 < 2^24)
+  if (k == 1) {
+    gray.convertTo(block, CV_32F);
+  } else {
+    cv::boxFilter(gray, block, CV_32F, cv::Size(k, k), cv::Point(-1, -1), false,
+                  cv::BORDER_REPLICATE);
+  }
+  // Per-pixel |I * W_j| for the four directions, where all taps lie inside the image.
+  const int dx[4][2] = {{-k, k}, {0, 0}, {k, -k}, {k, -k}};
+  const int dy[4][2] = {{-k, k}, {-k, k}, {-k, k}, {0, 0}};
+  cv::Mat response(h, w, CV_32FC1, cv::Scalar(0));
+  cv::Mat min_mean;
+  const float inv_area = 1.0f / static_cast<float>(k * k);
+  for (int j = 0; j < 4; ++j) {
+    response.setTo(0);
+    const int x0 = std::max({0, -dx[j][0], -dx[j][1]}), x1 = std::min({w, w - dx[j][0], w - dx[j][1]});
+    const int y0 = std::max({0, -dy[j][0], -dy[j][1]}), y1 = std::min({h, h - dy[j][0], h - dy[j][1]});
+    for (int y = y0; y < y1; ++y) {
+      const float* a = block.ptr<float>(y + dy[j][0]) + dx[j][0];
+      const float* b = block.ptr<float>(y + dy[j][1]) + dx[j][1];
+      float* out = response.ptr<float>(y);
+      for (int x = x0; x < x1; ++x) out[x] = std::abs(a[x] - b[x]) * inv_area;
+    }
+    cv::Mat mean;
+    cv::boxFilter(response, mean, CV_32F, cv::Size(o.window, o.window), cv::Point(-1, -1), true,
+                  cv::BORDER_REPLICATE);
+    // Where a direction's taps leave the image there is no evidence against the pixel.
+    if (y0 > 0) mean.rowRange(0, y0).setTo(1e9);
+    if (y1 < h) mean.rowRange(y1, h).setTo(1e9);
+    if (x0 > 0) mean.colRange(0, x0).setTo(1e9);
+    if (x1 < w) mean.colRange(x1, w).setTo(1e9);
+    if (j == 0) {
+      min_mean = mean;
+    } else {
+      cv::min(min_mean, mean, min_mean);
+    }
+  }
+  return min_mean;
+}
+
+void interest_mask(const cv::Mat& gray, const InterestOptions& o, cv::Mat& mask) {
+  if (o.threshold <= 0) {
+    mask.create(gray.size(), CV_8UC1);
+    mask.setTo(255);
+    return;
+  }
+  const cv::Mat response = interest_response(gray, o);
+  cv::compare(response, o.threshold, mask, cv::CMP_GT);
+}
+
+}  // namespace headloc
