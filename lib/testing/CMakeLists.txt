@@ -1,0 +1,3 @@
+headloc_add_library(testing
+  SOURCES src/synthetic_scene.cc
+  DEPS headloc::core opencv_core opencv_imgproc Threads::Threads)

@@ -1,0 +1,163 @@
+// Synthetic stereo scenes for tests and benchmarks: a rectified stereo rig looking down at a floor
+// with walls, boxes, posters and people, rendered in BOTH views by ray casting, so that the pair is
+// geometrically consistent (same rows, disparity = f B / Z exactly) and the ground truth is exact.
+//
+// World frame: z up, floor z = 0, the left camera's foot at the origin, the camera looking along
+// +y, tilted down by tilt_rad. The left camera sits at (0, 0, camera_height_m); the right camera at
+// (baseline_m, 0, camera_height_m) with the same orientation (an ideal rectified pair).
+// All ground truth is given in the left rectified camera frame (x right, y down, z forward), as
+// every headloc output is.
+//
+// Surfaces wear real photos (data/faces/): floor, walls, boxes and clothes are tiled with the
+// non-face photos of textures/, each head wears a face photo of heads/ on its front (orthographic
+// projection onto the ellipsoid, so it looks like the photo when seen frontally) and hair colour
+// on its back; posters are flat boards with a face photo (heads/) or a group photo (posters/).
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <iosfwd>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "headloc/core/rig.h"
+
+namespace headloc {
+
+struct SyntheticPerson {
+  cv::Point2d floor_xy_m{0.0, 3.0};  // feet position on the floor (world x, y), metres
+  double height_m = 1.75;  // top of the head above the floor, metres; 0.9..2.2 (sitting: ~1.2-1.4)
+  bool sitting = false;    // sitting on a stool (seat 0.45 m) instead of standing
+  double yaw_rad = 0.0;    // 0 = facing the camera (towards the camera's foot); -pi..pi
+  double head_width_m = 0.18;    // ellipsoid width, metres; 0.12..0.25
+  double head_height_m = 0.235;  // ellipsoid height, metres; 0.16..0.30
+  double head_depth_m = 0.21;    // ellipsoid front-to-back, metres; 0.12..0.28
+  int face_index = 0;            // which photo of heads/ (taken modulo their number); >= 0
+  int clothes_index = 0;         // which photo of textures/ the clothes are tiled with; >= 0
+  cv::Vec3b clothes_tint{90, 110, 160};  // BGR multiplier/255 applied to the clothes photo
+  cv::Vec3b hair_bgr{30, 40, 55};        // hair colour on the back of the head
+};
+
+// A flat rectangular board standing vertically (a poster, a screen): the hard negative.
+struct SyntheticPoster {
+  cv::Point2d floor_xy_m{1.0, 4.0};  // centre of the board's base on the floor, metres
+  double bottom_m = 1.2;             // lower edge above the floor, metres; >= 0
+  double width_m = 0.30;             // metres; 0.05..5
+  double height_m = 0.40;            // metres; 0.05..5
+  double yaw_rad = 0.0;              // 0 = the picture faces the camera's foot; -pi..pi
+  bool group_photo = false;  // true: a photo of posters/ (many small faces); false: a head photo
+  int image_index = 0;       // which photo (modulo their number); >= 0
+};
+
+// A box on the floor (a machine, a cabinet).
+struct SyntheticBox {
+  cv::Point2d floor_xy_m{-1.0, 3.5};  // centre of its footprint, metres
+  cv::Vec3d size_m{0.6, 0.6, 0.9};    // width (x), depth (y), height (z), metres; each 0.01..20
+  double yaw_rad = 0.0;               // rotation about z, radians
+  int texture_index = 0;              // which photo of textures/; >= 0
+};
+
+struct SyntheticSceneOptions {
+  cv::Size image_size{640, 480};   // pixels; each side 16..4096
+  double focal_px = 480.0;         // rectified focal length, pixels; > 0
+  double baseline_m = 0.12;        // metres; 0.01..2
+  double camera_height_m = 2.4;    // left camera above the floor, metres; 0.3..10
+  double tilt_rad = 0.35;          // camera pitch below the horizontal, radians; 0..1.4
+  double room_depth_m = 8.0;       // back wall at world y = this, metres; 1..100
+  double room_half_width_m = 4.0;  // side walls at world x = +-this, metres; 0.5..100
+  double texture_tile_m = 1.2;     // side of one tiled photo on floor and walls, metres; > 0
+  double noise_sigma = 1.5;        // Gaussian sensor noise per view, grey levels; 0..50
+  double light_ambient = 0.55;     // shading: ambient + (1 - ambient) * max(0, n.l); 0..1
+  std::vector<SyntheticPerson> people;
+  std::vector<SyntheticPoster> posters;
+  std::vector<SyntheticBox> boxes;
+  std::uint64_t seed = 1;  // sensor noise seed
+  int threads = 2;         // rows rendered in parallel by this many threads; 1..64
+
+  // Throws OptionError naming the field (people[2].height_m = ...) and the value.
+  void validate() const;
+};
+
+// Labels of the object each left pixel shows: kind in the high byte, index in the low byte.
+enum class SyntheticLabel : std::uint16_t {
+  kFloor = 1,
+  kWall = 2,
+  kBox = 3,
+  kPoster = 4,
+  kHead = 5,
+  kNeck = 6,
+  kBody = 7,
+  kHand = 8,
+};
+inline std::uint16_t make_label(SyntheticLabel kind, int index) {
+  return static_cast<std::uint16_t>((static_cast<int>(kind) << 8) | (index & 0xff));
+}
+inline SyntheticLabel label_kind(std::uint16_t label) {
+  return static_cast<SyntheticLabel>(label >> 8);
+}
+inline int label_index(std::uint16_t label) { return label & 0xff; }
+
+struct SyntheticHead {
+  int person = 0;            // index into options.people
+  cv::Vec3d center_left;     // ellipsoid centre, left rectified frame, metres
+  cv::Rect box_left;         // bounding box of the projected ellipsoid, left pixels (clipped)
+  int visible_pixels = 0;    // pixels of the left image showing this head
+  int projected_pixels = 0;  // pixels the head would cover without occlusion (inside the image)
+  double visible_fraction = 0.0;  // visible_pixels / projected_pixels, 0..1
+  bool in_image = false;          // the centre projects inside the image
+};
+std::ostream& operator<<(std::ostream& os, const SyntheticHead& head);
+
+struct SyntheticPosterTruth {
+  int poster = 0;     // index into options.posters
+  cv::Rect box_left;  // bounding box of the visible board, left pixels (empty if unseen)
+  int visible_pixels = 0;
+};
+
+struct SyntheticScene {
+  Rig rig;              // rectified rig, with floor_plane and camera_height filled
+  cv::Mat left, right;  // 8-bit BGR, rectified
+  cv::Mat disparity;    // CV_32FC1 true left disparity f B / Z, pixels (+inf where no surface)
+  cv::Mat depth;        // CV_32FC1 true Z of the left view, metres (+inf where no surface)
+  cv::Mat labels;       // CV_16UC1 make_label(kind, index) per left pixel, 0 = nothing
+  std::vector<SyntheticHead> heads;           // one per person, visible or not
+  std::vector<SyntheticPosterTruth> posters;  // one per poster
+  double render_ms = 0.0;
+};
+
+// The photos the renderer tiles and maps; load once, render many scenes.
+struct SyntheticTextures {
+  std::vector<cv::Mat> heads;     // 8-bit BGR face photos
+  std::vector<cv::Mat> posters;   // 8-bit BGR group photos
+  std::vector<cv::Mat> surfaces;  // 8-bit BGR non-face photos
+};
+
+// Loads dir/heads/*.jpg, dir/posters/*.jpg and dir/textures/*.jpg (sorted by name). Throws
+// FileError naming the folder if one is missing or holds no image.
+SyntheticTextures load_synthetic_textures(const std::filesystem::path& dir);
+
+// Renders both views and the ground truth. Throws OptionError on invalid options.
+SyntheticScene render_scene(const SyntheticSceneOptions& options,
+                            const SyntheticTextures& textures);
+
+// Options for random scenes as the head-localization evaluation uses them.
+struct RandomSceneOptions {
+  int min_people = 1, max_people = 3;  // people per scene; 0..8, min <= max
+  double min_head_depth_m = 1.0;       // head centre depth Z range, metres; > 0
+  double max_head_depth_m = 4.5;
+  double max_yaw_rad = 1.0472;           // |yaw| <= this (60 degrees); 0..pi
+  double sitting_probability = 0.3;      // 0..1
+  int min_posters = 0, max_posters = 2;  // face posters per scene; 0..8
+  int min_boxes = 0, max_boxes = 2;      // boxes per scene; 0..8
+  SyntheticSceneOptions base;            // camera, room and noise; people etc. replaced
+
+  void validate() const;
+};
+
+// Draws a random scene (fixed by seed): people placed where their whole head is in view and their
+// feet at least 0.6 m apart, posters at head height facing the camera, boxes away from people.
+SyntheticSceneOptions random_scene_options(const RandomSceneOptions& options, std::uint64_t seed,
+                                           const SyntheticTextures& textures);
+
+}  // namespace headloc
