@@ -1,0 +1,148 @@
+// headloc-calibrate: stereo rig calibration from chessboard image pairs or two live cameras.
+//   headloc-calibrate --left 'GLOB' --right 'GLOB' --board COLSxROWS --square METRES --out RIG
+//                     [--report REPORT.json] [--preview PREVIEW.png] [--ros-dir DIR]
+//   headloc-calibrate --left-device /dev/videoN --right-device /dev/videoM --board ... --out RIG
+#include <cstdio>
+#include <exception>
+#include <iostream>
+#include <sstream>
+
+#include "common/cli.h"
+#include "headloc/calib/calibrate_files.h"
+#include "headloc/core/error.h"
+#include "live.h"
+
+namespace {
+
+using namespace headloc;
+namespace po = boost::program_options;
+
+constexpr const char* kUsage =
+    "headloc-calibrate --left 'GLOB' --right 'GLOB' --board COLSxROWS --square METRES --out RIG "
+    "[--report REPORT.json] [--preview PREVIEW.png] [--ros-dir DIR]\n"
+    "       headloc-calibrate --left-device /dev/videoN --right-device /dev/videoM --board "
+    "COLSxROWS --square METRES --out RIG [...]";
+
+void apply_fixed_terms(const std::string& list, StereoCalibrationOptions& o) {
+  std::stringstream ss(list);
+  std::string term;
+  while (std::getline(ss, term, ',')) {
+    if (term == "k1")
+      o.free_k1 = false;
+    else if (term == "k2")
+      o.free_k2 = false;
+    else if (term == "p1")
+      o.free_p1 = false;
+    else if (term == "p2")
+      o.free_p2 = false;
+    else if (term == "k3")
+      o.free_k3 = false;
+    else if (!term.empty())
+      throw OptionError("fix-distortion = " + list + ": expected a comma list of k1 k2 p1 p2 k3");
+  }
+}
+
+void print_summary(const CalibrateOutcome& outcome) {
+  const auto& r = outcome.report;
+  std::printf("stereo rms %.4f px (left %.4f, right %.4f) over %d of %zu views\n", r.stereo_rms_px,
+              r.left_rms_px, r.right_rms_px, outcome.calibration.used_view_count(),
+              r.views.size() + r.skipped.size());
+  std::printf("baseline %.5f m, epipolar error after rectification (%s) rms %.4f px, max %.4f px\n",
+              r.baseline_m, r.rectification_method.c_str(), r.epipolar.rms_px, r.epipolar.max_px);
+  std::printf("%-6s %-10s %-10s %-10s %s\n", "view", "rms_px", "left_px", "right_px", "status");
+  for (const auto& v : r.views)
+    std::printf("%-6ld %-10.4f %-10.4f %-10.4f %s\n", v.index, v.rms_px, v.left_rms_px,
+                v.right_rms_px, v.used ? "used" : ("dropped: " + v.reason).c_str());
+  for (const auto& s : r.skipped)
+    std::printf("%-6ld %-32s skipped: %s\n", s.index, "", s.reason.c_str());
+}
+
+int run(int argc, char** argv) {
+  CalibrateOptions o;
+  app::LiveOptions live;
+  std::string board = "9x6", fixed, rectification = "fusiello", out, report, preview, ros_dir,
+              save_dir;
+  double square = 0;
+  bool keep_outliers = false, quiet = false, headless = false;
+  po::options_description desc("options");
+  desc.add_options()("help,h", "show this help")("left", po::value(&o.left_glob),
+                                                 "glob of the left images (quote it)")(
+      "right", po::value(&o.right_glob), "glob of the right images; pairs match by file number")(
+      "board", po::value(&board)->default_value(board), "chessboard inner corners COLSxROWS")(
+      "square", po::value(&square)->required(), "chessboard square side, metres")(
+      "out", po::value(&out)->required(), "rig file to write (OpenCV YAML)")(
+      "report", po::value(&report), "report JSON to write")("preview", po::value(&preview),
+                                                            "rectified side-by-side PNG to write")(
+      "ros-dir", po::value(&ros_dir), "folder for ROS camera_info left.yaml and right.yaml")(
+      "rectification", po::value(&rectification)->default_value(rectification),
+      "fusiello | opencv")("fix-distortion", po::value(&fixed),
+                           "distortion terms held at 0, e.g. k3 or p1,p2,k3")(
+      "fix-principal-point", po::bool_switch(&o.calibration.fix_principal_point),
+      "hold cx, cy at the image centre")("keep-outliers", po::bool_switch(&keep_outliers),
+                                         "do not drop outlier views")(
+      "outlier-factor",
+      po::value(&o.calibration.outlier_factor)->default_value(o.calibration.outlier_factor),
+      "drop views whose rms exceeds this multiple of the median view rms")(
+      "outlier-min-px",
+      po::value(&o.calibration.outlier_min_px)->default_value(o.calibration.outlier_min_px),
+      "never drop views under this rms, px")(
+      "robust-loss-px",
+      po::value(&o.calibration.robust_loss_px)->default_value(o.calibration.robust_loss_px),
+      "Huber scale per corner, px (0: least squares)")(
+      "window-fraction",
+      po::value(&o.detection.window_fraction)->default_value(o.detection.window_fraction),
+      "sub-pixel half-window as a fraction of the smallest corner spacing")(
+      "threads", po::value(&o.calibration.num_threads)->default_value(1), "solver threads")(
+      "left-device", po::value(&live.left_device), "live mode: left V4L2 camera /dev/videoN")(
+      "right-device", po::value(&live.right_device), "live mode: right V4L2 camera")(
+      "views", po::value(&live.capture.target_views)->default_value(live.capture.target_views),
+      "live mode: views to capture before calibrating")(
+      "save-dir", po::value(&save_dir),
+      "live mode: save captured pairs here (needed for --preview)")(
+      "headless", po::bool_switch(&headless), "live mode: no window")(
+      "quiet,q", po::bool_switch(&quiet), "no progress on stderr");
+  po::variables_map vm;
+  if (!app::parse_command_line(argc, argv, desc, vm, kUsage)) return 0;
+  o.board = parse_board(board, square);
+  o.out = out;
+  o.report = report;
+  o.preview = preview;
+  o.ros_dir = ros_dir;
+  o.rectification = parse_rectification_method(rectification);
+  apply_fixed_terms(fixed, o.calibration);
+  o.calibration.drop_outliers = !keep_outliers;
+  const ProgressFn progress = [quiet](const std::string& line) {
+    if (!quiet) std::cerr << "headloc-calibrate: " << line << "\n";
+  };
+  const bool live_mode = vm.count("left-device") || vm.count("right-device");
+  if (live_mode) {
+    if (vm.count("left") || vm.count("right"))
+      throw OptionError("give either --left/--right image globs or --left-device/--right-device");
+    o.left_glob = o.right_glob = "live";
+    live.calibrate = o;
+    live.save_dir = save_dir;
+    live.show = !headless;
+    if (!save_dir.empty() && !std::filesystem::is_directory(save_dir))
+      throw OptionError("save-dir = " + save_dir + ": expected an existing folder");
+    return app::run_live(live, progress);
+  }
+  if (!vm.count("left") || !vm.count("right"))
+    throw OptionError("--left and --right image globs are required (or live mode devices)");
+  const CalibrateOutcome outcome = run_calibrate(o, progress);
+  print_summary(outcome);
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const headloc::Error& e) {
+    std::cerr << "headloc-calibrate: error: " << e.what() << "\n";
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << "headloc-calibrate: unexpected error: " << e.what() << "\n";
+    return 3;
+  }
+}
