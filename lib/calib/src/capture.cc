@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cassert>
+#include <cmath>
 
 #include "headloc/core/error.h"
 
@@ -28,11 +29,12 @@ CoverageGrid::CoverageGrid(cv::Size image_size, int cols, int rows)
 }
 
 void CoverageGrid::add(const std::vector<cv::Point2f>& corners) {
+  // floor, not truncation: a point just left of the image is outside, not in column 0.
   for (const auto& p : corners) {
-    const int c =
-        static_cast<int>(p.x * static_cast<float>(cols_) / static_cast<float>(image_size_.width));
-    const int r =
-        static_cast<int>(p.y * static_cast<float>(rows_) / static_cast<float>(image_size_.height));
+    const int c = static_cast<int>(
+        std::floor(p.x * static_cast<float>(cols_) / static_cast<float>(image_size_.width)));
+    const int r = static_cast<int>(
+        std::floor(p.y * static_cast<float>(rows_) / static_cast<float>(image_size_.height)));
     if (c >= 0 && c < cols_ && r >= 0 && r < rows_) cells_[static_cast<size_t>(r * cols_ + c)] = 1;
   }
 }

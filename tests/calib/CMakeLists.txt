@@ -1,0 +1,20 @@
+find_package(yaml-cpp REQUIRED)
+
+headloc_add_test(calib_unit_test
+  SOURCES board_test.cc capture_test.cc synthetic_calibration_test.cc
+  DEPS headloc::calib headloc::core)
+
+# Real chessboard pairs (data/calib): detection of 42 pairs is slow under ASan, so the ASan pass
+# skips it; the Release pass runs it.
+headloc_add_test(calib_real_test
+  SOURCES real_calibration_test.cc
+  DEPS headloc::calib headloc::core opencv_calib3d yaml-cpp
+  LABELS no_asan)
+
+# The headloc-calibrate program on bad input (runs the built binary).
+headloc_add_test(calib_cli_test
+  SOURCES cli_test.cc
+  DEPS headloc::calib headloc::core opencv_imgcodecs)
+add_dependencies(calib_cli_test headloc-calibrate)
+target_compile_definitions(calib_cli_test PRIVATE
+  HEADLOC_CALIBRATE_BIN="$<TARGET_FILE:headloc-calibrate>")

@@ -1,0 +1,130 @@
+// headloc-calibrate on bad input: a clear message, a non-zero exit, and nothing written.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+namespace {
+
+namespace fs = std::filesystem;
+
+const std::string kData = std::string(HEADLOC_SOURCE_DIR) + "/data/calib/";
+
+struct CliRun {
+  int exit_code = 0;
+  std::string out, err;
+};
+
+class CalibrateCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::path(HEADLOC_BINARY_DIR) /
+           ("calib_cli_" +
+            std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_ / "out");
+  }
+  CliRun run(const std::string& args) const {
+    const std::string cmd = std::string(HEADLOC_CALIBRATE_BIN) + " " + args + " >" +
+                            (dir_ / "stdout.txt").string() + " 2>" + (dir_ / "stderr.txt").string();
+    const int status = std::system(cmd.c_str());
+    CliRun r;
+    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    r.out = slurp(dir_ / "stdout.txt");
+    r.err = slurp(dir_ / "stderr.txt");
+    return r;
+  }
+  static std::string slurp(const fs::path& p) {
+    std::ifstream in(p);
+    std::ostringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  }
+  std::string outputs() const {
+    return " --out " + (dir_ / "out/rig.yml").string() + " --report " +
+           (dir_ / "out/report.json").string() + " --preview " +
+           (dir_ / "out/preview.png").string();
+  }
+  bool nothing_written() const { return fs::is_empty(dir_ / "out"); }
+  void expect_failure(const std::string& args, const std::string& message) const {
+    const CliRun r = run(args + outputs());
+    EXPECT_NE(r.exit_code, 0) << args;
+    EXPECT_NE(r.err.find("headloc-calibrate: error: "), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find(message), std::string::npos) << "expected '" << message << "' in\n"
+                                                      << r.err;
+    EXPECT_TRUE(nothing_written()) << args;
+  }
+  fs::path dir_;
+};
+
+TEST_F(CalibrateCli, NoFileMatchesTheGlob) {
+  expect_failure("--left '" + kData + "nothing/left*.jpg' --right '" + kData +
+                     "opencv-samples/right*.jpg' --board 9x6 --square 0.025",
+                 "--left '" + kData + "nothing/left*.jpg' matches no file");
+}
+
+TEST_F(CalibrateCli, LeftAndRightCountsDiffer) {
+  expect_failure("--left '" + kData + "opencv-samples/left0*.jpg' --right '" + kData +
+                     "opencv-samples/right*.jpg' --board 9x6 --square 0.025",
+                 "the left glob matches 9 files and the right glob 13");
+}
+
+TEST_F(CalibrateCli, ImageSizesDiffer) {
+  fs::create_directories(dir_ / "in");
+  fs::copy_file(kData + "opencv-samples/left01.jpg", dir_ / "in/left1.jpg");
+  fs::copy_file(kData + "opencv-samples/right01.jpg", dir_ / "in/right1.jpg");
+  fs::copy_file(kData + "sourishg-set1/left2.jpg", dir_ / "in/left2.jpg");
+  fs::copy_file(kData + "sourishg-set1/right2.jpg", dir_ / "in/right2.jpg");
+  expect_failure("--left '" + (dir_ / "in/left*.jpg").string() + "' --right '" +
+                     (dir_ / "in/right*.jpg").string() + "' --board 9x6 --square 0.025",
+                 "image sizes differ: " + (dir_ / "in/left2.jpg").string() + " is 640x360");
+}
+
+TEST_F(CalibrateCli, BoardNeverFoundPointsAtTheBoardSize) {
+  // A board size that does not match the images: the board is never found.
+  expect_failure("--left '" + kData + "sourishg-set1/left1[0-2].jpg' --right '" + kData +
+                     "sourishg-set1/right1[0-2].jpg' --board 10x7 --square 0.025",
+                 "the 10x7 board was found in both images of 0 of 3 pairs (left 0, right 0); at "
+                 "least 3 are needed: check --board");
+}
+
+TEST_F(CalibrateCli, FewerThanThreeUsableViews) {
+  expect_failure("--left '" + kData + "opencv-samples/left0[12].jpg' --right '" + kData +
+                     "opencv-samples/right0[12].jpg' --board 9x6 --square 0.025",
+                 "found in both images of 2 of 2 pairs (left 2, right 2); at least 3 are needed");
+}
+
+TEST_F(CalibrateCli, MalformedOptions) {
+  expect_failure("--left a --right b --board 9-6 --square 0.025",
+                 "board = 9-6: expected COLSxROWS");
+  expect_failure("--left a --right b --board 9x6 --square -1", "board.square_m = -1");
+  expect_failure("--left a --right b --board 9x6 --square 0.02 --rectification x",
+                 "rectification = x: expected fusiello or opencv");
+  const CliRun r =
+      run("--left a --right b --board 9x6 --square 0.02 --out /nonexistent/dir/rig.yml");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("out = /nonexistent/dir/rig.yml"), std::string::npos) << r.err;
+}
+
+TEST_F(CalibrateCli, MissingCameraDevice) {
+  expect_failure(
+      "--left-device /dev/video-headloc-missing-0 --right-device "
+      "/dev/video-headloc-missing-1 --board 9x6 --square 0.025 --headless",
+      "--left-device /dev/video-headloc-missing-0: no such device");
+}
+
+TEST_F(CalibrateCli, CalibratesAndPrintsRmsAndPerViewErrors) {
+  const CliRun r = run("-q --left '" + kData + "opencv-samples/left0[1-6].jpg' --right '" + kData +
+                       "opencv-samples/right0[1-6].jpg' --board 9x6 --square 0.025" + outputs() +
+                       " --ros-dir " + (dir_ / "out").string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.out.rfind("stereo rms ", 0), 0u) << r.out;
+  EXPECT_NE(r.out.find("\n6 "), std::string::npos) << r.out;  // the row of view 6
+  for (const char* f : {"rig.yml", "report.json", "preview.png", "left.yaml", "right.yaml"})
+    EXPECT_TRUE(fs::exists(dir_ / "out" / f)) << f;
+  EXPECT_TRUE(r.err.empty()) << r.err;  // -q
+}
+
+}  // namespace
