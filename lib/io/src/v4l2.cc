@@ -1,0 +1,304 @@
+#include "headloc/io/v4l2.h"
+
+#include <fcntl.h>
+#include <linux/videodev2.h>
+#include <sys/ioctl.h>
+#include <sys/mman.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cmath>
+#include <cstring>
+#include <sstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "headloc/core/error.h"
+
+namespace headloc {
+
+namespace {
+
+class RealSyscalls : public V4l2Syscalls {
+ public:
+  int open(const char* path, int flags) override { return ::open(path, flags); }
+  int close(int fd) override { return ::close(fd); }
+  int ioctl(int fd, unsigned long request, void* arg) override {
+    int r;
+    do {
+      r = ::ioctl(fd, request, arg);
+    } while (r == -1 && errno == EINTR);
+    return r;
+  }
+  void* mmap(void* addr, std::size_t length, int prot, int flags, int fd, off_t offset) override {
+    return ::mmap(addr, length, prot, flags, fd, offset);
+  }
+  int munmap(void* addr, std::size_t length) override { return ::munmap(addr, length); }
+  int poll(struct pollfd* fds, nfds_t nfds, int timeout_ms) override {
+    return ::poll(fds, nfds, timeout_ms);
+  }
+};
+
+std::uint32_t fourcc(PixelFormat f) {
+  return f == PixelFormat::kMjpeg ? V4L2_PIX_FMT_MJPEG : V4L2_PIX_FMT_YUYV;
+}
+
+std::string fourcc_name(std::uint32_t v) {
+  std::string s(4, ' ');
+  for (int i = 0; i < 4; ++i) s[i] = static_cast<char>((v >> (8 * i)) & 0xff);
+  return s;
+}
+
+}  // namespace
+
+std::shared_ptr<V4l2Syscalls> real_v4l2_syscalls() { return std::make_shared<RealSyscalls>(); }
+
+void V4l2Options::validate() const {
+  require_option(width > 0 && width <= 8192, "camera.width", std::to_string(width),
+                 "1 to 8192 pixels");
+  require_option(height > 0 && height <= 8192, "camera.height", std::to_string(height),
+                 "1 to 8192 pixels");
+  require_option(std::isfinite(fps) && fps > 0 && fps <= 240, "camera.fps", std::to_string(fps),
+                 "(0, 240] frames per second");
+  require_option(buffers >= 2 && buffers <= 32, "camera.buffers", std::to_string(buffers),
+                 "2 to 32");
+}
+
+void V4l2PairOptions::validate() const {
+  camera.validate();
+  require_option(std::isfinite(max_skew_ms) && max_skew_ms >= 0 && max_skew_ms <= 1000,
+                 "max_skew_ms", std::to_string(max_skew_ms), "0 to 1000 ms");
+}
+
+void V4l2Camera::fail(const std::string& what, int err) {
+  const std::string message = device_ + ": " + what + ": " + std::strerror(err);
+  release();
+  throw Error(message);
+}
+
+V4l2Camera::V4l2Camera(const std::string& device, V4l2Options options,
+                       std::shared_ptr<V4l2Syscalls> sys)
+    : device_(device), options_(options), sys_(std::move(sys)) {
+  options_.validate();
+  fd_ = sys_->open(device.c_str(), O_RDWR | O_NONBLOCK);
+  if (fd_ < 0) {
+    const int err = errno;
+    if (err == ENOENT || err == ENODEV || err == ENXIO)
+      throw Error(device + ": no such video device (" + std::strerror(err) +
+                  "); is the camera plugged in? `ls /dev/video*` lists the devices present");
+    if (err == EACCES || err == EPERM)
+      throw Error(device + ": permission denied; add the user to the 'video' group");
+    throw Error(device + ": cannot open: " + std::strerror(err));
+  }
+  v4l2_capability cap{};
+  if (sys_->ioctl(fd_, VIDIOC_QUERYCAP, &cap) < 0)
+    fail("not a V4L2 device (VIDIOC_QUERYCAP)", errno);
+  const std::uint32_t caps =
+      (cap.capabilities & V4L2_CAP_DEVICE_CAPS) ? cap.device_caps : cap.capabilities;
+  if (!(caps & V4L2_CAP_VIDEO_CAPTURE)) {
+    release();
+    throw Error(device + ": not a video capture device");
+  }
+  if (!(caps & V4L2_CAP_STREAMING)) {
+    release();
+    throw Error(device + ": does not support streaming I/O");
+  }
+  v4l2_format fmt{};
+  fmt.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+  fmt.fmt.pix.width = static_cast<std::uint32_t>(options_.width);
+  fmt.fmt.pix.height = static_cast<std::uint32_t>(options_.height);
+  fmt.fmt.pix.pixelformat = fourcc(options_.format);
+  fmt.fmt.pix.field = V4L2_FIELD_ANY;
+  if (sys_->ioctl(fd_, VIDIOC_S_FMT, &fmt) < 0) fail("format refused (VIDIOC_S_FMT)", errno);
+  if (fmt.fmt.pix.pixelformat != fourcc(options_.format) ||
+      fmt.fmt.pix.width != static_cast<std::uint32_t>(options_.width) ||
+      fmt.fmt.pix.height != static_cast<std::uint32_t>(options_.height)) {
+    std::ostringstream os;
+    os << device << ": asked for " << options_.width << "x" << options_.height << " "
+       << fourcc_name(fourcc(options_.format)) << ", the driver offers " << fmt.fmt.pix.width << "x"
+       << fmt.fmt.pix.height << " " << fourcc_name(fmt.fmt.pix.pixelformat)
+       << " (v4l2-ctl --list-formats-ext shows what it supports)";
+    release();
+    throw Error(os.str());
+  }
+  v4l2_streamparm parm{};
+  parm.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+  parm.parm.capture.timeperframe.numerator = 1000;
+  parm.parm.capture.timeperframe.denominator = static_cast<std::uint32_t>(options_.fps * 1000);
+  sys_->ioctl(fd_, VIDIOC_S_PARM, &parm);  // best effort: not every driver sets the rate
+
+  v4l2_requestbuffers req{};
+  req.count = static_cast<std::uint32_t>(options_.buffers);
+  req.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+  req.memory = V4L2_MEMORY_MMAP;
+  if (sys_->ioctl(fd_, VIDIOC_REQBUFS, &req) < 0)
+    fail("cannot request buffers (VIDIOC_REQBUFS)", errno);
+  if (req.count < 2) {
+    release();
+    throw Error(device + ": the driver granted " + std::to_string(req.count) +
+                " buffers; at least 2 are needed");
+  }
+  for (std::uint32_t i = 0; i < req.count; ++i) {
+    v4l2_buffer buf{};
+    buf.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+    buf.memory = V4L2_MEMORY_MMAP;
+    buf.index = i;
+    if (sys_->ioctl(fd_, VIDIOC_QUERYBUF, &buf) < 0) fail("VIDIOC_QUERYBUF", errno);
+    void* p = sys_->mmap(nullptr, buf.length, PROT_READ | PROT_WRITE, MAP_SHARED, fd_,
+                         static_cast<off_t>(buf.m.offset));
+    if (p == MAP_FAILED) fail("cannot map buffer " + std::to_string(i), errno);
+    buffers_.push_back({p, buf.length});
+    if (sys_->ioctl(fd_, VIDIOC_QBUF, &buf) < 0) fail("VIDIOC_QBUF", errno);
+  }
+  int type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+  if (sys_->ioctl(fd_, VIDIOC_STREAMON, &type) < 0)
+    fail("cannot start streaming (VIDIOC_STREAMON)", errno);
+  streaming_ = true;
+}
+
+void V4l2Camera::release() {
+  if (fd_ < 0) return;
+  if (streaming_) {
+    int type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+    sys_->ioctl(fd_, VIDIOC_STREAMOFF, &type);
+    streaming_ = false;
+  }
+  for (const Buffer& b : buffers_) sys_->munmap(b.start, b.length);
+  buffers_.clear();
+  sys_->close(fd_);
+  fd_ = -1;
+}
+
+V4l2Camera::~V4l2Camera() { release(); }
+
+V4l2Camera::GrabResult V4l2Camera::grab() {
+  GrabResult out;
+  v4l2_buffer buf{};
+  buf.type = V4L2_BUF_TYPE_VIDEO_CAPTURE;
+  buf.memory = V4L2_MEMORY_MMAP;
+  if (sys_->ioctl(fd_, VIDIOC_DQBUF, &buf) < 0) {
+    const int err = errno;
+    if (err == EAGAIN) return out;
+    out.status = Grab::kLost;
+    out.message = device_ + ": capture failed (VIDIOC_DQBUF): " + std::strerror(err);
+    return out;
+  }
+  if (buf.index >= buffers_.size()) {
+    out.status = Grab::kLost;
+    out.message = device_ + ": driver returned buffer " + std::to_string(buf.index);
+    return out;
+  }
+  if (last_sequence_ && buf.sequence > *last_sequence_ + 1)
+    driver_dropped_ += buf.sequence - *last_sequence_ - 1;
+  last_sequence_ = buf.sequence;
+  const auto* data = static_cast<const std::uint8_t*>(buffers_[buf.index].start);
+  const std::size_t bytes = std::min<std::size_t>(buf.bytesused, buffers_[buf.index].length);
+  cv::Mat bgr;
+  if (options_.format == PixelFormat::kMjpeg) {
+    const cv::Mat encoded(1, static_cast<int>(bytes), CV_8U, const_cast<std::uint8_t*>(data));
+    bgr = cv::imdecode(encoded, cv::IMREAD_COLOR);
+  } else if (bytes >= static_cast<std::size_t>(options_.width) * options_.height * 2) {
+    const cv::Mat yuyv(options_.height, options_.width, CV_8UC2, const_cast<std::uint8_t*>(data));
+    cv::cvtColor(yuyv, bgr, cv::COLOR_YUV2BGR_YUYV);
+  }
+  const bool monotonic =
+      (buf.flags & V4L2_BUF_FLAG_TIMESTAMP_MASK) == V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
+  out.image.t_ns = monotonic ? static_cast<std::int64_t>(buf.timestamp.tv_sec) * 1000000000LL +
+                                   static_cast<std::int64_t>(buf.timestamp.tv_usec) * 1000LL
+                             : steady_now_ns();
+  out.image.sequence = buf.sequence;
+  if (sys_->ioctl(fd_, VIDIOC_QBUF, &buf) < 0) {
+    out.status = Grab::kLost;
+    out.message = device_ + ": cannot requeue a buffer (VIDIOC_QBUF): " + std::strerror(errno);
+    return out;
+  }
+  if (bgr.empty() || bgr.cols != options_.width || bgr.rows != options_.height) {
+    ++decode_failures_;
+    out.message = device_ + ": frame " + std::to_string(buf.sequence) + " did not decode";
+    return out;  // kNone: a corrupt frame is skipped (counted), the next one may be fine
+  }
+  out.image.bgr = bgr;
+  out.status = Grab::kImage;
+  return out;
+}
+
+V4l2PairSource::V4l2PairSource(const std::string& left_device, const std::string& right_device,
+                               V4l2PairOptions options, std::shared_ptr<V4l2Syscalls> sys)
+    : options_(options), sys_(sys) {
+  options_.validate();
+  cameras_[0] = std::make_unique<V4l2Camera>(left_device, options_.camera, sys);
+  cameras_[1] = std::make_unique<V4l2Camera>(right_device, options_.camera, sys);
+}
+
+SourceStats V4l2PairSource::stats() const {
+  SourceStats s = stats_;
+  s.driver_dropped = cameras_[0]->driver_dropped() + cameras_[1]->driver_dropped();
+  return s;
+}
+
+std::string V4l2PairSource::describe() const {
+  std::ostringstream os;
+  os << "V4L2 pair " << cameras_[0]->device() << " + " << cameras_[1]->device() << " ("
+     << options_.camera.width << "x" << options_.camera.height << " "
+     << (options_.camera.format == PixelFormat::kMjpeg ? "MJPEG" : "YUYV") << " @ "
+     << options_.camera.fps << " fps, max skew " << options_.max_skew_ms << " ms)";
+  return os.str();
+}
+
+FrameRead V4l2PairSource::read(std::chrono::milliseconds timeout) {
+  FrameRead out;
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  const auto max_skew_ns = static_cast<std::int64_t>(options_.max_skew_ms * 1e6);
+  while (true) {
+    if (pending_[0] && pending_[1]) {
+      const std::int64_t skew = pending_[0]->t_ns - pending_[1]->t_ns;
+      if (std::abs(skew) <= max_skew_ns) {
+        out.status = ReadStatus::kFrame;
+        out.frame.left = pending_[0]->bgr;
+        out.frame.right = pending_[1]->bgr;
+        out.frame.t_left_ns = pending_[0]->t_ns;
+        out.frame.t_right_ns = pending_[1]->t_ns;
+        out.frame.sequence = stats_.delivered;
+        out.frame.name = std::to_string(stats_.delivered);
+        pending_[0].reset();
+        pending_[1].reset();
+        ++stats_.delivered;
+        return out;
+      }
+      pending_[skew < 0 ? 0 : 1].reset();  // the older cannot pair any more
+      ++stats_.unpaired;
+    }
+    const auto now = std::chrono::steady_clock::now();
+    if (now >= deadline) return out;  // kTimeout
+    pollfd fds[2] = {{cameras_[0]->fd(), POLLIN, 0}, {cameras_[1]->fd(), POLLIN, 0}};
+    const int wait_ms =
+        static_cast<int>(std::chrono::ceil<std::chrono::milliseconds>(deadline - now).count());
+    const int ready = sys_->poll(fds, 2, wait_ms);
+    if (ready < 0 && errno != EINTR) {
+      out.status = ReadStatus::kLost;
+      out.message = std::string("poll on the cameras failed: ") + std::strerror(errno);
+      return out;
+    }
+    for (int side = 0; side < 2; ++side) {
+      if (ready <= 0) break;
+      if (!(fds[side].revents & (POLLIN | POLLERR | POLLHUP | POLLNVAL))) continue;
+      V4l2Camera::GrabResult g = cameras_[side]->grab();
+      if (g.status == V4l2Camera::Grab::kLost ||
+          (fds[side].revents & (POLLERR | POLLHUP | POLLNVAL) &&
+           g.status == V4l2Camera::Grab::kNone && g.message.empty())) {
+        out.status = ReadStatus::kLost;
+        out.message = (side == 0 ? "left camera " : "right camera ") +
+                      (g.message.empty() ? cameras_[side]->device() + ": device error or unplugged"
+                                         : g.message);
+        return out;
+      }
+      if (g.status != V4l2Camera::Grab::kImage) continue;
+      if (pending_[side]) ++stats_.unpaired;  // replaced before a partner came
+      pending_[side] = std::move(g.image);
+    }
+  }
+  return out;
+}
+
+}  // namespace headloc

@@ -1,0 +1,82 @@
+// The monitor's configuration file: plain YAML written by people (DESIGN.md, docs/monitor.md).
+//
+//   rig: rig.yml                    # paths are relative to this file
+//   skin_model: skin.yml
+//   background: background.yml      # written by --learn-background
+//   hazard: [0.0, 1.66, 1.65]       # metres, left rectified camera frame
+//   floor_plane: [0, -1, 0, 1.9]    # optional: overrides the rig's floor_plane
+//   zones:
+//     - {name: approach, kind: warning, distance_m: 2.6}
+//     - {name: near, kind: slow, distance_m: 1.8}
+//     - {name: danger, kind: stop, distance_m: 1.0}
+//   hold_time_s: 1.0
+//   restart_interlock: true
+//   faults: {frame_deadline_ms: 250, ...}     # FaultOptions
+//   tracking: {gate_m: 0.6, ...}              # TrackerOptions + RoiOptions
+//   presence: {min_volume_m3: 0.06, ...}      # PresenceOptions
+//   iso13855: {machine_stop_time_ms: 300, monitor_response_time_ms: 120, intrusion_distance_mm:
+//   850} outputs:
+//     mqtt: {host: 127.0.0.1, port: 1883, topic_prefix: headloc/cell1, qos: 1}
+//     modbus: {bind_address: 127.0.0.1, port: 1502}
+//
+// Every key is checked: an unknown key, a value of the wrong type or out of range throws
+// FileError naming the file, the key and the value.
+#pragma once
+
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "headloc/monitor/faults.h"
+#include "headloc/monitor/foreground.h"
+#include "headloc/monitor/output_options.h"
+#include "headloc/monitor/state_machine.h"
+#include "headloc/monitor/zones.h"
+#include "headloc/track/kalman_tracker.h"
+#include "headloc/track/roi.h"
+
+namespace headloc {
+
+// ISO 13855 minimum distance inputs (see iso13855.h).
+struct Iso13855Options {
+  double machine_stop_time_ms = 300;  // robot stopping time after the stop signal, ms, >= 0
+  double monitor_response_time_ms =
+      120;                             // detection to output, ms, > 0 (measure it: docs/monitor.md)
+  double intrusion_distance_mm = 850;  // C: reach towards the hazard before detection, mm, >= 0
+  void validate() const;
+};
+
+struct MonitorConfig {
+  std::filesystem::path file;  // the config file itself (paths below are resolved against it)
+  std::filesystem::path rig;   // absolute or relative to the working directory after loading
+  std::filesystem::path skin_model;
+  std::filesystem::path background;
+  cv::Vec3d hazard_left{0, 0, 0};        // metres, left rectified frame
+  std::optional<cv::Vec4d> floor_plane;  // overrides the rig's
+  std::vector<Zone> zones;
+  StateMachineOptions state_machine;
+  FaultOptions faults;
+  TrackerOptions tracking;
+  RoiOptions roi;
+  PresenceOptions presence;
+  Iso13855Options iso13855;
+  std::optional<MqttOptions> mqtt;      // absent section = MQTT off
+  std::optional<ModbusOptions> modbus;  // absent section = Modbus off
+
+  // Throws Error naming the field and value (zones via validate_zones, every options struct).
+  void validate() const;
+};
+
+// Reads, resolves paths and validates. Throws FileError("<file>: <key> = <value>: expected ...").
+MonitorConfig read_monitor_config(const std::filesystem::path& path);
+// Same from text (file names messages and resolves paths).
+MonitorConfig parse_monitor_config(const std::string& yaml_text, const std::filesystem::path& file);
+
+// The floor plane the monitor uses: the config's, else the rig's; throws Error if neither has one.
+cv::Vec4d resolve_floor_plane(const MonitorConfig& config,
+                              const std::optional<cv::Vec4d>& rig_floor_plane);
+
+}  // namespace headloc

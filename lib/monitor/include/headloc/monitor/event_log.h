@@ -1,0 +1,72 @@
+// Durable JSON-lines logs: every line is written and flushed (fflush, no fsync) before the call
+// returns, so a crash of the monitor loses nothing already reported.
+//
+// Status log (--status-log), one line per processed frame, exactly:
+//   {"frame": "0007", "state": "CLEAR", "nearest_m": 1.23, "faults": ["left_black"]}
+// (nearest_m null when nobody is seen).
+//
+// Event log (--events), one object per event, each with "t" (monitor seconds), "frame", "event":
+//   {"event": "start", ...config summary}
+//   {"event": "state", "from": "CLEAR", "to": "STOP", "reason": "...", "people": [...], "faults":
+//   [...]}
+//   {"event": "fault", "code": "left_black", "detail": "...", "active": true|false}
+//   {"event": "track", "id": 3, "action": "born"|"died", "distance_m": 2.1}
+//   {"event": "reset", "accepted": true|false}
+//   {"event": "metrics", ...}      (every metrics period, runner.h)
+//   {"event": "stop", "reason": "end of replay", ...source stats}
+#pragma once
+
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "headloc/monitor/monitor.h"
+
+namespace headloc {
+
+// JSON text helpers (no external dependency).
+std::string json_string(const std::string& s);        // quoted and escaped
+std::string json_number(double v, int decimals = 3);  // "null" if not finite
+std::string json_people(const std::vector<PersonStatus>& people);
+std::string json_faults(const std::vector<Fault>& faults);  // ["code", ...]
+
+// The status line of one step (no newline).
+std::string status_line(const MonitorStep& step);
+
+// An append-only JSON-lines file, flushed per line. Not thread-safe; one writer thread.
+class JsonLinesFile {
+ public:
+  // Opens for appending (truncate = false) or anew. Throws FileError.
+  JsonLinesFile(const std::filesystem::path& path, bool truncate);
+  ~JsonLinesFile();
+  JsonLinesFile(const JsonLinesFile&) = delete;
+  JsonLinesFile& operator=(const JsonLinesFile&) = delete;
+  // Writes one line (a JSON object without the newline) and flushes it.
+  void write(const std::string& json_object);
+  std::size_t lines() const { return lines_; }
+  const std::filesystem::path& path() const { return path_; }
+
+ private:
+  std::filesystem::path path_;
+  std::FILE* file_ = nullptr;
+  std::size_t lines_ = 0;
+};
+
+// Writes the events of each step: state changes (with reasons, people and faults), faults that
+// appear and disappear, track births and deaths, reset requests.
+class EventLog {
+ public:
+  explicit EventLog(const std::filesystem::path& path) : file_(path, false) {}
+  void log_step(const MonitorStep& step);
+  // A free-form event: fields is a JSON object body without braces ("\"a\": 1, \"b\": 2").
+  void log(double t_s, const std::string& event, const std::string& fields);
+  std::size_t lines() const { return file_.lines(); }
+
+ private:
+  JsonLinesFile file_;
+  std::map<FaultCode, std::string> active_faults_;
+};
+
+}  // namespace headloc

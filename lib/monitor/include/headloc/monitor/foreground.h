@@ -1,0 +1,96 @@
+// Presence without a face: a learned background depth of the empty cell, and the foreground
+// volume standing on the floor in front of it (the fixed-camera version of the occupancy-grid
+// background of kinect-depth-skin-face-detection.txt, III: sampling points, mapped to floor cells,
+// background cells excluded).
+//
+// Background: on a grid of sampling points (every stride-th pixel of every stride-th row of the
+// left rectified image), the median disparity over the learning frames where it was valid; +inf
+// where fewer than min_valid_share of the frames had a disparity.
+//
+// Foreground: a sampling point whose disparity is valid and exceeds the background by margin_px
+// (nearer), or whose background is unknown, is reprojected with Q to p_left; it counts if it stands
+// min_height_m..max_height_m above the floor. Points are binned into floor cells of cell_m; a cell
+// with min_points_per_cell points is occupied with the height of its highest point. 8-connected
+// occupied cells form a blob; its volume is sum(cell_m^2 * height). A blob of at least
+// min_volume_m3 is a person-sized intrusion (a standing adult's column is ~0.15-0.4 m^3).
+#pragma once
+
+#include <filesystem>
+#include <optional>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace headloc {
+
+struct PresenceOptions {
+  int stride = 4;                // sampling step, pixels, [1, 32]
+  int learn_frames = 30;         // frames --learn-background averages, [1, 10000]
+  double min_valid_share = 0.5;  // share of learning frames with a disparity for a known
+                                 // background, (0, 1]
+  double margin_px = 1.5;        // disparity above the background that counts as nearer, px, > 0
+  double min_height_m = 0.25;    // lowest foreground point above the floor, metres, >= 0
+  double max_height_m = 2.4;     // highest, metres, > min_height_m
+  double cell_m = 0.10;          // floor cell side, metres, (0, 1]
+  int min_points_per_cell = 2;   // points that make a cell occupied, >= 1
+  double min_volume_m3 = 0.06;   // blob volume that means a person; 0 disables presence, m^3
+  void validate() const;
+};
+
+struct BackgroundModel {
+  cv::Size image_size;  // the left rectified image size it was learned on
+  int stride = 4;       // sampling step, pixels
+  int frames = 0;       // frames learned from
+  cv::Mat disparity;    // CV_32F, ceil(h/stride) x ceil(w/stride), px; +inf = unknown
+};
+
+// Accumulates disparity maps of the empty cell.
+class BackgroundLearner {
+ public:
+  explicit BackgroundLearner(PresenceOptions options = {});
+  // disparity: CV_32F left rectified, +inf (or NaN) invalid. All maps must share one size.
+  void add(const cv::Mat& disparity);
+  int frames() const { return static_cast<int>(samples_.size()); }
+  bool done() const { return frames() >= options_.learn_frames; }
+  // Median per sampling point. Throws Error if no frame was added.
+  BackgroundModel finish() const;
+
+ private:
+  PresenceOptions options_;
+  std::vector<cv::Mat> samples_;  // sampled maps
+  cv::Size size_;
+};
+
+// OpenCV FileStorage YAML (machine-written): image_width, image_height, stride, frames, disparity.
+// The write is atomic; read throws FileError naming the key.
+void write_background(const BackgroundModel& model, const std::filesystem::path& path);
+BackgroundModel read_background(const std::filesystem::path& path);
+
+struct ForegroundBlob {
+  cv::Vec3d centroid_left;        // mean of its points, metres, left rectified frame
+  cv::Vec3d nearest_left;         // its point nearest to the hazard on the floor
+  double nearest_distance_m = 0;  // floor distance from the hazard to nearest_left
+  double volume_m3 = 0;
+  double max_height_m = 0;  // above the floor
+  int cells = 0;
+  int points = 0;
+};
+
+struct ForegroundResult {
+  std::vector<ForegroundBlob> blobs;  // largest first
+  int foreground_points = 0;
+  double total_volume_m3 = 0;
+  double time_ms = 0;
+};
+
+// Finds the foreground of one disparity map against the background. disparity must have the
+// background's image size (checked: Error). Q is the rig's disparity-to-depth matrix, floor the
+// plane (n.x + d = 0, n up), hazard_left the point distances are measured from.
+ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel& background,
+                                 const cv::Matx44d& Q, const cv::Vec4d& floor,
+                                 const cv::Vec3d& hazard_left, const PresenceOptions& options);
+
+// Share of finite disparities on the sampling grid (for the coverage fault).
+double disparity_coverage(const cv::Mat& disparity, int stride);
+
+}  // namespace headloc

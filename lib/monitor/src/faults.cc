@@ -1,0 +1,148 @@
+#include "headloc/monitor/faults.h"
+
+#include <cmath>
+#include <cstdlib>
+#include <sstream>
+
+#include <opencv2/imgproc.hpp>
+
+#include "headloc/core/error.h"
+
+namespace headloc {
+
+namespace {
+
+std::string num(double v) {
+  std::ostringstream os;
+  os.precision(4);
+  os << v;
+  return os.str();
+}
+
+// Every stride-th pixel of every stride-th row, grey.
+cv::Mat sample_gray(const cv::Mat& image, int stride) {
+  const int rows = (image.rows + stride - 1) / stride;
+  const int cols = (image.cols + stride - 1) / stride;
+  cv::Mat out(rows, cols, CV_8U);
+  const int channels = image.channels();
+  for (int r = 0; r < rows; ++r) {
+    const std::uint8_t* src = image.ptr<std::uint8_t>(r * stride);
+    std::uint8_t* dst = out.ptr<std::uint8_t>(r);
+    for (int c = 0; c < cols; ++c) {
+      const std::uint8_t* p = src + static_cast<std::ptrdiff_t>(c) * stride * channels;
+      if (channels >= 3) {
+        // ITU-R BT.601 luma in integer arithmetic (B, G, R order).
+        dst[c] = static_cast<std::uint8_t>((29 * p[0] + 150 * p[1] + 77 * p[2] + 128) >> 8);
+      } else {
+        dst[c] = p[0];
+      }
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+void FaultOptions::validate() const {
+  require_option(frame_deadline_ms > 0 && std::isfinite(frame_deadline_ms),
+                 "faults.frame_deadline_ms", num(frame_deadline_ms), "a positive number of ms");
+  require_option(max_skew_ms >= 0 && std::isfinite(max_skew_ms), "faults.max_skew_ms",
+                 num(max_skew_ms), "a non-negative number of ms");
+  require_option(black_level >= 0 && black_level <= 255, "faults.black_level", num(black_level),
+                 "0 to 255");
+  require_option(saturated_level >= 0 && saturated_level <= 255, "faults.saturated_level",
+                 num(saturated_level), "0 to 255");
+  require_option(saturated_fraction > 0 && saturated_fraction <= 1, "faults.saturated_fraction",
+                 num(saturated_fraction), "a share in (0, 1]");
+  require_option(frozen_diff >= 0 && std::isfinite(frozen_diff), "faults.frozen_diff",
+                 num(frozen_diff), "a non-negative grey difference");
+  require_option(frozen_frames >= 0, "faults.frozen_frames", std::to_string(frozen_frames),
+                 "0 (off) or more frames");
+  require_option(min_disparity_coverage >= 0 && min_disparity_coverage < 1,
+                 "faults.min_disparity_coverage", num(min_disparity_coverage), "a share in [0, 1)");
+  require_option(max_processing_ms > 0 && std::isfinite(max_processing_ms),
+                 "faults.max_processing_ms", num(max_processing_ms), "a positive number of ms");
+  require_option(watchdog_ms > 0 && std::isfinite(watchdog_ms), "faults.watchdog_ms",
+                 num(watchdog_ms), "a positive number of ms");
+  require_option(sample_stride >= 1 && sample_stride <= 64, "faults.sample_stride",
+                 std::to_string(sample_stride), "1 to 64 pixels");
+}
+
+FrameFaultDetector::FrameFaultDetector(FaultOptions options) : options_(options) {
+  options_.validate();
+}
+
+void FrameFaultDetector::check_image(int side, const cv::Mat& image, std::vector<Fault>& faults) {
+  const char* name = side == 0 ? "left" : "right";
+  ImageStats& stats = stats_[side];
+  stats = {};
+  if (image.empty() || image.depth() != CV_8U) {
+    faults.push_back({FaultCode::kBadFrame, std::string(name) + " image is empty or not 8-bit"});
+    previous_[side].release();
+    return;
+  }
+  const cv::Mat grey = sample_gray(image, options_.sample_stride);
+  stats.mean = cv::mean(grey)[0];
+  const int saturated = cv::countNonZero(grey >= options_.saturated_level);
+  stats.saturated_share = static_cast<double>(saturated) / static_cast<double>(grey.total());
+  if (stats.mean < options_.black_level)
+    faults.push_back({side == 0 ? FaultCode::kLeftBlack : FaultCode::kRightBlack,
+                      std::string(name) + " image black: mean grey " + num(stats.mean) + " < " +
+                          num(options_.black_level)});
+  if (stats.saturated_share >= options_.saturated_fraction)
+    faults.push_back({side == 0 ? FaultCode::kLeftSaturated : FaultCode::kRightSaturated,
+                      std::string(name) + " image saturated: " + num(100 * stats.saturated_share) +
+                          "% of pixels >= " + num(options_.saturated_level)});
+  if (previous_[side].size() == grey.size()) {
+    cv::Mat diff;
+    cv::absdiff(grey, previous_[side], diff);
+    stats.diff_to_previous = cv::mean(diff)[0];
+    unchanged_[side] = *stats.diff_to_previous < options_.frozen_diff ? unchanged_[side] + 1 : 0;
+  } else {
+    unchanged_[side] = 0;
+  }
+  previous_[side] = grey;
+  if (options_.frozen_frames > 0 && unchanged_[side] >= options_.frozen_frames)
+    faults.push_back({side == 0 ? FaultCode::kLeftFrozen : FaultCode::kRightFrozen,
+                      std::string(name) + " image frozen: " + std::to_string(unchanged_[side]) +
+                          " frames in a row differ by < " + num(options_.frozen_diff) +
+                          " grey levels"});
+}
+
+std::vector<Fault> FrameFaultDetector::check_frame(const Input& input) {
+  std::vector<Fault> faults;
+  if (!input.left || !input.right) {
+    faults.push_back(
+        {FaultCode::kCameraLost, std::string(!input.left ? "left" : "right") + " image missing"});
+    return faults;
+  }
+  check_image(0, *input.left, faults);
+  check_image(1, *input.right, faults);
+  if (input.left->size() != input.right->size())
+    faults.push_back({FaultCode::kBadFrame, "left and right images differ in size"});
+  const double skew_ms = std::abs(static_cast<double>(input.t_left_ns - input.t_right_ns)) * 1e-6;
+  if (skew_ms > options_.max_skew_ms)
+    faults.push_back({FaultCode::kSkew, "left/right skew " + num(skew_ms) + " ms > " +
+                                            num(options_.max_skew_ms) + " ms"});
+  const double age_ms =
+      static_cast<double>(input.now_ns - std::min(input.t_left_ns, input.t_right_ns)) * 1e-6;
+  if (age_ms > options_.frame_deadline_ms)
+    faults.push_back({FaultCode::kFrameStale, "frame " + num(age_ms) + " ms old > " +
+                                                  num(options_.frame_deadline_ms) + " ms"});
+  return faults;
+}
+
+std::vector<Fault> FrameFaultDetector::check_result(std::optional<double> disparity_coverage,
+                                                    double processing_ms) const {
+  std::vector<Fault> faults;
+  if (disparity_coverage && *disparity_coverage < options_.min_disparity_coverage)
+    faults.push_back({FaultCode::kDisparityCollapsed,
+                      "disparity coverage " + num(100 * *disparity_coverage) + "% < " +
+                          num(100 * options_.min_disparity_coverage) + "%"});
+  if (processing_ms > options_.max_processing_ms)
+    faults.push_back({FaultCode::kProcessingOverrun, "processing " + num(processing_ms) + " ms > " +
+                                                         num(options_.max_processing_ms) + " ms"});
+  return faults;
+}
+
+}  // namespace headloc

@@ -1,0 +1,53 @@
+#include "headloc/monitor/iso13855.h"
+
+#include <algorithm>
+#include <iomanip>
+#include <sstream>
+
+namespace headloc {
+
+Iso13855Result iso13855_minimum_distance(const Iso13855Options& o) {
+  Iso13855Result r;
+  r.t_s = (o.monitor_response_time_ms + o.machine_stop_time_ms) / 1000.0;
+  r.c_mm = o.intrusion_distance_mm;
+  r.s_with_2000_mm = 2000.0 * r.t_s + r.c_mm;
+  if (r.s_with_2000_mm <= 500.0) {
+    r.k_mm_s = 2000.0;
+    r.s_mm = std::max(r.s_with_2000_mm, 100.0);  // the standard's floor for K = 2000
+  } else {
+    r.k_mm_s = 1600.0;
+    r.s_mm = std::max(1600.0 * r.t_s + r.c_mm, 500.0);
+  }
+  return r;
+}
+
+std::string describe_iso13855(const MonitorConfig& config) {
+  const Iso13855Options& o = config.iso13855;
+  const Iso13855Result r = iso13855_minimum_distance(o);
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(0);
+  os << "ISO 13855 minimum distance S = K * T + C\n";
+  os << "  T = monitor response time " << o.monitor_response_time_ms
+     << " ms + machine stopping time " << o.machine_stop_time_ms << " ms = " << std::setprecision(3)
+     << r.t_s << " s\n";
+  os << std::setprecision(0);
+  os << "  C = intrusion distance " << r.c_mm << " mm\n";
+  os << "  K = 2000 mm/s: S = 2000 * " << std::setprecision(3) << r.t_s << " + "
+     << std::setprecision(0) << r.c_mm << " = " << r.s_with_2000_mm << " mm\n";
+  if (r.k_mm_s == 1600.0)
+    os << "  S > 500 mm, so K = 1600 mm/s: S = 1600 * " << std::setprecision(3) << r.t_s << " + "
+       << std::setprecision(0) << r.c_mm << " = " << r.s_mm << " mm (at least 500 mm)\n";
+  os << "  minimum distance S = " << r.s_mm << " mm = " << std::setprecision(3) << r.s_mm / 1000.0
+     << " m\n";
+  for (const Zone& z : config.zones) {
+    if (z.kind != ZoneKind::kStop) continue;
+    const bool ok = z.distance_m * 1000.0 >= r.s_mm;
+    os << "  stop zone '" << z.name << "': distance_m " << std::setprecision(3) << z.distance_m
+       << " m " << (ok ? ">=" : "<") << " S " << r.s_mm / 1000.0
+       << " m: " << (ok ? "OK" : "TOO SMALL (enlarge it or shorten T)") << "\n";
+  }
+  os << "headloc is not a certified safety device; see docs/safety.md.\n";
+  return os.str();
+}
+
+}  // namespace headloc

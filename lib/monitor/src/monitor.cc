@@ -1,0 +1,144 @@
+#include "headloc/monitor/monitor.h"
+
+#include <algorithm>
+#include <iomanip>
+#include <sstream>
+
+#include "headloc/core/error.h"
+#include "headloc/core/timer.h"
+#include "headloc/monitor/zones.h"
+
+namespace headloc {
+
+Monitor::Monitor(const MonitorConfig& config, const Rig& rig,
+                 std::optional<BackgroundModel> background)
+    : config_(config),
+      rig_(rig),
+      floor_(resolve_floor_plane(config, rig.floor_plane)),
+      background_(std::move(background)),
+      faults_(config.faults),
+      tracker_(config.tracking),
+      machine_(config.state_machine) {
+  config_.validate();
+}
+
+SearchPlan Monitor::plan_search(double t_s) const {
+  return headloc::plan_search(tracker_, t_s - last_tracker_t_s_, index_, rig_.P1, rig_.image_size,
+                              config_.roi);
+}
+
+MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perception,
+                          const std::string& perception_error, std::int64_t now_ns, double t_s) {
+  Stopwatch watch;
+  MonitorStep out;
+  out.frame = frame.name;
+  out.t_s = t_s;
+  FrameFaultDetector::Input in;
+  in.left = frame.left.empty() ? nullptr : &frame.left;
+  in.right = frame.right.empty() ? nullptr : &frame.right;
+  in.t_left_ns = frame.t_left_ns;
+  in.t_right_ns = frame.t_right_ns;
+  in.now_ns = now_ns;
+  out.faults = faults_.check_frame(in);
+
+  if (!perception) {
+    out.faults.push_back({FaultCode::kPerceptionError,
+                          "pipeline failed: " + (perception_error.empty() ? std::string("unknown")
+                                                                          : perception_error)});
+  } else {
+    out.perception_ms = perception->time_ms;
+    std::optional<double> coverage = perception->disparity_coverage;
+    if (!coverage && !perception->disparity.empty())
+      coverage = disparity_coverage(perception->disparity, config_.presence.stride);
+    for (Fault& f : faults_.check_result(coverage, perception->time_ms))
+      out.faults.push_back(std::move(f));
+
+    // Tracking: heads are the measurements; the measurement itself gives the distance of a
+    // measured track (no filter lag), the prediction that of a coasting one.
+    std::vector<cv::Vec3d> measurements;
+    for (const HeadObservation& h : perception->heads) measurements.push_back(h.center_left);
+    const TrackerUpdate upd = tracker_.update(t_s, measurements);
+    last_tracker_t_s_ = t_s;
+    out.tracks_born = upd.born;
+    out.tracks_died = upd.died;
+    std::vector<char> measured(tracker_.tracks().size(), 0);
+    for (std::size_t m = 0; m < measurements.size(); ++m) {
+      const int k = upd.measurement_track[m];
+      PersonStatus p;
+      p.track_id = k >= 0 ? tracker_.tracks()[k].id : 0;
+      if (k >= 0) measured[k] = 1;
+      p.p_left = measurements[m];
+      p.distance_m = floor_distance(config_.hazard_left, p.p_left, floor_);
+      out.people.push_back(p);
+    }
+    for (std::size_t k = 0; k < tracker_.tracks().size(); ++k) {
+      const Track& t = tracker_.tracks()[k];
+      if (measured[k] || !t.confirmed) continue;
+      PersonStatus p;
+      p.track_id = t.id;
+      p.p_left = t.position();
+      p.distance_m = floor_distance(config_.hazard_left, p.p_left, floor_);
+      p.coasting = true;
+      out.people.push_back(p);
+    }
+    // Presence without a face.
+    if (background_ && config_.presence.min_volume_m3 > 0 && !perception->disparity.empty()) {
+      try {
+        const ForegroundResult fg = find_foreground(perception->disparity, *background_, rig_.Q,
+                                                    floor_, config_.hazard_left, config_.presence);
+        out.foreground_volume_m3 = fg.total_volume_m3;
+        for (const ForegroundBlob& b : fg.blobs) {
+          if (b.volume_m3 < config_.presence.min_volume_m3) continue;
+          PersonStatus p;
+          p.from_head = false;
+          p.p_left = b.nearest_left;
+          p.distance_m = b.nearest_distance_m;
+          out.people.push_back(p);
+        }
+      } catch (const Error& e) {
+        out.faults.push_back({FaultCode::kPerceptionError, std::string("presence: ") + e.what()});
+      }
+    }
+  }
+  // Zones.
+  std::string reason;
+  for (PersonStatus& p : out.people) {
+    const ZoneVerdict v = classify_distance(config_.zones, p.distance_m);
+    if (v.zone) p.zone = v.zone->name;
+    if (!out.nearest_m || p.distance_m < *out.nearest_m) out.nearest_m = p.distance_m;
+    if (strictness(v.state) > strictness(out.zone_demand) || (v.zone && reason.empty())) {
+      out.zone_demand = stricter(out.zone_demand, v.state);
+      std::ostringstream os;
+      os << std::fixed << std::setprecision(2);
+      if (p.from_head)
+        os << "track " << p.track_id << (p.coasting ? " (predicted)" : "");
+      else
+        os << "person-sized foreground volume";
+      os << " at " << p.distance_m << " m in zone '" << v.zone->name << "' ("
+         << to_string(v.zone->kind) << ", " << v.zone->distance_m << " m)";
+      reason = os.str();
+    }
+  }
+  out.monitor_ms = watch.elapsed_ms();
+  return finish(std::move(out), reason);
+}
+
+MonitorStep Monitor::step_without_frame(const std::vector<Fault>& faults, double t_s,
+                                        const std::string& name) {
+  MonitorStep out;
+  out.frame = name;
+  out.t_s = t_s;
+  out.faults = faults;
+  return finish(std::move(out), "");
+}
+
+MonitorStep Monitor::finish(MonitorStep out, const std::string& reason) {
+  out.index = index_++;
+  out.transition = machine_.update(out.t_s, out.zone_demand, out.faults,
+                                   reason.empty() ? "no person in any zone" : reason);
+  out.reset_accepted = machine_.last_reset_accepted();
+  out.state = machine_.state();
+  return out;
+}
+
+}  // namespace headloc

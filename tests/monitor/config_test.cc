@@ -1,0 +1,217 @@
+#include "headloc/monitor/config.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <string>
+
+#include "headloc/core/error.h"
+#include "headloc/monitor/iso13855.h"
+
+namespace headloc {
+namespace {
+
+constexpr double kTol = 1e-9;
+
+const char* kGood = R"(
+rig: rig.yml
+skin_model: models/skin.yml
+background: background.yml
+hazard: [0.0, 1.66, 1.65]
+zones:
+  - {name: approach, kind: warning, distance_m: 2.6}
+  - {name: near, kind: slow, distance_m: 1.8}
+  - {name: danger, kind: stop, distance_m: 1.0}
+hold_time_s: 0.5
+restart_interlock: false
+faults: {frame_deadline_ms: 200, max_skew_ms: 8, frozen_frames: 10}
+tracking: {gate_m: 0.5, full_search_every: 5}
+presence: {min_volume_m3: 0.08}
+iso13855: {machine_stop_time_ms: 250, monitor_response_time_ms: 100, intrusion_distance_mm: 850}
+outputs:
+  mqtt: {host: 127.0.0.1, port: 1884, topic_prefix: plant/cell7, qos: 2}
+  modbus: {port: 1503}
+)";
+
+// Parses text as if it were /etc/headloc/cell.yml and returns the error message ("" if none).
+std::string error_of(const std::string& text) {
+  try {
+    parse_monitor_config(text, "/etc/headloc/cell.yml");
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+std::string replace(std::string text, const std::string& from, const std::string& to) {
+  const auto pos = text.find(from);
+  EXPECT_NE(pos, std::string::npos) << from;
+  return text.replace(pos, from.size(), to);
+}
+
+TEST(MonitorConfig, ParsesEveryKeyAndResolvesPathsAgainstTheConfigFile) {
+  const MonitorConfig c = parse_monitor_config(kGood, "/etc/headloc/cell.yml");
+  EXPECT_EQ(c.rig, std::filesystem::path("/etc/headloc/rig.yml"));
+  EXPECT_EQ(c.skin_model, std::filesystem::path("/etc/headloc/models/skin.yml"));
+  EXPECT_EQ(c.background, std::filesystem::path("/etc/headloc/background.yml"));
+  EXPECT_NEAR(c.hazard_left[1], 1.66, kTol);
+  ASSERT_EQ(c.zones.size(), 3u);
+  EXPECT_EQ(c.zones[2].name, "danger");
+  EXPECT_EQ(c.zones[2].kind, ZoneKind::kStop);
+  EXPECT_NEAR(c.zones[1].distance_m, 1.8, kTol);
+  EXPECT_NEAR(c.state_machine.hold_time_s, 0.5, kTol);
+  EXPECT_FALSE(c.state_machine.restart_interlock);
+  EXPECT_NEAR(c.faults.frame_deadline_ms, 200, kTol);
+  EXPECT_EQ(c.faults.frozen_frames, 10);
+  EXPECT_NEAR(c.tracking.gate_m, 0.5, kTol);
+  EXPECT_EQ(c.roi.full_search_every, 5);
+  EXPECT_NEAR(c.presence.min_volume_m3, 0.08, kTol);
+  ASSERT_TRUE(c.mqtt);
+  EXPECT_EQ(c.mqtt->port, 1884);
+  EXPECT_EQ(c.mqtt->qos, 2);
+  EXPECT_EQ(c.mqtt->topic_prefix, "plant/cell7");
+  ASSERT_TRUE(c.modbus);
+  EXPECT_EQ(c.modbus->bind_address, "127.0.0.1");  // the default: loopback only
+  EXPECT_EQ(c.modbus->port, 1503);
+}
+
+TEST(MonitorConfig, AbsentOutputsAreOffAndListenersDefaultToLoopback) {
+  const std::string minimal =
+      "rig: r.yml\nhazard: [0, 0, 2]\nzones: [{name: a, kind: stop, distance_m: 1}]\n";
+  const MonitorConfig c = parse_monitor_config(minimal, "cell.yml");
+  EXPECT_FALSE(c.mqtt);
+  EXPECT_FALSE(c.modbus);
+  EXPECT_TRUE(c.state_machine.restart_interlock);
+  const MonitorConfig d =
+      parse_monitor_config(minimal + "outputs: {mqtt: {}, modbus: {}}\n", "cell.yml");
+  ASSERT_TRUE(d.mqtt && d.modbus);
+  EXPECT_EQ(d.mqtt->host, "127.0.0.1");
+  EXPECT_EQ(d.modbus->bind_address, "127.0.0.1");
+}
+
+#define EXPECT_CONTAINS(text, part) \
+  EXPECT_NE(std::string(text).find(part), std::string::npos) << "message: " << (text)
+
+TEST(MonitorConfig, UnknownKeysAreNamed) {
+  const std::string m = error_of(std::string(kGood) + "hold_tme_s: 2\n");
+  EXPECT_CONTAINS(m, "/etc/headloc/cell.yml");
+  EXPECT_CONTAINS(m, "unknown key 'hold_tme_s'");
+  EXPECT_CONTAINS(m, "hold_time_s");  // the list of what is allowed
+  EXPECT_CONTAINS(error_of(replace(kGood, "qos: 2", "qos: 2, retain: true")),
+                  "unknown key 'outputs.mqtt.retain'");
+  EXPECT_CONTAINS(error_of(replace(kGood, "{name: near, kind: slow, distance_m: 1.8}",
+                                   "{name: near, kind: slow, distance_m: 1.8, colour: red}")),
+                  "unknown key 'zones[1].colour'");
+  EXPECT_CONTAINS(error_of(replace(kGood, "gate_m: 0.5", "gate: 0.5")),
+                  "unknown key 'tracking.gate'");
+}
+
+TEST(MonitorConfig, OverlappingZonesAreRefused) {
+  const std::string m =
+      error_of(replace(kGood, "kind: stop, distance_m: 1.0", "kind: stop, distance_m: 2.0"));
+  EXPECT_CONTAINS(m, "'danger'");
+  EXPECT_CONTAINS(m, "overlaps 'near'");
+  EXPECT_CONTAINS(
+      error_of(replace(kGood, "kind: slow, distance_m: 1.8", "kind: slow, distance_m: 2.6")),
+      "overlaps 'approach'");
+  EXPECT_CONTAINS(error_of(replace(kGood, "name: near, kind: slow", "name: near, kind: stop")),
+                  "a second zone of kind stop");
+  EXPECT_CONTAINS(error_of(replace(kGood, "name: near", "name: danger")), "duplicate zone name");
+}
+
+TEST(MonitorConfig, EmptyZonesAndNegativeDistancesAreRefused) {
+  const std::string base = "rig: r.yml\nhazard: [0, 0, 2]\n";
+  EXPECT_CONTAINS(error_of(base + "zones: []\n"), "zones = []");
+  EXPECT_CONTAINS(error_of(base + "zones: []\n"), "at least one zone");
+  EXPECT_CONTAINS(error_of(base), "missing key 'zones'");
+  const std::string m = error_of(replace(kGood, "distance_m: 1.0", "distance_m: -1.0"));
+  EXPECT_CONTAINS(m, "zones[2].distance_m = -1.0");
+  EXPECT_CONTAINS(m, "positive distance");
+  EXPECT_CONTAINS(error_of(replace(kGood, "distance_m: 1.0", "distance_m: 0")),
+                  "zones[2].distance_m = 0");
+  EXPECT_CONTAINS(error_of(replace(kGood, "{name: danger, kind: stop, distance_m: 1.0}",
+                                   "{name: danger, kind: stop}")),
+                  "zones[2]: missing key 'distance_m'");
+  EXPECT_CONTAINS(error_of(replace(kGood, "name: danger,", "name: '',")), "zones[2].name is empty");
+}
+
+TEST(MonitorConfig, WrongTypesNameTheKeyAndTheValue) {
+  EXPECT_CONTAINS(error_of(replace(kGood, "hold_time_s: 0.5", "hold_time_s: soon")),
+                  "hold_time_s = soon");
+  EXPECT_CONTAINS(error_of(replace(kGood, "hold_time_s: 0.5", "hold_time_s: soon")), "a number");
+  EXPECT_CONTAINS(error_of(replace(kGood, "hazard: [0.0, 1.66, 1.65]", "hazard: [0.0, 1.66]")),
+                  "hazard = [0.0, 1.66]");
+  EXPECT_CONTAINS(error_of(replace(kGood, "hazard: [0.0, 1.66, 1.65]", "hazard: [0.0, x, 1.65]")),
+                  "hazard[1] = x");
+  EXPECT_CONTAINS(error_of(replace(kGood, "kind: slow", "kind: crawl")), "zones[1].kind = crawl");
+  EXPECT_CONTAINS(error_of(replace(kGood, "kind: slow", "kind: crawl")), "warning, slow or stop");
+  EXPECT_CONTAINS(error_of(replace(kGood, "restart_interlock: false", "restart_interlock: maybe")),
+                  "restart_interlock = maybe");
+  EXPECT_CONTAINS(error_of(replace(kGood, "port: 1884", "port: 1884.5")),
+                  "outputs.mqtt.port = 1884.5");
+  EXPECT_CONTAINS(error_of("rig: r.yml\nhazard: [0, 0, 2]\nzones: 3\n"), "zones = 3");
+}
+
+TEST(MonitorConfig, OutOfRangeValuesNameTheField) {
+  EXPECT_CONTAINS(error_of(replace(kGood, "qos: 2", "qos: 3")), "outputs.mqtt.qos = 3");
+  EXPECT_CONTAINS(error_of(replace(kGood, "port: 1503", "port: 70000")),
+                  "outputs.modbus.port = 70000");
+  EXPECT_CONTAINS(error_of(replace(kGood, "topic_prefix: plant/cell7", "topic_prefix: plant/#")),
+                  "outputs.mqtt.topic_prefix = 'plant/#'");
+  EXPECT_CONTAINS(error_of(replace(kGood, "hold_time_s: 0.5", "hold_time_s: -1")),
+                  "hold_time_s = -1");
+  EXPECT_CONTAINS(error_of(replace(kGood, "max_skew_ms: 8", "max_skew_ms: -8")),
+                  "faults.max_skew_ms = -8");
+  EXPECT_CONTAINS(
+      error_of(replace(kGood, "modbus: {port: 1503}", "modbus: {bind_address: localhost}")),
+      "outputs.modbus.bind_address = 'localhost'");
+  EXPECT_CONTAINS(error_of(replace(kGood, "hazard: [0.0, 1.66, 1.65]",
+                                   "hazard: [0.0, 1.66, 1.65]\nfloor_plane: [0, 2, 0, 1]")),
+                  "floor_plane");
+}
+
+TEST(MonitorConfig, MalformedYamlAndMissingFileAreClear) {
+  EXPECT_CONTAINS(error_of("rig: [unclosed\n"), "not valid YAML");
+  EXPECT_CONTAINS(error_of(""), "is empty");
+  EXPECT_CONTAINS(error_of("- a\n- b\n"), "(top level)");
+  try {
+    read_monitor_config("/nonexistent/cell.yml");
+    FAIL() << "expected an error";
+  } catch (const FileError& e) {
+    EXPECT_CONTAINS(e.what(), "/nonexistent/cell.yml");
+  }
+}
+
+TEST(MonitorConfig, FloorPlaneComesFromTheConfigOrTheRig) {
+  MonitorConfig c = parse_monitor_config(kGood, "cell.yml");
+  EXPECT_THROW(resolve_floor_plane(c, std::nullopt), Error);
+  const cv::Vec4d rig_plane(0, -1, 0, 2);
+  EXPECT_EQ(resolve_floor_plane(c, rig_plane), rig_plane);
+  c.floor_plane = cv::Vec4d(0, 0, -1, 3);
+  EXPECT_EQ(resolve_floor_plane(c, rig_plane), *c.floor_plane);
+}
+
+TEST(Iso13855, UsesK1600AboveHalfAMetreAndChecksTheStopZone) {
+  constexpr double kMmTol = 1e-6;
+  const MonitorConfig c = parse_monitor_config(kGood, "cell.yml");
+  const Iso13855Result r = iso13855_minimum_distance(c.iso13855);
+  EXPECT_NEAR(r.t_s, 0.35, kMmTol);
+  EXPECT_NEAR(r.s_with_2000_mm, 2000 * 0.35 + 850, kMmTol);
+  EXPECT_EQ(r.k_mm_s, 1600);
+  EXPECT_NEAR(r.s_mm, 1600 * 0.35 + 850, kMmTol);  // 1410 mm
+  const std::string text = describe_iso13855(c);
+  EXPECT_CONTAINS(text, "S = K * T + C");
+  EXPECT_CONTAINS(text, "1410 mm");
+  EXPECT_CONTAINS(text, "stop zone 'danger'");
+  EXPECT_CONTAINS(text, "TOO SMALL");  // 1.0 m < 1.41 m
+  Iso13855Options small;
+  small.intrusion_distance_mm = 0;
+  small.monitor_response_time_ms = 50;
+  small.machine_stop_time_ms = 50;
+  const Iso13855Result s = iso13855_minimum_distance(small);
+  EXPECT_EQ(s.k_mm_s, 2000);
+  EXPECT_NEAR(s.s_mm, 200, kMmTol);
+}
+
+}  // namespace
+}  // namespace headloc
