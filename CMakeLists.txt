@@ -12,6 +12,7 @@ endif()
 option(HEADLOC_WERROR "Treat warnings as errors" OFF)
 option(HEADLOC_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(HEADLOC_NATIVE "Tune for the build machine (-march=native); off gives portable AVX2 kernels with runtime dispatch" OFF)
+set(HEADLOC_SKIP "" CACHE STRING "Folders of lib/, apps/, tests/, bench/ to leave out (developer aid), e.g. 'calib;headloc-calibrate'")
 option(HEADLOC_BUILD_TESTS "Build the tests" ${PROJECT_IS_TOP_LEVEL})
 option(HEADLOC_BUILD_BENCH "Build the benchmarks" ${PROJECT_IS_TOP_LEVEL})
 

@@ -1,7 +1,7 @@
 # Dependency layers, lowest first: core <- calib, stereo, skin <- head <- track <- monitor; io <- core.
 add_subdirectory(core)
 foreach(module calib stereo skin head track monitor io testing)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt AND NOT module IN_LIST HEADLOC_SKIP)
     add_subdirectory(${module})
   endif()
 endforeach()

@@ -19,8 +19,12 @@
 namespace headloc::app {
 
 void add_disparity_options(po::options_description& desc, DisparityOptions& o) {
-  desc.add_options()("max-disparity", po::value(&o.max_disparity)->required(),
-                     "N: disparities 0..N-1 are searched (1..1024, below the image width)")(
+  desc.add_options()("prefilter", po::value<std::string>()->default_value("xsobel"),
+                     "what SAD compares: xsobel (clipped x-derivative) or none (raw grey)")(
+      "prefilter-cap", po::value(&o.prefilter_cap)->default_value(o.prefilter_cap),
+      "clip of the x-derivative, 1..127")(
+      "max-disparity", po::value(&o.max_disparity)->required(),
+      "N: disparities 0..N-1 are searched (1..1024, below the image width)")(
       "block", po::value(&o.block)->default_value(o.block), "SAD window side B (odd, 3..15)")(
       "interest-k", po::value(&o.interest_k)->default_value(o.interest_k),
       "interest operator block size k (1, 3, 9, 27)")(
@@ -30,12 +34,22 @@ void add_disparity_options(po::options_description& desc, DisparityOptions& o) {
       "left-right check tolerance, px")("no-lr-check", "disable the left-right check")(
       "uniqueness", po::value(&o.uniqueness)->default_value(o.uniqueness),
       "reject if the second-best cost is within this factor of the best (0 = off)")(
-      "no-interpolate", "keep holes (+inf) instead of filling them")(
-      "no-subpixel", "integer disparities only")(
+      "no-interpolate", "keep holes (+inf) instead of filling them")("no-subpixel",
+                                                                     "integer disparities only")(
       "threads", po::value(&o.threads)->default_value(o.threads), "worker threads (1..64)");
 }
 
 void apply_flags(const po::variables_map& vm, DisparityOptions& o) {
+  if (vm.count("prefilter")) {
+    const std::string p = vm["prefilter"].as<std::string>();
+    if (p == "none") {
+      o.prefilter = Prefilter::kNone;
+    } else if (p == "xsobel") {
+      o.prefilter = Prefilter::kXSobel;
+    } else {
+      throw OptionError("--prefilter = " + p + ": expected xsobel or none");
+    }
+  }
   if (vm.count("no-lr-check")) o.left_right_check = false;
   if (vm.count("no-interpolate")) o.interpolate = false;
   if (vm.count("no-subpixel")) o.subpixel = false;
@@ -47,12 +61,13 @@ int disparity_command(int argc, char** argv) {
   int repeat = 1;
   double gt_scale = 1;
   DisparityOptions o;
-  desc.add_options()("help,h", "show this help")(
-      "left", po::value(&left_path)->required(), "left image (8-bit grey or colour)")(
+  desc.add_options()("help,h", "show this help")("left", po::value(&left_path)->required(),
+                                                 "left image (8-bit grey or colour)")(
       "right", po::value(&right_path)->required(), "right image, same size and type")(
-      "rig", po::value(&rig_path), "rig file: the pair is raw and is rectified first; without it "
-                                    "the pair is taken as rectified")(
-      "out", po::value(&out)->required(), "disparity to write, PFM (float px, +inf invalid)")(
+      "rig", po::value(&rig_path),
+      "rig file: the pair is raw and is rectified first; without it "
+      "the pair is taken as rectified")("out", po::value(&out)->required(),
+                                        "disparity to write, PFM (float px, +inf invalid)")(
       "color", po::value(&color), "colour-mapped picture of the disparity (invalid = black)")(
       "valid", po::value(&valid), "mask PNG: 255 where the disparity was measured, 0 where filled")(
       "measured", po::value(&measured), "disparity before interpolation, PFM")(
@@ -95,7 +110,8 @@ int disparity_command(int argc, char** argv) {
     times.push_back(result->timing.total_ms);
   }
   write_pfm(out, result->disparity);
-  if (!color.empty()) save_image(color, colorize_disparity(result->disparity, static_cast<float>(o.max_disparity)));
+  if (!color.empty())
+    save_image(color, colorize_disparity(result->disparity, static_cast<float>(o.max_disparity)));
   if (!valid.empty()) save_image(valid, result->valid);
   if (!measured.empty()) write_pfm(measured, result->measured);
   if (!cloud.empty()) {
@@ -110,6 +126,9 @@ int disparity_command(int argc, char** argv) {
     std::sort(times.begin(), times.end());
     std::cerr << std::setprecision(3) << "time per run (ms): min " << times.front() << ", median "
               << times[times.size() / 2] << " over " << repeat << " runs\n";
+    const DisparityTiming& t = result->timing;
+    std::cerr << "last run (ms): interest " << t.interest_ms << ", SAD + checks " << t.cost_ms
+              << ", masks " << t.refine_ms << ", interpolation " << t.interpolate_ms << "\n";
   }
   if (!gt_path.empty()) {
     const cv::Mat gt = load_ground_truth(gt_path, gt_scale);

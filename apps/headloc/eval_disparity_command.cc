@@ -42,8 +42,8 @@ int eval_disparity_command(int argc, char** argv) {
   std::string data = "data/middlebury", out_dir;
   int runs = 3;
   DisparityOptions o;
-  desc.add_options()("help,h", "show this help")(
-      "data", po::value(&data)->default_value(data), "folder with scenes.csv and one folder per scene")(
+  desc.add_options()("help,h", "show this help")("data", po::value(&data)->default_value(data),
+                                                 "folder with scenes.csv and one folder per scene")(
       "out-dir", po::value(&out_dir), "write each method's disparity (PFM) and picture (PNG) here")(
       "runs", po::value(&runs)->default_value(runs), "timed runs per method and scene (median)")(
       "block", po::value(&o.block)->default_value(o.block), "SAD window side B for headloc and BM")(
@@ -76,12 +76,14 @@ int eval_disparity_command(int argc, char** argv) {
     });
     dense = dense.clone();
     measured = measured.clone();
-    const double t_bm = median_ms(runs, [&] { bm = opencv_bm_disparity(left, right, s.max_disparity, o.block); });
-    const double t_sgbm = median_ms(runs, [&] { sgbm = opencv_sgbm_disparity(left, right, s.max_disparity); });
+    const double t_bm =
+        median_ms(runs, [&] { bm = opencv_bm_disparity(left, right, s.max_disparity, o.block); });
+    const double t_sgbm =
+        median_ms(runs, [&] { sgbm = opencv_sgbm_disparity(left, right, s.max_disparity); });
     const auto row = [&](const char* method, const cv::Mat& d, double ms) {
       const DisparityScore sc = score_disparity(d, gt);
-      std::cout << std::fixed << std::setprecision(2) << "| " << s.name << " | " << left.cols
-                << "x" << left.rows << " | " << s.max_disparity << " | " << method << " | "
+      std::cout << std::fixed << std::setprecision(2) << "| " << s.name << " | " << left.cols << "x"
+                << left.rows << " | " << s.max_disparity << " | " << method << " | "
                 << 100 * sc.bad1 << " | " << 100 * sc.bad2 << " | " << 100 * sc.coverage << " | "
                 << 100 * sc.bad1_measured << " | " << std::setprecision(2) << ms << " |\n";
       if (!out_dir.empty()) {

@@ -25,7 +25,8 @@ constexpr Command kCommands[] = {
 
 void usage(std::ostream& os) {
   os << "usage: headloc COMMAND [OPTIONS]\n\ncommands:\n";
-  for (const Command& c : kCommands) os << "  " << c.name << std::string(16 - std::strlen(c.name), ' ') << c.summary << "\n";
+  for (const Command& c : kCommands)
+    os << "  " << c.name << std::string(16 - std::strlen(c.name), ' ') << c.summary << "\n";
   os << "\n`headloc COMMAND --help` describes a command's options.\n";
 }
 

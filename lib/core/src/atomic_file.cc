@@ -13,7 +13,8 @@ void write_file_atomic(const std::filesystem::path& path,
                        const std::function<void(const std::filesystem::path&)>& write) {
   namespace fs = std::filesystem;
   const fs::path dir = path.has_parent_path() ? path.parent_path() : fs::path(".");
-  if (!fs::is_directory(dir)) throw FileError(path, "the folder " + dir.string() + " does not exist");
+  if (!fs::is_directory(dir))
+    throw FileError(path, "the folder " + dir.string() + " does not exist");
   // The temporary keeps the target's extension: OpenCV picks the writer by it.
   std::string tmp_name(1, '.');
   tmp_name += path.stem().string();

@@ -21,7 +21,8 @@ cv::Mat load_image(const std::filesystem::path& path, ImageMode mode) {
   } catch (const cv::Exception& e) {
     throw FileError(path, std::string("cannot decode image: ") + e.what());
   }
-  if (image.empty()) throw FileError(path, "cannot decode image (empty, truncated or not an image)");
+  if (image.empty())
+    throw FileError(path, "cannot decode image (empty, truncated or not an image)");
   if (mode == ImageMode::kAsIs && image.channels() == 4)
     cv::cvtColor(image, image, cv::COLOR_BGRA2BGR);
   return image;
@@ -43,12 +44,24 @@ void save_image(const std::filesystem::path& path, const cv::Mat& image) {
 std::string describe(const cv::Mat& image) {
   std::string kind;
   switch (image.type()) {
-    case CV_8UC1: kind = "grey"; break;
-    case CV_8UC3: kind = "BGR"; break;
-    case CV_8UC4: kind = "BGRA"; break;
-    case CV_16UC1: kind = "16-bit grey"; break;
-    case CV_32FC1: kind = "float"; break;
-    default: kind = "type " + std::to_string(image.type()); break;
+    case CV_8UC1:
+      kind = "grey";
+      break;
+    case CV_8UC3:
+      kind = "BGR";
+      break;
+    case CV_8UC4:
+      kind = "BGRA";
+      break;
+    case CV_16UC1:
+      kind = "16-bit grey";
+      break;
+    case CV_32FC1:
+      kind = "float";
+      break;
+    default:
+      kind = "type " + std::to_string(image.type());
+      break;
   }
   return std::to_string(image.cols) + "x" + std::to_string(image.rows) + " " + kind;
 }

@@ -54,7 +54,8 @@ cv::Mat read_pfm(const std::filesystem::path& path) {
   } else if (magic == "PF") {
     channels = 3;
   } else {
-    throw FileError(path, "not a PFM file (header '" + magic.substr(0, 8) + "', expected Pf or PF)");
+    throw FileError(path,
+                    "not a PFM file (header '" + magic.substr(0, 8) + "', expected Pf or PF)");
   }
   const std::string ws = token(in), hs = token(in), ss = token(in);
   long w = 0, h = 0;
@@ -94,13 +95,15 @@ cv::Mat read_pfm(const std::filesystem::path& path) {
 
 void write_pfm(const std::filesystem::path& path, const cv::Mat& image) {
   if (image.empty() || (image.type() != CV_32FC1 && image.type() != CV_32FC3))
-    throw Error("write_pfm: " + path.string() + ": expected a non-empty CV_32FC1 or CV_32FC3 image");
+    throw Error("write_pfm: " + path.string() +
+                ": expected a non-empty CV_32FC1 or CV_32FC3 image");
   static_assert(std::endian::native == std::endian::little, "PFM writer assumes little-endian");
   write_file_atomic(path, [&](const std::filesystem::path& tmp) {
     std::ofstream out(tmp, std::ios::binary);
     out << (image.channels() == 1 ? "Pf" : "PF") << "\n"
         << image.cols << " " << image.rows << "\n-1\n";
-    const std::streamsize row_bytes = static_cast<std::streamsize>(image.cols) * image.channels() * 4;
+    const std::streamsize row_bytes =
+        static_cast<std::streamsize>(image.cols) * image.channels() * 4;
     for (int r = image.rows - 1; r >= 0; --r)
       out.write(reinterpret_cast<const char*>(image.ptr<float>(r)), row_bytes);
     out.flush();

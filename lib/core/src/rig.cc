@@ -29,17 +29,19 @@ std::string str(const cv::Matx<double, M, N>& m) {
 }
 
 void check_rotation(const cv::Matx33d& r, const char* name) {
-  if (!all_finite(r)) throw Error(std::string("rig: ") + name + " has non-finite values: " + str(r));
+  if (!all_finite(r))
+    throw Error(std::string("rig: ") + name + " has non-finite values: " + str(r));
   const cv::Matx33d should_be_eye = r.t() * r;
   const double err = cv::norm(should_be_eye - cv::Matx33d::eye(), cv::NORM_INF);
   if (err > kOrthonormalTol || cv::determinant(r) < 0)
-    throw Error(std::string("rig: ") + name + " is not a rotation (|R^T R - I| = " +
-                std::to_string(err) + ", det = " + std::to_string(cv::determinant(r)) +
-                "): " + str(r));
+    throw Error(std::string("rig: ") + name +
+                " is not a rotation (|R^T R - I| = " + std::to_string(err) +
+                ", det = " + std::to_string(cv::determinant(r)) + "): " + str(r));
 }
 
 void check_intrinsics(const cv::Matx33d& k, const char* name) {
-  if (!all_finite(k)) throw Error(std::string("rig: ") + name + " has non-finite values: " + str(k));
+  if (!all_finite(k))
+    throw Error(std::string("rig: ") + name + " has non-finite values: " + str(k));
   if (!(k(0, 0) > 0 && k(1, 1) > 0) || k(1, 0) != 0 || k(2, 0) != 0 || k(2, 1) != 0 ||
       k(2, 2) != 1.0)
     throw Error(std::string("rig: ") + name +
@@ -48,7 +50,8 @@ void check_intrinsics(const cv::Matx33d& k, const char* name) {
 
 void check_distortion(const cv::Mat& d, const char* name) {
   const int n = static_cast<int>(d.total());
-  if (d.empty() || (d.rows != 1 && d.cols != 1) || !(n == 4 || n == 5 || n == 8 || n == 12 || n == 14))
+  if (d.empty() || (d.rows != 1 && d.cols != 1) ||
+      !(n == 4 || n == 5 || n == 8 || n == 12 || n == 14))
     throw Error(std::string("rig: ") + name + " must hold 4, 5, 8, 12 or 14 coefficients, got " +
                 std::to_string(d.rows) + "x" + std::to_string(d.cols));
   if (!all_finite(d)) throw Error(std::string("rig: ") + name + " has non-finite values");
@@ -115,7 +118,8 @@ void Rig::validate() const {
     throw Error("rig: P1 must have positive focal lengths, got " + str(P1));
   if (P2(0, 3) == 0 && P2(1, 3) == 0)
     throw Error("rig: P2 has no baseline term (P2[0,3] and P2[1,3] are zero): " + str(P2));
-  if (!std::isfinite(rms) || rms < 0) throw Error("rig: rms must be >= 0, got " + std::to_string(rms));
+  if (!std::isfinite(rms) || rms < 0)
+    throw Error("rig: rms must be >= 0, got " + std::to_string(rms));
   if (floor_plane) {
     const cv::Vec4d& p = *floor_plane;
     const double n = std::sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
@@ -194,7 +198,8 @@ void write_rig(const Rig& rig, const std::filesystem::path& path) {
     fs << "R1" << cv::Mat(rig.R1) << "R2" << cv::Mat(rig.R2);
     fs << "P1" << cv::Mat(rig.P1) << "P2" << cv::Mat(rig.P2) << "Q" << cv::Mat(rig.Q);
     fs << "rms" << rig.rms;
-    if (rig.floor_plane) fs << "floor_plane" << cv::Mat(cv::Matx<double, 1, 4>(rig.floor_plane->val));
+    if (rig.floor_plane)
+      fs << "floor_plane" << cv::Mat(cv::Matx<double, 1, 4>(rig.floor_plane->val));
     if (rig.camera_height) fs << "camera_height" << *rig.camera_height;
     fs.release();
   });

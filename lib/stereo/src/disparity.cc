@@ -5,6 +5,7 @@
 #include <vector>
 
 #include <opencv2/core/utility.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
 #include "headloc/core/image_io.h"
@@ -25,6 +26,18 @@ double finite_share(const cv::Mat& disparity) {
   return static_cast<double>(finite) / static_cast<double>(disparity.total());
 }
 
+// clamp(Sobel_x / 8, -cap, cap) + cap as 8-bit (Sobel's x kernel has gain 8 on a ramp).
+void x_sobel(const cv::Mat& gray, int cap, cv::Mat& scratch, cv::Mat& out) {
+  cv::Sobel(gray, scratch, CV_16S, 1, 0, 3, 1.0, 0.0, cv::BORDER_REPLICATE);
+  out.create(gray.size(), CV_8UC1);
+  for (int y = 0; y < gray.rows; ++y) {
+    const int16_t* s = scratch.ptr<int16_t>(y);
+    uint8_t* o = out.ptr<uint8_t>(y);
+    for (int x = 0; x < gray.cols; ++x)
+      o[x] = static_cast<uint8_t>(std::clamp(s[x] / 8, -cap, cap) + cap);
+  }
+}
+
 }  // namespace
 
 void DisparityOptions::validate() const {
@@ -40,11 +53,13 @@ void DisparityOptions::validate() const {
                  std::to_string(left_right_tolerance), ">= 0 pixels");
   require_option(uniqueness >= 0 && uniqueness <= 1, "uniqueness", std::to_string(uniqueness),
                  "0..1");
+  require_option(prefilter_cap >= 1 && prefilter_cap <= 127, "prefilter_cap",
+                 std::to_string(prefilter_cap), "1..127");
   require_option(threads >= 1 && threads <= 64, "threads", std::to_string(threads), "1..64");
 }
 
 struct DisparityEngine::Buffers {
-  cv::Mat left_gray, right_gray, interest;
+  cv::Mat left_gray, right_gray, interest, left_filtered, right_filtered, sobel;
   std::vector<detail::SadScratch> scratch;
   detail::SadBandFn band = nullptr;
   DisparityResult result;
@@ -86,6 +101,14 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   } else {
     b.interest.release();
   }
+  const cv::Mat* match_left = &lg;
+  const cv::Mat* match_right = &rg;
+  if (o.prefilter == Prefilter::kXSobel) {
+    x_sobel(lg, o.prefilter_cap, b.sobel, b.left_filtered);
+    x_sobel(rg, o.prefilter_cap, b.sobel, b.right_filtered);
+    match_left = &b.left_filtered;
+    match_right = &b.right_filtered;
+  }
   res.timing.interest_ms = watch.elapsed_ms();
 
   watch.restart();
@@ -98,21 +121,25 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   const int bands = std::min(o.threads, std::max(1, rows / (4 * o.block)));
   const auto run_band = [&](int i) {
     const int y0 = r + rows * i / bands, y1 = r + rows * (i + 1) / bands;
-    b.band(lg, rg, b.interest, params, y0, y1, b.scratch[static_cast<size_t>(i)], res.measured);
+    b.band(*match_left, *match_right, b.interest, params, y0, y1, b.scratch[static_cast<size_t>(i)],
+           res.measured);
   };
   if (bands == 1) {
     run_band(0);
   } else {
-    cv::parallel_for_(cv::Range(0, bands), [&](const cv::Range& range) {
-      for (int i = range.start; i < range.end; ++i) run_band(i);
-    }, bands);
+    cv::parallel_for_(
+        cv::Range(0, bands),
+        [&](const cv::Range& range) {
+          for (int i = range.start; i < range.end; ++i) run_band(i);
+        },
+        bands);
   }
   res.timing.cost_ms = watch.elapsed_ms();
 
   watch.restart();
   cv::compare(res.measured, kInvalidDisparity, res.valid, cv::CMP_NE);
-  res.measured_coverage = static_cast<double>(cv::countNonZero(res.valid)) /
-                          static_cast<double>(res.valid.total());
+  res.measured_coverage =
+      static_cast<double>(cv::countNonZero(res.valid)) / static_cast<double>(res.valid.total());
   res.timing.refine_ms = watch.elapsed_ms();
 
   watch.restart();

@@ -157,7 +157,8 @@ cv::Mat from_opencv_fixed_point(const cv::Mat& d16) {
   return out;
 }
 
-cv::Mat opencv_bm_disparity(const cv::Mat& left, const cv::Mat& right, int max_disparity, int block) {
+cv::Mat opencv_bm_disparity(const cv::Mat& left, const cv::Mat& right, int max_disparity,
+                            int block) {
   cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(max_disparity, block);
   bm->setDisp12MaxDiff(1);
   bm->setSpeckleWindowSize(100);
@@ -169,9 +170,9 @@ cv::Mat opencv_bm_disparity(const cv::Mat& left, const cv::Mat& right, int max_d
 
 cv::Mat opencv_sgbm_disparity(const cv::Mat& left, const cv::Mat& right, int max_disparity) {
   constexpr int kBlock = 5;
-  cv::Ptr<cv::StereoSGBM> sgbm = cv::StereoSGBM::create(
-      0, max_disparity, kBlock, 8 * kBlock * kBlock, 32 * kBlock * kBlock, 1, 63, 10, 100, 32,
-      cv::StereoSGBM::MODE_SGBM);
+  cv::Ptr<cv::StereoSGBM> sgbm =
+      cv::StereoSGBM::create(0, max_disparity, kBlock, 8 * kBlock * kBlock, 32 * kBlock * kBlock, 1,
+                             63, 10, 100, 32, cv::StereoSGBM::MODE_SGBM);
   cv::Mat d16;
   sgbm->compute(left, right, d16);
   return from_opencv_fixed_point(d16);

@@ -35,8 +35,10 @@ cv::Mat interest_response(const cv::Mat& gray, const InterestOptions& o) {
   const float inv_area = 1.0f / static_cast<float>(k * k);
   for (int j = 0; j < 4; ++j) {
     response.setTo(0);
-    const int x0 = std::max({0, -dx[j][0], -dx[j][1]}), x1 = std::min({w, w - dx[j][0], w - dx[j][1]});
-    const int y0 = std::max({0, -dy[j][0], -dy[j][1]}), y1 = std::min({h, h - dy[j][0], h - dy[j][1]});
+    const int x0 = std::max({0, -dx[j][0], -dx[j][1]}),
+              x1 = std::min({w, w - dx[j][0], w - dx[j][1]});
+    const int y0 = std::max({0, -dy[j][0], -dy[j][1]}),
+              y1 = std::min({h, h - dy[j][0], h - dy[j][1]});
     for (int y = y0; y < y1; ++y) {
       const float* a = block.ptr<float>(y + dy[j][0]) + dx[j][0];
       const float* b = block.ptr<float>(y + dy[j][1]) + dx[j][1];

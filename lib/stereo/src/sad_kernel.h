@@ -1,7 +1,7 @@
 // Internal: the row kernel of the SAD matcher, compiled once per instruction set
-// (sad_kernel_generic.cc, sad_kernel_avx2.cc, sad_kernel_avx512.cc) from sad_kernel_impl.h and
-// chosen at run time. The plain reference implementation is sad_reference.cc; tests check that
-// every compiled variant agrees with it exactly.
+// (sad_kernel_generic.cc from the plain loops of sad_kernel_impl.h, sad_kernel_avx2.cc with
+// intrinsics) and chosen at run time. The plain reference implementation is sad_reference.cc; tests
+// check that every compiled variant agrees with it exactly.
 #pragma once
 
 #include <cstdint>
@@ -11,20 +11,21 @@
 namespace headloc::detail {
 
 struct SadParams {
-  int max_disparity;      // D: disparities 0..D-1
-  int radius;             // r = (B - 1) / 2
-  float lr_tolerance;     // < 0 disables the left-right check
-  float uniqueness;       // 0 disables the uniqueness test
+  int max_disparity;   // D: disparities 0..D-1
+  int radius;          // r = (B - 1) / 2
+  float lr_tolerance;  // < 0 disables the left-right check
+  float uniqueness;    // 0 disables the uniqueness test
   bool subpixel;
 };
 
 // Working memory of one band (one thread); sized by ensure().
 struct SadScratch {
-  cv::Mat colsum;       // CV_16UC1, D x W: column sums of |L - R| over the B rows of the window
-  cv::Mat cost;         // CV_16UC1, D x W: window sums C(x, d) for the current row
-  cv::Mat row_pad;      // CV_8UC1, 2 x (W + D + 1): padded right rows
-  cv::Mat best;         // CV_16UC1, 5 x W: left best cost, left best d, right best cost,
-                        // right best d, second-best cost (uniqueness)
+  cv::Mat colsum;   // CV_16UC1, D x W: column sums of |L - R| over the B rows of the window
+  cv::Mat cost;     // CV_16UC1, D x W: window sums C(x, d) for the current row
+  cv::Mat row_pad;  // CV_8UC1, 2 x (W + D + 1): padded right rows (generic kernel)
+  cv::Mat rows;     // CV_8UC1, 5 x (W + 32): zero-padded image rows (AVX2 kernel)
+  cv::Mat best;     // CV_16UC1, 5 x W: left best cost, left best d, right best cost,
+                    // right best d, second-best cost (uniqueness)
   void ensure(int width, int max_disparity);
 };
 
@@ -39,10 +40,8 @@ void sad_band_generic(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadP
                       SadScratch&, cv::Mat&);
 void sad_band_avx2(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadParams&, int, int,
                    SadScratch&, cv::Mat&);
-void sad_band_avx512(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadParams&, int, int,
-                     SadScratch&, cv::Mat&);
 
-// The best variant this processor runs ("avx512", "avx2" or "generic"), or the one named by the
+// The best variant this processor runs ("avx2" or "generic"), or the one named by the
 // environment variable HEADLOC_SIMD when it is set and supported.
 SadBandFn select_sad_band(const char** name = nullptr);
 

@@ -65,7 +65,8 @@ inline void slide_rows(const uint8_t* __restrict left_in, const uint8_t* __restr
 }
 
 // cost[d][x] = sum_{k=-r..r} colsum[d][x + k] for x in [r, W - r), only where the window stays
-// inside the right image (x - d - r >= 0).
+// inside the right image (x - d - r >= 0). The sum over k is the outer loop so that the inner loop
+// runs over contiguous x and vectorises; the row stays in L1.
 inline void box_sum_rows(const uint16_t* __restrict colsum, size_t colsum_step, int width,
                          int max_disparity, int r, uint16_t* __restrict cost, size_t cost_step) {
   const int x_end = width - r;
@@ -73,10 +74,10 @@ inline void box_sum_rows(const uint16_t* __restrict colsum, size_t colsum_step, 
     const uint16_t* __restrict c = colsum + static_cast<size_t>(d) * colsum_step;
     uint16_t* __restrict out = cost + static_cast<size_t>(d) * cost_step;
     const int x_begin = d + r;
-    for (int x = x_begin; x < x_end; ++x) {
-      uint16_t s = 0;
-      for (int k = -r; k <= r; ++k) s = static_cast<uint16_t>(s + c[x + k]);
-      out[x] = s;
+    for (int x = x_begin; x < x_end; ++x) out[x] = c[x - r];
+    for (int k = -r + 1; k <= r; ++k) {
+      const uint16_t* __restrict ck = c + k;
+      for (int x = x_begin; x < x_end; ++x) out[x] = static_cast<uint16_t>(out[x] + ck[x]);
     }
   }
 }

@@ -39,9 +39,8 @@ cv::Mat reference_sad_disparity(const cv::Mat& left, const cv::Mat& right, const
       for (int d = 0; d <= d_max; ++d)
         if (at(x, d) < best) best = at(x, d), best_d = d;
       if (!interest.empty() && interest.at<uint8_t>(y, x) == 0) continue;
-      if (o.left_right_check &&
-          std::abs(static_cast<float>(right_d[x - best_d]) - static_cast<float>(best_d)) >
-              o.left_right_tolerance)
+      if (o.left_right_check && std::abs(static_cast<float>(right_d[x - best_d]) -
+                                         static_cast<float>(best_d)) > o.left_right_tolerance)
         continue;
       if (o.uniqueness > 0) {
         int second = 65535;

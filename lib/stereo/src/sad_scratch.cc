@@ -13,7 +13,8 @@ void SadScratch::ensure(int width, int max_disparity) {
     cost.create(max_disparity, padded, CV_16UC1);
     cost.setTo(0);
   }
-  if (row_pad.cols != width + max_disparity + 1) row_pad.create(2, width + max_disparity + 1, CV_8UC1);
+  if (row_pad.cols != width + max_disparity + 1)
+    row_pad.create(2, width + max_disparity + 1, CV_8UC1);
   if (best.cols != padded) best.create(5, padded, CV_16UC1);
 }
 
@@ -24,14 +25,11 @@ SadBandFn select_sad_band(const char** name) {
     return fn;
   };
   __builtin_cpu_init();
-  const bool has_avx512 = __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl");
   const bool has_avx2 = __builtin_cpu_supports("avx2");
   if (forced != nullptr) {
     if (std::strcmp(forced, "generic") == 0) return pick(sad_band_generic, "generic");
     if (std::strcmp(forced, "avx2") == 0 && has_avx2) return pick(sad_band_avx2, "avx2");
-    if (std::strcmp(forced, "avx512") == 0 && has_avx512) return pick(sad_band_avx512, "avx512");
   }
-  if (has_avx512) return pick(sad_band_avx512, "avx512");
   if (has_avx2) return pick(sad_band_avx2, "avx2");
   return pick(sad_band_generic, "generic");
 }

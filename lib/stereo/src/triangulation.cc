@@ -40,7 +40,9 @@ double depth_from_disparity(const Rig& rig, double d) {
   return rig.focal_px() * rig.baseline_m() / d;
 }
 
-double disparity_from_depth(const Rig& rig, double z) { return rig.focal_px() * rig.baseline_m() / z; }
+double disparity_from_depth(const Rig& rig, double z) {
+  return rig.focal_px() * rig.baseline_m() / z;
+}
 
 cv::Vec3d point_from_disparity(const Rig& rig, double u, double v, double d) {
   const double z = depth_from_disparity(rig, d);
@@ -77,7 +79,8 @@ size_t write_ply(const std::filesystem::path& path, const cv::Mat& points, const
     throw Error("write_ply: colour image must be BGR of the points' size");
   size_t count = 0;
   for (int y = 0; y < points.rows; ++y)
-    for (int x = 0; x < points.cols; ++x) count += std::isfinite(points.at<cv::Vec3f>(y, x)[2]) ? 1 : 0;
+    for (int x = 0; x < points.cols; ++x)
+      count += std::isfinite(points.at<cv::Vec3f>(y, x)[2]) ? 1 : 0;
   write_file_atomic(path, [&](const std::filesystem::path& tmp) {
     std::ofstream out(tmp, std::ios::binary);
     out << "ply\nformat binary_little_endian 1.0\ncomment headloc point cloud, metres, left "

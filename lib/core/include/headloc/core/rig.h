@@ -16,17 +16,17 @@
 namespace headloc {
 
 struct Rig {
-  cv::Size image_size;          // pixels; both cameras share it
-  cv::Matx33d K1 = cv::Matx33d::eye();  // left intrinsics (fx 0 cx; 0 fy cy; 0 0 1), pixels
+  cv::Size image_size;                        // pixels; both cameras share it
+  cv::Matx33d K1 = cv::Matx33d::eye();        // left intrinsics (fx 0 cx; 0 fy cy; 0 0 1), pixels
   cv::Mat D1 = cv::Mat::zeros(1, 5, CV_64F);  // left distortion (k1 k2 p1 p2 [k3 [k4 k5 k6]]), 1xN
   cv::Matx33d K2 = cv::Matx33d::eye();
   cv::Mat D2 = cv::Mat::zeros(1, 5, CV_64F);
   cv::Matx33d R = cv::Matx33d::eye();  // right_from_left rotation
   cv::Vec3d T{0, 0, 0};                // right_from_left translation, metres
   cv::Matx33d R1 = cv::Matx33d::eye(), R2 = cv::Matx33d::eye();  // rectifying rotations
-  cv::Matx34d P1, P2;   // rectified projections, pixels; P2(0,3) = -f * baseline
-  cv::Matx44d Q;        // disparity-to-depth
-  double rms = 0.0;     // stereo reprojection RMS of the calibration, pixels
+  cv::Matx34d P1, P2;  // rectified projections, pixels; P2(0,3) = -f * baseline
+  cv::Matx44d Q;       // disparity-to-depth
+  double rms = 0.0;    // stereo reprojection RMS of the calibration, pixels
 
   // Optional scene geometry: floor plane n.x + d = 0 in the left rectified frame, n (unit) pointing
   // up (towards the camera for a camera above the floor), and the camera's height above it, metres.

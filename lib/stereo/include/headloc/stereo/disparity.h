@@ -15,18 +15,28 @@ namespace headloc {
 
 inline constexpr float kInvalidDisparity = std::numeric_limits<float>::infinity();
 
+// What SAD compares. The seed matches raw grey levels; a gain or offset between the two cameras
+// then biases every cost. The x-derivative (Sobel, clipped to +-cap) keeps what matching along rows
+// needs and drops what the cameras disagree on.
+enum class Prefilter {
+  kNone,    // raw grey levels (the seed)
+  kXSobel,  // clamp(Sobel_x / 8, -cap, cap) + cap; the default
+};
+
 struct DisparityOptions {
-  int max_disparity = 64;         // N: disparities 0..N-1 are searched; 1..1024, < image width
-  int block = 9;                  // B: SAD window side, pixels; odd, 3..31
-  int interest_k = 1;             // k of eq. 7 (block side of the W_j masks); 1, 3, 9 or 27
-  float interest_threshold = 4;   // t of eq. 7, grey levels; a pixel is kept if min_j|I*W_j|/k^2 > t
-                                  // averaged over the SAD window; 0 disables the operator
-  bool left_right_check = true;   // refinement (b)
+  int max_disparity = 64;  // N: disparities 0..N-1 are searched; 1..1024, < image width
+  int block = 9;           // B: SAD window side, pixels; odd, 3..31
+  Prefilter prefilter = Prefilter::kXSobel;
+  int prefilter_cap = 31;        // clip of the x-derivative, grey levels; 1..127
+  int interest_k = 1;            // k of eq. 7 (block side of the W_j masks); 1, 3, 9 or 27
+  float interest_threshold = 1;  // t of eq. 7, grey levels; a pixel is kept if min_j|I*W_j|/k^2 > t
+                                 // averaged over the SAD window; 0 disables the operator
+  bool left_right_check = true;  // refinement (b)
   float left_right_tolerance = 1.0f;  // pixels; |d_left(x) - d_right(x - d)| above this is dropped
-  float uniqueness = 0.0f;        // reject when second-best cost (|d - d_best| > 1) < (1+u) * best; 0..1
-  bool interpolate = true;        // refinement (c): fill holes so the output is dense
-  bool subpixel = true;           // parabola through the costs at d-1, d, d+1
-  int threads = 2;                // rows are split across this many threads; 1..64
+  float uniqueness = 0.0f;  // reject when second-best cost (|d - d_best| > 1) < (1+u) * best; 0..1
+  bool interpolate = true;  // refinement (c): fill holes so the output is dense
+  bool subpixel = true;     // parabola through the costs at d-1, d, d+1
+  int threads = 2;          // rows are split across this many threads; 1..64
 
   // Throws OptionError naming the field and the value.
   void validate() const;
@@ -41,10 +51,10 @@ struct DisparityTiming {
 };
 
 struct DisparityResult {
-  cv::Mat disparity;  // CV_32FC1, final (dense where interpolate is on); +inf where invalid
-  cv::Mat measured;   // CV_32FC1, before interpolation; +inf where no measurement survived
-  cv::Mat valid;      // CV_8UC1, 255 where measured is finite (the pixel was measured)
-  double coverage = 0;           // share of pixels with a finite final disparity, 0..1
+  cv::Mat disparity;    // CV_32FC1, final (dense where interpolate is on); +inf where invalid
+  cv::Mat measured;     // CV_32FC1, before interpolation; +inf where no measurement survived
+  cv::Mat valid;        // CV_8UC1, 255 where measured is finite (the pixel was measured)
+  double coverage = 0;  // share of pixels with a finite final disparity, 0..1
   double measured_coverage = 0;  // share of pixels measured, 0..1
   DisparityTiming timing;
 };

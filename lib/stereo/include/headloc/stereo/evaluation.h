@@ -18,12 +18,12 @@ namespace headloc {
 cv::Mat load_ground_truth(const std::filesystem::path& path, double scale);
 
 struct DisparityScore {
-  double bad1 = 0;       // share of known-GT pixels with |d - gt| > 1 px or no disparity, 0..1
-  double bad2 = 0;       // the same at 2 px
-  double coverage = 0;   // share of known-GT pixels with a disparity, 0..1
-  double bad1_measured = 0;  // share of bad-1px among the covered pixels only
+  double bad1 = 0;            // share of known-GT pixels with |d - gt| > 1 px or no disparity, 0..1
+  double bad2 = 0;            // the same at 2 px
+  double coverage = 0;        // share of known-GT pixels with a disparity, 0..1
+  double bad1_measured = 0;   // share of bad-1px among the covered pixels only
   double mean_abs_error = 0;  // over covered pixels, px
-  size_t known = 0;      // pixels with known ground truth
+  size_t known = 0;           // pixels with known ground truth
 };
 
 // Scores estimate (CV_32FC1, +inf invalid) against gt over gt's known pixels; invalid output
@@ -36,8 +36,8 @@ std::ostream& operator<<(std::ostream& os, const DisparityScore& s);
 struct StereoScene {
   std::string name;
   std::filesystem::path left, right, gt;
-  double gt_scale = 1;    // ground-truth divisor
-  int max_disparity = 64; // search range: a multiple of 16 above the largest true disparity
+  double gt_scale = 1;     // ground-truth divisor
+  int max_disparity = 64;  // search range: a multiple of 16 above the largest true disparity
 };
 
 // Parses scenes.csv in dir (columns scene, left, right, gt_left, gt_divisor, max_gt_disp_px).

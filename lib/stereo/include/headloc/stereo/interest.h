@@ -16,9 +16,9 @@
 namespace headloc {
 
 struct InterestOptions {
-  int k = 1;             // block side of the masks; a power of 3: 1, 3, 9 or 27
-  float threshold = 4;   // t, mean grey levels per pixel; <= 0 keeps every pixel
-  int window = 9;        // side of the averaging window (the SAD block), odd, >= 1
+  int k = 1;            // block side of the masks; a power of 3: 1, 3, 9 or 27
+  float threshold = 1;  // t, mean grey levels per pixel; <= 0 keeps every pixel
+  int window = 9;       // side of the averaging window (the SAD block), odd, >= 1
   void validate() const;
 };
 

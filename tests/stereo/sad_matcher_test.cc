@@ -1,0 +1,119 @@
+// The optimised SAD kernels against the plain reference: exact agreement on real image crops, for
+// every variant this processor runs, over blocks, disparity ranges and refinement switches.
+#include <cstdlib>
+#include <string>
+#include <tuple>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "headloc/core/image_io.h"
+#include "headloc/stereo/disparity.h"
+#include "headloc/stereo/interest.h"
+#include "headloc/stereo/sad_reference.h"
+
+namespace headloc {
+namespace {
+
+const std::string kData = std::string(HEADLOC_SOURCE_DIR) + "/data/middlebury/";
+
+struct Crop {
+  cv::Mat left, right;
+};
+
+// A 97x61 crop of Cones: odd sizes exercise the chunk tails.
+const Crop& cones_crop() {
+  static const Crop c = [] {
+    const cv::Rect roi(170, 150, 97, 61);
+    return Crop{load_image(kData + "cones/im2.png", ImageMode::kGray)(roi).clone(),
+                load_image(kData + "cones/im6.png", ImageMode::kGray)(roi).clone()};
+  }();
+  return c;
+}
+
+// Counts pixels where a and b differ (both +inf counts as equal).
+int count_differences(const cv::Mat& a, const cv::Mat& b) {
+  int n = 0;
+  for (int y = 0; y < a.rows; ++y)
+    for (int x = 0; x < a.cols; ++x) {
+      const float p = a.at<float>(y, x), q = b.at<float>(y, x);
+      if (!(p == q)) ++n;
+    }
+  return n;
+}
+
+class ScopedSimd {
+ public:
+  explicit ScopedSimd(const char* name) { setenv("HEADLOC_SIMD", name, 1); }
+  ~ScopedSimd() { unsetenv("HEADLOC_SIMD"); }
+  ScopedSimd(const ScopedSimd&) = delete;
+  ScopedSimd& operator=(const ScopedSimd&) = delete;
+};
+
+using Params = std::tuple<const char*, int, int, bool, float, float>;  // simd, block, N, lr, u, t
+
+class SadAgreesWithReference : public ::testing::TestWithParam<Params> {};
+
+TEST_P(SadAgreesWithReference, Exactly) {
+  const auto [simd, block, n, lr, uniqueness, threshold] = GetParam();
+  ScopedSimd scoped(simd);
+  DisparityOptions o;
+  o.block = block;
+  o.max_disparity = n;
+  o.left_right_check = lr;
+  o.uniqueness = uniqueness;
+  o.interest_threshold = threshold;
+  o.interpolate = false;
+  o.prefilter = Prefilter::kNone;  // the kernel sees exactly the images the reference sees
+  o.threads = 2;
+  DisparityEngine engine(o);
+  const Crop& c = cones_crop();
+  const cv::Mat measured = engine.compute(c.left, c.right).measured.clone();
+  cv::Mat interest;
+  if (threshold > 0) interest_mask(c.left, {o.interest_k, threshold, block}, interest);
+  const cv::Mat reference = reference_sad_disparity(c.left, c.right, interest, o);
+  EXPECT_EQ(count_differences(measured, reference), 0);
+  // The test is only meaningful if a good share of pixels was measured.
+  EXPECT_GT(cv::countNonZero(measured == measured), measured.total() / 4);
+}
+
+INSTANTIATE_TEST_SUITE_P(Variants, SadAgreesWithReference,
+                         ::testing::Values(Params{"generic", 9, 32, true, 0.0f, 0.0f},
+                                           Params{"avx2", 9, 32, true, 0.0f, 0.0f},
+                                           Params{"avx2", 3, 16, true, 0.0f, 0.0f},
+                                           Params{"avx2", 5, 48, false, 0.0f, 0.0f},
+                                           Params{"avx2", 15, 40, true, 0.0f, 0.0f},
+                                           Params{"avx2", 11, 64, true, 0.0f, 0.0f},
+                                           Params{"avx2", 9, 33, true, 0.1f, 0.0f},
+                                           Params{"generic", 7, 20, true, 0.1f, 3.0f},
+                                           Params{"avx2", 7, 20, true, 0.0f, 3.0f},
+                                           Params{"avx2", 13, 7, true, 0.0f, 0.0f}));
+
+TEST(SadMatcher, RecoversAKnownShiftOfARealImage) {
+  // The right image is the left shifted by 7 px: every measured pixel away from the left border
+  // must find d = 7 exactly.
+  constexpr int kShift = 7;
+  const cv::Mat left =
+      load_image(kData + "cones/im2.png", ImageMode::kGray)(cv::Rect(0, 0, 200, 120)).clone();
+  cv::Mat right(left.size(), CV_8UC1, cv::Scalar(0));
+  left.colRange(kShift, left.cols).copyTo(right.colRange(0, left.cols - kShift));
+  DisparityOptions o;
+  o.max_disparity = 16;
+  o.interpolate = false;
+  o.subpixel = false;
+  DisparityEngine engine(o);
+  const DisparityResult& r = engine.compute(left, right);
+  int checked = 0;
+  for (int y = 0; y < left.rows; ++y)
+    for (int x = 30; x < left.cols - 30; ++x) {
+      const float d = r.measured.at<float>(y, x);
+      if (std::isfinite(d)) {
+        EXPECT_EQ(d, kShift) << "at " << x << "," << y;
+        ++checked;
+      }
+    }
+  EXPECT_GT(checked, 3000);
+}
+
+}  // namespace
+}  // namespace headloc
