@@ -2,6 +2,9 @@
 
 #include <mosquitto.h>
 
+#include <algorithm>
+#include <chrono>
+
 #include "headloc/core/error.h"
 
 namespace headloc {
@@ -20,24 +23,59 @@ MqttPublisher::MqttPublisher(MqttOptions options) : options_(std::move(options))
   mosquitto_will_set(mosq_, online.c_str(), 5, "false", options_.qos, true);
   mosquitto_connect_callback_set(mosq_, &MqttPublisher::on_connect);
   mosquitto_disconnect_callback_set(mosq_, &MqttPublisher::on_disconnect);
-  mosquitto_reconnect_delay_set(mosq_, static_cast<unsigned>(options_.reconnect_min_s),
-                                static_cast<unsigned>(options_.reconnect_max_s), true);
-  // An unreachable broker is fine here: the network thread keeps retrying with backoff.
-  mosquitto_connect_async(mosq_, options_.host.c_str(), options_.port, options_.keepalive_s);
-  if (mosquitto_loop_start(mosq_) != MOSQ_ERR_SUCCESS) {
-    mosquitto_destroy(mosq_);
-    mosquitto_lib_cleanup();
-    throw Error("outputs.mqtt: cannot start the MQTT network thread");
+  // The network runs on our own thread (not mosquitto_loop_start): libmosquitto's loop does not
+  // retry a first connection that failed, and we want the backoff under our control.
+  mosquitto_threaded_set(mosq_, true);
+  thread_ = std::thread([this] { network_loop(); });
+}
+
+void MqttPublisher::network_loop() {
+  using Clock = std::chrono::steady_clock;
+  bool have_socket = false, first = true;
+  double delay_s = options_.reconnect_min_s;
+  auto next_try = Clock::now();
+  while (!stop_) {
+    if (!have_socket) {
+      if (Clock::now() < next_try) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        continue;
+      }
+      const int rc = first ? mosquitto_connect(mosq_, options_.host.c_str(), options_.port,
+                                               options_.keepalive_s)
+                           : mosquitto_reconnect(mosq_);
+      if (rc == MOSQ_ERR_SUCCESS) {
+        first = false;
+        have_socket = true;
+        delay_s = options_.reconnect_min_s;
+      } else {
+        if (rc != MOSQ_ERR_INVAL) first = false;
+        ++attempts_failed_;
+        next_try = Clock::now() + std::chrono::milliseconds(static_cast<long>(delay_s * 1000));
+        delay_s = std::min<double>(delay_s * 2, options_.reconnect_max_s);
+      }
+      continue;
+    }
+    const int rc = mosquitto_loop(mosq_, 50, 1);
+    if (rc != MOSQ_ERR_SUCCESS) {
+      have_socket = false;
+      connected_ = false;
+      next_try = Clock::now() + std::chrono::milliseconds(static_cast<long>(delay_s * 1000));
+      delay_s = std::min<double>(delay_s * 2, options_.reconnect_max_s);
+    }
+  }
+  if (have_socket) {
+    if (connected_) {
+      const std::string online = options_.topic_prefix + "/online";
+      mosquitto_publish(mosq_, nullptr, online.c_str(), 5, "false", options_.qos, true);
+    }
+    mosquitto_disconnect(mosq_);
+    for (int i = 0; i < 5; ++i) mosquitto_loop(mosq_, 20, 1);  // flush the disconnect
   }
 }
 
 MqttPublisher::~MqttPublisher() {
-  if (connected_) {
-    const std::string online = options_.topic_prefix + "/online";
-    mosquitto_publish(mosq_, nullptr, online.c_str(), 5, "false", options_.qos, true);
-  }
-  mosquitto_disconnect(mosq_);
-  mosquitto_loop_stop(mosq_, true);
+  stop_ = true;
+  if (thread_.joinable()) thread_.join();
   mosquitto_destroy(mosq_);
   mosquitto_lib_cleanup();
 }

@@ -6,8 +6,8 @@
 //   <prefix>/event   the event log's lines (state changes, faults, tracks), not retained
 //   <prefix>/online  retained "true"; the broker publishes the will "false" if the monitor dies
 //
-// The network runs on libmosquitto's own thread (mosquitto_loop_start): publish() only queues and
-// never blocks the frame loop. A lost broker is reconnected with exponential backoff
+// The network runs on the publisher's own thread: publish() only queues and never blocks the
+// frame loop. A lost broker is reconnected with exponential backoff
 // (reconnect_min_s doubling up to reconnect_max_s). While disconnected, events are dropped and
 // counted (memory stays bounded); the state is kept and republished on reconnection.
 #pragma once
@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <mutex>
 #include <string>
+#include <thread>
 
 #include "headloc/monitor/output_options.h"
 
@@ -47,13 +48,16 @@ class MqttPublisher {
   static void on_connect(struct mosquitto* m, void* self, int rc);
   static void on_disconnect(struct mosquitto* m, void* self, int rc);
   void publish_retained_state();
+  void network_loop();
 
   MqttOptions options_;
   struct mosquitto* mosq_ = nullptr;
   std::mutex state_mutex_;
   std::string state_json_;
   std::atomic<bool> connected_{false};
-  std::atomic<std::uint64_t> connects_{0}, dropped_{0}, published_{0};
+  std::atomic<std::uint64_t> connects_{0}, dropped_{0}, published_{0}, attempts_failed_{0};
+  std::atomic<bool> stop_{false};
+  std::thread thread_;
 };
 
 }  // namespace headloc

@@ -1,0 +1,268 @@
+#include <gtest/gtest.h>
+#include <modbus/modbus.h>
+
+#include <filesystem>
+#include <fstream>
+#include <regex>
+
+#include "headloc/core/error.h"
+#include "headloc/monitor/event_log.h"
+#include "headloc/monitor/modbus_server.h"
+#include "headloc/monitor/mqtt_publisher.h"
+#include "test_servers.h"
+
+namespace headloc {
+namespace {
+
+using namespace testing_servers;
+using namespace std::chrono_literals;
+namespace fs = std::filesystem;
+
+fs::path temp_dir(const std::string& name) {
+  const fs::path p =
+      fs::temp_directory_path() / ("headloc_outputs_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p;
+}
+
+std::vector<std::string> read_lines(const fs::path& p) {
+  std::ifstream in(p);
+  std::vector<std::string> lines;
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  return lines;
+}
+
+MonitorStep sample_step() {
+  MonitorStep s;
+  s.frame = "0007";
+  s.t_s = 0.233;
+  s.state = SafetyState::kStop;
+  s.nearest_m = 0.84;
+  s.faults = {{FaultCode::kRightBlack, "right image black: mean grey 0 < 12"}};
+  PersonStatus p;
+  p.track_id = 3;
+  p.p_left = {0.1, 0.2, 2.5};
+  p.distance_m = 0.84;
+  p.zone = "danger";
+  s.people.push_back(p);
+  s.transition =
+      StateTransition{SafetyState::kSlow, SafetyState::kStop, "track 3 at 0.84 m in \"danger\""};
+  s.tracks_born = {3};
+  return s;
+}
+
+TEST(StatusLine, HasExactlyTheDocumentedShape) {
+  MonitorStep s = sample_step();
+  EXPECT_EQ(status_line(s),
+            "{\"frame\": \"0007\", \"state\": \"STOP\", \"nearest_m\": 0.840, \"faults\": "
+            "[\"right_black\"]}");
+  s.nearest_m.reset();
+  s.faults.clear();
+  s.state = SafetyState::kClear;
+  EXPECT_EQ(status_line(s),
+            "{\"frame\": \"0007\", \"state\": \"CLEAR\", \"nearest_m\": null, \"faults\": []}");
+}
+
+TEST(EventLog, EveryLineIsOnDiskWhenTheCallReturns) {
+  const fs::path dir = temp_dir("events");
+  const fs::path file = dir / "events.jsonl";
+  {
+    EventLog log(file);
+    log.log_step(sample_step());
+    // Read back while the log is still open: flushed per line, so a crash now loses nothing.
+    const auto lines = read_lines(file);
+    ASSERT_EQ(lines.size(), 3u);  // fault appeared, track born, state change
+    EXPECT_NE(lines[0].find("\"event\": \"fault\""), std::string::npos) << lines[0];
+    EXPECT_NE(lines[0].find("\"active\": true"), std::string::npos);
+    EXPECT_NE(lines[1].find("\"action\": \"born\""), std::string::npos) << lines[1];
+    EXPECT_NE(lines[2].find("\"from\": \"SLOW\", \"to\": \"STOP\""), std::string::npos) << lines[2];
+    EXPECT_NE(lines[2].find("\\\"danger\\\""), std::string::npos) << "quotes escaped: " << lines[2];
+    EXPECT_NE(lines[2].find("\"track\": 3"), std::string::npos);
+    MonitorStep clear;
+    clear.frame = "0008";
+    log.log_step(clear);  // the fault clears
+    const auto after = read_lines(file);
+    ASSERT_EQ(after.size(), 4u);
+    EXPECT_NE(after[3].find("\"active\": false"), std::string::npos) << after[3];
+  }
+  // Appends on reopen (a restarted service keeps its history).
+  {
+    EventLog log(file);
+    log.log(1.0, "start", "");
+  }
+  EXPECT_EQ(read_lines(file).size(), 5u);
+  EXPECT_THROW(EventLog log2(dir / "missing" / "x.jsonl"), FileError);
+  fs::remove_all(dir);
+}
+
+TEST(Json, EscapesControlCharacters) {
+  EXPECT_EQ(json_string("a\"b\\c\n\x01"), "\"a\\\"b\\\\c\\n\\u0001\"");
+  EXPECT_EQ(json_number(std::numeric_limits<double>::infinity()), "null");
+  EXPECT_EQ(json_number(1.23456, 2), "1.23");
+}
+
+ModbusOptions loopback_modbus() {
+  ModbusOptions o;
+  o.port = 0;  // any free port
+  return o;
+}
+
+TEST(ModbusServer, MbpollReadsTheDocumentedRegisters) {
+  ModbusServer server(loopback_modbus());
+  ASSERT_GT(server.port(), 0);
+  ModbusSnapshot s;
+  s.state = SafetyState::kSlow;
+  s.nearest_m = 1.234;
+  s.faults = static_cast<std::uint32_t>(FaultCode::kSkew);
+  server.update(s);
+  server.update(s);
+  std::string out;
+  const int rc = run_command("mbpoll -m tcp -a 1 -r 1 -c 4 -t 4 -1 -o 2 -p " +
+                                 std::to_string(server.port()) + " 127.0.0.1",
+                             &out);
+  ASSERT_EQ(rc, 0) << out;
+  const std::regex line(R"(\[(\d+)\]:\s+(-?\d+))");
+  std::map<int, int> regs;
+  for (std::sregex_iterator it(out.begin(), out.end(), line), end; it != end; ++it)
+    regs[std::stoi((*it)[1])] = std::stoi((*it)[2]);
+  ASSERT_EQ(regs.size(), 4u) << out;
+  EXPECT_EQ(regs[1], 2);     // state SLOW
+  EXPECT_EQ(regs[2], 1234);  // nearest mm
+  EXPECT_EQ(regs[3], 4);     // skew bit
+  EXPECT_EQ(regs[4], 2);     // heartbeat after two updates
+}
+
+TEST(ModbusServer, CoilsResetAndRefusedWrites) {
+  ModbusServer server(loopback_modbus());
+  modbus_t* ctx = modbus_new_tcp("127.0.0.1", server.port());
+  ASSERT_NE(ctx, nullptr);
+  ASSERT_EQ(modbus_connect(ctx), 0);
+  std::uint8_t coils[4] = {};
+  // Starts in FAULT: stop 1, slow 1, warning 1, run permit 0.
+  ASSERT_EQ(modbus_read_bits(ctx, 0, 4, coils), 4);
+  EXPECT_EQ(coils[0], 1);
+  EXPECT_EQ(coils[3], 0);
+  ModbusSnapshot s;
+  s.state = SafetyState::kWarning;
+  server.update(s);
+  ASSERT_EQ(modbus_read_bits(ctx, 0, 4, coils), 4);
+  EXPECT_EQ(coils[0], 0);
+  EXPECT_EQ(coils[1], 0);
+  EXPECT_EQ(coils[2], 1);
+  EXPECT_EQ(coils[3], 1);
+  std::uint16_t reg = 0;
+  ASSERT_EQ(modbus_read_registers(ctx, modbus_map::kNearestMm, 1, &reg), 1);
+  EXPECT_EQ(reg, modbus_map::kNobody);
+  // The PLC may write the reset coil, and nothing else.
+  EXPECT_FALSE(server.take_reset_request());
+  ASSERT_EQ(modbus_write_bit(ctx, modbus_map::kCoilReset, 1), 1);
+  EXPECT_TRUE(server.take_reset_request());
+  EXPECT_FALSE(server.take_reset_request());
+  EXPECT_EQ(modbus_write_register(ctx, modbus_map::kState, 0), -1);
+  EXPECT_EQ(modbus_write_bit(ctx, modbus_map::kCoilStop, 0), -1);
+  ASSERT_EQ(modbus_read_registers(ctx, modbus_map::kState, 1, &reg), 1);
+  EXPECT_EQ(reg, 1);  // still WARNING
+  server.force_fault(static_cast<std::uint32_t>(FaultCode::kWatchdog));
+  ASSERT_EQ(modbus_read_registers(ctx, modbus_map::kState, 1, &reg), 1);
+  EXPECT_EQ(reg, 4);
+  modbus_close(ctx);
+  modbus_free(ctx);
+}
+
+TEST(ModbusServer, ABusyPortIsAClearError) {
+  ModbusServer first(loopback_modbus());
+  ModbusOptions o;
+  o.port = first.port();
+  try {
+    ModbusServer second(o);
+    FAIL() << "bound twice";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("127.0.0.1:" + std::to_string(first.port())),
+              std::string::npos)
+        << e.what();
+  }
+}
+
+MqttOptions mqtt_options(int port) {
+  MqttOptions o;
+  o.port = port;
+  o.topic_prefix = "test/cell" + std::to_string(port);
+  o.reconnect_min_s = 1;
+  o.reconnect_max_s = 1;
+  o.keepalive_s = 5;
+  return o;
+}
+
+TEST(MqttPublisher, RetainedStateAndEventsReachASubscriber) {
+  const int port = free_port();
+  Broker broker(port);
+  ASSERT_TRUE(broker.ready());
+  MqttPublisher pub(mqtt_options(port));
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 5s));
+  pub.publish_state("{\"state\": \"SLOW\"}");
+  pub.publish_event("{\"event\": \"state\", \"to\": \"SLOW\"}");
+  Subscriber first(port, pub.options().topic_prefix + "/#");
+  ASSERT_TRUE(first.wait_message("/state", "SLOW", 5s));
+  // A subscriber that comes later still gets the retained state and the online flag.
+  Subscriber sub(port, pub.options().topic_prefix + "/#");
+  Message m;
+  ASSERT_TRUE(sub.wait_message("/state", "SLOW", 5s, &m));
+  EXPECT_TRUE(m.retained);
+  ASSERT_TRUE(sub.wait_message("/online", "true", 5s));
+  pub.publish_event("{\"event\": \"state\", \"to\": \"STOP\"}");
+  ASSERT_TRUE(sub.wait_message("/event", "STOP", 5s));
+}
+
+TEST(MqttPublisher, BrokerLossAndReturnReconnectsWhileModbusKeepsServing) {
+  const int port = free_port();
+  auto broker = std::make_unique<Broker>(port);
+  ASSERT_TRUE(broker->ready());
+  MqttPublisher pub(mqtt_options(port));
+  ModbusServer modbus(loopback_modbus());
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 5s));
+  pub.publish_state("{\"state\": \"CLEAR\"}");
+
+  broker.reset();  // the broker goes away
+  ASSERT_TRUE(wait_for([&] { return !pub.connected(); }, 5s));
+  // The frame loop goes on: publishing neither blocks nor throws, events are counted as dropped.
+  const auto t0 = std::chrono::steady_clock::now();
+  pub.publish_state("{\"state\": \"STOP\"}");
+  for (int i = 0; i < 100; ++i) pub.publish_event("{\"event\": \"x\"}");
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 100ms);
+  EXPECT_GE(pub.dropped_events(), 100u);
+  ModbusSnapshot s;
+  s.state = SafetyState::kStop;
+  modbus.update(s);
+  std::string out;
+  ASSERT_EQ(run_command("mbpoll -m tcp -a 1 -r 1 -c 1 -t 4 -1 -o 2 -p " +
+                            std::to_string(modbus.port()) + " 127.0.0.1",
+                        &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("[1]: \t3"), std::string::npos) << out;
+
+  broker = std::make_unique<Broker>(port);  // it comes back (without the old retained message)
+  ASSERT_TRUE(broker->ready());
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 8s));
+  EXPECT_GE(pub.connects(), 2u);
+  Subscriber sub(port, pub.options().topic_prefix + "/#");
+  Message m;
+  ASSERT_TRUE(sub.wait_message("/state", "STOP", 5s, &m)) << "state republished on reconnect";
+  EXPECT_TRUE(m.retained);
+}
+
+TEST(MqttPublisher, NoBrokerAtStartIsRetried) {
+  const int port = free_port();
+  MqttPublisher pub(mqtt_options(port));
+  pub.publish_state("{\"state\": \"FAULT\"}");
+  EXPECT_FALSE(pub.connected());
+  Broker broker(port);
+  ASSERT_TRUE(broker.ready());
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 8s));
+  Subscriber sub(port, pub.options().topic_prefix + "/#");
+  ASSERT_TRUE(sub.wait_message("/state", "FAULT", 5s));
+}
+
+}  // namespace
+}  // namespace headloc
