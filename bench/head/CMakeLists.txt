@@ -1,0 +1,5 @@
+# The evaluation program (plain main) and the benchmark (Google Benchmark, OpenCV Haar peer).
+add_executable(head_eval head_eval.cc)
+target_link_libraries(head_eval PRIVATE headloc::head headloc::testing headloc::stereo headloc::skin)
+target_compile_definitions(head_eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_common_flags(head_eval)

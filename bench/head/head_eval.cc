@@ -1,0 +1,182 @@
+// Evaluation of head localization on rendered scenes (lib/testing): detection rate with the 3D
+// centre within 10 cm, false heads per frame, posters rejected, centre errors and stage timings.
+//
+//   head_eval [--scenes N] [--first-seed S] [--skin-model MODEL] [--truth-disparity]
+//             [--haar CASCADE.xml] [--no-verify] [--no-geometry] [--overlays DIR]
+#include <algorithm>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include <opencv2/imgproc.hpp>
+
+#include "headloc/core/error.h"
+#include "headloc/core/image_io.h"
+#include "headloc/core/timer.h"
+#include "headloc/head/head_locator.h"
+#include "headloc/head/locate_pipeline.h"
+#include "headloc/skin/skin_model.h"
+#include "headloc/stereo/disparity.h"
+#include "headloc/testing/head_truth.h"
+#include "headloc/testing/synthetic_scene.h"
+
+namespace {
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+double pct(std::vector<double> v, double q) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, static_cast<size_t>(q * static_cast<double>(v.size())))];
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace headloc;
+  int scenes = 100;
+  std::uint64_t first_seed = 1000;
+  std::string skin_model, haar, overlays;
+  bool truth_disparity = false, verify = true, geometry = true;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    const auto next = [&]() -> std::string {
+      if (i + 1 >= argc) {
+        std::cerr << "head_eval: " << a << " needs a value\n";
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--scenes")
+      scenes = std::stoi(next());
+    else if (a == "--first-seed")
+      first_seed = std::stoull(next());
+    else if (a == "--skin-model")
+      skin_model = next();
+    else if (a == "--haar")
+      haar = next();
+    else if (a == "--overlays")
+      overlays = next();
+    else if (a == "--truth-disparity")
+      truth_disparity = true;
+    else if (a == "--no-verify")
+      verify = false;
+    else if (a == "--no-geometry")
+      geometry = false;
+    else {
+      std::cerr << "head_eval: unknown option " << a << "\n";
+      return 2;
+    }
+  }
+  try {
+    const SyntheticTextures tex =
+        load_synthetic_textures(std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/faces");
+    RandomSceneOptions ro;
+    ro.min_posters = 1;
+    LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
+    po.head.verify = verify;
+    po.head.use_geometry = geometry;
+    po.head.haar_cascade = haar;
+    DisparityEngine engine(po.disparity);
+    const SkinClassifier skin = skin_model.empty()
+                                    ? SkinClassifier::rule_based(po.skin)
+                                    : SkinClassifier(read_skin_model(skin_model), po.skin);
+    HeadMatchResult total, total_cand;
+    std::vector<double> t_disp, t_skin, t_head, t_search, t_render;
+    long long windows = 0, in_geometry = 0, scored = 0;
+    HeadRejections rej;
+    std::unique_ptr<HeadLocator> locator;
+    for (int k = 0; k < scenes; ++k) {
+      const std::uint64_t seed = first_seed + static_cast<std::uint64_t>(k);
+      const SyntheticScene scene = render_scene(random_scene_options(ro, seed, tex), tex);
+      t_render.push_back(scene.render_ms);
+      if (!locator) locator = std::make_unique<HeadLocator>(scene.rig, po.head);
+      Stopwatch w;
+      cv::Mat disparity =
+          truth_disparity ? scene.disparity : engine.compute(scene.left, scene.right).disparity;
+      t_disp.push_back(w.elapsed_ms());
+      w.restart();
+      cv::Mat mask;
+      skin.classify(scene.left, mask);
+      t_skin.push_back(w.elapsed_ms());
+      const HeadLocatorResult r = locator->locate(scene.left, disparity, mask);
+      t_head.push_back(r.timing.total_ms);
+      t_search.push_back(r.timing.search_ms);
+      windows += r.windows_total;
+      in_geometry += r.windows_in_geometry;
+      scored += r.windows_scored;
+      rej.flat += r.rejections.flat;
+      rej.too_deep += r.rejections.too_deep;
+      rej.size += r.rejections.size;
+      rej.on_surface += r.rejections.on_surface;
+      rej.inside += r.rejections.inside;
+      rej.covered += r.rejections.covered;
+      rej.height += r.rejections.height;
+      rej.haar += r.rejections.haar;
+      rej.no_depth += r.rejections.no_depth;
+      std::vector<cv::Vec3d> centers;
+      std::vector<cv::Rect> boxes;
+      for (const HeadDetection& h : r.heads) {
+        centers.push_back(h.center_left);
+        boxes.push_back(h.box);
+      }
+      const HeadMatchResult m = match_heads(scene, centers, boxes);
+      total += m;
+      std::vector<cv::Vec3d> cc;
+      std::vector<cv::Rect> cb;
+      for (const HeadDetection& h : r.candidates) {
+        cc.push_back(h.center_left);
+        cb.push_back(h.box);
+      }
+      // Candidates' centres are slice centres: judge them by box overlap instead (0.3 m).
+      total_cand += match_heads(scene, cc, cb, {0.3, 0.5});
+      if (!overlays.empty() && (m.found < m.truth_heads || m.false_heads > 0)) {
+        std::filesystem::create_directories(overlays);
+        cv::Mat img = draw_heads(scene.left, r.heads);
+        for (const SyntheticHead& h : scene.heads) cv::rectangle(img, h.box_left, {255, 0, 255}, 1);
+        save_image(std::filesystem::path(overlays) / ("scene" + std::to_string(seed) + ".png"),
+                   img);
+        std::cout << "seed " << seed << ": found " << m.found << "/" << m.truth_heads << ", false "
+                  << m.false_heads << "\n";
+        for (const HeadDetection& h : r.heads) std::cout << "   det " << h << "\n";
+        for (const SyntheticHead& h : scene.heads) std::cout << "   truth " << h << "\n";
+      }
+    }
+    std::cout << "scenes " << scenes << " (seeds " << first_seed << ".." << first_seed + scenes - 1
+              << "), disparity " << (truth_disparity ? "ground truth" : "SAD engine") << ", skin "
+              << (skin_model.empty() ? "rule" : skin_model) << ", verify " << verify
+              << ", geometry " << geometry << ", haar " << (haar.empty() ? "off" : "on") << "\n";
+    std::cout << "visible heads " << total.truth_heads << ", found within 10 cm " << total.found
+              << " (" << 100.0 * total.found / std::max(1, total.truth_heads) << "%)\n";
+    std::cout << "false heads " << total.false_heads << " ("
+              << static_cast<double>(total.false_heads) / scenes << " per frame), on posters "
+              << total.poster_hits << " of " << total.posters_visible << " visible posters\n";
+    std::cout << "before verification (NMS only, 30 cm): found " << total_cand.found << " ("
+              << 100.0 * total_cand.found / std::max(1, total_cand.truth_heads) << "%), false "
+              << static_cast<double>(total_cand.false_heads) / scenes << " per frame, on posters "
+              << total_cand.poster_hits << "\n";
+    std::cout << "centre error median " << median(total.center_errors_m) * 100 << " cm, p90 "
+              << pct(total.center_errors_m, 0.9) * 100 << " cm\n";
+    std::cout << "rejections: flat " << rej.flat << ", too deep " << rej.too_deep << ", size "
+              << rej.size << ", on surface " << rej.on_surface << ", inside " << rej.inside
+              << ", covered " << rej.covered << ", height " << rej.height << ", haar " << rej.haar
+              << ", no depth " << rej.no_depth << "\n";
+    std::cout << "windows: total " << windows << ", in geometry " << in_geometry << " ("
+              << 100.0 * static_cast<double>(in_geometry) /
+                     static_cast<double>(std::max(1LL, windows))
+              << "%), scored " << scored << "\n";
+    std::cout << "median ms: render " << median(t_render) << ", disparity " << median(t_disp)
+              << ", skin " << median(t_skin) << ", heads " << median(t_head) << " (search "
+              << median(t_search) << ")\n";
+  } catch (const headloc::Error& e) {
+    std::cerr << "head_eval: error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}

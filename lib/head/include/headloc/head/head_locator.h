@@ -1,0 +1,210 @@
+// Head localization by depth-sliced head-silhouette correlation fused with skin colour
+// (stereo-color-face-localization.txt, section III), with the geometric constraints of
+// geometric-constraints-face-detection.txt (eqs. 4-7) and the depth verification of
+// depth-verified-tracking-head-pose.txt (III.A).
+//
+// Inputs: the rectified left image, its disparity (DESIGN.md: float px, +inf invalid) and the skin
+// mask (255 skin, after the classifier's dilation). Steps:
+//  1. Skin-filtered depth: only pixels that are skin and have a valid disparity take part.
+//  2. Depth slices [z - T/2, z + T/2] (T = slice_thickness_m, about 400 mm), centres z from far to
+//     near in steps of slice_step_m (half the thickness by default, so a head is never cut in two).
+//  3. The head-and-neck silhouette of the seed's Fig. 7 (head width a ~ 200 mm, height b ~ 300 mm,
+//     in a window of 1.2a x 1.2b), reprojected at each slice's depth: an ellipse of a x 0.8b whose
+//     top is 0.1b below the window's top, and a neck 0.5a wide from the ellipse's lower part to the
+//     window's bottom. The model M is binary; it is stored as horizontal bands of constant row
+//     runs (at most max_model_bands), i.e. as a union of rectangles.
+//  4. Normalised correlation of the binarised slice I (skin AND in slice) with M over the N pixels
+//     of the window W at (u, v):
+//        C(u, v) = (S_IM - S_I S_M / N) / sqrt((S_II - S_I^2 / N) (S_MM - S_M^2 / N)),
+//     the Pearson correlation of I and M. The seed's eq. 9 prints the numerator as
+//     sum IM - sum I sum M and the variances as sum I^2 - (sum I)^2, i.e. without the 1/N terms;
+//     that expression is not a correlation (it is not scale-free and is almost always negative), so
+//     headloc uses the correct one. For binary I and M: S_II = S_I, S_MM = S_M = the model's area,
+//     S_I is one box sum of an integral image, S_IM the sum of box sums over the model's
+//     rectangles. C = 0 where either variance is 0.
+//  5. Score (eq. 10): s = t C + (1 - t) P, P the share of skin pixels in the window.
+//  6. Every head, not just the best: local maxima above score_threshold in every slice, then
+//     non-maximum suppression across positions and slices (a candidate whose head box overlaps an
+//     accepted, better one by more than nms_overlap of the smaller box is dropped).
+//  7. 3D centre: median depth of the in-slice pixels inside the head ellipse plus
+//     center_depth_offset_m (the median visible surface of an ellipsoid lies ~0.7 of its half
+//     depth in front of its centre), on the ray through their centroid.
+//  8. Geometry (Dixon et al. eq. 4): with the floor plane n.x + d = 0 (rig, or fitted to the
+//     disparity by RANSAC), a window is searched only if its head centre could lie between
+//     min_head_height_m and max_head_height_m above the floor for some depth in the slice. Since
+//     the height is linear in the pixel's column, this is one column interval per slice and row:
+//     a look-up table built once per rig and image size. Eq. 5 (sizes) fixes the slices: only
+//     depths whose head window is between min_head_px and max_head_px wide are searched.
+//  9. Verification (III.A): a candidate is rejected if its depth relief (how much nearer its
+//     centre is than its rim, from a least-squares fit of disparity = plane + k rho^2 over the head
+//     ellipse) is below min_relief_m (a poster, a screen) or above max_relief_m, if the in-slice
+//     depth spread (p90 - p10) exceeds max_depth_spread_m (too deep), if its measured width does
+//     not fit its depth (ratio outside min/max_width_ratio), if the strips beside the head are
+//     mostly at the head's own depth (a face printed on a larger board or wall), or if its centre
+//     lies inside an accepted head's box at a similar depth.
+// 10. Optional confirmation by OpenCV's Haar frontal-face cascade inside the head box.
+//
+// The search runs on the images subsampled by search_subsample (2: 320x240 for 640x480); the
+// centre and the verification use the full-resolution disparity.
+#pragma once
+
+#include <filesystem>
+#include <iosfwd>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "headloc/core/rig.h"
+
+namespace headloc {
+
+struct HeadLocatorOptions {
+  // Model (seed Fig. 7).
+  double head_width_m = 0.20;   // a, metres; 0.05..0.5
+  double head_height_m = 0.30;  // b (head and neck), metres; 0.05..0.6
+  double window_scale = 1.2;    // window = window_scale a x window_scale b; 1..2
+  int max_model_bands = 24;     // silhouette rows are grouped into at most this many bands; 4..256
+
+  // Slices.
+  double slice_thickness_m = 0.40;  // T, metres; 0.05..2
+  double slice_step_m = 0.20;       // between slice centres, metres; 0.02..T
+  double min_depth_m = 0.7;         // nearest slice centre, metres; > 0
+  double max_depth_m = 6.5;         // farthest slice centre, metres; > min_depth_m
+  int search_subsample = 2;         // search grid = image / this; 1..4
+  int search_stride = 1;            // window positions every this many grid pixels; 1..8
+  double min_fill = 0.25;           // skip windows whose slice pixels are below this share of the
+                                    // model's area (cheap box-sum test); 0..1
+
+  // Score (eq. 10).
+  double t = 0.7;                 // weight of the shape term C against the skin share P; 0..1
+  double score_threshold = 0.40;  // candidates need s >= this; -1..1
+  double nms_overlap = 0.3;       // drop a candidate overlapping a better one by more than this
+                                  // share of the smaller head box; 0..1
+
+  // Centre.
+  double center_depth_offset_m = 0.075;  // added to the median surface depth, metres; 0..0.3
+
+  // Geometry (Dixon et al. eqs. 4-7).
+  bool use_geometry = true;         // prune windows by head height above the floor
+  bool estimate_floor = true;       // fit the floor to the disparity if the rig has none
+  double min_head_height_m = 0.85;  // head centre above the floor, metres (sitting child)
+  double max_head_height_m = 2.15;  // metres; > min_head_height_m
+  int min_head_px = 8;              // head width a in full-resolution pixels; 2..
+  int max_head_px = 400;            // >= min_head_px
+
+  // Verification (depth-verified-tracking-head-pose.txt III.A).
+  bool verify = true;
+  double min_relief_m = 0.012;       // centre-to-rim relief, metres: flatter is a poster; >= 0
+  double max_relief_m = 0.25;        // more is not a head; > min_relief_m
+  double max_depth_spread_m = 0.30;  // p90 - p10 of the head's in-slice depths, metres; > 0
+  double min_width_ratio = 0.55;     // measured / expected head width; 0..1
+  double max_width_ratio = 1.35;     // > 1
+  double max_side_fill = 0.55;       // share of in-depth pixels in the strips beside the head; 0..1
+  double max_above_fill = 0.35;      // share of in-depth pixels in the strip above the head (a head
+                                     // is the top of a person: more is a body part); 0..1
+
+  // Haar confirmation (OpenCV frontal-face cascade inside the head box); empty = off.
+  std::filesystem::path haar_cascade;
+
+  // Throws OptionError naming the field and the value.
+  void validate() const;
+};
+
+struct HeadDetection {
+  cv::Rect box;            // head box (the model's ellipse a x 0.8b), left rectified pixels
+  cv::Vec3d center_left;   // head centre, metres, left rectified frame
+  double score = 0;        // s of eq. 10
+  double correlation = 0;  // C
+  double skin_share = 0;   // P
+  double relief_m = 0;     // measured centre-to-rim relief (verification), metres
+  double width_ratio = 0;  // measured / expected width
+  double side_fill = 0;    // share of in-depth pixels beside the head
+  double above_fill = 0;   // share of in-depth pixels above the head
+  double height_m = std::numeric_limits<double>::quiet_NaN();  // above the floor, if known
+  int slice = 0;                                               // slice index (0 = farthest)
+  bool haar_confirmed = false;                                 // set only when the cascade is used
+};
+std::ostream& operator<<(std::ostream& os, const HeadDetection& head);
+
+// Why candidates were dropped, for evaluation and tuning.
+struct HeadRejections {
+  int flat = 0;        // relief below min_relief_m
+  int too_deep = 0;    // relief above max, or depth spread above max
+  int size = 0;        // width ratio outside the range
+  int on_surface = 0;  // side strips at the head's depth
+  int covered = 0;     // the strip above the head is at the head's depth
+  int inside = 0;      // inside an accepted head
+  int height = 0;      // 3D centre outside the height range
+  int haar = 0;        // no face found by the cascade
+  int no_depth = 0;    // too few in-slice pixels at full resolution
+};
+
+struct HeadLocatorTiming {
+  double prepare_ms = 0;  // subsampling, slice labels, skin integral, floor fit
+  double search_ms = 0;   // integral images and correlation over all slices
+  double verify_ms = 0;   // NMS, centres, verification, Haar
+  double total_ms = 0;
+};
+
+struct HeadLocatorResult {
+  std::vector<HeadDetection> heads;       // best score first
+  std::vector<HeadDetection> candidates;  // after NMS, before verification (for evaluation)
+  HeadRejections rejections;
+  int slices_searched = 0;               // slices with enough skin-and-depth pixels
+  long long windows_total = 0;           // window positions over all slices searched (no pruning)
+  long long windows_in_geometry = 0;     // of those, inside the geometry look-up table
+  long long windows_scored = 0;          // of those, passing the fill test and scored (C, P)
+  bool floor_known = false;              // a floor plane was used (rig or fitted)
+  std::optional<cv::Vec4d> floor_plane;  // the plane used, n.x + d = 0, left rectified frame
+  HeadLocatorTiming timing;
+};
+
+// Locates heads; built once per rig and options (the silhouettes and look-up tables are
+// precomputed). locate() is const and can be called from several threads.
+class HeadLocator {
+ public:
+  // Throws OptionError for bad options, Error for a rig that fails validation, FileError for a
+  // cascade file that cannot be loaded.
+  HeadLocator(const Rig& rig, const HeadLocatorOptions& options = {});
+  ~HeadLocator();
+  HeadLocator(HeadLocator&&) noexcept;
+  HeadLocator& operator=(HeadLocator&&) noexcept;
+
+  // left_bgr: 8-bit BGR (or grey) rectified left image; disparity: CV_32FC1 (+inf/NaN/<= 0
+  // invalid); skin: CV_8UC1 (non-zero = skin). All three of the rig's image size, else Error
+  // naming the input ("disparity is 320x240, the rig is for 640x480"). No skin or no valid
+  // disparity gives an empty head list.
+  HeadLocatorResult locate(const cv::Mat& left_bgr, const cv::Mat& disparity,
+                           const cv::Mat& skin) const;
+
+  const HeadLocatorOptions& options() const;
+  const Rig& rig() const;
+
+  // Window positions the geometry table admits / all positions, over all slices (the share of the
+  // search the constraints leave, for a known floor).
+  double geometry_admitted_share() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Fits the floor plane to a disparity map by RANSAC over subsampled 3D points: the plane with
+// the most inliers (within tolerance_m) whose normal points up within max_tilt_rad of the
+// camera's -y axis. nullopt when too few points support any such plane.
+std::optional<cv::Vec4d> fit_floor_plane(const Rig& rig, const cv::Mat& disparity,
+                                         double tolerance_m = 0.04, double max_tilt_rad = 1.2,
+                                         unsigned seed = 1);
+
+// The binary head-and-neck silhouette for a window of width x height pixels (CV_8UC1, 1 inside),
+// as the search uses it (bands of constant runs). For tests and figures.
+cv::Mat head_silhouette(int width, int height, const HeadLocatorOptions& options);
+
+// Reference correlation C (the formula above) of binary images I and M of the same size,
+// computed naively. For tests.
+double reference_correlation(const cv::Mat& slice_window, const cv::Mat& model);
+
+}  // namespace headloc

@@ -1,0 +1,77 @@
+// The whole `headloc locate` path for one stereo pair: rectify (rig maps) -> disparity (SAD
+// engine) -> skin mask (trained model, dilated) -> HeadLocator. Also the JSON and overlay outputs
+// of `headloc locate` (DESIGN.md):
+//   {"heads": [{"box": [left, top, width, height], "center": [x, y, z], "score": s, ...}],
+//    "timing_ms": {"rectify": ..., "disparity": ..., "skin": ..., "heads": ..., "total": ...}}
+// boxes in left rectified pixels, centres in metres in the left rectified frame.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include <opencv2/core.hpp>
+
+#include "headloc/core/rig.h"
+#include "headloc/head/head_locator.h"
+#include "headloc/skin/skin_model.h"
+#include "headloc/stereo/disparity.h"
+#include "headloc/stereo/rectifier.h"
+
+namespace headloc {
+
+struct LocatePipelineOptions {
+  bool rectify = true;         // false: the pair is already rectified (synthetic, replay)
+  DisparityOptions disparity;  // max_disparity must cover the nearest head (f B / z_min)
+  SkinClassifierOptions skin;
+  HeadLocatorOptions head;
+
+  // The defaults headloc uses for 640x480 workcell rigs (max disparity 64, block 9).
+  static LocatePipelineOptions workcell_defaults();
+  // Throws OptionError naming the field ("disparity.block = 4: ...").
+  void validate() const;
+};
+
+struct LocateTiming {
+  double rectify_ms = 0, disparity_ms = 0, skin_ms = 0, heads_ms = 0, total_ms = 0;
+};
+
+struct LocateResult {
+  HeadLocatorResult heads;
+  cv::Mat left_rectified, right_rectified;  // 8-bit BGR
+  cv::Mat disparity;                        // CV_32FC1, +inf invalid
+  cv::Mat skin;                             // CV_8UC1, 255 skin
+  LocateTiming timing;
+};
+
+// Built once per rig, skin model and options; run() per frame. Not thread-safe (the disparity
+// engine owns its buffers): one pipeline per thread.
+class LocatePipeline {
+ public:
+  // Throws OptionError / Error for bad options, rig or model.
+  LocatePipeline(const Rig& rig, const SkinModel& skin_model, const LocatePipelineOptions& options);
+  // left, right: raw (or rectified, when options.rectify is false) 8-bit BGR images of the rig's
+  // size. Throws Error naming the image for a wrong size or type.
+  const LocateResult& run(const cv::Mat& left, const cv::Mat& right);
+
+  const HeadLocator& locator() const { return locator_; }
+
+ private:
+  Rig rig_;
+  LocatePipelineOptions options_;
+  Rectifier rectifier_;
+  DisparityEngine disparity_;
+  SkinClassifier skin_;
+  HeadLocator locator_;
+  LocateResult result_;
+};
+
+// The JSON document of `headloc locate` (compact, one head per line).
+std::string locate_json(const HeadLocatorResult& heads, const LocateTiming& timing);
+// Writes it atomically. Throws FileError.
+void write_locate_json(const std::filesystem::path& path, const HeadLocatorResult& heads,
+                       const LocateTiming& timing);
+
+// The left image with each head's box, distance (m) and score drawn on it.
+cv::Mat draw_heads(const cv::Mat& left_bgr, const std::vector<HeadDetection>& heads);
+
+}  // namespace headloc
