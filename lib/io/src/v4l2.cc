@@ -271,7 +271,10 @@ FrameRead V4l2PairSource::read(std::chrono::milliseconds timeout) {
     }
     const auto now = std::chrono::steady_clock::now();
     if (now >= deadline) return out;  // kTimeout
-    pollfd fds[2] = {{cameras_[0]->fd(), POLLIN, 0}, {cameras_[1]->fd(), POLLIN, 0}};
+    // Only the side still waiting for a frame is read: a pending frame keeps its place until it
+    // pairs or is found too old.
+    pollfd fds[2] = {{cameras_[0]->fd(), static_cast<short>(pending_[0] ? 0 : POLLIN), 0},
+                     {cameras_[1]->fd(), static_cast<short>(pending_[1] ? 0 : POLLIN), 0}};
     const int wait_ms =
         static_cast<int>(std::chrono::ceil<std::chrono::milliseconds>(deadline - now).count());
     const int ready = sys_->poll(fds, 2, wait_ms);
@@ -282,7 +285,8 @@ FrameRead V4l2PairSource::read(std::chrono::milliseconds timeout) {
     }
     for (int side = 0; side < 2; ++side) {
       if (ready <= 0) break;
-      if (!(fds[side].revents & (POLLIN | POLLERR | POLLHUP | POLLNVAL))) continue;
+      if (pending_[side] || !(fds[side].revents & (POLLIN | POLLERR | POLLHUP | POLLNVAL)))
+        continue;
       V4l2Camera::GrabResult g = cameras_[side]->grab();
       if (g.status == V4l2Camera::Grab::kLost ||
           (fds[side].revents & (POLLERR | POLLHUP | POLLNVAL) &&
@@ -294,7 +298,6 @@ FrameRead V4l2PairSource::read(std::chrono::milliseconds timeout) {
         return out;
       }
       if (g.status != V4l2Camera::Grab::kImage) continue;
-      if (pending_[side]) ++stats_.unpaired;  // replaced before a partner came
       pending_[side] = std::move(g.image);
     }
   }

@@ -54,8 +54,8 @@ std::ostream& operator<<(std::ostream& os, const Track& track);
 struct TrackerUpdate {
   std::vector<int> measurement_track;  // per measurement: index into tracks, -1 = none (not
                                        // possible after update: unmatched ones start tracks)
-  std::vector<std::uint64_t> born;  // ids started this frame
-  std::vector<std::uint64_t> died;  // ids deleted this frame
+  std::vector<std::uint64_t> born;     // ids started this frame
+  std::vector<std::uint64_t> died;     // ids deleted this frame
   double time_ms = 0;
 };
 

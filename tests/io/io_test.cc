@@ -1,0 +1,290 @@
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "fake_v4l2.h"
+#include "headloc/core/error.h"
+#include "headloc/core/image_io.h"
+#include "headloc/io/replay.h"
+#include "headloc/io/v4l2.h"
+
+namespace headloc {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using testing_v4l2::FakeFrame;
+using testing_v4l2::FakeV4l2;
+
+constexpr std::int64_t kMs = 1000000;
+
+fs::path temp_dir(const std::string& name) {
+  const fs::path p =
+      fs::temp_directory_path() / ("headloc_io_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p;
+}
+
+cv::Mat pattern(int seed, cv::Size size = {64, 48}) {
+  cv::Mat img(size, CV_8UC3);
+  cv::RNG rng(static_cast<std::uint64_t>(seed));
+  rng.fill(img, cv::RNG::UNIFORM, 0, 256);
+  return img;
+}
+
+std::string error_of(const std::function<void()>& fn) {
+  try {
+    fn();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+#define EXPECT_CONTAINS(text, part) \
+  EXPECT_NE(std::string(text).find(part), std::string::npos) << "message: " << (text)
+
+TEST(Replay, RecorderAndReplayRoundTrip) {
+  const fs::path dir = temp_dir("roundtrip");
+  {
+    ReplayRecorder rec(dir / "rec");
+    for (int i = 0; i < 3; ++i) {
+      StereoFrame f;
+      f.left = pattern(i);
+      f.right = pattern(10 + i);
+      f.t_left_ns = 1000 * kMs + i * 33 * kMs;
+      f.t_right_ns = f.t_left_ns + 2 * kMs;
+      EXPECT_EQ(rec.write(f), i == 0 ? "0000" : i == 1 ? "0001" : "0002");
+    }
+    EXPECT_EQ(rec.written(), 3u);
+  }
+  const auto entries = list_replay(dir / "rec");
+  ASSERT_EQ(entries.size(), 3u);
+  EXPECT_EQ(entries[2].name, "0002");
+  EXPECT_EQ(entries[2].t_left_ns, 1000 * kMs + 66 * kMs);
+  EXPECT_EQ(entries[2].t_right_ns, 1000 * kMs + 68 * kMs);
+  ReplayOptions o;
+  o.rebase_timestamps = false;
+  ReplaySource src(dir / "rec", o);
+  for (int i = 0; i < 3; ++i) {
+    const FrameRead r = src.read(100ms);
+    ASSERT_EQ(r.status, ReadStatus::kFrame);
+    EXPECT_EQ(cv::norm(r.frame.left, pattern(i), cv::NORM_INF), 0);  // PNG is lossless
+    EXPECT_EQ(cv::norm(r.frame.right, pattern(10 + i), cv::NORM_INF), 0);
+    EXPECT_EQ(r.frame.t_right_ns - r.frame.t_left_ns, 2 * kMs);
+    ASSERT_TRUE(r.frame.recording_time_s);
+    EXPECT_NEAR(*r.frame.recording_time_s, i * 0.033, 1e-9);
+  }
+  EXPECT_EQ(src.read(100ms).status, ReadStatus::kEnd);
+  EXPECT_EQ(src.stats().delivered, 3u);
+  // A second recording into the same folder is refused.
+  EXPECT_CONTAINS(error_of([&] { ReplayRecorder again(dir / "rec"); }),
+                  "already holds a recording");
+  fs::remove_all(dir);
+}
+
+TEST(Replay, JpegFramesWithoutTimestampsUseTheNominalRate) {
+  const fs::path dir = temp_dir("jpg");
+  fs::create_directories(dir / "frames");
+  for (int i = 0; i < 2; ++i) {
+    cv::imwrite((dir / "frames" / ("000" + std::to_string(i) + "_left.jpg")).string(), pattern(i));
+    cv::imwrite((dir / "frames" / ("000" + std::to_string(i) + "_right.jpg")).string(), pattern(i));
+  }
+  ReplaySource src(dir);
+  EXPECT_EQ(src.size(), 2u);
+  src.read(10ms);
+  const FrameRead r = src.read(10ms);
+  ASSERT_EQ(r.status, ReadStatus::kFrame);
+  EXPECT_EQ(r.frame.name, "0001");
+  EXPECT_NEAR(*r.frame.recording_time_s, 1.0 / 30, 1e-9);
+  EXPECT_EQ(r.frame.t_left_ns, r.frame.t_right_ns);
+  EXPECT_LT(std::abs(r.frame.t_left_ns - steady_now_ns()), 1000 * kMs);  // rebased to now
+  fs::remove_all(dir);
+}
+
+TEST(Replay, MalformedFoldersAreClearErrors) {
+  const fs::path dir = temp_dir("bad");
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir / "nope"); }), "no such directory");
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir); }), "expected frames/NNNN_left.png");
+  fs::create_directories(dir / "frames");
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir); }), "holds no frames");
+  cv::imwrite((dir / "frames" / "0000_left.png").string(), pattern(0));
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir); }), "has no right partner");
+  cv::imwrite((dir / "frames" / "0000_right.png").string(), pattern(0));
+  std::ofstream(dir / "timestamps.csv") << "frame,t_left_ns,t_right_ns\n0000,12x,13\n";
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir); }), "line 2: t_left_ns = '12x'");
+  std::ofstream(dir / "timestamps.csv") << "0000,12\n";
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir); }), "expected frame,t_left_ns,t_right_ns");
+  std::ofstream(dir / "frames" / "0001_left.png") << "not a png";
+  std::ofstream(dir / "frames" / "0001_right.png") << "not a png";
+  std::ofstream(dir / "timestamps.csv") << "";
+  ReplaySource src(dir);
+  EXPECT_EQ(src.read(10ms).status, ReadStatus::kFrame);
+  EXPECT_THROW(src.read(10ms), FileError);  // the broken image names itself
+  fs::remove_all(dir);
+}
+
+TEST(Replay, ReplayRateParsing) {
+  EXPECT_EQ(parse_replay_rate("max"), 0);
+  EXPECT_EQ(parse_replay_rate("30"), 30);
+  EXPECT_CONTAINS(error_of([] { parse_replay_rate("fast"); }), "--replay-rate = fast");
+  EXPECT_CONTAINS(error_of([] { parse_replay_rate("-5"); }), "--replay-rate = -5");
+  EXPECT_CONTAINS(error_of([] { parse_replay_rate("30fps"); }), "'max' or a frame rate");
+}
+
+TEST(Replay, AFixedRateDropsFramesALateReaderMissed) {
+  const fs::path dir = temp_dir("rate");
+  {
+    ReplayRecorder rec(dir);
+    for (int i = 0; i < 20; ++i) rec.write({pattern(i), pattern(i), 0, 0, "", 0, std::nullopt});
+  }
+  ReplayOptions o;
+  o.rate_fps = 200;  // 5 ms per frame
+  ReplaySource src(dir, o);
+  ASSERT_EQ(src.read(100ms).status, ReadStatus::kFrame);       // frame 0 at t0
+  std::this_thread::sleep_for(std::chrono::milliseconds(52));  // ~10 periods late
+  const FrameRead r = src.read(100ms);
+  ASSERT_EQ(r.status, ReadStatus::kFrame);
+  const int index = std::stoi(r.frame.name);
+  EXPECT_GE(index, 9);  // the newest due frame, not frame 1
+  EXPECT_EQ(src.stats().dropped, static_cast<std::uint64_t>(index - 1));
+  std::uint64_t frames = 2;
+  while (src.read(100ms).status == ReadStatus::kFrame) ++frames;
+  EXPECT_EQ(frames + src.stats().dropped, 20u);  // every frame delivered or counted
+  fs::remove_all(dir);
+}
+
+std::vector<std::uint8_t> mjpeg(const cv::Mat& img) {
+  std::vector<std::uint8_t> bytes;
+  cv::imencode(".jpg", img, bytes);
+  return bytes;
+}
+
+std::shared_ptr<FakeV4l2> fake_pair(std::uint32_t format = V4L2_PIX_FMT_MJPEG) {
+  auto fake = std::make_shared<FakeV4l2>();
+  fake->add("/dev/video0").pixelformat = format;
+  fake->add("/dev/video2").pixelformat = format;
+  return fake;
+}
+
+V4l2PairOptions small_pair(PixelFormat format = PixelFormat::kMjpeg) {
+  V4l2PairOptions o;
+  o.camera.width = 64;
+  o.camera.height = 48;
+  o.camera.format = format;
+  o.max_skew_ms = 5;
+  return o;
+}
+
+TEST(V4l2, MissingDeviceFailsWithAClearMessage) {
+  // The real kernel path: no camera is attached here.
+  const std::string m = error_of([] { V4l2Camera cam("/dev/video97", V4l2Options{}); });
+  EXPECT_CONTAINS(m, "/dev/video97");
+  EXPECT_CONTAINS(m, "is the camera plugged in?");
+  const std::string p =
+      error_of([] { V4l2PairSource src("/dev/video98", "/dev/video99", V4l2PairOptions{}); });
+  EXPECT_CONTAINS(p, "/dev/video98");
+}
+
+TEST(V4l2, RefusedFormatAndNonCaptureDevicesAreNamed) {
+  auto fake = fake_pair(V4L2_PIX_FMT_YUYV);
+  fake->camera("/dev/video0").width = 64;
+  fake->camera("/dev/video0").height = 48;
+  V4l2Options o = small_pair().camera;
+  const std::string m = error_of([&] { V4l2Camera cam("/dev/video0", o, fake); });
+  EXPECT_CONTAINS(m, "asked for 64x48 MJPG, the driver offers 64x48 YUYV");
+  fake->camera("/dev/video2").capture = false;
+  EXPECT_CONTAINS(error_of([&] { V4l2Camera cam("/dev/video2", o, fake); }),
+                  "not a video capture device");
+  EXPECT_EQ(fake->open_fds(), 0);  // nothing leaked on failure
+}
+
+TEST(V4l2, PairsByNearestTimestampWithinTheSkew) {
+  auto fake = fake_pair();
+  for (auto* p : {"/dev/video0", "/dev/video2"}) {
+    fake->camera(p).width = 64;
+    fake->camera(p).height = 48;
+  }
+  V4l2PairSource src("/dev/video0", "/dev/video2", small_pair(), fake);
+  cv::Mat l(48, 64, CV_8UC3), r;  // smooth, so that JPEG keeps it close
+  for (int y = 0; y < l.rows; ++y)
+    for (int x = 0; x < l.cols; ++x) l.at<cv::Vec3b>(y, x) = cv::Vec3b(4 * x, 5 * y, 128);
+  r = l.clone();
+  // Left frames at 0, 33, 66 ms; the right misses its first frame and is 2 ms late after.
+  fake->push("/dev/video0", {mjpeg(l), 1000 * kMs, 0});
+  fake->push("/dev/video0", {mjpeg(l), 1033 * kMs, 1});
+  fake->push("/dev/video2", {mjpeg(r), 1035 * kMs, 1});
+  fake->push("/dev/video0", {mjpeg(l), 1066 * kMs, 2});
+  fake->push("/dev/video2", {mjpeg(r), 1068 * kMs, 2});
+  FrameRead a = src.read(50ms);
+  ASSERT_EQ(a.status, ReadStatus::kFrame) << a.message;
+  EXPECT_EQ(a.frame.t_left_ns, 1033 * kMs);
+  EXPECT_EQ(a.frame.t_right_ns, 1035 * kMs);
+  EXPECT_EQ(a.frame.left.size(), cv::Size(64, 48));
+  EXPECT_LT(cv::norm(a.frame.left, l, cv::NORM_L1) / static_cast<double>(l.total() * 3), 3.0);
+  FrameRead b = src.read(50ms);
+  ASSERT_EQ(b.status, ReadStatus::kFrame);
+  EXPECT_EQ(b.frame.t_left_ns, 1066 * kMs);
+  EXPECT_EQ(src.stats().delivered, 2u);
+  EXPECT_EQ(src.stats().unpaired, 1u);  // the lonely left frame at 1000 ms
+  EXPECT_EQ(src.read(20ms).status, ReadStatus::kTimeout);
+  // The driver skipped sequence 3..4 on the right.
+  fake->push("/dev/video0", {mjpeg(l), 1166 * kMs, 5});
+  fake->push("/dev/video2", {mjpeg(r), 1166 * kMs, 5});
+  ASSERT_EQ(src.read(50ms).status, ReadStatus::kFrame);
+  EXPECT_EQ(src.stats().driver_dropped, 4u);  // 2 per camera
+}
+
+TEST(V4l2, YuyvIsConvertedToBgr) {
+  auto fake = fake_pair(V4L2_PIX_FMT_YUYV);
+  for (auto* p : {"/dev/video0", "/dev/video2"}) {
+    fake->camera(p).width = 64;
+    fake->camera(p).height = 48;
+  }
+  V4l2PairSource src("/dev/video0", "/dev/video2", small_pair(PixelFormat::kYuyv), fake);
+  // Mid grey in YUYV: Y = 128, U = V = 128.
+  const std::vector<std::uint8_t> grey(64 * 48 * 2, 128);
+  fake->push("/dev/video0", {grey, 5 * kMs, 0});
+  fake->push("/dev/video2", {grey, 5 * kMs, 0});
+  const FrameRead r = src.read(50ms);
+  ASSERT_EQ(r.status, ReadStatus::kFrame);
+  const cv::Scalar mean = cv::mean(r.frame.left);
+  EXPECT_NEAR(mean[0], 128, 3);
+  EXPECT_NEAR(mean[2], 128, 3);
+}
+
+TEST(V4l2, AnUnpluggedCameraIsReportedAsLost) {
+  auto fake = fake_pair();
+  for (auto* p : {"/dev/video0", "/dev/video2"}) {
+    fake->camera(p).width = 64;
+    fake->camera(p).height = 48;
+  }
+  V4l2PairSource src("/dev/video0", "/dev/video2", small_pair(), fake);
+  fake->camera("/dev/video2").unplugged = true;
+  const FrameRead r = src.read(50ms);
+  EXPECT_EQ(r.status, ReadStatus::kLost);
+  EXPECT_CONTAINS(r.message, "right camera /dev/video2");
+}
+
+TEST(V4l2, CorruptMjpegIsSkippedAndCounted) {
+  auto fake = fake_pair();
+  for (auto* p : {"/dev/video0", "/dev/video2"}) {
+    fake->camera(p).width = 64;
+    fake->camera(p).height = 48;
+  }
+  V4l2Camera cam("/dev/video0", small_pair().camera, fake);
+  fake->push("/dev/video0", {{0xff, 0xd8, 0x00, 0x01}, 1, 0});
+  const auto g = cam.grab();
+  EXPECT_EQ(g.status, V4l2Camera::Grab::kNone);
+  EXPECT_EQ(cam.decode_failures(), 1u);
+  EXPECT_EQ(cam.grab().status, V4l2Camera::Grab::kNone);  // nothing more
+}
+
+}  // namespace
+}  // namespace headloc
