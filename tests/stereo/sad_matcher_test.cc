@@ -117,3 +117,40 @@ TEST(SadMatcher, RecoversAKnownShiftOfARealImage) {
 
 }  // namespace
 }  // namespace headloc
+
+namespace headloc {
+namespace {
+
+// The per-frame interest operator (integer sums) against the plain float version.
+TEST(InterestOperator, AgreesWithThePlainVersion) {
+  const cv::Mat gray = load_image(kData + "tsukuba/im3.png", ImageMode::kGray);
+  for (const InterestOptions o : {InterestOptions{1, 1.0f, 9}, InterestOptions{1, 3.5f, 5},
+                                  InterestOptions{3, 2.0f, 9}, InterestOptions{9, 1.0f, 3}}) {
+    cv::Mat plain, fast;
+    interest_mask(gray, o, plain);
+    InterestOperator op(o);
+    op.compute(gray, fast);
+    const int rejected = cv::countNonZero(plain == 0);
+    EXPECT_GT(rejected, 100) << "k " << o.k << " t " << o.threshold;
+    EXPECT_EQ(cv::countNonZero(plain != fast), 0) << "k " << o.k << " t " << o.threshold;
+  }
+}
+
+// Wider than 128 disparities: the kernel's general (non-specialised) path.
+TEST(SadMatcher, ManyDisparitiesAgreeWithReference) {
+  const cv::Rect roi(20, 100, 400, 31);
+  const cv::Mat l = load_image(kData + "aloe/aloeL.jpg", ImageMode::kGray)(roi).clone();
+  const cv::Mat r = load_image(kData + "aloe/aloeR.jpg", ImageMode::kGray)(roi).clone();
+  DisparityOptions o;
+  o.max_disparity = 170;
+  o.block = 7;
+  o.interest_threshold = 0;
+  o.prefilter = Prefilter::kNone;
+  o.interpolate = false;
+  DisparityEngine engine(o);
+  const cv::Mat measured = engine.compute(l, r).measured;
+  EXPECT_EQ(count_differences(measured, reference_sad_disparity(l, r, cv::Mat(), o)), 0);
+}
+
+}  // namespace
+}  // namespace headloc

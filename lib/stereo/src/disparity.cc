@@ -1,6 +1,7 @@
 #include "headloc/stereo/disparity.h"
 
 #include <algorithm>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -26,15 +27,32 @@ double finite_share(const cv::Mat& disparity) {
   return static_cast<double>(finite) / static_cast<double>(disparity.total());
 }
 
-// clamp(Sobel_x / 8, -cap, cap) + cap as 8-bit (Sobel's x kernel has gain 8 on a ramp).
-void x_sobel(const cv::Mat& gray, int cap, cv::Mat& scratch, cv::Mat& out) {
-  cv::Sobel(gray, scratch, CV_16S, 1, 0, 3, 1.0, 0.0, cv::BORDER_REPLICATE);
+// clamp(floor(Sobel_x / 8), -cap, cap) + cap as 8-bit (Sobel's x kernel has gain 8 on a ramp),
+// borders replicated. One pass, no temporary; the inner loop vectorises.
+void x_sobel(const cv::Mat& gray, int cap, cv::Mat& out) {
+  const int w = gray.cols, h = gray.rows;
   out.create(gray.size(), CV_8UC1);
-  for (int y = 0; y < gray.rows; ++y) {
-    const int16_t* s = scratch.ptr<int16_t>(y);
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* up = gray.ptr<uint8_t>(std::max(y - 1, 0));
+    const uint8_t* mid = gray.ptr<uint8_t>(y);
+    const uint8_t* down = gray.ptr<uint8_t>(std::min(y + 1, h - 1));
     uint8_t* o = out.ptr<uint8_t>(y);
-    for (int x = 0; x < gray.cols; ++x)
-      o[x] = static_cast<uint8_t>(std::clamp(s[x] / 8, -cap, cap) + cap);
+    const auto at = [&](int x) {
+      const int xm = std::max(x - 1, 0), xp = std::min(x + 1, w - 1);
+      const int s = (up[xp] - up[xm]) + 2 * (mid[xp] - mid[xm]) + (down[xp] - down[xm]);
+      return static_cast<uint8_t>(std::clamp(s >> 3, -cap, cap) + cap);
+    };
+    if (w < 3) {
+      for (int x = 0; x < w; ++x) o[x] = at(x);
+      continue;
+    }
+    o[0] = at(0);
+    for (int x = 1; x < w - 1; ++x) {
+      const int s =
+          (up[x + 1] - up[x - 1]) + 2 * (mid[x + 1] - mid[x - 1]) + (down[x + 1] - down[x - 1]);
+      o[x] = static_cast<uint8_t>(std::clamp(s >> 3, -cap, cap) + cap);
+    }
+    o[w - 1] = at(w - 1);
   }
 }
 
@@ -59,7 +77,8 @@ void DisparityOptions::validate() const {
 }
 
 struct DisparityEngine::Buffers {
-  cv::Mat left_gray, right_gray, interest, left_filtered, right_filtered, sobel;
+  cv::Mat left_gray, right_gray, interest, left_filtered, right_filtered;
+  std::optional<InterestOperator> interest_operator;
   std::vector<detail::SadScratch> scratch;
   detail::SadBandFn band = nullptr;
   DisparityResult result;
@@ -70,6 +89,9 @@ DisparityEngine::DisparityEngine(const DisparityOptions& options)
   options_.validate();
   buffers_->band = detail::select_sad_band();
   buffers_->scratch.resize(static_cast<size_t>(options_.threads));
+  if (options_.interest_threshold > 0)
+    buffers_->interest_operator.emplace(
+        InterestOptions{options_.interest_k, options_.interest_threshold, options_.block});
 }
 
 DisparityEngine::~DisparityEngine() = default;
@@ -90,22 +112,28 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
     throw OptionError("block = " + std::to_string(o.block) + ": the image (" + describe(left) +
                       ") must be larger than the window");
   Buffers& b = *buffers_;
-  const cv::Mat& lg = left.channels() == 1 ? left : (b.left_gray = to_gray(left));
-  const cv::Mat& rg = right.channels() == 1 ? right : (b.right_gray = to_gray(right));
+  if (left.channels() != 1) {
+    cv::cvtColor(left, b.left_gray,
+                 left.channels() == 4 ? cv::COLOR_BGRA2GRAY : cv::COLOR_BGR2GRAY);
+    cv::cvtColor(right, b.right_gray,
+                 right.channels() == 4 ? cv::COLOR_BGRA2GRAY : cv::COLOR_BGR2GRAY);
+  }
+  const cv::Mat& lg = left.channels() == 1 ? left : b.left_gray;
+  const cv::Mat& rg = right.channels() == 1 ? right : b.right_gray;
   DisparityResult& res = b.result;
   res.timing = {};
 
   Stopwatch watch;
-  if (o.interest_threshold > 0) {
-    interest_mask(lg, {o.interest_k, o.interest_threshold, o.block}, b.interest);
+  if (b.interest_operator) {
+    b.interest_operator->compute(lg, b.interest);
   } else {
     b.interest.release();
   }
   const cv::Mat* match_left = &lg;
   const cv::Mat* match_right = &rg;
   if (o.prefilter == Prefilter::kXSobel) {
-    x_sobel(lg, o.prefilter_cap, b.sobel, b.left_filtered);
-    x_sobel(rg, o.prefilter_cap, b.sobel, b.right_filtered);
+    x_sobel(lg, o.prefilter_cap, b.left_filtered);
+    x_sobel(rg, o.prefilter_cap, b.right_filtered);
     match_left = &b.left_filtered;
     match_right = &b.right_filtered;
   }

@@ -1,6 +1,7 @@
 #include "headloc/stereo/interest.h"
 
 #include <algorithm>
+#include <limits>
 #include <string>
 
 #include <opencv2/imgproc.hpp>
@@ -70,6 +71,66 @@ void interest_mask(const cv::Mat& gray, const InterestOptions& o, cv::Mat& mask)
   }
   const cv::Mat response = interest_response(gray, o);
   cv::compare(response, o.threshold, mask, cv::CMP_GT);
+}
+
+InterestOperator::InterestOperator(const InterestOptions& options) : options_(options) {
+  options_.validate();
+}
+
+// |I * W_j| of eq. 7 is a difference of two block sums; summed over the B x B window in int32 it is
+// exact, and "mean > t" becomes "sum > t B^2 k^2". Border handling as in interest_response: a
+// direction whose taps leave the image does not count (its sum is set to the maximum), and the
+// window sum replicates the border.
+void InterestOperator::compute(const cv::Mat& gray, cv::Mat& mask) {
+  CV_Assert(gray.type() == CV_8UC1);
+  const InterestOptions& o = options_;
+  if (o.threshold <= 0) {
+    mask.create(gray.size(), CV_8UC1);
+    mask.setTo(255);
+    return;
+  }
+  const int w = gray.cols, h = gray.rows, k = o.k;
+  // k = 1 (the default): the differences are 8-bit and a window sum of them fits 16 bits for
+  // B <= 15, so every step runs on OpenCV's 8/16-bit vector code. Larger k: 32-bit.
+  const bool small = k == 1 && o.window <= 15;
+  const int work_type = small ? CV_16U : CV_32S;
+  if (k == 1) {
+    block_ = gray;
+  } else {
+    cv::boxFilter(gray, block_, CV_32S, cv::Size(k, k), cv::Point(-1, -1), false,
+                  cv::BORDER_REPLICATE);
+  }
+  const int dx[4][2] = {{-k, k}, {0, 0}, {k, -k}, {k, -k}};
+  const int dy[4][2] = {{-k, k}, {-k, k}, {-k, k}, {0, 0}};
+  diff_.create(h, w, small ? CV_8UC1 : CV_32SC1);
+  const double no_evidence = small ? 65535.0 : static_cast<double>(std::numeric_limits<int>::max());
+  for (int j = 0; j < 4; ++j) {
+    diff_.setTo(0);
+    const int x0 = std::max({0, -dx[j][0], -dx[j][1]}),
+              x1 = std::min({w, w - dx[j][0], w - dx[j][1]});
+    const int y0 = std::max({0, -dy[j][0], -dy[j][1]}),
+              y1 = std::min({h, h - dy[j][0], h - dy[j][1]});
+    if (x1 > x0 && y1 > y0) {
+      const cv::Rect inside(x0, y0, x1 - x0, y1 - y0);
+      cv::Mat dst = diff_(inside);
+      cv::absdiff(block_(inside + cv::Point(dx[j][0], dy[j][0])),
+                  block_(inside + cv::Point(dx[j][1], dy[j][1])), dst);
+    }
+    cv::boxFilter(diff_, sum_, work_type, cv::Size(o.window, o.window), cv::Point(-1, -1), false,
+                  cv::BORDER_REPLICATE);
+    if (y0 > 0) sum_.rowRange(0, y0).setTo(no_evidence);
+    if (y1 < h) sum_.rowRange(y1, h).setTo(no_evidence);
+    if (x0 > 0) sum_.colRange(0, x0).setTo(no_evidence);
+    if (x1 < w) sum_.colRange(x1, w).setTo(no_evidence);
+    if (j == 0) {
+      sum_.copyTo(min_sum_);
+    } else {
+      cv::min(min_sum_, sum_, min_sum_);
+    }
+  }
+  // sum / (B^2 k^2) > t  <=>  sum > t B^2 k^2.
+  const double limit = static_cast<double>(o.threshold) * o.window * o.window * k * k;
+  cv::compare(min_sum_, limit, mask, cv::CMP_GT);
 }
 
 }  // namespace headloc

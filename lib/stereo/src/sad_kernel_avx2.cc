@@ -1,11 +1,19 @@
-// The SAD row kernel with AVX2 intrinsics (compiled with -mavx2; chosen at run time).
+// The SAD row kernel with AVX2 intrinsics (compiled with -mavx2; chosen at run time). Same contract
+// as the plain kernel of sad_kernel_impl.h and the reference; tests check all three agree exactly.
 //
-// Same contract and layout as sad_kernel_impl.h (which the generic build compiles from plain
-// loops), but fused per disparity: for each d the column sums are slid one row, then one pass over
-// x forms the window sums, stores them and updates both the left and the right winner-take-all
-// while the row is in L1. Costs are uint16; for the signed compares of AVX2 they are biased by
-// 0x8000, which maps unsigned order onto signed order. The last chunk of a row is processed as an
-// overlapping chunk that ends at the row's end: min updates are idempotent, so this is exact.
+// Layout: pixel-major, C[x][j] with the disparity lanes reversed, j = Dp - 1 - d (Dp = D rounded
+// up to 32). Then, for one x, the right pixels x - d of all lanes are the contiguous run
+// x - Dp + 1 .. x, so
+//  - the column sums of one x read one contiguous run of the right row (no reversed copy),
+//  - the window sum along x is a running sum in registers, O(1) per cost whatever the block size:
+//    acc(x) = acc(x - 1) + colsum[x + r] - colsum[x - r - 1], with colsum[x + r] slid by one row
+//    in the same step,
+//  - the right image's winner-take-all is a contiguous min-update of an array indexed by the
+//    right pixel, and the left one a horizontal minimum (phminposuw) of the lanes.
+// Costs are uint16 (B^2 * 255 <= 57375 for B <= 15); modular arithmetic keeps the running sums
+// exact. Lanes outside the search (d >= D, or a window leaving the right image) are forced to
+// 0xFFFF, above every real cost, and never win. For the signed compares of AVX2 the right
+// winner-take-all biases costs by 0x8000, which maps unsigned order onto signed order.
 #include <immintrin.h>
 
 #include <algorithm>
@@ -19,163 +27,203 @@
 namespace headloc::detail {
 namespace {
 
-constexpr int kPad = 32;  // bytes of zeros after each padded image row
+constexpr int kMaxPairs = 32;  // 32 pairs of 16 lanes = 1024 disparities
 
-// cs[x] += |li[x] - ri[x - d]| - |lo[x] - ro[x - d]| for x in [d, width), in chunks of 32 that may
-// run past width into the padded part of cs (never read).
-inline void slide_colsum(const uint8_t* li, const uint8_t* ri, const uint8_t* lo, const uint8_t* ro,
-                         int d, int width, uint16_t* cs) {
-  for (int x = d; x < width; x += 32) {
-    const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(li + x));
-    const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(ri + x - d));
-    const __m256i e = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(lo + x));
-    const __m256i f = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(ro + x - d));
+struct Rows {
+  const uint8_t* left_in;   // the row entering the window (x indexed)
+  const uint8_t* right_in;  // padded: right_in[k + Dp] = right(k), zeros for k < 0
+  const uint8_t* left_out;  // the row leaving the window
+  const uint8_t* right_out;
+};
+
+// colsum[x][j] += |Lin(x) - Rin(x - d)| - |Lout(x) - Rout(x - d)| for every lane of column x.
+// Returns nothing; the updated lanes are also written back to memory.
+template <int P>
+inline void slide_column(const Rows& rows, int x, int pairs, uint16_t* column, __m256i* updated) {
+  const __m256i a = _mm256_set1_epi8(static_cast<char>(rows.left_in[x]));
+  const __m256i e = _mm256_set1_epi8(static_cast<char>(rows.left_out[x]));
+  const int n = P > 0 ? P : pairs;
+  for (int p = 0; p < n; ++p) {
+    // Lanes j = 32p .. 32p + 31 see right pixels x - Dp + 1 + j: padded index x + 1 + 32p.
+    const __m256i b =
+        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rows.right_in + x + 1 + 32 * p));
+    const __m256i f =
+        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rows.right_out + x + 1 + 32 * p));
     const __m256i din = _mm256_or_si256(_mm256_subs_epu8(a, b), _mm256_subs_epu8(b, a));
     const __m256i dout = _mm256_or_si256(_mm256_subs_epu8(e, f), _mm256_subs_epu8(f, e));
-    const __m256i in_lo = _mm256_cvtepu8_epi16(_mm256_castsi256_si128(din));
-    const __m256i in_hi = _mm256_cvtepu8_epi16(_mm256_extracti128_si256(din, 1));
-    const __m256i out_lo = _mm256_cvtepu8_epi16(_mm256_castsi256_si128(dout));
-    const __m256i out_hi = _mm256_cvtepu8_epi16(_mm256_extracti128_si256(dout, 1));
-    __m256i* c0 = reinterpret_cast<__m256i*>(cs + x);
-    __m256i* c1 = reinterpret_cast<__m256i*>(cs + x + 16);
-    _mm256_storeu_si256(c0,
-                        _mm256_add_epi16(_mm256_loadu_si256(c0), _mm256_sub_epi16(in_lo, out_lo)));
-    _mm256_storeu_si256(c1,
-                        _mm256_add_epi16(_mm256_loadu_si256(c1), _mm256_sub_epi16(in_hi, out_hi)));
+    const __m256i delta_lo = _mm256_sub_epi16(_mm256_cvtepu8_epi16(_mm256_castsi256_si128(din)),
+                                              _mm256_cvtepu8_epi16(_mm256_castsi256_si128(dout)));
+    const __m256i delta_hi =
+        _mm256_sub_epi16(_mm256_cvtepu8_epi16(_mm256_extracti128_si256(din, 1)),
+                         _mm256_cvtepu8_epi16(_mm256_extracti128_si256(dout, 1)));
+    __m256i* c = reinterpret_cast<__m256i*>(column) + 2 * p;
+    const __m256i lo = _mm256_add_epi16(_mm256_load_si256(c), delta_lo);
+    const __m256i hi = _mm256_add_epi16(_mm256_load_si256(c + 1), delta_hi);
+    _mm256_store_si256(c, lo);
+    _mm256_store_si256(c + 1, hi);
+    updated[2 * p] = lo;
+    updated[2 * p + 1] = hi;
   }
 }
 
-template <int R>
-inline __m256i box_sum(const uint16_t* cs, int x) {
-  __m256i acc = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(cs + x - R));
-  for (int k = -R + 1; k <= R; ++k)
-    acc = _mm256_add_epi16(acc, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(cs + x + k)));
-  return acc;
-}
-
-inline void wta_update(int16_t* best, uint16_t* best_d, int i, __m256i biased, __m256i dv) {
-  __m256i* pb = reinterpret_cast<__m256i*>(best + i);
-  __m256i* pd = reinterpret_cast<__m256i*>(best_d + i);
-  const __m256i b = _mm256_loadu_si256(pb);
-  const __m256i better = _mm256_cmpgt_epi16(b, biased);
-  _mm256_storeu_si256(pb, _mm256_min_epi16(b, biased));
-  _mm256_storeu_si256(pd, _mm256_blendv_epi8(_mm256_loadu_si256(pd), dv, better));
-}
-
-template <int R>
-void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& p,
+template <int P>
+void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
           int y_begin, int y_end, SadScratch& scratch, cv::Mat& disparity) {
   const int width = left.cols;
-  const int num_d = p.max_disparity;
-  const bool lr = p.lr_tolerance >= 0;
-  scratch.ensure(width + kPad, num_d);
-  if (scratch.rows.cols != width + kPad) {
-    scratch.rows.create(5, width + kPad, CV_8UC1);
+  const int num_d = prm.max_disparity;
+  const int r = prm.radius;
+  const int pairs = P > 0 ? P : (num_d + 31) / 32;
+  const int chunks = 2 * pairs;
+  const int dp = 32 * pairs;  // padded disparity count
+  const bool lr = prm.lr_tolerance >= 0;
+
+  // Buffers: colsum (W x Dp), padded rows, per-pixel winners, right winners (indexed xr + Dp).
+  if (scratch.colsum.rows != width || scratch.colsum.cols != dp)
+    scratch.colsum.create(width, dp, CV_16UC1);
+  const int row_len = width + dp + 64;
+  if (scratch.rows.cols != row_len) {
+    scratch.rows.create(5, row_len, CV_8UC1);
     scratch.rows.setTo(0);
   }
-  uint8_t* li = scratch.rows.ptr<uint8_t>(0);
-  uint8_t* ri = scratch.rows.ptr<uint8_t>(1);
-  uint8_t* lo = scratch.rows.ptr<uint8_t>(2);
-  uint8_t* ro = scratch.rows.ptr<uint8_t>(3);
-  const uint8_t* zero = scratch.rows.ptr<uint8_t>(4);
-  const auto load_row = [width](const cv::Mat& image, int y, uint8_t* dst) {
-    std::memcpy(dst, image.ptr<uint8_t>(y), static_cast<size_t>(width));
-  };
-  uint16_t* colsum = scratch.colsum.ptr<uint16_t>();
-  const size_t cs_step = scratch.colsum.step1();
-  uint16_t* cost = scratch.cost.ptr<uint16_t>();
-  const size_t cost_step = scratch.cost.step1();
-  int16_t* best = reinterpret_cast<int16_t*>(scratch.best.ptr<uint16_t>(0));
-  uint16_t* best_d = scratch.best.ptr<uint16_t>(1);
-  int16_t* right_best = reinterpret_cast<int16_t*>(scratch.best.ptr<uint16_t>(2));
-  uint16_t* right_d = scratch.best.ptr<uint16_t>(3);
+  if (scratch.best.cols != width + dp) scratch.best.create(7, width + dp, CV_16UC1);
+  uint8_t* right_in = scratch.rows.ptr<uint8_t>(0);
+  uint8_t* right_out = scratch.rows.ptr<uint8_t>(1);
+  const uint8_t* zeros = scratch.rows.ptr<uint8_t>(4);
+  uint16_t* best_d = scratch.best.ptr<uint16_t>(0);
+  uint16_t* best_cost = scratch.best.ptr<uint16_t>(1);
+  uint16_t* cost_minus = scratch.best.ptr<uint16_t>(2);
+  uint16_t* cost_plus = scratch.best.ptr<uint16_t>(3);
   uint16_t* second = scratch.best.ptr<uint16_t>(4);
-  const float inf = std::numeric_limits<float>::infinity();
-  const __m256i bias = _mm256_set1_epi16(static_cast<int16_t>(0x8000));
-  const int x_end = width - R;
+  int16_t* right_cost = reinterpret_cast<int16_t*>(scratch.best.ptr<uint16_t>(5)) + dp;
+  uint16_t* right_d = scratch.best.ptr<uint16_t>(6) + dp;
+  const auto pad_right = [&](int y, uint8_t* dst) {
+    std::memcpy(dst + dp, right.ptr<uint8_t>(y), static_cast<size_t>(width));
+  };
 
-  scratch.colsum.setTo(0);
-  for (int y = y_begin - R; y <= y_begin + R; ++y) {
-    load_row(left, y, li);
-    load_row(right, y, ri);
-    for (int d = 0; d < num_d; ++d)
-      slide_colsum(li, ri, zero, zero, d, width, colsum + static_cast<size_t>(d) * cs_step);
+  alignas(32) uint16_t lanes[kMaxPairs * 32];
+  alignas(32) uint16_t lane_index[kMaxPairs * 32];
+  for (int j = 0; j < dp; ++j) lane_index[j] = static_cast<uint16_t>(j);
+  __m256i acc[2 * kMaxPairs];
+  __m256i fresh[2 * kMaxPairs];
+  __m256i cost[2 * kMaxPairs] = {};
+  const __m256i bias = _mm256_set1_epi16(static_cast<int16_t>(0x8000));
+  const float inf = std::numeric_limits<float>::infinity();
+  const int x_end = width - r;
+
+  // Column sums of the first window of the band: 2r rows now, the last one fused into the sweep.
+  std::memset(scratch.colsum.data, 0, scratch.colsum.total() * sizeof(uint16_t));
+  for (int y = y_begin - r; y < y_begin + r; ++y) {
+    pad_right(y, right_in);
+    const Rows rows{left.ptr<uint8_t>(y), right_in, zeros, zeros};
+    for (int x = 0; x < width; ++x)
+      slide_column<P>(rows, x, pairs, scratch.colsum.ptr<uint16_t>(x), fresh);
   }
 
   for (int y = y_begin; y < y_end; ++y) {
-    if (y > y_begin) {
-      load_row(left, y + R, li);
-      load_row(right, y + R, ri);
-      load_row(left, y - R - 1, lo);
-      load_row(right, y - R - 1, ro);
+    const bool first = y == y_begin;
+    pad_right(y + r, right_in);
+    if (!first) pad_right(y - r - 1, right_out);
+    const Rows rows{left.ptr<uint8_t>(y + r), right_in,
+                    first ? zeros : left.ptr<uint8_t>(y - r - 1), first ? zeros : right_out};
+    std::fill(right_cost - dp, right_cost + width, std::numeric_limits<int16_t>::max());
+    std::fill(right_d - dp, right_d + width, 0);
+
+    // Prologue: slide columns 0 .. 2r and sum them: the window of x = r.
+    for (int c = 0; c < chunks; ++c) acc[c] = _mm256_setzero_si256();
+    for (int x = 0; x <= 2 * r; ++x) {
+      slide_column<P>(rows, x, pairs, scratch.colsum.ptr<uint16_t>(x), fresh);
+      for (int c = 0; c < chunks; ++c) acc[c] = _mm256_add_epi16(acc[c], fresh[c]);
     }
-    std::fill(best, best + width, std::numeric_limits<int16_t>::max());
-    std::fill(best_d, best_d + width, 0);
-    std::fill(right_best, right_best + width, std::numeric_limits<int16_t>::max());
-    std::fill(right_d, right_d + width, 0);
-    for (int d = 0; d < num_d; ++d) {
-      uint16_t* cs = colsum + static_cast<size_t>(d) * cs_step;
-      if (y > y_begin) slide_colsum(li, ri, lo, ro, d, width, cs);
-      uint16_t* cd = cost + static_cast<size_t>(d) * cost_step;
-      const int x0 = d + R;
-      const int n = x_end - x0;
-      if (n <= 0) continue;
-      const __m256i dv = _mm256_set1_epi16(static_cast<int16_t>(d));
-      if (n >= 16) {
-        for (int x = x0;; x += 16) {
-          if (x > x_end - 16) x = x_end - 16;  // overlapping last chunk
-          const __m256i c = box_sum<R>(cs, x);
-          _mm256_storeu_si256(reinterpret_cast<__m256i*>(cd + x), c);
-          const __m256i biased = _mm256_xor_si256(c, bias);
-          wta_update(best, best_d, x, biased, dv);
-          if (lr) wta_update(right_best, right_d, x - d, biased, dv);
-          if (x == x_end - 16) break;
+    for (int x = r; x < x_end; ++x) {
+      if (x > r) {
+        slide_column<P>(rows, x + r, pairs, scratch.colsum.ptr<uint16_t>(x + r), fresh);
+        const __m256i* old =
+            reinterpret_cast<const __m256i*>(scratch.colsum.ptr<uint16_t>(x - r - 1));
+        for (int c = 0; c < chunks; ++c)
+          acc[c] = _mm256_sub_epi16(_mm256_add_epi16(acc[c], fresh[c]), _mm256_load_si256(old + c));
+      }
+      // Lanes j < first_valid are outside the search: d >= D, or x - d - r < 0.
+      const int first_valid = std::max(dp - num_d, dp - 1 - (x - r));
+      if (first_valid > 0) {
+        const __m256i limit = _mm256_set1_epi16(static_cast<int16_t>(first_valid));
+        for (int c = 0; c < chunks; ++c) {
+          const __m256i j = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c);
+          cost[c] = _mm256_or_si256(acc[c], _mm256_cmpgt_epi16(limit, j));
         }
       } else {
-        for (int x = x0; x < x_end; ++x) {
-          uint16_t c = 0;
-          for (int k = -R; k <= R; ++k) c = static_cast<uint16_t>(c + cs[x + k]);
-          cd[x] = c;
-          const auto biased = static_cast<int16_t>(c ^ 0x8000);
-          if (biased < best[x]) best[x] = biased, best_d[x] = static_cast<uint16_t>(d);
-          if (lr && biased < right_best[x - d])
-            right_best[x - d] = biased, right_d[x - d] = static_cast<uint16_t>(d);
+        for (int c = 0; c < chunks; ++c) cost[c] = acc[c];
+      }
+      // Left winner: the smallest d (largest lane) among the minimal costs.
+      __m256i m = cost[0];
+      for (int c = 1; c < chunks; ++c) m = _mm256_min_epu16(m, cost[c]);
+      const __m128i m8 = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
+      const uint16_t min_cost = static_cast<uint16_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(m8)));
+      const __m256i mv = _mm256_set1_epi16(static_cast<int16_t>(min_cost));
+      int lane = 0;
+      for (int c = chunks - 1; c >= 0; --c) {
+        const unsigned mask =
+            static_cast<unsigned>(_mm256_movemask_epi8(_mm256_cmpeq_epi16(cost[c], mv)));
+        if (mask != 0) {
+          lane = 16 * c + (31 - __builtin_clz(mask)) / 2;
+          break;
         }
       }
-    }
-    if (p.uniqueness > 0) {
-      std::fill(second, second + width, std::numeric_limits<uint16_t>::max());
-      for (int d = 0; d < num_d; ++d) {
-        const uint16_t* c = cost + static_cast<size_t>(d) * cost_step;
-        for (int x = d + R; x < x_end; ++x) {
-          const int gap = static_cast<int>(best_d[x]) - d;
-          if ((gap > 1 || gap < -1) && c[x] < second[x]) second[x] = c[x];
+      const int d = dp - 1 - lane;
+      best_d[x] = static_cast<uint16_t>(d);
+      best_cost[x] = min_cost;
+      for (int c = 0; c < chunks; ++c)
+        _mm256_store_si256(reinterpret_cast<__m256i*>(lanes) + c, cost[c]);
+      cost_minus[x] = lane + 1 < dp ? lanes[lane + 1] : 0xFFFF;  // d - 1
+      cost_plus[x] = lane > 0 ? lanes[lane - 1] : 0xFFFF;        // d + 1
+      if (prm.uniqueness > 0) {
+        uint16_t s = 0xFFFF;
+        for (int j = 0; j < dp; ++j)
+          if ((j < lane - 1 || j > lane + 1) && lanes[j] < s) s = lanes[j];
+        second[x] = s;
+      }
+      // Right winners: lane j is a candidate of right pixel x - dp + 1 + j; candidates arrive in
+      // increasing d, so a strict compare keeps the smallest d among equal costs.
+      if (lr) {
+        int16_t* rc = right_cost + x - dp + 1;
+        uint16_t* rd = right_d + x - dp + 1;
+        const __m256i dv_base = _mm256_set1_epi16(static_cast<int16_t>(dp - 1));
+        for (int c = 0; c < chunks; ++c) {
+          const __m256i biased = _mm256_xor_si256(cost[c], bias);
+          __m256i* pc = reinterpret_cast<__m256i*>(rc + 16 * c);
+          __m256i* pd = reinterpret_cast<__m256i*>(rd + 16 * c);
+          const __m256i old_cost = _mm256_loadu_si256(pc);
+          const __m256i better = _mm256_cmpgt_epi16(old_cost, biased);
+          const __m256i dv = _mm256_sub_epi16(
+              dv_base, _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c));
+          _mm256_storeu_si256(pc, _mm256_min_epi16(old_cost, biased));
+          _mm256_storeu_si256(pd, _mm256_blendv_epi8(_mm256_loadu_si256(pd), dv, better));
         }
       }
     }
 
     float* out = disparity.ptr<float>(y);
     const uint8_t* keep = interest.empty() ? nullptr : interest.ptr<uint8_t>(y);
-    std::fill(out, out + R, inf);
+    std::fill(out, out + r, inf);
     std::fill(out + x_end, out + width, inf);
-    for (int x = R; x < x_end; ++x) {
+    for (int x = r; x < x_end; ++x) {
       const int d = best_d[x];
       bool ok = keep == nullptr || keep[x] != 0;
       if (ok && lr)
-        ok = std::abs(static_cast<float>(right_d[x - d]) - static_cast<float>(d)) <= p.lr_tolerance;
-      const auto best_cost = static_cast<uint16_t>(static_cast<uint16_t>(best[x]) ^ 0x8000);
-      if (ok && p.uniqueness > 0)
-        ok = static_cast<float>(second[x]) >= (1.0f + p.uniqueness) * static_cast<float>(best_cost);
+        ok = std::abs(static_cast<float>(right_d[x - d]) - static_cast<float>(d)) <=
+             prm.lr_tolerance;
+      if (ok && prm.uniqueness > 0)
+        ok = static_cast<float>(second[x]) >=
+             (1.0f + prm.uniqueness) * static_cast<float>(best_cost[x]);
       if (!ok) {
         out[x] = inf;
         continue;
       }
       float value = static_cast<float>(d);
-      const int d_max = std::min(num_d - 1, x - R);
-      if (p.subpixel && d > 0 && d < d_max) {
-        const float c0 = best_cost;
-        const float cm = cost[static_cast<size_t>(d - 1) * cost_step + x];
-        const float cp = cost[static_cast<size_t>(d + 1) * cost_step + x];
+      const int d_max = std::min(num_d - 1, x - r);
+      if (prm.subpixel && d > 0 && d < d_max) {
+        const float c0 = best_cost[x];
+        const float cm = cost_minus[x];
+        const float cp = cost_plus[x];
         const float denom = cm - 2.0f * c0 + cp;
         if (denom > 0) value += std::clamp((cm - cp) / (2.0f * denom), -0.5f, 0.5f);
       }
@@ -189,7 +237,7 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
 void sad_band_avx2(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
                    const SadParams& p, int y_begin, int y_end, SadScratch& scratch,
                    cv::Mat& disparity) {
-  switch (p.radius) {
+  switch ((p.max_disparity + 31) / 32) {
     case 1:
       return band<1>(left, right, interest, p, y_begin, y_end, scratch, disparity);
     case 2:
@@ -198,14 +246,8 @@ void sad_band_avx2(const cv::Mat& left, const cv::Mat& right, const cv::Mat& int
       return band<3>(left, right, interest, p, y_begin, y_end, scratch, disparity);
     case 4:
       return band<4>(left, right, interest, p, y_begin, y_end, scratch, disparity);
-    case 5:
-      return band<5>(left, right, interest, p, y_begin, y_end, scratch, disparity);
-    case 6:
-      return band<6>(left, right, interest, p, y_begin, y_end, scratch, disparity);
-    case 7:
-      return band<7>(left, right, interest, p, y_begin, y_end, scratch, disparity);
     default:
-      CV_Assert(!"radius out of range");
+      return band<0>(left, right, interest, p, y_begin, y_end, scratch, disparity);
   }
 }
 

@@ -22,10 +22,23 @@ struct InterestOptions {
   void validate() const;
 };
 
-// interest(p) as CV_32FC1 (see above) for an 8-bit grey image.
+// interest(p) as CV_32FC1 (see above) for an 8-bit grey image. The plain, obviously correct
+// version: float images, for tests and pictures.
 cv::Mat interest_response(const cv::Mat& gray, const InterestOptions& options);
 
-// Keep-mask: CV_8UC1, 255 where interest(p) > t, 0 where rejected. Reuses mask's buffer.
+// Keep-mask: CV_8UC1, 255 where interest(p) > t, 0 where rejected (from interest_response).
 void interest_mask(const cv::Mat& gray, const InterestOptions& options, cv::Mat& mask);
+
+// The same mask for the per-frame path: integer window sums compared with t B^2 k^2, buffers kept
+// between calls (no allocation once sized). Agrees exactly with interest_mask (tests).
+class InterestOperator {
+ public:
+  explicit InterestOperator(const InterestOptions& options);
+  void compute(const cv::Mat& gray, cv::Mat& mask);
+
+ private:
+  InterestOptions options_;
+  cv::Mat block_, diff_, sum_, min_sum_;
+};
 
 }  // namespace headloc
