@@ -102,6 +102,13 @@ int disparity_command(int argc, char** argv) {
     left = lr;
     right = rr;
   }
+  // Everything the run reads is checked before anything is written.
+  cv::Mat gt;
+  if (!gt_path.empty()) {
+    gt = load_ground_truth(gt_path, gt_scale);
+    if (gt.size() != left.size())
+      throw Error("--gt " + gt_path + " is " + describe(gt) + ", the images are " + describe(left));
+  }
   DisparityEngine engine(o);
   std::vector<double> times;
   const DisparityResult* result = nullptr;
@@ -131,10 +138,6 @@ int disparity_command(int argc, char** argv) {
               << ", masks " << t.refine_ms << ", interpolation " << t.interpolate_ms << "\n";
   }
   if (!gt_path.empty()) {
-    const cv::Mat gt = load_ground_truth(gt_path, gt_scale);
-    if (gt.size() != result->disparity.size())
-      throw Error("--gt " + gt_path + " is " + describe(gt) + ", the disparity is " +
-                  describe(result->disparity));
     std::cout << "dense:    " << score_disparity(result->disparity, gt) << "\n";
     std::cout << "measured: " << score_disparity(result->measured, gt) << "\n";
   }
