@@ -232,8 +232,12 @@ std::vector<float> skin_lut_scores(const SkinModel& model, int lut_bits) {
         // Centre of the cell in 8-bit units; for 8 bits the cell is the colour itself.
         const double half = lut_bits == 8 ? 0.0 : (step - 1) / 2;
         const double b = bq * step + half, g = gq * step + half, r = rq * step + half;
-        lut[i++] = bucket_scores[static_cast<size_t>(
-            bucket_of(model.bins, skin_color_coords(model.color_space, b, g, r)))];
+        const bool gated = model.rule_gate && !skin_rule(static_cast<int>(std::lround(r)),
+                                                         static_cast<int>(std::lround(g)),
+                                                         static_cast<int>(std::lround(b)));
+        lut[i++] = gated ? kRuleGatedScore
+                         : bucket_scores[static_cast<size_t>(bucket_of(
+                               model.bins, skin_color_coords(model.color_space, b, g, r)))];
       }
   return lut;
 }
@@ -280,6 +284,7 @@ void write_skin_model(const SkinModel& model, const std::filesystem::path& path)
     fs << "smoothing_sigma" << model.smoothing_sigma;
     fs << "pseudo_count" << model.pseudo_count;
     fs << "gray_world" << static_cast<int>(model.gray_world);
+    fs << "rule_gate" << static_cast<int>(model.rule_gate);
     const SkinTrainingSummary& t = model.training;
     fs << "training"
        << "{";
@@ -344,6 +349,7 @@ SkinModel read_skin_model(const std::filesystem::path& path) {
     m.smoothing_sigma = read_scalar<double>(root, path, "smoothing_sigma");
     m.pseudo_count = read_scalar<double>(root, path, "pseudo_count");
     m.gray_world = read_scalar<int>(root, path, "gray_world") != 0;
+    m.rule_gate = read_scalar<int>(root, path, "rule_gate") != 0;
     const cv::FileNode t = root["training"];
     if (t.empty() || !t.isMap()) throw FileError(path, "missing map 'training'");
     SkinTrainingSummary& s = m.training;

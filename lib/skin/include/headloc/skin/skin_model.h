@@ -83,6 +83,10 @@ struct SkinModel {
   double smoothing_sigma = 0;  // Gaussian sigma, buckets, applied to both histograms; 0 = none
   double pseudo_count = 0.5;   // added to every bucket before normalising; >= 0
   bool gray_world = false;     // trained on (and to be applied to) Gray-World-compensated colour
+  // Also require the rule of kinect-depth-skin-face-detection.txt III.D (skin_rule) for skin: a
+  // colour failing the rule scores kRuleGatedScore. The rule brings back the brightness that
+  // normalised RGB (eq. 8) discards; see docs/skin.md for the measured effect.
+  bool rule_gate = false;
   std::vector<double> skin_counts;     // raw (unsmoothed) skin sample counts per bucket
   std::vector<double> nonskin_counts;  // raw non-skin sample counts per bucket (may be all zero
                                        // for a skin-only model; then only kNonEmptyBucket works)
@@ -100,6 +104,9 @@ SkinModel read_skin_model(const std::filesystem::path& path);
 // Validates and writes the model atomically (OpenCV FileStorage YAML; see docs/skin.md).
 void write_skin_model(const SkinModel& model, const std::filesystem::path& path);
 
+// The score of a colour that fails the rule gate (far below any useful threshold).
+inline constexpr float kRuleGatedScore = -100.0f;
+
 // The per-bucket log-likelihood ratio of a model (smoothing and pseudo-count applied),
 // bucket_count() values. For kNonEmptyBucket models the value is +1 for non-empty, -1 for empty.
 std::vector<float> skin_bucket_scores(const SkinModel& model);
@@ -114,7 +121,8 @@ int skin_bucket_index(const SkinModel& model, uint8_t b, uint8_t g, uint8_t r);
 
 // The score of every cell of a look-up table with lut_bits bits per channel (index
 // (b_q << 2 lut_bits) | (g_q << lut_bits) | r_q, v_q = v >> (8 - lut_bits)), evaluated at the
-// cell's centre colour: the same numbers the classifier thresholds. lut_bits 5..8.
+// cell's centre colour (the rule gate too): the same numbers the classifier thresholds.
+// lut_bits 5..8.
 std::vector<float> skin_lut_scores(const SkinModel& model, int lut_bits);
 
 enum class SkinMethod {
@@ -130,7 +138,8 @@ enum class GrayWorldMode {
 
 struct SkinClassifierOptions {
   SkinMethod method = SkinMethod::kModel;
-  bool dilate = true;     // the seed's one dilation of the mask
+  bool dilate = false;    // the seed's one dilation of the mask (off: it costs F1 with the
+                          // likelihood ratio, see docs/skin.md; on for the seed's rule)
   int dilation_size = 3;  // side of the square structuring element, pixels; odd, 3..31
   GrayWorldMode gray_world = GrayWorldMode::kFromModel;
   int lut_bits = 6;                 // bits per channel of the look-up table index; 5..8

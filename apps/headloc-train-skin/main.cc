@@ -1,0 +1,313 @@
+// headloc-train-skin: trains the skin colour model from labelled photos (and rectangles, pixel
+// tables), prints its evaluation on held-back photos and writes the model file.
+#include <unistd.h>
+
+#include <cstdio>
+#include <iomanip>
+#include <iostream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "common/cli.h"
+#include "headloc/core/error.h"
+#include "headloc/core/image_io.h"
+#include "headloc/skin/skin_model.h"
+#include "headloc/skin/skin_training.h"
+
+namespace {
+
+using namespace headloc;
+namespace fs = std::filesystem;
+namespace po = boost::program_options;
+
+constexpr const char* kProgram = "headloc-train-skin";
+
+std::array<int, 3> parse_bins(const std::string& text) {
+  std::array<int, 3> b{};
+  std::vector<int> v;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, 'x')) {
+    try {
+      size_t used = 0;
+      v.push_back(std::stoi(item, &used));
+      if (used != item.size()) throw std::invalid_argument(item);
+    } catch (const std::exception&) {
+      throw OptionError("--bins = '" + text + "': expected N or AxBxC (integers 2..256)");
+    }
+  }
+  if (v.size() == 1) v = {v[0], v[0], v[0]};
+  if (v.size() != 3) throw OptionError("--bins = '" + text + "': expected N or AxBxC");
+  for (size_t i = 0; i < 3; ++i) b[i] = v[i];
+  return b;
+}
+
+std::string f3(double v) {
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(3) << v;
+  return os.str();
+}
+
+void print_rates_row(std::ostream& os, const std::string& name, const SkinRates& r) {
+  os << "  " << std::left << std::setw(36) << name << std::right << " " << f3(r.f1()) << "  "
+     << f3(r.tpr()) << "  " << f3(r.fpr()) << "  " << f3(r.precision()) << "\n";
+}
+
+class Progress {
+ public:
+  void operator()(const SkinProgress& p) {
+    const bool tty = isatty(2) != 0;
+    if (p.stage != stage_) {
+      if (tty && !stage_.empty()) std::cerr << "\n";
+      stage_ = p.stage;
+      last_ = -1;
+    }
+    if (tty) {
+      std::cerr << "\r" << kProgram << ": " << p.stage << " " << p.done + 1 << "/" << p.total << " "
+                << std::left << std::setw(40) << p.item.substr(0, 40) << std::right << std::flush;
+    } else if (p.total > 0 && (p.done * 10 / p.total != last_)) {
+      last_ = p.done * 10 / p.total;
+      std::cerr << kProgram << ": " << p.stage << " " << p.done + 1 << "/" << p.total << " "
+                << p.item << "\n";
+    }
+  }
+  void finish() {
+    if (isatty(2) != 0 && !stage_.empty()) std::cerr << "\n";
+  }
+
+ private:
+  std::string stage_;
+  int last_ = -1;
+};
+
+int run(int argc, char** argv) {
+  SkinTrainingOptions o = default_skin_training_options();
+  std::vector<std::string> images, masks, rects, pixels;
+  std::string out, plot, color_space = to_string(o.color_space), bins = "16",
+                         decision = to_string(o.decision), on_bad = "skip";
+  std::string threshold_rule = "median-of-folds";
+  bool no_refit = false, no_baselines = false, quiet = false, no_rule_gate = false;
+  int folds = 0;
+  po::options_description desc("options");
+  desc.add_options()("help,h", "this help")(
+      "images", po::value(&images), "folder of photos (repeatable); paired with masks by stem")(
+      "masks", po::value(&masks),
+      "folder of masks STEM.png or STEM_gt.png, white = skin (repeatable)")(
+      "rects", po::value(&rects), "rects file: IMAGE X Y W H [skin|nonskin] a line (repeatable)")(
+      "pixels", po::value(&pixels),
+      "pixel table: B G R label (1 skin, 2 non-skin) a line (repeatable)")(
+      "out", po::value(&out)->required(), "model file to write (.yml)")(
+      "color-space", po::value(&color_space)->default_value(color_space),
+      "normalized-rgb (seed eq. 8) | normalized-rg-intensity | ycrcb | rgb")(
+      "bins", po::value(&bins)->default_value(bins), "buckets per axis: N or AxBxC (seed: 25)")(
+      "decision", po::value(&decision)->default_value(decision),
+      "likelihood-ratio | non-empty-bucket (the seed's rule)")(
+      "smoothing", po::value(&o.smoothing_sigma)->default_value(o.smoothing_sigma),
+      "Gaussian smoothing of the histograms, sigma in buckets (0 = raw counts)")(
+      "pseudo-count", po::value(&o.pseudo_count)->default_value(o.pseudo_count),
+      "added to every bucket before normalising")("gray-world", po::bool_switch(&o.gray_world),
+                                                  "train on Gray-World compensated photos (eq. 7)")(
+      "no-rule-gate", po::bool_switch(&no_rule_gate),
+      "do not require the rule-based test (R>95, G>40, ...) on top of the histogram")(
+      "validation-share", po::value(&o.validation_share)->default_value(o.validation_share),
+      "share of each --images folder held back to choose the threshold")(
+      "test-share", po::value(&o.test_share)->default_value(o.test_share),
+      "share of each --images folder held back for the report only (0: report on validation)")(
+      "threshold-folds", po::value(&o.threshold_folds)->default_value(o.threshold_folds),
+      "choose the threshold by K-fold cross-validation over the non-test photos (0: on the "
+      "--validation-share split alone)")(
+      "threshold-rule", po::value(&threshold_rule)->default_value(threshold_rule),
+      "median-of-folds (each fold's best-F1 threshold, median) | pooled (best F1 of all "
+      "out-of-fold pixels)")("seed", po::value(&o.seed)->default_value(o.seed),
+                             "random seed of the split")(
+      "no-refit", po::bool_switch(&no_refit),
+      "do not add the validation photos after choosing the threshold")(
+      "lut-bits", po::value(&o.lut_bits)->default_value(o.lut_bits),
+      "look-up table bits per channel the evaluation uses, 5..7")(
+      "dilation", po::value(&o.dilation_size)->default_value(o.dilation_size),
+      "dilation size for the dilated evaluation")("no-baselines", po::bool_switch(&no_baselines),
+                                                  "do not score the seed's model and the rule")(
+      "on-bad-pair", po::value(&on_bad)->default_value(on_bad),
+      "skip | stop: what to do with a bad photo/mask pair")(
+      "max-grey-share", po::value(&o.mask.max_grey_share)->default_value(o.mask.max_grey_share),
+      "share of grey mask pixels tolerated (thresholded at 128)")(
+      "folds", po::value(&folds)->default_value(0),
+      "also run K-fold cross-validation by photo (K >= 2) and print its pooled scores")(
+      "plot", po::value(&plot), "write the ROC curve (with the rule-based point) to this PNG")(
+      "quiet,q", po::bool_switch(&quiet), "no progress on stderr");
+  po::variables_map vm;
+  if (!app::parse_command_line(
+          argc, argv, desc, vm,
+          std::string(kProgram) + " --images DIR --masks DIR [--rects F] [--pixels F] --out MODEL"))
+    return 0;
+  o.color_space = parse_skin_color_space(color_space);
+  o.bins = parse_bins(bins);
+  o.decision = parse_skin_decision(decision);
+  o.refit = !no_refit;
+  require_option(threshold_rule == "median-of-folds" || threshold_rule == "pooled",
+                 "--threshold-rule", threshold_rule, "median-of-folds or pooled");
+  o.threshold_rule = threshold_rule == "pooled" ? SkinThresholdRule::kPooledBestF1
+                                                : SkinThresholdRule::kMedianOfFolds;
+  o.rule_gate = !no_rule_gate;
+  o.baselines = !no_baselines;
+  require_option(on_bad == "skip" || on_bad == "stop", "--on-bad-pair", on_bad, "skip or stop");
+  o.on_bad_pair = on_bad == "stop" ? BadPairPolicy::kStop : BadPairPolicy::kSkip;
+  {
+    std::string cmd = kProgram;
+    for (int i = 1; i < argc; ++i) cmd += std::string(" ") + argv[i];
+    o.command = cmd;
+  }
+  o.validate();
+  if (images.empty() && rects.empty() && pixels.empty())
+    throw OptionError("no training data: give --images/--masks, --rects or --pixels");
+  if (images.empty() != masks.empty()) throw OptionError("--images and --masks go together");
+
+  SkinTrainingInput input;
+  std::vector<fs::path> unpaired;
+  if (!images.empty()) {
+    const SkinPairing pairing =
+        pair_skin_photos({images.begin(), images.end()}, {masks.begin(), masks.end()});
+    input.pairs = pairing.pairs;
+    unpaired = pairing.unpaired;
+  }
+  for (const fs::path& p : unpaired) {
+    const std::string msg = p.string() + ": no mask " + p.stem().string() + ".png or " +
+                            p.stem().string() + "_gt.png in the --masks folders";
+    if (o.on_bad_pair == BadPairPolicy::kStop) throw Error(msg + " [stopping: on-bad-pair = stop]");
+    std::cerr << kProgram << ": skipping " << msg << "\n";
+  }
+  for (const std::string& r : rects) {
+    const std::vector<SkinRect> rs = read_skin_rects(r);
+    input.rects.insert(input.rects.end(), rs.begin(), rs.end());
+  }
+  for (const std::string& p : pixels) input.pixel_tables.push_back(read_skin_pixel_table(p));
+
+  Progress progress;
+  SkinProgressFn fn;
+  if (!quiet) fn = [&](const SkinProgress& p) { progress(p); };
+  if (folds != 0) {
+    const SkinCrossValidation cv = cross_validate_skin_model(input, o, folds, fn);
+    progress.finish();
+    std::ostream& os = std::cout;
+    os << folds << "-fold cross-validation by photo (seed " << o.seed
+       << "; every photo scored once by a model that never saw it; pixels pooled):\n";
+    for (const bool dilated : {false, true}) {
+      os << (dilated ? " with one dilation:\n" : " per pixel (no dilation):\n");
+      os << "  " << std::left << std::setw(36) << "method" << std::right
+         << "    F1    TPR    FPR   prec.\n";
+      for (const SkinMethodScore& s : cv.scores)
+        print_rates_row(os, s.name, dilated ? s.dilated : s.pixels);
+    }
+    for (const SkinMethodScore& s : cv.scores) {
+      os << "  " << s.name << ": " << s.detail.substr(0, s.detail.find(" > "));
+      if (s.auc >= 0) os << ", mean ROC AUC " << f3(s.auc);
+      os << "\n";
+    }
+    os << "  trained model per fold: F1";
+    for (double f : cv.fold_f1) os << " " << f3(f);
+    os << "; best possible";
+    for (double f : cv.fold_oracle_f1) os << " " << f3(f);
+    os << "; thresholds";
+    for (double t : cv.fold_thresholds) os << " " << f3(t);
+    os << "\n\n";
+  }
+  const SkinTrainingResult res = train_skin_model(input, o, fn);
+  progress.finish();
+  for (const std::string& s : res.skipped) std::cerr << kProgram << ": skipping " << s << "\n";
+  write_skin_model(res.model, out);
+
+  std::ostream& os = std::cout;
+  const SkinModel& m = res.model;
+  os << "photos: " << input.pairs.size() << " pairs, " << res.skipped.size() + unpaired.size()
+     << " skipped; split (seed " << o.seed << "): " << res.train_photos.size() << " train, "
+     << res.validation_photos.size() << " validation, " << res.test_photos.size() << " test\n";
+  if (!input.rects.empty()) os << "rects: " << input.rects.size() << "\n";
+  if (!input.pixel_tables.empty()) os << "pixel rows: " << m.training.pixel_rows << "\n";
+  os << "model: " << to_string(m.color_space) << " " << m.bins[0] << "x" << m.bins[1] << "x"
+     << m.bins[2] << ", " << to_string(m.decision) << ", threshold " << f3(m.threshold)
+     << " (log-likelihood ratio, chosen for the best F1 on validation), smoothing "
+     << o.smoothing_sigma << ", pseudo-count " << o.pseudo_count
+     << (m.gray_world ? ", gray-world" : "") << (m.rule_gate ? ", AND rule-based" : "") << "\n";
+  os << "counts: " << static_cast<long long>(m.training.skin_pixels) << " skin, "
+     << static_cast<long long>(m.training.nonskin_pixels) << " non-skin samples"
+     << (o.refit ? " (validation photos added after choosing the threshold)" : "") << "\n";
+  if (m.training.validation_f1 >= 0)
+    os << "validation at the threshold: F1 " << f3(m.training.validation_f1) << ", TPR "
+       << f3(m.training.validation_tpr) << ", FPR " << f3(m.training.validation_fpr)
+       << ", precision " << f3(m.training.validation_precision) << "\n";
+  if (!res.validation_table.empty()) {
+    os << "\nvalidation (" << o.threshold_folds
+       << "-fold cross-validation over the non-test photos) over thresholds:\n";
+    os << "  threshold     F1    TPR    FPR   prec.\n";
+    for (const SkinRocPoint& p : res.validation_table)
+      os << "  " << std::setw(8) << f3(p.threshold) << (p.threshold == m.threshold ? "*" : " ")
+         << " " << f3(p.rates.f1()) << "  " << f3(p.rates.tpr()) << "  " << f3(p.rates.fpr())
+         << "  " << f3(p.rates.precision()) << "\n";
+  }
+  if (!res.scores.empty()) {
+    const size_t n =
+        res.report_split == "test" ? res.test_photos.size() : res.validation_photos.size();
+    os << "\nevaluation on the " << res.report_split << " split (" << n << " photos, pixels pooled"
+       << (res.report_split == "validation" ? "; the thresholds were chosen on it: optimistic" : "")
+       << "):\n";
+    for (const bool dilated : {false, true}) {
+      os << (dilated
+                 ? "\n with one " + std::to_string(o.dilation_size) + "x" +
+                       std::to_string(o.dilation_size) + " dilation (`headloc skin --dilate`):\n"
+                 : " per pixel (no dilation):\n");
+      os << "  " << std::left << std::setw(36) << "method" << std::right
+         << "    F1    TPR    FPR   prec.\n";
+      for (const SkinMethodScore& s : res.scores)
+        print_rates_row(os, s.name, dilated ? s.dilated : s.pixels);
+    }
+    os << "\n";
+    for (const SkinMethodScore& s : res.scores) {
+      os << "  " << s.name << ": " << s.detail;
+      if (s.auc >= 0) os << ", ROC AUC " << f3(s.auc);
+      os << "\n";
+    }
+    if (!res.threshold_table.empty()) {
+      os << "\ntrained model over thresholds (" << res.report_split << " split, no dilation):\n";
+      os << "  threshold     F1    TPR    FPR   prec.\n";
+      for (const SkinRocPoint& p : res.threshold_table)
+        os << "  " << std::setw(8) << f3(p.threshold) << (p.threshold == m.threshold ? "*" : " ")
+           << " " << f3(p.rates.f1()) << "  " << f3(p.rates.tpr()) << "  " << f3(p.rates.fpr())
+           << "  " << f3(p.rates.precision()) << "\n";
+      os << "  (* = the model's threshold)\n";
+    }
+  }
+  os << "timing: load " << f3(res.load_ms / 1000) << " s, count " << f3(res.count_ms / 1000)
+     << " s, evaluate " << f3(res.evaluate_ms / 1000) << " s\n";
+  os << "wrote " << out << "\n";
+  if (!plot.empty()) {
+    if (res.roc.empty())
+      throw Error("--plot: no ROC to draw (no held-back photos, or a non-empty-bucket model)");
+    std::vector<SkinRocCurve> curves{{"trained model", res.roc, cv::Scalar(200, 80, 0)}};
+    if (!res.seed_roc.empty())
+      curves.push_back({"seed 25^3 normalized RGB", res.seed_roc, cv::Scalar(0, 140, 255)});
+    std::vector<SkinRocMark> marks;
+    if (!res.scores.empty())
+      marks.push_back(
+          {"trained model at its threshold", res.scores.front().pixels, cv::Scalar(200, 80, 0)});
+    if (o.baselines)
+      marks.push_back({"rule-based classifier", res.rule_point, cv::Scalar(0, 0, 220)});
+    save_image(plot, draw_roc(curves, marks));
+    os << "wrote " << plot << "\n";
+  }
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  try {
+    return run(argc, argv);
+  } catch (const headloc::Error& e) {
+    std::cerr << kProgram << ": error: " << e.what() << "\n";
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << kProgram << ": unexpected error: " << e.what() << "\n";
+    return 3;
+  }
+}
