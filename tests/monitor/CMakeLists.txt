@@ -10,3 +10,8 @@ headloc_add_test(monitor_unit_test
 headloc_add_test(monitor_outputs_test
   SOURCES outputs_test.cc
   DEPS headloc::monitor headloc::core PkgConfig::MOSQUITTO PkgConfig::MODBUS)
+
+# A rendered walk-in through the replay folder, the run loop and the logs.
+headloc_add_test(monitor_walkin_test
+  SOURCES walkin_test.cc
+  DEPS headloc::monitor headloc::testing headloc::io headloc::core)

@@ -134,15 +134,20 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
 
   // Watchdog thread: the pipeline must report within watchdog_ms.
   std::atomic<std::int64_t> last_kick_ns{steady_now_ns()};
-  std::atomic<bool> stop_watchdog{false};
+  std::mutex watchdog_mutex;
+  std::condition_variable watchdog_wake;
+  bool stop_watchdog = false;
   std::atomic<std::uint64_t> trips{0};
   std::thread watchdog([&] {
     const auto limit_ns = static_cast<std::int64_t>(fault_options.watchdog_ms * 1e6);
     const auto period = std::chrono::microseconds(
         std::max<long>(1000, static_cast<long>(fault_options.watchdog_ms * 250)));
     bool tripped = false;
-    while (!stop_watchdog) {
-      std::this_thread::sleep_for(period);
+    while (true) {
+      {
+        std::unique_lock<std::mutex> lock(watchdog_mutex);
+        if (watchdog_wake.wait_for(lock, period, [&] { return stop_watchdog; })) break;
+      }
       const std::int64_t silent = steady_now_ns() - last_kick_ns.load();
       if (silent > limit_ns && !tripped) {
         tripped = true;
@@ -280,7 +285,11 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
   stop_capture = true;
   mailbox.close();
   capture.join();
-  stop_watchdog = true;
+  {
+    std::lock_guard<std::mutex> lock(watchdog_mutex);
+    stop_watchdog = true;
+  }
+  watchdog_wake.notify_all();
   watchdog.join();
 
   summary.mailbox_dropped = mailbox.overwritten();
