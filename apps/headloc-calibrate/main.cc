@@ -60,16 +60,18 @@ void print_summary(const CalibrateOutcome& outcome) {
 int run(int argc, char** argv) {
   CalibrateOptions o;
   app::LiveOptions live;
-  std::string board = "9x6", fixed, rectification = "fusiello", out, report, preview, ros_dir,
-              save_dir;
+  std::string board_file;
+  std::string board, fixed, rectification = "fusiello", out, report, preview, ros_dir, save_dir;
   double square = 0;
   bool keep_outliers = false, quiet = false, headless = false;
   po::options_description desc("options");
   desc.add_options()("help,h", "show this help")("left", po::value(&o.left_glob),
                                                  "glob of the left images (quote it)")(
       "right", po::value(&o.right_glob), "glob of the right images; pairs match by file number")(
-      "board", po::value(&board)->default_value(board), "chessboard inner corners COLSxROWS")(
-      "square", po::value(&square)->required(), "chessboard square side, metres")(
+      "board", po::value(&board), "chessboard inner corners COLSxROWS, e.g. 9x6")(
+      "board-file", po::value(&board_file),
+      "board definition file (calib/boards/), instead of --board and --square")(
+      "square", po::value(&square), "chessboard square side, metres")(
       "out", po::value(&out)->required(), "rig file to write (OpenCV YAML)")(
       "report", po::value(&report), "report JSON to write")("preview", po::value(&preview),
                                                             "rectified side-by-side PNG to write")(
@@ -103,7 +105,15 @@ int run(int argc, char** argv) {
       "quiet,q", po::bool_switch(&quiet), "no progress on stderr");
   po::variables_map vm;
   if (!app::parse_command_line(argc, argv, desc, vm, kUsage)) return 0;
-  o.board = parse_board(board, square);
+  if (!board_file.empty()) {
+    if (vm.count("board") || vm.count("square"))
+      throw OptionError("give either --board-file or --board and --square, not both");
+    o.board = read_board(board_file);
+  } else {
+    if (!vm.count("board")) throw OptionError("--board COLSxROWS is required (or --board-file)");
+    if (!vm.count("square")) throw OptionError("--square METRES is required (or --board-file)");
+    o.board = parse_board(board, square);
+  }
   o.out = out;
   o.report = report;
   o.preview = preview;

@@ -47,6 +47,38 @@ TEST(BoardSpec, ObjectPointsRowByRow) {
   EXPECT_EQ(p[3], cv::Point3f(0, 0.5f, 0));
 }
 
+TEST(BoardFile, ShippedBoardsRead) {
+  const BoardSpec b =
+      read_board(std::string(HEADLOC_SOURCE_DIR) + "/calib/boards/sourishg-9x6-24.23mm.yml");
+  EXPECT_EQ(b.cols, 9);
+  EXPECT_EQ(b.rows, 6);
+  EXPECT_DOUBLE_EQ(b.square_m, 0.02423);
+}
+
+TEST(BoardFile, MalformedFilesNameTheFileAndKey) {
+  const auto dir = std::filesystem::path(HEADLOC_BINARY_DIR) / "calib_board_files";
+  std::filesystem::create_directories(dir);
+  const std::pair<const char*, const char*> cases[] = {
+      {"%YAML:1.0\n---\ncols: 9\nsquare_m: 0.02\n", "missing key 'rows'"},
+      {"%YAML:1.0\n---\ncols: 9.5\nrows: 6\nsquare_m: 0.02\n", "whole corner counts"},
+      {"%YAML:1.0\n---\ncols: nine\nrows: 6\nsquare_m: 0.02\n", "key 'cols' must be a number"},
+      {"%YAML:1.0\n---\ntype: circles\ncols: 9\nrows: 6\nsquare_m: 0.02\n",
+       "key 'type' must be 'chessboard'"},
+      {"%YAML:1.0\n---\ncols: 9\nrows: 6\nsquare_m: -0.02\n", "board.square_m = -0.02"},
+      {"this is { not yaml", ""},
+  };
+  int i = 0;
+  for (const auto& [text, expected] : cases) {
+    const auto path = dir / ("board" + std::to_string(i++) + ".yml");
+    std::ofstream(path) << text;
+    const std::string msg = error_of([&] { read_board(path); });
+    EXPECT_EQ(msg.rfind(path.string() + ": ", 0), 0u) << msg;
+    EXPECT_NE(msg.find(expected), std::string::npos) << msg;
+  }
+  EXPECT_NE(error_of([&] { read_board(dir / "missing.yml"); }).find("no such board file"),
+            std::string::npos);
+}
+
 TEST(Detection, AdaptiveWindowFollowsSpacingAndClamps) {
   DetectionOptions o;
   o.window_fraction = 0.3;

@@ -108,6 +108,13 @@ TEST_F(CalibrateCli, MalformedOptions) {
   EXPECT_NE(r.err.find("out = /nonexistent/dir/rig.yml"), std::string::npos) << r.err;
 }
 
+TEST_F(CalibrateCli, BoardOptionsAreRequiredOnce) {
+  expect_failure("--left a --right b --square 0.025", "--board COLSxROWS is required");
+  expect_failure("--left a --right b --board 9x6", "--square METRES is required");
+  expect_failure("--left a --right b --board 9x6 --square 0.02 --board-file x.yml",
+                 "give either --board-file or --board and --square");
+}
+
 TEST_F(CalibrateCli, MissingCameraDevice) {
   expect_failure(
       "--left-device /dev/video-headloc-missing-0 --right-device "
@@ -117,8 +124,9 @@ TEST_F(CalibrateCli, MissingCameraDevice) {
 
 TEST_F(CalibrateCli, CalibratesAndPrintsRmsAndPerViewErrors) {
   const CliRun r = run("-q --left '" + kData + "opencv-samples/left0[1-6].jpg' --right '" + kData +
-                       "opencv-samples/right0[1-6].jpg' --board 9x6 --square 0.025" + outputs() +
-                       " --ros-dir " + (dir_ / "out").string());
+                       "opencv-samples/right0[1-6].jpg' --board-file " + HEADLOC_SOURCE_DIR +
+                       "/calib/boards/opencv-samples-9x6-25mm.yml" + outputs() + " --ros-dir " +
+                       (dir_ / "out").string());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(r.out.rfind("stereo rms ", 0), 0u) << r.out;
   EXPECT_NE(r.out.find("\n6 "), std::string::npos) << r.out;  // the row of view 6

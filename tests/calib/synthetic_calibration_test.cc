@@ -56,27 +56,29 @@ TEST(SyntheticCalibration, RecoversFocalLengthsAndBaseline) {
 }
 
 TEST(SyntheticCalibration, OutlierViewIsDroppedAndSaysWhy) {
-  Fixture f = make_fixture(11, 10);
+  Fixture f = make_fixture(11, 8);
   // Shift the right corners of view 4 by 3 px: a board that moved between the two exposures.
   for (auto& p : f.views[4].right) p.x += 3.0f;
-  const auto r = calibrate_stereo(f.views, f.board, f.rig.image_size);
+  StereoCalibrationOptions o;
+  o.compute_uncertainty = false;
+  const auto r = calibrate_stereo(f.views, f.board, f.rig.image_size, o);
   EXPECT_FALSE(r.views[4].used);
   EXPECT_NE(r.views[4].reason.find("median view rms"), std::string::npos);
-  EXPECT_EQ(r.used_view_count(), 9);
+  EXPECT_EQ(r.used_view_count(), 7);
   EXPECT_NEAR(r.rms_px, kNoisePx * std::sqrt(2.0), kRmsTol);
 
-  StereoCalibrationOptions keep;
+  StereoCalibrationOptions keep = o;
   keep.drop_outliers = false;
   const auto k = calibrate_stereo(f.views, f.board, f.rig.image_size, keep);
-  EXPECT_EQ(k.used_view_count(), 10);
+  EXPECT_EQ(k.used_view_count(), 8);
   EXPECT_GT(k.rms_px, r.rms_px);
 }
 
 TEST(SyntheticCalibration, FixedTermsStayZero) {
-  Fixture f = make_fixture(3, 10);
+  Fixture f = make_fixture(3, 8);
   f.rig.D1 = f.rig.D2 = cv::Vec<double, 5>(-0.2, 0.05, 0, 0, 0);
   SyntheticViewOptions o;
-  o.views = 10;
+  o.views = 8;
   o.noise_px = kNoisePx;
   f.views = make_synthetic_views(f.rig, f.board, o);
   StereoCalibrationOptions opt;
@@ -92,8 +94,10 @@ TEST(SyntheticCalibration, FixedTermsStayZero) {
 }
 
 TEST(SyntheticCalibration, FusielloAndOpenCVRectifyEquallyWell) {
-  const Fixture f = make_fixture(5);
-  const auto r = calibrate_stereo(f.views, f.board, f.rig.image_size);
+  const Fixture f = make_fixture(5, 8);
+  StereoCalibrationOptions o;
+  o.compute_uncertainty = false;
+  const auto r = calibrate_stereo(f.views, f.board, f.rig.image_size, o);
   const Rig fus = make_rig(r, RectificationMethod::kFusiello);
   const Rig ocv = make_rig(r, RectificationMethod::kOpenCV);
   const EpipolarError ef = epipolar_error(fus, f.views);

@@ -37,6 +37,40 @@ BoardSpec parse_board(const std::string& text, double square_m) {
   return board;
 }
 
+BoardSpec read_board(const std::filesystem::path& path) {
+  if (!std::filesystem::exists(path)) throw FileError(path, "no such board file");
+  cv::FileStorage fs;
+  try {
+    if (!fs.open(path.string(), cv::FileStorage::READ | cv::FileStorage::FORMAT_AUTO))
+      throw FileError(path, "cannot be opened as an OpenCV FileStorage (YAML/XML) board file");
+  } catch (const cv::Exception& e) {
+    throw FileError(path, std::string("not a valid OpenCV FileStorage file: ") + e.what());
+  }
+  const cv::FileNode type = fs["type"];
+  if (!type.empty() && (!type.isString() || type.string() != "chessboard"))
+    throw FileError(path, "key 'type' must be 'chessboard' (the only board headloc detects)");
+  auto number = [&](const char* key) {
+    const cv::FileNode n = fs[key];
+    if (n.empty()) throw FileError(path, std::string("missing key '") + key + "'");
+    if (!n.isInt() && !n.isReal())
+      throw FileError(path, std::string("key '") + key + "' must be a number");
+    return static_cast<double>(n);
+  };
+  BoardSpec b;
+  const double cols = number("cols"), rows = number("rows");
+  if (cols != std::floor(cols) || rows != std::floor(rows) || cols > 1000 || rows > 1000)
+    throw FileError(path, "keys 'cols' and 'rows' must be whole corner counts");
+  b.cols = static_cast<int>(cols);
+  b.rows = static_cast<int>(rows);
+  b.square_m = number("square_m");
+  try {
+    b.validate();
+  } catch (const Error& e) {
+    throw FileError(path, e.what());
+  }
+  return b;
+}
+
 std::vector<cv::Point3f> board_object_points(const BoardSpec& board) {
   std::vector<cv::Point3f> points;
   points.reserve(static_cast<size_t>(board.corner_count()));

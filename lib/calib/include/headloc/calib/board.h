@@ -5,6 +5,7 @@
 // (i, j) (column i, row j) is at (i s, j s, 0), listed row by row as OpenCV lists detected corners.
 #pragma once
 
+#include <filesystem>
 #include <optional>
 #include <string>
 #include <vector>
@@ -26,6 +27,14 @@ struct BoardSpec {
 
 // Parses "COLSxROWS" ("9x6"). Throws OptionError("board = 9-6: expected COLSxROWS ...").
 BoardSpec parse_board(const std::string& text, double square_m);
+
+// Reads a board definition (OpenCV FileStorage YAML, as in calib/boards/):
+//   type: chessboard
+//   cols: 9          # inner corners along a row
+//   rows: 6          # inner corners along a column
+//   square_m: 0.025  # square side, metres
+// Throws FileError naming the file and the key.
+BoardSpec read_board(const std::filesystem::path& path);
 
 // The board's corners in the board frame (z = 0), row by row, metres.
 std::vector<cv::Point3f> board_object_points(const BoardSpec& board);
