@@ -154,3 +154,39 @@ TEST(SadMatcher, ManyDisparitiesAgreeWithReference) {
 
 }  // namespace
 }  // namespace headloc
+
+namespace headloc {
+namespace {
+
+// Sub-pixel refinement: a real image shifted by 6.5 px (mean of the 6 and 7 px integer shifts, so no
+// resampling filter is involved) is measured near 6.5, not in integer steps.
+TEST(SadMatcher, SubPixelRefinementSplitsTheStep) {
+  const cv::Mat base = load_image(kData + "cones/im2.png", ImageMode::kGray)(cv::Rect(0, 0, 240, 120)).clone();
+  cv::Mat right(base.size(), CV_8UC1, cv::Scalar(0));
+  for (int y = 0; y < base.rows; ++y)
+    for (int x = 0; x + 7 < base.cols; ++x)
+      right.at<uint8_t>(y, x) = static_cast<uint8_t>((base.at<uint8_t>(y, x + 6) + base.at<uint8_t>(y, x + 7) + 1) / 2);
+  DisparityOptions o;
+  o.max_disparity = 16;
+  o.interpolate = false;
+  double err_sub = 0, err_int = 0;
+  int n = 0;
+  for (const bool subpixel : {true, false}) {
+    o.subpixel = subpixel;
+    DisparityEngine engine(o);
+    const cv::Mat m = engine.compute(base, right).measured;
+    for (int y = 10; y < base.rows - 10; ++y)
+      for (int x = 30; x < base.cols - 30; ++x) {
+        const float d = m.at<float>(y, x);
+        if (!std::isfinite(d)) continue;
+        (subpixel ? err_sub : err_int) += std::abs(static_cast<double>(d) - 6.5);
+        n += subpixel ? 1 : 0;
+      }
+  }
+  ASSERT_GT(n, 2000);
+  EXPECT_LT(err_sub / n, 0.25);        // integer disparities are off by 0.5 px by construction
+  EXPECT_LT(err_sub, 0.6 * err_int);
+}
+
+}  // namespace
+}  // namespace headloc
