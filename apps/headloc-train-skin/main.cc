@@ -220,18 +220,31 @@ int run(int argc, char** argv) {
   std::ostream& os = std::cout;
   const SkinModel& m = res.model;
   os << "photos: " << input.pairs.size() << " pairs, " << res.skipped.size() + unpaired.size()
-     << " skipped; split (seed " << o.seed << "): " << res.train_photos.size() << " train, "
-     << res.validation_photos.size() << " validation, " << res.test_photos.size() << " test\n";
+     << " skipped; split (seed " << o.seed << "): ";
+  if (o.threshold_folds >= 2)
+    os << res.train_photos.size() + res.validation_photos.size() << " train (threshold by "
+       << o.threshold_folds << "-fold cross-validation over them), " << res.test_photos.size()
+       << " test\n";
+  else
+    os << res.train_photos.size() << " train, " << res.validation_photos.size() << " validation, "
+       << res.test_photos.size() << " test\n";
   if (!input.rects.empty()) os << "rects: " << input.rects.size() << "\n";
   if (!input.pixel_tables.empty()) os << "pixel rows: " << m.training.pixel_rows << "\n";
   os << "model: " << to_string(m.color_space) << " " << m.bins[0] << "x" << m.bins[1] << "x"
      << m.bins[2] << ", " << to_string(m.decision) << ", threshold " << f3(m.threshold)
-     << " (log-likelihood ratio, chosen for the best F1 on validation), smoothing "
-     << o.smoothing_sigma << ", pseudo-count " << o.pseudo_count
+     << " (log-likelihood ratio; "
+     << (o.threshold_folds >= 2 ? (o.threshold_rule == SkinThresholdRule::kMedianOfFolds
+                                       ? "median of the folds' best-F1 thresholds"
+                                       : "best F1 of the pooled out-of-fold pixels")
+                                : "best F1 on the validation photos")
+     << "), smoothing " << o.smoothing_sigma << ", pseudo-count " << o.pseudo_count
      << (m.gray_world ? ", gray-world" : "") << (m.rule_gate ? ", AND rule-based" : "") << "\n";
   os << "counts: " << static_cast<long long>(m.training.skin_pixels) << " skin, "
      << static_cast<long long>(m.training.nonskin_pixels) << " non-skin samples"
-     << (o.refit ? " (validation photos added after choosing the threshold)" : "") << "\n";
+     << (o.refit && o.threshold_folds < 2
+             ? " (validation photos added after choosing the threshold)"
+             : "")
+     << "\n";
   if (m.training.validation_f1 >= 0)
     os << "validation at the threshold: F1 " << f3(m.training.validation_f1) << ", TPR "
        << f3(m.training.validation_tpr) << ", FPR " << f3(m.training.validation_fpr)
@@ -245,6 +258,9 @@ int run(int argc, char** argv) {
          << " " << f3(p.rates.f1()) << "  " << f3(p.rates.tpr()) << "  " << f3(p.rates.fpr())
          << "  " << f3(p.rates.precision()) << "\n";
   }
+  if (res.report_split == "none")
+    os << "\nno test split (--test-share 0): every photo trained the model; run with --folds K "
+          "for an honest evaluation\n";
   if (!res.scores.empty()) {
     const size_t n =
         res.report_split == "test" ? res.test_photos.size() : res.validation_photos.size();

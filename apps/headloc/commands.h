@@ -7,5 +7,6 @@ namespace headloc::app {
 int rectify_command(int argc, char** argv);
 int disparity_command(int argc, char** argv);
 int eval_disparity_command(int argc, char** argv);
+int skin_command(int argc, char** argv);
 
 }  // namespace headloc::app

@@ -21,6 +21,7 @@ constexpr Command kCommands[] = {
      headloc::app::disparity_command},
     {"eval-disparity", "score headloc, StereoBM and StereoSGBM on Middlebury scenes",
      headloc::app::eval_disparity_command},
+    {"skin", "classify skin pixels with a trained model (or the rule)", headloc::app::skin_command},
 };
 
 void usage(std::ostream& os) {

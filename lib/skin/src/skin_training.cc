@@ -770,9 +770,12 @@ SkinTrainingResult train_skin_model(const SkinTrainingInput& input,
 
   watch.restart();
   const bool on_test = !split.test.empty();
-  res.report_split = on_test ? "test" : "validation";
+  // With a cross-validated threshold the validation photos train the model too: only a separate
+  // test split can be reported honestly.
+  const bool cv_threshold = options.threshold_folds >= 2 && !photos.empty();
+  res.report_split = on_test ? "test" : cv_threshold ? "none" : "validation";
   const std::vector<const SkinPhoto*>& report = on_test ? split.test : split.validation;
-  if (!report.empty() || photos.empty())
+  if ((!report.empty() || photos.empty()) && res.report_split != "none")
     report_on(report, split, extra, options, fitted.report_model, res, progress);
   res.evaluate_ms = watch.elapsed_ms();
   res.total_ms = total.elapsed_ms();

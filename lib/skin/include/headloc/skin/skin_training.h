@@ -181,7 +181,7 @@ struct SkinTrainingOptions {
   bool rule_gate = true;           // skin also needs the rule-based test (SkinModel::rule_gate)
   double validation_share = 0.25;  // share of the photos of each --images folder held back to
                                    // choose the threshold, 0..0.9
-  double test_share = 0.0;         // share of each folder held back for the report only, 0..0.9
+  double test_share = 0.25;        // share of each folder held back for the report only, 0..0.9
                                    // (validation_share + test_share < 1)
   // Choose the threshold by cross-validation over the training and validation photos with this
   // many folds (validation_share then decides nothing: all of them train the model);
