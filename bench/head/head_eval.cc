@@ -4,9 +4,12 @@
 //   head_eval [--scenes N] [--first-seed S] [--skin-model MODEL] [--truth-disparity]
 //             [--haar CASCADE.xml] [--no-verify] [--no-geometry] [--overlays DIR]
 #include <algorithm>
+#include <array>
+#include <cmath>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <iostream>
 #include <string>
 #include <vector>
@@ -42,8 +45,12 @@ int main(int argc, char** argv) {
   using namespace headloc;
   int scenes = 100;
   std::uint64_t first_seed = 1000;
-  std::string skin_model, haar, overlays;
-  bool truth_disparity = false, verify = true, geometry = true;
+  std::string skin_model, haar, overlays, features_path;
+  bool truth_disparity = false, verify = true, geometry = true, depth_shape = false;
+  double threshold = -2, t_weight = -1;
+  int stride = 1;
+  bool verbose = false;
+  std::array<int, 10> false_kinds{};
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     const auto next = [&]() -> std::string {
@@ -69,6 +76,24 @@ int main(int argc, char** argv) {
       verify = false;
     else if (a == "--no-geometry")
       geometry = false;
+    else if (a == "--depth-shape")
+      depth_shape = true;
+    else if (a == "--features")
+      features_path = next();
+    else if (a == "--verbose")
+      verbose = true;
+    else if (a == "--stride")
+      stride = std::stoi(next());
+    else if (a == "--features")
+      features_path = next();
+    else if (a == "--verbose")
+      verbose = true;
+    else if (a == "--stride")
+      stride = std::stoi(next());
+    else if (a == "--threshold")
+      threshold = std::stod(next());
+    else if (a == "--t")
+      t_weight = std::stod(next());
     else {
       std::cerr << "head_eval: unknown option " << a << "\n";
       return 2;
@@ -83,6 +108,17 @@ int main(int argc, char** argv) {
     po.head.verify = verify;
     po.head.use_geometry = geometry;
     po.head.haar_cascade = haar;
+    po.head.skin_filtered_shape = !depth_shape;
+    po.head.search_stride = stride;
+    po.head.keep_rejected = !features_path.empty();
+    std::ofstream features;
+    if (!features_path.empty()) {
+      features.open(features_path);
+      features << "seed,truth,kind,z,score,c,p,relief,width_ratio,side_fill,above_fill,height,"
+                  "rejected_by\n";
+    }
+    if (threshold > -2) po.head.score_threshold = threshold;
+    if (t_weight >= 0) po.head.t = t_weight;
     DisparityEngine engine(po.disparity);
     const SkinClassifier skin = skin_model.empty()
                                     ? SkinClassifier::rule_based(po.skin)
@@ -127,6 +163,33 @@ int main(int argc, char** argv) {
         boxes.push_back(h.box);
       }
       const HeadMatchResult m = match_heads(scene, centers, boxes);
+      if (features.is_open()) {
+        std::vector<HeadDetection> all = r.heads;
+        all.insert(all.end(), r.rejected.begin(), r.rejected.end());
+        for (const HeadDetection& h : all) {
+          bool truth = false;
+          for (const SyntheticHead& t : scene.heads) {
+            truth = truth || cv::norm(t.center_left - h.center_left) <= 0.1;
+          }
+          const cv::Point c(std::clamp(h.box.x + h.box.width / 2, 0, scene.labels.cols - 1),
+                            std::clamp(h.box.y + h.box.height / 2, 0, scene.labels.rows - 1));
+          features << seed << "," << truth << ","
+                   << static_cast<int>(label_kind(scene.labels.at<std::uint16_t>(c))) << ","
+                   << h.center_left[2] << "," << h.score << "," << h.correlation << ","
+                   << h.skin_share << "," << h.relief_m << "," << h.width_ratio << ","
+                   << h.side_fill << "," << h.above_fill << "," << h.height_m << ","
+                   << (h.rejected_by[0] ? h.rejected_by : "accepted") << "\n";
+        }
+      }
+      for (size_t i = 0; i < r.heads.size(); ++i) {
+        if (m.truth_of_detection[i] >= 0) continue;
+        const cv::Rect& b = r.heads[i].box;
+        const cv::Point c(std::clamp(b.x + b.width / 2, 0, scene.labels.cols - 1),
+                          std::clamp(b.y + b.height / 2, 0, scene.labels.rows - 1));
+        const int kind = static_cast<int>(label_kind(scene.labels.at<std::uint16_t>(c)));
+        ++false_kinds[static_cast<size_t>(std::clamp(kind, 0, 9))];
+        if (verbose) std::cout << "   false on kind " << kind << ": " << r.heads[i] << "\n";
+      }
       total += m;
       std::vector<cv::Vec3d> cc;
       std::vector<cv::Rect> cb;
@@ -138,14 +201,38 @@ int main(int argc, char** argv) {
       total_cand += match_heads(scene, cc, cb, {0.3, 0.5});
       if (!overlays.empty() && (m.found < m.truth_heads || m.false_heads > 0)) {
         std::filesystem::create_directories(overlays);
-        cv::Mat img = draw_heads(scene.left, r.heads);
+        cv::Mat tinted = scene.left.clone();
+        tinted.setTo(cv::Scalar(0, 0, 255), mask);
+        cv::addWeighted(scene.left, 0.6, tinted, 0.4, 0, tinted);
+        for (const HeadDetection& h : r.candidates) cv::rectangle(tinted, h.box, {255, 128, 0}, 1);
+        cv::Mat img = draw_heads(tinted, r.heads);
         for (const SyntheticHead& h : scene.heads) cv::rectangle(img, h.box_left, {255, 0, 255}, 1);
         save_image(std::filesystem::path(overlays) / ("scene" + std::to_string(seed) + ".png"),
                    img);
         std::cout << "seed " << seed << ": found " << m.found << "/" << m.truth_heads << ", false "
                   << m.false_heads << "\n";
         for (const HeadDetection& h : r.heads) std::cout << "   det " << h << "\n";
-        for (const SyntheticHead& h : scene.heads) std::cout << "   truth " << h << "\n";
+        for (const SyntheticHead& h : scene.heads) {
+          // Skin share and in-depth share inside the true head box.
+          const cv::Rect b = h.box_left & cv::Rect(0, 0, mask.cols, mask.rows);
+          const double fb = scene.rig.focal_px() * scene.rig.baseline_m();
+          int sk = 0, dep = 0, both = 0;
+          for (int v = b.y; v < b.br().y; ++v) {
+            for (int u = b.x; u < b.br().x; ++u) {
+              const bool is_skin = mask.at<std::uint8_t>(v, u) != 0;
+              const float d = disparity.at<float>(v, u);
+              const bool in =
+                  std::isfinite(d) && d > 0 &&
+                  std::abs(fb / static_cast<double>(d) - (h.center_left[2] - 0.07)) < 0.2;
+              sk += is_skin;
+              dep += in;
+              both += is_skin && in;
+            }
+          }
+          const double a = std::max(1, b.area());
+          std::cout << "   truth " << h << " skin " << sk / a << " in-depth " << dep / a << " both "
+                    << both / a << "\n";
+        }
       }
     }
     std::cout << "scenes " << scenes << " (seeds " << first_seed << ".." << first_seed + scenes - 1
@@ -161,6 +248,10 @@ int main(int argc, char** argv) {
               << 100.0 * total_cand.found / std::max(1, total_cand.truth_heads) << "%), false "
               << static_cast<double>(total_cand.false_heads) / scenes << " per frame, on posters "
               << total_cand.poster_hits << "\n";
+    std::cout << "false heads by what their box centre shows (1 floor 2 wall 3 box 4 poster 5 head "
+                 "6 neck 7 body 8 hand):";
+    for (size_t k = 0; k < false_kinds.size(); ++k) std::cout << " " << k << ":" << false_kinds[k];
+    std::cout << "\n";
     std::cout << "centre error median " << median(total.center_errors_m) * 100 << " cm, p90 "
               << pct(total.center_errors_m, 0.9) * 100 << " cm\n";
     std::cout << "rejections: flat " << rej.flat << ", too deep " << rej.too_deep << ", size "

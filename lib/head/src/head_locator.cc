@@ -79,8 +79,9 @@ struct Slice {
   std::vector<Rect> model;              // grid pixels, window-relative
   int model_area = 0;
   int x_min = 0, x_max = 0, y_min = 0, y_max = 0;  // window top-left search range, inclusive
-  std::vector<std::uint8_t> admitted;  // geometry LUT over (y - y_min, x - x_min); empty = all
-  long long admitted_count = 0;        // ones in admitted
+  std::vector<std::uint8_t> admitted;    // geometry LUT over (y - y_min, x - x_min); empty = all
+  long long admitted_count = 0;          // ones in admitted
+  std::vector<int> row_first, row_last;  // per row: first, last admitted ix (first > last: none)
 };
 
 struct Candidate {
@@ -255,6 +256,8 @@ struct HeadLocator::Impl {
       const int nx = sl.x_max - sl.x_min + 1, ny = sl.y_max - sl.y_min + 1;
       sl.admitted.assign(static_cast<size_t>(nx) * static_cast<size_t>(ny), 0);
       sl.admitted_count = 0;
+      sl.row_first.assign(static_cast<size_t>(ny), nx);
+      sl.row_last.assign(static_cast<size_t>(ny), -1);
       for (int iy = 0; iy < ny; ++iy) {
         const double v = ((sl.y_min + iy) + geo.ellipse_cy * sl.h) * s;
         const double q = plane[1] * (v - cy) / f + plane[2];
@@ -267,6 +270,11 @@ struct HeadLocator::Impl {
           sl.admitted[static_cast<size_t>(iy) * static_cast<size_t>(nx) + static_cast<size_t>(ix)] =
               ok ? 1 : 0;
           sl.admitted_count += ok ? 1 : 0;
+          if (ok) {
+            sl.row_first[static_cast<size_t>(iy)] =
+                std::min(sl.row_first[static_cast<size_t>(iy)], ix);
+            sl.row_last[static_cast<size_t>(iy)] = ix;
+          }
         }
       }
       admitted += sl.admitted_count;
@@ -371,7 +379,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
   // Skin-filtered disparity: 0 where not skin.
   cv::Mat skin_disp;
   disp_g.copyTo(skin_disp);
-  skin_disp.setTo(0.0f, skin_g == 0);
+  if (o.skin_filtered_shape) skin_disp.setTo(0.0f, skin_g == 0);
   cv::Mat skin_integral;
   cv::integral(skin_g, skin_integral, CV_32S);
   result.timing.prepare_ms = watch.elapsed_ms();
@@ -411,7 +419,12 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
       const std::uint8_t* adm =
           sl.admitted.empty() ? nullptr
                               : &sl.admitted[static_cast<size_t>(iy) * static_cast<size_t>(nx)];
-      for (int ix = ix0 - ix0 % o.search_stride; ix <= ix1; ix += o.search_stride) {
+      int row_ix0 = ix0, row_ix1 = ix1;
+      if (adm) {
+        row_ix0 = std::max(row_ix0, sl.row_first[static_cast<size_t>(iy)]);
+        row_ix1 = std::min(row_ix1, sl.row_last[static_cast<size_t>(iy)]);
+      }
+      for (int ix = row_ix0 - row_ix0 % o.search_stride; ix <= row_ix1; ix += o.search_stride) {
         if (adm && !adm[ix]) continue;
         const int x = sl.x_min + ix;
         int n = 0;
@@ -612,7 +625,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
       const float d_near = static_cast<float>(m.fb / std::max(z_surface - z_tol, 0.05));
       const float d_far = static_cast<float>(m.fb / (z_surface + z_tol));
       std::vector<double> widths;
-      long long side_in = 0, side_all = 0;
+      long long side_in[2] = {0, 0}, side_all[2] = {0, 0};
       const int band0 = static_cast<int>(centre.y - 0.2 * ry),
                 band1 = static_cast<int>(centre.y + 0.2 * ry);
       for (int v = std::max(band0, 0); v <= std::min(band1, disparity.rows - 1); ++v) {
@@ -625,8 +638,9 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
           const bool in_depth = valid_disparity(d[u]) && d[u] >= d_far && d[u] <= d_near;
           if (off <= 0.8 * a_px && in_depth) ++wcount;
           if (off >= 0.6 * a_px) {
-            ++side_all;
-            side_in += in_depth ? 1 : 0;
+            const int side = u < centre.x ? 0 : 1;
+            ++side_all[side];
+            side_in[side] += in_depth ? 1 : 0;
           }
         }
         widths.push_back(wcount);
@@ -642,38 +656,52 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
           const float* d = disparity.ptr<float>(v);
           for (int u = u0; u <= u1; ++u) {
             ++all;
-            in += valid_disparity(d[u]) && d[u] >= d_far && d[u] <= d_near ? 1 : 0;
+            // Anything not farther than the head counts (the body below a false candidate on
+            // the chest is nearer: the camera looks down).
+            in += valid_disparity(d[u]) && d[u] >= d_far ? 1 : 0;
           }
         }
         det.above_fill = all > 0 ? static_cast<double>(in) / static_cast<double>(all) : 0.0;
       }
       det.width_ratio = widths.empty() ? 0.0 : percentile(widths, 0.5) / expected_px;
-      det.side_fill =
-          side_all > 0 ? static_cast<double>(side_in) / static_cast<double>(side_all) : 0.0;
+      // The fuller of the two sides (a box corner or a poster edge has one full side).
+      for (int side = 0; side < 2; ++side) {
+        if (side_all[side] > 0) {
+          det.side_fill = std::max(det.side_fill, static_cast<double>(side_in[side]) /
+                                                      static_cast<double>(side_all[side]));
+        }
+      }
 
+      const auto reject = [&](int& counter, const char* why) {
+        ++counter;
+        if (o.keep_rejected) {
+          det.rejected_by = why;
+          result.rejected.push_back(det);
+        }
+      };
       if (!fitted || det.relief_m < o.min_relief_m) {
-        ++result.rejections.flat;
+        reject(result.rejections.flat, "flat");
         continue;
       }
       if (det.relief_m > o.max_relief_m || spread > o.max_depth_spread_m) {
-        ++result.rejections.too_deep;
+        reject(result.rejections.too_deep, "too deep");
         continue;
       }
       if (det.width_ratio < o.min_width_ratio || det.width_ratio > o.max_width_ratio) {
-        ++result.rejections.size;
+        reject(result.rejections.size, "size");
         continue;
       }
       if (det.side_fill > o.max_side_fill) {
-        ++result.rejections.on_surface;
+        reject(result.rejections.on_surface, "on surface");
         continue;
       }
       if (det.above_fill > o.max_above_fill) {
-        ++result.rejections.covered;
+        reject(result.rejections.covered, "covered");
         continue;
       }
       if (result.floor_plane &&
           (det.height_m < o.min_head_height_m || det.height_m > o.max_head_height_m)) {
-        ++result.rejections.height;
+        reject(result.rejections.height, "height");
         continue;
       }
       bool inside = false;
@@ -685,7 +713,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         }
       }
       if (inside) {
-        ++result.rejections.inside;
+        reject(result.rejections.inside, "inside");
         continue;
       }
     }

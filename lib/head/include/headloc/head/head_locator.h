@@ -74,6 +74,7 @@ struct HeadLocatorOptions {
   double min_depth_m = 0.7;         // nearest slice centre, metres; > 0
   double max_depth_m = 6.5;         // farthest slice centre, metres; > min_depth_m
   int search_subsample = 2;         // search grid = image / this; 1..4
+  bool skin_filtered_shape = true;  // I = skin AND in slice (the seed); false: I = in slice
   int search_stride = 1;            // window positions every this many grid pixels; 1..8
   double min_fill = 0.25;           // skip windows whose slice pixels are below this share of the
                                     // model's area (cheap box-sum test); 0..1
@@ -90,7 +91,7 @@ struct HeadLocatorOptions {
   // Geometry (Dixon et al. eqs. 4-7).
   bool use_geometry = true;         // prune windows by head height above the floor
   bool estimate_floor = true;       // fit the floor to the disparity if the rig has none
-  double min_head_height_m = 0.85;  // head centre above the floor, metres (sitting child)
+  double min_head_height_m = 0.95;  // head centre above the floor, metres (a sitting adult)
   double max_head_height_m = 2.15;  // metres; > min_head_height_m
   int min_head_px = 8;              // head width a in full-resolution pixels; 2..
   int max_head_px = 400;            // >= min_head_px
@@ -105,6 +106,8 @@ struct HeadLocatorOptions {
   double max_side_fill = 0.55;       // share of in-depth pixels in the strips beside the head; 0..1
   double max_above_fill = 0.35;      // share of in-depth pixels in the strip above the head (a head
                                      // is the top of a person: more is a body part); 0..1
+
+  bool keep_rejected = false;  // fill HeadLocatorResult::rejected (evaluation, tuning)
 
   // Haar confirmation (OpenCV frontal-face cascade inside the head box); empty = off.
   std::filesystem::path haar_cascade;
@@ -126,6 +129,7 @@ struct HeadDetection {
   double height_m = std::numeric_limits<double>::quiet_NaN();  // above the floor, if known
   int slice = 0;                                               // slice index (0 = farthest)
   bool haar_confirmed = false;                                 // set only when the cascade is used
+  const char* rejected_by = "";  // in HeadLocatorResult::rejected: the test it failed
 };
 std::ostream& operator<<(std::ostream& os, const HeadDetection& head);
 
@@ -152,6 +156,7 @@ struct HeadLocatorTiming {
 struct HeadLocatorResult {
   std::vector<HeadDetection> heads;       // best score first
   std::vector<HeadDetection> candidates;  // after NMS, before verification (for evaluation)
+  std::vector<HeadDetection> rejected;    // verified and rejected (options.keep_rejected only)
   HeadRejections rejections;
   int slices_searched = 0;               // slices with enough skin-and-depth pixels
   long long windows_total = 0;           // window positions over all slices searched (no pruning)

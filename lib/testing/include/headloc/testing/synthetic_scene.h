@@ -68,7 +68,7 @@ struct SyntheticSceneOptions {
   double room_half_width_m = 4.0;  // side walls at world x = +-this, metres; 0.5..100
   double texture_tile_m = 1.2;     // side of one tiled photo on floor and walls, metres; > 0
   double noise_sigma = 1.5;        // Gaussian sensor noise per view, grey levels; 0..50
-  double light_ambient = 0.55;     // shading: ambient + (1 - ambient) * max(0, n.l); 0..1
+  double light_ambient = 0.75;     // shading: ambient + (1 - ambient) * max(0, n.l); 0..1
   std::vector<SyntheticPerson> people;
   std::vector<SyntheticPoster> posters;
   std::vector<SyntheticBox> boxes;

@@ -1,0 +1,183 @@
+#include "headloc/head/head_locator.h"
+
+#include <cmath>
+#include <filesystem>
+#include <limits>
+#include <random>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "headloc/core/error.h"
+#include "headloc/skin/skin_model.h"
+#include "headloc/testing/head_truth.h"
+#include "headloc/testing/synthetic_scene.h"
+
+namespace headloc {
+namespace {
+
+const std::filesystem::path kFaces = std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/faces";
+
+const SyntheticTextures& textures() {
+  static const SyntheticTextures t = load_synthetic_textures(kFaces);
+  return t;
+}
+
+// One standing person facing the camera at 2.5 m, a face poster beside them.
+SyntheticSceneOptions person_and_poster() {
+  SyntheticSceneOptions o;
+  SyntheticPerson p;
+  p.floor_xy_m = {0.3, 2.6};
+  p.face_index = 4;
+  o.people.push_back(p);
+  SyntheticPoster poster;
+  poster.floor_xy_m = {-0.8, 3.2};
+  poster.bottom_m = 1.4;
+  poster.width_m = 0.3;
+  poster.height_m = 0.39;
+  poster.image_index = 6;
+  o.posters.push_back(poster);
+  return o;
+}
+
+cv::Mat rule_skin(const cv::Mat& bgr) {
+  cv::Mat mask;
+  SkinClassifier::rule_based().classify(bgr, mask);
+  return mask;
+}
+
+// The integral-image correlation equals the naive Pearson formula on random binary images.
+TEST(HeadSilhouette, CorrelationMatchesReference) {
+  HeadLocatorOptions o;
+  const cv::Mat model = head_silhouette(24, 36, o);
+  ASSERT_EQ(model.size(), cv::Size(24, 36));
+  const int area = cv::countNonZero(model);
+  EXPECT_GT(area, 24 * 36 / 3);
+  EXPECT_LT(area, 24 * 36 * 3 / 4);
+  // The model correlates perfectly with itself and -1 with its complement.
+  constexpr double kTol = 1e-9;
+  EXPECT_NEAR(reference_correlation(model, model), 1.0, kTol);
+  EXPECT_NEAR(reference_correlation(1 - model, model), -1.0, kTol);
+  // A uniform window has no variance: C = 0 by definition.
+  EXPECT_EQ(reference_correlation(cv::Mat::ones(36, 24, CV_8UC1), model), 0.0);
+  // Top row is empty (0.1 b margin) and the neck reaches the bottom row.
+  EXPECT_EQ(cv::countNonZero(model.row(0)), 0);
+  EXPECT_GT(cv::countNonZero(model.row(35)), 0);
+  EXPECT_LT(cv::countNonZero(model.row(35)), 24 / 2 + 1);
+}
+
+TEST(HeadLocator, FindsThePersonAndRejectsThePoster) {
+  const SyntheticScene s = render_scene(person_and_poster(), textures());
+  HeadLocatorOptions o;
+  o.keep_rejected = true;
+  const HeadLocator locator(s.rig, o);
+  const HeadLocatorResult r = locator.locate(s.left, s.disparity, rule_skin(s.left));
+  ASSERT_EQ(s.heads.size(), 1u);
+  std::vector<cv::Vec3d> centers;
+  std::vector<cv::Rect> boxes;
+  for (const HeadDetection& h : r.heads) {
+    centers.push_back(h.center_left);
+    boxes.push_back(h.box);
+  }
+  const HeadMatchResult m = match_heads(s, centers, boxes);
+  EXPECT_EQ(m.found, 1) << s.heads[0];
+  EXPECT_EQ(m.false_heads, 0);
+  EXPECT_EQ(m.poster_hits, 0);
+  for (const HeadDetection& h : r.heads) std::cout << "  " << h << "\n";
+  ASSERT_FALSE(m.center_errors_m.empty());
+  constexpr double kCentreTolM = 0.05;  // with exact disparity
+  EXPECT_LT(m.center_errors_m[0], kCentreTolM);
+  EXPECT_TRUE(r.floor_known);
+  EXPECT_GT(r.windows_total, r.windows_in_geometry);
+  EXPECT_GT(r.windows_in_geometry, r.windows_scored);
+  EXPECT_GT(r.timing.total_ms, 0.0);
+}
+
+TEST(HeadLocator, GeometryTablePrunesWindows) {
+  const SyntheticScene s = render_scene(person_and_poster(), textures());
+  const HeadLocator with(s.rig);
+  EXPECT_LT(with.geometry_admitted_share(), 0.8);
+  EXPECT_GT(with.geometry_admitted_share(), 0.05);
+  HeadLocatorOptions off;
+  off.use_geometry = false;
+  const HeadLocator without(s.rig, off);
+  EXPECT_EQ(without.geometry_admitted_share(), 1.0);
+}
+
+TEST(HeadLocator, EstimatesTheFloorWhenTheRigHasNone) {
+  const SyntheticScene s = render_scene(person_and_poster(), textures());
+  const std::optional<cv::Vec4d> plane = fit_floor_plane(s.rig, s.disparity);
+  ASSERT_TRUE(plane.has_value());
+  const cv::Vec4d truth = *s.rig.floor_plane;
+  constexpr double kNormalTol = 0.02, kOffsetTolM = 0.03;
+  EXPECT_GT((*plane)[0] * truth[0] + (*plane)[1] * truth[1] + (*plane)[2] * truth[2],
+            1.0 - kNormalTol);
+  EXPECT_NEAR((*plane)[3], truth[3], kOffsetTolM);
+  Rig rig = s.rig;
+  rig.floor_plane.reset();
+  rig.camera_height.reset();
+  const HeadLocator locator(rig);
+  const HeadLocatorResult r = locator.locate(s.left, s.disparity, rule_skin(s.left));
+  EXPECT_TRUE(r.floor_known);
+  EXPECT_EQ(r.heads.size(), 1u);
+}
+
+TEST(HeadLocator, NoSkinOrNoDisparityGivesNoHeads) {
+  const SyntheticScene s = render_scene(person_and_poster(), textures());
+  const HeadLocator locator(s.rig);
+  const cv::Mat no_skin = cv::Mat::zeros(s.left.size(), CV_8UC1);
+  HeadLocatorOptions depth_only;
+  EXPECT_TRUE(locator.locate(s.left, s.disparity, no_skin).heads.empty());
+  const cv::Mat holes(s.left.size(), CV_32FC1, cv::Scalar(std::numeric_limits<float>::infinity()));
+  EXPECT_TRUE(locator.locate(s.left, holes, rule_skin(s.left)).heads.empty());
+  // Disparity full of holes: 70% of the pixels invalid at random.
+  cv::Mat sparse = s.disparity.clone();
+  std::mt19937 rng(7);
+  for (int v = 0; v < sparse.rows; ++v) {
+    for (int u = 0; u < sparse.cols; ++u) {
+      if (rng() % 10 < 7) sparse.at<float>(v, u) = std::numeric_limits<float>::quiet_NaN();
+    }
+  }
+  const HeadLocatorResult r = locator.locate(s.left, sparse, rule_skin(s.left));
+  EXPECT_LE(r.heads.size(), 1u);
+}
+
+TEST(HeadLocator, RejectsInputsOfTheWrongSize) {
+  const SyntheticScene s = render_scene(person_and_poster(), textures());
+  const HeadLocator locator(s.rig);
+  cv::Mat small_disp;
+  cv::resize(s.disparity, small_disp, {320, 240}, 0, 0, cv::INTER_NEAREST);
+  try {
+    locator.locate(s.left, small_disp, rule_skin(s.left));
+    FAIL() << "expected Error";
+  } catch (const Error& e) {
+    const std::string msg = e.what();
+    EXPECT_NE(msg.find("disparity"), std::string::npos) << msg;
+    EXPECT_NE(msg.find("640x480"), std::string::npos) << msg;
+  }
+  cv::Mat disp16;
+  s.disparity.convertTo(disp16, CV_16S);
+  EXPECT_THROW(locator.locate(s.left, disp16, rule_skin(s.left)), Error);
+  EXPECT_THROW(locator.locate(s.left, s.disparity, cv::Mat::zeros(s.left.size(), CV_32FC1)), Error);
+}
+
+TEST(HeadLocatorOptions, ValidateNamesTheField) {
+  HeadLocatorOptions o;
+  o.slice_thickness_m = 0;
+  try {
+    o.validate();
+    FAIL() << "expected OptionError";
+  } catch (const OptionError& e) {
+    EXPECT_NE(std::string(e.what()).find("slice_thickness_m"), std::string::npos) << e.what();
+  }
+  o = HeadLocatorOptions{};
+  o.t = 1.5;
+  EXPECT_THROW(o.validate(), OptionError);
+  o = HeadLocatorOptions{};
+  o.haar_cascade = "/nonexistent/cascade.xml";
+  const Rig rig = make_rectified_rig({640, 480}, 480, {319.5, 239.5}, 0.12);
+  EXPECT_THROW(HeadLocator(rig, o), FileError);
+}
+
+}  // namespace
+}  // namespace headloc
