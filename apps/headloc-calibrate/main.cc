@@ -61,6 +61,7 @@ int run(int argc, char** argv) {
   CalibrateOptions o;
   app::LiveOptions live;
   std::string board_file;
+  int half_window = 0;
   std::string board, fixed, rectification = "fusiello", out, report, preview, ros_dir, save_dir;
   double square = 0;
   bool keep_outliers = false, quiet = false, headless = false;
@@ -94,8 +95,11 @@ int run(int argc, char** argv) {
       "window-fraction",
       po::value(&o.detection.window_fraction)->default_value(o.detection.window_fraction),
       "sub-pixel half-window as a fraction of the smallest corner spacing")(
-      "threads", po::value(&o.calibration.num_threads)->default_value(1), "solver threads")(
-      "left-device", po::value(&live.left_device), "live mode: left V4L2 camera /dev/videoN")(
+      "half-window", po::value(&half_window),
+      "fixed sub-pixel half-window w, px (window 2w+1; cornerSubPix winSize w), instead of the "
+      "adaptive one")("threads", po::value(&o.calibration.num_threads)->default_value(1),
+                      "solver threads")("left-device", po::value(&live.left_device),
+                                        "live mode: left V4L2 camera /dev/videoN")(
       "right-device", po::value(&live.right_device), "live mode: right V4L2 camera")(
       "views", po::value(&live.capture.target_views)->default_value(live.capture.target_views),
       "live mode: views to capture before calibrating")(
@@ -118,6 +122,10 @@ int run(int argc, char** argv) {
   o.report = report;
   o.preview = preview;
   o.ros_dir = ros_dir;
+  if (vm.count("half-window")) {
+    require_option(half_window >= 1, "half-window", std::to_string(half_window), ">= 1 pixel");
+    o.detection.min_half_window_px = o.detection.max_half_window_px = half_window;
+  }
   o.rectification = parse_rectification_method(rectification);
   apply_fixed_terms(fixed, o.calibration);
   o.calibration.drop_outliers = !keep_outliers;

@@ -22,7 +22,8 @@ constexpr double kTargetRmsPx = 0.215;      // issue 3: OpenCV's stereoCalibrate
 constexpr double kTargetEpipolarPx = 0.25;  // vertical misalignment after rectification, rms
 constexpr double kSourishgBaselineM = 0.094;
 constexpr double kBaselineRelTol = 0.03;
-constexpr double kPeerRmsSlack = 1e-3;  // our rms may exceed OpenCV's by this factor at most
+constexpr double kMinRectifiedCoverage = 0.9;  // share of rectified pixels that show the scene
+constexpr double kPeerRmsSlack = 1e-3;         // our rms may exceed OpenCV's by this factor at most
 
 struct RealSet {
   BoardSpec board;
@@ -121,10 +122,20 @@ TEST_F(RealData, FusielloAndOpenCVRectificationAgree) {
     std::vector<StereoView> used;
     for (size_t i = 0; i < s.detected.views.size(); ++i)
       if (s.outcome.calibration.views[i].used) used.push_back(s.detected.views[i]);
-    const EpipolarError fus =
-        epipolar_error(make_rig(s.outcome.calibration, RectificationMethod::kFusiello), used);
-    const EpipolarError ocv =
-        epipolar_error(make_rig(s.outcome.calibration, RectificationMethod::kOpenCV), used);
+    const Rig fus_rig = make_rig(s.outcome.calibration, RectificationMethod::kFusiello);
+    const Rig ocv_rig = make_rig(s.outcome.calibration, RectificationMethod::kOpenCV);
+    const EpipolarError fus = epipolar_error(fus_rig, used);
+    const EpipolarError ocv = epipolar_error(ocv_rig, used);
+    const RectifiedCoverage fus_cov = rectified_coverage(fus_rig);
+    const RectifiedCoverage ocv_cov = rectified_coverage(ocv_rig);
+    // Fusiello keeps the cameras' mean focal length; OpenCV (alpha -1) rescales it.
+    EXPECT_NEAR(fus_rig.focal_px() / s.outcome.calibration.K1(0, 0), 1.0, 0.02) << name;
+    EXPECT_GT(std::min(fus_cov.left, fus_cov.right), kMinRectifiedCoverage) << name;
+    std::printf(
+        "[ %s ] focal: fusiello %.2f px, opencv %.2f px; valid rectified pixels: fusiello "
+        "%.3f / %.3f, opencv %.3f / %.3f\n",
+        name.c_str(), fus_rig.focal_px(), ocv_rig.focal_px(), fus_cov.left, fus_cov.right,
+        ocv_cov.left, ocv_cov.right);
     EXPECT_LT(fus.rms_px, kTargetEpipolarPx) << name;
     EXPECT_LT(ocv.rms_px, kTargetEpipolarPx) << name;
     std::printf("[ %s ] epipolar rms: fusiello %.4f px (max %.4f), opencv %.4f px (max %.4f)\n",
@@ -153,6 +164,8 @@ TEST_F(RealData, ReportReadsBack) {
   EXPECT_DOUBLE_EQ(back.uncertainty->baseline_m, r.uncertainty->baseline_m);
   EXPECT_EQ(back.rectification_method, "fusiello");
   EXPECT_DOUBLE_EQ(back.epipolar.rms_px, r.epipolar.rms_px);
+  EXPECT_DOUBLE_EQ(back.rectified_valid.right, r.rectified_valid.right);
+  EXPECT_GT(r.rectified_valid.left, kMinRectifiedCoverage);
   EXPECT_EQ(back.K1, r.K1);
   EXPECT_EQ(back.T, r.T);
   EXPECT_EQ(back.D2, r.D2);

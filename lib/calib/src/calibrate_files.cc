@@ -150,6 +150,7 @@ CalibrateOutcome calibrate_views(const DetectedViews& detected, const BoardSpec&
   r.uncertainty = c.uncertainty;
   r.rectification_method = to_string(rectification);
   r.epipolar = out.epipolar;
+  r.rectified_valid = rectified_coverage(out.rig);
   r.detect_ms = detected.detect_ms;
   r.initial_ms = c.initial_ms;
   r.refine_ms = c.refine_ms;

@@ -128,4 +128,23 @@ EpipolarError epipolar_error(const Rig& rig, const std::vector<StereoView>& view
   return e;
 }
 
+RectifiedCoverage rectified_coverage(const Rig& rig) {
+  auto fraction = [&](const cv::Matx33d& k, const cv::Mat& d, const cv::Matx33d& r,
+                      const cv::Matx34d& p) {
+    cv::Mat map_x, map_y;
+    cv::initUndistortRectifyMap(cv::Mat(k), d, cv::Mat(r), cv::Mat(p), rig.image_size, CV_32FC1,
+                                map_x, map_y);
+    const float w = static_cast<float>(rig.image_size.width - 1);
+    const float h = static_cast<float>(rig.image_size.height - 1);
+    long inside = 0;
+    for (int y = 0; y < map_x.rows; ++y)
+      for (int x = 0; x < map_x.cols; ++x) {
+        const float u = map_x.at<float>(y, x), v = map_y.at<float>(y, x);
+        inside += u >= 0 && v >= 0 && u <= w && v <= h;
+      }
+    return static_cast<double>(inside) / static_cast<double>(map_x.total());
+  };
+  return {fraction(rig.K1, rig.D1, rig.R1, rig.P1), fraction(rig.K2, rig.D2, rig.R2, rig.P2)};
+}
+
 }  // namespace headloc

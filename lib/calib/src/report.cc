@@ -102,7 +102,8 @@ std::string report_to_json(const CalibrationReport& r) {
                         {"epipolar_rms_px", r.epipolar.rms_px},
                         {"epipolar_max_px", r.epipolar.max_px},
                         {"epipolar_mean_px", r.epipolar.mean_px},
-                        {"points", r.epipolar.points}};
+                        {"points", r.epipolar.points},
+                        {"valid_fraction", {r.rectified_valid.left, r.rectified_valid.right}}};
   j["timing_ms"] = {{"detect", r.detect_ms},
                     {"initial", r.initial_ms},
                     {"refine", r.refine_ms},
@@ -170,6 +171,9 @@ CalibrationReport parse_report(const std::string& text) {
     r.epipolar.max_px = rect.at("epipolar_max_px").get<double>();
     r.epipolar.mean_px = rect.at("epipolar_mean_px").get<double>();
     r.epipolar.points = rect.at("points").get<int>();
+    const auto valid = rect.at("valid_fraction").get<std::vector<double>>();
+    if (valid.size() != 2) throw Error("valid_fraction must be [left, right]");
+    r.rectified_valid = {valid[0], valid[1]};
     const json& t = j.at("timing_ms");
     r.detect_ms = t.at("detect").get<double>();
     r.initial_ms = t.at("initial").get<double>();

@@ -65,4 +65,11 @@ struct EpipolarError {
 };
 EpipolarError epipolar_error(const Rig& rig, const std::vector<StereoView>& views);
 
+// Fraction (0..1) of each rectified image's pixels whose source lies inside the raw image: how
+// much of the rectified view shows the scene rather than black border.
+struct RectifiedCoverage {
+  double left = 0, right = 0;
+};
+RectifiedCoverage rectified_coverage(const Rig& rig);
+
 }  // namespace headloc

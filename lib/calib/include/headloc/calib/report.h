@@ -13,7 +13,8 @@
 //   "uncertainty": {"left": {"fx":..,"fy":..,"cx":..,"cy":..,"distortion":[5]}, "right": {...},
 //                   "rotation_rad": [3], "translation_m": [3], "baseline_m": ...} | null,
 //   "rectification": {"method": "fusiello", "epipolar_rms_px": ..., "epipolar_max_px": ...,
-//                     "epipolar_mean_px": ..., "points": ...},
+//                     "epipolar_mean_px": ..., "points": ...,
+//                     "valid_fraction": [left, right]},  (rectified pixels that show the scene)
 //   "timing_ms": {"detect": .., "initial": .., "refine": .., "covariance": .., "total": ..},
 //   "solver": {"rounds": .., "iterations": ..}
 // }
@@ -61,6 +62,7 @@ struct CalibrationReport {
   std::optional<StereoUncertainty> uncertainty;
   std::string rectification_method;
   EpipolarError epipolar;
+  RectifiedCoverage rectified_valid;
   double detect_ms = 0, initial_ms = 0, refine_ms = 0, covariance_ms = 0, total_ms = 0;
   int rounds = 0, iterations = 0;
 };
