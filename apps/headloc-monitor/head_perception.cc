@@ -1,0 +1,63 @@
+#include "head_perception.h"
+
+#include <sstream>
+
+#include "headloc/core/error.h"
+#include "headloc/core/image_io.h"
+#include "headloc/core/timer.h"
+#include "headloc/monitor/foreground.h"
+
+namespace headloc {
+
+HeadPerception::HeadPerception(const Rig& rig, const SkinModel& skin_model,
+                               const LocatePipelineOptions& options)
+    : rig_(rig),
+      options_(options),
+      rectifier_(rig),
+      disparity_(options.disparity),
+      skin_classifier_(skin_model, options.skin),
+      locator_(rig, options.head) {
+  options_.validate();
+}
+
+std::string HeadPerception::describe() const {
+  std::ostringstream os;
+  os << "rectify + SAD disparity (max " << options_.disparity.max_disparity << ", block "
+     << options_.disparity.block << ") + skin model + head locator";
+  return os.str();
+}
+
+PerceptionResult HeadPerception::process(const StereoFrame& frame, const SearchPlan& search) {
+  Stopwatch total, watch;
+  PerceptionResult out;
+  require_same_shape(frame.left, frame.right, "the stereo pair " + frame.name);
+  require_image_size(rig_, frame.left.size(), "frame " + frame.name);
+  rectifier_.rectify(frame.left, frame.right, left_rect_, right_rect_);
+  out.stage_ms.emplace_back("rectify", watch.elapsed_ms());
+  watch.restart();
+  const DisparityResult& d = disparity_.compute(left_rect_, right_rect_);
+  out.disparity = d.disparity;
+  out.stage_ms.emplace_back("disparity", watch.elapsed_ms());
+  watch.restart();
+  skin_classifier_.classify(left_rect_, skin_);
+  if (!search.full_frame) {
+    roi_mask_.create(skin_.size(), CV_8U);
+    roi_mask_.setTo(0);
+    for (const cv::Rect& r : search.rois) roi_mask_(r & cv::Rect({0, 0}, skin_.size())).setTo(255);
+    cv::bitwise_and(skin_, roi_mask_, skin_);
+  }
+  out.stage_ms.emplace_back("skin", watch.elapsed_ms());
+  watch.restart();
+  const HeadLocatorResult heads = locator_.locate(left_rect_, out.disparity, skin_);
+  out.stage_ms.emplace_back("heads", watch.elapsed_ms());
+  for (const HeadDetection& h : heads.heads) out.heads.push_back({h.center_left, h.box, h.score});
+  // Coverage from the measured (pre-interpolation) disparities: interpolation would hide a
+  // collapse (a covered lens gives a dense but meaningless map).
+  out.disparity_coverage = d.valid.empty() ? disparity_coverage(out.disparity, 4)
+                                           : static_cast<double>(cv::countNonZero(d.valid)) /
+                                                 static_cast<double>(d.valid.total());
+  out.time_ms = total.elapsed_ms();
+  return out;
+}
+
+}  // namespace headloc

@@ -1,0 +1,45 @@
+// The real perception pipeline of the monitor: rectify (rig maps), disparity (SAD engine), skin
+// (trained model), heads (lib/head HeadLocator) -- DESIGN.md's "one frame through the monitor".
+//
+// The Kalman ROI search (depth-verified-tracking-head-pose.txt, III.C) is applied to the head
+// search: when the plan is not full-frame, the skin mask is cleared outside the tracks' ROIs, so
+// the depth slices and windows outside them are never searched. Disparity stays full-frame: the
+// presence check and the coverage fault need all of it.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "headloc/core/rig.h"
+#include "headloc/head/head_locator.h"
+#include "headloc/head/locate_pipeline.h"
+#include "headloc/monitor/perception.h"
+#include "headloc/skin/skin_model.h"
+#include "headloc/stereo/disparity.h"
+#include "headloc/stereo/rectifier.h"
+
+namespace headloc {
+
+class HeadPerception : public PerceptionPipeline {
+ public:
+  // Throws Error / OptionError for a bad rig, model or options.
+  HeadPerception(const Rig& rig, const SkinModel& skin_model,
+                 const LocatePipelineOptions& options = LocatePipelineOptions::workcell_defaults());
+  PerceptionResult process(const StereoFrame& frame, const SearchPlan& search) override;
+  std::string describe() const override;
+
+  // The last frame's intermediate images (for the recorder of annotated views and tests).
+  const cv::Mat& left_rectified() const { return left_rect_; }
+  const cv::Mat& skin() const { return skin_; }
+
+ private:
+  Rig rig_;
+  LocatePipelineOptions options_;
+  Rectifier rectifier_;
+  DisparityEngine disparity_;
+  SkinClassifier skin_classifier_;
+  HeadLocator locator_;
+  cv::Mat left_rect_, right_rect_, skin_, roi_mask_;
+};
+
+}  // namespace headloc

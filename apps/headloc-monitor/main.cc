@@ -1,0 +1,89 @@
+// headloc-monitor: the workcell safety monitor (docs/monitor.md).
+#include <pthread.h>
+#include <signal.h>
+
+#include <atomic>
+#include <iostream>
+#include <thread>
+
+#include "common/cli.h"
+#include "headloc/io/replay.h"
+#include "monitor_app.h"
+
+namespace {
+
+constexpr const char* kUsage =
+    "headloc-monitor --config C (--replay DIR [--replay-rate FPS|max] | --left-device /dev/videoN "
+    "--right-device /dev/videoM) [--learn-background] [--status-log F] [--events F] "
+    "[--record DIR] [--print-iso13855]";
+
+headloc::PixelFormat parse_format(const std::string& s) {
+  if (s == "mjpeg") return headloc::PixelFormat::kMjpeg;
+  if (s == "yuyv") return headloc::PixelFormat::kYuyv;
+  throw headloc::OptionError("--format = " + s + ": expected mjpeg or yuyv");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  namespace po = boost::program_options;
+  using namespace headloc;
+  // SIGINT/SIGTERM are taken by a thread with sigwait (no global flag): blocked here, before any
+  // thread starts, so that every thread inherits the mask.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+  std::atomic<bool> stop{false};
+  std::thread signal_thread([&] {
+    int sig = 0;
+    sigwait(&signals, &sig);
+    stop = true;
+  });
+  signal_thread.detach();  // lives until the process ends; it only sets stop
+
+  try {
+    MonitorAppOptions o;
+    std::string rate = "max", format = "mjpeg";
+    po::options_description desc("headloc-monitor options");
+    desc.add_options()("help,h", "this help")("config", po::value<std::string>()->required(),
+                                              "monitor config (YAML)")(
+        "replay", po::value<std::string>(), "replay folder (frames/NNNN_left.png ...)")(
+        "replay-rate", po::value<std::string>(&rate)->default_value("max"),
+        "replay frame rate: FPS (like a live camera: late frames are dropped) or max")(
+        "left-device", po::value<std::string>(&o.left_device), "left camera, /dev/videoN")(
+        "right-device", po::value<std::string>(&o.right_device), "right camera, /dev/videoM")(
+        "width", po::value<int>(&o.cameras.camera.width)->default_value(640), "camera width, px")(
+        "height", po::value<int>(&o.cameras.camera.height)->default_value(480),
+        "camera height, px")("fps", po::value<double>(&o.cameras.camera.fps)->default_value(30),
+                             "camera frame rate")(
+        "format", po::value<std::string>(&format)->default_value("mjpeg"), "mjpeg or yuyv")(
+        "max-skew-ms", po::value<double>(&o.cameras.max_skew_ms)->default_value(10),
+        "largest left/right capture time difference of a pair, ms")(
+        "learn-background", po::bool_switch(&o.learn_background),
+        "learn the empty cell's background depth and write the config's background file")(
+        "status-log", po::value<std::string>(), "one JSON line per processed frame")(
+        "events", po::value<std::string>(), "JSON-lines event log (appended)")(
+        "record", po::value<std::string>(), "record the captured frames as a replay folder")(
+        "max-frames", po::value<std::uint64_t>(&o.max_frames)->default_value(0),
+        "stop after N processed frames (0 = no limit)")(
+        "metrics-period", po::value<double>(&o.metrics_period_s)->default_value(10),
+        "seconds between metrics events")(
+        "print-iso13855", po::bool_switch(&o.print_iso13855),
+        "print the ISO 13855 minimum distance derivation and exit");
+    po::variables_map vm;
+    if (!app::parse_command_line(argc, argv, desc, vm, kUsage)) return 0;
+    o.config = vm["config"].as<std::string>();
+    if (vm.count("replay")) o.replay = vm["replay"].as<std::string>();
+    if (vm.count("status-log")) o.status_log = vm["status-log"].as<std::string>();
+    if (vm.count("events")) o.events = vm["events"].as<std::string>();
+    if (vm.count("record")) o.record = vm["record"].as<std::string>();
+    o.replay_rate_fps = parse_replay_rate(rate);
+    o.cameras.camera.format = parse_format(format);
+    return run_monitor_app(o, std::cout, &stop);
+  } catch (const headloc::Error& e) {
+    std::cerr << "headloc-monitor: error: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,37 @@
+// headloc-monitor: options and the testable run function (main() only parses and prints).
+#pragma once
+
+#include <atomic>
+#include <filesystem>
+#include <iosfwd>
+#include <optional>
+#include <string>
+
+#include "headloc/io/v4l2.h"
+#include "headloc/monitor/runner.h"
+
+namespace headloc {
+
+struct MonitorAppOptions {
+  std::filesystem::path config;           // the monitor config (YAML), required
+  std::filesystem::path replay;           // replay folder, or empty for cameras
+  double replay_rate_fps = 0;             // 0 = max (every frame, as fast as possible)
+  std::string left_device, right_device;  // /dev/videoN
+  V4l2PairOptions cameras;                // format, size, rate, max skew
+  bool learn_background = false;          // learn and write the config's background file
+  bool print_iso13855 = false;            // print the ISO 13855 derivation and exit
+  std::filesystem::path status_log;       // one JSON line per processed frame
+  std::filesystem::path events;           // JSON-lines event log
+  std::filesystem::path record;           // write the captured frames as a replay folder
+  std::uint64_t max_frames = 0;           // 0 = no limit
+  double metrics_period_s = 10;           // metrics event period, seconds
+  // Throws OptionError naming the option: exactly one source, both devices, and so on.
+  void validate() const;
+};
+
+// Runs the monitor (or learns the background, or prints ISO 13855). Messages for the user go to
+// out; returns the process exit status (0, or 2 when a camera was lost). Throws Error on bad input.
+int run_monitor_app(const MonitorAppOptions& options, std::ostream& out,
+                    const std::atomic<bool>* stop = nullptr);
+
+}  // namespace headloc
