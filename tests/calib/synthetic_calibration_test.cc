@@ -4,6 +4,7 @@
 
 #include <opencv2/calib3d.hpp>
 
+#include "headloc/calib/calibrate_files.h"
 #include "headloc/calib/rectification.h"
 #include "headloc/calib/stereo_calibration.h"
 #include "headloc/calib/synthetic.h"
@@ -114,6 +115,26 @@ TEST(SyntheticCalibration, FusielloAndOpenCVRectifyEquallyWell) {
   const Rig back = read_rig(std::string(HEADLOC_BINARY_DIR) + "/calib_synthetic_rig.yml");
   EXPECT_NEAR(back.focal_px(), fus.focal_px(), 1e-9);
   EXPECT_NEAR(back.baseline_m(), fus.baseline_m(), 1e-12);
+}
+
+TEST(SyntheticCalibration, SwappedCamerasAreAnErrorThatSaysSo) {
+  Fixture f = make_fixture(9, 6);
+  DetectedViews detected;
+  detected.image_size = f.rig.image_size;
+  for (const auto& v : f.views) {
+    detected.views.push_back({v.index, v.right, v.left});  // right images given as left
+    detected.pairs.push_back({v.index, "r.png", "l.png"});
+  }
+  StereoCalibrationOptions o;
+  o.compute_uncertainty = false;
+  try {
+    calibrate_views(detected, f.board, o, RectificationMethod::kFusiello);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("the left and right images are swapped"),
+              std::string::npos)
+        << e.what();
+  }
 }
 
 TEST(SyntheticCalibration, TooFewViewsIsAnError) {

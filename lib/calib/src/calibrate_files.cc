@@ -111,12 +111,19 @@ CalibrateOutcome calibrate_views(const DetectedViews& detected, const BoardSpec&
   CalibrateOutcome out;
   say(progress, "calibrate: " + std::to_string(detected.views.size()) + " views, " +
                     std::to_string(board.corner_count()) + " corners each");
-  out.calibration = calibrate_stereo(detected.views, board, detected.image_size, calibration);
+  out.calibration =
+      calibrate_stereo(detected.views, board, detected.image_size, calibration, progress);
   const StereoCalibrationResult& c = out.calibration;
-  say(progress, "calibrate: initial (calibrateCamera) rms left " + fmt4(c.initial_left_rms_px) +
-                    " px, right " + fmt4(c.initial_right_rms_px) + " px; refined stereo rms " +
-                    fmt4(c.rms_px) + " px after " + std::to_string(c.rounds) + " round(s), " +
-                    std::to_string(c.iterations) + " iterations");
+  say(progress, "calibrate: stereo rms " + fmt4(c.rms_px) + " px over " +
+                    std::to_string(c.used_view_count()) + " views after " +
+                    std::to_string(c.rounds) + " round(s), " + std::to_string(c.iterations) +
+                    " iterations");
+  // Disparity is left x minus right x: the right camera must sit at +x of the left one.
+  const cv::Vec3d right_centre = -(c.R.t() * c.T);
+  if (right_centre[0] <= 0)
+    throw Error("the right camera's centre is at x = " + fmt4(right_centre[0]) +
+                " m in the left camera's frame, left of the left camera: the left and right "
+                "images are swapped (swap --left and --right, or the devices)");
   out.rig = make_rig(c, rectification);
   std::vector<StereoView> used;
   for (size_t i = 0; i < detected.views.size(); ++i)

@@ -145,10 +145,11 @@ struct State {
   std::vector<Pose> boards;  // one per input view (unused ones are ignored)
 };
 
+// A solved problem: kept alive so that the covariance can be computed on the last one.
 struct SolveOutcome {
+  std::unique_ptr<ceres::Problem> problem;
+  ceres::Solver::Summary summary;
   int iterations = 0;
-  std::optional<StereoUncertainty> uncertainty;
-  double covariance_ms = 0;
 };
 
 double median(std::vector<double> v) {
@@ -194,8 +195,9 @@ class Refiner {
   }
 
   SolveOutcome solve(State& s, const std::vector<bool>& used) const {
-    ceres::Problem::Options po;
-    ceres::Problem problem(po);
+    SolveOutcome out;
+    out.problem = std::make_unique<ceres::Problem>();
+    ceres::Problem& problem = *out.problem;
     ceres::LossFunction* loss = nullptr;
     if (options_.robust_loss_px > 0) loss = new ceres::HuberLoss(options_.robust_loss_px);
     // A shared loss is deleted once: Ceres keeps the set of distinct pointers it owns.
@@ -237,20 +239,11 @@ class Refiner {
     so.parameter_tolerance = 1e-12;
     so.num_threads = options_.num_threads;
     so.logging_type = ceres::SILENT;
-    ceres::Solver::Summary summary;
-    ceres::Solve(so, &problem, &summary);
-
-    SolveOutcome out;
-    out.iterations = static_cast<int>(summary.iterations.size());
-    if (options_.compute_uncertainty) {
-      Stopwatch watch;
-      out.uncertainty = uncertainty(problem, s, summary);
-      out.covariance_ms = watch.elapsed_ms();
-    }
+    ceres::Solve(so, &problem, &out.summary);
+    out.iterations = static_cast<int>(out.summary.iterations.size());
     return out;
   }
 
- private:
   std::optional<StereoUncertainty> uncertainty(ceres::Problem& problem, State& s,
                                                const ceres::Solver::Summary& summary) const {
     ceres::Covariance::Options co;
@@ -332,6 +325,16 @@ ViewSums view_sums(const State& s, const StereoView& view, const Pose& board,
   return sums;
 }
 
+double rms_of(const std::vector<double>& view_rms) {
+  double sum = 0;
+  for (double r : view_rms) sum += r * r;
+  return std::sqrt(sum / static_cast<double>(view_rms.size()));
+}
+
+void say(const ProgressFn& progress, const std::string& line) {
+  if (progress) progress(line);
+}
+
 }  // namespace
 
 void StereoCalibrationOptions::validate() const {
@@ -356,7 +359,8 @@ int StereoCalibrationResult::used_view_count() const {
 
 StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
                                          const BoardSpec& board, cv::Size image_size,
-                                         const StereoCalibrationOptions& options) {
+                                         const StereoCalibrationOptions& options,
+                                         const ProgressFn& progress) {
   options.validate();
   board.validate();
   if (static_cast<int>(views.size()) < options.min_views)
@@ -407,6 +411,15 @@ StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
   }
   s.stereo = to_pose(mean_rotation(stereo_r), stereo_t / static_cast<double>(views.size()));
   result.initial_ms = watch.elapsed_ms();
+  {
+    char line[200];
+    std::snprintf(line, sizeof line,
+                  "initial estimate (calibrateCamera): rms left %.4f px, right %.4f px, baseline "
+                  "%.4f m",
+                  result.initial_left_rms_px, result.initial_right_rms_px,
+                  cv::norm(pose_translation(s.stereo)));
+    say(progress, line);
+  }
 
   // Joint refinement, dropping outlier views between rounds.
   watch.restart();
@@ -442,6 +455,10 @@ StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
       e.max_px = sums.max;
     }
     if (!options.drop_outliers || round > options.max_outlier_rounds) break;
+    char line[200];
+    std::snprintf(line, sizeof line, "solve round %d: %zu views, stereo rms %.4f px, %d iterations",
+                  round, used_rms.size(), rms_of(used_rms), outcome.iterations);
+    say(progress, line);
     const double med = median(used_rms);
     const double limit = std::max(options.outlier_factor * med, options.outlier_min_px);
     std::vector<size_t> flagged;
@@ -456,15 +473,21 @@ StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
       e.dropped_in_round = round;
       char buf[200];
       std::snprintf(buf, sizeof buf,
-                    "view rms %.3f px > %.3f px (%.1f x the median view rms %.3f px, at least "
-                    "%.3f px)",
-                    e.rms_px, limit, options.outlier_factor, med, options.outlier_min_px);
+                    "round %d: view rms %.3f px > %.3f px (%.1f x the median view rms %.3f px, "
+                    "at least %.3f px)",
+                    round, e.rms_px, limit, options.outlier_factor, med, options.outlier_min_px);
       e.reason = buf;
+      say(progress, "dropping view " + std::to_string(e.index) + ": " + e.reason);
     }
   }
-  result.refine_ms = watch.elapsed_ms() - outcome.covariance_ms;
-  result.covariance_ms = outcome.covariance_ms;
-  result.uncertainty = outcome.uncertainty;
+  result.refine_ms = watch.elapsed_ms();
+  if (options.compute_uncertainty) {
+    watch.restart();
+    result.uncertainty = refiner.uncertainty(*outcome.problem, s, outcome.summary);
+    result.covariance_ms = watch.elapsed_ms();
+    say(progress, result.uncertainty ? "covariance: parameter uncertainties computed"
+                                     : "covariance: rank deficient, no uncertainties");
+  }
 
   double sum_l = 0, sum_r = 0;
   int used_count = 0;

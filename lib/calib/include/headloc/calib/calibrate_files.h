@@ -20,9 +20,6 @@
 
 namespace headloc {
 
-// Receives one line of progress ("detect 3/13: left03.jpg ok"). The library never prints.
-using ProgressFn = std::function<void(const std::string& line)>;
-
 struct CalibrateOptions {
   std::string left_glob, right_glob;  // shell globs of the left and right images
   BoardSpec board;

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <array>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -22,6 +23,10 @@
 #include "headloc/calib/board.h"
 
 namespace headloc {
+
+// Receives one line of progress ("solve round 1: 13 views, stereo rms 0.20 px"). The library never
+// prints.
+using ProgressFn = std::function<void(const std::string& line)>;
 
 // One board seen by both cameras at the same time.
 struct StereoView {
@@ -94,6 +99,7 @@ struct StereoCalibrationResult {
 // Error when fewer than options.min_views views are given or remain.
 StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
                                          const BoardSpec& board, cv::Size image_size,
-                                         const StereoCalibrationOptions& options = {});
+                                         const StereoCalibrationOptions& options = {},
+                                         const ProgressFn& progress = {});
 
 }  // namespace headloc
