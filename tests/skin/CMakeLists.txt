@@ -7,3 +7,8 @@ headloc_add_test(skin_quality_test
   SOURCES skin_quality_test.cc
   DEPS headloc::skin headloc::core
   LABELS no_asan)
+# The programs end to end (messages, exit codes, outputs).
+headloc_add_test(skin_cli_test
+  SOURCES skin_cli_test.cc
+  DEPS headloc::skin headloc::core)
+add_dependencies(skin_cli_test headloc headloc-train-skin)
