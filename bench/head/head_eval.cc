@@ -49,6 +49,7 @@ int main(int argc, char** argv) {
   bool truth_disparity = false, verify = true, geometry = true, depth_shape = false;
   double threshold = -2, t_weight = -1;
   int stride = 1;
+  double skin_dilation = -1;
   bool verbose = false;
   std::array<int, 10> false_kinds{};
   for (int i = 1; i < argc; ++i) {
@@ -76,6 +77,8 @@ int main(int argc, char** argv) {
       verify = false;
     else if (a == "--no-geometry")
       geometry = false;
+    else if (a == "--skin-dilation")
+      skin_dilation = std::stod(next());
     else if (a == "--depth-shape")
       depth_shape = true;
     else if (a == "--features")
@@ -110,6 +113,7 @@ int main(int argc, char** argv) {
     po.head.haar_cascade = haar;
     po.head.skin_filtered_shape = !depth_shape;
     po.head.search_stride = stride;
+    if (skin_dilation >= 0) po.head.skin_filter_dilation_px = skin_dilation;
     po.head.keep_rejected = !features_path.empty();
     std::ofstream features;
     if (!features_path.empty()) {
@@ -148,6 +152,7 @@ int main(int argc, char** argv) {
       in_geometry += r.windows_in_geometry;
       scored += r.windows_scored;
       rej.flat += r.rejections.flat;
+      rej.score += r.rejections.score;
       rej.too_deep += r.rejections.too_deep;
       rej.size += r.rejections.size;
       rej.on_surface += r.rejections.on_surface;
@@ -254,10 +259,10 @@ int main(int argc, char** argv) {
     std::cout << "\n";
     std::cout << "centre error median " << median(total.center_errors_m) * 100 << " cm, p90 "
               << pct(total.center_errors_m, 0.9) * 100 << " cm\n";
-    std::cout << "rejections: flat " << rej.flat << ", too deep " << rej.too_deep << ", size "
-              << rej.size << ", on surface " << rej.on_surface << ", inside " << rej.inside
-              << ", covered " << rej.covered << ", height " << rej.height << ", haar " << rej.haar
-              << ", no depth " << rej.no_depth << "\n";
+    std::cout << "rejections: score " << rej.score << ", flat " << rej.flat << ", too deep "
+              << rej.too_deep << ", size " << rej.size << ", on surface " << rej.on_surface
+              << ", inside " << rej.inside << ", covered " << rej.covered << ", height "
+              << rej.height << ", haar " << rej.haar << ", no depth " << rej.no_depth << "\n";
     std::cout << "windows: total " << windows << ", in geometry " << in_geometry << " ("
               << 100.0 * static_cast<double>(in_geometry) /
                      static_cast<double>(std::max(1LL, windows))

@@ -177,6 +177,8 @@ void HeadLocatorOptions::validate() const {
   require_option(max_depth_m > min_depth_m, "max_depth_m", str(max_depth_m), "> min_depth_m");
   require_option(search_subsample >= 1 && search_subsample <= 4, "search_subsample",
                  std::to_string(search_subsample), "1..4");
+  require_option(skin_filter_dilation_px >= 0 && skin_filter_dilation_px <= 200,
+                 "skin_filter_dilation_px", str(skin_filter_dilation_px), "0..200");
   require_option(search_stride >= 1 && search_stride <= 8, "search_stride",
                  std::to_string(search_stride), "1..8");
   require_option(min_fill >= 0 && min_fill <= 1, "min_fill", str(min_fill), "0..1");
@@ -197,6 +199,10 @@ void HeadLocatorOptions::validate() const {
   require_option(min_width_ratio >= 0 && min_width_ratio <= 1, "min_width_ratio",
                  str(min_width_ratio), "0..1");
   require_option(max_width_ratio > 1, "max_width_ratio", str(max_width_ratio), "> 1");
+  require_option(min_correlation >= -1 && min_correlation <= 1, "min_correlation",
+                 str(min_correlation), "-1..1");
+  require_option(max_skin_share >= 0 && max_skin_share <= 1, "max_skin_share", str(max_skin_share),
+                 "0..1");
   require_option(max_above_fill >= 0 && max_above_fill <= 1, "max_above_fill", str(max_above_fill),
                  "0..1");
   require_option(max_side_fill >= 0 && max_side_fill <= 1, "max_side_fill", str(max_side_fill),
@@ -379,7 +385,18 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
   // Skin-filtered disparity: 0 where not skin.
   cv::Mat skin_disp;
   disp_g.copyTo(skin_disp);
-  if (o.skin_filtered_shape) skin_disp.setTo(0.0f, skin_g == 0);
+  if (o.skin_filtered_shape) {
+    // The seed's skin-filtered depth, with the skin mask grown so that the whole head around the
+    // face (hair, ears, a turned head's side) keeps its depth.
+    cv::Mat keep;
+    const int r = static_cast<int>(std::lround(o.skin_filter_dilation_px / s));
+    if (r > 0) {
+      cv::dilate(skin_g, keep, cv::getStructuringElement(cv::MORPH_RECT, {2 * r + 1, 2 * r + 1}));
+    } else {
+      keep = skin_g;
+    }
+    skin_disp.setTo(0.0f, keep == 0);
+  }
   cv::Mat skin_integral;
   cv::integral(skin_g, skin_integral, CV_32S);
   result.timing.prepare_ms = watch.elapsed_ms();
@@ -679,6 +696,10 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
           result.rejected.push_back(det);
         }
       };
+      if (det.correlation < o.min_correlation || det.skin_share > o.max_skin_share) {
+        reject(result.rejections.score, "score");
+        continue;
+      }
       if (!fitted || det.relief_m < o.min_relief_m) {
         reject(result.rejections.flat, "flat");
         continue;

@@ -69,15 +69,17 @@ struct HeadLocatorOptions {
   int max_model_bands = 24;     // silhouette rows are grouped into at most this many bands; 4..256
 
   // Slices.
-  double slice_thickness_m = 0.40;  // T, metres; 0.05..2
-  double slice_step_m = 0.20;       // between slice centres, metres; 0.02..T
-  double min_depth_m = 0.7;         // nearest slice centre, metres; > 0
-  double max_depth_m = 6.5;         // farthest slice centre, metres; > min_depth_m
-  int search_subsample = 2;         // search grid = image / this; 1..4
-  bool skin_filtered_shape = true;  // I = skin AND in slice (the seed); false: I = in slice
-  int search_stride = 1;            // window positions every this many grid pixels; 1..8
-  double min_fill = 0.25;           // skip windows whose slice pixels are below this share of the
-                                    // model's area (cheap box-sum test); 0..1
+  double slice_thickness_m = 0.40;      // T, metres; 0.05..2
+  double slice_step_m = 0.20;           // between slice centres, metres; 0.02..T
+  double min_depth_m = 0.7;             // nearest slice centre, metres; > 0
+  double max_depth_m = 5.0;             // farthest slice centre, metres; > min_depth_m
+  int search_subsample = 2;             // search grid = image / this; 1..4
+  bool skin_filtered_shape = true;      // I = (grown) skin AND in slice (the seed); false: in slice
+  double skin_filter_dilation_px = 16;  // the skin mask is grown by this radius before it filters
+                                        // the depth, full-resolution pixels; 0..200
+  int search_stride = 1;                // window positions every this many grid pixels; 1..8
+  double min_fill = 0.25;  // skip windows whose slice pixels are below this share of the
+                           // model's area (cheap box-sum test); 0..1
 
   // Score (eq. 10).
   double t = 0.7;                 // weight of the shape term C against the skin share P; 0..1
@@ -91,8 +93,8 @@ struct HeadLocatorOptions {
   // Geometry (Dixon et al. eqs. 4-7).
   bool use_geometry = true;         // prune windows by head height above the floor
   bool estimate_floor = true;       // fit the floor to the disparity if the rig has none
-  double min_head_height_m = 0.95;  // head centre above the floor, metres (a sitting adult)
-  double max_head_height_m = 2.15;  // metres; > min_head_height_m
+  double min_head_height_m = 1.0;   // head centre above the floor, metres (a sitting adult)
+  double max_head_height_m = 2.05;  // metres; > min_head_height_m
   int min_head_px = 8;              // head width a in full-resolution pixels; 2..
   int max_head_px = 400;            // >= min_head_px
 
@@ -101,11 +103,15 @@ struct HeadLocatorOptions {
   double min_relief_m = 0.012;       // centre-to-rim relief, metres: flatter is a poster; >= 0
   double max_relief_m = 0.25;        // more is not a head; > min_relief_m
   double max_depth_spread_m = 0.30;  // p90 - p10 of the head's in-slice depths, metres; > 0
-  double min_width_ratio = 0.55;     // measured / expected head width; 0..1
-  double max_width_ratio = 1.35;     // > 1
-  double max_side_fill = 0.55;       // share of in-depth pixels in the strips beside the head; 0..1
-  double max_above_fill = 0.35;      // share of in-depth pixels in the strip above the head (a head
-                                     // is the top of a person: more is a body part); 0..1
+  double min_width_ratio = 0.7;      // measured / expected head width; 0..1
+  double max_width_ratio = 1.5;      // > 1
+  double max_side_fill = 0.45;       // share of in-depth pixels in the strips beside the head; 0..1
+  double min_correlation = 0.5;      // shape term C of a head at least this; -1..1
+  double max_skin_share = 0.65;  // P of a head at most this: a window that is nearly all skin is a
+                                 // hand, an arm or skin-coloured cloth (hair and background
+                                 // surround a face); 0..1
+  double max_above_fill = 0.12;  // share of in-depth pixels in the strip above the head (a head
+                                 // is the top of a person: more is a body part); 0..1
 
   bool keep_rejected = false;  // fill HeadLocatorResult::rejected (evaluation, tuning)
 
@@ -135,6 +141,7 @@ std::ostream& operator<<(std::ostream& os, const HeadDetection& head);
 
 // Why candidates were dropped, for evaluation and tuning.
 struct HeadRejections {
+  int score = 0;       // C below min_correlation or P above max_skin_share
   int flat = 0;        // relief below min_relief_m
   int too_deep = 0;    // relief above max, or depth spread above max
   int size = 0;        // width ratio outside the range
