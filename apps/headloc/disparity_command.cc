@@ -34,6 +34,8 @@ void add_disparity_options(po::options_description& desc, DisparityOptions& o) {
       "left-right check tolerance, px")("no-lr-check", "disable the left-right check")(
       "uniqueness", po::value(&o.uniqueness)->default_value(o.uniqueness),
       "reject if the second-best cost is within this factor of the best (0 = off)")(
+      "speckle-size", po::value(&o.speckle_size)->default_value(o.speckle_size),
+      "drop measured regions smaller than this many pixels (0 = off)")(
       "no-interpolate", "keep holes (+inf) instead of filling them")("no-subpixel",
                                                                      "integer disparities only")(
       "threads", po::value(&o.threads)->default_value(o.threads), "worker threads (1..64)");

@@ -65,6 +65,7 @@ TEST_P(SadAgreesWithReference, Exactly) {
   o.interest_threshold = threshold;
   o.interpolate = false;
   o.prefilter = Prefilter::kNone;  // the kernel sees exactly the images the reference sees
+  o.speckle_size = 0;              // and its output is compared before any post-processing
   o.threads = 2;
   DisparityEngine engine(o);
   const Crop& c = cones_crop();
@@ -146,6 +147,7 @@ TEST(SadMatcher, ManyDisparitiesAgreeWithReference) {
   o.block = 7;
   o.interest_threshold = 0;
   o.prefilter = Prefilter::kNone;
+  o.speckle_size = 0;
   o.interpolate = false;
   DisparityEngine engine(o);
   const cv::Mat measured = engine.compute(l, r).measured;
@@ -158,14 +160,16 @@ TEST(SadMatcher, ManyDisparitiesAgreeWithReference) {
 namespace headloc {
 namespace {
 
-// Sub-pixel refinement: a real image shifted by 6.5 px (mean of the 6 and 7 px integer shifts, so no
-// resampling filter is involved) is measured near 6.5, not in integer steps.
+// Sub-pixel refinement: a real image shifted by 6.5 px (mean of the 6 and 7 px integer shifts, so
+// no resampling filter is involved) is measured near 6.5, not in integer steps.
 TEST(SadMatcher, SubPixelRefinementSplitsTheStep) {
-  const cv::Mat base = load_image(kData + "cones/im2.png", ImageMode::kGray)(cv::Rect(0, 0, 240, 120)).clone();
+  const cv::Mat base =
+      load_image(kData + "cones/im2.png", ImageMode::kGray)(cv::Rect(0, 0, 240, 120)).clone();
   cv::Mat right(base.size(), CV_8UC1, cv::Scalar(0));
   for (int y = 0; y < base.rows; ++y)
     for (int x = 0; x + 7 < base.cols; ++x)
-      right.at<uint8_t>(y, x) = static_cast<uint8_t>((base.at<uint8_t>(y, x + 6) + base.at<uint8_t>(y, x + 7) + 1) / 2);
+      right.at<uint8_t>(y, x) =
+          static_cast<uint8_t>((base.at<uint8_t>(y, x + 6) + base.at<uint8_t>(y, x + 7) + 1) / 2);
   DisparityOptions o;
   o.max_disparity = 16;
   o.interpolate = false;
@@ -184,7 +188,7 @@ TEST(SadMatcher, SubPixelRefinementSplitsTheStep) {
       }
   }
   ASSERT_GT(n, 2000);
-  EXPECT_LT(err_sub / n, 0.25);        // integer disparities are off by 0.5 px by construction
+  EXPECT_LT(err_sub / n, 0.25);  // integer disparities are off by 0.5 px by construction
   EXPECT_LT(err_sub, 0.6 * err_int);
 }
 

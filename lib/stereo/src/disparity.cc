@@ -1,10 +1,12 @@
 #include "headloc/stereo/disparity.h"
 
 #include <algorithm>
+#include <cmath>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include <opencv2/calib3d.hpp>
 #include <opencv2/core/utility.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -73,12 +75,15 @@ void DisparityOptions::validate() const {
                  "0..1");
   require_option(prefilter_cap >= 1 && prefilter_cap <= 127, "prefilter_cap",
                  std::to_string(prefilter_cap), "1..127");
+  require_option(speckle_size >= 0, "speckle_size", std::to_string(speckle_size), ">= 0 pixels");
+  require_option(speckle_range > 0, "speckle_range", std::to_string(speckle_range), "> 0 pixels");
   require_option(threads >= 1 && threads <= 64, "threads", std::to_string(threads), "1..64");
 }
 
 struct DisparityEngine::Buffers {
   cv::Mat left_gray, right_gray, interest, left_filtered, right_filtered;
   std::optional<InterestOperator> interest_operator;
+  cv::Mat fixed_point, speckle_buffer;
   std::vector<detail::SadScratch> scratch;
   detail::SadBandFn band = nullptr;
   DisparityResult result;
@@ -165,6 +170,26 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   res.timing.cost_ms = watch.elapsed_ms();
 
   watch.restart();
+  if (o.speckle_size > 0) {
+    // OpenCV's speckle filter works on 1/16 px fixed point; -16 marks invalid pixels.
+    constexpr int16_t kInvalidFixed = -16;
+    b.fixed_point.create(res.measured.size(), CV_16SC1);
+    for (int y = 0; y < res.measured.rows; ++y) {
+      const float* d = res.measured.ptr<float>(y);
+      int16_t* f = b.fixed_point.ptr<int16_t>(y);
+      for (int x = 0; x < res.measured.cols; ++x)
+        f[x] = d[x] == kInvalidDisparity ? kInvalidFixed
+                                         : static_cast<int16_t>(std::lround(d[x] * 16.0f));
+    }
+    cv::filterSpeckles(b.fixed_point, kInvalidFixed, o.speckle_size,
+                       static_cast<double>(o.speckle_range) * 16.0, b.speckle_buffer);
+    for (int y = 0; y < res.measured.rows; ++y) {
+      float* d = res.measured.ptr<float>(y);
+      const int16_t* f = b.fixed_point.ptr<int16_t>(y);
+      for (int x = 0; x < res.measured.cols; ++x)
+        if (f[x] == kInvalidFixed) d[x] = kInvalidDisparity;
+    }
+  }
   cv::compare(res.measured, kInvalidDisparity, res.valid, cv::CMP_NE);
   res.measured_coverage =
       static_cast<double>(cv::countNonZero(res.valid)) / static_cast<double>(res.valid.total());

@@ -34,9 +34,13 @@ struct DisparityOptions {
   bool left_right_check = true;  // refinement (b)
   float left_right_tolerance = 1.0f;  // pixels; |d_left(x) - d_right(x - d)| above this is dropped
   float uniqueness = 0.0f;  // reject when second-best cost (|d - d_best| > 1) < (1+u) * best; 0..1
-  bool interpolate = true;  // refinement (c): fill holes so the output is dense
-  bool subpixel = true;     // parabola through the costs at d-1, d, d+1
-  int threads = 2;          // rows are split across this many threads; 1..64
+  int speckle_size = 50;    // connected measured regions (neighbours within speckle_range)
+                            // smaller than this many pixels are dropped before
+                            // interpolation, as mismatches; pixels, >= 0 (0 = off)
+  float speckle_range = 1.0f;  // pixels, > 0
+  bool interpolate = true;     // refinement (c): fill holes so the output is dense
+  bool subpixel = true;        // parabola through the costs at d-1, d, d+1
+  int threads = 2;             // rows are split across this many threads; 1..64
 
   // Throws OptionError naming the field and the value.
   void validate() const;
@@ -45,7 +49,7 @@ struct DisparityOptions {
 struct DisparityTiming {
   double cost_ms = 0;         // SAD volume and winner-take-all
   double interest_ms = 0;     // interest operator
-  double refine_ms = 0;       // left-right check, sub-pixel
+  double refine_ms = 0;       // speckle filter, validity mask
   double interpolate_ms = 0;  // hole filling
   double total_ms = 0;
 };
