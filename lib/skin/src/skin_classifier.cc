@@ -191,7 +191,33 @@ void dilate_mask_in_place(cv::Mat& mask, int size) {
         for (int x = 0; x < n; ++x) out[x] = std::max(out[x], in[x + k]);
     }
   }
-  // Vertical pass. Values are now 0 or 255; bit 0 of an unfinished row is its horizontal result.
+  // Vertical pass. When the r rows above fit a stack buffer, their horizontal results are kept
+  // there (a ring) and each row becomes the maximum of the saved rows, itself and the r rows
+  // below, which are not yet overwritten.
+  constexpr int kRingBytes = 16384;
+  if (r * cols <= kRingBytes) {
+    uint8_t ring[kRingBytes];  // ring[(yy % r) * cols ...] = horizontal result of row yy
+    uint8_t own[4096];
+    for (int y = 0; y < rows; ++y) {
+      uint8_t* __restrict out = mask.ptr<uint8_t>(y);
+      for (int x0 = 0; x0 < cols; x0 += 4096) {
+        const int n = std::min(4096, cols - x0);
+        std::memcpy(own, out + x0, static_cast<size_t>(n));
+        for (int yy = std::max(0, y - r); yy < y; ++yy) {
+          const uint8_t* __restrict in = ring + (yy % r) * cols + x0;
+          for (int x = 0; x < n; ++x) out[x0 + x] = std::max(out[x0 + x], in[x]);
+        }
+        for (int yy = y + 1; yy <= std::min(rows - 1, y + r); ++yy) {
+          const uint8_t* __restrict in = mask.ptr<uint8_t>(yy) + x0;
+          for (int x = 0; x < n; ++x) out[x0 + x] = std::max(out[x0 + x], in[x]);
+        }
+        std::memcpy(ring + (y % r) * cols + x0, own, static_cast<size_t>(n));
+      }
+    }
+    return;
+  }
+  // Otherwise values are 0 or 255 and bit 0 of an unfinished row is its horizontal result, while
+  // bit 7 collects the vertical maximum (255 has it already).
   for (int y = 0; y < rows; ++y) {
     const int y0 = std::max(0, y - r), y1 = std::min(rows - 1, y + r);
     uint8_t* __restrict out = mask.ptr<uint8_t>(y);
@@ -200,8 +226,6 @@ void dilate_mask_in_place(cv::Mat& mask, int size) {
       const uint8_t* __restrict in = mask.ptr<uint8_t>(yy);
       for (int x = 0; x < cols; ++x) out[x] = static_cast<uint8_t>(out[x] | ((in[x] & 1u) << 7));
     }
-    // Own row: bit 7 set if its own horizontal result is set (255 already has bit 7).
-    for (int x = 0; x < cols; ++x) out[x] = static_cast<uint8_t>(out[x] | ((out[x] & 1u) << 7));
     const int done = y - r;  // no row after y reads row y - r
     if (done >= 0) {
       uint8_t* d = mask.ptr<uint8_t>(done);

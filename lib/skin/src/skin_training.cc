@@ -693,6 +693,8 @@ void report_on(const std::vector<const SkinPhoto*>& report, const Split& split,
   seed.seed = options.seed;
   seed.refit = options.refit;
   seed.lut_bits = options.lut_bits;
+  seed.threshold_folds = options.threshold_folds;  // the same threshold procedure as the model
+  seed.threshold_rule = options.threshold_rule;
   const Fitted seed_lr = fit(split, extra, seed, {});
   res.scores.push_back(
       score_model("seed histogram + likelihood ratio", seed_lr.report_model, &res.seed_roc));
