@@ -132,3 +132,48 @@ INSTANTIATE_TEST_SUITE_P(Middlebury, BeatsStereoBM,
 
 }  // namespace
 }  // namespace headloc
+
+namespace headloc {
+namespace {
+
+// Counts every cv::Mat allocation made while installed (OpenCV routes all Mat data through the
+// default allocator).
+class CountingAllocator : public cv::MatAllocator {
+ public:
+  explicit CountingAllocator(cv::MatAllocator* inner) : inner_(inner) {}
+  cv::UMatData* allocate(int dims, const int* sizes, int type, void* data, size_t* step,
+                         cv::AccessFlag flags, cv::UMatUsageFlags usage) const override {
+    if (data == nullptr) ++count;
+    return inner_->allocate(dims, sizes, type, data, step, flags, usage);
+  }
+  bool allocate(cv::UMatData* data, cv::AccessFlag flags, cv::UMatUsageFlags usage) const override {
+    return inner_->allocate(data, flags, usage);
+  }
+  void deallocate(cv::UMatData* data) const override { inner_->deallocate(data); }
+  mutable int count = 0;
+
+ private:
+  cv::MatAllocator* inner_;
+};
+
+TEST(DisparityEngine, SteadyStateAllocatesNoImageMemory) {
+  const cv::Mat left = load_image(kData + "cones/im2.png");
+  const cv::Mat right = load_image(kData + "cones/im6.png");
+  DisparityOptions o;
+  o.max_disparity = 64;
+  DisparityEngine engine(o);
+  engine.compute(left, right);  // first frame of this size: buffers are sized
+  cv::MatAllocator* standard = cv::Mat::getDefaultAllocator();
+  CountingAllocator counting(standard);
+  cv::Mat::setDefaultAllocator(&counting);
+  engine.compute(left, right);
+  engine.compute(left, right);
+  const int during_compute = counting.count;
+  const cv::Mat probe(10, 10, CV_8UC1);  // the counter does see allocations
+  cv::Mat::setDefaultAllocator(standard);
+  EXPECT_EQ(during_compute, 0);
+  EXPECT_EQ(counting.count, 1);
+}
+
+}  // namespace
+}  // namespace headloc
