@@ -233,15 +233,16 @@ int run(int argc, char** argv) {
   os << "model: " << to_string(m.color_space) << " " << m.bins[0] << "x" << m.bins[1] << "x"
      << m.bins[2] << ", " << to_string(m.decision) << ", threshold " << f3(m.threshold)
      << " (log-likelihood ratio; "
-     << (o.threshold_folds >= 2 ? (o.threshold_rule == SkinThresholdRule::kMedianOfFolds
-                                       ? "median of the folds' best-F1 thresholds"
-                                       : "best F1 of the pooled out-of-fold pixels")
-                                : "best F1 on the validation photos")
+     << (m.training.validation_f1 < 0 ? "no validation data: the default 0"
+         : o.threshold_folds >= 2     ? (o.threshold_rule == SkinThresholdRule::kMedianOfFolds
+                                             ? "median of the folds' best-F1 thresholds"
+                                             : "best F1 of the pooled out-of-fold pixels")
+                                      : "best F1 on the validation photos")
      << "), smoothing " << o.smoothing_sigma << ", pseudo-count " << o.pseudo_count
      << (m.gray_world ? ", gray-world" : "") << (m.rule_gate ? ", AND rule-based" : "") << "\n";
   os << "counts: " << static_cast<long long>(m.training.skin_pixels) << " skin, "
      << static_cast<long long>(m.training.nonskin_pixels) << " non-skin samples"
-     << (o.refit && o.threshold_folds < 2
+     << (o.refit && o.threshold_folds < 2 && !res.validation_photos.empty()
              ? " (validation photos added after choosing the threshold)"
              : "")
      << "\n";
