@@ -1,5 +1,5 @@
 # The walk-in replay generator (lib/testing) used by the monitor benchmark and the demo data.
 add_executable(monitor-make-walkin make_walkin.cc)
-target_link_libraries(monitor-make-walkin PRIVATE headloc::testing headloc::io headloc::core)
+target_link_libraries(monitor-make-walkin PRIVATE headloc::testing headloc::io headloc::core opencv_imgcodecs)
 target_compile_definitions(monitor-make-walkin PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 headloc_common_flags(monitor-make-walkin)

@@ -6,11 +6,14 @@
 //
 //   monitor-make-walkin --out DIR [--size 640x480] [--frames 90] [--black 40:42] [--ext .jpg]
 //                       [--yaw 0] [--seed 1] [--empty 1]
+//                       [--jpeg-quality 95]
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <string>
+
+#include <opencv2/imgcodecs.hpp>
 
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
@@ -46,6 +49,7 @@ int main(int argc, char** argv) {
     const double yaw = std::stod(arg(argc, argv, "--yaw", "0"));
     const auto seed = static_cast<std::uint64_t>(std::stoll(arg(argc, argv, "--seed", "1")));
     const bool empty = arg(argc, argv, "--empty", "0") == "1";  // the empty cell (background)
+    const int quality = std::stoi(arg(argc, argv, "--jpeg-quality", "95"));
 
     const SyntheticTextures tex =
         load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data" / "faces");
@@ -87,6 +91,11 @@ int main(int argc, char** argv) {
       f.t_left_ns = 1000000000LL + static_cast<std::int64_t>(i) * 33333333LL;
       f.t_right_ns = f.t_left_ns + 1000000;  // 1 ms skew
       const std::string name = rec.write(f);
+      if (ext == ".jpg" && quality != 95) {  // smaller files for bundled data
+        const std::vector<int> q = {cv::IMWRITE_JPEG_QUALITY, quality};
+        cv::imwrite((out / "frames" / (name + "_left.jpg")).string(), f.left, q);
+        cv::imwrite((out / "frames" / (name + "_right.jpg")).string(), f.right, q);
+      }
       if (empty) continue;
       const cv::Vec3d c = sc.heads[0].center_left;
       truth << name << "," << cv::norm(p.floor_xy_m - kHazardFloor) << "," << c[0] << "," << c[1]

@@ -15,3 +15,11 @@ headloc_add_test(monitor_outputs_test
 headloc_add_test(monitor_walkin_test
   SOURCES walkin_test.cc
   DEPS headloc::monitor headloc::testing headloc::io headloc::core)
+
+# The program: run_monitor_app on a rendered replay (real pipeline) and the binary on bad input.
+headloc_add_test(monitor_app_test
+  SOURCES app_test.cc
+  DEPS headloc_monitor_app headloc::testing headloc::io headloc::core)
+add_dependencies(monitor_app_test headloc-monitor)
+target_compile_definitions(monitor_app_test PRIVATE
+  HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")

@@ -32,7 +32,8 @@ struct PresenceOptions {
   double min_height_m = 0.25;    // lowest foreground point above the floor, metres, >= 0
   double max_height_m = 2.4;     // highest, metres, > min_height_m
   double cell_m = 0.10;          // floor cell side, metres, (0, 1]
-  int min_points_per_cell = 2;   // points that make a cell occupied, >= 1
+  int min_points_per_cell = 6;   // points that make a cell occupied, >= 1 (a person 4 m away
+                                 // gives ~35 per cell at 320x240 with stride 4)
   double min_volume_m3 = 0.06;   // blob volume that means a person; 0 disables presence, m^3
   void validate() const;
 };

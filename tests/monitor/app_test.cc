@@ -1,0 +1,175 @@
+// headloc-monitor as users run it: the binary on bad input (messages, exit status), and
+// run_monitor_app end to end on a rendered replay through the real pipeline.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "headloc/core/error.h"
+#include "headloc/core/rig.h"
+#include "headloc/io/replay.h"
+#include "headloc/testing/synthetic_scene.h"
+#include "monitor_app.h"
+#include "test_servers.h"
+
+namespace headloc {
+namespace {
+
+namespace fs = std::filesystem;
+using testing_servers::run_command;
+
+#define EXPECT_CONTAINS(text, part) \
+  EXPECT_NE(std::string(text).find(part), std::string::npos) << "output: " << (text)
+
+constexpr int kFrames = 6, kBlack = 3;
+
+struct Cell {
+  fs::path dir;
+  fs::path config;
+};
+
+// A rendered 640x480 replay (a person 2 m from the hazard, the right camera black on one frame)
+// and a config for it.
+const Cell& cell() {
+  static const Cell made = [] {
+    Cell c;
+    c.dir = fs::temp_directory_path() / ("headloc_app_" + std::to_string(::getpid()));
+    fs::remove_all(c.dir);
+    fs::create_directories(c.dir);
+    const SyntheticTextures tex =
+        load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
+    SyntheticSceneOptions o;
+    o.threads = 2;
+    SyntheticPerson p;
+    p.floor_xy_m = {0.0, 3.0};
+    o.people = {p};
+    ReplayRecorder rec(c.dir / "replay");
+    Rig rig;
+    for (int i = 0; i < kFrames; ++i) {
+      o.seed = static_cast<std::uint64_t>(i + 1);
+      const SyntheticScene s = render_scene(o, tex);
+      rig = s.rig;
+      StereoFrame f{s.left,
+                    i == kBlack ? cv::Mat::zeros(s.right.size(), CV_8UC3) : s.right,
+                    i * 33333333LL,
+                    i * 33333333LL,
+                    "",
+                    0,
+                    std::nullopt};
+      rec.write(f);
+    }
+    write_rig(rig, c.dir / "rig.yml");
+    c.config = c.dir / "cell.yml";
+    std::ofstream(c.config) << "rig: rig.yml\nskin_model: " HEADLOC_SOURCE_DIR
+                               "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
+                               "  - {name: approach, kind: warning, distance_m: 2.6}\n"
+                               "  - {name: danger, kind: stop, distance_m: 1.0}\n"
+                               "faults: {max_processing_ms: 5000, frame_deadline_ms: 5000}\n";
+    return c;
+  }();
+  return made;
+}
+
+std::string binary() { return HEADLOC_MONITOR_BIN; }
+
+TEST(MonitorApp, RunsTheRealPipelineOnAReplayAndFaultsOnTheBlackFrame) {
+  const Cell& c = cell();
+  MonitorAppOptions o;
+  o.config = c.config;
+  o.replay = c.dir / "replay";
+  o.status_log = c.dir / "status.jsonl";
+  o.events = c.dir / "events.jsonl";
+  std::ostringstream out;
+  ASSERT_EQ(run_monitor_app(o, out), 0) << out.str();
+  EXPECT_CONTAINS(out.str(), "frames 6 (end of replay)");
+  EXPECT_CONTAINS(out.str(), "presence without a face is off");
+  std::ifstream in(o.status_log);
+  std::vector<std::string> lines;
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  ASSERT_EQ(lines.size(), static_cast<std::size_t>(kFrames));
+  EXPECT_CONTAINS(lines[kBlack], "\"frame\": \"0003\", \"state\": \"FAULT\"");
+  EXPECT_CONTAINS(lines[kBlack], "right_black");
+  for (int i = 0; i < kFrames; ++i)
+    if (i != kBlack) {
+      EXPECT_EQ(lines[i].find("right_black"), std::string::npos) << lines[i];
+    }
+}
+
+TEST(MonitorApp, LearnsTheBackgroundAndRecordsAReplay) {
+  const Cell& c = cell();
+  const fs::path cfg = c.dir / "learn.yml";
+  {
+    std::ifstream in(c.config);
+    std::stringstream ss;
+    ss << in.rdbuf() << "background: learned.yml\npresence: {learn_frames: 2}\n";
+    std::ofstream(cfg) << ss.str();
+  }
+  MonitorAppOptions o;
+  o.config = cfg;
+  o.replay = c.dir / "replay";
+  o.learn_background = true;
+  std::ostringstream out;
+  ASSERT_EQ(run_monitor_app(o, out), 0);
+  EXPECT_CONTAINS(out.str(), "background learned from 2 frames");
+  EXPECT_TRUE(fs::exists(c.dir / "learned.yml"));
+  o.learn_background = false;
+  o.record = c.dir / "recorded";
+  o.max_frames = 3;
+  ASSERT_EQ(run_monitor_app(o, out), 0);
+  // The recording is a replay folder again (the capture thread may have read one frame ahead).
+  EXPECT_GE(list_replay(o.record).size(), 3u);
+  EXPECT_TRUE(fs::exists(o.record / "rig.yml"));
+}
+
+TEST(MonitorApp, PrintsTheIso13855Derivation) {
+  std::string out;
+  ASSERT_EQ(
+      run_command(binary() + " --config " + cell().config.string() + " --print-iso13855", &out), 0)
+      << out;
+  EXPECT_CONTAINS(out, "S = K * T + C");
+  EXPECT_CONTAINS(out, "stop zone 'danger'");
+}
+
+TEST(MonitorApp, BadInputGivesClearMessagesAndANonZeroExit) {
+  const Cell& c = cell();
+  std::string out;
+  EXPECT_EQ(run_command(binary() + " --config " + c.config.string() +
+                            " --left-device /dev/video97 --right-device /dev/video98",
+                        &out),
+            1);
+  EXPECT_CONTAINS(out, "headloc-monitor: error: /dev/video97: no such video device");
+  EXPECT_CONTAINS(out, "is the camera plugged in?");
+
+  EXPECT_EQ(run_command(binary() + " --config " + c.config.string(), &out), 1);
+  EXPECT_CONTAINS(out, "a replay folder, or --left-device and --right-device");
+
+  EXPECT_EQ(run_command(binary() + " --config " + c.config.string() + " --replay " +
+                            (c.dir / "replay").string() + " --replay-rate fast",
+                        &out),
+            1);
+  EXPECT_CONTAINS(out, "--replay-rate = fast");
+
+  const fs::path bad = c.dir / "bad.yml";
+  std::ofstream(bad)
+      << "rig: rig.yml\nhazard: [0, 0, 2]\nzones: [{name: a, kind: stop, distance_m: -1}]\n";
+  EXPECT_EQ(run_command(binary() + " --config " + bad.string() + " --replay x", &out), 1);
+  EXPECT_CONTAINS(out, "zones[0].distance_m = -1");
+
+  std::ofstream(bad) << "rig: nowhere.yml\nskin_model: m.yml\nhazard: [0, 0, 2]\n"
+                        "zones: [{name: a, kind: stop, distance_m: 1}]\n";
+  EXPECT_EQ(run_command(binary() + " --config " + bad.string() + " --replay x", &out), 1);
+  EXPECT_CONTAINS(out, "nowhere.yml: no such rig file");
+
+  EXPECT_EQ(run_command(binary() + " --config " + c.config.string() + " --replay " +
+                            (c.dir / "missing").string(),
+                        &out),
+            1);
+  EXPECT_CONTAINS(out, "missing: not a replay folder");
+  EXPECT_EQ(run_command(binary() + " --help", &out), 0);
+  EXPECT_CONTAINS(out, "usage: headloc-monitor --config C");
+}
+
+}  // namespace
+}  // namespace headloc
