@@ -49,12 +49,14 @@ void print_summary(const CalibrateOutcome& outcome) {
               r.views.size() + r.skipped.size());
   std::printf("baseline %.5f m, epipolar error after rectification (%s) rms %.4f px, max %.4f px\n",
               r.baseline_m, r.rectification_method.c_str(), r.epipolar.rms_px, r.epipolar.max_px);
-  std::printf("%-6s %-10s %-10s %-10s %s\n", "view", "rms_px", "left_px", "right_px", "status");
+  // mono_px: the view's fit with each camera alone (its own board pose per camera).
+  std::printf("%-6s %-10s %-10s %-10s %-10s %s\n", "view", "rms_px", "left_px", "right_px",
+              "mono_px", "status");
   for (const auto& v : r.views)
-    std::printf("%-6ld %-10.4f %-10.4f %-10.4f %s\n", v.index, v.rms_px, v.left_rms_px,
-                v.right_rms_px, v.used ? "used" : ("dropped: " + v.reason).c_str());
+    std::printf("%-6ld %-10.4f %-10.4f %-10.4f %-10.4f %s\n", v.index, v.rms_px, v.left_rms_px,
+                v.right_rms_px, v.mono_rms_px, v.used ? "used" : ("dropped: " + v.reason).c_str());
   for (const auto& s : r.skipped)
-    std::printf("%-6ld %-32s skipped: %s\n", s.index, "", s.reason.c_str());
+    std::printf("%-6ld %-43s skipped: %s\n", s.index, "", s.reason.c_str());
 }
 
 int run(int argc, char** argv) {

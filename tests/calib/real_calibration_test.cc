@@ -158,6 +158,7 @@ TEST_F(RealData, ReportReadsBack) {
     EXPECT_EQ(back.views[i].used, r.views[i].used);
     EXPECT_EQ(back.views[i].reason, r.views[i].reason);
     EXPECT_DOUBLE_EQ(back.views[i].rms_px, r.views[i].rms_px);
+    EXPECT_DOUBLE_EQ(back.views[i].mono_rms_px, r.views[i].mono_rms_px);
   }
   ASSERT_TRUE(back.uncertainty.has_value());
   EXPECT_DOUBLE_EQ(back.uncertainty->left.fx, r.uncertainty->left.fx);

@@ -65,6 +65,10 @@ TEST(SyntheticCalibration, OutlierViewIsDroppedAndSaysWhy) {
   const auto r = calibrate_stereo(f.views, f.board, f.rig.image_size, o);
   EXPECT_FALSE(r.views[4].used);
   EXPECT_NE(r.views[4].reason.find("median view rms"), std::string::npos);
+  // Each camera alone fits the shifted view: the reason points at the moved board.
+  EXPECT_NE(r.views[4].reason.find("the board probably moved"), std::string::npos)
+      << r.views[4].reason;
+  EXPECT_LT(r.views[4].mono_rms_px, r.views[4].rms_px / 2);
   EXPECT_EQ(r.used_view_count(), 7);
   EXPECT_NEAR(r.rms_px, kNoisePx * std::sqrt(2.0), kRmsTol);
 

@@ -151,7 +151,7 @@ CalibrateOutcome calibrate_views(const DetectedViews& detected, const BoardSpec&
     const ViewError& e = c.views[i];
     const ImagePair& p = detected.pairs[i];
     r.views.push_back({e.index, p.left.string(), p.right.string(), e.used, e.rms_px, e.left_rms_px,
-                       e.right_rms_px, e.max_px, e.reason});
+                       e.right_rms_px, e.max_px, e.mono_rms_px, e.reason});
   }
   r.skipped = detected.skipped;
   r.uncertainty = c.uncertainty;

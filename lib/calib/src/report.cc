@@ -81,6 +81,7 @@ std::string report_to_json(const CalibrationReport& r) {
                      {"left_rms_px", v.left_rms_px},
                      {"right_rms_px", v.right_rms_px},
                      {"max_px", v.max_px},
+                     {"mono_rms_px", v.mono_rms_px},
                      {"reason", v.reason}});
   j["views"] = views;
   json skipped = json::array();
@@ -149,6 +150,7 @@ CalibrationReport parse_report(const std::string& text) {
       rv.left_rms_px = v.at("left_rms_px").get<double>();
       rv.right_rms_px = v.at("right_rms_px").get<double>();
       rv.max_px = v.at("max_px").get<double>();
+      rv.mono_rms_px = v.at("mono_rms_px").get<double>();
       rv.reason = v.at("reason").get<std::string>();
       r.views.push_back(rv);
     }

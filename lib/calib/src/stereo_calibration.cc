@@ -20,6 +20,9 @@ constexpr int kDistortion = 5;  // k1 k2 p1 p2 k3
 constexpr int kPose = 6;        // angle-axis, translation
 // calibrateCamera iterations for the initial guess: the joint refinement finishes the job.
 constexpr int kInitialIterations = 30;
+// A view whose stereo rms exceeds its per-camera (free pose per camera) rms by this factor fits
+// each camera but not the rigid pair: the reason then says so.
+constexpr double kDesyncRatio = 1.5;
 
 template <typename T>
 void project(const T* intr, const T* dist, const T* p, T* uv) {
@@ -398,10 +401,13 @@ StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
       cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 100, 1e-9);
   cv::Mat k1, d1, k2, d2;
   std::vector<cv::Mat> rl, tl, rr, tr;
+  cv::Mat sd_intr, sd_extr, mono_left, mono_right;  // per-view errors of each camera alone
   result.initial_left_rms_px =
-      cv::calibrateCamera(object_points, left_points, image_size, k1, d1, rl, tl, flags, criteria);
+      cv::calibrateCamera(object_points, left_points, image_size, k1, d1, rl, tl, sd_intr, sd_extr,
+                          mono_left, flags, criteria);
   result.initial_right_rms_px =
-      cv::calibrateCamera(object_points, right_points, image_size, k2, d2, rr, tr, flags, criteria);
+      cv::calibrateCamera(object_points, right_points, image_size, k2, d2, rr, tr, sd_intr, sd_extr,
+                          mono_right, flags, criteria);
   State s;
   s.left = to_camera(k1, d1);
   s.right = to_camera(k2, d2);
@@ -434,7 +440,12 @@ StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
   Refiner refiner(views, object, options);
   std::vector<bool> used(views.size(), true);
   result.views.resize(views.size());
-  for (size_t v = 0; v < views.size(); ++v) result.views[v].index = views[v].index;
+  for (size_t v = 0; v < views.size(); ++v) {
+    result.views[v].index = views[v].index;
+    const double l = mono_left.at<double>(static_cast<int>(v));
+    const double r = mono_right.at<double>(static_cast<int>(v));
+    result.views[v].mono_rms_px = std::sqrt(0.5 * (l * l + r * r));
+  }
   const double n = static_cast<double>(object.size());
   SolveOutcome outcome;
   for (int round = 1;; ++round) {
@@ -485,6 +496,13 @@ StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
                     "at least %.3f px)",
                     round, e.rms_px, limit, options.outlier_factor, med, options.outlier_min_px);
       e.reason = buf;
+      if (e.rms_px > kDesyncRatio * e.mono_rms_px) {
+        std::snprintf(buf, sizeof buf,
+                      "; each camera alone fits it to %.3f px: the board probably moved between "
+                      "the left and right exposures",
+                      e.mono_rms_px);
+        e.reason += buf;
+      }
       say(progress, "dropping view " + std::to_string(e.index) + ": " + e.reason);
     }
   }

@@ -8,7 +8,8 @@
 //   "initial_rms_px": {"left": ..., "right": ...},        (calibrateCamera, every detected view)
 //   "baseline_m": ..., "K1": [9 values], "D1": [...], "K2": ..., "D2": ..., "R": [9], "T": [3],
 //   "views": [{"index": 1, "left": "...", "right": "...", "used": true, "rms_px": ...,
-//              "left_rms_px": ..., "right_rms_px": ..., "max_px": ..., "reason": ""}],
+//              "left_rms_px": ..., "right_rms_px": ..., "max_px": ..., "mono_rms_px": ...,
+//              "reason": ""}],
 //   "skipped": [{"index": 10, "left": ..., "right": ..., "reason": "board not found in right"}],
 //   "uncertainty": {"left": {"fx":..,"fy":..,"cx":..,"cy":..,"distortion":[5]}, "right": {...},
 //                   "rotation_rad": [3], "translation_m": [3], "baseline_m": ...} | null,
@@ -45,7 +46,8 @@ struct ReportView {
   std::string left, right;
   bool used = true;
   double rms_px = 0, left_rms_px = 0, right_rms_px = 0, max_px = 0;
-  std::string reason;  // why it was dropped; empty when used
+  double mono_rms_px = 0;  // per-camera fit of the view (ViewError::mono_rms_px)
+  std::string reason;      // why it was dropped; empty when used
 };
 
 struct CalibrationReport {

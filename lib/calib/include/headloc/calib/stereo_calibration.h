@@ -58,7 +58,10 @@ struct StereoCalibrationOptions {
 struct ViewError {
   long index = 0;
   double left_rms_px = 0, right_rms_px = 0, rms_px = 0;  // rms over both cameras
-  double max_px = 0;         // largest single-corner error, either camera
+  double max_px = 0;  // largest single-corner error, either camera
+  // rms of the initial per-camera fit (calibrateCamera: each camera with its own board pose);
+  // a stereo rms far above it means the two images disagree (board moved, cameras not in sync).
+  double mono_rms_px = 0;
   bool used = true;          // false: flagged as an outlier and dropped
   int dropped_in_round = 0;  // 1-based round in which it was dropped (0: kept)
   std::string reason;        // why it was dropped, empty when used
