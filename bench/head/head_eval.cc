@@ -48,7 +48,7 @@ int main(int argc, char** argv) {
   std::string skin_model, haar, overlays, features_path;
   bool truth_disparity = false, verify = true, geometry = true, depth_shape = false;
   double threshold = -2, t_weight = -1;
-  int stride = 1;
+  int stride = 2;
   double skin_dilation = -1;
   bool verbose = false;
   std::array<int, 10> false_kinds{};
@@ -118,8 +118,9 @@ int main(int argc, char** argv) {
     std::ofstream features;
     if (!features_path.empty()) {
       features.open(features_path);
-      features << "seed,truth,kind,z,score,c,p,relief,width_ratio,side_fill,above_fill,height,"
-                  "rejected_by\n";
+      features
+          << "seed,truth,kind,z,score,c,p,relief,relief_t,width_ratio,side_fill,above_fill,height,"
+             "rejected_by\n";
     }
     if (threshold > -2) po.head.score_threshold = threshold;
     if (t_weight >= 0) po.head.t = t_weight;
@@ -181,8 +182,8 @@ int main(int argc, char** argv) {
           features << seed << "," << truth << ","
                    << static_cast<int>(label_kind(scene.labels.at<std::uint16_t>(c))) << ","
                    << h.center_left[2] << "," << h.score << "," << h.correlation << ","
-                   << h.skin_share << "," << h.relief_m << "," << h.width_ratio << ","
-                   << h.side_fill << "," << h.above_fill << "," << h.height_m << ","
+                   << h.skin_share << "," << h.relief_m << "," << h.relief_t << "," << h.width_ratio
+                   << "," << h.side_fill << "," << h.above_fill << "," << h.height_m << ","
                    << (h.rejected_by[0] ? h.rejected_by : "accepted") << "\n";
         }
       }

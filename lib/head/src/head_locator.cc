@@ -194,6 +194,9 @@ void HeadLocatorOptions::validate() const {
   require_option(max_head_px >= min_head_px, "max_head_px", std::to_string(max_head_px),
                  ">= min_head_px");
   require_option(min_relief_m >= 0, "min_relief_m", str(min_relief_m), ">= 0");
+  require_option(relief_edge_margin_px >= 0 && relief_edge_margin_px <= 32, "relief_edge_margin_px",
+                 std::to_string(relief_edge_margin_px), "0..32");
+  require_option(min_relief_t >= 0, "min_relief_t", str(min_relief_t), ">= 0");
   require_option(max_relief_m > min_relief_m, "max_relief_m", str(max_relief_m), "> min_relief_m");
   require_option(max_depth_spread_m > 0, "max_depth_spread_m", str(max_depth_spread_m), "> 0");
   require_option(min_width_ratio >= 0 && min_width_ratio <= 1, "min_width_ratio",
@@ -609,7 +612,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
     if (o.verify) {
       const double spread = percentile(depths, 0.9) - percentile(depths, 0.1);
       // Relief: least squares d = a0 + a1 du + a2 dv + k rho^2 over rho < 0.85.
-      double ata[4][4] = {}, atb[4] = {};
+      double ata[4][4] = {}, atb[4] = {}, sum_dd = 0;
       int fit_n = 0;
       const double d_surface = m.fb / z_surface;
       const double d_tol = d_surface - m.fb / (z_surface + 0.5 * o.slice_thickness_m);
@@ -620,21 +623,42 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
           const double du = (u - centre.x) / rx;
           const double rho2 = du * du + dv * dv;
           if (rho2 > 0.85 * 0.85) continue;
-          if (!valid_disparity(d[u]) || std::abs(static_cast<double>(d[u]) - d_surface) > d_tol)
+          const auto in_surface = [&](int uu, int vv) {
+            if (uu < 0 || vv < 0 || uu >= disparity.cols || vv >= disparity.rows) return false;
+            const float dd = disparity.at<float>(vv, uu);
+            return valid_disparity(dd) && std::abs(static_cast<double>(dd) - d_surface) <= d_tol;
+          };
+          // Interior pixels only: block matching blurs depth edges over half a block, which
+          // would make a flat board look convex.
+          const int e = o.relief_edge_margin_px;
+          if (!in_surface(u, v) || !in_surface(u - e, v) || !in_surface(u + e, v) ||
+              !in_surface(u, v - e) || !in_surface(u, v + e)) {
             continue;
+          }
           const double row[4] = {1.0, du, dv, rho2};
           for (int i = 0; i < 4; ++i) {
             for (int j = 0; j < 4; ++j) ata[i][j] += row[i] * row[j];
             atb[i] += row[i] * static_cast<double>(d[u]);
           }
+          sum_dd += static_cast<double>(d[u]) * static_cast<double>(d[u]);
           ++fit_n;
         }
       }
-      double coef[4] = {0, 0, 0, 0};
-      const bool fitted = fit_n >= 12 && solve4(ata, atb, coef);
+      double coef[4] = {0, 0, 0, 0}, atb_copy[4], ata_copy[4][4], e3[4] = {0, 0, 0, 1}, inv3[4];
+      std::copy(&atb[0], &atb[0] + 4, &atb_copy[0]);
+      std::copy(&ata[0][0], &ata[0][0] + 16, &ata_copy[0][0]);
+      const bool fitted = fit_n >= 12 && solve4(ata, atb, coef) && solve4(ata_copy, e3, inv3);
       // Relief from centre to rim (rho = 1): disparity drops by -k there.
       const double relief_px = fitted ? -coef[3] : 0.0;
       det.relief_m = relief_px * z_surface * z_surface / m.fb;
+      // Its significance: k over its standard error (residual variance times (A^T A)^-1_33).
+      if (fitted) {
+        double ssr = sum_dd;
+        for (int i = 0; i < 4; ++i) ssr -= coef[i] * atb_copy[i];
+        const double sigma2 = std::max(ssr, 0.0) / std::max(1, fit_n - 4);
+        const double se = std::sqrt(std::max(sigma2 * inv3[3], 1e-12));
+        det.relief_t = relief_px / se;
+      }
       // Width: per row of the central band, in-depth pixels within +-0.8 a of the centre.
       const double a_px = m.f * o.head_width_m / z_surface;
       const double expected_px = 0.9 * a_px;
@@ -700,7 +724,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         reject(result.rejections.score, "score");
         continue;
       }
-      if (!fitted || det.relief_m < o.min_relief_m) {
+      if (!fitted || det.relief_m < o.min_relief_m || det.relief_t < o.min_relief_t) {
         reject(result.rejections.flat, "flat");
         continue;
       }

@@ -77,7 +77,7 @@ struct HeadLocatorOptions {
   bool skin_filtered_shape = true;      // I = (grown) skin AND in slice (the seed); false: in slice
   double skin_filter_dilation_px = 16;  // the skin mask is grown by this radius before it filters
                                         // the depth, full-resolution pixels; 0..200
-  int search_stride = 1;                // window positions every this many grid pixels; 1..8
+  int search_stride = 2;                // window positions every this many grid pixels; 1..8
   double min_fill = 0.25;  // skip windows whose slice pixels are below this share of the
                            // model's area (cheap box-sum test); 0..1
 
@@ -101,6 +101,10 @@ struct HeadLocatorOptions {
   // Verification (depth-verified-tracking-head-pose.txt III.A).
   bool verify = true;
   double min_relief_m = 0.012;       // centre-to-rim relief, metres: flatter is a poster; >= 0
+  double min_relief_t = 3;           // relief over its standard error at least this (a flat board
+                                     // far away has noisy relief, not significant relief); >= 0
+  int relief_edge_margin_px = 4;     // the relief fit skips pixels this close to a depth edge
+                                     // (about half the SAD block), full-resolution px; 0..32
   double max_relief_m = 0.25;        // more is not a head; > min_relief_m
   double max_depth_spread_m = 0.30;  // p90 - p10 of the head's in-slice depths, metres; > 0
   double min_width_ratio = 0.7;      // measured / expected head width; 0..1
@@ -129,6 +133,7 @@ struct HeadDetection {
   double correlation = 0;  // C
   double skin_share = 0;   // P
   double relief_m = 0;     // measured centre-to-rim relief (verification), metres
+  double relief_t = 0;     // relief over its standard error
   double width_ratio = 0;  // measured / expected width
   double side_fill = 0;    // share of in-depth pixels beside the head
   double above_fill = 0;   // share of in-depth pixels above the head
