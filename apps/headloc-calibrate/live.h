@@ -18,7 +18,8 @@ struct LiveOptions {
 
 // Opens both cameras (throws Error with a clear message when a device is missing or cannot be
 // opened), captures views until enough are in (or 'c' is pressed), calibrates and writes the
-// outputs. 'space' captures now, 'q' or Esc quits without calibrating (returns 1).
+// outputs (the preview from the captured images). 'space' captures now, 'q' or Esc quits without
+// calibrating (returns 1). The capture loop is capture_live_views (headloc/calib/live_capture.h).
 int run_live(const LiveOptions& options, const ProgressFn& progress);
 
 }  // namespace headloc::app

@@ -105,8 +105,7 @@ int run(int argc, char** argv) {
       "right-device", po::value(&live.right_device), "live mode: right V4L2 camera")(
       "views", po::value(&live.capture.target_views)->default_value(live.capture.target_views),
       "live mode: views to capture before calibrating")(
-      "save-dir", po::value(&save_dir),
-      "live mode: save captured pairs here (needed for --preview)")(
+      "save-dir", po::value(&save_dir), "live mode: save the captured pairs in this folder")(
       "headless", po::bool_switch(&headless), "live mode: no window")(
       "quiet,q", po::bool_switch(&quiet), "no progress on stderr");
   po::variables_map vm;

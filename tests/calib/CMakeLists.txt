@@ -1,13 +1,13 @@
 find_package(yaml-cpp REQUIRED)
 
 headloc_add_test(calib_unit_test
-  SOURCES board_test.cc capture_test.cc synthetic_calibration_test.cc
+  SOURCES board_test.cc capture_test.cc synthetic_calibration_test.cc live_capture_test.cc
   DEPS headloc::calib headloc::core)
 
 # Real chessboard pairs (data/calib): detection of 42 pairs is slow under ASan, so the ASan pass
 # skips it; the Release pass runs it.
 headloc_add_test(calib_real_test
-  SOURCES real_calibration_test.cc
+  SOURCES real_calibration_test.cc live_capture_real_test.cc
   DEPS headloc::calib headloc::core opencv_calib3d yaml-cpp
   LABELS no_asan)
 

@@ -183,9 +183,11 @@ void write_outputs(const CalibrateOutcome& outcome, const DetectedViews& detecte
     });
     const size_t v = used[used.size() / 2];
     const ImagePair& pair = detected.pairs[v];
-    preview = make_rectified_preview(outcome.rig, load_image(pair.left, ImageMode::kColor),
-                                     load_image(pair.right, ImageMode::kColor),
-                                     detected.views[v].left, detected.views[v].right);
+    const bool in_memory = v < detected.left_images.size() && v < detected.right_images.size();
+    preview = make_rectified_preview(
+        outcome.rig, in_memory ? detected.left_images[v] : load_image(pair.left, ImageMode::kColor),
+        in_memory ? detected.right_images[v] : load_image(pair.right, ImageMode::kColor),
+        detected.views[v].left, detected.views[v].right);
   }
   write_rig(outcome.rig, options.out);
   if (!options.report.empty()) write_report(outcome.report, options.report);

@@ -41,6 +41,8 @@ struct DetectedViews {
   std::vector<SkippedView> skipped;
   cv::Size image_size;
   double detect_ms = 0;
+  // Live mode keeps the captured images (same order as views); file mode reloads from pairs.
+  std::vector<cv::Mat> left_images, right_images;
 };
 
 // Loads every pair and detects the board. Throws Error when an image cannot be read, image sizes
