@@ -215,3 +215,20 @@ TEST(Iso13855, UsesK1600AboveHalfAMetreAndChecksTheStopZone) {
 
 }  // namespace
 }  // namespace headloc
+
+namespace headloc {
+namespace {
+
+// The example shipped in deploy/ must stay valid.
+TEST(MonitorConfig, TheDeployExampleParses) {
+  const MonitorConfig c =
+      read_monitor_config(std::filesystem::path(HEADLOC_SOURCE_DIR) / "deploy/cell.example.yml");
+  EXPECT_EQ(c.zones.size(), 3u);
+  ASSERT_TRUE(c.modbus);
+  EXPECT_EQ(c.modbus->bind_address, "127.0.0.1");
+  // Its stop zone satisfies its own ISO 13855 distance.
+  EXPECT_NE(describe_iso13855(c).find(": OK"), std::string::npos) << describe_iso13855(c);
+}
+
+}  // namespace
+}  // namespace headloc

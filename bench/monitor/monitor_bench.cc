@@ -1,0 +1,192 @@
+// Per-frame cost of the monitor at 640x480, 64 disparities, side by side with OpenCV peers:
+//  - Perception/Full:  rectify + SAD disparity + skin + head locator, full-frame head search.
+//  - Perception/Roi:   the same with the head search restricted to the Kalman ROI (eq. 5), as the
+//                      monitor runs once a track is confirmed (the seed's 17 vs 5 fps claim).
+//  - OpenCvPeer:       cv::remap rectification + cv::StereoBM (64 disparities, block 9) + Haar
+//                      frontal-face cascade on the left image.
+//  - Presence / OpenCvPresencePeer: our floor-grid foreground volume vs cv::compare against the
+//                      background + cv::connectedComponentsWithStats on the image-domain mask.
+//  - FrameFaults / OpenCvFaultsPeer: our sparse black/saturated/frozen checks vs cv::mean,
+//                      cv::countNonZero and cv::absdiff on the full grey images.
+// Ratios: compare the times of each pair in the same run (docs/monitor.md).
+#include <benchmark/benchmark.h>
+
+#include <filesystem>
+#include <map>
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/objdetect.hpp>
+
+#include "head_perception.h"
+#include "headloc/monitor/faults.h"
+#include "headloc/monitor/foreground.h"
+#include "headloc/skin/skin_model.h"
+#include "headloc/testing/synthetic_scene.h"
+#include "headloc/track/roi.h"
+
+namespace fs = std::filesystem;
+using namespace headloc;
+
+namespace {
+
+struct Scenes {
+  SyntheticScene empty, person;
+  cv::Vec3d head_left;
+};
+
+const Scenes& scenes() {
+  static const Scenes s = [] {
+    Scenes r;
+    const SyntheticTextures tex =
+        load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
+    SyntheticSceneOptions o;
+    o.threads = 2;
+    r.empty = render_scene(o, tex);
+    SyntheticPerson p;
+    p.floor_xy_m = {0.2, 3.0};
+    o.people = {p};
+    o.seed = 2;
+    r.person = render_scene(o, tex);
+    r.head_left = r.person.heads[0].center_left;
+    return r;
+  }();
+  return s;
+}
+
+StereoFrame frame_of(const SyntheticScene& s) {
+  return {s.left, s.right, 0, 0, "0000", 0, std::nullopt};
+}
+
+void BM_Perception_Full(benchmark::State& state) {
+  const Scenes& s = scenes();
+  HeadPerception p(s.person.rig,
+                   read_skin_model(fs::path(HEADLOC_SOURCE_DIR) / "models/skin_default.yml"));
+  const StereoFrame f = frame_of(s.person);
+  std::size_t heads = 0;
+  std::map<std::string, double> stage_ms;
+  for (auto _ : state) {
+    const PerceptionResult r = p.process(f, SearchPlan{});
+    heads = r.heads.size();
+    for (const auto& [stage, ms] : r.stage_ms) stage_ms[stage] += ms;
+  }
+  for (const auto& [stage, ms] : stage_ms)
+    state.counters[stage + "_ms"] = ms / static_cast<double>(state.iterations());
+  state.counters["heads"] = static_cast<double>(heads);
+}
+BENCHMARK(BM_Perception_Full)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_Perception_Roi(benchmark::State& state) {
+  const Scenes& s = scenes();
+  HeadPerception p(s.person.rig,
+                   read_skin_model(fs::path(HEADLOC_SOURCE_DIR) / "models/skin_default.yml"));
+  const StereoFrame f = frame_of(s.person);
+  SearchPlan plan;
+  plan.full_frame = false;
+  plan.rois = {predict_roi(s.head_left, s.person.rig.P1, s.person.rig.image_size, RoiOptions{})};
+  plan.area_share = plan.rois[0].area() / static_cast<double>(s.person.rig.image_size.area());
+  std::size_t heads = 0;
+  std::map<std::string, double> stage_ms;
+  for (auto _ : state) {
+    const PerceptionResult r = p.process(f, plan);
+    heads = r.heads.size();
+    for (const auto& [stage, ms] : r.stage_ms) stage_ms[stage] += ms;
+  }
+  for (const auto& [stage, ms] : stage_ms)
+    state.counters[stage + "_ms"] = ms / static_cast<double>(state.iterations());
+  state.counters["heads"] = static_cast<double>(heads);
+  state.counters["roi_share"] = plan.area_share;
+}
+BENCHMARK(BM_Perception_Roi)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_OpenCvPeer(benchmark::State& state) {
+  const Scenes& s = scenes();
+  const Rig& rig = s.person.rig;
+  cv::Mat m1x, m1y, m2x, m2y;
+  cv::initUndistortRectifyMap(rig.K1, rig.D1, rig.R1, rig.P1, rig.image_size, CV_16SC2, m1x, m1y);
+  cv::initUndistortRectifyMap(rig.K2, rig.D2, rig.R2, rig.P2, rig.image_size, CV_16SC2, m2x, m2y);
+  cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(64, 9);
+  cv::CascadeClassifier cascade(
+      "/usr/share/opencv4/haarcascades/haarcascade_frontalface_default.xml");
+  if (cascade.empty()) {
+    state.SkipWithError("no Haar cascade in /usr/share/opencv4/haarcascades");
+    return;
+  }
+  cv::Mat l, r, gl, gr, disp;
+  std::vector<cv::Rect> faces;
+  for (auto _ : state) {
+    cv::remap(s.person.left, l, m1x, m1y, cv::INTER_LINEAR);
+    cv::remap(s.person.right, r, m2x, m2y, cv::INTER_LINEAR);
+    cv::cvtColor(l, gl, cv::COLOR_BGR2GRAY);
+    cv::cvtColor(r, gr, cv::COLOR_BGR2GRAY);
+    bm->compute(gl, gr, disp);
+    cascade.detectMultiScale(gl, faces, 1.1, 3, 0, cv::Size(24, 24));
+  }
+  state.counters["faces"] = static_cast<double>(faces.size());
+}
+BENCHMARK(BM_OpenCvPeer)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_Presence(benchmark::State& state) {
+  const Scenes& s = scenes();
+  BackgroundLearner learner;
+  learner.add(s.empty.disparity);
+  const BackgroundModel bg = learner.finish();
+  std::size_t blobs = 0;
+  for (auto _ : state)
+    blobs = find_foreground(s.person.disparity, bg, s.person.rig.Q, *s.person.rig.floor_plane,
+                            s.head_left, PresenceOptions{})
+                .blobs.size();
+  state.counters["blobs"] = static_cast<double>(blobs);
+}
+BENCHMARK(BM_Presence)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+void BM_OpenCvPresencePeer(benchmark::State& state) {
+  const Scenes& s = scenes();
+  cv::Mat bg = s.empty.disparity.clone(), d = s.person.disparity.clone();
+  bg.setTo(0, bg == std::numeric_limits<float>::infinity());
+  d.setTo(0, d == std::numeric_limits<float>::infinity());
+  cv::Mat mask, labels, stats, centroids;
+  int n = 0;
+  for (auto _ : state) {
+    cv::Mat bg_margin = bg + 1.5;
+    cv::compare(d, bg_margin, mask, cv::CMP_GT);
+    n = cv::connectedComponentsWithStats(mask, labels, stats, centroids);
+  }
+  state.counters["components"] = n;
+}
+BENCHMARK(BM_OpenCvPresencePeer)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+void BM_FrameFaults(benchmark::State& state) {
+  const Scenes& s = scenes();
+  FrameFaultDetector d;
+  std::size_t n = 0;
+  for (auto _ : state) {
+    FrameFaultDetector::Input in{&s.person.left, &s.person.right, 0, 0, 0};
+    n = d.check_frame(in).size();
+  }
+  state.counters["faults"] = static_cast<double>(n);
+}
+BENCHMARK(BM_FrameFaults)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+void BM_OpenCvFaultsPeer(benchmark::State& state) {
+  const Scenes& s = scenes();
+  cv::Mat g[2], prev[2], diff;
+  double sum = 0;
+  for (auto _ : state) {
+    for (int i = 0; i < 2; ++i) {
+      cv::cvtColor(i ? s.person.right : s.person.left, g[i], cv::COLOR_BGR2GRAY);
+      sum += cv::mean(g[i])[0] + cv::countNonZero(g[i] >= 250);
+      if (!prev[i].empty()) {
+        cv::absdiff(g[i], prev[i], diff);
+        sum += cv::mean(diff)[0];
+      }
+      prev[i] = g[i].clone();
+    }
+  }
+  benchmark::DoNotOptimize(sum);
+}
+BENCHMARK(BM_OpenCvFaultsPeer)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+}  // namespace
+
+BENCHMARK_MAIN();

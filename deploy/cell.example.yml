@@ -1,0 +1,35 @@
+# headloc-monitor configuration for one workcell (docs/monitor.md lists every key).
+# Paths are relative to this file. Unknown keys are errors, so a typo never goes unnoticed.
+rig: rig.yml                       # from headloc-calibrate; must have floor_plane (or set it below)
+skin_model: skin_default.yml       # models/skin_default.yml, or one from headloc-train-skin
+background: background.yml         # written by --learn-background from the EMPTY cell
+hazard: [0.0, 1.66, 1.65]          # metres, left rectified camera frame: the robot's working point
+# floor_plane: [0, -0.94, 0.34, 2.3]  # n.x + d = 0, n up; overrides the rig's floor_plane
+
+zones:                             # floor-plane distance from the hazard to a person
+  - {name: approach, kind: warning, distance_m: 3.0}
+  - {name: near, kind: slow, distance_m: 2.2}
+  - {name: danger, kind: stop, distance_m: 1.6}   # at least S of --print-iso13855 (1.52 m)
+
+hold_time_s: 1.0                   # a zone must stay clear this long before relaxing
+restart_interlock: true            # leaving STOP/FAULT needs a reset (Modbus coil 8)
+
+faults:
+  frame_deadline_ms: 250           # no new frame for this long = FAULT
+  max_skew_ms: 15                  # left/right capture time difference
+  max_processing_ms: 100           # one frame slower than this = FAULT
+  watchdog_ms: 500                 # pipeline thread silent this long = FAULT
+  min_disparity_coverage: 0.02     # share of measured disparities
+
+presence:
+  min_volume_m3: 0.06              # foreground volume that is a person even without a face
+  learn_frames: 30
+
+iso13855:
+  machine_stop_time_ms: 300        # from the robot's data sheet / a stop-time measurement
+  monitor_response_time_ms: 120    # measured (docs/monitor.md, "Response time")
+  intrusion_distance_mm: 850
+
+outputs:
+  mqtt: {host: 127.0.0.1, port: 1883, topic_prefix: plant1/cell1, qos: 1}
+  modbus: {bind_address: 127.0.0.1, port: 1502}    # the PLC's side of a loopback or 0.0.0.0
