@@ -8,5 +8,6 @@ int rectify_command(int argc, char** argv);
 int disparity_command(int argc, char** argv);
 int eval_disparity_command(int argc, char** argv);
 int skin_command(int argc, char** argv);
+int locate_command(int argc, char** argv);
 
 }  // namespace headloc::app

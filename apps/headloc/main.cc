@@ -22,6 +22,7 @@ constexpr Command kCommands[] = {
     {"eval-disparity", "score headloc, StereoBM and StereoSGBM on Middlebury scenes",
      headloc::app::eval_disparity_command},
     {"skin", "classify skin pixels with a trained model (or the rule)", headloc::app::skin_command},
+    {"locate", "every head in a stereo pair with its 3D centre", headloc::app::locate_command},
 };
 
 void usage(std::ostream& os) {

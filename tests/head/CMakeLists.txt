@@ -1,3 +1,9 @@
+find_package(nlohmann_json 3 REQUIRED)
 headloc_add_test(head_locator_test
   SOURCES head_locator_test.cc
   DEPS headloc::head headloc::testing headloc::skin)
+headloc_add_test(locate_pipeline_test
+  SOURCES locate_pipeline_test.cc
+  DEPS headloc::head headloc::testing headloc::skin nlohmann_json::nlohmann_json)
+# The command-line tests run the headloc program.
+add_dependencies(locate_pipeline_test headloc)

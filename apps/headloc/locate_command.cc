@@ -1,0 +1,94 @@
+// headloc locate: every head in a stereo pair, with its 3D centre (lib/head, docs/head.md).
+#include <algorithm>
+#include <iostream>
+#include <vector>
+
+#include "commands.h"
+#include "common/cli.h"
+#include "headloc/core/image_io.h"
+#include "headloc/core/rig.h"
+#include "headloc/head/locate_pipeline.h"
+#include "headloc/skin/skin_model.h"
+
+namespace headloc::app {
+
+int locate_command(int argc, char** argv) {
+  po::options_description desc("headloc locate options");
+  std::string rig_path, model_path, left_path, right_path, json_path, overlay_path, haar;
+  int repeat = 1;
+  LocatePipelineOptions o = LocatePipelineOptions::workcell_defaults();
+  desc.add_options()("help,h", "show this help")("rig", po::value(&rig_path)->required(),
+                                                 "rig file (headloc-calibrate)")(
+      "skin-model", po::value(&model_path)->required(), "skin model (headloc-train-skin)")(
+      "left", po::value(&left_path)->required(), "left image (raw, or rectified with --rectified)")(
+      "right", po::value(&right_path)->required(), "right image, same size")(
+      "json", po::value(&json_path)->required(), "heads and timings to write (JSON)")(
+      "overlay", po::value(&overlay_path), "left rectified image with boxes, distances, scores")(
+      "rectified", "the pair is already rectified (skip the rig's remap)")(
+      "max-disparity",
+      po::value(&o.disparity.max_disparity)->default_value(o.disparity.max_disparity),
+      "disparities 0..N-1 are searched: covers heads beyond f B / N")(
+      "block", po::value(&o.disparity.block)->default_value(o.disparity.block), "SAD block side")(
+      "slice-thickness",
+      po::value(&o.head.slice_thickness_m)->default_value(o.head.slice_thickness_m),
+      "depth slice thickness, metres")(
+      "slice-step", po::value(&o.head.slice_step_m)->default_value(o.head.slice_step_m),
+      "between slice centres, metres")(
+      "min-depth", po::value(&o.head.min_depth_m)->default_value(o.head.min_depth_m),
+      "nearest slice centre, metres")(
+      "max-depth", po::value(&o.head.max_depth_m)->default_value(o.head.max_depth_m),
+      "farthest slice centre, metres")(
+      "t", po::value(&o.head.t)->default_value(o.head.t),
+      "eq. 10 weight of the shape term against the skin share, 0..1")(
+      "threshold", po::value(&o.head.score_threshold)->default_value(o.head.score_threshold),
+      "score s a candidate needs")("no-verify", "skip the depth verification")(
+      "no-geometry", "do not prune the search by head height above the floor")(
+      "haar", po::value(&haar),
+      "confirm heads with this OpenCV Haar cascade (haarcascade_frontalface_default.xml)")(
+      "repeat", po::value(&repeat)->default_value(1),
+      "run K times and print the per-run time of each stage (ms: min, median) to stderr");
+  po::variables_map vm;
+  if (!parse_command_line(argc, argv, desc, vm,
+                          "headloc locate --rig RIG --skin-model MODEL --left L --right R --json "
+                          "OUT.json [--overlay O.png]"))
+    return 0;
+  require_option(repeat >= 1 && repeat <= 10000, "--repeat", std::to_string(repeat), "1..10000");
+  if (vm.count("rectified")) o.rectify = false;
+  if (vm.count("no-verify")) o.head.verify = false;
+  if (vm.count("no-geometry")) o.head.use_geometry = false;
+  o.head.haar_cascade = haar;
+
+  const Rig rig = read_rig(rig_path);
+  const SkinModel model = read_skin_model(model_path);
+  const cv::Mat left = load_image(left_path, ImageMode::kColor);
+  const cv::Mat right = load_image(right_path, ImageMode::kColor);
+  require_same_shape(left, right, "--left and --right");
+  require_image_size(rig, left.size(), left_path);
+  LocatePipeline pipeline(rig, model, o);
+  std::vector<double> total, heads;
+  for (int k = 0; k < repeat; ++k) {
+    const LocateResult& r = pipeline.run(left, right);
+    total.push_back(r.timing.total_ms);
+    heads.push_back(r.timing.heads_ms);
+  }
+  const LocateResult& r = pipeline.run(left, right);
+  write_locate_json(json_path, r.heads, r.timing);
+  if (!overlay_path.empty()) save_image(overlay_path, draw_heads(r.left_rectified, r.heads.heads));
+  std::cout << r.heads.heads.size() << " head" << (r.heads.heads.size() == 1 ? "" : "s") << "\n";
+  for (const HeadDetection& h : r.heads.heads) {
+    std::cout << "  centre [" << h.center_left[0] << ", " << h.center_left[1] << ", "
+              << h.center_left[2] << "] m, distance " << cv::norm(h.center_left) << " m, score "
+              << h.score << ", box " << h.box.x << " " << h.box.y << " " << h.box.width << " "
+              << h.box.height << "\n";
+  }
+  if (repeat > 1) {
+    std::sort(total.begin(), total.end());
+    std::sort(heads.begin(), heads.end());
+    std::cerr << "locate: total ms min " << total.front() << ", median " << total[total.size() / 2]
+              << "; heads ms min " << heads.front() << ", median " << heads[heads.size() / 2]
+              << " (" << repeat << " runs)\n";
+  }
+  return 0;
+}
+
+}  // namespace headloc::app

@@ -1,0 +1,174 @@
+#include "headloc/head/locate_pipeline.h"
+
+#include <unistd.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "headloc/core/error.h"
+#include "headloc/core/image_io.h"
+#include "headloc/skin/skin_training.h"
+#include "headloc/testing/head_truth.h"
+#include "headloc/testing/synthetic_scene.h"
+
+namespace headloc {
+namespace {
+
+namespace fs = std::filesystem;
+const fs::path kRoot(HEADLOC_SOURCE_DIR);
+const fs::path kHeadloc = fs::path(HEADLOC_BINARY_DIR) / "bin/headloc";
+
+// A scene, its files and a skin model trained on data/skin, shared by the tests.
+struct Fixture {
+  fs::path dir;
+  SyntheticScene scene;
+  SkinModel model;
+  Fixture() {
+    dir = fs::temp_directory_path() / ("headloc_locate_test_" + std::to_string(::getpid()));
+    fs::create_directories(dir);
+    const SyntheticTextures tex = load_synthetic_textures(kRoot / "data/faces");
+    SyntheticSceneOptions o;
+    SyntheticPerson a, b;
+    a.floor_xy_m = {0.4, 2.4};
+    a.face_index = 3;
+    b.floor_xy_m = {-0.9, 3.6};
+    b.face_index = 14;
+    b.yaw_rad = 0.6;
+    b.sitting = true;
+    b.height_m = 1.3;
+    o.people = {a, b};
+    SyntheticPoster p;
+    p.floor_xy_m = {1.4, 4.0};
+    p.bottom_m = 1.3;
+    p.width_m = 0.3;
+    p.height_m = 0.39;
+    o.posters = {p};
+    scene = render_scene(o, tex);
+    save_image(dir / "left.png", scene.left);
+    save_image(dir / "right.png", scene.right);
+    write_rig(scene.rig, dir / "rig.yml");
+    Rig other = make_rectified_rig({320, 240}, 240, {159.5, 119.5}, 0.12);
+    write_rig(other, dir / "rig_320.yml");
+    SkinTrainingInput input;
+    input.pairs = pair_skin_photos({kRoot / "data/skin/pratheepan/FacePhoto"},
+                                   {kRoot / "data/skin/pratheepan/GroundT_FacePhoto"})
+                      .pairs;
+    SkinTrainingOptions to = default_skin_training_options();
+    to.rule_gate = false;
+    to.baselines = false;
+    model = train_skin_model(input, to).model;
+    write_skin_model(model, dir / "skin.yml");
+    std::ofstream(dir / "corrupt.yml") << "%YAML:1.0\nthis: is not a skin model\n";
+  }
+  ~Fixture() { fs::remove_all(dir); }
+};
+
+Fixture& fixture() {
+  static Fixture f;
+  return f;
+}
+
+int run(const std::string& args, std::string* err = nullptr) {
+  const fs::path err_file = fixture().dir / "stderr.txt";
+  const std::string cmd = kHeadloc.string() + " " + args + " > /dev/null 2> " + err_file.string();
+  const int rc = std::system(cmd.c_str());
+  if (err) {
+    std::ifstream in(err_file);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    *err = ss.str();
+  }
+  return rc;
+}
+
+TEST(LocatePipeline, FindsBothPeopleOnRenderedPair) {
+  Fixture& f = fixture();
+  LocatePipeline pipeline(f.scene.rig, f.model, LocatePipelineOptions::workcell_defaults());
+  const LocateResult& r = pipeline.run(f.scene.left, f.scene.right);
+  std::vector<cv::Vec3d> centers;
+  std::vector<cv::Rect> boxes;
+  for (const HeadDetection& h : r.heads.heads) {
+    centers.push_back(h.center_left);
+    boxes.push_back(h.box);
+  }
+  const HeadMatchResult m = match_heads(f.scene, centers, boxes);
+  EXPECT_EQ(m.truth_heads, 2);
+  EXPECT_EQ(m.found, 2);
+  EXPECT_EQ(m.false_heads, 0);
+  EXPECT_GT(r.timing.disparity_ms, 0.0);
+  EXPECT_GE(r.timing.total_ms, r.timing.heads_ms);
+}
+
+// The JSON file reads back with the fields DESIGN.md promises.
+TEST(LocatePipeline, JsonReadsBack) {
+  Fixture& f = fixture();
+  LocatePipeline pipeline(f.scene.rig, f.model, LocatePipelineOptions::workcell_defaults());
+  const LocateResult& r = pipeline.run(f.scene.left, f.scene.right);
+  const fs::path path = f.dir / "heads.json";
+  write_locate_json(path, r.heads, r.timing);
+  std::ifstream in(path);
+  const nlohmann::json j = nlohmann::json::parse(in);
+  ASSERT_EQ(j["heads"].size(), r.heads.heads.size());
+  for (size_t i = 0; i < r.heads.heads.size(); ++i) {
+    const HeadDetection& h = r.heads.heads[i];
+    const auto& jh = j["heads"][i];
+    EXPECT_EQ(jh["box"][0].get<int>(), h.box.x);
+    EXPECT_EQ(jh["box"][3].get<int>(), h.box.height);
+    constexpr double kPrintTol = 1e-4;
+    EXPECT_NEAR(jh["center"][2].get<double>(), h.center_left[2], kPrintTol);
+    EXPECT_NEAR(jh["score"].get<double>(), h.score, kPrintTol);
+  }
+  for (const char* k : {"rectify", "disparity", "skin", "heads", "total"}) {
+    EXPECT_TRUE(j["timing_ms"].contains(k)) << k;
+  }
+}
+
+TEST(LocateCommand, WritesJsonAndOverlay) {
+  Fixture& f = fixture();
+  const std::string args =
+      "locate --rig " + (f.dir / "rig.yml").string() + " --skin-model " +
+      (f.dir / "skin.yml").string() + " --left " + (f.dir / "left.png").string() + " --right " +
+      (f.dir / "right.png").string() + " --json " + (f.dir / "cli.json").string() + " --overlay " +
+      (f.dir / "overlay.png").string();
+  ASSERT_EQ(run(args), 0);
+  std::ifstream in(f.dir / "cli.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  EXPECT_EQ(j["heads"].size(), 2u);
+  EXPECT_EQ(load_image(f.dir / "overlay.png").size(), f.scene.left.size());
+}
+
+TEST(LocateCommand, BadInputGivesClearMessages) {
+  Fixture& f = fixture();
+  const std::string pair = " --left " + (f.dir / "left.png").string() + " --right " +
+                           (f.dir / "right.png").string() + " --json " +
+                           (f.dir / "bad.json").string();
+  std::string err;
+  // A rig for another image size.
+  EXPECT_NE(run("locate --rig " + (f.dir / "rig_320.yml").string() + " --skin-model " +
+                    (f.dir / "skin.yml").string() + pair,
+                &err),
+            0);
+  EXPECT_NE(err.find("320x240"), std::string::npos) << err;
+  EXPECT_NE(err.find("640x480"), std::string::npos) << err;
+  // A missing skin model.
+  EXPECT_NE(run("locate --rig " + (f.dir / "rig.yml").string() + " --skin-model " +
+                    (f.dir / "missing.yml").string() + pair,
+                &err),
+            0);
+  EXPECT_NE(err.find("missing.yml"), std::string::npos) << err;
+  // A corrupt skin model.
+  EXPECT_NE(run("locate --rig " + (f.dir / "rig.yml").string() + " --skin-model " +
+                    (f.dir / "corrupt.yml").string() + pair,
+                &err),
+            0);
+  EXPECT_NE(err.find("corrupt.yml"), std::string::npos) << err;
+  EXPECT_EQ(err.find("unexpected"), std::string::npos) << err;
+}
+
+}  // namespace
+}  // namespace headloc
