@@ -7,3 +7,9 @@ headloc_common_flags(monitor-make-walkin)
 headloc_add_bench(monitor_bench
   SOURCES monitor_bench.cc
   DEPS headloc_monitor_app headloc::testing opencv_calib3d opencv_objdetect)
+
+# 30 minutes of monitor time through the run loop (memory, no event lost).
+add_executable(monitor-soak monitor_soak.cc)
+target_link_libraries(monitor-soak PRIVATE headloc::monitor headloc::testing)
+target_compile_definitions(monitor-soak PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_common_flags(monitor-soak)
