@@ -179,6 +179,30 @@ TEST(SkinClassifier, DilationOptionMatchesOpenCv) {
   EXPECT_EQ(cv::countNonZero(dilated != expected), 0);
 }
 
+TEST(SkinClassifier, FusedDilationEqualsPixelsThenOpenCvDilate) {
+  // Small frames take the fused one-pass path, wide ones (or large elements) the in-place one.
+  const SkinModel m = random_model(30);
+  const std::vector<cv::Size> sizes = {{1, 1}, {7, 3}, {64, 48}, {640, 12}, {4097, 5}};
+  for (const cv::Size& size : sizes)
+    for (int k : {3, 5, 9, 31})
+      for (const bool rule : {false, true})
+        for (const bool gains : {false, true}) {
+          SkinClassifierOptions o;
+          o.dilate = true;
+          o.dilation_size = k;
+          const SkinClassifier c = rule ? SkinClassifier::rule_based(o) : SkinClassifier(m, o);
+          const cv::Mat img = random_bgr(size.height, size.width, 13);
+          ChannelGains g;
+          if (gains) g.bgr = {1.1f, 0.9f, 1.3f};
+          cv::Mat fused, raw, expected;
+          c.classify(img, fused, g);
+          c.classify_pixels(img, raw, g);
+          cv::dilate(raw, expected, cv::getStructuringElement(cv::MORPH_RECT, {k, k}));
+          ASSERT_EQ(cv::countNonZero(fused != expected), 0)
+              << size << " k " << k << " rule " << rule << " gains " << gains;
+        }
+}
+
 TEST(SkinClassifier, ReusesTheMaskBuffer) {
   const SkinClassifier c(random_model(26));
   const cv::Mat img = random_bgr(48, 64, 11);

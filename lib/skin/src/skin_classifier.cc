@@ -43,7 +43,8 @@ ChannelGains gray_world_gains(const cv::Mat& bgr) {
   uint64_t sum[3] = {0, 0, 0};
   for (int y = 0; y < bgr.rows; ++y) {
     const uint8_t* p = bgr.ptr<uint8_t>(y);
-    uint64_t sb = 0, sg = 0, sr = 0;
+    // 32-bit row sums (a row of up to 2^24 pixels cannot overflow) vectorise better.
+    uint32_t sb = 0, sg = 0, sr = 0;
     for (int x = 0; x < bgr.cols; ++x) {
       sb += p[3 * x];
       sg += p[3 * x + 1];
@@ -96,60 +97,102 @@ void SkinClassifier::classify(const cv::Mat& bgr, cv::Mat& mask) const {
   classify(bgr, mask, use_gray_world_ ? gray_world_gains(bgr) : ChannelGains{});
 }
 
-void SkinClassifier::classify(const cv::Mat& bgr, cv::Mat& mask, const ChannelGains& gains) const {
-  classify_pixels(bgr, mask, gains);
-  if (options_.dilate) dilate_mask_in_place(mask, options_.dilation_size);
-}
+namespace {
 
-void SkinClassifier::classify_pixels(const cv::Mat& bgr, cv::Mat& mask,
-                                     const ChannelGains& gains) const {
-  require_bgr(bgr);
-  mask.create(bgr.size(), CV_8UC1);
-  const int rows = bgr.rows, cols = bgr.cols;
-  const bool plain = skin_detail::unit_gains(gains);
-  if (options_.method == SkinMethod::kModel) {
-    const uint8_t* lut = lut_.data();
-    const int k = options_.lut_bits;
-    const int shift = 8 - k;
-    if (plain) {
-      for (int y = 0; y < rows; ++y) {
-        const uint8_t* p = bgr.ptr<uint8_t>(y);
-        uint8_t* m = mask.ptr<uint8_t>(y);
+// Classifies one row of pixels (the per-pixel decision, no dilation).
+struct RowClassifier {
+  const uint8_t* lut = nullptr;  // null: the rule
+  int k = 6;
+  bool plain = true;
+  skin_detail::ChannelTables tables;
+
+  void operator()(const uint8_t* __restrict p, uint8_t* __restrict m, int cols) const {
+    if (lut != nullptr) {
+      const int shift = 8 - k;
+      if (plain) {
         for (int x = 0; x < cols; ++x) {
           const uint32_t idx = (static_cast<uint32_t>(p[3 * x] >> shift) << (2 * k)) |
                                (static_cast<uint32_t>(p[3 * x + 1] >> shift) << k) |
                                static_cast<uint32_t>(p[3 * x + 2] >> shift);
           m[x] = lut[idx];
         }
-      }
-    } else {
-      skin_detail::ChannelTables t;
-      skin_detail::make_channel_tables(gains, k, t);
-      for (int y = 0; y < rows; ++y) {
-        const uint8_t* p = bgr.ptr<uint8_t>(y);
-        uint8_t* m = mask.ptr<uint8_t>(y);
+      } else {
+        const auto& t = tables.index;
         for (int x = 0; x < cols; ++x)
-          m[x] = lut[t.index[0][p[3 * x]] | t.index[1][p[3 * x + 1]] | t.index[2][p[3 * x + 2]]];
+          m[x] = lut[t[0][p[3 * x]] | t[1][p[3 * x + 1]] | t[2][p[3 * x + 2]]];
       }
+    } else if (plain) {
+      for (int x = 0; x < cols; ++x) m[x] = rule_fast(p[3 * x], p[3 * x + 1], p[3 * x + 2]);
+    } else {
+      const auto& t = tables.value;
+      for (int x = 0; x < cols; ++x)
+        m[x] = rule_fast(t[0][p[3 * x]], t[1][p[3 * x + 1]], t[2][p[3 * x + 2]]);
     }
+  }
+};
+
+// The fused path (classification and dilation in one pass over the image) keeps the last `size`
+// horizontally dilated rows in a stack buffer of this many bytes.
+constexpr int kFusedMaxCols = 4096;
+constexpr int kFusedRingBytes = 7 * kFusedMaxCols;
+
+}  // namespace
+
+void SkinClassifier::classify(const cv::Mat& bgr, cv::Mat& mask, const ChannelGains& gains) const {
+  const int size = options_.dilation_size;
+  if (!options_.dilate || bgr.cols > kFusedMaxCols || size * bgr.cols > kFusedRingBytes) {
+    classify_pixels(bgr, mask, gains);
+    if (options_.dilate) dilate_mask_in_place(mask, size);
     return;
   }
-  if (plain) {
-    for (int y = 0; y < rows; ++y) {
-      const uint8_t* p = bgr.ptr<uint8_t>(y);
-      uint8_t* m = mask.ptr<uint8_t>(y);
-      for (int x = 0; x < cols; ++x) m[x] = rule_fast(p[3 * x], p[3 * x + 1], p[3 * x + 2]);
+  require_bgr(bgr);
+  mask.create(bgr.size(), CV_8UC1);
+  RowClassifier row;
+  row.plain = skin_detail::unit_gains(gains);
+  if (options_.method == SkinMethod::kModel) {
+    row.lut = lut_.data();
+    row.k = options_.lut_bits;
+  }
+  if (!row.plain) skin_detail::make_channel_tables(gains, row.lut ? row.k : 8, row.tables);
+  const int rows = bgr.rows, cols = bgr.cols, r = size / 2;
+  uint8_t raw[kFusedMaxCols + 2 * kMaxDilation];  // one classified row with zero margins
+  uint8_t ring[kFusedRingBytes];                  // horizontally dilated rows, slot yi % size
+  std::memset(raw, 0, static_cast<size_t>(r));
+  std::memset(raw + r + cols, 0, static_cast<size_t>(r));
+  for (int yi = 0; yi < rows + r; ++yi) {
+    if (yi < rows) {
+      row(bgr.ptr<uint8_t>(yi), raw + r, cols);
+      uint8_t* __restrict h = ring + (yi % size) * cols;
+      const uint8_t* __restrict in = raw;
+      for (int x = 0; x < cols; ++x) h[x] = in[x];
+      for (int k = 1; k < size; ++k)
+        for (int x = 0; x < cols; ++x) h[x] = std::max(h[x], in[x + k]);
     }
-  } else {
-    skin_detail::ChannelTables t;
-    skin_detail::make_channel_tables(gains, 8, t);
-    for (int y = 0; y < rows; ++y) {
-      const uint8_t* p = bgr.ptr<uint8_t>(y);
-      uint8_t* m = mask.ptr<uint8_t>(y);
-      for (int x = 0; x < cols; ++x)
-        m[x] = rule_fast(t.value[0][p[3 * x]], t.value[1][p[3 * x + 1]], t.value[2][p[3 * x + 2]]);
+    const int yo = yi - r;
+    if (yo < 0) continue;
+    uint8_t* __restrict out = mask.ptr<uint8_t>(yo);
+    const int y0 = std::max(0, yo - r), y1 = std::min(rows - 1, yo + r);
+    const uint8_t* __restrict first = ring + (y0 % size) * cols;
+    for (int x = 0; x < cols; ++x) out[x] = first[x];
+    for (int yy = y0 + 1; yy <= y1; ++yy) {
+      const uint8_t* __restrict in = ring + (yy % size) * cols;
+      for (int x = 0; x < cols; ++x) out[x] = std::max(out[x], in[x]);
     }
   }
+}
+
+void SkinClassifier::classify_pixels(const cv::Mat& bgr, cv::Mat& mask,
+                                     const ChannelGains& gains) const {
+  require_bgr(bgr);
+  mask.create(bgr.size(), CV_8UC1);
+  RowClassifier row;
+  row.plain = skin_detail::unit_gains(gains);
+  if (options_.method == SkinMethod::kModel) {
+    row.lut = lut_.data();
+    row.k = options_.lut_bits;
+  }
+  if (!row.plain) skin_detail::make_channel_tables(gains, row.lut ? row.k : 8, row.tables);
+  for (int y = 0; y < bgr.rows; ++y) row(bgr.ptr<uint8_t>(y), mask.ptr<uint8_t>(y), bgr.cols);
 }
 
 // Two passes, both in place. Horizontal: each row is processed in chunks copied to a stack

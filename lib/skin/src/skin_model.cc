@@ -223,7 +223,6 @@ std::vector<float> skin_lut_scores(const SkinModel& model, int lut_bits) {
   const std::vector<float> bucket_scores = skin_bucket_scores(model);
   const int levels = 1 << lut_bits;
   const double step = 256.0 / levels;
-  std::vector<int> centre_bucket;
   std::vector<float> lut(static_cast<size_t>(levels) * levels * levels);
   size_t i = 0;
   for (int bq = 0; bq < levels; ++bq)

@@ -97,7 +97,6 @@ SkinHistogram::SkinHistogram(SkinColorSpace space, const std::array<int, 3>& bin
 }
 
 void SkinHistogram::add_photo(const cv::Mat& bgr, const cv::Mat& skin_mask, bool gray_world) {
-  require_same_shape(bgr, bgr, "photo");
   if (bgr.type() != CV_8UC3 || skin_mask.type() != CV_8UC1 || bgr.size() != skin_mask.size())
     throw Error("skin histogram: expected a BGR photo and a same-size 8-bit mask, got " +
                 describe(bgr) + " and " + describe(skin_mask));

@@ -91,7 +91,7 @@ class SkinHistogram {
  public:
   SkinHistogram(SkinColorSpace space, const std::array<int, 3>& bins);
   // Counts every pixel of bgr as skin where skin_mask is non-zero, else as non-skin; with
-  // gray_world the photo's own eq. 7 gains are applied first. roi (optional) limits the pixels.
+  // gray_world the photo's own eq. 7 gains are applied first.
   void add_photo(const cv::Mat& bgr, const cv::Mat& skin_mask, bool gray_world);
   // Counts every pixel of bgr inside rect with one label.
   void add_region(const cv::Mat& bgr, const cv::Rect& rect, bool skin, bool gray_world);
