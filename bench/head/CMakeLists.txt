@@ -3,3 +3,6 @@ add_executable(head_eval head_eval.cc)
 target_link_libraries(head_eval PRIVATE headloc::head headloc::testing headloc::stereo headloc::skin)
 target_compile_definitions(head_eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 headloc_common_flags(head_eval)
+headloc_add_bench(head_bench
+  SOURCES head_bench.cc
+  DEPS headloc::head headloc::testing headloc::stereo headloc::skin opencv_objdetect)

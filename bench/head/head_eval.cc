@@ -3,6 +3,8 @@
 //
 //   head_eval [--scenes N] [--first-seed S] [--skin-model MODEL] [--truth-disparity]
 //             [--haar CASCADE.xml] [--no-verify] [--no-geometry] [--overlays DIR]
+//             [--depth-shape] [--skin-dilation PX] [--stride N] [--threshold S] [--t T]
+//             [--features CSV] [--write-scene DIR] [--verbose]
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -18,6 +20,7 @@
 
 #include "headloc/core/error.h"
 #include "headloc/core/image_io.h"
+#include "headloc/core/rig.h"
 #include "headloc/core/timer.h"
 #include "headloc/head/head_locator.h"
 #include "headloc/head/locate_pipeline.h"
@@ -45,7 +48,7 @@ int main(int argc, char** argv) {
   using namespace headloc;
   int scenes = 100;
   std::uint64_t first_seed = 1000;
-  std::string skin_model, haar, overlays, features_path;
+  std::string skin_model, haar, overlays, features_path, write_scene;
   bool truth_disparity = false, verify = true, geometry = true, depth_shape = false;
   double threshold = -2, t_weight = -1;
   int stride = 2;
@@ -83,12 +86,16 @@ int main(int argc, char** argv) {
       depth_shape = true;
     else if (a == "--features")
       features_path = next();
+    else if (a == "--write-scene")
+      write_scene = next();
     else if (a == "--verbose")
       verbose = true;
     else if (a == "--stride")
       stride = std::stoi(next());
     else if (a == "--features")
       features_path = next();
+    else if (a == "--write-scene")
+      write_scene = next();
     else if (a == "--verbose")
       verbose = true;
     else if (a == "--stride")
@@ -137,6 +144,22 @@ int main(int argc, char** argv) {
       const std::uint64_t seed = first_seed + static_cast<std::uint64_t>(k);
       const SyntheticScene scene = render_scene(random_scene_options(ro, seed, tex), tex);
       t_render.push_back(scene.render_ms);
+      if (!write_scene.empty()) {
+        // The pair, its rig (with the floor) and the true head centres, for `headloc locate`.
+        const std::filesystem::path dir = std::filesystem::path(write_scene) / std::to_string(seed);
+        std::filesystem::create_directories(dir);
+        save_image(dir / "left.png", scene.left);
+        save_image(dir / "right.png", scene.right);
+        write_rig(scene.rig, dir / "rig.yml");
+        std::ofstream truth(dir / "truth.csv");
+        truth << "person,x,y,z,box_left,box_top,box_width,box_height,visible_fraction\n";
+        for (const SyntheticHead& h : scene.heads) {
+          truth << h.person << "," << h.center_left[0] << "," << h.center_left[1] << ","
+                << h.center_left[2] << "," << h.box_left.x << "," << h.box_left.y << ","
+                << h.box_left.width << "," << h.box_left.height << "," << h.visible_fraction
+                << "\n";
+        }
+      }
       if (!locator) locator = std::make_unique<HeadLocator>(scene.rig, po.head);
       Stopwatch w;
       cv::Mat disparity =

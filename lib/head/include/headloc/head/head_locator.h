@@ -5,7 +5,10 @@
 //
 // Inputs: the rectified left image, its disparity (DESIGN.md: float px, +inf invalid) and the skin
 // mask (255 skin, after the classifier's dilation). Steps:
-//  1. Skin-filtered depth: only pixels that are skin and have a valid disparity take part.
+//  1. Skin-filtered depth: only pixels near skin (the skin mask grown by skin_filter_dilation_px,
+//     16 px by default) with a valid disparity take part. The seed keeps only skin pixels (one
+//     3x3 dilation); on rendered scenes that finds 69% of the heads as candidates, the grown mask
+//     100% (docs/head.md): the face alone is not head-shaped, the head around it is.
 //  2. Depth slices [z - T/2, z + T/2] (T = slice_thickness_m, about 400 mm), centres z from far to
 //     near in steps of slice_step_m (half the thickness by default, so a head is never cut in two).
 //  3. The head-and-neck silhouette of the seed's Fig. 7 (head width a ~ 200 mm, height b ~ 300 mm,
@@ -13,7 +16,8 @@
 //     top is 0.1b below the window's top, and a neck 0.5a wide from the ellipse's lower part to the
 //     window's bottom. The model M is binary; it is stored as horizontal bands of constant row
 //     runs (at most max_model_bands), i.e. as a union of rectangles.
-//  4. Normalised correlation of the binarised slice I (skin AND in slice) with M over the N pixels
+//  4. Normalised correlation of the binarised slice I (near skin AND in slice) with M over the N
+//  pixels
 //     of the window W at (u, v):
 //        C(u, v) = (S_IM - S_I S_M / N) / sqrt((S_II - S_I^2 / N) (S_MM - S_M^2 / N)),
 //     the Pearson correlation of I and M. The seed's eq. 9 prints the numerator as
@@ -35,13 +39,19 @@
 //     the height is linear in the pixel's column, this is one column interval per slice and row:
 //     a look-up table built once per rig and image size. Eq. 5 (sizes) fixes the slices: only
 //     depths whose head window is between min_head_px and max_head_px wide are searched.
-//  9. Verification (III.A): a candidate is rejected if its depth relief (how much nearer its
-//     centre is than its rim, from a least-squares fit of disparity = plane + k rho^2 over the head
-//     ellipse) is below min_relief_m (a poster, a screen) or above max_relief_m, if the in-slice
+//  9. Verification (III.A): a candidate is rejected if C < min_correlation or P > max_skin_share
+//     (a window of nothing but skin is a hand, an arm or cloth), if its depth relief (how much
+//     nearer its centre is than its rim, from a least-squares fit of disparity = plane + k rho^2
+//     over the head ellipse, away from depth edges) is below min_relief_m or below min_relief_t
+//     standard errors (a poster, a screen) or above max_relief_m, if the in-slice
 //     depth spread (p90 - p10) exceeds max_depth_spread_m (too deep), if its measured width does
 //     not fit its depth (ratio outside min/max_width_ratio), if the strips beside the head are
-//     mostly at the head's own depth (a face printed on a larger board or wall), or if its centre
-//     lies inside an accepted head's box at a similar depth.
+//     mostly at the head's own depth (a face printed on a larger board or wall), if the strip
+//     above it is not farther than the head (a head is the top of a person: this rejects
+//     shoulders and chests), if its centre is outside the height range above the floor, or if its
+//     centre lies inside an accepted head's box at a similar depth. Candidates are verified in
+//     score order, and only accepted heads suppress others (a rejected candidate does not hide a
+//     good neighbour).
 // 10. Optional confirmation by OpenCV's Haar frontal-face cascade inside the head box.
 //
 // The search runs on the images subsampled by search_subsample (2: 320x240 for 640x480); the
@@ -50,6 +60,7 @@
 
 #include <filesystem>
 #include <iosfwd>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <string>
