@@ -23,3 +23,7 @@ headloc_add_test(monitor_app_test
 add_dependencies(monitor_app_test headloc-monitor)
 target_compile_definitions(monitor_app_test PRIVATE
   HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
+
+headloc_add_test(monitor_runner_test
+  SOURCES runner_test.cc
+  DEPS headloc::monitor headloc::core PkgConfig::MODBUS)
