@@ -1,7 +1,9 @@
 #include "headloc/calib/board.h"
 
 #include <algorithm>
+#include <cassert>
 #include <cmath>
+#include <limits>
 #include <regex>
 
 #include <opencv2/calib3d.hpp>

@@ -1,6 +1,7 @@
 #include "headloc/calib/calibrate_files.h"
 
 #include <algorithm>
+#include <cassert>
 #include <cstdio>
 
 #include "headloc/calib/outputs.h"

@@ -1,5 +1,6 @@
 #include "headloc/calib/outputs.h"
 
+#include <cassert>
 #include <iomanip>
 #include <sstream>
 

@@ -1,5 +1,7 @@
 #include "headloc/calib/rectification.h"
 
+#include <algorithm>
+#include <cassert>
 #include <cmath>
 
 #include <opencv2/calib3d.hpp>
