@@ -78,8 +78,9 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
     throw FileError(config.skin_model,
                     "no such skin model (key 'skin_model' of " + o.config.string() + ")");
   const SkinModel skin = read_skin_model(config.skin_model);
-  HeadPerception perception(rig, skin);
+  // The cameras first: a missing device is reported before the pipeline's tables are built.
   const std::unique_ptr<FrameSource> source = open_source(o);
+  HeadPerception perception(rig, skin);
   out << "source: " << source->describe() << "\npipeline: " << perception.describe() << "\n";
 
   if (o.learn_background) {

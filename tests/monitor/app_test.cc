@@ -72,6 +72,28 @@ const Cell& cell() {
   return made;
 }
 
+// A config and rig without frames, for the tests of bad input (no rendering).
+const Cell& config_only() {
+  static const Cell made = [] {
+    Cell c;
+    c.dir = fs::temp_directory_path() / ("headloc_app_cfg_" + std::to_string(::getpid()));
+    fs::remove_all(c.dir);
+    fs::create_directories(c.dir / "replay" / "frames");
+    Rig rig = make_rectified_rig({640, 480}, 480, {320, 240}, 0.12);
+    rig.floor_plane = cv::Vec4d(0, -1, 0, 2.0);
+    write_rig(rig, c.dir / "rig.yml");
+    const cv::Mat img(480, 640, CV_8UC3, cv::Scalar::all(128));
+    ReplayRecorder rec(c.dir / "replay");
+    rec.write({img, img, 0, 0, "", 0, std::nullopt});
+    c.config = c.dir / "cell.yml";
+    std::ofstream(c.config) << "rig: rig.yml\nskin_model: " HEADLOC_SOURCE_DIR
+                               "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
+                               "  - {name: danger, kind: stop, distance_m: 1.6}\n";
+    return c;
+  }();
+  return made;
+}
+
 std::string binary() { return HEADLOC_MONITOR_BIN; }
 
 TEST(MonitorApp, RunsTheRealPipelineOnAReplayAndFaultsOnTheBlackFrame) {
@@ -133,7 +155,7 @@ TEST(MonitorApp, PrintsTheIso13855Derivation) {
 }
 
 TEST(MonitorApp, BadInputGivesClearMessagesAndANonZeroExit) {
-  const Cell& c = cell();
+  const Cell& c = config_only();
   std::string out;
   EXPECT_EQ(run_command(binary() + " --config " + c.config.string() +
                             " --left-device /dev/video97 --right-device /dev/video98",
