@@ -146,8 +146,8 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
 
   watch.restart();
   res.measured.create(lg.size(), CV_32FC1);
-  res.measured.rowRange(0, r).setTo(kInvalidDisparity);
-  res.measured.rowRange(lg.rows - r, lg.rows).setTo(kInvalidDisparity);
+  res.measured.rowRange(0, r).setTo(static_cast<double>(kInvalidDisparity));
+  res.measured.rowRange(lg.rows - r, lg.rows).setTo(static_cast<double>(kInvalidDisparity));
   detail::SadParams params{o.max_disparity, r, o.left_right_check ? o.left_right_tolerance : -1.0f,
                            o.uniqueness, o.subpixel};
   const int rows = lg.rows - 2 * r;
@@ -190,7 +190,7 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
         if (f[x] == kInvalidFixed) d[x] = kInvalidDisparity;
     }
   }
-  cv::compare(res.measured, kInvalidDisparity, res.valid, cv::CMP_NE);
+  cv::compare(res.measured, static_cast<double>(kInvalidDisparity), res.valid, cv::CMP_NE);
   res.measured_coverage =
       static_cast<double>(cv::countNonZero(res.valid)) / static_cast<double>(res.valid.total());
   res.timing.refine_ms = watch.elapsed_ms();

@@ -18,9 +18,9 @@ cv::Mat colorize_disparity(const cv::Mat& disparity, float max_disparity_px) {
     for (int x = 0; x < disparity.cols; ++x) {
       const bool ok = std::isfinite(d[x]);
       bad[x] = ok ? 0 : 255;
-      s[x] =
-          ok ? static_cast<uint8_t>(std::clamp(d[x] / max_disparity_px, 0.0f, 1.0f) * 255.0f + 0.5f)
-             : 0;
+      s[x] = ok ? static_cast<uint8_t>(
+                      std::lround(std::clamp(d[x] / max_disparity_px, 0.0f, 1.0f) * 255.0f))
+                : 0;
     }
   }
   cv::Mat color;

@@ -21,7 +21,7 @@ cv::Mat load_ground_truth(const std::filesystem::path& path, double scale) {
   if (path.extension() == ".pfm") {
     cv::Mat gt = read_pfm(path);
     if (gt.channels() != 1) throw FileError(path, "ground truth must be a 1-channel PFM");
-    cv::patchNaNs(gt, kInvalidDisparity);
+    cv::patchNaNs(gt, static_cast<double>(kInvalidDisparity));
     return gt;
   }
   if (!(scale > 0)) throw Error("ground-truth scale must be > 0, got " + std::to_string(scale));
@@ -30,7 +30,7 @@ cv::Mat load_ground_truth(const std::filesystem::path& path, double scale) {
     throw FileError(path, "ground truth must be 8- or 16-bit grey, got " + describe(raw));
   cv::Mat gt;
   raw.convertTo(gt, CV_32F, 1.0 / scale);
-  gt.setTo(kInvalidDisparity, raw == 0);
+  gt.setTo(static_cast<double>(kInvalidDisparity), raw == 0);
   return gt;
 }
 
@@ -153,7 +153,7 @@ cv::Mat from_opencv_fixed_point(const cv::Mat& d16) {
   CV_Assert(d16.type() == CV_16SC1);
   cv::Mat out;
   d16.convertTo(out, CV_32F, 1.0 / 16.0);
-  out.setTo(kInvalidDisparity, d16 < 0);
+  out.setTo(static_cast<double>(kInvalidDisparity), d16 < 0);
   return out;
 }
 

@@ -70,7 +70,7 @@ void interest_mask(const cv::Mat& gray, const InterestOptions& o, cv::Mat& mask)
     return;
   }
   const cv::Mat response = interest_response(gray, o);
-  cv::compare(response, o.threshold, mask, cv::CMP_GT);
+  cv::compare(response, static_cast<double>(o.threshold), mask, cv::CMP_GT);
 }
 
 InterestOperator::InterestOperator(const InterestOptions& options) : options_(options) {

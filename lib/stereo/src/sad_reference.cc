@@ -11,7 +11,7 @@ cv::Mat reference_sad_disparity(const cv::Mat& left, const cv::Mat& right, const
                                 const DisparityOptions& o) {
   CV_Assert(left.type() == CV_8UC1 && right.type() == CV_8UC1 && left.size() == right.size());
   const int w = left.cols, h = left.rows, r = o.block / 2, n = o.max_disparity;
-  cv::Mat out(h, w, CV_32FC1, cv::Scalar(kInvalidDisparity));
+  cv::Mat out(h, w, CV_32FC1, cv::Scalar(static_cast<double>(kInvalidDisparity)));
   // C(x, y, d) = sum over the B x B window of |L(x', y') - R(x' - d, y')|, defined where the window
   // lies inside both images: r <= y < h - r, d + r <= x < w - r.
   const auto cost = [&](int x, int y, int d) {
