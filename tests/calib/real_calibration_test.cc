@@ -31,44 +31,35 @@ struct RealSet {
   CalibrateOutcome outcome;
 };
 
-class RealData : public ::testing::Test {
- protected:
-  static std::map<std::string, RealSet>* sets;
-  static void SetUpTestSuite() {
-    sets = new std::map<std::string, RealSet>();
-    for (const auto& [name, square] :
-         {std::pair{"opencv-samples", 0.025}, std::pair{"sourishg-set1", 0.02423}}) {
-      RealSet s;
-      s.board = parse_board("9x6", square);
-      const std::string dir = std::string(HEADLOC_SOURCE_DIR) + "/data/calib/" + name;
-      const auto pairs = match_pairs(expand_glob(dir + "/left*.jpg", "--left"),
-                                     expand_glob(dir + "/right*.jpg", "--right"));
-      s.detected = detect_views(pairs, s.board, DetectionOptions{}, 3);
-      s.outcome = calibrate_views(s.detected, s.board, StereoCalibrationOptions{},
-                                  RectificationMethod::kFusiello);
-      (*sets)[name] = std::move(s);
-    }
-  }
-  static void TearDownTestSuite() {
-    delete sets;
-    sets = nullptr;
-  }
-  static const RealSet& set(const std::string& name) { return sets->at(name); }
-};
-std::map<std::string, RealSet>* RealData::sets = nullptr;
+// Each set is detected and calibrated once per test process (ctest runs every TEST in its own
+// process, so the checks are grouped into three TESTs).
+const RealSet& set(const std::string& name) {
+  static std::map<std::string, RealSet> sets;
+  auto it = sets.find(name);
+  if (it != sets.end()) return it->second;
+  RealSet s;
+  s.board = parse_board("9x6", name == "opencv-samples" ? 0.025 : 0.02423);
+  const std::string dir = std::string(HEADLOC_SOURCE_DIR) + "/data/calib/" + name;
+  const auto pairs = match_pairs(expand_glob(dir + "/left*.jpg", "--left"),
+                                 expand_glob(dir + "/right*.jpg", "--right"));
+  s.detected = detect_views(pairs, s.board, DetectionOptions{}, 3);
+  s.outcome = calibrate_views(s.detected, s.board, StereoCalibrationOptions{},
+                              RectificationMethod::kFusiello);
+  return sets.emplace(name, std::move(s)).first->second;
+}
 
-TEST_F(RealData, OpenCVSamplesMeetTheTargets) {
+void OpenCVSamplesMeetTheTargets() {
   const RealSet& s = set("opencv-samples");
   EXPECT_EQ(s.detected.views.size(), 13u);
   EXPECT_LE(s.outcome.calibration.rms_px, kTargetRmsPx);
   EXPECT_LT(s.outcome.epipolar.rms_px, kTargetEpipolarPx);
   // One pair stands above the rest (issue 3) and is dropped with a reason.
   EXPECT_EQ(s.outcome.calibration.used_view_count(), 12);
-  RecordProperty("stereo_rms_px", std::to_string(s.outcome.calibration.rms_px));
-  RecordProperty("epipolar_rms_px", std::to_string(s.outcome.epipolar.rms_px));
+  ::testing::Test::RecordProperty("stereo_rms_px", std::to_string(s.outcome.calibration.rms_px));
+  ::testing::Test::RecordProperty("epipolar_rms_px", std::to_string(s.outcome.epipolar.rms_px));
 }
 
-TEST_F(RealData, SourishgMeetsTheTargetsAndTheBaseline) {
+void SourishgMeetsTheTargetsAndTheBaseline() {
   const RealSet& s = set("sourishg-set1");
   EXPECT_EQ(s.detected.views.size() + s.detected.skipped.size(), 29u);
   EXPECT_LE(s.outcome.calibration.rms_px, kTargetRmsPx);
@@ -82,7 +73,7 @@ TEST_F(RealData, SourishgMeetsTheTargetsAndTheBaseline) {
 }
 
 // The same corners through cv::calibrateCamera + cv::stereoCalibrate (all views, same model).
-TEST_F(RealData, NoWorseThanOpenCVStereoCalibrateOnTheSameCorners) {
+void NoWorseThanOpenCVStereoCalibrateOnTheSameCorners() {
   for (const std::string name : {"opencv-samples", "sourishg-set1"}) {
     const RealSet& s = set(name);
     const auto object = board_object_points(s.board);
@@ -116,7 +107,7 @@ TEST_F(RealData, NoWorseThanOpenCVStereoCalibrateOnTheSameCorners) {
   }
 }
 
-TEST_F(RealData, FusielloAndOpenCVRectificationAgree) {
+void FusielloAndOpenCVRectificationAgree() {
   for (const std::string name : {"opencv-samples", "sourishg-set1"}) {
     const RealSet& s = set(name);
     std::vector<StereoView> used;
@@ -143,7 +134,7 @@ TEST_F(RealData, FusielloAndOpenCVRectificationAgree) {
   }
 }
 
-TEST_F(RealData, ReportReadsBack) {
+void ReportReadsBack() {
   const RealSet& s = set("opencv-samples");
   const auto path = std::filesystem::path(HEADLOC_BINARY_DIR) / "calib_real_report.json";
   write_report(s.outcome.report, path);
@@ -172,7 +163,7 @@ TEST_F(RealData, ReportReadsBack) {
   EXPECT_EQ(back.D2, r.D2);
 }
 
-TEST_F(RealData, MalformedReportsAreErrors) {
+void MalformedReportsAreErrors() {
   const std::string good = report_to_json(set("opencv-samples").outcome.report);
   for (const std::string& bad : {std::string("{"), std::string("[]"), std::string("{\"board\": 1}"),
                                  good.substr(0, good.size() / 2)}) {
@@ -186,7 +177,7 @@ TEST_F(RealData, MalformedReportsAreErrors) {
   EXPECT_THROW(read_report("/nonexistent/report.json"), FileError);
 }
 
-TEST_F(RealData, RosCameraInfoReadsBack) {
+void RosCameraInfoReadsBack() {
   const Rig& rig = set("sourishg-set1").outcome.rig;
   const YAML::Node left = YAML::Load(ros_camera_info_yaml(rig, RigSide::kLeft, "left"));
   const YAML::Node right = YAML::Load(ros_camera_info_yaml(rig, RigSide::kRight, "right"));
@@ -202,7 +193,7 @@ TEST_F(RealData, RosCameraInfoReadsBack) {
   EXPECT_NEAR(right["rectification_matrix"]["data"][4].as<double>(), rig.R2(1, 1), 1e-9);
 }
 
-TEST_F(RealData, RigAndPreviewAreWritten) {
+void RigAndPreviewAreWritten() {
   const RealSet& s = set("sourishg-set1");
   const auto dir = std::filesystem::path(HEADLOC_BINARY_DIR) / "calib_real_outputs";
   std::filesystem::create_directories(dir);
@@ -220,6 +211,23 @@ TEST_F(RealData, RigAndPreviewAreWritten) {
   EXPECT_EQ(preview.size(), cv::Size(2 * 640, 360));
   EXPECT_TRUE(std::filesystem::exists(dir / "left.yaml"));
   EXPECT_TRUE(std::filesystem::exists(dir / "right.yaml"));
+}
+
+TEST(RealData, OpenCVSamples) {
+  OpenCVSamplesMeetTheTargets();
+  ReportReadsBack();
+  MalformedReportsAreErrors();
+}
+
+TEST(RealData, Sourishg) {
+  SourishgMeetsTheTargetsAndTheBaseline();
+  RosCameraInfoReadsBack();
+  RigAndPreviewAreWritten();
+}
+
+TEST(RealData, AgainstOpenCVOnTheSameCorners) {
+  NoWorseThanOpenCVStereoCalibrateOnTheSameCorners();
+  FusielloAndOpenCVRectificationAgree();
 }
 
 }  // namespace
