@@ -11,15 +11,19 @@ headloc_add_test(monitor_outputs_test
   SOURCES outputs_test.cc
   DEPS headloc::monitor headloc::core PkgConfig::MOSQUITTO PkgConfig::MODBUS)
 
-# A rendered walk-in through the replay folder, the run loop and the logs.
+# A rendered walk-in through the replay folder, the run loop and the logs. Rendering under ASan
+# takes a minute per test process, so the ASan pass skips it; the Release pass runs it.
 headloc_add_test(monitor_walkin_test
   SOURCES walkin_test.cc
-  DEPS headloc::monitor headloc::testing headloc::io headloc::core)
+  DEPS headloc::monitor headloc::testing headloc::io headloc::core
+  LABELS no_asan)
 
 # The program: run_monitor_app on a rendered replay (real pipeline) and the binary on bad input.
+# Rendering and the real pipeline are slow under ASan: Release pass only.
 headloc_add_test(monitor_app_test
   SOURCES app_test.cc
-  DEPS headloc_monitor_app headloc::testing headloc::io headloc::core)
+  DEPS headloc_monitor_app headloc::testing headloc::io headloc::core
+  LABELS no_asan)
 add_dependencies(monitor_app_test headloc-monitor)
 target_compile_definitions(monitor_app_test PRIVATE
   HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
