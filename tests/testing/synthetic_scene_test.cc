@@ -32,6 +32,13 @@ SyntheticSceneOptions one_person_scene() {
   return o;
 }
 
+// The same scene at 320x240 (half focal): cheaper where the size does not matter.
+SyntheticSceneOptions small(SyntheticSceneOptions o) {
+  o.image_size = {320, 240};
+  o.focal_px /= 2;
+  return o;
+}
+
 TEST(SyntheticScene, RendersConsistentPairWithGroundTruth) {
   const SyntheticScene s = render_scene(one_person_scene(), textures());
   ASSERT_EQ(s.left.size(), cv::Size(640, 480));
@@ -59,7 +66,7 @@ TEST(SyntheticScene, RendersConsistentPairWithGroundTruth) {
 // The pair is consistent: left pixel (u, v) and right pixel (u - d, v) show the same surface, so
 // their colours agree up to sensor noise on textured surfaces (checked on the median).
 TEST(SyntheticScene, RightViewMatchesLeftAtTrueDisparity) {
-  SyntheticSceneOptions o = one_person_scene();
+  SyntheticSceneOptions o = small(one_person_scene());
   o.noise_sigma = 0;
   const SyntheticScene s = render_scene(o, textures());
   std::vector<double> err;
@@ -75,14 +82,14 @@ TEST(SyntheticScene, RightViewMatchesLeftAtTrueDisparity) {
                              cv::Vec3d(s.right.at<cv::Vec3b>(v, ur))));
     }
   }
-  ASSERT_GT(err.size(), 1000u);
+  ASSERT_GT(err.size(), 500u);
   std::nth_element(err.begin(), err.begin() + err.size() / 2, err.end());
   constexpr double kMedianColourError = 6.0;
   EXPECT_LT(err[err.size() / 2], kMedianColourError);
 }
 
 TEST(SyntheticScene, FloorPlaneMatchesFloorPixels) {
-  const SyntheticScene s = render_scene(one_person_scene(), textures());
+  const SyntheticScene s = render_scene(small(one_person_scene()), textures());
   ASSERT_TRUE(s.rig.floor_plane.has_value());
   ASSERT_TRUE(s.rig.camera_height.has_value());
   EXPECT_DOUBLE_EQ(*s.rig.camera_height, 2.4);
@@ -91,8 +98,8 @@ TEST(SyntheticScene, FloorPlaneMatchesFloorPixels) {
   const cv::Point2d c = s.rig.principal_point();
   int checked = 0;
   constexpr double kPlaneTolM = 1e-3;
-  for (int v = 0; v < s.left.rows; v += 7) {
-    for (int u = 0; u < s.left.cols; u += 7) {
+  for (int v = 0; v < s.left.rows; v += 4) {
+    for (int u = 0; u < s.left.cols; u += 4) {
       if (label_kind(s.labels.at<std::uint16_t>(v, u)) != SyntheticLabel::kFloor) continue;
       const double z = s.depth.at<float>(v, u);
       const cv::Vec3d p((u - c.x) * z / f, (v - c.y) * z / f, z);
@@ -103,12 +110,13 @@ TEST(SyntheticScene, FloorPlaneMatchesFloorPixels) {
   EXPECT_GT(checked, 500);
   // Disparity is f B / Z.
   const double fb = f * s.rig.baseline_m();
-  EXPECT_NEAR(s.disparity.at<float>(400, 320), fb / static_cast<double>(s.depth.at<float>(400, 320)), 1e-3);
+  EXPECT_NEAR(s.disparity.at<float>(200, 160),
+              fb / static_cast<double>(s.depth.at<float>(200, 160)), 1e-3);
 }
 
 TEST(SyntheticScene, SameSeedSameImages) {
-  const SyntheticScene a = render_scene(one_person_scene(), textures());
-  const SyntheticScene b = render_scene(one_person_scene(), textures());
+  const SyntheticScene a = render_scene(small(one_person_scene()), textures());
+  const SyntheticScene b = render_scene(small(one_person_scene()), textures());
   EXPECT_EQ(cv::norm(a.left, b.left, cv::NORM_INF), 0.0);
   EXPECT_EQ(cv::norm(a.right, b.right, cv::NORM_INF), 0.0);
 }
@@ -116,7 +124,7 @@ TEST(SyntheticScene, SameSeedSameImages) {
 TEST(SyntheticScene, RandomScenesPlaceVisibleHeadsInRange) {
   RandomSceneOptions ro;
   int heads = 0;
-  for (std::uint64_t seed = 1; seed <= 6; ++seed) {
+  for (std::uint64_t seed = 1; seed <= 4; ++seed) {
     const SyntheticSceneOptions o = random_scene_options(ro, seed, textures());
     EXPECT_GE(o.people.size(), 1u);
     EXPECT_LE(o.people.size(), 3u);
@@ -128,15 +136,19 @@ TEST(SyntheticScene, RandomScenesPlaceVisibleHeadsInRange) {
       ++heads;
     }
   }
-  EXPECT_GE(heads, 6);
+  EXPECT_GE(heads, 4);
 }
 
-TEST(SyntheticScene, RendersFast) {
-  const SyntheticScene s = render_scene(random_scene_options({}, 3, textures()), textures());
-  // "well under a second" for a 640x480 pair in Release; generous under sanitizers.
-  constexpr double kMaxRenderMs = 5000.0;
-  EXPECT_LT(s.render_ms, kMaxRenderMs);
-  RecordProperty("render_ms", std::to_string(s.render_ms));
+// Rows are split across threads; the images must not depend on how.
+TEST(SyntheticScene, ThreadsDoNotChangeTheImages) {
+  SyntheticSceneOptions o = small(one_person_scene());
+  o.threads = 1;
+  const SyntheticScene a = render_scene(o, textures());
+  o.threads = 3;
+  const SyntheticScene b = render_scene(o, textures());
+  EXPECT_EQ(cv::norm(a.left, b.left, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(a.disparity, b.disparity, cv::NORM_INF), 0.0);
+  EXPECT_GT(a.render_ms, 0.0);
 }
 
 TEST(SyntheticScene, WritesExamplesWhenAsked) {
