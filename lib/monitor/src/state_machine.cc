@@ -2,11 +2,20 @@
 
 #include <cassert>
 #include <cmath>
+#include <iomanip>
 #include <sstream>
 
 #include "headloc/core/error.h"
 
 namespace headloc {
+
+namespace {
+std::string seconds(double s) {
+  std::ostringstream os;
+  os << std::setprecision(3) << s << " s";
+  return os.str();
+}
+}  // namespace
 
 void StateMachineOptions::validate() const {
   require_option(std::isfinite(hold_time_s) && hold_time_s >= 0 && hold_time_s <= 600,
@@ -57,7 +66,7 @@ std::optional<StateTransition> SafetyStateMachine::update(double t_s, SafetyStat
         awaiting_reset_ = false;
         state_ = target;
         why = "manual reset accepted; no stop demand and no fault for " +
-              std::to_string(options_.hold_time_s) + " s";
+              seconds(options_.hold_time_s);
       } else {
         awaiting_reset_ = true;
         if (state_ == SafetyState::kFault) {
@@ -67,7 +76,7 @@ std::optional<StateTransition> SafetyStateMachine::update(double t_s, SafetyStat
       }
     } else if (target != state_) {
       state_ = target;
-      why = "hold time " + std::to_string(options_.hold_time_s) + " s elapsed; " +
+      why = "hold time " + seconds(options_.hold_time_s) + " elapsed; " +
             (reason.empty() ? std::string("zones clear") : reason);
     }
   }
