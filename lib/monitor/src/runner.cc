@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
+#include <limits>
 #include <mutex>
 #include <thread>
 
@@ -158,7 +159,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
           out.mqtt->publish_state(
               "{\"state\": \"FAULT\", \"nearest_m\": null, \"faults\": "
               "[\"watchdog\"], \"frame\": \"\", \"t\": null}");
-        log_event(-1, "fault",
+        log_event(std::numeric_limits<double>::quiet_NaN(), "fault",  // t: null (other thread)
                   "\"code\": \"watchdog\", \"detail\": \"pipeline silent for " +
                       std::to_string(silent / 1000000) + " ms\", \"active\": true");
       } else if (silent <= limit_ns) {
