@@ -55,6 +55,7 @@ int main(int argc, char** argv) {
   double skin_dilation = -1;
   bool verbose = false;
   std::array<int, 10> false_kinds{};
+  std::array<int, 3> band_total{}, band_found{};
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     const auto next = [&]() -> std::string {
@@ -192,6 +193,14 @@ int main(int argc, char** argv) {
         boxes.push_back(h.box);
       }
       const HeadMatchResult m = match_heads(scene, centers, boxes);
+      // Recall by true depth band (1-2, 2-3, 3-4.5 m).
+      for (size_t t = 0; t < scene.heads.size(); ++t) {
+        const SyntheticHead& h = scene.heads[t];
+        if (!h.in_image || h.visible_fraction < 0.5) continue;
+        const size_t band = h.center_left[2] < 2.0 ? 0 : (h.center_left[2] < 3.0 ? 1 : 2);
+        ++band_total[band];
+        for (int d : m.truth_of_detection) band_found[band] += d == static_cast<int>(t) ? 1 : 0;
+      }
       if (features.is_open()) {
         std::vector<HeadDetection> all = r.heads;
         all.insert(all.end(), r.rejected.begin(), r.rejected.end());
@@ -281,6 +290,9 @@ int main(int argc, char** argv) {
                  "6 neck 7 body 8 hand):";
     for (size_t k = 0; k < false_kinds.size(); ++k) std::cout << " " << k << ":" << false_kinds[k];
     std::cout << "\n";
+    std::cout << "found by depth: 1-2 m " << band_found[0] << "/" << band_total[0] << ", 2-3 m "
+              << band_found[1] << "/" << band_total[1] << ", 3-4.5 m " << band_found[2] << "/"
+              << band_total[2] << "\n";
     std::cout << "centre error median " << median(total.center_errors_m) * 100 << " cm, p90 "
               << pct(total.center_errors_m, 0.9) * 100 << " cm\n";
     std::cout << "rejections: score " << rej.score << ", flat " << rej.flat << ", too deep "
