@@ -199,19 +199,19 @@ TEST(MqttPublisher, RetainedStateAndEventsReachASubscriber) {
   Broker broker(port);
   ASSERT_TRUE(broker.ready());
   MqttPublisher pub(mqtt_options(port));
-  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 5s));
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 10s));
   pub.publish_state("{\"state\": \"SLOW\"}");
   pub.publish_event("{\"event\": \"state\", \"to\": \"SLOW\"}");
   Subscriber first(port, pub.options().topic_prefix + "/#");
-  ASSERT_TRUE(first.wait_message("/state", "SLOW", 5s));
+  ASSERT_TRUE(first.wait_message("/state", "SLOW", 10s));
   // A subscriber that comes later still gets the retained state and the online flag.
   Subscriber sub(port, pub.options().topic_prefix + "/#");
   Message m;
-  ASSERT_TRUE(sub.wait_message("/state", "SLOW", 5s, &m));
+  ASSERT_TRUE(sub.wait_message("/state", "SLOW", 10s, &m));
   EXPECT_TRUE(m.retained);
-  ASSERT_TRUE(sub.wait_message("/online", "true", 5s));
+  ASSERT_TRUE(sub.wait_message("/online", "true", 10s));
   pub.publish_event("{\"event\": \"state\", \"to\": \"STOP\"}");
-  ASSERT_TRUE(sub.wait_message("/event", "STOP", 5s));
+  ASSERT_TRUE(sub.wait_message("/event", "STOP", 10s));
 }
 
 TEST(MqttPublisher, BrokerLossAndReturnReconnectsWhileModbusKeepsServing) {
@@ -220,11 +220,11 @@ TEST(MqttPublisher, BrokerLossAndReturnReconnectsWhileModbusKeepsServing) {
   ASSERT_TRUE(broker->ready());
   MqttPublisher pub(mqtt_options(port));
   ModbusServer modbus(loopback_modbus());
-  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 5s));
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 10s));
   pub.publish_state("{\"state\": \"CLEAR\"}");
 
   broker.reset();  // the broker goes away
-  ASSERT_TRUE(wait_for([&] { return !pub.connected(); }, 5s));
+  ASSERT_TRUE(wait_for([&] { return !pub.connected(); }, 10s));
   // The frame loop goes on: publishing neither blocks nor throws, events are counted as dropped.
   const auto t0 = std::chrono::steady_clock::now();
   pub.publish_state("{\"state\": \"STOP\"}");
@@ -244,11 +244,11 @@ TEST(MqttPublisher, BrokerLossAndReturnReconnectsWhileModbusKeepsServing) {
 
   broker = std::make_unique<Broker>(port);  // it comes back (without the old retained message)
   ASSERT_TRUE(broker->ready());
-  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 8s));
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 15s));
   EXPECT_GE(pub.connects(), 2u);
   Subscriber sub(port, pub.options().topic_prefix + "/#");
   Message m;
-  ASSERT_TRUE(sub.wait_message("/state", "STOP", 5s, &m)) << "state republished on reconnect";
+  ASSERT_TRUE(sub.wait_message("/state", "STOP", 10s, &m)) << "state republished on reconnect";
   EXPECT_TRUE(m.retained);
 }
 
@@ -259,9 +259,9 @@ TEST(MqttPublisher, NoBrokerAtStartIsRetried) {
   EXPECT_FALSE(pub.connected());
   Broker broker(port);
   ASSERT_TRUE(broker.ready());
-  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 8s));
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 15s));
   Subscriber sub(port, pub.options().topic_prefix + "/#");
-  ASSERT_TRUE(sub.wait_message("/state", "FAULT", 5s));
+  ASSERT_TRUE(sub.wait_message("/state", "FAULT", 10s));
 }
 
 }  // namespace

@@ -40,9 +40,11 @@ void MqttPublisher::network_loop() {
         std::this_thread::sleep_for(std::chrono::milliseconds(20));
         continue;
       }
-      const int rc = first ? mosquitto_connect(mosq_, options_.host.c_str(), options_.port,
-                                               options_.keepalive_s)
-                           : mosquitto_reconnect(mosq_);
+      // Non-blocking connects: an unreachable host never holds the thread (nor the destructor)
+      // for the TCP timeout; mosquitto_loop completes the connection.
+      const int rc = first ? mosquitto_connect_async(mosq_, options_.host.c_str(), options_.port,
+                                                     options_.keepalive_s)
+                           : mosquitto_reconnect_async(mosq_);
       if (rc == MOSQ_ERR_SUCCESS) {
         first = false;
         have_socket = true;
