@@ -42,6 +42,7 @@ int locate_command(int argc, char** argv) {
       "eq. 10 weight of the shape term against the skin share, 0..1")(
       "threshold", po::value(&o.head.score_threshold)->default_value(o.head.score_threshold),
       "score s a candidate needs")("no-verify", "skip the depth verification")(
+      "few-false-heads", "stricter verification: ~4% fewer heads, 2.5-4x fewer false heads")(
       "no-geometry", "do not prune the search by head height above the floor")(
       "haar", po::value(&haar),
       "confirm heads with this OpenCV Haar cascade (haarcascade_frontalface_default.xml)")(
@@ -53,6 +54,17 @@ int locate_command(int argc, char** argv) {
                           "OUT.json [--overlay O.png]"))
     return 0;
   require_option(repeat >= 1 && repeat <= 10000, "--repeat", std::to_string(repeat), "1..10000");
+  if (vm.count("few-false-heads")) {
+    // The preset, then the thresholds given explicitly on the command line.
+    const HeadLocatorOptions given = o.head;
+    o.head = HeadLocatorOptions::few_false_heads();
+    if (!vm["threshold"].defaulted()) o.head.score_threshold = given.score_threshold;
+    o.head.t = given.t;
+    o.head.slice_thickness_m = given.slice_thickness_m;
+    o.head.slice_step_m = given.slice_step_m;
+    o.head.min_depth_m = given.min_depth_m;
+    o.head.max_depth_m = given.max_depth_m;
+  }
   if (vm.count("rectified")) o.rectify = false;
   if (vm.count("no-verify")) o.head.verify = false;
   if (vm.count("no-geometry")) o.head.use_geometry = false;

@@ -53,7 +53,7 @@ int main(int argc, char** argv) {
   double threshold = -2, t_weight = -1;
   int stride = 2;
   double skin_dilation = -1;
-  bool verbose = false;
+  bool verbose = false, few_false = false;
   std::array<int, 10> false_kinds{};
   std::array<int, 3> band_total{}, band_found{};
   for (int i = 1; i < argc; ++i) {
@@ -89,14 +89,8 @@ int main(int argc, char** argv) {
       features_path = next();
     else if (a == "--write-scene")
       write_scene = next();
-    else if (a == "--verbose")
-      verbose = true;
-    else if (a == "--stride")
-      stride = std::stoi(next());
-    else if (a == "--features")
-      features_path = next();
-    else if (a == "--write-scene")
-      write_scene = next();
+    else if (a == "--few-false-heads")
+      few_false = true;
     else if (a == "--verbose")
       verbose = true;
     else if (a == "--stride")
@@ -116,6 +110,7 @@ int main(int argc, char** argv) {
     RandomSceneOptions ro;
     ro.min_posters = 1;
     LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
+    if (few_false) po.head = HeadLocatorOptions::few_false_heads();
     po.head.verify = verify;
     po.head.use_geometry = geometry;
     po.head.haar_cascade = haar;

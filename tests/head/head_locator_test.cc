@@ -93,6 +93,21 @@ TEST(HeadLocator, FindsThePersonAndRejectsThePoster) {
   EXPECT_GT(r.timing.total_ms, 0.0);
 }
 
+TEST(HeadLocator, FewFalseHeadsPresetIsStricterAndStillFindsThePerson) {
+  const HeadLocatorOptions strict = HeadLocatorOptions::few_false_heads();
+  EXPECT_NO_THROW(strict.validate());
+  const HeadLocatorOptions defaults;
+  EXPECT_GE(strict.score_threshold, defaults.score_threshold);
+  EXPECT_GE(strict.min_relief_t, defaults.min_relief_t);
+  EXPECT_LE(strict.max_side_fill, defaults.max_side_fill);
+  const SyntheticScene s = render_scene(person_and_poster(), textures());
+  const HeadLocatorResult r =
+      HeadLocator(s.rig, strict).locate(s.left, s.disparity, rule_skin(s.left));
+  ASSERT_EQ(r.heads.size(), 1u);
+  constexpr double kCentreTolM = 0.05;
+  EXPECT_LT(cv::norm(r.heads[0].center_left - s.heads[0].center_left), kCentreTolM);
+}
+
 TEST(HeadLocator, GeometryTablePrunesWindows) {
   const SyntheticScene s = render_scene(person_and_poster(), textures());
   const HeadLocator with(s.rig);

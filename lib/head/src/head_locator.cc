@@ -161,6 +161,15 @@ std::ostream& operator<<(std::ostream& os, const HeadDetection& h) {
             << ", above fill " << h.above_fill << "}";
 }
 
+HeadLocatorOptions HeadLocatorOptions::few_false_heads() {
+  HeadLocatorOptions o;
+  o.score_threshold = 0.45;
+  o.min_skin_share = 0.10;
+  o.max_side_fill = 0.30;
+  o.min_relief_t = 4;
+  return o;
+}
+
 void HeadLocatorOptions::validate() const {
   require_option(head_width_m >= 0.05 && head_width_m <= 0.5, "head_width_m", str(head_width_m),
                  "0.05..0.5");
@@ -204,6 +213,8 @@ void HeadLocatorOptions::validate() const {
   require_option(max_width_ratio > 1, "max_width_ratio", str(max_width_ratio), "> 1");
   require_option(min_correlation >= -1 && min_correlation <= 1, "min_correlation",
                  str(min_correlation), "-1..1");
+  require_option(min_skin_share >= 0 && min_skin_share <= max_skin_share, "min_skin_share",
+                 str(min_skin_share), "0..max_skin_share");
   require_option(max_skin_share >= 0 && max_skin_share <= 1, "max_skin_share", str(max_skin_share),
                  "0..1");
   require_option(max_above_fill >= 0 && max_above_fill <= 1, "max_above_fill", str(max_above_fill),
@@ -720,7 +731,8 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
           result.rejected.push_back(det);
         }
       };
-      if (det.correlation < o.min_correlation || det.skin_share > o.max_skin_share) {
+      if (det.correlation < o.min_correlation || det.skin_share > o.max_skin_share ||
+          det.skin_share < o.min_skin_share) {
         reject(result.rejections.score, "score");
         continue;
       }

@@ -122,6 +122,8 @@ struct HeadLocatorOptions {
   double max_width_ratio = 1.5;      // > 1
   double max_side_fill = 0.45;       // share of in-depth pixels in the strips beside the head; 0..1
   double min_correlation = 0.5;      // shape term C of a head at least this; -1..1
+  double min_skin_share = 0;         // P of a head at least this: a window with almost no skin is a
+                                     // shoulder or the back of a body; 0..max_skin_share
   double max_skin_share = 0.65;  // P of a head at most this: a window that is nearly all skin is a
                                  // hand, an arm or skin-coloured cloth (hair and background
                                  // surround a face); 0..1
@@ -132,6 +134,11 @@ struct HeadLocatorOptions {
 
   // Haar confirmation (OpenCV frontal-face cascade inside the head box); empty = off.
   std::filesystem::path haar_cascade;
+
+  // The defaults favour finding every person (a missed person is the dangerous error). This
+  // preset gives up about 4% of the heads for 2.5-4x fewer false heads (docs/head.md): score
+  // >= 0.45, skin share >= 0.10, side strips <= 0.30, relief >= 4 standard errors.
+  static HeadLocatorOptions few_false_heads();
 
   // Throws OptionError naming the field and the value.
   void validate() const;
