@@ -66,6 +66,38 @@ TEST(HeadSilhouette, CorrelationMatchesReference) {
   EXPECT_LT(cv::countNonZero(model.row(35)), 24 / 2 + 1);
 }
 
+// The fast path (integral image + model bands) agrees with the naive formula, for windows inside
+// the image and for windows that leave it (only the in-image part counts).
+TEST(HeadSilhouette, IntegralCorrelationMatchesReference) {
+  HeadLocatorOptions o;
+  std::mt19937 rng(11);
+  cv::Mat slice(60, 80, CV_8UC1);
+  for (int v = 0; v < slice.rows; ++v) {
+    for (int u = 0; u < slice.cols; ++u) slice.at<std::uint8_t>(v, u) = (rng() % 3 == 0) ? 1 : 0;
+  }
+  // A head-like blob so that C is far from 0 somewhere.
+  cv::ellipse(slice, {40, 25}, {9, 12}, 0, 0, 360, 1, cv::FILLED);
+  constexpr double kTol = 1e-9;
+  const cv::Rect image(0, 0, slice.cols, slice.rows);
+  int checked = 0;
+  for (const cv::Size size : {cv::Size(24, 36), cv::Size(13, 20)}) {
+    const cv::Mat model = head_silhouette(size.width, size.height, o);
+    for (int y = -8; y < slice.rows - 10; y += 5) {
+      for (int x = -6; x < slice.cols - 6; x += 7) {
+        const cv::Rect window(x, y, size.width, size.height);
+        const cv::Rect inside = window & image;
+        const cv::Mat m = model(cv::Rect(inside.x - x, inside.y - y, inside.width, inside.height));
+        const double ref = reference_correlation(slice(inside), m);
+        EXPECT_NEAR(integral_correlation(slice, x, y, size.width, size.height, o), ref, kTol)
+            << "window " << window;
+        ++checked;
+      }
+    }
+  }
+  EXPECT_GT(checked, 50);
+  EXPECT_GT(integral_correlation(slice, 31, 11, 18, 24, o), 0.3);
+}
+
 TEST(HeadLocator, FindsThePersonAndRejectsThePoster) {
   const SyntheticScene s = render_scene(person_and_poster(), textures());
   HeadLocatorOptions o;

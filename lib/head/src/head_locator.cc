@@ -113,6 +113,19 @@ double pearson_binary(double s_i, double s_m, double s_im, double n) {
   return (s_im - s_i * s_m / n) / std::sqrt(var_i * var_m);
 }
 
+// C of the window at (x, y) (top-left, may leave the image: only its in-image part counts) from
+// the integral image of the binary slice (values 0 / unit), given S_I and the in-image area n.
+double model_correlation(const cv::Mat& integral, double unit, const std::vector<Rect>& model,
+                         int x, int y, double s_i, int n) {
+  double s_im = 0, s_m = 0;
+  for (const Rect& r : model) {
+    int a = 0;
+    s_im += box_sum(integral, x + r.x0, y + r.y0, x + r.x1, y + r.y1, &a);
+    s_m += a;
+  }
+  return pearson_binary(s_i, s_m, s_im / unit, n);
+}
+
 bool valid_disparity(float d) { return std::isfinite(d) && d > 0.0f; }
 
 double percentile(std::vector<double>& v, double q) {
@@ -462,14 +475,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         const double s_i = box_sum(slice_integral, x, y, x + sl.w, y + sl.h, &n) / 255.0;
         if (s_i < min_pixels || n == 0) continue;
         ++result.windows_scored;
-        double s_im = 0, s_m = 0;
-        for (const Rect& r : sl.model) {
-          int a = 0;
-          s_im += box_sum(slice_integral, x + r.x0, y + r.y0, x + r.x1, y + r.y1, &a);
-          s_m += a;
-        }
-        s_im /= 255.0;
-        const double c = pearson_binary(s_i, s_m, s_im, n);
+        const double c = model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, n);
         int n_skin = 0;
         const double skin_pixels = box_sum(skin_integral, x, y, x + sl.w, y + sl.h, &n_skin);
         const double p = n_skin > 0 ? skin_pixels / n_skin : 0.0;
@@ -875,6 +881,16 @@ cv::Mat head_silhouette(int width, int height, const HeadLocatorOptions& options
     m(cv::Rect(r.x0, r.y0, r.x1 - r.x0, r.y1 - r.y0)).setTo(1);
   }
   return m;
+}
+
+double integral_correlation(const cv::Mat& slice, int x, int y, int width, int height,
+                            const HeadLocatorOptions& options) {
+  assert(slice.type() == CV_8UC1);
+  cv::Mat integral;
+  cv::integral(slice != 0, integral, CV_32S);  // 0 / 255
+  int n = 0;
+  const double s_i = box_sum(integral, x, y, x + width, y + height, &n) / 255.0;
+  return model_correlation(integral, 255.0, silhouette_rects(width, height, options), x, y, s_i, n);
 }
 
 double reference_correlation(const cv::Mat& slice_window, const cv::Mat& model) {

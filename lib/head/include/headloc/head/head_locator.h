@@ -7,8 +7,8 @@
 // mask (255 skin, after the classifier's dilation). Steps:
 //  1. Skin-filtered depth: only pixels near skin (the skin mask grown by skin_filter_dilation_px,
 //     16 px by default) with a valid disparity take part. The seed keeps only skin pixels (one
-//     3x3 dilation); on rendered scenes that finds 69% of the heads as candidates, the grown mask
-//     100% (docs/head.md): the face alone is not head-shaped, the head around it is.
+//     3x3 dilation); on rendered scenes that finds 71% of the heads as candidates, the grown mask
+//     99.8% (docs/head.md): the face alone is not head-shaped, the head around it is.
 //  2. Depth slices [z - T/2, z + T/2] (T = slice_thickness_m, about 400 mm), centres z from far to
 //     near in steps of slice_step_m (half the thickness by default, so a head is never cut in two).
 //  3. The head-and-neck silhouette of the seed's Fig. 7 (head width a ~ 200 mm, height b ~ 300 mm,
@@ -237,6 +237,12 @@ std::optional<cv::Vec4d> fit_floor_plane(const Rig& rig, const cv::Mat& disparit
 // The binary head-and-neck silhouette for a window of width x height pixels (CV_8UC1, 1 inside),
 // as the search uses it (bands of constant runs). For tests and figures.
 cv::Mat head_silhouette(int width, int height, const HeadLocatorOptions& options);
+
+// C as the search computes it (integral image, model bands) for the width x height window whose
+// top-left is (x, y) in the binary image slice (CV_8UC1, non-zero = 1); the window may leave the
+// image, then only its in-image part counts. For tests against reference_correlation.
+double integral_correlation(const cv::Mat& slice, int x, int y, int width, int height,
+                            const HeadLocatorOptions& options);
 
 // Reference correlation C (the formula above) of binary images I and M of the same size,
 // computed naively. For tests.
