@@ -152,10 +152,12 @@ TEST(SyntheticScene, ThreadsDoNotChangeTheImages) {
 }
 
 TEST(SyntheticScene, WritesExamplesWhenAsked) {
-  // HEADLOC_SYNTHETIC_OUT=/tmp/x writes a few example pairs to look at.
+  // HEADLOC_SYNTHETIC_OUT=/tmp/x keeps a few example pairs to look at; by default they go to a
+  // temporary folder and are read back.
   const char* out = std::getenv("HEADLOC_SYNTHETIC_OUT");
-  if (out == nullptr) GTEST_SKIP() << "set HEADLOC_SYNTHETIC_OUT to write example pairs";
-  const std::filesystem::path dir(out);
+  const std::filesystem::path dir =
+      out != nullptr ? std::filesystem::path(out)
+                     : std::filesystem::temp_directory_path() / "headloc_synthetic_examples";
   std::filesystem::create_directories(dir);
   for (std::uint64_t seed = 1; seed <= 4; ++seed) {
     const SyntheticScene s = render_scene(random_scene_options({}, seed, textures()), textures());
@@ -171,8 +173,10 @@ TEST(SyntheticScene, WritesExamplesWhenAsked) {
     cv::threshold(d, d, 200, 0, cv::THRESH_TOZERO_INV);
     d.convertTo(disp, CV_8U, 4.0);
     save_image(stem + "_disp.png", disp);
+    EXPECT_EQ(load_image(stem + "_pair.png").cols, 2 * s.left.cols);
+    EXPECT_EQ(load_image(stem + "_disp.png").size(), s.left.size());
   }
-  SUCCEED();
+  if (out == nullptr) std::filesystem::remove_all(dir);
 }
 
 TEST(SyntheticScene, RejectsBadOptions) {
