@@ -4,7 +4,11 @@
 // check that every compiled variant agrees with it exactly.
 #pragma once
 
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
+#include <limits>
+#include <utility>
 
 #include <opencv2/core.hpp>
 
@@ -40,6 +44,49 @@ void sad_band_generic(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadP
                       SadScratch&, cv::Mat&);
 void sad_band_avx2(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadParams&, int, int,
                    SadScratch&, cv::Mat&);
+
+// One row's winner-take-all results, as every kernel produces them (arrays indexed by x; right_d
+// by the right pixel).
+struct RowWinners {
+  const uint16_t* best_d;     // left winner d
+  const uint16_t* best_cost;  // its cost
+  const uint16_t* second;     // best cost more than one step from the winner (uniqueness only)
+  const uint16_t* right_d;    // right winner d (left-right check only)
+};
+
+// The checks and the sub-pixel step shared by every kernel and by nothing else: writes one output
+// row (+inf outside [r, W - r) and where a check fails). neighbours(x, d) returns the costs at
+// d - 1 and d + 1 as floats.
+template <typename Neighbours>
+inline void finish_row(const RowWinners& w, const uint8_t* keep, const SadParams& p, int width,
+                       Neighbours&& neighbours, float* out) {
+  const float inf = std::numeric_limits<float>::infinity();
+  const int r = p.radius, x_end = width - r;
+  std::fill(out, out + r, inf);
+  std::fill(out + x_end, out + width, inf);
+  for (int x = r; x < x_end; ++x) {
+    const int d = w.best_d[x];
+    bool ok = keep == nullptr || keep[x] != 0;
+    if (ok && p.lr_tolerance >= 0)
+      ok = std::abs(static_cast<float>(w.right_d[x - d]) - static_cast<float>(d)) <= p.lr_tolerance;
+    if (ok && p.uniqueness > 0)
+      ok = static_cast<float>(w.second[x]) >=
+           (1.0f + p.uniqueness) * static_cast<float>(w.best_cost[x]);
+    if (!ok) {
+      out[x] = inf;
+      continue;
+    }
+    float value = static_cast<float>(d);
+    const int d_max = std::min(p.max_disparity - 1, x - r);
+    if (p.subpixel && d > 0 && d < d_max) {
+      const float c0 = w.best_cost[x];
+      const auto [cm, cp] = neighbours(x, d);
+      const float denom = cm - 2.0f * c0 + cp;
+      if (denom > 0) value += std::clamp((cm - cp) / (2.0f * denom), -0.5f, 0.5f);
+    }
+    out[x] = value;
+  }
+}
 
 // The best variant this processor runs ("avx2" or "generic"), or the one named by the
 // environment variable HEADLOC_SIMD when it is set and supported.

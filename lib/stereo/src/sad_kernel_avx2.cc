@@ -107,7 +107,6 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
   __m256i fresh[2 * kMaxPairs];
   __m256i cost[2 * kMaxPairs] = {};
   const __m256i bias = _mm256_set1_epi16(static_cast<int16_t>(0x8000));
-  const float inf = std::numeric_limits<float>::infinity();
   const int x_end = width - r;
 
   // Column sums of the first window of the band: 2r rows now, the last one fused into the sweep.
@@ -201,34 +200,12 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
       }
     }
 
-    float* out = disparity.ptr<float>(y);
-    const uint8_t* keep = interest.empty() ? nullptr : interest.ptr<uint8_t>(y);
-    std::fill(out, out + r, inf);
-    std::fill(out + x_end, out + width, inf);
-    for (int x = r; x < x_end; ++x) {
-      const int d = best_d[x];
-      bool ok = keep == nullptr || keep[x] != 0;
-      if (ok && lr)
-        ok = std::abs(static_cast<float>(right_d[x - d]) - static_cast<float>(d)) <=
-             prm.lr_tolerance;
-      if (ok && prm.uniqueness > 0)
-        ok = static_cast<float>(second[x]) >=
-             (1.0f + prm.uniqueness) * static_cast<float>(best_cost[x]);
-      if (!ok) {
-        out[x] = inf;
-        continue;
-      }
-      float value = static_cast<float>(d);
-      const int d_max = std::min(num_d - 1, x - r);
-      if (prm.subpixel && d > 0 && d < d_max) {
-        const float c0 = best_cost[x];
-        const float cm = cost_minus[x];
-        const float cp = cost_plus[x];
-        const float denom = cm - 2.0f * c0 + cp;
-        if (denom > 0) value += std::clamp((cm - cp) / (2.0f * denom), -0.5f, 0.5f);
-      }
-      out[x] = value;
-    }
+    const auto neighbours = [&](int x, int) {
+      return std::pair<float, float>(cost_minus[x], cost_plus[x]);
+    };
+    finish_row({best_d, best_cost, second, right_d},
+               interest.empty() ? nullptr : interest.ptr<uint8_t>(y), prm, width, neighbours,
+               disparity.ptr<float>(y));
   }
 }
 

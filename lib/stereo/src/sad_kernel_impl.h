@@ -102,7 +102,6 @@ void SAD_KERNEL_NAME(const cv::Mat& left, const cv::Mat& right, const cv::Mat& i
   uint16_t* right_cost = scratch.best.ptr<uint16_t>(2);
   uint16_t* right_d = scratch.best.ptr<uint16_t>(3);
   uint16_t* second_cost = scratch.best.ptr<uint16_t>(4);
-  const float inf = std::numeric_limits<float>::infinity();
 
   // Column sums over the first window.
   scratch.colsum.setTo(0);
@@ -161,36 +160,13 @@ void SAD_KERNEL_NAME(const cv::Mat& left, const cv::Mat& right, const cv::Mat& i
       }
     }
 
-    float* out = disparity.ptr<float>(y);
-    const uint8_t* keep = interest.empty() ? nullptr : interest.ptr<uint8_t>(y);
-    std::fill(out, out + r, inf);
-    std::fill(out + x_end, out + width, inf);
-    for (int x = r; x < x_end; ++x) {
-      const int d = best_d[x];
-      bool ok = keep == nullptr || keep[x] != 0;
-      if (ok && params.lr_tolerance >= 0) {
-        ok = std::abs(static_cast<float>(right_d[x - d]) - static_cast<float>(d)) <=
-             params.lr_tolerance;
-      }
-      if (ok && params.uniqueness > 0) {
-        ok = static_cast<float>(second_cost[x]) >=
-             (1.0f + params.uniqueness) * static_cast<float>(best_cost[x]);
-      }
-      if (!ok) {
-        out[x] = inf;
-        continue;
-      }
-      float value = static_cast<float>(d);
-      const int d_max = std::min(num_d - 1, x - r);
-      if (params.subpixel && d > 0 && d < d_max) {
-        const float c0 = cost[static_cast<size_t>(d) * cost_step + x];
-        const float cm = cost[static_cast<size_t>(d - 1) * cost_step + x];
-        const float cp = cost[static_cast<size_t>(d + 1) * cost_step + x];
-        const float denom = cm - 2.0f * c0 + cp;
-        if (denom > 0) value += std::clamp((cm - cp) / (2.0f * denom), -0.5f, 0.5f);
-      }
-      out[x] = value;
-    }
+    const auto neighbours = [&](int x, int d) {
+      return std::pair<float, float>(cost[static_cast<size_t>(d - 1) * cost_step + x],
+                                     cost[static_cast<size_t>(d + 1) * cost_step + x]);
+    };
+    finish_row({best_d, best_cost, second_cost, right_d},
+               interest.empty() ? nullptr : interest.ptr<uint8_t>(y), params, width, neighbours,
+               disparity.ptr<float>(y));
   }
 }
 
