@@ -53,7 +53,7 @@ int main(int argc, char** argv) {
   double threshold = -2, t_weight = -1;
   int stride = 2;
   double skin_dilation = -1;
-  bool verbose = false, few_false = false;
+  bool verbose = false, few_false = false, use_right = true;
   std::array<int, 10> false_kinds{};
   std::array<int, 3> band_total{}, band_found{};
   for (int i = 1; i < argc; ++i) {
@@ -91,6 +91,8 @@ int main(int argc, char** argv) {
       write_scene = next();
     else if (a == "--few-false-heads")
       few_false = true;
+    else if (a == "--no-photometric")
+      use_right = false;
     else if (a == "--verbose")
       verbose = true;
     else if (a == "--stride")
@@ -117,16 +119,20 @@ int main(int argc, char** argv) {
     po.head.skin_filtered_shape = !depth_shape;
     po.head.search_stride = stride;
     if (skin_dilation >= 0) po.head.skin_filter_dilation_px = skin_dilation;
-    po.head.keep_rejected = !features_path.empty();
+    po.head.keep_rejected = !features_path.empty() || verbose;
     std::ofstream features;
     if (!features_path.empty()) {
       features.open(features_path);
-      features
-          << "seed,truth,kind,z,score,c,p,relief,relief_t,width_ratio,side_fill,above_fill,height,"
-             "rejected_by\n";
+      features << "seed,truth,kind,z,score,c,p,relief,relief_t,relief_block,relief_block_t,width_"
+                  "ratio,side_fill,above_fill,height,"
+                  "rejected_by\n";
     }
     if (threshold > -2) po.head.score_threshold = threshold;
     if (t_weight >= 0) po.head.t = t_weight;
+    po.head.unreliable_left_px = po.disparity.max_disparity;
+    if (const char* e = std::getenv("SF_SIGMA")) po.head.surface_fit.smooth_sigma_px = std::stod(e);
+    if (const char* e = std::getenv("SF_HUBER")) po.head.surface_fit.huber_k = std::stod(e);
+    if (const char* e = std::getenv("SF_PIX")) po.head.surface_fit.max_pixels = std::stoi(e);
     DisparityEngine engine(po.disparity);
     const SkinClassifier skin = skin_model.empty()
                                     ? SkinClassifier::rule_based(po.skin)
@@ -165,7 +171,8 @@ int main(int argc, char** argv) {
       cv::Mat mask;
       skin.classify(scene.left, mask);
       t_skin.push_back(w.elapsed_ms());
-      const HeadLocatorResult r = locator->locate(scene.left, disparity, mask);
+      const HeadLocatorResult r =
+          locator->locate(scene.left, disparity, mask, use_right ? scene.right : cv::Mat());
       t_head.push_back(r.timing.total_ms);
       t_search.push_back(r.timing.search_ms);
       windows += r.windows_total;
@@ -177,6 +184,7 @@ int main(int argc, char** argv) {
       rej.size += r.rejections.size;
       rej.on_surface += r.rejections.on_surface;
       rej.inside += r.rejections.inside;
+      rej.below += r.rejections.below;
       rej.covered += r.rejections.covered;
       rej.height += r.rejections.height;
       rej.haar += r.rejections.haar;
@@ -209,8 +217,9 @@ int main(int argc, char** argv) {
           features << seed << "," << truth << ","
                    << static_cast<int>(label_kind(scene.labels.at<std::uint16_t>(c))) << ","
                    << h.center_left[2] << "," << h.score << "," << h.correlation << ","
-                   << h.skin_share << "," << h.relief_m << "," << h.relief_t << "," << h.width_ratio
-                   << "," << h.side_fill << "," << h.above_fill << "," << h.height_m << ","
+                   << h.skin_share << "," << h.relief_m << "," << h.relief_t << ","
+                   << h.relief_block_m << "," << h.relief_block_t << "," << h.width_ratio << ","
+                   << h.side_fill << "," << h.above_fill << "," << h.height_m << ","
                    << (h.rejected_by[0] ? h.rejected_by : "accepted") << "\n";
         }
       }
@@ -221,7 +230,56 @@ int main(int argc, char** argv) {
                           std::clamp(b.y + b.height / 2, 0, scene.labels.rows - 1));
         const int kind = static_cast<int>(label_kind(scene.labels.at<std::uint16_t>(c)));
         ++false_kinds[static_cast<size_t>(std::clamp(kind, 0, 9))];
-        if (verbose) std::cout << "   false on kind " << kind << ": " << r.heads[i] << "\n";
+        if (verbose) {
+          // The nearest true head in floor terms: a body under its own head, or a person whose
+          // head was missed?
+          const cv::Vec4d fl = scene.rig.floor_plane.value_or(cv::Vec4d(0, -1, 0, 0));
+          const cv::Vec3d n(fl[0], fl[1], fl[2]);
+          const cv::Vec3d p = r.heads[i].center_left;
+          double best = 1e9, dh = 0;
+          int best_t = -1;
+          for (size_t t = 0; t < scene.heads.size(); ++t) {
+            const cv::Vec3d q = scene.heads[t].center_left;
+            const cv::Vec3d d = p - q;
+            const double along = d.dot(n);
+            const double horiz = cv::norm(d - along * n);
+            if (horiz < best) {
+              best = horiz;
+              dh = along;
+              best_t = static_cast<int>(t);
+            }
+          }
+          bool truth_found = false;
+          for (int d : m.truth_of_detection) truth_found = truth_found || d == best_t;
+          std::cout << "   false on kind " << kind << ": " << r.heads[i] << " nearest head floor "
+                    << best << " m, height diff " << dh << " m, that head found " << truth_found
+                    << "\n";
+        }
+      }
+      if (verbose) {
+        // Each missed visible head: the nearest candidate that verification rejected, and why.
+        for (size_t t = 0; t < scene.heads.size(); ++t) {
+          const SyntheticHead& h = scene.heads[t];
+          if (!h.in_image || h.visible_fraction < 0.5) continue;
+          bool found = false;
+          for (int d : m.truth_of_detection) found = found || d == static_cast<int>(t);
+          if (found) continue;
+          double best = 1e9;
+          const HeadDetection* near = nullptr;
+          for (const HeadDetection& c : r.rejected) {
+            const double e = cv::norm(c.center_left - h.center_left);
+            if (e < best) best = e, near = &c;
+          }
+          for (const HeadDetection& c : r.heads) {
+            const double e = cv::norm(c.center_left - h.center_left);
+            if (e < best) best = e, near = &c;
+          }
+          std::cout << "   missed z " << h.center_left[2] << " visible " << h.visible_fraction
+                    << ": nearest " << best << " m ";
+          if (near)
+            std::cout << (near->rejected_by[0] ? near->rejected_by : "accepted") << " " << *near;
+          std::cout << "\n";
+        }
       }
       total += m;
       std::vector<cv::Vec3d> cc;
@@ -292,8 +350,9 @@ int main(int argc, char** argv) {
               << pct(total.center_errors_m, 0.9) * 100 << " cm\n";
     std::cout << "rejections: score " << rej.score << ", flat " << rej.flat << ", too deep "
               << rej.too_deep << ", size " << rej.size << ", on surface " << rej.on_surface
-              << ", inside " << rej.inside << ", covered " << rej.covered << ", height "
-              << rej.height << ", haar " << rej.haar << ", no depth " << rej.no_depth << "\n";
+              << ", inside " << rej.inside << ", below a head " << rej.below << ", covered "
+              << rej.covered << ", height " << rej.height << ", haar " << rej.haar << ", no depth "
+              << rej.no_depth << "\n";
     std::cout << "windows: total " << windows << ", in geometry " << in_geometry << " ("
               << 100.0 * static_cast<double>(in_geometry) /
                      static_cast<double>(std::max(1LL, windows))

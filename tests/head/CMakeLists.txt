@@ -7,3 +7,6 @@ headloc_add_test(locate_pipeline_test
   DEPS headloc::head headloc::testing headloc::skin nlohmann_json::nlohmann_json)
 # The command-line tests run the headloc program.
 add_dependencies(locate_pipeline_test headloc)
+headloc_add_test(surface_fit_test
+  SOURCES surface_fit_test.cc
+  DEPS headloc::head)

@@ -10,6 +10,7 @@
 
 #include "headloc/core/error.h"
 #include "headloc/skin/skin_model.h"
+#include "headloc/stereo/disparity.h"
 #include "headloc/testing/head_truth.h"
 #include "headloc/testing/synthetic_scene.h"
 
@@ -224,6 +225,77 @@ TEST(HeadLocatorOptions, ValidateNamesTheField) {
   o.haar_cascade = "/nonexistent/cascade.xml";
   const Rig rig = make_rectified_rig({640, 480}, 480, {319.5, 239.5}, 0.12);
   EXPECT_THROW(HeadLocator(rig, o), FileError);
+}
+
+}  // namespace
+}  // namespace headloc
+
+namespace headloc {
+namespace {
+
+HeadDetection head_at(cv::Vec3d c, double score) {
+  HeadDetection h;
+  h.center_left = c;
+  h.score = score;
+  return h;
+}
+
+// A camera-frame floor 1.9 m below the camera, y pointing down: n = (0, -1, 0), d = 1.9.
+const cv::Vec4d kFloor(0, -1, 0, 1.9);
+
+TEST(OneHeadPerPerson, DropsTheShoulderUnderAHeadAndKeepsNeighbours) {
+  HeadLocatorOptions o;  // radius 0.40 m, gap 0.12 m
+  std::vector<HeadDetection> heads = {
+      head_at({0.20, 0.30, 3.0}, 0.7),   // a shoulder: 0.3 m below the head, 0.2 m to its side
+      head_at({0.00, 0.00, 3.0}, 0.6),   // the head
+      head_at({0.55, 0.02, 3.0}, 0.5),   // a neighbour 0.55 m away at the same height
+      head_at({-0.30, 0.35, 2.7}, 0.4),  // a sitting person 0.42 m away on the floor: kept
+  };
+  const std::vector<HeadDetection> dropped = drop_lower_heads_of_same_person(heads, kFloor, o);
+  ASSERT_EQ(dropped.size(), 1u);
+  EXPECT_DOUBLE_EQ(dropped[0].score, 0.7);
+  EXPECT_STREQ(dropped[0].rejected_by, "below a head");
+  ASSERT_EQ(heads.size(), 3u);
+  EXPECT_DOUBLE_EQ(heads[0].score, 0.6);  // order kept
+  EXPECT_DOUBLE_EQ(heads[1].score, 0.5);
+  EXPECT_DOUBLE_EQ(heads[2].score, 0.4);
+}
+
+TEST(OneHeadPerPerson, SameHeightIsNotAShoulderAndRadiusZeroIsOff) {
+  HeadLocatorOptions o;
+  std::vector<HeadDetection> heads = {head_at({0.0, 0.0, 3.0}, 0.7),
+                                      head_at({0.2, 0.05, 3.1}, 0.6)};  // 5 cm lower: two heads
+  EXPECT_TRUE(drop_lower_heads_of_same_person(heads, kFloor, o).empty());
+  EXPECT_EQ(heads.size(), 2u);
+  std::vector<HeadDetection> stacked = {head_at({0.0, 0.0, 3.0}, 0.7),
+                                        head_at({0.0, 0.3, 3.0}, 0.6)};
+  o.same_person_radius_m = 0;
+  EXPECT_TRUE(drop_lower_heads_of_same_person(stacked, kFloor, o).empty());
+}
+
+// With the right image the relief comes from the photometric surface fit: the person's head is
+// clearly convex, the poster is not, on the SAD engine's disparity (not the exact one).
+TEST(HeadLocator, PhotometricReliefSeparatesHeadAndPosterOnMeasuredDisparity) {
+  const SyntheticScene s = render_scene(person_and_poster(), textures());
+  DisparityOptions d;
+  d.max_disparity = 64;
+  d.block = 9;
+  const cv::Mat disparity = DisparityEngine(d).compute(s.left, s.right).disparity;
+  HeadLocatorOptions o;
+  o.keep_rejected = true;
+  o.unreliable_left_px = d.max_disparity;
+  const HeadLocatorResult r =
+      HeadLocator(s.rig, o).locate(s.left, disparity, rule_skin(s.left), s.right);
+  ASSERT_EQ(r.heads.size(), 1u);
+  const HeadDetection& head = r.heads[0];
+  EXPECT_TRUE(head.relief_photometric);
+  EXPECT_GT(head.relief_t, o.min_relief_t);
+  EXPECT_GT(head.relief_m, 0.03);
+  EXPECT_LT(cv::norm(head.center_left - s.heads[0].center_left), 0.1);
+  // A wrong right image is an error naming it.
+  EXPECT_THROW(HeadLocator(s.rig, o).locate(s.left, disparity, rule_skin(s.left),
+                                            s.right(cv::Rect(0, 0, 320, 240)).clone()),
+               Error);
 }
 
 }  // namespace

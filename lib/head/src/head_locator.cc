@@ -167,6 +167,36 @@ double overlap_of_smaller(const cv::Rect& a, const cv::Rect& b) {
 
 }  // namespace
 
+// One head per person: the lower of two accepted heads standing on nearly the same floor spot is
+// a shoulder or the chest of the higher one's body (heads of different people are at least a
+// shoulder width apart). Heads stay in score order.
+std::vector<HeadDetection> drop_lower_heads_of_same_person(std::vector<HeadDetection>& heads,
+                                                           const cv::Vec4d& floor_plane,
+                                                           const HeadLocatorOptions& o) {
+  const cv::Vec3d n(floor_plane[0], floor_plane[1], floor_plane[2]);
+  std::vector<bool> drop(heads.size(), false);
+  for (size_t i = 0; i < heads.size(); ++i) {
+    const HeadDetection& low = heads[i];
+    for (size_t j = 0; j < heads.size() && !drop[i]; ++j) {
+      if (j == i) continue;
+      const cv::Vec3d d = heads[j].center_left - low.center_left;
+      const double up = d.dot(n);  // how much higher j is
+      if (up >= o.min_head_gap_m && cv::norm(d - up * n) < o.same_person_radius_m) drop[i] = true;
+    }
+  }
+  std::vector<HeadDetection> kept, dropped;
+  for (size_t i = 0; i < heads.size(); ++i) {
+    if (drop[i]) {
+      heads[i].rejected_by = "below a head";
+      dropped.push_back(heads[i]);
+    } else {
+      kept.push_back(heads[i]);
+    }
+  }
+  heads = std::move(kept);
+  return dropped;
+}
+
 std::ostream& operator<<(std::ostream& os, const HeadDetection& h) {
   return os << "head{box " << h.box << ", centre " << h.center_left << ", score " << h.score
             << " (C " << h.correlation << ", P " << h.skin_share << "), relief " << h.relief_m
@@ -234,6 +264,20 @@ void HeadLocatorOptions::validate() const {
                  "0..1");
   require_option(max_side_fill >= 0 && max_side_fill <= 1, "max_side_fill", str(max_side_fill),
                  "0..1");
+  require_option(agreed_relief_t >= 0, "agreed_relief_t", str(agreed_relief_t), ">= 0");
+  require_option(agreed_block_relief_t >= 0, "agreed_block_relief_t", str(agreed_block_relief_t),
+                 ">= 0");
+  require_option(agreed_relief_m >= 0, "agreed_relief_m", str(agreed_relief_m), ">= 0");
+  try {
+    surface_fit.validate();
+  } catch (const OptionError& e) {
+    throw OptionError(std::string("surface_fit.") + e.what());
+  }
+  require_option(same_person_radius_m >= 0 && same_person_radius_m <= 1, "same_person_radius_m",
+                 str(same_person_radius_m), "0..1");
+  require_option(min_head_gap_m >= 0, "min_head_gap_m", str(min_head_gap_m), ">= 0");
+  require_option(unreliable_left_px >= 0, "unreliable_left_px", std::to_string(unreliable_left_px),
+                 ">= 0");
 }
 
 struct HeadLocator::Impl {
@@ -354,7 +398,7 @@ double HeadLocator::geometry_admitted_share() const {
 }
 
 HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& disparity,
-                                      const cv::Mat& skin) const {
+                                      const cv::Mat& skin, const cv::Mat& right_bgr) const {
   const Impl& m = *impl_;
   const HeadLocatorOptions& o = m.options;
   Stopwatch total, watch;
@@ -370,6 +414,11 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
   }
   if (left_bgr.type() != CV_8UC3 && left_bgr.type() != CV_8UC1) {
     throw Error("the left image is " + describe(left_bgr) + ", expected 8-bit BGR or grey");
+  }
+  if (!right_bgr.empty() &&
+      (right_bgr.size() != left_bgr.size() || right_bgr.type() != left_bgr.type())) {
+    throw Error("the right image is " + describe(right_bgr) + ", the left " + describe(left_bgr) +
+                ": expected the same size and type");
   }
 
   // Floor plane: the rig's, or fitted (then the geometry table is built for this frame).
@@ -557,6 +606,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
 
   // Greedy NMS with verification: a candidate is suppressed only by accepted heads.
   std::vector<double> depths;
+  std::vector<cv::Point> fit_pixels;
   for (const Candidate& c : cands) {
     const Slice& sl = (*slices)[static_cast<size_t>(c.slice)];
     cv::Rect box = head_box(c);
@@ -631,6 +681,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
       // Relief: least squares d = a0 + a1 du + a2 dv + k rho^2 over rho < 0.85.
       double ata[4][4] = {}, atb[4] = {}, sum_dd = 0;
       int fit_n = 0;
+      fit_pixels.clear();
       const double d_surface = m.fb / z_surface;
       const double d_tol = d_surface - m.fb / (z_surface + 0.5 * o.slice_thickness_m);
       for (int v = det.box.y; v < det.box.br().y; ++v) {
@@ -639,6 +690,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         for (int u = det.box.x; u < det.box.br().x; ++u) {
           const double du = (u - centre.x) / rx;
           const double rho2 = du * du + dv * dv;
+          if (rho2 <= 0.95 * 0.95) fit_pixels.emplace_back(u, v);
           if (rho2 > 0.85 * 0.85) continue;
           const auto in_surface = [&](int uu, int vv) {
             if (uu < 0 || vv < 0 || uu >= disparity.cols || vv >= disparity.rows) return false;
@@ -676,6 +728,8 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         const double se = std::sqrt(std::max(sigma2 * inv3[3], 1e-12));
         det.relief_t = relief_px / se;
       }
+      det.relief_block_m = det.relief_m;
+      det.relief_block_t = det.relief_t;
       // Width: per row of the central band, in-depth pixels within +-0.8 a of the centre.
       const double a_px = m.f * o.head_width_m / z_surface;
       const double expected_px = 0.9 * a_px;
@@ -695,7 +749,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
           const double off = std::abs(u - centre.x);
           const bool in_depth = valid_disparity(d[u]) && d[u] >= d_far && d[u] <= d_near;
           if (off <= 0.8 * a_px && in_depth) ++wcount;
-          if (off >= 0.6 * a_px) {
+          if (off >= 0.6 * a_px && u >= o.unreliable_left_px) {
             const int side = u < centre.x ? 0 : 1;
             ++side_all[side];
             side_in[side] += in_depth ? 1 : 0;
@@ -742,14 +796,6 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         reject(result.rejections.score, "score");
         continue;
       }
-      if (!fitted || det.relief_m < o.min_relief_m || det.relief_t < o.min_relief_t) {
-        reject(result.rejections.flat, "flat");
-        continue;
-      }
-      if (det.relief_m > o.max_relief_m || spread > o.max_depth_spread_m) {
-        reject(result.rejections.too_deep, "too deep");
-        continue;
-      }
       if (det.width_ratio < o.min_width_ratio || det.width_ratio > o.max_width_ratio) {
         reject(result.rejections.size, "size");
         continue;
@@ -765,6 +811,30 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
       if (result.floor_plane &&
           (det.height_m < o.min_head_height_m || det.height_m > o.max_head_height_m)) {
         reject(result.rejections.height, "height");
+        continue;
+      }
+      // The relief last: the photometric fit is the costliest test.
+      if (fitted && o.photometric_relief && !right_bgr.empty()) {
+        const SurfaceFit sf = fit_disparity_surface(left_bgr, right_bgr, fit_pixels, centre, rx, ry,
+                                                    coef, o.surface_fit);
+        if (sf.ok) {
+          det.relief_m = -sf.coef[3] * z_surface * z_surface / m.fb;
+          det.relief_t = -sf.coef[3] / sf.k_se;
+          det.relief_photometric = true;
+        }
+      }
+      // A head too far for either measurement alone to be significant passes when both agree
+      // that it is convex.
+      const bool agreed = det.relief_photometric && det.relief_t >= o.agreed_relief_t &&
+                          det.relief_block_t >= o.agreed_block_relief_t &&
+                          std::min(det.relief_m, det.relief_block_m) >= o.agreed_relief_m;
+      if (!fitted ||
+          ((det.relief_m < o.min_relief_m || det.relief_t < o.min_relief_t) && !agreed)) {
+        reject(result.rejections.flat, "flat");
+        continue;
+      }
+      if (det.relief_m > o.max_relief_m || spread > o.max_depth_spread_m) {
+        reject(result.rejections.too_deep, "too deep");
         continue;
       }
       bool inside = false;
@@ -807,6 +877,13 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
       }
     }
     result.heads.push_back(det);
+  }
+  if (o.verify && result.floor_plane && o.same_person_radius_m > 0) {
+    const std::vector<HeadDetection> dropped =
+        drop_lower_heads_of_same_person(result.heads, *result.floor_plane, o);
+    result.rejections.below += static_cast<int>(dropped.size());
+    if (o.keep_rejected)
+      result.rejected.insert(result.rejected.end(), dropped.begin(), dropped.end());
   }
   result.timing.verify_ms = watch.elapsed_ms();
   result.timing.total_ms = total.elapsed_ms();

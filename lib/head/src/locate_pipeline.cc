@@ -32,6 +32,12 @@ void prefix_errors(const std::string& prefix, const std::function<void()>& fn) {
 
 }  // namespace
 
+HeadLocatorOptions head_options_for(const HeadLocatorOptions& head, const DisparityOptions& disp) {
+  HeadLocatorOptions o = head;
+  o.unreliable_left_px = std::max(o.unreliable_left_px, disp.max_disparity);
+  return o;
+}
+
 LocatePipelineOptions LocatePipelineOptions::workcell_defaults() {
   LocatePipelineOptions o;
   o.disparity.max_disparity = 64;
@@ -52,7 +58,7 @@ LocatePipeline::LocatePipeline(const Rig& rig, const SkinModel& skin_model,
       rectifier_(rig),
       disparity_(options.disparity),
       skin_(skin_model, options.skin),
-      locator_(rig, options.head) {}
+      locator_(rig, head_options_for(options.head, options.disparity)) {}
 
 const LocateResult& LocatePipeline::run(const cv::Mat& left, const cv::Mat& right) {
   Stopwatch total, watch;
@@ -77,7 +83,7 @@ const LocateResult& LocatePipeline::run(const cv::Mat& left, const cv::Mat& righ
   skin_.classify(r.left_rectified, r.skin);
   r.timing.skin_ms = watch.elapsed_ms();
   watch.restart();
-  r.heads = locator_.locate(r.left_rectified, r.disparity, r.skin);
+  r.heads = locator_.locate(r.left_rectified, r.disparity, r.skin, r.right_rectified);
   r.timing.heads_ms = watch.elapsed_ms();
   r.timing.total_ms = total.elapsed_ms();
   return r;

@@ -81,7 +81,9 @@ inline void finish_row(const RowWinners& w, const uint8_t* keep, const SadParams
     if (p.subpixel && d > 0 && d < d_max) {
       const float c0 = w.best_cost[x];
       const auto [cm, cp] = neighbours(x, d);
-      const float denom = cm - 2.0f * c0 + cp;
+      // Equiangular (V-shaped) fit through the costs at d-1, d, d+1: the sub-pixel estimator that
+      // matches SAD's cost shape (Shimizu & Okutomi 2001); a parabola pulls towards integers.
+      const float denom = std::max(cm, cp) - c0;
       if (denom > 0) value += std::clamp((cm - cp) / (2.0f * denom), -0.5f, 0.5f);
     }
     out[x] = value;

@@ -53,7 +53,7 @@ cv::Mat reference_sad_disparity(const cv::Mat& left, const cv::Mat& right, const
         const float c0 = static_cast<float>(best);
         const float cm = static_cast<float>(at(x, best_d - 1));
         const float cp = static_cast<float>(at(x, best_d + 1));
-        const float denom = cm - 2.0f * c0 + cp;
+        const float denom = std::max(cm, cp) - c0;  // equiangular (V) fit, as the kernels
         if (denom > 0) value += std::clamp((cm - cp) / (2.0f * denom), -0.5f, 0.5f);
       }
       out.at<float>(y, x) = value;

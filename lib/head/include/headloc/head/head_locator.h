@@ -51,7 +51,9 @@
 //     shoulders and chests), if its centre is outside the height range above the floor, or if its
 //     centre lies inside an accepted head's box at a similar depth. Candidates are verified in
 //     score order, and only accepted heads suppress others (a rejected candidate does not hide a
-//     good neighbour).
+//     good neighbour). Last, one head per person (beyond the seeds): of two accepted heads whose
+//     floor projections are within same_person_radius_m, the lower one (by min_head_gap_m or
+//     more) is the shoulder of the other's body, and is dropped.
 // 10. Optional confirmation by OpenCV's Haar frontal-face cascade inside the head box.
 //
 // The search runs on the images subsampled by search_subsample (2: 320x240 for 640x480); the
@@ -69,6 +71,7 @@
 #include <opencv2/core.hpp>
 
 #include "headloc/core/rig.h"
+#include "headloc/head/surface_fit.h"
 
 namespace headloc {
 
@@ -111,9 +114,16 @@ struct HeadLocatorOptions {
 
   // Verification (depth-verified-tracking-head-pose.txt III.A).
   bool verify = true;
-  double min_relief_m = 0.012;       // centre-to-rim relief, metres: flatter is a poster; >= 0
-  double min_relief_t = 3;           // relief over its standard error at least this (a flat board
-                                     // far away has noisy relief, not significant relief); >= 0
+  double min_relief_m = 0.012;  // centre-to-rim relief, metres: flatter is a poster; >= 0
+  double min_relief_t = 3;      // relief over its standard error at least this (a flat board
+                                // far away has noisy relief, not significant relief); >= 0
+  // ... or, when the photometric fit ran, both measurements agree that it is convex: the
+  // photometric relief at least agreed_relief_t standard errors, the block-matching one at least
+  // agreed_block_relief_t, and both at least agreed_relief_m (a head beyond 3.5 m has about
+  // 0.25 px of relief, at the limit of either measurement alone).
+  double agreed_relief_t = 1;        // >= 0
+  double agreed_block_relief_t = 3;  // >= 0
+  double agreed_relief_m = 0.015;    // metres, >= 0
   int relief_edge_margin_px = 4;     // the relief fit skips pixels this close to a depth edge
                                      // (about half the SAD block), full-resolution px; 0..32
   double max_relief_m = 0.25;        // more is not a head; > min_relief_m
@@ -129,6 +139,20 @@ struct HeadLocatorOptions {
                                  // surround a face); 0..1
   double max_above_fill = 0.12;  // share of in-depth pixels in the strip above the head (a head
                                  // is the top of a person: more is a body part); 0..1
+  double same_person_radius_m = 0.40;  // one head per person: of two accepted heads whose floor
+                                       // projections are closer than this, the lower one is a
+                                       // shoulder or chest of the other's body and is dropped
+                                       // (needs the floor); metres, 0 = off; 0..1
+  double min_head_gap_m = 0.12;        // ... when it is at least this much lower; metres, >= 0
+  int unreliable_left_px = 0;  // columns at the left edge whose disparity is not measured (the
+                               // SAD search range: the left view sees them, the right does
+                               // not); the side strips ignore them. The pipeline sets it to the
+                               // engine's max_disparity; 0..image width
+
+  bool photometric_relief = true;  // measure the relief by the photometric surface fit of
+                                   // surface_fit.h when the right image is given (else, and
+                                   // when that fit fails, from the block-matching disparity)
+  SurfaceFitOptions surface_fit;
 
   bool keep_rejected = false;  // fill HeadLocatorResult::rejected (evaluation, tuning)
 
@@ -152,15 +176,25 @@ struct HeadDetection {
   double skin_share = 0;   // P
   double relief_m = 0;     // measured centre-to-rim relief (verification), metres
   double relief_t = 0;     // relief over its standard error
-  double width_ratio = 0;  // measured / expected width
-  double side_fill = 0;    // share of in-depth pixels beside the head
-  double above_fill = 0;   // share of in-depth pixels above the head
+  bool relief_photometric = false;  // relief_m, relief_t from the photometric surface fit
+  double relief_block_m = 0, relief_block_t = 0;  // the same from the block-matching disparity
+  double width_ratio = 0;                         // measured / expected width
+  double side_fill = 0;                           // share of in-depth pixels beside the head
+  double above_fill = 0;                          // share of in-depth pixels above the head
   double height_m = std::numeric_limits<double>::quiet_NaN();  // above the floor, if known
   int slice = 0;                                               // slice index (0 = farthest)
   bool haar_confirmed = false;                                 // set only when the cascade is used
   const char* rejected_by = "";  // in HeadLocatorResult::rejected: the test it failed
 };
 std::ostream& operator<<(std::ostream& os, const HeadDetection& head);
+
+// One head per person (step 9's last rule): removes from heads (kept in order) every head whose
+// floor projection is within options.same_person_radius_m of a head at least
+// options.min_head_gap_m higher, and returns the removed ones (rejected_by "below a head").
+// floor_plane = (n, d) with unit n pointing up.
+std::vector<HeadDetection> drop_lower_heads_of_same_person(std::vector<HeadDetection>& heads,
+                                                           const cv::Vec4d& floor_plane,
+                                                           const HeadLocatorOptions& options);
 
 // Why candidates were dropped, for evaluation and tuning.
 struct HeadRejections {
@@ -171,6 +205,7 @@ struct HeadRejections {
   int on_surface = 0;  // side strips at the head's depth
   int covered = 0;     // the strip above the head is at the head's depth
   int inside = 0;      // inside an accepted head
+  int below = 0;       // under a higher head of the same person (a shoulder)
   int height = 0;      // 3D centre outside the height range
   int haar = 0;        // no face found by the cascade
   int no_depth = 0;    // too few in-slice pixels at full resolution
@@ -212,8 +247,10 @@ class HeadLocator {
   // invalid); skin: CV_8UC1 (non-zero = skin). All three of the rig's image size, else Error
   // naming the input ("disparity is 320x240, the rig is for 640x480"). No skin or no valid
   // disparity gives an empty head list.
-  HeadLocatorResult locate(const cv::Mat& left_bgr, const cv::Mat& disparity,
-                           const cv::Mat& skin) const;
+  // right_bgr (optional, the rectified right image of the same pair): with it and
+  // photometric_relief, the relief test uses the photometric surface fit (surface_fit.h).
+  HeadLocatorResult locate(const cv::Mat& left_bgr, const cv::Mat& disparity, const cv::Mat& skin,
+                           const cv::Mat& right_bgr = cv::Mat()) const;
 
   const HeadLocatorOptions& options() const;
   const Rig& rig() const;

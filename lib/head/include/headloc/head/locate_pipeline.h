@@ -31,6 +31,11 @@ struct LocatePipelineOptions {
   void validate() const;
 };
 
+// head with unreliable_left_px raised to the engine's max_disparity (the columns at the left edge
+// that the right view does not see); every pipeline that feeds the engine's output to a
+// HeadLocator builds the locator's options with it.
+HeadLocatorOptions head_options_for(const HeadLocatorOptions& head, const DisparityOptions& disp);
+
 struct LocateTiming {
   double rectify_ms = 0, disparity_ms = 0, skin_ms = 0, heads_ms = 0, total_ms = 0;
 };

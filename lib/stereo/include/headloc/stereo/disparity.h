@@ -1,6 +1,6 @@
 // Dense disparity from a rectified pair: SAD block matching (stereo-color-face-localization.txt
 // eq. 6) with the seed's three refinements (interest operator eq. 7, left-right check,
-// interpolation) and parabolic sub-pixel refinement.
+// interpolation) and equiangular sub-pixel refinement.
 //
 // Output convention (DESIGN.md): float32 pixels, left pixel (x, y) matches right pixel (x - d, y),
 // invalid = +inf.
@@ -39,7 +39,7 @@ struct DisparityOptions {
                             // interpolation, as mismatches; pixels, >= 0 (0 = off)
   float speckle_range = 1.0f;  // pixels, > 0
   bool interpolate = true;     // refinement (c): fill holes so the output is dense
-  bool subpixel = true;        // parabola through the costs at d-1, d, d+1
+  bool subpixel = true;        // equiangular (V) fit through the costs at d-1, d, d+1
   int threads = 2;             // rows are split across this many threads; 1..64
 
   // Throws OptionError naming the field and the value.
