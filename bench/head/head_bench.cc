@@ -53,15 +53,17 @@ const Frame& frame() {
   return f;
 }
 
-void head_search(benchmark::State& state, bool geometry) {
+void head_search(benchmark::State& state, bool geometry, bool photometric) {
   const Frame& f = frame();
   HeadLocatorOptions o;
   o.use_geometry = geometry;
+  o.unreliable_left_px = LocatePipelineOptions::workcell_defaults().disparity.max_disparity;
   const HeadLocator locator(f.scene.rig, o);
+  const cv::Mat right = photometric ? f.scene.right : cv::Mat();
   size_t heads = 0;
   double search_ms = 0;
   for (auto _ : state) {
-    const HeadLocatorResult r = locator.locate(f.scene.left, f.disparity, f.skin);
+    const HeadLocatorResult r = locator.locate(f.scene.left, f.disparity, f.skin, right);
     heads = r.heads.size();
     search_ms += r.timing.search_ms;
     benchmark::DoNotOptimize(heads);
@@ -71,8 +73,10 @@ void head_search(benchmark::State& state, bool geometry) {
   state.counters["admitted_share"] = locator.geometry_admitted_share();
 }
 
-void BM_HeadSearch(benchmark::State& state) { head_search(state, true); }
-void BM_HeadSearchNoGeometry(benchmark::State& state) { head_search(state, false); }
+// As the pipeline runs it: with the right image (the photometric relief fit).
+void BM_HeadSearch(benchmark::State& state) { head_search(state, true, true); }
+void BM_HeadSearchBlockRelief(benchmark::State& state) { head_search(state, true, false); }
+void BM_HeadSearchNoGeometry(benchmark::State& state) { head_search(state, false, true); }
 
 void BM_Locate(benchmark::State& state) {
   const Frame& f = frame();
@@ -106,6 +110,7 @@ void BM_HaarFullFrame(benchmark::State& state) {
 }
 
 BENCHMARK(BM_HeadSearch)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_HeadSearchBlockRelief)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_HeadSearchNoGeometry)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_Locate)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_HaarFullFrame)->Unit(benchmark::kMillisecond)->UseRealTime();

@@ -92,6 +92,12 @@ SurfaceFit fit_disparity_surface(const cv::Mat& left, const cv::Mat& right,
         L.at<float>(px[static_cast<size_t>(i)].y - lroi.y, px[static_cast<size_t>(i)].x - lroi.x);
   }
   cv::Matx66d h;
+  std::vector<double> rs, jac_rx, jac_r, absr;
+  std::vector<int> idx;
+  rs.reserve(static_cast<size_t>(n));
+  jac_rx.reserve(static_cast<size_t>(n));
+  jac_r.reserve(static_cast<size_t>(n));
+  idx.reserve(static_cast<size_t>(n));
   double sigma_robust = 0;
   double wsum = 0, wss = 0;
   int used = 0;
@@ -100,10 +106,10 @@ SurfaceFit fit_disparity_surface(const cv::Mat& left, const cv::Mat& right,
     cv::Vec6d g(0, 0, 0, 0, 0, 0);
     used = 0;
     // Residuals at the current parameters (pixels whose match leaves the right box are skipped).
-    std::vector<double> rs, jac_rx, jac_r;
-    rs.reserve(static_cast<size_t>(n));
-    std::vector<int> idx;
-    idx.reserve(static_cast<size_t>(n));
+    rs.clear();
+    jac_rx.clear();
+    jac_r.clear();
+    idx.clear();
     for (int i = 0; i < n; ++i) {
       const cv::Vec4d& f = phi[static_cast<size_t>(i)];
       double d = 0;
@@ -125,7 +131,7 @@ SurfaceFit fit_disparity_surface(const cv::Mat& left, const cv::Mat& right,
     used = static_cast<int>(rs.size());
     if (used < std::max(16, n / 2)) return fit;
     // Robust scale: 1.4826 median |r|.
-    std::vector<double> absr(rs.size());
+    absr.resize(rs.size());
     for (size_t i = 0; i < rs.size(); ++i) absr[i] = std::abs(rs[i]);
     std::nth_element(absr.begin(), absr.begin() + static_cast<long>(absr.size() / 2), absr.end());
     sigma_robust = std::max(1.4826 * absr[absr.size() / 2], 0.5);

@@ -30,7 +30,7 @@ struct SurfaceFitOptions {
   double smooth_sigma_px = 0;  // Gaussian smoothing of both images before the fit, px; 0..5
                                // (smoothing blurs the small texture of far faces away)
   double huber_k = 1.345;      // Huber threshold in robust standard deviations; > 0
-  int max_pixels = 1500;       // larger pixel sets are subsampled evenly to this many; >= 16
+  int max_pixels = 600;        // larger pixel sets are subsampled evenly to this many; >= 16
   void validate() const;
 };
 
