@@ -220,20 +220,40 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
   if (root["floor_plane"]) c.floor_plane = r.vec<4>(root["floor_plane"], "floor_plane");
 
   const YAML::Node zones = required("zones");
-  if (!zones.IsSequence()) r.fail("zones", zones, "a list of {name, kind, distance_m}");
+  if (!zones.IsSequence()) r.fail("zones", zones, "a list of {name, kind, distance_m or box}");
   if (zones.size() == 0) r.fail("zones", zones, "at least one zone");
   for (std::size_t i = 0; i < zones.size(); ++i) {
     const std::string key = "zones[" + std::to_string(i) + "]";
     const YAML::Node z = zones[i];
-    r.only_keys(z, key, {"name", "kind", "distance_m"});
-    for (const char* k : {"name", "kind", "distance_m"})
+    r.only_keys(z, key, {"name", "kind", "distance_m", "box"});
+    for (const char* k : {"name", "kind"})
       if (!z[k]) throw FileError(file, key + ": missing key '" + k + "'" + r.line_of(z));
+    if (!z["distance_m"] == !z["box"])
+      throw FileError(file, key +
+                                (z["box"] ? ": both 'distance_m' and 'box'"
+                                          : ": missing key 'distance_m' (or 'box')") +
+                                r.line_of(z) +
+                                "; expected one of them: a disc (distance_m) or a box");
     Zone zone;
     zone.name = r.text(z["name"], key + ".name");
     zone.kind = parse_kind(r, z["kind"], key + ".kind");
-    zone.distance_m = r.number(z["distance_m"], key + ".distance_m");
-    if (zone.distance_m <= 0)
-      r.fail(key + ".distance_m", z["distance_m"], "a positive distance in metres");
+    if (z["distance_m"]) {
+      zone.distance_m = r.number(z["distance_m"], key + ".distance_m");
+      if (zone.distance_m <= 0)
+        r.fail(key + ".distance_m", z["distance_m"], "a positive distance in metres");
+    } else {
+      const YAML::Node b = z["box"];
+      r.only_keys(b, key + ".box", {"x", "y"});
+      for (const char* k : {"x", "y"})
+        if (!b[k])
+          throw FileError(file, key + ".box: missing key '" + k + "'" + r.line_of(b) +
+                                    "; expected {x: [min, max], y: [min, max]} in metres");
+      const cv::Vec2d x = r.vec<2>(b["x"], key + ".box.x");
+      const cv::Vec2d y = r.vec<2>(b["y"], key + ".box.y");
+      if (!(x[0] < x[1])) r.fail(key + ".box.x", b["x"], "[min, max] with min < max, metres");
+      if (!(y[0] < y[1])) r.fail(key + ".box.y", b["y"], "[min, max] with min < max, metres");
+      zone.box = FloorBox{x[0], x[1], y[0], y[1]};
+    }
     c.zones.push_back(zone);
   }
   if (root["hold_time_s"])

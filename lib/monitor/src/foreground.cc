@@ -245,6 +245,8 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
       blob.volume_m3 += cell_area * cell.max_height;
       blob.max_height_m = std::max(blob.max_height_m, cell.max_height);
       sum += cell.sum;
+      const cv::Vec3d mean = cell.sum / static_cast<double>(cell.points);
+      blob.footprint_left.push_back(mean - height_above_floor(mean, floor) * n);
       if (cell.nearest_distance < blob.nearest_distance_m) {
         blob.nearest_distance_m = cell.nearest_distance;
         blob.nearest_left = cell.nearest;

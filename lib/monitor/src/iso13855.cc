@@ -41,9 +41,10 @@ std::string describe_iso13855(const MonitorConfig& config) {
      << " m\n";
   for (const Zone& z : config.zones) {
     if (z.kind != ZoneKind::kStop) continue;
-    const bool ok = z.distance_m * 1000.0 >= r.s_mm;
-    os << "  stop zone '" << z.name << "': distance_m " << std::setprecision(3) << z.distance_m
-       << " m " << (ok ? ">=" : "<") << " S " << r.s_mm / 1000.0
+    const double reach_m = zone_reach_m(z);
+    const bool ok = reach_m * 1000.0 >= r.s_mm;
+    os << "  stop zone '" << z.name << "': " << (z.box ? "nearest box side " : "distance_m ")
+       << std::setprecision(3) << reach_m << " m " << (ok ? ">=" : "<") << " S " << r.s_mm / 1000.0
        << " m: " << (ok ? "OK" : "TOO SMALL (enlarge it or shorten T)") << "\n";
   }
   os << "headloc is not a certified safety device; see docs/safety.md.\n";

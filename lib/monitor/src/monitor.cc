@@ -1,6 +1,7 @@
 #include "headloc/monitor/monitor.h"
 
 #include <algorithm>
+#include <cmath>
 #include <iomanip>
 #include <sstream>
 
@@ -15,6 +16,7 @@ Monitor::Monitor(const MonitorConfig& config, const Rig& rig,
     : config_(config),
       rig_(rig),
       floor_(resolve_floor_plane(config, rig.floor_plane)),
+      floor_frame_(floor_, config.hazard_left),
       background_(std::move(background)),
       faults_(config.faults),
       tracker_(config.tracking),
@@ -68,6 +70,7 @@ MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perc
       p.track_id = k >= 0 ? tracker_.tracks()[k].id : 0;
       if (k >= 0) measured[k] = 1;
       p.p_left = measurements[m];
+      p.box = perception->heads[m].box;
       p.distance_m = floor_distance(config_.hazard_left, p.p_left, floor_);
       out.people.push_back(p);
     }
@@ -93,6 +96,7 @@ MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perc
           p.from_head = false;
           p.p_left = b.nearest_left;
           p.distance_m = b.nearest_distance_m;
+          p.footprint_left = b.footprint_left;
           out.people.push_back(p);
         }
       } catch (const Error& e) {
@@ -102,8 +106,20 @@ MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perc
   }
   // Zones.
   std::string reason;
+  // A foreground blob is in a disc zone if its point nearest the hazard is. A box zone is checked
+  // against every cell of its footprint: a cell is a square of cell_m around its point (in a basis
+  // of its own), so it touches the box if its point is within half a diagonal of it.
+  const double cell_margin_m = config_.presence.cell_m * std::sqrt(0.5);
   for (PersonStatus& p : out.people) {
-    const ZoneVerdict v = classify_distance(config_.zones, p.distance_m);
+    ZoneVerdict v = classify_floor_point(config_.zones, floor_frame_.to_floor(p.p_left));
+    for (const Zone& z : config_.zones) {
+      if (!z.box || strictness(state_of(z.kind)) <= strictness(v.state)) continue;
+      for (const cv::Vec3d& c : p.footprint_left)
+        if (zone_contains(z, floor_frame_.to_floor(c), cell_margin_m)) {
+          v = {state_of(z.kind), &z};
+          break;
+        }
+    }
     if (v.zone) p.zone = v.zone->name;
     if (!out.nearest_m || p.distance_m < *out.nearest_m) out.nearest_m = p.distance_m;
     if (strictness(v.state) > strictness(out.zone_demand) || (v.zone && reason.empty())) {
@@ -114,8 +130,7 @@ MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perc
         os << "track " << p.track_id << (p.coasting ? " (predicted)" : "");
       else
         os << "person-sized foreground volume";
-      os << " at " << p.distance_m << " m in zone '" << v.zone->name << "' ("
-         << to_string(v.zone->kind) << ", " << v.zone->distance_m << " m)";
+      os << " at " << p.distance_m << " m in zone " << *v.zone;
       reason = os.str();
     }
   }

@@ -9,6 +9,8 @@
 //     - {name: approach, kind: warning, distance_m: 2.6}
 //     - {name: near, kind: slow, distance_m: 1.8}
 //     - {name: danger, kind: stop, distance_m: 1.0}
+//     # or a box in the hazard's floor frame (zones.h): {name: danger, kind: stop,
+//     #                                                  box: {x: [-0.8, 0.8], y: [-0.5, 0.9]}}
 //   hold_time_s: 1.0
 //   restart_interlock: true
 //   faults: {frame_deadline_ms: 250, ...}     # FaultOptions

@@ -74,6 +74,9 @@ struct ForegroundBlob {
   double volume_m3 = 0;
   double max_height_m = 0;  // above the floor
   int cells = 0;
+  // Its occupied cells: the floor projection of each cell's mean point, metres, left rectified
+  // frame (for box zones and the live view; a cell is a square of cell_m around it).
+  std::vector<cv::Vec3d> footprint_left;
   int points = 0;
 };
 

@@ -25,6 +25,9 @@ struct PersonStatus {
   bool from_head = true;       // false: a person-sized foreground volume
   bool coasting = false;       // the track missed this frame; its prediction is used
   std::string zone;            // the zone it is in, empty if none
+  cv::Rect box;                // head box, left rectified pixels (empty: coasting or foreground)
+  // Foreground only: the blob's occupied floor cells (ForegroundBlob::footprint_left).
+  std::vector<cv::Vec3d> footprint_left;
 };
 
 struct MonitorStep {
@@ -64,6 +67,8 @@ class Monitor {
   SafetyState state() const { return machine_.state(); }
   const KalmanTracker& tracker() const { return tracker_; }
   const cv::Vec4d& floor_plane() const { return floor_; }
+  const FloorFrame& floor_frame() const { return floor_frame_; }
+  const Rig& rig() const { return rig_; }
   const MonitorConfig& config() const { return config_; }
 
  private:
@@ -72,6 +77,7 @@ class Monitor {
   MonitorConfig config_;
   Rig rig_;
   cv::Vec4d floor_;
+  FloorFrame floor_frame_;
   std::optional<BackgroundModel> background_;
   FrameFaultDetector faults_;
   KalmanTracker tracker_;
