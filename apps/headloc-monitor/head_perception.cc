@@ -33,6 +33,7 @@ PerceptionResult HeadPerception::process(const StereoFrame& frame, const SearchP
   require_same_shape(frame.left, frame.right, "the stereo pair " + frame.name);
   require_image_size(rig_, frame.left.size(), "frame " + frame.name);
   rectifier_.rectify(frame.left, frame.right, left_rect_, right_rect_);
+  out.left_rectified = left_rect_;  // shares the buffer: valid until the next frame
   out.stage_ms.emplace_back("rectify", watch.elapsed_ms());
   watch.restart();
   const DisparityResult& d = disparity_.compute(left_rect_, right_rect_);

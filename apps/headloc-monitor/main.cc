@@ -15,7 +15,9 @@ namespace {
 constexpr const char* kUsage =
     "headloc-monitor --config C (--replay DIR [--replay-rate FPS|max] | --left-device /dev/videoN "
     "--right-device /dev/videoM) [--learn-background] [--status-log F] [--events F] "
-    "[--record DIR] [--print-iso13855]";
+    "[--record DIR] [--print-iso13855] [--view window] [--view-port N [--view-bind ADDR]] "
+    "[--exit-on-camera-loss]\n"
+    "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now";
 
 headloc::PixelFormat parse_format(const std::string& s) {
   if (s == "mjpeg") return headloc::PixelFormat::kMjpeg;
@@ -28,20 +30,29 @@ headloc::PixelFormat parse_format(const std::string& s) {
 int main(int argc, char** argv) {
   namespace po = boost::program_options;
   using namespace headloc;
-  // SIGINT/SIGTERM are taken by a thread with sigwait (no global flag): blocked here, before any
-  // thread starts, so that every thread inherits the mask.
+  // SIGINT/SIGTERM/SIGUSR1 are taken by a thread with sigwait (no global flag): blocked here,
+  // before any thread starts, so that every thread inherits the mask.
   sigset_t signals;
   sigemptyset(&signals);
   sigaddset(&signals, SIGINT);
   sigaddset(&signals, SIGTERM);
+  sigaddset(&signals, SIGUSR1);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   std::atomic<bool> stop{false};
+  std::atomic<bool> metrics_request{false};
   std::thread signal_thread([&] {
-    int sig = 0;
-    sigwait(&signals, &sig);
-    stop = true;
+    while (true) {
+      int sig = 0;
+      if (sigwait(&signals, &sig) != 0) continue;
+      if (sig == SIGUSR1) {
+        metrics_request = true;  // the run loop writes a metrics event at its next step
+        continue;
+      }
+      stop = true;
+      return;
+    }
   });
-  signal_thread.detach();  // lives until the process ends; it only sets stop
+  signal_thread.detach();  // lives until the process ends; it only sets the two flags
 
   try {
     MonitorAppOptions o;
@@ -71,7 +82,16 @@ int main(int argc, char** argv) {
         "metrics-period", po::value<double>(&o.metrics_period_s)->default_value(10),
         "seconds between metrics events")(
         "print-iso13855", po::bool_switch(&o.print_iso13855),
-        "print the ISO 13855 minimum distance derivation and exit");
+        "print the ISO 13855 minimum distance derivation and exit")(
+        "view", po::value<std::string>(&o.view)->default_value("none"),
+        "live view: none, or window (an OpenCV window; needs a display)")(
+        "view-port", po::value<int>(&o.view_port)->default_value(-1),
+        "serve the live view (MJPEG) and /metrics over HTTP on this port (0: any free port; "
+        "-1: off)")("view-bind", po::value<std::string>(&o.view_bind)->default_value("127.0.0.1"),
+                    "the HTTP server's IPv4 address (127.0.0.1: this machine only)")(
+        "exit-on-camera-loss", po::bool_switch(&o.exit_on_camera_loss),
+        "end with exit status 2 when a camera is lost (for a service manager's restart) instead "
+        "of FAULT and reopening it in the process");
     po::variables_map vm;
     if (!app::parse_command_line(argc, argv, desc, vm, kUsage)) return 0;
     o.config = vm["config"].as<std::string>();
@@ -81,7 +101,7 @@ int main(int argc, char** argv) {
     if (vm.count("record")) o.record = vm["record"].as<std::string>();
     o.replay_rate_fps = parse_replay_rate(rate);
     o.cameras.camera.format = parse_format(format);
-    return run_monitor_app(o, std::cout, &stop);
+    return run_monitor_app(o, std::cout, &stop, &metrics_request);
   } catch (const headloc::Error& e) {
     std::cerr << "headloc-monitor: error: " << e.what() << "\n";
     return 1;

@@ -9,6 +9,8 @@
 #include "headloc/io/replay.h"
 #include "headloc/monitor/config.h"
 #include "headloc/monitor/iso13855.h"
+#include "headloc/monitor/live_view.h"
+#include "headloc/monitor/view_server.h"
 #include "headloc/skin/skin_model.h"
 
 namespace headloc {
@@ -35,6 +37,15 @@ void MonitorAppOptions::validate() const {
                  std::to_string(replay_rate_fps), "'max' or (0, 1000] fps");
   require_option(metrics_period_s > 0, "--metrics-period", std::to_string(metrics_period_s),
                  "> 0 seconds");
+  require_option(view == "none" || view == "window", "--view", view, "none or window");
+  require_option(view_port >= -1 && view_port <= 65535, "--view-port", std::to_string(view_port),
+                 "1 to 65535 (0: any free port)");
+  if (view_port >= 0) {
+    ViewServerOptions vo;
+    vo.bind_address = view_bind;
+    vo.port = view_port;
+    vo.validate();
+  }
 }
 
 namespace {
@@ -52,6 +63,9 @@ void print_summary(const RunSummary& s, std::ostream& out) {
   out << std::fixed << std::setprecision(2);
   out << "frames " << s.frames << " (" << s.end_reason << "), final state "
       << to_string(s.final_state) << ", state changes " << s.state_changes << "\n";
+  if (s.camera_losses)
+    out << "camera lost " << s.camera_losses << " times, reopened " << s.camera_recoveries
+        << " times\n";
   out << "source: " << s.source << "; mailbox dropped " << s.mailbox_dropped << ", timeouts "
       << s.timeouts << ", watchdog trips " << s.watchdog_trips << "\n";
   out << "processing ms: median " << s.processing.median_ms << ", p99 " << s.processing.p99_ms
@@ -62,7 +76,8 @@ void print_summary(const RunSummary& s, std::ostream& out) {
 
 }  // namespace
 
-int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::atomic<bool>* stop) {
+int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::atomic<bool>* stop,
+                    std::atomic<bool>* metrics_request) {
   o.validate();
   const MonitorConfig config = read_monitor_config(o.config);
   if (o.print_iso13855) {
@@ -143,12 +158,40 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
     outputs.recorder = (recorder = std::make_unique<ReplayRecorder>(o.record)).get();
     recorder->copy_rig(config.rig);
   }
+  RunMetrics metrics;
+  outputs.metrics = &metrics;
+  std::unique_ptr<LiveView> view;
+  std::unique_ptr<ViewServer> server;
+  if (o.view == "window" || o.view_port >= 0) {
+    LiveViewOptions lo;
+    lo.window = o.view == "window";
+    view = std::make_unique<LiveView>(live_view_geometry(monitor), lo);
+    outputs.view = view.get();
+  }
+  if (o.view_port >= 0) {
+    ViewServerOptions vo;
+    vo.bind_address = o.view_bind;
+    vo.port = o.view_port;
+    ViewServerContent content;
+    content.metrics_json = [&metrics] { return metrics_json(metrics.snapshot()); };
+    content.state = [&metrics] { return std::string(to_string(metrics.snapshot().state)); };
+    server = std::make_unique<ViewServer>(vo, view.get(), content);
+    out << "live view: http://" << o.view_bind << ":" << server->port()
+        << "/ (stream /stream.mjpg, snapshot /snapshot.jpg, metrics /metrics)" << std::endl;
+  }
   RunOptions ro;
   ro.lossless = !o.replay.empty() && o.replay_rate_fps == 0;
   ro.max_frames = o.max_frames;
   ro.metrics_period_s = o.metrics_period_s;
   ro.stop = stop;
+  ro.metrics_request = metrics_request;
+  if (o.replay.empty() && !o.exit_on_camera_loss)
+    ro.reopen_source = [&o]() -> std::unique_ptr<FrameSource> {
+      return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
+    };
   const RunSummary summary = run_monitor(monitor, *source, perception, outputs, ro);
+  if (server) server->stop();
+  if (view) view->stop();
   print_summary(summary, out);
   return summary.camera_lost ? 2 : 0;
 }

@@ -25,13 +25,21 @@ struct MonitorAppOptions {
   std::filesystem::path record;           // write the captured frames as a replay folder
   std::uint64_t max_frames = 0;           // 0 = no limit
   double metrics_period_s = 10;           // metrics event period, seconds
+  std::string view = "none";              // live view: "none" or "window" (HighGUI)
+  int view_port = -1;                     // MJPEG/metrics HTTP server port; -1 off, 0 any free
+  std::string view_bind = "127.0.0.1";    // the HTTP server's IPv4 address
+  bool exit_on_camera_loss = false;       // a lost camera ends the run (exit 2) instead of
+                                          // FAULT and reopening in the process
   // Throws OptionError naming the option: exactly one source, both devices, and so on.
   void validate() const;
 };
 
 // Runs the monitor (or learns the background, or prints ISO 13855). Messages for the user go to
-// out; returns the process exit status (0, or 2 when a camera was lost). Throws Error on bad input.
+// out; returns the process exit status (0, or 2 when a camera was lost with
+// exit_on_camera_loss). Throws Error on bad input. stop ends the run; metrics_request (SIGUSR1)
+// asks for a metrics event now.
 int run_monitor_app(const MonitorAppOptions& options, std::ostream& out,
-                    const std::atomic<bool>* stop = nullptr);
+                    const std::atomic<bool>* stop = nullptr,
+                    std::atomic<bool>* metrics_request = nullptr);
 
 }  // namespace headloc

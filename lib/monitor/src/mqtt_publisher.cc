@@ -117,12 +117,18 @@ void MqttPublisher::publish_state(const std::string& json) {
   if (connected_) publish_retained_state();
 }
 
-void MqttPublisher::publish_event(const std::string& json) {
+void MqttPublisher::publish_event(const std::string& json) { publish_unretained("/event", json); }
+
+void MqttPublisher::publish_metrics(const std::string& json) {
+  publish_unretained("/metrics", json);
+}
+
+void MqttPublisher::publish_unretained(const char* suffix, const std::string& json) {
   if (!connected_) {
     ++dropped_;
     return;
   }
-  const std::string topic = options_.topic_prefix + "/event";
+  const std::string topic = options_.topic_prefix + suffix;
   if (mosquitto_publish(mosq_, nullptr, topic.c_str(), static_cast<int>(json.size()), json.data(),
                         options_.qos, false) == MOSQ_ERR_SUCCESS)
     ++published_;

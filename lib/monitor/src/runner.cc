@@ -6,9 +6,11 @@
 #include <limits>
 #include <mutex>
 #include <thread>
+#include <utility>
 
 #include "headloc/core/error.h"
 #include "headloc/core/timer.h"
+#include "headloc/monitor/live_view.h"
 
 namespace headloc {
 
@@ -60,23 +62,15 @@ class Mailbox {
   std::uint64_t overwritten_ = 0;
 };
 
-double percentile(std::vector<double>& v, double q) {
-  if (v.empty()) return 0;
-  const auto k = static_cast<std::size_t>(std::min<double>(
-      static_cast<double>(v.size() - 1), std::ceil(q * static_cast<double>(v.size())) - 1));
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(k), v.end());
-  return v[k];
-}
-
 }  // namespace
 
-LatencyStats latency_stats(std::vector<double> v) {
-  LatencyStats s;
-  if (v.empty()) return s;
-  s.max_ms = *std::max_element(v.begin(), v.end());
-  s.median_ms = percentile(v, 0.5);
-  s.p99_ms = percentile(v, 0.99);
-  return s;
+void RunOptions::validate() const {
+  require_option(metrics_period_s > 0, "metrics_period_s", std::to_string(metrics_period_s),
+                 "> 0 seconds");
+  require_option(reopen_max_s <= 3600 && reopen_min_s > 0 && reopen_min_s <= reopen_max_s,
+                 "reopen_min_s", std::to_string(reopen_min_s) + " (max " +
+                                     std::to_string(reopen_max_s) + ")",
+                 "0 < reopen_min_s <= reopen_max_s <= 3600 seconds");
 }
 
 std::string mqtt_state_json(const MonitorStep& step) {
@@ -86,10 +80,77 @@ std::string mqtt_state_json(const MonitorStep& step) {
          ", \"t\": " + json_number(step.t_s) + "}";
 }
 
-RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline& perception,
+namespace {
+
+// What the capture thread tells the processing thread about the source (lost, reopened), and the
+// source's statistics (the capture thread owns the source: nobody else calls it).
+class SourceWatch {
+ public:
+  void set_stats(const SourceStats& s) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stats_ = s;
+  }
+  SourceStats stats() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return stats_;
+  }
+  void lost(const std::string& reason) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    health_.lost = true;
+    ++health_.losses;
+    health_.reason = reason;
+  }
+  // An event (name, JSON fields) for the processing thread to log.
+  void event(std::string name, std::string fields) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    events_.emplace_back(std::move(name), std::move(fields));
+  }
+  void reopen_failed() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++health_.reopen_failures;
+  }
+  void recovered() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    health_.lost = false;
+    ++health_.recoveries;
+  }
+  CameraHealth health() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return health_;
+  }
+  std::vector<std::pair<std::string, std::string>> take_events() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return std::exchange(events_, {});
+  }
+
+ private:
+  mutable std::mutex mutex_;
+  SourceStats stats_;
+  CameraHealth health_;
+  std::vector<std::pair<std::string, std::string>> events_;
+};
+
+SourceStats operator+(SourceStats a, const SourceStats& b) {
+  a.delivered += b.delivered;
+  a.dropped += b.dropped;
+  a.unpaired += b.unpaired;
+  a.driver_dropped += b.driver_dropped;
+  return a;
+}
+
+// Sleeps up to seconds, waking early when stop is set.
+void sleep_unless(const std::atomic<bool>& stop, double seconds) {
+  const auto end = Clock::now() + std::chrono::duration<double>(seconds);
+  while (!stop && Clock::now() < end)
+    std::this_thread::sleep_for(std::min<Clock::duration>(
+        std::chrono::milliseconds(20), std::chrono::duration_cast<Clock::duration>(end - Clock::now())));
+}
+
+}  // namespace
+
+RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPipeline& perception,
                        const MonitorOutputs& out, const RunOptions& options) {
-  require_option(options.metrics_period_s > 0, "metrics_period_s",
-                 std::to_string(options.metrics_period_s), "> 0 seconds");
+  options.validate();
   RunSummary summary;
   const Stopwatch wall;
   const FaultOptions& fault_options = monitor.config().faults;
@@ -98,6 +159,10 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
   std::atomic<bool> stop_capture{false};
   Mailbox mailbox(options.lossless);
   std::mutex log_mutex;  // the event log is shared with the watchdog
+  RunMetrics own_metrics;
+  RunMetrics& metrics = out.metrics ? *out.metrics : own_metrics;
+  SourceWatch watch_source;
+  watch_source.set_stats(first_source.stats());
 
   auto log_event = [&](double t, const std::string& event, const std::string& fields) {
     std::lock_guard<std::mutex> lock(log_mutex);
@@ -107,19 +172,23 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
                               (fields.empty() ? "" : ", " + fields) + "}");
   };
   log_event(0, "start",
-            "\"source\": " + json_string(source.describe()) +
+            "\"source\": " + json_string(first_source.describe()) +
                 ", \"pipeline\": " + json_string(perception.describe()));
 
-  // Capture thread.
+  // Capture thread: it alone calls the source (and replaces it after a loss).
   std::thread capture([&] {
+    FrameSource* source = &first_source;
+    std::unique_ptr<FrameSource> reopened;
+    SourceStats retired;  // statistics of the sources lost before this one
     while (!stop_capture) {
       FrameRead r;
       try {
-        r = source.read(std::chrono::milliseconds(100));
+        r = source->read(std::chrono::milliseconds(100));
       } catch (const std::exception& e) {
         r.status = ReadStatus::kLost;
         r.message = e.what();
       }
+      watch_source.set_stats(retired + source->stats());
       if (r.status == ReadStatus::kTimeout) continue;
       if (r.status == ReadStatus::kFrame && out.recorder) {
         try {
@@ -128,9 +197,42 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
           // A full disk must not stop the monitor; the recording simply ends.
         }
       }
-      const bool last = r.status != ReadStatus::kFrame;
+      const bool lost = r.status == ReadStatus::kLost;
+      const bool last = r.status == ReadStatus::kEnd || (lost && !options.reopen_source);
+      if (lost) watch_source.lost(r.message);
       if (!mailbox.put(std::move(r), stop_capture) || last) break;
+      if (!lost) continue;
+      // Reopen with backoff until the source is back or the run stops.
+      const auto lost_at = Clock::now();
+      double delay = options.reopen_min_s;
+      for (std::uint64_t attempt = 1; !stop_capture; ++attempt) {
+        sleep_unless(stop_capture, delay);
+        if (stop_capture) break;
+        try {
+          std::unique_ptr<FrameSource> fresh = options.reopen_source();
+          retired = retired + source->stats();
+          reopened = std::move(fresh);  // the old source (if reopened before) is closed here
+          source = reopened.get();
+          watch_source.set_stats(retired + source->stats());
+          watch_source.recovered();
+          watch_source.event(
+              "camera_recovered",
+              "\"attempts\": " + std::to_string(attempt) + ", \"after_s\": " +
+                  json_number(std::chrono::duration<double>(Clock::now() - lost_at).count(), 2) +
+                  ", \"source\": " + json_string(source->describe()));
+          break;
+        } catch (const std::exception& e) {
+          watch_source.reopen_failed();
+          delay = std::min(2 * delay, options.reopen_max_s);
+          if ((attempt & (attempt - 1)) == 0)  // 1, 2, 4, 8, ...: bounded log for long outages
+            watch_source.event("camera_reopen_failed",
+                               "\"attempt\": " + std::to_string(attempt) + ", \"error\": " +
+                                   json_string(e.what()) + ", \"next_retry_s\": " +
+                                   json_number(delay, 2));
+        }
+      }
     }
+    watch_source.set_stats(retired + source->stats());
   });
 
   // Watchdog thread: the pipeline must report within watchdog_ms.
@@ -153,6 +255,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
       if (silent > limit_ns && !tripped) {
         tripped = true;
         ++trips;
+        metrics.set_watchdog_trips(trips);
         const auto bit = static_cast<std::uint32_t>(FaultCode::kWatchdog);
         if (out.modbus) out.modbus->force_fault(bit);
         if (out.mqtt)
@@ -195,11 +298,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
     if (frame && out.status_log) out.status_log->write(status_line(step));
     {
       std::lock_guard<std::mutex> lock(log_mutex);
-      if (out.events) {
-        const std::size_t before = out.events->lines();
-        out.events->log_step(step);
-        (void)before;
-      }
+      if (out.events) out.events->log_step(step);
     }
     if (out.mqtt && step.transition)
       out.mqtt->publish_event(
@@ -213,6 +312,24 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
     if (options.on_step) options.on_step(step, frame);
   };
 
+  // The metrics event (periodic, or requested): the legacy period fields, then the snapshot.
+  auto log_metrics = [&](double t, bool requested) {
+    metrics.set_drops(mailbox.overwritten(), watch_source.stats(), summary.timeouts);
+    metrics.set_camera(watch_source.health());
+    const MetricsSnapshot m = metrics.snapshot();
+    const LatencyStats s = latency_stats(period_processing);
+    const std::string fields =
+        std::string("\"requested\": ") + (requested ? "true" : "false") +
+        ", \"period_frames\": " + std::to_string(period_frames) +
+        ", \"processing_median_ms\": " + json_number(s.median_ms, 2) +
+        ", \"processing_p99_ms\": " + json_number(s.p99_ms, 2) +
+        ", \"source_dropped\": " + std::to_string(m.source.dropped) +
+        ", \"mailbox_dropped\": " + std::to_string(m.mailbox_dropped) + ", " +
+        metrics_json_fields(m);
+    log_event(t, "metrics", fields);
+    if (out.mqtt) out.mqtt->publish_metrics(metrics_json(m));
+  };
+
   while (true) {
     if (options.stop && *options.stop) {
       summary.end_reason = "stopped";
@@ -222,15 +339,25 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
       summary.end_reason = "frame limit";
       break;
     }
+    for (const auto& [event, fields] : watch_source.take_events()) log_event(last_t, event, fields);
+    if (options.metrics_request && options.metrics_request->exchange(false))
+      log_metrics(last_t, true);
     if (out.modbus && out.modbus->take_reset_request()) monitor.request_reset();
     std::optional<FrameRead> item = mailbox.take(deadline);
     if (!item) {
       ++summary.timeouts;
       last_t += fault_options.frame_deadline_ms / 1000.0;
-      const MonitorStep step = monitor.step_without_frame(
-          {{FaultCode::kFrameStale, "no frame for " + std::to_string(deadline.count()) + " ms"}},
-          last_t, "");
+      const CameraHealth camera = watch_source.health();
+      const Fault fault =
+          camera.lost
+              ? Fault{FaultCode::kCameraLost,
+                      camera.reason + " (reopening, " + std::to_string(camera.reopen_failures) +
+                          " failed attempts)"}
+              : Fault{FaultCode::kFrameStale,
+                      "no frame for " + std::to_string(deadline.count()) + " ms"};
+      const MonitorStep step = monitor.step_without_frame({fault}, last_t, "");
       publish(step, nullptr);
+      metrics.record_step(step);
       continue;
     }
     if (item->status == ReadStatus::kEnd) {
@@ -238,15 +365,23 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
       break;
     }
     if (item->status == ReadStatus::kLost) {
-      summary.camera_lost = true;
-      summary.end_reason = "camera lost: " + item->message;
+      ++summary.camera_losses;
+      log_event(last_t, "camera_lost",
+                "\"reason\": " + json_string(item->message) +
+                    ", \"reopen\": " + (options.reopen_source ? "true" : "false"));
       const MonitorStep step =
           monitor.step_without_frame({{FaultCode::kCameraLost, item->message}}, last_t, "");
       publish(step, nullptr);
+      metrics.record_step(step);
+      if (options.reopen_source) continue;
+      summary.camera_lost = true;
+      summary.end_reason = "camera lost: " + item->message;
       break;
     }
     const StereoFrame& frame = item->frame;
     Stopwatch watch;
+    FrameTiming timing;
+    timing.capture_to_processing_ms = static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6;
     const double t = monitor_time(&frame);
     last_t = t;
     const SearchPlan plan = monitor.plan_search(t);
@@ -260,24 +395,29 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
     const MonitorStep step =
         monitor.step(frame, result ? &*result : nullptr, error, steady_now_ns(), t);
     const double ms = watch.elapsed_ms();
+    Stopwatch outputs_watch;
     publish(step, &frame);
-    response_ms.push_back(static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6);
+    timing.outputs_ms = outputs_watch.elapsed_ms();
+    timing.response_ms = static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6;
+    timing.processing_ms = ms;
+    timing.monitor_ms = step.monitor_ms;
+    if (result) {
+      timing.perception_ms = result->time_ms;
+      timing.stages = result->stage_ms;
+    }
+    metrics.record_frame(step, timing);
+    if (out.view && out.view->wants_frames()) {
+      const bool rectified = result && !result->left_rectified.empty();
+      out.view->submit(step, rectified ? result->left_rectified : frame.left, rectified,
+                       timing.response_ms);
+    }
+    response_ms.push_back(timing.response_ms);
     processing_ms.push_back(ms);
     period_processing.push_back(ms);
     ++period_frames;
     ++summary.frames;
     if (t >= next_metrics_t) {
-      const LatencyStats s = latency_stats(period_processing);
-      const SourceStats src = source.stats();
-      log_event(t, "metrics",
-                "\"frames\": " + std::to_string(summary.frames) +
-                    ", \"period_frames\": " + std::to_string(period_frames) + ", \"fps\": " +
-                    json_number(static_cast<double>(period_frames) / options.metrics_period_s, 1) +
-                    ", \"processing_median_ms\": " + json_number(s.median_ms, 2) +
-                    ", \"processing_p99_ms\": " + json_number(s.p99_ms, 2) +
-                    ", \"response_max_ms\": " + json_number(latency_stats(response_ms).max_ms, 2) +
-                    ", \"source_dropped\": " + std::to_string(src.dropped) +
-                    ", \"mailbox_dropped\": " + std::to_string(mailbox.overwritten()));
+      log_metrics(t, false);
       period_processing.clear();
       period_frames = 0;
       next_metrics_t = t + options.metrics_period_s;
@@ -292,19 +432,25 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& source, PerceptionPipeline
   }
   watchdog_wake.notify_all();
   watchdog.join();
+  for (const auto& [event, fields] : watch_source.take_events()) log_event(last_t, event, fields);
 
   summary.mailbox_dropped = mailbox.overwritten();
-  summary.source = source.stats();
+  summary.source = watch_source.stats();
+  summary.camera_recoveries = watch_source.health().recoveries;
   summary.final_state = monitor.state();
   summary.watchdog_trips = trips;
   summary.processing = latency_stats(processing_ms);
   summary.response = latency_stats(response_ms);
   summary.wall_s = wall.elapsed_ms() / 1000.0;
+  metrics.set_drops(summary.mailbox_dropped, summary.source, summary.timeouts);
+  metrics.set_camera(watch_source.health());
   log_event(last_t, "stop",
             "\"reason\": " + json_string(summary.end_reason) +
                 ", \"frames\": " + std::to_string(summary.frames) +
                 ", \"source_dropped\": " + std::to_string(summary.source.dropped) +
                 ", \"mailbox_dropped\": " + std::to_string(summary.mailbox_dropped) +
+                ", \"camera_losses\": " + std::to_string(summary.camera_losses) +
+                ", \"camera_recoveries\": " + std::to_string(summary.camera_recoveries) +
                 ", \"processing_median_ms\": " + json_number(summary.processing.median_ms, 2) +
                 ", \"processing_p99_ms\": " + json_number(summary.processing.p99_ms, 2));
   return summary;

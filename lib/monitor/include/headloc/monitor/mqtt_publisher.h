@@ -4,6 +4,7 @@
 //   <prefix>/state   retained, QoS from the config: {"state": "STOP", "nearest_m": 0.84,
 //                    "faults": [...], "t": 12.3, "frame": "0042"}; republished on every reconnect
 //   <prefix>/event   the event log's lines (state changes, faults, tracks), not retained
+//   <prefix>/metrics the metrics (metrics.h) every metrics period and on request, not retained
 //   <prefix>/online  retained "true"; the broker publishes the will "false" if the monitor dies
 //
 // The network runs on the publisher's own thread: publish() only queues and never blocks the
@@ -37,6 +38,8 @@ class MqttPublisher {
   void publish_state(const std::string& json);
   // Publishes an event (a JSON object); dropped and counted while disconnected.
   void publish_event(const std::string& json);
+  // Publishes a metrics object on <prefix>/metrics; dropped and counted while disconnected.
+  void publish_metrics(const std::string& json);
 
   bool connected() const { return connected_; }
   std::uint64_t connects() const { return connects_; }  // successful connections so far
@@ -48,6 +51,7 @@ class MqttPublisher {
   static void on_connect(struct mosquitto* m, void* self, int rc);
   static void on_disconnect(struct mosquitto* m, void* self, int rc);
   void publish_retained_state();
+  void publish_unretained(const char* suffix, const std::string& json);
   void network_loop();
 
   MqttOptions options_;

@@ -31,6 +31,9 @@ struct PerceptionResult {
   cv::Mat disparity;
   // Share of valid disparities in [0, 1]; nullopt if the pipeline makes no disparity.
   std::optional<double> disparity_coverage;
+  // The left rectified image, if the pipeline makes one (for the live view). It may share the
+  // pipeline's buffer: valid until the next process() call.
+  cv::Mat left_rectified;
   std::vector<std::pair<std::string, double>> stage_ms;  // per-stage latency
   double time_ms = 0;                                    // whole pipeline
 };

@@ -1,6 +1,13 @@
 // The monitor's run loop: capture on its own thread, processing on the caller's, a watchdog on a
 // third; outputs (status log, event log, MQTT, Modbus) fed after every step.
 //
+// A lost camera (ReadStatus::kLost) is FAULT at the next step (camera_lost, with the reason). With
+// RunOptions::reopen_source the run goes on: the outputs keep being fed (FAULT, camera_lost) while
+// the capture thread reopens the source with backoff (reopen_min_s doubling to reopen_max_s);
+// frames flow again once it is back, and the state machine clears the FAULT only the way it
+// allows (hold time, restart interlock). Events: camera_lost, camera_reopen_failed (attempts 1, 2,
+// 4, 8, ...), camera_recovered. Without reopen_source the run ends ("camera lost: ...").
+//
 // Capture never waits for processing on live sources: a one-slot mailbox holds the newest pair and
 // a pair overwritten before processing took it is counted as dropped (the newest pair wins when
 // processing is late). For --replay-rate max the mailbox is lossless instead (capture waits), so
@@ -13,6 +20,7 @@
 #include <atomic>
 #include <filesystem>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -20,12 +28,15 @@
 #include "headloc/io/frame_source.h"
 #include "headloc/io/replay.h"
 #include "headloc/monitor/event_log.h"
+#include "headloc/monitor/metrics.h"
 #include "headloc/monitor/modbus_server.h"
 #include "headloc/monitor/monitor.h"
 #include "headloc/monitor/mqtt_publisher.h"
 #include "headloc/monitor/perception.h"
 
 namespace headloc {
+
+class LiveView;
 
 // Where the run loop reports. Every pointer may be null (that output is off).
 struct MonitorOutputs {
@@ -34,6 +45,8 @@ struct MonitorOutputs {
   MqttPublisher* mqtt = nullptr;
   ModbusServer* modbus = nullptr;
   ReplayRecorder* recorder = nullptr;  // written from the capture thread
+  RunMetrics* metrics = nullptr;       // updated every step (others may read it); null: a private one
+  LiveView* view = nullptr;            // handed each processed frame while it has a viewer
 };
 
 struct RunOptions {
@@ -41,21 +54,27 @@ struct RunOptions {
   double metrics_period_s = 10;             // metrics event period (monitor time), seconds, > 0
   std::uint64_t max_frames = 0;             // stop after this many processed frames; 0 = no limit
   const std::atomic<bool>* stop = nullptr;  // set (e.g. by SIGTERM) to stop cleanly
-  // Called after every step (tests, live view); may be empty.
+  // Set (e.g. by SIGUSR1) to write a metrics event (and MQTT <prefix>/metrics) at the next step;
+  // the run clears it.
+  std::atomic<bool>* metrics_request = nullptr;
+  // Called after every step (tests); may be empty.
   std::function<void(const MonitorStep&, const StereoFrame*)> on_step;
+  // Makes a new source after the current one was lost (throws Error while it cannot); empty: a lost
+  // camera ends the run. Called on the capture thread.
+  std::function<std::unique_ptr<FrameSource>()> reopen_source;
+  double reopen_min_s = 0.5;  // first delay before reopening, seconds, (0, reopen_max_s]
+  double reopen_max_s = 5.0;  // largest delay (doubling backoff), seconds, [reopen_min_s, 3600]
+  void validate() const;
 };
-
-struct LatencyStats {
-  double median_ms = 0, p99_ms = 0, max_ms = 0;
-};
-LatencyStats latency_stats(std::vector<double> values_ms);
 
 struct RunSummary {
   std::uint64_t frames = 0;           // processed
   std::uint64_t mailbox_dropped = 0;  // captured pairs overwritten before processing
   SourceStats source;
   std::uint64_t timeouts = 0;  // waits that ended without a frame
-  bool camera_lost = false;
+  bool camera_lost = false;  // the run ended because a camera was lost
+  std::uint64_t camera_losses = 0;      // times a camera was lost (reopened or not)
+  std::uint64_t camera_recoveries = 0;  // times the source was reopened
   std::string end_reason;  // "end of replay", "stopped", "camera lost: ..."
   SafetyState final_state = SafetyState::kFault;
   std::uint64_t state_changes = 0;

@@ -1,0 +1,167 @@
+#include "headloc/monitor/metrics.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "headloc/monitor/event_log.h"
+
+namespace headloc {
+
+namespace {
+
+double percentile(std::vector<double>& v, double q) {
+  if (v.empty()) return 0;
+  const auto k = static_cast<std::size_t>(std::min<double>(
+      static_cast<double>(v.size() - 1), std::ceil(q * static_cast<double>(v.size())) - 1));
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(k), v.end());
+  return v[k];
+}
+
+std::string stats_json(const LatencyStats& s) {
+  return "{\"median\": " + json_number(s.median_ms, 2) + ", \"p99\": " + json_number(s.p99_ms, 2) +
+         ", \"max\": " + json_number(s.max_ms, 2) + "}";
+}
+
+}  // namespace
+
+LatencyStats latency_stats(std::vector<double> v) {
+  LatencyStats s;
+  if (v.empty()) return s;
+  s.max_ms = *std::max_element(v.begin(), v.end());
+  s.median_ms = percentile(v, 0.5);
+  s.p99_ms = percentile(v, 0.99);
+  return s;
+}
+
+LatencyWindow::LatencyWindow(std::size_t capacity) : capacity_(std::max<std::size_t>(1, capacity)) {
+  values_.reserve(capacity_);
+}
+
+void LatencyWindow::add(double ms) {
+  if (values_.size() < capacity_) {
+    values_.push_back(ms);
+  } else {
+    values_[next_] = ms;
+    next_ = (next_ + 1) % capacity_;
+  }
+}
+
+LatencyStats LatencyWindow::stats() const { return latency_stats(values_); }
+
+RunMetrics::RunMetrics(std::size_t window_frames)
+    : window_(std::max<std::size_t>(2, window_frames)), start_ns_(steady_now_ns()) {
+  for (const char* name : {"capture_to_processing", "perception", "monitor", "outputs",
+                           "processing", "response"})
+    windows_.emplace_back(name, LatencyWindow(window_));
+}
+
+LatencyWindow& RunMetrics::window(const std::string& name) {
+  for (auto& [n, w] : windows_)
+    if (n == name) return w;
+  // A pipeline stage seen for the first time goes before "perception" (its parts first).
+  const auto at = std::find_if(windows_.begin(), windows_.end(),
+                               [](const auto& e) { return e.first == "perception"; });
+  return windows_.insert(at, {name, LatencyWindow(window_)})->second;
+}
+
+void RunMetrics::record_frame(const MonitorStep& step, const FrameTiming& t) {
+  const std::int64_t now = steady_now_ns();
+  std::lock_guard<std::mutex> lock(mutex_);
+  ++last_.frames;
+  last_.state = step.state;
+  last_.nearest_m = step.nearest_m;
+  last_.faults = step.faults;
+  last_.frame = step.frame;
+  window("capture_to_processing").add(t.capture_to_processing_ms);
+  for (const auto& [name, ms] : t.stages) window(name).add(ms);
+  window("perception").add(t.perception_ms);
+  window("monitor").add(t.monitor_ms);
+  window("outputs").add(t.outputs_ms);
+  window("processing").add(t.processing_ms);
+  window("response").add(t.response_ms);
+  last_.response_max_ms = std::max(last_.response_max_ms, t.response_ms);
+  if (frame_ns_.size() < window_) {
+    frame_ns_.push_back(now);
+  } else {
+    frame_ns_[next_frame_] = now;
+    next_frame_ = (next_frame_ + 1) % window_;
+  }
+}
+
+void RunMetrics::record_step(const MonitorStep& step) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  last_.state = step.state;
+  last_.nearest_m = step.nearest_m;
+  last_.faults = step.faults;
+  last_.frame = step.frame;
+}
+
+void RunMetrics::set_drops(std::uint64_t mailbox_dropped, const SourceStats& source,
+                           std::uint64_t timeouts) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  last_.mailbox_dropped = mailbox_dropped;
+  last_.source = source;
+  last_.timeouts = timeouts;
+}
+
+void RunMetrics::set_watchdog_trips(std::uint64_t trips) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  last_.watchdog_trips = trips;
+}
+
+void RunMetrics::set_camera(const CameraHealth& camera) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  last_.camera = camera;
+}
+
+MetricsSnapshot RunMetrics::snapshot() const {
+  const std::int64_t now = steady_now_ns();
+  std::lock_guard<std::mutex> lock(mutex_);
+  MetricsSnapshot m = last_;
+  m.uptime_s = static_cast<double>(now - start_ns_) * 1e-9;
+  for (const auto& [name, w] : windows_) m.latency.emplace_back(name, w.stats());
+  m.window_frames = frame_ns_.size();
+  if (frame_ns_.size() >= 2) {
+    const auto [lo, hi] = std::minmax_element(frame_ns_.begin(), frame_ns_.end());
+    const double span_s = static_cast<double>(*hi - *lo) * 1e-9;
+    if (span_s > 0) m.fps = static_cast<double>(frame_ns_.size() - 1) / span_s;
+  }
+  return m;
+}
+
+std::string metrics_json_fields(const MetricsSnapshot& m) {
+  std::string latency;
+  for (const auto& [name, s] : m.latency) {
+    if (!latency.empty()) latency += ", ";
+    latency += json_string(name);
+    latency += ": ";
+    latency += stats_json(s);
+  }
+  return "\"uptime_s\": " + json_number(m.uptime_s, 1) +
+         ", \"frames\": " + std::to_string(m.frames) + ", \"fps\": " + json_number(m.fps, 1) +
+         ", \"state\": " + json_string(std::string(to_string(m.state))) +
+         ", \"nearest_m\": " + (m.nearest_m ? json_number(*m.nearest_m) : "null") +
+         ", \"faults\": " + json_faults(m.faults) + ", \"frame\": " + json_string(m.frame) +
+         ", \"window_frames\": " + std::to_string(m.window_frames) + ", \"latency_ms\": {" +
+         latency + "}, \"response_max_ms\": " + json_number(m.response_max_ms, 2) +
+         ", \"drops\": {\"mailbox\": " + std::to_string(m.mailbox_dropped) +
+         ", \"source\": " + std::to_string(m.source.dropped) +
+         ", \"unpaired\": " + std::to_string(m.source.unpaired) +
+         ", \"driver\": " + std::to_string(m.source.driver_dropped) +
+         "}, \"timeouts\": " + std::to_string(m.timeouts) +
+         ", \"watchdog_trips\": " + std::to_string(m.watchdog_trips) +
+         ", \"camera\": {\"lost\": " + (m.camera.lost ? "true" : "false") +
+         ", \"losses\": " + std::to_string(m.camera.losses) +
+         ", \"recoveries\": " + std::to_string(m.camera.recoveries) +
+         ", \"reopen_failures\": " + std::to_string(m.camera.reopen_failures) +
+         ", \"reason\": " + json_string(m.camera.reason) + "}";
+}
+
+std::string metrics_json(const MetricsSnapshot& m) {
+  std::string out = "{";  // (GCC 12 warns, wrongly, about "{" + string: -Wrestrict)
+  out += metrics_json_fields(m);
+  out += "}";
+  return out;
+}
+
+}  // namespace headloc
