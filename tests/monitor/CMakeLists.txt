@@ -31,3 +31,9 @@ target_compile_definitions(monitor_app_test PRIVATE
 headloc_add_test(monitor_runner_test
   SOURCES runner_test.cc
   DEPS headloc::monitor headloc::core PkgConfig::MODBUS)
+
+# The live view's picture and thread, and its HTTP server with a real client on 127.0.0.1.
+find_package(nlohmann_json REQUIRED)
+headloc_add_test(monitor_view_test
+  SOURCES live_view_test.cc view_server_test.cc
+  DEPS headloc::monitor headloc::core opencv_imgcodecs nlohmann_json::nlohmann_json)

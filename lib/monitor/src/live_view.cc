@@ -45,8 +45,8 @@ bool drawable(const cv::Point2d& p) { return std::abs(p.x) < 1e5 && std::abs(p.y
 LiveViewGeometry live_view_geometry(const Monitor& monitor) {
   LiveViewGeometry g;
   const cv::Matx34d& P = monitor.rig().P1;
-  g.K = cv::Matx33d(P(0, 0), P(0, 1), P(0, 2), P(1, 0), P(1, 1), P(1, 2), P(2, 0), P(2, 1),
-                    P(2, 2));
+  g.K =
+      cv::Matx33d(P(0, 0), P(0, 1), P(0, 2), P(1, 0), P(1, 1), P(1, 2), P(2, 0), P(2, 1), P(2, 2));
   g.floor = monitor.floor_plane();
   g.hazard_left = monitor.config().hazard_left;
   g.zones = monitor.config().zones;
@@ -156,7 +156,8 @@ cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool r
     for (const auto& run : runs)
       for (const cv::Point2d& p : run)
         if (p.y > label.y && p.x >= 0 && p.x < view.cols && p.y < view.rows - 4) label = p;
-    if (label.y >= 0) put_text(view, z->name, to_pixel(label) + cv::Point(4, -4), scale, zone_color(z->kind));
+    if (label.y >= 0)
+      put_text(view, z->name, to_pixel(label) + cv::Point(4, -4), scale, zone_color(z->kind));
   }
   // Hazard and its floor point.
   const auto hazard = project_left(g, g.hazard_left);
@@ -200,8 +201,8 @@ cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool r
     for (std::size_t i = 0; i < step.faults.size(); ++i)
       text += (i ? ", " : "") + std::string(to_string(step.faults[i].code));
   }
-  const cv::Scalar ink = step.state == SafetyState::kWarning ? cv::Scalar(0, 0, 0)
-                                                             : cv::Scalar(255, 255, 255);
+  const cv::Scalar ink =
+      step.state == SafetyState::kWarning ? cv::Scalar(0, 0, 0) : cv::Scalar(255, 255, 255);
   cv::putText(view, text, {6, banner.height - std::max(3, banner.height / 4)},
               cv::FONT_HERSHEY_SIMPLEX, banner.height / 36.0, ink, banner.height >= 28 ? 2 : 1,
               cv::LINE_AA);
@@ -321,7 +322,8 @@ void LiveView::run() {
       p = std::exchange(pending_, std::nullopt);
     }
     if (p) {
-      const cv::Mat view = render_live_view(geometry_, p->image, p->rectified, p->step, p->latency_ms);
+      const cv::Mat view =
+          render_live_view(geometry_, p->image, p->rectified, p->step, p->latency_ms);
       ++rendered_;
       if (window_open_) cv::imshow(options_.window_title, view);
       if (viewers_ > 0) {

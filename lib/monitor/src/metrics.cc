@@ -50,8 +50,8 @@ LatencyStats LatencyWindow::stats() const { return latency_stats(values_); }
 
 RunMetrics::RunMetrics(std::size_t window_frames)
     : window_(std::max<std::size_t>(2, window_frames)), start_ns_(steady_now_ns()) {
-  for (const char* name : {"capture_to_processing", "perception", "monitor", "outputs",
-                           "processing", "response"})
+  for (const char* name :
+       {"capture_to_processing", "perception", "monitor", "outputs", "processing", "response"})
     windows_.emplace_back(name, LatencyWindow(window_));
 }
 

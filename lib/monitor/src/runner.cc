@@ -68,8 +68,8 @@ void RunOptions::validate() const {
   require_option(metrics_period_s > 0, "metrics_period_s", std::to_string(metrics_period_s),
                  "> 0 seconds");
   require_option(reopen_max_s <= 3600 && reopen_min_s > 0 && reopen_min_s <= reopen_max_s,
-                 "reopen_min_s", std::to_string(reopen_min_s) + " (max " +
-                                     std::to_string(reopen_max_s) + ")",
+                 "reopen_min_s",
+                 std::to_string(reopen_min_s) + " (max " + std::to_string(reopen_max_s) + ")",
                  "0 < reopen_min_s <= reopen_max_s <= 3600 seconds");
 }
 
@@ -142,8 +142,9 @@ SourceStats operator+(SourceStats a, const SourceStats& b) {
 void sleep_unless(const std::atomic<bool>& stop, double seconds) {
   const auto end = Clock::now() + std::chrono::duration<double>(seconds);
   while (!stop && Clock::now() < end)
-    std::this_thread::sleep_for(std::min<Clock::duration>(
-        std::chrono::milliseconds(20), std::chrono::duration_cast<Clock::duration>(end - Clock::now())));
+    std::this_thread::sleep_for(
+        std::min<Clock::duration>(std::chrono::milliseconds(20),
+                                  std::chrono::duration_cast<Clock::duration>(end - Clock::now())));
 }
 
 }  // namespace
@@ -226,9 +227,9 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
           delay = std::min(2 * delay, options.reopen_max_s);
           if ((attempt & (attempt - 1)) == 0)  // 1, 2, 4, 8, ...: bounded log for long outages
             watch_source.event("camera_reopen_failed",
-                               "\"attempt\": " + std::to_string(attempt) + ", \"error\": " +
-                                   json_string(e.what()) + ", \"next_retry_s\": " +
-                                   json_number(delay, 2));
+                               "\"attempt\": " + std::to_string(attempt) +
+                                   ", \"error\": " + json_string(e.what()) +
+                                   ", \"next_retry_s\": " + json_number(delay, 2));
         }
       }
     }
@@ -318,14 +319,13 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     metrics.set_camera(watch_source.health());
     const MetricsSnapshot m = metrics.snapshot();
     const LatencyStats s = latency_stats(period_processing);
-    const std::string fields =
-        std::string("\"requested\": ") + (requested ? "true" : "false") +
-        ", \"period_frames\": " + std::to_string(period_frames) +
-        ", \"processing_median_ms\": " + json_number(s.median_ms, 2) +
-        ", \"processing_p99_ms\": " + json_number(s.p99_ms, 2) +
-        ", \"source_dropped\": " + std::to_string(m.source.dropped) +
-        ", \"mailbox_dropped\": " + std::to_string(m.mailbox_dropped) + ", " +
-        metrics_json_fields(m);
+    const std::string fields = std::string("\"requested\": ") + (requested ? "true" : "false") +
+                               ", \"period_frames\": " + std::to_string(period_frames) +
+                               ", \"processing_median_ms\": " + json_number(s.median_ms, 2) +
+                               ", \"processing_p99_ms\": " + json_number(s.p99_ms, 2) +
+                               ", \"source_dropped\": " + std::to_string(m.source.dropped) +
+                               ", \"mailbox_dropped\": " + std::to_string(m.mailbox_dropped) +
+                               ", " + metrics_json_fields(m);
     log_event(t, "metrics", fields);
     if (out.mqtt) out.mqtt->publish_metrics(metrics_json(m));
   };
@@ -349,12 +349,11 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
       last_t += fault_options.frame_deadline_ms / 1000.0;
       const CameraHealth camera = watch_source.health();
       const Fault fault =
-          camera.lost
-              ? Fault{FaultCode::kCameraLost,
-                      camera.reason + " (reopening, " + std::to_string(camera.reopen_failures) +
-                          " failed attempts)"}
-              : Fault{FaultCode::kFrameStale,
-                      "no frame for " + std::to_string(deadline.count()) + " ms"};
+          camera.lost ? Fault{FaultCode::kCameraLost, camera.reason + " (reopening, " +
+                                                          std::to_string(camera.reopen_failures) +
+                                                          " failed attempts)"}
+                      : Fault{FaultCode::kFrameStale,
+                              "no frame for " + std::to_string(deadline.count()) + " ms"};
       const MonitorStep step = monitor.step_without_frame({fault}, last_t, "");
       publish(step, nullptr);
       metrics.record_step(step);

@@ -135,7 +135,8 @@ ViewServer::ViewServer(ViewServerOptions options, LiveView* view, ViewServerCont
   options_.validate();
   const std::string where = options_.bind_address + ":" + std::to_string(options_.port);
   listen_fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
-  if (listen_fd_ < 0) throw Error("view server: socket() failed: " + std::string(std::strerror(errno)));
+  if (listen_fd_ < 0)
+    throw Error("view server: socket() failed: " + std::string(std::strerror(errno)));
   const int yes = 1;
   ::setsockopt(listen_fd_, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof(yes));
   sockaddr_in addr{};
@@ -201,7 +202,6 @@ void ViewServer::accept_loop() {
     if (clients_ >= options_.max_clients) {
       // Best effort: the answer fits the socket buffer, so this does not wait.
       const std::string body = "too many clients\n";
-      ::send(fd, nullptr, 0, MSG_NOSIGNAL);
       send_all(fd, head(503, "text/plain", body.size()) + body);
       ++requests_;
       ++rejected_;
@@ -216,6 +216,9 @@ void ViewServer::accept_loop() {
     client_list_.push_back(std::move(client));
     c->thread = std::thread([this, c] {
       serve(*c);
+      // FIN now, so that the client sees the end at once; the descriptor itself is closed by
+      // reap() after the join (its number cannot be reused while reap may still shut it down).
+      ::shutdown(c->fd, SHUT_RDWR);
       --clients_;
       c->done = true;
     });
@@ -298,8 +301,8 @@ void ViewServer::serve(Client& client) {
     } viewer(*view_);
     if (path == "/snapshot.jpg") {
       const LiveJpeg last = view_->latest_jpeg();
-      LiveJpeg j = view_->wait_jpeg(last.sequence,
-                                    std::chrono::milliseconds(options_.snapshot_wait_ms));
+      LiveJpeg j =
+          view_->wait_jpeg(last.sequence, std::chrono::milliseconds(options_.snapshot_wait_ms));
       if (!j.bytes) j = last;
       if (!j.bytes) {
         answer(503, "text/plain", "no frame yet\n", true);
@@ -320,9 +323,10 @@ void ViewServer::serve(Client& client) {
       const LiveJpeg j = view_->wait_jpeg(seen, std::chrono::milliseconds(250));
       if (!j.bytes) continue;
       seen = j.sequence;
-      const std::string part = std::string("--") + kBoundary +
-                               "\r\nContent-Type: image/jpeg\r\nContent-Length: " +
-                               std::to_string(j.bytes->size()) + "\r\n\r\n";
+      const std::string part =
+          std::string("--") + kBoundary +
+          "\r\nContent-Type: image/jpeg\r\nContent-Length: " + std::to_string(j.bytes->size()) +
+          "\r\n\r\n";
       if (!send_all(fd, part) || !send_all(fd, j.bytes->data(), j.bytes->size()) ||
           !send_all(fd, "\r\n"))
         return;  // gone, or too slow

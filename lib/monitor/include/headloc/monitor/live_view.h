@@ -68,9 +68,9 @@ cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool r
                          const MonitorStep& step, double latency_ms);
 
 struct LiveViewOptions {
-  bool window = false;                          // show the view in a HighGUI window
+  bool window = false;                           // show the view in a HighGUI window
   std::string window_title = "headloc-monitor";  // the window's title
-  int jpeg_quality = 80;                        // JPEG quality for the stream, [10, 100]
+  int jpeg_quality = 80;                         // JPEG quality for the stream, [10, 100]
   void validate() const;
 };
 
@@ -126,7 +126,7 @@ class LiveView {
   std::atomic<bool> window_open_{false};
   std::atomic<std::uint64_t> rendered_{0}, encoded_{0}, submitted_{0};
   mutable std::mutex mutex_;
-  std::condition_variable wake_;     // a frame pending, or stop
+  std::condition_variable wake_;      // a frame pending, or stop
   std::condition_variable new_jpeg_;  // a JPEG encoded, or stop
   std::optional<Pending> pending_;
   LiveJpeg jpeg_;

@@ -67,16 +67,16 @@ struct CameraHealth {
 };
 
 struct MetricsSnapshot {
-  double uptime_s = 0;      // since the RunMetrics was made (steady clock)
+  double uptime_s = 0;       // since the RunMetrics was made (steady clock)
   std::uint64_t frames = 0;  // processed frames
   double fps = 0;            // processed frames per second over the window (steady clock)
   SafetyState state = SafetyState::kFault;
   std::optional<double> nearest_m;
   std::vector<Fault> faults;
-  std::string frame;               // the last step's frame name
-  std::size_t window_frames = 0;   // frames the latency statistics cover
+  std::string frame;                                          // the last step's frame name
+  std::size_t window_frames = 0;                              // frames the latency statistics cover
   std::vector<std::pair<std::string, LatencyStats>> latency;  // in the order of the JSON above
-  double response_max_ms = 0;      // since the start
+  double response_max_ms = 0;                                 // since the start
   std::uint64_t mailbox_dropped = 0;
   SourceStats source;
   std::uint64_t timeouts = 0;

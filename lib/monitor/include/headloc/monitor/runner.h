@@ -45,8 +45,8 @@ struct MonitorOutputs {
   MqttPublisher* mqtt = nullptr;
   ModbusServer* modbus = nullptr;
   ReplayRecorder* recorder = nullptr;  // written from the capture thread
-  RunMetrics* metrics = nullptr;       // updated every step (others may read it); null: a private one
-  LiveView* view = nullptr;            // handed each processed frame while it has a viewer
+  RunMetrics* metrics = nullptr;  // updated every step (others may read it); null: a private one
+  LiveView* view = nullptr;       // handed each processed frame while it has a viewer
 };
 
 struct RunOptions {
@@ -71,11 +71,11 @@ struct RunSummary {
   std::uint64_t frames = 0;           // processed
   std::uint64_t mailbox_dropped = 0;  // captured pairs overwritten before processing
   SourceStats source;
-  std::uint64_t timeouts = 0;  // waits that ended without a frame
-  bool camera_lost = false;  // the run ended because a camera was lost
+  std::uint64_t timeouts = 0;           // waits that ended without a frame
+  bool camera_lost = false;             // the run ended because a camera was lost
   std::uint64_t camera_losses = 0;      // times a camera was lost (reopened or not)
   std::uint64_t camera_recoveries = 0;  // times the source was reopened
-  std::string end_reason;  // "end of replay", "stopped", "camera lost: ..."
+  std::string end_reason;               // "end of replay", "stopped", "camera lost: ..."
   SafetyState final_state = SafetyState::kFault;
   std::uint64_t state_changes = 0;
   std::uint64_t watchdog_trips = 0;

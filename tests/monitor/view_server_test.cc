@@ -1,0 +1,418 @@
+// The live view's HTTP server with a real client over 127.0.0.1 (plain sockets): the page, the
+// snapshot (a decodable JPEG of the frame's size), the MJPEG stream (several parts), the metrics
+// JSON, 404 / 400 / 405 / 431 / 503, a client that never reads, and a clean stop with clients
+// connected. Then the run loop with the server: /metrics during a run and a requested metrics
+// event (what SIGUSR1 does in the program).
+#include "headloc/monitor/view_server.h"
+
+#include <arpa/inet.h>
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <thread>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "headloc/core/error.h"
+#include "headloc/core/rig.h"
+#include "headloc/monitor/live_view.h"
+#include "headloc/monitor/runner.h"
+
+namespace headloc {
+namespace {
+
+using namespace std::chrono_literals;
+using nlohmann::json;
+
+#define EXPECT_CONTAINS(text, part) \
+  EXPECT_NE(std::string(text).find(part), std::string::npos) << "text: " << (text).substr(0, 400)
+
+int connect_to(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a)) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  return fd;
+}
+
+// Reads until the peer closes, until `until` appears `count` times, or 10 s pass.
+std::string read_all(int fd, const std::string& until = "", int count = 1) {
+  std::string got;
+  const auto end = std::chrono::steady_clock::now() + 10s;
+  char buf[65536];
+  while (std::chrono::steady_clock::now() < end) {
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 100) <= 0) continue;
+    const ssize_t k = ::recv(fd, buf, sizeof(buf), 0);
+    if (k <= 0) break;
+    got.append(buf, static_cast<std::size_t>(k));
+    if (!until.empty()) {
+      int n = 0;
+      for (std::size_t at = got.find(until); at != std::string::npos; at = got.find(until, at + 1))
+        ++n;
+      if (n >= count) break;
+    }
+  }
+  return got;
+}
+
+// One request (raw bytes), the whole answer.
+std::string request(int port, const std::string& raw) {
+  const int fd = connect_to(port);
+  if (fd < 0) return "";
+  ::send(fd, raw.data(), raw.size(), MSG_NOSIGNAL);
+  std::string answer = read_all(fd);
+  ::close(fd);
+  return answer;
+}
+std::string get(int port, const std::string& path) {
+  return request(port, "GET " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n");
+}
+std::string body_of(const std::string& answer) {
+  const std::size_t at = answer.find("\r\n\r\n");
+  return at == std::string::npos ? "" : answer.substr(at + 4);
+}
+
+LiveViewGeometry geometry() {
+  LiveViewGeometry g;
+  g.K = cv::Matx33d(60, 0, 32, 0, 60, 24, 0, 0, 1);
+  g.floor = cv::Vec4d(0, -1, 0, 1.5);
+  g.hazard_left = cv::Vec3d(0, 0.5, 4.0);
+  g.zones = {{"danger", ZoneKind::kStop, 1.0}};
+  return g;
+}
+
+// Feeds the view a frame every 5 ms on its own thread, like the run loop (only while watched).
+class Feeder {
+ public:
+  explicit Feeder(LiveView& view, cv::Size size = {160, 120}) {
+    thread_ = std::thread([this, &view, size] {
+      cv::Mat image(size, CV_8UC3, cv::Scalar(90, 90, 90));
+      MonitorStep s;
+      s.state = SafetyState::kSlow;
+      while (!stop_) {
+        s.frame = std::to_string(++frames_);
+        view.submit(s, image, true, 1.0);
+        std::this_thread::sleep_for(5ms);
+      }
+    });
+  }
+  ~Feeder() {
+    stop_ = true;
+    thread_.join();
+  }
+  std::uint64_t frames() const { return frames_; }
+
+ private:
+  std::atomic<bool> stop_{false};
+  std::atomic<std::uint64_t> frames_{0};
+  std::thread thread_;
+};
+
+ViewServerOptions loopback() {
+  ViewServerOptions o;
+  o.port = 0;
+  o.request_timeout_ms = 500;
+  o.snapshot_wait_ms = 2000;
+  return o;
+}
+
+ViewServerContent content() {
+  ViewServerContent c;
+  c.metrics_json = [] {
+    MetricsSnapshot m;
+    m.state = SafetyState::kSlow;
+    m.frames = 12;
+    return metrics_json(m);
+  };
+  c.state = [] { return std::string("SLOW"); };
+  return c;
+}
+
+TEST(ViewServer, ServesThePageSnapshotStreamAndMetrics) {
+  LiveView view(geometry());
+  ViewServer server(loopback(), &view, content());
+  ASSERT_GT(server.port(), 0);
+  Feeder feeder(view);
+
+  const std::string page = get(server.port(), "/");
+  EXPECT_CONTAINS(page, "HTTP/1.1 200 OK\r\n");
+  EXPECT_CONTAINS(page, "Content-Type: text/html");
+  EXPECT_CONTAINS(page, "<img src=\"/stream.mjpg\"");
+  EXPECT_CONTAINS(page, ">SLOW</div>");
+
+  const std::string snap = get(server.port(), "/snapshot.jpg");
+  EXPECT_CONTAINS(snap, "HTTP/1.1 200 OK\r\n");
+  EXPECT_CONTAINS(snap, "Content-Type: image/jpeg");
+  const std::string jpeg = body_of(snap);
+  EXPECT_CONTAINS(snap, "Content-Length: " + std::to_string(jpeg.size()) + "\r\n");
+  const cv::Mat decoded =
+      cv::imdecode(std::vector<uchar>(jpeg.begin(), jpeg.end()), cv::IMREAD_COLOR);
+  ASSERT_FALSE(decoded.empty());
+  EXPECT_EQ(decoded.size(), cv::Size(160, 120));
+
+  // The stream: read three parts, each a JPEG of the right size.
+  const int fd = connect_to(server.port());
+  const std::string req = "GET /stream.mjpg HTTP/1.1\r\nHost: x\r\n\r\n";
+  ::send(fd, req.data(), req.size(), MSG_NOSIGNAL);
+  const std::string stream = read_all(fd, "--headlocframe\r\n", 4);
+  ::close(fd);
+  EXPECT_CONTAINS(stream, "Content-Type: multipart/x-mixed-replace; boundary=headlocframe");
+  std::size_t parts = 0;
+  for (std::size_t at = stream.find("--headlocframe\r\n"); at != std::string::npos;
+       at = stream.find("--headlocframe\r\n", at + 1)) {
+    const std::size_t len_at = stream.find("Content-Length: ", at);
+    const std::size_t data_at = stream.find("\r\n\r\n", at);
+    ASSERT_NE(len_at, std::string::npos);
+    const std::size_t len = std::stoul(stream.substr(len_at + 16));
+    if (data_at + 4 + len > stream.size()) break;  // the last part may be cut off
+    const std::string part = stream.substr(data_at + 4, len);
+    const cv::Mat img =
+        cv::imdecode(std::vector<uchar>(part.begin(), part.end()), cv::IMREAD_COLOR);
+    ASSERT_EQ(img.size(), cv::Size(160, 120)) << "part " << parts;
+    ++parts;
+  }
+  EXPECT_GE(parts, 2u);
+
+  const std::string metrics = get(server.port(), "/metrics");
+  EXPECT_CONTAINS(metrics, "Content-Type: application/json");
+  const json m = json::parse(body_of(metrics));
+  EXPECT_EQ(m["state"], "SLOW");
+  EXPECT_EQ(m["frames"], 12);
+  EXPECT_TRUE(m["latency_ms"].is_object());
+  EXPECT_TRUE(m["drops"].contains("mailbox"));
+
+  // HEAD: headers only.
+  const std::string head = request(server.port(), "HEAD /metrics HTTP/1.1\r\n\r\n");
+  EXPECT_CONTAINS(head, "HTTP/1.1 200 OK\r\n");
+  EXPECT_EQ(body_of(head), "");
+}
+
+TEST(ViewServer, BadRequestsGetTheirStatus) {
+  LiveView view(geometry());
+  ViewServer server(loopback(), &view, content());
+  const int port = server.port();
+  EXPECT_CONTAINS(get(port, "/nothing-here"), "HTTP/1.1 404 Not Found\r\n");
+  EXPECT_CONTAINS(get(port, "/stream.mjpg/../etc"), "HTTP/1.1 404 Not Found\r\n");
+  EXPECT_CONTAINS(request(port, "GARBAGE\r\n\r\n"), "HTTP/1.1 400 Bad Request\r\n");
+  EXPECT_CONTAINS(request(port, "GET index.html HTTP/1.1\r\n\r\n"), "HTTP/1.1 400 Bad Request");
+  EXPECT_CONTAINS(request(port, "GET / HTTP/9\r\n\r\n"), "HTTP/1.1 400 Bad Request");
+  EXPECT_CONTAINS(request(port, "get / HTTP/1.1\r\n\r\n"), "HTTP/1.1 400 Bad Request");
+  EXPECT_CONTAINS(request(port, "POST /metrics HTTP/1.1\r\nContent-Length: 0\r\n\r\n"),
+                  "HTTP/1.1 405 Method Not Allowed\r\n");
+  // A header block over the limit, with or without its end.
+  const std::string big(20000, 'a');
+  EXPECT_CONTAINS(request(port, "GET / HTTP/1.1\r\nX-Big: " + big + "\r\n\r\n"),
+                  "HTTP/1.1 431 Request Header Fields Too Large\r\n");
+  EXPECT_CONTAINS(request(port, "GET / HTTP/1.1\r\nX-Big: " + big),
+                  "HTTP/1.1 431 Request Header Fields Too Large\r\n");
+  // An incomplete request times out.
+  EXPECT_CONTAINS(request(port, "GET / HTTP/1.1\r\n"), "HTTP/1.1 408 Request Timeout\r\n");
+  // No frame ever: the snapshot says so after its wait.
+  ViewServerOptions o = loopback();
+  o.snapshot_wait_ms = 50;
+  ViewServer quick(o, &view, content());
+  EXPECT_CONTAINS(get(quick.port(), "/snapshot.jpg"), "HTTP/1.1 503 Service Unavailable\r\n");
+  EXPECT_GE(server.rejected(), 9u);
+}
+
+TEST(ViewServer, ClientsBeyondTheLimitGet503AndABusyPortIsNamed) {
+  LiveView view(geometry());
+  ViewServerOptions o = loopback();
+  o.max_clients = 2;
+  o.request_timeout_ms = 5000;
+  ViewServer server(o, &view, content());
+  // Two idle connections hold both slots.
+  const int a = connect_to(server.port()), b = connect_to(server.port());
+  for (int i = 0; i < 200 && server.clients() < 2; ++i) std::this_thread::sleep_for(5ms);
+  ASSERT_EQ(server.clients(), 2);
+  EXPECT_CONTAINS(get(server.port(), "/"), "HTTP/1.1 503 Service Unavailable\r\n");
+  ::close(a);
+  ::close(b);
+  ViewServerOptions same = loopback();
+  same.port = server.port();
+  try {
+    ViewServer clash(same, &view, content());
+    ADD_FAILURE() << "a second server on the same port";
+  } catch (const Error& e) {
+    EXPECT_CONTAINS(std::string(e.what()),
+                    "view server: cannot listen on 127.0.0.1:" + std::to_string(server.port()));
+  }
+  same.bind_address = "localhost";
+  EXPECT_THROW(same.validate(), Error);
+}
+
+TEST(ViewServer, AClientThatNeverReadsBlocksNobodyAndStopIsClean) {
+  LiveView view(geometry());
+  ViewServerOptions o = loopback();
+  o.send_timeout_ms = 200;
+  auto server = std::make_unique<ViewServer>(o, &view, content());
+  // A stream client with a tiny receive buffer that never reads.
+  const int stuck = ::socket(AF_INET, SOCK_STREAM, 0);
+  const int small = 1024;
+  ::setsockopt(stuck, SOL_SOCKET, SO_RCVBUF, &small, sizeof(small));
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  addr.sin_port = htons(static_cast<std::uint16_t>(server->port()));
+  ASSERT_EQ(::connect(stuck, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)), 0);
+  const std::string req = "GET /stream.mjpg HTTP/1.1\r\n\r\n";
+  ::send(stuck, req.data(), req.size(), MSG_NOSIGNAL);
+  {
+    Feeder feeder(view, {640, 480});  // large frames fill the socket at once
+    // Another client is served meanwhile, and the producer never waits.
+    for (int i = 0; i < 3; ++i) {
+      const std::string snap = get(server->port(), "/snapshot.jpg");
+      EXPECT_CONTAINS(snap, "HTTP/1.1 200 OK\r\n");
+    }
+    const std::uint64_t before = feeder.frames();
+    for (int i = 0; i < 400 && feeder.frames() < before + 20; ++i) std::this_thread::sleep_for(5ms);
+    EXPECT_GE(feeder.frames(), before + 20);
+  }
+  // A connected stream client that reads does not keep stop() from returning.
+  const int reader = connect_to(server->port());
+  ::send(reader, req.data(), req.size(), MSG_NOSIGNAL);
+  for (int i = 0; i < 200 && server->clients() < 2; ++i) std::this_thread::sleep_for(5ms);
+  server->stop();
+  EXPECT_EQ(server->clients(), 0);
+  EXPECT_EQ(connect_to(o.port == 0 ? server->port() : o.port), -1) << "nobody listens any more";
+  server.reset();
+  ::close(stuck);
+  ::close(reader);
+}
+
+// The run loop feeding the view and the metrics that the server shows, and a requested metrics
+// event.
+class StepSource : public FrameSource {
+ public:
+  explicit StepSource(int frames) : frames_(frames) {}
+  FrameRead read(std::chrono::milliseconds) override {
+    FrameRead r;
+    if (stats_.delivered >= static_cast<std::uint64_t>(frames_)) {
+      r.status = ReadStatus::kEnd;
+      return r;
+    }
+    std::this_thread::sleep_for(10ms);
+    r.status = ReadStatus::kFrame;
+    cv::RNG rng(stats_.delivered + 1);
+    r.frame.left.create(48, 64, CV_8UC3);
+    r.frame.right.create(48, 64, CV_8UC3);
+    rng.fill(r.frame.left, cv::RNG::UNIFORM, 30, 220);
+    rng.fill(r.frame.right, cv::RNG::UNIFORM, 30, 220);
+    r.frame.t_left_ns = r.frame.t_right_ns = steady_now_ns();
+    r.frame.name = std::to_string(stats_.delivered);
+    r.frame.sequence = stats_.delivered++;
+    return r;
+  }
+  SourceStats stats() const override { return stats_; }
+  std::string describe() const override { return "step source"; }
+
+ private:
+  int frames_;
+  SourceStats stats_;
+};
+
+class StagedPerception : public PerceptionPipeline {
+ public:
+  PerceptionResult process(const StereoFrame& f, const SearchPlan&) override {
+    PerceptionResult r;
+    r.stage_ms = {{"rectify", 0.5}, {"disparity", 2.0}};
+    r.time_ms = 2.5;
+    r.left_rectified = f.left;
+    r.heads.push_back({{0.2, 0.0, 2.5}, cv::Rect(20, 10, 10, 12), 1.0});
+    return r;
+  }
+  std::string describe() const override { return "staged"; }
+};
+
+TEST(ViewServer, TheRunLoopFeedsTheViewAndTheMetrics) {
+  MonitorConfig c;
+  c.hazard_left = {0, 0, 2};
+  c.floor_plane = cv::Vec4d(0, -1, 0, 1.5);
+  c.zones = {{"danger", ZoneKind::kStop, 1.0}};
+  c.state_machine.restart_interlock = false;
+  c.state_machine.hold_time_s = 0;
+  c.faults.max_processing_ms = 1000;
+  c.faults.frozen_frames = 0;
+  c.faults.min_disparity_coverage = 0;
+  Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
+  RunMetrics metrics;
+  LiveView view(live_view_geometry(monitor));
+  ViewServerContent content;
+  content.metrics_json = [&metrics] { return metrics_json(metrics.snapshot()); };
+  content.state = [&metrics] { return std::string(to_string(metrics.snapshot().state)); };
+  ViewServer server(loopback(), &view, content);
+  const std::filesystem::path events_file =
+      std::filesystem::temp_directory_path() / ("headloc_view_" + std::to_string(::getpid()));
+  std::filesystem::remove(events_file);
+  EventLog events(events_file);
+  MonitorOutputs out;
+  out.metrics = &metrics;
+  out.view = &view;
+  out.events = &events;
+  std::atomic<bool> stop{false}, metrics_request{false};
+  RunOptions ro;
+  ro.stop = &stop;
+  ro.metrics_request = &metrics_request;
+  ro.metrics_period_s = 1e6;  // only the requested one
+  StepSource source(100000);
+  StagedPerception perception;
+  json during;
+  std::string snapshot;
+  std::thread client([&] {
+    for (int i = 0; i < 500 && metrics.snapshot().frames < 5; ++i) std::this_thread::sleep_for(5ms);
+    during = json::parse(body_of(get(server.port(), "/metrics")));
+    snapshot = get(server.port(), "/snapshot.jpg");
+    metrics_request = true;  // what SIGUSR1 sets in the program
+    for (int i = 0; i < 500 && metrics_request; ++i) std::this_thread::sleep_for(5ms);
+    stop = true;
+  });
+  const RunSummary s = run_monitor(monitor, source, perception, out, ro);
+  client.join();
+  EXPECT_EQ(s.end_reason, "stopped");
+  EXPECT_GE(during["frames"].get<int>(), 5);
+  EXPECT_EQ(during["state"], "STOP");  // the head is 0.5 m from the hazard
+  EXPECT_GT(during["fps"].get<double>(), 0);
+  for (const char* stage : {"capture_to_processing", "rectify", "disparity", "perception",
+                            "monitor", "outputs", "processing", "response"})
+    EXPECT_TRUE(during["latency_ms"].contains(stage)) << stage << ": " << during.dump();
+  EXPECT_DOUBLE_EQ(during["latency_ms"]["disparity"]["median"].get<double>(), 2.0);
+  EXPECT_LE(during["latency_ms"]["response"]["median"].get<double>(),
+            during["latency_ms"]["response"]["max"].get<double>());
+  EXPECT_CONTAINS(snapshot, "HTTP/1.1 200 OK\r\n");
+  const std::string jpeg = body_of(snapshot);
+  EXPECT_EQ(cv::imdecode(std::vector<uchar>(jpeg.begin(), jpeg.end()), cv::IMREAD_COLOR).size(),
+            cv::Size(64, 48));
+  EXPECT_GT(view.encoded(), 0u);
+  // The requested metrics event, with the snapshot's fields.
+  std::ifstream in(events_file);
+  bool found = false;
+  for (std::string line; std::getline(in, line);) {
+    const json e = json::parse(line);
+    if (e["event"] != "metrics") continue;
+    found = true;
+    EXPECT_EQ(e["requested"], true);
+    EXPECT_GE(e["frames"].get<int>(), 5);
+    EXPECT_TRUE(e["latency_ms"].contains("response"));
+    EXPECT_TRUE(e["camera"].contains("losses"));
+  }
+  EXPECT_TRUE(found);
+  std::filesystem::remove(events_file);
+}
+
+}  // namespace
+}  // namespace headloc
