@@ -8,12 +8,15 @@
 #include <linux/videodev2.h>
 #include <sys/mman.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <cstring>
 #include <deque>
 #include <map>
 #include <mutex>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "headloc/io/v4l2.h"
@@ -45,7 +48,26 @@ class FakeV4l2 : public V4l2Syscalls {
     std::lock_guard<std::mutex> lock(mutex_);
     cameras_.at(path).pending.push_back(std::move(f));
   }
-  int open_fds() const { return static_cast<int>(fds_.size()); }
+  int open_fds() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return static_cast<int>(fds_.size());
+  }
+  int opens(const std::string& path) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return cameras_.at(path).opens;
+  }
+  // Unplugs (every call on its descriptors fails with ENODEV, poll says POLLERR) or replugs (a
+  // fresh device: no frames or buffers left from before). Safe while another thread captures.
+  void set_unplugged(const std::string& path, bool unplugged) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    FakeCamera& c = cameras_.at(path);
+    c.unplugged = unplugged;
+    if (!unplugged) {
+      c.pending.clear();
+      c.queued.clear();
+      c.streaming = false;
+    }
+  }
 
   int open(const char* path, int) override {
     std::lock_guard<std::mutex> lock(mutex_);
@@ -137,19 +159,25 @@ class FakeV4l2 : public V4l2Syscalls {
     return c.buffers.at(static_cast<std::size_t>(offset) / 4096).data();
   }
   int munmap(void*, std::size_t) override { return 0; }
-  int poll(struct pollfd* fds, nfds_t n, int) override {
-    std::lock_guard<std::mutex> lock(mutex_);
+  int poll(struct pollfd* fds, nfds_t n, int timeout_ms) override {
     int ready = 0;
-    for (nfds_t i = 0; i < n; ++i) {
-      const FakeCamera& c = cameras_.at(fds_.at(fds[i].fd));
-      fds[i].revents = 0;
-      if (c.unplugged)
-        fds[i].revents = POLLERR;
-      else if (!c.pending.empty() && (fds[i].events & POLLIN))
-        fds[i].revents = POLLIN;
-      if (fds[i].revents) ++ready;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      for (nfds_t i = 0; i < n; ++i) {
+        const FakeCamera& c = cameras_.at(fds_.at(fds[i].fd));
+        fds[i].revents = 0;
+        if (c.unplugged)
+          fds[i].revents = POLLERR;
+        else if (!c.pending.empty() && (fds[i].events & POLLIN))
+          fds[i].revents = POLLIN;
+        if (fds[i].revents) ++ready;
+      }
     }
-    return ready;  // never waits: the tests push frames before reading
+    // Nothing ready: wait a little (not the whole timeout: frames pushed meanwhile are seen at
+    // the caller's next poll), so that a capture thread does not spin.
+    if (ready == 0 && timeout_ms > 0)
+      std::this_thread::sleep_for(std::chrono::milliseconds(std::min(timeout_ms, 2)));
+    return ready;
   }
 
  private:

@@ -29,8 +29,8 @@ target_compile_definitions(monitor_app_test PRIVATE
   HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
 
 headloc_add_test(monitor_runner_test
-  SOURCES runner_test.cc
-  DEPS headloc::monitor headloc::core PkgConfig::MODBUS)
+  SOURCES runner_test.cc recovery_test.cc
+  DEPS headloc::monitor headloc::core headloc::io opencv_imgcodecs PkgConfig::MODBUS)
 
 # The live view's picture and thread, and its HTTP server with a real client on 127.0.0.1.
 find_package(nlohmann_json REQUIRED)

@@ -225,7 +225,7 @@ V4l2Camera::GrabResult V4l2Camera::grab() {
 
 V4l2PairSource::V4l2PairSource(const std::string& left_device, const std::string& right_device,
                                V4l2PairOptions options, std::shared_ptr<V4l2Syscalls> sys)
-    : options_(options), sys_(sys) {
+    : options_(options), sys_(sys), devices_{left_device, right_device} {
   options_.validate();
   cameras_[0] = std::make_unique<V4l2Camera>(left_device, options_.camera, sys);
   cameras_[1] = std::make_unique<V4l2Camera>(right_device, options_.camera, sys);
@@ -233,14 +233,25 @@ V4l2PairSource::V4l2PairSource(const std::string& left_device, const std::string
 
 SourceStats V4l2PairSource::stats() const {
   SourceStats s = stats_;
-  s.driver_dropped = cameras_[0]->driver_dropped() + cameras_[1]->driver_dropped();
+  s.driver_dropped = closed_driver_dropped_;
+  for (const auto& c : cameras_)
+    if (c) s.driver_dropped += c->driver_dropped();
   return s;
+}
+
+void V4l2PairSource::close() {
+  for (auto& c : cameras_) {
+    if (c) closed_driver_dropped_ += c->driver_dropped();
+    c.reset();
+  }
+  pending_[0].reset();
+  pending_[1].reset();
 }
 
 std::string V4l2PairSource::describe() const {
   std::ostringstream os;
-  os << "V4L2 pair " << cameras_[0]->device() << " + " << cameras_[1]->device() << " ("
-     << options_.camera.width << "x" << options_.camera.height << " "
+  os << "V4L2 pair " << devices_[0] << " + " << devices_[1] << " (" << options_.camera.width << "x"
+     << options_.camera.height << " "
      << (options_.camera.format == PixelFormat::kMjpeg ? "MJPEG" : "YUYV") << " @ "
      << options_.camera.fps << " fps, max skew " << options_.max_skew_ms << " ms)";
   return os.str();
@@ -248,6 +259,11 @@ std::string V4l2PairSource::describe() const {
 
 FrameRead V4l2PairSource::read(std::chrono::milliseconds timeout) {
   FrameRead out;
+  if (!cameras_[0] || !cameras_[1]) {
+    out.status = ReadStatus::kLost;
+    out.message = devices_[0] + " + " + devices_[1] + ": closed";
+    return out;
+  }
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   const auto max_skew_ns = static_cast<std::int64_t>(options_.max_skew_ms * 1e6);
   while (true) {

@@ -180,7 +180,8 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
   std::thread capture([&] {
     FrameSource* source = &first_source;
     std::unique_ptr<FrameSource> reopened;
-    SourceStats retired;  // statistics of the sources lost before this one
+    SourceStats retired;         // statistics of the sources closed before
+    bool source_closed = false;  // source is closed (its stats are in retired)
     while (!stop_capture) {
       FrameRead r;
       try {
@@ -203,7 +204,11 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
       if (lost) watch_source.lost(r.message);
       if (!mailbox.put(std::move(r), stop_capture) || last) break;
       if (!lost) continue;
-      // Reopen with backoff until the source is back or the run stops.
+      // Close the lost source first: a V4L2 device node is given back to a replugged camera only
+      // once nobody holds it. Then reopen with backoff until it is back or the run stops.
+      retired = retired + source->stats();
+      source->close();
+      source_closed = true;
       const auto lost_at = Clock::now();
       double delay = options.reopen_min_s;
       for (std::uint64_t attempt = 1; !stop_capture; ++attempt) {
@@ -211,9 +216,9 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
         if (stop_capture) break;
         try {
           std::unique_ptr<FrameSource> fresh = options.reopen_source();
-          retired = retired + source->stats();
-          reopened = std::move(fresh);  // the old source (if reopened before) is closed here
+          reopened = std::move(fresh);  // destroys the previous reopened source (closed)
           source = reopened.get();
+          source_closed = false;
           watch_source.set_stats(retired + source->stats());
           watch_source.recovered();
           watch_source.event(
@@ -233,7 +238,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
         }
       }
     }
-    watch_source.set_stats(retired + source->stats());
+    watch_source.set_stats(source_closed ? retired : retired + source->stats());
   });
 
   // Watchdog thread: the pipeline must report within watchdog_ms.

@@ -55,6 +55,9 @@ class FrameSource {
   virtual SourceStats stats() const = 0;
   // Human-readable description for logs ("replay /data/walk (120 frames, 30 fps)").
   virtual std::string describe() const = 0;
+  // Releases the devices (a lost camera's file descriptors, so that the kernel can give the
+  // replugged camera its old device node); read() returns kLost after it. Default: nothing.
+  virtual void close() {}
 };
 
 // Nanoseconds on the steady clock (the clock frame timestamps use).

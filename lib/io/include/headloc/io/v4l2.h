@@ -112,10 +112,14 @@ class V4l2PairSource : public FrameSource {
   FrameRead read(std::chrono::milliseconds timeout) override;
   SourceStats stats() const override;
   std::string describe() const override;
+  // Stops streaming and closes both devices (read() is kLost after it; stats stay).
+  void close() override;
 
  private:
   V4l2PairOptions options_;
   std::shared_ptr<V4l2Syscalls> sys_;
+  std::string devices_[2];
+  std::uint64_t closed_driver_dropped_ = 0;
   std::unique_ptr<V4l2Camera> cameras_[2];
   std::optional<CapturedImage> pending_[2];
   SourceStats stats_;
