@@ -1,11 +1,15 @@
 // headloc-monitor as users run it: the binary on bad input (messages, exit status), and
 // run_monitor_app end to end on a rendered replay through the real pipeline.
 #include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+
+#include <opencv2/imgcodecs.hpp>
 
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
@@ -191,6 +195,67 @@ TEST(MonitorApp, BadInputGivesClearMessagesAndANonZeroExit) {
   EXPECT_CONTAINS(out, "missing: not a replay folder");
   EXPECT_EQ(run_command(binary() + " --help", &out), 0);
   EXPECT_CONTAINS(out, "usage: headloc-monitor --config C");
+}
+
+std::string read_file_text(const fs::path& p) {
+  std::ifstream in(p);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+TEST(MonitorApp, ServesTheLiveViewAndWritesMetricsOnSigusr1) {
+  const Cell& c = cell();
+  const int port = testing_servers::free_port();
+  const fs::path events = c.dir / "view_events.jsonl", output = c.dir / "view_out.txt";
+  fs::remove(events);
+  // One frame a second: the run lasts long enough to be asked (and ends by itself anyway).
+  const pid_t pid = testing_servers::spawn(
+      {binary(), "--config", c.config.string(), "--replay", (c.dir / "replay").string(),
+       "--replay-rate", "1", "--view-port", std::to_string(port), "--events", events.string()},
+      output.string());
+  ASSERT_GT(pid, 0);
+  const bool up = testing_servers::wait_for([&] { return testing_servers::port_accepts(port); },
+                                            std::chrono::seconds(60));
+  std::string metrics, snapshot, page;
+  if (up) {
+    metrics = testing_servers::http_request(port, "GET /metrics HTTP/1.1\r\n\r\n");
+    snapshot = testing_servers::http_request(port, "GET /snapshot.jpg HTTP/1.1\r\n\r\n");
+    page = testing_servers::http_request(port, "GET / HTTP/1.1\r\n\r\n");
+    ::kill(pid, SIGUSR1);
+    testing_servers::wait_for(
+        [&] { return read_file_text(events).find("\"requested\": true") != std::string::npos; },
+        std::chrono::seconds(20));
+  }
+  ::kill(pid, SIGTERM);
+  int status = -1;
+  ::waitpid(pid, &status, 0);
+  const std::string out = read_file_text(output);
+  ASSERT_TRUE(up) << out;
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << out;
+  EXPECT_CONTAINS(out, "live view: http://127.0.0.1:" + std::to_string(port) + "/");
+  EXPECT_CONTAINS(metrics, "HTTP/1.1 200 OK");
+  EXPECT_CONTAINS(metrics, "\"latency_ms\": {");
+  EXPECT_CONTAINS(page, "<img src=\"/stream.mjpg\"");
+  ASSERT_NE(snapshot.find("\r\n\r\n"), std::string::npos) << snapshot.substr(0, 200);
+  const std::string jpeg = snapshot.substr(snapshot.find("\r\n\r\n") + 4);
+  const cv::Mat img = cv::imdecode(std::vector<uchar>(jpeg.begin(), jpeg.end()), cv::IMREAD_COLOR);
+  EXPECT_EQ(img.size(), cv::Size(640, 480)) << snapshot.substr(0, 200);
+  const std::string log = read_file_text(events);
+  EXPECT_CONTAINS(log, "\"event\": \"metrics\", \"requested\": true");
+}
+
+TEST(MonitorApp, ViewOptionsAreChecked) {
+  const Cell& c = config_only();
+  const std::string run =
+      binary() + " --config " + c.config.string() + " --replay " + (c.dir / "replay").string();
+  std::string out;
+  EXPECT_EQ(run_command("env -u DISPLAY -u WAYLAND_DISPLAY " + run + " --view window", &out), 1);
+  EXPECT_CONTAINS(out, "headloc-monitor: error: --view window: no display");
+  EXPECT_EQ(run_command(run + " --view browser", &out), 1);
+  EXPECT_CONTAINS(out, "--view = browser");
+  EXPECT_EQ(run_command(run + " --view-port 70000", &out), 1);
+  EXPECT_CONTAINS(out, "--view-port = 70000");
+  EXPECT_EQ(run_command(run + " --view-port 0 --view-bind localhost", &out), 1);
+  EXPECT_CONTAINS(out, "--view-bind = 'localhost'");
 }
 
 }  // namespace

@@ -6,9 +6,11 @@
 #include <regex>
 
 #include "headloc/core/error.h"
+#include "headloc/core/rig.h"
 #include "headloc/monitor/event_log.h"
 #include "headloc/monitor/modbus_server.h"
 #include "headloc/monitor/mqtt_publisher.h"
+#include "headloc/monitor/runner.h"
 #include "test_servers.h"
 
 namespace headloc {
@@ -262,6 +264,76 @@ TEST(MqttPublisher, NoBrokerAtStartIsRetried) {
   ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 15s));
   Subscriber sub(port, pub.options().topic_prefix + "/#");
   ASSERT_TRUE(sub.wait_message("/state", "FAULT", 10s));
+}
+
+// The run loop publishes its metrics on <prefix>/metrics: periodically and when asked (SIGUSR1).
+class NoiseSource : public FrameSource {
+ public:
+  FrameRead read(std::chrono::milliseconds) override {
+    std::this_thread::sleep_for(10ms);
+    FrameRead r;
+    r.status = ReadStatus::kFrame;
+    cv::RNG rng(stats_.delivered + 1);
+    r.frame.left.create(48, 64, CV_8UC3);
+    r.frame.right.create(48, 64, CV_8UC3);
+    rng.fill(r.frame.left, cv::RNG::UNIFORM, 30, 220);
+    rng.fill(r.frame.right, cv::RNG::UNIFORM, 30, 220);
+    r.frame.t_left_ns = r.frame.t_right_ns = steady_now_ns();
+    r.frame.name = std::to_string(stats_.delivered);
+    r.frame.sequence = stats_.delivered++;
+    return r;
+  }
+  SourceStats stats() const override { return stats_; }
+  std::string describe() const override { return "noise"; }
+
+ private:
+  SourceStats stats_;
+};
+
+class Nobody : public PerceptionPipeline {
+ public:
+  PerceptionResult process(const StereoFrame&, const SearchPlan&) override { return {}; }
+  std::string describe() const override { return "nobody"; }
+};
+
+TEST(MqttPublisher, MetricsArePublishedOnRequest) {
+  const int port = free_port();
+  Broker broker(port);
+  ASSERT_TRUE(broker.ready());
+  MqttPublisher pub(mqtt_options(port));
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 10s));
+  Subscriber sub(port, pub.options().topic_prefix + "/#");
+  ASSERT_TRUE(sub.wait_message("/online", "true", 10s));
+  MonitorConfig c;
+  c.hazard_left = {0, 0, 2};
+  c.floor_plane = cv::Vec4d(0, -1, 0, 1.5);
+  c.zones = {{"danger", ZoneKind::kStop, 1.0}};
+  c.faults.max_processing_ms = 1000;
+  c.faults.frozen_frames = 0;
+  Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
+  MonitorOutputs out;
+  out.mqtt = &pub;
+  std::atomic<bool> stop{false}, request{false};
+  RunOptions ro;
+  ro.stop = &stop;
+  ro.metrics_request = &request;
+  ro.metrics_period_s = 1e6;  // only the requested one
+  int frames = 0;
+  ro.on_step = [&](const MonitorStep&, const StereoFrame* f) {
+    if (f && ++frames == 3) request = true;
+  };
+  NoiseSource source;
+  Nobody perception;
+  std::thread run([&] { run_monitor(monitor, source, perception, out, ro); });
+  Message m;
+  const bool got = sub.wait_message("/metrics", "\"latency_ms\"", 10s, &m);
+  stop = true;
+  run.join();
+  ASSERT_TRUE(got);
+  EXPECT_FALSE(m.retained);
+  EXPECT_NE(m.payload.find("\"frames\": "), std::string::npos) << m.payload;
+  // The interlock holds the start's FAULT, shown as STOP once its faults cleared.
+  EXPECT_NE(m.payload.find("\"state\": \"STOP\""), std::string::npos) << m.payload;
 }
 
 }  // namespace

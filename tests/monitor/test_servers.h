@@ -163,4 +163,43 @@ inline int run_command(const std::string& command, std::string* output) {
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
+// One HTTP request (raw bytes) to 127.0.0.1:port; the whole answer (read until the server closes,
+// at most 10 s). Empty if nobody listens.
+inline std::string http_request(int port, const std::string& raw) {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  if (connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a)) != 0) {
+    close(fd);
+    return "";
+  }
+  send(fd, raw.data(), raw.size(), MSG_NOSIGNAL);
+  timeval tv{10, 0};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
+  std::string answer;
+  char buf[65536];
+  for (ssize_t k; (k = recv(fd, buf, sizeof(buf), 0)) > 0;)
+    answer.append(buf, static_cast<std::size_t>(k));
+  close(fd);
+  return answer;
+}
+
+// Starts a program (argv[0] a path) with stdout and stderr to output_file; returns its pid.
+inline pid_t spawn(const std::vector<std::string>& args, const std::string& output_file) {
+  std::vector<char*> argv;
+  for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, 1, output_file.c_str(),
+                                   0x241 /*O_WRONLY|O_CREAT|O_TRUNC*/, 0644);
+  posix_spawn_file_actions_adddup2(&actions, 1, 2);
+  pid_t pid = -1;
+  posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  return pid;
+}
+
 }  // namespace headloc::testing_servers
