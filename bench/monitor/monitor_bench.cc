@@ -8,6 +8,11 @@
 //                      background + cv::connectedComponentsWithStats on the image-domain mask.
 //  - FrameFaults / OpenCvFaultsPeer: our sparse black/saturated/frozen checks vs cv::mean,
 //                      cv::countNonZero and cv::absdiff on the full grey images.
+//  - LiveView/SubmitOff, SubmitOn: the live view's cost on the processing thread per frame (no
+//                      viewer: one atomic load; a viewer: copying the image into the mailbox).
+//  - LiveView/RenderEncode vs OpenCvJpegPeer: drawing the annotated view (zones projected from
+//                      the floor, hazard, a person, banner) and JPEG-encoding it, on the view's
+//                      own thread, against cv::imencode of the plain image.
 // Ratios: compare the times of each pair in the same run (docs/monitor.md).
 #include <benchmark/benchmark.h>
 
@@ -15,12 +20,14 @@
 #include <map>
 
 #include <opencv2/calib3d.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/objdetect.hpp>
 
 #include "head_perception.h"
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/foreground.h"
+#include "headloc/monitor/live_view.h"
 #include "headloc/skin/skin_model.h"
 #include "headloc/testing/synthetic_scene.h"
 #include "headloc/track/roi.h"
@@ -186,6 +193,71 @@ void BM_OpenCvFaultsPeer(benchmark::State& state) {
   benchmark::DoNotOptimize(sum);
 }
 BENCHMARK(BM_OpenCvFaultsPeer)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+LiveViewGeometry view_geometry() {
+  const Scenes& s = scenes();
+  LiveViewGeometry g;
+  const cv::Matx34d& P = s.person.rig.P1;
+  g.K = cv::Matx33d(P(0, 0), P(0, 1), P(0, 2), P(1, 0), P(1, 1), P(1, 2), 0, 0, 1);
+  g.floor = s.person.rig.floor_plane ? *s.person.rig.floor_plane : cv::Vec4d(0, -1, 0, 2.0);
+  g.hazard_left = s.head_left + cv::Vec3d(0.6, 0.5, 0.4);
+  g.zones = {{"approach", ZoneKind::kWarning, 2.6},
+             {"near", ZoneKind::kSlow, 1.8},
+             {"danger", ZoneKind::kStop, 1.0}};
+  return g;
+}
+
+MonitorStep view_step() {
+  MonitorStep step;
+  step.state = SafetyState::kSlow;
+  step.frame = "0042";
+  PersonStatus p;
+  p.track_id = 3;
+  p.p_left = scenes().head_left;
+  p.box = cv::Rect(300, 120, 60, 70);
+  p.distance_m = 1.4;
+  step.people = {p};
+  step.nearest_m = 1.4;
+  return step;
+}
+
+void BM_LiveView_SubmitOff(benchmark::State& state) {
+  LiveView view(view_geometry());
+  const MonitorStep step = view_step();
+  for (auto _ : state) view.submit(step, scenes().person.left, true, 30.0);
+  state.counters["rendered"] = static_cast<double>(view.rendered());
+}
+BENCHMARK(BM_LiveView_SubmitOff)->Unit(benchmark::kNanosecond)->UseRealTime();
+
+void BM_LiveView_SubmitOn(benchmark::State& state) {
+  LiveView view(view_geometry());
+  view.add_viewer();
+  const MonitorStep step = view_step();
+  for (auto _ : state) view.submit(step, scenes().person.left, true, 30.0);
+  state.counters["rendered"] = static_cast<double>(view.rendered());
+  view.remove_viewer();
+}
+BENCHMARK(BM_LiveView_SubmitOn)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+void BM_LiveView_RenderEncode(benchmark::State& state) {
+  const LiveViewGeometry g = view_geometry();
+  const MonitorStep step = view_step();
+  std::vector<std::uint8_t> jpeg;
+  for (auto _ : state) {
+    const cv::Mat v = render_live_view(g, scenes().person.left, true, step, 30.0);
+    cv::imencode(".jpg", v, jpeg, {cv::IMWRITE_JPEG_QUALITY, 80});
+  }
+  state.counters["jpeg_kB"] = static_cast<double>(jpeg.size()) / 1024.0;
+}
+BENCHMARK(BM_LiveView_RenderEncode)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_OpenCvJpegPeer(benchmark::State& state) {
+  std::vector<std::uint8_t> jpeg;
+  for (auto _ : state)
+    cv::imencode(".jpg", scenes().person.left, jpeg, {cv::IMWRITE_JPEG_QUALITY, 80});
+  state.counters["jpeg_kB"] = static_cast<double>(jpeg.size()) / 1024.0;
+}
+BENCHMARK(BM_OpenCvJpegPeer)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 
