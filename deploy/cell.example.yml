@@ -10,6 +10,10 @@ zones:                             # floor-plane distance from the hazard to a p
   - {name: approach, kind: warning, distance_m: 3.0}
   - {name: near, kind: slow, distance_m: 2.2}
   - {name: danger, kind: stop, distance_m: 1.6}   # at least S of --print-iso13855 (1.52 m)
+# A zone may be a box instead of a disc, in the hazard's floor frame (x: the camera's image-right
+# direction on the floor, y: away from the camera; origin under the hazard; docs/monitor.md),
+# inside every less strict zone:
+#  - {name: danger, kind: stop, box: {x: [-1.6, 1.6], y: [-1.6, 2.0]}}
 
 hold_time_s: 1.0                   # a zone must stay clear this long before relaxing
 restart_interlock: true            # leaving STOP/FAULT needs a reset (Modbus coil 8)

@@ -12,7 +12,11 @@
 //   {"event": "fault", "code": "left_black", "detail": "...", "active": true|false}
 //   {"event": "track", "id": 3, "action": "born"|"died", "distance_m": 2.1}
 //   {"event": "reset", "accepted": true|false}
-//   {"event": "metrics", ...}      (every metrics period, runner.h)
+//   {"event": "metrics", "requested": false|true, ...}   (every metrics period and on request;
+//                                                          metrics.h has the fields)
+//   {"event": "camera_lost", "reason": "...", "reopen": true}
+//   {"event": "camera_reopen_failed", "attempt": 1, "error": "...", "next_retry_s": 1.0}
+//   {"event": "camera_recovered", "attempts": 3, "after_s": 2.1, "source": "..."}
 //   {"event": "stop", "reason": "end of replay", ...source stats}
 #pragma once
 
