@@ -152,14 +152,19 @@ TEST(LiveViewThread, AViewerGetsDecodableJpegsOfTheFrameSize) {
   std::uint64_t seen = 0;
   for (const SafetyState s : {SafetyState::kSlow, SafetyState::kStop}) {
     LiveJpeg j;
-    // Frames keep coming (as from the run loop) until one is encoded; bounded.
-    for (int i = 0; i < 500 && !j.bytes; ++i) {
+    // Frames keep coming (as from the run loop) until one of this state is encoded (an earlier
+    // frame may still be on its way); bounded.
+    for (int i = 0; i < 500 && !(j.bytes && j.state == s); ++i) {
       view.submit(step_in(s), background(), true, 1);
-      j = view.wait_jpeg(seen, 20ms);
+      const LiveJpeg next = view.wait_jpeg(seen, 20ms);
+      if (next.bytes) {
+        EXPECT_GT(next.sequence, seen);
+        seen = next.sequence;
+        j = next;
+      }
     }
     ASSERT_TRUE(j.bytes);
-    EXPECT_GT(j.sequence, seen);
-    seen = j.sequence;
+    ASSERT_EQ(j.state, s);
     EXPECT_EQ(j.size, cv::Size(640, 480));
     const cv::Mat decoded = cv::imdecode(*j.bytes, cv::IMREAD_COLOR);
     ASSERT_EQ(decoded.size(), cv::Size(640, 480));
@@ -170,7 +175,8 @@ TEST(LiveViewThread, AViewerGetsDecodableJpegsOfTheFrameSize) {
   view.remove_viewer();
   EXPECT_FALSE(view.wants_frames());
   view.stop();
-  EXPECT_FALSE(view.wait_jpeg(seen, 5s).bytes) << "a stopped view wakes its waiters at once";
+  EXPECT_FALSE(view.wait_jpeg(view.latest_jpeg().sequence, 5s).bytes)
+      << "a stopped view wakes its waiters at once";
 }
 
 TEST(LiveViewThread, AWindowWithoutADisplayIsAClearError) {

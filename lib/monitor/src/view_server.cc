@@ -98,7 +98,8 @@ const char* reason_phrase(int status) {
 std::string head(int status, const std::string& content_type, std::size_t length,
                  const std::string& extra = "") {
   std::string h = "HTTP/1.1 " + std::to_string(status) + " " + reason_phrase(status) +
-                  "\r\nContent-Type: " + content_type + "\r\nCache-Control: no-store\r\n";
+                  "\r\nContent-Type: " + content_type +
+                  "\r\nCache-Control: no-store\r\nX-Content-Type-Options: nosniff\r\n";
   if (length != std::string::npos) h += "Content-Length: " + std::to_string(length) + "\r\n";
   return h + extra + "Connection: close\r\n\r\n";
 }
