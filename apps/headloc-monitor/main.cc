@@ -16,6 +16,7 @@ constexpr const char* kUsage =
     "headloc-monitor --config C (--replay DIR [--replay-rate FPS|max] | --left-device /dev/videoN "
     "--right-device /dev/videoM) [--learn-background] [--status-log F] [--events F] "
     "[--record DIR] [--print-iso13855] [--view window] [--view-port N [--view-bind ADDR]] "
+    "[--view-fps 15] "
     "[--exit-on-camera-loss]\n"
     "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now";
 
@@ -89,6 +90,8 @@ int main(int argc, char** argv) {
         "serve the live view (MJPEG) and /metrics over HTTP on this port (0: any free port; "
         "-1: off)")("view-bind", po::value<std::string>(&o.view_bind)->default_value("127.0.0.1"),
                     "the HTTP server's IPv4 address (127.0.0.1: this machine only)")(
+        "view-fps", po::value<double>(&o.view_fps)->default_value(15),
+        "live view frames per second at most (0: every frame)")(
         "exit-on-camera-loss", po::bool_switch(&o.exit_on_camera_loss),
         "end with exit status 2 when a camera is lost (for a service manager's restart) instead "
         "of FAULT and reopening it in the process");

@@ -38,6 +38,9 @@ void MonitorAppOptions::validate() const {
   require_option(metrics_period_s > 0, "--metrics-period", std::to_string(metrics_period_s),
                  "> 0 seconds");
   require_option(view == "none" || view == "window", "--view", view, "none or window");
+  LiveViewOptions lo;
+  lo.max_fps = view_fps;
+  lo.validate();
   require_option(view_port >= -1 && view_port <= 65535, "--view-port", std::to_string(view_port),
                  "1 to 65535 (0: any free port)");
   if (view_port >= 0) {
@@ -165,6 +168,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   if (o.view == "window" || o.view_port >= 0) {
     LiveViewOptions lo;
     lo.window = o.view == "window";
+    lo.max_fps = o.view_fps;
     view = std::make_unique<LiveView>(live_view_geometry(monitor), lo);
     outputs.view = view.get();
   }

@@ -28,6 +28,7 @@ struct MonitorAppOptions {
   std::string view = "none";              // live view: "none" or "window" (HighGUI)
   int view_port = -1;                     // MJPEG/metrics HTTP server port; -1 off, 0 any free
   std::string view_bind = "127.0.0.1";    // the HTTP server's IPv4 address
+  double view_fps = 15;                   // live view frames per second at most; 0 = every frame
   bool exit_on_camera_loss = false;       // a lost camera ends the run (exit 2) instead of
                                           // FAULT and reopening in the process
   // Throws OptionError naming the option: exactly one source, both devices, and so on.

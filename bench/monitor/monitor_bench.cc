@@ -230,7 +230,9 @@ void BM_LiveView_SubmitOff(benchmark::State& state) {
 BENCHMARK(BM_LiveView_SubmitOff)->Unit(benchmark::kNanosecond)->UseRealTime();
 
 void BM_LiveView_SubmitOn(benchmark::State& state) {
-  LiveView view(view_geometry());
+  LiveViewOptions o;
+  o.max_fps = 0;  // every call copies (the default 15 fps cap would skip most)
+  LiveView view(view_geometry(), o);
   view.add_viewer();
   const MonitorStep step = view_step();
   for (auto _ : state) view.submit(step, scenes().person.left, true, 30.0);

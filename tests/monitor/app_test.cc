@@ -256,6 +256,8 @@ TEST(MonitorApp, ViewOptionsAreChecked) {
   EXPECT_CONTAINS(out, "--view-port = 70000");
   EXPECT_EQ(run_command(run + " --view-port 0 --view-bind localhost", &out), 1);
   EXPECT_CONTAINS(out, "--view-bind = 'localhost'");
+  EXPECT_EQ(run_command(run + " --view-port 0 --view-fps -2", &out), 1);
+  EXPECT_CONTAINS(out, "--view-fps = -2");
 }
 
 }  // namespace

@@ -179,6 +179,20 @@ TEST(LiveViewThread, AViewerGetsDecodableJpegsOfTheFrameSize) {
       << "a stopped view wakes its waiters at once";
 }
 
+TEST(LiveViewThread, FramesBeyondTheRateCapAreSkippedBeforeAnyCopy) {
+  LiveViewOptions o;
+  o.max_fps = 0.5;  // one frame per 2 s: the loop below stays within one interval
+  LiveView view(geometry(), o);
+  view.add_viewer();
+  for (int i = 0; i < 50; ++i) view.submit(step_in(SafetyState::kClear), background(), true, 1);
+  EXPECT_EQ(view.submitted(), 1u);
+  view.remove_viewer();
+  o.max_fps = -1;
+  EXPECT_THROW(o.validate(), Error);
+  o.max_fps = 0;  // every frame
+  EXPECT_NO_THROW(o.validate());
+}
+
 TEST(LiveViewThread, AWindowWithoutADisplayIsAClearError) {
   const char* display = std::getenv("DISPLAY");
   const char* wayland = std::getenv("WAYLAND_DISPLAY");

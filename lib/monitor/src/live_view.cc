@@ -226,6 +226,8 @@ void LiveViewOptions::validate() const {
   require_option(jpeg_quality >= 10 && jpeg_quality <= 100, "view jpeg_quality",
                  std::to_string(jpeg_quality), "10 to 100");
   require_option(!window_title.empty(), "view window_title", "''", "a title");
+  require_option(std::isfinite(max_fps) && max_fps >= 0 && max_fps <= 240, "--view-fps",
+                 std::to_string(max_fps), "0 (every frame) to 240");
 }
 
 LiveView::LiveView(LiveViewGeometry geometry, LiveViewOptions options)
@@ -279,6 +281,11 @@ void LiveView::stop() {
 void LiveView::submit(const MonitorStep& step, const cv::Mat& image, bool rectified,
                       double latency_ms) {
   if (!wants_frames()) return;
+  if (options_.max_fps > 0) {
+    const std::int64_t now = steady_now_ns();
+    if (now < next_submit_ns_) return;
+    next_submit_ns_ = now + static_cast<std::int64_t>(1e9 / options_.max_fps);
+  }
   Pending p;
   image.copyTo(p.image);  // the pipeline reuses its buffers
   p.rectified = rectified;

@@ -71,6 +71,8 @@ struct LiveViewOptions {
   bool window = false;                           // show the view in a HighGUI window
   std::string window_title = "headloc-monitor";  // the window's title
   int jpeg_quality = 80;                         // JPEG quality for the stream, [10, 100]
+  double max_fps = 15;  // views per second at most (frames in between are skipped on the
+                        // processing thread, before any copy); 0 = every frame; [0, 240]
   void validate() const;
 };
 
@@ -93,7 +95,8 @@ class LiveView {
 
   // True while somebody watches (cheap: one atomic load).
   bool wants_frames() const { return viewers_.load(std::memory_order_relaxed) > 0 || window_open_; }
-  // Hands a processed frame to the view thread (copies the image; never waits).
+  // Hands a processed frame to the view thread (copies the image; never waits). Skipped when the
+  // previous accepted frame is less than 1 / max_fps old. One calling thread (the processing one).
   void submit(const MonitorStep& step, const cv::Mat& image, bool rectified, double latency_ms);
 
   // JPEG viewers (the server): while a viewer is registered, frames are rendered and encoded.
@@ -125,6 +128,7 @@ class LiveView {
   std::atomic<int> viewers_{0};
   std::atomic<bool> window_open_{false};
   std::atomic<std::uint64_t> rendered_{0}, encoded_{0}, submitted_{0};
+  std::int64_t next_submit_ns_ = 0;  // submit() only
   mutable std::mutex mutex_;
   std::condition_variable wake_;      // a frame pending, or stop
   std::condition_variable new_jpeg_;  // a JPEG encoded, or stop
