@@ -3,7 +3,7 @@ pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
 pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 
 headloc_add_test(monitor_unit_test
-  SOURCES config_test.cc state_machine_test.cc faults_test.cc foreground_test.cc
+  SOURCES config_test.cc state_machine_test.cc faults_test.cc foreground_test.cc zones_test.cc
   DEPS headloc::monitor headloc::core)
 
 # Real mosquitto broker and mbpoll / libmodbus client on 127.0.0.1 (started by the fixtures).
@@ -29,5 +29,11 @@ target_compile_definitions(monitor_app_test PRIVATE
   HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
 
 headloc_add_test(monitor_runner_test
-  SOURCES runner_test.cc
-  DEPS headloc::monitor headloc::core PkgConfig::MODBUS)
+  SOURCES runner_test.cc recovery_test.cc
+  DEPS headloc::monitor headloc::core headloc::io opencv_imgcodecs PkgConfig::MODBUS)
+
+# The live view's picture and thread, and its HTTP server with a real client on 127.0.0.1.
+find_package(nlohmann_json REQUIRED)
+headloc_add_test(monitor_view_test
+  SOURCES live_view_test.cc view_server_test.cc
+  DEPS headloc::monitor headloc::core opencv_imgcodecs nlohmann_json::nlohmann_json)
