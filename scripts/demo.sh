@@ -23,7 +23,7 @@ fi
 cat > $demo/cell.yml <<YAML
 # The demo cell (docs/monitor.md lists every key). Paths are relative to this file.
 rig: walkin/rig.yml
-skin_model: ../../models/skin_default.yml
+skin_model: ../../models/skin_workcell.yml
 background: background.yml
 hazard: $(cat $demo/walkin/hazard.txt)
 zones:

@@ -16,8 +16,17 @@ HeadPerception::HeadPerception(const Rig& rig, const SkinModel& skin_model,
       rectifier_(rig),
       disparity_(options.disparity),
       skin_classifier_(skin_model, options.skin),
-      locator_(rig, options.head) {
+      locator_(rig, head_options_for(options.head, options.disparity)) {
   options_.validate();
+}
+
+void HeadPerception::warm_up() {
+  StereoFrame f;
+  f.left = cv::Mat(rig_.image_size, CV_8UC3, cv::Scalar(96, 110, 150));
+  cv::randu(f.left, cv::Scalar::all(0), cv::Scalar::all(255));
+  f.right = f.left.clone();
+  f.name = "warm-up";
+  process(f, SearchPlan{});
 }
 
 std::string HeadPerception::describe() const {
@@ -49,7 +58,7 @@ PerceptionResult HeadPerception::process(const StereoFrame& frame, const SearchP
   }
   out.stage_ms.emplace_back("skin", watch.elapsed_ms());
   watch.restart();
-  const HeadLocatorResult heads = locator_.locate(left_rect_, out.disparity, skin_);
+  const HeadLocatorResult heads = locator_.locate(left_rect_, out.disparity, skin_, right_rect_);
   out.stage_ms.emplace_back("heads", watch.elapsed_ms());
   for (const HeadDetection& h : heads.heads) out.heads.push_back({h.center_left, h.box, h.score});
   // Coverage from the measured (pre-interpolation) disparities: interpolation would hide a

@@ -27,6 +27,9 @@ class HeadPerception : public PerceptionPipeline {
                  const LocatePipelineOptions& options = LocatePipelineOptions::workcell_defaults());
   PerceptionResult process(const StereoFrame& frame, const SearchPlan& search) override;
   std::string describe() const override;
+  // Runs one synthetic frame through every stage, so that buffers, tables and thread pools exist
+  // before the first camera frame (whose processing would otherwise take 3-4x longer).
+  void warm_up();
 
   // The last frame's intermediate images (for the recorder of annotated views and tests).
   const cv::Mat& left_rectified() const { return left_rect_; }

@@ -193,6 +193,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
     ro.reopen_source = [&o]() -> std::unique_ptr<FrameSource> {
       return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
     };
+  perception.warm_up();
   const RunSummary summary = run_monitor(monitor, *source, perception, outputs, ro);
   if (server) server->stop();
   if (view) view->stop();

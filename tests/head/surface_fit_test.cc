@@ -93,8 +93,9 @@ TEST(SurfaceFit, RecoversACurvedSurfaceFromAnOffStart) {
   EXPECT_NEAR(fit.coef[1], truth[1], 0.03);
   EXPECT_NEAR(fit.coef[2], truth[2], 0.03);
   EXPECT_NEAR(fit.coef[3], truth[3], 0.03);
-  EXPECT_GT(-fit.coef[3] / fit.k_se, 10.0);  // clearly significant
-  EXPECT_GT(fit.pixels, 1000);
+  EXPECT_GT(-fit.coef[3] / fit.k_se, 10.0);               // clearly significant
+  EXPECT_LE(fit.pixels, SurfaceFitOptions{}.max_pixels);  // ~3300 pixels, subsampled evenly
+  EXPECT_GT(fit.pixels, SurfaceFitOptions{}.max_pixels / 2);
 }
 
 TEST(SurfaceFit, AFlatBoardHasNoSignificantCurvatureDespiteGainAndOffset) {

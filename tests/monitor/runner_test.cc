@@ -101,6 +101,20 @@ TEST(RunMonitor, TheNewestPairWinsWhenProcessingIsLate) {
     EXPECT_GT(perception.seen[i], perception.seen[i - 1]);  // never an old pair after a newer one
 }
 
+// The end of a fixed-rate replay never replaces the last, untaken pair: the newest pair wins only
+// over older pairs.
+TEST(RunMonitor, TheLastPairIsProcessedWhenTheReplayEndsWhileProcessingIsBusy) {
+  Monitor monitor(test_config(), test_rig(), std::nullopt);
+  TimedSource source(6, 5ms, ReadStatus::kEnd);
+  SlowPerception perception;
+  perception.delay = 30ms;  // the last pair arrives while the one before is still processed
+  const RunSummary s = run_monitor(monitor, source, perception, {}, RunOptions{});
+  EXPECT_EQ(s.end_reason, "end of replay");
+  ASSERT_FALSE(perception.seen.empty());
+  EXPECT_EQ(perception.seen.back(), 5u);
+  EXPECT_EQ(s.frames + s.mailbox_dropped, 6u);
+}
+
 TEST(RunMonitor, ALostCameraEndsInFault) {
   Monitor monitor(test_config(), test_rig(), std::nullopt);
   TimedSource source(3, 1ms, ReadStatus::kLost);

@@ -33,6 +33,34 @@ LatencyStats latency_stats(std::vector<double> v) {
   return s;
 }
 
+void LatencyHistogram::add(double ms) {
+  if (!(ms >= 0)) ms = 0;  // NaN and clock steps backwards count as 0
+  const double bin = std::floor(ms / kBinMs);
+  ++bins_[static_cast<std::size_t>(std::min(bin, static_cast<double>(kBins - 1)))];
+  ++count_;
+  max_ms_ = std::max(max_ms_, ms);
+}
+
+LatencyStats LatencyHistogram::stats() const {
+  LatencyStats s;
+  if (count_ == 0) return s;
+  s.max_ms = max_ms_;
+  // Nearest rank, as latency_stats: the value at sorted index ceil(q n) - 1.
+  const auto at_rank = [&](double q) {
+    const std::uint64_t rank = static_cast<std::uint64_t>(
+        std::min(static_cast<double>(count_ - 1), std::ceil(q * static_cast<double>(count_)) - 1));
+    std::uint64_t seen = 0;
+    for (int b = 0; b < kBins; ++b) {
+      seen += bins_[static_cast<std::size_t>(b)];
+      if (seen > rank) return b == kBins - 1 ? max_ms_ : std::min((b + 1) * kBinMs, max_ms_);
+    }
+    return max_ms_;
+  };
+  s.median_ms = at_rank(0.5);
+  s.p99_ms = at_rank(0.99);
+  return s;
+}
+
 LatencyWindow::LatencyWindow(std::size_t capacity) : capacity_(std::max<std::size_t>(1, capacity)) {
   values_.reserve(capacity_);
 }

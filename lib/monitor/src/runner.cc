@@ -23,10 +23,12 @@ class Mailbox {
  public:
   explicit Mailbox(bool lossless) : lossless_(lossless) {}
 
-  // Returns false if closed.
+  // Returns false if closed. Only a newer frame replaces an untaken one: the end of a replay or a
+  // lost camera waits until processing has taken the last frame (else a fixed-rate replay would
+  // lose its last frame, and a lost camera the frame before the loss).
   bool put(FrameRead item, const std::atomic<bool>& stop) {
     std::unique_lock<std::mutex> lock(mutex_);
-    if (lossless_)
+    if (lossless_ || item.status != ReadStatus::kFrame)
       while (full_ && !closed_ && !stop) not_full_.wait_for(lock, std::chrono::milliseconds(50));
     if (closed_ || stop) return false;
     if (full_) ++overwritten_;
@@ -277,7 +279,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     }
   });
 
-  std::vector<double> processing_ms, response_ms;
+  LatencyHistogram processing_ms, response_ms;  // since start, constant memory
   std::vector<double> period_processing;
   std::uint64_t period_frames = 0;
   double last_t = 0;
@@ -415,8 +417,8 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
       out.view->submit(step, rectified ? result->left_rectified : frame.left, rectified,
                        timing.response_ms);
     }
-    response_ms.push_back(timing.response_ms);
-    processing_ms.push_back(ms);
+    response_ms.add(timing.response_ms);
+    processing_ms.add(ms);
     period_processing.push_back(ms);
     ++period_frames;
     ++summary.frames;
@@ -443,8 +445,8 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
   summary.camera_recoveries = watch_source.health().recoveries;
   summary.final_state = monitor.state();
   summary.watchdog_trips = trips;
-  summary.processing = latency_stats(processing_ms);
-  summary.response = latency_stats(response_ms);
+  summary.processing = processing_ms.stats();
+  summary.response = response_ms.stats();
   summary.wall_s = wall.elapsed_ms() / 1000.0;
   metrics.set_drops(summary.mailbox_dropped, summary.source, summary.timeouts);
   metrics.set_camera(watch_source.health());

@@ -47,6 +47,23 @@ class LatencyWindow {
   std::size_t next_ = 0;
 };
 
+// Every latency since start in constant memory (a monitor runs for weeks): counts in 0.1 ms
+// bins up to 2 s, the exact maximum beside them. Median and p99 are the upper edge of their bin
+// (at most 0.1 ms above the exact value); a rank in the last bin (2 s and more) is the maximum.
+class LatencyHistogram {
+ public:
+  static constexpr double kBinMs = 0.1;
+  static constexpr int kBins = 20000;
+  void add(double ms);
+  LatencyStats stats() const;
+  std::uint64_t count() const { return count_; }
+
+ private:
+  std::vector<std::uint64_t> bins_ = std::vector<std::uint64_t>(kBins, 0);
+  std::uint64_t count_ = 0;
+  double max_ms_ = 0;
+};
+
 // Where the time of one processed frame went, milliseconds.
 struct FrameTiming {
   double capture_to_processing_ms = 0;  // capture time to the start of processing (queueing)
