@@ -10,6 +10,6 @@ headloc_add_bench(monitor_bench
 
 # 30 minutes of monitor time through the run loop (memory, no event lost).
 add_executable(monitor-soak monitor_soak.cc)
-target_link_libraries(monitor-soak PRIVATE headloc::monitor headloc::testing)
+target_link_libraries(monitor-soak PRIVATE headloc_monitor_app headloc::monitor headloc::testing)
 target_compile_definitions(monitor-soak PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 headloc_common_flags(monitor-soak)

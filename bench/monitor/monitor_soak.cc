@@ -6,6 +6,11 @@
 // status log has its event in the event log.
 //
 //   monitor-soak [--frames 54000] [--out /tmp/headloc-soak]
+//   monitor-soak --config CELL.yml --replay DIR [--frames 54000] [--out DIR]
+//
+// With --config and --replay the soak runs the real pipeline (rectify, SAD, skin, heads, presence
+// with the config's learned background) on the replay, played in a loop as one long recording
+// (recording times continue across loops), instead of the scripted perception.
 #include <unistd.h>
 
 #include <cmath>
@@ -13,7 +18,11 @@
 #include <fstream>
 #include <iostream>
 
+#include "head_perception.h"
+#include "headloc/io/replay.h"
+#include "headloc/monitor/config.h"
 #include "headloc/monitor/runner.h"
+#include "headloc/skin/skin_model.h"
 #include "headloc/testing/synthetic_scene.h"
 
 namespace fs = std::filesystem;
@@ -58,6 +67,39 @@ class CyclingSource : public FrameSource {
   SourceStats stats_;
 };
 
+// A replay folder played again and again: frame names and recording times continue.
+class LoopingReplay : public FrameSource {
+ public:
+  LoopingReplay(fs::path dir, std::uint64_t frames) : dir_(std::move(dir)), frames_(frames) {
+    open();
+  }
+  FrameRead read(std::chrono::milliseconds timeout) override {
+    if (stats_.delivered >= frames_) return {ReadStatus::kEnd, {}, ""};
+    FrameRead r = replay_->read(timeout);
+    if (r.status == ReadStatus::kEnd) {
+      offset_s_ = last_t_ + 1.0 / 30.0;
+      open();
+      r = replay_->read(timeout);
+    }
+    if (r.status != ReadStatus::kFrame) return r;
+    last_t_ = offset_s_ + r.frame.recording_time_s.value_or(0.0);
+    r.frame.recording_time_s = last_t_;
+    r.frame.name = std::to_string(stats_.delivered);
+    r.frame.sequence = stats_.delivered++;
+    return r;
+  }
+  SourceStats stats() const override { return stats_; }
+  std::string describe() const override { return "replay " + dir_.string() + " in a loop"; }
+
+ private:
+  void open() { replay_ = std::make_unique<ReplaySource>(dir_); }
+  fs::path dir_;
+  std::uint64_t frames_;
+  std::unique_ptr<ReplaySource> replay_;
+  double offset_s_ = 0, last_t_ = 0;
+  SourceStats stats_;
+};
+
 // A person 4 m from the hazard walking to 0.5 m and back every 10 s (300 frames).
 class ScriptedPerception : public PerceptionPipeline {
  public:
@@ -81,68 +123,96 @@ class ScriptedPerception : public PerceptionPipeline {
 int main(int argc, char** argv) {
   std::uint64_t frames = 54000;
   fs::path out = "/tmp/headloc-soak";
+  fs::path config_path, replay;
   for (int i = 1; i + 1 < argc; i += 2) {
     if (std::string(argv[i]) == "--frames") frames = std::stoull(argv[i + 1]);
     if (std::string(argv[i]) == "--out") out = argv[i + 1];
+    if (std::string(argv[i]) == "--config") config_path = argv[i + 1];
+    if (std::string(argv[i]) == "--replay") replay = argv[i + 1];
   }
+  const bool real = !config_path.empty() && !replay.empty();
   fs::remove_all(out);
   fs::create_directories(out);
-  const SyntheticTextures tex =
-      load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
-  SyntheticSceneOptions o;
-  o.image_size = {640, 480};
-  std::vector<SyntheticScene> scenes;
-  for (int k = 0; k < 4; ++k) {
-    o.seed = static_cast<std::uint64_t>(k + 1);
-    scenes.push_back(render_scene(o, tex));
+  try {
+    std::unique_ptr<Monitor> monitor_ptr;
+    std::unique_ptr<FrameSource> source_ptr;
+    std::unique_ptr<PerceptionPipeline> perception_ptr;
+    if (real) {
+      const MonitorConfig c = read_monitor_config(config_path);
+      const Rig rig = read_rig(c.rig);
+      monitor_ptr = std::make_unique<Monitor>(c, rig, read_background(c.background));
+      source_ptr = std::make_unique<LoopingReplay>(replay, frames);
+      auto hp = std::make_unique<HeadPerception>(rig, read_skin_model(c.skin_model));
+      hp->warm_up();
+      perception_ptr = std::move(hp);
+    }
+    const SyntheticTextures tex =
+        load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
+    SyntheticSceneOptions o;
+    o.image_size = {640, 480};
+    std::vector<SyntheticScene> scenes;
+    for (int k = 0; k < 4; ++k) {
+      o.seed = static_cast<std::uint64_t>(k + 1);
+      scenes.push_back(render_scene(o, tex));
+    }
+    const Rig rig = scenes[0].rig;
+    MonitorConfig c;
+    c.file = out / "cell.yml";
+    c.hazard_left = {0, 0.5, 3.0};
+    c.zones = {{"approach", ZoneKind::kWarning, 2.6},
+               {"near", ZoneKind::kSlow, 1.8},
+               {"danger", ZoneKind::kStop, 1.0}};
+    c.state_machine.hold_time_s = 0.5;
+    c.state_machine.restart_interlock = false;
+    c.faults.max_processing_ms = 1000;
+    c.faults.frame_deadline_ms = 1000;
+    if (!real) {
+      monitor_ptr = std::make_unique<Monitor>(c, rig, std::nullopt);
+      source_ptr = std::make_unique<CyclingSource>(scenes, frames);
+      perception_ptr = std::make_unique<ScriptedPerception>(c.hazard_left);
+    }
+    Monitor& monitor = *monitor_ptr;
+    FrameSource& source = *source_ptr;
+    PerceptionPipeline& perception = *perception_ptr;
+    JsonLinesFile status(out / "status.jsonl", true);
+    EventLog events(out / "events.jsonl");
+    ModbusOptions mb;
+    mb.port = 0;
+    ModbusServer modbus(mb);
+    MonitorOutputs outputs{&status, &events, nullptr, &modbus, nullptr};
+    RunOptions ro;
+    ro.lossless = true;
+    ro.metrics_period_s = 60;
+    double rss_start = rss_mb(), rss_warm = 0;
+    ro.on_step = [&](const MonitorStep& step, const StereoFrame*) {
+      if (step.index == 1000) rss_warm = rss_mb();
+    };
+    const RunSummary s = run_monitor(monitor, source, perception, outputs, ro);
+    const double rss_end = rss_mb();
+    // Every state change in the status log has its event.
+    std::ifstream st(out / "status.jsonl"), ev(out / "events.jsonl");
+    std::string line, prev;
+    std::uint64_t changes = 0, state_events = 0, lines = 0;
+    while (std::getline(st, line)) {
+      const auto p = line.find("\"state\": ");
+      const std::string state = line.substr(p, line.find(',', p) - p);
+      if (lines++ && state != prev) ++changes;
+      prev = state;
+    }
+    while (std::getline(ev, line))
+      if (line.find("\"event\": \"state\"") != std::string::npos) ++state_events;
+    std::cout << "frames " << s.frames << " (" << frames / 30.0 / 60.0
+              << " min of monitor time) in " << s.wall_s << " s; processing median "
+              << s.processing.median_ms << " ms, p99 " << s.processing.p99_ms << " ms\n"
+              << "resident memory MB: start " << rss_start << ", after 1000 frames " << rss_warm
+              << ", end " << rss_end << "\n"
+              << "status lines " << lines << ", state changes " << changes << ", state events "
+              << state_events << " (the first event is FAULT -> first state)\n";
+    std::cout << "perception: " << perception.describe() << "; source: " << source.describe()
+              << "; mailbox dropped " << s.mailbox_dropped << "\n";
+    return (lines == s.frames && state_events == changes + 1) ? 0 : 1;
+  } catch (const std::exception& e) {
+    std::cerr << "monitor-soak: error: " << e.what() << "\n";
+    return 1;
   }
-  const Rig rig = scenes[0].rig;
-  MonitorConfig c;
-  c.file = out / "cell.yml";
-  c.hazard_left = {0, 0.5, 3.0};
-  c.zones = {{"approach", ZoneKind::kWarning, 2.6},
-             {"near", ZoneKind::kSlow, 1.8},
-             {"danger", ZoneKind::kStop, 1.0}};
-  c.state_machine.hold_time_s = 0.5;
-  c.state_machine.restart_interlock = false;
-  c.faults.max_processing_ms = 1000;
-  c.faults.frame_deadline_ms = 1000;
-  Monitor monitor(c, rig, std::nullopt);
-  CyclingSource source(scenes, frames);
-  ScriptedPerception perception(c.hazard_left);
-  JsonLinesFile status(out / "status.jsonl", true);
-  EventLog events(out / "events.jsonl");
-  ModbusOptions mb;
-  mb.port = 0;
-  ModbusServer modbus(mb);
-  MonitorOutputs outputs{&status, &events, nullptr, &modbus, nullptr};
-  RunOptions ro;
-  ro.lossless = true;
-  ro.metrics_period_s = 60;
-  double rss_start = rss_mb(), rss_warm = 0;
-  ro.on_step = [&](const MonitorStep& step, const StereoFrame*) {
-    if (step.index == 1000) rss_warm = rss_mb();
-  };
-  const RunSummary s = run_monitor(monitor, source, perception, outputs, ro);
-  const double rss_end = rss_mb();
-  // Every state change in the status log has its event.
-  std::ifstream st(out / "status.jsonl"), ev(out / "events.jsonl");
-  std::string line, prev;
-  std::uint64_t changes = 0, state_events = 0, lines = 0;
-  while (std::getline(st, line)) {
-    const auto p = line.find("\"state\": ");
-    const std::string state = line.substr(p, line.find(',', p) - p);
-    if (lines++ && state != prev) ++changes;
-    prev = state;
-  }
-  while (std::getline(ev, line))
-    if (line.find("\"event\": \"state\"") != std::string::npos) ++state_events;
-  std::cout << "frames " << s.frames << " (" << frames / 30.0 / 60.0 << " min of monitor time) in "
-            << s.wall_s << " s; processing median " << s.processing.median_ms << " ms, p99 "
-            << s.processing.p99_ms << " ms\n"
-            << "resident memory MB: start " << rss_start << ", after 1000 frames " << rss_warm
-            << ", end " << rss_end << "\n"
-            << "status lines " << lines << ", state changes " << changes << ", state events "
-            << state_events << " (the first event is FAULT -> first state)\n";
-  return (lines == s.frames && state_events == changes + 1) ? 0 : 1;
 }
