@@ -13,3 +13,10 @@ add_executable(monitor-soak monitor_soak.cc)
 target_link_libraries(monitor-soak PRIVATE headloc_monitor_app headloc::monitor headloc::testing)
 target_compile_definitions(monitor-soak PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 headloc_common_flags(monitor-soak)
+
+# How many cells one MQTT broker takes (docs/deployment.md): starts mosquitto on 127.0.0.1.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(MOSQUITTO_BENCH REQUIRED IMPORTED_TARGET libmosquitto)
+add_executable(mqtt-fanin mqtt_fanin.cc)
+target_link_libraries(mqtt-fanin PRIVATE headloc::monitor PkgConfig::MOSQUITTO_BENCH)
+headloc_common_flags(mqtt-fanin)
