@@ -13,7 +13,7 @@ zones:                             # floor-plane distance from the hazard to a p
 # A zone may be a box instead of a disc, in the hazard's floor frame (x: the camera's image-right
 # direction on the floor, y: away from the camera; origin under the hazard; docs/monitor.md),
 # inside every less strict zone:
-#  - {name: danger, kind: stop, box: {x: [-1.6, 1.6], y: [-1.6, 2.0]}}
+#  - {name: danger, kind: stop, box: {x: [-1.2, 1.2], y: [-1.2, 1.4]}}   # corners within 2.2 m
 
 hold_time_s: 1.0                   # a zone must stay clear this long before relaxing
 restart_interlock: true            # leaving STOP/FAULT needs a reset (Modbus coil 8)

@@ -9,6 +9,16 @@
 
 namespace headloc {
 
+// The head locator's options for the monitor: one head per person is off. The rule drops the
+// lower of two heads standing within 0.4 m of each other as a shoulder; a kneeling worker beside
+// a standing one would be dropped and the nearest distance could come out up to 0.4 m too large.
+// A shoulder kept as a head lies beside its own head, so it can only make the state stricter.
+HeadLocatorOptions monitor_head_options(const LocatePipelineOptions& options) {
+  HeadLocatorOptions o = head_options_for(options.head, options.disparity);
+  o.same_person_radius_m = 0;
+  return o;
+}
+
 HeadPerception::HeadPerception(const Rig& rig, const SkinModel& skin_model,
                                const LocatePipelineOptions& options)
     : rig_(rig),
@@ -16,7 +26,7 @@ HeadPerception::HeadPerception(const Rig& rig, const SkinModel& skin_model,
       rectifier_(rig),
       disparity_(options.disparity),
       skin_classifier_(skin_model, options.skin),
-      locator_(rig, head_options_for(options.head, options.disparity)) {
+      locator_(rig, monitor_head_options(options)) {
   options_.validate();
 }
 

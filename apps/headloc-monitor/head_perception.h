@@ -20,6 +20,10 @@
 
 namespace headloc {
 
+// options.head adjusted for the monitor: unreliable_left_px from the disparity engine, and one
+// head per person off (a safety monitor must not drop a kneeling worker beside a standing one).
+HeadLocatorOptions monitor_head_options(const LocatePipelineOptions& options);
+
 class HeadPerception : public PerceptionPipeline {
  public:
   // Throws Error / OptionError for a bad rig, model or options.

@@ -4,7 +4,7 @@
 //   head_eval [--scenes N] [--first-seed S] [--skin-model MODEL] [--truth-disparity]
 //             [--haar CASCADE.xml] [--no-verify] [--no-geometry] [--overlays DIR]
 //             [--depth-shape] [--skin-dilation PX] [--stride N] [--threshold S] [--t T]
-//             [--features CSV] [--write-scene DIR] [--verbose]
+//             [--features CSV] [--write-scene DIR] [--no-photometric] [--verbose]
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -129,10 +129,6 @@ int main(int argc, char** argv) {
     }
     if (threshold > -2) po.head.score_threshold = threshold;
     if (t_weight >= 0) po.head.t = t_weight;
-    po.head.unreliable_left_px = po.disparity.max_disparity;
-    if (const char* e = std::getenv("SF_SIGMA")) po.head.surface_fit.smooth_sigma_px = std::stod(e);
-    if (const char* e = std::getenv("SF_HUBER")) po.head.surface_fit.huber_k = std::stod(e);
-    if (const char* e = std::getenv("SF_PIX")) po.head.surface_fit.max_pixels = std::stoi(e);
     DisparityEngine engine(po.disparity);
     const SkinClassifier skin = skin_model.empty()
                                     ? SkinClassifier::rule_based(po.skin)
@@ -162,7 +158,8 @@ int main(int argc, char** argv) {
                 << "\n";
         }
       }
-      if (!locator) locator = std::make_unique<HeadLocator>(scene.rig, po.head);
+      if (!locator)
+        locator = std::make_unique<HeadLocator>(scene.rig, head_options_for(po.head, po.disparity));
       Stopwatch w;
       cv::Mat disparity =
           truth_disparity ? scene.disparity : engine.compute(scene.left, scene.right).disparity;

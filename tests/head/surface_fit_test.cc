@@ -89,6 +89,7 @@ TEST(SurfaceFit, RecoversACurvedSurfaceFromAnOffStart) {
   const SurfaceFit fit =
       fit_disparity_surface(left, right, ellipse_pixels(0.95), kCentre, kRx, kRy, start);
   ASSERT_TRUE(fit.ok);
+  EXPECT_TRUE(fit.converged);
   EXPECT_NEAR(fit.coef[0], truth[0], 0.03);
   EXPECT_NEAR(fit.coef[1], truth[1], 0.03);
   EXPECT_NEAR(fit.coef[2], truth[2], 0.03);
@@ -115,7 +116,7 @@ TEST(SurfaceFit, AFlatBoardHasNoSignificantCurvatureDespiteGainAndOffset) {
   EXPECT_NEAR(fit.coef[0], truth[0], 0.05);
   EXPECT_NEAR(fit.coef[3], 0.0, 0.05);
   EXPECT_NEAR(fit.gain, 1 / 0.8, 0.05);  // left = gain right + bias
-  EXPECT_LT(std::abs(fit.coef[3] / fit.k_se), 4.0);
+  EXPECT_LT(std::abs(fit.coef[3] / fit.k_se), 2.0) << fit.coef[3] / fit.k_se;
 }
 
 TEST(SurfaceFit, ColourImagesGiveTheSameFitAsGrey) {

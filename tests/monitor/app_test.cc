@@ -11,6 +11,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "head_perception.h"
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
 #include "headloc/io/replay.h"
@@ -258,6 +259,23 @@ TEST(MonitorApp, ViewOptionsAreChecked) {
   EXPECT_CONTAINS(out, "--view-bind = 'localhost'");
   EXPECT_EQ(run_command(run + " --view-port 0 --view-fps -2", &out), 1);
   EXPECT_CONTAINS(out, "--view-fps = -2");
+}
+
+}  // namespace
+}  // namespace headloc
+
+namespace headloc {
+namespace {
+
+// The monitor never drops a head as "the shoulder of another person's head": a kneeling worker
+// beside a standing one must count.
+TEST(MonitorHeadOptions, OneHeadPerPersonIsOffAndTheBorderFollowsTheEngine) {
+  LocatePipelineOptions o = LocatePipelineOptions::workcell_defaults();
+  ASSERT_GT(o.head.same_person_radius_m, 0.0);  // on in headloc locate
+  const HeadLocatorOptions m = monitor_head_options(o);
+  EXPECT_EQ(m.same_person_radius_m, 0.0);
+  EXPECT_EQ(m.unreliable_left_px, o.disparity.max_disparity);
+  EXPECT_NO_THROW(m.validate());
 }
 
 }  // namespace

@@ -93,13 +93,13 @@ class FakeRig {
   std::thread pusher_;
 };
 
-MonitorConfig config(bool interlock) {
+MonitorConfig config(bool interlock, double hold_s = 0) {
   MonitorConfig c;
   c.hazard_left = {0, 0, 2};
   c.floor_plane = cv::Vec4d(0, -1, 0, 1.5);
   c.zones = {{"danger", ZoneKind::kStop, 1.0}};
   c.state_machine.restart_interlock = interlock;
-  c.state_machine.hold_time_s = 0;
+  c.state_machine.hold_time_s = hold_s;
   c.faults.frame_deadline_ms = 150;
   c.faults.max_processing_ms = 1000;
   c.faults.watchdog_ms = 1000;
@@ -125,9 +125,13 @@ struct Observed {
 };
 
 // Runs until 10 frames flowed after the replug (bounded by a step limit).
+// slow_frameless: each step without a frame takes this much longer (its outputs are slow), so
+// that the outage lasts longer than its steps' deadlines add up to.
 Observed unplug_and_replug(FakeRig& rig, bool interlock, const std::filesystem::path& events_file,
-                           RunSummary& summary) {
-  Monitor monitor(config(interlock), make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
+                           RunSummary& summary, double hold_s = 0,
+                           std::chrono::milliseconds slow_frameless = 0ms, int out_steps = 4) {
+  Monitor monitor(config(interlock, hold_s), make_rectified_rig({64, 48}, 60, {32, 24}, 0.1),
+                  std::nullopt);
   EventLog events(events_file);
   MonitorOutputs out;
   out.events = &events;
@@ -162,7 +166,8 @@ Observed unplug_and_replug(FakeRig& rig, bool interlock, const std::filesystem::
         ++o.lost_steps;
         o.fault_while_out = o.fault_while_out && !frame && step.state == SafetyState::kFault &&
                             has_fault(step, FaultCode::kCameraLost);
-        if (o.lost_steps == 4) {  // the outputs went on for a while: plug it back in
+        if (!frame) std::this_thread::sleep_for(slow_frameless);
+        if (o.lost_steps == out_steps) {  // the outputs went on for a while: plug it back in
           rig.replug();
           phase = kReplugged;
         }
@@ -223,6 +228,21 @@ TEST(CameraRecovery, UnplugIsFaultAtOnceAndReplugBringsFramesBack) {
             std::string::npos)
       << "it tried while the camera was still out";
   EXPECT_NE(events.find("\"camera_losses\": 1, \"camera_recoveries\": 1"), std::string::npos);
+  std::filesystem::remove(events_file);
+}
+
+// The hold time counts from the end of the outage in real time, however long the outage's steps
+// took: monitor time never lags the clock, so the first frame after a long outage cannot look as
+// if the hold time had passed.
+TEST(CameraRecovery, TheHoldTimeStartsWhenTheCameraIsBackEvenAfterSlowOutageSteps) {
+  FakeRig rig;
+  const auto events_file = temp_file("hold");
+  RunSummary s;
+  // 8 steps while out, each 150 ms of deadline + 150 ms of slow outputs: 1.2 s behind the clock
+  // if monitor time only added the deadlines; the hold time is 0.6 s.
+  const Observed o = unplug_and_replug(rig, false, events_file, s, 0.6, 150ms, 8);
+  ASSERT_EQ(o.frames_after_replug, 10);  // 10 pairs 10 ms apart: well within the hold time
+  for (const SafetyState st : o.states_after_replug) EXPECT_EQ(st, SafetyState::kFault);
   std::filesystem::remove(events_file);
 }
 

@@ -192,5 +192,34 @@ TEST(SadMatcher, SubPixelRefinementSplitsTheStep) {
   EXPECT_LT(err_sub, 0.6 * err_int);
 }
 
+// A quarter-pixel shift: the equiangular (V) fit of SAD costs halves the bias a parabola through
+// the same costs has there (pixel locking: estimates pulled towards the whole pixel).
+TEST(SadMatcher, SubPixelQuarterShiftIsUnbiased) {
+  const cv::Mat base =
+      load_image(kData + "cones/im2.png", ImageMode::kGray)(cv::Rect(0, 0, 240, 120)).clone();
+  cv::Mat right(base.size(), CV_8UC1, cv::Scalar(0));
+  for (int y = 0; y < base.rows; ++y)
+    for (int x = 0; x + 7 < base.cols; ++x)
+      right.at<uint8_t>(y, x) = static_cast<uint8_t>(
+          std::lround(0.75 * base.at<uint8_t>(y, x + 6) + 0.25 * base.at<uint8_t>(y, x + 7)));
+  DisparityOptions o;
+  o.max_disparity = 16;
+  o.interpolate = false;
+  const cv::Mat m = DisparityEngine(o).compute(base, right).measured;
+  double sum = 0;
+  int n = 0;
+  for (int y = 10; y < base.rows - 10; ++y)
+    for (int x = 30; x < base.cols - 30; ++x) {
+      const float d = m.at<float>(y, x);
+      if (!std::isfinite(d)) continue;
+      sum += static_cast<double>(d);
+      ++n;
+    }
+  ASSERT_GT(n, 2000);
+  const double mean = sum / n;
+  // Measured: 6.187 with the V fit, 6.120 with the parabola (pixel locking towards 6).
+  EXPECT_NEAR(mean, 6.25, 0.1) << "mean disparity " << mean;
+}
+
 }  // namespace
 }  // namespace headloc

@@ -101,6 +101,7 @@ SurfaceFit fit_disparity_surface(const cv::Mat& left, const cv::Mat& right,
   double sigma_robust = 0;
   double wsum = 0, wss = 0;
   int used = 0;
+  bool converged = false;
   for (int it = 0; it < o.max_iterations; ++it) {
     h = cv::Matx66d::zeros();
     cv::Vec6d g(0, 0, 0, 0, 0, 0);
@@ -158,10 +159,17 @@ SurfaceFit fit_disparity_surface(const cv::Mat& left, const cv::Mat& right,
     if (!cv::solve(h, g, delta, cv::DECOMP_CHOLESKY)) return fit;
     for (int a = 0; a < 6; ++a) theta[a] += delta[a];
     fit.iterations = it + 1;
-    // A step of more than 2 px in the mean disparity means the start was outside the basin.
-    if (std::abs(delta[0]) > 2.0 || !std::isfinite(delta[0])) return fit;
-    if (std::abs(delta[0]) < 1e-3 && std::abs(delta[3]) < 1e-3) break;
+    // A step of more than 2 px in the mean disparity or the curvature means the start was
+    // outside the basin.
+    if (!(std::abs(delta[0]) <= 2.0) || !std::isfinite(delta[3])) return fit;
+    if (std::abs(delta[0]) < 1e-3 && std::abs(delta[3]) < 1e-3) {
+      converged = true;
+      break;
+    }
   }
+  // Not settled within max_iterations (Huber reweighting can keep the estimate moving by less
+  // than its noise): the last estimate is still used; `converged` says which.
+  fit.converged = converged;
   cv::Matx66d cov;
   if (cv::invert(h, cov, cv::DECOMP_CHOLESKY) == 0) return fit;
   const double sigma2 = wss / std::max(1.0, wsum - 6.0);

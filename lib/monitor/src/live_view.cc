@@ -318,6 +318,8 @@ LiveJpeg LiveView::latest_jpeg() const {
 
 void LiveView::run() {
   const std::vector<int> params = {cv::IMWRITE_JPEG_QUALITY, options_.jpeg_quality};
+  cv::Mat last_image;
+  bool last_rectified = false;
   while (true) {
     std::optional<Pending> p;
     {
@@ -329,6 +331,15 @@ void LiveView::run() {
       p = std::exchange(pending_, std::nullopt);
     }
     if (p) {
+      // A step without a frame (a stale or lost camera) is drawn on the last image, so the
+      // banner never goes on showing the state from before the fault.
+      if (p->image.empty()) {
+        p->image = last_image;
+        p->rectified = last_rectified;
+      } else {
+        last_image = p->image;
+        last_rectified = p->rectified;
+      }
       const cv::Mat view =
           render_live_view(geometry_, p->image, p->rectified, p->step, p->latency_ms);
       ++rendered_;

@@ -23,13 +23,18 @@ class Mailbox {
  public:
   explicit Mailbox(bool lossless) : lossless_(lossless) {}
 
-  // Returns false if closed. Only a newer frame replaces an untaken one: the end of a replay or a
-  // lost camera waits until processing has taken the last frame (else a fixed-rate replay would
-  // lose its last frame, and a lost camera the frame before the loss).
+  // Returns false if closed. Only a newer frame replaces an untaken frame: the end of a replay or
+  // a lost camera waits until processing has taken the last frame (else a fixed-rate replay would
+  // lose its last frame, and a lost camera the frame before the loss), and nothing replaces an
+  // untaken end or loss (its event and FAULT must not be lost).
   bool put(FrameRead item, const std::atomic<bool>& stop) {
     std::unique_lock<std::mutex> lock(mutex_);
-    if (lossless_ || item.status != ReadStatus::kFrame)
-      while (full_ && !closed_ && !stop) not_full_.wait_for(lock, std::chrono::milliseconds(50));
+    const auto must_wait = [&] {
+      return full_ && (lossless_ || item.status != ReadStatus::kFrame ||
+                       item_.status != ReadStatus::kFrame);  // nor replaces an untaken loss
+    };
+    while (must_wait() && !closed_ && !stop)
+      not_full_.wait_for(lock, std::chrono::milliseconds(50));
     if (closed_ || stop) return false;
     if (full_) ++overwritten_;
     item_ = std::move(item);
@@ -184,6 +189,11 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     std::unique_ptr<FrameSource> reopened;
     SourceStats retired;         // statistics of the sources closed before
     bool source_closed = false;  // source is closed (its stats are in retired)
+    // Backoff state across losses: a camera that reopens and fails again at once keeps backing
+    // off; only kGoodFrames frames in a row since the last recovery start it from the minimum.
+    constexpr std::uint64_t kGoodFrames = 30;
+    double next_delay = options.reopen_min_s;
+    std::uint64_t good_frames = 0;
     while (!stop_capture) {
       FrameRead r;
       try {
@@ -194,6 +204,8 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
       }
       watch_source.set_stats(retired + source->stats());
       if (r.status == ReadStatus::kTimeout) continue;
+      if (r.status == ReadStatus::kFrame && ++good_frames >= kGoodFrames)
+        next_delay = options.reopen_min_s;
       if (r.status == ReadStatus::kFrame && out.recorder) {
         try {
           out.recorder->write(r.frame);
@@ -212,7 +224,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
       source->close();
       source_closed = true;
       const auto lost_at = Clock::now();
-      double delay = options.reopen_min_s;
+      double delay = next_delay;
       for (std::uint64_t attempt = 1; !stop_capture; ++attempt) {
         sleep_unless(stop_capture, delay);
         if (stop_capture) break;
@@ -223,6 +235,8 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
           source_closed = false;
           watch_source.set_stats(retired + source->stats());
           watch_source.recovered();
+          next_delay = std::min(2 * delay, options.reopen_max_s);
+          good_frames = 0;
           watch_source.event(
               "camera_recovered",
               "\"attempts\": " + std::to_string(attempt) + ", \"after_s\": " +
@@ -285,10 +299,19 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
   double last_t = 0;
   double next_metrics_t = options.metrics_period_s;
   const auto start = Clock::now();
+  bool recording_clock = false;  // the last frame carried its recording time (a replay)
   auto monitor_time = [&](const StereoFrame* f) {
     if (f && f->recording_time_s) return *f->recording_time_s;
     if (f) return std::chrono::duration<double>(Clock::now() - start).count();
     return last_t;
+  };
+  // Monitor time of a step without a frame, deadline_s after the last step. Live, it is never
+  // behind the clock: the waits take longer than their deadline, and a lagging clock would make
+  // the first frame after an outage look as if the hold time had long passed.
+  auto frameless_time = [&](double deadline_s) {
+    const double t = last_t + deadline_s;
+    if (recording_clock) return t;
+    return std::max(t, std::chrono::duration<double>(Clock::now() - start).count());
   };
 
   auto publish = [&](const MonitorStep& step, const StereoFrame* frame) {
@@ -337,6 +360,42 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     if (out.mqtt) out.mqtt->publish_metrics(metrics_json(m));
   };
 
+  // A step without a frame still updates the metrics (camera health, drops), the periodic
+  // metrics event and the live view (the FAULT banner on the last image).
+  auto frameless_outputs = [&](const MonitorStep& step) {
+    metrics.record_step(step);
+    metrics.set_drops(mailbox.overwritten(), watch_source.stats(), summary.timeouts);
+    metrics.set_camera(watch_source.health());
+    if (out.view && out.view->wants_frames()) out.view->submit(step, cv::Mat(), false, 0.0);
+    if (last_t >= next_metrics_t) {
+      log_metrics(last_t, false);
+      period_processing.clear();
+      period_frames = 0;
+      next_metrics_t = last_t + options.metrics_period_s;
+    }
+  };
+
+  // Whatever ends the loop (an exception included), the capture and watchdog threads are stopped
+  // and joined before they go out of scope.
+  bool threads_joined = false;
+  auto join_threads = [&] {
+    if (threads_joined) return;
+    threads_joined = true;
+    stop_capture = true;
+    mailbox.close();
+    capture.join();
+    {
+      std::lock_guard<std::mutex> lock(watchdog_mutex);
+      stop_watchdog = true;
+    }
+    watchdog_wake.notify_all();
+    watchdog.join();
+  };
+  struct JoinOnExit {
+    std::function<void()> join;
+    ~JoinOnExit() { join(); }
+  } join_on_exit{join_threads};
+
   while (true) {
     if (options.stop && *options.stop) {
       summary.end_reason = "stopped";
@@ -353,7 +412,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     std::optional<FrameRead> item = mailbox.take(deadline);
     if (!item) {
       ++summary.timeouts;
-      last_t += fault_options.frame_deadline_ms / 1000.0;
+      last_t = frameless_time(fault_options.frame_deadline_ms / 1000.0);
       const CameraHealth camera = watch_source.health();
       const Fault fault =
           camera.lost ? Fault{FaultCode::kCameraLost, camera.reason + " (reopening, " +
@@ -363,7 +422,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
                               "no frame for " + std::to_string(deadline.count()) + " ms"};
       const MonitorStep step = monitor.step_without_frame({fault}, last_t, "");
       publish(step, nullptr);
-      metrics.record_step(step);
+      frameless_outputs(step);
       continue;
     }
     if (item->status == ReadStatus::kEnd) {
@@ -372,13 +431,14 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     }
     if (item->status == ReadStatus::kLost) {
       ++summary.camera_losses;
+      last_t = frameless_time(0);
       log_event(last_t, "camera_lost",
                 "\"reason\": " + json_string(item->message) +
                     ", \"reopen\": " + (options.reopen_source ? "true" : "false"));
       const MonitorStep step =
           monitor.step_without_frame({{FaultCode::kCameraLost, item->message}}, last_t, "");
       publish(step, nullptr);
-      metrics.record_step(step);
+      frameless_outputs(step);
       if (options.reopen_source) continue;
       summary.camera_lost = true;
       summary.end_reason = "camera lost: " + item->message;
@@ -389,6 +449,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     FrameTiming timing;
     timing.capture_to_processing_ms = static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6;
     const double t = monitor_time(&frame);
+    recording_clock = frame.recording_time_s.has_value();
     last_t = t;
     const SearchPlan plan = monitor.plan_search(t);
     std::optional<PerceptionResult> result;
@@ -429,15 +490,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
       next_metrics_t = t + options.metrics_period_s;
     }
   }
-  stop_capture = true;
-  mailbox.close();
-  capture.join();
-  {
-    std::lock_guard<std::mutex> lock(watchdog_mutex);
-    stop_watchdog = true;
-  }
-  watchdog_wake.notify_all();
-  watchdog.join();
+  join_threads();
   for (const auto& [event, fields] : watch_source.take_events()) log_event(last_t, event, fields);
 
   summary.mailbox_dropped = mailbox.overwritten();

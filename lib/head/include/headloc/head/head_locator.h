@@ -117,10 +117,11 @@ struct HeadLocatorOptions {
   double min_relief_m = 0.012;  // centre-to-rim relief, metres: flatter is a poster; >= 0
   double min_relief_t = 3;      // relief over its standard error at least this (a flat board
                                 // far away has noisy relief, not significant relief); >= 0
-  // ... or, when the photometric fit ran, both measurements agree that it is convex: the
-  // photometric relief at least agreed_relief_t standard errors, the block-matching one at least
-  // agreed_block_relief_t, and both at least agreed_relief_m (a head beyond 3.5 m has about
-  // 0.25 px of relief, at the limit of either measurement alone).
+  // ... or, when the photometric fit ran and fell short of that, the block-matching relief is
+  // clearly convex (at least agreed_block_relief_t standard errors) and the photometric fit does
+  // not contradict it (at least agreed_relief_t standard errors), both at least agreed_relief_m:
+  // a head beyond 3.5 m has about 0.25 px of relief, where the photometric fit alone is often not
+  // significant, while a flat board that block matching makes look convex is vetoed.
   double agreed_relief_t = 1;        // >= 0
   double agreed_block_relief_t = 3;  // >= 0
   double agreed_relief_m = 0.015;    // metres, >= 0

@@ -35,7 +35,8 @@ struct SurfaceFitOptions {
 };
 
 struct SurfaceFit {
-  bool ok = false;                // converged with a well-conditioned system
+  bool ok = false;                // a well-conditioned system, the start within the basin
+  bool converged = false;         // the last step moved a0 and k by less than 0.001 px
   double coef[4] = {0, 0, 0, 0};  // a0, a1, a2, k (pixels of disparity)
   double gain = 1, bias = 0;
   double k_se = 0;  // standard error of k, pixels

@@ -97,6 +97,7 @@ class LiveView {
   bool wants_frames() const { return viewers_.load(std::memory_order_relaxed) > 0 || window_open_; }
   // Hands a processed frame to the view thread (copies the image; never waits). Skipped when the
   // previous accepted frame is less than 1 / max_fps old. One calling thread (the processing one).
+  // An empty image (a step without a frame: stale or lost camera) is drawn on the last image.
   void submit(const MonitorStep& step, const cv::Mat& image, bool rectified, double latency_ms);
 
   // JPEG viewers (the server): while a viewer is registered, frames are rendered and encoded.
