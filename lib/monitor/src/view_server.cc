@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cstring>
 #include <string_view>
+#include <thread>
 
 #include "headloc/core/error.h"
 #include "headloc/monitor/live_view.h"
@@ -197,7 +198,13 @@ void ViewServer::accept_loop() {
     if (ready <= 0 || stop_ || (fds[1].revents & POLLIN)) continue;
     if (!(fds[0].revents & POLLIN)) continue;
     const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC);
-    if (fd < 0) continue;
+    if (fd < 0) {
+      // Out of descriptors (EMFILE, ENFILE) or memory: the pending connection stays queued and
+      // poll reports it again at once; wait a little instead of spinning.
+      if (errno != EINTR && errno != EAGAIN && errno != ECONNABORTED)
+        std::this_thread::sleep_for(std::chrono::milliseconds(50));
+      continue;
+    }
     timeval tv{options_.send_timeout_ms / 1000, (options_.send_timeout_ms % 1000) * 1000};
     ::setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof(tv));
     if (clients_ >= options_.max_clients) {
