@@ -206,7 +206,7 @@ std::ostream& operator<<(std::ostream& os, const HeadDetection& h) {
 
 HeadLocatorOptions HeadLocatorOptions::few_false_heads() {
   HeadLocatorOptions o;
-  o.score_threshold = 0.45;
+  o.score_threshold = 0.50;
   o.min_skin_share = 0.10;
   o.max_side_fill = 0.30;
   o.min_relief_t = 4;

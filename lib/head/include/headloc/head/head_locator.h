@@ -97,7 +97,8 @@ struct HeadLocatorOptions {
 
   // Score (eq. 10).
   double t = 0.7;                 // weight of the shape term C against the skin share P; 0..1
-  double score_threshold = 0.40;  // candidates need s >= this; -1..1
+  double score_threshold = 0.48;  // candidates need s >= this; -1..1 (chosen on the tuning
+                                  // scenes with models/skin_workcell.yml: docs/head.md)
   double nms_overlap = 0.3;       // drop a candidate overlapping a better one by more than this
                                   // share of the smaller head box; 0..1
 
@@ -160,9 +161,9 @@ struct HeadLocatorOptions {
   // Haar confirmation (OpenCV frontal-face cascade inside the head box); empty = off.
   std::filesystem::path haar_cascade;
 
-  // The defaults favour finding every person (a missed person is the dangerous error). This
-  // preset gives up about 4% of the heads for 2.5-4x fewer false heads (docs/head.md): score
-  // >= 0.45, skin share >= 0.10, side strips <= 0.30, relief >= 4 standard errors.
+  // The defaults balance finding every person (a missed person is the dangerous error) against
+  // false heads. This preset gives up 1-2% of the heads for fewer false heads (docs/head.md):
+  // score >= 0.50, skin share >= 0.10, side strips <= 0.30, relief >= 4 standard errors.
   static HeadLocatorOptions few_false_heads();
 
   // Throws OptionError naming the field and the value.
