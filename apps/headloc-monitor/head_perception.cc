@@ -32,7 +32,7 @@ HeadPerception::HeadPerception(const Rig& rig, const SkinModel& skin_model,
 
 void HeadPerception::warm_up() {
   StereoFrame f;
-  f.left = cv::Mat(rig_.image_size, CV_8UC3, cv::Scalar(96, 110, 150));
+  f.left = cv::Mat(rig_.image_size, CV_8UC3);
   cv::randu(f.left, cv::Scalar::all(0), cv::Scalar::all(255));
   f.right = f.left.clone();
   f.name = "warm-up";

@@ -146,29 +146,28 @@ int main(int argc, char** argv) {
       hp->warm_up();
       perception_ptr = std::move(hp);
     }
-    const SyntheticTextures tex =
-        load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
-    SyntheticSceneOptions o;
-    o.image_size = {640, 480};
-    std::vector<SyntheticScene> scenes;
-    for (int k = 0; k < 4; ++k) {
-      o.seed = static_cast<std::uint64_t>(k + 1);
-      scenes.push_back(render_scene(o, tex));
-    }
-    const Rig rig = scenes[0].rig;
-    MonitorConfig c;
-    c.file = out / "cell.yml";
-    c.hazard_left = {0, 0.5, 3.0};
-    c.zones = {{"approach", ZoneKind::kWarning, 2.6},
-               {"near", ZoneKind::kSlow, 1.8},
-               {"danger", ZoneKind::kStop, 1.0}};
-    c.state_machine.hold_time_s = 0.5;
-    c.state_machine.restart_interlock = false;
-    c.faults.max_processing_ms = 1000;
-    c.faults.frame_deadline_ms = 1000;
-    if (!real) {
-      monitor_ptr = std::make_unique<Monitor>(c, rig, std::nullopt);
-      source_ptr = std::make_unique<CyclingSource>(scenes, frames);
+    if (!real) {  // the scripted soak: rendered pairs cycling, a scripted walk
+      const SyntheticTextures tex =
+          load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
+      SyntheticSceneOptions o;
+      o.image_size = {640, 480};
+      std::vector<SyntheticScene> scenes;
+      for (int k = 0; k < 4; ++k) {
+        o.seed = static_cast<std::uint64_t>(k + 1);
+        scenes.push_back(render_scene(o, tex));
+      }
+      MonitorConfig c;
+      c.file = out / "cell.yml";
+      c.hazard_left = {0, 0.5, 3.0};
+      c.zones = {{"approach", ZoneKind::kWarning, 2.6},
+                 {"near", ZoneKind::kSlow, 1.8},
+                 {"danger", ZoneKind::kStop, 1.0}};
+      c.state_machine.hold_time_s = 0.5;
+      c.state_machine.restart_interlock = false;
+      c.faults.max_processing_ms = 1000;
+      c.faults.frame_deadline_ms = 1000;
+      monitor_ptr = std::make_unique<Monitor>(c, scenes[0].rig, std::nullopt);
+      source_ptr = std::make_unique<CyclingSource>(std::move(scenes), frames);
       perception_ptr = std::make_unique<ScriptedPerception>(c.hazard_left);
     }
     Monitor& monitor = *monitor_ptr;

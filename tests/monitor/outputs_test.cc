@@ -11,10 +11,13 @@
 #include "headloc/monitor/modbus_server.h"
 #include "headloc/monitor/mqtt_publisher.h"
 #include "headloc/monitor/runner.h"
+#include "noise_source.h"
 #include "test_servers.h"
 
 namespace headloc {
 namespace {
+
+using testing_sources::NoiseSource;
 
 using namespace testing_servers;
 using namespace std::chrono_literals;
@@ -266,30 +269,6 @@ TEST(MqttPublisher, NoBrokerAtStartIsRetried) {
   ASSERT_TRUE(sub.wait_message("/state", "FAULT", 10s));
 }
 
-// The run loop publishes its metrics on <prefix>/metrics: periodically and when asked (SIGUSR1).
-class NoiseSource : public FrameSource {
- public:
-  FrameRead read(std::chrono::milliseconds) override {
-    std::this_thread::sleep_for(10ms);
-    FrameRead r;
-    r.status = ReadStatus::kFrame;
-    cv::RNG rng(stats_.delivered + 1);
-    r.frame.left.create(48, 64, CV_8UC3);
-    r.frame.right.create(48, 64, CV_8UC3);
-    rng.fill(r.frame.left, cv::RNG::UNIFORM, 30, 220);
-    rng.fill(r.frame.right, cv::RNG::UNIFORM, 30, 220);
-    r.frame.t_left_ns = r.frame.t_right_ns = steady_now_ns();
-    r.frame.name = std::to_string(stats_.delivered);
-    r.frame.sequence = stats_.delivered++;
-    return r;
-  }
-  SourceStats stats() const override { return stats_; }
-  std::string describe() const override { return "noise"; }
-
- private:
-  SourceStats stats_;
-};
-
 class Nobody : public PerceptionPipeline {
  public:
   PerceptionResult process(const StereoFrame&, const SearchPlan&) override { return {}; }
@@ -322,7 +301,7 @@ TEST(MqttPublisher, MetricsArePublishedOnRequest) {
   ro.on_step = [&](const MonitorStep&, const StereoFrame* f) {
     if (f && ++frames == 3) request = true;
   };
-  NoiseSource source;
+  NoiseSource source(NoiseSource::kEndless, 10ms);
   Nobody perception;
   std::thread run([&] { run_monitor(monitor, source, perception, out, ro); });
   Message m;

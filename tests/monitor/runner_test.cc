@@ -11,50 +11,14 @@
 
 #include "headloc/core/rig.h"
 #include "headloc/monitor/runner.h"
+#include "noise_source.h"
 
 namespace headloc {
 namespace {
 
+using testing_sources::NoiseSource;
+
 using namespace std::chrono_literals;
-
-cv::Mat noise_image(std::uint64_t seed) {
-  cv::Mat m(48, 64, CV_8UC3);
-  cv::RNG rng(seed);
-  rng.fill(m, cv::RNG::UNIFORM, 30, 220);
-  return m;
-}
-
-// Delivers `frames` pairs, one every period (like a camera that never waits), then ends or is lost.
-class TimedSource : public FrameSource {
- public:
-  TimedSource(int frames, std::chrono::milliseconds period, ReadStatus at_end)
-      : frames_(frames), period_(period), at_end_(at_end) {}
-  FrameRead read(std::chrono::milliseconds) override {
-    FrameRead r;
-    if (stats_.delivered >= static_cast<std::uint64_t>(frames_)) {
-      if (at_end_ == ReadStatus::kTimeout) std::this_thread::sleep_for(20ms);
-      r.status = at_end_;
-      r.message = "left camera /dev/video0: capture failed (VIDIOC_DQBUF): No such device";
-      return r;
-    }
-    std::this_thread::sleep_for(period_);
-    r.status = ReadStatus::kFrame;
-    r.frame.left = noise_image(2 * stats_.delivered);
-    r.frame.right = noise_image(2 * stats_.delivered + 1);
-    r.frame.t_left_ns = r.frame.t_right_ns = steady_now_ns();
-    r.frame.name = std::to_string(stats_.delivered);
-    r.frame.sequence = stats_.delivered++;
-    return r;
-  }
-  SourceStats stats() const override { return stats_; }
-  std::string describe() const override { return "timed test source"; }
-
- private:
-  int frames_;
-  std::chrono::milliseconds period_;
-  ReadStatus at_end_;
-  SourceStats stats_;
-};
 
 class SlowPerception : public PerceptionPipeline {
  public:
@@ -90,7 +54,7 @@ Rig test_rig() { return make_rectified_rig({64, 48}, 60, {32, 24}, 0.1); }
 
 TEST(RunMonitor, TheNewestPairWinsWhenProcessingIsLate) {
   Monitor monitor(test_config(), test_rig(), std::nullopt);
-  TimedSource source(30, 5ms, ReadStatus::kEnd);
+  NoiseSource source(30, 5ms, ReadStatus::kEnd);
   SlowPerception perception;
   perception.delay = 25ms;  // 5x slower than the camera
   const RunSummary s = run_monitor(monitor, source, perception, {}, RunOptions{});
@@ -105,7 +69,7 @@ TEST(RunMonitor, TheNewestPairWinsWhenProcessingIsLate) {
 // over older pairs.
 TEST(RunMonitor, TheLastPairIsProcessedWhenTheReplayEndsWhileProcessingIsBusy) {
   Monitor monitor(test_config(), test_rig(), std::nullopt);
-  TimedSource source(6, 5ms, ReadStatus::kEnd);
+  NoiseSource source(6, 5ms, ReadStatus::kEnd);
   SlowPerception perception;
   perception.delay = 30ms;  // the last pair arrives while the one before is still processed
   const RunSummary s = run_monitor(monitor, source, perception, {}, RunOptions{});
@@ -117,7 +81,7 @@ TEST(RunMonitor, TheLastPairIsProcessedWhenTheReplayEndsWhileProcessingIsBusy) {
 
 TEST(RunMonitor, ALostCameraEndsInFault) {
   Monitor monitor(test_config(), test_rig(), std::nullopt);
-  TimedSource source(3, 1ms, ReadStatus::kLost);
+  NoiseSource source(3, 1ms, ReadStatus::kLost);
   SlowPerception perception;
   RunOptions ro;
   ro.lossless = true;
@@ -129,7 +93,7 @@ TEST(RunMonitor, ALostCameraEndsInFault) {
 
 TEST(RunMonitor, NoFrameWithinTheDeadlineIsAStaleFault) {
   Monitor monitor(test_config(), test_rig(), std::nullopt);
-  TimedSource source(3, 1ms, ReadStatus::kTimeout);  // then silence
+  NoiseSource source(3, 1ms, ReadStatus::kTimeout);  // then silence
   SlowPerception perception;
   std::atomic<bool> stop{false};
   RunOptions ro;
@@ -150,7 +114,7 @@ TEST(RunMonitor, NoFrameWithinTheDeadlineIsAStaleFault) {
 
 TEST(RunMonitor, TheWatchdogSetsFaultWhileThePipelineIsStuck) {
   Monitor monitor(test_config(), test_rig(), std::nullopt);
-  TimedSource source(6, 5ms, ReadStatus::kEnd);
+  NoiseSource source(6, 5ms, ReadStatus::kEnd);
   SlowPerception perception;
   perception.stall_on = 3;
   perception.stall = 600ms;  // far past watchdog_ms = 100

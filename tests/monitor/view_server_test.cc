@@ -26,9 +26,12 @@
 #include "headloc/core/rig.h"
 #include "headloc/monitor/live_view.h"
 #include "headloc/monitor/runner.h"
+#include "noise_source.h"
 
 namespace headloc {
 namespace {
+
+using testing_sources::NoiseSource;
 
 using namespace std::chrono_literals;
 using nlohmann::json;
@@ -295,37 +298,6 @@ TEST(ViewServer, AClientThatNeverReadsBlocksNobodyAndStopIsClean) {
   ::close(reader);
 }
 
-// The run loop feeding the view and the metrics that the server shows, and a requested metrics
-// event.
-class StepSource : public FrameSource {
- public:
-  explicit StepSource(int frames) : frames_(frames) {}
-  FrameRead read(std::chrono::milliseconds) override {
-    FrameRead r;
-    if (stats_.delivered >= static_cast<std::uint64_t>(frames_)) {
-      r.status = ReadStatus::kEnd;
-      return r;
-    }
-    std::this_thread::sleep_for(10ms);
-    r.status = ReadStatus::kFrame;
-    cv::RNG rng(stats_.delivered + 1);
-    r.frame.left.create(48, 64, CV_8UC3);
-    r.frame.right.create(48, 64, CV_8UC3);
-    rng.fill(r.frame.left, cv::RNG::UNIFORM, 30, 220);
-    rng.fill(r.frame.right, cv::RNG::UNIFORM, 30, 220);
-    r.frame.t_left_ns = r.frame.t_right_ns = steady_now_ns();
-    r.frame.name = std::to_string(stats_.delivered);
-    r.frame.sequence = stats_.delivered++;
-    return r;
-  }
-  SourceStats stats() const override { return stats_; }
-  std::string describe() const override { return "step source"; }
-
- private:
-  int frames_;
-  SourceStats stats_;
-};
-
 class StagedPerception : public PerceptionPipeline {
  public:
   PerceptionResult process(const StereoFrame& f, const SearchPlan&) override {
@@ -369,7 +341,7 @@ TEST(ViewServer, TheRunLoopFeedsTheViewAndTheMetrics) {
   ro.stop = &stop;
   ro.metrics_request = &metrics_request;
   ro.metrics_period_s = 1e6;  // only the requested one
-  StepSource source(100000);
+  NoiseSource source(100000, 10ms);
   StagedPerception perception;
   json during;
   std::string snapshot;
