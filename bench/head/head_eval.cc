@@ -5,6 +5,7 @@
 //             [--haar CASCADE.xml] [--no-verify] [--no-geometry] [--overlays DIR]
 //             [--depth-shape] [--skin-dilation PX] [--stride N] [--threshold S] [--t T]
 //             [--features CSV] [--write-scene DIR] [--no-photometric] [--verbose]
+//             [--min-below-fill F] [--max-level-share S]
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -50,7 +51,7 @@ int main(int argc, char** argv) {
   std::uint64_t first_seed = 1000;
   std::string skin_model, haar, overlays, features_path, write_scene;
   bool truth_disparity = false, verify = true, geometry = true, depth_shape = false;
-  double threshold = -2, t_weight = -1;
+  double threshold = -2, t_weight = -1, min_below_fill = -1, max_level_share = -1;
   int stride = 2;
   double skin_dilation = -1;
   bool verbose = false, few_false = false, use_right = true;
@@ -99,6 +100,10 @@ int main(int argc, char** argv) {
       stride = std::stoi(next());
     else if (a == "--threshold")
       threshold = std::stod(next());
+    else if (a == "--min-below-fill")
+      min_below_fill = std::stod(next());
+    else if (a == "--max-level-share")
+      max_level_share = std::stod(next());
     else if (a == "--t")
       t_weight = std::stod(next());
     else {
@@ -124,11 +129,13 @@ int main(int argc, char** argv) {
     if (!features_path.empty()) {
       features.open(features_path);
       features << "seed,truth,kind,z,score,c,p,relief,relief_t,relief_block,relief_block_t,width_"
-                  "ratio,side_fill,above_fill,height,"
+                  "ratio,side_fill,above_fill,below_fill,level_share,height,"
                   "rejected_by\n";
     }
     if (threshold > -2) po.head.score_threshold = threshold;
     if (t_weight >= 0) po.head.t = t_weight;
+    if (min_below_fill >= 0) po.head.min_below_fill = min_below_fill;
+    if (max_level_share >= 0) po.head.max_level_share = max_level_share;
     DisparityEngine engine(po.disparity);
     const SkinClassifier skin = skin_model.empty()
                                     ? SkinClassifier::rule_based(po.skin)
@@ -182,6 +189,8 @@ int main(int argc, char** argv) {
       rej.on_surface += r.rejections.on_surface;
       rej.inside += r.rejections.inside;
       rej.below += r.rejections.below;
+      rej.no_body += r.rejections.no_body;
+      rej.level += r.rejections.level;
       rej.covered += r.rejections.covered;
       rej.height += r.rejections.height;
       rej.haar += r.rejections.haar;
@@ -216,7 +225,8 @@ int main(int argc, char** argv) {
                    << h.center_left[2] << "," << h.score << "," << h.correlation << ","
                    << h.skin_share << "," << h.relief_m << "," << h.relief_t << ","
                    << h.relief_block_m << "," << h.relief_block_t << "," << h.width_ratio << ","
-                   << h.side_fill << "," << h.above_fill << "," << h.height_m << ","
+                   << h.side_fill << "," << h.above_fill << "," << h.below_fill << ","
+                   << h.level_share << "," << h.height_m << ","
                    << (h.rejected_by[0] ? h.rejected_by : "accepted") << "\n";
         }
       }
@@ -347,7 +357,8 @@ int main(int argc, char** argv) {
               << pct(total.center_errors_m, 0.9) * 100 << " cm\n";
     std::cout << "rejections: score " << rej.score << ", flat " << rej.flat << ", too deep "
               << rej.too_deep << ", size " << rej.size << ", on surface " << rej.on_surface
-              << ", inside " << rej.inside << ", below a head " << rej.below << ", covered "
+              << ", inside " << rej.inside << ", below a head " << rej.below << ", no body "
+              << rej.no_body << ", beside a level surface " << rej.level << ", covered "
               << rej.covered << ", height " << rej.height << ", haar " << rej.haar << ", no depth "
               << rej.no_depth << "\n";
     std::cout << "windows: total " << windows << ", in geometry " << in_geometry << " ("

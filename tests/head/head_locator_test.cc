@@ -126,6 +126,49 @@ TEST(HeadLocator, FindsThePersonAndRejectsThePoster) {
   EXPECT_GT(r.timing.total_ms, 0.0);
 }
 
+// A face-sized board floating at head height beside the person: nothing where its shoulders
+// would be (the room is behind it), so the body test rejects it; the person's shoulder strip is
+// full. Without the body test the relief test still rejects the board (exact disparity: flat).
+TEST(HeadLocator, AFaceOnABoardInTheAirHasNoBody) {
+  SyntheticSceneOptions so = person_and_poster();
+  so.posters[0].width_m = 0.22;
+  so.posters[0].height_m = 0.29;
+  so.posters[0].bottom_m = 1.5;
+  so.posters[0].floor_xy_m = {-0.7, 3.0};
+  const SyntheticScene s = render_scene(so, textures());
+  HeadLocatorOptions o;
+  o.keep_rejected = true;
+  const auto poster_candidates = [&](const HeadLocatorResult& r) {
+    std::vector<HeadDetection> out;
+    std::vector<HeadDetection> all = r.rejected;
+    all.insert(all.end(), r.heads.begin(), r.heads.end());
+    for (const HeadDetection& h : all) {
+      const cv::Point c(h.box.x + h.box.width / 2, h.box.y + h.box.height / 2);
+      if (label_kind(s.labels.at<std::uint16_t>(c)) == SyntheticLabel::kPoster) out.push_back(h);
+    }
+    return out;
+  };
+  const HeadLocatorResult r = HeadLocator(s.rig, o).locate(s.left, s.disparity, rule_skin(s.left));
+  ASSERT_EQ(r.heads.size(), 1u);
+  EXPECT_LT(cv::norm(r.heads[0].center_left - s.heads[0].center_left), 0.05);
+  constexpr double kPersonMinFill = 0.6;  // torso under the head: most of the strip
+  EXPECT_GT(r.heads[0].below_fill, kPersonMinFill);
+  const std::vector<HeadDetection> posters = poster_candidates(r);
+  ASSERT_FALSE(posters.empty()) << "the board should at least be a candidate";
+  for (const HeadDetection& p : posters) {
+    EXPECT_STREQ(p.rejected_by, "no body") << p;
+    EXPECT_LT(p.below_fill, o.min_below_fill) << p;
+  }
+  EXPECT_GE(r.rejections.no_body, 1);
+
+  o.min_below_fill = 0;
+  const HeadLocatorResult off =
+      HeadLocator(s.rig, o).locate(s.left, s.disparity, rule_skin(s.left));
+  ASSERT_EQ(off.heads.size(), 1u);
+  EXPECT_EQ(off.rejections.no_body, 0);
+  for (const HeadDetection& p : poster_candidates(off)) EXPECT_STRNE(p.rejected_by, "") << p;
+}
+
 TEST(HeadLocator, FewFalseHeadsPresetIsStricterAndStillFindsThePerson) {
   const HeadLocatorOptions strict = HeadLocatorOptions::few_false_heads();
   EXPECT_NO_THROW(strict.validate());
@@ -220,6 +263,15 @@ TEST(HeadLocatorOptions, ValidateNamesTheField) {
   }
   o = HeadLocatorOptions{};
   o.t = 1.5;
+  EXPECT_THROW(o.validate(), OptionError);
+  o = HeadLocatorOptions{};
+  o.min_below_fill = 1.2;
+  EXPECT_THROW(o.validate(), OptionError);
+  o = HeadLocatorOptions{};
+  o.body_depth_tolerance_m = 0;
+  EXPECT_THROW(o.validate(), OptionError);
+  o = HeadLocatorOptions{};
+  o.photometric_veto_se = -1;
   EXPECT_THROW(o.validate(), OptionError);
   o = HeadLocatorOptions{};
   o.haar_cascade = "/nonexistent/cascade.xml";

@@ -201,7 +201,8 @@ std::ostream& operator<<(std::ostream& os, const HeadDetection& h) {
   return os << "head{box " << h.box << ", centre " << h.center_left << ", score " << h.score
             << " (C " << h.correlation << ", P " << h.skin_share << "), relief " << h.relief_m
             << " m, width ratio " << h.width_ratio << ", side fill " << h.side_fill
-            << ", above fill " << h.above_fill << "}";
+            << ", above fill " << h.above_fill << ", below fill " << h.below_fill
+            << ", level share " << h.level_share << "}";
 }
 
 HeadLocatorOptions HeadLocatorOptions::few_false_heads() {
@@ -260,11 +261,17 @@ void HeadLocatorOptions::validate() const {
                  str(min_skin_share), "0..max_skin_share");
   require_option(max_skin_share >= 0 && max_skin_share <= 1, "max_skin_share", str(max_skin_share),
                  "0..1");
+  require_option(max_level_share >= 0 && max_level_share <= 1, "max_level_share",
+                 str(max_level_share), "0..1");
+  require_option(min_below_fill >= 0 && min_below_fill <= 1, "min_below_fill", str(min_below_fill),
+                 "0..1");
+  require_option(body_depth_tolerance_m > 0, "body_depth_tolerance_m", str(body_depth_tolerance_m),
+                 "> 0");
   require_option(max_above_fill >= 0 && max_above_fill <= 1, "max_above_fill", str(max_above_fill),
                  "0..1");
   require_option(max_side_fill >= 0 && max_side_fill <= 1, "max_side_fill", str(max_side_fill),
                  "0..1");
-  require_option(agreed_relief_t >= 0, "agreed_relief_t", str(agreed_relief_t), ">= 0");
+  require_option(photometric_veto_se >= 0, "photometric_veto_se", str(photometric_veto_se), ">= 0");
   require_option(agreed_block_relief_t >= 0, "agreed_block_relief_t", str(agreed_block_relief_t),
                  ">= 0");
   require_option(agreed_relief_m >= 0, "agreed_relief_m", str(agreed_relief_m), ">= 0");
@@ -690,13 +697,13 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         for (int u = det.box.x; u < det.box.br().x; ++u) {
           const double du = (u - centre.x) / rx;
           const double rho2 = du * du + dv * dv;
-          if (rho2 <= 0.95 * 0.95) fit_pixels.emplace_back(u, v);
-          if (rho2 > 0.85 * 0.85) continue;
           const auto in_surface = [&](int uu, int vv) {
             if (uu < 0 || vv < 0 || uu >= disparity.cols || vv >= disparity.rows) return false;
             const float dd = disparity.at<float>(vv, uu);
             return valid_disparity(dd) && std::abs(static_cast<double>(dd) - d_surface) <= d_tol;
           };
+          if (rho2 <= 0.95 * 0.95) fit_pixels.emplace_back(u, v);
+          if (rho2 > 0.85 * 0.85) continue;
           // Interior pixels only: block matching blurs depth edges over half a block, which
           // would make a flat board look convex.
           const int e = o.relief_edge_margin_px;
@@ -775,6 +782,83 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         }
         det.above_fill = all > 0 ? static_cast<double>(in) / static_cast<double>(all) : 0.0;
       }
+      // Below the head: a head sits on shoulders. Where they would be, 0.30..0.55 m under the
+      // head's front surface along the floor's up direction (the camera's -y without a floor),
+      // +-0.22 m wide, the strip holds the body (at most body_depth_tolerance_m farther) or
+      // something nearer that hides it; a face on a board in the air has the room behind it.
+      {
+        cv::Vec3d up(0, -1, 0);
+        if (result.floor_plane) {
+          const cv::Vec4d& pl = *result.floor_plane;
+          up = cv::Vec3d(pl[0], pl[1], pl[2]);
+        }
+        const cv::Vec3d front((centre.x - m.cx) * z_surface / m.f,
+                              (centre.y - m.cy) * z_surface / m.f, z_surface);
+        const cv::Vec3d top = front - 0.30 * up, bottom = front - 0.55 * up;
+        if (top[2] > 0.05 && bottom[2] > 0.05) {
+          const auto row_of = [&](const cv::Vec3d& p) { return m.cy + m.f * p[1] / p[2]; };
+          const auto col_of = [&](const cv::Vec3d& p) { return m.cx + m.f * p[0] / p[2]; };
+          const int v0 = static_cast<int>(std::lround(std::min(row_of(top), row_of(bottom))));
+          const int v1 = static_cast<int>(std::lround(std::max(row_of(top), row_of(bottom))));
+          const double half_px = m.f * 0.22 / std::max(top[2], bottom[2]);
+          const double uc = 0.5 * (col_of(top) + col_of(bottom));
+          const int u0 = static_cast<int>(std::lround(uc - half_px));
+          const int u1 = static_cast<int>(std::lround(uc + half_px));
+          const float d_body =
+              static_cast<float>(m.fb / (std::max(top[2], bottom[2]) + o.body_depth_tolerance_m));
+          long long in = 0, valid = 0, all = 0;
+          for (int v = v0; v <= v1; ++v) {
+            const float* d = v >= 0 && v < disparity.rows ? disparity.ptr<float>(v) : nullptr;
+            for (int u = u0; u <= u1; ++u) {
+              ++all;
+              if (d == nullptr || u < std::max(0, o.unreliable_left_px) || u >= disparity.cols ||
+                  !valid_disparity(d[u])) {
+                continue;
+              }
+              ++valid;
+              in += d[u] >= d_body ? 1 : 0;
+            }
+          }
+          // Mostly outside the image or unmeasured: unknown, not evidence against a head.
+          if (all > 0 && valid >= all / 3) {
+            det.below_fill = static_cast<double>(in) / static_cast<double>(valid);
+          }
+        }
+      }
+      // Beside the head at its own height: air. The top of a box, a cabinet or a machine whose
+      // corner is head-shaped in depth is a level surface that goes on beside the "head". Over
+      // a window 1.1 m wide, from 0.55 m above to 0.15 m below the centre (sampled on a grid of
+      // at most about 64 x 41 points), the share of points lying 0.17..0.32 m from the centre
+      // horizontally (beyond the head, closer than a neighbour's head) and within -0.10..+0.06 m
+      // of its height. Needs the floor.
+      if (result.floor_plane) {
+        const cv::Vec4d& pl = *result.floor_plane;
+        const cv::Vec3d up(pl[0], pl[1], pl[2]);
+        const cv::Vec3d c3 = det.center_left;
+        const double px_per_m = m.f / z_surface;
+        const int u0 = static_cast<int>(centre.x - 0.55 * px_per_m);
+        const int u1 = static_cast<int>(centre.x + 0.55 * px_per_m);
+        const int v0 = static_cast<int>(centre.y - 0.55 * px_per_m);
+        const int v1 = static_cast<int>(centre.y + 0.15 * px_per_m);
+        const int step = std::max(2, (u1 - u0) / 64);
+        long long level = 0, all = 0;
+        for (int v = v0; v <= v1; v += step) {
+          const float* d = v >= 0 && v < disparity.rows ? disparity.ptr<float>(v) : nullptr;
+          for (int u = u0; u <= u1; u += step) {
+            ++all;
+            if (d == nullptr || u < std::max(0, o.unreliable_left_px) || u >= disparity.cols ||
+                !valid_disparity(d[u])) {
+              continue;
+            }
+            const double z = m.fb / static_cast<double>(d[u]);
+            const cv::Vec3d q = cv::Vec3d((u - m.cx) * z / m.f, (v - m.cy) * z / m.f, z) - c3;
+            const double rise = q.dot(up);
+            const double r = cv::norm(q - rise * up);
+            level += r >= 0.17 && r <= 0.32 && rise > -0.10 && rise < 0.06 ? 1 : 0;
+          }
+        }
+        det.level_share = all > 0 ? static_cast<double>(level) / static_cast<double>(all) : 0.0;
+      }
       det.width_ratio = widths.empty() ? 0.0 : percentile(widths, 0.5) / expected_px;
       // The fuller of the two sides (a box corner or a poster edge has one full side).
       for (int side = 0; side < 2; ++side) {
@@ -804,6 +888,10 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         reject(result.rejections.on_surface, "on surface");
         continue;
       }
+      if (det.below_fill < o.min_below_fill) {
+        reject(result.rejections.no_body, "no body");
+        continue;
+      }
       if (det.above_fill > o.max_above_fill) {
         reject(result.rejections.covered, "covered");
         continue;
@@ -813,21 +901,28 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         reject(result.rejections.height, "height");
         continue;
       }
+      if (det.level_share > o.max_level_share) {
+        reject(result.rejections.level, "beside a level surface");
+        continue;
+      }
       // The relief last: the photometric fit is the costliest test.
+      double photometric_se_m = 0;
       if (fitted && o.photometric_relief && !right_bgr.empty()) {
         const SurfaceFit sf = fit_disparity_surface(left_bgr, right_bgr, fit_pixels, centre, rx, ry,
                                                     coef, o.surface_fit);
         if (sf.ok) {
           det.relief_m = -sf.coef[3] * z_surface * z_surface / m.fb;
           det.relief_t = -sf.coef[3] / sf.k_se;
+          photometric_se_m = sf.k_se * z_surface * z_surface / m.fb;
           det.relief_photometric = true;
         }
       }
-      // A head too far for either measurement alone to be significant passes when both agree
-      // that it is convex.
-      const bool agreed = det.relief_photometric && det.relief_t >= o.agreed_relief_t &&
-                          det.relief_block_t >= o.agreed_block_relief_t &&
-                          std::min(det.relief_m, det.relief_block_m) >= o.agreed_relief_m;
+      // A head too far for the photometric fit to be significant passes when block matching
+      // finds it clearly convex and the photometric fit does not rule that out.
+      const bool agreed =
+          det.relief_photometric && det.relief_block_t >= o.agreed_block_relief_t &&
+          det.relief_block_m >= o.agreed_relief_m &&
+          det.relief_m + o.photometric_veto_se * photometric_se_m >= o.agreed_relief_m;
       if (!fitted ||
           ((det.relief_m < o.min_relief_m || det.relief_t < o.min_relief_t) && !agreed)) {
         reject(result.rejections.flat, "flat");

@@ -119,13 +119,14 @@ struct HeadLocatorOptions {
   double min_relief_t = 3;      // relief over its standard error at least this (a flat board
                                 // far away has noisy relief, not significant relief); >= 0
   // ... or, when the photometric fit ran and fell short of that, the block-matching relief is
-  // clearly convex (at least agreed_block_relief_t standard errors) and the photometric fit does
-  // not contradict it (at least agreed_relief_t standard errors), both at least agreed_relief_m:
-  // a head beyond 3.5 m has about 0.25 px of relief, where the photometric fit alone is often not
-  // significant, while a flat board that block matching makes look convex is vetoed.
-  double agreed_relief_t = 1;        // >= 0
-  double agreed_block_relief_t = 3;  // >= 0
+  // clearly convex (at least agreed_relief_m and agreed_block_relief_t standard errors) and the
+  // photometric fit does not rule that out: its relief plus photometric_veto_se of its standard
+  // errors reaches agreed_relief_m. A head beyond 3.5 m has about 0.25 px of relief, where the
+  // photometric fit is often too noisy to say anything (then block matching decides), while a flat
+  // board that block matching makes look convex is measured flat, precisely, and vetoed.
+  double agreed_block_relief_t = 5;  // >= 0
   double agreed_relief_m = 0.015;    // metres, >= 0
+  double photometric_veto_se = 2;    // >= 0
   int relief_edge_margin_px = 4;     // the relief fit skips pixels this close to a depth edge
                                      // (about half the SAD block), full-resolution px; 0..32
   double max_relief_m = 0.25;        // more is not a head; > min_relief_m
@@ -141,11 +142,21 @@ struct HeadLocatorOptions {
                                  // surround a face); 0..1
   double max_above_fill = 0.12;  // share of in-depth pixels in the strip above the head (a head
                                  // is the top of a person: more is a body part); 0..1
-  double same_person_radius_m = 0.40;  // one head per person: of two accepted heads whose floor
-                                       // projections are closer than this, the lower one is a
-                                       // shoulder or chest of the other's body and is dropped
-                                       // (needs the floor); metres, 0 = off; 0..1
-  double min_head_gap_m = 0.12;        // ... when it is at least this much lower; metres, >= 0
+  double max_level_share = 0.012;  // share of the head's surroundings (a window 1.1 m wide, from
+                                   // 0.55 m above to 0.15 m below its centre) that is a surface at
+                                   // the head's height (-0.10..+0.06 m) just beside it (0.17..0.32
+                                   // m from its centre, horizontally): the top of a box or a
+                                   // machine, whose corner is head-shaped in depth (needs the
+                                   // floor); 0..1
+  double min_below_fill = 0.4;  // share of the shoulder strip under the head that is at the head's
+                                // depth or nearer (a head sits on a body; a face on a board in the
+                                // air has the room behind it); 0..1
+  double body_depth_tolerance_m = 0.40;  // "at the head's depth": at most this much farther; > 0
+  double same_person_radius_m = 0.40;    // one head per person: of two accepted heads whose floor
+                                         // projections are closer than this, the lower one is a
+                                         // shoulder or chest of the other's body and is dropped
+                                         // (needs the floor); metres, 0 = off; 0..1
+  double min_head_gap_m = 0.12;          // ... when it is at least this much lower; metres, >= 0
   int unreliable_left_px = 0;  // columns at the left edge whose disparity is not measured (the
                                // SAD search range: the left view sees them, the right does
                                // not); the side strips ignore them. The pipeline sets it to the
@@ -183,6 +194,9 @@ struct HeadDetection {
   double width_ratio = 0;                         // measured / expected width
   double side_fill = 0;                           // share of in-depth pixels beside the head
   double above_fill = 0;                          // share of in-depth pixels above the head
+  double level_share = 0;  // share of the surroundings that is a surface at the head's height
+                           // just beside it (0 without a floor)
+  double below_fill = 1;   // share of the shoulder strip at the head's depth or nearer (1: unknown)
   double height_m = std::numeric_limits<double>::quiet_NaN();  // above the floor, if known
   int slice = 0;                                               // slice index (0 = farthest)
   bool haar_confirmed = false;                                 // set only when the cascade is used
@@ -208,6 +222,8 @@ struct HeadRejections {
   int covered = 0;     // the strip above the head is at the head's depth
   int inside = 0;      // inside an accepted head
   int below = 0;       // under a higher head of the same person (a shoulder)
+  int no_body = 0;     // nothing at the head's depth where its shoulders would be
+  int level = 0;       // a level surface (a box top) beside the head at its height
   int height = 0;      // 3D centre outside the height range
   int haar = 0;        // no face found by the cascade
   int no_depth = 0;    // too few in-slice pixels at full resolution
