@@ -1,9 +1,11 @@
 #include "headloc/head/head_locator.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <limits>
 #include <random>
+#include <string>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
@@ -169,6 +171,41 @@ TEST(HeadLocator, AFaceOnABoardInTheAirHasNoBody) {
   for (const HeadDetection& p : poster_candidates(off)) EXPECT_STRNE(p.rejected_by, "") << p;
 }
 
+// Rendered scene 1142 of the tuning set (head_eval --first-seed 1000) has a box whose top corner,
+// 4.4 m away at sitting-head height, passes every other test on the exact disparity; the box's top
+// beside it gives it away. The people's heads have air beside them.
+TEST(HeadLocator, ABoxCornerBesideItsLevelTopIsNotAHead) {
+  RandomSceneOptions ro;
+  ro.min_posters = 1;
+  const SyntheticScene s = render_scene(random_scene_options(ro, 1142, textures()), textures());
+  HeadLocatorOptions o;
+  o.keep_rejected = true;
+  const auto on_box = [&](const HeadDetection& h) {
+    const cv::Point c(h.box.x + h.box.width / 2, h.box.y + h.box.height / 2);
+    return label_kind(s.labels.at<std::uint16_t>(c)) == SyntheticLabel::kBox;
+  };
+  const HeadLocatorResult r = HeadLocator(s.rig, o).locate(s.left, s.disparity, rule_skin(s.left));
+  int level_rejected_on_box = 0;
+  for (const HeadDetection& h : r.heads) {
+    EXPECT_FALSE(on_box(h)) << h;
+    EXPECT_LE(h.level_share, o.max_level_share) << h;
+  }
+  for (const HeadDetection& h : r.rejected) {
+    if (std::string(h.rejected_by) == "beside a level surface") {
+      EXPECT_GT(h.level_share, o.max_level_share);
+      level_rejected_on_box += on_box(h) ? 1 : 0;
+    }
+  }
+  EXPECT_GE(level_rejected_on_box, 1);
+  EXPECT_GE(r.rejections.level, 1);
+  // Without the test the corner is taken for a head.
+  o.max_level_share = 1;
+  const HeadLocatorResult off =
+      HeadLocator(s.rig, o).locate(s.left, s.disparity, rule_skin(s.left));
+  EXPECT_TRUE(std::any_of(off.heads.begin(), off.heads.end(), on_box));
+  EXPECT_EQ(off.heads.size(), r.heads.size() + 1);
+}
+
 TEST(HeadLocator, FewFalseHeadsPresetIsStricterAndStillFindsThePerson) {
   const HeadLocatorOptions strict = HeadLocatorOptions::few_false_heads();
   EXPECT_NO_THROW(strict.validate());
@@ -271,6 +308,9 @@ TEST(HeadLocatorOptions, ValidateNamesTheField) {
   o.body_depth_tolerance_m = 0;
   EXPECT_THROW(o.validate(), OptionError);
   o = HeadLocatorOptions{};
+  o.max_level_share = -0.1;
+  EXPECT_THROW(o.validate(), OptionError);
+  o = HeadLocatorOptions{};
   o.photometric_veto_se = -1;
   EXPECT_THROW(o.validate(), OptionError);
   o = HeadLocatorOptions{};
@@ -323,6 +363,35 @@ TEST(OneHeadPerPerson, SameHeightIsNotAShoulderAndRadiusZeroIsOff) {
                                         head_at({0.0, 0.3, 3.0}, 0.6)};
   o.same_person_radius_m = 0;
   EXPECT_TRUE(drop_lower_heads_of_same_person(stacked, kFloor, o).empty());
+}
+
+HeadDetection relief(double photo_m, double photo_se_m, double block_m, double block_t) {
+  HeadDetection h;
+  h.relief_photometric = true;
+  h.relief_m = photo_m;
+  h.relief_se_m = photo_se_m;
+  h.relief_t = photo_m / photo_se_m;
+  h.relief_block_m = block_m;
+  h.relief_block_t = block_t;
+  return h;
+}
+
+TEST(ReliefTest, FarHeadPassesOnBlockMatchingUnlessThePhotometricFitRulesItOut) {
+  const HeadLocatorOptions o;  // 0.012 m at 3 se; agreed: block 0.015 m at 5 se, veto at 2 se
+  EXPECT_TRUE(relief_is_convex(relief(0.08, 0.01, 0.0, 0.0), o));  // photometric, significant
+  // 4 m away: the photometric fit says little (0.01 +- 0.03 m), block matching 0.08 m at 12 se.
+  EXPECT_TRUE(relief_is_convex(relief(0.01, 0.03, 0.08, 12), o));
+  // A flat board: the photometric fit is precise (0.002 +- 0.003 m) and vetoes a convex-looking
+  // block-matching relief.
+  EXPECT_FALSE(relief_is_convex(relief(0.002, 0.003, 0.05, 8), o));
+  // Block matching not clearly convex (3 se): no pass on its word.
+  EXPECT_FALSE(relief_is_convex(relief(0.01, 0.03, 0.05, 3), o));
+  // Without the photometric fit only the first rule applies (relief_m is block matching's).
+  HeadDetection block_only = relief(0.05, 0.01, 0.05, 5);
+  block_only.relief_photometric = false;
+  EXPECT_TRUE(relief_is_convex(block_only, o));
+  block_only.relief_t = 2;
+  EXPECT_FALSE(relief_is_convex(block_only, o));
 }
 
 // With the right image the relief comes from the photometric surface fit: the person's head is

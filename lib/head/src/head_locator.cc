@@ -197,6 +197,15 @@ std::vector<HeadDetection> drop_lower_heads_of_same_person(std::vector<HeadDetec
   return dropped;
 }
 
+bool relief_is_convex(const HeadDetection& h, const HeadLocatorOptions& o) {
+  if (h.relief_m >= o.min_relief_m && h.relief_t >= o.min_relief_t) return true;
+  // A head too far for the photometric fit to be significant passes when block matching finds it
+  // clearly convex and the photometric fit does not rule that out.
+  return h.relief_photometric && h.relief_block_t >= o.agreed_block_relief_t &&
+         h.relief_block_m >= o.agreed_relief_m &&
+         h.relief_m + o.photometric_veto_se * h.relief_se_m >= o.agreed_relief_m;
+}
+
 std::ostream& operator<<(std::ostream& os, const HeadDetection& h) {
   return os << "head{box " << h.box << ", centre " << h.center_left << ", score " << h.score
             << " (C " << h.correlation << ", P " << h.skin_share << "), relief " << h.relief_m
@@ -906,25 +915,17 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         continue;
       }
       // The relief last: the photometric fit is the costliest test.
-      double photometric_se_m = 0;
       if (fitted && o.photometric_relief && !right_bgr.empty()) {
         const SurfaceFit sf = fit_disparity_surface(left_bgr, right_bgr, fit_pixels, centre, rx, ry,
                                                     coef, o.surface_fit);
         if (sf.ok) {
           det.relief_m = -sf.coef[3] * z_surface * z_surface / m.fb;
           det.relief_t = -sf.coef[3] / sf.k_se;
-          photometric_se_m = sf.k_se * z_surface * z_surface / m.fb;
+          det.relief_se_m = sf.k_se * z_surface * z_surface / m.fb;
           det.relief_photometric = true;
         }
       }
-      // A head too far for the photometric fit to be significant passes when block matching
-      // finds it clearly convex and the photometric fit does not rule that out.
-      const bool agreed =
-          det.relief_photometric && det.relief_block_t >= o.agreed_block_relief_t &&
-          det.relief_block_m >= o.agreed_relief_m &&
-          det.relief_m + o.photometric_veto_se * photometric_se_m >= o.agreed_relief_m;
-      if (!fitted ||
-          ((det.relief_m < o.min_relief_m || det.relief_t < o.min_relief_t) && !agreed)) {
+      if (!fitted || !relief_is_convex(det, o)) {
         reject(result.rejections.flat, "flat");
         continue;
       }

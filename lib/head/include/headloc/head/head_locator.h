@@ -190,6 +190,7 @@ struct HeadDetection {
   double relief_m = 0;     // measured centre-to-rim relief (verification), metres
   double relief_t = 0;     // relief over its standard error
   bool relief_photometric = false;  // relief_m, relief_t from the photometric surface fit
+  double relief_se_m = 0;           // the photometric relief's standard error, metres
   double relief_block_m = 0, relief_block_t = 0;  // the same from the block-matching disparity
   double width_ratio = 0;                         // measured / expected width
   double side_fill = 0;                           // share of in-depth pixels beside the head
@@ -203,6 +204,12 @@ struct HeadDetection {
   const char* rejected_by = "";  // in HeadLocatorResult::rejected: the test it failed
 };
 std::ostream& operator<<(std::ostream& os, const HeadDetection& head);
+
+// The relief test of step 9 on a candidate's measured relief (relief_m, relief_t, and with
+// relief_photometric also relief_se_m and relief_block_m, relief_block_t): relief_m >= min_relief_m
+// at >= min_relief_t standard errors, or the agreed rule (agreed_block_relief_t, agreed_relief_m,
+// photometric_veto_se) for heads too far for the photometric fit to be significant.
+bool relief_is_convex(const HeadDetection& head, const HeadLocatorOptions& options);
 
 // One head per person (step 9's last rule): removes from heads (kept in order) every head whose
 // floor projection is within options.same_person_radius_m of a head at least
