@@ -48,8 +48,12 @@
 //     not fit its depth (ratio outside min/max_width_ratio), if the strips beside the head are
 //     mostly at the head's own depth (a face printed on a larger board or wall), if the strip
 //     above it is not farther than the head (a head is the top of a person: this rejects
-//     shoulders and chests), if its centre is outside the height range above the floor, or if its
-//     centre lies inside an accepted head's box at a similar depth. Candidates are verified in
+//     shoulders and chests), if the strip where its shoulders would be (0.30..0.55 m under it
+//     along the floor's up direction) is mostly far behind it (a face on a board in the air: a
+//     head sits on a body), if its centre is outside the height range above the floor, if a
+//     level surface lies just beside it at its own height (the top of a box whose corner is
+//     head-shaped in depth), or if its centre lies inside an accepted head's box at a similar
+//     depth. Candidates are verified in
 //     score order, and only accepted heads suppress others (a rejected candidate does not hide a
 //     good neighbour). Last, one head per person (beyond the seeds): of two accepted heads whose
 //     floor projections are within same_person_radius_m, the lower one (by min_head_gap_m or
