@@ -2,6 +2,7 @@
 #pragma once
 
 #include <iostream>
+#include <sstream>
 #include <string>
 
 #include <boost/program_options.hpp>
@@ -27,6 +28,14 @@ inline bool parse_command_line(int argc, char** argv, const po::options_descript
     throw OptionError(std::string(e.what()) + " (see --help)");
   }
   return true;
+}
+
+// A double option whose default --help shows as people write it ("0.4", not
+// "0.40000000000000002"): 6 significant digits.
+inline po::typed_value<double>* value_with_default(double* v) {
+  std::ostringstream text;
+  text << *v;
+  return po::value(v)->default_value(*v, text.str());
 }
 
 }  // namespace headloc::app

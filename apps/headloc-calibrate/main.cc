@@ -88,14 +88,12 @@ int run(int argc, char** argv) {
       "outlier-factor",
       po::value(&o.calibration.outlier_factor)->default_value(o.calibration.outlier_factor),
       "drop views whose rms exceeds this multiple of the median view rms")(
-      "outlier-min-px",
-      po::value(&o.calibration.outlier_min_px)->default_value(o.calibration.outlier_min_px),
+      "outlier-min-px", app::value_with_default(&o.calibration.outlier_min_px),
       "never drop views under this rms, px")(
       "robust-loss-px",
       po::value(&o.calibration.robust_loss_px)->default_value(o.calibration.robust_loss_px),
       "Huber scale per corner, px (0: least squares)")(
-      "window-fraction",
-      po::value(&o.detection.window_fraction)->default_value(o.detection.window_fraction),
+      "window-fraction", app::value_with_default(&o.detection.window_fraction),
       "sub-pixel half-window as a fraction of the smallest corner spacing")(
       "half-window", po::value(&half_window),
       "fixed sub-pixel half-window w, px (window 2w+1; cornerSubPix winSize w), instead of the "

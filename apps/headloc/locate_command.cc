@@ -29,20 +29,21 @@ int locate_command(int argc, char** argv) {
       po::value(&o.disparity.max_disparity)->default_value(o.disparity.max_disparity),
       "disparities 0..N-1 are searched: covers heads beyond f B / N")(
       "block", po::value(&o.disparity.block)->default_value(o.disparity.block), "SAD block side")(
-      "slice-thickness",
-      po::value(&o.head.slice_thickness_m)->default_value(o.head.slice_thickness_m),
-      "depth slice thickness, metres")(
-      "slice-step", po::value(&o.head.slice_step_m)->default_value(o.head.slice_step_m),
-      "between slice centres, metres")(
-      "min-depth", po::value(&o.head.min_depth_m)->default_value(o.head.min_depth_m),
-      "nearest slice centre, metres")(
-      "max-depth", po::value(&o.head.max_depth_m)->default_value(o.head.max_depth_m),
-      "farthest slice centre, metres")(
-      "t", po::value(&o.head.t)->default_value(o.head.t),
+      "slice-thickness", value_with_default(&o.head.slice_thickness_m),
+      "depth slice thickness, metres")("slice-step", value_with_default(&o.head.slice_step_m),
+                                       "between slice centres, metres")(
+      "min-depth", value_with_default(&o.head.min_depth_m), "nearest slice centre, metres")(
+      "max-depth", value_with_default(&o.head.max_depth_m), "farthest slice centre, metres")(
+      "t", value_with_default(&o.head.t),
       "eq. 10 weight of the shape term against the skin share, 0..1")(
-      "threshold", po::value(&o.head.score_threshold)->default_value(o.head.score_threshold),
-      "score s a candidate needs")("no-verify", "skip the depth verification")(
-      "few-false-heads", "stricter verification: ~4% fewer heads, 2.5-4x fewer false heads")(
+      "threshold", value_with_default(&o.head.score_threshold), "score s a candidate needs")(
+      "no-verify", "skip the depth verification")(
+      "few-false-heads", "stricter verification: ~1.5% fewer heads, ~5x fewer false heads")(
+      "min-below-fill", value_with_default(&o.head.min_below_fill),
+      "share of the strip under a head (its shoulders) at its depth or nearer, 0..1 (0 = off)")(
+      "max-level-share", value_with_default(&o.head.max_level_share),
+      "share of a head's surroundings that may be a surface at its height just beside it, 0..1 "
+      "(1 = off: heads beside a bench or machine top at head height are then kept)")(
       "no-geometry", "do not prune the search by head height above the floor")(
       "haar", po::value(&haar),
       "confirm heads with this OpenCV Haar cascade (haarcascade_frontalface_default.xml)")(
@@ -59,6 +60,8 @@ int locate_command(int argc, char** argv) {
     const HeadLocatorOptions given = o.head;
     o.head = HeadLocatorOptions::few_false_heads();
     if (!vm["threshold"].defaulted()) o.head.score_threshold = given.score_threshold;
+    if (!vm["min-below-fill"].defaulted()) o.head.min_below_fill = given.min_below_fill;
+    if (!vm["max-level-share"].defaulted()) o.head.max_level_share = given.max_level_share;
     o.head.t = given.t;
     o.head.slice_thickness_m = given.slice_thickness_m;
     o.head.slice_step_m = given.slice_step_m;

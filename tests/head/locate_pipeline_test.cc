@@ -142,6 +142,24 @@ TEST(LocateCommand, WritesJsonAndOverlay) {
   EXPECT_EQ(load_image(f.dir / "overlay.png").size(), f.scene.left.size());
 }
 
+// The body and level-surface tests can be set (or switched off) on the command line; a value out
+// of range is an error naming the option.
+TEST(LocateCommand, BodyAndLevelTestsAreOptions) {
+  Fixture& f = fixture();
+  const std::string base =
+      "locate --rig " + (f.dir / "rig.yml").string() + " --skin-model " +
+      (f.dir / "skin.yml").string() + " --left " + (f.dir / "left.png").string() + " --right " +
+      (f.dir / "right.png").string() + " --json " + (f.dir / "opts.json").string();
+  ASSERT_EQ(run(base + " --min-below-fill 0 --max-level-share 1"), 0);
+  std::ifstream in(f.dir / "opts.json");
+  EXPECT_EQ(nlohmann::json::parse(in)["heads"].size(), 2u);
+  std::string err;
+  EXPECT_NE(run(base + " --min-below-fill 1.5", &err), 0);
+  EXPECT_NE(err.find("min_below_fill"), std::string::npos) << err;
+  EXPECT_NE(run(base + " --max-level-share -0.1", &err), 0);
+  EXPECT_NE(err.find("max_level_share"), std::string::npos) << err;
+}
+
 TEST(LocateCommand, BadInputGivesClearMessages) {
   Fixture& f = fixture();
   const std::string pair = " --left " + (f.dir / "left.png").string() + " --right " +
