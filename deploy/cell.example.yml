@@ -29,6 +29,11 @@ presence:
   min_volume_m3: 0.06              # foreground volume that is a person even without a face
   learn_frames: 30
 
+heads:                             # the head search (docs/head.md); all optional
+  score_threshold: 0.48
+  min_below_fill: 0.4              # body test: 0 = off
+  max_level_share: 0.012           # level-surface test: 1 = off (heads beside a machine top)
+
 iso13855:
   machine_stop_time_ms: 300        # from the robot's data sheet / a stop-time measurement
   monitor_response_time_ms: 120    # measured (docs/monitor.md, "Response time")

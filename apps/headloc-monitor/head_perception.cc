@@ -13,6 +13,14 @@ namespace headloc {
 // lower of two heads standing within 0.4 m of each other as a shoulder; a kneeling worker beside
 // a standing one would be dropped and the nearest distance could come out up to 0.4 m too large.
 // A shoulder kept as a head lies beside its own head, so it can only make the state stricter.
+LocatePipelineOptions monitor_pipeline_options(const HeadSettings& heads) {
+  LocatePipelineOptions o = LocatePipelineOptions::workcell_defaults();
+  if (heads.score_threshold) o.head.score_threshold = *heads.score_threshold;
+  if (heads.min_below_fill) o.head.min_below_fill = *heads.min_below_fill;
+  if (heads.max_level_share) o.head.max_level_share = *heads.max_level_share;
+  return o;
+}
+
 HeadLocatorOptions monitor_head_options(const LocatePipelineOptions& options) {
   HeadLocatorOptions o = head_options_for(options.head, options.disparity);
   o.same_person_radius_m = 0;

@@ -13,6 +13,7 @@
 #include "headloc/core/rig.h"
 #include "headloc/head/head_locator.h"
 #include "headloc/head/locate_pipeline.h"
+#include "headloc/monitor/config.h"
 #include "headloc/monitor/perception.h"
 #include "headloc/skin/skin_model.h"
 #include "headloc/stereo/disparity.h"
@@ -22,6 +23,9 @@ namespace headloc {
 
 // options.head adjusted for the monitor: unreliable_left_px from the disparity engine, and one
 // head per person off (a safety monitor must not drop a kneeling worker beside a standing one).
+// The workcell defaults with a cell's head settings (the config's `heads` section) applied.
+LocatePipelineOptions monitor_pipeline_options(const HeadSettings& heads);
+
 HeadLocatorOptions monitor_head_options(const LocatePipelineOptions& options);
 
 class HeadPerception : public PerceptionPipeline {

@@ -98,7 +98,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   const SkinModel skin = read_skin_model(config.skin_model);
   // The cameras first: a missing device is reported before the pipeline's tables are built.
   const std::unique_ptr<FrameSource> source = open_source(o);
-  HeadPerception perception(rig, skin);
+  HeadPerception perception(rig, skin, monitor_pipeline_options(config.heads));
   out << "source: " << source->describe() << "\npipeline: " << perception.describe() << "\n";
 
   if (o.learn_background) {

@@ -269,6 +269,23 @@ namespace {
 
 // The monitor never drops a head as "the shoulder of another person's head": a kneeling worker
 // beside a standing one must count.
+TEST(MonitorHeadOptions, TheConfigsHeadSettingsReachTheLocator) {
+  const LocatePipelineOptions defaults = monitor_pipeline_options(HeadSettings{});
+  const LocatePipelineOptions workcell = LocatePipelineOptions::workcell_defaults();
+  EXPECT_EQ(defaults.head.score_threshold, workcell.head.score_threshold);
+  EXPECT_EQ(defaults.head.min_below_fill, workcell.head.min_below_fill);
+  EXPECT_EQ(defaults.head.max_level_share, workcell.head.max_level_share);
+  HeadSettings s;
+  s.score_threshold = 0.5;
+  s.min_below_fill = 0;
+  s.max_level_share = 1;
+  const HeadLocatorOptions m = monitor_head_options(monitor_pipeline_options(s));
+  EXPECT_EQ(m.score_threshold, 0.5);
+  EXPECT_EQ(m.min_below_fill, 0.0);
+  EXPECT_EQ(m.max_level_share, 1.0);
+  EXPECT_NO_THROW(m.validate());
+}
+
 TEST(MonitorHeadOptions, OneHeadPerPersonIsOffAndTheBorderFollowsTheEngine) {
   LocatePipelineOptions o = LocatePipelineOptions::workcell_defaults();
   ASSERT_GT(o.head.same_person_radius_m, 0.0);  // on in headloc locate

@@ -28,6 +28,7 @@ faults: {frame_deadline_ms: 200, max_skew_ms: 8, frozen_frames: 10}
 tracking: {gate_m: 0.5, full_search_every: 5}
 presence: {min_volume_m3: 0.08}
 iso13855: {machine_stop_time_ms: 250, monitor_response_time_ms: 100, intrusion_distance_mm: 850}
+heads: {score_threshold: 0.5, max_level_share: 1}
 outputs:
   mqtt: {host: 127.0.0.1, port: 1884, topic_prefix: plant/cell7, qos: 2}
   modbus: {port: 1503}
@@ -66,6 +67,11 @@ TEST(MonitorConfig, ParsesEveryKeyAndResolvesPathsAgainstTheConfigFile) {
   EXPECT_NEAR(c.tracking.gate_m, 0.5, kTol);
   EXPECT_EQ(c.roi.full_search_every, 5);
   EXPECT_NEAR(c.presence.min_volume_m3, 0.08, kTol);
+  ASSERT_TRUE(c.heads.score_threshold);
+  EXPECT_NEAR(*c.heads.score_threshold, 0.5, kTol);
+  EXPECT_FALSE(c.heads.min_below_fill);  // not given: headloc's default
+  ASSERT_TRUE(c.heads.max_level_share);
+  EXPECT_NEAR(*c.heads.max_level_share, 1.0, kTol);
   ASSERT_TRUE(c.mqtt);
   EXPECT_EQ(c.mqtt->port, 1884);
   EXPECT_EQ(c.mqtt->qos, 2);
@@ -104,6 +110,8 @@ TEST(MonitorConfig, UnknownKeysAreNamed) {
                   "unknown key 'zones[1].colour'");
   EXPECT_CONTAINS(error_of(replace(kGood, "gate_m: 0.5", "gate: 0.5")),
                   "unknown key 'tracking.gate'");
+  EXPECT_CONTAINS(error_of(replace(kGood, "max_level_share: 1", "level: 1")),
+                  "unknown key 'heads.level'");
 }
 
 TEST(MonitorConfig, OverlappingZonesAreRefused) {
@@ -168,6 +176,12 @@ TEST(MonitorConfig, OutOfRangeValuesNameTheField) {
   EXPECT_CONTAINS(error_of(replace(kGood, "hazard: [0.0, 1.66, 1.65]",
                                    "hazard: [0.0, 1.66, 1.65]\nfloor_plane: [0, 2, 0, 1]")),
                   "floor_plane");
+  EXPECT_CONTAINS(error_of(replace(kGood, "max_level_share: 1", "max_level_share: 2")),
+                  "heads.max_level_share");
+  EXPECT_CONTAINS(error_of(replace(kGood, "score_threshold: 0.5", "score_threshold: high")),
+                  "heads.score_threshold = high");
+  EXPECT_CONTAINS(error_of(replace(kGood, "score_threshold: 0.5", "min_below_fill: -0.5")),
+                  "heads.min_below_fill");
 }
 
 TEST(MonitorConfig, MalformedYamlAndMissingFileAreClear) {

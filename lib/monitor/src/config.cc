@@ -172,6 +172,18 @@ void ModbusOptions::validate() const {
                  std::to_string(max_clients), "1 to 32");
 }
 
+void HeadSettings::validate() const {
+  if (score_threshold)
+    require_option(*score_threshold >= -1 && *score_threshold <= 1, "heads.score_threshold",
+                   std::to_string(*score_threshold), "-1..1");
+  if (min_below_fill)
+    require_option(*min_below_fill >= 0 && *min_below_fill <= 1, "heads.min_below_fill",
+                   std::to_string(*min_below_fill), "0..1");
+  if (max_level_share)
+    require_option(*max_level_share >= 0 && *max_level_share <= 1, "heads.max_level_share",
+                   std::to_string(*max_level_share), "0..1");
+}
+
 void MonitorConfig::validate() const {
   for (int i = 0; i < 3; ++i)
     require_option(std::isfinite(hazard_left[i]), "hazard", std::to_string(hazard_left[i]),
@@ -189,6 +201,7 @@ void MonitorConfig::validate() const {
   roi.validate();
   presence.validate();
   iso13855.validate();
+  heads.validate();
   if (mqtt) mqtt->validate();
   if (modbus) modbus->validate();
 }
@@ -202,9 +215,10 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
   }
   if (!root || root.IsNull()) throw FileError(file, "is empty; expected a monitor configuration");
   const Reader r(file);
-  r.only_keys(root, "",
-              {"rig", "skin_model", "background", "hazard", "floor_plane", "zones", "hold_time_s",
-               "restart_interlock", "faults", "tracking", "presence", "iso13855", "outputs"});
+  r.only_keys(
+      root, "",
+      {"rig", "skin_model", "background", "hazard", "floor_plane", "zones", "hold_time_s",
+       "restart_interlock", "faults", "tracking", "presence", "iso13855", "heads", "outputs"});
   MonitorConfig c;
   c.file = file;
   auto required = [&](const char* key) {
@@ -325,6 +339,15 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
     num("cell_m", o.cell_m);
     integer("min_points_per_cell", o.min_points_per_cell);
     num("min_volume_m3", o.min_volume_m3);
+  }
+  if (const YAML::Node h = root["heads"]) {
+    r.only_keys(h, "heads", {"score_threshold", "min_below_fill", "max_level_share"});
+    auto num = [&](const char* k, std::optional<double>& v) {
+      if (h[k]) v = r.number(h[k], std::string("heads.") + k);
+    };
+    num("score_threshold", c.heads.score_threshold);
+    num("min_below_fill", c.heads.min_below_fill);
+    num("max_level_share", c.heads.max_level_share);
   }
   if (const YAML::Node i = root["iso13855"]) {
     r.only_keys(i, "iso13855",

@@ -51,6 +51,14 @@ struct Iso13855Options {
   void validate() const;
 };
 
+// Head-search settings a cell may change (docs/head.md, step 9); unset = headloc's default.
+struct HeadSettings {
+  std::optional<double> score_threshold;  // s a candidate needs, -1..1 (0.48)
+  std::optional<double> min_below_fill;   // body test, 0..1 (0.4; 0 = off)
+  std::optional<double> max_level_share;  // level-surface test, 0..1 (0.012; 1 = off)
+  void validate() const;
+};
+
 struct MonitorConfig {
   std::filesystem::path file;  // the config file itself (paths below are resolved against it)
   std::filesystem::path rig;   // absolute or relative to the working directory after loading
@@ -65,6 +73,7 @@ struct MonitorConfig {
   RoiOptions roi;
   PresenceOptions presence;
   Iso13855Options iso13855;
+  HeadSettings heads;
   std::optional<MqttOptions> mqtt;      // absent section = MQTT off
   std::optional<ModbusOptions> modbus;  // absent section = Modbus off
 
