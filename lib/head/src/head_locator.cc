@@ -815,15 +815,15 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
           const int u1 = static_cast<int>(std::lround(uc + half_px));
           const float d_body =
               static_cast<float>(m.fb / (std::max(top[2], bottom[2]) + o.body_depth_tolerance_m));
-          long long in = 0, valid = 0, all = 0;
-          for (int v = v0; v <= v1; ++v) {
-            const float* d = v >= 0 && v < disparity.rows ? disparity.ptr<float>(v) : nullptr;
-            for (int u = u0; u <= u1; ++u) {
-              ++all;
-              if (d == nullptr || u < std::max(0, o.unreliable_left_px) || u >= disparity.cols ||
-                  !valid_disparity(d[u])) {
-                continue;
-              }
+          // The whole strip counts; only its measured in-image part is read.
+          const long long all = static_cast<long long>(v1 - v0 + 1) * (u1 - u0 + 1);
+          long long in = 0, valid = 0;
+          const int ua = std::max({u0, 0, o.unreliable_left_px});
+          const int ub = std::min(u1, disparity.cols - 1);
+          for (int v = std::max(v0, 0); v <= std::min(v1, disparity.rows - 1); ++v) {
+            const float* d = disparity.ptr<float>(v);
+            for (int u = ua; u <= ub; ++u) {
+              if (!valid_disparity(d[u])) continue;
               ++valid;
               in += d[u] >= d_body ? 1 : 0;
             }
