@@ -12,11 +12,14 @@
 #include "headloc/monitor/mqtt_publisher.h"
 #include "headloc/monitor/runner.h"
 #include "noise_source.h"
+#include "test_cell.h"
 #include "test_servers.h"
 
 namespace headloc {
 namespace {
 
+using testing_cell::one_zone_config;
+using testing_cell::test_rig;
 using testing_sources::NoiseSource;
 
 using namespace testing_servers;
@@ -283,13 +286,7 @@ TEST(MqttPublisher, MetricsArePublishedOnRequest) {
   ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 10s));
   Subscriber sub(port, pub.options().topic_prefix + "/#");
   ASSERT_TRUE(sub.wait_message("/online", "true", 10s));
-  MonitorConfig c;
-  c.hazard_left = {0, 0, 2};
-  c.floor_plane = cv::Vec4d(0, -1, 0, 1.5);
-  c.zones = {{"danger", ZoneKind::kStop, 1.0}};
-  c.faults.max_processing_ms = 1000;
-  c.faults.frozen_frames = 0;
-  Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
+  Monitor monitor(one_zone_config(), test_rig(), std::nullopt);
   MonitorOutputs out;
   out.mqtt = &pub;
   std::atomic<bool> stop{false}, request{false};

@@ -17,11 +17,14 @@
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
 #include "headloc/monitor/runner.h"
+#include "test_cell.h"
 
 namespace headloc {
 namespace {
 
 using namespace std::chrono_literals;
+using testing_cell::one_zone_config;
+using testing_cell::test_rig;
 using testing_v4l2::FakeV4l2;
 
 constexpr const char* kLeft = "/dev/video0";
@@ -94,16 +97,11 @@ class FakeRig {
 };
 
 MonitorConfig config(bool interlock, double hold_s = 0) {
-  MonitorConfig c;
-  c.hazard_left = {0, 0, 2};
-  c.floor_plane = cv::Vec4d(0, -1, 0, 1.5);
-  c.zones = {{"danger", ZoneKind::kStop, 1.0}};
+  MonitorConfig c = one_zone_config();
   c.state_machine.restart_interlock = interlock;
   c.state_machine.hold_time_s = hold_s;
   c.faults.frame_deadline_ms = 150;
-  c.faults.max_processing_ms = 1000;
   c.faults.watchdog_ms = 1000;
-  c.faults.frozen_frames = 0;
   return c;
 }
 
@@ -130,8 +128,7 @@ struct Observed {
 Observed unplug_and_replug(FakeRig& rig, bool interlock, const std::filesystem::path& events_file,
                            RunSummary& summary, double hold_s = 0,
                            std::chrono::milliseconds slow_frameless = 0ms, int out_steps = 4) {
-  Monitor monitor(config(interlock, hold_s), make_rectified_rig({64, 48}, 60, {32, 24}, 0.1),
-                  std::nullopt);
+  Monitor monitor(config(interlock, hold_s), test_rig(), std::nullopt);
   EventLog events(events_file);
   MonitorOutputs out;
   out.events = &events;
@@ -263,7 +260,7 @@ TEST(CameraRecovery, WithTheInterlockTheRecoveredMonitorWaitsInStopForAReset) {
 
 TEST(CameraRecovery, WithoutReopeningALostCameraEndsTheRun) {
   FakeRig rig;
-  Monitor monitor(config(false), make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
+  Monitor monitor(config(false), test_rig(), std::nullopt);
   std::unique_ptr<FrameSource> source = rig.open();
   RunOptions ro;  // no reopen_source: --exit-on-camera-loss
   int frames = 0;

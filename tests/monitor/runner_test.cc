@@ -12,10 +12,13 @@
 #include "headloc/core/rig.h"
 #include "headloc/monitor/runner.h"
 #include "noise_source.h"
+#include "test_cell.h"
 
 namespace headloc {
 namespace {
 
+using testing_cell::one_zone_config;
+using testing_cell::test_rig;
 using testing_sources::NoiseSource;
 
 using namespace std::chrono_literals;
@@ -37,20 +40,13 @@ class SlowPerception : public PerceptionPipeline {
 };
 
 MonitorConfig test_config() {
-  MonitorConfig c;
-  c.hazard_left = {0, 0, 2};
-  c.floor_plane = cv::Vec4d(0, -1, 0, 1.5);
-  c.zones = {{"danger", ZoneKind::kStop, 1.0}};
+  MonitorConfig c = one_zone_config();
   c.state_machine.restart_interlock = false;
   c.state_machine.hold_time_s = 0;
   c.faults.frame_deadline_ms = 150;
-  c.faults.max_processing_ms = 1000;
   c.faults.watchdog_ms = 100;
-  c.faults.frozen_frames = 0;
   return c;
 }
-
-Rig test_rig() { return make_rectified_rig({64, 48}, 60, {32, 24}, 0.1); }
 
 TEST(RunMonitor, TheNewestPairWinsWhenProcessingIsLate) {
   Monitor monitor(test_config(), test_rig(), std::nullopt);

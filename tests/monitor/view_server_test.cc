@@ -27,10 +27,13 @@
 #include "headloc/monitor/live_view.h"
 #include "headloc/monitor/runner.h"
 #include "noise_source.h"
+#include "test_cell.h"
 
 namespace headloc {
 namespace {
 
+using testing_cell::one_zone_config;
+using testing_cell::test_rig;
 using testing_sources::NoiseSource;
 
 using namespace std::chrono_literals;
@@ -312,16 +315,11 @@ class StagedPerception : public PerceptionPipeline {
 };
 
 TEST(ViewServer, TheRunLoopFeedsTheViewAndTheMetrics) {
-  MonitorConfig c;
-  c.hazard_left = {0, 0, 2};
-  c.floor_plane = cv::Vec4d(0, -1, 0, 1.5);
-  c.zones = {{"danger", ZoneKind::kStop, 1.0}};
+  MonitorConfig c = one_zone_config();
   c.state_machine.restart_interlock = false;
   c.state_machine.hold_time_s = 0;
-  c.faults.max_processing_ms = 1000;
-  c.faults.frozen_frames = 0;
   c.faults.min_disparity_coverage = 0;
-  Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
+  Monitor monitor(c, test_rig(), std::nullopt);
   RunMetrics metrics;
   LiveView view(live_view_geometry(monitor));
   ViewServerContent content;

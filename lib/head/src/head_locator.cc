@@ -706,13 +706,13 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
         for (int u = det.box.x; u < det.box.br().x; ++u) {
           const double du = (u - centre.x) / rx;
           const double rho2 = du * du + dv * dv;
+          if (rho2 <= 0.95 * 0.95) fit_pixels.emplace_back(u, v);
+          if (rho2 > 0.85 * 0.85) continue;
           const auto in_surface = [&](int uu, int vv) {
             if (uu < 0 || vv < 0 || uu >= disparity.cols || vv >= disparity.rows) return false;
             const float dd = disparity.at<float>(vv, uu);
             return valid_disparity(dd) && std::abs(static_cast<double>(dd) - d_surface) <= d_tol;
           };
-          if (rho2 <= 0.95 * 0.95) fit_pixels.emplace_back(u, v);
-          if (rho2 > 0.85 * 0.85) continue;
           // Interior pixels only: block matching blurs depth edges over half a block, which
           // would make a flat board look convex.
           const int e = o.relief_edge_margin_px;
@@ -795,12 +795,11 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
       // head's front surface along the floor's up direction (the camera's -y without a floor),
       // +-0.22 m wide, the strip holds the body (at most body_depth_tolerance_m farther) or
       // something nearer that hides it; a face on a board in the air has the room behind it.
+      const cv::Vec3d up = result.floor_plane
+                               ? cv::Vec3d((*result.floor_plane)[0], (*result.floor_plane)[1],
+                                           (*result.floor_plane)[2])
+                               : cv::Vec3d(0, -1, 0);
       {
-        cv::Vec3d up(0, -1, 0);
-        if (result.floor_plane) {
-          const cv::Vec4d& pl = *result.floor_plane;
-          up = cv::Vec3d(pl[0], pl[1], pl[2]);
-        }
         const cv::Vec3d front((centre.x - m.cx) * z_surface / m.f,
                               (centre.y - m.cy) * z_surface / m.f, z_surface);
         const cv::Vec3d top = front - 0.30 * up, bottom = front - 0.55 * up;
@@ -841,8 +840,6 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
       // horizontally (beyond the head, closer than a neighbour's head) and within -0.10..+0.06 m
       // of its height. Needs the floor.
       if (result.floor_plane) {
-        const cv::Vec4d& pl = *result.floor_plane;
-        const cv::Vec3d up(pl[0], pl[1], pl[2]);
         const cv::Vec3d c3 = det.center_left;
         const double px_per_m = m.f / z_surface;
         const int u0 = static_cast<int>(centre.x - 0.55 * px_per_m);
