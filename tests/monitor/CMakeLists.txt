@@ -38,3 +38,19 @@ find_package(nlohmann_json REQUIRED)
 headloc_add_test(monitor_view_test
   SOURCES live_view_test.cc view_server_test.cc
   DEPS headloc::monitor headloc::core opencv_imgcodecs nlohmann_json::nlohmann_json)
+
+# The attack suite (docs/safety.md, "What the attack suite covers"): each attack_*_test.cc attacks
+# the monitor as a plant engineer or an intruder would, on 127.0.0.1 only, bounded in count and
+# time, and asserts the state per frame (never less strict than the truth demands) and that the
+# status log keeps flowing. Label "attack"; the threaded ones also carry "threaded" (ThreadSanitizer).
+file(GLOB attack_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/attack_*_test.cc)
+if(attack_sources)
+  headloc_add_test(monitor_attack_test
+    SOURCES ${attack_sources}
+    DEPS headloc_monitor_app headloc::monitor headloc::testing headloc::io headloc::core
+         opencv_imgcodecs PkgConfig::MOSQUITTO PkgConfig::MODBUS nlohmann_json::nlohmann_json
+    LABELS attack)
+  add_dependencies(monitor_attack_test headloc-monitor)
+  target_compile_definitions(monitor_attack_test PRIVATE
+    HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
+endif()
