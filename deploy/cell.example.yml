@@ -4,12 +4,14 @@ rig: rig.yml                       # from headloc-calibrate; must have floor_pla
 skin_model: skin_default.yml       # models/skin_default.yml, or one from headloc-train-skin
 background: background.yml         # written by --learn-background from the EMPTY cell
 hazard: [0.0, 1.66, 1.65]          # metres, left rectified camera frame: the robot's working point
-# floor_plane: [0, -0.94, 0.34, 2.3]  # n.x + d = 0, n up; overrides the rig's floor_plane
+# floor_plane: [0, -0.94, 0.34, 2.3]  # n.x + d = 0, n up towards the camera (d > 0: the camera's
+#                                     # height above the floor); overrides the rig's floor_plane
 
 zones:                             # floor-plane distance from the hazard to a person
   - {name: approach, kind: warning, distance_m: 3.0}
   - {name: near, kind: slow, distance_m: 2.2}
-  - {name: danger, kind: stop, distance_m: 1.6}   # at least S of --print-iso13855 (1.52 m)
+  - {name: danger, kind: stop, distance_m: 1.6}   # at least S of --print-iso13855 (1.52 m), or
+                                                  # the monitor refuses to start
 # A zone may be a box instead of a disc, in the hazard's floor frame (x: the camera's image-right
 # direction on the floor, y: away from the camera; origin under the hazard; docs/monitor.md),
 # inside every less strict zone:
@@ -17,12 +19,13 @@ zones:                             # floor-plane distance from the hazard to a p
 
 hold_time_s: 1.0                   # a zone must stay clear this long before relaxing
 restart_interlock: true            # leaving STOP/FAULT needs a reset (Modbus coil 8)
+allow_short_stop_zone: false       # true: a stop zone shorter than S only warns (not for production)
 
 faults:
-  frame_deadline_ms: 250           # no new frame for this long = FAULT
+  frame_deadline_ms: 250           # no new frame for this long = FAULT (at most 5000)
   max_skew_ms: 15                  # left/right capture time difference
   max_processing_ms: 100           # one frame slower than this = FAULT
-  watchdog_ms: 500                 # pipeline thread silent this long = FAULT
+  watchdog_ms: 500                 # pipeline thread silent this long = FAULT (>= frame_deadline_ms)
   min_disparity_coverage: 0.02     # share of measured disparities
 
 presence:

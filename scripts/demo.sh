@@ -27,9 +27,9 @@ skin_model: ../../models/skin_workcell.yml
 background: background.yml
 hazard: $(cat $demo/walkin/hazard.txt)
 zones:
-  - {name: approach, kind: warning, distance_m: 2.5}
-  - {name: near, kind: slow, distance_m: 1.6}
-  - {name: danger, kind: stop, distance_m: 0.9}
+  - {name: approach, kind: warning, distance_m: 3.0}
+  - {name: near, kind: slow, distance_m: 2.2}
+  - {name: danger, kind: stop, distance_m: 1.6}   # at least ISO 13855's S (1.52 m, --print-iso13855)
 hold_time_s: 0.3
 restart_interlock: false
 presence: {learn_frames: 10}

@@ -18,7 +18,10 @@ constexpr const char* kUsage =
     "[--record DIR] [--print-iso13855] [--view window] [--view-port N [--view-bind ADDR]] "
     "[--view-fps 15] "
     "[--exit-on-camera-loss]\n"
-    "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now";
+    "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now\n"
+    "exit status: 0 ok; 1 bad input, config or start-up error (nothing ran); 2 camera lost with "
+    "--exit-on-camera-loss; 3 an output (status log, event log) could not be written during the "
+    "run; 4 any other error during the run (3 and 4: FAULT was published first)";
 
 headloc::PixelFormat parse_format(const std::string& s) {
   if (s == "mjpeg") return headloc::PixelFormat::kMjpeg;
@@ -105,8 +108,17 @@ int main(int argc, char** argv) {
     o.replay_rate_fps = parse_replay_rate(rate);
     o.cameras.camera.format = parse_format(format);
     return run_monitor_app(o, std::cout, &stop, &metrics_request);
-  } catch (const headloc::Error& e) {
+  } catch (const headloc::RunFailure& e) {
+    std::cerr << "headloc-monitor: error during the run (FAULT was published): " << e.what()
+              << "\n";
+    return e.exit_status();
+  } catch (const std::exception& e) {
+    // Anything before the run started, headloc::Error or not (a symlink loop in a replay's
+    // frames/ is a std::filesystem::filesystem_error): nothing ran.
     std::cerr << "headloc-monitor: error: " << e.what() << "\n";
-    return 1;
+    return headloc::kExitStartup;
+  } catch (...) {
+    std::cerr << "headloc-monitor: error: an exception that is not a std::exception\n";
+    return headloc::kExitStartup;
   }
 }

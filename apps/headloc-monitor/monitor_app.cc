@@ -1,8 +1,16 @@
 #include "monitor_app.h"
 
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <iomanip>
 #include <ostream>
+
+#include <opencv2/imgcodecs.hpp>
 
 #include "head_perception.h"
 #include "headloc/core/error.h"
@@ -62,6 +70,56 @@ std::unique_ptr<FrameSource> open_source(const MonitorAppOptions& o) {
   return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
 }
 
+std::string size_text(cv::Size s) {
+  return std::to_string(s.width) + "x" + std::to_string(s.height);
+}
+
+// A rig for another image size would fault every frame (or, rectified anyway, measure wrongly):
+// refused before anything runs. Cameras: the size they are opened at; a replay: its first pair.
+void check_image_size(const MonitorAppOptions& o, const Rig& rig, const fs::path& rig_file) {
+  if (o.replay.empty()) {
+    const cv::Size cameras(o.cameras.camera.width, o.cameras.camera.height);
+    if (cameras != rig.image_size)
+      throw OptionError(
+          "--width " + std::to_string(cameras.width) + " --height " +
+          std::to_string(cameras.height) + ": the rig " + rig_file.string() + " is for " +
+          size_text(rig.image_size) + " images; expected the cameras at the rig's size (--width " +
+          std::to_string(rig.image_size.width) + " --height " +
+          std::to_string(rig.image_size.height) + ") or a rig calibrated at " + size_text(cameras));
+    return;
+  }
+  const std::vector<ReplayEntry> entries = list_replay(o.replay);
+  for (const fs::path& image : {entries.front().left, entries.front().right}) {
+    // An unreadable first frame is left to the run, where it is a frame fault like any other.
+    const cv::Mat m = cv::imread(image.string(), cv::IMREAD_UNCHANGED);
+    if (!m.empty() && m.size() != rig.image_size)
+      throw FileError(image, "is " + size_text(m.size()) + ", but the rig " + rig_file.string() +
+                                 " is for " + size_text(rig.image_size) +
+                                 "; expected a replay recorded at the rig's image size");
+  }
+}
+
+// Start-up check that a log can be written, so that a path nobody can write (a missing folder, a
+// full disk, /dev/full) stops the program before it runs instead of failing at the first line.
+// One newline is written and flushed, then cut off again for a regular file (its content stays as
+// it was: the status log is emptied only once everything else has started); a device gets the
+// newline, a FIFO only the open.
+void check_log_writable(const fs::path& path, const std::string& option) {
+  std::FILE* f = std::fopen(path.c_str(), "a");
+  if (!f)
+    throw FileError(path, "cannot be opened for writing (" + option + "): " + std::strerror(errno));
+  struct stat st {};
+  const bool got_stat = ::fstat(fileno(f), &st) == 0;
+  int error = 0;
+  if (!(got_stat && S_ISFIFO(st.st_mode))) {
+    if (std::fputc('\n', f) == EOF || std::fflush(f) != 0) error = errno;
+    if (!error && got_stat && S_ISREG(st.st_mode) && ::ftruncate(fileno(f), st.st_size) != 0)
+      error = errno;
+  }
+  if (std::fclose(f) != 0 && !error) error = errno;
+  if (error) throw FileError(path, "cannot be written (" + option + "): " + std::strerror(error));
+}
+
 void print_summary(const RunSummary& s, std::ostream& out) {
   out << std::fixed << std::setprecision(2);
   out << "frames " << s.frames << " (" << s.end_reason << "), final state "
@@ -90,6 +148,20 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   if (!fs::exists(config.rig))
     throw FileError(config.rig, "no such rig file (key 'rig' of " + o.config.string() + ")");
   const Rig rig = read_rig(config.rig);
+  // Everything that can be refused is checked before a camera is opened or a log is touched.
+  check_image_size(o, rig, config.rig);
+  // The floor the monitor measures on, also given to the head search (so that a config's
+  // floor_plane overrides the rig's everywhere); a flipped one is refused here. Learning the
+  // background needs no floor, but a flipped one is refused there too.
+  Rig perception_rig = rig;
+  std::optional<StopZoneCheck> stop_zone;
+  if (!o.learn_background || config.floor_plane || rig.floor_plane)
+    perception_rig.floor_plane = resolve_floor_plane(config, rig.floor_plane);
+  if (!o.learn_background) {
+    stop_zone = enforce_stop_zone(config);
+    if (!o.events.empty()) check_log_writable(o.events, "--events");
+    if (!o.status_log.empty()) check_log_writable(o.status_log, "--status-log");
+  }
   if (config.skin_model.empty())
     throw FileError(o.config, "missing key 'skin_model' (the head search needs a skin model)");
   if (!fs::exists(config.skin_model))
@@ -98,7 +170,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   const SkinModel skin = read_skin_model(config.skin_model);
   // The cameras first: a missing device is reported before the pipeline's tables are built.
   const std::unique_ptr<FrameSource> source = open_source(o);
-  HeadPerception perception(rig, skin, monitor_pipeline_options(config.heads));
+  HeadPerception perception(perception_rig, skin, monitor_pipeline_options(config.heads));
   out << "source: " << source->describe() << "\npipeline: " << perception.describe() << "\n";
 
   if (o.learn_background) {
@@ -145,8 +217,6 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   std::unique_ptr<ModbusServer> modbus;
   std::unique_ptr<ReplayRecorder> recorder;
   MonitorOutputs outputs;
-  if (!o.status_log.empty())
-    outputs.status_log = (status = std::make_unique<JsonLinesFile>(o.status_log, true)).get();
   if (!o.events.empty()) outputs.events = (events = std::make_unique<EventLog>(o.events)).get();
   if (config.mqtt) {
     outputs.mqtt = (mqtt = std::make_unique<MqttPublisher>(*config.mqtt)).get();
@@ -183,6 +253,22 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
     out << "live view: http://" << o.view_bind << ":" << server->port()
         << "/ (stream /stream.mjpg, snapshot /snapshot.jpg, metrics /metrics)" << std::endl;
   }
+  // The status log is emptied last, once the source and every other output have started: a
+  // start-up failure (a Modbus port in use, say) leaves the previous run's log as it was.
+  if (!o.status_log.empty())
+    outputs.status_log = (status = std::make_unique<JsonLinesFile>(o.status_log, true)).get();
+  if (stop_zone && stop_zone->short_zone) {
+    out << "WARNING: ==========================================================================\n"
+        << "WARNING: " << config.file.string() << ": " << stop_zone->message << ".\n"
+        << "WARNING: running anyway because the config sets allow_short_stop_zone: true.\n"
+        << "WARNING: ==========================================================================\n"
+        << std::flush;
+    if (events)
+      events->log(0, "short_stop_zone",
+                  "\"zone\": " + json_string(stop_zone->stop_zone->name) +
+                      ", \"reach_m\": " + json_number(stop_zone->reach_m) + ", \"minimum_m\": " +
+                      json_number(stop_zone->minimum_m) + ", \"allow_short_stop_zone\": true");
+  }
   RunOptions ro;
   ro.lossless = !o.replay.empty() && o.replay_rate_fps == 0;
   ro.max_frames = o.max_frames;
@@ -194,11 +280,22 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
       return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
     };
   perception.warm_up();
-  const RunSummary summary = run_monitor(monitor, *source, perception, outputs, ro);
+  // From here on the monitor runs: what ends it by an exception has published FAULT first (the
+  // run loop does), and gets its own exit status (3: an output failed, 4: anything else).
+  RunSummary summary;
+  try {
+    summary = run_monitor(monitor, *source, perception, outputs, ro);
+  } catch (const OutputError& e) {
+    throw RunFailure(kExitOutputFailed, e.what());
+  } catch (const std::exception& e) {
+    throw RunFailure(kExitUnexpected, e.what());
+  } catch (...) {
+    throw RunFailure(kExitUnexpected, "an exception that is not a std::exception");
+  }
   if (server) server->stop();
   if (view) view->stop();
   print_summary(summary, out);
-  return summary.camera_lost ? 2 : 0;
+  return summary.camera_lost ? kExitCameraLost : kExitOk;
 }
 
 }  // namespace headloc

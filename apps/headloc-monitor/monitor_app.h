@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <iosfwd>
 #include <optional>
+#include <stdexcept>
 #include <string>
 
 #include "headloc/io/v4l2.h"
@@ -35,10 +36,31 @@ struct MonitorAppOptions {
   void validate() const;
 };
 
+// headloc-monitor's exit statuses (docs/monitor.md, --help).
+inline constexpr int kExitOk = 0;
+inline constexpr int kExitStartup = 1;       // bad input, config or start-up error: nothing ran
+inline constexpr int kExitCameraLost = 2;    // a camera was lost with --exit-on-camera-loss
+inline constexpr int kExitOutputFailed = 3;  // an output could not be written during the run
+inline constexpr int kExitUnexpected = 4;    // any other error during the run
+
+// What ended a run after it had started; the run loop published FAULT (and logged the event)
+// before. exit_status() is kExitOutputFailed or kExitUnexpected.
+class RunFailure : public std::runtime_error {
+ public:
+  RunFailure(int exit_status, const std::string& what)
+      : std::runtime_error(what), exit_status_(exit_status) {}
+  int exit_status() const { return exit_status_; }
+
+ private:
+  int exit_status_;
+};
+
 // Runs the monitor (or learns the background, or prints ISO 13855). Messages for the user go to
-// out; returns the process exit status (0, or 2 when a camera was lost with
-// exit_on_camera_loss). Throws Error on bad input. stop ends the run; metrics_request (SIGUSR1)
-// asks for a metrics event now.
+// out; returns the process exit status (kExitOk, or kExitCameraLost with exit_on_camera_loss).
+// Before the run starts, bad input or a failed start-up throws (Error, or another std::exception
+// such as std::filesystem::filesystem_error): exit status kExitStartup; nothing has run and no
+// log has been emptied. Once it runs, an exception ends it as RunFailure. stop ends the run;
+// metrics_request (SIGUSR1) asks for a metrics event now.
 int run_monitor_app(const MonitorAppOptions& options, std::ostream& out,
                     const std::atomic<bool>* stop = nullptr,
                     std::atomic<bool>* metrics_request = nullptr);

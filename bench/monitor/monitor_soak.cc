@@ -166,6 +166,7 @@ int main(int argc, char** argv) {
       c.state_machine.restart_interlock = false;
       c.faults.max_processing_ms = 1000;
       c.faults.frame_deadline_ms = 1000;
+      c.faults.watchdog_ms = 1000;  // not shorter than the frame deadline
       monitor_ptr = std::make_unique<Monitor>(c, scenes[0].rig, std::nullopt);
       source_ptr = std::make_unique<CyclingSource>(std::move(scenes), frames);
       perception_ptr = std::make_unique<ScriptedPerception>(c.hazard_left);

@@ -70,8 +70,9 @@ const Cell& cell() {
     std::ofstream(c.config) << "rig: rig.yml\nskin_model: " HEADLOC_SOURCE_DIR
                                "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
                                "  - {name: approach, kind: warning, distance_m: 2.6}\n"
-                               "  - {name: danger, kind: stop, distance_m: 1.0}\n"
-                               "faults: {max_processing_ms: 5000, frame_deadline_ms: 5000}\n";
+                               "  - {name: danger, kind: stop, distance_m: 1.6}\n"
+                               "faults: {max_processing_ms: 5000, frame_deadline_ms: 5000, "
+                               "watchdog_ms: 5000}\n";
     return c;
   }();
   return made;

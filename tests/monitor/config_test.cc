@@ -205,6 +205,135 @@ TEST(MonitorConfig, FloorPlaneComesFromTheConfigOrTheRig) {
   EXPECT_EQ(resolve_floor_plane(c, rig_plane), *c.floor_plane);
 }
 
+// yaml-cpp keeps both entries of a repeated key and returns the first: the second zones list
+// (here with a stop zone of 0.3 m) would have been ignored without a word.
+TEST(MonitorConfig, DuplicateKeysAreRefusedWithTheirLines) {
+  const std::string m =
+      error_of(std::string(kGood) + "zones:\n  - {name: danger, kind: stop, distance_m: 0.3}\n");
+  EXPECT_CONTAINS(m, "/etc/headloc/cell.yml");
+  EXPECT_CONTAINS(m, "duplicate key 'zones' (line 20");
+  EXPECT_CONTAINS(m, "first at line 6");
+  EXPECT_CONTAINS(error_of(replace(kGood, "max_skew_ms: 8", "max_skew_ms: 8, max_skew_ms: 30")),
+                  "duplicate key 'faults.max_skew_ms'");
+  EXPECT_CONTAINS(error_of(replace(kGood, "{name: near, kind: slow, distance_m: 1.8}",
+                                   "{name: near, kind: slow, distance_m: 1.8, distance_m: 0.1}")),
+                  "duplicate key 'zones[1].distance_m'");
+  EXPECT_CONTAINS(
+      error_of(replace(kGood, "modbus: {port: 1503}", "modbus: {port: 1503}\n  mqtt: {}")),
+      "duplicate key 'outputs.mqtt'");
+}
+
+// yaml-cpp's as<int> reads "01502" as octal (834) and "0x5F2" as hex: integers are read as
+// decimal text here, and a leading zero (which YAML 1.1 reads as octal) is refused.
+TEST(MonitorConfig, NumbersWithALeadingZeroAreRefusedNotReadAsOctal) {
+  const std::string m = error_of(replace(kGood, "port: 1503", "port: 01502"));
+  EXPECT_CONTAINS(m, "outputs.modbus.port = 01502");
+  EXPECT_CONTAINS(m, "without a leading zero");
+  EXPECT_CONTAINS(error_of(replace(kGood, "port: 1503", "port: 0x5de")),
+                  "outputs.modbus.port = 0x5de");
+  EXPECT_CONTAINS(error_of(replace(kGood, "frozen_frames: 10", "frozen_frames: 010")),
+                  "faults.frozen_frames = 010");
+  EXPECT_CONTAINS(error_of(replace(kGood, "frame_deadline_ms: 200", "frame_deadline_ms: 0200")),
+                  "faults.frame_deadline_ms = 0200");
+  EXPECT_CONTAINS(error_of(replace(kGood, "port: 1503", "port: 99999999999")),
+                  "outputs.modbus.port = 99999999999");
+  // Decimal numbers still read as they always did.
+  EXPECT_EQ(parse_monitor_config(replace(kGood, "port: 1503", "port: 0"), "c.yml").modbus->port, 0);
+  EXPECT_NEAR(parse_monitor_config(replace(kGood, "hold_time_s: 0.5", "hold_time_s: 0.05"), "c.yml")
+                  .state_machine.hold_time_s,
+              0.05, kTol);
+  EXPECT_EQ(parse_monitor_config(replace(kGood, "qos: 2", "qos: +1"), "c.yml").mqtt->qos, 1);
+}
+
+TEST(MonitorConfig, DeadlinesHaveUpperBoundsAndTheWatchdogIsNotShorterThanTheFrameDeadline) {
+  EXPECT_CONTAINS(error_of(replace(kGood, "frame_deadline_ms: 200", "frame_deadline_ms: 5001")),
+                  "faults.frame_deadline_ms = 5001");
+  EXPECT_CONTAINS(error_of(replace(kGood, "frame_deadline_ms: 200", "frame_deadline_ms: 5001")),
+                  "at most 5000");
+  EXPECT_CONTAINS(error_of(replace(kGood, "frame_deadline_ms: 200",
+                                   "frame_deadline_ms: 200, watchdog_ms: 1e5")),
+                  "faults.watchdog_ms = 100000");
+  const std::string m = error_of(
+      replace(kGood, "frame_deadline_ms: 200", "frame_deadline_ms: 400, watchdog_ms: 300"));
+  EXPECT_CONTAINS(m, "faults.watchdog_ms = 300");
+  EXPECT_CONTAINS(m, "at least faults.frame_deadline_ms (400)");
+  EXPECT_NO_THROW(parse_monitor_config(
+      replace(kGood, "frame_deadline_ms: 200", "frame_deadline_ms: 5000, watchdog_ms: 10000"),
+      "c.yml"));
+}
+
+// A floor normal pointing down (d < 0: the camera below the floor) is the same plane, but every
+// height changes sign: presence finds nobody and box zones are mirrored.
+TEST(MonitorConfig, AFloorNormalPointingAwayFromTheCameraIsRefused) {
+  const std::string flipped = replace(kGood, "hazard: [0.0, 1.66, 1.65]",
+                                      "hazard: [0.0, 1.66, 1.65]\nfloor_plane: [0, 1, 0, -1.9]");
+  const std::string m = error_of(flipped);
+  EXPECT_CONTAINS(m, "/etc/headloc/cell.yml");
+  EXPECT_CONTAINS(m, "floor_plane = [0, 1, 0, -1.9]");
+  EXPECT_CONTAINS(m, "towards the camera");
+  EXPECT_CONTAINS(m, "write [0, -1, 0, 1.9]");
+  EXPECT_NO_THROW(
+      parse_monitor_config(replace(kGood, "hazard: [0.0, 1.66, 1.65]",
+                                   "hazard: [0.0, 1.66, 1.65]\nfloor_plane: [0, -1, 0, 1.9]"),
+                           "c.yml"));
+  // The rig's plane, through resolve_floor_plane, whether or not the config overrides it.
+  MonitorConfig c = parse_monitor_config(kGood, "/etc/headloc/cell.yml");
+  try {
+    resolve_floor_plane(c, cv::Vec4d(0, 1, 0, -2));
+    FAIL() << "expected an error";
+  } catch (const FileError& e) {
+    EXPECT_CONTAINS(e.what(), "/etc/headloc/rig.yml: floor_plane = [0, 1, 0, -2]");
+  }
+  c.floor_plane = cv::Vec4d(0, -1, 0, 2);
+  EXPECT_THROW(resolve_floor_plane(c, cv::Vec4d(0, 1, 0, -2)), FileError);
+  c.floor_plane = cv::Vec4d(0, 0.6, 0.8, -2);  // set after parsing: resolve checks it too
+  EXPECT_THROW(resolve_floor_plane(c, std::nullopt), FileError);
+  EXPECT_THROW(c.validate(), Error);
+}
+
+// At start-up (enforce_stop_zone): no stop zone is refused; a stop zone shorter than S is refused
+// unless allow_short_stop_zone. "Shorter": a disc's distance_m, a box's nearest side from the
+// hazard (0 when the box does not hold the hazard).
+TEST(Iso13855, TheStopZoneIsCheckedAtStartUp) {
+  MonitorConfig c = parse_monitor_config(kGood, "/etc/headloc/cell.yml");  // S = 1.41 m
+  EXPECT_FALSE(c.allow_short_stop_zone);
+  try {
+    enforce_stop_zone(c);
+    FAIL() << "expected an error";
+  } catch (const FileError& e) {
+    EXPECT_CONTAINS(e.what(), "/etc/headloc/cell.yml: stop zone 'danger' reaches 1.000 m");
+    EXPECT_CONTAINS(e.what(), "S = 1.410 m");
+    EXPECT_CONTAINS(e.what(), "allow_short_stop_zone: true");
+  }
+  c.allow_short_stop_zone = true;
+  const StopZoneCheck allowed = enforce_stop_zone(c);
+  EXPECT_TRUE(allowed.short_zone);
+  EXPECT_NEAR(allowed.reach_m, 1.0, kTol);
+  EXPECT_NEAR(allowed.minimum_m, 1.41, kTol);
+  EXPECT_TRUE(parse_monitor_config(std::string(kGood) + "allow_short_stop_zone: true\n", "c.yml")
+                  .allow_short_stop_zone);
+
+  c.zones = {{"approach", ZoneKind::kWarning, 3.0}, {"danger", ZoneKind::kStop, 1.41}};
+  EXPECT_FALSE(enforce_stop_zone(c).short_zone);  // exactly S is enough
+  // A box: its nearest side counts (y_min = -1.2 here), not its far corner.
+  c.zones[1] = {"danger", ZoneKind::kStop, 0, FloorBox{-1.5, 1.5, -1.2, 1.5}};
+  EXPECT_NEAR(check_stop_zone(c).reach_m, 1.2, kTol);
+  EXPECT_TRUE(check_stop_zone(c).short_zone);
+  c.zones[1].box = FloorBox{-1.5, 1.5, -1.5, 1.5};
+  EXPECT_FALSE(check_stop_zone(c).short_zone);
+  c.zones[1].box = FloorBox{0.5, 2.5, -1.5, 1.5};  // beside the hazard, not around it
+  EXPECT_EQ(check_stop_zone(c).reach_m, 0.0);
+  EXPECT_TRUE(check_stop_zone(c).short_zone);
+
+  c.zones = {{"approach", ZoneKind::kWarning, 3.0}, {"near", ZoneKind::kSlow, 2.0}};
+  try {
+    enforce_stop_zone(c);  // even with allow_short_stop_zone
+    FAIL() << "expected an error";
+  } catch (const FileError& e) {
+    EXPECT_CONTAINS(e.what(), "no stop zone");
+  }
+}
+
 TEST(Iso13855, UsesK1600AboveHalfAMetreAndChecksTheStopZone) {
   constexpr double kMmTol = 1e-6;
   const MonitorConfig c = parse_monitor_config(kGood, "cell.yml");

@@ -43,7 +43,7 @@ MonitorConfig test_config() {
   MonitorConfig c = one_zone_config();
   c.state_machine.restart_interlock = false;
   c.state_machine.hold_time_s = 0;
-  c.faults.frame_deadline_ms = 150;
+  c.faults.frame_deadline_ms = 100;  // the watchdog may not be shorter
   c.faults.watchdog_ms = 100;
   return c;
 }

@@ -198,7 +198,8 @@ TEST(BoxZoneMonitor, TheStateFollowsTheBoxThePersonIsIn) {
   c.state_machine.hold_time_s = 0;
   c.faults.frozen_frames = 0;
   c.faults.max_processing_ms = 1e4;
-  c.faults.frame_deadline_ms = 1e6;
+  c.faults.frame_deadline_ms = 5000;  // the largest allowed
+  c.faults.watchdog_ms = 5000;
   c.tracking.gate_m = 3.0;  // one person: every jump below is the same track
   Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
   cv::Mat image(48, 64, CV_8UC3);

@@ -2,8 +2,11 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <cctype>
 #include <cmath>
 #include <fstream>
+#include <limits>
+#include <map>
 #include <set>
 #include <sstream>
 
@@ -52,6 +55,7 @@ class Reader {
 
   double number(const YAML::Node& n, const std::string& key) const {
     if (!n.IsScalar()) fail(key, n, "a number");
+    refuse_leading_zero(n, key);
     try {
       const double v = n.as<double>();
       if (!std::isfinite(v)) fail(key, n, "a finite number");
@@ -60,13 +64,31 @@ class Reader {
       fail(key, n, "a number");
     }
   }
+  // Integers are decimal. yaml-cpp's as<int> reads "0x1F" as hex and "01502" as octal (834), so
+  // the text is parsed here: an optional '-', then digits, no leading zero.
   int integer(const YAML::Node& n, const std::string& key) const {
     if (!n.IsScalar()) fail(key, n, "an integer");
-    try {
-      return n.as<int>();
-    } catch (const YAML::Exception&) {
+    refuse_leading_zero(n, key);
+    const std::string& t = n.Scalar();
+    const std::size_t first = !t.empty() && t[0] == '-' ? 1 : 0;
+    if (first == t.size() || t.find_first_not_of("0123456789", first) != std::string::npos)
       fail(key, n, "an integer");
+    long long v = 0;
+    for (std::size_t i = first; i < t.size(); ++i) {
+      v = v * 10 + (t[i] - '0');
+      if (v > std::numeric_limits<int>::max()) fail(key, n, "an integer of at most 10 digits");
     }
+    return static_cast<int>(first ? -v : v);
+  }
+  // "01502" is 1502 to a person, 834 to a YAML 1.1 reader (octal) and to yaml-cpp's as<int>: an
+  // ambiguous number is refused rather than guessed (a safety config's values must mean one thing).
+  void refuse_leading_zero(const YAML::Node& n, const std::string& key) const {
+    const std::string& t = n.Scalar();
+    std::size_t i = !t.empty() && (t[0] == '-' || t[0] == '+') ? 1 : 0;
+    if (i + 1 < t.size() && t[i] == '0' && std::isdigit(static_cast<unsigned char>(t[i + 1])))
+      fail(key, n,
+           "a decimal number without a leading zero (YAML 1.1 reads " + t +
+               " as octal; write it without the leading zero)");
   }
   bool boolean(const YAML::Node& n, const std::string& key) const {
     if (!n.IsScalar()) fail(key, n, "true or false");
@@ -95,6 +117,28 @@ class Reader {
     return v;
   }
 
+  // yaml-cpp keeps both entries of a repeated key and node[key] returns the first, so a second
+  // "zones:" would be ignored without a word. Every map in the document is checked here.
+  void refuse_duplicate_keys(const YAML::Node& node, const std::string& prefix) const {
+    if (node.IsSequence()) {
+      for (std::size_t i = 0; i < node.size(); ++i)
+        refuse_duplicate_keys(node[i], prefix + "[" + std::to_string(i) + "]");
+      return;
+    }
+    if (!node.IsMap()) return;
+    std::map<std::string, YAML::Mark> seen;
+    for (const auto& kv : node) {
+      const std::string key = kv.first.IsScalar() ? kv.first.Scalar() : "?";
+      const std::string name = prefix.empty() ? key : prefix + "." + key;
+      const auto [it, fresh] = seen.emplace(key, kv.first.Mark());
+      if (!fresh)
+        throw FileError(file_, "duplicate key '" + name + "'" + line_of(kv.first) +
+                                   " (first at line " + std::to_string(it->second.line + 1) +
+                                   "); expected each key once");
+      refuse_duplicate_keys(kv.second, name);
+    }
+  }
+
   std::string line_of(const YAML::Node& n) const {
     return n.Mark().line >= 0 ? " (line " + std::to_string(n.Mark().line + 1) + ")" : "";
   }
@@ -111,6 +155,14 @@ void validate_in(const T& options, const fs::path& file) {
     options.validate();
   } catch (const FileError&) {
     throw;
+  } catch (const Error& e) {
+    throw FileError(file, e.what());
+  }
+}
+
+void validate_in_file(const cv::Vec4d& plane, const std::string& field, const fs::path& file) {
+  try {
+    validate_floor_plane(plane, field);
   } catch (const Error& e) {
     throw FileError(file, e.what());
   }
@@ -188,12 +240,7 @@ void MonitorConfig::validate() const {
   for (int i = 0; i < 3; ++i)
     require_option(std::isfinite(hazard_left[i]), "hazard", std::to_string(hazard_left[i]),
                    "finite metres");
-  if (floor_plane) {
-    const cv::Vec4d& p = *floor_plane;
-    const double norm = std::sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
-    require_option(std::abs(norm - 1.0) < 1e-3, "floor_plane", "|n| = " + std::to_string(norm),
-                   "[nx, ny, nz, d] with a unit normal");
-  }
+  if (floor_plane) validate_floor_plane(*floor_plane, "floor_plane");
   validate_zones(zones);
   state_machine.validate();
   faults.validate();
@@ -206,6 +253,27 @@ void MonitorConfig::validate() const {
   if (modbus) modbus->validate();
 }
 
+void validate_floor_plane(const cv::Vec4d& p, const std::string& field) {
+  std::ostringstream value;
+  value << "[" << p[0] << ", " << p[1] << ", " << p[2] << ", " << p[3] << "]";
+  const double norm = std::sqrt(p[0] * p[0] + p[1] * p[1] + p[2] * p[2]);
+  require_option(std::isfinite(norm) && std::isfinite(p[3]) && std::abs(norm - 1.0) < 1e-3, field,
+                 value.str() + " (|n| = " + std::to_string(norm) + ")",
+                 "[nx, ny, nz, d] with a unit normal");
+  // The camera is at the origin, 0 = n.0 + d = d above the floor: d > 0 is "n points towards the
+  // camera" (up). A flipped plane is the same set of points, but every height above it changes
+  // sign: presence (heights 0.2-2.2 m) finds nobody, the head search's body test fails and box
+  // zones are mirrored. So it is refused, never flipped silently.
+  std::ostringstream flipped;
+  flipped << "[" << 0.0 - p[0] << ", " << 0.0 - p[1] << ", " << 0.0 - p[2] << ", " << 0.0 - p[3]
+          << "]";  // 0.0 - 0.0 is +0: no "-0" in the message
+  require_option(p[3] > 0, field, value.str(),
+                 "a normal pointing up, towards the camera: d > 0 is the camera's height above the "
+                 "floor (this plane puts the camera " +
+                     std::to_string(-p[3]) + " m below the floor; if the plane is right, write " +
+                     flipped.str() + ")");
+}
+
 MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path& file) {
   YAML::Node root;
   try {
@@ -215,10 +283,11 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
   }
   if (!root || root.IsNull()) throw FileError(file, "is empty; expected a monitor configuration");
   const Reader r(file);
-  r.only_keys(
-      root, "",
-      {"rig", "skin_model", "background", "hazard", "floor_plane", "zones", "hold_time_s",
-       "restart_interlock", "faults", "tracking", "presence", "iso13855", "heads", "outputs"});
+  r.refuse_duplicate_keys(root, "");
+  r.only_keys(root, "",
+              {"rig", "skin_model", "background", "hazard", "floor_plane", "zones", "hold_time_s",
+               "restart_interlock", "allow_short_stop_zone", "faults", "tracking", "presence",
+               "iso13855", "heads", "outputs"});
   MonitorConfig c;
   c.file = file;
   auto required = [&](const char* key) {
@@ -274,6 +343,9 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
     c.state_machine.hold_time_s = r.number(root["hold_time_s"], "hold_time_s");
   if (root["restart_interlock"])
     c.state_machine.restart_interlock = r.boolean(root["restart_interlock"], "restart_interlock");
+
+  if (root["allow_short_stop_zone"])
+    c.allow_short_stop_zone = r.boolean(root["allow_short_stop_zone"], "allow_short_stop_zone");
 
   if (const YAML::Node f = root["faults"]) {
     r.only_keys(f, "faults",
@@ -410,6 +482,10 @@ MonitorConfig read_monitor_config(const fs::path& path) {
 
 cv::Vec4d resolve_floor_plane(const MonitorConfig& config,
                               const std::optional<cv::Vec4d>& rig_floor_plane) {
+  if (config.floor_plane) validate_in_file(*config.floor_plane, "floor_plane", config.file);
+  // The rig's plane is checked even when the config overrides it: a flipped plane in the rig
+  // means the rig file is wrong, and other programs (headloc locate) read it.
+  if (rig_floor_plane) validate_in_file(*rig_floor_plane, "floor_plane", config.rig);
   if (config.floor_plane) return *config.floor_plane;
   if (rig_floor_plane) return *rig_floor_plane;
   throw Error(config.file.string() + ": no floor plane: the rig " + config.rig.string() +

@@ -4,6 +4,8 @@
 #include <iomanip>
 #include <sstream>
 
+#include "headloc/core/error.h"
+
 namespace headloc {
 
 Iso13855Result iso13855_minimum_distance(const Iso13855Options& o) {
@@ -49,6 +51,41 @@ std::string describe_iso13855(const MonitorConfig& config) {
   }
   os << "headloc is not a certified safety device; see docs/safety.md.\n";
   return os.str();
+}
+
+StopZoneCheck check_stop_zone(const MonitorConfig& config) {
+  StopZoneCheck c;
+  c.minimum_m = iso13855_minimum_distance(config.iso13855).s_mm / 1000.0;
+  for (const Zone& z : config.zones)
+    if (z.kind == ZoneKind::kStop) c.stop_zone = &z;
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(3);
+  if (!c.stop_zone) {
+    os << "no stop zone: the monitor would never command STOP for a person; expected a zone "
+          "with kind: stop of at least the ISO 13855 minimum distance S = "
+       << c.minimum_m << " m (--print-iso13855 shows the derivation)";
+    c.message = os.str();
+    return c;
+  }
+  c.reach_m = zone_reach_m(*c.stop_zone);
+  c.short_zone = c.reach_m < c.minimum_m;
+  if (c.short_zone) {
+    os << "stop zone '" << c.stop_zone->name << "' reaches " << c.reach_m << " m from the hazard"
+       << (c.stop_zone->box ? " (the nearest side of its box)" : " (distance_m)")
+       << ", less than the ISO 13855 minimum distance S = " << c.minimum_m
+       << " m (--print-iso13855 shows the derivation): a person walking in is stopped too late; "
+          "enlarge the zone or shorten T (iso13855.*), or set allow_short_stop_zone: true to run "
+          "with a warning";
+    c.message = os.str();
+  }
+  return c;
+}
+
+StopZoneCheck enforce_stop_zone(const MonitorConfig& config) {
+  const StopZoneCheck c = check_stop_zone(config);
+  if (!c.stop_zone || (c.short_zone && !config.allow_short_stop_zone))
+    throw FileError(config.file, c.message);
+  return c;
 }
 
 }  // namespace headloc

@@ -13,6 +13,7 @@
 //     #                                                  box: {x: [-0.8, 0.8], y: [-0.5, 0.9]}}
 //   hold_time_s: 1.0
 //   restart_interlock: true
+//   allow_short_stop_zone: false    # true: a stop zone shorter than ISO 13855's S only warns
 //   faults: {frame_deadline_ms: 250, ...}     # FaultOptions
 //   tracking: {gate_m: 0.6, ...}              # TrackerOptions + RoiOptions
 //   presence: {min_volume_m3: 0.06, ...}      # PresenceOptions
@@ -21,8 +22,9 @@
 //     mqtt: {host: 127.0.0.1, port: 1883, topic_prefix: headloc/cell1, qos: 1}
 //     modbus: {bind_address: 127.0.0.1, port: 1502}
 //
-// Every key is checked: an unknown key, a value of the wrong type or out of range throws
-// FileError naming the file, the key and the value.
+// Every key is checked: an unknown key, a key given twice in one map, a value of the wrong type or
+// out of range throws FileError naming the file, the key and the value (and the line). Numbers are
+// decimal: a leading zero ("01502", which YAML 1.1 reads as octal) is refused.
 #pragma once
 
 #include <filesystem>
@@ -74,6 +76,10 @@ struct MonitorConfig {
   PresenceOptions presence;
   Iso13855Options iso13855;
   HeadSettings heads;
+  // A stop zone shorter than the ISO 13855 minimum distance S is refused at start-up; true runs
+  // it anyway with a warning on stdout and an event in the event log (iso13855.h). Never for a
+  // config without a stop zone.
+  bool allow_short_stop_zone = false;
   std::optional<MqttOptions> mqtt;      // absent section = MQTT off
   std::optional<ModbusOptions> modbus;  // absent section = Modbus off
 
@@ -86,7 +92,14 @@ MonitorConfig read_monitor_config(const std::filesystem::path& path);
 // Same from text (file names messages and resolves paths).
 MonitorConfig parse_monitor_config(const std::string& yaml_text, const std::filesystem::path& file);
 
-// The floor plane the monitor uses: the config's, else the rig's; throws Error if neither has one.
+// Throws OptionError("<field> = [nx, ny, nz, d]: ...") unless |n| = 1 and d > 0: the plane
+// n.x + d = 0 (left rectified frame, the camera at the origin) must have its normal pointing up,
+// towards the camera, so that d is the camera's height above the floor.
+void validate_floor_plane(const cv::Vec4d& plane, const std::string& field);
+
+// The floor plane the monitor uses: the config's, else the rig's; throws Error if neither has one,
+// and FileError naming the config or the rig for a plane validate_floor_plane refuses (the rig's
+// is checked even when the config overrides it).
 cv::Vec4d resolve_floor_plane(const MonitorConfig& config,
                               const std::optional<cv::Vec4d>& rig_floor_plane);
 

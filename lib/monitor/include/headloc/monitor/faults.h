@@ -21,7 +21,7 @@
 namespace headloc {
 
 struct FaultOptions {
-  double frame_deadline_ms = 250;    // oldest acceptable frame age / gap between frames, ms, > 0
+  double frame_deadline_ms = 250;    // oldest acceptable frame age / frame gap, ms, (0, 5000]
   double max_skew_ms = 15;           // largest |t_left - t_right|, ms, >= 0
   double black_level = 12;           // mean grey below this = black, [0, 255]
   double saturated_level = 250;      // grey at or above this counts as saturated, [0, 255]
@@ -30,8 +30,8 @@ struct FaultOptions {
   int frozen_frames = 15;            // unchanged frames in a row that mean frozen; 0 disables
   double min_disparity_coverage = 0.02;  // share of valid disparities below this = collapsed, [0,1)
   double max_processing_ms = 100;        // processing time above this = overrun, ms, > 0
-  double watchdog_ms = 500;              // pipeline silent this long = watchdog fault, ms, > 0
-  int sample_stride = 4;                 // pixel step of the image checks, [1, 64]
+  double watchdog_ms = 500;  // pipeline silent this long = fault, ms, [frame_deadline_ms, 1e4]
+  int sample_stride = 4;     // pixel step of the image checks, [1, 64]
   void validate() const;
 };
 
