@@ -19,7 +19,7 @@ zones:                             # floor-plane distance from the hazard to a p
 
 hold_time_s: 1.0                   # a zone must stay clear this long before relaxing
 restart_interlock: true            # leaving STOP/FAULT needs a reset (Modbus coil 8)
-allow_short_stop_zone: false       # true: a stop zone shorter than S only warns (not for production)
+allow_short_stop_zone: false       # true: a stop zone shorter than S only warns (tests only)
 
 faults:
   frame_deadline_ms: 250           # no new frame for this long = FAULT (at most 5000)

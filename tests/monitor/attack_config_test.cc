@@ -154,10 +154,10 @@ TEST(AttackConfig, ARepeatedKeyAnOctalNumberAndDeadlinesOutOfBoundsAreRefused) {
   EXPECT_CONTAINS(out, "outputs.modbus.port = 01502");
   EXPECT_CONTAINS(out, "leading zero");
   EXPECT_EQ(run_command(c.command("deadline", replace(c.config_text, "frame_deadline_ms: 250",
-                                                      "frame_deadline_ms: 60000")),
+                                                      "frame_deadline_ms: 6000")),
                         &out),
             1);
-  EXPECT_CONTAINS(out, "faults.frame_deadline_ms = 60000");
+  EXPECT_CONTAINS(out, "faults.frame_deadline_ms = 6000");
   EXPECT_EQ(run_command(c.command("watchdog",
                                   replace(c.config_text, "watchdog_ms: 500", "watchdog_ms: 100")),
                         &out),

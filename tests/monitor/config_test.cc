@@ -252,7 +252,7 @@ TEST(MonitorConfig, DeadlinesHaveUpperBoundsAndTheWatchdogIsNotShorterThanTheFra
                   "at most 5000");
   EXPECT_CONTAINS(error_of(replace(kGood, "frame_deadline_ms: 200",
                                    "frame_deadline_ms: 200, watchdog_ms: 1e5")),
-                  "faults.watchdog_ms = 100000");
+                  "faults.watchdog_ms = 1e+05: expected a positive number of ms, at most 10000");
   const std::string m = error_of(
       replace(kGood, "frame_deadline_ms: 200", "frame_deadline_ms: 400, watchdog_ms: 300"));
   EXPECT_CONTAINS(m, "faults.watchdog_ms = 300");

@@ -43,8 +43,8 @@ MonitorConfig test_config() {
   MonitorConfig c = one_zone_config();
   c.state_machine.restart_interlock = false;
   c.state_machine.hold_time_s = 0;
-  c.faults.frame_deadline_ms = 100;  // the watchdog may not be shorter
-  c.faults.watchdog_ms = 100;
+  c.faults.frame_deadline_ms = 150;
+  c.faults.watchdog_ms = 150;  // not shorter than the frame deadline
   return c;
 }
 
@@ -113,7 +113,7 @@ TEST(RunMonitor, TheWatchdogSetsFaultWhileThePipelineIsStuck) {
   NoiseSource source(6, 5ms, ReadStatus::kEnd);
   SlowPerception perception;
   perception.stall_on = 3;
-  perception.stall = 600ms;  // far past watchdog_ms = 100
+  perception.stall = 600ms;  // far past watchdog_ms = 150
   ModbusOptions mo;
   mo.port = 0;
   ModbusServer modbus(mo);

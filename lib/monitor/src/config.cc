@@ -65,12 +65,12 @@ class Reader {
     }
   }
   // Integers are decimal. yaml-cpp's as<int> reads "0x1F" as hex and "01502" as octal (834), so
-  // the text is parsed here: an optional '-', then digits, no leading zero.
+  // the text is parsed here: an optional sign, then digits, no leading zero.
   int integer(const YAML::Node& n, const std::string& key) const {
     if (!n.IsScalar()) fail(key, n, "an integer");
     refuse_leading_zero(n, key);
     const std::string& t = n.Scalar();
-    const std::size_t first = !t.empty() && t[0] == '-' ? 1 : 0;
+    const std::size_t first = !t.empty() && (t[0] == '-' || t[0] == '+') ? 1 : 0;
     if (first == t.size() || t.find_first_not_of("0123456789", first) != std::string::npos)
       fail(key, n, "an integer");
     long long v = 0;
@@ -78,7 +78,7 @@ class Reader {
       v = v * 10 + (t[i] - '0');
       if (v > std::numeric_limits<int>::max()) fail(key, n, "an integer of at most 10 digits");
     }
-    return static_cast<int>(first ? -v : v);
+    return static_cast<int>(t[0] == '-' ? -v : v);
   }
   // "01502" is 1502 to a person, 834 to a YAML 1.1 reader (octal) and to yaml-cpp's as<int>: an
   // ambiguous number is refused rather than guessed (a safety config's values must mean one thing).
@@ -260,17 +260,19 @@ void validate_floor_plane(const cv::Vec4d& p, const std::string& field) {
   require_option(std::isfinite(norm) && std::isfinite(p[3]) && std::abs(norm - 1.0) < 1e-3, field,
                  value.str() + " (|n| = " + std::to_string(norm) + ")",
                  "[nx, ny, nz, d] with a unit normal");
-  // The camera is at the origin, 0 = n.0 + d = d above the floor: d > 0 is "n points towards the
-  // camera" (up). A flipped plane is the same set of points, but every height above it changes
-  // sign: presence (heights 0.2-2.2 m) finds nobody, the head search's body test fails and box
-  // zones are mirrored. So it is refused, never flipped silently.
+  // The camera is at the origin, so its height above the plane is n.0 + d = d: d > 0 means n points
+  // towards the camera (up). A flipped plane is the same set of points, but every height above it
+  // changes sign: presence (points 0.25-2.4 m above the floor) finds nobody, the head search's
+  // body test fails and box zones are mirrored. So it is refused, never flipped silently.
   std::ostringstream flipped;
   flipped << "[" << 0.0 - p[0] << ", " << 0.0 - p[1] << ", " << 0.0 - p[2] << ", " << 0.0 - p[3]
           << "]";  // 0.0 - 0.0 is +0: no "-0" in the message
+  std::ostringstream below;
+  below << 0.0 - p[3];
   require_option(p[3] > 0, field, value.str(),
                  "a normal pointing up, towards the camera: d > 0 is the camera's height above the "
                  "floor (this plane puts the camera " +
-                     std::to_string(-p[3]) + " m below the floor; if the plane is right, write " +
+                     below.str() + " m below the floor; if the plane is right, write " +
                      flipped.str() + ")");
 }
 

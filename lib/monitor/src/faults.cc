@@ -44,7 +44,7 @@ cv::Mat sample_gray(const cv::Mat& image, int stride) {
 }  // namespace
 
 void FaultOptions::validate() const {
-  constexpr double kMaxFrameDeadlineMs = 5000, kMaxWatchdogMs = 10000;
+  constexpr double kMaxFrameDeadlineMs = 5000, kMaxWatchdogMs = 10000;  // in the messages too
   // Upper bounds: a frame up to frame_deadline_ms old is acted on, so the deadline adds to the
   // response time T of ISO 13855 (1.6 mm per ms at walking speed); beyond 5 s (8 m walked) the
   // check is off in all but name. The watchdog may wait for one frame deadline (the pipeline is
@@ -52,7 +52,7 @@ void FaultOptions::validate() const {
   // most 10 s, so a hung pipeline is reported within seconds.
   require_option(frame_deadline_ms > 0 && frame_deadline_ms <= kMaxFrameDeadlineMs,
                  "faults.frame_deadline_ms", num(frame_deadline_ms),
-                 "a positive number of ms, at most " + num(kMaxFrameDeadlineMs));
+                 "a positive number of ms, at most 5000");
   require_option(max_skew_ms >= 0 && std::isfinite(max_skew_ms), "faults.max_skew_ms",
                  num(max_skew_ms), "a non-negative number of ms");
   require_option(black_level >= 0 && black_level <= 255, "faults.black_level", num(black_level),
@@ -70,7 +70,7 @@ void FaultOptions::validate() const {
   require_option(max_processing_ms > 0 && std::isfinite(max_processing_ms),
                  "faults.max_processing_ms", num(max_processing_ms), "a positive number of ms");
   require_option(watchdog_ms > 0 && watchdog_ms <= kMaxWatchdogMs, "faults.watchdog_ms",
-                 num(watchdog_ms), "a positive number of ms, at most " + num(kMaxWatchdogMs));
+                 num(watchdog_ms), "a positive number of ms, at most 10000");
   require_option(watchdog_ms >= frame_deadline_ms, "faults.watchdog_ms", num(watchdog_ms),
                  "at least faults.frame_deadline_ms (" + num(frame_deadline_ms) +
                      "): a watchdog shorter than the frame deadline trips on every late frame "
