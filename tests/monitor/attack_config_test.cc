@@ -286,6 +286,10 @@ TEST(AttackConfig, TheHelpListsTheExitStatuses) {
 // from the empty cell. With the floor's normal pointing down this was SLOW (presence found
 // nobody); that config is refused now, and with the correct floor every frame is STOP.
 TEST(AttackConfig, APersonAt089mIsStopWithTheCorrectFloor) {
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP()
+      << "rendering and the real pipeline take minutes under ASan: the Release pass runs it";
+#endif
   const Cell& base = cell();
   const fs::path dir = base.dir / "walkin";
   fs::remove_all(dir);

@@ -332,6 +332,7 @@ TEST(Iso13855, TheStopZoneIsCheckedAtStartUp) {
   } catch (const FileError& e) {
     EXPECT_CONTAINS(e.what(), "no stop zone");
   }
+  EXPECT_CONTAINS(describe_iso13855(c), "no stop zone");  // --print-iso13855 says so too
 }
 
 TEST(Iso13855, UsesK1600AboveHalfAMetreAndChecksTheStopZone) {

@@ -47,8 +47,14 @@ std::string describe_iso13855(const MonitorConfig& config) {
     const bool ok = reach_m * 1000.0 >= r.s_mm;
     os << "  stop zone '" << z.name << "': " << (z.box ? "nearest box side " : "distance_m ")
        << std::setprecision(3) << reach_m << " m " << (ok ? ">=" : "<") << " S " << r.s_mm / 1000.0
-       << " m: " << (ok ? "OK" : "TOO SMALL (enlarge it or shorten T)") << "\n";
+       << " m: "
+       << (ok ? "OK"
+              : "TOO SMALL (enlarge it or shorten T; the monitor refuses to start unless "
+                "allow_short_stop_zone: true)")
+       << "\n";
   }
+  if (!check_stop_zone(config).stop_zone)
+    os << "  no stop zone: the monitor never commands STOP for a person and refuses to start\n";
   os << "headloc is not a certified safety device; see docs/safety.md.\n";
   return os.str();
 }
