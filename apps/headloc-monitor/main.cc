@@ -15,7 +15,8 @@ namespace {
 constexpr const char* kUsage =
     "headloc-monitor --config C (--replay DIR [--replay-rate FPS|max] | --left-device /dev/videoN "
     "--right-device /dev/videoM) [--learn-background] [--status-log F] [--events F] "
-    "[--record DIR] [--print-iso13855] [--view window] [--view-port N [--view-bind ADDR]] "
+    "[--record DIR] [--print-iso13855] [--view window] [--view-port N [--view-bind ADDR "
+    "--view-allow-remote --view-token-file F]] "
     "[--view-fps 15] "
     "[--exit-on-camera-loss]\n"
     "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now";
@@ -89,7 +90,15 @@ int main(int argc, char** argv) {
         "view-port", po::value<int>(&o.view_port)->default_value(-1),
         "serve the live view (MJPEG) and /metrics over HTTP on this port (0: any free port; "
         "-1: off)")("view-bind", po::value<std::string>(&o.view_bind)->default_value("127.0.0.1"),
-                    "the HTTP server's IPv4 address (127.0.0.1: this machine only)")(
+                    "the HTTP server's IPv4 address (127.0.0.1: this machine only; any other "
+                    "needs --view-allow-remote and a token)")(
+        "view-allow-remote", po::bool_switch(&o.view_allow_remote),
+        "allow a --view-bind that is not loopback (the camera picture on the network)")(
+        "view-token", po::value<std::string>(&o.view_token),
+        "the live view's token: every request needs ?token=T or 'Authorization: Bearer T' "
+        "(16 to 256 of A-Z a-z 0-9 . _ ~ -; visible in the process list: prefer "
+        "--view-token-file)")("view-token-file", po::value<std::string>(),
+                              "a file whose first line is the live view's token")(
         "view-fps", po::value<double>(&o.view_fps)->default_value(15),
         "live view frames per second at most (0: every frame)")(
         "exit-on-camera-loss", po::bool_switch(&o.exit_on_camera_loss),
@@ -102,6 +111,7 @@ int main(int argc, char** argv) {
     if (vm.count("status-log")) o.status_log = vm["status-log"].as<std::string>();
     if (vm.count("events")) o.events = vm["events"].as<std::string>();
     if (vm.count("record")) o.record = vm["record"].as<std::string>();
+    if (vm.count("view-token-file")) o.view_token_file = vm["view-token-file"].as<std::string>();
     o.replay_rate_fps = parse_replay_rate(rate);
     o.cameras.camera.format = parse_format(format);
     return run_monitor_app(o, std::cout, &stop, &metrics_request);

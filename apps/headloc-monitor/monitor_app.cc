@@ -1,6 +1,7 @@
 #include "monitor_app.h"
 
 #include <filesystem>
+#include <fstream>
 #include <iomanip>
 #include <ostream>
 
@@ -43,10 +44,15 @@ void MonitorAppOptions::validate() const {
   lo.validate();
   require_option(view_port >= -1 && view_port <= 65535, "--view-port", std::to_string(view_port),
                  "1 to 65535 (0: any free port)");
+  require_option(view_token.empty() || view_token_file.empty(), "--view-token-file",
+                 view_token_file.string(), "either --view-token or --view-token-file, not both");
   if (view_port >= 0) {
     ViewServerOptions vo;
     vo.bind_address = view_bind;
     vo.port = view_port;
+    vo.allow_remote = view_allow_remote;
+    // The file is read at start-up; a valid stand-in lets the remote-needs-a-token check run.
+    vo.token = view_token_file.empty() ? view_token : std::string(16, 'x');
     vo.validate();
   }
 }
@@ -60,6 +66,23 @@ std::unique_ptr<FrameSource> open_source(const MonitorAppOptions& o) {
     return std::make_unique<ReplaySource>(o.replay, ro);
   }
   return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
+}
+
+// The token in a file (its first line, blanks around it removed): unlike --view-token, it does
+// not show in the process list.
+std::string read_view_token(const fs::path& file) {
+  std::ifstream in(file);
+  if (!in) throw FileError(file, "cannot read the live view's token file (--view-token-file)");
+  std::string token;
+  std::getline(in, token);
+  const auto blank = [](char c) { return c == ' ' || c == '\t' || c == '\r'; };
+  while (!token.empty() && blank(token.back())) token.pop_back();
+  std::size_t first = 0;
+  while (first < token.size() && blank(token[first])) ++first;
+  token.erase(0, first);
+  if (token.empty())
+    throw FileError(file, "the token file's first line is empty (--view-token-file)");
+  return token;
 }
 
 void print_summary(const RunSummary& s, std::ostream& out) {
@@ -176,12 +199,21 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
     ViewServerOptions vo;
     vo.bind_address = o.view_bind;
     vo.port = o.view_port;
+    vo.allow_remote = o.view_allow_remote;
+    vo.token = o.view_token_file.empty() ? o.view_token : read_view_token(o.view_token_file);
     ViewServerContent content;
     content.metrics_json = [&metrics] { return metrics_json(metrics.snapshot()); };
     content.state = [&metrics] { return std::string(to_string(metrics.snapshot().state)); };
     server = std::make_unique<ViewServer>(vo, view.get(), content);
+    if (!is_loopback_address(o.view_bind))
+      out << "warning: the live view listens on " << o.view_bind << ":" << server->port()
+          << ", not on loopback: whoever reaches it with the token sees the camera picture of the "
+             "cell and the monitor's state; it is plain HTTP, so the token and the picture can be "
+             "read on the network (prefer --view-bind 127.0.0.1 and an SSH tunnel)"
+          << std::endl;
     out << "live view: http://" << o.view_bind << ":" << server->port()
-        << "/ (stream /stream.mjpg, snapshot /snapshot.jpg, metrics /metrics)" << std::endl;
+        << "/ (stream /stream.mjpg, snapshot /snapshot.jpg, metrics /metrics"
+        << (vo.token.empty() ? "" : "; each needs the token") << ")" << std::endl;
   }
   RunOptions ro;
   ro.lossless = !o.replay.empty() && o.replay_rate_fps == 0;

@@ -28,6 +28,9 @@ struct MonitorAppOptions {
   std::string view = "none";              // live view: "none" or "window" (HighGUI)
   int view_port = -1;                     // MJPEG/metrics HTTP server port; -1 off, 0 any free
   std::string view_bind = "127.0.0.1";    // the HTTP server's IPv4 address
+  bool view_allow_remote = false;         // a non-loopback view_bind needs it (and a token)
+  std::string view_token;                 // the live view's token (--view-token)
+  std::filesystem::path view_token_file;  // ... or a file holding it (--view-token-file)
   double view_fps = 15;                   // live view frames per second at most; 0 = every frame
   bool exit_on_camera_loss = false;       // a lost camera ends the run (exit 2) instead of
                                           // FAULT and reopening in the process

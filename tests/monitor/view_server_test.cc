@@ -242,11 +242,17 @@ TEST(ViewServer, ClientsBeyondTheLimitGet503AndABusyPortIsNamed) {
   o.max_clients = 2;
   o.request_timeout_ms = 5000;
   ViewServer server(o, &view, content());
-  // Two idle connections hold both slots.
+  // Two stream viewers hold both slots (idle connections would not: a connection that has not
+  // sent its request yet gives its slot to a new one, see AttackHttp.Slowloris*).
   const int a = connect_to(server.port()), b = connect_to(server.port());
-  for (int i = 0; i < 200 && server.clients() < 2; ++i) std::this_thread::sleep_for(5ms);
+  const std::string stream = "GET /stream.mjpg HTTP/1.1\r\n\r\n";
+  ::send(a, stream.data(), stream.size(), MSG_NOSIGNAL);
+  ::send(b, stream.data(), stream.size(), MSG_NOSIGNAL);
+  for (int i = 0; i < 2000 && server.requests() < 2; ++i) std::this_thread::sleep_for(5ms);
   ASSERT_EQ(server.clients(), 2);
-  EXPECT_CONTAINS(get(server.port(), "/"), "HTTP/1.1 503 Service Unavailable\r\n");
+  const std::string refused = get(server.port(), "/");
+  EXPECT_CONTAINS(refused, "HTTP/1.1 503 Service Unavailable\r\n");
+  EXPECT_CONTAINS(refused, "Retry-After: ");
   ::close(a);
   ::close(b);
   ViewServerOptions same = loopback();

@@ -144,15 +144,24 @@ void RunMetrics::set_camera(const CameraHealth& camera) {
 
 MetricsSnapshot RunMetrics::snapshot() const {
   const std::int64_t now = steady_now_ns();
-  std::lock_guard<std::mutex> lock(mutex_);
-  MetricsSnapshot m = last_;
+  // Only copies under the lock (the frame loop's record_frame waits on it); the statistics
+  // (sorting every window) are computed after it is released.
+  MetricsSnapshot m;
+  std::vector<std::pair<std::string, LatencyWindow>> windows;
+  std::vector<std::int64_t> frame_ns;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    m = last_;
+    windows = windows_;
+    frame_ns = frame_ns_;
+  }
   m.uptime_s = static_cast<double>(now - start_ns_) * 1e-9;
-  for (const auto& [name, w] : windows_) m.latency.emplace_back(name, w.stats());
-  m.window_frames = frame_ns_.size();
-  if (frame_ns_.size() >= 2) {
-    const auto [lo, hi] = std::minmax_element(frame_ns_.begin(), frame_ns_.end());
+  for (const auto& [name, w] : windows) m.latency.emplace_back(name, w.stats());
+  m.window_frames = frame_ns.size();
+  if (frame_ns.size() >= 2) {
+    const auto [lo, hi] = std::minmax_element(frame_ns.begin(), frame_ns.end());
     const double span_s = static_cast<double>(*hi - *lo) * 1e-9;
-    if (span_s > 0) m.fps = static_cast<double>(frame_ns_.size() - 1) / span_s;
+    if (span_s > 0) m.fps = static_cast<double>(frame_ns.size() - 1) / span_s;
   }
   return m;
 }

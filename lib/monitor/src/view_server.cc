@@ -2,18 +2,23 @@
 
 #include <arpa/inet.h>
 #include <fcntl.h>
+#include <linux/sockios.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <sys/ioctl.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <string_view>
 #include <thread>
 
 #include "headloc/core/error.h"
+#include "headloc/io/frame_source.h"
 #include "headloc/monitor/live_view.h"
 
 namespace headloc {
@@ -35,14 +40,14 @@ img { max-width: 100%; display: block; }
 <body>
 <div id="state" class="s">@STATE@</div>
 <div id="details"></div>
-<img src="/stream.mjpg" alt="live view">
+<img src="/stream.mjpg@QUERY@" alt="live view">
 <script>
 const colours = {CLEAR: '#0a0', WARNING: '#ec0', SLOW: '#f80', STOP: '#d00', FAULT: '#d00'};
 const state = document.getElementById('state');
 state.style.background = colours[state.textContent] || '#d00';
 async function tick() {
   try {
-    const m = await (await fetch('/metrics', {cache: 'no-store'})).json();
+    const m = await (await fetch('/metrics@QUERY@', {cache: 'no-store'})).json();
     state.textContent = m.state + (m.nearest_m === null ? '' : '  nearest ' + m.nearest_m.toFixed(2) + ' m');
     state.style.background = colours[m.state] || '#d00';
     const r = m.latency_ms.response;
@@ -62,19 +67,67 @@ tick();
 
 bool ipv4(const std::string& s, in_addr* out) { return inet_pton(AF_INET, s.c_str(), out) == 1; }
 
-// Writes everything or fails (peer gone, or one send blocked past SO_SNDTIMEO).
-bool send_all(int fd, const void* data, std::size_t n) {
-  const auto* p = static_cast<const char*>(data);
-  while (n > 0) {
-    const ssize_t k = ::send(fd, p, n, MSG_NOSIGNAL);
-    if (k < 0 && errno == EINTR) continue;
-    if (k <= 0) return false;
-    p += k;
-    n -= static_cast<std::size_t>(k);
+std::int64_t ms_to_ns(int ms) { return static_cast<std::int64_t>(ms) * 1000000; }
+
+// A new frame goes to a stream client only when less than this is still queued in its socket:
+// a slow client gets fewer frames instead of an ever older picture.
+constexpr int kMaxQueuedBytes = 64 * 1024;
+constexpr std::size_t kMaxLingering = 64;  // refused connections being closed gracefully
+constexpr int kLingerMs = 2000;            // how long a refused client may go on sending
+constexpr std::size_t kMaxBuckets = 4096;  // client addresses remembered by the rate limit
+
+// Writes to a non-blocking socket and drops a client that takes no data for `timeout`: progress
+// is the socket's send queue (SIOCOUTQ: bytes not yet acknowledged by the peer) going down or
+// being empty, so the deadline runs from when the client stopped taking data, however large the
+// socket buffers are and however the writes are split.
+class Sender {
+ public:
+  Sender(int fd, int timeout_ms, const std::atomic<bool>& stop)
+      : fd_(fd), timeout_ns_(ms_to_ns(timeout_ms)), stop_(stop), progress_ns_(steady_now_ns()) {}
+
+  // Bytes queued in the socket now (and notes the client's progress).
+  int queued() {
+    int q = 0;
+    if (::ioctl(fd_, SIOCOUTQ, &q) != 0) q = 0;
+    if (q == 0 || q < queued_) progress_ns_ = steady_now_ns();
+    queued_ = q;
+    return q;
   }
-  return true;
-}
-bool send_all(int fd, std::string_view s) { return send_all(fd, s.data(), s.size()); }
+  // True when data waits and the client took none of it for the timeout.
+  bool stalled() { return queued() > 0 && steady_now_ns() - progress_ns_ >= timeout_ns_; }
+
+  // Everything or false (the client is gone, stalled, or the server stops).
+  bool send(const void* data, std::size_t n) {
+    const auto* p = static_cast<const char*>(data);
+    while (n > 0) {
+      if (stop_) return false;
+      const ssize_t k = ::send(fd_, p, n, MSG_NOSIGNAL | MSG_DONTWAIT);
+      if (k > 0) {
+        p += k;
+        n -= static_cast<std::size_t>(k);
+        continue;
+      }
+      if (k < 0 && errno == EINTR) continue;
+      if (k < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
+        pollfd pf{fd_, POLLOUT, 0};
+        ::poll(&pf, 1, 100);
+        if (stalled()) return false;
+        continue;
+      }
+      return false;
+    }
+    queued();
+    return true;
+  }
+  bool send(std::string_view s) { return send(s.data(), s.size()); }
+
+ private:
+  int fd_;
+  std::int64_t timeout_ns_;
+  const std::atomic<bool>& stop_;
+  std::int64_t progress_ns_;
+  int queued_ = 0;
+};
 
 const char* reason_phrase(int status) {
   switch (status) {
@@ -82,12 +135,16 @@ const char* reason_phrase(int status) {
       return "OK";
     case 400:
       return "Bad Request";
+    case 401:
+      return "Unauthorized";
     case 404:
       return "Not Found";
     case 405:
       return "Method Not Allowed";
     case 408:
       return "Request Timeout";
+    case 429:
+      return "Too Many Requests";
     case 431:
       return "Request Header Fields Too Large";
     case 503:
@@ -105,19 +162,88 @@ std::string head(int status, const std::string& content_type, std::size_t length
   return h + extra + "Connection: close\r\n\r\n";
 }
 
-bool valid_token(std::string_view t) {
+bool valid_method(std::string_view t) {
   if (t.empty()) return false;
   for (const char c : t)
     if (c < 'A' || c > 'Z') return false;
   return true;
 }
 
+bool token_char(char c) {
+  return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '.' ||
+         c == '_' || c == '~' || c == '-';
+}
+
+// Compares in time independent of where the strings differ (no timing oracle for the token).
+bool same_secret(std::string_view a, std::string_view b) {
+  unsigned diff = a.size() == b.size() ? 0u : 1u;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    diff |= static_cast<unsigned char>(a[i]) ^ static_cast<unsigned char>(b[i % b.size()]);
+  return diff == 0 && !b.empty();
+}
+
+// The value of `name` in a query string (a=1&b=2), or nothing.
+std::string query_value(std::string_view query, std::string_view name) {
+  while (!query.empty()) {
+    const std::size_t amp = query.find('&');
+    const std::string_view item = query.substr(0, amp);
+    if (item.size() > name.size() && item.substr(0, name.size()) == name &&
+        item[name.size()] == '=')
+      return std::string(item.substr(name.size() + 1));
+    if (amp == std::string_view::npos) break;
+    query.remove_prefix(amp + 1);
+  }
+  return "";
+}
+
+// The value of a header (case-insensitive name), trimmed, or nothing.
+std::string header_value(const std::string& request, std::string_view name) {
+  std::size_t at = request.find("\r\n");
+  while (at != std::string::npos && at + 2 < request.size()) {
+    const std::size_t line = at + 2;
+    const std::size_t end = request.find("\r\n", line);
+    const std::string_view h(request.data() + line,
+                             (end == std::string::npos ? request.size() : end) - line);
+    if (h.size() > name.size() && h[name.size()] == ':' &&
+        std::equal(name.begin(), name.end(), h.begin(), [](char a, char b) {
+          return std::tolower(static_cast<unsigned char>(a)) ==
+                 std::tolower(static_cast<unsigned char>(b));
+        })) {
+      std::string_view v = h.substr(name.size() + 1);
+      while (!v.empty() && (v.front() == ' ' || v.front() == '\t')) v.remove_prefix(1);
+      while (!v.empty() && (v.back() == ' ' || v.back() == '\t')) v.remove_suffix(1);
+      return std::string(v);
+    }
+    at = end;
+  }
+  return "";
+}
+
 }  // namespace
+
+bool is_loopback_address(const std::string& s) {
+  in_addr a{};
+  return ipv4(s, &a) && (ntohl(a.s_addr) >> 24) == 127;
+}
 
 void ViewServerOptions::validate() const {
   in_addr a{};
   require_option(ipv4(bind_address, &a), "--view-bind", "'" + bind_address + "'",
                  "an IPv4 address such as 127.0.0.1");
+  const bool remote = !is_loopback_address(bind_address);
+  require_option(!remote || allow_remote, "--view-bind", "'" + bind_address + "'",
+                 "a loopback address (127.x.x.x); serving the camera picture and the metrics to "
+                 "the network needs --view-allow-remote and a token (--view-token-file)");
+  require_option(!remote || !token.empty(), "--view-token", "none",
+                 "a token (--view-token or --view-token-file) when --view-bind is not a loopback "
+                 "address");
+  if (!token.empty()) {
+    const bool chars_ok = std::all_of(token.begin(), token.end(), token_char);
+    require_option(chars_ok && token.size() >= 16 && token.size() <= 256, "--view-token",
+                   "a token of " + std::to_string(token.size()) + " characters" +
+                       (chars_ok ? "" : " with characters outside [A-Za-z0-9._~-]"),
+                   "16 to 256 characters of A-Z a-z 0-9 . _ ~ -");
+  }
   require_option(port >= 0 && port <= 65535, "--view-port", std::to_string(port),
                  "1 to 65535 (0: any free port)");
   require_option(max_clients >= 1 && max_clients <= 256, "view max_clients",
@@ -130,13 +256,19 @@ void ViewServerOptions::validate() const {
                  std::to_string(send_timeout_ms), "10 to 600000 ms");
   require_option(snapshot_wait_ms >= 0, "view snapshot_wait_ms", std::to_string(snapshot_wait_ms),
                  ">= 0 ms");
+  require_option(std::isfinite(rate_per_s) && rate_per_s >= 0.01 && rate_per_s <= 100000,
+                 "view rate_per_s", std::to_string(rate_per_s), "0.01 to 100000");
+  require_option(rate_burst >= 1 && rate_burst <= 1000000, "view rate_burst",
+                 std::to_string(rate_burst), "1 to 1000000");
+  require_option(metrics_cache_ms >= 0 && metrics_cache_ms <= 10000, "view metrics_cache_ms",
+                 std::to_string(metrics_cache_ms), "0 to 10000 ms");
 }
 
 ViewServer::ViewServer(ViewServerOptions options, LiveView* view, ViewServerContent content)
     : options_(std::move(options)), view_(view), content_(std::move(content)) {
   options_.validate();
   const std::string where = options_.bind_address + ":" + std::to_string(options_.port);
-  listen_fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  listen_fd_ = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC | SOCK_NONBLOCK, 0);
   if (listen_fd_ < 0)
     throw Error("view server: socket() failed: " + std::string(std::strerror(errno)));
   const int yes = 1;
@@ -146,7 +278,7 @@ ViewServer::ViewServer(ViewServerOptions options, LiveView* view, ViewServerCont
   addr.sin_port = htons(static_cast<std::uint16_t>(options_.port));
   ipv4(options_.bind_address, &addr.sin_addr);
   if (::bind(listen_fd_, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)) != 0 ||
-      ::listen(listen_fd_, 16) != 0) {
+      ::listen(listen_fd_, 64) != 0) {
     const int err = errno;
     ::close(listen_fd_);
     throw Error("view server: cannot listen on " + where + ": " + std::strerror(err) +
@@ -179,7 +311,7 @@ void ViewServer::reap(bool all) {
   std::lock_guard<std::mutex> lock(clients_mutex_);
   for (auto it = client_list_.begin(); it != client_list_.end();) {
     Client& c = **it;
-    if (all && !c.done) ::shutdown(c.fd, SHUT_RDWR);  // wakes a blocked recv/send
+    if (all && !c.done) ::shutdown(c.fd, SHUT_RDWR);  // wakes a waiting poll
     if (all || c.done) {
       c.thread.join();
       ::close(c.fd);
@@ -190,83 +322,205 @@ void ViewServer::reap(bool all) {
   }
 }
 
-void ViewServer::accept_loop() {
-  while (!stop_) {
-    pollfd fds[2] = {{listen_fd_, POLLIN, 0}, {wake_pipe_[0], POLLIN, 0}};
-    const int ready = ::poll(fds, 2, 500);
-    reap(false);
-    if (ready <= 0 || stop_ || (fds[1].revents & POLLIN)) continue;
-    if (!(fds[0].revents & POLLIN)) continue;
-    const int fd = ::accept4(listen_fd_, nullptr, nullptr, SOCK_CLOEXEC);
-    if (fd < 0) {
-      // Out of descriptors (EMFILE, ENFILE) or memory: the pending connection stays queued and
-      // poll reports it again at once; wait a little instead of spinning.
-      if (errno != EINTR && errno != EAGAIN && errno != ECONNABORTED)
-        std::this_thread::sleep_for(std::chrono::milliseconds(50));
-      continue;
-    }
-    timeval tv{options_.send_timeout_ms / 1000, (options_.send_timeout_ms % 1000) * 1000};
-    ::setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof(tv));
-    if (clients_ >= options_.max_clients) {
-      // Best effort: the answer fits the socket buffer, so this does not wait.
-      const std::string body = "too many clients\n";
-      send_all(fd, head(503, "text/plain", body.size()) + body);
-      ++requests_;
-      ++rejected_;
-      ::close(fd);
-      continue;
-    }
-    auto client = std::make_unique<Client>();
-    client->fd = fd;
-    ++clients_;
-    Client* c = client.get();
-    std::lock_guard<std::mutex> lock(clients_mutex_);
-    client_list_.push_back(std::move(client));
-    c->thread = std::thread([this, c] {
-      serve(*c);
-      // FIN now, so that the client sees the end at once; the descriptor itself is closed by
-      // reap() after the join (its number cannot be reused while reap may still shut it down).
-      ::shutdown(c->fd, SHUT_RDWR);
-      --clients_;
-      c->done = true;
-    });
+bool ViewServer::take_token(std::uint32_t address, std::int64_t now) {
+  if (buckets_.size() >= kMaxBuckets) {
+    // Forget the addresses whose bucket has refilled (they are as good as new).
+    for (auto it = buckets_.begin(); it != buckets_.end();)
+      it = static_cast<double>(now - it->second.at_ns) * 1e-9 * options_.rate_per_s >=
+                   options_.rate_burst
+               ? buckets_.erase(it)
+               : std::next(it);
+    if (buckets_.size() >= kMaxBuckets) buckets_.clear();
   }
+  const double burst = options_.rate_burst;
+  auto [it, fresh] = buckets_.try_emplace(address, Bucket{burst, now});
+  Bucket& b = it->second;
+  if (!fresh) {
+    b.tokens =
+        std::min(burst, b.tokens + static_cast<double>(now - b.at_ns) * 1e-9 * options_.rate_per_s);
+    b.at_ns = now;
+  }
+  if (b.tokens < 1) return false;
+  b.tokens -= 1;
+  return true;
+}
+
+bool ViewServer::evict_oldest_head() {
+  std::lock_guard<std::mutex> lock(clients_mutex_);
+  Client* oldest = nullptr;
+  for (const auto& c : client_list_)
+    if (!c->done && c->phase == kHead && (!oldest || c->since_ns < oldest->since_ns))
+      oldest = c.get();
+  int expected = kHead;
+  if (!oldest || !oldest->phase.compare_exchange_strong(expected, kEvicted)) return false;
+  ::shutdown(oldest->fd, SHUT_RDWR);  // its thread sees the end at once and returns
+  ++evicted_;
+  return true;
+}
+
+void ViewServer::refuse(int fd, int status, const std::string& extra, const std::string& body) {
+  ++requests_;
+  ++rejected_;
+  // Fits an empty socket buffer: never waits. Then FIN, and the connection stays open (read and
+  // discarded) until the client closes or kLingerMs pass: closing with its request unread would
+  // send a reset, and the client could lose the answer.
+  const std::string answer = head(status, "text/plain", body.size(), extra) + body;
+  [[maybe_unused]] const ssize_t k =
+      ::send(fd, answer.data(), answer.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
+  ::shutdown(fd, SHUT_WR);
+  if (lingering_.size() >= kMaxLingering) {
+    ::close(lingering_.front().fd);
+    lingering_.erase(lingering_.begin());
+  }
+  lingering_.push_back({fd, steady_now_ns() + ms_to_ns(kLingerMs)});
+}
+
+void ViewServer::linger_service(const std::vector<short>& revents, std::int64_t now) {
+  char scratch[4096];
+  std::vector<Lingering> keep;
+  for (std::size_t i = 0; i < lingering_.size(); ++i) {
+    const Lingering& l = lingering_[i];
+    bool open = now < l.until_ns;
+    if (open && i < revents.size() && revents[i] != 0) {
+      while (true) {
+        const ssize_t k = ::recv(l.fd, scratch, sizeof(scratch), MSG_DONTWAIT);
+        if (k > 0) continue;
+        if (k < 0 && errno == EINTR) continue;
+        if (k == 0 || (errno != EAGAIN && errno != EWOULDBLOCK)) open = false;
+        break;
+      }
+    }
+    if (open)
+      keep.push_back(l);
+    else
+      ::close(l.fd);
+  }
+  lingering_ = std::move(keep);
+}
+
+void ViewServer::accept_loop() {
+  std::vector<pollfd> fds;
+  while (!stop_) {
+    fds.assign({{listen_fd_, POLLIN, 0}, {wake_pipe_[0], POLLIN, 0}});
+    for (const Lingering& l : lingering_) fds.push_back({l.fd, POLLIN, 0});
+    const int ready = ::poll(fds.data(), fds.size(), lingering_.empty() ? 500 : 100);
+    reap(false);
+    if (stop_ || (fds[1].revents & POLLIN)) break;
+    std::vector<short> revents;
+    for (std::size_t i = 2; i < fds.size(); ++i) revents.push_back(fds[i].revents);
+    linger_service(revents, steady_now_ns());
+    if (ready <= 0 || !(fds[0].revents & POLLIN)) continue;
+    for (int n = 0; n < 64; ++n) {  // every pending connection, a bounded number per wake-up
+      sockaddr_in peer{};
+      socklen_t len = sizeof(peer);
+      const int fd = ::accept4(listen_fd_, reinterpret_cast<sockaddr*>(&peer), &len,
+                               SOCK_CLOEXEC | SOCK_NONBLOCK);
+      if (fd < 0) {
+        // Out of descriptors (EMFILE, ENFILE) or memory: the pending connection stays queued and
+        // poll reports it again at once; wait a little instead of spinning.
+        if (errno != EINTR && errno != EAGAIN && errno != EWOULDBLOCK && errno != ECONNABORTED)
+          std::this_thread::sleep_for(std::chrono::milliseconds(50));
+        break;
+      }
+      admit(fd, ntohl(peer.sin_addr.s_addr));
+    }
+  }
+  for (const Lingering& l : lingering_) ::close(l.fd);
+  lingering_.clear();
+}
+
+void ViewServer::admit(int fd, std::uint32_t address) {
+  const std::int64_t now = steady_now_ns();
+  if (!take_token(address, now)) {
+    ++rate_limited_;
+    const int wait_s = static_cast<int>(std::ceil(1.0 / options_.rate_per_s));
+    refuse(fd, 429, "Retry-After: " + std::to_string(std::max(1, wait_s)) + "\r\n",
+           "too many requests from this address\n");
+    return;
+  }
+  if (clients_ >= options_.max_clients) {
+    // A slot held by a connection that has not sent its request yet (slowloris, or a client
+    // about to be timed out anyway) goes to the new one. The evicted threads leave at once; the
+    // threads are still bounded (twice max_clients at most).
+    std::size_t threads = 0;
+    {
+      std::lock_guard<std::mutex> lock(clients_mutex_);
+      threads = client_list_.size();
+    }
+    if (threads >= 2 * static_cast<std::size_t>(options_.max_clients) || !evict_oldest_head()) {
+      refuse(fd, 503, "Retry-After: 2\r\n", "too many clients\n");
+      return;
+    }
+  }
+  auto client = std::make_unique<Client>();
+  client->fd = fd;
+  client->since_ns = now;
+  ++clients_;
+  Client* c = client.get();
+  std::lock_guard<std::mutex> lock(clients_mutex_);
+  client_list_.push_back(std::move(client));
+  c->thread = std::thread([this, c] {
+    serve(*c);
+    // FIN now, so that the client sees the end at once; the descriptor itself is closed by
+    // reap() after the join (its number cannot be reused while reap may still shut it down).
+    ::shutdown(c->fd, SHUT_RDWR);
+    --clients_;
+    c->done = true;
+  });
+}
+
+std::string ViewServer::metrics_body() {
+  if (!content_.metrics_json) return "{}";
+  // One snapshot per cache period, whatever the number of requests: a flood costs the metrics
+  // lock (which the frame loop takes) nothing more. Server threads wait here, nobody else.
+  std::lock_guard<std::mutex> lock(metrics_mutex_);
+  const std::int64_t now = steady_now_ns();
+  if (!metrics_valid_ || now - metrics_at_ns_ >= ms_to_ns(options_.metrics_cache_ms)) {
+    metrics_cache_ = content_.metrics_json();
+    metrics_at_ns_ = now;
+    metrics_valid_ = true;
+  }
+  return metrics_cache_;
 }
 
 void ViewServer::serve(Client& client) {
   const int fd = client.fd;
+  Sender out(fd, options_.send_timeout_ms, stop_);
   auto answer = [&](int status, const std::string& type, const std::string& body, bool with_body,
                     const std::string& extra = "") {
     ++requests_;
     if (status >= 400) ++rejected_;
-    send_all(fd, head(status, type, body.size(), extra) + (with_body ? body : ""));
+    out.send(head(status, type, body.size(), extra) + (with_body ? body : ""));
   };
-  // Read the request line and headers (bounded in size and time).
+  // Read the request line and headers (bounded in size, and in time from the connect: a client
+  // dripping a byte at a time gets no longer).
   std::string request;
-  const auto deadline = Clock::now() + std::chrono::milliseconds(options_.request_timeout_ms);
+  const std::int64_t deadline = client.since_ns + ms_to_ns(options_.request_timeout_ms);
   std::size_t end = std::string::npos;
   char buf[2048];
   while (end == std::string::npos) {
+    if (client.phase == kEvicted) return;
     if (request.size() > options_.max_request_bytes) {
       answer(431, "text/plain", "request too large\n", true);
       return;
     }
-    const auto left =
-        std::chrono::duration_cast<std::chrono::milliseconds>(deadline - Clock::now()).count();
-    if (left <= 0 || stop_) {
+    const std::int64_t left_ms = (deadline - steady_now_ns()) / 1000000;
+    if (left_ms <= 0 || stop_) {
       if (!stop_) answer(408, "text/plain", "request timeout\n", true);
       return;
     }
     pollfd p{fd, POLLIN, 0};
-    const int ready = ::poll(&p, 1, static_cast<int>(std::min<long long>(left, 200)));
+    const int ready = ::poll(&p, 1, static_cast<int>(std::min<std::int64_t>(left_ms, 200)));
     if (ready < 0 && errno != EINTR) return;
     if (ready <= 0) continue;
     const ssize_t k = ::recv(fd, buf, sizeof(buf), 0);
-    if (k < 0 && errno == EINTR) continue;
-    if (k <= 0) return;  // the client went away
+    if (k < 0 && (errno == EINTR || errno == EAGAIN || errno == EWOULDBLOCK)) continue;
+    if (k <= 0) return;  // the client went away (or was evicted)
     request.append(buf, static_cast<std::size_t>(k));
     end = request.find("\r\n\r\n");
   }
+  int expected = kHead;
+  if (!client.phase.compare_exchange_strong(expected, kServing)) return;  // evicted meanwhile
   if (end > options_.max_request_bytes) {
     answer(431, "text/plain", "request too large\n", true);
     return;
@@ -278,7 +532,7 @@ void ViewServer::serve(Client& client) {
   const std::string method = line.substr(0, a);
   const std::string target = a == std::string::npos ? "" : line.substr(a + 1, b - a - 1);
   const std::string version = b == std::string::npos ? "" : line.substr(b + 1);
-  if (!valid_token(method) || target.empty() || target[0] != '/' ||
+  if (!valid_method(method) || target.empty() || target[0] != '/' ||
       target.find_first_of(" \t") != std::string::npos ||
       (version != "HTTP/1.1" && version != "HTTP/1.0")) {
     answer(400, "text/plain", "malformed request line\n", true);
@@ -289,14 +543,31 @@ void ViewServer::serve(Client& client) {
     answer(405, "text/plain", "only GET and HEAD\n", true, "Allow: GET, HEAD\r\n");
     return;
   }
-  const std::string path = target.substr(0, target.find('?'));
+  const std::size_t q = target.find('?');
+  const std::string path = target.substr(0, q);
+  std::string query_suffix;  // carried into the page's links
+  if (!options_.token.empty()) {
+    const std::string given =
+        q == std::string::npos ? "" : query_value(std::string_view(target).substr(q + 1), "token");
+    const std::string auth = header_value(request, "Authorization");
+    const bool bearer = auth.size() > 7 && auth.compare(0, 7, "Bearer ") == 0 &&
+                        same_secret(auth.substr(7), options_.token);
+    if (!bearer && !same_secret(given, options_.token)) {
+      answer(401, "text/plain", "a token is needed: ?token=... or Authorization: Bearer ...\n",
+             true, "WWW-Authenticate: Bearer realm=\"headloc\"\r\n");
+      return;
+    }
+    query_suffix = "?token=" + options_.token;
+  }
   if (path == "/" || path == "/index.html") {
     std::string page = kPage;
     const std::string state = content_.state ? content_.state() : "FAULT";
     page.replace(page.find("@STATE@"), 7, state);
+    for (std::size_t at; (at = page.find("@QUERY@")) != std::string::npos;)
+      page.replace(at, 7, query_suffix);
     answer(200, "text/html; charset=utf-8", page, body);
   } else if (path == "/metrics") {
-    answer(200, "application/json", content_.metrics_json ? content_.metrics_json() : "{}", body);
+    answer(200, "application/json", metrics_body(), body);
   } else if (path == "/snapshot.jpg" || path == "/stream.mjpg") {
     if (!view_) {
       answer(503, "text/plain", "no live view\n", true);
@@ -317,26 +588,27 @@ void ViewServer::serve(Client& client) {
         return;
       }
       ++requests_;
-      if (send_all(fd, head(200, "image/jpeg", j.bytes->size())) && body)
-        send_all(fd, j.bytes->data(), j.bytes->size());
+      if (out.send(head(200, "image/jpeg", j.bytes->size())) && body)
+        out.send(j.bytes->data(), j.bytes->size());
       return;
     }
     ++requests_;
-    if (!send_all(fd, head(200, std::string("multipart/x-mixed-replace; boundary=") + kBoundary,
-                           std::string::npos)) ||
+    if (!out.send(head(200, std::string("multipart/x-mixed-replace; boundary=") + kBoundary,
+                       std::string::npos)) ||
         !body)
       return;
     std::uint64_t seen = 0;
     while (!stop_) {
-      const LiveJpeg j = view_->wait_jpeg(seen, std::chrono::milliseconds(250));
+      const LiveJpeg j = view_->wait_jpeg(seen, std::chrono::milliseconds(100));
+      if (out.stalled()) return;  // took nothing for send_timeout_ms
       if (!j.bytes) continue;
       seen = j.sequence;
+      if (out.queued() >= kMaxQueuedBytes) continue;  // still behind: skip this frame
       const std::string part =
           std::string("--") + kBoundary +
           "\r\nContent-Type: image/jpeg\r\nContent-Length: " + std::to_string(j.bytes->size()) +
           "\r\n\r\n";
-      if (!send_all(fd, part) || !send_all(fd, j.bytes->data(), j.bytes->size()) ||
-          !send_all(fd, "\r\n"))
+      if (!out.send(part) || !out.send(j.bytes->data(), j.bytes->size()) || !out.send("\r\n"))
         return;  // gone, or too slow
     }
   } else {

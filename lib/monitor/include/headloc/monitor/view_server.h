@@ -1,5 +1,5 @@
-// A minimal HTTP/1.1 server on POSIX sockets for the live view and the metrics, on loopback by
-// default (every listener binds to 127.0.0.1 unless told otherwise).
+// A small HTTP/1.1 server on POSIX sockets for the live view and the metrics, on loopback by
+// default (a non-loopback address needs allow_remote and a token).
 //
 //   GET /              a small HTML page: the stream and the current state (refreshed from
 //                      /metrics every second)
@@ -7,14 +7,27 @@
 //                      rendered frame; a client always gets the newest frame and skips the rest
 //   GET /snapshot.jpg  the next rendered frame (or the last one if none comes within
 //                      snapshot_wait_ms; 503 if there never was one)
-//   GET /metrics       the metrics JSON (metrics.h)
+//   GET /metrics       the metrics JSON (metrics.h), computed at most every metrics_cache_ms
 //   anything else      404; HEAD is answered like GET without the body; other methods 405; a
 //                      malformed request line 400; a request (line + headers) over
-//                      max_request_bytes 431; a request not complete within request_timeout_ms 408;
-//                      connections beyond max_clients 503.
-// One request per connection (Connection: close). Each client has its own thread, so a slow
-// client blocks only itself; a write that takes longer than send_timeout_ms drops the client.
-// The processing thread never waits for the server (LiveView decouples them).
+//                      max_request_bytes 431; a request head not complete within
+//                      request_timeout_ms of the connect 408; a wrong or missing token 401.
+//
+// Defences (docs/safety.md): no client can make the processing thread wait or starve the others.
+//  - Per client address, a token bucket (rate_per_s, rate_burst) counts connections; beyond it a
+//    connection gets 429 with Retry-After from the accept thread, without a thread or any work.
+//  - At most max_clients connections have a thread. When all are taken, the oldest connection
+//    that has not yet sent its whole request head (a slowloris) is dropped for the new one; when
+//    every slot serves a request, the new one gets 503 with Retry-After. Refusals end with a
+//    lingering close (the answer, FIN, then the rest of the request read and discarded), so that
+//    the client reads the answer instead of a reset.
+//  - A client that takes no data for send_timeout_ms is dropped (measured on the socket's queue,
+//    SIOCOUTQ, not per send() call); a stream sends a new frame only when the previous one has
+//    left the socket, so a slow client gets fewer frames, never an ever longer queue.
+//  - /metrics is served from a cache: a flood costs the metrics lock at most one snapshot per
+//    metrics_cache_ms.
+// One request per connection (Connection: close). The processing thread never waits for the
+// server (LiveView decouples them).
 #pragma once
 
 #include <atomic>
@@ -26,19 +39,31 @@
 #include <mutex>
 #include <string>
 #include <thread>
+#include <unordered_map>
+#include <vector>
 
 namespace headloc {
 
 class LiveView;
 
+// True for an IPv4 address in 127.0.0.0/8.
+bool is_loopback_address(const std::string& ipv4);
+
 struct ViewServerOptions {
   std::string bind_address = "127.0.0.1";  // IPv4 address to listen on ("0.0.0.0" = all)
   int port = 8080;                         // TCP port, 1 to 65535; 0 = any free port
-  int max_clients = 16;                    // simultaneous connections, [1, 256]
-  std::size_t max_request_bytes = 8192;    // request line + headers, bytes, [256, 1 MiB]
-  int request_timeout_ms = 5000;           // to receive the whole request, ms, [10, 600000]
-  int send_timeout_ms = 5000;              // one write to a client, ms, [10, 600000]
-  int snapshot_wait_ms = 2000;             // /snapshot.jpg waits this long for a frame, ms, >= 0
+  bool allow_remote = false;               // a non-loopback bind_address is refused without it
+  std::string token;     // when set, every request needs ?token=T or "Authorization: Bearer T"
+                         // (else 401); required off loopback; 16 to 256 of [A-Za-z0-9._~-]
+  int max_clients = 16;  // connections with a thread, [1, 256]
+  std::size_t max_request_bytes = 8192;  // request line + headers, bytes, [256, 1 MiB]
+  int request_timeout_ms = 3000;         // request head complete after the connect, [10, 600000]
+  int send_timeout_ms = 5000;   // a client that takes no data this long is dropped, [10, 600000]
+  int snapshot_wait_ms = 2000;  // /snapshot.jpg waits this long for a frame, ms, >= 0
+  double rate_per_s = 10;       // connections per second per client address, [0.01, 100000]
+  int rate_burst = 40;          // ... and at once (the bucket's size), [1, 1000000]
+  int metrics_cache_ms = 200;   // /metrics JSON recomputed at most this often, [0, 10000]
+  // Throws OptionError naming the option (--view-bind, --view-token, ...).
   void validate() const;
 };
 
@@ -58,20 +83,39 @@ class ViewServer {
   ViewServer& operator=(const ViewServer&) = delete;
 
   int port() const { return port_; }
-  std::uint64_t requests() const { return requests_; }  // requests answered (any status)
-  std::uint64_t rejected() const { return rejected_; }  // 4xx/5xx answers
-  int clients() const { return clients_; }              // connections open now
+  std::uint64_t requests() const { return requests_; }          // answered (any status)
+  std::uint64_t rejected() const { return rejected_; }          // 4xx/5xx answers
+  std::uint64_t rate_limited() const { return rate_limited_; }  // 429 answers
+  std::uint64_t evicted() const { return evicted_; }  // dropped for an unfinished request head
+  int clients() const { return clients_; }            // connections with a thread now
   // Stops accepting, closes every connection and joins every thread. Idempotent.
   void stop();
 
  private:
+  enum Phase : int { kHead, kServing, kEvicted };
   struct Client {
     int fd = -1;
+    std::int64_t since_ns = 0;
     std::thread thread;
+    std::atomic<int> phase{kHead};
     std::atomic<bool> done{false};
   };
+  struct Lingering {
+    int fd;
+    std::int64_t until_ns;
+  };
+  struct Bucket {
+    double tokens;
+    std::int64_t at_ns;
+  };
   void accept_loop();
+  void admit(int fd, std::uint32_t address);
+  bool take_token(std::uint32_t address, std::int64_t now_ns);
+  bool evict_oldest_head();
+  void refuse(int fd, int status, const std::string& extra, const std::string& body);
+  void linger_service(const std::vector<short>& revents, std::int64_t now_ns);
   void serve(Client& client);
+  std::string metrics_body();
   void reap(bool all);
 
   ViewServerOptions options_;
@@ -81,10 +125,16 @@ class ViewServer {
   int wake_pipe_[2] = {-1, -1};
   int port_ = 0;
   std::atomic<bool> stop_{false};
-  std::atomic<std::uint64_t> requests_{0}, rejected_{0};
+  std::atomic<std::uint64_t> requests_{0}, rejected_{0}, rate_limited_{0}, evicted_{0};
   std::atomic<int> clients_{0};
   std::mutex clients_mutex_;
   std::list<std::unique_ptr<Client>> client_list_;
+  std::vector<Lingering> lingering_;                   // accept thread only
+  std::unordered_map<std::uint32_t, Bucket> buckets_;  // accept thread only
+  std::mutex metrics_mutex_;
+  std::string metrics_cache_;
+  std::int64_t metrics_at_ns_ = 0;
+  bool metrics_valid_ = false;
   std::thread accept_thread_;
 };
 
