@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 #include <netinet/in.h>
 #include <poll.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -36,6 +37,14 @@ using testing_servers::wait_for;
 
 #define EXPECT_CONTAINS(text, part) \
   EXPECT_NE(std::string(text).find(part), std::string::npos) << "text: " << (text).substr(0, 400)
+
+// CPU seconds this process has used (every thread: the server's and the test's clients).
+double process_cpu_s() {
+  rusage u{};
+  ::getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec) * 1e-6;
+}
 
 double ms_since(Clock::time_point t) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t).count();
@@ -251,10 +260,12 @@ TEST(AttackHttp, AMetricsFloodIsRateLimitedAndCostsTheFrameLoopNothing) {
   const LoopCost quiet = frame_loop(metrics, view, 60, iterations);
   const int computed_before = computed;
   const auto flood_start = Clock::now();
+  const double cpu_start = process_cpu_s();
   Flood flood(server.port());
   const LoopCost flooded = frame_loop(metrics, view, 90, iterations);
   const double flood_s = ms_since(flood_start) / 1000;
   flood.join();
+  const double flood_cpu_s = process_cpu_s() - cpu_start;
   reading = false;
   drain.join();
   ::close(viewer);
@@ -266,10 +277,12 @@ TEST(AttackHttp, AMetricsFloodIsRateLimitedAndCostsTheFrameLoopNothing) {
       "%.2f max %.2f, %d of 90 over "
       "33 ms; record_frame max %.3f ms\nflood: %.1f s, %d requests "
       "(%.0f/s): %d answered 200, %d "
-      "answered 429, %d other; metrics JSON computed %d times\n",
+      "answered 429, %d other; metrics JSON computed %d times; process CPU %.2f s (%.0f us per "
+      "request, clients included)\n",
       quiet.median_ms, quiet.p99_ms, quiet.max_ms, quiet.late, flooded.median_ms, flooded.p99_ms,
       flooded.max_ms, flooded.late, flooded.record_max_ms, flood_s, answered, answered / flood_s,
-      flood.ok.load(), flood.limited.load(), flood.other.load(), computed - computed_before);
+      flood.ok.load(), flood.limited.load(), flood.other.load(), computed - computed_before,
+      flood_cpu_s, 1e6 * flood_cpu_s / std::max(1, answered));
 
   // Per client address: at most the burst plus the rate; the rest get 429 with
   // Retry-After.
