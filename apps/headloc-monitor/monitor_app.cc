@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <iomanip>
 #include <ostream>
 
@@ -51,10 +52,15 @@ void MonitorAppOptions::validate() const {
   lo.validate();
   require_option(view_port >= -1 && view_port <= 65535, "--view-port", std::to_string(view_port),
                  "1 to 65535 (0: any free port)");
+  require_option(view_token.empty() || view_token_file.empty(), "--view-token-file",
+                 view_token_file.string(), "either --view-token or --view-token-file, not both");
   if (view_port >= 0) {
     ViewServerOptions vo;
     vo.bind_address = view_bind;
     vo.port = view_port;
+    vo.allow_remote = view_allow_remote;
+    // The file is read at start-up; a valid stand-in lets the remote-needs-a-token check run.
+    vo.token = view_token_file.empty() ? view_token : std::string(16, 'x');
     vo.validate();
   }
 }
@@ -118,6 +124,23 @@ void check_log_writable(const fs::path& path, const std::string& option) {
   }
   if (std::fclose(f) != 0 && !error) error = errno;
   if (error) throw FileError(path, "cannot be written (" + option + "): " + std::strerror(error));
+}
+
+// The token in a file (its first line, blanks around it removed): unlike --view-token, it does
+// not show in the process list.
+std::string read_view_token(const fs::path& file) {
+  std::ifstream in(file);
+  if (!in) throw FileError(file, "cannot read the live view's token file (--view-token-file)");
+  std::string token;
+  std::getline(in, token);
+  const auto blank = [](char c) { return c == ' ' || c == '\t' || c == '\r'; };
+  while (!token.empty() && blank(token.back())) token.pop_back();
+  std::size_t first = 0;
+  while (first < token.size() && blank(token[first])) ++first;
+  token.erase(0, first);
+  if (token.empty())
+    throw FileError(file, "the token file's first line is empty (--view-token-file)");
+  return token;
 }
 
 void print_summary(const RunSummary& s, std::ostream& out) {
@@ -246,12 +269,21 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
     ViewServerOptions vo;
     vo.bind_address = o.view_bind;
     vo.port = o.view_port;
+    vo.allow_remote = o.view_allow_remote;
+    vo.token = o.view_token_file.empty() ? o.view_token : read_view_token(o.view_token_file);
     ViewServerContent content;
     content.metrics_json = [&metrics] { return metrics_json(metrics.snapshot()); };
     content.state = [&metrics] { return std::string(to_string(metrics.snapshot().state)); };
     server = std::make_unique<ViewServer>(vo, view.get(), content);
+    if (!is_loopback_address(o.view_bind))
+      out << "warning: the live view listens on " << o.view_bind << ":" << server->port()
+          << ", not on loopback: whoever reaches it with the token sees the camera picture of the "
+             "cell and the monitor's state; it is plain HTTP, so the token and the picture can be "
+             "read on the network (prefer --view-bind 127.0.0.1 and an SSH tunnel)"
+          << std::endl;
     out << "live view: http://" << o.view_bind << ":" << server->port()
-        << "/ (stream /stream.mjpg, snapshot /snapshot.jpg, metrics /metrics)" << std::endl;
+        << "/ (stream /stream.mjpg, snapshot /snapshot.jpg, metrics /metrics"
+        << (vo.token.empty() ? "" : "; each needs the token") << ")" << std::endl;
   }
   // The status log is emptied last, once the source and every other output have started: a
   // start-up failure (a Modbus port in use, say) leaves the previous run's log as it was.
