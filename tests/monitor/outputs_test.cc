@@ -7,6 +7,7 @@
 
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
+#include "headloc/monitor/config.h"
 #include "headloc/monitor/event_log.h"
 #include "headloc/monitor/modbus_server.h"
 #include "headloc/monitor/mqtt_publisher.h"
@@ -211,15 +212,17 @@ TEST(MqttPublisher, RetainedStateAndEventsReachASubscriber) {
   pub.publish_state("{\"state\": \"SLOW\"}");
   pub.publish_event("{\"event\": \"state\", \"to\": \"SLOW\"}");
   Subscriber first(port, pub.options().topic_prefix + "/#");
-  ASSERT_TRUE(first.wait_message("/state", "SLOW", 10s));
+  ASSERT_TRUE(first.wait_subscribed(30s));
+  ASSERT_TRUE(first.wait_message("/state", "SLOW", 30s));
   // A subscriber that comes later still gets the retained state and the online flag.
   Subscriber sub(port, pub.options().topic_prefix + "/#");
+  ASSERT_TRUE(sub.wait_subscribed(30s));
   Message m;
-  ASSERT_TRUE(sub.wait_message("/state", "SLOW", 10s, &m));
+  ASSERT_TRUE(sub.wait_message("/state", "SLOW", 30s, &m));
   EXPECT_TRUE(m.retained);
-  ASSERT_TRUE(sub.wait_message("/online", "true", 10s));
+  ASSERT_TRUE(sub.wait_message("/online", "true", 30s));
   pub.publish_event("{\"event\": \"state\", \"to\": \"STOP\"}");
-  ASSERT_TRUE(sub.wait_message("/event", "STOP", 10s));
+  ASSERT_TRUE(sub.wait_message("/event", "STOP", 30s));
 }
 
 TEST(MqttPublisher, BrokerLossAndReturnReconnectsWhileModbusKeepsServing) {
@@ -252,12 +255,23 @@ TEST(MqttPublisher, BrokerLossAndReturnReconnectsWhileModbusKeepsServing) {
 
   broker = std::make_unique<Broker>(port);  // it comes back (without the old retained message)
   ASSERT_TRUE(broker->ready());
-  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 15s));
+  // Waits follow events, with limits far beyond what a loaded machine needs: the publisher is
+  // connected (and has queued its state), the subscriber has its subscription acknowledged.
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 30s));
   EXPECT_GE(pub.connects(), 2u);
   Subscriber sub(port, pub.options().topic_prefix + "/#");
+  ASSERT_TRUE(sub.wait_subscribed(30s));
+  // The newest state must win on the broker: the CLEAR published just before the broker went
+  // away may still be unacknowledged and is resent by libmosquitto on reconnection; the STOP
+  // republished after it must be the last /state message (and what the broker retains).
   Message m;
-  ASSERT_TRUE(sub.wait_message("/state", "STOP", 10s, &m)) << "state republished on reconnect";
+  ASSERT_TRUE(sub.wait_last("/state", "STOP", 30s, &m))
+      << "state republished on reconnect; last /state: " << m.payload;
+  Subscriber late(port, pub.options().topic_prefix + "/#");
+  ASSERT_TRUE(late.wait_subscribed(30s));
+  ASSERT_TRUE(late.wait_message("/state", "", 30s, &m));
   EXPECT_TRUE(m.retained);
+  EXPECT_NE(m.payload.find("STOP"), std::string::npos) << "retained: " << m.payload;
 }
 
 TEST(MqttPublisher, NoBrokerAtStartIsRetried) {
@@ -269,7 +283,175 @@ TEST(MqttPublisher, NoBrokerAtStartIsRetried) {
   ASSERT_TRUE(broker.ready());
   ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 15s));
   Subscriber sub(port, pub.options().topic_prefix + "/#");
-  ASSERT_TRUE(sub.wait_message("/state", "FAULT", 10s));
+  ASSERT_TRUE(sub.wait_subscribed(30s));
+  ASSERT_TRUE(sub.wait_message("/state", "FAULT", 30s));
+}
+
+// A TLS broker on 127.0.0.1 that requires a client certificate from the test CA and a user from
+// the password file; the publisher's options to reach it with the right credentials.
+struct SecureBroker {
+  fs::path dir;
+  TlsFiles tls;
+  int port = free_port();
+  std::unique_ptr<Broker> broker;
+  explicit SecureBroker(const std::string& name) : dir(temp_dir(name)) {
+    tls = make_tls_files(dir.string());
+    if (!tls.ok) return;
+    const std::string listener = "cafile " + tls.ca + "\ncertfile " + tls.server_cert +
+                                 "\nkeyfile " + tls.server_key + "\nrequire_certificate true\n";
+    broker = std::make_unique<Broker>(
+        port, write_broker_config(dir.string(), "mosquitto.conf", port, listener, tls.passwd));
+  }
+  ~SecureBroker() {
+    broker.reset();
+    fs::remove_all(dir);
+  }
+  bool ready() const { return tls.ok && broker && broker->ready(); }
+  MqttOptions good_options() const {
+    MqttOptions o = mqtt_options(port);
+    o.tls_ca_file = tls.ca;
+    o.tls_cert_file = tls.client_cert;
+    o.tls_key_file = tls.client_key;
+    o.username = "headloc";
+    const fs::path pw = dir / "monitor.password";
+    std::ofstream(pw) << "s3cret\n";
+    o.password_file = pw.string();
+    return o;
+  }
+  SubscriberOptions subscriber() const {
+    return {tls.ca, tls.client_cert, tls.client_key, "headloc", "s3cret"};
+  }
+};
+
+TEST(MqttTls, RightCertificateAndPasswordDeliverTheRetainedState) {
+  SecureBroker b("tls_good");
+  ASSERT_TRUE(b.ready()) << b.tls.log;
+  MqttPublisher pub(b.good_options());
+  pub.publish_state("{\"state\": \"STOP\"}");
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 30s)) << pub.last_error();
+  Subscriber sub(b.port, pub.options().topic_prefix + "/#", b.subscriber());
+  ASSERT_TRUE(sub.wait_subscribed(30s));
+  Message m;
+  ASSERT_TRUE(sub.wait_message("/state", "STOP", 30s, &m));
+  EXPECT_TRUE(m.retained);
+  EXPECT_TRUE(sub.wait_message("/online", "true", 30s));
+  EXPECT_EQ(pub.last_error(), "");
+}
+
+// Publishes the state `calls` times, 1 ms apart, while the broker refuses the publisher; the
+// slowest call. The frame loop calls publish_state(): it must never wait for the network.
+std::chrono::nanoseconds worst_publish_while_refused(MqttPublisher& pub, int calls) {
+  std::chrono::nanoseconds worst{0};
+  for (int i = 0; i < calls; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    pub.publish_state("{\"state\": \"STOP\", \"i\": " + std::to_string(i) + "}");
+    worst = std::max(worst, std::chrono::steady_clock::now() - t0);
+    std::this_thread::sleep_for(1ms);
+  }
+  return worst;
+}
+
+TEST(MqttTls, AWrongPasswordIsRefusedReportedAndNeverBlocksThePublisher) {
+  SecureBroker b("tls_badpw");
+  ASSERT_TRUE(b.ready()) << b.tls.log;
+  MqttOptions o = b.good_options();
+  o.password_file.clear();
+  o.password = "wrong";
+  MqttPublisher pub(o);
+  const auto worst = worst_publish_while_refused(pub, 2000);  // at least 2 s of refusals
+  ASSERT_TRUE(wait_for([&] { return pub.connect_failures() >= 2; }, 30s));
+  EXPECT_FALSE(pub.connected());
+  EXPECT_EQ(pub.connects(), 0u);
+  EXPECT_NE(pub.last_error().find("not authorised"), std::string::npos) << pub.last_error();
+  EXPECT_LT(worst, 20ms) << "worst publish_state() call while refused";
+  std::printf("[ measured ] worst publish_state() while refused (wrong password): %.3f ms\n",
+              std::chrono::duration<double, std::milli>(worst).count());
+}
+
+TEST(MqttTls, NoOrAnUntrustedClientCertificateIsRefusedAndReported) {
+  SecureBroker b("tls_nocert");
+  ASSERT_TRUE(b.ready()) << b.tls.log;
+  for (const bool rogue : {false, true}) {
+    MqttOptions o = b.good_options();
+    o.tls_cert_file = rogue ? b.tls.rogue_cert : "";
+    o.tls_key_file = rogue ? b.tls.rogue_key : "";
+    MqttPublisher pub(o);
+    const auto worst = worst_publish_while_refused(pub, 1000);
+    ASSERT_TRUE(wait_for([&] { return pub.connect_failures() >= 2; }, 30s)) << rogue;
+    EXPECT_FALSE(pub.connected());
+    EXPECT_EQ(pub.connects(), 0u);
+    EXPECT_NE(pub.last_error(), "") << rogue;
+    EXPECT_LT(worst, 20ms) << "worst publish_state() call while refused";
+    std::printf("[ measured ] worst publish_state() while refused (%s): %.3f ms; error: %s\n",
+                rogue ? "untrusted certificate" : "no certificate",
+                std::chrono::duration<double, std::milli>(worst).count(), pub.last_error().c_str());
+  }
+}
+
+TEST(MqttTls, ABrokerCertificateFromAnotherCaIsRefused) {
+  SecureBroker b("tls_badca");
+  ASSERT_TRUE(b.ready()) << b.tls.log;
+  MqttOptions o = b.good_options();
+  o.tls_ca_file = b.tls.rogue_cert;  // trusts only the rogue self-signed certificate
+  MqttPublisher pub(o);
+  ASSERT_TRUE(wait_for([&] { return pub.connect_failures() >= 1; }, 30s));
+  EXPECT_FALSE(pub.connected());
+  EXPECT_NE(pub.last_error(), "");
+}
+
+TEST(MqttTls, MissingFilesAreStartUpErrorsNamingTheFile) {
+  MqttOptions o = mqtt_options(1883);
+  o.tls_ca_file = "/nonexistent/headloc-ca.crt";
+  try {
+    MqttPublisher pub(o);
+    FAIL() << "started without its CA file";
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find("/nonexistent/headloc-ca.crt"), std::string::npos)
+        << e.what();
+  }
+  o = mqtt_options(1883);
+  o.username = "headloc";
+  o.password_file = "/nonexistent/headloc.password";
+  EXPECT_THROW(MqttPublisher pub(o), FileError);
+  o = mqtt_options(1883);
+  o.tls_ca_file = "/etc/hostname";  // readable; a certificate without its key is refused
+  o.tls_cert_file = "/etc/hostname";
+  EXPECT_THROW(MqttPublisher pub(o), OptionError);
+  o = mqtt_options(1883);
+  o.password = "x";  // a password without a user name
+  EXPECT_THROW(MqttPublisher pub(o), OptionError);
+}
+
+TEST(MqttTls, ConfigKeysResolveRelativeToTheConfigFileAndAMissingCaIsAnError) {
+  const std::string base =
+      "rig: r.yml\nhazard: [0, 0, 2]\nzones: [{name: a, kind: stop, distance_m: 1}]\n";
+  const fs::path dir = temp_dir("tls_config");
+  for (const char* f : {"ca.crt", "client.crt", "client.key", "mqtt.password"})
+    std::ofstream(dir / f) << "x\n";
+  const MonitorConfig c = parse_monitor_config(
+      base +
+          "outputs:\n  mqtt:\n    username: headloc\n    password_file: mqtt.password\n"
+          "    tls: {ca_file: ca.crt, cert_file: client.crt, key_file: client.key}\n",
+      dir / "cell.yml");
+  ASSERT_TRUE(c.mqtt);
+  EXPECT_EQ(c.mqtt->tls_ca_file, (dir / "ca.crt").string());
+  EXPECT_EQ(c.mqtt->tls_cert_file, (dir / "client.crt").string());
+  EXPECT_EQ(c.mqtt->tls_key_file, (dir / "client.key").string());
+  EXPECT_EQ(c.mqtt->password_file, (dir / "mqtt.password").string());
+  EXPECT_EQ(c.mqtt->resolved_password(), "x");
+  try {
+    const MonitorConfig bad = parse_monitor_config(
+        base + "outputs: {mqtt: {tls: {ca_file: missing-ca.crt}}}\n", dir / "cell.yml");
+    bad.validate();
+    FAIL() << "a missing CA file was accepted";
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find((dir / "missing-ca.crt").string()), std::string::npos)
+        << e.what();
+  }
+  EXPECT_THROW(
+      parse_monitor_config(base + "outputs: {mqtt: {tls: {cert_file: c.crt}}}\n", dir / "cell.yml"),
+      FileError);  // ca_file is required in tls
+  fs::remove_all(dir);
 }
 
 class Nobody : public PerceptionPipeline {

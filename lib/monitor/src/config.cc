@@ -154,6 +154,39 @@ void MqttOptions::validate() const {
   require_option(reconnect_min_s >= 1 && reconnect_min_s <= reconnect_max_s,
                  "outputs.mqtt.reconnect_min_s", std::to_string(reconnect_min_s),
                  "1 to reconnect_max_s seconds");
+  require_option(password.empty() || password_file.empty(), "outputs.mqtt.password",
+                 "both password and password_file", "at most one of them");
+  require_option(!username.empty() || (password.empty() && password_file.empty()),
+                 "outputs.mqtt.username", "''", "a user name when a password is given");
+  require_option(tls_cert_file.empty() == tls_key_file.empty(), "outputs.mqtt.tls.cert_file",
+                 "'" + tls_cert_file + "' with key_file '" + tls_key_file + "'",
+                 "both cert_file and key_file, or neither");
+  require_option(tls_cert_file.empty() || !tls_ca_file.empty(), "outputs.mqtt.tls.ca_file", "''",
+                 "a CA file when a client certificate is given");
+  // Missing files are start-up errors here, not a broker that silently never connects later.
+  auto readable = [](const std::string& f, const char* what) {
+    if (f.empty()) return;
+    std::ifstream in(f);
+    if (!in) throw FileError(f, std::string("cannot read the MQTT ") + what);
+  };
+  readable(tls_ca_file, "TLS CA file (outputs.mqtt.tls.ca_file)");
+  readable(tls_cert_file, "TLS client certificate (outputs.mqtt.tls.cert_file)");
+  readable(tls_key_file, "TLS client key (outputs.mqtt.tls.key_file)");
+  (void)resolved_password();  // throws for an unreadable or empty password file
+}
+
+std::string MqttOptions::resolved_password() const {
+  if (password_file.empty()) return password;
+  std::ifstream in(password_file);
+  std::string line;
+  if (!in || !std::getline(in, line))
+    throw FileError(password_file,
+                    "cannot read the MQTT password file (outputs.mqtt.password_file)");
+  if (!line.empty() && line.back() == '\r') line.pop_back();
+  if (line.empty())
+    throw FileError(password_file,
+                    "the MQTT password file's first line is empty (outputs.mqtt.password_file)");
+  return line;
 }
 
 void ModbusOptions::validate() const {
@@ -364,9 +397,10 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
     if (const YAML::Node m = o["mqtt"]) {
       MqttOptions mq;
       if (!m.IsNull()) {
-        r.only_keys(m, "outputs.mqtt",
-                    {"host", "port", "topic_prefix", "qos", "client_id", "keepalive_s",
-                     "reconnect_min_s", "reconnect_max_s"});
+        r.only_keys(
+            m, "outputs.mqtt",
+            {"host", "port", "topic_prefix", "qos", "client_id", "keepalive_s", "reconnect_min_s",
+             "reconnect_max_s", "username", "password", "password_file", "tls"});
         if (m["host"]) mq.host = r.text(m["host"], "outputs.mqtt.host");
         if (m["port"]) mq.port = r.integer(m["port"], "outputs.mqtt.port");
         if (m["topic_prefix"])
@@ -379,6 +413,19 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
           mq.reconnect_min_s = r.integer(m["reconnect_min_s"], "outputs.mqtt.reconnect_min_s");
         if (m["reconnect_max_s"])
           mq.reconnect_max_s = r.integer(m["reconnect_max_s"], "outputs.mqtt.reconnect_max_s");
+        if (m["username"]) mq.username = r.text(m["username"], "outputs.mqtt.username");
+        if (m["password"]) mq.password = r.text(m["password"], "outputs.mqtt.password");
+        if (m["password_file"])
+          mq.password_file = r.path(m["password_file"], "outputs.mqtt.password_file").string();
+        if (const YAML::Node t = m["tls"]) {
+          r.only_keys(t, "outputs.mqtt.tls", {"ca_file", "cert_file", "key_file"});
+          if (!t["ca_file"]) r.fail("outputs.mqtt.tls", t, "a map with ca_file (required)");
+          mq.tls_ca_file = r.path(t["ca_file"], "outputs.mqtt.tls.ca_file").string();
+          if (t["cert_file"])
+            mq.tls_cert_file = r.path(t["cert_file"], "outputs.mqtt.tls.cert_file").string();
+          if (t["key_file"])
+            mq.tls_key_file = r.path(t["key_file"], "outputs.mqtt.tls.key_file").string();
+        }
       }
       c.mqtt = mq;
     }

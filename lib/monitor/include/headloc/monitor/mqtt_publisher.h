@@ -6,11 +6,16 @@
 //   <prefix>/event   the event log's lines (state changes, faults, tracks), not retained
 //   <prefix>/metrics the metrics (metrics.h) every metrics period and on request, not retained
 //   <prefix>/online  retained "true"; the broker publishes the will "false" if the monitor dies
+//                    (a consumer trusts <prefix>/state only while <prefix>/online is "true")
 //
 // The network runs on the publisher's own thread: publish() only queues and never blocks the
 // frame loop. A lost broker is reconnected with exponential backoff
 // (reconnect_min_s doubling up to reconnect_max_s). While disconnected, events are dropped and
-// counted (memory stays bounded); the state is kept and republished on reconnection.
+// counted (memory stays bounded); the state is kept and republished on reconnection, after
+// anything libmosquitto resends from the lost connection, so the broker's retained state is always
+// the newest one. Optional TLS (CA verified, optional client certificate) and user name/password.
+// Failed connections (refused, TLS, authentication) are counted, kept in last_error() and written
+// to stderr on attempts 1, 2, 4, 8, ... (a long outage stays a few lines).
 #pragma once
 
 #include <atomic>
@@ -28,7 +33,8 @@ namespace headloc {
 class MqttPublisher {
  public:
   // Starts connecting (asynchronously: an unreachable broker is not an error, it is retried).
-  // Throws Error if the client cannot be created (bad options, out of memory).
+  // Throws OptionError/FileError for bad options or unreadable TLS or password files, Error if
+  // the client cannot be created.
   explicit MqttPublisher(MqttOptions options);
   ~MqttPublisher();
   MqttPublisher(const MqttPublisher&) = delete;
@@ -41,24 +47,38 @@ class MqttPublisher {
   // Publishes a metrics object on <prefix>/metrics; dropped and counted while disconnected.
   void publish_metrics(const std::string& json);
 
+  // True once the broker accepted the connection and the current state was queued to it.
   bool connected() const { return connected_; }
   std::uint64_t connects() const { return connects_; }  // successful connections so far
   std::uint64_t dropped_events() const { return dropped_; }
   std::uint64_t published() const { return published_; }
+  // Connection attempts that failed (refused, unreachable, TLS or authentication failure).
+  std::uint64_t connect_failures() const { return attempts_failed_; }
+  // Why the last attempt failed ("" before any failure), e.g. "refused by the broker: Connection
+  // Refused: not authorised." or "TLS: ... certificate verify failed".
+  std::string last_error() const;
   const MqttOptions& options() const { return options_; }
 
  private:
   static void on_connect(struct mosquitto* m, void* self, int rc);
   static void on_disconnect(struct mosquitto* m, void* self, int rc);
-  void publish_retained_state();
+  static void on_log(struct mosquitto* m, void* self, int level, const char* text);
+  void publish_state_locked();  // state_mutex_ held
   void publish_unretained(const char* suffix, const std::string& json);
+  void connection_failed(const std::string& why, double next_retry_s);
   void network_loop();
 
   MqttOptions options_;
   struct mosquitto* mosq_ = nullptr;
+  // Held across the read of state_json_ and its mosquitto_publish, by both threads, so the order
+  // of state messages on the wire is the order of publish_state() calls (no stale overwrite).
   std::mutex state_mutex_;
   std::string state_json_;
   std::atomic<bool> connected_{false};
+  bool connack_ok_ = false;     // network thread only: CONNACK accepted in this mosquitto_loop call
+  std::string last_log_error_;  // network thread only: libmosquitto's last error-level log line
+  mutable std::mutex error_mutex_;
+  std::string last_error_;
   std::atomic<std::uint64_t> connects_{0}, dropped_{0}, published_{0}, attempts_failed_{0};
   std::atomic<bool> stop_{false};
   std::thread thread_;

@@ -16,7 +16,23 @@ struct MqttOptions {
   int keepalive_s = 10;                        // keep-alive, seconds, [5, 3600]
   int reconnect_min_s = 1;   // first reconnect delay, seconds, [1, reconnect_max_s]
   int reconnect_max_s = 16;  // largest reconnect delay (exponential backoff), [1, 3600]
+  // Authentication: a user name, and its password given either inline or (better: a config file
+  // gets committed, a password in it leaks) as a file whose first line is the password.
+  std::string username;       // empty: no user name (then no password either)
+  std::string password;       // at most one of password and password_file
+  std::string password_file;  // the config loader resolves it relative to the config file
+  // TLS: on when tls_ca_file is set. The broker's certificate is always verified against the CA,
+  // host name included (there is no "insecure" switch). A client certificate is optional and
+  // needs its key (unencrypted PEM: nothing may wait for a pass phrase on a terminal).
+  std::string tls_ca_file;    // CA certificate(s), PEM
+  std::string tls_cert_file;  // client certificate, PEM (with tls_key_file)
+  std::string tls_key_file;   // client private key, PEM (with tls_cert_file)
+  // Throws OptionError for a bad value, FileError naming the file for a CA, certificate, key or
+  // password file that cannot be read.
   void validate() const;
+  // The password: `password`, or the first line of `password_file` (FileError if unreadable or
+  // empty). Empty when neither is set.
+  std::string resolved_password() const;
 };
 
 struct ModbusOptions {
