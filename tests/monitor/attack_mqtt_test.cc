@@ -81,8 +81,10 @@ TEST(AttackMqtt, KilledBrokerNeverBlocksPublishingAndTheNewestStateIsRetainedOnR
   Subscriber sub(port, pub.options().topic_prefix + "/#");
   ASSERT_TRUE(sub.wait_subscribed(30s));
   Message m;
-  ASSERT_TRUE(sub.wait_last("/state", "\"n\": 3", 30s, &m))
-      << "the newest state (STOP, n 3) must be the last /state message; last: " << m.payload;
+  const bool newest = sub.wait_last("/state", "\"n\": 3", 30s, &m);
+  if (!newest) sub.last_message("/state", &m);
+  ASSERT_TRUE(newest) << "the newest state (STOP, n 3) must be the last /state message; last: "
+                      << m.payload;
   // Give a stale resend every chance to arrive after it (it would come within milliseconds), then
   // check what a newcomer gets: the retained state.
   std::this_thread::sleep_for(500ms);
@@ -177,8 +179,9 @@ TEST(AttackMqtt, MonitorKeepsItsFramesFlowingWhileTheBrokerIsKilledAndRestarted)
   EXPECT_LT(gap, 1s);  // a frame deadline is 250 ms in the deploy example; this is load headroom
   // The broker retains the monitor's current state.
   EXPECT_TRUE(m.retained);
-  EXPECT_NE(m.payload.find(std::string("\"state\": \"") + to_string(states.back()) + "\""),
-            std::string::npos)
+  EXPECT_NE(
+      m.payload.find(std::string("\"state\": \"") + std::string(to_string(states.back())) + "\""),
+      std::string::npos)
       << m.payload;
 }
 

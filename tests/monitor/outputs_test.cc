@@ -265,8 +265,9 @@ TEST(MqttPublisher, BrokerLossAndReturnReconnectsWhileModbusKeepsServing) {
   // away may still be unacknowledged and is resent by libmosquitto on reconnection; the STOP
   // republished after it must be the last /state message (and what the broker retains).
   Message m;
-  ASSERT_TRUE(sub.wait_last("/state", "STOP", 30s, &m))
-      << "state republished on reconnect; last /state: " << m.payload;
+  const bool newest = sub.wait_last("/state", "STOP", 30s, &m);
+  if (!newest) sub.last_message("/state", &m);
+  ASSERT_TRUE(newest) << "state republished on reconnect; last /state: " << m.payload;
   Subscriber late(port, pub.options().topic_prefix + "/#");
   ASSERT_TRUE(late.wait_subscribed(30s));
   ASSERT_TRUE(late.wait_message("/state", "", 30s, &m));
