@@ -41,4 +41,13 @@ iso13855:
 
 outputs:
   mqtt: {host: 127.0.0.1, port: 1883, topic_prefix: plant1/cell1, qos: 1}
+  # A broker on another host: TLS (the broker's certificate is always verified, host name included)
+  # and a user whose password lives in its own file (mode 0600, not committed with this one):
+  # mqtt:
+  #   host: broker.plant1.example
+  #   port: 8883
+  #   topic_prefix: plant1/cell1
+  #   username: headloc-cell1
+  #   password_file: /etc/headloc/mqtt.password   # first line = the password
+  #   tls: {ca_file: /etc/headloc/mqtt-ca.crt, cert_file: cell1.crt, key_file: cell1.key}
   modbus: {bind_address: 127.0.0.1, port: 1502}    # the PLC's side of a loopback or 0.0.0.0
