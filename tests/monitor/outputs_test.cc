@@ -339,6 +339,31 @@ TEST(MqttTls, RightCertificateAndPasswordDeliverTheRetainedState) {
   EXPECT_EQ(pub.last_error(), "");
 }
 
+TEST(MqttTls, APasswordOnlyBrokerAcceptsTheRightUserAndRefusesAnonymous) {
+  SecureBroker b("pw_only");  // for its password file; this broker is plain TCP
+  ASSERT_TRUE(b.tls.ok) << b.tls.log;
+  const int port = free_port();
+  Broker broker(port, write_broker_config(b.dir.string(), "plain.conf", port, "", b.tls.passwd));
+  ASSERT_TRUE(broker.ready());
+  MqttOptions o = b.good_options();
+  o.port = port;
+  o.tls_ca_file = o.tls_cert_file = o.tls_key_file = "";
+  MqttPublisher anonymous(mqtt_options(port));
+  MqttPublisher pub(o);
+  pub.publish_state("{\"state\": \"SLOW\"}");
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 30s)) << pub.last_error();
+  SubscriberOptions so;
+  so.username = "headloc";
+  so.password = "s3cret";
+  Subscriber sub(port, pub.options().topic_prefix + "/#", so);
+  ASSERT_TRUE(sub.wait_subscribed(30s));
+  ASSERT_TRUE(sub.wait_message("/state", "SLOW", 30s));
+  ASSERT_TRUE(wait_for([&] { return anonymous.connect_failures() >= 1; }, 30s));
+  EXPECT_FALSE(anonymous.connected());
+  EXPECT_NE(anonymous.last_error().find("not authorised"), std::string::npos)
+      << anonymous.last_error();
+}
+
 // Publishes the state `calls` times, 1 ms apart, while the broker refuses the publisher; the
 // slowest call. The frame loop calls publish_state(): it must never wait for the network.
 std::chrono::nanoseconds worst_publish_while_refused(MqttPublisher& pub, int calls) {
