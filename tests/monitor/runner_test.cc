@@ -7,7 +7,10 @@
 #include <atomic>
 #include <filesystem>
 #include <fstream>
+#include <stdexcept>
+#include <string>
 #include <thread>
+#include <vector>
 
 #include "headloc/core/rig.h"
 #include "headloc/monitor/runner.h"
@@ -145,6 +148,156 @@ TEST(RunMonitor, TheWatchdogSetsFaultWhileThePipelineIsStuck) {
   std::ifstream in(events_file);
   std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   EXPECT_NE(all.find("\"code\": \"watchdog\""), std::string::npos) << all;
+  std::filesystem::remove(events_file);
+}
+
+std::string read_text(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+bool has_fault(const MonitorStep& s, FaultCode code) {
+  for (const Fault& f : s.faults)
+    if (f.code == code) return true;
+  return false;
+}
+
+// processing_overrun covers the whole step, not only the time the pipeline reports: a pipeline
+// that reports 0 ms but takes 80 ms overruns that frame; outputs (here the step hook) that take
+// 80 ms make the next step carry the overrun.
+TEST(RunMonitor, ProcessingOverrunCoversPerceptionTheStepAndTheOutputs) {
+  MonitorConfig c = test_config();
+  c.faults.max_processing_ms = 50;
+  c.faults.watchdog_ms = 1000;
+  c.faults.frame_deadline_ms = 1000;
+  Monitor monitor(c, test_rig(), std::nullopt);
+  NoiseSource source(20, 2ms, ReadStatus::kEnd);
+  SlowPerception perception;
+  perception.stall_on = 5;  // reports time_ms 0 (a default result)
+  perception.stall = 80ms;
+  RunOptions ro;
+  ro.lossless = true;
+  std::vector<std::pair<std::string, bool>> overrun;  // frame, processing_overrun
+  ro.on_step = [&](const MonitorStep& step, const StereoFrame* frame) {
+    if (!frame) return;
+    overrun.emplace_back(step.frame, has_fault(step, FaultCode::kProcessingOverrun));
+    if (step.frame == "10") std::this_thread::sleep_for(80ms);  // slow outputs
+  };
+  run_monitor(monitor, source, perception, {}, ro);
+  ASSERT_EQ(overrun.size(), 20u);
+  for (const auto& [name, fault] : overrun) {
+    const bool expected = name == "5" || name == "11";
+    EXPECT_EQ(fault, expected) << "frame " << name;
+  }
+}
+
+// Register 5 shows the real "waiting for reset"; the start-up FAULT lasts the hold time; every
+// reset request is in the event log, refused or accepted, with the reason.
+TEST(RunMonitor, ModbusShowsWaitingForResetAndEveryResetIsLoggedWithItsReason) {
+  MonitorConfig c = test_config();
+  c.state_machine.restart_interlock = true;
+  c.state_machine.hold_time_s = 0.2;
+  Monitor monitor(c, test_rig(), std::nullopt);
+  NoiseSource source(NoiseSource::kEndless, 5ms);
+  SlowPerception perception;
+  ModbusOptions mo;
+  mo.port = 0;
+  ModbusServer modbus(mo);
+  const std::filesystem::path events_file =
+      std::filesystem::temp_directory_path() / ("headloc_reset_" + std::to_string(::getpid()));
+  std::filesystem::remove(events_file);
+  EventLog events(events_file);
+  MonitorOutputs out;
+  out.modbus = &modbus;
+  out.events = &events;
+  std::atomic<bool> stop{false};
+  RunOptions ro;
+  ro.stop = &stop;
+  modbus_t* ctx = modbus_new_tcp("127.0.0.1", modbus.port());
+  ASSERT_EQ(modbus_connect(ctx), 0);
+  struct Seen {
+    SafetyState state;
+    double t;
+    int reg_state, reg_waiting;
+  };
+  std::vector<Seen> seen;
+  ro.on_step = [&](const MonitorStep& step, const StereoFrame*) {
+    std::uint16_t regs[6] = {};
+    const bool ok = modbus_read_registers(ctx, 0, 6, regs) == 6;
+    seen.push_back({step.state, step.t_s, ok ? regs[modbus_map::kState] : -1,
+                    ok ? regs[modbus_map::kAwaitingReset] : -1});
+    if (seen.size() == 2) monitor.request_reset();  // during the start-up FAULT: refused
+    if (step.state == SafetyState::kStop && seen.size() > 2 &&
+        seen[seen.size() - 2].state == SafetyState::kStop)
+      monitor.request_reset();  // waiting for it: accepted
+    if (step.state == SafetyState::kClear || seen.size() > 2000) stop = true;
+  };
+  run_monitor(monitor, source, perception, out, ro);
+  modbus_close(ctx);
+  modbus_free(ctx);
+  ASSERT_GE(seen.size(), 3u);
+  EXPECT_EQ(seen.back().state, SafetyState::kClear);
+  bool waiting_shown = false;
+  for (const Seen& s : seen) {
+    EXPECT_EQ(s.reg_state, static_cast<int>(s.state));
+    // The start-up FAULT is held for the hold time (it used to be left at the first frame).
+    if (s.t - seen.front().t < c.state_machine.hold_time_s - 1e-9) {
+      EXPECT_EQ(s.state, SafetyState::kFault) << "at " << s.t - seen.front().t << " s";
+    }
+    EXPECT_EQ(s.reg_waiting, s.state == SafetyState::kStop ? 1 : 0) << s.state;
+    waiting_shown = waiting_shown || s.reg_waiting == 1;
+  }
+  EXPECT_TRUE(waiting_shown) << "register 5 showed the wait for the reset";
+  const std::string ev = read_text(events_file);
+  EXPECT_NE(ev.find("\"accepted\": false, \"reason\": \"refused: "), std::string::npos) << ev;
+  EXPECT_NE(ev.find("\"accepted\": true, \"reason\": \"accepted: "), std::string::npos) << ev;
+  std::filesystem::remove(events_file);
+}
+
+// An exception from an output (here the step hook) reaches the one handler: FAULT on Modbus, the
+// event "fatal" with the message, and the exception rethrown for the program's exit code.
+TEST(RunMonitor, AnExceptionFromAnOutputPublishesFaultLogsItAndIsRethrown) {
+  Monitor monitor(test_config(), test_rig(), std::nullopt);
+  NoiseSource source(NoiseSource::kEndless, 5ms);
+  SlowPerception perception;
+  ModbusOptions mo;
+  mo.port = 0;
+  ModbusServer modbus(mo);
+  const std::filesystem::path events_file =
+      std::filesystem::temp_directory_path() / ("headloc_fatal_" + std::to_string(::getpid()));
+  std::filesystem::remove(events_file);
+  EventLog events(events_file);
+  MonitorOutputs out;
+  out.modbus = &modbus;
+  out.events = &events;
+  RunOptions ro;
+  ro.max_frames = 100;  // a bound
+  SafetyState before = SafetyState::kFault;
+  ro.on_step = [&](const MonitorStep& step, const StereoFrame*) {
+    before = step.state;
+    if (step.index == 5) throw std::runtime_error("output hook failed");
+  };
+  EXPECT_THROW(
+      {
+        try {
+          run_monitor(monitor, source, perception, out, ro);
+        } catch (const std::runtime_error& e) {
+          EXPECT_STREQ(e.what(), "output hook failed");
+          throw;
+        }
+      },
+      std::runtime_error);
+  EXPECT_EQ(before, SafetyState::kClear);
+  modbus_t* ctx = modbus_new_tcp("127.0.0.1", modbus.port());
+  ASSERT_EQ(modbus_connect(ctx), 0);
+  std::uint16_t reg = 0;
+  EXPECT_EQ(modbus_read_registers(ctx, modbus_map::kState, 1, &reg), 1);
+  EXPECT_EQ(reg, 4) << "FAULT for the PLC";
+  modbus_close(ctx);
+  modbus_free(ctx);
+  const std::string ev = read_text(events_file);
+  EXPECT_NE(ev.find("\"event\": \"fatal\", \"error\": \"output hook failed\""), std::string::npos)
+      << ev;
   std::filesystem::remove(events_file);
 }
 

@@ -106,6 +106,57 @@ TEST(SafetyStateMachine, FaultCommandsAsStopAndSaysWhy) {
   EXPECT_EQ(m.state(), SafetyState::kClear);  // no interlock
 }
 
+// The start state FAULT counts as seen at the first update: it is left only after hold_time_s of
+// fault-free frames (it used to be left at the very first frame, whatever the hold time).
+TEST(SafetyStateMachine, TheInitialFaultIsLeftOnlyAfterTheHoldTime) {
+  SafetyStateMachine m({.hold_time_s = 0.5, .restart_interlock = false});
+  const double t0 = 10.0;  // the monitor's clock need not start at 0
+  for (double t = t0; t < t0 + 0.5 - 1e-9; t += kDt) {
+    m.update(t, SafetyState::kClear, kNoFaults, "");
+    EXPECT_EQ(m.state(), SafetyState::kFault) << "at " << t - t0 << " s";
+  }
+  const auto tr = m.update(t0 + 0.5, SafetyState::kClear, kNoFaults, "");
+  ASSERT_TRUE(tr);
+  EXPECT_EQ(tr->to, SafetyState::kClear);
+}
+
+// With the interlock, start-up needs a reset too, and only once the hold time has passed: a reset
+// during the start-up FAULT is refused (and not remembered).
+TEST(SafetyStateMachine, WithTheInterlockTheStartUpResetIsAcceptedOnlyAfterTheHoldTime) {
+  SafetyStateMachine m({.hold_time_s = 0.5, .restart_interlock = true});
+  m.request_reset();
+  m.update(0.0, SafetyState::kClear, kNoFaults, "");
+  EXPECT_EQ(m.state(), SafetyState::kFault);
+  EXPECT_EQ(m.last_reset_accepted(), std::optional<bool>(false));
+  EXPECT_FALSE(m.awaiting_reset());
+  m.update(0.49, SafetyState::kClear, kNoFaults, "");
+  EXPECT_EQ(m.state(), SafetyState::kFault);
+  m.update(0.5, SafetyState::kClear, kNoFaults, "");
+  EXPECT_EQ(m.state(), SafetyState::kStop);
+  EXPECT_TRUE(m.awaiting_reset());
+  m.request_reset();
+  m.update(0.55, SafetyState::kClear, kNoFaults, "");
+  EXPECT_EQ(m.state(), SafetyState::kClear);
+  EXPECT_EQ(m.last_reset_accepted(), std::optional<bool>(true));
+}
+
+// "Waiting for reset" (Modbus register 5) is true only while a reset is all that is missing: not
+// while a stop demand or a fault is present, nor during the hold time.
+TEST(SafetyStateMachine, AwaitingResetOnlyWhileTheResetIsAllThatIsMissing) {
+  SafetyStateMachine m({.hold_time_s = 0.5, .restart_interlock = true}, SafetyState::kClear);
+  m.update(0.0, SafetyState::kStop, kNoFaults, "in danger");
+  EXPECT_FALSE(m.awaiting_reset());
+  m.update(0.6, SafetyState::kClear, kNoFaults, "");
+  EXPECT_TRUE(m.awaiting_reset());
+  m.update(0.7, SafetyState::kStop, kNoFaults, "in danger again");  // same level: no transition
+  EXPECT_EQ(m.state(), SafetyState::kStop);
+  EXPECT_FALSE(m.awaiting_reset()) << "a stop demand is present: a reset would be refused";
+  m.update(0.8, SafetyState::kClear, kNoFaults, "");
+  EXPECT_FALSE(m.awaiting_reset()) << "the hold time has not passed since the stop demand";
+  m.update(1.2, SafetyState::kClear, kNoFaults, "");
+  EXPECT_TRUE(m.awaiting_reset());
+}
+
 // Property test: over random distance and fault sequences, the state is never less strict than
 // the demand, a stricter demand is entered in the same update, and the state only steps down
 // after the hold time.

@@ -32,6 +32,12 @@ class OptionError : public Error {
   using Error::Error;
 };
 
+// An output (log file, network output) that failed during the run; FAULT was published first.
+class OutputError : public Error {
+ public:
+  using Error::Error;
+};
+
 // Throws OptionError("<field> = <value>: <expected>") unless ok.
 void require_option(bool ok, const std::string& field, const std::string& value,
                     const std::string& expected);
