@@ -93,9 +93,16 @@ JsonLinesFile::~JsonLinesFile() {
 }
 
 void JsonLinesFile::write(const std::string& json_object) {
-  std::fputs(json_object.c_str(), file_);
-  std::fputc('\n', file_);
-  std::fflush(file_);
+  // A line that did not reach the file is a fault, never ignored: a full disk (or /dev/full) shows
+  // at the flush at the latest. The stream stays in error, so every later write throws too.
+  errno = 0;
+  const bool ok = std::fputs(json_object.c_str(), file_) >= 0 && std::fputc('\n', file_) != EOF &&
+                  std::fflush(file_) == 0 && !std::ferror(file_);
+  if (!ok) {
+    const int e = errno;
+    throw OutputError(path_.string() + ": cannot be written (line " + std::to_string(lines_ + 1) +
+                      "): " + (e ? std::strerror(e) : "write error"));
+  }
   ++lines_;
 }
 
@@ -131,7 +138,9 @@ void EventLog::log_step(const MonitorStep& step) {
   for (const std::uint64_t id : step.tracks_died)
     log(step.t_s, "track", frame + ", \"id\": " + std::to_string(id) + ", \"action\": \"died\"");
   if (step.reset_accepted)
-    log(step.t_s, "reset", frame + ", \"accepted\": " + (*step.reset_accepted ? "true" : "false"));
+    log(step.t_s, "reset",
+        frame + ", \"accepted\": " + (*step.reset_accepted ? "true" : "false") +
+            ", \"reason\": " + json_string(step.reset_reason));
   if (step.transition)
     log(step.t_s, "state",
         frame + ", \"from\": " + json_string(std::string(to_string(step.transition->from))) +

@@ -25,12 +25,22 @@ Monitor::Monitor(const MonitorConfig& config, const Rig& rig,
 }
 
 SearchPlan Monitor::plan_search(double t_s) const {
-  return headloc::plan_search(tracker_, t_s - last_tracker_t_s_, index_, rig_.P1, rig_.image_size,
+  std::uint64_t index = 0;
+  {
+    std::lock_guard<std::mutex> lock(machine_mutex_);
+    index = index_;
+  }
+  return headloc::plan_search(tracker_, t_s - last_tracker_t_s_, index, rig_.P1, rig_.image_size,
                               config_.roi);
 }
 
 MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perception,
                           const std::string& perception_error, std::int64_t now_ns, double t_s) {
+  return decide(assess(frame, perception, perception_error, now_ns, t_s));
+}
+
+MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* perception,
+                            const std::string& perception_error, std::int64_t now_ns, double t_s) {
   Stopwatch watch;
   MonitorStep out;
   out.frame = frame.name;
@@ -134,8 +144,9 @@ MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perc
       reason = os.str();
     }
   }
+  out.zone_reason = reason;
   out.monitor_ms = watch.elapsed_ms();
-  return finish(std::move(out), reason);
+  return out;
 }
 
 MonitorStep Monitor::step_without_frame(const std::vector<Fault>& faults, double t_s,
@@ -144,16 +155,30 @@ MonitorStep Monitor::step_without_frame(const std::vector<Fault>& faults, double
   out.frame = name;
   out.t_s = t_s;
   out.faults = faults;
-  return finish(std::move(out), "");
+  return decide(std::move(out));
 }
 
-MonitorStep Monitor::finish(MonitorStep out, const std::string& reason) {
+MonitorStep Monitor::decide(MonitorStep out) {
+  std::lock_guard<std::mutex> lock(machine_mutex_);
   out.index = index_++;
-  out.transition = machine_.update(out.t_s, out.zone_demand, out.faults,
-                                   reason.empty() ? "no person in any zone" : reason);
+  out.transition =
+      machine_.update(out.t_s, out.zone_demand, out.faults,
+                      out.zone_reason.empty() ? "no person in any zone" : out.zone_reason);
   out.reset_accepted = machine_.last_reset_accepted();
+  out.reset_reason = machine_.last_reset_reason();
+  out.awaiting_reset = machine_.awaiting_reset();
   out.state = machine_.state();
   return out;
+}
+
+void Monitor::request_reset() {
+  std::lock_guard<std::mutex> lock(machine_mutex_);
+  machine_.request_reset();
+}
+
+SafetyState Monitor::state() const {
+  std::lock_guard<std::mutex> lock(machine_mutex_);
+  return machine_.state();
 }
 
 }  // namespace headloc

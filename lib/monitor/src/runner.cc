@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <chrono>
 #include <condition_variable>
+#include <exception>
+#include <functional>
 #include <limits>
 #include <mutex>
 #include <thread>
@@ -154,6 +156,43 @@ void sleep_unless(const std::atomic<bool>& stop, double seconds) {
                                   std::chrono::duration_cast<Clock::duration>(end - Clock::now())));
 }
 
+// The first exception of the capture or the watchdog thread, for the processing thread to rethrow
+// into the run loop's one handler (an exception escaping a thread would call std::terminate).
+class ThreadError {
+ public:
+  void set(std::exception_ptr e) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!error_) error_ = std::move(e);
+    failed_ = true;
+  }
+  void rethrow_if_set() {
+    if (!failed_) return;
+    std::lock_guard<std::mutex> lock(mutex_);
+    std::rethrow_exception(error_);
+  }
+
+ private:
+  std::mutex mutex_;
+  std::exception_ptr error_;
+  std::atomic<bool> failed_{false};
+};
+
+std::string what_of(const std::exception_ptr& e) {
+  try {
+    std::rethrow_exception(e);
+  } catch (const std::exception& x) {
+    return x.what();
+  } catch (...) {
+    return "unknown exception";
+  }
+}
+
+std::string ms_text(double ms) { return json_number(ms, 1) + " ms"; }
+
+bool has_fault(const std::vector<Fault>& faults, FaultCode code) {
+  return std::any_of(faults.begin(), faults.end(), [&](const Fault& f) { return f.code == code; });
+}
+
 }  // namespace
 
 RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPipeline& perception,
@@ -166,144 +205,23 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
       std::chrono::milliseconds(static_cast<long>(std::ceil(fault_options.frame_deadline_ms)));
   std::atomic<bool> stop_capture{false};
   Mailbox mailbox(options.lossless);
-  std::mutex log_mutex;  // the event log is shared with the watchdog
+  // One step of the state machine and its outputs at a time: the processing thread's and the
+  // watchdog's steps reach the outputs in the order the machine made them. Lock order: step_mutex,
+  // then log_mutex.
+  std::timed_mutex step_mutex;
+  std::mutex log_mutex;  // the event log: steps write it under step_mutex, other events alone
   RunMetrics own_metrics;
   RunMetrics& metrics = out.metrics ? *out.metrics : own_metrics;
   SourceWatch watch_source;
-  watch_source.set_stats(first_source.stats());
+  ThreadError thread_error;
 
-  auto log_event = [&](double t, const std::string& event, const std::string& fields) {
-    std::lock_guard<std::mutex> lock(log_mutex);
-    if (out.events) out.events->log(t, event, fields);
-    if (out.mqtt)
-      out.mqtt->publish_event("{\"t\": " + json_number(t) + ", \"event\": " + json_string(event) +
-                              (fields.empty() ? "" : ", " + fields) + "}");
-  };
-  log_event(0, "start",
-            "\"source\": " + json_string(first_source.describe()) +
-                ", \"pipeline\": " + json_string(perception.describe()));
-
-  // Capture thread: it alone calls the source (and replaces it after a loss).
-  std::thread capture([&] {
-    FrameSource* source = &first_source;
-    std::unique_ptr<FrameSource> reopened;
-    SourceStats retired;         // statistics of the sources closed before
-    bool source_closed = false;  // source is closed (its stats are in retired)
-    // Backoff state across losses: a camera that reopens and fails again at once keeps backing
-    // off; only kGoodFrames frames in a row since the last recovery start it from the minimum.
-    constexpr std::uint64_t kGoodFrames = 30;
-    double next_delay = options.reopen_min_s;
-    std::uint64_t good_frames = 0;
-    while (!stop_capture) {
-      FrameRead r;
-      try {
-        r = source->read(std::chrono::milliseconds(100));
-      } catch (const std::exception& e) {
-        r.status = ReadStatus::kLost;
-        r.message = e.what();
-      }
-      watch_source.set_stats(retired + source->stats());
-      if (r.status == ReadStatus::kTimeout) continue;
-      if (r.status == ReadStatus::kFrame && ++good_frames >= kGoodFrames)
-        next_delay = options.reopen_min_s;
-      if (r.status == ReadStatus::kFrame && out.recorder) {
-        try {
-          out.recorder->write(r.frame);
-        } catch (const std::exception&) {
-          // A full disk must not stop the monitor; the recording simply ends.
-        }
-      }
-      const bool lost = r.status == ReadStatus::kLost;
-      const bool last = r.status == ReadStatus::kEnd || (lost && !options.reopen_source);
-      if (lost) watch_source.lost(r.message);
-      if (!mailbox.put(std::move(r), stop_capture) || last) break;
-      if (!lost) continue;
-      // Close the lost source first: a V4L2 device node is given back to a replugged camera only
-      // once nobody holds it. Then reopen with backoff until it is back or the run stops.
-      retired = retired + source->stats();
-      source->close();
-      source_closed = true;
-      const auto lost_at = Clock::now();
-      double delay = next_delay;
-      for (std::uint64_t attempt = 1; !stop_capture; ++attempt) {
-        sleep_unless(stop_capture, delay);
-        if (stop_capture) break;
-        try {
-          std::unique_ptr<FrameSource> fresh = options.reopen_source();
-          reopened = std::move(fresh);  // destroys the previous reopened source (closed)
-          source = reopened.get();
-          source_closed = false;
-          watch_source.set_stats(retired + source->stats());
-          watch_source.recovered();
-          next_delay = std::min(2 * delay, options.reopen_max_s);
-          good_frames = 0;
-          watch_source.event(
-              "camera_recovered",
-              "\"attempts\": " + std::to_string(attempt) + ", \"after_s\": " +
-                  json_number(std::chrono::duration<double>(Clock::now() - lost_at).count(), 2) +
-                  ", \"source\": " + json_string(source->describe()));
-          break;
-        } catch (const std::exception& e) {
-          watch_source.reopen_failed();
-          delay = std::min(2 * delay, options.reopen_max_s);
-          if ((attempt & (attempt - 1)) == 0)  // 1, 2, 4, 8, ...: bounded log for long outages
-            watch_source.event("camera_reopen_failed",
-                               "\"attempt\": " + std::to_string(attempt) +
-                                   ", \"error\": " + json_string(e.what()) +
-                                   ", \"next_retry_s\": " + json_number(delay, 2));
-        }
-      }
-    }
-    watch_source.set_stats(source_closed ? retired : retired + source->stats());
-  });
-
-  // Watchdog thread: the pipeline must report within watchdog_ms.
-  std::atomic<std::int64_t> last_kick_ns{steady_now_ns()};
-  std::mutex watchdog_mutex;
-  std::condition_variable watchdog_wake;
-  bool stop_watchdog = false;
-  std::atomic<std::uint64_t> trips{0};
-  std::thread watchdog([&] {
-    const auto limit_ns = static_cast<std::int64_t>(fault_options.watchdog_ms * 1e6);
-    const auto period = std::chrono::microseconds(
-        std::max<long>(1000, static_cast<long>(fault_options.watchdog_ms * 250)));
-    bool tripped = false;
-    while (true) {
-      {
-        std::unique_lock<std::mutex> lock(watchdog_mutex);
-        if (watchdog_wake.wait_for(lock, period, [&] { return stop_watchdog; })) break;
-      }
-      const std::int64_t silent = steady_now_ns() - last_kick_ns.load();
-      if (silent > limit_ns && !tripped) {
-        tripped = true;
-        ++trips;
-        metrics.set_watchdog_trips(trips);
-        const auto bit = static_cast<std::uint32_t>(FaultCode::kWatchdog);
-        if (out.modbus) out.modbus->force_fault(bit);
-        if (out.mqtt)
-          out.mqtt->publish_state(
-              "{\"state\": \"FAULT\", \"nearest_m\": null, \"faults\": "
-              "[\"watchdog\"], \"frame\": \"\", \"t\": null}");
-        log_event(std::numeric_limits<double>::quiet_NaN(), "fault",  // t: null (other thread)
-                  "\"code\": \"watchdog\", \"detail\": \"pipeline silent for " +
-                      std::to_string(silent / 1000000) + " ms\", \"active\": true");
-      } else if (silent <= limit_ns) {
-        tripped = false;
-      }
-    }
-  });
-
-  LatencyHistogram processing_ms, response_ms;  // since start, constant memory
-  std::vector<double> period_processing;
-  std::uint64_t period_frames = 0;
-  double last_t = 0;
-  double next_metrics_t = options.metrics_period_s;
   const auto start = Clock::now();
-  bool recording_clock = false;  // the last frame carried its recording time (a replay)
+  std::atomic<double> last_t{0};             // the monitor time of the latest step
+  std::atomic<bool> recording_clock{false};  // the last frame carried its recording time (a replay)
   auto monitor_time = [&](const StereoFrame* f) {
     if (f && f->recording_time_s) return *f->recording_time_s;
     if (f) return std::chrono::duration<double>(Clock::now() - start).count();
-    return last_t;
+    return last_t.load();
   };
   // Monitor time of a step without a frame, deadline_s after the last step. Live, it is never
   // behind the clock: the waits take longer than their deadline, and a lagging clock would make
@@ -314,19 +232,47 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     return std::max(t, std::chrono::duration<double>(Clock::now() - start).count());
   };
 
-  auto publish = [&](const MonitorStep& step, const StereoFrame* frame) {
-    if (out.modbus) {
-      ModbusSnapshot snap;
-      snap.state = step.state;
-      snap.nearest_m = step.nearest_m;
-      snap.faults = fault_bits(step.faults);
-      snap.awaiting_reset = false;
-      snap.people = static_cast<int>(step.people.size());
-      out.modbus->update(snap);
+  auto log_event = [&](double t, const std::string& event, const std::string& fields) {
+    std::lock_guard<std::mutex> lock(log_mutex);
+    if (out.events) out.events->log(t, event, fields);
+    if (out.mqtt)
+      out.mqtt->publish_event("{\"t\": " + json_number(t) + ", \"event\": " + json_string(event) +
+                              (fields.empty() ? "" : ", " + fields) + "}");
+  };
+
+  // What the watchdog shares with the processing thread.
+  std::atomic<std::int64_t> last_kick_ns{steady_now_ns()};  // the last processing step's outputs
+  std::atomic<std::uint64_t> trips{0};
+  std::mutex latch_mutex;
+  std::optional<Fault> watchdog_latch;  // a trip no processing step has carried yet
+  std::mutex name_mutex;
+  std::string in_process;  // the frame inside the pipeline now (for the watchdog's step)
+
+  // The outputs of one step, with step_mutex held. A processing step decided before a watchdog
+  // trip that came meanwhile does not overwrite the FAULT the watchdog published without the lock
+  // (its network outputs are skipped; the next step carries the trip). The watchdog's own step
+  // leaves the Modbus heartbeat alone (it counts processed frames) and does not kick the watchdog.
+  auto publish = [&](const MonitorStep& step, const StereoFrame* frame,
+                     std::uint64_t trips_at_decide, bool from_watchdog) {
+    const auto superseded = [&] {
+      return !from_watchdog && trips != trips_at_decide && step.state != SafetyState::kFault;
+    };
+    if (out.modbus && !superseded()) {
+      if (from_watchdog) {
+        out.modbus->force_fault(fault_bits(step.faults));
+      } else {
+        ModbusSnapshot snap;
+        snap.state = step.state;
+        snap.nearest_m = step.nearest_m;
+        snap.faults = fault_bits(step.faults);
+        snap.awaiting_reset = step.awaiting_reset;
+        snap.people = static_cast<int>(step.people.size());
+        out.modbus->update(snap);
+      }
     }
-    if (out.mqtt && (step.transition || step.index == 0))
+    if (out.mqtt && (step.transition || step.index == 0) && !superseded())
       out.mqtt->publish_state(mqtt_state_json(step));
-    if (frame && out.status_log) out.status_log->write(status_line(step));
+    if ((frame || from_watchdog) && out.status_log) out.status_log->write(status_line(step));
     {
       std::lock_guard<std::mutex> lock(log_mutex);
       if (out.events) out.events->log_step(step);
@@ -339,16 +285,93 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
           ", \"to\": " + json_string(std::string(to_string(step.transition->to))) +
           ", \"reason\": " + json_string(step.transition->reason) + "}");
     if (step.transition) ++summary.state_changes;
-    last_kick_ns = steady_now_ns();
+    if (!from_watchdog) last_kick_ns = steady_now_ns();
     if (options.on_step) options.on_step(step, frame);
   };
+
+  // The processing thread's steps: the run loop's own faults (a watchdog trip not carried yet, an
+  // overrun of the previous step with its outputs) join the step, then the one state machine
+  // decides it and the outputs get it, all under step_mutex.
+  std::optional<Fault> pending_overrun;
+  auto decide_and_publish = [&](MonitorStep step, const StereoFrame* frame) {
+    std::unique_lock<std::timed_mutex> lock(step_mutex);
+    // Read before the latch (the watchdog latches before it counts the trip): a trip this step
+    // does not carry makes it superseded.
+    const std::uint64_t trips_at_decide = trips;
+    {
+      std::lock_guard<std::mutex> latch(latch_mutex);
+      if (watchdog_latch) step.faults.push_back(*std::exchange(watchdog_latch, std::nullopt));
+    }
+    if (pending_overrun && !has_fault(step.faults, FaultCode::kProcessingOverrun))
+      step.faults.push_back(*pending_overrun);
+    pending_overrun.reset();
+    // Live, the step counts when it is decided: after a pipeline that hung, the hold time starts
+    // when it is back, not when the frame went in.
+    if (!recording_clock) step.t_s = std::max(step.t_s, frameless_time(0));
+    step = monitor.decide(std::move(step));
+    last_t = step.t_s;
+    publish(step, frame, trips_at_decide, false);
+    return step;
+  };
+
+  // The one handler: whatever escapes the run loop (an output that cannot be written, a failing
+  // hook, an error of the capture or the watchdog thread) makes a FAULT step (run_error) that goes
+  // to every output that still works, and the event "fatal"; the caller then rethrows. It waits
+  // for the step lock only boundedly: the logs are left alone while another thread holds it.
+  auto publish_fatal = [&](const std::exception_ptr& error) {
+    const std::string what = what_of(error);
+    std::unique_lock<std::timed_mutex> lock(step_mutex, std::defer_lock);
+    const bool locked = lock.try_lock_for(std::chrono::seconds(1));
+    std::optional<MonitorStep> step;
+    try {
+      step = monitor.step_without_frame({{FaultCode::kRunError, what}}, frameless_time(0), "");
+    } catch (...) {
+    }
+    const std::uint32_t bits =
+        step ? fault_bits(step->faults) : static_cast<std::uint32_t>(FaultCode::kRunError);
+    const double t = step ? step->t_s : last_t.load();
+    const std::string fatal = "\"error\": " + json_string(what);
+    try {
+      if (out.modbus) out.modbus->force_fault(bits);
+    } catch (...) {
+    }
+    try {
+      if (out.mqtt) {
+        out.mqtt->publish_state(step ? mqtt_state_json(*step)
+                                     : "{\"state\": \"FAULT\", \"nearest_m\": null, \"faults\": "
+                                       "[\"run_error\"], \"frame\": \"\", \"t\": null}");
+        out.mqtt->publish_event("{\"t\": " + json_number(t) + ", \"event\": \"fatal\", " + fatal +
+                                "}");
+      }
+    } catch (...) {
+    }
+    if (!locked) return;
+    try {
+      if (out.status_log && step) out.status_log->write(status_line(*step));
+    } catch (...) {
+    }
+    std::lock_guard<std::mutex> log_lock(log_mutex);
+    try {
+      if (out.events && step) out.events->log_step(*step);
+    } catch (...) {
+    }
+    try {
+      if (out.events) out.events->log(t, "fatal", fatal);
+    } catch (...) {
+    }
+  };
+
+  LatencyHistogram processing_ms, response_ms;  // since start, constant memory
+  LatencyHistogram period_processing;           // this metrics period, constant memory
+  std::uint64_t period_frames = 0;
+  double next_metrics_t = options.metrics_period_s;
 
   // The metrics event (periodic, or requested): the legacy period fields, then the snapshot.
   auto log_metrics = [&](double t, bool requested) {
     metrics.set_drops(mailbox.overwritten(), watch_source.stats(), summary.timeouts);
     metrics.set_camera(watch_source.health());
     const MetricsSnapshot m = metrics.snapshot();
-    const LatencyStats s = latency_stats(period_processing);
+    const LatencyStats s = period_processing.stats();
     const std::string fields = std::string("\"requested\": ") + (requested ? "true" : "false") +
                                ", \"period_frames\": " + std::to_string(period_frames) +
                                ", \"processing_median_ms\": " + json_number(s.median_ms, 2) +
@@ -358,6 +381,11 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
                                ", " + metrics_json_fields(m);
     log_event(t, "metrics", fields);
     if (out.mqtt) out.mqtt->publish_metrics(metrics_json(m));
+  };
+  auto end_metrics_period = [&](double t) {
+    period_processing = LatencyHistogram();
+    period_frames = 0;
+    next_metrics_t = t + options.metrics_period_s;
   };
 
   // A step without a frame still updates the metrics (camera health, drops), the periodic
@@ -369,12 +397,31 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     if (out.view && out.view->wants_frames()) out.view->submit(step, cv::Mat(), false, 0.0);
     if (last_t >= next_metrics_t) {
       log_metrics(last_t, false);
-      period_processing.clear();
-      period_frames = 0;
-      next_metrics_t = last_t + options.metrics_period_s;
+      end_metrics_period(last_t);
     }
   };
+  // A step without a frame, decided and published; its outputs may overrun too (the next step
+  // says so).
+  auto frameless_step = [&](const std::vector<Fault>& faults) {
+    const Stopwatch watch;
+    MonitorStep frameless;
+    frameless.t_s = last_t;
+    frameless.faults = faults;
+    const MonitorStep step = decide_and_publish(std::move(frameless), nullptr);
+    frameless_outputs(step);
+    const double ms = watch.elapsed_ms();
+    if (ms > fault_options.max_processing_ms &&
+        !has_fault(step.faults, FaultCode::kProcessingOverrun))
+      pending_overrun =
+          Fault{FaultCode::kProcessingOverrun, "a step without a frame: outputs " + ms_text(ms) +
+                                                   " > max_processing_ms " +
+                                                   json_number(fault_options.max_processing_ms, 1)};
+  };
 
+  std::thread capture, watchdog;
+  std::mutex watchdog_mutex;
+  std::condition_variable watchdog_wake;
+  bool stop_watchdog = false;
   // Whatever ends the loop (an exception included), the capture and watchdog threads are stopped
   // and joined before they go out of scope.
   bool threads_joined = false;
@@ -383,135 +430,317 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     threads_joined = true;
     stop_capture = true;
     mailbox.close();
-    capture.join();
+    if (capture.joinable()) capture.join();
     {
       std::lock_guard<std::mutex> lock(watchdog_mutex);
       stop_watchdog = true;
     }
     watchdog_wake.notify_all();
-    watchdog.join();
+    if (watchdog.joinable()) watchdog.join();
   };
   struct JoinOnExit {
     std::function<void()> join;
     ~JoinOnExit() { join(); }
   } join_on_exit{join_threads};
 
-  while (true) {
-    if (options.stop && *options.stop) {
-      summary.end_reason = "stopped";
-      break;
-    }
-    if (options.max_frames && summary.frames >= options.max_frames) {
-      summary.end_reason = "frame limit";
-      break;
-    }
-    for (const auto& [event, fields] : watch_source.take_events()) log_event(last_t, event, fields);
-    if (options.metrics_request && options.metrics_request->exchange(false))
-      log_metrics(last_t, true);
-    if (out.modbus && out.modbus->take_reset_request()) monitor.request_reset();
-    std::optional<FrameRead> item = mailbox.take(deadline);
-    if (!item) {
-      ++summary.timeouts;
-      last_t = frameless_time(fault_options.frame_deadline_ms / 1000.0);
-      const CameraHealth camera = watch_source.health();
-      const Fault fault =
-          camera.lost ? Fault{FaultCode::kCameraLost, camera.reason + " (reopening, " +
-                                                          std::to_string(camera.reopen_failures) +
-                                                          " failed attempts)"}
-                      : Fault{FaultCode::kFrameStale,
-                              "no frame for " + std::to_string(deadline.count()) + " ms"};
-      const MonitorStep step = monitor.step_without_frame({fault}, last_t, "");
-      publish(step, nullptr);
-      frameless_outputs(step);
-      continue;
-    }
-    if (item->status == ReadStatus::kEnd) {
-      summary.end_reason = "end of replay";
-      break;
-    }
-    if (item->status == ReadStatus::kLost) {
-      ++summary.camera_losses;
-      last_t = frameless_time(0);
-      log_event(last_t, "camera_lost",
-                "\"reason\": " + json_string(item->message) +
-                    ", \"reopen\": " + (options.reopen_source ? "true" : "false"));
-      const MonitorStep step =
-          monitor.step_without_frame({{FaultCode::kCameraLost, item->message}}, last_t, "");
-      publish(step, nullptr);
-      frameless_outputs(step);
-      if (options.reopen_source) continue;
-      summary.camera_lost = true;
-      summary.end_reason = "camera lost: " + item->message;
-      break;
-    }
-    const StereoFrame& frame = item->frame;
-    Stopwatch watch;
-    FrameTiming timing;
-    timing.capture_to_processing_ms = static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6;
-    const double t = monitor_time(&frame);
-    recording_clock = frame.recording_time_s.has_value();
-    last_t = t;
-    const SearchPlan plan = monitor.plan_search(t);
-    std::optional<PerceptionResult> result;
-    std::string error;
-    try {
-      result = perception.process(frame, plan);
-    } catch (const std::exception& e) {
-      error = e.what();
-    }
-    const MonitorStep step =
-        monitor.step(frame, result ? &*result : nullptr, error, steady_now_ns(), t);
-    const double ms = watch.elapsed_ms();
-    Stopwatch outputs_watch;
-    publish(step, &frame);
-    timing.outputs_ms = outputs_watch.elapsed_ms();
-    timing.response_ms = static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6;
-    timing.processing_ms = ms;
-    timing.monitor_ms = step.monitor_ms;
-    if (result) {
-      timing.perception_ms = result->time_ms;
-      timing.stages = result->stage_ms;
-    }
-    metrics.record_frame(step, timing);
-    if (out.view && out.view->wants_frames()) {
-      const bool rectified = result && !result->left_rectified.empty();
-      out.view->submit(step, rectified ? result->left_rectified : frame.left, rectified,
-                       timing.response_ms);
-    }
-    response_ms.add(timing.response_ms);
-    processing_ms.add(ms);
-    period_processing.push_back(ms);
-    ++period_frames;
-    ++summary.frames;
-    if (t >= next_metrics_t) {
-      log_metrics(t, false);
-      period_processing.clear();
-      period_frames = 0;
-      next_metrics_t = t + options.metrics_period_s;
-    }
-  }
-  join_threads();
-  for (const auto& [event, fields] : watch_source.take_events()) log_event(last_t, event, fields);
+  try {
+    watch_source.set_stats(first_source.stats());
+    log_event(0, "start",
+              "\"source\": " + json_string(first_source.describe()) +
+                  ", \"pipeline\": " + json_string(perception.describe()));
 
-  summary.mailbox_dropped = mailbox.overwritten();
-  summary.source = watch_source.stats();
-  summary.camera_recoveries = watch_source.health().recoveries;
-  summary.final_state = monitor.state();
-  summary.watchdog_trips = trips;
-  summary.processing = processing_ms.stats();
-  summary.response = response_ms.stats();
-  summary.wall_s = wall.elapsed_ms() / 1000.0;
-  metrics.set_drops(summary.mailbox_dropped, summary.source, summary.timeouts);
-  metrics.set_camera(watch_source.health());
-  log_event(last_t, "stop",
-            "\"reason\": " + json_string(summary.end_reason) +
-                ", \"frames\": " + std::to_string(summary.frames) +
-                ", \"source_dropped\": " + std::to_string(summary.source.dropped) +
-                ", \"mailbox_dropped\": " + std::to_string(summary.mailbox_dropped) +
-                ", \"camera_losses\": " + std::to_string(summary.camera_losses) +
-                ", \"camera_recoveries\": " + std::to_string(summary.camera_recoveries) +
-                ", \"processing_median_ms\": " + json_number(summary.processing.median_ms, 2) +
-                ", \"processing_p99_ms\": " + json_number(summary.processing.p99_ms, 2));
+    // Capture thread: it alone calls the source (and replaces it after a loss). An exception
+    // outside the read (a failing close, stats, reopen bookkeeping) ends it and reaches the
+    // handler through the processing thread.
+    capture = std::thread([&] {
+      try {
+        FrameSource* source = &first_source;
+        std::unique_ptr<FrameSource> reopened;
+        SourceStats retired;         // statistics of the sources closed before
+        bool source_closed = false;  // source is closed (its stats are in retired)
+        // Backoff state across losses: a camera that reopens and fails again at once keeps
+        // backing off; only kGoodFrames frames in a row since the last recovery start it from the
+        // minimum.
+        constexpr std::uint64_t kGoodFrames = 30;
+        double next_delay = options.reopen_min_s;
+        std::uint64_t good_frames = 0;
+        while (!stop_capture) {
+          FrameRead r;
+          try {
+            r = source->read(std::chrono::milliseconds(100));
+          } catch (const std::exception& e) {
+            r.status = ReadStatus::kLost;
+            r.message = e.what();
+          }
+          watch_source.set_stats(retired + source->stats());
+          if (r.status == ReadStatus::kTimeout) continue;
+          if (r.status == ReadStatus::kFrame && ++good_frames >= kGoodFrames)
+            next_delay = options.reopen_min_s;
+          if (r.status == ReadStatus::kFrame && out.recorder) {
+            try {
+              out.recorder->write(r.frame);
+            } catch (const std::exception&) {
+              // A full disk must not stop the monitor; the recording simply ends.
+            }
+          }
+          const bool lost = r.status == ReadStatus::kLost;
+          const bool last = r.status == ReadStatus::kEnd || (lost && !options.reopen_source);
+          if (lost) watch_source.lost(r.message);
+          if (!mailbox.put(std::move(r), stop_capture) || last) break;
+          if (!lost) continue;
+          // Close the lost source first: a V4L2 device node is given back to a replugged camera
+          // only once nobody holds it. Then reopen with backoff until it is back or the run stops.
+          retired = retired + source->stats();
+          source->close();
+          source_closed = true;
+          const auto lost_at = Clock::now();
+          double delay = next_delay;
+          for (std::uint64_t attempt = 1; !stop_capture; ++attempt) {
+            sleep_unless(stop_capture, delay);
+            if (stop_capture) break;
+            try {
+              std::unique_ptr<FrameSource> fresh = options.reopen_source();
+              reopened = std::move(fresh);  // destroys the previous reopened source (closed)
+              source = reopened.get();
+              source_closed = false;
+              watch_source.set_stats(retired + source->stats());
+              watch_source.recovered();
+              next_delay = std::min(2 * delay, options.reopen_max_s);
+              good_frames = 0;
+              watch_source.event(
+                  "camera_recovered",
+                  "\"attempts\": " + std::to_string(attempt) + ", \"after_s\": " +
+                      json_number(std::chrono::duration<double>(Clock::now() - lost_at).count(),
+                                  2) +
+                      ", \"source\": " + json_string(source->describe()));
+              break;
+            } catch (const std::exception& e) {
+              watch_source.reopen_failed();
+              delay = std::min(2 * delay, options.reopen_max_s);
+              if ((attempt & (attempt - 1)) == 0)  // 1, 2, 4, 8, ...: bounded log for long outages
+                watch_source.event("camera_reopen_failed",
+                                   "\"attempt\": " + std::to_string(attempt) +
+                                       ", \"error\": " + json_string(e.what()) +
+                                       ", \"next_retry_s\": " + json_number(delay, 2));
+            }
+          }
+        }
+        watch_source.set_stats(source_closed ? retired : retired + source->stats());
+      } catch (...) {
+        thread_error.set(std::current_exception());
+      }
+    });
+
+    // Watchdog thread: the pipeline must report within watchdog_ms. A trip is a step of the one
+    // state machine (FAULT, watchdog), made here at once while the processing thread may still be
+    // stuck inside perception, and latched so that the processing thread's next step carries it
+    // too (the hold time then counts from when the pipeline is back). If the step lock is held
+    // (an output hangs), FAULT goes straight to Modbus and MQTT and the step is tried again.
+    watchdog = std::thread([&] {
+      const auto bit = static_cast<std::uint32_t>(FaultCode::kWatchdog);
+      const std::string fault_json =
+          "{\"state\": \"FAULT\", \"nearest_m\": null, \"faults\": [\"watchdog\"], \"frame\": "
+          "\"\", \"t\": null}";
+      try {
+        const auto limit_ns = static_cast<std::int64_t>(fault_options.watchdog_ms * 1e6);
+        const auto period = std::chrono::microseconds(
+            std::max<long>(1000, static_cast<long>(fault_options.watchdog_ms * 250)));
+        bool tripped = false, stepped = false, forced = false;
+        Fault fault{FaultCode::kWatchdog, ""};
+        while (true) {
+          {
+            std::unique_lock<std::mutex> lock(watchdog_mutex);
+            if (watchdog_wake.wait_for(lock, period, [&] { return stop_watchdog; })) break;
+          }
+          const std::int64_t silent = steady_now_ns() - last_kick_ns.load();
+          if (silent <= limit_ns) {
+            tripped = false;
+            continue;
+          }
+          if (!tripped) {
+            tripped = true;
+            stepped = forced = false;
+            fault.detail = "pipeline silent for " + std::to_string(silent / 1000000) +
+                           " ms (watchdog_ms " + json_number(fault_options.watchdog_ms, 0) + ")";
+            {
+              std::lock_guard<std::mutex> latch(latch_mutex);
+              watchdog_latch = fault;
+            }
+            ++trips;  // after the latch (decide_and_publish reads them the other way round)
+            metrics.set_watchdog_trips(trips);
+          }
+          if (stepped) continue;
+          std::unique_lock<std::timed_mutex> lock(step_mutex, std::defer_lock);
+          if (lock.try_lock_for(period)) {
+            std::string name;
+            {
+              std::lock_guard<std::mutex> n(name_mutex);
+              name = in_process;
+            }
+            const MonitorStep step = monitor.step_without_frame({fault}, frameless_time(0), name);
+            publish(step, nullptr, trips, true);
+            metrics.record_step(step);
+            stepped = true;
+          } else if (!forced) {
+            forced = true;
+            if (out.mqtt) out.mqtt->publish_state(fault_json);
+            if (out.modbus) out.modbus->force_fault(bit);
+          }
+        }
+      } catch (...) {
+        thread_error.set(std::current_exception());
+        // FAULT at once: the processing thread, which rethrows this, may still be stuck.
+        try {
+          if (out.mqtt) out.mqtt->publish_state(fault_json);
+        } catch (...) {
+        }
+        try {
+          if (out.modbus) out.modbus->force_fault(bit);
+        } catch (...) {
+        }
+      }
+    });
+
+    while (true) {
+      thread_error.rethrow_if_set();
+      if (options.stop && *options.stop) {
+        summary.end_reason = "stopped";
+        break;
+      }
+      if (options.max_frames && summary.frames >= options.max_frames) {
+        summary.end_reason = "frame limit";
+        break;
+      }
+      for (const auto& [event, fields] : watch_source.take_events())
+        log_event(last_t, event, fields);
+      if (options.metrics_request && options.metrics_request->exchange(false))
+        log_metrics(last_t, true);
+      if (out.modbus && out.modbus->take_reset_request()) monitor.request_reset();
+      std::optional<FrameRead> item = mailbox.take(deadline);
+      if (!item) {
+        ++summary.timeouts;
+        last_t = frameless_time(fault_options.frame_deadline_ms / 1000.0);
+        const CameraHealth camera = watch_source.health();
+        const Fault fault =
+            camera.lost ? Fault{FaultCode::kCameraLost, camera.reason + " (reopening, " +
+                                                            std::to_string(camera.reopen_failures) +
+                                                            " failed attempts)"}
+                        : Fault{FaultCode::kFrameStale,
+                                "no frame for " + std::to_string(deadline.count()) + " ms"};
+        frameless_step({fault});
+        continue;
+      }
+      if (item->status == ReadStatus::kEnd) {
+        summary.end_reason = "end of replay";
+        break;
+      }
+      if (item->status == ReadStatus::kLost) {
+        ++summary.camera_losses;
+        last_t = frameless_time(0);
+        log_event(last_t, "camera_lost",
+                  "\"reason\": " + json_string(item->message) +
+                      ", \"reopen\": " + (options.reopen_source ? "true" : "false"));
+        frameless_step({{FaultCode::kCameraLost, item->message}});
+        if (options.reopen_source) continue;
+        summary.camera_lost = true;
+        summary.end_reason = "camera lost: " + item->message;
+        break;
+      }
+      const StereoFrame& frame = item->frame;
+      Stopwatch watch;
+      FrameTiming timing;
+      timing.capture_to_processing_ms =
+          static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6;
+      const double t = monitor_time(&frame);
+      recording_clock = frame.recording_time_s.has_value();
+      last_t = t;
+      {
+        std::lock_guard<std::mutex> n(name_mutex);
+        in_process = frame.name;
+      }
+      const SearchPlan plan = monitor.plan_search(t);
+      std::optional<PerceptionResult> result;
+      std::string error;
+      try {
+        result = perception.process(frame, plan);
+      } catch (const std::exception& e) {
+        error = e.what();
+      }
+      const double perception_ms = watch.elapsed_ms();
+      MonitorStep assessed =
+          monitor.assess(frame, result ? &*result : nullptr, error, steady_now_ns(), t);
+      const double ms = watch.elapsed_ms();  // perception + monitor
+      // The response-time budget covers the whole step, whatever the pipeline reports: perception
+      // and the monitor's judgement here, the outputs at the next step.
+      if (ms > fault_options.max_processing_ms &&
+          !has_fault(assessed.faults, FaultCode::kProcessingOverrun))
+        assessed.faults.push_back({FaultCode::kProcessingOverrun,
+                                   "processing " + ms_text(ms) + " (perception " +
+                                       ms_text(perception_ms) + ", monitor " +
+                                       ms_text(ms - perception_ms) + ") > max_processing_ms " +
+                                       json_number(fault_options.max_processing_ms, 1)});
+      thread_error.rethrow_if_set();  // the watchdog failed while perception ran
+      Stopwatch outputs_watch;
+      const MonitorStep step = decide_and_publish(std::move(assessed), &frame);
+      timing.outputs_ms = outputs_watch.elapsed_ms();
+      timing.response_ms = static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6;
+      timing.processing_ms = ms;
+      timing.monitor_ms = step.monitor_ms;
+      if (result) {
+        timing.perception_ms = result->time_ms;
+        timing.stages = result->stage_ms;
+      }
+      metrics.record_frame(step, timing);
+      if (out.view && out.view->wants_frames()) {
+        const bool rectified = result && !result->left_rectified.empty();
+        out.view->submit(step, rectified ? result->left_rectified : frame.left, rectified,
+                         timing.response_ms);
+      }
+      response_ms.add(timing.response_ms);
+      processing_ms.add(ms);
+      period_processing.add(ms);
+      ++period_frames;
+      ++summary.frames;
+      const double total_ms = watch.elapsed_ms();
+      if (total_ms > fault_options.max_processing_ms &&
+          !has_fault(step.faults, FaultCode::kProcessingOverrun))
+        pending_overrun =
+            Fault{FaultCode::kProcessingOverrun,
+                  "frame " + step.frame + ": " + ms_text(total_ms) + " with its outputs (outputs " +
+                      ms_text(total_ms - ms) + ") > max_processing_ms " +
+                      json_number(fault_options.max_processing_ms, 1)};
+      if (step.t_s >= next_metrics_t) {
+        log_metrics(step.t_s, false);
+        end_metrics_period(step.t_s);
+      }
+    }
+    join_threads();
+    thread_error.rethrow_if_set();
+    for (const auto& [event, fields] : watch_source.take_events()) log_event(last_t, event, fields);
+
+    summary.mailbox_dropped = mailbox.overwritten();
+    summary.source = watch_source.stats();
+    summary.camera_recoveries = watch_source.health().recoveries;
+    summary.final_state = monitor.state();
+    summary.watchdog_trips = trips;
+    summary.processing = processing_ms.stats();
+    summary.response = response_ms.stats();
+    summary.wall_s = wall.elapsed_ms() / 1000.0;
+    metrics.set_drops(summary.mailbox_dropped, summary.source, summary.timeouts);
+    metrics.set_camera(watch_source.health());
+    log_event(last_t, "stop",
+              "\"reason\": " + json_string(summary.end_reason) +
+                  ", \"frames\": " + std::to_string(summary.frames) +
+                  ", \"source_dropped\": " + std::to_string(summary.source.dropped) +
+                  ", \"mailbox_dropped\": " + std::to_string(summary.mailbox_dropped) +
+                  ", \"camera_losses\": " + std::to_string(summary.camera_losses) +
+                  ", \"camera_recoveries\": " + std::to_string(summary.camera_recoveries) +
+                  ", \"processing_median_ms\": " + json_number(summary.processing.median_ms, 2) +
+                  ", \"processing_p99_ms\": " + json_number(summary.processing.p99_ms, 2));
+  } catch (...) {
+    publish_fatal(std::current_exception());
+    throw;
+  }
   return summary;
 }
 

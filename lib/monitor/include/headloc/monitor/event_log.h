@@ -1,9 +1,11 @@
 // Durable JSON-lines logs: every line is written and flushed (fflush, no fsync) before the call
-// returns, so a crash of the monitor loses nothing already reported.
+// returns, so a crash of the monitor loses nothing already reported. A line that cannot be written
+// (a full disk) throws OutputError naming the file: an unwritable log is a fault, never ignored.
 //
 // Status log (--status-log), one line per processed frame, exactly:
 //   {"frame": "0007", "state": "CLEAR", "nearest_m": 1.23, "faults": ["left_black"]}
-// (nearest_m null when nobody is seen).
+// (nearest_m null when nobody is seen). Also a line per watchdog trip (the frame stuck in the
+// pipeline, FAULT, ["watchdog"]) and one for the error that ends a run (frame "", ["run_error"]).
 //
 // Event log (--events), one object per event, each with "t" (monitor seconds), "frame", "event":
 //   {"event": "start", ...config summary}
@@ -11,13 +13,15 @@
 //   [...]}
 //   {"event": "fault", "code": "left_black", "detail": "...", "active": true|false}
 //   {"event": "track", "id": 3, "action": "born"|"died", "distance_m": 2.1}
-//   {"event": "reset", "accepted": true|false}
+//   {"event": "reset", "accepted": true|false, "reason": "accepted: ..."|"refused: ..."}
+//                                        (every reset request, whatever it came to)
 //   {"event": "metrics", "requested": false|true, ...}   (every metrics period and on request;
 //                                                          metrics.h has the fields)
 //   {"event": "camera_lost", "reason": "...", "reopen": true}
 //   {"event": "camera_reopen_failed", "attempt": 1, "error": "...", "next_retry_s": 1.0}
 //   {"event": "camera_recovered", "attempts": 3, "after_s": 2.1, "source": "..."}
 //   {"event": "stop", "reason": "end of replay", ...source stats}
+//   {"event": "fatal", "error": "..."}  (an unexpected error ended the run; FAULT was published)
 #pragma once
 
 #include <cstdio>
@@ -47,7 +51,8 @@ class JsonLinesFile {
   ~JsonLinesFile();
   JsonLinesFile(const JsonLinesFile&) = delete;
   JsonLinesFile& operator=(const JsonLinesFile&) = delete;
-  // Writes one line (a JSON object without the newline) and flushes it.
+  // Writes one line (a JSON object without the newline) and flushes it. Throws OutputError naming
+  // the file if it could not be written or flushed.
   void write(const std::string& json_object);
   std::size_t lines() const { return lines_; }
   const std::filesystem::path& path() const { return path_; }

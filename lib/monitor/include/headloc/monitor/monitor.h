@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
@@ -42,6 +43,9 @@ struct MonitorStep {
   std::optional<StateTransition> transition;
   std::vector<std::uint64_t> tracks_born, tracks_died;
   std::optional<bool> reset_accepted;  // a pending reset request was accepted / refused
+  std::string reset_reason;            // why ("accepted: ...", "refused: ..."), with reset_accepted
+  bool awaiting_reset = false;         // STOP only waits for a reset (Modbus register 5)
+  std::string zone_reason;             // why the zones demand zone_demand (empty: nobody in a zone)
   double foreground_volume_m3 = 0;
   double perception_ms = 0;  // the pipeline's time for this frame
   double monitor_ms = 0;     // this step's own time
@@ -55,16 +59,28 @@ class Monitor {
   // Where the pipeline should search the next frame (taken at monitor time t_s).
   SearchPlan plan_search(double t_s) const;
 
-  // One processed frame. perception is nullptr if the pipeline threw (perception_error says why).
-  // now_ns is the steady clock when judged; t_s the monitor's time (seconds) for the hold timer.
+  // One processed frame: decide(assess(...)). perception is nullptr if the pipeline threw
+  // (perception_error says why). now_ns is the steady clock when judged; t_s the monitor's time
+  // (seconds) for the hold timer.
   MonitorStep step(const StereoFrame& frame, const PerceptionResult* perception,
                    const std::string& perception_error, std::int64_t now_ns, double t_s);
-  // A step without a frame: the source timed out or was lost (faults say which).
+  // The judgement of one frame without the state machine: faults, people, zone demand (the
+  // returned step's state is not set). The run loop adds its own faults (watchdog, overrun of the
+  // whole step) before decide(). One thread at a time (the processing thread).
+  MonitorStep assess(const StereoFrame& frame, const PerceptionResult* perception,
+                     const std::string& perception_error, std::int64_t now_ns, double t_s);
+  // Applies the one state machine to an assessed step: index, transition, state, reset.
+  // Thread-safe, and quick: the watchdog steps the machine from its own thread while the
+  // processing thread may be stuck inside perception or assess().
+  MonitorStep decide(MonitorStep step);
+  // A step without a frame: the source timed out or was lost, or the watchdog tripped (faults say
+  // which). Thread-safe, like decide().
   MonitorStep step_without_frame(const std::vector<Fault>& faults, double t_s,
                                  const std::string& name);
 
-  void request_reset() { machine_.request_reset(); }
-  SafetyState state() const { return machine_.state(); }
+  // Thread-safe.
+  void request_reset();
+  SafetyState state() const;
   const KalmanTracker& tracker() const { return tracker_; }
   const cv::Vec4d& floor_plane() const { return floor_; }
   const FloorFrame& floor_frame() const { return floor_frame_; }
@@ -72,8 +88,6 @@ class Monitor {
   const MonitorConfig& config() const { return config_; }
 
  private:
-  MonitorStep finish(MonitorStep step, const std::string& reason);
-
   MonitorConfig config_;
   Rig rig_;
   cv::Vec4d floor_;
@@ -81,6 +95,7 @@ class Monitor {
   std::optional<BackgroundModel> background_;
   FrameFaultDetector faults_;
   KalmanTracker tracker_;
+  mutable std::mutex machine_mutex_;  // guards machine_ and index_ (the watchdog steps too)
   SafetyStateMachine machine_;
   std::uint64_t index_ = 0;
   double last_tracker_t_s_ = 0;

@@ -15,6 +15,18 @@
 //
 // Time: live, the monitor's clock is the steady clock; on replays it is the frame's recording
 // time, so hold times (and so every state) come out the same at any replay speed.
+//
+// One state machine for every fault: the watchdog's trip is a step of it (FAULT, watchdog), made
+// on the watchdog thread at once, so the outputs show FAULT while the pipeline is still stuck; it
+// is left only the way the state machine allows (hold time, restart interlock). Steps (the
+// processing thread's and the watchdog's) are decided and published one at a time, under one
+// lock. processing_overrun covers perception, the monitor's step and (at the next step) the
+// outputs.
+//
+// Errors: any exception in the run (an output that cannot be written throws OutputError, a hook
+// that throws, an error on the capture or the watchdog thread) reaches one handler, which
+// publishes FAULT (run_error) to every output that still works and logs the event "fatal"; then
+// run_monitor rethrows it (the program maps OutputError to exit 3, others to 4).
 #pragma once
 
 #include <atomic>
@@ -57,7 +69,9 @@ struct RunOptions {
   // Set (e.g. by SIGUSR1) to write a metrics event (and MQTT <prefix>/metrics) at the next step;
   // the run clears it.
   std::atomic<bool>* metrics_request = nullptr;
-  // Called after every step (tests); may be empty.
+  // Called after every step's outputs (tests); may be empty. The watchdog's step calls it from the
+  // watchdog thread (frame null), never at the same time as another step. An exception it throws
+  // is handled like a failing output.
   std::function<void(const MonitorStep&, const StereoFrame*)> on_step;
   // Makes a new source after the current one was lost (throws Error while it cannot); empty: a lost
   // camera ends the run. Called on the capture thread.

@@ -53,6 +53,7 @@ enum class FaultCode : std::uint32_t {
   kWatchdog = 1u << 11,           // the pipeline thread stopped reporting
   kPerceptionError = 1u << 12,    // the pipeline threw on a frame
   kBadFrame = 1u << 13,           // a frame of the wrong size or type
+  kRunError = 1u << 15,  // the run ended on an error (an output failed, an exception); exits
 };
 
 // "camera_lost", "frame_stale", ... (snake case, used in logs and JSON).
