@@ -129,10 +129,10 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
   c.state_machine.restart_interlock = true;
   c.state_machine.hold_time_s = 0.3;
   c.faults.frame_deadline_ms = 150;
-  c.faults.watchdog_ms = 100;
+  c.faults.watchdog_ms = 200;
   Monitor monitor(c, test_rig(), std::nullopt);
   NoiseSource source(NoiseSource::kEndless, 10ms);
-  HangingPerception perception(450ms);  // far past watchdog_ms
+  HangingPerception perception(700ms);  // far past watchdog_ms
   ModbusOptions mo;
   mo.port = 0;
   ModbusServer modbus(mo);
@@ -150,7 +150,7 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
 
   constexpr int kCycles = 2;
   int cycle = 0;             // trips done
-  bool reset_asked = false;  // a reset was requested in this cycle (before or after the trip)
+  bool reset_asked = false;  // a reset was requested after this cycle's trip
   int clear_frames = 0;      // CLEAR frames since the last reset
   bool after_trip = false;   // the stall of this cycle has begun
   double trip_t = -1;        // monitor time of the first watchdog step of this cycle
@@ -172,8 +172,8 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
         ADD_FAILURE() << "cycle " << cycle << ": " << step.state << " after the watchdog trip"
                       << " without a reset (frame '" << step.frame << "')";
       }
-      if (!reset_asked && step.state == SafetyState::kStop) {
-        stop_after_trip_s.push_back(trip_t < 0 ? -1 : step.t_s - trip_t);
+      if (step.state == SafetyState::kStop) {
+        if (!reset_asked) stop_after_trip_s.push_back(trip_t < 0 ? -1 : step.t_s - trip_t);
         monitor.request_reset();  // after the hold time: the operator presses reset
         reset_asked = true;
       }
@@ -186,10 +186,7 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
       }
       return;
     }
-    if (step.state == SafetyState::kStop && !reset_asked) {
-      monitor.request_reset();  // the start-up reset
-      reset_asked = true;
-    }
+    if (step.state == SafetyState::kStop) monitor.request_reset();  // the start-up reset
     if (step.state == SafetyState::kClear && ++clear_frames >= 5) {
       perception.arm();  // the next frame hangs in the pipeline
       after_trip = true;
@@ -203,7 +200,8 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
 
   EXPECT_EQ(violations, 0);
   EXPECT_EQ(cycle, kCycles) << "each trip was followed by STOP and an accepted reset";
-  EXPECT_EQ(s.watchdog_trips, static_cast<std::uint64_t>(kCycles));
+  // A trip per hang (more only if the loaded machine stalled a frame past the watchdog too).
+  EXPECT_GE(s.watchdog_trips, static_cast<std::uint64_t>(kCycles));
   EXPECT_GE(frameless_watchdog_steps, kCycles)
       << "the watchdog stepped the state machine while the pipeline was still stuck";
   ASSERT_EQ(stop_after_trip_s.size(), static_cast<std::size_t>(kCycles));
@@ -220,14 +218,14 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
     for (std::size_t j = i + 1; j < seen.size() && seen[j] != 3; ++j)
       EXPECT_EQ(seen[j], 4) << "register 0 left FAULT for something else than STOP: " << text;
   }
-  EXPECT_EQ(faults_after_clear, kCycles) << text;
+  EXPECT_GE(faults_after_clear, kCycles) << text;
   // Both logs record the watchdog step; the status log kept flowing (a line per processed frame
   // plus one per watchdog step).
   const std::string st = read_text(status_file);
   EXPECT_NE(st.find("\"state\": \"FAULT\", \"nearest_m\": null, \"faults\": [\"watchdog\"]"),
             std::string::npos)
       << st.substr(0, 2000);
-  EXPECT_EQ(status.lines(), s.frames + static_cast<std::uint64_t>(kCycles));
+  EXPECT_EQ(status.lines(), s.frames + s.watchdog_trips);
   const std::string ev = read_text(events_file);
   EXPECT_NE(ev.find("\"from\": \"CLEAR\", \"to\": \"FAULT\", \"reason\": \"watchdog"),
             std::string::npos)

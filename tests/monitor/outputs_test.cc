@@ -294,9 +294,10 @@ TEST(MqttPublisher, MetricsArePublishedOnRequest) {
   ro.stop = &stop;
   ro.metrics_request = &request;
   ro.metrics_period_s = 1e6;  // only the requested one
-  int frames = 0;
-  ro.on_step = [&](const MonitorStep&, const StereoFrame* f) {
-    if (f && ++frames == 3) request = true;
+  bool requested = false;
+  ro.on_step = [&](const MonitorStep& step, const StereoFrame* f) {
+    // Once the start's FAULT has lasted the hold time (1 s) and shows as STOP.
+    if (f && step.state == SafetyState::kStop && !requested) request = requested = true;
   };
   NoiseSource source(NoiseSource::kEndless, 10ms);
   Nobody perception;

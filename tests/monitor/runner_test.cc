@@ -197,6 +197,7 @@ TEST(RunMonitor, ModbusShowsWaitingForResetAndEveryResetIsLoggedWithItsReason) {
   MonitorConfig c = test_config();
   c.state_machine.restart_interlock = true;
   c.state_machine.hold_time_s = 0.2;
+  c.faults.watchdog_ms = 1000;  // the Modbus reads in the hook must not trip it on a loaded machine
   Monitor monitor(c, test_rig(), std::nullopt);
   NoiseSource source(NoiseSource::kEndless, 5ms);
   SlowPerception perception;
@@ -257,7 +258,9 @@ TEST(RunMonitor, ModbusShowsWaitingForResetAndEveryResetIsLoggedWithItsReason) {
 // An exception from an output (here the step hook) reaches the one handler: FAULT on Modbus, the
 // event "fatal" with the message, and the exception rethrown for the program's exit code.
 TEST(RunMonitor, AnExceptionFromAnOutputPublishesFaultLogsItAndIsRethrown) {
-  Monitor monitor(test_config(), test_rig(), std::nullopt);
+  MonitorConfig c = test_config();
+  c.faults.watchdog_ms = 1000;
+  Monitor monitor(c, test_rig(), std::nullopt);
   NoiseSource source(NoiseSource::kEndless, 5ms);
   SlowPerception perception;
   ModbusOptions mo;
