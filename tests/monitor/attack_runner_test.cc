@@ -8,6 +8,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <mutex>
@@ -38,12 +39,14 @@ class HangingPerception : public PerceptionPipeline {
   int stalls() const { return stalls_; }
   PerceptionResult process(const StereoFrame&, const SearchPlan&) override {
     if (armed_.exchange(false)) {
+      stall_began_ns = steady_now_ns();
       ++stalls_;
       std::this_thread::sleep_for(stall_);
     }
     return {};
   }
   std::string describe() const override { return "hanging test perception"; }
+  std::atomic<std::int64_t> stall_began_ns{0};  // steady clock when the last hang began
 
  private:
   std::chrono::milliseconds stall_;
@@ -156,13 +159,18 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
   double trip_t = -1;        // monitor time of the first watchdog step of this cycle
   int watchdog_steps = 0, frameless_watchdog_steps = 0, steps = 0, violations = 0;
   std::vector<double> stop_after_trip_s;  // per cycle: monitor time from the trip to STOP
+  std::vector<double> trip_after_ms;      // per trip: the watchdog's FAULT step after the hang
   std::mutex m;                           // on_step may come from the watchdog thread
   ro.on_step = [&](const MonitorStep& step, const StereoFrame* frame) {
     std::lock_guard<std::mutex> lock(m);
     if (++steps > 3000) stop = true;  // a bound, in case the state never gets there
     if (has_fault(step, FaultCode::kWatchdog)) {
       ++watchdog_steps;
-      if (!frame) ++frameless_watchdog_steps;
+      if (!frame) {
+        ++frameless_watchdog_steps;
+        trip_after_ms.push_back(1e-6 *
+                                static_cast<double>(steady_now_ns() - perception.stall_began_ns));
+      }
       if (trip_t < 0) trip_t = step.t_s;
     }
     if (after_trip) {
@@ -204,6 +212,11 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
   EXPECT_GE(s.watchdog_trips, static_cast<std::uint64_t>(kCycles));
   EXPECT_GE(frameless_watchdog_steps, kCycles)
       << "the watchdog stepped the state machine while the pipeline was still stuck";
+  for (const double ms : trip_after_ms) {
+    // The FAULT was out while the pipeline was still stuck (the hang lasts 700 ms).
+    EXPECT_LT(ms, 700) << "the watchdog's step came only after the hang";
+    std::printf("watchdog FAULT step %.0f ms after the hang began (watchdog_ms 200)\n", ms);
+  }
   ASSERT_EQ(stop_after_trip_s.size(), static_cast<std::size_t>(kCycles));
   for (const double dt : stop_after_trip_s)
     EXPECT_GE(dt, c.state_machine.hold_time_s) << "STOP came before the hold time had passed";
@@ -220,12 +233,13 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
   }
   EXPECT_GE(faults_after_clear, kCycles) << text;
   // Both logs record the watchdog step; the status log kept flowing (a line per processed frame
-  // plus one per watchdog step).
+  // plus one per step the watchdog made; a trip that the processing thread's next step carried
+  // before the watchdog got the step lock, on a loaded machine, has no line of its own).
   const std::string st = read_text(status_file);
   EXPECT_NE(st.find("\"state\": \"FAULT\", \"nearest_m\": null, \"faults\": [\"watchdog\"]"),
             std::string::npos)
       << st.substr(0, 2000);
-  EXPECT_EQ(status.lines(), s.frames + s.watchdog_trips);
+  EXPECT_EQ(status.lines(), s.frames + static_cast<std::uint64_t>(frameless_watchdog_steps));
   const std::string ev = read_text(events_file);
   EXPECT_NE(ev.find("\"from\": \"CLEAR\", \"to\": \"FAULT\", \"reason\": \"watchdog"),
             std::string::npos)
