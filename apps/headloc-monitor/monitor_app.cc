@@ -156,6 +156,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   if (config.modbus) {
     outputs.modbus = (modbus = std::make_unique<ModbusServer>(*config.modbus)).get();
     out << "modbus: listening on " << config.modbus->bind_address << ":" << modbus->port() << "\n";
+    if (const std::string w = modbus_remote_warning(*config.modbus); !w.empty()) out << w << "\n";
   }
   if (!o.record.empty()) {
     outputs.recorder = (recorder = std::make_unique<ReplayRecorder>(o.record)).get();

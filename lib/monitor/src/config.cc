@@ -1,5 +1,6 @@
 #include "headloc/monitor/config.h"
 
+#include <arpa/inet.h>
 #include <yaml-cpp/yaml.h>
 
 #include <cmath>
@@ -157,19 +158,37 @@ void MqttOptions::validate() const {
 }
 
 void ModbusOptions::validate() const {
-  int a, b, c, d;
-  char tail;
-  const bool ipv4 =
-      std::sscanf(bind_address.c_str(), "%d.%d.%d.%d%c", &a, &b, &c, &d, &tail) == 4 && a >= 0 &&
-      a <= 255 && b >= 0 && b <= 255 && c >= 0 && c <= 255 && d >= 0 && d <= 255;
-  require_option(ipv4, "outputs.modbus.bind_address", "'" + bind_address + "'",
+  // Dotted decimal exactly as the server parses it (inet_pton: no leading zeros, no spaces).
+  auto ipv4 = [](const std::string& text) {
+    in_addr a{};
+    return inet_pton(AF_INET, text.c_str(), &a) == 1;
+  };
+  require_option(ipv4(bind_address), "outputs.modbus.bind_address", "'" + bind_address + "'",
                  "an IPv4 address such as 127.0.0.1");
+  // Modbus TCP has no authentication: beyond loopback anyone on the network can read the state
+  // and write the reset coil, so that takes an explicit key.
+  require_option(allow_remote || is_loopback_ipv4(bind_address), "outputs.modbus.bind_address",
+                 "'" + bind_address + "'",
+                 "a loopback address (127.x.x.x); to listen beyond this host, where anyone on "
+                 "that network can read the safety state and write the reset coil, also set "
+                 "outputs.modbus.allow_remote: true");
   require_option(port >= 0 && port <= 65535, "outputs.modbus.port", std::to_string(port),
                  "1 to 65535 (0: any free port)");
-  require_option(unit_id >= 0 && unit_id <= 247, "outputs.modbus.unit_id", std::to_string(unit_id),
-                 "0 to 247");
+  require_option((unit_id >= 0 && unit_id <= 247) || unit_id == 255, "outputs.modbus.unit_id",
+                 std::to_string(unit_id), "0 to 247, or 255");
   require_option(max_clients >= 1 && max_clients <= 32, "outputs.modbus.max_clients",
                  std::to_string(max_clients), "1 to 32");
+  require_option(client_timeout_ms >= 10 && client_timeout_ms <= 60000,
+                 "outputs.modbus.client_timeout_ms", std::to_string(client_timeout_ms),
+                 "10 to 60000 ms");
+  require_option(idle_timeout_s >= 1 && idle_timeout_s <= 86400, "outputs.modbus.idle_timeout_s",
+                 std::to_string(idle_timeout_s), "1 to 86400 s");
+  require_option(reset_client_address.empty() || ipv4(reset_client_address),
+                 "outputs.modbus.reset_client_address", "'" + reset_client_address + "'",
+                 "the PLC's IPv4 address such as 127.0.0.1 (absent: any client)");
+  require_option(reset_max_press_ms >= 100 && reset_max_press_ms <= 600000,
+                 "outputs.modbus.reset_max_press_ms", std::to_string(reset_max_press_ms),
+                 "100 to 600000 ms");
 }
 
 void HeadSettings::validate() const {
@@ -385,13 +404,29 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
     if (const YAML::Node m = o["modbus"]) {
       ModbusOptions mb;
       if (!m.IsNull()) {
-        r.only_keys(m, "outputs.modbus", {"bind_address", "port", "unit_id", "max_clients"});
+        r.only_keys(m, "outputs.modbus",
+                    {"bind_address", "allow_remote", "port", "unit_id", "max_clients",
+                     "client_timeout_ms", "idle_timeout_s", "reset_client_address",
+                     "reset_max_press_ms"});
         if (m["bind_address"])
           mb.bind_address = r.text(m["bind_address"], "outputs.modbus.bind_address");
+        if (m["allow_remote"])
+          mb.allow_remote = r.boolean(m["allow_remote"], "outputs.modbus.allow_remote");
         if (m["port"]) mb.port = r.integer(m["port"], "outputs.modbus.port");
         if (m["unit_id"]) mb.unit_id = r.integer(m["unit_id"], "outputs.modbus.unit_id");
         if (m["max_clients"])
           mb.max_clients = r.integer(m["max_clients"], "outputs.modbus.max_clients");
+        if (m["client_timeout_ms"])
+          mb.client_timeout_ms =
+              r.integer(m["client_timeout_ms"], "outputs.modbus.client_timeout_ms");
+        if (m["idle_timeout_s"])
+          mb.idle_timeout_s = r.integer(m["idle_timeout_s"], "outputs.modbus.idle_timeout_s");
+        if (m["reset_client_address"])
+          mb.reset_client_address =
+              r.text(m["reset_client_address"], "outputs.modbus.reset_client_address");
+        if (m["reset_max_press_ms"])
+          mb.reset_max_press_ms =
+              r.integer(m["reset_max_press_ms"], "outputs.modbus.reset_max_press_ms");
       }
       c.modbus = mb;
     }

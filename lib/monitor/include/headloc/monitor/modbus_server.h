@@ -1,4 +1,4 @@
-// Modbus TCP server for the PLC (libmodbus), on its own thread. Register map (0-based addresses;
+// Modbus TCP server for the PLC, on its own thread. Register map (0-based addresses;
 // mbpoll's -r is 1-based, so `mbpoll -m tcp -a 1 -r 1 -c 4 -t 4 -1 -p PORT 127.0.0.1` reads 0..3):
 //
 //   holding registers (function 3, read only):
@@ -15,21 +15,37 @@
 //     1  slow     (1 in SLOW or stricter)
 //     2  warning  (1 in WARNING or stricter)
 //     3  run permit (1 only in CLEAR, WARNING, SLOW: the fail-safe 1 = OK signal)
-//     8  reset request: the only writable address (function 5); the monitor consumes it
-// Every other write is refused with exception 2 (illegal data address).
+//     8  reset: written 1 (press) then 0 (release) by the PLC; the only writable address
+//        (function 5). A reset is requested once per press and release, on the release, and only
+//        if the press came from the same connection and lasted at most reset_max_press_ms: a
+//        coil held at 1 (rewritten 1 again and again) never resets.
+// Functions 1, 3 and 5 only: any other function gets exception 1, an address outside the map
+// (or a write to any address but 8, or a reset write from another client address than
+// reset_client_address) exception 2, a bad quantity or coil value exception 3. Only the
+// configured unit id is served; a request for another unit id (0 and 255 included, unless
+// configured) gets exception 0x0B, "gateway target device failed to respond", which is what the
+// Modbus TCP implementation guide has a gateway answer for a unit it cannot reach: the PLC sees a
+// clear error at once instead of a timeout, and nothing is read or written.
+//
+// Threads: update() and force_fault() (frame loop, watchdog) only copy a few registers under a
+// mutex that the server thread holds only to copy them back; no lock is held across a socket
+// call. The server thread does its own MBAP framing on non-blocking sockets (one receive buffer
+// per client; a request is handled only once complete), so a client that drips bytes, stops
+// reading or sits idle cannot hold it: see ModbusOptions for the timeouts and the client cap.
 #pragma once
 
+#include <array>
 #include <atomic>
+#include <chrono>
 #include <cstdint>
 #include <mutex>
 #include <optional>
+#include <string>
 #include <thread>
+#include <vector>
 
 #include "headloc/monitor/output_options.h"
 #include "headloc/monitor/safety_state.h"
-
-struct _modbus;
-struct _modbus_mapping_t;
 
 namespace headloc {
 
@@ -45,42 +61,89 @@ struct ModbusSnapshot {
   SafetyState state = SafetyState::kFault;
   std::optional<double> nearest_m;
   std::uint32_t faults = 0;
-  bool awaiting_reset = false;
+  bool awaiting_reset = false;  // register 5: STOP (or FAULT) waits for a manual reset
   int people = 0;
+};
+
+// A reset pressed and released on coil 8 (the run loop hands it to the state machine, which
+// accepts it only when the hold time passed without a stop demand or a fault, and logs it).
+struct ResetRequest {
+  std::string client_address;  // IPv4 address of the client that pressed and released
+  int client_port = 0;
+  double press_ms = 0;  // how long the coil was held at 1
+};
+
+// Counters since start (for the metrics and the tests).
+struct ModbusStats {
+  std::uint64_t requests = 0;           // complete requests handled (exceptions included)
+  std::uint64_t accepted = 0;           // connections accepted
+  int clients = 0;                      // connected now
+  std::uint64_t dropped_stuck = 0;      // a reply would have blocked: the client stopped reading
+  std::uint64_t dropped_slow = 0;       // a request incomplete after client_timeout_ms
+  std::uint64_t dropped_idle = 0;       // no request for idle_timeout_s
+  std::uint64_t dropped_for_new = 0;    // the longest-idle client, dropped for a new connection
+  std::uint64_t dropped_bad_frame = 0;  // not Modbus TCP (protocol id, length)
+  std::uint64_t wrong_unit = 0;         // requests for another unit id (exception 0x0B)
+  std::uint64_t refused_resets = 0;     // reset writes from another client address
+  std::uint64_t resets = 0;             // reset requests produced (press and release)
+  std::uint64_t void_presses = 0;       // releases after a press too long or from elsewhere
 };
 
 class ModbusServer {
  public:
-  // Binds and starts serving. Throws Error naming the address and port if it cannot bind.
-  // Starts in FAULT (nothing is known safe yet).
+  // Binds and starts serving. Throws OptionError for invalid options (a non-loopback
+  // bind_address without allow_remote included) and Error naming the address and port if it
+  // cannot bind. Starts in FAULT (nothing is known safe yet).
   explicit ModbusServer(ModbusOptions options);
   ~ModbusServer();  // stops the thread and closes every socket
   ModbusServer(const ModbusServer&) = delete;
   ModbusServer& operator=(const ModbusServer&) = delete;
 
-  // Sets the registers and coils and increments the heartbeat.
+  // Sets the registers and coils and increments the heartbeat. Never waits for a client.
   void update(const ModbusSnapshot& snapshot);
   // Sets FAULT without touching the heartbeat (the watchdog: the pipeline is stuck).
   void force_fault(std::uint32_t fault_bits);
-  // True once per reset written to coil 8 since the last call.
-  bool take_reset_request();
+  // The reset pressed and released since the last call, if any (at most one is kept). Usable as
+  // a bool: `if (auto r = server.take_reset_request())`.
+  std::optional<ResetRequest> take_reset_request();
 
   int port() const { return port_; }
   std::uint64_t requests() const { return requests_; }
+  ModbusStats stats() const;
 
  private:
+  struct Client;
+  struct Registers {
+    std::array<std::uint16_t, modbus_map::kRegisters> registers{};
+    std::array<std::uint8_t, modbus_map::kCoils> coils{};
+  };
   void serve();
   void apply_locked(const ModbusSnapshot& s);
+  // The reply PDU (function code and data, or an exception) to one complete request.
+  std::vector<std::uint8_t> reply_pdu(Client& client, const std::uint8_t* adu, std::size_t size);
+  void write_reset_coil(Client& client, bool on);
+  void drop(Client& client);
 
   ModbusOptions options_;
-  struct _modbus* ctx_ = nullptr;
-  struct _modbus_mapping_t* map_ = nullptr;
   int server_fd_ = -1;
   int port_ = 0;
-  std::mutex mutex_;
-  std::atomic<bool> stop_{false};
-  std::atomic<std::uint64_t> requests_{0};
+  std::uint32_t reset_address_ = 0;  // network order; 0 = any client
+
+  std::mutex mutex_;  // guards published_, heartbeat_ and pending_reset_ only
+  Registers published_;
   std::uint16_t heartbeat_ = 0;
+  std::optional<ResetRequest> pending_reset_;
+
+  // Coil 8 as the server thread sees it (server thread only).
+  bool reset_coil_ = false;
+  std::uint64_t pressed_by_ = 0;  // id of the client that pressed
+  std::chrono::steady_clock::time_point pressed_at_;
+
+  std::atomic<bool> stop_{false};
+  std::atomic<std::uint64_t> requests_{0}, accepted_{0}, dropped_stuck_{0}, dropped_slow_{0},
+      dropped_idle_{0}, dropped_for_new_{0}, dropped_bad_frame_{0}, wrong_unit_{0},
+      refused_resets_{0}, resets_{0}, void_presses_{0};
+  std::atomic<int> clients_{0};
   std::thread thread_;
 };
 

@@ -19,12 +19,34 @@ struct MqttOptions {
   void validate() const;
 };
 
+// The Modbus TCP server (modbus_server.h). No client can hold the frame loop or the watchdog:
+// sockets are non-blocking, a client whose replies would block is dropped, and the timeouts and
+// the client cap below bound what idle, slow and dripping clients can hold.
 struct ModbusOptions {
-  std::string bind_address = "127.0.0.1";  // IPv4 address to listen on ("0.0.0.0" = all)
-  int port = 1502;      // TCP port, 1 to 65535 (502 needs CAP_NET_BIND_SERVICE); 0 = any free
-  int unit_id = 1;      // Modbus unit (slave) id answered, 0 to 247 (requests for 0 and 255 too)
-  int max_clients = 4;  // simultaneous TCP clients, [1, 32]
+  std::string bind_address = "127.0.0.1";  // IPv4 address to listen on; outside 127.0.0.0/8
+                                           // ("0.0.0.0" = all) only with allow_remote
+  bool allow_remote = false;  // true: a non-loopback bind_address is allowed (with a warning:
+                              // anyone on that network can read the state and write the reset)
+  int port = 1502;            // TCP port, 1 to 65535 (502 needs CAP_NET_BIND_SERVICE); 0 = any free
+  int unit_id = 1;      // the only Modbus unit id answered, 0 to 247 or 255; a request for any
+                        // other id gets exception 0x0B (gateway target failed to respond)
+  int max_clients = 4;  // simultaneous TCP clients, [1, 32]; one more connection drops the
+                        // client idle the longest (never-served clients first)
+  int client_timeout_ms = 1000;  // a request must be complete this long after its first byte,
+                                 // or the client is dropped, [10, 60000]
+  int idle_timeout_s = 30;       // a client without a complete request for this long is dropped,
+                                 // seconds, [1, 86400]
+  std::string reset_client_address;  // "" = any client; else only this IPv4 address may write
+                                     // the reset coil (others get exception 2)
+  int reset_max_press_ms = 5000;     // a reset press (coil 8 held at 1) longer than this is void:
+                                     // its release resets nothing (a stuck button), [100, 600000]
   void validate() const;
 };
+
+// True for an IPv4 address in 127.0.0.0/8 (dotted decimal).
+bool is_loopback_ipv4(const std::string& address);
+// The warning the program prints when the Modbus server listens beyond loopback (allow_remote),
+// naming the risk; empty for a loopback bind_address.
+std::string modbus_remote_warning(const ModbusOptions& options);
 
 }  // namespace headloc
