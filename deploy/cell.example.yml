@@ -41,4 +41,4 @@ iso13855:
 
 outputs:
   mqtt: {host: 127.0.0.1, port: 1883, topic_prefix: plant1/cell1, qos: 1}
-  modbus: {bind_address: 127.0.0.1, port: 1502}    # the PLC's side of a loopback or 0.0.0.0
+  modbus: {bind_address: 127.0.0.1, port: 1502}    # another address needs allow_remote: true

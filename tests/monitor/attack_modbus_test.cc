@@ -18,11 +18,16 @@
 #include <chrono>
 #include <cstdint>
 #include <cstdio>
+#include <filesystem>
 #include <optional>
 #include <thread>
 #include <vector>
 
+#include "headloc/monitor/event_log.h"
 #include "headloc/monitor/modbus_server.h"
+#include "headloc/monitor/runner.h"
+#include "noise_source.h"
+#include "test_cell.h"
 #include "test_servers.h"
 
 namespace headloc {
@@ -183,65 +188,81 @@ struct Plc {
   bool write_reset(bool on) { return modbus_write_bit(ctx, modbus_map::kCoilReset, on) == 1; }
 };
 
-// A client that floods read requests and never reads a reply, with a tiny receive buffer, must
-// not stall update() (the frame loop) or force_fault() (the watchdog). Before the fix the server
-// thread blocked in send() holding the register mutex, so update() waited until the attacker gave
-// up. The attacker reconnects whenever it is dropped, so the updates run under attack.
-TEST(AttackModbus, AClientThatNeverReadsCannotStallTheFrameLoop) {
-  ModbusServer server(loopback_modbus());
-  std::atomic<bool> done{false}, blocked{false};
-  std::atomic<int> drops{0};
-  std::thread attacker([&] {
-    // 512 requests per send(), so that the buffers fill in milliseconds.
+// An attacker that connects with a tiny receive buffer, floods read requests (512 per send()) and
+// never reads a reply; when the server drops it, it connects again. It stops itself after
+// `lifetime` (or when done is set). `blocked`: its send would have blocked (the server stopped
+// reading it); `drops`: the server dropped it.
+class NeverReadingClient {
+ public:
+  NeverReadingClient(int port, std::chrono::milliseconds lifetime)
+      : thread_([this, port, lifetime] { run(port, lifetime); }) {}
+  ~NeverReadingClient() { stop(); }
+  void stop() {
+    done_ = true;
+    if (thread_.joinable()) thread_.join();
+  }
+  bool established() const { return blocked_ || drops_ > 0; }
+  int drops() const { return drops_; }
+
+ private:
+  void run(int port, std::chrono::milliseconds lifetime) {
     const Bytes one = frame(1, 1, pdu(3, 0, modbus_map::kRegisters));
     Bytes batch;
     for (int i = 0; i < 512; ++i) batch.insert(batch.end(), one.begin(), one.end());
-    const auto end = Clock::now() + 4s;  // the attacker stops itself
-    while (!done && Clock::now() < end) {
-      const int fd = connect_raw(server.port(), "127.0.0.1", 256);
+    const auto end = Clock::now() + lifetime;
+    while (!done_ && Clock::now() < end) {
+      const int fd = connect_raw(port, "127.0.0.1", 256);
       if (fd < 0) break;
       std::size_t pos = 0;
-      while (!done && Clock::now() < end) {
+      while (!done_ && Clock::now() < end) {
         const ssize_t n =
             send(fd, batch.data() + pos, batch.size() - pos, MSG_NOSIGNAL | MSG_DONTWAIT);
         if (n > 0) {
           pos = (pos + static_cast<std::size_t>(n)) % batch.size();
         } else if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK)) {
-          blocked = true;  // the server stopped reading us
+          blocked_ = true;
           std::this_thread::sleep_for(1ms);
         } else {
-          ++drops;  // the server dropped us
+          ++drops_;
           break;
         }
       }
       close(fd);
     }
-  });
-  Joiner join_attacker{attacker, done};
-  // The attack is established once the attacker was either blocked or dropped.
-  ASSERT_TRUE(wait_for([&] { return blocked || drops > 0; }, 10s));
+  }
+  std::atomic<bool> done_{false}, blocked_{false};
+  std::atomic<int> drops_{0};
+  std::thread thread_;  // last: starts after the flags exist
+};
+
+// A client that floods read requests and never reads a reply, with a tiny receive buffer, must
+// not stall update() (the frame loop) or force_fault() (the watchdog). Before the fix the server
+// thread blocked in send() holding the register mutex, so update() waited until the attacker gave
+// up (worst 2.3 to 3.1 s here, with an attacker that gives up after 4 s).
+TEST(AttackModbus, AClientThatNeverReadsCannotStallTheFrameLoop) {
+  ModbusServer server(loopback_modbus());
+  NeverReadingClient attacker(server.port(), 4s);
+  ASSERT_TRUE(wait_for([&] { return attacker.established(); }, 10s));
   ModbusSnapshot s;
   s.state = SafetyState::kClear;
-  double worst_ms = 0;
   std::vector<double> all;
-  for (int i = 0; i < 200; ++i) {
+  for (int i = 0; i < 200; ++i) {  // 2 s of frames at 100 Hz, under attack
     const auto t0 = Clock::now();
     if (i % 50 == 49)
       server.force_fault(static_cast<std::uint32_t>(FaultCode::kWatchdog));
     else
       server.update(s);
     all.push_back(ms_since(t0));
-    worst_ms = std::max(worst_ms, all.back());
     std::this_thread::sleep_for(10ms);
   }
-  join_attacker.join();
+  attacker.stop();
   std::sort(all.begin(), all.end());
   std::printf(
       "[ measured ] update()/force_fault() under a never-reading client: median %.3f ms, "
       "worst %.3f ms over %zu calls; attacker dropped %d times\n",
-      all[all.size() / 2], worst_ms, all.size(), drops.load());
-  EXPECT_LT(worst_ms, kMaxUpdateMs) << "update() waited for a client";
-  EXPECT_GE(drops, 1) << "the client that stopped reading was never dropped";
+      all[all.size() / 2], all.back(), all.size(), attacker.drops());
+  EXPECT_LT(all.back(), kMaxUpdateMs) << "update() waited for a client";
+  EXPECT_GE(attacker.drops(), 1) << "the client that stopped reading was never dropped";
   EXPECT_GE(server.stats().dropped_stuck, 1u);
   // A PLC still reads, and sees every update.
   Plc plc(server.port());
@@ -249,6 +270,61 @@ TEST(AttackModbus, AClientThatNeverReadsCannotStallTheFrameLoop) {
   std::uint16_t regs[4] = {};
   ASSERT_EQ(modbus_read_registers(plc.ctx, 0, 4, regs), 4);
   EXPECT_EQ(regs[modbus_map::kHeartbeat], 196);  // 4 of the 200 calls were force_fault
+}
+
+class EmptyCell : public PerceptionPipeline {
+ public:
+  PerceptionResult process(const StereoFrame&, const SearchPlan&) override { return {}; }
+  std::string describe() const override { return "empty cell"; }
+};
+
+// The whole run loop with a never-reading client on its Modbus server: every frame is processed
+// and logged in the status log, no gap between steps comes near the watchdog, and the watchdog
+// never trips. The cell is empty, so any state is at least as strict as the truth; the PLC sees
+// the heartbeat of every step.
+TEST(AttackModbus, TheRunLoopKeepsFlowingUnderANeverReadingClient) {
+  MonitorConfig config = testing_cell::one_zone_config();
+  config.faults.watchdog_ms = 500;
+  Monitor monitor(config, testing_cell::test_rig(), std::nullopt);
+  testing_sources::NoiseSource source(150, 10ms, ReadStatus::kEnd);
+  EmptyCell perception;
+  ModbusServer modbus(loopback_modbus());
+  const std::filesystem::path status_file = std::filesystem::temp_directory_path() /
+                                            ("headloc_attack_modbus_" + std::to_string(getpid()));
+  JsonLinesFile status(status_file, true);
+  MonitorOutputs out;
+  out.modbus = &modbus;
+  out.status_log = &status;
+  NeverReadingClient attacker(modbus.port(), 6s);
+  ASSERT_TRUE(wait_for([&] { return attacker.established(); }, 10s));
+  RunOptions ro;
+  ro.lossless = true;
+  double worst_gap_ms = 0;
+  std::optional<Clock::time_point> last;
+  ro.on_step = [&](const MonitorStep&, const StereoFrame*) {
+    const auto now = Clock::now();
+    if (last)
+      worst_gap_ms =
+          std::max(worst_gap_ms, std::chrono::duration<double, std::milli>(now - *last).count());
+    last = now;
+  };
+  const RunSummary summary = run_monitor(monitor, source, perception, out, ro);
+  attacker.stop();
+  std::printf(
+      "[ measured ] run loop under a never-reading Modbus client: %llu frames, worst gap "
+      "between steps %.1f ms, watchdog trips %llu, attacker dropped %d times\n",
+      static_cast<unsigned long long>(summary.frames), worst_gap_ms,
+      static_cast<unsigned long long>(summary.watchdog_trips), attacker.drops());
+  EXPECT_EQ(summary.frames, 150u);
+  EXPECT_EQ(status.lines(), summary.frames) << "the status log kept flowing";
+  EXPECT_EQ(summary.watchdog_trips, 0u);
+  EXPECT_LT(worst_gap_ms, 250.0) << "a step waited for the Modbus client";
+  Plc plc(modbus.port());
+  ASSERT_TRUE(plc.connect());
+  std::uint16_t heartbeat = 0;
+  ASSERT_EQ(modbus_read_registers(plc.ctx, modbus_map::kHeartbeat, 1, &heartbeat), 1);
+  EXPECT_EQ(heartbeat, summary.frames + summary.timeouts);
+  std::filesystem::remove(status_file);
 }
 
 // More idle connections than max_clients must not lock the PLC out: a new connection drops the
@@ -547,6 +623,7 @@ TEST(AttackModbus, AFloodingClientDoesNotStarveThePlc) {
       "worst %.1f ms\n",
       static_cast<unsigned long long>(flooded.load()), ok, worst_ms);
   EXPECT_EQ(ok, 20);
+  EXPECT_EQ(server.stats().dropped_stuck, 0u) << "a client that reads its replies was dropped";
 }
 
 // A connection that sends nothing is dropped after idle_timeout_s, so that forgotten or hostile

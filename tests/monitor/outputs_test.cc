@@ -7,6 +7,7 @@
 
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
+#include "headloc/monitor/config.h"
 #include "headloc/monitor/event_log.h"
 #include "headloc/monitor/modbus_server.h"
 #include "headloc/monitor/mqtt_publisher.h"
@@ -123,10 +124,13 @@ TEST(ModbusServer, MbpollReadsTheDocumentedRegisters) {
   s.state = SafetyState::kSlow;
   s.nearest_m = 1.234;
   s.faults = static_cast<std::uint32_t>(FaultCode::kSkew);
+  s.people = 2;
   server.update(s);
+  s.state = SafetyState::kStop;
+  s.awaiting_reset = true;  // STOP waiting for the reset: register 5
   server.update(s);
   std::string out;
-  const int rc = run_command("mbpoll -m tcp -a 1 -r 1 -c 4 -t 4 -1 -o 2 -p " +
+  const int rc = run_command("mbpoll -m tcp -a 1 -r 1 -c 7 -t 4 -1 -o 2 -p " +
                                  std::to_string(server.port()) + " 127.0.0.1",
                              &out);
   ASSERT_EQ(rc, 0) << out;
@@ -134,17 +138,21 @@ TEST(ModbusServer, MbpollReadsTheDocumentedRegisters) {
   std::map<int, int> regs;
   for (std::sregex_iterator it(out.begin(), out.end(), line), end; it != end; ++it)
     regs[std::stoi((*it)[1])] = std::stoi((*it)[2]);
-  ASSERT_EQ(regs.size(), 4u) << out;
-  EXPECT_EQ(regs[1], 2);     // state SLOW
+  ASSERT_EQ(regs.size(), 7u) << out;
+  EXPECT_EQ(regs[1], 3);     // state STOP
   EXPECT_EQ(regs[2], 1234);  // nearest mm
   EXPECT_EQ(regs[3], 4);     // skew bit
   EXPECT_EQ(regs[4], 2);     // heartbeat after two updates
+  EXPECT_EQ(regs[5], 0);     // fault bits 16..31
+  EXPECT_EQ(regs[6], 1);     // waiting for the reset
+  EXPECT_EQ(regs[7], 2);     // people
 }
 
 TEST(ModbusServer, CoilsResetAndRefusedWrites) {
   ModbusServer server(loopback_modbus());
   modbus_t* ctx = modbus_new_tcp("127.0.0.1", server.port());
   ASSERT_NE(ctx, nullptr);
+  modbus_set_slave(ctx, 1);  // libmodbus sends unit id 255 by default; only 1 is answered
   ASSERT_EQ(modbus_connect(ctx), 0);
   std::uint8_t coils[4] = {};
   // Starts in FAULT: stop 1, slow 1, warning 1, run permit 0.
@@ -162,13 +170,20 @@ TEST(ModbusServer, CoilsResetAndRefusedWrites) {
   std::uint16_t reg = 0;
   ASSERT_EQ(modbus_read_registers(ctx, modbus_map::kNearestMm, 1, &reg), 1);
   EXPECT_EQ(reg, modbus_map::kNobody);
-  // The PLC may write the reset coil, and nothing else.
+  // The PLC may write the reset coil, and nothing else; a reset is a press and a release.
   EXPECT_FALSE(server.take_reset_request());
   ASSERT_EQ(modbus_write_bit(ctx, modbus_map::kCoilReset, 1), 1);
+  EXPECT_FALSE(server.take_reset_request()) << "pressed, not released yet";
+  std::uint8_t reset_coil = 0;
+  ASSERT_EQ(modbus_read_bits(ctx, modbus_map::kCoilReset, 1, &reset_coil), 1);
+  EXPECT_EQ(reset_coil, 1);
+  ASSERT_EQ(modbus_write_bit(ctx, modbus_map::kCoilReset, 0), 1);
   EXPECT_TRUE(server.take_reset_request());
   EXPECT_FALSE(server.take_reset_request());
   EXPECT_EQ(modbus_write_register(ctx, modbus_map::kState, 0), -1);
+  EXPECT_EQ(errno, EMBXILFUN);  // function 6 is not served
   EXPECT_EQ(modbus_write_bit(ctx, modbus_map::kCoilStop, 0), -1);
+  EXPECT_EQ(errno, EMBXILADD);  // only coil 8 is writable
   ASSERT_EQ(modbus_read_registers(ctx, modbus_map::kState, 1, &reg), 1);
   EXPECT_EQ(reg, 1);  // still WARNING
   server.force_fault(static_cast<std::uint32_t>(FaultCode::kWatchdog));
@@ -189,6 +204,96 @@ TEST(ModbusServer, ABusyPortIsAClearError) {
     EXPECT_NE(std::string(e.what()).find("127.0.0.1:" + std::to_string(first.port())),
               std::string::npos)
         << e.what();
+  }
+}
+
+std::string modbus_error(const ModbusOptions& o) {
+  try {
+    o.validate();
+  } catch (const OptionError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(ModbusOptions, ANonLoopbackBindNeedsAllowRemoteAndWarns) {
+  ModbusOptions o;
+  EXPECT_EQ(modbus_error(o), "");
+  EXPECT_EQ(modbus_remote_warning(o), "");
+  o.bind_address = "127.0.0.2";  // all of 127.0.0.0/8 is loopback
+  EXPECT_EQ(modbus_error(o), "");
+  for (const char* remote : {"0.0.0.0", "192.168.1.20"}) {
+    o.bind_address = remote;
+    const std::string m = modbus_error(o);
+    EXPECT_NE(m.find(std::string("outputs.modbus.bind_address = '") + remote + "'"),
+              std::string::npos)
+        << m;
+    EXPECT_NE(m.find("allow_remote: true"), std::string::npos) << m;
+    EXPECT_NE(m.find("write the reset coil"), std::string::npos) << m;
+    o.allow_remote = true;
+    EXPECT_EQ(modbus_error(o), "");
+    const std::string w = modbus_remote_warning(o);
+    EXPECT_NE(w.find(std::string("listens on ") + remote), std::string::npos) << w;
+    EXPECT_NE(w.find("write the reset coil"), std::string::npos) << w;
+    EXPECT_NE(w.find("any client may reset"), std::string::npos) << w;
+    o.allow_remote = false;
+  }
+  // The server refuses it too (it validates its options).
+  o.bind_address = "0.0.0.0";
+  o.port = 0;
+  EXPECT_THROW(ModbusServer server(o), OptionError);
+}
+
+TEST(ModbusOptions, RangesAreChecked) {
+  auto with = [](auto set) {
+    ModbusOptions o;
+    set(o);
+    return modbus_error(o);
+  };
+  EXPECT_NE(with([](ModbusOptions& o) { o.bind_address = "0127.0.0.1"; }), "");
+  EXPECT_NE(with([](ModbusOptions& o) { o.bind_address = " 127.0.0.1"; }), "");
+  EXPECT_EQ(with([](ModbusOptions& o) { o.unit_id = 255; }), "");
+  EXPECT_NE(with([](ModbusOptions& o) { o.unit_id = 248; }).find("outputs.modbus.unit_id = 248"),
+            std::string::npos);
+  EXPECT_NE(with([](ModbusOptions& o) { o.max_clients = 0; }), "");
+  EXPECT_NE(with([](ModbusOptions& o) {
+              o.client_timeout_ms = 5;
+            }).find("outputs.modbus.client_timeout_ms = 5"),
+            std::string::npos);
+  EXPECT_NE(with([](ModbusOptions& o) { o.idle_timeout_s = 0; }), "");
+  EXPECT_NE(with([](ModbusOptions& o) { o.reset_max_press_ms = 50; }), "");
+  EXPECT_NE(with([](ModbusOptions& o) {
+              o.reset_client_address = "plc.local";
+            }).find("outputs.modbus.reset_client_address = 'plc.local'"),
+            std::string::npos);
+  EXPECT_EQ(with([](ModbusOptions& o) { o.reset_client_address = "10.0.0.7"; }), "");
+}
+
+TEST(ModbusOptions, TheConfigKeysReachTheOptions) {
+  const std::string cell =
+      "rig: r.yml\nhazard: [0, 0, 2]\nzones: [{name: a, kind: stop, distance_m: 1}]\n"
+      "outputs:\n  modbus: {bind_address: 0.0.0.0, allow_remote: true, port: 1600, unit_id: 7,\n"
+      "           max_clients: 6, client_timeout_ms: 400, idle_timeout_s: 20,\n"
+      "           reset_client_address: 10.0.0.7, reset_max_press_ms: 3000}\n";
+  const MonitorConfig c = parse_monitor_config(cell, "cell.yml");
+  ASSERT_TRUE(c.modbus);
+  EXPECT_EQ(c.modbus->bind_address, "0.0.0.0");
+  EXPECT_TRUE(c.modbus->allow_remote);
+  EXPECT_EQ(c.modbus->port, 1600);
+  EXPECT_EQ(c.modbus->unit_id, 7);
+  EXPECT_EQ(c.modbus->max_clients, 6);
+  EXPECT_EQ(c.modbus->client_timeout_ms, 400);
+  EXPECT_EQ(c.modbus->idle_timeout_s, 20);
+  EXPECT_EQ(c.modbus->reset_client_address, "10.0.0.7");
+  EXPECT_EQ(c.modbus->reset_max_press_ms, 3000);
+  try {
+    parse_monitor_config(
+        "rig: r.yml\nhazard: [0, 0, 2]\nzones: [{name: a, kind: stop, distance_m: 1}]\n"
+        "outputs: {modbus: {bind_address: 0.0.0.0}}\n",
+        "cell.yml");
+    FAIL() << "a non-loopback bind without allow_remote was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("allow_remote: true"), std::string::npos) << e.what();
   }
 }
 

@@ -129,6 +129,7 @@ TEST(RunMonitor, TheWatchdogSetsFaultWhileThePipelineIsStuck) {
   std::atomic<int> state_during_stall{-1};
   std::thread reader([&] {
     modbus_t* ctx = modbus_new_tcp("127.0.0.1", modbus.port());
+    modbus_set_slave(ctx, mo.unit_id);  // only the configured unit id is answered
     modbus_connect(ctx);
     // Poll until the stall is under way, then read the state register.
     for (int i = 0; i < 100 && perception.calls < 4; ++i) std::this_thread::sleep_for(5ms);

@@ -32,9 +32,12 @@ constexpr int kMaxLength = 254;
 constexpr std::size_t kReceiveBuffer = 2 * kMaxAdu;
 // Requests handled per client per round, so that a flooding client cannot starve the others.
 constexpr int kRequestsPerRound = 8;
-// The kernel send buffer of a client connection: a PLC waits for each reply, so this holds
-// hundreds of outstanding replies; a client that lets it fill has stopped reading and is dropped.
-constexpr int kSendBuffer = 16 * 1024;
+// The kernel send buffer of a client connection (fixed, so that a stuck client is found after
+// a bounded amount of replies). The kernel counts each small reply with its buffer overhead
+// (about 1 KiB), so this holds several hundred outstanding replies: far more than a PLC, which
+// waits for each reply, or a client pipelining requests ever has; a client that lets it fill has
+// stopped reading and is dropped.
+constexpr int kSendBuffer = 256 * 1024;
 constexpr int kMaxAcceptsPerRound = 16;
 // The longest poll wait: how soon the thread notices stop_ (and the timeouts).
 constexpr int kPollMs = 50;
