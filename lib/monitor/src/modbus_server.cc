@@ -78,9 +78,10 @@ struct ModbusServer::Client {
   std::uint32_t address = 0;  // network order
   std::string address_text;
   int port = 0;
-  std::vector<std::uint8_t> rx;  // received bytes not handled yet
-  Clock::time_point connected, last_request, partial_since;
-  bool served = false;  // has completed at least one request
+  std::vector<std::uint8_t> rx;     // received bytes not handled yet
+  Clock::time_point last_request;   // the last complete request, or the connection
+  Clock::time_point partial_since;  // the first byte of the incomplete request in rx
+  bool served = false;              // has completed at least one request
 };
 
 ModbusServer::ModbusServer(ModbusOptions options) : options_(std::move(options)) {
@@ -235,7 +236,7 @@ std::vector<std::uint8_t> ModbusServer::reply_pdu(Client& client, const std::uin
   if (function == 5) {
     if (value != 0xff00 && value != 0x0000) return exception(kExIllegalValue);
     if (address != kCoilReset) return exception(kExIllegalAddress);
-    if (reset_address_ != 0 && client.address != reset_address_) {
+    if (reset_address_ && client.address != *reset_address_) {
       ++refused_resets_;
       return exception(kExIllegalAddress);
     }
@@ -284,6 +285,9 @@ void ModbusServer::serve() {
   const auto partial_limit = std::chrono::milliseconds(options_.client_timeout_ms);
   const auto idle_limit = std::chrono::seconds(options_.idle_timeout_s);
   std::vector<pollfd> fds;
+  // Out of file descriptors: the listening socket stays readable, so it is left out of the poll
+  // for a while instead of spinning on it.
+  Clock::time_point accept_paused_until;
   auto complete = [](const Client& c) {
     return c.rx.size() >= kMbapSize && c.rx.size() >= 6u + be16(c.rx.data() + 4);
   };
@@ -312,7 +316,13 @@ void ModbusServer::serve() {
       const short events = c.rx.size() < kReceiveBuffer ? POLLIN : 0;
       fds.push_back({c.fd, events, 0});
     }
-    if (poll(fds.data(), fds.size(), timeout_ms) < 0 && errno != EINTR) break;
+    if (now0 < accept_paused_until) fds[0].events = 0;
+    if (poll(fds.data(), fds.size(), timeout_ms) < 0) {
+      // EINTR, or out of memory for a moment: try again (the PLC sees late replies, never a
+      // silently dead server thread).
+      std::this_thread::sleep_for(std::chrono::milliseconds(errno == EINTR ? 0 : 10));
+      continue;
+    }
     const auto now = Clock::now();
 
     for (std::size_t i = 0; i < clients.size(); ++i) {
@@ -381,7 +391,11 @@ void ModbusServer::serve() {
         socklen_t len = sizeof(peer);
         const int fd = accept4(server_fd_, reinterpret_cast<sockaddr*>(&peer), &len,
                                SOCK_NONBLOCK | SOCK_CLOEXEC);
-        if (fd < 0) break;
+        if (fd < 0) {
+          if (errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM)
+            accept_paused_until = Clock::now() + std::chrono::milliseconds(100);
+          break;
+        }
         ++accepted_;
         if (static_cast<int>(clients.size()) >= options_.max_clients) {
           // Full: drop the client idle the longest, never-served ones first (a connection that
@@ -407,7 +421,7 @@ void ModbusServer::serve() {
         inet_ntop(AF_INET, &peer.sin_addr, text, sizeof(text));
         c.address_text = text;
         c.port = ntohs(peer.sin_port);
-        c.connected = c.last_request = c.partial_since = Clock::now();
+        c.last_request = c.partial_since = Clock::now();  // idle since it connected
         c.rx.reserve(kReceiveBuffer);
         clients.push_back(std::move(c));
       }

@@ -127,7 +127,7 @@ class ModbusServer {
   ModbusOptions options_;
   int server_fd_ = -1;
   int port_ = 0;
-  std::uint32_t reset_address_ = 0;  // network order; 0 = any client
+  std::optional<std::uint32_t> reset_address_;  // network order; none = any client
 
   std::mutex mutex_;  // guards published_, heartbeat_ and pending_reset_ only
   Registers published_;
