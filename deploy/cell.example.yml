@@ -53,4 +53,4 @@ outputs:
   #   username: headloc-cell1
   #   password_file: /etc/headloc/mqtt.password   # first line = the password
   #   tls: {ca_file: /etc/headloc/mqtt-ca.crt, cert_file: cell1.crt, key_file: cell1.key}
-  modbus: {bind_address: 127.0.0.1, port: 1502}    # the PLC's side of a loopback or 0.0.0.0
+  modbus: {bind_address: 127.0.0.1, port: 1502}    # another address needs allow_remote: true

@@ -615,7 +615,16 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
         log_event(last_t, event, fields);
       if (options.metrics_request && options.metrics_request->exchange(false))
         log_metrics(last_t, true);
-      if (out.modbus && out.modbus->take_reset_request()) monitor.request_reset();
+      // A press and release of the reset coil (modbus_server.h): logged with the client, then
+      // handed to the state machine, whose own "reset" event says whether it was accepted.
+      if (out.modbus)
+        if (const std::optional<ResetRequest> r = out.modbus->take_reset_request()) {
+          log_event(last_t, "reset_request",
+                    "\"source\": \"modbus\", \"client\": " + json_string(r->client_address) +
+                        ", \"client_port\": " + std::to_string(r->client_port) +
+                        ", \"press_ms\": " + json_number(r->press_ms, 0));
+          monitor.request_reset();
+        }
       std::optional<FrameRead> item = mailbox.take(deadline);
       if (!item) {
         ++summary.timeouts;
