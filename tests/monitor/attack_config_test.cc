@@ -339,7 +339,9 @@ TEST(AttackConfig, APersonAt089mIsStopWithTheCorrectFloor) {
       << "  - {name: approach, kind: warning, distance_m: 2.5}\n"
       << "  - {name: near, kind: slow, distance_m: 1.6}\n"
       << "  - {name: danger, kind: stop, distance_m: 0.9}\n"
-      << "hold_time_s: 0.3\nrestart_interlock: false\npresence: {learn_frames: " << kEmpty
+      // hold 0: the start-up FAULT (held for hold_time_s) ends at the first frame, so every
+      // frame shows its own demand
+      << "hold_time_s: 0\nrestart_interlock: false\npresence: {learn_frames: " << kEmpty
       << "}\nfaults: {max_processing_ms: 5000, frame_deadline_ms: 5000, watchdog_ms: 5000}\n";
   const std::string text = cfg.str();
   const cv::Vec4d& f = *rig.floor_plane;

@@ -75,6 +75,7 @@ bool has_fault(const MonitorStep& s, FaultCode code) {
 // Reads holding register `reg` of the server with a fresh libmodbus client; -1 if it failed.
 int read_register(int port, int reg) {
   modbus_t* ctx = modbus_new_tcp("127.0.0.1", port);
+  if (ctx) modbus_set_slave(ctx, 1);  // only the configured unit id (1) is answered
   int value = -1;
   if (ctx && modbus_connect(ctx) == 0) {
     std::uint16_t v = 0;
@@ -91,6 +92,7 @@ class StatePoller {
   explicit StatePoller(int port) {
     thread_ = std::thread([this, port] {
       modbus_t* ctx = modbus_new_tcp("127.0.0.1", port);
+      if (ctx) modbus_set_slave(ctx, 1);  // only the configured unit id (1) is answered
       if (!ctx || modbus_connect(ctx) != 0) return;
       modbus_set_response_timeout(ctx, 2, 0);
       for (int i = 0; i < 20000 && !stop_; ++i) {  // 100 s at most
@@ -322,6 +324,7 @@ TEST(AttackRunner, AnExceptionOnTheWatchdogThreadReachesTheHandler) {
   MonitorConfig c = one_zone_config();
   c.state_machine.restart_interlock = false;
   c.state_machine.hold_time_s = 0;
+  c.faults.frame_deadline_ms = 100;  // the watchdog may not be shorter than the frame deadline
   c.faults.watchdog_ms = 100;
   Monitor monitor(c, test_rig(), std::nullopt);
   NoiseSource source(NoiseSource::kEndless, 5ms);

@@ -216,6 +216,7 @@ TEST(RunMonitor, ModbusShowsWaitingForResetAndEveryResetIsLoggedWithItsReason) {
   RunOptions ro;
   ro.stop = &stop;
   modbus_t* ctx = modbus_new_tcp("127.0.0.1", modbus.port());
+  modbus_set_slave(ctx, 1);  // only the configured unit id (1) is answered
   ASSERT_EQ(modbus_connect(ctx), 0);
   struct Seen {
     SafetyState state;
@@ -293,6 +294,7 @@ TEST(RunMonitor, AnExceptionFromAnOutputPublishesFaultLogsItAndIsRethrown) {
       std::runtime_error);
   EXPECT_EQ(before, SafetyState::kClear);
   modbus_t* ctx = modbus_new_tcp("127.0.0.1", modbus.port());
+  modbus_set_slave(ctx, 1);  // only the configured unit id (1) is answered
   ASSERT_EQ(modbus_connect(ctx), 0);
   std::uint16_t reg = 0;
   EXPECT_EQ(modbus_read_registers(ctx, modbus_map::kState, 1, &reg), 1);
