@@ -8,7 +8,7 @@ packages=(
   libopencv-dev opencv-data libeigen3-dev libceres-dev libboost-program-options-dev
   libgtest-dev libgmock-dev libbenchmark-dev libv4l-dev libyaml-cpp-dev
   libmosquitto-dev mosquitto mosquitto-clients libmodbus-dev mbpoll
-  nlohmann-json3-dev
+  nlohmann-json3-dev libjpeg-dev
 )
 
 missing=()

@@ -1,5 +1,16 @@
 #include "headloc/core/image_io.h"
 
+// jpeglib.h needs FILE and size_t declared first.
+#include <stdio.h>
+
+#include <csetjmp>
+#include <cstddef>
+#include <fstream>
+#include <iterator>
+#include <limits>
+#include <vector>
+
+#include <jpeglib.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -8,24 +19,116 @@
 
 namespace headloc {
 
+namespace {
+
+// libjpeg's error manager, made strict: an error and every warning end the read with the message
+// (libjpeg's default prints warnings and decodes on, filling what is missing with grey).
+// longjmp leaves read_jpeg_strictly(), which holds no C++ object with a destructor.
+struct StrictJpegErrors {
+  jpeg_error_mgr mgr;
+  std::jmp_buf jump;
+  char message[JMSG_LENGTH_MAX];
+};
+
+[[noreturn]] void fail_jpeg(j_common_ptr cinfo) {
+  auto* e = reinterpret_cast<StrictJpegErrors*>(cinfo->err);
+  (*cinfo->err->format_message)(cinfo, e->message);
+  std::longjmp(e->jump, 1);
+}
+
+void on_jpeg_message(j_common_ptr cinfo, int level) {
+  if (level < 0) fail_jpeg(cinfo);  // a warning: the data is damaged; trace messages are ignored
+}
+
+// The largest image read, in pixels: OpenCV's own default limit (CV_IO_MAX_IMAGE_PIXELS), so
+// that a forged header cannot make the coefficient pass allocate more than the decode would.
+constexpr double kMaxPixels = static_cast<double>(1 << 30);
+
+// Reads the whole JPEG (headers, every scan's entropy-coded data, up to the end-of-image marker)
+// into coefficients. Returns false with errors->message set on the first error or warning.
+bool read_jpeg_strictly(jpeg_decompress_struct* cinfo, StrictJpegErrors* errors,
+                        const std::uint8_t* data, std::size_t size) {
+  if (setjmp(errors->jump)) return false;
+  jpeg_mem_src(cinfo, data, static_cast<unsigned long>(size));
+  jpeg_read_header(cinfo, TRUE);
+  if (static_cast<double>(cinfo->image_width) * static_cast<double>(cinfo->image_height) >
+      kMaxPixels) {
+    std::snprintf(errors->message, sizeof(errors->message), "image of %ux%u pixels is too large",
+                  cinfo->image_width, cinfo->image_height);
+    return false;
+  }
+  jpeg_read_coefficients(cinfo);
+  jpeg_finish_decompress(cinfo);  // reads on to the end-of-image marker: extraneous data warns
+  return true;
+}
+
+bool is_jpeg(std::span<const std::uint8_t> bytes) {
+  return bytes.size() >= 2 && bytes[0] == 0xff && bytes[1] == 0xd8;  // SOI marker
+}
+
+}  // namespace
+
+std::string jpeg_damage(std::span<const std::uint8_t> bytes) {
+  jpeg_decompress_struct cinfo{};
+  StrictJpegErrors errors{};
+  cinfo.err = jpeg_std_error(&errors.mgr);
+  errors.mgr.error_exit = fail_jpeg;
+  errors.mgr.emit_message = on_jpeg_message;
+  jpeg_create_decompress(&cinfo);
+  const bool ok = read_jpeg_strictly(&cinfo, &errors, bytes.data(), bytes.size());
+  jpeg_destroy_decompress(&cinfo);
+  if (ok) return "";
+  return std::string("JPEG: ") + errors.message;
+}
+
+DecodedImage decode_image(std::span<const std::uint8_t> bytes, ImageMode mode) {
+  DecodedImage out;
+  if (bytes.empty()) {
+    out.error = "no data (empty file)";
+    return out;
+  }
+  if (bytes.size() > static_cast<std::size_t>(std::numeric_limits<int>::max())) {
+    out.error = "larger than 2 GiB";
+    return out;
+  }
+  if (is_jpeg(bytes)) {
+    out.error = jpeg_damage(bytes);
+    if (!out.error.empty()) return out;
+  }
+  int flags = cv::IMREAD_UNCHANGED;
+  if (mode == ImageMode::kColor) flags = cv::IMREAD_COLOR;
+  if (mode == ImageMode::kGray) flags = cv::IMREAD_GRAYSCALE;
+  // imdecode only reads the buffer; the cast is for cv::Mat's constructor.
+  const cv::Mat encoded(1, static_cast<int>(bytes.size()), CV_8U,
+                        const_cast<std::uint8_t*>(bytes.data()));
+  try {
+    out.image = cv::imdecode(encoded, flags);
+  } catch (const cv::Exception& e) {
+    out.image.release();
+    out.error = e.what();
+    return out;
+  }
+  if (out.image.empty()) {
+    out.error = "empty, truncated or not an image";
+    return out;
+  }
+  if (mode == ImageMode::kAsIs && out.image.channels() == 4)
+    cv::cvtColor(out.image, out.image, cv::COLOR_BGRA2BGR);
+  return out;
+}
+
 cv::Mat load_image(const std::filesystem::path& path, ImageMode mode) {
   std::error_code ec;
   if (!std::filesystem::exists(path, ec)) throw FileError(path, "no such image file");
   if (std::filesystem::is_directory(path, ec)) throw FileError(path, "is a folder, not an image");
-  int flags = cv::IMREAD_UNCHANGED;
-  if (mode == ImageMode::kColor) flags = cv::IMREAD_COLOR;
-  if (mode == ImageMode::kGray) flags = cv::IMREAD_GRAYSCALE;
-  cv::Mat image;
-  try {
-    image = cv::imread(path.string(), flags);
-  } catch (const cv::Exception& e) {
-    throw FileError(path, std::string("cannot decode image: ") + e.what());
-  }
-  if (image.empty())
-    throw FileError(path, "cannot decode image (empty, truncated or not an image)");
-  if (mode == ImageMode::kAsIs && image.channels() == 4)
-    cv::cvtColor(image, image, cv::COLOR_BGRA2BGR);
-  return image;
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw FileError(path, "cannot be read");
+  const std::vector<std::uint8_t> bytes{std::istreambuf_iterator<char>(in),
+                                        std::istreambuf_iterator<char>()};
+  if (in.bad()) throw FileError(path, "cannot be read");
+  const DecodedImage d = decode_image(bytes, mode);
+  if (!d.error.empty()) throw FileError(path, "cannot decode image: " + d.error);
+  return d.image;
 }
 
 void save_image(const std::filesystem::path& path, const cv::Mat& image) {
