@@ -27,6 +27,7 @@ struct FakeFrame {
   std::vector<std::uint8_t> bytes;
   std::int64_t t_ns = 0;
   std::uint32_t sequence = 0;
+  std::uint32_t flags = 0;  // extra v4l2_buffer flags the driver sets (V4L2_BUF_FLAG_ERROR)
 };
 
 struct FakeCamera {
@@ -143,7 +144,7 @@ class FakeV4l2 : public V4l2Syscalls {
         b->index = index;
         b->bytesused = static_cast<std::uint32_t>(f.bytes.size());
         b->sequence = f.sequence;
-        b->flags = V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
+        b->flags = V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC | f.flags;
         b->timestamp.tv_sec = f.t_ns / 1000000000;
         b->timestamp.tv_usec = (f.t_ns % 1000000000) / 1000;
         return 0;

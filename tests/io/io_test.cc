@@ -126,7 +126,139 @@ TEST(Replay, MalformedFoldersAreClearErrors) {
   std::ofstream(dir / "timestamps.csv") << "";
   ReplaySource src(dir);
   EXPECT_EQ(src.read(10ms).status, ReadStatus::kFrame);
-  EXPECT_THROW(src.read(10ms), FileError);  // the broken image names itself
+  const FrameRead broken = src.read(10ms);  // delivered as damaged: the monitor faults on it
+  ASSERT_EQ(broken.status, ReadStatus::kFrame);
+  EXPECT_CONTAINS(broken.frame.damage, "0001_left.png: cannot decode image");
+  fs::remove_all(dir);
+}
+
+void write_bytes(const fs::path& p, const std::vector<std::uint8_t>& bytes) {
+  std::ofstream(p, std::ios::binary)
+      .write(reinterpret_cast<const char*>(bytes.data()),
+             static_cast<std::streamsize>(bytes.size()));
+}
+
+std::vector<std::uint8_t> jpeg_of(const cv::Mat& img) {
+  std::vector<std::uint8_t> bytes;
+  cv::imencode(".jpg", img, bytes);
+  return bytes;
+}
+
+// Issue 14: a JPEG cut short decoded with a warning and a flat grey rest, and the replay delivered
+// it as a good frame. Now the pair is delivered (so the monitor can go to FAULT for it) with the
+// damage named, and the next intact pair is fine again.
+TEST(Replay, ATruncatedJpegFrameIsDeliveredAsDamagedNamingTheFile) {
+  const fs::path dir = temp_dir("cut");
+  fs::create_directories(dir / "frames");
+  for (int i = 0; i < 3; ++i) {
+    std::vector<std::uint8_t> left = jpeg_of(pattern(i, {320, 240}));
+    if (i == 1) left.resize(left.size() * 3 / 10);
+    write_bytes(dir / "frames" / ("000" + std::to_string(i) + "_left.jpg"), left);
+    write_bytes(dir / "frames" / ("000" + std::to_string(i) + "_right.jpg"),
+                jpeg_of(pattern(10 + i, {320, 240})));
+  }
+  ReplaySource src(dir);
+  FrameRead r = src.read(10ms);
+  ASSERT_EQ(r.status, ReadStatus::kFrame);
+  EXPECT_EQ(r.frame.damage, "");
+  r = src.read(10ms);
+  ASSERT_EQ(r.status, ReadStatus::kFrame);
+  EXPECT_EQ(r.frame.name, "0001");
+  EXPECT_CONTAINS(r.frame.damage, "0001_left.jpg");
+  EXPECT_CONTAINS(r.frame.damage, "Premature end of JPEG file");
+  EXPECT_TRUE(r.frame.left.empty());
+  EXPECT_EQ(r.frame.right.size(), cv::Size(320, 240));  // the intact side is kept
+  r = src.read(10ms);
+  ASSERT_EQ(r.status, ReadStatus::kFrame);
+  EXPECT_EQ(r.frame.damage, "");
+  EXPECT_EQ(src.stats().delivered, 3u);
+  fs::remove_all(dir);
+}
+
+// Frames sort by their number, not as text: 9999 before 10000 (a recording over 5.5 minutes at
+// 30 fps), and timestamps.csv's frame column matches by number (7 and 0007 are the same frame).
+TEST(Replay, FramesSortByNumberAndTimestampsMatchByNumber) {
+  const fs::path dir = temp_dir("numbers");
+  fs::create_directories(dir / "frames");
+  const std::vector<std::string> names = {"9998", "9999", "10000", "10001"};
+  for (std::size_t i = 0; i < names.size(); ++i) {
+    cv::imwrite((dir / "frames" / (names[i] + "_left.png")).string(), pattern(static_cast<int>(i)));
+    cv::imwrite((dir / "frames" / (names[i] + "_right.png")).string(),
+                pattern(static_cast<int>(i)));
+  }
+  std::ofstream(dir / "timestamps.csv") << "frame,t_left_ns,t_right_ns\n"
+                                           "9998,1000,1001\n09999,2000,2001\n10000,3000,3001\n"
+                                           "10001,4000,4002\n";
+  const auto entries = list_replay(dir);
+  ASSERT_EQ(entries.size(), 4u);
+  for (std::size_t i = 0; i < names.size(); ++i) {
+    EXPECT_EQ(entries[i].name, names[i]);
+    ASSERT_TRUE(entries[i].t_left_ns) << names[i];
+    EXPECT_EQ(*entries[i].t_left_ns, 1000 * static_cast<std::int64_t>(i + 1));
+  }
+  // A short number in the CSV matches a zero-padded frame name.
+  const fs::path small = temp_dir("short_numbers");
+  {
+    ReplayRecorder rec(small);
+    for (int i = 0; i < 8; ++i) rec.write({pattern(i), pattern(i), 0, 0, "", 0, std::nullopt});
+  }
+  std::ofstream(small / "timestamps.csv") << "frame,t_left_ns,t_right_ns\n"
+                                             "0,0,0\n1,100,100\n2,200,200\n3,300,300\n4,400,400\n"
+                                             "5,500,500\n6,600,600\n7,700,700\n";
+  const auto padded = list_replay(small);
+  ASSERT_EQ(padded.size(), 8u);
+  EXPECT_EQ(padded[7].name, "0007");
+  ASSERT_TRUE(padded[7].t_left_ns);  // before the fix: no match, the replay fell back to 30 fps
+  EXPECT_EQ(*padded[7].t_left_ns, 700);
+  fs::remove_all(dir);
+  fs::remove_all(small);
+}
+
+TEST(Replay, ATimestampRowForNoFrameOrAnAmbiguousFrameNameIsAnError) {
+  const fs::path dir = temp_dir("orphan_row");
+  {
+    ReplayRecorder rec(dir);
+    for (int i = 0; i < 2; ++i) rec.write({pattern(i), pattern(i), 0, 0, "", 0, std::nullopt});
+  }
+  std::ofstream(dir / "timestamps.csv") << "frame,t_left_ns,t_right_ns\n0,0,0\n1,10,10\n7,70,70\n";
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir); }),
+                  "timestamps.csv: line 4: frame 7 matches no frame in frames/");
+  std::ofstream(dir / "timestamps.csv") << "frame,t_left_ns,t_right_ns\n0,0,0\n0000,10,10\n";
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir); }), "line 3: frame 0000 is listed twice");
+  std::ofstream(dir / "timestamps.csv") << "frame,t_left_ns,t_right_ns\nx7,0,0\n";
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir); }), "line 2: frame = 'x7'");
+  // Two files that are the same frame number.
+  fs::copy_file(dir / "frames" / "0001_left.png", dir / "frames" / "1_left.png");
+  fs::copy_file(dir / "frames" / "0001_right.png", dir / "frames" / "1_right.png");
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir); }), "is frame 1, which is also named");
+  fs::remove(dir / "frames" / "1_left.png");
+  fs::remove(dir / "frames" / "1_right.png");
+  // A name that is not a number.
+  fs::copy_file(dir / "frames" / "0001_left.png", dir / "frames" / "take_left.png");
+  EXPECT_CONTAINS(error_of([&] { list_replay(dir); }), "take_left.png: frame name 'take'");
+  fs::remove_all(dir);
+}
+
+// A symlink loop in frames/ aborted the program (an uncaught std::filesystem_error, exit 134).
+TEST(Replay, ASymlinkLoopInFramesIsAFileError) {
+  const fs::path dir = temp_dir("loop");
+  {
+    ReplayRecorder rec(dir);
+    rec.write({pattern(0), pattern(0), 0, 0, "", 0, std::nullopt});
+  }
+  fs::create_symlink("0001_left.png", dir / "frames" / "0001_left.png.tmp");
+  fs::rename(dir / "frames" / "0001_left.png.tmp", dir / "frames" / "0001_left.png");
+  // 0001_left.png -> 0001_left.png: a loop of one.
+  std::string m;
+  try {
+    list_replay(dir);
+  } catch (const FileError& e) {
+    m = e.what();
+  } catch (const std::exception& e) {
+    FAIL() << "not a FileError: " << e.what();
+  }
+  EXPECT_CONTAINS(m, "0001_left.png");
+  EXPECT_CONTAINS(m, "Too many levels of symbolic links");
   fs::remove_all(dir);
 }
 
@@ -272,7 +404,7 @@ TEST(V4l2, AnUnpluggedCameraIsReportedAsLost) {
   EXPECT_CONTAINS(r.message, "right camera /dev/video2");
 }
 
-TEST(V4l2, CorruptMjpegIsSkippedAndCounted) {
+TEST(V4l2, CorruptMjpegIsADamagedImageAndCounted) {
   auto fake = fake_pair();
   for (auto* p : {"/dev/video0", "/dev/video2"}) {
     fake->camera(p).width = 64;
@@ -281,9 +413,50 @@ TEST(V4l2, CorruptMjpegIsSkippedAndCounted) {
   V4l2Camera cam("/dev/video0", small_pair().camera, fake);
   fake->push("/dev/video0", {{0xff, 0xd8, 0x00, 0x01}, 1, 0});
   const auto g = cam.grab();
-  EXPECT_EQ(g.status, V4l2Camera::Grab::kNone);
+  EXPECT_EQ(g.status, V4l2Camera::Grab::kImage);
+  EXPECT_TRUE(g.image.bgr.empty());
+  EXPECT_CONTAINS(g.image.damage, "/dev/video0: frame 0 did not decode");
   EXPECT_EQ(cam.decode_failures(), 1u);
   EXPECT_EQ(cam.grab().status, V4l2Camera::Grab::kNone);  // nothing more
+}
+
+// A buffer the driver flags as damaged (V4L2_BUF_FLAG_ERROR: a USB transfer lost part of it) and a
+// corrupt or truncated MJPEG were skipped silently; now each is a damaged pair, so that the
+// monitor goes to FAULT for it. The partner frame of the other camera goes with it.
+TEST(V4l2, AFlaggedOrCorruptBufferIsADamagedPair) {
+  auto fake = fake_pair();
+  for (auto* p : {"/dev/video0", "/dev/video2"}) {
+    fake->camera(p).width = 64;
+    fake->camera(p).height = 48;
+  }
+  V4l2PairSource src("/dev/video0", "/dev/video2", small_pair(), fake);
+  const cv::Mat img = pattern(3);
+  fake->push("/dev/video2", {mjpeg(img), 1000 * kMs, 0});
+  fake->push("/dev/video0", {mjpeg(img), 1001 * kMs, 0, V4L2_BUF_FLAG_ERROR});
+  FrameRead r = src.read(50ms);
+  ASSERT_EQ(r.status, ReadStatus::kFrame) << r.message;
+  EXPECT_CONTAINS(r.frame.damage,
+                  "left camera /dev/video0: frame 0 flagged as damaged by the driver");
+  EXPECT_TRUE(r.frame.left.empty());
+  // A truncated MJPEG on the right.
+  std::vector<std::uint8_t> cut = mjpeg(img);
+  cut.resize(cut.size() * 3 / 10);
+  fake->push("/dev/video0", {mjpeg(img), 1033 * kMs, 1});
+  fake->push("/dev/video2", {cut, 1034 * kMs, 1});
+  r = src.read(50ms);
+  ASSERT_EQ(r.status, ReadStatus::kFrame) << r.message;
+  EXPECT_CONTAINS(r.frame.damage, "right camera /dev/video2: frame 1 did not decode");
+  EXPECT_CONTAINS(r.frame.damage, "Premature end of JPEG file");
+  // Then an intact pair: nothing left over from the damaged ones.
+  fake->push("/dev/video0", {mjpeg(img), 1066 * kMs, 2});
+  fake->push("/dev/video2", {mjpeg(img), 1067 * kMs, 2});
+  r = src.read(50ms);
+  ASSERT_EQ(r.status, ReadStatus::kFrame) << r.message;
+  EXPECT_EQ(r.frame.damage, "");
+  EXPECT_EQ(r.frame.t_left_ns, 1066 * kMs);
+  EXPECT_EQ(src.stats().delivered, 3u);
+  EXPECT_EQ(src.stats().unpaired, 0u);
+  EXPECT_EQ(src.read(20ms).status, ReadStatus::kTimeout);
 }
 
 }  // namespace

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <sstream>
 #include <thread>
@@ -36,6 +37,27 @@ std::int64_t parse_int64(const std::string& text, const fs::path& file, int line
   return v;
 }
 
+// A frame's number from its name or timestamps.csv's frame column: decimal digits only ("0007"
+// and "7" are frame 7). nullopt for anything else.
+std::optional<std::uint64_t> parse_frame_number(const std::string& text) {
+  if (text.empty() || text.size() > 18) return std::nullopt;  // 18 digits fit in 64 bits
+  std::uint64_t v = 0;
+  for (const char c : text) {
+    if (c < '0' || c > '9') return std::nullopt;
+    v = 10 * v + static_cast<std::uint64_t>(c - '0');
+  }
+  return v;
+}
+
+std::vector<std::uint8_t> read_bytes(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw FileError(path, "cannot be read");
+  std::vector<std::uint8_t> bytes{std::istreambuf_iterator<char>(in),
+                                  std::istreambuf_iterator<char>()};
+  if (in.bad()) throw FileError(path, "cannot be read");
+  return bytes;
+}
+
 std::string trim(const std::string& s) {
   const auto b = s.find_first_not_of(" \t\r");
   if (b == std::string::npos) return "";
@@ -46,45 +68,66 @@ std::string trim(const std::string& s) {
 }  // namespace
 
 std::vector<ReplayEntry> list_replay(const fs::path& dir) {
-  if (!fs::is_directory(dir)) throw FileError(dir, "not a replay folder (no such directory)");
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) throw FileError(dir, "not a replay folder (no such directory)");
   const fs::path frames = dir / "frames";
-  if (!fs::is_directory(frames))
+  if (!fs::is_directory(frames, ec))
     throw FileError(dir, "not a replay folder: expected frames/NNNN_left.png and NNNN_right.png");
-  std::map<std::string, ReplayEntry> by_name;
-  for (const auto& e : fs::directory_iterator(frames)) {
-    if (!e.is_regular_file()) continue;
-    const std::string ext = e.path().extension().string();
+  // By frame number, so that 10000 follows 9999 (names are not all as wide).
+  std::map<std::uint64_t, ReplayEntry> by_number;
+  fs::directory_iterator it(frames, ec);
+  if (ec) throw FileError(frames, "cannot be listed: " + ec.message());
+  for (const fs::directory_iterator end; it != end; it.increment(ec)) {
+    if (ec) throw FileError(frames, "cannot be listed: " + ec.message());
+    const fs::path path = it->path();
+    const std::string ext = path.extension().string();
     if (!is_image_extension(ext)) continue;
-    const std::string stem = e.path().stem().string();
+    const std::string stem = path.stem().string();
     auto ends = [&](const std::string& suffix) {
       return stem.size() > suffix.size() &&
              stem.compare(stem.size() - suffix.size(), suffix.size(), suffix) == 0;
     };
-    if (ends("_left")) {
-      auto& entry = by_name[stem.substr(0, stem.size() - 5)];
-      entry.left = e.path();
-    } else if (ends("_right")) {
-      auto& entry = by_name[stem.substr(0, stem.size() - 6)];
-      entry.right = e.path();
-    }
+    const bool left = ends("_left");
+    if (!left && !ends("_right")) continue;
+    // A frame's file must be a readable regular file: a dangling link or a symlink loop is an
+    // error here, not a frame that silently goes missing (or an exception nobody expects).
+    const fs::file_status status = it->status(ec);
+    if (ec) throw FileError(path, "cannot be read: " + ec.message());
+    if (!fs::is_regular_file(status))
+      throw FileError(path, fs::exists(status) ? "is not a regular file" : "is a broken link");
+    const std::string name = stem.substr(0, stem.size() - (left ? 5 : 6));
+    const std::optional<std::uint64_t> number = parse_frame_number(name);
+    if (!number)
+      throw FileError(path, "frame name '" + name +
+                                "' is not a frame number (expected NNNN_left.png, NNNN_right.png)");
+    ReplayEntry& entry = by_number[*number];
+    if (!entry.name.empty() && entry.name != name)
+      throw FileError(path, "is frame " + std::to_string(*number) + ", which is also named '" +
+                                entry.name + "' in frames/ (one name per frame: 7 or 0007)");
+    entry.name = name;
+    (left ? entry.left : entry.right) = path;
   }
   std::vector<ReplayEntry> entries;
-  for (auto& [name, entry] : by_name) {
-    entry.name = name;
+  for (auto& [number, entry] : by_number) {
     if (entry.left.empty())
-      throw FileError(entry.right, "has no left partner (" + name + "_left.png or .jpg)");
+      throw FileError(entry.right, "has no left partner (" + entry.name + "_left.png or .jpg)");
     if (entry.right.empty())
-      throw FileError(entry.left, "has no right partner (" + name + "_right.png or .jpg)");
+      throw FileError(entry.left, "has no right partner (" + entry.name + "_right.png or .jpg)");
     entries.push_back(entry);
   }
   if (entries.empty())
     throw FileError(frames, "holds no frames (expected NNNN_left.png and NNNN_right.png)");
 
   const fs::path csv = dir / "timestamps.csv";
-  if (fs::exists(csv)) {
+  if (fs::exists(csv, ec)) {
     std::ifstream in(csv);
     if (!in) throw FileError(csv, "cannot be read");
-    std::map<std::string, std::pair<std::int64_t, std::int64_t>> times;
+    // Rows by frame number; a frame without a row has no recorded times (a recording cut off
+    // between writing a pair and its row), but a row must name a frame, and only once.
+    std::map<std::uint64_t, int> line_of;
+    std::map<std::uint64_t, std::size_t> index_of;
+    for (std::size_t i = 0; i < entries.size(); ++i)
+      index_of[*parse_frame_number(entries[i].name)] = i;
     std::string line;
     int number = 0;
     while (std::getline(in, line)) {
@@ -96,17 +139,26 @@ std::vector<ReplayEntry> list_replay(const fs::path& dir) {
       std::stringstream ss(line);
       std::string col;
       while (std::getline(ss, col, ',')) cols.push_back(trim(col));
+      const std::string at = "line " + std::to_string(number) + ": ";
       if (cols.size() != 3)
-        throw FileError(csv, "line " + std::to_string(number) + ": '" + line +
-                                 "': expected frame,t_left_ns,t_right_ns");
-      times[cols[0]] = {parse_int64(cols[1], csv, number, "t_left_ns"),
-                        parse_int64(cols[2], csv, number, "t_right_ns")};
-    }
-    for (ReplayEntry& e : entries) {
-      const auto it = times.find(e.name);
-      if (it == times.end()) continue;
-      e.t_left_ns = it->second.first;
-      e.t_right_ns = it->second.second;
+        throw FileError(csv, at + "'" + line + "': expected frame,t_left_ns,t_right_ns");
+      const std::optional<std::uint64_t> frame = parse_frame_number(cols[0]);
+      if (!frame)
+        throw FileError(csv, at + "frame = '" + cols[0] +
+                                 "': expected a frame number (7 or 0007 for 0007_left.png)");
+      const std::int64_t t_left = parse_int64(cols[1], csv, number, "t_left_ns");
+      const std::int64_t t_right = parse_int64(cols[2], csv, number, "t_right_ns");
+      const auto match = index_of.find(*frame);
+      if (match == index_of.end())
+        throw FileError(csv, at + "frame " + cols[0] + " matches no frame in frames/ (" +
+                                 std::to_string(entries.size()) + " frames, " +
+                                 entries.front().name + " to " + entries.back().name + ")");
+      const auto [first, fresh] = line_of.emplace(*frame, number);
+      if (!fresh)
+        throw FileError(csv, at + "frame " + cols[0] + " is listed twice (first on line " +
+                                 std::to_string(first->second) + ")");
+      entries[match->second].t_left_ns = t_left;
+      entries[match->second].t_right_ns = t_right;
     }
   }
   return entries;
@@ -140,7 +192,8 @@ ReplaySource::ReplaySource(const fs::path& dir, ReplayOptions options)
 
 std::optional<fs::path> ReplaySource::rig_path() const {
   const fs::path p = dir_ / "rig.yml";
-  if (fs::exists(p)) return p;
+  std::error_code ec;  // a broken link or a loop counts as present: reading it names the error
+  if (fs::exists(fs::symlink_status(p, ec))) return p;
   return std::nullopt;
 }
 
@@ -187,8 +240,16 @@ FrameRead ReplaySource::read(std::chrono::milliseconds timeout) {
     }
   }
   const ReplayEntry& e = entries_[next_];
-  out.frame.left = load_image(e.left, ImageMode::kColor);
-  out.frame.right = load_image(e.right, ImageMode::kColor);
+  // An image that does not decode intact (cut short, corrupt) is a damaged pair, delivered so
+  // that the monitor faults on it; a file that cannot be read at all is an error (FileError).
+  for (const auto& [path, image] :
+       {std::pair{&e.left, &out.frame.left}, std::pair{&e.right, &out.frame.right}}) {
+    const DecodedImage d = decode_image(read_bytes(*path), ImageMode::kColor);
+    *image = d.image;
+    if (d.error.empty()) continue;
+    if (!out.frame.damage.empty()) out.frame.damage += "; ";
+    out.frame.damage += path->string() + ": cannot decode image: " + d.error;
+  }
   out.frame.name = e.name;
   out.frame.sequence = stats_.delivered;
   const std::int64_t now_ns = steady_now_ns();
@@ -205,6 +266,11 @@ FrameRead ReplaySource::read(std::chrono::milliseconds timeout) {
         static_cast<double>(*e.t_left_ns - *entries_.front().t_left_ns) * 1e-9;
   else
     out.frame.recording_time_s = static_cast<double>(next_) / options_.nominal_fps;
+  // The monitor's clock never runs backwards (a frame without a row amid recorded times, a
+  // recorded clock that stepped back).
+  if (last_recording_time_s_)
+    out.frame.recording_time_s = std::max(*out.frame.recording_time_s, *last_recording_time_s_);
+  last_recording_time_s_ = out.frame.recording_time_s;
   ++next_;
   ++stats_.delivered;
   out.status = ReadStatus::kFrame;

@@ -6,15 +6,16 @@
 #include <sys/mman.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
 #include <sstream>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
+#include "headloc/core/image_io.h"
 
 namespace headloc {
 
@@ -194,13 +195,30 @@ V4l2Camera::GrabResult V4l2Camera::grab() {
   last_sequence_ = buf.sequence;
   const auto* data = static_cast<const std::uint8_t*>(buffers_[buf.index].start);
   const std::size_t bytes = std::min<std::size_t>(buf.bytesused, buffers_[buf.index].length);
+  const std::string frame = device_ + ": frame " + std::to_string(buf.sequence);
   cv::Mat bgr;
-  if (options_.format == PixelFormat::kMjpeg) {
-    const cv::Mat encoded(1, static_cast<int>(bytes), CV_8U, const_cast<std::uint8_t*>(data));
-    bgr = cv::imdecode(encoded, cv::IMREAD_COLOR);
+  std::string damage;
+  if (buf.flags & V4L2_BUF_FLAG_ERROR) {
+    // The driver says the data is damaged (a lost USB packet): never decoded, never used.
+    damage = frame + " flagged as damaged by the driver (V4L2_BUF_FLAG_ERROR)";
+  } else if (options_.format == PixelFormat::kMjpeg) {
+    DecodedImage d = decode_image({data, bytes}, ImageMode::kColor);
+    if (d.error.empty())
+      bgr = std::move(d.image);
+    else
+      damage = frame + " did not decode: " + d.error;
   } else if (bytes >= static_cast<std::size_t>(options_.width) * options_.height * 2) {
     const cv::Mat yuyv(options_.height, options_.width, CV_8UC2, const_cast<std::uint8_t*>(data));
     cv::cvtColor(yuyv, bgr, cv::COLOR_YUV2BGR_YUYV);
+  } else {
+    damage = frame + " is short: " + std::to_string(bytes) + " bytes, a " +
+             std::to_string(options_.width) + "x" + std::to_string(options_.height) +
+             " YUYV image has " + std::to_string(options_.width * options_.height * 2);
+  }
+  if (damage.empty() && (bgr.cols != options_.width || bgr.rows != options_.height)) {
+    damage = frame + " decoded to " + std::to_string(bgr.cols) + "x" + std::to_string(bgr.rows) +
+             ", expected " + std::to_string(options_.width) + "x" + std::to_string(options_.height);
+    bgr.release();
   }
   const bool monotonic =
       (buf.flags & V4L2_BUF_FLAG_TIMESTAMP_MASK) == V4L2_BUF_FLAG_TIMESTAMP_MONOTONIC;
@@ -213,12 +231,11 @@ V4l2Camera::GrabResult V4l2Camera::grab() {
     out.message = device_ + ": cannot requeue a buffer (VIDIOC_QBUF): " + std::strerror(errno);
     return out;
   }
-  if (bgr.empty() || bgr.cols != options_.width || bgr.rows != options_.height) {
-    ++decode_failures_;
-    out.message = device_ + ": frame " + std::to_string(buf.sequence) + " did not decode";
-    return out;  // kNone: a corrupt frame is skipped (counted), the next one may be fine
-  }
+  // A damaged frame is an image too (empty, with the damage named): the pair source delivers it
+  // so that the monitor goes to FAULT for it rather than skipping it unseen.
+  if (!damage.empty()) ++decode_failures_;
   out.image.bgr = bgr;
+  out.image.damage = damage;
   out.status = Grab::kImage;
   return out;
 }
@@ -257,6 +274,38 @@ std::string V4l2PairSource::describe() const {
   return os.str();
 }
 
+FrameRead V4l2PairSource::damaged_pair(int side) {
+  FrameRead out;
+  out.status = ReadStatus::kFrame;
+  CapturedImage images[2];
+  bool present[2] = {false, false};
+  images[side] = std::move(*pending_[side]);
+  present[side] = true;
+  pending_[side].reset();
+  // The other camera's frame of the same moment, if it is waiting, goes with it (else it would
+  // pair with the next frame, or be discarded as unpaired).
+  const int other = 1 - side;
+  const auto max_skew_ns = static_cast<std::int64_t>(options_.max_skew_ms * 1e6);
+  if (pending_[other] && std::abs(pending_[other]->t_ns - images[side].t_ns) <= max_skew_ns) {
+    images[other] = std::move(*pending_[other]);
+    present[other] = true;
+    pending_[other].reset();
+  }
+  for (int s = 0; s < 2; ++s) {
+    if (!present[s] || images[s].damage.empty()) continue;
+    if (!out.frame.damage.empty()) out.frame.damage += "; ";
+    out.frame.damage += (s == 0 ? "left camera " : "right camera ") + images[s].damage;
+  }
+  out.frame.left = images[0].bgr;
+  out.frame.right = images[1].bgr;
+  out.frame.t_left_ns = present[0] ? images[0].t_ns : images[side].t_ns;
+  out.frame.t_right_ns = present[1] ? images[1].t_ns : images[side].t_ns;
+  out.frame.sequence = stats_.delivered;
+  out.frame.name = std::to_string(stats_.delivered);
+  ++stats_.delivered;
+  return out;
+}
+
 FrameRead V4l2PairSource::read(std::chrono::milliseconds timeout) {
   FrameRead out;
   if (!cameras_[0] || !cameras_[1]) {
@@ -267,6 +316,9 @@ FrameRead V4l2PairSource::read(std::chrono::milliseconds timeout) {
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   const auto max_skew_ns = static_cast<std::int64_t>(options_.max_skew_ms * 1e6);
   while (true) {
+    // A damaged frame goes out at once (it is never discarded as unpaired or stale).
+    for (int side = 0; side < 2; ++side)
+      if (pending_[side] && !pending_[side]->damage.empty()) return damaged_pair(side);
     if (pending_[0] && pending_[1]) {
       const std::int64_t skew = pending_[0]->t_ns - pending_[1]->t_ns;
       if (std::abs(skew) <= max_skew_ns) {

@@ -22,6 +22,11 @@ struct StereoFrame {
   // Replays only: the frame's time in the recording (seconds since its first frame), so that
   // timing logic (hold times) gives the same result at any replay speed. Unset for live cameras.
   std::optional<double> recording_time_s;
+  // Why this pair is not a faithful capture, empty when it is: an image that did not decode
+  // intact (a truncated or corrupt JPEG, decode_image), a buffer the driver flagged as damaged
+  // (V4L2_BUF_FLAG_ERROR), a short buffer. A damaged image may be empty. Such a pair is still
+  // delivered (not skipped), so that the monitor goes to FAULT for it (frame_corrupt) and logs it.
+  std::string damage = {};
 };
 
 enum class ReadStatus {

@@ -17,8 +17,12 @@ struct ReplayEntry {
   std::optional<std::int64_t> t_left_ns, t_right_ns;  // from timestamps.csv
 };
 
-// Lists a replay folder. Throws FileError for a missing folder, no frames, a left without a right
-// (or the reverse), or a malformed timestamps.csv (naming the line).
+// Lists a replay folder, in frame number order (9999 before 10000). Throws FileError for a
+// missing folder, no frames, a frame file that is not a number or cannot be read (a broken link, a
+// symlink loop), two names for one frame number (7 and 0007), a left without a right (or the
+// reverse), or a malformed timestamps.csv (naming the line): a row whose frame column (matched by
+// number: 7 and 0007 alike) names no frame, or names one twice. A frame without a row has no
+// recorded times.
 std::vector<ReplayEntry> list_replay(const std::filesystem::path& dir);
 
 struct ReplayOptions {
@@ -40,6 +44,9 @@ double parse_replay_rate(const std::string& text);
 class ReplaySource : public FrameSource {
  public:
   ReplaySource(const std::filesystem::path& dir, ReplayOptions options = {});
+  // A frame whose image does not decode intact (decode_image: a truncated or corrupt JPEG or PNG)
+  // is delivered with StereoFrame::damage naming the file and the damage, that image empty; a
+  // file that cannot be read at all throws FileError.
   FrameRead read(std::chrono::milliseconds timeout) override;
   SourceStats stats() const override { return stats_; }
   std::string describe() const override;
@@ -53,6 +60,7 @@ class ReplaySource : public FrameSource {
   std::vector<ReplayEntry> entries_;
   std::size_t next_ = 0;
   bool started_ = false;
+  std::optional<double> last_recording_time_s_;
   std::chrono::steady_clock::time_point t0_;
   SourceStats stats_;
 };

@@ -47,7 +47,8 @@ struct V4l2Options {
 };
 
 struct CapturedImage {
-  cv::Mat bgr;                 // decoded 8-bit BGR
+  cv::Mat bgr;                 // decoded 8-bit BGR; empty when damaged
+  std::string damage;          // why the frame is unusable (flagged by the driver, did not decode)
   std::int64_t t_ns = 0;       // driver timestamp (CLOCK_MONOTONIC), ns
   std::uint32_t sequence = 0;  // driver sequence number
 };
@@ -68,14 +69,17 @@ class V4l2Camera {
   struct GrabResult {
     Grab status = Grab::kNone;
     CapturedImage image;
-    std::string message;  // why, when kLost (or a frame that failed to decode)
+    std::string message;  // why, when kLost
   };
-  // Dequeues one ready buffer without waiting (poll first, see fd()).
+  // Dequeues one ready buffer without waiting (poll first, see fd()). A buffer the driver flags
+  // V4L2_BUF_FLAG_ERROR, an MJPEG frame that does not decode intact (decode_image) or a short
+  // YUYV buffer is still kImage, with image.bgr empty and image.damage saying why (counted in
+  // decode_failures()).
   GrabResult grab();
   int fd() const { return fd_; }
   const std::string& device() const { return device_; }
   std::uint64_t driver_dropped() const { return driver_dropped_; }
-  std::uint64_t decode_failures() const { return decode_failures_; }
+  std::uint64_t decode_failures() const { return decode_failures_; }  // damaged frames
 
  private:
   struct Buffer {
@@ -103,7 +107,9 @@ struct V4l2PairOptions {
 };
 
 // Two cameras as a FrameSource. A frame waits for a partner; when both sides hold one and they
-// are too far apart, the older is discarded (counted as unpaired) and the newer waits.
+// are too far apart, the older is discarded (counted as unpaired) and the newer waits. A damaged
+// frame (V4l2Camera::grab) is delivered at once as a pair with StereoFrame::damage set, taking the
+// other camera's waiting frame of the same moment with it: the monitor faults on it.
 class V4l2PairSource : public FrameSource {
  public:
   V4l2PairSource(const std::string& left_device, const std::string& right_device,
@@ -116,6 +122,9 @@ class V4l2PairSource : public FrameSource {
   void close() override;
 
  private:
+  // Delivers pending_[side] (damaged) with the other side's frame of the same moment, if any.
+  FrameRead damaged_pair(int side);
+
   V4l2PairOptions options_;
   std::shared_ptr<V4l2Syscalls> sys_;
   std::string devices_[2];
