@@ -81,6 +81,7 @@ PerceptionResult HeadPerception::process(const StereoFrame& frame, const SearchP
   for (const HeadDetection& h : heads.heads) out.heads.push_back({h.center_left, h.box, h.score});
   // Coverage from the measured (pre-interpolation) disparities: interpolation would hide a
   // collapse (a covered lens gives a dense but meaningless map).
+  out.disparity_valid = d.valid;  // shares the engine's buffer: valid until the next frame
   out.disparity_coverage = d.valid.empty() ? disparity_coverage(out.disparity, 4)
                                            : static_cast<double>(cv::countNonZero(d.valid)) /
                                                  static_cast<double>(d.valid.total());

@@ -279,7 +279,8 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
     r.only_keys(f, "faults",
                 {"frame_deadline_ms", "max_skew_ms", "black_level", "saturated_level",
                  "saturated_fraction", "frozen_diff", "frozen_frames", "min_disparity_coverage",
-                 "max_processing_ms", "watchdog_ms", "sample_stride"});
+                 "max_processing_ms", "watchdog_ms", "sample_stride", "repeated_rows_share",
+                 "coverage_bands", "min_band_coverage"});
     FaultOptions& o = c.faults;
     auto num = [&](const char* k, double& v) {
       if (f[k]) v = r.number(f[k], std::string("faults.") + k);
@@ -298,6 +299,9 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
     num("max_processing_ms", o.max_processing_ms);
     num("watchdog_ms", o.watchdog_ms);
     integer("sample_stride", o.sample_stride);
+    num("repeated_rows_share", o.repeated_rows_share);
+    integer("coverage_bands", o.coverage_bands);
+    num("min_band_coverage", o.min_band_coverage);
   }
   if (const YAML::Node t = root["tracking"]) {
     r.only_keys(t, "tracking",

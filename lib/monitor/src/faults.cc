@@ -1,7 +1,9 @@
 #include "headloc/monitor/faults.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <sstream>
 
 #include <opencv2/imgproc.hpp>
@@ -43,6 +45,40 @@ cv::Mat sample_gray(const cv::Mat& image, int stride) {
 
 }  // namespace
 
+std::vector<double> disparity_band_coverage(const cv::Mat& measured, int bands, int stride) {
+  std::vector<double> out;
+  if (measured.empty() || bands < 1) return out;
+  stride = std::max(1, stride);
+  const bool mask = measured.type() == CV_8UC1;
+  for (int b = 0; b < bands; ++b) {
+    const int r0 = measured.rows * b / bands, r1 = measured.rows * (b + 1) / bands;
+    std::size_t valid = 0, total = 0;
+    if (mask) {
+      if (r1 > r0) valid = static_cast<std::size_t>(cv::countNonZero(measured.rowRange(r0, r1)));
+      total = static_cast<std::size_t>(r1 - r0) * static_cast<std::size_t>(measured.cols);
+    } else {
+      // Rows on the global stride grid, so that the bands together sample what
+      // disparity_coverage() samples.
+      for (int r = (r0 + stride - 1) / stride * stride; r < r1; r += stride) {
+        const float* p = measured.ptr<float>(r);
+        for (int c = 0; c < measured.cols; c += stride, ++total)
+          if (std::isfinite(p[c]) && p[c] > 0) ++valid;
+      }
+    }
+    out.push_back(total ? static_cast<double>(valid) / static_cast<double>(total) : 0.0);
+  }
+  return out;
+}
+
+int repeated_bottom_rows(const cv::Mat& image) {
+  if (image.rows < 2) return 0;
+  const std::size_t bytes = static_cast<std::size_t>(image.cols) * image.elemSize();
+  int n = 0;
+  for (int r = image.rows - 1; r >= 1; --r, ++n)
+    if (std::memcmp(image.ptr(r), image.ptr(r - 1), bytes) != 0) break;
+  return n;
+}
+
 void FaultOptions::validate() const {
   require_option(frame_deadline_ms > 0 && std::isfinite(frame_deadline_ms),
                  "faults.frame_deadline_ms", num(frame_deadline_ms), "a positive number of ms");
@@ -58,6 +94,12 @@ void FaultOptions::validate() const {
                  num(frozen_diff), "a non-negative grey difference");
   require_option(frozen_frames >= 0, "faults.frozen_frames", std::to_string(frozen_frames),
                  "0 (off) or more frames");
+  require_option(repeated_rows_share >= 0 && repeated_rows_share <= 1, "faults.repeated_rows_share",
+                 num(repeated_rows_share), "a share in [0, 1] (0 = off)");
+  require_option(coverage_bands >= 1 && coverage_bands <= 64, "faults.coverage_bands",
+                 std::to_string(coverage_bands), "1 to 64 bands");
+  require_option(min_band_coverage >= 0 && min_band_coverage < 1, "faults.min_band_coverage",
+                 num(min_band_coverage), "a share in [0, 1) (0 = off)");
   require_option(min_disparity_coverage >= 0 && min_disparity_coverage < 1,
                  "faults.min_disparity_coverage", num(min_disparity_coverage), "a share in [0, 1)");
   require_option(max_processing_ms > 0 && std::isfinite(max_processing_ms),
@@ -93,6 +135,18 @@ void FrameFaultDetector::check_image(int side, const cv::Mat& image, std::vector
     faults.push_back({side == 0 ? FaultCode::kLeftSaturated : FaultCode::kRightSaturated,
                       std::string(name) + " image saturated: " + num(100 * stats.saturated_share) +
                           "% of pixels >= " + num(options_.saturated_level)});
+  // Checked on every pixel, not the sparse grid: a whole row equal to its neighbour is the trace.
+  // The scan stops at the first row that differs (the bottom row of a normal frame).
+  stats.repeated_bottom_rows = repeated_bottom_rows(image);
+  if (options_.repeated_rows_share > 0 &&
+      stats.repeated_bottom_rows >= options_.repeated_rows_share * image.rows)
+    faults.push_back({FaultCode::kFrameCorrupt,
+                      std::string(name) + " image: the bottom " +
+                          std::to_string(stats.repeated_bottom_rows) + " of " +
+                          std::to_string(image.rows) +
+                          " rows repeat the row above exactly (a truncated or damaged frame; "
+                          "limit " +
+                          num(100 * options_.repeated_rows_share) + "% of the height)"});
   if (previous_[side].size() == grey.size()) {
     cv::Mat diff;
     cv::absdiff(grey, previous_[side], diff);
@@ -142,6 +196,26 @@ std::vector<Fault> FrameFaultDetector::check_result(std::optional<double> dispar
   if (processing_ms > options_.max_processing_ms)
     faults.push_back({FaultCode::kProcessingOverrun, "processing " + num(processing_ms) + " ms > " +
                                                          num(options_.max_processing_ms) + " ms"});
+  return faults;
+}
+
+std::vector<Fault> FrameFaultDetector::check_bands(const std::vector<double>& band_coverage,
+                                                   int image_rows) const {
+  std::vector<Fault> faults;
+  if (options_.min_band_coverage <= 0 || band_coverage.empty()) return faults;
+  const int bands = static_cast<int>(band_coverage.size());
+  int below = 0, worst = 0;
+  for (int b = 0; b < bands; ++b) {
+    if (band_coverage[b] < options_.min_band_coverage) ++below;
+    if (band_coverage[b] < band_coverage[worst]) worst = b;
+  }
+  if (below == 0) return faults;
+  faults.push_back({FaultCode::kDisparityCollapsed,
+                    "disparity coverage below " + num(100 * options_.min_band_coverage) + "% in " +
+                        std::to_string(below) + " of " + std::to_string(bands) +
+                        " image bands (worst: rows " + std::to_string(image_rows * worst / bands) +
+                        "-" + std::to_string(image_rows * (worst + 1) / bands - 1) + ", " +
+                        num(100 * band_coverage[worst]) + "%)"});
   return faults;
 }
 

@@ -35,6 +35,14 @@ MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perc
   MonitorStep out;
   out.frame = frame.name;
   out.t_s = t_s;
+  if (!frame.damage.empty()) {
+    // A damaged pair (a truncated or corrupt image, a buffer the driver flagged) is not looked at:
+    // whatever the pipeline made of it, a person could be missing from it. FAULT for this frame;
+    // the tracks coast until the next intact one.
+    out.faults.push_back({FaultCode::kFrameCorrupt, frame.damage});
+    out.monitor_ms = watch.elapsed_ms();
+    return finish(std::move(out), "");
+  }
   FrameFaultDetector::Input in;
   in.left = frame.left.empty() ? nullptr : &frame.left;
   in.right = frame.right.empty() ? nullptr : &frame.right;
@@ -54,6 +62,19 @@ MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perc
       coverage = disparity_coverage(perception->disparity, config_.presence.stride);
     for (Fault& f : faults_.check_result(coverage, perception->time_ms))
       out.faults.push_back(std::move(f));
+    // Coverage per horizontal band: the intact top of a damaged frame must not hide a bottom
+    // without any disparity. One disparity_collapsed fault is enough.
+    const cv::Mat& measured_disparity =
+        perception->disparity_valid.empty() ? perception->disparity : perception->disparity_valid;
+    const bool collapsed = std::any_of(out.faults.begin(), out.faults.end(), [](const Fault& f) {
+      return f.code == FaultCode::kDisparityCollapsed;
+    });
+    if (!collapsed && !measured_disparity.empty())
+      for (Fault& f : faults_.check_bands(
+               disparity_band_coverage(measured_disparity, config_.faults.coverage_bands,
+                                       config_.presence.stride),
+               measured_disparity.rows))
+        out.faults.push_back(std::move(f));
 
     // Tracking: heads are the measurements; the measurement itself gives the distance of a
     // measured track (no filter lag), the prediction that of a coasting one.

@@ -52,6 +52,8 @@ std::string_view to_string(FaultCode code) {
       return "perception_error";
     case FaultCode::kBadFrame:
       return "bad_frame";
+    case FaultCode::kFrameCorrupt:
+      return "frame_corrupt";
   }
   return "unknown";
 }

@@ -31,6 +31,10 @@ struct PerceptionResult {
   cv::Mat disparity;
   // Share of valid disparities in [0, 1]; nullopt if the pipeline makes no disparity.
   std::optional<double> disparity_coverage;
+  // CV_8U, non-zero where a disparity was measured (before any hole filling); empty if the
+  // pipeline has none (the coverage bands then use disparity). Interpolation fills a band without
+  // any measurement from the rows above it, so the per-band coverage fault needs this mask.
+  cv::Mat disparity_valid;
   // The left rectified image, if the pipeline makes one (for the live view). It may share the
   // pipeline's buffer: valid until the next process() call.
   cv::Mat left_rectified;

@@ -53,6 +53,8 @@ enum class FaultCode : std::uint32_t {
   kWatchdog = 1u << 11,           // the pipeline thread stopped reporting
   kPerceptionError = 1u << 12,    // the pipeline threw on a frame
   kBadFrame = 1u << 13,           // a frame of the wrong size or type
+  kFrameCorrupt = 1u << 14,       // a frame damaged in transfer or decoding (truncated or corrupt
+                                  // JPEG, a buffer the driver flagged, rows repeated at the bottom)
 };
 
 // "camera_lost", "frame_stale", ... (snake case, used in logs and JSON).
