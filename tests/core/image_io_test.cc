@@ -103,6 +103,12 @@ TEST(ImageDecode, AnIntactJpegAndPngDecode) {
   ASSERT_TRUE(png.error.empty()) << png.error;
   EXPECT_EQ(cv::norm(png.image, img, cv::NORM_INF), 0.0);
   EXPECT_EQ(decode_image(encode(img, ".jpg"), ImageMode::kGray).image.type(), CV_8UC1);
+  // Progressive JPEG (several scans): intact passes, cut short fails.
+  std::vector<std::uint8_t> progressive;
+  ASSERT_TRUE(cv::imencode(".jpg", img, progressive, {cv::IMWRITE_JPEG_PROGRESSIVE, 1}));
+  EXPECT_EQ(decode_image(progressive, ImageMode::kColor).error, "");
+  progressive.resize(progressive.size() * 6 / 10);
+  EXPECT_NE(decode_image(progressive, ImageMode::kColor).error, "");
 }
 
 // The attack of issue 14: a JPEG cut short decodes "successfully" in libjpeg and OpenCV (a warning,

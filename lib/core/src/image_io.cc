@@ -44,10 +44,12 @@ void on_jpeg_message(j_common_ptr cinfo, int level) {
 // that a forged header cannot make the coefficient pass allocate more than the decode would.
 constexpr double kMaxPixels = static_cast<double>(1 << 30);
 
-// Reads the whole JPEG (headers, every scan's entropy-coded data, up to the end-of-image marker)
-// into coefficients. Returns false with errors->message set on the first error or warning.
+// Reads the whole JPEG (headers, every scan's entropy-coded data, up to the end-of-image marker).
+// Returns false with errors->message set on the first error or warning. The pixels are made at
+// 1/8 scale in grey (every coefficient is still entropy-decoded, which is where damage shows):
+// a fraction of a full decode, and no image-sized buffer.
 bool read_jpeg_strictly(jpeg_decompress_struct* cinfo, StrictJpegErrors* errors,
-                        const std::uint8_t* data, std::size_t size) {
+                        const std::uint8_t* data, std::size_t size, std::vector<JSAMPLE>& row) {
   if (setjmp(errors->jump)) return false;
   jpeg_mem_src(cinfo, data, static_cast<unsigned long>(size));
   jpeg_read_header(cinfo, TRUE);
@@ -57,7 +59,16 @@ bool read_jpeg_strictly(jpeg_decompress_struct* cinfo, StrictJpegErrors* errors,
                   cinfo->image_width, cinfo->image_height);
     return false;
   }
-  jpeg_read_coefficients(cinfo);
+  cinfo->scale_num = 1;
+  cinfo->scale_denom = 8;
+  cinfo->dct_method = JDCT_IFAST;
+  cinfo->do_fancy_upsampling = FALSE;
+  if (cinfo->jpeg_color_space == JCS_YCbCr || cinfo->jpeg_color_space == JCS_GRAYSCALE)
+    cinfo->out_color_space = JCS_GRAYSCALE;
+  jpeg_start_decompress(cinfo);
+  row.resize(static_cast<std::size_t>(cinfo->output_width) * cinfo->output_components);
+  JSAMPROW rows[1] = {row.data()};
+  while (cinfo->output_scanline < cinfo->output_height) jpeg_read_scanlines(cinfo, rows, 1);
   jpeg_finish_decompress(cinfo);  // reads on to the end-of-image marker: extraneous data warns
   return true;
 }
@@ -75,7 +86,8 @@ std::string jpeg_damage(std::span<const std::uint8_t> bytes) {
   errors.mgr.error_exit = fail_jpeg;
   errors.mgr.emit_message = on_jpeg_message;
   jpeg_create_decompress(&cinfo);
-  const bool ok = read_jpeg_strictly(&cinfo, &errors, bytes.data(), bytes.size());
+  std::vector<JSAMPLE> row;  // outside read_jpeg_strictly: longjmp skips no destructor
+  const bool ok = read_jpeg_strictly(&cinfo, &errors, bytes.data(), bytes.size(), row);
   jpeg_destroy_decompress(&cinfo);
   if (ok) return "";
   return std::string("JPEG: ") + errors.message;

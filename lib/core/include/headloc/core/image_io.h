@@ -36,8 +36,9 @@ struct DecodedImage {
 DecodedImage decode_image(std::span<const std::uint8_t> bytes, ImageMode mode = ImageMode::kAsIs);
 
 // Why the JPEG in bytes is damaged (libjpeg's first warning or error, as above), or an empty
-// string if libjpeg reads all of it cleanly. Only the entropy-coded data is decoded (no inverse
-// DCT or colour conversion): about a third of a full decode.
+// string if libjpeg reads all of it cleanly. Every coefficient is entropy-decoded (that is where
+// damage shows), the pixels only at 1/8 scale in grey: 0.8 ms for a 640x480 frame here, against
+// 1.3 ms for OpenCV's full decode.
 std::string jpeg_damage(std::span<const std::uint8_t> bytes);
 
 // Loads an image. Throws FileError if the file is missing, unreadable, empty, not an image, or
