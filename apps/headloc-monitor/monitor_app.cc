@@ -109,6 +109,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
       if (r.status == ReadStatus::kTimeout) continue;
       if (r.status == ReadStatus::kLost) throw Error("camera lost while learning: " + r.message);
       if (r.status == ReadStatus::kEnd) break;
+      if (!r.frame.damage.empty()) continue;  // a damaged frame must not shape the background
       const PerceptionResult p = perception.process(r.frame, SearchPlan{});
       heads_seen += p.heads.size();
       learner.add(p.disparity);

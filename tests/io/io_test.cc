@@ -172,6 +172,13 @@ TEST(Replay, ATruncatedJpegFrameIsDeliveredAsDamagedNamingTheFile) {
   ASSERT_EQ(r.status, ReadStatus::kFrame);
   EXPECT_EQ(r.frame.damage, "");
   EXPECT_EQ(src.stats().delivered, 3u);
+  // A recorder keeps the intact pairs and goes on past a damaged one.
+  ReplayRecorder rec(dir / "again");
+  StereoFrame damaged;
+  damaged.damage = "left camera: frame 1 did not decode";
+  EXPECT_EQ(rec.write(damaged), "");
+  EXPECT_EQ(rec.write({pattern(0), pattern(1), 0, 0, "", 0, std::nullopt}), "0000");
+  EXPECT_EQ(rec.written(), 1u);
   fs::remove_all(dir);
 }
 

@@ -299,6 +299,7 @@ ReplayRecorder::~ReplayRecorder() {
 }
 
 std::string ReplayRecorder::write(const StereoFrame& frame) {
+  if (!frame.damage.empty()) return "";  // no intact images to keep; the logs have the frame
   char name[32];
   std::snprintf(name, sizeof(name), "%04zu", count_);
   save_image(dir_ / "frames" / (std::string(name) + "_left" + extension_), frame.left);

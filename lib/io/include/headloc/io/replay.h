@@ -74,7 +74,8 @@ class ReplayRecorder {
   ~ReplayRecorder();
   ReplayRecorder(const ReplayRecorder&) = delete;
   ReplayRecorder& operator=(const ReplayRecorder&) = delete;
-  // Writes one pair; returns its frame name.
+  // Writes one pair; returns its frame name. A damaged pair (StereoFrame::damage) is not written
+  // (it has no intact images; the monitor's logs have it): returns "" and the recording goes on.
   std::string write(const StereoFrame& frame);
   // Copies a rig file in as rig.yml.
   void copy_rig(const std::filesystem::path& rig_file);
