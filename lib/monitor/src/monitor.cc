@@ -51,7 +51,7 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
     // the tracks coast until the next intact one.
     out.faults.push_back({FaultCode::kFrameCorrupt, frame.damage});
     out.monitor_ms = watch.elapsed_ms();
-    return finish(std::move(out), "");
+    return out;  // decide() applies the state machine
   }
   FrameFaultDetector::Input in;
   in.left = frame.left.empty() ? nullptr : &frame.left;
