@@ -11,6 +11,7 @@ endif()
 
 option(HEADLOC_WERROR "Treat warnings as errors" OFF)
 option(HEADLOC_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(HEADLOC_TSAN "Build with ThreadSanitizer (-O1; use a Debug build)" OFF)
 option(HEADLOC_NATIVE "Tune for the build machine (-march=native); off gives portable AVX2 kernels with runtime dispatch" OFF)
 set(HEADLOC_SKIP "" CACHE STRING "Folders of lib/, apps/, tests/, bench/ to leave out (developer aid), e.g. 'calib;headloc-calibrate'")
 option(HEADLOC_BUILD_TESTS "Build the tests" ${PROJECT_IS_TOP_LEVEL})
@@ -19,6 +20,11 @@ option(HEADLOC_BUILD_BENCH "Build the benchmarks" ${PROJECT_IS_TOP_LEVEL})
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
 set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+
+if(HEADLOC_SANITIZE AND HEADLOC_TSAN)
+  message(FATAL_ERROR "HEADLOC_SANITIZE and HEADLOC_TSAN exclude each other (ThreadSanitizer cannot "
+                      "share a program with AddressSanitizer): turn one off")
+endif()
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(HeadlocHelpers)
@@ -33,6 +39,8 @@ add_subdirectory(apps)
 if(HEADLOC_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
+  # Every test labelled "threaded" (headloc_add_test): what the ThreadSanitizer pass builds.
+  add_custom_target(threaded_tests)
   add_subdirectory(tests)
 endif()
 if(HEADLOC_BUILD_BENCH)

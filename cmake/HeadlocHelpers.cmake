@@ -16,6 +16,13 @@ function(headloc_common_flags target)
                                              -fno-sanitize-recover=undefined)
     target_link_options(${target} PRIVATE -fsanitize=address,undefined)
   endif()
+  if(HEADLOC_TSAN)
+    # -O1: ThreadSanitizer runs several times slower than plain code; -O0 on top of that makes the
+    # threaded tests too slow for CI, -O1 keeps the stacks readable (sources that ask for more,
+    # like the SAD kernels, still get it: their options come later on the command line).
+    target_compile_options(${target} PRIVATE -fsanitize=thread -fno-omit-frame-pointer -O1)
+    target_link_options(${target} PRIVATE -fsanitize=thread)
+  endif()
 endfunction()
 
 # headloc_add_library(module SOURCES a.cc b.cc DEPS headloc::core ... [PRIVATE_DEPS ...])
@@ -40,8 +47,12 @@ function(headloc_add_app name)
   headloc_common_flags(${name})
 endfunction()
 
-# headloc_add_test(name SOURCES x_test.cc DEPS ...): a GoogleTest program registered with CTest.
-# Tests run from the source tree's root so that data/ paths resolve.
+# headloc_add_test(name SOURCES x_test.cc DEPS ... [LABELS a;b]): a GoogleTest program registered
+# with CTest. Tests run from the source tree's root so that data/ paths resolve. Labels used:
+#   no_asan   too slow under AddressSanitizer; the Release pass runs it
+#   threaded  runs threads of our own: the ThreadSanitizer pass (scripts/build.sh tsan) builds and
+#             runs it; the target `threaded_tests` builds every such test
+#   attack    the attack suite (docs/safety.md)
 function(headloc_add_test name)
   cmake_parse_arguments(ARG "" "" "SOURCES;DEPS;LABELS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
@@ -52,6 +63,9 @@ function(headloc_add_test name)
   include(GoogleTest)
   gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} DISCOVERY_TIMEOUT 60
                        PROPERTIES LABELS "${ARG_LABELS}")
+  if("threaded" IN_LIST ARG_LABELS)
+    add_dependencies(threaded_tests ${name})
+  endif()
 endfunction()
 
 # headloc_add_bench(name SOURCES x_bench.cc DEPS ...): a Google Benchmark program.

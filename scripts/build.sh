@@ -2,7 +2,11 @@
 # Configures and builds one flavour of headloc.
 #   scripts/build.sh release   -> build/       (Release, what users run; programs in build/bin/)
 #   scripts/build.sh asan      -> build-asan/  (Debug with AddressSanitizer + UBSan)
+#   scripts/build.sh tsan      -> build-tsan/  (Debug -O1 with ThreadSanitizer; only the tests
+#                                               labelled "threaded" and what they run)
 # Extra arguments go to cmake's configure step. CI sets CI=true, which turns warnings into errors.
+# ccache is used when it is installed (CCACHE_DISABLE=1 turns it off, or set
+# CMAKE_CXX_COMPILER_LAUNCHER to another launcher).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 flavour=${1:-release}
@@ -10,10 +14,22 @@ shift || true
 werror=OFF
 if [ "${CI:-}" = "true" ] || [ "${HEADLOC_WERROR:-}" = "ON" ]; then werror=ON; fi
 jobs=${HEADLOC_JOBS:-$(nproc)}
+launcher=${CMAKE_CXX_COMPILER_LAUNCHER:-}
+if [ -z "$launcher" ] && command -v ccache >/dev/null; then launcher=ccache; fi
+targets=(all)
 case "$flavour" in
   release) dir=build; args=(-DCMAKE_BUILD_TYPE=Release) ;;
   asan) dir=build-asan; args=(-DCMAKE_BUILD_TYPE=Debug -DHEADLOC_SANITIZE=ON -DHEADLOC_BUILD_BENCH=OFF) ;;
-  *) echo "build.sh: unknown flavour '$flavour' (release or asan)" >&2; exit 2 ;;
+  tsan)
+    # The threaded tests need neither calibration nor its program; the target threaded_tests
+    # builds just those tests and the programs they start.
+    dir=build-tsan
+    args=(-DCMAKE_BUILD_TYPE=Debug -DHEADLOC_TSAN=ON -DHEADLOC_BUILD_BENCH=OFF
+          "-DHEADLOC_SKIP=calib;headloc-calibrate")
+    targets=(threaded_tests)
+    ;;
+  *) echo "build.sh: unknown flavour '$flavour' (release, asan or tsan)" >&2; exit 2 ;;
 esac
-cmake -S . -B "$dir" "${args[@]}" -DHEADLOC_WERROR=$werror "$@" >/dev/null
-cmake --build "$dir" -j"$jobs"
+cmake -S . -B "$dir" "${args[@]}" -DHEADLOC_WERROR=$werror \
+  -DCMAKE_CXX_COMPILER_LAUNCHER="$launcher" "$@" >/dev/null
+cmake --build "$dir" -j"$jobs" --target "${targets[@]}"

@@ -8,9 +8,11 @@ headloc_add_test(monitor_unit_test
   DEPS headloc::monitor headloc::core)
 
 # Real mosquitto broker and mbpoll / libmodbus client on 127.0.0.1 (started by the fixtures).
+# "threaded": also run under ThreadSanitizer (scripts/build.sh tsan).
 headloc_add_test(monitor_outputs_test
   SOURCES outputs_test.cc
-  DEPS headloc::monitor headloc::core PkgConfig::MOSQUITTO PkgConfig::MODBUS)
+  DEPS headloc::monitor headloc::core PkgConfig::MOSQUITTO PkgConfig::MODBUS
+  LABELS threaded)
 
 # A rendered walk-in through the replay folder, the run loop and the logs. Rendering under ASan
 # takes a minute per test process, so the ASan pass skips it; the Release pass runs it.
@@ -31,25 +33,27 @@ target_compile_definitions(monitor_app_test PRIVATE
 
 headloc_add_test(monitor_runner_test
   SOURCES runner_test.cc recovery_test.cc
-  DEPS headloc::monitor headloc::core headloc::io opencv_imgcodecs PkgConfig::MODBUS)
+  DEPS headloc::monitor headloc::core headloc::io opencv_imgcodecs PkgConfig::MODBUS
+  LABELS threaded)
 
 # The live view's picture and thread, and its HTTP server with a real client on 127.0.0.1.
 find_package(nlohmann_json REQUIRED)
 headloc_add_test(monitor_view_test
   SOURCES live_view_test.cc view_server_test.cc
-  DEPS headloc::monitor headloc::core opencv_imgcodecs nlohmann_json::nlohmann_json)
+  DEPS headloc::monitor headloc::core opencv_imgcodecs nlohmann_json::nlohmann_json
+  LABELS threaded)
 
 # The attack suite (docs/safety.md, "What the attack suite covers"): each attack_*_test.cc attacks
 # the monitor as a plant engineer or an intruder would, on 127.0.0.1 only, bounded in count and
 # time, and asserts the state per frame (never less strict than the truth demands) and that the
-# status log keeps flowing. Label "attack"; the threaded ones also carry "threaded" (ThreadSanitizer).
+# status log keeps flowing. Labels "attack" and "threaded" (the ThreadSanitizer pass runs them too).
 file(GLOB attack_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/attack_*_test.cc)
 if(attack_sources)
   headloc_add_test(monitor_attack_test
     SOURCES ${attack_sources}
     DEPS headloc_monitor_app headloc::monitor headloc::testing headloc::io headloc::core
          opencv_imgcodecs PkgConfig::MOSQUITTO PkgConfig::MODBUS nlohmann_json::nlohmann_json
-    LABELS attack)
+    LABELS attack threaded)
   add_dependencies(monitor_attack_test headloc-monitor)
   target_compile_definitions(monitor_attack_test PRIVATE
     HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
