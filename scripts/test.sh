@@ -1,38 +1,56 @@
 #!/usr/bin/env bash
-# Installs what is missing, then builds and runs the test suite three times: the whole suite in a
-# Release build and in a Debug build with AddressSanitizer + UndefinedBehaviorSanitizer, then the
-# tests labelled "threaded" in a Debug build with ThreadSanitizer.
+# Installs what is missing, then builds and runs the tests in three passes: the whole suite in a
+# Release build ("release") and in a Debug build with AddressSanitizer + UndefinedBehaviorSanitizer
+# ("asan"), then the tests labelled "threaded" in a Debug build with ThreadSanitizer ("tsan").
+#   scripts/test.sh             all three passes (what CI runs)
+#   scripts/test.sh tsan        only the passes named
 set -euo pipefail
 cd "$(dirname "$0")/.."
+passes=("$@")
+if [ ${#passes[@]} -eq 0 ]; then passes=(release asan tsan); fi
+for pass in "${passes[@]}"; do
+  case "$pass" in
+    release | asan | tsan) ;;
+    *) echo "test.sh: unknown pass '$pass' (release, asan or tsan)" >&2; exit 2 ;;
+  esac
+done
 scripts/install-deps.sh
 jobs=${HEADLOC_JOBS:-$(nproc)}
 
-echo "== Release build and tests"
-scripts/build.sh release
-ctest --test-dir build --output-on-failure -j"$jobs" --timeout 600
+release() {
+  echo "== Release build and tests"
+  scripts/build.sh release
+  ctest --test-dir build --output-on-failure -j"$jobs" --timeout 600
+}
 
-echo "== Debug build with ASan + UBSan and tests"
-scripts/build.sh asan
-export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1
-export UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
-ctest --test-dir build-asan --output-on-failure -j"$jobs" --timeout 900 -LE no_asan
+asan() {
+  echo "== Debug build with ASan + UBSan and tests"
+  scripts/build.sh asan
+  ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1 \
+  UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+    ctest --test-dir build-asan --output-on-failure -j"$jobs" --timeout 900 -LE no_asan
+}
 
-echo "== Debug build with ThreadSanitizer and the threaded tests"
-scripts/build.sh tsan
-# Every report fails the pass: the first one stops its process (halt_on_error), and each one is
-# also written to a file (log_path; programs the tests start, like headloc-monitor, report there
-# too), so a report in a child whose exit status a test does not look at still counts.
-# tests/tsan.supp names the only known reports, all inside libraries we do not build.
-reports=$PWD/build-tsan/tsan-reports
-rm -rf "$reports"
-mkdir -p "$reports"
-export TSAN_OPTIONS="suppressions=$PWD/tests/tsan.supp:halt_on_error=1:second_deadlock_stack=1:log_path=$reports/report"
-status=0
-ctest --test-dir build-tsan --output-on-failure -j"$jobs" --timeout 900 --no-tests=error \
-  -L threaded -LE no_tsan || status=$?
-if compgen -G "$reports/report.*" >/dev/null; then
-  echo "test.sh: ThreadSanitizer reports (also in $reports/):" >&2
-  cat "$reports"/report.* >&2
-  status=1
-fi
-exit "$status"
+tsan() {
+  echo "== Debug build with ThreadSanitizer and the threaded tests"
+  scripts/build.sh tsan
+  # Every report fails the pass: the first one stops its process (halt_on_error), and each one is
+  # also written to a file (log_path: programs the tests start, like headloc-monitor, write there
+  # too), so a report in a child whose exit status a test does not look at still counts.
+  # tests/tsan.supp names the only known reports, all inside libraries we do not build.
+  local reports=$PWD/build-tsan/tsan-reports
+  rm -rf "$reports"
+  mkdir -p "$reports"
+  local status=0
+  TSAN_OPTIONS="suppressions=$PWD/tests/tsan.supp:halt_on_error=1:second_deadlock_stack=1:log_path=$reports/report" \
+    ctest --test-dir build-tsan --output-on-failure -j"$jobs" --timeout 900 --no-tests=error \
+    -L threaded -LE no_tsan || status=$?
+  if compgen -G "$reports/report.*" >/dev/null; then
+    echo "test.sh: ThreadSanitizer reports (kept in $reports/):" >&2
+    cat "$reports"/report.* >&2
+    status=1
+  fi
+  return "$status"
+}
+
+for pass in "${passes[@]}"; do "$pass"; done

@@ -181,10 +181,14 @@ TEST(LiveViewThread, AViewerGetsDecodableJpegsOfTheFrameSize) {
 
 TEST(LiveViewThread, FramesBeyondTheRateCapAreSkippedBeforeAnyCopy) {
   LiveViewOptions o;
-  o.max_fps = 0.5;  // one frame per 2 s: the loop below stays within one interval
+  o.max_fps = 0.1;  // one frame per 10 s: the loop below stays within one interval
   LiveView view(geometry(), o);
   view.add_viewer();
-  for (int i = 0; i < 50; ++i) view.submit(step_in(SafetyState::kClear), background(), true, 1);
+  // The frame and the step are made once: the loop is only the 50 calls (fast even under
+  // ThreadSanitizer on a loaded machine, where a new frame per call made it last over 2 s).
+  const cv::Mat image = background();
+  const MonitorStep step = step_in(SafetyState::kClear);
+  for (int i = 0; i < 50; ++i) view.submit(step, image, true, 1);
   EXPECT_EQ(view.submitted(), 1u);
   view.remove_viewer();
   o.max_fps = -1;
