@@ -4,7 +4,7 @@
 set -euo pipefail
 
 packages=(
-  build-essential cmake pkg-config git
+  build-essential cmake pkg-config git ccache
   libopencv-dev opencv-data libeigen3-dev libceres-dev libboost-program-options-dev
   libgtest-dev libgmock-dev libbenchmark-dev libv4l-dev libyaml-cpp-dev
   libmosquitto-dev mosquitto mosquitto-clients libmodbus-dev mbpoll
