@@ -39,7 +39,9 @@ add_subdirectory(apps)
 if(HEADLOC_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
-  # Every test labelled "threaded" (headloc_add_test): what the ThreadSanitizer pass builds.
+  # What the sanitizer passes of scripts/test.sh build (headloc_add_test fills them): every test
+  # not labelled "no_asan", and every test labelled "threaded".
+  add_custom_target(asan_tests)
   add_custom_target(threaded_tests)
   add_subdirectory(tests)
 endif()

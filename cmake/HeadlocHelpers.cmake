@@ -49,7 +49,8 @@ endfunction()
 
 # headloc_add_test(name SOURCES x_test.cc DEPS ... [LABELS a;b]): a GoogleTest program registered
 # with CTest. Tests run from the source tree's root so that data/ paths resolve. Labels used:
-#   no_asan   too slow under AddressSanitizer; the Release pass runs it
+#   no_asan   too slow under AddressSanitizer; the Release pass runs it (the target `asan_tests`
+#             builds every test without this label: what the ASan pass runs)
 #   threaded  runs threads of our own: the ThreadSanitizer pass (scripts/build.sh tsan) builds and
 #             runs it; the target `threaded_tests` builds every such test
 #   attack    the attack suite (docs/safety.md)
@@ -63,6 +64,9 @@ function(headloc_add_test name)
   include(GoogleTest)
   gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} DISCOVERY_TIMEOUT 60
                        PROPERTIES LABELS "${ARG_LABELS}")
+  if(NOT "no_asan" IN_LIST ARG_LABELS)
+    add_dependencies(asan_tests ${name})
+  endif()
   if("threaded" IN_LIST ARG_LABELS)
     add_dependencies(threaded_tests ${name})
   endif()

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Configures and builds one flavour of headloc.
 #   scripts/build.sh release   -> build/       (Release, what users run; programs in build/bin/)
-#   scripts/build.sh asan      -> build-asan/  (Debug with AddressSanitizer + UBSan)
+#   scripts/build.sh asan      -> build-asan/  (Debug with AddressSanitizer + UBSan; only the tests
+#                                               the ASan pass runs and the programs they start)
 #   scripts/build.sh tsan      -> build-tsan/  (Debug -O1 with ThreadSanitizer; only the tests
 #                                               labelled "threaded" and what they run)
 # Extra arguments go to cmake's configure step. CI sets CI=true, which turns warnings into errors.
@@ -19,7 +20,12 @@ if [ -z "$launcher" ] && command -v ccache >/dev/null; then launcher=ccache; fi
 targets=(all)
 case "$flavour" in
   release) dir=build; args=(-DCMAKE_BUILD_TYPE=Release) ;;
-  asan) dir=build-asan; args=(-DCMAKE_BUILD_TYPE=Debug -DHEADLOC_SANITIZE=ON -DHEADLOC_BUILD_BENCH=OFF) ;;
+  asan)
+    # The tests labelled no_asan (too slow under ASan) are left out: the Release pass runs them.
+    dir=build-asan
+    args=(-DCMAKE_BUILD_TYPE=Debug -DHEADLOC_SANITIZE=ON -DHEADLOC_BUILD_BENCH=OFF)
+    targets=(asan_tests)
+    ;;
   tsan)
     # The threaded tests need neither calibration nor its program; the target threaded_tests
     # builds just those tests and the programs they start.

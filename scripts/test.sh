@@ -25,10 +25,13 @@ release() {
 
 asan() {
   echo "== Debug build with ASan + UBSan and tests"
+  # build.sh builds only the tests without the label no_asan; CTest lists the others as
+  # <program>_NOT_BUILT placeholders (no labels), which -E leaves out.
   scripts/build.sh asan
   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1 \
   UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-    ctest --test-dir build-asan --output-on-failure -j"$jobs" --timeout 900 -LE no_asan
+    ctest --test-dir build-asan --output-on-failure -j"$jobs" --timeout 900 --no-tests=error \
+    -LE no_asan -E '_NOT_BUILT$'
 }
 
 tsan() {
