@@ -53,6 +53,7 @@ endfunction()
 #             builds every test without this label: what the ASan pass runs)
 #   threaded  runs threads of our own: the ThreadSanitizer pass (scripts/build.sh tsan) builds and
 #             runs it; the target `threaded_tests` builds every such test
+#   no_tsan   threaded, but too slow under ThreadSanitizer: the tsan pass leaves it out (none today)
 #   attack    the attack suite (docs/safety.md)
 function(headloc_add_test name)
   cmake_parse_arguments(ARG "" "" "SOURCES;DEPS;LABELS" ${ARGN})
@@ -63,7 +64,16 @@ function(headloc_add_test name)
   headloc_common_flags(${name})
   include(GoogleTest)
   gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} DISCOVERY_TIMEOUT 60
-                       PROPERTIES LABELS "${ARG_LABELS}")
+                       TEST_LIST ${name}_TESTS)
+  # The labels go on the discovered tests from a file CTest reads after them: given to
+  # gtest_discover_tests(PROPERTIES LABELS a;b), a second label became a property name of its own
+  # and the tests carried only the first.
+  if(ARG_LABELS)
+    set(labels_file ${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake)
+    file(WRITE ${labels_file} "if(${name}_TESTS)\n  set_tests_properties(\${${name}_TESTS} "
+                              "PROPERTIES LABELS \"${ARG_LABELS}\")\nendif()\n")
+    set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${labels_file})
+  endif()
   if(NOT "no_asan" IN_LIST ARG_LABELS)
     add_dependencies(asan_tests ${name})
   endif()
