@@ -16,6 +16,13 @@ function(headloc_common_flags target)
                                              -fno-sanitize-recover=undefined)
     target_link_options(${target} PRIVATE -fsanitize=address,undefined)
   endif()
+  if(HEADLOC_TSAN)
+    # -O1: ThreadSanitizer runs several times slower than plain code; -O0 on top of that makes the
+    # threaded tests too slow for CI, -O1 keeps the stacks readable (sources that ask for more,
+    # like the SAD kernels, still get it: their options come later on the command line).
+    target_compile_options(${target} PRIVATE -fsanitize=thread -fno-omit-frame-pointer -O1)
+    target_link_options(${target} PRIVATE -fsanitize=thread)
+  endif()
 endfunction()
 
 # headloc_add_library(module SOURCES a.cc b.cc DEPS headloc::core ... [PRIVATE_DEPS ...])
@@ -40,8 +47,14 @@ function(headloc_add_app name)
   headloc_common_flags(${name})
 endfunction()
 
-# headloc_add_test(name SOURCES x_test.cc DEPS ...): a GoogleTest program registered with CTest.
-# Tests run from the source tree's root so that data/ paths resolve.
+# headloc_add_test(name SOURCES x_test.cc DEPS ... [LABELS a;b]): a GoogleTest program registered
+# with CTest. Tests run from the source tree's root so that data/ paths resolve. Labels used:
+#   no_asan   too slow under AddressSanitizer; the Release pass runs it (the target `asan_tests`
+#             builds every test without this label: what the ASan pass runs)
+#   threaded  runs threads of our own: the ThreadSanitizer pass (scripts/build.sh tsan) builds and
+#             runs it; the target `threaded_tests` builds every such test
+#   no_tsan   threaded, but too slow under ThreadSanitizer: the tsan pass leaves it out (none today)
+#   attack    the attack suite (docs/safety.md)
 function(headloc_add_test name)
   cmake_parse_arguments(ARG "" "" "SOURCES;DEPS;LABELS" ${ARGN})
   add_executable(${name} ${ARG_SOURCES})
@@ -51,7 +64,22 @@ function(headloc_add_test name)
   headloc_common_flags(${name})
   include(GoogleTest)
   gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} DISCOVERY_TIMEOUT 60
-                       PROPERTIES LABELS "${ARG_LABELS}")
+                       TEST_LIST ${name}_TESTS)
+  # The labels go on the discovered tests from a file CTest reads after them: given to
+  # gtest_discover_tests(PROPERTIES LABELS a;b), a second label became a property name of its own
+  # and the tests carried only the first.
+  if(ARG_LABELS)
+    set(labels_file ${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake)
+    file(WRITE ${labels_file} "if(${name}_TESTS)\n  set_tests_properties(\${${name}_TESTS} "
+                              "PROPERTIES LABELS \"${ARG_LABELS}\")\nendif()\n")
+    set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${labels_file})
+  endif()
+  if(NOT "no_asan" IN_LIST ARG_LABELS)
+    add_dependencies(asan_tests ${name})
+  endif()
+  if("threaded" IN_LIST ARG_LABELS)
+    add_dependencies(threaded_tests ${name})
+  endif()
 endfunction()
 
 # headloc_add_bench(name SOURCES x_bench.cc DEPS ...): a Google Benchmark program.
