@@ -254,6 +254,36 @@ TEST(AttackConfig, AnUnwritableLogStopsTheStartUp) {
       << read_text(events);
 }
 
+// A log that stops being writable during the run (here the file size limit: with SIGXFSZ ignored,
+// a write past `ulimit -f` fails with EFBIG, as on a full disk) ends the run with exit status 3
+// after FAULT was published; it used to be ignored (the run went on and exited 0).
+TEST(AttackConfig, ALogThatFailsDuringTheRunEndsItWithExitStatusThree) {
+  const Cell& c = cell();
+  const fs::path replay = c.dir / "long_replay";
+  if (!fs::exists(replay)) {
+    ReplayRecorder rec(replay);
+    cv::RNG rng(7);
+    for (int i = 0; i < 40; ++i) {
+      cv::Mat img(480, 640, CV_8UC3);
+      rng.fill(img, cv::RNG::UNIFORM, 0, 255);
+      rec.write({img, img, 0, 0, "", static_cast<std::uint64_t>(i), std::nullopt});
+    }
+  }
+  std::ofstream(c.dir / "grow.yml") << c.config_text;
+  const fs::path status = c.dir / "grow_status.jsonl";
+  fs::remove(status);
+  // /bin/sh: ulimit -f counts 512-byte blocks in dash, 1024-byte ones in bash: either way the
+  // probe at start-up fits and the 40 status lines do not.
+  std::string out;
+  const int code = run_command("sh -c 'trap \"\" XFSZ; ulimit -f 1; exec " + binary() +
+                                   " --config " + (c.dir / "grow.yml").string() + " --replay " +
+                                   replay.string() + " --status-log " + status.string() + "'",
+                               &out);
+  EXPECT_EQ(code, 3) << out;
+  EXPECT_CONTAINS(out, "grow_status.jsonl: cannot be written");
+  EXPECT_LE(fs::file_size(status), 1024u);
+}
+
 // A symlink loop in frames/ made std::filesystem throw a filesystem_error, which is not a
 // headloc::Error: it escaped main and aborted the program (exit 134, no message).
 TEST(AttackConfig, ASymlinkLoopInTheReplayGivesAMessageAndExitStatusOne) {

@@ -104,7 +104,7 @@ const CutReplay& cut_replay() {
                             << "]\nzones:\n"
                                "  - {name: approach, kind: warning, distance_m: 2.6}\n"
                                "  - {name: near, kind: slow, distance_m: 1.8}\n"
-                               "  - {name: danger, kind: stop, distance_m: 1.0}\n"
+                               "  - {name: danger, kind: stop, distance_m: 1.6}\n"  // >= S (1.52 m)
                                "hold_time_s: 0\nrestart_interlock: false\n"
                                "faults: {max_processing_ms: 2000, frame_deadline_ms: 2000, "
                                "watchdog_ms: 5000}\n";

@@ -180,7 +180,8 @@ TEST(Monitor, ADamagedFrameOrABlindBandIsFault) {
   MonitorConfig c = testing_cell::one_zone_config();
   c.state_machine.restart_interlock = false;
   c.state_machine.hold_time_s = 0;
-  c.faults.frame_deadline_ms = 1e6;
+  c.faults.frame_deadline_ms = 5000;  // the largest allowed: no frame here is late
+  c.faults.watchdog_ms = 5000;
   Monitor monitor(c, testing_cell::test_rig(), std::nullopt);
   Fixture f;
   StereoFrame frame;

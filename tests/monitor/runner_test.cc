@@ -33,10 +33,17 @@ class SlowPerception : public PerceptionPipeline {
   std::chrono::milliseconds stall{0};
   std::vector<std::uint64_t> seen;
   std::atomic<std::size_t> calls{0};  // read by other threads
+  std::atomic<bool> stalling{false};  // inside the stall (read by other threads)
   PerceptionResult process(const StereoFrame& f, const SearchPlan&) override {
     seen.push_back(f.sequence);
     ++calls;
-    std::this_thread::sleep_for(f.sequence == stall_on ? stall : delay);
+    if (f.sequence == stall_on) {
+      stalling = true;
+      std::this_thread::sleep_for(stall);
+      stalling = false;
+    } else {
+      std::this_thread::sleep_for(delay);
+    }
     return {};
   }
   std::string describe() const override { return "slow test perception"; }
@@ -129,23 +136,33 @@ TEST(RunMonitor, TheWatchdogSetsFaultWhileThePipelineIsStuck) {
   out.events = &events;
   RunOptions ro;
   ro.lossless = true;
-  std::atomic<int> state_during_stall{-1};
+  // A PLC polling the state register while the pipeline is stuck: FAULT must show before the
+  // stall ends (followed as an event, bounded: 2000 polls of 5 ms at most).
+  std::atomic<bool> fault_during_stall{false};
+  std::atomic<bool> run_over{false};
   std::thread reader([&] {
     modbus_t* ctx = modbus_new_tcp("127.0.0.1", modbus.port());
+    if (!ctx) return;
     modbus_set_slave(ctx, mo.unit_id);  // only the configured unit id is answered
-    modbus_connect(ctx);
-    // Poll until the stall is under way, then read the state register.
-    for (int i = 0; i < 100 && perception.calls < 4; ++i) std::this_thread::sleep_for(5ms);
-    std::this_thread::sleep_for(300ms);
-    std::uint16_t reg = 0;
-    if (modbus_read_registers(ctx, modbus_map::kState, 1, &reg) == 1) state_during_stall = reg;
+    if (modbus_connect(ctx) == 0)
+      for (int i = 0; i < 2000 && !run_over && !fault_during_stall; ++i) {
+        std::uint16_t reg = 0;
+        const bool in_stall = perception.stalling;
+        if (in_stall && modbus_read_registers(ctx, modbus_map::kState, 1, &reg) == 1 &&
+            reg == static_cast<int>(SafetyState::kFault) && perception.stalling)
+          fault_during_stall = true;
+        std::this_thread::sleep_for(5ms);
+      }
     modbus_close(ctx);
     modbus_free(ctx);
   });
   const RunSummary s = run_monitor(monitor, source, perception, out, ro);
+  run_over = true;
   reader.join();
-  EXPECT_EQ(s.watchdog_trips, 1u);
-  EXPECT_EQ(state_during_stall, 4) << "FAULT in the register while the pipeline was stuck";
+  // At least one trip: on a loaded machine (sanitizers, both cores busy) an ordinary step may
+  // also take longer than watchdog_ms, and that trip is right too.
+  EXPECT_GE(s.watchdog_trips, 1u);
+  EXPECT_TRUE(fault_during_stall) << "FAULT in the register while the pipeline was stuck";
   std::ifstream in(events_file);
   std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   EXPECT_NE(all.find("\"code\": \"watchdog\""), std::string::npos) << all;
