@@ -45,9 +45,13 @@ tsan() {
   rm -rf "$reports"
   mkdir -p "$reports"
   local status=0
+  # AttackFrames.* and AttackConfig.* run the program with the real head pipeline: its OpenCV
+  # parallel_for_ loops run on a TBB pool (libtbb, not built with TSan) whose hand-over TSan cannot
+  # see, so every loop's result looks like a race, and each test takes minutes under TSan. They
+  # test single-threaded start-up and frame checks and run in the Release and ASan passes.
   TSAN_OPTIONS="suppressions=$PWD/tests/tsan.supp:halt_on_error=1:second_deadlock_stack=1:log_path=$reports/report" \
     ctest --test-dir build-tsan --output-on-failure -j"$jobs" --timeout 900 --no-tests=error \
-    -L threaded -LE no_tsan || status=$?
+    -L threaded -LE no_tsan -E '^(AttackFrames|AttackConfig)[.]' || status=$?
   if compgen -G "$reports/report.*" >/dev/null; then
     echo "test.sh: ThreadSanitizer reports (kept in $reports/):" >&2
     cat "$reports"/report.* >&2

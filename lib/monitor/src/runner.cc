@@ -147,6 +147,19 @@ SourceStats operator+(SourceStats a, const SourceStats& b) {
   return a;
 }
 
+// Takes lock within timeout (try_lock every millisecond). Not std::timed_mutex::try_lock_for: it
+// waits in pthread_mutex_clocklock, which GCC 12's ThreadSanitizer does not intercept, so every
+// lock taken that way looked like an unlock of an unlocked mutex and hid the lock's ordering.
+template <typename Duration>
+bool try_lock_within(std::unique_lock<std::mutex>& lock, Duration timeout) {
+  const auto end = Clock::now() + timeout;
+  while (!lock.try_lock()) {
+    if (Clock::now() >= end) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  return true;
+}
+
 // Sleeps up to seconds, waking early when stop is set.
 void sleep_unless(const std::atomic<bool>& stop, double seconds) {
   const auto end = Clock::now() + std::chrono::duration<double>(seconds);
@@ -208,7 +221,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
   // One step of the state machine and its outputs at a time: the processing thread's and the
   // watchdog's steps reach the outputs in the order the machine made them. Lock order: step_mutex,
   // then log_mutex.
-  std::timed_mutex step_mutex;
+  std::mutex step_mutex;
   std::mutex log_mutex;  // the event log: steps write it under step_mutex, other events alone
   RunMetrics own_metrics;
   RunMetrics& metrics = out.metrics ? *out.metrics : own_metrics;
@@ -294,7 +307,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
   // decides it and the outputs get it, all under step_mutex.
   std::optional<Fault> pending_overrun;
   auto decide_and_publish = [&](MonitorStep step, const StereoFrame* frame) {
-    std::unique_lock<std::timed_mutex> lock(step_mutex);
+    std::unique_lock<std::mutex> lock(step_mutex);
     // Read before the latch (the watchdog latches before it counts the trip): a trip this step
     // does not carry makes it superseded.
     const std::uint64_t trips_at_decide = trips;
@@ -320,8 +333,8 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
   // for the step lock only boundedly: the logs are left alone while another thread holds it.
   auto publish_fatal = [&](const std::exception_ptr& error) {
     const std::string what = what_of(error);
-    std::unique_lock<std::timed_mutex> lock(step_mutex, std::defer_lock);
-    const bool locked = lock.try_lock_for(std::chrono::seconds(1));
+    std::unique_lock<std::mutex> lock(step_mutex, std::defer_lock);
+    const bool locked = try_lock_within(lock, std::chrono::seconds(1));
     std::optional<MonitorStep> step;
     try {
       step = monitor.step_without_frame({{FaultCode::kRunError, what}}, frameless_time(0), "");
@@ -570,8 +583,8 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
             metrics.set_watchdog_trips(trips);
           }
           if (stepped) continue;
-          std::unique_lock<std::timed_mutex> lock(step_mutex, std::defer_lock);
-          if (lock.try_lock_for(period)) {
+          std::unique_lock<std::mutex> lock(step_mutex, std::defer_lock);
+          if (try_lock_within(lock, period)) {
             std::string name;
             {
               std::lock_guard<std::mutex> n(name_mutex);
