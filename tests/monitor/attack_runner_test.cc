@@ -72,6 +72,14 @@ bool has_fault(const MonitorStep& s, FaultCode code) {
   return false;
 }
 
+// The one-zone cell with no interlock and no hold time: each step shows its own demand at once.
+MonitorConfig immediate_config() {
+  MonitorConfig c = one_zone_config();
+  c.state_machine.restart_interlock = false;
+  c.state_machine.hold_time_s = 0;
+  return c;
+}
+
 // Reads holding register `reg` of the server with a fresh libmodbus client; -1 if it failed.
 int read_register(int port, int reg) {
   modbus_t* ctx = modbus_new_tcp("127.0.0.1", port);
@@ -255,9 +263,7 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
 // run publishes FAULT on Modbus, logs "fatal" in the event log, and throws OutputError naming
 // the file (the program exits 3). It used to be ignored: CLEAR went on with no status log.
 TEST(AttackRunner, AStatusLogThatCannotBeWrittenPublishesFaultAndThrowsOutputError) {
-  MonitorConfig c = one_zone_config();
-  c.state_machine.restart_interlock = false;
-  c.state_machine.hold_time_s = 0;
+  MonitorConfig c = immediate_config();
   Monitor monitor(c, test_rig(), std::nullopt);
   NoiseSource source(NoiseSource::kEndless, 5ms);
   HangingPerception perception(0ms);
@@ -293,9 +299,7 @@ TEST(AttackRunner, AStatusLogThatCannotBeWrittenPublishesFaultAndThrowsOutputErr
 // An event log that cannot be written fails at its first line (the start event) with OutputError
 // naming it; FAULT stands on Modbus. It used to run to the end and exit 0.
 TEST(AttackRunner, AnEventLogThatCannotBeWrittenThrowsOutputError) {
-  MonitorConfig c = one_zone_config();
-  c.state_machine.restart_interlock = false;
-  c.state_machine.hold_time_s = 0;
+  MonitorConfig c = immediate_config();
   Monitor monitor(c, test_rig(), std::nullopt);
   NoiseSource source(30, 5ms);
   HangingPerception perception(0ms);
@@ -321,9 +325,7 @@ TEST(AttackRunner, AnEventLogThatCannotBeWrittenThrowsOutputError) {
 // like any other) reaches the run loop's handler: FAULT published, "fatal" logged, the exception
 // rethrown by run_monitor; never std::terminate.
 TEST(AttackRunner, AnExceptionOnTheWatchdogThreadReachesTheHandler) {
-  MonitorConfig c = one_zone_config();
-  c.state_machine.restart_interlock = false;
-  c.state_machine.hold_time_s = 0;
+  MonitorConfig c = immediate_config();
   c.faults.frame_deadline_ms = 100;  // the watchdog may not be shorter than the frame deadline
   c.faults.watchdog_ms = 100;
   Monitor monitor(c, test_rig(), std::nullopt);
@@ -379,9 +381,7 @@ class ThrowingStatsSource : public NoiseSource {
 };
 
 TEST(AttackRunner, AnExceptionOnTheCaptureThreadReachesTheHandler) {
-  MonitorConfig c = one_zone_config();
-  c.state_machine.restart_interlock = false;
-  c.state_machine.hold_time_s = 0;
+  MonitorConfig c = immediate_config();
   Monitor monitor(c, test_rig(), std::nullopt);
   ThrowingStatsSource source;
   HangingPerception perception(0ms);

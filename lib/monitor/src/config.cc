@@ -529,10 +529,10 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
     if (const YAML::Node m = o["modbus"]) {
       ModbusOptions mb;
       if (!m.IsNull()) {
-        r.only_keys(m, "outputs.modbus",
-                    {"bind_address", "allow_remote", "port", "unit_id", "max_clients",
-                     "client_timeout_ms", "idle_timeout_s", "reset_client_address",
-                     "reset_max_press_ms"});
+        r.only_keys(
+            m, "outputs.modbus",
+            {"bind_address", "allow_remote", "port", "unit_id", "max_clients", "client_timeout_ms",
+             "idle_timeout_s", "reset_client_address", "reset_max_press_ms"});
         if (m["bind_address"])
           mb.bind_address = r.text(m["bind_address"], "outputs.modbus.bind_address");
         if (m["allow_remote"])
