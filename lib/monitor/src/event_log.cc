@@ -43,13 +43,6 @@ std::string json_string(const std::string& s) {
   return out + "\"";
 }
 
-std::string json_number(double v, int decimals) {
-  if (!std::isfinite(v)) return "null";
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), "%.*f", decimals, v);
-  return buf;
-}
-
 std::string json_faults(const std::vector<Fault>& faults) {
   std::string out = "[";
   for (std::size_t i = 0; i < faults.size(); ++i)

@@ -30,13 +30,13 @@
 #include <string>
 #include <vector>
 
+#include "headloc/core/format.h"  // json_number
 #include "headloc/monitor/monitor.h"
 
 namespace headloc {
 
 // JSON text helpers (no external dependency).
-std::string json_string(const std::string& s);        // quoted and escaped
-std::string json_number(double v, int decimals = 3);  // "null" if not finite
+std::string json_string(const std::string& s);  // quoted and escaped
 std::string json_people(const std::vector<PersonStatus>& people);
 std::string json_faults(const std::vector<Fault>& faults);  // ["code", ...]
 

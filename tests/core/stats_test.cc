@@ -1,0 +1,70 @@
+#include "headloc/core/stats.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <stdexcept>
+#include <vector>
+
+#include "headloc/core/format.h"
+
+namespace headloc {
+namespace {
+
+TEST(Stats, MedianOfOddAndEvenCounts) {
+  EXPECT_DOUBLE_EQ(median(std::vector<double>{3, 1, 2}), 2.0);
+  EXPECT_DOUBLE_EQ(median(std::vector<double>{4, 1, 3, 2}), 2.5);
+  EXPECT_DOUBLE_EQ(median(std::vector<double>{7}), 7.0);
+  EXPECT_TRUE(std::isnan(median(std::vector<double>{})));
+}
+
+TEST(Stats, NearestRankPercentileIsAlwaysASample) {
+  std::vector<double> v;
+  for (int i = 1; i <= 100; ++i) v.push_back(i);  // 1..100
+  EXPECT_DOUBLE_EQ(percentile(v, 0.99), 99.0);
+  EXPECT_DOUBLE_EQ(percentile(v, 0.5), 50.0);
+  EXPECT_DOUBLE_EQ(percentile(v, 0.0), 1.0);
+  EXPECT_DOUBLE_EQ(percentile(v, 1.0), 100.0);
+  EXPECT_DOUBLE_EQ(percentile(std::vector<double>{5, 1, 9}, 0.34), 5.0);  // ceil(1.02) = 2nd
+}
+
+TEST(Stats, LinearPercentileMatchesNumpyDefault) {
+  const std::vector<double> v{1, 2, 3, 4};
+  // numpy.percentile([1, 2, 3, 4], [10, 50, 90]) = [1.3, 2.5, 3.7]
+  EXPECT_NEAR(percentile(v, 0.1, Percentile::kLinear), 1.3, 1e-12);
+  EXPECT_NEAR(percentile(v, 0.5, Percentile::kLinear), 2.5, 1e-12);
+  EXPECT_NEAR(percentile(v, 0.9, Percentile::kLinear), 3.7, 1e-12);
+  EXPECT_DOUBLE_EQ(percentile(v, 1.0, Percentile::kLinear), 4.0);
+}
+
+TEST(Stats, PercentileRejectsQOutsideTheUnitInterval) {
+  const std::vector<double> v{1, 2};
+  EXPECT_THROW(percentile(v, -0.1), std::invalid_argument);
+  EXPECT_THROW(percentile(v, 1.5), std::invalid_argument);
+  EXPECT_THROW(percentile(v, std::nan("")), std::invalid_argument);
+}
+
+TEST(Stats, SummaryOfASample) {
+  const Summary s = summarize(std::vector<double>{2, 4, 6, 8});
+  EXPECT_EQ(s.count, 4u);
+  EXPECT_DOUBLE_EQ(s.min, 2);
+  EXPECT_DOUBLE_EQ(s.max, 8);
+  EXPECT_DOUBLE_EQ(s.mean, 5);
+  EXPECT_DOUBLE_EQ(s.median, 5);
+  EXPECT_DOUBLE_EQ(s.p99, 8);
+  EXPECT_TRUE(std::isnan(summarize(std::vector<double>{}).median));
+}
+
+TEST(Format, FixedJsonAndPercent) {
+  EXPECT_EQ(fixed(1.5, 2), "1.50");
+  EXPECT_EQ(fixed(std::nan(""), 2), "nan");
+  EXPECT_EQ(json_number(2.0 / 3.0), "0.667");
+  EXPECT_EQ(json_number(INFINITY), "null");
+  EXPECT_EQ(percent(0.1234), "12.3%");
+  EXPECT_EQ(duration_text(0.0125), "12.5 ms");
+  EXPECT_EQ(duration_text(1.5), "1.500 s");
+  EXPECT_DOUBLE_EQ(round_to(1.23456, 2), 1.23);
+}
+
+}  // namespace
+}  // namespace headloc
