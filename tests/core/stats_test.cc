@@ -64,6 +64,9 @@ TEST(Format, FixedJsonAndPercent) {
   EXPECT_EQ(duration_text(0.0125), "12.5 ms");
   EXPECT_EQ(duration_text(1.5), "1.500 s");
   EXPECT_DOUBLE_EQ(round_to(1.23456, 2), 1.23);
+  EXPECT_EQ(significant(0.25), "0.25");
+  EXPECT_EQ(significant(1234.5, 3), "1.23e+03");
+  EXPECT_EQ(significant(12.3456, 3), "12.3");
 }
 
 }  // namespace

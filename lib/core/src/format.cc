@@ -13,6 +13,12 @@ std::string fixed(double v, int decimals) {
   return buf;
 }
 
+std::string significant(double v, int digits) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*g", digits, v);
+  return buf;
+}
+
 std::string json_number(double v, int decimals) {
   if (!std::isfinite(v)) return "null";
   return fixed(v, decimals);

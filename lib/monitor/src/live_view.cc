@@ -1,4 +1,5 @@
 #include "headloc/monitor/live_view.h"
+#include "headloc/core/format.h"
 
 #include <cmath>
 #include <cstdlib>
@@ -20,12 +21,6 @@ const cv::Scalar kHazardColor(255, 0, 255);
 const cv::Scalar kPersonColor(255, 255, 255);
 const cv::Scalar kFootprintColor(255, 255, 0);
 constexpr double kMinDepthM = 0.05;  // points nearer the camera plane are not drawn
-
-std::string fixed(double v, int decimals) {
-  std::ostringstream os;
-  os << std::fixed << std::setprecision(decimals) << v;
-  return os.str();
-}
 
 cv::Point to_pixel(const cv::Point2d& p) {
   return {static_cast<int>(std::lround(p.x)), static_cast<int>(std::lround(p.y))};

@@ -1,4 +1,5 @@
 #include "headloc/monitor/state_machine.h"
+#include "headloc/core/format.h"
 
 #include <algorithm>
 #include <cassert>
@@ -11,11 +12,7 @@
 namespace headloc {
 
 namespace {
-std::string seconds(double s) {
-  std::ostringstream os;
-  os << std::setprecision(3) << s << " s";
-  return os.str();
-}
+std::string seconds(double s) { return significant(s, 3) + " s"; }
 }  // namespace
 
 void StateMachineOptions::validate() const {

@@ -12,6 +12,7 @@
 
 #include "headloc/core/atomic_file.h"
 #include "headloc/core/error.h"
+#include "headloc/core/format.h"
 #include "headloc/core/image_io.h"
 #include "headloc/skin/skin_training.h"
 
@@ -37,12 +38,7 @@ bool is_photo_extension(const fs::path& p) {
   return std::any_of(std::begin(kExt), std::end(kExt), [&](const char* x) { return e == x; });
 }
 
-std::string percent(double share) {
-  std::ostringstream os;
-  os.precision(3);
-  os << 100 * share << "%";
-  return os.str();
-}
+std::string percent_text(double share) { return significant(100 * share, 3) + "%"; }
 
 bool parse_int(const std::string& s, int& v) {
   const char* b = s.data();
@@ -165,14 +161,14 @@ SkinPhoto load_skin_photo(const SkinPhotoPair& pair, const SkinMaskOptions& opti
   }
   const double grey_share = static_cast<double>(grey) / static_cast<double>(m.total());
   if (grey_share > options.max_grey_share)
-    throw FileError(pair.mask, "not a black-and-white mask: " + percent(grey_share) +
+    throw FileError(pair.mask, "not a black-and-white mask: " + percent_text(grey_share) +
                                    " of its pixels are grey or coloured (first at (" +
                                    std::to_string(first_grey.x) + ", " +
                                    std::to_string(first_grey.y) + "), value " +
                                    std::to_string(first_value) +
                                    "); expected white = skin, "
                                    "black = not skin (at most " +
-                                   percent(options.max_grey_share) + " grey)");
+                                   percent_text(options.max_grey_share) + " grey)");
   if (cv::countNonZero(out.skin) == 0)
     throw FileError(pair.mask, "mask has no skin pixel (it is all black); expected white = skin");
   return out;

@@ -1,4 +1,5 @@
 #include "headloc/skin/skin_model.h"
+#include "headloc/core/format.h"
 
 #include <algorithm>
 #include <cmath>
@@ -18,12 +19,6 @@ constexpr int kMinBins = 2;
 constexpr int kMaxBins = 256;
 // Counts up to this value are stored as integers (exactly); larger or fractional ones as doubles.
 constexpr double kMaxIntCount = 2147483647.0;
-
-std::string num(double v) {
-  std::ostringstream os;
-  os << v;
-  return os.str();
-}
 
 // Separable Gaussian blur of a dense bins[0] x bins[1] x bins[2] histogram, truncated at 3 sigma,
 // zero outside the histogram.
@@ -138,12 +133,12 @@ void SkinModel::validate() const {
         "histogram is empty (train with masks, non-skin rects or pixel tables, or use "
         "non-empty-bucket)");
   if (!std::isfinite(threshold))
-    throw Error("skin model: threshold = " + num(threshold) + ": expected a finite number");
+    throw Error("skin model: threshold = " + significant(threshold) + ": expected a finite number");
   if (!(smoothing_sigma >= 0) || smoothing_sigma > 16)
-    throw Error("skin model: smoothing_sigma = " + num(smoothing_sigma) +
+    throw Error("skin model: smoothing_sigma = " + significant(smoothing_sigma) +
                 ": expected 0..16 buckets");
   if (!(pseudo_count >= 0) || !std::isfinite(pseudo_count))
-    throw Error("skin model: pseudo_count = " + num(pseudo_count) + ": expected >= 0");
+    throw Error("skin model: pseudo_count = " + significant(pseudo_count) + ": expected >= 0");
   if (decision == SkinDecision::kLikelihoodRatio && pseudo_count == 0 && smoothing_sigma == 0)
     throw Error(
         "skin model: a likelihood-ratio model needs pseudo_count > 0 or smoothing_sigma > 0 "
@@ -387,7 +382,7 @@ SkinModel read_skin_model(const std::filesystem::path& path) {
     for (int r = 0; r < nonempty; ++r) {
       const double idx = buckets.at<double>(r, 0);
       if (!(idx >= 0) || idx >= static_cast<double>(n) || idx != std::floor(idx))
-        throw FileError(path, "buckets row " + std::to_string(r) + ": index " + num(idx) +
+        throw FileError(path, "buckets row " + std::to_string(r) + ": index " + significant(idx) +
                                   " outside 0.." + std::to_string(n - 1));
       const size_t i = static_cast<size_t>(idx);
       if (seen[i])

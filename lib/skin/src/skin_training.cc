@@ -11,6 +11,7 @@
 
 #include "channel_tables.h"
 #include "headloc/core/error.h"
+#include "headloc/core/format.h"
 #include "headloc/core/image_io.h"
 #include "headloc/core/timer.h"
 #include "headloc/skin/skin_training.h"
@@ -19,12 +20,6 @@ namespace headloc {
 namespace {
 
 constexpr int kMaxEvalLutBits = 7;  // cell counts of 2^21 doubles; 8 bits would need 256 MiB
-
-std::string fmt(double v, int precision = 3) {
-  std::ostringstream os;
-  os << std::fixed << std::setprecision(precision) << v;
-  return os.str();
-}
 
 std::string utc_now() {
   const std::time_t t = std::time(nullptr);
@@ -66,8 +61,8 @@ std::string describe_model(const SkinModel& m) {
   os << to_string(m.color_space) << " " << m.bins[0] << "x" << m.bins[1] << "x" << m.bins[2] << ", "
      << to_string(m.decision);
   if (m.decision == SkinDecision::kLikelihoodRatio)
-    os << " > " << fmt(m.threshold) << ", smoothing " << fmt(m.smoothing_sigma, 2)
-       << ", pseudo-count " << fmt(m.pseudo_count, 2);
+    os << " > " << fixed(m.threshold, 3) << ", smoothing " << fixed(m.smoothing_sigma, 2)
+       << ", pseudo-count " << fixed(m.pseudo_count, 2);
   if (m.gray_world) os << ", gray-world";
   if (m.rule_gate) os << ", AND rule-based";
   return os.str();
