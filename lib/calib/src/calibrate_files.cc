@@ -1,4 +1,5 @@
 #include "headloc/calib/calibrate_files.h"
+#include "headloc/core/format.h"
 
 #include <algorithm>
 #include <cassert>
@@ -25,12 +26,6 @@ void require_folder(const std::filesystem::path& file, const char* field) {
   const auto parent = file.parent_path();
   require_option(parent.empty() || std::filesystem::is_directory(parent), field, file.string(),
                  "a path in an existing folder (" + parent.string() + " does not exist)");
-}
-
-std::string fmt4(double a) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.4f", a);
-  return buf;
 }
 
 }  // namespace
@@ -115,14 +110,14 @@ CalibrateOutcome calibrate_views(const DetectedViews& detected, const BoardSpec&
   out.calibration =
       calibrate_stereo(detected.views, board, detected.image_size, calibration, progress);
   const StereoCalibrationResult& c = out.calibration;
-  say(progress, "calibrate: stereo rms " + fmt4(c.rms_px) + " px over " +
+  say(progress, "calibrate: stereo rms " + fixed(c.rms_px, 4) + " px over " +
                     std::to_string(c.used_view_count()) + " views after " +
                     std::to_string(c.rounds) + " round(s), " + std::to_string(c.iterations) +
                     " iterations");
   // Disparity is left x minus right x: the right camera must sit at +x of the left one.
   const cv::Vec3d right_centre = -(c.R.t() * c.T);
   if (right_centre[0] <= 0)
-    throw Error("the right camera's centre is at x = " + fmt4(right_centre[0]) +
+    throw Error("the right camera's centre is at x = " + fixed(right_centre[0], 4) +
                 " m in the left camera's frame, left of the left camera: the left and right "
                 "images are swapped (swap --left and --right, or the devices)");
   out.rig = make_rig(c, rectification);
@@ -131,7 +126,8 @@ CalibrateOutcome calibrate_views(const DetectedViews& detected, const BoardSpec&
     if (c.views[i].used) used.push_back(detected.views[i]);
   out.epipolar = epipolar_error(out.rig, used);
   say(progress, "rectify (" + to_string(rectification) + "): epipolar rms " +
-                    fmt4(out.epipolar.rms_px) + " px, max " + fmt4(out.epipolar.max_px) + " px");
+                    fixed(out.epipolar.rms_px, 4) + " px, max " + fixed(out.epipolar.max_px, 4) +
+                    " px");
 
   CalibrationReport& r = out.report;
   r.board = board;
