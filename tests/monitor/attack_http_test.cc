@@ -50,46 +50,10 @@ double ms_since(Clock::time_point t) {
   return std::chrono::duration<double, std::milli>(Clock::now() - t).count();
 }
 
-int connect_to(int port, int rcvbuf = 0) {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  if (rcvbuf > 0) ::setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  a.sin_port = htons(static_cast<std::uint16_t>(port));
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a)) != 0) {
-    ::close(fd);
-    return -1;
-  }
-  return fd;
-}
-
-struct Answer {
-  std::string bytes;
-  bool reset = false;  // recv failed (ECONNRESET) instead of an orderly end
-};
-
-// One request; reads until the server closes (at most 10 s).
+int connect_to(int port, int rcvbuf = 0) { return testing_servers::connect_loopback(port, rcvbuf); }
+using Answer = testing_servers::HttpAnswer;
 Answer request(int port, const std::string& raw) {
-  Answer a;
-  const int fd = connect_to(port);
-  if (fd < 0) {
-    a.reset = true;
-    return a;
-  }
-  ::send(fd, raw.data(), raw.size(), MSG_NOSIGNAL);
-  const auto end = Clock::now() + 10s;
-  char buf[16384];
-  while (Clock::now() < end) {
-    pollfd p{fd, POLLIN, 0};
-    if (::poll(&p, 1, 100) <= 0) continue;
-    const ssize_t k = ::recv(fd, buf, sizeof(buf), 0);
-    if (k < 0) a.reset = true;
-    if (k <= 0) break;
-    a.bytes.append(buf, static_cast<std::size_t>(k));
-  }
-  ::close(fd);
-  return a;
+  return testing_servers::http_exchange(port, raw);
 }
 std::string get(int port, const std::string& target, const std::string& headers = "") {
   return request(port, "GET " + target + " HTTP/1.1\r\nHost: 127.0.0.1\r\n" + headers + "\r\n")

@@ -6,6 +6,7 @@
 #include <arpa/inet.h>
 #include <mosquitto.h>
 #include <netinet/in.h>
+#include <poll.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/socket.h>
@@ -291,27 +292,66 @@ inline std::string write_broker_config(const std::string& dir, const std::string
   return path;
 }
 
-// One HTTP request (raw bytes) to 127.0.0.1:port; the whole answer (read until the server closes,
-// at most 10 s). Empty if nobody listens.
-inline std::string http_request(int port, const std::string& raw) {
+// A TCP connection to 127.0.0.1:port (-1 if refused); rcvbuf > 0 sets a small receive buffer (a
+// slow reader).
+inline int connect_loopback(int port, int rcvbuf = 0) {
   const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  if (rcvbuf > 0) setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof(rcvbuf));
   sockaddr_in a{};
   a.sin_family = AF_INET;
   a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
   a.sin_port = htons(static_cast<std::uint16_t>(port));
   if (connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a)) != 0) {
     close(fd);
-    return "";
+    return -1;
+  }
+  return fd;
+}
+
+// Reads until the peer closes, until `until` appears `count` times, or 10 s pass. *reset (if
+// given) is set when recv fails (ECONNRESET) instead of an orderly end.
+inline std::string read_all(int fd, const std::string& until = "", int count = 1,
+                            bool* reset = nullptr) {
+  std::string got;
+  const auto end = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+  char buf[65536];
+  while (std::chrono::steady_clock::now() < end) {
+    pollfd p{fd, POLLIN, 0};
+    if (poll(&p, 1, 100) <= 0) continue;
+    const ssize_t k = recv(fd, buf, sizeof(buf), 0);
+    if (k < 0 && reset) *reset = true;
+    if (k <= 0) break;
+    got.append(buf, static_cast<std::size_t>(k));
+    if (!until.empty()) {
+      int n = 0;
+      for (std::size_t at = got.find(until); at != std::string::npos; at = got.find(until, at + 1))
+        ++n;
+      if (n >= count) break;
+    }
+  }
+  return got;
+}
+
+struct HttpAnswer {
+  std::string bytes;
+  bool reset = false;  // refused, or recv failed instead of an orderly end
+};
+
+// One raw request; the whole answer (read until the server closes, at most 10 s).
+inline HttpAnswer http_exchange(int port, const std::string& raw) {
+  HttpAnswer a;
+  const int fd = connect_loopback(port);
+  if (fd < 0) {
+    a.reset = true;
+    return a;
   }
   send(fd, raw.data(), raw.size(), MSG_NOSIGNAL);
-  timeval tv{10, 0};
-  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof(tv));
-  std::string answer;
-  char buf[65536];
-  for (ssize_t k; (k = recv(fd, buf, sizeof(buf), 0)) > 0;)
-    answer.append(buf, static_cast<std::size_t>(k));
+  a.bytes = read_all(fd, "", 1, &a.reset);
   close(fd);
-  return answer;
+  return a;
+}
+inline std::string http_request(int port, const std::string& raw) {
+  return http_exchange(port, raw).bytes;
 }
 
 // Starts a program (argv[0] a path) with stdout and stderr to output_file; returns its pid.

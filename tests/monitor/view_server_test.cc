@@ -28,6 +28,7 @@
 #include "headloc/monitor/runner.h"
 #include "noise_source.h"
 #include "test_cell.h"
+#include "test_servers.h"
 
 namespace headloc {
 namespace {
@@ -42,48 +43,10 @@ using nlohmann::json;
 #define EXPECT_CONTAINS(text, part) \
   EXPECT_NE(std::string(text).find(part), std::string::npos) << "text: " << (text).substr(0, 400)
 
-int connect_to(int port) {
-  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  a.sin_port = htons(static_cast<std::uint16_t>(port));
-  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a)) != 0) {
-    ::close(fd);
-    return -1;
-  }
-  return fd;
-}
-
-// Reads until the peer closes, until `until` appears `count` times, or 10 s pass.
-std::string read_all(int fd, const std::string& until = "", int count = 1) {
-  std::string got;
-  const auto end = std::chrono::steady_clock::now() + 10s;
-  char buf[65536];
-  while (std::chrono::steady_clock::now() < end) {
-    pollfd p{fd, POLLIN, 0};
-    if (::poll(&p, 1, 100) <= 0) continue;
-    const ssize_t k = ::recv(fd, buf, sizeof(buf), 0);
-    if (k <= 0) break;
-    got.append(buf, static_cast<std::size_t>(k));
-    if (!until.empty()) {
-      int n = 0;
-      for (std::size_t at = got.find(until); at != std::string::npos; at = got.find(until, at + 1))
-        ++n;
-      if (n >= count) break;
-    }
-  }
-  return got;
-}
-
-// One request (raw bytes), the whole answer.
+using testing_servers::read_all;
+int connect_to(int port) { return testing_servers::connect_loopback(port); }
 std::string request(int port, const std::string& raw) {
-  const int fd = connect_to(port);
-  if (fd < 0) return "";
-  ::send(fd, raw.data(), raw.size(), MSG_NOSIGNAL);
-  std::string answer = read_all(fd);
-  ::close(fd);
-  return answer;
+  return testing_servers::http_request(port, raw);
 }
 std::string get(int port, const std::string& path) {
   return request(port, "GET " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n");
