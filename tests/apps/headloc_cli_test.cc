@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
 
+#include "../common/command.h"
 #include "headloc/core/image_io.h"
 #include "headloc/core/pfm.h"
 #include "headloc/core/rig.h"
@@ -24,22 +25,8 @@ namespace fs = std::filesystem;
 const std::string kBin = std::string(HEADLOC_BINARY_DIR) + "/bin/headloc";
 const std::string kData = std::string(HEADLOC_SOURCE_DIR) + "/data/middlebury/";
 
-struct CommandResult {
-  int status;
-  std::string output;  // stdout and stderr
-};
-
-CommandResult run(const std::string& args) {
-  const std::string cmd = kBin + " " + args + " 2>&1";
-  FILE* pipe = popen(cmd.c_str(), "r");
-  if (pipe == nullptr) return {-1, "popen failed"};
-  std::string out;
-  std::array<char, 4096> buf{};
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0) out.append(buf.data(), n);
-  const int status = pclose(pipe);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
-}
+using test::CommandResult;
+CommandResult run(const std::string& args) { return test::run_shell(kBin + " " + args); }
 
 class HeadlocCli : public ::testing::Test {
  protected:

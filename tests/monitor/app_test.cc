@@ -199,10 +199,7 @@ TEST(MonitorApp, BadInputGivesClearMessagesAndANonZeroExit) {
   EXPECT_CONTAINS(out, "usage: headloc-monitor --config C");
 }
 
-std::string read_file_text(const fs::path& p) {
-  std::ifstream in(p);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
+std::string read_file_text(const fs::path& p) { return test::read_text(p); }
 
 TEST(MonitorApp, ServesTheLiveViewAndWritesMetricsOnSigusr1) {
   const Cell& c = cell();

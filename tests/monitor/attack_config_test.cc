@@ -34,10 +34,7 @@ using testing_servers::run_command;
 
 std::string binary() { return HEADLOC_MONITOR_BIN; }
 
-std::string read_text(const fs::path& p) {
-  std::ifstream in(p);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
+using test::read_text;
 
 // A folder with a 640x480 rig (floor 2 m under the camera, normal up), one grey replay pair and
 // a valid config for it (stop zone 1.6 m >= ISO 13855's S of 1.52 m with the default times).

@@ -17,6 +17,7 @@
 #include <thread>
 #include <vector>
 
+#include "../common/command.h"
 #include "headloc/core/error.h"
 #include "headloc/monitor/runner.h"
 #include "noise_source.h"
@@ -61,10 +62,7 @@ std::filesystem::path temp_file(const std::string& name) {
   return p;
 }
 
-std::string read_text(const std::filesystem::path& p) {
-  std::ifstream in(p);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
+using test::read_text;
 
 bool has_fault(const MonitorStep& s, FaultCode code) {
   for (const Fault& f : s.faults)

@@ -25,6 +25,8 @@
 
 extern char** environ;
 
+#include "../common/command.h"
+
 namespace headloc::testing_servers {
 
 // A currently free TCP port on 127.0.0.1 (bound to port 0, then released).
@@ -221,13 +223,9 @@ class Subscriber {
 
 // Runs a command line, returns its exit status and stdout (+stderr).
 inline int run_command(const std::string& command, std::string* output) {
-  std::FILE* p = popen((command + " 2>&1").c_str(), "r");
-  if (!p) return -1;
-  std::array<char, 512> buf{};
-  output->clear();
-  while (std::fgets(buf.data(), buf.size(), p)) *output += buf.data();
-  const int status = pclose(p);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  test::CommandResult r = test::run_shell(command);
+  *output = std::move(r.output);
+  return r.status;
 }
 
 // Throwaway TLS material made with openssl in dir (which must exist): a CA, a server

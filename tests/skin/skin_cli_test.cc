@@ -10,6 +10,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/command.h"
 #include "headloc/core/image_io.h"
 #include "headloc/skin/skin_model.h"
 #include "test_util.h"
@@ -25,21 +26,9 @@ const std::string kBin = std::string(HEADLOC_BINARY_DIR) + "/bin/";
 const std::string kData = std::string(HEADLOC_SOURCE_DIR) + "/data/skin/";
 const std::string kModel = std::string(HEADLOC_SOURCE_DIR) + "/models/skin_default.yml";
 
-struct RunResult {
-  int status;
-  std::string output;  // stdout and stderr
-};
-
+using RunResult = test::CommandResult;
 RunResult run(const std::string& program, const std::string& args) {
-  const std::string cmd = kBin + program + " " + args + " 2>&1";
-  FILE* pipe = popen(cmd.c_str(), "r");
-  if (pipe == nullptr) return {-1, "popen failed"};
-  std::string out;
-  std::array<char, 4096> buf{};
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), pipe)) > 0) out.append(buf.data(), n);
-  const int status = pclose(pipe);
-  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+  return test::run_shell(kBin + program + " " + args);
 }
 
 bool has(const RunResult& r, const std::string& text) {
