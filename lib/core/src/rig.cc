@@ -57,9 +57,9 @@ void check_distortion(const cv::Mat& d, const char* name) {
   if (!all_finite(d)) throw Error(std::string("rig: ") + name + " has non-finite values");
 }
 
-template <int M, int N>
-cv::Matx<double, M, N> read_matx(const cv::FileStorage& fs, const std::filesystem::path& path,
-                                 const char* key) {
+// The matrix under `key`, as stored (any size and depth; may be empty).
+cv::Mat read_stored_mat(const cv::FileStorage& fs, const std::filesystem::path& path,
+                        const char* key) {
   const cv::FileNode node = fs[key];
   if (node.empty()) throw FileError(path, std::string("missing key '") + key + "'");
   cv::Mat m;
@@ -68,6 +68,13 @@ cv::Matx<double, M, N> read_matx(const cv::FileStorage& fs, const std::filesyste
   } catch (const cv::Exception& e) {
     throw FileError(path, std::string("key '") + key + "' is not a matrix: " + e.what());
   }
+  return m;
+}
+
+template <int M, int N>
+cv::Matx<double, M, N> read_matx(const cv::FileStorage& fs, const std::filesystem::path& path,
+                                 const char* key) {
+  cv::Mat m = read_stored_mat(fs, path, key);
   if (m.rows != M || m.cols != N)
     throw FileError(path, std::string("key '") + key + "' must be " + std::to_string(M) + "x" +
                               std::to_string(N) + ", got " + std::to_string(m.rows) + "x" +
@@ -77,14 +84,7 @@ cv::Matx<double, M, N> read_matx(const cv::FileStorage& fs, const std::filesyste
 }
 
 cv::Mat read_mat(const cv::FileStorage& fs, const std::filesystem::path& path, const char* key) {
-  const cv::FileNode node = fs[key];
-  if (node.empty()) throw FileError(path, std::string("missing key '") + key + "'");
-  cv::Mat m;
-  try {
-    node >> m;
-  } catch (const cv::Exception& e) {
-    throw FileError(path, std::string("key '") + key + "' is not a matrix: " + e.what());
-  }
+  cv::Mat m = read_stored_mat(fs, path, key);
   if (m.empty()) throw FileError(path, std::string("key '") + key + "' is not a matrix");
   m.convertTo(m, CV_64F);
   return m.reshape(1, 1);

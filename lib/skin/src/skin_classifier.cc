@@ -131,6 +131,19 @@ struct RowClassifier {
   }
 };
 
+// The row classifier for these options, model table and channel gains.
+RowClassifier make_row_classifier(const SkinClassifierOptions& options,
+                                  const std::vector<uint8_t>& lut, const ChannelGains& gains) {
+  RowClassifier row;
+  row.plain = skin_detail::unit_gains(gains);
+  if (options.method == SkinMethod::kModel) {
+    row.lut = lut.data();
+    row.k = options.lut_bits;
+  }
+  if (!row.plain) skin_detail::make_channel_tables(gains, row.lut ? row.k : 8, row.tables);
+  return row;
+}
+
 // The fused path (classification and dilation in one pass over the image) keeps the last `size`
 // horizontally dilated rows in a stack buffer of this many bytes.
 constexpr int kFusedMaxCols = 4096;
@@ -147,13 +160,7 @@ void SkinClassifier::classify(const cv::Mat& bgr, cv::Mat& mask, const ChannelGa
   }
   require_bgr(bgr);
   mask.create(bgr.size(), CV_8UC1);
-  RowClassifier row;
-  row.plain = skin_detail::unit_gains(gains);
-  if (options_.method == SkinMethod::kModel) {
-    row.lut = lut_.data();
-    row.k = options_.lut_bits;
-  }
-  if (!row.plain) skin_detail::make_channel_tables(gains, row.lut ? row.k : 8, row.tables);
+  const RowClassifier row = make_row_classifier(options_, lut_, gains);
   const int rows = bgr.rows, cols = bgr.cols, r = size / 2;
   uint8_t raw[kFusedMaxCols + 2 * kMaxDilation];  // one classified row with zero margins
   uint8_t ring[kFusedRingBytes];                  // horizontally dilated rows, slot yi % size
@@ -185,13 +192,7 @@ void SkinClassifier::classify_pixels(const cv::Mat& bgr, cv::Mat& mask,
                                      const ChannelGains& gains) const {
   require_bgr(bgr);
   mask.create(bgr.size(), CV_8UC1);
-  RowClassifier row;
-  row.plain = skin_detail::unit_gains(gains);
-  if (options_.method == SkinMethod::kModel) {
-    row.lut = lut_.data();
-    row.k = options_.lut_bits;
-  }
-  if (!row.plain) skin_detail::make_channel_tables(gains, row.lut ? row.k : 8, row.tables);
+  const RowClassifier row = make_row_classifier(options_, lut_, gains);
   for (int y = 0; y < bgr.rows; ++y) row(bgr.ptr<uint8_t>(y), mask.ptr<uint8_t>(y), bgr.cols);
 }
 
