@@ -13,6 +13,7 @@
 #include "headloc/core/error.h"
 #include "headloc/core/format.h"
 #include "headloc/core/image_io.h"
+#include "headloc/core/stats.h"
 #include "headloc/core/timer.h"
 #include "headloc/skin/skin_training.h"
 
@@ -415,6 +416,23 @@ struct Fitted {
 constexpr double kScoreBinWidth = 0.01;  // log-likelihood-ratio resolution of the threshold
 constexpr double kScoreRange = 40;       // scores are clamped to +-kScoreRange
 
+// Rates of the rule "score > t" from per-bin skin and non-skin counts (bin b holds scores
+// b * kScoreBinWidth - kScoreRange).
+SkinRates rates_above(const std::vector<double>& skin_at, const std::vector<double>& nonskin_at,
+                      double t) {
+  SkinRates rt;
+  for (std::size_t b = 0; b < skin_at.size(); ++b) {
+    if (static_cast<double>(b) * kScoreBinWidth - kScoreRange > t) {
+      rt.tp += skin_at[b];
+      rt.fp += nonskin_at[b];
+    } else {
+      rt.fn += skin_at[b];
+      rt.tn += nonskin_at[b];
+    }
+  }
+  return rt;
+}
+
 Fitted fit_cv_threshold(const Split& split, const ExtraData& extra, const SkinTrainingOptions& o,
                         const SkinProgressFn& progress) {
   std::vector<const SkinPhoto*> pool = split.train;
@@ -506,39 +524,13 @@ Fitted fit_cv_threshold(const Split& split, const ExtraData& extra, const SkinTr
     }
   }
   if (o.threshold_rule == SkinThresholdRule::kMedianOfFolds && !fold_best.empty()) {
-    std::sort(fold_best.begin(), fold_best.end());
-    const size_t n = fold_best.size();
-    const double t = n % 2 ? fold_best[n / 2] : (fold_best[n / 2 - 1] + fold_best[n / 2]) / 2;
-    SkinRates rt;
-    for (int b = 0; b < nbins; ++b) {
-      const size_t ub = static_cast<size_t>(b);
-      if (b * kScoreBinWidth - kScoreRange > t) {
-        rt.tp += skin_at[ub];
-        rt.fp += nonskin_at[ub];
-      } else {
-        rt.fn += skin_at[ub];
-        rt.tn += nonskin_at[ub];
-      }
-    }
-    f.validation_point = {t, rt};
+    const double t = median(fold_best);
+    f.validation_point = {t, rates_above(skin_at, nonskin_at, t)};
   }
   std::vector<double> ts = o.table_thresholds;
   ts.push_back(f.validation_point.threshold);
   std::sort(ts.begin(), ts.end());
-  for (double t : ts) {
-    SkinRates rt;
-    for (int b = 0; b < nbins; ++b) {
-      const size_t ub = static_cast<size_t>(b);
-      if (b * kScoreBinWidth - kScoreRange > t) {
-        rt.tp += skin_at[ub];
-        rt.fp += nonskin_at[ub];
-      } else {
-        rt.fn += skin_at[ub];
-        rt.tn += nonskin_at[ub];
-      }
-    }
-    f.validation_table.push_back({t, rt});
-  }
+  for (double t : ts) f.validation_table.push_back({t, rates_above(skin_at, nonskin_at, t)});
   f.final_model = model_from(total, o);
   f.final_model.threshold = f.has_validation ? f.validation_point.threshold : 0;
   f.report_model = f.final_model;
