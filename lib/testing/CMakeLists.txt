@@ -1,3 +1,13 @@
 headloc_add_library(testing
   SOURCES src/synthetic_scene.cc src/head_truth.cc
   DEPS headloc::core opencv_core opencv_imgproc Threads::Threads)
+
+# Scoring a monitor run (its status log) against a rendered sequence's truth: monitor_eval and the
+# sequence tests. A library of its own: it needs the monitor's zones and states, the scenes do not.
+if(TARGET headloc_monitor)
+  find_package(nlohmann_json REQUIRED)
+  headloc_add_library(sequence_eval
+    SOURCES src/sequence_eval.cc
+    DEPS headloc::monitor headloc::io headloc::core
+    PRIVATE_DEPS nlohmann_json::nlohmann_json)
+endif()

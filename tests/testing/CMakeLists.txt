@@ -1,3 +1,9 @@
 headloc_add_test(synthetic_scene_test
   SOURCES synthetic_scene_test.cc
   DEPS headloc::testing headloc::core opencv_imgcodecs)
+
+if(TARGET headloc_sequence_eval)
+  headloc_add_test(sequence_eval_test
+    SOURCES sequence_eval_test.cc
+    DEPS headloc::sequence_eval headloc::io headloc::core)
+endif()
