@@ -20,3 +20,11 @@ pkg_check_modules(MOSQUITTO_BENCH REQUIRED IMPORTED_TARGET libmosquitto)
 add_executable(mqtt-fanin mqtt_fanin.cc)
 target_link_libraries(mqtt-fanin PRIVATE headloc::monitor PkgConfig::MOSQUITTO_BENCH)
 headloc_common_flags(mqtt-fanin)
+
+# Scores monitor runs against rendered sequences' truth (docs/monitor.md, "Sequences").
+find_package(nlohmann_json REQUIRED)
+add_executable(monitor_eval monitor_eval.cc)
+target_link_libraries(monitor_eval PRIVATE headloc::sequence_eval headloc::monitor headloc::core
+                                           Boost::program_options nlohmann_json::nlohmann_json)
+target_include_directories(monitor_eval PRIVATE ${PROJECT_SOURCE_DIR}/apps)
+headloc_common_flags(monitor_eval)
