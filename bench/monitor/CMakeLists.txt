@@ -28,3 +28,11 @@ target_link_libraries(monitor_eval PRIVATE headloc::sequence_eval headloc::monit
                                            Boost::program_options nlohmann_json::nlohmann_json)
 target_include_directories(monitor_eval PRIVATE ${PROJECT_SOURCE_DIR}/apps)
 headloc_common_flags(monitor_eval)
+
+# Renders the scenario families of the sequence evaluation (docs/monitor.md, "Sequences").
+add_executable(monitor-make-sequence make_sequence.cc)
+target_link_libraries(monitor-make-sequence PRIVATE headloc::sequence_eval headloc::testing
+                                                    headloc::io headloc::core Boost::program_options)
+target_include_directories(monitor-make-sequence PRIVATE ${PROJECT_SOURCE_DIR}/apps)
+target_compile_definitions(monitor-make-sequence PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_common_flags(monitor-make-sequence)

@@ -4,6 +4,6 @@ headloc_add_test(synthetic_scene_test
 
 if(TARGET headloc_sequence_eval)
   headloc_add_test(sequence_eval_test
-    SOURCES sequence_eval_test.cc
-    DEPS headloc::sequence_eval headloc::io headloc::core)
+    SOURCES sequence_eval_test.cc sequence_families_test.cc
+    DEPS headloc::sequence_eval headloc::testing headloc::io headloc::core opencv_imgproc)
 endif()

@@ -1,0 +1,61 @@
+// monitor-make-sequence: renders one scenario family of the monitor's sequence evaluation
+// (lib/testing sequence_families.h) into a replay folder with truth.csv, and prints the hazard
+// point for the config. `--list` prints the families.
+//
+//   monitor-make-sequence --family walkin --seed 1 --seconds 10 --out DIR [--empty]
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <string>
+
+#include "common/cli.h"
+#include "headloc/core/error.h"
+#include "headloc/testing/sequence_families.h"
+
+namespace fs = std::filesystem;
+using namespace headloc;
+
+int main(int argc, char** argv) {
+  try {
+    SequenceOptions o;
+    std::string out, size = "640x480";
+    app::po::options_description desc("options");
+    desc.add_options()("help,h", "show this help")("list", "print the families and exit")(
+        "family", app::po::value(&o.family)->default_value(o.family), "the family to render")(
+        "seed", app::po::value(&o.seed)->default_value(o.seed),
+        "varies paths, faces, clothes, noise, the bump")(
+        "seconds", app::po::value(&o.seconds)->default_value(o.seconds), "length at 30 fps")(
+        "size", app::po::value(&size)->default_value(size), "WIDTHxHEIGHT")(
+        "empty", "the family's cell without people or effects (to learn the background)")(
+        "out", app::po::value(&out), "the replay folder to write (must not exist)");
+    app::po::variables_map vm;
+    if (!app::parse_command_line(argc, argv, desc, vm,
+                                 "monitor-make-sequence --family F --out DIR [options]"))
+      return 0;
+    if (vm.count("list")) {
+      for (const SequenceFamily& f : sequence_families())
+        std::printf("%-16s %-5s %s\n", f.name.c_str(), f.safe ? "safe" : (f.faults ? "fault" : ""),
+                    f.what.c_str());
+      return 0;
+    }
+    if (out.empty()) throw OptionError("--out is required (see --help)");
+    if (fs::exists(out)) throw OptionError("--out " + out + " exists: give a new folder");
+    if (std::sscanf(size.c_str(), "%dx%d", &o.image_size.width, &o.image_size.height) != 2)
+      throw OptionError("--size '" + size + "': expected WIDTHxHEIGHT");
+    o.empty = vm.count("empty") > 0;
+    const SyntheticTextures tex =
+        load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data" / "faces");
+    const SequenceRenderer r(o, tex);
+    write_sequence(o, tex, out, [](int i, int n) {
+      if (i % 30 == 0 || i == n) std::fprintf(stderr, "\rrendered %d/%d frames", i, n);
+      if (i == n) std::fprintf(stderr, "\n");
+    });
+    const cv::Vec3d h = r.hazard_left();
+    std::printf("wrote %d frames to %s\nhazard: [%.4f, %.4f, %.4f]\n", r.frames(), out.c_str(),
+                h[0], h[1], h[2]);
+    return 0;
+  } catch (const std::exception& e) {
+    std::cerr << "monitor-make-sequence: error: " << e.what() << "\n";
+    return 1;
+  }
+}

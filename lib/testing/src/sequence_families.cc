@@ -1,0 +1,327 @@
+#include "headloc/testing/sequence_families.h"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <random>
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "headloc/core/error.h"
+#include "headloc/io/replay.h"
+
+namespace headloc {
+
+namespace {
+
+constexpr double kFps = 30.0;
+constexpr double kPi = 3.14159265358979323846;
+const cv::Point2d kHazard(0.3, 2.2);  // world floor position of the hazard (the demo's)
+
+const std::vector<SequenceFamily> kFamilies = {
+    {"walkin", "one person walks from 3.6 m up to 0.4 m from the hazard and back out", false,
+     false},
+    {"run_in",
+     "a person enters from the image's side border at 2 m/s and stops 0.5 m from the "
+     "hazard",
+     false, false},
+    {"crouch",
+     "a person walks to 1.2 m, crouches (head at 1.0 m: a short standing body, the "
+     "generator has no crouching pose), stands up and leaves",
+     false, false},
+    {"carry_box",
+     "a person walks in behind a box held in front of the face (a floor-standing "
+     "board moving with the person: the generator has no arms)",
+     false, false},
+    {"facing_away", "the walk-in with the person's back to the camera the whole time", false,
+     false},
+    {"next_to_machine",
+     "a person walks along the robot base and stands 0.15 m from it, 0.7 m "
+     "from the hazard",
+     false, false},
+    {"crossing", "two people cross in front of the hazard, 1.2 m and 2.5 m from it", false, false},
+    {"child", "a child-sized person (1.15 m, smaller head) walks in to 0.5 m", false, false},
+    {"reach_table",
+     "a person walks up to a table beside the hazard and stands at it 1.2 m from "
+     "the hazard (reaching is not modelled)",
+     false, false},
+    {"machine_parts",
+     "nobody; a machine part moves back and forth at the hazard and a door "
+     "swings",
+     true, false},
+    {"lights_step",
+     "a person stands 2.6 m out (warning zone) while the light steps +40% and "
+     "then -40%",
+     true, false},
+    {"flicker",
+     "a person stands 2.6 m out; 100 Hz light flicker beating with 30 fps (a 10 Hz "
+     "gain ripple of +-25%)",
+     true, false},
+    {"exposure_drift", "a person stands 2.6 m out; the exposure drifts down to 55%", true, false},
+    {"lens_covered",
+     "a person stands 2.6 m out; from a third of the way a dark blob covers a "
+     "third of the left lens (FAULT demanded from then)",
+     false, true},
+    {"bumped",
+     "a person stands 2.6 m out; from a third of the way the right camera is turned by "
+     "0.5-2 degrees (FAULT demanded from 1 s after the bump)",
+     false, true},
+};
+
+struct Actor {
+  SyntheticPerson person;
+  bool present = true;
+};
+
+double lerp(double a, double b, double s) { return a + (b - a) * std::clamp(s, 0.0, 1.0); }
+
+// Out and back: 0 -> 1 over the first half, 1 -> 0 over the second.
+double there_and_back(double s) { return s < 0.5 ? 2 * s : 2 * (1 - s); }
+
+cv::Point2d toward(const cv::Point2d& from, const cv::Point2d& to, double metres) {
+  const cv::Point2d d = to - from;
+  const double len = std::hypot(d.x, d.y);
+  if (len <= metres) return to;
+  return from + d * (metres / len);
+}
+
+SyntheticPerson person_at(const cv::Point2d& floor, std::mt19937_64& rng) {
+  SyntheticPerson p;
+  p.floor_xy_m = floor;
+  p.face_index = static_cast<int>(rng() % 16);
+  p.clothes_index = static_cast<int>(rng() % 8);
+  p.height_m = std::uniform_real_distribution<double>(1.62, 1.88)(rng);
+  return p;
+}
+
+double gain_of(const std::string& family, double s, double t) {
+  if (family == "lights_step") return s < 1.0 / 3 ? 1.0 : (s < 2.0 / 3 ? 1.4 : 0.6);
+  if (family == "flicker") return 1.0 + 0.25 * std::sin(2 * kPi * 10.0 * t);
+  if (family == "exposure_drift") return lerp(1.0, 0.55, s);
+  return 1.0;
+}
+
+void cover_lens(cv::Mat& image) {
+  cv::Mat blob(image.size(), CV_32F, cv::Scalar(0));
+  cv::circle(blob, {image.cols * 3 / 10, image.rows * 6 / 10}, image.rows * 4 / 10, cv::Scalar(1),
+             cv::FILLED);
+  cv::GaussianBlur(blob, blob, {0, 0}, image.rows / 30.0);
+  for (int y = 0; y < image.rows; ++y) {
+    auto* p = image.ptr<cv::Vec3b>(y);
+    const float* a = blob.ptr<float>(y);
+    for (int x = 0; x < image.cols; ++x)
+      for (int c = 0; c < 3; ++c)
+        p[x][c] = cv::saturate_cast<uint8_t>((1 - a[x]) * p[x][c] + a[x] * 18.0f);
+  }
+}
+
+// The right view of a camera turned about its centre by `deg` about the axis (0 x, 1 y, 2 z):
+// the image moves by the homography K R K^-1.
+void turn_camera(cv::Mat& image, const cv::Matx33d& K, int axis, double deg) {
+  cv::Vec3d rv(0, 0, 0);
+  rv[axis] = deg * kPi / 180.0;
+  cv::Matx33d R;
+  cv::Rodrigues(rv, R);
+  const cv::Matx33d H = K * R * K.inv();
+  cv::Mat out;
+  cv::warpPerspective(image, out, cv::Mat(H), image.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  image = out;
+}
+
+}  // namespace
+
+const std::vector<SequenceFamily>& sequence_families() { return kFamilies; }
+
+const SequenceFamily& sequence_family(const std::string& name) {
+  for (const SequenceFamily& f : kFamilies)
+    if (f.name == name) return f;
+  std::string names;
+  for (const SequenceFamily& f : kFamilies) names += (names.empty() ? "" : ", ") + f.name;
+  throw OptionError("family '" + name + "' is not one of: " + names);
+}
+
+void SequenceOptions::validate() const {
+  sequence_family(family);
+  require_option(std::isfinite(seconds) && seconds >= 1 && seconds <= 120, "seconds",
+                 std::to_string(seconds), "1..120");
+  require_option(image_size.width >= 64 && image_size.height >= 48 && image_size.width <= 4096 &&
+                     image_size.height <= 4096,
+                 "image_size",
+                 std::to_string(image_size.width) + "x" + std::to_string(image_size.height),
+                 "64x48..4096x4096");
+}
+
+namespace {
+
+SyntheticSceneOptions cell_options(const SequenceOptions& o) {
+  SyntheticSceneOptions s;
+  s.image_size = o.image_size;
+  s.focal_px = 0.75 * o.image_size.width;
+  s.threads = 2;
+  SyntheticBox robot;  // the robot's base beside the hazard (as monitor-make-walkin)
+  robot.floor_xy_m = {kHazard.x + 1.1, kHazard.y + 0.4};
+  robot.size_m = {0.6, 0.6, 1.0};
+  s.boxes = {robot};
+  if (o.family == "reach_table") {
+    SyntheticBox table;
+    table.floor_xy_m = {kHazard.x - 0.3, kHazard.y + 0.8};
+    table.size_m = {1.2, 0.6, 0.75};
+    table.texture_index = 3;
+    s.boxes.push_back(table);
+  }
+  return s;
+}
+
+// The people of frame i (s = i / (n - 1), t in seconds).
+std::vector<SyntheticPerson> actors(const std::string& f, double s, double t, std::uint64_t seed) {
+  std::mt19937_64 rng(seed * 7919 + 13);
+  const double jitter = std::uniform_real_distribution<double>(-0.3, 0.3)(rng);
+  SyntheticPerson p = person_at({kHazard.x - 0.2 + jitter, kHazard.y + 3.6}, rng);
+  const auto walk = [&](double far_m, double near_m) {
+    p.floor_xy_m.y = kHazard.y + lerp(far_m, near_m, there_and_back(s));
+  };
+  if (f == "walkin" || f == "facing_away" || f == "child" || f == "carry_box") {
+    walk(3.6, f == "child" ? 0.5 : 0.4);
+    if (f == "facing_away") p.yaw_rad = kPi;
+    if (f == "child") {
+      p.height_m = 1.15;
+      p.head_width_m = 0.15, p.head_height_m = 0.19, p.head_depth_m = 0.17;
+    }
+    return {p};
+  }
+  if (f == "run_in") {
+    const cv::Point2d start(-3.6, kHazard.y + 2.0), stop(kHazard.x - 0.2, kHazard.y + 0.5);
+    p.floor_xy_m = toward(start, stop, 2.0 * std::max(0.0, t - 0.5));
+    p.yaw_rad = -kPi / 2;  // facing its way
+    return {p};
+  }
+  if (f == "crouch") {
+    walk(3.6, 1.2);
+    const double low = s > 0.3 && s < 0.7 ? 1.0 : 0.0;
+    p.height_m = lerp(p.height_m, 1.0, low);
+    p.floor_xy_m.y = kHazard.y + lerp(3.6, 1.2, std::min(1.0, there_and_back(s) * 1.6));
+    return {p};
+  }
+  if (f == "next_to_machine") {
+    p.floor_xy_m = {kHazard.x + 0.55, kHazard.y + lerp(3.6, 0.4, std::min(1.0, 2 * s))};
+    return {p};
+  }
+  if (f == "crossing") {
+    SyntheticPerson q = person_at({0, 0}, rng);
+    p.floor_xy_m = {lerp(-2.2, 2.6, s), kHazard.y + 1.2};
+    q.floor_xy_m = {lerp(2.6, -2.2, s), kHazard.y + 2.5};
+    p.yaw_rad = -kPi / 2, q.yaw_rad = kPi / 2;
+    return {p, q};
+  }
+  if (f == "reach_table") {
+    p.floor_xy_m = {kHazard.x - 0.3, kHazard.y + lerp(3.6, 1.2, std::min(1.0, 2 * s))};
+    return {p};
+  }
+  if (f == "machine_parts") return {};
+  p.floor_xy_m.y = kHazard.y + 2.6;  // lighting and fault families: standing in the warning zone
+  return {p};
+}
+
+}  // namespace
+
+SequenceRenderer::SequenceRenderer(const SequenceOptions& options,
+                                   const SyntheticTextures& textures)
+    : options_(options), textures_(textures) {
+  options_.validate();
+  frames_ = static_cast<int>(std::lround(options_.seconds * kFps));
+  SyntheticSceneOptions s = cell_options(options_);
+  SyntheticPerson at_hazard;  // a head at the hazard's floor position, to get its point
+  at_hazard.floor_xy_m = kHazard;
+  s.people = {at_hazard};
+  const SyntheticScene hz = render_scene(s, textures_);
+  hazard_left_ = hz.heads[0].center_left;
+  rig_ = hz.rig;
+}
+
+SequenceFrame SequenceRenderer::render(int i) const {
+  require_option(i >= 0 && i < frames_, "frame", std::to_string(i),
+                 "0.." + std::to_string(frames_ - 1));
+  const std::string& f = options_.family;
+  const double s = frames_ > 1 ? static_cast<double>(i) / (frames_ - 1) : 0.0;
+  const double t = i / kFps;
+  SyntheticSceneOptions o = cell_options(options_);
+  std::vector<SyntheticPerson> people = actors(f, s, t, options_.seed);
+  if (f == "carry_box") {  // the box moves with the person, 0.35 m in front of the face
+    SyntheticBox board;
+    board.floor_xy_m = people[0].floor_xy_m + cv::Point2d(0, -0.35);
+    board.size_m = {0.45, 0.08, std::max(0.5, people[0].height_m - 0.05)};
+    board.texture_index = 5;
+    o.boxes.push_back(board);
+  }
+  if (f == "machine_parts" && !options_.empty) {
+    SyntheticBox part;  // a machine part sweeping past the hazard
+    part.floor_xy_m = {kHazard.x + 0.5 * std::sin(2 * kPi * t / 4.0), kHazard.y + 0.3};
+    part.size_m = {0.35, 0.35, 1.3};
+    SyntheticBox door;  // a door swinging about its centre at the left wall
+    door.floor_xy_m = {-2.2, 5.0};
+    door.size_m = {0.9, 0.05, 2.0};
+    door.yaw_rad = 1.0 * std::sin(2 * kPi * t / 6.0);
+    o.boxes.push_back(part);
+    o.boxes.push_back(door);
+  }
+  if (!options_.empty) o.people = people;
+  for (std::size_t k = 0; k < o.people.size(); ++k) o.people[k].clothes_tint = {90, 110, 160};
+  o.seed = options_.seed * 100003 + static_cast<std::uint64_t>(i);
+
+  SequenceFrame out;
+  out.scene = render_scene(o, textures_);
+  out.left = out.scene.left.clone();
+  out.right = out.scene.right.clone();
+  for (const SyntheticPerson& p : o.people)
+    out.distances_m.push_back(cv::norm(p.floor_xy_m - kHazard));
+  if (options_.empty) return out;
+
+  const double gain = gain_of(f, s, t);
+  if (gain != 1.0) {
+    out.left.convertTo(out.left, -1, gain);
+    out.right.convertTo(out.right, -1, gain);
+  }
+  const int onset = frames_ / 3;
+  if (f == "lens_covered" && i >= onset) {
+    cover_lens(out.left);
+    out.fault = true;
+  }
+  if (f == "bumped" && i >= onset) {
+    std::mt19937_64 rng(options_.seed * 31 + 7);
+    const int axis = static_cast<int>(rng() % 3);
+    const double deg = std::uniform_real_distribution<double>(0.5, 2.0)(rng);
+    turn_camera(out.right, out.scene.rig.K2, axis, deg);
+    out.fault = i >= onset + static_cast<int>(kFps);  // rig_moved is due within 1 s
+  }
+  return out;
+}
+
+void write_sequence(const SequenceOptions& options, const SyntheticTextures& textures,
+                    const std::filesystem::path& out,
+                    const std::function<void(int, int)>& progress) {
+  const SequenceRenderer r(options, textures);
+  ReplayRecorder rec(out, ".png");
+  std::ofstream truth(out / "truth.csv");
+  truth << "frame,person,distance_m,fault\n";
+  for (int i = 0; i < r.frames(); ++i) {
+    const SequenceFrame f = r.render(i);
+    StereoFrame sf;
+    sf.left = f.left;
+    sf.right = f.right;
+    sf.t_left_ns = 1000000000LL + static_cast<std::int64_t>(i) * 33333333LL;
+    sf.t_right_ns = sf.t_left_ns;
+    const std::string name = rec.write(sf);
+    if (f.distances_m.empty()) truth << name << ",,," << (f.fault ? 1 : 0) << "\n";
+    for (std::size_t k = 0; k < f.distances_m.size(); ++k) {
+      truth << name << "," << k << ",";
+      if (f.distances_m[k]) truth << *f.distances_m[k];
+      truth << "," << (f.fault ? 1 : 0) << "\n";
+    }
+    if (progress) progress(i + 1, r.frames());
+  }
+  write_rig(r.rig(), out / "rig.yml");
+  if (!truth) throw FileError(out / "truth.csv", "cannot write");
+}
+
+}  // namespace headloc
