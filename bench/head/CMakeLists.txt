@@ -6,3 +6,10 @@ headloc_common_flags(head_eval)
 headloc_add_bench(head_bench
   SOURCES head_bench.cc
   DEPS headloc::head headloc::testing headloc::stereo headloc::skin opencv_objdetect)
+# What sensor and calibration effects do to the disparity and the head locator (plain main).
+add_executable(sensor_effects_eval sensor_effects_eval.cc)
+target_link_libraries(sensor_effects_eval PRIVATE headloc::head headloc::testing headloc::stereo
+                                                  headloc::skin Boost::program_options)
+target_include_directories(sensor_effects_eval PRIVATE ${PROJECT_SOURCE_DIR}/apps)
+target_compile_definitions(sensor_effects_eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_common_flags(sensor_effects_eval)

@@ -299,7 +299,7 @@ TEST(SensorEffects, BayerDemosaicKeepsMeanColour) {
   const SensorEffectsResult flat_r = apply_sensor_effects(same(tinted), rig(), e, 1);
   // Inside the border that the demosaicing extrapolates.
   EXPECT_LE(cv::norm(flat_r.left(cv::Rect(2, 2, 636, 476)), tinted(cv::Rect(2, 2, 636, 476)),
-                    cv::NORM_INF),
+                     cv::NORM_INF),
             1);
   const SyntheticScene& s = scene();
   for (const int algorithm : {0, 1, 2}) {
@@ -414,8 +414,8 @@ TEST(SensorEffects, RollingShutterShearsRowsAndMotionBlurSmearsAlongItsDirection
   e.rolling_shutter.velocity_px_s = {1000, 0};
   const SensorEffectsResult r = apply_sensor_effects(same(edge), rig(), e, 1);
   const double x0 = edge_x(edge, 240);
-  EXPECT_NEAR(edge_x(r.left, 240) - x0, 0, kShiftTolPx);                  // the middle row
-  EXPECT_NEAR(edge_x(r.left, 0) - x0, 1000 * 0.03 * -0.5, kShiftTolPx);   // the top row, read early
+  EXPECT_NEAR(edge_x(r.left, 240) - x0, 0, kShiftTolPx);                 // the middle row
+  EXPECT_NEAR(edge_x(r.left, 0) - x0, 1000 * 0.03 * -0.5, kShiftTolPx);  // the top row, read early
   EXPECT_NEAR(edge_x(r.left, 479) - x0, 1000 * 0.03 * 239.0 / 480, kShiftTolPx);
   StereoPair masked = same(edge);
   masked.moving_left = cv::Mat(kSize, CV_8UC1, cv::Scalar(0));
@@ -437,9 +437,9 @@ TEST(SensorEffects, RollingShutterShearsRowsAndMotionBlurSmearsAlongItsDirection
   EXPECT_NEAR(rise, 8, 1);
   b.motion_blur.angle_deg = 90;  // along the edge: it stays sharp
   const SensorEffectsResult v = apply_sensor_effects(same(edge), rig(), b, 1);
-  EXPECT_LE(cv::norm(v.left(cv::Rect(0, 20, 640, 440)), edge(cv::Rect(0, 20, 640, 440)),
-                     cv::NORM_INF),
-            1);
+  EXPECT_LE(
+      cv::norm(v.left(cv::Rect(0, 20, 640, 440)), edge(cv::Rect(0, 20, 640, 440)), cv::NORM_INF),
+      1);
 }
 
 }  // namespace

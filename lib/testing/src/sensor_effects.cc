@@ -35,8 +35,7 @@ std::string str(double v) {
 }
 
 void require_range(double v, double lo, double hi, const std::string& field) {
-  require_option(std::isfinite(v) && v >= lo && v <= hi, field, str(v),
-                 str(lo) + ".." + str(hi));
+  require_option(std::isfinite(v) && v >= lo && v <= hi, field, str(v), str(lo) + ".." + str(hi));
 }
 
 // Seeds of the two cameras' noise: the seed mixed (splitmix64) so that seeds 1 and 2 share nothing.
@@ -151,34 +150,37 @@ void raw_map(const SensorEffects& e, const cv::Matx33d& K, bool right, cv::Size 
   map_y.create(size, CV_32F);
   cv::Mat grid;
   if (e.lens.enabled) grid = lens_grid(K, distortion_of(e.lens, right), size);
-  const cv::Matx33d H_inv = bump_homography(e.bump, K, bump_active(e, right) ? e.frame_index : -1)
-                                .inv();
+  const cv::Matx33d H_inv =
+      bump_homography(e.bump, K, bump_active(e, right) ? e.frame_index : -1).inv();
   const double readout_s = e.rolling_shutter.readout_ms / 1000.0 * shutter_scale;
-  for (int v = 0; v < size.height; ++v) {
-    const double tau = (v - size.height / 2.0) / size.height * readout_s;
-    const double sx = e.rolling_shutter.velocity_px_s[0] * tau;
-    const double sy = e.rolling_shutter.velocity_px_s[1] * tau;
-    float* mx = map_x.ptr<float>(v);
-    float* my = map_y.ptr<float>(v);
-    const int j = v / kLensGridStep;
-    const double fy = static_cast<double>(v % kLensGridStep) / kLensGridStep;
-    for (int u = 0; u < size.width; ++u) {
-      double x = u, y = v;
-      if (!grid.empty()) {
-        const int i = u / kLensGridStep;
-        const double fx = static_cast<double>(u % kLensGridStep) / kLensGridStep;
-        const cv::Vec2d& a = grid.at<cv::Vec2d>(j, i);
-        const cv::Vec2d& b = grid.at<cv::Vec2d>(j, i + 1);
-        const cv::Vec2d& c = grid.at<cv::Vec2d>(j + 1, i);
-        const cv::Vec2d& d = grid.at<cv::Vec2d>(j + 1, i + 1);
-        x = (1 - fy) * ((1 - fx) * a[0] + fx * b[0]) + fy * ((1 - fx) * c[0] + fx * d[0]);
-        y = (1 - fy) * ((1 - fx) * a[1] + fx * b[1]) + fy * ((1 - fx) * c[1] + fx * d[1]);
+  // Rows are independent: split over OpenCV's thread pool (the result does not depend on it).
+  cv::parallel_for_(cv::Range(0, size.height), [&](const cv::Range& rows) {
+    for (int v = rows.start; v < rows.end; ++v) {
+      const double tau = (v - size.height / 2.0) / size.height * readout_s;
+      const double sx = e.rolling_shutter.velocity_px_s[0] * tau;
+      const double sy = e.rolling_shutter.velocity_px_s[1] * tau;
+      float* mx = map_x.ptr<float>(v);
+      float* my = map_y.ptr<float>(v);
+      const int j = v / kLensGridStep;
+      const double fy = static_cast<double>(v % kLensGridStep) / kLensGridStep;
+      for (int u = 0; u < size.width; ++u) {
+        double x = u, y = v;
+        if (!grid.empty()) {
+          const int i = u / kLensGridStep;
+          const double fx = static_cast<double>(u % kLensGridStep) / kLensGridStep;
+          const cv::Vec2d& a = grid.at<cv::Vec2d>(j, i);
+          const cv::Vec2d& b = grid.at<cv::Vec2d>(j, i + 1);
+          const cv::Vec2d& c = grid.at<cv::Vec2d>(j + 1, i);
+          const cv::Vec2d& d = grid.at<cv::Vec2d>(j + 1, i + 1);
+          x = (1 - fy) * ((1 - fx) * a[0] + fx * b[0]) + fy * ((1 - fx) * c[0] + fx * d[0]);
+          y = (1 - fy) * ((1 - fx) * a[1] + fx * b[1]) + fy * ((1 - fx) * c[1] + fx * d[1]);
+        }
+        const cv::Vec3d q = H_inv * cv::Vec3d(x, y, 1.0);
+        mx[u] = static_cast<float>(q[0] / q[2] - sx);
+        my[u] = static_cast<float>(q[1] / q[2] - sy);
       }
-      const cv::Vec3d q = H_inv * cv::Vec3d(x, y, 1.0);
-      mx[u] = static_cast<float>(q[0] / q[2] - sx);
-      my[u] = static_cast<float>(q[1] / q[2] - sy);
     }
-  }
+  });
 }
 
 cv::Mat to_raw(const cv::Mat& ideal, const cv::Mat& moving, const SensorEffects& e,
@@ -261,29 +263,36 @@ cv::Mat photometry(const cv::Mat& raw, const SensorEffects& e, const cv::Matx33d
   const float read_var = static_cast<float>(e.noise.read_sigma * e.noise.read_sigma / 65025.0);
   const float shot = static_cast<float>(e.noise.shot / 255.0);
   const float gain = static_cast<float>(cam.gain);
+  const float exposure = static_cast<float>(cam.exposure);
+  const float vignetting = static_cast<float>(cam.vignetting);
+  const double inv_r2_corner = 1.0 / r2_corner;
   std::array<float, 3> cover_lin{};
-  for (int k = 0; k < 3; ++k) cover_lin[k] = std::pow(static_cast<float>(e.cover.color[k]) / 255.f, e.gamma);
+  for (int k = 0; k < 3; ++k)
+    cover_lin[k] = std::pow(static_cast<float>(e.cover.color[k]) / 255.f, e.gamma);
+  std::array<float, 3> wb{};
+  for (int k = 0; k < 3; ++k) wb[static_cast<size_t>(k)] = static_cast<float>(cam.white_balance[k]);
   cv::Mat out(raw.size(), CV_8UC3);
-  for (int v = 0; v < raw.rows; ++v) {
-    const cv::Vec3b* in = raw.ptr<cv::Vec3b>(v);
-    cv::Vec3b* o = out.ptr<cv::Vec3b>(v);
-    const cv::Vec3f* n = noisy ? noise.ptr<cv::Vec3f>(v) : nullptr;
-    const float* a = alpha.empty() ? nullptr : alpha.ptr<float>(v);
-    const double dy2 = (v - cy) * (v - cy);
-    const float light_v = static_cast<float>(light[static_cast<size_t>(v)]);
-    for (int u = 0; u < raw.cols; ++u) {
-      const double r2 = ((u - cx) * (u - cx) + dy2) / r2_corner;
-      const float base =
-          light_v * static_cast<float>(cam.exposure * (1.0 - cam.vignetting * r2));
-      for (int k = 0; k < 3; ++k) {
-        float s = linear[in[u][k]] * base * static_cast<float>(cam.white_balance[k]);
-        if (a != nullptr) s = s * (1 - a[u]) + a[u] * cover_lin[static_cast<size_t>(k)] * light_v;
-        if (noisy) s += n[u][k] * std::sqrt(shot * std::max(s, 0.0f) + read_var);
-        const float y = std::clamp(gain * s, 0.0f, 1.0f);
-        o[u][k] = encode[static_cast<size_t>(std::lround(y * kEncodeLevels))];
+  cv::parallel_for_(cv::Range(0, raw.rows), [&](const cv::Range& rows) {
+    for (int v = rows.start; v < rows.end; ++v) {
+      const cv::Vec3b* in = raw.ptr<cv::Vec3b>(v);
+      cv::Vec3b* o = out.ptr<cv::Vec3b>(v);
+      const cv::Vec3f* n = noisy ? noise.ptr<cv::Vec3f>(v) : nullptr;
+      const float* a = alpha.empty() ? nullptr : alpha.ptr<float>(v);
+      const double dy2 = (v - cy) * (v - cy);
+      const float light_v = static_cast<float>(light[static_cast<size_t>(v)]);
+      for (int u = 0; u < raw.cols; ++u) {
+        const float r2 = static_cast<float>(((u - cx) * (u - cx) + dy2) * inv_r2_corner);
+        const float base = light_v * exposure * (1.0f - vignetting * r2);
+        for (int k = 0; k < 3; ++k) {
+          float s = linear[in[u][k]] * base * wb[static_cast<size_t>(k)];
+          if (a != nullptr) s = s * (1 - a[u]) + a[u] * cover_lin[static_cast<size_t>(k)] * light_v;
+          if (noisy) s += n[u][k] * std::sqrt(shot * std::max(s, 0.0f) + read_var);
+          const float y = std::clamp(gain * s, 0.0f, 1.0f);
+          o[u][k] = encode[static_cast<size_t>(y * kEncodeLevels + 0.5f)];
+        }
       }
     }
-  }
+  });
   return out;
 }
 
@@ -468,7 +477,8 @@ double lighting_gain(const LightingEffect& l, double t_s) {
     const double w = 2 * kPi * l.flicker_hz, T = l.exposure_ms / 1000.0;
     g *= 1.0 + l.flicker_depth * (std::sin(w * (t_s + T)) - std::sin(w * t_s)) / (w * T);
   }
-  if (l.drift_amplitude > 0) g *= 1.0 + l.drift_amplitude * std::sin(2 * kPi * t_s / l.drift_period_s);
+  if (l.drift_amplitude > 0)
+    g *= 1.0 + l.drift_amplitude * std::sin(2 * kPi * t_s / l.drift_period_s);
   return g;
 }
 
@@ -523,9 +533,8 @@ SensorEffectsResult apply_sensor_effects(const StereoPair& ideal, const Rig& rig
   SensorEffectsResult r;
   r.left = one_camera(ideal.left, ideal.moving_left, effects, K, false, seed);
   r.right = one_camera(ideal.right, ideal.moving_right, effects, K, true, seed);
-  r.light_gain = lighting_gain(effects.lighting,
-                               effects.frame_index / effects.lighting.fps +
-                                   effects.rolling_shutter.readout_ms / 2000.0);
+  r.light_gain = lighting_gain(effects.lighting, effects.frame_index / effects.lighting.fps +
+                                                     effects.rolling_shutter.readout_ms / 2000.0);
   r.ms = watch.elapsed_ms();
   return r;
 }

@@ -89,7 +89,7 @@ struct MotionBlurEffect {
 // Rows read one after another over readout_ms (top first). Row v sees the scene moved by
 // velocity_px_s * (v - rows/2) / rows * readout_ms / 1000 relative to the middle row.
 struct RollingShutterEffect {
-  double readout_ms = 0.0;           // 0 (off)..100 (webcams: 15-33 ms)
+  double readout_ms = 0.0;            // 0 (off)..100 (webcams: 15-33 ms)
   cv::Vec2d velocity_px_s{0.0, 0.0};  // image motion (x, y), pixels per second; each |.| <= 5000
 };
 
@@ -101,13 +101,13 @@ struct NoiseEffect {
 
 // Scene lighting over a sequence (both cameras see the same light), as a gain at time t.
 struct LightingEffect {
-  double fps = 30.0;   // frame rate of the sequence, 1..1000; t = frame_index / fps
-  int step_frame = -1;  // from this frame on the light is (1 + step) times brighter; -1 = off
-  double step = 0.0;    // -0.9..2 (lights switched: +-0.4)
-  double flicker_hz = 100.0;    // light modulation frequency (mains 50 Hz -> 100 Hz); 1..1000
-  double flicker_depth = 0.0;   // light = 1 + depth * cos(2 pi f t); 0 (off)..1
-  double exposure_ms = 10.0;    // the flicker is integrated over each row's exposure; 0.01..1000,
-                                // at most one frame period
+  double fps = 30.0;          // frame rate of the sequence, 1..1000; t = frame_index / fps
+  int step_frame = -1;        // from this frame on the light is (1 + step) times brighter; -1 = off
+  double step = 0.0;          // -0.9..2 (lights switched: +-0.4)
+  double flicker_hz = 100.0;  // light modulation frequency (mains 50 Hz -> 100 Hz); 1..1000
+  double flicker_depth = 0.0;    // light = 1 + depth * cos(2 pi f t); 0 (off)..1
+  double exposure_ms = 10.0;     // the flicker is integrated over each row's exposure; 0.01..1000,
+                                 // at most one frame period
   double drift_amplitude = 0.0;  // slow exposure drift: 1 + A sin(2 pi t / period); 0 (off)..0.8
   double drift_period_s = 20.0;  // 0.1..1e5
 };
@@ -127,11 +127,11 @@ struct LensCoverEffect {
 // A camera knocked by a rotation about its centre from a frame on: the image is warped by
 // K R K^-1 (a rotation about the camera's y axis moves the centre column by f tan(angle)).
 struct BumpEffect {
-  Camera camera = Camera::kRight;     // kLeft or kRight
-  int from_frame = -1;                // bumped at this frame and after; -1 = off
-  cv::Vec3d axis{1.0, 0.0, 0.0};      // rotation axis in the camera frame (x right, y down, z
-                                      // forward); non-zero, normalised here
-  double angle_deg = 0.0;             // -10..10 (issue 12: 0.5-2)
+  Camera camera = Camera::kRight;  // kLeft or kRight
+  int from_frame = -1;             // bumped at this frame and after; -1 = off
+  cv::Vec3d axis{1.0, 0.0, 0.0};   // rotation axis in the camera frame (x right, y down, z
+                                   // forward); non-zero, normalised here
+  double angle_deg = 0.0;          // -10..10 (issue 12: 0.5-2)
 };
 
 struct SensorEffects {
@@ -140,14 +140,14 @@ struct SensorEffects {
   MotionBlurEffect motion_blur;
   RollingShutterEffect rolling_shutter;
   NoiseEffect noise;
-  bool bayer = false;         // mosaic (BG pattern) and demosaic
-  int bayer_algorithm = 0;    // 0 bilinear (COLOR_BayerBG2BGR), 1 VNG, 2 edge-aware
-  int jpeg_quality = 0;       // 0 = off, else 1..100
-  double gamma = 2.2;         // the input's encoding: photometry runs on x^gamma; 1..3
+  bool bayer = false;       // mosaic (BG pattern) and demosaic
+  int bayer_algorithm = 0;  // 0 bilinear (COLOR_BayerBG2BGR), 1 VNG, 2 edge-aware
+  int jpeg_quality = 0;     // 0 = off, else 1..100
+  double gamma = 2.2;       // the input's encoding: photometry runs on x^gamma; 1..3
   LightingEffect lighting;
   LensCoverEffect cover;
   BumpEffect bump;
-  int frame_index = 0;        // the frame of a sequence (lighting, bump); >= 0
+  int frame_index = 0;  // the frame of a sequence (lighting, bump); >= 0
 
   // Throws OptionError naming the field and the value ("lens.vertical_offset_px = 0.7: ...").
   void validate() const;
@@ -164,7 +164,7 @@ std::ostream& operator<<(std::ostream& os, const SensorEffects& e);
 SensorEffects realistic_sensor_effects(std::uint64_t seed);
 
 struct SensorEffectsResult {
-  cv::Mat left, right;  // 8-bit BGR, the rig's (rectified) size
+  cv::Mat left, right;      // 8-bit BGR, the rig's (rectified) size
   double light_gain = 1.0;  // lighting(t) of the frame (middle row), for tests and reports
   double ms = 0.0;          // wall time of apply_sensor_effects
 };
