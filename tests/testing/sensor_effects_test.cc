@@ -145,6 +145,9 @@ TEST(SensorEffects, OptionsOutOfRangeThrow) {
   e.left_camera.white_balance[1] = 0.1;
   expect_option_error(e, "left_camera.white_balance[1]");
   e = {};
+  e.lens.calibrated_distortion = 2.5;
+  expect_option_error(e, "lens.calibrated_distortion = 2.5");
+  e = {};
   e.jpeg_quality = 101;
   expect_option_error(e, "jpeg_quality = 101");
   e = {};
@@ -260,6 +263,39 @@ TEST(SensorEffects, VerticalMisalignmentOfMatchesEqualsConfiguredOffset) {
   const cv::Point2d o = match_offset(yaw.left, yaw.right, s.disparity);
   EXPECT_NEAR(o.y, 0, kTolPx);
   EXPECT_NEAR(std::abs(o.x), s.rig.focal_px() * std::tan(0.1 * CV_PI / 180), 2 * kTolPx);
+}
+
+// Rectified as if there were no distortion, a dot off-centre appears where the lens puts it:
+// K (x (1 + k1 r^2 + k2 r^4) + tangential terms), the Brown-Conrady model OpenCV calibrates.
+TEST(SensorEffects, LensDistortsByTheConfiguredCoefficients) {
+  constexpr double kTolPx = 0.1;
+  const cv::Point2d at(500, 380);
+  cv::Mat dot = flat(0);
+  cv::circle(dot, at, 3, cv::Scalar::all(255), cv::FILLED, cv::LINE_AA);
+  cv::GaussianBlur(dot, dot, {}, 1.5);
+  const cv::Point2d before = centroid(dot);
+  SensorEffects e;
+  e.lens.enabled = true;
+  e.lens.calibrated_distortion = 0.0;
+  const LensEffect& l = e.lens;
+  const double x = (before.x - 319.5) / kFocal, y = (before.y - 239.5) / kFocal;
+  const double r2 = x * x + y * y, radial = 1 + l.k1 * r2 + l.k2 * r2 * r2 + l.k3 * r2 * r2 * r2;
+  const double xd = x * radial + 2 * l.p1 * x * y + l.p2 * (r2 + 2 * x * x);
+  const double yd = y * radial + l.p1 * (r2 + 2 * y * y) + 2 * l.p2 * x * y;
+  const SensorEffectsResult r = apply_sensor_effects(same(dot), rig(), e, 1);
+  const cv::Point2d after = centroid(r.left);
+  EXPECT_NEAR(after.x, 319.5 + kFocal * xd, kTolPx);
+  EXPECT_NEAR(after.y, 239.5 + kFocal * yd, kTolPx);
+  EXPECT_GT(cv::norm(after - before), 5);  // barrel distortion: pulled towards the centre
+  // The right lens has right_scale times the coefficients.
+  const double xr = x * (1 + l.right_scale * (l.k1 * r2 + l.k2 * r2 * r2)) +
+                    l.right_scale * (2 * l.p1 * x * y + l.p2 * (r2 + 2 * x * x));
+  EXPECT_NEAR(centroid(r.right).x, 319.5 + kFocal * xr, kTolPx);
+  // Calibrated right, the rectification puts it back.
+  e.lens.calibrated_distortion = 1.0;
+  const cv::Point2d back = centroid(apply_sensor_effects(same(dot), rig(), e, 1).left);
+  EXPECT_NEAR(back.x, before.x, kTolPx);
+  EXPECT_NEAR(back.y, before.y, kTolPx);
 }
 
 TEST(SensorEffects, BumpWarpMovesAFeatureByTheExpectedPixels) {

@@ -334,8 +334,8 @@ cv::Mat rectify(const cv::Mat& raw, const SensorEffects& e, const cv::Matx33d& K
     P(1, 2) += e.lens.vertical_offset_px;
   }
   cv::Mat map_x, map_y, out;
-  cv::initUndistortRectifyMap(K, distortion_of(e.lens, right), R_believed, P, raw.size(), CV_32FC1,
-                              map_x, map_y);
+  const cv::Mat D_believed = distortion_of(e.lens, right) * e.lens.calibrated_distortion;
+  cv::initUndistortRectifyMap(K, D_believed, R_believed, P, raw.size(), CV_32FC1, map_x, map_y);
   cv::remap(raw, out, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
   return out;
 }
@@ -378,6 +378,7 @@ void validate_lens(const LensEffect& l) {
   require_range(l.p1, -0.05, 0.05, "lens.p1");
   require_range(l.p2, -0.05, 0.05, "lens.p2");
   require_range(l.right_scale, 0.5, 1.5, "lens.right_scale");
+  require_range(l.calibrated_distortion, 0, 2, "lens.calibrated_distortion");
   for (int k = 0; k < 3; ++k) {
     require_range(l.rotation_error_deg[k], -0.1, 0.1,
                   "lens.rotation_error_deg[" + std::to_string(k) + "]");

@@ -61,6 +61,10 @@ struct LensEffect {
   // coefficients (two lenses of one model differ): 0.5..1.5.
   double k1 = -0.25, k2 = 0.08, p1 = 0.0005, p2 = -0.0005, k3 = 0.0;
   double right_scale = 1.05;
+  // The calibration's distortion coefficients as a share of the true ones: 1 = the lens was
+  // calibrated right, 0 = rectified as if there were no distortion (the raw image's distortion
+  // is then seen whole); 0..2.
+  double calibrated_distortion = 1.0;
   // Calibration error of the right camera, degrees, about its x (pitch: shifts rows), y (yaw:
   // shifts columns, a disparity bias) and z (roll: rotates rows) axes; each -0.1..0.1.
   cv::Vec3d rotation_error_deg{0, 0, 0};
