@@ -3,7 +3,8 @@
 // locate` pipeline (LocatePipeline, workcell defaults, the pair taken as rectified). Prints a
 // Markdown table: heads found within 10 cm, heads within 2 m of the camera found, false heads per
 // frame, posters taken for heads, the disparity's measured share and its bad-1px rate on measured
-// pixels (against the true disparity), and the cost of the effects per frame (both views).
+// pixels (against the true disparity), and the cost of the effects per frame (both views: median
+// wall time, and median CPU time of the process, which a loaded machine does not inflate).
 //
 //   sensor_effects_eval [--scenes N] [--first-seed S] [--skin-model MODEL] [--only NAME]
 #include <algorithm>
@@ -13,6 +14,8 @@
 #include <iostream>
 #include <string>
 #include <vector>
+
+#include <sys/resource.h>
 
 #include <opencv2/imgproc.hpp>
 
@@ -172,12 +175,21 @@ void people_masks(const SyntheticScene& s, cv::Mat& left, cv::Mat& right) {
   cv::morphologyEx(right, right, cv::MORPH_CLOSE, cv::Mat::ones(3, 3, CV_8U));
 }
 
+// CPU time of the process (all threads: OpenCV's pool included), ms: what the effects cost without
+// the wait for a core on a loaded machine.
+double process_cpu_ms() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) * 1e3 +
+         static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec) / 1e3;
+}
+
 struct Tally {
   HeadMatchResult match;
   int found_25cm = 0;  // visible heads found within 25 cm (detected, depth off by up to 25 cm)
   int near_total = 0, near_found = 0;  // visible heads within 2 m of the camera
   double measured = 0, bad = 0, judged = 0;
-  std::vector<double> effect_ms;
+  std::vector<double> effect_ms, effect_cpu_ms;
 };
 
 void score(const SyntheticScene& s, const LocateResult& r, const DisparityResult& d, float max_d,
@@ -259,7 +271,10 @@ int run(int argc, char** argv) {
     for (size_t c = 0; c < conds.size(); ++c) {
       pair.moving_left = conds[c].moving_people ? moving_left : cv::Mat();
       pair.moving_right = conds[c].moving_people ? moving_right : cv::Mat();
-      const SensorEffectsResult e = apply_sensor_effects(pair, s.rig, conds[c].effects(seed), seed);
+      const SensorEffects effects = conds[c].effects(seed);
+      const double cpu0 = process_cpu_ms();
+      const SensorEffectsResult e = apply_sensor_effects(pair, s.rig, effects, seed);
+      tally[c].effect_cpu_ms.push_back(process_cpu_ms() - cpu0);
       tally[c].effect_ms.push_back(e.ms);
       const LocateResult& r = pipeline->run(e.left, e.right);
       score(s, r, engine.compute(e.left, e.right), static_cast<float>(lo.disparity.max_disparity),
@@ -273,7 +288,7 @@ int run(int argc, char** argv) {
             << fixed(median(render_ms), 1) << " ms per pair\n\n";
   std::cout << "| condition | parameters | found (10 cm) | found (25 cm) | within 2 m found | "
                "centre error median | false heads / frame | posters taken | disparity measured | "
-               "bad-1px of measured | effects ms |\n"
+               "bad-1px of measured | effects ms (wall / CPU) |\n"
                "|---|---|---|---|---|---|---|---|---|---|---|\n";
   for (size_t c = 0; c < conds.size(); ++c) {
     const Tally& t = tally[c];
@@ -286,7 +301,7 @@ int run(int argc, char** argv) {
               << fixed(m.false_heads / static_cast<double>(scenes), 3) << " | " << m.poster_hits
               << " | " << percent(t.measured / scenes) << " | "
               << percent(t.bad / std::max(1.0, t.judged)) << " | " << fixed(median(t.effect_ms), 1)
-              << " |\n";
+              << " / " << fixed(median(t.effect_cpu_ms), 1) << " |\n";
   }
   return 0;
 }

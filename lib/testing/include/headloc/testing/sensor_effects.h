@@ -9,22 +9,27 @@
 //   ideal rectified image I (8-bit BGR; its pinhole K = [f 0 cx; 0 f cy] from the rig's P1)
 //   1. motion blur      I <- I * line kernel (length L px, angle a): the scene moves during the
 //                       exposure (optionally only inside a mask: a moving person)
-//   2. geometry         raw pixel p samples I at  H^-1 * K * undistort(K^-1 (p + rs(p)))
-//        rs(p)          rolling shutter: row v is read (v - h/2) / h * readout later, so it sees
-//                       the scene moved by velocity * that time (a row-dependent shear)
+//   2. geometry         raw pixel p = (u, v) samples I at  H^-1 K undistort(K^-1 p) - vel tau(v)
 //        undistort      the true lens (Brown-Conrady k1 k2 p1 p2 k3, cv::undistortPoints)
 //        H = K R K^-1   a camera bumped by the rotation R about its centre (from a frame onwards)
+//        vel tau(v)     rolling shutter: row v is read tau(v) = (v - h/2) / h * readout after the
+//                       middle row, so it sees the scene moved by the image velocity times that
+//                       (a row-dependent shear; only inside the moving mask when one is given)
+//                       Samples outside I repeat its border pixels.
 //   3. photometry, in linear light (the 8-bit input is taken as gamma-encoded, x^gamma):
 //        s = x^gamma * lighting(t) * exposure * white_balance[c] * vignette(r) * cover(p)
-//        y = gain * (s + n),  n ~ N(0, (a s + b) / 255^2)   (Poisson-Gaussian: shot + read noise,
-//                           normal approximation; Var(y) = gain a y255 + gain^2 b in 8-bit levels)
-//        clip to [0, 1], encode y^(1/gamma) to 8 bits
-//   4. Bayer            keep one channel per pixel (pattern BG) and demosaic (cv::cvtColor)
+//        y = gain * (s + n),  n ~ N(0, (shot * 255 s + read_sigma^2) / 255^2)
+//                           (Poisson-Gaussian shot + read noise in its normal approximation; in
+//                           8-bit linear levels Var(255 y) = gain shot 255 y + gain^2 read_sigma^2)
+//        clip to [0, 1], encode y^(1/gamma) to 8 bits. lighting(t) is per row: row v's
+//        exposure starts readout * v / h after the frame's, so a flickering light gives bands.
+//   4. Bayer            keep one channel per pixel (R G / G B) and demosaic (cv::cvtColor,
+//                       COLOR_BayerBG2BGR[_VNG|_EA])
 //   5. JPEG             cv::imencode(".jpg", quality) + cv::imdecode
 //   6. rectification    cv::initUndistortRectifyMap with the BELIEVED calibration: the true
-//                       lens, but a rotation error (x, y, z axes) and a vertical offset of the
-//                       principal point (right camera), so epipolar lines are off by up to
-//                       ~f * 0.1 deg + 0.5 px
+//                       lens (times calibrated_distortion), a rotation error (x, y, z axes) and
+//                       a vertical offset of the principal point (right camera), so epipolar
+//                       lines are off by up to ~f * 0.1 deg + 0.5 px
 //
 // Lighting (step, 100 Hz flicker integrated over the exposure, slow drift) is a function of the
 // frame's time t = frame_index / fps, so a sequence is rendered by calling apply_sensor_effects
@@ -144,7 +149,7 @@ struct SensorEffects {
   MotionBlurEffect motion_blur;
   RollingShutterEffect rolling_shutter;
   NoiseEffect noise;
-  bool bayer = false;       // mosaic (BG pattern) and demosaic
+  bool bayer = false;       // mosaic (R G / G B) and demosaic
   int bayer_algorithm = 0;  // 0 bilinear (COLOR_BayerBG2BGR), 1 VNG, 2 edge-aware
   int jpeg_quality = 0;     // 0 = off, else 1..100
   double gamma = 2.2;       // the input's encoding: photometry runs on x^gamma; 1..3
