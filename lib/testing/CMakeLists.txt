@@ -1,6 +1,6 @@
 headloc_add_library(testing
-  SOURCES src/synthetic_scene.cc src/head_truth.cc
-  DEPS headloc::core opencv_core opencv_imgproc Threads::Threads)
+  SOURCES src/synthetic_scene.cc src/head_truth.cc src/sensor_effects.cc
+  DEPS headloc::core opencv_core opencv_imgproc opencv_calib3d opencv_imgcodecs Threads::Threads)
 
 # Scoring a monitor run (its status log) against a rendered sequence's truth: monitor_eval and the
 # sequence tests. A library of its own: it needs the monitor's zones and states, the scenes do not.
