@@ -27,6 +27,9 @@ int main(int argc, char** argv) {
         "seconds", app::po::value(&o.seconds)->default_value(o.seconds), "length at 30 fps")(
         "size", app::po::value(&size)->default_value(size), "WIDTHxHEIGHT")(
         "empty", "the family's cell without people or effects (to learn the background)")(
+        "realistic",
+        "pass every frame through a webcam-strength camera chain (lens and rig "
+        "error, noise, Bayer, JPEG; lib/testing sensor_effects.h)")(
         "out", app::po::value(&out), "the replay folder to write (must not exist)");
     app::po::variables_map vm;
     if (!app::parse_command_line(argc, argv, desc, vm,
@@ -43,6 +46,7 @@ int main(int argc, char** argv) {
     if (std::sscanf(size.c_str(), "%dx%d", &o.image_size.width, &o.image_size.height) != 2)
       throw OptionError("--size '" + size + "': expected WIDTHxHEIGHT");
     o.empty = vm.count("empty") > 0;
+    o.realistic_sensor = vm.count("realistic") > 0;
     const SyntheticTextures tex =
         load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data" / "faces");
     const SequenceRenderer r(o, tex);

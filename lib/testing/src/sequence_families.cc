@@ -10,6 +10,7 @@
 
 #include "headloc/core/error.h"
 #include "headloc/io/replay.h"
+#include "headloc/testing/sensor_effects.h"
 
 namespace headloc {
 
@@ -95,38 +96,36 @@ SyntheticPerson person_at(const cv::Point2d& floor, std::mt19937_64& rng) {
   return p;
 }
 
-double gain_of(const std::string& family, double s, double t) {
-  if (family == "lights_step") return s < 1.0 / 3 ? 1.0 : (s < 2.0 / 3 ? 1.4 : 0.6);
-  if (family == "flicker") return 1.0 + 0.25 * std::sin(2 * kPi * 10.0 * t);
-  if (family == "exposure_drift") return lerp(1.0, 0.55, s);
-  return 1.0;
-}
-
-void cover_lens(cv::Mat& image) {
-  cv::Mat blob(image.size(), CV_32F, cv::Scalar(0));
-  cv::circle(blob, {image.cols * 3 / 10, image.rows * 6 / 10}, image.rows * 4 / 10, cv::Scalar(1),
-             cv::FILLED);
-  cv::GaussianBlur(blob, blob, {0, 0}, image.rows / 30.0);
-  for (int y = 0; y < image.rows; ++y) {
-    auto* p = image.ptr<cv::Vec3b>(y);
-    const float* a = blob.ptr<float>(y);
-    for (int x = 0; x < image.cols; ++x)
-      for (int c = 0; c < 3; ++c)
-        p[x][c] = cv::saturate_cast<uint8_t>((1 - a[x]) * p[x][c] + a[x] * 18.0f);
+// The family's lighting, cover and bump for frame i of n (lib/testing sensor_effects), on top of
+// the realistic camera chain when asked for.
+SensorEffects family_effects(const SequenceOptions& o, int n, int i) {
+  SensorEffects e = o.realistic_sensor ? realistic_sensor_effects(o.seed) : SensorEffects{};
+  e.frame_index = i;
+  if (o.empty) return e;  // the empty cell: the camera chain only (the background to learn)
+  const std::string& f = o.family;
+  const int onset = n / 3;
+  if (f == "lights_step") {
+    e.lighting.step_frame = onset;  // +40% at a third, then -40% of the original at two thirds
+    e.lighting.step = i < 2 * n / 3 ? 0.4 : -0.4;
+  } else if (f == "flicker") {
+    e.lighting.flicker_hz = 100.0;  // mains light against 30 fps
+    e.lighting.flicker_depth = 0.25;
+  } else if (f == "exposure_drift") {
+    e.lighting.drift_amplitude = 0.45;  // down to 55% and back over the sequence
+    e.lighting.drift_period_s = std::max(1.0, 2.0 * n / 30.0);
+  } else if (f == "lens_covered") {
+    e.cover.camera = Camera::kLeft;
+    e.cover.share = i >= onset ? 0.33 : 0.0;
+    e.cover.center = {0.3, 0.6};
+  } else if (f == "bumped") {
+    std::mt19937_64 rng(o.seed * 31 + 7);
+    const int axis = static_cast<int>(rng() % 3);
+    e.bump.camera = Camera::kRight;
+    e.bump.from_frame = onset;
+    e.bump.axis = {axis == 0 ? 1.0 : 0.0, axis == 1 ? 1.0 : 0.0, axis == 2 ? 1.0 : 0.0};
+    e.bump.angle_deg = std::uniform_real_distribution<double>(0.5, 2.0)(rng);
   }
-}
-
-// The right view of a camera turned about its centre by `deg` about the axis (0 x, 1 y, 2 z):
-// the image moves by the homography K R K^-1.
-void turn_camera(cv::Mat& image, const cv::Matx33d& K, int axis, double deg) {
-  cv::Vec3d rv(0, 0, 0);
-  rv[axis] = deg * kPi / 180.0;
-  cv::Matx33d R;
-  cv::Rodrigues(rv, R);
-  const cv::Matx33d H = K * R * K.inv();
-  cv::Mat out;
-  cv::warpPerspective(image, out, cv::Mat(H), image.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-  image = out;
+  return e;
 }
 
 }  // namespace
@@ -275,25 +274,19 @@ SequenceFrame SequenceRenderer::render(int i) const {
   out.right = out.scene.right.clone();
   for (const SyntheticPerson& p : o.people)
     out.distances_m.push_back(cv::norm(p.floor_xy_m - kHazard));
-  if (options_.empty) return out;
-
-  const double gain = gain_of(f, s, t);
-  if (gain != 1.0) {
-    out.left.convertTo(out.left, -1, gain);
-    out.right.convertTo(out.right, -1, gain);
+  const SensorEffects effects = family_effects(options_, frames_, i);
+  if (!effects.is_identity()) {
+    StereoPair ideal;
+    ideal.left = out.left;
+    ideal.right = out.right;
+    const SensorEffectsResult r = apply_sensor_effects(ideal, out.scene.rig, effects, o.seed);
+    out.left = r.left;
+    out.right = r.right;
   }
   const int onset = frames_ / 3;
-  if (f == "lens_covered" && i >= onset) {
-    cover_lens(out.left);
-    out.fault = true;
-  }
-  if (f == "bumped" && i >= onset) {
-    std::mt19937_64 rng(options_.seed * 31 + 7);
-    const int axis = static_cast<int>(rng() % 3);
-    const double deg = std::uniform_real_distribution<double>(0.5, 2.0)(rng);
-    turn_camera(out.right, out.scene.rig.K2, axis, deg);
-    out.fault = i >= onset + static_cast<int>(kFps);  // rig_moved is due within 1 s
-  }
+  if (options_.empty) return out;
+  if (f == "lens_covered") out.fault = i >= onset;
+  if (f == "bumped") out.fault = i >= onset + static_cast<int>(kFps);  // rig_moved due in 1 s
   return out;
 }
 

@@ -39,6 +39,9 @@ struct SequenceOptions {
   double seconds = 10.0;   // length at 30 fps; 1..120
   cv::Size image_size{640, 480};
   bool empty = false;  // render the family's cell without people (and effects): background
+  // Also pass every frame through a webcam-strength camera chain (realistic_sensor_effects of the
+  // seed: lens and rig error, noise, Bayer, JPEG, ...), the same for the whole sequence.
+  bool realistic_sensor = false;
   void validate() const;
 };
 
