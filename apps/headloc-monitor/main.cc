@@ -13,7 +13,8 @@
 namespace {
 
 constexpr const char* kUsage =
-    "headloc-monitor --config C (--replay DIR [--replay-rate FPS|max] | --left-device /dev/videoN "
+    "headloc-monitor --config C (--replay DIR [--replay-rate FPS|max] [--replay-budget-ms MS] | "
+    "--left-device /dev/videoN "
     "--right-device /dev/videoM) [--learn-background] [--status-log F] [--events F] "
     "[--record DIR] [--print-iso13855] [--view window] [--view-port N [--view-bind ADDR "
     "--view-allow-remote --view-token-file F]] "
@@ -68,6 +69,9 @@ int main(int argc, char** argv) {
         "replay", po::value<std::string>(), "replay folder (frames/NNNN_left.png ...)")(
         "replay-rate", po::value<std::string>(&rate)->default_value("max"),
         "replay frame rate: FPS (like a live camera: late frames are dropped) or max")(
+        "replay-budget-ms", po::value<double>(&o.replay_budget_ms)->default_value(0),
+        "with --replay-rate max: the declared processing time of a frame, ms, against which the "
+        "time-based faults are judged on the replay's clock (0: the replay's frame period)")(
         "left-device", po::value<std::string>(&o.left_device), "left camera, /dev/videoN")(
         "right-device", po::value<std::string>(&o.right_device), "right camera, /dev/videoM")(
         "width", po::value<int>(&o.cameras.camera.width)->default_value(640), "camera width, px")(

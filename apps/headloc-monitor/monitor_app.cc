@@ -19,6 +19,7 @@
 #include "headloc/monitor/config.h"
 #include "headloc/monitor/iso13855.h"
 #include "headloc/monitor/live_view.h"
+#include "headloc/monitor/replay_clock.h"
 #include "headloc/monitor/view_server.h"
 #include "headloc/skin/skin_model.h"
 
@@ -44,6 +45,10 @@ void MonitorAppOptions::validate() const {
   }
   require_option(replay_rate_fps >= 0 && replay_rate_fps <= 1000, "--replay-rate",
                  std::to_string(replay_rate_fps), "'max' or (0, 1000] fps");
+  require_option(
+      replay_budget_ms >= 0 && replay_budget_ms <= 60000, "--replay-budget-ms",
+      std::to_string(replay_budget_ms),
+      "a per-frame processing time in (0, 60000] ms, or 0 for the replay's frame period");
   require_option(metrics_period_s > 0, "--metrics-period", std::to_string(metrics_period_s),
                  "> 0 seconds");
   require_option(view == "none" || view == "window", "--view", view, "none or window");
@@ -74,6 +79,15 @@ std::unique_ptr<FrameSource> open_source(const MonitorAppOptions& o) {
     return std::make_unique<ReplaySource>(o.replay, ro);
   }
   return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
+}
+
+// The declared processing time of a frame for the replay clock (--replay-rate max): the option,
+// or the replay's frame period (a machine that just keeps up with the camera).
+double replay_budget_ms(const MonitorAppOptions& o) {
+  if (o.replay_budget_ms > 0) return o.replay_budget_ms;
+  std::vector<std::optional<std::int64_t>> times;
+  for (const ReplayEntry& e : list_replay(o.replay)) times.push_back(e.t_left_ns);
+  return 1000.0 * replay_frame_period_s(times, ReplayOptions{}.nominal_fps);
 }
 
 std::string size_text(cv::Size s) {
@@ -305,6 +319,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   }
   RunOptions ro;
   ro.lossless = !o.replay.empty() && o.replay_rate_fps == 0;
+  if (ro.lossless) ro.replay_budget_ms = replay_budget_ms(o);
   ro.max_frames = o.max_frames;
   ro.metrics_period_s = o.metrics_period_s;
   ro.stop = stop;

@@ -14,9 +14,12 @@
 namespace headloc {
 
 struct MonitorAppOptions {
-  std::filesystem::path config;           // the monitor config (YAML), required
-  std::filesystem::path replay;           // replay folder, or empty for cameras
-  double replay_rate_fps = 0;             // 0 = max (every frame, as fast as possible)
+  std::filesystem::path config;  // the monitor config (YAML), required
+  std::filesystem::path replay;  // replay folder, or empty for cameras
+  double replay_rate_fps = 0;    // 0 = max (every frame, as fast as possible)
+  // --replay-rate max judges the time-based faults on the replay clock with this declared
+  // per-frame processing time, ms (replay_clock.h); 0 = the replay's frame period.
+  double replay_budget_ms = 0;
   std::string left_device, right_device;  // /dev/videoN
   V4l2PairOptions cameras;                // format, size, rate, max skew
   bool learn_background = false;          // learn and write the config's background file

@@ -4,7 +4,7 @@ pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 
 headloc_add_test(monitor_unit_test
   SOURCES config_test.cc state_machine_test.cc faults_test.cc foreground_test.cc zones_test.cc
-          metrics_test.cc
+          metrics_test.cc replay_clock_test.cc
   DEPS headloc::monitor headloc::core)
 
 # Real mosquitto broker and mbpoll / libmodbus client on 127.0.0.1 (started by the fixtures).
@@ -58,3 +58,14 @@ if(attack_sources)
   target_compile_definitions(monitor_attack_test PRIVATE
     HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
 endif()
+
+# Issue 12 item 5: one replay through the real program twice, once with every core kept busy; the
+# status logs must be byte-identical. Runs the real head pipeline (slow under ASan; under TSan its
+# OpenCV/TBB loops look like races, as for AttackFrames): the Release pass runs it.
+headloc_add_test(monitor_replay_determinism_test
+  SOURCES replay_determinism_test.cc
+  DEPS headloc::testing headloc::io headloc::core
+  LABELS no_asan threaded no_tsan)
+add_dependencies(monitor_replay_determinism_test headloc-monitor)
+target_compile_definitions(monitor_replay_determinism_test PRIVATE
+  HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")

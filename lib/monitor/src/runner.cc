@@ -13,6 +13,7 @@
 #include "headloc/core/error.h"
 #include "headloc/core/timer.h"
 #include "headloc/monitor/live_view.h"
+#include "headloc/monitor/replay_clock.h"
 
 namespace headloc {
 
@@ -80,6 +81,10 @@ void RunOptions::validate() const {
                  "reopen_min_s",
                  std::to_string(reopen_min_s) + " (max " + std::to_string(reopen_max_s) + ")",
                  "0 < reopen_min_s <= reopen_max_s <= 3600 seconds");
+  require_option(
+      replay_budget_ms == 0 || (lossless && replay_budget_ms > 0 && replay_budget_ms <= 60000),
+      "replay_budget_ms", std::to_string(replay_budget_ms),
+      "0 (wall clock) or (0, 60000] ms with a lossless replay (--replay-rate max)");
 }
 
 std::string mqtt_state_json(const MonitorStep& step) {
@@ -227,6 +232,9 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
   RunMetrics& metrics = out.metrics ? *out.metrics : own_metrics;
   SourceWatch watch_source;
   ThreadError thread_error;
+  // --replay-rate max: the time-based faults on the replay's clock (replay_clock.h).
+  std::optional<ReplayClock> replay_clock;
+  if (options.replay_budget_ms > 0) replay_clock.emplace(options.replay_budget_ms, fault_options);
 
   const auto start = Clock::now();
   std::atomic<double> last_t{0};             // the monitor time of the latest step
@@ -423,13 +431,55 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
     const MonitorStep step = decide_and_publish(std::move(frameless), nullptr);
     frameless_outputs(step);
     const double ms = watch.elapsed_ms();
-    if (ms > fault_options.max_processing_ms &&
+    if (!replay_clock && ms > fault_options.max_processing_ms &&
         !has_fault(step.faults, FaultCode::kProcessingOverrun))
       pending_overrun =
           Fault{FaultCode::kProcessingOverrun, "a step without a frame: outputs " + ms_text(ms) +
                                                    " > max_processing_ms " +
                                                    json_number(fault_options.max_processing_ms, 1)};
   };
+
+  // The replay clock's times of the next frame; its frameless stale steps (a gap in the recording)
+  // and its watchdog step (a budget longer than watchdog_ms) come first, as they would live.
+  auto replay_step_times = [&](const StereoFrame& frame) {
+    if (!frame.recording_time_s)
+      throw Error("replay clock: frame " + frame.name + " has no recording time");
+    const ReplayClock::FrameTimes times = replay_clock->frame(*frame.recording_time_s);
+    for (const double stale_t : times.stale_steps_s) {
+      ++summary.timeouts;
+      last_t = stale_t;
+      frameless_step({replay_clock->stale_fault()});
+    }
+    if (times.watchdog_trip_s) {
+      std::unique_lock<std::mutex> lock(step_mutex);
+      metrics.set_watchdog_trips(++trips);
+      const MonitorStep step =
+          monitor.step_without_frame({replay_clock->watchdog_fault(times)}, last_t, frame.name);
+      publish(step, nullptr, trips, true);
+      metrics.record_step(step);
+    }
+    return times;
+  };
+  // Monitor::assess on the replay clock: the frame's capture times and the time it is judged are
+  // replay time (its age: the simulated queue and budget), the pipeline's time is the budget, and
+  // the replay clock's own faults (overrun, watchdog) join.
+  auto assess_on_replay_clock =
+      [&](const StereoFrame& frame, std::optional<PerceptionResult>& result,
+          const std::string& error, double t, const ReplayClock::FrameTimes& times) {
+        StereoFrame judged = frame;  // shares the images
+        judged.t_left_ns = ReplayClock::to_ns(*frame.recording_time_s);
+        judged.t_right_ns = judged.t_left_ns + (frame.t_right_ns - frame.t_left_ns);
+        if (result) result->time_ms = replay_clock->budget_ms();
+        MonitorStep assessed = monitor.assess(judged, result ? &*result : nullptr, error,
+                                              ReplayClock::to_ns(times.judged_s), t);
+        // The replay clock's overrun replaces the one check_result found in the budget: one fault,
+        // its detail naming the replay clock.
+        std::erase_if(assessed.faults,
+                      [](const Fault& f) { return f.code == FaultCode::kProcessingOverrun; });
+        for (Fault& f : replay_clock->faults(times))
+          if (!has_fault(assessed.faults, f.code)) assessed.faults.push_back(std::move(f));
+        return assessed;
+      };
 
   std::thread capture, watchdog;
   std::mutex watchdog_mutex;
@@ -458,9 +508,13 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
 
   try {
     watch_source.set_stats(first_source.stats());
-    log_event(0, "start",
-              "\"source\": " + json_string(first_source.describe()) +
-                  ", \"pipeline\": " + json_string(perception.describe()));
+    log_event(
+        0, "start",
+        "\"source\": " + json_string(first_source.describe()) +
+            ", \"pipeline\": " + json_string(perception.describe()) + ", \"clock\": " +
+            json_string(replay_clock ? "replay, budget " + fixed(replay_clock->budget_ms(), 1) +
+                                           " ms per frame"
+                                     : std::string("wall")));
 
     // Capture thread: it alone calls the source (and replaces it after a loss). An exception
     // outside the read (a failing close, stats, reopen bookkeeping) ends it and reaches the
@@ -555,7 +609,12 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
           "{\"state\": \"FAULT\", \"nearest_m\": null, \"faults\": [\"watchdog\"], \"frame\": "
           "\"\", \"t\": null}";
       try {
-        const auto limit_ns = static_cast<std::int64_t>(fault_options.watchdog_ms * 1e6);
+        // On the replay clock the replay's own watchdog judges the pipeline (replay_clock.h);
+        // this one only guards against a pipeline that is stuck.
+        const double limit_ms =
+            replay_clock ? std::max(fault_options.watchdog_ms, RunOptions::kReplayHangGuardMs)
+                         : fault_options.watchdog_ms;
+        const auto limit_ns = static_cast<std::int64_t>(limit_ms * 1e6);
         const auto period = std::chrono::microseconds(
             std::max<long>(1000, static_cast<long>(fault_options.watchdog_ms * 250)));
         bool tripped = false, stepped = false, forced = false;
@@ -573,8 +632,9 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
           if (!tripped) {
             tripped = true;
             stepped = forced = false;
-            fault.detail = "pipeline silent for " + std::to_string(silent / 1000000) +
-                           " ms (watchdog_ms " + json_number(fault_options.watchdog_ms, 0) + ")";
+            fault.detail = "pipeline silent for " + std::to_string(silent / 1000000) + " ms (" +
+                           (replay_clock ? "replay hang guard " : "watchdog_ms ") +
+                           json_number(limit_ms, 0) + ")";
             {
               std::lock_guard<std::mutex> latch(latch_mutex);
               watchdog_latch = fault;
@@ -638,7 +698,9 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
                         ", \"press_ms\": " + json_number(r->press_ms, 0));
           monitor.request_reset();
         }
+      // On the replay clock a slow capture (decoding) is no fault: the replay's time stands still.
       std::optional<FrameRead> item = mailbox.take(deadline);
+      if (!item && replay_clock) continue;
       if (!item) {
         ++summary.timeouts;
         last_t = frameless_time(fault_options.frame_deadline_ms / 1000.0);
@@ -669,6 +731,8 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
         break;
       }
       const StereoFrame& frame = item->frame;
+      std::optional<ReplayClock::FrameTimes> replay_times;
+      if (replay_clock) replay_times = replay_step_times(frame);
       Stopwatch watch;
       FrameTiming timing;
       timing.capture_to_processing_ms =
@@ -689,12 +753,18 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
         error = e.what();
       }
       const double perception_ms = watch.elapsed_ms();
+      if (result) {
+        timing.perception_ms = result->time_ms;
+        timing.stages = result->stage_ms;
+      }
       MonitorStep assessed =
-          monitor.assess(frame, result ? &*result : nullptr, error, steady_now_ns(), t);
+          replay_times
+              ? assess_on_replay_clock(frame, result, error, t, *replay_times)
+              : monitor.assess(frame, result ? &*result : nullptr, error, steady_now_ns(), t);
       const double ms = watch.elapsed_ms();  // perception + monitor
       // The response-time budget covers the whole step, whatever the pipeline reports: perception
       // and the monitor's judgement here, the outputs at the next step.
-      if (ms > fault_options.max_processing_ms &&
+      if (!replay_clock && ms > fault_options.max_processing_ms &&
           !has_fault(assessed.faults, FaultCode::kProcessingOverrun))
         assessed.faults.push_back({FaultCode::kProcessingOverrun,
                                    "processing " + ms_text(ms) + " (perception " +
@@ -708,10 +778,6 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
       timing.response_ms = static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6;
       timing.processing_ms = ms;
       timing.monitor_ms = step.monitor_ms;
-      if (result) {
-        timing.perception_ms = result->time_ms;
-        timing.stages = result->stage_ms;
-      }
       metrics.record_frame(step, timing);
       if (out.view && out.view->wants_frames()) {
         const bool rectified = result && !result->left_rectified.empty();
@@ -724,7 +790,7 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
       ++period_frames;
       ++summary.frames;
       const double total_ms = watch.elapsed_ms();
-      if (total_ms > fault_options.max_processing_ms &&
+      if (!replay_clock && total_ms > fault_options.max_processing_ms &&
           !has_fault(step.faults, FaultCode::kProcessingOverrun))
         pending_overrun =
             Fault{FaultCode::kProcessingOverrun,

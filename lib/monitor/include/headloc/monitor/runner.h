@@ -14,7 +14,9 @@
 // every frame is processed.
 //
 // Time: live, the monitor's clock is the steady clock; on replays it is the frame's recording
-// time, so hold times (and so every state) come out the same at any replay speed.
+// time, so hold times come out the same at any replay speed. With RunOptions::replay_budget_ms
+// (--replay-rate max) the time-based faults are judged on the replay clock too (replay_clock.h),
+// so a replay's status log is byte-identical on any machine.
 //
 // One state machine for every fault: the watchdog's trip is a step of it (FAULT, watchdog), made
 // on the watchdog thread at once, so the outputs show FAULT while the pipeline is still stuck; it
@@ -78,6 +80,14 @@ struct RunOptions {
   std::function<std::unique_ptr<FrameSource>()> reopen_source;
   double reopen_min_s = 0.5;  // first delay before reopening, seconds, (0, reopen_max_s]
   double reopen_max_s = 5.0;  // largest delay (doubling backoff), seconds, [reopen_min_s, 3600]
+  // --replay-rate max: > 0 judges the time-based faults (processing_overrun, frame_stale,
+  // watchdog) on the replay clock (replay_clock.h) with this declared per-frame processing time,
+  // ms, (0, 60000], so that the status log is the same on any machine; needs lossless and frames
+  // with recording_time_s. 0: the wall clock (live cameras, fixed-rate replays). With the replay
+  // clock the wall-clock watchdog is only a hang guard (kReplayHangGuardMs, or watchdog_ms if
+  // longer): it never trips on a slow machine, only on a pipeline that is stuck.
+  double replay_budget_ms = 0;
+  static constexpr double kReplayHangGuardMs = 10000;
   void validate() const;
 };
 
