@@ -38,9 +38,13 @@ YAML
 echo "== headloc-monitor --learn-background on the empty cell"
 build/bin/headloc-monitor --config $demo/cell.yml --replay $demo/empty --learn-background
 echo "== headloc-monitor on the walk-in replay"
+# --replay-rate max (the default) judges the time-based faults on the replay's clock with a
+# declared budget of one frame period (--replay-budget-ms), so everything below but the timings
+# at the end is the same on any machine, however fast or loaded (docs/monitor.md, "Replays").
 rm -f $demo/events.jsonl
 build/bin/headloc-monitor --config $demo/cell.yml --replay $demo/walkin \
-  --status-log $demo/status.jsonl --events $demo/events.jsonl
+  --status-log $demo/status.jsonl --events $demo/events.jsonl > $demo/monitor.out
+grep -v '^processing ms' $demo/monitor.out
 echo "== every 5th frame: the person's true floor distance from the hazard, and what the monitor said"
 echo "frame  true_m  state    nearest_m  faults"
 paste -d'|' <(tail -n +2 $demo/walkin/truth.csv | cut -d, -f1,2) $demo/status.jsonl |
@@ -50,6 +54,8 @@ echo "state changes (from $demo/events.jsonl):"
 grep '"event": "state"' $demo/events.jsonl |
   sed -E 's/.*"frame": "([0-9]+)", "from": "([A-Z]+)", "to": "([A-Z]+)", "reason": "([^"]*)".*/  \1 \2 -> \3: \4/' 
 echo "wrote $demo/status.jsonl and $demo/events.jsonl"
+echo "monitor timings on this machine (they differ from machine to machine; the states do not):"
+grep '^processing ms' $demo/monitor.out | sed 's/^/  /'
 
 scene=data/middlebury/cones
 echo "== headloc disparity on Middlebury 2003 'Cones' (quarter size, 64 disparities)"

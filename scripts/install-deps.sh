@@ -8,6 +8,7 @@ packages=(
   libopencv-dev opencv-data libeigen3-dev libceres-dev libboost-program-options-dev
   libgtest-dev libgmock-dev libbenchmark-dev libv4l-dev libyaml-cpp-dev
   libmosquitto-dev mosquitto mosquitto-clients libmodbus-dev mbpoll
+  libsystemd-dev  # sd_notify: READY=1 and WATCHDOG=1 for the Type=notify unit
   nlohmann-json3-dev libjpeg-dev
   openssl  # the MQTT TLS tests make a throwaway CA and certificates
 )

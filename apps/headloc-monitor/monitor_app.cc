@@ -20,6 +20,7 @@
 #include "headloc/monitor/iso13855.h"
 #include "headloc/monitor/live_view.h"
 #include "headloc/monitor/replay_clock.h"
+#include "headloc/monitor/service_notify.h"
 #include "headloc/monitor/view_server.h"
 #include "headloc/skin/skin_model.h"
 
@@ -329,6 +330,11 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
       return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
     };
   perception.warm_up();
+  // systemd (Type=notify): ready now; WATCHDOG=1 from the run loop's watchdog while the steps are
+  // on time. Nothing without NOTIFY_SOCKET.
+  ServiceNotifier notifier;
+  ro.on_healthy = [&notifier] { notifier.watchdog(); };
+  notifier.ready("monitoring " + source->describe());
   // From here on the monitor runs: what ends it by an exception has published FAULT first (the
   // run loop does), and gets its own exit status (3: an output failed, 4: anything else).
   RunSummary summary;
@@ -341,6 +347,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   } catch (...) {
     throw RunFailure(kExitUnexpected, "an exception that is not a std::exception");
   }
+  notifier.stopping();
   if (server) server->stop();
   if (view) view->stop();
   print_summary(summary, out);

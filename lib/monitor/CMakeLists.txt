@@ -1,12 +1,18 @@
 find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
 pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
+# sd_notify (READY=1, WATCHDOG=1) for the Type=notify systemd unit.
+pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 
 headloc_add_library(monitor
   SOURCES src/safety_state.cc src/zones.cc src/state_machine.cc src/faults.cc src/config.cc
           src/iso13855.cc src/foreground.cc src/monitor.cc src/event_log.cc
           src/mqtt_publisher.cc src/modbus_server.cc src/runner.cc src/metrics.cc
-          src/live_view.cc src/view_server.cc src/replay_clock.cc
+          src/live_view.cc src/view_server.cc src/replay_clock.cc src/capture_thread.cc
+          src/watchdog.cc src/output_fanout.cc src/service_notify.cc
   DEPS headloc::core headloc::io headloc::track opencv_core opencv_imgproc Threads::Threads
-  PRIVATE_DEPS opencv_imgcodecs opencv_highgui yaml-cpp PkgConfig::MOSQUITTO PkgConfig::MODBUS)
+       nlohmann_json::nlohmann_json
+  PRIVATE_DEPS opencv_imgcodecs opencv_highgui yaml-cpp PkgConfig::MOSQUITTO PkgConfig::MODBUS
+               PkgConfig::SYSTEMD)

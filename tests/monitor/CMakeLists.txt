@@ -32,7 +32,7 @@ target_compile_definitions(monitor_app_test PRIVATE
   HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
 
 headloc_add_test(monitor_runner_test
-  SOURCES runner_test.cc recovery_test.cc
+  SOURCES runner_test.cc recovery_test.cc run_parts_test.cc service_notify_test.cc
   DEPS headloc::monitor headloc::core headloc::io opencv_imgcodecs PkgConfig::MODBUS
   LABELS threaded)
 

@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 #include <modbus/modbus.h>
 
+#include <chrono>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <regex>
@@ -64,7 +66,7 @@ MonitorStep sample_step() {
 TEST(StatusLine, HasExactlyTheDocumentedShape) {
   MonitorStep s = sample_step();
   EXPECT_EQ(status_line(s),
-            "{\"frame\": \"0007\", \"state\": \"STOP\", \"nearest_m\": 0.840, \"faults\": "
+            "{\"frame\": \"0007\", \"state\": \"STOP\", \"nearest_m\": 0.84, \"faults\": "
             "[\"right_black\"]}");
   s.nearest_m.reset();
   s.faults.clear();
@@ -103,6 +105,60 @@ TEST(EventLog, EveryLineIsOnDiskWhenTheCallReturns) {
   EXPECT_EQ(read_lines(file).size(), 5u);
   EXPECT_THROW(EventLog log2(dir / "missing" / "x.jsonl"), FileError);
   fs::remove_all(dir);
+}
+
+TEST(EventLog, EveryLineReadsBackWithTheMonotonicAndTheWallTime) {
+  const fs::path dir = temp_dir("events_wall");
+  const fs::path file = dir / "events.jsonl";
+  const auto before = std::chrono::system_clock::now();
+  {
+    EventLog log(file);
+    log.log(0.5, "start", nlohmann::ordered_json{{"source", "replay x"}, {"n", 3}});
+    log.log_step(sample_step());
+    log.log(2.0, "custom", "\"a\": 1, \"b\": [true, null]");
+    EXPECT_THROW(log.log(2.0, "bad", "\"a\": "), Error);
+  }
+  const auto after = std::chrono::system_clock::now();
+  const std::vector<std::string> lines = read_lines(file);
+  ASSERT_EQ(lines.size(), 5u);
+  const std::regex iso(R"(\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z)");
+  for (const std::string& l : lines) {
+    const nlohmann::ordered_json j = nlohmann::ordered_json::parse(l);
+    // "t" first, "wall" second, "event" third: the documented order.
+    auto it = j.begin();
+    ASSERT_EQ(it.key(), "t") << l;
+    ASSERT_EQ((++it).key(), "wall") << l;
+    ASSERT_EQ((++it).key(), "event") << l;
+    const std::string wall = j["wall"];
+    ASSERT_TRUE(std::regex_match(wall, iso)) << wall;
+    // Within the seconds the test ran (UTC).
+    std::tm tm{};
+    ASSERT_NE(strptime(wall.c_str(), "%Y-%m-%dT%H:%M:%S", &tm), nullptr);
+    const auto at = std::chrono::system_clock::from_time_t(timegm(&tm));
+    EXPECT_GE(at, std::chrono::floor<std::chrono::seconds>(before));
+    EXPECT_LE(at, after);
+  }
+  const auto start = nlohmann::ordered_json::parse(lines[0]);
+  EXPECT_EQ(start["t"], 0.5);
+  EXPECT_EQ(start["source"], "replay x");
+  const auto custom = nlohmann::ordered_json::parse(lines[4]);
+  EXPECT_EQ(custom["b"], nlohmann::ordered_json::parse("[true, null]"));
+  fs::remove_all(dir);
+}
+
+TEST(EventLog, WallTimeIsIso8601UtcWithMilliseconds) {
+  EXPECT_EQ(iso8601_utc({1797454984, 123999999}), "2026-12-16T21:03:04.123Z");
+  EXPECT_EQ(iso8601_utc({0, 0}), "1970-01-01T00:00:00.000Z");
+}
+
+TEST(Json, TextHasTheDocumentedSeparatorsAndRoundedNumbers) {
+  EXPECT_EQ(json_text(nlohmann::ordered_json{
+                {"b", 1}, {"a", {1.5, nullptr, "x"}}, {"o", {{"k", false}}}}),
+            "{\"b\": 1, \"a\": [1.5, null, \"x\"], \"o\": {\"k\": false}}");
+  EXPECT_EQ(json_text(json_of(std::optional<double>(1.23456))), "1.235");
+  EXPECT_EQ(json_text(json_of(std::optional<double>())), "null");
+  EXPECT_EQ(json_text(nlohmann::ordered_json(std::string("bad \xff utf-8"))),
+            "\"bad \xef\xbf\xbd utf-8\"");
 }
 
 TEST(Json, EscapesControlCharacters) {

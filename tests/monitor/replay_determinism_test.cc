@@ -69,7 +69,7 @@ const Cell& cell() {
                                "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
                                "  - {name: approach, kind: warning, distance_m: 2.6}\n"
                                "  - {name: danger, kind: stop, distance_m: 1.6}\n"
-                               "hold_time_s: 0.1\nrestart_interlock: false\n"
+                               "hold_time_s: 0.05\nrestart_interlock: false\n"
                                "faults: {max_processing_ms: 20, frame_deadline_ms: 40, "
                                "watchdog_ms: 40}\n";
     return c;
@@ -193,7 +193,7 @@ TEST(ReplayDeterminism, ADeclaredBudgetOverTheLimitsFaultsEveryFrameTheSameWay) 
     EXPECT_NE(frame.find("\"state\": \"FAULT\""), std::string::npos) << frame;
     EXPECT_NE(frame.find("processing_overrun"), std::string::npos) << frame;
     EXPECT_NE(frame.find("\"watchdog\""), std::string::npos) << frame;
-    if (i > 0) EXPECT_NE(frame.find("frame_stale"), std::string::npos) << frame;
+    EXPECT_NE(frame.find("frame_stale"), std::string::npos) << frame;  // 50 ms old at least
   }
 }
 

@@ -3,76 +3,106 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
-#include <set>
-#include <sstream>
 
 #include "headloc/core/error.h"
 
 namespace headloc {
 
-std::string json_string(const std::string& s) {
-  std::string out = "\"";
-  for (const char ch : s) {
-    const auto c = static_cast<unsigned char>(ch);
-    switch (c) {
-      case '"':
-        out += "\\\"";
-        break;
-      case '\\':
-        out += "\\\\";
-        break;
-      case '\n':
-        out += "\\n";
-        break;
-      case '\r':
-        out += "\\r";
-        break;
-      case '\t':
-        out += "\\t";
-        break;
-      default:
-        if (c < 0x20) {
-          char buf[8];
-          std::snprintf(buf, sizeof(buf), "\\u%04x", c);
-          out += buf;
-        } else {
-          out += ch;
-        }
+namespace {
+
+using Json = nlohmann::ordered_json;
+
+void append_json(std::string& out, const Json& j) {
+  if (j.is_object() || j.is_array()) {
+    const bool object = j.is_object();
+    out += object ? '{' : '[';
+    bool first = true;
+    for (auto it = j.begin(); it != j.end(); ++it) {
+      if (!first) out += ", ";
+      first = false;
+      if (object) {
+        out += Json(it.key()).dump(-1, ' ', false, Json::error_handler_t::replace);
+        out += ": ";
+      }
+      append_json(out, *it);
     }
+    out += object ? '}' : ']';
+    return;
   }
-  return out + "\"";
+  out += j.dump(-1, ' ', false, Json::error_handler_t::replace);
 }
 
-std::string json_faults(const std::vector<Fault>& faults) {
-  std::string out = "[";
-  for (std::size_t i = 0; i < faults.size(); ++i)
-    out += (i ? ", " : "") + json_string(std::string(to_string(faults[i].code)));
-  return out + "]";
+std::string state_text(SafetyState s) { return std::string(to_string(s)); }
+
+}  // namespace
+
+std::string json_text(const Json& j) {
+  std::string out;
+  append_json(out, j);
+  return out;
 }
 
+Json json_of(const std::vector<Fault>& faults) {
+  Json out = Json::array();
+  for (const Fault& f : faults) out.push_back(std::string(to_string(f.code)));
+  return out;
+}
+
+Json json_of(const std::optional<double>& metres) {
+  return metres ? Json(round_to(*metres, 3)) : Json(nullptr);
+}
+
+Json json_of(const std::vector<PersonStatus>& people) {
+  Json out = Json::array();
+  for (const PersonStatus& p : people) {
+    Json j{
+        {"track", p.track_id},
+        {"source", p.from_head ? "head" : "foreground"},
+        {"distance_m", round_to(p.distance_m, 3)},
+        {"p_left", {round_to(p.p_left[0], 3), round_to(p.p_left[1], 3), round_to(p.p_left[2], 3)}}};
+    if (p.coasting) j["predicted"] = true;
+    if (!p.zone.empty()) j["zone"] = p.zone;
+    out.push_back(std::move(j));
+  }
+  return out;
+}
+
+std::string json_string(const std::string& s) { return json_text(Json(s)); }
+std::string json_faults(const std::vector<Fault>& faults) { return json_text(json_of(faults)); }
 std::string json_people(const std::vector<PersonStatus>& people) {
-  std::ostringstream os;
-  os << "[";
-  for (std::size_t i = 0; i < people.size(); ++i) {
-    const PersonStatus& p = people[i];
-    os << (i ? ", " : "") << "{\"track\": " << p.track_id
-       << ", \"source\": " << (p.from_head ? "\"head\"" : "\"foreground\"")
-       << ", \"distance_m\": " << json_number(p.distance_m) << ", \"p_left\": ["
-       << json_number(p.p_left[0]) << ", " << json_number(p.p_left[1]) << ", "
-       << json_number(p.p_left[2]) << "]";
-    if (p.coasting) os << ", \"predicted\": true";
-    if (!p.zone.empty()) os << ", \"zone\": " << json_string(p.zone);
-    os << "}";
-  }
-  os << "]";
-  return os.str();
+  return json_text(json_of(people));
 }
 
 std::string status_line(const MonitorStep& step) {
-  return "{\"frame\": " + json_string(step.frame) +
-         ", \"state\": " + json_string(std::string(to_string(step.state))) +
-         ", \"nearest_m\": " + (step.nearest_m ? json_number(*step.nearest_m) : "null") +
-         ", \"faults\": " + json_faults(step.faults) + "}";
+  return json_text(Json{{"frame", step.frame},
+                        {"state", state_text(step.state)},
+                        {"nearest_m", json_of(step.nearest_m)},
+                        {"faults", json_of(step.faults)}});
+}
+
+std::string iso8601_utc(std::timespec wall) {
+  std::tm utc{};
+  const std::time_t seconds = wall.tv_sec;
+  gmtime_r(&seconds, &utc);
+  char text[40];
+  const std::size_t n = std::strftime(text, sizeof(text), "%Y-%m-%dT%H:%M:%S", &utc);
+  std::snprintf(text + n, sizeof(text) - n, ".%03ldZ", static_cast<long>(wall.tv_nsec / 1000000));
+  return text;
+}
+
+std::string iso8601_utc_now() {
+  std::timespec now{};
+  std::timespec_get(&now, TIME_UTC);
+  return iso8601_utc(now);
+}
+
+Json event_json(double t_s, const std::string& event, const Json& fields, bool with_wall) {
+  Json out{{"t", round_to(t_s, 3)}};
+  if (with_wall) out["wall"] = iso8601_utc_now();
+  out["event"] = event;
+  if (fields.is_object())
+    for (auto it = fields.begin(); it != fields.end(); ++it) out[it.key()] = *it;
+  return out;
 }
 
 JsonLinesFile::JsonLinesFile(const std::filesystem::path& path, bool truncate) : path_(path) {
@@ -99,49 +129,63 @@ void JsonLinesFile::write(const std::string& json_object) {
   ++lines_;
 }
 
+void EventLog::log(double t_s, const std::string& event, const Json& fields) {
+  file_.write(json_text(event_json(t_s, event, fields, true)));
+}
+
 void EventLog::log(double t_s, const std::string& event, const std::string& fields) {
-  file_.write("{\"t\": " + json_number(t_s) + ", \"event\": " + json_string(event) +
-              (fields.empty() ? "" : ", " + fields) + "}");
+  Json parsed;
+  try {
+    parsed = Json::parse("{" + fields + "}");
+  } catch (const Json::exception& e) {
+    throw Error("event '" + event + "': fields '" + fields +
+                "' are not a JSON object body: " + e.what());
+  }
+  log(t_s, event, parsed);
 }
 
 void EventLog::log_step(const MonitorStep& step) {
-  const std::string frame = "\"frame\": " + json_string(step.frame);
   // Faults appearing and clearing.
   std::map<FaultCode, std::string> now;
   for (const Fault& f : step.faults) now.emplace(f.code, f.detail);
+  const auto fault = [&](FaultCode code, const std::string& detail, bool active) {
+    log(step.t_s, "fault",
+        Json{{"frame", step.frame},
+             {"code", std::string(to_string(code))},
+             {"detail", detail},
+             {"active", active}});
+  };
   for (const auto& [code, detail] : now)
-    if (!active_faults_.count(code))
-      log(step.t_s, "fault",
-          frame + ", \"code\": " + json_string(std::string(to_string(code))) +
-              ", \"detail\": " + json_string(detail) + ", \"active\": true");
+    if (!active_faults_.count(code)) fault(code, detail, true);
   for (const auto& [code, detail] : active_faults_)
-    if (!now.count(code))
-      log(step.t_s, "fault",
-          frame + ", \"code\": " + json_string(std::string(to_string(code))) +
-              ", \"detail\": " + json_string(detail) + ", \"active\": false");
+    if (!now.count(code)) fault(code, detail, false);
   active_faults_ = std::move(now);
   for (const std::uint64_t id : step.tracks_born) {
-    double distance = std::numeric_limits<double>::quiet_NaN();
+    std::optional<double> distance;
     for (const PersonStatus& p : step.people)
       if (p.track_id == id) distance = p.distance_m;
     log(step.t_s, "track",
-        frame + ", \"id\": " + std::to_string(id) +
-            ", \"action\": \"born\", \"distance_m\": " + json_number(distance));
+        Json{{"frame", step.frame},
+             {"id", id},
+             {"action", "born"},
+             {"distance_m", json_of(distance)}});
   }
   for (const std::uint64_t id : step.tracks_died)
-    log(step.t_s, "track", frame + ", \"id\": " + std::to_string(id) + ", \"action\": \"died\"");
+    log(step.t_s, "track", Json{{"frame", step.frame}, {"id", id}, {"action", "died"}});
   if (step.reset_accepted)
     log(step.t_s, "reset",
-        frame + ", \"accepted\": " + (*step.reset_accepted ? "true" : "false") +
-            ", \"reason\": " + json_string(step.reset_reason));
+        Json{{"frame", step.frame},
+             {"accepted", *step.reset_accepted},
+             {"reason", step.reset_reason}});
   if (step.transition)
     log(step.t_s, "state",
-        frame + ", \"from\": " + json_string(std::string(to_string(step.transition->from))) +
-            ", \"to\": " + json_string(std::string(to_string(step.transition->to))) +
-            ", \"reason\": " + json_string(step.transition->reason) +
-            ", \"nearest_m\": " + (step.nearest_m ? json_number(*step.nearest_m) : "null") +
-            ", \"people\": " + json_people(step.people) +
-            ", \"faults\": " + json_faults(step.faults));
+        Json{{"frame", step.frame},
+             {"from", state_text(step.transition->from)},
+             {"to", state_text(step.transition->to)},
+             {"reason", step.transition->reason},
+             {"nearest_m", json_of(step.nearest_m)},
+             {"people", json_of(step.people)},
+             {"faults", json_of(step.faults)}});
 }
 
 }  // namespace headloc

@@ -3,23 +3,19 @@
 #include <algorithm>
 #include <cmath>
 
+#include "headloc/core/stats.h"
 #include "headloc/monitor/event_log.h"
 
 namespace headloc {
 
 namespace {
 
-double percentile(std::vector<double>& v, double q) {
-  if (v.empty()) return 0;
-  const auto k = static_cast<std::size_t>(std::min<double>(
-      static_cast<double>(v.size() - 1), std::ceil(q * static_cast<double>(v.size())) - 1));
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(k), v.end());
-  return v[k];
-}
+using Json = nlohmann::ordered_json;
 
-std::string stats_json(const LatencyStats& s) {
-  return "{\"median\": " + json_number(s.median_ms, 2) + ", \"p99\": " + json_number(s.p99_ms, 2) +
-         ", \"max\": " + json_number(s.max_ms, 2) + "}";
+Json stats_json(const LatencyStats& s) {
+  return Json{{"median", round_to(s.median_ms, 2)},
+              {"p99", round_to(s.p99_ms, 2)},
+              {"max", round_to(s.max_ms, 2)}};
 }
 
 }  // namespace
@@ -28,8 +24,8 @@ LatencyStats latency_stats(std::vector<double> v) {
   LatencyStats s;
   if (v.empty()) return s;
   s.max_ms = *std::max_element(v.begin(), v.end());
-  s.median_ms = percentile(v, 0.5);
-  s.p99_ms = percentile(v, 0.99);
+  s.median_ms = percentile(v, 0.5, Percentile::kNearestRank);
+  s.p99_ms = percentile(v, 0.99, Percentile::kNearestRank);
   return s;
 }
 
@@ -166,39 +162,34 @@ MetricsSnapshot RunMetrics::snapshot() const {
   return m;
 }
 
-std::string metrics_json_fields(const MetricsSnapshot& m) {
-  std::string latency;
-  for (const auto& [name, s] : m.latency) {
-    if (!latency.empty()) latency += ", ";
-    latency += json_string(name);
-    latency += ": ";
-    latency += stats_json(s);
-  }
-  return "\"uptime_s\": " + json_number(m.uptime_s, 1) +
-         ", \"frames\": " + std::to_string(m.frames) + ", \"fps\": " + json_number(m.fps, 1) +
-         ", \"state\": " + json_string(std::string(to_string(m.state))) +
-         ", \"nearest_m\": " + (m.nearest_m ? json_number(*m.nearest_m) : "null") +
-         ", \"faults\": " + json_faults(m.faults) + ", \"frame\": " + json_string(m.frame) +
-         ", \"window_frames\": " + std::to_string(m.window_frames) + ", \"latency_ms\": {" +
-         latency + "}, \"response_max_ms\": " + json_number(m.response_max_ms, 2) +
-         ", \"drops\": {\"mailbox\": " + std::to_string(m.mailbox_dropped) +
-         ", \"source\": " + std::to_string(m.source.dropped) +
-         ", \"unpaired\": " + std::to_string(m.source.unpaired) +
-         ", \"driver\": " + std::to_string(m.source.driver_dropped) +
-         "}, \"timeouts\": " + std::to_string(m.timeouts) +
-         ", \"watchdog_trips\": " + std::to_string(m.watchdog_trips) +
-         ", \"camera\": {\"lost\": " + (m.camera.lost ? "true" : "false") +
-         ", \"losses\": " + std::to_string(m.camera.losses) +
-         ", \"recoveries\": " + std::to_string(m.camera.recoveries) +
-         ", \"reopen_failures\": " + std::to_string(m.camera.reopen_failures) +
-         ", \"reason\": " + json_string(m.camera.reason) + "}";
+Json metrics_json_object(const MetricsSnapshot& m) {
+  Json latency = Json::object();
+  for (const auto& [name, s] : m.latency) latency[name] = stats_json(s);
+  return Json{{"uptime_s", round_to(m.uptime_s, 1)},
+              {"frames", m.frames},
+              {"fps", round_to(m.fps, 1)},
+              {"state", std::string(to_string(m.state))},
+              {"nearest_m", json_of(m.nearest_m)},
+              {"faults", json_of(m.faults)},
+              {"frame", m.frame},
+              {"window_frames", m.window_frames},
+              {"latency_ms", std::move(latency)},
+              {"response_max_ms", round_to(m.response_max_ms, 2)},
+              {"drops",
+               {{"mailbox", m.mailbox_dropped},
+                {"source", m.source.dropped},
+                {"unpaired", m.source.unpaired},
+                {"driver", m.source.driver_dropped}}},
+              {"timeouts", m.timeouts},
+              {"watchdog_trips", m.watchdog_trips},
+              {"camera",
+               {{"lost", m.camera.lost},
+                {"losses", m.camera.losses},
+                {"recoveries", m.camera.recoveries},
+                {"reopen_failures", m.camera.reopen_failures},
+                {"reason", m.camera.reason}}}};
 }
 
-std::string metrics_json(const MetricsSnapshot& m) {
-  std::string out = "{";  // (GCC 12 warns, wrongly, about "{" + string: -Wrestrict)
-  out += metrics_json_fields(m);
-  out += "}";
-  return out;
-}
+std::string metrics_json(const MetricsSnapshot& m) { return json_text(metrics_json_object(m)); }
 
 }  // namespace headloc

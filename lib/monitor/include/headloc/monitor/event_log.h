@@ -7,7 +7,14 @@
 // (nearest_m null when nobody is seen). Also a line per watchdog trip (the frame stuck in the
 // pipeline, FAULT, ["watchdog"]) and one for the error that ends a run (frame "", ["run_error"]).
 //
-// Event log (--events), one object per event, each with "t" (monitor seconds), "frame", "event":
+// Every line is built as a nlohmann::ordered_json (the documented field order) and written by
+// json_text() with ", " and ": " between items, as Python's json.dumps writes it; numbers are
+// rounded when built (metres and seconds to 3 decimals, milliseconds to 2) and written as
+// nlohmann writes them (the shortest text that reads back to the same double: 0.84, 2.0).
+//
+// Event log (--events), one object per event, each with "t" (monitor seconds), "wall" (the wall
+// clock when it was written, ISO 8601 UTC with milliseconds: "2026-12-16T21:03:04.123Z"; not in
+// the status log, which stays the same on any machine), "event", and "frame" where a frame has it:
 //   {"event": "start", ...config summary}
 //   {"event": "state", "from": "CLEAR", "to": "STOP", "reason": "...", "people": [...], "faults":
 //   [...]}
@@ -25,23 +32,44 @@
 #pragma once
 
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <map>
 #include <string>
 #include <vector>
 
-#include "headloc/core/format.h"  // json_number
+#include <nlohmann/json.hpp>
+
+#include "headloc/core/format.h"  // round_to
 #include "headloc/monitor/monitor.h"
 
 namespace headloc {
 
-// JSON text helpers (no external dependency).
+// JSON text of j with the separators of every headloc log line (", " and ": "; no newline).
+// Invalid UTF-8 in strings is replaced (U+FFFD), never an exception.
+std::string json_text(const nlohmann::ordered_json& j);
+
+// JSON values of the monitor's types.
+nlohmann::ordered_json json_of(const std::vector<Fault>& faults);  // ["code", ...]
+nlohmann::ordered_json json_of(const std::vector<PersonStatus>& people);
+nlohmann::ordered_json json_of(const std::optional<double>& metres);  // 3 decimals, or null
+
+// Text helpers (through json_text).
 std::string json_string(const std::string& s);  // quoted and escaped
 std::string json_people(const std::vector<PersonStatus>& people);
 std::string json_faults(const std::vector<Fault>& faults);  // ["code", ...]
 
 // The status line of one step (no newline).
 std::string status_line(const MonitorStep& step);
+
+// Wall-clock time as ISO 8601 UTC with milliseconds ("2026-12-16T21:03:04.123Z").
+std::string iso8601_utc(std::timespec wall);
+std::string iso8601_utc_now();
+
+// An event object: {"t": t_s, "event": event, ...fields} (fields an object, or null for none).
+// with_wall adds "wall" (iso8601_utc_now()) after "t".
+nlohmann::ordered_json event_json(double t_s, const std::string& event,
+                                  const nlohmann::ordered_json& fields, bool with_wall);
 
 // An append-only JSON-lines file, flushed per line. Not thread-safe; one writer thread.
 class JsonLinesFile {
@@ -69,8 +97,14 @@ class EventLog {
  public:
   explicit EventLog(const std::filesystem::path& path) : file_(path, false) {}
   void log_step(const MonitorStep& step);
-  // A free-form event: fields is a JSON object body without braces ("\"a\": 1, \"b\": 2").
+  // One event; fields is an object (or null).
+  void log(double t_s, const std::string& event, const nlohmann::ordered_json& fields);
+  // The same with fields as a JSON object body without braces ("\"a\": 1, \"b\": 2"); throws
+  // headloc::Error if it does not parse.
   void log(double t_s, const std::string& event, const std::string& fields);
+  void log(double t_s, const std::string& event, const char* fields) {
+    log(t_s, event, std::string(fields));
+  }
   std::size_t lines() const { return file_.lines(); }
 
  private:

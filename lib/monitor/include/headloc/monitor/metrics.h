@@ -22,6 +22,8 @@
 #include <utility>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "headloc/io/frame_source.h"
 #include "headloc/monitor/monitor.h"
 
@@ -30,7 +32,8 @@ namespace headloc {
 struct LatencyStats {
   double median_ms = 0, p99_ms = 0, max_ms = 0;
 };
-// Median, 99th percentile (nearest rank) and maximum; zeros for no values.
+// Median, 99th percentile (both nearest rank, headloc/core/stats.h: always a measured value) and
+// maximum; zeros for no values.
 LatencyStats latency_stats(std::vector<double> values_ms);
 
 // The last `capacity` values of one latency.
@@ -101,9 +104,9 @@ struct MetricsSnapshot {
   CameraHealth camera;
 };
 
-// The snapshot as a JSON object ({...}), and its fields without the braces (for events).
+// The snapshot as a JSON object (the metrics event carries the same fields), and as its text.
+nlohmann::ordered_json metrics_json_object(const MetricsSnapshot& m);
 std::string metrics_json(const MetricsSnapshot& m);
-std::string metrics_json_fields(const MetricsSnapshot& m);
 
 class RunMetrics {
  public:

@@ -75,6 +75,9 @@ struct RunOptions {
   // watchdog thread (frame null), never at the same time as another step. An exception it throws
   // is handled like a failing output.
   std::function<void(const MonitorStep&, const StereoFrame*)> on_step;
+  // Called on the watchdog thread in every watchdog period in which the pipeline's steps are on
+  // time (systemd's WATCHDOG=1: ServiceNotifier::watchdog); may be empty. Must be quick.
+  std::function<void()> on_healthy;
   // Makes a new source after the current one was lost (throws Error while it cannot); empty: a lost
   // camera ends the run. Called on the capture thread.
   std::function<std::unique_ptr<FrameSource>()> reopen_source;
