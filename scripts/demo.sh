@@ -52,7 +52,7 @@ paste -d'|' <(tail -n +2 $demo/walkin/truth.csv | cut -d, -f1,2) $demo/status.js
   awk 'NR % 5 == 1 { printf "%s   %5.2f   %-8s %-9s  %s\n", $1, $2, $3, $4, $5 }'
 echo "state changes (from $demo/events.jsonl):"
 grep '"event": "state"' $demo/events.jsonl |
-  sed -E 's/.*"frame": "([0-9]+)", "from": "([A-Z]+)", "to": "([A-Z]+)", "reason": "([^"]*)".*/  \1 \2 -> \3: \4/' 
+  sed -E 's/.*"frame": "([0-9]*)", "from": "([A-Z]+)", "to": "([A-Z]+)", "reason": "([^"]*)".*/  \1 \2 -> \3: \4/' 
 echo "wrote $demo/status.jsonl and $demo/events.jsonl"
 echo "monitor timings on this machine (they differ from machine to machine; the states do not):"
 grep '^processing ms' $demo/monitor.out | sed 's/^/  /'

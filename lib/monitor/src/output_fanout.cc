@@ -42,7 +42,8 @@ void OutputFanout::log_event(double t_s, const std::string& event, const Json& f
 }
 
 void OutputFanout::publish(const MonitorStep& step, const StereoFrame* frame, bool from_watchdog,
-                           const std::function<bool()>& superseded) {
+                           const std::function<bool()>& superseded,
+                           const std::function<void()>& published) {
   if (out_.modbus && !superseded()) {
     if (from_watchdog) {
       out_.modbus->force_fault(fault_bits(step.faults));
@@ -71,6 +72,7 @@ void OutputFanout::publish(const MonitorStep& step, const StereoFrame* frame, bo
                                                        {"reason", step.transition->reason}},
                                                   false)));
   if (step.transition) ++state_changes_;
+  if (published) published();
   if (on_step_) on_step_(step, frame);
 }
 

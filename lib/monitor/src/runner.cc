@@ -226,10 +226,10 @@ MonitorStep RunLoop::decide_and_publish(MonitorStep step, const StereoFrame* fra
   if (!recording_clock_) step.t_s = std::max(step.t_s, frameless_time(0));
   step = monitor_.decide(std::move(step));
   last_t_ = step.t_s;
-  fanout_.publish(step, frame, false, [&] {
-    return watchdog_.trips() != trips_at_decide && step.state != SafetyState::kFault;
-  });
-  watchdog_.kick();
+  fanout_.publish(
+      step, frame, false,
+      [&] { return watchdog_.trips() != trips_at_decide && step.state != SafetyState::kFault; },
+      [this] { watchdog_.kick(); });
   return step;
 }
 

@@ -40,9 +40,11 @@ class OutputFanout {
   // One step's outputs. superseded() true: a watchdog FAULT came after this step was decided, so
   // the network outputs keep the FAULT (the next step carries the trip). A watchdog step forces
   // FAULT into the Modbus registers (it leaves the heartbeat, which counts processed frames) and
-  // writes a status line although it has no frame. Then the step hook.
+  // writes a status line although it has no frame. Then published() (the run loop kicks its
+  // watchdog there: a slow step hook counts towards the next step) and the step hook.
   void publish(const MonitorStep& step, const StereoFrame* frame, bool from_watchdog,
-               const std::function<bool()>& superseded);
+               const std::function<bool()>& superseded,
+               const std::function<void()>& published = {});
 
   // FAULT (code, or step's faults when given) to Modbus and MQTT only, without the step lock.
   void force_fault(FaultCode code, const MonitorStep* step = nullptr) noexcept;

@@ -25,6 +25,11 @@
 // lock. processing_overrun covers perception, the monitor's step and (at the next step) the
 // outputs.
 //
+// The parts (each with its own header and tests): CaptureThread (capture_thread.h: the source,
+// the mailbox, reopening), Watchdog (watchdog.h), OutputFanout (output_fanout.h: every output),
+// ReplayClock (replay_clock.h). Commands that arrive between steps (SIGUSR1, the reset coil) are
+// polled once per loop turn in runner.cc's RunLoop::poll_commands, the place for new ones.
+//
 // Errors: any exception in the run (an output that cannot be written throws OutputError, a hook
 // that throws, an error on the capture or the watchdog thread) reaches one handler, which
 // publishes FAULT (run_error) to every output that still works and logs the event "fatal"; then
