@@ -314,9 +314,10 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
         << std::flush;
     if (events)
       events->log(0, "short_stop_zone",
-                  "\"zone\": " + json_string(stop_zone->stop_zone->name) +
-                      ", \"reach_m\": " + json_number(stop_zone->reach_m) + ", \"minimum_m\": " +
-                      json_number(stop_zone->minimum_m) + ", \"allow_short_stop_zone\": true");
+                  nlohmann::ordered_json{{"zone", stop_zone->stop_zone->name},
+                                         {"reach_m", round_to(stop_zone->reach_m, 3)},
+                                         {"minimum_m", round_to(stop_zone->minimum_m, 3)},
+                                         {"allow_short_stop_zone", true}});
   }
   RunOptions ro;
   ro.lossless = !o.replay.empty() && o.replay_rate_fps == 0;
