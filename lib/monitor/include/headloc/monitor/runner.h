@@ -14,7 +14,9 @@
 // every frame is processed.
 //
 // Time: live, the monitor's clock is the steady clock; on replays it is the frame's recording
-// time, so hold times (and so every state) come out the same at any replay speed.
+// time, so hold times come out the same at any replay speed. With RunOptions::replay_budget_ms
+// (--replay-rate max) the time-based faults are judged on the replay clock too (replay_clock.h),
+// so a replay's status log is byte-identical on any machine.
 //
 // One state machine for every fault: the watchdog's trip is a step of it (FAULT, watchdog), made
 // on the watchdog thread at once, so the outputs show FAULT while the pipeline is still stuck; it
@@ -22,6 +24,11 @@
 // processing thread's and the watchdog's) are decided and published one at a time, under one
 // lock. processing_overrun covers perception, the monitor's step and (at the next step) the
 // outputs.
+//
+// The parts (each with its own header and tests): CaptureThread (capture_thread.h: the source,
+// the mailbox, reopening), Watchdog (watchdog.h), OutputFanout (output_fanout.h: every output),
+// ReplayClock (replay_clock.h). Commands that arrive between steps (SIGUSR1, the reset coil) are
+// polled once per loop turn in runner.cc's RunLoop::poll_commands, the place for new ones.
 //
 // Errors: any exception in the run (an output that cannot be written throws OutputError, a hook
 // that throws, an error on the capture or the watchdog thread) reaches one handler, which
@@ -73,11 +80,22 @@ struct RunOptions {
   // watchdog thread (frame null), never at the same time as another step. An exception it throws
   // is handled like a failing output.
   std::function<void(const MonitorStep&, const StereoFrame*)> on_step;
+  // Called on the watchdog thread in every watchdog period in which the pipeline's steps are on
+  // time (systemd's WATCHDOG=1: ServiceNotifier::watchdog); may be empty. Must be quick.
+  std::function<void()> on_healthy;
   // Makes a new source after the current one was lost (throws Error while it cannot); empty: a lost
   // camera ends the run. Called on the capture thread.
   std::function<std::unique_ptr<FrameSource>()> reopen_source;
   double reopen_min_s = 0.5;  // first delay before reopening, seconds, (0, reopen_max_s]
   double reopen_max_s = 5.0;  // largest delay (doubling backoff), seconds, [reopen_min_s, 3600]
+  // --replay-rate max: > 0 judges the time-based faults (processing_overrun, frame_stale,
+  // watchdog) on the replay clock (replay_clock.h) with this declared per-frame processing time,
+  // ms, (0, 60000], so that the status log is the same on any machine; needs lossless and frames
+  // with recording_time_s. 0: the wall clock (live cameras, fixed-rate replays). With the replay
+  // clock the wall-clock watchdog is only a hang guard (kReplayHangGuardMs, or watchdog_ms if
+  // longer): it never trips on a slow machine, only on a pipeline that is stuck.
+  double replay_budget_ms = 0;
+  static constexpr double kReplayHangGuardMs = 10000;
   void validate() const;
 };
 
