@@ -1,5 +1,6 @@
 cmake_minimum_required(VERSION 3.20)
-project(headloc VERSION 0.1.0 LANGUAGES CXX)
+project(headloc VERSION 0.1.0 LANGUAGES CXX
+        DESCRIPTION "Stereo head locator and robot-workcell safety monitor")
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -16,6 +17,9 @@ option(HEADLOC_NATIVE "Tune for the build machine (-march=native); off gives por
 set(HEADLOC_SKIP "" CACHE STRING "Folders of lib/, apps/, tests/, bench/ to leave out (developer aid), e.g. 'calib;headloc-calibrate'")
 option(HEADLOC_BUILD_TESTS "Build the tests" ${PROJECT_IS_TOP_LEVEL})
 option(HEADLOC_BUILD_BENCH "Build the benchmarks" ${PROJECT_IS_TOP_LEVEL})
+option(HEADLOC_BUILD_TOOLS "Build the data generators in tools/ (the demo's walk-in replay)" ON)
+option(HEADLOC_INSTALL "Install rules, the CMake package, headloc.pc and the Debian package" ON)
+option(HEADLOC_PCH "Precompile the heavy third-party headers (OpenCV, Eigen, GoogleTest)" ON)
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
@@ -27,6 +31,7 @@ if(HEADLOC_SANITIZE AND HEADLOC_TSAN)
 endif()
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+include(GNUInstallDirs)
 include(HeadlocHelpers)
 
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d objdetect highgui videoio)
@@ -36,6 +41,9 @@ find_package(Boost REQUIRED COMPONENTS program_options)
 
 add_subdirectory(lib)
 add_subdirectory(apps)
+if(HEADLOC_BUILD_TOOLS)
+  add_subdirectory(tools)
+endif()
 if(HEADLOC_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
@@ -48,4 +56,7 @@ endif()
 if(HEADLOC_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   add_subdirectory(bench)
+endif()
+if(HEADLOC_INSTALL)
+  include(HeadlocInstall)  # programs, models, unit, docs; headlocConfig.cmake, headloc.pc; CPack
 endif()

@@ -33,10 +33,25 @@ function(headloc_add_library module)
   set(target headloc_${module})
   add_library(${target} STATIC ${ARG_SOURCES})
   add_library(headloc::${module} ALIAS ${target})
-  target_include_directories(${target} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+  # Generated headers (e.g. a configured version.h) go to <build>/lib/<module>/include/.
+  target_include_directories(${target} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/include>
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
   target_link_libraries(${target} PUBLIC ${ARG_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
-  set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  # Installed and exported as headloc::<module> (cmake/HeadlocInstall.cmake, headlocConfig.cmake).
+  set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE ON EXPORT_NAME ${module})
   headloc_common_flags(${target})
+  headloc_precompile(${target})
+  if(HEADLOC_INSTALL)
+    install(TARGETS ${target} EXPORT headlocTargets
+            ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev
+            LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev)
+    install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT dev
+            FILES_MATCHING PATTERN "*.h")
+    install(DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+            COMPONENT dev OPTIONAL FILES_MATCHING PATTERN "*.h")
+  endif()
 endfunction()
 
 # headloc_add_app(name SOURCES main.cc DEPS ...): a program in build/bin/.
@@ -89,4 +104,9 @@ function(headloc_add_bench name)
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} benchmark::benchmark)
   target_compile_definitions(${name} PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   headloc_common_flags(${name})
+endfunction()
+
+# headloc_precompile(target): with HEADLOC_PCH, the target's sources get the heavy third-party
+# headers precompiled (set in one place, cmake/HeadlocPch.cmake).
+function(headloc_precompile target)
 endfunction()

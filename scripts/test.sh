@@ -21,6 +21,9 @@ release() {
   echo "== Release build and tests"
   scripts/build.sh release
   ctest --test-dir build --output-on-failure -j"$jobs" --timeout 600
+  # The Debian package: built, installed with apt, run from /usr/bin, removed (root only: it says
+  # SKIPPED otherwise).
+  tests/package/deb_test.sh build
 }
 
 asan() {

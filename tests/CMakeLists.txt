@@ -5,3 +5,17 @@ foreach(dir ${app_dirs})
     add_subdirectory(${dir})
   endif()
 endforeach()
+
+# The package tests (label "package"; they need the whole Release tree built, so the sanitizer
+# passes leave them out): cmake --install into a temporary prefix and a consumer project built
+# against it with find_package(headloc) and with pkg-config; the runnable blocks of README.md and
+# docs/*.md. The Debian package test needs root: scripts/test.sh runs tests/package/deb_test.sh.
+if(HEADLOC_INSTALL)
+  add_test(NAME package.install_consumer
+           COMMAND ${PROJECT_SOURCE_DIR}/tests/package/consumer_test.sh ${PROJECT_BINARY_DIR}
+                   ${PROJECT_VERSION})
+  set_tests_properties(package.install_consumer PROPERTIES LABELS "package;no_asan" TIMEOUT 600)
+endif()
+add_test(NAME package.docs COMMAND ${PROJECT_SOURCE_DIR}/tests/package/docs_test.sh ${PROJECT_BINARY_DIR}
+         WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+set_tests_properties(package.docs PROPERTIES LABELS "package;no_asan" TIMEOUT 900)

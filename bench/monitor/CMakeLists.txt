@@ -1,8 +1,4 @@
-# The walk-in replay generator (lib/testing) used by the monitor benchmark and the demo data.
-add_executable(monitor-make-walkin make_walkin.cc)
-target_link_libraries(monitor-make-walkin PRIVATE headloc::testing headloc::io headloc::core opencv_imgcodecs)
-target_compile_definitions(monitor-make-walkin PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-headloc_common_flags(monitor-make-walkin)
+# The walk-in replay generator the demo uses is in tools/ (built without Google Benchmark).
 
 headloc_add_bench(monitor_bench
   SOURCES monitor_bench.cc

@@ -5,8 +5,8 @@
 // rectified frame), and prints the hazard point for the config.
 //
 //   monitor-make-walkin --out DIR [--size 640x480] [--frames 90] [--black 40:42] [--ext .jpg]
-//                       [--yaw 0] [--seed 1] [--empty 1]
-//                       [--jpeg-quality 95]
+//                       [--yaw 0] [--seed 1] [--empty 1] [--jpeg-quality 95] [--faces DIR]
+// (--help lists them). The same options give the same frames every time.
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -15,6 +15,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "common/cli.h"
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
 #include "headloc/io/replay.h"
@@ -27,32 +28,74 @@ namespace {
 
 const cv::Point2d kHazardFloor(0.3, 2.2);  // world floor position of the hazard, metres
 
-std::string arg(int argc, char** argv, const std::string& name, const std::string& fallback) {
-  for (int i = 1; i + 1 < argc; ++i)
-    if (argv[i] == name) return argv[i + 1];
-  return fallback;
+struct Options {
+  std::string out;
+  std::string size = "640x480";
+  int frames = 90;
+  std::string black = "-1:-1";
+  std::string ext = ".jpg";
+  double yaw = 0.0;
+  std::int64_t seed = 1;
+  int empty = 0;
+  int quality = 95;
+  std::string faces = HEADLOC_SOURCE_DIR "/data/faces";
+};
+
+// Parses the command line; false when --help was printed.
+bool parse_options(int argc, char** argv, Options& o) {
+  namespace po = boost::program_options;
+  po::options_description desc("options");
+  desc.add_options()("help,h", "print this help")(
+      "out", po::value(&o.out)->required(),
+      "replay folder to write (frames/, timestamps.csv, rig.yml, truth.csv)")(
+      "size", po::value(&o.size)->default_value(o.size), "image size WIDTHxHEIGHT")(
+      "frames", po::value(&o.frames)->default_value(o.frames), "number of stereo pairs (>= 4)")(
+      "black", po::value(&o.black)->default_value(o.black),
+      "FIRST:LAST frames with a black right image (-1:-1: none)")(
+      "ext", po::value(&o.ext)->default_value(o.ext), "image file extension (.jpg or .png)")(
+      "yaw", app::value_with_default(&o.yaw), "the person's yaw, radians")(
+      "seed", po::value(&o.seed)->default_value(o.seed), "render seed (same seed, same frames)")(
+      "empty", po::value(&o.empty)->default_value(o.empty),
+      "1: the empty cell (for --learn-background), 0: the walk-in")(
+      "jpeg-quality", po::value(&o.quality)->default_value(o.quality), "JPEG quality 1..100")(
+      "faces", po::value(&o.faces)->default_value(o.faces),
+      "face photos (data/faces of the source tree)");
+  po::variables_map vm;
+  if (!app::parse_command_line(argc, argv, desc, vm, "monitor-make-walkin --out DIR [options]"))
+    return false;
+  if (o.frames < 4)
+    throw OptionError("--frames " + std::to_string(o.frames) + ": expected at least 4");
+  if (o.empty != 0 && o.empty != 1)
+    throw OptionError("--empty " + std::to_string(o.empty) + ": expected 0 or 1");
+  if (o.quality < 1 || o.quality > 100)
+    throw OptionError("--jpeg-quality " + std::to_string(o.quality) + ": expected 1..100");
+  if (o.ext != ".jpg" && o.ext != ".png")
+    throw OptionError("--ext " + o.ext + ": expected .jpg or .png");
+  return true;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
   try {
-    const fs::path out = arg(argc, argv, "--out", "");
-    if (out.empty()) throw OptionError("--out is required");
-    int w = 640, h = 480;
-    if (std::sscanf(arg(argc, argv, "--size", "640x480").c_str(), "%dx%d", &w, &h) != 2)
-      throw OptionError("--size: expected WIDTHxHEIGHT");
-    const int frames = std::stoi(arg(argc, argv, "--frames", "90"));
+    Options opt;
+    if (!parse_options(argc, argv, opt)) return 0;
+    const fs::path out = opt.out;
+    int w = 0, h = 0;
+    char tail = 0;
+    if (std::sscanf(opt.size.c_str(), "%dx%d%c", &w, &h, &tail) != 2 || w < 64 || h < 48)
+      throw OptionError("--size " + opt.size + ": expected WIDTHxHEIGHT, at least 64x48");
     int black0 = -1, black1 = -1;
-    std::sscanf(arg(argc, argv, "--black", "-1:-1").c_str(), "%d:%d", &black0, &black1);
-    const std::string ext = arg(argc, argv, "--ext", ".jpg");
-    const double yaw = std::stod(arg(argc, argv, "--yaw", "0"));
-    const auto seed = static_cast<std::uint64_t>(std::stoll(arg(argc, argv, "--seed", "1")));
-    const bool empty = arg(argc, argv, "--empty", "0") == "1";  // the empty cell (background)
-    const int quality = std::stoi(arg(argc, argv, "--jpeg-quality", "95"));
+    if (std::sscanf(opt.black.c_str(), "%d:%d%c", &black0, &black1, &tail) != 2)
+      throw OptionError("--black " + opt.black + ": expected FIRST:LAST, e.g. 40:42");
+    const int frames = opt.frames;
+    const std::string& ext = opt.ext;
+    const double yaw = opt.yaw;
+    const auto seed = static_cast<std::uint64_t>(opt.seed);
+    const bool empty = opt.empty == 1;  // the empty cell (background)
+    const int quality = opt.quality;
 
-    const SyntheticTextures tex =
-        load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data" / "faces");
+    const SyntheticTextures tex = load_synthetic_textures(opt.faces);
     SyntheticSceneOptions o;
     o.image_size = {w, h};
     o.focal_px = 0.75 * w;

@@ -1,0 +1,10 @@
+# Data generators that need neither GoogleTest nor Google Benchmark (the demo, docs and package
+# tests use them). Not installed: they read data/faces from the source tree by default.
+if(TARGET headloc_testing AND TARGET headloc_io)
+  # The walk-in replay: a rendered person walks up to the hazard and back (scripts/demo.sh).
+  headloc_add_app(monitor-make-walkin
+    SOURCES make_walkin.cc
+    DEPS headloc::testing headloc::io headloc::core opencv_imgcodecs Boost::program_options)
+  target_include_directories(monitor-make-walkin PRIVATE ${PROJECT_SOURCE_DIR}/apps)
+  target_compile_definitions(monitor-make-walkin PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endif()
