@@ -4,12 +4,17 @@
 set -euo pipefail
 
 packages=(
-  build-essential cmake pkg-config git ccache
-  libopencv-dev opencv-data libeigen3-dev libceres-dev libboost-program-options-dev
-  libgtest-dev libgmock-dev libbenchmark-dev libv4l-dev libyaml-cpp-dev
-  libmosquitto-dev mosquitto mosquitto-clients libmodbus-dev mbpoll
-  nlohmann-json3-dev libjpeg-dev
-  openssl  # the MQTT TLS tests make a throwaway CA and certificates
+  build-essential cmake pkg-config ccache   # ccache: scripts/build.sh uses it when present
+  git clang-tidy   # scripts/clang-tidy.sh (the files changed against main; CI's Release pass)
+  dpkg-dev         # dpkg-shlibdeps: the .deb's Depends (CPack; tests/package/deb_test.sh)
+  libopencv-dev libeigen3-dev libceres-dev libboost-program-options-dev
+  libyaml-cpp-dev libmosquitto-dev libmodbus-dev nlohmann-json3-dev libjpeg-dev
+  libgtest-dev     # GoogleTest (no GoogleMock: nothing uses it)
+  libbenchmark-dev # bench/ (HEADLOC_BUILD_BENCH, on in the Release pass)
+  opencv-data      # the Haar cascade of the head benchmarks and `headloc locate --haar`
+  mosquitto        # the broker the MQTT tests start on 127.0.0.1 (they subscribe with libmosquitto)
+  mbpoll           # the Modbus client of tests/monitor/outputs_test.cc
+  openssl          # the MQTT TLS tests make a throwaway CA and certificates
 )
 
 missing=()

@@ -2,6 +2,8 @@
 # Installs what is missing, then builds and runs the tests in three passes: the whole suite in a
 # Release build ("release") and in a Debug build with AddressSanitizer + UndefinedBehaviorSanitizer
 # ("asan"), then the tests labelled "threaded" in a Debug build with ThreadSanitizer ("tsan").
+# The Release pass also runs clang-tidy on the changed files, the package tests (ctest label
+# "package": install + consumer project, the docs' runnable blocks) and, as root, the .deb test.
 #   scripts/test.sh             all three passes (what CI runs)
 #   scripts/test.sh tsan        only the passes named
 set -euo pipefail
@@ -20,6 +22,8 @@ jobs=${HEADLOC_JOBS:-$(nproc)}
 release() {
   echo "== Release build and tests"
   scripts/build.sh release
+  # clang-tidy (.clang-tidy) on the C++ files changed against main.
+  scripts/clang-tidy.sh build
   ctest --test-dir build --output-on-failure -j"$jobs" --timeout 600
   # The Debian package: built, installed with apt, run from /usr/bin, removed (root only: it says
   # SKIPPED otherwise).

@@ -14,7 +14,7 @@
 # The blocks of one file run in order in one bash (set -euo pipefail), sharing the folder, so a
 # later block may use what an earlier one wrote. Blocks without a marker are not run (commands
 # that need cameras, a display, a network or root for real).
-#   tests/package/docs_test.sh BUILD_DIR [FILE.md ...]
+#   tests/package/docs_test.sh BUILD_DIR [FILE.md ...]     (DOCS_TEST_VERBOSE=1 prints every log)
 set -euo pipefail
 repo=$(cd "$(dirname "$0")/../.." && pwd)
 build=$(cd "$1" && pwd)
@@ -101,6 +101,8 @@ for md in "${files[@]}"; do
     echo "docs_test: FAIL in $(basename "$md") (the last '== docs_test' line names the block):" >&2
     tail -n 40 "$work/$name.log" >&2
     failed=$((failed + 1))
+  elif [ -n "${DOCS_TEST_VERBOSE:-}" ]; then
+    cat "$work/$name.log"
   fi
 done
 if [ "$total" -eq 0 ]; then
