@@ -13,7 +13,7 @@
 #   <prefix>/share/doc/headloc/            README.md and docs/
 #
 # The libraries' header-level dependencies (OpenCV, Eigen) are public; the others (Ceres,
-# yaml-cpp, libmosquitto, libmodbus, libjpeg) are needed only when linking, because the libraries
+# yaml-cpp, libmosquitto, libjpeg) are needed only when linking, because the libraries
 # are static: headlocConfig.cmake finds them all, headloc.pc lists them.
 include(CMakePackageConfigHelpers)
 
@@ -103,7 +103,7 @@ set(CPACK_DEBIAN_PACKAGE_SECTION science)
 set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
 set(CPACK_DEBIAN_PACKAGE_RECOMMENDS "mosquitto")
 set(CPACK_DEBIAN_PACKAGE_SUGGESTS
-    "libopencv-dev, libeigen3-dev, libceres-dev, libyaml-cpp-dev, libmosquitto-dev, libmodbus-dev, libjpeg-dev, pkg-config")
+    "libopencv-dev, libeigen3-dev, libceres-dev, libyaml-cpp-dev, libmosquitto-dev, libjpeg-dev, pkg-config")
 set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${PROJECT_SOURCE_DIR}/cmake/debian/postinst)
 set(CPACK_DEBIAN_PACKAGE_CONTROL_STRICT_PERMISSION ON)
 include(CPack)

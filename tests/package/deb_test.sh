@@ -34,7 +34,8 @@ trap cleanup EXIT
 deb=$work/pkg/headloc_${version}_amd64.deb
 [ -f "$deb" ] || { ls "$work/pkg" >&2; fail "no $(basename "$deb")"; }
 depends=$(dpkg-deb -f "$deb" Depends)
-for lib in libopencv-core libyaml-cpp libmosquitto libmodbus libboost-program-options libceres; do
+# (Ceres comes in statically: Debian's CeresConfig names libceres.a; its own libraries show.)
+for lib in libopencv-core libyaml-cpp libmosquitto libboost-program-options libgoogle-glog libjpeg; do
   grep -q "$lib" <<<"$depends" || fail "Depends lacks $lib: $depends"
 done
 echo "deb_test: built $(basename "$deb") ($(du -k "$deb" | cut -f1) KiB), Depends: $depends"
