@@ -12,8 +12,10 @@ function(headloc_common_flags target)
     target_compile_options(${target} PRIVATE -march=native)
   endif()
   if(HEADLOC_SANITIZE)
+    # -O1: the ASan pass runs the whole suite; at -O0 its tests ran several times slower, and
+    # -O1 with frame pointers keeps the reports' stacks readable (as for TSan below).
     target_compile_options(${target} PRIVATE -fsanitize=address,undefined -fno-omit-frame-pointer
-                                             -fno-sanitize-recover=undefined)
+                                             -fno-sanitize-recover=undefined -O1)
     target_link_options(${target} PRIVATE -fsanitize=address,undefined)
   endif()
   if(HEADLOC_TSAN)
@@ -77,6 +79,7 @@ function(headloc_add_test name)
   target_compile_definitions(${name} PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                              HEADLOC_BINARY_DIR="${PROJECT_BINARY_DIR}")
   headloc_common_flags(${name})
+  headloc_precompile(${name} TEST)
   include(GoogleTest)
   gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} DISCOVERY_TIMEOUT 60
                        TEST_LIST ${name}_TESTS)
@@ -106,7 +109,37 @@ function(headloc_add_bench name)
   headloc_common_flags(${name})
 endfunction()
 
-# headloc_precompile(target): with HEADLOC_PCH, the target's sources get the heavy third-party
-# headers precompiled (set in one place, cmake/HeadlocPch.cmake).
+# headloc_precompile(target [TEST]): with HEADLOC_PCH, the target's sources get the heavy
+# third-party headers precompiled once: every library reuses the PCH of headloc_pch_lib, every
+# test program that of headloc_pch_test (GoogleTest on top). Reuse needs the same compile flags:
+# both come from headloc_common_flags, the libraries' with -fPIC. Most of a test's or module's
+# compile time was parsing OpenCV's core.hpp and gtest.h again for each of its ~120 files.
+set(HEADLOC_PCH_HEADERS <algorithm> <cmath> <cstdint> <filesystem> <functional> <map> <memory>
+    <optional> <string> <vector> <opencv2/core.hpp> <opencv2/imgproc.hpp>)
 function(headloc_precompile target)
+  if(NOT HEADLOC_PCH)
+    return()
+  endif()
+  if("TEST" IN_LIST ARGN)
+    set(pch headloc_pch_test)
+  else()
+    set(pch headloc_pch_lib)
+  endif()
+  if(NOT TARGET ${pch})
+    set(src ${PROJECT_BINARY_DIR}/${pch}.cc)
+    if(NOT EXISTS ${src})
+      file(WRITE ${src} "// The translation unit that builds the shared precompiled header.\n")
+    endif()
+    add_library(${pch} OBJECT EXCLUDE_FROM_ALL ${src})
+    target_link_libraries(${pch} PRIVATE opencv_core opencv_imgproc)
+    if(pch STREQUAL "headloc_pch_test")
+      target_link_libraries(${pch} PRIVATE GTest::gtest)
+      target_precompile_headers(${pch} PRIVATE ${HEADLOC_PCH_HEADERS} <gtest/gtest.h>)
+    else()
+      set_target_properties(${pch} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+      target_precompile_headers(${pch} PRIVATE ${HEADLOC_PCH_HEADERS})
+    endif()
+    headloc_common_flags(${pch})
+  endif()
+  target_precompile_headers(${target} REUSE_FROM ${pch})
 endfunction()

@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # Configures and builds one flavour of headloc.
 #   scripts/build.sh release   -> build/       (Release, what users run; programs in build/bin/)
-#   scripts/build.sh asan      -> build-asan/  (Debug with AddressSanitizer + UBSan; only the tests
+#   scripts/build.sh asan      -> build-asan/  (Debug -O1 with AddressSanitizer + UBSan; only the tests
 #                                               the ASan pass runs and the programs they start)
 #   scripts/build.sh tsan      -> build-tsan/  (Debug -O1 with ThreadSanitizer; only the tests
 #                                               labelled "threaded" and what they run)
 # Extra arguments go to cmake's configure step. CI sets CI=true, which turns warnings into errors.
 # ccache is used when it is installed (CCACHE_DISABLE=1 turns it off, or set
-# CMAKE_CXX_COMPILER_LAUNCHER to another launcher).
+# CMAKE_CXX_COMPILER_LAUNCHER to another launcher). The heavy third-party headers are precompiled
+# (HEADLOC_PCH=ON, one PCH for the libraries, one for the tests; HEADLOC_PCH=OFF in the
+# environment turns it off); ccache caches such compiles only with the sloppiness set here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 flavour=${1:-release}
@@ -17,6 +19,8 @@ if [ "${CI:-}" = "true" ] || [ "${HEADLOC_WERROR:-}" = "ON" ]; then werror=ON; f
 jobs=${HEADLOC_JOBS:-$(nproc)}
 launcher=${CMAKE_CXX_COMPILER_LAUNCHER:-}
 if [ -z "$launcher" ] && command -v ccache >/dev/null; then launcher=ccache; fi
+pch=${HEADLOC_PCH:-ON}
+export CCACHE_SLOPPINESS=${CCACHE_SLOPPINESS:-pch_defines,time_macros,include_file_mtime,include_file_ctime}
 targets=(all)
 case "$flavour" in
   release) dir=build; args=(-DCMAKE_BUILD_TYPE=Release) ;;
@@ -36,6 +40,6 @@ case "$flavour" in
     ;;
   *) echo "build.sh: unknown flavour '$flavour' (release, asan or tsan)" >&2; exit 2 ;;
 esac
-cmake -S . -B "$dir" "${args[@]}" -DHEADLOC_WERROR=$werror \
+cmake -S . -B "$dir" "${args[@]}" -DHEADLOC_WERROR=$werror -DHEADLOC_PCH="$pch" \
   -DCMAKE_CXX_COMPILER_LAUNCHER="$launcher" "$@" >/dev/null
 cmake --build "$dir" -j"$jobs" --target "${targets[@]}"

@@ -7,6 +7,9 @@ headloc_add_library(stereo
   PRIVATE_DEPS Threads::Threads)
 # Two variants of the SAD kernel, chosen at run time (sad_scratch.cc: select_sad_band).
 set_source_files_properties(src/sad_kernel_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mbmi2")
+# Their own options (-mavx2, -O2) would not match the shared precompiled header (HEADLOC_PCH).
+set_source_files_properties(src/sad_kernel_generic.cc src/sad_kernel_avx2.cc PROPERTIES
+                            SKIP_PRECOMPILE_HEADERS ON)
 if(CMAKE_BUILD_TYPE STREQUAL "Debug")
   # The kernels are unusably slow at -O0; keep them optimised (and checked) in Debug builds too.
   set_property(SOURCE src/sad_kernel_generic.cc src/sad_kernel_avx2.cc
