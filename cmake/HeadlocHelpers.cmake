@@ -114,6 +114,8 @@ endfunction()
 # test program that of headloc_pch_test (GoogleTest on top). Reuse needs the same compile flags:
 # both come from headloc_common_flags, the libraries' with -fPIC. Most of a test's or module's
 # compile time was parsing OpenCV's core.hpp and gtest.h again for each of its ~120 files.
+# Off by default: GCC 12 then reports a false -Warray-bounds (std::string's memcpy inlined into
+# lib/monitor/src/faults.cc), an error with HEADLOC_WERROR; not yet checked on every target.
 set(HEADLOC_PCH_HEADERS <algorithm> <cmath> <cstdint> <filesystem> <functional> <map> <memory>
     <optional> <string> <vector> <opencv2/core.hpp> <opencv2/imgproc.hpp>)
 function(headloc_precompile target)

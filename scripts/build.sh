@@ -7,9 +7,11 @@
 #                                               labelled "threaded" and what they run)
 # Extra arguments go to cmake's configure step. CI sets CI=true, which turns warnings into errors.
 # ccache is used when it is installed (CCACHE_DISABLE=1 turns it off, or set
-# CMAKE_CXX_COMPILER_LAUNCHER to another launcher). The heavy third-party headers are precompiled
-# (HEADLOC_PCH=ON, one PCH for the libraries, one for the tests; HEADLOC_PCH=OFF in the
-# environment turns it off); ccache caches such compiles only with the sloppiness set here.
+# CMAKE_CXX_COMPILER_LAUNCHER to another launcher). HEADLOC_PCH=ON in the environment precompiles
+# the heavy third-party headers (one PCH for the libraries, one for the tests); off by default:
+# with it, GCC 12 reports a false -Warray-bounds in std::string inside lib/monitor/src/faults.cc
+# (an error with -Werror), and it is not yet checked on every target. ccache caches PCH compiles
+# only with the sloppiness set here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 flavour=${1:-release}
@@ -19,7 +21,7 @@ if [ "${CI:-}" = "true" ] || [ "${HEADLOC_WERROR:-}" = "ON" ]; then werror=ON; f
 jobs=${HEADLOC_JOBS:-$(nproc)}
 launcher=${CMAKE_CXX_COMPILER_LAUNCHER:-}
 if [ -z "$launcher" ] && command -v ccache >/dev/null; then launcher=ccache; fi
-pch=${HEADLOC_PCH:-ON}
+pch=${HEADLOC_PCH:-OFF}
 export CCACHE_SLOPPINESS=${CCACHE_SLOPPINESS:-pch_defines,time_macros,include_file_mtime,include_file_ctime}
 targets=(all)
 case "$flavour" in
