@@ -19,7 +19,7 @@ option(HEADLOC_BUILD_TESTS "Build the tests" ${PROJECT_IS_TOP_LEVEL})
 option(HEADLOC_BUILD_BENCH "Build the benchmarks" ${PROJECT_IS_TOP_LEVEL})
 option(HEADLOC_BUILD_TOOLS "Build the data generators in tools/ (the demo's walk-in replay)" ON)
 option(HEADLOC_INSTALL "Install rules, the CMake package, headloc.pc and the Debian package" ON)
-option(HEADLOC_PCH "Precompile the heavy third-party headers (OpenCV, GoogleTest); scripts/build.sh turns it on" OFF)
+option(HEADLOC_PCH "Precompile the heavy third-party headers (OpenCV, GoogleTest); experimental, see cmake/HeadlocHelpers.cmake" OFF)
 
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)

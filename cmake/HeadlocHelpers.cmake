@@ -12,10 +12,8 @@ function(headloc_common_flags target)
     target_compile_options(${target} PRIVATE -march=native)
   endif()
   if(HEADLOC_SANITIZE)
-    # -O1: the ASan pass runs the whole suite; at -O0 its tests ran several times slower, and
-    # -O1 with frame pointers keeps the reports' stacks readable (as for TSan below).
     target_compile_options(${target} PRIVATE -fsanitize=address,undefined -fno-omit-frame-pointer
-                                             -fno-sanitize-recover=undefined -O1)
+                                             -fno-sanitize-recover=undefined)
     target_link_options(${target} PRIVATE -fsanitize=address,undefined)
   endif()
   if(HEADLOC_TSAN)

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Configures and builds one flavour of headloc.
 #   scripts/build.sh release   -> build/       (Release, what users run; programs in build/bin/)
-#   scripts/build.sh asan      -> build-asan/  (Debug -O1 with AddressSanitizer + UBSan; only the tests
+#   scripts/build.sh asan      -> build-asan/  (Debug with AddressSanitizer + UBSan; only the tests
 #                                               the ASan pass runs and the programs they start)
 #   scripts/build.sh tsan      -> build-tsan/  (Debug -O1 with ThreadSanitizer; only the tests
 #                                               labelled "threaded" and what they run)
