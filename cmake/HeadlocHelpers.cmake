@@ -33,10 +33,25 @@ function(headloc_add_library module)
   set(target headloc_${module})
   add_library(${target} STATIC ${ARG_SOURCES})
   add_library(headloc::${module} ALIAS ${target})
-  target_include_directories(${target} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+  # Generated headers (e.g. a configured version.h) go to <build>/lib/<module>/include/.
+  target_include_directories(${target} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_BINARY_DIR}/include>
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
   target_link_libraries(${target} PUBLIC ${ARG_DEPS} PRIVATE ${ARG_PRIVATE_DEPS})
-  set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+  # Installed and exported as headloc::<module> (cmake/HeadlocInstall.cmake, headlocConfig.cmake).
+  set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE ON EXPORT_NAME ${module})
   headloc_common_flags(${target})
+  headloc_precompile(${target})
+  if(HEADLOC_INSTALL)
+    install(TARGETS ${target} EXPORT headlocTargets
+            ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev
+            LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT dev)
+    install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT dev
+            FILES_MATCHING PATTERN "*.h")
+    install(DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+            COMPONENT dev OPTIONAL FILES_MATCHING PATTERN "*.h")
+  endif()
 endfunction()
 
 # headloc_add_app(name SOURCES main.cc DEPS ...): a program in build/bin/.
@@ -62,6 +77,7 @@ function(headloc_add_test name)
   target_compile_definitions(${name} PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                              HEADLOC_BINARY_DIR="${PROJECT_BINARY_DIR}")
   headloc_common_flags(${name})
+  headloc_precompile(${name} TEST)
   include(GoogleTest)
   gtest_discover_tests(${name} WORKING_DIRECTORY ${PROJECT_SOURCE_DIR} DISCOVERY_TIMEOUT 60
                        TEST_LIST ${name}_TESTS)
@@ -89,4 +105,41 @@ function(headloc_add_bench name)
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} benchmark::benchmark)
   target_compile_definitions(${name} PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   headloc_common_flags(${name})
+endfunction()
+
+# headloc_precompile(target [TEST]): with HEADLOC_PCH, the target's sources get the heavy
+# third-party headers precompiled once: every library reuses the PCH of headloc_pch_lib, every
+# test program that of headloc_pch_test (GoogleTest on top). Reuse needs the same compile flags:
+# both come from headloc_common_flags, the libraries' with -fPIC. Most of a test's or module's
+# compile time was parsing OpenCV's core.hpp and gtest.h again for each of its ~120 files.
+# Off by default: GCC 12 then reports a false -Warray-bounds (std::string's memcpy inlined into
+# lib/monitor/src/faults.cc), an error with HEADLOC_WERROR; not yet checked on every target.
+set(HEADLOC_PCH_HEADERS <algorithm> <cmath> <cstdint> <filesystem> <functional> <map> <memory>
+    <optional> <string> <vector> <opencv2/core.hpp> <opencv2/imgproc.hpp>)
+function(headloc_precompile target)
+  if(NOT HEADLOC_PCH)
+    return()
+  endif()
+  if("TEST" IN_LIST ARGN)
+    set(pch headloc_pch_test)
+  else()
+    set(pch headloc_pch_lib)
+  endif()
+  if(NOT TARGET ${pch})
+    set(src ${PROJECT_BINARY_DIR}/${pch}.cc)
+    if(NOT EXISTS ${src})
+      file(WRITE ${src} "// The translation unit that builds the shared precompiled header.\n")
+    endif()
+    add_library(${pch} OBJECT EXCLUDE_FROM_ALL ${src})
+    target_link_libraries(${pch} PRIVATE opencv_core opencv_imgproc)
+    if(pch STREQUAL "headloc_pch_test")
+      target_link_libraries(${pch} PRIVATE GTest::gtest)
+      target_precompile_headers(${pch} PRIVATE ${HEADLOC_PCH_HEADERS} <gtest/gtest.h>)
+    else()
+      set_target_properties(${pch} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+      target_precompile_headers(${pch} PRIVATE ${HEADLOC_PCH_HEADERS})
+    endif()
+    headloc_common_flags(${pch})
+  endif()
+  target_precompile_headers(${target} REUSE_FROM ${pch})
 endfunction()

@@ -7,7 +7,11 @@
 #                                               labelled "threaded" and what they run)
 # Extra arguments go to cmake's configure step. CI sets CI=true, which turns warnings into errors.
 # ccache is used when it is installed (CCACHE_DISABLE=1 turns it off, or set
-# CMAKE_CXX_COMPILER_LAUNCHER to another launcher).
+# CMAKE_CXX_COMPILER_LAUNCHER to another launcher). HEADLOC_PCH=ON in the environment precompiles
+# the heavy third-party headers (one PCH for the libraries, one for the tests); off by default:
+# with it, GCC 12 reports a false -Warray-bounds in std::string inside lib/monitor/src/faults.cc
+# (an error with -Werror), and it is not yet checked on every target. ccache caches PCH compiles
+# only with the sloppiness set here.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 flavour=${1:-release}
@@ -17,6 +21,8 @@ if [ "${CI:-}" = "true" ] || [ "${HEADLOC_WERROR:-}" = "ON" ]; then werror=ON; f
 jobs=${HEADLOC_JOBS:-$(nproc)}
 launcher=${CMAKE_CXX_COMPILER_LAUNCHER:-}
 if [ -z "$launcher" ] && command -v ccache >/dev/null; then launcher=ccache; fi
+pch=${HEADLOC_PCH:-OFF}
+export CCACHE_SLOPPINESS=${CCACHE_SLOPPINESS:-pch_defines,time_macros,include_file_mtime,include_file_ctime}
 targets=(all)
 case "$flavour" in
   release) dir=build; args=(-DCMAKE_BUILD_TYPE=Release) ;;
@@ -36,6 +42,6 @@ case "$flavour" in
     ;;
   *) echo "build.sh: unknown flavour '$flavour' (release, asan or tsan)" >&2; exit 2 ;;
 esac
-cmake -S . -B "$dir" "${args[@]}" -DHEADLOC_WERROR=$werror \
+cmake -S . -B "$dir" "${args[@]}" -DHEADLOC_WERROR=$werror -DHEADLOC_PCH="$pch" \
   -DCMAKE_CXX_COMPILER_LAUNCHER="$launcher" "$@" >/dev/null
 cmake --build "$dir" -j"$jobs" --target "${targets[@]}"

@@ -2,10 +2,10 @@ find_package(yaml-cpp REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
-pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 # sd_notify (READY=1, WATCHDOG=1) for the Type=notify systemd unit.
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 
+# The Modbus server is our own (modbus_server.cc); libmodbus is the tests' client only.
 headloc_add_library(monitor
   SOURCES src/safety_state.cc src/zones.cc src/state_machine.cc src/faults.cc src/config.cc
           src/iso13855.cc src/foreground.cc src/monitor.cc src/event_log.cc
@@ -14,5 +14,4 @@ headloc_add_library(monitor
           src/watchdog.cc src/output_fanout.cc src/service_notify.cc
   DEPS headloc::core headloc::io headloc::track opencv_core opencv_imgproc Threads::Threads
        nlohmann_json::nlohmann_json
-  PRIVATE_DEPS opencv_imgcodecs opencv_highgui yaml-cpp PkgConfig::MOSQUITTO PkgConfig::MODBUS
-               PkgConfig::SYSTEMD)
+  PRIVATE_DEPS opencv_imgcodecs opencv_highgui yaml-cpp PkgConfig::MOSQUITTO PkgConfig::SYSTEMD)
