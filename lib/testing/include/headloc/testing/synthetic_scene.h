@@ -17,13 +17,34 @@
 #include <cstdint>
 #include <filesystem>
 #include <iosfwd>
+#include <memory>
 #include <vector>
 
 #include <opencv2/core.hpp>
 
 #include "headloc/core/rig.h"
+#include "headloc/testing/head_mesh.h"
 
 namespace headloc {
+
+// Body poses. kClassic is the original body (a standing column, or seated when
+// SyntheticPerson::sitting is set) whose height_m is the top of the head; the others are
+// articulated bodies (cylinders and boxes) whose height_m is the standing stature, the pose
+// deciding where the head ends up (a kneeling adult's head is at about 0.75 of the stature).
+enum class SyntheticPose {
+  kClassic,
+  kStanding,
+  kWalking,
+  kSitting,
+  kCrouching,
+  kKneeling,
+  kBending,     // bending forward over a table (torso about 60 degrees forward)
+  kReachingUp,  // both arms above the head
+  kCarrying,    // a box held in front of the chest
+};
+const char* to_string(SyntheticPose pose);
+
+enum class SyntheticHeadwear { kNone, kCap, kHardHat };
 
 struct SyntheticPerson {
   cv::Point2d floor_xy_m{0.0, 3.0};  // feet position on the floor (world x, y), metres
@@ -37,6 +58,18 @@ struct SyntheticPerson {
   int clothes_index = 0;         // which photo of textures/ the clothes are tiled with; >= 0
   cv::Vec3b clothes_tint{90, 110, 160};  // BGR multiplier/255 applied to the clothes photo
   cv::Vec3b hair_bgr{30, 40, 55};        // hair colour on the back of the head
+  // Articulated bodies and mesh heads (the defaults keep the original person):
+  SyntheticPose pose = SyntheticPose::kClassic;  // see SyntheticPose (what height_m means)
+  // Index into SyntheticSceneOptions::head_meshes: a mesh head (scaled so that crown to chin is
+  // head_height_m; head_width_m and head_depth_m then do not apply); -1: the ellipsoid head.
+  int head_mesh = -1;
+  cv::Vec3b skin_bgr{0, 0, 0};  // skin albedo of a mesh head, neck and hands; 0,0,0: the mean
+                                // colour of the face photo (as the ellipsoid head)
+  bool hair = true;             // hair (hair_bgr) on the upper and back part of a mesh skull
+  SyntheticHeadwear headwear = SyntheticHeadwear::kNone;  // on a mesh head
+  cv::Vec3b headwear_bgr{30, 190, 235};                   // BGR of the cap or hard hat
+  double head_pitch_rad = 0.0;    // extra head pitch, radians (+ looks down); -0.8..0.8
+  std::uint64_t albedo_seed = 0;  // per vertex skin and hair variation of a mesh head
 };
 
 // A flat rectangular board standing vertically (a poster, a screen): the hard negative.
@@ -56,19 +89,24 @@ struct SyntheticBox {
   cv::Vec3d size_m{0.6, 0.6, 0.9};    // width (x), depth (y), height (z), metres; each 0.01..20
   double yaw_rad = 0.0;               // rotation about z, radians
   int texture_index = 0;              // which photo of textures/; >= 0
+  bool shelf = false;  // an open shelf (back board, sides, planks) instead of a solid block; its
+                       // open side faces -y (towards the camera's foot when yaw_rad = 0)
 };
 
 struct SyntheticSceneOptions {
-  cv::Size image_size{640, 480};   // pixels; each side 16..4096
-  double focal_px = 480.0;         // rectified focal length, pixels; > 0
-  double baseline_m = 0.12;        // metres; 0.01..2
-  double camera_height_m = 2.4;    // left camera above the floor, metres; 0.3..10
-  double tilt_rad = 0.35;          // camera pitch below the horizontal, radians; 0..1.4
-  double room_depth_m = 8.0;       // back wall at world y = this, metres; 1..100
-  double room_half_width_m = 4.0;  // side walls at world x = +-this, metres; 0.5..100
-  double texture_tile_m = 1.2;     // side of one tiled photo on floor and walls, metres; > 0
-  double noise_sigma = 1.5;        // Gaussian sensor noise per view, grey levels; 0..50
-  double light_ambient = 0.75;     // shading: ambient + (1 - ambient) * max(0, n.l); 0..1
+  cv::Size image_size{640, 480};        // pixels; each side 16..4096
+  double focal_px = 480.0;              // rectified focal length, pixels; > 0
+  double baseline_m = 0.12;             // metres; 0.01..2
+  double camera_height_m = 2.4;         // left camera above the floor, metres; 0.3..10
+  double tilt_rad = 0.35;               // camera pitch below the horizontal, radians; 0..1.4
+  double room_depth_m = 8.0;            // back wall at world y = this, metres; 1..100
+  double room_half_width_m = 4.0;       // side walls at world x = +-this, metres; 0.5..100
+  double texture_tile_m = 1.2;          // side of one tiled photo on floor and walls, metres; > 0
+  double noise_sigma = 1.5;             // Gaussian sensor noise per view, grey levels; 0..50
+  double light_ambient = 0.75;          // shading: ambient + (1 - ambient) * max(0, n.l); 0..1
+  cv::Vec3d light_dir{0.3, -0.6, 1.0};  // towards the directional light, world; not zero
+  double brightness = 1.0;              // scales every colour (dim and bright cells); 0.05..4
+  std::vector<std::shared_ptr<const HeadMesh>> head_meshes;  // for SyntheticPerson::head_mesh
   std::vector<SyntheticPerson> people;
   std::vector<SyntheticPoster> posters;
   std::vector<SyntheticBox> boxes;
