@@ -55,15 +55,18 @@ void add_room(const SyntheticSceneOptions& o, const SyntheticTextures& tex, Scen
   const double W = o.room_half_width_m, D = o.room_depth_m, H = 4.0;
   prims.push_back(tiled(make_prim(Shape::kBox, {0, D / 2, -0.05}, 0, {W + 1, D / 2 + 1, 0.05},
                                   make_label(SyntheticLabel::kFloor, 0)),
-                        surf[0 % surf.size()], {1, 1, 1}, o.texture_tile_m, {0.3, 0.1, 0}));
+                        surf[static_cast<size_t>(o.floor_texture) % surf.size()], {1, 1, 1},
+                        o.texture_tile_m, {0.3, 0.1, 0}));
   prims.push_back(tiled(make_prim(Shape::kBox, {0, D + 0.05, H / 2}, 0, {W + 1, 0.05, H / 2},
                                   make_label(SyntheticLabel::kWall, 0)),
-                        surf[1 % surf.size()], {1, 1, 1}, o.texture_tile_m, {0, 0, 0}));
+                        surf[static_cast<size_t>(o.back_wall_texture) % surf.size()], {1, 1, 1},
+                        o.texture_tile_m, {0, 0, 0}));
   for (int side : {-1, 1}) {
     prims.push_back(
         tiled(make_prim(Shape::kBox, {side * (W + 0.05), D / 2, H / 2}, 0, {0.05, D / 2 + 1, H / 2},
                         make_label(SyntheticLabel::kWall, side < 0 ? 1 : 2)),
-              surf[2 % surf.size()], {0.9f, 0.95f, 1.0f}, o.texture_tile_m, {0, 0.4, 0}));
+              surf[static_cast<size_t>(o.side_wall_texture) % surf.size()], {0.9f, 0.95f, 1.0f},
+              o.texture_tile_m, {0, 0.4, 0}));
   }
   for (size_t i = 0; i < o.boxes.size(); ++i) {
     const SyntheticBox& b = o.boxes[i];
@@ -332,6 +335,11 @@ void SyntheticSceneOptions::validate() const {
   require_option(cv::norm(light_dir) > 1e-9 && std::isfinite(cv::norm(light_dir)), "light_dir",
                  str(light_dir[0]) + "," + str(light_dir[1]) + "," + str(light_dir[2]),
                  "a finite non-zero vector");
+  require_option(floor_texture >= 0 && back_wall_texture >= 0 && side_wall_texture >= 0,
+                 "floor_texture, back_wall_texture, side_wall_texture",
+                 std::to_string(floor_texture) + "," + std::to_string(back_wall_texture) + "," +
+                     std::to_string(side_wall_texture),
+                 ">= 0");
   require_option(brightness >= 0.05 && brightness <= 4, "brightness", str(brightness), "0.05..4");
   require_option(threads >= 1 && threads <= 64, "threads", std::to_string(threads), "1..64");
   require_option(people.size() <= 255, "people.size()", std::to_string(people.size()), "<= 255");

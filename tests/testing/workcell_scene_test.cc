@@ -1,0 +1,228 @@
+// Mesh heads (OBJ and .obj.gz reading, mixing), their rendering into both views, articulated
+// poses, and the TRAIN/TEST workcell domains.
+#include "headloc/testing/workcell_scene.h"
+
+#include <zlib.h>
+
+#include <unistd.h>
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+
+#include <gtest/gtest.h>
+
+#include "headloc/core/error.h"
+
+namespace headloc {
+namespace {
+
+namespace fs = std::filesystem;
+const fs::path kData = fs::path(HEADLOC_SOURCE_DIR) / "data";
+
+const SyntheticTextures& textures() {
+  static const SyntheticTextures t = [] {
+    SyntheticTextures x = load_synthetic_textures(kData / "faces");
+    add_procedural_textures(x);
+    return x;
+  }();
+  return t;
+}
+const HeadLibrary& heads() {
+  static const HeadLibrary h = load_head_library(kData / "heads");
+  return h;
+}
+
+// A unit tetrahedron-like mesh in OBJ convention (+y up, +z forward), centimetres.
+const char* kTinyObj = "v 0 0 0\nv 10 0 0\nv 0 20 0\nv 0 0 5\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n";
+
+fs::path temp_dir() {
+  const fs::path d =
+      fs::temp_directory_path() / ("headloc_mesh_test_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  return d;
+}
+
+TEST(HeadMesh, ReadsPlainAndGzipObjAlike) {
+  const fs::path d = temp_dir();
+  std::ofstream(d / "tiny.obj") << kTinyObj;
+  gzFile g = gzopen((d / "tiny.obj.gz").c_str(), "wb");
+  ASSERT_NE(g, nullptr);
+  gzputs(g, kTinyObj);
+  gzclose(g);
+  HeadMeshLoadOptions lo;
+  lo.head_height_m = 0.3;  // every vertex is skull
+  const HeadMesh a = load_head_mesh(d / "tiny.obj", lo);
+  const HeadMesh b = load_head_mesh(d / "tiny.obj.gz", lo);
+  ASSERT_EQ(a.vertices.size(), 4u);
+  EXPECT_EQ(a.triangles.size(), 4u);
+  EXPECT_EQ(a.vertices, b.vertices);
+  // OBJ y (up, 20 cm) becomes z; the origin is the skull box centre; the crown is 0.1 m up.
+  EXPECT_NEAR(a.crown_z, 0.1, 1e-6);
+  EXPECT_NEAR(a.skull_half[0], 0.05, 1e-6);   // x extent 10 cm
+  EXPECT_NEAR(a.skull_half[1], 0.025, 1e-6);  // OBJ z (5 cm) is forward
+  fs::remove_all(d);
+}
+
+TEST(HeadMesh, RejectsMissingMalformedAndUntexturedInput) {
+  const fs::path d = temp_dir();
+  EXPECT_THROW(load_head_mesh(d / "none.obj"), FileError);
+  std::ofstream(d / "empty.obj") << "# nothing\nv 1 2 3\n";
+  EXPECT_THROW(load_head_mesh(d / "empty.obj"), FileError);  // no triangle
+  std::ofstream(d / "tiny.obj") << kTinyObj;
+  HeadMeshLoadOptions lo;
+  lo.texture = kData / "faces/textures/aloe.jpg";
+  EXPECT_THROW(load_head_mesh(d / "tiny.obj", lo), FileError);  // no texture coordinates
+  lo = {};
+  lo.unit_m = 0;
+  EXPECT_THROW(load_head_mesh(d / "tiny.obj", lo), FileError);
+  fs::remove_all(d);
+}
+
+TEST(HeadMesh, IctHeadsAreHeadSizedAndMixOnOneTopology) {
+  const HeadLibrary& lib = heads();
+  ASSERT_GE(lib.identities.size(), 4u);
+  const HeadMesh& n = *lib.neutral;
+  EXPECT_EQ(n.vertices.size(), 11248u);
+  EXPECT_GT(n.skull_half[0], 0.07);  // half width 7..14 cm (ears included)
+  EXPECT_LT(n.skull_half[0], 0.14);
+  EXPECT_GT(n.skull_half[1], 0.08);  // half depth, nose to back
+  EXPECT_LT(n.skull_half[1], 0.14);
+  const HeadMesh same = mix_head_meshes(n, {lib.identities[0].get()}, {0.0});
+  for (size_t i = 0; i < n.vertices.size(); i += 997) {
+    EXPECT_LT(cv::norm(same.vertices[i] - n.vertices[i]), 1e-5);
+  }
+  const HeadMesh other = mix_head_meshes(n, {lib.identities[0].get()}, {1.0});
+  double moved = 0;
+  for (size_t i = 0; i < n.vertices.size(); ++i)
+    moved += cv::norm(other.vertices[i] - n.vertices[i]);
+  EXPECT_GT(moved / static_cast<double>(n.vertices.size()), 0.002);  // the identity differs
+  HeadMesh small = n;
+  small.vertices.resize(10);
+  EXPECT_THROW(mix_head_meshes(n, {&small}, {1.0}), Error);
+  EXPECT_THROW(mix_head_meshes(n, {lib.identities[0].get()}, {}), Error);
+}
+
+SyntheticSceneOptions mesh_person_scene(SyntheticPose pose) {
+  SyntheticSceneOptions o;
+  o.image_size = {320, 240};
+  o.focal_px = 240;
+  o.noise_sigma = 0;
+  o.head_meshes.push_back(heads().neutral);
+  SyntheticPerson p;
+  p.floor_xy_m = {0.1, 3.0};
+  p.pose = pose;
+  p.head_mesh = 0;
+  p.skin_bgr = monk_skin_tone(5);
+  o.people.push_back(p);
+  return o;
+}
+
+TEST(MeshHead, TruthCentreDepthAndBothViewsAgree) {
+  const SyntheticScene s = render_scene(mesh_person_scene(SyntheticPose::kClassic), textures());
+  ASSERT_EQ(s.heads.size(), 1u);
+  const SyntheticHead& h = s.heads[0];
+  EXPECT_TRUE(h.in_image);
+  EXPECT_GT(h.visible_fraction, 0.95) << h;
+  const double f = s.rig.focal_px();
+  const cv::Point2d c = s.rig.principal_point();
+  const double u = c.x + f * h.center_left[0] / h.center_left[2];
+  const double v = c.y + f * h.center_left[1] / h.center_left[2];
+  EXPECT_NEAR(u, h.box_left.x + h.box_left.width / 2.0, 3.0) << h;
+  // The visible head surface lies just in front of the centre (within a head's depth).
+  int n = 0, agree = 0;
+  for (int y = h.box_left.y; y < h.box_left.br().y; ++y) {
+    for (int x = h.box_left.x; x < h.box_left.br().x; ++x) {
+      if (label_kind(s.labels.at<std::uint16_t>(y, x)) != SyntheticLabel::kHead) continue;
+      const float z = s.depth.at<float>(y, x);
+      EXPECT_GT(z, h.center_left[2] - 0.16);
+      EXPECT_LT(z, h.center_left[2] + 0.05);
+      // The right view shows the same mesh at the true disparity (same colour).
+      const float d = s.disparity.at<float>(y, x);
+      // Linear interpolation between the two right pixels around x - d.
+      const double xr = x - static_cast<double>(d);
+      const int x0 = static_cast<int>(std::floor(xr));
+      if (x0 < 0 || x0 + 1 >= s.right.cols) continue;
+      const double t = xr - x0;
+      ++n;
+      const double b =
+          (1 - t) * s.right.at<cv::Vec3b>(y, x0)[1] + t * s.right.at<cv::Vec3b>(y, x0 + 1)[1];
+      agree += std::abs(s.left.at<cv::Vec3b>(y, x)[1] - b) <= 12;
+    }
+  }
+  ASSERT_GT(n, 20) << h << " head pixels " << h.visible_pixels;
+  EXPECT_GT(static_cast<double>(agree) / n, 0.8);
+  EXPECT_NEAR(v, h.box_left.y + h.box_left.height / 2.0, 0.25 * h.box_left.height);
+}
+
+TEST(MeshHead, PosesPutTheHeadWhereThePoseSays) {
+  std::map<SyntheticPose, double> head_z;  // world height of the head centre
+  for (int k = 1; k <= 8; ++k) {
+    const auto pose = static_cast<SyntheticPose>(k);
+    SyntheticSceneOptions o = mesh_person_scene(pose);
+    o.people[0].height_m = 1.75;
+    const SyntheticScene s = render_scene(o, textures());
+    ASSERT_EQ(s.heads.size(), 1u);
+    EXPECT_GT(s.heads[0].visible_pixels, 50) << to_string(pose);
+    const cv::Vec4d fl = *s.rig.floor_plane;
+    const cv::Vec3d c = s.heads[0].center_left;
+    head_z[pose] = fl[0] * c[0] + fl[1] * c[1] + fl[2] * c[2] + fl[3];
+  }
+  EXPECT_NEAR(head_z[SyntheticPose::kStanding], 1.75 - 0.12, 0.08);
+  for (SyntheticPose low : {SyntheticPose::kSitting, SyntheticPose::kCrouching,
+                            SyntheticPose::kKneeling, SyntheticPose::kBending}) {
+    EXPECT_LT(head_z[low], head_z[SyntheticPose::kStanding] - 0.3) << to_string(low);
+    EXPECT_GT(head_z[low], 0.8) << to_string(low);
+  }
+}
+
+TEST(MeshHead, HardHatCoversTheCrownAndCountsAsHead) {
+  SyntheticSceneOptions o = mesh_person_scene(SyntheticPose::kStanding);
+  const SyntheticScene bare = render_scene(o, textures());
+  o.people[0].headwear = SyntheticHeadwear::kHardHat;
+  const SyntheticScene hat = render_scene(o, textures());
+  EXPECT_GT(hat.heads[0].visible_pixels, bare.heads[0].visible_pixels);
+  EXPECT_LT(hat.heads[0].box_left.y, bare.heads[0].box_left.y);  // the hat rises above the crown
+}
+
+TEST(Workcell, DomainsAreDisjointAndScenesDeterministic) {
+  const WorkcellDomainSpec tr = workcell_domain(WorkcellDomain::kTrain);
+  const WorkcellDomainSpec te = workcell_domain(WorkcellDomain::kTest);
+  const auto disjoint = [](const std::vector<int>& a, const std::vector<int>& b) {
+    return std::none_of(a.begin(), a.end(),
+                        [&](int x) { return std::find(b.begin(), b.end(), x) != b.end(); });
+  };
+  EXPECT_TRUE(disjoint(tr.identities, te.identities));
+  EXPECT_TRUE(disjoint(tr.skin_tones, te.skin_tones));
+  EXPECT_TRUE(disjoint(tr.textures, te.textures));
+  EXPECT_TRUE(disjoint(tr.poster_faces, te.poster_faces));
+  for (const auto& m : tr.mountings) {
+    for (const auto& n : te.mountings) EXPECT_NE(m.name, n.name);
+  }
+  // Face posters never show the skin-photo crops (pratheepan_*, sorted after dlib_*).
+  for (int i : tr.poster_faces) EXPECT_LT(i, 11);
+  for (int i : te.poster_faces) EXPECT_LT(i, 11);
+  WorkcellSceneOptions wo;
+  wo.max_people = 2;
+  const WorkcellScene a = random_workcell_scene(te, 0, 7, textures(), heads(), wo);
+  const WorkcellScene b = random_workcell_scene(te, 0, 7, textures(), heads(), wo);
+  ASSERT_FALSE(a.options.people.empty());
+  ASSERT_EQ(a.options.people.size(), b.options.people.size());
+  SyntheticSceneOptions sa = a.options, sb = b.options;
+  sa.image_size = sb.image_size = {320, 180};
+  sa.focal_px = sb.focal_px = a.options.focal_px / 4;
+  const SyntheticScene ra = render_scene(sa, textures()), rb = render_scene(sb, textures());
+  EXPECT_EQ(cv::norm(ra.left, rb.left, cv::NORM_INF), 0.0);
+  for (const SyntheticPerson& p : a.options.people) {
+    EXPECT_GE(p.head_mesh, 0);
+    EXPECT_NE(p.skin_bgr, cv::Vec3b(0, 0, 0));  // a skin tone, not a photo
+  }
+  EXPECT_THROW(monk_skin_tone(0), OptionError);
+  WorkcellSceneOptions bad;
+  bad.min_people = 0;
+  EXPECT_THROW(random_workcell_scene(te, 0, 7, textures(), heads(), bad), OptionError);
+}
+
+}  // namespace
+}  // namespace headloc
