@@ -6,6 +6,12 @@
 //             [--depth-shape] [--skin-dilation PX] [--stride N] [--threshold S] [--t T]
 //             [--features CSV] [--write-scene DIR] [--no-photometric] [--verbose]
 //             [--min-below-fill F] [--max-level-share S]
+//   head_eval --workcell [--domain train|test|both] [--scenes N] [--first-seed S]
+//             [--skin-model MODEL] [--threshold S] [--write-scenes DIR]
+//     The domain-split evaluation (issue 11): mesh heads in workcell scenes of the TRAIN and TEST
+//     domains (lib/testing/workcell_scene.h), the monitor's configuration (workcell defaults, one
+//     head per person off), one table per family (mounting, lighting, place, pose, distance,
+//     facing, child, headwear).
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -14,14 +20,17 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <string>
 #include <vector>
 
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
+#include "headloc/core/format.h"
 #include "headloc/core/image_io.h"
 #include "headloc/core/rig.h"
+#include "headloc/core/stats.h"
 #include "headloc/core/timer.h"
 #include "headloc/head/head_locator.h"
 #include "headloc/head/locate_pipeline.h"
@@ -29,24 +38,23 @@
 #include "headloc/stereo/disparity.h"
 #include "headloc/testing/head_truth.h"
 #include "headloc/testing/synthetic_scene.h"
+#include "headloc/testing/workcell_scene.h"
 
 namespace {
 
-double median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
-double pct(std::vector<double> v, double q) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  return v[std::min(v.size() - 1, static_cast<size_t>(q * static_cast<double>(v.size())))];
+double pct(const std::vector<double>& v, double q) {
+  return headloc::percentile(v, q, headloc::Percentile::kNearestRank);
 }
 
 }  // namespace
 
+int workcell_eval(int argc, char** argv);  // --workcell: the domain-split evaluation (below)
+
 int main(int argc, char** argv) {
   using namespace headloc;
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--workcell") == 0) return workcell_eval(argc, argv);
+  }
   int scenes = 100;
   std::uint64_t first_seed = 1000;
   std::string skin_model, haar, overlays, features_path, write_scene;
@@ -371,6 +379,195 @@ int main(int argc, char** argv) {
   } catch (const headloc::Error& e) {
     std::cerr << "head_eval: error: " << e.what() << "\n";
     return 1;
+  }
+  return 0;
+}
+
+// ---- --workcell: the domain-split evaluation ---------------------------------------------------
+namespace {
+
+using namespace headloc;
+
+// Counts for one row of the table.
+struct Tally {
+  int frames = 0, heads = 0, found = 0, found_25 = 0, near = 0, near_found = 0, false_heads = 0,
+      posters = 0, poster_hits = 0;
+};
+
+struct WorkcellArgs {
+  std::vector<WorkcellDomain> domains{WorkcellDomain::kTrain, WorkcellDomain::kTest};
+  int scenes = 40;
+  std::uint64_t first_seed = 5000;
+  std::string skin_model = std::string(HEADLOC_SOURCE_DIR) + "/models/skin_workcell.yml";
+  double threshold = -2;
+  std::string write_scenes;
+};
+
+WorkcellArgs parse_workcell_args(int argc, char** argv) {
+  WorkcellArgs a;
+  for (int i = 1; i < argc; ++i) {
+    const std::string k = argv[i];
+    const auto next = [&]() -> std::string {
+      if (i + 1 >= argc) throw OptionError(k + " needs a value");
+      return argv[++i];
+    };
+    if (k == "--workcell") continue;
+    if (k == "--domain") {
+      const std::string d = next();
+      if (d == "train")
+        a.domains = {WorkcellDomain::kTrain};
+      else if (d == "test")
+        a.domains = {WorkcellDomain::kTest};
+      else if (d != "both")
+        throw OptionError("--domain = " + d + ": expected train, test or both");
+    } else if (k == "--scenes") {
+      a.scenes = std::stoi(next());
+    } else if (k == "--first-seed") {
+      a.first_seed = std::stoull(next());
+    } else if (k == "--skin-model") {
+      a.skin_model = next();
+    } else if (k == "--threshold") {
+      a.threshold = std::stod(next());
+    } else if (k == "--write-scenes") {
+      a.write_scenes = next();
+    } else {
+      throw OptionError("unknown option " + k + " (with --workcell)");
+    }
+  }
+  return a;
+}
+
+const char* distance_band(double d) { return d < 2.0 ? "< 2 m" : (d < 3.0 ? "2-3 m" : ">= 3 m"); }
+
+void print_table(const std::string& title, const std::map<std::string, Tally>& rows) {
+  std::cout << "| " << title << " | frames | visible heads | found within 10 cm | within 2 m found "
+            << "| false heads / frame | posters taken | within 25 cm "
+               "|\n|---|---|---|---|---|---|---|---|\n";
+  for (const auto& [name, t] : rows) {
+    std::cout << "| " << name << " | " << t.frames << " | " << t.heads << " | "
+              << (t.heads ? percent(static_cast<double>(t.found) / t.heads) : "-") << " | "
+              << (t.near ? percent(static_cast<double>(t.near_found) / t.near) + " of " +
+                               std::to_string(t.near)
+                         : "-")
+              << " | " << (t.frames ? fixed(static_cast<double>(t.false_heads) / t.frames, 3) : "-")
+              << " | " << t.poster_hits << " of " << t.posters << " | "
+              << (t.heads ? percent(static_cast<double>(t.found_25) / t.heads) : "-") << " |\n";
+  }
+  std::cout << "\n";
+}
+
+}  // namespace
+
+int workcell_eval(int argc, char** argv) {
+  try {
+    const WorkcellArgs args = parse_workcell_args(argc, argv);
+    SyntheticTextures tex =
+        load_synthetic_textures(std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/faces");
+    add_procedural_textures(tex);
+    const HeadLibrary lib =
+        load_head_library(std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/heads");
+    // The monitor's configuration (apps/headloc-monitor/head_perception.cc): workcell defaults,
+    // one head per person off.
+    LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
+    if (args.threshold > -2) po.head.score_threshold = args.threshold;
+    HeadLocatorOptions ho = head_options_for(po.head, po.disparity);
+    ho.same_person_radius_m = 0;
+    DisparityEngine engine(po.disparity);
+    const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
+    std::vector<double> render_ms, locate_ms;
+    for (WorkcellDomain dom : args.domains) {
+      const WorkcellDomainSpec spec = workcell_domain(dom);
+      std::map<std::string, std::map<std::string, Tally>> tables;
+      for (int k = 0; k < args.scenes; ++k) {
+        const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
+        const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
+        const SyntheticScene scene = render_scene(ws.options, tex);
+        render_ms.push_back(scene.render_ms);
+        Stopwatch w;
+        HeadLocator locator(scene.rig, ho);
+        const cv::Mat disparity = engine.compute(scene.left, scene.right).disparity;
+        cv::Mat mask;
+        skin.classify(scene.left, mask);
+        const HeadLocatorResult r = locator.locate(scene.left, disparity, mask, scene.right);
+        locate_ms.push_back(w.elapsed_ms());
+        std::vector<cv::Vec3d> centers;
+        std::vector<cv::Rect> boxes;
+        for (const HeadDetection& h : r.heads) {
+          centers.push_back(h.center_left);
+          boxes.push_back(h.box);
+        }
+        const HeadMatchResult m = match_heads(scene, centers, boxes);
+        // A looser match: how many misses are a detection off by 10-25 cm (a centre bias)?
+        const HeadMatchResult m25 = match_heads(scene, centers, boxes, {0.25, 0.5});
+        if (!args.write_scenes.empty()) {
+          cv::Mat img = draw_heads(scene.left, r.heads);
+          for (const SyntheticHead& h : scene.heads)
+            cv::rectangle(img, h.box_left, {255, 0, 255}, 1);
+          std::filesystem::create_directories(args.write_scenes);
+          save_image(std::filesystem::path(args.write_scenes) /
+                         (std::string(to_string(dom)) + "_" + std::to_string(seed) + ".png"),
+                     img);
+        }
+        // Scene-level rows get frames, false heads and posters; head-level rows the heads.
+        const std::vector<std::pair<std::string, std::string>> scene_rows = {
+            {"all", "all"}, {"mounting", ws.mounting}, {"lighting", ws.lighting}};
+        for (const auto& [table, row] : scene_rows) {
+          Tally& t = tables[table][row];
+          ++t.frames;
+          t.false_heads += m.false_heads;
+          t.posters += m.posters_visible;
+          t.poster_hits += m.poster_hits;
+        }
+        for (size_t i = 0; i < scene.heads.size(); ++i) {
+          const SyntheticHead& h = scene.heads[i];
+          if (!h.in_image || h.visible_fraction < 0.5) continue;
+          const bool found = std::find(m.truth_of_detection.begin(), m.truth_of_detection.end(),
+                                       static_cast<int>(i)) != m.truth_of_detection.end();
+          const bool found_25 =
+              std::find(m25.truth_of_detection.begin(), m25.truth_of_detection.end(),
+                        static_cast<int>(i)) != m25.truth_of_detection.end();
+          const bool near = cv::norm(h.center_left) < 2.0;
+          const SyntheticPerson& p = ws.options.people[i];
+          const WorkcellPersonInfo& info = ws.info[i];
+          const char* wear[3] = {"bare head", "cap", "hard hat"};
+          const std::vector<std::pair<std::string, std::string>> rows = {
+              {"all", "all"},
+              {"mounting", ws.mounting},
+              {"lighting", ws.lighting},
+              {"place", to_string(info.place)},
+              {"pose", to_string(p.pose)},
+              {"distance", distance_band(cv::norm(h.center_left))},
+              {"facing", info.facing},
+              {"size", info.child ? "child" : "adult"},
+              {"headwear", wear[static_cast<int>(p.headwear)]},
+              {"skin tone", "Monk " + std::to_string(info.skin_tone)}};
+          for (const auto& [table, row] : rows) {
+            Tally& t = tables[table][row];
+            ++t.heads;
+            t.found += found;
+            t.found_25 += found_25;
+            t.near += near;
+            t.near_found += near && found;
+          }
+        }
+      }
+      std::cout << "## domain " << to_string(dom) << ": " << args.scenes << " scenes (seeds "
+                << args.first_seed << ".." << args.first_seed + args.scenes - 1 << "), skin model "
+                << args.skin_model << "\n\n";
+      for (const char* t : {"all", "mounting", "lighting", "place", "pose", "distance", "facing",
+                            "size", "headwear", "skin tone"}) {
+        print_table(t, tables[t]);
+      }
+    }
+    std::cout << "median ms per frame: render " << fixed(median(render_ms), 1)
+              << " (both views, ground truth included), locate " << fixed(median(locate_ms), 1)
+              << " (disparity + skin + heads)\n";
+  } catch (const headloc::Error& e) {
+    std::cerr << "head_eval: error: " << e.what() << "\n";
+    return 1;
+  } catch (const std::exception& e) {
+    std::cerr << "head_eval: error: " << e.what() << "\n";
+    return 2;
   }
   return 0;
 }
