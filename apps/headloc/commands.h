@@ -9,5 +9,6 @@ int disparity_command(int argc, char** argv);
 int eval_disparity_command(int argc, char** argv);
 int skin_command(int argc, char** argv);
 int locate_command(int argc, char** argv);
+int oak_command(int argc, char** argv);  // oak_command.cc
 
 }  // namespace headloc::app

@@ -23,6 +23,8 @@ constexpr Command kCommands[] = {
      headloc::app::eval_disparity_command},
     {"skin", "classify skin pixels with a trained model (or the rule)", headloc::app::skin_command},
     {"locate", "every head in a stereo pair with its 3D centre", headloc::app::locate_command},
+    {"oak-import", "an OAK-D recording (videos, calib.json) as a replay folder with a rig",
+     headloc::app::oak_command},
 };
 
 void usage(std::ostream& os) {

@@ -398,7 +398,8 @@ struct WorkcellArgs {
   std::vector<WorkcellDomain> domains{WorkcellDomain::kTrain, WorkcellDomain::kTest};
   int scenes = 40;
   std::uint64_t first_seed = 5000;
-  std::string skin_model = std::string(HEADLOC_SOURCE_DIR) + "/models/skin_workcell.yml";
+  // The deployed monitor's model (deploy/cell.example.yml: skin_default.yml).
+  std::string skin_model = std::string(HEADLOC_SOURCE_DIR) + "/models/skin_default.yml";
   double threshold = -2;
   std::string write_scenes;
 };
@@ -444,14 +445,18 @@ void print_table(const std::string& title, const std::map<std::string, Tally>& r
             << "| false heads / frame | posters taken | within 25 cm "
                "|\n|---|---|---|---|---|---|---|---|\n";
   for (const auto& [name, t] : rows) {
-    std::cout << "| " << name << " | " << t.frames << " | " << t.heads << " | "
+    std::cout << "| " << name << " | " << (t.frames ? std::to_string(t.frames) : "-") << " | "
+              << t.heads << " | "
               << (t.heads ? percent(static_cast<double>(t.found) / t.heads) : "-") << " | "
               << (t.near ? percent(static_cast<double>(t.near_found) / t.near) + " of " +
                                std::to_string(t.near)
                          : "-")
               << " | " << (t.frames ? fixed(static_cast<double>(t.false_heads) / t.frames, 3) : "-")
-              << " | " << t.poster_hits << " of " << t.posters << " | "
-              << (t.heads ? percent(static_cast<double>(t.found_25) / t.heads) : "-") << " |\n";
+              << " | "
+              << (t.frames ? std::to_string(t.poster_hits) + " of " + std::to_string(t.posters)
+                           : "-")
+              << " | " << (t.heads ? percent(static_cast<double>(t.found_25) / t.heads) : "-")
+              << " |\n";
   }
   std::cout << "\n";
 }

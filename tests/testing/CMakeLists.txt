@@ -6,3 +6,9 @@ headloc_add_test(synthetic_scene_test
 headloc_add_test(workcell_scene_test
   SOURCES workcell_scene_test.cc
   DEPS headloc::testing headloc::core ZLIB::ZLIB)
+# Runs build/bin/headloc oak-import and reads the shipped clip (data/oak).
+headloc_add_test(oak_import_test
+  SOURCES oak_import_test.cc
+  DEPS headloc::io headloc::stereo headloc::core opencv_features2d opencv_videoio
+  LABELS no_asan)
+add_dependencies(oak_import_test headloc)

@@ -316,7 +316,9 @@ WorkcellScene random_workcell_scene(const WorkcellDomainSpec& spec, int k, std::
     throw Error("random_workcell_scene: the textures need add_procedural_textures");
   }
   WorkcellScene ws;
-  Draw d{std::mt19937_64(seed * 0x9E3779B97F4A7C15ull + static_cast<std::uint64_t>(k))};
+  // The domain enters the stream too: the same seed in TRAIN and TEST draws unrelated scenes.
+  const std::uint64_t salt = spec.domain == WorkcellDomain::kTest ? 0x7E57D0A1ull : 0x7EA1ull;
+  Draw d{std::mt19937_64(seed * 0x9E3779B97F4A7C15ull + static_cast<std::uint64_t>(k) + salt)};
   SyntheticSceneOptions& o = ws.options;
   o.seed = seed;
   o.threads = wo.threads;
