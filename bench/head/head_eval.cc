@@ -390,6 +390,7 @@ using namespace headloc;
 
 // Counts for one row of the table.
 struct Tally {
+  double skin_share = 0;  // sum over heads of the share of their visible pixels called skin
   int frames = 0, heads = 0, found = 0, found_25 = 0, near = 0, near_found = 0, false_heads = 0,
       posters = 0, poster_hits = 0;
 };
@@ -442,8 +443,8 @@ const char* distance_band(double d) { return d < 2.0 ? "< 2 m" : (d < 3.0 ? "2-3
 
 void print_table(const std::string& title, const std::map<std::string, Tally>& rows) {
   std::cout << "| " << title << " | frames | visible heads | found within 10 cm | within 2 m found "
-            << "| false heads / frame | posters taken | within 25 cm "
-               "|\n|---|---|---|---|---|---|---|---|\n";
+            << "| false heads / frame | posters taken | within 25 cm | skin share "
+               "|\n|---|---|---|---|---|---|---|---|---|\n";
   for (const auto& [name, t] : rows) {
     std::cout << "| " << name << " | " << (t.frames ? std::to_string(t.frames) : "-") << " | "
               << t.heads << " | "
@@ -456,7 +457,7 @@ void print_table(const std::string& title, const std::map<std::string, Tally>& r
               << (t.frames ? std::to_string(t.poster_hits) + " of " + std::to_string(t.posters)
                            : "-")
               << " | " << (t.heads ? percent(static_cast<double>(t.found_25) / t.heads) : "-")
-              << " |\n";
+              << " | " << (t.heads ? percent(t.skin_share / t.heads) : "-") << " |\n";
   }
   std::cout << "\n";
 }
@@ -532,6 +533,11 @@ int workcell_eval(int argc, char** argv) {
               std::find(m25.truth_of_detection.begin(), m25.truth_of_detection.end(),
                         static_cast<int>(i)) != m25.truth_of_detection.end();
           const bool near = cv::norm(h.center_left) < 2.0;
+          // Why a head is missed: how much of it the skin model calls skin.
+          const cv::Mat head_px =
+              scene.labels == make_label(SyntheticLabel::kHead, static_cast<int>(i));
+          const double skin_share = static_cast<double>(cv::countNonZero(head_px & mask)) /
+                                    std::max(1, cv::countNonZero(head_px));
           const SyntheticPerson& p = ws.options.people[i];
           const WorkcellPersonInfo& info = ws.info[i];
           const char* wear[3] = {"bare head", "cap", "hard hat"};
@@ -551,6 +557,7 @@ int workcell_eval(int argc, char** argv) {
             ++t.heads;
             t.found += found;
             t.found_25 += found_25;
+            t.skin_share += skin_share;
             t.near += near;
             t.near_found += near && found;
           }

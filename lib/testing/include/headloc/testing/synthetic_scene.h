@@ -12,6 +12,12 @@
 // non-face photos of textures/, each head wears a face photo of heads/ on its front (orthographic
 // projection onto the ellipsoid, so it looks like the photo when seen frontally) and hair colour
 // on its back; posters are flat boards with a face photo (heads/) or a group photo (posters/).
+//
+// Mesh heads (SyntheticPerson::head_mesh, head_mesh.h: any OBJ, e.g. ICT FaceKit's) are drawn by a
+// z-buffer rasteriser into both views after the ray casting, against the ray-cast depth, with the
+// same directional light + ambient shading; skin albedo per person (skin_bgr), hair on the upper
+// and back part of the skull, optional cap or hard hat. Articulated bodies (SyntheticPose other
+// than kClassic) are cylinders between joints. workcell_scene.h draws whole scenes of these.
 #pragma once
 
 #include <cstdint>
