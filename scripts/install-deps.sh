@@ -9,6 +9,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev libv4l-dev libyaml-cpp-dev
   libmosquitto-dev mosquitto mosquitto-clients libmodbus-dev mbpoll
   nlohmann-json3-dev libjpeg-dev
+  libtinyobjloader-dev zlib1g-dev  # head meshes of the synthetic scenes (lib/testing)
   openssl  # the MQTT TLS tests make a throwaway CA and certificates
 )
 
