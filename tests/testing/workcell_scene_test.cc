@@ -156,6 +156,62 @@ TEST(MeshHead, TruthCentreDepthAndBothViewsAgree) {
   EXPECT_NEAR(v, h.box_left.y + h.box_left.height / 2.0, 0.25 * h.box_left.height);
 }
 
+// The rasteriser against the ray caster: a sphere drawn as a mesh and as an ellipsoid primitive
+// (same centre and radius) gives the same depth on every pixel both cover (the 48x96 facets are
+// within 0.13 mm of the sphere): mesh placement, scale, projection, depth and the truth agree
+// with the ray caster's.
+TEST(MeshHead, RasterisedSphereMatchesRayCastSphere) {
+  constexpr double kR = 0.11;
+  auto sphere = std::make_shared<HeadMesh>();
+  constexpr int kLat = 48, kLon = 96;
+  for (int i = 0; i <= kLat; ++i) {
+    for (int j = 0; j < kLon; ++j) {
+      const double th = -CV_PI / 2 + CV_PI * i / kLat, ph = 2 * CV_PI * j / kLon;
+      sphere->vertices.emplace_back(kR * std::cos(th) * std::cos(ph),
+                                    kR * std::cos(th) * std::sin(ph), kR * std::sin(th));
+    }
+  }
+  for (int i = 0; i < kLat; ++i) {
+    for (int j = 0; j < kLon; ++j) {
+      const int a = i * kLon + j, b = i * kLon + (j + 1) % kLon;
+      sphere->triangles.emplace_back(a, b, b + kLon);
+      sphere->triangles.emplace_back(a, b + kLon, a + kLon);
+    }
+  }
+  sphere->head_height_m = 2 * kR;  // all of it is skull: scale 1 for a 0.22 m head
+  center_head_mesh(*sphere);
+  SyntheticSceneOptions o = mesh_person_scene(SyntheticPose::kClassic);
+  o.image_size = {640, 480};
+  o.focal_px = 480;
+  o.head_meshes = {sphere};
+  o.people[0].head_width_m = o.people[0].head_depth_m = o.people[0].head_height_m = 2 * kR;
+  o.people[0].hair = false;
+  const SyntheticScene mesh = render_scene(o, textures());
+  o.people[0].head_mesh = -1;
+  const SyntheticScene ray = render_scene(o, textures());
+  EXPECT_LT(cv::norm(mesh.heads[0].center_left - ray.heads[0].center_left), 1e-6);
+  int both = 0, only_one = 0;
+  std::vector<double> diff;
+  for (int y = 0; y < mesh.labels.rows; ++y) {
+    for (int x = 0; x < mesh.labels.cols; ++x) {
+      const bool a = label_kind(mesh.labels.at<std::uint16_t>(y, x)) == SyntheticLabel::kHead;
+      const bool b = label_kind(ray.labels.at<std::uint16_t>(y, x)) == SyntheticLabel::kHead;
+      if (a != b) ++only_one;
+      if (!a || !b) continue;
+      ++both;
+      diff.push_back(
+          std::abs(static_cast<double>(mesh.depth.at<float>(y, x) - ray.depth.at<float>(y, x))));
+    }
+  }
+  ASSERT_GT(both, 500);
+  // Facets are within 0.13 mm of the sphere; along a grazing ray at the rim that becomes a few mm.
+  std::sort(diff.begin(), diff.end());
+  EXPECT_LT(diff[diff.size() / 2], 0.0003);  // metres
+  EXPECT_LT(diff[diff.size() * 95 / 100], 0.002);
+  EXPECT_LT(only_one, both / 20);  // the outlines agree (pixels on the rim differ)
+  EXPECT_NEAR(mesh.heads[0].visible_fraction, ray.heads[0].visible_fraction, 0.05);
+}
+
 TEST(MeshHead, PosesPutTheHeadWhereThePoseSays) {
   std::map<SyntheticPose, double> head_z;  // world height of the head centre
   for (int k = 1; k <= 8; ++k) {
