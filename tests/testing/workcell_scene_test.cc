@@ -65,6 +65,24 @@ TEST(HeadMesh, ReadsPlainAndGzipObjAlike) {
   fs::remove_all(d);
 }
 
+TEST(HeadMesh, ReadsTextureCoordinatesAndTexture) {
+  const fs::path d = temp_dir();
+  std::ofstream(d / "tex.obj") << "v 0 0 0\nv 10 0 0\nv 0 20 0\nvt 0 0\nvt 1 0\nvt 0 1\n"
+                                  "f 1/1 2/2 3/3\n";
+  HeadMeshLoadOptions lo;
+  lo.head_height_m = 0.3;
+  lo.texture = kData / "faces/textures/aloe.jpg";
+  const HeadMesh m = load_head_mesh(d / "tex.obj", lo);
+  ASSERT_TRUE(m.textured());
+  ASSERT_EQ(m.uv.size(), 3u);
+  EXPECT_EQ(m.uv[1], cv::Vec2f(1, 0));
+  EXPECT_EQ(m.uv[2], cv::Vec2f(0, 1));
+  EXPECT_EQ(m.texture.type(), CV_8UC3);
+  lo.texture = d / "missing.png";
+  EXPECT_THROW(load_head_mesh(d / "tex.obj", lo), FileError);
+  fs::remove_all(d);
+}
+
 TEST(HeadMesh, RejectsMissingMalformedAndUntexturedInput) {
   const fs::path d = temp_dir();
   EXPECT_THROW(load_head_mesh(d / "none.obj"), FileError);
