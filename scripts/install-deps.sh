@@ -9,6 +9,7 @@ packages=(
   dpkg-dev         # dpkg-shlibdeps: the .deb's Depends (CPack; tests/package/deb_test.sh)
   libopencv-dev libeigen3-dev libceres-dev libboost-program-options-dev
   libyaml-cpp-dev libmosquitto-dev libmodbus-dev nlohmann-json3-dev libjpeg-dev
+  libtinyobjloader-dev zlib1g-dev  # head meshes of the synthetic scenes (lib/testing)
   libsystemd-dev   # sd_notify: READY=1 and WATCHDOG=1 for the Type=notify unit
   libgtest-dev     # GoogleTest (no GoogleMock: nothing uses it)
   libbenchmark-dev # bench/ (HEADLOC_BUILD_BENCH, on in the Release pass)

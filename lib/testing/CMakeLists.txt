@@ -1,6 +1,12 @@
+# tinyobjloader reads the head meshes (OBJ); zlib decompresses the shipped .obj.gz files.
+find_package(tinyobjloader REQUIRED)
+find_package(ZLIB REQUIRED)
 headloc_add_library(testing
-  SOURCES src/synthetic_scene.cc src/head_truth.cc src/sensor_effects.cc
-  DEPS headloc::core opencv_core opencv_imgproc opencv_calib3d opencv_imgcodecs Threads::Threads)
+  SOURCES src/synthetic_scene.cc src/scene_primitives.cc src/scene_people.cc src/scene_bodies.cc
+          src/mesh_raster.cc src/head_mesh.cc src/head_truth.cc src/workcell_scene.cc
+          src/sensor_effects.cc
+  DEPS headloc::core opencv_core opencv_imgproc opencv_calib3d opencv_imgcodecs Threads::Threads
+  PRIVATE_DEPS tinyobjloader::tinyobjloader ZLIB::ZLIB)
 
 # Scoring a monitor run (its status log) against a rendered sequence's truth: monitor_eval and the
 # sequence tests. A library of its own: it needs the monitor's zones and states, the scenes do not.
