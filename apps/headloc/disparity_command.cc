@@ -38,7 +38,10 @@ void add_disparity_options(po::options_description& desc, DisparityOptions& o) {
       "drop measured regions smaller than this many pixels (0 = off)")(
       "no-interpolate", "keep holes (+inf) instead of filling them")("no-subpixel",
                                                                      "integer disparities only")(
-      "threads", po::value(&o.threads)->default_value(o.threads), "worker threads (1..64)");
+      "threads", po::value(&o.threads)->default_value(o.threads), "worker threads (1..64)")(
+      "confidence-threshold",
+      po::value(&o.confidence_threshold)->default_value(o.confidence_threshold),
+      "measured pixels with at least this confidence make the --confident mask (0..1)");
 }
 
 void apply_flags(const po::variables_map& vm, DisparityOptions& o) {
@@ -59,7 +62,8 @@ void apply_flags(const po::variables_map& vm, DisparityOptions& o) {
 
 int disparity_command(int argc, char** argv) {
   po::options_description desc("headloc disparity options");
-  std::string left_path, right_path, rig_path, out, color, cloud, valid, measured, gt_path;
+  std::string left_path, right_path, rig_path, out, color, cloud, valid, measured, gt_path,
+      confidence, confident;
   int repeat = 1;
   double gt_scale = 1;
   DisparityOptions o;
@@ -73,6 +77,9 @@ int disparity_command(int argc, char** argv) {
       "color", po::value(&color), "colour-mapped picture of the disparity (invalid = black)")(
       "valid", po::value(&valid), "mask PNG: 255 where the disparity was measured, 0 where filled")(
       "measured", po::value(&measured), "disparity before interpolation, PFM")(
+      "confidence", po::value(&confidence), "per-pixel confidence 0..1 (cost margin), PFM")(
+      "confident", po::value(&confident),
+      "mask PNG: 255 where measured with confidence >= --confidence-threshold")(
       "cloud", po::value(&cloud), "coloured point cloud, binary PLY (needs --rig)")(
       "gt", po::value(&gt_path), "ground-truth disparity to score against (PNG/PGM/PFM)")(
       "gt-scale", po::value(&gt_scale)->default_value(1), "ground-truth divisor (Middlebury)")(
@@ -123,6 +130,8 @@ int disparity_command(int argc, char** argv) {
     save_image(color, colorize_disparity(result->disparity, static_cast<float>(o.max_disparity)));
   if (!valid.empty()) save_image(valid, result->valid);
   if (!measured.empty()) write_pfm(measured, result->measured);
+  if (!confidence.empty()) write_pfm(confidence, result->confidence);
+  if (!confident.empty()) save_image(confident, result->confident);
   if (!cloud.empty()) {
     const cv::Mat bgr = left.channels() == 3 ? left : cv::Mat();
     const size_t n = write_ply(cloud, points_from_disparity(*rig, result->disparity), bgr);
@@ -130,18 +139,22 @@ int disparity_command(int argc, char** argv) {
   }
   std::cerr << std::fixed << std::setprecision(1) << "disparity " << left.cols << "x" << left.rows
             << ", " << o.max_disparity << " disparities, block " << o.block << ": measured "
-            << 100 * result->measured_coverage << "%, coverage " << 100 * result->coverage << "%\n";
+            << 100 * result->measured_coverage << "%, confident "
+            << 100 * result->confident_coverage << "%, coverage " << 100 * result->coverage
+            << "%\n";
   if (repeat > 1 || vm.count("repeat")) {
     std::sort(times.begin(), times.end());
     std::cerr << std::setprecision(3) << "time per run (ms): min " << times.front() << ", median "
               << times[times.size() / 2] << " over " << repeat << " runs\n";
     const DisparityTiming& t = result->timing;
-    std::cerr << "last run (ms): interest " << t.interest_ms << ", SAD + checks " << t.cost_ms
-              << ", masks " << t.refine_ms << ", interpolation " << t.interpolate_ms << "\n";
+    std::cerr << "last run (ms): prefilter + interest " << t.interest_ms << ", SAD + checks "
+              << t.cost_ms << ", speckle + mask " << t.refine_ms << ", confidence "
+              << t.confidence_ms << ", interpolation " << t.interpolate_ms << "\n";
   }
   if (!gt_path.empty()) {
     std::cout << "dense:    " << score_disparity(result->disparity, gt) << "\n";
     std::cout << "measured: " << score_disparity(result->measured, gt) << "\n";
+    std::cout << "confident: " << score_disparity(result->measured, result->confident, gt) << "\n";
   }
   return 0;
 }

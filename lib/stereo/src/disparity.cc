@@ -29,8 +29,10 @@ double finite_share(const cv::Mat& disparity) {
   return static_cast<double>(finite) / static_cast<double>(disparity.total());
 }
 
-// clamp(floor(Sobel_x / 8), -cap, cap) + cap as 8-bit (Sobel's x kernel has gain 8 on a ramp),
-// borders replicated. One pass, no temporary; the inner loop vectorises.
+// clamp(Sobel_x, -cap, cap) + cap as 8-bit, borders replicated (StereoBM's x-Sobel prefilter). One
+// pass, no temporary; the inner loop vectorises. An earlier version divided by 8 first (Sobel's
+// gain on a ramp); that quantises weak texture away: on the pixels both call measured, its bad-1px
+// was 4.4% against StereoBM's 3.4% on Cones, 3.6% without the division.
 void x_sobel(const cv::Mat& gray, int cap, cv::Mat& out) {
   const int w = gray.cols, h = gray.rows;
   out.create(gray.size(), CV_8UC1);
@@ -42,7 +44,7 @@ void x_sobel(const cv::Mat& gray, int cap, cv::Mat& out) {
     const auto at = [&](int x) {
       const int xm = std::max(x - 1, 0), xp = std::min(x + 1, w - 1);
       const int s = (up[xp] - up[xm]) + 2 * (mid[xp] - mid[xm]) + (down[xp] - down[xm]);
-      return static_cast<uint8_t>(std::clamp(s >> 3, -cap, cap) + cap);
+      return static_cast<uint8_t>(std::clamp(s, -cap, cap) + cap);
     };
     if (w < 3) {
       for (int x = 0; x < w; ++x) o[x] = at(x);
@@ -52,13 +54,32 @@ void x_sobel(const cv::Mat& gray, int cap, cv::Mat& out) {
     for (int x = 1; x < w - 1; ++x) {
       const int s =
           (up[x + 1] - up[x - 1]) + 2 * (mid[x + 1] - mid[x - 1]) + (down[x + 1] - down[x - 1]);
-      o[x] = static_cast<uint8_t>(std::clamp(s >> 3, -cap, cap) + cap);
+      o[x] = static_cast<uint8_t>(std::clamp(s, -cap, cap) + cap);
     }
     o[w - 1] = at(w - 1);
   }
 }
 
 }  // namespace
+
+void confidence_from_costs(const cv::Mat& best_cost, const cv::Mat& second_cost,
+                           const cv::Mat& valid, cv::Mat& confidence) {
+  CV_Assert(best_cost.type() == CV_16UC1 && second_cost.type() == CV_16UC1 &&
+            valid.type() == CV_8UC1 && best_cost.size() == second_cost.size() &&
+            best_cost.size() == valid.size());
+  confidence.create(best_cost.size(), CV_32FC1);
+  for (int y = 0; y < best_cost.rows; ++y) {
+    const uint16_t* c1 = best_cost.ptr<uint16_t>(y);
+    const uint16_t* c2 = second_cost.ptr<uint16_t>(y);
+    const uint8_t* v = valid.ptr<uint8_t>(y);
+    float* out = confidence.ptr<float>(y);
+    for (int x = 0; x < best_cost.cols; ++x) {
+      const float a = c1[x], b = c2[x];
+      const bool known = v[x] != 0 && c2[x] != kNoSecondCost;
+      out[x] = known ? (b - a) / (b + 1.0f) : 0.0f;
+    }
+  }
+}
 
 void DisparityOptions::validate() const {
   require_option(max_disparity >= 1 && max_disparity <= 1024, "max_disparity",
@@ -78,6 +99,8 @@ void DisparityOptions::validate() const {
   require_option(speckle_size >= 0, "speckle_size", std::to_string(speckle_size), ">= 0 pixels");
   require_option(speckle_range > 0, "speckle_range", std::to_string(speckle_range), "> 0 pixels");
   require_option(threads >= 1 && threads <= 64, "threads", std::to_string(threads), "1..64");
+  require_option(confidence_threshold >= 0 && confidence_threshold < 1, "confidence_threshold",
+                 std::to_string(confidence_threshold), "0..1 (0 keeps every measured pixel)");
 }
 
 struct DisparityEngine::Buffers {
@@ -148,14 +171,21 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   res.measured.create(lg.size(), CV_32FC1);
   res.measured.rowRange(0, r).setTo(static_cast<double>(kInvalidDisparity));
   res.measured.rowRange(lg.rows - r, lg.rows).setTo(static_cast<double>(kInvalidDisparity));
-  detail::SadParams params{o.max_disparity, r, o.left_right_check ? o.left_right_tolerance : -1.0f,
-                           o.uniqueness, o.subpixel};
+  for (cv::Mat* m : {&res.best_cost, &res.second_cost}) {
+    m->create(lg.size(), CV_16UC1);
+    m->rowRange(0, r).setTo(0);
+    m->rowRange(lg.rows - r, lg.rows).setTo(0);
+  }
+  detail::SadParams params{
+      o.max_disparity, r,          o.left_right_check ? o.left_right_tolerance : -1.0f,
+      o.uniqueness,    o.subpixel, true};
+  const detail::SadOutput output{&res.measured, &res.best_cost, &res.second_cost};
   const int rows = lg.rows - 2 * r;
   const int bands = std::min(o.threads, std::max(1, rows / (4 * o.block)));
   const auto run_band = [&](int i) {
     const int y0 = r + rows * i / bands, y1 = r + rows * (i + 1) / bands;
     b.band(*match_left, *match_right, b.interest, params, y0, y1, b.scratch[static_cast<size_t>(i)],
-           res.measured);
+           output);
   };
   if (bands == 1) {
     run_band(0);
@@ -194,6 +224,15 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   res.measured_coverage =
       static_cast<double>(cv::countNonZero(res.valid)) / static_cast<double>(res.valid.total());
   res.timing.refine_ms = watch.elapsed_ms();
+
+  watch.restart();
+  confidence_from_costs(res.best_cost, res.second_cost, res.valid, res.confidence);
+  cv::compare(res.confidence, static_cast<double>(o.confidence_threshold), res.confident,
+              cv::CMP_GE);
+  cv::bitwise_and(res.confident, res.valid, res.confident);
+  res.confident_coverage =
+      static_cast<double>(cv::countNonZero(res.confident)) / static_cast<double>(res.valid.total());
+  res.timing.confidence_ms = watch.elapsed_ms();
 
   watch.restart();
   if (o.interpolate) {

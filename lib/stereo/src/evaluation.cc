@@ -1,8 +1,10 @@
 #include "headloc/stereo/evaluation.h"
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <iomanip>
+#include <limits>
 #include <map>
 #include <ostream>
 #include <sstream>
@@ -73,6 +75,67 @@ std::ostream& operator<<(std::ostream& os, const DisparityScore& s) {
             << 100 * s.bad2 << "%, coverage " << 100 * s.coverage << "%, bad1 of measured "
             << 100 * s.bad1_measured << "%, MAE " << s.mean_abs_error << " px over " << s.known
             << " px";
+}
+
+DisparityScore score_disparity(const cv::Mat& estimate, const cv::Mat& mask, const cv::Mat& gt) {
+  CV_Assert(mask.type() == CV_8UC1 && mask.size() == estimate.size());
+  cv::Mat masked(estimate.size(), CV_32FC1, cv::Scalar(static_cast<double>(kInvalidDisparity)));
+  estimate.copyTo(masked, mask);
+  return score_disparity(masked, gt);
+}
+
+ConfidenceRanking::ConfidenceRanking(const cv::Mat& estimate, const cv::Mat& confidence,
+                                     const cv::Mat& gt) {
+  CV_Assert(estimate.type() == CV_32FC1 && confidence.type() == CV_32FC1 && gt.type() == CV_32FC1 &&
+            estimate.size() == gt.size() && confidence.size() == gt.size());
+  std::vector<std::pair<float, bool>> ranked;  // confidence, bad
+  for (int y = 0; y < gt.rows; ++y) {
+    const float* g = gt.ptr<float>(y);
+    const float* e = estimate.ptr<float>(y);
+    const float* c = confidence.ptr<float>(y);
+    for (int x = 0; x < gt.cols; ++x) {
+      if (!std::isfinite(g[x])) continue;
+      ++known_;
+      if (std::isfinite(e[x])) ranked.emplace_back(c[x], std::abs(e[x] - g[x]) > 1.0f);
+    }
+  }
+  std::stable_sort(ranked.begin(), ranked.end(),
+                   [](const auto& a, const auto& b) { return a.first > b.first; });
+  confidence_.reserve(ranked.size());
+  bad_before_.assign(ranked.size() + 1, 0);
+  for (size_t i = 0; i < ranked.size(); ++i) {
+    confidence_.push_back(ranked[i].first);
+    bad_before_[i + 1] = bad_before_[i] + (ranked[i].second ? 1 : 0);
+  }
+}
+
+SparsificationPoint ConfidenceRanking::take(size_t n) const {
+  SparsificationPoint p;
+  p.coverage = known_ == 0 ? 0 : static_cast<double>(n) / static_cast<double>(known_);
+  if (n == 0 || n > confidence_.size()) {
+    p.bad1 = std::numeric_limits<double>::quiet_NaN();
+    return p;
+  }
+  p.bad1 = static_cast<double>(bad_before_[n]) / static_cast<double>(n);
+  p.threshold = confidence_[n - 1];
+  return p;
+}
+
+SparsificationPoint ConfidenceRanking::at_coverage(double k) const {
+  SparsificationPoint p = take(static_cast<size_t>(std::llround(k * static_cast<double>(known_))));
+  p.coverage = k;
+  return p;
+}
+
+SparsificationPoint ConfidenceRanking::at_threshold(float threshold) const {
+  // confidence_ is descending: the first element below the threshold ends the mask.
+  const auto end = std::upper_bound(confidence_.begin(), confidence_.end(), threshold,
+                                    [](float t, float c) { return c < t; });
+  return take(static_cast<size_t>(end - confidence_.begin()));
+}
+
+double ConfidenceRanking::measured_share() const {
+  return known_ == 0 ? 0 : static_cast<double>(confidence_.size()) / static_cast<double>(known_);
 }
 
 namespace {
@@ -168,11 +231,12 @@ cv::Mat opencv_bm_disparity(const cv::Mat& left, const cv::Mat& right, int max_d
   return from_opencv_fixed_point(d16);
 }
 
-cv::Mat opencv_sgbm_disparity(const cv::Mat& left, const cv::Mat& right, int max_disparity) {
+cv::Mat opencv_sgbm_disparity(const cv::Mat& left, const cv::Mat& right, int max_disparity,
+                              int uniqueness_ratio) {
   constexpr int kBlock = 5;
   cv::Ptr<cv::StereoSGBM> sgbm =
       cv::StereoSGBM::create(0, max_disparity, kBlock, 8 * kBlock * kBlock, 32 * kBlock * kBlock, 1,
-                             63, 10, 100, 32, cv::StereoSGBM::MODE_SGBM);
+                             63, uniqueness_ratio, 100, 32, cv::StereoSGBM::MODE_SGBM);
   cv::Mat d16;
   sgbm->compute(left, right, d16);
   return from_opencv_fixed_point(d16);

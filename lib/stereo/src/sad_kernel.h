@@ -20,6 +20,18 @@ struct SadParams {
   float lr_tolerance;  // < 0 disables the left-right check
   float uniqueness;    // 0 disables the uniqueness test
   bool subpixel;
+  bool costs;  // also write the per-pixel best and second-best costs (SadOutput)
+};
+
+// What a band writes: rows [y_begin, y_end) of each map (H x W). disparity: CV_32FC1, +inf where
+// rejected or without a full window. best_cost, second_cost (CV_16UC1, written when
+// SadParams::costs): the winner's window SAD and the smallest SAD more than one disparity step
+// from it (0xFFFF where no such candidate exists), at every pixel with a full window whether or
+// not a check rejected it; 0 in the border columns without a window.
+struct SadOutput {
+  cv::Mat* disparity;
+  cv::Mat* best_cost;
+  cv::Mat* second_cost;
 };
 
 // Working memory of one band (one thread); sized by ensure().
@@ -33,37 +45,46 @@ struct SadScratch {
   void ensure(int width, int max_disparity);
 };
 
-// Computes rows [y_begin, y_end) of the disparity (r <= y_begin, y_end <= H - r) into disparity
-// (CV_32FC1, H x W). left, right: CV_8UC1 rectified images of the same size. interest: CV_8UC1
-// mask (0 = reject) or empty. Columns without a full window, and rejected pixels, get +inf.
+// Computes rows [y_begin, y_end) (r <= y_begin, y_end <= H - r) of out. left, right: CV_8UC1
+// rectified images of the same size. interest: CV_8UC1 mask (0 = reject) or empty.
 using SadBandFn = void (*)(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
                            const SadParams& params, int y_begin, int y_end, SadScratch& scratch,
-                           cv::Mat& disparity);
+                           const SadOutput& out);
 
 void sad_band_generic(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadParams&, int, int,
-                      SadScratch&, cv::Mat&);
+                      SadScratch&, const SadOutput&);
 void sad_band_avx2(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadParams&, int, int,
-                   SadScratch&, cv::Mat&);
+                   SadScratch&, const SadOutput&);
 
 // One row's winner-take-all results, as every kernel produces them (arrays indexed by x; right_d
 // by the right pixel).
 struct RowWinners {
   const uint16_t* best_d;     // left winner d
   const uint16_t* best_cost;  // its cost
-  const uint16_t* second;     // best cost more than one step from the winner (uniqueness only)
+  const uint16_t* second;     // best cost more than one step from the winner (uniqueness or
+                              // costs only)
   const uint16_t* right_d;    // right winner d (left-right check only)
 };
 
-// The checks and the sub-pixel step shared by every kernel and by nothing else: writes one output
-// row (+inf outside [r, W - r) and where a check fails). neighbours(x, d) returns the costs at
-// d - 1 and d + 1 as floats.
+// The checks and the sub-pixel step shared by every kernel and by nothing else: writes row y of
+// the outputs (+inf outside [r, W - r) and where a check fails). neighbours(x, d) returns the costs
+// at d - 1 and d + 1 as floats.
 template <typename Neighbours>
 inline void finish_row(const RowWinners& w, const uint8_t* keep, const SadParams& p, int width,
-                       Neighbours&& neighbours, float* out) {
+                       Neighbours&& neighbours, const SadOutput& o, int y) {
   const float inf = std::numeric_limits<float>::infinity();
   const int r = p.radius, x_end = width - r;
+  float* out = o.disparity->ptr<float>(y);
   std::fill(out, out + r, inf);
   std::fill(out + x_end, out + width, inf);
+  if (p.costs) {
+    uint16_t* best = o.best_cost->ptr<uint16_t>(y);
+    uint16_t* second = o.second_cost->ptr<uint16_t>(y);
+    std::fill(best, best + width, 0);
+    std::fill(second, second + width, 0);
+    std::copy(w.best_cost + r, w.best_cost + x_end, best + r);
+    std::copy(w.second + r, w.second + x_end, second + r);
+  }
   for (int x = r; x < x_end; ++x) {
     const int d = w.best_d[x];
     bool ok = keep == nullptr || keep[x] != 0;

@@ -68,7 +68,7 @@ inline void slide_column(const Rows& rows, int x, int pairs, uint16_t* column, _
 
 template <int P>
 void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
-          int y_begin, int y_end, SadScratch& scratch, cv::Mat& disparity) {
+          int y_begin, int y_end, SadScratch& scratch, const SadOutput& output) {
   const int width = left.cols;
   const int num_d = prm.max_disparity;
   const int r = prm.radius;
@@ -76,6 +76,7 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
   const int chunks = 2 * pairs;
   const int dp = 32 * pairs;  // padded disparity count
   const bool lr = prm.lr_tolerance >= 0;
+  const bool want_second = prm.uniqueness > 0 || prm.costs;
 
   // Buffers: colsum (W x Dp), padded rows, per-pixel winners, right winners (indexed xr + Dp).
   if (scratch.colsum.rows != width || scratch.colsum.cols != dp)
@@ -174,11 +175,20 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
         _mm256_store_si256(reinterpret_cast<__m256i*>(lanes) + c, cost[c]);
       cost_minus[x] = lane + 1 < dp ? lanes[lane + 1] : 0xFFFF;  // d - 1
       cost_plus[x] = lane > 0 ? lanes[lane - 1] : 0xFFFF;        // d + 1
-      if (prm.uniqueness > 0) {
-        uint16_t s = 0xFFFF;
-        for (int j = 0; j < dp; ++j)
-          if ((j < lane - 1 || j > lane + 1) && lanes[j] < s) s = lanes[j];
-        second[x] = s;
+      if (want_second) {
+        // The winner's lane and its two neighbours are forced to 0xFFFF; then a horizontal min.
+        // Near lanes: lane - 1 <= j < lane + 2.
+        const __m256i lo = _mm256_set1_epi16(static_cast<int16_t>(lane - 1));
+        const __m256i hi = _mm256_set1_epi16(static_cast<int16_t>(lane + 2));
+        __m256i s = _mm256_set1_epi16(-1);
+        for (int c = 0; c < chunks; ++c) {
+          const __m256i j = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c);
+          const __m256i near =
+              _mm256_andnot_si256(_mm256_cmpgt_epi16(lo, j), _mm256_cmpgt_epi16(hi, j));
+          s = _mm256_min_epu16(s, _mm256_or_si256(cost[c], near));
+        }
+        const __m128i s8 = _mm_min_epu16(_mm256_castsi256_si128(s), _mm256_extracti128_si256(s, 1));
+        second[x] = static_cast<uint16_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(s8)));
       }
       // Right winners: lane j is a candidate of right pixel x - dp + 1 + j; candidates arrive in
       // increasing d, so a strict compare keeps the smallest d among equal costs.
@@ -205,7 +215,7 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
     };
     finish_row({best_d, best_cost, second, right_d},
                interest.empty() ? nullptr : interest.ptr<uint8_t>(y), prm, width, neighbours,
-               disparity.ptr<float>(y));
+               output, y);
   }
 }
 
@@ -213,7 +223,7 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
 
 void sad_band_avx2(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
                    const SadParams& p, int y_begin, int y_end, SadScratch& scratch,
-                   cv::Mat& disparity) {
+                   const SadOutput& disparity) {
   switch ((p.max_disparity + 31) / 32) {
     case 1:
       return band<1>(left, right, interest, p, y_begin, y_end, scratch, disparity);

@@ -86,7 +86,7 @@ inline void box_sum_rows(const uint16_t* __restrict colsum, size_t colsum_step, 
 
 void SAD_KERNEL_NAME(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
                      const SadParams& params, int y_begin, int y_end, SadScratch& scratch,
-                     cv::Mat& disparity) {
+                     const SadOutput& output) {
   const int width = left.cols;
   const int num_d = params.max_disparity;
   const int r = params.radius;
@@ -147,7 +147,7 @@ void SAD_KERNEL_NAME(const cv::Mat& left, const cv::Mat& right, const cv::Mat& i
       }
     }
     // Uniqueness: the best cost among disparities more than one step from the winner.
-    if (params.uniqueness > 0) {
+    if (params.uniqueness > 0 || params.costs) {
       std::fill(second_cost, second_cost + width, kMaxCost);
       for (int d = 0; d < num_d; ++d) {
         const uint16_t* __restrict c = cost + static_cast<size_t>(d) * cost_step;
@@ -166,7 +166,7 @@ void SAD_KERNEL_NAME(const cv::Mat& left, const cv::Mat& right, const cv::Mat& i
     };
     finish_row({best_d, best_cost, second_cost, right_d},
                interest.empty() ? nullptr : interest.ptr<uint8_t>(y), params, width, neighbours,
-               disparity.ptr<float>(y));
+               output, y);
   }
 }
 

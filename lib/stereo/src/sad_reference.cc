@@ -7,11 +7,15 @@
 
 namespace headloc {
 
-cv::Mat reference_sad_disparity(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
-                                const DisparityOptions& o) {
+ReferenceSad reference_sad(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
+                           const DisparityOptions& o) {
   CV_Assert(left.type() == CV_8UC1 && right.type() == CV_8UC1 && left.size() == right.size());
   const int w = left.cols, h = left.rows, r = o.block / 2, n = o.max_disparity;
-  cv::Mat out(h, w, CV_32FC1, cv::Scalar(static_cast<double>(kInvalidDisparity)));
+  ReferenceSad out;
+  out.disparity.create(h, w, CV_32FC1);
+  out.disparity.setTo(static_cast<double>(kInvalidDisparity));
+  out.best_cost = cv::Mat::zeros(h, w, CV_16UC1);
+  out.second_cost = cv::Mat::zeros(h, w, CV_16UC1);
   // C(x, y, d) = sum over the B x B window of |L(x', y') - R(x' - d, y')|, defined where the window
   // lies inside both images: r <= y < h - r, d + r <= x < w - r.
   const auto cost = [&](int x, int y, int d) {
@@ -38,16 +42,18 @@ cv::Mat reference_sad_disparity(const cv::Mat& left, const cv::Mat& right, const
       int best = 1 << 30, best_d = 0;
       for (int d = 0; d <= d_max; ++d)
         if (at(x, d) < best) best = at(x, d), best_d = d;
+      int second = 65535;
+      for (int d = 0; d <= d_max; ++d)
+        if (std::abs(d - best_d) > 1) second = std::min(second, at(x, d));
+      out.best_cost.at<uint16_t>(y, x) = static_cast<uint16_t>(best);
+      out.second_cost.at<uint16_t>(y, x) = static_cast<uint16_t>(second);
       if (!interest.empty() && interest.at<uint8_t>(y, x) == 0) continue;
       if (o.left_right_check && std::abs(static_cast<float>(right_d[x - best_d]) -
                                          static_cast<float>(best_d)) > o.left_right_tolerance)
         continue;
-      if (o.uniqueness > 0) {
-        int second = 65535;
-        for (int d = 0; d <= d_max; ++d)
-          if (std::abs(d - best_d) > 1) second = std::min(second, at(x, d));
-        if (static_cast<float>(second) < (1.0f + o.uniqueness) * static_cast<float>(best)) continue;
-      }
+      if (o.uniqueness > 0 &&
+          static_cast<float>(second) < (1.0f + o.uniqueness) * static_cast<float>(best))
+        continue;
       float value = static_cast<float>(best_d);
       if (o.subpixel && best_d > 0 && best_d < d_max) {
         const float c0 = static_cast<float>(best);
@@ -56,10 +62,15 @@ cv::Mat reference_sad_disparity(const cv::Mat& left, const cv::Mat& right, const
         const float denom = std::max(cm, cp) - c0;  // equiangular (V) fit, as the kernels
         if (denom > 0) value += std::clamp((cm - cp) / (2.0f * denom), -0.5f, 0.5f);
       }
-      out.at<float>(y, x) = value;
+      out.disparity.at<float>(y, x) = value;
     }
   }
   return out;
+}
+
+cv::Mat reference_sad_disparity(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
+                                const DisparityOptions& o) {
+  return reference_sad(left, right, interest, o).disparity;
 }
 
 }  // namespace headloc
