@@ -1,7 +1,9 @@
 // The disparity engine end to end: bad input, density, steady-state buffers, and accuracy on real
 // Middlebury scenes against OpenCV's StereoBM measured in the same test.
 #include <cmath>
+#include <functional>
 #include <string>
+#include <utility>
 
 #include <gtest/gtest.h>
 
@@ -105,30 +107,117 @@ TEST(Interpolation, FillsOcclusionsFromTheBackgroundAndSurfacesLinearly) {
   EXPECT_EQ(cv::countNonZero(filled == 7), 12);
 }
 
-// Dense bad-1px (invalid counted as bad) must be below StereoBM's on real scenes.
-class BeatsStereoBM : public ::testing::TestWithParam<std::string> {};
+struct SceneRun {
+  StereoScene scene;
+  cv::Mat gt, bm;  // StereoBM (block 9) in the same run, +inf where it marks invalid
+  DisparityResult ours;
+};
 
-TEST_P(BeatsStereoBM, OnDenseBadPixelRate) {
+SceneRun run_scene(const std::string& name) {
   for (const StereoScene& s : read_scene_list(kData)) {
-    if (s.name != GetParam()) continue;
+    if (s.name != name) continue;
     const cv::Mat left = load_image(s.left, ImageMode::kGray);
     const cv::Mat right = load_image(s.right, ImageMode::kGray);
-    const cv::Mat gt = load_ground_truth(s.gt, s.gt_scale);
     DisparityOptions o;
     o.max_disparity = s.max_disparity;
     DisparityEngine engine(o);
-    const DisparityScore ours = score_disparity(engine.compute(left, right).disparity, gt);
-    const DisparityScore bm =
-        score_disparity(opencv_bm_disparity(left, right, s.max_disparity, 9), gt);
-    EXPECT_DOUBLE_EQ(ours.coverage, 1.0);
-    EXPECT_LT(ours.bad1, bm.bad1) << "headloc: " << ours << "\nStereoBM: " << bm;
-    return;
+    SceneRun run{s,
+                 load_ground_truth(s.gt, s.gt_scale),
+                 opencv_bm_disparity(left, right, s.max_disparity, 9),
+                 {}};
+    const DisparityResult& r = engine.compute(left, right);
+    run.ours = r;  // shallow: the engine dies here, its buffers stay referenced
+    return run;
   }
-  FAIL() << "scene " << GetParam() << " not in scenes.csv";
+  ADD_FAILURE() << "scene " << name << " not in scenes.csv";
+  return {};
 }
 
+// bad-1px shares of a and b over the known-GT pixels where mask is set and both are finite.
+std::pair<double, double> bad1_on_common_pixels(const cv::Mat& a, const cv::Mat& b,
+                                                const cv::Mat& mask, const cv::Mat& gt) {
+  size_t n = 0, bad_a = 0, bad_b = 0;
+  for (int y = 0; y < gt.rows; ++y)
+    for (int x = 0; x < gt.cols; ++x) {
+      const float g = gt.at<float>(y, x), p = a.at<float>(y, x), q = b.at<float>(y, x);
+      if (!std::isfinite(g) || !std::isfinite(p) || !std::isfinite(q) || !mask.at<uint8_t>(y, x))
+        continue;
+      ++n;
+      bad_a += std::abs(p - g) > 1 ? 1 : 0;
+      bad_b += std::abs(q - g) > 1 ? 1 : 0;
+    }
+  EXPECT_GT(n, gt.total() / 4);
+  return {static_cast<double>(bad_a) / static_cast<double>(n),
+          static_cast<double>(bad_b) / static_cast<double>(n)};
+}
+
+// Our dense output (filled) against StereoBM with its holes counted as errors: a comparison that
+// favours the dense method, so the two tests after it compare on the same pixels.
+class BeatsStereoBM : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(BeatsStereoBM, OnDenseBadPixelRate) {
+  const SceneRun run = run_scene(GetParam());
+  const DisparityScore ours = score_disparity(run.ours.disparity, run.gt);
+  const DisparityScore bm = score_disparity(run.bm, run.gt);
+  EXPECT_DOUBLE_EQ(ours.coverage, 1.0);
+  EXPECT_LT(ours.bad1, bm.bad1) << "headloc: " << ours << "\nStereoBM: " << bm;
+}
+
+// Where both measured, and where ours is also confident: the matchers are alike there (same
+// window, same prefilter), so ours may be at most kSamePixelSlack worse (measured: within 0.1
+// point on every scene, ours ahead on Motorcycle).
+TEST_P(BeatsStereoBM, OnThePixelsBothMeasured) {
+  constexpr double kSamePixelSlack = 0.002;  // bad-1px share
+  const SceneRun run = run_scene(GetParam());
+  const auto [ours, bm] = bad1_on_common_pixels(run.ours.measured, run.bm, run.ours.valid, run.gt);
+  EXPECT_LE(ours, bm + kSamePixelSlack) << "measured by both: headloc " << ours << ", BM " << bm;
+  const auto [ours_c, bm_c] =
+      bad1_on_common_pixels(run.ours.measured, run.bm, run.ours.confident, run.gt);
+  EXPECT_LE(ours_c, bm_c + kSamePixelSlack)
+      << "confident and BM-valid: headloc " << ours_c << ", BM " << bm_c;
+}
+
+// The claim of docs/stereo.md: ranked by confidence, our most confident pixels making up StereoBM's
+// coverage are at most as wrong as StereoBM's valid pixels.
+TEST_P(BeatsStereoBM, AtStereoBMsCoverageIsAtMostAsWrong) {
+  const SceneRun run = run_scene(GetParam());
+  const DisparityScore bm = score_disparity(run.bm, run.gt);
+  const ConfidenceRanking ranking(run.ours.measured, run.ours.confidence, run.gt);
+  const SparsificationPoint ours = ranking.at_coverage(bm.coverage);
+  ASSERT_TRUE(std::isfinite(ours.bad1)) << "headloc measured only " << ranking.measured_share();
+  EXPECT_LE(ours.bad1, bm.bad1_measured) << "StereoBM: " << bm;
+}
+
+// The confident mask at the default threshold (chosen on Tsukuba, Cones and Reindeer as the lowest
+// whose mask is at most as wrong as StereoBM's on each) sits at StereoBM's operating point or
+// beyond: coverage at least kCoverageShare of StereoBM's and bad-1px at most kBadSlack above it.
+// Measured: Tsukuba 88.0% / 4.79% against BM 88.4% / 4.96%; Wood2 60.5% / 1.43% against
+// 56.5% / 1.42%; on Cones, Reindeer, Aloe and Motorcycle larger and less wrong.
+TEST_P(BeatsStereoBM, ConfidentMaskAtStereoBMsOperatingPoint) {
+  constexpr double kCoverageShare = 0.99, kBadSlack = 0.0005;
+  const SceneRun run = run_scene(GetParam());
+  const DisparityScore mask = score_disparity(run.ours.measured, run.ours.confident, run.gt);
+  const DisparityScore bm = score_disparity(run.bm, run.gt);
+  EXPECT_LE(mask.bad1_measured, bm.bad1_measured + kBadSlack)
+      << "confident: " << mask << "\nBM: " << bm;
+  EXPECT_GE(mask.coverage, kCoverageShare * bm.coverage) << "confident: " << mask << "\nBM: " << bm;
+}
+
+// Ranking by confidence sorts out errors: the most confident half of the measured pixels is far
+// more often right than all of them.
+TEST_P(BeatsStereoBM, ConfidenceRanksErrorsLast) {
+  const SceneRun run = run_scene(GetParam());
+  const ConfidenceRanking ranking(run.ours.measured, run.ours.confidence, run.gt);
+  const double all = ranking.at_coverage(ranking.measured_share()).bad1;
+  const double half = ranking.at_coverage(ranking.measured_share() / 2).bad1;
+  EXPECT_LT(half, 0.6 * all) << "most confident half " << half << ", all measured " << all;
+}
+
+// Wood2, Aloe and Motorcycle were not used to choose the confidence threshold; Tsukuba, Cones and
+// Reindeer were (ConfidentMaskAtLeastAsLargeAndAtMostAsWrong is an upper bound there).
 INSTANTIATE_TEST_SUITE_P(Middlebury, BeatsStereoBM,
-                         ::testing::Values("tsukuba", "cones", "reindeer", "wood2", "motorcycle"));
+                         ::testing::Values("tsukuba", "cones", "reindeer", "wood2", "aloe",
+                                           "motorcycle"));
 
 }  // namespace
 }  // namespace headloc

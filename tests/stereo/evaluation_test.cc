@@ -96,5 +96,31 @@ TEST(SceneList, MalformedFilesAreClearErrors) {
   std::filesystem::remove_all(dir);
 }
 
+TEST(ConfidenceRanking, ScoresTheMostConfidentShareOfTheKnownPixels) {
+  // Six known pixels (one unknown), five measured; the wrong ones are the least confident.
+  const cv::Mat gt = (cv::Mat_<float>(1, 7) << 5, 5, 5, 5, 5, 5, kInvalidDisparity);
+  const cv::Mat est = (cv::Mat_<float>(1, 7) << 5, 5.5f, 9, 5, 2, kInvalidDisparity, 5);
+  const cv::Mat conf = (cv::Mat_<float>(1, 7) << 0.9f, 0.8f, 0.1f, 0.7f, 0.2f, 0, 1);
+  const ConfidenceRanking r(est, conf, gt);
+  EXPECT_DOUBLE_EQ(r.measured_share(), 5.0 / 6.0);
+  EXPECT_DOUBLE_EQ(r.at_coverage(0.5).bad1, 0.0);  // the three most confident: all right
+  EXPECT_FLOAT_EQ(r.at_coverage(0.5).threshold, 0.7f);
+  EXPECT_DOUBLE_EQ(r.at_coverage(4.0 / 6.0).bad1, 0.25);
+  EXPECT_TRUE(std::isnan(r.at_coverage(1.0).bad1));  // more than was measured
+  const SparsificationPoint t = r.at_threshold(0.15f);
+  EXPECT_DOUBLE_EQ(t.coverage, 4.0 / 6.0);
+  EXPECT_DOUBLE_EQ(t.bad1, 0.25);
+  EXPECT_DOUBLE_EQ(r.at_threshold(0.95f).coverage, 0.0);
+}
+
+TEST(ScoreDisparity, WithAMaskCountsMaskedPixelsAsMissing) {
+  const cv::Mat gt = (cv::Mat_<float>(1, 4) << 5, 5, 5, 5);
+  const cv::Mat est = (cv::Mat_<float>(1, 4) << 5, 9, 5, 5);
+  const cv::Mat mask = (cv::Mat_<uint8_t>(1, 4) << 255, 0, 255, 0);
+  const DisparityScore s = score_disparity(est, mask, gt);
+  EXPECT_DOUBLE_EQ(s.coverage, 0.5);
+  EXPECT_DOUBLE_EQ(s.bad1_measured, 0.0);
+}
+
 }  // namespace
 }  // namespace headloc

@@ -69,11 +69,16 @@ TEST_P(SadAgreesWithReference, Exactly) {
   o.threads = 2;
   DisparityEngine engine(o);
   const Crop& c = cones_crop();
-  const cv::Mat measured = engine.compute(c.left, c.right).measured.clone();
+  const DisparityResult& result = engine.compute(c.left, c.right);
+  const cv::Mat measured = result.measured.clone();
   cv::Mat interest;
   if (threshold > 0) interest_mask(c.left, {o.interest_k, threshold, block}, interest);
-  const cv::Mat reference = reference_sad_disparity(c.left, c.right, interest, o);
-  EXPECT_EQ(count_differences(measured, reference), 0);
+  const ReferenceSad reference = reference_sad(c.left, c.right, interest, o);
+  EXPECT_EQ(count_differences(measured, reference.disparity), 0);
+  // The cost maps behind the confidence, at every pixel with a window, exactly.
+  EXPECT_EQ(cv::countNonZero(result.best_cost != reference.best_cost), 0);
+  EXPECT_EQ(cv::countNonZero(result.second_cost != reference.second_cost), 0);
+  EXPECT_GT(cv::countNonZero(reference.second_cost), static_cast<int>(measured.total() / 2));
   // The test is only meaningful if a good share of pixels was measured.
   EXPECT_GT(cv::countNonZero(measured == measured), measured.total() / 4);
 }
@@ -89,6 +94,19 @@ INSTANTIATE_TEST_SUITE_P(Variants, SadAgreesWithReference,
                                            Params{"generic", 7, 20, true, 0.1f, 3.0f},
                                            Params{"avx2", 7, 20, true, 0.0f, 3.0f},
                                            Params{"avx2", 13, 7, true, 0.0f, 0.0f}));
+
+TEST(Confidence, IsTheCostMarginOfMeasuredPixels) {
+  const cv::Mat best = (cv::Mat_<uint16_t>(1, 5) << 100, 100, 0, 50, 10);
+  const cv::Mat second = (cv::Mat_<uint16_t>(1, 5) << 199, 100, 9, kNoSecondCost, 10);
+  const cv::Mat valid = (cv::Mat_<uint8_t>(1, 5) << 255, 255, 255, 255, 0);
+  cv::Mat confidence;
+  confidence_from_costs(best, second, valid, confidence);
+  EXPECT_FLOAT_EQ(confidence.at<float>(0, 0), 99.0f / 200.0f);
+  EXPECT_FLOAT_EQ(confidence.at<float>(0, 1), 0.0f);  // a tie: no margin
+  EXPECT_FLOAT_EQ(confidence.at<float>(0, 2), 0.9f);  // 9 / 10
+  EXPECT_FLOAT_EQ(confidence.at<float>(0, 3), 0.0f);  // no rival disparity searched
+  EXPECT_FLOAT_EQ(confidence.at<float>(0, 4), 0.0f);  // not measured
+}
 
 TEST(SadMatcher, RecoversAKnownShiftOfARealImage) {
   // The right image is the left shifted by 7 px: every measured pixel away from the left border
