@@ -2,7 +2,7 @@ headloc_add_library(stereo
   SOURCES src/rectifier.cc src/disparity.cc src/interest.cc src/interpolation.cc
           src/sad_reference.cc src/sad_scratch.cc src/sad_kernel_generic.cc
           src/sad_kernel_avx2.cc src/triangulation.cc
-          src/disparity_image.cc src/evaluation.cc
+          src/disparity_image.cc src/evaluation.cc src/speckle.cc
   DEPS headloc::core opencv_calib3d Eigen3::Eigen
   PRIVATE_DEPS Threads::Threads)
 # Two variants of the SAD kernel, chosen at run time (sad_scratch.cc: select_sad_band).

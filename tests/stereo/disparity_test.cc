@@ -12,6 +12,7 @@
 #include "headloc/stereo/disparity.h"
 #include "headloc/stereo/evaluation.h"
 #include "headloc/stereo/interpolation.h"
+#include "headloc/stereo/speckle.h"
 
 namespace headloc {
 namespace {
@@ -262,6 +263,45 @@ TEST(DisparityEngine, SteadyStateAllocatesNoImageMemory) {
   cv::Mat::setDefaultAllocator(standard);
   EXPECT_EQ(during_compute, 0);
   EXPECT_EQ(counting.count, 1);
+}
+
+}  // namespace
+}  // namespace headloc
+
+namespace headloc {
+namespace {
+
+// The run-based speckle filter against OpenCV's filterSpeckles on real measured maps, over sizes
+// and ranges: the same pixels survive.
+TEST(SpeckleFilter, AgreesWithOpenCVsFilterSpecklesExactly) {
+  for (const char* scene : {"cones", "wood2"}) {
+    const StereoScene* found = nullptr;
+    const std::vector<StereoScene> scenes = read_scene_list(kData);
+    for (const StereoScene& s : scenes)
+      if (s.name == scene) found = &s;
+    ASSERT_NE(found, nullptr);
+    DisparityOptions o;
+    o.max_disparity = found->max_disparity;
+    o.speckle_size = 0;
+    DisparityEngine engine(o);
+    const cv::Mat raw = engine
+                            .compute(load_image(found->left, ImageMode::kGray),
+                                     load_image(found->right, ImageMode::kGray))
+                            .measured.clone();
+    SpeckleFilter filter;
+    for (const int size : {1, 50, 400})
+      for (const float range : {0.5f, 1.0f, 2.0f}) {
+        cv::Mat ours = raw.clone(), reference = raw.clone();
+        filter.apply(ours, size, range);
+        reference_filter_speckles(reference, size, range);
+        const int removed = cv::countNonZero(raw != reference);
+        EXPECT_EQ(cv::countNonZero(ours != reference), 0)
+            << scene << " size " << size << " range " << range;
+        if (size >= 50) {
+          EXPECT_GT(removed, 100) << "the case must remove something";
+        }
+      }
+  }
 }
 
 }  // namespace

@@ -143,8 +143,10 @@ namespace {
 // The per-frame interest operator (integer sums) against the plain float version.
 TEST(InterestOperator, AgreesWithThePlainVersion) {
   const cv::Mat gray = load_image(kData + "tsukuba/im3.png", ImageMode::kGray);
-  for (const InterestOptions o : {InterestOptions{1, 1.0f, 9}, InterestOptions{1, 3.5f, 5},
-                                  InterestOptions{3, 2.0f, 9}, InterestOptions{9, 1.0f, 3}}) {
+  for (const InterestOptions o :
+       {InterestOptions{1, 1.0f, 9}, InterestOptions{1, 3.5f, 5}, InterestOptions{1, 0.5f, 9},
+        InterestOptions{1, 2.0f, 15}, InterestOptions{1, 6.0f, 3}, InterestOptions{1, 2.5f, 1},
+        InterestOptions{3, 2.0f, 9}, InterestOptions{9, 1.0f, 3}}) {
     cv::Mat plain, fast;
     interest_mask(gray, o, plain);
     InterestOperator op(o);
@@ -153,6 +155,21 @@ TEST(InterestOperator, AgreesWithThePlainVersion) {
     EXPECT_GT(rejected, 100) << "k " << o.k << " t " << o.threshold;
     EXPECT_EQ(cv::countNonZero(plain != fast), 0) << "k " << o.k << " t " << o.threshold;
   }
+}
+
+// Images shorter and narrower than the window: every border rule at once.
+TEST(InterestOperator, AgreesOnImagesSmallerThanTheWindow) {
+  const cv::Mat gray = load_image(kData + "tsukuba/im3.png", ImageMode::kGray);
+  for (const cv::Size size : {cv::Size(20, 6), cv::Size(7, 30), cv::Size(3, 3), cv::Size(40, 12)})
+    for (const float t : {0.5f, 2.0f, 8.0f}) {
+      const cv::Mat crop = gray(cv::Rect(cv::Point(150, 120), size)).clone();
+      const InterestOptions o{1, t, 9};
+      cv::Mat plain, fast;
+      interest_mask(crop, o, plain);
+      InterestOperator op(o);
+      op.compute(crop, fast);
+      EXPECT_EQ(cv::countNonZero(plain != fast), 0) << size << " t " << t;
+    }
 }
 
 // Wider than 128 disparities: the kernel's general (non-specialised) path.

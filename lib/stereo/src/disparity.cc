@@ -15,6 +15,7 @@
 #include "headloc/core/timer.h"
 #include "headloc/stereo/interest.h"
 #include "headloc/stereo/interpolation.h"
+#include "headloc/stereo/speckle.h"
 #include "sad_kernel.h"
 
 namespace headloc {
@@ -106,7 +107,7 @@ void DisparityOptions::validate() const {
 struct DisparityEngine::Buffers {
   cv::Mat left_gray, right_gray, interest, left_filtered, right_filtered;
   std::optional<InterestOperator> interest_operator;
-  cv::Mat fixed_point, speckle_buffer;
+  SpeckleFilter speckle;
   std::vector<detail::SadScratch> scratch;
   detail::SadBandFn band = nullptr;
   DisparityResult result;
@@ -200,26 +201,7 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   res.timing.cost_ms = watch.elapsed_ms();
 
   watch.restart();
-  if (o.speckle_size > 0) {
-    // OpenCV's speckle filter works on 1/16 px fixed point; -16 marks invalid pixels.
-    constexpr int16_t kInvalidFixed = -16;
-    b.fixed_point.create(res.measured.size(), CV_16SC1);
-    for (int y = 0; y < res.measured.rows; ++y) {
-      const float* d = res.measured.ptr<float>(y);
-      int16_t* f = b.fixed_point.ptr<int16_t>(y);
-      for (int x = 0; x < res.measured.cols; ++x)
-        f[x] = d[x] == kInvalidDisparity ? kInvalidFixed
-                                         : static_cast<int16_t>(std::lround(d[x] * 16.0f));
-    }
-    cv::filterSpeckles(b.fixed_point, kInvalidFixed, o.speckle_size,
-                       static_cast<double>(o.speckle_range) * 16.0, b.speckle_buffer);
-    for (int y = 0; y < res.measured.rows; ++y) {
-      float* d = res.measured.ptr<float>(y);
-      const int16_t* f = b.fixed_point.ptr<int16_t>(y);
-      for (int x = 0; x < res.measured.cols; ++x)
-        if (f[x] == kInvalidFixed) d[x] = kInvalidDisparity;
-    }
-  }
+  if (o.speckle_size > 0) b.speckle.apply(res.measured, o.speckle_size, o.speckle_range);
   cv::compare(res.measured, static_cast<double>(kInvalidDisparity), res.valid, cv::CMP_NE);
   res.measured_coverage =
       static_cast<double>(cv::countNonZero(res.valid)) / static_cast<double>(res.valid.total());

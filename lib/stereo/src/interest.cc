@@ -1,6 +1,7 @@
 #include "headloc/stereo/interest.h"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 #include <string>
 
@@ -77,6 +78,79 @@ InterestOperator::InterestOperator(const InterestOptions& options) : options_(op
   options_.validate();
 }
 
+// k = 1 in one pass over the rows: for each direction the row of |I * W_j| (0 where a tap leaves
+// the image) is summed along x on a border-replicated copy, kept in a ring of the last B + 1 rows,
+// and summed along y as a running column sum (add the entering row, subtract the leaving one; exact
+// in 16-bit modular arithmetic since a window sum is at most 225 * 255). The same sums as the
+// absdiff + boxFilter(BORDER_REPLICATE) formulation, without four full-image passes.
+void InterestOperator::compute_k1(const cv::Mat& gray, cv::Mat& mask) {
+  const int w = gray.cols, h = gray.rows, b = options_.window, r = b / 2;
+  // Taps of W1..W4 for k = 1, as (dx0, dy0, dx1, dy1).
+  constexpr int kTaps[4][4] = {{-1, -1, 1, 1}, {0, -1, 0, 1}, {1, -1, -1, 1}, {1, 0, -1, 0}};
+  const int ring = b + 1;
+  hsum_.create(4 * ring, w, CV_16UC1);
+  colsum_.create(4, w, CV_16UC1);
+  colsum_.setTo(0);
+  padded_.resize(static_cast<size_t>(w + 2 * r));
+  const double limit = static_cast<double>(options_.threshold) * b * b;
+  const int keep_above = limit >= 65535 ? 65535 : static_cast<int>(std::floor(limit));
+  const auto clamp_row = [&](int y) { return std::clamp(y, 0, h - 1); };
+  // Row y of the horizontal sums of direction j into the ring.
+  const auto horizontal = [&](int j, int y) {
+    const int* t = kTaps[j];
+    const bool row_inside = y + std::min(t[1], t[3]) >= 0 && y + std::max(t[1], t[3]) < h;
+    const int x0 = std::max(0, -std::min(t[0], t[2])), x1 = std::min(w, w - std::max(t[0], t[2]));
+    uint8_t* p = padded_.data() + r;
+    std::fill(p, p + w, uint8_t{0});
+    if (row_inside) {
+      const uint8_t* a = gray.ptr<uint8_t>(y + t[1]) + t[0];
+      const uint8_t* c = gray.ptr<uint8_t>(y + t[3]) + t[2];
+      for (int x = x0; x < x1; ++x)
+        p[x] = static_cast<uint8_t>(a[x] > c[x] ? a[x] - c[x] : c[x] - a[x]);
+    }
+    std::fill(padded_.data(), p, p[0]);
+    std::fill(p + w, p + w + r, p[w - 1]);
+    uint16_t* out = hsum_.ptr<uint16_t>(j * ring + y % ring);
+    const uint8_t* q = padded_.data();
+    for (int x = 0; x < w; ++x) out[x] = q[x];
+    for (int k = 1; k < b; ++k)
+      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(out[x] + q[x + k]);
+  };
+  // Prime with the window of row -1, rows -r-1 .. r-1 (clamped): row 0 then adds row r and
+  // subtracts row -r-1.
+  for (int j = 0; j < 4; ++j) {
+    for (int y = 0; y <= std::min(r, h - 1); ++y) horizontal(j, y);
+    uint16_t* c = colsum_.ptr<uint16_t>(j);
+    for (int dy = -r - 1; dy < r; ++dy) {
+      const uint16_t* row = hsum_.ptr<uint16_t>(j * ring + clamp_row(dy) % ring);
+      for (int x = 0; x < w; ++x) c[x] = static_cast<uint16_t>(c[x] + row[x]);
+    }
+  }
+  mask.create(gray.size(), CV_8UC1);
+  for (int y = 0; y < h; ++y) {
+    uint8_t* m = mask.ptr<uint8_t>(y);
+    const int enter = clamp_row(y + r), leave = clamp_row(y - r - 1);
+    for (int j = 0; j < 4; ++j) {
+      if (y + r < h && y + r > r) horizontal(j, enter);
+      uint16_t* c = colsum_.ptr<uint16_t>(j);
+      const uint16_t* in = hsum_.ptr<uint16_t>(j * ring + enter % ring);
+      const uint16_t* out = hsum_.ptr<uint16_t>(j * ring + leave % ring);
+      for (int x = 0; x < w; ++x) c[x] = static_cast<uint16_t>(c[x] + in[x] - out[x]);
+    }
+    const uint16_t *c0 = colsum_.ptr<uint16_t>(0), *c1 = colsum_.ptr<uint16_t>(1),
+                   *c2 = colsum_.ptr<uint16_t>(2), *c3 = colsum_.ptr<uint16_t>(3);
+    const bool rows_inside = y >= 1 && y < h - 1;  // W1..W3 have taps at y - 1 and y + 1
+    for (int x = 0; x < w; ++x) {
+      const bool cols_inside = x >= 1 && x < w - 1;  // W1, W3, W4 have taps at x - 1 and x + 1
+      const int s1 = rows_inside && cols_inside ? c0[x] : 65535;
+      const int s2 = rows_inside ? c1[x] : 65535;
+      const int s3 = rows_inside && cols_inside ? c2[x] : 65535;
+      const int s4 = cols_inside ? c3[x] : 65535;
+      m[x] = std::min({s1, s2, s3, s4}) > keep_above ? 255 : 0;
+    }
+  }
+}
+
 // |I * W_j| of eq. 7 is a difference of two block sums; summed over the B x B window in int32 it is
 // exact, and "mean > t" becomes "sum > t B^2 k^2". Border handling as in interest_response: a
 // direction whose taps leave the image does not count (its sum is set to the maximum), and the
@@ -89,6 +163,7 @@ void InterestOperator::compute(const cv::Mat& gray, cv::Mat& mask) {
     mask.setTo(255);
     return;
   }
+  if (o.k == 1 && o.window <= 15) return compute_k1(gray, mask);
   const int w = gray.cols, h = gray.rows, k = o.k;
   // k = 1 (the default): the differences are 8-bit and a window sum of them fits 16 bits for
   // B <= 15, so every step runs on OpenCV's 8/16-bit vector code. Larger k: 32-bit.

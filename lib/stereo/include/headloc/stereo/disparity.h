@@ -34,7 +34,7 @@ struct DisparityOptions {
   int interest_k = 1;               // k of eq. 7 (block side of the W_j masks); 1, 3, 9 or 27
   float interest_threshold = 0.5f;  // t of eq. 7, grey levels; a pixel is kept if min_j|I*W_j|/k^2
                                     // > t averaged over the SAD window; 0 disables the operator
-  bool left_right_check = true;       // refinement (b)
+  bool left_right_check = true;     // refinement (b)
   float left_right_tolerance = 1.0f;  // pixels; |d_left(x) - d_right(x - d)| above this is dropped
   float uniqueness = 0.0f;  // reject when second-best cost (|d - d_best| > 1) < (1+u) * best; 0..1
   int speckle_size = 50;    // connected measured regions (neighbours within speckle_range)

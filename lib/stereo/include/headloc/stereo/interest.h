@@ -11,6 +11,9 @@
 // and keep p when interest(p) > t. Pixels whose masks leave the image are kept (no evidence).
 #pragma once
 
+#include <cstdint>
+#include <vector>
+
 #include <opencv2/core.hpp>
 
 namespace headloc {
@@ -37,8 +40,11 @@ class InterestOperator {
   void compute(const cv::Mat& gray, cv::Mat& mask);
 
  private:
+  void compute_k1(const cv::Mat& gray, cv::Mat& mask);
   InterestOptions options_;
   cv::Mat block_, diff_, sum_, min_sum_;
+  cv::Mat hsum_, colsum_;        // k = 1: ring of horizontal window sums, running column sums
+  std::vector<uint8_t> padded_;  // k = 1: one border-replicated row of differences
 };
 
 }  // namespace headloc

@@ -1,0 +1,36 @@
+// The speckle filter of the disparity engine: measured regions that are too small are dropped as
+// mismatches. A region is a 4-connected set of finite pixels whose neighbours differ by at most
+// `range` px, compared as OpenCV's filterSpeckles compares them, on 1/16 px fixed point
+// (round(16 d)); regions of at most max_size pixels become +inf.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+namespace headloc {
+
+// The reference: OpenCV's cv::filterSpeckles on the fixed-point copy. disparity: CV_32FC1, +inf
+// invalid, changed in place.
+void reference_filter_speckles(cv::Mat& disparity, int max_size, float range);
+
+// The per-frame version: one pass over the pixels labels horizontal runs and joins vertically
+// touching runs with a union-find, a second pass over the runs clears the small regions. Keeps its
+// buffers between calls. Agrees exactly with reference_filter_speckles (tests).
+class SpeckleFilter {
+ public:
+  void apply(cv::Mat& disparity, int max_size, float range);
+
+ private:
+  struct Run {
+    int y, x_begin, x_end;  // [x_begin, x_end)
+  };
+  int find(int i);
+  std::vector<Run> runs_;
+  std::vector<int> parent_, size_;
+  std::vector<int> run_above_, run_here_;  // per column: the run of the pixel, -1 if invalid
+  std::vector<int16_t> fixed_above_, fixed_here_;
+};
+
+}  // namespace headloc

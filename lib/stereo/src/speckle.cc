@@ -1,0 +1,107 @@
+#include "headloc/stereo/speckle.h"
+
+#include <cmath>
+#include <cstdlib>
+#include <utility>
+
+#include <opencv2/calib3d.hpp>
+
+#include "headloc/stereo/disparity.h"
+
+namespace headloc {
+namespace {
+
+// OpenCV's speckle filter works on 1/16 px fixed point; -16 marks invalid pixels.
+constexpr int16_t kInvalidFixed = -16;
+
+inline int16_t to_fixed(float d) {
+  return d == kInvalidDisparity ? kInvalidFixed : static_cast<int16_t>(std::lround(d * 16.0f));
+}
+
+}  // namespace
+
+void reference_filter_speckles(cv::Mat& disparity, int max_size, float range) {
+  CV_Assert(disparity.type() == CV_32FC1);
+  cv::Mat fixed_point(disparity.size(), CV_16SC1);
+  for (int y = 0; y < disparity.rows; ++y)
+    for (int x = 0; x < disparity.cols; ++x)
+      fixed_point.at<int16_t>(y, x) = to_fixed(disparity.at<float>(y, x));
+  cv::filterSpeckles(fixed_point, kInvalidFixed, max_size, static_cast<double>(range) * 16.0);
+  for (int y = 0; y < disparity.rows; ++y)
+    for (int x = 0; x < disparity.cols; ++x)
+      if (fixed_point.at<int16_t>(y, x) == kInvalidFixed)
+        disparity.at<float>(y, x) = kInvalidDisparity;
+}
+
+int SpeckleFilter::find(int i) {
+  while (parent_[static_cast<size_t>(i)] != i) {
+    const int up = parent_[static_cast<size_t>(parent_[static_cast<size_t>(i)])];
+    parent_[static_cast<size_t>(i)] = up;  // path halving
+    i = up;
+  }
+  return i;
+}
+
+void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
+  CV_Assert(disparity.type() == CV_32FC1);
+  const int w = disparity.cols, h = disparity.rows;
+  // OpenCV compares |a - b| <= maxDiff on the fixed-point values with maxDiff = range * 16
+  // truncated to an integer.
+  const int max_diff = static_cast<int>(static_cast<double>(range) * 16.0);
+  runs_.clear();
+  parent_.clear();
+  size_.clear();
+  run_above_.assign(static_cast<size_t>(w), -1);
+  run_here_.assign(static_cast<size_t>(w), -1);
+  fixed_above_.assign(static_cast<size_t>(w), kInvalidFixed);
+  fixed_here_.assign(static_cast<size_t>(w), kInvalidFixed);
+  for (int y = 0; y < h; ++y) {
+    const float* d = disparity.ptr<float>(y);
+    for (int x = 0; x < w; ++x) fixed_here_[static_cast<size_t>(x)] = to_fixed(d[x]);
+    // Horizontal runs of connected valid pixels.
+    int x = 0;
+    while (x < w) {
+      if (fixed_here_[static_cast<size_t>(x)] == kInvalidFixed) {
+        run_here_[static_cast<size_t>(x++)] = -1;
+        continue;
+      }
+      const int id = static_cast<int>(runs_.size());
+      const int begin = x;
+      run_here_[static_cast<size_t>(x++)] = id;
+      while (x < w && fixed_here_[static_cast<size_t>(x)] != kInvalidFixed &&
+             std::abs(fixed_here_[static_cast<size_t>(x)] -
+                      fixed_here_[static_cast<size_t>(x - 1)]) <= max_diff)
+        run_here_[static_cast<size_t>(x++)] = id;
+      runs_.push_back({y, begin, x});
+      parent_.push_back(id);
+      size_.push_back(x - begin);
+    }
+    // Vertical links to the row above; consecutive pixels of the same pair of runs join once.
+    int last_here = -1, last_above = -1;
+    for (int c = 0; c < w; ++c) {
+      const int a = run_above_[static_cast<size_t>(c)], b = run_here_[static_cast<size_t>(c)];
+      if (a < 0 || b < 0 ||
+          std::abs(fixed_here_[static_cast<size_t>(c)] - fixed_above_[static_cast<size_t>(c)]) >
+              max_diff)
+        continue;
+      if (a == last_above && b == last_here) continue;
+      last_above = a, last_here = b;
+      const int ra = find(a), rb = find(b);
+      if (ra == rb) continue;
+      const auto [big, small] = size_[static_cast<size_t>(ra)] >= size_[static_cast<size_t>(rb)]
+                                    ? std::pair(ra, rb)
+                                    : std::pair(rb, ra);
+      parent_[static_cast<size_t>(small)] = big;
+      size_[static_cast<size_t>(big)] += size_[static_cast<size_t>(small)];
+    }
+    std::swap(run_above_, run_here_);
+    std::swap(fixed_above_, fixed_here_);
+  }
+  for (size_t i = 0; i < runs_.size(); ++i) {
+    if (size_[static_cast<size_t>(find(static_cast<int>(i)))] > max_size) continue;
+    float* d = disparity.ptr<float>(runs_[i].y);
+    for (int x = runs_[i].x_begin; x < runs_[i].x_end; ++x) d[x] = kInvalidDisparity;
+  }
+}
+
+}  // namespace headloc
