@@ -70,15 +70,17 @@ void confidence_from_costs(const cv::Mat& best_cost, const cv::Mat& second_cost,
             best_cost.size() == valid.size());
   confidence.create(best_cost.size(), CV_32FC1);
   for (int y = 0; y < best_cost.rows; ++y) {
-    const uint16_t* c1 = best_cost.ptr<uint16_t>(y);
-    const uint16_t* c2 = second_cost.ptr<uint16_t>(y);
-    const uint8_t* v = valid.ptr<uint8_t>(y);
-    float* out = confidence.ptr<float>(y);
+    const uint16_t* __restrict c1 = best_cost.ptr<uint16_t>(y);
+    const uint16_t* __restrict c2 = second_cost.ptr<uint16_t>(y);
+    const uint8_t* __restrict v = valid.ptr<uint8_t>(y);
+    float* __restrict out = confidence.ptr<float>(y);
+    // Two plain passes that vectorise: the margin everywhere, then 0 where there is none.
     for (int x = 0; x < best_cost.cols; ++x) {
-      const float a = c1[x], b = c2[x];
-      const bool known = v[x] != 0 && c2[x] != kNoSecondCost;
-      out[x] = known ? (b - a) / (b + 1.0f) : 0.0f;
+      const float a = static_cast<float>(c1[x]), b = static_cast<float>(c2[x]);
+      out[x] = (b - a) / (b + 1.0f);
     }
+    for (int x = 0; x < best_cost.cols; ++x)
+      out[x] = v[x] != 0 && c2[x] != kNoSecondCost ? out[x] : 0.0f;
   }
 }
 

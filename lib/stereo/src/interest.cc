@@ -74,6 +74,65 @@ void interest_mask(const cv::Mat& gray, const InterestOptions& o, cv::Mat& mask)
   cv::compare(response, static_cast<double>(o.threshold), mask, cv::CMP_GT);
 }
 
+namespace {
+
+// out[x] = sum_{k < b} q[x + k] (q holds w + b - 1 values). By doubling: run[x] holds the sum of
+// `len` values from x, len = 1, 2, 4, ...; the set bits of b are added to out from the left. About
+// 2 log2(b) passes instead of b. tmp: w + b values of scratch.
+void box_row(const uint8_t* __restrict q, int w, int b, uint16_t* __restrict out,
+             uint16_t* __restrict run) {
+  const int n = w + b - 1;
+  for (int x = 0; x < n; ++x) run[x] = q[x];
+  for (int x = 0; x < w; ++x) out[x] = 0;
+  int len = 1, offset = 0;  // out[x] sums q[x .. x + offset)
+  while (true) {
+    if (b & len) {
+      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(out[x] + run[x + offset]);
+      offset += len;
+    }
+    if (2 * len > b) break;
+    // run[x] = run[x] + run[x + len]: sums of 2 len values, valid for x + 2 len <= n.
+    for (int x = 0; x + 2 * len <= n; ++x) run[x] = static_cast<uint16_t>(run[x] + run[x + len]);
+    len *= 2;
+  }
+}
+
+void absdiff_row(const uint8_t* __restrict a, const uint8_t* __restrict c, int x0, int x1,
+                 uint8_t* __restrict p) {
+  for (int x = x0; x < x1; ++x) {
+    const uint8_t u = a[x], v = c[x];
+    p[x] = static_cast<uint8_t>(std::max(u, v) - std::min(u, v));
+  }
+}
+
+void slide(uint16_t* __restrict c, const uint16_t* __restrict in, const uint16_t* __restrict out,
+           int w) {
+  for (int x = 0; x < w; ++x) c[x] = static_cast<uint16_t>(c[x] + in[x] - out[x]);
+}
+
+}  // namespace
+
+// Row y of the keep-mask from the four column sums. A direction whose taps leave the image does
+// not count: W1..W3 need rows y - 1 and y + 1, W1, W3 and W4 columns x - 1 and x + 1.
+void InterestOperator::min_row(int y, int keep_above, uint8_t* __restrict m) const {
+  const int w = colsum_.cols, h = rows_;
+  const uint16_t* __restrict c0 = colsum_.ptr<uint16_t>(0);
+  const uint16_t* __restrict c1 = colsum_.ptr<uint16_t>(1);
+  const uint16_t* __restrict c2 = colsum_.ptr<uint16_t>(2);
+  const uint16_t* __restrict c3 = colsum_.ptr<uint16_t>(3);
+  const int keep = keep_above;
+  if (y >= 1 && y < h - 1) {
+    for (int x = 1; x < w - 1; ++x) {
+      const uint16_t s = std::min(std::min(c0[x], c1[x]), std::min(c2[x], c3[x]));
+      m[x] = static_cast<int>(s) > keep ? 255 : 0;
+    }
+    for (const int x : {0, w - 1}) m[x] = static_cast<int>(c1[x]) > keep ? 255 : 0;
+  } else {
+    for (int x = 1; x < w - 1; ++x) m[x] = static_cast<int>(c3[x]) > keep ? 255 : 0;
+    for (const int x : {0, w - 1}) m[x] = 65535 > keep ? 255 : 0;
+  }
+}
+
 InterestOperator::InterestOperator(const InterestOptions& options) : options_(options) {
   options_.validate();
 }
@@ -85,6 +144,7 @@ InterestOperator::InterestOperator(const InterestOptions& options) : options_(op
 // absdiff + boxFilter(BORDER_REPLICATE) formulation, without four full-image passes.
 void InterestOperator::compute_k1(const cv::Mat& gray, cv::Mat& mask) {
   const int w = gray.cols, h = gray.rows, b = options_.window, r = b / 2;
+  rows_ = h;
   // Taps of W1..W4 for k = 1, as (dx0, dy0, dx1, dy1).
   constexpr int kTaps[4][4] = {{-1, -1, 1, 1}, {0, -1, 0, 1}, {1, -1, -1, 1}, {1, 0, -1, 0}};
   const int ring = b + 1;
@@ -92,6 +152,7 @@ void InterestOperator::compute_k1(const cv::Mat& gray, cv::Mat& mask) {
   colsum_.create(4, w, CV_16UC1);
   colsum_.setTo(0);
   padded_.resize(static_cast<size_t>(w + 2 * r));
+  run_.resize(static_cast<size_t>(w + b));
   const double limit = static_cast<double>(options_.threshold) * b * b;
   const int keep_above = limit >= 65535 ? 65535 : static_cast<int>(std::floor(limit));
   const auto clamp_row = [&](int y) { return std::clamp(y, 0, h - 1); };
@@ -102,19 +163,12 @@ void InterestOperator::compute_k1(const cv::Mat& gray, cv::Mat& mask) {
     const int x0 = std::max(0, -std::min(t[0], t[2])), x1 = std::min(w, w - std::max(t[0], t[2]));
     uint8_t* p = padded_.data() + r;
     std::fill(p, p + w, uint8_t{0});
-    if (row_inside) {
-      const uint8_t* a = gray.ptr<uint8_t>(y + t[1]) + t[0];
-      const uint8_t* c = gray.ptr<uint8_t>(y + t[3]) + t[2];
-      for (int x = x0; x < x1; ++x)
-        p[x] = static_cast<uint8_t>(a[x] > c[x] ? a[x] - c[x] : c[x] - a[x]);
-    }
+    if (row_inside)
+      absdiff_row(gray.ptr<uint8_t>(y + t[1]) + t[0], gray.ptr<uint8_t>(y + t[3]) + t[2], x0, x1,
+                  p);
     std::fill(padded_.data(), p, p[0]);
     std::fill(p + w, p + w + r, p[w - 1]);
-    uint16_t* out = hsum_.ptr<uint16_t>(j * ring + y % ring);
-    const uint8_t* q = padded_.data();
-    for (int x = 0; x < w; ++x) out[x] = q[x];
-    for (int k = 1; k < b; ++k)
-      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(out[x] + q[x + k]);
+    box_row(padded_.data(), w, b, hsum_.ptr<uint16_t>(j * ring + y % ring), run_.data());
   };
   // Prime with the window of row -1, rows -r-1 .. r-1 (clamped): row 0 then adds row r and
   // subtracts row -r-1.
@@ -135,19 +189,9 @@ void InterestOperator::compute_k1(const cv::Mat& gray, cv::Mat& mask) {
       uint16_t* c = colsum_.ptr<uint16_t>(j);
       const uint16_t* in = hsum_.ptr<uint16_t>(j * ring + enter % ring);
       const uint16_t* out = hsum_.ptr<uint16_t>(j * ring + leave % ring);
-      for (int x = 0; x < w; ++x) c[x] = static_cast<uint16_t>(c[x] + in[x] - out[x]);
+      slide(c, in, out, w);
     }
-    const uint16_t *c0 = colsum_.ptr<uint16_t>(0), *c1 = colsum_.ptr<uint16_t>(1),
-                   *c2 = colsum_.ptr<uint16_t>(2), *c3 = colsum_.ptr<uint16_t>(3);
-    const bool rows_inside = y >= 1 && y < h - 1;  // W1..W3 have taps at y - 1 and y + 1
-    for (int x = 0; x < w; ++x) {
-      const bool cols_inside = x >= 1 && x < w - 1;  // W1, W3, W4 have taps at x - 1 and x + 1
-      const int s1 = rows_inside && cols_inside ? c0[x] : 65535;
-      const int s2 = rows_inside ? c1[x] : 65535;
-      const int s3 = rows_inside && cols_inside ? c2[x] : 65535;
-      const int s4 = cols_inside ? c3[x] : 65535;
-      m[x] = std::min({s1, s2, s3, s4}) > keep_above ? 255 : 0;
-    }
+    min_row(y, keep_above, m);
   }
 }
 

@@ -18,6 +18,26 @@ inline int16_t to_fixed(float d) {
   return d == kInvalidDisparity ? kInvalidFixed : static_cast<int16_t>(std::lround(d * 16.0f));
 }
 
+// to_fixed for a row, without the library call: measured disparities are >= 0, so lround is
+// floor(v + 0.5), exact in double for every float v = 16 d.
+void to_fixed_row(const float* __restrict d, int n, int16_t* __restrict out) {
+  for (int x = 0; x < n; ++x) {
+    const double v = static_cast<double>(d[x] * 16.0f) + 0.5;
+    const int16_t q = static_cast<int16_t>(static_cast<int>(v));
+    out[x] = d[x] == kInvalidDisparity ? kInvalidFixed : q;
+  }
+}
+
+// link[x] = 1 where both rows are valid at x and differ by at most max_diff.
+void link_row(const int16_t* __restrict above, const int16_t* __restrict here, int n, int max_diff,
+              uint8_t* __restrict link) {
+  for (int x = 0; x < n; ++x) {
+    const int a = above[x], b = here[x];
+    const int diff = a > b ? a - b : b - a;
+    link[x] = a != kInvalidFixed && b != kInvalidFixed && diff <= max_diff ? 1 : 0;
+  }
+}
+
 }  // namespace
 
 void reference_filter_speckles(cv::Mat& disparity, int max_size, float range) {
@@ -55,9 +75,10 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
   run_here_.assign(static_cast<size_t>(w), -1);
   fixed_above_.assign(static_cast<size_t>(w), kInvalidFixed);
   fixed_here_.assign(static_cast<size_t>(w), kInvalidFixed);
+  link_.assign(static_cast<size_t>(w), 0);
   for (int y = 0; y < h; ++y) {
     const float* d = disparity.ptr<float>(y);
-    for (int x = 0; x < w; ++x) fixed_here_[static_cast<size_t>(x)] = to_fixed(d[x]);
+    to_fixed_row(d, w, fixed_here_.data());
     // Horizontal runs of connected valid pixels.
     int x = 0;
     while (x < w) {
@@ -76,14 +97,13 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
       parent_.push_back(id);
       size_.push_back(x - begin);
     }
-    // Vertical links to the row above; consecutive pixels of the same pair of runs join once.
+    // Vertical links to the row above (a plain pass that vectorises, then the union-find on the
+    // linked columns); consecutive pixels of the same pair of runs join once.
+    link_row(fixed_above_.data(), fixed_here_.data(), w, max_diff, link_.data());
     int last_here = -1, last_above = -1;
     for (int c = 0; c < w; ++c) {
+      if (!link_[static_cast<size_t>(c)]) continue;
       const int a = run_above_[static_cast<size_t>(c)], b = run_here_[static_cast<size_t>(c)];
-      if (a < 0 || b < 0 ||
-          std::abs(fixed_here_[static_cast<size_t>(c)] - fixed_above_[static_cast<size_t>(c)]) >
-              max_diff)
-        continue;
       if (a == last_above && b == last_here) continue;
       last_above = a, last_here = b;
       const int ra = find(a), rb = find(b);

@@ -41,10 +41,13 @@ class InterestOperator {
 
  private:
   void compute_k1(const cv::Mat& gray, cv::Mat& mask);
+  void min_row(int y, int keep_above, uint8_t* mask_row) const;
+  int rows_ = 0;
   InterestOptions options_;
   cv::Mat block_, diff_, sum_, min_sum_;
   cv::Mat hsum_, colsum_;        // k = 1: ring of horizontal window sums, running column sums
   std::vector<uint8_t> padded_;  // k = 1: one border-replicated row of differences
+  std::vector<uint16_t> run_;    // k = 1: scratch of the horizontal sums
 };
 
 }  // namespace headloc

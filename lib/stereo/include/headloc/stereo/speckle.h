@@ -31,6 +31,7 @@ class SpeckleFilter {
   std::vector<int> parent_, size_;
   std::vector<int> run_above_, run_here_;  // per column: the run of the pixel, -1 if invalid
   std::vector<int16_t> fixed_above_, fixed_here_;
+  std::vector<uint8_t> link_;  // per column: 1 where the pixel joins the one above
 };
 
 }  // namespace headloc
