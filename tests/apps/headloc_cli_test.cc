@@ -61,7 +61,8 @@ TEST_F(HeadlocCli, DisparityWritesEveryOutputAndScores) {
   const CommandResult r =
       run("disparity " + kPair + " --max-disparity 64 --block 9 --out " + path("d.pfm") +
           " --color " + path("d.png") + " --valid " + path("v.png") + " --measured " +
-          path("m.pfm") + " --gt " + kData + "cones/disp2.png --gt-scale 4 --repeat 3");
+          path("m.pfm") + " --confidence " + path("c.pfm") + " --confident " + path("k.png") +
+          " --gt " + kData + "cones/disp2.png --gt-scale 4 --repeat 3");
   ASSERT_EQ(r.status, 0) << r.output;
   EXPECT_NE(r.output.find("time per run (ms): min"), std::string::npos) << r.output;
   EXPECT_NE(r.output.find("dense:    bad1"), std::string::npos) << r.output;
@@ -75,6 +76,42 @@ TEST_F(HeadlocCli, DisparityWritesEveryOutputAndScores) {
   EXPECT_EQ(color.type(), CV_8UC3);
   // Invalid pixels are black in the picture of the measured map: none in the dense one.
   EXPECT_GT(cv::countNonZero(valid == 0), 0);
+  // The confident mask is the measured pixels whose confidence reaches the default threshold.
+  const cv::Mat confidence = read_pfm(path("c.pfm"));
+  const cv::Mat confident = load_image(path("k.png"), ImageMode::kGray);
+  EXPECT_EQ(cv::countNonZero((confidence != 0) & (valid == 0)), 0);
+  EXPECT_EQ(cv::countNonZero(confident != ((confidence >= kDefaultConfidenceThreshold) & valid)),
+            0);
+  EXPECT_GT(cv::countNonZero(confident), cv::countNonZero(valid) / 2);
+  EXPECT_LT(cv::countNonZero(confident), cv::countNonZero(valid));
+  EXPECT_NE(r.output.find("confident: bad1"), std::string::npos) << r.output;
+}
+
+// The sparsification report on a one-scene folder: tables, the chosen threshold and the plot.
+TEST_F(HeadlocCli, EvalDisparitySparsificationWritesTablesAndPlot) {
+  const fs::path data = path("mb");
+  fs::create_directories(data);
+  {
+    std::ifstream in(kData + "scenes.csv");
+    std::ofstream out(data / "scenes.csv");
+    std::string line;
+    std::getline(in, line);
+    out << line << "\n";
+    while (std::getline(in, line))
+      if (line.rfind("tsukuba,", 0) == 0) out << line << "\n";
+  }
+  fs::create_directory_symlink(fs::absolute(kData + "tsukuba"), data / "tsukuba");
+  const CommandResult r = run("eval-disparity --runs 1 --data " + data.string() +
+                              " --train tsukuba --plot " + path("s.png"));
+  ASSERT_EQ(r.status, 0) << r.output;
+  EXPECT_NE(r.output.find("confidence threshold chosen on tsukuba"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("| tsukuba | train | 91."), std::string::npos) << r.output;
+  const cv::Mat plot = load_image(path("s.png"));
+  EXPECT_EQ(plot.size(), cv::Size(3 * 420, 300 + 40));
+  const CommandResult bad =
+      run("eval-disparity --runs 1 --data " + data.string() + " --train nosuch --sparsification");
+  EXPECT_NE(bad.status, 0);
+  EXPECT_NE(bad.output.find("scene 'nosuch' is not in"), std::string::npos) << bad.output;
 }
 
 TEST_F(HeadlocCli, RawPairWithRigAndPointCloud) {

@@ -78,7 +78,7 @@ namespace {
 
 // out[x] = sum_{k < b} q[x + k] (q holds w + b - 1 values). By doubling: run[x] holds the sum of
 // `len` values from x, len = 1, 2, 4, ...; the set bits of b are added to out from the left. About
-// 2 log2(b) passes instead of b. tmp: w + b values of scratch.
+// 2 log2(b) passes instead of b. run: w + b values of scratch.
 void box_row(const uint8_t* __restrict q, int w, int b, uint16_t* __restrict out,
              uint16_t* __restrict run) {
   const int n = w + b - 1;
