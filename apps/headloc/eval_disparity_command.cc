@@ -172,7 +172,7 @@ void draw_plot(const std::vector<SceneEval>& scenes, float threshold, const std:
   cv::circle(img, {35, y - 4}, 5, cv::Scalar(200, 90, 0), cv::FILLED);
   cv::putText(
       img,
-      "headloc ranked by confidence (dot: confident mask at threshold " + fixed(threshold, 3) + ")",
+      "headloc ranked by confidence (dot: confident mask at threshold " + fixed(threshold, 4) + ")",
       {58, y}, cv::FONT_HERSHEY_PLAIN, 1.0, {0, 0, 0});
   cv::rectangle(img, {680, y - 9}, {690, y + 1}, cv::Scalar(40, 40, 220), cv::FILLED);
   cv::putText(img, "StereoBM", {698, y}, cv::FONT_HERSHEY_PLAIN, 1.0, {0, 0, 0});
