@@ -69,11 +69,16 @@ TEST_P(SadAgreesWithReference, Exactly) {
   o.threads = 2;
   DisparityEngine engine(o);
   const Crop& c = cones_crop();
-  const cv::Mat measured = engine.compute(c.left, c.right).measured.clone();
+  const DisparityResult& result = engine.compute(c.left, c.right);
+  const cv::Mat measured = result.measured.clone();
   cv::Mat interest;
   if (threshold > 0) interest_mask(c.left, {o.interest_k, threshold, block}, interest);
-  const cv::Mat reference = reference_sad_disparity(c.left, c.right, interest, o);
-  EXPECT_EQ(count_differences(measured, reference), 0);
+  const ReferenceSad reference = reference_sad(c.left, c.right, interest, o);
+  EXPECT_EQ(count_differences(measured, reference.disparity), 0);
+  // The cost maps behind the confidence, at every pixel with a window, exactly.
+  EXPECT_EQ(cv::countNonZero(result.best_cost != reference.best_cost), 0);
+  EXPECT_EQ(cv::countNonZero(result.second_cost != reference.second_cost), 0);
+  EXPECT_GT(cv::countNonZero(reference.second_cost), static_cast<int>(measured.total() / 2));
   // The test is only meaningful if a good share of pixels was measured.
   EXPECT_GT(cv::countNonZero(measured == measured), measured.total() / 4);
 }
@@ -89,6 +94,19 @@ INSTANTIATE_TEST_SUITE_P(Variants, SadAgreesWithReference,
                                            Params{"generic", 7, 20, true, 0.1f, 3.0f},
                                            Params{"avx2", 7, 20, true, 0.0f, 3.0f},
                                            Params{"avx2", 13, 7, true, 0.0f, 0.0f}));
+
+TEST(Confidence, IsTheCostMarginOfMeasuredPixels) {
+  const cv::Mat best = (cv::Mat_<uint16_t>(1, 5) << 100, 100, 0, 50, 10);
+  const cv::Mat second = (cv::Mat_<uint16_t>(1, 5) << 199, 100, 9, kNoSecondCost, 10);
+  const cv::Mat valid = (cv::Mat_<uint8_t>(1, 5) << 255, 255, 255, 255, 0);
+  cv::Mat confidence;
+  confidence_from_costs(best, second, valid, confidence);
+  EXPECT_FLOAT_EQ(confidence.at<float>(0, 0), 99.0f / 200.0f);
+  EXPECT_FLOAT_EQ(confidence.at<float>(0, 1), 0.0f);  // a tie: no margin
+  EXPECT_FLOAT_EQ(confidence.at<float>(0, 2), 0.9f);  // 9 / 10
+  EXPECT_FLOAT_EQ(confidence.at<float>(0, 3), 0.0f);  // no rival disparity searched
+  EXPECT_FLOAT_EQ(confidence.at<float>(0, 4), 0.0f);  // not measured
+}
 
 TEST(SadMatcher, RecoversAKnownShiftOfARealImage) {
   // The right image is the left shifted by 7 px: every measured pixel away from the left border
@@ -125,8 +143,10 @@ namespace {
 // The per-frame interest operator (integer sums) against the plain float version.
 TEST(InterestOperator, AgreesWithThePlainVersion) {
   const cv::Mat gray = load_image(kData + "tsukuba/im3.png", ImageMode::kGray);
-  for (const InterestOptions o : {InterestOptions{1, 1.0f, 9}, InterestOptions{1, 3.5f, 5},
-                                  InterestOptions{3, 2.0f, 9}, InterestOptions{9, 1.0f, 3}}) {
+  for (const InterestOptions o :
+       {InterestOptions{1, 1.0f, 9}, InterestOptions{1, 3.5f, 5}, InterestOptions{1, 0.5f, 9},
+        InterestOptions{1, 2.0f, 15}, InterestOptions{1, 6.0f, 3}, InterestOptions{1, 2.5f, 1},
+        InterestOptions{3, 2.0f, 9}, InterestOptions{9, 1.0f, 3}}) {
     cv::Mat plain, fast;
     interest_mask(gray, o, plain);
     InterestOperator op(o);
@@ -135,6 +155,21 @@ TEST(InterestOperator, AgreesWithThePlainVersion) {
     EXPECT_GT(rejected, 100) << "k " << o.k << " t " << o.threshold;
     EXPECT_EQ(cv::countNonZero(plain != fast), 0) << "k " << o.k << " t " << o.threshold;
   }
+}
+
+// Images shorter and narrower than the window: every border rule at once.
+TEST(InterestOperator, AgreesOnImagesSmallerThanTheWindow) {
+  const cv::Mat gray = load_image(kData + "tsukuba/im3.png", ImageMode::kGray);
+  for (const cv::Size size : {cv::Size(20, 6), cv::Size(7, 30), cv::Size(3, 3), cv::Size(40, 12)})
+    for (const float t : {0.5f, 2.0f, 8.0f}) {
+      const cv::Mat crop = gray(cv::Rect(cv::Point(150, 120), size)).clone();
+      const InterestOptions o{1, t, 9};
+      cv::Mat plain, fast;
+      interest_mask(crop, o, plain);
+      InterestOperator op(o);
+      op.compute(crop, fast);
+      EXPECT_EQ(cv::countNonZero(plain != fast), 0) << size << " t " << t;
+    }
 }
 
 // Wider than 128 disparities: the kernel's general (non-specialised) path.

@@ -1,6 +1,7 @@
 #include "headloc/stereo/interest.h"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 #include <string>
 
@@ -73,8 +74,125 @@ void interest_mask(const cv::Mat& gray, const InterestOptions& o, cv::Mat& mask)
   cv::compare(response, static_cast<double>(o.threshold), mask, cv::CMP_GT);
 }
 
+namespace {
+
+// out[x] = sum_{k < b} q[x + k] (q holds w + b - 1 values). By doubling: run[x] holds the sum of
+// `len` values from x, len = 1, 2, 4, ...; the set bits of b are added to out from the left. About
+// 2 log2(b) passes instead of b. run: w + b values of scratch.
+void box_row(const uint8_t* __restrict q, int w, int b, uint16_t* __restrict out,
+             uint16_t* __restrict run) {
+  const int n = w + b - 1;
+  for (int x = 0; x < n; ++x) run[x] = q[x];
+  for (int x = 0; x < w; ++x) out[x] = 0;
+  int len = 1, offset = 0;  // out[x] sums q[x .. x + offset)
+  while (true) {
+    if (b & len) {
+      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(out[x] + run[x + offset]);
+      offset += len;
+    }
+    if (2 * len > b) break;
+    // run[x] = run[x] + run[x + len]: sums of 2 len values, valid for x + 2 len <= n.
+    for (int x = 0; x + 2 * len <= n; ++x) run[x] = static_cast<uint16_t>(run[x] + run[x + len]);
+    len *= 2;
+  }
+}
+
+void absdiff_row(const uint8_t* __restrict a, const uint8_t* __restrict c, int x0, int x1,
+                 uint8_t* __restrict p) {
+  for (int x = x0; x < x1; ++x) {
+    const uint8_t u = a[x], v = c[x];
+    p[x] = static_cast<uint8_t>(std::max(u, v) - std::min(u, v));
+  }
+}
+
+void slide(uint16_t* __restrict c, const uint16_t* __restrict in, const uint16_t* __restrict out,
+           int w) {
+  for (int x = 0; x < w; ++x) c[x] = static_cast<uint16_t>(c[x] + in[x] - out[x]);
+}
+
+}  // namespace
+
+// Row y of the keep-mask from the four column sums. A direction whose taps leave the image does
+// not count: W1..W3 need rows y - 1 and y + 1, W1, W3 and W4 columns x - 1 and x + 1.
+void InterestOperator::min_row(int y, int keep_above, uint8_t* __restrict m) const {
+  const int w = colsum_.cols, h = rows_;
+  const uint16_t* __restrict c0 = colsum_.ptr<uint16_t>(0);
+  const uint16_t* __restrict c1 = colsum_.ptr<uint16_t>(1);
+  const uint16_t* __restrict c2 = colsum_.ptr<uint16_t>(2);
+  const uint16_t* __restrict c3 = colsum_.ptr<uint16_t>(3);
+  const int keep = keep_above;
+  if (y >= 1 && y < h - 1) {
+    for (int x = 1; x < w - 1; ++x) {
+      const uint16_t s = std::min(std::min(c0[x], c1[x]), std::min(c2[x], c3[x]));
+      m[x] = static_cast<int>(s) > keep ? 255 : 0;
+    }
+    for (const int x : {0, w - 1}) m[x] = static_cast<int>(c1[x]) > keep ? 255 : 0;
+  } else {
+    for (int x = 1; x < w - 1; ++x) m[x] = static_cast<int>(c3[x]) > keep ? 255 : 0;
+    for (const int x : {0, w - 1}) m[x] = 65535 > keep ? 255 : 0;
+  }
+}
+
 InterestOperator::InterestOperator(const InterestOptions& options) : options_(options) {
   options_.validate();
+}
+
+// k = 1 in one pass over the rows: for each direction the row of |I * W_j| (0 where a tap leaves
+// the image) is summed along x on a border-replicated copy, kept in a ring of the last B + 1 rows,
+// and summed along y as a running column sum (add the entering row, subtract the leaving one; exact
+// in 16-bit modular arithmetic since a window sum is at most 225 * 255). The same sums as the
+// absdiff + boxFilter(BORDER_REPLICATE) formulation, without four full-image passes.
+void InterestOperator::compute_k1(const cv::Mat& gray, cv::Mat& mask) {
+  const int w = gray.cols, h = gray.rows, b = options_.window, r = b / 2;
+  rows_ = h;
+  // Taps of W1..W4 for k = 1, as (dx0, dy0, dx1, dy1).
+  constexpr int kTaps[4][4] = {{-1, -1, 1, 1}, {0, -1, 0, 1}, {1, -1, -1, 1}, {1, 0, -1, 0}};
+  const int ring = b + 1;
+  hsum_.create(4 * ring, w, CV_16UC1);
+  colsum_.create(4, w, CV_16UC1);
+  colsum_.setTo(0);
+  padded_.resize(static_cast<size_t>(w + 2 * r));
+  run_.resize(static_cast<size_t>(w + b));
+  const double limit = static_cast<double>(options_.threshold) * b * b;
+  const int keep_above = limit >= 65535 ? 65535 : static_cast<int>(std::floor(limit));
+  const auto clamp_row = [&](int y) { return std::clamp(y, 0, h - 1); };
+  // Row y of the horizontal sums of direction j into the ring.
+  const auto horizontal = [&](int j, int y) {
+    const int* t = kTaps[j];
+    const bool row_inside = y + std::min(t[1], t[3]) >= 0 && y + std::max(t[1], t[3]) < h;
+    const int x0 = std::max(0, -std::min(t[0], t[2])), x1 = std::min(w, w - std::max(t[0], t[2]));
+    uint8_t* p = padded_.data() + r;
+    std::fill(p, p + w, uint8_t{0});
+    if (row_inside)
+      absdiff_row(gray.ptr<uint8_t>(y + t[1]) + t[0], gray.ptr<uint8_t>(y + t[3]) + t[2], x0, x1,
+                  p);
+    std::fill(padded_.data(), p, p[0]);
+    std::fill(p + w, p + w + r, p[w - 1]);
+    box_row(padded_.data(), w, b, hsum_.ptr<uint16_t>(j * ring + y % ring), run_.data());
+  };
+  // Prime with the window of row -1, rows -r-1 .. r-1 (clamped): row 0 then adds row r and
+  // subtracts row -r-1.
+  for (int j = 0; j < 4; ++j) {
+    for (int y = 0; y <= std::min(r, h - 1); ++y) horizontal(j, y);
+    uint16_t* c = colsum_.ptr<uint16_t>(j);
+    for (int dy = -r - 1; dy < r; ++dy) {
+      const uint16_t* row = hsum_.ptr<uint16_t>(j * ring + clamp_row(dy) % ring);
+      for (int x = 0; x < w; ++x) c[x] = static_cast<uint16_t>(c[x] + row[x]);
+    }
+  }
+  mask.create(gray.size(), CV_8UC1);
+  for (int y = 0; y < h; ++y) {
+    uint8_t* m = mask.ptr<uint8_t>(y);
+    const int enter = clamp_row(y + r), leave = clamp_row(y - r - 1);
+    for (int j = 0; j < 4; ++j) {
+      if (y + r < h && y + r > r) horizontal(j, enter);
+      uint16_t* c = colsum_.ptr<uint16_t>(j);
+      const uint16_t* in = hsum_.ptr<uint16_t>(j * ring + enter % ring);
+      const uint16_t* out = hsum_.ptr<uint16_t>(j * ring + leave % ring);
+      slide(c, in, out, w);
+    }
+    min_row(y, keep_above, m);
+  }
 }
 
 // |I * W_j| of eq. 7 is a difference of two block sums; summed over the B x B window in int32 it is
@@ -89,6 +207,7 @@ void InterestOperator::compute(const cv::Mat& gray, cv::Mat& mask) {
     mask.setTo(255);
     return;
   }
+  if (o.k == 1 && o.window <= 15) return compute_k1(gray, mask);
   const int w = gray.cols, h = gray.rows, k = o.k;
   // k = 1 (the default): the differences are 8-bit and a window sum of them fits 16 bits for
   // B <= 15, so every step runs on OpenCV's 8/16-bit vector code. Larger k: 32-bit.
