@@ -107,7 +107,12 @@ int run(int argc, char** argv) {
       "headless", po::bool_switch(&headless), "live mode: no window")(
       "quiet,q", po::bool_switch(&quiet), "no progress on stderr");
   po::variables_map vm;
-  if (!app::parse_command_line(argc, argv, desc, vm, kUsage)) return 0;
+  app::Program program;
+  program.name = "headloc-calibrate";
+  program.usage = kUsage;
+  program.exit_statuses[1].meaning =
+      "bad option, image or board, too few usable views, or live mode quit: no rig written";
+  if (!app::parse_command_line(argc, argv, desc, vm, program)) return 0;
   if (!board_file.empty()) {
     if (vm.count("board") || vm.count("square"))
       throw OptionError("give either --board-file or --board and --square, not both");
@@ -153,13 +158,5 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const headloc::Error& e) {
-    std::cerr << "headloc-calibrate: error: " << e.what() << "\n";
-    return 1;
-  } catch (const std::exception& e) {
-    std::cerr << "headloc-calibrate: unexpected error: " << e.what() << "\n";
-    return 3;
-  }
+  return headloc::app::run_main("headloc-calibrate", [&] { return run(argc, argv); });
 }

@@ -8,4 +8,4 @@ headloc_common_flags(headloc_monitor_app)
 
 headloc_add_app(headloc-monitor
   SOURCES main.cc
-  DEPS headloc_monitor_app Boost::program_options Threads::Threads)
+  DEPS headloc_monitor_app headloc::cli Threads::Threads)

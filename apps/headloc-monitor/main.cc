@@ -8,6 +8,7 @@
 
 #include "common/cli.h"
 #include "headloc/io/replay.h"
+#include "headloc/monitor/config.h"
 #include "monitor_app.h"
 
 namespace {
@@ -19,10 +20,21 @@ constexpr const char* kUsage =
     "--view-allow-remote --view-token-file F]] "
     "[--view-fps 15] "
     "[--exit-on-camera-loss]\n"
-    "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now\n"
-    "exit status: 0 ok; 1 bad input, config or start-up error (nothing ran); 2 camera lost with "
-    "--exit-on-camera-loss; 3 an output (status log, event log) could not be written during the "
-    "run; 4 any other error during the run (3 and 4: FAULT was published first)";
+    "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now";
+
+// The monitor's exit statuses (docs/architecture.md, "Exit status"), printed by --help.
+headloc::app::Program monitor_program() {
+  using namespace headloc;
+  return {
+      "headloc-monitor",
+      kUsage,
+      {{kExitOk, "ok"},
+       {kExitStartup, "bad input, config or start-up error (nothing ran)"},
+       {kExitCameraLost, "camera lost with --exit-on-camera-loss"},
+       {kExitOutputFailed, "an output (status log, event log) could not be written during the run"},
+       {kExitUnexpected, "any other error during the run (3 and 4: FAULT was published first)"}},
+      {}};
+}
 
 headloc::PixelFormat parse_format(const std::string& s) {
   if (s == "mjpeg") return headloc::PixelFormat::kMjpeg;
@@ -63,9 +75,11 @@ int main(int argc, char** argv) {
     MonitorAppOptions o;
     std::string rate = "max", format = "mjpeg";
     po::options_description desc("headloc-monitor options");
-    desc.add_options()("help,h", "this help")("config", po::value<std::string>()->required(),
-                                              "monitor config (YAML)")(
-        "replay", po::value<std::string>(), "replay folder (frames/NNNN_left.png ...)")(
+    desc.add_options()("config", po::value<std::string>(), "monitor config (YAML; required)")(
+        "print-config-keys",
+        "print every config key (type, accepted values, default, meaning) as docs/monitor.md's "
+        "Markdown table and exit")("replay", po::value<std::string>(),
+                                   "replay folder (frames/NNNN_left.png ...)")(
         "replay-rate", po::value<std::string>(&rate)->default_value("max"),
         "replay frame rate: FPS (like a live camera: late frames are dropped) or max")(
         "left-device", po::value<std::string>(&o.left_device), "left camera, /dev/videoN")(
@@ -108,7 +122,12 @@ int main(int argc, char** argv) {
         "end with exit status 2 when a camera is lost (for a service manager's restart) instead "
         "of FAULT and reopening it in the process");
     po::variables_map vm;
-    if (!app::parse_command_line(argc, argv, desc, vm, kUsage)) return 0;
+    if (!app::parse_command_line(argc, argv, desc, vm, monitor_program())) return 0;
+    if (vm.count("print-config-keys")) {
+      std::cout << monitor_config_keys_markdown();
+      return kExitOk;
+    }
+    if (!vm.count("config")) throw OptionError("--config is required (see --help)");
     o.config = vm["config"].as<std::string>();
     if (vm.count("replay")) o.replay = vm["replay"].as<std::string>();
     if (vm.count("status-log")) o.status_log = vm["status-log"].as<std::string>();

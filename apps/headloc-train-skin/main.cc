@@ -318,13 +318,5 @@ int run(int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  try {
-    return run(argc, argv);
-  } catch (const headloc::Error& e) {
-    std::cerr << kProgram << ": error: " << e.what() << "\n";
-    return 1;
-  } catch (const std::exception& e) {
-    std::cerr << kProgram << ": unexpected error: " << e.what() << "\n";
-    return 3;
-  }
+  return headloc::app::run_main(kProgram, [&] { return run(argc, argv); });
 }

@@ -1,10 +1,10 @@
 // headloc: offline tools for recorded stereo data. `headloc COMMAND --help` for each command.
 #include <cstring>
-#include <exception>
 #include <iostream>
 #include <string>
 
 #include "commands.h"
+#include "common/cli.h"
 #include "headloc/core/error.h"
 
 namespace {
@@ -26,37 +26,34 @@ constexpr Command kCommands[] = {
 };
 
 void usage(std::ostream& os) {
-  os << "usage: headloc COMMAND [OPTIONS]\n\ncommands:\n";
+  os << "usage: headloc COMMAND [OPTIONS]\n       headloc --version\n\ncommands:\n";
   for (const Command& c : kCommands)
     os << "  " << c.name << std::string(16 - std::strlen(c.name), ' ') << c.summary << "\n";
-  os << "\n`headloc COMMAND --help` describes a command's options.\n";
+  os << "\n`headloc COMMAND --help` describes a command's options.\n"
+     << headloc::app::exit_status_text(headloc::app::standard_exit_statuses()) << "\n";
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
+  using headloc::app::kExitBadInput;
   if (argc < 2) {
     usage(std::cerr);
-    return 2;
+    return kExitBadInput;
   }
   const std::string name = argv[1];
   if (name == "--help" || name == "-h" || name == "help") {
     usage(std::cout);
     return 0;
   }
-  for (const Command& c : kCommands) {
-    if (name != c.name) continue;
-    try {
-      return c.run(argc - 1, argv + 1);
-    } catch (const headloc::Error& e) {
-      std::cerr << "headloc " << name << ": error: " << e.what() << "\n";
-      return 1;
-    } catch (const std::exception& e) {
-      std::cerr << "headloc " << name << ": unexpected error: " << e.what() << "\n";
-      return 3;
-    }
+  if (name == "--version") {
+    std::cout << headloc::app::version_text("headloc");
+    return 0;
   }
+  for (const Command& c : kCommands)
+    if (name == c.name)
+      return headloc::app::run_main("headloc " + name, [&] { return c.run(argc - 1, argv + 1); });
   std::cerr << "headloc: unknown command '" << name << "'\n\n";
   usage(std::cerr);
-  return 2;
+  return kExitBadInput;
 }

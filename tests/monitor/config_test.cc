@@ -3,6 +3,11 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <optional>
+#include <set>
+#include <sstream>
 #include <string>
 
 #include "headloc/core/error.h"
@@ -372,6 +377,139 @@ TEST(MonitorConfig, TheDeployExampleParses) {
   EXPECT_EQ(c.modbus->bind_address, "127.0.0.1");
   // Its stop zone satisfies its own ISO 13855 distance.
   EXPECT_NE(describe_iso13855(c).find(": OK"), std::string::npos) << describe_iso13855(c);
+}
+
+}  // namespace
+}  // namespace headloc
+
+namespace headloc {
+namespace {
+
+// The rows of the key table in docs/monitor.md, between its two marker comments.
+std::string documented_key_table() {
+  std::ifstream in(std::filesystem::path(HEADLOC_SOURCE_DIR) / "docs/monitor.md");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  const std::string doc = ss.str();
+  const std::string begin = "<!-- config-keys: begin", end = "<!-- config-keys: end -->";
+  const auto a = doc.find(begin), b = doc.find(end);
+  if (a == std::string::npos || b == std::string::npos || b < a) return "";
+  const auto first_row = doc.find('\n', a) + 1;
+  return doc.substr(first_row, b - first_row);
+}
+
+std::set<std::string> keys_in(const std::string& table) {
+  std::set<std::string> keys;
+  std::istringstream lines(table);
+  for (std::string line; std::getline(lines, line);)
+    if (line.rfind("| `", 0) == 0) keys.insert(line.substr(3, line.find('`', 3) - 3));
+  return keys;
+}
+
+// Every key the parser reads is documented and every documented key is read; the rows (type,
+// accepted values, default, meaning) are the parser's table itself.
+TEST(MonitorConfigKeys, TheDocsTableIsTheParsersTable) {
+  const std::string documented = documented_key_table();
+  ASSERT_FALSE(documented.empty()) << "docs/monitor.md has no <!-- config-keys: begin/end --> block";
+  std::set<std::string> table;
+  for (const MonitorConfigKey& k : monitor_config_keys()) table.insert(k.key);
+  const std::set<std::string> docs = keys_in(documented);
+  for (const std::string& k : table) EXPECT_TRUE(docs.count(k)) << k << " is not documented";
+  for (const std::string& k : docs) EXPECT_TRUE(table.count(k)) << k << " is documented, not read";
+  EXPECT_EQ(documented, monitor_config_keys_markdown())
+      << "docs/monitor.md's key table is out of date: paste `headloc-monitor --print-config-keys`";
+}
+
+// The table's keys are what the parser accepts: each value key, written with its default, parses
+// (and an unknown one next to it does not).
+TEST(MonitorConfigKeys, EveryKeyInTheTableIsAccepted) {
+  int probed = 0;
+  for (const MonitorConfigKey& k : monitor_config_keys()) {
+    if (k.type == "section" || k.type == "list" || k.required) continue;
+    if (k.key.rfind("outputs.mqtt.tls", 0) == 0 || k.key.find("password") != std::string::npos)
+      continue;  // files that must exist, and pairs (tls, password with username): outputs_test
+    if (k.default_value == "none" || k.default_value.find(' ') != std::string::npos) continue;
+    std::string yaml = "rig: r.yml\nhazard: [0, 0, 2]\nzones: [{name: a, kind: stop, "
+                       "distance_m: 1}]\n";
+    std::string indent;
+    std::string rest = k.key;
+    for (auto dot = rest.find('.'); dot != std::string::npos; dot = rest.find('.')) {
+      yaml += indent + rest.substr(0, dot) + ":\n";
+      indent += "  ";
+      rest = rest.substr(dot + 1);
+    }
+    const std::string line = indent + rest + ": " + k.default_value + "\n";
+    EXPECT_NO_THROW(parse_monitor_config(yaml + line, "c.yml")) << yaml + line;
+    EXPECT_CONTAINS(error_of(yaml + line + indent + rest + "_typo: 1\n"), "unknown key");
+    ++probed;
+  }
+  EXPECT_GE(probed, 50);
+}
+
+// "accepted" in the table is what validate() accepts: each numeric interval is probed at its
+// bounds and just outside them. A comment saying 3..31 where the check says 3..15 fails here.
+struct Interval {
+  bool ok = false;
+  std::optional<double> low, high;
+  bool low_open = false, high_open = false;
+};
+
+Interval parse_interval(const std::string& text) {
+  Interval i;
+  std::istringstream in(text);
+  char open = 0, comma = 0, close = 0;
+  double a = 0, b = 0;
+  if ((text[0] == '[' || text[0] == '(') && (in >> open >> a >> comma >> b >> close) &&
+      comma == ',' && (close == ']' || close == ')') && in.peek() == EOF) {
+    i = {true, a, b, open == '(', close == ')'};
+  } else if (text.rfind(">= ", 0) == 0 || text.rfind("> ", 0) == 0) {
+    std::istringstream n(text.substr(text.find(' ') + 1));
+    if (n >> a && n.peek() == EOF) i = {true, a, std::nullopt, text[1] != '=', false};
+  }
+  return i;
+}
+
+std::string config_with(const MonitorConfigKey& k, double v) {
+  std::ostringstream value;
+  value << std::setprecision(15) << v;
+  std::string yaml =
+      "rig: r.yml\nhazard: [0, 0, 2]\nzones: [{name: a, kind: stop, distance_m: 1}]\n";
+  const auto dot = k.key.rfind('.');
+  std::string section = k.key.substr(0, dot), leaf = k.key.substr(dot + 1);
+  std::string extra;
+  // Keys whose own check involves a neighbour: move the neighbour out of the way.
+  if (k.key == "faults.frame_deadline_ms") extra = ", watchdog_ms: 10000";
+  if (k.key == "presence.min_height_m") extra = ", max_height_m: 1000";
+  if (dot == std::string::npos) return yaml + k.key + ": " + value.str() + "\n";
+  std::string text = leaf + ": " + value.str() + extra;
+  for (auto d = section.rfind('.'); d != std::string::npos; d = section.rfind('.')) {
+    text = section.substr(d + 1) + ": {" + text + "}";
+    section = section.substr(0, d);
+  }
+  return yaml + section + ": {" + text + "}\n";
+}
+
+TEST(MonitorConfigKeys, TheAcceptedRangesAreWhatValidateAccepts) {
+  int probed = 0;
+  for (const MonitorConfigKey& k : monitor_config_keys()) {
+    if (k.type != "number" && k.type != "integer") continue;
+    const Interval i = parse_interval(k.range);
+    if (!i.ok) continue;  // a range naming another key: its own tests check it
+    const double step = k.type == "integer" ? 1 : 1e-3;
+    auto accepted = [&](double v) { return error_of(config_with(k, v)).empty(); };
+    if (i.low) {
+      EXPECT_EQ(accepted(*i.low), !i.low_open) << k.key << " = " << *i.low << " vs " << k.range;
+      EXPECT_TRUE(accepted(*i.low + step)) << k.key << " = " << *i.low + step;
+      EXPECT_FALSE(accepted(*i.low - step)) << k.key << " = " << *i.low - step;
+    }
+    if (i.high) {
+      EXPECT_EQ(accepted(*i.high), !i.high_open) << k.key << " = " << *i.high << " vs " << k.range;
+      EXPECT_TRUE(accepted(*i.high - step)) << k.key << " = " << *i.high - step;
+      EXPECT_FALSE(accepted(*i.high + step)) << k.key << " = " << *i.high + step;
+    }
+    ++probed;
+  }
+  EXPECT_GE(probed, 40);
 }
 
 }  // namespace

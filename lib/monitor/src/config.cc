@@ -10,6 +10,7 @@
 #include <map>
 #include <set>
 #include <sstream>
+#include <type_traits>
 
 #include "headloc/core/error.h"
 
@@ -177,7 +178,331 @@ ZoneKind parse_kind(const Reader& r, const YAML::Node& n, const std::string& key
   r.fail(key, n, "warning, slow or stop");
 }
 
+// The parse of one zone (zones[i]): a disc or a box, with its own key checks.
+Zone parse_zone(const Reader& r, const YAML::Node& z, const std::string& key) {
+  r.only_keys(z, key, {"name", "kind", "distance_m", "box"});
+  for (const char* k : {"name", "kind"})
+    if (!z[k]) throw FileError(r.file(), key + ": missing key '" + k + "'" + r.line_of(z));
+  if (!z["distance_m"] == !z["box"])
+    throw FileError(
+        r.file(),
+        key +
+            (z["box"] ? ": both 'distance_m' and 'box'" : ": missing key 'distance_m' (or 'box')") +
+            r.line_of(z) + "; expected one of them: a disc (distance_m) or a box");
+  Zone zone;
+  zone.name = r.text(z["name"], key + ".name");
+  zone.kind = parse_kind(r, z["kind"], key + ".kind");
+  if (z["distance_m"]) {
+    zone.distance_m = r.number(z["distance_m"], key + ".distance_m");
+    if (zone.distance_m <= 0)
+      r.fail(key + ".distance_m", z["distance_m"], "a positive distance in metres");
+    return zone;
+  }
+  const YAML::Node b = z["box"];
+  r.only_keys(b, key + ".box", {"x", "y"});
+  for (const char* k : {"x", "y"})
+    if (!b[k])
+      throw FileError(r.file(), key + ".box: missing key '" + k + "'" + r.line_of(b) +
+                                    "; expected {x: [min, max], y: [min, max]} in metres");
+  const cv::Vec2d x = r.vec<2>(b["x"], key + ".box.x");
+  const cv::Vec2d y = r.vec<2>(b["y"], key + ".box.y");
+  if (!(x[0] < x[1])) r.fail(key + ".box.x", b["x"], "[min, max] with min < max, metres");
+  if (!(y[0] < y[1])) r.fail(key + ".box.y", b["y"], "[min, max] with min < max, metres");
+  zone.box = FloorBox{x[0], x[1], y[0], y[1]};
+  return zone;
+}
+
+void read_zones(const Reader& r, const YAML::Node& zones, const std::string& key,
+                MonitorConfig& c) {
+  if (!zones.IsSequence()) r.fail(key, zones, "a list of {name, kind, distance_m or box}");
+  if (zones.size() == 0) r.fail(key, zones, "at least one zone");
+  for (std::size_t i = 0; i < zones.size(); ++i)
+    c.zones.push_back(parse_zone(r, zones[i], key + "[" + std::to_string(i) + "]"));
+}
+
+// ---- The key table -------------------------------------------------------------------------
+// Each key of the file is one line of kKeys below: its dotted name, the field it sets (a chain of
+// member pointers, through std::optional sections, which a key's presence switches on), the
+// values validate() accepts (as docs/monitor.md shows them; config_test checks the two agree),
+// and what it means. The parser walks the table: the keys allowed in a map are the table's
+// children of that map's name, so a key not in the table is an unknown key.
+
+enum class KeyKind { kSection, kValue, kPathText, kZones };
+enum KeyFlags : unsigned { kOptional = 0, kRequired = 1, kMayBeEmpty = 2 };
+
+struct KeySpec {
+  const char* key;
+  KeyKind kind;
+  unsigned flags;
+  const char* type;          // as the docs name it: number, integer, true/false, ...
+  const char* range;         // values validate() accepts ("" = any value of the type)
+  const char* default_text;  // nullptr: shown from a default MonitorConfig
+  const char* doc;
+  void (*read)(const Reader&, const YAML::Node&, const std::string&, MonitorConfig&);
+  std::string (*show)(const MonitorConfig&);
+};
+
+template <typename T>
+T& open(T& v) {
+  return v;
+}
+template <typename T>
+T& open(std::optional<T>& v) {
+  if (!v) v.emplace();
+  return *v;
+}
+
+// The field at the end of a member-pointer chain; every section on the way is opened, the leaf
+// itself is returned as declared (std::optional leaves stay unset until read).
+template <auto First, auto... Rest, typename Object>
+auto& field(Object& o) {
+  if constexpr (sizeof...(Rest) == 0)
+    return o.*First;
+  else
+    return field<Rest...>(open(o.*First));
+}
+
+template <typename T>
+struct Unoptional {
+  using type = T;
+};
+template <typename T>
+struct Unoptional<std::optional<T>> {
+  using type = T;
+};
+
+template <typename T>
+T read_value(const Reader& r, const YAML::Node& n, const std::string& key) {
+  if constexpr (std::is_same_v<T, double>) return r.number(n, key);
+  if constexpr (std::is_same_v<T, int>) return r.integer(n, key);
+  if constexpr (std::is_same_v<T, bool>) return r.boolean(n, key);
+  if constexpr (std::is_same_v<T, std::string>) return r.text(n, key);
+  if constexpr (std::is_same_v<T, fs::path>) return r.path(n, key);
+  if constexpr (std::is_same_v<T, cv::Vec3d>) return r.vec<3>(n, key);
+  if constexpr (std::is_same_v<T, cv::Vec4d>) return r.vec<4>(n, key);
+}
+
+template <auto... Path>
+void read_field(const Reader& r, const YAML::Node& n, const std::string& key, MonitorConfig& c) {
+  auto& leaf = field<Path...>(c);
+  leaf = read_value<typename Unoptional<std::remove_cvref_t<decltype(leaf)>>::type>(r, n, key);
+}
+// A file name kept as text (the MQTT options are plain strings): resolved like every path.
+template <auto... Path>
+void read_path_text(const Reader& r, const YAML::Node& n, const std::string& key,
+                    MonitorConfig& c) {
+  field<Path...>(c) = r.path(n, key).string();
+}
+template <auto... Path>
+void open_section(const Reader&, const YAML::Node&, const std::string&, MonitorConfig& c) {
+  open(field<Path...>(c));
+}
+
+template <typename T>
+std::string show_value(const T& v) {
+  std::ostringstream s;
+  if constexpr (std::is_same_v<T, bool>) {
+    s << (v ? "true" : "false");
+  } else if constexpr (std::is_same_v<T, std::string> || std::is_same_v<T, fs::path>) {
+    s << (v.empty() ? std::string("none") : fs::path(v).string());
+  } else if constexpr (std::is_same_v<T, cv::Vec3d> || std::is_same_v<T, cv::Vec4d>) {
+    for (int i = 0; i < T::channels; ++i) s << (i ? ", " : "[") << v[i];
+    s << "]";
+  } else {
+    s << v;
+  }
+  return s.str();
+}
+template <typename T>
+std::string show_value(const std::optional<T>& v) {
+  return v ? show_value(*v) : "none";
+}
+template <auto... Path>
+std::string show_field(const MonitorConfig& defaults) {
+  MonitorConfig c = defaults;
+  return show_value(field<Path...>(c));
+}
+
+template <auto... Path>
+constexpr KeySpec value(const char* key, const char* type, const char* range, const char* doc,
+                        unsigned flags = kOptional, const char* default_text = nullptr) {
+  return {key,
+          KeyKind::kValue,
+          flags,
+          type,
+          range,
+          default_text,
+          doc,
+          &read_field<Path...>,
+          &show_field<Path...>};
+}
+template <auto... Path>
+constexpr KeySpec path_text(const char* key, const char* doc, unsigned flags = kOptional) {
+  return {key,
+          KeyKind::kPathText,
+          flags,
+          "file",
+          "",
+          nullptr,
+          doc,
+          &read_path_text<Path...>,
+          &show_field<Path...>};
+}
+constexpr KeySpec section(const char* key, const char* doc) {
+  return {key, KeyKind::kSection, kOptional, "section", "", "", doc, nullptr, nullptr};
+}
+template <auto... Path>
+constexpr KeySpec optional_section(const char* key, const char* doc) {
+  return {key, KeyKind::kSection,      kMayBeEmpty, "section", "", "absent: off",
+          doc, &open_section<Path...>, nullptr};
+}
+
+using C = MonitorConfig;
+using F = FaultOptions;
+using T = TrackerOptions;
+using P = PresenceOptions;
+using Q = MqttOptions;
+using M = ModbusOptions;
+
+// clang-format off
+constexpr KeySpec kKeys[] = {
+  value<&C::rig>("rig", "file", "", "the rig file (headloc-calibrate)", kRequired),
+  value<&C::skin_model>("skin_model", "file", "", "the skin model (required to run; models/skin_workcell.yml for cells lit from above, models/skin_default.yml, or your own: docs/skin.md)"),
+  value<&C::background>("background", "file", "", "the background file --learn-background writes", kOptional, "background.yml beside the config"),
+  value<&C::hazard_left>("hazard", "[x, y, z]", "finite", "the hazard point, metres, left rectified frame", kRequired),
+  value<&C::floor_plane>("floor_plane", "[nx, ny, nz, d]", "unit n, d > 0", "the floor, n up (towards the camera: d is the camera's height); overrides the rig's", kOptional, "the rig's"),
+  {"zones", KeyKind::kZones, kRequired, "list", "at least one", "", "`{name, kind: warning, slow or stop, distance_m}` (a disc) or `{name, kind, box: {x: [min, max], y: [min, max]}}` (a box in the hazard's floor frame, above); at most one per kind; a stricter zone inside every less strict one (else \"overlaps\"); names unique", &read_zones, nullptr},
+  value<&C::state_machine, &StateMachineOptions::hold_time_s>("hold_time_s", "number", "[0, 600]", "seconds a level must be clear before stepping down"),
+  value<&C::state_machine, &StateMachineOptions::restart_interlock>("restart_interlock", "true/false", "", "leaving STOP/FAULT needs a manual reset"),
+  value<&C::allow_short_stop_zone>("allow_short_stop_zone", "true/false", "", "run with a stop zone shorter than ISO 13855's S, with a warning and a `short_stop_zone` event (false: refused)"),
+  section("faults", "camera and pipeline fault checks (FaultOptions, docs/monitor.md \"States\")"),
+  value<&C::faults, &F::frame_deadline_ms>("faults.frame_deadline_ms", "number", "(0, 5000]", "a frame older than this, or no frame for this long, is a FAULT, ms"),
+  value<&C::faults, &F::max_skew_ms>("faults.max_skew_ms", "number", ">= 0", "largest left/right capture time difference, ms"),
+  value<&C::faults, &F::black_level>("faults.black_level", "number", "[0, 255]", "mean grey below this = black"),
+  value<&C::faults, &F::saturated_level>("faults.saturated_level", "number", "[0, 255]", "grey at or above this counts as saturated"),
+  value<&C::faults, &F::saturated_fraction>("faults.saturated_fraction", "number", "(0, 1]", "share of saturated pixels that means blinded"),
+  value<&C::faults, &F::frozen_diff>("faults.frozen_diff", "number", ">= 0", "mean absolute difference to the previous frame below this = unchanged, grey levels"),
+  value<&C::faults, &F::frozen_frames>("faults.frozen_frames", "integer", ">= 0", "unchanged frames in a row that mean frozen (0 = off)"),
+  value<&C::faults, &F::min_disparity_coverage>("faults.min_disparity_coverage", "number", "[0, 1)", "share of measured disparities below this = collapsed"),
+  value<&C::faults, &F::max_processing_ms>("faults.max_processing_ms", "number", "> 0", "one frame slower than this = overrun, ms"),
+  value<&C::faults, &F::watchdog_ms>("faults.watchdog_ms", "number", "[frame_deadline_ms, 10000]", "pipeline silent this long = watchdog fault, ms"),
+  value<&C::faults, &F::sample_stride>("faults.sample_stride", "integer", "[1, 64]", "pixel step of the image checks"),
+  value<&C::faults, &F::repeated_rows_share>("faults.repeated_rows_share", "number", "[0, 1]", "bottom rows each equal to the row above, as a share of the height, from which a frame is corrupt (0 = off)"),
+  value<&C::faults, &F::coverage_bands>("faults.coverage_bands", "integer", "[1, 64]", "horizontal bands of the per-band disparity coverage"),
+  value<&C::faults, &F::min_band_coverage>("faults.min_band_coverage", "number", "[0, 1)", "the measured-disparity share in any band below this = collapsed (0 = off)"),
+  section("tracking", "the head tracker and its search regions (TrackerOptions, RoiOptions)"),
+  value<&C::tracking, &T::accel_noise>("tracking.accel_noise", "number", "(0, 100]", "white-acceleration std, m/s² per √s"),
+  value<&C::tracking, &T::measurement_noise_m>("tracking.measurement_noise_m", "number", "(0, 10]", "position measurement std, metres"),
+  value<&C::tracking, &T::initial_velocity_std>("tracking.initial_velocity_std", "number", "(0, 100]", "velocity std of a new track, m/s"),
+  value<&C::tracking, &T::gate_m>("tracking.gate_m", "number", "> 0", "largest measurement-to-prediction distance matched, metres"),
+  value<&C::tracking, &T::min_hits>("tracking.min_hits", "integer", ">= 1", "updates before a track is confirmed"),
+  value<&C::tracking, &T::max_missed>("tracking.max_missed", "integer", ">= 0", "frames without a measurement before a track is deleted"),
+  value<&C::roi, &RoiOptions::head_size_m>("tracking.head_size_m", "number", "(0, 1]", "head height used for the search region's size, metres"),
+  value<&C::roi, &RoiOptions::margin>("tracking.roi_margin", "number", "[1, 10]", "extra scale on the search region's size"),
+  value<&C::roi, &RoiOptions::full_search_every>("tracking.full_search_every", "integer", ">= 1", "full-frame search period, frames"),
+  section("presence", "anything person-sized nearer than the learned background (PresenceOptions)"),
+  value<&C::presence, &P::stride>("presence.stride", "integer", "[1, 32]", "sampling step, pixels"),
+  value<&C::presence, &P::learn_frames>("presence.learn_frames", "integer", "[1, 10000]", "frames --learn-background averages"),
+  value<&C::presence, &P::min_valid_share>("presence.min_valid_share", "number", "(0, 1]", "share of learning frames with a disparity for a known background"),
+  value<&C::presence, &P::margin_px>("presence.margin_px", "number", "> 0", "disparity above the background that counts as nearer, pixels"),
+  value<&C::presence, &P::min_height_m>("presence.min_height_m", "number", ">= 0", "lowest foreground point above the floor, metres"),
+  value<&C::presence, &P::max_height_m>("presence.max_height_m", "number", "> min_height_m", "highest foreground point above the floor, metres"),
+  value<&C::presence, &P::cell_m>("presence.cell_m", "number", "(0, 1]", "floor cell side, metres"),
+  value<&C::presence, &P::min_points_per_cell>("presence.min_points_per_cell", "integer", ">= 1", "points that make a floor cell occupied"),
+  value<&C::presence, &P::min_volume_m3>("presence.min_volume_m3", "number", ">= 0", "blob volume that means a person, m³ (0 = presence off)"),
+  section("heads", "the head search (docs/head.md step 9); unset keys keep headloc's defaults"),
+  value<&C::heads, &HeadSettings::score_threshold>("heads.score_threshold", "number", "[-1, 1]", "score a head candidate needs", kOptional, "0.48"),
+  value<&C::heads, &HeadSettings::min_below_fill>("heads.min_below_fill", "number", "[0, 1]", "body test: measured share below the head (0 = off)", kOptional, "0.4"),
+  value<&C::heads, &HeadSettings::max_level_share>("heads.max_level_share", "number", "[0, 1]", "level-surface test (1 = off, for cells where people work with their heads beside a machine top: docs/safety.md)", kOptional, "0.012"),
+  section("iso13855", "the ISO 13855 minimum distance S the stop zone must reach (--print-iso13855)"),
+  value<&C::iso13855, &Iso13855Options::machine_stop_time_ms>("iso13855.machine_stop_time_ms", "number", ">= 0", "robot stopping time after the stop signal, ms"),
+  value<&C::iso13855, &Iso13855Options::monitor_response_time_ms>("iso13855.monitor_response_time_ms", "number", "> 0", "detection to output, ms (measure it: \"Measured\" below)"),
+  value<&C::iso13855, &Iso13855Options::intrusion_distance_mm>("iso13855.intrusion_distance_mm", "number", ">= 0", "C: reach towards the hazard before detection, mm"),
+  section("outputs", "the network outputs; each is off unless its section is given"),
+  optional_section<&C::mqtt>("outputs.mqtt", "MQTT publisher (see \"MQTT\" below); `mqtt: {}` = on with the defaults"),
+  value<&C::mqtt, &Q::host>("outputs.mqtt.host", "text", "not empty", "broker host name or address"),
+  value<&C::mqtt, &Q::port>("outputs.mqtt.port", "integer", "[1, 65535]", "broker port"),
+  value<&C::mqtt, &Q::topic_prefix>("outputs.mqtt.topic_prefix", "text", "no + # and no leading or trailing /", "topics are <prefix>/state, /event, /online"),
+  value<&C::mqtt, &Q::qos>("outputs.mqtt.qos", "integer", "[0, 2]", "MQTT quality of service"),
+  value<&C::mqtt, &Q::client_id>("outputs.mqtt.client_id", "text", "", "MQTT client id", kOptional, "headloc-<topic_prefix>"),
+  value<&C::mqtt, &Q::keepalive_s>("outputs.mqtt.keepalive_s", "integer", "[5, 3600]", "keep-alive, seconds"),
+  value<&C::mqtt, &Q::reconnect_min_s>("outputs.mqtt.reconnect_min_s", "integer", "[1, reconnect_max_s]", "first reconnect delay, seconds"),
+  value<&C::mqtt, &Q::reconnect_max_s>("outputs.mqtt.reconnect_max_s", "integer", "[1, 3600]", "largest reconnect delay (exponential backoff), seconds"),
+  value<&C::mqtt, &Q::username>("outputs.mqtt.username", "text", "", "user name (needed with a password)"),
+  value<&C::mqtt, &Q::password>("outputs.mqtt.password", "text", "", "password (better: password_file; at most one of the two)"),
+  path_text<&C::mqtt, &Q::password_file>("outputs.mqtt.password_file", "a file whose first line is the password"),
+  section("outputs.mqtt.tls", "TLS to the broker: on when given; the broker's certificate is always verified"),
+  path_text<&C::mqtt, &Q::tls_ca_file>("outputs.mqtt.tls.ca_file", "CA certificate(s), PEM", kRequired),
+  path_text<&C::mqtt, &Q::tls_cert_file>("outputs.mqtt.tls.cert_file", "client certificate, PEM (with key_file)"),
+  path_text<&C::mqtt, &Q::tls_key_file>("outputs.mqtt.tls.key_file", "client private key, unencrypted PEM (with cert_file)"),
+  optional_section<&C::modbus>("outputs.modbus", "Modbus TCP server for a PLC (see \"Modbus TCP\" below); `modbus: {}` = on with the defaults"),
+  value<&C::modbus, &M::bind_address>("outputs.modbus.bind_address", "text", "an IPv4 address in 127.0.0.0/8 (any with allow_remote)", "the address to listen on"),
+  value<&C::modbus, &M::allow_remote>("outputs.modbus.allow_remote", "true/false", "", "allow a bind_address beyond loopback (anyone on that network can read the state and write the reset coil)"),
+  value<&C::modbus, &M::port>("outputs.modbus.port", "integer", "[0, 65535]", "TCP port (0 = any free port; 502 needs CAP_NET_BIND_SERVICE)"),
+  value<&C::modbus, &M::unit_id>("outputs.modbus.unit_id", "integer", "[0, 247] or 255", "the only Modbus unit id answered"),
+  value<&C::modbus, &M::max_clients>("outputs.modbus.max_clients", "integer", "[1, 32]", "simultaneous TCP clients"),
+  value<&C::modbus, &M::client_timeout_ms>("outputs.modbus.client_timeout_ms", "integer", "[10, 60000]", "a request must be complete this long after its first byte, ms"),
+  value<&C::modbus, &M::idle_timeout_s>("outputs.modbus.idle_timeout_s", "integer", "[1, 86400]", "a client without a complete request for this long is dropped, seconds"),
+  value<&C::modbus, &M::reset_client_address>("outputs.modbus.reset_client_address", "text", "an IPv4 address", "the only client that may write the reset coil", kOptional, "any client"),
+  value<&C::modbus, &M::reset_max_press_ms>("outputs.modbus.reset_max_press_ms", "integer", "[100, 600000]", "a reset press held longer than this resets nothing (a stuck button), ms"),
+};
+// clang-format on
+
+std::string parent_of(const std::string& key) {
+  const auto dot = key.rfind('.');
+  return dot == std::string::npos ? "" : key.substr(0, dot);
+}
+std::string leaf_of(const std::string& key) {
+  const auto dot = key.rfind('.');
+  return dot == std::string::npos ? key : key.substr(dot + 1);
+}
+
+// Reads the map at `prefix` ("" = the top level) and, recursively, its sections.
+void read_section(const Reader& r, const YAML::Node& map, const std::string& prefix,
+                  MonitorConfig& c) {
+  std::set<std::string> allowed;
+  for (const KeySpec& k : kKeys)
+    if (parent_of(k.key) == prefix) allowed.insert(leaf_of(k.key));
+  r.only_keys(map, prefix, allowed);
+  for (const KeySpec& k : kKeys) {
+    if (parent_of(k.key) != prefix) continue;
+    const std::string name = leaf_of(k.key);
+    const YAML::Node n = map[name];
+    if (!n) {
+      if (k.flags & kRequired)
+        throw FileError(r.file(), (prefix.empty() ? "" : prefix + ": ") + "missing key '" + name +
+                                      "'" + (prefix.empty() ? "" : r.line_of(map)));
+      continue;
+    }
+    if (k.read) k.read(r, n, k.key, c);
+    if (k.kind == KeyKind::kSection && !(n.IsNull() && (k.flags & kMayBeEmpty)))
+      read_section(r, n, k.key, c);
+  }
+}
+
 }  // namespace
+
+std::vector<MonitorConfigKey> monitor_config_keys() {
+  MonitorConfig defaults;
+  defaults.mqtt.emplace();
+  defaults.modbus.emplace();
+  std::vector<MonitorConfigKey> keys;
+  for (const KeySpec& k : kKeys)
+    keys.push_back({k.key, k.type, k.range,
+                    k.default_text ? k.default_text
+                    : k.show       ? k.show(defaults)
+                                   : "",
+                    k.doc, (k.flags & kRequired) != 0});
+  return keys;
+}
+
+std::string monitor_config_keys_markdown() {
+  std::string text = "| key | type | accepted | default | meaning |\n|---|---|---|---|---|\n";
+  for (const MonitorConfigKey& k : monitor_config_keys())
+    text += "| `" + k.key + "` | " + k.type + " | " + (k.range.empty() ? "any" : k.range) + " | " +
+            (k.required ? "required" : k.default_value) + " | " + k.doc + " |\n";
+  return text;
+}
 
 void Iso13855Options::validate() const {
   require_option(std::isfinite(machine_stop_time_ms) && machine_stop_time_ms >= 0,
@@ -338,224 +663,10 @@ MonitorConfig parse_monitor_config(const std::string& yaml_text, const fs::path&
   if (!root || root.IsNull()) throw FileError(file, "is empty; expected a monitor configuration");
   const Reader r(file);
   r.refuse_duplicate_keys(root, "");
-  r.only_keys(root, "",
-              {"rig", "skin_model", "background", "hazard", "floor_plane", "zones", "hold_time_s",
-               "restart_interlock", "allow_short_stop_zone", "faults", "tracking", "presence",
-               "iso13855", "heads", "outputs"});
   MonitorConfig c;
   c.file = file;
-  auto required = [&](const char* key) {
-    const YAML::Node n = root[key];
-    if (!n) throw FileError(file, std::string("missing key '") + key + "'");
-    return n;
-  };
-  c.rig = r.path(required("rig"), "rig");
-  if (root["skin_model"]) c.skin_model = r.path(root["skin_model"], "skin_model");
-  c.background = root["background"] ? r.path(root["background"], "background")
-                                    : file.parent_path() / "background.yml";
-  c.hazard_left = r.vec<3>(required("hazard"), "hazard");
-  if (root["floor_plane"]) c.floor_plane = r.vec<4>(root["floor_plane"], "floor_plane");
-
-  const YAML::Node zones = required("zones");
-  if (!zones.IsSequence()) r.fail("zones", zones, "a list of {name, kind, distance_m or box}");
-  if (zones.size() == 0) r.fail("zones", zones, "at least one zone");
-  for (std::size_t i = 0; i < zones.size(); ++i) {
-    const std::string key = "zones[" + std::to_string(i) + "]";
-    const YAML::Node z = zones[i];
-    r.only_keys(z, key, {"name", "kind", "distance_m", "box"});
-    for (const char* k : {"name", "kind"})
-      if (!z[k]) throw FileError(file, key + ": missing key '" + k + "'" + r.line_of(z));
-    if (!z["distance_m"] == !z["box"])
-      throw FileError(file, key +
-                                (z["box"] ? ": both 'distance_m' and 'box'"
-                                          : ": missing key 'distance_m' (or 'box')") +
-                                r.line_of(z) +
-                                "; expected one of them: a disc (distance_m) or a box");
-    Zone zone;
-    zone.name = r.text(z["name"], key + ".name");
-    zone.kind = parse_kind(r, z["kind"], key + ".kind");
-    if (z["distance_m"]) {
-      zone.distance_m = r.number(z["distance_m"], key + ".distance_m");
-      if (zone.distance_m <= 0)
-        r.fail(key + ".distance_m", z["distance_m"], "a positive distance in metres");
-    } else {
-      const YAML::Node b = z["box"];
-      r.only_keys(b, key + ".box", {"x", "y"});
-      for (const char* k : {"x", "y"})
-        if (!b[k])
-          throw FileError(file, key + ".box: missing key '" + k + "'" + r.line_of(b) +
-                                    "; expected {x: [min, max], y: [min, max]} in metres");
-      const cv::Vec2d x = r.vec<2>(b["x"], key + ".box.x");
-      const cv::Vec2d y = r.vec<2>(b["y"], key + ".box.y");
-      if (!(x[0] < x[1])) r.fail(key + ".box.x", b["x"], "[min, max] with min < max, metres");
-      if (!(y[0] < y[1])) r.fail(key + ".box.y", b["y"], "[min, max] with min < max, metres");
-      zone.box = FloorBox{x[0], x[1], y[0], y[1]};
-    }
-    c.zones.push_back(zone);
-  }
-  if (root["hold_time_s"])
-    c.state_machine.hold_time_s = r.number(root["hold_time_s"], "hold_time_s");
-  if (root["restart_interlock"])
-    c.state_machine.restart_interlock = r.boolean(root["restart_interlock"], "restart_interlock");
-
-  if (root["allow_short_stop_zone"])
-    c.allow_short_stop_zone = r.boolean(root["allow_short_stop_zone"], "allow_short_stop_zone");
-
-  if (const YAML::Node f = root["faults"]) {
-    r.only_keys(f, "faults",
-                {"frame_deadline_ms", "max_skew_ms", "black_level", "saturated_level",
-                 "saturated_fraction", "frozen_diff", "frozen_frames", "min_disparity_coverage",
-                 "max_processing_ms", "watchdog_ms", "sample_stride", "repeated_rows_share",
-                 "coverage_bands", "min_band_coverage"});
-    FaultOptions& o = c.faults;
-    auto num = [&](const char* k, double& v) {
-      if (f[k]) v = r.number(f[k], std::string("faults.") + k);
-    };
-    auto integer = [&](const char* k, int& v) {
-      if (f[k]) v = r.integer(f[k], std::string("faults.") + k);
-    };
-    num("frame_deadline_ms", o.frame_deadline_ms);
-    num("max_skew_ms", o.max_skew_ms);
-    num("black_level", o.black_level);
-    num("saturated_level", o.saturated_level);
-    num("saturated_fraction", o.saturated_fraction);
-    num("frozen_diff", o.frozen_diff);
-    integer("frozen_frames", o.frozen_frames);
-    num("min_disparity_coverage", o.min_disparity_coverage);
-    num("max_processing_ms", o.max_processing_ms);
-    num("watchdog_ms", o.watchdog_ms);
-    integer("sample_stride", o.sample_stride);
-    num("repeated_rows_share", o.repeated_rows_share);
-    integer("coverage_bands", o.coverage_bands);
-    num("min_band_coverage", o.min_band_coverage);
-  }
-  if (const YAML::Node t = root["tracking"]) {
-    r.only_keys(t, "tracking",
-                {"accel_noise", "measurement_noise_m", "initial_velocity_std", "gate_m", "min_hits",
-                 "max_missed", "head_size_m", "roi_margin", "full_search_every"});
-    auto num = [&](const char* k, double& v) {
-      if (t[k]) v = r.number(t[k], std::string("tracking.") + k);
-    };
-    auto integer = [&](const char* k, int& v) {
-      if (t[k]) v = r.integer(t[k], std::string("tracking.") + k);
-    };
-    num("accel_noise", c.tracking.accel_noise);
-    num("measurement_noise_m", c.tracking.measurement_noise_m);
-    num("initial_velocity_std", c.tracking.initial_velocity_std);
-    num("gate_m", c.tracking.gate_m);
-    integer("min_hits", c.tracking.min_hits);
-    integer("max_missed", c.tracking.max_missed);
-    num("head_size_m", c.roi.head_size_m);
-    num("roi_margin", c.roi.margin);
-    integer("full_search_every", c.roi.full_search_every);
-  }
-  if (const YAML::Node p = root["presence"]) {
-    r.only_keys(p, "presence",
-                {"stride", "learn_frames", "min_valid_share", "margin_px", "min_height_m",
-                 "max_height_m", "cell_m", "min_points_per_cell", "min_volume_m3"});
-    PresenceOptions& o = c.presence;
-    auto num = [&](const char* k, double& v) {
-      if (p[k]) v = r.number(p[k], std::string("presence.") + k);
-    };
-    auto integer = [&](const char* k, int& v) {
-      if (p[k]) v = r.integer(p[k], std::string("presence.") + k);
-    };
-    integer("stride", o.stride);
-    integer("learn_frames", o.learn_frames);
-    num("min_valid_share", o.min_valid_share);
-    num("margin_px", o.margin_px);
-    num("min_height_m", o.min_height_m);
-    num("max_height_m", o.max_height_m);
-    num("cell_m", o.cell_m);
-    integer("min_points_per_cell", o.min_points_per_cell);
-    num("min_volume_m3", o.min_volume_m3);
-  }
-  if (const YAML::Node h = root["heads"]) {
-    r.only_keys(h, "heads", {"score_threshold", "min_below_fill", "max_level_share"});
-    auto num = [&](const char* k, std::optional<double>& v) {
-      if (h[k]) v = r.number(h[k], std::string("heads.") + k);
-    };
-    num("score_threshold", c.heads.score_threshold);
-    num("min_below_fill", c.heads.min_below_fill);
-    num("max_level_share", c.heads.max_level_share);
-  }
-  if (const YAML::Node i = root["iso13855"]) {
-    r.only_keys(i, "iso13855",
-                {"machine_stop_time_ms", "monitor_response_time_ms", "intrusion_distance_mm"});
-    auto num = [&](const char* k, double& v) {
-      if (i[k]) v = r.number(i[k], std::string("iso13855.") + k);
-    };
-    num("machine_stop_time_ms", c.iso13855.machine_stop_time_ms);
-    num("monitor_response_time_ms", c.iso13855.monitor_response_time_ms);
-    num("intrusion_distance_mm", c.iso13855.intrusion_distance_mm);
-  }
-  if (const YAML::Node o = root["outputs"]) {
-    r.only_keys(o, "outputs", {"mqtt", "modbus"});
-    if (const YAML::Node m = o["mqtt"]) {
-      MqttOptions mq;
-      if (!m.IsNull()) {
-        r.only_keys(
-            m, "outputs.mqtt",
-            {"host", "port", "topic_prefix", "qos", "client_id", "keepalive_s", "reconnect_min_s",
-             "reconnect_max_s", "username", "password", "password_file", "tls"});
-        if (m["host"]) mq.host = r.text(m["host"], "outputs.mqtt.host");
-        if (m["port"]) mq.port = r.integer(m["port"], "outputs.mqtt.port");
-        if (m["topic_prefix"])
-          mq.topic_prefix = r.text(m["topic_prefix"], "outputs.mqtt.topic_prefix");
-        if (m["qos"]) mq.qos = r.integer(m["qos"], "outputs.mqtt.qos");
-        if (m["client_id"]) mq.client_id = r.text(m["client_id"], "outputs.mqtt.client_id");
-        if (m["keepalive_s"])
-          mq.keepalive_s = r.integer(m["keepalive_s"], "outputs.mqtt.keepalive_s");
-        if (m["reconnect_min_s"])
-          mq.reconnect_min_s = r.integer(m["reconnect_min_s"], "outputs.mqtt.reconnect_min_s");
-        if (m["reconnect_max_s"])
-          mq.reconnect_max_s = r.integer(m["reconnect_max_s"], "outputs.mqtt.reconnect_max_s");
-        if (m["username"]) mq.username = r.text(m["username"], "outputs.mqtt.username");
-        if (m["password"]) mq.password = r.text(m["password"], "outputs.mqtt.password");
-        if (m["password_file"])
-          mq.password_file = r.path(m["password_file"], "outputs.mqtt.password_file").string();
-        if (const YAML::Node t = m["tls"]) {
-          r.only_keys(t, "outputs.mqtt.tls", {"ca_file", "cert_file", "key_file"});
-          if (!t["ca_file"]) r.fail("outputs.mqtt.tls", t, "a map with ca_file (required)");
-          mq.tls_ca_file = r.path(t["ca_file"], "outputs.mqtt.tls.ca_file").string();
-          if (t["cert_file"])
-            mq.tls_cert_file = r.path(t["cert_file"], "outputs.mqtt.tls.cert_file").string();
-          if (t["key_file"])
-            mq.tls_key_file = r.path(t["key_file"], "outputs.mqtt.tls.key_file").string();
-        }
-      }
-      c.mqtt = mq;
-    }
-    if (const YAML::Node m = o["modbus"]) {
-      ModbusOptions mb;
-      if (!m.IsNull()) {
-        r.only_keys(
-            m, "outputs.modbus",
-            {"bind_address", "allow_remote", "port", "unit_id", "max_clients", "client_timeout_ms",
-             "idle_timeout_s", "reset_client_address", "reset_max_press_ms"});
-        if (m["bind_address"])
-          mb.bind_address = r.text(m["bind_address"], "outputs.modbus.bind_address");
-        if (m["allow_remote"])
-          mb.allow_remote = r.boolean(m["allow_remote"], "outputs.modbus.allow_remote");
-        if (m["port"]) mb.port = r.integer(m["port"], "outputs.modbus.port");
-        if (m["unit_id"]) mb.unit_id = r.integer(m["unit_id"], "outputs.modbus.unit_id");
-        if (m["max_clients"])
-          mb.max_clients = r.integer(m["max_clients"], "outputs.modbus.max_clients");
-        if (m["client_timeout_ms"])
-          mb.client_timeout_ms =
-              r.integer(m["client_timeout_ms"], "outputs.modbus.client_timeout_ms");
-        if (m["idle_timeout_s"])
-          mb.idle_timeout_s = r.integer(m["idle_timeout_s"], "outputs.modbus.idle_timeout_s");
-        if (m["reset_client_address"])
-          mb.reset_client_address =
-              r.text(m["reset_client_address"], "outputs.modbus.reset_client_address");
-        if (m["reset_max_press_ms"])
-          mb.reset_max_press_ms =
-              r.integer(m["reset_max_press_ms"], "outputs.modbus.reset_max_press_ms");
-      }
-      c.modbus = mb;
-    }
-  }
+  c.background = file.parent_path() / "background.yml";
+  read_section(r, root, "", c);
   validate_in(c, file);
   return c;
 }

@@ -92,6 +92,20 @@ MonitorConfig read_monitor_config(const std::filesystem::path& path);
 // Same from text (file names messages and resolves paths).
 MonitorConfig parse_monitor_config(const std::string& yaml_text, const std::filesystem::path& file);
 
+// One key of the file, from the parser's own table (so the list cannot drift from what is read):
+// docs/monitor.md carries monitor_config_keys_markdown(), and a test compares the two.
+struct MonitorConfigKey {
+  std::string key;            // dotted: "faults.frame_deadline_ms"; a section is a key too
+  std::string type;           // number, integer, true/false, text, file, [x, y, z], list, section
+  std::string range;          // the values validate() accepts ("" = any value of the type)
+  std::string default_value;  // as written in the file ("none": unset)
+  std::string doc;            // what it means
+  bool required = false;      // within its section
+};
+std::vector<MonitorConfigKey> monitor_config_keys();
+// The keys as the Markdown table of docs/monitor.md ("Configuration"), one row per key.
+std::string monitor_config_keys_markdown();
+
 // Throws OptionError("<field> = [nx, ny, nz, d]: ...") unless |n| = 1 and d > 0: the plane
 // n.x + d = 0 (left rectified frame, the camera at the origin) must have its normal pointing up,
 // towards the camera, so that d is the camera's height above the floor.
