@@ -5,12 +5,14 @@
 #include <cstdio>
 #include <iomanip>
 #include <iostream>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
 
 #include "common/cli.h"
 #include "headloc/core/error.h"
+#include "headloc/core/format.h"
 #include "headloc/core/image_io.h"
 #include "headloc/skin/skin_model.h"
 #include "headloc/skin/skin_training.h"
@@ -43,15 +45,9 @@ std::array<int, 3> parse_bins(const std::string& text) {
   return b;
 }
 
-std::string f3(double v) {
-  std::ostringstream os;
-  os << std::fixed << std::setprecision(3) << v;
-  return os.str();
-}
-
 void print_rates_row(std::ostream& os, const std::string& name, const SkinRates& r) {
-  os << "  " << std::left << std::setw(36) << name << std::right << " " << f3(r.f1()) << "  "
-     << f3(r.tpr()) << "  " << f3(r.fpr()) << "  " << f3(r.precision()) << "\n";
+  os << "  " << std::left << std::setw(36) << name << std::right << " " << fixed(r.f1(), 3) << "  "
+     << fixed(r.tpr(), 3) << "  " << fixed(r.fpr(), 3) << "  " << fixed(r.precision(), 3) << "\n";
 }
 
 class Progress {
@@ -81,23 +77,32 @@ class Progress {
   int last_ = -1;
 };
 
-int run(int argc, char** argv) {
-  SkinTrainingOptions o = default_skin_training_options();
+// What the command line asks for: the training options and the data.
+struct TrainSkinArguments {
+  SkinTrainingOptions options = default_skin_training_options();
   std::vector<std::string> images, masks, rects, pixels;
-  std::string out, plot, color_space = to_string(o.color_space), bins = "16",
-                         decision = to_string(o.decision), on_bad = "skip";
-  std::string threshold_rule = "median-of-folds";
-  bool no_refit = false, no_baselines = false, quiet = false, no_rule_gate = false;
+  std::string out, plot;
   int folds = 0;
+  bool quiet = false;
+};
+
+// Parses and validates the options; nullopt after --help or --version.
+std::optional<TrainSkinArguments> parse_arguments(int argc, char** argv) {
+  TrainSkinArguments a;
+  SkinTrainingOptions& o = a.options;
+  std::string color_space = to_string(o.color_space), bins = "16", decision = to_string(o.decision),
+              on_bad = "skip";
+  std::string threshold_rule = "median-of-folds";
+  bool no_refit = false, no_baselines = false, no_rule_gate = false;
   po::options_description desc("options");
   desc.add_options()("help,h", "this help")(
-      "images", po::value(&images), "folder of photos (repeatable); paired with masks by stem")(
-      "masks", po::value(&masks),
+      "images", po::value(&a.images), "folder of photos (repeatable); paired with masks by stem")(
+      "masks", po::value(&a.masks),
       "folder of masks STEM.png or STEM_gt.png, white = skin (repeatable)")(
-      "rects", po::value(&rects), "rects file: IMAGE X Y W H [skin|nonskin] a line (repeatable)")(
-      "pixels", po::value(&pixels),
+      "rects", po::value(&a.rects), "rects file: IMAGE X Y W H [skin|nonskin] a line (repeatable)")(
+      "pixels", po::value(&a.pixels),
       "pixel table: B G R label (1 skin, 2 non-skin) a line (repeatable)")(
-      "out", po::value(&out)->required(), "model file to write (.yml)")(
+      "out", po::value(&a.out)->required(), "model file to write (.yml)")(
       "color-space", po::value(&color_space)->default_value(color_space),
       "normalized-rgb (seed eq. 8) | normalized-rg-intensity | ycrcb | rgb")(
       "bins", po::value(&bins)->default_value(bins), "buckets per axis: N or AxBxC (seed: 25)")(
@@ -132,15 +137,15 @@ int run(int argc, char** argv) {
       "skip | stop: what to do with a bad photo/mask pair")(
       "max-grey-share", po::value(&o.mask.max_grey_share)->default_value(o.mask.max_grey_share),
       "share of grey mask pixels tolerated (thresholded at 128)")(
-      "folds", po::value(&folds)->default_value(0),
+      "folds", po::value(&a.folds)->default_value(0),
       "also run K-fold cross-validation by photo (K >= 2) and print its pooled scores")(
-      "plot", po::value(&plot), "write the ROC curve (with the rule-based point) to this PNG")(
-      "quiet,q", po::bool_switch(&quiet), "no progress on stderr");
+      "plot", po::value(&a.plot), "write the ROC curve (with the rule-based point) to this PNG")(
+      "quiet,q", po::bool_switch(&a.quiet), "no progress on stderr");
   po::variables_map vm;
   if (!app::parse_command_line(
           argc, argv, desc, vm,
           std::string(kProgram) + " --images DIR --masks DIR [--rects F] [--pixels F] --out MODEL"))
-    return 0;
+    return std::nullopt;
   o.color_space = parse_skin_color_space(color_space);
   o.bins = parse_bins(bins);
   o.decision = parse_skin_decision(decision);
@@ -159,67 +164,68 @@ int run(int argc, char** argv) {
     o.command = cmd;
   }
   o.validate();
-  if (images.empty() && rects.empty() && pixels.empty())
+  if (a.images.empty() && a.rects.empty() && a.pixels.empty())
     throw OptionError("no training data: give --images/--masks, --rects or --pixels");
-  if (images.empty() != masks.empty()) throw OptionError("--images and --masks go together");
+  if (a.images.empty() != a.masks.empty()) throw OptionError("--images and --masks go together");
+  return a;
+}
 
+// The photos paired with their masks (a photo without one is skipped or stops the run, as
+// --on-bad-pair says), the rectangles and the pixel tables.
+SkinTrainingInput load_input(const TrainSkinArguments& a, std::vector<fs::path>& unpaired) {
   SkinTrainingInput input;
-  std::vector<fs::path> unpaired;
-  if (!images.empty()) {
+  if (!a.images.empty()) {
     const SkinPairing pairing =
-        pair_skin_photos({images.begin(), images.end()}, {masks.begin(), masks.end()});
+        pair_skin_photos({a.images.begin(), a.images.end()}, {a.masks.begin(), a.masks.end()});
     input.pairs = pairing.pairs;
     unpaired = pairing.unpaired;
   }
   for (const fs::path& p : unpaired) {
     const std::string msg = p.string() + ": no mask " + p.stem().string() + ".png or " +
                             p.stem().string() + "_gt.png in the --masks folders";
-    if (o.on_bad_pair == BadPairPolicy::kStop) throw Error(msg + " [stopping: on-bad-pair = stop]");
+    if (a.options.on_bad_pair == BadPairPolicy::kStop)
+      throw Error(msg + " [stopping: on-bad-pair = stop]");
     std::cerr << kProgram << ": skipping " << msg << "\n";
   }
-  for (const std::string& r : rects) {
+  for (const std::string& r : a.rects) {
     const std::vector<SkinRect> rs = read_skin_rects(r);
     input.rects.insert(input.rects.end(), rs.begin(), rs.end());
   }
-  for (const std::string& p : pixels) input.pixel_tables.push_back(read_skin_pixel_table(p));
+  for (const std::string& p : a.pixels) input.pixel_tables.push_back(read_skin_pixel_table(p));
+  return input;
+}
 
-  Progress progress;
-  SkinProgressFn fn;
-  if (!quiet) fn = [&](const SkinProgress& p) { progress(p); };
-  if (folds != 0) {
-    const SkinCrossValidation cv = cross_validate_skin_model(input, o, folds, fn);
-    progress.finish();
-    std::ostream& os = std::cout;
-    os << folds << "-fold cross-validation by photo (seed " << o.seed
-       << "; every photo scored once by a model that never saw it; pixels pooled):\n";
-    for (const bool dilated : {false, true}) {
-      os << (dilated ? " with one dilation:\n" : " per pixel (no dilation):\n");
-      os << "  " << std::left << std::setw(36) << "method" << std::right
-         << "    F1    TPR    FPR   prec.\n";
-      for (const SkinMethodScore& s : cv.scores)
-        print_rates_row(os, s.name, dilated ? s.dilated : s.pixels);
-    }
-    for (const SkinMethodScore& s : cv.scores) {
-      os << "  " << s.name << ": " << s.detail.substr(0, s.detail.find(" > "));
-      if (s.auc >= 0) os << ", mean ROC AUC " << f3(s.auc);
-      os << "\n";
-    }
-    os << "  trained model per fold: F1";
-    for (double f : cv.fold_f1) os << " " << f3(f);
-    os << "; best possible";
-    for (double f : cv.fold_oracle_f1) os << " " << f3(f);
-    os << "; thresholds";
-    for (double t : cv.fold_thresholds) os << " " << f3(t);
-    os << "\n\n";
+void print_cross_validation(std::ostream& os, const SkinCrossValidation& cv, int folds,
+                            const SkinTrainingOptions& o) {
+  os << folds << "-fold cross-validation by photo (seed " << o.seed
+     << "; every photo scored once by a model that never saw it; pixels pooled):\n";
+  for (const bool dilated : {false, true}) {
+    os << (dilated ? " with one dilation:\n" : " per pixel (no dilation):\n");
+    os << "  " << std::left << std::setw(36) << "method" << std::right
+       << "    F1    TPR    FPR   prec.\n";
+    for (const SkinMethodScore& s : cv.scores)
+      print_rates_row(os, s.name, dilated ? s.dilated : s.pixels);
   }
-  const SkinTrainingResult res = train_skin_model(input, o, fn);
-  progress.finish();
-  for (const std::string& s : res.skipped) std::cerr << kProgram << ": skipping " << s << "\n";
-  write_skin_model(res.model, out);
+  for (const SkinMethodScore& s : cv.scores) {
+    os << "  " << s.name << ": " << s.detail.substr(0, s.detail.find(" > "));
+    if (s.auc >= 0) os << ", mean ROC AUC " << fixed(s.auc, 3);
+    os << "\n";
+  }
+  os << "  trained model per fold: F1";
+  for (double f : cv.fold_f1) os << " " << fixed(f, 3);
+  os << "; best possible";
+  for (double f : cv.fold_oracle_f1) os << " " << fixed(f, 3);
+  os << "; thresholds";
+  for (double t : cv.fold_thresholds) os << " " << fixed(t, 3);
+  os << "\n\n";
+}
 
-  std::ostream& os = std::cout;
+// The split, the model and its threshold, the validation table.
+void print_training_summary(std::ostream& os, const SkinTrainingInput& input,
+                            const SkinTrainingResult& res, const SkinTrainingOptions& o,
+                            std::size_t unpaired) {
   const SkinModel& m = res.model;
-  os << "photos: " << input.pairs.size() << " pairs, " << res.skipped.size() + unpaired.size()
+  os << "photos: " << input.pairs.size() << " pairs, " << res.skipped.size() + unpaired
      << " skipped; split (seed " << o.seed << "): ";
   if (o.threshold_folds >= 2)
     os << res.train_photos.size() + res.validation_photos.size() << " train (threshold by "
@@ -231,7 +237,7 @@ int run(int argc, char** argv) {
   if (!input.rects.empty()) os << "rects: " << input.rects.size() << "\n";
   if (!input.pixel_tables.empty()) os << "pixel rows: " << m.training.pixel_rows << "\n";
   os << "model: " << to_string(m.color_space) << " " << m.bins[0] << "x" << m.bins[1] << "x"
-     << m.bins[2] << ", " << to_string(m.decision) << ", threshold " << f3(m.threshold)
+     << m.bins[2] << ", " << to_string(m.decision) << ", threshold " << fixed(m.threshold, 3)
      << " (log-likelihood ratio; "
      << (m.training.validation_f1 < 0 ? "no validation data: the default 0"
          : o.threshold_folds >= 2     ? (o.threshold_rule == SkinThresholdRule::kMedianOfFolds
@@ -247,71 +253,104 @@ int run(int argc, char** argv) {
              : "")
      << "\n";
   if (m.training.validation_f1 >= 0)
-    os << "validation at the threshold: F1 " << f3(m.training.validation_f1) << ", TPR "
-       << f3(m.training.validation_tpr) << ", FPR " << f3(m.training.validation_fpr)
-       << ", precision " << f3(m.training.validation_precision) << "\n";
+    os << "validation at the threshold: F1 " << fixed(m.training.validation_f1, 3) << ", TPR "
+       << fixed(m.training.validation_tpr, 3) << ", FPR " << fixed(m.training.validation_fpr, 3)
+       << ", precision " << fixed(m.training.validation_precision, 3) << "\n";
   if (!res.validation_table.empty()) {
     os << "\nvalidation (" << o.threshold_folds
        << "-fold cross-validation over the non-test photos) over thresholds:\n";
     os << "  threshold     F1    TPR    FPR   prec.\n";
     for (const SkinRocPoint& p : res.validation_table)
-      os << "  " << std::setw(8) << f3(p.threshold) << (p.threshold == m.threshold ? "*" : " ")
-         << " " << f3(p.rates.f1()) << "  " << f3(p.rates.tpr()) << "  " << f3(p.rates.fpr())
-         << "  " << f3(p.rates.precision()) << "\n";
+      os << "  " << std::setw(8) << fixed(p.threshold, 3)
+         << (p.threshold == m.threshold ? "*" : " ") << " " << fixed(p.rates.f1(), 3) << "  "
+         << fixed(p.rates.tpr(), 3) << "  " << fixed(p.rates.fpr(), 3) << "  "
+         << fixed(p.rates.precision(), 3) << "\n";
   }
   if (res.report_split == "none")
     os << "\nno test split (--test-share 0): every photo trained the model; run with --folds K "
           "for an honest evaluation\n";
-  if (!res.scores.empty()) {
-    const size_t n =
-        res.report_split == "test" ? res.test_photos.size() : res.validation_photos.size();
-    os << "\nevaluation on the " << res.report_split << " split (" << n << " photos, pixels pooled"
-       << (res.report_split == "validation" ? "; the thresholds were chosen on it: optimistic" : "")
-       << "):\n";
-    for (const bool dilated : {false, true}) {
-      os << (dilated
-                 ? "\n with one " + std::to_string(o.dilation_size) + "x" +
-                       std::to_string(o.dilation_size) + " dilation (`headloc skin --dilate`):\n"
-                 : " per pixel (no dilation):\n");
-      os << "  " << std::left << std::setw(36) << "method" << std::right
-         << "    F1    TPR    FPR   prec.\n";
-      for (const SkinMethodScore& s : res.scores)
-        print_rates_row(os, s.name, dilated ? s.dilated : s.pixels);
-    }
+}
+
+// The held-back photos' scores of every method, per pixel and dilated, and the threshold table.
+void print_evaluation(std::ostream& os, const SkinTrainingResult& res,
+                      const SkinTrainingOptions& o) {
+  const SkinModel& m = res.model;
+  const size_t n =
+      res.report_split == "test" ? res.test_photos.size() : res.validation_photos.size();
+  os << "\nevaluation on the " << res.report_split << " split (" << n << " photos, pixels pooled"
+     << (res.report_split == "validation" ? "; the thresholds were chosen on it: optimistic" : "")
+     << "):\n";
+  for (const bool dilated : {false, true}) {
+    os << (dilated ? "\n with one " + std::to_string(o.dilation_size) + "x" +
+                         std::to_string(o.dilation_size) + " dilation (`headloc skin --dilate`):\n"
+                   : " per pixel (no dilation):\n");
+    os << "  " << std::left << std::setw(36) << "method" << std::right
+       << "    F1    TPR    FPR   prec.\n";
+    for (const SkinMethodScore& s : res.scores)
+      print_rates_row(os, s.name, dilated ? s.dilated : s.pixels);
+  }
+  os << "\n";
+  for (const SkinMethodScore& s : res.scores) {
+    os << "  " << s.name << ": " << s.detail;
+    if (s.auc >= 0) os << ", ROC AUC " << fixed(s.auc, 3);
     os << "\n";
-    for (const SkinMethodScore& s : res.scores) {
-      os << "  " << s.name << ": " << s.detail;
-      if (s.auc >= 0) os << ", ROC AUC " << f3(s.auc);
-      os << "\n";
-    }
-    if (!res.threshold_table.empty()) {
-      os << "\ntrained model over thresholds (" << res.report_split << " split, no dilation):\n";
-      os << "  threshold     F1    TPR    FPR   prec.\n";
-      for (const SkinRocPoint& p : res.threshold_table)
-        os << "  " << std::setw(8) << f3(p.threshold) << (p.threshold == m.threshold ? "*" : " ")
-           << " " << f3(p.rates.f1()) << "  " << f3(p.rates.tpr()) << "  " << f3(p.rates.fpr())
-           << "  " << f3(p.rates.precision()) << "\n";
-      os << "  (* = the model's threshold)\n";
-    }
   }
-  os << "timing: load " << f3(res.load_ms / 1000) << " s, count " << f3(res.count_ms / 1000)
-     << " s, evaluate " << f3(res.evaluate_ms / 1000) << " s\n";
-  os << "wrote " << out << "\n";
-  if (!plot.empty()) {
-    if (res.roc.empty())
-      throw Error("--plot: no ROC to draw (no held-back photos, or a non-empty-bucket model)");
-    std::vector<SkinRocCurve> curves{{"trained model", res.roc, cv::Scalar(200, 80, 0)}};
-    if (!res.seed_roc.empty())
-      curves.push_back({"seed 25^3 normalized RGB", res.seed_roc, cv::Scalar(0, 140, 255)});
-    std::vector<SkinRocMark> marks;
-    if (!res.scores.empty())
-      marks.push_back(
-          {"trained model at its threshold", res.scores.front().pixels, cv::Scalar(200, 80, 0)});
-    if (o.baselines)
-      marks.push_back({"rule-based classifier", res.rule_point, cv::Scalar(0, 0, 220)});
-    save_image(plot, draw_roc(curves, marks));
-    os << "wrote " << plot << "\n";
+  if (!res.threshold_table.empty()) {
+    os << "\ntrained model over thresholds (" << res.report_split << " split, no dilation):\n";
+    os << "  threshold     F1    TPR    FPR   prec.\n";
+    for (const SkinRocPoint& p : res.threshold_table)
+      os << "  " << std::setw(8) << fixed(p.threshold, 3)
+         << (p.threshold == m.threshold ? "*" : " ") << " " << fixed(p.rates.f1(), 3) << "  "
+         << fixed(p.rates.tpr(), 3) << "  " << fixed(p.rates.fpr(), 3) << "  "
+         << fixed(p.rates.precision(), 3) << "\n";
+    os << "  (* = the model's threshold)\n";
   }
+}
+
+// The ROC curve of the trained model (and the seed's), with the rule-based point.
+void write_roc_plot(std::ostream& os, const SkinTrainingResult& res, const SkinTrainingOptions& o,
+                    const std::string& plot) {
+  if (res.roc.empty())
+    throw Error("--plot: no ROC to draw (no held-back photos, or a non-empty-bucket model)");
+  std::vector<SkinRocCurve> curves{{"trained model", res.roc, cv::Scalar(200, 80, 0)}};
+  if (!res.seed_roc.empty())
+    curves.push_back({"seed 25^3 normalized RGB", res.seed_roc, cv::Scalar(0, 140, 255)});
+  std::vector<SkinRocMark> marks;
+  if (!res.scores.empty())
+    marks.push_back(
+        {"trained model at its threshold", res.scores.front().pixels, cv::Scalar(200, 80, 0)});
+  if (o.baselines)
+    marks.push_back({"rule-based classifier", res.rule_point, cv::Scalar(0, 0, 220)});
+  save_image(plot, draw_roc(curves, marks));
+  os << "wrote " << plot << "\n";
+}
+
+int run(int argc, char** argv) {
+  const std::optional<TrainSkinArguments> args = parse_arguments(argc, argv);
+  if (!args) return 0;
+  const SkinTrainingOptions& o = args->options;
+  std::vector<fs::path> unpaired;
+  const SkinTrainingInput input = load_input(*args, unpaired);
+  Progress progress;
+  SkinProgressFn fn;
+  if (!args->quiet) fn = [&](const SkinProgress& p) { progress(p); };
+  if (args->folds != 0) {
+    const SkinCrossValidation cv = cross_validate_skin_model(input, o, args->folds, fn);
+    progress.finish();
+    print_cross_validation(std::cout, cv, args->folds, o);
+  }
+  const SkinTrainingResult res = train_skin_model(input, o, fn);
+  progress.finish();
+  for (const std::string& s : res.skipped) std::cerr << kProgram << ": skipping " << s << "\n";
+  write_skin_model(res.model, args->out);
+  std::ostream& os = std::cout;
+  print_training_summary(os, input, res, o, unpaired.size());
+  if (!res.scores.empty()) print_evaluation(os, res, o);
+  os << "timing: load " << fixed(res.load_ms / 1000, 3) << " s, count "
+     << fixed(res.count_ms / 1000, 3) << " s, evaluate " << fixed(res.evaluate_ms / 1000, 3)
+     << " s\n";
+  os << "wrote " << args->out << "\n";
+  if (!args->plot.empty()) write_roc_plot(os, res, o, args->plot);
   return 0;
 }
 

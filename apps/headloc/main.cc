@@ -53,7 +53,10 @@ int main(int argc, char** argv) {
   for (const Command& c : kCommands)
     if (name == c.name)
       return headloc::app::run_main("headloc " + name, [&] { return c.run(argc - 1, argv + 1); });
-  std::cerr << "headloc: unknown command '" << name << "'\n\n";
+  if (name[0] == '-')
+    std::cerr << "headloc: unrecognised option '" << name << "' (see --help)\n\n";
+  else
+    std::cerr << "headloc: unknown command '" << name << "'\n\n";
   usage(std::cerr);
   return kExitBadInput;
 }

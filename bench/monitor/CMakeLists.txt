@@ -10,7 +10,8 @@ headloc_add_bench(monitor_bench
 
 # 30 minutes of monitor time through the run loop (memory, no event lost).
 add_executable(monitor-soak monitor_soak.cc)
-target_link_libraries(monitor-soak PRIVATE headloc_monitor_app headloc::monitor headloc::testing)
+target_link_libraries(monitor-soak PRIVATE headloc_monitor_app headloc::monitor headloc::testing
+                                           headloc::cli)
 target_compile_definitions(monitor-soak PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 headloc_common_flags(monitor-soak)
 
@@ -18,5 +19,5 @@ headloc_common_flags(monitor-soak)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MOSQUITTO_BENCH REQUIRED IMPORTED_TARGET libmosquitto)
 add_executable(mqtt-fanin mqtt_fanin.cc)
-target_link_libraries(mqtt-fanin PRIVATE headloc::monitor PkgConfig::MOSQUITTO_BENCH)
+target_link_libraries(mqtt-fanin PRIVATE headloc::monitor headloc::cli PkgConfig::MOSQUITTO_BENCH)
 headloc_common_flags(mqtt-fanin)

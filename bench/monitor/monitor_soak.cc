@@ -18,6 +18,7 @@
 #include <fstream>
 #include <iostream>
 
+#include "common/cli.h"
 #include "head_perception.h"
 #include "headloc/io/replay.h"
 #include "headloc/monitor/config.h"
@@ -122,14 +123,32 @@ class ScriptedPerception : public PerceptionPipeline {
 
 int main(int argc, char** argv) {
   std::uint64_t frames = 54000;
-  fs::path out = "/tmp/headloc-soak";
-  fs::path config_path, replay;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    if (std::string(argv[i]) == "--frames") frames = std::stoull(argv[i + 1]);
-    if (std::string(argv[i]) == "--out") out = argv[i + 1];
-    if (std::string(argv[i]) == "--config") config_path = argv[i + 1];
-    if (std::string(argv[i]) == "--replay") replay = argv[i + 1];
+  std::string out_text = "/tmp/headloc-soak", config_text, replay_text;
+  try {
+    namespace po = boost::program_options;
+    po::options_description desc("monitor-soak options");
+    desc.add_options()("frames", po::value(&frames)->default_value(frames),
+                       "frames to run (54000: 30 minutes at 30 fps)")(
+        "out", po::value(&out_text)->default_value(out_text),
+        "folder for the logs (emptied first)")("config", po::value(&config_text),
+                                               "monitor config: the real pipeline (with --replay)")(
+        "replay", po::value(&replay_text), "replay folder played in a loop (with --config)");
+    headloc::app::Program program;
+    program.name = "monitor-soak";
+    program.usage =
+        "monitor-soak [--frames 54000] [--out DIR]\n"
+        "       monitor-soak --config CELL.yml --replay DIR [--frames 54000] [--out DIR]";
+    program.exit_statuses[1].meaning =
+        "bad option or input, or the check failed (a status line or a state event lost)";
+    po::variables_map vm;
+    if (!headloc::app::parse_command_line(argc, argv, desc, vm, program)) return 0;
+    if (config_text.empty() != replay_text.empty())
+      throw headloc::OptionError("--config and --replay go together (or neither: scripted)");
+  } catch (const headloc::Error& e) {
+    std::cerr << "monitor-soak: error: " << e.what() << "\n";
+    return headloc::app::kExitBadInput;
   }
+  const fs::path out = out_text, config_path = config_text, replay = replay_text;
   const bool real = !config_path.empty() && !replay.empty();
   fs::remove_all(out);
   fs::create_directories(out);

@@ -28,6 +28,8 @@
 #include <thread>
 #include <vector>
 
+#include "common/cli.h"
+#include "headloc/core/error.h"
 #include "headloc/monitor/mqtt_publisher.h"
 #include "headloc/monitor/output_options.h"
 
@@ -82,21 +84,39 @@ struct Supervisor {
 int main(int argc, char** argv) {
   std::vector<int> cells = {10, 50, 100, 200};
   double rate = 30, seconds = 5;
-  for (int i = 1; i + 1 < argc; i += 2) {
-    const std::string a = argv[i];
-    if (a == "--cells") {
-      cells.clear();
-      std::stringstream ss(argv[i + 1]);
-      std::string item;
-      while (std::getline(ss, item, ',')) cells.push_back(std::stoi(item));
-    } else if (a == "--rate") {
-      rate = std::stod(argv[i + 1]);
-    } else if (a == "--seconds") {
-      seconds = std::stod(argv[i + 1]);
-    } else {
-      std::cerr << "mqtt-fanin: unknown option " << a << "\n";
-      return 2;
+  try {
+    namespace po = boost::program_options;
+    std::string cell_list = "10,50,100,200";
+    po::options_description desc("mqtt-fanin options");
+    desc.add_options()("cells", po::value(&cell_list)->default_value(cell_list),
+                       "comma list of monitor counts K, one round each")(
+        "rate", headloc::app::value_with_default(&rate), "state messages per second per monitor")(
+        "seconds", headloc::app::value_with_default(&seconds), "length of each round, seconds");
+    po::variables_map vm;
+    if (!headloc::app::parse_command_line(
+            argc, argv, desc, vm, "mqtt-fanin [--cells 10,50,100,200] [--rate 30] [--seconds 5]"))
+      return 0;
+    cells.clear();
+    std::stringstream ss(cell_list);
+    for (std::string item; std::getline(ss, item, ',');) {
+      std::size_t used = 0;
+      int k = 0;
+      try {
+        k = std::stoi(item, &used);
+      } catch (const std::exception&) {
+        used = 0;
+      }
+      headloc::require_option(used == item.size() && k >= 1 && k <= 10000, "--cells", cell_list,
+                              "a comma list of counts 1..10000");
+      cells.push_back(k);
     }
+    headloc::require_option(rate > 0 && rate <= 1000, "--rate", std::to_string(rate),
+                            "(0, 1000] messages per second");
+    headloc::require_option(seconds > 0 && seconds <= 3600, "--seconds", std::to_string(seconds),
+                            "(0, 3600] seconds");
+  } catch (const headloc::Error& e) {
+    std::cerr << "mqtt-fanin: error: " << e.what() << "\n";
+    return headloc::app::kExitBadInput;
   }
   signal(SIGPIPE, SIG_IGN);
   const int port = free_port();

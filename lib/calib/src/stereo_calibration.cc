@@ -11,6 +11,7 @@
 #include <opencv2/calib3d.hpp>
 
 #include "headloc/core/error.h"
+#include "headloc/core/stats.h"
 #include "headloc/core/timer.h"
 
 namespace headloc {
@@ -157,16 +158,6 @@ struct SolveOutcome {
   ceres::Solver::Summary summary;
   int iterations = 0;
 };
-
-double median(std::vector<double> v) {
-  assert(!v.empty());
-  const size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + static_cast<long>(mid), v.end());
-  double m = v[mid];
-  if (v.size() % 2 == 0)
-    m = 0.5 * (m + *std::max_element(v.begin(), v.begin() + static_cast<long>(mid)));
-  return m;
-}
 
 class Refiner {
  public:
@@ -347,50 +338,30 @@ void say(const ProgressFn& progress, const std::string& line) {
   if (progress) progress(line);
 }
 
-}  // namespace
-
-void StereoCalibrationOptions::validate() const {
-  require_option(std::isfinite(robust_loss_px) && robust_loss_px >= 0, "calibration.robust_loss_px",
-                 std::to_string(robust_loss_px), ">= 0 pixels");
-  require_option(outlier_factor > 1, "calibration.outlier_factor", std::to_string(outlier_factor),
-                 "> 1");
-  require_option(outlier_min_px >= 0, "calibration.outlier_min_px", std::to_string(outlier_min_px),
-                 ">= 0 pixels");
-  require_option(max_outlier_rounds >= 1, "calibration.max_outlier_rounds",
-                 std::to_string(max_outlier_rounds), ">= 1");
-  require_option(min_views >= 3, "calibration.min_views", std::to_string(min_views), ">= 3");
-  require_option(max_iterations >= 1, "calibration.max_iterations", std::to_string(max_iterations),
-                 ">= 1");
-  require_option(num_threads >= 1, "calibration.num_threads", std::to_string(num_threads), ">= 1");
-}
-
-int StereoCalibrationResult::used_view_count() const {
-  return static_cast<int>(
-      std::count_if(views.begin(), views.end(), [](const ViewError& v) { return v.used; }));
-}
-
-StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
-                                         const BoardSpec& board, cv::Size image_size,
-                                         const StereoCalibrationOptions& options,
-                                         const ProgressFn& progress) {
+// The board's corners, after checking the views and options.
+std::vector<cv::Point3f> checked_object_points(const std::vector<StereoView>& views,
+                                               const BoardSpec& board,
+                                               const StereoCalibrationOptions& options) {
   options.validate();
   board.validate();
   if (static_cast<int>(views.size()) < options.min_views)
     throw Error("stereo calibration needs at least " + std::to_string(options.min_views) +
                 " views with the board found in both images, got " + std::to_string(views.size()));
-  const std::vector<cv::Point3f> object = board_object_points(board);
+  std::vector<cv::Point3f> object = board_object_points(board);
   for (const auto& v : views)
     if (v.left.size() != object.size() || v.right.size() != object.size())
       throw Error("view " + std::to_string(v.index) + " has " + std::to_string(v.left.size()) +
                   " left and " + std::to_string(v.right.size()) + " right corners, the board " +
                   std::to_string(object.size()));
+  return object;
+}
 
-  Stopwatch total;
-  StereoCalibrationResult result;
-  result.image_size = image_size;
-
-  // Initial estimate: Zhang's method per camera, then the mean right_from_left over the views.
-  Stopwatch watch;
+// Initial estimate: Zhang's method per camera (cv::calibrateCamera), then the mean
+// right_from_left over the views. Fills the initial figures and each view's mono_rms_px (the
+// view's fit with each camera alone) in result.
+State initial_estimate(const std::vector<StereoView>& views, const std::vector<cv::Point3f>& object,
+                       cv::Size image_size, const StereoCalibrationOptions& options,
+                       StereoCalibrationResult& result) {
   const std::vector<std::vector<cv::Point3f>> object_points(views.size(), object);
   std::vector<std::vector<cv::Point2f>> left_points, right_points;
   for (const auto& v : views) {
@@ -425,21 +396,6 @@ StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
     s.boards.push_back(to_pose(r_l, t_l));
   }
   s.stereo = to_pose(mean_rotation(stereo_r), stereo_t / static_cast<double>(views.size()));
-  result.initial_ms = watch.elapsed_ms();
-  {
-    char line[200];
-    std::snprintf(line, sizeof line,
-                  "initial estimate (calibrateCamera): rms left %.4f px, right %.4f px, baseline "
-                  "%.4f m",
-                  result.initial_left_rms_px, result.initial_right_rms_px,
-                  cv::norm(pose_translation(s.stereo)));
-    say(progress, line);
-  }
-
-  // Joint refinement, dropping outlier views between rounds.
-  watch.restart();
-  Refiner refiner(views, object, options);
-  std::vector<bool> used(views.size(), true);
   result.views.resize(views.size());
   for (size_t v = 0; v < views.size(); ++v) {
     result.views[v].index = views[v].index;
@@ -447,7 +403,62 @@ StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
     const double r = mono_right.at<double>(static_cast<int>(v));
     result.views[v].mono_rms_px = std::sqrt(0.5 * (l * l + r * r));
   }
+  return s;
+}
+
+// The reprojection errors of view v under the state.
+void score_view(const State& s, const StereoView& view, const Pose& board,
+                const std::vector<cv::Point3f>& object, ViewError& e) {
   const double n = static_cast<double>(object.size());
+  const ViewSums sums = view_sums(s, view, board, object);
+  e.left_rms_px = std::sqrt(sums.left / n);
+  e.right_rms_px = std::sqrt(sums.right / n);
+  e.rms_px = std::sqrt((sums.left + sums.right) / (2 * n));
+  e.max_px = sums.max;
+}
+
+// Marks the used views whose rms exceeds max(outlier_factor x median, outlier_min_px) as dropped
+// in this round, with the reason. Returns false (nothing dropped) when none is flagged or too few
+// views would remain.
+bool drop_outlier_views(const std::vector<double>& used_rms, int round,
+                        const StereoCalibrationOptions& options, std::vector<bool>& used,
+                        StereoCalibrationResult& result, const ProgressFn& progress) {
+  const double med = median(used_rms);
+  const double limit = std::max(options.outlier_factor * med, options.outlier_min_px);
+  std::vector<size_t> flagged;
+  for (size_t v = 0; v < used.size(); ++v)
+    if (used[v] && result.views[v].rms_px > limit) flagged.push_back(v);
+  const int remaining = static_cast<int>(used_rms.size() - flagged.size());
+  if (flagged.empty() || remaining < options.min_views) return false;
+  for (size_t v : flagged) {
+    used[v] = false;
+    ViewError& e = result.views[v];
+    e.used = false;
+    e.dropped_in_round = round;
+    char buf[200];
+    std::snprintf(buf, sizeof buf,
+                  "round %d: view rms %.3f px > %.3f px (%.1f x the median view rms %.3f px, "
+                  "at least %.3f px)",
+                  round, e.rms_px, limit, options.outlier_factor, med, options.outlier_min_px);
+    e.reason = buf;
+    if (e.rms_px > kDesyncRatio * e.mono_rms_px) {
+      std::snprintf(buf, sizeof buf,
+                    "; each camera alone fits it to %.3f px: the board probably moved between "
+                    "the left and right exposures",
+                    e.mono_rms_px);
+      e.reason += buf;
+    }
+    say(progress, "dropping view " + std::to_string(e.index) + ": " + e.reason);
+  }
+  return true;
+}
+
+// Joint refinement of both cameras, the stereo transform and the board poses, dropping outlier
+// views between rounds. Returns the last solve (its problem is the one the covariance needs).
+SolveOutcome refine(const Refiner& refiner, const std::vector<StereoView>& views,
+                    const std::vector<cv::Point3f>& object, const StereoCalibrationOptions& options,
+                    State& s, std::vector<bool>& used, StereoCalibrationResult& result,
+                    const ProgressFn& progress) {
   SolveOutcome outcome;
   for (int round = 1;; ++round) {
     outcome = refiner.solve(s, used);
@@ -455,70 +466,33 @@ StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
     result.iterations += outcome.iterations;
     std::vector<double> used_rms;
     for (size_t v = 0; v < views.size(); ++v) {
-      const ViewSums sums = view_sums(s, views[v], s.boards[v], object);
-      ViewError& e = result.views[v];
-      e.left_rms_px = std::sqrt(sums.left / n);
-      e.right_rms_px = std::sqrt(sums.right / n);
-      e.rms_px = std::sqrt((sums.left + sums.right) / (2 * n));
-      e.max_px = sums.max;
-      if (used[v]) used_rms.push_back(e.rms_px);
+      score_view(s, views[v], s.boards[v], object, result.views[v]);
+      if (used[v]) used_rms.push_back(result.views[v].rms_px);
     }
     // Dropped views: their poses are stale after a re-solve; re-estimate them for the report.
     for (size_t v = 0; v < views.size(); ++v) {
       if (used[v]) continue;
       refiner.solve_pose(s, v);
-      const ViewSums sums = view_sums(s, views[v], s.boards[v], object);
-      ViewError& e = result.views[v];
-      e.left_rms_px = std::sqrt(sums.left / n);
-      e.right_rms_px = std::sqrt(sums.right / n);
-      e.rms_px = std::sqrt((sums.left + sums.right) / (2 * n));
-      e.max_px = sums.max;
+      score_view(s, views[v], s.boards[v], object, result.views[v]);
     }
     if (!options.drop_outliers || round > options.max_outlier_rounds) break;
     char line[200];
     std::snprintf(line, sizeof line, "solve round %d: %zu views, stereo rms %.4f px, %d iterations",
                   round, used_rms.size(), rms_of(used_rms), outcome.iterations);
     say(progress, line);
-    const double med = median(used_rms);
-    const double limit = std::max(options.outlier_factor * med, options.outlier_min_px);
-    std::vector<size_t> flagged;
-    for (size_t v = 0; v < views.size(); ++v)
-      if (used[v] && result.views[v].rms_px > limit) flagged.push_back(v);
-    const int remaining = static_cast<int>(used_rms.size() - flagged.size());
-    if (flagged.empty() || remaining < options.min_views) break;
-    for (size_t v : flagged) {
-      used[v] = false;
-      ViewError& e = result.views[v];
-      e.used = false;
-      e.dropped_in_round = round;
-      char buf[200];
-      std::snprintf(buf, sizeof buf,
-                    "round %d: view rms %.3f px > %.3f px (%.1f x the median view rms %.3f px, "
-                    "at least %.3f px)",
-                    round, e.rms_px, limit, options.outlier_factor, med, options.outlier_min_px);
-      e.reason = buf;
-      if (e.rms_px > kDesyncRatio * e.mono_rms_px) {
-        std::snprintf(buf, sizeof buf,
-                      "; each camera alone fits it to %.3f px: the board probably moved between "
-                      "the left and right exposures",
-                      e.mono_rms_px);
-        e.reason += buf;
-      }
-      say(progress, "dropping view " + std::to_string(e.index) + ": " + e.reason);
-    }
+    if (!drop_outlier_views(used_rms, round, options, used, result, progress)) break;
   }
-  result.refine_ms = watch.elapsed_ms();
-  if (options.compute_uncertainty) {
-    watch.restart();
-    result.uncertainty = refiner.uncertainty(*outcome.problem, s, outcome.summary);
-    result.covariance_ms = watch.elapsed_ms();
-    say(progress, result.uncertainty ? "covariance: parameter uncertainties computed"
-                                     : "covariance: rank deficient, no uncertainties");
-  }
+  return outcome;
+}
 
+// The final figures over the used views, the board poses and the parameters.
+void fill_result(const State& s, const std::vector<bool>& used, std::size_t corners,
+                 [[maybe_unused]] const StereoCalibrationOptions& options,
+                 StereoCalibrationResult& result) {
+  const double n = static_cast<double>(corners);
   double sum_l = 0, sum_r = 0;
   int used_count = 0;
-  for (size_t v = 0; v < views.size(); ++v) {
+  for (size_t v = 0; v < used.size(); ++v) {
     if (!used[v]) continue;
     ++used_count;
     sum_l += result.views[v].left_rms_px * result.views[v].left_rms_px * n;
@@ -536,6 +510,65 @@ StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
   result.D2 = distortion_row(s.right);
   result.R = pose_rotation(s.stereo);
   result.T = pose_translation(s.stereo);
+}
+
+}  // namespace
+
+void StereoCalibrationOptions::validate() const {
+  require_option(std::isfinite(robust_loss_px) && robust_loss_px >= 0, "calibration.robust_loss_px",
+                 std::to_string(robust_loss_px), ">= 0 pixels");
+  require_option(outlier_factor > 1, "calibration.outlier_factor", std::to_string(outlier_factor),
+                 "> 1");
+  require_option(outlier_min_px >= 0, "calibration.outlier_min_px", std::to_string(outlier_min_px),
+                 ">= 0 pixels");
+  require_option(max_outlier_rounds >= 1, "calibration.max_outlier_rounds",
+                 std::to_string(max_outlier_rounds), ">= 1");
+  require_option(min_views >= 3, "calibration.min_views", std::to_string(min_views), ">= 3");
+  require_option(max_iterations >= 1, "calibration.max_iterations", std::to_string(max_iterations),
+                 ">= 1");
+  require_option(num_threads >= 1, "calibration.num_threads", std::to_string(num_threads), ">= 1");
+}
+
+int StereoCalibrationResult::used_view_count() const {
+  return static_cast<int>(
+      std::count_if(views.begin(), views.end(), [](const ViewError& v) { return v.used; }));
+}
+
+StereoCalibrationResult calibrate_stereo(const std::vector<StereoView>& views,
+                                         const BoardSpec& board, cv::Size image_size,
+                                         const StereoCalibrationOptions& options,
+                                         const ProgressFn& progress) {
+  const std::vector<cv::Point3f> object = checked_object_points(views, board, options);
+  Stopwatch total;
+  StereoCalibrationResult result;
+  result.image_size = image_size;
+
+  Stopwatch watch;
+  State s = initial_estimate(views, object, image_size, options, result);
+  result.initial_ms = watch.elapsed_ms();
+  {
+    char line[200];
+    std::snprintf(line, sizeof line,
+                  "initial estimate (calibrateCamera): rms left %.4f px, right %.4f px, baseline "
+                  "%.4f m",
+                  result.initial_left_rms_px, result.initial_right_rms_px,
+                  cv::norm(pose_translation(s.stereo)));
+    say(progress, line);
+  }
+
+  watch.restart();
+  const Refiner refiner(views, object, options);
+  std::vector<bool> used(views.size(), true);
+  SolveOutcome outcome = refine(refiner, views, object, options, s, used, result, progress);
+  result.refine_ms = watch.elapsed_ms();
+  if (options.compute_uncertainty) {
+    watch.restart();
+    result.uncertainty = refiner.uncertainty(*outcome.problem, s, outcome.summary);
+    result.covariance_ms = watch.elapsed_ms();
+    say(progress, result.uncertainty ? "covariance: parameter uncertainties computed"
+                                     : "covariance: rank deficient, no uncertainties");
+  }
+  fill_result(s, used, object.size(), options, result);
   result.total_ms = total.elapsed_ms();
   return result;
 }

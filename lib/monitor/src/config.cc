@@ -375,7 +375,7 @@ constexpr KeySpec kKeys[] = {
   value<&C::state_machine, &StateMachineOptions::hold_time_s>("hold_time_s", "number", "[0, 600]", "seconds a level must be clear before stepping down"),
   value<&C::state_machine, &StateMachineOptions::restart_interlock>("restart_interlock", "true/false", "", "leaving STOP/FAULT needs a manual reset"),
   value<&C::allow_short_stop_zone>("allow_short_stop_zone", "true/false", "", "run with a stop zone shorter than ISO 13855's S, with a warning and a `short_stop_zone` event (false: refused)"),
-  section("faults", "camera and pipeline fault checks (FaultOptions, docs/monitor.md \"States\")"),
+  section("faults", "camera and pipeline fault checks (FaultOptions; \"States\" below)"),
   value<&C::faults, &F::frame_deadline_ms>("faults.frame_deadline_ms", "number", "(0, 5000]", "a frame older than this, or no frame for this long, is a FAULT, ms"),
   value<&C::faults, &F::max_skew_ms>("faults.max_skew_ms", "number", ">= 0", "largest left/right capture time difference, ms"),
   value<&C::faults, &F::black_level>("faults.black_level", "number", "[0, 255]", "mean grey below this = black"),
