@@ -169,7 +169,7 @@ TEST_F(HeadlocCli, HelpAndUnknownCommands) {
   EXPECT_EQ(top.status, 0);
   EXPECT_NE(top.output.find("disparity"), std::string::npos);
   const CommandResult unknown = run("frobnicate");
-  EXPECT_EQ(unknown.status, 2);
+  EXPECT_EQ(unknown.status, 1);  // docs/architecture.md "Exit status": bad input
   EXPECT_NE(unknown.output.find("unknown command 'frobnicate'"), std::string::npos);
 }
 

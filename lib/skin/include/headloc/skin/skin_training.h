@@ -190,7 +190,7 @@ struct SkinTrainingOptions {
   SkinThresholdRule threshold_rule = SkinThresholdRule::kMedianOfFolds;
   uint64_t seed = 1;      // for the split
   bool refit = true;      // after the threshold is chosen, add the validation photos' counts
-  int lut_bits = 6;       // look-up table resolution the evaluation mimics, 5..8
+  int lut_bits = 6;       // look-up table resolution the evaluation mimics, 5..7
   int dilation_size = 3;  // for the dilated evaluation, odd 3..31
   bool baselines = true;  // also score the seed's model and the rule-based classifier
   // Log-likelihood-ratio thresholds for the report's table (the model's own is added).

@@ -25,7 +25,7 @@ enum class Prefilter {
 
 struct DisparityOptions {
   int max_disparity = 64;  // N: disparities 0..N-1 are searched; 1..1024, < image width
-  int block = 9;           // B: SAD window side, pixels; odd, 3..31
+  int block = 9;           // B: SAD window side, pixels; odd, 3..15
   Prefilter prefilter = Prefilter::kXSobel;
   int prefilter_cap = 31;        // clip of the x-derivative, grey levels; 1..127
   int interest_k = 1;            // k of eq. 7 (block side of the W_j masks); 1, 3, 9 or 27
