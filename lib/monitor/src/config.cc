@@ -349,12 +349,19 @@ constexpr KeySpec path_text(const char* key, const char* doc, unsigned flags = k
           &show_field<Path...>};
 }
 constexpr KeySpec section(const char* key, const char* doc) {
-  return {key, KeyKind::kSection, kOptional, "section", "", "", doc, nullptr, nullptr};
+  return {key, KeyKind::kSection, kOptional, "section", "a map", "", doc, nullptr, nullptr};
 }
 template <auto... Path>
 constexpr KeySpec optional_section(const char* key, const char* doc) {
-  return {key, KeyKind::kSection,      kMayBeEmpty, "section", "", "absent: off",
-          doc, &open_section<Path...>, nullptr};
+  return {key,
+          KeyKind::kSection,
+          kMayBeEmpty,
+          "section",
+          "a map (empty: the defaults)",
+          "absent: off",
+          doc,
+          &open_section<Path...>,
+          nullptr};
 }
 
 using C = MonitorConfig;
