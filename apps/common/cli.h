@@ -122,6 +122,27 @@ int run_main(const std::string& program, Body&& body) {
   }
 }
 
+// For a program whose run ends with statuses of its own (headloc-monitor): a Failure (an exception
+// type with exit_status()) ended a run that had started: "<program>: error during the run
+// (<note>): ..." and its status. Anything else, std::exception or not, happened before the run:
+// "<program>: error: ..." and `before` (nothing ran).
+template <typename Failure, typename Body>
+int run_main_with_failure(const std::string& program, int before, const std::string& note,
+                          Body&& body) {
+  try {
+    return std::forward<Body>(body)();
+  } catch (const Failure& e) {
+    std::cerr << program << ": error during the run (" << note << "): " << e.what() << "\n";
+    return e.exit_status();
+  } catch (const std::exception& e) {
+    std::cerr << program << ": error: " << e.what() << "\n";
+    return before;
+  } catch (...) {
+    std::cerr << program << ": error: an exception that is not a std::exception\n";
+    return before;
+  }
+}
+
 // A double option whose default --help shows as people write it ("0.4", not
 // "0.40000000000000002"): 6 significant digits.
 inline po::typed_value<double>* value_with_default(double* v) {

@@ -42,11 +42,78 @@ headloc::PixelFormat parse_format(const std::string& s) {
   throw headloc::OptionError("--format = " + s + ": expected mjpeg or yuyv");
 }
 
+// Parses the options and runs the monitor; stop and metrics_request are set by the signal thread.
+int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>* metrics_request) {
+  namespace po = boost::program_options;
+  using namespace headloc;
+  MonitorAppOptions o;
+  std::string rate = "max", format = "mjpeg";
+  po::options_description desc("headloc-monitor options");
+  desc.add_options()("config", po::value<std::string>(), "monitor config (YAML; required)")(
+      "print-config-keys",
+      "print every config key (type, accepted values, default, meaning) as docs/monitor.md's "
+      "Markdown table and exit")("replay", po::value<std::string>(),
+                                 "replay folder (frames/NNNN_left.png ...)")(
+      "replay-rate", po::value<std::string>(&rate)->default_value("max"),
+      "replay frame rate: FPS (like a live camera: late frames are dropped) or max")(
+      "left-device", po::value<std::string>(&o.left_device), "left camera, /dev/videoN")(
+      "right-device", po::value<std::string>(&o.right_device), "right camera, /dev/videoM")(
+      "width", po::value<int>(&o.cameras.camera.width)->default_value(640), "camera width, px")(
+      "height", po::value<int>(&o.cameras.camera.height)->default_value(480), "camera height, px")(
+      "fps", po::value<double>(&o.cameras.camera.fps)->default_value(30), "camera frame rate")(
+      "format", po::value<std::string>(&format)->default_value("mjpeg"), "mjpeg or yuyv")(
+      "max-skew-ms", po::value<double>(&o.cameras.max_skew_ms)->default_value(10),
+      "largest left/right capture time difference of a pair, ms")(
+      "learn-background", po::bool_switch(&o.learn_background),
+      "learn the empty cell's background depth and write the config's background file")(
+      "status-log", po::value<std::string>(), "one JSON line per processed frame")(
+      "events", po::value<std::string>(), "JSON-lines event log (appended)")(
+      "record", po::value<std::string>(), "record the captured frames as a replay folder")(
+      "max-frames", po::value<std::uint64_t>(&o.max_frames)->default_value(0),
+      "stop after N processed frames (0 = no limit)")(
+      "metrics-period", po::value<double>(&o.metrics_period_s)->default_value(10),
+      "seconds between metrics events")("print-iso13855", po::bool_switch(&o.print_iso13855),
+                                        "print the ISO 13855 minimum distance derivation and exit")(
+      "view", po::value<std::string>(&o.view)->default_value("none"),
+      "live view: none, or window (an OpenCV window; needs a display)")(
+      "view-port", po::value<int>(&o.view_port)->default_value(-1),
+      "serve the live view (MJPEG) and /metrics over HTTP on this port (0: any free port; "
+      "-1: off)")("view-bind", po::value<std::string>(&o.view_bind)->default_value("127.0.0.1"),
+                  "the HTTP server's IPv4 address (127.0.0.1: this machine only; any other "
+                  "needs --view-allow-remote and a token)")(
+      "view-allow-remote", po::bool_switch(&o.view_allow_remote),
+      "allow a --view-bind that is not loopback (the camera picture on the network)")(
+      "view-token", po::value<std::string>(&o.view_token),
+      "the live view's token: every request needs ?token=T or 'Authorization: Bearer T' "
+      "(16 to 256 of A-Z a-z 0-9 . _ ~ -; visible in the process list: prefer "
+      "--view-token-file)")("view-token-file", po::value<std::string>(),
+                            "a file whose first line is the live view's token")(
+      "view-fps", po::value<double>(&o.view_fps)->default_value(15),
+      "live view frames per second at most (0: every frame)")(
+      "exit-on-camera-loss", po::bool_switch(&o.exit_on_camera_loss),
+      "end with exit status 2 when a camera is lost (for a service manager's restart) instead "
+      "of FAULT and reopening it in the process");
+  po::variables_map vm;
+  if (!app::parse_command_line(argc, argv, desc, vm, monitor_program())) return 0;
+  if (vm.count("print-config-keys")) {
+    std::cout << monitor_config_keys_markdown();
+    return kExitOk;
+  }
+  if (!vm.count("config")) throw OptionError("--config is required (see --help)");
+  o.config = vm["config"].as<std::string>();
+  if (vm.count("replay")) o.replay = vm["replay"].as<std::string>();
+  if (vm.count("status-log")) o.status_log = vm["status-log"].as<std::string>();
+  if (vm.count("events")) o.events = vm["events"].as<std::string>();
+  if (vm.count("record")) o.record = vm["record"].as<std::string>();
+  if (vm.count("view-token-file")) o.view_token_file = vm["view-token-file"].as<std::string>();
+  o.replay_rate_fps = parse_replay_rate(rate);
+  o.cameras.camera.format = parse_format(format);
+  return run_monitor_app(o, std::cout, stop, metrics_request);
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  namespace po = boost::program_options;
-  using namespace headloc;
   // SIGINT/SIGTERM/SIGUSR1 are taken by a thread with sigwait (no global flag): blocked here,
   // before any thread starts, so that every thread inherits the mask.
   sigset_t signals;
@@ -71,83 +138,10 @@ int main(int argc, char** argv) {
   });
   signal_thread.detach();  // lives until the process ends; it only sets the two flags
 
-  try {
-    MonitorAppOptions o;
-    std::string rate = "max", format = "mjpeg";
-    po::options_description desc("headloc-monitor options");
-    desc.add_options()("config", po::value<std::string>(), "monitor config (YAML; required)")(
-        "print-config-keys",
-        "print every config key (type, accepted values, default, meaning) as docs/monitor.md's "
-        "Markdown table and exit")("replay", po::value<std::string>(),
-                                   "replay folder (frames/NNNN_left.png ...)")(
-        "replay-rate", po::value<std::string>(&rate)->default_value("max"),
-        "replay frame rate: FPS (like a live camera: late frames are dropped) or max")(
-        "left-device", po::value<std::string>(&o.left_device), "left camera, /dev/videoN")(
-        "right-device", po::value<std::string>(&o.right_device), "right camera, /dev/videoM")(
-        "width", po::value<int>(&o.cameras.camera.width)->default_value(640), "camera width, px")(
-        "height", po::value<int>(&o.cameras.camera.height)->default_value(480),
-        "camera height, px")("fps", po::value<double>(&o.cameras.camera.fps)->default_value(30),
-                             "camera frame rate")(
-        "format", po::value<std::string>(&format)->default_value("mjpeg"), "mjpeg or yuyv")(
-        "max-skew-ms", po::value<double>(&o.cameras.max_skew_ms)->default_value(10),
-        "largest left/right capture time difference of a pair, ms")(
-        "learn-background", po::bool_switch(&o.learn_background),
-        "learn the empty cell's background depth and write the config's background file")(
-        "status-log", po::value<std::string>(), "one JSON line per processed frame")(
-        "events", po::value<std::string>(), "JSON-lines event log (appended)")(
-        "record", po::value<std::string>(), "record the captured frames as a replay folder")(
-        "max-frames", po::value<std::uint64_t>(&o.max_frames)->default_value(0),
-        "stop after N processed frames (0 = no limit)")(
-        "metrics-period", po::value<double>(&o.metrics_period_s)->default_value(10),
-        "seconds between metrics events")(
-        "print-iso13855", po::bool_switch(&o.print_iso13855),
-        "print the ISO 13855 minimum distance derivation and exit")(
-        "view", po::value<std::string>(&o.view)->default_value("none"),
-        "live view: none, or window (an OpenCV window; needs a display)")(
-        "view-port", po::value<int>(&o.view_port)->default_value(-1),
-        "serve the live view (MJPEG) and /metrics over HTTP on this port (0: any free port; "
-        "-1: off)")("view-bind", po::value<std::string>(&o.view_bind)->default_value("127.0.0.1"),
-                    "the HTTP server's IPv4 address (127.0.0.1: this machine only; any other "
-                    "needs --view-allow-remote and a token)")(
-        "view-allow-remote", po::bool_switch(&o.view_allow_remote),
-        "allow a --view-bind that is not loopback (the camera picture on the network)")(
-        "view-token", po::value<std::string>(&o.view_token),
-        "the live view's token: every request needs ?token=T or 'Authorization: Bearer T' "
-        "(16 to 256 of A-Z a-z 0-9 . _ ~ -; visible in the process list: prefer "
-        "--view-token-file)")("view-token-file", po::value<std::string>(),
-                              "a file whose first line is the live view's token")(
-        "view-fps", po::value<double>(&o.view_fps)->default_value(15),
-        "live view frames per second at most (0: every frame)")(
-        "exit-on-camera-loss", po::bool_switch(&o.exit_on_camera_loss),
-        "end with exit status 2 when a camera is lost (for a service manager's restart) instead "
-        "of FAULT and reopening it in the process");
-    po::variables_map vm;
-    if (!app::parse_command_line(argc, argv, desc, vm, monitor_program())) return 0;
-    if (vm.count("print-config-keys")) {
-      std::cout << monitor_config_keys_markdown();
-      return kExitOk;
-    }
-    if (!vm.count("config")) throw OptionError("--config is required (see --help)");
-    o.config = vm["config"].as<std::string>();
-    if (vm.count("replay")) o.replay = vm["replay"].as<std::string>();
-    if (vm.count("status-log")) o.status_log = vm["status-log"].as<std::string>();
-    if (vm.count("events")) o.events = vm["events"].as<std::string>();
-    if (vm.count("record")) o.record = vm["record"].as<std::string>();
-    if (vm.count("view-token-file")) o.view_token_file = vm["view-token-file"].as<std::string>();
-    o.replay_rate_fps = parse_replay_rate(rate);
-    o.cameras.camera.format = parse_format(format);
-    return run_monitor_app(o, std::cout, &stop, &metrics_request);
-  } catch (const headloc::RunFailure& e) {
-    std::cerr << "headloc-monitor: error during the run (FAULT was published): " << e.what()
-              << "\n";
-    return e.exit_status();
-  } catch (const std::exception& e) {
-    // Anything before the run started, headloc::Error or not (a symlink loop in a replay's
-    // frames/ is a std::filesystem::filesystem_error): nothing ran.
-    std::cerr << "headloc-monitor: error: " << e.what() << "\n";
-    return headloc::kExitStartup;
-  } catch (...) {
-    std::cerr << "headloc-monitor: error: an exception that is not a std::exception\n";
-    return headloc::kExitStartup;
-  }
+  // Every exception is caught (docs/architecture.md, "Exit status"): before the run, Error or not
+  // (a symlink loop in a replay's frames/ is a std::filesystem::filesystem_error), it is status 1
+  // and nothing ran; a RunFailure ended a started run after FAULT was published.
+  return headloc::app::run_main_with_failure<headloc::RunFailure>(
+      "headloc-monitor", headloc::kExitStartup, "FAULT was published",
+      [&] { return run(argc, argv, &stop, &metrics_request); });
 }

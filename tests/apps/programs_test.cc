@@ -153,5 +153,37 @@ TEST(Programs, RunMainMapsEveryExceptionToAnExitStatus) {
   EXPECT_NE(err.find("not a std::exception"), std::string::npos) << err;
 }
 
+// headloc-monitor's mapping (apps/headloc-monitor/main.cc): a run failure keeps its own status,
+// anything before the run, std::exception or not, is "nothing ran".
+struct FakeRunFailure : std::runtime_error {
+  FakeRunFailure() : std::runtime_error("disk full") {}
+  int exit_status() const { return 3; }
+};
+
+TEST(Programs, RunMainWithFailureCatchesEveryException) {
+  constexpr int kBefore = 1;
+  testing::internal::CaptureStderr();
+  EXPECT_EQ(app::run_main_with_failure<FakeRunFailure>("m", kBefore, "FAULT was published",
+                                                       [] { return 2; }),
+            2);
+  EXPECT_EQ(app::run_main_with_failure<FakeRunFailure>("m", kBefore, "FAULT was published",
+                                                       []() -> int { throw FakeRunFailure(); }),
+            3);
+  EXPECT_EQ(
+      app::run_main_with_failure<FakeRunFailure>(
+          "m", kBefore, "FAULT was published",
+          []() -> int { throw fs::filesystem_error("loop", "/r/frames", std::error_code()); }),
+      kBefore);
+  EXPECT_EQ(app::run_main_with_failure<FakeRunFailure>("m", kBefore, "FAULT was published",
+                                                       []() -> int { throw 42; }),
+            kBefore);
+  const std::string err = testing::internal::GetCapturedStderr();
+  EXPECT_NE(err.find("m: error during the run (FAULT was published): disk full"), std::string::npos)
+      << err;
+  EXPECT_NE(err.find("m: error: filesystem error: loop"), std::string::npos) << err;
+  EXPECT_NE(err.find("m: error: an exception that is not a std::exception"), std::string::npos)
+      << err;
+}
+
 }  // namespace
 }  // namespace headloc
