@@ -79,45 +79,61 @@ struct Supervisor {
   std::atomic<bool> subscribed{false};
 };
 
+// The rounds to run: monitor counts, messages per second each, seconds per round. False after
+// --help or --version; throws OptionError for a bad or unknown option.
+struct FaninOptions {
+  std::vector<int> cells = {10, 50, 100, 200};
+  double rate = 30, seconds = 5;
+};
+
+bool parse_options(int argc, char** argv, FaninOptions& o) {
+  std::vector<int>& cells = o.cells;
+  double& rate = o.rate;
+  double& seconds = o.seconds;
+  namespace po = boost::program_options;
+  std::string cell_list = "10,50,100,200";
+  po::options_description desc("mqtt-fanin options");
+  desc.add_options()("cells", po::value(&cell_list)->default_value(cell_list),
+                     "comma list of monitor counts K, one round each")(
+      "rate", headloc::app::value_with_default(&rate), "state messages per second per monitor")(
+      "seconds", headloc::app::value_with_default(&seconds), "length of each round, seconds");
+  po::variables_map vm;
+  if (!headloc::app::parse_command_line(
+          argc, argv, desc, vm, "mqtt-fanin [--cells 10,50,100,200] [--rate 30] [--seconds 5]"))
+    return 0;
+  cells.clear();
+  std::stringstream ss(cell_list);
+  for (std::string item; std::getline(ss, item, ',');) {
+    std::size_t used = 0;
+    int k = 0;
+    try {
+      k = std::stoi(item, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    headloc::require_option(used == item.size() && k >= 1 && k <= 10000, "--cells", cell_list,
+                            "a comma list of counts 1..10000");
+    cells.push_back(k);
+  }
+  headloc::require_option(rate > 0 && rate <= 1000, "--rate", std::to_string(rate),
+                          "(0, 1000] messages per second");
+  headloc::require_option(seconds > 0 && seconds <= 3600, "--seconds", std::to_string(seconds),
+                          "(0, 3600] seconds");
+  return true;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::vector<int> cells = {10, 50, 100, 200};
-  double rate = 30, seconds = 5;
+  FaninOptions options;
   try {
-    namespace po = boost::program_options;
-    std::string cell_list = "10,50,100,200";
-    po::options_description desc("mqtt-fanin options");
-    desc.add_options()("cells", po::value(&cell_list)->default_value(cell_list),
-                       "comma list of monitor counts K, one round each")(
-        "rate", headloc::app::value_with_default(&rate), "state messages per second per monitor")(
-        "seconds", headloc::app::value_with_default(&seconds), "length of each round, seconds");
-    po::variables_map vm;
-    if (!headloc::app::parse_command_line(
-            argc, argv, desc, vm, "mqtt-fanin [--cells 10,50,100,200] [--rate 30] [--seconds 5]"))
-      return 0;
-    cells.clear();
-    std::stringstream ss(cell_list);
-    for (std::string item; std::getline(ss, item, ',');) {
-      std::size_t used = 0;
-      int k = 0;
-      try {
-        k = std::stoi(item, &used);
-      } catch (const std::exception&) {
-        used = 0;
-      }
-      headloc::require_option(used == item.size() && k >= 1 && k <= 10000, "--cells", cell_list,
-                              "a comma list of counts 1..10000");
-      cells.push_back(k);
-    }
-    headloc::require_option(rate > 0 && rate <= 1000, "--rate", std::to_string(rate),
-                            "(0, 1000] messages per second");
-    headloc::require_option(seconds > 0 && seconds <= 3600, "--seconds", std::to_string(seconds),
-                            "(0, 3600] seconds");
+    if (!parse_options(argc, argv, options)) return 0;
   } catch (const headloc::Error& e) {
     std::cerr << "mqtt-fanin: error: " << e.what() << "\n";
     return headloc::app::kExitBadInput;
   }
+  const std::vector<int>& cells = options.cells;
+  const double rate = options.rate, seconds = options.seconds;
   signal(SIGPIPE, SIG_IGN);
   const int port = free_port();
   const std::string p = std::to_string(port);
