@@ -8,3 +8,17 @@ if(TARGET headloc_testing AND TARGET headloc_io)
   target_include_directories(monitor-make-walkin PRIVATE ${PROJECT_SOURCE_DIR}/apps)
   target_compile_definitions(monitor-make-walkin PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endif()
+
+# The monitor measured as sequences (docs/monitor.md, "Sequences"): monitor-make-sequence renders a
+# scenario family with its truth, monitor_eval scores status logs against it.
+if(TARGET headloc_sequence_eval)
+  find_package(nlohmann_json REQUIRED)
+  headloc_add_app(monitor-make-sequence
+    SOURCES make_sequence.cc
+    DEPS headloc::sequence_eval headloc::testing headloc::io headloc::core headloc::cli)
+  target_compile_definitions(monitor-make-sequence PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  headloc_add_app(monitor_eval
+    SOURCES monitor_eval.cc
+    DEPS headloc::sequence_eval headloc::monitor headloc::core headloc::cli
+         nlohmann_json::nlohmann_json)
+endif()

@@ -17,19 +17,3 @@ pkg_check_modules(MOSQUITTO_BENCH REQUIRED IMPORTED_TARGET libmosquitto)
 add_executable(mqtt-fanin mqtt_fanin.cc)
 target_link_libraries(mqtt-fanin PRIVATE headloc::monitor headloc::cli PkgConfig::MOSQUITTO_BENCH)
 headloc_common_flags(mqtt-fanin)
-
-# Scores monitor runs against rendered sequences' truth (docs/monitor.md, "Sequences").
-find_package(nlohmann_json REQUIRED)
-add_executable(monitor_eval monitor_eval.cc)
-target_link_libraries(monitor_eval PRIVATE headloc::sequence_eval headloc::monitor headloc::core
-                                           Boost::program_options nlohmann_json::nlohmann_json)
-target_include_directories(monitor_eval PRIVATE ${PROJECT_SOURCE_DIR}/apps)
-headloc_common_flags(monitor_eval)
-
-# Renders the scenario families of the sequence evaluation (docs/monitor.md, "Sequences").
-add_executable(monitor-make-sequence make_sequence.cc)
-target_link_libraries(monitor-make-sequence PRIVATE headloc::sequence_eval headloc::testing
-                                                    headloc::io headloc::core Boost::program_options)
-target_include_directories(monitor-make-sequence PRIVATE ${PROJECT_SOURCE_DIR}/apps)
-target_compile_definitions(monitor-make-sequence PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-headloc_common_flags(monitor-make-sequence)
