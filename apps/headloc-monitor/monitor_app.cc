@@ -173,6 +173,175 @@ void print_summary(const RunSummary& s, std::ostream& out) {
       << "; wall " << s.wall_s << " s\n";
 }
 
+SkinModel load_skin_model(const MonitorConfig& config, const fs::path& config_file) {
+  if (config.skin_model.empty())
+    throw FileError(config_file, "missing key 'skin_model' (the head search needs a skin model)");
+  if (!fs::exists(config.skin_model))
+    throw FileError(config.skin_model,
+                    "no such skin model (key 'skin_model' of " + config_file.string() + ")");
+  return read_skin_model(config.skin_model);
+}
+
+// --learn-background: the empty cell's background depth, written to the config's file.
+int learn_background(const MonitorConfig& config, FrameSource& source, HeadPerception& perception,
+                     std::ostream& out, const std::atomic<bool>* stop) {
+  BackgroundLearner learner(config.presence);
+  std::uint64_t heads_seen = 0;
+  while (!learner.done() && !(stop && *stop)) {
+    FrameRead r = source.read(std::chrono::milliseconds(1000));
+    if (r.status == ReadStatus::kTimeout) continue;
+    if (r.status == ReadStatus::kLost) throw Error("camera lost while learning: " + r.message);
+    if (r.status == ReadStatus::kEnd) break;
+    if (!r.frame.damage.empty()) continue;  // a damaged frame must not shape the background
+    const PerceptionResult p = perception.process(r.frame, SearchPlan{});
+    heads_seen += p.heads.size();
+    learner.add(p.disparity);
+  }
+  if (learner.frames() == 0) throw Error("learning the background: no frame was read");
+  if (heads_seen > 0)
+    out << "warning: " << heads_seen
+        << " heads were seen while learning; the cell must be empty (learn again if a person "
+           "was in view)\n";
+  write_background(learner.finish(), config.background);
+  out << "background learned from " << learner.frames() << " frames: " << config.background.string()
+      << "\n";
+  return 0;
+}
+
+std::optional<BackgroundModel> load_background(const MonitorConfig& config, const Rig& rig,
+                                               std::ostream& out) {
+  if (!fs::exists(config.background)) {
+    out << "presence without a face is off: no background file " << config.background.string()
+        << " (learn it with --learn-background from an empty cell)\n";
+    return std::nullopt;
+  }
+  BackgroundModel background = read_background(config.background);
+  if (background.image_size != rig.image_size)
+    throw FileError(config.background,
+                    "was learned at " + std::to_string(background.image_size.width) + "x" +
+                        std::to_string(background.image_size.height) + ", the rig is for " +
+                        std::to_string(rig.image_size.width) + "x" +
+                        std::to_string(rig.image_size.height));
+  return background;
+}
+
+// The outputs of a run and what owns them (started in order; the status log last).
+struct AppOutputs {
+  std::unique_ptr<JsonLinesFile> status;
+  std::unique_ptr<EventLog> events;
+  std::unique_ptr<MqttPublisher> mqtt;
+  std::unique_ptr<ModbusServer> modbus;
+  std::unique_ptr<ReplayRecorder> recorder;
+  std::unique_ptr<LiveView> view;
+  std::unique_ptr<ViewServer> server;
+  RunMetrics metrics;
+  MonitorOutputs outputs;
+};
+
+void start_view(const MonitorAppOptions& o, const Monitor& monitor, AppOutputs& a,
+                std::ostream& out) {
+  if (o.view == "window" || o.view_port >= 0) {
+    LiveViewOptions lo;
+    lo.window = o.view == "window";
+    lo.max_fps = o.view_fps;
+    a.view = std::make_unique<LiveView>(live_view_geometry(monitor), lo);
+    a.outputs.view = a.view.get();
+  }
+  if (o.view_port < 0) return;
+  ViewServerOptions vo;
+  vo.bind_address = o.view_bind;
+  vo.port = o.view_port;
+  vo.allow_remote = o.view_allow_remote;
+  vo.token = o.view_token_file.empty() ? o.view_token : read_view_token(o.view_token_file);
+  ViewServerContent content;
+  RunMetrics* metrics = &a.metrics;
+  content.metrics_json = [metrics] { return metrics_json(metrics->snapshot()); };
+  content.state = [metrics] { return std::string(to_string(metrics->snapshot().state)); };
+  a.server = std::make_unique<ViewServer>(vo, a.view.get(), content);
+  if (!is_loopback_address(o.view_bind))
+    out << "warning: the live view listens on " << o.view_bind << ":" << a.server->port()
+        << ", not on loopback: whoever reaches it with the token sees the camera picture of the "
+           "cell and the monitor's state; it is plain HTTP, so the token and the picture can be "
+           "read on the network (prefer --view-bind 127.0.0.1 and an SSH tunnel)"
+        << std::endl;
+  out << "live view: http://" << o.view_bind << ":" << a.server->port()
+      << "/ (stream /stream.mjpg, snapshot /snapshot.jpg, metrics /metrics"
+      << (vo.token.empty() ? "" : "; each needs the token") << ")" << std::endl;
+}
+
+void start_outputs(const MonitorAppOptions& o, const MonitorConfig& config, const Monitor& monitor,
+                   AppOutputs& a, std::ostream& out) {
+  if (!o.events.empty()) a.outputs.events = (a.events = std::make_unique<EventLog>(o.events)).get();
+  if (config.mqtt) {
+    a.outputs.mqtt = (a.mqtt = std::make_unique<MqttPublisher>(*config.mqtt)).get();
+    out << "mqtt: " << config.mqtt->host << ":" << config.mqtt->port << " topics "
+        << config.mqtt->topic_prefix << "/{state,event,online}\n";
+  }
+  if (config.modbus) {
+    a.outputs.modbus = (a.modbus = std::make_unique<ModbusServer>(*config.modbus)).get();
+    out << "modbus: listening on " << config.modbus->bind_address << ":" << a.modbus->port()
+        << "\n";
+    if (const std::string w = modbus_remote_warning(*config.modbus); !w.empty()) out << w << "\n";
+  }
+  if (!o.record.empty()) {
+    a.outputs.recorder = (a.recorder = std::make_unique<ReplayRecorder>(o.record)).get();
+    a.recorder->copy_rig(config.rig);
+  }
+  a.outputs.metrics = &a.metrics;
+  start_view(o, monitor, a, out);
+  // The status log is emptied last, once the source and every other output have started: a
+  // start-up failure (a Modbus port in use, say) leaves the previous run's log as it was.
+  if (!o.status_log.empty())
+    a.outputs.status_log = (a.status = std::make_unique<JsonLinesFile>(o.status_log, true)).get();
+}
+
+void warn_short_stop_zone(const MonitorConfig& config, const std::optional<StopZoneCheck>& zone,
+                          EventLog* events, std::ostream& out) {
+  if (!zone || !zone->short_zone) return;
+  out << "WARNING: ==========================================================================\n"
+      << "WARNING: " << config.file.string() << ": " << zone->message << ".\n"
+      << "WARNING: running anyway because the config sets allow_short_stop_zone: true.\n"
+      << "WARNING: ==========================================================================\n"
+      << std::flush;
+  if (events)
+    events->log(0, "short_stop_zone",
+                nlohmann::ordered_json{{"zone", zone->stop_zone->name},
+                                       {"reach_m", round_to(zone->reach_m, 3)},
+                                       {"minimum_m", round_to(zone->minimum_m, 3)},
+                                       {"allow_short_stop_zone", true}});
+}
+
+RunOptions run_options(const MonitorAppOptions& o, const std::atomic<bool>* stop,
+                       std::atomic<bool>* metrics_request) {
+  RunOptions ro;
+  ro.lossless = !o.replay.empty() && o.replay_rate_fps == 0;
+  if (ro.lossless) ro.replay_budget_ms = replay_budget_ms(o);
+  ro.max_frames = o.max_frames;
+  ro.metrics_period_s = o.metrics_period_s;
+  ro.stop = stop;
+  ro.metrics_request = metrics_request;
+  if (o.replay.empty() && !o.exit_on_camera_loss)
+    ro.reopen_source = [&o]() -> std::unique_ptr<FrameSource> {
+      return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
+    };
+  return ro;
+}
+
+// From here on the monitor runs: what ends it by an exception has published FAULT first (the run
+// loop does), and gets its own exit status (3: an output failed, 4: anything else).
+RunSummary run_or_fail(Monitor& monitor, FrameSource& source, HeadPerception& perception,
+                       MonitorOutputs& outputs, const RunOptions& ro) {
+  try {
+    return run_monitor(monitor, source, perception, outputs, ro);
+  } catch (const OutputError& e) {
+    throw RunFailure(kExitOutputFailed, e.what());
+  } catch (const std::exception& e) {
+    throw RunFailure(kExitUnexpected, e.what());
+  } catch (...) {
+    throw RunFailure(kExitUnexpected, "an exception that is not a std::exception");
+  }
+}
+
 }  // namespace
 
 int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::atomic<bool>* stop,
@@ -200,157 +369,28 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
     if (!o.events.empty()) check_log_writable(o.events, "--events");
     if (!o.status_log.empty()) check_log_writable(o.status_log, "--status-log");
   }
-  if (config.skin_model.empty())
-    throw FileError(o.config, "missing key 'skin_model' (the head search needs a skin model)");
-  if (!fs::exists(config.skin_model))
-    throw FileError(config.skin_model,
-                    "no such skin model (key 'skin_model' of " + o.config.string() + ")");
-  const SkinModel skin = read_skin_model(config.skin_model);
+  const SkinModel skin = load_skin_model(config, o.config);
   // The cameras first: a missing device is reported before the pipeline's tables are built.
   const std::unique_ptr<FrameSource> source = open_source(o);
   HeadPerception perception(perception_rig, skin, monitor_pipeline_options(config.heads));
   out << "source: " << source->describe() << "\npipeline: " << perception.describe() << "\n";
+  if (o.learn_background) return learn_background(config, *source, perception, out, stop);
 
-  if (o.learn_background) {
-    BackgroundLearner learner(config.presence);
-    std::uint64_t heads_seen = 0;
-    while (!learner.done() && !(stop && *stop)) {
-      FrameRead r = source->read(std::chrono::milliseconds(1000));
-      if (r.status == ReadStatus::kTimeout) continue;
-      if (r.status == ReadStatus::kLost) throw Error("camera lost while learning: " + r.message);
-      if (r.status == ReadStatus::kEnd) break;
-      if (!r.frame.damage.empty()) continue;  // a damaged frame must not shape the background
-      const PerceptionResult p = perception.process(r.frame, SearchPlan{});
-      heads_seen += p.heads.size();
-      learner.add(p.disparity);
-    }
-    if (learner.frames() == 0) throw Error("learning the background: no frame was read");
-    if (heads_seen > 0)
-      out << "warning: " << heads_seen
-          << " heads were seen while learning; the cell must be empty (learn again if a person "
-             "was in view)\n";
-    write_background(learner.finish(), config.background);
-    out << "background learned from " << learner.frames()
-        << " frames: " << config.background.string() << "\n";
-    return 0;
-  }
-
-  std::optional<BackgroundModel> background;
-  if (fs::exists(config.background)) {
-    background = read_background(config.background);
-    if (background->image_size != rig.image_size)
-      throw FileError(config.background,
-                      "was learned at " + std::to_string(background->image_size.width) + "x" +
-                          std::to_string(background->image_size.height) + ", the rig is for " +
-                          std::to_string(rig.image_size.width) + "x" +
-                          std::to_string(rig.image_size.height));
-  } else {
-    out << "presence without a face is off: no background file " << config.background.string()
-        << " (learn it with --learn-background from an empty cell)\n";
-  }
-  Monitor monitor(config, rig, background);
-
-  std::unique_ptr<JsonLinesFile> status;
-  std::unique_ptr<EventLog> events;
-  std::unique_ptr<MqttPublisher> mqtt;
-  std::unique_ptr<ModbusServer> modbus;
-  std::unique_ptr<ReplayRecorder> recorder;
-  MonitorOutputs outputs;
-  if (!o.events.empty()) outputs.events = (events = std::make_unique<EventLog>(o.events)).get();
-  if (config.mqtt) {
-    outputs.mqtt = (mqtt = std::make_unique<MqttPublisher>(*config.mqtt)).get();
-    out << "mqtt: " << config.mqtt->host << ":" << config.mqtt->port << " topics "
-        << config.mqtt->topic_prefix << "/{state,event,online}\n";
-  }
-  if (config.modbus) {
-    outputs.modbus = (modbus = std::make_unique<ModbusServer>(*config.modbus)).get();
-    out << "modbus: listening on " << config.modbus->bind_address << ":" << modbus->port() << "\n";
-    if (const std::string w = modbus_remote_warning(*config.modbus); !w.empty()) out << w << "\n";
-  }
-  if (!o.record.empty()) {
-    outputs.recorder = (recorder = std::make_unique<ReplayRecorder>(o.record)).get();
-    recorder->copy_rig(config.rig);
-  }
-  RunMetrics metrics;
-  outputs.metrics = &metrics;
-  std::unique_ptr<LiveView> view;
-  std::unique_ptr<ViewServer> server;
-  if (o.view == "window" || o.view_port >= 0) {
-    LiveViewOptions lo;
-    lo.window = o.view == "window";
-    lo.max_fps = o.view_fps;
-    view = std::make_unique<LiveView>(live_view_geometry(monitor), lo);
-    outputs.view = view.get();
-  }
-  if (o.view_port >= 0) {
-    ViewServerOptions vo;
-    vo.bind_address = o.view_bind;
-    vo.port = o.view_port;
-    vo.allow_remote = o.view_allow_remote;
-    vo.token = o.view_token_file.empty() ? o.view_token : read_view_token(o.view_token_file);
-    ViewServerContent content;
-    content.metrics_json = [&metrics] { return metrics_json(metrics.snapshot()); };
-    content.state = [&metrics] { return std::string(to_string(metrics.snapshot().state)); };
-    server = std::make_unique<ViewServer>(vo, view.get(), content);
-    if (!is_loopback_address(o.view_bind))
-      out << "warning: the live view listens on " << o.view_bind << ":" << server->port()
-          << ", not on loopback: whoever reaches it with the token sees the camera picture of the "
-             "cell and the monitor's state; it is plain HTTP, so the token and the picture can be "
-             "read on the network (prefer --view-bind 127.0.0.1 and an SSH tunnel)"
-          << std::endl;
-    out << "live view: http://" << o.view_bind << ":" << server->port()
-        << "/ (stream /stream.mjpg, snapshot /snapshot.jpg, metrics /metrics"
-        << (vo.token.empty() ? "" : "; each needs the token") << ")" << std::endl;
-  }
-  // The status log is emptied last, once the source and every other output have started: a
-  // start-up failure (a Modbus port in use, say) leaves the previous run's log as it was.
-  if (!o.status_log.empty())
-    outputs.status_log = (status = std::make_unique<JsonLinesFile>(o.status_log, true)).get();
-  if (stop_zone && stop_zone->short_zone) {
-    out << "WARNING: ==========================================================================\n"
-        << "WARNING: " << config.file.string() << ": " << stop_zone->message << ".\n"
-        << "WARNING: running anyway because the config sets allow_short_stop_zone: true.\n"
-        << "WARNING: ==========================================================================\n"
-        << std::flush;
-    if (events)
-      events->log(0, "short_stop_zone",
-                  nlohmann::ordered_json{{"zone", stop_zone->stop_zone->name},
-                                         {"reach_m", round_to(stop_zone->reach_m, 3)},
-                                         {"minimum_m", round_to(stop_zone->minimum_m, 3)},
-                                         {"allow_short_stop_zone", true}});
-  }
-  RunOptions ro;
-  ro.lossless = !o.replay.empty() && o.replay_rate_fps == 0;
-  if (ro.lossless) ro.replay_budget_ms = replay_budget_ms(o);
-  ro.max_frames = o.max_frames;
-  ro.metrics_period_s = o.metrics_period_s;
-  ro.stop = stop;
-  ro.metrics_request = metrics_request;
-  if (o.replay.empty() && !o.exit_on_camera_loss)
-    ro.reopen_source = [&o]() -> std::unique_ptr<FrameSource> {
-      return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
-    };
+  Monitor monitor(config, rig, load_background(config, rig, out));
+  AppOutputs a;
+  start_outputs(o, config, monitor, a, out);
+  warn_short_stop_zone(config, stop_zone, a.events.get(), out);
+  RunOptions ro = run_options(o, stop, metrics_request);
   perception.warm_up();
   // systemd (Type=notify): ready now; WATCHDOG=1 from the run loop's watchdog while the steps are
   // on time. Nothing without NOTIFY_SOCKET.
   ServiceNotifier notifier;
   ro.on_healthy = [&notifier] { notifier.watchdog(); };
   notifier.ready("monitoring " + source->describe());
-  // From here on the monitor runs: what ends it by an exception has published FAULT first (the
-  // run loop does), and gets its own exit status (3: an output failed, 4: anything else).
-  RunSummary summary;
-  try {
-    summary = run_monitor(monitor, *source, perception, outputs, ro);
-  } catch (const OutputError& e) {
-    throw RunFailure(kExitOutputFailed, e.what());
-  } catch (const std::exception& e) {
-    throw RunFailure(kExitUnexpected, e.what());
-  } catch (...) {
-    throw RunFailure(kExitUnexpected, "an exception that is not a std::exception");
-  }
+  const RunSummary summary = run_or_fail(monitor, *source, perception, a.outputs, ro);
   notifier.stopping();
-  if (server) server->stop();
-  if (view) view->stop();
+  if (a.server) a.server->stop();
+  if (a.view) a.view->stop();
   print_summary(summary, out);
   return summary.camera_lost ? kExitCameraLost : kExitOk;
 }

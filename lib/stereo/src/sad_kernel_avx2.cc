@@ -66,6 +66,42 @@ inline void slide_column(const Rows& rows, int x, int pairs, uint16_t* column, _
   }
 }
 
+// The second-best cost: the winner's lane and its two neighbours (lane - 1 <= j < lane + 2) are
+// forced to 0xFFFF, then a horizontal minimum.
+__attribute__((always_inline)) inline uint16_t second_best(const __m256i* cost, int chunks,
+                                                           int lane, const uint16_t* lane_index) {
+  const __m256i lo = _mm256_set1_epi16(static_cast<int16_t>(lane - 1));
+  const __m256i hi = _mm256_set1_epi16(static_cast<int16_t>(lane + 2));
+  __m256i s = _mm256_set1_epi16(-1);
+  for (int c = 0; c < chunks; ++c) {
+    const __m256i j = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c);
+    const __m256i near = _mm256_andnot_si256(_mm256_cmpgt_epi16(lo, j), _mm256_cmpgt_epi16(hi, j));
+    s = _mm256_min_epu16(s, _mm256_or_si256(cost[c], near));
+  }
+  const __m128i s8 = _mm_min_epu16(_mm256_castsi256_si128(s), _mm256_extracti128_si256(s, 1));
+  return static_cast<uint16_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(s8)));
+}
+
+// Right winners: lane j is a candidate of right pixel rc/rd[j]; candidates arrive in increasing
+// d, so a strict compare keeps the smallest d among equal costs (costs compared signed, biased).
+__attribute__((always_inline)) inline void update_right_winners(const __m256i* cost, int chunks,
+                                                                int dp, const uint16_t* lane_index,
+                                                                int16_t* rc, uint16_t* rd) {
+  const __m256i bias = _mm256_set1_epi16(static_cast<int16_t>(0x8000));
+  const __m256i dv_base = _mm256_set1_epi16(static_cast<int16_t>(dp - 1));
+  for (int c = 0; c < chunks; ++c) {
+    const __m256i biased = _mm256_xor_si256(cost[c], bias);
+    __m256i* pc = reinterpret_cast<__m256i*>(rc + 16 * c);
+    __m256i* pd = reinterpret_cast<__m256i*>(rd + 16 * c);
+    const __m256i old_cost = _mm256_loadu_si256(pc);
+    const __m256i better = _mm256_cmpgt_epi16(old_cost, biased);
+    const __m256i dv = _mm256_sub_epi16(
+        dv_base, _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c));
+    _mm256_storeu_si256(pc, _mm256_min_epi16(old_cost, biased));
+    _mm256_storeu_si256(pd, _mm256_blendv_epi8(_mm256_loadu_si256(pd), dv, better));
+  }
+}
+
 template <int P>
 void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
           int y_begin, int y_end, SadScratch& scratch, const SadOutput& output) {
@@ -107,7 +143,6 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
   __m256i acc[2 * kMaxPairs];
   __m256i fresh[2 * kMaxPairs];
   __m256i cost[2 * kMaxPairs] = {};
-  const __m256i bias = _mm256_set1_epi16(static_cast<int16_t>(0x8000));
   const int x_end = width - r;
 
   // Column sums of the first window of the band: 2r rows now, the last one fused into the sweep.
@@ -175,39 +210,12 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
         _mm256_store_si256(reinterpret_cast<__m256i*>(lanes) + c, cost[c]);
       cost_minus[x] = lane + 1 < dp ? lanes[lane + 1] : 0xFFFF;  // d - 1
       cost_plus[x] = lane > 0 ? lanes[lane - 1] : 0xFFFF;        // d + 1
-      if (want_second) {
-        // The winner's lane and its two neighbours are forced to 0xFFFF; then a horizontal min.
-        // Near lanes: lane - 1 <= j < lane + 2.
-        const __m256i lo = _mm256_set1_epi16(static_cast<int16_t>(lane - 1));
-        const __m256i hi = _mm256_set1_epi16(static_cast<int16_t>(lane + 2));
-        __m256i s = _mm256_set1_epi16(-1);
-        for (int c = 0; c < chunks; ++c) {
-          const __m256i j = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c);
-          const __m256i near =
-              _mm256_andnot_si256(_mm256_cmpgt_epi16(lo, j), _mm256_cmpgt_epi16(hi, j));
-          s = _mm256_min_epu16(s, _mm256_or_si256(cost[c], near));
-        }
-        const __m128i s8 = _mm_min_epu16(_mm256_castsi256_si128(s), _mm256_extracti128_si256(s, 1));
-        second[x] = static_cast<uint16_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(s8)));
-      }
+      if (want_second) second[x] = second_best(cost, chunks, lane, lane_index);
       // Right winners: lane j is a candidate of right pixel x - dp + 1 + j; candidates arrive in
       // increasing d, so a strict compare keeps the smallest d among equal costs.
-      if (lr) {
-        int16_t* rc = right_cost + x - dp + 1;
-        uint16_t* rd = right_d + x - dp + 1;
-        const __m256i dv_base = _mm256_set1_epi16(static_cast<int16_t>(dp - 1));
-        for (int c = 0; c < chunks; ++c) {
-          const __m256i biased = _mm256_xor_si256(cost[c], bias);
-          __m256i* pc = reinterpret_cast<__m256i*>(rc + 16 * c);
-          __m256i* pd = reinterpret_cast<__m256i*>(rd + 16 * c);
-          const __m256i old_cost = _mm256_loadu_si256(pc);
-          const __m256i better = _mm256_cmpgt_epi16(old_cost, biased);
-          const __m256i dv = _mm256_sub_epi16(
-              dv_base, _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c));
-          _mm256_storeu_si256(pc, _mm256_min_epi16(old_cost, biased));
-          _mm256_storeu_si256(pd, _mm256_blendv_epi8(_mm256_loadu_si256(pd), dv, better));
-        }
-      }
+      if (lr)
+        update_right_winners(cost, chunks, dp, lane_index, right_cost + x - dp + 1,
+                             right_d + x - dp + 1);
     }
 
     const auto neighbours = [&](int x, int) {
