@@ -27,16 +27,22 @@ HeadLocatorOptions monitor_head_options(const LocatePipelineOptions& options) {
   return o;
 }
 
+namespace {
+
+// The pipeline's options for the monitor: monitor_head_options (one head per person off); the
+// monitor's frames are raw camera images, always rectified.
+LocatePipelineOptions with_monitor_heads(LocatePipelineOptions options) {
+  options.validate();
+  options.head = monitor_head_options(options);
+  options.rectify = true;
+  return options;
+}
+
+}  // namespace
+
 HeadPerception::HeadPerception(const Rig& rig, const SkinModel& skin_model,
                                const LocatePipelineOptions& options)
-    : rig_(rig),
-      options_(options),
-      rectifier_(rig),
-      disparity_(options.disparity),
-      skin_classifier_(skin_model, options.skin),
-      locator_(rig, monitor_head_options(options)) {
-  options_.validate();
-}
+    : rig_(rig), options_(options), pipeline_(rig, skin_model, with_monitor_heads(options)) {}
 
 void HeadPerception::warm_up() {
   StereoFrame f;
@@ -55,36 +61,27 @@ std::string HeadPerception::describe() const {
 }
 
 PerceptionResult HeadPerception::process(const StereoFrame& frame, const SearchPlan& search) {
-  Stopwatch total, watch;
+  Stopwatch total;
   PerceptionResult out;
-  require_same_shape(frame.left, frame.right, "the stereo pair " + frame.name);
-  require_image_size(rig_, frame.left.size(), "frame " + frame.name);
-  rectifier_.rectify(frame.left, frame.right, left_rect_, right_rect_);
-  out.left_rectified = left_rect_;  // shares the buffer: valid until the next frame
-  out.stage_ms.emplace_back("rectify", watch.elapsed_ms());
-  watch.restart();
-  const DisparityResult& d = disparity_.compute(left_rect_, right_rect_);
-  out.disparity = d.disparity;
-  out.stage_ms.emplace_back("disparity", watch.elapsed_ms());
-  watch.restart();
-  skin_classifier_.classify(left_rect_, skin_);
-  if (!search.full_frame) {
-    roi_mask_.create(skin_.size(), CV_8U);
-    roi_mask_.setTo(0);
-    for (const cv::Rect& r : search.rois) roi_mask_(r & cv::Rect({0, 0}, skin_.size())).setTo(255);
-    cv::bitwise_and(skin_, roi_mask_, skin_);
-  }
-  out.stage_ms.emplace_back("skin", watch.elapsed_ms());
-  watch.restart();
-  const HeadLocatorResult heads = locator_.locate(left_rect_, out.disparity, skin_, right_rect_);
-  out.stage_ms.emplace_back("heads", watch.elapsed_ms());
-  for (const HeadDetection& h : heads.heads) out.heads.push_back({h.center_left, h.box, h.score});
+  const LocateResult& r =
+      pipeline_.run(frame.left, frame.right, search.full_frame ? nullptr : &search.rois,
+                    "the stereo pair " + frame.name);
+  last_ = &r;
+  // The images share the pipeline's buffers: valid until the next frame.
+  out.left_rectified = r.left_rectified;
+  out.disparity = r.disparity;
+  out.stage_ms = {{"rectify", r.timing.rectify_ms},
+                  {"disparity", r.timing.disparity_ms},
+                  {"skin", r.timing.skin_ms},
+                  {"heads", r.timing.heads_ms}};
+  for (const HeadDetection& h : r.heads.heads) out.heads.push_back({h.center_left, h.box, h.score});
   // Coverage from the measured (pre-interpolation) disparities: interpolation would hide a
   // collapse (a covered lens gives a dense but meaningless map).
-  out.disparity_valid = d.valid;  // shares the engine's buffer: valid until the next frame
-  out.disparity_coverage = d.valid.empty() ? disparity_coverage(out.disparity, 4)
-                                           : static_cast<double>(cv::countNonZero(d.valid)) /
-                                                 static_cast<double>(d.valid.total());
+  out.disparity_valid = r.disparity_valid;
+  out.disparity_coverage = r.disparity_valid.empty()
+                               ? disparity_coverage(out.disparity, 4)
+                               : static_cast<double>(cv::countNonZero(r.disparity_valid)) /
+                                     static_cast<double>(r.disparity_valid.total());
   out.time_ms = total.elapsed_ms();
   return out;
 }

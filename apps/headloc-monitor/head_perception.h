@@ -1,5 +1,6 @@
-// The real perception pipeline of the monitor: rectify (rig maps), disparity (SAD engine), skin
-// (trained model), heads (lib/head HeadLocator) -- DESIGN.md's "one frame through the monitor".
+// The real perception pipeline of the monitor: LocatePipeline (rectify with the rig maps, SAD
+// disparity, trained skin model, HeadLocator on the measured pixels) with the monitor's head
+// options -- DESIGN.md's "one frame through the monitor".
 //
 // The Kalman ROI search (depth-verified-tracking-head-pose.txt, III.C) is applied to the head
 // search: when the plan is not full-frame, the skin mask is cleared outside the tracks' ROIs, so
@@ -11,13 +12,10 @@
 #include <string>
 
 #include "headloc/core/rig.h"
-#include "headloc/head/head_locator.h"
 #include "headloc/head/locate_pipeline.h"
 #include "headloc/monitor/config.h"
 #include "headloc/monitor/perception.h"
 #include "headloc/skin/skin_model.h"
-#include "headloc/stereo/disparity.h"
-#include "headloc/stereo/rectifier.h"
 
 namespace headloc {
 
@@ -40,17 +38,15 @@ class HeadPerception : public PerceptionPipeline {
   void warm_up();
 
   // The last frame's intermediate images (for the recorder of annotated views and tests).
-  const cv::Mat& left_rectified() const { return left_rect_; }
-  const cv::Mat& skin() const { return skin_; }
+  const cv::Mat& left_rectified() const { return last_ ? last_->left_rectified : empty_; }
+  const cv::Mat& skin() const { return last_ ? last_->skin : empty_; }
 
  private:
   Rig rig_;
   LocatePipelineOptions options_;
-  Rectifier rectifier_;
-  DisparityEngine disparity_;
-  SkinClassifier skin_classifier_;
-  HeadLocator locator_;
-  cv::Mat left_rect_, right_rect_, skin_, roi_mask_;
+  LocatePipeline pipeline_;
+  const LocateResult* last_ = nullptr;
+  cv::Mat empty_;
 };
 
 }  // namespace headloc

@@ -10,3 +10,9 @@ add_dependencies(locate_pipeline_test headloc)
 headloc_add_test(surface_fit_test
   SOURCES surface_fit_test.cc
   DEPS headloc::head)
+headloc_add_test(floor_fit_test
+  SOURCES floor_fit_test.cc
+  DEPS headloc::head headloc::testing)
+headloc_add_test(head_stages_test
+  SOURCES head_stages_test.cc
+  DEPS headloc::head headloc::testing)

@@ -232,42 +232,219 @@ TEST(HeadLocator, GeometryTablePrunesWindows) {
   EXPECT_EQ(without.geometry_admitted_share(), 1.0);
 }
 
+// The fit itself is tested in floor_fit_test.
 TEST(HeadLocator, EstimatesTheFloorWhenTheRigHasNone) {
   const SyntheticScene s = render_scene(person_and_poster(), textures());
-  const std::optional<cv::Vec4d> plane = fit_floor_plane(s.rig, s.disparity);
-  ASSERT_TRUE(plane.has_value());
-  const cv::Vec4d truth = *s.rig.floor_plane;
-  constexpr double kNormalTol = 0.02, kOffsetTolM = 0.03;
-  EXPECT_GT((*plane)[0] * truth[0] + (*plane)[1] * truth[1] + (*plane)[2] * truth[2],
-            1.0 - kNormalTol);
-  EXPECT_NEAR((*plane)[3], truth[3], kOffsetTolM);
   Rig rig = s.rig;
   rig.floor_plane.reset();
   rig.camera_height.reset();
   const HeadLocator locator(rig);
   const HeadLocatorResult r = locator.locate(s.left, s.disparity, rule_skin(s.left));
-  EXPECT_TRUE(r.floor_known);
+  EXPECT_TRUE(r.floor_known) << r.floor_refused;
+  EXPECT_EQ(r.floor_refused, "");
+  ASSERT_TRUE(r.floor_plane);
+  EXPECT_NEAR((*r.floor_plane)[3], (*s.rig.floor_plane)[3], 0.03);
   EXPECT_EQ(r.heads.size(), 1u);
 }
 
-TEST(HeadLocator, NoSkinOrNoDisparityGivesNoHeads) {
+// No valid disparity: no heads. No skin: the person is still found by the depth-only pass, with
+// a lower score (t C); with that pass off, no skin gives no heads.
+TEST(HeadLocator, NoSkinOrNoDisparity) {
   const SyntheticScene s = render_scene(person_and_poster(), textures());
   const HeadLocator locator(s.rig);
-  const cv::Mat no_skin = cv::Mat::zeros(s.left.size(), CV_8UC1);
-  HeadLocatorOptions depth_only;
-  EXPECT_TRUE(locator.locate(s.left, s.disparity, no_skin).heads.empty());
+  const cv::Mat skin = rule_skin(s.left);
+  const HeadLocatorResult with_skin = locator.locate(s.left, s.disparity, skin);
+  ASSERT_EQ(with_skin.heads.size(), 1u);
   const cv::Mat holes(s.left.size(), CV_32FC1, cv::Scalar(std::numeric_limits<float>::infinity()));
-  EXPECT_TRUE(locator.locate(s.left, holes, rule_skin(s.left)).heads.empty());
-  // Disparity full of holes: 70% of the pixels invalid at random.
-  cv::Mat sparse = s.disparity.clone();
-  std::mt19937 rng(7);
+  EXPECT_TRUE(locator.locate(s.left, holes, skin).heads.empty());
+  const cv::Mat no_skin = cv::Mat::zeros(s.left.size(), CV_8UC1);
+  const HeadLocatorResult r = locator.locate(s.left, s.disparity, no_skin);
+  ASSERT_EQ(r.heads.size(), 1u);
+  EXPECT_TRUE(r.heads[0].depth_only);
+  EXPECT_EQ(r.heads[0].skin_share, 0.0);
+  EXPECT_LT(r.heads[0].score, with_skin.heads[0].score);
+  EXPECT_LT(cv::norm(r.heads[0].center_left - s.heads[0].center_left), 0.1);
+  HeadLocatorOptions skin_only;
+  skin_only.depth_only_search = false;
+  EXPECT_TRUE(HeadLocator(s.rig, skin_only).locate(s.left, s.disparity, no_skin).heads.empty());
+}
+
+// Disparities with holes at random (unmatched pixels, not interpolated). With 30% of them invalid
+// the person is found within 10 cm and nothing else is. With 70% nothing may be found but the
+// person (today he is lost: the slice images are too sparse for the correlation, so what
+// protects him then is the monitor's disparity coverage fault, not the locator).
+cv::Mat with_holes(const cv::Mat& disparity, int tenths, unsigned seed) {
+  cv::Mat sparse = disparity.clone();
+  std::mt19937 rng(seed);
   for (int v = 0; v < sparse.rows; ++v) {
     for (int u = 0; u < sparse.cols; ++u) {
-      if (rng() % 10 < 7) sparse.at<float>(v, u) = std::numeric_limits<float>::quiet_NaN();
+      if (static_cast<int>(rng() % 10) < tenths) {
+        sparse.at<float>(v, u) = std::numeric_limits<float>::quiet_NaN();
+      }
     }
   }
-  const HeadLocatorResult r = locator.locate(s.left, sparse, rule_skin(s.left));
-  EXPECT_LE(r.heads.size(), 1u);
+  return sparse;
+}
+
+TEST(HeadLocator, HolesInTheDisparityNeverMakeFalseHeads) {
+  const SyntheticScene s = render_scene(person_and_poster(), textures());
+  const HeadLocator locator(s.rig);
+  const cv::Mat skin = rule_skin(s.left);
+  const HeadLocatorResult r30 = locator.locate(s.left, with_holes(s.disparity, 3, 7), skin);
+  ASSERT_EQ(r30.heads.size(), 1u);
+  EXPECT_LT(cv::norm(r30.heads[0].center_left - s.heads[0].center_left), 0.1) << r30.heads[0];
+  const HeadLocatorResult r70 = locator.locate(s.left, with_holes(s.disparity, 7, 7), skin);
+  for (const HeadDetection& h : r70.heads) {
+    EXPECT_LT(cv::norm(h.center_left - s.heads[0].center_left), 0.1) << "false head " << h;
+  }
+}
+
+// Verification reads only measured pixels. Half the columns (the odd ones) of the head region are
+// unmeasured and the dense map carries the background's disparity there (what hole filling beside a
+// depth edge does): without the validity mask the head looks half as wide and is rejected; with it,
+// the measurements use the measured rows and the head is found.
+TEST(HeadLocator, VerifiesOnMeasuredPixelsOnly) {
+  const SyntheticScene s = render_scene(person_and_poster(), textures());
+  const HeadLocator locator(s.rig);
+  const cv::Mat skin = rule_skin(s.left);
+  const cv::Rect head = s.heads[0].box_left;
+  const cv::Rect region(head.x - head.width / 2, head.y, head.width * 2, head.height);
+  cv::Mat filled = s.disparity.clone();
+  cv::Mat valid(s.disparity.size(), CV_8UC1, cv::Scalar(255));
+  const float background = 8.0f;  // about 7 m
+  // Odd columns: the search grid (every second pixel) reads the even ones, so the candidates are
+  // the same in both runs and only the verification differs.
+  for (int u = region.x | 1; u < region.br().x; u += 2) {
+    filled(cv::Rect(u, region.y, 1, region.height)).setTo(background);
+    valid(cv::Rect(u, region.y, 1, region.height)).setTo(0);
+  }
+  HeadLocatorOptions keep;
+  keep.keep_rejected = true;
+  const HeadLocatorResult dense = HeadLocator(s.rig, keep).locate(s.left, filled, skin);
+  EXPECT_TRUE(dense.heads.empty()) << dense.heads[0];
+  const HeadLocatorResult measured =
+      HeadLocator(s.rig, keep).locate(s.left, filled, skin, cv::Mat(), valid);
+  ASSERT_EQ(measured.heads.size(), 1u);
+  EXPECT_LT(cv::norm(measured.heads[0].center_left - s.heads[0].center_left), 0.1);
+  // A mask of another size is an error naming it.
+  EXPECT_THROW(locator.locate(s.left, filled, skin, cv::Mat(), cv::Mat::zeros(10, 10, CV_8UC1)),
+               Error);
+}
+
+// Issue 11: a person standing 0.4 m in front of a textured wall, a machine (a box 1.0 m high)
+// beside him, face visible, no floor in view; the rig has no floor (as `headloc-calibrate` makes
+// it). Before (69aa88a) the RANSAC fit took a plane through the wall, the machine and the person
+// for the floor ([0.099, -0.414, -0.905, 1.470]: 65 degrees from the camera's vertical, while the
+// camera is pitched 9 degrees), the geometry table then pruned every window and locate returned 0
+// heads with 0 candidates. Now the fit refuses that plane (points under it), the height gate is
+// off, and the head is found.
+SyntheticSceneOptions person_before_a_wall() {
+  SyntheticSceneOptions o;
+  o.camera_height_m = 1.6;
+  o.tilt_rad = 0.15;
+  o.room_depth_m = 2.0;
+  SyntheticPerson p;
+  p.floor_xy_m = {0.0, 1.6};
+  p.face_index = 4;
+  o.people.push_back(p);
+  SyntheticBox machine;
+  machine.floor_xy_m = {-0.6, 1.5};
+  machine.size_m = {0.6, 0.6, 1.0};
+  o.boxes.push_back(machine);
+  return o;
+}
+
+TEST(HeadLocator, PersonBeforeAWallWithNoFloorInView) {
+  const SyntheticScene s = render_scene(person_before_a_wall(), textures());
+  int floor_pixels = 0;
+  for (int v = 0; v < s.labels.rows; ++v) {
+    for (int u = 0; u < s.labels.cols; ++u) {
+      floor_pixels += label_kind(s.labels.at<std::uint16_t>(v, u)) == SyntheticLabel::kFloor;
+    }
+  }
+  ASSERT_EQ(floor_pixels, 0);
+  Rig rig = s.rig;
+  rig.floor_plane.reset();
+  rig.camera_height.reset();
+  DisparityOptions d;
+  d.max_disparity = 96;  // the head is 1.5 m away: f B / z = 38 px, the wall 29 px
+  d.block = 9;
+  DisparityEngine engine(d);
+  const DisparityResult& disp = engine.compute(s.left, s.right);
+  HeadLocatorOptions o;
+  o.unreliable_left_px = d.max_disparity;
+  const HeadLocatorResult r =
+      HeadLocator(rig, o).locate(s.left, disp.disparity, rule_skin(s.left), s.right, disp.valid);
+  EXPECT_FALSE(r.floor_known) << *r.floor_plane;
+  EXPECT_FALSE(r.floor_refused.empty());
+  std::vector<cv::Vec3d> centers;
+  std::vector<cv::Rect> boxes;
+  for (const HeadDetection& h : r.heads) {
+    centers.push_back(h.center_left);
+    boxes.push_back(h.box);
+  }
+  const HeadMatchResult m = match_heads(s, centers, boxes);
+  EXPECT_EQ(m.found, 1) << "floor refused: " << r.floor_refused;
+  EXPECT_EQ(m.false_heads, 0);
+}
+
+// A crouching person (head top 1.0 m above the floor, centre about 0.88 m) is found with the
+// default height range (0.5..2.1 m); with the former lower bound (1.0 m, a sitting adult) the
+// height test rejected him.
+TEST(HeadLocator, FindsACrouchingPerson) {
+  SyntheticSceneOptions so;
+  SyntheticPerson p;
+  p.floor_xy_m = {0.2, 2.4};
+  p.height_m = 1.0;
+  p.face_index = 4;
+  so.people.push_back(p);
+  const SyntheticScene s = render_scene(so, textures());
+  ASSERT_EQ(s.heads.size(), 1u);
+  HeadLocatorOptions o;
+  const HeadLocatorResult r = HeadLocator(s.rig, o).locate(s.left, s.disparity, rule_skin(s.left));
+  ASSERT_EQ(r.heads.size(), 1u);
+  EXPECT_LT(cv::norm(r.heads[0].center_left - s.heads[0].center_left), 0.1);
+  EXPECT_LT(r.heads[0].height_m, 1.0);
+  EXPECT_GT(r.heads[0].height_m, o.min_head_height_m);
+  o.min_head_height_m = 1.0;
+  EXPECT_TRUE(HeadLocator(s.rig, o).locate(s.left, s.disparity, rule_skin(s.left)).heads.empty());
+}
+
+// The back of a head (the person faces away) seen by a greyscale camera (no skin anywhere) on the
+// SAD disparity: found by its depth shape alone, with a lower score; the skin-filtered search
+// alone finds nothing.
+TEST(HeadLocator, FindsTheBackOfAHeadByItsDepthShape) {
+  SyntheticSceneOptions so;
+  SyntheticPerson p;
+  p.floor_xy_m = {0.2, 2.6};
+  p.yaw_rad = M_PI;
+  so.people.push_back(p);
+  const SyntheticScene s = render_scene(so, textures());
+  const cv::Mat skin = cv::Mat::zeros(s.left.size(), CV_8UC1);
+  DisparityOptions d;
+  d.max_disparity = 64;
+  d.block = 9;
+  DisparityEngine engine(d);
+  const DisparityResult& disp = engine.compute(s.left, s.right);
+  HeadLocatorOptions o;
+  o.unreliable_left_px = d.max_disparity;
+  const HeadLocatorResult r =
+      HeadLocator(s.rig, o).locate(s.left, disp.disparity, skin, s.right, disp.valid);
+  std::vector<cv::Vec3d> centers;
+  std::vector<cv::Rect> boxes;
+  for (const HeadDetection& h : r.heads) {
+    centers.push_back(h.center_left);
+    boxes.push_back(h.box);
+  }
+  const HeadMatchResult m = match_heads(s, centers, boxes);
+  ASSERT_EQ(m.found, 1);
+  EXPECT_EQ(m.false_heads, 0);
+  EXPECT_TRUE(r.heads[0].depth_only);
+  EXPECT_LT(r.heads[0].score, o.t + 1e-9);  // s = t C with P = 0
+  o.depth_only_search = false;
+  const HeadLocatorResult skin_only =
+      HeadLocator(s.rig, o).locate(s.left, disp.disparity, skin, s.right, disp.valid);
+  EXPECT_TRUE(skin_only.heads.empty());
 }
 
 TEST(HeadLocator, RejectsInputsOfTheWrongSize) {

@@ -1,26 +1,19 @@
 #include "headloc/head/locate_pipeline.h"
 
 #include <cmath>
-#include <cstdio>
 #include <functional>
-#include <sstream>
 
+#include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/atomic_file.h"
 #include "headloc/core/error.h"
+#include "headloc/core/format.h"
 #include "headloc/core/image_io.h"
 #include "headloc/core/timer.h"
 
 namespace headloc {
 namespace {
-
-std::string num(double v, int precision) {
-  if (!std::isfinite(v)) return "null";
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.*f", precision, v);
-  return buf;
-}
 
 void prefix_errors(const std::string& prefix, const std::function<void()>& fn) {
   try {
@@ -60,12 +53,14 @@ LocatePipeline::LocatePipeline(const Rig& rig, const SkinModel& skin_model,
       skin_(skin_model, options.skin),
       locator_(rig, head_options_for(options.head, options.disparity)) {}
 
-const LocateResult& LocatePipeline::run(const cv::Mat& left, const cv::Mat& right) {
+const LocateResult& LocatePipeline::run(const cv::Mat& left, const cv::Mat& right,
+                                        const std::vector<cv::Rect>* search_rois,
+                                        const std::string& name) {
   Stopwatch total, watch;
-  require_same_shape(left, right, "the stereo pair");
-  require_image_size(rig_, left.size(), "the left image");
+  require_same_shape(left, right, name);
+  require_image_size(rig_, left.size(), "the left image of " + name);
   if (left.type() != CV_8UC3) {
-    throw Error("the left image is " + describe(left) + ", expected 8-bit BGR");
+    throw Error("the left image of " + name + " is " + describe(left) + ", expected 8-bit BGR");
   }
   LocateResult& r = result_;
   if (options_.rectify) {
@@ -78,45 +73,60 @@ const LocateResult& LocatePipeline::run(const cv::Mat& left, const cv::Mat& righ
   watch.restart();
   const DisparityResult& d = disparity_.compute(r.left_rectified, r.right_rectified);
   r.disparity = d.disparity;
+  r.disparity_valid = d.valid;
   r.timing.disparity_ms = watch.elapsed_ms();
   watch.restart();
   skin_.classify(r.left_rectified, r.skin);
+  if (search_rois) {
+    roi_mask_.create(r.skin.size(), CV_8U);
+    roi_mask_.setTo(0);
+    for (const cv::Rect& roi : *search_rois)
+      roi_mask_(roi & cv::Rect({0, 0}, r.skin.size())).setTo(255);
+    cv::bitwise_and(r.skin, roi_mask_, r.skin);
+  }
   r.timing.skin_ms = watch.elapsed_ms();
   watch.restart();
-  r.heads = locator_.locate(r.left_rectified, r.disparity, r.skin, r.right_rectified);
+  r.heads =
+      locator_.locate(r.left_rectified, r.disparity, r.skin, r.right_rectified, r.disparity_valid);
   r.timing.heads_ms = watch.elapsed_ms();
   r.timing.total_ms = total.elapsed_ms();
   return r;
 }
 
 std::string locate_json(const HeadLocatorResult& heads, const LocateTiming& timing) {
-  std::ostringstream os;
-  os << "{\"heads\": [";
-  for (size_t i = 0; i < heads.heads.size(); ++i) {
-    const HeadDetection& h = heads.heads[i];
-    os << (i ? ",\n  " : "\n  ") << "{\"box\": [" << h.box.x << ", " << h.box.y << ", "
-       << h.box.width << ", " << h.box.height << "], \"center\": [" << num(h.center_left[0], 4)
-       << ", " << num(h.center_left[1], 4) << ", " << num(h.center_left[2], 4)
-       << "], \"score\": " << num(h.score, 4)
-       << ", \"distance_m\": " << num(cv::norm(h.center_left), 4)
-       << ", \"correlation\": " << num(h.correlation, 4)
-       << ", \"skin_share\": " << num(h.skin_share, 4) << ", \"relief_m\": " << num(h.relief_m, 4)
-       << ", \"height_m\": " << num(h.height_m, 4) << "}";
+  using nlohmann::ordered_json;
+  ordered_json list = ordered_json::array();
+  for (const HeadDetection& h : heads.heads) {
+    ordered_json j;
+    j["box"] = {h.box.x, h.box.y, h.box.width, h.box.height};
+    j["center"] = {round_to(h.center_left[0], 4), round_to(h.center_left[1], 4),
+                   round_to(h.center_left[2], 4)};
+    j["score"] = round_to(h.score, 4);
+    j["distance_m"] = round_to(cv::norm(h.center_left), 4);
+    j["correlation"] = round_to(h.correlation, 4);
+    j["skin_share"] = round_to(h.skin_share, 4);
+    j["relief_m"] = round_to(h.relief_m, 4);
+    j["height_m"] = round_to(h.height_m, 4);
+    list.push_back(std::move(j));
   }
-  os << (heads.heads.empty() ? "" : "\n")
-     << "],\n \"timing_ms\": {\"rectify\": " << num(timing.rectify_ms, 3)
-     << ", \"disparity\": " << num(timing.disparity_ms, 3)
-     << ", \"skin\": " << num(timing.skin_ms, 3) << ", \"heads\": " << num(timing.heads_ms, 3)
-     << ", \"heads_prepare\": " << num(heads.timing.prepare_ms, 3)
-     << ", \"heads_search\": " << num(heads.timing.search_ms, 3)
-     << ", \"heads_verify\": " << num(heads.timing.verify_ms, 3)
-     << ", \"total\": " << num(timing.total_ms, 3)
-     << "},\n \"search\": {\"slices\": " << heads.slices_searched
-     << ", \"windows_total\": " << heads.windows_total
-     << ", \"windows_in_geometry\": " << heads.windows_in_geometry
-     << ", \"windows_scored\": " << heads.windows_scored
-     << ", \"floor_known\": " << (heads.floor_known ? "true" : "false") << "}}\n";
-  return os.str();
+  ordered_json doc;
+  doc["heads"] = std::move(list);
+  ordered_json& t = doc["timing_ms"];
+  t["rectify"] = round_to(timing.rectify_ms, 3);
+  t["disparity"] = round_to(timing.disparity_ms, 3);
+  t["skin"] = round_to(timing.skin_ms, 3);
+  t["heads"] = round_to(timing.heads_ms, 3);
+  t["heads_prepare"] = round_to(heads.timing.prepare_ms, 3);
+  t["heads_search"] = round_to(heads.timing.search_ms, 3);
+  t["heads_verify"] = round_to(heads.timing.verify_ms, 3);
+  t["total"] = round_to(timing.total_ms, 3);
+  ordered_json& s = doc["search"];
+  s["slices"] = heads.slices_searched;
+  s["windows_total"] = heads.windows_total;
+  s["windows_in_geometry"] = heads.windows_in_geometry;
+  s["windows_scored"] = heads.windows_scored;
+  s["floor_known"] = heads.floor_known;
+  return doc.dump() + "\n";
 }
 
 void write_locate_json(const std::filesystem::path& path, const HeadLocatorResult& heads,
@@ -133,7 +143,7 @@ cv::Mat draw_heads(const cv::Mat& left_bgr, const std::vector<HeadDetection>& he
   }
   for (const HeadDetection& h : heads) {
     cv::rectangle(out, h.box, {0, 255, 0}, 2);
-    const std::string label = num(cv::norm(h.center_left), 2) + " m  " + num(h.score, 2);
+    const std::string label = fixed(cv::norm(h.center_left), 2) + " m  " + fixed(h.score, 2);
     int base = 0;
     const cv::Size ts = cv::getTextSize(label, cv::FONT_HERSHEY_SIMPLEX, 0.45, 1, &base);
     const cv::Point org(h.box.x, std::max(ts.height + 2, h.box.y - 4));

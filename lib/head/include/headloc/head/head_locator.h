@@ -34,11 +34,13 @@
 //     center_depth_offset_m (the median visible surface of an ellipsoid lies ~0.7 of its half
 //     depth in front of its centre), on the ray through their centroid.
 //  8. Geometry (Dixon et al. eq. 4): with the floor plane n.x + d = 0 (rig, or fitted to the
-//     disparity by RANSAC), a window is searched only if its head centre could lie between
-//     min_head_height_m and max_head_height_m above the floor for some depth in the slice. Since
-//     the height is linear in the pixel's column, this is one column interval per slice and row:
-//     a look-up table built once per rig and image size. Eq. 5 (sizes) fixes the slices: only
-//     depths whose head window is between min_head_px and max_head_px wide are searched.
+//     disparity by RANSAC: floor_fit.h, which refuses a plane it cannot see), a window is searched
+//     only if its head centre could lie between min_head_height_m and max_head_height_m above the
+//     floor for some depth in the slice. Since the height is linear in the pixel's column, this is
+//     one column interval per slice and row: a look-up table built once per rig and image size.
+//     Without a floor (none in the rig, the fit refused) there is no height gate at all. Eq. 5
+//     (sizes) fixes the slices: only depths whose head window is between min_head_px and
+//     max_head_px wide are searched.
 //  9. Verification (III.A): a candidate is rejected if C < min_correlation or P > max_skin_share
 //     (a window of nothing but skin is a hand, an arm or cloth), if its depth relief (how much
 //     nearer its centre is than its rim, from a least-squares fit of disparity = plane + k rho^2
@@ -61,7 +63,14 @@
 // 10. Optional confirmation by OpenCV's Haar frontal-face cascade inside the head box.
 //
 // The search runs on the images subsampled by search_subsample (2: 320x240 for 640x480); the
-// centre and the verification use the full-resolution disparity.
+// centre and the verification use the full-resolution disparity, on measured pixels only (with
+// the engine's validity mask, interpolated disparities are never measured on).
+//
+// Heads without skin (the back of a head, a hard hat, a greyscale camera): with depth_only_search
+// the slices are searched a second time without the skin filter (I = in slice); such candidates
+// have P ~ 0, so their score s = t C is lower, and they pass the same verification.
+//
+// Each step is a function of head_stages.h with its own test.
 #pragma once
 
 #include <filesystem>
@@ -75,6 +84,8 @@
 #include <opencv2/core.hpp>
 
 #include "headloc/core/rig.h"
+#include "headloc/head/floor_fit.h"
+#include "headloc/head/silhouette.h"
 #include "headloc/head/surface_fit.h"
 
 namespace headloc {
@@ -103,19 +114,27 @@ struct HeadLocatorOptions {
   double t = 0.7;                 // weight of the shape term C against the skin share P; 0..1
   double score_threshold = 0.48;  // candidates need s >= this; -1..1 (chosen on the tuning
                                   // scenes with models/skin_workcell.yml: docs/head.md)
-  double nms_overlap = 0.3;       // drop a candidate overlapping a better one by more than this
-                                  // share of the smaller head box; 0..1
+  bool depth_only_search = true;  // also search each slice without the skin filter
+  double depth_only_score_threshold = 0.48;  // s >= this for those (s = t C + (1 - t) P, P ~ 0
+                                             // without skin: C >= 0.69 at t = 0.7); -1..1
+  double nms_overlap = 0.3;  // drop a candidate overlapping a better one by more than this
+                             // share of the smaller head box; 0..1
 
   // Centre.
   double center_depth_offset_m = 0.075;  // added to the median surface depth, metres; 0..0.3
 
   // Geometry (Dixon et al. eqs. 4-7).
-  bool use_geometry = true;         // prune windows by head height above the floor
-  bool estimate_floor = true;       // fit the floor to the disparity if the rig has none
-  double min_head_height_m = 1.0;   // head centre above the floor, metres (a sitting adult)
-  double max_head_height_m = 2.05;  // metres; > min_head_height_m
-  int min_head_px = 8;              // head width a in full-resolution pixels; 2..
-  int max_head_px = 400;            // >= min_head_px
+  bool use_geometry = true;    // prune windows by head height above the floor
+  bool estimate_floor = true;  // fit the floor to the disparity if the rig has none
+  FloorFitOptions floor_fit;   // ... and when the fit refuses a plane (floor_fit.h)
+  // Head centre above the floor, metres. 0.5 covers a crouching or kneeling adult (head centre
+  // about 0.7-1.3 m) and a child sitting on the floor (about 0.6 m), with 0.1-0.2 m for the
+  // floor's error; 2.1 a 2.0 m tall person (head centre about 1.9 m) on tiptoe or wearing a
+  // hard hat. Only a person lying on the floor is below it.
+  double min_head_height_m = 0.5;
+  double max_head_height_m = 2.1;  // metres; > min_head_height_m
+  int min_head_px = 8;             // head width a in full-resolution pixels; 2..
+  int max_head_px = 400;           // >= min_head_px
 
   // Verification (depth-verified-tracking-head-pose.txt III.A).
   bool verify = true;
@@ -205,6 +224,7 @@ struct HeadDetection {
   double height_m = std::numeric_limits<double>::quiet_NaN();  // above the floor, if known
   int slice = 0;                                               // slice index (0 = farthest)
   bool haar_confirmed = false;                                 // set only when the cascade is used
+  bool depth_only = false;       // found by the search without the skin filter
   const char* rejected_by = "";  // in HeadLocatorResult::rejected: the test it failed
 };
 std::ostream& operator<<(std::ostream& os, const HeadDetection& head);
@@ -258,6 +278,7 @@ struct HeadLocatorResult {
   long long windows_scored = 0;          // of those, passing the fill test and scored (C, P)
   bool floor_known = false;              // a floor plane was used (rig or fitted)
   std::optional<cv::Vec4d> floor_plane;  // the plane used, n.x + d = 0, left rectified frame
+  std::string floor_refused;             // why the fit gave no plane ("" with a rig floor)
   HeadLocatorTiming timing;
 };
 
@@ -278,8 +299,11 @@ class HeadLocator {
   // disparity gives an empty head list.
   // right_bgr (optional, the rectified right image of the same pair): with it and
   // photometric_relief, the relief test uses the photometric surface fit (surface_fit.h).
+  // valid (optional, CV_8UC1 of the image size, DisparityResult::valid): the pixels that were
+  // measured; verification and the floor fit read only those (the search uses the dense map).
   HeadLocatorResult locate(const cv::Mat& left_bgr, const cv::Mat& disparity, const cv::Mat& skin,
-                           const cv::Mat& right_bgr = cv::Mat()) const;
+                           const cv::Mat& right_bgr = cv::Mat(),
+                           const cv::Mat& valid = cv::Mat()) const;
 
   const HeadLocatorOptions& options() const;
   const Rig& rig() const;
@@ -292,26 +316,5 @@ class HeadLocator {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
-
-// Fits the floor plane to a disparity map by RANSAC over subsampled 3D points: the plane with
-// the most inliers (within tolerance_m) whose normal points up within max_tilt_rad of the
-// camera's -y axis. nullopt when too few points support any such plane.
-std::optional<cv::Vec4d> fit_floor_plane(const Rig& rig, const cv::Mat& disparity,
-                                         double tolerance_m = 0.04, double max_tilt_rad = 1.2,
-                                         unsigned seed = 1);
-
-// The binary head-and-neck silhouette for a window of width x height pixels (CV_8UC1, 1 inside),
-// as the search uses it (bands of constant runs). For tests and figures.
-cv::Mat head_silhouette(int width, int height, const HeadLocatorOptions& options);
-
-// C as the search computes it (integral image, model bands) for the width x height window whose
-// top-left is (x, y) in the binary image slice (CV_8UC1, non-zero = 1); the window may leave the
-// image, then only its in-image part counts. For tests against reference_correlation.
-double integral_correlation(const cv::Mat& slice, int x, int y, int width, int height,
-                            const HeadLocatorOptions& options);
-
-// Reference correlation C (the formula above) of binary images I and M of the same size,
-// computed naively. For tests.
-double reference_correlation(const cv::Mat& slice_window, const cv::Mat& model);
 
 }  // namespace headloc

@@ -8,6 +8,7 @@
 
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -44,6 +45,7 @@ struct LocateResult {
   HeadLocatorResult heads;
   cv::Mat left_rectified, right_rectified;  // 8-bit BGR
   cv::Mat disparity;                        // CV_32FC1, +inf invalid
+  cv::Mat disparity_valid;                  // CV_8UC1, 255 where measured (not interpolated)
   cv::Mat skin;                             // CV_8UC1, 255 skin
   LocateTiming timing;
 };
@@ -55,8 +57,13 @@ class LocatePipeline {
   // Throws OptionError / Error for bad options, rig or model.
   LocatePipeline(const Rig& rig, const SkinModel& skin_model, const LocatePipelineOptions& options);
   // left, right: raw (or rectified, when options.rectify is false) 8-bit BGR images of the rig's
-  // size. Throws Error naming the image for a wrong size or type.
-  const LocateResult& run(const cv::Mat& left, const cv::Mat& right);
+  // size. Throws Error naming the image for a wrong size or type (name: how the pair is called in
+  // messages). search_rois (optional): heads are searched only inside these rectangles (the skin
+  // mask is cleared outside them; the disparity stays full-frame). The result's images share the
+  // pipeline's buffers: valid until the next run().
+  const LocateResult& run(const cv::Mat& left, const cv::Mat& right,
+                          const std::vector<cv::Rect>* search_rois = nullptr,
+                          const std::string& name = "the stereo pair");
 
   const HeadLocator& locator() const { return locator_; }
 
@@ -68,9 +75,11 @@ class LocatePipeline {
   SkinClassifier skin_;
   HeadLocator locator_;
   LocateResult result_;
+  cv::Mat roi_mask_;
 };
 
-// The JSON document of `headloc locate` (compact, one head per line).
+// The JSON document of `headloc locate` (nlohmann ordered_json: the fields in the order above,
+// numbers rounded to 4 decimals, timings to 3; non-finite numbers are null).
 std::string locate_json(const HeadLocatorResult& heads, const LocateTiming& timing);
 // Writes it atomically. Throws FileError.
 void write_locate_json(const std::filesystem::path& path, const HeadLocatorResult& heads,

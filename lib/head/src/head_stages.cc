@@ -1,0 +1,617 @@
+#include "headloc/head/head_stages.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/Cholesky>
+#include <opencv2/imgproc.hpp>
+
+#include "headloc/core/stats.h"
+
+namespace headloc {
+namespace {
+
+bool valid_disparity(float d) { return std::isfinite(d) && d > 0.0f; }
+
+double overlap_of_smaller(const cv::Rect& a, const cv::Rect& b) {
+  const double inter = (a & b).area();
+  const double smaller = std::min(a.area(), b.area());
+  return smaller > 0 ? inter / smaller : 0.0;
+}
+
+cv::Vec3d up_of(const std::optional<cv::Vec4d>& floor) {
+  return floor ? cv::Vec3d((*floor)[0], (*floor)[1], (*floor)[2]) : cv::Vec3d(0, -1, 0);
+}
+
+// The local maxima >= threshold of a score map sampled every `st` cells (ties: the first in scan
+// order wins).
+void local_maxima(const cv::Mat& score_map, int st, double threshold, const HeadSlice& sl,
+                  int index, bool depth_only, std::vector<SearchCandidate>* out) {
+  const int nx = score_map.cols, ny = score_map.rows;
+  for (int iy = 0; iy < ny; iy += st) {
+    const float* srow = score_map.ptr<float>(iy);
+    for (int ix = 0; ix < nx; ix += st) {
+      const float v = srow[ix];
+      if (static_cast<double>(v) < threshold) continue;
+      bool is_max = true;
+      for (int dy = -st; dy <= st && is_max; dy += st) {
+        for (int dx = -st; dx <= st; dx += st) {
+          if ((dx == 0 && dy == 0) || iy + dy < 0 || iy + dy >= ny || ix + dx < 0 ||
+              ix + dx >= nx) {
+            continue;
+          }
+          const float w = score_map.at<float>(iy + dy, ix + dx);
+          if (w > v || (w == v && (dy < 0 || (dy == 0 && dx < 0)))) {
+            is_max = false;
+            break;
+          }
+        }
+      }
+      if (is_max) out->push_back({index, sl.x_min + ix, sl.y_min + iy, v, depth_only});
+    }
+  }
+}
+
+}  // namespace
+
+LocatorCamera LocatorCamera::of(const Rig& rig) {
+  LocatorCamera c;
+  c.f = rig.focal_px();
+  c.cx = rig.principal_point().x;
+  c.cy = rig.principal_point().y;
+  c.fb = c.f * rig.baseline_m();
+  return c;
+}
+
+std::vector<HeadSlice> build_slices(const LocatorCamera& cam, cv::Size grid, int s,
+                                    const HeadLocatorOptions& o) {
+  const SilhouetteGeometry geo = silhouette_geometry(o);
+  std::vector<HeadSlice> slices;
+  for (double z = o.max_depth_m; z >= o.min_depth_m - 1e-9; z -= o.slice_step_m) {
+    const double head_px = cam.f * o.head_width_m / z;
+    if (head_px < o.min_head_px || head_px > o.max_head_px) continue;  // eq. 5
+    HeadSlice sl;
+    sl.z = z;
+    sl.z_near = std::max(z - o.slice_thickness_m / 2, 0.05);
+    sl.z_far = z + o.slice_thickness_m / 2;
+    sl.d_lo = static_cast<float>(cam.fb / sl.z_far);
+    sl.d_hi = static_cast<float>(cam.fb / sl.z_near);
+    sl.w =
+        std::max(3, static_cast<int>(std::lround(cam.f * o.window_scale * o.head_width_m / z / s)));
+    sl.h = std::max(
+        3, static_cast<int>(std::lround(cam.f * o.window_scale * o.head_height_m / z / s)));
+    sl.model = silhouette_rects(sl.w, sl.h, o);
+    for (const ModelRect& r : sl.model) sl.model_area += (r.x1 - r.x0) * (r.y1 - r.y0);
+    // Windows may leave the image by a quarter of their width at the sides and by the neck part
+    // (below the head ellipse) at the bottom, so heads at the borders are still found.
+    sl.x_min = -sl.w / 4;
+    sl.x_max = grid.width - sl.w + sl.w / 4;
+    sl.y_min = -static_cast<int>(std::lround((geo.ellipse_cy - geo.ellipse_ry) * sl.h));
+    sl.y_max =
+        grid.height - static_cast<int>(std::lround((geo.ellipse_cy + geo.ellipse_ry) * sl.h));
+    if (sl.x_max < sl.x_min || sl.y_max < sl.y_min) continue;
+    slices.push_back(std::move(sl));
+  }
+  return slices;
+}
+
+long long build_geometry_tables(std::vector<HeadSlice>& slices, const cv::Vec4d& plane,
+                                const LocatorCamera& cam, int s, const HeadLocatorOptions& o) {
+  const SilhouetteGeometry geo = silhouette_geometry(o);
+  long long admitted = 0;
+  for (HeadSlice& sl : slices) {
+    const int nx = sl.x_max - sl.x_min + 1, ny = sl.y_max - sl.y_min + 1;
+    sl.admitted.assign(static_cast<size_t>(nx) * static_cast<size_t>(ny), 0);
+    sl.admitted_count = 0;
+    sl.row_first.assign(static_cast<size_t>(ny), nx);
+    sl.row_last.assign(static_cast<size_t>(ny), -1);
+    for (int iy = 0; iy < ny; ++iy) {
+      const double v = ((sl.y_min + iy) + geo.ellipse_cy * sl.h) * s;
+      const double q = plane[1] * (v - cam.cy) / cam.f + plane[2];
+      std::uint8_t* row = &sl.admitted[static_cast<size_t>(iy) * static_cast<size_t>(nx)];
+      for (int ix = 0; ix < nx; ++ix) {
+        const double u = ((sl.x_min + ix) + geo.ellipse_cx * sl.w) * s;
+        const double ray = plane[0] * (u - cam.cx) / cam.f + q;  // n . (x/z, y/z, 1)
+        const double h_near = sl.z_near * ray + plane[3], h_far = sl.z_far * ray + plane[3];
+        const bool ok = std::max(h_near, h_far) >= o.min_head_height_m &&
+                        std::min(h_near, h_far) <= o.max_head_height_m;
+        row[ix] = ok ? 1 : 0;
+        if (!ok) continue;
+        ++sl.admitted_count;
+        sl.row_first[static_cast<size_t>(iy)] = std::min(sl.row_first[static_cast<size_t>(iy)], ix);
+        sl.row_last[static_cast<size_t>(iy)] = ix;
+      }
+    }
+    admitted += sl.admitted_count;
+  }
+  return admitted;
+}
+
+GridImages make_grid_images(const cv::Mat& disparity, const cv::Mat& skin, int s,
+                            const HeadLocatorOptions& o) {
+  const cv::Size grid(disparity.cols / s, disparity.rows / s);
+  GridImages g;
+  g.skin.create(grid, CV_8UC1);
+  g.depth.create(grid, CV_32FC1);
+  for (int y = 0; y < grid.height; ++y) {
+    const std::uint8_t* sk = skin.ptr<std::uint8_t>(y * s);
+    const float* d = disparity.ptr<float>(y * s);
+    std::uint8_t* so = g.skin.ptr<std::uint8_t>(y);
+    float* dout = g.depth.ptr<float>(y);
+    for (int x = 0; x < grid.width; ++x) {
+      so[x] = sk[x * s] ? 1 : 0;
+      const float dv = d[x * s];
+      dout[x] = valid_disparity(dv) ? dv : 0.0f;
+    }
+  }
+  g.depth.copyTo(g.skin_depth);
+  if (o.skin_filtered_shape) {
+    // The seed's skin-filtered depth, with the skin mask grown so that the whole head around the
+    // face (hair, ears, a turned head's side) keeps its depth.
+    cv::Mat keep;
+    const int r = static_cast<int>(std::lround(o.skin_filter_dilation_px / s));
+    if (r > 0) {
+      cv::dilate(g.skin, keep, cv::getStructuringElement(cv::MORPH_RECT, {2 * r + 1, 2 * r + 1}));
+    } else {
+      keep = g.skin;
+    }
+    g.skin_depth.setTo(0.0f, keep == 0);
+  }
+  cv::integral(g.skin, g.skin_integral, CV_32S);
+  return g;
+}
+
+SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& depth_image,
+                               const cv::Mat& skin_integral, const HeadLocatorOptions& o,
+                               bool depth_only, std::vector<SearchCandidate>* out) {
+  SliceSearchCounts n;
+  n.windows_total = sl.positions();
+  n.windows_in_geometry = sl.admitted.empty() ? n.windows_total : sl.admitted_count;
+  cv::Mat slice_mask, slice_integral;
+  cv::inRange(depth_image, std::nextafter(sl.d_lo, 1e9f), sl.d_hi, slice_mask);
+  const double min_pixels = std::max(1.0, o.min_fill * sl.model_area);
+  // Only windows that overlap the slice's pixels can pass the fill test.
+  const cv::Rect bbox = cv::boundingRect(slice_mask);
+  if (bbox.area() < min_pixels) return n;
+  n.searched = true;
+  cv::integral(slice_mask, slice_integral, CV_32S);  // slice_mask is 0/255
+  const int nx = sl.x_max - sl.x_min + 1, ny = sl.y_max - sl.y_min + 1, st = o.search_stride;
+  cv::Mat score_map(ny, nx, CV_32FC1, cv::Scalar(-2.0f));
+  const int ix0 = std::max(0, bbox.x - sl.w + 1 - sl.x_min);
+  const int ix1 = std::min(nx - 1, bbox.br().x - 1 - sl.x_min);
+  const int iy0 = std::max(0, bbox.y - sl.h + 1 - sl.y_min);
+  const int iy1 = std::min(ny - 1, bbox.br().y - 1 - sl.y_min);
+  const int last_col = slice_integral.cols - 1;
+  for (int iy = iy0 - iy0 % st; iy <= iy1; iy += st) {
+    const int y = sl.y_min + iy;
+    // The whole band of rows [y, y + h) must hold enough slice pixels.
+    int band_area = 0;
+    if (box_sum(slice_integral, 0, y, last_col, y + sl.h, &band_area) < 255.0 * min_pixels) {
+      continue;
+    }
+    float* srow = score_map.ptr<float>(iy);
+    const std::uint8_t* adm = sl.admitted.empty()
+                                  ? nullptr
+                                  : &sl.admitted[static_cast<size_t>(iy) * static_cast<size_t>(nx)];
+    int row_ix0 = ix0, row_ix1 = ix1;
+    if (adm) {
+      row_ix0 = std::max(row_ix0, sl.row_first[static_cast<size_t>(iy)]);
+      row_ix1 = std::min(row_ix1, sl.row_last[static_cast<size_t>(iy)]);
+    }
+    for (int ix = row_ix0 - row_ix0 % st; ix <= row_ix1; ix += st) {
+      if (adm && !adm[ix]) continue;
+      const int x = sl.x_min + ix;
+      int area = 0;
+      const double s_i = box_sum(slice_integral, x, y, x + sl.w, y + sl.h, &area) / 255.0;
+      if (s_i < min_pixels || area == 0) continue;
+      ++n.windows_scored;
+      const double c = model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, area);
+      int n_skin = 0;
+      const double skin_pixels = box_sum(skin_integral, x, y, x + sl.w, y + sl.h, &n_skin);
+      const double p = n_skin > 0 ? skin_pixels / n_skin : 0.0;
+      srow[ix] = static_cast<float>(o.t * c + (1 - o.t) * p);
+    }
+  }
+  const double threshold = depth_only ? o.depth_only_score_threshold : o.score_threshold;
+  local_maxima(score_map, st, threshold, sl, index, depth_only, out);
+  return n;
+}
+
+cv::Rect candidate_box(const SearchCandidate& c, const HeadSlice& sl, const SilhouetteGeometry& geo,
+                       int s) {
+  const double ex = (c.x + (geo.ellipse_cx - geo.ellipse_rx) * sl.w) * s;
+  const double ey = (c.y + (geo.ellipse_cy - geo.ellipse_ry) * sl.h) * s;
+  return cv::Rect(static_cast<int>(std::lround(ex)), static_cast<int>(std::lround(ey)),
+                  static_cast<int>(std::lround(2 * geo.ellipse_rx * sl.w * s)),
+                  static_cast<int>(std::lround(2 * geo.ellipse_ry * sl.h * s)));
+}
+
+bool overlaps_kept(const cv::Rect& box, double z, const std::vector<HeadDetection>& kept,
+                   const HeadLocatorOptions& o) {
+  return std::any_of(kept.begin(), kept.end(), [&](const HeadDetection& h) {
+    return overlap_of_smaller(box, h.box) > o.nms_overlap &&
+           std::abs(h.center_left[2] - z) < o.slice_thickness_m;
+  });
+}
+
+std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
+                                               float d_lo, float d_hi) {
+  const cv::Mat& disparity = in.disparity;
+  const cv::Rect frame(0, 0, disparity.cols, disparity.rows);
+  HeadMeasurements m;
+  m.centre = (box.tl() + box.br()) * 0.5;
+  m.rx = box.width / 2.0;
+  m.ry = box.height / 2.0;
+  std::vector<double> depths;
+  for (int iter = 0; iter < 2; ++iter) {
+    double sum_u = 0, sum_v = 0;
+    m.count = 0;
+    depths.clear();
+    const cv::Rect r =
+        cv::Rect(static_cast<int>(m.centre.x - m.rx), static_cast<int>(m.centre.y - m.ry),
+                 static_cast<int>(2 * m.rx) + 1, static_cast<int>(2 * m.ry) + 1) &
+        frame;
+    for (int v = r.y; v < r.br().y; ++v) {
+      const float* d = disparity.ptr<float>(v);
+      const double dv = (v - m.centre.y) / m.ry;
+      for (int u = r.x; u < r.br().x; ++u) {
+        const double du = (u - m.centre.x) / m.rx;
+        if (du * du + dv * dv > 1.0) continue;
+        if (!valid_disparity(d[u]) || d[u] <= d_lo || d[u] > d_hi) continue;
+        sum_u += u;
+        sum_v += v;
+        ++m.count;
+        depths.push_back(in.cam.fb / static_cast<double>(d[u]));
+      }
+    }
+    if (m.count == 0) break;
+    m.centre = {sum_u / m.count, sum_v / m.count};
+  }
+  const double ellipse_area = M_PI * m.rx * m.ry;
+  if (m.count < std::max(12.0, 0.2 * ellipse_area)) return std::nullopt;
+  m.z_surface = median(depths);
+  m.spread_m = percentile(depths, 0.9) - percentile(depths, 0.1);
+  return m;
+}
+
+void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m) {
+  const cv::Mat& disparity = in.disparity;
+  const HeadLocatorOptions& o = in.options;
+  Eigen::Matrix4d ata = Eigen::Matrix4d::Zero();
+  Eigen::Vector4d atb = Eigen::Vector4d::Zero();
+  double sum_dd = 0;
+  int fit_n = 0;
+  m.fit_pixels.clear();
+  const double d_surface = in.cam.fb / m.z_surface;
+  const double d_tol = d_surface - in.cam.fb / (m.z_surface + 0.5 * o.slice_thickness_m);
+  const auto in_surface = [&](int uu, int vv) {
+    if (uu < 0 || vv < 0 || uu >= disparity.cols || vv >= disparity.rows) return false;
+    const float dd = disparity.at<float>(vv, uu);
+    return valid_disparity(dd) && std::abs(static_cast<double>(dd) - d_surface) <= d_tol;
+  };
+  const int e = o.relief_edge_margin_px;
+  for (int v = box.y; v < box.br().y; ++v) {
+    const float* d = disparity.ptr<float>(v);
+    const double dv = (v - m.centre.y) / m.ry;
+    for (int u = box.x; u < box.br().x; ++u) {
+      const double du = (u - m.centre.x) / m.rx;
+      const double rho2 = du * du + dv * dv;
+      if (rho2 <= 0.95 * 0.95) m.fit_pixels.emplace_back(u, v);
+      if (rho2 > 0.85 * 0.85) continue;
+      // Interior pixels only: block matching blurs depth edges over half a block, which would
+      // make a flat board look convex.
+      if (!in_surface(u, v) || !in_surface(u - e, v) || !in_surface(u + e, v) ||
+          !in_surface(u, v - e) || !in_surface(u, v + e)) {
+        continue;
+      }
+      const Eigen::Vector4d row(1.0, du, dv, rho2);
+      const double dd = static_cast<double>(d[u]);
+      ata.noalias() += row * row.transpose();
+      atb += row * dd;
+      sum_dd += dd * dd;
+      ++fit_n;
+    }
+  }
+  m.relief_fitted = false;
+  if (fit_n < 12) return;
+  const Eigen::LDLT<Eigen::Matrix4d> ldlt(ata);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() ||
+      ldlt.vectorD().minCoeff() <= 1e-12 * std::max(1.0, ldlt.vectorD().maxCoeff())) {
+    return;  // singular normal equations (a line of pixels, a degenerate ellipse)
+  }
+  const Eigen::Vector4d coef = ldlt.solve(atb);
+  const double inv33 = ldlt.solve(Eigen::Vector4d(0, 0, 0, 1))[3];
+  m.relief_fitted = true;
+  for (int i = 0; i < 4; ++i) m.coef[i] = coef[i];
+  // Relief from centre to rim (rho = 1): disparity drops by -k there.
+  const double relief_px = -coef[3];
+  m.relief_m = relief_px * m.z_surface * m.z_surface / in.cam.fb;
+  // Its significance: k over its standard error (residual variance times (A^T A)^-1_33).
+  const double ssr = sum_dd - coef.dot(atb);
+  const double sigma2 = std::max(ssr, 0.0) / std::max(1, fit_n - 4);
+  m.relief_t = relief_px / std::sqrt(std::max(sigma2 * inv33, 1e-12));
+}
+
+void measure_width_and_sides(const MeasureInput& in, HeadMeasurements& m) {
+  const cv::Mat& disparity = in.disparity;
+  const HeadLocatorOptions& o = in.options;
+  const double a_px = in.cam.f * o.head_width_m / m.z_surface;
+  const double z_tol = 0.15;
+  const float d_near = static_cast<float>(in.cam.fb / std::max(m.z_surface - z_tol, 0.05));
+  const float d_far = static_cast<float>(in.cam.fb / (m.z_surface + z_tol));
+  std::vector<double> widths;
+  long long side_in[2] = {0, 0}, side_all[2] = {0, 0};
+  const int band0 = static_cast<int>(m.centre.y - 0.2 * m.ry);
+  const int band1 = static_cast<int>(m.centre.y + 0.2 * m.ry);
+  const int u0 = std::max(0, static_cast<int>(m.centre.x - 1.1 * a_px));
+  const int u1 = std::min(disparity.cols - 1, static_cast<int>(m.centre.x + 1.1 * a_px));
+  for (int v = std::max(band0, 0); v <= std::min(band1, disparity.rows - 1); ++v) {
+    const float* d = disparity.ptr<float>(v);
+    // The row's width: its in-depth pixels plus the unmeasured ones between them (a hole inside
+    // the head is no evidence that it is narrower; holes at its sides do not widen it).
+    int in_width = 0, holes = 0, first = -1, holes_at_last = 0, measured = 0;
+    for (int u = u0; u <= u1; ++u) {
+      const double off = std::abs(u - m.centre.x);
+      const bool valid = valid_disparity(d[u]);
+      const bool in_depth = valid && d[u] >= d_far && d[u] <= d_near;
+      if (off <= 0.8 * a_px) {
+        measured += valid ? 1 : 0;
+        if (in_depth) {
+          ++in_width;
+          if (first < 0) first = u;
+          holes_at_last = holes;
+        } else if (!valid && first >= 0) {
+          ++holes;
+        }
+      }
+      // An unmeasured pixel beside the head is no evidence of a surface there.
+      if (off >= 0.6 * a_px && u >= o.unreliable_left_px) {
+        const int side = u < m.centre.x ? 0 : 1;
+        ++side_all[side];
+        side_in[side] += in_depth ? 1 : 0;
+      }
+    }
+    if (measured > 0) widths.push_back(in_width + holes_at_last);  // an unmeasured row: no width
+  }
+  m.width_ratio = widths.empty() ? 0.0 : median(widths) / (0.9 * a_px);
+  // The fuller of the two sides (a box corner or a poster edge has one full side).
+  m.side_fill = 0;
+  for (int side = 0; side < 2; ++side) {
+    if (side_all[side] > 0) {
+      m.side_fill = std::max(
+          m.side_fill, static_cast<double>(side_in[side]) / static_cast<double>(side_all[side]));
+    }
+  }
+}
+
+void measure_above(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m) {
+  const cv::Mat& disparity = in.disparity;
+  const double a_px = in.cam.f * in.options.head_width_m / m.z_surface;
+  const float d_far = static_cast<float>(in.cam.fb / (m.z_surface + 0.15));
+  const int gap = std::max(5, static_cast<int>(0.1 * a_px));
+  const int v1 = box.y - gap, v0 = v1 - std::max(3, static_cast<int>(0.4 * a_px));
+  const int u0 = std::max(0, static_cast<int>(m.centre.x - 0.4 * a_px));
+  const int u1 = std::min(disparity.cols - 1, static_cast<int>(m.centre.x + 0.4 * a_px));
+  long long hit = 0, all = 0;
+  for (int v = std::max(v0, 0); v < std::max(v1, 0); ++v) {
+    const float* d = disparity.ptr<float>(v);
+    for (int u = u0; u <= u1; ++u) {
+      ++all;
+      // Anything measured not farther than the head counts (the body below a false candidate on
+      // the chest is nearer: the camera looks down); an unmeasured pixel is no evidence.
+      hit += valid_disparity(d[u]) && d[u] >= d_far ? 1 : 0;
+    }
+  }
+  m.above_fill = all > 0 ? static_cast<double>(hit) / static_cast<double>(all) : 0.0;
+}
+
+void measure_below(const MeasureInput& in, HeadMeasurements& m) {
+  // Where the shoulders would be, 0.30..0.55 m under the head's front surface along the floor's
+  // up direction (the camera's -y without a floor), +-0.22 m wide, the strip holds the body (at
+  // most body_depth_tolerance_m farther) or something nearer that hides it; a face on a board in
+  // the air has the room behind it.
+  const cv::Mat& disparity = in.disparity;
+  const LocatorCamera& c = in.cam;
+  const cv::Vec3d up = up_of(in.floor);
+  const cv::Vec3d front((m.centre.x - c.cx) * m.z_surface / c.f,
+                        (m.centre.y - c.cy) * m.z_surface / c.f, m.z_surface);
+  const cv::Vec3d top = front - 0.30 * up, bottom = front - 0.55 * up;
+  m.below_fill = 1;
+  if (top[2] <= 0.05 || bottom[2] <= 0.05) return;
+  const auto row_of = [&](const cv::Vec3d& p) { return c.cy + c.f * p[1] / p[2]; };
+  const auto col_of = [&](const cv::Vec3d& p) { return c.cx + c.f * p[0] / p[2]; };
+  const int v0 = static_cast<int>(std::lround(std::min(row_of(top), row_of(bottom))));
+  const int v1 = static_cast<int>(std::lround(std::max(row_of(top), row_of(bottom))));
+  const double half_px = c.f * 0.22 / std::max(top[2], bottom[2]);
+  const double uc = 0.5 * (col_of(top) + col_of(bottom));
+  const int u0 = static_cast<int>(std::lround(uc - half_px));
+  const int u1 = static_cast<int>(std::lround(uc + half_px));
+  const float d_body =
+      static_cast<float>(c.fb / (std::max(top[2], bottom[2]) + in.options.body_depth_tolerance_m));
+  // The whole strip counts; only its measured in-image part is read.
+  const long long all = static_cast<long long>(v1 - v0 + 1) * (u1 - u0 + 1);
+  long long hit = 0, valid = 0;
+  const int ua = std::max({u0, 0, in.options.unreliable_left_px});
+  const int ub = std::min(u1, disparity.cols - 1);
+  for (int v = std::max(v0, 0); v <= std::min(v1, disparity.rows - 1); ++v) {
+    const float* d = disparity.ptr<float>(v);
+    for (int u = ua; u <= ub; ++u) {
+      if (!valid_disparity(d[u])) continue;
+      ++valid;
+      hit += d[u] >= d_body ? 1 : 0;
+    }
+  }
+  // Mostly outside the image or unmeasured: unknown, not evidence against a head.
+  if (all > 0 && valid >= all / 3) {
+    m.below_fill = static_cast<double>(hit) / static_cast<double>(valid);
+  }
+}
+
+void measure_level(const MeasureInput& in, const cv::Vec3d& c3, HeadMeasurements& m) {
+  // Beside the head at its own height: air. The top of a box, a cabinet or a machine whose
+  // corner is head-shaped in depth is a level surface that goes on beside the "head". Over a
+  // window 1.1 m wide, from 0.55 m above to 0.15 m below the centre (sampled on a grid of at most
+  // about 64 x 41 points), the share of points lying 0.17..0.32 m from the centre horizontally
+  // (beyond the head, closer than a neighbour's head) and within -0.10..+0.06 m of its height.
+  m.level_share = 0;
+  if (!in.floor) return;
+  const cv::Mat& disparity = in.disparity;
+  const LocatorCamera& c = in.cam;
+  const cv::Vec3d up = up_of(in.floor);
+  const double px_per_m = c.f / m.z_surface;
+  const int u0 = static_cast<int>(m.centre.x - 0.55 * px_per_m);
+  const int u1 = static_cast<int>(m.centre.x + 0.55 * px_per_m);
+  const int v0 = static_cast<int>(m.centre.y - 0.55 * px_per_m);
+  const int v1 = static_cast<int>(m.centre.y + 0.15 * px_per_m);
+  const int step = std::max(2, (u1 - u0) / 64);
+  const int u_first = std::max(0, in.options.unreliable_left_px);
+  long long level = 0, all = 0;
+  for (int v = v0; v <= v1; v += step) {
+    const float* d = v >= 0 && v < disparity.rows ? disparity.ptr<float>(v) : nullptr;
+    for (int u = u0; u <= u1; u += step) {
+      ++all;
+      if (d == nullptr || u < u_first || u >= disparity.cols || !valid_disparity(d[u])) continue;
+      const double z = c.fb / static_cast<double>(d[u]);
+      const cv::Vec3d q = cv::Vec3d((u - c.cx) * z / c.f, (v - c.cy) * z / c.f, z) - c3;
+      const double rise = q.dot(up);
+      const double r = cv::norm(q - rise * up);
+      level += r >= 0.17 && r <= 0.32 && rise > -0.10 && rise < 0.06 ? 1 : 0;
+    }
+  }
+  m.level_share = all > 0 ? static_cast<double>(level) / static_cast<double>(all) : 0.0;
+}
+
+std::optional<HeadMeasurements> measure_head(const MeasureInput& in, const cv::Rect& box,
+                                             const HeadSlice& slice) {
+  std::optional<HeadMeasurements> m = measure_centre(in, box, slice.d_lo, slice.d_hi);
+  if (!m) return m;
+  const cv::Rect frame(0, 0, in.disparity.cols, in.disparity.rows);
+  const cv::Rect head_box =
+      cv::Rect(static_cast<int>(std::lround(m->centre.x - m->rx)),
+               static_cast<int>(std::lround(m->centre.y - m->ry)), box.width, box.height) &
+      frame;
+  const double z_centre = m->z_surface + in.options.center_depth_offset_m;
+  const cv::Vec3d c3((m->centre.x - in.cam.cx) * z_centre / in.cam.f,
+                     (m->centre.y - in.cam.cy) * z_centre / in.cam.f, z_centre);
+  measure_relief(in, head_box, *m);
+  measure_width_and_sides(in, *m);
+  measure_above(in, head_box, *m);
+  measure_below(in, *m);
+  measure_level(in, c3, *m);
+  return m;
+}
+
+const char* rejection_name(Rejection r) {
+  switch (r) {
+    case Rejection::kNone:
+      return "";
+    case Rejection::kScore:
+      return "score";
+    case Rejection::kSize:
+      return "size";
+    case Rejection::kOnSurface:
+      return "on surface";
+    case Rejection::kNoBody:
+      return "no body";
+    case Rejection::kCovered:
+      return "covered";
+    case Rejection::kHeight:
+      return "height";
+    case Rejection::kLevel:
+      return "beside a level surface";
+    case Rejection::kFlat:
+      return "flat";
+    case Rejection::kTooDeep:
+      return "too deep";
+    case Rejection::kInside:
+      return "inside";
+    case Rejection::kHaar:
+      return "haar";
+    case Rejection::kNoDepth:
+      return "no depth";
+    case Rejection::kBelow:
+      return "below a head";
+  }
+  return "";
+}
+
+void count_rejection(HeadRejections& c, Rejection r) {
+  switch (r) {
+    case Rejection::kNone:
+      break;
+    case Rejection::kScore:
+      ++c.score;
+      break;
+    case Rejection::kSize:
+      ++c.size;
+      break;
+    case Rejection::kOnSurface:
+      ++c.on_surface;
+      break;
+    case Rejection::kNoBody:
+      ++c.no_body;
+      break;
+    case Rejection::kCovered:
+      ++c.covered;
+      break;
+    case Rejection::kHeight:
+      ++c.height;
+      break;
+    case Rejection::kLevel:
+      ++c.level;
+      break;
+    case Rejection::kFlat:
+      ++c.flat;
+      break;
+    case Rejection::kTooDeep:
+      ++c.too_deep;
+      break;
+    case Rejection::kInside:
+      ++c.inside;
+      break;
+    case Rejection::kHaar:
+      ++c.haar;
+      break;
+    case Rejection::kNoDepth:
+      ++c.no_depth;
+      break;
+    case Rejection::kBelow:
+      ++c.below;
+      break;
+  }
+}
+
+Rejection decide_shape(const HeadDetection& det, bool floor_known, const HeadLocatorOptions& o) {
+  if (det.correlation < o.min_correlation || det.skin_share > o.max_skin_share ||
+      det.skin_share < o.min_skin_share) {
+    return Rejection::kScore;
+  }
+  if (det.width_ratio < o.min_width_ratio || det.width_ratio > o.max_width_ratio) {
+    return Rejection::kSize;
+  }
+  if (det.side_fill > o.max_side_fill) return Rejection::kOnSurface;
+  if (det.below_fill < o.min_below_fill) return Rejection::kNoBody;
+  if (det.above_fill > o.max_above_fill) return Rejection::kCovered;
+  if (floor_known && (det.height_m < o.min_head_height_m || det.height_m > o.max_head_height_m)) {
+    return Rejection::kHeight;
+  }
+  if (det.level_share > o.max_level_share) return Rejection::kLevel;
+  return Rejection::kNone;
+}
+
+Rejection decide_relief(const HeadDetection& det, bool relief_fitted, double spread_m,
+                        const HeadLocatorOptions& o) {
+  if (!relief_fitted || !relief_is_convex(det, o)) return Rejection::kFlat;
+  if (det.relief_m > o.max_relief_m || spread_m > o.max_depth_spread_m) return Rejection::kTooDeep;
+  return Rejection::kNone;
+}
+
+bool inside_an_accepted_head(const cv::Point2d& centre, double z,
+                             const std::vector<HeadDetection>& heads) {
+  const cv::Point pc(static_cast<int>(centre.x), static_cast<int>(centre.y));
+  return std::any_of(heads.begin(), heads.end(), [&](const HeadDetection& h) {
+    return h.box.contains(pc) && std::abs(h.center_left[2] - z) < 0.3;
+  });
+}
+
+}  // namespace headloc

@@ -1,0 +1,320 @@
+// Each stage of HeadLocator::locate on its own (head_stages.h).
+#include "headloc/head/head_stages.h"
+
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+namespace headloc {
+namespace {
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+const Rig kRig = make_rectified_rig({640, 480}, 480, {319.5, 239.5}, 0.12);
+const LocatorCamera kCam = LocatorCamera::of(kRig);
+
+// A head-like surface: an ellipsoid cap of half axes (rx, ry) px whose front is at z_front and
+// which bulges by relief_m at its centre, on a background at z_back (disparities).
+cv::Mat head_disparity(cv::Point2d c, double rx, double ry, double z_front, double relief_m,
+                       double z_back) {
+  cv::Mat d(480, 640, CV_32FC1, cv::Scalar(static_cast<float>(kCam.fb / z_back)));
+  for (int v = 0; v < d.rows; ++v) {
+    for (int u = 0; u < d.cols; ++u) {
+      const double du = (u - c.x) / rx, dv = (v - c.y) / ry, rho2 = du * du + dv * dv;
+      if (rho2 > 1) continue;
+      const double z = z_front + relief_m * rho2;  // nearest at the centre
+      d.at<float>(v, u) = static_cast<float>(kCam.fb / z);
+    }
+  }
+  return d;
+}
+
+TEST(HeadStages, SlicesFollowEquation5AndRunFarToNear) {
+  HeadLocatorOptions o;
+  const std::vector<HeadSlice> slices = build_slices(kCam, {320, 240}, 2, o);
+  ASSERT_GT(slices.size(), 10u);
+  for (size_t k = 0; k < slices.size(); ++k) {
+    const HeadSlice& sl = slices[k];
+    const double head_px = kCam.f * o.head_width_m / sl.z;
+    EXPECT_GE(head_px, o.min_head_px);
+    EXPECT_LE(head_px, o.max_head_px);
+    EXPECT_NEAR(sl.z_far - sl.z_near, o.slice_thickness_m, 1e-9);
+    EXPECT_NEAR(sl.d_lo, kCam.fb / sl.z_far, 1e-4);
+    if (k > 0) {
+      EXPECT_LT(sl.z, slices[k - 1].z);
+    }
+    EXPECT_GT(sl.model_area, sl.w * sl.h / 3);
+  }
+  // Fewer slices when the largest head allowed is smaller (near slices dropped).
+  o.max_head_px = 100;
+  const std::vector<HeadSlice> far = build_slices(kCam, {320, 240}, 2, o);
+  EXPECT_LT(far.size(), slices.size());
+  EXPECT_GE(far.back().z, kCam.f * o.head_width_m / 100 - 1e-9);
+}
+
+// The look-up table against the direct computation: a window is admitted iff its head centre,
+// somewhere between the slice's near and far depth on its ray, is within the height range.
+TEST(HeadStages, GeometryTableAdmitsExactlyTheHeightRange) {
+  HeadLocatorOptions o;
+  std::vector<HeadSlice> slices = build_slices(kCam, {320, 240}, 2, o);
+  const cv::Vec4d floor(0, -std::cos(0.35), -std::sin(0.35), 2.4);
+  const long long admitted = build_geometry_tables(slices, floor, kCam, 2, o);
+  long long total = 0, checked = 0;
+  const SilhouetteGeometry geo = silhouette_geometry(o);
+  for (const HeadSlice& sl : slices) {
+    total += sl.positions();
+    const int nx = sl.x_max - sl.x_min + 1;
+    for (int iy = 0; iy <= sl.y_max - sl.y_min; iy += 7) {
+      for (int ix = 0; ix < nx; ix += 11) {
+        const double u = ((sl.x_min + ix) + geo.ellipse_cx * sl.w) * 2;
+        const double v = ((sl.y_min + iy) + geo.ellipse_cy * sl.h) * 2;
+        bool reachable = false;
+        for (int k = 0; k <= 40 && !reachable; ++k) {
+          const double z = sl.z_near + (sl.z_far - sl.z_near) * k / 40.0;
+          const cv::Vec3d p((u - kCam.cx) * z / kCam.f, (v - kCam.cy) * z / kCam.f, z);
+          const double h = floor[0] * p[0] + floor[1] * p[1] + floor[2] * p[2] + floor[3];
+          reachable = h >= o.min_head_height_m && h <= o.max_head_height_m;
+        }
+        const bool in_table = sl.admitted[static_cast<size_t>(iy * nx + ix)] != 0;
+        EXPECT_EQ(in_table, reachable) << "slice z " << sl.z << " at " << u << "," << v;
+        ++checked;
+      }
+    }
+  }
+  EXPECT_GT(checked, 1000);
+  EXPECT_LT(admitted, total);
+  EXPECT_GT(admitted, total / 20);
+}
+
+TEST(HeadStages, GridImagesKeepDepthNearSkinOnly) {
+  HeadLocatorOptions o;  // skin grown by 16 px
+  cv::Mat disparity(480, 640, CV_32FC1, cv::Scalar(20.0f));
+  disparity(cv::Rect(0, 0, 10, 10)).setTo(kInf);
+  cv::Mat skin = cv::Mat::zeros(480, 640, CV_8UC1);
+  skin(cv::Rect(300, 200, 20, 20)).setTo(255);
+  const GridImages g = make_grid_images(disparity, skin, 2, o);
+  ASSERT_EQ(g.depth.size(), cv::Size(320, 240));
+  EXPECT_EQ(g.depth.at<float>(0, 0), 0.0f);  // invalid -> 0
+  EXPECT_EQ(g.depth.at<float>(100, 100), 20.0f);
+  EXPECT_EQ(g.skin.at<std::uint8_t>(105, 155), 1);
+  EXPECT_EQ(g.skin_depth.at<float>(105, 145), 20.0f);  // 10 grid px (20 px) left of the skin
+  EXPECT_EQ(g.skin_depth.at<float>(105, 100), 0.0f);   // far from it
+  EXPECT_EQ(g.skin_integral.at<int>(240, 320), 100);   // 10 x 10 grid pixels of skin
+  o.skin_filtered_shape = false;
+  EXPECT_EQ(make_grid_images(disparity, skin, 2, o).skin_depth.at<float>(105, 100), 20.0f);
+}
+
+// The slice search finds the head at its place and slice; without skin the depth-only pass finds
+// it with the lower score t C.
+TEST(HeadStages, SliceSearchFindsAHeadShapedBlob) {
+  HeadLocatorOptions o;
+  const cv::Point2d c(320, 200);
+  const double z = 2.0, a_px = kCam.f * o.head_width_m / z;
+  cv::Mat disparity = head_disparity(c, a_px / 2, 0.4 * kCam.f * o.head_height_m / z, z, 0.05, 6);
+  // A neck and shoulders under the head (the silhouette's neck part).
+  cv::rectangle(disparity,
+                cv::Rect(static_cast<int>(c.x - a_px / 4), static_cast<int>(c.y + 20),
+                         static_cast<int>(a_px / 2), 60),
+                cv::Scalar(kCam.fb / (z + 0.05)), cv::FILLED);
+  cv::Mat skin = cv::Mat::zeros(480, 640, CV_8UC1);
+  cv::ellipse(skin, c, {20, 25}, 0, 0, 360, 255, cv::FILLED);
+  const std::vector<HeadSlice> slices = build_slices(kCam, {320, 240}, 2, o);
+  const GridImages g = make_grid_images(disparity, skin, 2, o);
+  const SilhouetteGeometry geo = silhouette_geometry(o);
+  const auto best_in = [&](const cv::Mat& depth, const cv::Mat& skin_integral, bool depth_only) {
+    SearchCandidate best;
+    best.score = -9;
+    for (size_t k = 0; k < slices.size(); ++k) {
+      std::vector<SearchCandidate> out;
+      search_slice(slices[k], static_cast<int>(k), depth, skin_integral, o, depth_only, &out);
+      for (const SearchCandidate& s : out) {
+        EXPECT_EQ(s.depth_only, depth_only);
+        if (s.score > best.score) best = s;
+      }
+    }
+    return best;
+  };
+  const SearchCandidate with_skin = best_in(g.skin_depth, g.skin_integral, false);
+  ASSERT_GT(with_skin.score, o.score_threshold);
+  const HeadSlice& sl = slices[static_cast<size_t>(with_skin.slice)];
+  EXPECT_LT(std::abs(sl.z - z), o.slice_thickness_m / 2 + 1e-9);
+  const cv::Rect box = candidate_box(with_skin, sl, geo, 2);
+  EXPECT_LT(cv::norm((box.tl() + box.br()) * 0.5 - cv::Point(c)), 0.25 * a_px) << box;
+  // Without skin: the same place, a lower score.
+  const GridImages no_skin = make_grid_images(disparity, cv::Mat::zeros(480, 640, CV_8UC1), 2, o);
+  const SearchCandidate depth = best_in(no_skin.depth, no_skin.skin_integral, true);
+  ASSERT_GT(depth.score, o.depth_only_score_threshold);
+  EXPECT_LT(depth.score, with_skin.score);
+  EXPECT_LT(cv::norm((candidate_box(depth, slices[static_cast<size_t>(depth.slice)], geo, 2).tl() -
+                      box.tl())),
+            0.25 * a_px);
+  // An empty slice image: nothing searched, nothing found.
+  std::vector<SearchCandidate> none;
+  const SliceSearchCounts n = search_slice(sl, with_skin.slice, cv::Mat::zeros(240, 320, CV_32FC1),
+                                           g.skin_integral, o, false, &none);
+  EXPECT_FALSE(n.searched);
+  EXPECT_EQ(n.windows_scored, 0);
+  EXPECT_TRUE(none.empty());
+}
+
+// The one suppression rule: overlap of the smaller box above nms_overlap AND depth within a slice.
+TEST(HeadStages, OneSuppressionRule) {
+  HeadLocatorOptions o;  // 0.3 overlap, 0.4 m
+  HeadDetection kept;
+  kept.box = cv::Rect(100, 100, 40, 50);
+  kept.center_left = {0, 0, 3.0};
+  const std::vector<HeadDetection> heads = {kept};
+  EXPECT_TRUE(overlaps_kept(cv::Rect(110, 110, 40, 50), 3.1, heads, o));   // same head
+  EXPECT_FALSE(overlaps_kept(cv::Rect(110, 110, 40, 50), 3.5, heads, o));  // 0.5 m behind
+  EXPECT_FALSE(overlaps_kept(cv::Rect(131, 100, 40, 50), 3.0, heads, o));  // 9/40 overlap
+  EXPECT_TRUE(overlaps_kept(cv::Rect(125, 100, 40, 50), 3.0, heads, o));   // 15/40 overlap
+  // Of the smaller box: a small box inside a big one is suppressed.
+  EXPECT_TRUE(overlaps_kept(cv::Rect(120, 120, 10, 10), 3.0, heads, o));
+  EXPECT_FALSE(overlaps_kept(cv::Rect(120, 120, 10, 10), 3.0, {}, o));
+}
+
+MeasureInput input(const cv::Mat& d, const HeadLocatorOptions& o) {
+  return MeasureInput{d, kCam, o, cv::Vec4d(0, -1, 0, 1.9)};
+}
+
+// The measurements of a convex head, of a flat board, and of a head whose unmeasured pixels were
+// filled with the background (interpolation): on measured pixels only the filled ones do not count.
+TEST(HeadStages, MeasurementsOfAHeadAndOfABoard) {
+  HeadLocatorOptions o;
+  const double z = 2.0, a_px = kCam.f * o.head_width_m / z, b_px = 0.8 * kCam.f * 0.3 / z;
+  const cv::Point2d c(320, 200);
+  const cv::Rect box(static_cast<int>(c.x - a_px / 2), static_cast<int>(c.y - b_px / 2),
+                     static_cast<int>(a_px), static_cast<int>(b_px));
+  const float d_lo = static_cast<float>(kCam.fb / (z + 0.3)),
+              d_hi = static_cast<float>(kCam.fb / (z - 0.2));
+  const cv::Mat head = head_disparity(c, a_px / 2, b_px / 2, z, 0.06, 6);
+  const std::optional<HeadMeasurements> m = measure_head(input(head, o), box, [&] {
+    HeadSlice sl;
+    sl.d_lo = d_lo;
+    sl.d_hi = d_hi;
+    return sl;
+  }());
+  ASSERT_TRUE(m);
+  EXPECT_LT(cv::norm(m->centre - c), 2.0);
+  EXPECT_NEAR(m->z_surface, z + 0.06 * 0.5, 0.03);  // the median of z + 0.06 rho^2
+  ASSERT_TRUE(m->relief_fitted);
+  EXPECT_NEAR(m->relief_m, 0.06, 0.015);
+  EXPECT_GT(m->relief_t, 10);
+  EXPECT_NEAR(m->width_ratio, 1.0 / 0.9 * 0.9, 0.25);
+  EXPECT_LT(m->side_fill, 0.05);
+  EXPECT_LT(m->above_fill, 0.05);
+
+  const cv::Mat board = head_disparity(c, a_px / 2, b_px / 2, z, 0.0, 6);
+  const std::optional<HeadMeasurements> flat = measure_centre(input(board, o), box, d_lo, d_hi);
+  ASSERT_TRUE(flat);
+  HeadMeasurements fm = *flat;
+  measure_relief(input(board, o), box, fm);
+  ASSERT_TRUE(fm.relief_fitted);
+  EXPECT_LT(std::abs(fm.relief_m), 0.003);
+
+  // Every other row of the head unmeasured and filled with the background's disparity: the
+  // dense map's width halves; marked invalid (what locate does with the validity mask), the
+  // measurements are the full head's.
+  cv::Mat filled = head.clone(), measured = head.clone();
+  for (int v = 0; v < head.rows; v += 2) {
+    filled.row(v).setTo(static_cast<float>(kCam.fb / 6));
+    measured.row(v).setTo(kInf);
+  }
+  HeadMeasurements wf = *m, wm = *m;
+  measure_width_and_sides(input(filled, o), wf);
+  measure_width_and_sides(input(measured, o), wm);
+  EXPECT_NEAR(wm.width_ratio, m->width_ratio, 0.05);
+  EXPECT_LT(wf.width_ratio, 0.75 * m->width_ratio);
+  measure_relief(input(measured, o), box, wm);
+  ASSERT_TRUE(wm.relief_fitted);
+  EXPECT_NEAR(wm.relief_m, m->relief_m, 0.01);
+  // Too few in-slice pixels: no measurement.
+  const cv::Mat nothing(480, 640, CV_32FC1, cv::Scalar(kInf));
+  EXPECT_FALSE(measure_centre(input(nothing, o), box, d_lo, d_hi));
+}
+
+// The body strip under a head: full for a head on a body, empty for a face in the air, unknown
+// (1) when unmeasured.
+TEST(HeadStages, BodyStripUnderTheHead) {
+  HeadLocatorOptions o;
+  HeadMeasurements m;
+  m.centre = {320, 150};
+  m.z_surface = 2.0;
+  cv::Mat room(480, 640, CV_32FC1, cv::Scalar(static_cast<float>(kCam.fb / 6)));
+  measure_below(input(room, o), m);
+  EXPECT_LT(m.below_fill, 0.05);
+  cv::Mat body = room.clone();
+  body(cv::Rect(250, 150, 140, 200)).setTo(static_cast<float>(kCam.fb / 2.1));
+  measure_below(input(body, o), m);
+  EXPECT_GT(m.below_fill, 0.95);
+  const cv::Mat unmeasured(480, 640, CV_32FC1, cv::Scalar(kInf));
+  measure_below(input(unmeasured, o), m);
+  EXPECT_EQ(m.below_fill, 1.0);
+}
+
+// The decision: each test rejects with its own name, in the documented order; the height test
+// only with a floor.
+TEST(HeadStages, DecisionNamesTheFailedTest) {
+  const HeadLocatorOptions o;
+  HeadDetection ok;
+  ok.correlation = 0.8;
+  ok.skin_share = 0.3;
+  ok.width_ratio = 1.0;
+  ok.side_fill = 0.1;
+  ok.above_fill = 0.0;
+  ok.below_fill = 0.9;
+  ok.level_share = 0.0;
+  ok.height_m = 1.6;
+  ok.relief_m = 0.05;
+  ok.relief_t = 10;
+  EXPECT_EQ(decide_shape(ok, true, o), Rejection::kNone);
+  EXPECT_EQ(decide_relief(ok, true, 0.1, o), Rejection::kNone);
+  const auto with = [&](auto change) {
+    HeadDetection h = ok;
+    change(h);
+    return decide_shape(h, true, o);
+  };
+  EXPECT_EQ(with([](HeadDetection& h) { h.correlation = 0.4; }), Rejection::kScore);
+  EXPECT_EQ(with([](HeadDetection& h) { h.skin_share = 0.9; }), Rejection::kScore);
+  EXPECT_EQ(with([](HeadDetection& h) { h.width_ratio = 2; }), Rejection::kSize);
+  EXPECT_EQ(with([](HeadDetection& h) { h.side_fill = 0.6; }), Rejection::kOnSurface);
+  EXPECT_EQ(with([](HeadDetection& h) { h.below_fill = 0.1; }), Rejection::kNoBody);
+  EXPECT_EQ(with([](HeadDetection& h) { h.above_fill = 0.5; }), Rejection::kCovered);
+  EXPECT_EQ(with([](HeadDetection& h) { h.height_m = 0.3; }), Rejection::kHeight);
+  EXPECT_EQ(with([](HeadDetection& h) { h.level_share = 0.5; }), Rejection::kLevel);
+  // A crouching or kneeling person's head (0.7-1.3 m) is within the range.
+  EXPECT_EQ(with([](HeadDetection& h) { h.height_m = 0.75; }), Rejection::kNone);
+  // Order: size is tested before the side strips.
+  EXPECT_EQ(with([](HeadDetection& h) { h.width_ratio = 2, h.side_fill = 0.6; }), Rejection::kSize);
+  // Without a floor there is no height gate.
+  HeadDetection low = ok;
+  low.height_m = 0.3;
+  EXPECT_EQ(decide_shape(low, false, o), Rejection::kNone);
+  HeadDetection flat = ok;
+  flat.relief_m = 0.002;
+  EXPECT_EQ(decide_relief(flat, true, 0.1, o), Rejection::kFlat);
+  EXPECT_EQ(decide_relief(ok, false, 0.1, o), Rejection::kFlat);
+  EXPECT_EQ(decide_relief(ok, true, 0.5, o), Rejection::kTooDeep);
+  // Names and counters agree with HeadDetection::rejected_by and HeadRejections.
+  EXPECT_STREQ(rejection_name(Rejection::kNoBody), "no body");
+  EXPECT_STREQ(rejection_name(Rejection::kLevel), "beside a level surface");
+  HeadRejections counts;
+  count_rejection(counts, Rejection::kHeight);
+  count_rejection(counts, Rejection::kNone);
+  EXPECT_EQ(counts.height, 1);
+  EXPECT_EQ(counts.score, 0);
+}
+
+TEST(HeadStages, InsideAnAcceptedHead) {
+  HeadDetection h;
+  h.box = cv::Rect(100, 100, 40, 50);
+  h.center_left = {0, 0, 3.0};
+  EXPECT_TRUE(inside_an_accepted_head({120, 120}, 3.1, {h}));
+  EXPECT_FALSE(inside_an_accepted_head({120, 120}, 3.5, {h}));
+  EXPECT_FALSE(inside_an_accepted_head({160, 120}, 3.0, {h}));
+}
+
+}  // namespace
+}  // namespace headloc
