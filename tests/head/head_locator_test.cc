@@ -171,39 +171,67 @@ TEST(HeadLocator, AFaceOnABoardInTheAirHasNoBody) {
   for (const HeadDetection& p : poster_candidates(off)) EXPECT_STRNE(p.rejected_by, "") << p;
 }
 
-// Rendered scene 1142 of the tuning set (head_eval --first-seed 1000) has a box whose top corner,
-// 4.4 m away at sitting-head height, passes every other test on the exact disparity; the box's top
-// beside it gives it away. The people's heads have air beside them.
+// A box whose top is at sitting-head height, 4.3 m away, seen from 2.4 m above: its top corner is
+// convex and head-sized in depth, and its level top goes on beside it. Composed after tuning
+// scene 1142 (where such a corner passed every other test), in six placements (two positions,
+// three yaws): with the level-surface test no head is reported on a box in any of them while both
+// people are found; without it at least one corner is taken for a head.
+SyntheticSceneOptions box_beside_people(double box_x, double yaw) {
+  SyntheticSceneOptions o;
+  SyntheticPerson near, far;
+  near.floor_xy_m = {-0.54, 1.2};
+  near.height_m = 1.59;
+  near.face_index = 2;
+  far.floor_xy_m = {1.8, 4.43};
+  far.height_m = 1.76;
+  far.face_index = 16;
+  o.people = {near, far};
+  SyntheticBox box;
+  box.floor_xy_m = {box_x, 4.3};
+  box.size_m = {0.44, 0.72, 1.18};
+  box.yaw_rad = yaw;
+  box.texture_index = 88;
+  o.boxes = {box};
+  return o;
+}
+
 TEST(HeadLocator, ABoxCornerBesideItsLevelTopIsNotAHead) {
-  RandomSceneOptions ro;
-  ro.min_posters = 1;
-  const SyntheticScene s = render_scene(random_scene_options(ro, 1142, textures()), textures());
   HeadLocatorOptions o;
   o.keep_rejected = true;
-  const auto on_box = [&](const HeadDetection& h) {
-    const cv::Point c(h.box.x + h.box.width / 2, h.box.y + h.box.height / 2);
-    return label_kind(s.labels.at<std::uint16_t>(c)) == SyntheticLabel::kBox;
-  };
-  const HeadLocatorResult r = HeadLocator(s.rig, o).locate(s.left, s.disparity, rule_skin(s.left));
-  int level_rejected_on_box = 0;
-  for (const HeadDetection& h : r.heads) {
-    EXPECT_FALSE(on_box(h)) << h;
-    EXPECT_LE(h.level_share, o.max_level_share) << h;
-  }
-  for (const HeadDetection& h : r.rejected) {
-    if (std::string(h.rejected_by) == "beside a level surface") {
-      EXPECT_GT(h.level_share, o.max_level_share);
-      level_rejected_on_box += on_box(h) ? 1 : 0;
+  HeadLocatorOptions off = o;
+  off.max_level_share = 1;
+  int corners_without_test = 0, level_rejections = 0;
+  for (const double box_x : {-1.06, -0.8}) {
+    for (const double yaw : {-0.46, -0.2, 0.3}) {
+      const SyntheticScene s = render_scene(box_beside_people(box_x, yaw), textures());
+      const auto on_box = [&](const HeadDetection& h) {
+        const cv::Point c(h.box.x + h.box.width / 2, h.box.y + h.box.height / 2);
+        return label_kind(s.labels.at<std::uint16_t>(c)) == SyntheticLabel::kBox;
+      };
+      const cv::Mat skin = rule_skin(s.left);
+      const HeadLocatorResult r = HeadLocator(s.rig, o).locate(s.left, s.disparity, skin);
+      std::vector<cv::Vec3d> centers;
+      std::vector<cv::Rect> boxes;
+      for (const HeadDetection& h : r.heads) {
+        EXPECT_FALSE(on_box(h)) << "box at x " << box_x << ", yaw " << yaw << ": " << h;
+        EXPECT_LE(h.level_share, o.max_level_share) << h;
+        centers.push_back(h.center_left);
+        boxes.push_back(h.box);
+      }
+      EXPECT_EQ(match_heads(s, centers, boxes).found, 2) << "box at x " << box_x << ", yaw " << yaw;
+      for (const HeadDetection& h : r.rejected) {
+        if (std::string(h.rejected_by) == "beside a level surface") {
+          EXPECT_GT(h.level_share, o.max_level_share);
+          level_rejections += on_box(h) ? 1 : 0;
+        }
+      }
+      const HeadLocatorResult without = HeadLocator(s.rig, off).locate(s.left, s.disparity, skin);
+      corners_without_test +=
+          static_cast<int>(std::count_if(without.heads.begin(), without.heads.end(), on_box));
     }
   }
-  EXPECT_GE(level_rejected_on_box, 1);
-  EXPECT_GE(r.rejections.level, 1);
-  // Without the test the corner is taken for a head.
-  o.max_level_share = 1;
-  const HeadLocatorResult off =
-      HeadLocator(s.rig, o).locate(s.left, s.disparity, rule_skin(s.left));
-  EXPECT_TRUE(std::any_of(off.heads.begin(), off.heads.end(), on_box));
-  EXPECT_EQ(off.heads.size(), r.heads.size() + 1);
+  EXPECT_GE(level_rejections, 1);
+  EXPECT_GE(corners_without_test, 1);
 }
 
 TEST(HeadLocator, FewFalseHeadsPresetIsStricterAndStillFindsThePerson) {

@@ -254,6 +254,35 @@ TEST(HeadStages, BodyStripUnderTheHead) {
   EXPECT_EQ(m.below_fill, 1.0);
 }
 
+// The level-surface measurement: a box top at the head's height beside it fills the ring; air
+// beside the head (a far wall) does not; without a floor it is not measured.
+TEST(HeadStages, LevelSurfaceBesideTheHead) {
+  HeadLocatorOptions o;
+  // Camera looking horizontally (floor 1.9 m below: up = -y); a head centre 3 m away and 0.5 m
+  // under the camera (1.4 m above the floor), at image row 319.5.
+  HeadMeasurements m;
+  m.centre = {320, 319.5};
+  m.z_surface = 3.0;
+  const cv::Vec3d c3(0, 0.5, 3.0);
+  // A wall 6 m away everywhere: nothing at the head's height within 0.32 m.
+  cv::Mat air(480, 640, CV_32FC1, cv::Scalar(static_cast<float>(kCam.fb / 6)));
+  measure_level(input(air, o), c3, m);
+  EXPECT_LT(m.level_share, 0.001);
+  // A level top 4 cm below the centre, 2.6 to 3.4 m deep, across the whole width.
+  cv::Mat top = air.clone();
+  for (int v = 241; v < 480; ++v) {
+    const double y = (v - kCam.cy) / kCam.f;  // the ray's slope down
+    const double z = 0.54 / y;                // where it meets the plane y = 0.54 m
+    if (z >= 2.6 && z <= 3.4) top.row(v).setTo(static_cast<float>(kCam.fb / z));
+  }
+  measure_level(input(top, o), c3, m);
+  EXPECT_GT(m.level_share, o.max_level_share);
+  MeasureInput no_floor = input(top, o);
+  no_floor.floor.reset();
+  measure_level(no_floor, c3, m);
+  EXPECT_EQ(m.level_share, 0.0);
+}
+
 // The decision: each test rejects with its own name, in the documented order; the height test
 // only with a floor.
 TEST(HeadStages, DecisionNamesTheFailedTest) {

@@ -135,10 +135,19 @@ TEST(TrackerOptions, ValidateNamesTheField) {
   }
 }
 
-TEST(Roi, SizeFactorIsTheSeedsEquation5) {
-  constexpr double kTol = 1e-12;
-  EXPECT_NEAR(roi_size_factor(1.0), 0.00053 * 1000 + 0.8667, kTol);
-  EXPECT_NEAR(roi_size_factor(4.0), 0.00053 * 4000 + 0.8667, kTol);
+// What matters in eq. 5: its depth is in millimetres (the seed's 1-4 m range gives 1.40..2.99;
+// in metres it would be 0.867, an ROI smaller than the head), and over the working range the ROI
+// is never smaller than the head and grows with depth.
+TEST(Roi, SizeFactorIsInMillimetresAndNeverSmallerThanTheHead) {
+  constexpr double kTol = 1e-4;
+  EXPECT_NEAR(roi_size_factor(1.0), 1.3967, kTol);
+  EXPECT_NEAR(roi_size_factor(4.0), 2.9867, kTol);
+  double previous = 0;
+  for (double z = 0.3; z <= 6.0; z += 0.1) {
+    EXPECT_GE(roi_size_factor(z), 1.0) << z << " m";
+    EXPECT_GT(roi_size_factor(z), previous) << z << " m";
+    previous = roi_size_factor(z);
+  }
 }
 
 TEST(Roi, PredictedRoiIsCentredOnTheProjectionWithTheEq5Size) {

@@ -107,6 +107,8 @@ void HeadLocatorOptions::validate() const {
                  str(score_threshold), "-1..1");
   require_option(depth_only_score_threshold >= -1 && depth_only_score_threshold <= 1,
                  "depth_only_score_threshold", str(depth_only_score_threshold), "-1..1");
+  require_option(depth_only_max_skin_share >= 0 && depth_only_max_skin_share <= 1,
+                 "depth_only_max_skin_share", str(depth_only_max_skin_share), "0..1");
   require_option(nms_overlap >= 0 && nms_overlap <= 1, "nms_overlap", str(nms_overlap), "0..1");
   require_option(center_depth_offset_m >= 0 && center_depth_offset_m <= 0.3,
                  "center_depth_offset_m", str(center_depth_offset_m), "0..0.3");

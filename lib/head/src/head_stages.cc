@@ -204,11 +204,13 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
       int area = 0;
       const double s_i = box_sum(slice_integral, x, y, x + sl.w, y + sl.h, &area) / 255.0;
       if (s_i < min_pixels || area == 0) continue;
-      ++n.windows_scored;
-      const double c = model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, area);
       int n_skin = 0;
       const double skin_pixels = box_sum(skin_integral, x, y, x + sl.w, y + sl.h, &n_skin);
       const double p = n_skin > 0 ? skin_pixels / n_skin : 0.0;
+      // The depth-only pass is for windows without skin; the others the skin pass searched.
+      if (depth_only && p > o.depth_only_max_skin_share) continue;
+      ++n.windows_scored;
+      const double c = model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, area);
       srow[ix] = static_cast<float>(o.t * c + (1 - o.t) * p);
     }
   }

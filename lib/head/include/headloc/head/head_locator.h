@@ -117,6 +117,8 @@ struct HeadLocatorOptions {
   bool depth_only_search = true;  // also search each slice without the skin filter
   double depth_only_score_threshold = 0.48;  // s >= this for those (s = t C + (1 - t) P, P ~ 0
                                              // without skin: C >= 0.69 at t = 0.7); -1..1
+  double depth_only_max_skin_share = 0.1;    // ... in windows whose skin share P is at most this
+                                             // (the skin pass searched the others); 0..1
   double nms_overlap = 0.3;  // drop a candidate overlapping a better one by more than this
                              // share of the smaller head box; 0..1
 
@@ -295,8 +297,8 @@ class HeadLocator {
 
   // left_bgr: 8-bit BGR (or grey) rectified left image; disparity: CV_32FC1 (+inf/NaN/<= 0
   // invalid); skin: CV_8UC1 (non-zero = skin). All three of the rig's image size, else Error
-  // naming the input ("disparity is 320x240, the rig is for 640x480"). No skin or no valid
-  // disparity gives an empty head list.
+  // naming the input ("disparity is 320x240, the rig is for 640x480"). No valid
+  // disparity gives an empty head list; no skin only the heads of the depth-only pass.
   // right_bgr (optional, the rectified right image of the same pair): with it and
   // photometric_relief, the relief test uses the photometric surface fit (surface_fit.h).
   // valid (optional, CV_8UC1 of the image size, DisparityResult::valid): the pixels that were
