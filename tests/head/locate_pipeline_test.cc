@@ -128,6 +128,38 @@ TEST(LocatePipeline, JsonReadsBack) {
   }
 }
 
+// The fields come in the order docs/head.md documents (nlohmann ordered_json), a head without a
+// floor has "height_m": null, and non-finite numbers never reach the text.
+TEST(LocatePipeline, JsonKeepsTheDocumentedFieldOrder) {
+  HeadLocatorResult r;
+  HeadDetection h;
+  h.box = {10, 20, 30, 40};
+  h.center_left = {0.1, -0.2, 2.5};
+  h.score = 0.61234567;
+  r.heads = {h};
+  r.floor_known = false;
+  const nlohmann::ordered_json j = nlohmann::ordered_json::parse(locate_json(r, LocateTiming{}));
+  const auto keys = [](const nlohmann::ordered_json& o) {
+    std::vector<std::string> k;
+    for (auto it = o.begin(); it != o.end(); ++it) k.push_back(it.key());
+    return k;
+  };
+  EXPECT_EQ(keys(j), (std::vector<std::string>{"heads", "timing_ms", "search"}));
+  EXPECT_EQ(keys(j["heads"][0]),
+            (std::vector<std::string>{"box", "center", "score", "distance_m", "correlation",
+                                      "skin_share", "relief_m", "height_m"}));
+  EXPECT_EQ(keys(j["timing_ms"]),
+            (std::vector<std::string>{"rectify", "disparity", "skin", "heads", "heads_prepare",
+                                      "heads_search", "heads_verify", "total"}));
+  EXPECT_EQ(keys(j["search"]),
+            (std::vector<std::string>{"slices", "windows_total", "windows_in_geometry",
+                                      "windows_scored", "floor_known"}));
+  EXPECT_TRUE(j["heads"][0]["height_m"].is_null());
+  EXPECT_DOUBLE_EQ(j["heads"][0]["score"].get<double>(), 0.6123);
+  EXPECT_EQ(j["heads"][0]["box"][3].get<int>(), 40);
+  EXPECT_FALSE(j["search"]["floor_known"].get<bool>());
+}
+
 TEST(LocateCommand, WritesJsonAndOverlay) {
   Fixture& f = fixture();
   const std::string args =
