@@ -117,8 +117,10 @@ struct HeadLocatorOptions {
   bool depth_only_search = true;  // also search each slice without the skin filter
   double depth_only_score_threshold = 0.48;  // s >= this for those (s = t C + (1 - t) P, P ~ 0
                                              // without skin: C >= 0.69 at t = 0.7); -1..1
-  double depth_only_max_skin_share = 0.1;    // ... in windows whose skin share P is at most this
-                                             // (the skin pass searched the others); 0..1
+  double depth_only_max_skin_share = 1;      // ... in windows whose skin share P is at most this.
+                                             // 1 (all): at 0.1 the pass is 10% faster but loses
+                                             // the near faces the rule skin half sees (seeds
+                                             // 5000..5199, 1-2 m: 73 -> 67 of 76); 0..1
   double nms_overlap = 0.3;  // drop a candidate overlapping a better one by more than this
                              // share of the smaller head box; 0..1
 
