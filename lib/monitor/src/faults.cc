@@ -119,6 +119,7 @@ void FaultOptions::validate() const {
                      "instead of the frame deadline naming the cause");
   require_option(sample_stride >= 1 && sample_stride <= 64, "faults.sample_stride",
                  std::to_string(sample_stride), "1 to 64 pixels");
+  rig_check.validate();
 }
 
 FrameFaultDetector::FrameFaultDetector(FaultOptions options) : options_(options) {

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <iomanip>
 #include <sstream>
+#include <utility>
 
 #include "headloc/core/error.h"
 #include "headloc/core/timer.h"
@@ -19,6 +20,7 @@ Monitor::Monitor(const MonitorConfig& config, const Rig& rig,
       floor_frame_(floor_, config.hazard_left),
       background_(std::move(background)),
       faults_(config.faults),
+      rig_check_(rig, config.faults.rig_check),
       tracker_(config.tracking),
       machine_(config.state_machine) {
   config_.validate();
@@ -135,6 +137,8 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
       }
     }
   }
+  check_rig(frame, perception, out);
+  relearn_step(perception, out);
   // Zones.
   std::string reason;
   // A foreground blob is in a disc zone if its point nearest the hazard is. A box zone is checked
@@ -190,6 +194,68 @@ MonitorStep Monitor::decide(MonitorStep out) {
   out.awaiting_reset = machine_.awaiting_reset();
   out.state = machine_.state();
   return out;
+}
+
+void Monitor::check_rig(const StereoFrame& frame, const PerceptionResult* perception,
+                        MonitorStep& out) {
+  const cv::Mat disparity = perception ? perception->disparity : cv::Mat();
+  // The old background is no reference while a new one is being learned (the operator may
+  // re-learn because the cell changed).
+  const BackgroundModel* background = background_ && !learner_ ? &*background_ : nullptr;
+  if (std::optional<Fault> f = rig_check_.update(frame.left, frame.right, disparity, background))
+    out.faults.push_back(std::move(*f));
+  out.rig_check = rig_check_.last();
+}
+
+void Monitor::relearn_step(const PerceptionResult* perception, MonitorStep& out) {
+  std::optional<std::string> source;
+  {
+    std::lock_guard<std::mutex> lock(relearn_mutex_);
+    source = std::exchange(relearn_request_, std::nullopt);
+  }
+  const int frames = config_.presence.learn_frames;
+  if (source) {
+    if (rig_check_.raised()) {
+      out.relearn = {"refused", *source,
+                     "rig_moved is active: a background learned through a moved camera would hide "
+                     "the move; recalibrate or restore the camera first"};
+    } else {
+      out.relearn = {learner_ ? "restarted" : "started", *source,
+                     "learning from the next " + std::to_string(frames) + " intact frames"};
+      learner_.emplace(config_.presence);
+      relearn_source_ = *source;
+    }
+  }
+  if (!learner_) return;
+  // Only an intact frame with a disparity and no fault of its own is learned (a black or frozen
+  // frame is no picture of the empty cell).
+  if (perception && !perception->disparity.empty() && out.faults.empty()) {
+    try {
+      learner_->add(perception->disparity);
+    } catch (const Error& e) {
+      out.relearn = {"refused", relearn_source_, std::string("learning failed: ") + e.what()};
+      out.faults.push_back({FaultCode::kPerceptionError, std::string("relearn: ") + e.what()});
+      learner_.reset();
+      return;
+    }
+  }
+  if (learner_->done()) {
+    background_ = learner_->finish();
+    learner_.reset();
+    out.learned_background = background_;
+    out.relearn = {"finished", relearn_source_,
+                   "learned from " + std::to_string(background_->frames) + " frames"};
+    return;  // the previous steps' FAULT holds through the restart interlock
+  }
+  out.faults.push_back({FaultCode::kBackgroundRelearn,
+                        "re-learning the background of the empty cell: " +
+                            std::to_string(learner_->frames()) + " of " + std::to_string(frames) +
+                            " frames (asked by " + relearn_source_ + ")"});
+}
+
+void Monitor::request_relearn(std::string source) {
+  std::lock_guard<std::mutex> lock(relearn_mutex_);
+  relearn_request_ = std::move(source);
 }
 
 void Monitor::request_reset() {

@@ -56,6 +56,10 @@ std::string_view to_string(FaultCode code) {
       return "frame_corrupt";
     case FaultCode::kRunError:
       return "run_error";
+    case FaultCode::kRigMoved:
+      return "rig_moved";
+    case FaultCode::kBackgroundRelearn:
+      return "background_relearn";
   }
   return "unknown";
 }

@@ -25,6 +25,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "headloc/monitor/rig_check.h"
 #include "headloc/monitor/safety_state.h"
 
 namespace headloc {
@@ -47,6 +48,7 @@ struct FaultOptions {
   double max_processing_ms = 100;        // processing time above this = overrun, ms, > 0
   double watchdog_ms = 500;  // pipeline silent this long = fault, ms, [frame_deadline_ms, 1e4]
   int sample_stride = 4;     // pixel step of the image checks, [1, 64]
+  RigCheckOptions rig_check;  // the moved-camera check (rig_moved; rig_check.h)
   void validate() const;
 };
 

@@ -13,6 +13,7 @@
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/foreground.h"
 #include "headloc/monitor/perception.h"
+#include "headloc/monitor/rig_check.h"
 #include "headloc/monitor/state_machine.h"
 #include "headloc/track/kalman_tracker.h"
 #include "headloc/track/roi.h"
@@ -47,6 +48,16 @@ struct MonitorStep {
   bool awaiting_reset = false;         // STOP only waits for a reset (Modbus register 5)
   std::string zone_reason;             // why the zones demand zone_demand (empty: nobody in a zone)
   double foreground_volume_m3 = 0;
+  RigCheckResult rig_check;  // the moved-camera check's evidence on this frame
+  // A background re-learning this step started, refused or finished (empty: none): "started",
+  // "restarted", "refused" or "finished", who asked, and why / how many frames.
+  struct Relearn {
+    std::string status, source, detail;
+  };
+  std::optional<Relearn> relearn;
+  // Set on the step whose frame finished a re-learning: the new background (the run writes it to
+  // the config's background file).
+  std::optional<BackgroundModel> learned_background;
   double perception_ms = 0;  // the pipeline's time for this frame
   double monitor_ms = 0;     // this step's own time
 };
@@ -78,6 +89,16 @@ class Monitor {
   MonitorStep step_without_frame(const std::vector<Fault>& faults, double t_s,
                                  const std::string& name);
 
+  // Thread-safe. Asks to re-learn the background of the empty cell from the next
+  // presence.learn_frames intact frames (source says who asked: "modbus 127.0.0.1:40312", "mqtt",
+  // "signal"); the next assess() takes it. While it learns, every step carries the
+  // background_relearn fault (FAULT: the robot stays stopped, and the restart interlock needs a
+  // reset afterwards). Refused while rig_moved is active: a background learned through a moved
+  // camera would hide the move from the background check.
+  void request_relearn(std::string source);
+  bool relearning() const { return learner_.has_value(); }
+  const std::optional<BackgroundModel>& background() const { return background_; }
+
   // Thread-safe.
   void request_reset();
   SafetyState state() const;
@@ -94,11 +115,19 @@ class Monitor {
   FloorFrame floor_frame_;
   std::optional<BackgroundModel> background_;
   FrameFaultDetector faults_;
+  RigCheck rig_check_;
+  std::mutex relearn_mutex_;                 // guards relearn_request_
+  std::optional<std::string> relearn_request_;  // who asked, until assess() takes it
+  std::optional<BackgroundLearner> learner_;    // while re-learning
+  std::string relearn_source_;
   KalmanTracker tracker_;
   mutable std::mutex machine_mutex_;  // guards machine_ and index_ (the watchdog steps too)
   SafetyStateMachine machine_;
   std::uint64_t index_ = 0;
   double last_tracker_t_s_ = 0;
+
+  void check_rig(const StereoFrame& frame, const PerceptionResult* perception, MonitorStep& out);
+  void relearn_step(const PerceptionResult* perception, MonitorStep& out);
 };
 
 }  // namespace headloc

@@ -56,6 +56,8 @@ enum class FaultCode : std::uint32_t {
   kFrameCorrupt = 1u << 14,       // a frame damaged in transfer or decoding (truncated or corrupt
                                   // JPEG, a buffer the driver flagged, rows repeated at the bottom)
   kRunError = 1u << 15,  // the run ended on an error (an output failed, an exception); exits
+  kRigMoved = 1u << 16,  // the rig no longer matches its calibration (a bumped camera; rig_check.h)
+  kBackgroundRelearn = 1u << 17,  // the background of the empty cell is being re-learned on command
 };
 
 // "camera_lost", "frame_stale", ... (snake case, used in logs and JSON).
