@@ -58,3 +58,10 @@ if(attack_sources)
   target_compile_definitions(monitor_attack_test PRIVATE
     HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
 endif()
+
+# The moved-camera check (rig_moved) and background re-learning on rendered cells with the real SAD
+# engine; rendering is slow under ASan: Release pass only.
+headloc_add_test(monitor_rig_test
+  SOURCES rig_check_test.cc
+  DEPS headloc::monitor headloc::testing headloc::stereo headloc::core opencv_calib3d
+  LABELS no_asan)

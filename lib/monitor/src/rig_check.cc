@@ -5,6 +5,7 @@
 #include <bit>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <ostream>
 
 #include <opencv2/calib3d.hpp>
@@ -20,7 +21,6 @@ namespace headloc {
 
 namespace {
 
-constexpr double kMinDx = -2.0;       // px: the band's near edge (rectification and corner noise)
 constexpr double kMinSigmaPx = 0.5;   // px: FAST corners sit on whole pixels, so a MAD of 0 is
                                       // quantisation, not a perfect fit
 constexpr int kFitRounds = 3;
@@ -85,7 +85,9 @@ std::vector<Match> match_in_band(const Features& l, const Features& r,
     for (auto it = lo; it != hi; ++it) {
       const int j = order[static_cast<std::size_t>(it - ys.begin())];
       const double dx = static_cast<double>(p.x) - static_cast<double>(r.rectified[j].x);
-      if (dx < kMinDx || dx > o.max_disparity_px) continue;
+      // The band reaches as far below 0 as above and below the row: a yaw shifts every disparity
+      // of a bumped rig, and may shift the far ones below 0.
+      if (dx < -o.search_dy_px || dx > o.max_disparity_px) continue;
       const int d = hamming(l.descriptors.ptr(static_cast<int>(i)), r.descriptors.ptr(j));
       if (d < best_d) {
         second_d = best_d;
@@ -100,6 +102,51 @@ std::vector<Match> match_in_band(const Features& l, const Features& r,
     out.push_back({p, r.rectified[best]});
   }
   return out;
+}
+
+struct Mode {
+  double offset = 0;   // mean of the differences within half of the peak
+  double support = 0;  // their share of compared
+};
+
+// The most populated window of +-half among diffs (each within +-window), on a histogram of bins
+// half / 2 wide; compared is the number of values the share is of.
+std::optional<Mode> find_mode(const std::vector<double>& diffs, int compared, double window,
+                              double half) {
+  if (diffs.empty() || compared <= 0) return std::nullopt;
+  const double bin = half / 2;
+  const int bins = static_cast<int>(std::ceil(2 * window / bin));
+  std::vector<int> hist(static_cast<std::size_t>(bins), 0);
+  for (const double d : diffs)
+    hist[static_cast<std::size_t>(std::clamp(static_cast<int>((d + window) / bin), 0, bins - 1))]++;
+  int best = 0, best_count = -1;
+  for (int i = 0; i < bins; ++i) {
+    int count = 0;
+    for (int j = std::max(0, i - 2); j <= std::min(bins - 1, i + 2); ++j) count += hist[j];
+    if (count > best_count) {
+      best_count = count;
+      best = i;
+    }
+  }
+  const double centre = -window + (best + 0.5) * bin;
+  double sum = 0;
+  int n = 0;
+  for (const double d : diffs)
+    if (std::abs(d - centre) <= half) {
+      sum += d;
+      ++n;
+    }
+  if (n == 0) return std::nullopt;
+  return Mode{sum / n, static_cast<double>(n) / compared};
+}
+
+// The background disparity at a left rectified pixel (nearest sampling point; +inf if unknown).
+float background_at(const BackgroundModel& bg, cv::Point2d p) {
+  const int c = static_cast<int>(std::lround(p.x / bg.stride));
+  const int r = static_cast<int>(std::lround(p.y / bg.stride));
+  if (r < 0 || c < 0 || r >= bg.disparity.rows || c >= bg.disparity.cols)
+    return std::numeric_limits<float>::infinity();
+  return bg.disparity.at<float>(r, c);
 }
 
 struct VerticalFit {
@@ -169,6 +216,12 @@ void RigCheckOptions::validate() const {
   require_option(mode_half_width_px > 0 && mode_half_width_px < offset_window_px,
                  "rig_check.mode_half_width_px", fixed(mode_half_width_px, 3),
                  "(0, rig_check.offset_window_px) px");
+  require_option(max_feature_offset_px > 0 && max_feature_offset_px < search_dy_px,
+                 "rig_check.max_feature_offset_px", fixed(max_feature_offset_px, 3),
+                 "(0, rig_check.search_dy_px) px");
+  require_option(feature_half_width_px > 0 && feature_half_width_px < search_dy_px,
+                 "rig_check.feature_half_width_px", fixed(feature_half_width_px, 3),
+                 "(0, rig_check.search_dy_px) px");
   require_option(min_support > 0 && min_support <= 1, "rig_check.min_support",
                  fixed(min_support, 3), "a share in (0, 1]");
   require_option(min_background_points >= 1, "rig_check.min_background_points",
@@ -177,6 +230,10 @@ void RigCheckOptions::validate() const {
                  "1 to 30 frames (the fault must rise within 1 s at 30 fps)");
   require_option(raise_k >= 1 && raise_k <= raise_n, "rig_check.raise_k", std::to_string(raise_k),
                  "1 to rig_check.raise_n (" + std::to_string(raise_n) + ")");
+  require_option(feature_every * raise_n <= 30, "rig_check.feature_every",
+                 std::to_string(feature_every),
+                 "at most 30 / rig_check.raise_n (" + std::to_string(raise_n) +
+                     "): the feature check's window of raise_n runs must fit in 30 frames (1 s)");
   require_option(clear_frames >= 1 && clear_frames <= 10000, "rig_check.clear_frames",
                  std::to_string(clear_frames), "1 to 10000 frames");
 }
@@ -186,7 +243,9 @@ std::ostream& operator<<(std::ostream& os, const RigCheckResult& r) {
      << (r.vertical_px ? fixed(*r.vertical_px, 2) : "-") << " px (offset "
      << fixed(r.dy_offset_px, 2) << ", slope " << fixed(r.dy_slope, 5) << "), background "
      << r.background_points << " points, offset " << (r.offset_px ? fixed(*r.offset_px, 2) : "-")
-     << " px, support " << percent(r.support) << (r.suspect ? ", suspect" : "")
+     << " px, support " << percent(r.support) << ", feature offset "
+     << (r.feature_offset_px ? fixed(*r.feature_offset_px, 2) : "-") << " px (support "
+     << percent(r.feature_support) << " of " << r.feature_compared << ")" << (r.suspect ? ", suspect" : "")
      << (r.raised ? ", raised" : "") << "}";
   return os;
 }
@@ -196,7 +255,7 @@ RigCheck::RigCheck(const Rig& rig, RigCheckOptions options) : rig_(rig), options
 }
 
 void RigCheck::feature_evidence(const cv::Mat& left, const cv::Mat& right,
-                                RigCheckResult& result) const {
+                                const BackgroundModel* background, RigCheckResult& result) const {
   result.features_run = true;
   if (left.empty() || right.empty() || left.depth() != CV_8U || right.depth() != CV_8U) return;
   // One pyramid level: a bump of a few degrees does not change the scale, and level-0 corners are
@@ -219,18 +278,32 @@ void RigCheck::feature_evidence(const cv::Mat& left, const cv::Mat& right,
   result.dy_slope = fit.b;
   result.vertical_px = std::abs(fit.a) + std::abs(fit.b) * rig_.image_size.width / 2.0 +
                        std::abs(fit.c) * rig_.image_size.height / 2.0;
+  if (!background || background->image_size != rig_.image_size) return;
+  // The matches' disparity against the background's: the dense disparity cannot follow a yaw that
+  // pushes the far cell below 0 or past the engine's range, the matches can.
+  std::vector<double> diffs;
+  int compared = 0;
+  const double w = options_.search_dy_px;
+  for (const Match& m : matches) {
+    const float bg = background_at(*background, m.left);
+    if (!std::isfinite(bg)) continue;
+    ++compared;
+    const double diff = (m.left.x - m.right.x) - static_cast<double>(bg);
+    if (std::abs(diff) < w) diffs.push_back(diff);
+  }
+  result.feature_compared = compared;
+  if (compared < options_.min_matches) return;
+  const std::optional<Mode> mode = find_mode(diffs, compared, w, options_.feature_half_width_px);
+  if (!mode) return;
+  result.feature_support = mode->support;
+  if (mode->support >= options_.min_support) result.feature_offset_px = mode->offset;
 }
 
 void RigCheck::background_evidence(const cv::Mat& disparity, const BackgroundModel& background,
                                    RigCheckResult& result) const {
   if (disparity.empty() || disparity.type() != CV_32F || disparity.size() != background.image_size)
     return;
-  const double w = options_.offset_window_px, half = options_.mode_half_width_px;
-  // Histogram of live - background on bins of half / 2, then the window of +-half with the most
-  // points: the static cell.
-  const double bin = half / 2;
-  const int bins = static_cast<int>(std::ceil(2 * w / bin));
-  std::vector<int> hist(static_cast<std::size_t>(bins), 0);
+  const double w = options_.offset_window_px;
   std::vector<double> diffs;
   diffs.reserve(static_cast<std::size_t>(background.disparity.total()));
   int compared = 0;
@@ -243,33 +316,15 @@ void RigCheck::background_evidence(const cv::Mat& disparity, const BackgroundMod
       if (!std::isfinite(bg[c]) || !std::isfinite(live) || live <= 0) continue;
       ++compared;
       const double diff = static_cast<double>(live) - static_cast<double>(bg[c]);
-      if (std::abs(diff) >= w) continue;
-      diffs.push_back(diff);
-      hist[static_cast<std::size_t>(std::clamp(static_cast<int>((diff + w) / bin), 0, bins - 1))]++;
+      if (std::abs(diff) < w) diffs.push_back(diff);
     }
   }
   result.background_points = compared;
   if (compared < options_.min_background_points) return;
-  int best = 0, best_count = -1;
-  for (int i = 0; i < bins; ++i) {
-    int count = 0;
-    for (int j = std::max(0, i - 2); j <= std::min(bins - 1, i + 2); ++j) count += hist[j];
-    if (count > best_count) {
-      best_count = count;
-      best = i;
-    }
-  }
-  const double centre = -w + (best + 0.5) * bin;
-  double sum = 0;
-  int n = 0;
-  for (const double diff : diffs)
-    if (std::abs(diff - centre) <= half) {
-      sum += diff;
-      ++n;
-    }
-  result.support = static_cast<double>(n) / compared;
-  if (n == 0 || result.support < options_.min_support) return;
-  result.offset_px = sum / n;
+  const std::optional<Mode> mode = find_mode(diffs, compared, w, options_.mode_half_width_px);
+  if (!mode) return;
+  result.support = mode->support;
+  if (mode->support >= options_.min_support) result.offset_px = mode->offset;
 }
 
 std::optional<Fault> RigCheck::update(const cv::Mat& left, const cv::Mat& right,
@@ -278,22 +333,37 @@ std::optional<Fault> RigCheck::update(const cv::Mat& left, const cv::Mat& right,
   if (!options_.enabled) return std::nullopt;
   Stopwatch watch;
   RigCheckResult r;
+  auto push = [&](std::deque<char>& window, bool suspect) {
+    window.push_back(suspect ? 1 : 0);
+    while (static_cast<int>(window.size()) > options_.raise_n) window.pop_front();
+    return static_cast<int>(std::count(window.begin(), window.end(), 1)) >= options_.raise_k;
+  };
+  bool raise = false;
   if (frames_++ % static_cast<std::uint64_t>(options_.feature_every) == 0) {
-    feature_evidence(left, right, r);
-    if (r.vertical_px)
-      last_feature_suspect_ = *r.vertical_px > options_.max_vertical_px;
-    else
+    feature_evidence(left, right, background, r);
+    if (r.vertical_px || r.feature_offset_px) {
+      last_feature_suspect_ =
+          r.vertical_px.value_or(0) > options_.max_vertical_px ||
+          std::abs(r.feature_offset_px.value_or(0)) > options_.max_feature_offset_px;
+      raise = push(feature_window_, *last_feature_suspect_);
+    } else {
       last_feature_suspect_.reset();
+    }
+    last_features_ = r;
+  } else {
+    // Between its runs the latest feature verdict stands for the frame (its window counts runs).
+    r = last_features_;
+    r.features_run = false;
+    r.background_points = 0;
+    r.offset_px.reset();
+    r.support = 0;
   }
   if (background) background_evidence(disparity, *background, r);
   const bool background_suspect = r.offset_px && std::abs(*r.offset_px) > options_.max_offset_px;
-  const bool feature_suspect = last_feature_suspect_.value_or(false);
-  r.suspect = feature_suspect || background_suspect;
+  if (r.offset_px) raise = push(background_window_, background_suspect) || raise;
+  r.suspect = last_feature_suspect_.value_or(false) || background_suspect;
   const bool verdict = last_feature_suspect_.has_value() || r.offset_px.has_value();
-  window_.push_back(r.suspect ? 1 : 0);
-  while (static_cast<int>(window_.size()) > options_.raise_n) window_.pop_front();
-  const int suspects = static_cast<int>(std::count(window_.begin(), window_.end(), 1));
-  if (!raised_ && suspects >= options_.raise_k) {
+  if (!raised_ && raise) {
     raised_ = true;
     clean_run_ = 0;
     evidence_ = r;
@@ -301,7 +371,8 @@ std::optional<Fault> RigCheck::update(const cv::Mat& left, const cv::Mat& right,
     clean_run_ = r.suspect ? 0 : (verdict ? clean_run_ + 1 : clean_run_);
     if (clean_run_ >= options_.clear_frames) {
       raised_ = false;
-      window_.clear();
+      feature_window_.clear();
+      background_window_.clear();
     }
   }
   if (raised_ && r.suspect) evidence_ = r;

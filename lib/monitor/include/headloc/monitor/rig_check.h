@@ -18,13 +18,20 @@
 //      then least squares on the inliers within 3 MAD, three rounds) of
 //          dy = a + b * (x - cx) + c * (y - cy)
 //      gives the vertical misalignment at the worst image corner, |a| + |b| W/2 + |c| H/2 (px).
+//      With a background, the mode of the matches' disparity (x_left - x_right) minus the
+//      background disparity at the left keypoint is a second, horizontal measure: a yaw that
+//      pushes the far cell below disparity 0 or out of the engine's range leaves the dense
+//      disparity without a mode, the matches keep one.
 //  (b) Background: on the presence model's sampling grid, the live disparity minus the learned
 //      background where both are known. The static part of the cell is the mode of these
 //      differences (people and moved objects are nearer, so they spread to one side): the offset
 //      is the mean difference within +-mode_half_width_px of the histogram peak, the support the
 //      share of compared points there.
-// A frame is suspect if (a) is above max_vertical_px or (b) is above max_offset_px with enough
-// support. rig_moved is raised when at least raise_k of the last raise_n frames were suspect, and
+// A frame is suspect if (a) is above max_vertical_px or its offset above max_feature_offset_px, or
+// (b) is above max_offset_px with enough
+// support. rig_moved is raised when at least raise_k of the last raise_n verdicts of either kind
+// were suspect (the feature check runs on every feature_every-th frame, so its raise_n runs span
+// feature_every * raise_n <= 30 frames; the background check runs on every frame), and
 // cleared only after clear_frames evaluated frames in a row with no suspicion (then the state
 // machine's restart interlock still needs a reset). A frame without enough matches or background
 // support gives no evidence either way: it is neither suspect nor clean.
@@ -45,7 +52,7 @@ namespace headloc {
 
 struct RigCheckOptions {
   bool enabled = true;             // false: no rig_moved check at all
-  int feature_every = 1;           // run the feature check (a) on every Nth frame, [1, 30]
+  int feature_every = 2;  // run the feature check (a) on every Nth frame, [1, 30 / raise_n]
   int max_features = 400;          // FAST corners kept per image, [20, 5000]
   int fast_threshold = 20;         // FAST corner threshold, grey levels, [1, 255]
   double ratio = 0.8;              // nearest / second-nearest descriptor distance, (0, 1]
@@ -56,12 +63,15 @@ struct RigCheckOptions {
   double max_vertical_px = 0.9;    // fitted vertical misalignment at a corner above this =
                                    // suspect, px, > 0
   double max_offset_px = 0.6;      // |background disparity offset| above this = suspect, px, > 0
-  double offset_window_px = 4;     // differences beyond +-this are not compared, px, > max_offset
+  double offset_window_px = 12;    // differences beyond +-this are not compared, px, > max_offset
   double mode_half_width_px = 0.35;  // half width of the mode window, px, (0, offset_window_px)
+  // |match disparity - background| mode above this = suspect, px, (0, search_dy_px)
+  double max_feature_offset_px = 1.0;
+  double feature_half_width_px = 0.75;  // its mode window (corners are on whole pixels), px
   double min_support = 0.25;       // share of compared points in the mode for a verdict, (0, 1]
   int min_background_points = 200;  // compared points needed for a verdict of (b), >= 1
-  int raise_k = 5;                 // suspect frames among the last raise_n that raise, [1, n]
-  int raise_n = 10;                // window of frames, [1, 30] (30 frames = 1 s at 30 fps)
+  int raise_k = 5;   // suspect verdicts among the last raise_n of one kind that raise, [1, n]
+  int raise_n = 10;  // window of verdicts, [1, 30] (feature runs: feature_every * n <= 30 frames)
   int clear_frames = 90;           // clean frames in a row that clear a raised fault, [1, 10000]
   void validate() const;
 };
@@ -75,6 +85,9 @@ struct RigCheckResult {
   double dy_offset_px = 0;      // a of the fit: vertical offset at the principal point
   double dy_slope = 0;          // b of the fit: px of dy per px of x (a roll of b radians)
   double median_abs_dy_px = 0;  // median |dy| of the matches
+  int feature_compared = 0;     // matches with a known background disparity
+  std::optional<double> feature_offset_px;  // their disparity's offset from the background
+  double feature_support = 0;   // share of feature_compared in its mode
   int background_points = 0;    // compared points of (b)
   std::optional<double> offset_px;  // background disparity offset (verdict of b)
   double support = 0;           // share of compared points in the mode
@@ -98,8 +111,10 @@ class RigCheck {
   // Evidence (b) alone, on one disparity map: offset and support (exposed for tests).
   void background_evidence(const cv::Mat& disparity, const BackgroundModel& background,
                            RigCheckResult& result) const;
-  // Evidence (a) alone, on one pair of raw images.
-  void feature_evidence(const cv::Mat& left, const cv::Mat& right, RigCheckResult& result) const;
+  // Evidence (a) alone, on one pair of raw images (background: also the matches' disparity
+  // offset, may be nullptr).
+  void feature_evidence(const cv::Mat& left, const cv::Mat& right,
+                        const BackgroundModel* background, RigCheckResult& result) const;
 
   bool raised() const { return raised_; }
   const RigCheckResult& last() const { return last_; }
@@ -110,7 +125,9 @@ class RigCheck {
 
   Rig rig_;
   RigCheckOptions options_;
-  std::deque<char> window_;  // suspect flags of the last raise_n frames
+  std::deque<char> feature_window_;     // suspect flags of the last raise_n feature runs
+  std::deque<char> background_window_;  // and of the last raise_n background verdicts
+  RigCheckResult last_features_;        // the latest feature run
   std::uint64_t frames_ = 0;
   std::optional<bool> last_feature_suspect_;  // (a)'s latest verdict, held between its runs
   int clean_run_ = 0;

@@ -1,0 +1,399 @@
+// The moved-camera check (rig_check.h) on rendered cells (lib/testing): a static cell, then the
+// right camera bumped by 0.5, 1 or 2 degrees about one axis, must raise rig_moved within 30 frames
+// (1 s at 30 fps); the same cell with nothing moved, a person walking through, or the light stepped
+// by +-40% must never raise it. The bump is what a camera rotated about its centre sees: the
+// rendered right image warped by H = K R K^-1. Disparity comes from the real SAD engine
+// (lib/stereo), so a bump degrades it as it would live.
+//
+// Thresholds (RigCheckOptions defaults) were chosen on the cells of kTuneSeeds; the assertions run
+// on kReportSeeds, which played no part in choosing them. HEADLOC_RIG_TUNE=1 prints the evidence
+// per frame on the tuning seeds (RigCheckTune.PrintEvidence).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <iostream>
+#include <vector>
+
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "headloc/core/error.h"
+#include "headloc/core/format.h"
+#include "headloc/core/stats.h"
+#include "headloc/core/timer.h"
+#include "headloc/monitor/monitor.h"
+#include "headloc/monitor/rig_check.h"
+#include "headloc/stereo/disparity.h"
+#include "headloc/testing/synthetic_scene.h"
+
+namespace headloc {
+namespace {
+
+namespace fs = std::filesystem;
+
+constexpr double kFps = 30;
+constexpr int kStaticFrames = 45;  // the no-bump sequences are twice this long
+constexpr int kBeforeBump = 15;    // static frames before a bump
+constexpr int kMaxLatency = 30;    // frames: 1 s at 30 fps
+constexpr double kNoiseSigma = 1.5;
+constexpr std::uint64_t kTuneSeeds[] = {1, 2};
+constexpr std::uint64_t kReportSeeds[] = {11, 12, 13};
+
+const SyntheticTextures& textures() {
+  static const SyntheticTextures t =
+      load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
+  return t;
+}
+
+SyntheticSceneOptions cell_options(std::uint64_t seed, int people, int scale = 1) {
+  RandomSceneOptions ro;
+  ro.min_people = ro.max_people = people;
+  ro.min_boxes = 1;
+  ro.max_boxes = 3;
+  ro.min_posters = 0;
+  ro.max_posters = 2;
+  ro.base.image_size = {320 * scale, 240 * scale};
+  ro.base.focal_px = 240.0 * scale;
+  ro.base.noise_sigma = 0;  // added per frame below
+  ro.base.threads = 2;
+  return random_scene_options(ro, seed, textures());
+}
+
+cv::Mat add_noise(const cv::Mat& image, std::uint64_t seed, double gain = 1.0) {
+  cv::Mat noise(image.size(), CV_32FC3), f;
+  cv::RNG rng(seed);
+  rng.fill(noise, cv::RNG::NORMAL, 0, kNoiseSigma);
+  image.convertTo(f, CV_32FC3, gain);
+  cv::Mat out;
+  cv::Mat sum = f + noise;
+  sum.convertTo(out, CV_8UC3);
+  return out;
+}
+
+// The right camera rotated about its centre by angle_deg about axis (0 x: pitch, 1 y: yaw,
+// 2 z: roll): its image is the unrotated one warped by K R K^-1.
+cv::Mat bump(const cv::Mat& right, const Rig& rig, int axis, double angle_deg) {
+  if (angle_deg == 0) return right;
+  cv::Vec3d w(0, 0, 0);
+  w[axis] = angle_deg * CV_PI / 180;
+  cv::Matx33d R;
+  cv::Rodrigues(w, R);
+  const cv::Matx33d K = rig.P2.get_minor<3, 3>(0, 0);
+  cv::Mat out;
+  cv::warpPerspective(right, out, cv::Mat(K * R * K.inv()), right.size(), cv::INTER_LINEAR,
+                      cv::BORDER_REPLICATE);
+  return out;
+}
+
+DisparityOptions engine_options(int scale) {
+  DisparityOptions o;
+  o.max_disparity = 48 * scale;
+  o.threads = 2;
+  return o;
+}
+
+struct Frame {
+  cv::Mat left, right, disparity;
+};
+
+// A static cell: the empty scene, the learned background (30 noisy frames), and frames made on
+// demand with fresh noise, a gain and a bump.
+class Cell {
+ public:
+  explicit Cell(std::uint64_t seed, int scale = 1)
+      : seed_(seed),
+        scene_(render_scene(cell_options(seed, 0, scale), textures())),
+        engine_(engine_options(scale)) {
+    BackgroundLearner learner;
+    for (int i = 0; !learner.done(); ++i) learner.add(frame(1000 + i).disparity);
+    background_ = learner.finish();
+  }
+  Frame frame(int i, double gain = 1.0, int axis = 0, double angle_deg = 0) {
+    return make(scene_.left, scene_.right, i, gain, axis, angle_deg);
+  }
+  Frame make(const cv::Mat& left, const cv::Mat& right, int i, double gain, int axis,
+             double angle_deg) {
+    Frame f;
+    f.left = add_noise(left, seed_ * 100000 + 2 * i, gain);
+    f.right = bump(add_noise(right, seed_ * 100000 + 2 * i + 1, gain), scene_.rig, axis, angle_deg);
+    f.disparity = engine_.compute(f.left, f.right).disparity.clone();
+    return f;
+  }
+  const Rig& rig() const { return scene_.rig; }
+  const BackgroundModel& background() const { return background_; }
+  std::uint64_t seed() const { return seed_; }
+
+ private:
+  std::uint64_t seed_;
+  SyntheticScene scene_;
+  DisparityEngine engine_;
+  BackgroundModel background_;
+};
+
+// Frames of a static sequence: first_raised is the 1-based frame that first raised rig_moved
+// (0: never), times the rig check's cost per frame.
+struct Sequence {
+  int first_raised = 0;
+  std::vector<double> times_ms;
+  std::vector<RigCheckResult> evidence;
+};
+
+void feed(RigCheck& check, const Frame& f, const BackgroundModel& bg, int n, Sequence& run) {
+  const std::optional<Fault> fault = check.update(f.left, f.right, f.disparity, &bg);
+  run.times_ms.push_back(check.last().time_ms);
+  run.evidence.push_back(check.last());
+  if (fault && run.first_raised == 0) {
+    EXPECT_EQ(fault->code, FaultCode::kRigMoved);
+    run.first_raised = n;
+  }
+}
+
+std::string axis_name(int axis) { return axis == 0 ? "pitch" : axis == 1 ? "yaw" : "roll"; }
+
+// Static frames, then bumped frames until rig_moved (at most kMaxLatency + 10).
+Sequence bump_run(Cell& cell, int axis, double angle_deg) {
+  RigCheck check(cell.rig());
+  Sequence before;
+  for (int i = 0; i < kBeforeBump; ++i) feed(check, cell.frame(i), cell.background(), i + 1, before);
+  EXPECT_EQ(before.first_raised, 0) << "seed " << cell.seed() << ": raised before the bump";
+  Sequence after;
+  for (int i = 0; i < kMaxLatency + 10 && after.first_raised == 0; ++i)
+    feed(check, cell.frame(kBeforeBump + i, 1.0, axis, angle_deg), cell.background(), i + 1, after);
+  return after;
+}
+
+TEST(RigCheck, BumpOfHalfToTwoDegreesAboutAnyAxisRaisesRigMovedWithinOneSecond) {
+  for (const std::uint64_t seed : kReportSeeds) {
+    Cell cell(seed);
+    for (int axis = 0; axis < 3; ++axis)
+      for (const double angle : {0.5, 1.0, 2.0}) {
+        const Sequence run = bump_run(cell, axis, angle);
+        std::cout << "seed " << seed << " " << axis_name(axis) << " " << angle
+                  << " deg: rig_moved after " << run.first_raised << " frames; last evidence "
+                  << run.evidence.back() << "\n";
+        EXPECT_GT(run.first_raised, 0) << "seed " << seed << " " << axis_name(axis) << " " << angle;
+        EXPECT_LE(run.first_raised, kMaxLatency) << "seed " << seed << " " << axis_name(axis);
+      }
+  }
+}
+
+// The cost per frame, beside OpenCV's StereoBM (64 disparities, block 9) on the same pair, at
+// 320x240 and 640x480: a ratio holds on a loaded machine where milliseconds do not.
+TEST(RigCheck, CostPerFrameBesideStereoBM) {
+  constexpr int kRepeats = 21;
+  for (const int scale : {1, 2}) {
+    Cell cell(kReportSeeds[0], scale);
+    const Frame f = cell.frame(3);
+    RigCheckOptions every;
+    every.feature_every = 1;
+    RigCheck check(cell.rig(), every);
+    cv::Mat gl, gr, bm_out;
+    cv::cvtColor(f.left, gl, cv::COLOR_BGR2GRAY);
+    cv::cvtColor(f.right, gr, cv::COLOR_BGR2GRAY);
+    const cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(64, 9);
+    std::vector<double> features, background, bm_ms;
+    for (int i = 0; i < kRepeats; ++i) {
+      RigCheckResult r;
+      Stopwatch w;
+      check.feature_evidence(f.left, f.right, &cell.background(), r);
+      features.push_back(w.elapsed_ms());
+      w = Stopwatch();
+      check.background_evidence(f.disparity, cell.background(), r);
+      background.push_back(w.elapsed_ms());
+      w = Stopwatch();
+      bm->compute(gl, gr, bm_out);
+      bm_ms.push_back(w.elapsed_ms());
+      ASSERT_TRUE(r.vertical_px);
+    }
+    const double bm_median = median(bm_ms);
+    std::cout << f.left.cols << "x" << f.left.rows << ": features " << fixed(median(features), 2)
+              << " ms (" << fixed(median(features) / bm_median, 2) << "x StereoBM), background "
+              << fixed(median(background), 3) << " ms (" << fixed(median(background) / bm_median, 3)
+              << "x), StereoBM " << fixed(bm_median, 2) << " ms (medians of " << kRepeats
+              << ")\n";
+    // Generous bounds, so that the test fails only on a real regression: per frame at the default
+    // feature_every (the features on every other frame) at most as dear as StereoBM, the
+    // background check a tenth of it.
+    const double per_frame = median(features) / RigCheckOptions{}.feature_every;
+    EXPECT_LT(per_frame + median(background), 1.0 * bm_median);
+    EXPECT_LT(median(background), 0.1 * bm_median);
+  }
+}
+
+// Normal scenes: nothing moved, the light stepped up or down by 40% (both cameras), a slow exposure
+// drift, and a person walking across the cell in front of the boxes.
+TEST(RigCheck, NoRigMovedInStaticLightStepAndWalkingSequences) {
+  int frames = 0;
+  for (const std::uint64_t seed : kReportSeeds) {
+    Cell cell(seed);
+    for (const char* family : {"static", "light +40%", "light -40%", "exposure drift"}) {
+      RigCheck check(cell.rig());
+      Sequence run;
+      for (int i = 0; i < 2 * kStaticFrames; ++i) {
+        const std::string f = family;
+        double gain = 1.0;
+        if (f == "light +40%" && i >= kStaticFrames / 2) gain = 1.4;
+        if (f == "light -40%" && i >= kStaticFrames / 2) gain = 0.6;
+        if (f == "exposure drift") gain = 1.0 - 0.4 * i / (2.0 * kStaticFrames);
+        feed(check, cell.frame(i, gain), cell.background(), i + 1, run);
+        ++frames;
+      }
+      EXPECT_EQ(run.first_raised, 0) << "seed " << seed << " " << family << ": "
+                                     << run.evidence[run.first_raised - 1];
+    }
+    // A person walking from the left wall to the right one, 2 m in front of the camera's foot.
+    RigCheck check(cell.rig());
+    Sequence run;
+    SyntheticSceneOptions o = cell_options(seed, 0);
+    constexpr int kWalkFrames = 40;  // 1.3 s: rendering dominates the test's time
+    for (int i = 0; i < kWalkFrames; ++i) {
+      SyntheticPerson p;
+      p.floor_xy_m = {-1.6 + 3.2 * i / (kWalkFrames - 1.0), 2.5};
+      p.yaw_rad = 1.2;
+      o.people = {p};
+      const SyntheticScene s = render_scene(o, textures());
+      feed(check, cell.make(s.left, s.right, i, 1.0, 0, 0), cell.background(), i + 1, run);
+      ++frames;
+    }
+    EXPECT_EQ(run.first_raised, 0) << "seed " << seed << " walking: "
+                                   << run.evidence[std::max(0, run.first_raised - 1)];
+  }
+  std::cout << "no-bump frames checked: " << frames << "\n";
+}
+
+// Through the Monitor: the fault is in the step, commands FAULT, and is bit 16 of the registers.
+TEST(RigCheck, MonitorStepCarriesRigMovedAndGoesToFault) {
+  Cell cell(kReportSeeds[0]);
+  MonitorConfig config;
+  config.hazard_left = {0, 1.5, 3};
+  config.zones = {{"danger", ZoneKind::kStop, 0.5}};
+  config.faults.max_processing_ms = 10000;
+  config.faults.frozen_frames = 0;
+  config.state_machine.restart_interlock = false;
+  Monitor monitor(config, cell.rig(), cell.background());
+  std::int64_t now_ns = 1'000'000'000;
+  int raised_at = 0;
+  for (int i = 0; i < kStaticFrames + kMaxLatency; ++i) {
+    const bool bumped = i >= kStaticFrames;
+    const Frame f = cell.frame(i, 1.0, 1, bumped ? 1.0 : 0.0);
+    StereoFrame frame;
+    frame.name = std::to_string(i);
+    frame.left = f.left;
+    frame.right = f.right;
+    frame.t_left_ns = frame.t_right_ns = now_ns;
+    PerceptionResult p;
+    p.disparity = f.disparity;
+    const MonitorStep step = monitor.step(frame, &p, "", now_ns, i / kFps);
+    now_ns += static_cast<std::int64_t>(1e9 / kFps);
+    const bool moved = (fault_bits(step.faults) & static_cast<std::uint32_t>(FaultCode::kRigMoved));
+    if (!bumped) {
+      EXPECT_FALSE(moved) << "frame " << i << ": " << step.rig_check;
+      continue;
+    }
+    if (moved && raised_at == 0) raised_at = i - kStaticFrames + 1;
+    if (moved) {
+      EXPECT_EQ(step.state, SafetyState::kFault);
+    }
+  }
+  EXPECT_GT(raised_at, 0);
+  EXPECT_LE(raised_at, kMaxLatency);
+  EXPECT_EQ(static_cast<std::uint32_t>(FaultCode::kRigMoved), 1u << 16);
+  EXPECT_EQ(to_string(FaultCode::kRigMoved), "rig_moved");
+}
+
+// Persistence: one bumped frame among static ones does not raise; once raised, the fault stays
+// through clean frames until clear_frames of them in a row.
+TEST(RigCheck, OneBadFrameDoesNotRaiseAndARaisedFaultHoldsUntilAClearRun) {
+  Cell cell(kReportSeeds[1]);
+  RigCheckOptions o;
+  o.clear_frames = 20;
+  o.feature_every = 1;  // so that the one bumped frame is looked at
+  RigCheck check(cell.rig(), o);
+  const BackgroundModel& bg = cell.background();
+  for (int i = 0; i < 30; ++i) {
+    const Frame f = cell.frame(i, 1.0, 0, i == 15 ? 2.0 : 0.0);
+    EXPECT_FALSE(check.update(f.left, f.right, f.disparity, &bg)) << "frame " << i;
+  }
+  int i = 30;
+  for (; i < 60 && !check.raised(); ++i) {
+    const Frame f = cell.frame(i, 1.0, 0, 2.0);
+    check.update(f.left, f.right, f.disparity, &bg);
+  }
+  ASSERT_TRUE(check.raised());
+  // Camera restored: still raised for clear_frames - 1 clean frames, cleared at the last.
+  for (int k = 1; k <= o.clear_frames; ++k) {
+    const Frame f = cell.frame(i + k);
+    const bool active = check.update(f.left, f.right, f.disparity, &bg).has_value();
+    if (k < o.clear_frames)
+      EXPECT_TRUE(active) << "clean frame " << k;
+    else
+      EXPECT_FALSE(active);
+  }
+}
+
+TEST(RigCheck, FeatureEvidenceMeasuresTheVerticalOffsetOfAPitch) {
+  Cell cell(kReportSeeds[2]);
+  RigCheck check(cell.rig());
+  const double f_px = cell.rig().focal_px();
+  for (const double angle : {0.0, 1.0}) {
+    const Frame fr = cell.frame(7, 1.0, 0, angle);
+    RigCheckResult r;
+    check.feature_evidence(fr.left, fr.right, nullptr, r);
+    ASSERT_TRUE(r.vertical_px) << r;
+    // dy = -f w_x at the principal point (rig_check.h), within a third of a pixel.
+    EXPECT_NEAR(std::abs(r.dy_offset_px), f_px * std::tan(angle * CV_PI / 180), 0.35) << r;
+  }
+}
+
+TEST(RigCheck, OptionsNameTheBadField) {
+  RigCheckOptions o;
+  o.raise_k = 11;
+  try {
+    o.validate();
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("rig_check.raise_k"), std::string::npos) << e.what();
+  }
+  o = {};
+  o.raise_n = 31;
+  EXPECT_THROW(o.validate(), Error);
+  o = {};
+  o.offset_window_px = 0.5;
+  EXPECT_THROW(o.validate(), Error);
+}
+
+// Not a check: prints the per-frame evidence on the tuning seeds (HEADLOC_RIG_TUNE=1).
+TEST(RigCheckTune, PrintEvidence) {
+  if (!std::getenv("HEADLOC_RIG_TUNE")) GTEST_SKIP() << "set HEADLOC_RIG_TUNE=1";
+  for (const std::uint64_t seed : kTuneSeeds) {
+    Cell cell(seed);
+    RigCheck check(cell.rig());
+    double max_v = 0, max_o = 0, max_f = 0;
+    for (int i = 0; i < 60; ++i) {
+      const double gain = i < 20 ? 1.0 : i < 40 ? 1.4 : 0.6;
+      const Frame f = cell.frame(i, gain);
+      RigCheckResult r;
+      check.feature_evidence(f.left, f.right, &cell.background(), r);
+      check.background_evidence(f.disparity, cell.background(), r);
+      max_v = std::max(max_v, r.vertical_px.value_or(0));
+      max_o = std::max(max_o, std::abs(r.offset_px.value_or(0)));
+      max_f = std::max(max_f, std::abs(r.feature_offset_px.value_or(0)));
+    }
+    std::cout << "seed " << seed << " no bump: max vertical " << max_v << " px, max offset "
+              << max_o << " px, max feature offset " << max_f << " px\n";
+    for (int axis = 0; axis < 3; ++axis)
+      for (const double angle : {0.25, 0.5, 1.0, 2.0}) {
+        const Frame f = cell.frame(77, 1.0, axis, angle);
+        RigCheckResult r;
+        check.feature_evidence(f.left, f.right, &cell.background(), r);
+        check.background_evidence(f.disparity, cell.background(), r);
+        std::cout << "seed " << seed << " " << axis_name(axis) << " " << angle << ": " << r << "\n";
+      }
+  }
+}
+
+}  // namespace
+}  // namespace headloc
