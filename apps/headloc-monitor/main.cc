@@ -19,7 +19,8 @@ constexpr const char* kUsage =
     "--view-allow-remote --view-token-file F]] "
     "[--view-fps 15] "
     "[--exit-on-camera-loss]\n"
-    "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now\n"
+    "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now;\n"
+    "  SIGUSR2 re-learns the background of the empty cell (FAULT while it learns)\n"
     "exit status: 0 ok; 1 bad input, config or start-up error (nothing ran); 2 camera lost with "
     "--exit-on-camera-loss; 3 an output (status log, event log) could not be written during the "
     "run; 4 any other error during the run (3 and 4: FAULT was published first)";
@@ -42,15 +43,21 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGINT);
   sigaddset(&signals, SIGTERM);
   sigaddset(&signals, SIGUSR1);
+  sigaddset(&signals, SIGUSR2);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   std::atomic<bool> stop{false};
   std::atomic<bool> metrics_request{false};
+  std::atomic<bool> relearn_request{false};
   std::thread signal_thread([&] {
     while (true) {
       int sig = 0;
       if (sigwait(&signals, &sig) != 0) continue;
       if (sig == SIGUSR1) {
         metrics_request = true;  // the run loop writes a metrics event at its next step
+        continue;
+      }
+      if (sig == SIGUSR2) {
+        relearn_request = true;  // the run loop re-learns the background (source "signal")
         continue;
       }
       stop = true;
@@ -117,7 +124,7 @@ int main(int argc, char** argv) {
     if (vm.count("view-token-file")) o.view_token_file = vm["view-token-file"].as<std::string>();
     o.replay_rate_fps = parse_replay_rate(rate);
     o.cameras.camera.format = parse_format(format);
-    return run_monitor_app(o, std::cout, &stop, &metrics_request);
+    return run_monitor_app(o, std::cout, &stop, &metrics_request, &relearn_request);
   } catch (const headloc::RunFailure& e) {
     std::cerr << "headloc-monitor: error during the run (FAULT was published): " << e.what()
               << "\n";

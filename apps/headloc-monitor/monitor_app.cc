@@ -161,7 +161,7 @@ void print_summary(const RunSummary& s, std::ostream& out) {
 }  // namespace
 
 int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::atomic<bool>* stop,
-                    std::atomic<bool>* metrics_request) {
+                    std::atomic<bool>* metrics_request, std::atomic<bool>* relearn_request) {
   o.validate();
   const MonitorConfig config = read_monitor_config(o.config);
   if (o.print_iso13855) {
@@ -309,6 +309,8 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   ro.metrics_period_s = o.metrics_period_s;
   ro.stop = stop;
   ro.metrics_request = metrics_request;
+  ro.relearn_request = relearn_request;
+  ro.background_path = config.background;
   if (o.replay.empty() && !o.exit_on_camera_loss)
     ro.reopen_source = [&o]() -> std::unique_ptr<FrameSource> {
       return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);

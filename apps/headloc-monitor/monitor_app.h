@@ -63,9 +63,11 @@ class RunFailure : public std::runtime_error {
 // Before the run starts, bad input or a failed start-up throws (Error, or another std::exception
 // such as std::filesystem::filesystem_error): exit status kExitStartup; nothing has run and no
 // log has been emptied. Once it runs, an exception ends it as RunFailure. stop ends the run;
-// metrics_request (SIGUSR1) asks for a metrics event now.
+// metrics_request (SIGUSR1) asks for a metrics event now, relearn_request (SIGUSR2) a background
+// re-learning (written to the config's background file).
 int run_monitor_app(const MonitorAppOptions& options, std::ostream& out,
                     const std::atomic<bool>* stop = nullptr,
-                    std::atomic<bool>* metrics_request = nullptr);
+                    std::atomic<bool>* metrics_request = nullptr,
+                    std::atomic<bool>* relearn_request = nullptr);
 
 }  // namespace headloc

@@ -65,3 +65,9 @@ headloc_add_test(monitor_rig_test
   SOURCES rig_check_test.cc
   DEPS headloc::monitor headloc::testing headloc::stereo headloc::core opencv_calib3d
   LABELS no_asan)
+
+# Background re-learning on command: a libmodbus client, a real mosquitto broker, a raised signal.
+headloc_add_test(monitor_relearn_test
+  SOURCES relearn_test.cc
+  DEPS headloc::monitor headloc::core headloc::io PkgConfig::MOSQUITTO PkgConfig::MODBUS
+  LABELS threaded)

@@ -164,7 +164,14 @@ void ModbusServer::force_fault(std::uint32_t fault_bits) {
 std::optional<ResetRequest> ModbusServer::take_reset_request() {
   std::lock_guard<std::mutex> lock(mutex_);
   std::optional<ResetRequest> r;
-  r.swap(pending_reset_);
+  r.swap(pending_[0]);
+  return r;
+}
+
+std::optional<ResetRequest> ModbusServer::take_relearn_request() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::optional<ResetRequest> r;
+  r.swap(pending_[1]);
   return r;
 }
 
@@ -181,26 +188,28 @@ ModbusStats ModbusServer::stats() const {
   s.wrong_unit = wrong_unit_;
   s.refused_resets = refused_resets_;
   s.resets = resets_;
+  s.relearns = relearns_;
   s.void_presses = void_presses_;
   return s;
 }
 
-void ModbusServer::write_reset_coil(Client& client, bool on) {
+void ModbusServer::write_press_coil(Client& client, int slot, bool on) {
   const auto now = Clock::now();
+  const auto i = static_cast<std::size_t>(slot);
   if (on) {
     // A press is the step 0 -> 1; rewriting 1 (a held button, a PLC writing every cycle) is
     // not a new press.
-    if (!reset_coil_) {
-      reset_coil_ = true;
-      pressed_by_ = client.id;
-      pressed_at_ = now;
+    if (!coil_on_[i]) {
+      coil_on_[i] = true;
+      pressed_by_[i] = client.id;
+      pressed_at_[i] = now;
     }
     return;
   }
-  if (!reset_coil_) return;  // 0 again: nothing pressed
-  reset_coil_ = false;
-  const double press_ms = std::chrono::duration<double, std::milli>(now - pressed_at_).count();
-  if (pressed_by_ != client.id || press_ms > options_.reset_max_press_ms) {
+  if (!coil_on_[i]) return;  // 0 again: nothing pressed
+  coil_on_[i] = false;
+  const double press_ms = std::chrono::duration<double, std::milli>(now - pressed_at_[i]).count();
+  if (pressed_by_[i] != client.id || press_ms > options_.reset_max_press_ms) {
     ++void_presses_;  // released by another connection, or held like a stuck button
     return;
   }
@@ -208,9 +217,9 @@ void ModbusServer::write_reset_coil(Client& client, bool on) {
   r.client_address = client.address_text;
   r.client_port = client.port;
   r.press_ms = press_ms;
-  ++resets_;
+  ++(slot == 0 ? resets_ : relearns_);
   std::lock_guard<std::mutex> lock(mutex_);
-  pending_reset_ = std::move(r);
+  pending_[i] = std::move(r);
 }
 
 std::vector<std::uint8_t> ModbusServer::reply_pdu(Client& client, const std::uint8_t* adu,
@@ -235,12 +244,12 @@ std::vector<std::uint8_t> ModbusServer::reply_pdu(Client& client, const std::uin
   const std::uint16_t value = be16(pdu + 3);  // quantity, or the coil value for function 5
   if (function == 5) {
     if (value != 0xff00 && value != 0x0000) return exception(kExIllegalValue);
-    if (address != kCoilReset) return exception(kExIllegalAddress);
+    if (address != kCoilReset && address != kCoilRelearn) return exception(kExIllegalAddress);
     if (reset_address_ && client.address != *reset_address_) {
       ++refused_resets_;
       return exception(kExIllegalAddress);
     }
-    write_reset_coil(client, value == 0xff00);
+    write_press_coil(client, address == kCoilReset ? 0 : 1, value == 0xff00);
     out.insert(out.end(), pdu, pdu + 5);  // the reply echoes the request
     return out;
   }
@@ -253,7 +262,8 @@ std::vector<std::uint8_t> ModbusServer::reply_pdu(Client& client, const std::uin
     std::lock_guard<std::mutex> lock(mutex_);
     now = published_;
   }
-  now.coils[kCoilReset] = reset_coil_ ? 1 : 0;
+  now.coils[kCoilReset] = coil_on_[0] ? 1 : 0;
+  now.coils[kCoilRelearn] = coil_on_[1] ? 1 : 0;
   out.push_back(function);
   if (function == 1) {
     const int bytes = (value + 7) / 8;
@@ -276,7 +286,8 @@ void ModbusServer::drop(Client& client) {
   close(client.fd);
   client.fd = -1;
   // A press whose connection is gone can no longer be released: it resets nothing.
-  if (reset_coil_ && pressed_by_ == client.id) reset_coil_ = false;
+  for (std::size_t i = 0; i < coil_on_.size(); ++i)
+    if (coil_on_[i] && pressed_by_[i] == client.id) coil_on_[i] = false;
 }
 
 void ModbusServer::serve() {

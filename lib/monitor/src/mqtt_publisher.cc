@@ -61,6 +61,7 @@ MqttPublisher::MqttPublisher(MqttOptions options) : options_(std::move(options))
   mosquitto_connect_callback_set(mosq_, &MqttPublisher::on_connect);
   mosquitto_disconnect_callback_set(mosq_, &MqttPublisher::on_disconnect);
   mosquitto_log_callback_set(mosq_, &MqttPublisher::on_log);
+  mosquitto_message_callback_set(mosq_, &MqttPublisher::on_message);
   // The network runs on our own thread (not mosquitto_loop_start): libmosquitto's loop does not
   // retry a first connection that failed, and we want the backoff under our control.
   mosquitto_threaded_set(mosq_, true);
@@ -137,6 +138,9 @@ void MqttPublisher::network_loop() {
       // state, never a stale one (publishing from on_connect lost that race).
       const std::string online = options_.topic_prefix + "/online";
       mosquitto_publish(mosq_, nullptr, online.c_str(), 4, "true", options_.qos, true);
+      // A clean session forgets subscriptions: subscribe again on every connection.
+      const std::string command = options_.topic_prefix + "/command";
+      mosquitto_subscribe(mosq_, nullptr, command.c_str(), 1);
       {
         std::lock_guard<std::mutex> lock(state_mutex_);
         publish_state_locked();
@@ -190,6 +194,23 @@ void MqttPublisher::on_connect(struct mosquitto* /*m*/, void* self_ptr, int rc) 
   }
   // Nothing is published from here: network_loop() does it once this mosquitto_loop call is over.
   self->connack_ok_ = true;
+}
+
+void MqttPublisher::on_message(struct mosquitto* /*m*/, void* self_ptr,
+                               const struct mosquitto_message* msg) {
+  auto* self = static_cast<MqttPublisher*>(self_ptr);
+  // Network thread. Only <prefix>/command is subscribed; a retained command would act again on
+  // every reconnect, so only a live one counts.
+  const std::string payload = msg->payloadlen > 0 && msg->payload
+                                  ? std::string(static_cast<const char*>(msg->payload),
+                                                static_cast<std::size_t>(msg->payloadlen))
+                                  : std::string();
+  if (!msg->retain && payload == "relearn_background") {
+    ++self->commands_;
+    self->relearn_requested_ = true;
+  } else {
+    ++self->bad_commands_;
+  }
 }
 
 void MqttPublisher::on_disconnect(struct mosquitto* /*m*/, void* self_ptr, int /*rc*/) {

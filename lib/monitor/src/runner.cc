@@ -638,6 +638,22 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
                         ", \"press_ms\": " + json_number(r->press_ms, 0));
           monitor.request_reset();
         }
+      // Background re-learning on command (Modbus coil 9, MQTT <prefix>/command, a signal): logged
+      // with who asked, then handed to the monitor, whose step says whether it started.
+      {
+        std::vector<std::string> asked;
+        if (out.modbus)
+          if (const std::optional<ResetRequest> r = out.modbus->take_relearn_request())
+            asked.push_back("modbus " + r->client_address + ":" + std::to_string(r->client_port));
+        if (out.mqtt && out.mqtt->take_relearn_request()) asked.push_back("mqtt");
+        if (options.relearn_request && options.relearn_request->exchange(false))
+          asked.push_back("signal");
+        for (const std::string& source : asked) {
+          log_event(last_t, "background_relearn",
+                    "\"status\": \"requested\", \"source\": " + json_string(source));
+          monitor.request_relearn(source);
+        }
+      }
       std::optional<FrameRead> item = mailbox.take(deadline);
       if (!item) {
         ++summary.timeouts;
@@ -704,6 +720,20 @@ RunSummary run_monitor(Monitor& monitor, FrameSource& first_source, PerceptionPi
       thread_error.rethrow_if_set();  // the watchdog failed while perception ran
       Stopwatch outputs_watch;
       const MonitorStep step = decide_and_publish(std::move(assessed), &frame);
+      if (step.relearn) {
+        std::string detail = step.relearn->detail;
+        if (step.learned_background && !options.background_path.empty()) {
+          try {
+            write_background(*step.learned_background, options.background_path);
+            detail += "; written to " + options.background_path.string();
+          } catch (const Error& e) {
+            detail += std::string("; not written: ") + e.what();  // in memory, lost at restart
+          }
+        }
+        log_event(step.t_s, "background_relearn",
+                  "\"status\": " + json_string(step.relearn->status) + ", \"source\": " +
+                      json_string(step.relearn->source) + ", \"detail\": " + json_string(detail));
+      }
       timing.outputs_ms = outputs_watch.elapsed_ms();
       timing.response_ms = static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6;
       timing.processing_ms = ms;

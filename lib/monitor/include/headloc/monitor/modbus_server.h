@@ -19,8 +19,12 @@
 //        (function 5). A reset is requested once per press and release, on the release, and only
 //        if the press came from the same connection and lasted at most reset_max_press_ms: a
 //        coil held at 1 (rewritten 1 again and again) never resets.
+//     9  relearn background: pressed and released like coil 8, under the same rules (the same
+//        connection, at most reset_max_press_ms, reset_client_address if set); asks the monitor
+//        to re-learn the empty cell's background (Monitor::request_relearn: FAULT while it
+//        learns, refused while rig_moved is active).
 // Functions 1, 3 and 5 only: any other function gets exception 1, an address outside the map
-// (or a write to any address but 8, or a reset write from another client address than
+// (or a write to any address but 8 and 9, or a write to them from another client address than
 // reset_client_address) exception 2, a bad quantity or coil value exception 3. Only the
 // configured unit id is served; a request for another unit id (0 and 255 included, unless
 // configured) gets exception 0x0B, "gateway target device failed to respond", which is what the
@@ -53,7 +57,7 @@ namespace modbus_map {
 constexpr int kState = 0, kNearestMm = 1, kFaultsLow = 2, kHeartbeat = 3, kFaultsHigh = 4,
               kAwaitingReset = 5, kPeople = 6, kRegisters = 16;
 constexpr int kCoilStop = 0, kCoilSlow = 1, kCoilWarning = 2, kCoilRunPermit = 3, kCoilReset = 8,
-              kCoils = 16;
+              kCoilRelearn = 9, kCoils = 16;
 constexpr std::uint16_t kNobody = 65535;
 }  // namespace modbus_map
 
@@ -84,8 +88,9 @@ struct ModbusStats {
   std::uint64_t dropped_for_new = 0;    // the longest-idle client, dropped for a new connection
   std::uint64_t dropped_bad_frame = 0;  // not Modbus TCP (protocol id, length)
   std::uint64_t wrong_unit = 0;         // requests for another unit id (exception 0x0B)
-  std::uint64_t refused_resets = 0;     // reset writes from another client address
+  std::uint64_t refused_resets = 0;     // reset/relearn writes from another client address
   std::uint64_t resets = 0;             // reset requests produced (press and release)
+  std::uint64_t relearns = 0;           // relearn requests produced (coil 9)
   std::uint64_t void_presses = 0;       // releases after a press too long or from elsewhere
 };
 
@@ -106,6 +111,8 @@ class ModbusServer {
   // The reset pressed and released since the last call, if any (at most one is kept). Usable as
   // a bool: `if (auto r = server.take_reset_request())`.
   std::optional<ResetRequest> take_reset_request();
+  // The same for coil 9, relearn background (a ResetRequest records who pressed it).
+  std::optional<ResetRequest> take_relearn_request();
 
   int port() const { return port_; }
   std::uint64_t requests() const { return requests_; }
@@ -121,7 +128,8 @@ class ModbusServer {
   void apply_locked(const ModbusSnapshot& s);
   // The reply PDU (function code and data, or an exception) to one complete request.
   std::vector<std::uint8_t> reply_pdu(Client& client, const std::uint8_t* adu, std::size_t size);
-  void write_reset_coil(Client& client, bool on);
+  // slot 0: coil 8 (reset), 1: coil 9 (relearn).
+  void write_press_coil(Client& client, int slot, bool on);
   void drop(Client& client);
 
   ModbusOptions options_;
@@ -129,20 +137,20 @@ class ModbusServer {
   int port_ = 0;
   std::optional<std::uint32_t> reset_address_;  // network order; none = any client
 
-  std::mutex mutex_;  // guards published_, heartbeat_ and pending_reset_ only
+  std::mutex mutex_;  // guards published_, heartbeat_ and pending_ only
   Registers published_;
   std::uint16_t heartbeat_ = 0;
-  std::optional<ResetRequest> pending_reset_;
+  std::array<std::optional<ResetRequest>, 2> pending_;  // per press coil slot
 
-  // Coil 8 as the server thread sees it (server thread only).
-  bool reset_coil_ = false;
-  std::uint64_t pressed_by_ = 0;  // id of the client that pressed
-  std::chrono::steady_clock::time_point pressed_at_;
+  // Coils 8 and 9 as the server thread sees them (server thread only).
+  std::array<bool, 2> coil_on_{};
+  std::array<std::uint64_t, 2> pressed_by_{};  // id of the client that pressed
+  std::array<std::chrono::steady_clock::time_point, 2> pressed_at_;
 
   std::atomic<bool> stop_{false};
   std::atomic<std::uint64_t> requests_{0}, accepted_{0}, dropped_stuck_{0}, dropped_slow_{0},
       dropped_idle_{0}, dropped_for_new_{0}, dropped_bad_frame_{0}, wrong_unit_{0},
-      refused_resets_{0}, resets_{0}, void_presses_{0};
+      refused_resets_{0}, resets_{0}, relearns_{0}, void_presses_{0};
   std::atomic<int> clients_{0};
   std::thread thread_;
 };

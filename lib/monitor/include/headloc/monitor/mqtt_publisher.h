@@ -7,6 +7,12 @@
 //   <prefix>/metrics the metrics (metrics.h) every metrics period and on request, not retained
 //   <prefix>/online  retained "true"; the broker publishes the will "false" if the monitor dies
 //                    (a consumer trusts <prefix>/state only while <prefix>/online is "true")
+//   <prefix>/command subscribed (QoS 1) on every connection: the payload `relearn_background`
+//                    asks the monitor to re-learn the empty cell's background (take_relearn_
+//                    request). A retained message is ignored (it would re-learn on every
+//                    reconnect); any other payload is counted and ignored. Whoever may publish
+//                    there can stop the robot and re-learn the background: restrict the topic
+//                    with the broker's ACL.
 //
 // The network runs on the publisher's own thread: publish() only queues and never blocks the
 // frame loop. A lost broker is reconnected with exponential backoff
@@ -27,6 +33,7 @@
 #include "headloc/monitor/output_options.h"
 
 struct mosquitto;
+struct mosquitto_message;
 
 namespace headloc {
 
@@ -47,6 +54,11 @@ class MqttPublisher {
   // Publishes a metrics object on <prefix>/metrics; dropped and counted while disconnected.
   void publish_metrics(const std::string& json);
 
+  // A relearn_background command received since the last call (several count as one).
+  bool take_relearn_request() { return relearn_requested_.exchange(false); }
+  std::uint64_t commands() const { return commands_; }        // accepted commands
+  std::uint64_t bad_commands() const { return bad_commands_; }  // ignored (unknown, retained)
+
   // True once the broker accepted the connection and the current state was queued to it.
   bool connected() const { return connected_; }
   std::uint64_t connects() const { return connects_; }  // successful connections so far
@@ -63,6 +75,7 @@ class MqttPublisher {
   static void on_connect(struct mosquitto* m, void* self, int rc);
   static void on_disconnect(struct mosquitto* m, void* self, int rc);
   static void on_log(struct mosquitto* m, void* self, int level, const char* text);
+  static void on_message(struct mosquitto* m, void* self, const struct mosquitto_message* msg);
   void publish_state_locked();  // state_mutex_ held
   void publish_unretained(const char* suffix, const std::string& json);
   void connection_failed(const std::string& why, double next_retry_s);
@@ -81,6 +94,8 @@ class MqttPublisher {
   std::string last_error_;
   std::atomic<std::uint64_t> connects_{0}, dropped_{0}, published_{0}, attempts_failed_{0};
   std::atomic<bool> stop_{false};
+  std::atomic<bool> relearn_requested_{false};
+  std::atomic<std::uint64_t> commands_{0}, bad_commands_{0};
   std::thread thread_;
 };
 

@@ -69,6 +69,12 @@ struct RunOptions {
   // Set (e.g. by SIGUSR1) to write a metrics event (and MQTT <prefix>/metrics) at the next step;
   // the run clears it.
   std::atomic<bool>* metrics_request = nullptr;
+  // Set (e.g. by SIGUSR2) to re-learn the background (Monitor::request_relearn, source "signal");
+  // the run clears it. Modbus coil 9 and MQTT <prefix>/command ask the same.
+  std::atomic<bool>* relearn_request = nullptr;
+  // Where a re-learned background is written (empty: kept in memory only; run_monitor_app
+  // passes the config's background file).
+  std::filesystem::path background_path;
   // Called after every step's outputs (tests); may be empty. The watchdog's step calls it from the
   // watchdog thread (frame null), never at the same time as another step. An exception it throws
   // is handled like a failing output.
