@@ -29,10 +29,10 @@ namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using testing_cell::one_zone_config;
 using testing_cell::test_rig;
-using testing_sources::NoiseSource;
 using testing_servers::Broker;
 using testing_servers::free_port;
 using testing_servers::wait_for;
+using testing_sources::NoiseSource;
 
 constexpr int kLearnFrames = 6;
 constexpr float kWallDisparityPx = 5;
@@ -67,7 +67,8 @@ std::string read_text(const fs::path& p) {
 // The run loop on an endless noise source, in a thread, with the steps kept for the checks.
 class RelearnRun {
  public:
-  RelearnRun(const std::string& name, MonitorOutputs outputs, std::atomic<bool>* relearn_flag = nullptr)
+  RelearnRun(const std::string& name, MonitorOutputs outputs,
+             std::atomic<bool>* relearn_flag = nullptr)
       : dir_(temp_dir(name)), events_(dir_ / "events.jsonl"), monitor_(config(), test_rig(), {}) {
     outputs.events = &events_;
     options_.stop = &stop_;
@@ -100,7 +101,9 @@ class RelearnRun {
     std::lock_guard<std::mutex> lock(mutex_);
     return steps_;
   }
-  bool wait_frames(std::size_t n) { return wait_for([&] { return steps().size() >= n; }, kWait); }
+  bool wait_frames(std::size_t n) {
+    return wait_for([&] { return steps().size() >= n; }, kWait);
+  }
   // The index in steps() of the first step whose relearn status is status (-1: none in time).
   int wait_relearn(const std::string& status) {
     int found = -1;
@@ -128,7 +131,8 @@ class RelearnRun {
     EXPECT_EQ(finished - started, kLearnFrames - 1) << "one frame learned per step";
     for (int i = started; i < finished; ++i) {
       EXPECT_EQ(s[i].state, SafetyState::kFault) << "step " << i << " while learning";
-      EXPECT_TRUE(fault_bits(s[i].faults) & static_cast<std::uint32_t>(FaultCode::kBackgroundRelearn));
+      EXPECT_TRUE(fault_bits(s[i].faults) &
+                  static_cast<std::uint32_t>(FaultCode::kBackgroundRelearn));
     }
     ASSERT_TRUE(s[finished].learned_background);
     EXPECT_FALSE(fault_bits(s[finished].faults) &
@@ -148,7 +152,8 @@ class RelearnRun {
         kWait));
     const std::string log = read_text(dir_ / "events.jsonl");
     EXPECT_NE(log.find("\"event\": \"background_relearn\", \"status\": \"requested\", "
-                       "\"source\": \"" + source_prefix),
+                       "\"source\": \"" +
+                       source_prefix),
               std::string::npos)
         << log;
   }

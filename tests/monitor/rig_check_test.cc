@@ -157,7 +157,8 @@ std::string axis_name(int axis) { return axis == 0 ? "pitch" : axis == 1 ? "yaw"
 Sequence bump_run(Cell& cell, int axis, double angle_deg) {
   RigCheck check(cell.rig());
   Sequence before;
-  for (int i = 0; i < kBeforeBump; ++i) feed(check, cell.frame(i), cell.background(), i + 1, before);
+  for (int i = 0; i < kBeforeBump; ++i)
+    feed(check, cell.frame(i), cell.background(), i + 1, before);
   EXPECT_EQ(before.first_raised, 0) << "seed " << cell.seed() << ": raised before the bump";
   Sequence after;
   for (int i = 0; i < kMaxLatency + 10 && after.first_raised == 0; ++i)
@@ -212,8 +213,7 @@ TEST(RigCheck, CostPerFrameBesideStereoBM) {
     std::cout << f.left.cols << "x" << f.left.rows << ": features " << fixed(median(features), 2)
               << " ms (" << fixed(median(features) / bm_median, 2) << "x StereoBM), background "
               << fixed(median(background), 3) << " ms (" << fixed(median(background) / bm_median, 3)
-              << "x), StereoBM " << fixed(bm_median, 2) << " ms (medians of " << kRepeats
-              << ")\n";
+              << "x), StereoBM " << fixed(bm_median, 2) << " ms (medians of " << kRepeats << ")\n";
     // Generous bounds, so that the test fails only on a real regression: per frame at the default
     // feature_every (the features on every other frame) at most as dear as StereoBM, the
     // background check a tenth of it.
@@ -241,8 +241,8 @@ TEST(RigCheck, NoRigMovedInStaticLightStepAndWalkingSequences) {
         feed(check, cell.frame(i, gain), cell.background(), i + 1, run);
         ++frames;
       }
-      EXPECT_EQ(run.first_raised, 0) << "seed " << seed << " " << family << ": "
-                                     << run.evidence[run.first_raised - 1];
+      EXPECT_EQ(run.first_raised, 0)
+          << "seed " << seed << " " << family << ": " << run.evidence[run.first_raised - 1];
     }
     // A person walking from the left wall to the right one, 2 m in front of the camera's foot.
     RigCheck check(cell.rig());
@@ -258,8 +258,8 @@ TEST(RigCheck, NoRigMovedInStaticLightStepAndWalkingSequences) {
       feed(check, cell.make(s.left, s.right, i, 1.0, 0, 0), cell.background(), i + 1, run);
       ++frames;
     }
-    EXPECT_EQ(run.first_raised, 0) << "seed " << seed << " walking: "
-                                   << run.evidence[std::max(0, run.first_raised - 1)];
+    EXPECT_EQ(run.first_raised, 0)
+        << "seed " << seed << " walking: " << run.evidence[std::max(0, run.first_raised - 1)];
   }
   std::cout << "no-bump frames checked: " << frames << "\n";
 }
@@ -363,6 +363,133 @@ TEST(RigCheck, OptionsNameTheBadField) {
   o = {};
   o.offset_window_px = 0.5;
   EXPECT_THROW(o.validate(), Error);
+}
+
+// Issue 12 item 4: the presence model compares geometry (disparity), so a light step of +-40% on
+// both cameras or a slow exposure drift neither fills the empty cell nor hides a person standing
+// in it. Checked on every frame of each family, on the report seeds.
+TEST(Presence, ALightStepOrExposureDriftNeitherFillsNorEmptiesTheCell) {
+  constexpr int kFrames = 20;
+  for (const std::uint64_t seed : kReportSeeds) {
+    Cell cell(seed);
+    const Rig& rig = cell.rig();
+    ASSERT_TRUE(rig.floor_plane);
+    const cv::Vec3d hazard(0, 1, 3);
+    const PresenceOptions po;
+    // Where the steady cell sees the person well (boxes of the random cell may hide one spot):
+    // the first of a few places with a blob of at least twice the limit at gain 1.
+    SyntheticScene with_person;
+    bool placed = false;
+    for (const cv::Point2d xy : {cv::Point2d(0.3, 3.0), cv::Point2d(-0.8, 2.5),
+                                 cv::Point2d(1.0, 2.5), cv::Point2d(0.0, 2.0)}) {
+      SyntheticSceneOptions o = cell_options(seed, 0);
+      SyntheticPerson person;
+      person.floor_xy_m = xy;
+      o.people = {person};
+      with_person = render_scene(o, textures());
+      const Frame f = cell.make(with_person.left, with_person.right, 599, 1.0, 0, 0);
+      const ForegroundResult r =
+          find_foreground(f.disparity, cell.background(), rig.Q, *rig.floor_plane, hazard, po);
+      if (!r.blobs.empty() && r.blobs[0].volume_m3 >= 2 * po.min_volume_m3) {
+        placed = true;
+        break;
+      }
+    }
+    ASSERT_TRUE(placed) << "seed " << seed << ": no place where the steady cell sees a person";
+    for (const char* family : {"light +40%", "light -40%", "exposure drift"}) {
+      const std::string f = family;
+      double min_person = 1e9, max_empty = 0;
+      for (int i = 0; i < kFrames; ++i) {
+        const double gain = f == "light +40%"   ? 1.4
+                            : f == "light -40%" ? 0.6
+                                                : 1.0 - 0.4 * i / kFrames;
+        const Frame empty = cell.frame(500 + i, gain);
+        const ForegroundResult fe = find_foreground(empty.disparity, cell.background(), rig.Q,
+                                                    *rig.floor_plane, hazard, po);
+        const double empty_volume = fe.blobs.empty() ? 0.0 : fe.blobs[0].volume_m3;
+        EXPECT_LT(empty_volume, po.min_volume_m3)
+            << "seed " << seed << " " << family << " frame " << i;
+        const Frame full = cell.make(with_person.left, with_person.right, 600 + i, gain, 0, 0);
+        const ForegroundResult fp =
+            find_foreground(full.disparity, cell.background(), rig.Q, *rig.floor_plane, hazard, po);
+        const double person_volume = fp.blobs.empty() ? 0.0 : fp.blobs[0].volume_m3;
+        EXPECT_GE(person_volume, po.min_volume_m3) << "seed " << seed << " " << family << " " << i;
+        min_person = std::min(min_person, person_volume);
+        max_empty = std::max(max_empty, empty_volume);
+      }
+      std::cout << "seed " << seed << " " << family << ": empty cell largest blob "
+                << fixed(max_empty, 3) << " m^3, person smallest blob " << fixed(min_person, 3)
+                << " m^3 (limit " << po.min_volume_m3 << ")\n";
+    }
+  }
+}
+
+// A re-learning asked while rig_moved is active is refused (a background learned through the
+// moved camera would hide the move); one asked on an intact rig learns the cell as it is now: a
+// cabinet put in after the first learning stops being a person-sized foreground volume.
+TEST(Relearn, LearnsTheCellAsItIsNowAndIsRefusedWhileRigMoved) {
+  Cell cell(kReportSeeds[1]);
+  SyntheticSceneOptions o = cell_options(kReportSeeds[1], 0);
+  SyntheticBox cabinet;
+  cabinet.floor_xy_m = {0.2, 3.0};
+  cabinet.size_m = {0.5, 0.5, 1.4};
+  o.boxes.push_back(cabinet);
+  const SyntheticScene changed = render_scene(o, textures());
+  MonitorConfig config;
+  config.hazard_left = {0, 1.5, 3};
+  config.zones = {{"danger", ZoneKind::kStop, 3.0}};
+  config.faults.max_processing_ms = 10000;
+  config.faults.frozen_frames = 0;
+  config.state_machine.restart_interlock = false;
+  config.state_machine.hold_time_s = 0;
+  Monitor monitor(config, cell.rig(), cell.background());
+  std::int64_t now_ns = 1'000'000'000;
+  int frame_no = 0;
+  auto step = [&](const Frame& f) {
+    StereoFrame frame;
+    frame.name = std::to_string(frame_no);
+    frame.left = f.left;
+    frame.right = f.right;
+    frame.t_left_ns = frame.t_right_ns = now_ns;
+    PerceptionResult p;
+    p.disparity = f.disparity;
+    const MonitorStep s = monitor.step(frame, &p, "", now_ns, frame_no / kFps);
+    now_ns += static_cast<std::int64_t>(1e9 / kFps);
+    ++frame_no;
+    return s;
+  };
+  const auto has = [](const MonitorStep& s, FaultCode c) {
+    return (fault_bits(s.faults) & static_cast<std::uint32_t>(c)) != 0;
+  };
+  MonitorStep s;
+  for (int i = 0; i < 5; ++i) s = step(cell.make(changed.left, changed.right, i, 1.0, 0, 0));
+  EXPECT_EQ(s.state, SafetyState::kStop) << "the new cabinet is a foreground volume in the zone";
+  monitor.request_relearn("test");
+  s = step(cell.make(changed.left, changed.right, 10, 1.0, 0, 0));
+  ASSERT_TRUE(s.relearn);
+  EXPECT_EQ(s.relearn->status, "started");
+  EXPECT_EQ(s.state, SafetyState::kFault);
+  EXPECT_TRUE(has(s, FaultCode::kBackgroundRelearn));
+  for (int i = 0; i < 60 && !s.learned_background; ++i) {
+    s = step(cell.make(changed.left, changed.right, 11 + i, 1.0, 0, 0));
+    if (!s.learned_background) {
+      EXPECT_EQ(s.state, SafetyState::kFault);
+    }
+  }
+  ASSERT_TRUE(s.learned_background);
+  EXPECT_EQ(s.relearn->status, "finished");
+  for (int i = 0; i < 3; ++i) s = step(cell.make(changed.left, changed.right, 80 + i, 1.0, 0, 0));
+  EXPECT_EQ(s.state, SafetyState::kClear) << s.zone_reason;
+  // Bump the right camera until rig_moved, then ask again: refused, no re-learning.
+  for (int i = 0; i < kMaxLatency && !has(s, FaultCode::kRigMoved); ++i)
+    s = step(cell.make(changed.left, changed.right, 100 + i, 1.0, 0, 1.0));
+  ASSERT_TRUE(has(s, FaultCode::kRigMoved));
+  monitor.request_relearn("test");
+  s = step(cell.make(changed.left, changed.right, 140, 1.0, 0, 1.0));
+  ASSERT_TRUE(s.relearn);
+  EXPECT_EQ(s.relearn->status, "refused");
+  EXPECT_FALSE(monitor.relearning());
+  EXPECT_FALSE(has(s, FaultCode::kBackgroundRelearn));
 }
 
 // Not a check: prints the per-frame evidence on the tuning seeds (HEADLOC_RIG_TUNE=1).

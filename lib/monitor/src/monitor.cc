@@ -247,10 +247,10 @@ void Monitor::relearn_step(const PerceptionResult* perception, MonitorStep& out)
                    "learned from " + std::to_string(background_->frames) + " frames"};
     return;  // the previous steps' FAULT holds through the restart interlock
   }
-  out.faults.push_back({FaultCode::kBackgroundRelearn,
-                        "re-learning the background of the empty cell: " +
-                            std::to_string(learner_->frames()) + " of " + std::to_string(frames) +
-                            " frames (asked by " + relearn_source_ + ")"});
+  out.faults.push_back(
+      {FaultCode::kBackgroundRelearn,
+       "re-learning the background of the empty cell: " + std::to_string(learner_->frames()) +
+           " of " + std::to_string(frames) + " frames (asked by " + relearn_source_ + ")"});
 }
 
 void Monitor::request_relearn(std::string source) {

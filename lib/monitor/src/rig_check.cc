@@ -21,8 +21,8 @@ namespace headloc {
 
 namespace {
 
-constexpr double kMinSigmaPx = 0.5;   // px: FAST corners sit on whole pixels, so a MAD of 0 is
-                                      // quantisation, not a perfect fit
+constexpr double kMinSigmaPx = 0.5;  // px: FAST corners sit on whole pixels, so a MAD of 0 is
+                                     // quantisation, not a perfect fit
 constexpr int kFitRounds = 3;
 constexpr int kDescriptorBytes = 32;  // ORB
 
@@ -67,8 +67,7 @@ struct Match {
 };
 
 // Each left keypoint against the right keypoints in its epipolar band, ratio test.
-std::vector<Match> match_in_band(const Features& l, const Features& r,
-                                 const RigCheckOptions& o) {
+std::vector<Match> match_in_band(const Features& l, const Features& r, const RigCheckOptions& o) {
   std::vector<Match> out;
   if (l.rectified.empty() || r.rectified.empty()) return out;
   std::vector<int> order(r.rectified.size());
@@ -79,8 +78,10 @@ std::vector<Match> match_in_band(const Features& l, const Features& r,
   for (std::size_t i = 0; i < order.size(); ++i) ys[i] = r.rectified[order[i]].y;
   for (std::size_t i = 0; i < l.rectified.size(); ++i) {
     const cv::Point2f p = l.rectified[i];
-    const auto lo = std::lower_bound(ys.begin(), ys.end(), static_cast<double>(p.y) - o.search_dy_px);
-    const auto hi = std::upper_bound(ys.begin(), ys.end(), static_cast<double>(p.y) + o.search_dy_px);
+    const auto lo =
+        std::lower_bound(ys.begin(), ys.end(), static_cast<double>(p.y) - o.search_dy_px);
+    const auto hi =
+        std::upper_bound(ys.begin(), ys.end(), static_cast<double>(p.y) + o.search_dy_px);
     int best = -1, best_d = 1 << 20, second_d = 1 << 20;
     for (auto it = lo; it != hi; ++it) {
       const int j = order[static_cast<std::size_t>(it - ys.begin())];
@@ -164,8 +165,8 @@ VerticalFit fit_vertical(const std::vector<Match>& m, cv::Point2d centre) {
   std::vector<double> residual(m.size());
   for (int round = 0; round < kFitRounds; ++round) {
     for (std::size_t i = 0; i < m.size(); ++i)
-      residual[i] = std::abs(dy[i] - (fit.a + fit.b * (m[i].left.x - centre.x) +
-                                      fit.c * (m[i].left.y - centre.y)));
+      residual[i] = std::abs(
+          dy[i] - (fit.a + fit.b * (m[i].left.x - centre.x) + fit.c * (m[i].left.y - centre.y)));
     const double sigma = std::max(kMinSigmaPx, 1.4826 * median(residual));
     cv::Matx33d ata = cv::Matx33d::zeros();
     cv::Vec3d atb(0, 0, 0);
@@ -201,13 +202,14 @@ void RigCheckOptions::validate() const {
                  "rig_check.max_descriptor_distance", std::to_string(max_descriptor_distance),
                  "1 to 256 bits");
   require_option(max_disparity_px > 0 && std::isfinite(max_disparity_px),
-                 "rig_check.max_disparity_px", fixed(max_disparity_px, 2), "a positive number of px");
+                 "rig_check.max_disparity_px", fixed(max_disparity_px, 2),
+                 "a positive number of px");
   require_option(search_dy_px > 0 && search_dy_px <= 200, "rig_check.search_dy_px",
                  fixed(search_dy_px, 2), "(0, 200] px");
   require_option(min_matches >= 6 && min_matches <= 5000, "rig_check.min_matches",
                  std::to_string(min_matches), "6 to 5000");
-  require_option(max_vertical_px > 0 && std::isfinite(max_vertical_px),
-                 "rig_check.max_vertical_px", fixed(max_vertical_px, 3), "a positive number of px");
+  require_option(max_vertical_px > 0 && std::isfinite(max_vertical_px), "rig_check.max_vertical_px",
+                 fixed(max_vertical_px, 3), "a positive number of px");
   require_option(max_offset_px > 0 && std::isfinite(max_offset_px), "rig_check.max_offset_px",
                  fixed(max_offset_px, 3), "a positive number of px");
   require_option(offset_window_px > max_offset_px && std::isfinite(offset_window_px),
@@ -245,8 +247,8 @@ std::ostream& operator<<(std::ostream& os, const RigCheckResult& r) {
      << r.background_points << " points, offset " << (r.offset_px ? fixed(*r.offset_px, 2) : "-")
      << " px, support " << percent(r.support) << ", feature offset "
      << (r.feature_offset_px ? fixed(*r.feature_offset_px, 2) : "-") << " px (support "
-     << percent(r.feature_support) << " of " << r.feature_compared << ")" << (r.suspect ? ", suspect" : "")
-     << (r.raised ? ", raised" : "") << "}";
+     << percent(r.feature_support) << " of " << r.feature_compared << ")"
+     << (r.suspect ? ", suspect" : "") << (r.raised ? ", raised" : "") << "}";
   return os;
 }
 
@@ -328,8 +330,7 @@ void RigCheck::background_evidence(const cv::Mat& disparity, const BackgroundMod
 }
 
 std::optional<Fault> RigCheck::update(const cv::Mat& left, const cv::Mat& right,
-                                      const cv::Mat& disparity,
-                                      const BackgroundModel* background) {
+                                      const cv::Mat& disparity, const BackgroundModel* background) {
   if (!options_.enabled) return std::nullopt;
   Stopwatch watch;
   RigCheckResult r;

@@ -46,8 +46,8 @@ struct FaultOptions {
   double min_band_coverage = 0.005;      // share of valid disparities in any band below this =
                                          // collapsed, [0, 1); 0 disables
   double max_processing_ms = 100;        // processing time above this = overrun, ms, > 0
-  double watchdog_ms = 500;  // pipeline silent this long = fault, ms, [frame_deadline_ms, 1e4]
-  int sample_stride = 4;     // pixel step of the image checks, [1, 64]
+  double watchdog_ms = 500;   // pipeline silent this long = fault, ms, [frame_deadline_ms, 1e4]
+  int sample_stride = 4;      // pixel step of the image checks, [1, 64]
   RigCheckOptions rig_check;  // the moved-camera check (rig_moved; rig_check.h)
   void validate() const;
 };

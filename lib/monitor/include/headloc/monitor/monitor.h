@@ -116,7 +116,7 @@ class Monitor {
   std::optional<BackgroundModel> background_;
   FrameFaultDetector faults_;
   RigCheck rig_check_;
-  std::mutex relearn_mutex_;                 // guards relearn_request_
+  std::mutex relearn_mutex_;                    // guards relearn_request_
   std::optional<std::string> relearn_request_;  // who asked, until assess() takes it
   std::optional<BackgroundLearner> learner_;    // while re-learning
   std::string relearn_source_;

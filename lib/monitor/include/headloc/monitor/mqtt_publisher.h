@@ -56,7 +56,7 @@ class MqttPublisher {
 
   // A relearn_background command received since the last call (several count as one).
   bool take_relearn_request() { return relearn_requested_.exchange(false); }
-  std::uint64_t commands() const { return commands_; }        // accepted commands
+  std::uint64_t commands() const { return commands_; }          // accepted commands
   std::uint64_t bad_commands() const { return bad_commands_; }  // ignored (unknown, retained)
 
   // True once the broker accepted the connection and the current state was queued to it.

@@ -51,49 +51,49 @@
 namespace headloc {
 
 struct RigCheckOptions {
-  bool enabled = true;             // false: no rig_moved check at all
-  int feature_every = 2;  // run the feature check (a) on every Nth frame, [1, 30 / raise_n]
-  int max_features = 400;          // FAST corners kept per image, [20, 5000]
-  int fast_threshold = 20;         // FAST corner threshold, grey levels, [1, 255]
-  double ratio = 0.8;              // nearest / second-nearest descriptor distance, (0, 1]
+  bool enabled = true;      // false: no rig_moved check at all
+  int feature_every = 2;    // run the feature check (a) on every Nth frame, [1, 30 / raise_n]
+  int max_features = 400;   // FAST corners kept per image, [20, 5000]
+  int fast_threshold = 20;  // FAST corner threshold, grey levels, [1, 255]
+  double ratio = 0.8;       // nearest / second-nearest descriptor distance, (0, 1]
   int max_descriptor_distance = 64;  // Hamming distance of an accepted match, bits, [1, 256]
-  double max_disparity_px = 128;   // epipolar band: -2 <= dx <= this, px, > 0
-  double search_dy_px = 32;        // epipolar band: |dy| <= this, px, (0, 200]
-  int min_matches = 25;            // inliers needed for a verdict of (a), [6, 5000]
-  double max_vertical_px = 0.9;    // fitted vertical misalignment at a corner above this =
-                                   // suspect, px, > 0
-  double max_offset_px = 0.6;      // |background disparity offset| above this = suspect, px, > 0
-  double offset_window_px = 12;    // differences beyond +-this are not compared, px, > max_offset
+  double max_disparity_px = 128;     // epipolar band: -2 <= dx <= this, px, > 0
+  double search_dy_px = 32;          // epipolar band: |dy| <= this, px, (0, 200]
+  int min_matches = 25;              // inliers needed for a verdict of (a), [6, 5000]
+  double max_vertical_px = 0.9;      // fitted vertical misalignment at a corner above this =
+                                     // suspect, px, > 0
+  double max_offset_px = 0.6;        // |background disparity offset| above this = suspect, px, > 0
+  double offset_window_px = 12;      // differences beyond +-this are not compared, px, > max_offset
   double mode_half_width_px = 0.35;  // half width of the mode window, px, (0, offset_window_px)
   // |match disparity - background| mode above this = suspect, px, (0, search_dy_px)
   double max_feature_offset_px = 1.0;
   double feature_half_width_px = 0.75;  // its mode window (corners are on whole pixels), px
-  double min_support = 0.25;       // share of compared points in the mode for a verdict, (0, 1]
+  double min_support = 0.25;        // share of compared points in the mode for a verdict, (0, 1]
   int min_background_points = 200;  // compared points needed for a verdict of (b), >= 1
   int raise_k = 5;   // suspect verdicts among the last raise_n of one kind that raise, [1, n]
   int raise_n = 10;  // window of verdicts, [1, 30] (feature runs: feature_every * n <= 30 frames)
-  int clear_frames = 90;           // clean frames in a row that clear a raised fault, [1, 10000]
+  int clear_frames = 90;  // clean frames in a row that clear a raised fault, [1, 10000]
   void validate() const;
 };
 
 // What one frame showed (for the fault detail, logs and tests).
 struct RigCheckResult {
-  bool features_run = false;    // the feature check ran on this frame
-  int matches = 0;              // matched keypoints in the band (features_run)
-  int inliers = 0;              // of those, inliers of the fit
-  std::optional<double> vertical_px;   // fitted misalignment at the worst corner (verdict of a)
-  double dy_offset_px = 0;      // a of the fit: vertical offset at the principal point
-  double dy_slope = 0;          // b of the fit: px of dy per px of x (a roll of b radians)
-  double median_abs_dy_px = 0;  // median |dy| of the matches
-  int feature_compared = 0;     // matches with a known background disparity
+  bool features_run = false;          // the feature check ran on this frame
+  int matches = 0;                    // matched keypoints in the band (features_run)
+  int inliers = 0;                    // of those, inliers of the fit
+  std::optional<double> vertical_px;  // fitted misalignment at the worst corner (verdict of a)
+  double dy_offset_px = 0;            // a of the fit: vertical offset at the principal point
+  double dy_slope = 0;                // b of the fit: px of dy per px of x (a roll of b radians)
+  double median_abs_dy_px = 0;        // median |dy| of the matches
+  int feature_compared = 0;           // matches with a known background disparity
   std::optional<double> feature_offset_px;  // their disparity's offset from the background
-  double feature_support = 0;   // share of feature_compared in its mode
-  int background_points = 0;    // compared points of (b)
-  std::optional<double> offset_px;  // background disparity offset (verdict of b)
-  double support = 0;           // share of compared points in the mode
-  bool suspect = false;         // this frame's evidence says moved
-  bool raised = false;          // rig_moved is active after this frame
-  double time_ms = 0;           // this frame's cost
+  double feature_support = 0;               // share of feature_compared in its mode
+  int background_points = 0;                // compared points of (b)
+  std::optional<double> offset_px;          // background disparity offset (verdict of b)
+  double support = 0;                       // share of compared points in the mode
+  bool suspect = false;                     // this frame's evidence says moved
+  bool raised = false;                      // rig_moved is active after this frame
+  double time_ms = 0;                       // this frame's cost
 };
 std::ostream& operator<<(std::ostream& os, const RigCheckResult& r);
 
