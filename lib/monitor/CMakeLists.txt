@@ -9,4 +9,5 @@ headloc_add_library(monitor
           src/mqtt_publisher.cc src/modbus_server.cc src/runner.cc src/metrics.cc
           src/live_view.cc src/view_server.cc src/rig_check.cc
   DEPS headloc::core headloc::io headloc::track opencv_core opencv_imgproc Threads::Threads
-  PRIVATE_DEPS opencv_imgcodecs opencv_features2d opencv_calib3d opencv_highgui yaml-cpp PkgConfig::MOSQUITTO PkgConfig::MODBUS)
+  PRIVATE_DEPS opencv_imgcodecs opencv_features2d opencv_calib3d opencv_highgui yaml-cpp
+               PkgConfig::MOSQUITTO PkgConfig::MODBUS)
