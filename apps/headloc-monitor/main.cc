@@ -21,7 +21,8 @@ constexpr const char* kUsage =
     "--view-allow-remote --view-token-file F]] "
     "[--view-fps 15] "
     "[--exit-on-camera-loss]\n"
-    "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now";
+    "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now;\n"
+    "  SIGUSR2 re-learns the background of the empty cell (FAULT while it learns)";
 
 // The monitor's exit statuses (docs/architecture.md, "Exit status"), printed by --help.
 headloc::app::Program monitor_program() {
@@ -44,7 +45,8 @@ headloc::PixelFormat parse_format(const std::string& s) {
 }
 
 // Parses the options and runs the monitor; stop and metrics_request are set by the signal thread.
-int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>* metrics_request) {
+int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>* metrics_request,
+        std::atomic<bool>* relearn_request) {
   namespace po = boost::program_options;
   using namespace headloc;
   MonitorAppOptions o;
@@ -112,7 +114,7 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
   if (vm.count("view-token-file")) o.view_token_file = vm["view-token-file"].as<std::string>();
   o.replay_rate_fps = parse_replay_rate(rate);
   o.cameras.camera.format = parse_format(format);
-  return run_monitor_app(o, std::cout, stop, metrics_request);
+  return run_monitor_app(o, std::cout, stop, metrics_request, relearn_request);
 }
 
 }  // namespace
@@ -125,15 +127,21 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGINT);
   sigaddset(&signals, SIGTERM);
   sigaddset(&signals, SIGUSR1);
+  sigaddset(&signals, SIGUSR2);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
   std::atomic<bool> stop{false};
   std::atomic<bool> metrics_request{false};
+  std::atomic<bool> relearn_request{false};
   std::thread signal_thread([&] {
     while (true) {
       int sig = 0;
       if (sigwait(&signals, &sig) != 0) continue;
       if (sig == SIGUSR1) {
         metrics_request = true;  // the run loop writes a metrics event at its next step
+        continue;
+      }
+      if (sig == SIGUSR2) {
+        relearn_request = true;  // the run loop re-learns the background (source "signal")
         continue;
       }
       stop = true;
@@ -147,5 +155,5 @@ int main(int argc, char** argv) {
   // and nothing ran; a RunFailure ended a started run after FAULT was published.
   return headloc::app::run_main_with_failure<headloc::RunFailure>(
       "headloc-monitor", headloc::kExitStartup, "FAULT was published",
-      [&] { return run(argc, argv, &stop, &metrics_request); });
+      [&] { return run(argc, argv, &stop, &metrics_request, &relearn_request); });
 }

@@ -311,8 +311,9 @@ void warn_short_stop_zone(const MonitorConfig& config, const std::optional<StopZ
                                        {"allow_short_stop_zone", true}});
 }
 
-RunOptions run_options(const MonitorAppOptions& o, const std::atomic<bool>* stop,
-                       std::atomic<bool>* metrics_request) {
+RunOptions run_options(const MonitorAppOptions& o, const MonitorConfig& config,
+                       const std::atomic<bool>* stop, std::atomic<bool>* metrics_request,
+                       std::atomic<bool>* relearn_request) {
   RunOptions ro;
   ro.lossless = !o.replay.empty() && o.replay_rate_fps == 0;
   if (ro.lossless) ro.replay_budget_ms = replay_budget_ms(o);
@@ -320,6 +321,8 @@ RunOptions run_options(const MonitorAppOptions& o, const std::atomic<bool>* stop
   ro.metrics_period_s = o.metrics_period_s;
   ro.stop = stop;
   ro.metrics_request = metrics_request;
+  ro.relearn_request = relearn_request;
+  ro.background_path = config.background;
   if (o.replay.empty() && !o.exit_on_camera_loss)
     ro.reopen_source = [&o]() -> std::unique_ptr<FrameSource> {
       return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
@@ -345,7 +348,7 @@ RunSummary run_or_fail(Monitor& monitor, FrameSource& source, HeadPerception& pe
 }  // namespace
 
 int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::atomic<bool>* stop,
-                    std::atomic<bool>* metrics_request) {
+                    std::atomic<bool>* metrics_request, std::atomic<bool>* relearn_request) {
   o.validate();
   const MonitorConfig config = read_monitor_config(o.config);
   if (o.print_iso13855) {
@@ -380,7 +383,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   AppOutputs a;
   start_outputs(o, config, monitor, a, out);
   warn_short_stop_zone(config, stop_zone, a.events.get(), out);
-  RunOptions ro = run_options(o, stop, metrics_request);
+  RunOptions ro = run_options(o, config, stop, metrics_request, relearn_request);
   perception.warm_up();
   // systemd (Type=notify): ready now; WATCHDOG=1 from the run loop's watchdog while the steps are
   // on time. Nothing without NOTIFY_SOCKET.

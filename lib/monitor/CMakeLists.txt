@@ -11,7 +11,8 @@ headloc_add_library(monitor
           src/iso13855.cc src/foreground.cc src/monitor.cc src/event_log.cc
           src/mqtt_publisher.cc src/modbus_server.cc src/runner.cc src/metrics.cc
           src/live_view.cc src/view_server.cc src/replay_clock.cc src/capture_thread.cc
-          src/watchdog.cc src/output_fanout.cc src/service_notify.cc
+          src/watchdog.cc src/output_fanout.cc src/service_notify.cc src/rig_check.cc
   DEPS headloc::core headloc::io headloc::track opencv_core opencv_imgproc Threads::Threads
        nlohmann_json::nlohmann_json
-  PRIVATE_DEPS opencv_imgcodecs opencv_highgui yaml-cpp PkgConfig::MOSQUITTO PkgConfig::SYSTEMD)
+  PRIVATE_DEPS opencv_imgcodecs opencv_features2d opencv_calib3d opencv_highgui yaml-cpp
+               PkgConfig::MOSQUITTO PkgConfig::SYSTEMD)

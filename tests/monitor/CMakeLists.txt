@@ -69,3 +69,15 @@ headloc_add_test(monitor_replay_determinism_test
 add_dependencies(monitor_replay_determinism_test headloc-monitor)
 target_compile_definitions(monitor_replay_determinism_test PRIVATE
   HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
+# The moved-camera check (rig_moved) and background re-learning on rendered cells with the real SAD
+# engine; rendering is slow under ASan: Release pass only.
+headloc_add_test(monitor_rig_test
+  SOURCES rig_check_test.cc
+  DEPS headloc::monitor headloc::testing headloc::stereo headloc::core opencv_calib3d
+  LABELS no_asan)
+
+# Background re-learning on command: a libmodbus client, a real mosquitto broker, a raised signal.
+headloc_add_test(monitor_relearn_test
+  SOURCES relearn_test.cc
+  DEPS headloc::monitor headloc::core headloc::io PkgConfig::MOSQUITTO PkgConfig::MODBUS
+  LABELS threaded)

@@ -12,6 +12,7 @@
 #include "headloc/core/format.h"
 #include "headloc/core/timer.h"
 #include "headloc/monitor/capture_thread.h"
+#include "headloc/monitor/foreground.h"
 #include "headloc/monitor/output_fanout.h"
 #include "headloc/monitor/replay_clock.h"
 #include "headloc/monitor/watchdog.h"
@@ -101,6 +102,7 @@ class RunLoop {
   // The commands and events that arrive between steps (capture events, SIGUSR1, the reset coil).
   // New commands (a re-learn request, say) are polled here.
   void poll_commands();
+  void log_relearn(const MonitorStep& step);
   void process_frame(const StereoFrame& frame);
   MonitorStep assess(const StereoFrame& frame, std::optional<PerceptionResult>& result,
                      const std::string& error, double t,
@@ -308,6 +310,38 @@ void RunLoop::poll_commands() {
                              {"press_ms", std::llround(r->press_ms)}});
       monitor_.request_reset();
     }
+  // Background re-learning on command (Modbus coil 9, MQTT <prefix>/command, a signal): logged
+  // with who asked, then handed to the monitor, whose step says whether it started.
+  std::vector<std::string> asked;
+  if (out_.modbus)
+    if (const std::optional<ResetRequest> r = out_.modbus->take_relearn_request())
+      asked.push_back("modbus " + r->client_address + ":" + std::to_string(r->client_port));
+  if (out_.mqtt && out_.mqtt->take_relearn_request()) asked.push_back("mqtt");
+  if (options_.relearn_request && options_.relearn_request->exchange(false))
+    asked.push_back("signal");
+  for (const std::string& source : asked) {
+    fanout_.log_event(last_t_, "background_relearn",
+                      Json{{"status", "requested"}, {"source", source}});
+    monitor_.request_relearn(source);
+  }
+}
+
+// A step that started, restarted, refused or finished a re-learning: the new background is
+// written to the config's file (a failed write is noted; the model stays in memory) and logged.
+void RunLoop::log_relearn(const MonitorStep& step) {
+  if (!step.relearn) return;
+  std::string detail = step.relearn->detail;
+  if (step.learned_background && !options_.background_path.empty()) {
+    try {
+      write_background(*step.learned_background, options_.background_path);
+      detail += "; written to " + options_.background_path.string();
+    } catch (const Error& e) {
+      detail += std::string("; not written: ") + e.what();  // in memory, lost at restart
+    }
+  }
+  fanout_.log_event(
+      step.t_s, "background_relearn",
+      Json{{"status", step.relearn->status}, {"source", step.relearn->source}, {"detail", detail}});
 }
 
 // The replay clock's times of the next frame; its frameless stale steps (a gap in the recording)
@@ -395,6 +429,7 @@ void RunLoop::process_frame(const StereoFrame& frame) {
   thread_error_.rethrow_if_set();  // the watchdog failed while perception ran
   Stopwatch outputs_watch;
   const MonitorStep step = decide_and_publish(std::move(assessed), &frame);
+  log_relearn(step);
   timing.outputs_ms = outputs_watch.elapsed_ms();
   after_frame(step, frame, result, timing, ms, watch.elapsed_ms());
 }
