@@ -370,6 +370,7 @@ using T = TrackerOptions;
 using P = PresenceOptions;
 using Q = MqttOptions;
 using M = ModbusOptions;
+using R = RigCheckOptions;
 
 // clang-format off
 constexpr KeySpec kKeys[] = {
@@ -397,6 +398,12 @@ constexpr KeySpec kKeys[] = {
   value<&C::faults, &F::repeated_rows_share>("faults.repeated_rows_share", "number", "[0, 1]", "bottom rows each equal to the row above, as a share of the height, from which a frame is corrupt (0 = off)"),
   value<&C::faults, &F::coverage_bands>("faults.coverage_bands", "integer", "[1, 64]", "horizontal bands of the per-band disparity coverage"),
   value<&C::faults, &F::min_band_coverage>("faults.min_band_coverage", "number", "[0, 1)", "the measured-disparity share in any band below this = collapsed (0 = off)"),
+  section("faults.rig_check", "the moved-camera check (rig_moved; \"A moved camera\" below); the other RigCheckOptions keep their defaults"),
+  value<&C::faults, &F::rig_check, &R::enabled>("faults.rig_check.enabled", "true/false", "", "false: no rig_moved check at all"),
+  value<&C::faults, &F::rig_check, &R::feature_every>("faults.rig_check.feature_every", "integer", "[1, 3]", "the feature check runs on every Nth frame (N x 10 verdicts must fit in 30 frames)"),
+  value<&C::faults, &F::rig_check, &R::max_vertical_px>("faults.rig_check.max_vertical_px", "number", "> 0", "fitted vertical misalignment at an image corner above this = suspect, px"),
+  value<&C::faults, &F::rig_check, &R::max_offset_px>("faults.rig_check.max_offset_px", "number", "(0, 12)", "|disparity offset of the static cell against the background| above this = suspect, px"),
+  value<&C::faults, &F::rig_check, &R::clear_frames>("faults.rig_check.clear_frames", "integer", "[1, 10000]", "clean frames in a row that clear a raised rig_moved"),
   section("tracking", "the head tracker and its search regions (TrackerOptions, RoiOptions)"),
   value<&C::tracking, &T::accel_noise>("tracking.accel_noise", "number", "(0, 100]", "white-acceleration std, m/s² per √s"),
   value<&C::tracking, &T::measurement_noise_m>("tracking.measurement_noise_m", "number", "(0, 10]", "position measurement std, metres"),
