@@ -290,6 +290,84 @@ void ModbusServer::drop(Client& client) {
     if (coil_on_[i] && pressed_by_[i] == client.id) coil_on_[i] = false;
 }
 
+// Answers up to kRequestsPerRound complete requests buffered from one client (a malformed frame
+// or a client that stopped reading is dropped).
+void ModbusServer::answer_requests(Client& c, Clock::time_point now) {
+  for (int handled = 0; c.fd >= 0 && handled < kRequestsPerRound; ++handled) {
+    if (c.rx.size() < kMbapSize) break;
+    const int length = be16(c.rx.data() + 4);
+    if (be16(c.rx.data() + 2) != 0 || length < 2 || length > kMaxLength) {
+      ++dropped_bad_frame_;  // not Modbus TCP: no way to find the next frame
+      drop(c);
+      break;
+    }
+    const std::size_t size = 6u + static_cast<std::size_t>(length);
+    if (c.rx.size() < size) break;  // incomplete: wait for the rest, up to the deadline
+    // The reply: the request's MBAP header with the reply's length, then the reply PDU.
+    const std::vector<std::uint8_t> pdu = reply_pdu(c, c.rx.data(), size);
+    std::vector<std::uint8_t> reply(c.rx.begin(), c.rx.begin() + kMbapSize);
+    reply[4] = static_cast<std::uint8_t>((pdu.size() + 1) >> 8);
+    reply[5] = static_cast<std::uint8_t>((pdu.size() + 1) & 0xff);
+    reply.insert(reply.end(), pdu.begin(), pdu.end());
+    ++requests_;
+    c.rx.erase(c.rx.begin(), c.rx.begin() + static_cast<std::ptrdiff_t>(size));
+    c.last_request = now;
+    c.served = true;
+    if (!c.rx.empty()) c.partial_since = now;
+    const std::size_t length_out = reply.size();
+    const ssize_t sent = send(c.fd, reply.data(), length_out, MSG_NOSIGNAL | MSG_DONTWAIT);
+    if (sent != static_cast<ssize_t>(length_out)) {
+      ++dropped_stuck_;  // it stopped reading (or is gone): never wait for it
+      drop(c);
+    }
+  }
+}
+
+// Accepts up to kMaxAcceptsPerRound new clients; at max_clients the one idle the longest (never
+// served first) makes room. Out of file descriptors: accepting pauses for 100 ms.
+void ModbusServer::accept_clients(std::vector<Client>& clients, std::uint64_t& next_id,
+                                  Clock::time_point& accept_paused_until) {
+  for (int k = 0; k < kMaxAcceptsPerRound; ++k) {
+    sockaddr_in peer{};
+    socklen_t len = sizeof(peer);
+    const int fd =
+        accept4(server_fd_, reinterpret_cast<sockaddr*>(&peer), &len, SOCK_NONBLOCK | SOCK_CLOEXEC);
+    if (fd < 0) {
+      if (errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM)
+        accept_paused_until = Clock::now() + std::chrono::milliseconds(100);
+      break;
+    }
+    ++accepted_;
+    if (static_cast<int>(clients.size()) >= options_.max_clients) {
+      // Full: drop the client idle the longest, never-served ones first (a connection that
+      // never sent a request is the cheapest attack), so that idle connections cannot lock
+      // the PLC out.
+      auto victim =
+          std::min_element(clients.begin(), clients.end(), [](const Client& a, const Client& b) {
+            if (a.served != b.served) return !a.served;
+            return a.last_request < b.last_request;
+          });
+      ++dropped_for_new_;
+      drop(*victim);
+      clients.erase(victim);
+    }
+    const int one = 1;
+    setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
+    setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &kSendBuffer, sizeof(kSendBuffer));
+    Client c;
+    c.fd = fd;
+    c.id = next_id++;
+    c.address = peer.sin_addr.s_addr;
+    char text[INET_ADDRSTRLEN] = {};
+    inet_ntop(AF_INET, &peer.sin_addr, text, sizeof(text));
+    c.address_text = text;
+    c.port = ntohs(peer.sin_port);
+    c.last_request = c.partial_since = Clock::now();  // idle since it connected
+    c.rx.reserve(kReceiveBuffer);
+    clients.push_back(std::move(c));
+  }
+}
+
 void ModbusServer::serve() {
   std::vector<Client> clients;
   std::uint64_t next_id = 1;
@@ -355,34 +433,7 @@ void ModbusServer::serve() {
           c.rx.insert(c.rx.end(), buffer, buffer + n);
         }
       }
-      for (int handled = 0; c.fd >= 0 && handled < kRequestsPerRound; ++handled) {
-        if (c.rx.size() < kMbapSize) break;
-        const int length = be16(c.rx.data() + 4);
-        if (be16(c.rx.data() + 2) != 0 || length < 2 || length > kMaxLength) {
-          ++dropped_bad_frame_;  // not Modbus TCP: no way to find the next frame
-          drop(c);
-          break;
-        }
-        const std::size_t size = 6u + static_cast<std::size_t>(length);
-        if (c.rx.size() < size) break;  // incomplete: wait for the rest, up to the deadline
-        // The reply: the request's MBAP header with the reply's length, then the reply PDU.
-        const std::vector<std::uint8_t> pdu = reply_pdu(c, c.rx.data(), size);
-        std::vector<std::uint8_t> reply(c.rx.begin(), c.rx.begin() + kMbapSize);
-        reply[4] = static_cast<std::uint8_t>((pdu.size() + 1) >> 8);
-        reply[5] = static_cast<std::uint8_t>((pdu.size() + 1) & 0xff);
-        reply.insert(reply.end(), pdu.begin(), pdu.end());
-        ++requests_;
-        c.rx.erase(c.rx.begin(), c.rx.begin() + static_cast<std::ptrdiff_t>(size));
-        c.last_request = now;
-        c.served = true;
-        if (!c.rx.empty()) c.partial_since = now;
-        const std::size_t length_out = reply.size();
-        const ssize_t sent = send(c.fd, reply.data(), length_out, MSG_NOSIGNAL | MSG_DONTWAIT);
-        if (sent != static_cast<ssize_t>(length_out)) {
-          ++dropped_stuck_;  // it stopped reading (or is gone): never wait for it
-          drop(c);
-        }
-      }
+      answer_requests(c, now);
       if (c.fd < 0) continue;
       if (!c.rx.empty() && !complete(c) && now - c.partial_since > partial_limit) {
         ++dropped_slow_;
@@ -396,47 +447,7 @@ void ModbusServer::serve() {
         std::remove_if(clients.begin(), clients.end(), [](const Client& c) { return c.fd < 0; }),
         clients.end());
 
-    if (fds[0].revents & POLLIN) {
-      for (int k = 0; k < kMaxAcceptsPerRound; ++k) {
-        sockaddr_in peer{};
-        socklen_t len = sizeof(peer);
-        const int fd = accept4(server_fd_, reinterpret_cast<sockaddr*>(&peer), &len,
-                               SOCK_NONBLOCK | SOCK_CLOEXEC);
-        if (fd < 0) {
-          if (errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM)
-            accept_paused_until = Clock::now() + std::chrono::milliseconds(100);
-          break;
-        }
-        ++accepted_;
-        if (static_cast<int>(clients.size()) >= options_.max_clients) {
-          // Full: drop the client idle the longest, never-served ones first (a connection that
-          // never sent a request is the cheapest attack), so that idle connections cannot lock
-          // the PLC out.
-          auto victim = std::min_element(clients.begin(), clients.end(),
-                                         [](const Client& a, const Client& b) {
-                                           if (a.served != b.served) return !a.served;
-                                           return a.last_request < b.last_request;
-                                         });
-          ++dropped_for_new_;
-          drop(*victim);
-          clients.erase(victim);
-        }
-        const int one = 1;
-        setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &one, sizeof(one));
-        setsockopt(fd, SOL_SOCKET, SO_SNDBUF, &kSendBuffer, sizeof(kSendBuffer));
-        Client c;
-        c.fd = fd;
-        c.id = next_id++;
-        c.address = peer.sin_addr.s_addr;
-        char text[INET_ADDRSTRLEN] = {};
-        inet_ntop(AF_INET, &peer.sin_addr, text, sizeof(text));
-        c.address_text = text;
-        c.port = ntohs(peer.sin_port);
-        c.last_request = c.partial_since = Clock::now();  // idle since it connected
-        c.rx.reserve(kReceiveBuffer);
-        clients.push_back(std::move(c));
-      }
-    }
+    if (fds[0].revents & POLLIN) accept_clients(clients, next_id, accept_paused_until);
     clients_ = static_cast<int>(clients.size());
   }
   for (Client& c : clients) drop(c);

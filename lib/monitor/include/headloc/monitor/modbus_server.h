@@ -125,6 +125,9 @@ class ModbusServer {
     std::array<std::uint8_t, modbus_map::kCoils> coils{};
   };
   void serve();
+  void answer_requests(Client& client, std::chrono::steady_clock::time_point now);
+  void accept_clients(std::vector<Client>& clients, std::uint64_t& next_id,
+                      std::chrono::steady_clock::time_point& accept_paused_until);
   void apply_locked(const ModbusSnapshot& s);
   // The reply PDU (function code and data, or an exception) to one complete request.
   std::vector<std::uint8_t> reply_pdu(Client& client, const std::uint8_t* adu, std::size_t size);
