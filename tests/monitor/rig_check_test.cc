@@ -24,6 +24,7 @@
 #include "headloc/core/format.h"
 #include "headloc/core/stats.h"
 #include "headloc/core/timer.h"
+#include "headloc/head/locate_pipeline.h"
 #include "headloc/monitor/monitor.h"
 #include "headloc/monitor/rig_check.h"
 #include "headloc/stereo/disparity.h"
@@ -88,8 +89,9 @@ cv::Mat bump(const cv::Mat& right, const Rig& rig, int axis, double angle_deg) {
   return out;
 }
 
+// The monitor's disparity (the workcell pipeline's options), at this test's size.
 DisparityOptions engine_options(int scale) {
-  DisparityOptions o;
+  DisparityOptions o = LocatePipelineOptions::workcell_defaults().disparity;
   o.max_disparity = 48 * scale;
   o.threads = 2;
   return o;

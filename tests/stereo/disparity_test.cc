@@ -44,6 +44,27 @@ TEST(DisparityOptions, ValidateNamesTheField) {
   o = {};
   o.threads = 0;
   EXPECT_NE(error_of([&] { o.validate(); }).find("threads = 0"), std::string::npos);
+  o = {};
+  o.prefilter_shift = 5;
+  EXPECT_NE(error_of([&] { o.validate(); }).find("prefilter_shift = 5"), std::string::npos);
+}
+
+// The divided x-derivative (the workcell pipeline's) measures a real pair about as well as
+// StereoBM's undivided one, and is a different prefilter (a shift that did nothing would pass the
+// first check too).
+TEST(DisparityEngine, DividedPrefilterMeasuresARealPair) {
+  const cv::Mat left = load_image(kData + "cones/im2.png");
+  const cv::Mat right = load_image(kData + "cones/im6.png");
+  DisparityOptions o;
+  o.max_disparity = 64;
+  o.prefilter_shift = 3;
+  DisparityEngine divided(o);
+  o.prefilter_shift = 0;
+  DisparityEngine plain(o);
+  const DisparityResult a = divided.compute(left, right);
+  const DisparityResult b = plain.compute(left, right);
+  EXPECT_GT(a.measured_coverage, 0.5 * b.measured_coverage);
+  EXPECT_GT(cv::countNonZero(a.valid != b.valid), 1000);
 }
 
 TEST(DisparityEngine, RejectsBadInputWithClearMessages) {

@@ -35,6 +35,7 @@ LocatePipelineOptions LocatePipelineOptions::workcell_defaults() {
   LocatePipelineOptions o;
   o.disparity.max_disparity = 64;
   o.disparity.block = 9;
+  o.disparity.prefilter_shift = 3;  // robust to dim, noisy cells (disparity.h)
   return o;
 }
 

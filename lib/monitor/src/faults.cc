@@ -1,4 +1,5 @@
 #include "headloc/monitor/faults.h"
+#include "headloc/core/format.h"
 
 #include <algorithm>
 #include <cmath>
@@ -14,12 +15,7 @@ namespace headloc {
 
 namespace {
 
-std::string num(double v) {
-  std::ostringstream os;
-  os.precision(4);
-  os << v;
-  return os.str();
-}
+std::string num(double v) { return significant(v, 4); }
 
 // Every stride-th pixel of every stride-th row, grey.
 cv::Mat sample_gray(const cv::Mat& image, int stride) {

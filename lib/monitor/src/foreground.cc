@@ -1,4 +1,5 @@
 #include "headloc/monitor/foreground.h"
+#include "headloc/core/format.h"
 
 #include <algorithm>
 #include <cmath>
@@ -31,11 +32,7 @@ cv::Mat sample_disparity(const cv::Mat& disparity, int stride) {
   return out;
 }
 
-std::string num(double v) {
-  std::ostringstream os;
-  os << v;
-  return os.str();
-}
+std::string num(double v) { return significant(v); }
 
 }  // namespace
 

@@ -34,7 +34,7 @@ double finite_share(const cv::Mat& disparity) {
 // pass, no temporary; the inner loop vectorises. An earlier version divided by 8 first (Sobel's
 // gain on a ramp); that quantises weak texture away: on the pixels both call measured, its bad-1px
 // was 4.4% against StereoBM's 3.4% on Cones, 3.6% without the division.
-void x_sobel(const cv::Mat& gray, int cap, cv::Mat& out) {
+void x_sobel(const cv::Mat& gray, int cap, int shift, cv::Mat& out) {
   const int w = gray.cols, h = gray.rows;
   out.create(gray.size(), CV_8UC1);
   for (int y = 0; y < h; ++y) {
@@ -45,7 +45,7 @@ void x_sobel(const cv::Mat& gray, int cap, cv::Mat& out) {
     const auto at = [&](int x) {
       const int xm = std::max(x - 1, 0), xp = std::min(x + 1, w - 1);
       const int s = (up[xp] - up[xm]) + 2 * (mid[xp] - mid[xm]) + (down[xp] - down[xm]);
-      return static_cast<uint8_t>(std::clamp(s, -cap, cap) + cap);
+      return static_cast<uint8_t>(std::clamp(s >> shift, -cap, cap) + cap);
     };
     if (w < 3) {
       for (int x = 0; x < w; ++x) o[x] = at(x);
@@ -55,7 +55,7 @@ void x_sobel(const cv::Mat& gray, int cap, cv::Mat& out) {
     for (int x = 1; x < w - 1; ++x) {
       const int s =
           (up[x + 1] - up[x - 1]) + 2 * (mid[x + 1] - mid[x - 1]) + (down[x + 1] - down[x - 1]);
-      o[x] = static_cast<uint8_t>(std::clamp(s, -cap, cap) + cap);
+      o[x] = static_cast<uint8_t>(std::clamp(s >> shift, -cap, cap) + cap);
     }
     o[w - 1] = at(w - 1);
   }
@@ -97,6 +97,8 @@ void DisparityOptions::validate() const {
                  std::to_string(left_right_tolerance), ">= 0 pixels");
   require_option(uniqueness >= 0 && uniqueness <= 1, "uniqueness", std::to_string(uniqueness),
                  "0..1");
+  require_option(prefilter_shift >= 0 && prefilter_shift <= 4, "prefilter_shift",
+                 std::to_string(prefilter_shift), "0..4");
   require_option(prefilter_cap >= 1 && prefilter_cap <= 127, "prefilter_cap",
                  std::to_string(prefilter_cap), "1..127");
   require_option(speckle_size >= 0, "speckle_size", std::to_string(speckle_size), ">= 0 pixels");
@@ -163,8 +165,8 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   const cv::Mat* match_left = &lg;
   const cv::Mat* match_right = &rg;
   if (o.prefilter == Prefilter::kXSobel) {
-    x_sobel(lg, o.prefilter_cap, b.left_filtered);
-    x_sobel(rg, o.prefilter_cap, b.right_filtered);
+    x_sobel(lg, o.prefilter_cap, o.prefilter_shift, b.left_filtered);
+    x_sobel(rg, o.prefilter_cap, o.prefilter_shift, b.right_filtered);
     match_left = &b.left_filtered;
     match_right = &b.right_filtered;
   }

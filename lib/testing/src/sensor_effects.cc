@@ -1,4 +1,5 @@
 #include "headloc/testing/sensor_effects.h"
+#include "headloc/core/format.h"
 
 #include <algorithm>
 #include <array>
@@ -28,11 +29,7 @@ constexpr int kLensGridStep = 4;
 // Linear light is quantised to this many levels before the gamma encoding look-up.
 constexpr int kEncodeLevels = 4096;
 
-std::string str(double v) {
-  std::ostringstream s;
-  s << v;
-  return s.str();
-}
+std::string str(double v) { return significant(v); }
 
 void require_range(double v, double lo, double hi, const std::string& field) {
   require_option(std::isfinite(v) && v >= lo && v <= hi, field, str(v), str(lo) + ".." + str(hi));

@@ -1,4 +1,5 @@
 #include "headloc/testing/synthetic_scene.h"
+#include "headloc/core/format.h"
 
 #include <algorithm>
 #include <array>
@@ -28,7 +29,7 @@ using render::Primitive;
 using render::SceneParts;
 using render::Shape;
 
-std::string str(double v) { return std::to_string(v); }
+std::string str(double v) { return fixed(v, 6); }
 
 std::vector<cv::Mat> load_folder(const std::filesystem::path& dir) {
   namespace fs = std::filesystem;

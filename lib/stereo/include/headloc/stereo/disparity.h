@@ -30,7 +30,13 @@ struct DisparityOptions {
   int max_disparity = 64;  // N: disparities 0..N-1 are searched; 1..1024, < image width
   int block = 9;           // B: SAD window side, pixels; odd, 3..15
   Prefilter prefilter = Prefilter::kXSobel;
-  int prefilter_cap = 31;           // clip of the x-derivative, grey levels; 1..127
+  int prefilter_cap = 31;  // clip of the x-derivative, grey levels; 1..127
+  // The x-derivative is divided by 2^prefilter_shift before the clip; 0..4. 0 is StereoBM's
+  // prefilter (best on the Middlebury scenes, docs/stereo.md); 3 (Sobel's gain of 8 on a ramp
+  // taken out) is what the workcell pipeline and the monitor run: on rendered cells with a light
+  // step of -40% the unscaled derivative made the empty cell look occupied and a person small
+  // (tests/monitor/rig_check_test.cc, Presence.*), the divided one does not.
+  int prefilter_shift = 0;
   int interest_k = 1;               // k of eq. 7 (block side of the W_j masks); 1, 3, 9 or 27
   float interest_threshold = 0.5f;  // t of eq. 7, grey levels; a pixel is kept if min_j|I*W_j|/k^2
                                     // > t averaged over the SAD window; 0 disables the operator
