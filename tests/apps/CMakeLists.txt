@@ -5,4 +5,8 @@ add_dependencies(headloc_cli_test headloc)
 # Every program's --version, --help (with docs/architecture.md's exit statuses) and unknown
 # options; bench tools when they were built.
 headloc_add_test(programs_test SOURCES programs_test.cc DEPS headloc::cli)
-add_dependencies(programs_test headloc headloc-calibrate headloc-train-skin headloc-monitor)
+foreach(program headloc headloc-calibrate headloc-train-skin headloc-monitor)
+  if(TARGET ${program})  # HEADLOC_SKIP can leave a program out (the TSan build skips calibration)
+    add_dependencies(programs_test ${program})
+  endif()
+endforeach()
