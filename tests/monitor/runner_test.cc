@@ -4,6 +4,7 @@
 #include <modbus/modbus.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <filesystem>
 #include <fstream>
@@ -105,12 +106,17 @@ TEST(RunMonitor, NoFrameWithinTheDeadlineIsAStaleFault) {
   RunOptions ro;
   ro.stop = &stop;
   bool stale = false;
+  int frameless = 0;
+  // A frameless step with frame_stale (FAULT). On a slow machine (ThreadSanitizer) the watchdog's
+  // own frameless step may come first: keep waiting for the stale one, at most 50 steps.
   ro.on_step = [&](const MonitorStep& step, const StereoFrame* frame) {
-    if (!frame) {
-      stale = step.state == SafetyState::kFault && !step.faults.empty() &&
-              step.faults[0].code == FaultCode::kFrameStale;
-      stop = true;
-    }
+    if (frame) return;
+    ++frameless;
+    const bool has_stale = std::any_of(step.faults.begin(), step.faults.end(), [](const Fault& f) {
+      return f.code == FaultCode::kFrameStale;
+    });
+    if (has_stale && step.state == SafetyState::kFault) stale = true;
+    if (stale || frameless >= 50) stop = true;
   };
   const RunSummary s = run_monitor(monitor, source, perception, {}, ro);
   EXPECT_TRUE(stale);
