@@ -410,7 +410,8 @@ std::set<std::string> keys_in(const std::string& table) {
 // accepted values, default, meaning) are the parser's table itself.
 TEST(MonitorConfigKeys, TheDocsTableIsTheParsersTable) {
   const std::string documented = documented_key_table();
-  ASSERT_FALSE(documented.empty()) << "docs/monitor.md has no <!-- config-keys: begin/end --> block";
+  ASSERT_FALSE(documented.empty())
+      << "docs/monitor.md has no <!-- config-keys: begin/end --> block";
   std::set<std::string> table;
   for (const MonitorConfigKey& k : monitor_config_keys()) table.insert(k.key);
   const std::set<std::string> docs = keys_in(documented);
@@ -429,8 +430,9 @@ TEST(MonitorConfigKeys, EveryKeyInTheTableIsAccepted) {
     if (k.key.rfind("outputs.mqtt.tls", 0) == 0 || k.key.find("password") != std::string::npos)
       continue;  // files that must exist, and pairs (tls, password with username): outputs_test
     if (k.default_value == "none" || k.default_value.find(' ') != std::string::npos) continue;
-    std::string yaml = "rig: r.yml\nhazard: [0, 0, 2]\nzones: [{name: a, kind: stop, "
-                       "distance_m: 1}]\n";
+    std::string yaml =
+        "rig: r.yml\nhazard: [0, 0, 2]\nzones: [{name: a, kind: stop, "
+        "distance_m: 1}]\n";
     std::string indent;
     std::string rest = k.key;
     for (auto dot = rest.find('.'); dot != std::string::npos; dot = rest.find('.')) {

@@ -108,9 +108,9 @@ struct SyntheticSceneOptions {
   double room_depth_m = 8.0;            // back wall at world y = this, metres; 1..100
   double room_half_width_m = 4.0;       // side walls at world x = +-this, metres; 0.5..100
   double texture_tile_m = 1.2;          // side of one tiled photo on floor and walls, metres; > 0
-  int floor_texture = 0;      // photos of textures/ (modulo their number) on the floor,
-  int back_wall_texture = 1;  // the back wall
-  int side_wall_texture = 2;  // and the side walls; >= 0
+  int floor_texture = 0;                // photos of textures/ (modulo their number) on the floor,
+  int back_wall_texture = 1;            // the back wall
+  int side_wall_texture = 2;            // and the side walls; >= 0
   double noise_sigma = 1.5;             // Gaussian sensor noise per view, grey levels; 0..50
   double light_ambient = 0.75;          // shading: ambient + (1 - ambient) * max(0, n.l); 0..1
   cv::Vec3d light_dir{0.3, -0.6, 1.0};  // towards the directional light, world; not zero
