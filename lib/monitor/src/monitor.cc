@@ -41,6 +41,28 @@ MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perc
   return decide(assess(frame, perception, perception_error, now_ns, t_s));
 }
 
+// Presence without a face: every person-sized foreground blob nearer than the background.
+void Monitor::add_foreground_people(const PerceptionResult& perception, MonitorStep& out) {
+  if (background_ && config_.presence.min_volume_m3 > 0 && !perception.disparity.empty()) {
+    try {
+      const ForegroundResult fg = find_foreground(perception.disparity, *background_, rig_.Q,
+                                                  floor_, config_.hazard_left, config_.presence);
+      out.foreground_volume_m3 = fg.total_volume_m3;
+      for (const ForegroundBlob& b : fg.blobs) {
+        if (b.volume_m3 < config_.presence.min_volume_m3) continue;
+        PersonStatus p;
+        p.from_head = false;
+        p.p_left = b.nearest_left;
+        p.distance_m = b.nearest_distance_m;
+        p.footprint_left = b.footprint_left;
+        out.people.push_back(p);
+      }
+    } catch (const Error& e) {
+      out.faults.push_back({FaultCode::kPerceptionError, std::string("presence: ") + e.what()});
+    }
+  }
+}
+
 MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* perception,
                             const std::string& perception_error, std::int64_t now_ns, double t_s) {
   Stopwatch watch;
@@ -117,25 +139,7 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
       p.coasting = true;
       out.people.push_back(p);
     }
-    // Presence without a face.
-    if (background_ && config_.presence.min_volume_m3 > 0 && !perception->disparity.empty()) {
-      try {
-        const ForegroundResult fg = find_foreground(perception->disparity, *background_, rig_.Q,
-                                                    floor_, config_.hazard_left, config_.presence);
-        out.foreground_volume_m3 = fg.total_volume_m3;
-        for (const ForegroundBlob& b : fg.blobs) {
-          if (b.volume_m3 < config_.presence.min_volume_m3) continue;
-          PersonStatus p;
-          p.from_head = false;
-          p.p_left = b.nearest_left;
-          p.distance_m = b.nearest_distance_m;
-          p.footprint_left = b.footprint_left;
-          out.people.push_back(p);
-        }
-      } catch (const Error& e) {
-        out.faults.push_back({FaultCode::kPerceptionError, std::string("presence: ") + e.what()});
-      }
-    }
+    add_foreground_people(*perception, out);
   }
   check_rig(frame, perception, out);
   relearn_step(perception, out);

@@ -126,6 +126,7 @@ class Monitor {
   std::uint64_t index_ = 0;
   double last_tracker_t_s_ = 0;
 
+  void add_foreground_people(const PerceptionResult& perception, MonitorStep& out);
   void check_rig(const StereoFrame& frame, const PerceptionResult* perception, MonitorStep& out);
   void relearn_step(const PerceptionResult* perception, MonitorStep& out);
 };
