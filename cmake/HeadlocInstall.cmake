@@ -103,7 +103,7 @@ set(CPACK_DEBIAN_PACKAGE_SECTION science)
 set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
 set(CPACK_DEBIAN_PACKAGE_RECOMMENDS "mosquitto")
 set(CPACK_DEBIAN_PACKAGE_SUGGESTS
-    "libopencv-dev, libeigen3-dev, libceres-dev, libyaml-cpp-dev, libmosquitto-dev, libjpeg-dev, pkg-config")
+    "libopencv-dev, libopencv-contrib-dev, libeigen3-dev, libceres-dev, libyaml-cpp-dev, libmosquitto-dev, libjpeg-dev, pkg-config")
 set(CPACK_DEBIAN_PACKAGE_CONTROL_EXTRA ${PROJECT_SOURCE_DIR}/cmake/debian/postinst)
 set(CPACK_DEBIAN_PACKAGE_CONTROL_STRICT_PERMISSION ON)
 include(CPack)

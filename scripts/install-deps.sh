@@ -8,6 +8,7 @@ packages=(
   git clang-tidy   # scripts/clang-tidy.sh (the files changed against main; CI's Release pass)
   dpkg-dev         # dpkg-shlibdeps: the .deb's Depends (CPack; tests/package/deb_test.sh)
   libopencv-dev libeigen3-dev libceres-dev libboost-program-options-dev
+  libopencv-contrib-dev  # opencv2/aruco.hpp: the hazard marker (lib/calib/marker.h)
   libyaml-cpp-dev libmosquitto-dev libmodbus-dev nlohmann-json3-dev libjpeg-dev
   libtinyobjloader-dev zlib1g-dev  # head meshes of the synthetic scenes (lib/testing)
   libsystemd-dev   # sd_notify: READY=1 and WATCHDOG=1 for the Type=notify unit

@@ -22,3 +22,12 @@ if(TARGET headloc_sequence_eval)
     DEPS headloc::sequence_eval headloc::monitor headloc::core headloc::cli
          nlohmann_json::nlohmann_json)
 endif()
+
+# The commissioning cell of docs/commissioning.md: a board on the floor, a marker at the robot base.
+if(TARGET headloc_testing AND TARGET headloc_io AND TARGET headloc_calib)
+  headloc_add_app(monitor-make-commissioning
+    SOURCES make_commissioning.cc
+    DEPS headloc::calib headloc::testing headloc::io headloc::core headloc::cli)
+  target_compile_definitions(monitor-make-commissioning PRIVATE
+    HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endif()

@@ -2,6 +2,8 @@
 //   headloc-calibrate --left 'GLOB' --right 'GLOB' --board COLSxROWS --square METRES --out RIG
 //                     [--report REPORT.json] [--preview PREVIEW.png] [--ros-dir DIR]
 //   headloc-calibrate --left-device /dev/videoN --right-device /dev/videoM --board ... --out RIG
+//   headloc-calibrate --rig RIG --floor-left L --floor-right R --board COLSxROWS --square METRES
+//                     [--board-thickness M] [--out RIG2] [--report F.json] [--preview P.png]
 #include <cstdio>
 #include <exception>
 #include <iostream>
@@ -9,6 +11,8 @@
 
 #include "common/cli.h"
 #include "headloc/calib/calibrate_files.h"
+#include "headloc/calib/floor_board.h"
+#include "headloc/core/format.h"
 #include "headloc/core/error.h"
 #include "live.h"
 
@@ -21,7 +25,9 @@ constexpr const char* kUsage =
     "headloc-calibrate --left 'GLOB' --right 'GLOB' --board COLSxROWS --square METRES --out RIG "
     "[--report REPORT.json] [--preview PREVIEW.png] [--ros-dir DIR]\n"
     "       headloc-calibrate --left-device /dev/videoN --right-device /dev/videoM --board "
-    "COLSxROWS --square METRES --out RIG [...]";
+    "COLSxROWS --square METRES --out RIG [...]\n"
+    "       headloc-calibrate --rig RIG --floor-left L --floor-right R --board COLSxROWS --square "
+    "METRES [--board-thickness M] [--out RIG2] [--report F.json] [--preview P.png]";
 
 void apply_fixed_terms(const std::string& list, StereoCalibrationOptions& o) {
   std::stringstream ss(list);
@@ -59,8 +65,31 @@ void print_summary(const CalibrateOutcome& outcome) {
     std::printf("%-6ld %-43s skipped: %s\n", s.index, "", s.reason.c_str());
 }
 
+// --floor-left/--floor-right: the floor from the board lying on it, written into the rig.
+int run_floor(FloorFromBoardRun& f, const std::string& report, const std::string& preview,
+              bool quiet) {
+  f.report = report;
+  f.picture = preview;
+  const BoardFloor r = run_floor_from_board(f);
+  const auto& p = r.floor_plane;
+  std::printf("floor_plane [%.6f, %.6f, %.6f, %.4f]\ncamera_height %.4f m, pitch %.2f deg\n",
+              p[0], p[1], p[2], p[3], r.camera_height_m, r.tilt_deg);
+  std::printf(
+      "board %dx%d at %.2f m: corners off plane rms %.1f mm (max %.1f), row error rms %.2f px, "
+      "square %.1f mm (board %.1f mm)\n",
+      f.board.cols, f.board.rows, r.board_distance_m, r.board_fit.rms_m * 1000,
+      r.board_fit.max_m * 1000, r.row_error_rms_px, r.square_measured_m * 1000,
+      f.board.square_m * 1000);
+  if (!quiet)
+    std::fprintf(stderr, "headloc-calibrate: wrote floor_plane and camera_height into %s%s\n",
+                 (f.out.empty() ? f.rig : f.out).string().c_str(),
+                 f.out.empty() ? " (the previous file kept as .bak)" : "");
+  return 0;
+}
+
 int run(int argc, char** argv) {
   CalibrateOptions o;
+  FloorFromBoardRun floor;
   app::LiveOptions live;
   std::string board_file;
   int half_window = 0;
@@ -75,7 +104,14 @@ int run(int argc, char** argv) {
       "board-file", po::value(&board_file),
       "board definition file (calib/boards/), instead of --board and --square")(
       "square", po::value(&square), "chessboard square side, metres")(
-      "out", po::value(&out)->required(), "rig file to write (OpenCV YAML)")(
+      "out", po::value(&out), "rig file to write (OpenCV YAML); required but with --floor-left")(
+      "rig", po::value(&floor.rig),
+      "floor mode: the calibrated rig to add the floor to (in place, RIG.bak kept, unless --out)")(
+      "floor-left", po::value(&floor.left),
+      "floor mode: left image of the chessboard lying flat on the floor")(
+      "floor-right", po::value(&floor.right), "floor mode: right image of the same moment")(
+      "board-thickness", app::value_with_default(&floor.options.board_thickness_m),
+      "floor mode: the board's thickness, metres (its top above the floor)")(
       "report", po::value(&report), "report JSON to write")("preview", po::value(&preview),
                                                             "rectified side-by-side PNG to write")(
       "ros-dir", po::value(&ros_dir), "folder for ROS camera_info left.yaml and right.yaml")(
@@ -122,6 +158,24 @@ int run(int argc, char** argv) {
     if (!vm.count("square")) throw OptionError("--square METRES is required (or --board-file)");
     o.board = parse_board(board, square);
   }
+  const bool floor_mode = vm.count("floor-left") || vm.count("floor-right") || vm.count("rig");
+  if (floor_mode) {
+    if (vm.count("left") || vm.count("right") || vm.count("left-device") ||
+        vm.count("right-device"))
+      throw OptionError("floor mode (--rig, --floor-left, --floor-right) takes no --left/--right "
+                        "or devices: one pair of the board lying on the floor");
+    if (floor.rig.empty()) throw OptionError("--rig RIG is required with --floor-left");
+    if (floor.left.empty() || floor.right.empty())
+      throw OptionError("--floor-left and --floor-right are both required with --rig");
+    floor.board = o.board;
+    floor.out = out;
+    floor.options.detection = o.detection;
+    if (vm.count("half-window"))
+      floor.options.detection.min_half_window_px = floor.options.detection.max_half_window_px =
+          half_window;
+    return run_floor(floor, report, preview, quiet);
+  }
+  if (out.empty()) throw OptionError("--out RIG is required");
   o.out = out;
   o.report = report;
   o.preview = preview;

@@ -71,7 +71,23 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
       "max-skew-ms", po::value<double>(&o.cameras.max_skew_ms)->default_value(10),
       "largest left/right capture time difference of a pair, ms")(
       "learn-background", po::bool_switch(&o.learn_background),
-      "learn the empty cell's background depth and write the config's background file")(
+      "learn the empty cell's background depth and write the config's background file; also "
+      "fits the floor to it (written into a rig without one)")(
+      "write-floor", po::bool_switch(&o.commission.write_floor),
+      "with --learn-background: write the fitted floor into the rig even if it has one "
+      "(rig.yml.bak kept)")("floor-picture", po::value<std::string>(),
+                            "with --learn-background: PNG of the left image with the fitted "
+                            "floor's grid")(
+      "locate-hazard-marker", po::value<int>(&o.commission.locate_hazard_marker),
+      "find ArUco marker ID at the robot base in both views and write its centre as the "
+      "config's hazard (CONFIG.bak kept), then exit")(
+      "marker-dictionary",
+      po::value<std::string>(&o.commission.marker_dictionary)->default_value("4x4_50"),
+      "the marker's ArUco dictionary (4x4_50, 5x5_100, ..., original)")(
+      "marker-size", po::value<double>(&o.commission.marker_side_m)->default_value(0),
+      "the printed marker's side, metres (checked against the measured one; 0: unchecked)")(
+      "marker-frames", po::value<int>(&o.commission.marker_frames)->default_value(10),
+      "frames whose marker locations are averaged")(
       "status-log", po::value<std::string>(), "one JSON line per processed frame")(
       "events", po::value<std::string>(), "JSON-lines event log (appended)")(
       "record", po::value<std::string>(), "record the captured frames as a replay folder")(
@@ -111,6 +127,7 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
   if (vm.count("status-log")) o.status_log = vm["status-log"].as<std::string>();
   if (vm.count("events")) o.events = vm["events"].as<std::string>();
   if (vm.count("record")) o.record = vm["record"].as<std::string>();
+  if (vm.count("floor-picture")) o.commission.floor_picture = vm["floor-picture"].as<std::string>();
   if (vm.count("view-token-file")) o.view_token_file = vm["view-token-file"].as<std::string>();
   o.replay_rate_fps = parse_replay_rate(rate);
   o.cameras.camera.format = parse_format(format);

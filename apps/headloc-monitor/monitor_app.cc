@@ -31,6 +31,13 @@ namespace fs = std::filesystem;
 void MonitorAppOptions::validate() const {
   require_option(!config.empty(), "--config", "''", "a monitor config file");
   if (print_iso13855) return;
+  commission.validate();
+  require_option(commission.locate_hazard_marker < 0 || !learn_background,
+                 "--locate-hazard-marker", std::to_string(commission.locate_hazard_marker),
+                 "either --locate-hazard-marker or --learn-background, not both");
+  require_option(learn_background || (!commission.write_floor && commission.floor_picture.empty()),
+                 commission.write_floor ? "--write-floor" : "--floor-picture", "given",
+                 "only with --learn-background");
   const bool cameras_given = !left_device.empty() || !right_device.empty();
   require_option(!replay.empty() || cameras_given, "--replay / --left-device", "none",
                  "a replay folder, or --left-device and --right-device");
@@ -183,8 +190,9 @@ SkinModel load_skin_model(const MonitorConfig& config, const fs::path& config_fi
 }
 
 // --learn-background: the empty cell's background depth, written to the config's file.
-int learn_background(const MonitorConfig& config, FrameSource& source, HeadPerception& perception,
-                     std::ostream& out, const std::atomic<bool>* stop) {
+int learn_background(const MonitorAppOptions& o, const MonitorConfig& config, const Rig& rig,
+                     FrameSource& source, HeadPerception& perception, std::ostream& out,
+                     const std::atomic<bool>* stop) {
   BackgroundLearner learner(config.presence);
   std::uint64_t heads_seen = 0;
   while (!learner.done() && !(stop && *stop)) {
@@ -202,9 +210,15 @@ int learn_background(const MonitorConfig& config, FrameSource& source, HeadPerce
     out << "warning: " << heads_seen
         << " heads were seen while learning; the cell must be empty (learn again if a person "
            "was in view)\n";
-  write_background(learner.finish(), config.background);
+  const BackgroundModel background = learner.finish();
+  write_background(background, config.background);
   out << "background learned from " << learner.frames() << " frames: " << config.background.string()
       << "\n";
+  // The floor from the same depth (commission.h): written into a rig that has none.
+  std::unique_ptr<EventLog> events;
+  if (!o.events.empty()) events = std::make_unique<EventLog>(o.events);
+  propose_background_floor(o.commission, config, rig, background, perception.left_rectified(),
+                           events.get(), out);
   return 0;
 }
 
@@ -360,6 +374,13 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   const Rig rig = read_rig(config.rig);
   // Everything that can be refused is checked before a camera is opened or a log is touched.
   check_image_size(o, rig, config.rig);
+  if (o.commission.locate_hazard_marker >= 0) {  // needs neither floor nor skin model
+    const std::unique_ptr<FrameSource> source = open_source(o);
+    std::unique_ptr<EventLog> events;
+    if (!o.events.empty()) events = std::make_unique<EventLog>(o.events);
+    locate_hazard_from_marker(o.commission, config, rig, *source, events.get(), out);
+    return kExitOk;
+  }
   // The floor the monitor measures on, also given to the head search (so that a config's
   // floor_plane overrides the rig's everywhere); a flipped one is refused here. Learning the
   // background needs no floor, but a flipped one is refused there too.
@@ -377,7 +398,8 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   const std::unique_ptr<FrameSource> source = open_source(o);
   HeadPerception perception(perception_rig, skin, monitor_pipeline_options(config.heads));
   out << "source: " << source->describe() << "\npipeline: " << perception.describe() << "\n";
-  if (o.learn_background) return learn_background(config, *source, perception, out, stop);
+  if (o.learn_background)
+    return learn_background(o, config, rig, *source, perception, out, stop);
 
   Monitor monitor(config, rig, load_background(config, rig, out));
   AppOutputs a;

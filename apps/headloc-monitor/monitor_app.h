@@ -8,6 +8,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "commission.h"
 #include "headloc/io/v4l2.h"
 #include "headloc/monitor/runner.h"
 
@@ -23,6 +24,7 @@ struct MonitorAppOptions {
   std::string left_device, right_device;  // /dev/videoN
   V4l2PairOptions cameras;                // format, size, rate, max skew
   bool learn_background = false;          // learn and write the config's background file
+  CommissionOptions commission;           // the floor from the background, the hazard marker
   bool print_iso13855 = false;            // print the ISO 13855 derivation and exit
   std::filesystem::path status_log;       // one JSON line per processed frame
   std::filesystem::path events;           // JSON-lines event log

@@ -18,3 +18,12 @@ headloc_add_test(calib_cli_test
 add_dependencies(calib_cli_test headloc-calibrate)
 target_compile_definitions(calib_cli_test PRIVATE
   HEADLOC_CALIBRATE_BIN="$<TARGET_FILE:headloc-calibrate>")
+
+# Commissioning a rendered cell: the floor from a board lying on it, the hazard from an ArUco
+# marker (issue 15; the cell is tests/common/commissioning_cell.h). Rendering and a board search
+# of a whole image without a board (3 s) are slow under ASan: Release pass only.
+find_package(nlohmann_json 3 REQUIRED)
+headloc_add_test(commissioning_test
+  SOURCES commissioning_test.cc
+  DEPS headloc::calib headloc::testing headloc::core nlohmann_json::nlohmann_json
+  LABELS no_asan)

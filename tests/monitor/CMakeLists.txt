@@ -81,3 +81,10 @@ headloc_add_test(monitor_relearn_test
   SOURCES relearn_test.cc
   DEPS headloc::monitor headloc::core headloc::io PkgConfig::MOSQUITTO PkgConfig::MODBUS
   LABELS threaded)
+
+# Commissioning (issue 15): the floor from the learned background and the hazard from an ArUco
+# marker, through run_monitor_app on rendered replays (the real pipeline: Release pass only).
+headloc_add_test(monitor_commission_test
+  SOURCES commission_test.cc
+  DEPS headloc_monitor_app headloc::calib headloc::testing headloc::io headloc::core
+  LABELS no_asan)

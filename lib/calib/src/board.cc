@@ -134,4 +134,22 @@ std::optional<BoardDetection> detect_board(const cv::Mat& image, const BoardSpec
   return detection;
 }
 
+cv::Mat draw_chessboard_picture(const BoardSpec& board, int square_px, int margin_squares) {
+  board.validate();
+  require_option(square_px >= 4, "square_px", std::to_string(square_px), ">= 4 pixels");
+  require_option(margin_squares >= 0, "margin_squares", std::to_string(margin_squares), ">= 0");
+  const int w = (board.cols + 1 + 2 * margin_squares) * square_px;
+  const int h = (board.rows + 1 + 2 * margin_squares) * square_px;
+  cv::Mat picture(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  for (int j = 0; j <= board.rows; ++j) {
+    for (int i = 0; i <= board.cols; ++i) {
+      if ((i + j) % 2 != 0) continue;
+      const cv::Rect square((i + margin_squares) * square_px, (j + margin_squares) * square_px,
+                            square_px, square_px);
+      picture(square).setTo(cv::Scalar(0, 0, 0));
+    }
+  }
+  return picture;
+}
+
 }  // namespace headloc

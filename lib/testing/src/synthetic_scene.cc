@@ -47,6 +47,24 @@ std::vector<cv::Mat> load_folder(const std::filesystem::path& dir) {
   return images;
 }
 
+// A poster's board: local x along its width, local +y out of the picture face, local +z towards
+// the picture's top edge (the material maps the photo onto the +y face).
+Primitive poster_primitive(const SyntheticPoster& p, int index) {
+  const std::uint16_t label = make_label(SyntheticLabel::kPoster, index);
+  const cv::Vec3d half(p.width_m / 2, p.thickness_m / 2, p.height_m / 2);
+  if (!p.flat) {
+    return render::make_prim(Shape::kBox,
+                             {p.floor_xy_m.x, p.floor_xy_m.y, p.bottom_m + p.height_m / 2},
+                             render::facing_alpha(p.floor_xy_m, p.yaw_rad), half, label);
+  }
+  // Lying down: the face up (local y -> world z), the top edge away (local z -> world y), so
+  // local x -> world -x (right-handed); then turned by yaw about the vertical.
+  const cv::Matx33d flat_rot(-1, 0, 0, 0, 0, 1, 0, 1, 0);
+  return render::make_prim_rot(Shape::kBox,
+                               {p.floor_xy_m.x, p.floor_xy_m.y, p.bottom_m + p.thickness_m / 2},
+                               render::rot_z(p.yaw_rad) * flat_rot, half, label);
+}
+
 // Floor and walls as big slabs, then boxes, shelves and posters.
 void add_room(const SyntheticSceneOptions& o, const SyntheticTextures& tex, SceneParts& parts) {
   using render::make_prim;
@@ -96,14 +114,12 @@ void add_room(const SyntheticSceneOptions& o, const SyntheticTextures& tex, Scen
   }
   for (size_t i = 0; i < o.posters.size(); ++i) {
     const SyntheticPoster& p = o.posters[i];
-    Primitive s = make_prim(
-        Shape::kBox, {p.floor_xy_m.x, p.floor_xy_m.y, p.bottom_m + p.height_m / 2},
-        render::facing_alpha(p.floor_xy_m, p.yaw_rad), {p.width_m / 2, 0.01, p.height_m / 2},
-        make_label(SyntheticLabel::kPoster, static_cast<int>(i)));
+    prims.push_back(poster_primitive(p, static_cast<int>(i)));
+    Primitive& s = prims.back();
     s.material = render::Material::kPicture;
     const auto& set = p.group_photo ? tex.posters : tex.heads;
-    s.image = &set[static_cast<size_t>(p.image_index) % set.size()];
-    prims.push_back(s);
+    s.image = p.picture.empty() ? &set[static_cast<size_t>(p.image_index) % set.size()]
+                                : &p.picture;
   }
 }
 
@@ -379,6 +395,10 @@ void SyntheticSceneOptions::validate() const {
     require_option(p.height_m >= 0.05 && p.height_m <= 5, n + "height_m", str(p.height_m),
                    "0.05..5");
     require_option(p.image_index >= 0, n + "image_index", std::to_string(p.image_index), ">= 0");
+    require_option(p.thickness_m >= 0.001 && p.thickness_m <= 0.2, n + "thickness_m",
+                   str(p.thickness_m), "0.001..0.2");
+    require_option(p.picture.empty() || p.picture.type() == CV_8UC3, n + "picture",
+                   "type " + std::to_string(p.picture.type()), "an 8-bit BGR image");
   }
   for (size_t i = 0; i < boxes.size(); ++i) {
     const SyntheticBox& b = boxes[i];
@@ -448,6 +468,11 @@ SyntheticScene render_scene(const SyntheticSceneOptions& o, const SyntheticTextu
   scene.disparity = disparity_of(scene.depth, o.focal_px * o.baseline_m);
   scene.heads = head_truths(parts, cam, scene.labels);
   scene.posters = poster_truths(o.posters.size(), scene.labels);
+  for (size_t i = 0; i < o.posters.size(); ++i) {
+    const Primitive board = poster_primitive(o.posters[i], static_cast<int>(i));
+    const cv::Vec3d face = board.center + render::to_world_dir(board, {0, board.half[1], 0});
+    scene.posters[i].center_left = render::world_to_left(cam, face);
+  }
   scene.render_ms = watch.elapsed_ms();
   return scene;
 }

@@ -39,6 +39,11 @@ BoardSpec read_board(const std::filesystem::path& path);
 // The board's corners in the board frame (z = 0), row by row, metres.
 std::vector<cv::Point3f> board_object_points(const BoardSpec& board);
 
+// The board as a printable picture (8-bit BGR): (cols + 1) x (rows + 1) squares of square_px,
+// the first one black, inside a white margin of margin_squares squares. Printed so that a
+// square measures square_m, the picture's side is (cols + 1 + 2 margin_squares) square_m.
+cv::Mat draw_chessboard_picture(const BoardSpec& board, int square_px, int margin_squares = 1);
+
 struct DetectionOptions {
   // Sub-pixel search half-window as a fraction of the smallest spacing between neighbouring
   // corners in the image (0, 0.5]: the window must stay inside one square or it sees the

@@ -87,6 +87,13 @@ struct SyntheticPoster {
   double yaw_rad = 0.0;              // 0 = the picture faces the camera's foot; -pi..pi
   bool group_photo = false;  // true: a photo of posters/ (many small faces); false: a head photo
   int image_index = 0;       // which photo (modulo their number); >= 0
+  // Commissioning targets (a chessboard on the floor, an ArUco marker at the robot base):
+  cv::Mat picture;  // 8-bit BGR shown instead of the photo when not empty (mapped onto the board
+                    // face, its top row along the board's top edge)
+  bool flat = false;  // lying on the floor, picture up, instead of standing: floor_xy_m is then
+                      // the board's centre, bottom_m its underside's height, its top edge away
+                      // from the camera (yaw_rad 0) or turned by yaw_rad about the vertical
+  double thickness_m = 0.02;  // the board's thickness, metres; 0.001..0.2
 };
 
 // A box on the floor (a machine, a cabinet).
@@ -160,6 +167,7 @@ struct SyntheticPosterTruth {
   int poster = 0;     // index into options.posters
   cv::Rect box_left;  // bounding box of the visible board, left pixels (empty if unseen)
   int visible_pixels = 0;
+  cv::Vec3d center_left;  // centre of the picture face, left rectified frame, metres
 };
 
 struct SyntheticScene {
