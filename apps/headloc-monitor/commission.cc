@@ -259,18 +259,18 @@ cv::Vec3d locate_hazard_from_marker(const CommissionOptions& options, const Moni
   if (spread > options.max_spread_m)
     throw Error("--locate-hazard-marker " + std::to_string(options.locate_hazard_marker) +
                 ": the " + std::to_string(centres.size()) + " frames' locations spread " +
-                fixed(spread * 1000, 0) + " mm (at most " + fixed(options.max_spread_m * 1000, 0) +
+                fixed(spread * 1000, 1) + " mm (at most " + fixed(options.max_spread_m * 1000, 0) +
                 "): the marker or the cameras moved; nothing written");
   const cv::Vec3d previous = config.hazard_left;
   const std::string comment = "ArUco marker " + std::to_string(options.locate_hazard_marker) +
                               " (" + options.marker_dictionary + "), " +
                               std::to_string(centres.size()) + " frames, spread " +
-                              fixed(spread * 1000, 0) + " mm (headloc-monitor --locate-hazard-marker)";
+                              fixed(spread * 1000, 1) + " mm (headloc-monitor --locate-hazard-marker)";
   write_config_hazard(config.file, mean, comment);
   out << "hazard located: marker " << options.locate_hazard_marker << " in " << centres.size()
       << " of " << frames << " frames, at [" << fixed(mean[0], 4) << ", " << fixed(mean[1], 4)
       << ", " << fixed(mean[2], 4) << "] m (left rectified frame), " << fixed(cv::norm(mean), 2)
-      << " m from the camera; frames within " << fixed(spread * 1000, 0) << " mm; side "
+      << " m from the camera; frames within " << fixed(spread * 1000, 1) << " mm; side "
       << fixed(side * 1000, 0) << " mm\n"
       << "wrote hazard into " << config.file.string() << " (was [" << fixed(previous[0], 4)
       << ", " << fixed(previous[1], 4) << ", " << fixed(previous[2], 4) << "]; previous file kept as "

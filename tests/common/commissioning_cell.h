@@ -53,6 +53,7 @@ inline SyntheticSceneOptions cell_options(const CellOptions& c = {}) {
   SyntheticBox robot;  // the robot's base, behind the marker
   robot.floor_xy_m = {c.marker_xy.x + 0.1, c.marker_xy.y + 0.55};
   robot.size_m = {0.5, 0.5, 0.8};
+  robot.texture_index = 3;  // not the floor's photo
   o.boxes = {robot};
   if (c.board) {
     const BoardSpec b = floor_board();

@@ -165,7 +165,7 @@ TEST(CommissionHazard, MarkerAtTheRobotBaseWithinThreeCm) {
     run_monitor_app(o, missing);
     ADD_FAILURE() << "expected an error";
   } catch (const Error& e) {
-    EXPECT_CONTAINS(e.what(), "not located in 9 frames");
+    EXPECT_CONTAINS(e.what(), "not located in 3 frames");
     EXPECT_CONTAINS(e.what(), "markers seen: left 7; right 7");
   }
   EXPECT_EQ(read_text(r.config), after);
