@@ -136,3 +136,32 @@ TEST_F(CalibrateCli, CalibratesAndPrintsRmsAndPerViewErrors) {
 }
 
 }  // namespace
+
+// Floor mode (--rig --floor-left --floor-right, docs/commissioning.md) on bad input.
+class CalibrateFloorCli : public CalibrateCli {};
+
+TEST_F(CalibrateFloorCli, MissingPiecesAndMixedModesAreNamed) {
+  const std::string rig = std::string(HEADLOC_SOURCE_DIR) + "/calib/opencv-samples-rig.yml";
+  const std::string img = kData + "sourishg-set1/left1.jpg";
+  CliRun r = run("--floor-left " + img + " --floor-right " + img + " --board 9x6 --square 0.1");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("--rig RIG is required with --floor-left"), std::string::npos) << r.err;
+  r = run("--rig " + rig + " --floor-left " + img + " --board 9x6 --square 0.1");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("--floor-left and --floor-right are both required"), std::string::npos)
+      << r.err;
+  r = run("--rig " + rig + " --floor-left " + img + " --floor-right " + img +
+          " --left 'x*.png' --board 9x6 --square 0.1");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("floor mode"), std::string::npos) << r.err;
+  r = run("--rig " + rig + " --floor-left " + img + " --floor-right " + img +
+          " --board 9x6 --square 0.1 --board-thickness 0.5");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("board_thickness_m"), std::string::npos) << r.err;
+  // A malformed rig file names itself.
+  std::ofstream(dir_ / "bad_rig.yml") << "%YAML:1.0\n---\nimage_width: [1, 2\n";
+  r = run("--rig " + (dir_ / "bad_rig.yml").string() + " --floor-left " + img + " --floor-right " +
+          img + " --board 9x6 --square 0.1");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("bad_rig.yml"), std::string::npos) << r.err;
+}
