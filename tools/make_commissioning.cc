@@ -74,9 +74,10 @@ int main(int argc, char** argv) {
         << fixed(floor[2], 6) << ", " << fixed(floor[3], 4) << "]\nmarker_center_left ["
         << fixed(marker[0], 4) << ", " << fixed(marker[1], 4) << ", " << fixed(marker[2], 4)
         << "]\n";
-    std::printf("wrote %s: board_left.png board_right.png replay/ (%d pairs) rig.yml cell.yml "
-                "truth.txt\n",
-                dir.string().c_str(), frames);
+    std::printf(
+        "wrote %s: board_left.png board_right.png replay/ (%d pairs) rig.yml cell.yml "
+        "truth.txt\n",
+        dir.string().c_str(), frames);
     return 0;
   });
 }

@@ -12,8 +12,8 @@
 #include "common/cli.h"
 #include "headloc/calib/calibrate_files.h"
 #include "headloc/calib/floor_board.h"
-#include "headloc/core/format.h"
 #include "headloc/core/error.h"
+#include "headloc/core/format.h"
 #include "live.h"
 
 namespace {
@@ -72,8 +72,8 @@ int run_floor(FloorFromBoardRun& f, const std::string& report, const std::string
   f.picture = preview;
   const BoardFloor r = run_floor_from_board(f);
   const auto& p = r.floor_plane;
-  std::printf("floor_plane [%.6f, %.6f, %.6f, %.4f]\ncamera_height %.4f m, pitch %.2f deg\n",
-              p[0], p[1], p[2], p[3], r.camera_height_m, r.tilt_deg);
+  std::printf("floor_plane [%.6f, %.6f, %.6f, %.4f]\ncamera_height %.4f m, pitch %.2f deg\n", p[0],
+              p[1], p[2], p[3], r.camera_height_m, r.tilt_deg);
   std::printf(
       "board %dx%d at %.2f m: corners off plane rms %.1f mm (max %.1f), row error rms %.2f px, "
       "square %.1f mm (board %.1f mm)\n",
@@ -162,8 +162,9 @@ int run(int argc, char** argv) {
   if (floor_mode) {
     if (vm.count("left") || vm.count("right") || vm.count("left-device") ||
         vm.count("right-device"))
-      throw OptionError("floor mode (--rig, --floor-left, --floor-right) takes no --left/--right "
-                        "or devices: one pair of the board lying on the floor");
+      throw OptionError(
+          "floor mode (--rig, --floor-left, --floor-right) takes no --left/--right "
+          "or devices: one pair of the board lying on the floor");
     if (floor.rig.empty()) throw OptionError("--rig RIG is required with --floor-left");
     if (floor.left.empty() || floor.right.empty())
       throw OptionError("--floor-left and --floor-right are both required with --rig");

@@ -89,8 +89,8 @@ BackgroundFloor fit_background_floor(const Rig& rig, const BackgroundModel& back
       ++b.samples;
       if (!b.fit.plane) continue;
       const double z = f * base / static_cast<double>(disp);
-      const cv::Vec3d p((u * background.stride - c.x) * z / f, (v * background.stride - c.y) * z / f,
-                        z);
+      const cv::Vec3d p((u * background.stride - c.x) * z / f,
+                        (v * background.stride - c.y) * z / f, z);
       const cv::Vec4d& pl = *b.fit.plane;
       const cv::Vec3d n(pl[0], pl[1], pl[2]);
       const double e = n.dot(p) + pl[3];
@@ -117,28 +117,27 @@ bool propose_background_floor(const CommissionOptions& options, const MonitorCon
     save_image(options.floor_picture, picture);
   }
   if (!b.fit.plane) {
-    out << "floor: not fitted from the background: " << b.fit.refused << " ("
-        << b.fit.inliers << " of " << b.fit.points << " sampled points on the best plane, "
+    out << "floor: not fitted from the background: " << b.fit.refused << " (" << b.fit.inliers
+        << " of " << b.fit.points << " sampled points on the best plane, "
         << fixed(b.fit.area_m2, 1) << " m2). Measure it with the chessboard lying on the floor: "
         << "headloc-calibrate --rig " << config.rig.string()
         << " --floor-left L --floor-right R --board COLSxROWS --square M (docs/commissioning.md)\n";
     if (events)
-      events->log(0, "floor_refused", nlohmann::ordered_json{{"source", "background"},
-                                                             {"reason", b.fit.refused}});
+      events->log(0, "floor_refused",
+                  nlohmann::ordered_json{{"source", "background"}, {"reason", b.fit.refused}});
     if (options.write_floor)
-      throw Error("--write-floor: the floor was not fitted from the background: " +
-                  b.fit.refused);
+      throw Error("--write-floor: the floor was not fitted from the background: " + b.fit.refused);
     return false;
   }
   const cv::Vec4d plane = *b.fit.plane;
-  out << "floor fitted from the background: floor_plane " << plane_text(plane)
-      << ", camera height " << fixed(plane[3], 3) << " m, pitch "
-      << fixed(plane_tilt_deg(plane), 2) << " deg\n"
+  out << "floor fitted from the background: floor_plane " << plane_text(plane) << ", camera height "
+      << fixed(plane[3], 3) << " m, pitch " << fixed(plane_tilt_deg(plane), 2) << " deg\n"
       << "floor coverage: " << b.floor_samples << " of " << b.samples << " background points ("
       << fixed(100.0 * b.floor_share, 1) << "%) on it, " << fixed(b.fit.area_m2, 1)
       << " m2, seen from " << fixed(b.nearest_floor_m, 2) << " to " << fixed(b.farthest_floor_m, 2)
       << " m from the camera's foot (nothing nearer is seen on the floor)\n";
-  const std::optional<cv::Vec4d> existing = config.floor_plane ? config.floor_plane : rig.floor_plane;
+  const std::optional<cv::Vec4d> existing =
+      config.floor_plane ? config.floor_plane : rig.floor_plane;
   if (existing)
     out << "the " << (config.floor_plane ? "config's" : "rig's") << " floor differs by "
         << fixed(plane_angle_deg(plane, *existing), 2) << " deg and "
@@ -262,30 +261,30 @@ cv::Vec3d locate_hazard_from_marker(const CommissionOptions& options, const Moni
                 fixed(spread * 1000, 1) + " mm (at most " + fixed(options.max_spread_m * 1000, 0) +
                 "): the marker or the cameras moved; nothing written");
   const cv::Vec3d previous = config.hazard_left;
-  const std::string comment = "ArUco marker " + std::to_string(options.locate_hazard_marker) +
-                              " (" + options.marker_dictionary + "), " +
-                              std::to_string(centres.size()) + " frames, spread " +
-                              fixed(spread * 1000, 1) + " mm (headloc-monitor --locate-hazard-marker)";
+  const std::string comment =
+      "ArUco marker " + std::to_string(options.locate_hazard_marker) + " (" +
+      options.marker_dictionary + "), " + std::to_string(centres.size()) + " frames, spread " +
+      fixed(spread * 1000, 1) + " mm (headloc-monitor --locate-hazard-marker)";
   write_config_hazard(config.file, mean, comment);
   out << "hazard located: marker " << options.locate_hazard_marker << " in " << centres.size()
       << " of " << frames << " frames, at [" << fixed(mean[0], 4) << ", " << fixed(mean[1], 4)
       << ", " << fixed(mean[2], 4) << "] m (left rectified frame), " << fixed(cv::norm(mean), 2)
       << " m from the camera; frames within " << fixed(spread * 1000, 1) << " mm; side "
       << fixed(side * 1000, 0) << " mm\n"
-      << "wrote hazard into " << config.file.string() << " (was [" << fixed(previous[0], 4)
-      << ", " << fixed(previous[1], 4) << ", " << fixed(previous[2], 4) << "]; previous file kept as "
+      << "wrote hazard into " << config.file.string() << " (was [" << fixed(previous[0], 4) << ", "
+      << fixed(previous[1], 4) << ", " << fixed(previous[2], 4) << "]; previous file kept as "
       << config.file.string() << ".bak)\n";
   if (events)
     events->log(0, "hazard_located",
-                nlohmann::ordered_json{{"marker", options.locate_hazard_marker},
-                                       {"dictionary", options.marker_dictionary},
-                                       {"hazard", {round_to(mean[0], 4), round_to(mean[1], 4),
-                                                   round_to(mean[2], 4)}},
-                                       {"previous", {previous[0], previous[1], previous[2]}},
-                                       {"frames", centres.size()},
-                                       {"spread_m", round_to(spread, 4)},
-                                       {"side_m", round_to(side, 4)},
-                                       {"config", config.file.string()}});
+                nlohmann::ordered_json{
+                    {"marker", options.locate_hazard_marker},
+                    {"dictionary", options.marker_dictionary},
+                    {"hazard", {round_to(mean[0], 4), round_to(mean[1], 4), round_to(mean[2], 4)}},
+                    {"previous", {previous[0], previous[1], previous[2]}},
+                    {"frames", centres.size()},
+                    {"spread_m", round_to(spread, 4)},
+                    {"side_m", round_to(side, 4)},
+                    {"config", config.file.string()}});
   return mean;
 }
 

@@ -25,9 +25,9 @@ struct CommissionOptions {
   std::filesystem::path floor_picture;  // the left image with the fitted floor's grid; empty: none
   int locate_hazard_marker = -1;        // marker id, 0..; -1: off
   std::string marker_dictionary = "4x4_50";
-  double marker_side_m = 0;     // printed side, metres; 0: unchecked
-  int marker_frames = 10;       // frames whose locations are averaged; 1..1000
-  double max_spread_m = 0.05;   // the frames' locations agree within this, metres; > 0
+  double marker_side_m = 0;    // printed side, metres; 0: unchecked
+  int marker_frames = 10;      // frames whose locations are averaged; 1..1000
+  double max_spread_m = 0.05;  // the frames' locations agree within this, metres; > 0
   // Throws OptionError naming the option.
   void validate() const;
 };
@@ -37,17 +37,18 @@ struct CommissionOptions {
 FloorFitOptions background_floor_fit_options();
 
 struct BackgroundFloor {
-  FloorFit fit;                   // fit.plane empty: refused, fit.refused says why
-  int samples = 0;                // background points with a depth
-  int floor_samples = 0;          // of them, on the plane (within the fit's tolerance)
-  double floor_share = 0;         // floor_samples / samples
-  double nearest_floor_m = 0;     // floor seen from this distance from the camera's foot (2nd
-  double farthest_floor_m = 0;    // percentile) to this (98th), metres
+  FloorFit fit;                 // fit.plane empty: refused, fit.refused says why
+  int samples = 0;              // background points with a depth
+  int floor_samples = 0;        // of them, on the plane (within the fit's tolerance)
+  double floor_share = 0;       // floor_samples / samples
+  double nearest_floor_m = 0;   // floor seen from this distance from the camera's foot (2nd
+  double farthest_floor_m = 0;  // percentile) to this (98th), metres
 };
 
 // Fits the floor to the background's depth (the learned disparity upsampled to the rig's size).
-BackgroundFloor fit_background_floor(const Rig& rig, const BackgroundModel& background,
-                                     const FloorFitOptions& options = background_floor_fit_options());
+BackgroundFloor fit_background_floor(
+    const Rig& rig, const BackgroundModel& background,
+    const FloorFitOptions& options = background_floor_fit_options());
 
 // After --learn-background: fits, reports, and writes the floor into the rig (with rig.yml.bak)
 // when the rig and the config have none, or with write_floor; else prints the comparison and the

@@ -87,8 +87,8 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
       "marker-size", po::value<double>(&o.commission.marker_side_m)->default_value(0),
       "the printed marker's side, metres (checked against the measured one; 0: unchecked)")(
       "marker-frames", po::value<int>(&o.commission.marker_frames)->default_value(10),
-      "frames whose marker locations are averaged")(
-      "status-log", po::value<std::string>(), "one JSON line per processed frame")(
+      "frames whose marker locations are averaged")("status-log", po::value<std::string>(),
+                                                    "one JSON line per processed frame")(
       "events", po::value<std::string>(), "JSON-lines event log (appended)")(
       "record", po::value<std::string>(), "record the captured frames as a replay folder")(
       "max-frames", po::value<std::uint64_t>(&o.max_frames)->default_value(0),

@@ -32,8 +32,8 @@ void MonitorAppOptions::validate() const {
   require_option(!config.empty(), "--config", "''", "a monitor config file");
   if (print_iso13855) return;
   commission.validate();
-  require_option(commission.locate_hazard_marker < 0 || !learn_background,
-                 "--locate-hazard-marker", std::to_string(commission.locate_hazard_marker),
+  require_option(commission.locate_hazard_marker < 0 || !learn_background, "--locate-hazard-marker",
+                 std::to_string(commission.locate_hazard_marker),
                  "either --locate-hazard-marker or --learn-background, not both");
   require_option(learn_background || (!commission.write_floor && commission.floor_picture.empty()),
                  commission.write_floor ? "--write-floor" : "--floor-picture", "given",
@@ -398,8 +398,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   const std::unique_ptr<FrameSource> source = open_source(o);
   HeadPerception perception(perception_rig, skin, monitor_pipeline_options(config.heads));
   out << "source: " << source->describe() << "\npipeline: " << perception.describe() << "\n";
-  if (o.learn_background)
-    return learn_background(o, config, rig, *source, perception, out, stop);
+  if (o.learn_background) return learn_background(o, config, rig, *source, perception, out, stop);
 
   Monitor monitor(config, rig, load_background(config, rig, out));
   AppOutputs a;

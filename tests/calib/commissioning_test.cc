@@ -24,7 +24,7 @@ namespace {
 namespace fs = std::filesystem;
 using namespace testing_commission;
 
-constexpr double kMaxNormalDeg = 1.0;   // the acceptance
+constexpr double kMaxNormalDeg = 1.0;  // the acceptance
 constexpr double kMaxHeightM = 0.02;
 constexpr double kMaxHazardM = 0.03;
 
@@ -56,16 +56,16 @@ class FloorFromBoardCells : public ::testing::TestWithParam<int> {};
 
 TEST_P(FloorFromBoardCells, NormalWithinOneDegreeHeightWithinTwoCm) {
   const SyntheticScene& s = cell(GetParam());
-  const BoardFloor r = measure_floor_from_board(s.rig, s.left, s.right, floor_board(),
-                                                thick_board());
+  const BoardFloor r =
+      measure_floor_from_board(s.rig, s.left, s.right, floor_board(), thick_board());
   ASSERT_TRUE(r.ok) << r.refused;
   const cv::Vec4d truth = *s.rig.floor_plane;
   const double angle = plane_angle_deg(r.floor_plane, truth);
   const double height = r.camera_height_m - truth[3];
-  std::cout << "cell " << GetParam() << ": board at " << r.board_distance_m
-            << " m, normal error " << angle << " deg, height error " << height * 1000
-            << " mm, plane rms " << r.board_fit.rms_m * 1000 << " mm, row error "
-            << r.row_error_rms_px << " px, square " << r.square_measured_m * 1000 << " mm\n";
+  std::cout << "cell " << GetParam() << ": board at " << r.board_distance_m << " m, normal error "
+            << angle << " deg, height error " << height * 1000 << " mm, plane rms "
+            << r.board_fit.rms_m * 1000 << " mm, row error " << r.row_error_rms_px << " px, square "
+            << r.square_measured_m * 1000 << " mm\n";
   EXPECT_LT(angle, kMaxNormalDeg);
   EXPECT_LT(std::abs(height), kMaxHeightM);
   EXPECT_NEAR(r.tilt_deg, 25.0, kMaxNormalDeg);

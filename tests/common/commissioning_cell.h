@@ -32,10 +32,10 @@ inline const SyntheticTextures& textures() {
 }
 
 struct CellOptions {
-  bool board = true;   // the chessboard on the floor
-  bool marker = true;  // the marker at the robot base
-  cv::Point2d board_xy{-0.7, 3.0};   // world floor position of the board's centre, metres
-  cv::Point2d marker_xy{0.8, 3.6};   // and of the marker's
+  bool board = true;                // the chessboard on the floor
+  bool marker = true;               // the marker at the robot base
+  cv::Point2d board_xy{-0.7, 3.0};  // world floor position of the board's centre, metres
+  cv::Point2d marker_xy{0.8, 3.6};  // and of the marker's
   double board_yaw_rad = 0.1;
   std::uint64_t seed = 1;
 };

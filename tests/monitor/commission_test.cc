@@ -39,16 +39,16 @@ std::string read_text(const fs::path& p) {
 
 struct Replay {
   fs::path dir, config;
-  Rig truth;                 // the renderer's rig (floor and all)
-  cv::Vec3d marker_left;     // the marker's true centre
+  Rig truth;              // the renderer's rig (floor and all)
+  cv::Vec3d marker_left;  // the marker's true centre
 };
 
 // kFrames rendered frames of a scene (different sensor noise), a rig without a floor and a
 // config learning the background from kFrames frames.
 Replay make_replay(const std::string& name, SyntheticSceneOptions o) {
   Replay r;
-  r.dir = fs::temp_directory_path() / ("headloc_commission_" + name + "_" +
-                                       std::to_string(::getpid()));
+  r.dir =
+      fs::temp_directory_path() / ("headloc_commission_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(r.dir);
   fs::create_directories(r.dir);
   ReplayRecorder rec(r.dir / "replay");
@@ -95,8 +95,9 @@ TEST(CommissionFloor, LearnBackgroundFitsTheFloorAndWritesItIntoARigWithout) {
   ASSERT_TRUE(rig.floor_plane) << out.str();
   const double angle = plane_angle_deg(*rig.floor_plane, *r.truth.floor_plane);
   const double height = *rig.camera_height - *r.truth.camera_height;
-  std::cout << "background floor: normal error " << angle << " deg, height error "
-            << height * 1000 << " mm\n" << out.str();
+  std::cout << "background floor: normal error " << angle << " deg, height error " << height * 1000
+            << " mm\n"
+            << out.str();
   EXPECT_LT(angle, kMaxNormalDeg);
   EXPECT_LT(std::abs(height), kMaxHeightM);
   EXPECT_FALSE(read_rig(r.dir / "rig.yml.bak").floor_plane.has_value());
@@ -204,7 +205,8 @@ TEST(ConfigHazard, ReplacesFlowAndBlockFormsAndAppendsWhenMissing) {
 }
 
 TEST(ConfigHazard, WriteRefusesAConfigThatDoesNotParseAndKeepsIt) {
-  const fs::path dir = fs::temp_directory_path() / ("headloc_cfg_hazard_" + std::to_string(::getpid()));
+  const fs::path dir =
+      fs::temp_directory_path() / ("headloc_cfg_hazard_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
   const fs::path config = dir / "cell.yml";

@@ -92,7 +92,9 @@ BoardFloor measure_floor_from_board(const Rig& rig, const cv::Mat& left_raw,
   if (!left || !right) {
     r.refused = std::string("the ") + std::to_string(board.cols) + "x" +
                 std::to_string(board.rows) + " board was not found in the " +
-                (!left && !right ? "left and right views" : !left ? "left view" : "right view") +
+                (!left && !right ? "left and right views"
+                 : !left         ? "left view"
+                                 : "right view") +
                 " (it must lie wholly inside both images, evenly lit, without glare)";
     return r;
   }
@@ -161,10 +163,10 @@ cv::Mat board_floor_picture(const Rig& rig, const BoardFloor& result) {
   if (result.ok) draw_floor_grid(picture, rig, result.floor_plane, 0.5, 8.0);
   for (const cv::Point2f& c : result.corners_left)
     cv::circle(picture, c, 3, cv::Scalar(0, 0, 255), 1, cv::LINE_AA);
-  const std::string text =
-      result.ok ? "floor: height " + fixed(result.camera_height_m, 3) + " m, pitch " +
-                      fixed(result.tilt_deg, 2) + " deg (0.5 m grid)"
-                : "refused: " + result.refused.substr(0, 60);
+  const std::string text = result.ok
+                               ? "floor: height " + fixed(result.camera_height_m, 3) +
+                                     " m, pitch " + fixed(result.tilt_deg, 2) + " deg (0.5 m grid)"
+                               : "refused: " + result.refused.substr(0, 60);
   cv::putText(picture, text, {8, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 0), 3,
               cv::LINE_AA);
   cv::putText(picture, text, {8, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1,

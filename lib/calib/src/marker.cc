@@ -120,14 +120,14 @@ cv::Mat to_grey(const cv::Mat& image) {
 
 int aruco_dictionary_id(const std::string& name) {
   static const std::map<std::string, int> kNames = {
-      {"4x4_50", cv::aruco::DICT_4X4_50},     {"4x4_100", cv::aruco::DICT_4X4_100},
-      {"4x4_250", cv::aruco::DICT_4X4_250},   {"4x4_1000", cv::aruco::DICT_4X4_1000},
-      {"5x5_50", cv::aruco::DICT_5X5_50},     {"5x5_100", cv::aruco::DICT_5X5_100},
-      {"5x5_250", cv::aruco::DICT_5X5_250},   {"5x5_1000", cv::aruco::DICT_5X5_1000},
-      {"6x6_50", cv::aruco::DICT_6X6_50},     {"6x6_100", cv::aruco::DICT_6X6_100},
-      {"6x6_250", cv::aruco::DICT_6X6_250},   {"6x6_1000", cv::aruco::DICT_6X6_1000},
-      {"7x7_50", cv::aruco::DICT_7X7_50},     {"7x7_100", cv::aruco::DICT_7X7_100},
-      {"7x7_250", cv::aruco::DICT_7X7_250},   {"7x7_1000", cv::aruco::DICT_7X7_1000},
+      {"4x4_50", cv::aruco::DICT_4X4_50},          {"4x4_100", cv::aruco::DICT_4X4_100},
+      {"4x4_250", cv::aruco::DICT_4X4_250},        {"4x4_1000", cv::aruco::DICT_4X4_1000},
+      {"5x5_50", cv::aruco::DICT_5X5_50},          {"5x5_100", cv::aruco::DICT_5X5_100},
+      {"5x5_250", cv::aruco::DICT_5X5_250},        {"5x5_1000", cv::aruco::DICT_5X5_1000},
+      {"6x6_50", cv::aruco::DICT_6X6_50},          {"6x6_100", cv::aruco::DICT_6X6_100},
+      {"6x6_250", cv::aruco::DICT_6X6_250},        {"6x6_1000", cv::aruco::DICT_6X6_1000},
+      {"7x7_50", cv::aruco::DICT_7X7_50},          {"7x7_100", cv::aruco::DICT_7X7_100},
+      {"7x7_250", cv::aruco::DICT_7X7_250},        {"7x7_1000", cv::aruco::DICT_7X7_1000},
       {"original", cv::aruco::DICT_ARUCO_ORIGINAL}};
   const auto it = kNames.find(name);
   if (it == kNames.end())
@@ -139,9 +139,9 @@ int aruco_dictionary_id(const std::string& name) {
 
 cv::Mat draw_marker_picture(const std::string& dictionary, int id, int side_px, int margin_px) {
   const cv::Ptr<cv::aruco::Dictionary> dict = dictionary_of(dictionary);
-  require_option(id >= 0 && id < dict->bytesList.rows, "marker id", std::to_string(id),
-                 "0.." + std::to_string(dict->bytesList.rows - 1) + " for dictionary " +
-                     dictionary);
+  require_option(
+      id >= 0 && id < dict->bytesList.rows, "marker id", std::to_string(id),
+      "0.." + std::to_string(dict->bytesList.rows - 1) + " for dictionary " + dictionary);
   require_option(side_px >= 16, "marker side_px", std::to_string(side_px), ">= 16 pixels");
   require_option(margin_px >= 0, "marker margin_px", std::to_string(margin_px), ">= 0 pixels");
   cv::Mat marker;
@@ -171,13 +171,12 @@ MarkerLocation locate_marker(const Rig& rig, const cv::Mat& left_rect, const cv:
   m.found_left = find_marker(left_rect, dict, id, m.corners_left, m.ids_left);
   m.found_right = find_marker(right_rect, dict, id, m.corners_right, m.ids_right);
   if (!m.found_left || !m.found_right) {
-    m.refused = "marker " + std::to_string(id) + " (" + options.dictionary +
-                ") not found in the " +
+    m.refused = "marker " + std::to_string(id) + " (" + options.dictionary + ") not found in the " +
                 (!m.found_left && !m.found_right ? "left and right views"
                  : !m.found_left                 ? "left view"
                                                  : "right view") +
-                " (markers seen: left " + id_list(m.ids_left) + "; right " +
-                id_list(m.ids_right) + ")";
+                " (markers seen: left " + id_list(m.ids_left) + "; right " + id_list(m.ids_right) +
+                ")";
     return m;
   }
   double sum2 = 0;
@@ -200,7 +199,8 @@ MarkerLocation locate_marker(const Rig& rig, const cv::Mat& left_rect, const cv:
   // off in each view: 0.3 px of disparity is 8 cm at 4 m with a 0.12 m baseline).
   const cv::Point2d c = diagonal_centre(m.corners_left);
   double d0 = 0;
-  for (size_t k = 0; k < 4; ++k) d0 += static_cast<double>(m.corners_left[k].x - m.corners_right[k].x) / 4.0;
+  for (size_t k = 0; k < 4; ++k)
+    d0 += static_cast<double>(m.corners_left[k].x - m.corners_right[k].x) / 4.0;
   cv::Vec3d abc;
   if (!align_plane_disparity(to_grey(left_rect), to_grey(right_rect), m.corners_left, d0, abc)) {
     m.refused = "the marker's views could not be aligned (too small, blurred or occluded in one)";
@@ -210,10 +210,12 @@ MarkerLocation locate_marker(const Rig& rig, const cv::Mat& left_rect, const cv:
   m.center_left = triangulate_rectified(rig, c, {c.x - d, c.y});
   for (size_t k = 0; k < 4; ++k) {  // the corners from the same plane
     const cv::Point2d q(m.corners_left[k]);
-    m.corners_3d[k] = triangulate_rectified(rig, q, {q.x - (abc[0] * q.x + abc[1] * q.y + abc[2]), q.y});
+    m.corners_3d[k] =
+        triangulate_rectified(rig, q, {q.x - (abc[0] * q.x + abc[1] * q.y + abc[2]), q.y});
   }
   m.side_m = 0;
-  for (size_t k = 0; k < 4; ++k) m.side_m += cv::norm(m.corners_3d[k] - m.corners_3d[(k + 1) % 4]) / 4;
+  for (size_t k = 0; k < 4; ++k)
+    m.side_m += cv::norm(m.corners_3d[k] - m.corners_3d[(k + 1) % 4]) / 4;
   if (!std::isfinite(m.center_left[2])) {
     m.refused = "the marker's centre has no positive disparity";
     return m;

@@ -102,8 +102,7 @@ bool project_left(const Rig& rig, const cv::Vec3d& p, cv::Point2d& px) {
   const cv::Vec4d h(p[0], p[1], p[2], 1.0);
   const cv::Vec3d q = rig.P1 * h;
   px = {q[0] / q[2], q[1] / q[2]};
-  return std::isfinite(px.x) && std::isfinite(px.y) && std::abs(px.x) < 1e5 &&
-         std::abs(px.y) < 1e5;
+  return std::isfinite(px.x) && std::isfinite(px.y) && std::abs(px.x) < 1e5 && std::abs(px.y) < 1e5;
 }
 
 void draw_floor_line(cv::Mat& image, const Rig& rig, const cv::Vec3d& a, const cv::Vec3d& b,
@@ -130,8 +129,8 @@ void draw_floor_grid(cv::Mat& image, const Rig& rig, const cv::Vec4d& plane, dou
                      double extent_m, const cv::Scalar& colour) {
   require_option(image.type() == CV_8UC3, "floor grid image", std::to_string(image.type()),
                  "an 8-bit BGR image");
-  require_option(cell_m > 0 && extent_m >= cell_m, "floor grid cell_m",
-                 std::to_string(cell_m), "> 0 and at most extent_m");
+  require_option(cell_m > 0 && extent_m >= cell_m, "floor grid cell_m", std::to_string(cell_m),
+                 "> 0 and at most extent_m");
   const cv::Vec3d n = cv::normalize(cv::Vec3d(plane[0], plane[1], plane[2]));
   const cv::Vec3d origin = -plane[3] * n;  // the camera's foot
   cv::Vec3d x = cv::Vec3d(1, 0, 0) - n[0] * n;

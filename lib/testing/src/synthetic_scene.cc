@@ -118,8 +118,8 @@ void add_room(const SyntheticSceneOptions& o, const SyntheticTextures& tex, Scen
     Primitive& s = prims.back();
     s.material = render::Material::kPicture;
     const auto& set = p.group_photo ? tex.posters : tex.heads;
-    s.image = p.picture.empty() ? &set[static_cast<size_t>(p.image_index) % set.size()]
-                                : &p.picture;
+    s.image =
+        p.picture.empty() ? &set[static_cast<size_t>(p.image_index) % set.size()] : &p.picture;
   }
 }
 

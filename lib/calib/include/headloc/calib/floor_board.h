@@ -39,14 +39,14 @@ struct BoardFloorOptions {
 
 struct BoardFloor {
   bool ok = false;
-  std::string refused;             // why not ("" when ok)
-  cv::Vec4d floor_plane;           // the floor under the board (valid when ok)
-  double camera_height_m = 0;      // floor_plane's d
-  double tilt_deg = 0;             // the camera's pitch (normal from -y)
-  PlaneFit board_fit;              // the plane through the triangulated corners (the board's top)
-  double row_error_rms_px = 0;     // |v_left - v_right| RMS over the corners
-  double square_measured_m = 0;    // mean triangulated distance of neighbouring corners
-  double board_distance_m = 0;     // distance from the left camera to the board's centre
+  std::string refused;           // why not ("" when ok)
+  cv::Vec4d floor_plane;         // the floor under the board (valid when ok)
+  double camera_height_m = 0;    // floor_plane's d
+  double tilt_deg = 0;           // the camera's pitch (normal from -y)
+  PlaneFit board_fit;            // the plane through the triangulated corners (the board's top)
+  double row_error_rms_px = 0;   // |v_left - v_right| RMS over the corners
+  double square_measured_m = 0;  // mean triangulated distance of neighbouring corners
+  double board_distance_m = 0;   // distance from the left camera to the board's centre
   bool found_left = false, found_right = false;
   std::vector<cv::Point2f> corners_left, corners_right;  // rectified pixels
   std::vector<cv::Vec3d> corners_3d;                     // left rectified frame, metres
@@ -75,11 +75,11 @@ std::string board_floor_report_json(const BoardFloor& result, const BoardSpec& b
 // place with RIG.bak kept, or to out), the report and the picture, each atomically. Throws Error
 // with the reason when the measurement is refused (nothing is written then).
 struct FloorFromBoardRun {
-  std::filesystem::path rig;      // the calibrated rig, required
+  std::filesystem::path rig;          // the calibrated rig, required
   std::filesystem::path left, right;  // the pair, required
-  std::filesystem::path out;      // rig file to write; empty: rig, in place (backup rig.bak)
-  std::filesystem::path report;   // JSON; empty: none
-  std::filesystem::path picture;  // PNG; empty: none
+  std::filesystem::path out;          // rig file to write; empty: rig, in place (backup rig.bak)
+  std::filesystem::path report;       // JSON; empty: none
+  std::filesystem::path picture;      // PNG; empty: none
   BoardSpec board;
   BoardFloorOptions options;
 };

@@ -24,8 +24,7 @@ int aruco_dictionary_id(const std::string& name);
 
 // The marker as a printable picture: 8-bit BGR, side_px of marker inside a white margin of
 // margin_px. Throws OptionError on an id outside the dictionary or side_px too small.
-cv::Mat draw_marker_picture(const std::string& dictionary, int id, int side_px,
-                            int margin_px = 0);
+cv::Mat draw_marker_picture(const std::string& dictionary, int id, int side_px, int margin_px = 0);
 
 struct MarkerOptions {
   std::string dictionary = "4x4_50";
@@ -38,13 +37,13 @@ struct MarkerOptions {
 
 struct MarkerLocation {
   bool ok = false;
-  std::string refused;                     // why not ("" when ok)
+  std::string refused;  // why not ("" when ok)
   bool found_left = false, found_right = false;
-  std::vector<int> ids_left, ids_right;    // every marker seen (for the message)
+  std::vector<int> ids_left, ids_right;  // every marker seen (for the message)
   std::array<cv::Point2f, 4> corners_left{}, corners_right{};  // rectified pixels
-  std::array<cv::Vec3d, 4> corners_3d{};  // left rectified frame, metres
-  cv::Vec3d center_left{0, 0, 0};         // the marker's centre, metres
-  double side_m = 0;                      // mean triangulated side
+  std::array<cv::Vec3d, 4> corners_3d{};                       // left rectified frame, metres
+  cv::Vec3d center_left{0, 0, 0};                              // the marker's centre, metres
+  double side_m = 0;                                           // mean triangulated side
   double row_error_rms_px = 0;
 };
 

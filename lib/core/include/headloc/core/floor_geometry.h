@@ -22,9 +22,9 @@ namespace headloc {
 cv::Vec3d triangulate_rectified(const Rig& rig, cv::Point2d left, cv::Point2d right);
 
 struct PlaneFit {
-  cv::Vec4d plane;         // n.x + d = 0, unit n, oriented so that d >= 0 (n towards the origin)
-  double rms_m = 0;        // RMS distance of the points from it, metres
-  double max_m = 0;        // largest distance, metres
+  cv::Vec4d plane;   // n.x + d = 0, unit n, oriented so that d >= 0 (n towards the origin)
+  double rms_m = 0;  // RMS distance of the points from it, metres
+  double max_m = 0;  // largest distance, metres
   int points = 0;
 };
 

@@ -88,8 +88,8 @@ struct SyntheticPoster {
   bool group_photo = false;  // true: a photo of posters/ (many small faces); false: a head photo
   int image_index = 0;       // which photo (modulo their number); >= 0
   // Commissioning targets (a chessboard on the floor, an ArUco marker at the robot base):
-  cv::Mat picture;  // 8-bit BGR shown instead of the photo when not empty (mapped onto the board
-                    // face, its top row along the board's top edge)
+  cv::Mat picture;    // 8-bit BGR shown instead of the photo when not empty (mapped onto the board
+                      // face, its top row along the board's top edge)
   bool flat = false;  // lying on the floor, picture up, instead of standing: floor_xy_m is then
                       // the board's centre, bottom_m its underside's height, its top edge away
                       // from the camera (yaw_rad 0) or turned by yaw_rad about the vertical
