@@ -88,3 +88,8 @@ headloc_add_test(monitor_commission_test
   SOURCES commission_test.cc
   DEPS headloc_monitor_app headloc::calib headloc::testing headloc::io headloc::core
   LABELS no_asan)
+
+# The ISO/TS 15066 separation distance formula and the robot speed input (not wired yet).
+headloc_add_test(monitor_separation_test
+  SOURCES separation_test.cc
+  DEPS headloc::monitor headloc::core)
