@@ -4,6 +4,7 @@
 //   headloc-calibrate --left-device /dev/videoN --right-device /dev/videoM --board ... --out RIG
 //   headloc-calibrate --rig RIG --floor-left L --floor-right R --board COLSxROWS --square METRES
 //                     [--board-thickness M] [--out RIG2] [--report F.json] [--preview P.png]
+//   headloc-calibrate --marker-picture P.png --marker-id ID [--marker-dictionary 4x4_50]
 #include <cstdio>
 #include <exception>
 #include <iostream>
@@ -12,8 +13,10 @@
 #include "common/cli.h"
 #include "headloc/calib/calibrate_files.h"
 #include "headloc/calib/floor_board.h"
+#include "headloc/calib/marker.h"
 #include "headloc/core/error.h"
 #include "headloc/core/format.h"
+#include "headloc/core/image_io.h"
 #include "live.h"
 
 namespace {
@@ -27,7 +30,9 @@ constexpr const char* kUsage =
     "       headloc-calibrate --left-device /dev/videoN --right-device /dev/videoM --board "
     "COLSxROWS --square METRES --out RIG [...]\n"
     "       headloc-calibrate --rig RIG --floor-left L --floor-right R --board COLSxROWS --square "
-    "METRES [--board-thickness M] [--out RIG2] [--report F.json] [--preview P.png]";
+    "METRES [--board-thickness M] [--out RIG2] [--report F.json] [--preview P.png]\n"
+    "       headloc-calibrate --marker-picture P.png --marker-id ID [--marker-dictionary 4x4_50] "
+    "[--marker-px 800]";
 
 void apply_fixed_terms(const std::string& list, StereoCalibrationOptions& o) {
   std::stringstream ss(list);
@@ -90,6 +95,8 @@ int run_floor(FloorFromBoardRun& f, const std::string& report, const std::string
 int run(int argc, char** argv) {
   CalibrateOptions o;
   FloorFromBoardRun floor;
+  std::string marker_picture, marker_dictionary = "4x4_50";
+  int marker_id = -1, marker_px = 800;
   app::LiveOptions live;
   std::string board_file;
   int half_window = 0;
@@ -112,6 +119,13 @@ int run(int argc, char** argv) {
       "floor-right", po::value(&floor.right), "floor mode: right image of the same moment")(
       "board-thickness", app::value_with_default(&floor.options.board_thickness_m),
       "floor mode: the board's thickness, metres (its top above the floor)")(
+      "marker-picture", po::value(&marker_picture),
+      "write a printable ArUco marker (for headloc-monitor --locate-hazard-marker) and exit")(
+      "marker-id", po::value(&marker_id), "the marker's id in its dictionary")(
+      "marker-dictionary", po::value(&marker_dictionary)->default_value(marker_dictionary),
+      "4x4_50, 4x4_100, ..., 7x7_1000, original")(
+      "marker-px", po::value(&marker_px)->default_value(marker_px),
+      "the marker's side in the picture, pixels (a white margin of 1/8 of it is added)")(
       "report", po::value(&report), "report JSON to write")("preview", po::value(&preview),
                                                             "rectified side-by-side PNG to write")(
       "ros-dir", po::value(&ros_dir), "folder for ROS camera_info left.yaml and right.yaml")(
@@ -149,6 +163,16 @@ int run(int argc, char** argv) {
   program.exit_statuses[1].meaning =
       "bad option, image or board, too few usable views, or live mode quit: no rig written";
   if (!app::parse_command_line(argc, argv, desc, vm, program)) return 0;
+  if (vm.count("marker-picture")) {
+    if (marker_id < 0) throw OptionError("--marker-id ID is required with --marker-picture");
+    save_image(marker_picture,
+               draw_marker_picture(marker_dictionary, marker_id, marker_px, marker_px / 8));
+    std::printf(
+        "wrote ArUco marker %d (%s) to %s: print it, measure its black square's side "
+        "for --marker-size\n",
+        marker_id, marker_dictionary.c_str(), marker_picture.c_str());
+    return 0;
+  }
   if (!board_file.empty()) {
     if (vm.count("board") || vm.count("square"))
       throw OptionError("give either --board-file or --board and --square, not both");

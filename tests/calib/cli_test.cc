@@ -6,6 +6,11 @@
 #include <fstream>
 #include <sstream>
 
+#include <opencv2/imgcodecs.hpp>
+
+#include "headloc/calib/marker.h"
+#include "headloc/core/rig.h"
+
 namespace {
 
 namespace fs = std::filesystem;
@@ -164,4 +169,23 @@ TEST_F(CalibrateFloorCli, MissingPiecesAndMixedModesAreNamed) {
           img + " --board 9x6 --square 0.1");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("bad_rig.yml"), std::string::npos) << r.err;
+}
+
+TEST_F(CalibrateFloorCli, PrintsAMarkerThatTheDetectorFinds) {
+  const fs::path picture = dir_ / "marker.png";
+  CliRun r = run("--marker-picture " + picture.string() + " --marker-id 7 --marker-px 200");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("wrote ArUco marker 7 (4x4_50)"), std::string::npos) << r.out;
+  const cv::Mat m = cv::imread(picture.string());
+  EXPECT_EQ(m.size(), cv::Size(250, 250));
+  // Found again as a rectified pair of two identical views: id 7, zero disparity is refused.
+  const headloc::Rig rig = headloc::make_rectified_rig(m.size(), 200, {125, 125}, 0.1);
+  const headloc::MarkerLocation loc = headloc::locate_marker(rig, m, m, 7);
+  EXPECT_TRUE(loc.found_left && loc.found_right);
+  r = run("--marker-picture " + picture.string() + " --marker-id 50");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("marker id"), std::string::npos) << r.err;
+  r = run("--marker-picture " + picture.string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("--marker-id ID is required"), std::string::npos) << r.err;
 }
