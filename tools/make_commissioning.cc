@@ -50,7 +50,7 @@ int main(int argc, char** argv) {
     ReplayRecorder rec(dir / "replay");
     cv::Vec3d marker;
     for (int i = 0; i < frames; ++i) {
-      o.seed = static_cast<std::uint64_t>(100 + i);
+      o.seed = 100 + static_cast<std::uint64_t>(i);
       const SyntheticScene s = render_scene(o, textures());
       marker = s.posters.back().center_left;
       rec.write(StereoFrame{s.left, s.right, 1000000000LL + i * 33333333LL,

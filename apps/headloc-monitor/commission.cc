@@ -173,19 +173,19 @@ std::string replace_config_hazard(const std::string& text, const cv::Vec3d& h,
   std::vector<std::string> lines;
   std::istringstream in(text);
   for (std::string l; std::getline(in, l);) lines.push_back(l);
-  static const std::regex kHazard(R"(^hazard\s*:(.*)$)");
-  static const std::regex kItem(R"(^\s+-.*$)");
-  static const std::regex kEmptyValue(R"(^\s*(#.*)?$)");
+  static const std::regex hazard_key(R"(^hazard\s*:(.*)$)");
+  static const std::regex list_item(R"(^\s+-.*$)");
+  static const std::regex empty_value(R"(^\s*(#.*)?$)");
   std::string result;
   bool replaced = false;
   for (size_t i = 0; i < lines.size(); ++i) {
     std::smatch m;
-    if (!replaced && std::regex_match(lines[i], m, kHazard)) {
+    if (!replaced && std::regex_match(lines[i], m, hazard_key)) {
       result += line + "\n";
       replaced = true;
       // A block list (`hazard:` then `  - x` lines): its items go too.
-      if (std::regex_match(m[1].str(), kEmptyValue))
-        while (i + 1 < lines.size() && std::regex_match(lines[i + 1], kItem)) ++i;
+      if (std::regex_match(m[1].str(), empty_value))
+        while (i + 1 < lines.size() && std::regex_match(lines[i + 1], list_item)) ++i;
       continue;
     }
     result += lines[i] + "\n";

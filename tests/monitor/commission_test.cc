@@ -53,7 +53,7 @@ Replay make_replay(const std::string& name, SyntheticSceneOptions o) {
   fs::create_directories(r.dir);
   ReplayRecorder rec(r.dir / "replay");
   for (int i = 0; i < kFrames; ++i) {
-    o.seed = static_cast<std::uint64_t>(i + 1);
+    o.seed = static_cast<std::uint64_t>(i) + 1;
     const SyntheticScene s = render_scene(o, textures());
     r.truth = s.rig;
     if (!s.posters.empty()) r.marker_left = s.posters.back().center_left;

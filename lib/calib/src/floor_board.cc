@@ -35,9 +35,9 @@ void rectify_pair(const Rig& rig, const cv::Mat& left_raw, const cv::Mat& right_
   const auto rectify = [&](const cv::Mat& raw, const cv::Matx33d& K, const cv::Mat& D,
                            const cv::Matx33d& R, const cv::Matx34d& P, cv::Mat& out) {
     cv::Mat map_x, map_y;
-    const cv::Matx33d P3(P(0, 0), P(0, 1), P(0, 2), P(1, 0), P(1, 1), P(1, 2), P(2, 0), P(2, 1),
+    const cv::Matx33d p3(P(0, 0), P(0, 1), P(0, 2), P(1, 0), P(1, 1), P(1, 2), P(2, 0), P(2, 1),
                          P(2, 2));
-    cv::initUndistortRectifyMap(K, D, R, P3, rig.image_size, CV_32FC1, map_x, map_y);
+    cv::initUndistortRectifyMap(K, D, R, p3, rig.image_size, CV_32FC1, map_x, map_y);
     cv::Mat bgr;
     if (raw.channels() == 1)
       cv::cvtColor(raw, bgr, cv::COLOR_GRAY2BGR);
@@ -58,17 +58,19 @@ double row_error_rms(const std::vector<cv::Point2f>& l, const std::vector<cv::Po
 }
 
 double mean_neighbour_distance(const std::vector<cv::Vec3d>& p, const BoardSpec& board) {
+  const auto at = [&](int i, int j) -> const cv::Vec3d& {
+    return p[static_cast<size_t>(j) * static_cast<size_t>(board.cols) + static_cast<size_t>(i)];
+  };
   double sum = 0;
   int n = 0;
   for (int j = 0; j < board.rows; ++j) {
     for (int i = 0; i < board.cols; ++i) {
-      const cv::Vec3d& a = p[static_cast<size_t>(j * board.cols + i)];
       if (i + 1 < board.cols) {
-        sum += cv::norm(a - p[static_cast<size_t>(j * board.cols + i + 1)]);
+        sum += cv::norm(at(i, j) - at(i + 1, j));
         ++n;
       }
       if (j + 1 < board.rows) {
-        sum += cv::norm(a - p[static_cast<size_t>((j + 1) * board.cols + i)]);
+        sum += cv::norm(at(i, j) - at(i, j + 1));
         ++n;
       }
     }
@@ -206,7 +208,7 @@ BoardFloor run_floor_from_board(const FloorFromBoardRun& run) {
   const Rig rig = read_rig(run.rig);
   const cv::Mat left = load_image(run.left, ImageMode::kColor);
   const cv::Mat right = load_image(run.right, ImageMode::kColor);
-  const BoardFloor r = measure_floor_from_board(rig, left, right, run.board, run.options);
+  BoardFloor r = measure_floor_from_board(rig, left, right, run.board, run.options);
   // The report and the picture are written refused or not: they show the user why.
   if (!run.report.empty())
     write_text_atomic(run.report, board_floor_report_json(r, run.board, run.options));

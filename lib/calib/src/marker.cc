@@ -64,6 +64,7 @@ bool align_plane_disparity(const cv::Mat& left_grey, const cv::Mat& right_grey,
                            const std::array<cv::Point2f, 4>& quad, double d0, cv::Vec3d& abc) {
   cv::Mat mask = cv::Mat::zeros(left_grey.size(), CV_8UC1);
   std::vector<cv::Point> poly;
+  poly.reserve(quad.size());
   for (const cv::Point2f& p : quad) poly.emplace_back(cvRound(p.x), cvRound(p.y));
   cv::fillConvexPoly(mask, poly, cv::Scalar(255));
   std::vector<cv::Point> pixels;
@@ -119,7 +120,7 @@ cv::Mat to_grey(const cv::Mat& image) {
 }  // namespace
 
 int aruco_dictionary_id(const std::string& name) {
-  static const std::map<std::string, int> kNames = {
+  static const std::map<std::string, int> names = {
       {"4x4_50", cv::aruco::DICT_4X4_50},          {"4x4_100", cv::aruco::DICT_4X4_100},
       {"4x4_250", cv::aruco::DICT_4X4_250},        {"4x4_1000", cv::aruco::DICT_4X4_1000},
       {"5x5_50", cv::aruco::DICT_5X5_50},          {"5x5_100", cv::aruco::DICT_5X5_100},
@@ -129,8 +130,8 @@ int aruco_dictionary_id(const std::string& name) {
       {"7x7_50", cv::aruco::DICT_7X7_50},          {"7x7_100", cv::aruco::DICT_7X7_100},
       {"7x7_250", cv::aruco::DICT_7X7_250},        {"7x7_1000", cv::aruco::DICT_7X7_1000},
       {"original", cv::aruco::DICT_ARUCO_ORIGINAL}};
-  const auto it = kNames.find(name);
-  if (it == kNames.end())
+  const auto it = names.find(name);
+  if (it == names.end())
     throw OptionError("marker dictionary = '" + name +
                       "': expected 4x4_50, 4x4_100, 4x4_250, 4x4_1000, 5x5_*, 6x6_*, 7x7_* (same "
                       "sizes) or original");

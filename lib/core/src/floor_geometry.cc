@@ -37,7 +37,7 @@ PlaneFit fit_plane(const std::vector<cv::Vec3d>& points) {
     scatter += q * q.transpose();
   }
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(scatter);
-  const Eigen::Vector3d ev = eig.eigenvalues();  // ascending
+  const Eigen::Vector3d& ev = eig.eigenvalues();  // ascending
   // Points on a line (or one point): the two smallest spreads are both ~0.
   if (!(ev[1] > 1e-12 * std::max(1.0, ev[2])))
     throw Error("fitting a plane: the " + std::to_string(points.size()) +
