@@ -4,10 +4,16 @@
 //   BM_HeadSearchNoGeometry:  the same without the floor look-up table (work saved by eq. 4)
 //   BM_Locate:                rectify + disparity + skin + heads (LocatePipeline::run)
 //   BM_HaarFullFrame:         cv::CascadeClassifier::detectMultiScale on the whole grey frame
+//   BM_StereoBMAlone:         cv::StereoBM(64, 9) alone on the rectified grey pair: the peer of
+//                             BM_Locate (issue 11 item 4: the whole locate at most 1.0x it)
+// BM_Locate and BM_StereoBMAlone take the thread count (ours: DisparityOptions::threads and
+// cv::setNumThreads, which cv::remap uses; the peer: cv::setNumThreads).
 #include <benchmark/benchmark.h>
 
 #include <filesystem>
 
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/objdetect.hpp>
 
@@ -80,7 +86,12 @@ void BM_HeadSearchNoGeometry(benchmark::State& state) { head_search(state, false
 
 void BM_Locate(benchmark::State& state) {
   const Frame& f = frame();
-  LocatePipeline pipeline(f.scene.rig, f.model, LocatePipelineOptions::workcell_defaults());
+  const int threads = static_cast<int>(state.range(0));
+  cv::setNumThreads(threads);
+  LocatePipelineOptions options = LocatePipelineOptions::workcell_defaults();
+  options.disparity.threads = threads;
+  LocatePipeline pipeline(f.scene.rig, f.model, options);
+  pipeline.run(f.scene.left, f.scene.right);  // buffers and tables exist before the timing
   double disparity_ms = 0, heads_ms = 0;
   for (auto _ : state) {
     const LocateResult& r = pipeline.run(f.scene.left, f.scene.right);
@@ -109,11 +120,41 @@ void BM_HaarFullFrame(benchmark::State& state) {
   state.counters["faces"] = static_cast<double>(faces.size());
 }
 
+// The rectified grey pair LocatePipeline matches (the same maps as its Rectifier).
+void BM_StereoBMAlone(benchmark::State& state) {
+  const Frame& f = frame();
+  cv::setNumThreads(static_cast<int>(state.range(0)));
+  const Rig& rig = f.scene.rig;
+  cv::Mat m1x, m1y, m2x, m2y, l, r, gl, gr, disp;
+  cv::initUndistortRectifyMap(rig.K1, rig.D1, rig.R1, rig.P1, rig.image_size, CV_16SC2, m1x, m1y);
+  cv::initUndistortRectifyMap(rig.K2, rig.D2, rig.R2, rig.P2, rig.image_size, CV_16SC2, m2x, m2y);
+  cv::remap(f.scene.left, l, m1x, m1y, cv::INTER_LINEAR);
+  cv::remap(f.scene.right, r, m2x, m2y, cv::INTER_LINEAR);
+  cv::cvtColor(l, gl, cv::COLOR_BGR2GRAY);
+  cv::cvtColor(r, gr, cv::COLOR_BGR2GRAY);
+  cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(64, 9);
+  for (auto _ : state) {
+    bm->compute(gl, gr, disp);
+    benchmark::DoNotOptimize(disp.data);
+  }
+}
+
 BENCHMARK(BM_HeadSearch)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_HeadSearchBlockRelief)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_HeadSearchNoGeometry)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK(BM_Locate)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_Locate)
+    ->ArgName("threads")
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 BENCHMARK(BM_HaarFullFrame)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_StereoBMAlone)
+    ->ArgName("threads")
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 }  // namespace
 }  // namespace headloc

@@ -4,6 +4,16 @@
 //                      monitor runs once a track is confirmed (the seed's 17 vs 5 fps claim).
 //  - OpenCvPeer:       cv::remap rectification + cv::StereoBM (64 disparities, block 9) + Haar
 //                      frontal-face cascade on the left image.
+//  - MonitorFrame vs StereoBMAlone: the whole per-frame processing of the monitor as it runs
+//                      (HeadPerception::process with monitor_pipeline_options: rectify, SAD
+//                      disparity, skin, heads; then Monitor::step: frame faults, tracking,
+//                      presence on a learned background, the rig check with its feature check on
+//                      every 2nd frame, zones, state machine) against cv::StereoBM(64, 9) alone on
+//                      the rectified grey pair (issue 12 item 6: at most 1.0x). One frame per
+//                      iteration, so the feature check is amortised over the frames as the monitor
+//                      runs it; rig_features_ms is its cost on the frames where it runs. The
+//                      argument is the thread count of both (ours: DisparityOptions::threads and
+//                      cv::setNumThreads; the peer: cv::setNumThreads).
 //  - Presence / OpenCvPresencePeer: our floor-grid foreground volume vs cv::compare against the
 //                      background + cv::connectedComponentsWithStats on the image-domain mask.
 //  - FrameFaults / OpenCvFaultsPeer: our sparse black/saturated/frozen checks vs cv::mean,
@@ -28,6 +38,7 @@
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/foreground.h"
 #include "headloc/monitor/live_view.h"
+#include "headloc/monitor/monitor.h"
 #include "headloc/skin/skin_model.h"
 #include "headloc/testing/synthetic_scene.h"
 #include "headloc/track/roi.h"
@@ -132,6 +143,93 @@ void BM_OpenCvPeer(benchmark::State& state) {
   state.counters["faces"] = static_cast<double>(faces.size());
 }
 BENCHMARK(BM_OpenCvPeer)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The cell the monitor guards in the rendered scene: the hazard 1.5 m behind the person, zones as
+// in the walk-in of docs/monitor.md.
+MonitorConfig bench_config(const SyntheticScene& scene) {
+  MonitorConfig c;
+  c.hazard_left = scene.heads[0].center_left + cv::Vec3d(0.4, 0.6, 1.5);
+  c.zones = {{"approach", ZoneKind::kWarning, 2.5},
+             {"near", ZoneKind::kSlow, 1.6},
+             {"danger", ZoneKind::kStop, 0.9}};
+  c.allow_short_stop_zone = true;
+  c.faults.frozen_frames = 0;  // the benchmark repeats one pair
+  c.faults.max_processing_ms = 10000;
+  return c;
+}
+
+void BM_MonitorFrame(benchmark::State& state) {
+  const int threads = static_cast<int>(state.range(0));
+  cv::setNumThreads(threads);
+  const Scenes& s = scenes();
+  LocatePipelineOptions options = monitor_pipeline_options(HeadSettings{});
+  options.disparity.threads = threads;
+  HeadPerception p(s.person.rig,
+                   read_skin_model(fs::path(HEADLOC_SOURCE_DIR) / "models/skin_default.yml"),
+                   options);
+  p.warm_up();
+  // The background as --learn-background makes it: the pipeline's disparity of the empty cell.
+  const MonitorConfig config = bench_config(s.person);
+  BackgroundLearner learner(config.presence);
+  const StereoFrame empty = frame_of(s.empty);
+  for (int i = 0; i < 3; ++i) learner.add(p.process(empty, SearchPlan{}).disparity);
+  Monitor monitor(config, s.person.rig, learner.finish());
+  const StereoFrame f = frame_of(s.person);
+  double t_s = 0, features_ms = 0, perception_ms = 0, monitor_ms = 0;
+  int feature_frames = 0;
+  std::size_t people = 0;
+  for (auto _ : state) {
+    const SearchPlan plan = monitor.plan_search(t_s);
+    const PerceptionResult r = p.process(f, plan);
+    const MonitorStep step = monitor.step(f, &r, "", 0, t_s);
+    t_s += 1.0 / 30.0;
+    perception_ms += r.time_ms;
+    monitor_ms += step.monitor_ms;
+    people = step.people.size();
+    if (step.rig_check.features_run) {
+      features_ms += step.rig_check.time_ms;
+      ++feature_frames;
+    }
+  }
+  const double n = static_cast<double>(state.iterations());
+  state.counters["perception_ms"] = perception_ms / n;
+  state.counters["monitor_ms"] = monitor_ms / n;
+  state.counters["rig_features_ms"] = feature_frames ? features_ms / feature_frames : 0.0;
+  state.counters["feature_share"] = feature_frames / n;
+  state.counters["people"] = static_cast<double>(people);
+}
+BENCHMARK(BM_MonitorFrame)
+    ->ArgName("threads")
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+// StereoBM alone (64 disparities, block 9, OpenCV's defaults otherwise) on the rectified grey
+// pair the monitor matches.
+void BM_StereoBMAlone(benchmark::State& state) {
+  cv::setNumThreads(static_cast<int>(state.range(0)));
+  const Scenes& s = scenes();
+  const Rig& rig = s.person.rig;
+  cv::Mat m1x, m1y, m2x, m2y, l, r, gl, gr, disp;
+  cv::initUndistortRectifyMap(rig.K1, rig.D1, rig.R1, rig.P1, rig.image_size, CV_16SC2, m1x, m1y);
+  cv::initUndistortRectifyMap(rig.K2, rig.D2, rig.R2, rig.P2, rig.image_size, CV_16SC2, m2x, m2y);
+  cv::remap(s.person.left, l, m1x, m1y, cv::INTER_LINEAR);
+  cv::remap(s.person.right, r, m2x, m2y, cv::INTER_LINEAR);
+  cv::cvtColor(l, gl, cv::COLOR_BGR2GRAY);
+  cv::cvtColor(r, gr, cv::COLOR_BGR2GRAY);
+  cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(64, 9);
+  for (auto _ : state) {
+    bm->compute(gl, gr, disp);
+    benchmark::DoNotOptimize(disp.data);
+  }
+}
+BENCHMARK(BM_StereoBMAlone)
+    ->ArgName("threads")
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void BM_Presence(benchmark::State& state) {
   const Scenes& s = scenes();

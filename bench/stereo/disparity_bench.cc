@@ -32,10 +32,11 @@ const Pair& pair() {
   return p;
 }
 
-void BM_Headloc(benchmark::State& state) {
+void run_headloc(benchmark::State& state, int prefilter_shift) {
   headloc::DisparityOptions o;
   o.max_disparity = static_cast<int>(state.range(0));
   o.block = 9;
+  o.prefilter_shift = prefilter_shift;
   o.threads = static_cast<int>(state.range(1));
   cv::setNumThreads(o.threads);
   headloc::DisparityEngine engine(o);
@@ -43,6 +44,12 @@ void BM_Headloc(benchmark::State& state) {
     benchmark::DoNotOptimize(engine.compute(pair().left, pair().right).disparity.data);
   state.SetLabel("dense, 100% coverage");
 }
+
+// The library's default (prefilter_shift 0, StereoBM's prefilter).
+void BM_Headloc(benchmark::State& state) { run_headloc(state, 0); }
+// The configuration the monitor and `headloc locate` run (LocatePipelineOptions::
+// workcell_defaults(): prefilter_shift 3); issue 12 item 6 asks for at most 0.5x StereoBM here.
+void BM_HeadlocMonitor(benchmark::State& state) { run_headloc(state, 3); }
 
 void BM_StereoBM(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0));
@@ -76,6 +83,7 @@ void BM_StereoSGBM(benchmark::State& state) {
 #define HEADLOC_DISPARITY_ARGS \
   ArgNames({"N", "threads"})->Args({64, 1})->Args({128, 1})->Args({64, 2})->Args({128, 2})
 BENCHMARK(BM_Headloc)->HEADLOC_DISPARITY_ARGS->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_HeadlocMonitor)->HEADLOC_DISPARITY_ARGS->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_StereoBM)->HEADLOC_DISPARITY_ARGS->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_StereoSGBM)->HEADLOC_DISPARITY_ARGS->Unit(benchmark::kMillisecond)->UseRealTime();
 

@@ -129,6 +129,33 @@ TEST(Interpolation, FillsOcclusionsFromTheBackgroundAndSurfacesLinearly) {
   EXPECT_EQ(cv::countNonZero(filled == 7), 12);
 }
 
+// The row-wise filling of empty rows equals the plain row-then-column reference bit for bit, on
+// random maps with random holes, empty rows at the borders and inside, and jumps both ways.
+TEST(Interpolation, AgreesWithTheTwoPassReferenceExactly) {
+  cv::RNG rng(12);
+  for (int trial = 0; trial < 40; ++trial) {
+    const int h = rng.uniform(1, 40), w = rng.uniform(1, 50);
+    cv::Mat d(h, w, CV_32FC1);
+    rng.fill(d, cv::RNG::UNIFORM, 0.0, 30.0);
+    const double hole_share = rng.uniform(0.0, 1.0);
+    for (int y = 0; y < h; ++y) {
+      const bool empty_row = rng.uniform(0.0, 1.0) < 0.3;
+      for (int x = 0; x < w; ++x)
+        if (empty_row || rng.uniform(0.0, 1.0) < hole_share) d.at<float>(y, x) = kInvalidDisparity;
+    }
+    cv::Mat fast, reference;
+    fill_disparity_holes(d, fast);
+    reference_fill_disparity_holes(d, reference);
+    ASSERT_EQ(fast.size(), reference.size());
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        const float a = fast.at<float>(y, x), b = reference.at<float>(y, x);
+        ASSERT_TRUE(a == b || (std::isinf(a) && std::isinf(b)))
+            << "trial " << trial << " (" << x << ", " << y << "): " << a << " vs " << b;
+      }
+  }
+}
+
 struct SceneRun {
   StereoScene scene;
   cv::Mat gt, bm;  // StereoBM (block 9) in the same run, +inf where it marks invalid

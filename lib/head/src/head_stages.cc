@@ -176,7 +176,10 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
   n.searched = true;
   cv::integral(slice_mask, slice_integral, CV_32S);  // slice_mask is 0/255
   const int nx = sl.x_max - sl.x_min + 1, ny = sl.y_max - sl.y_min + 1, st = o.search_stride;
-  cv::Mat score_map(ny, nx, CV_32FC1, cv::Scalar(-2.0f));
+  // -2 (below any score) where no window was scored. std::fill on the continuous buffer: the
+  // Scalar constructor's element-wise fill was 14% of the head search (perf, head_bench).
+  cv::Mat score_map(ny, nx, CV_32FC1);
+  std::fill(score_map.ptr<float>(), score_map.ptr<float>() + score_map.total(), -2.0f);
   const int ix0 = std::max(0, bbox.x - sl.w + 1 - sl.x_min);
   const int ix1 = std::min(nx - 1, bbox.br().x - 1 - sl.x_min);
   const int iy0 = std::max(0, bbox.y - sl.h + 1 - sl.y_min);

@@ -17,6 +17,7 @@
 #include "headloc/stereo/interpolation.h"
 #include "headloc/stereo/speckle.h"
 #include "sad_kernel.h"
+#include "simd_clones.h"
 
 namespace headloc {
 namespace {
@@ -34,7 +35,7 @@ double finite_share(const cv::Mat& disparity) {
 // pass, no temporary; the inner loop vectorises. An earlier version divided by 8 first (Sobel's
 // gain on a ramp); that quantises weak texture away: on the pixels both call measured, its bad-1px
 // was 4.4% against StereoBM's 3.4% on Cones, 3.6% without the division.
-void x_sobel(const cv::Mat& gray, int cap, int shift, cv::Mat& out) {
+HEADLOC_AVX2_CLONES void x_sobel(const cv::Mat& gray, int cap, int shift, cv::Mat& out) {
   const int w = gray.cols, h = gray.rows;
   out.create(gray.size(), CV_8UC1);
   for (int y = 0; y < h; ++y) {
@@ -63,8 +64,8 @@ void x_sobel(const cv::Mat& gray, int cap, int shift, cv::Mat& out) {
 
 }  // namespace
 
-void confidence_from_costs(const cv::Mat& best_cost, const cv::Mat& second_cost,
-                           const cv::Mat& valid, cv::Mat& confidence) {
+HEADLOC_AVX2_CLONES void confidence_from_costs(const cv::Mat& best_cost, const cv::Mat& second_cost,
+                                               const cv::Mat& valid, cv::Mat& confidence) {
   CV_Assert(best_cost.type() == CV_16UC1 && second_cost.type() == CV_16UC1 &&
             valid.type() == CV_8UC1 && best_cost.size() == second_cost.size() &&
             best_cost.size() == valid.size());

@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
+#include "simd_clones.h"
 
 namespace headloc {
 
@@ -79,8 +80,8 @@ namespace {
 // out[x] = sum_{k < b} q[x + k] (q holds w + b - 1 values). By doubling: run[x] holds the sum of
 // `len` values from x, len = 1, 2, 4, ...; the set bits of b are added to out from the left. About
 // 2 log2(b) passes instead of b. run: w + b values of scratch.
-void box_row(const uint8_t* __restrict q, int w, int b, uint16_t* __restrict out,
-             uint16_t* __restrict run) {
+HEADLOC_AVX2_CLONES void box_row(const uint8_t* __restrict q, int w, int b,
+                                 uint16_t* __restrict out, uint16_t* __restrict run) {
   const int n = w + b - 1;
   for (int x = 0; x < n; ++x) run[x] = q[x];
   for (int x = 0; x < w; ++x) out[x] = 0;
@@ -97,16 +98,16 @@ void box_row(const uint8_t* __restrict q, int w, int b, uint16_t* __restrict out
   }
 }
 
-void absdiff_row(const uint8_t* __restrict a, const uint8_t* __restrict c, int x0, int x1,
-                 uint8_t* __restrict p) {
+HEADLOC_AVX2_CLONES void absdiff_row(const uint8_t* __restrict a, const uint8_t* __restrict c,
+                                     int x0, int x1, uint8_t* __restrict p) {
   for (int x = x0; x < x1; ++x) {
     const uint8_t u = a[x], v = c[x];
     p[x] = static_cast<uint8_t>(std::max(u, v) - std::min(u, v));
   }
 }
 
-void slide(uint16_t* __restrict c, const uint16_t* __restrict in, const uint16_t* __restrict out,
-           int w) {
+HEADLOC_AVX2_CLONES void slide(uint16_t* __restrict c, const uint16_t* __restrict in,
+                               const uint16_t* __restrict out, int w) {
   for (int x = 0; x < w; ++x) c[x] = static_cast<uint16_t>(c[x] + in[x] - out[x]);
 }
 
@@ -114,7 +115,8 @@ void slide(uint16_t* __restrict c, const uint16_t* __restrict in, const uint16_t
 
 // Row y of the keep-mask from the four column sums. A direction whose taps leave the image does
 // not count: W1..W3 need rows y - 1 and y + 1, W1, W3 and W4 columns x - 1 and x + 1.
-void InterestOperator::min_row(int y, int keep_above, uint8_t* __restrict m) const {
+HEADLOC_AVX2_CLONES void InterestOperator::min_row(int y, int keep_above,
+                                                   uint8_t* __restrict m) const {
   const int w = colsum_.cols, h = rows_;
   const uint16_t* __restrict c0 = colsum_.ptr<uint16_t>(0);
   const uint16_t* __restrict c1 = colsum_.ptr<uint16_t>(1);

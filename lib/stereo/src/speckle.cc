@@ -1,5 +1,6 @@
 #include "headloc/stereo/speckle.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <utility>
@@ -7,6 +8,7 @@
 #include <opencv2/calib3d.hpp>
 
 #include "headloc/stereo/disparity.h"
+#include "simd_clones.h"
 
 namespace headloc {
 namespace {
@@ -18,19 +20,23 @@ inline int16_t to_fixed(float d) {
   return d == kInvalidDisparity ? kInvalidFixed : static_cast<int16_t>(std::lround(d * 16.0f));
 }
 
-// to_fixed for a row, without the library call: measured disparities are >= 0, so lround is
-// floor(v + 0.5), exact in double for every float v = 16 d.
-void to_fixed_row(const float* __restrict d, int n, int16_t* __restrict out) {
+// to_fixed for a row, without the library call and in float, so that it vectorises 8 wide:
+// measured disparities are >= 0, so lround(v) = floor(v + 0.5) = t + (v - t >= 0.5) with
+// t = trunc(v), and v - t is exact in float (Sterbenz). v is clamped first so that +inf converts
+// to an integer at all (those pixels are then marked invalid); disparities are below 1024, so
+// v < 16384 and the clamp changes no measured value.
+HEADLOC_AVX2_CLONES void to_fixed_row(const float* __restrict d, int n, int16_t* __restrict out) {
   for (int x = 0; x < n; ++x) {
-    const double v = static_cast<double>(d[x] * 16.0f) + 0.5;
-    const int16_t q = static_cast<int16_t>(static_cast<int>(v));
-    out[x] = d[x] == kInvalidDisparity ? kInvalidFixed : q;
+    const float v = std::min(d[x] * 16.0f, 32767.0f);
+    const int t = static_cast<int>(v);
+    const int q = t + (v - static_cast<float>(t) >= 0.5f ? 1 : 0);
+    out[x] = d[x] == kInvalidDisparity ? kInvalidFixed : static_cast<int16_t>(q);
   }
 }
 
 // link[x] = 1 where both rows are valid at x and differ by at most max_diff.
-void link_row(const int16_t* __restrict above, const int16_t* __restrict here, int n, int max_diff,
-              uint8_t* __restrict link) {
+HEADLOC_AVX2_CLONES void link_row(const int16_t* __restrict above, const int16_t* __restrict here,
+                                  int n, int max_diff, uint8_t* __restrict link) {
   for (int x = 0; x < n; ++x) {
     const int a = above[x], b = here[x];
     const int diff = a > b ? a - b : b - a;

@@ -24,4 +24,9 @@ struct InterpolationOptions {
 void fill_disparity_holes(const cv::Mat& measured, cv::Mat& filled,
                           const InterpolationOptions& options = {});
 
+// The plain two-pass version (every row, then every column, each with the run rule above) that
+// fill_disparity_holes must equal exactly (tests/stereo/disparity_test.cc).
+void reference_fill_disparity_holes(const cv::Mat& measured, cv::Mat& filled,
+                                    const InterpolationOptions& options = {});
+
 }  // namespace headloc
