@@ -93,33 +93,24 @@ __attribute__((always_inline)) inline uint16_t second_best(const __m256i* cost, 
   return static_cast<uint16_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(s8)));
 }
 
-// Right winners, kept in registers: while left pixel x is processed, lane j of run_cost / run_d
-// holds the running minimum (biased cost) and its d for right pixel x - Dp + 1 + j, whose
-// candidate at x is lane j of the costs. Candidates of one right pixel arrive in increasing d, so
-// a strict compare keeps the smallest d among equal costs (costs compared signed, biased by
-// 0x8000). lane_d[c]: the disparities Dp - 1 - j of the lanes of chunk c. After x, lane 0 has seen
-// all its candidates, and every lane moves down by one for x + 1 (shift_lanes). An earlier version
-// kept the minima in memory, indexed by the right pixel: each x then loaded what the previous x had
-// just stored one lane further, a store-to-load forwarding stall on every load.
+// Right winners: lane j is a candidate of right pixel rc/rd[j]; candidates arrive in increasing
+// d, so a strict compare keeps the smallest d among equal costs (costs compared signed, biased).
+// lane_d[c]: the disparities Dp - 1 - j of the lanes of chunk c (hoisted out of the pixel loop).
+// Tried: the running minima in registers, shifted down one lane per pixel instead of reloaded
+// from memory (no store-to-load forwarding across pixels): 5% more instructions and no faster
+// (CPU time 0.69-0.72x StereoBM against 0.68-0.72x in the same runs).
 __attribute__((always_inline)) inline void update_right_winners(const __m256i* cost, int chunks,
-                                                                const __m256i* lane_d,
-                                                                __m256i* run_cost, __m256i* run_d) {
+                                                                const __m256i* lane_d, int16_t* rc,
+                                                                uint16_t* rd) {
   const __m256i bias = _mm256_set1_epi16(static_cast<int16_t>(0x8000));
   for (int c = 0; c < chunks; ++c) {
     const __m256i biased = _mm256_xor_si256(cost[c], bias);
-    const __m256i better = _mm256_cmpgt_epi16(run_cost[c], biased);
-    run_cost[c] = _mm256_min_epi16(run_cost[c], biased);
-    run_d[c] = _mm256_blendv_epi8(run_d[c], lane_d[c], better);
-  }
-}
-
-// Every lane j takes lane j + 1 (across the 128-bit halves and the chunks); the top lane takes
-// lane 0 of top.
-__attribute__((always_inline)) inline void shift_lanes(__m256i* v, int chunks, __m256i top) {
-  for (int c = 0; c < chunks; ++c) {
-    const __m256i next = c + 1 < chunks ? v[c + 1] : top;
-    const __m256i halves = _mm256_permute2x128_si256(v[c], next, 0x21);
-    v[c] = _mm256_alignr_epi8(halves, v[c], 2);
+    __m256i* pc = reinterpret_cast<__m256i*>(rc + 16 * c);
+    __m256i* pd = reinterpret_cast<__m256i*>(rd + 16 * c);
+    const __m256i old_cost = _mm256_loadu_si256(pc);
+    const __m256i better = _mm256_cmpgt_epi16(old_cost, biased);
+    _mm256_storeu_si256(pc, _mm256_min_epi16(old_cost, biased));
+    _mm256_storeu_si256(pd, _mm256_blendv_epi8(_mm256_loadu_si256(pd), lane_d[c], better));
   }
 }
 
@@ -152,6 +143,7 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
   uint16_t* cost_minus = scratch.best.ptr<uint16_t>(2);
   uint16_t* cost_plus = scratch.best.ptr<uint16_t>(3);
   uint16_t* second = scratch.best.ptr<uint16_t>(4);
+  int16_t* right_cost = reinterpret_cast<int16_t*>(scratch.best.ptr<uint16_t>(5)) + dp;
   uint16_t* right_d = scratch.best.ptr<uint16_t>(6) + dp;
   const auto pad_right = [&](int y, uint8_t* dst) {
     std::memcpy(dst + dp, right.ptr<uint8_t>(y), static_cast<size_t>(width));
@@ -168,8 +160,6 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
   __m256i acc[2 * kMaxPairs];
   __m256i fresh[2 * kMaxPairs];
   __m256i cost[2 * kMaxPairs] = {};
-  __m256i run_cost[2 * kMaxPairs];
-  __m256i run_d[2 * kMaxPairs];
   const int x_end = width - r;
 
   // Column sums of the first window of the band: 2r rows now, the last one fused into the sweep.
@@ -187,12 +177,8 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
     if (!first) pad_right(y - r - 1, right_out);
     const Rows rows{left.ptr<uint8_t>(y + r), right_in,
                     first ? zeros : left.ptr<uint8_t>(y - r - 1), first ? zeros : right_out};
+    std::fill(right_cost - dp, right_cost + width, std::numeric_limits<int16_t>::max());
     std::fill(right_d - dp, right_d + width, 0);
-    const __m256i no_cost = _mm256_set1_epi16(std::numeric_limits<int16_t>::max());
-    for (int c = 0; c < chunks; ++c) {
-      run_cost[c] = no_cost;
-      run_d[c] = _mm256_setzero_si256();
-    }
 
     // Prologue: slide columns 0 .. 2r and sum them: the window of x = r.
     for (int c = 0; c < chunks; ++c) acc[c] = _mm256_setzero_si256();
@@ -242,20 +228,10 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
       cost_minus[x] = lane + 1 < dp ? lanes[lane + 1] : 0xFFFF;  // d - 1
       cost_plus[x] = lane > 0 ? lanes[lane - 1] : 0xFFFF;        // d + 1
       if (want_second) second[x] = second_best(cost, chunks, lane);
-      // Right winners: lane j is a candidate of right pixel x - dp + 1 + j; lane 0 is complete.
-      if (lr) {
-        update_right_winners(cost, chunks, lane_d, run_cost, run_d);
-        right_d[x - dp + 1] =
-            static_cast<uint16_t>(_mm_cvtsi128_si32(_mm256_castsi256_si128(run_d[0])));
-        shift_lanes(run_cost, chunks, no_cost);
-        shift_lanes(run_d, chunks, _mm256_setzero_si256());
-      }
+      // Right winners: lane j is a candidate of right pixel x - dp + 1 + j.
+      if (lr)
+        update_right_winners(cost, chunks, lane_d, right_cost + x - dp + 1, right_d + x - dp + 1);
     }
-    // The right pixels x_end - dp + 1 .. x_end still in the lanes.
-    if (lr)
-      for (int c = 0; c < chunks; ++c)
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(right_d + x_end - dp + 1 + 16 * c),
-                            run_d[c]);
 
     const auto neighbours = [&](int x, int) {
       return std::pair<float, float>(cost_minus[x], cost_plus[x]);
