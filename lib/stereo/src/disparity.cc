@@ -157,20 +157,37 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   DisparityResult& res = b.result;
   res.timing = {};
 
+  // Independent jobs, run side by side when the engine has more than one thread (OpenCV's pool);
+  // each writes its own buffers.
+  const auto run_jobs = [&](int jobs, const auto& job) {
+    if (o.threads == 1) {
+      for (int i = 0; i < jobs; ++i) job(i);
+      return;
+    }
+    cv::parallel_for_(
+        cv::Range(0, jobs),
+        [&](const cv::Range& range) {
+          for (int i = range.start; i < range.end; ++i) job(i);
+        },
+        std::min(jobs, o.threads));
+  };
+
   Stopwatch watch;
-  if (b.interest_operator) {
-    b.interest_operator->compute(lg, b.interest);
-  } else {
-    b.interest.release();
-  }
-  const cv::Mat* match_left = &lg;
-  const cv::Mat* match_right = &rg;
-  if (o.prefilter == Prefilter::kXSobel) {
-    x_sobel(lg, o.prefilter_cap, o.prefilter_shift, b.left_filtered);
-    x_sobel(rg, o.prefilter_cap, o.prefilter_shift, b.right_filtered);
-    match_left = &b.left_filtered;
-    match_right = &b.right_filtered;
-  }
+  const bool prefilter = o.prefilter == Prefilter::kXSobel;
+  run_jobs(2, [&](int i) {
+    if (i == 0) {
+      if (b.interest_operator) {
+        b.interest_operator->compute(lg, b.interest);
+      } else {
+        b.interest.release();
+      }
+    } else if (prefilter) {
+      x_sobel(lg, o.prefilter_cap, o.prefilter_shift, b.left_filtered);
+      x_sobel(rg, o.prefilter_cap, o.prefilter_shift, b.right_filtered);
+    }
+  });
+  const cv::Mat* match_left = prefilter ? &b.left_filtered : &lg;
+  const cv::Mat* match_right = prefilter ? &b.right_filtered : &rg;
   res.timing.interest_ms = watch.elapsed_ms();
 
   watch.restart();
@@ -212,24 +229,28 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
       static_cast<double>(cv::countNonZero(res.valid)) / static_cast<double>(res.valid.total());
   res.timing.refine_ms = watch.elapsed_ms();
 
-  watch.restart();
-  confidence_from_costs(res.best_cost, res.second_cost, res.valid, res.confidence);
-  cv::compare(res.confidence, static_cast<double>(o.confidence_threshold), res.confident,
-              cv::CMP_GE);
-  cv::bitwise_and(res.confident, res.valid, res.confident);
-  res.confident_coverage =
-      static_cast<double>(cv::countNonZero(res.confident)) / static_cast<double>(res.valid.total());
-  res.timing.confidence_ms = watch.elapsed_ms();
-
-  watch.restart();
-  if (o.interpolate) {
-    fill_disparity_holes(res.measured, res.disparity);
-    res.coverage = finite_share(res.disparity);
-  } else {
-    res.measured.copyTo(res.disparity);
-    res.coverage = res.measured_coverage;
-  }
-  res.timing.interpolate_ms = watch.elapsed_ms();
+  // The confidence and the hole filling both only read the measured map and the mask.
+  run_jobs(2, [&](int i) {
+    Stopwatch job_watch;
+    if (i == 0) {
+      confidence_from_costs(res.best_cost, res.second_cost, res.valid, res.confidence);
+      cv::compare(res.confidence, static_cast<double>(o.confidence_threshold), res.confident,
+                  cv::CMP_GE);
+      cv::bitwise_and(res.confident, res.valid, res.confident);
+      res.confident_coverage = static_cast<double>(cv::countNonZero(res.confident)) /
+                               static_cast<double>(res.valid.total());
+      res.timing.confidence_ms = job_watch.elapsed_ms();
+    } else {
+      if (o.interpolate) {
+        fill_disparity_holes(res.measured, res.disparity);
+        res.coverage = finite_share(res.disparity);
+      } else {
+        res.measured.copyTo(res.disparity);
+        res.coverage = res.measured_coverage;
+      }
+      res.timing.interpolate_ms = job_watch.elapsed_ms();
+    }
+  });
   res.timing.total_ms = total.elapsed_ms();
   return res;
 }
