@@ -8,10 +8,20 @@
 //             [--min-below-fill F] [--max-level-share S]
 //   head_eval --workcell [--domain train|test|both] [--scenes N] [--first-seed S]
 //             [--skin-model MODEL] [--threshold S] [--write-scenes DIR]
+//             [--hand-cuts | --verifier MODEL.yml] [--verifier-threshold P]
 //     The domain-split evaluation (issue 11): mesh heads in workcell scenes of the TRAIN and TEST
 //     domains (lib/testing/workcell_scene.h), the monitor's configuration (workcell defaults, one
 //     head per person off), one table per family (mounting, lighting, place, pose, distance,
-//     facing, child, headwear).
+//     facing, child, headwear). The locator decides with the shipped verifier
+//     (models/head_verifier.yml, compiled in) unless --hand-cuts (the reference path) or
+//     --verifier names another model file.
+//   head_eval --workcell --train-verifier --out MODEL.yml [--scenes N] [--validation-scenes M]
+//             [--first-seed S] [--skin-model MODEL] [--target-false-heads F]
+//     Trains the head verifier (lib/head/include/headloc/head/head_verifier.h) on TRAIN-domain
+//     scenes only: the regression on seeds S..S+N-1, Platt scaling and the threshold (at most F
+//     false heads per frame, 0.02 by default) on seeds S+N..S+N+M-1. Defaults: N 100, M 100,
+//     S 7000 (disjoint from the evaluation's 5000..), the shipped skin_default.yml. The same
+//     arguments write the same bytes.
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -33,6 +43,7 @@
 #include "headloc/core/stats.h"
 #include "headloc/core/timer.h"
 #include "headloc/head/head_locator.h"
+#include "headloc/head/head_verifier.h"
 #include "headloc/head/locate_pipeline.h"
 #include "headloc/skin/skin_model.h"
 #include "headloc/stereo/disparity.h"
@@ -403,6 +414,14 @@ struct WorkcellArgs {
   std::string skin_model = std::string(HEADLOC_SOURCE_DIR) + "/models/skin_default.yml";
   double threshold = -2;
   std::string write_scenes;
+  bool hand_cuts = false;
+  std::string verifier;            // a model file instead of the shipped one
+  double verifier_threshold = -1;  // < 0: the model's
+  bool train = false;              // --train-verifier
+  std::string out;                 // its model file
+  int validation_scenes = 100;
+  double target_false_heads = 0.02;
+  bool seed_given = false, scenes_given = false;
 };
 
 WorkcellArgs parse_workcell_args(int argc, char** argv) {
@@ -424,8 +443,24 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
         throw OptionError("--domain = " + d + ": expected train, test or both");
     } else if (k == "--scenes") {
       a.scenes = std::stoi(next());
+      a.scenes_given = true;
     } else if (k == "--first-seed") {
       a.first_seed = std::stoull(next());
+      a.seed_given = true;
+    } else if (k == "--hand-cuts") {
+      a.hand_cuts = true;
+    } else if (k == "--verifier") {
+      a.verifier = next();
+    } else if (k == "--verifier-threshold") {
+      a.verifier_threshold = std::stod(next());
+    } else if (k == "--train-verifier") {
+      a.train = true;
+    } else if (k == "--out") {
+      a.out = next();
+    } else if (k == "--validation-scenes") {
+      a.validation_scenes = std::stoi(next());
+    } else if (k == "--target-false-heads") {
+      a.target_false_heads = std::stod(next());
     } else if (k == "--skin-model") {
       a.skin_model = next();
     } else if (k == "--threshold") {
@@ -436,6 +471,14 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       throw OptionError("unknown option " + k + " (with --workcell)");
     }
   }
+  if (a.train) {
+    if (a.out.empty()) throw OptionError("--train-verifier needs --out MODEL.yml");
+    if (!a.seed_given) a.first_seed = 7000;
+    if (!a.scenes_given) a.scenes = 100;
+    a.domains = {WorkcellDomain::kTrain};  // never the TEST families
+  }
+  if (a.hand_cuts && !a.verifier.empty())
+    throw OptionError("--hand-cuts and --verifier exclude each other");
   return a;
 }
 
@@ -462,6 +505,120 @@ void print_table(const std::string& title, const std::map<std::string, Tally>& r
   std::cout << "\n";
 }
 
+// --train-verifier: measured candidates of TRAIN scenes with their truth, the fit, the file.
+VerifierFrame measure_frame(const WorkcellScene& ws, const SyntheticScene& scene,
+                            const HeadLocatorOptions& measure_options, DisparityEngine& engine,
+                            const SkinClassifier& skin) {
+  (void)ws;
+  const HeadLocator locator(scene.rig, measure_options);
+  const DisparityResult& dr = engine.compute(scene.left, scene.right);
+  cv::Mat mask;
+  skin.classify(scene.left, mask);
+  const HeadLocatorResult r = locator.locate(scene.left, dr.disparity, mask, scene.right, dr.valid);
+  VerifierFrame f;
+  for (size_t t = 0; t < scene.heads.size(); ++t) {
+    const SyntheticHead& h = scene.heads[t];
+    if (h.in_image && h.visible_fraction >= 0.5) f.required.push_back(static_cast<int>(t));
+  }
+  for (const HeadDetection& d : r.rejected) {
+    VerifierCandidate c;
+    c.head = d;
+    double best = 1e9;
+    for (size_t t = 0; t < scene.heads.size(); ++t) {
+      const double e = cv::norm(d.center_left - scene.heads[t].center_left);
+      if (e < best) {
+        best = e;
+        c.truth = e <= 0.10 ? static_cast<int>(t) : -1;
+      }
+    }
+    c.near_truth = best <= 0.25;
+    f.candidates.push_back(c);
+  }
+  return f;
+}
+
+int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const LocatePipelineOptions& po,
+                   const SyntheticTextures& tex, const HeadLibrary& lib) {
+  ho.decision = HeadDecision::kMeasureOnly;
+  DisparityEngine engine(po.disparity);
+  const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
+  const WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
+  std::vector<VerifierFrame> fit, validation;
+  const int total = args.scenes + args.validation_scenes;
+  for (int k = 0; k < total; ++k) {
+    const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
+    const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
+    const SyntheticScene scene = render_scene(ws.options, tex);
+    (k < args.scenes ? fit : validation).push_back(measure_frame(ws, scene, ho, engine, skin));
+    std::cerr << "\rscene " << k + 1 << " of " << total << std::flush;
+  }
+  std::cerr << "\n";
+  // How many visible heads the search offers at all (the verifier can only keep those).
+  int required = 0, offered = 0, candidates = 0;
+  for (const auto* set : {&fit, &validation}) {
+    for (const VerifierFrame& f : *set) {
+      required += static_cast<int>(f.required.size());
+      candidates += static_cast<int>(f.candidates.size());
+      for (int t : f.required) {
+        offered += std::any_of(f.candidates.begin(), f.candidates.end(),
+                               [&](const VerifierCandidate& c) { return c.truth == t; });
+      }
+    }
+  }
+  std::cout << "search: " << candidates << " measured candidates in " << total << " frames; "
+            << offered << " of " << required << " visible heads have a candidate within 10 cm\n";
+  VerifierTrainingOptions to;
+  to.target_false_heads_per_frame = args.target_false_heads;
+  VerifierTrainingSummary sum;
+  HeadVerifier model = train_head_verifier(fit, validation, to, &sum);
+  const auto seeds = [&](std::uint64_t a, int n) {
+    return std::to_string(a) + ".." + std::to_string(a + static_cast<std::uint64_t>(n) - 1);
+  };
+  std::string skin_name = args.skin_model;
+  const std::string src = std::string(HEADLOC_SOURCE_DIR) + "/";
+  if (skin_name.rfind(src, 0) == 0) skin_name = skin_name.substr(src.size());
+  model.provenance["command"] = "head_eval --workcell --train-verifier --out " +
+                                std::filesystem::path(args.out).filename().string() + " --scenes " +
+                                std::to_string(args.scenes) + " --validation-scenes " +
+                                std::to_string(args.validation_scenes) + " --first-seed " +
+                                std::to_string(args.first_seed) + " --target-false-heads " +
+                                significant(args.target_false_heads);
+  model.provenance["domain"] = "TRAIN (lib/testing workcell_scene.h); TEST never used";
+  model.provenance["fit_seeds"] = seeds(args.first_seed, args.scenes);
+  model.provenance["validation_seeds"] =
+      seeds(args.first_seed + static_cast<std::uint64_t>(args.scenes), args.validation_scenes);
+  model.provenance["skin_model"] = skin_name;
+  model.provenance["search_score_threshold"] = significant(ho.score_threshold) + " (skin pass), " +
+                                               significant(ho.depth_only_score_threshold) +
+                                               " (depth-only pass)";
+  model.provenance["search_offered"] = std::to_string(offered) + " of " + std::to_string(required) +
+                                       " visible heads have a candidate within 10 cm";
+  model.provenance["configuration"] =
+      "LocatePipelineOptions::workcell_defaults, one head per person off (the monitor's)";
+  model.provenance["labels"] =
+      "head: centre within 10 cm of a true head centre; not a head: farther than 25 cm from all";
+  model.provenance["fit_samples"] = std::to_string(sum.positives) + " heads, " +
+                                    std::to_string(sum.negatives) + " not heads, " +
+                                    std::to_string(sum.left_out) + " left out (10-25 cm)";
+  model.provenance["newton_iterations"] = std::to_string(sum.iterations);
+  model.provenance["validation_at_threshold"] =
+      std::to_string(sum.validation.found) + " of " + std::to_string(sum.validation.required) +
+      " visible heads found, " + std::to_string(sum.validation.false_heads) + " false heads in " +
+      std::to_string(sum.validation.frames) + " frames (replayed)";
+  // The trade-off on the validation frames (replayed), for docs/head.md.
+  std::cout << "| threshold | validation found | false heads / frame |\n|---|---|---|\n";
+  for (double t : {0.3, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.95}) {
+    const VerifierReplay r = replay_verifier(validation, model, t, ho);
+    std::cout << "| " << significant(t) << " | " << percent(r.found_share()) << " of " << r.required
+              << " | " << fixed(r.false_heads_per_frame(), 3) << " |\n";
+  }
+  write_head_verifier(args.out, model);
+  std::cout << "wrote " << args.out << ": threshold " << significant(model.threshold) << ", "
+            << model.provenance["fit_samples"] << "; validation "
+            << model.provenance["validation_at_threshold"] << "\n";
+  return 0;
+}
+
 }  // namespace
 
 int workcell_eval(int argc, char** argv) {
@@ -475,9 +632,28 @@ int workcell_eval(int argc, char** argv) {
     // The monitor's configuration (apps/headloc-monitor/head_perception.cc): workcell defaults,
     // one head per person off.
     LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
-    if (args.threshold > -2) po.head.score_threshold = args.threshold;
+    if (args.threshold > -2) {
+      po.head.score_threshold = args.threshold;  // both search passes
+      po.head.depth_only_score_threshold = args.threshold;
+    }
     HeadLocatorOptions ho = head_options_for(po.head, po.disparity);
     ho.same_person_radius_m = 0;
+    if (args.hand_cuts) ho.decision = HeadDecision::kHandCuts;
+    if (!args.verifier.empty()) {
+      ho.verifier = std::make_shared<const HeadVerifier>(read_head_verifier(args.verifier));
+    }
+    ho.verifier_threshold = args.verifier_threshold;
+    if (args.train) return train_verifier(args, ho, po, tex, lib);
+    ho.validate();  // names a missing verifier
+    std::cout << "decision: "
+              << (ho.decision == HeadDecision::kHandCuts
+                      ? std::string("hand-set cuts (reference path)")
+                      : "verifier " +
+                            (args.verifier.empty() ? std::string("(shipped)") : args.verifier) +
+                            ", threshold " +
+                            significant(ho.verifier_threshold >= 0 ? ho.verifier_threshold
+                                                                   : ho.verifier->threshold))
+              << "\n\n";
     DisparityEngine engine(po.disparity);
     const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
     std::vector<double> render_ms, locate_ms;
@@ -491,10 +667,12 @@ int workcell_eval(int argc, char** argv) {
         render_ms.push_back(scene.render_ms);
         Stopwatch w;
         HeadLocator locator(scene.rig, ho);
-        const cv::Mat disparity = engine.compute(scene.left, scene.right).disparity;
+        // As the monitor's pipeline: verification on the measured pixels (the validity mask).
+        const DisparityResult& dr = engine.compute(scene.left, scene.right);
         cv::Mat mask;
         skin.classify(scene.left, mask);
-        const HeadLocatorResult r = locator.locate(scene.left, disparity, mask, scene.right);
+        const HeadLocatorResult r =
+            locator.locate(scene.left, dr.disparity, mask, scene.right, dr.valid);
         locate_ms.push_back(w.elapsed_ms());
         std::vector<cv::Vec3d> centers;
         std::vector<cv::Rect> boxes;

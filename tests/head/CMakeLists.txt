@@ -16,3 +16,6 @@ headloc_add_test(floor_fit_test
 headloc_add_test(head_stages_test
   SOURCES head_stages_test.cc
   DEPS headloc::head headloc::testing)
+headloc_add_test(head_verifier_test
+  SOURCES head_verifier_test.cc
+  DEPS headloc::head)

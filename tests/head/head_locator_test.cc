@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
+#include "headloc/head/head_verifier.h"
 #include "headloc/skin/skin_model.h"
 #include "headloc/stereo/disparity.h"
 #include "headloc/testing/head_truth.h"
@@ -139,6 +140,7 @@ TEST(HeadLocator, AFaceOnABoardInTheAirHasNoBody) {
   so.posters[0].floor_xy_m = {-0.7, 3.0};
   const SyntheticScene s = render_scene(so, textures());
   HeadLocatorOptions o;
+  o.decision = HeadDecision::kHandCuts;  // the hand-set cuts (reference path) under test
   o.keep_rejected = true;
   const auto poster_candidates = [&](const HeadLocatorResult& r) {
     std::vector<HeadDetection> out;
@@ -197,6 +199,7 @@ SyntheticSceneOptions box_beside_people(double box_x, double yaw) {
 
 TEST(HeadLocator, ABoxCornerBesideItsLevelTopIsNotAHead) {
   HeadLocatorOptions o;
+  o.decision = HeadDecision::kHandCuts;  // the hand-set cuts (reference path) under test
   o.keep_rejected = true;
   HeadLocatorOptions off = o;
   off.max_level_share = 1;
@@ -291,6 +294,10 @@ TEST(HeadLocator, NoSkinOrNoDisparity) {
   EXPECT_TRUE(r.heads[0].depth_only);
   EXPECT_EQ(r.heads[0].skin_share, 0.0);
   EXPECT_LT(r.heads[0].score, with_skin.heads[0].score);
+  // Both kept by the shipped verifier (the default). The reported score is s (lower without
+  // skin); the verifier's p is not necessarily lower (a head-like depth shape is a head).
+  EXPECT_GE(with_skin.heads[0].probability, shipped_head_verifier()->threshold);
+  EXPECT_GE(r.heads[0].probability, shipped_head_verifier()->threshold);
   EXPECT_LT(cv::norm(r.heads[0].center_left - s.heads[0].center_left), 0.1);
   HeadLocatorOptions skin_only;
   skin_only.depth_only_search = false;
@@ -400,6 +407,8 @@ TEST(HeadLocator, PersonBeforeAWallWithNoFloorInView) {
   DisparityEngine engine(d);
   const DisparityResult& disp = engine.compute(s.left, s.right);
   HeadLocatorOptions o;
+  // The hand-set cuts find him; the shipped verifier does not yet (docs/head.md: what fails).
+  o.decision = HeadDecision::kHandCuts;
   o.unreliable_left_px = d.max_disparity;
   const HeadLocatorResult r =
       HeadLocator(rig, o).locate(s.left, disp.disparity, rule_skin(s.left), s.right, disp.valid);
@@ -429,6 +438,7 @@ TEST(HeadLocator, FindsACrouchingPerson) {
   const SyntheticScene s = render_scene(so, textures());
   ASSERT_EQ(s.heads.size(), 1u);
   HeadLocatorOptions o;
+  o.decision = HeadDecision::kHandCuts;  // the height range is a hand-set cut
   const HeadLocatorResult r = HeadLocator(s.rig, o).locate(s.left, s.disparity, rule_skin(s.left));
   ASSERT_EQ(r.heads.size(), 1u);
   EXPECT_LT(cv::norm(r.heads[0].center_left - s.heads[0].center_left), 0.1);
@@ -468,7 +478,9 @@ TEST(HeadLocator, FindsTheBackOfAHeadByItsDepthShape) {
   ASSERT_EQ(m.found, 1);
   EXPECT_EQ(m.false_heads, 0);
   EXPECT_TRUE(r.heads[0].depth_only);
-  EXPECT_LT(r.heads[0].score, o.t + 1e-9);  // s = t C with P = 0
+  EXPECT_LT(r.heads[0].score, o.t + 1e-9);         // s = t C with P = 0
+  ASSERT_EQ(o.decision, HeadDecision::kVerifier);  // the shipped verifier kept it
+  EXPECT_GE(r.heads[0].probability, shipped_head_verifier()->threshold);
   o.depth_only_search = false;
   const HeadLocatorResult skin_only =
       HeadLocator(s.rig, o).locate(s.left, disp.disparity, skin, s.right, disp.valid);

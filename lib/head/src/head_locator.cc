@@ -17,6 +17,7 @@
 #include "headloc/core/image_io.h"
 #include "headloc/core/timer.h"
 #include "headloc/head/head_stages.h"
+#include "headloc/head/head_verifier.h"
 
 namespace headloc {
 namespace {
@@ -69,11 +70,12 @@ std::ostream& operator<<(std::ostream& os, const HeadDetection& h) {
             << " (C " << h.correlation << ", P " << h.skin_share << "), relief " << h.relief_m
             << " m, width ratio " << h.width_ratio << ", side fill " << h.side_fill
             << ", above fill " << h.above_fill << ", below fill " << h.below_fill
-            << ", level share " << h.level_share << "}";
+            << ", level share " << h.level_share << ", p " << h.probability << "}";
 }
 
 HeadLocatorOptions HeadLocatorOptions::few_false_heads() {
   HeadLocatorOptions o;
+  o.decision = HeadDecision::kHandCuts;  // a setting of the hand-set cuts
   o.score_threshold = 0.50;
   o.min_skin_share = 0.10;
   o.max_side_fill = 0.30;
@@ -161,6 +163,17 @@ void HeadLocatorOptions::validate() const {
   require_option(min_head_gap_m >= 0, "min_head_gap_m", str(min_head_gap_m), ">= 0");
   require_option(unreliable_left_px >= 0, "unreliable_left_px", std::to_string(unreliable_left_px),
                  ">= 0");
+  require_option(verifier_threshold <= 1, "verifier_threshold", str(verifier_threshold),
+                 "< 0 (the model's) or 0..1");
+  if (decision == HeadDecision::kVerifier) {
+    require_option(verifier != nullptr, "verifier", "none",
+                   "a model (decision = verifier; this build has no models/head_verifier.yml)");
+    try {
+      verifier->validate();
+    } catch (const Error& e) {
+      throw OptionError(std::string("verifier: ") + e.what());
+    }
+  }
 }
 
 struct HeadLocator::Impl {
@@ -175,6 +188,7 @@ struct HeadLocator::Impl {
   mutable std::mutex cascade_mutex;
   mutable cv::CascadeClassifier cascade;
   bool use_cascade = false;
+  double verifier_threshold = 0.5;  // kVerifier: the option's or the model's
 
   // The floor of this frame (the rig's or fitted, if the fit accepts one) and the slices with
   // its geometry tables: the precomputed ones for the rig floor, else a copy in *storage.
@@ -326,6 +340,9 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
   }
   det.relief_m = det.relief_block_m = m->relief_m;
   det.relief_t = det.relief_block_t = m->relief_t;
+  det.relief_fitted = m->relief_fitted;
+  det.depth_spread_m = m->spread_m;
+  det.measured_fill = m->count / std::max(1e-9, M_PI * m->rx * m->ry);
   det.width_ratio = m->width_ratio;
   det.side_fill = m->side_fill;
   det.above_fill = m->above_fill;
@@ -333,31 +350,40 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
   det.level_share = m->level_share;
   const auto rejected = [&](Rejection why) {
     count_rejection(result.rejections, why);
-    if (o.keep_rejected) {
+    if (o.keep_rejected || why == Rejection::kMeasured) {
       det.rejected_by = rejection_name(why);
       result.rejected.push_back(det);
     }
     return std::nullopt;
   };
-  if (o.verify) {
+  // The photometric relief (the costliest measurement).
+  const auto photometric = [&] {
+    if (!m->relief_fitted || !o.photometric_relief || right_bgr.empty()) return;
+    const SurfaceFit sf = fit_disparity_surface(left_bgr, right_bgr, m->fit_pixels, m->centre,
+                                                m->rx, m->ry, m->coef, o.surface_fit);
+    if (!sf.ok) return;
+    det.relief_m = -sf.coef[3] * m->z_surface * m->z_surface / cam.fb;
+    det.relief_t = -sf.coef[3] / sf.k_se;
+    det.relief_se_m = sf.k_se * m->z_surface * m->z_surface / cam.fb;
+    det.relief_photometric = true;
+  };
+  if (o.verify && o.decision == HeadDecision::kHandCuts) {
     Rejection why = decide_shape(det, in.floor.has_value(), o);
     if (why != Rejection::kNone) return rejected(why);
-    // The relief last: the photometric fit is the costliest measurement.
-    if (m->relief_fitted && o.photometric_relief && !right_bgr.empty()) {
-      const SurfaceFit sf = fit_disparity_surface(left_bgr, right_bgr, m->fit_pixels, m->centre,
-                                                  m->rx, m->ry, m->coef, o.surface_fit);
-      if (sf.ok) {
-        det.relief_m = -sf.coef[3] * m->z_surface * m->z_surface / cam.fb;
-        det.relief_t = -sf.coef[3] / sf.k_se;
-        det.relief_se_m = sf.k_se * m->z_surface * m->z_surface / cam.fb;
-        det.relief_photometric = true;
-      }
-    }
+    photometric();  // last: only for candidates that passed the cheaper tests
     why = decide_relief(det, m->relief_fitted, m->spread_m, o);
     if (why == Rejection::kNone && inside_an_accepted_head(m->centre, z_centre, result.heads)) {
       why = Rejection::kInside;
     }
     if (why != Rejection::kNone) return rejected(why);
+  } else if (o.verify) {
+    photometric();
+    if (o.decision == HeadDecision::kMeasureOnly) return rejected(Rejection::kMeasured);
+    det.probability = o.verifier->probability(det);
+    if (det.probability < verifier_threshold) return rejected(Rejection::kVerifier);
+    if (inside_an_accepted_head(m->centre, z_centre, result.heads)) {
+      return rejected(Rejection::kInside);
+    }
   }
   if (use_cascade) {
     det.haar_confirmed = haar_confirms(left_bgr, det.box);
@@ -385,6 +411,10 @@ HeadLocator::HeadLocator(const Rig& rig, const HeadLocatorOptions& options)
   m.admitted = m.positions;
   if (rig.floor_plane && options.use_geometry) {
     m.admitted = build_geometry_tables(m.slices, *rig.floor_plane, m.cam, m.s, options);
+  }
+  if (options.decision == HeadDecision::kVerifier) {
+    m.verifier_threshold =
+        options.verifier_threshold >= 0 ? options.verifier_threshold : options.verifier->threshold;
   }
   if (!options.haar_cascade.empty()) {
     if (!m.cascade.load(options.haar_cascade.string())) {

@@ -533,6 +533,10 @@ const char* rejection_name(Rejection r) {
       return "no depth";
     case Rejection::kBelow:
       return "below a head";
+    case Rejection::kVerifier:
+      return "verifier";
+    case Rejection::kMeasured:
+      return "measured";
   }
   return "";
 }
@@ -579,6 +583,11 @@ void count_rejection(HeadRejections& c, Rejection r) {
       break;
     case Rejection::kBelow:
       ++c.below;
+      break;
+    case Rejection::kVerifier:
+      ++c.verifier;
+      break;
+    case Rejection::kMeasured:
       break;
   }
 }

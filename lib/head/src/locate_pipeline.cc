@@ -36,6 +36,11 @@ LocatePipelineOptions LocatePipelineOptions::workcell_defaults() {
   o.disparity.max_disparity = 64;
   o.disparity.block = 9;
   o.disparity.prefilter_shift = 3;  // robust to dim, noisy cells (disparity.h)
+  // The learned verifier (head_verifier.h) decides, so the search offers more candidates: at
+  // 0.48 (the hand-cut path's threshold) 52% of the visible TRAIN heads had a candidate within
+  // 10 cm, at 0.34 91% (head_eval --workcell --train-verifier, 15 TRAIN scenes, docs/head.md).
+  o.head.score_threshold = 0.34;
+  o.head.depth_only_score_threshold = 0.34;
   return o;
 }
 

@@ -425,7 +425,7 @@ constexpr KeySpec kKeys[] = {
   value<&C::presence, &P::min_points_per_cell>("presence.min_points_per_cell", "integer", ">= 1", "points that make a floor cell occupied"),
   value<&C::presence, &P::min_volume_m3>("presence.min_volume_m3", "number", ">= 0", "blob volume that means a person, m³ (0 = presence off)"),
   section("heads", "the head search (docs/head.md step 9); unset keys keep headloc's defaults"),
-  value<&C::heads, &HeadSettings::score_threshold>("heads.score_threshold", "number", "[-1, 1]", "score a head candidate needs", kOptional, "0.48"),
+  value<&C::heads, &HeadSettings::score_threshold>("heads.score_threshold", "number", "[-1, 1]", "score a head candidate of the skin-filtered search needs", kOptional, "0.34"),
   value<&C::heads, &HeadSettings::min_below_fill>("heads.min_below_fill", "number", "[0, 1]", "body test: measured share below the head (0 = off)", kOptional, "0.4"),
   value<&C::heads, &HeadSettings::max_level_share>("heads.max_level_share", "number", "[0, 1]", "level-surface test (1 = off, for cells where people work with their heads beside a machine top: docs/safety.md)", kOptional, "0.012"),
   section("iso13855", "the ISO 13855 minimum distance S the stop zone must reach (--print-iso13855)"),

@@ -90,6 +90,18 @@
 
 namespace headloc {
 
+struct HeadVerifier;  // head_verifier.h
+// The model compiled in from models/head_verifier.yml (head_verifier.h), nullptr if none.
+std::shared_ptr<const HeadVerifier> shipped_head_verifier();
+
+// How verification decides (step 9).
+enum class HeadDecision {
+  kVerifier,     // the learned, calibrated verifier (head_verifier.h): p >= its threshold
+  kHandCuts,     // the reference path: the chain of hand-set cuts below
+  kMeasureOnly,  // measure every candidate, accept none (collecting the verifier's training data:
+                 // every measured candidate goes to HeadLocatorResult::rejected)
+};
+
 struct HeadLocatorOptions {
   // Model (seed Fig. 7).
   double head_width_m = 0.20;   // a, metres; 0.05..0.5
@@ -142,6 +154,13 @@ struct HeadLocatorOptions {
 
   // Verification (depth-verified-tracking-head-pose.txt III.A).
   bool verify = true;
+  HeadDecision decision = HeadDecision::kVerifier;
+  // The verifier of kVerifier (the shipped one by default; must be set for kVerifier).
+  std::shared_ptr<const HeadVerifier> verifier = shipped_head_verifier();
+  double verifier_threshold = -1;  // p of a head at least this; < 0: the model's own threshold
+                                   // (chosen for its stated false-head rate); -1..1
+  // The hand-set cuts of the reference path (kHandCuts) follow; with kVerifier the search and
+  // suppression options above still apply, and these are not used.
   double min_relief_m = 0.012;  // centre-to-rim relief, metres: flatter is a poster; >= 0
   double min_relief_t = 3;      // relief over its standard error at least this (a flat board
                                 // far away has noisy relief, not significant relief); >= 0
@@ -229,6 +248,10 @@ struct HeadDetection {
   int slice = 0;                                               // slice index (0 = farthest)
   bool haar_confirmed = false;                                 // set only when the cascade is used
   bool depth_only = false;       // found by the search without the skin filter
+  bool relief_fitted = false;    // the block-matching relief fit had enough interior pixels
+  double depth_spread_m = 0;     // p90 - p10 of the in-slice depths in the head ellipse
+  double measured_fill = 0;      // measured in-slice pixels / the ellipse's area
+  double probability = -1;       // the verifier's calibrated p (-1: not computed)
   const char* rejected_by = "";  // in HeadLocatorResult::rejected: the test it failed
 };
 std::ostream& operator<<(std::ostream& os, const HeadDetection& head);
@@ -262,6 +285,7 @@ struct HeadRejections {
   int height = 0;      // 3D centre outside the height range
   int haar = 0;        // no face found by the cascade
   int no_depth = 0;    // too few in-slice pixels at full resolution
+  int verifier = 0;    // the verifier's p below its threshold (kVerifier)
 };
 
 struct HeadLocatorTiming {

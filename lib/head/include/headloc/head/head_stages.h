@@ -145,6 +145,8 @@ enum class Rejection {
   kHaar,
   kNoDepth,
   kBelow,
+  kVerifier,
+  kMeasured,  // kMeasureOnly: measured, not decided
 };
 const char* rejection_name(Rejection r);  // "score", "no body", ... as HeadDetection::rejected_by
 void count_rejection(HeadRejections& counts, Rejection r);

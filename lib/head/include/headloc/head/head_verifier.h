@@ -1,0 +1,133 @@
+// The learned head decision (issue 11 item 3): one calibrated probability from the measurements of
+// a candidate, replacing the chain of hand-set cuts of head_locator.h step 9 (side fill, above
+// fill, below fill, level share, relief, width, score terms), which stays as the reference path
+// (HeadDecision::kHandCuts).
+//
+// Model: logistic regression on standardised features x_i = (f_i - mean_i) / scale_i, boosted by
+// regression trees on the raw features f (gradient boosting of the logistic loss, started from the
+// regression's logit: they add the interactions a linear logit cannot express),
+//     z = bias + sum_i w_i x_i + sum_t tree_t(f),    p = 1 / (1 + exp(-(platt_a z + platt_b))),
+// where (platt_a, platt_b) is Platt scaling fitted on held-out training frames, so that p is a
+// calibrated probability that the candidate's centre lies within 10 cm of a true head centre.
+// A candidate is a head when p >= threshold; the threshold is chosen on held-out training frames
+// as the lowest one whose replayed decisions give at most target_false_heads_per_frame false
+// heads per frame (replay_verifier: candidates in score order, accepted heads suppress as in
+// HeadLocator::locate).
+//
+// File (OpenCV FileStorage YAML, docs/file-formats.md "Head verifier"): format
+// "headloc-head-verifier", format_version, the feature names in order (a reader refuses a file
+// whose list differs from head_verifier_feature_names()), mean, scale, weights, bias, platt_a,
+// platt_b, threshold, target_false_heads_per_frame and a provenance map (command, seeds, skin
+// model, sample counts, validation figures). The shipped models/head_verifier.yml is compiled
+// into the library (shipped_head_verifier()) and is the locator's default.
+#pragma once
+
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "headloc/head/head_locator.h"
+
+namespace headloc {
+
+// A regression tree: node k splits on feature[k] (f <= threshold[k]: left[k], else right[k]) or,
+// with feature[k] = -1, is a leaf adding value[k] to the logit. Node 0 is the root.
+struct VerifierTree {
+  std::vector<int> feature, left, right;
+  std::vector<double> threshold, value;
+  double evaluate(const std::vector<double>& f) const;
+};
+
+struct HeadVerifier {
+  static constexpr int kFormatVersion = 1;
+  std::vector<double> mean, scale, weights;  // one per feature, head_verifier_feature_names order
+  double bias = 0;
+  std::vector<VerifierTree> trees;  // boosting on top of the regression (may be empty)
+  double platt_a = 1, platt_b = 0;  // calibration of the logit
+  double logit(const std::vector<double>& features) const;  // z, before calibration
+  double threshold = 0.5;                                   // p of a head at least this; 0..1
+  double target_false_heads_per_frame = 0.02;               // what the threshold was chosen for
+  std::map<std::string, std::string> provenance;            // how it was trained (free text values)
+
+  // The calibrated probability of a feature vector (head_verifier_features) or a detection.
+  double probability(const std::vector<double>& features) const;
+  double probability(const HeadDetection& head) const;
+  // Throws Error naming the field: sizes, finite values, scale > 0, threshold in 0..1.
+  void validate() const;
+};
+
+// The features, in the model's order (names as in the file).
+const std::vector<std::string>& head_verifier_feature_names();
+// The feature vector of a measured candidate (non-finite measurements become 0).
+std::vector<double> head_verifier_features(const HeadDetection& head);
+
+// File I/O. read_* throws FileError (missing file, not YAML, missing or malformed key, another
+// format version, a different feature list, bad values) naming the path and the key.
+HeadVerifier read_head_verifier(const std::filesystem::path& path);
+HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem::path& source);
+std::string head_verifier_yaml(const HeadVerifier& model);  // what write_head_verifier writes
+void write_head_verifier(const std::filesystem::path& path, const HeadVerifier& model);
+
+// The model compiled in from models/head_verifier.yml (parsed once; immutable), or nullptr when
+// the build had none.
+std::shared_ptr<const HeadVerifier> shipped_head_verifier();
+
+// ---- Training ---------------------------------------------------------------------------------
+
+// One measured candidate of a training frame (HeadLocatorResult::rejected of a kMeasureOnly run,
+// in verification order) with its truth.
+struct VerifierCandidate {
+  HeadDetection head;
+  int truth = -1;           // the true head within 10 cm of its centre, -1 none
+  bool near_truth = false;  // within 25 cm of a true head (neither a clear head nor a clear miss:
+                            // left out of the fit, counted as a false head when accepted)
+};
+
+struct VerifierFrame {
+  std::vector<VerifierCandidate> candidates;  // in verification order (score, best first)
+  std::vector<int> required;                  // the true heads that must be found (visible)
+};
+
+struct VerifierTrainingOptions {
+  double l2 = 1.0;          // ridge on the standardised weights (not the bias); >= 0
+  int max_iterations = 50;  // Newton steps; 1..1000
+  double target_false_heads_per_frame = 0.02;  // the threshold's budget; >= 0
+  double threshold_step = 0.005;               // thresholds tried: step, 2 step, ... < 1; (0, 0.5]
+  int trees = 150;                             // boosting rounds after the regression; 0..10000
+  int tree_depth = 3;                          // 1..8
+  double shrinkage = 0.1;                      // each tree's leaves times this; (0, 1]
+  double tree_l2 = 1.0;                        // ridge on the leaf values; >= 0
+  int min_leaf_samples = 10;                   // >= 1
+  void validate() const;
+};
+
+struct VerifierReplay {
+  int frames = 0, required = 0, found = 0, accepted = 0, false_heads = 0;
+  double false_heads_per_frame() const { return frames ? double(false_heads) / frames : 0.0; }
+  double found_share() const { return required ? double(found) / required : 0.0; }
+};
+
+struct VerifierTrainingSummary {
+  int positives = 0, negatives = 0, left_out = 0;  // fit samples (left out: 10-25 cm)
+  int iterations = 0;
+  VerifierReplay validation;  // at the chosen threshold
+};
+
+// Fits the regression on fit frames, Platt scaling and the threshold on validation frames
+// (disjoint seeds). Deterministic: the same frames give the same model, bit for bit. Throws Error
+// when a set has no positive or no negative sample.
+HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
+                                 const std::vector<VerifierFrame>& validation,
+                                 const VerifierTrainingOptions& options,
+                                 VerifierTrainingSummary* summary = nullptr);
+
+// The locator's decisions on recorded frames for a model and threshold: per frame, candidates in
+// order; one overlapping an accepted head (overlaps_kept, inside_an_accepted_head) is skipped,
+// else accepted when p >= threshold; an accepted one is found when it is within 10 cm of a true
+// head not yet found, else a false head.
+VerifierReplay replay_verifier(const std::vector<VerifierFrame>& frames, const HeadVerifier& model,
+                               double threshold, const HeadLocatorOptions& options);
+
+}  // namespace headloc

@@ -1,0 +1,691 @@
+#include "headloc/head/head_verifier.h"
+
+#include <algorithm>
+#include <cassert>
+#include <cmath>
+#include <fstream>
+#include <set>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+#include "headloc/core/atomic_file.h"
+#include "headloc/core/error.h"
+#include "headloc/core/format.h"
+#include "headloc/head/head_stages.h"
+
+namespace headloc {
+
+// The YAML of models/head_verifier.yml at configure time ("" when there was none).
+const char* shipped_head_verifier_yaml();
+
+namespace {
+
+constexpr const char* kFormatName = "headloc-head-verifier";
+
+double finite_or(double v, double fallback = 0.0) { return std::isfinite(v) ? v : fallback; }
+double clamp_t(double t) { return std::clamp(finite_or(t), -10.0, 40.0); }
+double sigmoid(double z) { return 1.0 / (1.0 + std::exp(-z)); }
+
+double read_number(const cv::FileNode& parent, const std::filesystem::path& path, const char* key) {
+  const cv::FileNode node = parent[key];
+  if (node.empty()) throw FileError(path, std::string("missing key '") + key + "'");
+  if (!node.isReal() && !node.isInt()) {
+    throw FileError(path, std::string("key '") + key + "' must be a number");
+  }
+  return static_cast<double>(node);
+}
+
+std::vector<double> read_numbers(const cv::FileNode& parent, const std::filesystem::path& path,
+                                 const char* key, size_t n) {
+  const cv::FileNode node = parent[key];
+  if (node.empty()) throw FileError(path, std::string("missing key '") + key + "'");
+  if (!node.isSeq()) throw FileError(path, std::string("key '") + key + "' must be a list");
+  std::vector<double> v;
+  for (const cv::FileNode& e : node) {
+    if (!e.isReal() && !e.isInt()) {
+      throw FileError(path, std::string("key '") + key + "' must hold numbers only");
+    }
+    v.push_back(static_cast<double>(e));
+  }
+  if (v.size() != n) {
+    throw FileError(path, std::string("key '") + key + "' holds " + std::to_string(v.size()) +
+                              " numbers, expected " + std::to_string(n) + " (one per feature)");
+  }
+  return v;
+}
+
+}  // namespace
+
+const std::vector<std::string>& head_verifier_feature_names() {
+  static const std::vector<std::string> kNames = {
+      "correlation",      // C of the silhouette search
+      "skin_share",       // P, share of skin in the window
+      "depth_only",       // found without the skin filter (0/1)
+      "relief_cm",        // centre-to-rim relief (photometric when fitted), cm
+      "relief_t",         // its significance (standard errors, clamped to -10..40)
+      "relief_block_cm",  // the block-matching relief, cm
+      "relief_block_t",   // its significance (clamped)
+      "relief_fitted",    // the block-matching relief fit had enough pixels (0/1)
+      "photometric",      // the photometric fit succeeded (0/1)
+      "log_width_ratio",  // log(measured / expected width): size in metres
+      "log_width_ratio_sq",
+      "side_fill",    // in-depth share beside the head
+      "above_fill",   // in-depth share above the head
+      "below_fill",   // shoulder strip at the head's depth
+      "level_share",  // level surface beside the head at its height
+      "floor_known",  // a floor plane is known (0/1)
+      "height_m",     // centre above the floor (0 without one)
+      "height_m_sq",
+      "depth_spread_m",  // p90 - p10 of the head's depths
+      "measured_fill",   // measured in-slice pixels / ellipse area (disparity confidence)
+      "depth_m",         // distance of the head centre
+  };
+  return kNames;
+}
+
+std::vector<double> head_verifier_features(const HeadDetection& h) {
+  const double wr = std::log(std::max(finite_or(h.width_ratio), 0.05));
+  const bool floor = std::isfinite(h.height_m);
+  const double height = floor ? h.height_m : 0.0;
+  return {finite_or(h.correlation),
+          finite_or(h.skin_share),
+          h.depth_only ? 1.0 : 0.0,
+          100 * std::clamp(finite_or(h.relief_m), -0.5, 0.5),
+          clamp_t(h.relief_t),
+          100 * std::clamp(finite_or(h.relief_block_m), -0.5, 0.5),
+          clamp_t(h.relief_block_t),
+          h.relief_fitted ? 1.0 : 0.0,
+          h.relief_photometric ? 1.0 : 0.0,
+          wr,
+          wr * wr,
+          finite_or(h.side_fill),
+          finite_or(h.above_fill),
+          finite_or(h.below_fill, 1.0),
+          finite_or(h.level_share),
+          floor ? 1.0 : 0.0,
+          height,
+          height * height,
+          std::min(finite_or(h.depth_spread_m), 2.0),
+          std::min(finite_or(h.measured_fill), 2.0),
+          finite_or(h.center_left[2])};
+}
+
+double VerifierTree::evaluate(const std::vector<double>& f) const {
+  size_t k = 0;
+  while (feature[k] >= 0) {
+    k = static_cast<size_t>(f[static_cast<size_t>(feature[k])] <= threshold[k] ? left[k]
+                                                                               : right[k]);
+  }
+  return value[k];
+}
+
+double HeadVerifier::logit(const std::vector<double>& f) const {
+  assert(f.size() == weights.size());
+  double z = bias;
+  for (size_t i = 0; i < f.size(); ++i) z += weights[i] * (f[i] - mean[i]) / scale[i];
+  for (const VerifierTree& t : trees) z += t.evaluate(f);
+  return z;
+}
+
+double HeadVerifier::probability(const std::vector<double>& f) const {
+  return sigmoid(platt_a * logit(f) + platt_b);
+}
+
+double HeadVerifier::probability(const HeadDetection& head) const {
+  return probability(head_verifier_features(head));
+}
+
+void HeadVerifier::validate() const {
+  const size_t n = head_verifier_feature_names().size();
+  const auto check_size = [&](const std::vector<double>& v, const char* name) {
+    if (v.size() != n) {
+      throw Error(std::string("head verifier: ") + name + " holds " + std::to_string(v.size()) +
+                  " values, expected " + std::to_string(n));
+    }
+    for (size_t i = 0; i < v.size(); ++i) {
+      if (!std::isfinite(v[i])) {
+        throw Error(std::string("head verifier: ") + name + "[" + std::to_string(i) +
+                    "] is not finite");
+      }
+    }
+  };
+  check_size(mean, "mean");
+  check_size(scale, "scale");
+  check_size(weights, "weights");
+  for (size_t i = 0; i < n; ++i) {
+    if (!(scale[i] > 0)) {
+      throw Error("head verifier: scale[" + std::to_string(i) + "] = " + significant(scale[i]) +
+                  ": expected > 0");
+    }
+  }
+  if (!std::isfinite(bias) || !std::isfinite(platt_a) || !std::isfinite(platt_b)) {
+    throw Error("head verifier: bias, platt_a and platt_b must be finite");
+  }
+  if (!(threshold >= 0 && threshold <= 1)) {
+    throw Error("head verifier: threshold = " + significant(threshold) + ": expected 0..1");
+  }
+  for (size_t t = 0; t < trees.size(); ++t) {
+    const VerifierTree& tr = trees[t];
+    const size_t nodes = tr.feature.size();
+    const std::string name = "head verifier: tree " + std::to_string(t);
+    if (nodes == 0 || tr.left.size() != nodes || tr.right.size() != nodes ||
+        tr.threshold.size() != nodes || tr.value.size() != nodes) {
+      throw Error(name + ": its node lists differ in length or are empty");
+    }
+    for (size_t k = 0; k < nodes; ++k) {
+      if (!std::isfinite(tr.threshold[k]) || !std::isfinite(tr.value[k])) {
+        throw Error(name + ": node " + std::to_string(k) + " holds a non-finite number");
+      }
+      if (tr.feature[k] < 0) continue;
+      // Children come after their parent: the walk always ends at a leaf.
+      if (tr.feature[k] >= static_cast<int>(n) || tr.left[k] <= static_cast<int>(k) ||
+          tr.right[k] <= static_cast<int>(k) || tr.left[k] >= static_cast<int>(nodes) ||
+          tr.right[k] >= static_cast<int>(nodes)) {
+        throw Error(name + ": node " + std::to_string(k) + " has a bad feature or child index");
+      }
+    }
+  }
+}
+
+std::string head_verifier_yaml(const HeadVerifier& m) {
+  m.validate();
+  cv::FileStorage fs(
+      ".yml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
+  fs << "format" << kFormatName;
+  fs << "format_version" << HeadVerifier::kFormatVersion;
+  fs << "description"
+     << "headloc head verifier: logistic regression on standardised candidate features, Platt "
+        "scaled; p = 1 / (1 + exp(-(platt_a z + platt_b))), z = bias + sum w_i (f_i - mean_i) / "
+        "scale_i; a head when p >= threshold (docs/head.md, docs/file-formats.md)";
+  fs << "features"
+     << "[";
+  for (const std::string& name : head_verifier_feature_names()) fs << name;
+  fs << "]";
+  const auto list = [&](const char* key, const std::vector<double>& v) {
+    fs << key << "[";
+    for (double x : v) fs << x;
+    fs << "]";
+  };
+  list("mean", m.mean);
+  list("scale", m.scale);
+  list("weights", m.weights);
+  fs << "bias" << m.bias;
+  // Trees: one map per tree, node lists of equal length (VerifierTree).
+  fs << "trees"
+     << "[";
+  for (const VerifierTree& t : m.trees) {
+    fs << "{";
+    fs << "feature"
+       << "[:";
+    for (int v : t.feature) fs << v;
+    fs << "]";
+    fs << "left"
+       << "[:";
+    for (int v : t.left) fs << v;
+    fs << "]";
+    fs << "right"
+       << "[:";
+    for (int v : t.right) fs << v;
+    fs << "]";
+    fs << "threshold"
+       << "[:";
+    for (double v : t.threshold) fs << v;
+    fs << "]";
+    fs << "value"
+       << "[:";
+    for (double v : t.value) fs << v;
+    fs << "]";
+    fs << "}";
+  }
+  fs << "]";
+  fs << "platt_a" << m.platt_a << "platt_b" << m.platt_b;
+  fs << "threshold" << m.threshold;
+  fs << "target_false_heads_per_frame" << m.target_false_heads_per_frame;
+  fs << "provenance"
+     << "{";
+  for (const auto& [k, v] : m.provenance) fs << k << v;
+  fs << "}";
+  return fs.releaseAndGetString();
+}
+
+void write_head_verifier(const std::filesystem::path& path, const HeadVerifier& model) {
+  const std::string text = head_verifier_yaml(model);
+  write_file_atomic(path, [&](const std::filesystem::path& tmp) {
+    std::ofstream out(tmp, std::ios::binary);
+    out << text;
+    if (!out) throw FileError(tmp, "cannot write");
+  });
+}
+
+HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem::path& path) {
+  HeadVerifier m;
+  cv::FileStorage fs;
+  try {
+    if (yaml.empty() || !fs.open(yaml, cv::FileStorage::READ | cv::FileStorage::MEMORY |
+                                           cv::FileStorage::FORMAT_YAML)) {
+      throw FileError(path, "cannot be read as a head verifier (OpenCV YAML expected)");
+    }
+  } catch (const cv::Exception& e) {
+    throw FileError(path, std::string("not a valid head verifier YAML file: ") + e.what());
+  }
+  try {
+    const cv::FileNode root = fs.root();
+    const cv::FileNode format = root["format"];
+    if (format.empty() || !format.isString() || static_cast<std::string>(format) != kFormatName) {
+      throw FileError(path, std::string("key 'format' must be \"") + kFormatName + "\"");
+    }
+    const cv::FileNode version = root["format_version"];
+    if (version.empty() || !version.isInt()) {
+      throw FileError(path, "missing key 'format_version' (an integer)");
+    }
+    if (static_cast<int>(version) != HeadVerifier::kFormatVersion) {
+      throw FileError(path, "head verifier format version " +
+                                std::to_string(static_cast<int>(version)) + ", this build reads " +
+                                std::to_string(HeadVerifier::kFormatVersion));
+    }
+    const cv::FileNode features = root["features"];
+    if (features.empty() || !features.isSeq()) {
+      throw FileError(path, "missing key 'features' (the list of feature names)");
+    }
+    std::vector<std::string> names;
+    for (const cv::FileNode& e : features) {
+      if (!e.isString()) throw FileError(path, "key 'features' must hold names only");
+      names.push_back(static_cast<std::string>(e));
+    }
+    const std::vector<std::string>& expected = head_verifier_feature_names();
+    if (names != expected) {
+      std::string want;
+      for (const std::string& n : expected) want += (want.empty() ? "" : ", ") + n;
+      throw FileError(path, "key 'features' lists " + std::to_string(names.size()) +
+                                " features that differ from this build's " +
+                                std::to_string(expected.size()) + " (" + want + ")");
+    }
+    m.mean = read_numbers(root, path, "mean", expected.size());
+    m.scale = read_numbers(root, path, "scale", expected.size());
+    m.weights = read_numbers(root, path, "weights", expected.size());
+    m.bias = read_number(root, path, "bias");
+    const cv::FileNode trees = root["trees"];
+    if (trees.empty() || !trees.isSeq()) {
+      throw FileError(path, "missing key 'trees' (a list, empty for none)");
+    }
+    for (const cv::FileNode& tn : trees) {
+      if (!tn.isMap()) throw FileError(path, "key 'trees' must hold maps");
+      VerifierTree t;
+      const auto ints = [&](const char* key) {
+        std::vector<int> v;
+        const cv::FileNode l = tn[key];
+        if (l.empty() || !l.isSeq()) {
+          throw FileError(path, std::string("a tree misses its list '") + key + "'");
+        }
+        for (const cv::FileNode& e : l) {
+          if (!e.isInt())
+            throw FileError(path, std::string("tree '") + key + "' must hold integers");
+          v.push_back(static_cast<int>(e));
+        }
+        return v;
+      };
+      const auto reals = [&](const char* key) {
+        std::vector<double> v;
+        const cv::FileNode l = tn[key];
+        if (l.empty() || !l.isSeq()) {
+          throw FileError(path, std::string("a tree misses its list '") + key + "'");
+        }
+        for (const cv::FileNode& e : l) {
+          if (!e.isReal() && !e.isInt()) {
+            throw FileError(path, std::string("tree '") + key + "' must hold numbers");
+          }
+          v.push_back(static_cast<double>(e));
+        }
+        return v;
+      };
+      t.feature = ints("feature");
+      t.left = ints("left");
+      t.right = ints("right");
+      t.threshold = reals("threshold");
+      t.value = reals("value");
+      m.trees.push_back(std::move(t));
+    }
+    m.platt_a = read_number(root, path, "platt_a");
+    m.platt_b = read_number(root, path, "platt_b");
+    m.threshold = read_number(root, path, "threshold");
+    m.target_false_heads_per_frame = read_number(root, path, "target_false_heads_per_frame");
+    const cv::FileNode prov = root["provenance"];
+    if (!prov.empty() && prov.isMap()) {
+      for (const cv::FileNode& e : prov) {
+        if (e.isString()) m.provenance[e.name()] = static_cast<std::string>(e);
+      }
+    }
+  } catch (const cv::Exception& e) {
+    throw FileError(path, std::string("malformed head verifier: ") + e.what());
+  }
+  try {
+    m.validate();
+  } catch (const FileError&) {
+    throw;
+  } catch (const Error& e) {
+    throw FileError(path, e.what());
+  }
+  return m;
+}
+
+HeadVerifier read_head_verifier(const std::filesystem::path& path) {
+  if (!std::filesystem::exists(path))
+    throw FileError(path, "no such file (head verifier expected)");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw FileError(path, "cannot open");
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  return parse_head_verifier(text, path);
+}
+
+std::shared_ptr<const HeadVerifier> shipped_head_verifier() {
+  // Parsed once, never changed: immutable, so it is not mutable global state.
+  static const std::shared_ptr<const HeadVerifier> kShipped =
+      []() -> std::shared_ptr<const HeadVerifier> {
+    const std::string yaml = shipped_head_verifier_yaml();
+    if (yaml.empty()) return nullptr;
+    return std::make_shared<const HeadVerifier>(
+        parse_head_verifier(yaml, "models/head_verifier.yml (built in)"));
+  }();
+  return kShipped;
+}
+
+// ---- Training ---------------------------------------------------------------------------------
+
+void VerifierTrainingOptions::validate() const {
+  require_option(l2 >= 0, "l2", significant(l2), ">= 0");
+  require_option(max_iterations >= 1 && max_iterations <= 1000, "max_iterations",
+                 std::to_string(max_iterations), "1..1000");
+  require_option(target_false_heads_per_frame >= 0, "target_false_heads_per_frame",
+                 significant(target_false_heads_per_frame), ">= 0");
+  require_option(threshold_step > 0 && threshold_step <= 0.5, "threshold_step",
+                 significant(threshold_step), "(0, 0.5]");
+  require_option(trees >= 0 && trees <= 10000, "trees", std::to_string(trees), "0..10000");
+  require_option(tree_depth >= 1 && tree_depth <= 8, "tree_depth", std::to_string(tree_depth),
+                 "1..8");
+  require_option(shrinkage > 0 && shrinkage <= 1, "shrinkage", significant(shrinkage), "(0, 1]");
+  require_option(tree_l2 >= 0, "tree_l2", significant(tree_l2), ">= 0");
+  require_option(min_leaf_samples >= 1, "min_leaf_samples", std::to_string(min_leaf_samples),
+                 ">= 1");
+}
+
+namespace {
+
+struct Samples {
+  std::vector<std::vector<double>> x;
+  std::vector<double> y;
+  int left_out = 0;
+};
+
+Samples samples_of(const std::vector<VerifierFrame>& frames) {
+  Samples s;
+  for (const VerifierFrame& f : frames) {
+    for (const VerifierCandidate& c : f.candidates) {
+      if (c.truth < 0 && c.near_truth) {
+        ++s.left_out;
+        continue;
+      }
+      s.x.push_back(head_verifier_features(c.head));
+      s.y.push_back(c.truth >= 0 ? 1.0 : 0.0);
+    }
+  }
+  return s;
+}
+
+// Platt scaling: (a, b) maximising the likelihood of targets t_i (Platt's smoothed labels) under
+// p_i = sigmoid(a z_i + b), by Newton's method with a tiny ridge.
+void fit_platt(const std::vector<double>& z, const std::vector<double>& y, double* a, double* b) {
+  double n_pos = 0, n_neg = 0;
+  for (double v : y) (v > 0.5 ? n_pos : n_neg) += 1;
+  const double t_pos = (n_pos + 1) / (n_pos + 2), t_neg = 1 / (n_neg + 2);
+  double A = 1, B = 0;
+  for (int it = 0; it < 100; ++it) {
+    double g0 = 0, g1 = 0, h00 = 1e-9, h01 = 0, h11 = 1e-9;
+    for (size_t i = 0; i < z.size(); ++i) {
+      const double t = y[i] > 0.5 ? t_pos : t_neg;
+      const double p = sigmoid(A * z[i] + B);
+      const double w = std::max(p * (1 - p), 1e-12);
+      g0 += (t - p) * z[i];
+      g1 += t - p;
+      h00 += w * z[i] * z[i];
+      h01 += w * z[i];
+      h11 += w;
+    }
+    const double det = h00 * h11 - h01 * h01;
+    if (!(std::abs(det) > 0)) break;
+    const double dA = (h11 * g0 - h01 * g1) / det, dB = (h00 * g1 - h01 * g0) / det;
+    A += dA;
+    B += dB;
+    if (std::abs(dA) < 1e-12 && std::abs(dB) < 1e-12) break;
+  }
+  *a = A;
+  *b = B;
+}
+
+// One regression tree of gradient boosting (second order: leaf value -G / (H + l2), splits by the
+// largest gain G_L^2/(H_L+l2) + G_R^2/(H_R+l2) - G^2/(H+l2)), grown depth first; nodes are numbered
+// in creation order, so children follow their parent. Ties go to the lower feature, then the
+// lower threshold: the result depends on the data only.
+struct TreeGrower {
+  const std::vector<std::vector<double>>& x;
+  const std::vector<double>& g;
+  const std::vector<double>& h;
+  const VerifierTrainingOptions& o;
+  VerifierTree tree;
+
+  int grow(std::vector<size_t>& idx, int depth) {
+    const int node = static_cast<int>(tree.feature.size());
+    tree.feature.push_back(-1);
+    tree.left.push_back(-1);
+    tree.right.push_back(-1);
+    tree.threshold.push_back(0);
+    tree.value.push_back(0);
+    double G = 0, H = 0;
+    for (size_t i : idx) {
+      G += g[i];
+      H += h[i];
+    }
+    tree.value[static_cast<size_t>(node)] = -o.shrinkage * G / (H + o.tree_l2);
+    if (depth >= o.tree_depth || idx.size() < 2 * static_cast<size_t>(o.min_leaf_samples)) {
+      return node;
+    }
+    const double parent = G * G / (H + o.tree_l2);
+    double best_gain = 1e-9, best_thr = 0;
+    int best_f = -1;
+    const size_t nf = x.front().size();
+    std::vector<size_t> order = idx;
+    for (size_t f = 0; f < nf; ++f) {
+      std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+        return x[a][f] < x[b][f] || (x[a][f] == x[b][f] && a < b);
+      });
+      double gl = 0, hl = 0;
+      for (size_t k = 0; k + 1 < order.size(); ++k) {
+        gl += g[order[k]];
+        hl += h[order[k]];
+        const double v = x[order[k]][f], next = x[order[k + 1]][f];
+        if (v == next) continue;
+        const size_t nl = k + 1, nr = order.size() - nl;
+        if (nl < static_cast<size_t>(o.min_leaf_samples) ||
+            nr < static_cast<size_t>(o.min_leaf_samples)) {
+          continue;
+        }
+        const double gr = G - gl, hr = H - hl;
+        const double gain = gl * gl / (hl + o.tree_l2) + gr * gr / (hr + o.tree_l2) - parent;
+        if (gain > best_gain) {
+          best_gain = gain;
+          best_f = static_cast<int>(f);
+          best_thr = 0.5 * (v + next);
+        }
+      }
+    }
+    if (best_f < 0) return node;
+    std::vector<size_t> left, right;
+    for (size_t i : idx) {
+      (x[i][static_cast<size_t>(best_f)] <= best_thr ? left : right).push_back(i);
+    }
+    idx.clear();
+    idx.shrink_to_fit();
+    tree.feature[static_cast<size_t>(node)] = best_f;
+    tree.threshold[static_cast<size_t>(node)] = best_thr;
+    const int l = grow(left, depth + 1);
+    tree.left[static_cast<size_t>(node)] = l;
+    const int r = grow(right, depth + 1);
+    tree.right[static_cast<size_t>(node)] = r;
+    return node;
+  }
+};
+
+}  // namespace
+
+HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
+                                 const std::vector<VerifierFrame>& validation,
+                                 const VerifierTrainingOptions& o,
+                                 VerifierTrainingSummary* summary) {
+  o.validate();
+  const Samples s = samples_of(fit);
+  const size_t n = s.x.size(), k = head_verifier_feature_names().size();
+  int pos = 0;
+  for (double v : s.y) pos += v > 0.5 ? 1 : 0;
+  if (pos == 0 || pos == static_cast<int>(n)) {
+    throw Error("head verifier training: the fit frames hold " + std::to_string(pos) +
+                " heads among " + std::to_string(n) + " candidates (both kinds are needed)");
+  }
+  HeadVerifier m;
+  m.target_false_heads_per_frame = o.target_false_heads_per_frame;
+  m.mean.assign(k, 0);
+  m.scale.assign(k, 0);
+  for (const auto& x : s.x) {
+    for (size_t j = 0; j < k; ++j) m.mean[j] += x[j];
+  }
+  for (size_t j = 0; j < k; ++j) m.mean[j] /= static_cast<double>(n);
+  for (const auto& x : s.x) {
+    for (size_t j = 0; j < k; ++j) m.scale[j] += (x[j] - m.mean[j]) * (x[j] - m.mean[j]);
+  }
+  for (size_t j = 0; j < k; ++j) {
+    m.scale[j] = std::sqrt(m.scale[j] / static_cast<double>(n));
+    if (!(m.scale[j] > 1e-9)) m.scale[j] = 1;  // a constant feature: its weight stays ~0
+  }
+  // Standardised design matrix with the bias column last.
+  Eigen::MatrixXd X(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(k + 1));
+  Eigen::VectorXd y(static_cast<Eigen::Index>(n));
+  for (size_t i = 0; i < n; ++i) {
+    for (size_t j = 0; j < k; ++j) {
+      X(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) =
+          (s.x[i][j] - m.mean[j]) / m.scale[j];
+    }
+    X(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(k)) = 1;
+    y[static_cast<Eigen::Index>(i)] = s.y[i];
+  }
+  Eigen::VectorXd w = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(k + 1));
+  Eigen::VectorXd ridge = Eigen::VectorXd::Constant(static_cast<Eigen::Index>(k + 1), o.l2);
+  ridge[static_cast<Eigen::Index>(k)] = 1e-9;
+  int iterations = 0;
+  for (; iterations < o.max_iterations; ++iterations) {
+    const Eigen::VectorXd z = X * w;
+    Eigen::VectorXd p(z.size()), wt(z.size());
+    for (Eigen::Index i = 0; i < z.size(); ++i) {
+      p[i] = sigmoid(z[i]);
+      wt[i] = std::max(p[i] * (1 - p[i]), 1e-12);
+    }
+    const Eigen::VectorXd g = X.transpose() * (y - p) - ridge.cwiseProduct(w);
+    Eigen::MatrixXd H = X.transpose() * wt.asDiagonal() * X;
+    H.diagonal() += ridge;
+    const Eigen::VectorXd step = H.ldlt().solve(g);
+    w += step;
+    if (step.cwiseAbs().maxCoeff() < 1e-10) {
+      ++iterations;
+      break;
+    }
+  }
+  m.weights.assign(k, 0);
+  for (size_t j = 0; j < k; ++j) m.weights[j] = w[static_cast<Eigen::Index>(j)];
+  m.bias = w[static_cast<Eigen::Index>(k)];
+
+  // Boosting from the regression's logit.
+  std::vector<double> margin(n), grad(n), hess(n);
+  for (size_t i = 0; i < n; ++i) margin[i] = m.logit(s.x[i]);
+  for (int round = 0; round < o.trees; ++round) {
+    for (size_t i = 0; i < n; ++i) {
+      const double p = sigmoid(margin[i]);
+      grad[i] = p - s.y[i];
+      hess[i] = std::max(p * (1 - p), 1e-12);
+    }
+    std::vector<size_t> all(n);
+    for (size_t i = 0; i < n; ++i) all[i] = i;
+    TreeGrower grower{s.x, grad, hess, o, {}};
+    grower.grow(all, 0);
+    if (grower.tree.feature.size() == 1) break;  // no split gains anything
+    for (size_t i = 0; i < n; ++i) margin[i] += grower.tree.evaluate(s.x[i]);
+    m.trees.push_back(std::move(grower.tree));
+  }
+
+  // Platt scaling on the validation frames.
+  const Samples v = samples_of(validation);
+  int vpos = 0;
+  for (double t : v.y) vpos += t > 0.5 ? 1 : 0;
+  if (vpos == 0 || vpos == static_cast<int>(v.y.size())) {
+    throw Error("head verifier training: the validation frames hold " + std::to_string(vpos) +
+                " heads among " + std::to_string(v.y.size()) +
+                " candidates (both kinds are needed)");
+  }
+  std::vector<double> z(v.x.size());
+  m.platt_a = 1;
+  m.platt_b = 0;
+  for (size_t i = 0; i < v.x.size(); ++i) z[i] = m.logit(v.x[i]);
+  fit_platt(z, v.y, &m.platt_a, &m.platt_b);
+
+  // The threshold: the lowest on the grid whose replay stays within the false-head budget.
+  HeadLocatorOptions lo;
+  lo.decision = HeadDecision::kHandCuts;  // only the suppression options are read
+  m.threshold = 1;
+  VerifierReplay chosen = replay_verifier(validation, m, 1.0, lo);
+  const int steps = static_cast<int>(std::floor((1 - 1e-9) / o.threshold_step));
+  for (int i = 1; i <= steps; ++i) {
+    const double t = i * o.threshold_step;
+    const VerifierReplay r = replay_verifier(validation, m, t, lo);
+    if (r.false_heads_per_frame() <= o.target_false_heads_per_frame) {
+      m.threshold = t;
+      chosen = r;
+      break;
+    }
+  }
+  if (summary != nullptr) {
+    summary->positives = pos;
+    summary->negatives = static_cast<int>(n) - pos;
+    summary->left_out = s.left_out;
+    summary->iterations = iterations;
+    summary->validation = chosen;
+  }
+  return m;
+}
+
+VerifierReplay replay_verifier(const std::vector<VerifierFrame>& frames, const HeadVerifier& model,
+                               double threshold, const HeadLocatorOptions& options) {
+  VerifierReplay r;
+  for (const VerifierFrame& f : frames) {
+    ++r.frames;
+    r.required += static_cast<int>(f.required.size());
+    std::vector<HeadDetection> accepted;
+    std::set<int> found;
+    for (const VerifierCandidate& c : f.candidates) {
+      const HeadDetection& h = c.head;
+      if (overlaps_kept(h.box, h.center_left[2], accepted, options)) continue;
+      if (model.probability(h) < threshold) continue;
+      const cv::Point2d centre(h.box.x + 0.5 * h.box.width, h.box.y + 0.5 * h.box.height);
+      if (inside_an_accepted_head(centre, h.center_left[2], accepted)) continue;
+      accepted.push_back(h);
+      ++r.accepted;
+      if (c.truth >= 0 && found.insert(c.truth).second) {
+        if (std::find(f.required.begin(), f.required.end(), c.truth) != f.required.end()) {
+          ++r.found;
+        }
+      } else {
+        ++r.false_heads;
+      }
+    }
+  }
+  return r;
+}
+
+}  // namespace headloc

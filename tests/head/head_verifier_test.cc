@@ -1,0 +1,254 @@
+#include "headloc/head/head_verifier.h"
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "headloc/core/error.h"
+
+namespace headloc {
+namespace {
+
+const std::filesystem::path kShippedFile =
+    std::filesystem::path(HEADLOC_SOURCE_DIR) / "models/head_verifier.yml";
+
+std::filesystem::path temp_path(const std::string& name) {
+  return std::filesystem::temp_directory_path() /
+         ("headloc_verifier_test_" + std::to_string(::getpid()) + "_" + name);
+}
+
+std::string slurp(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::ostringstream os;
+  os << in.rdbuf();
+  return os.str();
+}
+
+// The FileError message of parsing text, "" if it parsed.
+std::string parse_error(const std::string& text) {
+  try {
+    parse_head_verifier(text, "bad.yml");
+  } catch (const FileError& e) {
+    return e.what();
+  }
+  return "";
+}
+
+std::string replaced(std::string s, const std::string& from, const std::string& to) {
+  const size_t at = s.find(from);
+  EXPECT_NE(at, std::string::npos) << from;
+  if (at != std::string::npos) s.replace(at, from.size(), to);
+  return s;
+}
+
+// A head-like candidate (features of a real head) and a poster-like one, with noise.
+HeadDetection candidate(bool head, std::mt19937& rng, cv::Rect box) {
+  std::normal_distribution<double> n(0, 1);
+  HeadDetection d;
+  d.box = box;
+  d.center_left = {0, 0, 2.5 + 0.2 * n(rng)};
+  d.correlation = (head ? 0.75 : 0.6) + 0.08 * n(rng);
+  d.skin_share = (head ? 0.3 : 0.2) + 0.08 * n(rng);
+  d.relief_m = (head ? 0.06 : 0.0) + 0.02 * n(rng);
+  d.relief_t = d.relief_m / 0.01;
+  d.relief_block_m = d.relief_m + 0.01 * n(rng);
+  d.relief_block_t = d.relief_block_m / 0.015;
+  d.relief_fitted = true;
+  d.relief_photometric = true;
+  d.width_ratio = (head ? 1.0 : 1.3) + 0.1 * n(rng);
+  d.side_fill = (head ? 0.1 : 0.5) + 0.1 * n(rng);
+  d.above_fill = 0.05;
+  d.below_fill = head ? 0.9 : 0.5;
+  d.level_share = 0;
+  d.height_m = 1.6 + 0.1 * n(rng);
+  d.depth_spread_m = 0.08;
+  d.measured_fill = 0.8;
+  return d;
+}
+
+// Frames of one head (truth 0) and several non-heads each, boxes apart.
+std::vector<VerifierFrame> frames(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::vector<VerifierFrame> out;
+  for (int f = 0; f < n; ++f) {
+    VerifierFrame fr;
+    fr.required = {0};
+    for (int k = 0; k < 6; ++k) {
+      VerifierCandidate c;
+      c.head = candidate(k == 2, rng, cv::Rect(60 * k, 100, 40, 50));
+      c.truth = k == 2 ? 0 : -1;
+      fr.candidates.push_back(c);
+    }
+    out.push_back(fr);
+  }
+  return out;
+}
+
+TEST(HeadVerifier, ShippedModelIsBuiltInAndIsTheLocatorsDefault) {
+  const std::shared_ptr<const HeadVerifier> shipped = shipped_head_verifier();
+  ASSERT_NE(shipped, nullptr);
+  EXPECT_NO_THROW(shipped->validate());
+  // The compiled-in copy is the file in models/.
+  const HeadVerifier file = read_head_verifier(kShippedFile);
+  EXPECT_EQ(head_verifier_yaml(file), head_verifier_yaml(*shipped));
+  EXPECT_GT(shipped->threshold, 0.0);
+  EXPECT_LT(shipped->threshold, 1.0);
+  EXPECT_EQ(shipped->provenance.count("command"), 1u);
+  EXPECT_EQ(shipped->provenance.at("skin_model"), "models/skin_default.yml");
+  const HeadLocatorOptions o;
+  EXPECT_EQ(o.decision, HeadDecision::kVerifier);
+  EXPECT_EQ(o.verifier, shipped);
+}
+
+TEST(HeadVerifier, WritesAndReadsBack) {
+  HeadVerifier m = *shipped_head_verifier();
+  m.threshold = 0.37;
+  m.weights[3] = -1.25e-3;
+  m.provenance["note"] = "round trip";
+  const std::filesystem::path p = temp_path("rt.yml");
+  write_head_verifier(p, m);
+  const HeadVerifier r = read_head_verifier(p);
+  EXPECT_EQ(r.mean, m.mean);
+  EXPECT_EQ(r.scale, m.scale);
+  EXPECT_EQ(r.weights, m.weights);
+  EXPECT_EQ(r.bias, m.bias);
+  EXPECT_EQ(r.platt_a, m.platt_a);
+  EXPECT_EQ(r.platt_b, m.platt_b);
+  EXPECT_EQ(r.threshold, m.threshold);
+  EXPECT_EQ(r.provenance, m.provenance);
+  EXPECT_EQ(slurp(p), head_verifier_yaml(r));  // the same bytes again
+  std::mt19937 rng(3);
+  const HeadDetection d = candidate(true, rng, {0, 0, 10, 10});
+  EXPECT_EQ(r.probability(d), m.probability(d));
+  std::filesystem::remove(p);
+}
+
+TEST(HeadVerifier, MalformedFilesAreRefusedWithTheReason) {
+  const std::string good = head_verifier_yaml(*shipped_head_verifier());
+  EXPECT_EQ(parse_error(good), "");
+  EXPECT_NE(parse_error(replaced(good, "format_version: 1", "format_version: 2"))
+                .find("format version 2, this build reads 1"),
+            std::string::npos);
+  EXPECT_NE(parse_error(replaced(good, "format_version: 1\n", "")).find("format_version"),
+            std::string::npos);
+  EXPECT_NE(
+      parse_error(replaced(good, "headloc-head-verifier", "headloc-skin-model")).find("'format'"),
+      std::string::npos);
+  // A renamed, a reordered and a missing feature.
+  EXPECT_NE(parse_error(replaced(good, "side_fill", "side_fill_v2")).find("differ"),
+            std::string::npos);
+  EXPECT_NE(parse_error(replaced(good, "   - side_fill\n   - above_fill\n",
+                                 "   - above_fill\n   - side_fill\n"))
+                .find("differ"),
+            std::string::npos);
+  EXPECT_NE(parse_error(replaced(good, "   - depth_m\n", "")).find("differ"), std::string::npos);
+  // Truncated anywhere: refused, never a partial model.
+  for (const double share : {0.1, 0.3, 0.5, 0.7, 0.9}) {
+    const std::string cut = good.substr(0, static_cast<size_t>(share * good.size()));
+    EXPECT_NE(parse_error(cut), "") << "cut at " << share;
+  }
+  // A tree whose child points back (the walk would never end) and a bad feature index.
+  EXPECT_NE(parse_error(replaced(good, "left: [ 1,", "left: [ 0,")).find("tree 0"),
+            std::string::npos);
+  EXPECT_NE(parse_error(replaced(good, "feature: [ ", "feature: [ 99")).find("tree 0"),
+            std::string::npos);
+  EXPECT_NE(parse_error(""), "");
+  EXPECT_NE(parse_error("not: [yaml"), "");
+  EXPECT_NE(parse_error(replaced(good, "\nthreshold: ", "\nthreshold: 7")).find("threshold"),
+            std::string::npos);
+  EXPECT_NE(parse_error(replaced(good, "bias: ", "bias: [1, 2]\nbias_old: ")).find("'bias'"),
+            std::string::npos);
+  try {
+    read_head_verifier(temp_path("missing.yml"));
+    ADD_FAILURE() << "no error for a missing file";
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find("no such file"), std::string::npos);
+  }
+}
+
+TEST(HeadVerifier, ModelsOfAnotherFeatureCountAreRefused) {
+  HeadVerifier m = *shipped_head_verifier();
+  m.weights.pop_back();
+  EXPECT_THROW(m.validate(), Error);
+  HeadVerifier z = *shipped_head_verifier();
+  z.scale[0] = 0;
+  EXPECT_THROW(z.validate(), Error);
+  HeadLocatorOptions o;
+  o.verifier = std::make_shared<const HeadVerifier>(z);
+  EXPECT_THROW(o.validate(), OptionError);
+  o.verifier = nullptr;
+  try {
+    o.validate();
+    ADD_FAILURE() << "no error without a model";
+  } catch (const OptionError& e) {
+    EXPECT_NE(std::string(e.what()).find("verifier"), std::string::npos);
+  }
+  o.decision = HeadDecision::kHandCuts;
+  EXPECT_NO_THROW(o.validate());
+}
+
+TEST(HeadVerifierTraining, SeparatesHeadsMeetsTheBudgetAndIsDeterministic) {
+  const std::vector<VerifierFrame> fit = frames(60, 1), val = frames(40, 2);
+  VerifierTrainingOptions to;
+  to.target_false_heads_per_frame = 0.05;
+  VerifierTrainingSummary sum;
+  const HeadVerifier m = train_head_verifier(fit, val, to, &sum);
+  EXPECT_EQ(sum.positives, 60);
+  EXPECT_EQ(sum.negatives, 300);
+  EXPECT_LE(sum.validation.false_heads_per_frame(), 0.05);
+  EXPECT_GE(sum.validation.found_share(), 0.9);  // the classes are well apart
+  // Heads get a high, non-heads a low calibrated probability on fresh frames.
+  const std::vector<VerifierFrame> fresh = frames(40, 3);
+  double p_head = 0, p_not = 0;
+  for (const VerifierFrame& f : fresh) {
+    for (const VerifierCandidate& c : f.candidates) {
+      (c.truth >= 0 ? p_head : p_not) += m.probability(c.head);
+    }
+  }
+  EXPECT_GT(p_head / 40, 0.8);
+  EXPECT_LT(p_not / 200, 0.1);
+  HeadLocatorOptions lo;
+  lo.decision = HeadDecision::kHandCuts;
+  const VerifierReplay r = replay_verifier(fresh, m, m.threshold, lo);
+  EXPECT_GE(r.found, 36);
+  EXPECT_LE(r.false_heads, 4);
+  // The same frames give the same bytes.
+  EXPECT_EQ(head_verifier_yaml(train_head_verifier(fit, val, to)), head_verifier_yaml(m));
+  // No head at all: refused.
+  std::vector<VerifierFrame> none = fit;
+  for (VerifierFrame& f : none) {
+    for (VerifierCandidate& c : f.candidates) c.truth = -1;
+  }
+  EXPECT_THROW(train_head_verifier(none, val, to), Error);
+}
+
+// Replay: an accepted head suppresses the candidates overlapping it at its depth, a false one
+// counts, and a second detection of a found head is a false head.
+TEST(HeadVerifierTraining, ReplayFollowsTheLocatorsSuppression) {
+  std::mt19937 rng(5);
+  VerifierFrame f;
+  f.required = {0};
+  VerifierCandidate a, b, c;
+  a.head = candidate(true, rng, {100, 100, 40, 50});
+  a.truth = 0;
+  b.head = candidate(true, rng, {105, 102, 40, 50});  // overlaps a: suppressed
+  b.head.center_left = a.head.center_left;
+  b.truth = 0;
+  c.head = candidate(true, rng, {300, 100, 40, 50});  // apart, no truth: a false head
+  f.candidates = {a, b, c};
+  HeadVerifier m = *shipped_head_verifier();
+  HeadLocatorOptions lo;
+  const VerifierReplay r = replay_verifier({f}, m, 0.0, lo);
+  EXPECT_EQ(r.accepted, 2);
+  EXPECT_EQ(r.found, 1);
+  EXPECT_EQ(r.false_heads, 1);
+  EXPECT_EQ(replay_verifier({f}, m, 1.0 + 1e-9, lo).accepted, 0);
+}
+
+}  // namespace
+}  // namespace headloc
