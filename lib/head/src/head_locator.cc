@@ -477,7 +477,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
   cv::Mat measured = disparity;
   if (!valid.empty()) {
     measured = disparity.clone();
-    measured.setTo(std::numeric_limits<float>::infinity(), valid == 0);
+    measured.setTo(static_cast<double>(std::numeric_limits<float>::infinity()), valid == 0);
   }
   result.timing.prepare_ms = watch.elapsed_ms();
   watch.restart();

@@ -59,7 +59,7 @@ std::vector<double> read_numbers(const cv::FileNode& parent, const std::filesyst
 }  // namespace
 
 const std::vector<std::string>& head_verifier_feature_names() {
-  static const std::vector<std::string> kNames = {
+  static const std::vector<std::string> names = {
       "correlation",      // C of the silhouette search
       "skin_share",       // P, share of skin in the window
       "depth_only",       // found without the skin filter (0/1)
@@ -82,7 +82,7 @@ const std::vector<std::string>& head_verifier_feature_names() {
       "measured_fill",   // measured in-slice pixels / ellipse area (disparity confidence)
       "depth_m",         // distance of the head centre
   };
-  return kNames;
+  return names;
 }
 
 std::vector<double> head_verifier_features(const HeadDetection& h) {
@@ -381,14 +381,14 @@ HeadVerifier read_head_verifier(const std::filesystem::path& path) {
 
 std::shared_ptr<const HeadVerifier> shipped_head_verifier() {
   // Parsed once, never changed: immutable, so it is not mutable global state.
-  static const std::shared_ptr<const HeadVerifier> kShipped =
+  static const std::shared_ptr<const HeadVerifier> shipped =
       []() -> std::shared_ptr<const HeadVerifier> {
     const std::string yaml = shipped_head_verifier_yaml();
     if (yaml.empty()) return nullptr;
     return std::make_shared<const HeadVerifier>(
         parse_head_verifier(yaml, "models/head_verifier.yml (built in)"));
   }();
-  return kShipped;
+  return shipped;
 }
 
 // ---- Training ---------------------------------------------------------------------------------
@@ -439,12 +439,12 @@ void fit_platt(const std::vector<double>& z, const std::vector<double>& y, doubl
   double n_pos = 0, n_neg = 0;
   for (double v : y) (v > 0.5 ? n_pos : n_neg) += 1;
   const double t_pos = (n_pos + 1) / (n_pos + 2), t_neg = 1 / (n_neg + 2);
-  double A = 1, B = 0;
+  double pa = 1, pb = 0;
   for (int it = 0; it < 100; ++it) {
     double g0 = 0, g1 = 0, h00 = 1e-9, h01 = 0, h11 = 1e-9;
     for (size_t i = 0; i < z.size(); ++i) {
       const double t = y[i] > 0.5 ? t_pos : t_neg;
-      const double p = sigmoid(A * z[i] + B);
+      const double p = sigmoid(pa * z[i] + pb);
       const double w = std::max(p * (1 - p), 1e-12);
       g0 += (t - p) * z[i];
       g1 += t - p;
@@ -454,13 +454,13 @@ void fit_platt(const std::vector<double>& z, const std::vector<double>& y, doubl
     }
     const double det = h00 * h11 - h01 * h01;
     if (!(std::abs(det) > 0)) break;
-    const double dA = (h11 * g0 - h01 * g1) / det, dB = (h00 * g1 - h01 * g0) / det;
-    A += dA;
-    B += dB;
-    if (std::abs(dA) < 1e-12 && std::abs(dB) < 1e-12) break;
+    const double step_a = (h11 * g0 - h01 * g1) / det, step_b = (h00 * g1 - h01 * g0) / det;
+    pa += step_a;
+    pb += step_b;
+    if (std::abs(step_a) < 1e-12 && std::abs(step_b) < 1e-12) break;
   }
-  *a = A;
-  *b = B;
+  *a = pa;
+  *b = pb;
 }
 
 // One regression tree of gradient boosting (second order: leaf value -G / (H + l2), splits by the
@@ -481,16 +481,16 @@ struct TreeGrower {
     tree.right.push_back(-1);
     tree.threshold.push_back(0);
     tree.value.push_back(0);
-    double G = 0, H = 0;
+    double g_sum = 0, h_sum = 0;
     for (size_t i : idx) {
-      G += g[i];
-      H += h[i];
+      g_sum += g[i];
+      h_sum += h[i];
     }
-    tree.value[static_cast<size_t>(node)] = -o.shrinkage * G / (H + o.tree_l2);
+    tree.value[static_cast<size_t>(node)] = -o.shrinkage * g_sum / (h_sum + o.tree_l2);
     if (depth >= o.tree_depth || idx.size() < 2 * static_cast<size_t>(o.min_leaf_samples)) {
       return node;
     }
-    const double parent = G * G / (H + o.tree_l2);
+    const double parent = g_sum * g_sum / (h_sum + o.tree_l2);
     double best_gain = 1e-9, best_thr = 0;
     int best_f = -1;
     const size_t nf = x.front().size();
@@ -510,7 +510,7 @@ struct TreeGrower {
             nr < static_cast<size_t>(o.min_leaf_samples)) {
           continue;
         }
-        const double gr = G - gl, hr = H - hl;
+        const double gr = g_sum - gl, hr = h_sum - hl;
         const double gain = gl * gl / (hl + o.tree_l2) + gr * gr / (hr + o.tree_l2) - parent;
         if (gain > best_gain) {
           best_gain = gain;
@@ -567,14 +567,14 @@ HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
     if (!(m.scale[j] > 1e-9)) m.scale[j] = 1;  // a constant feature: its weight stays ~0
   }
   // Standardised design matrix with the bias column last.
-  Eigen::MatrixXd X(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(k + 1));
+  Eigen::MatrixXd design(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(k + 1));
   Eigen::VectorXd y(static_cast<Eigen::Index>(n));
   for (size_t i = 0; i < n; ++i) {
     for (size_t j = 0; j < k; ++j) {
-      X(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) =
+      design(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) =
           (s.x[i][j] - m.mean[j]) / m.scale[j];
     }
-    X(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(k)) = 1;
+    design(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(k)) = 1;
     y[static_cast<Eigen::Index>(i)] = s.y[i];
   }
   Eigen::VectorXd w = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(k + 1));
@@ -582,16 +582,16 @@ HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
   ridge[static_cast<Eigen::Index>(k)] = 1e-9;
   int iterations = 0;
   for (; iterations < o.max_iterations; ++iterations) {
-    const Eigen::VectorXd z = X * w;
+    const Eigen::VectorXd z = design * w;
     Eigen::VectorXd p(z.size()), wt(z.size());
     for (Eigen::Index i = 0; i < z.size(); ++i) {
       p[i] = sigmoid(z[i]);
       wt[i] = std::max(p[i] * (1 - p[i]), 1e-12);
     }
-    const Eigen::VectorXd g = X.transpose() * (y - p) - ridge.cwiseProduct(w);
-    Eigen::MatrixXd H = X.transpose() * wt.asDiagonal() * X;
-    H.diagonal() += ridge;
-    const Eigen::VectorXd step = H.ldlt().solve(g);
+    const Eigen::VectorXd g = design.transpose() * (y - p) - ridge.cwiseProduct(w);
+    Eigen::MatrixXd hessian = design.transpose() * wt.asDiagonal() * design;
+    hessian.diagonal() += ridge;
+    const Eigen::VectorXd step = hessian.ldlt().solve(g);
     w += step;
     if (step.cwiseAbs().maxCoeff() < 1e-10) {
       ++iterations;
