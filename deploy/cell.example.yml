@@ -33,8 +33,9 @@ presence:
   learn_frames: 30
 
 heads:                             # the head search (docs/head.md); all optional
-  score_threshold: 0.48
-  min_below_fill: 0.4              # body test: 0 = off
+  score_threshold: 0.34
+  min_below_fill: 0.4              # body test: 0 = off (hand-set cuts only; the default
+                                   # decision is the learned verifier, docs/head.md)
   max_level_share: 0.012           # level-surface test: 1 = off (heads beside a machine top)
 
 iso13855:
