@@ -660,6 +660,7 @@ int workcell_eval(int argc, char** argv) {
     for (WorkcellDomain dom : args.domains) {
       const WorkcellDomainSpec spec = workcell_domain(dom);
       std::map<std::string, std::map<std::string, Tally>> tables;
+      std::vector<double> skin_scores, depth_only_scores;  // of the found visible heads
       for (int k = 0; k < args.scenes; ++k) {
         const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
         const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
@@ -705,8 +706,14 @@ int workcell_eval(int argc, char** argv) {
         for (size_t i = 0; i < scene.heads.size(); ++i) {
           const SyntheticHead& h = scene.heads[i];
           if (!h.in_image || h.visible_fraction < 0.5) continue;
-          const bool found = std::find(m.truth_of_detection.begin(), m.truth_of_detection.end(),
-                                       static_cast<int>(i)) != m.truth_of_detection.end();
+          const auto hit = std::find(m.truth_of_detection.begin(), m.truth_of_detection.end(),
+                                     static_cast<int>(i));
+          const bool found = hit != m.truth_of_detection.end();
+          if (found) {
+            const HeadDetection& d =
+                r.heads[static_cast<size_t>(hit - m.truth_of_detection.begin())];
+            (d.depth_only ? depth_only_scores : skin_scores).push_back(d.score);
+          }
           const bool found_25 =
               std::find(m25.truth_of_detection.begin(), m25.truth_of_detection.end(),
                         static_cast<int>(i)) != m25.truth_of_detection.end();
@@ -748,6 +755,14 @@ int workcell_eval(int argc, char** argv) {
                             "size", "headwear", "skin tone"}) {
         print_table(t, tables[t]);
       }
+      std::cout << "found visible heads: " << skin_scores.size() << " by the skin-filtered search"
+                << (skin_scores.empty() ? ""
+                                        : " (median score " + fixed(median(skin_scores), 3) + ")")
+                << ", " << depth_only_scores.size() << " by the depth-only search"
+                << (depth_only_scores.empty()
+                        ? ""
+                        : " (median score " + fixed(median(depth_only_scores), 3) + ")")
+                << "\n\n";
     }
     std::cout << "median ms per frame: render " << fixed(median(render_ms), 1)
               << " (both views, ground truth included), locate " << fixed(median(locate_ms), 1)
