@@ -90,10 +90,15 @@ struct TrainSkinArguments {
 std::optional<TrainSkinArguments> parse_arguments(int argc, char** argv) {
   TrainSkinArguments a;
   SkinTrainingOptions& o = a.options;
-  std::string color_space = to_string(o.color_space), bins = "16", decision = to_string(o.decision),
-              on_bad = "skip";
-  std::string threshold_rule = "median-of-folds";
-  bool no_refit = false, no_baselines = false, no_rule_gate = false;
+  std::string color_space = to_string(o.color_space),
+              bins = o.bins[0] == o.bins[1] && o.bins[1] == o.bins[2]
+                         ? std::to_string(o.bins[0])
+                         : std::to_string(o.bins[0]) + "x" + std::to_string(o.bins[1]) + "x" +
+                               std::to_string(o.bins[2]),
+              decision = to_string(o.decision), on_bad = "skip";
+  std::string threshold_rule = to_string(o.threshold_rule);
+  bool no_refit = false, no_baselines = false, no_rule_gate = false, rule_gate = false;
+  std::string augmentation = "default";
   po::options_description desc("options");
   desc.add_options()("help,h", "this help")(
       "images", po::value(&a.images), "folder of photos (repeatable); paired with masks by stem")(
@@ -113,8 +118,12 @@ std::optional<TrainSkinArguments> parse_arguments(int argc, char** argv) {
       "pseudo-count", po::value(&o.pseudo_count)->default_value(o.pseudo_count),
       "added to every bucket before normalising")("gray-world", po::bool_switch(&o.gray_world),
                                                   "train on Gray-World compensated photos (eq. 7)")(
-      "no-rule-gate", po::bool_switch(&no_rule_gate),
-      "do not require the rule-based test (R>95, G>40, ...) on top of the histogram")(
+      "rule-gate", po::bool_switch(&rule_gate),
+      "also require the rule-based test (R>95, G>40, ...): rejects skin in dim light (the "
+      "default before format 2)")("no-rule-gate", po::bool_switch(&no_rule_gate),
+                                  "no rule-based test (the default; kept for old command lines)")(
+      "augmentation", po::value(&augmentation)->default_value(augmentation),
+      "default (16 exposure, white-balance and gamma changes of every photo, docs/skin.md) | none")(
       "validation-share", po::value(&o.validation_share)->default_value(o.validation_share),
       "share of each --images folder held back to choose the threshold")(
       "test-share", po::value(&o.test_share)->default_value(o.test_share),
@@ -124,8 +133,10 @@ std::optional<TrainSkinArguments> parse_arguments(int argc, char** argv) {
       "--validation-share split alone)")(
       "threshold-rule", po::value(&threshold_rule)->default_value(threshold_rule),
       "median-of-folds (each fold's best-F1 threshold, median) | pooled (best F1 of all "
-      "out-of-fold pixels)")("seed", po::value(&o.seed)->default_value(o.seed),
-                             "random seed of the split")(
+      "out-of-fold pixels) | target-fpr (lowest threshold with out-of-fold FPR <= --target-fpr)")(
+      "target-fpr", po::value(&o.target_fpr)->default_value(o.target_fpr),
+      "false-positive rate on held-out photos for --threshold-rule target-fpr")(
+      "seed", po::value(&o.seed)->default_value(o.seed), "random seed of the split")(
       "no-refit", po::bool_switch(&no_refit),
       "do not add the validation photos after choosing the threshold")(
       "lut-bits", po::value(&o.lut_bits)->default_value(o.lut_bits),
@@ -150,11 +161,12 @@ std::optional<TrainSkinArguments> parse_arguments(int argc, char** argv) {
   o.bins = parse_bins(bins);
   o.decision = parse_skin_decision(decision);
   o.refit = !no_refit;
-  require_option(threshold_rule == "median-of-folds" || threshold_rule == "pooled",
-                 "--threshold-rule", threshold_rule, "median-of-folds or pooled");
-  o.threshold_rule = threshold_rule == "pooled" ? SkinThresholdRule::kPooledBestF1
-                                                : SkinThresholdRule::kMedianOfFolds;
-  o.rule_gate = !no_rule_gate;
+  o.threshold_rule = parse_skin_threshold_rule(threshold_rule);
+  if (rule_gate && no_rule_gate) throw OptionError("--rule-gate and --no-rule-gate contradict");
+  o.rule_gate = rule_gate;
+  require_option(augmentation == "default" || augmentation == "none", "--augmentation",
+                 augmentation, "default or none");
+  o.augmentation = augmentation == "default" ? default_skin_augmentation() : SkinAugmentation{};
   o.baselines = !no_baselines;
   require_option(on_bad == "skip" || on_bad == "stop", "--on-bad-pair", on_bad, "skip or stop");
   o.on_bad_pair = on_bad == "stop" ? BadPairPolicy::kStop : BadPairPolicy::kSkip;
@@ -240,12 +252,15 @@ void print_training_summary(std::ostream& os, const SkinTrainingInput& input,
      << m.bins[2] << ", " << to_string(m.decision) << ", threshold " << fixed(m.threshold, 3)
      << " (log-likelihood ratio; "
      << (m.training.validation_f1 < 0 ? "no validation data: the default 0"
-         : o.threshold_folds >= 2     ? (o.threshold_rule == SkinThresholdRule::kMedianOfFolds
-                                             ? "median of the folds' best-F1 thresholds"
-                                             : "best F1 of the pooled out-of-fold pixels")
-                                      : "best F1 on the validation photos")
+         : o.threshold_rule == SkinThresholdRule::kTargetFpr
+             ? "FPR <= " + fixed(o.target_fpr, 3) + " on held-out photos"
+         : o.threshold_folds >= 2 ? (o.threshold_rule == SkinThresholdRule::kMedianOfFolds
+                                         ? std::string("median of the folds' best-F1 thresholds")
+                                         : std::string("best F1 of the pooled out-of-fold pixels"))
+                                  : std::string("best F1 on the validation photos"))
      << "), smoothing " << o.smoothing_sigma << ", pseudo-count " << o.pseudo_count
      << (m.gray_world ? ", gray-world" : "") << (m.rule_gate ? ", AND rule-based" : "") << "\n";
+  os << "augmentation: " << m.training.augmentation << "\n";
   os << "counts: " << static_cast<long long>(m.training.skin_pixels) << " skin, "
      << static_cast<long long>(m.training.nonskin_pixels) << " non-skin samples"
      << (o.refit && o.threshold_folds < 2 && !res.validation_photos.empty()

@@ -1,1 +1,7 @@
 headloc_add_bench(skin_bench SOURCES skin_bench.cc DEPS headloc::skin headloc::core opencv_imgproc)
+# Skin recall and false positives across domains and light (renders of both workcell domains and
+# the held-out photos; plain main).
+add_executable(skin_domain_eval skin_domain_eval.cc)
+target_link_libraries(skin_domain_eval PRIVATE headloc::skin headloc::testing headloc::core)
+target_compile_definitions(skin_domain_eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_common_flags(skin_domain_eval)

@@ -55,6 +55,8 @@ void expect_same(const SkinModel& a, const SkinModel& b) {
   EXPECT_EQ(a.training.validation_photos, b.training.validation_photos);
   EXPECT_EQ(a.training.skipped_photos, b.training.skipped_photos);
   EXPECT_EQ(a.training.rects, b.training.rects);
+  EXPECT_EQ(a.training.augmentation, b.training.augmentation);
+  EXPECT_EQ(a.training.threshold_rule, b.training.threshold_rule);
   EXPECT_EQ(a.training.pixel_rows, b.training.pixel_rows);
   EXPECT_EQ(a.training.skin_pixels, b.training.skin_pixels);
   EXPECT_EQ(a.training.nonskin_pixels, b.training.nonskin_pixels);
@@ -84,6 +86,8 @@ TEST(SkinModelFile, ReadBackIsExact) {
   m.training.validation_fpr = 0.1;
   m.training.validation_precision = 0.6;
   m.training.command = "headloc-train-skin --images 'a b' --out x.yml";
+  m.training.augmentation = "16 photometric changes (linear exposure 0.1..1.8), stride 2";
+  m.training.threshold_rule = "target-fpr 0.100";
   write_skin_model(m, dir / "m.yml");
   expect_same(m, read_skin_model(dir / "m.yml"));
   // Fractional counts (weighted samples) are stored as doubles and read back exactly too.
@@ -137,11 +141,37 @@ TEST(SkinModelFile, MissingCorruptForeignAndNewerFilesNameTheFile) {
   EXPECT_MESSAGE_HAS([&] { read_skin_model(p); }, "not a headloc skin model");
   write_skin_model(random_model(2), p);
   const std::string good = read_text(p);
-  write_text(p, replace(good, "version: 1", "version: 2"));
-  EXPECT_MESSAGE_HAS([&] { read_skin_model(p); }, "version 2 is newer than this program reads (1)");
+  write_text(p, replace(good, "version: 2", "version: 3"));
+  EXPECT_MESSAGE_HAS([&] { read_skin_model(p); }, "version 3 is newer than this program reads (2)");
   EXPECT_MESSAGE_HAS([&] { read_skin_model(p); }, p.string());
-  write_text(p, replace(good, "version: 1", "version: 0"));
+  write_text(p, replace(good, "version: 2", "version: 0"));
   EXPECT_MESSAGE_HAS([&] { read_skin_model(p); }, "version = 0");
+}
+
+// Format 1 (before the augmentation and threshold rule were recorded) is still read: the two
+// training keys are then empty, everything else as written.
+TEST(SkinModelFile, FormatOneFilesAreRead) {
+  TempDir dir("model_v1");
+  SkinModel m = random_model(9, {4, 5, 6});
+  m.training.augmentation = "none";
+  m.training.threshold_rule = "median-of-folds";
+  write_skin_model(m, dir / "m.yml");
+  std::string v1 = replace(read_text(dir / "m.yml"), "version: 2", "version: 1");
+  for (const std::string key : {"   augmentation: ", "   threshold_rule: "}) {
+    const size_t at = v1.find(key);
+    ASSERT_NE(at, std::string::npos) << key;
+    v1.erase(at, v1.find('\n', at) + 1 - at);
+  }
+  write_text(dir / "v1.yml", v1);
+  const SkinModel back = read_skin_model(dir / "v1.yml");
+  EXPECT_EQ(back.training.augmentation, "");
+  EXPECT_EQ(back.training.threshold_rule, "");
+  m.training.augmentation.clear();
+  m.training.threshold_rule.clear();
+  expect_same(m, back);
+  // The same file claiming format 2 lacks the keys format 2 requires.
+  write_text(dir / "v2.yml", replace(v1, "version: 1", "version: 2"));
+  EXPECT_MESSAGE_HAS([&] { read_skin_model(dir / "v2.yml"); }, "missing key 'augmentation'");
 }
 
 TEST(SkinModelFile, MalformedFieldsAreRejectedWithTheField) {
@@ -162,6 +192,8 @@ TEST(SkinModelFile, MalformedFieldsAreRejectedWithTheField) {
       {"pseudo_count: ", "pseudo_count: -3\nx: ", "pseudo_count"},
       {"gray_world: 0", "gray_world: maybe", "key 'gray_world' must be an integer"},
       {"training:", "trainin:", "missing map 'training'"},
+      {"   augmentation: ", "   augmentatio: ", "missing key 'augmentation'"},
+      {"   threshold_rule: ", "   threshold_rul: ", "missing key 'threshold_rule'"},
       {"nonempty_buckets: ", "nonempty_buckets: 1000\nx: ", "nonempty_buckets = 1000"},
       {"buckets: !!opencv-matrix", "buckets: 5\nold: !!opencv-matrix",
        "key 'buckets' is not a matrix"},

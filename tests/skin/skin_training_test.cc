@@ -111,8 +111,16 @@ TEST(SkinTraining, LearnsSyntheticSkinAndReportsOnTheTestSplit) {
   EXPECT_EQ(res.report_split, "test");
   ASSERT_FALSE(res.scores.empty());
   EXPECT_EQ(res.scores.front().name, "trained model");
-  constexpr double kMinF1 = 0.9;  // the synthetic colours barely overlap
-  EXPECT_GT(res.scores.front().pixels.f1(), kMinF1);
+  // The default threshold spends the FPR budget of 0.15 (on held-out photos) on recall.
+  constexpr double kMinTpr = 0.97, kMaxFpr = 0.2;
+  EXPECT_GT(res.scores.front().pixels.tpr(), kMinTpr);
+  EXPECT_LT(res.scores.front().pixels.fpr(), kMaxFpr);
+  // The best-F1 rule separates the synthetic colours (they barely overlap).
+  constexpr double kMinF1 = 0.9;
+  SkinTrainingOptions f1 = o;
+  f1.threshold_rule = SkinThresholdRule::kMedianOfFolds;
+  f1.baselines = false;
+  EXPECT_GT(train_skin_model(input_of(dir), f1).scores.front().pixels.f1(), kMinF1);
   EXPECT_EQ(res.scores.size(), 5u);  // + seed LR, seed rule, rule, rule + gray-world
   EXPECT_FALSE(res.roc.empty());
   EXPECT_FALSE(res.threshold_table.empty());
@@ -182,10 +190,117 @@ TEST(SkinTraining, FromPixelTablesAndRects) {
   rin.rects = read_skin_rects(dir / "rects.txt");
   const SkinTrainingResult rres = train_skin_model(rin, o);
   EXPECT_EQ(rres.model.training.rects, 2);
-  EXPECT_EQ(rres.model.training.skin_pixels, 400);
+  // 400 pixels as they are, plus every 2nd pixel in x and y (100) under each of the 16 changes of
+  // the default augmentation.
+  EXPECT_EQ(rres.model.training.skin_pixels, 400 + 16 * 100);
+  o.augmentation = {};
+  EXPECT_EQ(train_skin_model(rin, o).model.training.skin_pixels, 400);
   std::ofstream(dir / "rects.txt") << "r.png 30 0 20 20 skin\n";
   rin.rects = read_skin_rects(dir / "rects.txt");
   EXPECT_MESSAGE_HAS([&] { train_skin_model(rin, o); }, "is outside the 40x20");
+}
+
+TEST(SkinAugmentation, TablesFollowTheirDefinition) {
+  SkinPhotometricChange id;
+  for (int c = 0; c < 3; ++c) {
+    const std::array<uint8_t, 256> t = photometric_table(id, c);
+    for (int v = 0; v < 256; ++v) EXPECT_EQ(t[static_cast<size_t>(v)], v) << "identity at " << v;
+  }
+  SkinPhotometricChange dim;
+  dim.exposure = 0.5;
+  dim.white_balance_bgr = {1, 1, 1.5};
+  const std::array<uint8_t, 256> b = photometric_table(dim, 0), r = photometric_table(dim, 2);
+  // 255 (0.5)^(1/2.2) = 186.0; red: 0.75 -> 255 * 0.75^(1/2.2) = 224.3.
+  EXPECT_EQ(b[255], 186);
+  EXPECT_EQ(r[255], 224);
+  EXPECT_EQ(b[0], 0);
+  for (int v = 1; v < 256; ++v) {
+    EXPECT_GE(b[static_cast<size_t>(v)], b[static_cast<size_t>(v - 1)]) << "monotone at " << v;
+    EXPECT_GE(r[static_cast<size_t>(v)], b[static_cast<size_t>(v)]);
+  }
+  SkinPhotometricChange g;
+  g.gamma = 1.25;  // darker mid-tones, same ends
+  const std::array<uint8_t, 256> tg = photometric_table(g, 1);
+  EXPECT_EQ(tg[0], 0);
+  EXPECT_EQ(tg[255], 255);
+  EXPECT_LT(tg[128], 128);
+  // The image version applies the same tables.
+  const cv::Mat img = random_bgr(7, 9, 3);
+  const cv::Mat out = apply_photometric_change(img, dim);
+  for (int y = 0; y < img.rows; ++y)
+    for (int x = 0; x < img.cols; ++x) {
+      const cv::Vec3b a = img.at<cv::Vec3b>(y, x), o = out.at<cv::Vec3b>(y, x);
+      EXPECT_EQ(o[0], b[a[0]]);
+      EXPECT_EQ(o[2], r[a[2]]);
+    }
+}
+
+TEST(SkinAugmentation, CountsEveryStridethPixelUnderEveryChangeDeterministically) {
+  const cv::Mat img = random_bgr(10, 12, 5);
+  cv::Mat skin(img.size(), CV_8UC1, cv::Scalar(0));
+  skin(cv::Rect(0, 0, 6, 10)).setTo(255);
+  const SkinAugmentation aug = default_skin_augmentation();
+  EXPECT_EQ(aug.changes.size(), 16u);
+  EXPECT_EQ(aug.stride, 2);
+  SkinHistogram plain(SkinColorSpace::kRgb, {8, 8, 8});
+  SkinHistogram a(SkinColorSpace::kRgb, {8, 8, 8}, aug), b(SkinColorSpace::kRgb, {8, 8, 8}, aug);
+  plain.add_photo(img, skin, false);
+  a.add_photo(img, skin, false);
+  b.add_photo(img, skin, false);
+  EXPECT_EQ(plain.skin_total(), 60);
+  EXPECT_EQ(plain.nonskin_total(), 60);
+  EXPECT_EQ(a.skin_total(), 60 + 16 * 15);  // 6x10 skin pixels, 3x5 of them on each grid
+  EXPECT_EQ(a.nonskin_total(), 60 + 16 * 15);
+  EXPECT_EQ(a.skin(), b.skin());
+  EXPECT_EQ(a.nonskin(), b.nonskin());
+  // A single dim change moves counts into darker RGB buckets.
+  SkinAugmentation one;
+  one.changes.resize(1);
+  one.changes[0].exposure = 0.1;
+  one.stride = 1;
+  SkinHistogram d(SkinColorSpace::kRgb, {8, 8, 8}, one);
+  const cv::Mat bright(4, 4, CV_8UC3, cv::Scalar(200, 200, 200));
+  d.add_photo(bright, cv::Mat(4, 4, CV_8UC1, cv::Scalar(255)), false);
+  // 200 -> 255 (0.1 (200/255)^2.2)^(1/2.2) = 200 * 0.1^(1/2.2) = 70.4 -> bucket 70 * 8 / 256 = 2.
+  const int lit = (6 * 8 + 6) * 8 + 6, dim = (2 * 8 + 2) * 8 + 2;
+  EXPECT_EQ(d.skin()[static_cast<size_t>(lit)], 16);
+  EXPECT_EQ(d.skin()[static_cast<size_t>(dim)], 16);
+  EXPECT_EQ(describe(SkinAugmentation{}), "none");
+  EXPECT_NE(describe(aug).find("16 photometric changes"), std::string::npos) << describe(aug);
+}
+
+TEST(SkinTraining, TargetFprThresholdKeepsTheHeldOutFprWithinTheTarget) {
+  TempDir dir("train_fpr");
+  make_photo_set(dir, 10);
+  // Blur the classes into each other so that the target matters.
+  for (int i = 0; i < 10; ++i) {
+    cv::Mat img = load_image(dir / "images" / name_of(i, ".png"), ImageMode::kColor);
+    cv::RNG rng(static_cast<uint64_t>(30 + i));
+    cv::Mat noise(img.size(), CV_8UC3);
+    rng.fill(noise, cv::RNG::NORMAL, cv::Scalar(0, 0, 0), cv::Scalar(40, 40, 40));
+    cv::Mat noisy;
+    cv::add(img, noise, noisy);
+    save_image(dir / "images" / name_of(i, ".png"), noisy);
+  }
+  SkinTrainingOptions o;
+  o.test_share = 0;
+  o.baselines = false;
+  o.augmentation = {};
+  o.threshold_rule = SkinThresholdRule::kTargetFpr;
+  double last_threshold = 1e9;
+  for (const double target : {0.001, 0.01, 0.05}) {
+    o.target_fpr = target;
+    const SkinTrainingResult r = train_skin_model(input_of(dir), o);
+    EXPECT_LE(r.model.training.validation_fpr, target) << target;
+    EXPECT_GT(r.model.training.validation_tpr, 0) << target;
+    EXPECT_LE(r.model.threshold, last_threshold) << "a looser target, a lower threshold";
+    last_threshold = r.model.threshold;
+    EXPECT_EQ(r.model.training.threshold_rule.rfind("target-fpr", 0), 0u)
+        << r.model.training.threshold_rule;
+  }
+  EXPECT_EQ(parse_skin_threshold_rule("target-fpr"), SkinThresholdRule::kTargetFpr);
+  EXPECT_EQ(parse_skin_threshold_rule("pooled"), SkinThresholdRule::kPooledBestF1);
+  EXPECT_MESSAGE_HAS([] { parse_skin_threshold_rule("best"); }, "threshold rule = 'best'");
 }
 
 TEST(SkinTraining, OptionsAreValidated) {
@@ -202,13 +317,27 @@ TEST(SkinTraining, OptionsAreValidated) {
   o = {};
   o.pseudo_count = 0;
   EXPECT_MESSAGE_HAS([&] { o.validate(); }, "pseudo_count = 0");
+  o = {};
+  o.target_fpr = 1.5;
+  EXPECT_MESSAGE_HAS([&] { o.validate(); }, "target_fpr = 1.5");
+  o = {};
+  o.augmentation.stride = 0;
+  EXPECT_MESSAGE_HAS([&] { o.validate(); }, "augmentation.stride = 0");
+  o = {};
+  o.augmentation.changes[3].exposure = 0;
+  EXPECT_MESSAGE_HAS([&] { o.validate(); }, "augmentation.changes[3]: exposure = 0");
+  o = {};
+  o.augmentation.changes[0].white_balance_bgr[2] = 9;
+  EXPECT_MESSAGE_HAS([&] { o.validate(); }, "white_balance_bgr[2] = 9");
 }
 
 TEST(SkinTraining, ShippedModelLoadsAndDescribesItself) {
   const SkinModel m = read_skin_model(fs::path(HEADLOC_SOURCE_DIR) / "models" / "skin_default.yml");
   EXPECT_EQ(m.color_space, SkinColorSpace::kNormalizedRgb);
   EXPECT_EQ(m.decision, SkinDecision::kLikelihoodRatio);
-  EXPECT_TRUE(m.rule_gate);
+  EXPECT_FALSE(m.rule_gate);  // format 2: augmentation instead of the rule gate (docs/skin.md)
+  EXPECT_EQ(m.training.augmentation, describe(default_skin_augmentation()));
+  EXPECT_EQ(m.training.threshold_rule, "target-fpr 0.150");
   EXPECT_EQ(m.training.photos, 60);
   EXPECT_NE(m.training.command.find("headloc-train-skin"), std::string::npos);
 }

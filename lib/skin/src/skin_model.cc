@@ -285,6 +285,7 @@ void write_skin_model(const SkinModel& model, const std::filesystem::path& path)
     fs << "created" << t.created << "command" << t.command;
     fs << "photos" << t.photos << "validation_photos" << t.validation_photos;
     fs << "skipped_photos" << t.skipped_photos << "rects" << t.rects;
+    fs << "augmentation" << t.augmentation << "threshold_rule" << t.threshold_rule;
     fs << "pixel_rows" << static_cast<double>(t.pixel_rows);
     fs << "skin_pixels" << t.skin_pixels << "nonskin_pixels" << t.nonskin_pixels;
     fs << "validation_tpr" << t.validation_tpr << "validation_fpr" << t.validation_fpr;
@@ -353,6 +354,10 @@ SkinModel read_skin_model(const std::filesystem::path& path) {
     s.validation_photos = read_scalar<int>(t, path, "validation_photos");
     s.skipped_photos = read_scalar<int>(t, path, "skipped_photos");
     s.rects = read_scalar<int>(t, path, "rects");
+    if (version >= 2) {
+      s.augmentation = read_scalar<std::string>(t, path, "augmentation");
+      s.threshold_rule = read_scalar<std::string>(t, path, "threshold_rule");
+    }
     s.pixel_rows = static_cast<int64_t>(read_scalar<double>(t, path, "pixel_rows"));
     s.skin_pixels = read_scalar<double>(t, path, "skin_pixels");
     s.nonskin_pixels = read_scalar<double>(t, path, "nonskin_pixels");

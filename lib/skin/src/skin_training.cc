@@ -80,16 +80,115 @@ SkinRates& SkinRates::operator+=(const SkinRates& o) {
 }
 
 // ---------------------------------------------------------------------------------------------
-SkinHistogram::SkinHistogram(SkinColorSpace space, const std::array<int, 3>& bins)
-    : space_(space), bins_(bins) {
+void SkinPhotometricChange::validate() const {
+  require_option(exposure >= 0.01 && exposure <= 10, "exposure", std::to_string(exposure),
+                 "0.01..10");
+  require_option(gamma >= 0.3 && gamma <= 3, "gamma", std::to_string(gamma), "0.3..3");
+  for (size_t c = 0; c < 3; ++c)
+    require_option(white_balance_bgr[c] >= 0.2 && white_balance_bgr[c] <= 5,
+                   "white_balance_bgr[" + std::to_string(c) + "]",
+                   std::to_string(white_balance_bgr[c]), "0.2..5");
+}
+
+void SkinAugmentation::validate() const {
+  require_option(stride >= 1 && stride <= 16, "augmentation.stride", std::to_string(stride),
+                 "1..16");
+  for (size_t i = 0; i < changes.size(); ++i) {
+    try {
+      changes[i].validate();
+    } catch (const OptionError& e) {
+      throw OptionError("augmentation.changes[" + std::to_string(i) + "]: " + e.what());
+    }
+  }
+}
+
+SkinAugmentation default_skin_augmentation() {
+  SkinAugmentation a;
+  const std::array<std::array<double, 3>, 3> balances = {
+      {{1, 1, 1}, {0.75, 1, 1.25}, {1.3, 1, 0.8}}};  // neutral, warm, cool (B, G, R)
+  for (const double e : {0.1, 0.3, 0.6, 1.0, 1.8})
+    for (const auto& wb : balances) {
+      if (e == 1.0 && wb[0] == 1.0) continue;  // the photo itself
+      SkinPhotometricChange c;
+      c.exposure = e;
+      c.white_balance_bgr = wb;
+      a.changes.push_back(c);
+    }
+  for (const double g : {0.8, 1.25}) {
+    SkinPhotometricChange c;
+    c.gamma = g;
+    a.changes.push_back(c);
+  }
+  a.stride = 2;
+  return a;
+}
+
+std::string describe(const SkinAugmentation& a) {
+  if (a.changes.empty()) return "none";
+  double e0 = 1e9, e1 = 0, g0 = 1e9, g1 = 0;
+  for (const SkinPhotometricChange& c : a.changes) {
+    e0 = std::min(e0, c.exposure);
+    e1 = std::max(e1, c.exposure);
+    g0 = std::min(g0, c.gamma);
+    g1 = std::max(g1, c.gamma);
+  }
+  std::ostringstream os;
+  os << a.changes.size() << " photometric changes (linear exposure " << e0 << ".." << e1
+     << ", gamma " << g0 << ".." << g1 << ", white balance), stride " << a.stride;
+  return os.str();
+}
+
+std::array<uint8_t, 256> photometric_table(const SkinPhotometricChange& ch, int c) {
+  constexpr double kGamma = 2.2;
+  std::array<uint8_t, 256> t{};
+  const double gain = ch.exposure * ch.white_balance_bgr[static_cast<size_t>(c)];
+  for (int v = 0; v < 256; ++v) {
+    const double lin = std::pow(v / 255.0, kGamma * ch.gamma) * gain;
+    const double out = 255.0 * std::pow(std::clamp(lin, 0.0, 1.0), 1.0 / kGamma);
+    t[static_cast<size_t>(v)] = static_cast<uint8_t>(std::clamp(std::lround(out), 0L, 255L));
+  }
+  return t;
+}
+
+cv::Mat apply_photometric_change(const cv::Mat& bgr, const SkinPhotometricChange& change) {
+  if (bgr.type() != CV_8UC3) throw Error("photometric change: expected BGR, got " + describe(bgr));
+  cv::Mat lut(1, 256, CV_8UC3);
+  for (int c = 0; c < 3; ++c) {
+    const std::array<uint8_t, 256> t = photometric_table(change, c);
+    for (int v = 0; v < 256; ++v) lut.at<cv::Vec3b>(0, v)[c] = t[static_cast<size_t>(v)];
+  }
+  cv::Mat out;
+  cv::LUT(bgr, lut, out);
+  return out;
+}
+
+SkinHistogram::SkinHistogram(SkinColorSpace space, const std::array<int, 3>& bins,
+                             SkinAugmentation augmentation)
+    : space_(space), bins_(bins), augmentation_(std::move(augmentation)) {
   for (int i = 0; i < 3; ++i)
     require_option(bins[static_cast<size_t>(i)] >= 2 && bins[static_cast<size_t>(i)] <= 256,
                    "bins[" + std::to_string(i) + "]", std::to_string(bins[static_cast<size_t>(i)]),
                    "2..256");
+  augmentation_.validate();
   const size_t n =
       static_cast<size_t>(bins[0]) * static_cast<size_t>(bins[1]) * static_cast<size_t>(bins[2]);
   skin_.assign(n, 0);
   nonskin_.assign(n, 0);
+}
+
+void SkinHistogram::count_pixels(const cv::Mat& bgr, const cv::Mat& skin_mask,
+                                 const std::array<std::array<uint8_t, 256>, 3>& value, int stride,
+                                 int x0, int y0) {
+  for (int y = y0; y < bgr.rows; y += stride) {
+    const uint8_t* p = bgr.ptr<uint8_t>(y);
+    const uint8_t* s = skin_mask.ptr<uint8_t>(y);
+    for (int x = x0; x < bgr.cols; x += stride) {
+      const int i =
+          bucket_of(bins_, skin_color_coords(space_, value[0][p[3 * x]], value[1][p[3 * x + 1]],
+                                             value[2][p[3 * x + 2]]));
+      (s[x] ? skin_ : nonskin_)[static_cast<size_t>(i)] += 1;
+    }
+  }
 }
 
 void SkinHistogram::add_photo(const cv::Mat& bgr, const cv::Mat& skin_mask, bool gray_world) {
@@ -99,15 +198,18 @@ void SkinHistogram::add_photo(const cv::Mat& bgr, const cv::Mat& skin_mask, bool
   const ChannelGains gains = gray_world ? gray_world_gains(bgr) : ChannelGains{};
   skin_detail::ChannelTables t;
   skin_detail::make_channel_tables(gains, 8, t);
-  for (int y = 0; y < bgr.rows; ++y) {
-    const uint8_t* p = bgr.ptr<uint8_t>(y);
-    const uint8_t* s = skin_mask.ptr<uint8_t>(y);
-    for (int x = 0; x < bgr.cols; ++x) {
-      const int i =
-          bucket_of(bins_, skin_color_coords(space_, t.value[0][p[3 * x]], t.value[1][p[3 * x + 1]],
-                                             t.value[2][p[3 * x + 2]]));
-      (s[x] ? skin_ : nonskin_)[static_cast<size_t>(i)] += 1;
+  count_pixels(bgr, skin_mask, t.value, 1, 0, 0);
+  const int stride = augmentation_.stride;
+  for (size_t k = 0; k < augmentation_.changes.size(); ++k) {
+    std::array<std::array<uint8_t, 256>, 3> value{};
+    for (int c = 0; c < 3; ++c) {
+      const std::array<uint8_t, 256> change = photometric_table(augmentation_.changes[k], c);
+      for (int v = 0; v < 256; ++v)
+        value[static_cast<size_t>(c)][static_cast<size_t>(v)] =
+            change[t.value[static_cast<size_t>(c)][static_cast<size_t>(v)]];
     }
+    const int i = static_cast<int>(k);
+    count_pixels(bgr, skin_mask, value, stride, i % stride, (i / stride) % stride);
   }
 }
 
@@ -286,9 +388,33 @@ void SkinTrainingOptions::validate() const {
                  "threshold_folds", std::to_string(threshold_folds), "0 or 2..50");
   require_option(lut_bits >= 5 && lut_bits <= kMaxEvalLutBits, "lut_bits", std::to_string(lut_bits),
                  "5..7");
+  require_option(target_fpr >= 0 && target_fpr <= 1, "target_fpr", std::to_string(target_fpr),
+                 "0..1");
+  augmentation.validate();
   require_option(dilation_size >= 3 && dilation_size <= 31 && dilation_size % 2 == 1,
                  "dilation_size", std::to_string(dilation_size), "an odd number 3..31");
   mask.validate();
+}
+
+std::string to_string(SkinThresholdRule rule) {
+  switch (rule) {
+    case SkinThresholdRule::kPooledBestF1:
+      return "pooled";
+    case SkinThresholdRule::kMedianOfFolds:
+      return "median-of-folds";
+    case SkinThresholdRule::kTargetFpr:
+      return "target-fpr";
+  }
+  return "?";
+}
+
+SkinThresholdRule parse_skin_threshold_rule(const std::string& text) {
+  for (const SkinThresholdRule r :
+       {SkinThresholdRule::kPooledBestF1, SkinThresholdRule::kMedianOfFolds,
+        SkinThresholdRule::kTargetFpr})
+    if (text == to_string(r)) return r;
+  throw OptionError("threshold rule = '" + text +
+                    "': expected median-of-folds, pooled or target-fpr");
 }
 
 SkinTrainingOptions default_skin_training_options() { return SkinTrainingOptions{}; }
@@ -301,6 +427,15 @@ SkinTrainingOptions seed_skin_training_options() {
   o.pseudo_count = 0.5;
   o.gray_world = false;
   o.rule_gate = false;
+  o.augmentation = {};
+  return o;
+}
+
+SkinTrainingOptions rule_gated_skin_training_options() {
+  SkinTrainingOptions o;
+  o.rule_gate = true;
+  o.augmentation = {};
+  o.threshold_rule = SkinThresholdRule::kMedianOfFolds;
   return o;
 }
 
@@ -359,8 +494,8 @@ struct ExtraData {
 SkinHistogram count(const std::vector<const SkinPhoto*>& photos, const ExtraData& extra,
                     bool include_validation_rows, SkinColorSpace space,
                     const std::array<int, 3>& bins, bool gray_world,
-                    const SkinProgressFn& progress) {
-  SkinHistogram h(space, bins);
+                    const SkinAugmentation& augmentation, const SkinProgressFn& progress) {
+  SkinHistogram h(space, bins, augmentation);
   int done = 0;
   for (const SkinPhoto* p : photos) {
     if (progress) progress({"counting", done, static_cast<int>(photos.size()), p->name});
@@ -452,8 +587,10 @@ Fitted fit_cv_threshold(const Split& split, const ExtraData& extra, const SkinTr
       for (size_t i : idx) fold_of[i] = (dealt++) % k;
     }
   }
-  SkinHistogram total = count({}, extra, true, o.color_space, o.bins, o.gray_world, {});
-  std::vector<SkinHistogram> per_fold(static_cast<size_t>(k), SkinHistogram(o.color_space, o.bins));
+  SkinHistogram total =
+      count({}, extra, true, o.color_space, o.bins, o.gray_world, o.augmentation, {});
+  std::vector<SkinHistogram> per_fold(static_cast<size_t>(k),
+                                      SkinHistogram(o.color_space, o.bins, o.augmentation));
   for (size_t i = 0; i < pool.size(); ++i) {
     if (progress)
       progress({"counting", static_cast<int>(i), static_cast<int>(pool.size()), pool[i]->name});
@@ -527,6 +664,23 @@ Fitted fit_cv_threshold(const Split& split, const ExtraData& extra, const SkinTr
     const double t = median(fold_best);
     f.validation_point = {t, rates_above(skin_at, nonskin_at, t)};
   }
+  if (o.threshold_rule == SkinThresholdRule::kTargetFpr) {
+    // Lower the threshold bin by bin while the pooled out-of-fold FPR stays within the target.
+    SkinRates rt;
+    rt.fn = skin_total;
+    rt.tn = nonskin_total;
+    f.validation_point = {kScoreRange, rt};
+    for (int b = nbins - 1; b >= 0; --b) {
+      const size_t ub = static_cast<size_t>(b);
+      if (skin_at[ub] == 0 && nonskin_at[ub] == 0) continue;
+      rt.tp += skin_at[ub];
+      rt.fn -= skin_at[ub];
+      rt.fp += nonskin_at[ub];
+      rt.tn -= nonskin_at[ub];
+      if (rt.fpr() > o.target_fpr) break;
+      f.validation_point = {b * kScoreBinWidth - kScoreRange - 1e-6, rt};
+    }
+  }
   std::vector<double> ts = o.table_thresholds;
   ts.push_back(f.validation_point.threshold);
   std::sort(ts.begin(), ts.end());
@@ -543,8 +697,8 @@ Fitted fit(const Split& split, const ExtraData& extra, const SkinTrainingOptions
       split.train.size() + split.validation.size() >= static_cast<size_t>(o.threshold_folds))
     return fit_cv_threshold(split, extra, o, progress);
   Fitted f;
-  const SkinHistogram h_train =
-      count(split.train, extra, false, o.color_space, o.bins, o.gray_world, progress);
+  const SkinHistogram h_train = count(split.train, extra, false, o.color_space, o.bins,
+                                      o.gray_world, o.augmentation, progress);
   SkinModel m = model_from(h_train, o);
   bool has_validation_rows = false;
   for (const auto& v : extra.table_is_validation)
@@ -557,6 +711,13 @@ Fitted fit(const Split& split, const ExtraData& extra, const SkinTrainingOptions
       const SkinCellCounts vc = cell_counts(split.validation, extra, o.lut_bits, o.gray_world);
       const std::vector<SkinRocPoint> roc = roc_curve(vc, skin_lut_scores(m, o.lut_bits));
       f.validation_point = best_f1(roc);
+      if (o.threshold_rule == SkinThresholdRule::kTargetFpr) {
+        f.validation_point = {kScoreRange, SkinRates{}};
+        for (const SkinRocPoint& p : roc) {
+          if (p.rates.fpr() > o.target_fpr) break;
+          f.validation_point = p;
+        }
+      }
       m.threshold = f.validation_point.threshold;
     }
   } else {
@@ -571,7 +732,7 @@ Fitted fit(const Split& split, const ExtraData& extra, const SkinTrainingOptions
   if (o.refit && f.has_validation) {
     SkinHistogram h_all = h_train;
     h_all.add(count(split.validation, ExtraData{{}, nullptr, {}}, false, o.color_space, o.bins,
-                    o.gray_world, {}));
+                    o.gray_world, o.augmentation, {}));
     if (extra.tables != nullptr)
       for (size_t t = 0; t < extra.tables->size(); ++t)
         for (size_t i = 0; i < (*extra.tables)[t].bgr.size(); ++i)
@@ -713,6 +874,10 @@ void fill_summary(const Split& split, const Fitted& fitted, const SkinTrainingIn
   s.photos = static_cast<int>(split.train.size() + (options.refit ? split.validation.size() : 0));
   s.validation_photos = static_cast<int>(split.validation.size());
   s.skipped_photos = static_cast<int>(skipped);
+  s.augmentation = describe(options.augmentation);
+  s.threshold_rule = to_string(options.threshold_rule);
+  if (options.threshold_rule == SkinThresholdRule::kTargetFpr)
+    s.threshold_rule += " " + fixed(options.target_fpr, 3);
   s.rects = static_cast<int>(input.rects.size());
   s.pixel_rows = 0;
   for (const SkinPixelTable& t : input.pixel_tables)

@@ -60,9 +60,13 @@ struct SkinTrainingSummary {
   int photos = 0;             // image+mask pairs used for training (after skips)
   int validation_photos = 0;  // pairs held back to choose the threshold
   int skipped_photos = 0;     // bad pairs skipped
+  // Format 2: the training-time augmentation (describe(SkinAugmentation), "none") and the
+  // threshold rule ("median-of-folds", "target-fpr 0.100", ...); "" in a format-1 file.
+  std::string augmentation;
+  std::string threshold_rule;
   int rects = 0;              // rectangles from --rects files
   int64_t pixel_rows = 0;     // rows from --pixels tables
-  double skin_pixels = 0;     // training skin samples counted into the histogram
+  double skin_pixels = 0;     // training skin samples counted into the histogram (augmented too)
   double nonskin_pixels = 0;  // training non-skin samples counted
   // On the validation part, at the stored threshold (pixels pooled, no dilation); -1 if unknown.
   double validation_tpr = -1;
@@ -74,7 +78,9 @@ struct SkinTrainingSummary {
 // The trained model. Histograms are dense, bins[0]*bins[1]*bins[2] buckets, index
 // (i0 * bins[1] + i1) * bins[2] + i2 over the colour space's axes in the order listed above.
 struct SkinModel {
-  static constexpr int kFormatVersion = 1;  // written into every file; newer files are refused
+  // Written into every file; newer files are refused, version 1 (no augmentation and threshold
+  // rule in the training summary) is read.
+  static constexpr int kFormatVersion = 2;
 
   SkinColorSpace color_space = SkinColorSpace::kNormalizedRgb;
   std::array<int, 3> bins = {25, 25, 25};  // buckets per axis, 2..256 each

@@ -86,12 +86,46 @@ void write_skin_pixel_table(const SkinPixelTable& table, const std::filesystem::
 // ---------------------------------------------------------------------------------------------
 // Counting
 
+// A photometric change of a training photo (augmentation), applied in linear light: the 8-bit
+// value v of channel c (taken as gamma-2.2 encoded) becomes
+//   v' = 255 * clamp(exposure * white_balance_bgr[c] * (v / 255)^(2.2 gamma), 0, 1)^(1 / 2.2)
+// exposure < 1 is a dimmer cell or a shorter exposure, white_balance a camera whose white balance
+// is off (a tinted light), gamma != 1 another tone curve.
+struct SkinPhotometricChange {
+  double exposure = 1;                               // linear gain, 0.01..10
+  double gamma = 1;                                  // tone-curve exponent, 0.3..3
+  std::array<double, 3> white_balance_bgr{1, 1, 1};  // linear gain per channel, 0.2..5
+  void validate() const;                             // throws OptionError naming the field
+};
+
+// Training-time augmentation: each change is counted in addition to the photo itself, on every
+// stride-th pixel in x and y (change i starts at x = i % stride, y = (i / stride) % stride), so
+// the model learns skin and non-skin colours under other light as well as under the photos' own.
+// Deterministic: no randomness is involved.
+struct SkinAugmentation {
+  std::vector<SkinPhotometricChange> changes;  // empty: no augmentation
+  int stride = 2;                              // 1..16
+  void validate() const;                       // throws OptionError naming the field
+};
+// The trainer's default (docs/skin.md): linear exposures 0.1, 0.3, 0.6, 1, 1.8 times three white
+// balances (neutral; warm: B x0.75, R x1.25; cool: B x1.3, R x0.8), less the unchanged photo, plus
+// gamma 0.8 and 1.25: 16 changes, stride 2.
+SkinAugmentation default_skin_augmentation();
+// "none" or e.g. "16 changes (exposure 0.1..1.8, ...), stride 2": the model file's record.
+std::string describe(const SkinAugmentation& augmentation);
+// The 8-bit table of one change for one channel (c: 0 = B, 1 = G, 2 = R).
+std::array<uint8_t, 256> photometric_table(const SkinPhotometricChange& change, int c);
+// The photo under a change (for evaluation under other light). bgr: 8-bit BGR.
+cv::Mat apply_photometric_change(const cv::Mat& bgr, const SkinPhotometricChange& change);
+
 // Accumulates skin and non-skin counts in a model's bucket space.
 class SkinHistogram {
  public:
-  SkinHistogram(SkinColorSpace space, const std::array<int, 3>& bins);
+  SkinHistogram(SkinColorSpace space, const std::array<int, 3>& bins,
+                SkinAugmentation augmentation = {});
   // Counts every pixel of bgr as skin where skin_mask is non-zero, else as non-skin; with
-  // gray_world the photo's own eq. 7 gains are applied first.
+  // gray_world the photo's own eq. 7 gains are applied first. With augmentation, also every
+  // stride-th pixel under each of its changes (after Gray-World).
   void add_photo(const cv::Mat& bgr, const cv::Mat& skin_mask, bool gray_world);
   // Counts every pixel of bgr inside rect with one label.
   void add_region(const cv::Mat& bgr, const cv::Rect& rect, bool skin, bool gray_world);
@@ -106,8 +140,12 @@ class SkinHistogram {
   double nonskin_total() const;
 
  private:
+  void count_pixels(const cv::Mat& bgr, const cv::Mat& skin_mask,
+                    const std::array<std::array<uint8_t, 256>, 3>& value, int stride, int x0,
+                    int y0);
   SkinColorSpace space_;
   std::array<int, 3> bins_;
+  SkinAugmentation augmentation_;
   std::vector<double> skin_, nonskin_;
 };
 
@@ -169,16 +207,24 @@ enum class BadPairPolicy { kSkip, kStop };
 enum class SkinThresholdRule {
   kPooledBestF1,   // the best F1 of all out-of-fold pixels pooled
   kMedianOfFolds,  // the median of each fold's own best-F1 threshold (robust to flat F1 curves)
+  kTargetFpr,      // the lowest threshold whose pooled out-of-fold FPR is at most target_fpr
 };
+
+// "pooled", "median-of-folds", "target-fpr"; parse_* throws OptionError.
+std::string to_string(SkinThresholdRule rule);
+SkinThresholdRule parse_skin_threshold_rule(const std::string& text);
 
 struct SkinTrainingOptions {
   SkinColorSpace color_space = SkinColorSpace::kNormalizedRgb;
   std::array<int, 3> bins = {16, 16, 16};  // buckets per axis, 2..256
   SkinDecision decision = SkinDecision::kLikelihoodRatio;
-  double smoothing_sigma = 0.0;    // Gaussian sigma in buckets, 0..16 (0 = raw counts)
-  double pseudo_count = 0.5;       // added to every bucket, >= 0
-  bool gray_world = false;         // compensate each training photo (eq. 7) and store the flag
-  bool rule_gate = true;           // skin also needs the rule-based test (SkinModel::rule_gate)
+  double smoothing_sigma = 0.0;  // Gaussian sigma in buckets, 0..16 (0 = raw counts)
+  double pseudo_count = 0.5;     // added to every bucket, >= 0
+  bool gray_world = false;       // compensate each training photo (eq. 7) and store the flag
+  bool rule_gate = false;        // skin also needs the rule-based test (SkinModel::rule_gate);
+                                 // off by default since format 2: it rejects dim skin
+  // Training-time augmentation of the photos and rectangles (default_skin_augmentation()).
+  SkinAugmentation augmentation = default_skin_augmentation();
   double validation_share = 0.25;  // share of the photos of each --images folder held back to
                                    // choose the threshold, 0..0.9
   double test_share = 0.25;        // share of each folder held back for the report only, 0..0.9
@@ -187,12 +233,15 @@ struct SkinTrainingOptions {
   // many folds (validation_share then decides nothing: all of them train the model);
   // 0 = on the validation_share split alone. 0 or 2..50.
   int threshold_folds = 5;
-  SkinThresholdRule threshold_rule = SkinThresholdRule::kMedianOfFolds;
-  uint64_t seed = 1;      // for the split
-  bool refit = true;      // after the threshold is chosen, add the validation photos' counts
-  int lut_bits = 6;       // look-up table resolution the evaluation mimics, 5..7
-  int dilation_size = 3;  // for the dilated evaluation, odd 3..31
-  bool baselines = true;  // also score the seed's model and the rule-based classifier
+  // Format 2's default: the threshold that calls at most target_fpr of the non-skin pixels of
+  // photos it never saw skin (out-of-fold); chosen on the TRAIN renders, docs/skin.md.
+  SkinThresholdRule threshold_rule = SkinThresholdRule::kTargetFpr;
+  double target_fpr = 0.15;  // for kTargetFpr: false-positive rate on held-out photos, 0..1
+  uint64_t seed = 1;         // for the split
+  bool refit = true;         // after the threshold is chosen, add the validation photos' counts
+  int lut_bits = 6;          // look-up table resolution the evaluation mimics, 5..7
+  int dilation_size = 3;     // for the dilated evaluation, odd 3..31
+  bool baselines = true;     // also score the seed's model and the rule-based classifier
   // Log-likelihood-ratio thresholds for the report's table (the model's own is added).
   std::vector<double> table_thresholds = {-4, -3, -2, -1, -0.5, 0, 0.5, 1, 1.5, 2, 3, 4};
   BadPairPolicy on_bad_pair = BadPairPolicy::kSkip;
@@ -205,8 +254,11 @@ struct SkinTrainingOptions {
 
 // The defaults above, named: the shipped model's settings.
 SkinTrainingOptions default_skin_training_options();
-// The seed's plain model: normalized RGB (eq. 8), 25^3 buckets, raw counts.
+// The seed's plain model: normalized RGB (eq. 8), 25^3 buckets, raw counts, no augmentation.
 SkinTrainingOptions seed_skin_training_options();
+// The defaults before the augmentation (models/skin_default.yml until 2026-12-23): normalized RGB
+// 16^3, likelihood ratio AND the rule gate, no augmentation, threshold by median of folds.
+SkinTrainingOptions rule_gated_skin_training_options();
 
 struct SkinTrainingInput {
   std::vector<SkinPhotoPair> pairs;
