@@ -105,7 +105,7 @@ TEST(SkinCli, SkinCommandRefusesNewerAndCorruptModels) {
   std::stringstream ss;
   ss << in.rdbuf();
   std::string text = ss.str();
-  text.replace(text.find("version: 1"), 10, "version: 9");
+  text.replace(text.find("version: 2"), 10, "version: 9");
   std::ofstream(dir / "newer.yml") << text;
   const std::string photo = kData + "ecu-sample/images/im00001.jpg";
   const RunResult newer =
