@@ -215,7 +215,7 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
-    const auto named = [&](std::string v) {
+    const auto named = [&](const std::string& v) {
       const auto eq = v.find('=');
       return eq == std::string::npos ? std::make_pair(v, v)
                                      : std::make_pair(v.substr(0, eq), v.substr(eq + 1));
@@ -301,8 +301,10 @@ int main(int argc, char** argv) {
       return 0;
     }
     std::vector<std::pair<std::string, SkinModel>> all;  // for the renders
+    all.reserve(models.size() + trains.size());
     for (const auto& [name, file] : models) all.emplace_back(name, read_skin_model(file));
     std::vector<SkinPhoto> photos;
+    photos.reserve(in.pairs.size());
     for (const SkinPhotoPair& p : in.pairs) photos.push_back(load_skin_photo(p));
     const std::vector<SkinPhotometricChange> photo_changes = [] {
       std::vector<SkinPhotometricChange> v(4);
@@ -329,10 +331,12 @@ int main(int argc, char** argv) {
         const char* names[4] = {"as taken", "exposure x0.25", "warm wb", "cool wb"};
         for (size_t k = 0; k < photo_changes.size(); ++k) {
           std::vector<SkinPhoto> changed;
+          changed.reserve(test.size());
           for (const SkinPhoto* p : test)
             changed.push_back(
                 {p->name, p->group, apply_photometric_change(p->bgr, photo_changes[k]), p->skin});
           std::vector<const SkinPhoto*> ptr;
+          ptr.reserve(changed.size());
           for (const SkinPhoto& p : changed) ptr.push_back(&p);
           const SkinRates rt = evaluate_classifier(c, ptr);
           std::cout << "  " << std::left << std::setw(16) << names[k] << std::right << "  TPR "
@@ -351,6 +355,7 @@ int main(int argc, char** argv) {
     add_procedural_textures(tex);
     const HeadLibrary lib = load_head_library(fs::path(HEADLOC_SOURCE_DIR) / "data/heads");
     std::vector<SkinClassifier> classifiers;
+    classifiers.reserve(all.size());
     for (const auto& [name, m] : all) classifiers.emplace_back(m);
     for (const WorkcellDomain dom : {WorkcellDomain::kTrain, WorkcellDomain::kTest}) {
       if (domain != "both" && domain != to_string(dom)) continue;

@@ -71,9 +71,11 @@ TEST(SkinQuality, DefaultKeepsItsRecallInDimAndTintedLight) {
   ASSERT_EQ(photos.size(), 16u);
   const auto rates = [&](const SkinModel& m, const SkinPhotometricChange& ch) {
     std::vector<SkinPhoto> changed;
+    changed.reserve(photos.size());
     for (const SkinPhoto& p : photos)
       changed.push_back({p.name, p.group, apply_photometric_change(p.bgr, ch), p.skin});
     std::vector<const SkinPhoto*> ptr;
+    ptr.reserve(changed.size());
     for (const SkinPhoto& p : changed) ptr.push_back(&p);
     return evaluate_classifier(SkinClassifier(m), ptr);
   };

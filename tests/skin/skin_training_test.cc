@@ -229,7 +229,8 @@ TEST(SkinAugmentation, TablesFollowTheirDefinition) {
   const cv::Mat out = apply_photometric_change(img, dim);
   for (int y = 0; y < img.rows; ++y)
     for (int x = 0; x < img.cols; ++x) {
-      const cv::Vec3b a = img.at<cv::Vec3b>(y, x), o = out.at<cv::Vec3b>(y, x);
+      const cv::Vec3b& a = img.at<cv::Vec3b>(y, x);
+      const cv::Vec3b& o = out.at<cv::Vec3b>(y, x);
       EXPECT_EQ(o[0], b[a[0]]);
       EXPECT_EQ(o[2], r[a[2]]);
     }
