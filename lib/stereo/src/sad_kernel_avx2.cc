@@ -66,16 +66,27 @@ inline void slide_column(const Rows& rows, int x, int pairs, uint16_t* column, _
   }
 }
 
+// kNearLanes[kNearCentre + k] = 0xFFFF for k = -1, 0, 1 and 0 elsewhere: read from
+// kNearCentre - lane + j, it is the mask of the lanes j next to the winner's lane.
+constexpr int kNearCentre = kMaxPairs * 32;
+struct NearLanes {
+  alignas(32) uint16_t mask[2 * kNearCentre + 16];
+};
+constexpr NearLanes make_near_lanes() {
+  NearLanes t{};
+  for (int k = -1; k <= 1; ++k) t.mask[kNearCentre + k] = 0xFFFF;
+  return t;
+}
+constexpr NearLanes kNearLanes = make_near_lanes();
+
 // The second-best cost: the winner's lane and its two neighbours (lane - 1 <= j < lane + 2) are
-// forced to 0xFFFF, then a horizontal minimum.
+// forced to 0xFFFF (one unaligned load of the mask table per chunk), then a horizontal minimum.
 __attribute__((always_inline)) inline uint16_t second_best(const __m256i* cost, int chunks,
-                                                           int lane, const uint16_t* lane_index) {
-  const __m256i lo = _mm256_set1_epi16(static_cast<int16_t>(lane - 1));
-  const __m256i hi = _mm256_set1_epi16(static_cast<int16_t>(lane + 2));
+                                                           int lane) {
+  const uint16_t* near_mask = kNearLanes.mask + kNearCentre - lane;
   __m256i s = _mm256_set1_epi16(-1);
   for (int c = 0; c < chunks; ++c) {
-    const __m256i j = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c);
-    const __m256i near = _mm256_andnot_si256(_mm256_cmpgt_epi16(lo, j), _mm256_cmpgt_epi16(hi, j));
+    const __m256i near = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(near_mask + 16 * c));
     s = _mm256_min_epu16(s, _mm256_or_si256(cost[c], near));
   }
   const __m128i s8 = _mm_min_epu16(_mm256_castsi256_si128(s), _mm256_extracti128_si256(s, 1));
@@ -84,21 +95,22 @@ __attribute__((always_inline)) inline uint16_t second_best(const __m256i* cost, 
 
 // Right winners: lane j is a candidate of right pixel rc/rd[j]; candidates arrive in increasing
 // d, so a strict compare keeps the smallest d among equal costs (costs compared signed, biased).
+// lane_d[c]: the disparities Dp - 1 - j of the lanes of chunk c (hoisted out of the pixel loop).
+// Tried: the running minima in registers, shifted down one lane per pixel instead of reloaded
+// from memory (no store-to-load forwarding across pixels): 5% more instructions and no faster
+// (CPU time 0.69-0.72x StereoBM against 0.68-0.72x in the same runs).
 __attribute__((always_inline)) inline void update_right_winners(const __m256i* cost, int chunks,
-                                                                int dp, const uint16_t* lane_index,
-                                                                int16_t* rc, uint16_t* rd) {
+                                                                const __m256i* lane_d, int16_t* rc,
+                                                                uint16_t* rd) {
   const __m256i bias = _mm256_set1_epi16(static_cast<int16_t>(0x8000));
-  const __m256i dv_base = _mm256_set1_epi16(static_cast<int16_t>(dp - 1));
   for (int c = 0; c < chunks; ++c) {
     const __m256i biased = _mm256_xor_si256(cost[c], bias);
     __m256i* pc = reinterpret_cast<__m256i*>(rc + 16 * c);
     __m256i* pd = reinterpret_cast<__m256i*>(rd + 16 * c);
     const __m256i old_cost = _mm256_loadu_si256(pc);
     const __m256i better = _mm256_cmpgt_epi16(old_cost, biased);
-    const __m256i dv = _mm256_sub_epi16(
-        dv_base, _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c));
     _mm256_storeu_si256(pc, _mm256_min_epi16(old_cost, biased));
-    _mm256_storeu_si256(pd, _mm256_blendv_epi8(_mm256_loadu_si256(pd), dv, better));
+    _mm256_storeu_si256(pd, _mm256_blendv_epi8(_mm256_loadu_si256(pd), lane_d[c], better));
   }
 }
 
@@ -140,6 +152,11 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
   alignas(32) uint16_t lanes[kMaxPairs * 32];
   alignas(32) uint16_t lane_index[kMaxPairs * 32];
   for (int j = 0; j < dp; ++j) lane_index[j] = static_cast<uint16_t>(j);
+  __m256i lane_d[2 * kMaxPairs];
+  for (int c = 0; c < chunks; ++c)
+    lane_d[c] =
+        _mm256_sub_epi16(_mm256_set1_epi16(static_cast<int16_t>(dp - 1)),
+                         _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c));
   __m256i acc[2 * kMaxPairs];
   __m256i fresh[2 * kMaxPairs];
   __m256i cost[2 * kMaxPairs] = {};
@@ -210,12 +227,10 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
         _mm256_store_si256(reinterpret_cast<__m256i*>(lanes) + c, cost[c]);
       cost_minus[x] = lane + 1 < dp ? lanes[lane + 1] : 0xFFFF;  // d - 1
       cost_plus[x] = lane > 0 ? lanes[lane - 1] : 0xFFFF;        // d + 1
-      if (want_second) second[x] = second_best(cost, chunks, lane, lane_index);
-      // Right winners: lane j is a candidate of right pixel x - dp + 1 + j; candidates arrive in
-      // increasing d, so a strict compare keeps the smallest d among equal costs.
+      if (want_second) second[x] = second_best(cost, chunks, lane);
+      // Right winners: lane j is a candidate of right pixel x - dp + 1 + j.
       if (lr)
-        update_right_winners(cost, chunks, dp, lane_index, right_cost + x - dp + 1,
-                             right_d + x - dp + 1);
+        update_right_winners(cost, chunks, lane_d, right_cost + x - dp + 1, right_d + x - dp + 1);
     }
 
     const auto neighbours = [&](int x, int) {
