@@ -17,3 +17,11 @@ pkg_check_modules(MOSQUITTO_BENCH REQUIRED IMPORTED_TARGET libmosquitto)
 add_executable(mqtt-fanin mqtt_fanin.cc)
 target_link_libraries(mqtt-fanin PRIVATE headloc::monitor headloc::cli PkgConfig::MOSQUITTO_BENCH)
 headloc_common_flags(mqtt-fanin)
+
+# The moved-camera check on rendered cells: every report seed, axis and angle, false raises, cost
+# beside StereoBM (docs/monitor.md, "The moved-camera check").
+add_executable(rig-check-eval rig_check_eval.cc)
+target_link_libraries(rig-check-eval PRIVATE headloc::sequence_eval headloc::monitor
+                                             headloc::testing headloc::core opencv_calib3d)
+target_compile_definitions(rig-check-eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_common_flags(rig-check-eval)

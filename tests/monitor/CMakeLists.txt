@@ -73,7 +73,7 @@ target_compile_definitions(monitor_replay_determinism_test PRIVATE
 # engine; rendering is slow under ASan: Release pass only.
 headloc_add_test(monitor_rig_test
   SOURCES rig_check_test.cc
-  DEPS headloc::monitor headloc::head headloc::testing headloc::stereo headloc::core opencv_calib3d
+  DEPS headloc::sequence_eval headloc::monitor headloc::testing headloc::core
   LABELS no_asan)
 
 # Background re-learning on command: a libmodbus client, a real mosquitto broker, a raised signal.

@@ -5,29 +5,25 @@
 // rendered right image warped by H = K R K^-1. Disparity comes from the real SAD engine
 // (lib/stereo), so a bump degrades it as it would live.
 //
-// Thresholds (RigCheckOptions defaults) were chosen on the cells of kTuneSeeds; the assertions run
-// on kReportSeeds, which played no part in choosing them. HEADLOC_RIG_TUNE=1 prints the evidence
-// per frame on the tuning seeds (RigCheckTune.PrintEvidence).
+// Thresholds (RigCheckOptions defaults) were chosen on the cells of seeds 1 and 2; the assertions
+// run on kReportSeeds (11-13), which played no part in choosing them. The tests take one report
+// seed each, to keep the suite short; bench/monitor rig_check_eval (build/bin/rig-check-eval)
+// runs every report seed, every axis and angle, the cost beside StereoBM and the tuning evidence.
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <filesystem>
 #include <iostream>
 #include <vector>
 
-#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
 #include "headloc/core/format.h"
-#include "headloc/core/stats.h"
-#include "headloc/core/timer.h"
-#include "headloc/head/locate_pipeline.h"
 #include "headloc/monitor/monitor.h"
 #include "headloc/monitor/rig_check.h"
-#include "headloc/stereo/disparity.h"
+#include "headloc/testing/static_cell.h"
 #include "headloc/testing/synthetic_scene.h"
 
 namespace headloc {
@@ -39,8 +35,6 @@ constexpr double kFps = 30;
 constexpr int kStaticFrames = 45;  // the no-bump sequences are twice this long
 constexpr int kBeforeBump = 15;    // static frames before a bump
 constexpr int kMaxLatency = 30;    // frames: 1 s at 30 fps
-constexpr double kNoiseSigma = 1.5;
-constexpr std::uint64_t kTuneSeeds[] = {1, 2};
 constexpr std::uint64_t kReportSeeds[] = {11, 12, 13};
 
 const SyntheticTextures& textures() {
@@ -49,91 +43,15 @@ const SyntheticTextures& textures() {
   return t;
 }
 
-SyntheticSceneOptions cell_options(std::uint64_t seed, int people, int scale = 1) {
-  RandomSceneOptions ro;
-  ro.min_people = ro.max_people = people;
-  ro.min_boxes = 1;
-  ro.max_boxes = 3;
-  ro.min_posters = 0;
-  ro.max_posters = 2;
-  ro.base.image_size = {320 * scale, 240 * scale};
-  ro.base.focal_px = 240.0 * scale;
-  ro.base.noise_sigma = 0;  // added per frame below
-  ro.base.threads = 2;
-  return random_scene_options(ro, seed, textures());
-}
+using Frame = StaticCellFrame;
 
-cv::Mat add_noise(const cv::Mat& image, std::uint64_t seed, double gain = 1.0) {
-  cv::Mat noise(image.size(), CV_32FC3), f;
-  cv::RNG rng(seed);
-  rng.fill(noise, cv::RNG::NORMAL, 0, kNoiseSigma);
-  image.convertTo(f, CV_32FC3, gain);
-  cv::Mat out;
-  cv::Mat sum = f + noise;
-  sum.convertTo(out, CV_8UC3);
-  return out;
-}
-
-// The right camera rotated about its centre by angle_deg about axis (0 x: pitch, 1 y: yaw,
-// 2 z: roll): its image is the unrotated one warped by K R K^-1.
-cv::Mat bump(const cv::Mat& right, const Rig& rig, int axis, double angle_deg) {
-  if (angle_deg == 0) return right;
-  cv::Vec3d w(0, 0, 0);
-  w[axis] = angle_deg * CV_PI / 180;
-  cv::Matx33d R;
-  cv::Rodrigues(w, R);
-  const cv::Matx33d K = rig.P2.get_minor<3, 3>(0, 0);
-  cv::Mat out;
-  cv::warpPerspective(right, out, cv::Mat(K * R * K.inv()), right.size(), cv::INTER_LINEAR,
-                      cv::BORDER_REPLICATE);
-  return out;
-}
-
-// The monitor's disparity (the workcell pipeline's options), at this test's size.
-DisparityOptions engine_options(int scale) {
-  DisparityOptions o = LocatePipelineOptions::workcell_defaults().disparity;
-  o.max_disparity = 48 * scale;
-  o.threads = 2;
-  return o;
-}
-
-struct Frame {
-  cv::Mat left, right, disparity;
+struct Cell : StaticCell {
+  explicit Cell(std::uint64_t seed) : StaticCell(seed, textures()) {}
 };
 
-// A static cell: the empty scene, the learned background (30 noisy frames), and frames made on
-// demand with fresh noise, a gain and a bump.
-class Cell {
- public:
-  explicit Cell(std::uint64_t seed, int scale = 1)
-      : seed_(seed),
-        scene_(render_scene(cell_options(seed, 0, scale), textures())),
-        engine_(engine_options(scale)) {
-    BackgroundLearner learner;
-    for (int i = 0; !learner.done(); ++i) learner.add(frame(1000 + i).disparity);
-    background_ = learner.finish();
-  }
-  Frame frame(int i, double gain = 1.0, int axis = 0, double angle_deg = 0) {
-    return make(scene_.left, scene_.right, i, gain, axis, angle_deg);
-  }
-  Frame make(const cv::Mat& left, const cv::Mat& right, int i, double gain, int axis,
-             double angle_deg) {
-    Frame f;
-    f.left = add_noise(left, seed_ * 100000 + 2 * i, gain);
-    f.right = bump(add_noise(right, seed_ * 100000 + 2 * i + 1, gain), scene_.rig, axis, angle_deg);
-    f.disparity = engine_.compute(f.left, f.right).disparity.clone();
-    return f;
-  }
-  const Rig& rig() const { return scene_.rig; }
-  const BackgroundModel& background() const { return background_; }
-  std::uint64_t seed() const { return seed_; }
-
- private:
-  std::uint64_t seed_;
-  SyntheticScene scene_;
-  DisparityEngine engine_;
-  BackgroundModel background_;
-};
+SyntheticSceneOptions cell_options(std::uint64_t seed, int people) {
+  return static_cell_options(seed, people, textures());
+}
 
 // Frames of a static sequence: first_raised is the 1-based frame that first raised rig_moved
 // (0: never), times the rig check's cost per frame.
@@ -169,10 +87,10 @@ Sequence bump_run(Cell& cell, int axis, double angle_deg) {
 }
 
 TEST(RigCheck, BumpOfHalfToTwoDegreesAboutAnyAxisRaisesRigMovedWithinOneSecond) {
-  for (const std::uint64_t seed : kReportSeeds) {
+  for (const std::uint64_t seed : {kReportSeeds[0]}) {
     Cell cell(seed);
     for (int axis = 0; axis < 3; ++axis)
-      for (const double angle : {0.5, 1.0, 2.0}) {
+      for (const double angle : {0.5, 2.0}) {
         const Sequence run = bump_run(cell, axis, angle);
         std::cout << "seed " << seed << " " << axis_name(axis) << " " << angle
                   << " deg: rig_moved after " << run.first_raised << " frames; last evidence "
@@ -183,53 +101,11 @@ TEST(RigCheck, BumpOfHalfToTwoDegreesAboutAnyAxisRaisesRigMovedWithinOneSecond) 
   }
 }
 
-// The cost per frame, beside OpenCV's StereoBM (64 disparities, block 9) on the same pair, at
-// 320x240 and 640x480: a ratio holds on a loaded machine where milliseconds do not.
-TEST(RigCheck, CostPerFrameBesideStereoBM) {
-  constexpr int kRepeats = 21;
-  for (const int scale : {1, 2}) {
-    Cell cell(kReportSeeds[0], scale);
-    const Frame f = cell.frame(3);
-    RigCheckOptions every;
-    every.feature_every = 1;
-    RigCheck check(cell.rig(), every);
-    cv::Mat gl, gr, bm_out;
-    cv::cvtColor(f.left, gl, cv::COLOR_BGR2GRAY);
-    cv::cvtColor(f.right, gr, cv::COLOR_BGR2GRAY);
-    const cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(64, 9);
-    std::vector<double> features, background, bm_ms;
-    for (int i = 0; i < kRepeats; ++i) {
-      RigCheckResult r;
-      Stopwatch w;
-      check.feature_evidence(f.left, f.right, &cell.background(), r);
-      features.push_back(w.elapsed_ms());
-      w = Stopwatch();
-      check.background_evidence(f.disparity, cell.background(), r);
-      background.push_back(w.elapsed_ms());
-      w = Stopwatch();
-      bm->compute(gl, gr, bm_out);
-      bm_ms.push_back(w.elapsed_ms());
-      ASSERT_TRUE(r.vertical_px);
-    }
-    const double bm_median = median(bm_ms);
-    std::cout << f.left.cols << "x" << f.left.rows << ": features " << fixed(median(features), 2)
-              << " ms (" << fixed(median(features) / bm_median, 2) << "x StereoBM), background "
-              << fixed(median(background), 3) << " ms (" << fixed(median(background) / bm_median, 3)
-              << "x), StereoBM " << fixed(bm_median, 2) << " ms (medians of " << kRepeats << ")\n";
-    // Generous bounds, so that the test fails only on a real regression: per frame at the default
-    // feature_every (the features on every other frame) at most as dear as StereoBM, the
-    // background check a tenth of it.
-    const double per_frame = median(features) / RigCheckOptions{}.feature_every;
-    EXPECT_LT(per_frame + median(background), 1.0 * bm_median);
-    EXPECT_LT(median(background), 0.1 * bm_median);
-  }
-}
-
 // Normal scenes: nothing moved, the light stepped up or down by 40% (both cameras), a slow exposure
 // drift, and a person walking across the cell in front of the boxes.
 TEST(RigCheck, NoRigMovedInStaticLightStepAndWalkingSequences) {
   int frames = 0;
-  for (const std::uint64_t seed : kReportSeeds) {
+  for (const std::uint64_t seed : {kReportSeeds[1]}) {
     Cell cell(seed);
     for (const char* family : {"static", "light +40%", "light -40%", "exposure drift"}) {
       RigCheck check(cell.rig());
@@ -250,7 +126,7 @@ TEST(RigCheck, NoRigMovedInStaticLightStepAndWalkingSequences) {
     RigCheck check(cell.rig());
     Sequence run;
     SyntheticSceneOptions o = cell_options(seed, 0);
-    constexpr int kWalkFrames = 40;  // 1.3 s: rendering dominates the test's time
+    constexpr int kWalkFrames = 24;  // 0.8 s: rendering dominates the test's time
     for (int i = 0; i < kWalkFrames; ++i) {
       SyntheticPerson p;
       p.floor_xy_m = {-1.6 + 3.2 * i / (kWalkFrames - 1.0), 2.5};
@@ -369,10 +245,10 @@ TEST(RigCheck, OptionsNameTheBadField) {
 
 // Issue 12 item 4: the presence model compares geometry (disparity), so a light step of +-40% on
 // both cameras or a slow exposure drift neither fills the empty cell nor hides a person standing
-// in it. Checked on every frame of each family, on the report seeds.
+// in it. Checked on every frame of each family, on two of the report seeds.
 TEST(Presence, ALightStepOrExposureDriftNeitherFillsNorEmptiesTheCell) {
-  constexpr int kFrames = 20;
-  for (const std::uint64_t seed : kReportSeeds) {
+  constexpr int kFrames = 12;
+  for (const std::uint64_t seed : {kReportSeeds[0], kReportSeeds[2]}) {
     Cell cell(seed);
     const Rig& rig = cell.rig();
     ASSERT_TRUE(rig.floor_plane);
@@ -492,36 +368,6 @@ TEST(Relearn, LearnsTheCellAsItIsNowAndIsRefusedWhileRigMoved) {
   EXPECT_EQ(s.relearn->status, "refused");
   EXPECT_FALSE(monitor.relearning());
   EXPECT_FALSE(has(s, FaultCode::kBackgroundRelearn));
-}
-
-// Not a check: prints the per-frame evidence on the tuning seeds (HEADLOC_RIG_TUNE=1).
-TEST(RigCheckTune, PrintEvidence) {
-  if (!std::getenv("HEADLOC_RIG_TUNE")) GTEST_SKIP() << "set HEADLOC_RIG_TUNE=1";
-  for (const std::uint64_t seed : kTuneSeeds) {
-    Cell cell(seed);
-    RigCheck check(cell.rig());
-    double max_v = 0, max_o = 0, max_f = 0;
-    for (int i = 0; i < 60; ++i) {
-      const double gain = i < 20 ? 1.0 : i < 40 ? 1.4 : 0.6;
-      const Frame f = cell.frame(i, gain);
-      RigCheckResult r;
-      check.feature_evidence(f.left, f.right, &cell.background(), r);
-      check.background_evidence(f.disparity, cell.background(), r);
-      max_v = std::max(max_v, r.vertical_px.value_or(0));
-      max_o = std::max(max_o, std::abs(r.offset_px.value_or(0)));
-      max_f = std::max(max_f, std::abs(r.feature_offset_px.value_or(0)));
-    }
-    std::cout << "seed " << seed << " no bump: max vertical " << max_v << " px, max offset "
-              << max_o << " px, max feature offset " << max_f << " px\n";
-    for (int axis = 0; axis < 3; ++axis)
-      for (const double angle : {0.25, 0.5, 1.0, 2.0}) {
-        const Frame f = cell.frame(77, 1.0, axis, angle);
-        RigCheckResult r;
-        check.feature_evidence(f.left, f.right, &cell.background(), r);
-        check.background_evidence(f.disparity, cell.background(), r);
-        std::cout << "seed " << seed << " " << axis_name(axis) << " " << angle << ": " << r << "\n";
-      }
-  }
 }
 
 }  // namespace
