@@ -23,6 +23,11 @@ launcher=${CMAKE_CXX_COMPILER_LAUNCHER:-}
 if [ -z "$launcher" ] && command -v ccache >/dev/null; then launcher=ccache; fi
 pch=${HEADLOC_PCH:-OFF}
 export CCACHE_SLOPPINESS=${CCACHE_SLOPPINESS:-pch_defines,time_macros,include_file_mtime,include_file_ctime}
+# Paths under the repository's root become relative on ccache's view of the command line, and the
+# Debug builds' working folder is left out of the hash: a fresh clone elsewhere (CI's) then finds
+# the objects of this one. No compile command names a folder otherwise (headloc_build_paths).
+export CCACHE_BASEDIR=${CCACHE_BASEDIR:-$PWD}
+export CCACHE_NOHASHDIR=${CCACHE_NOHASHDIR:-true}
 targets=(all)
 case "$flavour" in
   release) dir=build; args=(-DCMAKE_BUILD_TYPE=Release) ;;

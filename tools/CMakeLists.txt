@@ -6,7 +6,7 @@ if(TARGET headloc_testing AND TARGET headloc_io)
     SOURCES make_walkin.cc
     DEPS headloc::testing headloc::io headloc::core opencv_imgcodecs Boost::program_options)
   target_include_directories(monitor-make-walkin PRIVATE ${PROJECT_SOURCE_DIR}/apps)
-  target_compile_definitions(monitor-make-walkin PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  headloc_build_paths(monitor-make-walkin)
 endif()
 
 # The monitor measured as sequences (docs/monitor.md, "Sequences"): monitor-make-sequence renders a
@@ -16,7 +16,7 @@ if(TARGET headloc_sequence_eval)
   headloc_add_app(monitor-make-sequence
     SOURCES make_sequence.cc
     DEPS headloc::sequence_eval headloc::testing headloc::io headloc::core headloc::cli)
-  target_compile_definitions(monitor-make-sequence PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  headloc_build_paths(monitor-make-sequence)
   headloc_add_app(monitor_eval
     SOURCES monitor_eval.cc
     DEPS headloc::sequence_eval headloc::monitor headloc::core headloc::cli

@@ -38,7 +38,7 @@ struct Options {
   std::int64_t seed = 1;
   int empty = 0;
   int quality = 95;
-  std::string faces = HEADLOC_SOURCE_DIR "/data/faces";
+  std::string faces = std::string(HEADLOC_SOURCE_DIR) + "/data/faces";
 };
 
 // Parses the command line; false when --help was printed.

@@ -1,7 +1,7 @@
 # The evaluation program (plain main) and the benchmark (Google Benchmark, OpenCV Haar peer).
 add_executable(head_eval head_eval.cc)
 target_link_libraries(head_eval PRIVATE headloc::head headloc::testing headloc::stereo headloc::skin)
-target_compile_definitions(head_eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_build_paths(head_eval)
 headloc_common_flags(head_eval)
 headloc_add_bench(head_bench
   SOURCES head_bench.cc
@@ -11,5 +11,5 @@ add_executable(sensor_effects_eval sensor_effects_eval.cc)
 target_link_libraries(sensor_effects_eval PRIVATE headloc::head headloc::testing headloc::stereo
                                                   headloc::skin Boost::program_options)
 target_include_directories(sensor_effects_eval PRIVATE ${PROJECT_SOURCE_DIR}/apps)
-target_compile_definitions(sensor_effects_eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_build_paths(sensor_effects_eval)
 headloc_common_flags(sensor_effects_eval)

@@ -8,7 +8,7 @@ headloc_add_bench(monitor_bench
 add_executable(monitor-soak monitor_soak.cc)
 target_link_libraries(monitor-soak PRIVATE headloc_monitor_app headloc::monitor headloc::testing
                                            headloc::cli)
-target_compile_definitions(monitor-soak PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_build_paths(monitor-soak)
 headloc_common_flags(monitor-soak)
 
 # How many cells one MQTT broker takes (docs/deployment.md): starts mosquitto on 127.0.0.1.
@@ -23,5 +23,5 @@ headloc_common_flags(mqtt-fanin)
 add_executable(rig-check-eval rig_check_eval.cc)
 target_link_libraries(rig-check-eval PRIVATE headloc::sequence_eval headloc::monitor
                                              headloc::testing headloc::core opencv_calib3d)
-target_compile_definitions(rig-check-eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_build_paths(rig-check-eval)
 headloc_common_flags(rig-check-eval)

@@ -16,5 +16,3 @@ headloc_add_test(calib_cli_test
   SOURCES cli_test.cc
   DEPS headloc::calib headloc::core opencv_imgcodecs)
 add_dependencies(calib_cli_test headloc-calibrate)
-target_compile_definitions(calib_cli_test PRIVATE
-  HEADLOC_CALIBRATE_BIN="$<TARGET_FILE:headloc-calibrate>")

@@ -28,8 +28,6 @@ headloc_add_test(monitor_app_test
   DEPS headloc_monitor_app headloc::testing headloc::io headloc::core
   LABELS no_asan)
 add_dependencies(monitor_app_test headloc-monitor)
-target_compile_definitions(monitor_app_test PRIVATE
-  HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
 
 headloc_add_test(monitor_runner_test
   SOURCES runner_test.cc recovery_test.cc run_parts_test.cc service_notify_test.cc
@@ -55,8 +53,6 @@ if(attack_sources)
          opencv_imgcodecs PkgConfig::MOSQUITTO PkgConfig::MODBUS nlohmann_json::nlohmann_json
     LABELS attack threaded)
   add_dependencies(monitor_attack_test headloc-monitor)
-  target_compile_definitions(monitor_attack_test PRIVATE
-    HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
 endif()
 
 # Issue 12 item 5: one replay through the real program twice, once with every core kept busy; the
@@ -67,8 +63,6 @@ headloc_add_test(monitor_replay_determinism_test
   DEPS headloc::testing headloc::io headloc::core
   LABELS no_asan threaded no_tsan)
 add_dependencies(monitor_replay_determinism_test headloc-monitor)
-target_compile_definitions(monitor_replay_determinism_test PRIVATE
-  HEADLOC_MONITOR_BIN="$<TARGET_FILE:headloc-monitor>")
 # The moved-camera check (rig_moved) and background re-learning on rendered cells with the real SAD
 # engine; rendering is slow under ASan: Release pass only.
 headloc_add_test(monitor_rig_test

@@ -67,8 +67,8 @@ const Cell& cell() {
     }
     write_rig(rig, c.dir / "rig.yml");
     c.config = c.dir / "cell.yml";
-    std::ofstream(c.config) << "rig: rig.yml\nskin_model: " HEADLOC_SOURCE_DIR
-                               "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
+    std::ofstream(c.config) << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR
+                            << "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
                                "  - {name: approach, kind: warning, distance_m: 2.6}\n"
                                "  - {name: danger, kind: stop, distance_m: 1.6}\n"
                                "faults: {max_processing_ms: 5000, frame_deadline_ms: 5000, "
@@ -92,8 +92,8 @@ const Cell& config_only() {
     ReplayRecorder rec(c.dir / "replay");
     rec.write({img, img, 0, 0, "", 0, std::nullopt});
     c.config = c.dir / "cell.yml";
-    std::ofstream(c.config) << "rig: rig.yml\nskin_model: " HEADLOC_SOURCE_DIR
-                               "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
+    std::ofstream(c.config) << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR
+                            << "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
                                "  - {name: danger, kind: stop, distance_m: 1.6}\n";
     return c;
   }();

@@ -72,7 +72,7 @@ const Cell& cell() {
     const cv::Mat img(480, 640, CV_8UC3, cv::Scalar::all(128));
     ReplayRecorder rec(c.replay);
     rec.write({img, img, 0, 0, "", 0, std::nullopt});
-    c.config_text = "rig: rig.yml\nskin_model: " HEADLOC_SOURCE_DIR
+    c.config_text = std::string("rig: rig.yml\nskin_model: ") + HEADLOC_SOURCE_DIR +
                     "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
                     "  - {name: approach, kind: warning, distance_m: 2.6}\n"
                     "  - {name: danger, kind: stop, distance_m: 1.6}\n"
@@ -360,7 +360,7 @@ TEST(AttackConfig, APersonAt089mIsStopWithTheCorrectFloor) {
   ASSERT_TRUE(rig.floor_plane && (*rig.floor_plane)[3] > 0) << "the renderer's floor is up";
   write_rig(rig, dir / "rig.yml");
   std::ostringstream cfg;
-  cfg << "rig: rig.yml\nskin_model: " HEADLOC_SOURCE_DIR "/models/skin_workcell.yml\n"
+  cfg << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR << "/models/skin_workcell.yml\n"
       << "background: background.yml\nhazard: [" << hazard[0] << ", " << hazard[1] << ", "
       << hazard[2] << "]\nzones:\n"
       << "  - {name: approach, kind: warning, distance_m: 2.5}\n"

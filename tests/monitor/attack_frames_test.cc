@@ -97,8 +97,8 @@ const CutReplay& cut_replay() {
     }
     write_rig(c.rig, c.dir / "rig.yml");
     c.config = c.dir / "cell.yml";
-    std::ofstream(c.config) << "rig: rig.yml\nskin_model: " HEADLOC_SOURCE_DIR
-                               "/models/skin_default.yml\n"
+    std::ofstream(c.config) << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR
+                            << "/models/skin_default.yml\n"
                             << "hazard: [" << c.hazard_left[0] << ", " << c.hazard_left[1] << ", "
                             << c.hazard_left[2]
                             << "]\nzones:\n"

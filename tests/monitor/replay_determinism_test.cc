@@ -65,8 +65,8 @@ const Cell& cell() {
     }
     write_rig(rig, c.dir / "rig.yml");
     c.config = c.dir / "cell.yml";
-    std::ofstream(c.config) << "rig: rig.yml\nskin_model: " HEADLOC_SOURCE_DIR
-                               "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
+    std::ofstream(c.config) << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR
+                            << "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
                                "  - {name: approach, kind: warning, distance_m: 2.6}\n"
                                "  - {name: danger, kind: stop, distance_m: 1.6}\n"
                                "hold_time_s: 0.05\nrestart_interlock: false\n"
