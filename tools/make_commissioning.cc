@@ -62,7 +62,7 @@ int main(int argc, char** argv) {
     rig.camera_height.reset();
     write_rig(rig, dir / "rig.yml");
     std::ofstream(dir / "cell.yml")
-        << "rig: rig.yml\nskin_model: " HEADLOC_SOURCE_DIR "/models/skin_default.yml\n"
+        << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR << "/models/skin_default.yml\n"
         << "background: background.yml\n"
         << "hazard: [0, 0, 3]   # placeholder: headloc-monitor --locate-hazard-marker 7 writes it\n"
         << "zones:\n"

@@ -3,5 +3,5 @@ headloc_add_bench(skin_bench SOURCES skin_bench.cc DEPS headloc::skin headloc::c
 # the held-out photos; plain main).
 add_executable(skin_domain_eval skin_domain_eval.cc)
 target_link_libraries(skin_domain_eval PRIVATE headloc::skin headloc::testing headloc::core)
-target_compile_definitions(skin_domain_eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_build_paths(skin_domain_eval)
 headloc_common_flags(skin_domain_eval)
