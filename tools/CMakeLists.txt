@@ -19,6 +19,6 @@ if(TARGET headloc_sequence_eval)
   target_compile_definitions(monitor-make-sequence PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
   headloc_add_app(monitor_eval
     SOURCES monitor_eval.cc
-    DEPS headloc::sequence_eval headloc::monitor headloc::core headloc::cli
+    DEPS headloc::sequence_eval headloc::testing headloc::monitor headloc::core headloc::cli
          nlohmann_json::nlohmann_json)
 endif()

@@ -3,13 +3,20 @@
 // point for the config. `--list` prints the families.
 //
 //   monitor-make-sequence --family walkin --seed 1 --seconds 10 --out DIR [--empty]
+//                         [--ellipsoid-heads]
+// People wear ICT FaceKit mesh heads (data/heads) unless --ellipsoid-heads. Prints the render
+// time per frame (ms, median over the frames) on stderr.
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include "common/cli.h"
 #include "headloc/core/error.h"
+#include "headloc/core/stats.h"
+#include "headloc/core/timer.h"
 #include "headloc/testing/sequence_families.h"
 
 namespace fs = std::filesystem;
@@ -30,6 +37,7 @@ int main(int argc, char** argv) {
         "realistic",
         "pass every frame through a webcam-strength camera chain (lens and rig "
         "error, noise, Bayer, JPEG; lib/testing sensor_effects.h)")(
+        "ellipsoid-heads", "ellipsoid heads wearing face photos instead of mesh heads")(
         "out", app::po::value(&out), "the replay folder to write (must not exist)");
     app::po::variables_map vm;
     if (!app::parse_command_line(argc, argv, desc, vm,
@@ -49,11 +57,26 @@ int main(int argc, char** argv) {
     o.realistic_sensor = vm.count("realistic") > 0;
     const SyntheticTextures tex =
         load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data" / "faces");
-    const SequenceRenderer r(o, tex);
-    write_sequence(o, tex, out, [](int i, int n) {
-      if (i % 30 == 0 || i == n) std::fprintf(stderr, "\rrendered %d/%d frames", i, n);
-      if (i == n) std::fprintf(stderr, "\n");
-    });
+    std::optional<HeadLibrary> heads;
+    if (!vm.count("ellipsoid-heads"))
+      heads = load_head_library(fs::path(HEADLOC_SOURCE_DIR) / "data" / "heads");
+    const HeadLibrary* lib = heads ? &*heads : nullptr;
+    const SequenceRenderer r(o, tex, lib);
+    Stopwatch watch;
+    std::vector<double> ms;
+    write_sequence(
+        o, tex, out,
+        [&](int i, int n) {
+          ms.push_back(watch.elapsed_ms());
+          watch = Stopwatch();
+          if (i % 30 == 0 || i == n) std::fprintf(stderr, "\rrendered %d/%d frames", i, n);
+          if (i == n) std::fprintf(stderr, "\n");
+        },
+        lib);
+    std::fprintf(stderr,
+                 "per frame (render + effects + truth + PNG write): median %.1f ms, max %.1f ms; "
+                 "the cell's full ray cast (once): %.1f ms\n",
+                 median(ms), summarize(ms).max, r.backdrop_ms());
     const cv::Vec3d h = r.hazard_left();
     std::printf("wrote %d frames to %s\nhazard: [%.4f, %.4f, %.4f]\n", r.frames(), out.c_str(),
                 h[0], h[1], h[2]);

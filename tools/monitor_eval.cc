@@ -21,6 +21,7 @@
 #include "headloc/core/stats.h"
 #include "headloc/monitor/config.h"
 #include "headloc/testing/sequence_eval.h"
+#include "headloc/testing/sequence_families.h"
 
 namespace fs = std::filesystem;
 using namespace headloc;
@@ -40,6 +41,13 @@ Run parse_run(const std::string& text) {
 }
 
 double per_hour(int count, double seconds) { return seconds > 0 ? count * 3600.0 / seconds : 0; }
+
+// A family of sequence_families() marked safe (nobody enters a zone); other names are not.
+bool safe_family(const std::string& name) {
+  for (const SequenceFamily& f : sequence_families())
+    if (f.name == name) return f.safe;
+  return false;
+}
 
 nlohmann::ordered_json to_json(const SequenceScore& s) {
   nlohmann::ordered_json j;
@@ -68,6 +76,12 @@ nlohmann::ordered_json to_json(const SequenceScore& s) {
   j["false_slows"] = s.false_slows;
   j["false_stops_per_hour"] = round_to(per_hour(s.false_stops, s.duration_s), 2);
   j["false_slows_per_hour"] = round_to(per_hour(s.false_slows, s.duration_s), 2);
+  const double hours = s.duration_s / 3600.0;
+  j["hours"] = round_to(hours, 4);
+  if (hours > 0) {
+    j["false_stops_per_hour_upper95"] = round_to(poisson_upper_bound(s.false_stops) / hours, 2);
+    j["false_slows_per_hour_upper95"] = round_to(poisson_upper_bound(s.false_slows) / hours, 2);
+  }
   return j;
 }
 
@@ -92,13 +106,25 @@ std::string missed_text(const SequenceScore& s, SafetyState level) {
 
 void print_row(const std::string& name, const SequenceScore& s) {
   std::printf(
-      "%-22s %6d %7.1f %6d %9s %9s %9s %9s %14s %14s %7.2f %7.2f\n", name.c_str(), s.frames,
+      "%-22s %6d %7.1f %6d %9s %9s %9s %9s %12s %12s %12s %12s %4d %4d\n", name.c_str(), s.frames,
       s.duration_s, s.less_strict,
       (std::to_string(s.fault_frames_missed) + "/" + std::to_string(s.fault_frames)).c_str(),
       missed_text(s, SafetyState::kWarning).c_str(), missed_text(s, SafetyState::kSlow).c_str(),
-      missed_text(s, SafetyState::kStop).c_str(), time_text(s, SafetyState::kStop).c_str(),
-      time_text(s, SafetyState::kFault).c_str(), per_hour(s.false_stops, s.duration_s),
-      per_hour(s.false_slows, s.duration_s));
+      missed_text(s, SafetyState::kStop).c_str(), time_text(s, SafetyState::kWarning).c_str(),
+      time_text(s, SafetyState::kSlow).c_str(), time_text(s, SafetyState::kStop).c_str(),
+      time_text(s, SafetyState::kFault).c_str(), s.false_stops, s.false_slows);
+}
+
+// The safe families' rates: events per hour and the 95% upper bound.
+void print_rates(const SequenceScore& safe) {
+  const double hours = safe.duration_s / 3600.0;
+  if (hours <= 0) return;
+  std::printf(
+      "safe families: %d frames = %.4f h; false stops %d (%.1f/h, < %.1f/h at 95%%), false slows "
+      "%d (%.1f/h, < %.1f/h at 95%%)\n",
+      safe.frames, hours, safe.false_stops, safe.false_stops / hours,
+      poisson_upper_bound(safe.false_stops) / hours, safe.false_slows, safe.false_slows / hours,
+      poisson_upper_bound(safe.false_slows) / hours);
 }
 
 }  // namespace
@@ -124,19 +150,25 @@ int main(int argc, char** argv) {
       return 0;
     const MonitorConfig cfg = read_monitor_config(config);
     std::map<std::string, SequenceScore> families;
-    SequenceScore all;
+    SequenceScore all, safe;
     for (const std::string& text : runs) {
       const Run r = parse_run(text);
       const SequenceScore s = score_sequence(read_sequence_truth(r.replay),
                                              read_status_states(r.status), cfg.zones, lag);
       families[r.family] += s;
       all += s;
+      if (safe_family(r.family)) safe += s;
     }
-    std::printf("%-22s %6s %7s %6s %9s %9s %9s %9s %14s %14s %7s %7s\n", "family", "frames", "s",
-                "laxer", "fault_miss", "warn_miss", "slow_miss", "stop_miss", "to_STOP med/max",
-                "to_FAULT", "fstop/h", "fslow/h");
+    std::printf("%-22s %6s %7s %6s %9s %9s %9s %9s %12s %12s %12s %12s %4s %4s\n", "family",
+                "frames", "s", "laxer", "fault_miss", "warn_miss", "slow_miss", "stop_miss",
+                "to_WARN", "to_SLOW", "to_STOP", "to_FAULT", "fstp", "fslw");
     for (const auto& [name, s] : families) print_row(name, s);
+    if (safe.frames > 0) print_row("safe families", safe);
     print_row("all", all);
+    std::printf(
+        "(to_X: seconds from the demand's rise to the state, median/max; fstp, fslw: false "
+        "entries into STOP or FAULT, into SLOW)\n");
+    print_rates(safe);
     if (all.less_strict > 0) {
       std::printf("less strict than the truth demands at frames:");
       for (long f : all.less_strict_frames) std::printf(" %ld", f);
@@ -146,6 +178,7 @@ int main(int argc, char** argv) {
     if (!json_out.empty()) {
       nlohmann::ordered_json j;
       for (const auto& [name, s] : families) j["families"][name] = to_json(s);
+      if (safe.frames > 0) j["safe_families"] = to_json(safe);
       j["all"] = to_json(all);
       std::ofstream out(json_out);
       out << j.dump(2) << "\n";

@@ -191,5 +191,15 @@ TEST(SequenceEval, StatusLogTakesTheLeastStrictLinePerFrame) {
   fs::remove(p);
 }
 
+TEST(SequenceEval, PoissonUpperBoundIsTheExactOneSidedBound) {
+  constexpr double kTol = 1e-3;
+  EXPECT_NEAR(poisson_upper_bound(0), 2.9957, kTol);  // -ln 0.05
+  EXPECT_NEAR(poisson_upper_bound(1), 4.7439, kTol);  // chi2(0.95, 4) / 2
+  EXPECT_NEAR(poisson_upper_bound(3), 7.7537, kTol);
+  EXPECT_NEAR(poisson_upper_bound(0, 0.99), 4.6052, kTol);
+  EXPECT_THROW(poisson_upper_bound(-1), OptionError);
+  EXPECT_THROW(poisson_upper_bound(0, 1.0), OptionError);
+}
+
 }  // namespace
 }  // namespace headloc

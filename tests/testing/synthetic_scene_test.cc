@@ -194,5 +194,91 @@ TEST(SyntheticScene, RejectsBadOptions) {
   EXPECT_THROW(load_synthetic_textures("/nonexistent/faces"), FileError);
 }
 
+// The cached cell (SyntheticBackdrop) gives the same views as a full render: people in posed
+// bodies and a box appended after the backdrop's.
+TEST(SyntheticBackdrop, RendersTheSameAsAFullRender) {
+  SyntheticSceneOptions o = small(one_person_scene());
+  const SyntheticBackdrop backdrop = render_backdrop(o, textures());
+  o.people[0].pose = SyntheticPose::kWalking;
+  SyntheticPerson q;
+  q.floor_xy_m = {-0.8, 2.2};
+  q.pose = SyntheticPose::kCarrying;
+  q.carried_box_lift_m = 0.4;
+  o.people.push_back(q);
+  SyntheticBox moving;
+  moving.floor_xy_m = {1.0, 2.5};
+  moving.size_m = {0.3, 0.3, 1.2};
+  o.boxes.push_back(moving);
+  o.seed = 77;
+  const SyntheticScene full = render_scene(o, textures());
+  const SyntheticScene cached = render_scene(o, textures(), backdrop);
+  constexpr int kTies = 4;  // pixels where two surfaces meet at the same depth may differ
+  cv::Mat diff;
+  cv::absdiff(full.left, cached.left, diff);
+  EXPECT_LE(cv::countNonZero(diff.reshape(1) > 0), kTies);
+  cv::absdiff(full.right, cached.right, diff);
+  EXPECT_LE(cv::countNonZero(diff.reshape(1) > 0), kTies);
+  EXPECT_LE(cv::countNonZero(full.labels != cached.labels), kTies);
+  ASSERT_EQ(cached.heads.size(), 2u);
+  EXPECT_EQ(cached.heads[1].visible_pixels, full.heads[1].visible_pixels);
+  // The moving box and the people are in the cached render (not just the backdrop).
+  EXPECT_GT(cv::countNonZero(cached.labels == make_label(SyntheticLabel::kBox, 1)), 50);
+  EXPECT_GT(cv::countNonZero(cached.labels == make_label(SyntheticLabel::kBody, 1)), 50);
+}
+
+TEST(SyntheticBackdrop, OptionsThatDoNotExtendTheBackdropAreRefused) {
+  const SyntheticSceneOptions o = small(one_person_scene());
+  const SyntheticBackdrop backdrop = render_backdrop(o, textures());
+  SyntheticSceneOptions other = o;
+  other.tilt_rad += 0.1;
+  EXPECT_THROW(render_scene(other, textures(), backdrop), Error);
+  other = o;
+  other.boxes[0].floor_xy_m.x += 0.5;  // a backdrop box moved
+  EXPECT_THROW(render_scene(other, textures(), backdrop), Error);
+  other = o;
+  other.boxes.clear();
+  EXPECT_THROW(render_scene(other, textures(), backdrop), Error);
+}
+
+// The nearest body part, not the feet: shoulders and hands of a standing adult reach 0.15-0.3 m
+// from the point between the feet; a person bending towards the point reaches much further.
+TEST(PersonFloorDistance, IsTheNearestBodyPartNotTheFeet) {
+  const SyntheticSceneOptions o;
+  SyntheticPerson p;
+  p.floor_xy_m = {0.0, 3.0};
+  p.pose = SyntheticPose::kStanding;
+  const cv::Point2d in_front(0.0, 1.5), beside(1.5, 3.0);  // the person faces the camera (-y)
+  const double front = person_floor_distance(p, in_front, o, textures());
+  const double side = person_floor_distance(p, beside, o, textures());
+  EXPECT_GT(front, 1.5 - 0.3);
+  EXPECT_LT(front, 1.5 - 0.08);
+  EXPECT_GT(side, 1.5 - 0.35);  // the shoulders and arms, sideways
+  EXPECT_LT(side, 1.5 - 0.15);
+  p.pose = SyntheticPose::kBending;
+  EXPECT_LT(person_floor_distance(p, in_front, o, textures()), 1.5 - 0.4);
+  p.pose = SyntheticPose::kCarrying;
+  p.carried_box_lift_m = 0.45;
+  EXPECT_LT(person_floor_distance(p, in_front, o, textures()), front - 0.1);  // the box
+  p.pose = SyntheticPose::kClassic;
+  const double classic = person_floor_distance(p, beside, o, textures());
+  EXPECT_NEAR(classic, 1.5 - 0.245 - 0.045, 0.01);  // the classic body's arm column
+}
+
+TEST(SyntheticScene, ACarriedBoxCanBeHeldInFrontOfTheFace) {
+  SyntheticSceneOptions o = small(SyntheticSceneOptions{});
+  SyntheticPerson p;
+  p.floor_xy_m = {0.0, 2.5};
+  p.pose = SyntheticPose::kCarrying;
+  o.people = {p};
+  const auto top_row = [&](double lift) {
+    o.people[0].carried_box_lift_m = lift;
+    const SyntheticScene s = render_scene(o, textures());
+    return cv::boundingRect(s.labels == make_label(SyntheticLabel::kBox, 230)).y;
+  };
+  EXPECT_LT(top_row(0.45), top_row(0.0) - 10);
+  o.people[0].carried_box_lift_m = 0.7;
+  EXPECT_THROW(o.validate(), OptionError);
+}
+
 }  // namespace
 }  // namespace headloc

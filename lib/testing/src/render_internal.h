@@ -83,6 +83,16 @@ Lighting lighting_of(const SyntheticSceneOptions& o);
 void ray_cast_rows(const std::vector<Primitive>& prims, const Camera& cam, const Lighting& light,
                    int row0, int row1, cv::Mat& colour, cv::Mat& depth, cv::Mat* labels);
 
+// Ray casts the pixels of area against prims over what colour, depth and labels already hold (a
+// cached static scene): a pixel changes only where one of prims is nearer than its depth. The
+// result equals ray casting everything at once (no shadows), up to exact ties.
+void ray_cast_over(const std::vector<Primitive>& prims, const Camera& cam, const Lighting& light,
+                   const cv::Rect& area, cv::Mat& colour, cv::Mat& depth, cv::Mat* labels);
+// The pixels prims[first..] can cover in the view (their bounding spheres, with a pixel to spare;
+// the whole image when one reaches behind the camera; empty when there is none).
+cv::Rect screen_bound(const std::vector<Primitive>& prims, std::size_t first, const Camera& cam,
+                      cv::Size size);
+
 // A mesh placed in the world: p_world = origin + rot (scale p_mesh).
 struct MeshInstance {
   std::shared_ptr<const HeadMesh> mesh;

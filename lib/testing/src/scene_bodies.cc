@@ -186,7 +186,13 @@ void add_posed_body(const SyntheticPerson& p, int index, const SyntheticSceneOpt
                     const SyntheticTextures& tex, SceneParts& parts) {
   const double S = p.height_m, k = S / 1.75;
   const PersonFrame fr = person_frame(p);
-  const Skeleton sk = skeleton_of(p.pose, S);
+  Skeleton sk = skeleton_of(p.pose, S);
+  if (sk.carried_box && p.carried_box_lift_m > 0) {  // held higher: hands and box go up
+    for (size_t i = 0; i < 2; ++i) {
+      sk.elbow[i][2] += 0.5 * p.carried_box_lift_m;
+      sk.wrist[i][2] += p.carried_box_lift_m;
+    }
+  }
   const Clothes cl = clothes_of(p, index, tex);
   const cv::Vec3f skin = person_skin(p, tex);
   const std::uint16_t body = make_label(SyntheticLabel::kBody, index);

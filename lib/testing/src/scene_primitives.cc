@@ -217,8 +217,11 @@ struct Hit {
   cv::Vec3d p_local, n_local;
 };
 
-Hit trace(const std::vector<Primitive>& prims, const cv::Vec3d& o, const cv::Vec3d& d) {
+// The nearest hit with t < t_max (none: primitive -1).
+Hit trace(const std::vector<Primitive>& prims, const cv::Vec3d& o, const cv::Vec3d& d,
+          double t_max = kInf) {
   Hit hit;
+  hit.t = t_max;
   for (size_t i = 0; i < prims.size(); ++i) {
     const Primitive& s = prims[i];
     const cv::Vec3d oc = s.center - o;
@@ -264,6 +267,54 @@ void ray_cast_rows(const std::vector<Primitive>& prims, const Camera& cam, const
       if (labels) labels->at<std::uint16_t>(v, u) = s.label;
     }
   }
+}
+
+void ray_cast_over(const std::vector<Primitive>& prims, const Camera& cam, const Lighting& light,
+                   const cv::Rect& area, cv::Mat& colour, cv::Mat& depth, cv::Mat* labels) {
+  for (int v = area.y; v < area.br().y; ++v) {
+    auto* out = colour.ptr<cv::Vec3f>(v);
+    float* z = depth.ptr<float>(v);
+    for (int u = area.x; u < area.br().x; ++u) {
+      const cv::Vec3d d = cam.ray(u, v);
+      const double along = d.dot(cam.forward);
+      const double t_max = std::isfinite(z[u]) ? static_cast<double>(z[u]) / along : kInf;
+      const Hit hit = trace(prims, cam.center, d, t_max);
+      if (hit.primitive < 0) continue;  // the backdrop is nearer (or nothing is hit)
+      const Primitive& s = prims[static_cast<size_t>(hit.primitive)];
+      const cv::Vec3f c = surface_colour(s, hit.p_local, hit.n_local);
+      const cv::Vec3d n_world = to_world_dir(s, hit.n_local);
+      const double shade =
+          light.ambient + (1 - light.ambient) * std::max(0.0, n_world.dot(light.dir));
+      out[u] = c * static_cast<float>(shade * light.gain);
+      z[u] = static_cast<float>(hit.t * along);
+      if (labels) labels->at<std::uint16_t>(v, u) = s.label;
+    }
+  }
+}
+
+cv::Rect screen_bound(const std::vector<Primitive>& prims, std::size_t first, const Camera& cam,
+                      cv::Size size) {
+  const cv::Rect image(0, 0, size.width, size.height);
+  double u0 = kInf, v0 = kInf, u1 = -kInf, v1 = -kInf;
+  for (std::size_t i = first; i < prims.size(); ++i) {
+    const Primitive& s = prims[i];
+    const double r = s.bound_radius;
+    const cv::Vec3d q = world_to_left(cam, s.center);
+    if (q[2] - r * 1.7321 <= 0.05) return image;  // reaches behind the camera: everything
+    for (int k = 0; k < 8; ++k) {
+      const cv::Vec3d c = q + r * cv::Vec3d(k & 1 ? 1 : -1, k & 2 ? 1 : -1, k & 4 ? 1 : -1);
+      const double u = cam.cx + cam.f * c[0] / c[2], v = cam.cy + cam.f * c[1] / c[2];
+      u0 = std::min(u0, u), u1 = std::max(u1, u), v0 = std::min(v0, v), v1 = std::max(v1, v);
+    }
+  }
+  if (!(u1 >= u0)) return {};
+  const auto clampi = [](double x, int hi) {
+    return static_cast<int>(std::clamp(x, -1.0, static_cast<double>(hi) + 1));
+  };
+  const cv::Rect box(
+      cv::Point(clampi(std::floor(u0) - 1, size.width), clampi(std::floor(v0) - 1, size.height)),
+      cv::Point(clampi(std::ceil(u1) + 2, size.width), clampi(std::ceil(v1) + 2, size.height)));
+  return box & image;
 }
 
 Camera make_camera(const SyntheticSceneOptions& o, double x_offset) {

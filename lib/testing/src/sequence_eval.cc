@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cmath>
 #include <fstream>
 #include <sstream>
 
@@ -167,6 +168,26 @@ SequenceScore& SequenceScore::operator+=(const SequenceScore& o) {
   false_slows += o.false_slows;
   duration_s += o.duration_s;
   return *this;
+}
+
+double poisson_upper_bound(int events, double confidence) {
+  require_option(events >= 0, "events", std::to_string(events), ">= 0");
+  require_option(confidence > 0 && confidence < 1, "confidence", std::to_string(confidence),
+                 "0 < confidence < 1");
+  const auto cdf = [&](double lambda) {  // P(X <= events) for X ~ Poisson(lambda)
+    double term = std::exp(-lambda), sum = term;
+    for (int k = 1; k <= events; ++k) {
+      term *= lambda / k;
+      sum += term;
+    }
+    return sum;
+  };
+  double lo = 0, hi = events + 10.0 * std::sqrt(events + 1.0) + 10.0;
+  for (int it = 0; it < 200; ++it) {  // cdf falls with lambda
+    const double mid = 0.5 * (lo + hi);
+    (cdf(mid) > 1 - confidence ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
 }
 
 SequenceScore score_sequence(const std::vector<TruthFrame>& truth,

@@ -9,6 +9,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
+#include "headloc/core/timer.h"
 #include "headloc/io/replay.h"
 #include "headloc/testing/sensor_effects.h"
 
@@ -28,13 +29,10 @@ const std::vector<SequenceFamily> kFamilies = {
      "hazard",
      false, false},
     {"crouch",
-     "a person walks to 1.2 m, crouches (head at 1.0 m: a short standing body, the "
-     "generator has no crouching pose), stands up and leaves",
+     "a person walks to 1.2 m, crouches (odd seeds) or kneels (even seeds) at the machine, "
+     "stands up and leaves",
      false, false},
-    {"carry_box",
-     "a person walks in behind a box held in front of the face (a floor-standing "
-     "board moving with the person: the generator has no arms)",
-     false, false},
+    {"carry_box", "a person walks in carrying a box held up in front of the face", false, false},
     {"facing_away", "the walk-in with the person's back to the camera the whole time", false,
      false},
     {"next_to_machine",
@@ -44,9 +42,8 @@ const std::vector<SequenceFamily> kFamilies = {
     {"crossing", "two people cross in front of the hazard, 1.2 m and 2.5 m from it", false, false},
     {"child", "a child-sized person (1.15 m, smaller head) walks in to 0.5 m", false, false},
     {"reach_table",
-     "a person walks up to a table beside the hazard and stands at it 1.2 m from "
-     "the hazard (reaching is not modelled)",
-     false, false},
+     "a person walks up to a table beside the hazard and bends over it towards the hazard", false,
+     false},
     {"machine_parts",
      "nobody; a machine part moves back and forth at the hazard and a door "
      "swings",
@@ -93,6 +90,15 @@ SyntheticPerson person_at(const cv::Point2d& floor, std::mt19937_64& rng) {
   p.face_index = static_cast<int>(rng() % 16);
   p.clothes_index = static_cast<int>(rng() % 8);
   p.height_m = std::uniform_real_distribution<double>(1.62, 1.88)(rng);
+  p.pose = SyntheticPose::kStanding;
+  // Skin (Monk tones 1..10), hair and the per-vertex albedo of a mesh head.
+  const cv::Vec3b tone = monk_skin_tone(1 + static_cast<int>(rng() % 10));
+  p.skin_bgr = tone;
+  const int hair = 8 + static_cast<int>(rng() % 100);
+  p.hair_bgr = cv::Vec3b(static_cast<uchar>(hair * 0.7), static_cast<uchar>(hair * 0.85),
+                         static_cast<uchar>(hair));
+  p.head_height_m = std::uniform_real_distribution<double>(0.215, 0.245)(rng);
+  p.albedo_seed = rng();
   return p;
 }
 
@@ -177,33 +183,47 @@ std::vector<SyntheticPerson> actors(const std::string& f, double s, double t, st
   std::mt19937_64 rng(seed * 7919 + 13);
   const double jitter = std::uniform_real_distribution<double>(-0.3, 0.3)(rng);
   SyntheticPerson p = person_at({kHazard.x - 0.2 + jitter, kHazard.y + 3.6}, rng);
+  // Walking while the path moves, standing still at its ends.
+  const auto moving = [](double a, double b) { return std::abs(a - b) > 1e-6; };
   const auto walk = [&](double far_m, double near_m) {
-    p.floor_xy_m.y = kHazard.y + lerp(far_m, near_m, there_and_back(s));
+    const double eps = 0.01;
+    const double y0 = lerp(far_m, near_m, there_and_back(s));
+    const double y1 = lerp(far_m, near_m, there_and_back(std::min(1.0, s + eps)));
+    p.floor_xy_m.y = kHazard.y + y0;
+    p.pose = moving(y0, y1) ? SyntheticPose::kWalking : SyntheticPose::kStanding;
   };
   if (f == "walkin" || f == "facing_away" || f == "child" || f == "carry_box") {
     walk(3.6, f == "child" ? 0.5 : 0.4);
     if (f == "facing_away") p.yaw_rad = kPi;
     if (f == "child") {
       p.height_m = 1.15;
-      p.head_width_m = 0.15, p.head_height_m = 0.19, p.head_depth_m = 0.17;
+      p.head_height_m = 0.2;
+      p.head_width_m = 0.15, p.head_depth_m = 0.17;
+    }
+    if (f == "carry_box") {
+      p.pose = SyntheticPose::kCarrying;
+      p.carried_box_lift_m = 0.45;  // the box from the chin to the eyes
     }
     return {p};
   }
   if (f == "run_in") {
     const cv::Point2d start(-3.6, kHazard.y + 2.0), stop(kHazard.x - 0.2, kHazard.y + 0.5);
     p.floor_xy_m = toward(start, stop, 2.0 * std::max(0.0, t - 0.5));
+    p.pose = p.floor_xy_m == stop ? SyntheticPose::kStanding : SyntheticPose::kWalking;
     p.yaw_rad = -kPi / 2;  // facing its way
     return {p};
   }
   if (f == "crouch") {
-    walk(3.6, 1.2);
-    const double low = s > 0.3 && s < 0.7 ? 1.0 : 0.0;
-    p.height_m = lerp(p.height_m, 1.0, low);
     p.floor_xy_m.y = kHazard.y + lerp(3.6, 1.2, std::min(1.0, there_and_back(s) * 1.6));
+    const bool low = s > 0.3 && s < 0.7;
+    const bool still = there_and_back(s) * 1.6 >= 1.0;
+    p.pose = low ? (seed % 2 == 1 ? SyntheticPose::kCrouching : SyntheticPose::kKneeling)
+                 : (still ? SyntheticPose::kStanding : SyntheticPose::kWalking);
     return {p};
   }
   if (f == "next_to_machine") {
     p.floor_xy_m = {kHazard.x + 0.55, kHazard.y + lerp(3.6, 0.4, std::min(1.0, 2 * s))};
+    p.pose = s < 0.5 ? SyntheticPose::kWalking : SyntheticPose::kStanding;
     return {p};
   }
   if (f == "crossing") {
@@ -211,10 +231,15 @@ std::vector<SyntheticPerson> actors(const std::string& f, double s, double t, st
     p.floor_xy_m = {lerp(-2.2, 2.6, s), kHazard.y + 1.2};
     q.floor_xy_m = {lerp(2.6, -2.2, s), kHazard.y + 2.5};
     p.yaw_rad = -kPi / 2, q.yaw_rad = kPi / 2;
+    p.pose = q.pose = SyntheticPose::kWalking;
     return {p, q};
   }
   if (f == "reach_table") {
-    p.floor_xy_m = {kHazard.x - 0.3, kHazard.y + lerp(3.6, 1.2, std::min(1.0, 2 * s))};
+    // Behind the table (seen from the camera), facing the camera and the hazard; bends over the
+    // table towards the hazard for the middle of the sequence.
+    p.floor_xy_m = {kHazard.x - 0.3, kHazard.y + lerp(3.6, 1.25, std::min(1.0, 2.5 * s))};
+    p.pose = s < 0.4 ? SyntheticPose::kWalking
+                     : (s < 0.85 ? SyntheticPose::kBending : SyntheticPose::kStanding);
     return {p};
   }
   if (f == "machine_parts") return {};
@@ -225,15 +250,33 @@ std::vector<SyntheticPerson> actors(const std::string& f, double s, double t, st
 }  // namespace
 
 SequenceRenderer::SequenceRenderer(const SequenceOptions& options,
-                                   const SyntheticTextures& textures)
+                                   const SyntheticTextures& textures, const HeadLibrary* heads)
     : options_(options), textures_(textures) {
   options_.validate();
   frames_ = static_cast<int>(std::lround(options_.seconds * kFps));
   SyntheticSceneOptions s = cell_options(options_);
+  if (heads != nullptr) {
+    require_option(heads->neutral && !heads->identities.empty(), "heads", "empty",
+                   "a loaded HeadLibrary");
+    std::mt19937_64 rng(options_.seed * 4049 + 3);
+    for (int k = 0; k < 2; ++k) {  // a mix of every identity per person slot, as workcell_scene
+      std::vector<const HeadMesh*> ids;
+      std::vector<double> w;
+      for (const auto& id : heads->identities) {
+        ids.push_back(id.get());
+        w.push_back(std::normal_distribution<double>(0.0, 0.8)(rng));
+      }
+      head_meshes_.push_back(
+          std::make_shared<const HeadMesh>(mix_head_meshes(*heads->neutral, ids, w)));
+    }
+  }
+  const Stopwatch watch;
+  backdrop_ = render_backdrop(s, textures_);
+  backdrop_ms_ = watch.elapsed_ms();
   SyntheticPerson at_hazard;  // a head at the hazard's floor position, to get its point
   at_hazard.floor_xy_m = kHazard;
   s.people = {at_hazard};
-  const SyntheticScene hz = render_scene(s, textures_);
+  const SyntheticScene hz = render_scene(s, textures_, backdrop_);
   hazard_left_ = hz.heads[0].center_left;
   rig_ = hz.rig;
 }
@@ -246,13 +289,6 @@ SequenceFrame SequenceRenderer::render(int i) const {
   const double t = i / kFps;
   SyntheticSceneOptions o = cell_options(options_);
   std::vector<SyntheticPerson> people = actors(f, s, t, options_.seed);
-  if (f == "carry_box") {  // the box moves with the person, 0.35 m in front of the face
-    SyntheticBox board;
-    board.floor_xy_m = people[0].floor_xy_m + cv::Point2d(0, -0.35);
-    board.size_m = {0.45, 0.08, std::max(0.5, people[0].height_m - 0.05)};
-    board.texture_index = 5;
-    o.boxes.push_back(board);
-  }
   if (f == "machine_parts" && !options_.empty) {
     SyntheticBox part;  // a machine part sweeping past the hazard
     part.floor_xy_m = {kHazard.x + 0.5 * std::sin(2 * kPi * t / 4.0), kHazard.y + 0.3};
@@ -265,15 +301,22 @@ SequenceFrame SequenceRenderer::render(int i) const {
     o.boxes.push_back(door);
   }
   if (!options_.empty) o.people = people;
-  for (std::size_t k = 0; k < o.people.size(); ++k) o.people[k].clothes_tint = {90, 110, 160};
+  o.head_meshes = head_meshes_;
+  for (std::size_t k = 0; k < o.people.size(); ++k) {
+    o.people[k].clothes_tint = {90, 110, 160};
+    if (!head_meshes_.empty()) o.people[k].head_mesh = static_cast<int>(k % head_meshes_.size());
+  }
   o.seed = options_.seed * 100003 + static_cast<std::uint64_t>(i);
 
   SequenceFrame out;
-  out.scene = render_scene(o, textures_);
+  out.scene = render_scene(o, textures_, backdrop_);
   out.left = out.scene.left.clone();
   out.right = out.scene.right.clone();
-  for (const SyntheticPerson& p : o.people)
-    out.distances_m.push_back(cv::norm(p.floor_xy_m - kHazard));
+  for (const SyntheticPerson& p : o.people) {
+    out.distances_m.push_back(person_floor_distance(p, kHazard, o, textures_));
+    out.feet_m.push_back(cv::norm(p.floor_xy_m - kHazard));
+    out.poses.push_back(p.pose);
+  }
   const SensorEffects effects = family_effects(options_, frames_, i);
   if (!effects.is_identity()) {
     StereoPair ideal;
@@ -291,12 +334,13 @@ SequenceFrame SequenceRenderer::render(int i) const {
 }
 
 void write_sequence(const SequenceOptions& options, const SyntheticTextures& textures,
-                    const std::filesystem::path& out,
-                    const std::function<void(int, int)>& progress) {
-  const SequenceRenderer r(options, textures);
+                    const std::filesystem::path& out, const std::function<void(int, int)>& progress,
+                    const HeadLibrary* heads) {
+  const SequenceRenderer r(options, textures, heads);
   ReplayRecorder rec(out, ".png");
   std::ofstream truth(out / "truth.csv");
-  truth << "frame,person,distance_m,fault\n";
+  truth << "frame,person,distance_m,fault,feet_m,pose\n";
+  truth.precision(6);
   for (int i = 0; i < r.frames(); ++i) {
     const SequenceFrame f = r.render(i);
     StereoFrame sf;
@@ -305,11 +349,14 @@ void write_sequence(const SequenceOptions& options, const SyntheticTextures& tex
     sf.t_left_ns = 1000000000LL + static_cast<std::int64_t>(i) * 33333333LL;
     sf.t_right_ns = sf.t_left_ns;
     const std::string name = rec.write(sf);
-    if (f.distances_m.empty()) truth << name << ",,," << (f.fault ? 1 : 0) << "\n";
+    const int fault = f.fault ? 1 : 0;
+    if (f.distances_m.empty()) truth << name << ",,," << fault << ",,\n";
     for (std::size_t k = 0; k < f.distances_m.size(); ++k) {
       truth << name << "," << k << ",";
       if (f.distances_m[k]) truth << *f.distances_m[k];
-      truth << "," << (f.fault ? 1 : 0) << "\n";
+      truth << "," << fault << ",";
+      if (f.feet_m[k]) truth << *f.feet_m[k];
+      truth << "," << to_string(f.poses[k]) << "\n";
     }
     if (progress) progress(i + 1, r.frames());
   }

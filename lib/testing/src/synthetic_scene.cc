@@ -47,29 +47,14 @@ std::vector<cv::Mat> load_folder(const std::filesystem::path& dir) {
   return images;
 }
 
-// Floor and walls as big slabs, then boxes, shelves and posters.
-void add_room(const SyntheticSceneOptions& o, const SyntheticTextures& tex, SceneParts& parts) {
+// Boxes [first, last) of o (labelled by their index in o.boxes).
+void add_boxes(const SyntheticSceneOptions& o, const SyntheticTextures& tex, size_t first,
+               size_t last, SceneParts& parts) {
   using render::make_prim;
   using render::tiled;
   auto& prims = parts.prims;
   const auto& surf = tex.surfaces;
-  const double W = o.room_half_width_m, D = o.room_depth_m, H = 4.0;
-  prims.push_back(tiled(make_prim(Shape::kBox, {0, D / 2, -0.05}, 0, {W + 1, D / 2 + 1, 0.05},
-                                  make_label(SyntheticLabel::kFloor, 0)),
-                        surf[static_cast<size_t>(o.floor_texture) % surf.size()], {1, 1, 1},
-                        o.texture_tile_m, {0.3, 0.1, 0}));
-  prims.push_back(tiled(make_prim(Shape::kBox, {0, D + 0.05, H / 2}, 0, {W + 1, 0.05, H / 2},
-                                  make_label(SyntheticLabel::kWall, 0)),
-                        surf[static_cast<size_t>(o.back_wall_texture) % surf.size()], {1, 1, 1},
-                        o.texture_tile_m, {0, 0, 0}));
-  for (int side : {-1, 1}) {
-    prims.push_back(
-        tiled(make_prim(Shape::kBox, {side * (W + 0.05), D / 2, H / 2}, 0, {0.05, D / 2 + 1, H / 2},
-                        make_label(SyntheticLabel::kWall, side < 0 ? 1 : 2)),
-              surf[static_cast<size_t>(o.side_wall_texture) % surf.size()], {0.9f, 0.95f, 1.0f},
-              o.texture_tile_m, {0, 0.4, 0}));
-  }
-  for (size_t i = 0; i < o.boxes.size(); ++i) {
+  for (size_t i = first; i < last; ++i) {
     const SyntheticBox& b = o.boxes[i];
     const cv::Mat& image = surf[static_cast<size_t>(b.texture_index) % surf.size()];
     const std::uint16_t label = make_label(SyntheticLabel::kBox, static_cast<int>(i));
@@ -94,6 +79,31 @@ void add_room(const SyntheticSceneOptions& o, const SyntheticTextures& tex, Scen
     for (double z = 0.02; z < b.size_m[2]; z += 0.4)
       part({0, 0, z}, {s[0], s[1], 0.015}, {1, 1, 1});
   }
+}
+
+// Floor and walls as big slabs, then boxes, shelves and posters.
+void add_room(const SyntheticSceneOptions& o, const SyntheticTextures& tex, SceneParts& parts) {
+  using render::make_prim;
+  using render::tiled;
+  auto& prims = parts.prims;
+  const auto& surf = tex.surfaces;
+  const double W = o.room_half_width_m, D = o.room_depth_m, H = 4.0;
+  prims.push_back(tiled(make_prim(Shape::kBox, {0, D / 2, -0.05}, 0, {W + 1, D / 2 + 1, 0.05},
+                                  make_label(SyntheticLabel::kFloor, 0)),
+                        surf[static_cast<size_t>(o.floor_texture) % surf.size()], {1, 1, 1},
+                        o.texture_tile_m, {0.3, 0.1, 0}));
+  prims.push_back(tiled(make_prim(Shape::kBox, {0, D + 0.05, H / 2}, 0, {W + 1, 0.05, H / 2},
+                                  make_label(SyntheticLabel::kWall, 0)),
+                        surf[static_cast<size_t>(o.back_wall_texture) % surf.size()], {1, 1, 1},
+                        o.texture_tile_m, {0, 0, 0}));
+  for (int side : {-1, 1}) {
+    prims.push_back(
+        tiled(make_prim(Shape::kBox, {side * (W + 0.05), D / 2, H / 2}, 0, {0.05, D / 2 + 1, H / 2},
+                        make_label(SyntheticLabel::kWall, side < 0 ? 1 : 2)),
+              surf[static_cast<size_t>(o.side_wall_texture) % surf.size()], {0.9f, 0.95f, 1.0f},
+              o.texture_tile_m, {0, 0.4, 0}));
+  }
+  add_boxes(o, tex, 0, o.boxes.size(), parts);
   for (size_t i = 0; i < o.posters.size(); ++i) {
     const SyntheticPoster& p = o.posters[i];
     Primitive s = make_prim(
@@ -113,6 +123,8 @@ struct Views {
   cv::Mat left_depth, right_depth;  // CV_32FC1 Z
   cv::Mat labels;                   // CV_16UC1 of the left view
 };
+
+void draw_meshes(const SceneParts& parts, const render::Lighting& light, Views& views);
 
 // Ray casts both views in interleaved bands of 8 rows (the top rows are cheaper than the bottom
 // ones), then draws the meshes into both with the ray-cast depth as the z-buffer.
@@ -138,6 +150,41 @@ void render_views(const SyntheticSceneOptions& o, const SceneParts& parts, Views
     });
   }
   for (auto& t : pool) t.join();
+  draw_meshes(parts, light, views);
+}
+
+// Over the backdrop's cached views: only prims[first..] (the moving ones), in the pixels they can
+// cover; then the meshes as render_views.
+void render_views_over(const SyntheticSceneOptions& o, const SceneParts& parts, size_t first,
+                       const SyntheticBackdrop& backdrop, Views& views) {
+  views.left_f = backdrop.left_f.clone();
+  views.right_f = backdrop.right_f.clone();
+  views.left_depth = backdrop.left_depth.clone();
+  views.right_depth = backdrop.right_depth.clone();
+  views.labels = backdrop.labels.clone();
+  const render::Lighting light = render::lighting_of(o);
+  const std::vector<Primitive> moving(parts.prims.begin() + static_cast<std::ptrdiff_t>(first),
+                                      parts.prims.end());
+  const cv::Rect left = render::screen_bound(moving, 0, views.left, o.image_size);
+  const cv::Rect right = render::screen_bound(moving, 0, views.right, o.image_size);
+  std::vector<std::thread> pool;
+  const int n = o.threads;
+  for (int k = 0; k < n; ++k) {
+    pool.emplace_back([&, k] {
+      for (int r0 = k * 8; r0 < o.image_size.height; r0 += 8 * n) {
+        const cv::Rect band(0, r0, o.image_size.width, 8);
+        render::ray_cast_over(moving, views.left, light, left & band, views.left_f,
+                              views.left_depth, &views.labels);
+        render::ray_cast_over(moving, views.right, light, right & band, views.right_f,
+                              views.right_depth, nullptr);
+      }
+    });
+  }
+  for (auto& t : pool) t.join();
+  draw_meshes(parts, light, views);
+}
+
+void draw_meshes(const SceneParts& parts, const render::Lighting& light, Views& views) {
   // The two views' meshes are independent: one thread each.
   std::thread right_thread([&] {
     for (const render::MeshInstance& m : parts.meshes) {
@@ -366,6 +413,8 @@ void SyntheticSceneOptions::validate() const {
                    "-1 or an index into head_meshes (" + std::to_string(head_meshes.size()) + ")");
     require_option(std::abs(p.head_pitch_rad) <= 0.8, n + "head_pitch_rad", str(p.head_pitch_rad),
                    "-0.8..0.8");
+    require_option(p.carried_box_lift_m >= 0 && p.carried_box_lift_m <= 0.6,
+                   n + "carried_box_lift_m", str(p.carried_box_lift_m), "0..0.6");
   }
   for (size_t i = 0; i < head_meshes.size(); ++i) {
     require_option(head_meshes[i] && !head_meshes[i]->triangles.empty(),
@@ -418,21 +467,22 @@ SyntheticTextures load_synthetic_textures(const std::filesystem::path& dir) {
   return t;
 }
 
-SyntheticScene render_scene(const SyntheticSceneOptions& o, const SyntheticTextures& tex) {
-  o.validate();
+namespace {
+
+void require_textures(const SyntheticTextures& tex) {
   if (tex.heads.empty() || tex.posters.empty() || tex.surfaces.empty()) {
     throw Error("render_scene: the textures are not loaded (load_synthetic_textures)");
   }
-  Stopwatch watch;
+}
+
+Views make_views(const SyntheticSceneOptions& o) {
   Views views;
   views.left = render::make_camera(o, 0.0);
   views.right = render::make_camera(o, o.baseline_m);
-  SceneParts parts;
-  add_room(o, tex, parts);
-  for (size_t i = 0; i < o.people.size(); ++i) {
-    render::add_person(o.people[i], static_cast<int>(i), o, tex, parts);
-  }
+  return views;
+}
 
+SyntheticScene finish_scene(const SyntheticSceneOptions& o, const SceneParts& parts, Views& views) {
   SyntheticScene scene;
   const Camera& cam = views.left;
   scene.rig = make_rectified_rig(o.image_size, o.focal_px, {cam.cx, cam.cy}, o.baseline_m);
@@ -440,14 +490,135 @@ SyntheticScene render_scene(const SyntheticSceneOptions& o, const SyntheticTextu
   const cv::Vec3d n_left(cam.right[2], cam.down[2], cam.forward[2]);
   scene.rig.floor_plane = cv::Vec4d(n_left[0], n_left[1], n_left[2], o.camera_height_m);
   scene.rig.camera_height = o.camera_height_m;
-
-  render_views(o, parts, views);
   add_noise(o, views, scene);
   scene.depth = views.left_depth;
   scene.labels = views.labels;
   scene.disparity = disparity_of(scene.depth, o.focal_px * o.baseline_m);
   scene.heads = head_truths(parts, cam, scene.labels);
   scene.posters = poster_truths(o.posters.size(), scene.labels);
+  return scene;
+}
+
+// Everything but the people and the boxes a sequence moves is the same.
+bool same_static(const SyntheticSceneOptions& a, const SyntheticSceneOptions& b) {
+  const auto same_box = [](const SyntheticBox& x, const SyntheticBox& y) {
+    return x.floor_xy_m == y.floor_xy_m && x.size_m == y.size_m && x.yaw_rad == y.yaw_rad &&
+           x.texture_index == y.texture_index && x.shelf == y.shelf;
+  };
+  const auto same_poster = [](const SyntheticPoster& x, const SyntheticPoster& y) {
+    return x.floor_xy_m == y.floor_xy_m && x.bottom_m == y.bottom_m && x.width_m == y.width_m &&
+           x.height_m == y.height_m && x.yaw_rad == y.yaw_rad && x.group_photo == y.group_photo &&
+           x.image_index == y.image_index;
+  };
+  if (!(a.image_size == b.image_size && a.focal_px == b.focal_px && a.baseline_m == b.baseline_m &&
+        a.camera_height_m == b.camera_height_m && a.tilt_rad == b.tilt_rad &&
+        a.room_depth_m == b.room_depth_m && a.room_half_width_m == b.room_half_width_m &&
+        a.texture_tile_m == b.texture_tile_m && a.floor_texture == b.floor_texture &&
+        a.back_wall_texture == b.back_wall_texture && a.side_wall_texture == b.side_wall_texture &&
+        a.light_ambient == b.light_ambient && a.light_dir == b.light_dir &&
+        a.brightness == b.brightness && a.posters.size() == b.posters.size() &&
+        a.boxes.size() >= b.boxes.size()))
+    return false;
+  for (size_t i = 0; i < b.boxes.size(); ++i)
+    if (!same_box(a.boxes[i], b.boxes[i])) return false;
+  for (size_t i = 0; i < b.posters.size(); ++i)
+    if (!same_poster(a.posters[i], b.posters[i])) return false;
+  return true;
+}
+
+}  // namespace
+
+SyntheticScene render_scene(const SyntheticSceneOptions& o, const SyntheticTextures& tex) {
+  o.validate();
+  require_textures(tex);
+  Stopwatch watch;
+  Views views = make_views(o);
+  SceneParts parts;
+  add_room(o, tex, parts);
+  for (size_t i = 0; i < o.people.size(); ++i) {
+    render::add_person(o.people[i], static_cast<int>(i), o, tex, parts);
+  }
+  render_views(o, parts, views);
+  SyntheticScene scene = finish_scene(o, parts, views);
+  scene.render_ms = watch.elapsed_ms();
+  return scene;
+}
+
+double person_floor_distance(const SyntheticPerson& person, cv::Point2d floor_xy_m,
+                             const SyntheticSceneOptions& o, const SyntheticTextures& tex) {
+  require_textures(tex);
+  SceneParts parts;
+  render::add_person(person, 0, o, tex, parts);
+  double best = kInf;
+  const auto consider = [&](const cv::Vec3d& w) {
+    best = std::min(best, std::hypot(w[0] - floor_xy_m.x, w[1] - floor_xy_m.y));
+  };
+  constexpr int kAz = 60, kSteps = 8;  // 6 degrees; 8 steps along each side or axis
+  for (const Primitive& s : parts.prims) {
+    const auto local = [&](double x, double y, double z) {
+      consider(s.center + s.rot * cv::Vec3d(x * s.half[0], y * s.half[1], z * s.half[2]));
+    };
+    for (int a = 0; a < kAz; ++a) {
+      const double th = 2 * kPi * a / kAz, c = std::cos(th), sn = std::sin(th);
+      for (int k = 0; k <= kSteps; ++k) {
+        const double z = -1.0 + 2.0 * k / kSteps;
+        switch (s.shape) {
+          case Shape::kEllipsoid: {
+            const double ph = kPi * (z / 2);  // -pi/2..pi/2
+            local(std::cos(ph) * c, std::cos(ph) * sn, std::sin(ph));
+            break;
+          }
+          case Shape::kCylinder:
+            local(c, sn, z);
+            break;
+          case Shape::kBox: {  // the side walls' outline at this height (a square "circle")
+            const double m = std::max(std::abs(c), std::abs(sn));
+            local(c / m, sn / m, z);
+            break;
+          }
+        }
+      }
+    }
+  }
+  for (const render::MeshInstance& m : parts.meshes) {
+    for (const cv::Vec3f& v : m.mesh->vertices)
+      consider(m.origin + m.rot * (m.scale * cv::Vec3d(v)));
+  }
+  return best;
+}
+
+SyntheticBackdrop render_backdrop(const SyntheticSceneOptions& options,
+                                  const SyntheticTextures& tex) {
+  SyntheticSceneOptions o = options;
+  o.people.clear();
+  o.validate();
+  require_textures(tex);
+  Views views = make_views(o);
+  SceneParts parts;
+  add_room(o, tex, parts);
+  render_views(o, parts, views);
+  return {o, views.left_f, views.right_f, views.left_depth, views.right_depth, views.labels};
+}
+
+SyntheticScene render_scene(const SyntheticSceneOptions& o, const SyntheticTextures& tex,
+                            const SyntheticBackdrop& backdrop) {
+  o.validate();
+  require_textures(tex);
+  if (!same_static(o, backdrop.options))
+    throw Error(
+        "render_scene: the options do not extend the backdrop's (camera, room, lighting, "
+        "posters and the first boxes must be the same)");
+  Stopwatch watch;
+  Views views = make_views(o);
+  SceneParts parts;
+  add_room(backdrop.options, tex, parts);
+  const size_t first_moving = parts.prims.size();
+  add_boxes(o, tex, backdrop.options.boxes.size(), o.boxes.size(), parts);
+  for (size_t i = 0; i < o.people.size(); ++i) {
+    render::add_person(o.people[i], static_cast<int>(i), o, tex, parts);
+  }
+  render_views_over(o, parts, first_moving, backdrop, views);
+  SyntheticScene scene = finish_scene(o, parts, views);
   scene.render_ms = watch.elapsed_ms();
   return scene;
 }

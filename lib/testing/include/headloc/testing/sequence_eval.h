@@ -64,6 +64,11 @@ struct SequenceScore {
   SequenceScore& operator+=(const SequenceScore& other);
 };
 
+// The one-sided upper confidence bound of a Poisson mean after observing `events` (exact: the mean
+// at which P(X <= events) = 1 - confidence). 0 events -> -ln(1 - confidence) (2.996 at 95%), so
+// "0 false stops in T hours" bounds the rate below 3.0 / T per hour at 95%.
+double poisson_upper_bound(int events, double confidence = 0.95);
+
 // Scores one run. allowed_lag_frames: a frame may be as lax as the truth of that many frames
 // before it (the state follows the frame it was computed from; DESIGN.md allows one frame).
 SequenceScore score_sequence(const std::vector<TruthFrame>& truth,

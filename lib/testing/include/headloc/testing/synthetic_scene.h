@@ -76,6 +76,9 @@ struct SyntheticPerson {
   cv::Vec3b headwear_bgr{30, 190, 235};                   // BGR of the cap or hard hat
   double head_pitch_rad = 0.0;    // extra head pitch, radians (+ looks down); -0.8..0.8
   std::uint64_t albedo_seed = 0;  // per vertex skin and hair variation of a mesh head
+  // kCarrying: the box and the hands held this much higher than at the chest (0.3: in front of
+  // the face), metres; 0..0.6.
+  double carried_box_lift_m = 0.0;
 };
 
 // A flat rectangular board standing vertically (a poster, a screen): the hard negative.
@@ -187,6 +190,35 @@ SyntheticTextures load_synthetic_textures(const std::filesystem::path& dir);
 // Renders both views and the ground truth. Throws OptionError on invalid options.
 SyntheticScene render_scene(const SyntheticSceneOptions& options,
                             const SyntheticTextures& textures);
+
+// The floor distance from floor_xy_m (world x, y) to the nearest point of person's body: every part
+// add_person builds (head, neck, torso, limbs, hands, a carried box, a stool), projected onto the
+// floor, its surfaces sampled every ~6 degrees (mesh heads: every vertex). This is what a zone
+// must answer to (ISO 13855 measures the nearest body part), not the feet's position: a standing
+// adult's shoulders and hands reach about 0.2-0.25 m from the point between the feet, a bending
+// one's head 0.5 m. o supplies head_meshes; texture photos are only referenced.
+double person_floor_distance(const SyntheticPerson& person, cv::Point2d floor_xy_m,
+                             const SyntheticSceneOptions& o, const SyntheticTextures& textures);
+
+// The static part of a scene rendered once (floor, walls, the boxes and posters of the options it
+// was made from, with their ray-cast colour, depth and labels), for sequences in which only people
+// and boxes appended after those move: render_scene with a backdrop ray casts only the pixels the
+// moving parts can cover (their bounding spheres' screen boxes) over the cached views, then draws
+// the meshes and adds the noise as without it. The images, depth and labels are the same as a full
+// render's (the renderer has no shadows), up to exact depth ties (tested).
+struct SyntheticBackdrop {
+  SyntheticSceneOptions options;  // what it was rendered from (people ignored)
+  cv::Mat left_f, right_f;        // CV_32FC3 shaded colour before noise
+  cv::Mat left_depth, right_depth, labels;
+};
+// Renders options without its people. Throws OptionError on invalid options.
+SyntheticBackdrop render_backdrop(const SyntheticSceneOptions& options,
+                                  const SyntheticTextures& textures);
+// As render_scene(options, textures), reusing the backdrop. Throws Error when options does not
+// extend the backdrop's (other camera, room, textures, lighting, posters, or boxes that do not
+// start with the backdrop's).
+SyntheticScene render_scene(const SyntheticSceneOptions& options, const SyntheticTextures& textures,
+                            const SyntheticBackdrop& backdrop);
 
 // Options for random scenes as the head-localization evaluation uses them.
 struct RandomSceneOptions {
