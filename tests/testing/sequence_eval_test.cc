@@ -104,12 +104,16 @@ TEST(SequenceEval, FaultFramesMustBeFaultAndNeverReachedIsCounted) {
 }
 
 TEST(SequenceEval, FalseStopsAndSlowsAreEntriesNotFrames) {
-  const auto t = truth({5.0, 5.0, 5.0, 5.0, 5.0, 5.0});
-  const SequenceScore s = score_sequence(
-      t, states({S::kFault, S::kClear, S::kStop, S::kStop, S::kSlow, S::kClear}), kZones);
+  const auto t = truth({5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0});
+  const SequenceScore s = score_sequence(t,
+                                         states({S::kFault, S::kClear, S::kStop, S::kStop, S::kSlow,
+                                                 S::kClear, S::kWarning, S::kSlow, S::kClear}),
+                                         kZones);
   EXPECT_EQ(s.false_stops, 1) << "the start-up FAULT is not counted; the STOP at 2-3 is one entry";
+  // The step down from that STOP through SLOW (the hold) is part of the same event; the entry
+  // from WARNING into SLOW at 7 is a false slow.
   EXPECT_EQ(s.false_slows, 1);
-  EXPECT_NEAR(s.duration_s, 6.0 / 30.0, 1e-9);
+  EXPECT_NEAR(s.duration_s, 9.0 / 30.0, 1e-9);
 }
 
 TEST(SequenceEval, AMissingStatusLineCountsAsClear) {

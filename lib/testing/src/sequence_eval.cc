@@ -227,8 +227,10 @@ SequenceScore score_sequence(const std::vector<TruthFrame>& truth,
     if (i > 0) {
       const bool stop_now = commands_stop(shown[i]), stop_before = commands_stop(shown[i - 1]);
       if (stop_now && !stop_before && !commands_stop(demanded[i])) ++s.false_stops;
+      // Into SLOW from a less strict state: the step down from a STOP or FAULT through SLOW (the
+      // hold) belongs to that STOP or FAULT.
       const bool slow_now = shown[i] == SafetyState::kSlow;
-      if (slow_now && shown[i - 1] != SafetyState::kSlow &&
+      if (slow_now && strict(shown[i - 1]) < strict(SafetyState::kSlow) &&
           strict(demanded[i]) < strict(SafetyState::kSlow))
         ++s.false_slows;
     }

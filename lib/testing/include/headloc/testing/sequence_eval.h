@@ -58,8 +58,10 @@ struct SequenceScore {
   // not) to the first frame the monitor was at least as strict.
   std::map<SafetyState, std::vector<double>> time_to_state_s;
   std::map<SafetyState, int> never_reached;  // such rises after which the state never came
-  int false_stops = 0, false_slows = 0;  // entries into STOP / SLOW that the truth did not demand
-  double duration_s = 0;                 // the sequence's length (frames x frame period)
+  // Entries into STOP or FAULT (from a state that does not stop) / into SLOW (from CLEAR or
+  // WARNING) on frames whose truth does not demand them; the start-up state is not counted.
+  int false_stops = 0, false_slows = 0;
+  double duration_s = 0;  // the sequence's length (frames x frame period)
 
   SequenceScore& operator+=(const SequenceScore& other);
 };
