@@ -17,6 +17,7 @@
 #include "headloc/stereo/interpolation.h"
 #include "headloc/stereo/speckle.h"
 #include "sad_kernel.h"
+#include "simd_clones.h"
 
 namespace headloc {
 namespace {
@@ -34,7 +35,7 @@ double finite_share(const cv::Mat& disparity) {
 // pass, no temporary; the inner loop vectorises. An earlier version divided by 8 first (Sobel's
 // gain on a ramp); that quantises weak texture away: on the pixels both call measured, its bad-1px
 // was 4.4% against StereoBM's 3.4% on Cones, 3.6% without the division.
-void x_sobel(const cv::Mat& gray, int cap, int shift, cv::Mat& out) {
+HEADLOC_AVX2_CLONES void x_sobel(const cv::Mat& gray, int cap, int shift, cv::Mat& out) {
   const int w = gray.cols, h = gray.rows;
   out.create(gray.size(), CV_8UC1);
   for (int y = 0; y < h; ++y) {
@@ -63,8 +64,8 @@ void x_sobel(const cv::Mat& gray, int cap, int shift, cv::Mat& out) {
 
 }  // namespace
 
-void confidence_from_costs(const cv::Mat& best_cost, const cv::Mat& second_cost,
-                           const cv::Mat& valid, cv::Mat& confidence) {
+HEADLOC_AVX2_CLONES void confidence_from_costs(const cv::Mat& best_cost, const cv::Mat& second_cost,
+                                               const cv::Mat& valid, cv::Mat& confidence) {
   CV_Assert(best_cost.type() == CV_16UC1 && second_cost.type() == CV_16UC1 &&
             valid.type() == CV_8UC1 && best_cost.size() == second_cost.size() &&
             best_cost.size() == valid.size());
@@ -156,20 +157,37 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   DisparityResult& res = b.result;
   res.timing = {};
 
+  // Independent jobs, run side by side when the engine has more than one thread (OpenCV's pool);
+  // each writes its own buffers.
+  const auto run_jobs = [&](int jobs, const auto& job) {
+    if (o.threads == 1) {
+      for (int i = 0; i < jobs; ++i) job(i);
+      return;
+    }
+    cv::parallel_for_(
+        cv::Range(0, jobs),
+        [&](const cv::Range& range) {
+          for (int i = range.start; i < range.end; ++i) job(i);
+        },
+        std::min(jobs, o.threads));
+  };
+
   Stopwatch watch;
-  if (b.interest_operator) {
-    b.interest_operator->compute(lg, b.interest);
-  } else {
-    b.interest.release();
-  }
-  const cv::Mat* match_left = &lg;
-  const cv::Mat* match_right = &rg;
-  if (o.prefilter == Prefilter::kXSobel) {
-    x_sobel(lg, o.prefilter_cap, o.prefilter_shift, b.left_filtered);
-    x_sobel(rg, o.prefilter_cap, o.prefilter_shift, b.right_filtered);
-    match_left = &b.left_filtered;
-    match_right = &b.right_filtered;
-  }
+  const bool prefilter = o.prefilter == Prefilter::kXSobel;
+  run_jobs(2, [&](int i) {
+    if (i == 0) {
+      if (b.interest_operator) {
+        b.interest_operator->compute(lg, b.interest);
+      } else {
+        b.interest.release();
+      }
+    } else if (prefilter) {
+      x_sobel(lg, o.prefilter_cap, o.prefilter_shift, b.left_filtered);
+      x_sobel(rg, o.prefilter_cap, o.prefilter_shift, b.right_filtered);
+    }
+  });
+  const cv::Mat* match_left = prefilter ? &b.left_filtered : &lg;
+  const cv::Mat* match_right = prefilter ? &b.right_filtered : &rg;
   res.timing.interest_ms = watch.elapsed_ms();
 
   watch.restart();
@@ -211,24 +229,28 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
       static_cast<double>(cv::countNonZero(res.valid)) / static_cast<double>(res.valid.total());
   res.timing.refine_ms = watch.elapsed_ms();
 
-  watch.restart();
-  confidence_from_costs(res.best_cost, res.second_cost, res.valid, res.confidence);
-  cv::compare(res.confidence, static_cast<double>(o.confidence_threshold), res.confident,
-              cv::CMP_GE);
-  cv::bitwise_and(res.confident, res.valid, res.confident);
-  res.confident_coverage =
-      static_cast<double>(cv::countNonZero(res.confident)) / static_cast<double>(res.valid.total());
-  res.timing.confidence_ms = watch.elapsed_ms();
-
-  watch.restart();
-  if (o.interpolate) {
-    fill_disparity_holes(res.measured, res.disparity);
-    res.coverage = finite_share(res.disparity);
-  } else {
-    res.measured.copyTo(res.disparity);
-    res.coverage = res.measured_coverage;
-  }
-  res.timing.interpolate_ms = watch.elapsed_ms();
+  // The confidence and the hole filling both only read the measured map and the mask.
+  run_jobs(2, [&](int i) {
+    Stopwatch job_watch;
+    if (i == 0) {
+      confidence_from_costs(res.best_cost, res.second_cost, res.valid, res.confidence);
+      cv::compare(res.confidence, static_cast<double>(o.confidence_threshold), res.confident,
+                  cv::CMP_GE);
+      cv::bitwise_and(res.confident, res.valid, res.confident);
+      res.confident_coverage = static_cast<double>(cv::countNonZero(res.confident)) /
+                               static_cast<double>(res.valid.total());
+      res.timing.confidence_ms = job_watch.elapsed_ms();
+    } else {
+      if (o.interpolate) {
+        fill_disparity_holes(res.measured, res.disparity);
+        res.coverage = finite_share(res.disparity);
+      } else {
+        res.measured.copyTo(res.disparity);
+        res.coverage = res.measured_coverage;
+      }
+      res.timing.interpolate_ms = job_watch.elapsed_ms();
+    }
+  });
   res.timing.total_ms = total.elapsed_ms();
   return res;
 }

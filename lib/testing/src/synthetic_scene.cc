@@ -47,6 +47,24 @@ std::vector<cv::Mat> load_folder(const std::filesystem::path& dir) {
   return images;
 }
 
+// A poster's board: local x along its width, local +y out of the picture face, local +z towards
+// the picture's top edge (the material maps the photo onto the +y face).
+Primitive poster_primitive(const SyntheticPoster& p, int index) {
+  const std::uint16_t label = make_label(SyntheticLabel::kPoster, index);
+  const cv::Vec3d half(p.width_m / 2, p.thickness_m / 2, p.height_m / 2);
+  if (!p.flat) {
+    return render::make_prim(Shape::kBox,
+                             {p.floor_xy_m.x, p.floor_xy_m.y, p.bottom_m + p.height_m / 2},
+                             render::facing_alpha(p.floor_xy_m, p.yaw_rad), half, label);
+  }
+  // Lying down: the face up (local y -> world z), the top edge away (local z -> world y), so
+  // local x -> world -x (right-handed); then turned by yaw about the vertical.
+  const cv::Matx33d flat_rot(-1, 0, 0, 0, 0, 1, 0, 1, 0);
+  return render::make_prim_rot(Shape::kBox,
+                               {p.floor_xy_m.x, p.floor_xy_m.y, p.bottom_m + p.thickness_m / 2},
+                               render::rot_z(p.yaw_rad) * flat_rot, half, label);
+}
+
 // Boxes [first, last) of o (labelled by their index in o.boxes).
 void add_boxes(const SyntheticSceneOptions& o, const SyntheticTextures& tex, size_t first,
                size_t last, SceneParts& parts) {
@@ -106,14 +124,12 @@ void add_room(const SyntheticSceneOptions& o, const SyntheticTextures& tex, Scen
   add_boxes(o, tex, 0, o.boxes.size(), parts);
   for (size_t i = 0; i < o.posters.size(); ++i) {
     const SyntheticPoster& p = o.posters[i];
-    Primitive s = make_prim(
-        Shape::kBox, {p.floor_xy_m.x, p.floor_xy_m.y, p.bottom_m + p.height_m / 2},
-        render::facing_alpha(p.floor_xy_m, p.yaw_rad), {p.width_m / 2, 0.01, p.height_m / 2},
-        make_label(SyntheticLabel::kPoster, static_cast<int>(i)));
+    prims.push_back(poster_primitive(p, static_cast<int>(i)));
+    Primitive& s = prims.back();
     s.material = render::Material::kPicture;
     const auto& set = p.group_photo ? tex.posters : tex.heads;
-    s.image = &set[static_cast<size_t>(p.image_index) % set.size()];
-    prims.push_back(s);
+    s.image =
+        p.picture.empty() ? &set[static_cast<size_t>(p.image_index) % set.size()] : &p.picture;
   }
 }
 
@@ -428,6 +444,10 @@ void SyntheticSceneOptions::validate() const {
     require_option(p.height_m >= 0.05 && p.height_m <= 5, n + "height_m", str(p.height_m),
                    "0.05..5");
     require_option(p.image_index >= 0, n + "image_index", std::to_string(p.image_index), ">= 0");
+    require_option(p.thickness_m >= 0.001 && p.thickness_m <= 0.2, n + "thickness_m",
+                   str(p.thickness_m), "0.001..0.2");
+    require_option(p.picture.empty() || p.picture.type() == CV_8UC3, n + "picture",
+                   "type " + std::to_string(p.picture.type()), "an 8-bit BGR image");
   }
   for (size_t i = 0; i < boxes.size(); ++i) {
     const SyntheticBox& b = boxes[i];
@@ -496,6 +516,11 @@ SyntheticScene finish_scene(const SyntheticSceneOptions& o, const SceneParts& pa
   scene.disparity = disparity_of(scene.depth, o.focal_px * o.baseline_m);
   scene.heads = head_truths(parts, cam, scene.labels);
   scene.posters = poster_truths(o.posters.size(), scene.labels);
+  for (size_t i = 0; i < o.posters.size(); ++i) {
+    const Primitive board = poster_primitive(o.posters[i], static_cast<int>(i));
+    const cv::Vec3d face = board.center + render::to_world_dir(board, {0, board.half[1], 0});
+    scene.posters[i].center_left = render::world_to_left(cam, face);
+  }
   return scene;
 }
 
@@ -508,7 +533,8 @@ bool same_static(const SyntheticSceneOptions& a, const SyntheticSceneOptions& b)
   const auto same_poster = [](const SyntheticPoster& x, const SyntheticPoster& y) {
     return x.floor_xy_m == y.floor_xy_m && x.bottom_m == y.bottom_m && x.width_m == y.width_m &&
            x.height_m == y.height_m && x.yaw_rad == y.yaw_rad && x.group_photo == y.group_photo &&
-           x.image_index == y.image_index;
+           x.image_index == y.image_index && x.flat == y.flat && x.thickness_m == y.thickness_m &&
+           x.picture.data == y.picture.data;
   };
   if (!(a.image_size == b.image_size && a.focal_px == b.focal_px && a.baseline_m == b.baseline_m &&
         a.camera_height_m == b.camera_height_m && a.tilt_rad == b.tilt_rad &&
