@@ -12,11 +12,12 @@
 # nice -n 10. --phase render only renders (DIR/rendered), monitor only runs the monitor and scores
 # what is rendered (DIR/done; rerun it after rebuilding the monitor: it redoes every run), all
 # does both. Runs are ordered seed by seed, so a render stopped early has whole seeds first.
-# Needs a Release build (scripts/build.sh release). People wear mesh heads (data/heads); the cell
+# Needs a Release build (scripts/build.sh release; HEADLOC_BIN=DIR takes the programs from DIR). People wear mesh heads (data/heads); the cell
 # is ray cast once per sequence (SyntheticBackdrop) and each frame only where people and moving
 # parts are; the empty cell (the background to learn) is rendered once per cell, not per run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+bin=${HEADLOC_BIN:-build/bin}  # the programs' folder (another build's to compare)
 seconds=10
 safe_seconds=
 seeds="1"
@@ -39,9 +40,9 @@ done
 safe_seconds=${safe_seconds:-$seconds}
 families=("$@")
 if [ ${#families[@]} -eq 0 ]; then
-  mapfile -t families < <(build/bin/monitor-make-sequence --list | awk '{print $1}')
+  mapfile -t families < <($bin/monitor-make-sequence --list | awk '{print $1}')
 fi
-mapfile -t safe < <(build/bin/monitor-make-sequence --list | awk '$2 == "safe" {print $1}')
+mapfile -t safe < <($bin/monitor-make-sequence --list | awk '$2 == "safe" {print $1}')
 mkdir -p "$out"
 
 # The empty cell of a family (reach_table has a table; the others share the plain cell).
@@ -56,7 +57,7 @@ run_one() {
     rm -rf "$dir"
     mkdir -p "$dir"
     local t0=$SECONDS
-    nice -n 10 build/bin/monitor-make-sequence --family "$family" --seed "$seed" \
+    nice -n 10 $bin/monitor-make-sequence --family "$family" --seed "$seed" \
       --seconds "$secs" --out "$dir/replay" > "$dir/make.log" 2> "$dir/make.err"
     echo "render_s=$((SECONDS - t0))" > "$dir/timing"
     touch "$dir/rendered"
@@ -81,16 +82,16 @@ restart_interlock: false
 presence: {learn_frames: 10}
 YAML
   rm -f "$dir/background.yml" "$dir/status.jsonl" "$dir/events.jsonl" "$dir/done"
-  nice -n 10 build/bin/headloc-monitor --config "$dir/cell.yml" --replay "$empty/replay" \
+  nice -n 10 $bin/headloc-monitor --config "$dir/cell.yml" --replay "$empty/replay" \
     --learn-background > "$dir/learn.log" 2>&1
-  nice -n 10 build/bin/headloc-monitor --config "$dir/cell.yml" --replay "$dir/replay" \
+  nice -n 10 $bin/headloc-monitor --config "$dir/cell.yml" --replay "$dir/replay" \
     --status-log "$dir/status.jsonl" --events "$dir/events.jsonl" > "$dir/run.log" 2>&1 || true
   echo "monitor_s=$((SECONDS - t1))" >> "$dir/timing"
   touch "$dir/done"
   echo "== $family seed $seed: $(wc -l < "$dir/status.jsonl") status lines ($(tr '\n' ' ' < "$dir/timing"))" >&2
 }
 export -f run_one cell_of
-export out phase
+export out phase bin
 
 # The empty cells first (1 s each, seed 1: the background is learned from 10 frames).
 for family in "${families[@]}"; do
@@ -98,7 +99,7 @@ for family in "${families[@]}"; do
   if [ "$phase" != monitor ] && [ ! -f "$empty/rendered" ]; then
     rm -rf "$empty"
     mkdir -p "$empty"
-    nice -n 10 build/bin/monitor-make-sequence --family "$family" --seed 1 --seconds 1 --empty \
+    nice -n 10 $bin/monitor-make-sequence --family "$family" --seed 1 --seconds 1 --empty \
       --out "$empty/replay" > /dev/null 2>&1
     touch "$empty/rendered"
   fi
@@ -128,7 +129,7 @@ done
 # The figures are for these families' own seeds; nothing was tuned on them (the monitor's
 # thresholds come from the head and presence issues' own families).
 status=0
-build/bin/monitor_eval --config "$first/cell.yml" "${runs[@]}" \
+$bin/monitor_eval --config "$first/cell.yml" "${runs[@]}" \
   --json "$out/sequences.json" > "$out/sequences.txt" || status=$?
 cat "$out/sequences.txt"
 exit $status
