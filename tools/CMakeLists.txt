@@ -19,7 +19,7 @@ if(TARGET headloc_sequence_eval)
   headloc_build_paths(monitor-make-sequence)
   headloc_add_app(monitor_eval
     SOURCES monitor_eval.cc
-    DEPS headloc::sequence_eval headloc::monitor headloc::core headloc::cli
+    DEPS headloc::sequence_eval headloc::testing headloc::monitor headloc::core headloc::cli
          nlohmann_json::nlohmann_json)
 endif()
 

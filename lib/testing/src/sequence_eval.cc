@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cmath>
 #include <fstream>
 #include <sstream>
 
@@ -169,6 +170,26 @@ SequenceScore& SequenceScore::operator+=(const SequenceScore& o) {
   return *this;
 }
 
+double poisson_upper_bound(int events, double confidence) {
+  require_option(events >= 0, "events", std::to_string(events), ">= 0");
+  require_option(confidence > 0 && confidence < 1, "confidence", std::to_string(confidence),
+                 "0 < confidence < 1");
+  const auto cdf = [&](double lambda) {  // P(X <= events) for X ~ Poisson(lambda)
+    double term = std::exp(-lambda), sum = term;
+    for (int k = 1; k <= events; ++k) {
+      term *= lambda / k;
+      sum += term;
+    }
+    return sum;
+  };
+  double lo = 0, hi = events + 10.0 * std::sqrt(events + 1.0) + 10.0;
+  for (int it = 0; it < 200; ++it) {  // cdf falls with lambda
+    const double mid = 0.5 * (lo + hi);
+    (cdf(mid) > 1 - confidence ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
 SequenceScore score_sequence(const std::vector<TruthFrame>& truth,
                              const std::map<long, SafetyState>& states,
                              const std::vector<Zone>& zones, int allowed_lag_frames) {
@@ -206,8 +227,10 @@ SequenceScore score_sequence(const std::vector<TruthFrame>& truth,
     if (i > 0) {
       const bool stop_now = commands_stop(shown[i]), stop_before = commands_stop(shown[i - 1]);
       if (stop_now && !stop_before && !commands_stop(demanded[i])) ++s.false_stops;
+      // Into SLOW from a less strict state: the step down from a STOP or FAULT through SLOW (the
+      // hold) belongs to that STOP or FAULT.
       const bool slow_now = shown[i] == SafetyState::kSlow;
-      if (slow_now && shown[i - 1] != SafetyState::kSlow &&
+      if (slow_now && strict(shown[i - 1]) < strict(SafetyState::kSlow) &&
           strict(demanded[i]) < strict(SafetyState::kSlow))
         ++s.false_slows;
     }

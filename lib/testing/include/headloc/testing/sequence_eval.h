@@ -58,11 +58,18 @@ struct SequenceScore {
   // not) to the first frame the monitor was at least as strict.
   std::map<SafetyState, std::vector<double>> time_to_state_s;
   std::map<SafetyState, int> never_reached;  // such rises after which the state never came
-  int false_stops = 0, false_slows = 0;  // entries into STOP / SLOW that the truth did not demand
-  double duration_s = 0;                 // the sequence's length (frames x frame period)
+  // Entries into STOP or FAULT (from a state that does not stop) / into SLOW (from CLEAR or
+  // WARNING) on frames whose truth does not demand them; the start-up state is not counted.
+  int false_stops = 0, false_slows = 0;
+  double duration_s = 0;  // the sequence's length (frames x frame period)
 
   SequenceScore& operator+=(const SequenceScore& other);
 };
+
+// The one-sided upper confidence bound of a Poisson mean after observing `events` (exact: the mean
+// at which P(X <= events) = 1 - confidence). 0 events -> -ln(1 - confidence) (2.996 at 95%), so
+// "0 false stops in T hours" bounds the rate below 3.0 / T per hour at 95%.
+double poisson_upper_bound(int events, double confidence = 0.95);
 
 // Scores one run. allowed_lag_frames: a frame may be as lax as the truth of that many frames
 // before it (the state follows the frame it was computed from; DESIGN.md allows one frame).
