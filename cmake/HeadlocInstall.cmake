@@ -71,7 +71,7 @@ install(FILES ${PROJECT_BINARY_DIR}/headlocConfig.cmake
 # headloc.pc: relocatable (prefix from the file's own place), so `cmake --install --prefix DIR`
 # gives a working file without reconfiguring. Static libraries, dependants first.
 set(pc_libs "")
-foreach(module sequence_eval monitor track io head skin stereo calib testing core)
+foreach(module pose_data sequence_eval monitor track io pose head skin stereo calib testing core)
   if(TARGET headloc_${module})
     string(APPEND pc_libs " -lheadloc_${module}")
   endif()

@@ -17,3 +17,11 @@ if(TARGET headloc_monitor)
     DEPS headloc::testing headloc::monitor headloc::io headloc::core opencv_calib3d
     PRIVATE_DEPS nlohmann_json::nlohmann_json)
 endif()
+
+# Rendered head pose data (issue 13): the training program, pose_eval and the pose tests. A
+# library of its own: it needs lib/pose's features and the disparity engine, the scenes do not.
+if(TARGET headloc_pose AND TARGET headloc_head)
+  headloc_add_library(pose_data
+    SOURCES src/pose_data.cc
+    DEPS headloc::testing headloc::pose headloc::head headloc::stereo headloc::core)
+endif()

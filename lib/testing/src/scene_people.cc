@@ -121,7 +121,11 @@ void add_head(const SyntheticPerson& p, int index, const SyntheticSceneOptions& 
               const SyntheticTextures& tex, const HeadPose& pose, SceneParts& parts) {
   const PersonFrame fr = person_frame(p);
   const cv::Vec3d center = fr.world(pose.center_local);
-  const cv::Matx33d rot = fr.rot * rot_pitch_forward(pose.pitch);
+  // Yaw about the body's vertical, pitch about the turned lateral axis, roll about the face's
+  // forward axis (Ry: +roll moves the crown towards local +x, the person's right).
+  const double cr = std::cos(p.head_roll_rad), sr = std::sin(p.head_roll_rad);
+  const cv::Matx33d roll(cr, 0, sr, 0, 1, 0, -sr, 0, cr);
+  const cv::Matx33d rot = fr.rot * rot_z(p.head_yaw_rad) * rot_pitch_forward(pose.pitch) * roll;
   HeadPlacement hp;
   hp.person = index;
   hp.center = center;

@@ -366,6 +366,10 @@ void SyntheticSceneOptions::validate() const {
                    "-1 or an index into head_meshes (" + std::to_string(head_meshes.size()) + ")");
     require_option(std::abs(p.head_pitch_rad) <= 0.8, n + "head_pitch_rad", str(p.head_pitch_rad),
                    "-0.8..0.8");
+    require_option(std::abs(p.head_yaw_rad) <= 1.6, n + "head_yaw_rad", str(p.head_yaw_rad),
+                   "-1.6..1.6");
+    require_option(std::abs(p.head_roll_rad) <= 0.8, n + "head_roll_rad", str(p.head_roll_rad),
+                   "-0.8..0.8");
   }
   for (size_t i = 0; i < head_meshes.size(); ++i) {
     require_option(head_meshes[i] && !head_meshes[i]->triangles.empty(),

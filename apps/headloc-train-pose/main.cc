@@ -1,0 +1,198 @@
+// headloc-train-pose: renders heads of the TRAIN identities at known poses, trains the pose model
+// (lib/pose), prints its evaluation on held-back identities and writes the model file.
+#include <cstdio>
+#include <iostream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "common/cli.h"
+#include "headloc/core/error.h"
+#include "headloc/pose/pose_estimator.h"
+#include "headloc/testing/pose_data.h"
+#include "headloc/testing/workcell_scene.h"
+
+namespace {
+
+using namespace headloc;
+namespace fs = std::filesystem;
+namespace po = boost::program_options;
+
+constexpr const char* kProgram = "headloc-train-pose";
+
+struct Args {
+  fs::path out, heads = "data/heads", textures = "data/faces";
+  int train_people = 24, views = 40, eval_people = 8;
+  std::uint64_t seed = 1;
+  bool intensity = false;
+  int pca = 24, threads = 2;
+  fs::path dump;
+  int dump_views = 12;
+};
+
+// Left image with the true head centre, and the measured disparity in false colour (black:
+// not measured), side by side.
+void dump_view(const fs::path& dir, int index, const PoseView& v, const cv::Mat& measured) {
+  cv::Mat left = v.scene.left.clone();
+  const cv::Matx34d& p = v.scene.rig.P1;
+  const cv::Vec3d c = v.center_true;
+  cv::circle(left, {static_cast<int>(p(0, 0) * c[0] / c[2] + p(0, 2)),
+                    static_cast<int>(p(1, 1) * c[1] / c[2] + p(1, 2))},
+             3, {0, 0, 255}, -1);
+  cv::Mat d8, col;
+  const cv::Mat finite = measured < 1e30f;
+  measured.convertTo(d8, CV_8U, 2.0);
+  cv::applyColorMap(d8, col, cv::COLORMAP_JET);
+  col.setTo(cv::Scalar::all(0), ~finite);
+  cv::Mat both;
+  cv::hconcat(left, col, both);
+  char name[64];
+  std::snprintf(name, sizeof name, "view%03d_y%+03.0f_p%+03.0f_r%+03.0f_z%.1f.png", index,
+                v.angles_deg[0], v.angles_deg[1], v.angles_deg[2], c[2]);
+  cv::imwrite((dir / name).string(), both);
+}
+
+std::vector<int> parse_ids(const std::string& text, const char* option) {
+  std::vector<int> v;
+  std::stringstream ss(text);
+  for (std::string item; std::getline(ss, item, ',');) {
+    try {
+      size_t used = 0;
+      v.push_back(std::stoi(item, &used));
+      if (used != item.size()) throw std::invalid_argument(item);
+    } catch (const std::exception&) {
+      throw OptionError(std::string(option) + " = '" + text + "': expected indices like 0,1");
+    }
+  }
+  if (v.empty()) throw OptionError(std::string(option) + " = '" + text + "': empty");
+  return v;
+}
+
+int run(int argc, char** argv) {
+  Args a;
+  std::string train_ids = "0,1", eval_ids = "2,3";
+  std::string out;
+  po::options_description desc("Options");
+  desc.add_options()("out", po::value(&out)->required(), "model file to write (YAML)")(
+      "heads", po::value<std::string>()->default_value(a.heads.string()),
+      "folder of head meshes (generic_neutral_mesh.obj.gz, identity*.obj.gz)")(
+      "textures", po::value<std::string>()->default_value(a.textures.string()),
+      "folder of the scene photos (heads/, posters/, textures/)")(
+      "train-identities", po::value(&train_ids)->default_value(train_ids),
+      "identities the training persons mix (indices into identity*.obj.gz, sorted)")(
+      "eval-identities", po::value(&eval_ids)->default_value(eval_ids),
+      "identities the held-back evaluation persons mix (never in training)")(
+      "train-people", po::value(&a.train_people)->default_value(a.train_people),
+      "training persons (the last quarter calibrates the parameter search and the confidence)")(
+      "views", po::value(&a.views)->default_value(a.views), "views per person")(
+      "eval-people", po::value(&a.eval_people)->default_value(a.eval_people),
+      "held-back persons for the printed evaluation (0: none)")(
+      "seed", po::value(&a.seed)->default_value(a.seed), "seed of everything drawn")(
+      "intensity", po::bool_switch(&a.intensity),
+      "add the left image's gradient histograms to the depth features")(
+      "pca", po::value(&a.pca)->default_value(a.pca), "PCA components")(
+      "threads", po::value(&a.threads)->default_value(a.threads), "render and disparity threads")(
+      "dump-views", po::value<std::string>(),
+      "write the first 12 training views (left image, measured disparity) as PNG into this folder");
+  po::variables_map vm;
+  if (!app::parse_command_line(argc, argv, desc, vm,
+                               std::string(kProgram) + " --out MODEL [options]")) {
+    return app::kExitSuccess;
+  }
+  a.out = out;
+  a.heads = vm["heads"].as<std::string>();
+  a.textures = vm["textures"].as<std::string>();
+  if (vm.count("dump-views")) {
+    a.dump = vm["dump-views"].as<std::string>();
+    fs::create_directories(a.dump);
+  }
+  require_option(a.train_people >= 4, "--train-people", std::to_string(a.train_people), ">= 4");
+  require_option(a.views >= 1, "--views", std::to_string(a.views), ">= 1");
+  require_option(a.eval_people >= 0, "--eval-people", std::to_string(a.eval_people), ">= 0");
+  const std::vector<int> tids = parse_ids(train_ids, "--train-identities");
+  const std::vector<int> eids = parse_ids(eval_ids, "--eval-identities");
+  for (int t : tids) {
+    for (int e : eids) {
+      require_option(t != e, "--eval-identities", eval_ids,
+                     "identities not among --train-identities (" + train_ids + ")");
+    }
+  }
+
+  const HeadLibrary heads = load_head_library(a.heads);
+  SyntheticTextures textures = load_synthetic_textures(a.textures);
+  add_procedural_textures(textures);
+  PoseTrainOptions train_options;
+  train_options.features.intensity = a.intensity;
+  train_options.pca_components = a.pca;
+  train_options.validate();
+  const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
+
+  PoseDataOptions data;
+  data.scene.threads = a.threads;
+  data.base_identities = tids;
+  data.views_per_person = a.views;
+  data.seed = a.seed;
+  const int calibration_people = std::max(1, a.train_people / 4);
+  data.people = a.train_people - calibration_people;
+  say("rendering " + std::to_string(data.people) + " training persons x " +
+      std::to_string(a.views) + " views (identities " + train_ids + ")");
+  int dumped = 0;
+  const auto on_view = [&](const PoseView& v, const cv::Mat& measured) {
+    if (!a.dump.empty() && dumped < a.dump_views) dump_view(a.dump, dumped++, v, measured);
+  };
+  const PoseDataSet fit =
+      make_pose_data(heads, textures, data, {train_options.features}, say, on_view);
+  data.first_person = data.people;
+  data.people = calibration_people;
+  say("rendering " + std::to_string(data.people) + " calibration persons x " +
+      std::to_string(a.views) + " views");
+  const PoseDataSet cal = make_pose_data(heads, textures, data, {train_options.features}, say);
+
+  PoseTrainReport report;
+  PoseModel model = PoseModel::train(fit.samples[0], cal.samples[0], train_options, &report, say);
+  std::ostringstream d;
+  d << kProgram << " --train-people " << a.train_people << " --views " << a.views << " --seed "
+    << a.seed << " --pca " << a.pca << (a.intensity ? " --intensity" : "")
+    << " --train-identities " << train_ids << "; " << report.train_samples << " + "
+    << report.calibration_samples << " samples";
+  for (int i = 0; i < 3; ++i) {
+    const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
+    d << "; " << to_string(static_cast<PoseAngle>(i)) << " C " << p.c << " gamma " << p.gamma;
+  }
+  model.description = d.str();
+  model.write(a.out);
+  std::cout << "model: " << a.out.string() << "\n"
+            << "training: " << report.train_samples << " samples, calibration "
+            << report.calibration_samples << " (" << fit.dropped + cal.dropped
+            << " views without features), PCA " << model.components()
+            << " components keep " << static_cast<int>(100 * report.explained_variance + 0.5)
+            << "% of the variance, " << static_cast<int>(report.seconds + 0.5)
+            << " s to train\n";
+  for (int i = 0; i < 3; ++i) {
+    const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
+    std::cout << "  " << to_string(static_cast<PoseAngle>(i)) << ": RBF C " << p.c << " gamma "
+              << p.gamma << " epsilon " << p.epsilon_deg << " deg, calibration MAE "
+              << report.calibration_mae_deg[static_cast<size_t>(i)] << " deg\n";
+  }
+  if (a.eval_people > 0) {
+    data.base_identities = eids;
+    data.first_person = 100000;
+    data.people = a.eval_people;
+    say("rendering " + std::to_string(a.eval_people) + " held-back persons (identities " +
+        eval_ids + ")");
+    const PoseDataSet ev = make_pose_data(heads, textures, data, {train_options.features}, say);
+    std::cout << "evaluation on held-back identities " << eval_ids << " (" << ev.samples[0].size()
+              << " views, " << ev.dropped << " without features); mean/sd of |error| in deg:\n"
+              << format_pose_error_table(pose_error_table(model, ev.samples[0]));
+  }
+  return app::kExitSuccess;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return headloc::app::run_main(kProgram, [&] { return run(argc, argv); });
+}

@@ -1,0 +1,12 @@
+# The pose evaluation (plain main: trains depth-only and depth+intensity models on TRAIN
+# identities, scores them and the shipped model on held-back ones) and the speed benchmark.
+if(TARGET headloc_pose_data)
+  add_executable(pose_eval pose_eval.cc)
+  target_link_libraries(pose_eval PRIVATE headloc::pose_data headloc::pose headloc::testing
+                                          headloc::core Boost::program_options)
+  target_include_directories(pose_eval PRIVATE ${PROJECT_SOURCE_DIR}/apps)
+  headloc_common_flags(pose_eval)
+  headloc_add_bench(pose_bench
+    SOURCES pose_bench.cc
+    DEPS headloc::pose_data headloc::pose headloc::testing headloc::stereo headloc::head)
+endif()

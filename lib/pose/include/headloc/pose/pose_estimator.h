@@ -1,0 +1,162 @@
+// Head pose (yaw, pitch, roll) from the head window's depth: depth-verified-tracking-head-pose.txt
+// section III.B. Features (pose_features.h) -> standardised -> cv::PCA (the seed's "most important
+// features") -> whitened components -> three epsilon-support-vector regressors (cv::ml::SVM,
+// EPS_SVR, RBF kernel), one per angle.
+//
+// Angles (DESIGN.md), degrees: yaw is the signed horizontal angle from the head-to-camera
+// direction to the face direction (0 = looking at the camera; + = turned towards the camera's +x,
+// image right, for a person straight ahead); pitch + = looking up; roll + = tilted towards the
+// person's right shoulder. As a rotation of the head relative to a frame whose forward axis points
+// at the camera: R = Rz(yaw) Rx(pitch) Ry(roll) (x lateral, y forward, z up; yaw first).
+// Trained range: yaw -90..90, pitch -45..45, roll -30..30.
+//
+// Confidence: per angle a predicted error scale sigma (degrees) from a log-linear model
+//   ln sigma = c0 + c1 Z_ref + c2 (1 - measured_share) + c3 ln(1 + r / r_median) + 0.635
+// (r: the PCA reconstruction error of the sample, r_median its median on the training set; the
+// 0.635 is -E[ln |N(0,1)|], so that c is fitted by least squares on ln |error|), fitted on
+// held-out training identities. confidence = P(|error| < 10 deg) = erf(10 / (sigma sqrt 2)).
+// A far head (noisy disparity), a head with few measured pixels or one unlike the training faces
+// gets a larger sigma and a lower confidence.
+#pragma once
+
+#include <array>
+#include <filesystem>
+#include <functional>
+#include <iosfwd>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+#include <opencv2/ml.hpp>
+
+#include "headloc/pose/pose_features.h"
+
+namespace headloc {
+
+inline constexpr int kPoseModelVersion = 1;
+inline constexpr const char* kPoseModelFormat = "headloc-pose-model";
+inline constexpr double kPoseWithinDeg = 10.0;  // the seed's "correct" threshold
+
+enum PoseAngle { kYaw = 0, kPitch = 1, kRoll = 2 };
+const char* to_string(PoseAngle angle);
+
+// One training or evaluation sample.
+struct PoseSample {
+  cv::Mat features;                  // 1 x pose_feature_count CV_32F
+  cv::Vec3d angles_deg{0, 0, 0};     // truth: yaw, pitch, roll
+  double depth_m = 0.0;              // Z_ref
+  double measured_share = 0.0;       // PoseFeatures::measured_share
+  int identity = 0;                  // which (mixed) person: for splits by identity
+};
+
+// Parameters of one regressor (cv::ml::SVM EPS_SVR, RBF kernel K = exp(-gamma |a - b|^2) on the
+// whitened PCA components).
+struct PoseSvrParams {
+  double c = 10.0;           // SVM C; > 0
+  double gamma = 0.05;       // RBF gamma; > 0 (about 1 / components for whitened inputs)
+  double epsilon_deg = 1.0;  // insensitive tube, degrees; >= 0
+};
+
+struct PoseTrainOptions {
+  PoseFeatureOptions features;
+  int pca_components = 24;  // 2..feature count
+  // The grid the training searches for each angle: every C times every gamma factor (gamma =
+  // factor / components); the pair with the lowest mean absolute error on the calibration
+  // samples (held-out training identities) wins.
+  std::vector<double> c_grid{3.0, 30.0};
+  std::vector<double> gamma_factors{0.5, 1.0, 2.0};
+  double epsilon_deg = 1.0;  // >= 0
+  // Weight of the intensity block after standardisation, relative to the depth block (each
+  // block is scaled to unit total variance first); >= 0.
+  double intensity_weight = 1.0;
+  void validate() const;
+};
+
+struct PoseTrainReport {
+  std::array<PoseSvrParams, 3> chosen;  // per angle
+  std::array<double, 3> calibration_mae_deg{0, 0, 0};  // of the chosen parameters
+  int train_samples = 0, calibration_samples = 0;
+  double explained_variance = 0.0;  // share of the standardised feature variance in the PCA
+  double seconds = 0.0;
+};
+
+struct PoseEstimate {
+  cv::Vec3d angles_deg{0, 0, 0};  // yaw, pitch, roll
+  cv::Vec3d sigma_deg{0, 0, 0};   // predicted error scale per angle
+  cv::Vec3d confidence{0, 0, 0};  // P(|error| < 10 deg) per angle, 0..1
+  double min_confidence() const;
+  double depth_m = 0.0;
+  double measured_share = 0.0;
+  double ms = 0.0;  // features + prediction, wall time
+};
+std::ostream& operator<<(std::ostream& os, const PoseEstimate& e);
+
+// The trained model: everything the estimator needs, as the model file stores it.
+class PoseModel {
+ public:
+  PoseModel() = default;
+
+  // train: the regressors' samples; calibration: held-out identities for the parameter search
+  // and the confidence fit (the final regressors are trained on both). progress (optional) gets
+  // a line per step. Throws Error on empty sets or features of the wrong length.
+  static PoseModel train(const std::vector<PoseSample>& train,
+                         const std::vector<PoseSample>& calibration,
+                         const PoseTrainOptions& options, PoseTrainReport* report = nullptr,
+                         const std::function<void(const std::string&)>& progress = {});
+
+  // File: OpenCV FileStorage YAML, `format: headloc-pose-model`, `version: 1` (docs/pose.md).
+  // read() throws FileError naming the file for an unreadable file, another format or version,
+  // or inconsistent sizes; write() throws FileError when it cannot write.
+  static PoseModel read(const std::filesystem::path& path);
+  void write(const std::filesystem::path& path) const;
+
+  bool trained() const { return !pca_mean_.empty(); }
+  const PoseFeatureOptions& feature_options() const { return features_; }
+  int components() const { return eigenvectors_.rows; }
+  std::string description;  // free text kept in the file (how it was trained)
+
+  // Predicts from a feature row (1 x pose_feature_count CV_32F) with its depth and measured share.
+  // Throws Error for a row of the wrong length.
+  PoseEstimate predict(const cv::Mat& features, double depth_m, double measured_share) const;
+
+ private:
+  cv::Mat whiten(const cv::Mat& features, double* reconstruction) const;  // 1 x k CV_32F
+
+  PoseFeatureOptions features_;
+  cv::Mat feature_mean_, feature_scale_;    // 1 x n CV_32F: standardisation (and block weights)
+  cv::Mat pca_mean_, eigenvectors_;         // 1 x n, k x n CV_32F
+  cv::Mat component_scale_;                 // 1 x k CV_32F: 1 / sqrt(eigenvalue)
+  double reconstruction_median_ = 1.0;      // of the training samples
+  double target_scale_deg_ = 30.0;          // the regressors predict angle / this
+  cv::Mat confidence_coeffs_;               // 3 x 4 CV_64F, rows yaw, pitch, roll
+  std::array<cv::Ptr<cv::ml::SVM>, 3> svm_;
+};
+
+struct PoseEstimatorOptions {
+  // Below this measured share of the window's inner cells the estimator answers nothing (the
+  // head is too poorly measured to say anything); 0..1.
+  double min_measured_share = 0.25;
+  void validate() const;
+};
+
+// The run-time estimator: a model and the camera. Thread-safe for concurrent estimate() calls
+// (cv::ml::SVM::predict is const).
+class PoseEstimator {
+ public:
+  PoseEstimator(PoseModel model, const PoseCamera& camera, const PoseEstimatorOptions& options = {});
+
+  // The pose of the head centred at center_left (left rectified frame, metres): nullopt when the
+  // window has too little measured depth (an expected outcome). Images as extract_pose_features.
+  std::optional<PoseEstimate> estimate(const cv::Mat& disparity, const cv::Mat& measured,
+                                       const cv::Mat& left, const cv::Vec3d& center_left) const;
+
+  const PoseModel& model() const { return model_; }
+
+ private:
+  PoseModel model_;
+  PoseCamera camera_;
+  PoseEstimatorOptions options_;
+};
+
+}  // namespace headloc

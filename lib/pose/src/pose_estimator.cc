@@ -1,0 +1,429 @@
+#include "headloc/pose/pose_estimator.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <ostream>
+#include <sstream>
+#include <string>
+#include <utility>
+
+#include "headloc/core/error.h"
+
+namespace headloc {
+namespace {
+
+constexpr double kLnAbsNormal = 0.635;  // -E[ln |N(0,1)|]
+constexpr double kMinSigmaDeg = 0.5, kMaxSigmaDeg = 180.0;
+constexpr double kMinFeatureSd = 1e-3;
+constexpr int kConfidenceTerms = 4;
+constexpr const char* kSvmNames[3] = {"svm_yaw", "svm_pitch", "svm_roll"};
+
+std::string str(double v) {
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+cv::Mat stack_features(const std::vector<PoseSample>& samples, int n, const char* what) {
+  cv::Mat x(static_cast<int>(samples.size()), n, CV_32F);
+  for (size_t i = 0; i < samples.size(); ++i) {
+    const cv::Mat& f = samples[i].features;
+    if (f.type() != CV_32FC1 || f.rows != 1 || f.cols != n) {
+      throw Error(std::string("pose training: ") + what + " sample " + std::to_string(i) +
+                  " has " + std::to_string(f.total()) + " features, expected " + std::to_string(n));
+    }
+    f.copyTo(x.row(static_cast<int>(i)));
+  }
+  return x;
+}
+
+cv::Ptr<cv::ml::SVM> train_svr(const cv::Mat& z, const cv::Mat& y, const PoseSvrParams& p,
+                               double target_scale_deg) {
+  cv::Ptr<cv::ml::SVM> svm = cv::ml::SVM::create();
+  svm->setType(cv::ml::SVM::EPS_SVR);
+  svm->setKernel(cv::ml::SVM::RBF);
+  svm->setC(p.c);
+  svm->setGamma(p.gamma);
+  svm->setP(p.epsilon_deg / target_scale_deg);
+  svm->setTermCriteria(cv::TermCriteria(cv::TermCriteria::MAX_ITER + cv::TermCriteria::EPS,
+                                        100000, 1e-4));
+  svm->train(cv::ml::TrainData::create(z, cv::ml::ROW_SAMPLE, y));
+  return svm;
+}
+
+std::array<double, kConfidenceTerms> confidence_terms(double depth_m, double measured_share,
+                                                      double reconstruction, double median) {
+  return {1.0, depth_m, 1.0 - measured_share, std::log1p(reconstruction / median)};
+}
+
+}  // namespace
+
+const char* to_string(PoseAngle angle) {
+  switch (angle) {
+    case kYaw: return "yaw";
+    case kPitch: return "pitch";
+    case kRoll: return "roll";
+  }
+  return "?";
+}
+
+double PoseEstimate::min_confidence() const {
+  return std::min({confidence[0], confidence[1], confidence[2]});
+}
+
+std::ostream& operator<<(std::ostream& os, const PoseEstimate& e) {
+  return os << "yaw " << e.angles_deg[0] << " pitch " << e.angles_deg[1] << " roll "
+            << e.angles_deg[2] << " deg (sigma " << e.sigma_deg[0] << ", " << e.sigma_deg[1]
+            << ", " << e.sigma_deg[2] << "; confidence " << e.confidence[0] << ", "
+            << e.confidence[1] << ", " << e.confidence[2] << ") at " << e.depth_m << " m";
+}
+
+void PoseTrainOptions::validate() const {
+  features.validate();
+  const int n = pose_feature_count(features);
+  require_option(pca_components >= 2 && pca_components <= n, "pca_components",
+                 std::to_string(pca_components), "2.." + std::to_string(n));
+  require_option(!c_grid.empty(), "c_grid", "empty", "at least one C");
+  for (double c : c_grid) require_option(c > 0, "c_grid", str(c), "> 0");
+  require_option(!gamma_factors.empty(), "gamma_factors", "empty", "at least one factor");
+  for (double g : gamma_factors) require_option(g > 0, "gamma_factors", str(g), "> 0");
+  require_option(epsilon_deg >= 0, "epsilon_deg", str(epsilon_deg), ">= 0");
+  require_option(intensity_weight >= 0, "intensity_weight", str(intensity_weight), ">= 0");
+}
+
+void PoseEstimatorOptions::validate() const {
+  require_option(min_measured_share >= 0 && min_measured_share <= 1, "min_measured_share",
+                 str(min_measured_share), "0..1");
+}
+
+cv::Mat PoseModel::whiten(const cv::Mat& features, double* reconstruction) const {
+  cv::Mat xs = (features - feature_mean_).mul(feature_scale_) - pca_mean_;
+  cv::Mat coeffs = xs * eigenvectors_.t();  // 1 x k
+  if (reconstruction != nullptr) {
+    const cv::Mat back = coeffs * eigenvectors_;
+    *reconstruction = cv::norm(xs - back, cv::NORM_L2SQR) / std::max(1, xs.cols);
+  }
+  return coeffs.mul(component_scale_);
+}
+
+PoseModel PoseModel::train(const std::vector<PoseSample>& train,
+                           const std::vector<PoseSample>& calibration,
+                           const PoseTrainOptions& options, PoseTrainReport* report,
+                           const std::function<void(const std::string&)>& progress) {
+  options.validate();
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto say = [&](const std::string& s) {
+    if (progress) progress(s);
+  };
+  if (train.size() < 10) {
+    throw Error("pose training: " + std::to_string(train.size()) +
+                " training samples, expected at least 10");
+  }
+  if (calibration.size() < 5) {
+    throw Error("pose training: " + std::to_string(calibration.size()) +
+                " calibration samples, expected at least 5");
+  }
+  const int n = pose_feature_count(options.features);
+  const int nd = pose_depth_feature_count(options.features);
+  const int k = std::min(options.pca_components, static_cast<int>(train.size()) - 1);
+  PoseModel m;
+  m.features_ = options.features;
+  const cv::Mat x = stack_features(train, n, "training");
+  const cv::Mat xc = stack_features(calibration, n, "calibration");
+
+  // Standardise each feature, then weight the blocks so that each has unit total variance.
+  cv::Mat mean, sd;
+  m.feature_mean_.create(1, n, CV_32F);
+  m.feature_scale_.create(1, n, CV_32F);
+  for (int j = 0; j < n; ++j) {
+    cv::meanStdDev(x.col(j), mean, sd);
+    const bool depth = j < nd;
+    const double block = depth ? nd : n - nd;
+    const double weight = depth ? 1.0 : options.intensity_weight;
+    m.feature_mean_.at<float>(j) = static_cast<float>(mean.at<double>(0));
+    m.feature_scale_.at<float>(j) = static_cast<float>(
+        weight / (std::max(sd.at<double>(0), kMinFeatureSd) * std::sqrt(block)));
+  }
+  cv::Mat xs(x.size(), CV_32F);
+  for (int i = 0; i < x.rows; ++i) {
+    xs.row(i) = (x.row(i) - m.feature_mean_).mul(m.feature_scale_);
+  }
+  say("PCA of " + std::to_string(x.rows) + " x " + std::to_string(n) + " features to " +
+      std::to_string(k) + " components");
+  const cv::PCA pca(xs, cv::noArray(), cv::PCA::DATA_AS_ROW, k);
+  m.pca_mean_ = pca.mean.clone();
+  m.eigenvectors_ = pca.eigenvectors.clone();
+  m.component_scale_.create(1, k, CV_32F);
+  double kept = 0.0;
+  for (int j = 0; j < k; ++j) {
+    const double ev = std::max(static_cast<double>(pca.eigenvalues.at<float>(j)), 1e-9);
+    kept += ev;
+    m.component_scale_.at<float>(j) = static_cast<float>(1.0 / std::sqrt(ev));
+  }
+  cv::Mat col_mean, col_sd;
+  double total = 0.0;
+  for (int j = 0; j < n; ++j) {
+    cv::meanStdDev(xs.col(j), col_mean, col_sd);
+    total += col_sd.at<double>(0) * col_sd.at<double>(0);
+  }
+
+  const auto whiten_all = [&](const cv::Mat& raw, std::vector<double>* recon) {
+    cv::Mat z(raw.rows, k, CV_32F);
+    if (recon != nullptr) recon->resize(static_cast<size_t>(raw.rows));
+    for (int i = 0; i < raw.rows; ++i) {
+      m.whiten(raw.row(i), recon != nullptr ? &(*recon)[static_cast<size_t>(i)] : nullptr)
+          .copyTo(z.row(i));
+    }
+    return z;
+  };
+  std::vector<double> recon_train, recon_cal;
+  const cv::Mat z = whiten_all(x, &recon_train);
+  const cv::Mat zc = whiten_all(xc, &recon_cal);
+  {
+    std::vector<double> r = recon_train;
+    std::nth_element(r.begin(), r.begin() + static_cast<std::ptrdiff_t>(r.size() / 2), r.end());
+    m.reconstruction_median_ = std::max(r[r.size() / 2], 1e-9);
+  }
+
+  PoseTrainReport rep;
+  rep.train_samples = x.rows;
+  rep.calibration_samples = xc.rows;
+  rep.explained_variance = total > 0 ? kept / total : 0.0;
+  m.confidence_coeffs_ = cv::Mat::zeros(3, kConfidenceTerms, CV_64F);
+  cv::Mat z_all, y_all;
+  cv::vconcat(z, zc, z_all);
+  for (int a = 0; a < 3; ++a) {
+    cv::Mat y(x.rows, 1, CV_32F), yc(xc.rows, 1, CV_32F);
+    for (int i = 0; i < x.rows; ++i) {
+      y.at<float>(i) = static_cast<float>(train[static_cast<size_t>(i)].angles_deg[a] /
+                                          m.target_scale_deg_);
+    }
+    for (int i = 0; i < xc.rows; ++i) {
+      yc.at<float>(i) = static_cast<float>(calibration[static_cast<size_t>(i)].angles_deg[a] /
+                                           m.target_scale_deg_);
+    }
+    double best = std::numeric_limits<double>::infinity();
+    PoseSvrParams best_p;
+    std::vector<double> best_err;
+    for (double c : options.c_grid) {
+      for (double gf : options.gamma_factors) {
+        const PoseSvrParams p{c, gf / k, options.epsilon_deg};
+        const cv::Ptr<cv::ml::SVM> svm = train_svr(z, y, p, m.target_scale_deg_);
+        std::vector<double> err(static_cast<size_t>(xc.rows));
+        double mae = 0.0;
+        for (int i = 0; i < xc.rows; ++i) {
+          const double e =
+              static_cast<double>(svm->predict(zc.row(i)) - yc.at<float>(i)) * m.target_scale_deg_;
+          err[static_cast<size_t>(i)] = e;
+          mae += std::abs(e);
+        }
+        mae /= xc.rows;
+        say(std::string(to_string(static_cast<PoseAngle>(a))) + ": C " + str(c) + " gamma " +
+            str(p.gamma) + ": calibration MAE " + str(mae) + " deg (" +
+            str(seconds_since(t0)) + " s)");
+        if (mae < best) {
+          best = mae;
+          best_p = p;
+          best_err = std::move(err);
+        }
+      }
+    }
+    rep.chosen[static_cast<size_t>(a)] = best_p;
+    rep.calibration_mae_deg[static_cast<size_t>(a)] = best;
+
+    // Confidence: least squares of ln |error| on the terms, over the calibration samples.
+    cv::Mat design(xc.rows, kConfidenceTerms, CV_64F), target(xc.rows, 1, CV_64F);
+    for (int i = 0; i < xc.rows; ++i) {
+      const PoseSample& s = calibration[static_cast<size_t>(i)];
+      const auto t = confidence_terms(s.depth_m, s.measured_share,
+                                      recon_cal[static_cast<size_t>(i)], m.reconstruction_median_);
+      for (int j = 0; j < kConfidenceTerms; ++j) design.at<double>(i, j) = t[static_cast<size_t>(j)];
+      target.at<double>(i) = std::log(std::max(std::abs(best_err[static_cast<size_t>(i)]), 0.05));
+    }
+    cv::Mat coeffs;
+    cv::solve(design, target, coeffs, cv::DECOMP_SVD);
+    m.confidence_coeffs_.row(a) = coeffs.t();
+
+    // The final regressor: the chosen parameters on training and calibration samples.
+    cv::vconcat(y, yc, y_all);
+    m.svm_[static_cast<size_t>(a)] = train_svr(z_all, y_all, best_p, m.target_scale_deg_);
+    say(std::string(to_string(static_cast<PoseAngle>(a))) + ": chosen C " + str(best_p.c) +
+        " gamma " + str(best_p.gamma) + ", " +
+        std::to_string(m.svm_[static_cast<size_t>(a)]->getSupportVectors().rows) +
+        " support vectors");
+  }
+  rep.seconds = seconds_since(t0);
+  if (report != nullptr) *report = rep;
+  return m;
+}
+
+PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m,
+                                double measured_share) const {
+  CV_Assert(trained());
+  const int n = feature_mean_.cols;
+  if (features.type() != CV_32FC1 || features.rows != 1 || features.cols != n) {
+    throw Error("pose model: " + std::to_string(features.total()) + " features, expected " +
+                std::to_string(n));
+  }
+  double recon = 0.0;
+  const cv::Mat z = whiten(features, &recon);
+  PoseEstimate e;
+  e.depth_m = depth_m;
+  e.measured_share = measured_share;
+  const auto t = confidence_terms(depth_m, measured_share, recon, reconstruction_median_);
+  for (int a = 0; a < 3; ++a) {
+    e.angles_deg[a] =
+        static_cast<double>(svm_[static_cast<size_t>(a)]->predict(z)) * target_scale_deg_;
+    double ln_sigma = kLnAbsNormal;
+    for (int j = 0; j < kConfidenceTerms; ++j) {
+      ln_sigma += confidence_coeffs_.at<double>(a, j) * t[static_cast<size_t>(j)];
+    }
+    const double sigma = std::clamp(std::exp(ln_sigma), kMinSigmaDeg, kMaxSigmaDeg);
+    e.sigma_deg[a] = sigma;
+    e.confidence[a] = std::erf(kPoseWithinDeg / (sigma * std::sqrt(2.0)));
+  }
+  return e;
+}
+
+void PoseModel::write(const std::filesystem::path& path) const {
+  CV_Assert(trained());
+  try {
+    cv::FileStorage fs(path.string(), cv::FileStorage::WRITE | cv::FileStorage::FORMAT_YAML);
+    if (!fs.isOpened()) throw FileError(path, "cannot be opened for writing");
+    fs << "format" << kPoseModelFormat << "version" << kPoseModelVersion;
+    fs << "description" << description;
+    fs << "features" << "{";
+    fs << "grid" << features_.grid << "border" << features_.border << "window_m"
+       << features_.window_m << "depth_range_m" << features_.depth_range_m << "intensity"
+       << static_cast<int>(features_.intensity) << "hog_size" << features_.hog_size;
+    fs << "}";
+    fs << "feature_mean" << feature_mean_ << "feature_scale" << feature_scale_;
+    fs << "pca_mean" << pca_mean_ << "eigenvectors" << eigenvectors_;
+    fs << "component_scale" << component_scale_;
+    fs << "reconstruction_median" << reconstruction_median_;
+    fs << "target_scale_deg" << target_scale_deg_;
+    fs << "confidence_coeffs" << confidence_coeffs_;
+    for (size_t a = 0; a < 3; ++a) {
+      fs << kSvmNames[a] << "{";
+      svm_[a]->write(fs);
+      fs << "}";
+    }
+    fs.release();
+  } catch (const cv::Exception& e) {
+    throw FileError(path, std::string("cannot be written: ") + e.what());
+  }
+}
+
+PoseModel PoseModel::read(const std::filesystem::path& path) {
+  PoseModel m;
+  const auto bad = [&](const std::string& what) { return FileError(path, what); };
+  try {
+    cv::FileStorage fs(path.string(), cv::FileStorage::READ);
+    if (!fs.isOpened()) throw bad("cannot be opened as a pose model (OpenCV YAML)");
+    std::string format;
+    fs["format"] >> format;
+    if (format != kPoseModelFormat) {
+      throw bad("format '" + format + "': expected '" + kPoseModelFormat + "'");
+    }
+    int version = 0;
+    fs["version"] >> version;
+    if (version != kPoseModelVersion) {
+      throw bad("version " + std::to_string(version) + ": expected " +
+                std::to_string(kPoseModelVersion));
+    }
+    fs["description"] >> m.description;
+    const cv::FileNode f = fs["features"];
+    if (!f.isMap()) throw bad("has no 'features' map");
+    int intensity = 0;
+    f["grid"] >> m.features_.grid;
+    f["border"] >> m.features_.border;
+    f["window_m"] >> m.features_.window_m;
+    f["depth_range_m"] >> m.features_.depth_range_m;
+    f["intensity"] >> intensity;
+    f["hog_size"] >> m.features_.hog_size;
+    m.features_.intensity = intensity != 0;
+    try {
+      m.features_.validate();
+    } catch (const OptionError& e) {
+      throw bad(std::string("features.") + e.what());
+    }
+    fs["feature_mean"] >> m.feature_mean_;
+    fs["feature_scale"] >> m.feature_scale_;
+    fs["pca_mean"] >> m.pca_mean_;
+    fs["eigenvectors"] >> m.eigenvectors_;
+    fs["component_scale"] >> m.component_scale_;
+    fs["reconstruction_median"] >> m.reconstruction_median_;
+    fs["target_scale_deg"] >> m.target_scale_deg_;
+    fs["confidence_coeffs"] >> m.confidence_coeffs_;
+    const int n = pose_feature_count(m.features_);
+    const auto row = [&](const cv::Mat& mat, int cols, const char* name) {
+      if (mat.type() != CV_32FC1 || mat.rows != 1 || mat.cols != cols) {
+        throw bad(std::string("'") + name + "' must be a 1 x " + std::to_string(cols) +
+                  " float matrix");
+      }
+    };
+    row(m.feature_mean_, n, "feature_mean");
+    row(m.feature_scale_, n, "feature_scale");
+    row(m.pca_mean_, n, "pca_mean");
+    const int k = m.eigenvectors_.rows;
+    if (m.eigenvectors_.type() != CV_32FC1 || m.eigenvectors_.cols != n || k < 1 || k > n) {
+      throw bad("'eigenvectors' must be a k x " + std::to_string(n) + " float matrix");
+    }
+    row(m.component_scale_, k, "component_scale");
+    if (m.confidence_coeffs_.type() != CV_64FC1 || m.confidence_coeffs_.rows != 3 ||
+        m.confidence_coeffs_.cols != kConfidenceTerms) {
+      throw bad("'confidence_coeffs' must be a 3 x 4 double matrix");
+    }
+    if (!(m.reconstruction_median_ > 0) || !(m.target_scale_deg_ > 0)) {
+      throw bad("'reconstruction_median' and 'target_scale_deg' must be > 0");
+    }
+    for (const cv::Mat* mat : {&m.feature_mean_, &m.feature_scale_, &m.pca_mean_,
+                               &m.eigenvectors_, &m.component_scale_, &m.confidence_coeffs_}) {
+      if (!cv::checkRange(*mat)) throw bad("holds a non-finite number");
+    }
+    for (size_t a = 0; a < 3; ++a) {
+      const cv::FileNode node = fs[kSvmNames[a]];
+      if (!node.isMap()) throw bad(std::string("has no '") + kSvmNames[a] + "' map");
+      cv::Ptr<cv::ml::SVM> svm = cv::ml::SVM::create();
+      svm->read(node);
+      if (!svm->isTrained() || svm->getType() != cv::ml::SVM::EPS_SVR || svm->getVarCount() != k) {
+        throw bad(std::string("'") + kSvmNames[a] + "' is not a trained EPS_SVR regressor of " +
+                  std::to_string(k) + " inputs");
+      }
+      m.svm_[a] = svm;
+    }
+  } catch (const cv::Exception& e) {
+    throw bad(std::string("is not a valid pose model: ") + e.what());
+  }
+  return m;
+}
+
+PoseEstimator::PoseEstimator(PoseModel model, const PoseCamera& camera,
+                             const PoseEstimatorOptions& options)
+    : model_(std::move(model)), camera_(camera), options_(options) {
+  options_.validate();
+  if (!model_.trained()) throw Error("pose estimator: the model is not trained");
+  require_option(camera.focal_px > 0 && camera.baseline_m > 0, "camera",
+                 str(camera.focal_px) + " px, " + str(camera.baseline_m) + " m",
+                 "focal length and baseline > 0");
+}
+
+std::optional<PoseEstimate> PoseEstimator::estimate(const cv::Mat& disparity,
+                                                    const cv::Mat& measured, const cv::Mat& left,
+                                                    const cv::Vec3d& center_left) const {
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::optional<PoseFeatures> f = extract_pose_features(
+      disparity, measured, left, camera_, center_left, model_.feature_options());
+  if (!f || f->measured_share < options_.min_measured_share) return std::nullopt;
+  PoseEstimate e = model_.predict(f->values, f->reference_depth_m, f->measured_share);
+  e.ms = seconds_since(t0) * 1e3;
+  return e;
+}
+
+}  // namespace headloc

@@ -1,0 +1,170 @@
+#include "headloc/pose/pose_features.h"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include <opencv2/imgproc.hpp>
+#include <opencv2/objdetect.hpp>
+
+#include "headloc/core/error.h"
+
+namespace headloc {
+namespace {
+
+constexpr int kHogBins = 9;
+constexpr double kReferenceBand_m = 0.3;  // measured depths this close to z give Z_ref
+constexpr int kMinReferencePixels = 10;
+
+std::string str(double v) { return std::to_string(v); }
+
+cv::HOGDescriptor make_hog(int size) {
+  const int cell = size / 4;
+  return cv::HOGDescriptor(cv::Size(size, size), cv::Size(2 * cell, 2 * cell),
+                           cv::Size(cell, cell), cv::Size(cell, cell), kHogBins);
+}
+
+}  // namespace
+
+void PoseFeatureOptions::validate() const {
+  require_option(grid >= 4 && grid <= 32, "grid", std::to_string(grid), "4..32");
+  require_option(border >= 0 && 2 * border <= grid - 2, "border", std::to_string(border),
+                 "0..(grid - 2) / 2");
+  require_option(window_m >= 0.1 && window_m <= 0.6, "window_m", str(window_m), "0.1..0.6");
+  require_option(depth_range_m >= 0.02 && depth_range_m <= 0.5, "depth_range_m",
+                 str(depth_range_m), "0.02..0.5");
+  require_option(hog_size == 16 || hog_size == 32 || hog_size == 64, "hog_size",
+                 std::to_string(hog_size), "16, 32 or 64");
+}
+
+int pose_depth_feature_count(const PoseFeatureOptions& o) {
+  const int inner = o.grid - 2 * o.border;
+  return inner * inner;
+}
+
+int pose_intensity_feature_count(const PoseFeatureOptions& o) {
+  // 3 x 3 block positions, 2 x 2 cells each, kHogBins bins per cell.
+  return o.intensity ? 3 * 3 * 4 * kHogBins : 0;
+}
+
+int pose_feature_count(const PoseFeatureOptions& o) {
+  return pose_depth_feature_count(o) + pose_intensity_feature_count(o);
+}
+
+PoseCamera PoseCamera::from_rig(const Rig& rig) {
+  PoseCamera c;
+  c.focal_px = rig.focal_px();
+  c.principal_px = {rig.P1(0, 2), rig.P1(1, 2)};
+  c.baseline_m = rig.baseline_m();
+  return c;
+}
+
+std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, const cv::Mat& measured,
+                                                  const cv::Mat& left, const PoseCamera& camera,
+                                                  const cv::Vec3d& center_left,
+                                                  const PoseFeatureOptions& options) {
+  options.validate();
+  if (disparity.type() != CV_32FC1 || disparity.empty()) {
+    throw Error("pose features: the disparity must be a non-empty CV_32FC1 image");
+  }
+  if (!measured.empty() && (measured.type() != CV_8UC1 || measured.size() != disparity.size())) {
+    throw Error("pose features: the measured mask must be CV_8UC1 of the disparity's size");
+  }
+  if (options.intensity &&
+      (left.empty() || left.size() != disparity.size() || left.depth() != CV_8U ||
+       (left.channels() != 1 && left.channels() != 3))) {
+    throw Error("pose features: the left image must be 8-bit grey or BGR of the disparity's size");
+  }
+  const double z = center_left[2];
+  if (!(z > 0.05) || !std::isfinite(center_left[0]) || !std::isfinite(center_left[1])) {
+    return std::nullopt;
+  }
+  const double f = camera.focal_px, fb = camera.focal_px * camera.baseline_m;
+  const double side = options.window_m * f / z;
+  const double u0 = f * center_left[0] / z + camera.principal_px.x - side / 2;
+  const double v0 = f * center_left[1] / z + camera.principal_px.y - side / 2;
+  const cv::Rect window(static_cast<int>(std::lround(u0)), static_cast<int>(std::lround(v0)),
+                        std::max(1, static_cast<int>(std::lround(side))),
+                        std::max(1, static_cast<int>(std::lround(side))));
+  const cv::Rect inside = window & cv::Rect(0, 0, disparity.cols, disparity.rows);
+  if (inside.area() < window.area() / 4 || side < options.grid) return std::nullopt;
+
+  // Z_ref: median measured depth of the window's middle half near the head's depth.
+  std::vector<float> ref;
+  const cv::Rect middle =
+      cv::Rect(window.x + window.width / 4, window.y + window.height / 4, window.width / 2,
+               window.height / 2) &
+      inside;
+  for (int v = middle.y; v < middle.y + middle.height; ++v) {
+    const float* d = disparity.ptr<float>(v);
+    const std::uint8_t* m = measured.empty() ? nullptr : measured.ptr<std::uint8_t>(v);
+    for (int u = middle.x; u < middle.x + middle.width; ++u) {
+      if ((m != nullptr && m[u] == 0) || !std::isfinite(d[u]) || d[u] <= 0.f) continue;
+      const double depth = fb / static_cast<double>(d[u]);
+      if (std::abs(depth - z) < kReferenceBand_m) ref.push_back(static_cast<float>(depth));
+    }
+  }
+  if (static_cast<int>(ref.size()) < kMinReferencePixels) return std::nullopt;
+  std::nth_element(ref.begin(), ref.begin() + static_cast<std::ptrdiff_t>(ref.size() / 2),
+                   ref.end());
+  const double z_ref = ref[ref.size() / 2];
+
+  // Cell sums over the measured pixels of the inner cells.
+  const int g = options.grid, b = options.border, inner = g - 2 * b;
+  std::vector<double> sum(static_cast<size_t>(inner * inner), 0.0);
+  std::vector<int> count(sum.size(), 0);
+  int inner_measured = 0;
+  const double cell = side / g, inv_range = 1.0 / options.depth_range_m;
+  for (int v = inside.y; v < inside.y + inside.height; ++v) {
+    const int row = static_cast<int>((v + 0.5 - v0) / cell) - b;
+    if (row < 0 || row >= inner) continue;
+    const float* d = disparity.ptr<float>(v);
+    const std::uint8_t* m = measured.empty() ? nullptr : measured.ptr<std::uint8_t>(v);
+    for (int u = inside.x; u < inside.x + inside.width; ++u) {
+      const int col = static_cast<int>((u + 0.5 - u0) / cell) - b;
+      if (col < 0 || col >= inner) continue;
+      if ((m != nullptr && m[u] == 0) || !std::isfinite(d[u]) || d[u] <= 0.f) continue;
+      ++inner_measured;
+      const double n = std::clamp((fb / static_cast<double>(d[u]) - z_ref) * inv_range, -1.0, 1.0);
+      const size_t k = static_cast<size_t>(row * inner + col);
+      sum[k] += n;
+      ++count[k];
+    }
+  }
+  // Cells outside the image count as not measured (their pixels are part of the window).
+  const double cell_pixels = cell * cell;
+  const double expected_pixels = cell_pixels * inner * inner;
+
+  PoseFeatures out;
+  out.values.create(1, pose_feature_count(options), CV_32F);
+  auto* values = out.values.ptr<float>(0);
+  for (size_t k = 0; k < sum.size(); ++k) {
+    values[k] = count[k] > 0 ? static_cast<float>(sum[k] / count[k]) : 1.f;
+  }
+  out.window = window;
+  out.reference_depth_m = z_ref;
+  out.measured_share =
+      expected_pixels > 0 ? std::min(1.0, inner_measured / expected_pixels) : 0.0;
+
+  if (options.intensity) {
+    // Only the window is converted to grey (border pixels repeated where it leaves the image).
+    cv::Mat patch;
+    cv::getRectSubPix(left, cv::Size(window.width, window.height),
+                      cv::Point2f(static_cast<float>(u0 + side / 2 - 0.5),
+                                  static_cast<float>(v0 + side / 2 - 0.5)),
+                      patch);
+    if (patch.channels() == 3) cv::cvtColor(patch, patch, cv::COLOR_BGR2GRAY);
+    cv::Mat small;
+    cv::resize(patch, small, cv::Size(options.hog_size, options.hog_size), 0, 0,
+               side > options.hog_size ? cv::INTER_AREA : cv::INTER_LINEAR);
+    std::vector<float> hog;
+    make_hog(options.hog_size).compute(small, hog);
+    const int nd = pose_depth_feature_count(options);
+    CV_Assert(static_cast<int>(hog.size()) == pose_intensity_feature_count(options));
+    std::copy(hog.begin(), hog.end(), values + nd);
+  }
+  return out;
+}
+
+}  // namespace headloc

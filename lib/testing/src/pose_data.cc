@@ -1,0 +1,324 @@
+#include "headloc/testing/pose_data.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cmath>
+#include <memory>
+#include <random>
+#include <string>
+
+#include "headloc/core/error.h"
+#include "headloc/head/locate_pipeline.h"
+#include "headloc/stereo/disparity.h"
+#include "headloc/testing/sensor_effects.h"
+
+namespace headloc {
+namespace {
+
+constexpr double kDeg = 3.14159265358979323846 / 180.0;
+
+std::uint64_t mix(std::uint64_t a, std::uint64_t b) {
+  std::uint64_t x = a * 0x9E3779B97F4A7C15ull + b + 0x632BE59BD9B4E019ull;
+  x ^= x >> 31;
+  x *= 0xD6E9B11A4D2B3F35ull;
+  x ^= x >> 29;
+  return x;
+}
+
+struct Draw {
+  std::mt19937_64 rng;
+  explicit Draw(std::uint64_t seed) : rng(seed) {}
+  double uni(double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); }
+  double normal(double sd) { return std::normal_distribution<double>(0.0, sd)(rng); }
+  int pick(int a, int b) { return std::uniform_int_distribution<int>(a, b)(rng); }
+};
+
+std::string str(double v) { return std::to_string(v); }
+
+}  // namespace
+
+void PoseSceneOptions::validate() const {
+  require_option(min_depth_m >= 0.5 && max_depth_m <= 6 && min_depth_m <= max_depth_m,
+                 "min_depth_m, max_depth_m", str(min_depth_m) + ", " + str(max_depth_m),
+                 "0.5 <= min <= max <= 6");
+  require_option(max_yaw_deg >= 0 && max_yaw_deg <= 90, "max_yaw_deg", str(max_yaw_deg), "0..90");
+  require_option(max_pitch_deg >= 0 && max_pitch_deg <= 45, "max_pitch_deg", str(max_pitch_deg),
+                 "0..45");
+  require_option(max_roll_deg >= 0 && max_roll_deg <= 45, "max_roll_deg", str(max_roll_deg),
+                 "0..45");
+  require_option(image_size.width >= 64 && image_size.width <= 1024 && image_size.height >= 64 &&
+                     image_size.height <= 1024,
+                 "image_size", std::to_string(image_size.width) + "x" +
+                     std::to_string(image_size.height), "64..1024 each");
+  require_option(min_focal_px > 0 && min_focal_px <= max_focal_px, "min_focal_px, max_focal_px",
+                 str(min_focal_px) + ", " + str(max_focal_px), "0 < min <= max");
+  require_option(min_baseline_m >= 0.01 && min_baseline_m <= max_baseline_m &&
+                     max_baseline_m <= 2,
+                 "min_baseline_m, max_baseline_m", str(min_baseline_m) + ", " +
+                     str(max_baseline_m), "0.01 <= min <= max <= 2");
+  require_option(headwear_probability >= 0 && headwear_probability <= 1, "headwear_probability",
+                 str(headwear_probability), "0..1");
+  require_option(center_error_m >= 0, "center_error_m", str(center_error_m), ">= 0");
+  require_option(threads >= 1 && threads <= 64, "threads", std::to_string(threads), "1..64");
+}
+
+void PoseDataOptions::validate() const {
+  scene.validate();
+  require_option(!base_identities.empty(), "base_identities", "empty", "at least one");
+  require_option(people >= 1, "people", std::to_string(people), ">= 1");
+  require_option(views_per_person >= 1, "views_per_person", std::to_string(views_per_person),
+                 ">= 1");
+  require_option(first_person >= 0, "first_person", std::to_string(first_person), ">= 0");
+}
+
+PoseView render_pose_view(const HeadLibrary& heads, const std::vector<int>& base_identities,
+                          int person, int view, std::uint64_t seed,
+                          const SyntheticTextures& textures, const PoseSceneOptions& o) {
+  o.validate();
+  if (!heads.neutral || heads.identities.empty()) throw Error("pose view: no head meshes loaded");
+  if (textures.surfaces.empty()) throw Error("pose view: no surface textures loaded");
+  // The person: mesh mix, skin, hair, headwear (fixed by seed and person).
+  Draw pd(mix(seed, static_cast<std::uint64_t>(person) + 1));
+  std::vector<const HeadMesh*> ids;
+  std::vector<double> w;
+  for (int i : base_identities) {
+    if (i < 0 || i >= static_cast<int>(heads.identities.size())) {
+      throw OptionError("base_identities: " + std::to_string(i) + " is not an identity (0.." +
+                        std::to_string(heads.identities.size() - 1) + ")");
+    }
+    ids.push_back(heads.identities[static_cast<size_t>(i)].get());
+    w.push_back(pd.normal(0.8));
+  }
+  SyntheticPerson p;
+  p.head_mesh = 0;
+  p.head_height_m = pd.uni(0.215, 0.245);
+  const cv::Vec3b tone = monk_skin_tone(pd.pick(1, 10));
+  for (int c = 0; c < 3; ++c) p.skin_bgr[c] = tone[c];
+  const int hair = pd.pick(8, 110);
+  p.hair_bgr = cv::Vec3b(static_cast<uchar>(hair * 0.7), static_cast<uchar>(hair * 0.85),
+                         static_cast<uchar>(hair));
+  p.hair = pd.uni(0, 1) < 0.9;
+  const double hw = pd.uni(0, 1);
+  p.headwear = hw >= o.headwear_probability
+                   ? SyntheticHeadwear::kNone
+                   : (hw < o.headwear_probability / 2 ? SyntheticHeadwear::kCap
+                                                      : SyntheticHeadwear::kHardHat);
+  p.albedo_seed = pd.rng();
+  p.height_m = pd.uni(1.55, 1.95);
+  const int clothes = pd.pick(0, static_cast<int>(textures.surfaces.size()) - 1);
+
+  // The view: pose, distance, camera, light.
+  Draw d(mix(mix(seed, static_cast<std::uint64_t>(person) + 1), static_cast<std::uint64_t>(view) + 1));
+  PoseView out;
+  const double yaw = d.uni(-o.max_yaw_deg, o.max_yaw_deg);
+  const double pitch = d.uni(-o.max_pitch_deg, o.max_pitch_deg);
+  const double roll = d.uni(-o.max_roll_deg, o.max_roll_deg);
+  out.angles_deg = {yaw, pitch, roll};
+  const double body = yaw * d.uni(0.3, 1.0);
+  p.yaw_rad = body * kDeg;
+  p.head_yaw_rad = (yaw - body) * kDeg;
+  p.head_pitch_rad = -pitch * kDeg;
+  p.head_roll_rad = roll * kDeg;
+  p.clothes_index = clothes;
+
+  SyntheticSceneOptions s;
+  s.image_size = o.image_size;
+  s.focal_px = d.uni(o.min_focal_px, o.max_focal_px);
+  s.baseline_m = d.uni(o.min_baseline_m, o.max_baseline_m);
+  const double depth = d.uni(o.min_depth_m, o.max_depth_m);
+  // Lateral place: the head projects within the middle of the image's right part (the left
+  // max_disparity columns have no match in the right view).
+  const double u_share = d.uni(0.1, 0.25);  // of the width right of the centre
+  const double x = u_share * o.image_size.width * depth / s.focal_px;
+  const double v_share = d.uni(-0.08, 0.08);
+  p.floor_xy_m = {x, depth};
+  const double head_z = p.height_m - p.head_height_m / 2;
+  s.camera_height_m = head_z + v_share * o.image_size.height * depth / s.focal_px;
+  // The camera is level; the head centre is v_share of the height above or below the centre
+  // row. The pitch relative to the head-to-camera ray is then off by atan(that / depth), under
+  // 3 degrees at 256 rows and f 440: taken into the truth below.
+  s.tilt_rad = 0.0;
+  s.room_depth_m = depth + d.uni(1.0, 4.0);
+  s.room_half_width_m = d.uni(2.0, 4.0);
+  const int nt = static_cast<int>(textures.surfaces.size());
+  s.floor_texture = d.pick(0, nt - 1);
+  s.back_wall_texture = d.pick(0, nt - 1);
+  s.side_wall_texture = d.pick(0, nt - 1);
+  s.light_ambient = d.uni(0.45, 0.85);
+  s.light_dir = {d.uni(-0.8, 0.8), d.uni(-1.0, -0.2), d.uni(0.3, 1.2)};
+  s.brightness = d.uni(0.7, 1.2);
+  s.noise_sigma = d.uni(0.5, 2.0);
+  s.head_meshes = {std::make_shared<const HeadMesh>(mix_head_meshes(*heads.neutral, ids, w))};
+  s.people = {p};
+  s.seed = d.rng();
+  s.threads = o.threads;
+  // The camera sits above (+) or below the head centre by h: seen from the head, the camera is
+  // at elevation atan(h / horizontal distance). A level face then looks that much below the ray
+  // (pitch relative to the ray = pitch - elevation); yaw and roll are unchanged to first order.
+  const double elevation_deg =
+      std::atan2(s.camera_height_m - head_z, std::hypot(x, depth)) / kDeg;
+  out.angles_deg[1] = pitch - elevation_deg;
+
+  out.scene = render_scene(s, textures);
+  if (o.sensor_effects) {
+    const SensorEffects fx = realistic_sensor_effects(d.rng());
+    StereoPair pair{out.scene.left, out.scene.right, {}, {}};
+    SensorEffectsResult r = apply_sensor_effects(pair, out.scene.rig, fx, d.rng());
+    out.scene.left = r.left;
+    out.scene.right = r.right;
+  }
+  out.center_true = out.scene.heads.at(0).center_left;
+  const double e = o.center_error_m;
+  out.center_given = out.center_true + cv::Vec3d(d.normal(e), d.normal(e), d.normal(2 * e));
+  return out;
+}
+
+PoseDataSet make_pose_data(
+    const HeadLibrary& heads, const SyntheticTextures& textures, const PoseDataOptions& options,
+    const std::vector<PoseFeatureOptions>& feature_sets,
+    const std::function<void(const std::string&)>& progress,
+    const std::function<void(const PoseView&, const cv::Mat& measured_disparity)>& on_view) {
+  options.validate();
+  if (feature_sets.empty()) throw Error("pose data: no feature set");
+  const auto t0 = std::chrono::steady_clock::now();
+  const PoseSceneOptions& so = options.scene;
+  DisparityOptions disp = LocatePipelineOptions::workcell_defaults().disparity;
+  // Cover the nearest head: f B / z_min, rounded up to 16.
+  const double d_max = so.max_focal_px * so.max_baseline_m / so.min_depth_m;
+  disp.max_disparity = std::max(disp.max_disparity, (static_cast<int>(d_max) / 16 + 1) * 16);
+  disp.threads = so.threads;
+  require_option(disp.max_disparity < so.image_size.width, "scene.image_size",
+                 std::to_string(so.image_size.width),
+                 "wider than the disparity range " + std::to_string(disp.max_disparity));
+  DisparityEngine engine(disp);
+  PoseDataSet out;
+  out.samples.resize(feature_sets.size());
+  const int total = options.people * options.views_per_person;
+  for (int k = 0; k < options.people; ++k) {
+    const int person = options.first_person + k;
+    for (int v = 0; v < options.views_per_person; ++v) {
+      const PoseView view = render_pose_view(heads, options.base_identities, person, v,
+                                             options.seed, textures, so);
+      const DisparityResult& dr = engine.compute(view.scene.left, view.scene.right);
+      const PoseCamera cam = PoseCamera::from_rig(view.scene.rig);
+      if (on_view) on_view(view, dr.measured);
+      std::vector<PoseSample> got;
+      for (const PoseFeatureOptions& fo : feature_sets) {
+        const auto f = extract_pose_features(dr.disparity, dr.valid, view.scene.left, cam,
+                                             view.center_given, fo);
+        if (!f) break;
+        PoseSample s;
+        s.features = f->values;
+        s.angles_deg = view.angles_deg;
+        s.depth_m = f->reference_depth_m;
+        s.measured_share = f->measured_share;
+        s.identity = person;
+        got.push_back(std::move(s));
+      }
+      ++out.views;
+      if (got.size() == feature_sets.size()) {
+        for (size_t i = 0; i < got.size(); ++i) out.samples[i].push_back(std::move(got[i]));
+      } else {
+        ++out.dropped;
+      }
+      if (progress && (out.views % 50 == 0 || out.views == total)) {
+        const double sec =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        progress("rendered " + std::to_string(out.views) + "/" + std::to_string(total) +
+                 " views (" + std::to_string(out.dropped) + " without features), " +
+                 std::to_string(static_cast<int>(sec)) + " s");
+      }
+    }
+  }
+  out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+std::vector<PoseErrorRow> pose_error_table(const PoseModel& model,
+                                           const std::vector<PoseSample>& samples) {
+  struct Group {
+    std::string name;
+    std::function<bool(const PoseSample&, const PoseEstimate&)> in;
+  };
+  const auto depth_in = [](double a, double b) {
+    return [a, b](const PoseSample& s, const PoseEstimate&) {
+      return s.depth_m >= a && s.depth_m < b;
+    };
+  };
+  const auto yaw_in = [](double a, double b) {
+    return [a, b](const PoseSample& s, const PoseEstimate&) {
+      return std::abs(s.angles_deg[0]) >= a && std::abs(s.angles_deg[0]) < b;
+    };
+  };
+  const std::vector<Group> groups = {
+      {"all", [](const PoseSample&, const PoseEstimate&) { return true; }},
+      {"1 m (0.7-1.5)", depth_in(0.0, 1.5)},
+      {"2 m (1.5-2.5)", depth_in(1.5, 2.5)},
+      {"3 m (2.5-3.5)", depth_in(2.5, 3.5)},
+      {"4 m (3.5-4.5)", depth_in(3.5, 100.0)},
+      {"|yaw| 0-30", yaw_in(0, 30)},
+      {"|yaw| 30-60", yaw_in(30, 60)},
+      {"|yaw| 60-90", yaw_in(60, 1000)},
+      {"confident (>= 0.8)",
+       [](const PoseSample&, const PoseEstimate& e) { return e.min_confidence() >= 0.8; }},
+  };
+  std::vector<PoseEstimate> est;
+  est.reserve(samples.size());
+  for (const PoseSample& s : samples) {
+    est.push_back(model.predict(s.features, s.depth_m, s.measured_share));
+  }
+  std::vector<PoseErrorRow> rows;
+  for (const Group& g : groups) {
+    PoseErrorRow r;
+    r.group = g.name;
+    cv::Vec3d sum(0, 0, 0), sum2(0, 0, 0), within(0, 0, 0);
+    double both = 0.0, conf = 0.0;
+    for (size_t i = 0; i < samples.size(); ++i) {
+      if (!g.in(samples[i], est[i])) continue;
+      ++r.n;
+      for (int a = 0; a < 3; ++a) {
+        const double e = std::abs(est[i].angles_deg[a] - samples[i].angles_deg[a]);
+        sum[a] += e;
+        sum2[a] += e * e;
+        within[a] += e < kPoseWithinDeg ? 1.0 : 0.0;
+      }
+      both += (std::abs(est[i].angles_deg[0] - samples[i].angles_deg[0]) < kPoseWithinDeg &&
+               std::abs(est[i].angles_deg[1] - samples[i].angles_deg[1]) < kPoseWithinDeg)
+                  ? 1.0
+                  : 0.0;
+      conf += est[i].min_confidence();
+    }
+    if (r.n > 0) {
+      for (int a = 0; a < 3; ++a) {
+        r.mean_abs_deg[a] = sum[a] / r.n;
+        r.sd_abs_deg[a] = std::sqrt(std::max(0.0, sum2[a] / r.n - r.mean_abs_deg[a] * r.mean_abs_deg[a]));
+        r.within_deg[a] = within[a] / r.n;
+      }
+      r.pose_within = both / r.n;
+      r.mean_confidence = conf / r.n;
+    }
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+std::string format_pose_error_table(const std::vector<PoseErrorRow>& rows) {
+  std::string out;
+  char line[256];
+  std::snprintf(line, sizeof line, "%-20s %5s  %-11s %-11s %-11s  %-17s %6s %5s\n", "group", "n",
+                "yaw m/sd", "pitch m/sd", "roll m/sd", "<10deg y/p/r", "y&p<10", "conf");
+  out += line;
+  for (const PoseErrorRow& r : rows) {
+    std::snprintf(line, sizeof line,
+                  "%-20s %5d  %4.1f/%-6.1f %4.1f/%-6.1f %4.1f/%-6.1f  %4.0f%% %4.0f%% %4.0f%% %5.0f%% %5.2f\n",
+                  r.group.c_str(), r.n, r.mean_abs_deg[0], r.sd_abs_deg[0], r.mean_abs_deg[1],
+                  r.sd_abs_deg[1], r.mean_abs_deg[2], r.sd_abs_deg[2], 100 * r.within_deg[0],
+                  100 * r.within_deg[1], 100 * r.within_deg[2], 100 * r.pose_within,
+                  r.mean_confidence);
+    out += line;
+  }
+  return out;
+}
+
+}  // namespace headloc

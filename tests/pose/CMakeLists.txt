@@ -1,0 +1,11 @@
+if(TARGET headloc_pose_data)
+  # Features, model file and training on rendered heads (a few seconds in Release: no_asan for
+  # the rendering tests, see the file).
+  headloc_add_test(pose_test
+    SOURCES pose_test.cc
+    DEPS headloc::pose headloc::pose_data headloc::testing headloc::core
+    LABELS no_asan)
+  headloc_add_test(pose_features_test
+    SOURCES pose_features_test.cc
+    DEPS headloc::pose headloc::core)
+endif()

@@ -1,0 +1,162 @@
+// The pose features on hand-made disparity maps: window placement, face normalisation, borders,
+// the measured mask, and the errors users see.
+#include "headloc/pose/pose_features.h"
+
+#include <cmath>
+#include <limits>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "headloc/core/error.h"
+
+namespace headloc {
+namespace {
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+constexpr double kTol = 1e-4;
+
+PoseCamera camera() {
+  PoseCamera c;
+  c.focal_px = 500;
+  c.principal_px = {160, 120};
+  c.baseline_m = 0.1;
+  return c;
+}
+
+// Disparity of the plane Z = z0 + slope_x * X (a face turned about the vertical) seen by camera().
+cv::Mat plane(double z0, double slope_x, cv::Size size = {320, 240}) {
+  const PoseCamera c = camera();
+  cv::Mat d(size, CV_32F);
+  for (int v = 0; v < size.height; ++v) {
+    for (int u = 0; u < size.width; ++u) {
+      // Z = z0 + s X, X = (u - cx) Z / f  ->  Z = z0 / (1 - s (u - cx) / f)
+      const double z = z0 / (1.0 - slope_x * (u - c.principal_px.x) / c.focal_px);
+      d.at<float>(v, u) = static_cast<float>(c.focal_px * c.baseline_m / z);
+    }
+  }
+  return d;
+}
+
+TEST(PoseFeatures, CountsFollowTheOptions) {
+  PoseFeatureOptions o;
+  EXPECT_EQ(pose_depth_feature_count(o), 100);  // (12 - 2)^2
+  EXPECT_EQ(pose_intensity_feature_count(o), 0);
+  o.intensity = true;
+  EXPECT_EQ(pose_intensity_feature_count(o), 324);
+  EXPECT_EQ(pose_feature_count(o), 424);
+  o.grid = 8;
+  o.border = 2;
+  EXPECT_EQ(pose_depth_feature_count(o), 16);
+}
+
+TEST(PoseFeatures, FlatFaceIsZeroAndTheWindowScalesWithDepth) {
+  PoseFeatureOptions o;
+  for (double z : {1.0, 2.0, 4.0}) {
+    const auto f = extract_pose_features(plane(z, 0.0), {}, {}, camera(), {0, 0, z}, o);
+    ASSERT_TRUE(f) << z;
+    EXPECT_NEAR(f->reference_depth_m, z, 1e-3 * z);
+    EXPECT_NEAR(f->measured_share, 1.0, 0.05);
+    const int side = static_cast<int>(std::lround(o.window_m * 500 / z));
+    EXPECT_EQ(f->window.width, side);
+    EXPECT_NEAR(f->window.x + f->window.width / 2.0, 160, 1.0);
+    for (int k = 0; k < f->values.cols; ++k) EXPECT_NEAR(f->values.at<float>(k), 0.f, kTol);
+  }
+}
+
+TEST(PoseFeatures, TurnedFaceGivesAColumnGradientOfTheRightSignAtEveryDistance) {
+  // The right half of the image (+x) farther: columns increase, rows are all alike.
+  PoseFeatureOptions o;
+  const int inner = o.grid - 2 * o.border;
+  std::vector<float> first_cell;
+  for (double z : {1.0, 3.0}) {
+    const auto f = extract_pose_features(plane(z, 0.5), {}, {}, camera(), {0, 0, z}, o);
+    ASSERT_TRUE(f);
+    const cv::Mat cells = f->values.reshape(1, inner);
+    EXPECT_LT(cells.at<float>(0, 0), -0.2f);
+    EXPECT_GT(cells.at<float>(0, inner - 1), 0.2f);
+    for (int r = 1; r < inner; ++r) {
+      EXPECT_NEAR(cells.at<float>(r, 3), cells.at<float>(0, 3), kTol);
+    }
+    first_cell.push_back(cells.at<float>(0, 0));
+  }
+  // Metric normalisation: the same turn gives about the same values at 1 and 3 m (up to the
+  // pixel grid: at 3 m a cell is 3.6 px wide, so its centre moves by up to half a pixel).
+  constexpr float kQuantisation = 0.04f;
+  EXPECT_NEAR(first_cell[0], first_cell[1], kQuantisation);
+}
+
+TEST(PoseFeatures, BackgroundAndUnmeasuredCellsAreFarAndTheMaskIsRespected) {
+  PoseFeatureOptions o;
+  cv::Mat d = plane(2.0, 0.0);
+  // Left third of the window: background 3 m behind (clipped to +1).
+  const int side = static_cast<int>(std::lround(o.window_m * 500 / 2.0));
+  const int x0 = 160 - side / 2;
+  d(cv::Rect(0, 0, x0 + side / 3, 240)).setTo(500 * 0.1 / 5.0);
+  auto f = extract_pose_features(d, {}, {}, camera(), {0, 0, 2.0}, o);
+  ASSERT_TRUE(f);
+  EXPECT_FLOAT_EQ(f->values.at<float>(0), 1.f);
+  EXPECT_NEAR(f->values.at<float>(9), 0.f, kTol);
+  // The same pixels unmeasured (mask 0) or +inf: cells without a measurement read +1 as well,
+  // and the measured share drops.
+  cv::Mat measured(d.size(), CV_8U, cv::Scalar(255));
+  measured(cv::Rect(0, 0, x0 + side / 3, 240)).setTo(0);
+  cv::Mat flat = plane(2.0, 0.0);
+  f = extract_pose_features(flat, measured, {}, camera(), {0, 0, 2.0}, o);
+  ASSERT_TRUE(f);
+  EXPECT_FLOAT_EQ(f->values.at<float>(0), 1.f);
+  EXPECT_LT(f->measured_share, 0.8);
+  flat.setTo(kInf, measured == 0);
+  const auto g = extract_pose_features(flat, {}, {}, camera(), {0, 0, 2.0}, o);
+  ASSERT_TRUE(g);
+  EXPECT_EQ(cv::norm(f->values, g->values, cv::NORM_INF), 0.0);
+}
+
+TEST(PoseFeatures, NoFeaturesOutsideTheImageOrWithoutDepth) {
+  PoseFeatureOptions o;
+  const cv::Mat d = plane(2.0, 0.0);
+  EXPECT_FALSE(extract_pose_features(d, {}, {}, camera(), {5, 0, 2.0}, o));   // far right
+  EXPECT_FALSE(extract_pose_features(d, {}, {}, camera(), {0, 0, -1.0}, o));  // behind
+  cv::Mat none(d.size(), CV_32F, cv::Scalar(kInf));
+  EXPECT_FALSE(extract_pose_features(none, {}, {}, camera(), {0, 0, 2.0}, o));
+  // Depth 1 m off the given centre: no reference depth near it.
+  EXPECT_FALSE(extract_pose_features(d, {}, {}, camera(), {0, 0, 3.0}, o));
+}
+
+TEST(PoseFeatures, IntensityHistogramsAreAppendedAndDependOnTheImage) {
+  PoseFeatureOptions o;
+  o.intensity = true;
+  const cv::Mat d = plane(1.5, 0.0);
+  cv::Mat left(d.size(), CV_8UC3, cv::Scalar(90, 90, 90));
+  cv::rectangle(left, {150, 100, 40, 40}, {220, 220, 220}, -1);
+  const auto f = extract_pose_features(d, {}, left, camera(), {0, 0, 1.5}, o);
+  ASSERT_TRUE(f);
+  ASSERT_EQ(f->values.cols, 424);
+  const cv::Mat hog = f->values.colRange(100, 424);
+  EXPECT_GT(cv::norm(hog), 0.1);
+  cv::Mat grey;
+  cv::cvtColor(left, grey, cv::COLOR_BGR2GRAY);
+  const auto g = extract_pose_features(d, {}, grey, camera(), {0, 0, 1.5}, o);
+  ASSERT_TRUE(g);
+  EXPECT_LT(cv::norm(f->values, g->values, cv::NORM_INF), 1e-6);
+}
+
+TEST(PoseFeatures, ErrorsNameTheProblem) {
+  PoseFeatureOptions o;
+  o.border = 6;
+  try {
+    o.validate();
+    FAIL();
+  } catch (const OptionError& e) {
+    EXPECT_NE(std::string(e.what()).find("border = 6"), std::string::npos) << e.what();
+  }
+  o = {};
+  EXPECT_THROW(extract_pose_features(cv::Mat(10, 10, CV_8U), {}, {}, camera(), {0, 0, 1}, o),
+               Error);
+  o.intensity = true;
+  EXPECT_THROW(extract_pose_features(plane(1, 0), {}, {}, camera(), {0, 0, 1}, o), Error);
+}
+
+}  // namespace
+}  // namespace headloc

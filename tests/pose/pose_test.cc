@@ -1,0 +1,255 @@
+// The pose model on rendered heads: a tiny model trained on a few TRAIN-identity views beats a
+// constant predictor on held-out TEST-identity views; the model file reads back to the same
+// predictions; malformed files are rejected with a message naming the file; the shipped model
+// is less confident about far heads than near ones. (Rendering makes this a few-second test in
+// Release: labelled no_asan.)
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <numeric>
+#include <sstream>
+#include <string>
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include "headloc/core/error.h"
+#include "headloc/pose/pose_estimator.h"
+#include "headloc/testing/pose_data.h"
+#include "headloc/testing/workcell_scene.h"
+
+namespace headloc {
+namespace {
+
+namespace fs = std::filesystem;
+const fs::path kData = fs::path(HEADLOC_SOURCE_DIR) / "data";
+const fs::path kModels = fs::path(HEADLOC_SOURCE_DIR) / "models";
+
+const SyntheticTextures& textures() {
+  static const SyntheticTextures t = [] {
+    SyntheticTextures x = load_synthetic_textures(kData / "faces");
+    add_procedural_textures(x);
+    return x;
+  }();
+  return t;
+}
+const HeadLibrary& heads() {
+  static const HeadLibrary h = load_head_library(kData / "heads");
+  return h;
+}
+
+// Near heads, yaw over the whole range, small pitch and roll: enough for a tiny model to learn.
+PoseDataOptions tiny(std::vector<int> identities, int first_person, int people, int views) {
+  PoseDataOptions o;
+  o.scene.min_depth_m = 0.8;
+  o.scene.max_depth_m = 1.6;
+  o.scene.max_pitch_deg = 10;
+  o.scene.max_roll_deg = 10;
+  o.base_identities = std::move(identities);
+  o.first_person = first_person;
+  o.people = people;
+  o.views_per_person = views;
+  o.seed = 7;
+  return o;
+}
+
+struct Tiny {
+  std::vector<PoseSample> train, calibration, test;
+  PoseModel model;
+};
+
+const Tiny& tiny_model() {
+  static const Tiny t = [] {
+    Tiny x;
+    const PoseFeatureOptions f;
+    x.train = make_pose_data(heads(), textures(), tiny({0, 1}, 0, 4, 14), {f}).samples[0];
+    x.calibration = make_pose_data(heads(), textures(), tiny({0, 1}, 4, 1, 14), {f}).samples[0];
+    x.test = make_pose_data(heads(), textures(), tiny({2, 3}, 1000, 2, 12), {f}).samples[0];
+    PoseTrainOptions o;
+    o.pca_components = 12;
+    x.model = PoseModel::train(x.train, x.calibration, o);
+    return x;
+  }();
+  return t;
+}
+
+fs::path temp_dir() {
+  const fs::path d = fs::temp_directory_path() / ("headloc_pose_test_" + std::to_string(getpid()));
+  fs::create_directories(d);
+  return d;
+}
+
+std::string read_text(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+void write_text(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
+
+TEST(PoseData, TruthAnglesFollowTheHeadRotationAndPersonsDiffer) {
+  PoseSceneOptions o;
+  o.sensor_effects = false;
+  const PoseView a = render_pose_view(heads(), {0, 1}, 0, 0, 3, textures(), o);
+  const PoseView b = render_pose_view(heads(), {0, 1}, 0, 0, 3, textures(), o);
+  EXPECT_EQ(cv::norm(a.scene.left, b.scene.left, cv::NORM_INF), 0.0);  // deterministic
+  EXPECT_LE(std::abs(a.angles_deg[0]), 90.0);
+  EXPECT_LE(std::abs(a.angles_deg[1]), 45.0 + 3.0);  // + the camera's elevation
+  EXPECT_LE(std::abs(a.angles_deg[2]), 30.0);
+  EXPECT_GE(a.center_true[2], 0.7 - 0.2);
+  EXPECT_LE(a.center_true[2], 4.0 + 0.2);
+  EXPECT_GT(a.scene.heads[0].visible_pixels, 100);
+  const PoseView c = render_pose_view(heads(), {0, 1}, 1, 0, 3, textures(), o);
+  EXPECT_NE(a.angles_deg, c.angles_deg);
+}
+
+TEST(PoseModel, TinyModelBeatsAConstantPredictorOnHeldOutIdentities) {
+  const Tiny& t = tiny_model();
+  ASSERT_GE(t.train.size(), 40u);
+  ASSERT_GE(t.test.size(), 15u);
+  double mean_yaw = 0;
+  for (const PoseSample& s : t.train) mean_yaw += s.angles_deg[0];
+  mean_yaw /= static_cast<double>(t.train.size());
+  double model_err = 0, constant_err = 0;
+  for (const PoseSample& s : t.test) {
+    const PoseEstimate e = t.model.predict(s.features, s.depth_m, s.measured_share);
+    model_err += std::abs(e.angles_deg[0] - s.angles_deg[0]);
+    constant_err += std::abs(mean_yaw - s.angles_deg[0]);
+    for (int a = 0; a < 3; ++a) {
+      EXPECT_GT(e.confidence[a], 0.0);
+      EXPECT_LE(e.confidence[a], 1.0);
+      EXPECT_GE(e.sigma_deg[a], 0.5);
+    }
+  }
+  model_err /= static_cast<double>(t.test.size());
+  constant_err /= static_cast<double>(t.test.size());
+  EXPECT_LT(model_err, 0.6 * constant_err) << "model " << model_err << " deg, constant "
+                                           << constant_err << " deg";
+}
+
+TEST(PoseModel, FileReadsBackToTheSamePredictions) {
+  const Tiny& t = tiny_model();
+  const fs::path p = temp_dir() / "model.yml";
+  PoseModel m = t.model;
+  m.description = "tiny test model";
+  m.write(p);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_EQ(r.description, "tiny test model");
+  EXPECT_EQ(r.components(), m.components());
+  EXPECT_TRUE(r.feature_options() == m.feature_options());
+  for (const PoseSample& s : t.test) {
+    const PoseEstimate a = m.predict(s.features, s.depth_m, s.measured_share);
+    const PoseEstimate b = r.predict(s.features, s.depth_m, s.measured_share);
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_NEAR(a.angles_deg[k], b.angles_deg[k], 1e-3);
+      EXPECT_NEAR(a.confidence[k], b.confidence[k], 1e-6);
+    }
+  }
+  fs::remove_all(p.parent_path());
+}
+
+TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
+  const Tiny& t = tiny_model();
+  const fs::path dir = temp_dir();
+  const fs::path good = dir / "good.yml";
+  t.model.write(good);
+  const std::string text = read_text(good);
+  const auto expect_rejected = [&](const std::string& name, const std::string& content,
+                                   const std::string& says) {
+    const fs::path p = dir / name;
+    write_text(p, content);
+    try {
+      PoseModel::read(p);
+      ADD_FAILURE() << name << " was accepted";
+    } catch (const FileError& e) {
+      const std::string msg = e.what();
+      EXPECT_NE(msg.find(p.string()), std::string::npos) << msg;
+      EXPECT_NE(msg.find(says), std::string::npos) << name << ": " << msg;
+    }
+  };
+  const auto replaced = [&](const std::string& from, const std::string& to) {
+    std::string s = text;
+    const size_t at = s.find(from);
+    EXPECT_NE(at, std::string::npos) << from;
+    return s.replace(at, from.size(), to);
+  };
+  expect_rejected("missing.yml", "", "");
+  fs::remove(dir / "missing.yml");
+  try {
+    PoseModel::read(dir / "missing.yml");
+    ADD_FAILURE();
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find("missing.yml"), std::string::npos);
+  }
+  expect_rejected("garbage.yml", "this is : not [ a model", "");
+  expect_rejected("format.yml", replaced("headloc-pose-model", "headloc-skin-model"),
+                  "format 'headloc-skin-model'");
+  expect_rejected("version.yml", replaced("version: 1", "version: 2"), "version 2");
+  expect_rejected("truncated.yml", text.substr(0, text.size() / 2), "");
+  expect_rejected("grid.yml", replaced("grid: 12", "grid: 10"), "must be a 1 x 64");
+  expect_rejected("nosvm.yml", replaced("svm_roll:", "svm_rolls:"), "svm_roll");
+  expect_rejected("border.yml", replaced("border: 1", "border: 9"), "features.border");
+  fs::remove_all(dir);
+}
+
+TEST(PoseModel, TrainingRejectsBadInput) {
+  const Tiny& t = tiny_model();
+  PoseTrainOptions o;
+  EXPECT_THROW(PoseModel::train({}, t.calibration, o), Error);
+  std::vector<PoseSample> bad = t.train;
+  bad[3].features = cv::Mat::zeros(1, 7, CV_32F);
+  try {
+    PoseModel::train(bad, t.calibration, o);
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("training sample 3 has 7 features"), std::string::npos)
+        << e.what();
+  }
+  o.pca_components = 1000;
+  EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
+}
+
+TEST(PoseEstimator, ShippedModelIsLessConfidentAboutFarHeads) {
+  const fs::path shipped = kModels / "pose_default.yml";
+  ASSERT_TRUE(fs::exists(shipped));
+  const PoseModel model = PoseModel::read(shipped);
+  const auto mean_confidence = [&](double lo, double hi) {
+    PoseDataOptions o;
+    o.scene.min_depth_m = lo;
+    o.scene.max_depth_m = hi;
+    o.base_identities = {2, 3};
+    o.first_person = 2000;
+    o.people = 2;
+    o.views_per_person = 6;
+    o.seed = 11;
+    const PoseDataSet d = make_pose_data(heads(), textures(), o, {model.feature_options()});
+    double sum = 0;
+    for (const PoseSample& s : d.samples[0]) {
+      sum += model.predict(s.features, s.depth_m, s.measured_share).min_confidence();
+    }
+    return sum / static_cast<double>(std::max<size_t>(1, d.samples[0].size()));
+  };
+  const double near = mean_confidence(0.8, 1.2), far = mean_confidence(3.6, 4.0);
+  EXPECT_GT(near, far + 0.1) << "near " << near << ", far " << far;
+}
+
+TEST(PoseEstimator, EstimatesFromImagesAndSaysNothingWithoutDepth) {
+  const Tiny& t = tiny_model();
+  PoseSceneOptions so;
+  so.min_depth_m = 1.0;
+  so.max_depth_m = 1.4;
+  const PoseView v = render_pose_view(heads(), {2, 3}, 3000, 0, 5, textures(), so);
+  const PoseCamera cam = PoseCamera::from_rig(v.scene.rig);
+  const PoseEstimator est(t.model, cam);
+  // The true disparity (every pixel measured) of the rendered view.
+  const auto e = est.estimate(v.scene.disparity, {}, v.scene.left, v.center_true);
+  ASSERT_TRUE(e);
+  EXPECT_GT(e->measured_share, 0.5);
+  EXPECT_GT(e->ms, 0.0);
+  const cv::Mat none(v.scene.disparity.size(), CV_32F,
+                     cv::Scalar(std::numeric_limits<float>::infinity()));
+  EXPECT_FALSE(est.estimate(none, {}, v.scene.left, v.center_true));
+}
+
+}  // namespace
+}  // namespace headloc
