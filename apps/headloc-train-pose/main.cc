@@ -1,5 +1,6 @@
 // headloc-train-pose: renders heads of the TRAIN identities at known poses, trains the pose model
 // (lib/pose), prints its evaluation on held-back identities and writes the model file.
+#include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <sstream>
@@ -27,8 +28,9 @@ struct Args {
   fs::path out, heads = "data/heads", textures = "data/faces";
   int train_people = 24, views = 40, eval_people = 8;
   std::uint64_t seed = 1;
-  bool intensity = false;
+  bool depth_only = false, ideal_depth = false;
   int pca = 24, threads = 2;
+  PoseFeatureOptions features;
   fs::path dump;
   int dump_views = 12;
 };
@@ -39,16 +41,36 @@ void dump_view(const fs::path& dir, int index, const PoseView& v, const cv::Mat&
   cv::Mat left = v.scene.left.clone();
   const cv::Matx34d& p = v.scene.rig.P1;
   const cv::Vec3d c = v.center_true;
-  cv::circle(left, {static_cast<int>(p(0, 0) * c[0] / c[2] + p(0, 2)),
-                    static_cast<int>(p(1, 1) * c[1] / c[2] + p(1, 2))},
+  cv::circle(left,
+             {static_cast<int>(p(0, 0) * c[0] / c[2] + p(0, 2)),
+              static_cast<int>(p(1, 1) * c[1] / c[2] + p(1, 2))},
              3, {0, 0, 255}, -1);
   cv::Mat d8, col;
   const cv::Mat finite = measured < 1e30f;
   measured.convertTo(d8, CV_8U, 2.0);
   cv::applyColorMap(d8, col, cv::COLORMAP_JET);
   col.setTo(cv::Scalar::all(0), ~finite);
+  // The head window (0.3 m) enlarged to the image's height, beside both.
+  const double side = 0.3 * p(0, 0) / c[2];
+  cv::Mat crop;
+  cv::getRectSubPix(v.scene.left, cv::Size(static_cast<int>(side), static_cast<int>(side)),
+                    cv::Point2f(static_cast<float>(p(0, 0) * c[0] / c[2] + p(0, 2)),
+                                static_cast<float>(p(1, 1) * c[1] / c[2] + p(1, 2))),
+                    crop);
+  cv::resize(crop, crop, cv::Size(left.rows, left.rows));
+  // The depth features (true disparity) as grey cells, -1 black .. +1 white.
+  const auto f = extract_pose_features(measured, {}, {}, PoseCamera::from_rig(v.scene.rig),
+                                       v.center_given, PoseFeatureOptions{});
+  if (f) {
+    const int inner = static_cast<int>(std::lround(std::sqrt(f->values.cols)));
+    cv::Mat g = f->values.reshape(1, inner) * 127.5 + 127.5, g8, g3;
+    g.convertTo(g8, CV_8U);
+    cv::resize(g8, g8, cv::Size(left.rows / 2, left.rows / 2), 0, 0, cv::INTER_NEAREST);
+    cv::cvtColor(g8, g3, cv::COLOR_GRAY2BGR);
+    g3.copyTo(crop(cv::Rect(0, 0, g3.cols, g3.rows)));
+  }
   cv::Mat both;
-  cv::hconcat(left, col, both);
+  cv::hconcat(std::vector<cv::Mat>{left, col, crop}, both);
   char name[64];
   std::snprintf(name, sizeof name, "view%03d_y%+03.0f_p%+03.0f_r%+03.0f_z%.1f.png", index,
                 v.angles_deg[0], v.angles_deg[1], v.angles_deg[2], c[2]);
@@ -91,9 +113,19 @@ int run(int argc, char** argv) {
       "eval-people", po::value(&a.eval_people)->default_value(a.eval_people),
       "held-back persons for the printed evaluation (0: none)")(
       "seed", po::value(&a.seed)->default_value(a.seed), "seed of everything drawn")(
-      "intensity", po::bool_switch(&a.intensity),
-      "add the left image's gradient histograms to the depth features")(
+      "ideal-depth", po::bool_switch(&a.ideal_depth),
+      "features from the renderer's exact disparity (an ideal depth camera) instead of the SAD "
+      "engine's: what the method does without stereo noise")(
+      "depth-only", po::bool_switch(&a.depth_only),
+      "depth features only (the seed's); default: depth + the left image's gradient histograms")(
       "pca", po::value(&a.pca)->default_value(a.pca), "PCA components")(
+      "grid", po::value(&a.features.grid)->default_value(a.features.grid),
+      "cells per side of the head window")(
+      "border", po::value(&a.features.border)->default_value(a.features.border),
+      "rings of cells left out")("window", app::value_with_default(&a.features.window_m),
+                                 "head window side, metres")(
+      "depth-range", app::value_with_default(&a.features.depth_range_m),
+      "relative depth normalisation, metres (clipped at +-1 of it)")(
       "threads", po::value(&a.threads)->default_value(a.threads), "render and disparity threads")(
       "dump-views", po::value<std::string>(),
       "write the first 12 training views (left image, measured disparity) as PNG into this folder");
@@ -125,7 +157,8 @@ int run(int argc, char** argv) {
   SyntheticTextures textures = load_synthetic_textures(a.textures);
   add_procedural_textures(textures);
   PoseTrainOptions train_options;
-  train_options.features.intensity = a.intensity;
+  train_options.features = a.features;
+  train_options.features.intensity = !a.depth_only;
   train_options.pca_components = a.pca;
   train_options.validate();
   const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
@@ -135,6 +168,7 @@ int run(int argc, char** argv) {
   data.base_identities = tids;
   data.views_per_person = a.views;
   data.seed = a.seed;
+  data.ideal_depth = a.ideal_depth;
   const int calibration_people = std::max(1, a.train_people / 4);
   data.people = a.train_people - calibration_people;
   say("rendering " + std::to_string(data.people) + " training persons x " +
@@ -155,9 +189,11 @@ int run(int argc, char** argv) {
   PoseModel model = PoseModel::train(fit.samples[0], cal.samples[0], train_options, &report, say);
   std::ostringstream d;
   d << kProgram << " --train-people " << a.train_people << " --views " << a.views << " --seed "
-    << a.seed << " --pca " << a.pca << (a.intensity ? " --intensity" : "")
-    << " --train-identities " << train_ids << "; " << report.train_samples << " + "
-    << report.calibration_samples << " samples";
+    << a.seed << " --pca " << a.pca << (a.depth_only ? " --depth-only" : "")
+    << (a.ideal_depth ? " --ideal-depth" : "") << " --grid " << a.features.grid << " --border "
+    << a.features.border << " --window " << a.features.window_m << " --depth-range "
+    << a.features.depth_range_m << " --train-identities " << train_ids << "; "
+    << report.train_samples << " + " << report.calibration_samples << " samples";
   for (int i = 0; i < 3; ++i) {
     const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
     d << "; " << to_string(static_cast<PoseAngle>(i)) << " C " << p.c << " gamma " << p.gamma;
@@ -167,10 +203,9 @@ int run(int argc, char** argv) {
   std::cout << "model: " << a.out.string() << "\n"
             << "training: " << report.train_samples << " samples, calibration "
             << report.calibration_samples << " (" << fit.dropped + cal.dropped
-            << " views without features), PCA " << model.components()
-            << " components keep " << static_cast<int>(100 * report.explained_variance + 0.5)
-            << "% of the variance, " << static_cast<int>(report.seconds + 0.5)
-            << " s to train\n";
+            << " views without features), PCA " << model.components() << " components keep "
+            << static_cast<int>(100 * report.explained_variance + 0.5) << "% of the variance, "
+            << static_cast<int>(report.seconds + 0.5) << " s to train\n";
   for (int i = 0; i < 3; ++i) {
     const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
     std::cout << "  " << to_string(static_cast<PoseAngle>(i)) << ": RBF C " << p.c << " gamma "

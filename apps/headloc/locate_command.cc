@@ -1,20 +1,79 @@
 // headloc locate: every head in a stereo pair, with its 3D centre (lib/head, docs/head.md).
 #include <algorithm>
+#include <cmath>
 #include <iostream>
+#include <optional>
 #include <vector>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "commands.h"
 #include "common/cli.h"
+#include "headloc/core/atomic_file.h"
+#include "headloc/core/format.h"
 #include "headloc/core/image_io.h"
 #include "headloc/core/rig.h"
 #include "headloc/head/locate_pipeline.h"
+#include "headloc/pose/pose_estimator.h"
 #include "headloc/skin/skin_model.h"
 
 namespace headloc::app {
+namespace {
+
+double round_to(double v, int digits) {
+  const double s = std::pow(10.0, digits);
+  return std::round(v * s) / s;
+}
+
+// The locate JSON with "pose" added to each head (null where the estimator had too little
+// depth) and "pose" to timing_ms.
+std::string json_with_poses(const LocateResult& r,
+                            const std::vector<std::optional<PoseEstimate>>& poses, double pose_ms) {
+  nlohmann::ordered_json doc = nlohmann::ordered_json::parse(locate_json(r.heads, r.timing));
+  for (size_t i = 0; i < poses.size(); ++i) {
+    nlohmann::ordered_json& h = doc["heads"][i];
+    if (!poses[i]) {
+      h["pose"] = nullptr;
+      continue;
+    }
+    const PoseEstimate& e = *poses[i];
+    h["pose"] = {{"yaw_deg", round_to(e.angles_deg[0], 2)},
+                 {"pitch_deg", round_to(e.angles_deg[1], 2)},
+                 {"roll_deg", round_to(e.angles_deg[2], 2)},
+                 {"confidence", round_to(e.min_confidence(), 3)},
+                 {"confidence_per_angle",
+                  {round_to(e.confidence[0], 3), round_to(e.confidence[1], 3),
+                   round_to(e.confidence[2], 3)}}};
+  }
+  doc["timing_ms"]["pose"] = round_to(pose_ms, 3);
+  return doc.dump() + "\n";
+}
+
+// An arrow from the box centre along the face direction seen in the image (yaw to image x,
+// pitch to image -y), as long as the box is wide; orange when the pose is not confident.
+void draw_pose(cv::Mat& image, const cv::Rect& box, const PoseEstimate& e) {
+  constexpr double kDeg = 3.14159265358979323846 / 180.0;
+  const cv::Point2d c(box.x + box.width / 2.0, box.y + box.height / 2.0);
+  const double yaw = e.angles_deg[0] * kDeg, pitch = e.angles_deg[1] * kDeg;
+  const cv::Point2d tip =
+      c + box.width * cv::Point2d(std::sin(yaw) * std::cos(pitch), -std::sin(pitch));
+  const cv::Scalar colour =
+      e.min_confidence() >= 0.5 ? cv::Scalar(255, 200, 0) : cv::Scalar(0, 140, 255);
+  cv::arrowedLine(image, c, tip, colour, 2, cv::LINE_AA, 0, 0.25);
+  const std::string label = "y " + fixed(e.angles_deg[0], 0) + " p " + fixed(e.angles_deg[1], 0) +
+                            " r " + fixed(e.angles_deg[2], 0) + " c " +
+                            fixed(e.min_confidence(), 2);
+  cv::putText(image, label, {box.x, box.y + box.height + 14}, cv::FONT_HERSHEY_SIMPLEX, 0.4, colour,
+              1, cv::LINE_AA);
+}
+
+}  // namespace
 
 int locate_command(int argc, char** argv) {
   po::options_description desc("headloc locate options");
   std::string rig_path, model_path, left_path, right_path, json_path, overlay_path, haar;
+  std::string pose_model_path;
   int repeat = 1;
   LocatePipelineOptions o = LocatePipelineOptions::workcell_defaults();
   desc.add_options()("help,h", "show this help")("rig", po::value(&rig_path)->required(),
@@ -24,7 +83,9 @@ int locate_command(int argc, char** argv) {
       "right", po::value(&right_path)->required(), "right image, same size")(
       "json", po::value(&json_path)->required(), "heads and timings to write (JSON)")(
       "overlay", po::value(&overlay_path), "left rectified image with boxes, distances, scores")(
-      "rectified", "the pair is already rectified (skip the rig's remap)")(
+      "pose-model", po::value(&pose_model_path),
+      "head pose model (headloc-train-pose): adds \"pose\" to each head and an arrow to the "
+      "overlay")("rectified", "the pair is already rectified (skip the rig's remap)")(
       "max-disparity",
       po::value(&o.disparity.max_disparity)->default_value(o.disparity.max_disparity),
       "disparities 0..N-1 are searched: covers heads beyond f B / N")(
@@ -52,7 +113,7 @@ int locate_command(int argc, char** argv) {
   po::variables_map vm;
   if (!parse_command_line(argc, argv, desc, vm,
                           "headloc locate --rig RIG --skin-model MODEL --left L --right R --json "
-                          "OUT.json [--overlay O.png]"))
+                          "OUT.json [--overlay O.png] [--pose-model M]"))
     return 0;
   require_option(repeat >= 1 && repeat <= 10000, "--repeat", std::to_string(repeat), "1..10000");
   if (vm.count("few-false-heads")) {
@@ -80,6 +141,10 @@ int locate_command(int argc, char** argv) {
   require_same_shape(left, right, "--left and --right");
   require_image_size(rig, left.size(), left_path);
   LocatePipeline pipeline(rig, model, o);
+  std::optional<PoseEstimator> pose;
+  if (!pose_model_path.empty()) {
+    pose.emplace(PoseModel::read(pose_model_path), PoseCamera::from_rig(rig));
+  }
   std::vector<double> total, heads;
   for (int k = 0; k < repeat; ++k) {
     const LocateResult& r = pipeline.run(left, right);
@@ -87,8 +152,25 @@ int locate_command(int argc, char** argv) {
     heads.push_back(r.timing.heads_ms);
   }
   const LocateResult& r = pipeline.run(left, right);
-  write_locate_json(json_path, r.heads, r.timing);
-  if (!overlay_path.empty()) save_image(overlay_path, draw_heads(r.left_rectified, r.heads.heads));
+  std::vector<std::optional<PoseEstimate>> poses;
+  double pose_ms = 0.0;
+  if (pose) {
+    for (const HeadDetection& h : r.heads.heads) {
+      poses.push_back(
+          pose->estimate(r.disparity, r.disparity_valid, r.left_rectified, h.center_left));
+      if (poses.back()) pose_ms += poses.back()->ms;
+    }
+    write_text_atomic(json_path, json_with_poses(r, poses, pose_ms));
+  } else {
+    write_locate_json(json_path, r.heads, r.timing);
+  }
+  if (!overlay_path.empty()) {
+    cv::Mat overlay = draw_heads(r.left_rectified, r.heads.heads);
+    for (size_t i = 0; i < poses.size(); ++i) {
+      if (poses[i]) draw_pose(overlay, r.heads.heads[i].box, *poses[i]);
+    }
+    save_image(overlay_path, overlay);
+  }
   std::cout << r.heads.heads.size() << " head" << (r.heads.heads.size() == 1 ? "" : "s") << "\n";
   for (const HeadDetection& h : r.heads.heads) {
     std::cout << "  centre [" << h.center_left[0] << ", " << h.center_left[1] << ", "

@@ -59,8 +59,8 @@ void BM_PoseEstimate(benchmark::State& state) {
   const Frame& f = frame(static_cast<double>(state.range(0)));
   const PoseEstimator est(shipped(), PoseCamera::from_rig(f.view.scene.rig));
   for (auto _ : state) {
-    benchmark::DoNotOptimize(est.estimate(f.disparity, f.measured, f.view.scene.left,
-                                          f.view.center_given));
+    benchmark::DoNotOptimize(
+        est.estimate(f.disparity, f.measured, f.view.scene.left, f.view.center_given));
   }
 }
 BENCHMARK(BM_PoseEstimate)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);

@@ -44,15 +44,18 @@ double predict_ms(const PoseModel& m, const std::vector<PoseSample>& samples) {
 int run(int argc, char** argv) {
   int train_people = 24, views = 40, eval_people = 12, pca = 24, threads = 2;
   std::uint64_t seed = 1;
+  bool ideal_depth = false;
   std::string model_path, heads_dir = "data/heads", textures_dir = "data/faces";
   po::options_description desc("Options");
   desc.add_options()("train-people", po::value(&train_people)->default_value(train_people),
                      "training persons (the last quarter calibrates)")(
       "views", po::value(&views)->default_value(views), "views per person")(
       "eval-people", po::value(&eval_people)->default_value(eval_people), "held-back persons")(
-      "eval-seed", po::value(&seed)->default_value(seed), "seed of the training views (as "
-                                                          "headloc-train-pose --seed)")(
-      "pca", po::value(&pca)->default_value(pca), "PCA components")(
+      "eval-seed", po::value(&seed)->default_value(seed),
+      "seed of the training views (as "
+      "headloc-train-pose --seed)")("pca", po::value(&pca)->default_value(pca), "PCA components")(
+      "ideal-depth", po::bool_switch(&ideal_depth),
+      "features from the renderer's exact disparity (an ideal depth camera)")(
       "model", po::value(&model_path), "also score this model (e.g. models/pose_default.yml)")(
       "heads", po::value(&heads_dir)->default_value(heads_dir), "head meshes")(
       "textures", po::value(&textures_dir)->default_value(textures_dir), "scene photos")(
@@ -73,6 +76,7 @@ int run(int argc, char** argv) {
   d.scene.threads = threads;
   d.views_per_person = views;
   d.seed = seed;
+  d.ideal_depth = ideal_depth;
   const int cal_people = std::max(1, train_people / 4);
   d.people = train_people - cal_people;
   const PoseDataSet fit = make_pose_data(heads, textures, d, sets, say);
@@ -83,7 +87,8 @@ int run(int argc, char** argv) {
   d.first_person = 100000;
   d.people = eval_people;
   const PoseDataSet ev = make_pose_data(heads, textures, d, sets, say);
-  std::cout << "pose_eval: " << fit.samples[0].size() << " training + " << cal.samples[0].size()
+  std::cout << "pose_eval (" << (ideal_depth ? "ideal depth" : "SAD stereo disparity")
+            << "): " << fit.samples[0].size() << " training + " << cal.samples[0].size()
             << " calibration views (identities 0,1; " << fit.dropped + cal.dropped
             << " without features), " << ev.samples[0].size()
             << " held-back views (identities 2,3; " << ev.dropped << " without features)\n";
@@ -94,7 +99,8 @@ int run(int argc, char** argv) {
     o.pca_components = pca;
     PoseTrainReport r;
     const PoseModel m = PoseModel::train(fit.samples[s], cal.samples[s], o, &r);
-    std::cout << "\n" << names[s] << ": " << pose_feature_count(sets[s]) << " features -> "
+    std::cout << "\n"
+              << names[s] << ": " << pose_feature_count(sets[s]) << " features -> "
               << m.components() << " components; RBF";
     for (int a = 0; a < 3; ++a) {
       std::cout << " " << to_string(static_cast<PoseAngle>(a)) << " C "
@@ -111,7 +117,8 @@ int run(int argc, char** argv) {
     if (!(m.feature_options() == sets[s])) {
       throw Error(model_path + ": its feature options differ from pose_eval's; not scored");
     }
-    std::cout << "\n" << model_path << " (" << m.description << "):\n"
+    std::cout << "\n"
+              << model_path << " (" << m.description << "):\n"
               << format_pose_error_table(pose_error_table(m, ev.samples[s]));
   }
   std::cout << "\nseed (depth-verified-tracking-head-pose.txt, Table I; Kinect range images of "

@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -172,6 +173,39 @@ TEST(LocateCommand, WritesJsonAndOverlay) {
   const nlohmann::json j = nlohmann::json::parse(in);
   EXPECT_EQ(j["heads"].size(), 2u);
   EXPECT_EQ(load_image(f.dir / "overlay.png").size(), f.scene.left.size());
+}
+
+// --pose-model adds "pose" (yaw, pitch, roll in degrees and a confidence 0..1) to each head and
+// the pose time to timing_ms; a file that is not a pose model is an error naming it.
+TEST(LocateCommand, PoseModelAddsPoseToEachHead) {
+  Fixture& f = fixture();
+  const std::string base =
+      "locate --rig " + (f.dir / "rig.yml").string() + " --skin-model " +
+      (f.dir / "skin.yml").string() + " --left " + (f.dir / "left.png").string() + " --right " +
+      (f.dir / "right.png").string() + " --json " + (f.dir / "pose.json").string();
+  ASSERT_EQ(run(base + " --overlay " + (f.dir / "pose.png").string() + " --pose-model " +
+                (kRoot / "models/pose_default.yml").string()),
+            0);
+  std::ifstream in(f.dir / "pose.json");
+  const nlohmann::json j = nlohmann::json::parse(in);
+  ASSERT_EQ(j["heads"].size(), 2u);
+  int with_pose = 0;
+  for (const auto& h : j["heads"]) {
+    ASSERT_TRUE(h.contains("pose"));
+    if (h["pose"].is_null()) continue;
+    ++with_pose;
+    for (const char* k : {"yaw_deg", "pitch_deg", "roll_deg", "confidence"}) {
+      ASSERT_TRUE(h["pose"][k].is_number()) << k;
+    }
+    EXPECT_LE(std::abs(h["pose"]["yaw_deg"].get<double>()), 120.0);
+    EXPECT_GE(h["pose"]["confidence"].get<double>(), 0.0);
+    EXPECT_LE(h["pose"]["confidence"].get<double>(), 1.0);
+  }
+  EXPECT_GE(with_pose, 1);
+  EXPECT_TRUE(j["timing_ms"]["pose"].is_number());
+  std::string err;
+  EXPECT_NE(run(base + " --pose-model " + (f.dir / "corrupt.yml").string(), &err), 0);
+  EXPECT_NE(err.find("corrupt.yml"), std::string::npos) << err;
 }
 
 // The body and level-surface tests can be set (or switched off) on the command line; a value out

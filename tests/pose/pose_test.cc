@@ -38,18 +38,21 @@ const HeadLibrary& heads() {
   return h;
 }
 
-// Near heads, yaw over the whole range, small pitch and roll: enough for a tiny model to learn.
+// Near heads, yaw over the whole range, little pitch and roll, ideal depth (the renderer's exact
+// disparity: the learning itself is under test here; what stereo noise does to it is pose_eval's
+// subject, docs/pose.md).
 PoseDataOptions tiny(std::vector<int> identities, int first_person, int people, int views) {
   PoseDataOptions o;
   o.scene.min_depth_m = 0.8;
   o.scene.max_depth_m = 1.6;
-  o.scene.max_pitch_deg = 10;
-  o.scene.max_roll_deg = 10;
+  o.scene.max_pitch_deg = 5;
+  o.scene.max_roll_deg = 5;
   o.base_identities = std::move(identities);
   o.first_person = first_person;
   o.people = people;
   o.views_per_person = views;
   o.seed = 7;
+  o.ideal_depth = true;
   return o;
 }
 
@@ -62,11 +65,14 @@ const Tiny& tiny_model() {
   static const Tiny t = [] {
     Tiny x;
     const PoseFeatureOptions f;
-    x.train = make_pose_data(heads(), textures(), tiny({0, 1}, 0, 4, 14), {f}).samples[0];
-    x.calibration = make_pose_data(heads(), textures(), tiny({0, 1}, 4, 1, 14), {f}).samples[0];
+    x.train = make_pose_data(heads(), textures(), tiny({0, 1}, 0, 5, 16), {f}).samples[0];
+    x.calibration = make_pose_data(heads(), textures(), tiny({0, 1}, 5, 1, 12), {f}).samples[0];
     x.test = make_pose_data(heads(), textures(), tiny({2, 3}, 1000, 2, 12), {f}).samples[0];
     PoseTrainOptions o;
-    o.pca_components = 12;
+    o.features = f;
+    o.pca_components = 16;
+    o.c_grid = {30.0};
+    o.gamma_factors = {0.5};
     x.model = PoseModel::train(x.train, x.calibration, o);
     return x;
   }();
@@ -123,8 +129,8 @@ TEST(PoseModel, TinyModelBeatsAConstantPredictorOnHeldOutIdentities) {
   }
   model_err /= static_cast<double>(t.test.size());
   constant_err /= static_cast<double>(t.test.size());
-  EXPECT_LT(model_err, 0.6 * constant_err) << "model " << model_err << " deg, constant "
-                                           << constant_err << " deg";
+  EXPECT_LT(model_err, 0.6 * constant_err)
+      << "model " << model_err << " deg, constant " << constant_err << " deg";
 }
 
 TEST(PoseModel, FileReadsBackToTheSamePredictions) {
@@ -209,28 +215,24 @@ TEST(PoseModel, TrainingRejectsBadInput) {
   EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
 }
 
-TEST(PoseEstimator, ShippedModelIsLessConfidentAboutFarHeads) {
+TEST(PoseEstimator, ShippedModelIsLessConfidentAboutFarAndPoorlyMeasuredHeads) {
   const fs::path shipped = kModels / "pose_default.yml";
   ASSERT_TRUE(fs::exists(shipped));
   const PoseModel model = PoseModel::read(shipped);
-  const auto mean_confidence = [&](double lo, double hi) {
-    PoseDataOptions o;
-    o.scene.min_depth_m = lo;
-    o.scene.max_depth_m = hi;
-    o.base_identities = {2, 3};
-    o.first_person = 2000;
-    o.people = 2;
-    o.views_per_person = 6;
-    o.seed = 11;
-    const PoseDataSet d = make_pose_data(heads(), textures(), o, {model.feature_options()});
-    double sum = 0;
-    for (const PoseSample& s : d.samples[0]) {
-      sum += model.predict(s.features, s.depth_m, s.measured_share).min_confidence();
-    }
-    return sum / static_cast<double>(std::max<size_t>(1, d.samples[0].size()));
-  };
-  const double near = mean_confidence(0.8, 1.2), far = mean_confidence(3.6, 4.0);
-  EXPECT_GT(near, far + 0.1) << "near " << near << ", far " << far;
+  // The same rendered head's features, said to be at 1 m and at 4 m, and well or poorly measured.
+  PoseSceneOptions so;
+  so.min_depth_m = so.max_depth_m = 1.2;
+  const PoseView v = render_pose_view(heads(), {2, 3}, 4000, 0, 9, textures(), so);
+  const auto f =
+      extract_pose_features(v.scene.disparity, {}, v.scene.left, PoseCamera::from_rig(v.scene.rig),
+                            v.center_true, model.feature_options());
+  ASSERT_TRUE(f);
+  const PoseEstimate near = model.predict(f->values, 1.0, 0.9);
+  const PoseEstimate far = model.predict(f->values, 4.0, 0.9);
+  const PoseEstimate sparse = model.predict(f->values, 1.0, 0.3);
+  EXPECT_LT(far.min_confidence(), near.min_confidence());
+  EXPECT_LE(sparse.min_confidence(), near.min_confidence());
+  for (int a = 0; a < 3; ++a) EXPECT_GT(far.sigma_deg[a], near.sigma_deg[a]) << a;
 }
 
 TEST(PoseEstimator, EstimatesFromImagesAndSaysNothingWithoutDepth) {

@@ -35,8 +35,8 @@ cv::Mat stack_features(const std::vector<PoseSample>& samples, int n, const char
   for (size_t i = 0; i < samples.size(); ++i) {
     const cv::Mat& f = samples[i].features;
     if (f.type() != CV_32FC1 || f.rows != 1 || f.cols != n) {
-      throw Error(std::string("pose training: ") + what + " sample " + std::to_string(i) +
-                  " has " + std::to_string(f.total()) + " features, expected " + std::to_string(n));
+      throw Error(std::string("pose training: ") + what + " sample " + std::to_string(i) + " has " +
+                  std::to_string(f.total()) + " features, expected " + std::to_string(n));
     }
     f.copyTo(x.row(static_cast<int>(i)));
   }
@@ -51,8 +51,8 @@ cv::Ptr<cv::ml::SVM> train_svr(const cv::Mat& z, const cv::Mat& y, const PoseSvr
   svm->setC(p.c);
   svm->setGamma(p.gamma);
   svm->setP(p.epsilon_deg / target_scale_deg);
-  svm->setTermCriteria(cv::TermCriteria(cv::TermCriteria::MAX_ITER + cv::TermCriteria::EPS,
-                                        100000, 1e-4));
+  svm->setTermCriteria(
+      cv::TermCriteria(cv::TermCriteria::MAX_ITER + cv::TermCriteria::EPS, 100000, 1e-4));
   svm->train(cv::ml::TrainData::create(z, cv::ml::ROW_SAMPLE, y));
   return svm;
 }
@@ -66,9 +66,12 @@ std::array<double, kConfidenceTerms> confidence_terms(double depth_m, double mea
 
 const char* to_string(PoseAngle angle) {
   switch (angle) {
-    case kYaw: return "yaw";
-    case kPitch: return "pitch";
-    case kRoll: return "roll";
+    case kYaw:
+      return "yaw";
+    case kPitch:
+      return "pitch";
+    case kRoll:
+      return "roll";
   }
   return "?";
 }
@@ -79,9 +82,9 @@ double PoseEstimate::min_confidence() const {
 
 std::ostream& operator<<(std::ostream& os, const PoseEstimate& e) {
   return os << "yaw " << e.angles_deg[0] << " pitch " << e.angles_deg[1] << " roll "
-            << e.angles_deg[2] << " deg (sigma " << e.sigma_deg[0] << ", " << e.sigma_deg[1]
-            << ", " << e.sigma_deg[2] << "; confidence " << e.confidence[0] << ", "
-            << e.confidence[1] << ", " << e.confidence[2] << ") at " << e.depth_m << " m";
+            << e.angles_deg[2] << " deg (sigma " << e.sigma_deg[0] << ", " << e.sigma_deg[1] << ", "
+            << e.sigma_deg[2] << "; confidence " << e.confidence[0] << ", " << e.confidence[1]
+            << ", " << e.confidence[2] << ") at " << e.depth_m << " m";
 }
 
 void PoseTrainOptions::validate() const {
@@ -102,7 +105,7 @@ void PoseEstimatorOptions::validate() const {
                  str(min_measured_share), "0..1");
 }
 
-cv::Mat PoseModel::whiten(const cv::Mat& features, double* reconstruction) const {
+cv::Mat PoseModel::project(const cv::Mat& features, double* reconstruction) const {
   cv::Mat xs = (features - feature_mean_).mul(feature_scale_) - pca_mean_;
   cv::Mat coeffs = xs * eigenvectors_.t();  // 1 x k
   if (reconstruction != nullptr) {
@@ -147,8 +150,8 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
     const double block = depth ? nd : n - nd;
     const double weight = depth ? 1.0 : options.intensity_weight;
     m.feature_mean_.at<float>(j) = static_cast<float>(mean.at<double>(0));
-    m.feature_scale_.at<float>(j) = static_cast<float>(
-        weight / (std::max(sd.at<double>(0), kMinFeatureSd) * std::sqrt(block)));
+    m.feature_scale_.at<float>(j) =
+        static_cast<float>(weight / (std::max(sd.at<double>(0), kMinFeatureSd) * std::sqrt(block)));
   }
   cv::Mat xs(x.size(), CV_32F);
   for (int i = 0; i < x.rows; ++i) {
@@ -159,13 +162,15 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
   const cv::PCA pca(xs, cv::noArray(), cv::PCA::DATA_AS_ROW, k);
   m.pca_mean_ = pca.mean.clone();
   m.eigenvectors_ = pca.eigenvectors.clone();
+  // One scale for all components (their mean variance to 1), not whitening: whitening would
+  // blow the low-variance (noise) components up to the weight of the main ones in the RBF
+  // distance.
   m.component_scale_.create(1, k, CV_32F);
   double kept = 0.0;
-  for (int j = 0; j < k; ++j) {
-    const double ev = std::max(static_cast<double>(pca.eigenvalues.at<float>(j)), 1e-9);
-    kept += ev;
-    m.component_scale_.at<float>(j) = static_cast<float>(1.0 / std::sqrt(ev));
-  }
+  for (int j = 0; j < k; ++j)
+    kept += std::max(static_cast<double>(pca.eigenvalues.at<float>(j)), 0.0);
+  const double common_scale = 1.0 / std::sqrt(std::max(kept / k, 1e-12));
+  m.component_scale_.setTo(common_scale);
   cv::Mat col_mean, col_sd;
   double total = 0.0;
   for (int j = 0; j < n; ++j) {
@@ -173,18 +178,18 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
     total += col_sd.at<double>(0) * col_sd.at<double>(0);
   }
 
-  const auto whiten_all = [&](const cv::Mat& raw, std::vector<double>* recon) {
+  const auto project_all = [&](const cv::Mat& raw, std::vector<double>* recon) {
     cv::Mat z(raw.rows, k, CV_32F);
     if (recon != nullptr) recon->resize(static_cast<size_t>(raw.rows));
     for (int i = 0; i < raw.rows; ++i) {
-      m.whiten(raw.row(i), recon != nullptr ? &(*recon)[static_cast<size_t>(i)] : nullptr)
+      m.project(raw.row(i), recon != nullptr ? &(*recon)[static_cast<size_t>(i)] : nullptr)
           .copyTo(z.row(i));
     }
     return z;
   };
   std::vector<double> recon_train, recon_cal;
-  const cv::Mat z = whiten_all(x, &recon_train);
-  const cv::Mat zc = whiten_all(xc, &recon_cal);
+  const cv::Mat z = project_all(x, &recon_train);
+  const cv::Mat zc = project_all(xc, &recon_cal);
   {
     std::vector<double> r = recon_train;
     std::nth_element(r.begin(), r.begin() + static_cast<std::ptrdiff_t>(r.size() / 2), r.end());
@@ -201,12 +206,18 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
   for (int a = 0; a < 3; ++a) {
     cv::Mat y(x.rows, 1, CV_32F), yc(xc.rows, 1, CV_32F);
     for (int i = 0; i < x.rows; ++i) {
-      y.at<float>(i) = static_cast<float>(train[static_cast<size_t>(i)].angles_deg[a] /
-                                          m.target_scale_deg_);
+      y.at<float>(i) =
+          static_cast<float>(train[static_cast<size_t>(i)].angles_deg[a] / m.target_scale_deg_);
     }
     for (int i = 0; i < xc.rows; ++i) {
       yc.at<float>(i) = static_cast<float>(calibration[static_cast<size_t>(i)].angles_deg[a] /
                                            m.target_scale_deg_);
+    }
+    cv::Mat y_mean, y_sd;
+    cv::meanStdDev(y, y_mean, y_sd);
+    if (!(y_sd.at<double>(0) > 1e-6)) {
+      throw Error(std::string("pose training: every training sample has the same ") +
+                  to_string(static_cast<PoseAngle>(a)) + " (nothing to learn)");
     }
     double best = std::numeric_limits<double>::infinity();
     PoseSvrParams best_p;
@@ -225,8 +236,8 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
         }
         mae /= xc.rows;
         say(std::string(to_string(static_cast<PoseAngle>(a))) + ": C " + str(c) + " gamma " +
-            str(p.gamma) + ": calibration MAE " + str(mae) + " deg (" +
-            str(seconds_since(t0)) + " s)");
+            str(p.gamma) + ": calibration MAE " + str(mae) + " deg (" + str(seconds_since(t0)) +
+            " s)");
         if (mae < best) {
           best = mae;
           best_p = p;
@@ -243,7 +254,8 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
       const PoseSample& s = calibration[static_cast<size_t>(i)];
       const auto t = confidence_terms(s.depth_m, s.measured_share,
                                       recon_cal[static_cast<size_t>(i)], m.reconstruction_median_);
-      for (int j = 0; j < kConfidenceTerms; ++j) design.at<double>(i, j) = t[static_cast<size_t>(j)];
+      for (int j = 0; j < kConfidenceTerms; ++j)
+        design.at<double>(i, j) = t[static_cast<size_t>(j)];
       target.at<double>(i) = std::log(std::max(std::abs(best_err[static_cast<size_t>(i)]), 0.05));
     }
     cv::Mat coeffs;
@@ -272,7 +284,7 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m,
                 std::to_string(n));
   }
   double recon = 0.0;
-  const cv::Mat z = whiten(features, &recon);
+  const cv::Mat z = project(features, &recon);
   PoseEstimate e;
   e.depth_m = depth_m;
   e.measured_share = measured_share;
@@ -298,7 +310,8 @@ void PoseModel::write(const std::filesystem::path& path) const {
     if (!fs.isOpened()) throw FileError(path, "cannot be opened for writing");
     fs << "format" << kPoseModelFormat << "version" << kPoseModelVersion;
     fs << "description" << description;
-    fs << "features" << "{";
+    fs << "features"
+       << "{";
     fs << "grid" << features_.grid << "border" << features_.border << "window_m"
        << features_.window_m << "depth_range_m" << features_.depth_range_m << "intensity"
        << static_cast<int>(features_.intensity) << "hog_size" << features_.hog_size;
@@ -383,8 +396,8 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
     if (!(m.reconstruction_median_ > 0) || !(m.target_scale_deg_ > 0)) {
       throw bad("'reconstruction_median' and 'target_scale_deg' must be > 0");
     }
-    for (const cv::Mat* mat : {&m.feature_mean_, &m.feature_scale_, &m.pca_mean_,
-                               &m.eigenvectors_, &m.component_scale_, &m.confidence_coeffs_}) {
+    for (const cv::Mat* mat : {&m.feature_mean_, &m.feature_scale_, &m.pca_mean_, &m.eigenvectors_,
+                               &m.component_scale_, &m.confidence_coeffs_}) {
       if (!cv::checkRange(*mat)) throw bad("holds a non-finite number");
     }
     for (size_t a = 0; a < 3; ++a) {

@@ -21,8 +21,8 @@ std::string str(double v) { return std::to_string(v); }
 
 cv::HOGDescriptor make_hog(int size) {
   const int cell = size / 4;
-  return cv::HOGDescriptor(cv::Size(size, size), cv::Size(2 * cell, 2 * cell),
-                           cv::Size(cell, cell), cv::Size(cell, cell), kHogBins);
+  return cv::HOGDescriptor(cv::Size(size, size), cv::Size(2 * cell, 2 * cell), cv::Size(cell, cell),
+                           cv::Size(cell, cell), kHogBins);
 }
 
 }  // namespace
@@ -32,8 +32,8 @@ void PoseFeatureOptions::validate() const {
   require_option(border >= 0 && 2 * border <= grid - 2, "border", std::to_string(border),
                  "0..(grid - 2) / 2");
   require_option(window_m >= 0.1 && window_m <= 0.6, "window_m", str(window_m), "0.1..0.6");
-  require_option(depth_range_m >= 0.02 && depth_range_m <= 0.5, "depth_range_m",
-                 str(depth_range_m), "0.02..0.5");
+  require_option(depth_range_m >= 0.02 && depth_range_m <= 0.5, "depth_range_m", str(depth_range_m),
+                 "0.02..0.5");
   require_option(hog_size == 16 || hog_size == 32 || hog_size == 64, "hog_size",
                  std::to_string(hog_size), "16, 32 or 64");
 }
@@ -92,10 +92,9 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
 
   // Z_ref: median measured depth of the window's middle half near the head's depth.
   std::vector<float> ref;
-  const cv::Rect middle =
-      cv::Rect(window.x + window.width / 4, window.y + window.height / 4, window.width / 2,
-               window.height / 2) &
-      inside;
+  const cv::Rect middle = cv::Rect(window.x + window.width / 4, window.y + window.height / 4,
+                                   window.width / 2, window.height / 2) &
+                          inside;
   for (int v = middle.y; v < middle.y + middle.height; ++v) {
     const float* d = disparity.ptr<float>(v);
     const std::uint8_t* m = measured.empty() ? nullptr : measured.ptr<std::uint8_t>(v);
@@ -144,8 +143,7 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
   }
   out.window = window;
   out.reference_depth_m = z_ref;
-  out.measured_share =
-      expected_pixels > 0 ? std::min(1.0, inner_measured / expected_pixels) : 0.0;
+  out.measured_share = expected_pixels > 0 ? std::min(1.0, inner_measured / expected_pixels) : 0.0;
 
   if (options.intensity) {
     // Only the window is converted to grey (border pixels repeated where it leaves the image).

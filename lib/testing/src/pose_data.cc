@@ -2,8 +2,8 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
 #include <cmath>
+#include <cstdio>
 #include <memory>
 #include <random>
 #include <string>
@@ -49,14 +49,14 @@ void PoseSceneOptions::validate() const {
                  "0..45");
   require_option(image_size.width >= 64 && image_size.width <= 1024 && image_size.height >= 64 &&
                      image_size.height <= 1024,
-                 "image_size", std::to_string(image_size.width) + "x" +
-                     std::to_string(image_size.height), "64..1024 each");
+                 "image_size",
+                 std::to_string(image_size.width) + "x" + std::to_string(image_size.height),
+                 "64..1024 each");
   require_option(min_focal_px > 0 && min_focal_px <= max_focal_px, "min_focal_px, max_focal_px",
                  str(min_focal_px) + ", " + str(max_focal_px), "0 < min <= max");
-  require_option(min_baseline_m >= 0.01 && min_baseline_m <= max_baseline_m &&
-                     max_baseline_m <= 2,
-                 "min_baseline_m, max_baseline_m", str(min_baseline_m) + ", " +
-                     str(max_baseline_m), "0.01 <= min <= max <= 2");
+  require_option(min_baseline_m >= 0.01 && min_baseline_m <= max_baseline_m && max_baseline_m <= 2,
+                 "min_baseline_m, max_baseline_m", str(min_baseline_m) + ", " + str(max_baseline_m),
+                 "0.01 <= min <= max <= 2");
   require_option(headwear_probability >= 0 && headwear_probability <= 1, "headwear_probability",
                  str(headwear_probability), "0..1");
   require_option(center_error_m >= 0, "center_error_m", str(center_error_m), ">= 0");
@@ -109,7 +109,8 @@ PoseView render_pose_view(const HeadLibrary& heads, const std::vector<int>& base
   const int clothes = pd.pick(0, static_cast<int>(textures.surfaces.size()) - 1);
 
   // The view: pose, distance, camera, light.
-  Draw d(mix(mix(seed, static_cast<std::uint64_t>(person) + 1), static_cast<std::uint64_t>(view) + 1));
+  Draw d(
+      mix(mix(seed, static_cast<std::uint64_t>(person) + 1), static_cast<std::uint64_t>(view) + 1));
   PoseView out;
   const double yaw = d.uni(-o.max_yaw_deg, o.max_yaw_deg);
   const double pitch = d.uni(-o.max_pitch_deg, o.max_pitch_deg);
@@ -156,8 +157,7 @@ PoseView render_pose_view(const HeadLibrary& heads, const std::vector<int>& base
   // The camera sits above (+) or below the head centre by h: seen from the head, the camera is
   // at elevation atan(h / horizontal distance). A level face then looks that much below the ray
   // (pitch relative to the ray = pitch - elevation); yaw and roll are unchanged to first order.
-  const double elevation_deg =
-      std::atan2(s.camera_height_m - head_z, std::hypot(x, depth)) / kDeg;
+  const double elevation_deg = std::atan2(s.camera_height_m - head_z, std::hypot(x, depth)) / kDeg;
   out.angles_deg[1] = pitch - elevation_deg;
 
   out.scene = render_scene(s, textures);
@@ -198,15 +198,18 @@ PoseDataSet make_pose_data(
   for (int k = 0; k < options.people; ++k) {
     const int person = options.first_person + k;
     for (int v = 0; v < options.views_per_person; ++v) {
-      const PoseView view = render_pose_view(heads, options.base_identities, person, v,
-                                             options.seed, textures, so);
+      const PoseView view =
+          render_pose_view(heads, options.base_identities, person, v, options.seed, textures, so);
       const DisparityResult& dr = engine.compute(view.scene.left, view.scene.right);
       const PoseCamera cam = PoseCamera::from_rig(view.scene.rig);
       if (on_view) on_view(view, dr.measured);
       std::vector<PoseSample> got;
       for (const PoseFeatureOptions& fo : feature_sets) {
-        const auto f = extract_pose_features(dr.disparity, dr.valid, view.scene.left, cam,
-                                             view.center_given, fo);
+        const auto f = options.ideal_depth
+                           ? extract_pose_features(view.scene.disparity, {}, view.scene.left, cam,
+                                                   view.center_given, fo)
+                           : extract_pose_features(dr.disparity, dr.valid, view.scene.left, cam,
+                                                   view.center_given, fo);
         if (!f) break;
         PoseSample s;
         s.features = f->values;
@@ -292,7 +295,8 @@ std::vector<PoseErrorRow> pose_error_table(const PoseModel& model,
     if (r.n > 0) {
       for (int a = 0; a < 3; ++a) {
         r.mean_abs_deg[a] = sum[a] / r.n;
-        r.sd_abs_deg[a] = std::sqrt(std::max(0.0, sum2[a] / r.n - r.mean_abs_deg[a] * r.mean_abs_deg[a]));
+        r.sd_abs_deg[a] =
+            std::sqrt(std::max(0.0, sum2[a] / r.n - r.mean_abs_deg[a] * r.mean_abs_deg[a]));
         r.within_deg[a] = within[a] / r.n;
       }
       r.pose_within = both / r.n;
@@ -311,7 +315,8 @@ std::string format_pose_error_table(const std::vector<PoseErrorRow>& rows) {
   out += line;
   for (const PoseErrorRow& r : rows) {
     std::snprintf(line, sizeof line,
-                  "%-20s %5d  %4.1f/%-6.1f %4.1f/%-6.1f %4.1f/%-6.1f  %4.0f%% %4.0f%% %4.0f%% %5.0f%% %5.2f\n",
+                  "%-20s %5d  %4.1f/%-6.1f %4.1f/%-6.1f %4.1f/%-6.1f  %4.0f%% %4.0f%% %4.0f%% "
+                  "%5.0f%% %5.2f\n",
                   r.group.c_str(), r.n, r.mean_abs_deg[0], r.sd_abs_deg[0], r.mean_abs_deg[1],
                   r.sd_abs_deg[1], r.mean_abs_deg[2], r.sd_abs_deg[2], 100 * r.within_deg[0],
                   100 * r.within_deg[1], 100 * r.within_deg[2], 100 * r.pose_within,

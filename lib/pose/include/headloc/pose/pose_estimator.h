@@ -1,7 +1,8 @@
 // Head pose (yaw, pitch, roll) from the head window's depth: depth-verified-tracking-head-pose.txt
 // section III.B. Features (pose_features.h) -> standardised -> cv::PCA (the seed's "most important
-// features") -> whitened components -> three epsilon-support-vector regressors (cv::ml::SVM,
-// EPS_SVR, RBF kernel), one per angle.
+// features") -> components scaled by one common factor (mean component variance 1; not whitened,
+// which would give the noise components the weight of the main ones) -> three epsilon-support-
+// vector regressors (cv::ml::SVM, EPS_SVR, RBF kernel), one per angle.
 //
 // Angles (DESIGN.md), degrees: yaw is the signed horizontal angle from the head-to-camera
 // direction to the face direction (0 = looking at the camera; + = turned towards the camera's +x,
@@ -43,18 +44,18 @@ const char* to_string(PoseAngle angle);
 
 // One training or evaluation sample.
 struct PoseSample {
-  cv::Mat features;                  // 1 x pose_feature_count CV_32F
-  cv::Vec3d angles_deg{0, 0, 0};     // truth: yaw, pitch, roll
-  double depth_m = 0.0;              // Z_ref
-  double measured_share = 0.0;       // PoseFeatures::measured_share
-  int identity = 0;                  // which (mixed) person: for splits by identity
+  cv::Mat features;               // 1 x pose_feature_count CV_32F
+  cv::Vec3d angles_deg{0, 0, 0};  // truth: yaw, pitch, roll
+  double depth_m = 0.0;           // Z_ref
+  double measured_share = 0.0;    // PoseFeatures::measured_share
+  int identity = 0;               // which (mixed) person: for splits by identity
 };
 
 // Parameters of one regressor (cv::ml::SVM EPS_SVR, RBF kernel K = exp(-gamma |a - b|^2) on the
-// whitened PCA components).
+// scaled PCA components).
 struct PoseSvrParams {
   double c = 10.0;           // SVM C; > 0
-  double gamma = 0.05;       // RBF gamma; > 0 (about 1 / components for whitened inputs)
+  double gamma = 0.05;       // RBF gamma; > 0 (about 1 / components for the scaled inputs)
   double epsilon_deg = 1.0;  // insensitive tube, degrees; >= 0
 };
 
@@ -64,8 +65,8 @@ struct PoseTrainOptions {
   // The grid the training searches for each angle: every C times every gamma factor (gamma =
   // factor / components); the pair with the lowest mean absolute error on the calibration
   // samples (held-out training identities) wins.
-  std::vector<double> c_grid{3.0, 30.0};
-  std::vector<double> gamma_factors{0.5, 1.0, 2.0};
+  std::vector<double> c_grid{10.0, 100.0, 1000.0};
+  std::vector<double> gamma_factors{0.25, 1.0};
   double epsilon_deg = 1.0;  // >= 0
   // Weight of the intensity block after standardisation, relative to the depth block (each
   // block is scaled to unit total variance first); >= 0.
@@ -74,7 +75,7 @@ struct PoseTrainOptions {
 };
 
 struct PoseTrainReport {
-  std::array<PoseSvrParams, 3> chosen;  // per angle
+  std::array<PoseSvrParams, 3> chosen;                 // per angle
   std::array<double, 3> calibration_mae_deg{0, 0, 0};  // of the chosen parameters
   int train_samples = 0, calibration_samples = 0;
   double explained_variance = 0.0;  // share of the standardised feature variance in the PCA
@@ -121,15 +122,16 @@ class PoseModel {
   PoseEstimate predict(const cv::Mat& features, double depth_m, double measured_share) const;
 
  private:
-  cv::Mat whiten(const cv::Mat& features, double* reconstruction) const;  // 1 x k CV_32F
+  // Standardise, project, scale: 1 x k CV_32F; reconstruction (optional): the PCA residual.
+  cv::Mat project(const cv::Mat& features, double* reconstruction) const;
 
   PoseFeatureOptions features_;
-  cv::Mat feature_mean_, feature_scale_;    // 1 x n CV_32F: standardisation (and block weights)
-  cv::Mat pca_mean_, eigenvectors_;         // 1 x n, k x n CV_32F
-  cv::Mat component_scale_;                 // 1 x k CV_32F: 1 / sqrt(eigenvalue)
-  double reconstruction_median_ = 1.0;      // of the training samples
-  double target_scale_deg_ = 30.0;          // the regressors predict angle / this
-  cv::Mat confidence_coeffs_;               // 3 x 4 CV_64F, rows yaw, pitch, roll
+  cv::Mat feature_mean_, feature_scale_;  // 1 x n CV_32F: standardisation (and block weights)
+  cv::Mat pca_mean_, eigenvectors_;       // 1 x n, k x n CV_32F
+  cv::Mat component_scale_;               // 1 x k CV_32F: 1 / sqrt(mean kept eigenvalue)
+  double reconstruction_median_ = 1.0;    // of the training samples
+  double target_scale_deg_ = 30.0;        // the regressors predict angle / this
+  cv::Mat confidence_coeffs_;             // 3 x 4 CV_64F, rows yaw, pitch, roll
   std::array<cv::Ptr<cv::ml::SVM>, 3> svm_;
 };
 
@@ -140,11 +142,11 @@ struct PoseEstimatorOptions {
   void validate() const;
 };
 
-// The run-time estimator: a model and the camera. Thread-safe for concurrent estimate() calls
-// (cv::ml::SVM::predict is const).
+// The run-time estimator: a model and the camera. One per thread of callers.
 class PoseEstimator {
  public:
-  PoseEstimator(PoseModel model, const PoseCamera& camera, const PoseEstimatorOptions& options = {});
+  PoseEstimator(PoseModel model, const PoseCamera& camera,
+                const PoseEstimatorOptions& options = {});
 
   // The pose of the head centred at center_left (left rectified frame, metres): nullopt when the
   // window has too little measured depth (an expected outcome). Images as extract_pose_features.

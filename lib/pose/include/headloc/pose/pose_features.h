@@ -2,8 +2,8 @@
 // pose.txt, section III.B), optionally with gradient histograms of the left image.
 //
 // The window: a square of side s = window_m * f / Z_c pixels centred on the projection
-// (f x / z + cx, f y / z + cy) of the head centre c = (x, y, z) in the left rectified frame, Z_c = z.
-// It covers the same metric area at every distance, so the features need no scale search.
+// (f x / z + cx, f y / z + cy) of the head centre c = (x, y, z) in the left rectified frame, Z_c =
+// z. It covers the same metric area at every distance, so the features need no scale search.
 //
 // Face normalisation (the seed "normalises the depth of the face"): each measured pixel's depth
 // Z = f B / d is taken relative to the face's reference depth Z_ref (the median of the measured

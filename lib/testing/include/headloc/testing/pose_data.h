@@ -32,11 +32,11 @@
 namespace headloc {
 
 struct PoseSceneOptions {
-  double min_depth_m = 0.7, max_depth_m = 4.0;  // head centre depth; 0.5..6
-  double max_yaw_deg = 90.0;                    // |yaw| <= this; 0..90
-  double max_pitch_deg = 45.0;                  // 0..45
-  double max_roll_deg = 30.0;                   // 0..45
-  cv::Size image_size{352, 256};                // pixels; each side 64..1024
+  double min_depth_m = 0.7, max_depth_m = 4.0;        // head centre depth; 0.5..6
+  double max_yaw_deg = 90.0;                          // |yaw| <= this; 0..90
+  double max_pitch_deg = 45.0;                        // 0..45
+  double max_roll_deg = 30.0;                         // 0..45
+  cv::Size image_size{352, 256};                      // pixels; each side 64..1024
   double min_focal_px = 440.0, max_focal_px = 520.0;  // > 0
   double min_baseline_m = 0.10, max_baseline_m = 0.14;
   double headwear_probability = 0.2;  // a cap or a hard hat; 0..1
@@ -49,8 +49,8 @@ struct PoseSceneOptions {
 };
 
 struct PoseView {
-  SyntheticScene scene;           // left / right after the sensor effects
-  cv::Vec3d angles_deg{0, 0, 0};  // truth: yaw, pitch, roll
+  SyntheticScene scene;                                   // left / right after the sensor effects
+  cv::Vec3d angles_deg{0, 0, 0};                          // truth: yaw, pitch, roll
   cv::Vec3d center_true{0, 0, 0}, center_given{0, 0, 0};  // left rectified frame, metres
 };
 
@@ -63,10 +63,14 @@ PoseView render_pose_view(const HeadLibrary& heads, const std::vector<int>& base
 struct PoseDataOptions {
   PoseSceneOptions scene;
   std::vector<int> base_identities{0, 1};  // indices into HeadLibrary::identities
-  int people = 24;                          // persons; >= 1
-  int views_per_person = 40;                // >= 1
+  int people = 24;                         // persons; >= 1
+  int views_per_person = 40;               // >= 1
   std::uint64_t seed = 1;
   int first_person = 0;  // persons first_person .. first_person + people - 1
+  // Features from the renderer's exact disparity (every pixel measured: an ideal depth camera,
+  // as the seed's Kinect range images) instead of the SAD engine's; separates what the stereo
+  // noise costs from what the method can do.
+  bool ideal_depth = false;
   void validate() const;
 };
 

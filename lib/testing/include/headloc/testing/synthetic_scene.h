@@ -74,13 +74,13 @@ struct SyntheticPerson {
   bool hair = true;             // hair (hair_bgr) on the upper and back part of a mesh skull
   SyntheticHeadwear headwear = SyntheticHeadwear::kNone;  // on a mesh head
   cv::Vec3b headwear_bgr{30, 190, 235};                   // BGR of the cap or hard hat
-  double head_pitch_rad = 0.0;    // extra head pitch, radians (+ looks down); -0.8..0.8
+  double head_pitch_rad = 0.0;  // extra head pitch, radians (+ looks down); -0.8..0.8
   // Head rotation relative to the body (pose training, issue 13): the head turns by head_yaw_rad
   // about the body's vertical (+ towards the person's left, as yaw_rad), then pitches (above)
   // about its own lateral axis, then rolls by head_roll_rad about its own forward axis (+ tilts
   // the crown towards the person's right shoulder): rot = body * Rz(yaw) * Rx(pitch) * Ry(roll).
-  double head_yaw_rad = 0.0;   // radians; -1.6..1.6
-  double head_roll_rad = 0.0;  // radians; -0.8..0.8
+  double head_yaw_rad = 0.0;      // radians; -1.6..1.6
+  double head_roll_rad = 0.0;     // radians; -0.8..0.8
   std::uint64_t albedo_seed = 0;  // per vertex skin and hair variation of a mesh head
 };
 
