@@ -79,6 +79,25 @@ const Tiny& tiny_model() {
   return t;
 }
 
+// A smaller model for the file and input tests (what it predicts does not matter there).
+const Tiny& small_model() {
+  static const Tiny t = [] {
+    Tiny x;
+    const PoseFeatureOptions f;
+    x.train = make_pose_data(heads(), textures(), tiny({0, 1}, 0, 2, 8), {f}).samples[0];
+    x.calibration = make_pose_data(heads(), textures(), tiny({0, 1}, 2, 1, 6), {f}).samples[0];
+    x.test = make_pose_data(heads(), textures(), tiny({2, 3}, 1000, 1, 4), {f}).samples[0];
+    PoseTrainOptions o;
+    o.features = f;
+    o.pca_components = 8;
+    o.c_grid = {30.0};
+    o.gamma_factors = {0.5};
+    x.model = PoseModel::train(x.train, x.calibration, o);
+    return x;
+  }();
+  return t;
+}
+
 fs::path temp_dir() {
   const fs::path d = fs::temp_directory_path() / ("headloc_pose_test_" + std::to_string(getpid()));
   fs::create_directories(d);
@@ -134,7 +153,7 @@ TEST(PoseModel, TinyModelBeatsAConstantPredictorOnHeldOutIdentities) {
 }
 
 TEST(PoseModel, FileReadsBackToTheSamePredictions) {
-  const Tiny& t = tiny_model();
+  const Tiny& t = small_model();
   const fs::path p = temp_dir() / "model.yml";
   PoseModel m = t.model;
   m.description = "tiny test model";
@@ -155,7 +174,7 @@ TEST(PoseModel, FileReadsBackToTheSamePredictions) {
 }
 
 TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
-  const Tiny& t = tiny_model();
+  const Tiny& t = small_model();
   const fs::path dir = temp_dir();
   const fs::path good = dir / "good.yml";
   t.model.write(good);
@@ -199,7 +218,7 @@ TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
 }
 
 TEST(PoseModel, TrainingRejectsBadInput) {
-  const Tiny& t = tiny_model();
+  const Tiny& t = small_model();
   PoseTrainOptions o;
   EXPECT_THROW(PoseModel::train({}, t.calibration, o), Error);
   std::vector<PoseSample> bad = t.train;
@@ -236,7 +255,7 @@ TEST(PoseEstimator, ShippedModelIsLessConfidentAboutFarAndPoorlyMeasuredHeads) {
 }
 
 TEST(PoseEstimator, EstimatesFromImagesAndSaysNothingWithoutDepth) {
-  const Tiny& t = tiny_model();
+  const Tiny& t = small_model();
   PoseSceneOptions so;
   so.min_depth_m = 1.0;
   so.max_depth_m = 1.4;

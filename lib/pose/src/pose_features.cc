@@ -14,7 +14,7 @@ namespace headloc {
 namespace {
 
 constexpr int kHogBins = 9;
-constexpr double kReferenceBand_m = 0.3;  // measured depths this close to z give Z_ref
+constexpr double kReferenceBandM = 0.3;  // measured depths this close to z give Z_ref
 constexpr int kMinReferencePixels = 10;
 
 std::string str(double v) { return std::to_string(v); }
@@ -101,13 +101,13 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
     for (int u = middle.x; u < middle.x + middle.width; ++u) {
       if ((m != nullptr && m[u] == 0) || !std::isfinite(d[u]) || d[u] <= 0.f) continue;
       const double depth = fb / static_cast<double>(d[u]);
-      if (std::abs(depth - z) < kReferenceBand_m) ref.push_back(static_cast<float>(depth));
+      if (std::abs(depth - z) < kReferenceBandM) ref.push_back(static_cast<float>(depth));
     }
   }
   if (static_cast<int>(ref.size()) < kMinReferencePixels) return std::nullopt;
   std::nth_element(ref.begin(), ref.begin() + static_cast<std::ptrdiff_t>(ref.size() / 2),
                    ref.end());
-  const double z_ref = ref[ref.size() / 2];
+  const double z_ref = static_cast<double>(ref[ref.size() / 2]);
 
   // Cell sums over the measured pixels of the inner cells.
   const int g = options.grid, b = options.border, inner = g - 2 * b;
@@ -126,7 +126,8 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
       if ((m != nullptr && m[u] == 0) || !std::isfinite(d[u]) || d[u] <= 0.f) continue;
       ++inner_measured;
       const double n = std::clamp((fb / static_cast<double>(d[u]) - z_ref) * inv_range, -1.0, 1.0);
-      const size_t k = static_cast<size_t>(row * inner + col);
+      const size_t k =
+          static_cast<size_t>(row) * static_cast<size_t>(inner) + static_cast<size_t>(col);
       sum[k] += n;
       ++count[k];
     }
