@@ -46,7 +46,7 @@ void dump_view(const fs::path& dir, int index, const PoseView& v, const cv::Mat&
               static_cast<int>(p(1, 1) * c[1] / c[2] + p(1, 2))},
              3, {0, 0, 255}, -1);
   cv::Mat d8, col;
-  const cv::Mat finite = measured < 1e30f;
+  const cv::Mat finite = measured < 1e30;
   measured.convertTo(d8, CV_8U, 2.0);
   cv::applyColorMap(d8, col, cv::COLORMAP_JET);
   col.setTo(cv::Scalar::all(0), ~finite);
@@ -204,8 +204,8 @@ int run(int argc, char** argv) {
             << "training: " << report.train_samples << " samples, calibration "
             << report.calibration_samples << " (" << fit.dropped + cal.dropped
             << " views without features), PCA " << model.components() << " components keep "
-            << static_cast<int>(100 * report.explained_variance + 0.5) << "% of the variance, "
-            << static_cast<int>(report.seconds + 0.5) << " s to train\n";
+            << std::lround(100 * report.explained_variance) << "% of the variance, "
+            << std::lround(report.seconds) << " s to train\n";
   for (int i = 0; i < 3; ++i) {
     const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
     std::cout << "  " << to_string(static_cast<PoseAngle>(i)) << ": RBF C " << p.c << " gamma "
