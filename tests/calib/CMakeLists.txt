@@ -16,8 +16,6 @@ headloc_add_test(calib_cli_test
   SOURCES cli_test.cc
   DEPS headloc::calib headloc::core opencv_imgcodecs)
 add_dependencies(calib_cli_test headloc-calibrate)
-target_compile_definitions(calib_cli_test PRIVATE
-  HEADLOC_CALIBRATE_BIN="$<TARGET_FILE:headloc-calibrate>")
 
 # Commissioning a rendered cell: the floor from a board lying on it, the hazard from an ArUco
 # marker (issue 15; the cell is tests/common/commissioning_cell.h). Rendering and a board search

@@ -65,7 +65,7 @@ Replay make_replay(const std::string& name, SyntheticSceneOptions o) {
   write_rig(no_floor, r.dir / "rig.yml");
   r.config = r.dir / "cell.yml";
   std::ofstream(r.config) << "# the cell of the commissioning test\nrig: rig.yml\nskin_model: "
-                          << HEADLOC_SOURCE_DIR "/models/skin_default.yml\n"
+                          << HEADLOC_SOURCE_DIR << "/models/skin_default.yml\n"
                           << "hazard: [0, 0.5, 2.5]   # typed by hand\n"
                           << "zones:\n  - {name: danger, kind: stop, distance_m: 1.6}\n"
                           << "presence: {learn_frames: " << kFrames << "}\n";
