@@ -35,7 +35,7 @@ include(GNUInstallDirs)
 include(HeadlocHelpers)
 
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d objdetect highgui videoio
-             aruco)  # aruco: libopencv-contrib-dev (hazard markers, lib/calib/marker.h)
+             aruco ml)  # aruco: libopencv-contrib-dev (hazard markers, lib/calib/marker.h); ml: lib/pose
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Threads REQUIRED)
 find_package(Boost REQUIRED COMPONENTS program_options)
