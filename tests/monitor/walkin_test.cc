@@ -196,8 +196,11 @@ TEST(WalkIn, StateFollowsTheDistanceWithinOneFrameAndBlackFramesFault) {
     ASSERT_TRUE(r.nearest) << "frame " << i;
     EXPECT_NEAR(*r.nearest, true_distance(i), kDistanceTol) << "frame " << i;
     const bool black = i >= kBlackFirst && i <= kBlackLast;
+    // The zones reach person_margin_m further than the measured point (config.h).
+    const double reach = config(w, 0, false).person_margin_m;
     const std::string expected =
-        black ? "FAULT" : std::string(to_string(classify_distance(zones, true_distance(i)).state));
+        black ? "FAULT"
+              : std::string(to_string(classify_distance(zones, true_distance(i) - reach).state));
     EXPECT_EQ(r.state, expected) << "frame " << i << " at " << true_distance(i) << " m";
     if (black) {
       EXPECT_NE(r.faults.find("right_black"), std::string::npos) << r.faults;

@@ -201,6 +201,7 @@ TEST(BoxZoneMonitor, TheStateFollowsTheBoxThePersonIsIn) {
   c.faults.frame_deadline_ms = 5000;  // the largest allowed
   c.faults.watchdog_ms = 5000;
   c.tracking.gate_m = 3.0;  // one person: every jump below is the same track
+  c.person_margin_m = 0;    // the boxes' own edges (the margin: PersonMarginReachesFurther)
   Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
   cv::Mat image(48, 64, CV_8UC3);
   cv::RNG rng(3);
@@ -242,6 +243,48 @@ TEST(BoxZoneMonitor, TheStateFollowsTheBoxThePersonIsIn) {
           EXPECT_CONTAINS(s.transition->reason, "in zone danger (stop, box x");
         }
       }
+    }
+  }
+}
+
+// person_margin_m (default 0.3 m): a person counts that much nearer to every zone than measured,
+// for what the measured point leaves out (a foot, a hand, a carried box). Measured 0.25 m beyond
+// a disc stop zone and 0.2 m beside a stop box: STOP with the default margin, not without it.
+TEST(BoxZoneMonitor, PersonMarginReachesFurther) {
+  for (const double margin : {0.0, MonitorConfig{}.person_margin_m}) {
+    MonitorConfig c;
+    c.hazard_left = {0, 1.0, 3.0};  // as above: the floor 2 m below the camera
+    c.floor_plane = cv::Vec4d(0, -1, 0, 2.0);
+    c.state_machine.restart_interlock = false;
+    c.state_machine.hold_time_s = 0;
+    c.faults.frozen_frames = 0;
+    c.faults.max_processing_ms = 1e4;
+    c.faults.frame_deadline_ms = 5000;
+    c.faults.watchdog_ms = 5000;
+    c.tracking.gate_m = 3.0;
+    c.person_margin_m = margin;
+    for (const bool box : {false, true}) {
+      c.zones = {box ? box_zone("danger", ZoneKind::kStop, -0.5, 0.5, -1.0, 0.2)
+                     : Zone{"danger", ZoneKind::kStop, 1.0, std::nullopt}};
+      Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
+      cv::Mat image(48, 64, CV_8UC3);
+      cv::RNG rng(5);
+      MonitorStep s;
+      for (int rep = 0; rep < 2; ++rep) {
+        StereoFrame f;
+        rng.fill(image, cv::RNG::UNIFORM, 30, 220);
+        f.left = image.clone();
+        rng.fill(image, cv::RNG::UNIFORM, 30, 220);
+        f.right = image.clone();
+        f.t_left_ns = f.t_right_ns = steady_now_ns();
+        f.name = std::to_string(rep);
+        PerceptionResult p;
+        const cv::Vec3d head = box ? cv::Vec3d(0.7, 0.25, 3.0) : cv::Vec3d(0, 0.25, 4.25);
+        p.heads.push_back({head, cv::Rect(10, 10, 8, 8), 1.0});
+        s = monitor.step(f, &p, "", steady_now_ns(), 1.0 + rep);
+      }
+      const SafetyState expected = margin > 0.25 ? SafetyState::kStop : SafetyState::kClear;
+      EXPECT_EQ(s.state, expected) << "margin " << margin << (box ? " box" : " disc");
     }
   }
 }

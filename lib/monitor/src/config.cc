@@ -380,6 +380,7 @@ constexpr KeySpec kKeys[] = {
   value<&C::hazard_left>("hazard", "[x, y, z]", "finite", "the hazard point, metres, left rectified frame", kRequired),
   value<&C::floor_plane>("floor_plane", "[nx, ny, nz, d]", "unit n, d > 0", "the floor, n up (towards the camera: d is the camera's height); overrides the rig's", kOptional, "the rig's"),
   {"zones", KeyKind::kZones, kRequired, "list", "at least one", "", "`{name, kind: warning, slow or stop, distance_m}` (a disc) or `{name, kind, box: {x: [min, max], y: [min, max]}}` (a box in the hazard's floor frame, above); at most one per kind; a stricter zone inside every less strict one (else \"overlaps\"); names unique", &read_zones, nullptr},
+  value<&C::person_margin_m>("person_margin_m", "number", "[0, 2]", "every person counts this much nearer to every zone than measured (a foot, a hand, a carried box), metres"),
   value<&C::state_machine, &StateMachineOptions::hold_time_s>("hold_time_s", "number", "[0, 600]", "seconds a level must be clear before stepping down"),
   value<&C::state_machine, &StateMachineOptions::restart_interlock>("restart_interlock", "true/false", "", "leaving STOP/FAULT needs a manual reset"),
   value<&C::allow_short_stop_zone>("allow_short_stop_zone", "true/false", "", "run with a stop zone shorter than ISO 13855's S, with a warning and a `short_stop_zone` event (false: refused)"),
@@ -633,6 +634,8 @@ void MonitorConfig::validate() const {
                    "finite metres");
   if (floor_plane) validate_floor_plane(*floor_plane, "floor_plane");
   validate_zones(zones);
+  require_option(person_margin_m >= 0 && person_margin_m <= 2, "person_margin_m",
+                 std::to_string(person_margin_m), "[0, 2] metres");
   state_machine.validate();
   faults.validate();
   tracking.validate();

@@ -148,9 +148,11 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
   // A foreground blob is in a disc zone if its point nearest the hazard is. A box zone is checked
   // against every cell of its footprint: a cell is a square of cell_m around its point (in a basis
   // of its own), so it touches the box if its point is within half a diagonal of it.
-  const double cell_margin_m = config_.presence.cell_m * std::sqrt(0.5);
+  // Both take the person as reaching person_margin_m nearer than measured (config.h).
+  const double reach_m = config_.person_margin_m;
+  const double cell_margin_m = config_.presence.cell_m * std::sqrt(0.5) + reach_m;
   for (PersonStatus& p : out.people) {
-    ZoneVerdict v = classify_floor_point(config_.zones, floor_frame_.to_floor(p.p_left));
+    ZoneVerdict v = classify_floor_point(config_.zones, floor_frame_.to_floor(p.p_left), reach_m);
     for (const Zone& z : config_.zones) {
       if (!z.box || strictness(state_of(z.kind)) <= strictness(v.state)) continue;
       for (const cv::Vec3d& c : p.footprint_left)

@@ -69,6 +69,11 @@ struct MonitorConfig {
   cv::Vec3d hazard_left{0, 0, 0};        // metres, left rectified frame
   std::optional<cv::Vec4d> floor_plane;  // overrides the rig's
   std::vector<Zone> zones;
+  // Every person (a head track or a person-sized foreground volume) is taken to reach this much
+  // nearer to every zone than measured, metres, [0, 2]: what the measurement leaves out, a foot
+  // below presence.min_height_m stepping ahead of a body turned away, a hand, the edge of a carried
+  // box (docs/safety.md, "Sequences"). 0 = the measured point alone.
+  double person_margin_m = 0.3;
   StateMachineOptions state_machine;
   FaultOptions faults;
   TrackerOptions tracking;
