@@ -17,3 +17,11 @@ pkg_check_modules(MOSQUITTO_BENCH REQUIRED IMPORTED_TARGET libmosquitto)
 add_executable(mqtt-fanin mqtt_fanin.cc)
 target_link_libraries(mqtt-fanin PRIVATE headloc::monitor headloc::cli PkgConfig::MOSQUITTO_BENCH)
 headloc_common_flags(mqtt-fanin)
+
+# The partly-covered-lens check on rendered families, frame by frame (docs/monitor.md, "A lens
+# partly covered"): the figures and the thresholds' choice.
+add_executable(monitor-lens-eval lens_eval.cc)
+target_link_libraries(monitor-lens-eval PRIVATE headloc::monitor headloc::sequence_eval headloc::testing
+                                                 opencv_imgcodecs)
+target_compile_definitions(monitor-lens-eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_common_flags(monitor-lens-eval)

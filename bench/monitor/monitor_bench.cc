@@ -8,6 +8,10 @@
 //                      background + cv::connectedComponentsWithStats on the image-domain mask.
 //  - FrameFaults / OpenCvFaultsPeer: our sparse black/saturated/frozen checks vs cv::mean,
 //                      cv::countNonZero and cv::absdiff on the full grey images.
+//  - LensCheck / OpenCvLensPeer: the partly-covered-lens check (sparse grid, column sums, every
+//                      tile against the other camera at every shift up to 128 px) vs the dense
+//                      per-tile texture and grey of both images with OpenCV (cvtColor, Sobel,
+//                      resize INTER_AREA to the tile grid), without any search over shifts.
 //  - LiveView/SubmitOff, SubmitOn: the live view's cost on the processing thread per frame (no
 //                      viewer: one atomic load; a viewer: copying the image into the mailbox).
 //  - LiveView/RenderEncode vs OpenCvJpegPeer: drawing the annotated view (zones projected from
@@ -27,6 +31,7 @@
 #include "head_perception.h"
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/foreground.h"
+#include "headloc/monitor/lens_check.h"
 #include "headloc/monitor/live_view.h"
 #include "headloc/skin/skin_model.h"
 #include "headloc/testing/synthetic_scene.h"
@@ -193,6 +198,40 @@ void BM_OpenCvFaultsPeer(benchmark::State& state) {
   benchmark::DoNotOptimize(sum);
 }
 BENCHMARK(BM_OpenCvFaultsPeer)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+void BM_LensCheck(benchmark::State& state) {
+  const Scenes& s = scenes();
+  const LensCheckOptions o;
+  int obstructed = 0;
+  for (auto _ : state) {
+    const LensObstruction r = find_lens_obstruction(s.person.left, s.person.right, o);
+    obstructed = r.obstructed[0] + r.obstructed[1];
+  }
+  state.counters["obstructed"] = obstructed;
+}
+BENCHMARK(BM_LensCheck)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+void BM_OpenCvLensPeer(benchmark::State& state) {
+  const Scenes& s = scenes();
+  const cv::Size tiles(s.person.left.cols / 40, s.person.left.rows / 40);
+  cv::Mat g, gx, gy, texture, texture_tiles, grey_tiles;
+  double sum = 0;
+  for (auto _ : state) {
+    for (const cv::Mat* image : {&s.person.left, &s.person.right}) {
+      cv::cvtColor(*image, g, cv::COLOR_BGR2GRAY);
+      cv::Sobel(g, gx, CV_16S, 1, 0);
+      cv::Sobel(g, gy, CV_16S, 0, 1);
+      cv::convertScaleAbs(gx, gx);
+      cv::convertScaleAbs(gy, gy);
+      cv::add(gx, gy, texture, cv::noArray(), CV_16U);
+      cv::resize(texture, texture_tiles, tiles, 0, 0, cv::INTER_AREA);
+      cv::resize(g, grey_tiles, tiles, 0, 0, cv::INTER_AREA);
+      sum += texture_tiles.at<std::uint16_t>(0, 0) + grey_tiles.at<std::uint8_t>(0, 0);
+    }
+  }
+  benchmark::DoNotOptimize(sum);
+}
+BENCHMARK(BM_OpenCvLensPeer)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 LiveViewGeometry view_geometry() {
   const Scenes& s = scenes();

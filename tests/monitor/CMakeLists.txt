@@ -4,7 +4,7 @@ pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 
 headloc_add_test(monitor_unit_test
   SOURCES config_test.cc state_machine_test.cc faults_test.cc foreground_test.cc zones_test.cc
-          metrics_test.cc replay_clock_test.cc
+          metrics_test.cc replay_clock_test.cc lens_check_test.cc
   DEPS headloc::monitor headloc::core)
 
 # Real mosquitto broker and mbpoll / libmodbus client on 127.0.0.1 (started by the fixtures).
@@ -17,8 +17,8 @@ headloc_add_test(monitor_outputs_test
 # A rendered walk-in through the replay folder, the run loop and the logs. Rendering under ASan
 # takes a minute per test process, so the ASan pass skips it; the Release pass runs it.
 headloc_add_test(monitor_walkin_test
-  SOURCES walkin_test.cc
-  DEPS headloc::monitor headloc::testing headloc::io headloc::core
+  SOURCES walkin_test.cc lens_sequence_test.cc
+  DEPS headloc::monitor headloc::sequence_eval headloc::testing headloc::io headloc::core
   LABELS no_asan)
 
 # The program: run_monitor_app on a rendered replay (real pipeline) and the binary on bad input.

@@ -371,6 +371,7 @@ using P = PresenceOptions;
 using Q = MqttOptions;
 using M = ModbusOptions;
 using R = RigCheckOptions;
+using L = LensCheckOptions;
 
 // clang-format off
 constexpr KeySpec kKeys[] = {
@@ -404,6 +405,14 @@ constexpr KeySpec kKeys[] = {
   value<&C::faults, &F::rig_check, &R::max_vertical_px>("faults.rig_check.max_vertical_px", "number", "> 0", "fitted vertical misalignment at an image corner above this = suspect, px"),
   value<&C::faults, &F::rig_check, &R::max_offset_px>("faults.rig_check.max_offset_px", "number", "(0, 12)", "|disparity offset of the static cell against the background| above this = suspect, px"),
   value<&C::faults, &F::rig_check, &R::clear_frames>("faults.rig_check.clear_frames", "integer", "[1, 10000]", "clean frames in a row that clear a raised rig_moved"),
+  section("faults.lens_check", "the partly-covered-lens check (lens_obstructed; \"A lens partly covered\" below); the other LensCheckOptions keep their defaults"),
+  value<&C::faults, &F::lens_check, &L::enabled>("faults.lens_check.enabled", "true/false", "", "false: no lens_obstructed check at all"),
+  value<&C::faults, &F::lens_check, &L::tile_px>("faults.lens_check.tile_px", "integer", "[16, 320]", "side of the tiles each camera is compared by, px"),
+  value<&C::faults, &F::lens_check, &L::max_shift_px>("faults.lens_check.max_shift_px", "integer", "[0, 640]", "largest disparity between the cameras' views searched, px (a nearer person's tile may be judged against the wrong part)"),
+  value<&C::faults, &F::lens_check, &L::texture_ratio>("faults.lens_check.texture_ratio", "number", "(0, 1)", "a tile with less than this share of the other camera's least texture at any shift is obstructed"),
+  value<&C::faults, &F::lens_check, &L::dark_ratio>("faults.lens_check.dark_ratio", "number", "(0, 1)", "a tile with less than this share of the other camera's least grey at any shift is obstructed"),
+  value<&C::faults, &F::lens_check, &L::min_share>("faults.lens_check.min_share", "number", "(0, 1]", "share of one camera's tiles obstructed that raises lens_obstructed"),
+  value<&C::faults, &F::lens_check, &L::clear_frames>("faults.lens_check.clear_frames", "integer", "[1, 10000]", "frames in a row below min_share that clear a raised lens_obstructed"),
   section("tracking", "the head tracker and its search regions (TrackerOptions, RoiOptions)"),
   value<&C::tracking, &T::accel_noise>("tracking.accel_noise", "number", "(0, 100]", "white-acceleration std, m/s² per √s"),
   value<&C::tracking, &T::measurement_noise_m>("tracking.measurement_noise_m", "number", "(0, 10]", "position measurement std, metres"),

@@ -116,9 +116,11 @@ void FaultOptions::validate() const {
   require_option(sample_stride >= 1 && sample_stride <= 64, "faults.sample_stride",
                  std::to_string(sample_stride), "1 to 64 pixels");
   rig_check.validate();
+  lens_check.validate();
 }
 
-FrameFaultDetector::FrameFaultDetector(FaultOptions options) : options_(options) {
+FrameFaultDetector::FrameFaultDetector(FaultOptions options)
+    : options_(options), lens_(options.lens_check) {
   options_.validate();
 }
 
@@ -182,6 +184,15 @@ std::vector<Fault> FrameFaultDetector::check_frame(const Input& input) {
   check_image(1, *input.right, faults);
   if (input.left->size() != input.right->size())
     faults.push_back({FaultCode::kBadFrame, "left and right images differ in size"});
+  // A pair already faulted as bad, black or saturated is not compared (that fault names it).
+  const bool judged = std::none_of(faults.begin(), faults.end(), [](const Fault& f) {
+    return f.code == FaultCode::kBadFrame || f.code == FaultCode::kLeftBlack ||
+           f.code == FaultCode::kRightBlack || f.code == FaultCode::kLeftSaturated ||
+           f.code == FaultCode::kRightSaturated;
+  });
+  if (judged)
+    if (std::optional<Fault> f = lens_.update(*input.left, *input.right))
+      faults.push_back(std::move(*f));
   const double skew_ms = std::abs(static_cast<double>(input.t_left_ns - input.t_right_ns)) * 1e-6;
   if (skew_ms > options_.max_skew_ms)
     faults.push_back({FaultCode::kSkew, "left/right skew " + num(skew_ms) + " ms > " +

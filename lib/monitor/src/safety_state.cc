@@ -60,6 +60,8 @@ std::string_view to_string(FaultCode code) {
       return "rig_moved";
     case FaultCode::kBackgroundRelearn:
       return "background_relearn";
+    case FaultCode::kLensObstructed:
+      return "lens_obstructed";
   }
   return "unknown";
 }

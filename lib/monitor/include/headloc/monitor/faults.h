@@ -17,6 +17,8 @@
 // and the coverage of each of coverage_bands horizontal bands below min_band_coverage
 // (collapsed): a band of the image without disparity (the cut-off part of a damaged frame) is a
 // fault even where the intact rest keeps the whole-frame share high.
+// check_frame also runs the partly-covered-lens check (lens_check.h: each camera against the other,
+// tile by tile) on every intact pair that is neither black nor saturated.
 #pragma once
 
 #include <cstdint>
@@ -25,6 +27,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "headloc/monitor/lens_check.h"
 #include "headloc/monitor/rig_check.h"
 #include "headloc/monitor/safety_state.h"
 
@@ -46,9 +49,10 @@ struct FaultOptions {
   double min_band_coverage = 0.005;      // share of valid disparities in any band below this =
                                          // collapsed, [0, 1); 0 disables
   double max_processing_ms = 100;        // processing time above this = overrun, ms, > 0
-  double watchdog_ms = 500;   // pipeline silent this long = fault, ms, [frame_deadline_ms, 1e4]
-  int sample_stride = 4;      // pixel step of the image checks, [1, 64]
-  RigCheckOptions rig_check;  // the moved-camera check (rig_moved; rig_check.h)
+  double watchdog_ms = 500;     // pipeline silent this long = fault, ms, [frame_deadline_ms, 1e4]
+  int sample_stride = 4;        // pixel step of the image checks, [1, 64]
+  RigCheckOptions rig_check;    // the moved-camera check (rig_moved; rig_check.h)
+  LensCheckOptions lens_check;  // the partly-covered-lens check (lens_obstructed; lens_check.h)
   void validate() const;
 };
 
@@ -91,6 +95,8 @@ class FrameFaultDetector {
   std::vector<Fault> check_bands(const std::vector<double>& band_coverage, int image_rows) const;
 
   const ImageStats& left_stats() const { return stats_[0]; }
+  // The lens check's evidence on the latest pair it judged.
+  const LensObstruction& lens() const { return lens_.last(); }
   const ImageStats& right_stats() const { return stats_[1]; }
   const FaultOptions& options() const { return options_; }
 
@@ -101,6 +107,7 @@ class FrameFaultDetector {
   cv::Mat previous_[2];  // sampled grey of the previous frame
   int unchanged_[2] = {0, 0};
   ImageStats stats_[2];
+  LensCheck lens_;
 };
 
 }  // namespace headloc

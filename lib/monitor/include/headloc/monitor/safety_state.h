@@ -58,6 +58,8 @@ enum class FaultCode : std::uint32_t {
   kRunError = 1u << 15,  // the run ended on an error (an output failed, an exception); exits
   kRigMoved = 1u << 16,  // the rig no longer matches its calibration (a bumped camera; rig_check.h)
   kBackgroundRelearn = 1u << 17,  // the background of the empty cell is being re-learned on command
+  kLensObstructed = 1u << 18,     // part of one camera's view is blocked (a lens partly covered;
+                                  // lens_check.h)
 };
 
 // "camera_lost", "frame_stale", ... (snake case, used in logs and JSON).
