@@ -46,7 +46,9 @@ TEST(LensSequence, TheMonitorFaultsWithLensObstructedFromTheFirstCoveredFrame) {
         fault_bits(step.faults) & static_cast<std::uint32_t>(FaultCode::kLensObstructed);
     EXPECT_EQ(f.fault, i >= onset);
     EXPECT_EQ(obstructed, f.fault) << "frame " << i;
-    if (f.fault) EXPECT_EQ(step.state, SafetyState::kFault) << "frame " << i;
+    if (f.fault) {
+      EXPECT_EQ(step.state, SafetyState::kFault) << "frame " << i;
+    }
   }
 }
 

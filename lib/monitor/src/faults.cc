@@ -184,11 +184,12 @@ std::vector<Fault> FrameFaultDetector::check_frame(const Input& input) {
   check_image(1, *input.right, faults);
   if (input.left->size() != input.right->size())
     faults.push_back({FaultCode::kBadFrame, "left and right images differ in size"});
-  // A pair already faulted as bad, black or saturated is not compared (that fault names it).
+  // A pair already faulted as bad, corrupt, black or saturated is not compared (that fault names
+  // it: the repeated rows of a cut frame are flat too).
   const bool judged = std::none_of(faults.begin(), faults.end(), [](const Fault& f) {
-    return f.code == FaultCode::kBadFrame || f.code == FaultCode::kLeftBlack ||
-           f.code == FaultCode::kRightBlack || f.code == FaultCode::kLeftSaturated ||
-           f.code == FaultCode::kRightSaturated;
+    return f.code == FaultCode::kBadFrame || f.code == FaultCode::kFrameCorrupt ||
+           f.code == FaultCode::kLeftBlack || f.code == FaultCode::kRightBlack ||
+           f.code == FaultCode::kLeftSaturated || f.code == FaultCode::kRightSaturated;
   });
   if (judged)
     if (std::optional<Fault> f = lens_.update(*input.left, *input.right))

@@ -18,7 +18,7 @@
 // (collapsed): a band of the image without disparity (the cut-off part of a damaged frame) is a
 // fault even where the intact rest keeps the whole-frame share high.
 // check_frame also runs the partly-covered-lens check (lens_check.h: each camera against the other,
-// tile by tile) on every intact pair that is neither black nor saturated.
+// tile by tile) on every intact pair that is neither black, saturated nor corrupt.
 #pragma once
 
 #include <cstdint>
