@@ -23,7 +23,7 @@ headloc_common_flags(mqtt-fanin)
 add_executable(monitor-lens-eval lens_eval.cc)
 target_link_libraries(monitor-lens-eval PRIVATE headloc::monitor headloc::sequence_eval headloc::testing
                                                  opencv_imgcodecs)
-target_compile_definitions(monitor-lens-eval PRIVATE HEADLOC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+headloc_build_paths(monitor-lens-eval)
 headloc_common_flags(monitor-lens-eval)
 
 # The moved-camera check on rendered cells: every report seed, axis and angle, false raises, cost
