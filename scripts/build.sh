@@ -38,11 +38,11 @@ case "$flavour" in
     targets=(asan_tests)
     ;;
   tsan)
-    # The threaded tests need neither calibration nor its program; the target threaded_tests
-    # builds just those tests and the programs they start.
+    # The target threaded_tests builds just the tests labelled "threaded" and what they need
+    # (the monitor's program links the calibration library: the floor and marker commissioning).
+    # HEADLOC_SKIP= empties what an older build-tsan/ may have cached.
     dir=build-tsan
-    args=(-DCMAKE_BUILD_TYPE=Debug -DHEADLOC_TSAN=ON -DHEADLOC_BUILD_BENCH=OFF
-          "-DHEADLOC_SKIP=calib;headloc-calibrate")
+    args=(-DCMAKE_BUILD_TYPE=Debug -DHEADLOC_TSAN=ON -DHEADLOC_BUILD_BENCH=OFF "-DHEADLOC_SKIP=")
     targets=(threaded_tests)
     ;;
   *) echo "build.sh: unknown flavour '$flavour' (release, asan or tsan)" >&2; exit 2 ;;
