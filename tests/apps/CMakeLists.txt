@@ -6,7 +6,7 @@ add_dependencies(headloc_cli_test headloc)
 # options; bench tools when they were built.
 headloc_add_test(programs_test SOURCES programs_test.cc DEPS headloc::cli)
 foreach(program headloc headloc-calibrate headloc-train-skin headloc-monitor)
-  if(TARGET ${program})  # HEADLOC_SKIP can leave a program out (the TSan build skips calibration)
+  if(TARGET ${program})  # HEADLOC_SKIP can leave a program out (a developer build may)
     add_dependencies(programs_test ${program})
   endif()
 endforeach()
