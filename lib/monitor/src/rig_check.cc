@@ -263,24 +263,15 @@ void RigCheck::feature_evidence(const cv::Mat& left, const cv::Mat& right,
   if (left.empty() || right.empty() || left.depth() != CV_8U || right.depth() != CV_8U) return;
   // One pyramid level: a bump of a few degrees does not change the scale, and level-0 corners are
   // the most precise. The detector is cheap to make; keeping none keeps RigCheck copyable.
-  // The two images are independent: on OpenCV's pool (cv::setNumThreads; serial with one thread),
-  // each with its own detector, so the check takes half the wall time on the monitor's two cores.
+  // The two images one after the other, on the calling thread: run on OpenCV's pool (TBB) the
+  // ThreadSanitizer pass cannot see the hand-over and fails every threaded test, and the CPU cost
+  // is the same either way.
   const auto make_orb = [&] {
     return cv::ORB::create(options_.max_features, 1.2f, 1, 31, 0, 2, cv::ORB::FAST_SCORE, 31,
                            options_.fast_threshold);
   };
-  Features l, r;
-  cv::parallel_for_(
-      cv::Range(0, 2),
-      [&](const cv::Range& range) {
-        for (int i = range.start; i < range.end; ++i) {
-          if (i == 0)
-            l = detect(make_orb(), left, rig_.K1, rig_.D1, rig_.R1, rig_.P1);
-          else
-            r = detect(make_orb(), right, rig_.K2, rig_.D2, rig_.R2, rig_.P2);
-        }
-      },
-      2);
+  const Features l = detect(make_orb(), left, rig_.K1, rig_.D1, rig_.R1, rig_.P1);
+  const Features r = detect(make_orb(), right, rig_.K2, rig_.D2, rig_.R2, rig_.P2);
   const std::vector<Match> matches = match_in_band(l, r, options_);
   result.matches = static_cast<int>(matches.size());
   if (result.matches < options_.min_matches) return;
