@@ -186,14 +186,12 @@ TEST(BoxZoneConfig, Iso13855ChecksTheNearestBoxSide) {
   EXPECT_CONTAINS(text, "TOO SMALL");  // S = 1600 * 0.42 + 850 = 1522 mm > 1.5 m
 }
 
-// A person walks along the floor y axis through a slow box and a stop box (the monitor's state
-// follows the box they stand in, the distance reported stays the floor distance to the hazard).
-TEST(BoxZoneMonitor, TheStateFollowsTheBoxThePersonIsIn) {
+// The monitor of the box-zone tests: the floor 2 m below the camera, the hazard on it 3 m ahead,
+// no hold, no interlock, one track for every jump of the person.
+MonitorConfig box_monitor_config() {
   MonitorConfig c;
   c.hazard_left = {0, 1.0, 3.0};
   c.floor_plane = cv::Vec4d(0, -1, 0, 2.0);
-  c.zones = {box_zone("near", ZoneKind::kSlow, -0.5, 0.5, -2.0, 1.0),
-             box_zone("danger", ZoneKind::kStop, -0.5, 0.5, -1.0, 0.2)};
   c.state_machine.restart_interlock = false;
   c.state_machine.hold_time_s = 0;
   c.faults.frozen_frames = 0;
@@ -201,9 +199,32 @@ TEST(BoxZoneMonitor, TheStateFollowsTheBoxThePersonIsIn) {
   c.faults.frame_deadline_ms = 5000;  // the largest allowed
   c.faults.watchdog_ms = 5000;
   c.tracking.gate_m = 3.0;  // one person: every jump below is the same track
-  c.person_margin_m = 0;    // the boxes' own edges (the margin: PersonMarginReachesFurther)
-  Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
+  return c;
+}
+
+// One monitor step on a fresh random 64x48 pair with one head at head (left rectified frame).
+MonitorStep step_with_head(Monitor& monitor, cv::RNG& rng, const cv::Vec3d& head, double t) {
   cv::Mat image(48, 64, CV_8UC3);
+  StereoFrame f;
+  rng.fill(image, cv::RNG::UNIFORM, 30, 220);
+  f.left = image.clone();
+  rng.fill(image, cv::RNG::UNIFORM, 30, 220);
+  f.right = image.clone();
+  f.t_left_ns = f.t_right_ns = steady_now_ns();
+  f.name = std::to_string(t);
+  PerceptionResult p;
+  p.heads.push_back({head, cv::Rect(10, 10, 8, 8), 1.0});
+  return monitor.step(f, &p, "", steady_now_ns(), t);
+}
+
+// A person walks along the floor y axis through a slow box and a stop box (the monitor's state
+// follows the box they stand in, the distance reported stays the floor distance to the hazard).
+TEST(BoxZoneMonitor, TheStateFollowsTheBoxThePersonIsIn) {
+  MonitorConfig c = box_monitor_config();
+  c.zones = {box_zone("near", ZoneKind::kSlow, -0.5, 0.5, -2.0, 1.0),
+             box_zone("danger", ZoneKind::kStop, -0.5, 0.5, -1.0, 0.2)};
+  c.person_margin_m = 0;  // the boxes' own edges (the margin: PersonMarginReachesFurther)
+  Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
   cv::RNG rng(3);
   struct Case {
     double floor_y;  // where the person stands along the floor y axis (z in the camera frame)
@@ -218,18 +239,9 @@ TEST(BoxZoneMonitor, TheStateFollowsTheBoxThePersonIsIn) {
   for (const Case& k : cases) {
     // Two frames per position: the first may be a tracker birth, the state must hold on both.
     for (int rep = 0; rep < 2; ++rep) {
-      StereoFrame f;
-      rng.fill(image, cv::RNG::UNIFORM, 30, 220);
-      f.left = image.clone();
-      rng.fill(image, cv::RNG::UNIFORM, 30, 220);
-      f.right = image.clone();
-      f.t_left_ns = f.t_right_ns = steady_now_ns();
-      f.name = std::to_string(t);
-      PerceptionResult p;
       const cv::Vec3d head(k.floor_x, 0.25, 3.0 + k.floor_y);  // 1.75 m above the floor
-      p.heads.push_back({head, cv::Rect(10, 10, 8, 8), 1.0});
       t += 1.0;
-      const MonitorStep s = monitor.step(f, &p, "", steady_now_ns(), t);
+      const MonitorStep s = step_with_head(monitor, rng, head, t);
       ASSERT_TRUE(s.faults.empty()) << s.faults.front();
       EXPECT_EQ(s.state, k.expected) << "at floor (" << k.floor_x << ", " << k.floor_y << ")";
       ASSERT_TRUE(s.nearest_m);
@@ -252,37 +264,16 @@ TEST(BoxZoneMonitor, TheStateFollowsTheBoxThePersonIsIn) {
 // a disc stop zone and 0.2 m beside a stop box: STOP with the default margin, not without it.
 TEST(BoxZoneMonitor, PersonMarginReachesFurther) {
   for (const double margin : {0.0, MonitorConfig{}.person_margin_m}) {
-    MonitorConfig c;
-    c.hazard_left = {0, 1.0, 3.0};  // as above: the floor 2 m below the camera
-    c.floor_plane = cv::Vec4d(0, -1, 0, 2.0);
-    c.state_machine.restart_interlock = false;
-    c.state_machine.hold_time_s = 0;
-    c.faults.frozen_frames = 0;
-    c.faults.max_processing_ms = 1e4;
-    c.faults.frame_deadline_ms = 5000;
-    c.faults.watchdog_ms = 5000;
-    c.tracking.gate_m = 3.0;
+    MonitorConfig c = box_monitor_config();
     c.person_margin_m = margin;
     for (const bool box : {false, true}) {
       c.zones = {box ? box_zone("danger", ZoneKind::kStop, -0.5, 0.5, -1.0, 0.2)
                      : Zone{"danger", ZoneKind::kStop, 1.0, std::nullopt}};
       Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
-      cv::Mat image(48, 64, CV_8UC3);
       cv::RNG rng(5);
+      const cv::Vec3d head = box ? cv::Vec3d(0.7, 0.25, 3.0) : cv::Vec3d(0, 0.25, 4.25);
       MonitorStep s;
-      for (int rep = 0; rep < 2; ++rep) {
-        StereoFrame f;
-        rng.fill(image, cv::RNG::UNIFORM, 30, 220);
-        f.left = image.clone();
-        rng.fill(image, cv::RNG::UNIFORM, 30, 220);
-        f.right = image.clone();
-        f.t_left_ns = f.t_right_ns = steady_now_ns();
-        f.name = std::to_string(rep);
-        PerceptionResult p;
-        const cv::Vec3d head = box ? cv::Vec3d(0.7, 0.25, 3.0) : cv::Vec3d(0, 0.25, 4.25);
-        p.heads.push_back({head, cv::Rect(10, 10, 8, 8), 1.0});
-        s = monitor.step(f, &p, "", steady_now_ns(), 1.0 + rep);
-      }
+      for (int rep = 0; rep < 2; ++rep) s = step_with_head(monitor, rng, head, 1.0 + rep);
       const SafetyState expected = margin > 0.25 ? SafetyState::kStop : SafetyState::kClear;
       EXPECT_EQ(s.state, expected) << "margin " << margin << (box ? " box" : " disc");
     }

@@ -3,8 +3,8 @@
 // runs (GCC/Clang target_clones, an ifunc). The source stays the one plain loop, so the reference
 // comparisons of tests/stereo check the clone the machine runs. Elsewhere it expands to nothing,
 // and under ThreadSanitizer too: the ifunc resolver runs while the dynamic loader relocates the
-// program, before the TSan runtime is initialised, and an instrumented resolver crashes there (every
-// program of the TSan build died with SIGSEGV in InterestOperator::min_row's resolver).
+// program, before the TSan runtime is initialised, and an instrumented resolver crashes there
+// (every program of the TSan build died with SIGSEGV in InterestOperator::min_row's resolver).
 #pragma once
 
 #if defined(__SANITIZE_THREAD__)
