@@ -22,6 +22,7 @@
 #include "headloc/skin/skin_training.h"
 #include "headloc/stereo/disparity.h"
 #include "headloc/testing/synthetic_scene.h"
+#include "stereo_bm_peer.h"
 
 namespace headloc {
 namespace {
@@ -123,20 +124,7 @@ void BM_HaarFullFrame(benchmark::State& state) {
 // The rectified grey pair LocatePipeline matches (the same maps as its Rectifier).
 void BM_StereoBMAlone(benchmark::State& state) {
   const Frame& f = frame();
-  cv::setNumThreads(static_cast<int>(state.range(0)));
-  const Rig& rig = f.scene.rig;
-  cv::Mat m1x, m1y, m2x, m2y, l, r, gl, gr, disp;
-  cv::initUndistortRectifyMap(rig.K1, rig.D1, rig.R1, rig.P1, rig.image_size, CV_16SC2, m1x, m1y);
-  cv::initUndistortRectifyMap(rig.K2, rig.D2, rig.R2, rig.P2, rig.image_size, CV_16SC2, m2x, m2y);
-  cv::remap(f.scene.left, l, m1x, m1y, cv::INTER_LINEAR);
-  cv::remap(f.scene.right, r, m2x, m2y, cv::INTER_LINEAR);
-  cv::cvtColor(l, gl, cv::COLOR_BGR2GRAY);
-  cv::cvtColor(r, gr, cv::COLOR_BGR2GRAY);
-  cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(64, 9);
-  for (auto _ : state) {
-    bm->compute(gl, gr, disp);
-    benchmark::DoNotOptimize(disp.data);
-  }
+  headloc::bench::run_stereo_bm_alone(state, f.scene.rig, f.scene.left, f.scene.right);
 }
 
 BENCHMARK(BM_HeadSearch)->Unit(benchmark::kMillisecond)->UseRealTime();

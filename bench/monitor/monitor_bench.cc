@@ -47,6 +47,7 @@
 #include "headloc/skin/skin_model.h"
 #include "headloc/testing/synthetic_scene.h"
 #include "headloc/track/roi.h"
+#include "stereo_bm_peer.h"
 
 namespace fs = std::filesystem;
 using namespace headloc;
@@ -213,21 +214,8 @@ BENCHMARK(BM_MonitorFrame)
 // StereoBM alone (64 disparities, block 9, OpenCV's defaults otherwise) on the rectified grey
 // pair the monitor matches.
 void BM_StereoBMAlone(benchmark::State& state) {
-  cv::setNumThreads(static_cast<int>(state.range(0)));
   const Scenes& s = scenes();
-  const Rig& rig = s.person.rig;
-  cv::Mat m1x, m1y, m2x, m2y, l, r, gl, gr, disp;
-  cv::initUndistortRectifyMap(rig.K1, rig.D1, rig.R1, rig.P1, rig.image_size, CV_16SC2, m1x, m1y);
-  cv::initUndistortRectifyMap(rig.K2, rig.D2, rig.R2, rig.P2, rig.image_size, CV_16SC2, m2x, m2y);
-  cv::remap(s.person.left, l, m1x, m1y, cv::INTER_LINEAR);
-  cv::remap(s.person.right, r, m2x, m2y, cv::INTER_LINEAR);
-  cv::cvtColor(l, gl, cv::COLOR_BGR2GRAY);
-  cv::cvtColor(r, gr, cv::COLOR_BGR2GRAY);
-  cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(64, 9);
-  for (auto _ : state) {
-    bm->compute(gl, gr, disp);
-    benchmark::DoNotOptimize(disp.data);
-  }
+  headloc::bench::run_stereo_bm_alone(state, s.person.rig, s.person.left, s.person.right);
 }
 BENCHMARK(BM_StereoBMAlone)
     ->ArgName("threads")
