@@ -20,6 +20,10 @@ zones:                             # floor-plane distance from the hazard to a p
 hold_time_s: 1.0                   # a zone must stay clear this long before relaxing
 restart_interlock: true            # leaving STOP/FAULT needs a reset (Modbus coil 8)
 allow_short_stop_zone: false       # true: a stop zone shorter than S only warns (tests only)
+# What the cameras see of the stop zone is checked at start-up (docs/commissioning.md, "The
+# coverage map"; headloc-monitor --print-coverage): a stop zone with more than this share of its
+# floor unseen at 1.0 m above it refuses to start. The defaults:
+# coverage: {max_uncovered_stop_share: 0.05, warn_only: false}
 
 faults:
   frame_deadline_ms: 250           # no new frame for this long = FAULT (at most 5000)

@@ -33,6 +33,7 @@ zones:
 hold_time_s: 0.3
 restart_interlock: false
 presence: {learn_frames: 10}
+coverage: {warn_only: true}   # the rendered walk-in's stop zone is 22% out of view towards the camera: warned, not refused (docs/commissioning.md)
 YAML
 
 echo "== headloc-monitor --learn-background on the empty cell"

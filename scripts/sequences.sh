@@ -80,6 +80,7 @@ zones:
 hold_time_s: 0.3
 restart_interlock: false
 presence: {learn_frames: 10}
+coverage: {warn_only: true}   # the rendered walk-in's stop zone is 22% out of view towards the camera: warned, not refused (docs/commissioning.md)
 YAML
   rm -f "$dir/background.yml" "$dir/status.jsonl" "$dir/events.jsonl" "$dir/done"
   nice -n 10 $bin/headloc-monitor --config "$dir/cell.yml" --replay "$empty/replay" \

@@ -30,3 +30,13 @@ if(TARGET headloc_testing AND TARGET headloc_io AND TARGET headloc_calib)
     DEPS headloc::calib headloc::testing headloc::io headloc::core headloc::cli)
   headloc_build_paths(monitor-make-commissioning)
 endif()
+
+# The coverage map against the renderer's truth (docs/commissioning.md, "The coverage map"): the
+# documented steps through run_monitor_app, then the map and the ray-cast truth per floor cell.
+if(TARGET headloc_testing AND TARGET headloc_monitor_app)
+  headloc_add_app(monitor-coverage-eval
+    SOURCES coverage_eval.cc
+    DEPS headloc_monitor_app headloc::calib headloc::testing headloc::io headloc::core
+         headloc::cli)
+  headloc_build_paths(monitor-coverage-eval)
+endif()

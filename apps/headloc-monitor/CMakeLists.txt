@@ -1,5 +1,6 @@
 # The monitor program. Its pieces are a small library so that tests can call run_monitor_app().
-add_library(headloc_monitor_app STATIC monitor_app.cc head_perception.cc commission.cc)
+add_library(headloc_monitor_app STATIC monitor_app.cc head_perception.cc commission.cc
+                                      coverage_check.cc)
 target_include_directories(headloc_monitor_app PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}
                                                       ${CMAKE_CURRENT_SOURCE_DIR}/..)
 target_link_libraries(headloc_monitor_app PUBLIC headloc::monitor headloc::head headloc::io

@@ -23,7 +23,9 @@ struct CommissionOptions {
   // or the config has one (without it, only a rig with no floor anywhere gets it written).
   bool write_floor = false;
   std::filesystem::path floor_picture;  // the left image with the fitted floor's grid; empty: none
-  int locate_hazard_marker = -1;        // marker id, 0..; -1: off
+  // --learn-background / --print-coverage: the bird's-eye coverage map (coverage.h); empty: none
+  std::filesystem::path coverage_picture;
+  int locate_hazard_marker = -1;  // marker id, 0..; -1: off
   std::string marker_dictionary = "4x4_50";
   double marker_side_m = 0;    // printed side, metres; 0: unchecked
   int marker_frames = 10;      // frames whose locations are averaged; 1..1000

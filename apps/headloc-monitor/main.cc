@@ -17,7 +17,8 @@ constexpr const char* kUsage =
     "headloc-monitor --config C (--replay DIR [--replay-rate FPS|max] [--replay-budget-ms MS] | "
     "--left-device /dev/videoN "
     "--right-device /dev/videoM) [--learn-background] [--status-log F] [--events F] "
-    "[--record DIR] [--print-iso13855] [--view window] [--view-port N [--view-bind ADDR "
+    "[--record DIR] [--print-iso13855] [--print-coverage [--coverage-picture F]] [--view window] "
+    "[--view-port N [--view-bind ADDR "
     "--view-allow-remote --view-token-file F]] "
     "[--view-fps 15] "
     "[--exit-on-camera-loss]\n"
@@ -78,6 +79,12 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
       "(rig.yml.bak kept)")("floor-picture", po::value<std::string>(),
                             "with --learn-background: PNG of the left image with the fitted "
                             "floor's grid")(
+      "coverage-picture", po::value<std::string>(),
+      "with --learn-background or --print-coverage: PNG of the bird's-eye coverage map (floor "
+      "cells seen by both cameras at 0.3, 1.0, 1.8 m, zones, hazard)")(
+      "print-coverage", po::bool_switch(&o.print_coverage),
+      "print what the cameras see of each zone (from the rig, the floor and the learned "
+      "background) and the start-up check's verdict, and exit")(
       "locate-hazard-marker", po::value<int>(&o.commission.locate_hazard_marker),
       "find ArUco marker ID at the robot base in both views and write its centre as the "
       "config's hazard (CONFIG.bak kept), then exit")(
@@ -128,6 +135,8 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
   if (vm.count("events")) o.events = vm["events"].as<std::string>();
   if (vm.count("record")) o.record = vm["record"].as<std::string>();
   if (vm.count("floor-picture")) o.commission.floor_picture = vm["floor-picture"].as<std::string>();
+  if (vm.count("coverage-picture"))
+    o.commission.coverage_picture = vm["coverage-picture"].as<std::string>();
   if (vm.count("view-token-file")) o.view_token_file = vm["view-token-file"].as<std::string>();
   o.replay_rate_fps = parse_replay_rate(rate);
   o.cameras.camera.format = parse_format(format);

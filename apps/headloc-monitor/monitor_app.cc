@@ -9,10 +9,12 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <iostream>
 #include <ostream>
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "coverage_check.h"
 #include "head_perception.h"
 #include "headloc/core/error.h"
 #include "headloc/io/replay.h"
@@ -31,6 +33,14 @@ namespace fs = std::filesystem;
 void MonitorAppOptions::validate() const {
   require_option(!config.empty(), "--config", "''", "a monitor config file");
   if (print_iso13855) return;
+  require_option(learn_background || print_coverage || commission.coverage_picture.empty(),
+                 "--coverage-picture", commission.coverage_picture.string(),
+                 "only with --learn-background or --print-coverage");
+  if (print_coverage) {
+    require_option(!learn_background && commission.locate_hazard_marker < 0, "--print-coverage",
+                   "given", "without --learn-background and --locate-hazard-marker");
+    return;
+  }
   commission.validate();
   require_option(commission.locate_hazard_marker < 0 || !learn_background, "--locate-hazard-marker",
                  std::to_string(commission.locate_hazard_marker),
@@ -219,6 +229,15 @@ int learn_background(const MonitorAppOptions& o, const MonitorConfig& config, co
   if (!o.events.empty()) events = std::make_unique<EventLog>(o.events);
   propose_background_floor(o.commission, config, rig, background, perception.left_rectified(),
                            events.get(), out);
+  // What the cameras see of the zones, on the floor the monitor will use (coverage_check.h).
+  const std::optional<cv::Vec4d> floor =
+      config.floor_plane ? config.floor_plane : read_rig(config.rig).floor_plane;
+  if (!floor) {
+    out << "coverage map: not computed: no floor plane (measure it, docs/commissioning.md)\n";
+    return 0;
+  }
+  report_coverage(config, monitor_coverage(config, rig, *floor, &background),
+                  o.commission.coverage_picture, events.get(), out);
   return 0;
 }
 
@@ -372,6 +391,16 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   if (!fs::exists(config.rig))
     throw FileError(config.rig, "no such rig file (key 'rig' of " + o.config.string() + ")");
   const Rig rig = read_rig(config.rig);
+  if (o.print_coverage) {  // the saved background, if any; no source
+    const cv::Vec4d floor = resolve_floor_plane(config, rig.floor_plane);
+    const std::optional<BackgroundModel> background = load_background(config, rig, out);
+    std::unique_ptr<EventLog> events;
+    if (!o.events.empty()) events = std::make_unique<EventLog>(o.events);
+    report_coverage(config,
+                    monitor_coverage(config, rig, floor, background ? &*background : nullptr),
+                    o.commission.coverage_picture, events.get(), out);
+    return kExitOk;
+  }
   // Everything that can be refused is checked before a camera is opened or a log is touched.
   check_image_size(o, rig, config.rig);
   if (o.commission.locate_hazard_marker >= 0) {  // needs neither floor nor skin model
@@ -386,10 +415,20 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   // background needs no floor, but a flipped one is refused there too.
   Rig perception_rig = rig;
   std::optional<StopZoneCheck> stop_zone;
+  std::optional<BackgroundModel> background;
+  std::optional<CoverageCheck> coverage;
   if (!o.learn_background || config.floor_plane || rig.floor_plane)
     perception_rig.floor_plane = resolve_floor_plane(config, rig.floor_plane);
   if (!o.learn_background) {
     stop_zone = enforce_stop_zone(config);
+    // Without a background the check sees the cameras' view only (and says so): a stop zone out
+    // of view is refused all the same; static objects are checked once one is learned.
+    background = load_background(config, rig, out);
+    coverage = enforce_coverage(config, monitor_coverage(config, rig, *perception_rig.floor_plane,
+                                                         background ? &*background : nullptr));
+    if (!background)
+      out << "coverage: the stop zones' view checked without a background: static objects that "
+             "hide part of them are not checked until --learn-background\n";
     if (!o.events.empty()) check_log_writable(o.events, "--events");
     if (!o.status_log.empty()) check_log_writable(o.status_log, "--status-log");
   }
@@ -400,10 +439,11 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   out << "source: " << source->describe() << "\npipeline: " << perception.describe() << "\n";
   if (o.learn_background) return learn_background(o, config, rig, *source, perception, out, stop);
 
-  Monitor monitor(config, rig, load_background(config, rig, out));
+  Monitor monitor(config, rig, std::move(background));
   AppOutputs a;
   start_outputs(o, config, monitor, a, out);
   warn_short_stop_zone(config, stop_zone, a.events.get(), out);
+  warn_coverage(config, *coverage, a.events.get(), std::cerr);
   RunOptions ro = run_options(o, config, stop, metrics_request, relearn_request);
   perception.warm_up();
   // systemd (Type=notify): ready now; WATCHDOG=1 from the run loop's watchdog while the steps are

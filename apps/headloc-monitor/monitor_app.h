@@ -26,6 +26,7 @@ struct MonitorAppOptions {
   bool learn_background = false;          // learn and write the config's background file
   CommissionOptions commission;           // the floor from the background, the hazard marker
   bool print_iso13855 = false;            // print the ISO 13855 derivation and exit
+  bool print_coverage = false;            // print the coverage map's shares and check, and exit
   std::filesystem::path status_log;       // one JSON line per processed frame
   std::filesystem::path events;           // JSON-lines event log
   std::filesystem::path record;           // write the captured frames as a replay folder

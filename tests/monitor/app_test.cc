@@ -72,7 +72,9 @@ const Cell& cell() {
                                "  - {name: approach, kind: warning, distance_m: 2.6}\n"
                                "  - {name: danger, kind: stop, distance_m: 1.6}\n"
                                "faults: {max_processing_ms: 5000, frame_deadline_ms: 5000, "
-                               "watchdog_ms: 5000}\n";
+                               "watchdog_ms: 5000}\n"
+                               // 23% of the stop zone out of view (coverage.h): warned only
+                               "coverage: {warn_only: true}\n";
     return c;
   }();
   return made;
@@ -94,7 +96,8 @@ const Cell& config_only() {
     c.config = c.dir / "cell.yml";
     std::ofstream(c.config) << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR
                             << "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
-                               "  - {name: danger, kind: stop, distance_m: 1.6}\n";
+                               "  - {name: danger, kind: stop, distance_m: 1.6}\n"
+                               "coverage: {warn_only: true}\n";  // partly out of view
     return c;
   }();
   return made;

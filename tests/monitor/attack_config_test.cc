@@ -72,11 +72,14 @@ const Cell& cell() {
     const cv::Mat img(480, 640, CV_8UC3, cv::Scalar::all(128));
     ReplayRecorder rec(c.replay);
     rec.write({img, img, 0, 0, "", 0, std::nullopt});
-    c.config_text = std::string("rig: rig.yml\nskin_model: ") + HEADLOC_SOURCE_DIR +
-                    "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
-                    "  - {name: approach, kind: warning, distance_m: 2.6}\n"
-                    "  - {name: danger, kind: stop, distance_m: 1.6}\n"
-                    "faults: {frame_deadline_ms: 250, watchdog_ms: 500}\n";
+    c.config_text =
+        std::string("rig: rig.yml\nskin_model: ") + HEADLOC_SOURCE_DIR +
+        "/models/skin_default.yml\nhazard: [0, 0.5, 2.5]\nzones:\n"
+        "  - {name: approach, kind: warning, distance_m: 2.6}\n"
+        "  - {name: danger, kind: stop, distance_m: 1.6}\n"
+        "faults: {frame_deadline_ms: 250, watchdog_ms: 500}\n"
+        // the stop zone is partly out of the cameras' view (coverage.h): warned, not refused
+        "coverage: {warn_only: true}\n";
     return c;
   }();
   return made;
@@ -143,7 +146,7 @@ TEST(AttackConfig, ARepeatedKeyAnOctalNumberAndDeadlinesOutOfBoundsAreRefused) {
                                                            "distance_m: 0.3}\n"),
                         &out),
             1);
-  EXPECT_CONTAINS(out, "twice.yml: duplicate key 'zones' (line 8");
+  EXPECT_CONTAINS(out, "twice.yml: duplicate key 'zones' (line 9");
   // port: 01502 was port 834.
   EXPECT_EQ(
       run_command(c.command("octal", c.config_text + "outputs: {modbus: {port: 01502}}\n"), &out),
@@ -369,7 +372,8 @@ TEST(AttackConfig, APersonAt089mIsStopWithTheCorrectFloor) {
       // hold 0: the start-up FAULT (held for hold_time_s) ends at the first frame, so every
       // frame shows its own demand
       << "hold_time_s: 0\nrestart_interlock: false\npresence: {learn_frames: " << kEmpty
-      << "}\nfaults: {max_processing_ms: 5000, frame_deadline_ms: 5000, watchdog_ms: 5000}\n";
+      << "}\nfaults: {max_processing_ms: 5000, frame_deadline_ms: 5000, watchdog_ms: 5000}\n"
+      << "coverage: {warn_only: true}\n";  // the stop zone is partly out of view (coverage.h)
   const std::string text = cfg.str();
   const cv::Vec4d& f = *rig.floor_plane;
   std::ostringstream flipped;

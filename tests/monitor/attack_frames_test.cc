@@ -107,7 +107,9 @@ const CutReplay& cut_replay() {
                                "  - {name: danger, kind: stop, distance_m: 1.6}\n"  // >= S (1.52 m)
                                "hold_time_s: 0\nrestart_interlock: false\n"
                                "faults: {max_processing_ms: 2000, frame_deadline_ms: 2000, "
-                               "watchdog_ms: 5000}\n";
+                               "watchdog_ms: 5000}\n"
+                               // its stop zone is partly out of view (coverage.h): warned only
+                               "coverage: {warn_only: true}\n";
     return c;
   }();
   return made;

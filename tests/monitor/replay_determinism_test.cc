@@ -71,7 +71,9 @@ const Cell& cell() {
                                "  - {name: danger, kind: stop, distance_m: 1.6}\n"
                                "hold_time_s: 0.05\nrestart_interlock: false\n"
                                "faults: {max_processing_ms: 20, frame_deadline_ms: 40, "
-                               "watchdog_ms: 40}\n";
+                               "watchdog_ms: 40}\n"
+                               // 23% of the stop zone out of view (coverage.h): warned only
+                               "coverage: {warn_only: true}\n";
     return c;
   }();
   return made;

@@ -385,6 +385,9 @@ constexpr KeySpec kKeys[] = {
   value<&C::state_machine, &StateMachineOptions::hold_time_s>("hold_time_s", "number", "[0, 600]", "seconds a level must be clear before stepping down"),
   value<&C::state_machine, &StateMachineOptions::restart_interlock>("restart_interlock", "true/false", "", "leaving STOP/FAULT needs a manual reset"),
   value<&C::allow_short_stop_zone>("allow_short_stop_zone", "true/false", "", "run with a stop zone shorter than ISO 13855's S, with a warning and a `short_stop_zone` event (false: refused)"),
+  section("coverage", "the start-up check of what the cameras see of the stop zone (coverage.h; docs/commissioning.md, \"The coverage map\")"),
+  value<&C::coverage, &CoverageCheckOptions::max_uncovered_stop_share>("coverage.max_uncovered_stop_share", "number", "[0, 1]", "a stop zone with a larger share of its floor cells not seen by both cameras at 1.0 m above the floor is refused at start-up"),
+  value<&C::coverage, &CoverageCheckOptions::warn_only>("coverage.warn_only", "true/false", "", "run with such a stop zone anyway, with a warning on stderr and a `coverage_blind` event (false: refused)"),
   section("faults", "camera and pipeline fault checks (FaultOptions; \"States\" below)"),
   value<&C::faults, &F::frame_deadline_ms>("faults.frame_deadline_ms", "number", "(0, 5000]", "a frame older than this, or no frame for this long, is a FAULT, ms"),
   value<&C::faults, &F::max_skew_ms>("faults.max_skew_ms", "number", ">= 0", "largest left/right capture time difference, ms"),
@@ -651,6 +654,7 @@ void MonitorConfig::validate() const {
   roi.validate();
   presence.validate();
   iso13855.validate();
+  coverage.validate();
   heads.validate();
   if (mqtt) mqtt->validate();
   if (modbus) modbus->validate();

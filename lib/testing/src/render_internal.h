@@ -78,6 +78,11 @@ struct Lighting {
 };
 Lighting lighting_of(const SyntheticSceneOptions& o);
 
+// The distance t along the unit ray (o, d), world, to the first primitive hit with t < t_max;
+// t_max when none is.
+double first_hit(const std::vector<Primitive>& prims, const cv::Vec3d& o, const cv::Vec3d& d,
+                 double t_max = kInf);
+
 // Ray casts rows [row0, row1) of one view: colour (CV_32FC3), depth Z (CV_32FC1) and labels
 // (CV_16UC1, may be null).
 void ray_cast_rows(const std::vector<Primitive>& prims, const Camera& cam, const Lighting& light,

@@ -243,6 +243,11 @@ Hit trace(const std::vector<Primitive>& prims, const cv::Vec3d& o, const cv::Vec
 
 }  // namespace
 
+double first_hit(const std::vector<Primitive>& prims, const cv::Vec3d& o, const cv::Vec3d& d,
+                 double t_max) {
+  return trace(prims, o, d, t_max).t;
+}
+
 void ray_cast_rows(const std::vector<Primitive>& prims, const Camera& cam, const Lighting& light,
                    int row0, int row1, cv::Mat& colour, cv::Mat& depth, cv::Mat* labels) {
   for (int v = row0; v < row1; ++v) {

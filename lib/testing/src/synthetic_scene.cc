@@ -653,6 +653,46 @@ SyntheticScene render_scene(const SyntheticSceneOptions& o, const SyntheticTextu
   return scene;
 }
 
+struct SyntheticStaticGeometry::Impl {
+  SceneParts parts;
+  Camera left;
+  double baseline_m = 0;
+};
+
+SyntheticStaticGeometry::SyntheticStaticGeometry(const SyntheticSceneOptions& options,
+                                                 const SyntheticTextures& tex)
+    : impl_(std::make_unique<Impl>()) {
+  SyntheticSceneOptions o = options;
+  o.people.clear();
+  o.validate();
+  require_textures(tex);
+  add_room(o, tex, impl_->parts);
+  impl_->left = render::make_camera(o, 0.0);
+  impl_->baseline_m = o.baseline_m;
+}
+SyntheticStaticGeometry::~SyntheticStaticGeometry() = default;
+SyntheticStaticGeometry::SyntheticStaticGeometry(SyntheticStaticGeometry&&) noexcept = default;
+SyntheticStaticGeometry& SyntheticStaticGeometry::operator=(SyntheticStaticGeometry&&) noexcept =
+    default;
+
+bool SyntheticStaticGeometry::segment_clear(const cv::Vec3d& a_left, const cv::Vec3d& b_left,
+                                            double eps_m) const {
+  const cv::Vec3d a = render::left_to_world(impl_->left, a_left);
+  const cv::Vec3d b = render::left_to_world(impl_->left, b_left);
+  const double length = cv::norm(b - a);
+  if (length <= eps_m) return true;
+  const double t_max = length - eps_m;
+  return render::first_hit(impl_->parts.prims, a, (b - a) / length, t_max) >= t_max;
+}
+
+bool SyntheticStaticGeometry::visible_from_left(const cv::Vec3d& p_left) const {
+  return segment_clear({0, 0, 0}, p_left);
+}
+
+bool SyntheticStaticGeometry::visible_from_right(const cv::Vec3d& p_left) const {
+  return segment_clear({impl_->baseline_m, 0, 0}, p_left);
+}
+
 namespace {
 
 // The random draws and placement tests random_scene_options shares between its steps (the order

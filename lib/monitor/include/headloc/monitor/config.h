@@ -14,6 +14,7 @@
 //   hold_time_s: 1.0
 //   restart_interlock: true
 //   allow_short_stop_zone: false    # true: a stop zone shorter than ISO 13855's S only warns
+//   coverage: {max_uncovered_stop_share: 0.05, warn_only: false}   # coverage.h
 //   faults: {frame_deadline_ms: 250, ...}     # FaultOptions
 //   tracking: {gate_m: 0.6, ...}              # TrackerOptions + RoiOptions
 //   presence: {min_volume_m3: 0.06, ...}      # PresenceOptions
@@ -34,6 +35,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "headloc/monitor/coverage.h"
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/foreground.h"
 #include "headloc/monitor/output_options.h"
@@ -85,6 +87,8 @@ struct MonitorConfig {
   // it anyway with a warning on stdout and an event in the event log (iso13855.h). Never for a
   // config without a stop zone.
   bool allow_short_stop_zone = false;
+  // What the cameras see of the stop zones (coverage.h), checked at start-up.
+  CoverageCheckOptions coverage;
   std::optional<MqttOptions> mqtt;      // absent section = MQTT off
   std::optional<ModbusOptions> modbus;  // absent section = Modbus off
 

@@ -234,6 +234,28 @@ SyntheticBackdrop render_backdrop(const SyntheticSceneOptions& options,
 SyntheticScene render_scene(const SyntheticSceneOptions& options, const SyntheticTextures& textures,
                             const SyntheticBackdrop& backdrop);
 
+// The static surfaces of a scene (floor, walls, boxes, shelves, posters; no people), for the
+// visibility truth of the coverage map (lib/monitor coverage.h): is the straight segment from a
+// camera's centre to a point free of them? Points in the left rectified frame, metres; the left
+// camera's centre is the origin, the right camera's (baseline_m, 0, 0).
+class SyntheticStaticGeometry {
+ public:
+  // Throws OptionError on invalid options (textures: only referenced while building).
+  SyntheticStaticGeometry(const SyntheticSceneOptions& options, const SyntheticTextures& textures);
+  ~SyntheticStaticGeometry();
+  SyntheticStaticGeometry(SyntheticStaticGeometry&&) noexcept;
+  SyntheticStaticGeometry& operator=(SyntheticStaticGeometry&&) noexcept;
+  // True when no static surface crosses the segment from a_left to b_left short of b_left by more
+  // than eps_m (a point on a surface is visible, one inside a box is not).
+  bool segment_clear(const cv::Vec3d& a_left, const cv::Vec3d& b_left, double eps_m = 1e-4) const;
+  bool visible_from_left(const cv::Vec3d& p_left) const;
+  bool visible_from_right(const cv::Vec3d& p_left) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
 // Options for random scenes as the head-localization evaluation uses them.
 struct RandomSceneOptions {
   int min_people = 1, max_people = 3;  // people per scene; 0..8, min <= max
