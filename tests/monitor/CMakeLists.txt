@@ -4,7 +4,7 @@ pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 
 headloc_add_test(monitor_unit_test
   SOURCES config_test.cc state_machine_test.cc faults_test.cc foreground_test.cc zones_test.cc
-          metrics_test.cc replay_clock_test.cc lens_check_test.cc
+          metrics_test.cc replay_clock_test.cc lens_check_test.cc coverage_test.cc
   DEPS headloc::monitor headloc::core)
 
 # Real mosquitto broker and mbpoll / libmodbus client on 127.0.0.1 (started by the fixtures).
@@ -81,6 +81,13 @@ headloc_add_test(monitor_relearn_test
 headloc_add_test(monitor_commission_test
   SOURCES commission_test.cc
   DEPS headloc_monitor_app headloc::calib headloc::testing headloc::io headloc::core
+  LABELS no_asan)
+
+# The coverage map (issue 15 item 5): on a rendered cell against the renderer's truth, through
+# run_monitor_app (the real pipeline: Release pass only), and the start-up check.
+headloc_add_test(monitor_coverage_test
+  SOURCES coverage_app_test.cc
+  DEPS headloc_monitor_app headloc::testing headloc::io headloc::core opencv_imgcodecs
   LABELS no_asan)
 
 # The ISO/TS 15066 separation distance formula and the robot speed input (not wired yet).

@@ -490,11 +490,11 @@ cv::Mat draw_coverage_map(const CoverageMap& map, const std::vector<Zone>& zones
       cv::arrowedLine(img, hz, tip, kBlack, 1, cv::LINE_AA, 0, 0.15);
       text(img, "camera", tip + cv::Point(3, -3), 0.35);
     }
-    // 1 m scale bar in the panel's lower left corner.
+    // 1 m scale bar in the panel's upper left corner.
     const int bar = static_cast<int>(std::lround(px_per_m));
-    cv::line(img, {left + 4, top + ph - 6}, {left + 4 + bar, top + ph - 6}, kWhite, 3);
-    cv::line(img, {left + 4, top + ph - 6}, {left + 4 + bar, top + ph - 6}, kBlack, 1);
-    text(img, "1 m", {left + 6 + bar, top + ph - 3}, 0.35);
+    cv::line(img, {left + 4, top + 8}, {left + 4 + bar, top + 8}, kWhite, 3);
+    cv::line(img, {left + 4, top + 8}, {left + 4 + bar, top + 8}, kBlack, 1);
+    text(img, "1 m", {left + 6 + bar, top + 12}, 0.35);
     std::string title = fixed(map.heights_m[static_cast<size_t>(h)], 1) + " m";
     for (const ZoneCoverage& z : zc)
       if (z.kind == ZoneKind::kStop)
