@@ -9,8 +9,9 @@
 //     right with d = f B / Z, the SAD window of side B inside both: r <= v <= h-1-r,
 //     u <= w-1-r, u - d >= r with r = block / 2 (sad_reference.cc: C(x, y, d) is defined there);
 //  2. in range: d <= max_disparity - 1 (nearer than f B / (N - 1) the engine finds no match);
-//  3. not hidden in the left view: the learned background's depth at P's pixel (its nearest
-//     sampling point) is not nearer than P by more than occlusion_tolerance_m;
+//  3. not hidden in the left view: the learned background's depth at P's pixel (the nearest of
+//     the four sampling points around it: at a silhouette, the stricter side) is not nearer than
+//     P by more than occlusion_tolerance_m;
 //  4. not hidden in the right view, checked from the left background with the rectified pair's
 //     row geometry: the right camera's ray to P lies in the epipolar plane of P's row, so it
 //     crosses left pixel (x, v) at disparity x - (u - d). A background surface point at left
@@ -18,7 +19,8 @@
 //     the tolerance: its right-image column x - d_bg(x) is then left of P's own, u - d. The scan
 //     runs over the sampling points of P's row from u to (u - d) + max_disparity - 1.
 // A background sampling point with no depth (+inf: fewer than half the learning frames measured
-// it) at P's pixel makes P "unknown", which counts as not seen (a doubt is the stricter state).
+// it) among those four makes P "unknown", which counts as not seen (a doubt is the stricter
+// state); in the right view's scan such a point hides nothing.
 //
 // What it cannot see, and so does not model:
 //  - surfaces the left camera does not see: what is hidden behind another surface in the left
@@ -26,6 +28,8 @@
 //    anything nearer than f B / (N - 1) (not in the background at all): they do not hide points
 //    in the right view, so the map may call such points seen;
 //  - a thin object (< the background's stride) or one the learned background smoothed away;
+//  - wrong near disparities in the background (a repetitive texture the matcher aliases) hide
+//    points that are seen: the map errs on the strict side there;
 //  - the right ray passing behind a narrow object (a pole) without touching it is counted as
 //    hidden (the left view cannot tell), the safe side;
 //  - a person's own extent: P is one point per cell; a body part near a cell's edge may be in
