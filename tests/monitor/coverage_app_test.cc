@@ -259,7 +259,7 @@ TEST(CoverageStartUp, PrintCoverageWritesThePictureAndReadsBack) {
   int seen = 0, out_of_view = 0;
   for (int r = 0; r < picture.rows; ++r)
     for (int c = 0; c < picture.cols; ++c) {
-      const cv::Vec3b px = picture.at<cv::Vec3b>(r, c);
+      const auto& px = picture.at<cv::Vec3b>(r, c);
       seen += px == cv::Vec3b(150, 220, 150);
       out_of_view += px == cv::Vec3b(90, 90, 90);
     }

@@ -43,6 +43,7 @@ std::vector<cv::Mat> load_folder(const std::filesystem::path& dir) {
   std::sort(files.begin(), files.end());
   if (files.empty()) throw FileError(dir, "holds no .jpg or .png photo");
   std::vector<cv::Mat> images;
+  images.reserve(files.size());
   for (const auto& f : files) images.push_back(load_image(f, ImageMode::kColor));
   return images;
 }
@@ -86,7 +87,7 @@ void add_boxes(const SyntheticSceneOptions& o, const SyntheticTextures& tex, siz
     // An open shelf: back board, two sides, a plank every 0.4 m; local +y is the back.
     const cv::Matx33d r = render::rot_z(b.yaw_rad);
     const cv::Vec3d base(b.floor_xy_m.x, b.floor_xy_m.y, 0);
-    const auto part = [&](cv::Vec3d c, cv::Vec3d half, cv::Vec3f tint) {
+    const auto part = [&](const cv::Vec3d& c, const cv::Vec3d& half, const cv::Vec3f& tint) {
       prims.push_back(tiled(make_prim(Shape::kBox, base + r * c, b.yaw_rad, half, label), image,
                             tint, 0.7, {0.1 * static_cast<double>(i), 0, 0}));
     };
@@ -105,21 +106,23 @@ void add_room(const SyntheticSceneOptions& o, const SyntheticTextures& tex, Scen
   using render::tiled;
   auto& prims = parts.prims;
   const auto& surf = tex.surfaces;
-  const double W = o.room_half_width_m, D = o.room_depth_m, H = 4.0;
-  prims.push_back(tiled(make_prim(Shape::kBox, {0, D / 2, -0.05}, 0, {W + 1, D / 2 + 1, 0.05},
-                                  make_label(SyntheticLabel::kFloor, 0)),
-                        surf[static_cast<size_t>(o.floor_texture) % surf.size()], {1, 1, 1},
-                        o.texture_tile_m, {0.3, 0.1, 0}));
-  prims.push_back(tiled(make_prim(Shape::kBox, {0, D + 0.05, H / 2}, 0, {W + 1, 0.05, H / 2},
-                                  make_label(SyntheticLabel::kWall, 0)),
-                        surf[static_cast<size_t>(o.back_wall_texture) % surf.size()], {1, 1, 1},
-                        o.texture_tile_m, {0, 0, 0}));
+  const double half_w = o.room_half_width_m, depth = o.room_depth_m, wall_h = 4.0;
+  prims.push_back(
+      tiled(make_prim(Shape::kBox, {0, depth / 2, -0.05}, 0, {half_w + 1, depth / 2 + 1, 0.05},
+                      make_label(SyntheticLabel::kFloor, 0)),
+            surf[static_cast<size_t>(o.floor_texture) % surf.size()], {1, 1, 1}, o.texture_tile_m,
+            {0.3, 0.1, 0}));
+  prims.push_back(
+      tiled(make_prim(Shape::kBox, {0, depth + 0.05, wall_h / 2}, 0, {half_w + 1, 0.05, wall_h / 2},
+                      make_label(SyntheticLabel::kWall, 0)),
+            surf[static_cast<size_t>(o.back_wall_texture) % surf.size()], {1, 1, 1},
+            o.texture_tile_m, {0, 0, 0}));
   for (int side : {-1, 1}) {
-    prims.push_back(
-        tiled(make_prim(Shape::kBox, {side * (W + 0.05), D / 2, H / 2}, 0, {0.05, D / 2 + 1, H / 2},
-                        make_label(SyntheticLabel::kWall, side < 0 ? 1 : 2)),
-              surf[static_cast<size_t>(o.side_wall_texture) % surf.size()], {0.9f, 0.95f, 1.0f},
-              o.texture_tile_m, {0, 0.4, 0}));
+    prims.push_back(tiled(make_prim(Shape::kBox, {side * (half_w + 0.05), depth / 2, wall_h / 2}, 0,
+                                    {0.05, depth / 2 + 1, wall_h / 2},
+                                    make_label(SyntheticLabel::kWall, side < 0 ? 1 : 2)),
+                          surf[static_cast<size_t>(o.side_wall_texture) % surf.size()],
+                          {0.9f, 0.95f, 1.0f}, o.texture_tile_m, {0, 0.4, 0}));
   }
   add_boxes(o, tex, 0, o.boxes.size(), parts);
   for (size_t i = 0; i < o.posters.size(); ++i) {
@@ -154,6 +157,7 @@ void render_views(const SyntheticSceneOptions& o, const SceneParts& parts, Views
   const render::Lighting light = render::lighting_of(o);
   std::vector<std::thread> pool;
   const int n = o.threads;
+  pool.reserve(static_cast<size_t>(n));
   for (int k = 0; k < n; ++k) {
     pool.emplace_back([&, k] {
       for (int r0 = k * 8; r0 < size.height; r0 += 8 * n) {
@@ -185,6 +189,7 @@ void render_views_over(const SyntheticSceneOptions& o, const SceneParts& parts, 
   const cv::Rect right = render::screen_bound(moving, 0, views.right, o.image_size);
   std::vector<std::thread> pool;
   const int n = o.threads;
+  pool.reserve(static_cast<size_t>(n));
   for (int k = 0; k < n; ++k) {
     pool.emplace_back([&, k] {
       for (int r0 = k * 8; r0 < o.image_size.height; r0 += 8 * n) {
@@ -288,7 +293,7 @@ void ellipsoid_truth(const Primitive& head, const Camera& cam, const cv::Mat& la
 // z-buffer; the neck does not count.
 void mesh_truth(const std::vector<const render::MeshInstance*>& parts, const Camera& cam,
                 const cv::Mat& labels, SyntheticHead& h) {
-  cv::Mat depth(labels.size(), CV_32FC1, cv::Scalar(std::numeric_limits<float>::infinity()));
+  cv::Mat depth(labels.size(), CV_32FC1, cv::Scalar(std::numeric_limits<double>::infinity()));
   cv::Mat alone(labels.size(), CV_16UC1, cv::Scalar(0));
   const render::Lighting light{{0, 0, 1}, 1.0, 1.0};
   std::vector<cv::Point2d> pts;
