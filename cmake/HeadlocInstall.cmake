@@ -9,6 +9,7 @@
 #   <prefix>/<libdir>/pkgconfig/headloc.pc
 #   <prefix>/share/headloc/models/         the skin models (models/*.yml)
 #   <prefix>/share/headloc/examples/       the example cell config and camera environment file
+#   <prefix>/share/headloc/setup/          the setup page of headloc-monitor --setup (web/setup/)
 #   <prefix>/lib/systemd/system/           headloc-monitor@.service (ExecStart in <prefix>/bin)
 #   <prefix>/share/doc/headloc/            README.md and docs/
 #
@@ -34,6 +35,8 @@ install(FILES ${headloc_models} DESTINATION ${CMAKE_INSTALL_DATADIR}/headloc/mod
 install(FILES ${PROJECT_SOURCE_DIR}/deploy/cell.example.yml
               ${PROJECT_SOURCE_DIR}/deploy/cell1.env.example
         DESTINATION ${CMAKE_INSTALL_DATADIR}/headloc/examples COMPONENT runtime)
+install(DIRECTORY ${PROJECT_SOURCE_DIR}/web/setup/ DESTINATION ${CMAKE_INSTALL_DATADIR}/headloc/setup
+        COMPONENT runtime)
 file(GLOB headloc_docs ${PROJECT_SOURCE_DIR}/docs/*.md ${PROJECT_SOURCE_DIR}/docs/*.png)
 install(FILES ${PROJECT_SOURCE_DIR}/README.md ${headloc_docs}
         DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT runtime)

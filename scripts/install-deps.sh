@@ -18,6 +18,7 @@ packages=(
   mosquitto        # the broker the MQTT tests start on 127.0.0.1 (they subscribe with libmosquitto)
   mbpoll           # the Modbus client of tests/monitor/outputs_test.cc
   openssl          # the MQTT TLS tests make a throwaway CA and certificates
+  chromium python3-websocket  # the setup page's browser test (tests/monitor/setup_browser_test.py)
 )
 
 missing=()

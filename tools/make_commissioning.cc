@@ -8,8 +8,11 @@
 //   DIR/rig.yml                              the rig as a calibration gives it: no floor
 //   DIR/cell.yml                             a config whose hazard is still a placeholder
 //   DIR/truth.txt                            the renderer's floor plane and marker centre
+//   DIR/people/                              with --person-frames N: N pairs of the same cell
+//                                            with a person standing at --person-xy (the setup
+//                                            page's test and screenshots)
 //
-//   monitor-make-commissioning --out DIR [--frames 10] [--faces DIR]
+//   monitor-make-commissioning --out DIR [--frames 10] [--person-frames 0 [--person-xy X,Y]]
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -28,16 +31,27 @@ using namespace headloc;
 int main(int argc, char** argv) {
   return app::run_main("monitor-make-commissioning", [&] {
     std::string out;
-    int frames = 10;
+    int frames = 10, person_frames = 0;
+    std::string person_xy = "-0.4,3.3";
     namespace po = boost::program_options;
     po::options_description desc("options");
     desc.add_options()("out", po::value(&out)->required(), "folder to write (created)")(
-        "frames", po::value(&frames)->default_value(frames), "replay pairs of the empty cell");
+        "frames", po::value(&frames)->default_value(frames), "replay pairs of the empty cell")(
+        "person-frames", po::value(&person_frames)->default_value(person_frames),
+        "replay pairs of the cell with a person standing in it (DIR/people/; 0: none)")(
+        "person-xy", po::value(&person_xy)->default_value(person_xy),
+        "the person's feet on the floor, world metres X,Y (the camera's foot at 0,0, Y ahead)");
     po::variables_map vm;
     if (!app::parse_command_line(argc, argv, desc, vm,
                                  "monitor-make-commissioning --out DIR [--frames N]"))
       return 0;
     require_option(frames >= 1 && frames <= 1000, "--frames", std::to_string(frames), "1..1000");
+    require_option(person_frames >= 0 && person_frames <= 1000, "--person-frames",
+                   std::to_string(person_frames), "0..1000");
+    cv::Point2d person;
+    char tail = 0;
+    require_option(std::sscanf(person_xy.c_str(), "%lf,%lf%c", &person.x, &person.y, &tail) == 2,
+                   "--person-xy", person_xy, "X,Y in metres, e.g. -0.4,3.3");
     const fs::path dir = out;
     fs::create_directories(dir);
     using namespace testing_commission;
@@ -55,6 +69,18 @@ int main(int argc, char** argv) {
       marker = s.posters.back().center_left;
       rec.write(StereoFrame{s.left, s.right, 1000000000LL + i * 33333333LL,
                             1000000000LL + i * 33333333LL, "", 0, std::nullopt});
+    }
+    if (person_frames > 0) {
+      SyntheticPerson p;
+      p.floor_xy_m = person;
+      o.people = {p};
+      ReplayRecorder people(dir / "people");
+      for (int i = 0; i < person_frames; ++i) {
+        o.seed = 200 + static_cast<std::uint64_t>(i);
+        const SyntheticScene s = render_scene(o, textures());
+        people.write(StereoFrame{s.left, s.right, 2000000000LL + i * 33333333LL,
+                                 2000000000LL + i * 33333333LL, "", 0, std::nullopt});
+      }
     }
     Rig rig = board.rig;
     const cv::Vec4d floor = *rig.floor_plane;
@@ -76,8 +102,10 @@ int main(int argc, char** argv) {
         << "]\n";
     std::printf(
         "wrote %s: board_left.png board_right.png replay/ (%d pairs) rig.yml cell.yml "
-        "truth.txt\n",
-        dir.string().c_str(), frames);
+        "truth.txt%s\n",
+        dir.string().c_str(), frames,
+        person_frames > 0 ? (" people/ (" + std::to_string(person_frames) + " pairs)").c_str()
+                          : "");
     return 0;
   });
 }

@@ -194,20 +194,28 @@ std::string replace_config_hazard(const std::string& text, const cv::Vec3d& h,
   return result;
 }
 
+MonitorConfig write_config_text(const fs::path& config_file, const std::string& text,
+                                const std::function<void(const MonitorConfig&)>& check) {
+  MonitorConfig parsed = parse_monitor_config(text, config_file);
+  if (check) check(parsed);
+  std::error_code ec;
+  fs::copy_file(config_file, fs::path(config_file.string() + ".bak"),
+                fs::copy_options::overwrite_existing, ec);
+  if (ec) throw FileError(config_file.string() + ".bak", "cannot keep the backup: " + ec.message());
+  write_text_atomic(config_file, text);
+  return parsed;
+}
+
 void write_config_hazard(const fs::path& config_file, const cv::Vec3d& hazard_left,
                          const std::string& comment) {
   std::ifstream in(config_file, std::ios::binary);
   if (!in) throw FileError(config_file, "cannot be read");
   const std::string old_text((std::istreambuf_iterator<char>(in)), {});
   const std::string text = replace_config_hazard(old_text, hazard_left, comment);
-  const MonitorConfig check = parse_monitor_config(text, config_file);
-  if (cv::norm(check.hazard_left - hazard_left) > 1e-3)
-    throw FileError(config_file, "the hazard written did not read back (a second 'hazard' key?)");
-  std::error_code ec;
-  fs::copy_file(config_file, fs::path(config_file.string() + ".bak"),
-                fs::copy_options::overwrite_existing, ec);
-  if (ec) throw FileError(config_file.string() + ".bak", "cannot keep the backup: " + ec.message());
-  write_text_atomic(config_file, text);
+  write_config_text(config_file, text, [&](const MonitorConfig& check) {
+    if (cv::norm(check.hazard_left - hazard_left) > 1e-3)
+      throw FileError(config_file, "the hazard written did not read back (a second 'hazard' key?)");
+  });
 }
 
 cv::Vec3d locate_hazard_from_marker(const CommissionOptions& options, const MonitorConfig& config,

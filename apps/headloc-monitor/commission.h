@@ -4,6 +4,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <iosfwd>
 #include <string>
 
@@ -63,8 +64,13 @@ bool propose_background_floor(const CommissionOptions& options, const MonitorCon
 std::string replace_config_hazard(const std::string& yaml_text, const cv::Vec3d& hazard_left,
                                   const std::string& comment);
 
-// Writes the hazard into the config file: the new text is parsed as a config first (refused with
-// the parser's message), the previous file is kept as CONFIG.bak, the write is atomic.
+// Writes text as the config file: it is parsed as a config first (refused with the parser's
+// message: the start-up validation), then check (may throw to refuse); the previous file is kept
+// as CONFIG.bak and the write is atomic (temporary file, rename). Returns the config as parsed.
+MonitorConfig write_config_text(const std::filesystem::path& config_file, const std::string& text,
+                                const std::function<void(const MonitorConfig&)>& check);
+
+// Writes the hazard into the config file (write_config_text, the hazard read back checked).
 void write_config_hazard(const std::filesystem::path& config_file, const cv::Vec3d& hazard_left,
                          const std::string& comment);
 

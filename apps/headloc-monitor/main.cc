@@ -20,6 +20,7 @@ constexpr const char* kUsage =
     "[--record DIR] [--print-iso13855] [--view window] [--view-port N [--view-bind ADDR "
     "--view-allow-remote --view-token-file F]] "
     "[--view-fps 15] "
+    "[--setup [--setup-dir DIR]] "
     "[--exit-on-camera-loss]\n"
     "signals: SIGINT/SIGTERM stop cleanly; SIGUSR1 writes a metrics event now;\n"
     "  SIGUSR2 re-learns the background of the empty cell (FAULT while it learns)";
@@ -112,6 +113,12 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
                             "a file whose first line is the live view's token")(
       "view-fps", po::value<double>(&o.view_fps)->default_value(15),
       "live view frames per second at most (0: every frame)")(
+      "setup", po::bool_switch(&o.setup),
+      "serve the setup page on the view server (/setup/; --view-port, default 8080): the "
+      "image, the bird's-eye map, zones dragged and saved into the config (with the write token "
+      "printed on stderr); stays up after a replay ends, until SIGINT/SIGTERM")(
+      "setup-dir", po::value<std::string>(),
+      "the setup page's files (default: share/headloc/setup beside the program's folder)")(
       "exit-on-camera-loss", po::bool_switch(&o.exit_on_camera_loss),
       "end with exit status 2 when a camera is lost (for a service manager's restart) instead "
       "of FAULT and reopening it in the process");
@@ -129,6 +136,7 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
   if (vm.count("record")) o.record = vm["record"].as<std::string>();
   if (vm.count("floor-picture")) o.commission.floor_picture = vm["floor-picture"].as<std::string>();
   if (vm.count("view-token-file")) o.view_token_file = vm["view-token-file"].as<std::string>();
+  if (vm.count("setup-dir")) o.setup_dir = vm["setup-dir"].as<std::string>();
   o.replay_rate_fps = parse_replay_rate(rate);
   o.cameras.camera.format = parse_format(format);
   return run_monitor_app(o, std::cout, stop, metrics_request, relearn_request);

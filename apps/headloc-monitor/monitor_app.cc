@@ -9,7 +9,9 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <iostream>
 #include <ostream>
+#include <thread>
 
 #include <opencv2/imgcodecs.hpp>
 
@@ -23,6 +25,7 @@
 #include "headloc/monitor/service_notify.h"
 #include "headloc/monitor/view_server.h"
 #include "headloc/skin/skin_model.h"
+#include "setup.h"
 
 namespace headloc {
 
@@ -65,12 +68,19 @@ void MonitorAppOptions::validate() const {
   lo.validate();
   require_option(view_port >= -1 && view_port <= 65535, "--view-port", std::to_string(view_port),
                  "1 to 65535 (0: any free port)");
+  require_option(!setup || (!learn_background && commission.locate_hazard_marker < 0), "--setup",
+                 "given",
+                 "the monitor running (not with --learn-background or "
+                 "--locate-hazard-marker)");
+  require_option(setup || (setup_dir.empty() && setup_token.empty()), "--setup-dir",
+                 setup_dir.string(), "only with --setup");
   require_option(view_token.empty() || view_token_file.empty(), "--view-token-file",
                  view_token_file.string(), "either --view-token or --view-token-file, not both");
-  if (view_port >= 0) {
+  if (server_port() >= 0) {
     ViewServerOptions vo;
     vo.bind_address = view_bind;
-    vo.port = view_port;
+    vo.port = server_port();
+    vo.write_token = setup_token;
     vo.allow_remote = view_allow_remote;
     // The file is read at start-up; a valid stand-in lets the remote-needs-a-token check run.
     vo.token = view_token_file.empty() ? view_token : std::string(16, 'x');
@@ -247,6 +257,10 @@ struct AppOutputs {
   std::unique_ptr<ModbusServer> modbus;
   std::unique_ptr<ReplayRecorder> recorder;
   std::unique_ptr<LiveView> view;
+  // The setup page (--setup): declared before the server, whose threads call it.
+  std::unique_ptr<SetupState> setup_state;
+  std::unique_ptr<SetupService> setup;
+  std::string setup_token;
   std::unique_ptr<ViewServer> server;
   RunMetrics metrics;
   MonitorOutputs outputs;
@@ -254,23 +268,28 @@ struct AppOutputs {
 
 void start_view(const MonitorAppOptions& o, const Monitor& monitor, AppOutputs& a,
                 std::ostream& out) {
-  if (o.view == "window" || o.view_port >= 0) {
+  if (o.view == "window" || o.server_port() >= 0) {
     LiveViewOptions lo;
     lo.window = o.view == "window";
     lo.max_fps = o.view_fps;
     a.view = std::make_unique<LiveView>(live_view_geometry(monitor), lo);
     a.outputs.view = a.view.get();
   }
-  if (o.view_port < 0) return;
+  if (o.server_port() < 0) return;
   ViewServerOptions vo;
   vo.bind_address = o.view_bind;
-  vo.port = o.view_port;
+  vo.port = o.server_port();
   vo.allow_remote = o.view_allow_remote;
   vo.token = o.view_token_file.empty() ? o.view_token : read_view_token(o.view_token_file);
   ViewServerContent content;
   RunMetrics* metrics = &a.metrics;
   content.metrics_json = [metrics] { return metrics_json(metrics->snapshot()); };
   content.state = [metrics] { return std::string(to_string(metrics->snapshot().state)); };
+  if (a.setup) {
+    vo.write_token = a.setup_token;
+    SetupService* setup = a.setup.get();
+    content.handle = [setup](const HttpRequest& r) { return setup->handle(r); };
+  }
   a.server = std::make_unique<ViewServer>(vo, a.view.get(), content);
   if (!is_loopback_address(o.view_bind))
     out << "warning: the live view listens on " << o.view_bind << ":" << a.server->port()
@@ -281,6 +300,14 @@ void start_view(const MonitorAppOptions& o, const Monitor& monitor, AppOutputs& 
   out << "live view: http://" << o.view_bind << ":" << a.server->port()
       << "/ (stream /stream.mjpg, snapshot /snapshot.jpg, metrics /metrics"
       << (vo.token.empty() ? "" : "; each needs the token") << ")" << std::endl;
+  if (!a.setup) return;
+  const std::string url =
+      "http://" + o.view_bind + ":" + std::to_string(a.server->port()) + "/setup/";
+  out << "setup page: " << url << " (saving needs the write token printed on stderr; what is "
+      << "saved applies at the next start)" << std::endl;
+  // The token only on stderr: stdout may go to a log that others read.
+  std::cerr << "setup page write token: " << a.setup_token << "\nopen " << url
+            << "#token=" << a.setup_token << std::endl;
 }
 
 void start_outputs(const MonitorAppOptions& o, const MonitorConfig& config, const Monitor& monitor,
@@ -346,7 +373,7 @@ RunOptions run_options(const MonitorAppOptions& o, const MonitorConfig& config,
 
 // From here on the monitor runs: what ends it by an exception has published FAULT first (the run
 // loop does), and gets its own exit status (3: an output failed, 4: anything else).
-RunSummary run_or_fail(Monitor& monitor, FrameSource& source, HeadPerception& perception,
+RunSummary run_or_fail(Monitor& monitor, FrameSource& source, PerceptionPipeline& perception,
                        MonitorOutputs& outputs, const RunOptions& ro) {
   try {
     return run_monitor(monitor, source, perception, outputs, ro);
@@ -402,16 +429,41 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
 
   Monitor monitor(config, rig, load_background(config, rig, out));
   AppOutputs a;
+  std::optional<SetupPerception> setup_perception;
+  if (o.setup) {
+    a.setup_state = std::make_unique<SetupState>();
+    SetupServiceOptions so;
+    so.config_file = o.config;
+    so.events_file = o.events;
+    so.files_dir = find_setup_files(o.setup_dir);
+    a.setup = std::make_unique<SetupService>(so, config, rig, monitor.floor_plane(),
+                                             monitor.background(), *a.setup_state);
+    a.setup_token = o.setup_token.empty() ? random_write_token() : o.setup_token;
+    setup_perception.emplace(perception, *a.setup_state);
+  }
   start_outputs(o, config, monitor, a, out);
   warn_short_stop_zone(config, stop_zone, a.events.get(), out);
   RunOptions ro = run_options(o, config, stop, metrics_request, relearn_request);
+  if (a.setup_state) {
+    SetupState* state = a.setup_state.get();
+    ro.on_step = [state](const MonitorStep& step, const StereoFrame*) { state->set_step(step); };
+  }
   perception.warm_up();
   // systemd (Type=notify): ready now; WATCHDOG=1 from the run loop's watchdog while the steps are
   // on time. Nothing without NOTIFY_SOCKET.
   ServiceNotifier notifier;
   ro.on_healthy = [&notifier] { notifier.watchdog(); };
   notifier.ready("monitoring " + source->describe());
-  const RunSummary summary = run_or_fail(monitor, *source, perception, a.outputs, ro);
+  PerceptionPipeline& pipeline =
+      setup_perception ? static_cast<PerceptionPipeline&>(*setup_perception) : perception;
+  const RunSummary summary = run_or_fail(monitor, *source, pipeline, a.outputs, ro);
+  if (a.setup_state && stop && !*stop) {
+    // The page stays up on the last frame: a replay of the empty cell is enough to set zones.
+    a.setup_state->set_ended(summary.end_reason);
+    out << "the source ended (" << summary.end_reason
+        << "); the setup page stays up until SIGINT or SIGTERM" << std::endl;
+    while (!*stop) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
   notifier.stopping();
   if (a.server) a.server->stop();
   if (a.view) a.view->stop();

@@ -40,8 +40,16 @@ struct MonitorAppOptions {
   double view_fps = 15;                   // live view frames per second at most; 0 = every frame
   bool exit_on_camera_loss = false;       // a lost camera ends the run (exit 2) instead of
                                           // FAULT and reopening in the process
+  // --setup: the setup page (setup.h) on the view server (view_port, or 8080 when -1); the server
+  // stays up after a replay ends, until stop. Writes need setup_token (empty: a random one,
+  // printed on stderr at start).
+  bool setup = false;
+  std::filesystem::path setup_dir;  // the page's files (empty: find_setup_files)
+  std::string setup_token;          // the write token (tests); 16 to 256 of [A-Za-z0-9._~-]
   // Throws OptionError naming the option: exactly one source, both devices, and so on.
   void validate() const;
+  // The view server's port: view_port, or 8080 for --setup without --view-port (-1: no server).
+  int server_port() const { return view_port >= 0 || !setup ? view_port : 8080; }
 };
 
 // headloc-monitor's exit statuses (docs/monitor.md, --help).

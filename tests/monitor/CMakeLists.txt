@@ -87,3 +87,21 @@ headloc_add_test(monitor_commission_test
 headloc_add_test(monitor_separation_test
   SOURCES separation_test.cc
   DEPS headloc::monitor headloc::core)
+
+# The setup page end to end in a real headless browser (issue 15 item 3): Debian's chromium driven
+# over the DevTools protocol by tests/monitor/setup_browser_test.py (python3-websocket; the
+# system's python3, which has Debian's modules). SKIPPED (exit 77) only when chromium or
+# python3-websocket is missing: scripts/install-deps.sh installs both. It starts the programs
+# and a browser, about 10 s: Release pass only (no_asan), label "browser".
+find_program(HEADLOC_SYSTEM_PYTHON3 NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT HEADLOC_SYSTEM_PYTHON3)
+  find_program(HEADLOC_SYSTEM_PYTHON3 NAMES python3)
+endif()
+if(HEADLOC_SYSTEM_PYTHON3 AND TARGET headloc-monitor AND TARGET monitor-make-commissioning)
+  add_test(NAME monitor_setup_browser
+           COMMAND ${HEADLOC_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/setup_browser_test.py
+                   --build ${PROJECT_BINARY_DIR}
+           WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(monitor_setup_browser PROPERTIES LABELS "no_asan;browser"
+                       SKIP_RETURN_CODE 77 TIMEOUT 240)
+endif()

@@ -133,6 +133,8 @@ const char* reason_phrase(int status) {
   switch (status) {
     case 200:
       return "OK";
+    case 301:
+      return "Moved Permanently";
     case 400:
       return "Bad Request";
     case 401:
@@ -143,10 +145,22 @@ const char* reason_phrase(int status) {
       return "Method Not Allowed";
     case 408:
       return "Request Timeout";
+    case 409:
+      return "Conflict";
+    case 411:
+      return "Length Required";
+    case 413:
+      return "Content Too Large";
+    case 415:
+      return "Unsupported Media Type";
+    case 417:
+      return "Expectation Failed";
     case 429:
       return "Too Many Requests";
     case 431:
       return "Request Header Fields Too Large";
+    case 500:
+      return "Internal Server Error";
     case 503:
       return "Service Unavailable";
   }
@@ -196,8 +210,11 @@ std::string query_value(std::string_view query, std::string_view name) {
   return "";
 }
 
-// The value of a header (case-insensitive name), trimmed, or nothing.
-std::string header_value(const std::string& request, std::string_view name) {
+// The value of a header (case-insensitive name), trimmed, or nothing; *count (when given) is set to
+// the number of lines with that name. request: the head only (up to its blank line).
+std::string header_value(const std::string& request, std::string_view name, int* count = nullptr) {
+  std::string first;
+  if (count) *count = 0;
   std::size_t at = request.find("\r\n");
   while (at != std::string::npos && at + 2 < request.size()) {
     const std::size_t line = at + 2;
@@ -212,11 +229,41 @@ std::string header_value(const std::string& request, std::string_view name) {
       std::string_view v = h.substr(name.size() + 1);
       while (!v.empty() && (v.front() == ' ' || v.front() == '\t')) v.remove_prefix(1);
       while (!v.empty() && (v.back() == ' ' || v.back() == '\t')) v.remove_suffix(1);
-      return std::string(v);
+      if (!count) return std::string(v);
+      if ((*count)++ == 0) first = std::string(v);
     }
     at = end;
   }
-  return "";
+  return first;
+}
+
+bool same_text_nocase(std::string_view a, std::string_view b) {
+  return a.size() == b.size() && std::equal(a.begin(), a.end(), b.begin(), [](char x, char y) {
+           return std::tolower(static_cast<unsigned char>(x)) ==
+                  std::tolower(static_cast<unsigned char>(y));
+         });
+}
+
+// The bearer token of an Authorization header, or nothing.
+std::string bearer_of(const std::string& head) {
+  const std::string auth = header_value(head, "Authorization");
+  return auth.size() > 7 && auth.compare(0, 7, "Bearer ") == 0 ? auth.substr(7) : "";
+}
+
+void validate_token(const std::string& token, const char* option) {
+  const bool chars_ok = std::all_of(token.begin(), token.end(), token_char);
+  require_option(chars_ok && token.size() >= 16 && token.size() <= 256, option,
+                 "a token of " + std::to_string(token.size()) + " characters" +
+                     (chars_ok ? "" : " with characters outside [A-Za-z0-9._~-]"),
+                 "16 to 256 characters of A-Z a-z 0-9 . _ ~ -");
+}
+
+std::string address_text(std::uint32_t address) {
+  in_addr a{};
+  a.s_addr = htonl(address);
+  char text[INET_ADDRSTRLEN] = {};
+  ::inet_ntop(AF_INET, &a, text, sizeof(text));
+  return text;
 }
 
 }  // namespace
@@ -237,13 +284,10 @@ void ViewServerOptions::validate() const {
   require_option(!remote || !token.empty(), "--view-token", "none",
                  "a token (--view-token or --view-token-file) when --view-bind is not a loopback "
                  "address");
-  if (!token.empty()) {
-    const bool chars_ok = std::all_of(token.begin(), token.end(), token_char);
-    require_option(chars_ok && token.size() >= 16 && token.size() <= 256, "--view-token",
-                   "a token of " + std::to_string(token.size()) + " characters" +
-                       (chars_ok ? "" : " with characters outside [A-Za-z0-9._~-]"),
-                   "16 to 256 characters of A-Z a-z 0-9 . _ ~ -");
-  }
+  if (!token.empty()) validate_token(token, "--view-token");
+  if (!write_token.empty()) validate_token(write_token, "view write_token");
+  require_option(max_body_bytes <= (16u << 20), "view max_body_bytes",
+                 std::to_string(max_body_bytes), "0 to 16777216 bytes");
   require_option(port >= 0 && port <= 65535, "--view-port", std::to_string(port),
                  "1 to 65535 (0: any free port)");
   require_option(max_clients >= 1 && max_clients <= 256, "view max_clients",
@@ -454,6 +498,7 @@ void ViewServer::admit(int fd, std::uint32_t address) {
   }
   auto client = std::make_unique<Client>();
   client->fd = fd;
+  client->address = address;
   client->since_ns = now;
   ++clients_;
   Client* c = client.get();
@@ -539,25 +584,56 @@ void ViewServer::serve(Client& client) {
     return;
   }
   const bool body = method != "HEAD";
-  if (method != "GET" && method != "HEAD") {
-    answer(405, "text/plain", "only GET and HEAD\n", true, "Allow: GET, HEAD\r\n");
+  const bool post = method == "POST";
+  const bool writes = content_.handle && !options_.write_token.empty();
+  if (method != "GET" && method != "HEAD" && !(post && writes)) {
+    answer(405, "text/plain", writes ? "only GET, HEAD and POST\n" : "only GET and HEAD\n", true,
+           writes ? "Allow: GET, HEAD, POST\r\n" : "Allow: GET, HEAD\r\n");
     return;
   }
   const std::size_t q = target.find('?');
   const std::string path = target.substr(0, q);
+  const std::string query = q == std::string::npos ? "" : target.substr(q + 1);
+  const std::string head_text = request.substr(0, end + 2);
+  const std::string bearer = bearer_of(head_text);
+  const bool write_token =
+      !options_.write_token.empty() && same_secret(bearer, options_.write_token);
   std::string query_suffix;  // carried into the page's links
   if (!options_.token.empty()) {
-    const std::string given =
-        q == std::string::npos ? "" : query_value(std::string_view(target).substr(q + 1), "token");
-    const std::string auth = header_value(request, "Authorization");
-    const bool bearer = auth.size() > 7 && auth.compare(0, 7, "Bearer ") == 0 &&
-                        same_secret(auth.substr(7), options_.token);
-    if (!bearer && !same_secret(given, options_.token)) {
+    const std::string given = query_value(query, "token");
+    if (!write_token && !same_secret(bearer, options_.token) &&
+        !same_secret(given, options_.token)) {
       answer(401, "text/plain", "a token is needed: ?token=... or Authorization: Bearer ...\n",
              true, "WWW-Authenticate: Bearer realm=\"headloc\"\r\n");
       return;
     }
     query_suffix = "?token=" + options_.token;
+  }
+  HttpRequest handled{method, path, query, "", address_text(client.address), write_token};
+  if (post) {
+    // The write token before anything of the body is read: an unauthenticated client never gets
+    // a body buffered.
+    if (!write_token) {
+      answer(401, "text/plain",
+             "writing needs the write token: Authorization: Bearer <the token printed at start>\n",
+             true, "WWW-Authenticate: Bearer realm=\"headloc-write\"\r\n");
+      return;
+    }
+    BodyRead r = read_body(client, request, end + 4,
+                           [&](const std::string& interim) { return out.send(interim); });
+    if (!r.body) {
+      if (r.error_status) answer(r.error_status, "text/plain", r.error_text, true);
+      return;
+    }
+    handled.body = std::move(*r.body);
+    std::optional<HttpAnswer> handler_answer = content_.handle(handled);
+    if (!handler_answer) {
+      answer(404, "text/plain", "not found: " + path + "\n", true);
+      return;
+    }
+    answer(handler_answer->status, handler_answer->content_type, handler_answer->body, true,
+           handler_answer->extra_headers);
+    return;
   }
   if (path == "/" || path == "/index.html") {
     std::string page = kPage;
@@ -611,9 +687,67 @@ void ViewServer::serve(Client& client) {
       if (!out.send(part) || !out.send(j.bytes->data(), j.bytes->size()) || !out.send("\r\n"))
         return;  // gone, or too slow
     }
+  } else if (std::optional<HttpAnswer> handler_answer =
+                 content_.handle ? content_.handle(handled) : std::nullopt) {
+    answer(handler_answer->status, handler_answer->content_type, handler_answer->body, body,
+           handler_answer->extra_headers);
   } else {
     answer(404, "text/plain", "not found: " + path + "\n", body);
   }
+}
+
+ViewServer::BodyRead ViewServer::read_body(
+    const Client& client, const std::string& request, std::size_t head_end,
+    const std::function<bool(const std::string&)>& send_interim) {
+  const std::string head_text = request.substr(0, head_end - 2);
+  auto refused = [](int status, std::string text) {
+    return BodyRead{std::nullopt, status, std::move(text) + "\n"};
+  };
+  int lengths = 0, encodings = 0, types = 0, expects = 0;
+  const std::string length_text = header_value(head_text, "Content-Length", &lengths);
+  header_value(head_text, "Transfer-Encoding", &encodings);
+  const std::string type = header_value(head_text, "Content-Type", &types);
+  const std::string expect = header_value(head_text, "Expect", &expects);
+  if (encodings > 0)
+    return refused(400, "Transfer-Encoding is not accepted; send the body with a Content-Length");
+  if (lengths == 0) return refused(411, "a POST needs a Content-Length");
+  if (lengths > 1) return refused(400, "more than one Content-Length");
+  // Decimal digits only (no sign, no blanks, no list), at most 9 of them: no overflow.
+  if (length_text.empty() || length_text.size() > 9 ||
+      length_text.find_first_not_of("0123456789") != std::string::npos)
+    return refused(
+        400, "Content-Length '" + length_text.substr(0, 32) + "' is not a decimal number of bytes");
+  const std::size_t length = std::stoul(length_text);
+  if (length > options_.max_body_bytes)
+    return refused(413, "the body is " + length_text + " bytes; at most " +
+                            std::to_string(options_.max_body_bytes));
+  const std::string media = type.substr(0, type.find(';'));
+  if (types != 1 || !same_text_nocase(media, "application/json"))
+    return refused(415, "the body must be Content-Type: application/json");
+  if (expects > 1 || (expects == 1 && !same_text_nocase(expect, "100-continue")))
+    return refused(417, "only Expect: 100-continue is understood");
+  std::string body = request.substr(std::min(head_end, request.size()));
+  if (expects == 1 && body.size() < length && !send_interim("HTTP/1.1 100 Continue\r\n\r\n"))
+    return {};
+  // The body within the same deadline as the head, from the connect: a client dripping its body
+  // keeps its thread no longer than a slow head would.
+  const std::int64_t deadline = client.since_ns + ms_to_ns(options_.request_timeout_ms);
+  char buf[4096];
+  while (body.size() < length) {
+    const std::int64_t left_ms = (deadline - steady_now_ns()) / 1000000;
+    if (stop_) return {};
+    if (left_ms <= 0) return refused(408, "the body did not arrive in time");
+    pollfd p{client.fd, POLLIN, 0};
+    const int ready = ::poll(&p, 1, static_cast<int>(std::min<std::int64_t>(left_ms, 200)));
+    if (ready < 0 && errno != EINTR) return {};
+    if (ready <= 0) continue;
+    const ssize_t k = ::recv(client.fd, buf, std::min(sizeof(buf), length - body.size()), 0);
+    if (k < 0 && (errno == EINTR || errno == EAGAIN || errno == EWOULDBLOCK)) continue;
+    if (k <= 0) return {};  // the client went away before its body was complete
+    body.append(buf, static_cast<std::size_t>(k));
+  }
+  body.resize(length);  // bytes after the body (a second request) are not served
+  return {std::move(body), 0, ""};
 }
 
 }  // namespace headloc

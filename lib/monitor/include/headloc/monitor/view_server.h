@@ -8,6 +8,14 @@
 //   GET /snapshot.jpg  the next rendered frame (or the last one if none comes within
 //                      snapshot_wait_ms; 503 if there never was one)
 //   GET /metrics       the metrics JSON (metrics.h), computed at most every metrics_cache_ms
+//   other GET paths    ViewServerContent::handle when set (the setup page), else 404
+//   POST               only with ViewServerContent::handle and a write_token (else 405): the
+//                      write token is checked first (401), then the body's framing: a
+//                      Content-Length is required (411; Transfer-Encoding is refused, 400), a
+//                      malformed or repeated one is 400, one over max_body_bytes 413, a
+//                      Content-Type other than application/json 415; "Expect: 100-continue" gets
+//                      100 Continue (any other Expect 417); the body must arrive within the
+//                      same request_timeout_ms of the connect as the head (408). Then handle.
 //   anything else      404; HEAD is answered like GET without the body; other methods 405; a
 //                      malformed request line 400; a request (line + headers) over
 //                      max_request_bytes 431; a request head not complete within
@@ -37,6 +45,7 @@
 #include <list>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <unordered_map>
@@ -53,9 +62,14 @@ struct ViewServerOptions {
   std::string bind_address = "127.0.0.1";  // IPv4 address to listen on ("0.0.0.0" = all)
   int port = 8080;                         // TCP port, 1 to 65535; 0 = any free port
   bool allow_remote = false;               // a non-loopback bind_address is refused without it
-  std::string token;     // when set, every request needs ?token=T or "Authorization: Bearer T"
-                         // (else 401); required off loopback; 16 to 256 of [A-Za-z0-9._~-]
-  int max_clients = 16;  // connections with a thread, [1, 256]
+  std::string token;  // when set, every request needs ?token=T or "Authorization: Bearer T"
+                      // (else 401); required off loopback; 16 to 256 of [A-Za-z0-9._~-]
+  // When set, POST is possible (with ViewServerContent::handle): every POST needs
+  // "Authorization: Bearer W" (never in the URL: a URL ends up in histories and logs), else 401;
+  // a request carrying it also passes the token check above. 16 to 256 of [A-Za-z0-9._~-].
+  std::string write_token;
+  std::size_t max_body_bytes = 65536;    // a POST's body, bytes, [0, 16 MiB]
+  int max_clients = 16;                  // connections with a thread, [1, 256]
   std::size_t max_request_bytes = 8192;  // request line + headers, bytes, [256, 1 MiB]
   int request_timeout_ms = 3000;         // request head complete after the connect, [10, 600000]
   int send_timeout_ms = 5000;   // a client that takes no data this long is dropped, [10, 600000]
@@ -67,10 +81,31 @@ struct ViewServerOptions {
   void validate() const;
 };
 
-// What the server shows besides the view: both called from client threads (must be thread-safe).
+// A request passed to ViewServerContent::handle (its head checked, its body complete).
+struct HttpRequest {
+  std::string method;        // GET, HEAD or POST
+  std::string path;          // the target before '?', e.g. /setup/zones
+  std::string query;         // after '?', without it ("" if none)
+  std::string body;          // POST only: exactly Content-Length bytes
+  std::string peer;          // the client's address, dotted IPv4
+  bool write_token = false;  // it carried the write token (always true for a POST)
+};
+// Its answer. HEAD gets the same without the body.
+struct HttpAnswer {
+  int status = 200;
+  std::string content_type = "application/json";
+  std::string body;
+  std::string extra_headers;  // "Name: value\r\n" lines (a Location, say)
+};
+
+// What the server shows besides the view: called from client threads (must be thread-safe).
 struct ViewServerContent {
   std::function<std::string()> metrics_json;  // the /metrics body
   std::function<std::string()> state;         // "CLEAR", ... for the page's first paint
+  // Every request the server does not serve itself (any POST, a GET or HEAD of another path):
+  // the answer, or nullopt for 404. Called on the client's thread, which it may keep for a while
+  // (a file write) but never for long: the server's thread count is bounded.
+  std::function<std::optional<HttpAnswer>(const HttpRequest&)> handle;
 };
 
 class ViewServer {
@@ -95,6 +130,7 @@ class ViewServer {
   enum Phase : int { kHead, kServing, kEvicted };
   struct Client {
     int fd = -1;
+    std::uint32_t address = 0;  // the client's IPv4 address, host order
     std::int64_t since_ns = 0;
     std::thread thread;
     std::atomic<int> phase{kHead};
@@ -115,6 +151,16 @@ class ViewServer {
   void refuse(int fd, int status, const std::string& extra, const std::string& body);
   void linger_service(const std::vector<short>& revents, std::int64_t now_ns);
   void serve(Client& client);
+  // A POST's framing and body (request holds the head and what came after it): the body, or
+  // nullopt when the client was answered with an error (error_status, error_text) or went away.
+  struct BodyRead {
+    std::optional<std::string> body;
+    int error_status = 0;  // 0: the client went away or the server stops (no answer)
+    std::string error_text;
+  };
+  // send_interim sends "100 Continue" (false: the client is gone).
+  BodyRead read_body(const Client& client, const std::string& request, std::size_t head_end,
+                     const std::function<bool(const std::string&)>& send_interim);
   std::string metrics_body();
   void reap(bool all);
 
