@@ -105,3 +105,9 @@ if(HEADLOC_SYSTEM_PYTHON3 AND TARGET headloc-monitor AND TARGET monitor-make-com
   set_tests_properties(monitor_setup_browser PROPERTIES LABELS "no_asan;browser"
                        SKIP_RETURN_CODE 77 TIMEOUT 240)
 endif()
+
+# The setup page's server side (apps/headloc-monitor/setup.h): its JSON parser on malformed
+# bodies, the config written only when it would start, the bird's-eye map, the clicked point.
+headloc_add_test(monitor_setup_test
+  SOURCES setup_test.cc
+  DEPS headloc_monitor_app headloc::monitor headloc::core nlohmann_json::nlohmann_json)

@@ -16,6 +16,7 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <thread>
@@ -351,6 +352,196 @@ TEST(ViewServer, TheRunLoopFeedsTheViewAndTheMetrics) {
   }
   EXPECT_TRUE(found);
   std::filesystem::remove(events_file);
+}
+
+// ---- POST (the setup page's writes) ---------------------------------------------------------
+
+constexpr const char* kWriteToken = "write-token-0123456789";
+
+// A server with a handler that echoes what it got (and counts the POSTs that reached it).
+struct EchoServer {
+  std::atomic<int> posts{0};
+  std::mutex mutex;
+  std::string last_body;
+  ViewServer server;
+  explicit EchoServer(ViewServerOptions o = loopback())
+      : server(
+            [&] {
+              o.write_token = kWriteToken;
+              o.max_body_bytes = 1000;
+              return o;
+            }(),
+            nullptr,
+            [this] {
+              ViewServerContent c = content();
+              c.handle = [this](const HttpRequest& r) -> std::optional<HttpAnswer> {
+                if (r.path != "/echo") return std::nullopt;
+                if (r.method == "POST") {
+                  ++posts;
+                  std::lock_guard<std::mutex> lock(mutex);
+                  last_body = r.body;
+                }
+                return HttpAnswer{200, "application/json",
+                                  json{{"method", r.method},
+                                       {"body", r.body},
+                                       {"query", r.query},
+                                       {"peer", r.peer},
+                                       {"write", r.write_token}}
+                                      .dump(),
+                                  ""};
+              };
+              return c;
+            }()) {}
+  int port() const { return server.port(); }
+};
+
+std::string post_raw(int port, const std::string& headers, const std::string& body) {
+  return request(port, "POST /echo HTTP/1.1\r\nHost: 127.0.0.1\r\n" + headers + "\r\n" + body);
+}
+std::string auth() { return std::string("Authorization: Bearer ") + kWriteToken + "\r\n"; }
+std::string json_type() { return "Content-Type: application/json\r\n"; }
+std::string length(std::size_t n) { return "Content-Length: " + std::to_string(n) + "\r\n"; }
+
+TEST(ViewServerPost, AWellFormedPostReachesTheHandlerWithItsExactBody) {
+  EchoServer s;
+  const std::string body = R"({"zones": []})";
+  const std::string answer = post_raw(s.port(), auth() + json_type() + length(body.size()), body);
+  EXPECT_CONTAINS(answer, "HTTP/1.1 200 OK\r\n");
+  const json j = json::parse(body_of(answer));
+  EXPECT_EQ(j["method"], "POST");
+  EXPECT_EQ(j["body"], body);
+  EXPECT_EQ(j["peer"], "127.0.0.1");
+  EXPECT_TRUE(j["write"].get<bool>());
+  // Bytes after Content-Length (a pipelined second request) are not part of the body.
+  EXPECT_CONTAINS(post_raw(s.port(), auth() + json_type() + length(4), "{}  GET / HTTP/1.1"),
+                  R"("body":"{}  ")");
+  // A body sent in pieces, with "charset" in the type and the header names in another case.
+  const int fd = connect_to(s.port());
+  const std::string head = "POST /echo HTTP/1.1\r\nauthorization: Bearer " +
+                           std::string(kWriteToken) +
+                           "\r\ncontent-type: Application/JSON; charset=utf-8\r\ncontent-length: " +
+                           std::to_string(body.size()) + "\r\n\r\n";
+  ::send(fd, head.data(), head.size(), MSG_NOSIGNAL);
+  for (const char c : body) {
+    ::send(fd, &c, 1, MSG_NOSIGNAL);
+    std::this_thread::sleep_for(2ms);
+  }
+  const std::string pieces = read_all(fd);
+  ::close(fd);
+  EXPECT_CONTAINS(pieces, "HTTP/1.1 200 OK\r\n");
+  std::lock_guard<std::mutex> lock(s.mutex);
+  EXPECT_EQ(s.last_body, body);
+  EXPECT_EQ(s.posts, 3);
+}
+
+TEST(ViewServerPost, MalformedPostsGetTheirStatusAndNeverReachTheHandler) {
+  EchoServer s;
+  const int port = s.port();
+  const std::string b = "{}";
+  const std::string ok_head = json_type() + length(b.size());
+  // No token, a wrong one, the token in the URL (never accepted for writes), a read token.
+  EXPECT_CONTAINS(post_raw(port, ok_head, b), "HTTP/1.1 401 Unauthorized\r\n");
+  EXPECT_CONTAINS(post_raw(port, "Authorization: Bearer write-token-0123456788\r\n" + ok_head, b),
+                  "HTTP/1.1 401 Unauthorized\r\n");
+  EXPECT_CONTAINS(request(port, "POST /echo?token=" + std::string(kWriteToken) + " HTTP/1.1\r\n" +
+                                    ok_head + "\r\n" + b),
+                  "HTTP/1.1 401 Unauthorized\r\n");
+  EXPECT_CONTAINS(
+      post_raw(port, "Authorization: Basic " + std::string(kWriteToken) + "\r\n" + ok_head, b),
+      "HTTP/1.1 401 Unauthorized\r\n");
+  // The framing: no length, two lengths, lengths that are not a plain decimal, chunked.
+  EXPECT_CONTAINS(post_raw(port, auth() + json_type(), b), "HTTP/1.1 411 Length Required\r\n");
+  EXPECT_CONTAINS(post_raw(port, auth() + json_type() + length(2) + length(2), b),
+                  "HTTP/1.1 400 Bad Request\r\n");
+  for (const char* bad : {"abc", "-1", "+2", "0x2", "2,2", "2 2", "", "99999999999999999999"})
+    EXPECT_CONTAINS(post_raw(port, auth() + json_type() + "Content-Length: " + bad + "\r\n", b),
+                    "HTTP/1.1 400 Bad Request\r\n")
+        << "Content-Length: '" << bad << "'";
+  EXPECT_CONTAINS(post_raw(port, auth() + json_type() + "Transfer-Encoding: chunked\r\n",
+                           "2\r\n{}\r\n0\r\n\r\n"),
+                  "HTTP/1.1 400 Bad Request\r\n");
+  EXPECT_CONTAINS(
+      post_raw(port, auth() + json_type() + length(2) + "Transfer-Encoding: chunked\r\n", b),
+      "HTTP/1.1 400 Bad Request\r\n");
+  // Too long (the limit is 1000 bytes here), announced or not sent at all.
+  EXPECT_CONTAINS(post_raw(port, auth() + json_type() + length(1001), std::string(1001, ' ')),
+                  "HTTP/1.1 413 Content Too Large\r\n");
+  EXPECT_CONTAINS(post_raw(port, auth() + json_type() + length(100000000), ""),
+                  "HTTP/1.1 413 Content Too Large\r\n");
+  // Not JSON by its type, or two types; an Expect the server does not know.
+  EXPECT_CONTAINS(post_raw(port, auth() + length(2), b), "HTTP/1.1 415 Unsupported Media Type");
+  EXPECT_CONTAINS(post_raw(port, auth() + "Content-Type: text/plain\r\n" + length(2), b),
+                  "HTTP/1.1 415 Unsupported Media Type");
+  EXPECT_CONTAINS(post_raw(port, auth() + json_type() + json_type() + length(2), b),
+                  "HTTP/1.1 415 Unsupported Media Type");
+  EXPECT_CONTAINS(post_raw(port, auth() + json_type() + length(2) + "Expect: 200-ok\r\n", b),
+                  "HTTP/1.1 417 Expectation Failed\r\n");
+  // A body shorter than announced: 408 at the request deadline (500 ms here), from the connect.
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_CONTAINS(post_raw(port, auth() + json_type() + length(10), "{}"),
+                  "HTTP/1.1 408 Request Timeout\r\n");
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 3s);
+  // Unknown path: 404 after the body; the head limit still holds for a POST.
+  EXPECT_CONTAINS(request(port, "POST /elsewhere HTTP/1.1\r\n" + auth() + ok_head + "\r\n" + b),
+                  "HTTP/1.1 404 Not Found\r\n");
+  EXPECT_CONTAINS(
+      post_raw(port, auth() + "X-Big: " + std::string(20000, 'a') + "\r\n" + ok_head, b),
+      "HTTP/1.1 431 Request Header Fields Too Large\r\n");
+  EXPECT_EQ(s.posts, 0);
+}
+
+TEST(ViewServerPost, ExpectContinueGetsAnInterimAnswerAndGetsGoToTheHandler) {
+  EchoServer s;
+  const int fd = connect_to(s.port());
+  const std::string head =
+      "POST /echo HTTP/1.1\r\n" + auth() + json_type() + length(2) + "Expect: 100-continue\r\n\r\n";
+  ::send(fd, head.data(), head.size(), MSG_NOSIGNAL);
+  EXPECT_CONTAINS(read_all(fd, "\r\n\r\n"), "HTTP/1.1 100 Continue\r\n\r\n");
+  ::send(fd, "{}", 2, MSG_NOSIGNAL);
+  EXPECT_CONTAINS(read_all(fd), "HTTP/1.1 200 OK\r\n");
+  ::close(fd);
+  // GET and HEAD of the handler's paths; other methods name POST as allowed.
+  EXPECT_CONTAINS(get(s.port(), "/echo?a=1"), R"("query":"a=1")");
+  EXPECT_CONTAINS(get(s.port(), "/echo"), R"("write":false)");
+  EXPECT_EQ(body_of(request(s.port(), "HEAD /echo HTTP/1.1\r\n\r\n")), "");
+  const std::string put = request(s.port(), "PUT /echo HTTP/1.1\r\nContent-Length: 0\r\n\r\n");
+  EXPECT_CONTAINS(put, "HTTP/1.1 405 Method Not Allowed\r\n");
+  EXPECT_CONTAINS(put, "Allow: GET, HEAD, POST\r\n");
+  EXPECT_EQ(s.posts, 1);
+}
+
+TEST(ViewServerPost, WithoutAWriteTokenOrAHandlerPostIs405AndTokensAreChecked) {
+  // The plain live view (no handler): POST stays 405, as before.
+  ViewServer plain(loopback(), nullptr, content());
+  EXPECT_CONTAINS(request(plain.port(),
+                          "POST /echo HTTP/1.1\r\n" + auth() + json_type() + length(2) + "\r\n{}"),
+                  "Allow: GET, HEAD\r\n");
+  // A handler but no write token: no writes at all.
+  ViewServerContent c = content();
+  c.handle = [](const HttpRequest&) { return std::optional<HttpAnswer>(HttpAnswer{}); };
+  ViewServer no_token(loopback(), nullptr, c);
+  EXPECT_CONTAINS(
+      request(no_token.port(), "POST /x HTTP/1.1\r\n" + json_type() + length(2) + "\r\n{}"),
+      "HTTP/1.1 405 Method Not Allowed\r\n");
+  // With a read token too: the write token passes the read check; the read token cannot write.
+  ViewServerOptions o = loopback();
+  o.token = "read-token-0123456789";
+  EchoServer both(o);
+  EXPECT_CONTAINS(post_raw(both.port(), auth() + json_type() + length(2), "{}"), "200 OK");
+  EXPECT_CONTAINS(
+      post_raw(both.port(),
+               "Authorization: Bearer read-token-0123456789\r\n" + json_type() + length(2), "{}"),
+      "HTTP/1.1 401 Unauthorized\r\n");
+  EXPECT_CONTAINS(get(both.port(), "/echo"), "HTTP/1.1 401 Unauthorized\r\n");
+  // The option's own checks.
+  ViewServerOptions bad = loopback();
+  bad.write_token = "short";
+  EXPECT_THROW(bad.validate(), Error);
+  bad.write_token = std::string(20, '/');
+  EXPECT_THROW(bad.validate(), Error);
+  bad.write_token = kWriteToken;
+  bad.max_body_bytes = 17u << 20;
+  EXPECT_THROW(bad.validate(), Error);
 }
 
 }  // namespace
