@@ -40,6 +40,8 @@ install(DIRECTORY ${PROJECT_SOURCE_DIR}/web/setup/ DESTINATION ${CMAKE_INSTALL_D
 file(GLOB headloc_docs ${PROJECT_SOURCE_DIR}/docs/*.md ${PROJECT_SOURCE_DIR}/docs/*.png)
 install(FILES ${PROJECT_SOURCE_DIR}/README.md ${headloc_docs}
         DESTINATION ${CMAKE_INSTALL_DOCDIR} COMPONENT runtime)
+file(GLOB headloc_doc_images ${PROJECT_SOURCE_DIR}/docs/images/*.png)
+install(FILES ${headloc_doc_images} DESTINATION ${CMAKE_INSTALL_DOCDIR}/images COMPONENT runtime)
 
 # The unit names its program by absolute path: point it at the installed one. Done at install
 # time because the prefix is only known then (cmake --install --prefix, CPack's /usr).

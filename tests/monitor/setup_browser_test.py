@@ -283,6 +283,7 @@ def test(args, procs, tmp):
     browser_url = read_until(browser_err, r"DevTools listening on (ws://\S+)", 30,
                              procs.procs[-1]).group(1)
     dev = DevTools(websocket, browser_url)
+    hazard_error = None
     try:
         dev.call("Page.navigate", {"url": base + "#token=" + token})
         dev.wait_for("window.headlocSetup && headlocSetup.ready()", 20, "its data")
@@ -304,7 +305,7 @@ def test(args, procs, tmp):
         if args.screenshots:
             os.makedirs(args.screenshots, exist_ok=True)
             dev.screenshot(os.path.join(args.screenshots, "setup-page.png"),
-                           {"x": 0, "y": 0, "width": WINDOW[0], "height": 600}, 0.62)
+                           {"x": 0, "y": 0, "width": 1300, "height": 690}, 0.5)
 
         # Drag the warning disc's edge outwards along +x, and the stop box along +x.
         scale = dev.evaluate("headlocSetup.mapScale()")  # client px per metre
@@ -329,7 +330,22 @@ def test(args, procs, tmp):
                      "'saved'")
         if args.screenshots:
             dev.screenshot(os.path.join(args.screenshots, "setup-page-saved.png"),
-                           {"x": 640, "y": 0, "width": WINDOW[0] - 640, "height": 720}, 0.62)
+                           {"x": 1290, "y": 40, "width": WINDOW[0] - 1290, "height": 560}, 0.7)
+
+        # The hazard by a click on the marker at the robot base: the page asks for the point of
+        # the disparity there (a dry run: nothing written) and shows it.
+        dev.click("#place-hazard")
+        hazard = dev.evaluate("headlocSetup.hazard()")
+        at = dev.evaluate("headlocSetup.imageToClient(%s)" % json.dumps(hazard))
+        dev.mouse("mouseMoved", at["x"], at["y"], 0)
+        dev.mouse("mousePressed", at["x"], at["y"], 1)
+        dev.mouse("mouseReleased", at["x"], at["y"], 0)
+        dev.wait_for("document.getElementById('hazard-status').textContent.startsWith('hazard at')",
+                     10, "the clicked hazard")
+        clicked = dev.evaluate("headlocSetup.pendingHazard()")["hazard_left"]
+        hazard_error = sum((a - b) ** 2 for a, b in zip(clicked, hazard)) ** 0.5
+        check(hazard_error < 0.05, "the clicked hazard %s is %.3f m from the marker's %s"
+              % (clicked, hazard_error, hazard))
     finally:
         dev.close()
 
@@ -355,8 +371,10 @@ def test(args, procs, tmp):
     # The saved file starts the monitor (its start-up checks pass).
     run([monitor, "--config", config, "--print-iso13855"])
     print("setup page: drew 3 zones, the floor grid, %d map cells and the person; dragged the disc "
-          "by %.2f m and the box by %.2f m; saved, read back, CONFIG.bak kept"
-          % (drawn["mapCells"], disc_expected - 3.0, box_expected))
+          "by %.2f m and the box by %.2f m; saved, read back, CONFIG.bak kept; a click on the "
+          "marker gave a hazard %.1f mm from the marker's" % (drawn["mapCells"],
+                                                             disc_expected - 3.0, box_expected,
+                                                             1000 * hazard_error))
 
 
 def main():

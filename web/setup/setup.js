@@ -629,6 +629,13 @@
     },
     // Client pixels per metre on the map.
     mapScale: () => S.view.s * $('map').getBoundingClientRect().width / $('map').width,
+    // The page (client) coordinates of a point of the left rectified frame on the image.
+    imageToClient: (p) => {
+      const c = $('image'), r = c.getBoundingClientRect(), px = project(p);
+      return px && {x: r.left + px[0] * r.width / c.width, y: r.top + px[1] * r.height / c.height};
+    },
+    hazard: () => S.geometry.hazard_left,
+    pendingHazard: () => S.pendingHazard && clone(S.pendingHazard),
     // The map canvas pixel of person i's measured point.
     personOnMap: (i) => toMap(...leftToFloor(S.live.people[i].p_left)),
   };
