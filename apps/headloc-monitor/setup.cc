@@ -79,7 +79,12 @@ void only_keys(const nlohmann::json& j, const std::string& where,
     if (!allowed.count(item.key())) {
       std::string list;
       for (const std::string& a : allowed) list += (list.empty() ? "" : ", ") + a;
-      throw Error(where + ": unknown key '" + item.key() + "'; expected " + list);
+      std::string message = where;
+      message += ": unknown key '";
+      message += item.key();
+      message += "'; expected ";
+      message += list;
+      throw Error(message);
     }
 }
 
@@ -333,7 +338,8 @@ FloorHeightMap floor_height_map(const BackgroundModel& background, const Rig& ri
   for (const Sample& s : samples) {
     const int col = std::clamp(static_cast<int>((s.xy[0] - m.x_min_m) / cell_m), 0, m.cols - 1);
     const int row = std::clamp(static_cast<int>((s.xy[1] - m.y_min_m) / cell_m), 0, m.rows - 1);
-    float& cell = m.height_m[static_cast<std::size_t>(row * m.cols + col)];
+    float& cell = m.height_m[static_cast<std::size_t>(row) * static_cast<std::size_t>(m.cols) +
+                             static_cast<std::size_t>(col)];
     if (std::isnan(cell) || s.height > static_cast<double>(cell))
       cell = static_cast<float>(s.height);
   }
@@ -499,7 +505,7 @@ fs::path find_setup_files(const fs::path& given) {
   }
   std::error_code ec;
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  const fs::path dir = exe.parent_path().parent_path() / "share" / "headloc" / "setup";
+  fs::path dir = exe.parent_path().parent_path() / "share" / "headloc" / "setup";
   if (ec || !fs::exists(dir / "index.html"))
     throw FileError(dir,
                     "has no setup page (index.html): give its folder with --setup-dir "
@@ -558,11 +564,11 @@ std::string SetupService::geometry_json() const {
   }
   const FloorFrame frame(floor_, file.hazard_left);
   const Iso13855Result iso = iso13855_minimum_distance(file.iso13855);
-  const cv::Matx34d& P = rig_.P1;
+  const cv::Matx34d& proj = rig_.P1;
   const cv::Vec2d camera = frame.to_floor(cv::Vec3d(0, 0, 0));
   Json j{{"config", options_.config_file.string()},
          {"image", {{"width", rig_.image_size.width}, {"height", rig_.image_size.height}}},
-         {"K", {P(0, 0), P(1, 1), P(0, 2), P(1, 2)}},
+         {"K", {proj(0, 0), proj(1, 1), proj(0, 2), proj(1, 2)}},
          {"floor_plane", {floor_[0], floor_[1], floor_[2], floor_[3]}},
          {"frame",
           {{"origin", vec_json(frame.origin_left(), 5)},
@@ -713,7 +719,19 @@ std::optional<HttpAnswer> SetupService::handle(const HttpRequest& request) {
   }
   const auto file = files_.find(name.empty() ? "index.html" : name);
   if (file == files_.end()) return std::nullopt;
-  return HttpAnswer{200, file->second.first, file->second.second, kPageHeaders};
+  HttpAnswer a{200, file->second.first, file->second.second, kPageHeaders};
+  // With a read token (--view-token) the page was opened as /setup/?token=T: its own files carry
+  // the token too (setup.js adds it to every request it makes). Only a token's characters are
+  // copied into the page.
+  static const std::regex token_query(R"(^token=[A-Za-z0-9._~-]{1,256}$)");
+  if (file->first == "index.html" && std::regex_match(request.query, token_query))
+    for (const char* link : {"setup.css\"", "setup.js\""}) {
+      const std::string from(link),
+          to = from.substr(0, from.size() - 1) + "?" + request.query + "\"";
+      if (const std::size_t at = a.body.find(from); at != std::string::npos)
+        a.body.replace(at, from.size(), to);
+    }
+  return a;
 }
 
 }  // namespace headloc

@@ -227,6 +227,20 @@ def numbers(line):
 
 def test(args, procs, tmp):
     import websocket  # python3-websocket (checked in main)
+    # The browser first (it starts while the cell is made): its own profile in tmp, its DevTools
+    # on loopback, nothing loaded but the monitor's page.
+    profile = os.path.join(tmp, "chromium-profile")
+    browser_err = os.path.join(tmp, "chromium.err")
+    flags = ["--headless=new", "--remote-debugging-port=0", "--remote-debugging-address=127.0.0.1",
+             "--user-data-dir=" + profile, "--no-first-run", "--no-default-browser-check",
+             "--disable-gpu", "--disable-dev-shm-usage", "--disable-extensions",
+             "--disable-background-networking", "--disable-sync", "--mute-audio",
+             "--window-size=%d,%d" % WINDOW, "about:blank"]
+    if os.geteuid() == 0:
+        flags.insert(0, "--no-sandbox")  # chromium refuses to run as root with its sandbox
+    with open(browser_err, "w") as err:
+        procs.start([args.chromium] + flags, stdout=subprocess.DEVNULL, stderr=err)
+    browser = procs.procs[-1]
     bindir = os.path.join(args.build, "bin")
     monitor = os.path.join(bindir, "headloc-monitor")
     cell = os.path.join(tmp, "cell")
@@ -255,7 +269,6 @@ def test(args, procs, tmp):
                .group(1))
     token = read_until(err_path, r"setup page write token: ([0-9a-f]{32})", 5, mon).group(1)
     base = "http://127.0.0.1:%d/setup/" % port
-    read_until(out_path, r"the source ended", 30, mon)
 
     # Writes without the token are refused before the browser is involved.
     body = json.dumps({"zones": [{"name": "x", "kind": "stop", "distance_m": 2.0}]})
@@ -268,20 +281,8 @@ def test(args, procs, tmp):
     with open(config) as f:
         check(f.read() == before, "a refused save changed the config")
 
-    # The browser: its own profile in tmp, loopback only, no network beyond the monitor.
-    profile = os.path.join(tmp, "chromium-profile")
-    browser_err = os.path.join(tmp, "chromium.err")
-    flags = ["--headless=new", "--remote-debugging-port=0", "--remote-debugging-address=127.0.0.1",
-             "--user-data-dir=" + profile, "--no-first-run", "--no-default-browser-check",
-             "--disable-gpu", "--disable-dev-shm-usage", "--disable-extensions",
-             "--disable-background-networking", "--disable-sync", "--mute-audio",
-             "--window-size=%d,%d" % WINDOW, "about:blank"]
-    if os.geteuid() == 0:
-        flags.insert(0, "--no-sandbox")  # chromium refuses to run as root with its sandbox
-    with open(browser_err, "w") as err:
-        procs.start([args.chromium] + flags, stdout=subprocess.DEVNULL, stderr=err)
     browser_url = read_until(browser_err, r"DevTools listening on (ws://\S+)", 30,
-                             procs.procs[-1]).group(1)
+                             browser).group(1)
     dev = DevTools(websocket, browser_url)
     hazard_error = None
     try:

@@ -120,7 +120,7 @@ TEST(SetupZonesJson, RefusesMalformedBodiesNamingWhatIsWrong) {
   EXPECT_CONTAINS(error_of(nine + "]}"), "1 to 8 zones");
 }
 
-const char* kConfigText =
+constexpr const char* kConfigText =
     "# the cell\n"
     "rig: rig.yml\n"
     "hazard: [0, 0, 3]  # the robot base\n"
@@ -246,7 +246,7 @@ BackgroundModel floor_and_wall() {
   b.image_size = {64, 48};
   b.stride = 1;
   b.frames = 1;
-  b.disparity = cv::Mat(48, 64, CV_32F, cv::Scalar(std::numeric_limits<float>::infinity()));
+  b.disparity = cv::Mat(48, 64, CV_32F, cv::Scalar(std::numeric_limits<double>::infinity()));
   for (int v = 25; v < 48; ++v)
     for (int u = 0; u < 64; ++u)
       b.disparity.at<float>(v, u) = static_cast<float>(0.1 * (v - 24) / 1.5);
@@ -327,6 +327,14 @@ TEST(SetupService, ServesThePageAndItsDataAndWritesWithEvents) {
   EXPECT_CONTAINS(page->body, "<script src=\"setup.js\"></script>");
   EXPECT_CONTAINS(page->extra_headers, "Content-Security-Policy: default-src 'self'");
   EXPECT_EQ(get("/setup/setup.js")->content_type, "text/javascript; charset=utf-8");
+  // Opened with a read token, the page's own files carry it; nothing else is copied in.
+  const auto with_token =
+      service.handle({"GET", "/setup/", "token=read-0123456789", "", "", false});
+  EXPECT_CONTAINS(with_token->body, "<script src=\"setup.js?token=read-0123456789\"></script>");
+  EXPECT_CONTAINS(with_token->body, "href=\"setup.css?token=read-0123456789\"");
+  const auto injected =
+      service.handle({"GET", "/setup/", "token=x\"><script>alert(1)</script>", "", "", false});
+  EXPECT_EQ(injected->body, page->body);
   EXPECT_EQ(get("/setup")->status, 301);
   EXPECT_FALSE(get("/setup/../cell.yml"));
   EXPECT_FALSE(get("/setup/nothing.js"));

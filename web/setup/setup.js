@@ -489,15 +489,20 @@
   }
 
   // ---- requests ----
+  // With a read token (--view-token), the page is opened as /setup/?token=T: every request of
+  // the page carries it the same way.
+  const QUERY = new URLSearchParams(location.search).get('token')
+    ? '?token=' + encodeURIComponent(new URLSearchParams(location.search).get('token')) : '';
+  const withQuery = (path, more) => path + (QUERY ? QUERY + (more ? '&' + more : '') : (more ? '?' + more : ''));
   async function getJson(path) {
-    const r = await fetch(path, {cache: 'no-store'});
+    const r = await fetch(withQuery(path), {cache: 'no-store'});
     if (!r.ok) throw new Error(path + ': ' + r.status);
     return r.json();
   }
   async function post(path, body) {
     const token = $('token').value.trim();
     if (!token) return {status: 0, data: {error: 'enter the write token (printed by headloc-monitor on stderr)'}};
-    const r = await fetch(path, {method: 'POST', cache: 'no-store', body: JSON.stringify(body),
+    const r = await fetch(withQuery(path), {method: 'POST', cache: 'no-store', body: JSON.stringify(body),
                                  headers: {'Content-Type': 'application/json', 'Authorization': 'Bearer ' + token}});
     const text = await r.text();
     let data;
@@ -583,7 +588,7 @@
     const img = new Image();
     img.onload = () => { S.image = img; if (!S.drag) drawImage(); setTimeout(pollImage, 400); };
     img.onerror = () => setTimeout(pollImage, 1000);
-    img.src = 'frame.jpg?n=' + Date.now();
+    img.src = withQuery('frame.jpg', 'n=' + Date.now());
   }
 
   function redraw() { drawImage(); drawMap(); }

@@ -29,7 +29,7 @@ using Clock = std::chrono::steady_clock;
 
 constexpr const char* kBoundary = "headlocframe";
 
-const char* kPage = R"(<!doctype html>
+constexpr const char* kPage = R"(<!doctype html>
 <html><head><meta charset="utf-8"><title>headloc-monitor</title>
 <style>
 body { font-family: sans-serif; background: #202020; color: #eee; margin: 1em; }
