@@ -26,6 +26,8 @@ for f in bin/headloc bin/headloc-monitor bin/headloc-calibrate bin/headloc-train
          include/headloc/core/rig.h include/headloc/monitor/config.h \
          share/headloc/models/skin_default.yml share/headloc/models/skin_workcell.yml \
          share/headloc/examples/cell.example.yml share/headloc/examples/cell1.env.example \
+         share/headloc/setup/index.html share/headloc/setup/setup.js share/headloc/setup/setup.css \
+         share/doc/headloc/images/setup-page.png \
          lib/systemd/system/headloc-monitor@.service \
          share/doc/headloc/README.md share/doc/headloc/deployment.md share/doc/headloc/monitor.md; do
   [ -e "$prefix/$f" ] || fail "not installed: $f"

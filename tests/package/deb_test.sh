@@ -46,7 +46,7 @@ DEBIAN_FRONTEND=noninteractive apt-get install -y -q "$deb" >"$work/apt.log" 2>&
 for f in /usr/bin/headloc /usr/bin/headloc-monitor /usr/bin/headloc-calibrate \
          /usr/bin/headloc-train-skin /usr/share/headloc/models/skin_workcell.yml \
          /usr/share/headloc/examples/cell.example.yml /usr/share/doc/headloc/deployment.md \
-         /usr/include/headloc/core/rig.h; do
+         /usr/share/headloc/setup/index.html /usr/include/headloc/core/rig.h; do
   [ -e "$f" ] || fail "not installed: $f"
 done
 unit=$(dpkg -L headloc | grep 'headloc-monitor@.service$') || fail "no unit in the package"
