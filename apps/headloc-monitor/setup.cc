@@ -427,6 +427,11 @@ void SetupState::offer_images(const cv::Mat& left_rectified, const cv::Mat& disp
 }
 
 void SetupState::set_step(const MonitorStep& step) {
+  const std::int64_t now = steady_now_ns();
+  const int state = static_cast<int>(step.state);
+  if (now < next_step_ns_ && state == last_state_) return;
+  next_step_ns_ = now + min_interval_.count() / 2;
+  last_state_ = state;
   Json people = Json::array();
   for (const PersonStatus& p : step.people) {
     Json footprint = Json::array();

@@ -24,6 +24,7 @@
 // with (a half-applied config is never live; docs/safety.md, "The setup page").
 #pragma once
 
+#include <atomic>
 #include <chrono>
 #include <cstdint>
 #include <filesystem>
@@ -124,9 +125,10 @@ ClickedPoint point_at_pixel(const cv::Mat& disparity, const Rig& rig, cv::Point2
                             int half_window = 7);
 
 // ---- What the run loop shows the page ---------------------------------------------------------
-// Thread-safe. The processing thread offers each frame's images and step; the server's threads
-// read. An image is copied at most every min_interval (0.2 s): the monitor pays one time check per
-// frame otherwise.
+// Thread-safe. The processing thread offers each frame's images and step (the watchdog's thread
+// its steps); the server's threads read. Images are copied at most every min_interval (0.2 s), a
+// step's JSON built at most every min_interval / 2 unless its state changed: the monitor pays one
+// clock reading per frame otherwise.
 class SetupState {
  public:
   explicit SetupState(std::chrono::milliseconds min_interval = std::chrono::milliseconds(200));
@@ -143,7 +145,9 @@ class SetupState {
 
  private:
   std::chrono::nanoseconds min_interval_;
-  std::int64_t next_ns_ = 0;  // offer_images only (one thread)
+  std::int64_t next_ns_ = 0;                   // offer_images only (one thread)
+  std::atomic<std::int64_t> next_step_ns_{0};  // set_step (two threads)
+  std::atomic<int> last_state_{-1};
   mutable std::mutex mutex_;
   cv::Mat image_, disparity_;
   std::uint64_t image_seq_ = 0, jpeg_seq_ = 0;

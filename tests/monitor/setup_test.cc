@@ -412,6 +412,29 @@ TEST(SetupService, ServesThePageAndItsDataAndWritesWithEvents) {
   EXPECT_EQ(lines[1]["previous"], json({0.0, 0.0, 3.0}));
 }
 
+TEST(SetupState, StepsAreThrottledUnlessTheStateChanges) {
+  SetupState state(std::chrono::milliseconds(60000));  // nothing is due again during the test
+  MonitorStep step;
+  step.state = SafetyState::kClear;
+  step.frame = "0001";
+  state.set_step(step);
+  step.frame = "0002";
+  state.set_step(step);  // too soon, same state: skipped
+  EXPECT_EQ(json::parse(state.live_json())["frame"], "0001");
+  step.state = SafetyState::kStop;
+  step.frame = "0003";
+  state.set_step(step);  // a new state always goes through
+  EXPECT_EQ(json::parse(state.live_json())["state"], "STOP");
+  state.set_ended("end of replay");
+  EXPECT_EQ(json::parse(state.live_json())["ended"], "end of replay");
+  // Images likewise: the first is kept, the next within the interval is not copied.
+  state.offer_images(cv::Mat(4, 4, CV_8UC3, cv::Scalar(1, 2, 3)), cv::Mat());
+  const auto first = state.jpeg();
+  ASSERT_TRUE(first);
+  state.offer_images(cv::Mat(8, 8, CV_8UC3, cv::Scalar(1, 2, 3)), cv::Mat());
+  EXPECT_EQ(state.jpeg(), first);
+}
+
 TEST(SetupService, RefusesAFolderWithoutThePage) {
   TempCell cell;
   SetupState state;
