@@ -120,6 +120,43 @@ TEST(SetupZonesJson, RefusesMalformedBodiesNamingWhatIsWrong) {
   EXPECT_CONTAINS(error_of(nine + "]}"), "1 to 8 zones");
 }
 
+// Mutated bodies (bytes flipped, dropped, duplicated; fixed seed): each is either a valid request
+// or refused with Error, never anything else (a crash, another exception, a hang).
+TEST(SetupZonesJson, MutatedBodiesAreParsedOrRefusedWithAnError) {
+  const std::string valid =
+      R"({"zones": [{"name": "approach", "kind": "warning", "distance_m": 2.6},)"
+      R"( {"name": "danger", "kind": "stop", "box": {"x": [-1, 1], "y": [-0.5, 0.9]}}],)"
+      R"( "dry_run": true})";
+  cv::RNG rng(1234);
+  int parsed = 0, refused = 0;
+  for (int i = 0; i < 3000; ++i) {
+    std::string body = valid;
+    const int edits = 1 + rng.uniform(0, 4);
+    for (int e = 0; e < edits && !body.empty(); ++e) {
+      const auto at = static_cast<std::size_t>(rng.uniform(0, static_cast<int>(body.size())));
+      switch (rng.uniform(0, 3)) {
+        case 0:
+          body[at] = static_cast<char>(rng.uniform(0, 256));
+          break;
+        case 1:
+          body.erase(at, 1);
+          break;
+        default:
+          body.insert(at, body.substr(at, static_cast<std::size_t>(rng.uniform(1, 12))));
+      }
+    }
+    try {
+      const ZonesRequest r = parse_zones_request(body);
+      EXPECT_GE(r.zones.size(), 1u);
+      ++parsed;
+    } catch (const Error&) {
+      ++refused;
+    }
+  }
+  EXPECT_EQ(parsed + refused, 3000);
+  EXPECT_GT(refused, 2000);  // most mutations break it
+}
+
 constexpr const char* kConfigText =
     "# the cell\n"
     "rig: rig.yml\n"

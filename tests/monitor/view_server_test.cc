@@ -490,6 +490,57 @@ TEST(ViewServerPost, MalformedPostsGetTheirStatusAndNeverReachTheHandler) {
   EXPECT_EQ(s.posts, 0);
 }
 
+// Mutated POST requests (fixed seed): every one gets a whole HTTP answer with a status line, and
+// the handler only ever sees a body of exactly the announced length from a client with the token.
+TEST(ViewServerPost, MutatedRequestsGetAnAnswerAndNeverABadBody) {
+  ViewServerOptions o = loopback();
+  o.rate_burst = 1000;
+  o.rate_per_s = 1000;
+  o.request_timeout_ms = 100;  // a body cut short waits this long for the rest
+  EchoServer s(o);
+  const std::string body = R"({"zones": [1, 2, 3]})";
+  const std::string valid =
+      "POST /echo HTTP/1.1\r\n" + auth() + json_type() + length(body.size()) + "\r\n" + body;
+  cv::RNG rng(99);
+  int answered = 0, ok = 0;
+  for (int i = 0; i < 150; ++i) {
+    std::string raw = valid;
+    // Odd requests anywhere (head or body, any byte, or a byte dropped); even ones only a
+    // printable byte of the body replaced, which must reach the handler as sent.
+    const std::size_t body_at = raw.size() - body.size();
+    for (int e = 0; e < 1 + rng.uniform(0, 3); ++e) {
+      if (i % 2 == 0) {
+        raw[body_at + static_cast<std::size_t>(rng.uniform(0, static_cast<int>(body.size())))] =
+            static_cast<char>(rng.uniform(32, 127));
+        continue;
+      }
+      const auto at = static_cast<std::size_t>(rng.uniform(0, static_cast<int>(raw.size())));
+      if (rng.uniform(0, 2) == 0)
+        raw[at] = static_cast<char>(rng.uniform(0, 256));
+      else
+        raw.erase(at, 1);
+    }
+    const std::string answer = request(s.port(), raw);
+    if (answer.rfind("HTTP/1.1 ", 0) == 0 && answer.find("\r\n\r\n") != std::string::npos)
+      ++answered;
+    if (answer.rfind("HTTP/1.1 200", 0) == 0) {
+      ++ok;
+      const json j = json::parse(body_of(answer));
+      EXPECT_TRUE(j["write"].get<bool>()) << raw;
+      EXPECT_NE(raw.find(j["body"].get<std::string>()), std::string::npos) << raw;
+    }
+  }
+  EXPECT_EQ(answered, 150);
+  EXPECT_GE(ok, 75);  // every even one
+  EXPECT_LT(ok, 150);
+  // The echo handler throws on a body that is not UTF-8 (nlohmann's dump): a 500, and the server
+  // goes on serving.
+  const std::string latin1 = "{\"a\": \"\xe9\"}";
+  EXPECT_CONTAINS(post_raw(s.port(), auth() + json_type() + length(latin1.size()), latin1),
+                  "HTTP/1.1 500 Internal Server Error\r\n");
+  EXPECT_CONTAINS(get(s.port(), "/echo"), "HTTP/1.1 200 OK\r\n");
+}
+
 TEST(ViewServerPost, ExpectContinueGetsAnInterimAnswerAndGetsGoToTheHandler) {
   EchoServer s;
   const int fd = connect_to(s.port());

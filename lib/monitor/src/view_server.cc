@@ -626,7 +626,7 @@ void ViewServer::serve(Client& client) {
       return;
     }
     handled.body = std::move(*r.body);
-    std::optional<HttpAnswer> handler_answer = content_.handle(handled);
+    std::optional<HttpAnswer> handler_answer = call_handler(handled);
     if (!handler_answer) {
       answer(404, "text/plain", "not found: " + path + "\n", true);
       return;
@@ -688,11 +688,22 @@ void ViewServer::serve(Client& client) {
         return;  // gone, or too slow
     }
   } else if (std::optional<HttpAnswer> handler_answer =
-                 content_.handle ? content_.handle(handled) : std::nullopt) {
+                 content_.handle ? call_handler(handled) : std::nullopt) {
     answer(handler_answer->status, handler_answer->content_type, handler_answer->body, body,
            handler_answer->extra_headers);
   } else {
     answer(404, "text/plain", "not found: " + path + "\n", body);
+  }
+}
+
+// A handler's exception must not end the client's thread (std::terminate): it is a 500.
+std::optional<HttpAnswer> ViewServer::call_handler(const HttpRequest& request) const {
+  try {
+    return content_.handle(request);
+  } catch (const std::exception& e) {
+    return HttpAnswer{500, "text/plain", std::string("internal error: ") + e.what() + "\n", ""};
+  } catch (...) {
+    return HttpAnswer{500, "text/plain", "internal error\n", ""};
   }
 }
 

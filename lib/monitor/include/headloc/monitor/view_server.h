@@ -104,7 +104,8 @@ struct ViewServerContent {
   std::function<std::string()> state;         // "CLEAR", ... for the page's first paint
   // Every request the server does not serve itself (any POST, a GET or HEAD of another path):
   // the answer, or nullopt for 404. Called on the client's thread, which it may keep for a while
-  // (a file write) but never for long: the server's thread count is bounded.
+  // (a file write) but never for long: the server's thread count is bounded. An exception it
+  // throws is answered 500.
   std::function<std::optional<HttpAnswer>(const HttpRequest&)> handle;
 };
 
@@ -158,6 +159,7 @@ class ViewServer {
     int error_status = 0;  // 0: the client went away or the server stops (no answer)
     std::string error_text;
   };
+  std::optional<HttpAnswer> call_handler(const HttpRequest& request) const;
   // send_interim sends "100 Continue" (false: the client is gone).
   BodyRead read_body(const Client& client, const std::string& request, std::size_t head_end,
                      const std::function<bool(const std::string&)>& send_interim);
