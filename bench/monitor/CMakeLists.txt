@@ -4,6 +4,11 @@ headloc_add_bench(monitor_bench
   SOURCES monitor_bench.cc
   DEPS headloc_monitor_app headloc::testing opencv_calib3d opencv_objdetect)
 
+# The setup page's cost on the processing thread (headloc-monitor --setup).
+headloc_add_bench(setup_bench
+  SOURCES setup_bench.cc
+  DEPS headloc_monitor_app)
+
 # 30 minutes of monitor time through the run loop (memory, no event lost).
 add_executable(monitor-soak monitor_soak.cc)
 target_link_libraries(monitor-soak PRIVATE headloc_monitor_app headloc::monitor headloc::testing

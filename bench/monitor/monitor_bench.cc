@@ -47,7 +47,6 @@
 #include "headloc/skin/skin_model.h"
 #include "headloc/testing/synthetic_scene.h"
 #include "headloc/track/roi.h"
-#include "setup.h"
 #include "stereo_bm_peer.h"
 
 namespace fs = std::filesystem;
@@ -386,48 +385,6 @@ void BM_OpenCvJpegPeer(benchmark::State& state) {
   state.counters["jpeg_kB"] = static_cast<double>(jpeg.size()) / 1024.0;
 }
 BENCHMARK(BM_OpenCvJpegPeer)->Unit(benchmark::kMillisecond)->UseRealTime();
-
-// The setup page's cost on the processing thread (--setup only): per frame a clock reading when
-// throttled; at most 10 times a second the step's JSON; at most 5 times a second a copy of the
-// image and the disparity (640x480). The peer: OpenCV copying the same two images.
-void BM_Setup_StepThrottled(benchmark::State& state) {
-  SetupState setup;  // the default intervals: 0.2 s images, 0.1 s steps
-  const MonitorStep step = view_step();
-  setup.set_step(step);
-  for (auto _ : state) setup.set_step(step);
-}
-BENCHMARK(BM_Setup_StepThrottled)->Unit(benchmark::kNanosecond)->UseRealTime();
-
-void BM_Setup_StepJson(benchmark::State& state) {
-  SetupState setup(std::chrono::milliseconds(0));
-  MonitorStep step = view_step();
-  PersonStatus body = step.people[0];
-  body.track_id = 0;
-  body.from_head = false;
-  for (int i = 0; i < 60; ++i) body.footprint_left.push_back(body.p_left);  // a blob's cells
-  step.people.push_back(body);
-  for (auto _ : state) setup.set_step(step);
-}
-BENCHMARK(BM_Setup_StepJson)->Unit(benchmark::kMicrosecond)->UseRealTime();
-
-void BM_Setup_OfferImages(benchmark::State& state) {
-  SetupState setup(std::chrono::milliseconds(0));
-  const cv::Mat& left = scenes().person.left;
-  const cv::Mat disparity(left.size(), CV_32F, cv::Scalar(12.5));
-  for (auto _ : state) setup.offer_images(left, disparity);
-}
-BENCHMARK(BM_Setup_OfferImages)->Unit(benchmark::kMicrosecond)->UseRealTime();
-
-void BM_OpenCvCopyPeer(benchmark::State& state) {
-  const cv::Mat& left = scenes().person.left;
-  const cv::Mat disparity(left.size(), CV_32F, cv::Scalar(12.5));
-  for (auto _ : state) {
-    cv::Mat a = left.clone(), b = disparity.clone();
-    benchmark::DoNotOptimize(a.data);
-    benchmark::DoNotOptimize(b.data);
-  }
-}
-BENCHMARK(BM_OpenCvCopyPeer)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 }  // namespace
 

@@ -347,6 +347,9 @@ def test(args, procs, tmp):
         hazard_error = sum((a - b) ** 2 for a, b in zip(clicked, hazard)) ** 0.5
         check(hazard_error < 0.05, "the clicked hazard %s is %.3f m from the marker's %s"
               % (clicked, hazard_error, hazard))
+        dev.evaluate("1")  # collects the events queued meanwhile
+        errors = [c for c in dev.console if c.startswith("exception:")]
+        check(not errors, "the page threw: %s" % errors)
     finally:
         dev.close()
 
