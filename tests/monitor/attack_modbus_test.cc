@@ -526,10 +526,44 @@ TEST(AttackModbus, AResetFromAnotherAddressIsRefused) {
   close(plc);
 }
 
-// Malformed and unsupported requests: exception 1 for a function other than 1, 3, 5 (the write
-// functions 6, 15, 16 included), 2 for an address outside the map or a write to any coil but 8,
-// 3 for a bad quantity, coil value or PDU length; a frame that is not Modbus TCP (protocol id,
-// length) drops the connection. Nothing of it changes a register.
+// The robot registers (10 speed, 11 heartbeat: dynamic separation) under the same rule: with
+// reset_client_address set, a write from any other address gets exception 2 and changes nothing
+// (a speed of 0 written by an intruder would shrink S_p); the configured address writes.
+TEST(AttackModbus, RobotSpeedFromAnotherAddressIsRefused) {
+  ModbusOptions o = loopback_modbus();
+  o.reset_client_address = "127.0.0.2";
+  ModbusServer server(o);
+  const Bytes both = {16, 0, modbus_map::kRobotSpeedMmS, 0, 2, 4, 0, 0, 0, 9};  // 0 mm/s, hb 9
+  const int other = connect_raw(server.port(), "127.0.0.1");
+  ASSERT_GE(other, 0);
+  std::uint16_t t = 1;
+  for (const Bytes& p : {both, pdu(6, modbus_map::kRobotHeartbeat, 10)}) {
+    const auto reply = transact(other, frame(t++, 1, p));
+    ASSERT_TRUE(reply);
+    EXPECT_EQ(reply->at(7), p[0] | 0x80);
+    EXPECT_EQ(reply->at(8), 0x02);
+  }
+  close(other);
+  EXPECT_FALSE(server.robot_registers());
+  EXPECT_EQ(server.stats().refused_robot_writes, 2u);
+  const int plc = connect_raw(server.port(), "127.0.0.2");
+  ASSERT_GE(plc, 0) << "cannot bind 127.0.0.2";
+  const auto reply = transact(plc, frame(t++, 1, both));
+  ASSERT_TRUE(reply);
+  EXPECT_EQ(reply->at(7), 16);
+  EXPECT_EQ(reply->size(), 12u);  // function, address, quantity
+  const std::optional<RobotRegisters> r = server.robot_registers();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->speed_mm_s, 0);
+  EXPECT_EQ(r->heartbeat, 9);
+  close(plc);
+}
+
+// Malformed and unsupported requests: exception 1 for a function other than 1, 3, 5, 6, 16 (the
+// write function 15 included), 2 for an address outside the map, a write to any coil but 8 and 9
+// or to any register but 10 and 11, 3 for a bad quantity, byte count, coil value or PDU length; a
+// frame that is not Modbus TCP (protocol id, length) drops the connection. Nothing of it changes
+// a register.
 TEST(AttackModbus, MalformedAndUnsupportedRequestsGetExceptionsOrTheDrop) {
   ModbusServer server(loopback_modbus());
   ModbusSnapshot s;
@@ -544,8 +578,20 @@ TEST(AttackModbus, MalformedAndUnsupportedRequestsGetExceptionsOrTheDrop) {
   const std::vector<Case> cases = {
       {pdu(2, 0, 1), 0x01},                            // read discrete inputs
       {pdu(4, 0, 1), 0x01},                            // read input registers
-      {pdu(6, modbus_map::kState, 0), 0x01},           // write register
-      {{16, 0, 0, 0, 1, 2, 0, 0}, 0x01},               // write registers
+      {pdu(6, modbus_map::kState, 0), 0x02},           // write a register the monitor owns
+      {pdu(6, modbus_map::kRobotHeartbeat + 1, 0), 0x02},  // past the robot registers
+      {pdu(6, modbus_map::kRobotSpeedMmS - 1, 0), 0x02},   // before them
+      {{16, 0, 0, 0, 1, 2, 0, 0}, 0x02},               // write registers at 0
+      {{16, 0, 11, 0, 2, 4, 0, 1, 0, 2}, 0x02},        // 11 and 12: past the robot registers
+      {{16, 0, 9, 0, 2, 4, 0, 1, 0, 2}, 0x02},         // 9 and 10
+      {{16, 0, 10, 0, 0, 0}, 0x03},                    // quantity 0
+      {{16, 0, 10, 0, 124, 248}, 0x03},                // quantity above 123
+      {{16, 0, 10, 0, 2, 2, 0, 1, 0, 2}, 0x03},        // byte count not 2 x quantity
+      {{16, 0, 10, 0, 2, 4, 0, 1, 0}, 0x03},           // values cut short
+      {{16, 0, 10, 0, 1, 2, 0, 1, 0}, 0x03},           // a byte too many
+      {{16, 0, 10, 0, 1}, 0x03},                       // no byte count
+      {{6, 0, 10, 0}, 0x03},                           // write register, PDU too short
+      {{6, 0, 10, 0, 1, 0}, 0x03},                     // PDU too long
       {{15, 0, 8, 0, 1, 1, 1}, 0x01},                  // write coils
       {{43, 14, 1, 0}, 0x01},                          // device identification
       {pdu(3, 0, modbus_map::kRegisters + 1), 0x02},   // past the registers
@@ -571,6 +617,8 @@ TEST(AttackModbus, MalformedAndUnsupportedRequestsGetExceptionsOrTheDrop) {
   const auto state = transact(fd, frame(t++, 1, pdu(3, modbus_map::kState, 1)));
   ASSERT_TRUE(state);
   EXPECT_EQ(state->at(10), 3) << "still STOP";
+  EXPECT_FALSE(server.robot_registers()) << "a refused write wrote a robot register";
+  EXPECT_EQ(server.stats().robot_writes, 0u);
   close(fd);
   // Not Modbus TCP: protocol id 1, length 0, length 300.
   for (const Bytes& bad :

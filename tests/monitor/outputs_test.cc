@@ -237,7 +237,7 @@ TEST(ModbusServer, CoilsResetAndRefusedWrites) {
   EXPECT_TRUE(server.take_reset_request());
   EXPECT_FALSE(server.take_reset_request());
   EXPECT_EQ(modbus_write_register(ctx, modbus_map::kState, 0), -1);
-  EXPECT_EQ(errno, EMBXILFUN);  // function 6 is not served
+  EXPECT_EQ(errno, EMBXILADD);  // function 6 writes registers 10 and 11 only
   EXPECT_EQ(modbus_write_bit(ctx, modbus_map::kCoilStop, 0), -1);
   EXPECT_EQ(errno, EMBXILADD);  // only coil 8 is writable
   ASSERT_EQ(modbus_read_registers(ctx, modbus_map::kState, 1, &reg), 1);
@@ -247,6 +247,65 @@ TEST(ModbusServer, CoilsResetAndRefusedWrites) {
   EXPECT_EQ(reg, 4);
   modbus_close(ctx);
   modbus_free(ctx);
+}
+
+// Dynamic separation: the PLC writes the robot speed (register 10, mm/s) and its heartbeat
+// (register 11) with mbpoll, as a PLC would: function 16 for both at once, function 6 for one.
+// Nothing counts until both were written; they read back as written; nothing else is writable.
+TEST(ModbusServer, MbpollWritesTheRobotSpeedAndHeartbeat) {
+  ModbusServer server(loopback_modbus());
+  const std::string mbpoll = "mbpoll -m tcp -a 1 -t 4 -1 -o 2 -p " + std::to_string(server.port());
+  std::string out;
+  EXPECT_FALSE(server.robot_registers()) << "nothing written yet";
+  // One register (function 6): the speed alone is not yet a reading (no heartbeat).
+  ASSERT_EQ(run_command(mbpoll + " -r 11 127.0.0.1 700", &out), 0) << out;
+  EXPECT_FALSE(server.robot_registers()) << "a speed without a heartbeat";
+  // Both at once (function 16), 1-based -r 11 = addresses 10 and 11.
+  ASSERT_EQ(run_command(mbpoll + " -r 11 127.0.0.1 1000 41", &out), 0) << out;
+  std::optional<RobotRegisters> r = server.robot_registers();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->speed_mm_s, 1000);
+  EXPECT_EQ(r->heartbeat, 41);
+  // The heartbeat alone (function 6).
+  ASSERT_EQ(run_command(mbpoll + " -r 12 127.0.0.1 42", &out), 0) << out;
+  r = server.robot_registers();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->speed_mm_s, 1000);
+  EXPECT_EQ(r->heartbeat, 42);
+  EXPECT_EQ(server.stats().robot_writes, 3u);
+  // They read back as written (function 3), beside the monitor's own registers.
+  ASSERT_EQ(run_command(mbpoll + " -r 11 -c 2 127.0.0.1", &out), 0) << out;
+  EXPECT_NE(out.find("[11]: \t1000"), std::string::npos) << out;
+  EXPECT_NE(out.find("[12]: \t42"), std::string::npos) << out;
+  // Any other register, or a write reaching past 11, is refused with exception 2 and writes nothing.
+  for (const std::string& bad : {std::string(" -r 1 127.0.0.1 0"), std::string(" -r 10 127.0.0.1 5 6"),
+                                 std::string(" -r 12 127.0.0.1 7 8"), std::string(" -r 4 127.0.0.1 9")}) {
+    EXPECT_NE(run_command(mbpoll + bad, &out), 0) << bad << ": " << out;
+    EXPECT_NE(out.find("Illegal data address"), std::string::npos) << bad << ": " << out;
+  }
+  r = server.robot_registers();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->speed_mm_s, 1000);
+  EXPECT_EQ(r->heartbeat, 42);
+  ASSERT_EQ(run_command(mbpoll + " -r 1 -c 4 127.0.0.1", &out), 0) << out;
+  EXPECT_NE(out.find("[1]: \t4"), std::string::npos) << "still FAULT: " << out;
+}
+
+// With reset_client_address, only that address may write the robot registers (a speed of 0
+// written by anyone else would shrink S_p).
+TEST(ModbusServer, RobotRegistersFromAnotherAddressAreRefused) {
+  ModbusOptions o = loopback_modbus();
+  o.reset_client_address = "127.0.0.2";
+  ModbusServer server(o);
+  std::string out;
+  const std::string mbpoll = "mbpoll -m tcp -a 1 -t 4 -1 -o 2 -p " + std::to_string(server.port());
+  EXPECT_NE(run_command(mbpoll + " -r 11 127.0.0.1 0 7", &out), 0) << out;
+  EXPECT_NE(out.find("Illegal data address"), std::string::npos) << out;
+  EXPECT_FALSE(server.robot_registers());
+  EXPECT_EQ(server.stats().refused_robot_writes, 1u);
+  // From 127.0.0.2 (libmodbus cannot choose its source address: a raw socket would; the attack
+  // suite covers the coils that way), reads still work for anyone.
+  ASSERT_EQ(run_command(mbpoll + " -r 11 -c 2 127.0.0.1", &out), 0) << out;
 }
 
 TEST(ModbusServer, ABusyPortIsAClearError) {

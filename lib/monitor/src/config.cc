@@ -372,6 +372,7 @@ using Q = MqttOptions;
 using M = ModbusOptions;
 using R = RigCheckOptions;
 using L = LensCheckOptions;
+using S = SeparationOptions;
 
 // clang-format off
 constexpr KeySpec kKeys[] = {
@@ -442,6 +443,18 @@ constexpr KeySpec kKeys[] = {
   value<&C::iso13855, &Iso13855Options::machine_stop_time_ms>("iso13855.machine_stop_time_ms", "number", ">= 0", "robot stopping time after the stop signal, ms"),
   value<&C::iso13855, &Iso13855Options::monitor_response_time_ms>("iso13855.monitor_response_time_ms", "number", "> 0", "detection to output, ms (measure it: \"Measured\" below)"),
   value<&C::iso13855, &Iso13855Options::intrusion_distance_mm>("iso13855.intrusion_distance_mm", "number", ">= 0", "C: reach towards the hazard before detection, mm"),
+  optional_section<&C::separation>("separation", "dynamic separation from the robot's speed (ISO/TS 15066; docs/safety.md): STOP nearer than S_p, SLOW within slow_margin_m beyond, combined with the fixed zones by the stricter; `separation: {}` = on with the defaults"),
+  value<&C::separation, &S::enabled>("separation.enabled", "true/false", "", "false: the section is kept but off (the fixed zones alone)"),
+  value<&C::separation, &S::min_person_speed_mps>("separation.min_person_speed_mps", "number", "[0, 5]", "v_h is the tracked speed towards the hazard, never below this, m/s (1.6: ISO/TS 15066's value for a speed not measured)"),
+  value<&C::separation, &S::reaction_time_s>("separation.reaction_time_s", "number", "(0, 5], at least iso13855.monitor_response_time_ms", "T_r: the monitor's response time plus the robot controller's, s"),
+  value<&C::separation, &S::stopping_time_s>("separation.stopping_time_s", "number", "[0, 5]", "T_s: the robot's stopping time from its maximum speed, s"),
+  value<&C::separation, &S::stopping_distance_m>("separation.stopping_distance_m", "number", "[0, 5]", "s_max: the robot's stopping distance from its maximum speed (ISO 10218-1 annex B); S_s = s_max v_r / v_max, m"),
+  value<&C::separation, &S::robot_max_speed_mps>("separation.robot_max_speed_mps", "number", "(0, 10]", "v_max: the robot's maximum speed, used whenever the PLC's speed is missing, stale or above it, m/s"),
+  value<&C::separation, &S::intrusion_m>("separation.intrusion_m", "number", "[0, 2]", "C: intrusion distance (reach before detection), m"),
+  value<&C::separation, &S::sensor_uncertainty_m>("separation.sensor_uncertainty_m", "number", "[0, 1]", "Z_d: the monitor's position uncertainty, m"),
+  value<&C::separation, &S::robot_uncertainty_m>("separation.robot_uncertainty_m", "number", "[0, 1]", "Z_r: the robot's position uncertainty, m"),
+  value<&C::separation, &S::slow_margin_m>("separation.slow_margin_m", "number", "[0, 10]", "SLOW within S_p + this, m"),
+  value<&C::separation, &S::speed_timeout_s>("separation.speed_timeout_s", "number", "(0, 10]", "the PLC's robot heartbeat (Modbus register 11) must change within this, else v_max is used, s"),
   section("outputs", "the network outputs; each is off unless its section is given"),
   optional_section<&C::mqtt>("outputs.mqtt", "MQTT publisher (see \"MQTT\" below); `mqtt: {}` = on with the defaults"),
   value<&C::mqtt, &Q::host>("outputs.mqtt.host", "text", "not empty", "broker host name or address"),
@@ -467,7 +480,7 @@ constexpr KeySpec kKeys[] = {
   value<&C::modbus, &M::max_clients>("outputs.modbus.max_clients", "integer", "[1, 32]", "simultaneous TCP clients"),
   value<&C::modbus, &M::client_timeout_ms>("outputs.modbus.client_timeout_ms", "integer", "[10, 60000]", "a request must be complete this long after its first byte, ms"),
   value<&C::modbus, &M::idle_timeout_s>("outputs.modbus.idle_timeout_s", "integer", "[1, 86400]", "a client without a complete request for this long is dropped, seconds"),
-  value<&C::modbus, &M::reset_client_address>("outputs.modbus.reset_client_address", "text", "an IPv4 address", "the only client that may write the reset coil", kOptional, "any client"),
+  value<&C::modbus, &M::reset_client_address>("outputs.modbus.reset_client_address", "text", "an IPv4 address", "the only client that may write (the reset and relearn coils, the robot speed and heartbeat registers)", kOptional, "any client"),
   value<&C::modbus, &M::reset_max_press_ms>("outputs.modbus.reset_max_press_ms", "integer", "[100, 600000]", "a reset press held longer than this resets nothing (a stuck button), ms"),
 };
 // clang-format on
@@ -510,6 +523,7 @@ std::vector<MonitorConfigKey> monitor_config_keys() {
   MonitorConfig defaults;
   defaults.mqtt.emplace();
   defaults.modbus.emplace();
+  defaults.separation.emplace();
   std::vector<MonitorConfigKey> keys;
   for (const KeySpec& k : kKeys)
     keys.push_back({k.key, k.type, k.range,
@@ -652,6 +666,15 @@ void MonitorConfig::validate() const {
   presence.validate();
   iso13855.validate();
   heads.validate();
+  if (separation) {
+    separation->validate();
+    // T_r is the whole reaction: the monitor's own response time is part of it.
+    require_option(separation->reaction_time_s >= iso13855.monitor_response_time_ms / 1000.0,
+                   "separation.reaction_time_s", std::to_string(separation->reaction_time_s),
+                   "at least iso13855.monitor_response_time_ms (" +
+                       std::to_string(iso13855.monitor_response_time_ms / 1000.0) +
+                       " s): T_r includes the monitor's response time");
+  }
   if (mqtt) mqtt->validate();
   if (modbus) modbus->validate();
 }

@@ -67,6 +67,26 @@ Json json_of(const std::vector<PersonStatus>& people) {
   return out;
 }
 
+Json json_of(const SeparationStatus& s) {
+  const SeparationTerms& t = s.terms;
+  return Json{{"s_p", round_to(t.s_p, 3)},
+              {"s_h", round_to(t.s_h, 3)},
+              {"s_r", round_to(t.s_r, 3)},
+              {"s_s", round_to(t.s_s, 3)},
+              {"c", round_to(t.c, 3)},
+              {"z_d", round_to(t.z_d, 3)},
+              {"z_r", round_to(t.z_r, 3)},
+              {"v_h", round_to(t.v_h, 3)},
+              {"v_r", round_to(t.v_r, 3)},
+              {"v_r_reported", s.robot.reported},
+              {"v_r_why", s.robot.why},
+              {"person_speed_mps", json_of(s.person_speed_mps)},
+              {"distance_m", json_of(s.distance_m)},
+              {"person_margin_m", round_to(s.margin_m, 3)},
+              {"track", s.track_id},
+              {"demand", std::string(to_string(s.demand))}};
+}
+
 std::string json_string(const std::string& s) { return json_text(Json(s)); }
 std::string json_faults(const std::vector<Fault>& faults) { return json_text(json_of(faults)); }
 std::string json_people(const std::vector<PersonStatus>& people) {
@@ -74,10 +94,12 @@ std::string json_people(const std::vector<PersonStatus>& people) {
 }
 
 std::string status_line(const MonitorStep& step) {
-  return json_text(Json{{"frame", step.frame},
-                        {"state", state_text(step.state)},
-                        {"nearest_m", json_of(step.nearest_m)},
-                        {"faults", json_of(step.faults)}});
+  Json line{{"frame", step.frame},
+            {"state", state_text(step.state)},
+            {"nearest_m", json_of(step.nearest_m)},
+            {"faults", json_of(step.faults)}};
+  if (step.separation) line["separation"] = json_of(*step.separation);
+  return json_text(line);
 }
 
 std::string iso8601_utc(std::timespec wall) {
@@ -172,6 +194,14 @@ void EventLog::log_step(const MonitorStep& step) {
   }
   for (const std::uint64_t id : step.tracks_died)
     log(step.t_s, "track", Json{{"frame", step.frame}, {"id", id}, {"action", "died"}});
+  if (step.separation && robot_speed_reported_ != step.separation->robot.reported) {
+    robot_speed_reported_ = step.separation->robot.reported;
+    log(step.t_s, "robot_speed",
+        Json{{"frame", step.frame},
+             {"reported", step.separation->robot.reported},
+             {"v_r", round_to(step.separation->robot.mps, 3)},
+             {"why", step.separation->robot.why}});
+  }
   if (step.reset_accepted)
     log(step.t_s, "reset",
         Json{{"frame", step.frame},

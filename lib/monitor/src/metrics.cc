@@ -96,6 +96,10 @@ void RunMetrics::record_frame(const MonitorStep& step, const FrameTiming& t) {
   last_.nearest_m = step.nearest_m;
   last_.faults = step.faults;
   last_.frame = step.frame;
+  if (step.separation) {
+    last_.separation = step.separation;
+    if (!step.separation->robot.reported) ++last_.robot_speed_unreported_frames;
+  }
   window("capture_to_processing").add(t.capture_to_processing_ms);
   for (const auto& [name, ms] : t.stages) window(name).add(ms);
   window("perception").add(t.perception_ms);
@@ -165,7 +169,7 @@ MetricsSnapshot RunMetrics::snapshot() const {
 Json metrics_json_object(const MetricsSnapshot& m) {
   Json latency = Json::object();
   for (const auto& [name, s] : m.latency) latency[name] = stats_json(s);
-  return Json{{"uptime_s", round_to(m.uptime_s, 1)},
+  Json j{{"uptime_s", round_to(m.uptime_s, 1)},
               {"frames", m.frames},
               {"fps", round_to(m.fps, 1)},
               {"state", std::string(to_string(m.state))},
@@ -188,6 +192,12 @@ Json metrics_json_object(const MetricsSnapshot& m) {
                 {"recoveries", m.camera.recoveries},
                 {"reopen_failures", m.camera.reopen_failures},
                 {"reason", m.camera.reason}}}};
+  if (m.separation) {
+    Json sep = json_of(*m.separation);
+    sep["v_r_unreported_frames"] = m.robot_speed_unreported_frames;
+    j["separation"] = std::move(sep);
+  }
+  return j;
 }
 
 std::string metrics_json(const MetricsSnapshot& m) { return json_text(metrics_json_object(m)); }

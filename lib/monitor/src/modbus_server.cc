@@ -190,7 +190,59 @@ ModbusStats ModbusServer::stats() const {
   s.resets = resets_;
   s.relearns = relearns_;
   s.void_presses = void_presses_;
+  s.robot_writes = robot_writes_;
+  s.refused_robot_writes = refused_robot_writes_;
   return s;
+}
+
+std::optional<RobotRegisters> ModbusServer::robot_registers() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (robot_written_ != 3u) return std::nullopt;
+  return RobotRegisters{published_.registers[kRobotSpeedMmS], published_.registers[kRobotHeartbeat]};
+}
+
+std::vector<std::uint8_t> ModbusServer::write_registers(const Client& client,
+                                                        const std::uint8_t* pdu,
+                                                        std::size_t pdu_size) {
+  const std::uint8_t function = pdu[0];
+  std::vector<std::uint8_t> out;
+  auto exception = [&](std::uint8_t code) {
+    out.push_back(static_cast<std::uint8_t>(function | 0x80));
+    out.push_back(code);
+    return out;
+  };
+  // Function 6: address, value. Function 16: address, quantity, byte count, values; the Modbus
+  // application protocol's limits (1 to 123 registers, byte count = 2 x quantity), and the PDU
+  // exactly that long (a short or padded request writes nothing).
+  if (pdu_size < 5) return exception(kExIllegalValue);
+  const std::uint16_t address = be16(pdu + 1);
+  std::uint16_t quantity = 1;
+  const std::uint8_t* values = pdu + 3;
+  if (function == 6) {
+    if (pdu_size != 5) return exception(kExIllegalValue);
+  } else {
+    quantity = be16(pdu + 3);
+    if (pdu_size < 6 || quantity < 1 || quantity > 123 || pdu[5] != 2 * quantity ||
+        pdu_size != 6u + pdu[5])
+      return exception(kExIllegalValue);
+    values = pdu + 6;
+  }
+  if (address < kRobotSpeedMmS || address + quantity > kRobotHeartbeat + 1)
+    return exception(kExIllegalAddress);
+  if (reset_address_ && client.address != *reset_address_) {
+    ++refused_robot_writes_;
+    return exception(kExIllegalAddress);
+  }
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    for (int i = 0; i < quantity; ++i) {
+      published_.registers[address + i] = be16(values + 2 * i);
+      robot_written_ |= 1u << (address + i - kRobotSpeedMmS);
+    }
+  }
+  ++robot_writes_;
+  out.insert(out.end(), pdu, pdu + 5);  // 6 echoes address and value; 16 address and quantity
+  return out;
 }
 
 void ModbusServer::write_press_coil(Client& client, int slot, bool on) {
@@ -238,7 +290,9 @@ std::vector<std::uint8_t> ModbusServer::reply_pdu(Client& client, const std::uin
     ++wrong_unit_;
     return exception(kExGatewayTargetFailed);
   }
-  if (function != 1 && function != 3 && function != 5) return exception(kExIllegalFunction);
+  if (function != 1 && function != 3 && function != 5 && function != 6 && function != 16)
+    return exception(kExIllegalFunction);
+  if (function == 6 || function == 16) return write_registers(client, pdu, pdu_size);
   if (pdu_size != 5) return exception(kExIllegalValue);
   const std::uint16_t address = be16(pdu + 1);
   const std::uint16_t value = be16(pdu + 3);  // quantity, or the coil value for function 5

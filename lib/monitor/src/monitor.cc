@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <cmath>
 #include <iomanip>
+#include <limits>
 #include <sstream>
 #include <utility>
 
 #include "headloc/core/error.h"
+#include "headloc/core/format.h"
 #include "headloc/core/timer.h"
 #include "headloc/monitor/zones.h"
 
@@ -24,6 +26,75 @@ Monitor::Monitor(const MonitorConfig& config, const Rig& rig,
       tracker_(config.tracking),
       machine_(config.state_machine) {
   config_.validate();
+  if (config_.separation && config_.separation->enabled) robot_speed_.emplace(*config_.separation);
+}
+
+void Monitor::robot_speed_reading(std::uint16_t speed_mm_s, std::uint16_t heartbeat, double t_s) {
+  if (robot_speed_) robot_speed_->update(speed_mm_s, heartbeat, t_s);
+}
+
+std::optional<double> Monitor::speed_towards_hazard(std::uint64_t track_id) const {
+  for (const Track& t : tracker_.tracks()) {
+    if (t.id != track_id) continue;
+    if (!t.confirmed) return std::nullopt;  // a new track's velocity is its prior, not a measure
+    // On the floor, in the hazard's floor frame (origin at the hazard): minus the rate of change
+    // of the floor distance.
+    const cv::Vec2d xy = floor_frame_.to_floor(t.position());
+    const cv::Vec3d v = t.velocity();
+    const cv::Vec2d v_xy(v.dot(floor_frame_.x_axis()), v.dot(floor_frame_.y_axis()));
+    const double r = cv::norm(xy);
+    if (r < 1e-9) return cv::norm(v_xy);
+    return -v_xy.dot(xy) / r;
+  }
+  return std::nullopt;
+}
+
+// The person with the least slack (distance - person_margin_m - their S_p) decides: STOP below
+// 0, SLOW below slow_margin_m (separation_demand), and their terms are the step's. An unknown
+// distance (NaN) is no slack at all: STOP.
+void Monitor::separation_step(MonitorStep& out, std::string& reason) {
+  const SeparationOptions& o = *config_.separation;
+  SeparationStatus s;
+  s.robot = robot_speed_->speed(out.t_s);
+  s.margin_m = config_.person_margin_m;
+  s.terms = protective_separation(o, std::nullopt, s.robot.mps);
+  const PersonStatus* decisive = nullptr;
+  double least_slack = 0;
+  for (const PersonStatus& p : out.people) {
+    const std::optional<double> v =
+        p.from_head && p.track_id ? speed_towards_hazard(p.track_id) : std::nullopt;
+    const SeparationTerms t = protective_separation(o, v, s.robot.mps);
+    const double d = p.distance_m - config_.person_margin_m;
+    const double slack = std::isnan(d) ? -std::numeric_limits<double>::infinity() : d - t.s_p;
+    if (decisive && !(slack < least_slack)) continue;
+    decisive = &p;
+    least_slack = slack;
+    s.terms = t;
+    s.person_speed_mps = v;
+    s.distance_m = p.distance_m;
+    s.track_id = p.track_id;
+    s.demand = separation_demand(o, t, d);
+  }
+  const SafetyState demanded = s.demand == SeparationDemand::kStop   ? SafetyState::kStop
+                               : s.demand == SeparationDemand::kSlow ? SafetyState::kSlow
+                                                                     : SafetyState::kClear;
+  if (decisive && strictness(demanded) > strictness(out.zone_demand)) {
+    out.zone_demand = demanded;
+    std::ostringstream os;
+    os << std::fixed << std::setprecision(2);
+    if (decisive->from_head)
+      os << "track " << decisive->track_id << (decisive->coasting ? " (predicted)" : "");
+    else
+      os << "person-sized foreground volume";
+    const bool stop = s.demand == SeparationDemand::kStop;
+    os << " at " << decisive->distance_m << " m, "
+       << decisive->distance_m - config_.person_margin_m << " m with the person margin, "
+       << (stop ? "nearer than" : "within slow_margin_m " + fixed(o.slow_margin_m, 2) + " m of")
+       << " S_p (separation: " << s.terms << "; "
+       << (s.robot.reported ? std::string("robot speed reported") : s.robot.why) << ")";
+    reason = os.str();
+  }
+  out.separation = std::move(s);
 }
 
 SearchPlan Monitor::plan_search(double t_s) const {
@@ -175,6 +246,7 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
       reason = os.str();
     }
   }
+  if (robot_speed_) separation_step(out, reason);
   out.zone_reason = reason;
   out.monitor_ms = watch.elapsed_ms();
   return out;

@@ -17,11 +17,13 @@ std::string state_text(SafetyState s) { return std::string(to_string(s)); }
 }  // namespace
 
 std::string mqtt_state_json(const MonitorStep& step) {
-  return json_text(Json{{"state", state_text(step.state)},
-                        {"nearest_m", json_of(step.nearest_m)},
-                        {"faults", json_of(step.faults)},
-                        {"frame", step.frame},
-                        {"t", round_to(step.t_s, 3)}});
+  Json j{{"state", state_text(step.state)},
+         {"nearest_m", json_of(step.nearest_m)},
+         {"faults", json_of(step.faults)},
+         {"frame", step.frame},
+         {"t", round_to(step.t_s, 3)}};
+  if (step.separation) j["separation"] = json_of(*step.separation);
+  return json_text(j);
 }
 
 std::string mqtt_fault_json(FaultCode code) {

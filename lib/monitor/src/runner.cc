@@ -398,6 +398,11 @@ void RunLoop::process_frame(const StereoFrame& frame) {
   timing.capture_to_processing_ms = static_cast<double>(steady_now_ns() - frame.t_left_ns) * 1e-6;
   const double t = frame_time(frame);
   recording_clock_ = frame.recording_time_s.has_value();
+  // Dynamic separation: the robot registers the PLC wrote, copied under the server's mutex (never
+  // a wait for a client), taken at this frame's monitor time (the recording's on replays).
+  if (out_.modbus && monitor_.separation_enabled())
+    if (const std::optional<RobotRegisters> r = out_.modbus->robot_registers())
+      monitor_.robot_speed_reading(r->speed_mm_s, r->heartbeat, t);
   last_t_ = t;
   {
     std::lock_guard<std::mutex> n(name_mutex_);

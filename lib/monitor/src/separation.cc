@@ -86,6 +86,18 @@ SeparationDemand separation_demand(const SeparationOptions& o, const SeparationT
   return SeparationDemand::kNone;
 }
 
+std::string_view to_string(SeparationDemand demand) {
+  switch (demand) {
+    case SeparationDemand::kSlow:
+      return "SLOW";
+    case SeparationDemand::kStop:
+      return "STOP";
+    case SeparationDemand::kNone:
+      break;
+  }
+  return "none";
+}
+
 std::ostream& operator<<(std::ostream& os, const SeparationTerms& t) {
   return os << "S_p " << fixed(t.s_p, 3) << " m = S_h " << fixed(t.s_h, 3) << " + S_r "
             << fixed(t.s_r, 3) << " + S_s " << fixed(t.s_s, 3) << " + C " << fixed(t.c, 3)

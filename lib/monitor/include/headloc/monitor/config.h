@@ -18,7 +18,9 @@
 //   tracking: {gate_m: 0.6, ...}              # TrackerOptions + RoiOptions
 //   presence: {min_volume_m3: 0.06, ...}      # PresenceOptions
 //   iso13855: {machine_stop_time_ms: 300, monitor_response_time_ms: 120, intrusion_distance_mm:
-//   850} outputs:
+//   850}
+//   separation: {robot_max_speed_mps: 1.5, ...}   # SeparationOptions (separation.h); absent: off
+//   outputs:
 //     mqtt: {host: 127.0.0.1, port: 1883, topic_prefix: headloc/cell1, qos: 1}
 //     modbus: {bind_address: 127.0.0.1, port: 1502}
 //
@@ -37,6 +39,7 @@
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/foreground.h"
 #include "headloc/monitor/output_options.h"
+#include "headloc/monitor/separation.h"
 #include "headloc/monitor/state_machine.h"
 #include "headloc/monitor/zones.h"
 #include "headloc/track/kalman_tracker.h"
@@ -85,6 +88,9 @@ struct MonitorConfig {
   // it anyway with a warning on stdout and an event in the event log (iso13855.h). Never for a
   // config without a stop zone.
   bool allow_short_stop_zone = false;
+  // Dynamic separation (ISO/TS 15066, separation.h): absent = off (the fixed zones alone). When
+  // on, its STOP/SLOW demand joins the zones' (the stricter wins); it never relaxes them.
+  std::optional<SeparationOptions> separation;
   std::optional<MqttOptions> mqtt;      // absent section = MQTT off
   std::optional<ModbusOptions> modbus;  // absent section = Modbus off
 

@@ -4,7 +4,8 @@
 //
 // Status log (--status-log), one line per processed frame, exactly:
 //   {"frame": "0007", "state": "CLEAR", "nearest_m": 1.23, "faults": ["left_black"]}
-// (nearest_m null when nobody is seen). Also a line per watchdog trip (the frame stuck in the
+// (nearest_m null when nobody is seen). With dynamic separation on (config.separation) a judged
+// frame's line also has "separation" (json_of(SeparationStatus) below) after "faults". Also a line per watchdog trip (the frame stuck in the
 // pipeline, FAULT, ["watchdog"]) and one for the error that ends a run (frame "", ["run_error"]).
 //
 // Every line is built as a nlohmann::ordered_json (the documented field order) and written by
@@ -20,6 +21,9 @@
 //   [...]}
 //   {"event": "fault", "code": "left_black", "detail": "...", "active": true|false}
 //   {"event": "track", "id": 3, "action": "born"|"died", "distance_m": 2.1}
+//   {"event": "robot_speed", "reported": true|false, "v_r": 1.5, "why": "..."}
+//                                        (dynamic separation: the first judged frame, and whenever
+//                                         the robot speed becomes reported or v_max)
 //   {"event": "reset", "accepted": true|false, "reason": "accepted: ..."|"refused: ..."}
 //                                        (every reset request, whatever it came to)
 //   {"event": "metrics", "requested": false|true, ...}   (every metrics period and on request;
@@ -53,6 +57,10 @@ std::string json_text(const nlohmann::ordered_json& j);
 nlohmann::ordered_json json_of(const std::vector<Fault>& faults);  // ["code", ...]
 nlohmann::ordered_json json_of(const std::vector<PersonStatus>& people);
 nlohmann::ordered_json json_of(const std::optional<double>& metres);  // 3 decimals, or null
+// {"s_p", "s_h", "s_r", "s_s", "c", "z_d", "z_r" (m), "v_h", "v_r" (m/s), "v_r_reported",
+//  "v_r_why" ("" when reported), "person_speed_mps" (tracked, or null), "distance_m" (the
+//  deciding person's floor distance, or null), "person_margin_m", "track", "demand"}
+nlohmann::ordered_json json_of(const SeparationStatus& separation);
 
 // Text helpers (through json_text).
 std::string json_string(const std::string& s);  // quoted and escaped
@@ -110,6 +118,7 @@ class EventLog {
  private:
   JsonLinesFile file_;
   std::map<FaultCode, std::string> active_faults_;
+  std::optional<bool> robot_speed_reported_;  // as last logged (robot_speed events)
 };
 
 }  // namespace headloc

@@ -12,7 +12,9 @@
 //    "response_max_ms": 61.2,
 //    "drops": {"mailbox": 3, "source": 0, "unpaired": 1, "driver": 0}, "timeouts": 0,
 //    "watchdog_trips": 0,
-//    "camera": {"lost": false, "losses": 0, "recoveries": 0, "reopen_failures": 0, "reason": ""}}
+//    "camera": {"lost": false, "losses": 0, "recoveries": 0, "reopen_failures": 0, "reason": ""},
+//    "separation": {...the last judged frame's terms (event_log.h json_of(SeparationStatus)),
+//                   "v_r_unreported_frames": 12}}   (only with dynamic separation on)
 #pragma once
 
 #include <cstdint>
@@ -102,6 +104,10 @@ struct MetricsSnapshot {
   std::uint64_t timeouts = 0;
   std::uint64_t watchdog_trips = 0;
   CameraHealth camera;
+  // Dynamic separation on: the last judged frame's, and the frames judged with v_max because the
+  // robot speed was missing, stale or above v_max.
+  std::optional<SeparationStatus> separation;
+  std::uint64_t robot_speed_unreported_frames = 0;
 };
 
 // The snapshot as a JSON object (the metrics event carries the same fields), and as its text.

@@ -14,6 +14,7 @@
 #include "headloc/monitor/foreground.h"
 #include "headloc/monitor/perception.h"
 #include "headloc/monitor/rig_check.h"
+#include "headloc/monitor/separation.h"
 #include "headloc/monitor/state_machine.h"
 #include "headloc/track/kalman_tracker.h"
 #include "headloc/track/roi.h"
@@ -37,6 +38,8 @@ struct MonitorStep {
   std::uint64_t index = 0;  // frames stepped so far
   double t_s = 0;           // monitor time of the step
   SafetyState state = SafetyState::kFault;
+  // What the zones demand, and with dynamic separation on (config.separation) the stricter of that
+  // and the separation's demand.
   SafetyState zone_demand = SafetyState::kClear;
   std::optional<double> nearest_m;  // nearest person's floor distance to the hazard
   std::vector<Fault> faults;
@@ -47,6 +50,9 @@ struct MonitorStep {
   std::string reset_reason;            // why ("accepted: ...", "refused: ..."), with reset_accepted
   bool awaiting_reset = false;         // STOP only waits for a reset (Modbus register 5)
   std::string zone_reason;             // why the zones demand zone_demand (empty: nobody in a zone)
+  // Dynamic separation on a judged frame (config.separation on; not on a damaged frame or a step
+  // without a frame): the terms of S_p, the robot speed used and the demand (separation.h).
+  std::optional<SeparationStatus> separation;
   double foreground_volume_m3 = 0;
   RigCheckResult rig_check;  // the moved-camera check's evidence on this frame
   // A background re-learning this step started, refused or finished (empty: none): "started",
@@ -99,6 +105,12 @@ class Monitor {
   bool relearning() const { return learner_.has_value(); }
   const std::optional<BackgroundModel>& background() const { return background_; }
 
+  // The robot registers the PLC wrote (Modbus 10 and 11), read at monitor time t_s: fed to the
+  // RobotSpeedWatch of dynamic separation (ignored when it is off). The processing thread, before
+  // assess() of the frame judged at t_s.
+  void robot_speed_reading(std::uint16_t speed_mm_s, std::uint16_t heartbeat, double t_s);
+  bool separation_enabled() const { return robot_speed_.has_value(); }
+
   // Thread-safe.
   void request_reset();
   SafetyState state() const;
@@ -125,10 +137,15 @@ class Monitor {
   SafetyStateMachine machine_;
   std::uint64_t index_ = 0;
   double last_tracker_t_s_ = 0;
+  std::optional<RobotSpeedWatch> robot_speed_;  // dynamic separation on
 
   void add_foreground_people(const PerceptionResult& perception, MonitorStep& out);
   void check_rig(const StereoFrame& frame, const PerceptionResult* perception, MonitorStep& out);
   void relearn_step(const PerceptionResult* perception, MonitorStep& out);
+  // Dynamic separation: S_p per person, the demand joined to out.zone_demand (the stricter).
+  void separation_step(MonitorStep& out, std::string& reason);
+  // A head track's speed towards the hazard on the floor, m/s (none: no confirmed track).
+  std::optional<double> speed_towards_hazard(std::uint64_t track_id) const;
 };
 
 }  // namespace headloc

@@ -16,7 +16,9 @@
 // Time: live, the monitor's clock is the steady clock; on replays it is the frame's recording
 // time, so hold times come out the same at any replay speed. With RunOptions::replay_budget_ms
 // (--replay-rate max) the time-based faults are judged on the replay clock too (replay_clock.h),
-// so a replay's status log is byte-identical on any machine.
+// so a replay's status log is byte-identical on any machine. Dynamic separation's robot
+// registers (Modbus 10 and 11) are read at the start of each frame and fed to the monitor at that
+// frame's monitor time, so the robot heartbeat's age is judged on the same clock as the hold time.
 //
 // One state machine for every fault: the watchdog's trip is a step of it (FAULT, watchdog), made
 // on the watchdog thread at once, so the outputs show FAULT while the pipeline is still stuck; it

@@ -1,7 +1,9 @@
 // Speed and separation monitoring (ISO/TS 15066:2016, clause 5.5.4): the protective separation
 // distance that follows the robot's speed, for dynamic zones (issue 15, item 4). This header is
-// the formula and the robot-speed input; it is NOT yet wired into the monitor, its config or its
-// Modbus server (docs/commissioning.md, "Not built yet").
+// the formula and the robot-speed input; the config's `separation` section switches it on
+// (config.h), the PLC writes the robot's speed and a heartbeat into Modbus holding registers 10
+// and 11 (modbus_server.h), and Monitor::assess combines its demand with the fixed zones' by
+// taking the stricter (monitor.h; docs/safety.md).
 //
 //   S_p = S_h + S_r + S_s + C + Z_d + Z_r                                     (ISO/TS 15066 eq. 1)
 //   S_h = v_h (T_r + T_s)     the person's approach during the reaction and stopping time
@@ -21,10 +23,12 @@
 #include <iosfwd>
 #include <optional>
 #include <string>
+#include <string_view>
 
 namespace headloc {
 
 struct SeparationOptions {
+  bool enabled = true;                // false: the config keeps the section, the monitor ignores it
   double min_person_speed_mps = 1.6;  // v_h floor, m/s; [0, 5]; 1.6 = untracked value
   double reaction_time_s = 0.25;      // T_r: monitor response + robot controller, s; (0, 5]
   double stopping_time_s = 0.3;       // T_s at the maximum speed, s; [0, 5]
@@ -80,5 +84,19 @@ enum class SeparationDemand { kNone, kSlow, kStop };
 // (+inf: nobody).
 SeparationDemand separation_demand(const SeparationOptions& options, const SeparationTerms& terms,
                                    double distance_m);
+std::string_view to_string(SeparationDemand demand);  // "none", "SLOW", "STOP"
+
+// One frame's separation, as the monitor reports it (status log, metrics, MQTT): the terms of the
+// person whose distance is nearest to (or deepest inside) their own S_p, or, with nobody seen, of
+// an untracked person (v_h = min_person_speed_mps: the S_p a person entering now would face).
+struct SeparationStatus {
+  SeparationTerms terms;
+  RobotSpeedWatch::Speed robot;           // v_r: reported, or v_max and why
+  SeparationDemand demand = SeparationDemand::kNone;
+  std::optional<double> person_speed_mps;  // that person's tracked speed towards the hazard
+  std::optional<double> distance_m;        // that person's floor distance (none: nobody)
+  double margin_m = 0;                     // person_margin_m: S_p is compared with distance - this
+  std::uint64_t track_id = 0;              // 0: a foreground volume, or nobody
+};
 
 }  // namespace headloc
