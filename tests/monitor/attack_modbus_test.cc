@@ -576,33 +576,33 @@ TEST(AttackModbus, MalformedAndUnsupportedRequestsGetExceptionsOrTheDrop) {
     std::uint8_t exception;
   };
   const std::vector<Case> cases = {
-      {pdu(2, 0, 1), 0x01},                            // read discrete inputs
-      {pdu(4, 0, 1), 0x01},                            // read input registers
-      {pdu(6, modbus_map::kState, 0), 0x02},           // write a register the monitor owns
+      {pdu(2, 0, 1), 0x01},                                // read discrete inputs
+      {pdu(4, 0, 1), 0x01},                                // read input registers
+      {pdu(6, modbus_map::kState, 0), 0x02},               // write a register the monitor owns
       {pdu(6, modbus_map::kRobotHeartbeat + 1, 0), 0x02},  // past the robot registers
       {pdu(6, modbus_map::kRobotSpeedMmS - 1, 0), 0x02},   // before them
-      {{16, 0, 0, 0, 1, 2, 0, 0}, 0x02},               // write registers at 0
-      {{16, 0, 11, 0, 2, 4, 0, 1, 0, 2}, 0x02},        // 11 and 12: past the robot registers
-      {{16, 0, 9, 0, 2, 4, 0, 1, 0, 2}, 0x02},         // 9 and 10
-      {{16, 0, 10, 0, 0, 0}, 0x03},                    // quantity 0
-      {{16, 0, 10, 0, 124, 248}, 0x03},                // quantity above 123
-      {{16, 0, 10, 0, 2, 2, 0, 1, 0, 2}, 0x03},        // byte count not 2 x quantity
-      {{16, 0, 10, 0, 2, 4, 0, 1, 0}, 0x03},           // values cut short
-      {{16, 0, 10, 0, 1, 2, 0, 1, 0}, 0x03},           // a byte too many
-      {{16, 0, 10, 0, 1}, 0x03},                       // no byte count
-      {{6, 0, 10, 0}, 0x03},                           // write register, PDU too short
-      {{6, 0, 10, 0, 1, 0}, 0x03},                     // PDU too long
-      {{15, 0, 8, 0, 1, 1, 1}, 0x01},                  // write coils
-      {{43, 14, 1, 0}, 0x01},                          // device identification
-      {pdu(3, 0, modbus_map::kRegisters + 1), 0x02},   // past the registers
-      {pdu(3, modbus_map::kRegisters, 1), 0x02},       //
-      {pdu(1, 0, modbus_map::kCoils + 1), 0x02},       // past the coils
-      {pdu(5, modbus_map::kCoilStop, 0x0000), 0x02},   // a coil that is not the reset
-      {pdu(3, 0, 0), 0x03},                            // quantity 0
-      {pdu(3, 0, 126), 0x03},                          // quantity above 125
-      {pdu(5, modbus_map::kCoilReset, 0x1234), 0x03},  // coil value neither 0 nor FF00
-      {{3, 0, 0}, 0x03},                               // PDU too short
-      {{3, 0, 0, 0, 1, 9}, 0x03},                      // PDU too long
+      {{16, 0, 0, 0, 1, 2, 0, 0}, 0x02},                   // write registers at 0
+      {{16, 0, 11, 0, 2, 4, 0, 1, 0, 2}, 0x02},            // 11 and 12: past the robot registers
+      {{16, 0, 9, 0, 2, 4, 0, 1, 0, 2}, 0x02},             // 9 and 10
+      {{16, 0, 10, 0, 0, 0}, 0x03},                        // quantity 0
+      {{16, 0, 10, 0, 124, 248}, 0x03},                    // quantity above 123
+      {{16, 0, 10, 0, 2, 2, 0, 1, 0, 2}, 0x03},            // byte count not 2 x quantity
+      {{16, 0, 10, 0, 2, 4, 0, 1, 0}, 0x03},               // values cut short
+      {{16, 0, 10, 0, 1, 2, 0, 1, 0}, 0x03},               // a byte too many
+      {{16, 0, 10, 0, 1}, 0x03},                           // no byte count
+      {{6, 0, 10, 0}, 0x03},                               // write register, PDU too short
+      {{6, 0, 10, 0, 1, 0}, 0x03},                         // PDU too long
+      {{15, 0, 8, 0, 1, 1, 1}, 0x01},                      // write coils
+      {{43, 14, 1, 0}, 0x01},                              // device identification
+      {pdu(3, 0, modbus_map::kRegisters + 1), 0x02},       // past the registers
+      {pdu(3, modbus_map::kRegisters, 1), 0x02},           //
+      {pdu(1, 0, modbus_map::kCoils + 1), 0x02},           // past the coils
+      {pdu(5, modbus_map::kCoilStop, 0x0000), 0x02},       // a coil that is not the reset
+      {pdu(3, 0, 0), 0x03},                                // quantity 0
+      {pdu(3, 0, 126), 0x03},                              // quantity above 125
+      {pdu(5, modbus_map::kCoilReset, 0x1234), 0x03},      // coil value neither 0 nor FF00
+      {{3, 0, 0}, 0x03},                                   // PDU too short
+      {{3, 0, 0, 0, 1, 9}, 0x03},                          // PDU too long
   };
   std::uint16_t t = 1;
   for (const Case& c : cases) {

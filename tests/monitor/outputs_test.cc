@@ -277,9 +277,11 @@ TEST(ModbusServer, MbpollWritesTheRobotSpeedAndHeartbeat) {
   ASSERT_EQ(run_command(mbpoll + " -r 11 -c 2 127.0.0.1", &out), 0) << out;
   EXPECT_NE(out.find("[11]: \t1000"), std::string::npos) << out;
   EXPECT_NE(out.find("[12]: \t42"), std::string::npos) << out;
-  // Any other register, or a write reaching past 11, is refused with exception 2 and writes nothing.
-  for (const std::string& bad : {std::string(" -r 1 127.0.0.1 0"), std::string(" -r 10 127.0.0.1 5 6"),
-                                 std::string(" -r 12 127.0.0.1 7 8"), std::string(" -r 4 127.0.0.1 9")}) {
+  // Any other register, or a write reaching past 11, is refused with exception 2 and writes
+  // nothing.
+  for (const std::string& bad :
+       {std::string(" -r 1 127.0.0.1 0"), std::string(" -r 10 127.0.0.1 5 6"),
+        std::string(" -r 12 127.0.0.1 7 8"), std::string(" -r 4 127.0.0.1 9")}) {
     EXPECT_NE(run_command(mbpoll + bad, &out), 0) << bad << ": " << out;
     EXPECT_NE(out.find("Illegal data address"), std::string::npos) << bad << ": " << out;
   }

@@ -198,7 +198,8 @@ ModbusStats ModbusServer::stats() const {
 std::optional<RobotRegisters> ModbusServer::robot_registers() {
   std::lock_guard<std::mutex> lock(mutex_);
   if (robot_written_ != 3u) return std::nullopt;
-  return RobotRegisters{published_.registers[kRobotSpeedMmS], published_.registers[kRobotHeartbeat]};
+  return RobotRegisters{published_.registers[kRobotSpeedMmS],
+                        published_.registers[kRobotHeartbeat]};
 }
 
 std::vector<std::uint8_t> ModbusServer::write_registers(const Client& client,

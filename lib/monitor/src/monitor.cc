@@ -87,8 +87,8 @@ void Monitor::separation_step(MonitorStep& out, std::string& reason) {
     else
       os << "person-sized foreground volume";
     const bool stop = s.demand == SeparationDemand::kStop;
-    os << " at " << decisive->distance_m << " m, "
-       << decisive->distance_m - config_.person_margin_m << " m with the person margin, "
+    os << " at " << decisive->distance_m << " m, " << decisive->distance_m - config_.person_margin_m
+       << " m with the person margin, "
        << (stop ? "nearer than" : "within slow_margin_m " + fixed(o.slow_margin_m, 2) + " m of")
        << " S_p (separation: " << s.terms << "; "
        << (s.robot.reported ? std::string("robot speed reported") : s.robot.why) << ")";

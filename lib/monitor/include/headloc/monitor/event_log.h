@@ -5,8 +5,9 @@
 // Status log (--status-log), one line per processed frame, exactly:
 //   {"frame": "0007", "state": "CLEAR", "nearest_m": 1.23, "faults": ["left_black"]}
 // (nearest_m null when nobody is seen). With dynamic separation on (config.separation) a judged
-// frame's line also has "separation" (json_of(SeparationStatus) below) after "faults". Also a line per watchdog trip (the frame stuck in the
-// pipeline, FAULT, ["watchdog"]) and one for the error that ends a run (frame "", ["run_error"]).
+// frame's line also has "separation" (json_of(SeparationStatus) below) after "faults". Also a line
+// per watchdog trip (the frame stuck in the pipeline, FAULT, ["watchdog"]) and one for the error
+// that ends a run (frame "", ["run_error"]).
 //
 // Every line is built as a nlohmann::ordered_json (the documented field order) and written by
 // json_text() with ", " and ": " between items, as Python's json.dumps writes it; numbers are

@@ -41,9 +41,10 @@
 //
 // Threads: update(), force_fault() and robot_registers() (frame loop, watchdog) only copy a few
 // registers under a mutex that the server thread holds only to copy them in or back; no lock is
-// held across a socket call. The server thread does its own MBAP framing on non-blocking sockets (one receive buffer
-// per client; a request is handled only once complete), so a client that drips bytes, stops
-// reading or sits idle cannot hold it: see ModbusOptions for the timeouts and the client cap.
+// held across a socket call. The server thread does its own MBAP framing on non-blocking sockets
+// (one receive buffer per client; a request is handled only once complete), so a client that drips
+// bytes, stops reading or sits idle cannot hold it: see ModbusOptions for the timeouts and the
+// client cap.
 #pragma once
 
 #include <array>
@@ -94,20 +95,20 @@ struct RobotRegisters {
 
 // Counters since start (for the metrics and the tests).
 struct ModbusStats {
-  std::uint64_t requests = 0;           // complete requests handled (exceptions included)
-  std::uint64_t accepted = 0;           // connections accepted
-  int clients = 0;                      // connected now
-  std::uint64_t dropped_stuck = 0;      // a reply would have blocked: the client stopped reading
-  std::uint64_t dropped_slow = 0;       // a request incomplete after client_timeout_ms
-  std::uint64_t dropped_idle = 0;       // no request for idle_timeout_s
-  std::uint64_t dropped_for_new = 0;    // the longest-idle client, dropped for a new connection
-  std::uint64_t dropped_bad_frame = 0;  // not Modbus TCP (protocol id, length)
-  std::uint64_t wrong_unit = 0;         // requests for another unit id (exception 0x0B)
-  std::uint64_t refused_resets = 0;     // reset/relearn writes from another client address
-  std::uint64_t resets = 0;             // reset requests produced (press and release)
-  std::uint64_t relearns = 0;           // relearn requests produced (coil 9)
-  std::uint64_t void_presses = 0;       // releases after a press too long or from elsewhere
-  std::uint64_t robot_writes = 0;       // accepted writes of registers 10 and 11
+  std::uint64_t requests = 0;              // complete requests handled (exceptions included)
+  std::uint64_t accepted = 0;              // connections accepted
+  int clients = 0;                         // connected now
+  std::uint64_t dropped_stuck = 0;         // a reply would have blocked: the client stopped reading
+  std::uint64_t dropped_slow = 0;          // a request incomplete after client_timeout_ms
+  std::uint64_t dropped_idle = 0;          // no request for idle_timeout_s
+  std::uint64_t dropped_for_new = 0;       // the longest-idle client, dropped for a new connection
+  std::uint64_t dropped_bad_frame = 0;     // not Modbus TCP (protocol id, length)
+  std::uint64_t wrong_unit = 0;            // requests for another unit id (exception 0x0B)
+  std::uint64_t refused_resets = 0;        // reset/relearn writes from another client address
+  std::uint64_t resets = 0;                // reset requests produced (press and release)
+  std::uint64_t relearns = 0;              // relearn requests produced (coil 9)
+  std::uint64_t void_presses = 0;          // releases after a press too long or from elsewhere
+  std::uint64_t robot_writes = 0;          // accepted writes of registers 10 and 11
   std::uint64_t refused_robot_writes = 0;  // writes of 10 and 11 from another client address
 };
 

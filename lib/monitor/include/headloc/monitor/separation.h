@@ -91,7 +91,7 @@ std::string_view to_string(SeparationDemand demand);  // "none", "SLOW", "STOP"
 // an untracked person (v_h = min_person_speed_mps: the S_p a person entering now would face).
 struct SeparationStatus {
   SeparationTerms terms;
-  RobotSpeedWatch::Speed robot;           // v_r: reported, or v_max and why
+  RobotSpeedWatch::Speed robot;  // v_r: reported, or v_max and why
   SeparationDemand demand = SeparationDemand::kNone;
   std::optional<double> person_speed_mps;  // that person's tracked speed towards the hazard
   std::optional<double> distance_m;        // that person's floor distance (none: nobody)
