@@ -83,7 +83,14 @@ headloc_add_test(monitor_commission_test
   DEPS headloc_monitor_app headloc::calib headloc::testing headloc::io headloc::core
   LABELS no_asan)
 
-# The ISO/TS 15066 separation distance formula and the robot speed input (not wired yet).
+# The ISO/TS 15066 separation distance: the formula, the robot speed input, the config section and
+# the monitor's per-frame demand on synthetic approaches.
 headloc_add_test(monitor_separation_test
   SOURCES separation_test.cc
   DEPS headloc::monitor headloc::core)
+# The same end to end: a rendered approach through the run loop, a Modbus server and mbpoll
+# writing the robot speed as a PLC would. Rendering is slow under ASan: Release pass only.
+headloc_add_test(monitor_separation_run_test
+  SOURCES separation_run_test.cc
+  DEPS headloc::monitor headloc::testing headloc::io headloc::core nlohmann_json::nlohmann_json
+  LABELS no_asan)
