@@ -43,6 +43,17 @@ iso13855:
   monitor_response_time_ms: 120    # measured (docs/monitor.md, "Response time")
   intrusion_distance_mm: 850
 
+# Dynamic separation (ISO/TS 15066, docs/safety.md): STOP nearer than S_p, SLOW within
+# slow_margin_m beyond it, on top of the fixed zones (the stricter wins). The PLC writes the
+# robot's speed (mm/s) and a heartbeat into Modbus holding registers 10 and 11 (outputs.modbus);
+# a missing or stale speed counts as robot_max_speed_mps. Absent: the fixed zones alone.
+# separation:
+#   reaction_time_s: 0.25          # T_r: monitor response (>= iso13855) + robot controller
+#   stopping_time_s: 0.3           # T_s at the maximum speed (ISO 10218-1 annex B)
+#   stopping_distance_m: 0.25      # s_max at the maximum speed
+#   robot_max_speed_mps: 1.5       # v_max
+#   speed_timeout_s: 0.2           # the heartbeat (register 11) must change within this
+
 outputs:
   mqtt: {host: 127.0.0.1, port: 1883, topic_prefix: plant1/cell1, qos: 1}
   # A broker on another host: TLS (the broker's certificate is always verified, host name included)

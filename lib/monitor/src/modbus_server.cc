@@ -67,7 +67,8 @@ std::string modbus_remote_warning(const ModbusOptions& options) {
   if (is_loopback_ipv4(options.bind_address)) return "";
   return "warning: outputs.modbus listens on " + options.bind_address +
          " (allow_remote: true): anyone who can reach it on that network can read the cell's "
-         "safety state and write the reset coil. Modbus TCP has no authentication: restrict it "
+         "safety state and write the reset coil and the robot speed. Modbus TCP has no "
+         "authentication: restrict it "
          "with a firewall and set outputs.modbus.reset_client_address to the PLC's address" +
          (options.reset_client_address.empty() ? " (not set now: any client may reset)" : "");
 }

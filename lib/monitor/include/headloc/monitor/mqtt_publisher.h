@@ -2,7 +2,8 @@
 //
 // Topics (prefix from the config):
 //   <prefix>/state   retained, QoS from the config: {"state": "STOP", "nearest_m": 0.84,
-//                    "faults": [...], "t": 12.3, "frame": "0042"}; republished on every reconnect
+//                    "faults": [...], "frame": "0042", "t": 12.3} (and "separation": {...}
+//                    with dynamic separation on, event_log.h); republished on every reconnect
 //   <prefix>/event   the event log's lines (state changes, faults, tracks), not retained
 //   <prefix>/metrics the metrics (metrics.h) every metrics period and on request, not retained
 //   <prefix>/online  retained "true"; the broker publishes the will "false" if the monitor dies
