@@ -297,6 +297,11 @@ void start_outputs(const MonitorAppOptions& o, const MonitorConfig& config, cons
         << "\n";
     if (const std::string w = modbus_remote_warning(*config.modbus); !w.empty()) out << w << "\n";
   }
+  if (monitor.separation_enabled())
+    out << "separation: on (ISO/TS 15066), robot speed from "
+        << (config.modbus ? "Modbus holding registers 10 and 11"
+                          : "nowhere (no outputs.modbus): always robot_max_speed_mps")
+        << "\n";
   if (!o.record.empty()) {
     a.outputs.recorder = (a.recorder = std::make_unique<ReplayRecorder>(o.record)).get();
     a.recorder->copy_rig(config.rig);
