@@ -47,7 +47,7 @@ double expected_v_r(int i) {
 double worked_s_p(double v_r) { return 1.6 * (0.25 + 0.3) + v_r * 0.25 + 0.25 * v_r / 1.5 + 1.0; }
 
 fs::path temp_dir(const std::string& name) {
-  const fs::path p =
+  fs::path p =
       fs::temp_directory_path() / ("headloc_separation_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(p);
   fs::create_directories(p);
@@ -88,7 +88,7 @@ Approach render_approach() {
     SyntheticPerson p;
     p.floor_xy_m = {kHazardFloor.x, kHazardFloor.y + true_distance(i)};
     o.people = {p};
-    o.seed = static_cast<std::uint64_t>(300 + i);
+    o.seed = 300 + static_cast<std::uint64_t>(i);
     const SyntheticScene s = render_scene(o, tex);
     StereoFrame f;
     f.left = s.left;
