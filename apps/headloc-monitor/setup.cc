@@ -413,6 +413,7 @@ SetupState::SetupState(std::chrono::milliseconds min_interval)
                            {"nearest_m", nullptr},
                            {"faults", Json::array()},
                            {"people", Json::array()},
+                           {"separation", nullptr},
                            {"ended", nullptr}})) {}
 
 void SetupState::offer_images(const cv::Mat& left_rectified, const cv::Mat& disparity) {
@@ -450,7 +451,8 @@ void SetupState::set_step(const MonitorStep& step) {
          {"frames", step.index},
          {"nearest_m", json_of(step.nearest_m)},
          {"faults", json_of(step.faults)},
-         {"people", std::move(people)}};
+         {"people", std::move(people)},
+         {"separation", step.separation ? json_of(*step.separation) : Json(nullptr)}};
   std::lock_guard<std::mutex> lock(mutex_);
   j["ended"] = ended_.empty() ? Json(nullptr) : Json(ended_);
   live_ = json_text(j);

@@ -137,7 +137,8 @@ class SetupState {
   void set_ended(const std::string& reason);  // the source ended; the page keeps the last frame
   // {"state", "frame", "frames", "nearest_m", "faults": [...], "people": [{"id", "p_left",
   // "footprint_left": [[x, y, z], ...], "distance_m", "from_head", "coasting", "zone"}],
-  // "ended": reason or null}
+  // "separation": the dynamic separation's terms (event_log.h json_of) or null, "ended": reason
+  // or null}
   std::string live_json() const;
   // The newest image as a JPEG (encoded once per image), or null when none came yet.
   std::shared_ptr<const std::vector<std::uint8_t>> jpeg();

@@ -36,12 +36,15 @@ WINDOW = (1680, 940)
 
 # The cell's zones (floor metres around the hazard's floor point): a warning disc, a slow disc
 # and a stop box; ISO 13855 with a 100 ms stopping time gives S = 1.202 m, which the box's
-# nearest side (1.4 m) passes before and after the drags below.
+# nearest side (1.4 m) passes before and after the drags below. Dynamic separation is on (no PLC:
+# the robot's maximum speed), so the page also draws S_p.
 ZONES = """zones:
   - {name: approach, kind: warning, distance_m: 3.0}
   - {name: near, kind: slow, distance_m: 2.2}
   - {name: danger, kind: stop, box: {x: [-1.4, 1.4], y: [-1.4, 1.4]}}
 iso13855: {machine_stop_time_ms: 100}
+separation: {reaction_time_s: 0.25, stopping_time_s: 0.3, stopping_distance_m: 0.25,
+             robot_max_speed_mps: 1.5, speed_timeout_s: 0.2}
 """
 DISC_DRAG_M = 0.3  # the warning disc's edge, outwards along +x
 BOX_DRAG_M = 0.12  # the stop box, along +x (its nearest side then 1.28 m > S)
@@ -295,6 +298,7 @@ def test(args, procs, tmp):
               "zones drawn on the image / the map: %s" % drawn)
         check(drawn["gridLines"] >= 10, "floor grid lines drawn: %s" % drawn)
         check(drawn["mapCells"] > 1000, "bird's-eye cells drawn: %s" % drawn)
+        check(drawn["separation"], "S_p of the dynamic separation not drawn: %s" % drawn)
         # The map's pixel under the person's point is the person's colour (#00e5ff).
         rgb = dev.evaluate("(() => { const [u, v] = headlocSetup.personOnMap(0);"
                            " return Array.from(document.getElementById('map').getContext('2d')"
@@ -366,7 +370,7 @@ def test(args, procs, tmp):
     check(all(abs(a - b) < 0.0011 for a, b in zip(box, expected_box)) and len(box) == 4,
           "danger written as %s, expected %s" % (box, expected_box))
     check(zone(after, "near") and numbers(zone(after, "near")) == [2.2], "near changed")
-    for key in ("rig:", "hazard:", "iso13855:"):
+    for key in ("rig:", "hazard:", "iso13855:", "separation:", "robot_max_speed_mps: 1.5"):
         check(key in after, "the save lost the line %r:\n%s" % (key, after))
     with open(events) as f:
         saved = [json.loads(l) for l in f if '"zones_saved"' in l]

@@ -402,6 +402,7 @@ TEST(SetupService, ServesThePageAndItsDataAndWritesWithEvents) {
   EXPECT_EQ(live["state"], "WARNING");
   EXPECT_EQ(live["people"][0]["id"], 3);
   EXPECT_EQ(live["people"][0]["p_left"], json({0.5, -0.2, 4.0}));
+  EXPECT_TRUE(live["separation"].is_null());  // dynamic separation off
   const auto jpeg = get("/setup/frame.jpg");
   EXPECT_EQ(jpeg->status, 200);
   EXPECT_EQ(jpeg->content_type, "image/jpeg");

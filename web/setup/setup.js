@@ -26,7 +26,7 @@
     view: null, drag: null, hover: null, token: '', picking: false, pendingHazard: null,
     validation: '', ready: false,
     drawn: {image: false, gridLines: 0, imageZones: 0, imagePeople: 0, mapZones: 0,
-            mapPeople: 0, mapCells: 0},
+            mapPeople: 0, mapCells: 0, separation: false},
   };
 
   // ---- vectors and the floor frame ----
@@ -288,6 +288,23 @@
     ctx.arc(...toMap(0, 0), iso.s_m * s, 0, 2 * Math.PI);
     ctx.stroke();
     ctx.setLineDash([]);
+    // Dynamic separation (the config's separation section): S_p of the nearest person, the
+    // distance at which the monitor stops now (plus person_margin_m), as a dashed cyan circle.
+    const sep = S.live && S.live.separation;
+    S.drawn.separation = !!sep;
+    if (sep) {
+      ctx.setLineDash([3, 4]);
+      ctx.strokeStyle = PERSON;
+      ctx.lineWidth = 1.5;
+      ctx.beginPath();
+      ctx.arc(...toMap(0, 0), (sep.s_p + sep.person_margin_m) * s, 0, 2 * Math.PI);
+      ctx.stroke();
+      ctx.setLineDash([]);
+      ctx.fillStyle = PERSON;
+      ctx.font = '12px sans-serif';
+      const [su, sv] = toMap((sep.s_p + sep.person_margin_m) * Math.SQRT1_2, -(sep.s_p + sep.person_margin_m) * Math.SQRT1_2);
+      ctx.fillText('S_p ' + sep.s_p.toFixed(2) + ' m (robot ' + sep.v_r.toFixed(2) + ' m/s)', su + 4, sv + 12);
+    }
     // The zones, least strict first.
     S.drawn.mapZones = 0;
     for (const z of [...S.zones].sort(byStrictness)) {
