@@ -92,7 +92,8 @@ int run_floor(FloorFromBoardRun& f, const std::string& report, const std::string
   return 0;
 }
 
-int run(int argc, char** argv) {
+// Everything the command line sets.
+struct Args {
   CalibrateOptions o;
   FloorFromBoardRun floor;
   std::string marker_picture, marker_dictionary = "4x4_50";
@@ -103,15 +104,21 @@ int run(int argc, char** argv) {
   std::string board, fixed, rectification = "fusiello", out, report, preview, ros_dir, save_dir;
   double square = 0;
   bool keep_outliers = false, quiet = false, headless = false;
+};
+
+po::options_description describe_options(Args& a) {
+  CalibrateOptions& o = a.o;
+  FloorFromBoardRun& floor = a.floor;
+  app::LiveOptions& live = a.live;
   po::options_description desc("options");
   desc.add_options()("help,h", "show this help")("left", po::value(&o.left_glob),
                                                  "glob of the left images (quote it)")(
       "right", po::value(&o.right_glob), "glob of the right images; pairs match by file number")(
-      "board", po::value(&board), "chessboard inner corners COLSxROWS, e.g. 9x6")(
-      "board-file", po::value(&board_file),
+      "board", po::value(&a.board), "chessboard inner corners COLSxROWS, e.g. 9x6")(
+      "board-file", po::value(&a.board_file),
       "board definition file (calib/boards/), instead of --board and --square")(
-      "square", po::value(&square), "chessboard square side, metres")(
-      "out", po::value(&out), "rig file to write (OpenCV YAML); required but with --floor-left")(
+      "square", po::value(&a.square), "chessboard square side, metres")(
+      "out", po::value(&a.out), "rig file to write (OpenCV YAML); required but with --floor-left")(
       "rig", po::value(&floor.rig),
       "floor mode: the calibrated rig to add the floor to (in place, RIG.bak kept, unless --out)")(
       "floor-left", po::value(&floor.left),
@@ -119,21 +126,21 @@ int run(int argc, char** argv) {
       "floor-right", po::value(&floor.right), "floor mode: right image of the same moment")(
       "board-thickness", app::value_with_default(&floor.options.board_thickness_m),
       "floor mode: the board's thickness, metres (its top above the floor)")(
-      "marker-picture", po::value(&marker_picture),
+      "marker-picture", po::value(&a.marker_picture),
       "write a printable ArUco marker (for headloc-monitor --locate-hazard-marker) and exit")(
-      "marker-id", po::value(&marker_id), "the marker's id in its dictionary")(
-      "marker-dictionary", po::value(&marker_dictionary)->default_value(marker_dictionary),
+      "marker-id", po::value(&a.marker_id), "the marker's id in its dictionary")(
+      "marker-dictionary", po::value(&a.marker_dictionary)->default_value(a.marker_dictionary),
       "4x4_50, 4x4_100, ..., 7x7_1000, original")(
-      "marker-px", po::value(&marker_px)->default_value(marker_px),
+      "marker-px", po::value(&a.marker_px)->default_value(a.marker_px),
       "the marker's side in the picture, pixels (a white margin of 1/8 of it is added)")(
-      "report", po::value(&report), "report JSON to write")("preview", po::value(&preview),
-                                                            "rectified side-by-side PNG to write")(
-      "ros-dir", po::value(&ros_dir), "folder for ROS camera_info left.yaml and right.yaml")(
-      "rectification", po::value(&rectification)->default_value(rectification),
-      "fusiello | opencv")("fix-distortion", po::value(&fixed),
+      "report", po::value(&a.report), "report JSON to write")(
+      "preview", po::value(&a.preview), "rectified side-by-side PNG to write")(
+      "ros-dir", po::value(&a.ros_dir), "folder for ROS camera_info left.yaml and right.yaml")(
+      "rectification", po::value(&a.rectification)->default_value(a.rectification),
+      "fusiello | opencv")("fix-distortion", po::value(&a.fixed),
                            "distortion terms held at 0, e.g. k3 or p1,p2,k3")(
       "fix-principal-point", po::bool_switch(&o.calibration.fix_principal_point),
-      "hold cx, cy at the image centre")("keep-outliers", po::bool_switch(&keep_outliers),
+      "hold cx, cy at the image centre")("keep-outliers", po::bool_switch(&a.keep_outliers),
                                          "do not drop outlier views")(
       "outlier-factor",
       po::value(&o.calibration.outlier_factor)->default_value(o.calibration.outlier_factor),
@@ -145,7 +152,7 @@ int run(int argc, char** argv) {
       "Huber scale per corner, px (0: least squares)")(
       "window-fraction", app::value_with_default(&o.detection.window_fraction),
       "sub-pixel half-window as a fraction of the smallest corner spacing")(
-      "half-window", po::value(&half_window),
+      "half-window", po::value(&a.half_window),
       "fixed sub-pixel half-window w, px (window 2w+1; cornerSubPix winSize w), instead of the "
       "adaptive one")("threads", po::value(&o.calibration.num_threads)->default_value(1),
                       "solver threads")("left-device", po::value(&live.left_device),
@@ -153,66 +160,70 @@ int run(int argc, char** argv) {
       "right-device", po::value(&live.right_device), "live mode: right V4L2 camera")(
       "views", po::value(&live.capture.target_views)->default_value(live.capture.target_views),
       "live mode: views to capture before calibrating")(
-      "save-dir", po::value(&save_dir), "live mode: save the captured pairs in this folder")(
-      "headless", po::bool_switch(&headless), "live mode: no window")(
-      "quiet,q", po::bool_switch(&quiet), "no progress on stderr");
-  po::variables_map vm;
-  app::Program program;
-  program.name = "headloc-calibrate";
-  program.usage = kUsage;
-  program.exit_statuses[1].meaning =
-      "bad option, image or board, too few usable views, or live mode quit: no rig written";
-  if (!app::parse_command_line(argc, argv, desc, vm, program)) return 0;
-  if (vm.count("marker-picture")) {
-    if (marker_id < 0) throw OptionError("--marker-id ID is required with --marker-picture");
-    save_image(marker_picture,
-               draw_marker_picture(marker_dictionary, marker_id, marker_px, marker_px / 8));
-    std::printf(
-        "wrote ArUco marker %d (%s) to %s: print it, measure its black square's side "
-        "for --marker-size\n",
-        marker_id, marker_dictionary.c_str(), marker_picture.c_str());
-    return 0;
-  }
-  if (!board_file.empty()) {
+      "save-dir", po::value(&a.save_dir), "live mode: save the captured pairs in this folder")(
+      "headless", po::bool_switch(&a.headless), "live mode: no window")(
+      "quiet,q", po::bool_switch(&a.quiet), "no progress on stderr");
+  return desc;
+}
+
+// --marker-picture: a printable ArUco marker.
+int write_marker_picture(const Args& a) {
+  if (a.marker_id < 0) throw OptionError("--marker-id ID is required with --marker-picture");
+  save_image(a.marker_picture,
+             draw_marker_picture(a.marker_dictionary, a.marker_id, a.marker_px, a.marker_px / 8));
+  std::printf(
+      "wrote ArUco marker %d (%s) to %s: print it, measure its black square's side "
+      "for --marker-size\n",
+      a.marker_id, a.marker_dictionary.c_str(), a.marker_picture.c_str());
+  return 0;
+}
+
+BoardSpec board_from_args(const Args& a, const po::variables_map& vm) {
+  if (!a.board_file.empty()) {
     if (vm.count("board") || vm.count("square"))
       throw OptionError("give either --board-file or --board and --square, not both");
-    o.board = read_board(board_file);
-  } else {
-    if (!vm.count("board")) throw OptionError("--board COLSxROWS is required (or --board-file)");
-    if (!vm.count("square")) throw OptionError("--square METRES is required (or --board-file)");
-    o.board = parse_board(board, square);
+    return read_board(a.board_file);
   }
-  const bool floor_mode = vm.count("floor-left") || vm.count("floor-right") || vm.count("rig");
-  if (floor_mode) {
-    if (vm.count("left") || vm.count("right") || vm.count("left-device") ||
-        vm.count("right-device"))
-      throw OptionError(
-          "floor mode (--rig, --floor-left, --floor-right) takes no --left/--right "
-          "or devices: one pair of the board lying on the floor");
-    if (floor.rig.empty()) throw OptionError("--rig RIG is required with --floor-left");
-    if (floor.left.empty() || floor.right.empty())
-      throw OptionError("--floor-left and --floor-right are both required with --rig");
-    floor.board = o.board;
-    floor.out = out;
-    floor.options.detection = o.detection;
-    if (vm.count("half-window"))
-      floor.options.detection.min_half_window_px = floor.options.detection.max_half_window_px =
-          half_window;
-    return run_floor(floor, report, preview, quiet);
-  }
-  if (out.empty()) throw OptionError("--out RIG is required");
-  o.out = out;
-  o.report = report;
-  o.preview = preview;
-  o.ros_dir = ros_dir;
+  if (!vm.count("board")) throw OptionError("--board COLSxROWS is required (or --board-file)");
+  if (!vm.count("square")) throw OptionError("--square METRES is required (or --board-file)");
+  return parse_board(a.board, a.square);
+}
+
+// --rig with --floor-left/--floor-right: the floor from one pair of the board lying on it.
+int run_floor_mode(Args& a, const po::variables_map& vm) {
+  if (vm.count("left") || vm.count("right") || vm.count("left-device") || vm.count("right-device"))
+    throw OptionError(
+        "floor mode (--rig, --floor-left, --floor-right) takes no --left/--right "
+        "or devices: one pair of the board lying on the floor");
+  FloorFromBoardRun& floor = a.floor;
+  if (floor.rig.empty()) throw OptionError("--rig RIG is required with --floor-left");
+  if (floor.left.empty() || floor.right.empty())
+    throw OptionError("--floor-left and --floor-right are both required with --rig");
+  floor.board = a.o.board;
+  floor.out = a.out;
+  floor.options.detection = a.o.detection;
+  if (vm.count("half-window"))
+    floor.options.detection.min_half_window_px = floor.options.detection.max_half_window_px =
+        a.half_window;
+  return run_floor(floor, a.report, a.preview, a.quiet);
+}
+
+// The stereo calibration, from image globs or live cameras.
+int run_calibration(Args& a, const po::variables_map& vm) {
+  CalibrateOptions& o = a.o;
+  if (a.out.empty()) throw OptionError("--out RIG is required");
+  o.out = a.out;
+  o.report = a.report;
+  o.preview = a.preview;
+  o.ros_dir = a.ros_dir;
   if (vm.count("half-window")) {
-    require_option(half_window >= 1, "half-window", std::to_string(half_window), ">= 1 pixel");
-    o.detection.min_half_window_px = o.detection.max_half_window_px = half_window;
+    require_option(a.half_window >= 1, "half-window", std::to_string(a.half_window), ">= 1 pixel");
+    o.detection.min_half_window_px = o.detection.max_half_window_px = a.half_window;
   }
-  o.rectification = parse_rectification_method(rectification);
-  apply_fixed_terms(fixed, o.calibration);
-  o.calibration.drop_outliers = !keep_outliers;
-  const ProgressFn progress = [quiet](const std::string& line) {
+  o.rectification = parse_rectification_method(a.rectification);
+  apply_fixed_terms(a.fixed, o.calibration);
+  o.calibration.drop_outliers = !a.keep_outliers;
+  const ProgressFn progress = [quiet = a.quiet](const std::string& line) {
     if (!quiet) std::cerr << "headloc-calibrate: " << line << "\n";
   };
   const bool live_mode = vm.count("left-device") || vm.count("right-device");
@@ -220,18 +231,34 @@ int run(int argc, char** argv) {
     if (vm.count("left") || vm.count("right"))
       throw OptionError("give either --left/--right image globs or --left-device/--right-device");
     o.left_glob = o.right_glob = "live";
-    live.calibrate = o;
-    live.save_dir = save_dir;
-    live.show = !headless;
-    if (!save_dir.empty() && !std::filesystem::is_directory(save_dir))
-      throw OptionError("save-dir = " + save_dir + ": expected an existing folder");
-    return app::run_live(live, progress);
+    a.live.calibrate = o;
+    a.live.save_dir = a.save_dir;
+    a.live.show = !a.headless;
+    if (!a.save_dir.empty() && !std::filesystem::is_directory(a.save_dir))
+      throw OptionError("save-dir = " + a.save_dir + ": expected an existing folder");
+    return app::run_live(a.live, progress);
   }
   if (!vm.count("left") || !vm.count("right"))
     throw OptionError("--left and --right image globs are required (or live mode devices)");
   const CalibrateOutcome outcome = run_calibrate(o, progress);
   print_summary(outcome);
   return 0;
+}
+
+int run(int argc, char** argv) {
+  Args a;
+  po::options_description desc = describe_options(a);
+  po::variables_map vm;
+  app::Program program;
+  program.name = "headloc-calibrate";
+  program.usage = kUsage;
+  program.exit_statuses[1].meaning =
+      "bad option, image or board, too few usable views, or live mode quit: no rig written";
+  if (!app::parse_command_line(argc, argv, desc, vm, program)) return 0;
+  if (vm.count("marker-picture")) return write_marker_picture(a);
+  a.o.board = board_from_args(a, vm);
+  const bool floor_mode = vm.count("floor-left") || vm.count("floor-right") || vm.count("rig");
+  return floor_mode ? run_floor_mode(a, vm) : run_calibration(a, vm);
 }
 
 }  // namespace

@@ -93,10 +93,16 @@ std::vector<int> parse_ids(const std::string& text, const char* option) {
   return v;
 }
 
-int run(int argc, char** argv) {
-  Args a;
+// The identity lists and the output as typed (Args holds them parsed).
+struct TypedArgs {
   std::string train_ids = "0,1", eval_ids = "2,3";
   std::string out;
+};
+
+po::options_description describe_options(Args& a, TypedArgs& t) {
+  std::string& train_ids = t.train_ids;
+  std::string& eval_ids = t.eval_ids;
+  std::string& out = t.out;
   po::options_description desc("Options");
   desc.add_options()("out", po::value(&out)->required(), "model file to write (YAML)")(
       "heads", po::value<std::string>()->default_value(a.heads.string()),
@@ -129,12 +135,54 @@ int run(int argc, char** argv) {
       "threads", po::value(&a.threads)->default_value(a.threads), "render and disparity threads")(
       "dump-views", po::value<std::string>(),
       "write the first 12 training views (left image, measured disparity) as PNG into this folder");
+  return desc;
+}
+
+// The model file's description: how it was made.
+std::string model_description(const Args& a, const std::string& train_ids,
+                              const PoseTrainReport& report) {
+  std::ostringstream d;
+  d << kProgram << " --train-people " << a.train_people << " --views " << a.views << " --seed "
+    << a.seed << " --pca " << a.pca << (a.depth_only ? " --depth-only" : "")
+    << (a.ideal_depth ? " --ideal-depth" : "") << " --grid " << a.features.grid << " --border "
+    << a.features.border << " --window " << a.features.window_m << " --depth-range "
+    << a.features.depth_range_m << " --train-identities " << train_ids << "; "
+    << report.train_samples << " + " << report.calibration_samples << " samples";
+  for (int i = 0; i < 3; ++i) {
+    const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
+    d << "; " << to_string(static_cast<PoseAngle>(i)) << " C " << p.c << " gamma " << p.gamma;
+  }
+  return d.str();
+}
+
+void print_training(const Args& a, const PoseModel& model, const PoseTrainReport& report,
+                    int dropped) {
+  std::cout << "model: " << a.out.string() << "\n"
+            << "training: " << report.train_samples << " samples, calibration "
+            << report.calibration_samples << " (" << dropped << " views without features), PCA "
+            << model.components() << " components keep "
+            << std::lround(100 * report.explained_variance) << "% of the variance, "
+            << std::lround(report.seconds) << " s to train\n";
+  for (int i = 0; i < 3; ++i) {
+    const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
+    std::cout << "  " << to_string(static_cast<PoseAngle>(i)) << ": RBF C " << p.c << " gamma "
+              << p.gamma << " epsilon " << p.epsilon_deg << " deg, calibration MAE "
+              << report.calibration_mae_deg[static_cast<size_t>(i)] << " deg\n";
+  }
+}
+
+int run(int argc, char** argv) {
+  Args a;
+  TypedArgs typed;
+  const std::string& train_ids = typed.train_ids;
+  const std::string& eval_ids = typed.eval_ids;
+  po::options_description desc = describe_options(a, typed);
   po::variables_map vm;
   if (!app::parse_command_line(argc, argv, desc, vm,
                                std::string(kProgram) + " --out MODEL [options]")) {
     return app::kExitSuccess;
   }
-  a.out = out;
+  a.out = typed.out;
   a.heads = vm["heads"].as<std::string>();
   a.textures = vm["textures"].as<std::string>();
   if (vm.count("dump-views")) {
@@ -187,31 +235,9 @@ int run(int argc, char** argv) {
 
   PoseTrainReport report;
   PoseModel model = PoseModel::train(fit.samples[0], cal.samples[0], train_options, &report, say);
-  std::ostringstream d;
-  d << kProgram << " --train-people " << a.train_people << " --views " << a.views << " --seed "
-    << a.seed << " --pca " << a.pca << (a.depth_only ? " --depth-only" : "")
-    << (a.ideal_depth ? " --ideal-depth" : "") << " --grid " << a.features.grid << " --border "
-    << a.features.border << " --window " << a.features.window_m << " --depth-range "
-    << a.features.depth_range_m << " --train-identities " << train_ids << "; "
-    << report.train_samples << " + " << report.calibration_samples << " samples";
-  for (int i = 0; i < 3; ++i) {
-    const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
-    d << "; " << to_string(static_cast<PoseAngle>(i)) << " C " << p.c << " gamma " << p.gamma;
-  }
-  model.description = d.str();
+  model.description = model_description(a, train_ids, report);
   model.write(a.out);
-  std::cout << "model: " << a.out.string() << "\n"
-            << "training: " << report.train_samples << " samples, calibration "
-            << report.calibration_samples << " (" << fit.dropped + cal.dropped
-            << " views without features), PCA " << model.components() << " components keep "
-            << std::lround(100 * report.explained_variance) << "% of the variance, "
-            << std::lround(report.seconds) << " s to train\n";
-  for (int i = 0; i < 3; ++i) {
-    const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
-    std::cout << "  " << to_string(static_cast<PoseAngle>(i)) << ": RBF C " << p.c << " gamma "
-              << p.gamma << " epsilon " << p.epsilon_deg << " deg, calibration MAE "
-              << report.calibration_mae_deg[static_cast<size_t>(i)] << " deg\n";
-  }
+  print_training(a, model, report, fit.dropped + cal.dropped);
   if (a.eval_people > 0) {
     data.base_identities = eids;
     data.first_person = 100000;

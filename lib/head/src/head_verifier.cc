@@ -538,21 +538,27 @@ struct TreeGrower {
 
 }  // namespace
 
-HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
-                                 const std::vector<VerifierFrame>& validation,
-                                 const VerifierTrainingOptions& o,
-                                 VerifierTrainingSummary* summary) {
-  o.validate();
-  const Samples s = samples_of(fit);
-  const size_t n = s.x.size(), k = head_verifier_feature_names().size();
+namespace {
+
+int count_heads(const Samples& s) {
   int pos = 0;
   for (double v : s.y) pos += v > 0.5 ? 1 : 0;
-  if (pos == 0 || pos == static_cast<int>(n)) {
-    throw Error("head verifier training: the fit frames hold " + std::to_string(pos) +
-                " heads among " + std::to_string(n) + " candidates (both kinds are needed)");
+  return pos;
+}
+
+void require_both_kinds(const Samples& s, const char* which) {
+  const int pos = count_heads(s);
+  if (pos == 0 || pos == static_cast<int>(s.y.size())) {
+    throw Error(std::string("head verifier training: the ") + which + " frames hold " +
+                std::to_string(pos) + " heads among " + std::to_string(s.y.size()) +
+                " candidates (both kinds are needed)");
   }
-  HeadVerifier m;
-  m.target_false_heads_per_frame = o.target_false_heads_per_frame;
+}
+
+// Each feature's mean and standard deviation over the fit samples (1 for a constant feature: its
+// weight then stays ~0).
+void fit_standardisation(const Samples& s, HeadVerifier& m) {
+  const size_t n = s.x.size(), k = head_verifier_feature_names().size();
   m.mean.assign(k, 0);
   m.scale.assign(k, 0);
   for (const auto& x : s.x) {
@@ -564,8 +570,14 @@ HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
   }
   for (size_t j = 0; j < k; ++j) {
     m.scale[j] = std::sqrt(m.scale[j] / static_cast<double>(n));
-    if (!(m.scale[j] > 1e-9)) m.scale[j] = 1;  // a constant feature: its weight stays ~0
+    if (!(m.scale[j] > 1e-9)) m.scale[j] = 1;
   }
+}
+
+// L2-regularised logistic regression on the standardised features by Newton's method (the bias
+// unregularised); returns the iterations taken.
+int fit_logistic(const Samples& s, const VerifierTrainingOptions& o, HeadVerifier& m) {
+  const size_t n = s.x.size(), k = m.mean.size();
   // Standardised design matrix with the bias column last.
   Eigen::MatrixXd design(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(k + 1));
   Eigen::VectorXd y(static_cast<Eigen::Index>(n));
@@ -601,8 +613,12 @@ HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
   m.weights.assign(k, 0);
   for (size_t j = 0; j < k; ++j) m.weights[j] = w[static_cast<Eigen::Index>(j)];
   m.bias = w[static_cast<Eigen::Index>(k)];
+  return iterations;
+}
 
-  // Boosting from the regression's logit.
+// Gradient-boosted regression trees on the logistic loss, starting from the regression's logit.
+void fit_boosted_trees(const Samples& s, const VerifierTrainingOptions& o, HeadVerifier& m) {
+  const size_t n = s.x.size();
   std::vector<double> margin(n), grad(n), hess(n);
   for (size_t i = 0; i < n; ++i) margin[i] = m.logit(s.x[i]);
   for (int round = 0; round < o.trees; ++round) {
@@ -619,23 +635,21 @@ HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
     for (size_t i = 0; i < n; ++i) margin[i] += grower.tree.evaluate(s.x[i]);
     m.trees.push_back(std::move(grower.tree));
   }
+}
 
-  // Platt scaling on the validation frames.
-  const Samples v = samples_of(validation);
-  int vpos = 0;
-  for (double t : v.y) vpos += t > 0.5 ? 1 : 0;
-  if (vpos == 0 || vpos == static_cast<int>(v.y.size())) {
-    throw Error("head verifier training: the validation frames hold " + std::to_string(vpos) +
-                " heads among " + std::to_string(v.y.size()) +
-                " candidates (both kinds are needed)");
-  }
+// Platt scaling of the model's logit on the validation samples.
+void fit_calibration(const Samples& v, HeadVerifier& m) {
   std::vector<double> z(v.x.size());
   m.platt_a = 1;
   m.platt_b = 0;
   for (size_t i = 0; i < v.x.size(); ++i) z[i] = m.logit(v.x[i]);
   fit_platt(z, v.y, &m.platt_a, &m.platt_b);
+}
 
-  // The threshold: the lowest on the grid whose replay stays within the false-head budget.
+// The threshold: the lowest on the grid whose replay of the validation frames stays within the
+// false-head budget (1 when none does); returns that replay.
+VerifierReplay choose_threshold(const std::vector<VerifierFrame>& validation,
+                                const VerifierTrainingOptions& o, HeadVerifier& m) {
   HeadLocatorOptions lo;
   lo.decision = HeadDecision::kHandCuts;  // only the suppression options are read
   m.threshold = 1;
@@ -646,13 +660,34 @@ HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
     const VerifierReplay r = replay_verifier(validation, m, t, lo);
     if (r.false_heads_per_frame() <= o.target_false_heads_per_frame) {
       m.threshold = t;
-      chosen = r;
-      break;
+      return r;
     }
   }
+  return chosen;
+}
+
+}  // namespace
+
+HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
+                                 const std::vector<VerifierFrame>& validation,
+                                 const VerifierTrainingOptions& o,
+                                 VerifierTrainingSummary* summary) {
+  o.validate();
+  const Samples s = samples_of(fit);
+  require_both_kinds(s, "fit");
+  HeadVerifier m;
+  m.target_false_heads_per_frame = o.target_false_heads_per_frame;
+  fit_standardisation(s, m);
+  const int iterations = fit_logistic(s, o, m);
+  fit_boosted_trees(s, o, m);
+  const Samples v = samples_of(validation);
+  require_both_kinds(v, "validation");
+  fit_calibration(v, m);
+  const VerifierReplay chosen = choose_threshold(validation, o, m);
   if (summary != nullptr) {
+    const int pos = count_heads(s);
     summary->positives = pos;
-    summary->negatives = static_cast<int>(n) - pos;
+    summary->negatives = static_cast<int>(s.x.size()) - pos;
     summary->left_out = s.left_out;
     summary->iterations = iterations;
     summary->validation = chosen;

@@ -115,6 +115,119 @@ cv::Mat PoseModel::project(const cv::Mat& features, double* reconstruction) cons
   return coeffs.mul(component_scale_);
 }
 
+namespace {
+
+// One angle's regression target, angle / scale_deg, as a column.
+cv::Mat angle_targets(const std::vector<PoseSample>& samples, int a, double scale_deg) {
+  cv::Mat y(static_cast<int>(samples.size()), 1, CV_32F);
+  for (int i = 0; i < y.rows; ++i) {
+    y.at<float>(i) = static_cast<float>(samples[static_cast<size_t>(i)].angles_deg[a] / scale_deg);
+  }
+  return y;
+}
+
+struct SvrChoice {
+  PoseSvrParams params;
+  double mae_deg = std::numeric_limits<double>::infinity();
+  std::vector<double> errors_deg;  // per calibration sample, at params
+};
+
+// The grid search over C and gamma for one angle: trained on (z, y), scored by the mean absolute
+// error on the calibration samples (zc, yc).
+SvrChoice grid_search_svr(const cv::Mat& z, const cv::Mat& y, const cv::Mat& zc, const cv::Mat& yc,
+                          const PoseTrainOptions& options, double scale_deg, PoseAngle angle,
+                          const std::function<void(const std::string&)>& say,
+                          std::chrono::steady_clock::time_point t0) {
+  SvrChoice best;
+  for (double c : options.c_grid) {
+    for (double gf : options.gamma_factors) {
+      const PoseSvrParams p{c, gf / z.cols, options.epsilon_deg};
+      const cv::Ptr<cv::ml::SVM> svm = train_svr(z, y, p, scale_deg);
+      std::vector<double> err(static_cast<size_t>(zc.rows));
+      double mae = 0.0;
+      for (int i = 0; i < zc.rows; ++i) {
+        const double e = static_cast<double>(svm->predict(zc.row(i)) - yc.at<float>(i)) * scale_deg;
+        err[static_cast<size_t>(i)] = e;
+        mae += std::abs(e);
+      }
+      mae /= zc.rows;
+      say(std::string(to_string(angle)) + ": C " + str(c) + " gamma " + str(p.gamma) +
+          ": calibration MAE " + str(mae) + " deg (" + str(seconds_since(t0)) + " s)");
+      if (mae < best.mae_deg) best = {p, mae, std::move(err)};
+    }
+  }
+  return best;
+}
+
+}  // namespace
+
+double PoseModel::fit_projection(const cv::Mat& x, const PoseTrainOptions& options, int k) {
+  const int n = x.cols;
+  const int nd = pose_depth_feature_count(options.features);
+  // Standardise each feature, then weight the blocks so that each has unit total variance.
+  cv::Mat mean, sd;
+  feature_mean_.create(1, n, CV_32F);
+  feature_scale_.create(1, n, CV_32F);
+  for (int j = 0; j < n; ++j) {
+    cv::meanStdDev(x.col(j), mean, sd);
+    const bool depth = j < nd;
+    const double block = depth ? nd : n - nd;
+    const double weight = depth ? 1.0 : options.intensity_weight;
+    feature_mean_.at<float>(j) = static_cast<float>(mean.at<double>(0));
+    feature_scale_.at<float>(j) =
+        static_cast<float>(weight / (std::max(sd.at<double>(0), kMinFeatureSd) * std::sqrt(block)));
+  }
+  cv::Mat xs(x.size(), CV_32F);
+  for (int i = 0; i < x.rows; ++i) xs.row(i) = (x.row(i) - feature_mean_).mul(feature_scale_);
+  const cv::PCA pca(xs, cv::noArray(), cv::PCA::DATA_AS_ROW, k);
+  pca_mean_ = pca.mean.clone();
+  eigenvectors_ = pca.eigenvectors.clone();
+  // One scale for all components (their mean variance to 1), not whitening: whitening would
+  // blow the low-variance (noise) components up to the weight of the main ones in the RBF
+  // distance.
+  component_scale_.create(1, k, CV_32F);
+  double kept = 0.0;
+  for (int j = 0; j < k; ++j)
+    kept += std::max(static_cast<double>(pca.eigenvalues.at<float>(j)), 0.0);
+  component_scale_.setTo(1.0 / std::sqrt(std::max(kept / k, 1e-12)));
+  cv::Mat col_mean, col_sd;
+  double total = 0.0;
+  for (int j = 0; j < n; ++j) {
+    cv::meanStdDev(xs.col(j), col_mean, col_sd);
+    total += col_sd.at<double>(0) * col_sd.at<double>(0);
+  }
+  return total > 0 ? kept / total : 0.0;
+}
+
+cv::Mat PoseModel::project_rows(const cv::Mat& raw, std::vector<double>* reconstruction) const {
+  cv::Mat z(raw.rows, eigenvectors_.rows, CV_32F);
+  if (reconstruction != nullptr) reconstruction->resize(static_cast<size_t>(raw.rows));
+  for (int i = 0; i < raw.rows; ++i) {
+    project(raw.row(i),
+            reconstruction != nullptr ? &(*reconstruction)[static_cast<size_t>(i)] : nullptr)
+        .copyTo(z.row(i));
+  }
+  return z;
+}
+
+void PoseModel::fit_confidence(int a, const std::vector<PoseSample>& calibration,
+                               const std::vector<double>& reconstruction,
+                               const std::vector<double>& errors_deg) {
+  // Least squares of ln |error| on the terms, over the calibration samples.
+  const int rows = static_cast<int>(calibration.size());
+  cv::Mat design(rows, kConfidenceTerms, CV_64F), target(rows, 1, CV_64F);
+  for (int i = 0; i < rows; ++i) {
+    const PoseSample& s = calibration[static_cast<size_t>(i)];
+    const auto t = confidence_terms(s.depth_m, s.measured_share,
+                                    reconstruction[static_cast<size_t>(i)], reconstruction_median_);
+    for (int j = 0; j < kConfidenceTerms; ++j) design.at<double>(i, j) = t[static_cast<size_t>(j)];
+    target.at<double>(i) = std::log(std::max(std::abs(errors_deg[static_cast<size_t>(i)]), 0.05));
+  }
+  cv::Mat coeffs;
+  cv::solve(design, target, coeffs, cv::DECOMP_SVD);
+  confidence_coeffs_.row(a) = coeffs.t();
+}
+
 PoseModel PoseModel::train(const std::vector<PoseSample>& train,
                            const std::vector<PoseSample>& calibration,
                            const PoseTrainOptions& options, PoseTrainReport* report,
@@ -133,140 +246,50 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
                 " calibration samples, expected at least 5");
   }
   const int n = pose_feature_count(options.features);
-  const int nd = pose_depth_feature_count(options.features);
   const int k = std::min(options.pca_components, static_cast<int>(train.size()) - 1);
   PoseModel m;
   m.features_ = options.features;
   const cv::Mat x = stack_features(train, n, "training");
   const cv::Mat xc = stack_features(calibration, n, "calibration");
-
-  // Standardise each feature, then weight the blocks so that each has unit total variance.
-  cv::Mat mean, sd;
-  m.feature_mean_.create(1, n, CV_32F);
-  m.feature_scale_.create(1, n, CV_32F);
-  for (int j = 0; j < n; ++j) {
-    cv::meanStdDev(x.col(j), mean, sd);
-    const bool depth = j < nd;
-    const double block = depth ? nd : n - nd;
-    const double weight = depth ? 1.0 : options.intensity_weight;
-    m.feature_mean_.at<float>(j) = static_cast<float>(mean.at<double>(0));
-    m.feature_scale_.at<float>(j) =
-        static_cast<float>(weight / (std::max(sd.at<double>(0), kMinFeatureSd) * std::sqrt(block)));
-  }
-  cv::Mat xs(x.size(), CV_32F);
-  for (int i = 0; i < x.rows; ++i) {
-    xs.row(i) = (x.row(i) - m.feature_mean_).mul(m.feature_scale_);
-  }
   say("PCA of " + std::to_string(x.rows) + " x " + std::to_string(n) + " features to " +
       std::to_string(k) + " components");
-  const cv::PCA pca(xs, cv::noArray(), cv::PCA::DATA_AS_ROW, k);
-  m.pca_mean_ = pca.mean.clone();
-  m.eigenvectors_ = pca.eigenvectors.clone();
-  // One scale for all components (their mean variance to 1), not whitening: whitening would
-  // blow the low-variance (noise) components up to the weight of the main ones in the RBF
-  // distance.
-  m.component_scale_.create(1, k, CV_32F);
-  double kept = 0.0;
-  for (int j = 0; j < k; ++j)
-    kept += std::max(static_cast<double>(pca.eigenvalues.at<float>(j)), 0.0);
-  const double common_scale = 1.0 / std::sqrt(std::max(kept / k, 1e-12));
-  m.component_scale_.setTo(common_scale);
-  cv::Mat col_mean, col_sd;
-  double total = 0.0;
-  for (int j = 0; j < n; ++j) {
-    cv::meanStdDev(xs.col(j), col_mean, col_sd);
-    total += col_sd.at<double>(0) * col_sd.at<double>(0);
-  }
-
-  const auto project_all = [&](const cv::Mat& raw, std::vector<double>* recon) {
-    cv::Mat z(raw.rows, k, CV_32F);
-    if (recon != nullptr) recon->resize(static_cast<size_t>(raw.rows));
-    for (int i = 0; i < raw.rows; ++i) {
-      m.project(raw.row(i), recon != nullptr ? &(*recon)[static_cast<size_t>(i)] : nullptr)
-          .copyTo(z.row(i));
-    }
-    return z;
-  };
-  std::vector<double> recon_train, recon_cal;
-  const cv::Mat z = project_all(x, &recon_train);
-  const cv::Mat zc = project_all(xc, &recon_cal);
-  {
-    std::vector<double> r = recon_train;
-    std::nth_element(r.begin(), r.begin() + static_cast<std::ptrdiff_t>(r.size() / 2), r.end());
-    m.reconstruction_median_ = std::max(r[r.size() / 2], 1e-9);
-  }
-
   PoseTrainReport rep;
   rep.train_samples = x.rows;
   rep.calibration_samples = xc.rows;
-  rep.explained_variance = total > 0 ? kept / total : 0.0;
+  rep.explained_variance = m.fit_projection(x, options, k);
+
+  std::vector<double> recon_train, recon_cal;
+  const cv::Mat z = m.project_rows(x, &recon_train);
+  const cv::Mat zc = m.project_rows(xc, &recon_cal);
+  std::nth_element(recon_train.begin(),
+                   recon_train.begin() + static_cast<std::ptrdiff_t>(recon_train.size() / 2),
+                   recon_train.end());
+  m.reconstruction_median_ = std::max(recon_train[recon_train.size() / 2], 1e-9);
+
   m.confidence_coeffs_ = cv::Mat::zeros(3, kConfidenceTerms, CV_64F);
   cv::Mat z_all, y_all;
   cv::vconcat(z, zc, z_all);
   for (int a = 0; a < 3; ++a) {
-    cv::Mat y(x.rows, 1, CV_32F), yc(xc.rows, 1, CV_32F);
-    for (int i = 0; i < x.rows; ++i) {
-      y.at<float>(i) =
-          static_cast<float>(train[static_cast<size_t>(i)].angles_deg[a] / m.target_scale_deg_);
-    }
-    for (int i = 0; i < xc.rows; ++i) {
-      yc.at<float>(i) = static_cast<float>(calibration[static_cast<size_t>(i)].angles_deg[a] /
-                                           m.target_scale_deg_);
-    }
+    const auto angle = static_cast<PoseAngle>(a);
+    const cv::Mat y = angle_targets(train, a, m.target_scale_deg_);
+    const cv::Mat yc = angle_targets(calibration, a, m.target_scale_deg_);
     cv::Mat y_mean, y_sd;
     cv::meanStdDev(y, y_mean, y_sd);
     if (!(y_sd.at<double>(0) > 1e-6)) {
       throw Error(std::string("pose training: every training sample has the same ") +
-                  to_string(static_cast<PoseAngle>(a)) + " (nothing to learn)");
+                  to_string(angle) + " (nothing to learn)");
     }
-    double best = std::numeric_limits<double>::infinity();
-    PoseSvrParams best_p;
-    std::vector<double> best_err;
-    for (double c : options.c_grid) {
-      for (double gf : options.gamma_factors) {
-        const PoseSvrParams p{c, gf / k, options.epsilon_deg};
-        const cv::Ptr<cv::ml::SVM> svm = train_svr(z, y, p, m.target_scale_deg_);
-        std::vector<double> err(static_cast<size_t>(xc.rows));
-        double mae = 0.0;
-        for (int i = 0; i < xc.rows; ++i) {
-          const double e =
-              static_cast<double>(svm->predict(zc.row(i)) - yc.at<float>(i)) * m.target_scale_deg_;
-          err[static_cast<size_t>(i)] = e;
-          mae += std::abs(e);
-        }
-        mae /= xc.rows;
-        say(std::string(to_string(static_cast<PoseAngle>(a))) + ": C " + str(c) + " gamma " +
-            str(p.gamma) + ": calibration MAE " + str(mae) + " deg (" + str(seconds_since(t0)) +
-            " s)");
-        if (mae < best) {
-          best = mae;
-          best_p = p;
-          best_err = std::move(err);
-        }
-      }
-    }
-    rep.chosen[static_cast<size_t>(a)] = best_p;
-    rep.calibration_mae_deg[static_cast<size_t>(a)] = best;
-
-    // Confidence: least squares of ln |error| on the terms, over the calibration samples.
-    cv::Mat design(xc.rows, kConfidenceTerms, CV_64F), target(xc.rows, 1, CV_64F);
-    for (int i = 0; i < xc.rows; ++i) {
-      const PoseSample& s = calibration[static_cast<size_t>(i)];
-      const auto t = confidence_terms(s.depth_m, s.measured_share,
-                                      recon_cal[static_cast<size_t>(i)], m.reconstruction_median_);
-      for (int j = 0; j < kConfidenceTerms; ++j)
-        design.at<double>(i, j) = t[static_cast<size_t>(j)];
-      target.at<double>(i) = std::log(std::max(std::abs(best_err[static_cast<size_t>(i)]), 0.05));
-    }
-    cv::Mat coeffs;
-    cv::solve(design, target, coeffs, cv::DECOMP_SVD);
-    m.confidence_coeffs_.row(a) = coeffs.t();
+    const SvrChoice best =
+        grid_search_svr(z, y, zc, yc, options, m.target_scale_deg_, angle, say, t0);
+    rep.chosen[static_cast<size_t>(a)] = best.params;
+    rep.calibration_mae_deg[static_cast<size_t>(a)] = best.mae_deg;
+    m.fit_confidence(a, calibration, recon_cal, best.errors_deg);
 
     // The final regressor: the chosen parameters on training and calibration samples.
     cv::vconcat(y, yc, y_all);
-    m.svm_[static_cast<size_t>(a)] = train_svr(z_all, y_all, best_p, m.target_scale_deg_);
-    say(std::string(to_string(static_cast<PoseAngle>(a))) + ": chosen C " + str(best_p.c) +
-        " gamma " + str(best_p.gamma) + ", " +
+    m.svm_[static_cast<size_t>(a)] = train_svr(z_all, y_all, best.params, m.target_scale_deg_);
+    say(std::string(to_string(angle)) + ": chosen C " + str(best.params.c) + " gamma " +
+        str(best.params.gamma) + ", " +
         std::to_string(m.svm_[static_cast<size_t>(a)]->getSupportVectors().rows) +
         " support vectors");
   }

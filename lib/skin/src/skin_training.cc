@@ -6,6 +6,7 @@
 #include <iomanip>
 #include <map>
 #include <numeric>
+#include <optional>
 #include <random>
 #include <sstream>
 
@@ -568,25 +569,94 @@ SkinRates rates_above(const std::vector<double>& skin_at, const std::vector<doub
   return rt;
 }
 
+// Deals the photos to k folds, each group (a source's photos) shuffled and dealt in turn.
+std::vector<int> deal_folds(const std::vector<const SkinPhoto*>& pool, int k, std::uint64_t seed) {
+  std::vector<int> fold_of(pool.size(), 0);
+  std::mt19937_64 rng(seed);
+  int groups = 0;
+  for (const SkinPhoto* p : pool) groups = std::max(groups, p->group + 1);
+  int dealt = 0;
+  for (int g = 0; g < groups; ++g) {
+    std::vector<size_t> idx;
+    for (size_t i = 0; i < pool.size(); ++i)
+      if (pool[i]->group == g) idx.push_back(i);
+    shuffle_indices(idx, rng);
+    for (size_t i : idx) fold_of[i] = (dealt++) % k;
+  }
+  return fold_of;
+}
+
+// The threshold of the best F1 over per-bin skin and non-skin counts (a bin's lower edge minus a
+// hair, so that every score in the bin passes "score > threshold"), swept from the highest bin
+// down; the empty bins are skipped. With no skin at all the point stays at {0, all negatives}.
+SkinRocPoint best_f1_point(const std::vector<double>& skin_at,
+                           const std::vector<double>& nonskin_at) {
+  SkinRates r;
+  r.fn = std::accumulate(skin_at.begin(), skin_at.end(), 0.0);
+  r.tn = std::accumulate(nonskin_at.begin(), nonskin_at.end(), 0.0);
+  SkinRocPoint point;
+  double best = -1;
+  for (int b = static_cast<int>(skin_at.size()) - 1; b >= 0; --b) {
+    const size_t ub = static_cast<size_t>(b);
+    if (skin_at[ub] == 0 && nonskin_at[ub] == 0) continue;
+    r.tp += skin_at[ub];
+    r.fn -= skin_at[ub];
+    r.fp += nonskin_at[ub];
+    r.tn -= nonskin_at[ub];
+    if (r.f1() > best) {
+      best = r.f1();
+      point = {b * kScoreBinWidth - kScoreRange - 1e-6, r};
+    }
+  }
+  return point;
+}
+
+// The lowest threshold whose false-positive rate stays within target_fpr (the threshold lowered
+// bin by bin while it does; kScoreRange, nothing passes, when even the top bin exceeds it).
+SkinRocPoint target_fpr_point(const std::vector<double>& skin_at,
+                              const std::vector<double>& nonskin_at, double target_fpr) {
+  SkinRates rt;
+  rt.fn = std::accumulate(skin_at.begin(), skin_at.end(), 0.0);
+  rt.tn = std::accumulate(nonskin_at.begin(), nonskin_at.end(), 0.0);
+  SkinRocPoint point{kScoreRange, rt};
+  for (int b = static_cast<int>(skin_at.size()) - 1; b >= 0; --b) {
+    const size_t ub = static_cast<size_t>(b);
+    if (skin_at[ub] == 0 && nonskin_at[ub] == 0) continue;
+    rt.tp += skin_at[ub];
+    rt.fn -= skin_at[ub];
+    rt.fp += nonskin_at[ub];
+    rt.tn -= nonskin_at[ub];
+    if (rt.fpr() > target_fpr) break;
+    point = {b * kScoreBinWidth - kScoreRange - 1e-6, rt};
+  }
+  return point;
+}
+
+// One fold's own best-F1 threshold (the F1 of "score > t" on its held-out counts), or none when
+// the fold holds no skin.
+std::optional<double> fold_best_threshold(const std::vector<double>& fs_at,
+                                          const std::vector<double>& fn_at) {
+  const double fold_skin = std::accumulate(fs_at.begin(), fs_at.end(), 0.0);
+  if (!(fold_skin > 0)) return std::nullopt;
+  double tp = 0, fp = 0, best_f = -1, best_t = 0;
+  for (int b = static_cast<int>(fs_at.size()) - 1; b >= 0; --b) {
+    tp += fs_at[static_cast<size_t>(b)];
+    fp += fn_at[static_cast<size_t>(b)];
+    const double f1 = 2 * tp / (tp + fp + fold_skin);
+    if (f1 > best_f) {
+      best_f = f1;
+      best_t = b * kScoreBinWidth - kScoreRange - 1e-6;
+    }
+  }
+  return best_t;
+}
+
 Fitted fit_cv_threshold(const Split& split, const ExtraData& extra, const SkinTrainingOptions& o,
                         const SkinProgressFn& progress) {
   std::vector<const SkinPhoto*> pool = split.train;
   pool.insert(pool.end(), split.validation.begin(), split.validation.end());
   const int k = o.threshold_folds;
-  std::vector<int> fold_of(pool.size(), 0);
-  {
-    std::mt19937_64 rng(o.seed + 17);
-    int groups = 0;
-    for (const SkinPhoto* p : pool) groups = std::max(groups, p->group + 1);
-    int dealt = 0;
-    for (int g = 0; g < groups; ++g) {
-      std::vector<size_t> idx;
-      for (size_t i = 0; i < pool.size(); ++i)
-        if (pool[i]->group == g) idx.push_back(i);
-      shuffle_indices(idx, rng);
-      for (size_t i : idx) fold_of[i] = (dealt++) % k;
-    }
-  }
+  const std::vector<int> fold_of = deal_folds(pool, k, o.seed + 17);
   SkinHistogram total =
       count({}, extra, true, o.color_space, o.bins, o.gray_world, o.augmentation, {});
   std::vector<SkinHistogram> per_fold(static_cast<size_t>(k),
@@ -597,11 +667,11 @@ Fitted fit_cv_threshold(const Split& split, const ExtraData& extra, const SkinTr
     per_fold[static_cast<size_t>(fold_of[i])].add_photo(pool[i]->bgr, pool[i]->skin, o.gray_world);
   }
   for (const SkinHistogram& h : per_fold) total.add(h);
+  // Pooled out-of-fold counts per score bin, and each fold's own best threshold.
   const int nbins = static_cast<int>(2 * kScoreRange / kScoreBinWidth) + 1;
   std::vector<double> skin_at(static_cast<size_t>(nbins), 0),
       nonskin_at(static_cast<size_t>(nbins), 0);
-  double skin_total = 0;
-  std::vector<double> fold_best;  // each fold's own best-F1 threshold
+  std::vector<double> fold_best;
   for (int f = 0; f < k; ++f) {
     std::vector<double> fs_at(static_cast<size_t>(nbins), 0), fn_at(static_cast<size_t>(nbins), 0);
     std::vector<const SkinPhoto*> held;
@@ -624,63 +694,18 @@ Fitted fit_cv_threshold(const Split& split, const ExtraData& extra, const SkinTr
       nonskin_at[bin] += cc.nonskin()[c];
       fs_at[bin] += cc.skin()[c];
       fn_at[bin] += cc.nonskin()[c];
-      skin_total += cc.skin()[c];
     }
-    const double fold_skin = std::accumulate(fs_at.begin(), fs_at.end(), 0.0);
-    double tp = 0, fp = 0, best_f = -1, best_t = 0;
-    for (int b = nbins - 1; b >= 0; --b) {
-      tp += fs_at[static_cast<size_t>(b)];
-      fp += fn_at[static_cast<size_t>(b)];
-      const double f1 = fold_skin > 0 ? 2 * tp / (tp + fp + fold_skin) : 0;
-      if (f1 > best_f) {
-        best_f = f1;
-        best_t = b * kScoreBinWidth - kScoreRange - 1e-6;
-      }
-    }
-    if (fold_skin > 0) fold_best.push_back(best_t);
+    if (const std::optional<double> t = fold_best_threshold(fs_at, fn_at)) fold_best.push_back(*t);
   }
-  double nonskin_total = std::accumulate(nonskin_at.begin(), nonskin_at.end(), 0.0);
   Fitted f;
-  f.has_validation = skin_total > 0;
-  SkinRates r;
-  r.fn = skin_total;
-  r.tn = nonskin_total;
-  double best = -1;
-  // Sweep from the highest score bin down; threshold = the bin's lower edge minus a hair, so that
-  // every score in the bin passes "score > threshold".
-  for (int b = nbins - 1; b >= 0; --b) {
-    const size_t ub = static_cast<size_t>(b);
-    if (skin_at[ub] == 0 && nonskin_at[ub] == 0) continue;
-    r.tp += skin_at[ub];
-    r.fn -= skin_at[ub];
-    r.fp += nonskin_at[ub];
-    r.tn -= nonskin_at[ub];
-    if (r.f1() > best) {
-      best = r.f1();
-      f.validation_point = {b * kScoreBinWidth - kScoreRange - 1e-6, r};
-    }
-  }
+  f.has_validation = std::accumulate(skin_at.begin(), skin_at.end(), 0.0) > 0;
+  f.validation_point = best_f1_point(skin_at, nonskin_at);
   if (o.threshold_rule == SkinThresholdRule::kMedianOfFolds && !fold_best.empty()) {
     const double t = median(fold_best);
     f.validation_point = {t, rates_above(skin_at, nonskin_at, t)};
   }
-  if (o.threshold_rule == SkinThresholdRule::kTargetFpr) {
-    // Lower the threshold bin by bin while the pooled out-of-fold FPR stays within the target.
-    SkinRates rt;
-    rt.fn = skin_total;
-    rt.tn = nonskin_total;
-    f.validation_point = {kScoreRange, rt};
-    for (int b = nbins - 1; b >= 0; --b) {
-      const size_t ub = static_cast<size_t>(b);
-      if (skin_at[ub] == 0 && nonskin_at[ub] == 0) continue;
-      rt.tp += skin_at[ub];
-      rt.fn -= skin_at[ub];
-      rt.fp += nonskin_at[ub];
-      rt.tn -= nonskin_at[ub];
-      if (rt.fpr() > o.target_fpr) break;
-      f.validation_point = {b * kScoreBinWidth - kScoreRange - 1e-6, rt};
-    }
-  }
+  if (o.threshold_rule == SkinThresholdRule::kTargetFpr)
+    f.validation_point = target_fpr_point(skin_at, nonskin_at, o.target_fpr);
   std::vector<double> ts = o.table_thresholds;
   ts.push_back(f.validation_point.threshold);
   std::sort(ts.begin(), ts.end());

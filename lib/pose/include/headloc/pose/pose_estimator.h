@@ -124,6 +124,15 @@ class PoseModel {
  private:
   // Standardise, project, scale: 1 x k CV_32F; reconstruction (optional): the PCA residual.
   cv::Mat project(const cv::Mat& features, double* reconstruction) const;
+  // Each row of raw projected (rows x k); reconstruction (optional): each row's PCA residual.
+  cv::Mat project_rows(const cv::Mat& raw, std::vector<double>* reconstruction) const;
+  // Training steps: the standardisation, block weights and PCA of the training features (k
+  // components; returns the share of the variance kept), and one angle's confidence model from
+  // its calibration errors.
+  double fit_projection(const cv::Mat& x, const PoseTrainOptions& options, int k);
+  void fit_confidence(int angle, const std::vector<PoseSample>& calibration,
+                      const std::vector<double>& reconstruction,
+                      const std::vector<double>& errors_deg);
 
   PoseFeatureOptions features_;
   cv::Mat feature_mean_, feature_scale_;  // 1 x n CV_32F: standardisation (and block weights)
