@@ -419,7 +419,11 @@ struct WorkcellArgs {
   double verifier_threshold = -1;  // < 0: the model's
   bool train = false;              // --train-verifier
   std::string out;                 // its model file
-  int validation_scenes = 100;
+  int validation_scenes = 300;
+  // The threshold check: TRAIN scenes of their own (rig floor), on which the threshold is raised
+  // until the budget holds there too (0: no check).
+  int check_scenes = 200;
+  std::uint64_t check_first_seed = 8000;
   double target_false_heads = 0.02;
   bool seed_given = false, scenes_given = false;
 };
@@ -459,6 +463,10 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       a.out = next();
     } else if (k == "--validation-scenes") {
       a.validation_scenes = std::stoi(next());
+    } else if (k == "--check-scenes") {
+      a.check_scenes = std::stoi(next());
+    } else if (k == "--check-first-seed") {
+      a.check_first_seed = std::stoull(next());
     } else if (k == "--target-false-heads") {
       a.target_false_heads = std::stod(next());
     } else if (k == "--skin-model") {
@@ -474,7 +482,7 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
   if (a.train) {
     if (a.out.empty()) throw OptionError("--train-verifier needs --out MODEL.yml");
     if (!a.seed_given) a.first_seed = 7000;
-    if (!a.scenes_given) a.scenes = 100;
+    if (!a.scenes_given) a.scenes = 600;
     a.domains = {WorkcellDomain::kTrain};  // never the TEST families
   }
   if (a.hand_cuts && !a.verifier.empty())
@@ -506,11 +514,37 @@ void print_table(const std::string& title, const std::map<std::string, Tally>& r
 }
 
 // --train-verifier: measured candidates of TRAIN scenes with their truth, the fit, the file.
-VerifierFrame measure_frame(const WorkcellScene& ws, const SyntheticScene& scene,
-                            const HeadLocatorOptions& measure_options, DisparityEngine& engine,
+// The floor a training frame is measured with (issue 11: "the person in front of a wall with no
+// floor in view is found"). Every TRAIN scene shows a floor, so with the rig's surveyed plane
+// alone the verifier never saw a candidate without one (floor_known constant, height 0 never
+// seen). Every scene k of the fit and of the validation frames is measured with the rig's floor
+// (surveyed, as the evaluation and a calibrated cell), and odd k once more, without it:
+//   k mod 4 = 1: no floor in the rig, the locator fits one to the disparity (a rig from
+//                headloc-calibrate; the fit may refuse);
+//   k mod 4 = 3: no floor at all (no floor in view or the fit refused: no height gate, no
+//                height, no level surface, the body strip along the camera's -y).
+enum class TrainingFloor { kRig, kFitted, kNone };
+TrainingFloor training_floor(int k) {
+  switch (k % 4) {
+    case 1:
+      return TrainingFloor::kFitted;
+    case 3:
+      return TrainingFloor::kNone;
+    default:
+      return TrainingFloor::kRig;
+  }
+}
+
+VerifierFrame measure_frame(const SyntheticScene& scene, TrainingFloor floor,
+                            HeadLocatorOptions measure_options, DisparityEngine& engine,
                             const SkinClassifier& skin) {
-  (void)ws;
-  const HeadLocator locator(scene.rig, measure_options);
+  Rig rig = scene.rig;
+  if (floor != TrainingFloor::kRig) {
+    rig.floor_plane.reset();
+    rig.camera_height.reset();
+  }
+  measure_options.estimate_floor = floor == TrainingFloor::kFitted;
+  const HeadLocator locator(rig, measure_options);
   const DisparityResult& dr = engine.compute(scene.left, scene.right);
   cv::Mat mask;
   skin.classify(scene.left, mask);
@@ -544,12 +578,18 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
   const WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
   std::vector<VerifierFrame> fit, validation;
+  std::vector<TrainingFloor> validation_floor;  // per validation frame
   const int total = args.scenes + args.validation_scenes;
   for (int k = 0; k < total; ++k) {
     const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
     const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
     const SyntheticScene scene = render_scene(ws.options, tex);
-    (k < args.scenes ? fit : validation).push_back(measure_frame(ws, scene, ho, engine, skin));
+    std::vector<TrainingFloor> floors = {TrainingFloor::kRig};
+    if (training_floor(k) != TrainingFloor::kRig) floors.push_back(training_floor(k));
+    for (TrainingFloor fl : floors) {
+      (k < args.scenes ? fit : validation).push_back(measure_frame(scene, fl, ho, engine, skin));
+      if (k >= args.scenes) validation_floor.push_back(fl);
+    }
     std::cerr << "\rscene " << k + 1 << " of " << total << std::flush;
   }
   std::cerr << "\n";
@@ -565,12 +605,80 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
       }
     }
   }
-  std::cout << "search: " << candidates << " measured candidates in " << total << " frames; "
-            << offered << " of " << required << " visible heads have a candidate within 10 cm\n";
+  std::cout << "search: " << candidates << " measured candidates in "
+            << fit.size() + validation.size() << " frames of " << total << " scenes; " << offered
+            << " of " << required << " visible heads have a candidate within 10 cm\n";
   VerifierTrainingOptions to;
   to.target_false_heads_per_frame = args.target_false_heads;
   VerifierTrainingSummary sum;
   HeadVerifier model = train_head_verifier(fit, validation, to, &sum);
+  // The threshold check: the validation frames chose the threshold from a few false heads (9 in
+  // 450 frames at 0.02 a frame), so the budget is checked on TRAIN scenes of their own and the
+  // threshold raised, step by step, until it holds there too.
+  std::string check_line = "none";
+  if (args.check_scenes > 0) {
+    std::vector<VerifierFrame> check;
+    for (int k = 0; k < args.check_scenes; ++k) {
+      const std::uint64_t seed = args.check_first_seed + static_cast<std::uint64_t>(k);
+      const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
+      check.push_back(
+          measure_frame(render_scene(ws.options, tex), TrainingFloor::kRig, ho, engine, skin));
+      std::cerr << "\rthreshold check scene " << k + 1 << " of " << args.check_scenes << std::flush;
+    }
+    std::cerr << "\n";
+    const double chosen = model.threshold;
+    VerifierReplay r = replay_verifier(check, model, model.threshold, ho);
+    while (r.false_heads_per_frame() > to.target_false_heads_per_frame &&
+           model.threshold + to.threshold_step < 1) {
+      model.threshold += to.threshold_step;
+      r = replay_verifier(check, model, model.threshold, ho);
+    }
+    check_line =
+        "seeds " + std::to_string(args.check_first_seed) + ".." +
+        std::to_string(args.check_first_seed + static_cast<std::uint64_t>(args.check_scenes) - 1) +
+        " (rig floor): validation's " + significant(chosen) + " raised to " +
+        significant(model.threshold) + ": " + std::to_string(r.found) + " of " +
+        std::to_string(r.required) + " found, " + std::to_string(r.false_heads) +
+        " false heads in " + std::to_string(r.frames) + " frames (replayed)";
+    std::cout << "threshold check: " << check_line << "\n";
+  }
+  sum.validation = replay_verifier(validation, model, model.threshold, ho);
+  // The threshold is train_head_verifier's (the budget on all validation frames, the floors
+  // mixed as above); printed for each floor: the lowest threshold meeting the budget on its
+  // frames alone.
+  const char* floor_names[3] = {"rig floor", "fitted floor", "no floor"};
+  std::string per_floor;
+  for (int c = 0; c < 3; ++c) {
+    std::vector<VerifierFrame> subset;
+    for (size_t i = 0; i < validation.size(); ++i) {
+      if (static_cast<int>(validation_floor[i]) == c) subset.push_back(validation[i]);
+    }
+    double t = 1;
+    const int steps = static_cast<int>(std::floor((1 - 1e-9) / to.threshold_step));
+    for (int i = 1; i <= steps; ++i) {
+      if (replay_verifier(subset, model, i * to.threshold_step, ho).false_heads_per_frame() <=
+          to.target_false_heads_per_frame) {
+        t = i * to.threshold_step;
+        break;
+      }
+    }
+    per_floor += std::string(c ? "; " : "") + floor_names[c] + " " + significant(t) + " (" +
+                 std::to_string(subset.size()) + " frames)";
+  }
+  std::cout << "budget met on one floor's frames from threshold: " << per_floor << "; chosen "
+            << significant(model.threshold) << "\n";
+  std::string per_floor_replay;
+  for (int c = 0; c < 3; ++c) {
+    std::vector<VerifierFrame> subset;
+    for (size_t i = 0; i < validation.size(); ++i) {
+      if (static_cast<int>(validation_floor[i]) == c) subset.push_back(validation[i]);
+    }
+    const VerifierReplay r = replay_verifier(subset, model, model.threshold, ho);
+    per_floor_replay += std::string(c ? "; " : "") + floor_names[c] + " " +
+                        std::to_string(r.found) + " of " + std::to_string(r.required) + " found, " +
+                        std::to_string(r.false_heads) + " false heads in " +
+                        std::to_string(r.frames) + " frames";
+  }
   const auto seeds = [&](std::uint64_t a, int n) {
     return std::to_string(a) + ".." + std::to_string(a + static_cast<std::uint64_t>(n) - 1);
   };
@@ -581,8 +689,11 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
                                 std::filesystem::path(args.out).filename().string() + " --scenes " +
                                 std::to_string(args.scenes) + " --validation-scenes " +
                                 std::to_string(args.validation_scenes) + " --first-seed " +
-                                std::to_string(args.first_seed) + " --target-false-heads " +
+                                std::to_string(args.first_seed) + " --check-scenes " +
+                                std::to_string(args.check_scenes) + " --check-first-seed " +
+                                std::to_string(args.check_first_seed) + " --target-false-heads " +
                                 significant(args.target_false_heads);
+  model.provenance["threshold_check"] = check_line;
   model.provenance["domain"] = "TRAIN (lib/testing workcell_scene.h); TEST never used";
   model.provenance["fit_seeds"] = seeds(args.first_seed, args.scenes);
   model.provenance["validation_seeds"] =
@@ -595,6 +706,12 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
                                        " visible heads have a candidate within 10 cm";
   model.provenance["configuration"] =
       "LocatePipelineOptions::workcell_defaults, one head per person off (the monitor's)";
+  model.provenance["floor"] =
+      "every scene with the rig's floor; scene k mod 4 = 1 also with none in the rig (fitted by "
+      "the locator), k mod 4 = 3 also with none at all (no floor in view / the fit refused)";
+  model.provenance["threshold_by_floor"] =
+      "the lowest meeting the budget on one floor's validation frames: " + per_floor;
+  model.provenance["validation_by_floor"] = per_floor_replay + " (replayed)";
   model.provenance["labels"] =
       "head: centre within 10 cm of a true head centre; not a head: farther than 25 cm from all";
   model.provenance["fit_samples"] = std::to_string(sum.positives) + " heads, " +

@@ -372,7 +372,8 @@ TEST(HeadLocator, VerifiesOnMeasuredPixelsOnly) {
 // for the floor ([0.099, -0.414, -0.905, 1.470]: 65 degrees from the camera's vertical, while the
 // camera is pitched 9 degrees), the geometry table then pruned every window and locate returned 0
 // heads with 0 candidates. Now the fit refuses that plane (points under it), the height gate is
-// off, and the head is found.
+// off, and the head is found, by the default decision: the shipped verifier (which missed him,
+// p 0.51, until it was trained on frames without a floor too; docs/head.md "Floors").
 SyntheticSceneOptions person_before_a_wall() {
   SyntheticSceneOptions o;
   o.camera_height_m = 1.6;
@@ -406,13 +407,18 @@ TEST(HeadLocator, PersonBeforeAWallWithNoFloorInView) {
   d.block = 9;
   DisparityEngine engine(d);
   const DisparityResult& disp = engine.compute(s.left, s.right);
-  HeadLocatorOptions o;
-  // The hand-set cuts find him; the shipped verifier does not yet (docs/head.md: what fails).
-  o.decision = HeadDecision::kHandCuts;
+  HeadLocatorOptions o;  // the default decision: the shipped verifier
+  ASSERT_EQ(o.decision, HeadDecision::kVerifier);
   o.unreliable_left_px = d.max_disparity;
+  o.keep_rejected = true;  // for the message below
   const HeadLocatorResult r =
       HeadLocator(rig, o).locate(s.left, disp.disparity, rule_skin(s.left), s.right, disp.valid);
   EXPECT_FALSE(r.floor_known) << *r.floor_plane;
+  std::string rejected;
+  for (const HeadDetection& h : r.rejected) {
+    rejected += " (" + std::to_string(h.center_left[0]) + ", " + std::to_string(h.center_left[1]) +
+                ", " + std::to_string(h.center_left[2]) + ") p " + std::to_string(h.probability);
+  }
   EXPECT_FALSE(r.floor_refused.empty());
   std::vector<cv::Vec3d> centers;
   std::vector<cv::Rect> boxes;
@@ -421,7 +427,8 @@ TEST(HeadLocator, PersonBeforeAWallWithNoFloorInView) {
     boxes.push_back(h.box);
   }
   const HeadMatchResult m = match_heads(s, centers, boxes);
-  EXPECT_EQ(m.found, 1) << "floor refused: " << r.floor_refused;
+  EXPECT_EQ(m.found, 1) << "floor refused: " << r.floor_refused << "; true centre "
+                        << s.heads[0].center_left << "; rejected:" << rejected;
   EXPECT_EQ(m.false_heads, 0);
 }
 
