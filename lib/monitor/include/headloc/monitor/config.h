@@ -19,7 +19,9 @@
 //   tracking: {gate_m: 0.6, ...}              # TrackerOptions + RoiOptions
 //   presence: {min_volume_m3: 0.06, ...}      # PresenceOptions
 //   iso13855: {machine_stop_time_ms: 300, monitor_response_time_ms: 120, intrusion_distance_mm:
-//   850} outputs:
+//   850}
+//   separation: {robot_max_speed_mps: 1.5, ...}   # SeparationOptions (separation.h); absent: off
+//   outputs:
 //     mqtt: {host: 127.0.0.1, port: 1883, topic_prefix: headloc/cell1, qos: 1}
 //     modbus: {bind_address: 127.0.0.1, port: 1502}
 //
@@ -39,6 +41,7 @@
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/foreground.h"
 #include "headloc/monitor/output_options.h"
+#include "headloc/monitor/separation.h"
 #include "headloc/monitor/state_machine.h"
 #include "headloc/monitor/zones.h"
 #include "headloc/track/kalman_tracker.h"
@@ -89,6 +92,9 @@ struct MonitorConfig {
   bool allow_short_stop_zone = false;
   // What the cameras see of the stop zones (coverage.h), checked at start-up.
   CoverageCheckOptions coverage;
+  // Dynamic separation (ISO/TS 15066, separation.h): absent = off (the fixed zones alone). When
+  // on, its STOP/SLOW demand joins the zones' (the stricter wins); it never relaxes them.
+  std::optional<SeparationOptions> separation;
   std::optional<MqttOptions> mqtt;      // absent section = MQTT off
   std::optional<ModbusOptions> modbus;  // absent section = Modbus off
 
