@@ -53,7 +53,7 @@ const Cell& cell() {
     ReplayRecorder rec(c.dir / "replay");
     Rig rig;
     for (int i = 0; i < kFrames; ++i) {
-      o.seed = static_cast<std::uint64_t>(i + 1);
+      o.seed = static_cast<std::uint64_t>(i) + 1;
       const SyntheticScene s = render_scene(o, tex);
       rig = s.rig;
       StereoFrame f{s.left,

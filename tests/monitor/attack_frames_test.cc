@@ -80,7 +80,7 @@ const CutReplay& cut_replay() {
       const double d = 3.4 - 3.0 * i / (kFrames - 1);
       p.floor_xy_m = {0.0, kHazardFloor.y + d};
       o.people = {p};
-      o.seed = static_cast<std::uint64_t>(200 + i);
+      o.seed = 200 + static_cast<std::uint64_t>(i);
       const SyntheticScene s = render_scene(o, tex);
       c.rig = s.rig;
       c.distance_m.push_back(d);

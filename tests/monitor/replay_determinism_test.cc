@@ -52,7 +52,7 @@ const Cell& cell() {
       SyntheticPerson p;
       p.floor_xy_m = {0.0, 4.4 - 0.2 * i};
       o.people = {p};
-      o.seed = static_cast<std::uint64_t>(i + 1);
+      o.seed = static_cast<std::uint64_t>(i) + 1;
       const SyntheticScene s = render_scene(o, tex);
       rig = s.rig;
       const std::int64_t t = i * 33333333LL + (i >= kGapBefore ? 300000000LL : 0);

@@ -81,7 +81,7 @@ zones:
 hold_time_s: 0.3
 restart_interlock: false
 presence: {learn_frames: 6}
-coverage: {warn_only: true}   # the rendered walk-in's stop zone is 22% out of view towards the camera: warned, not refused (docs/commissioning.md)
+coverage: {warn_only: true}   # the rendered walk-in's stop zone is partly out of view towards the camera: warned, not refused (docs/commissioning.md)
 YAML
 chmod -R a+rX "$work"
 as_headloc=(runuser -u headloc --)

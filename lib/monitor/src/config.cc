@@ -49,8 +49,13 @@ class Reader {
       if (!allowed.count(key)) {
         std::string list;
         for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
-        throw FileError(file_, "unknown key '" + (prefix.empty() ? key : prefix + "." + key) + "'" +
-                                   line_of(kv.first) + "; expected one of: " + list);
+        std::string message = "unknown key '";
+        message += prefix.empty() ? key : prefix + "." + key;
+        message += "'";
+        message += line_of(kv.first);
+        message += "; expected one of: ";
+        message += list;
+        throw FileError(file_, message);
       }
     }
   }
@@ -131,7 +136,9 @@ class Reader {
     std::map<std::string, YAML::Mark> seen;
     for (const auto& kv : node) {
       const std::string key = kv.first.IsScalar() ? kv.first.Scalar() : "?";
-      const std::string name = prefix.empty() ? key : prefix + "." + key;
+      std::string name = prefix;
+      if (!name.empty()) name += '.';
+      name += key;
       const auto [it, fresh] = seen.emplace(key, kv.first.Mark());
       if (!fresh)
         throw FileError(file_, "duplicate key '" + name + "'" + line_of(kv.first) +
@@ -509,9 +516,14 @@ void read_section(const Reader& r, const YAML::Node& map, const std::string& pre
     const std::string name = leaf_of(k.key);
     const YAML::Node n = map[name];
     if (!n) {
-      if (k.flags & kRequired)
-        throw FileError(r.file(), (prefix.empty() ? "" : prefix + ": ") + "missing key '" + name +
-                                      "'" + (prefix.empty() ? "" : r.line_of(map)));
+      if (k.flags & kRequired) {
+        std::string message = prefix.empty() ? "" : prefix + ": ";
+        message += "missing key '";
+        message += name;
+        message += "'";
+        if (!prefix.empty()) message += r.line_of(map);
+        throw FileError(r.file(), message);
+      }
       continue;
     }
     if (k.read) k.read(r, n, k.key, c);

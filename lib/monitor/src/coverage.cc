@@ -110,7 +110,8 @@ std::ostream& operator<<(std::ostream& os, CellView view) { return os << to_stri
 CellView image_view_of(const Rig& rig, const CoverageOptions& o, const cv::Vec3d& p_left) {
   const Projection pr = project(rig, p_left);
   if (!pr.in_front) return CellView::kOutOfView;
-  const double r = static_cast<double>(o.block / 2 + o.edge_margin_px);  // B / 2 rounds down
+  const int r_px = o.block / 2 + o.edge_margin_px;  // B / 2 rounds down
+  const double r = r_px;
   const double w = rig.image_size.width, h = rig.image_size.height;
   // Pixel index round(x) in [r, size - 1 - r]: x in [r - 0.5, size - r - 0.5).
   const auto inside = [r](double x, double size) { return x >= r - 0.5 && x < size - r - 0.5; };

@@ -46,14 +46,16 @@ cv::Matx33d rot_pitch_forward(double pitch);
 // A rotation whose third column is the unit vector axis.
 cv::Matx33d rot_to_axis(const cv::Vec3d& axis);
 
-Primitive make_prim(Shape shape, cv::Vec3d center, double yaw, cv::Vec3d half, std::uint16_t label);
-Primitive make_prim_rot(Shape shape, cv::Vec3d center, const cv::Matx33d& rot, cv::Vec3d half,
-                        std::uint16_t label);
+Primitive make_prim(Shape shape, const cv::Vec3d& center, double yaw, const cv::Vec3d& half,
+                    std::uint16_t label);
+Primitive make_prim_rot(Shape shape, const cv::Vec3d& center, const cv::Matx33d& rot,
+                        const cv::Vec3d& half, std::uint16_t label);
 // A cylinder from a to b (world) of radii (rx, ry) around its axis.
 Primitive make_limb(const cv::Vec3d& a, const cv::Vec3d& b, double rx, double ry,
                     std::uint16_t label);
-Primitive tiled(Primitive s, const cv::Mat& image, cv::Vec3f tint, double tile, cv::Vec3d offset);
-Primitive solid(Primitive s, cv::Vec3f colour);
+Primitive tiled(Primitive s, const cv::Mat& image, const cv::Vec3f& tint, double tile,
+                const cv::Vec3d& offset);
+Primitive solid(Primitive s, const cv::Vec3f& colour);
 
 // Ray (o, d) in the local frame against the primitive; true with t > eps of the first hit.
 bool intersect_local(const Primitive& s, const cv::Vec3d& o, const cv::Vec3d& d, double& t_out,

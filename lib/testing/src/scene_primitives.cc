@@ -26,8 +26,8 @@ cv::Matx33d rot_to_axis(const cv::Vec3d& axis) {
   return {x[0], y[0], z[0], x[1], y[1], z[1], x[2], y[2], z[2]};
 }
 
-Primitive make_prim_rot(Shape shape, cv::Vec3d center, const cv::Matx33d& rot, cv::Vec3d half,
-                        std::uint16_t label) {
+Primitive make_prim_rot(Shape shape, const cv::Vec3d& center, const cv::Matx33d& rot,
+                        const cv::Vec3d& half, std::uint16_t label) {
   Primitive s;
   s.shape = shape;
   s.center = center;
@@ -38,7 +38,7 @@ Primitive make_prim_rot(Shape shape, cv::Vec3d center, const cv::Matx33d& rot, c
   return s;
 }
 
-Primitive make_prim(Shape shape, cv::Vec3d center, double yaw, cv::Vec3d half,
+Primitive make_prim(Shape shape, const cv::Vec3d& center, double yaw, const cv::Vec3d& half,
                     std::uint16_t label) {
   return make_prim_rot(shape, center, rot_z(yaw), half, label);
 }
@@ -49,7 +49,8 @@ Primitive make_limb(const cv::Vec3d& a, const cv::Vec3d& b, double rx, double ry
                        {rx, ry, cv::norm(b - a) / 2}, label);
 }
 
-Primitive tiled(Primitive s, const cv::Mat& image, cv::Vec3f tint, double tile, cv::Vec3d offset) {
+Primitive tiled(Primitive s, const cv::Mat& image, const cv::Vec3f& tint, double tile,
+                const cv::Vec3d& offset) {
   s.material = Material::kTiled;
   s.image = &image;
   s.tint = tint;
@@ -58,7 +59,7 @@ Primitive tiled(Primitive s, const cv::Mat& image, cv::Vec3f tint, double tile, 
   return s;
 }
 
-Primitive solid(Primitive s, cv::Vec3f colour) {
+Primitive solid(Primitive s, const cv::Vec3f& colour) {
   s.material = Material::kSolid;
   s.tint = colour;
   return s;
