@@ -50,7 +50,8 @@ class Reader {
         std::string list;
         for (const auto& a : allowed) list += (list.empty() ? "" : ", ") + a;
         std::string message = "unknown key '";
-        message += prefix.empty() ? key : prefix + "." + key;
+        if (!prefix.empty()) message += prefix + ".";
+        message += key;
         message += "'";
         message += line_of(kv.first);
         message += "; expected one of: ";
