@@ -75,6 +75,8 @@ int locate_command(int argc, char** argv) {
   std::string rig_path, model_path, left_path, right_path, json_path, overlay_path, haar;
   std::string pose_model_path;
   int repeat = 1;
+  std::string max_disparity = "auto";
+  double nearest_head_m = 0.8;
   LocatePipelineOptions o = LocatePipelineOptions::workcell_defaults();
   desc.add_options()("help,h", "show this help")("rig", po::value(&rig_path)->required(),
                                                  "rig file (headloc-calibrate)")(
@@ -86,9 +88,11 @@ int locate_command(int argc, char** argv) {
       "pose-model", po::value(&pose_model_path),
       "head pose model (headloc-train-pose): adds \"pose\" to each head and an arrow to the "
       "overlay")("rectified", "the pair is already rectified (skip the rig's remap)")(
-      "max-disparity",
-      po::value(&o.disparity.max_disparity)->default_value(o.disparity.max_disparity),
-      "disparities 0..N-1 are searched: covers heads beyond f B / N")(
+      "max-disparity", po::value(&max_disparity)->default_value(max_disparity),
+      "disparities 0..N-1 are searched: covers heads beyond f B / N; auto: from the rig, f B / "
+      "--nearest-head rounded up to 16 (at most 256)")(
+      "nearest-head", po::value(&nearest_head_m)->default_value(nearest_head_m),
+      "with --max-disparity auto: the nearest head distance measured, metres")(
       "block", po::value(&o.disparity.block)->default_value(o.disparity.block), "SAD block side")(
       "slice-thickness", value_with_default(&o.head.slice_thickness_m),
       "depth slice thickness, metres")("slice-step", value_with_default(&o.head.slice_step_m),
@@ -135,6 +139,20 @@ int locate_command(int argc, char** argv) {
   o.head.haar_cascade = haar;
 
   const Rig rig = read_rig(rig_path);
+  if (max_disparity == "auto") {
+    o.disparity.max_disparity = max_disparity_for_rig(rig, nearest_head_m);
+  } else {
+    std::size_t used = 0;
+    int n = 0;
+    try {
+      n = std::stoi(max_disparity, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used != max_disparity.size() || n < 1)
+      throw OptionError("--max-disparity = " + max_disparity + ": expected auto or 1..1024");
+    o.disparity.max_disparity = n;
+  }
   const SkinModel model = read_skin_model(model_path);
   const cv::Mat left = load_image(left_path, ImageMode::kColor);
   const cv::Mat right = load_image(right_path, ImageMode::kColor);

@@ -31,6 +31,7 @@
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -425,6 +426,10 @@ struct WorkcellArgs {
   int check_scenes = 200;
   std::uint64_t check_first_seed = 8000;
   double target_false_heads = 0.02;
+  // --max-disparity N | auto: the engine's range (the workcell preset's 64 when not given); auto:
+  // per scene, f B / 0.8 m rounded up to 16 (a head as near as 0.8 m is measured), at most 256.
+  int max_disparity = 0;
+  bool auto_disparity = false;
   bool seed_given = false, scenes_given = false;
 };
 
@@ -463,6 +468,12 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       a.out = next();
     } else if (k == "--validation-scenes") {
       a.validation_scenes = std::stoi(next());
+    } else if (k == "--max-disparity") {
+      const std::string v = next();
+      if (v == "auto")
+        a.auto_disparity = true;
+      else
+        a.max_disparity = std::stoi(v);
     } else if (k == "--check-scenes") {
       a.check_scenes = std::stoi(next());
     } else if (k == "--check-first-seed") {
@@ -749,6 +760,7 @@ int workcell_eval(int argc, char** argv) {
     // The monitor's configuration (apps/headloc-monitor/head_perception.cc): workcell defaults,
     // one head per person off.
     LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
+    if (args.max_disparity > 0) po.disparity.max_disparity = args.max_disparity;
     if (args.threshold > -2) {
       po.head.score_threshold = args.threshold;  // both search passes
       po.head.depth_only_score_threshold = args.threshold;
@@ -784,9 +796,19 @@ int workcell_eval(int argc, char** argv) {
         const SyntheticScene scene = render_scene(ws.options, tex);
         render_ms.push_back(scene.render_ms);
         Stopwatch w;
-        HeadLocator locator(scene.rig, ho);
+        HeadLocatorOptions scene_ho = ho;
+        std::optional<DisparityEngine> scene_engine;
+        if (args.auto_disparity) {
+          DisparityOptions d = po.disparity;
+          const double fb = scene.rig.focal_px() * scene.rig.baseline_m();
+          d.max_disparity = std::min(256, 16 * static_cast<int>(std::ceil(fb / 0.8 / 16)));
+          scene_ho.unreliable_left_px = std::max(ho.unreliable_left_px, d.max_disparity);
+          scene_engine.emplace(d);
+        }
+        HeadLocator locator(scene.rig, scene_ho);
         // As the monitor's pipeline: verification on the measured pixels (the validity mask).
-        const DisparityResult& dr = engine.compute(scene.left, scene.right);
+        const DisparityResult& dr =
+            (scene_engine ? *scene_engine : engine).compute(scene.left, scene.right);
         cv::Mat mask;
         skin.classify(scene.left, mask);
         const HeadLocatorResult r =

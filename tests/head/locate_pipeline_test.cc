@@ -105,6 +105,61 @@ TEST(LocatePipeline, FindsBothPeopleOnRenderedPair) {
   EXPECT_GE(r.timing.total_ms, r.timing.heads_ms);
 }
 
+// The disparity range follows the rig (docs/head.md "Near heads beyond the disparity range").
+TEST(LocatePipeline, MaxDisparityForRigCoversTheNearestHead) {
+  // f B = 67.2 px m: 84 at 0.8 m, rounded up to 96.
+  EXPECT_EQ(max_disparity_for_rig(make_rectified_rig({640, 480}, 560, {319.5, 239.5}, 0.12), 0.8),
+            96);
+  // The TEST families' ceiling rig: f B = 162 px m, 202.5 at 0.8 m -> 208 (a fixed 64 reaches
+  // only 2.5 m).
+  EXPECT_EQ(max_disparity_for_rig(make_rectified_rig({1280, 720}, 900, {639.5, 359.5}, 0.18), 0.8),
+            208);
+  EXPECT_EQ(max_disparity_for_rig(make_rectified_rig({640, 480}, 100, {319.5, 239.5}, 0.05), 0.8),
+            16);  // at least 16
+  EXPECT_EQ(max_disparity_for_rig(make_rectified_rig({1280, 720}, 2000, {639.5, 359.5}, 0.5), 0.8),
+            256);  // at most 256
+  EXPECT_EQ(max_disparity_for_rig(make_rectified_rig({160, 120}, 900, {79.5, 59.5}, 0.18), 0.8),
+            144);  // below the width
+  EXPECT_THROW(max_disparity_for_rig(make_rectified_rig({640, 480}, 560, {319.5, 239.5}, 0.12), 0),
+               OptionError);
+}
+
+// A head 1.46 m from a rig with f B = 96 px m has a disparity of 66: beyond a fixed range of 64
+// it is not measured and not found; with the range from the rig it is.
+TEST(LocatePipeline, FindsAHeadNearerThanTheFixedRangeReaches) {
+  const SyntheticTextures tex = load_synthetic_textures(kRoot / "data/faces");
+  SyntheticSceneOptions o;
+  o.baseline_m = 0.2;
+  SyntheticPerson a;
+  a.floor_xy_m = {0.0, 1.3};
+  a.face_index = 3;
+  o.people = {a};
+  const SyntheticScene scene = render_scene(o, tex);
+  ASSERT_EQ(scene.heads.size(), 1u);
+  ASSERT_TRUE(scene.heads[0].in_image);
+  const double d_true =
+      scene.rig.focal_px() * scene.rig.baseline_m() / scene.heads[0].center_left[2];
+  ASSERT_GT(d_true, 64.0);
+  const auto found = [&](int max_disparity) {
+    LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
+    po.rectify = false;
+    po.disparity.max_disparity = max_disparity;
+    LocatePipeline pipeline(scene.rig, fixture().model, po);
+    const LocateResult& r = pipeline.run(scene.left, scene.right);
+    std::vector<cv::Vec3d> centers;
+    std::vector<cv::Rect> boxes;
+    for (const HeadDetection& h : r.heads.heads) {
+      centers.push_back(h.center_left);
+      boxes.push_back(h.box);
+    }
+    return match_heads(scene, centers, boxes).found;
+  };
+  EXPECT_EQ(found(64), 0) << "true disparity " << d_true;
+  const int auto_range = max_disparity_for_rig(scene.rig, 0.8);
+  EXPECT_EQ(auto_range, 128);
+  EXPECT_EQ(found(auto_range), 1) << "true disparity " << d_true;
+}
+
 // The JSON file reads back with the fields DESIGN.md promises.
 TEST(LocatePipeline, JsonReadsBack) {
   Fixture& f = fixture();
@@ -252,6 +307,18 @@ TEST(LocateCommand, BadInputGivesClearMessages) {
             0);
   EXPECT_NE(err.find("corrupt.yml"), std::string::npos) << err;
   EXPECT_EQ(err.find("unexpected"), std::string::npos) << err;
+  // A disparity range that is neither auto nor a count, and a nearest head at 0 m.
+  for (const char* bad : {"--max-disparity 64x", "--max-disparity -3", "--max-disparity automatic",
+                          "--nearest-head 0"}) {
+    EXPECT_NE(run("locate --rig " + (f.dir / "rig.yml").string() + " --skin-model " +
+                      (f.dir / "skin.yml").string() + pair + " " + bad,
+                  &err),
+              0)
+        << bad;
+    EXPECT_TRUE(err.find("max-disparity") != std::string::npos ||
+                err.find("nearest head") != std::string::npos)
+        << bad << ": " << err;
+  }
 }
 
 }  // namespace

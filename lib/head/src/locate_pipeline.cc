@@ -1,5 +1,6 @@
 #include "headloc/head/locate_pipeline.h"
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
 
@@ -29,6 +30,17 @@ HeadLocatorOptions head_options_for(const HeadLocatorOptions& head, const Dispar
   HeadLocatorOptions o = head;
   o.unreliable_left_px = std::max(o.unreliable_left_px, disp.max_disparity);
   return o;
+}
+
+int max_disparity_for_rig(const Rig& rig, double nearest_m) {
+  require_option(nearest_m > 0 && std::isfinite(nearest_m), "nearest head distance",
+                 std::to_string(nearest_m), "> 0 metres");
+  const double fb = rig.focal_px() * rig.baseline_m();
+  if (!(fb > 0) || !std::isfinite(fb))
+    throw OptionError("the rig has no baseline (f B = " + std::to_string(fb) + ")");
+  const int width_cap = std::max(16, (rig.image_size.width - 1) / 16 * 16);
+  const double wanted = std::ceil(fb / nearest_m / 16.0) * 16.0;
+  return static_cast<int>(std::clamp(wanted, 16.0, static_cast<double>(std::min(256, width_cap))));
 }
 
 LocatePipelineOptions LocatePipelineOptions::workcell_defaults() {

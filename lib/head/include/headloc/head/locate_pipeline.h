@@ -37,6 +37,14 @@ struct LocatePipelineOptions {
 // HeadLocator builds the locator's options with it.
 HeadLocatorOptions head_options_for(const HeadLocatorOptions& head, const DisparityOptions& disp);
 
+// The disparity range that measures a head as near as nearest_m: f B / nearest_m rounded up to
+// a multiple of 16, at least 16, at most 256 and below the image width (a rig whose f B needs
+// more is clamped: nearer heads are then beyond the range). A fixed 64 misses every head nearer
+// than f B / 64: 2.5 m on a 1280x720 ceiling rig with f 900 px and a 0.18 m baseline (docs/head.md
+// "Near heads beyond the disparity range"). Throws OptionError for nearest_m <= 0 or a rig
+// without a baseline.
+int max_disparity_for_rig(const Rig& rig, double nearest_m);
+
 struct LocateTiming {
   double rectify_ms = 0, disparity_ms = 0, skin_ms = 0, heads_ms = 0, total_ms = 0;
 };
