@@ -8,7 +8,7 @@
 //                      (HeadPerception::process with monitor_pipeline_options: rectify, SAD
 //                      disparity, skin, heads; then Monitor::step: frame faults, tracking,
 //                      presence on a learned background, the rig check with its feature check on
-//                      every 2nd frame, zones, state machine) against cv::StereoBM(64, 9) alone on
+//                      every 3rd frame, zones, state machine) against cv::StereoBM(64, 9) alone on
 //                      the rectified grey pair (issue 12 item 6: at most 1.0x). One frame per
 //                      iteration, so the feature check is amortised over the frames as the monitor
 //                      runs it; rig_features_ms is its cost on the frames where it runs. The
@@ -28,10 +28,18 @@
 //                      the floor, hazard, a person, banner) and JPEG-encoding it, on the view's
 //                      own thread, against cv::imencode of the plain image.
 // Ratios: compare the times of each pair in the same run (docs/monitor.md).
+// `monitor_bench --frames=N [--threads=T]` runs no benchmark: N monitor frames as BM_MonitorFrame
+// runs them (run_monitor_frames) and N StereoBM computations (run_stereo_bm_frames), for
+// instruction counts side by side (valgrind --tool=callgrind --toggle-collect=... ; the commands in
+// docs/monitor.md), and prints the CPU time per frame of both.
 #include <benchmark/benchmark.h>
 
+#include <ctime>
 #include <filesystem>
+#include <iostream>
 #include <map>
+#include <optional>
+#include <string>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -164,32 +172,53 @@ MonitorConfig bench_config(const SyntheticScene& scene) {
   return c;
 }
 
+// The monitor as BM_MonitorFrame runs it: the pipeline with monitor_pipeline_options and a
+// Monitor with a background learned from the pipeline's own disparity of the empty cell.
+struct MonitorFrameSetup {
+  explicit MonitorFrameSetup(int threads)
+      : perception(scenes().person.rig,
+                   read_skin_model(fs::path(HEADLOC_SOURCE_DIR) / "models/skin_default.yml"),
+                   options_for(threads)),
+        frame(frame_of(scenes().person)) {
+    perception.warm_up();
+    const MonitorConfig config = bench_config(scenes().person);
+    BackgroundLearner learner(config.presence);
+    const StereoFrame empty = frame_of(scenes().empty);
+    for (int i = 0; i < 3; ++i) learner.add(perception.process(empty, SearchPlan{}).disparity);
+    monitor.emplace(config, scenes().person.rig, learner.finish());
+  }
+  static LocatePipelineOptions options_for(int threads) {
+    LocatePipelineOptions options = monitor_pipeline_options(HeadSettings{});
+    options.disparity.threads = threads;
+    return options;
+  }
+  // One frame as the run loop steps it (the clock advances by 1/30 s).
+  MonitorStep step(PerceptionResult& r) {
+    const SearchPlan plan = monitor->plan_search(t_s);
+    r = perception.process(frame, plan);
+    const MonitorStep s = monitor->step(frame, &r, "", 0, t_s);
+    t_s += 1.0 / 30.0;
+    return s;
+  }
+  HeadPerception perception;
+  StereoFrame frame;
+  std::optional<Monitor> monitor;
+  double t_s = 0;
+};
+
 void BM_MonitorFrame(benchmark::State& state) {
   const int threads = static_cast<int>(state.range(0));
   cv::setNumThreads(threads);
-  const Scenes& s = scenes();
-  LocatePipelineOptions options = monitor_pipeline_options(HeadSettings{});
-  options.disparity.threads = threads;
-  HeadPerception p(s.person.rig,
-                   read_skin_model(fs::path(HEADLOC_SOURCE_DIR) / "models/skin_default.yml"),
-                   options);
-  p.warm_up();
-  // The background as --learn-background makes it: the pipeline's disparity of the empty cell.
-  const MonitorConfig config = bench_config(s.person);
-  BackgroundLearner learner(config.presence);
-  const StereoFrame empty = frame_of(s.empty);
-  for (int i = 0; i < 3; ++i) learner.add(p.process(empty, SearchPlan{}).disparity);
-  Monitor monitor(config, s.person.rig, learner.finish());
-  const StereoFrame f = frame_of(s.person);
-  double t_s = 0, features_ms = 0, perception_ms = 0, monitor_ms = 0;
+  MonitorFrameSetup setup(threads);
+  double features_ms = 0, perception_ms = 0, monitor_ms = 0;
   int feature_frames = 0;
   std::size_t people = 0;
+  PerceptionResult r;
+  std::map<std::string, double> stage_ms;
   for (auto _ : state) {
-    const SearchPlan plan = monitor.plan_search(t_s);
-    const PerceptionResult r = p.process(f, plan);
-    const MonitorStep step = monitor.step(f, &r, "", 0, t_s);
-    t_s += 1.0 / 30.0;
+    const MonitorStep step = setup.step(r);
     perception_ms += r.time_ms;
+    for (const auto& [stage, ms] : r.stage_ms) stage_ms[stage] += ms;
     monitor_ms += step.monitor_ms;
     people = step.people.size();
     if (step.rig_check.features_run) {
@@ -199,6 +228,7 @@ void BM_MonitorFrame(benchmark::State& state) {
   }
   const double n = static_cast<double>(state.iterations());
   state.counters["perception_ms"] = perception_ms / n;
+  for (const auto& [stage, ms] : stage_ms) state.counters[stage + "_ms"] = ms / n;
   state.counters["monitor_ms"] = monitor_ms / n;
   state.counters["rig_features_ms"] = feature_frames ? features_ms / feature_frames : 0.0;
   state.counters["feature_share"] = feature_frames / n;
@@ -386,6 +416,64 @@ void BM_OpenCvJpegPeer(benchmark::State& state) {
 }
 BENCHMARK(BM_OpenCvJpegPeer)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+// --frames N: N frames of the monitor (MonitorFrameSetup::step) and N StereoBM computations on the
+// same rectified grey pair, each after one warm-up, in two functions of their own so that an
+// instruction count (valgrind --tool=callgrind, callgrind_annotate --inclusive=yes) compares them
+// side by side; prints the CPU time of each per frame too.
+double cpu_ms() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) * 1e3 + static_cast<double>(t.tv_nsec) * 1e-6;
+}
+
+__attribute__((noinline)) int run_monitor_frames(MonitorFrameSetup& setup, int frames) {
+  PerceptionResult r;
+  int feature_frames = 0;
+  for (int i = 0; i < frames; ++i) feature_frames += setup.step(r).rig_check.features_run ? 1 : 0;
+  return feature_frames;
+}
+
+__attribute__((noinline)) void run_stereo_bm_frames(const cv::Ptr<cv::StereoBM>& bm,
+                                                    const cv::Mat& left, const cv::Mat& right,
+                                                    cv::Mat& disparity, int frames) {
+  for (int i = 0; i < frames; ++i) bm->compute(left, right, disparity);
+}
+
+int count_frames(int frames, int threads) {
+  cv::setNumThreads(threads);
+  MonitorFrameSetup setup(threads);
+  PerceptionResult r;
+  setup.step(r);
+  const SyntheticScene& s = scenes().person;
+  cv::Mat left, right, disparity;
+  headloc::bench::rectified_grey_pair(s.rig, s.left, s.right, left, right);
+  const cv::Ptr<cv::StereoBM> bm = cv::StereoBM::create(64, 9);
+  bm->compute(left, right, disparity);
+  double t0 = cpu_ms();
+  const int feature_frames = run_monitor_frames(setup, frames);
+  const double monitor_ms = (cpu_ms() - t0) / frames;
+  t0 = cpu_ms();
+  run_stereo_bm_frames(bm, left, right, disparity, frames);
+  const double bm_ms = (cpu_ms() - t0) / frames;
+  std::cout << frames << " frames, " << threads << " thread(s): monitor " << monitor_ms
+            << " ms CPU per frame (feature check on " << feature_frames << "), StereoBM " << bm_ms
+            << " ms: " << monitor_ms / bm_ms << "x\n";
+  return 0;
+}
+
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  int frames = 0, threads = 1;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a.rfind("--frames=", 0) == 0) frames = std::stoi(a.substr(9));
+    if (a.rfind("--threads=", 0) == 0) threads = std::stoi(a.substr(10));
+  }
+  if (frames > 0) return count_frames(frames, threads);
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

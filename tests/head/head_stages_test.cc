@@ -160,6 +160,49 @@ TEST(HeadStages, SliceSearchFindsAHeadShapedBlob) {
 }
 
 // The one suppression rule: overlap of the smaller box above nms_overlap AND depth within a slice.
+// slice_mask against the OpenCV reference it replaced (cv::inRange with the open lower bound, then
+// cv::boundingRect): on random depths with 0 (invalid), NaN and values exactly on both bounds, on
+// an empty slice, a single pixel at each corner and odd widths.
+TEST(HeadStages, SliceMaskMatchesInRangeAndBoundingRect) {
+  cv::RNG rng(7);
+  const float lo = 20.0f, hi = 24.5f;
+  for (int trial = 0; trial < 40; ++trial) {
+    const int w = 1 + rng.uniform(0, 97), h = 1 + rng.uniform(0, 61);
+    cv::Mat d(h, w, CV_32FC1);
+    rng.fill(d, cv::RNG::UNIFORM, 0.0, 40.0);
+    const double keep = trial < 10 ? 1.0 : trial < 20 ? 0.02 : 0.0;  // dense, sparse, spots
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        float& v = d.at<float>(y, x);
+        const double u = rng.uniform(0.0, 1.0);
+        if (u < 0.05)
+          v = 0.0f;
+        else if (u < 0.08)
+          v = std::numeric_limits<float>::quiet_NaN();
+        else if (u < 0.11)
+          v = lo;
+        else if (u < 0.14)
+          v = hi;
+        else if (u < 0.16)
+          v = std::nextafter(lo, kInf);
+        else if (u < 0.18)
+          v = kInf;
+        if ((v > lo && v <= hi) && rng.uniform(0.0, 1.0) >= keep) v = 1.0f;
+      }
+    if (trial >= 20 && trial < 30) d.at<float>(rng.uniform(0, h), rng.uniform(0, w)) = 22.0f;
+    if (trial == 30) d.at<float>(0, 0) = 22.0f;
+    if (trial == 31) d.at<float>(h - 1, w - 1) = 22.0f;
+    if (trial == 32) d.at<float>(0, w - 1) = d.at<float>(h - 1, 0) = 22.0f;
+    cv::Mat expected, got;
+    cv::inRange(d, std::nextafter(lo, kInf), hi, expected);
+    const cv::Rect expected_box = cv::boundingRect(expected);
+    const cv::Rect box = slice_mask(d, lo, hi, got);
+    ASSERT_EQ(got.type(), CV_8UC1);
+    ASSERT_EQ(cv::norm(got, expected, cv::NORM_INF), 0.0) << "trial " << trial;
+    EXPECT_EQ(box, expected_box) << "trial " << trial << " (" << w << "x" << h << ")";
+  }
+}
+
 TEST(HeadStages, OneSuppressionRule) {
   HeadLocatorOptions o;  // 0.3 overlap, 0.4 m
   HeadDetection kept;

@@ -2,6 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
+#include <limits>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include <Eigen/Cholesky>
 #include <opencv2/imgproc.hpp>
@@ -161,20 +167,64 @@ GridImages make_grid_images(const cv::Mat& disparity, const cv::Mat& skin, int s
   return g;
 }
 
+cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat& mask) {
+  CV_Assert(depth_image.type() == CV_32FC1);
+  const int w = depth_image.cols, h = depth_image.rows;
+  mask.create(depth_image.size(), CV_8UC1);
+  const float lo = std::nextafter(d_lo, std::numeric_limits<float>::infinity());
+  int x0 = w, x1 = -1, y0 = h, y1 = -1;
+  for (int y = 0; y < h; ++y) {
+    const float* __restrict d = depth_image.ptr<float>(y);
+    std::uint8_t* __restrict m = mask.ptr<std::uint8_t>(y);
+    int any = 0, x = 0;
+#if defined(__SSE2__)
+    // 16 pixels a step: both comparisons (false for NaN, as the scalar tail's), packed to bytes.
+    const __m128 vlo = _mm_set1_ps(lo), vhi = _mm_set1_ps(d_hi);
+    for (; x + 16 <= w; x += 16) {
+      __m128i b[4];
+      for (int k = 0; k < 4; ++k) {
+        const __m128 v = _mm_loadu_ps(d + x + 4 * k);
+        b[k] = _mm_castps_si128(_mm_and_ps(_mm_cmpge_ps(v, vlo), _mm_cmple_ps(v, vhi)));
+      }
+      const __m128i bytes =
+          _mm_packs_epi16(_mm_packs_epi32(b[0], b[1]), _mm_packs_epi32(b[2], b[3]));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(m + x), bytes);
+      any |= _mm_movemask_epi8(bytes);
+    }
+#endif
+    for (; x < w; ++x) {
+      const std::uint8_t v = d[x] >= lo && d[x] <= d_hi ? 255 : 0;
+      m[x] = v;
+      any |= v;
+    }
+    if (any == 0) continue;
+    y0 = std::min(y0, y);
+    y1 = y;
+    // Only columns outside the box so far can widen it.
+    int a = 0;
+    while (a < x0 && m[a] == 0) ++a;
+    x0 = std::min(x0, a);
+    int b = w - 1;
+    while (b > x1 && m[b] == 0) --b;
+    x1 = std::max(x1, b);
+  }
+  if (x1 < 0) return {};
+  return {x0, y0, x1 - x0 + 1, y1 - y0 + 1};
+}
+
 SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& depth_image,
                                const cv::Mat& skin_integral, const HeadLocatorOptions& o,
                                bool depth_only, std::vector<SearchCandidate>* out) {
   SliceSearchCounts n;
   n.windows_total = sl.positions();
   n.windows_in_geometry = sl.admitted.empty() ? n.windows_total : sl.admitted_count;
-  cv::Mat slice_mask, slice_integral;
-  cv::inRange(depth_image, std::nextafter(sl.d_lo, 1e9f), sl.d_hi, slice_mask);
-  const double min_pixels = std::max(1.0, o.min_fill * sl.model_area);
+  cv::Mat mask, slice_integral;
   // Only windows that overlap the slice's pixels can pass the fill test.
-  const cv::Rect bbox = cv::boundingRect(slice_mask);
+  const cv::Rect bbox = slice_mask(depth_image, sl.d_lo, sl.d_hi, mask);
+  const double min_pixels = std::max(1.0, o.min_fill * sl.model_area);
   if (bbox.area() < min_pixels) return n;
   n.searched = true;
-  cv::integral(slice_mask, slice_integral, CV_32S);  // slice_mask is 0/255
+  cv::integral(mask, slice_integral, CV_32S);  // mask is 0/255
   const int nx = sl.x_max - sl.x_min + 1, ny = sl.y_max - sl.y_min + 1, st = o.search_stride;
   // -2 (below any score) where no window was scored. std::fill on the continuous buffer: the
   // Scalar constructor's element-wise fill was 14% of the head search (perf, head_bench).

@@ -70,14 +70,16 @@ const LocateResult& LocatePipeline::run(const cv::Mat& left, const cv::Mat& righ
   }
   LocateResult& r = result_;
   if (options_.rectify) {
-    rectifier_.rectify(left, right, r.left_rectified, r.right_rectified);
+    rectifier_.rectify_colour_and_grey(left, right, r.left_rectified, r.left_grey, r.right_grey);
   } else {
     r.left_rectified = left;
-    r.right_rectified = right;
+    // Both BGR (checked above): the conversion the disparity engine made before.
+    cv::cvtColor(left, r.left_grey, cv::COLOR_BGR2GRAY);
+    cv::cvtColor(right, r.right_grey, cv::COLOR_BGR2GRAY);
   }
   r.timing.rectify_ms = watch.elapsed_ms();
   watch.restart();
-  const DisparityResult& d = disparity_.compute(r.left_rectified, r.right_rectified);
+  const DisparityResult& d = disparity_.compute(r.left_grey, r.right_grey);
   r.disparity = d.disparity;
   r.disparity_valid = d.valid;
   r.timing.disparity_ms = watch.elapsed_ms();
@@ -92,8 +94,7 @@ const LocateResult& LocatePipeline::run(const cv::Mat& left, const cv::Mat& righ
   }
   r.timing.skin_ms = watch.elapsed_ms();
   watch.restart();
-  r.heads =
-      locator_.locate(r.left_rectified, r.disparity, r.skin, r.right_rectified, r.disparity_valid);
+  r.heads = locator_.locate(r.left_grey, r.disparity, r.skin, r.right_grey, r.disparity_valid);
   r.timing.heads_ms = watch.elapsed_ms();
   r.timing.total_ms = total.elapsed_ms();
   return r;

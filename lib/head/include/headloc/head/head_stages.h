@@ -70,6 +70,12 @@ struct SliceSearchCounts {
   long long windows_total = 0, windows_in_geometry = 0, windows_scored = 0;
 };
 
+// The slice's pixels of depth_image (CV_32FC1): mask (CV_8UC1, 255 where d_lo < d <= d_hi, else
+// 0; NaN is outside) and the bounding box of its non-zero pixels (empty if none). One pass; the
+// same mask and box as cv::inRange(depth_image, nextafter(d_lo, +inf), d_hi) followed by
+// cv::boundingRect (tests/head/head_stages_test.cc compares them).
+cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat& mask);
+
 // Steps 4-6 on one slice: the score s = t C + (1 - t) P of every admitted window over the slice
 // of depth_image (GridImages::skin_depth or ::depth) with enough slice pixels, and its local
 // maxima >= score_threshold appended to out.

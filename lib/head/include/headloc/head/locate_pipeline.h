@@ -43,10 +43,14 @@ struct LocateTiming {
 
 struct LocateResult {
   HeadLocatorResult heads;
-  cv::Mat left_rectified, right_rectified;  // 8-bit BGR
-  cv::Mat disparity;                        // CV_32FC1, +inf invalid
-  cv::Mat disparity_valid;                  // CV_8UC1, 255 where measured (not interpolated)
-  cv::Mat skin;                             // CV_8UC1, 255 skin
+  cv::Mat left_rectified;  // 8-bit BGR (the skin model's input)
+  // 8-bit grey of the rectified pair: what the disparity and the head locator's grey patches
+  // read. When rectifying, the right image is converted before it is remapped
+  // (Rectifier::rectify_colour_and_grey); the right image is never remapped in colour.
+  cv::Mat left_grey, right_grey;
+  cv::Mat disparity;        // CV_32FC1, +inf invalid
+  cv::Mat disparity_valid;  // CV_8UC1, 255 where measured (not interpolated)
+  cv::Mat skin;             // CV_8UC1, 255 skin
   LocateTiming timing;
 };
 

@@ -52,7 +52,7 @@ namespace headloc {
 
 struct RigCheckOptions {
   bool enabled = true;      // false: no rig_moved check at all
-  int feature_every = 2;    // run the feature check (a) on every Nth frame, [1, 30 / raise_n]
+  int feature_every = 3;    // run the feature check (a) on every Nth frame, [1, 30 / raise_n]
   int max_features = 400;   // FAST corners kept per image, [20, 5000]
   int fast_threshold = 20;  // FAST corner threshold, grey levels, [1, 255]
   double ratio = 0.8;       // nearest / second-nearest descriptor distance, (0, 1]

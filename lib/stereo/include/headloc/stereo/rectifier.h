@@ -18,11 +18,24 @@ class Rectifier {
   void rectify(const cv::Mat& left_raw, const cv::Mat& right_raw, cv::Mat& left_rect,
                cv::Mat& right_rect) const;
 
+  // What the locate pipeline needs, with a third of the remapping: the left image in colour
+  // (skin) and grey (cvtColor of the rectified colour image, as rectify() and then the disparity
+  // engine's conversion give it) and the right image in grey only, converted before it is remapped
+  // (one channel instead of three). The right grey can differ from cvtColor of rectify()'s right
+  // image by the rounding of the two steps taken in the other order: at most 2 grey levels
+  // (tests/stereo/rectifier_test.cc measures it); with the identity maps of an already rectified
+  // rig it is the same. left_raw, right_raw: 8-bit BGR (or grey: left_colour is then grey too).
+  // Throws Error on a size mismatch.
+  void rectify_colour_and_grey(const cv::Mat& left_raw, const cv::Mat& right_raw,
+                               cv::Mat& left_colour, cv::Mat& left_grey, cv::Mat& right_grey);
+
   const Rig& rig() const { return rig_; }
 
  private:
   Rig rig_;
-  cv::Mat map_left_x_, map_left_y_, map_right_x_, map_right_y_;  // fixed-point maps (CV_16SC2)
+  // Fixed-point maps, built once: CV_16SC2 integer positions and CV_16UC1 interpolation indices.
+  cv::Mat map_left_x_, map_left_y_, map_right_x_, map_right_y_;
+  cv::Mat right_raw_grey_;  // rectify_colour_and_grey's buffer
 };
 
 }  // namespace headloc
