@@ -94,3 +94,27 @@ headloc_add_test(monitor_separation_run_test
   SOURCES separation_run_test.cc
   DEPS headloc::monitor headloc::testing headloc::io headloc::core nlohmann_json::nlohmann_json
   LABELS no_asan)
+
+# The setup page end to end in a real headless browser (issue 15 item 3): Debian's chromium driven
+# over the DevTools protocol by tests/monitor/setup_browser_test.py (python3-websocket; the
+# system's python3, which has Debian's modules). SKIPPED (exit 77) only when chromium or
+# python3-websocket is missing: scripts/install-deps.sh installs both. It starts the programs
+# and a browser, about 10 s: Release pass only (no_asan), label "browser".
+find_program(HEADLOC_SYSTEM_PYTHON3 NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(NOT HEADLOC_SYSTEM_PYTHON3)
+  find_program(HEADLOC_SYSTEM_PYTHON3 NAMES python3)
+endif()
+if(HEADLOC_SYSTEM_PYTHON3 AND TARGET headloc-monitor AND TARGET monitor-make-commissioning)
+  add_test(NAME monitor_setup_browser
+           COMMAND ${HEADLOC_SYSTEM_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/setup_browser_test.py
+                   --build ${PROJECT_BINARY_DIR}
+           WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+  set_tests_properties(monitor_setup_browser PROPERTIES LABELS "no_asan;browser"
+                       SKIP_RETURN_CODE 77 TIMEOUT 240)
+endif()
+
+# The setup page's server side (apps/headloc-monitor/setup.h): its JSON parser on malformed
+# bodies, the config written only when it would start, the bird's-eye map, the clicked point.
+headloc_add_test(monitor_setup_test
+  SOURCES setup_test.cc
+  DEPS headloc_monitor_app headloc::monitor headloc::core nlohmann_json::nlohmann_json)
