@@ -2,11 +2,14 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <random>
 #include <stdexcept>
 #include <vector>
 
 #include "headloc/core/format.h"
+#include "headloc/core/select.h"
 
 namespace headloc {
 namespace {
@@ -42,6 +45,38 @@ TEST(Stats, PercentileRejectsQOutsideTheUnitInterval) {
   EXPECT_THROW(percentile(v, -0.1), std::invalid_argument);
   EXPECT_THROW(percentile(v, 1.5), std::invalid_argument);
   EXPECT_THROW(percentile(v, std::nan("")), std::invalid_argument);
+}
+
+// kth_smallest against std::nth_element, the reference: the same value at every k of small
+// samples and random k of large ones, with many ties, sorted and reversed input, and its
+// postcondition (nothing larger before k, nothing smaller after).
+TEST(Stats, KthSmallestIsTheValueNthElementGives) {
+  std::mt19937 rng(11);
+  for (int trial = 0; trial < 300; ++trial) {
+    const std::size_t n = 1 + rng() % (trial < 200 ? 40 : 2000);
+    const int levels = trial % 3 == 0 ? 4 : 1000000;  // heavy ties or nearly distinct
+    std::vector<double> v(n);
+    for (double& x : v) x = static_cast<double>(rng() % levels) * 0.37 - 3.0;
+    if (trial % 7 == 1) std::sort(v.begin(), v.end());
+    if (trial % 7 == 2) std::sort(v.rbegin(), v.rend());
+    const std::size_t ks = n <= 40 ? n : 25;
+    for (std::size_t t = 0; t < ks; ++t) {
+      const std::size_t k = n <= 40 ? t : rng() % n;
+      std::vector<double> expected = v, got = v;
+      std::nth_element(expected.begin(), expected.begin() + static_cast<std::ptrdiff_t>(k),
+                       expected.end());
+      const double value = kth_smallest(got, k);
+      ASSERT_EQ(value, expected[k]) << "n " << n << ", k " << k << ", trial " << trial;
+      ASSERT_EQ(got[k], value);
+      for (std::size_t i = 0; i < k; ++i) ASSERT_LE(got[i], value);
+      for (std::size_t i = k + 1; i < n; ++i) ASSERT_GE(got[i], value);
+      std::sort(got.begin(), got.end());
+      std::sort(expected.begin(), expected.end());
+      ASSERT_EQ(got, expected);  // a permutation of the input
+    }
+  }
+  std::vector<double> one{1.0};
+  EXPECT_THROW(kth_smallest(one, 1), std::invalid_argument);
 }
 
 TEST(Stats, SummaryOfASample) {

@@ -6,18 +6,73 @@
 #include <numeric>
 #include <stdexcept>
 
+#include "headloc/core/select.h"
+
 namespace headloc {
 
 namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 }
 
+namespace {
+
+// [0, return) < pivot, [return, n) >= pivot. Branch-free Lomuto: [i, j) stays >= pivot.
+std::size_t partition_less(double* a, std::size_t n, double pivot) {
+  std::size_t i = 0;
+  for (std::size_t j = 0; j < n; ++j) {
+    const double x = a[j];
+    a[j] = a[i];
+    a[i] = x;
+    i += x < pivot ? 1 : 0;
+  }
+  return i;
+}
+
+std::size_t partition_not_greater(double* a, std::size_t n, double pivot) {
+  std::size_t i = 0;
+  for (std::size_t j = 0; j < n; ++j) {
+    const double x = a[j];
+    a[j] = a[i];
+    a[i] = x;
+    i += x <= pivot ? 1 : 0;
+  }
+  return i;
+}
+
+}  // namespace
+
+double kth_smallest(std::span<double> values, std::size_t k) {
+  if (k >= values.size()) throw std::invalid_argument("kth_smallest: k must be below the size");
+  double* a = values.data();
+  std::size_t n = values.size();
+  constexpr std::size_t kSmall = 16;
+  while (n > kSmall) {
+    const double x = a[0], y = a[n / 2], z = a[n - 1];
+    const double pivot = std::max(std::min(x, y), std::min(std::max(x, y), z));  // median of 3
+    const std::size_t less = partition_less(a, n, pivot);
+    if (k < less) {
+      n = less;
+      continue;
+    }
+    const std::size_t equal = partition_not_greater(a + less, n - less, pivot);
+    if (equal == 0) {  // a NaN pivot: nothing compares
+      std::nth_element(a, a + k, a + n);
+      return a[k];
+    }
+    if (k < less + equal) return a[k];  // == pivot
+    a += less + equal;
+    k -= less + equal;
+    n -= less + equal;
+  }
+  std::sort(a, a + n);
+  return a[k];
+}
+
 double median(std::span<const double> values) {
   if (values.empty()) return kNaN;
   std::vector<double> v(values.begin(), values.end());
   const std::size_t mid = v.size() / 2;
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(mid), v.end());
-  const double upper = v[mid];
+  const double upper = kth_smallest(v, mid);
   if (v.size() % 2 == 1) return upper;
   const double lower = *std::max_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(mid));
   return 0.5 * (lower + upper);
@@ -31,8 +86,7 @@ double percentile(std::span<const double> values, double q, Percentile method) {
   if (method == Percentile::kNearestRank) {
     const double rank = std::max(1.0, std::ceil(q * n));
     const auto k = static_cast<std::ptrdiff_t>(std::min(rank, n) - 1);
-    std::nth_element(v.begin(), v.begin() + k, v.end());
-    return v[static_cast<std::size_t>(k)];
+    return kth_smallest(v, static_cast<std::size_t>(k));
   }
   std::sort(v.begin(), v.end());
   const double h = q * (n - 1);

@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
+#include "headloc/core/select.h"
 
 namespace headloc {
 namespace {
@@ -134,8 +135,7 @@ SurfaceFit fit_disparity_surface(const cv::Mat& left, const cv::Mat& right,
     // Robust scale: 1.4826 median |r|.
     absr.resize(rs.size());
     for (size_t i = 0; i < rs.size(); ++i) absr[i] = std::abs(rs[i]);
-    std::nth_element(absr.begin(), absr.begin() + static_cast<long>(absr.size() / 2), absr.end());
-    sigma_robust = std::max(1.4826 * absr[absr.size() / 2], 0.5);
+    sigma_robust = std::max(1.4826 * kth_smallest(absr, absr.size() / 2), 0.5);
     const double c = o.huber_k * sigma_robust;
     wsum = wss = 0;
     for (size_t j = 0; j < rs.size(); ++j) {
