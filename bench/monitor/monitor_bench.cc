@@ -196,7 +196,7 @@ struct MonitorFrameSetup {
   MonitorStep step(PerceptionResult& r) {
     const SearchPlan plan = monitor->plan_search(t_s);
     r = perception.process(frame, plan);
-    const MonitorStep s = monitor->step(frame, &r, "", 0, t_s);
+    MonitorStep s = monitor->step(frame, &r, "", 0, t_s);
     t_s += 1.0 / 30.0;
     return s;
   }

@@ -194,7 +194,8 @@ TEST(HeadStages, SliceMaskMatchesInRangeAndBoundingRect) {
     if (trial == 31) d.at<float>(h - 1, w - 1) = 22.0f;
     if (trial == 32) d.at<float>(0, w - 1) = d.at<float>(h - 1, 0) = 22.0f;
     cv::Mat expected, got;
-    cv::inRange(d, std::nextafter(lo, kInf), hi, expected);
+    cv::inRange(d, static_cast<double>(std::nextafter(lo, kInf)), static_cast<double>(hi),
+                expected);
     const cv::Rect expected_box = cv::boundingRect(expected);
     const cv::Rect box = slice_mask(d, lo, hi, got);
     ASSERT_EQ(got.type(), CV_8UC1);
