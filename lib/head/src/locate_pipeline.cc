@@ -1,5 +1,6 @@
 #include "headloc/head/locate_pipeline.h"
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
 
@@ -29,6 +30,17 @@ HeadLocatorOptions head_options_for(const HeadLocatorOptions& head, const Dispar
   HeadLocatorOptions o = head;
   o.unreliable_left_px = std::max(o.unreliable_left_px, disp.max_disparity);
   return o;
+}
+
+int max_disparity_for_rig(const Rig& rig, double nearest_m) {
+  require_option(nearest_m > 0 && std::isfinite(nearest_m), "nearest head distance",
+                 std::to_string(nearest_m), "> 0 metres");
+  const double fb = rig.focal_px() * rig.baseline_m();
+  if (!(fb > 0) || !std::isfinite(fb))
+    throw OptionError("the rig has no baseline (f B = " + std::to_string(fb) + ")");
+  const int width_cap = std::max(16, (rig.image_size.width - 1) / 16 * 16);
+  const double wanted = std::ceil(fb / nearest_m / 16.0) * 16.0;
+  return static_cast<int>(std::clamp(wanted, 16.0, static_cast<double>(std::min(256, width_cap))));
 }
 
 LocatePipelineOptions LocatePipelineOptions::workcell_defaults() {
@@ -70,14 +82,16 @@ const LocateResult& LocatePipeline::run(const cv::Mat& left, const cv::Mat& righ
   }
   LocateResult& r = result_;
   if (options_.rectify) {
-    rectifier_.rectify(left, right, r.left_rectified, r.right_rectified);
+    rectifier_.rectify_colour_and_grey(left, right, r.left_rectified, r.left_grey, r.right_grey);
   } else {
     r.left_rectified = left;
-    r.right_rectified = right;
+    // Both BGR (checked above): the conversion the disparity engine made before.
+    cv::cvtColor(left, r.left_grey, cv::COLOR_BGR2GRAY);
+    cv::cvtColor(right, r.right_grey, cv::COLOR_BGR2GRAY);
   }
   r.timing.rectify_ms = watch.elapsed_ms();
   watch.restart();
-  const DisparityResult& d = disparity_.compute(r.left_rectified, r.right_rectified);
+  const DisparityResult& d = disparity_.compute(r.left_grey, r.right_grey);
   r.disparity = d.disparity;
   r.disparity_valid = d.valid;
   r.timing.disparity_ms = watch.elapsed_ms();
@@ -92,8 +106,7 @@ const LocateResult& LocatePipeline::run(const cv::Mat& left, const cv::Mat& righ
   }
   r.timing.skin_ms = watch.elapsed_ms();
   watch.restart();
-  r.heads =
-      locator_.locate(r.left_rectified, r.disparity, r.skin, r.right_rectified, r.disparity_valid);
+  r.heads = locator_.locate(r.left_grey, r.disparity, r.skin, r.right_grey, r.disparity_valid);
   r.timing.heads_ms = watch.elapsed_ms();
   r.timing.total_ms = total.elapsed_ms();
   return r;

@@ -37,16 +37,28 @@ struct LocatePipelineOptions {
 // HeadLocator builds the locator's options with it.
 HeadLocatorOptions head_options_for(const HeadLocatorOptions& head, const DisparityOptions& disp);
 
+// The disparity range that measures a head as near as nearest_m: f B / nearest_m rounded up to
+// a multiple of 16, at least 16, at most 256 and below the image width (a rig whose f B needs
+// more is clamped: nearer heads are then beyond the range). A fixed 64 misses every head nearer
+// than f B / 64: 2.5 m on a 1280x720 ceiling rig with f 900 px and a 0.18 m baseline (docs/head.md
+// "Near heads beyond the disparity range"). Throws OptionError for nearest_m <= 0 or a rig
+// without a baseline.
+int max_disparity_for_rig(const Rig& rig, double nearest_m);
+
 struct LocateTiming {
   double rectify_ms = 0, disparity_ms = 0, skin_ms = 0, heads_ms = 0, total_ms = 0;
 };
 
 struct LocateResult {
   HeadLocatorResult heads;
-  cv::Mat left_rectified, right_rectified;  // 8-bit BGR
-  cv::Mat disparity;                        // CV_32FC1, +inf invalid
-  cv::Mat disparity_valid;                  // CV_8UC1, 255 where measured (not interpolated)
-  cv::Mat skin;                             // CV_8UC1, 255 skin
+  cv::Mat left_rectified;  // 8-bit BGR (the skin model's input)
+  // 8-bit grey of the rectified pair: what the disparity and the head locator's grey patches
+  // read. When rectifying, the right image is converted before it is remapped
+  // (Rectifier::rectify_colour_and_grey); the right image is never remapped in colour.
+  cv::Mat left_grey, right_grey;
+  cv::Mat disparity;        // CV_32FC1, +inf invalid
+  cv::Mat disparity_valid;  // CV_8UC1, 255 where measured (not interpolated)
+  cv::Mat skin;             // CV_8UC1, 255 skin
   LocateTiming timing;
 };
 
