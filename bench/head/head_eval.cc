@@ -30,7 +30,9 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <map>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -523,13 +525,18 @@ void print_table(const std::string& title, const std::map<std::string, Tally>& r
 //                headloc-calibrate; the fit may refuse);
 //   k mod 4 = 3: no floor at all (no floor in view or the fit refused: no height gate, no
 //                height, no level surface, the body strip along the camera's -y).
-enum class TrainingFloor { kRig, kFitted, kNone };
+//   k mod 4 = 2: the rig's floor, with 30% of the measured disparities dropped at random (holes
+//                the engine did not leave: a sparser disparity than the renderer's textures
+//                give, as on weakly textured real scenes).
+enum class TrainingFloor { kRig, kFitted, kNone, kHoles };
 TrainingFloor training_floor(int k) {
   switch (k % 4) {
     case 1:
       return TrainingFloor::kFitted;
     case 3:
       return TrainingFloor::kNone;
+    case 2:
+      return TrainingFloor::kHoles;
     default:
       return TrainingFloor::kRig;
   }
@@ -539,16 +546,30 @@ VerifierFrame measure_frame(const SyntheticScene& scene, TrainingFloor floor,
                             HeadLocatorOptions measure_options, DisparityEngine& engine,
                             const SkinClassifier& skin) {
   Rig rig = scene.rig;
-  if (floor != TrainingFloor::kRig) {
+  if (floor == TrainingFloor::kFitted || floor == TrainingFloor::kNone) {
     rig.floor_plane.reset();
     rig.camera_height.reset();
   }
   measure_options.estimate_floor = floor == TrainingFloor::kFitted;
   const HeadLocator locator(rig, measure_options);
   const DisparityResult& dr = engine.compute(scene.left, scene.right);
+  cv::Mat disparity = dr.disparity, valid = dr.valid;
+  if (floor == TrainingFloor::kHoles) {
+    disparity = dr.disparity.clone();
+    valid = dr.valid.clone();
+    std::mt19937 rng(static_cast<unsigned>(scene.rig.focal_px() * 1000) ^ 0x5eedu);
+    for (int v = 0; v < disparity.rows; ++v) {
+      for (int u = 0; u < disparity.cols; ++u) {
+        if (rng() % 10 < 3) {
+          disparity.at<float>(v, u) = std::numeric_limits<float>::quiet_NaN();
+          if (!valid.empty()) valid.at<std::uint8_t>(v, u) = 0;
+        }
+      }
+    }
+  }
   cv::Mat mask;
   skin.classify(scene.left, mask);
-  const HeadLocatorResult r = locator.locate(scene.left, dr.disparity, mask, scene.right, dr.valid);
+  const HeadLocatorResult r = locator.locate(scene.left, disparity, mask, scene.right, valid);
   VerifierFrame f;
   for (size_t t = 0; t < scene.heads.size(); ++t) {
     const SyntheticHead& h = scene.heads[t];
@@ -646,9 +667,9 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   // The threshold is train_head_verifier's (the budget on all validation frames, the floors
   // mixed as above); printed for each floor: the lowest threshold meeting the budget on its
   // frames alone.
-  const char* floor_names[3] = {"rig floor", "fitted floor", "no floor"};
+  const char* floor_names[4] = {"rig floor", "fitted floor", "no floor", "rig floor, 30% holes"};
   std::string per_floor;
-  for (int c = 0; c < 3; ++c) {
+  for (int c = 0; c < 4; ++c) {
     std::vector<VerifierFrame> subset;
     for (size_t i = 0; i < validation.size(); ++i) {
       if (static_cast<int>(validation_floor[i]) == c) subset.push_back(validation[i]);
@@ -668,7 +689,7 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   std::cout << "budget met on one floor's frames from threshold: " << per_floor << "; chosen "
             << significant(model.threshold) << "\n";
   std::string per_floor_replay;
-  for (int c = 0; c < 3; ++c) {
+  for (int c = 0; c < 4; ++c) {
     std::vector<VerifierFrame> subset;
     for (size_t i = 0; i < validation.size(); ++i) {
       if (static_cast<int>(validation_floor[i]) == c) subset.push_back(validation[i]);
@@ -708,7 +729,8 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
       "LocatePipelineOptions::workcell_defaults, one head per person off (the monitor's)";
   model.provenance["floor"] =
       "every scene with the rig's floor; scene k mod 4 = 1 also with none in the rig (fitted by "
-      "the locator), k mod 4 = 3 also with none at all (no floor in view / the fit refused)";
+      "the locator), k mod 4 = 3 also with none at all (no floor in view / the fit refused), k mod "
+      "4 = 2 also with 30% of the measured disparities dropped at random";
   model.provenance["threshold_by_floor"] =
       "the lowest meeting the budget on one floor's validation frames: " + per_floor;
   model.provenance["validation_by_floor"] = per_floor_replay + " (replayed)";
