@@ -168,7 +168,7 @@ int main(int argc, char** argv) {
     std::ofstream(config_file) << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR
                                << "/models/skin_default.yml\n"
                                << "background: background.yml\n"
-                               << "hazard: [0, 0, 3]   # placeholder\n"
+                               << "hazard: [0, 0, 3]   # step 2 (--locate-hazard-marker) writes it\n"
                                << "zones:\n"
                                << "  - {name: approach, kind: warning, distance_m: 2.6}\n"
                                << "  - {name: near, kind: slow, distance_m: 2.0}\n"

@@ -6,7 +6,7 @@
 //   DIR/replay/                              the empty cell with the marker (--learn-background,
 //                                            --locate-hazard-marker), FRAMES pairs
 //   DIR/rig.yml                              the rig as a calibration gives it: no floor
-//   DIR/cell.yml                             a config whose hazard is still a placeholder
+//   DIR/cell.yml                             a config whose hazard the marker step writes
 //   DIR/truth.txt                            the renderer's floor plane and marker centre
 //   DIR/people/                              with --person-frames N: N pairs of the same cell
 //                                            with a person standing at --person-xy (the setup
@@ -90,7 +90,7 @@ int main(int argc, char** argv) {
     std::ofstream(dir / "cell.yml")
         << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR << "/models/skin_default.yml\n"
         << "background: background.yml\n"
-        << "hazard: [0, 0, 3]   # placeholder: headloc-monitor --locate-hazard-marker 7 writes it\n"
+        << "hazard: [0, 0, 3]   # headloc-monitor --locate-hazard-marker 7 writes it\n"
         << "zones:\n"
         << "  - {name: approach, kind: warning, distance_m: 2.6}\n"
         << "  - {name: near, kind: slow, distance_m: 2.0}\n"

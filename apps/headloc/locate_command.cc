@@ -68,6 +68,21 @@ void draw_pose(cv::Mat& image, const cv::Rect& box, const PoseEstimate& e) {
               1, cv::LINE_AA);
 }
 
+// --max-disparity: "auto" (from the rig, max_disparity_for_rig) or a count.
+int parse_max_disparity(const std::string& text, const Rig& rig, double nearest_head_m) {
+  if (text == "auto") return max_disparity_for_rig(rig, nearest_head_m);
+  std::size_t used = 0;
+  int n = 0;
+  try {
+    n = std::stoi(text, &used);
+  } catch (const std::exception&) {
+    used = 0;
+  }
+  if (used != text.size() || n < 1)
+    throw OptionError("--max-disparity = " + text + ": expected auto or 1..1024");
+  return n;
+}
+
 }  // namespace
 
 int locate_command(int argc, char** argv) {
@@ -139,20 +154,7 @@ int locate_command(int argc, char** argv) {
   o.head.haar_cascade = haar;
 
   const Rig rig = read_rig(rig_path);
-  if (max_disparity == "auto") {
-    o.disparity.max_disparity = max_disparity_for_rig(rig, nearest_head_m);
-  } else {
-    std::size_t used = 0;
-    int n = 0;
-    try {
-      n = std::stoi(max_disparity, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    if (used != max_disparity.size() || n < 1)
-      throw OptionError("--max-disparity = " + max_disparity + ": expected auto or 1..1024");
-    o.disparity.max_disparity = n;
-  }
+  o.disparity.max_disparity = parse_max_disparity(max_disparity, rig, nearest_head_m);
   const SkinModel model = read_skin_model(model_path);
   const cv::Mat left = load_image(left_path, ImageMode::kColor);
   const cv::Mat right = load_image(right_path, ImageMode::kColor);
