@@ -14,7 +14,8 @@
 namespace {
 
 constexpr const char* kUsage =
-    "headloc-monitor --config C (--replay DIR [--replay-rate FPS|max] [--replay-budget-ms MS] | "
+    "headloc-monitor --config C (--replay DIR [--replay-rate FPS|max] [--replay-budget-ms MS] "
+    "[--replay-reset-at FRAME ...] | "
     "--left-device /dev/videoN "
     "--right-device /dev/videoM) [--learn-background] [--status-log F] [--events F] "
     "[--record DIR] [--print-iso13855] [--print-coverage [--coverage-picture F]] [--view window] "
@@ -64,6 +65,9 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
       "replay-budget-ms", po::value<double>(&o.replay_budget_ms)->default_value(0),
       "with --replay-rate max: the declared processing time of a frame, ms, against which the "
       "time-based faults are judged on the replay's clock (0: the replay's frame period)")(
+      "replay-reset-at", po::value<std::vector<std::uint64_t>>(&o.replay_reset_frames),
+      "rehearsal only, with --replay-rate max (repeatable): the operator's reset before replay "
+      "frame N (0 = the first), exactly as the Modbus reset coil; refused with cameras")(
       "left-device", po::value<std::string>(&o.left_device), "left camera, /dev/videoN")(
       "right-device", po::value<std::string>(&o.right_device), "right camera, /dev/videoM")(
       "width", po::value<int>(&o.cameras.camera.width)->default_value(640), "camera width, px")(

@@ -71,6 +71,12 @@ void MonitorAppOptions::validate() const {
       "a per-frame processing time in (0, 60000] ms, or 0 for the replay's frame period");
   require_option(metrics_period_s > 0, "--metrics-period", std::to_string(metrics_period_s),
                  "> 0 seconds");
+  // Rehearsal only: a reset at a frame number means something only for a replay whose every
+  // frame is processed; live, the operator presses the button.
+  require_option(replay_reset_frames.empty() || (!replay.empty() && replay_rate_fps == 0),
+                 "--replay-reset-at", std::to_string(replay_reset_frames.front()),
+                 "only with --replay DIR and --replay-rate max (rehearsal: live, the operator "
+                 "resets with the Modbus reset coil)");
   require_option(view == "none" || view == "window", "--view", view, "none or window");
   LiveViewOptions lo;
   lo.max_fps = view_fps;
@@ -381,6 +387,7 @@ RunOptions run_options(const MonitorAppOptions& o, const MonitorConfig& config,
   RunOptions ro;
   ro.lossless = !o.replay.empty() && o.replay_rate_fps == 0;
   if (ro.lossless) ro.replay_budget_ms = replay_budget_ms(o);
+  ro.replay_reset_frames = o.replay_reset_frames;
   ro.max_frames = o.max_frames;
   ro.metrics_period_s = o.metrics_period_s;
   ro.stop = stop;

@@ -7,6 +7,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "commission.h"
 #include "headloc/io/v4l2.h"
@@ -21,6 +22,9 @@ struct MonitorAppOptions {
   // --replay-rate max judges the time-based faults on the replay clock with this declared
   // per-frame processing time, ms (replay_clock.h); 0 = the replay's frame period.
   double replay_budget_ms = 0;
+  // --replay-reset-at (rehearsal only; --replay with --replay-rate max): the operator's reset at
+  // these replay frames (0 = the first), exactly as the Modbus reset coil (RunOptions).
+  std::vector<std::uint64_t> replay_reset_frames;
   std::string left_device, right_device;  // /dev/videoN
   V4l2PairOptions cameras;                // format, size, rate, max skew
   bool learn_background = false;          // learn and write the config's background file

@@ -228,6 +228,47 @@ void read_zones(const Reader& r, const YAML::Node& zones, const std::string& key
     c.zones.push_back(parse_zone(r, zones[i], key + "[" + std::to_string(i) + "]"));
 }
 
+// The parse of one machine volume (machine_volumes[i]): {name, box: {x, y}, height_m: [lo, hi]}.
+MachineVolume parse_machine_volume(const Reader& r, const YAML::Node& v, const std::string& key) {
+  r.only_keys(v, key, {"name", "box", "height_m"});
+  for (const char* k : {"name", "box", "height_m"})
+    if (!v[k])
+      throw FileError(r.file(), key + ": missing key '" + k + "'" + r.line_of(v) +
+                                    "; expected {name, box: {x: [min, max], y: [min, max]}, "
+                                    "height_m: [lo, hi]}");
+  MachineVolume m;
+  m.name = r.text(v["name"], key + ".name");
+  if (m.name.empty()) r.fail(key + ".name", v["name"], "a name");
+  const YAML::Node b = v["box"];
+  r.only_keys(b, key + ".box", {"x", "y"});
+  for (const char* k : {"x", "y"})
+    if (!b[k])
+      throw FileError(r.file(), key + ".box: missing key '" + k + "'" + r.line_of(b) +
+                                    "; expected {x: [min, max], y: [min, max]} in metres");
+  const cv::Vec2d x = r.vec<2>(b["x"], key + ".box.x");
+  const cv::Vec2d y = r.vec<2>(b["y"], key + ".box.y");
+  if (!(x[0] < x[1])) r.fail(key + ".box.x", b["x"], "[min, max] with min < max, metres");
+  if (!(y[0] < y[1])) r.fail(key + ".box.y", b["y"], "[min, max] with min < max, metres");
+  const cv::Vec2d h = r.vec<2>(v["height_m"], key + ".height_m");
+  if (!(h[0] >= 0 && h[0] < h[1] && h[1] <= 5))
+    r.fail(key + ".height_m", v["height_m"],
+           "[lo, hi] metres above the floor with 0 <= lo < hi <= 5");
+  m.box = FloorBox{x[0], x[1], y[0], y[1]};
+  m.height_lo_m = h[0];
+  m.height_hi_m = h[1];
+  return m;
+}
+
+void read_machine_volumes(const Reader& r, const YAML::Node& volumes, const std::string& key,
+                          MonitorConfig& c) {
+  if (!volumes.IsSequence())
+    r.fail(key, volumes,
+           "a list of {name, box: {x: [min, max], y: [min, max]}, height_m: [lo, hi]}");
+  for (std::size_t i = 0; i < volumes.size(); ++i)
+    c.machine_volumes.push_back(
+        parse_machine_volume(r, volumes[i], key + "[" + std::to_string(i) + "]"));
+}
+
 // ---- The key table -------------------------------------------------------------------------
 // Each key of the file is one line of kKeys below: its dotted name, the field it sets (a chain of
 // member pointers, through std::optional sections, which a key's presence switches on), the
@@ -235,7 +276,7 @@ void read_zones(const Reader& r, const YAML::Node& zones, const std::string& key
 // and what it means. The parser walks the table: the keys allowed in a map are the table's
 // children of that map's name, so a key not in the table is an unknown key.
 
-enum class KeyKind { kSection, kValue, kPathText, kZones };
+enum class KeyKind { kSection, kValue, kPathText, kZones, kList };
 enum KeyFlags : unsigned { kOptional = 0, kRequired = 1, kMayBeEmpty = 2 };
 
 struct KeySpec {
@@ -390,6 +431,7 @@ constexpr KeySpec kKeys[] = {
   value<&C::hazard_left>("hazard", "[x, y, z]", "finite", "the hazard point, metres, left rectified frame", kRequired),
   value<&C::floor_plane>("floor_plane", "[nx, ny, nz, d]", "unit n, d > 0", "the floor, n up (towards the camera: d is the camera's height); overrides the rig's", kOptional, "the rig's"),
   {"zones", KeyKind::kZones, kRequired, "list", "at least one", "", "`{name, kind: warning, slow or stop, distance_m}` (a disc) or `{name, kind, box: {x: [min, max], y: [min, max]}}` (a box in the hazard's floor frame, above); at most one per kind; a stricter zone inside every less strict one (else \"overlaps\"); names unique", &read_zones, nullptr},
+  {"machine_volumes", KeyKind::kList, kOptional, "list", "names unique; each inside some zone, its floor area at most the stop zone's; needs restart_interlock: true", "none", "cut-outs for the machine's own moving parts: `{name, box: {x: [min, max], y: [min, max]}, height_m: [lo, hi]}` in the hazard's floor frame (as a box zone); a foreground blob wholly inside one and not above its top is not a person, until a person touches it (then suspect until the operator's reset; \"Machine volumes\" below)", &read_machine_volumes, nullptr},
   value<&C::person_margin_m>("person_margin_m", "number", "[0, 2]", "every person counts this much nearer to every zone than measured (a foot, a hand, a carried box), metres"),
   value<&C::state_machine, &StateMachineOptions::hold_time_s>("hold_time_s", "number", "[0, 600]", "seconds a level must be clear before stepping down"),
   value<&C::state_machine, &StateMachineOptions::restart_interlock>("restart_interlock", "true/false", "", "leaving STOP/FAULT needs a manual reset"),
@@ -673,6 +715,7 @@ void MonitorConfig::validate() const {
                    "finite metres");
   if (floor_plane) validate_floor_plane(*floor_plane, "floor_plane");
   validate_zones(zones);
+  validate_machine_volumes(machine_volumes, zones, state_machine.restart_interlock);
   require_option(person_margin_m >= 0 && person_margin_m <= 2, "person_margin_m",
                  std::to_string(person_margin_m), "[0, 2] metres");
   state_machine.validate();

@@ -62,6 +62,7 @@ Json json_of(const std::vector<PersonStatus>& people) {
         {"p_left", {round_to(p.p_left[0], 3), round_to(p.p_left[1], 3), round_to(p.p_left[2], 3)}}};
     if (p.coasting) j["predicted"] = true;
     if (!p.zone.empty()) j["zone"] = p.zone;
+    if (!p.machine_volume.empty()) j["machine_volume"] = p.machine_volume;
     out.push_back(std::move(j));
   }
   return out;
@@ -87,6 +88,14 @@ Json json_of(const SeparationStatus& s) {
               {"demand", std::string(to_string(s.demand))}};
 }
 
+Json json_of(const std::vector<MachineVolumeStatus>& volumes) {
+  Json out = Json::array();
+  for (const MachineVolumeStatus& v : volumes)
+    out.push_back(
+        Json{{"name", v.name}, {"suspect", v.suspect}, {"machine_blobs", v.machine_blobs}});
+  return out;
+}
+
 std::string json_string(const std::string& s) { return json_text(Json(s)); }
 std::string json_faults(const std::vector<Fault>& faults) { return json_text(json_of(faults)); }
 std::string json_people(const std::vector<PersonStatus>& people) {
@@ -99,6 +108,7 @@ std::string status_line(const MonitorStep& step) {
             {"nearest_m", json_of(step.nearest_m)},
             {"faults", json_of(step.faults)}};
   if (step.separation) line["separation"] = json_of(*step.separation);
+  if (!step.machine_volumes.empty()) line["machine_volumes"] = json_of(step.machine_volumes);
   return json_text(line);
 }
 
@@ -202,6 +212,10 @@ void EventLog::log_step(const MonitorStep& step) {
              {"v_r", round_to(step.separation->robot.mps, 3)},
              {"why", step.separation->robot.why}});
   }
+  for (const MachineVolumeStatus& v : step.machine_volumes)
+    if (!v.change.empty())
+      log(step.t_s, "machine_volume_" + v.change,
+          Json{{"frame", step.frame}, {"name", v.name}, {"reason", v.reason}});
   if (step.reset_accepted)
     log(step.t_s, "reset",
         Json{{"frame", step.frame},

@@ -186,6 +186,7 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
   struct Cell {
     int points = 0;
     double max_height = 0;
+    double min_height = std::numeric_limits<double>::infinity();
     cv::Vec3d sum{0, 0, 0};
     cv::Vec3d nearest{0, 0, 0};
     double nearest_distance = std::numeric_limits<double>::infinity();
@@ -212,6 +213,7 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
       Cell& cell = cells[key];
       cell.points++;
       cell.max_height = std::max(cell.max_height, height);
+      cell.min_height = std::min(cell.min_height, height);
       cell.sum += p;
       const double dist = floor_distance(hazard_left, p, floor);
       if (dist < cell.nearest_distance) {
@@ -230,6 +232,7 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
     const int id = static_cast<int>(out.blobs.size());
     ForegroundBlob blob;
     blob.nearest_distance_m = std::numeric_limits<double>::infinity();
+    blob.min_height_m = std::numeric_limits<double>::infinity();
     cv::Vec3d sum(0, 0, 0);
     std::vector<std::pair<int, int>> stack{key};
     lab = id;
@@ -241,6 +244,7 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
       blob.points += cell.points;
       blob.volume_m3 += cell_area * cell.max_height;
       blob.max_height_m = std::max(blob.max_height_m, cell.max_height);
+      blob.min_height_m = std::min(blob.min_height_m, cell.min_height);
       sum += cell.sum;
       const cv::Vec3d mean = cell.sum / static_cast<double>(cell.points);
       blob.footprint_left.push_back(mean - height_above_floor(mean, floor) * n);

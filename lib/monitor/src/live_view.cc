@@ -45,6 +45,7 @@ LiveViewGeometry live_view_geometry(const Monitor& monitor) {
   g.floor = monitor.floor_plane();
   g.hazard_left = monitor.config().hazard_left;
   g.zones = monitor.config().zones;
+  g.machine_volumes = monitor.config().machine_volumes;
   return g;
 }
 
@@ -153,6 +154,31 @@ cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool r
         if (p.y > label.y && p.x >= 0 && p.x < view.cols && p.y < view.rows - 4) label = p;
     if (label.y >= 0)
       put_text(view, z->name, to_pixel(label) + cv::Point(4, -4), scale, zone_color(z->kind));
+  }
+  // Machine volumes: the footprint's outline, magenta while suspect, grey when cleared; the
+  // machine's blobs' cells in grey.
+  for (std::size_t k = 0; k < g.machine_volumes.size(); ++k) {
+    const MachineVolume& v = g.machine_volumes[k];
+    const MachineVolumeStatus* s =
+        k < step.machine_volumes.size() ? &step.machine_volumes[k] : nullptr;
+    const bool suspect = !s || s->suspect;
+    const cv::Scalar color = suspect ? cv::Scalar(255, 0, 255) : cv::Scalar(160, 160, 160);
+    Zone outline{v.name, ZoneKind::kStop, 0, v.box};
+    cv::Point2d label(-1, -1);
+    for (const auto& run : project_zone_outline(g, outline)) {
+      std::vector<cv::Point> pts;
+      for (const cv::Point2d& p : run) pts.push_back(to_pixel(p));
+      cv::polylines(view, pts, false, color, 1, cv::LINE_8);
+      for (const cv::Point2d& p : run)
+        if (p.y > label.y && p.x >= 0 && p.x < view.cols && p.y < view.rows - 4) label = p;
+    }
+    if (label.y >= 0)
+      put_text(view, v.name + (suspect ? " (suspect)" : ""), to_pixel(label) + cv::Point(4, 12),
+               scale, color);
+    if (s)
+      for (const cv::Vec3d& c : s->machine_footprint_left)
+        if (const auto q = project_left(g, c); q && drawable(*q))
+          cv::circle(view, to_pixel(*q), 2, color, cv::FILLED);
   }
   // Hazard and its floor point.
   const auto hazard = project_left(g, g.hazard_left);

@@ -26,6 +26,7 @@ Monitor::Monitor(const MonitorConfig& config, const Rig& rig,
       tracker_(config.tracking),
       machine_(config.state_machine) {
   config_.validate();
+  volume_suspect_.assign(config_.machine_volumes.size(), 1);  // nothing is known clear yet
   if (config_.separation && config_.separation->enabled) robot_speed_.emplace(*config_.separation);
 }
 
@@ -126,6 +127,8 @@ void Monitor::add_foreground_people(const PerceptionResult& perception, MonitorS
         p.p_left = b.nearest_left;
         p.distance_m = b.nearest_distance_m;
         p.footprint_left = b.footprint_left;
+        p.min_height_m = b.min_height_m;
+        p.max_height_m = b.max_height_m;
         out.people.push_back(p);
       }
     } catch (const Error& e) {
@@ -140,11 +143,17 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
   MonitorStep out;
   out.frame = frame.name;
   out.t_s = t_s;
+  bool reset = false;  // a reset is taken by the next assessed step, never kept for later
+  {
+    std::lock_guard<std::mutex> lock(machine_mutex_);
+    reset = std::exchange(volume_reset_requested_, false);
+  }
   if (!frame.damage.empty()) {
     // A damaged pair (a truncated or corrupt image, a buffer the driver flagged) is not looked at:
     // whatever the pipeline made of it, a person could be missing from it. FAULT for this frame;
     // the tracks coast until the next intact one.
     out.faults.push_back({FaultCode::kFrameCorrupt, frame.damage});
+    machine_volume_status(out);
     out.monitor_ms = watch.elapsed_ms();
     return out;  // decide() applies the state machine
   }
@@ -214,24 +223,11 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
   }
   check_rig(frame, perception, out);
   relearn_step(perception, out);
+  machine_volume_step(out, reset);
   // Zones.
   std::string reason;
-  // A foreground blob is in a disc zone if its point nearest the hazard is. A box zone is checked
-  // against every cell of its footprint: a cell is a square of cell_m around its point (in a basis
-  // of its own), so it touches the box if its point is within half a diagonal of it.
-  // Both take the person as reaching person_margin_m nearer than measured (config.h).
-  const double reach_m = config_.person_margin_m;
-  const double cell_margin_m = config_.presence.cell_m * std::sqrt(0.5) + reach_m;
   for (PersonStatus& p : out.people) {
-    ZoneVerdict v = classify_floor_point(config_.zones, floor_frame_.to_floor(p.p_left), reach_m);
-    for (const Zone& z : config_.zones) {
-      if (!z.box || strictness(state_of(z.kind)) <= strictness(v.state)) continue;
-      for (const cv::Vec3d& c : p.footprint_left)
-        if (zone_contains(z, floor_frame_.to_floor(c), cell_margin_m)) {
-          v = {state_of(z.kind), &z};
-          break;
-        }
-    }
+    const ZoneVerdict v = person_verdict(p);
     if (v.zone) p.zone = v.zone->name;
     if (!out.nearest_m || p.distance_m < *out.nearest_m) out.nearest_m = p.distance_m;
     if (strictness(v.state) > strictness(out.zone_demand) || (v.zone && reason.empty())) {
@@ -242,6 +238,8 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
         os << "track " << p.track_id << (p.coasting ? " (predicted)" : "");
       else
         os << "person-sized foreground volume";
+      if (!p.machine_volume.empty())
+        os << " (inside machine volume '" << p.machine_volume << "', suspect)";
       os << " at " << p.distance_m << " m in zone " << *v.zone;
       reason = os.str();
     }
@@ -250,6 +248,153 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
   out.zone_reason = reason;
   out.monitor_ms = watch.elapsed_ms();
   return out;
+}
+
+// A foreground blob is in a disc zone if its point nearest the hazard is. A box zone is checked
+// against every cell of its footprint: a cell is a square of cell_m around its point (in a basis
+// of its own), so it touches the box if its point is within half a diagonal of it. Both take the
+// person as reaching person_margin_m nearer than measured (config.h).
+ZoneVerdict Monitor::person_verdict(const PersonStatus& p) const {
+  const double reach_m = config_.person_margin_m;
+  const double cell_margin_m = config_.presence.cell_m * std::sqrt(0.5) + reach_m;
+  ZoneVerdict v = classify_floor_point(config_.zones, floor_frame_.to_floor(p.p_left), reach_m);
+  for (const Zone& z : config_.zones) {
+    if (!z.box || strictness(state_of(z.kind)) <= strictness(v.state)) continue;
+    for (const cv::Vec3d& c : p.footprint_left)
+      if (zone_contains(z, floor_frame_.to_floor(c), cell_margin_m)) {
+        v = {state_of(z.kind), &z};
+        break;
+      }
+  }
+  return v;
+}
+
+void Monitor::machine_volume_status(MonitorStep& out) const {
+  for (std::size_t k = 0; k < config_.machine_volumes.size(); ++k) {
+    MachineVolumeStatus s;
+    s.name = config_.machine_volumes[k].name;
+    s.suspect = volume_suspect_[k] != 0;
+    out.machine_volumes.push_back(std::move(s));
+  }
+}
+
+// The latch of every machine volume (machine_volumes.h), in this order:
+//  1. the people no volume can explain (heads, coasting tracks, blobs not wholly inside a volume)
+//     make every volume they touch suspect;
+//  2. a reset taken by this step clears the other suspect volumes, on a frame without a fault on
+//     which none of those people demands STOP (the operator confirms the cell is clear; a person
+//     in view in the stop zone says otherwise);
+//  3. a blob inside a suspect volume is a person: it may touch, and so latch, another volume
+//     (repeated until nothing changes);
+//  4. the blobs inside volumes that are not suspect are the machine's: out of out.people.
+void Monitor::machine_volume_step(MonitorStep& out, bool reset) {
+  const std::vector<MachineVolume>& volumes = config_.machine_volumes;
+  if (volumes.empty()) return;
+  const double cell_m = config_.presence.cell_m;
+  const std::size_t n = volumes.size();
+  std::vector<std::string> change(n), why(n);
+  const auto latch = [&](std::size_t k, const std::string& reason) {
+    if (volume_suspect_[k]) return;
+    volume_suspect_[k] = 1;
+    change[k] = "suspect";
+    why[k] = reason;
+  };
+  if (!volume_startup_reported_) {
+    volume_startup_reported_ = true;
+    for (std::size_t k = 0; k < n; ++k) {
+      change[k] = "suspect";
+      why[k] = "start-up: nobody has confirmed the volume clear (the operator's reset does)";
+    }
+  }
+  if (out.learned_background)
+    for (std::size_t k = 0; k < n; ++k) {
+      if (!volume_suspect_[k]) {
+        change[k] = "suspect";
+        why[k] = "the background was re-learned";
+      }
+      volume_suspect_[k] = 1;
+    }
+  // Each blob's floor cells, and the volume it lies wholly inside (-1: none).
+  std::vector<std::vector<cv::Vec2d>> cells(out.people.size());
+  std::vector<int> inside(out.people.size(), -1);
+  for (std::size_t i = 0; i < out.people.size(); ++i) {
+    const PersonStatus& p = out.people[i];
+    if (p.from_head) continue;
+    for (const cv::Vec3d& c : p.footprint_left) cells[i].push_back(floor_frame_.to_floor(c));
+    for (std::size_t k = 0; k < n && inside[i] < 0; ++k)
+      if (blob_inside_volume(volumes[k], cells[i], p.min_height_m, p.max_height_m, cell_m))
+        inside[i] = static_cast<int>(k);
+  }
+  const auto describe = [&](const PersonStatus& p) {
+    std::ostringstream os;
+    os << std::fixed << std::setprecision(2);
+    if (p.from_head)
+      os << "track " << p.track_id << (p.coasting ? " (predicted)" : "") << " at " << p.distance_m
+         << " m";
+    else
+      os << "person-sized foreground volume at " << p.distance_m << " m";
+    return os.str();
+  };
+  // A person touches volume k.
+  const auto touches = [&](std::size_t i, std::size_t k) {
+    const PersonStatus& p = out.people[i];
+    if (p.from_head)
+      return point_touches_volume(volumes[k], floor_frame_.to_floor(p.p_left), cell_m);
+    return blob_touches_volume(volumes[k], cells[i], cell_m);
+  };
+  // 1.
+  std::vector<char> touched(n, 0);
+  bool person_stop = false;
+  for (std::size_t i = 0; i < out.people.size(); ++i) {
+    if (inside[i] >= 0) continue;
+    if (commands_stop(person_verdict(out.people[i]).state)) person_stop = true;
+    for (std::size_t k = 0; k < n; ++k)
+      if (touches(i, k)) {
+        touched[k] = 1;
+        latch(k, describe(out.people[i]) + " touches it");
+      }
+  }
+  // 2.
+  if (reset && out.faults.empty() && !person_stop)
+    for (std::size_t k = 0; k < n; ++k)
+      if (volume_suspect_[k] && !touched[k]) {
+        volume_suspect_[k] = 0;
+        change[k] = "cleared";
+        why[k] = "the operator's reset";
+      }
+  // 3.
+  for (bool changed = true; changed;) {
+    changed = false;
+    for (std::size_t i = 0; i < out.people.size(); ++i) {
+      if (inside[i] < 0 || !volume_suspect_[inside[i]]) continue;
+      for (std::size_t k = 0; k < n; ++k)
+        if (!volume_suspect_[k] && touches(i, k)) {
+          latch(k, describe(out.people[i]) + " inside suspect machine volume '" +
+                       volumes[inside[i]].name + "' touches it");
+          changed = true;
+        }
+    }
+  }
+  // 4.
+  machine_volume_status(out);
+  std::vector<PersonStatus> people;
+  for (std::size_t i = 0; i < out.people.size(); ++i) {
+    if (inside[i] >= 0 && !volume_suspect_[inside[i]]) {
+      MachineVolumeStatus& s = out.machine_volumes[inside[i]];
+      ++s.machine_blobs;
+      s.machine_footprint_left.insert(s.machine_footprint_left.end(),
+                                      out.people[i].footprint_left.begin(),
+                                      out.people[i].footprint_left.end());
+      continue;
+    }
+    if (inside[i] >= 0) out.people[i].machine_volume = volumes[inside[i]].name;
+    people.push_back(std::move(out.people[i]));
+  }
+  out.people = std::move(people);
+  for (std::size_t k = 0; k < n; ++k) {
+    out.machine_volumes[k].change = change[k];
+    out.machine_volumes[k].reason = why[k];
+  }
 }
 
 MonitorStep Monitor::step_without_frame(const std::vector<Fault>& faults, double t_s,
@@ -339,6 +484,7 @@ void Monitor::request_relearn(std::string source) {
 void Monitor::request_reset() {
   std::lock_guard<std::mutex> lock(machine_mutex_);
   machine_.request_reset();
+  volume_reset_requested_ = !config_.machine_volumes.empty();
 }
 
 SafetyState Monitor::state() const {

@@ -30,6 +30,10 @@ void RunOptions::validate() const {
       replay_budget_ms == 0 || (lossless && replay_budget_ms > 0 && replay_budget_ms <= 60000),
       "replay_budget_ms", std::to_string(replay_budget_ms),
       "0 (wall clock) or (0, 60000] ms with a lossless replay (--replay-rate max)");
+  require_option(replay_reset_frames.empty() || lossless, "replay_reset_frames",
+                 std::to_string(replay_reset_frames.size()) + " frames",
+                 "none, or a lossless replay (--replay-rate max: every frame is processed, so the "
+                 "frame numbers are the replay's)");
 }
 
 namespace {
@@ -391,6 +395,14 @@ MonitorStep RunLoop::assess(const StereoFrame& frame, std::optional<PerceptionRe
 }
 
 void RunLoop::process_frame(const StereoFrame& frame) {
+  // Rehearsal (--replay-reset-at): the operator's reset, the reset coil's path, at this frame.
+  if (std::find(options_.replay_reset_frames.begin(), options_.replay_reset_frames.end(),
+                summary_.frames) != options_.replay_reset_frames.end()) {
+    fanout_.log_event(
+        last_t_, "reset_request",
+        Json{{"source", "replay"}, {"frame", frame.name}, {"index", summary_.frames}});
+    monitor_.request_reset();
+  }
   std::optional<ReplayClock::FrameTimes> replay_times;
   if (replay_clock_) replay_times = replay_step_times(frame);
   Stopwatch watch;

@@ -11,6 +11,8 @@
 //     - {name: danger, kind: stop, distance_m: 1.0}
 //     # or a box in the hazard's floor frame (zones.h): {name: danger, kind: stop,
 //     #                                                  box: {x: [-0.8, 0.8], y: [-0.5, 0.9]}}
+//   machine_volumes:                # optional: the machine's own moving parts (machine_volumes.h)
+//     - {name: arm, box: {x: [-0.85, 0.85], y: [-0.05, 0.65]}, height_m: [0, 1.45]}
 //   hold_time_s: 1.0
 //   restart_interlock: true
 //   allow_short_stop_zone: false    # true: a stop zone shorter than ISO 13855's S only warns
@@ -40,6 +42,7 @@
 #include "headloc/monitor/coverage.h"
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/foreground.h"
+#include "headloc/monitor/machine_volumes.h"
 #include "headloc/monitor/output_options.h"
 #include "headloc/monitor/separation.h"
 #include "headloc/monitor/state_machine.h"
@@ -74,6 +77,9 @@ struct MonitorConfig {
   cv::Vec3d hazard_left{0, 0, 0};        // metres, left rectified frame
   std::optional<cv::Vec4d> floor_plane;  // overrides the rig's
   std::vector<Zone> zones;
+  // Cut-outs for the machine's own moving parts (machine_volumes.h); empty = none. Non-empty needs
+  // state_machine.restart_interlock.
+  std::vector<MachineVolume> machine_volumes;
   // Every person (a head track or a person-sized foreground volume) is taken to reach this much
   // nearer to every zone than measured, metres, [0, 2]: what the measurement leaves out, a foot
   // below presence.min_height_m stepping ahead of a body turned away, a hand, the edge of a carried

@@ -5,7 +5,9 @@
 // Status log (--status-log), one line per processed frame, exactly:
 //   {"frame": "0007", "state": "CLEAR", "nearest_m": 1.23, "faults": ["left_black"]}
 // (nearest_m null when nobody is seen). With dynamic separation on (config.separation) a judged
-// frame's line also has "separation" (json_of(SeparationStatus) below) after "faults". Also a line
+// frame's line also has "separation" (json_of(SeparationStatus) below) after "faults"; with machine
+// volumes (config.machine_volumes) an assessed frame's line ends with "machine_volumes": [{"name":
+// "arm", "suspect": false, "machine_blobs": 1}, ...] (one per volume, config order). Also a line
 // per watchdog trip (the frame stuck in the pipeline, FAULT, ["watchdog"]) and one for the error
 // that ends a run (frame "", ["run_error"]).
 //
@@ -27,6 +29,10 @@
 //                                         the robot speed becomes reported or v_max)
 //   {"event": "reset", "accepted": true|false, "reason": "accepted: ..."|"refused: ..."}
 //                                        (every reset request, whatever it came to)
+//   {"event": "reset_request", "source": "modbus"|"replay", ...}   (before the reset it asks for)
+//   {"event": "machine_volume_suspect", "name": "arm", "reason": "..."}   (start-up, a person
+//                                        touching it, a re-learned background: machine_volumes.h)
+//   {"event": "machine_volume_cleared", "name": "arm", "reason": "the operator's reset"}
 //   {"event": "metrics", "requested": false|true, ...}   (every metrics period and on request;
 //                                                          metrics.h has the fields)
 //   {"event": "camera_lost", "reason": "...", "reopen": true}
@@ -62,6 +68,8 @@ nlohmann::ordered_json json_of(const std::optional<double>& metres);  // 3 decim
 //  "v_r_why" ("" when reported), "person_speed_mps" (tracked, or null), "distance_m" (the
 //  deciding person's floor distance, or null), "person_margin_m", "track", "demand"}
 nlohmann::ordered_json json_of(const SeparationStatus& separation);
+// [{"name", "suspect", "machine_blobs"}, ...]
+nlohmann::ordered_json json_of(const std::vector<MachineVolumeStatus>& volumes);
 
 // Text helpers (through json_text).
 std::string json_string(const std::string& s);  // quoted and escaped

@@ -73,6 +73,7 @@ struct ForegroundBlob {
   double nearest_distance_m = 0;  // floor distance from the hazard to nearest_left
   double volume_m3 = 0;
   double max_height_m = 0;  // above the floor
+  double min_height_m = 0;  // its lowest point above the floor (>= options.min_height_m)
   int cells = 0;
   // Its occupied cells: the floor projection of each cell's mean point, metres, left rectified
   // frame (for box zones and the live view; a cell is a square of cell_m around it).

@@ -44,6 +44,7 @@ struct LiveViewGeometry {
   cv::Vec4d floor{0, -1, 0, 0};        // floor plane, left rectified frame, n up
   cv::Vec3d hazard_left{0, 0, 0};      // metres
   std::vector<Zone> zones;
+  std::vector<MachineVolume> machine_volumes;  // drawn as floor outlines (suspect: magenta)
 };
 // From the monitor's config, rig and floor plane.
 LiveViewGeometry live_view_geometry(const Monitor& monitor);

@@ -31,6 +31,22 @@ struct PersonStatus {
   cv::Rect box;                // head box, left rectified pixels (empty: coasting or foreground)
   // Foreground only: the blob's occupied floor cells (ForegroundBlob::footprint_left).
   std::vector<cv::Vec3d> footprint_left;
+  double min_height_m = 0, max_height_m = 0;  // foreground only: the blob's, above the floor
+  // Foreground only: the machine volume the blob lies in, which counts it as a person because it
+  // is suspect (empty: the blob is not inside any volume).
+  std::string machine_volume;
+};
+
+// A machine volume's state on a step (config.machine_volumes; machine_volumes.h).
+struct MachineVolumeStatus {
+  std::string name;
+  bool suspect = true;    // foreground inside it counts as a person
+  int machine_blobs = 0;  // blobs inside it taken as the machine's (not people) on this step
+  // Set on the step the latch changed: "suspect" or "cleared", and why.
+  std::string change;
+  std::string reason;
+  // The machine's blobs' floor cells (for the live view), left rectified frame, metres.
+  std::vector<cv::Vec3d> machine_footprint_left;
 };
 
 struct MonitorStep {
@@ -54,6 +70,8 @@ struct MonitorStep {
   // without a frame): the terms of S_p, the robot speed used and the demand (separation.h).
   std::optional<SeparationStatus> separation;
   double foreground_volume_m3 = 0;
+  // One per config.machine_volumes entry, on every assessed step (empty without volumes).
+  std::vector<MachineVolumeStatus> machine_volumes;
   RigCheckResult rig_check;  // the moved-camera check's evidence on this frame
   // A background re-learning this step started, refused or finished (empty: none): "started",
   // "restarted", "refused" or "finished", who asked, and why / how many frames.
@@ -111,8 +129,12 @@ class Monitor {
   void robot_speed_reading(std::uint16_t speed_mm_s, std::uint16_t heartbeat, double t_s);
   bool separation_enabled() const { return robot_speed_.has_value(); }
 
-  // Thread-safe.
+  // Thread-safe. The operator's reset: the state machine's (consumed by the next decide()) and the
+  // machine volumes' (consumed by the next assess(): every suspect volume no person touches is
+  // cleared, on a frame without a fault on which no person demands STOP).
   void request_reset();
+  // Whether each machine volume is suspect now (config order). Processing thread.
+  const std::vector<char>& machine_volumes_suspect() const { return volume_suspect_; }
   SafetyState state() const;
   const KalmanTracker& tracker() const { return tracker_; }
   const cv::Vec4d& floor_plane() const { return floor_; }
@@ -138,8 +160,20 @@ class Monitor {
   std::uint64_t index_ = 0;
   double last_tracker_t_s_ = 0;
   std::optional<RobotSpeedWatch> robot_speed_;  // dynamic separation on
+  // Machine volumes: the latch per volume (1 = suspect; all at start-up), the reset request the
+  // next assess() takes (guarded by machine_mutex_), and whether the start-up suspicion was
+  // reported yet.
+  std::vector<char> volume_suspect_;
+  bool volume_reset_requested_ = false;
+  bool volume_startup_reported_ = false;
 
   void add_foreground_people(const PerceptionResult& perception, MonitorStep& out);
+  // Machine volumes on an assessed step: the latch, the reset, and the machine's blobs taken out
+  // of out.people (reset: a reset request was taken by this step).
+  void machine_volume_step(MonitorStep& out, bool reset);
+  void machine_volume_status(MonitorStep& out) const;
+  // The zone a person is in (the person margin and, for a blob, every footprint cell applied).
+  ZoneVerdict person_verdict(const PersonStatus& p) const;
   void check_rig(const StereoFrame& frame, const PerceptionResult* perception, MonitorStep& out);
   void relearn_step(const PerceptionResult* perception, MonitorStep& out);
   // Dynamic separation: S_p per person, the demand joined to out.zone_demand (the stricter).

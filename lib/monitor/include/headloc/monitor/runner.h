@@ -104,6 +104,11 @@ struct RunOptions {
   // longer): it never trips on a slow machine, only on a pipeline that is stuck.
   double replay_budget_ms = 0;
   static constexpr double kReplayHangGuardMs = 10000;
+  // Rehearsal only (--replay-reset-at): before processing the replay's frame with this index (0 =
+  // the first; needs lossless), the operator's reset is asked for exactly as the Modbus reset coil
+  // asks (Monitor::request_reset, a reset_request event with source "replay"), so a replay that
+  // needs a reset (the restart interlock, machine volumes) gives the same states on every run.
+  std::vector<std::uint64_t> replay_reset_frames;
   void validate() const;
 };
 
