@@ -5,6 +5,7 @@ pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 headloc_add_test(monitor_unit_test
   SOURCES config_test.cc state_machine_test.cc faults_test.cc foreground_test.cc zones_test.cc
           metrics_test.cc replay_clock_test.cc lens_check_test.cc coverage_test.cc
+          machine_volumes_test.cc
   DEPS headloc::monitor headloc::core)
 
 # Real mosquitto broker and mbpoll / libmodbus client on 127.0.0.1 (started by the fixtures).
