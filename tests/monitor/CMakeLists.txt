@@ -126,3 +126,10 @@ endif()
 headloc_add_test(monitor_setup_test
   SOURCES setup_test.cc
   DEPS headloc_monitor_app headloc::monitor headloc::core nlohmann_json::nlohmann_json)
+
+# Machine volumes end to end: rendered machine_parts and child families through the run loop with
+# the renderer's disparity (rendering is slow under ASan: Release pass only).
+headloc_add_test(monitor_machine_volumes_run_test
+  SOURCES machine_volumes_run_test.cc
+  DEPS headloc::monitor headloc::sequence_eval headloc::testing headloc::io headloc::core
+  LABELS no_asan)

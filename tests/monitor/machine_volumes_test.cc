@@ -198,7 +198,7 @@ const Slab kMachine{-0.4, 0.4, 4.0, 1.1};
 std::string events_of(const MonitorStep& s) {
   std::string out;
   for (const MachineVolumeStatus& v : s.machine_volumes)
-    if (!v.change.empty()) out += v.name + ":" + v.change + " ";
+    for (const MachineVolumeStatus::Change& c : v.changes) out += v.name + ":" + c.change + " ";
   return out;
 }
 

@@ -213,9 +213,9 @@ void EventLog::log_step(const MonitorStep& step) {
              {"why", step.separation->robot.why}});
   }
   for (const MachineVolumeStatus& v : step.machine_volumes)
-    if (!v.change.empty())
-      log(step.t_s, "machine_volume_" + v.change,
-          Json{{"frame", step.frame}, {"name", v.name}, {"reason", v.reason}});
+    for (const MachineVolumeStatus::Change& c : v.changes)
+      log(step.t_s, "machine_volume_" + c.change,
+          Json{{"frame", step.frame}, {"name", v.name}, {"reason", c.reason}});
   if (step.reset_accepted)
     log(step.t_s, "reset",
         Json{{"frame", step.frame},

@@ -292,28 +292,21 @@ void Monitor::machine_volume_step(MonitorStep& out, bool reset) {
   if (volumes.empty()) return;
   const double cell_m = config_.presence.cell_m;
   const std::size_t n = volumes.size();
-  std::vector<std::string> change(n), why(n);
+  std::vector<std::vector<MachineVolumeStatus::Change>> changes(n);
   const auto latch = [&](std::size_t k, const std::string& reason) {
     if (volume_suspect_[k]) return;
     volume_suspect_[k] = 1;
-    change[k] = "suspect";
-    why[k] = reason;
+    changes[k].push_back({"suspect", reason});
   };
   if (!volume_startup_reported_) {
     volume_startup_reported_ = true;
-    for (std::size_t k = 0; k < n; ++k) {
-      change[k] = "suspect";
-      why[k] = "start-up: nobody has confirmed the volume clear (the operator's reset does)";
-    }
+    for (std::size_t k = 0; k < n; ++k)
+      changes[k].push_back(
+          {"suspect",
+           "start-up: nobody has confirmed the volume clear (the operator's reset does)"});
   }
   if (out.learned_background)
-    for (std::size_t k = 0; k < n; ++k) {
-      if (!volume_suspect_[k]) {
-        change[k] = "suspect";
-        why[k] = "the background was re-learned";
-      }
-      volume_suspect_[k] = 1;
-    }
+    for (std::size_t k = 0; k < n; ++k) latch(k, "the background was re-learned");
   // Each blob's floor cells, and the volume it lies wholly inside (-1: none).
   std::vector<std::vector<cv::Vec2d>> cells(out.people.size());
   std::vector<int> inside(out.people.size(), -1);
@@ -359,8 +352,7 @@ void Monitor::machine_volume_step(MonitorStep& out, bool reset) {
     for (std::size_t k = 0; k < n; ++k)
       if (volume_suspect_[k] && !touched[k]) {
         volume_suspect_[k] = 0;
-        change[k] = "cleared";
-        why[k] = "the operator's reset";
+        changes[k].push_back({"cleared", "the operator's reset"});
       }
   // 3.
   for (bool changed = true; changed;) {
@@ -391,10 +383,7 @@ void Monitor::machine_volume_step(MonitorStep& out, bool reset) {
     people.push_back(std::move(out.people[i]));
   }
   out.people = std::move(people);
-  for (std::size_t k = 0; k < n; ++k) {
-    out.machine_volumes[k].change = change[k];
-    out.machine_volumes[k].reason = why[k];
-  }
+  for (std::size_t k = 0; k < n; ++k) out.machine_volumes[k].changes = std::move(changes[k]);
 }
 
 MonitorStep Monitor::step_without_frame(const std::vector<Fault>& faults, double t_s,

@@ -42,9 +42,12 @@ struct MachineVolumeStatus {
   std::string name;
   bool suspect = true;    // foreground inside it counts as a person
   int machine_blobs = 0;  // blobs inside it taken as the machine's (not people) on this step
-  // Set on the step the latch changed: "suspect" or "cleared", and why.
-  std::string change;
-  std::string reason;
+  // The latch's changes on this step, in order: {"suspect" or "cleared", why} (a start-up
+  // suspicion and a reset on the first step give both).
+  struct Change {
+    std::string change, reason;
+  };
+  std::vector<Change> changes;
   // The machine's blobs' floor cells (for the live view), left rectified frame, metres.
   std::vector<cv::Vec3d> machine_footprint_left;
 };
