@@ -60,15 +60,15 @@ def row(name, f):
     return (f'| {name} | {f["frames"]} ({f["duration_s"]:.0f} s) | {f["less_strict_frames"]} | '
             f'{fault} | {missed(f, "WARNING")} | {missed(f, "SLOW")} | {missed(f, "STOP")} | '
             f'{tts(f, "WARNING")} | {tts(f, "SLOW")} | {tts(f, "STOP")} | {tts(f, "FAULT")} | '
-            f'{f["false_stops"]} / {f["false_slows"]} |')
+            f'{f["false_stops"]} / {f["false_slows"]} | {f.get("unneeded_stop_frames", "-")} / {f.get("unneeded_slow_frames", "-")} |')
 
 
 def main():
     j = json.load(open(sys.argv[1]))
     print("| family | frames | laxer frames | fault frames missed | person-frames missed: warning "
           "| slow | stop | time to WARNING (s, median/max) | to SLOW | to STOP | to FAULT "
-          "| false stops / slows |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| false stops / slows | frames stopped / slowed for nothing |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, f in j["families"].items():
         print(row(name, f))
     if "safe_families" in j:
@@ -80,7 +80,9 @@ def main():
         print(f'Safe families: {s["frames"]} frames = {s["duration_s"]:.0f} s = {s["hours"]:.4f} h; '
               f'false stops {s["false_stops"]} ({s["false_stops_per_hour"]}/h, < '
               f'{s["false_stops_per_hour_upper95"]}/h at 95%), false slows {s["false_slows"]} '
-              f'({s["false_slows_per_hour"]}/h, < {s["false_slows_per_hour_upper95"]}/h at 95%).')
+              f'({s["false_slows_per_hour"]}/h, < {s["false_slows_per_hour_upper95"]}/h at 95%); '
+              f'stopped for nothing on {s.get("unneeded_stop_frames", "-")} frames, slowed for '
+              f'nothing on {s.get("unneeded_slow_frames", "-")}.')
 
 
 def print_residuals(folder):

@@ -74,6 +74,8 @@ nlohmann::ordered_json to_json(const SequenceScore& s) {
   }
   j["false_stops"] = s.false_stops;
   j["false_slows"] = s.false_slows;
+  j["unneeded_stop_frames"] = s.unneeded_stop_frames;
+  j["unneeded_slow_frames"] = s.unneeded_slow_frames;
   j["false_stops_per_hour"] = round_to(per_hour(s.false_stops, s.duration_s), 2);
   j["false_slows_per_hour"] = round_to(per_hour(s.false_slows, s.duration_s), 2);
   const double hours = s.duration_s / 3600.0;
@@ -106,13 +108,14 @@ std::string missed_text(const SequenceScore& s, SafetyState level) {
 
 void print_row(const std::string& name, const SequenceScore& s) {
   std::printf(
-      "%-22s %6d %7.1f %6d %9s %9s %9s %9s %12s %12s %12s %12s %4d %4d\n", name.c_str(), s.frames,
-      s.duration_s, s.less_strict,
+      "%-22s %6d %7.1f %6d %9s %9s %9s %9s %12s %12s %12s %12s %4d %4d %6d %6d\n", name.c_str(),
+      s.frames, s.duration_s, s.less_strict,
       (std::to_string(s.fault_frames_missed) + "/" + std::to_string(s.fault_frames)).c_str(),
       missed_text(s, SafetyState::kWarning).c_str(), missed_text(s, SafetyState::kSlow).c_str(),
       missed_text(s, SafetyState::kStop).c_str(), time_text(s, SafetyState::kWarning).c_str(),
       time_text(s, SafetyState::kSlow).c_str(), time_text(s, SafetyState::kStop).c_str(),
-      time_text(s, SafetyState::kFault).c_str(), s.false_stops, s.false_slows);
+      time_text(s, SafetyState::kFault).c_str(), s.false_stops, s.false_slows,
+      s.unneeded_stop_frames, s.unneeded_slow_frames);
 }
 
 // The safe families' rates: events per hour and the 95% upper bound.
@@ -121,10 +124,15 @@ void print_rates(const SequenceScore& safe) {
   if (hours <= 0) return;
   std::printf(
       "safe families: %d frames = %.4f h; false stops %d (%.1f/h, < %.1f/h at 95%%), false slows "
-      "%d (%.1f/h, < %.1f/h at 95%%)\n",
+      "%d (%.1f/h, < %.1f/h at 95%%); stopped for nothing on %d frames (%.1f%% of the time), "
+      "slowed "
+      "for nothing on %d (%.1f%%)\n",
       safe.frames, hours, safe.false_stops, safe.false_stops / hours,
       poisson_upper_bound(safe.false_stops) / hours, safe.false_slows, safe.false_slows / hours,
-      poisson_upper_bound(safe.false_slows) / hours);
+      poisson_upper_bound(safe.false_slows) / hours, safe.unneeded_stop_frames,
+      safe.frames > 0 ? 100.0 * safe.unneeded_stop_frames / safe.frames : 0.0,
+      safe.unneeded_slow_frames,
+      safe.frames > 0 ? 100.0 * safe.unneeded_slow_frames / safe.frames : 0.0);
 }
 
 }  // namespace
@@ -159,15 +167,16 @@ int main(int argc, char** argv) {
       all += s;
       if (safe_family(r.family)) safe += s;
     }
-    std::printf("%-22s %6s %7s %6s %9s %9s %9s %9s %12s %12s %12s %12s %4s %4s\n", "family",
+    std::printf("%-22s %6s %7s %6s %9s %9s %9s %9s %12s %12s %12s %12s %4s %4s %6s %6s\n", "family",
                 "frames", "s", "laxer", "fault_miss", "warn_miss", "slow_miss", "stop_miss",
-                "to_WARN", "to_SLOW", "to_STOP", "to_FAULT", "fstp", "fslw");
+                "to_WARN", "to_SLOW", "to_STOP", "to_FAULT", "fstp", "fslw", "unstop", "unslow");
     for (const auto& [name, s] : families) print_row(name, s);
     if (safe.frames > 0) print_row("safe families", safe);
     print_row("all", all);
     std::printf(
         "(to_X: seconds from the demand's rise to the state, median/max; fstp, fslw: false "
-        "entries into STOP or FAULT, into SLOW)\n");
+        "entries into STOP or FAULT, into SLOW; unstop, unslow: frames in STOP or FAULT, in "
+        "SLOW, with no such demand in the second before)\n");
     print_rates(safe);
     if (all.less_strict > 0) {
       std::printf("less strict than the truth demands at frames:");

@@ -116,6 +116,54 @@ TEST(SequenceEval, FalseStopsAndSlowsAreEntriesNotFrames) {
   EXPECT_NEAR(s.duration_s, 9.0 / 30.0, 1e-9);
 }
 
+TEST(SequenceEval, TheStartUpFaultDoesNotHideAStopThatFollowsIt) {
+  // Nobody in the cell: the monitor starts in FAULT (by design) and goes straight to STOP, where
+  // it stays. That is one false stop and every STOP frame stood for nothing.
+  const auto t = truth({5.0, 5.0, 5.0, 5.0, 5.0, 5.0});
+  const SequenceScore s = score_sequence(
+      t, states({S::kFault, S::kFault, S::kStop, S::kStop, S::kStop, S::kStop}), kZones);
+  EXPECT_EQ(s.false_stops, 1);
+  EXPECT_EQ(s.unneeded_stop_frames, 4) << "the start-up FAULT frames are not counted";
+  // Or to SLOW: a false slow, and every SLOW frame slowed for nothing.
+  const SequenceScore slow = score_sequence(
+      t, states({S::kFault, S::kSlow, S::kSlow, S::kSlow, S::kWarning, S::kWarning}), kZones);
+  EXPECT_EQ(slow.false_slows, 1);
+  EXPECT_EQ(slow.unneeded_slow_frames, 3);
+  EXPECT_EQ(slow.false_stops, 0);
+  // Start-up FAULT, then CLEAR: nothing counted.
+  const SequenceScore ok = score_sequence(
+      t, states({S::kFault, S::kFault, S::kClear, S::kClear, S::kClear, S::kClear}), kZones);
+  EXPECT_EQ(ok.false_stops, 0);
+  EXPECT_EQ(ok.unneeded_stop_frames, 0);
+}
+
+TEST(SequenceEval, AStopHeldAfterTheDemandCountsOnlyBeyondTheHoldWindow) {
+  // A person in the stop zone on frames 0-1, then gone: the monitor holds STOP for 50 frames.
+  std::vector<std::optional<double>> d(60, 5.0);
+  d[0] = d[1] = 0.5;
+  std::vector<TruthFrame> t;
+  std::map<long, S> shown;
+  for (long i = 0; i < 60; ++i) {
+    TruthFrame f;
+    f.number = i;
+    f.t_s = static_cast<double>(i) / 30.0;
+    f.nearest_m = d[static_cast<std::size_t>(i)];
+    t.push_back(f);
+    shown[i] = i < 52 ? S::kStop : S::kClear;
+  }
+  const SequenceScore s = score_sequence(t, shown, kZones);
+  EXPECT_EQ(s.false_stops, 0);
+  // Frames 2..31 are within 1 s of the last demand (frame 1); 32..51 are not.
+  EXPECT_EQ(s.unneeded_stop_frames, 20);
+  // A FAULT the truth demanded, then a STOP held after it: the FAULT was demanded (not a start-up
+  // FAULT) and the STOP is its hold.
+  auto tf = truth({5.0, 5.0, 5.0});
+  tf[0].fault = true;
+  const SequenceScore f = score_sequence(tf, states({S::kFault, S::kStop, S::kClear}), kZones);
+  EXPECT_EQ(f.false_stops, 0);
+  EXPECT_EQ(f.unneeded_stop_frames, 0);
+}
+
 TEST(SequenceEval, AMissingStatusLineCountsAsClear) {
   const auto t = truth({0.5, 0.5});
   const SequenceScore s = score_sequence(t, states({S::kStop}), kZones);

@@ -165,6 +165,8 @@ SequenceScore& SequenceScore::operator+=(const SequenceScore& o) {
   for (const auto& [k, v] : o.time_to_state_s)
     time_to_state_s[k].insert(time_to_state_s[k].end(), v.begin(), v.end());
   false_stops += o.false_stops;
+  unneeded_stop_frames += o.unneeded_stop_frames;
+  unneeded_slow_frames += o.unneeded_slow_frames;
   false_slows += o.false_slows;
   duration_s += o.duration_s;
   return *this;
@@ -206,7 +208,24 @@ SequenceScore score_sequence(const std::vector<TruthFrame>& truth,
   }
   s.frames = static_cast<int>(n);
   if (n > 1) s.duration_s = truth.back().t_s - truth.front().t_s + (truth[1].t_s - truth[0].t_s);
+  // The start-up FAULT: the leading frames the monitor shows FAULT without a fault demanded.
+  std::size_t startup_frames = 0;
+  while (startup_frames < n && shown[startup_frames] == SafetyState::kFault &&
+         !truth[startup_frames].fault)
+    ++startup_frames;
+  // A stop (a slow) is needed on a frame when it, or one within the hold window before it,
+  // demands one (at least SLOW).
+  std::size_t last_stop_demand = n, last_slow_demand = n;  // the last such frames (n: none yet)
+  const auto recent = [&](std::size_t last, std::size_t i) {
+    return last < n && truth[i].t_s - truth[last].t_s <= kStopHoldWindowS;
+  };
   for (std::size_t i = 0; i < n; ++i) {
+    if (commands_stop(demanded[i])) last_stop_demand = i;
+    if (strict(demanded[i]) >= strict(SafetyState::kSlow)) last_slow_demand = i;
+    if (i >= startup_frames && commands_stop(shown[i]) && !recent(last_stop_demand, i))
+      ++s.unneeded_stop_frames;
+    if (i >= startup_frames && shown[i] == SafetyState::kSlow && !recent(last_slow_demand, i))
+      ++s.unneeded_slow_frames;
     // With the lag, a frame may show the least strict demand among itself and the frames before.
     int need = strict(demanded[i]);
     for (int k = 1; k <= allowed_lag_frames && static_cast<int>(i) - k >= 0; ++k)
@@ -222,15 +241,18 @@ SequenceScore score_sequence(const std::vector<TruthFrame>& truth,
       ++s.person_frames[demanded[i]];
       if (strict(shown[i]) < strict(demanded[i])) ++s.person_frames_missed[demanded[i]];
     }
-    // Entries into a stricter state that the truth did not demand (the start-up state at the
-    // first frame is by design, not counted).
+    // Entries into a stricter state that the truth did not demand. The start-up FAULT (the leading
+    // run of undemanded FAULT frames: the monitor starts there by design) is not counted, but it
+    // does not hide what follows it: a STOP straight after it is an entry like one from CLEAR.
     if (i > 0) {
-      const bool stop_now = commands_stop(shown[i]), stop_before = commands_stop(shown[i - 1]);
+      const bool stop_now = commands_stop(shown[i]) && i >= startup_frames;
+      const bool stop_before = commands_stop(shown[i - 1]) && i - 1 >= startup_frames;
       if (stop_now && !stop_before && !commands_stop(demanded[i])) ++s.false_stops;
       // Into SLOW from a less strict state: the step down from a STOP or FAULT through SLOW (the
       // hold) belongs to that STOP or FAULT.
       const bool slow_now = shown[i] == SafetyState::kSlow;
-      if (slow_now && strict(shown[i - 1]) < strict(SafetyState::kSlow) &&
+      const bool from_startup = i - 1 < startup_frames;  // straight out of the start-up FAULT
+      if (slow_now && (strict(shown[i - 1]) < strict(SafetyState::kSlow) || from_startup) &&
           strict(demanded[i]) < strict(SafetyState::kSlow))
         ++s.false_slows;
     }

@@ -45,6 +45,10 @@ std::map<long, SafetyState> read_status_states(const std::filesystem::path& stat
 // zone with d <= its radius. Throws Error for a box zone (the truth gives distances only).
 SafetyState demanded_state(std::optional<double> distance_m, const std::vector<Zone>& zones);
 
+// A stop the truth demanded may be held this long after the demand ends (the monitor's hold
+// time and the step down through SLOW) before the frames it stands count as unneeded.
+inline constexpr double kStopHoldWindowS = 1.0;
+
 struct SequenceScore {
   int frames = 0;       // truth frames scored
   int unanswered = 0;   // truth frames without a status line (counted as CLEAR: not strict)
@@ -59,8 +63,17 @@ struct SequenceScore {
   std::map<SafetyState, std::vector<double>> time_to_state_s;
   std::map<SafetyState, int> never_reached;  // such rises after which the state never came
   // Entries into STOP or FAULT (from a state that does not stop) / into SLOW (from CLEAR or
-  // WARNING) on frames whose truth does not demand them; the start-up state is not counted.
+  // WARNING) on frames whose truth does not demand them. The start-up FAULT (the leading frames
+  // in FAULT without a fault demanded) is not counted, but a STOP or SLOW straight after it is an
+  // entry.
   int false_stops = 0, false_slows = 0;
+  // Frames (after the start-up FAULT) in STOP or FAULT although neither they nor any frame in the
+  // kStopHoldWindowS before them demanded a stop: the time the robot stood for nothing. Entries
+  // count events; this counts how long they lasted (one false stop can hold for a whole run).
+  int unneeded_stop_frames = 0;
+  // Frames in SLOW (after the start-up FAULT) although neither they nor any frame in the
+  // kStopHoldWindowS before them demanded at least SLOW.
+  int unneeded_slow_frames = 0;
   double duration_s = 0;  // the sequence's length (frames x frame period)
 
   SequenceScore& operator+=(const SequenceScore& other);
