@@ -74,7 +74,8 @@ void MonitorAppOptions::validate() const {
   // Rehearsal only: a reset at a frame number means something only for a replay whose every
   // frame is processed; live, the operator presses the button.
   require_option(replay_reset_frames.empty() || (!replay.empty() && replay_rate_fps == 0),
-                 "--replay-reset-at", std::to_string(replay_reset_frames.front()),
+                 "--replay-reset-at",
+                 replay_reset_frames.empty() ? "" : std::to_string(replay_reset_frames.front()),
                  "only with --replay DIR and --replay-rate max (rehearsal: live, the operator "
                  "resets with the Modbus reset coil)");
   require_option(view == "none" || view == "window", "--view", view, "none or window");
