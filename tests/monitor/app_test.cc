@@ -262,6 +262,31 @@ TEST(MonitorApp, ViewOptionsAreChecked) {
   EXPECT_CONTAINS(out, "--view-fps = -2");
 }
 
+// --replay-reset-at is rehearsal only: a replay at max rate, never cameras or a paced replay.
+TEST(MonitorApp, ReplayResetIsRefusedWithCamerasAndPacedReplays) {
+  MonitorAppOptions o;
+  o.config = "cell.yml";
+  o.left_device = "/dev/video0";
+  o.right_device = "/dev/video2";
+  o.replay_reset_frames = {0, 15};
+  try {
+    o.validate();
+    FAIL() << "cameras with --replay-reset-at were accepted";
+  } catch (const OptionError& e) {
+    EXPECT_CONTAINS(std::string(e.what()), "--replay-reset-at = 0");
+    EXPECT_CONTAINS(std::string(e.what()), "only with --replay DIR and --replay-rate max");
+  }
+  o.left_device.clear();
+  o.right_device.clear();
+  o.replay = "replay";
+  o.replay_rate_fps = 30;
+  EXPECT_THROW(o.validate(), OptionError);
+  o.replay_rate_fps = 0;
+  EXPECT_NO_THROW(o.validate());
+  o.replay_reset_frames.clear();
+  EXPECT_NO_THROW(o.validate());
+}
+
 }  // namespace
 }  // namespace headloc
 
