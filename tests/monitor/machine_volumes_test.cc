@@ -19,7 +19,7 @@
 namespace headloc {
 namespace {
 
-const char* kCell = R"(
+constexpr const char* kCell = R"(
 rig: rig.yml
 skin_model: skin.yml
 hazard: [0.0, 0.5, 4.0]
@@ -119,7 +119,8 @@ TEST(MachineVolumes, GeometryOfInsideAndTouch) {
 constexpr double kF = 240, kB = 0.12;
 const cv::Size kSize(320, 240);
 
-float disparity_at(double z) { return static_cast<float>(kF * kB / z); }
+// The disparity of depth z, px (as the CV_32F maps store it, in double for cv::Scalar).
+double disparity_at(double z) { return static_cast<double>(static_cast<float>(kF * kB / z)); }
 
 struct Slab {
   double x0, x1;  // camera x, metres
@@ -162,7 +163,7 @@ class VolumeCell {
       : rig_(make_rectified_rig(kSize, kF, {160, 120}, kB)),
         monitor_(cell_config(volumes), rig_, background()) {}
 
-  MonitorStep step(const std::vector<Slab>& slabs, std::vector<cv::Vec3d> heads = {},
+  MonitorStep step(const std::vector<Slab>& slabs, const std::vector<cv::Vec3d>& heads = {},
                    bool reset = false) {
     if (reset) monitor_.request_reset();
     cv::Mat image(kSize, CV_8UC3);
