@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Frame-by-frame comparison of two sequences.sh runs on the same replays (docs/monitor.md,
-"Machine volumes: measured"): for each FAMILY-SEED folder in both, the frames where run B is less
+"Machine volumes", Measured): for each FAMILY-SEED folder in both, the frames where run B is less
 strict than run A, and per run the frames in STOP or FAULT with nobody in the cell (truth.csv has
 no person on that frame) after the first frame that could be CLEAR.
 

@@ -45,7 +45,7 @@ while [ $# -gt 0 ]; do
     --from) from=$2; phase=monitor; shift 2 ;;
     --cell-extra) cell_extra=$(realpath "$2"); shift 2 ;;
     --reset-at) reset_at=$2; shift 2 ;;
-    -h|--help) sed -n '2,26p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,24p' "$0"; exit 0 ;;
     -*) echo "sequences.sh: unknown option $1" >&2; exit 2 ;;
     *) break ;;
   esac
