@@ -13,6 +13,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "commission.h"
+#include "coverage_check.h"
 #include "headloc/core/error.h"
 #include "headloc/core/format.h"
 #include "headloc/io/frame_source.h"
@@ -255,8 +256,34 @@ std::string replace_config_zones(const std::string& text, const std::vector<Zone
   return result;
 }
 
+Json setup_coverage_json(const MonitorConfig& config, const CoverageMap& map) {
+  const CoverageCheck check = check_coverage(map, config.zones, config.coverage);
+  Json zones = Json::array();
+  for (const ZoneCoverage& z : check.zones) {
+    Json unseen = Json::array(), out = Json::array();
+    for (std::size_t h = 0; h < map.heights_m.size(); ++h) {
+      unseen.push_back(round_to(z.uncovered_share(static_cast<int>(h)), 4));
+      out.push_back(
+          round_to(z.cells > 0 ? static_cast<double>(z.out_of_view[h]) / z.cells : 0.0, 4));
+    }
+    zones.push_back(Json{{"name", z.name},
+                         {"kind", std::string(to_string(z.kind))},
+                         {"cells", z.cells},
+                         {"uncovered_share", std::move(unseen)},
+                         {"out_of_view_share", std::move(out)}});
+  }
+  return Json{{"height_m", config.coverage.check_height_m},
+              {"max_uncovered_stop_share", config.coverage.max_uncovered_stop_share},
+              {"warn_only", config.coverage.warn_only},
+              {"occlusion_checked", map.occlusion_checked},
+              {"passed", check.passed()},
+              {"blind", check.blind},
+              {"heights_m", map.heights_m},
+              {"zones", std::move(zones)}};
+}
+
 ZonesWrite write_config_zones(const fs::path& config_file, const std::vector<Zone>& zones,
-                              bool dry_run) {
+                              bool dry_run, const SetupCoverageInputs* coverage) {
   const std::string old_text = read_text(config_file);
   ZonesWrite w;
   try {
@@ -279,6 +306,14 @@ ZonesWrite write_config_zones(const fs::path& config_file, const std::vector<Zon
     w.reach_m = s.reach_m;
     w.minimum_m = s.minimum_m;
     w.short_zone = s.short_zone;
+    // The start-up's coverage check: refused (enforce_coverage throws, naming where the stop
+    // zone is not seen) unless coverage.warn_only; then saved, and the page shows the warning.
+    if (coverage) {
+      const CoverageMap map =
+          monitor_coverage(c, *coverage->rig, coverage->floor, coverage->background);
+      enforce_coverage(c, map);
+      w.coverage = setup_coverage_json(c, map);
+    }
   };
   if (dry_run) {
     w.config = parse_monitor_config(text, config_file);
@@ -539,7 +574,12 @@ std::string random_write_token() {
 SetupService::SetupService(SetupServiceOptions options, const MonitorConfig& running,
                            const Rig& rig, const cv::Vec4d& floor,
                            const std::optional<BackgroundModel>& background, SetupState& state)
-    : options_(std::move(options)), running_(running), rig_(rig), floor_(floor), state_(state) {
+    : options_(std::move(options)),
+      running_(running),
+      rig_(rig),
+      floor_(floor),
+      state_(state),
+      background_(background) {
   for (const char* name : {"index.html", "setup.js", "setup.css"})
     if (!fs::exists(options_.files_dir / name))
       throw FileError(options_.files_dir / name, "is missing (the setup page's files)");
@@ -557,6 +597,24 @@ SetupService::SetupService(SetupServiceOptions options, const MonitorConfig& run
     if (m.samples == 0) map["reason"] = "the background has no depth near the hazard";
   }
   map_json_ = json_text(map);
+  // The coverage map of the running hazard and zones, as --print-coverage and the start-up check
+  // compute it (the same grid, cells and shares).
+  Json cov;
+  try {
+    const CoverageMap m =
+        monitor_coverage(running_, rig_, floor_, background_ ? &*background_ : nullptr);
+    cov = coverage_json(m, running_.zones);
+    cov["available"] = true;
+    cov["hazard_left"] = vec_json(running_.hazard_left);
+    cov["check"] = setup_coverage_json(running_, m);
+    cov["note"] = m.occlusion_checked
+                      ? "hidden parts from the learned background"
+                      : "the cameras' view only, no background learned yet, so static objects "
+                        "may hide more (--learn-background)";
+  } catch (const Error& e) {
+    cov = Json{{"available", false}, {"reason", e.what()}};
+  }
+  coverage_json_ = json_text(cov);
 }
 
 std::string SetupService::geometry_json() const {
@@ -618,8 +676,12 @@ HttpAnswer SetupService::post_zones(const HttpRequest& request) {
   }
   std::lock_guard<std::mutex> lock(write_mutex_);
   ZonesWrite w;
+  SetupCoverageInputs coverage;
+  coverage.rig = &rig_;
+  coverage.floor = floor_;
+  coverage.background = background_ ? &*background_ : nullptr;
   try {
-    w = write_config_zones(options_.config_file, r.zones, r.dry_run);
+    w = write_config_zones(options_.config_file, r.zones, r.dry_run, &coverage);
   } catch (const Error& e) {
     return error_answer(400, e.what());
   }
@@ -629,6 +691,8 @@ HttpAnswer SetupService::post_zones(const HttpRequest& request) {
                                   {"backup", backup},
                                   {"zones", zones_json(w.config.zones)},
                                   {"previous", zones_json(w.previous)},
+                                  {"coverage_passed", w.coverage["passed"]},
+                                  {"coverage_blind", w.coverage["blind"]},
                                   {"client", request.peer},
                                   {"applies", "at the next start"}});
   return json_answer(200, Json{{"written", w.written},
@@ -640,6 +704,7 @@ HttpAnswer SetupService::post_zones(const HttpRequest& request) {
                                  {"reach_m", round_to(w.reach_m, 3)},
                                  {"minimum_m", round_to(w.minimum_m, 3)},
                                  {"short", w.short_zone}}},
+                               {"coverage", w.coverage},
                                {"applies",
                                 "at the next start: the running monitor keeps the zones it started "
                                 "with until it is restarted"}});
@@ -719,6 +784,7 @@ std::optional<HttpAnswer> SetupService::handle(const HttpRequest& request) {
   if (name == "geometry.json") return HttpAnswer{200, "application/json", geometry_json(), ""};
   if (name == "live.json") return HttpAnswer{200, "application/json", state_.live_json(), ""};
   if (name == "map.json") return HttpAnswer{200, "application/json", map_json_, ""};
+  if (name == "coverage.json") return HttpAnswer{200, "application/json", coverage_json_, ""};
   if (name == "frame.jpg") {
     const auto jpeg = state_.jpeg();
     if (!jpeg) return HttpAnswer{503, "text/plain", "no frame yet\n", "Retry-After: 1\r\n"};

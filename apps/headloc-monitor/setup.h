@@ -13,9 +13,14 @@
 //                                the ISO 13855 minimum distance (SetupService::geometry_json)
 //   GET  /setup/live.json        the monitor's current step: state, people (SetupState)
 //   GET  /setup/map.json         the bird's-eye height map of the background (floor_height_map)
+//   GET  /setup/coverage.json    what the cameras see of the floor around the hazard, per cell
+//                                and body-part height (coverage.h coverage_json, the running
+//                                config's map as --print-coverage computes it) and the start-up
+//                                check's verdict (setup_coverage_json)
 //   GET  /setup/frame.jpg        the newest left rectified image, without drawings
-//   POST /setup/zones            {"zones": [...], "dry_run": false}: validated as at start-up,
-//                                written (CONFIG.bak kept, atomic, event "zones_saved")
+//   POST /setup/zones            {"zones": [...], "dry_run": false}: validated as at start-up
+//                                (the ISO 13855 and the coverage checks included), written
+//                                (CONFIG.bak kept, atomic, event "zones_saved")
 //   POST /setup/hazard           {"u": px, "v": px, "dry_run": true}: the 3D point of the
 //                                disparity around the pixel; written unless dry_run (event
 //                                "hazard_set")
@@ -40,6 +45,7 @@
 
 #include "headloc/core/rig.h"
 #include "headloc/monitor/config.h"
+#include "headloc/monitor/coverage.h"
 #include "headloc/monitor/event_log.h"
 #include "headloc/monitor/foreground.h"
 #include "headloc/monitor/monitor.h"
@@ -74,6 +80,20 @@ ZonesRequest parse_zones_request(const std::string& body);
 std::string replace_config_zones(const std::string& yaml_text, const std::vector<Zone>& zones,
                                  const std::string& comment);
 
+// What the start-up's coverage check needs besides the config (coverage_check.h): the rig, the
+// floor the monitor measures on and the learned background (null: none, the view only).
+struct SetupCoverageInputs {
+  const Rig* rig = nullptr;
+  cv::Vec4d floor{0, -1, 0, 1};
+  const BackgroundModel* background = nullptr;
+};
+
+// The coverage check's verdict for a config on a map of it, as JSON: {"height_m",
+// "max_uncovered_stop_share", "warn_only", "occlusion_checked", "passed", "blind": [one
+// describe_blind_part() per stop zone over the limit], "zones": [{"name", "kind", "cells",
+// "uncovered_share": [per height], "out_of_view_share": [per height]}], "heights_m"}.
+nlohmann::ordered_json setup_coverage_json(const MonitorConfig& config, const CoverageMap& map);
+
 struct ZonesWrite {
   MonitorConfig config;        // the file as read back (the new zones)
   std::string stop_zone;       // the stop zone's name
@@ -82,13 +102,20 @@ struct ZonesWrite {
   bool short_zone = false;     // reach < S (only with allow_short_stop_zone: else refused)
   std::vector<Zone> previous;  // the file's zones before
   bool written = false;        // false for a dry run
+  // With coverage inputs: setup_coverage_json of the new config (null without them); its
+  // "passed" false only when the config sets coverage.warn_only (else the write is refused).
+  nlohmann::ordered_json coverage;
 };
 // Checks the zones exactly as the monitor does at start-up (the whole new text parsed as a config:
-// validate_zones, every key, then enforce_stop_zone: the ISO 13855 minimum distance) and that they
-// read back as given; then, unless dry_run, writes the config (write_config_text: CONFIG.bak,
-// atomic). Throws Error (FileError) with the reason; nothing is written then.
+// validate_zones, every key, then enforce_stop_zone: the ISO 13855 minimum distance; with coverage
+// not null, then enforce_coverage on monitor_coverage of the new config: a stop zone with more
+// than coverage.max_uncovered_stop_share unseen at 1.0 m is refused unless coverage.warn_only)
+// and that they read back as given; then, unless dry_run, writes the config (write_config_text:
+// CONFIG.bak, atomic). Throws Error (FileError) with the reason; nothing is written then.
+// coverage null skips the coverage check (the setup page always gives it).
 ZonesWrite write_config_zones(const std::filesystem::path& config_file,
-                              const std::vector<Zone>& zones, bool dry_run);
+                              const std::vector<Zone>& zones, bool dry_run,
+                              const SetupCoverageInputs* coverage);
 
 // ---- The bird's-eye map -----------------------------------------------------------------------
 // The learned background seen from above: each background sample (a pixel with a disparity)
@@ -187,7 +214,7 @@ class SetupService {
  public:
   // running: the config the monitor started with; floor: the plane it measures on. Reads the
   // page's files (throws FileError when index.html, setup.js or setup.css is missing) and computes
-  // the bird's-eye map once.
+  // the bird's-eye map and the coverage map (of the running hazard and zones) once.
   SetupService(SetupServiceOptions options, const MonitorConfig& running, const Rig& rig,
                const cv::Vec4d& floor, const std::optional<BackgroundModel>& background,
                SetupState& state);
@@ -206,7 +233,8 @@ class SetupService {
   cv::Vec4d floor_;
   SetupState& state_;
   std::map<std::string, std::pair<std::string, std::string>> files_;  // name -> type, content
-  std::string map_json_;
+  std::optional<BackgroundModel> background_;
+  std::string map_json_, coverage_json_;
   std::mutex write_mutex_;  // one write of the config (and the event log) at a time
   std::unique_ptr<EventLog> events_;
 };

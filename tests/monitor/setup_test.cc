@@ -15,7 +15,9 @@
 #include <limits>
 #include <sstream>
 
+#include "coverage_check.h"
 #include "headloc/core/error.h"
+#include "headloc/core/format.h"
 #include "headloc/core/rig.h"
 #include "headloc/monitor/iso13855.h"
 
@@ -227,7 +229,7 @@ TEST(SetupConfig, ZonesAreWrittenOnlyWhenTheConfigWouldStart) {
   const std::vector<Zone> good = {{"approach", ZoneKind::kWarning, 3.0},
                                   {"danger", ZoneKind::kStop, 1.7}};
   // A dry run checks and writes nothing.
-  ZonesWrite dry = write_config_zones(cell.config, good, true);
+  ZonesWrite dry = write_config_zones(cell.config, good, true, nullptr);
   EXPECT_FALSE(dry.written);
   EXPECT_EQ(read(cell.config), before);
   EXPECT_FALSE(fs::exists(cell.dir / "cell.yml.bak"));
@@ -243,7 +245,7 @@ TEST(SetupConfig, ZonesAreWrittenOnlyWhenTheConfigWouldStart) {
   };
   for (const auto& [zones, message] : refused) {
     try {
-      write_config_zones(cell.config, zones, false);
+      write_config_zones(cell.config, zones, false, nullptr);
       ADD_FAILURE() << "accepted: " << message;
     } catch (const Error& e) {
       EXPECT_CONTAINS(std::string(e.what()), message);
@@ -252,7 +254,7 @@ TEST(SetupConfig, ZonesAreWrittenOnlyWhenTheConfigWouldStart) {
     EXPECT_FALSE(fs::exists(cell.dir / "cell.yml.bak"));
   }
   // Written: the new zones read back, the previous file kept as .bak.
-  const ZonesWrite w = write_config_zones(cell.config, good, false);
+  const ZonesWrite w = write_config_zones(cell.config, good, false, nullptr);
   EXPECT_TRUE(w.written);
   EXPECT_EQ(read(cell.dir / "cell.yml.bak"), before);
   ASSERT_EQ(w.previous.size(), 2u);
@@ -266,7 +268,7 @@ TEST(SetupConfig, ZonesAreWrittenOnlyWhenTheConfigWouldStart) {
   TempCell allowed("allow_short_stop_zone: true\n");
   const ZonesWrite s = write_config_zones(
       allowed.config, {{"approach", ZoneKind::kWarning, 3.0}, {"danger", ZoneKind::kStop, 1.2}},
-      false);
+      false, nullptr);
   EXPECT_TRUE(s.short_zone);
 }
 
@@ -349,7 +351,9 @@ HttpRequest post(const std::string& path, const std::string& body) {
 }
 
 TEST(SetupService, ServesThePageAndItsDataAndWritesWithEvents) {
-  TempCell cell;
+  // The box saved below reaches 2.2 m towards the camera, out of this rig's view: saved only
+  // because the config sets coverage.warn_only (SetupCoverage below: refused without it).
+  TempCell cell("coverage: {warn_only: true}\n");
   const MonitorConfig running = read_monitor_config(cell.config);
   SetupState state(std::chrono::milliseconds(0));
   SetupServiceOptions so{cell.config, cell.dir / "events.jsonl", page_files()};
@@ -422,6 +426,10 @@ TEST(SetupService, ServesThePageAndItsDataAndWritesWithEvents) {
   EXPECT_TRUE(s["written"].get<bool>());
   EXPECT_EQ(s["zones"][1]["box"]["y"], json({-1.6, 2.0}));
   EXPECT_EQ(s["stop_zone"]["reach_m"], 1.6);
+  EXPECT_FALSE(s["coverage"]["passed"].get<bool>());
+  EXPECT_TRUE(s["coverage"]["warn_only"].get<bool>());
+  ASSERT_EQ(s["coverage"]["blind"].size(), 1u);
+  EXPECT_CONTAINS(s["coverage"]["blind"][0].get<std::string>(), "stop zone 'danger'");
   EXPECT_EQ(read(cell.dir / "cell.yml.bak"), before);
   EXPECT_EQ(json::parse(get("/setup/geometry.json")->body)["zones"][0]["distance_m"], 3.1);
   // The hazard: a dry run names the point, a write replaces the hazard line.
@@ -446,8 +454,175 @@ TEST(SetupService, ServesThePageAndItsDataAndWritesWithEvents) {
   EXPECT_EQ(lines[0]["event"], "zones_saved");
   EXPECT_EQ(lines[0]["previous"][0]["distance_m"], 2.6);
   EXPECT_EQ(lines[0]["zones"][0]["distance_m"], 3.1);
+  EXPECT_FALSE(lines[0]["coverage_passed"].get<bool>());
+  EXPECT_EQ(lines[0]["coverage_blind"].size(), 1u);
   EXPECT_EQ(lines[1]["event"], "hazard_set");
   EXPECT_EQ(lines[1]["previous"], json({0.0, 0.0, 3.0}));
+}
+
+// A stop time of 0 and no intrusion distance: S = 2 mm, so that zones small enough for this
+// rig's view pass ISO 13855 and only the coverage decides.
+constexpr const char* kSmallS =
+    "iso13855: {machine_stop_time_ms: 0, monitor_response_time_ms: 1, intrusion_distance_mm: 0}\n";
+
+void set_zones(const TempCell& cell, const std::vector<Zone>& zones) {
+  const std::string text = replace_config_zones(read(cell.config), zones, "");
+  std::ofstream(cell.config) << text;
+}
+
+// The cells of zone i counted from coverage.json alone, by the start-up check's rule (a cell is
+// the zone's when its centre ((col0 + col) + 0.5) cell_m + (x0_m - col0 cell_m) is inside;
+// not seen: any code but 's'), as web/setup/setup.js counts them.
+struct JsonCount {
+  int cells = 0, unseen = 0, out = 0;
+};
+JsonCount count_from_json(const json& j, const Zone& z, int height) {
+  JsonCount n;
+  const double c = j["cell_m"].get<double>(), x0 = j["x0_m"].get<double>(),
+               y0 = j["y0_m"].get<double>();
+  const int col0 = j["col0"].get<int>(), row0 = j["row0"].get<int>();
+  const json& rows = j["views"][static_cast<std::size_t>(height)];
+  for (int r = 0; r < j["rows"].get<int>(); ++r) {
+    const std::string line = rows[static_cast<std::size_t>(r)].get<std::string>();
+    for (int col = 0; col < j["cols"].get<int>(); ++col) {
+      const double x = (col0 + col + 0.5) * c + (x0 - col0 * c);
+      const double y = (row0 + r + 0.5) * c + (y0 - row0 * c);
+      const bool inside = z.box ? !(x < z.box->x_min_m || x > z.box->x_max_m ||
+                                    y < z.box->y_min_m || y > z.box->y_max_m)
+                                : !(std::hypot(x, y) > z.distance_m);
+      if (!inside) continue;
+      ++n.cells;
+      const char v = line[static_cast<std::size_t>(col)];
+      if (v != 's') ++n.unseen;
+      if (v == 'o' || v == 'n') ++n.out;
+    }
+  }
+  return n;
+}
+
+TEST(SetupCoverage, CoverageJsonIsTheStartUpMapOfTheRunningZonesReadBack) {
+  // A stop box reaching 1.8 m towards the camera: this level rig sees 1.0 m heights from 1.54 m
+  // ahead of it (below row 43.5 the 9-px window does not fit: 60 px x 0.5 m / 19.5 px), 1.46 m
+  // before the hazard, so its three nearest rows of cells are out of view; the wall hides
+  // nothing at 1.0 m.
+  TempCell cell(std::string(kSmallS) + "coverage: {warn_only: true}\n");
+  set_zones(cell, {{"approach", ZoneKind::kWarning, 2.5},
+                   {"danger", ZoneKind::kStop, 0, FloorBox{-0.6, 0.75, -1.8, 0.8}}});
+  const MonitorConfig running = read_monitor_config(cell.config);
+  const BackgroundModel background = floor_and_wall();
+  SetupState state(std::chrono::milliseconds(0));
+  SetupService service({cell.config, "", page_files()}, running, level_rig(), kFloor, background,
+                       state);
+  const auto answer = service.handle({"GET", "/setup/coverage.json", "", "", "127.0.0.1", false});
+  ASSERT_TRUE(answer);
+  EXPECT_EQ(answer->content_type, "application/json");
+  const json j = json::parse(answer->body);
+  ASSERT_TRUE(j["available"].get<bool>()) << j.dump();
+  // The start-up check's map, computed here the same way.
+  const CoverageMap m = monitor_coverage(running, level_rig(), kFloor, &background);
+  const CoverageCheck check = check_coverage(m, running.zones, running.coverage);
+  EXPECT_EQ(j["cols"], m.cols);
+  EXPECT_EQ(j["rows"], m.rows);
+  EXPECT_EQ(j["col0"], m.col0);
+  EXPECT_EQ(j["x0_m"].get<double>(), m.x0_m);  // the same double
+  EXPECT_TRUE(j["occlusion_checked"].get<bool>());
+  EXPECT_EQ(j["check"]["height_m"], 1.0);
+  EXPECT_EQ(j["check"]["max_uncovered_stop_share"], 0.05);
+  EXPECT_FALSE(j["check"]["passed"].get<bool>());
+  EXPECT_EQ(j["check"]["passed"].get<bool>(), check.passed());
+  ASSERT_EQ(j["check"]["blind"].size(), 1u);
+  EXPECT_EQ(j["check"]["blind"][0], check.blind[0]);
+  // Every cell's code, and each zone's shares from the JSON's cells by the start-up's rule.
+  ASSERT_EQ(j["views"].size(), m.heights_m.size());
+  int seen = 0, out = 0;
+  for (int h = 0; h < static_cast<int>(m.heights_m.size()); ++h)
+    for (int r = 0; r < m.rows; ++r)
+      for (int c = 0; c < m.cols; ++c) {
+        const char v = j["views"][static_cast<std::size_t>(h)][static_cast<std::size_t>(r)]
+                           .get<std::string>()[static_cast<std::size_t>(c)];
+        ASSERT_EQ(v, view_code(m.view(h, r, c))) << h << " " << r << " " << c;
+        seen += v == 's';
+        out += v == 'o';
+      }
+  EXPECT_GT(seen, 100);
+  EXPECT_GT(out, 100);
+  const std::vector<ZoneCoverage> zc = zone_coverage(m, running.zones);
+  ASSERT_EQ(j["zones"].size(), running.zones.size());
+  for (std::size_t i = 0; i < running.zones.size(); ++i)
+    for (int h = 0; h < static_cast<int>(m.heights_m.size()); ++h) {
+      const JsonCount n = count_from_json(j, running.zones[i], h);
+      EXPECT_EQ(n.cells, zc[i].cells);
+      EXPECT_EQ(n.unseen, zc[i].unseen[static_cast<std::size_t>(h)]);
+      EXPECT_EQ(n.out, zc[i].out_of_view[static_cast<std::size_t>(h)]);
+      EXPECT_NEAR(j["zones"][i]["uncovered_share"][static_cast<std::size_t>(h)].get<double>(),
+                  zc[i].uncovered_share(h), 5e-5);
+    }
+  // The stop box is partly seen at 1.0 m: a share strictly between 0 and 1, out of view only.
+  const double share = zc[1].uncovered_share(1);
+  EXPECT_GT(share, 0.05);
+  EXPECT_LT(share, 0.5);
+  EXPECT_EQ(zc[1].unseen[1], zc[1].out_of_view[1]);
+  EXPECT_EQ(j["check"]["zones"][1]["uncovered_share"][1].get<double>(), round_to(share, 4));
+  // Without a background the map is the cameras' view only, and says so.
+  SetupService bare({cell.config, "", page_files()}, running, level_rig(), kFloor, std::nullopt,
+                    state);
+  const json b = json::parse(bare.handle({"GET", "/setup/coverage.json", "", "", "", false})->body);
+  EXPECT_TRUE(b["available"].get<bool>());
+  EXPECT_FALSE(b["occlusion_checked"].get<bool>());
+  EXPECT_CONTAINS(b["note"].get<std::string>(), "no background learned yet");
+}
+
+TEST(SetupCoverage, AStopZoneTheStartUpWouldRefuseIsNotSavedAndAValidOneIs) {
+  TempCell cell(kSmallS);
+  set_zones(cell, {{"approach", ZoneKind::kWarning, 2.5}, {"danger", ZoneKind::kStop, 0.5}});
+  const MonitorConfig running = read_monitor_config(cell.config);
+  const BackgroundModel background = floor_and_wall();
+  SetupState state(std::chrono::milliseconds(0));
+  SetupService service({cell.config, cell.dir / "events.jsonl", page_files()}, running, level_rig(),
+                       kFloor, background, state);
+  const std::string before = read(cell.config);
+  // Reaching 1.8 m towards the camera: refused with the start-up's words, dry run or not.
+  const std::string blind = R"({"zones": [
+      {"name": "approach", "kind": "warning", "distance_m": 2.5},
+      {"name": "danger", "kind": "stop", "box": {"x": [-0.6, 0.75], "y": [-1.8, 0.8]}}]})";
+  for (const char* dry : {"true", "false"}) {
+    const std::string body = blind.substr(0, blind.size() - 1) + ", \"dry_run\": " + dry + "}";
+    const auto refused = service.handle(post("/setup/zones", body));
+    ASSERT_EQ(refused->status, 400) << refused->body;
+    const std::string error = json::parse(refused->body)["error"].get<std::string>();
+    EXPECT_CONTAINS(error, "stop zone 'danger'");
+    EXPECT_CONTAINS(error, "not seen at 1.0 m (out of the cameras' view)");
+    EXPECT_CONTAINS(error, "towards the camera");
+    EXPECT_CONTAINS(error, "coverage.max_uncovered_stop_share = 5%");
+  }
+  EXPECT_EQ(read(cell.config), before);
+  EXPECT_FALSE(fs::exists(cell.dir / "cell.yml.bak"));
+  EXPECT_FALSE(fs::exists(cell.dir / "events.jsonl"));
+  // Pulled in to 1.2 m towards the camera (all seen at 1.0 m): valid, and saved.
+  const auto dry = service.handle(post("/setup/zones", R"({"zones": [
+      {"name": "approach", "kind": "warning", "distance_m": 2.5},
+      {"name": "danger", "kind": "stop", "box": {"x": [-0.6, 0.75], "y": [-1.2, 0.8]}}],
+      "dry_run": true})"));
+  ASSERT_EQ(dry->status, 200) << dry->body;
+  const json d = json::parse(dry->body);
+  EXPECT_FALSE(d["written"].get<bool>());
+  EXPECT_TRUE(d["coverage"]["passed"].get<bool>());
+  EXPECT_EQ(d["coverage"]["zones"][1]["name"], "danger");
+  EXPECT_EQ(d["coverage"]["zones"][1]["uncovered_share"][1], 0.0);
+  EXPECT_GT(d["coverage"]["zones"][1]["cells"].get<int>(), 200);
+  EXPECT_EQ(read(cell.config), before);
+  const auto saved = service.handle(post("/setup/zones", R"({"zones": [
+      {"name": "approach", "kind": "warning", "distance_m": 2.5},
+      {"name": "danger", "kind": "stop", "box": {"x": [-0.6, 0.75], "y": [-1.2, 0.8]}}]})"));
+  ASSERT_EQ(saved->status, 200) << saved->body;
+  EXPECT_TRUE(json::parse(saved->body)["written"].get<bool>());
+  // The file passes the start-up's check as the monitor runs it.
+  const MonitorConfig back = read_monitor_config(cell.config);
+  EXPECT_TRUE(
+      enforce_coverage(back, monitor_coverage(back, level_rig(), kFloor, &background)).passed());
+  // Without the coverage inputs (a caller that has no rig) nothing is checked: the page always
+  // gives them.
+  EXPECT_TRUE(write_config_zones(cell.config, back.zones, true, nullptr).coverage.is_null());
 }
 
 TEST(SetupState, StepsAreThrottledUnlessTheStateChanges) {

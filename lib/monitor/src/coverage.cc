@@ -181,7 +181,10 @@ CellView CoverageView::classify(const cv::Vec3d& p) const {
 }
 
 cv::Vec2d CoverageMap::cell_center(int row, int col) const {
-  return {x0_m + (col + 0.5) * cell_m, y0_m + (row + 0.5) * cell_m};
+  // x0_m - col0 cell_m is exactly 0 on compute_coverage's grids: the centre then depends on the
+  // cell's index from the hazard only, not on where this grid starts.
+  return {(col0 + col + 0.5) * cell_m + (x0_m - col0 * cell_m),
+          (row0 + row + 0.5) * cell_m + (y0_m - row0 * cell_m)};
 }
 
 cv::Vec3d CoverageMap::point_left(int height, int row, int col) const {
@@ -224,8 +227,15 @@ CoverageMap compute_coverage(const Rig& rig, const cv::Vec4d& floor, const cv::V
     }
   }
   const double c = options.cell_m;
-  m.x0_m = std::floor((x_lo - options.margin_m) / c + 1e-9) * c;
-  m.y0_m = std::floor((y_lo - options.margin_m) / c + 1e-9) * c;
+  const double col0 = std::floor((x_lo - options.margin_m) / c + 1e-9);
+  const double row0 = std::floor((y_lo - options.margin_m) / c + 1e-9);
+  if (!(std::abs(col0) < 1e6 && std::abs(row0) < 1e6))
+    throw Error("coverage: the zones reach " + fixed(std::max(-x_lo, -y_lo), 1) +
+                " m from the hazard, too far for a map of " + fixed(c, 2) + " m cells");
+  m.col0 = static_cast<int>(col0);
+  m.row0 = static_cast<int>(row0);
+  m.x0_m = m.col0 * c;
+  m.y0_m = m.row0 * c;
   const double cols = std::ceil((x_hi + options.margin_m - m.x0_m) / c - 1e-9);
   const double rows = std::ceil((y_hi + options.margin_m - m.y0_m) / c - 1e-9);
   if (!(cols * rows <= static_cast<double>(kMaxCells)))
@@ -375,8 +385,10 @@ std::string coverage_report(const CoverageMap& map, const std::vector<Zone>& zon
 nlohmann::ordered_json coverage_json(const CoverageMap& map, const std::vector<Zone>& zones) {
   nlohmann::ordered_json j;
   j["cell_m"] = map.cell_m;
-  j["x0_m"] = round_to(map.x0_m, 4);
-  j["y0_m"] = round_to(map.y0_m, 4);
+  j["x0_m"] = map.x0_m;
+  j["y0_m"] = map.y0_m;
+  j["col0"] = map.col0;
+  j["row0"] = map.row0;
   j["cols"] = map.cols;
   j["rows"] = map.rows;
   j["heights_m"] = map.heights_m;
@@ -396,13 +408,18 @@ nlohmann::ordered_json coverage_json(const CoverageMap& map, const std::vector<Z
   j["views"] = views;
   nlohmann::ordered_json zs = nlohmann::ordered_json::array();
   for (const ZoneCoverage& z : zone_coverage(map, zones)) {
-    nlohmann::ordered_json shares = nlohmann::ordered_json::array();
-    for (size_t h = 0; h < map.heights_m.size(); ++h)
+    nlohmann::ordered_json shares = nlohmann::ordered_json::array(),
+                           out = nlohmann::ordered_json::array();
+    for (size_t h = 0; h < map.heights_m.size(); ++h) {
       shares.push_back(round_to(z.uncovered_share(static_cast<int>(h)), 4));
+      out.push_back(
+          round_to(z.cells > 0 ? static_cast<double>(z.out_of_view[h]) / z.cells : 0.0, 4));
+    }
     zs.push_back({{"name", z.name},
                   {"kind", std::string(to_string(z.kind))},
                   {"cells", z.cells},
-                  {"uncovered_share", shares}});
+                  {"uncovered_share", shares},
+                  {"out_of_view_share", out}});
   }
   j["zones"] = zs;
   return j;

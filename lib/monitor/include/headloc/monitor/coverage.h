@@ -103,10 +103,15 @@ class CoverageView {
 };
 
 // The map: cell (row, col) has its centre at floor point (x0_m + (col + 0.5) cell_m,
-// y0_m + (row + 0.5) cell_m) of the hazard's FloorFrame (x: the camera's right, y: away from it).
+// y0_m + (row + 0.5) cell_m) of the hazard's FloorFrame (x: the camera's right, y: away from it),
+// computed as ((col0 + col) + 0.5) cell_m + (x0_m - col0 cell_m) (and the same for y): on the
+// grids of compute_coverage (x0_m = col0 cell_m, a whole number of cells) a cell's centre is then
+// the same double whatever the grid's extent, so a zone holds the same cells on the map of any
+// zones (the setup page's, the start-up check's; web/setup/setup.js computes it the same way).
 struct CoverageMap {
   double cell_m = 0.1;
   double x0_m = 0, y0_m = 0;  // the grid's corner, floor frame, metres
+  int col0 = 0, row0 = 0;     // the corner in whole cells (compute_coverage); 0 for other grids
   int cols = 0, rows = 0;
   std::vector<double> heights_m;
   std::vector<cv::Mat> views;  // per height: CV_8UC1 rows x cols of CellView values
@@ -187,10 +192,13 @@ CoverageCheck check_coverage(const CoverageMap& map, const std::vector<Zone>& zo
 // 0.3 m, 2.9% at 1.0 m, 0.0% at 1.8 m"), and whether occlusion was checked.
 std::string coverage_report(const CoverageMap& map, const std::vector<Zone>& zones);
 
-// The map as JSON for a web page: {"cell_m", "x0_m", "y0_m", "cols", "rows", "heights_m",
-// "occlusion_checked", "camera_foot_xy", "views": [[row strings of view_code()] per height],
-// "zones": [{"name", "kind", "cells", "uncovered_share": [per height]}]}; row 0 is the row
-// nearest y0_m (the camera's side).
+// The map as JSON for a web page: {"cell_m", "x0_m", "y0_m", "col0", "row0", "cols", "rows",
+// "heights_m", "occlusion_checked", "camera_foot_xy", "views": [[row strings of view_code()] per
+// height], "zones": [{"name", "kind", "cells", "uncovered_share": [per height],
+// "out_of_view_share": [per height]}]}; row 0 is the row nearest y0_m (the camera's side). cell_m,
+// x0_m and y0_m are the map's doubles unrounded (printed to round-trip), so that a reader computes
+// each cell's centre as CoverageMap::cell_center does, to the last bit; the shares are rounded to 4
+// decimals.
 nlohmann::ordered_json coverage_json(const CoverageMap& map, const std::vector<Zone>& zones);
 
 // The bird's-eye picture: one panel per height (the camera's side at the bottom, x to the right),
