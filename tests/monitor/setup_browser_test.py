@@ -11,6 +11,14 @@ checks a save without the token is refused (401), clicks "Save zones", and reads
 back: the disc grew and the box moved by the dragged distance (to the centimetre the page snaps
 to), CONFIG.bak is the previous file, the event log has "zones_saved", and the file still starts.
 
+The coverage map (issue 15 item 5) on the page: the layer is drawn (a map pixel over a cell out of
+the cameras' view has the out-of-view tint, a seen one not, and none with the layer off), the
+page's unseen share of the stop zone equals `headloc-monitor --print-coverage`'s; the stop box,
+8% out of view at 1.0 m at first (saved with the config's coverage.warn_only only, and the page
+says so), is pulled in by its corner until it is seen while it still passes ISO 13855; saved;
+then without coverage.warn_only `--print-coverage` passes and the monitor runs the replay to the
+end (exit 0): the documented path ends in a config the monitor accepts.
+
 Exit 0: passed; 77: skipped (no chromium or no python3-websocket: scripts/install-deps.sh installs
 both); anything else: failed. Every wait is bounded and every process it starts is killed on exit.
 
@@ -47,8 +55,16 @@ separation: {reaction_time_s: 0.25, stopping_time_s: 0.3, stopping_distance_m: 0
              robot_max_speed_mps: 1.5, speed_timeout_s: 0.2}
 coverage: {warn_only: true}   # 8% of the stop box is right of the image's edge (coverage.h)
 """
+WARN_ONLY_LINE = "coverage: {warn_only: true}"
 DISC_DRAG_M = 0.3  # the warning disc's edge, outwards along +x
 BOX_DRAG_M = 0.12  # the stop box, along +x (its nearest side then 1.28 m > S)
+# Then the box's corner nearest the camera on its right, (x1, y0), pulled in to about these: the
+# cells of x 1.25 and y -1.35 (centres) out, so 4.4% of it is not seen at 1.0 m (5% allowed),
+# its reach min(1.28, x1, -y0) still >= S = 1.202 m. The drag moves by whole client pixels
+# (1.5-2 cm here), snapped to the centimetre: the test checks the landing is in these windows.
+CORNER_TARGET = (1.225, -1.28)
+CORNER_X1_WINDOW = (1.21, 1.245)  # >= S + 1 cm, < 1.25 (the next column of cells)
+CORNER_Y0_WINDOW = (-1.345, -1.21)
 
 
 class Failure(Exception):
@@ -229,6 +245,47 @@ def numbers(line):
     return [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?", line.split("kind:")[1])]
 
 
+def printed_coverage(monitor, config, zone_name):
+    """`headloc-monitor --print-coverage`: the zone's cells, its unseen percentage at 1.0 m and the
+    verdict line."""
+    out = run([monitor, "--config", config, "--print-coverage"])
+    m = re.search(r"zone '%s' \((\d+) cells\): not seen [\d.]+%% at 0\.3 m, ([\d.]+)%% at 1\.0 m"
+                  % re.escape(zone_name), out)
+    check(m, "no coverage line for %s in:\n%s" % (zone_name, out))
+    verdict = re.search(r"^coverage check: .*$", out, re.M)
+    check(verdict, "no coverage check line in:\n%s" % out)
+    return int(m.group(1)), float(m.group(2)), verdict.group(0)
+
+
+def map_pixel(dev, row, col):
+    return dev.evaluate("(() => { const [u, v] = headlocSetup.coverageCellOnMap(%d, %d);"
+                        " return Array.from(document.getElementById('map').getContext('2d')"
+                        ".getImageData(Math.round(u), Math.round(v), 1, 1).data); })()"
+                        % (row, col))
+
+
+def blue_tint(rgb):  # the out-of-view tint rgb(40, 80, 255) at 0.75 over the map
+    return rgb[2] > 150 and rgb[2] - rgb[0] > 80 and rgb[2] - rgb[1] > 60
+
+
+def clear_cells(cov, h, code, min_distance_m):
+    """Cells of code at height index h, all 8 neighbours the same, farther than min_distance_m
+    from the hazard (outside every zone, so no zone's fill or outline is over them) and off the
+    map's 1 m grid lines."""
+    rows, c = cov["views"][h], cov["cell_m"]
+    for r in range(1, cov["rows"] - 1):
+        for col in range(1, cov["cols"] - 1):
+            if any(rows[r + i][col + j] != code for i in (-1, 0, 1) for j in (-1, 0, 1)):
+                continue
+            x = cov["x0_m"] + (col + 0.5) * c
+            y = cov["y0_m"] + (r + 0.5) * c
+            if (x * x + y * y) ** 0.5 < min_distance_m:
+                continue
+            if min(abs(x - round(x)), abs(y - round(y))) < 0.1:
+                continue
+            yield r, col
+
+
 def test(args, procs, tmp):
     import websocket  # python3-websocket (checked in main)
     # The browser first (it starts while the cell is made): its own profile in tmp, its DevTools
@@ -261,6 +318,10 @@ def test(args, procs, tmp):
     with open(config, "w") as f:
         f.write(text)
     before = text
+    stop_cells, stop_unseen_pct, verdict = printed_coverage(monitor, config, "danger")
+    check(verdict.startswith("coverage check: WARNS: stop zone 'danger'") and stop_unseen_pct > 5,
+          "the cell's stop box should be partly out of view at first: %s (%.1f%%)"
+          % (verdict, stop_unseen_pct))
 
     # The monitor with the setup page on a free loopback port; it stays up after the replay.
     events = os.path.join(cell, "events.jsonl")
@@ -306,8 +367,42 @@ def test(args, procs, tmp):
                            ".getImageData(Math.round(u), Math.round(v), 1, 1).data); })()")
         check(abs(rgb[0] - 0) < 40 and abs(rgb[1] - 229) < 40 and abs(rgb[2] - 255) < 40,
               "the map's pixel under the person is %s, not the person's colour" % rgb)
-        dev.wait_for("document.getElementById('validation').textContent.startsWith('valid')", 10,
-                     "the zones' validation")
+        # The coverage layer at 1.0 m (the default): the page's share of the stop box is
+        # --print-coverage's, and a cell out of view is tinted, a seen one not.
+        cov = dev.evaluate("headlocSetup.coverage()")
+        check(cov["available"] and cov["selected"] == cov["checkHeight"] and
+              abs(cov["heights_m"][cov["selected"]] - 1.0) < 1e-9,
+              "the coverage layer is not at 1.0 m by default: %s" % cov)
+        danger = [z for z in cov["zones"] if z["name"] == "danger"][0]
+        check(danger["cells"] == stop_cells and danger["beyond"] == 0 and
+              abs(100 * danger["share"] - stop_unseen_pct) <= 0.1,
+              "the page's stop zone coverage %s, --print-coverage: %d cells, %.1f%% unseen"
+              % (danger, stop_cells, stop_unseen_pct))
+        with urllib.request.urlopen(base + "coverage.json", timeout=10) as r:
+            cov_json = json.loads(r.read().decode())
+        h = cov["checkHeight"]
+        out_cell = next(clear_cells(cov_json, h, "o", 3.2), None)
+        seen_cell = next(clear_cells(cov_json, h, "s", 3.2), None)
+        check(out_cell and seen_cell, "no clear out-of-view and seen cells outside the zones")
+        dev.wait_for("headlocSetup.drawn().coverageCells > 0", 5, "the coverage layer")
+        rgb_out, rgb_seen = map_pixel(dev, *out_cell), map_pixel(dev, *seen_cell)
+        check(blue_tint(rgb_out), "the map's pixel over out-of-view cell %s is %s, not the "
+              "out-of-view tint" % (out_cell, rgb_out))
+        check(not blue_tint(rgb_seen), "the map's pixel over seen cell %s is %s: tinted"
+              % (seen_cell, rgb_seen))
+        dev.evaluate("(() => { const s = document.getElementById('coverage-height');"
+                     " s.value = 'off'; s.dispatchEvent(new Event('change')); })()")
+        rgb_off = map_pixel(dev, *out_cell)
+        check(not blue_tint(rgb_off) and dev.evaluate("headlocSetup.drawn().coverageCells") == 0,
+              "with the coverage layer off the out-of-view cell is still %s" % rgb_off)
+        dev.evaluate("(() => { const s = document.getElementById('coverage-height');"
+                     " s.value = '%d'; s.dispatchEvent(new Event('change')); })()" % h)
+        check("REFUSED" in dev.evaluate("document.getElementById('coverage').textContent"),
+              "the page does not mark the blind stop zone REFUSED")
+        # The server's verdict: the monitor starts only because of coverage.warn_only.
+        dev.wait_for("document.getElementById('validation').textContent.startsWith('WARNING') &&"
+                     " document.getElementById('validation').textContent.includes("
+                     "\"stop zone 'danger'\")", 10, "the zones' validation (coverage warning)")
         if args.screenshots:
             os.makedirs(args.screenshots, exist_ok=True)
             dev.screenshot(os.path.join(args.screenshots, "setup-page.png"),
@@ -329,8 +424,40 @@ def test(args, procs, tmp):
               "the page's disc after the drag: %s, expected %.2f" % (zones["approach"], disc_expected))
         check(abs(zones["danger"]["box"]["x"][0] - (-1.4 + box_expected)) < 0.011,
               "the page's box after the drag: %s, expected +%.2f" % (zones["danger"], box_expected))
+        dev.wait_for("document.getElementById('validation').textContent.startsWith('WARNING')", 10,
+                     "the dragged zones' validation (still blind)")
+        # Pull the box's corner nearest the camera on its right in, until the box is seen.
+        start = dev.evaluate("headlocSetup.mapToClient(%r, -1.4)" % (1.4 + box_expected))
+        cx = round((CORNER_TARGET[0] - (1.4 + box_expected)) * scale)
+        cy = round((CORNER_TARGET[1] - (-1.4)) * scale)
+        dev.drag((start["x"], start["y"]), (start["x"] + cx, start["y"] - cy))
+        x1_expected = round(1.4 + box_expected + round(cx / scale, 2), 2)
+        y0_expected = round(-1.4 + round(cy / scale, 2), 2)
+        check(CORNER_X1_WINDOW[0] <= x1_expected <= CORNER_X1_WINDOW[1] and
+              CORNER_Y0_WINDOW[0] <= y0_expected <= CORNER_Y0_WINDOW[1],
+              "the corner drag lands at (%.2f, %.2f), outside the windows (scale %.1f px/m)"
+              % (x1_expected, y0_expected, scale))
+        zones = {z["name"]: z for z in dev.evaluate("headlocSetup.zones()")}
+        check(abs(zones["danger"]["box"]["x"][1] - x1_expected) < 0.011 and
+              abs(zones["danger"]["box"]["y"][0] - y0_expected) < 0.011,
+              "the page's box after the corner drag: %s, expected x1 %.2f y0 %.2f"
+              % (zones["danger"], x1_expected, y0_expected))
         dev.wait_for("document.getElementById('validation').textContent.startsWith('valid')", 10,
-                     "the dragged zones' validation")
+                     "the pulled-in zones' validation")
+        cov = dev.evaluate("headlocSetup.coverage()")
+        danger = [z for z in cov["zones"] if z["name"] == "danger"][0]
+        server = [z for z in dev.evaluate("headlocSetup.serverCoverage()")["zones"]
+                  if z["name"] == "danger"][0]
+        check(danger["share"] <= cov["limit"] and danger["beyond"] == 0 and
+              danger["cells"] == server["cells"] and
+              abs(danger["share"] - server["uncovered_share"][h]) < 1e-4,
+              "after the corner drag the page says %s, the server %s" % (danger, server))
+        check("OK" in dev.evaluate("document.getElementById('coverage').textContent"),
+              "the page does not mark the seen stop zone OK")
+        page_share_pct = 100 * danger["share"]
+        if args.screenshots:
+            dev.screenshot(os.path.join(args.screenshots, "setup-page-coverage.png"),
+                           {"x": 650, "y": 40, "width": WINDOW[0] - 650, "height": 700}, 0.6)
         dev.click("#save")
         dev.wait_for("document.getElementById('status').textContent.startsWith('saved')", 10,
                      "'saved'")
@@ -367,7 +494,7 @@ def test(args, procs, tmp):
     check(abs(disc[0] - disc_expected) < 0.0011,
           "approach written as %s, expected %.3f m" % (disc, disc_expected))
     box = numbers(zone(after, "danger"))
-    expected_box = [-1.4 + box_expected, 1.4 + box_expected, -1.4, 1.4]
+    expected_box = [-1.4 + box_expected, x1_expected, y0_expected, 1.4]
     check(all(abs(a - b) < 0.0011 for a, b in zip(box, expected_box)) and len(box) == 4,
           "danger written as %s, expected %s" % (box, expected_box))
     check(zone(after, "near") and numbers(zone(after, "near")) == [2.2], "near changed")
@@ -375,15 +502,30 @@ def test(args, procs, tmp):
         check(key in after, "the save lost the line %r:\n%s" % (key, after))
     with open(events) as f:
         saved = [json.loads(l) for l in f if '"zones_saved"' in l]
-    check(len(saved) == 1 and saved[0]["zones"][0]["distance_m"] == disc_expected,
+    check(len(saved) == 1 and saved[0]["zones"][0]["distance_m"] == disc_expected and
+          saved[0]["coverage_passed"] is True,
           "the event log's zones_saved: %s" % saved)
-    # The saved file starts the monitor (its start-up checks pass).
+    # The saved file starts the monitor (its start-up checks pass) without coverage.warn_only.
     run([monitor, "--config", config, "--print-iso13855"])
+    check(after.count(WARN_ONLY_LINE) == 1, "the save lost %r" % WARN_ONLY_LINE)
+    with open(config, "w") as f:
+        f.write(after.replace(WARN_ONLY_LINE, "", 1))
+    cells_after, unseen_after, verdict = printed_coverage(monitor, config, "danger")
+    check(verdict.startswith("coverage check: passes") and
+          abs(unseen_after - page_share_pct) <= 0.1,
+          "--print-coverage after the save: %s, %.1f%% (the page %.2f%%)"
+          % (verdict, unseen_after, page_share_pct))
+    replay_out = run([monitor, "--config", config, "--replay", os.path.join(cell, "replay")])
+    check("end of replay" in replay_out, "the replay did not run to its end:\n%s" % replay_out)
     print("setup page: drew 3 zones, the floor grid, %d map cells and the person; dragged the disc "
           "by %.2f m and the box by %.2f m; saved, read back, CONFIG.bak kept; a click on the "
           "marker gave a hazard %.1f mm from the marker's" % (drawn["mapCells"],
                                                              disc_expected - 3.0, box_expected,
                                                              1000 * hazard_error))
+    print("coverage: the stop box %.1f%% unseen at 1.0 m at first (page and --print-coverage, %d "
+          "cells); its corner pulled in to x1 %.2f, y0 %.2f: %.1f%% (%d cells), --print-coverage "
+          "passes, the replay ran to its end without coverage.warn_only"
+          % (stop_unseen_pct, stop_cells, x1_expected, y0_expected, unseen_after, cells_after))
 
 
 def main():

@@ -5,6 +5,9 @@
 //                  frame), the hazard, the file's zones and the running ones, ISO 13855's S
 //   live.json      the monitor's state and people (their points in the left rectified frame)
 //   map.json       the learned background as floor cells with their height (cm)
+//   coverage.json  what the cameras see: per floor cell and body-part height, seen / out of view
+//                  / hidden / unknown (coverage.h coverage_json: the running config's map, as
+//                  --print-coverage computes it), and the start-up check's limit
 //   frame.jpg      the newest left rectified image
 // Floor coordinates are the hazard's floor frame (headloc/monitor/zones.h): x = the camera's right
 // on the floor, y = away from the camera, origin = the hazard's floor point; metres.
@@ -21,12 +24,19 @@
   const SNAP_M = 0.01;   // drags move by whole centimetres
   const MIN_SIZE_M = 0.05;
 
+  // The coverage layer's tints (RGB) by cell code (coverage.h view_code); seen cells untinted.
+  const COVERAGE_TINT = {o: [40, 80, 255], n: [40, 80, 255], l: [200, 50, 255], r: [200, 50, 255],
+                         u: [150, 150, 150]};
+  const COVERAGE_ALPHA = 0.75;
+
   const S = {
     geometry: null, zones: [], live: null, map: null, mapCanvas: null, image: null,
+    coverage: null, coverageCanvases: [], coverageHeight: -1, coverageError: '',
+    serverCoverage: null,
     view: null, drag: null, hover: null, token: '', picking: false, pendingHazard: null,
     validation: '', ready: false,
     drawn: {image: false, gridLines: 0, imageZones: 0, imagePeople: 0, mapZones: 0,
-            mapPeople: 0, mapCells: 0, separation: false},
+            mapPeople: 0, mapCells: 0, separation: false, coverageCells: 0},
   };
 
   // ---- vectors and the floor frame ----
@@ -214,6 +224,125 @@
     S.drawn.mapCells = cells;
   }
 
+  // ---- the coverage map ----
+  // coverage.json checked before use: a malformed one is shown as unavailable, never drawn.
+  function checkCoverage(c) {
+    if (!c || typeof c !== 'object') return 'not an object';
+    if (!c.available) return c.reason || 'not available';
+    const ints = ['cols', 'rows', 'col0', 'row0'];
+    for (const k of ints) if (!Number.isInteger(c[k])) return k + ' is not an integer';
+    for (const k of ['cell_m', 'x0_m', 'y0_m']) if (!Number.isFinite(c[k])) return k + ' is not a number';
+    if (!(c.cell_m > 0) || c.cols < 1 || c.rows < 1 || c.cols * c.rows > 4e6) return 'bad grid size';
+    if (!Array.isArray(c.heights_m) || !Array.isArray(c.views) || c.views.length !== c.heights_m.length ||
+        c.heights_m.length < 1)
+      return 'views do not match heights_m';
+    for (const rows of c.views) {
+      if (!Array.isArray(rows) || rows.length !== c.rows) return 'a view has the wrong number of rows';
+      for (const line of rows)
+        if (typeof line !== 'string' || line.length !== c.cols || !/^[sonlru]*$/.test(line))
+          return 'a row is not ' + c.cols + ' cell codes';
+    }
+    const chk = c.check;
+    if (!chk || !Number.isFinite(chk.height_m) || !Number.isFinite(chk.max_uncovered_stop_share))
+      return 'no check';
+    return '';
+  }
+
+  function buildCoverageCanvases() {  // one pixel per cell, far side up, per height
+    S.coverageCanvases = [];
+    const c = S.coverage;
+    if (!c || !c.available) return;
+    for (const rows of c.views) {
+      const cv = document.createElement('canvas');
+      cv.width = c.cols;
+      cv.height = c.rows;
+      const ctx = cv.getContext('2d'), img = ctx.createImageData(c.cols, c.rows);
+      for (let r = 0; r < c.rows; ++r)
+        for (let col = 0; col < c.cols; ++col) {
+          const tint = COVERAGE_TINT[rows[r][col]];
+          if (!tint) continue;
+          const i = 4 * ((c.rows - 1 - r) * c.cols + col);
+          img.data[i] = tint[0]; img.data[i + 1] = tint[1]; img.data[i + 2] = tint[2];
+          img.data[i + 3] = Math.round(255 * COVERAGE_ALPHA);
+        }
+      ctx.putImageData(img, 0, 0);
+      S.coverageCanvases.push(cv);
+    }
+  }
+
+  // A zone's cells and how many are not seen at height index h, by the start-up check's rule
+  // (coverage.h zone_coverage): a cell is the zone's when its centre is inside (zones.h
+  // zone_contains), the centre computed as CoverageMap::cell_center does, to the last bit. Cells
+  // of the zone beyond the map count as not seen (beyond > 0: the server's check has the exact
+  // figure).
+  function zoneCoverage(z, h) {
+    const c = S.coverage;
+    if (!c || !c.available || h < 0) return null;
+    const rows = c.views[h], cell = c.cell_m;
+    const rx = c.x0_m - c.col0 * cell, ry = c.y0_m - c.row0 * cell;
+    const [x0, x1] = z.box ? z.box.x : [-z.distance_m, z.distance_m];
+    const [y0, y1] = z.box ? z.box.y : [-z.distance_m, z.distance_m];
+    const inside = z.box
+      ? (x, y) => !(x < x0 || x > x1 || y < y0 || y > y1)
+      : (x, y) => !(Math.hypot(x, y) > z.distance_m);
+    const n = {name: z.name, kind: z.kind, cells: 0, unseen: 0, out: 0, hidden: 0, beyond: 0};
+    for (let l = Math.floor(y0 / cell) - 1; l <= Math.ceil(y1 / cell) + 1; ++l)
+      for (let k = Math.floor(x0 / cell) - 1; k <= Math.ceil(x1 / cell) + 1; ++k) {
+        const x = (k + 0.5) * cell + rx, y = (l + 0.5) * cell + ry;
+        if (!inside(x, y)) continue;
+        ++n.cells;
+        const col = k - c.col0, r = l - c.row0;
+        if (col < 0 || col >= c.cols || r < 0 || r >= c.rows) { ++n.unseen; ++n.beyond; continue; }
+        const v = rows[r][col];
+        if (v === 's') continue;
+        ++n.unseen;
+        if (v === 'o' || v === 'n') ++n.out; else ++n.hidden;
+      }
+    n.share = n.cells ? n.unseen / n.cells : 0;
+    n.outShare = n.cells ? n.out / n.cells : 0;
+    n.hiddenShare = n.cells ? (n.unseen - n.out) / n.cells : 0;
+    return n;
+  }
+  const checkHeightIndex = () => {
+    const c = S.coverage;
+    return c && c.available ? c.heights_m.findIndex((h) => Math.abs(h - c.check.height_m) < 1e-3) : -1;
+  };
+  const pct = (v, d) => (100 * v).toFixed(d) + '%';
+
+  function showCoverage() {
+    const el = $('coverage'), c = S.coverage;
+    if (!c || !c.available) {
+      el.textContent = 'no coverage map: ' + (S.coverageError || (c && c.reason) || 'not loaded');
+      el.className = 'bad';
+      return;
+    }
+    const h = checkHeightIndex(), limit = c.check.max_uncovered_stop_share;
+    const lines = ['at ' + c.check.height_m.toFixed(1) + ' m above the floor (the start-up check), ' +
+                   'limit ' + pct(limit, 0) + ' of a stop zone' +
+                   (c.occlusion_checked ? '' : '\n' + c.note)];
+    let ok = true;
+    for (const z of [...S.zones].sort(byStrictness).reverse()) {
+      if (z.kind !== 'stop') continue;
+      const n = zoneCoverage(z, h);
+      if (!n) continue;
+      const over = n.share > limit;
+      ok = ok && !over;
+      lines.push('stop zone "' + z.name + '": ' + pct(n.share, 1) + ' not seen (' + pct(n.outShare, 1) +
+                 ' out of view, ' + pct(n.hiddenShare, 1) + ' hidden): ' +
+                 (over ? 'REFUSED (> ' + pct(limit, 0) + ')' + (c.check.warn_only
+                   ? ': runs only because coverage.warn_only is set; a person there is NOT seen'
+                   : ': the monitor refuses to start with it')
+                       : 'OK (<= ' + pct(limit, 0) + ')') +
+                 (n.beyond ? '\n  (' + n.beyond + ' of its cells beyond the map, counted as not seen: ' +
+                             'the server\'s check below has the exact figure)' : ''));
+    }
+    if (JSON.stringify(S.geometry.hazard_left) !== JSON.stringify(c.hazard_left))
+      lines.push('the hazard in the file moved since the start: the map is around the running ' +
+                 'hazard; the server\'s check below is for the file\'s');
+    el.textContent = lines.join('\n');
+    el.className = ok ? 'ok' : 'bad';
+  }
+
   // The map's view: what is shown (the background, the zones, the camera, the hazard) with a
   // margin, one scale for both axes, y up. Fixed while a zone is dragged.
   function fitView() {
@@ -251,6 +380,16 @@
       ctx.fillStyle = '#888';
       ctx.font = '14px sans-serif';
       ctx.fillText(m && m.reason ? m.reason : 'no background map', 10, 20);
+    }
+    // The coverage layer at the selected height: unseen cells tinted.
+    S.drawn.coverageCells = 0;
+    const cov = S.coverage, cc = S.coverageCanvases[S.coverageHeight];
+    if (cc) {
+      ctx.imageSmoothingEnabled = false;
+      const [u, v] = toMap(cov.x0_m, cov.y0_m + cov.rows * cov.cell_m);
+      ctx.drawImage(cc, u, v, cov.cols * cov.cell_m * s, cov.rows * cov.cell_m * s);
+      for (const line of cov.views[S.coverageHeight])
+        for (const ch of line) if (ch !== 's') ++S.drawn.coverageCells;
     }
     // 1 m grid through the hazard.
     ctx.lineWidth = 1;
@@ -467,7 +606,10 @@
       const shape = z.box ? 'box x [' + z.box.x.map((v) => v.toFixed(2)).join(', ') + '] y [' +
                             z.box.y.map((v) => v.toFixed(2)).join(', ') + '] m'
                           : 'disc r ' + z.distance_m.toFixed(2) + ' m';
-      for (const [text, cls] of [[z.name, ''], [z.kind, z.kind], [shape, '']]) {
+      const h = S.coverageHeight >= 0 ? S.coverageHeight : checkHeightIndex();
+      const n = zoneCoverage(z, h);
+      const unseen = n ? pct(n.share, 1) + (n.beyond ? '*' : '') : '-';
+      for (const [text, cls] of [[z.name, ''], [z.kind, z.kind], [shape, ''], [unseen, 'unseen']]) {
         const td = document.createElement('td');
         td.textContent = text;
         if (cls) td.className = cls;
@@ -475,7 +617,11 @@
       }
       body.appendChild(tr);
     }
+    const hs = S.coverageHeight >= 0 ? S.coverageHeight : checkHeightIndex();
+    $('unseen-head').textContent = S.coverage && S.coverage.available && hs >= 0
+      ? 'unseen at ' + S.coverage.heights_m[hs].toFixed(1) + ' m' : 'unseen';
     showIso();
+    showCoverage();
   }
 
   function showIso() {
@@ -529,16 +675,50 @@
 
   async function check() {  // the server's start-up validation of the zones, nothing written
     const r = await post('zones', {zones: S.zones, dry_run: true});
-    if (r.status === 200) setStatus('validation', 'valid: the monitor would start with these zones', true);
-    else setStatus('validation', (r.status ? r.status + ': ' : '') + r.data.error, false);
+    if (r.status !== 200) {
+      S.serverCoverage = null;
+      setStatus('validation', (r.status ? r.status + ': ' : '') + r.data.error, false);
+      return;
+    }
+    S.serverCoverage = r.data.coverage;
+    const warnings = overrides(r.data);
+    if (!warnings.length)
+      setStatus('validation', 'valid: the monitor would start with these zones' + coverageLine(r.data.coverage), true);
+    else
+      setStatus('validation', 'WARNING: the monitor would start with these zones only because of an ' +
+                'override:\n' + warnings.join('\n'), false);
+  }
+
+  // What the server's answer says only an override lets start (the start-up's own words).
+  function overrides(answer) {
+    const w = [];
+    if (answer.stop_zone && answer.stop_zone.short)
+      w.push('stop zone "' + answer.stop_zone.name + '" reaches ' + answer.stop_zone.reach_m.toFixed(3) +
+             ' m < ISO 13855 S ' + answer.stop_zone.minimum_m.toFixed(3) + ' m (allow_short_stop_zone is set)');
+    const cov = answer.coverage;
+    if (cov && !cov.passed)
+      for (const b of cov.blind)
+        w.push(b + ' (more than ' + pct(cov.max_uncovered_stop_share, 0) + '): a person there is NOT ' +
+               'seen (coverage.warn_only is set)');
+    return w;
+  }
+  function coverageLine(cov) {  // the server's figures for the stop zones
+    if (!cov) return '';
+    const i = cov.heights_m.findIndex((h) => Math.abs(h - cov.height_m) < 1e-3);
+    return cov.zones.filter((z) => z.kind === 'stop').map((z) => '\n  stop zone "' + z.name + '": ' +
+      pct(z.uncovered_share[i], 1) + ' not seen at ' + cov.height_m.toFixed(1) + ' m (limit ' +
+      pct(cov.max_uncovered_stop_share, 0) + ')').join('');
   }
 
   async function save() {
     setStatus('status', 'saving...');
     const r = await post('zones', {zones: S.zones});
     if (r.status !== 200) { setStatus('status', 'not saved: ' + (r.status ? r.status + ': ' : '') + r.data.error, false); return; }
+    const warnings = overrides(r.data);
     setStatus('status', 'saved to ' + r.data.config + ' (the previous file kept as ' + r.data.backup +
-              '); applies at the next start of the monitor', true);
+              '); applies at the next start of the monitor' +
+              (warnings.length ? '\nWARNING: it starts only because of an override:\n' + warnings.join('\n') : ''),
+              !warnings.length);
     await loadGeometry(false);
   }
 
@@ -631,6 +811,30 @@
     $('save-hazard').addEventListener('click', saveHazard);
     S.map = await getJson('map.json');
     buildMapCanvas();
+    try {
+      S.coverage = await getJson('coverage.json');
+      S.coverageError = checkCoverage(S.coverage);
+    } catch (e) {
+      S.coverageError = e.message;
+    }
+    if (S.coverageError) S.coverage = {available: false, reason: S.coverageError};
+    buildCoverageCanvases();
+    const select = $('coverage-height');
+    if (S.coverage.available) {
+      S.coverage.heights_m.forEach((h, i) => {
+        const o = document.createElement('option');
+        o.value = String(i);
+        o.textContent = h.toFixed(1) + ' m';
+        select.appendChild(o);
+      });
+      S.coverageHeight = checkHeightIndex();  // the start-up check's height (1.0 m) first
+      select.value = String(S.coverageHeight);
+    }
+    select.addEventListener('change', () => {
+      S.coverageHeight = select.value === 'off' ? -1 : Number(select.value);
+      showZones();
+      drawMap();
+    });
     await loadGeometry(true);
     pollLive();
     pollImage();
@@ -660,6 +864,21 @@
     pendingHazard: () => S.pendingHazard && clone(S.pendingHazard),
     // The map canvas pixel of person i's measured point.
     personOnMap: (i) => toMap(...leftToFloor(S.live.people[i].p_left)),
+    // The coverage layer: the selected height's index (-1: off), the map's heights, and each
+    // zone's cells and unseen share at height index h (default: the start-up check's height).
+    coverage: (h) => {
+      const c = S.coverage, i = h === undefined ? checkHeightIndex() : h;
+      return {available: !!(c && c.available), error: S.coverageError, selected: S.coverageHeight,
+              heights_m: c && c.heights_m, checkHeight: checkHeightIndex(),
+              limit: c && c.available ? c.check.max_uncovered_stop_share : null,
+              zones: S.zones.map((z) => zoneCoverage(z, i))};
+    },
+    serverCoverage: () => S.serverCoverage && clone(S.serverCoverage),
+    // The map canvas pixel of the centre of coverage cell (row, col).
+    coverageCellOnMap: (row, col) => {
+      const c = S.coverage;
+      return toMap(c.x0_m + (col + 0.5) * c.cell_m, c.y0_m + (row + 0.5) * c.cell_m);
+    },
   };
 
   start().catch((e) => setStatus('status', 'the page could not start: ' + e.message, false));
