@@ -1,7 +1,8 @@
 // Renders the commissioning cell of docs/commissioning.md (tests/common/commissioning_cell.h: the
 // camera 2.2 m high, pitched 25 degrees, a 9x6 chessboard of 0.1 m squares lying on the floor, an
-// ArUco marker 4x4_50 id 7 of 0.3 m at the robot base), so that every documented step can be run
-// without a real cell:
+// ArUco marker 4x4_50 id 7 of 0.3 m at the robot base, the robot at --robot-xy: by default 0.4 m
+// left of the tests' cell, so that the stop zone of the config written here is in both cameras'
+// view), so that every documented step can be run without a real cell:
 //   DIR/board_left.png, DIR/board_right.png  the board on the floor (for headloc-calibrate)
 //   DIR/replay/                              the empty cell with the marker (--learn-background,
 //                                            --locate-hazard-marker), FRAMES pairs
@@ -13,6 +14,8 @@
 //                                            page's test and screenshots)
 //
 //   monitor-make-commissioning --out DIR [--frames 10] [--person-frames 0 [--person-xy X,Y]]
+//                              [--robot-xy X,Y]
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -32,7 +35,7 @@ int main(int argc, char** argv) {
   return app::run_main("monitor-make-commissioning", [&] {
     std::string out;
     int frames = 10, person_frames = 0;
-    std::string person_xy = "-0.4,3.3";
+    std::string person_xy = "-0.4,3.3", robot_xy = "0.4,3.6";
     namespace po = boost::program_options;
     po::options_description desc("options");
     desc.add_options()("out", po::value(&out)->required(), "folder to write (created)")(
@@ -40,7 +43,11 @@ int main(int argc, char** argv) {
         "person-frames", po::value(&person_frames)->default_value(person_frames),
         "replay pairs of the cell with a person standing in it (DIR/people/; 0: none)")(
         "person-xy", po::value(&person_xy)->default_value(person_xy),
-        "the person's feet on the floor, world metres X,Y (the camera's foot at 0,0, Y ahead)");
+        "the person's feet on the floor, world metres X,Y (the camera's foot at 0,0, Y ahead)")(
+        "robot-xy", po::value(&robot_xy)->default_value(robot_xy),
+        "the marker at the robot's base, world metres X,Y (the robot's base 0.1 m right of and "
+        "0.55 m behind it). 0.4,3.6: the stop zone is in view; 0.8,3.6 (the tests' cell, "
+        "tests/common/commissioning_cell.h): the right image edge cuts it");
     po::variables_map vm;
     if (!app::parse_command_line(argc, argv, desc, vm,
                                  "monitor-make-commissioning --out DIR [--frames N]"))
@@ -52,13 +59,20 @@ int main(int argc, char** argv) {
     char tail = 0;
     require_option(std::sscanf(person_xy.c_str(), "%lf,%lf%c", &person.x, &person.y, &tail) == 2,
                    "--person-xy", person_xy, "X,Y in metres, e.g. -0.4,3.3");
+    cv::Point2d robot;
+    require_option(std::sscanf(robot_xy.c_str(), "%lf,%lf%c", &robot.x, &robot.y, &tail) == 2 &&
+                       std::isfinite(robot.x) && std::isfinite(robot.y) && std::abs(robot.x) <= 5 &&
+                       robot.y >= 1 && robot.y <= 8,
+                   "--robot-xy", robot_xy, "X,Y in metres, |X| <= 5, Y in [1, 8], e.g. 0.8,3.6");
+    testing_commission::CellOptions cell;
+    cell.marker_xy = robot;
     const fs::path dir = out;
     fs::create_directories(dir);
     using namespace testing_commission;
-    const SyntheticScene board = render_scene(cell_options(), textures());
+    const SyntheticScene board = render_scene(cell_options(cell), textures());
     save_image(dir / "board_left.png", board.left);
     save_image(dir / "board_right.png", board.right);
-    CellOptions empty;
+    CellOptions empty = cell;
     empty.board = false;
     SyntheticSceneOptions o = cell_options(empty);
     ReplayRecorder rec(dir / "replay");

@@ -56,6 +56,10 @@ separation: {reaction_time_s: 0.25, stopping_time_s: 0.3, stopping_distance_m: 0
 coverage: {warn_only: true}   # 8% of the stop box is right of the image's edge (coverage.h)
 """
 WARN_ONLY_LINE = "coverage: {warn_only: true}"
+# The robot (and the marker at its base) where the tests' cell has it: 0.8 m right of the camera,
+# where the right image edge cuts into the stop zone (monitor-make-commissioning's default, 0.4,
+# has the stop zone in view).
+ROBOT_XY = "0.8,3.6"
 DISC_DRAG_M = 0.3  # the warning disc's edge, outwards along +x
 BOX_DRAG_M = 0.12  # the stop box, along +x (its nearest side then 1.28 m > S)
 # Then the box's corner nearest the camera on its right, (x1, y0), pulled in to about these: the
@@ -245,10 +249,9 @@ def numbers(line):
     return [float(v) for v in re.findall(r"-?\d+(?:\.\d+)?", line.split("kind:")[1])]
 
 
-def printed_coverage(monitor, config, zone_name):
-    """`headloc-monitor --print-coverage`: the zone's cells, its unseen percentage at 1.0 m and the
-    verdict line."""
-    out = run([monitor, "--config", config, "--print-coverage"])
+def printed_coverage(out, zone_name):
+    """From `headloc-monitor --print-coverage`'s output: the zone's cells, its unseen percentage at
+    1.0 m and the verdict line."""
     m = re.search(r"zone '%s' \((\d+) cells\): not seen [\d.]+%% at 0\.3 m, ([\d.]+)%% at 1\.0 m"
                   % re.escape(zone_name), out)
     check(m, "no coverage line for %s in:\n%s" % (zone_name, out))
@@ -306,7 +309,7 @@ def test(args, procs, tmp):
     monitor = os.path.join(bindir, "headloc-monitor")
     cell = os.path.join(tmp, "cell")
     run([os.path.join(bindir, "monitor-make-commissioning"), "--out", cell, "--frames", "3",
-         "--person-frames", "4", "--person-xy", "-1.3,3.4"])
+         "--person-frames", "4", "--person-xy", "-1.3,3.4", "--robot-xy", ROBOT_XY])
     config = os.path.join(cell, "cell.yml")
     run([monitor, "--config", config, "--replay", os.path.join(cell, "replay"),
          "--learn-background"])
@@ -318,10 +321,9 @@ def test(args, procs, tmp):
     with open(config, "w") as f:
         f.write(text)
     before = text
-    stop_cells, stop_unseen_pct, verdict = printed_coverage(monitor, config, "danger")
-    check(verdict.startswith("coverage check: WARNS: stop zone 'danger'") and stop_unseen_pct > 5,
-          "the cell's stop box should be partly out of view at first: %s (%.1f%%)"
-          % (verdict, stop_unseen_pct))
+    # --print-coverage of the cell as it is, beside the monitor's start (it reads the files only).
+    printing = procs.start([monitor, "--config", config, "--print-coverage"],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
     # The monitor with the setup page on a free loopback port; it stays up after the replay.
     events = os.path.join(cell, "events.jsonl")
@@ -337,6 +339,11 @@ def test(args, procs, tmp):
 
     # Writes without the token are refused before the browser is involved.
     body = json.dumps({"zones": [{"name": "x", "kind": "stop", "distance_m": 2.0}]})
+    stop_cells, stop_unseen_pct, verdict = printed_coverage(printing.communicate(timeout=60)[0],
+                                                            "danger")
+    check(verdict.startswith("coverage check: WARNS: stop zone 'danger'") and stop_unseen_pct > 5,
+          "the cell's stop box should be partly out of view at first: %s (%.1f%%)"
+          % (verdict, stop_unseen_pct))
     status, _ = post(base + "zones", body)
     check(status == 401, "a save without the token answered %d, not 401" % status)
     status, _ = post(base + "zones", body, token="0" * 32)
@@ -426,6 +433,9 @@ def test(args, procs, tmp):
               "the page's box after the drag: %s, expected +%.2f" % (zones["danger"], box_expected))
         dev.wait_for("document.getElementById('validation').textContent.startsWith('WARNING')", 10,
                      "the dragged zones' validation (still blind)")
+        if args.screenshots:
+            dev.screenshot(os.path.join(args.screenshots, "setup-page-blind.png"),
+                           {"x": 650, "y": 40, "width": WINDOW[0] - 650, "height": 700}, 0.6)
         # Pull the box's corner nearest the camera on its right in, until the box is seen.
         start = dev.evaluate("headlocSetup.mapToClient(%r, -1.4)" % (1.4 + box_expected))
         cx = round((CORNER_TARGET[0] - (1.4 + box_expected)) * scale)
@@ -463,7 +473,7 @@ def test(args, procs, tmp):
                      "'saved'")
         if args.screenshots:
             dev.screenshot(os.path.join(args.screenshots, "setup-page-saved.png"),
-                           {"x": 1290, "y": 40, "width": WINDOW[0] - 1290, "height": 560}, 0.7)
+                           {"x": 1290, "y": 40, "width": WINDOW[0] - 1290, "height": 700}, 0.7)
 
         # The hazard by a click on the marker at the robot base: the page asks for the point of
         # the disparity there (a dry run: nothing written) and shows it.
@@ -510,7 +520,8 @@ def test(args, procs, tmp):
     check(after.count(WARN_ONLY_LINE) == 1, "the save lost %r" % WARN_ONLY_LINE)
     with open(config, "w") as f:
         f.write(after.replace(WARN_ONLY_LINE, "", 1))
-    cells_after, unseen_after, verdict = printed_coverage(monitor, config, "danger")
+    cells_after, unseen_after, verdict = printed_coverage(
+        run([monitor, "--config", config, "--print-coverage"]), "danger")
     check(verdict.startswith("coverage check: passes") and
           abs(unseen_after - page_share_pct) <= 0.1,
           "--print-coverage after the save: %s, %.1f%% (the page %.2f%%)"
