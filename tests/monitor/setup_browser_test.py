@@ -519,7 +519,7 @@ def test(args, procs, tmp):
     run([monitor, "--config", config, "--print-iso13855"])
     check(after.count(WARN_ONLY_LINE) == 1, "the save lost %r" % WARN_ONLY_LINE)
     with open(config, "w") as f:
-        f.write(after.replace(WARN_ONLY_LINE, "", 1))
+        f.write("".join(l for l in after.splitlines(True) if not l.startswith(WARN_ONLY_LINE)))
     cells_after, unseen_after, verdict = printed_coverage(
         run([monitor, "--config", config, "--print-coverage"]), "danger")
     check(verdict.startswith("coverage check: passes") and
