@@ -388,6 +388,17 @@ def test(args, procs, tmp):
         with urllib.request.urlopen(base + "coverage.json", timeout=10) as r:
             cov_json = json.loads(r.read().decode())
         h = cov["checkHeight"]
+        # The page refuses a malformed coverage.json (it would not draw it), and takes the real one.
+        check(dev.evaluate("headlocSetup.checkCoverage(%s)" % json.dumps(cov_json)) == "",
+              "the page refuses the server's coverage.json")
+        bad = []
+        for mutate in ("c.views[1][3] = c.views[1][3].slice(1)", "c.views[0][0] = 'x' + "
+                       "c.views[0][0].slice(1)", "c.views.pop()", "c.col0 = 0.5", "delete c.check",
+                       "c.rows = c.rows + 1", "c.cell_m = -0.1", "c.x0_m = 'a'", "c = null",
+                       "c.cols = 5e6"):
+            bad.append(dev.evaluate("(() => { let c = %s; %s; return headlocSetup.checkCoverage(c);"
+                                    " })()" % (json.dumps(cov_json), mutate)))
+        check(all(bad), "malformed coverage.json accepted by the page: %s" % bad)
         out_cell = next(clear_cells(cov_json, h, "o", 3.2), None)
         seen_cell = next(clear_cells(cov_json, h, "s", 3.2), None)
         check(out_cell and seen_cell, "no clear out-of-view and seen cells outside the zones")

@@ -2,8 +2,9 @@
 // browser by setup_browser_test.py): the zones' JSON parser on well-formed and malformed bodies,
 // the config's zones block rewritten (every other line kept) and written only when it starts
 // (start-up validation, the ISO 13855 check, CONFIG.bak, atomic), the bird's-eye height map and
-// the clicked point on a cell whose geometry is known exactly, and the requests as the server
-// hands them over (files, JSON, writes with their events).
+// the clicked point on a cell whose geometry is known exactly, the requests as the server
+// hands them over (files, JSON, writes with their events), and the coverage map: coverage.json
+// read back against compute_coverage, and the start-up's coverage check on every save.
 #include "setup.h"
 
 #include <gtest/gtest.h>

@@ -874,6 +874,8 @@
               zones: S.zones.map((z) => zoneCoverage(z, i))};
     },
     serverCoverage: () => S.serverCoverage && clone(S.serverCoverage),
+    // Why a coverage.json would be refused ('' when it is used).
+    checkCoverage: (c) => checkCoverage(c),
     // The map canvas pixel of the centre of coverage cell (row, col).
     coverageCellOnMap: (row, col) => {
       const c = S.coverage;
