@@ -1,6 +1,7 @@
 #include "live.h"
 
 #include <cstdio>
+#include <memory>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/highgui.hpp>
@@ -66,6 +67,14 @@ LiveCommand show(const LiveFrame& f, const BoardSpec& board, int target_views) {
 }
 
 }  // namespace
+
+PairGrabber open_live_pair(const std::string& left_device, const std::string& right_device) {
+  auto left = std::make_shared<cv::VideoCapture>(open_camera(left_device, "--left-device"));
+  auto right = std::make_shared<cv::VideoCapture>(open_camera(right_device, "--right-device"));
+  return [left, right](cv::Mat& l, cv::Mat& r) {
+    return left->grab() && right->grab() && left->retrieve(l) && right->retrieve(r);
+  };
+}
 
 int run_live(const LiveOptions& options, const ProgressFn& progress) {
   options.calibrate.validate();

@@ -5,6 +5,7 @@
 
 #include "headloc/calib/calibrate_files.h"
 #include "headloc/calib/capture.h"
+#include "headloc/calib/live_capture.h"
 
 namespace headloc::app {
 
@@ -21,5 +22,9 @@ struct LiveOptions {
 // outputs (the preview from the captured images). 'space' captures now, 'q' or Esc quits without
 // calibrating (returns 1). The capture loop is capture_live_views (headloc/calib/live_capture.h).
 int run_live(const LiveOptions& options, const ProgressFn& progress);
+
+// Opens both cameras (the same checks and messages as run_live) and returns a grabber of their
+// pairs (both grabbed before either is retrieved); the cameras close with the last copy of it.
+PairGrabber open_live_pair(const std::string& left_device, const std::string& right_device);
 
 }  // namespace headloc::app

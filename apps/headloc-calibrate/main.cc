@@ -4,6 +4,8 @@
 //   headloc-calibrate --left-device /dev/videoN --right-device /dev/videoM --board ... --out RIG
 //   headloc-calibrate --rig RIG --floor-left L --floor-right R --board COLSxROWS --square METRES
 //                     [--board-thickness M] [--out RIG2] [--report F.json] [--preview P.png]
+//   headloc-calibrate --rig RIG --left-device /dev/videoN --right-device /dev/videoM --board ...
+//                     [--floor-frames N] [--save-dir DIR]     (the floor from the live cameras)
 //   headloc-calibrate --marker-picture P.png --marker-id ID [--marker-dictionary 4x4_50]
 #include <cstdio>
 #include <exception>
@@ -31,6 +33,8 @@ constexpr const char* kUsage =
     "COLSxROWS --square METRES --out RIG [...]\n"
     "       headloc-calibrate --rig RIG --floor-left L --floor-right R --board COLSxROWS --square "
     "METRES [--board-thickness M] [--out RIG2] [--report F.json] [--preview P.png]\n"
+    "       headloc-calibrate --rig RIG --left-device /dev/videoN --right-device /dev/videoM "
+    "--board COLSxROWS --square METRES [--floor-frames N] [--save-dir DIR] [...]\n"
     "       headloc-calibrate --marker-picture P.png --marker-id ID [--marker-dictionary 4x4_50] "
     "[--marker-px 800]";
 
@@ -126,6 +130,9 @@ po::options_description describe_options(Args& a) {
       "floor-right", po::value(&floor.right), "floor mode: right image of the same moment")(
       "board-thickness", app::value_with_default(&floor.options.board_thickness_m),
       "floor mode: the board's thickness, metres (its top above the floor)")(
+      "floor-frames", po::value(&floor.live.max_frames)->default_value(floor.live.max_frames),
+      "floor mode with --left-device/--right-device: pairs to try before refusing (the first "
+      "3 consecutive ones that measure the same floor are taken)")(
       "marker-picture", po::value(&a.marker_picture),
       "write a printable ArUco marker (for headloc-monitor --locate-hazard-marker) and exit")(
       "marker-id", po::value(&a.marker_id), "the marker's id in its dictionary")(
@@ -160,8 +167,10 @@ po::options_description describe_options(Args& a) {
       "right-device", po::value(&live.right_device), "live mode: right V4L2 camera")(
       "views", po::value(&live.capture.target_views)->default_value(live.capture.target_views),
       "live mode: views to capture before calibrating")(
-      "save-dir", po::value(&a.save_dir), "live mode: save the captured pairs in this folder")(
-      "headless", po::bool_switch(&a.headless), "live mode: no window")(
+      "save-dir", po::value(&a.save_dir),
+      "live mode: save the captured pairs in this folder (floor mode: the pair used, "
+      "floor_left.png and floor_right.png)")("headless", po::bool_switch(&a.headless),
+                                             "live mode: no window")(
       "quiet,q", po::bool_switch(&a.quiet), "no progress on stderr");
   return desc;
 }
@@ -190,15 +199,32 @@ BoardSpec board_from_args(const Args& a, const po::variables_map& vm) {
 }
 
 // --rig with --floor-left/--floor-right: the floor from one pair of the board lying on it.
+// With --left-device/--right-device instead of the pair: from the live cameras.
 int run_floor_mode(Args& a, const po::variables_map& vm) {
-  if (vm.count("left") || vm.count("right") || vm.count("left-device") || vm.count("right-device"))
+  if (vm.count("left") || vm.count("right"))
     throw OptionError(
-        "floor mode (--rig, --floor-left, --floor-right) takes no --left/--right "
-        "or devices: one pair of the board lying on the floor");
+        "floor mode (--rig, --floor-left, --floor-right) takes no --left/--right globs: one pair "
+        "of the board lying on the floor, or --left-device/--right-device");
   FloorFromBoardRun& floor = a.floor;
+  const bool live = vm.count("left-device") || vm.count("right-device");
   if (floor.rig.empty()) throw OptionError("--rig RIG is required with --floor-left");
-  if (floor.left.empty() || floor.right.empty())
-    throw OptionError("--floor-left and --floor-right are both required with --rig");
+  if (live && (vm.count("floor-left") || vm.count("floor-right")))
+    throw OptionError("give either --floor-left/--floor-right or --left-device/--right-device");
+  if (!live && (floor.left.empty() || floor.right.empty()))
+    throw OptionError(
+        "--floor-left and --floor-right are both required with --rig (or --left-device and "
+        "--right-device for the live cameras)");
+  if (live) {
+    if (!a.save_dir.empty() && !std::filesystem::is_directory(a.save_dir))
+      throw OptionError("save-dir = " + a.save_dir + ": expected an existing folder");
+    floor.live.validate();
+    floor.save_dir = a.save_dir;
+    floor.grab = app::open_live_pair(a.live.left_device, a.live.right_device);
+    if (!a.quiet)
+      floor.progress = [](const std::string& line) {
+        std::cerr << "headloc-calibrate: " << line << "\n";
+      };
+  }
   floor.board = a.o.board;
   floor.out = a.out;
   floor.options.detection = a.o.detection;

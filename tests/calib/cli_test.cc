@@ -25,20 +25,20 @@ struct CliRun {
 class CalibrateCli : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::path(HEADLOC_BINARY_DIR) /
-           ("calib_cli_" +
-            std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
-    fs::remove_all(dir_);
-    fs::create_directories(dir_ / "out");
+    dir = fs::path(HEADLOC_BINARY_DIR) /
+          ("calib_cli_" +
+           std::string(::testing::UnitTest::GetInstance()->current_test_info()->name()));
+    fs::remove_all(dir);
+    fs::create_directories(dir / "out");
   }
   CliRun run(const std::string& args) const {
     const std::string cmd = std::string(HEADLOC_CALIBRATE_BIN) + " " + args + " >" +
-                            (dir_ / "stdout.txt").string() + " 2>" + (dir_ / "stderr.txt").string();
+                            (dir / "stdout.txt").string() + " 2>" + (dir / "stderr.txt").string();
     const int status = std::system(cmd.c_str());
     CliRun r;
     r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    r.out = slurp(dir_ / "stdout.txt");
-    r.err = slurp(dir_ / "stderr.txt");
+    r.out = slurp(dir / "stdout.txt");
+    r.err = slurp(dir / "stderr.txt");
     return r;
   }
   static std::string slurp(const fs::path& p) {
@@ -48,11 +48,10 @@ class CalibrateCli : public ::testing::Test {
     return ss.str();
   }
   std::string outputs() const {
-    return " --out " + (dir_ / "out/rig.yml").string() + " --report " +
-           (dir_ / "out/report.json").string() + " --preview " +
-           (dir_ / "out/preview.png").string();
+    return " --out " + (dir / "out/rig.yml").string() + " --report " +
+           (dir / "out/report.json").string() + " --preview " + (dir / "out/preview.png").string();
   }
-  bool nothing_written() const { return fs::is_empty(dir_ / "out"); }
+  bool nothing_written() const { return fs::is_empty(dir / "out"); }
   void expect_failure(const std::string& args, const std::string& message) const {
     const CliRun r = run(args + outputs());
     EXPECT_NE(r.exit_code, 0) << args;
@@ -61,7 +60,7 @@ class CalibrateCli : public ::testing::Test {
                                                       << r.err;
     EXPECT_TRUE(nothing_written()) << args;
   }
-  fs::path dir_;
+  fs::path dir;
 };
 
 TEST_F(CalibrateCli, NoFileMatchesTheGlob) {
@@ -77,14 +76,14 @@ TEST_F(CalibrateCli, LeftAndRightCountsDiffer) {
 }
 
 TEST_F(CalibrateCli, ImageSizesDiffer) {
-  fs::create_directories(dir_ / "in");
-  fs::copy_file(kData + "opencv-samples/left01.jpg", dir_ / "in/left1.jpg");
-  fs::copy_file(kData + "opencv-samples/right01.jpg", dir_ / "in/right1.jpg");
-  fs::copy_file(kData + "sourishg-set1/left2.jpg", dir_ / "in/left2.jpg");
-  fs::copy_file(kData + "sourishg-set1/right2.jpg", dir_ / "in/right2.jpg");
-  expect_failure("--left '" + (dir_ / "in/left*.jpg").string() + "' --right '" +
-                     (dir_ / "in/right*.jpg").string() + "' --board 9x6 --square 0.025",
-                 "image sizes differ: " + (dir_ / "in/left2.jpg").string() + " is 640x360");
+  fs::create_directories(dir / "in");
+  fs::copy_file(kData + "opencv-samples/left01.jpg", dir / "in/left1.jpg");
+  fs::copy_file(kData + "opencv-samples/right01.jpg", dir / "in/right1.jpg");
+  fs::copy_file(kData + "sourishg-set1/left2.jpg", dir / "in/left2.jpg");
+  fs::copy_file(kData + "sourishg-set1/right2.jpg", dir / "in/right2.jpg");
+  expect_failure("--left '" + (dir / "in/left*.jpg").string() + "' --right '" +
+                     (dir / "in/right*.jpg").string() + "' --board 9x6 --square 0.025",
+                 "image sizes differ: " + (dir / "in/left2.jpg").string() + " is 640x360");
 }
 
 TEST_F(CalibrateCli, BoardNeverFoundPointsAtTheBoardSize) {
@@ -131,12 +130,12 @@ TEST_F(CalibrateCli, CalibratesAndPrintsRmsAndPerViewErrors) {
   const CliRun r = run("-q --left '" + kData + "opencv-samples/left0[1-6].jpg' --right '" + kData +
                        "opencv-samples/right0[1-6].jpg' --board-file " + HEADLOC_SOURCE_DIR +
                        "/calib/boards/opencv-samples-9x6-25mm.yml" + outputs() + " --ros-dir " +
-                       (dir_ / "out").string());
+                       (dir / "out").string());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(r.out.rfind("stereo rms ", 0), 0u) << r.out;
   EXPECT_NE(r.out.find("\n6 "), std::string::npos) << r.out;  // the row of view 6
   for (const char* f : {"rig.yml", "report.json", "preview.png", "left.yaml", "right.yaml"})
-    EXPECT_TRUE(fs::exists(dir_ / "out" / f)) << f;
+    EXPECT_TRUE(fs::exists(dir / "out" / f)) << f;
   EXPECT_TRUE(r.err.empty()) << r.err;  // -q
 }
 
@@ -163,16 +162,38 @@ TEST_F(CalibrateFloorCli, MissingPiecesAndMixedModesAreNamed) {
           " --board 9x6 --square 0.1 --board-thickness 0.5");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("board_thickness_m"), std::string::npos) << r.err;
+  // The floor from live cameras: the pair or the devices, not both; a missing device is named.
+  r = run("--rig " + rig + " --floor-left " + img + " --floor-right " + img +
+          " --left-device /dev/null --right-device /dev/null --board 9x6 --square 0.1");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("either --floor-left/--floor-right or --left-device/--right-device"),
+            std::string::npos)
+      << r.err;
+  r = run("--rig " + rig + " --left-device " + (dir / "no_video0").string() +
+          " --right-device /dev/null --board 9x6 --square 0.1");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("no_video0: no such device"), std::string::npos) << r.err;
+  r = run("--rig " + rig +
+          " --left-device /dev/null --right-device /dev/null --board 9x6 "
+          "--square 0.1 --floor-frames 0");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("max_frames"), std::string::npos) << r.err;
+  r = run("--rig " + rig +
+          " --left-device /dev/null --right-device /dev/null --board 9x6 "
+          "--square 0.1 --save-dir " +
+          (dir / "no_such_folder").string());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("expected an existing folder"), std::string::npos) << r.err;
   // A malformed rig file names itself.
-  std::ofstream(dir_ / "bad_rig.yml") << "%YAML:1.0\n---\nimage_width: [1, 2\n";
-  r = run("--rig " + (dir_ / "bad_rig.yml").string() + " --floor-left " + img + " --floor-right " +
+  std::ofstream(dir / "bad_rig.yml") << "%YAML:1.0\n---\nimage_width: [1, 2\n";
+  r = run("--rig " + (dir / "bad_rig.yml").string() + " --floor-left " + img + " --floor-right " +
           img + " --board 9x6 --square 0.1");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("bad_rig.yml"), std::string::npos) << r.err;
 }
 
 TEST_F(CalibrateFloorCli, PrintsAMarkerThatTheDetectorFinds) {
-  const fs::path picture = dir_ / "marker.png";
+  const fs::path picture = dir / "marker.png";
   CliRun r = run("--marker-picture " + picture.string() + " --marker-id 7 --marker-px 200");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.out.find("wrote ArUco marker 7 (4x4_50)"), std::string::npos) << r.out;

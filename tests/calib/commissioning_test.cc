@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <memory>
 
 #include <nlohmann/json.hpp>
 
@@ -153,6 +154,109 @@ TEST(FloorFromBoard, RunWritesTheRigWithBackupReportAndPicture) {
   EXPECT_EQ(std::string(std::istreambuf_iterator<char>(in), {}), before);
   std::ifstream refused(dir / "floor.json");
   EXPECT_FALSE(nlohmann::json::parse(refused).at("ok").get<bool>());
+  fs::remove_all(dir);
+}
+
+// A fake pair of live cameras: serves the given pairs in turn (the last one again and again);
+// after `stop_after` pairs it fails like an unplugged camera.
+PairGrabber serve(std::vector<const SyntheticScene*> pairs, int stop_after = 1000) {
+  auto i = std::make_shared<int>(0);
+  return [pairs = std::move(pairs), i, stop_after](cv::Mat& left, cv::Mat& right) {
+    if (*i >= stop_after) return false;
+    const std::size_t k = std::min(static_cast<std::size_t>((*i)++), pairs.size() - 1);
+    const SyntheticScene& s = *pairs[k];
+    left = s.left.clone();
+    right = s.right.clone();
+    return true;
+  };
+}
+
+LiveFloorOptions quick_live() {
+  LiveFloorOptions o;
+  o.skip_frames = 2;
+  o.max_frames = 8;
+  o.agreeing = 3;
+  return o;
+}
+
+TEST(FloorFromBoardLive, TakesTheFirstAgreeingPairsAfterTheBoardAppears) {
+  const SyntheticScene &board = cell(0), &empty = cell(2);
+  // Two skipped pairs, two without the board, then the board.
+  const LiveBoardFloor r =
+      measure_floor_live(board.rig, serve({&empty, &empty, &empty, &empty, &board}), floor_board(),
+                         thick_board(), quick_live());
+  ASSERT_TRUE(r.floor.ok) << r.floor.refused;
+  EXPECT_EQ(r.frames, 2 + 3) << "two pairs without the board, then three agreeing ones";
+  const BoardFloor one =
+      measure_floor_from_board(board.rig, board.left, board.right, floor_board(), thick_board());
+  for (int k = 0; k < 4; ++k) EXPECT_DOUBLE_EQ(r.floor.floor_plane[k], one.floor_plane[k]);
+  EXPECT_EQ(cv::norm(r.left_raw, board.left, cv::NORM_INF), 0);
+  EXPECT_LT(plane_angle_deg(r.floor.floor_plane, *board.rig.floor_plane), kMaxNormalDeg);
+}
+
+TEST(FloorFromBoardLive, RefusesWithoutABoardOrWhenTheMeasurementsDisagree) {
+  const SyntheticScene &a = cell(0), &b = cell(1), &empty = cell(2);
+  LiveFloorOptions few = quick_live();
+  few.max_frames = 4;
+  const LiveBoardFloor none =
+      measure_floor_live(a.rig, serve({&empty}), floor_board(), thick_board(), few);
+  EXPECT_FALSE(none.floor.ok);
+  EXPECT_EQ(none.frames, 4);
+  EXPECT_NE(none.floor.refused.find("no 3 consecutive pairs measured the same floor in 4"),
+            std::string::npos)
+      << none.floor.refused;
+  EXPECT_NE(none.floor.refused.find("not found in the left and right views"), std::string::npos)
+      << none.floor.refused;
+  // The two cells' boards measure floors 4 mm apart: with a 1 mm tolerance every pair starts a new
+  // run, as a board being moved would.
+  LiveFloorOptions strict = quick_live();
+  strict.agree_m = 0.001;
+  strict.max_frames = 4;
+  const LiveBoardFloor moving = measure_floor_live(a.rig, serve({&a, &a, &a, &b, &a, &b}),
+                                                   floor_board(), thick_board(), strict);
+  EXPECT_FALSE(moving.floor.ok);
+  EXPECT_NE(moving.floor.refused.find("moved from the one before"), std::string::npos)
+      << moving.floor.refused;
+  // Cameras that stop delivering are an error, not a refusal.
+  EXPECT_THROW(
+      measure_floor_live(a.rig, serve({&a}, 3), floor_board(), thick_board(), quick_live()), Error);
+  LiveFloorOptions bad = quick_live();
+  bad.agreeing = 0;
+  EXPECT_THROW(bad.validate(), OptionError);
+  bad = quick_live();
+  bad.agree_deg = 0;
+  EXPECT_THROW(bad.validate(), OptionError);
+}
+
+TEST(FloorFromBoardLive, RunWritesTheRigAndSavesThePairUsed) {
+  const SyntheticScene& s = cell(0);
+  const fs::path dir = fs::temp_directory_path() / "headloc_floor_board_live";
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  Rig no_floor = s.rig;
+  no_floor.floor_plane.reset();
+  no_floor.camera_height.reset();
+  write_rig(no_floor, dir / "rig.yml");
+  FloorFromBoardRun run;
+  run.rig = dir / "rig.yml";
+  run.board = floor_board();
+  run.options = thick_board();
+  run.grab = serve({&s});
+  run.live = quick_live();
+  run.save_dir = dir;
+  std::vector<std::string> lines;
+  run.progress = [&](const std::string& l) { lines.push_back(l); };
+  const BoardFloor r = run_floor_from_board(run);
+  ASSERT_TRUE(r.ok);
+  const Rig back = read_rig(dir / "rig.yml");
+  ASSERT_TRUE(back.floor_plane.has_value());
+  EXPECT_LT(plane_angle_deg(*back.floor_plane, *s.rig.floor_plane), kMaxNormalDeg);
+  EXPECT_FALSE(read_rig(dir / "rig.yml.bak").floor_plane.has_value());
+  const cv::Mat saved = load_image(dir / "floor_left.png", ImageMode::kColor);
+  EXPECT_EQ(cv::norm(saved, s.left, cv::NORM_INF), 0);
+  EXPECT_TRUE(fs::exists(dir / "floor_right.png"));
+  ASSERT_FALSE(lines.empty());
+  EXPECT_NE(lines.back().find("3 of 3 agreeing"), std::string::npos) << lines.back();
   fs::remove_all(dir);
 }
 

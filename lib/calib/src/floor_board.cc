@@ -28,6 +28,16 @@ void BoardFloorOptions::validate() const {
   detection.validate();
 }
 
+void LiveFloorOptions::validate() const {
+  require_option(skip_frames >= 0, "skip_frames", std::to_string(skip_frames), ">= 0");
+  require_option(max_frames >= 1, "max_frames", std::to_string(max_frames), ">= 1");
+  require_option(agreeing >= 1 && agreeing <= max_frames, "agreeing", std::to_string(agreeing),
+                 "1..max_frames");
+  require_option(agree_deg > 0 && agree_deg <= 10, "agree_deg", fixed(agree_deg, 3),
+                 "(0, 10] degrees");
+  require_option(agree_m > 0 && agree_m <= 0.5, "agree_m", fixed(agree_m, 4), "(0, 0.5] metres");
+}
+
 void rectify_pair(const Rig& rig, const cv::Mat& left_raw, const cv::Mat& right_raw,
                   cv::Mat& left_rect, cv::Mat& right_rect) {
   require_image_size(rig, left_raw.size(), "the left image");
@@ -201,19 +211,80 @@ std::string board_floor_report_json(const BoardFloor& r, const BoardSpec& board,
   return j.dump(2) + "\n";
 }
 
+LiveBoardFloor measure_floor_live(const Rig& rig, const PairGrabber& grab, const BoardSpec& board,
+                                  const BoardFloorOptions& options, const LiveFloorOptions& live,
+                                  const std::function<void(const std::string&)>& progress) {
+  live.validate();
+  require_option(static_cast<bool>(grab), "grab", "none", "a pair grabber");
+  const auto grab_pair = [&](cv::Mat& left, cv::Mat& right) {
+    if (!grab(left, right) || left.empty() || right.empty())
+      throw Error("live floor: the cameras stopped delivering pairs");
+  };
+  cv::Mat left, right;
+  for (int i = 0; i < live.skip_frames; ++i) grab_pair(left, right);
+  LiveBoardFloor out;
+  std::vector<BoardFloor> run;  // the consecutive successful measurements so far
+  for (out.frames = 1; out.frames <= live.max_frames; ++out.frames) {
+    grab_pair(left, right);
+    BoardFloor r = measure_floor_from_board(rig, left, right, board, options);
+    if (!r.ok) {
+      run.clear();
+    } else {
+      // The new measurement must agree with every one of the run; else it starts a new run.
+      const bool agrees = std::all_of(run.begin(), run.end(), [&](const BoardFloor& o) {
+        return plane_angle_deg(o.floor_plane, r.floor_plane) <= live.agree_deg &&
+               std::abs(o.camera_height_m - r.camera_height_m) <= live.agree_m;
+      });
+      if (!agrees) run.clear();
+      run.push_back(r);
+    }
+    if (progress && (out.frames % 30 == 0 || static_cast<int>(run.size()) == live.agreeing))
+      progress("live floor: pair " + std::to_string(out.frames) + ": " +
+               (r.ok ? "board measured (" + std::to_string(run.size()) + " of " +
+                           std::to_string(live.agreeing) + " agreeing)"
+                     : "refused: " + r.refused));
+    out.floor = std::move(r);
+    out.left_raw = left.clone();
+    out.right_raw = right.clone();
+    if (static_cast<int>(run.size()) >= live.agreeing) return out;
+  }
+  out.frames = live.max_frames;
+  out.floor.ok = false;
+  out.floor.refused =
+      "no " + std::to_string(live.agreeing) + " consecutive pairs measured the same floor in " +
+      std::to_string(live.max_frames) + " pairs; the last: " +
+      (out.floor.refused.empty() ? "measured, but moved from the one before" : out.floor.refused);
+  return out;
+}
+
 BoardFloor run_floor_from_board(const FloorFromBoardRun& run) {
   require_option(!run.rig.empty(), "rig", "''", "the calibrated rig file (--rig)");
-  require_option(!run.left.empty() && !run.right.empty(), "floor-left / floor-right", "''",
-                 "the left and right image of the board lying on the floor");
+  const bool live = static_cast<bool>(run.grab);
+  require_option(live || (!run.left.empty() && !run.right.empty()), "floor-left / floor-right",
+                 "''", "the left and right image of the board lying on the floor");
   const Rig rig = read_rig(run.rig);
-  const cv::Mat left = load_image(run.left, ImageMode::kColor);
-  const cv::Mat right = load_image(run.right, ImageMode::kColor);
-  BoardFloor r = measure_floor_from_board(rig, left, right, run.board, run.options);
+  BoardFloor r;
+  if (live) {
+    LiveBoardFloor l =
+        measure_floor_live(rig, run.grab, run.board, run.options, run.live, run.progress);
+    if (!run.save_dir.empty() && !l.left_raw.empty()) {
+      save_image(run.save_dir / "floor_left.png", l.left_raw);
+      save_image(run.save_dir / "floor_right.png", l.right_raw);
+    }
+    r = std::move(l.floor);
+  } else {
+    const cv::Mat left = load_image(run.left, ImageMode::kColor);
+    const cv::Mat right = load_image(run.right, ImageMode::kColor);
+    r = measure_floor_from_board(rig, left, right, run.board, run.options);
+  }
   // The report and the picture are written refused or not: they show the user why.
   if (!run.report.empty())
     write_text_atomic(run.report, board_floor_report_json(r, run.board, run.options));
-  if (!run.picture.empty()) save_image(run.picture, board_floor_picture(rig, r));
-  if (!r.ok) throw Error("floor from " + run.left.string() + ": refused: " + r.refused);
+  if (!run.picture.empty() && !r.left_rectified.empty())
+    save_image(run.picture, board_floor_picture(rig, r));
+  if (!r.ok)
+    throw Error("floor from " + (live ? std::string("the live cameras") : run.left.string()) +
+                ": refused: " + r.refused);
   if (run.out.empty() || fs::absolute(run.out) == fs::absolute(run.rig)) {
     write_rig_floor(run.rig, r.floor_plane, true);
   } else {

@@ -21,6 +21,7 @@
 #include <opencv2/core.hpp>
 
 #include "headloc/calib/board.h"
+#include "headloc/calib/live_capture.h"
 #include "headloc/core/floor_geometry.h"
 #include "headloc/core/rig.h"
 
@@ -71,18 +72,52 @@ cv::Mat board_floor_picture(const Rig& rig, const BoardFloor& result);
 std::string board_floor_report_json(const BoardFloor& result, const BoardSpec& board,
                                     const BoardFloorOptions& options);
 
+// The floor from live cameras (headloc-calibrate --rig RIG --left-device L --right-device R):
+// pairs are grabbed and measured until `agreeing` consecutive measurements succeed and agree with
+// each other (normals within agree_deg, heights within agree_m: the board lay still and the
+// cameras had settled); the last of them is the result. Refused (ok false, refused: the last
+// pair's reason, and how many pairs were tried) after max_frames pairs.
+struct LiveFloorOptions {
+  int skip_frames = 5;     // pairs dropped first (auto exposure settling), >= 0
+  int max_frames = 150;    // pairs measured at most, >= 1 (5 s at 30 fps)
+  int agreeing = 3;        // consecutive successful measurements that must agree, >= 1
+  double agree_deg = 0.5;  // their normals' spread, degrees, (0, 10]
+  double agree_m = 0.01;   // their heights' spread, metres, (0, 0.5]
+  // Throws OptionError naming the field and the value.
+  void validate() const;
+};
+
+struct LiveBoardFloor {
+  BoardFloor floor;             // the result (or the last refusal)
+  cv::Mat left_raw, right_raw;  // the pair it came from (empty when no pair was grabbed)
+  int frames = 0;               // pairs measured (after the skipped ones)
+};
+
+// Grabs pairs with grab (false: the cameras stopped: Error) and measures each with
+// measure_floor_from_board. progress (if set) gets a line now and then.
+LiveBoardFloor measure_floor_live(const Rig& rig, const PairGrabber& grab, const BoardSpec& board,
+                                  const BoardFloorOptions& options, const LiveFloorOptions& live,
+                                  const std::function<void(const std::string&)>& progress = {});
+
 // headloc-calibrate --floor-left L --floor-right R --rig RIG: measure, then write the rig (in
 // place with RIG.bak kept, or to out), the report and the picture, each atomically. Throws Error
 // with the reason when the measurement is refused (nothing is written then).
 struct FloorFromBoardRun {
   std::filesystem::path rig;          // the calibrated rig, required
-  std::filesystem::path left, right;  // the pair, required
+  std::filesystem::path left, right;  // the pair, required unless grab is set
   std::filesystem::path out;          // rig file to write; empty: rig, in place (backup rig.bak)
   std::filesystem::path report;       // JSON; empty: none
   std::filesystem::path picture;      // PNG; empty: none
   BoardSpec board;
   BoardFloorOptions options;
+  // Live instead of left/right: pairs from grab (measure_floor_live); the pair used is saved as
+  // save_dir/floor_left.png and floor_right.png when save_dir is set.
+  PairGrabber grab;
+  LiveFloorOptions live;
+  std::filesystem::path save_dir;
+  std::function<void(const std::string&)> progress;  // live: a line now and then (if set)
 };
+
 BoardFloor run_floor_from_board(const FloorFromBoardRun& run);
 
 }  // namespace headloc
