@@ -9,18 +9,24 @@
 //   head_eval --workcell [--domain train|test|both] [--scenes N] [--first-seed S]
 //             [--skin-model MODEL] [--threshold S] [--write-scenes DIR]
 //             [--hand-cuts | --verifier MODEL.yml] [--verifier-threshold P]
+//             [--max-disparity N|auto]
 //     The domain-split evaluation (issue 11): mesh heads in workcell scenes of the TRAIN and TEST
 //     domains (lib/testing/workcell_scene.h), the monitor's configuration (workcell defaults, one
 //     head per person off), one table per family (mounting, lighting, place, pose, distance,
 //     facing, child, headwear). The locator decides with the shipped verifier
 //     (models/head_verifier.yml, compiled in) unless --hand-cuts (the reference path) or
-//     --verifier names another model file.
+//     --verifier names another model file. --max-disparity: the engine's range (the workcell
+//     preset's 64 when not given, the monitor's); auto: each scene's from its rig as `headloc
+//     locate` sizes it (max_disparity_for_rig, nearest head 0.8 m).
 //   head_eval --workcell --train-verifier --out MODEL.yml [--scenes N] [--validation-scenes M]
 //             [--first-seed S] [--skin-model MODEL] [--target-false-heads F]
+//             [--check-scenes C] [--check-first-seed S2] [--max-disparity N|auto]
 //     Trains the head verifier (lib/head/include/headloc/head/head_verifier.h) on TRAIN-domain
 //     scenes only: the regression on seeds S..S+N-1, Platt scaling and the threshold (at most F
-//     false heads per frame, 0.02 by default) on seeds S+N..S+N+M-1. Defaults: N 100, M 100,
-//     S 7000 (disjoint from the evaluation's 5000..), the shipped skin_default.yml. The same
+//     false heads per frame, 0.02 by default) on seeds S+N..S+N+M-1, then the threshold check on
+//     seeds S2..S2+C-1. Defaults: N 600, M 300, S 7000, C 200, S2 8000 (disjoint from the
+//     evaluation's 5000..), the shipped skin_default.yml, the preset's 64 disparities (auto: every
+//     frame of the fit, the validation and the check measured with its rig's range). The same
 //     arguments write the same bytes.
 #include <algorithm>
 #include <array>
@@ -32,7 +38,6 @@
 #include <iostream>
 #include <limits>
 #include <map>
-#include <optional>
 #include <random>
 #include <string>
 #include <vector>
@@ -429,7 +434,8 @@ struct WorkcellArgs {
   std::uint64_t check_first_seed = 8000;
   double target_false_heads = 0.02;
   // --max-disparity N | auto: the engine's range (the workcell preset's 64 when not given); auto:
-  // per scene, f B / 0.8 m rounded up to 16 (a head as near as 0.8 m is measured), at most 256.
+  // per scene, max_disparity_for_rig(rig, 0.8): f B / 0.8 m rounded up to 16 (a head as near as
+  // 0.8 m is measured), at most 256 and below the width, as `headloc locate --max-disparity auto`.
   int max_disparity = 0;
   bool auto_disparity = false;
   bool seed_given = false, scenes_given = false;
@@ -526,6 +532,49 @@ void print_table(const std::string& title, const std::map<std::string, Tally>& r
   std::cout << "\n";
 }
 
+// The disparity engine and head options of one scene: the preset's (or --max-disparity N's) range,
+// or with auto the scene's rig's (max_disparity_for_rig, nearest head 0.8 m), the left columns the
+// engine cannot measure left out as LocatePipeline does (head_options_for). One engine per range.
+class SceneRanges {
+ public:
+  SceneRanges(const WorkcellArgs& args, const LocatePipelineOptions& po,
+              const HeadLocatorOptions& ho)
+      : auto_(args.auto_disparity), po_(po), ho_(ho) {}
+  int range(const Rig& rig) const {
+    return auto_ ? max_disparity_for_rig(rig, kNearestHeadM) : po_.disparity.max_disparity;
+  }
+  DisparityEngine& engine(const Rig& rig) {
+    const int n = range(rig);
+    auto it = engines_.find(n);
+    if (it == engines_.end()) {
+      DisparityOptions d = po_.disparity;
+      d.max_disparity = n;
+      it = engines_.emplace(n, DisparityEngine(d)).first;
+    }
+    return it->second;
+  }
+  HeadLocatorOptions head_options(const Rig& rig) const {
+    if (!auto_) return ho_;
+    DisparityOptions d = po_.disparity;
+    d.max_disparity = range(rig);
+    HeadLocatorOptions o = ho_;
+    o.unreliable_left_px = head_options_for(po_.head, d).unreliable_left_px;
+    return o;
+  }
+  std::string describe() const {
+    return auto_ ? "each scene's rig's (max_disparity_for_rig, nearest head " +
+                       significant(kNearestHeadM) + " m)"
+                 : std::to_string(po_.disparity.max_disparity) + " disparities";
+  }
+  static constexpr double kNearestHeadM = 0.8;  // headloc locate's default
+
+ private:
+  bool auto_;
+  LocatePipelineOptions po_;
+  HeadLocatorOptions ho_;
+  std::map<int, DisparityEngine> engines_;
+};
+
 // --train-verifier: measured candidates of TRAIN scenes with their truth, the fit, the file.
 // The floor a training frame is measured with (issue 11: "the person in front of a wall with no
 // floor in view is found"). Every TRAIN scene shows a floor, so with the rig's surveyed plane
@@ -554,8 +603,10 @@ TrainingFloor training_floor(int k) {
 }
 
 VerifierFrame measure_frame(const SyntheticScene& scene, TrainingFloor floor,
-                            HeadLocatorOptions measure_options, DisparityEngine& engine,
+                            HeadLocatorOptions measure_options, SceneRanges& ranges,
                             const SkinClassifier& skin) {
+  const HeadLocatorOptions range_options = ranges.head_options(scene.rig);
+  measure_options.unreliable_left_px = range_options.unreliable_left_px;
   Rig rig = scene.rig;
   if (floor == TrainingFloor::kFitted || floor == TrainingFloor::kNone) {
     rig.floor_plane.reset();
@@ -563,7 +614,7 @@ VerifierFrame measure_frame(const SyntheticScene& scene, TrainingFloor floor,
   }
   measure_options.estimate_floor = floor == TrainingFloor::kFitted;
   const HeadLocator locator(rig, measure_options);
-  const DisparityResult& dr = engine.compute(scene.left, scene.right);
+  const DisparityResult& dr = ranges.engine(scene.rig).compute(scene.left, scene.right);
   cv::Mat disparity = dr.disparity, valid = dr.valid;
   if (floor == TrainingFloor::kHoles) {
     disparity = dr.disparity.clone();
@@ -606,7 +657,8 @@ VerifierFrame measure_frame(const SyntheticScene& scene, TrainingFloor floor,
 int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const LocatePipelineOptions& po,
                    const SyntheticTextures& tex, const HeadLibrary& lib) {
   ho.decision = HeadDecision::kMeasureOnly;
-  DisparityEngine engine(po.disparity);
+  SceneRanges ranges(args, po, ho);
+  std::cout << "disparity range: " << ranges.describe() << "\n";
   const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
   const WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
   std::vector<VerifierFrame> fit, validation;
@@ -619,7 +671,7 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
     std::vector<TrainingFloor> floors = {TrainingFloor::kRig};
     if (training_floor(k) != TrainingFloor::kRig) floors.push_back(training_floor(k));
     for (TrainingFloor fl : floors) {
-      (k < args.scenes ? fit : validation).push_back(measure_frame(scene, fl, ho, engine, skin));
+      (k < args.scenes ? fit : validation).push_back(measure_frame(scene, fl, ho, ranges, skin));
       if (k >= args.scenes) validation_floor.push_back(fl);
     }
     std::cerr << "\rscene " << k + 1 << " of " << total << std::flush;
@@ -654,7 +706,7 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
       const std::uint64_t seed = args.check_first_seed + static_cast<std::uint64_t>(k);
       const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
       check.push_back(
-          measure_frame(render_scene(ws.options, tex), TrainingFloor::kRig, ho, engine, skin));
+          measure_frame(render_scene(ws.options, tex), TrainingFloor::kRig, ho, ranges, skin));
       std::cerr << "\rthreshold check scene " << k + 1 << " of " << args.check_scenes << std::flush;
     }
     std::cerr << "\n";
@@ -717,14 +769,20 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   std::string skin_name = args.skin_model;
   const std::string src = std::string(HEADLOC_SOURCE_DIR) + "/";
   if (skin_name.rfind(src, 0) == 0) skin_name = skin_name.substr(src.size());
-  model.provenance["command"] = "head_eval --workcell --train-verifier --out " +
-                                std::filesystem::path(args.out).filename().string() + " --scenes " +
-                                std::to_string(args.scenes) + " --validation-scenes " +
-                                std::to_string(args.validation_scenes) + " --first-seed " +
-                                std::to_string(args.first_seed) + " --check-scenes " +
-                                std::to_string(args.check_scenes) + " --check-first-seed " +
-                                std::to_string(args.check_first_seed) + " --target-false-heads " +
-                                significant(args.target_false_heads);
+  model.provenance["command"] =
+      "head_eval --workcell --train-verifier --out " +
+      std::filesystem::path(args.out).filename().string() + " --scenes " +
+      std::to_string(args.scenes) + " --validation-scenes " +
+      std::to_string(args.validation_scenes) + " --first-seed " + std::to_string(args.first_seed) +
+      " --check-scenes " + std::to_string(args.check_scenes) + " --check-first-seed " +
+      std::to_string(args.check_first_seed) + " --target-false-heads " +
+      significant(args.target_false_heads) +
+      (args.auto_disparity
+           ? " --max-disparity auto"
+           : (args.max_disparity > 0 ? " --max-disparity " + std::to_string(args.max_disparity)
+                                     : std::string()));
+  model.provenance["disparity_range"] =
+      ranges.describe() + " for the fit, the validation and the threshold check";
   model.provenance["threshold_check"] = check_line;
   model.provenance["domain"] = "TRAIN (lib/testing workcell_scene.h); TEST never used";
   model.provenance["fit_seeds"] = seeds(args.first_seed, args.scenes);
@@ -805,7 +863,8 @@ int workcell_eval(int argc, char** argv) {
                             significant(ho.verifier_threshold >= 0 ? ho.verifier_threshold
                                                                    : ho.verifier->threshold))
               << "\n\n";
-    DisparityEngine engine(po.disparity);
+    SceneRanges ranges(args, po, ho);
+    std::cout << "disparity range: " << ranges.describe() << "\n\n";
     const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
     std::vector<double> render_ms, locate_ms;
     for (WorkcellDomain dom : args.domains) {
@@ -818,19 +877,9 @@ int workcell_eval(int argc, char** argv) {
         const SyntheticScene scene = render_scene(ws.options, tex);
         render_ms.push_back(scene.render_ms);
         Stopwatch w;
-        HeadLocatorOptions scene_ho = ho;
-        std::optional<DisparityEngine> scene_engine;
-        if (args.auto_disparity) {
-          DisparityOptions d = po.disparity;
-          const double fb = scene.rig.focal_px() * scene.rig.baseline_m();
-          d.max_disparity = std::min(256, 16 * static_cast<int>(std::ceil(fb / 0.8 / 16)));
-          scene_ho.unreliable_left_px = std::max(ho.unreliable_left_px, d.max_disparity);
-          scene_engine.emplace(d);
-        }
-        HeadLocator locator(scene.rig, scene_ho);
+        HeadLocator locator(scene.rig, ranges.head_options(scene.rig));
         // As the monitor's pipeline: verification on the measured pixels (the validity mask).
-        const DisparityResult& dr =
-            (scene_engine ? *scene_engine : engine).compute(scene.left, scene.right);
+        const DisparityResult& dr = ranges.engine(scene.rig).compute(scene.left, scene.right);
         cv::Mat mask;
         skin.classify(scene.left, mask);
         const HeadLocatorResult r =
