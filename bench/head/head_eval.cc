@@ -28,6 +28,10 @@
 //     evaluation's 5000..), the shipped skin_default.yml, the preset's 64 disparities (auto: every
 //     frame of the fit, the validation and the check measured with its rig's range). The same
 //     arguments write the same bytes.
+//   head_eval --workcell --recheck-verifier IN.yml --out OUT.yml [--max-disparity N|auto]
+//             [--check-scenes C] [--check-first-seed S2] [--target-false-heads F]
+//     The threshold check of IN repeated at another range: OUT is IN with the threshold raised
+//     until the budget holds on the check scenes at that range too (TRAIN only).
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -426,6 +430,7 @@ struct WorkcellArgs {
   std::string verifier;            // a model file instead of the shipped one
   double verifier_threshold = -1;  // < 0: the model's
   bool train = false;              // --train-verifier
+  std::string recheck;             // --recheck-verifier IN
   std::string out;                 // its model file
   int validation_scenes = 300;
   // The threshold check: TRAIN scenes of their own (rig floor), on which the threshold is raised
@@ -472,6 +477,8 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       a.verifier_threshold = std::stod(next());
     } else if (k == "--train-verifier") {
       a.train = true;
+    } else if (k == "--recheck-verifier") {
+      a.recheck = next();
     } else if (k == "--out") {
       a.out = next();
     } else if (k == "--validation-scenes") {
@@ -503,6 +510,11 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
     if (!a.seed_given) a.first_seed = 7000;
     if (!a.scenes_given) a.scenes = 600;
     a.domains = {WorkcellDomain::kTrain};  // never the TEST families
+  }
+  if (!a.recheck.empty()) {
+    if (a.train) throw OptionError("--recheck-verifier and --train-verifier exclude each other");
+    if (a.out.empty()) throw OptionError("--recheck-verifier needs --out MODEL.yml");
+    a.domains = {WorkcellDomain::kTrain};
   }
   if (a.hand_cuts && !a.verifier.empty())
     throw OptionError("--hand-cuts and --verifier exclude each other");
@@ -654,6 +666,68 @@ VerifierFrame measure_frame(const SyntheticScene& scene, TrainingFloor floor,
   return f;
 }
 
+// The threshold check: TRAIN scenes of their own (seeds --check-first-seed.., rig floor, the
+// range of `ranges`), on which model.threshold is raised step by step until at most
+// --target-false-heads false heads per frame are replayed. Returns the provenance line; `from`
+// names where the threshold came from.
+std::string check_threshold(const WorkcellArgs& args, HeadVerifier& model, const std::string& from,
+                            const HeadLocatorOptions& ho, SceneRanges& ranges,
+                            const SkinClassifier& skin, const SyntheticTextures& tex,
+                            const HeadLibrary& lib, double step) {
+  const WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
+  std::vector<VerifierFrame> check;
+  for (int k = 0; k < args.check_scenes; ++k) {
+    const std::uint64_t seed = args.check_first_seed + static_cast<std::uint64_t>(k);
+    const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
+    check.push_back(
+        measure_frame(render_scene(ws.options, tex), TrainingFloor::kRig, ho, ranges, skin));
+    std::cerr << "\rthreshold check scene " << k + 1 << " of " << args.check_scenes << std::flush;
+  }
+  std::cerr << "\n";
+  const double chosen = model.threshold;
+  VerifierReplay r = replay_verifier(check, model, model.threshold, ho);
+  while (r.false_heads_per_frame() > args.target_false_heads && model.threshold + step < 1) {
+    model.threshold += step;
+    r = replay_verifier(check, model, model.threshold, ho);
+  }
+  return "seeds " + std::to_string(args.check_first_seed) + ".." +
+         std::to_string(args.check_first_seed + static_cast<std::uint64_t>(args.check_scenes) - 1) +
+         " (rig floor): " + from + " " + significant(chosen) + " raised to " +
+         significant(model.threshold) + ": " + std::to_string(r.found) + " of " +
+         std::to_string(r.required) + " found, " + std::to_string(r.false_heads) +
+         " false heads in " + std::to_string(r.frames) + " frames (replayed)";
+}
+
+// --recheck-verifier IN --out OUT: the threshold check of IN repeated at this run's range
+// (--max-disparity), the threshold raised until the budget holds there too; OUT is IN with that
+// threshold and a provenance line per recheck (threshold_check_<range>). So one model meets the
+// budget on TRAIN at both the rig's range (headloc locate) and the preset's 64 (the monitor).
+int recheck_verifier(const WorkcellArgs& args, HeadLocatorOptions ho,
+                     const LocatePipelineOptions& po, const SyntheticTextures& tex,
+                     const HeadLibrary& lib) {
+  ho.decision = HeadDecision::kMeasureOnly;
+  SceneRanges ranges(args, po, ho);
+  const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
+  HeadVerifier model = read_head_verifier(args.recheck);
+  const std::string range =
+      args.auto_disparity ? "auto" : std::to_string(po.disparity.max_disparity);
+  const std::string line = check_threshold(args, model, "the model's", ho, ranges, skin, tex, lib,
+                                           VerifierTrainingOptions{}.threshold_step) +
+                           "; range " + ranges.describe();
+  model.provenance["threshold_check_" + range] = line;
+  model.provenance["recheck_command"] =
+      "head_eval --workcell --recheck-verifier " +
+      std::filesystem::path(args.recheck).filename().string() + " --out " +
+      std::filesystem::path(args.out).filename().string() + " --check-scenes " +
+      std::to_string(args.check_scenes) + " --check-first-seed " +
+      std::to_string(args.check_first_seed) + " --target-false-heads " +
+      significant(args.target_false_heads) + " --max-disparity " + range;
+  write_head_verifier(args.out, model);
+  std::cout << "threshold recheck: " << line << "\nwrote " << args.out << ": threshold "
+            << significant(model.threshold) << "\n";
+  return 0;
+}
+
 int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const LocatePipelineOptions& po,
                    const SyntheticTextures& tex, const HeadLibrary& lib) {
   ho.decision = HeadDecision::kMeasureOnly;
@@ -701,29 +775,8 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   // threshold raised, step by step, until it holds there too.
   std::string check_line = "none";
   if (args.check_scenes > 0) {
-    std::vector<VerifierFrame> check;
-    for (int k = 0; k < args.check_scenes; ++k) {
-      const std::uint64_t seed = args.check_first_seed + static_cast<std::uint64_t>(k);
-      const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
-      check.push_back(
-          measure_frame(render_scene(ws.options, tex), TrainingFloor::kRig, ho, ranges, skin));
-      std::cerr << "\rthreshold check scene " << k + 1 << " of " << args.check_scenes << std::flush;
-    }
-    std::cerr << "\n";
-    const double chosen = model.threshold;
-    VerifierReplay r = replay_verifier(check, model, model.threshold, ho);
-    while (r.false_heads_per_frame() > to.target_false_heads_per_frame &&
-           model.threshold + to.threshold_step < 1) {
-      model.threshold += to.threshold_step;
-      r = replay_verifier(check, model, model.threshold, ho);
-    }
     check_line =
-        "seeds " + std::to_string(args.check_first_seed) + ".." +
-        std::to_string(args.check_first_seed + static_cast<std::uint64_t>(args.check_scenes) - 1) +
-        " (rig floor): validation's " + significant(chosen) + " raised to " +
-        significant(model.threshold) + ": " + std::to_string(r.found) + " of " +
-        std::to_string(r.required) + " found, " + std::to_string(r.false_heads) +
-        " false heads in " + std::to_string(r.frames) + " frames (replayed)";
+        check_threshold(args, model, "validation's", ho, ranges, skin, tex, lib, to.threshold_step);
     std::cout << "threshold check: " << check_line << "\n";
   }
   sum.validation = replay_verifier(validation, model, model.threshold, ho);
@@ -853,6 +906,7 @@ int workcell_eval(int argc, char** argv) {
     }
     ho.verifier_threshold = args.verifier_threshold;
     if (args.train) return train_verifier(args, ho, po, tex, lib);
+    if (!args.recheck.empty()) return recheck_verifier(args, ho, po, tex, lib);
     ho.validate();  // names a missing verifier
     std::cout << "decision: "
               << (ho.decision == HeadDecision::kHandCuts
