@@ -167,6 +167,7 @@ cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool r
     cv::Point2d label(-1, -1);
     for (const auto& run : project_zone_outline(g, outline)) {
       std::vector<cv::Point> pts;
+      pts.reserve(run.size());
       for (const cv::Point2d& p : run) pts.push_back(to_pixel(p));
       cv::polylines(view, pts, false, color, 1, cv::LINE_8);
       for (const cv::Point2d& p : run)
