@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 #include <string>
 
 #include <opencv2/imgproc.hpp>
@@ -26,6 +27,170 @@ cv::Mat grey_roi(const cv::Mat& img, const cv::Rect& roi, double sigma) {
   return f;
 }
 
+// The surface model of the header: d(p) = a0 + a1 du + a2 dv + k rho^2 = coef . phi(p).
+double model_disparity(const double coef[4], const cv::Vec4d& phi) {
+  double d = 0;
+  for (int a = 0; a < 4; ++a) d += coef[a] * phi[a];
+  return d;
+}
+
+// The head's pixels, subsampled evenly to at most max_pixels, with their basis functions
+// phi = (1, du, dv, rho^2) and their bounding box.
+struct FitPixels {
+  std::vector<cv::Point> px;
+  std::vector<cv::Vec4d> phi;
+  int u_min, u_max, v_min, v_max;
+};
+
+FitPixels sample_pixels(const std::vector<cv::Point>& pixels, cv::Point2d centre, double rx,
+                        double ry, int max_pixels, cv::Size image) {
+  const size_t step = std::max<size_t>(
+      1, (pixels.size() + static_cast<size_t>(max_pixels) - 1) / static_cast<size_t>(max_pixels));
+  FitPixels s{{}, {}, image.width, -1, image.height, -1};
+  for (size_t i = 0; i < pixels.size(); i += step) {
+    const cv::Point p = pixels[i];
+    const double du = (p.x - centre.x) / rx, dv = (p.y - centre.y) / ry;
+    s.px.push_back(p);
+    s.phi.emplace_back(1.0, du, dv, du * du + dv * dv);
+    s.u_min = std::min(s.u_min, p.x), s.u_max = std::max(s.u_max, p.x);
+    s.v_min = std::min(s.v_min, p.y), s.v_max = std::max(s.v_max, p.y);
+  }
+  return s;
+}
+
+// The images around the pixels, grey and smoothed: L in the left box, and R and its x-derivative
+// (central difference) in the right box that the initial disparities can reach, with a margin.
+struct FitImages {
+  cv::Rect left_box, right_box;
+  cv::Mat left_grey, right_grey, right_dx;
+};
+
+std::optional<FitImages> crop_images(const cv::Mat& left, const cv::Mat& right, const FitPixels& s,
+                                     const double initial[4], double smooth_sigma_px) {
+  double d_lo = 1e9, d_hi = -1e9;
+  for (const cv::Vec4d& f : s.phi) {
+    const double d = model_disparity(initial, f);
+    d_lo = std::min(d_lo, d), d_hi = std::max(d_hi, d);
+  }
+  const int margin = 4 + static_cast<int>(std::ceil(3 * smooth_sigma_px));
+  const cv::Rect frame(0, 0, left.cols, left.rows);
+  FitImages im;
+  im.left_box = cv::Rect(s.u_min - margin, s.v_min - margin, s.u_max - s.u_min + 1 + 2 * margin,
+                         s.v_max - s.v_min + 1 + 2 * margin) &
+                frame;
+  const int rx0 = static_cast<int>(std::floor(s.u_min - d_hi)) - margin - 2;
+  const int rx1 = static_cast<int>(std::ceil(s.u_max - d_lo)) + margin + 2;
+  im.right_box =
+      cv::Rect(rx0, s.v_min - margin, rx1 - rx0 + 1, s.v_max - s.v_min + 1 + 2 * margin) & frame;
+  if (im.left_box.empty() || im.right_box.width < 4) return std::nullopt;
+  im.left_grey = grey_roi(left, im.left_box, smooth_sigma_px);
+  im.right_grey = grey_roi(right, im.right_box, smooth_sigma_px);
+  cv::Sobel(im.right_grey, im.right_dx, CV_32F, 1, 0, 1, 0.5, 0, cv::BORDER_REPLICATE);
+  return im;
+}
+
+// theta: a0, a1, a2, k, gain, bias.
+using Theta = double[6];
+
+// The residuals r = L(p) - (gain R(u - d(p), v) + bias) at theta, with R and R_x sampled
+// bilinearly there; pixels whose match leaves the right box are skipped (index says which
+// pixel each entry is). The vectors keep their capacity from one iteration to the next.
+struct Residuals {
+  std::vector<double> r, right_value, right_dx;
+  std::vector<int> index;
+  void compute(const FitPixels& s, const FitImages& im, const std::vector<double>& left_value,
+               const Theta theta) {
+    r.clear();
+    right_value.clear();
+    right_dx.clear();
+    index.clear();
+    const int n = static_cast<int>(s.px.size());
+    for (int i = 0; i < n; ++i) {
+      const double d = model_disparity(theta, s.phi[static_cast<size_t>(i)]);
+      const double xr = s.px[static_cast<size_t>(i)].x - d - im.right_box.x;
+      const int yr = s.px[static_cast<size_t>(i)].y - im.right_box.y;
+      const int x0 = static_cast<int>(std::floor(xr));
+      if (x0 < 0 || x0 + 1 >= im.right_grey.cols || yr < 0 || yr >= im.right_grey.rows) continue;
+      const double a = xr - x0;
+      const float* rrow = im.right_grey.ptr<float>(yr);
+      const float* grow = im.right_dx.ptr<float>(yr);
+      const double rv =
+          (1 - a) * static_cast<double>(rrow[x0]) + a * static_cast<double>(rrow[x0 + 1]);
+      const double gv =
+          (1 - a) * static_cast<double>(grow[x0]) + a * static_cast<double>(grow[x0 + 1]);
+      r.push_back(left_value[static_cast<size_t>(i)] - (theta[4] * rv + theta[5]));
+      right_value.push_back(rv);
+      right_dx.push_back(gv);
+      index.push_back(i);
+    }
+  }
+};
+
+// Robust scale of the residuals: 1.4826 median |r|, at least half a grey level. abs_r: scratch.
+double robust_sigma(const std::vector<double>& r, std::vector<double>& abs_r) {
+  abs_r.resize(r.size());
+  for (size_t i = 0; i < r.size(); ++i) abs_r[i] = std::abs(r[i]);
+  return std::max(1.4826 * kth_smallest(abs_r, abs_r.size() / 2), 0.5);
+}
+
+// The Gauss-Newton normal equations J^T W J delta = J^T W r with Huber weights
+// w = min(1, c / |r|), and the weight sums the residual variance needs.
+struct NormalEquations {
+  cv::Matx66d h = cv::Matx66d::zeros();
+  cv::Vec6d g{0, 0, 0, 0, 0, 0};
+  double wsum = 0, wss = 0;  // sum w, sum w r^2
+};
+
+NormalEquations huber_normal_equations(const FitPixels& s, const Residuals& res, const Theta theta,
+                                       double c) {
+  NormalEquations ne;
+  for (size_t j = 0; j < res.r.size(); ++j) {
+    const cv::Vec4d& f = s.phi[static_cast<size_t>(res.index[j])];
+    const double rj = res.r[j];
+    const double w = std::abs(rj) <= c ? 1.0 : c / std::abs(rj);
+    // d(prediction)/d(theta): prediction = gain R(u - d) + bias.
+    const double gd = -theta[4] * res.right_dx[j];
+    const double jrow[6] = {gd * f[0], gd * f[1], gd * f[2], gd * f[3], res.right_value[j], 1.0};
+    for (int a = 0; a < 6; ++a) {
+      const double wa = w * jrow[a];
+      ne.g[a] += wa * rj;
+      for (int b = a; b < 6; ++b) ne.h(a, b) += wa * jrow[b];
+    }
+    ne.wsum += w;
+    ne.wss += w * rj * rj;
+  }
+  for (int a = 0; a < 6; ++a) {
+    for (int b = 0; b < a; ++b) ne.h(a, b) = ne.h(b, a);
+  }
+  return ne;
+}
+
+// The result from the last system: the coefficients, and the standard error of k from
+// sigma^2 [(J^T W J)^-1]_kk (the header's formula); ok = false when the system is singular.
+void finish_fit(const NormalEquations& ne, const Theta theta, int used, SurfaceFit& fit) {
+  cv::Matx66d cov;
+  if (cv::invert(ne.h, cov, cv::DECOMP_CHOLESKY) == 0) return;
+  const double sigma2 = ne.wss / std::max(1.0, ne.wsum - 6.0);
+  fit.ok = cov(3, 3) > 0 && std::isfinite(theta[3]);
+  for (int a = 0; a < 4; ++a) fit.coef[a] = theta[a];
+  fit.gain = theta[4];
+  fit.bias = theta[5];
+  fit.k_se = std::sqrt(std::max(sigma2 * cov(3, 3), 1e-12));
+  fit.rms = std::sqrt(sigma2);
+  fit.pixels = used;
+}
+
+bool valid_input(const cv::Mat& left, const cv::Mat& right, const std::vector<cv::Point>& pixels,
+                 double rx, double ry) {
+  if (pixels.size() < 16 || left.size() != right.size() || left.type() != right.type() || rx <= 0 ||
+      ry <= 0) {
+    return false;
+  }
+  return std::all_of(pixels.begin(), pixels.end(), [&](const cv::Point& p) {
+    return p.x >= 0 && p.y >= 0 && p.x < left.cols && p.y < left.rows;
+  });
+}
+
 }  // namespace
 
 void SurfaceFitOptions::validate() const {
@@ -42,121 +207,36 @@ SurfaceFit fit_disparity_surface(const cv::Mat& left, const cv::Mat& right,
                                  double rx, double ry, const double initial[4],
                                  const SurfaceFitOptions& o) {
   SurfaceFit fit;
-  if (pixels.size() < 16 || left.size() != right.size() || left.type() != right.type() || rx <= 0 ||
-      ry <= 0) {
-    return fit;
-  }
-  for (const cv::Point& p : pixels) {
-    if (p.x < 0 || p.y < 0 || p.x >= left.cols || p.y >= left.rows) return fit;
-  }
-  // Pixels (subsampled evenly) and their basis functions.
-  const size_t step = std::max<size_t>(1, (pixels.size() + static_cast<size_t>(o.max_pixels) - 1) /
-                                              static_cast<size_t>(o.max_pixels));
-  std::vector<cv::Point> px;
-  std::vector<cv::Vec4d> phi;
-  int u_min = left.cols, u_max = -1, v_min = left.rows, v_max = -1;
-  for (size_t i = 0; i < pixels.size(); i += step) {
-    const cv::Point p = pixels[i];
-    const double du = (p.x - centre.x) / rx, dv = (p.y - centre.y) / ry;
-    px.push_back(p);
-    phi.emplace_back(1.0, du, dv, du * du + dv * dv);
-    u_min = std::min(u_min, p.x), u_max = std::max(u_max, p.x);
-    v_min = std::min(v_min, p.y), v_max = std::max(v_max, p.y);
-  }
-  // The images around the pixels: the left box, and the right box the disparities can reach.
-  double d_lo = 1e9, d_hi = -1e9;
-  for (const cv::Vec4d& f : phi) {
-    const double d = initial[0] * f[0] + initial[1] * f[1] + initial[2] * f[2] + initial[3] * f[3];
-    d_lo = std::min(d_lo, d), d_hi = std::max(d_hi, d);
-  }
-  const int margin = 4 + static_cast<int>(std::ceil(3 * o.smooth_sigma_px));
-  const cv::Rect frame(0, 0, left.cols, left.rows);
-  const cv::Rect lroi = cv::Rect(u_min - margin, v_min - margin, u_max - u_min + 1 + 2 * margin,
-                                 v_max - v_min + 1 + 2 * margin) &
-                        frame;
-  const int rx0 = static_cast<int>(std::floor(u_min - d_hi)) - margin - 2;
-  const int rx1 = static_cast<int>(std::ceil(u_max - d_lo)) + margin + 2;
-  const cv::Rect rroi =
-      cv::Rect(rx0, v_min - margin, rx1 - rx0 + 1, v_max - v_min + 1 + 2 * margin) & frame;
-  if (lroi.empty() || rroi.width < 4) return fit;
-  const cv::Mat L = grey_roi(left, lroi, o.smooth_sigma_px);
-  const cv::Mat R = grey_roi(right, rroi, o.smooth_sigma_px);
-  cv::Mat Rx;
-  cv::Sobel(R, Rx, CV_32F, 1, 0, 1, 0.5, 0, cv::BORDER_REPLICATE);  // central difference
-
-  // theta: a0, a1, a2, k, gain, bias.
-  double theta[6] = {initial[0], initial[1], initial[2], initial[3], 1.0, 0.0};
-  const int n = static_cast<int>(px.size());
-  std::vector<double> lval(static_cast<size_t>(n)), resid(static_cast<size_t>(n));
+  if (!valid_input(left, right, pixels, rx, ry)) return fit;
+  const FitPixels s = sample_pixels(pixels, centre, rx, ry, o.max_pixels, left.size());
+  const std::optional<FitImages> im = crop_images(left, right, s, initial, o.smooth_sigma_px);
+  if (!im) return fit;
+  const int n = static_cast<int>(s.px.size());
+  std::vector<double> left_value(static_cast<size_t>(n));
   for (int i = 0; i < n; ++i) {
-    lval[static_cast<size_t>(i)] =
-        L.at<float>(px[static_cast<size_t>(i)].y - lroi.y, px[static_cast<size_t>(i)].x - lroi.x);
+    const cv::Point& p = s.px[static_cast<size_t>(i)];
+    left_value[static_cast<size_t>(i)] =
+        static_cast<double>(im->left_grey.at<float>(p.y - im->left_box.y, p.x - im->left_box.x));
   }
-  cv::Matx66d h;
-  std::vector<double> rs, jac_rx, jac_r, absr;
-  std::vector<int> idx;
-  rs.reserve(static_cast<size_t>(n));
-  jac_rx.reserve(static_cast<size_t>(n));
-  jac_r.reserve(static_cast<size_t>(n));
-  idx.reserve(static_cast<size_t>(n));
-  double sigma_robust = 0;
-  double wsum = 0, wss = 0;
+
+  Theta theta = {initial[0], initial[1], initial[2], initial[3], 1.0, 0.0};
+  Residuals res;
+  res.r.reserve(static_cast<size_t>(n));
+  res.right_value.reserve(static_cast<size_t>(n));
+  res.right_dx.reserve(static_cast<size_t>(n));
+  res.index.reserve(static_cast<size_t>(n));
+  std::vector<double> abs_r;
+  NormalEquations ne;
   int used = 0;
   bool converged = false;
   for (int it = 0; it < o.max_iterations; ++it) {
-    h = cv::Matx66d::zeros();
-    cv::Vec6d g(0, 0, 0, 0, 0, 0);
-    used = 0;
-    // Residuals at the current parameters (pixels whose match leaves the right box are skipped).
-    rs.clear();
-    jac_rx.clear();
-    jac_r.clear();
-    idx.clear();
-    for (int i = 0; i < n; ++i) {
-      const cv::Vec4d& f = phi[static_cast<size_t>(i)];
-      double d = 0;
-      for (int a = 0; a < 4; ++a) d += theta[a] * f[a];
-      const double xr = px[static_cast<size_t>(i)].x - d - rroi.x;
-      const int yr = px[static_cast<size_t>(i)].y - rroi.y;
-      const int x0 = static_cast<int>(std::floor(xr));
-      if (x0 < 0 || x0 + 1 >= R.cols || yr < 0 || yr >= R.rows) continue;
-      const double a = xr - x0;
-      const float* rrow = R.ptr<float>(yr);
-      const float* grow = Rx.ptr<float>(yr);
-      const double rv = (1 - a) * double{rrow[x0]} + a * double{rrow[x0 + 1]};
-      const double gv = (1 - a) * double{grow[x0]} + a * double{grow[x0 + 1]};
-      rs.push_back(lval[static_cast<size_t>(i)] - (theta[4] * rv + theta[5]));
-      jac_r.push_back(rv);
-      jac_rx.push_back(gv);
-      idx.push_back(i);
-    }
-    used = static_cast<int>(rs.size());
+    // Gauss-Newton with Huber weights at the current parameters.
+    res.compute(s, *im, left_value, theta);
+    used = static_cast<int>(res.r.size());
     if (used < std::max(16, n / 2)) return fit;
-    // Robust scale: 1.4826 median |r|.
-    absr.resize(rs.size());
-    for (size_t i = 0; i < rs.size(); ++i) absr[i] = std::abs(rs[i]);
-    sigma_robust = std::max(1.4826 * kth_smallest(absr, absr.size() / 2), 0.5);
-    const double c = o.huber_k * sigma_robust;
-    wsum = wss = 0;
-    for (size_t j = 0; j < rs.size(); ++j) {
-      const cv::Vec4d& f = phi[static_cast<size_t>(idx[j])];
-      const double w = std::abs(rs[j]) <= c ? 1.0 : c / std::abs(rs[j]);
-      // d(prediction)/d(theta): prediction = gain R(u - d) + bias.
-      const double gd = -theta[4] * jac_rx[j];
-      const double jrow[6] = {gd * f[0], gd * f[1], gd * f[2], gd * f[3], jac_r[j], 1.0};
-      for (int a = 0; a < 6; ++a) {
-        const double wa = w * jrow[a];
-        g[a] += wa * rs[j];
-        for (int b = a; b < 6; ++b) h(a, b) += wa * jrow[b];
-      }
-      wsum += w;
-      wss += w * rs[j] * rs[j];
-    }
-    for (int a = 0; a < 6; ++a) {
-      for (int b = 0; b < a; ++b) h(a, b) = h(b, a);
-    }
+    ne = huber_normal_equations(s, res, theta, o.huber_k * robust_sigma(res.r, abs_r));
     cv::Vec6d delta;
-    if (!cv::solve(h, g, delta, cv::DECOMP_CHOLESKY)) return fit;
+    if (!cv::solve(ne.h, ne.g, delta, cv::DECOMP_CHOLESKY)) return fit;
     for (int a = 0; a < 6; ++a) theta[a] += delta[a];
     fit.iterations = it + 1;
     // A step of more than 2 px in the mean disparity or the curvature means the start was
@@ -170,16 +250,7 @@ SurfaceFit fit_disparity_surface(const cv::Mat& left, const cv::Mat& right,
   // Not settled within max_iterations (Huber reweighting can keep the estimate moving by less
   // than its noise): the last estimate is still used; `converged` says which.
   fit.converged = converged;
-  cv::Matx66d cov;
-  if (cv::invert(h, cov, cv::DECOMP_CHOLESKY) == 0) return fit;
-  const double sigma2 = wss / std::max(1.0, wsum - 6.0);
-  fit.ok = cov(3, 3) > 0 && std::isfinite(theta[3]);
-  for (int a = 0; a < 4; ++a) fit.coef[a] = theta[a];
-  fit.gain = theta[4];
-  fit.bias = theta[5];
-  fit.k_se = std::sqrt(std::max(sigma2 * cov(3, 3), 1e-12));
-  fit.rms = std::sqrt(sigma2);
-  fit.pixels = used;
+  finish_fit(ne, theta, used, fit);
   return fit;
 }
 
