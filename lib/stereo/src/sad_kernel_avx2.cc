@@ -114,130 +114,232 @@ __attribute__((always_inline)) inline void update_right_winners(const __m256i* c
   }
 }
 
-template <int P>
-void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
-          int y_begin, int y_end, SadScratch& scratch, const SadOutput& output) {
-  const int width = left.cols;
-  const int num_d = prm.max_disparity;
-  const int r = prm.radius;
-  const int pairs = P > 0 ? P : (num_d + 31) / 32;
-  const int chunks = 2 * pairs;
-  const int dp = 32 * pairs;  // padded disparity count
-  const bool lr = prm.lr_tolerance >= 0;
-  const bool want_second = prm.uniqueness > 0 || prm.costs;
+// The sizes of one band's search: D disparities in `pairs` pairs of 16-bit lane chunks (Dp =
+// 32 pairs lanes), the window radius r, and which of the optional outputs are wanted.
+struct BandShape {
+  int width, num_d, r, pairs, chunks, dp;
+  bool lr;           // the left-right check needs the right winners
+  bool want_second;  // uniqueness or the cost outputs need the second-best cost
+};
 
-  // Buffers: colsum (W x Dp), padded rows, per-pixel winners, right winners (indexed xr + Dp).
-  if (scratch.colsum.rows != width || scratch.colsum.cols != dp)
-    scratch.colsum.create(width, dp, CV_16UC1);
-  const int row_len = width + dp + 64;
+template <int P>
+BandShape band_shape(int width, const SadParams& prm) {
+  const int pairs = P > 0 ? P : (prm.max_disparity + 31) / 32;
+  return {.width = width,
+          .num_d = prm.max_disparity,
+          .r = prm.radius,
+          .pairs = pairs,
+          .chunks = 2 * pairs,
+          .dp = 32 * pairs,
+          .lr = prm.lr_tolerance >= 0,
+          .want_second = prm.uniqueness > 0 || prm.costs};
+}
+
+// The band's buffers in SadScratch: colsum (W x Dp), the padded right rows (entering, leaving),
+// a row of zeros, the per-pixel left winners with the costs beside them, and the right winners
+// (indexed by the right pixel xr, from -Dp).
+struct BandBuffers {
+  uint8_t* right_in;
+  uint8_t* right_out;
+  const uint8_t* zeros;
+  uint16_t* best_d;
+  uint16_t* best_cost;
+  uint16_t* cost_minus;  // the winner's cost at d - 1
+  uint16_t* cost_plus;   // and at d + 1
+  uint16_t* second;
+  int16_t* right_cost;
+  uint16_t* right_d;
+};
+
+BandBuffers band_buffers(const BandShape& b, SadScratch& scratch) {
+  if (scratch.colsum.rows != b.width || scratch.colsum.cols != b.dp)
+    scratch.colsum.create(b.width, b.dp, CV_16UC1);
+  const int row_len = b.width + b.dp + 64;
   if (scratch.rows.cols != row_len) {
     scratch.rows.create(5, row_len, CV_8UC1);
     scratch.rows.setTo(0);
   }
-  if (scratch.best.cols != width + dp) scratch.best.create(7, width + dp, CV_16UC1);
-  uint8_t* right_in = scratch.rows.ptr<uint8_t>(0);
-  uint8_t* right_out = scratch.rows.ptr<uint8_t>(1);
-  const uint8_t* zeros = scratch.rows.ptr<uint8_t>(4);
-  uint16_t* best_d = scratch.best.ptr<uint16_t>(0);
-  uint16_t* best_cost = scratch.best.ptr<uint16_t>(1);
-  uint16_t* cost_minus = scratch.best.ptr<uint16_t>(2);
-  uint16_t* cost_plus = scratch.best.ptr<uint16_t>(3);
-  uint16_t* second = scratch.best.ptr<uint16_t>(4);
-  int16_t* right_cost = reinterpret_cast<int16_t*>(scratch.best.ptr<uint16_t>(5)) + dp;
-  uint16_t* right_d = scratch.best.ptr<uint16_t>(6) + dp;
-  const auto pad_right = [&](int y, uint8_t* dst) {
-    std::memcpy(dst + dp, right.ptr<uint8_t>(y), static_cast<size_t>(width));
-  };
+  if (scratch.best.cols != b.width + b.dp) scratch.best.create(7, b.width + b.dp, CV_16UC1);
+  return {scratch.rows.ptr<uint8_t>(0),
+          scratch.rows.ptr<uint8_t>(1),
+          scratch.rows.ptr<uint8_t>(4),
+          scratch.best.ptr<uint16_t>(0),
+          scratch.best.ptr<uint16_t>(1),
+          scratch.best.ptr<uint16_t>(2),
+          scratch.best.ptr<uint16_t>(3),
+          scratch.best.ptr<uint16_t>(4),
+          reinterpret_cast<int16_t*>(scratch.best.ptr<uint16_t>(5)) + b.dp,
+          scratch.best.ptr<uint16_t>(6) + b.dp};
+}
 
-  alignas(32) uint16_t lanes[kMaxPairs * 32];
-  alignas(32) uint16_t lane_index[kMaxPairs * 32];
-  for (int j = 0; j < dp; ++j) lane_index[j] = static_cast<uint16_t>(j);
-  __m256i lane_d[2 * kMaxPairs];
-  for (int c = 0; c < chunks; ++c)
-    lane_d[c] =
-        _mm256_sub_epi16(_mm256_set1_epi16(static_cast<int16_t>(dp - 1)),
-                         _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c));
+// right_in[k + Dp] = right(y, k): the zeros before it are the lanes outside the right image.
+void pad_right(const cv::Mat& right, int y, const BandShape& b, uint8_t* dst) {
+  std::memcpy(dst + b.dp, right.ptr<uint8_t>(y), static_cast<size_t>(b.width));
+}
+
+// Per lane j: its index, and per chunk c the disparities Dp - 1 - j of its lanes.
+struct LaneConstants {
+  alignas(32) uint16_t index[kMaxPairs * 32];
+  __m256i d[2 * kMaxPairs];
+  explicit LaneConstants(const BandShape& b) {
+    for (int j = 0; j < b.dp; ++j) index[j] = static_cast<uint16_t>(j);
+    for (int c = 0; c < b.chunks; ++c)
+      d[c] = _mm256_sub_epi16(_mm256_set1_epi16(static_cast<int16_t>(b.dp - 1)),
+                              _mm256_load_si256(reinterpret_cast<const __m256i*>(index) + c));
+  }
+};
+
+// Every lane's sums along a row's sweep: acc, the window sums of x; fresh, the column sums just
+// slid.
+struct LaneSums {
   __m256i acc[2 * kMaxPairs];
   __m256i fresh[2 * kMaxPairs];
-  __m256i cost[2 * kMaxPairs] = {};
-  const int x_end = width - r;
+};
 
-  // Column sums of the first window of the band: 2r rows now, the last one fused into the sweep.
+// The column sums of the band's first window: its first 2r rows (the last one is added by the
+// first row's sweep).
+template <int P>
+void first_window_column_sums(const cv::Mat& left, const cv::Mat& right, int y_begin,
+                              const BandShape& b, const BandBuffers& buf, SadScratch& scratch) {
+  __m256i fresh[2 * kMaxPairs];
   std::memset(scratch.colsum.data, 0, scratch.colsum.total() * sizeof(uint16_t));
-  for (int y = y_begin - r; y < y_begin + r; ++y) {
-    pad_right(y, right_in);
-    const Rows rows{left.ptr<uint8_t>(y), right_in, zeros, zeros};
-    for (int x = 0; x < width; ++x)
-      slide_column<P>(rows, x, pairs, scratch.colsum.ptr<uint16_t>(x), fresh);
+  for (int y = y_begin - b.r; y < y_begin + b.r; ++y) {
+    pad_right(right, y, b, buf.right_in);
+    const Rows rows{left.ptr<uint8_t>(y), buf.right_in, buf.zeros, buf.zeros};
+    for (int x = 0; x < b.width; ++x)
+      slide_column<P>(rows, x, b.pairs, scratch.colsum.ptr<uint16_t>(x), fresh);
   }
+}
 
+// The rows entering (y + r) and leaving (y - r - 1) the window of row y; none leaves on the
+// band's first row, whose window the first 2r rows have started.
+Rows window_rows(const cv::Mat& left, const cv::Mat& right, int y, bool first, const BandShape& b,
+                 const BandBuffers& buf) {
+  pad_right(right, y + b.r, b, buf.right_in);
+  if (!first) pad_right(right, y - b.r - 1, b, buf.right_out);
+  return {left.ptr<uint8_t>(y + b.r), buf.right_in,
+          first ? buf.zeros : left.ptr<uint8_t>(y - b.r - 1), first ? buf.zeros : buf.right_out};
+}
+
+// acc = the window sums of x = r: columns 0 .. 2r slid by one row, then summed.
+template <int P>
+__attribute__((always_inline)) inline void start_window_sums(const Rows& rows, int r, int pairs,
+                                                             SadScratch& scratch, LaneSums& s) {
+  const int chunks = 2 * pairs;
+  for (int c = 0; c < chunks; ++c) s.acc[c] = _mm256_setzero_si256();
+  for (int x = 0; x <= 2 * r; ++x) {
+    slide_column<P>(rows, x, pairs, scratch.colsum.ptr<uint16_t>(x), s.fresh);
+    for (int c = 0; c < chunks; ++c) s.acc[c] = _mm256_add_epi16(s.acc[c], s.fresh[c]);
+  }
+}
+
+// acc(x) = acc(x - 1) + colsum[x + r] - colsum[x - r - 1], colsum[x + r] slid by one row first.
+template <int P>
+__attribute__((always_inline)) inline void advance_window_sums(const Rows& rows, int x, int r,
+                                                               int pairs, SadScratch& scratch,
+                                                               LaneSums& s) {
+  const int chunks = 2 * pairs;
+  slide_column<P>(rows, x + r, pairs, scratch.colsum.ptr<uint16_t>(x + r), s.fresh);
+  const __m256i* old = reinterpret_cast<const __m256i*>(scratch.colsum.ptr<uint16_t>(x - r - 1));
+  for (int c = 0; c < chunks; ++c)
+    s.acc[c] = _mm256_sub_epi16(_mm256_add_epi16(s.acc[c], s.fresh[c]), _mm256_load_si256(old + c));
+}
+
+// cost = acc with the lanes j < first_valid (outside the search: d >= D, or x - d - r < 0)
+// forced to 0xFFFF.
+__attribute__((always_inline)) inline void mask_outside_search(const __m256i* acc, int chunks,
+                                                               int first_valid,
+                                                               const uint16_t* lane_index,
+                                                               __m256i* cost) {
+  if (first_valid > 0) {
+    const __m256i limit = _mm256_set1_epi16(static_cast<int16_t>(first_valid));
+    for (int c = 0; c < chunks; ++c) {
+      const __m256i j = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c);
+      cost[c] = _mm256_or_si256(acc[c], _mm256_cmpgt_epi16(limit, j));
+    }
+  } else {
+    for (int c = 0; c < chunks; ++c) cost[c] = acc[c];
+  }
+}
+
+struct LeftWinner {
+  int lane;
+  uint16_t cost;
+};
+
+// The left winner-take-all: the minimal cost (phminposuw over the lanes' minimum), and the
+// smallest d (the largest lane) that has it.
+__attribute__((always_inline)) inline LeftWinner left_winner(const __m256i* cost, int chunks) {
+  __m256i m = cost[0];
+  for (int c = 1; c < chunks; ++c) m = _mm256_min_epu16(m, cost[c]);
+  const __m128i m8 = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
+  const uint16_t min_cost = static_cast<uint16_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(m8)));
+  const __m256i mv = _mm256_set1_epi16(static_cast<int16_t>(min_cost));
+  int lane = 0;
+  for (int c = chunks - 1; c >= 0; --c) {
+    const unsigned mask =
+        static_cast<unsigned>(_mm256_movemask_epi8(_mm256_cmpeq_epi16(cost[c], mv)));
+    if (mask != 0) {
+      lane = 16 * c + (31 - __builtin_clz(mask)) / 2;
+      break;
+    }
+  }
+  return {lane, min_cost};
+}
+
+// One row of the band: the window sums slid along x, and at each x the left winner with its
+// neighbours' costs (sub-pixel), the second-best cost and the right winners.
+template <int P>
+void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lanes,
+               const BandBuffers& buffers, SadScratch& scratch) {
+  // Local copies: the vector stores may alias anything (__m256i is may_alias), so fields read
+  // through a reference would be reloaded at every pixel.
+  const Rows rows = window;
+  const BandBuffers buf = buffers;
+  const int pairs = P > 0 ? P : b.pairs;
+  const int chunks = 2 * pairs;
+  const int dp = 32 * pairs;
+  const int r = b.r, x_end = b.width - r, num_d = b.num_d;
+  const bool lr = b.lr, want_second = b.want_second;
+  alignas(32) uint16_t lane_cost[kMaxPairs * 32];
+  LaneSums s;
+  __m256i cost[2 * kMaxPairs] = {};
+  start_window_sums<P>(rows, r, pairs, scratch, s);
+  for (int x = r; x < x_end; ++x) {
+    if (x > r) advance_window_sums<P>(rows, x, r, pairs, scratch, s);
+    mask_outside_search(s.acc, chunks, std::max(dp - num_d, dp - 1 - (x - r)), lanes.index, cost);
+    const LeftWinner w = left_winner(cost, chunks);
+    buf.best_d[x] = static_cast<uint16_t>(dp - 1 - w.lane);
+    buf.best_cost[x] = w.cost;
+    for (int c = 0; c < chunks; ++c)
+      _mm256_store_si256(reinterpret_cast<__m256i*>(lane_cost) + c, cost[c]);
+    buf.cost_minus[x] = w.lane + 1 < dp ? lane_cost[w.lane + 1] : 0xFFFF;  // d - 1
+    buf.cost_plus[x] = w.lane > 0 ? lane_cost[w.lane - 1] : 0xFFFF;        // d + 1
+    if (want_second) buf.second[x] = second_best(cost, chunks, w.lane);
+    // Right winners: lane j is a candidate of right pixel x - dp + 1 + j.
+    if (lr)
+      update_right_winners(cost, chunks, lanes.d, buf.right_cost + x - dp + 1,
+                           buf.right_d + x - dp + 1);
+  }
+}
+
+template <int P>
+void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
+          int y_begin, int y_end, SadScratch& scratch, const SadOutput& output) {
+  const BandShape b = band_shape<P>(left.cols, prm);
+  const BandBuffers buf = band_buffers(b, scratch);
+  const LaneConstants lanes(b);
+  first_window_column_sums<P>(left, right, y_begin, b, buf, scratch);
   for (int y = y_begin; y < y_end; ++y) {
-    const bool first = y == y_begin;
-    pad_right(y + r, right_in);
-    if (!first) pad_right(y - r - 1, right_out);
-    const Rows rows{left.ptr<uint8_t>(y + r), right_in,
-                    first ? zeros : left.ptr<uint8_t>(y - r - 1), first ? zeros : right_out};
-    std::fill(right_cost - dp, right_cost + width, std::numeric_limits<int16_t>::max());
-    std::fill(right_d - dp, right_d + width, 0);
-
-    // Prologue: slide columns 0 .. 2r and sum them: the window of x = r.
-    for (int c = 0; c < chunks; ++c) acc[c] = _mm256_setzero_si256();
-    for (int x = 0; x <= 2 * r; ++x) {
-      slide_column<P>(rows, x, pairs, scratch.colsum.ptr<uint16_t>(x), fresh);
-      for (int c = 0; c < chunks; ++c) acc[c] = _mm256_add_epi16(acc[c], fresh[c]);
-    }
-    for (int x = r; x < x_end; ++x) {
-      if (x > r) {
-        slide_column<P>(rows, x + r, pairs, scratch.colsum.ptr<uint16_t>(x + r), fresh);
-        const __m256i* old =
-            reinterpret_cast<const __m256i*>(scratch.colsum.ptr<uint16_t>(x - r - 1));
-        for (int c = 0; c < chunks; ++c)
-          acc[c] = _mm256_sub_epi16(_mm256_add_epi16(acc[c], fresh[c]), _mm256_load_si256(old + c));
-      }
-      // Lanes j < first_valid are outside the search: d >= D, or x - d - r < 0.
-      const int first_valid = std::max(dp - num_d, dp - 1 - (x - r));
-      if (first_valid > 0) {
-        const __m256i limit = _mm256_set1_epi16(static_cast<int16_t>(first_valid));
-        for (int c = 0; c < chunks; ++c) {
-          const __m256i j = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_index) + c);
-          cost[c] = _mm256_or_si256(acc[c], _mm256_cmpgt_epi16(limit, j));
-        }
-      } else {
-        for (int c = 0; c < chunks; ++c) cost[c] = acc[c];
-      }
-      // Left winner: the smallest d (largest lane) among the minimal costs.
-      __m256i m = cost[0];
-      for (int c = 1; c < chunks; ++c) m = _mm256_min_epu16(m, cost[c]);
-      const __m128i m8 = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
-      const uint16_t min_cost = static_cast<uint16_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(m8)));
-      const __m256i mv = _mm256_set1_epi16(static_cast<int16_t>(min_cost));
-      int lane = 0;
-      for (int c = chunks - 1; c >= 0; --c) {
-        const unsigned mask =
-            static_cast<unsigned>(_mm256_movemask_epi8(_mm256_cmpeq_epi16(cost[c], mv)));
-        if (mask != 0) {
-          lane = 16 * c + (31 - __builtin_clz(mask)) / 2;
-          break;
-        }
-      }
-      const int d = dp - 1 - lane;
-      best_d[x] = static_cast<uint16_t>(d);
-      best_cost[x] = min_cost;
-      for (int c = 0; c < chunks; ++c)
-        _mm256_store_si256(reinterpret_cast<__m256i*>(lanes) + c, cost[c]);
-      cost_minus[x] = lane + 1 < dp ? lanes[lane + 1] : 0xFFFF;  // d - 1
-      cost_plus[x] = lane > 0 ? lanes[lane - 1] : 0xFFFF;        // d + 1
-      if (want_second) second[x] = second_best(cost, chunks, lane);
-      // Right winners: lane j is a candidate of right pixel x - dp + 1 + j.
-      if (lr)
-        update_right_winners(cost, chunks, lane_d, right_cost + x - dp + 1, right_d + x - dp + 1);
-    }
-
-    const auto neighbours = [&](int x, int) {
+    const Rows rows = window_rows(left, right, y, y == y_begin, b, buf);
+    std::fill(buf.right_cost - b.dp, buf.right_cost + b.width, std::numeric_limits<int16_t>::max());
+    std::fill(buf.right_d - b.dp, buf.right_d + b.width, 0);
+    sweep_row<P>(rows, b, lanes, buf, scratch);
+    const auto neighbours = [cost_minus = buf.cost_minus, cost_plus = buf.cost_plus](int x, int) {
       return std::pair<float, float>(cost_minus[x], cost_plus[x]);
     };
-    finish_row({best_d, best_cost, second, right_d},
-               interest.empty() ? nullptr : interest.ptr<uint8_t>(y), prm, width, neighbours,
+    finish_row({buf.best_d, buf.best_cost, buf.second, buf.right_d},
+               interest.empty() ? nullptr : interest.ptr<uint8_t>(y), prm, b.width, neighbours,
                output, y);
   }
 }
