@@ -109,6 +109,47 @@ void DisparityOptions::validate() const {
                  std::to_string(confidence_threshold), "0..1 (0 keeps every measured pixel)");
 }
 
+namespace {
+
+// Throws for a pair the engine cannot match with these options.
+void check_pair(const cv::Mat& left, const cv::Mat& right, const DisparityOptions& o) {
+  require_same_shape(left, right, "disparity");
+  if (left.depth() != CV_8U)
+    throw Error("disparity: images must be 8-bit grey or BGR, got " + describe(left));
+  if (o.max_disparity >= left.cols)
+    throw OptionError("max_disparity = " + std::to_string(o.max_disparity) +
+                      ": expected less than the image width " + std::to_string(left.cols));
+  if (left.cols < o.block + 1 || left.rows < o.block + 1)
+    throw OptionError("block = " + std::to_string(o.block) + ": the image (" + describe(left) +
+                      ") must be larger than the window");
+}
+
+// The image itself when it is grey, else its grey conversion in `buffer`.
+const cv::Mat& grey_of(const cv::Mat& image, cv::Mat& buffer) {
+  if (image.channels() == 1) return image;
+  cv::cvtColor(image, buffer, image.channels() == 4 ? cv::COLOR_BGRA2GRAY : cv::COLOR_BGR2GRAY);
+  return buffer;
+}
+
+// Runs job(0) .. job(jobs - 1), side by side on OpenCV's pool when threads > 1; each job writes
+// its own buffers.
+template <typename Job>
+void run_jobs(int threads, int jobs, const Job& job) {
+  if (threads == 1) {
+    for (int i = 0; i < jobs; ++i) job(i);
+    return;
+  }
+  cv::parallel_for_(
+      cv::Range(0, jobs),
+      [&](const cv::Range& range) {
+        for (int i = range.start; i < range.end; ++i) job(i);
+      },
+      std::min(jobs, threads));
+}
+
+}  // namespace
+
+// The engine's buffers, reused from frame to frame, and the steps of compute() that fill them.
 struct DisparityEngine::Buffers {
   cv::Mat left_gray, right_gray, interest, left_filtered, right_filtered;
   std::optional<InterestOperator> interest_operator;
@@ -116,99 +157,55 @@ struct DisparityEngine::Buffers {
   std::vector<detail::SadScratch> scratch;
   detail::SadBandFn band = nullptr;
   DisparityResult result;
+
+  // The interest mask of the left image and, side by side, the x-Sobel prefilter of both.
+  void interest_and_prefilter(const cv::Mat& left, const cv::Mat& right, const DisparityOptions& o);
+  // SAD with the checks and the sub-pixel step (stereo-color-face-localization.txt eq. 6), in
+  // bands of rows side by side: result.measured and the costs; rows without a window are invalid.
+  void match(const cv::Mat& left, const cv::Mat& right, const DisparityOptions& o);
+  // The speckle filter, then the mask of the measured pixels and their share.
+  void refine(const DisparityOptions& o);
+  // Side by side: the confidence from the costs with its mask, and the holes filled.
+  void confidence_and_fill(const DisparityOptions& o);
 };
 
-DisparityEngine::DisparityEngine(const DisparityOptions& options)
-    : options_(options), buffers_(std::make_unique<Buffers>()) {
-  options_.validate();
-  buffers_->band = detail::select_sad_band();
-  buffers_->scratch.resize(static_cast<size_t>(options_.threads));
-  if (options_.interest_threshold > 0)
-    buffers_->interest_operator.emplace(
-        InterestOptions{options_.interest_k, options_.interest_threshold, options_.block});
-}
-
-DisparityEngine::~DisparityEngine() = default;
-DisparityEngine::DisparityEngine(DisparityEngine&&) noexcept = default;
-DisparityEngine& DisparityEngine::operator=(DisparityEngine&&) noexcept = default;
-
-const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::Mat& right) {
-  Stopwatch total;
-  require_same_shape(left, right, "disparity");
-  if (left.depth() != CV_8U)
-    throw Error("disparity: images must be 8-bit grey or BGR, got " + describe(left));
-  const DisparityOptions& o = options_;
-  const int r = o.block / 2;
-  if (o.max_disparity >= left.cols)
-    throw OptionError("max_disparity = " + std::to_string(o.max_disparity) +
-                      ": expected less than the image width " + std::to_string(left.cols));
-  if (left.cols < o.block + 1 || left.rows < o.block + 1)
-    throw OptionError("block = " + std::to_string(o.block) + ": the image (" + describe(left) +
-                      ") must be larger than the window");
-  Buffers& b = *buffers_;
-  if (left.channels() != 1) {
-    cv::cvtColor(left, b.left_gray,
-                 left.channels() == 4 ? cv::COLOR_BGRA2GRAY : cv::COLOR_BGR2GRAY);
-    cv::cvtColor(right, b.right_gray,
-                 right.channels() == 4 ? cv::COLOR_BGRA2GRAY : cv::COLOR_BGR2GRAY);
-  }
-  const cv::Mat& lg = left.channels() == 1 ? left : b.left_gray;
-  const cv::Mat& rg = right.channels() == 1 ? right : b.right_gray;
-  DisparityResult& res = b.result;
-  res.timing = {};
-
-  // Independent jobs, run side by side when the engine has more than one thread (OpenCV's pool);
-  // each writes its own buffers.
-  const auto run_jobs = [&](int jobs, const auto& job) {
-    if (o.threads == 1) {
-      for (int i = 0; i < jobs; ++i) job(i);
-      return;
-    }
-    cv::parallel_for_(
-        cv::Range(0, jobs),
-        [&](const cv::Range& range) {
-          for (int i = range.start; i < range.end; ++i) job(i);
-        },
-        std::min(jobs, o.threads));
-  };
-
-  Stopwatch watch;
-  const bool prefilter = o.prefilter == Prefilter::kXSobel;
-  run_jobs(2, [&](int i) {
+void DisparityEngine::Buffers::interest_and_prefilter(const cv::Mat& left, const cv::Mat& right,
+                                                      const DisparityOptions& o) {
+  run_jobs(o.threads, 2, [&](int i) {
     if (i == 0) {
-      if (b.interest_operator) {
-        b.interest_operator->compute(lg, b.interest);
+      if (interest_operator) {
+        interest_operator->compute(left, interest);
       } else {
-        b.interest.release();
+        interest.release();
       }
-    } else if (prefilter) {
-      x_sobel(lg, o.prefilter_cap, o.prefilter_shift, b.left_filtered);
-      x_sobel(rg, o.prefilter_cap, o.prefilter_shift, b.right_filtered);
+    } else if (o.prefilter == Prefilter::kXSobel) {
+      x_sobel(left, o.prefilter_cap, o.prefilter_shift, left_filtered);
+      x_sobel(right, o.prefilter_cap, o.prefilter_shift, right_filtered);
     }
   });
-  const cv::Mat* match_left = prefilter ? &b.left_filtered : &lg;
-  const cv::Mat* match_right = prefilter ? &b.right_filtered : &rg;
-  res.timing.interest_ms = watch.elapsed_ms();
+}
 
-  watch.restart();
-  res.measured.create(lg.size(), CV_32FC1);
+void DisparityEngine::Buffers::match(const cv::Mat& left, const cv::Mat& right,
+                                     const DisparityOptions& o) {
+  DisparityResult& res = result;
+  const int r = o.block / 2;
+  res.measured.create(left.size(), CV_32FC1);
   res.measured.rowRange(0, r).setTo(static_cast<double>(kInvalidDisparity));
-  res.measured.rowRange(lg.rows - r, lg.rows).setTo(static_cast<double>(kInvalidDisparity));
+  res.measured.rowRange(left.rows - r, left.rows).setTo(static_cast<double>(kInvalidDisparity));
   for (cv::Mat* m : {&res.best_cost, &res.second_cost}) {
-    m->create(lg.size(), CV_16UC1);
+    m->create(left.size(), CV_16UC1);
     m->rowRange(0, r).setTo(0);
-    m->rowRange(lg.rows - r, lg.rows).setTo(0);
+    m->rowRange(left.rows - r, left.rows).setTo(0);
   }
-  detail::SadParams params{
+  const detail::SadParams params{
       o.max_disparity, r,          o.left_right_check ? o.left_right_tolerance : -1.0f,
       o.uniqueness,    o.subpixel, true};
   const detail::SadOutput output{&res.measured, &res.best_cost, &res.second_cost};
-  const int rows = lg.rows - 2 * r;
+  const int rows = left.rows - 2 * r;
   const int bands = std::min(o.threads, std::max(1, rows / (4 * o.block)));
   const auto run_band = [&](int i) {
     const int y0 = r + rows * i / bands, y1 = r + rows * (i + 1) / bands;
-    b.band(*match_left, *match_right, b.interest, params, y0, y1, b.scratch[static_cast<size_t>(i)],
-           output);
+    band(left, right, interest, params, y0, y1, scratch[static_cast<size_t>(i)], output);
   };
   if (bands == 1) {
     run_band(0);
@@ -220,17 +217,20 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
         },
         bands);
   }
-  res.timing.cost_ms = watch.elapsed_ms();
+}
 
-  watch.restart();
-  if (o.speckle_size > 0) b.speckle.apply(res.measured, o.speckle_size, o.speckle_range);
+void DisparityEngine::Buffers::refine(const DisparityOptions& o) {
+  DisparityResult& res = result;
+  if (o.speckle_size > 0) speckle.apply(res.measured, o.speckle_size, o.speckle_range);
   cv::compare(res.measured, static_cast<double>(kInvalidDisparity), res.valid, cv::CMP_NE);
   res.measured_coverage =
       static_cast<double>(cv::countNonZero(res.valid)) / static_cast<double>(res.valid.total());
-  res.timing.refine_ms = watch.elapsed_ms();
+}
 
-  // The confidence and the hole filling both only read the measured map and the mask.
-  run_jobs(2, [&](int i) {
+void DisparityEngine::Buffers::confidence_and_fill(const DisparityOptions& o) {
+  DisparityResult& res = result;
+  // Both only read the measured map and the mask.
+  run_jobs(o.threads, 2, [&](int i) {
     Stopwatch job_watch;
     if (i == 0) {
       confidence_from_costs(res.best_cost, res.second_cost, res.valid, res.confidence);
@@ -251,6 +251,46 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
       res.timing.interpolate_ms = job_watch.elapsed_ms();
     }
   });
+}
+
+DisparityEngine::DisparityEngine(const DisparityOptions& options)
+    : options_(options), buffers_(std::make_unique<Buffers>()) {
+  options_.validate();
+  buffers_->band = detail::select_sad_band();
+  buffers_->scratch.resize(static_cast<size_t>(options_.threads));
+  if (options_.interest_threshold > 0)
+    buffers_->interest_operator.emplace(
+        InterestOptions{options_.interest_k, options_.interest_threshold, options_.block});
+}
+
+DisparityEngine::~DisparityEngine() = default;
+DisparityEngine::DisparityEngine(DisparityEngine&&) noexcept = default;
+DisparityEngine& DisparityEngine::operator=(DisparityEngine&&) noexcept = default;
+
+const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::Mat& right) {
+  Stopwatch total;
+  const DisparityOptions& o = options_;
+  check_pair(left, right, o);
+  Buffers& b = *buffers_;
+  const cv::Mat& left_grey = grey_of(left, b.left_gray);
+  const cv::Mat& right_grey = grey_of(right, b.right_gray);
+  DisparityResult& res = b.result;
+  res.timing = {};
+
+  Stopwatch watch;
+  b.interest_and_prefilter(left_grey, right_grey, o);
+  const bool prefilter = o.prefilter == Prefilter::kXSobel;
+  res.timing.interest_ms = watch.elapsed_ms();
+
+  watch.restart();
+  b.match(prefilter ? b.left_filtered : left_grey, prefilter ? b.right_filtered : right_grey, o);
+  res.timing.cost_ms = watch.elapsed_ms();
+
+  watch.restart();
+  b.refine(o);
+  res.timing.refine_ms = watch.elapsed_ms();
+
+  b.confidence_and_fill(o);
   res.timing.total_ms = total.elapsed_ms();
   return res;
 }
