@@ -83,30 +83,33 @@ int parse_max_disparity(const std::string& text, const Rig& rig, double nearest_
   return n;
 }
 
-}  // namespace
-
-int locate_command(int argc, char** argv) {
-  po::options_description desc("headloc locate options");
+// What the command line names: the files, the repeat count and the pipeline's options.
+struct LocateArgs {
   std::string rig_path, model_path, left_path, right_path, json_path, overlay_path, haar;
   std::string pose_model_path;
   int repeat = 1;
   std::string max_disparity = "auto";
   double nearest_head_m = 0.8;
   LocatePipelineOptions o = LocatePipelineOptions::workcell_defaults();
-  desc.add_options()("help,h", "show this help")("rig", po::value(&rig_path)->required(),
+};
+
+void add_locate_options(po::options_description& desc, LocateArgs& a) {
+  LocatePipelineOptions& o = a.o;
+  desc.add_options()("help,h", "show this help")("rig", po::value(&a.rig_path)->required(),
                                                  "rig file (headloc-calibrate)")(
-      "skin-model", po::value(&model_path)->required(), "skin model (headloc-train-skin)")(
-      "left", po::value(&left_path)->required(), "left image (raw, or rectified with --rectified)")(
-      "right", po::value(&right_path)->required(), "right image, same size")(
-      "json", po::value(&json_path)->required(), "heads and timings to write (JSON)")(
-      "overlay", po::value(&overlay_path), "left rectified image with boxes, distances, scores")(
-      "pose-model", po::value(&pose_model_path),
+      "skin-model", po::value(&a.model_path)->required(), "skin model (headloc-train-skin)")(
+      "left", po::value(&a.left_path)->required(),
+      "left image (raw, or rectified with --rectified)")(
+      "right", po::value(&a.right_path)->required(), "right image, same size")(
+      "json", po::value(&a.json_path)->required(), "heads and timings to write (JSON)")(
+      "overlay", po::value(&a.overlay_path), "left rectified image with boxes, distances, scores")(
+      "pose-model", po::value(&a.pose_model_path),
       "head pose model (headloc-train-pose): adds \"pose\" to each head and an arrow to the "
       "overlay")("rectified", "the pair is already rectified (skip the rig's remap)")(
-      "max-disparity", po::value(&max_disparity)->default_value(max_disparity),
+      "max-disparity", po::value(&a.max_disparity)->default_value(a.max_disparity),
       "disparities 0..N-1 are searched: covers heads beyond f B / N; auto: from the rig, f B / "
       "--nearest-head rounded up to 16 (at most 256)")(
-      "nearest-head", po::value(&nearest_head_m)->default_value(nearest_head_m),
+      "nearest-head", po::value(&a.nearest_head_m)->default_value(a.nearest_head_m),
       "with --max-disparity auto: the nearest head distance measured, metres")(
       "block", po::value(&o.disparity.block)->default_value(o.disparity.block), "SAD block side")(
       "slice-thickness", value_with_default(&o.head.slice_thickness_m),
@@ -125,18 +128,17 @@ int locate_command(int argc, char** argv) {
       "share of a head's surroundings that may be a surface at its height just beside it, 0..1 "
       "(1 = off: heads beside a bench or machine top at head height are then kept)")(
       "no-geometry", "do not prune the search by head height above the floor")(
-      "haar", po::value(&haar),
+      "haar", po::value(&a.haar),
       "confirm heads with this OpenCV Haar cascade (haarcascade_frontalface_default.xml)")(
-      "repeat", po::value(&repeat)->default_value(1),
+      "repeat", po::value(&a.repeat)->default_value(1),
       "run K times and print the per-run time of each stage (ms: min, median) to stderr");
-  po::variables_map vm;
-  if (!parse_command_line(argc, argv, desc, vm,
-                          "headloc locate --rig RIG --skin-model MODEL --left L --right R --json "
-                          "OUT.json [--overlay O.png] [--pose-model M]"))
-    return 0;
-  require_option(repeat >= 1 && repeat <= 10000, "--repeat", std::to_string(repeat), "1..10000");
+}
+
+// The switches: --few-false-heads (the preset, then the thresholds given explicitly on the
+// command line), --rectified, --no-verify, --no-geometry, --haar.
+void apply_switches(const po::variables_map& vm, const std::string& haar,
+                    LocatePipelineOptions& o) {
   if (vm.count("few-false-heads")) {
-    // The preset, then the thresholds given explicitly on the command line.
     const HeadLocatorOptions given = o.head;
     o.head = HeadLocatorOptions::few_false_heads();
     if (!vm["threshold"].defaulted()) o.head.score_threshold = given.score_threshold;
@@ -152,58 +154,102 @@ int locate_command(int argc, char** argv) {
   if (vm.count("no-verify")) o.head.verify = false;
   if (vm.count("no-geometry")) o.head.use_geometry = false;
   o.head.haar_cascade = haar;
+}
 
-  const Rig rig = read_rig(rig_path);
-  o.disparity.max_disparity = parse_max_disparity(max_disparity, rig, nearest_head_m);
-  const SkinModel model = read_skin_model(model_path);
-  const cv::Mat left = load_image(left_path, ImageMode::kColor);
-  const cv::Mat right = load_image(right_path, ImageMode::kColor);
-  require_same_shape(left, right, "--left and --right");
-  require_image_size(rig, left.size(), left_path);
-  LocatePipeline pipeline(rig, model, o);
-  std::optional<PoseEstimator> pose;
-  if (!pose_model_path.empty()) {
-    pose.emplace(PoseModel::read(pose_model_path), PoseCamera::from_rig(rig));
-  }
+// The per-run times of --repeat (ms), each sorted.
+struct RepeatTimes {
   std::vector<double> total, heads;
+};
+
+RepeatTimes run_repeated(LocatePipeline& pipeline, const cv::Mat& left, const cv::Mat& right,
+                         int repeat) {
+  RepeatTimes t;
   for (int k = 0; k < repeat; ++k) {
     const LocateResult& r = pipeline.run(left, right);
-    total.push_back(r.timing.total_ms);
-    heads.push_back(r.timing.heads_ms);
+    t.total.push_back(r.timing.total_ms);
+    t.heads.push_back(r.timing.heads_ms);
   }
-  const LocateResult& r = pipeline.run(left, right);
+  std::sort(t.total.begin(), t.total.end());
+  std::sort(t.heads.begin(), t.heads.end());
+  return t;
+}
+
+// One pose per head (nullopt where the estimator had too little depth), and their total time.
+struct HeadPoses {
   std::vector<std::optional<PoseEstimate>> poses;
-  double pose_ms = 0.0;
-  if (pose) {
-    for (const HeadDetection& h : r.heads.heads) {
-      poses.push_back(
-          pose->estimate(r.disparity, r.disparity_valid, r.left_rectified, h.center_left));
-      if (poses.back()) pose_ms += poses.back()->ms;
-    }
-    write_text_atomic(json_path, json_with_poses(r, poses, pose_ms));
-  } else {
-    write_locate_json(json_path, r.heads, r.timing);
-  }
-  if (!overlay_path.empty()) {
-    cv::Mat overlay = draw_heads(r.left_rectified, r.heads.heads);
-    for (size_t i = 0; i < poses.size(); ++i) {
-      if (poses[i]) draw_pose(overlay, r.heads.heads[i].box, *poses[i]);
-    }
-    save_image(overlay_path, overlay);
-  }
-  std::cout << r.heads.heads.size() << " head" << (r.heads.heads.size() == 1 ? "" : "s") << "\n";
+  double ms = 0.0;
+};
+
+HeadPoses estimate_poses(const PoseEstimator& pose, const LocateResult& r) {
+  HeadPoses p;
   for (const HeadDetection& h : r.heads.heads) {
+    p.poses.push_back(
+        pose.estimate(r.disparity, r.disparity_valid, r.left_rectified, h.center_left));
+    if (p.poses.back()) p.ms += p.poses.back()->ms;
+  }
+  return p;
+}
+
+void print_heads(const std::vector<HeadDetection>& heads) {
+  std::cout << heads.size() << " head" << (heads.size() == 1 ? "" : "s") << "\n";
+  for (const HeadDetection& h : heads) {
     std::cout << "  centre [" << h.center_left[0] << ", " << h.center_left[1] << ", "
               << h.center_left[2] << "] m, distance " << cv::norm(h.center_left) << " m, score "
               << h.score << ", box " << h.box.x << " " << h.box.y << " " << h.box.width << " "
               << h.box.height << "\n";
   }
-  if (repeat > 1) {
-    std::sort(total.begin(), total.end());
-    std::sort(heads.begin(), heads.end());
-    std::cerr << "locate: total ms min " << total.front() << ", median " << total[total.size() / 2]
-              << "; heads ms min " << heads.front() << ", median " << heads[heads.size() / 2]
-              << " (" << repeat << " runs)\n";
+}
+
+}  // namespace
+
+int locate_command(int argc, char** argv) {
+  po::options_description desc("headloc locate options");
+  LocateArgs a;
+  add_locate_options(desc, a);
+  po::variables_map vm;
+  if (!parse_command_line(argc, argv, desc, vm,
+                          "headloc locate --rig RIG --skin-model MODEL --left L --right R --json "
+                          "OUT.json [--overlay O.png] [--pose-model M]"))
+    return 0;
+  require_option(a.repeat >= 1 && a.repeat <= 10000, "--repeat", std::to_string(a.repeat),
+                 "1..10000");
+  LocatePipelineOptions& o = a.o;
+  apply_switches(vm, a.haar, o);
+
+  const Rig rig = read_rig(a.rig_path);
+  o.disparity.max_disparity = parse_max_disparity(a.max_disparity, rig, a.nearest_head_m);
+  const SkinModel model = read_skin_model(a.model_path);
+  const cv::Mat left = load_image(a.left_path, ImageMode::kColor);
+  const cv::Mat right = load_image(a.right_path, ImageMode::kColor);
+  require_same_shape(left, right, "--left and --right");
+  require_image_size(rig, left.size(), a.left_path);
+  LocatePipeline pipeline(rig, model, o);
+  std::optional<PoseEstimator> pose;
+  if (!a.pose_model_path.empty()) {
+    pose.emplace(PoseModel::read(a.pose_model_path), PoseCamera::from_rig(rig));
+  }
+  const RepeatTimes times = run_repeated(pipeline, left, right, a.repeat);
+  const LocateResult& r = pipeline.run(left, right);
+  HeadPoses poses;
+  if (pose) {
+    poses = estimate_poses(*pose, r);
+    write_text_atomic(a.json_path, json_with_poses(r, poses.poses, poses.ms));
+  } else {
+    write_locate_json(a.json_path, r.heads, r.timing);
+  }
+  if (!a.overlay_path.empty()) {
+    cv::Mat overlay = draw_heads(r.left_rectified, r.heads.heads);
+    for (size_t i = 0; i < poses.poses.size(); ++i) {
+      if (poses.poses[i]) draw_pose(overlay, r.heads.heads[i].box, *poses.poses[i]);
+    }
+    save_image(a.overlay_path, overlay);
+  }
+  print_heads(r.heads.heads);
+  if (a.repeat > 1) {
+    std::cerr << "locate: total ms min " << times.total.front() << ", median "
+              << times.total[times.total.size() / 2] << "; heads ms min " << times.heads.front()
+              << ", median " << times.heads[times.heads.size() / 2] << " (" << a.repeat
+              << " runs)\n";
   }
   return 0;
 }
