@@ -14,6 +14,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <optional>
 #include <string_view>
 #include <thread>
 
@@ -265,6 +266,38 @@ std::string address_text(std::uint32_t address) {
   ::inet_ntop(AF_INET, &a, text, sizeof(text));
   return text;
 }
+
+// A request line: METHOD SP TARGET SP HTTP/1.x, the target split at '?'.
+struct RequestLine {
+  std::string method, target, version, path, query;
+};
+
+std::optional<RequestLine> parse_request_line(const std::string& request) {
+  const std::string line = request.substr(0, request.find("\r\n"));
+  const std::size_t a = line.find(' ');
+  const std::size_t b = a == std::string::npos ? a : line.find(' ', a + 1);
+  RequestLine r;
+  r.method = line.substr(0, a);
+  r.target = a == std::string::npos ? "" : line.substr(a + 1, b - a - 1);
+  r.version = b == std::string::npos ? "" : line.substr(b + 1);
+  if (!valid_method(r.method) || r.target.empty() || r.target[0] != '/' ||
+      r.target.find_first_of(" \t") != std::string::npos ||
+      (r.version != "HTTP/1.1" && r.version != "HTTP/1.0"))
+    return std::nullopt;
+  const std::size_t q = r.target.find('?');
+  r.path = r.target.substr(0, q);
+  r.query = q == std::string::npos ? "" : r.target.substr(q + 1);
+  return r;
+}
+
+// Frames are rendered while a viewer is registered.
+struct Viewer {
+  LiveView& v;
+  explicit Viewer(LiveView& view) : v(view) { v.add_viewer(); }
+  ~Viewer() { v.remove_viewer(); }
+  Viewer(const Viewer&) = delete;
+  Viewer& operator=(const Viewer&) = delete;
+};
 
 }  // namespace
 
@@ -528,154 +561,166 @@ std::string ViewServer::metrics_body() {
   return metrics_cache_;
 }
 
-void ViewServer::serve(Client& client) {
-  const int fd = client.fd;
-  Sender out(fd, options_.send_timeout_ms, stop_);
-  auto answer = [&](int status, const std::string& type, const std::string& body, bool with_body,
-                    const std::string& extra = "") {
-    ++requests_;
-    if (status >= 400) ++rejected_;
+struct ViewServer::Exchange {
+  ViewServer& server;
+  Client& client;
+  Sender out;
+  std::string request;                       // the head, and whatever came after it
+  std::size_t head_end = std::string::npos;  // where the head's blank line starts
+
+  // Counts the answer (a rejection from 400 on) and sends it; HEAD leaves the body out.
+  void answer(int status, const std::string& type, const std::string& body, bool with_body,
+              const std::string& extra = "") {
+    ++server.requests_;
+    if (status >= 400) ++server.rejected_;
     out.send(head(status, type, body.size(), extra) + (with_body ? body : ""));
-  };
-  // Read the request line and headers (bounded in size, and in time from the connect: a client
-  // dripping a byte at a time gets no longer).
-  std::string request;
-  const std::int64_t deadline = client.since_ns + ms_to_ns(options_.request_timeout_ms);
-  std::size_t end = std::string::npos;
-  char buf[2048];
-  while (end == std::string::npos) {
-    if (client.phase == kEvicted) return;
-    if (request.size() > options_.max_request_bytes) {
-      answer(431, "text/plain", "request too large\n", true);
-      return;
+  }
+
+  // The request line and headers, bounded in size, and in time from the connect (a client
+  // dripping a byte at a time gets no longer). False when it was answered (431, 408) or is gone.
+  bool read_head() {
+    const ViewServerOptions& o = server.options_;
+    const std::int64_t deadline = client.since_ns + ms_to_ns(o.request_timeout_ms);
+    char buf[2048];
+    while (head_end == std::string::npos) {
+      if (client.phase == kEvicted) return false;
+      if (request.size() > o.max_request_bytes) {
+        answer(431, "text/plain", "request too large\n", true);
+        return false;
+      }
+      const std::int64_t left_ms = (deadline - steady_now_ns()) / 1000000;
+      if (left_ms <= 0 || server.stop_) {
+        if (!server.stop_) answer(408, "text/plain", "request timeout\n", true);
+        return false;
+      }
+      pollfd p{client.fd, POLLIN, 0};
+      const int ready = ::poll(&p, 1, static_cast<int>(std::min<std::int64_t>(left_ms, 200)));
+      if (ready < 0 && errno != EINTR) return false;
+      if (ready <= 0) continue;
+      const ssize_t k = ::recv(client.fd, buf, sizeof(buf), 0);
+      if (k < 0 && (errno == EINTR || errno == EAGAIN || errno == EWOULDBLOCK)) continue;
+      if (k <= 0) return false;  // the client went away (or was evicted)
+      request.append(buf, static_cast<std::size_t>(k));
+      head_end = request.find("\r\n\r\n");
     }
-    const std::int64_t left_ms = (deadline - steady_now_ns()) / 1000000;
-    if (left_ms <= 0 || stop_) {
-      if (!stop_) answer(408, "text/plain", "request timeout\n", true);
-      return;
-    }
-    pollfd p{fd, POLLIN, 0};
-    const int ready = ::poll(&p, 1, static_cast<int>(std::min<std::int64_t>(left_ms, 200)));
-    if (ready < 0 && errno != EINTR) return;
-    if (ready <= 0) continue;
-    const ssize_t k = ::recv(fd, buf, sizeof(buf), 0);
-    if (k < 0 && (errno == EINTR || errno == EAGAIN || errno == EWOULDBLOCK)) continue;
-    if (k <= 0) return;  // the client went away (or was evicted)
-    request.append(buf, static_cast<std::size_t>(k));
-    end = request.find("\r\n\r\n");
+    return true;
   }
-  int expected = kHead;
-  if (!client.phase.compare_exchange_strong(expected, kServing)) return;  // evicted meanwhile
-  if (end > options_.max_request_bytes) {
-    answer(431, "text/plain", "request too large\n", true);
-    return;
-  }
-  // Request line: METHOD SP TARGET SP HTTP/1.x
-  const std::string line = request.substr(0, request.find("\r\n"));
-  const std::size_t a = line.find(' ');
-  const std::size_t b = a == std::string::npos ? a : line.find(' ', a + 1);
-  const std::string method = line.substr(0, a);
-  const std::string target = a == std::string::npos ? "" : line.substr(a + 1, b - a - 1);
-  const std::string version = b == std::string::npos ? "" : line.substr(b + 1);
-  if (!valid_method(method) || target.empty() || target[0] != '/' ||
-      target.find_first_of(" \t") != std::string::npos ||
-      (version != "HTTP/1.1" && version != "HTTP/1.0")) {
-    answer(400, "text/plain", "malformed request line\n", true);
-    return;
-  }
-  const bool body = method != "HEAD";
-  const bool post = method == "POST";
-  const bool writes = content_.handle && !options_.write_token.empty();
-  if (method != "GET" && method != "HEAD" && !(post && writes)) {
+
+  // GET and HEAD always; POST only with a handler and a write token (else 405).
+  bool method_allowed(const std::string& method) {
+    const bool writes = server.content_.handle && !server.options_.write_token.empty();
+    if (method == "GET" || method == "HEAD" || (method == "POST" && writes)) return true;
     answer(405, "text/plain", writes ? "only GET, HEAD and POST\n" : "only GET and HEAD\n", true,
            writes ? "Allow: GET, HEAD, POST\r\n" : "Allow: GET, HEAD\r\n");
-    return;
+    return false;
   }
-  const std::size_t q = target.find('?');
-  const std::string path = target.substr(0, q);
-  const std::string query = q == std::string::npos ? "" : target.substr(q + 1);
-  const std::string head_text = request.substr(0, end + 2);
-  const std::string bearer = bearer_of(head_text);
-  const bool write_token =
-      !options_.write_token.empty() && same_secret(bearer, options_.write_token);
-  std::string query_suffix;  // carried into the page's links
-  if (!options_.token.empty()) {
+
+  // With a token configured, the request must carry it (or the write token): the suffix that
+  // carries it into the page's links, or nothing when it was answered 401.
+  std::optional<std::string> authorise(const std::string& query, const std::string& bearer,
+                                       bool write_token) {
+    const std::string& token = server.options_.token;
+    if (token.empty()) return "";
     const std::string given = query_value(query, "token");
-    if (!write_token && !same_secret(bearer, options_.token) &&
-        !same_secret(given, options_.token)) {
+    if (!write_token && !same_secret(bearer, token) && !same_secret(given, token)) {
       answer(401, "text/plain", "a token is needed: ?token=... or Authorization: Bearer ...\n",
              true, "WWW-Authenticate: Bearer realm=\"headloc\"\r\n");
-      return;
+      return std::nullopt;
     }
-    query_suffix = "?token=" + options_.token;
+    return "?token=" + token;
   }
-  HttpRequest handled{method, path, query, "", address_text(client.address), write_token};
-  if (post) {
-    // The write token before anything of the body is read: an unauthenticated client never gets
-    // a body buffered.
-    if (!write_token) {
+
+  // A POST: the write token before anything of the body is read (an unauthenticated client
+  // never gets a body buffered), the body, then the handler's answer (404 without one).
+  void serve_post(HttpRequest& handled) {
+    if (!handled.write_token) {
       answer(401, "text/plain",
              "writing needs the write token: Authorization: Bearer <the token printed at start>\n",
              true, "WWW-Authenticate: Bearer realm=\"headloc-write\"\r\n");
       return;
     }
-    BodyRead r = read_body(client, request, end + 4,
-                           [&](const std::string& interim) { return out.send(interim); });
+    BodyRead r = server.read_body(client, request, head_end + 4,
+                                  [&](const std::string& interim) { return out.send(interim); });
     if (!r.body) {
       if (r.error_status) answer(r.error_status, "text/plain", r.error_text, true);
       return;
     }
     handled.body = std::move(*r.body);
-    std::optional<HttpAnswer> handler_answer = call_handler(handled);
+    const std::optional<HttpAnswer> handler_answer = server.call_handler(handled);
     if (!handler_answer) {
-      answer(404, "text/plain", "not found: " + path + "\n", true);
+      answer(404, "text/plain", "not found: " + handled.path + "\n", true);
       return;
     }
     answer(handler_answer->status, handler_answer->content_type, handler_answer->body, true,
            handler_answer->extra_headers);
-    return;
   }
-  if (path == "/" || path == "/index.html") {
+
+  // GET or HEAD (body false): the page, the metrics, the view, else the handler, else 404.
+  void serve_get(const HttpRequest& handled, const std::string& query_suffix, bool body) {
+    const std::string& path = handled.path;
+    if (path == "/" || path == "/index.html") {
+      answer(200, "text/html; charset=utf-8", page(query_suffix), body);
+    } else if (path == "/metrics") {
+      answer(200, "application/json", server.metrics_body(), body);
+    } else if (path == "/snapshot.jpg" || path == "/stream.mjpg") {
+      if (!server.view_) {
+        answer(503, "text/plain", "no live view\n", true);
+        return;
+      }
+      const Viewer viewer(*server.view_);
+      if (path == "/snapshot.jpg") {
+        serve_snapshot(body);
+      } else {
+        serve_stream(body);
+      }
+    } else if (std::optional<HttpAnswer> handler_answer =
+                   server.content_.handle ? server.call_handler(handled) : std::nullopt) {
+      answer(handler_answer->status, handler_answer->content_type, handler_answer->body, body,
+             handler_answer->extra_headers);
+    } else {
+      answer(404, "text/plain", "not found: " + path + "\n", body);
+    }
+  }
+
+  // The HTML page with the current state and the token carried into its links.
+  std::string page(const std::string& query_suffix) const {
     std::string page = kPage;
-    const std::string state = content_.state ? content_.state() : "FAULT";
+    const std::string state = server.content_.state ? server.content_.state() : "FAULT";
     page.replace(page.find("@STATE@"), 7, state);
     for (std::size_t at; (at = page.find("@QUERY@")) != std::string::npos;)
       page.replace(at, 7, query_suffix);
-    answer(200, "text/html; charset=utf-8", page, body);
-  } else if (path == "/metrics") {
-    answer(200, "application/json", metrics_body(), body);
-  } else if (path == "/snapshot.jpg" || path == "/stream.mjpg") {
-    if (!view_) {
-      answer(503, "text/plain", "no live view\n", true);
+    return page;
+  }
+
+  // The next rendered frame, or the last one if none comes within snapshot_wait_ms (503 if there
+  // never was one).
+  void serve_snapshot(bool body) {
+    LiveView& view = *server.view_;
+    const LiveJpeg last = view.latest_jpeg();
+    LiveJpeg j =
+        view.wait_jpeg(last.sequence, std::chrono::milliseconds(server.options_.snapshot_wait_ms));
+    if (!j.bytes) j = last;
+    if (!j.bytes) {
+      answer(503, "text/plain", "no frame yet\n", true);
       return;
     }
-    struct Viewer {  // frames are rendered while a viewer is registered
-      LiveView& v;
-      explicit Viewer(LiveView& view) : v(view) { v.add_viewer(); }
-      ~Viewer() { v.remove_viewer(); }
-    } viewer(*view_);
-    if (path == "/snapshot.jpg") {
-      const LiveJpeg last = view_->latest_jpeg();
-      LiveJpeg j =
-          view_->wait_jpeg(last.sequence, std::chrono::milliseconds(options_.snapshot_wait_ms));
-      if (!j.bytes) j = last;
-      if (!j.bytes) {
-        answer(503, "text/plain", "no frame yet\n", true);
-        return;
-      }
-      ++requests_;
-      if (out.send(head(200, "image/jpeg", j.bytes->size())) && body)
-        out.send(j.bytes->data(), j.bytes->size());
-      return;
-    }
-    ++requests_;
+    ++server.requests_;
+    if (out.send(head(200, "image/jpeg", j.bytes->size())) && body)
+      out.send(j.bytes->data(), j.bytes->size());
+  }
+
+  // One JPEG part per rendered frame until the client goes, stalls or the server stops; a frame
+  // goes out only when the socket has taken the previous ones (a slow client gets fewer frames).
+  void serve_stream(bool body) {
+    LiveView& view = *server.view_;
+    ++server.requests_;
     if (!out.send(head(200, std::string("multipart/x-mixed-replace; boundary=") + kBoundary,
                        std::string::npos)) ||
         !body)
       return;
     std::uint64_t seen = 0;
-    while (!stop_) {
-      const LiveJpeg j = view_->wait_jpeg(seen, std::chrono::milliseconds(100));
+    while (!server.stop_) {
+      const LiveJpeg j = view.wait_jpeg(seen, std::chrono::milliseconds(100));
       if (out.stalled()) return;  // took nothing for send_timeout_ms
       if (!j.bytes) continue;
       seen = j.sequence;
@@ -687,12 +732,35 @@ void ViewServer::serve(Client& client) {
       if (!out.send(part) || !out.send(j.bytes->data(), j.bytes->size()) || !out.send("\r\n"))
         return;  // gone, or too slow
     }
-  } else if (std::optional<HttpAnswer> handler_answer =
-                 content_.handle ? call_handler(handled) : std::nullopt) {
-    answer(handler_answer->status, handler_answer->content_type, handler_answer->body, body,
-           handler_answer->extra_headers);
+  }
+};
+
+void ViewServer::serve(Client& client) {
+  Exchange ex{*this, client, Sender(client.fd, options_.send_timeout_ms, stop_), {}};
+  if (!ex.read_head()) return;
+  int expected = kHead;
+  if (!client.phase.compare_exchange_strong(expected, kServing)) return;  // evicted meanwhile
+  if (ex.head_end > options_.max_request_bytes) {
+    ex.answer(431, "text/plain", "request too large\n", true);
+    return;
+  }
+  const std::optional<RequestLine> line = parse_request_line(ex.request);
+  if (!line) {
+    ex.answer(400, "text/plain", "malformed request line\n", true);
+    return;
+  }
+  if (!ex.method_allowed(line->method)) return;
+  const std::string bearer = bearer_of(ex.request.substr(0, ex.head_end + 2));
+  const bool write_token =
+      !options_.write_token.empty() && same_secret(bearer, options_.write_token);
+  const std::optional<std::string> query_suffix = ex.authorise(line->query, bearer, write_token);
+  if (!query_suffix) return;
+  HttpRequest handled{line->method, line->path, line->query, "", address_text(client.address),
+                      write_token};
+  if (line->method == "POST") {
+    ex.serve_post(handled);
   } else {
-    answer(404, "text/plain", "not found: " + path + "\n", body);
+    ex.serve_get(handled, *query_suffix, line->method != "HEAD");
   }
 }
 

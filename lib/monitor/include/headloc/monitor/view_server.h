@@ -152,6 +152,7 @@ class ViewServer {
   void refuse(int fd, int status, const std::string& extra, const std::string& body);
   void linger_service(const std::vector<short>& revents, std::int64_t now_ns);
   void serve(Client& client);
+  struct Exchange;  // one request and its answer, the steps of serve() (view_server.cc)
   // A POST's framing and body (request holds the head and what came after it): the body, or
   // nullopt when the client was answered with an error (error_status, error_text) or went away.
   struct BodyRead {
