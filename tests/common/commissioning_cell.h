@@ -11,11 +11,10 @@
 // area give a real camera.
 #pragma once
 
-#include <filesystem>
-
 #include "headloc/calib/board.h"
 #include "headloc/calib/marker.h"
 #include "headloc/testing/synthetic_scene.h"
+#include "rendered_scenes.h"
 
 namespace headloc::testing_commission {
 
@@ -25,11 +24,7 @@ inline constexpr double kBoardThicknessM = 0.005;
 
 inline BoardSpec floor_board() { return BoardSpec{9, 6, 0.1}; }
 
-inline const SyntheticTextures& textures() {
-  static const SyntheticTextures t =
-      load_synthetic_textures(std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/faces");
-  return t;
-}
+inline const SyntheticTextures& textures() { return testing_scenes::face_textures(); }
 
 struct CellOptions {
   bool board = true;                // the chessboard on the floor
@@ -41,15 +36,8 @@ struct CellOptions {
 };
 
 inline SyntheticSceneOptions cell_options(const CellOptions& c = {}) {
-  SyntheticSceneOptions o;
-  o.image_size = {640, 480};
-  o.focal_px = 560;
-  o.baseline_m = 0.12;
-  o.camera_height_m = 2.2;
-  o.tilt_rad = 25.0 * CV_PI / 180.0;
-  o.noise_sigma = 1.0;
+  SyntheticSceneOptions o = testing_scenes::workcell_camera();
   o.seed = c.seed;
-  o.threads = 2;
   SyntheticBox robot;  // the robot's base, behind the marker
   robot.floor_xy_m = {c.marker_xy.x + 0.1, c.marker_xy.y + 0.55};
   robot.size_m = {0.5, 0.5, 0.8};

@@ -7,12 +7,10 @@
 //
 // Rendered at 320x240 and 12 frames, so that the test stays quick under ASan.
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <regex>
 #include <sstream>
 
 #include <opencv2/imgcodecs.hpp>
@@ -23,8 +21,8 @@
 #include "headloc/monitor/monitor.h"
 #include "headloc/monitor/runner.h"
 #include "headloc/skin/skin_model.h"
-#include "headloc/testing/synthetic_scene.h"
 #include "monitor_app.h"
+#include "walk_replay.h"
 
 namespace headloc {
 namespace {
@@ -60,30 +58,17 @@ void write_bytes(const fs::path& p, const std::vector<std::uint8_t>& bytes) {
 const CutReplay& cut_replay() {
   static const CutReplay made = [] {
     CutReplay c;
-    c.dir = fs::temp_directory_path() / ("headloc_attack_frames_" + std::to_string(::getpid()));
-    fs::remove_all(c.dir);
+    c.dir = testing_scenes::fresh_temp_dir("headloc_attack", "frames");
     fs::create_directories(c.dir / "frames");
-    const SyntheticTextures tex =
-        load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
-    SyntheticSceneOptions o;
-    o.image_size = {320, 240};
-    o.focal_px = 240;
-    o.threads = 2;
-    SyntheticPerson at_hazard;
-    at_hazard.floor_xy_m = kHazardFloor;
-    o.people = {at_hazard};
-    c.hazard_left = render_scene(o, tex).heads[0].center_left;
+    const SyntheticSceneOptions o = testing_scenes::walk_camera();
+    c.hazard_left = testing_scenes::head_centre_at(o, kHazardFloor);
     std::ofstream times(c.dir / "timestamps.csv");
     times << "frame,t_left_ns,t_right_ns\n";
-    for (int i = 0; i < kFrames; ++i) {
-      SyntheticPerson p;
-      const double d = 3.4 - 3.0 * i / (kFrames - 1);
-      p.floor_xy_m = {0.0, kHazardFloor.y + d};
-      o.people = {p};
-      o.seed = 200 + static_cast<std::uint64_t>(i);
-      const SyntheticScene s = render_scene(o, tex);
+    const auto distance = [](int i) { return 3.4 - 3.0 * i / (kFrames - 1); };
+    const auto person_floor = [&](int i) { return cv::Point2d(0.0, kHazardFloor.y + distance(i)); };
+    testing_walk::render_walk(o, {kFrames, person_floor, 200}, [&](int i, const SyntheticScene& s) {
       c.rig = s.rig;
-      c.distance_m.push_back(d);
+      c.distance_m.push_back(distance(i));
       char name[16];
       std::snprintf(name, sizeof(name), "%04d", i);
       for (const auto& [side, img] : {std::pair{"_left", &s.left}, std::pair{"_right", &s.right}}) {
@@ -94,7 +79,7 @@ const CutReplay& cut_replay() {
       }
       times << i << "," << 1000000000LL + i * 33333333LL << "," << 1000000000LL + i * 33333333LL
             << "\n";
-    }
+    });
     write_rig(c.rig, c.dir / "rig.yml");
     c.config = c.dir / "cell.yml";
     std::ofstream(c.config) << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR
@@ -115,24 +100,8 @@ const CutReplay& cut_replay() {
   return made;
 }
 
-struct StatusRow {
-  std::string frame, state, faults;
-};
-
-std::vector<StatusRow> read_status(const fs::path& p) {
-  std::ifstream in(p);
-  const std::regex re(
-      R"re(^\{"frame": "(\d+)", "state": "([A-Z]+)", "nearest_m": [^,]+, "faults": \[(.*)\]\}$)re");
-  std::vector<StatusRow> rows;
-  for (std::string line; std::getline(in, line);) {
-    std::smatch m;
-    if (std::regex_match(line, m, re))
-      rows.push_back({m[1], m[2], m[3]});
-    else
-      rows.push_back({"?", "?", line});
-  }
-  return rows;
-}
+using testing_walk::read_status;
+using testing_walk::StatusRow;
 
 std::string read_text(const fs::path& p) {
   std::ifstream in(p);

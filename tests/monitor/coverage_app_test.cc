@@ -5,7 +5,6 @@
 // coverage.warn_only runs with a warning on stderr and an event; --print-coverage writes the
 // picture.
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
@@ -13,6 +12,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "../common/rendered_scenes.h"
 #include "coverage_check.h"
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
@@ -40,11 +40,7 @@ std::string read_text(const fs::path& p) {
 }
 
 fs::path fresh_dir(const std::string& name) {
-  fs::path d =
-      fs::temp_directory_path() / ("headloc_coverage_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
+  return testing_scenes::fresh_temp_dir("headloc_coverage", name);
 }
 
 // The camera of the issue (640x480, f 560) over a floor with a cabinet 1.5 m tall in front of the
@@ -52,14 +48,7 @@ fs::path fresh_dir(const std::string& name) {
 // px, within the engine's 64: the background then holds a wall 0.7 m away, wrongly, and the map
 // calls much of the 1.8 m level hidden: the strict side, but not this test's.)
 SyntheticSceneOptions small_cell() {
-  SyntheticSceneOptions o;
-  o.image_size = {640, 480};
-  o.focal_px = 560;
-  o.baseline_m = 0.12;
-  o.camera_height_m = 2.2;
-  o.tilt_rad = 25.0 * CV_PI / 180.0;
-  o.noise_sigma = 1.0;
-  o.threads = 2;
+  SyntheticSceneOptions o = testing_scenes::workcell_camera();
   SyntheticBox cabinet;
   cabinet.floor_xy_m = {-0.3, 3.0};
   cabinet.size_m = {0.7, 0.45, 1.5};
@@ -82,8 +71,7 @@ TEST(CoverageRendered, LearnBackgroundReportsAMapThatMatchesTheRenderersTruth) {
   const fs::path dir = fresh_dir("rendered");
   const SyntheticSceneOptions o = small_cell();
   ReplayRecorder rec(dir / "replay");
-  const SyntheticTextures tex =
-      load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
+  const SyntheticTextures& tex = testing_scenes::face_textures();
   Rig rig;
   for (int i = 0; i < 2; ++i) {
     SyntheticSceneOptions oi = o;

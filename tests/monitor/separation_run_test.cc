@@ -7,18 +7,14 @@
 // log, the event log and the metrics carry the terms. Perception is the renderer's ground truth
 // (heads and disparity): this checks the monitor, not the vision.
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <filesystem>
 #include <fstream>
-#include <map>
 #include <nlohmann/json.hpp>
 
 #include "../common/command.h"
-#include "headloc/io/replay.h"
-#include "headloc/monitor/runner.h"
-#include "headloc/testing/synthetic_scene.h"
+#include "walk_replay.h"
 
 namespace headloc {
 namespace {
@@ -47,75 +43,38 @@ double expected_v_r(int i) {
 double worked_s_p(double v_r) { return 1.6 * (0.25 + 0.3) + v_r * 0.25 + 0.25 * v_r / 1.5 + 1.0; }
 
 fs::path temp_dir(const std::string& name) {
-  fs::path p =
-      fs::temp_directory_path() / ("headloc_separation_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p;
+  return testing_scenes::fresh_temp_dir("headloc_separation", name);
 }
-
-class TruthPerception : public PerceptionPipeline {
- public:
-  std::map<std::string, PerceptionResult> truth;
-  PerceptionResult process(const StereoFrame& frame, const SearchPlan&) override {
-    return truth.at(frame.name);
-  }
-  std::string describe() const override { return "ground truth"; }
-};
 
 struct Approach {
   fs::path dir;
   Rig rig;
   cv::Vec3d hazard_left;
-  TruthPerception perception;
+  testing_walk::TruthPerception perception;
 };
 
 Approach render_approach() {
   Approach a;
   a.dir = temp_dir("replay");
-  const SyntheticTextures tex =
-      load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
-  SyntheticSceneOptions o;
-  o.image_size = {320, 240};
-  o.focal_px = 240;
-  o.threads = 2;
-  SyntheticPerson at_hazard;
-  at_hazard.floor_xy_m = kHazardFloor;
-  o.people = {at_hazard};
-  a.hazard_left = render_scene(o, tex).heads[0].center_left;
-  ReplayRecorder rec(a.dir);
-  for (int i = 0; i < kFrames; ++i) {
-    SyntheticPerson p;
-    p.floor_xy_m = {kHazardFloor.x, kHazardFloor.y + true_distance(i)};
-    o.people = {p};
-    o.seed = 300 + static_cast<std::uint64_t>(i);
-    const SyntheticScene s = render_scene(o, tex);
-    StereoFrame f;
-    f.left = s.left;
-    f.right = s.right;
-    f.t_left_ns = f.t_right_ns = 1000000000LL + i * 100000000LL;
-    const std::string name = rec.write(f);
-    PerceptionResult r;
-    if (s.heads[0].in_image) r.heads.push_back({s.heads[0].center_left, s.heads[0].box_left, 1.0});
-    r.disparity = s.disparity;
-    a.perception.truth[name] = r;
-    a.rig = s.rig;
-  }
+  const SyntheticSceneOptions o = testing_scenes::walk_camera();
+  a.hazard_left = testing_scenes::head_centre_at(o, kHazardFloor);
+  const auto person_floor = [](int i) {
+    return cv::Point2d(kHazardFloor.x, kHazardFloor.y + true_distance(i));
+  };
+  testing_walk::RecordedWalk r =
+      testing_walk::record_walk(a.dir, o, {kFrames, person_floor, 300}, 100000000LL);
+  a.rig = r.rig;
+  a.perception = std::move(r.perception);
   return a;
 }
 
 MonitorConfig approach_config(const Approach& a) {
-  MonitorConfig c;
-  c.file = a.dir / "cell.yml";
-  c.hazard_left = a.hazard_left;
-  c.zones = {{"approach", ZoneKind::kWarning, 3.3},
-             {"near", ZoneKind::kSlow, 1.2},
-             {"danger", ZoneKind::kStop, 0.8}};
+  MonitorConfig c = testing_walk::walk_config(a.dir, a.hazard_left,
+                                              {{"approach", ZoneKind::kWarning, 3.3},
+                                               {"near", ZoneKind::kSlow, 1.2},
+                                               {"danger", ZoneKind::kStop, 0.8}});
   c.state_machine.hold_time_s = 0;  // the state is each frame's demand
   c.state_machine.restart_interlock = false;
-  c.faults.frame_deadline_ms = 2000;
-  c.faults.max_processing_ms = 2000;
-  c.faults.watchdog_ms = 5000;
   c.separation.emplace();
   c.separation->speed_timeout_s = kTimeout;
   return c;
@@ -145,14 +104,10 @@ TEST(SeparationRun, StopAtTheFormulasDistanceAsTheSpeedStepsAndVmaxWhenTheHeartb
   mo.port = 0;
   ModbusServer modbus(mo);
   ReplaySource source(a.dir);
-  JsonLinesFile status(out / "status.jsonl", true);
-  EventLog events(out / "events.jsonl");
   RunMetrics metrics;
-  MonitorOutputs outputs;
-  outputs.status_log = &status;
-  outputs.events = &events;
-  outputs.modbus = &modbus;
-  outputs.metrics = &metrics;
+  testing_walk::RunLogs logs(out);
+  logs.outputs.modbus = &modbus;
+  logs.outputs.metrics = &metrics;
   RunOptions ro;
   ro.lossless = true;
   // The PLC writes what frame n+1 reads after frame n's outputs (the run reads the registers at
@@ -163,8 +118,8 @@ TEST(SeparationRun, StopAtTheFormulasDistanceAsTheSpeedStepsAndVmaxWhenTheHeartb
     const int n = std::stoi(frame->name);
     if (n + 1 < kFrames) plc_write(modbus.port(), n + 1);
   };
-  TruthPerception perception = a.perception;
-  const RunSummary summary = run_monitor(monitor, source, perception, outputs, ro);
+  testing_walk::TruthPerception perception = a.perception;
+  const RunSummary summary = run_monitor(monitor, source, perception, logs.outputs, ro);
   EXPECT_EQ(summary.frames, static_cast<std::uint64_t>(kFrames));
 
   const std::vector<Json> rows = read_json_lines(out / "status.jsonl");

@@ -3,21 +3,18 @@
 // the status and event logs; the perception is the renderer's ground truth (heads and disparity),
 // so this checks the monitor, not the vision (tests of the vision live with lib/head).
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
-#include <map>
-#include <regex>
 
-#include "headloc/io/replay.h"
-#include "headloc/monitor/runner.h"
-#include "headloc/testing/synthetic_scene.h"
+#include "walk_replay.h"
 
 namespace headloc {
 namespace {
 
 namespace fs = std::filesystem;
+using testing_walk::StatusRow;
+using testing_walk::TruthPerception;
 
 constexpr int kFrames = 40;
 constexpr int kBlackFirst = 8, kBlackLast = 10;  // right camera black on these frames
@@ -25,19 +22,7 @@ constexpr double kDistanceTol = 0.03;            // m: head centre vs feet posit
 const cv::Point2d kHazardFloor(0.0, 2.0);        // world floor position of the hazard
 
 fs::path temp_dir(const std::string& name) {
-  const fs::path p =
-      fs::temp_directory_path() / ("headloc_walkin_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p;
-}
-
-SyntheticSceneOptions base_options() {
-  SyntheticSceneOptions o;
-  o.image_size = {320, 240};
-  o.focal_px = 240;
-  o.threads = 2;
-  return o;
+  return testing_scenes::fresh_temp_dir("headloc_walkin", name);
 }
 
 // Person's feet along the walk: in from 3.5 m to 0.3 m from the hazard, then back out.
@@ -49,26 +34,6 @@ cv::Point2d person_floor(int i) {
 }
 
 double true_distance(int i) { return cv::norm(person_floor(i) - kHazardFloor); }
-
-struct Truth {
-  std::vector<HeadObservation> heads;
-  cv::Mat disparity;
-};
-
-// The renderer's ground truth as the pipeline's output.
-class TruthPerception : public PerceptionPipeline {
- public:
-  std::map<std::string, Truth> truth;
-  bool report_heads = true;
-  PerceptionResult process(const StereoFrame& frame, const SearchPlan&) override {
-    const Truth& t = truth.at(frame.name);
-    PerceptionResult r;
-    if (report_heads) r.heads = t.heads;
-    r.disparity = t.disparity;
-    return r;
-  }
-  std::string describe() const override { return "ground truth"; }
-};
 
 struct WalkIn {
   fs::path dir;
@@ -83,76 +48,36 @@ const WalkIn& walk_in() {
   static const WalkIn made = [] {
     WalkIn w;
     w.dir = temp_dir("replay");
-    const SyntheticTextures tex =
-        load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
-    SyntheticSceneOptions o = base_options();
+    SyntheticSceneOptions o = testing_scenes::walk_camera();
     // The hazard: a head-height point above the hazard's floor position.
-    SyntheticPerson at_hazard;
-    at_hazard.floor_xy_m = kHazardFloor;
-    o.people = {at_hazard};
-    const SyntheticScene h = render_scene(o, tex);
-    w.hazard_left = h.heads[0].center_left;
-    o.people.clear();
-    w.empty_disparity = render_scene(o, tex).disparity;
-    ReplayRecorder rec(w.dir);
-    for (int i = 0; i < kFrames; ++i) {
-      SyntheticPerson p;
-      p.floor_xy_m = person_floor(i);
-      o.people = {p};
-      o.seed = static_cast<std::uint64_t>(100 + i);
-      const SyntheticScene s = render_scene(o, tex);
-      StereoFrame f;
-      f.left = s.left;
-      f.right = (i >= kBlackFirst && i <= kBlackLast)
-                    ? cv::Mat::zeros(s.right.size(), s.right.type())
-                    : s.right;
-      f.t_left_ns = 1000000000LL + i * 33333333LL;
-      f.t_right_ns = f.t_left_ns;
-      const std::string name = rec.write(f);
-      Truth t;
-      if (s.heads[0].in_image)
-        t.heads.push_back({s.heads[0].center_left, s.heads[0].box_left, 1.0});
-      t.disparity = s.disparity;
-      w.perception.truth[name] = t;
-      w.rig = s.rig;
-    }
+    w.hazard_left = testing_scenes::head_centre_at(o, kHazardFloor);
+    w.empty_disparity = render_scene(o, testing_scenes::face_textures()).disparity;
+    testing_walk::RecordedWalk r =
+        testing_walk::record_walk(w.dir, o, {kFrames, person_floor, 100}, 33333333LL,
+                                  [](int i) { return i >= kBlackFirst && i <= kBlackLast; });
+    w.rig = r.rig;
+    w.perception = std::move(r.perception);
     return w;
   }();
   return made;
 }
 
 MonitorConfig config(const WalkIn& w, double hold_s, bool interlock) {
-  MonitorConfig c;
-  c.file = w.dir / "cell.yml";
-  c.hazard_left = w.hazard_left;
-  c.zones = {{"approach", ZoneKind::kWarning, 2.6},
-             {"near", ZoneKind::kSlow, 1.8},
-             {"danger", ZoneKind::kStop, 1.0}};
+  MonitorConfig c = testing_walk::walk_config(w.dir, w.hazard_left,
+                                              {{"approach", ZoneKind::kWarning, 2.6},
+                                               {"near", ZoneKind::kSlow, 1.8},
+                                               {"danger", ZoneKind::kStop, 1.0}});
   c.state_machine.hold_time_s = hold_s;
   c.state_machine.restart_interlock = interlock;
-  c.faults.frame_deadline_ms = 2000;  // the test machine may be slow (ASan)
-  c.faults.max_processing_ms = 2000;
-  c.faults.watchdog_ms = 5000;
   return c;
 }
 
-struct StatusRow {
-  std::string frame, state;
-  std::optional<double> nearest;
-  std::string faults;
-};
-
+// The status log: every line must be of the monitor's form.
 std::vector<StatusRow> read_status(const fs::path& p) {
-  std::ifstream in(p);
-  const std::regex re(
-      R"re(^\{"frame": "(\d+)", "state": "([A-Z]+)", "nearest_m": (null|[0-9.]+), "faults": \[(.*)\]\}$)re");
   std::vector<StatusRow> rows;
-  for (std::string line; std::getline(in, line);) {
-    std::smatch m;
-    EXPECT_TRUE(std::regex_match(line, m, re)) << line;
-    if (m.empty()) continue;
-    rows.push_back(
-        {m[1], m[2], m[3] == "null" ? std::nullopt : std::optional<double>(std::stod(m[3])), m[4]});
+  for (StatusRow& r : testing_walk::read_status(p)) {
+    EXPECT_TRUE(r.matched) << r.faults;
+    if (r.matched) rows.push_back(std::move(r));
   }
   return rows;
 }
@@ -169,14 +94,10 @@ RunSummary run(const WalkIn& w, const MonitorConfig& c, PerceptionPipeline& perc
                const fs::path& out, std::optional<BackgroundModel> background = std::nullopt) {
   Monitor monitor(c, w.rig, std::move(background));
   ReplaySource source(w.dir);
-  JsonLinesFile status(out / "status.jsonl", true);
-  EventLog events(out / "events.jsonl");
-  MonitorOutputs outputs;
-  outputs.status_log = &status;
-  outputs.events = &events;
+  testing_walk::RunLogs logs(out);
   RunOptions ro;
   ro.lossless = true;
-  return run_monitor(monitor, source, perception, outputs, ro);
+  return run_monitor(monitor, source, perception, logs.outputs, ro);
 }
 
 TEST(WalkIn, StateFollowsTheDistanceWithinOneFrameAndBlackFramesFault) {
