@@ -7,7 +7,7 @@
 #   <prefix>/include/headloc/<module>/     their public headers
 #   <prefix>/<libdir>/cmake/headloc/       headlocConfig.cmake, headlocConfigVersion.cmake, targets
 #   <prefix>/<libdir>/pkgconfig/headloc.pc
-#   <prefix>/share/headloc/models/         the skin models (models/*.yml)
+#   <prefix>/share/headloc/models/         the models (models/*.yml, *.yml.gz)
 #   <prefix>/share/headloc/examples/       the example cell config and camera environment file
 #   <prefix>/share/headloc/setup/          the setup page of headloc-monitor --setup (web/setup/)
 #   <prefix>/lib/systemd/system/           headloc-monitor@.service (ExecStart in <prefix>/bin)
@@ -29,7 +29,7 @@ foreach(program headloc headloc-monitor headloc-calibrate headloc-train-skin)
   endif()
 endforeach()
 
-file(GLOB headloc_models ${PROJECT_SOURCE_DIR}/models/*.yml)
+file(GLOB headloc_models ${PROJECT_SOURCE_DIR}/models/*.yml ${PROJECT_SOURCE_DIR}/models/*.yml.gz)
 install(FILES ${headloc_models} DESTINATION ${CMAKE_INSTALL_DATADIR}/headloc/models
         COMPONENT runtime)
 install(FILES ${PROJECT_SOURCE_DIR}/deploy/cell.example.yml

@@ -25,11 +25,13 @@ namespace po = boost::program_options;
 constexpr const char* kProgram = "headloc-train-pose";
 
 struct Args {
-  fs::path out, heads = "data/heads", textures = "data/faces";
-  int train_people = 24, views = 40, eval_people = 8;
+  fs::path out, heads = "../shared/data/ict-facekit/FaceXModel", textures = "data/faces";
+  int train_people = 24, views = 50, eval_people = 8;
   std::uint64_t seed = 1;
-  bool depth_only = false, ideal_depth = false;
-  int pca = 24, threads = 2;
+  bool depth_only = false, ideal_depth = false, no_mirror = false;
+  double depth_weight = 0.0;  // intensity only: chosen on the calibration persons (docs/pose.md)
+  int pca = 64, threads = 2, identities_per_person = 3;
+  std::string c_grid = "1,3,10", gamma_grid = "0.25,1,4";
   PoseFeatureOptions features;
   fs::path dump;
   int dump_views = 12;
@@ -77,17 +79,21 @@ void dump_view(const fs::path& dir, int index, const PoseView& v, const cv::Mat&
   cv::imwrite((dir / name).string(), both);
 }
 
-std::vector<int> parse_ids(const std::string& text, const char* option) {
-  std::vector<int> v;
+std::vector<double> parse_number_list(const std::string& text, const char* option) {
+  std::vector<double> v;
   std::stringstream ss(text);
   for (std::string item; std::getline(ss, item, ',');) {
+    size_t used = 0;
+    double x = 0;
     try {
-      size_t used = 0;
-      v.push_back(std::stoi(item, &used));
-      if (used != item.size()) throw std::invalid_argument(item);
+      x = std::stod(item, &used);
     } catch (const std::exception&) {
-      throw OptionError(std::string(option) + " = '" + text + "': expected indices like 0,1");
+      used = 0;
     }
+    if (used == 0 || used != item.size()) {
+      throw OptionError(std::string(option) + " = '" + text + "': expected numbers like 10,100");
+    }
+    v.push_back(x);
   }
   if (v.empty()) throw OptionError(std::string(option) + " = '" + text + "': empty");
   return v;
@@ -95,7 +101,7 @@ std::vector<int> parse_ids(const std::string& text, const char* option) {
 
 // The identity lists and the output as typed (Args holds them parsed).
 struct TypedArgs {
-  std::string train_ids = "0,1", eval_ids = "2,3";
+  std::string train_ids = "0,1,4-25", eval_ids = "2,3,26-29";
   std::string out;
 };
 
@@ -122,9 +128,21 @@ po::options_description describe_options(Args& a, TypedArgs& t) {
       "ideal-depth", po::bool_switch(&a.ideal_depth),
       "features from the renderer's exact disparity (an ideal depth camera) instead of the SAD "
       "engine's: what the method does without stereo noise")(
+      "depth-weight", app::value_with_default(&a.depth_weight),
+      "weight of the depth features beside the intensity ones (0: intensity only, the default; "
+      "1: both blocks equal)")("no-mirror", po::bool_switch(&a.no_mirror),
+                               "do not add the mirror image of each training and calibration view")(
       "depth-only", po::bool_switch(&a.depth_only),
       "depth features only (the seed's); default: depth + the left image's gradient histograms")(
       "pca", po::value(&a.pca)->default_value(a.pca), "PCA components")(
+      "identities-per-person",
+      po::value(&a.identities_per_person)->default_value(a.identities_per_person),
+      "each person mixes this many of the identities, drawn per person (0: all)")(
+      "hog-mask", po::bool_switch(&a.features.hog_mask),
+      "paint the background (measured depth behind the face) flat before the HOG")(
+      "c-grid", po::value(&a.c_grid)->default_value(a.c_grid), "SVR C values searched")(
+      "gamma-grid", po::value(&a.gamma_grid)->default_value(a.gamma_grid),
+      "SVR gamma factors searched (gamma = factor / components)")(
       "grid", po::value(&a.features.grid)->default_value(a.features.grid),
       "cells per side of the head window")(
       "border", po::value(&a.features.border)->default_value(a.features.border),
@@ -144,9 +162,12 @@ std::string model_description(const Args& a, const std::string& train_ids,
   std::ostringstream d;
   d << kProgram << " --train-people " << a.train_people << " --views " << a.views << " --seed "
     << a.seed << " --pca " << a.pca << (a.depth_only ? " --depth-only" : "")
+    << (a.no_mirror ? " --no-mirror" : "") << " --depth-weight " << a.depth_weight
     << (a.ideal_depth ? " --ideal-depth" : "") << " --grid " << a.features.grid << " --border "
     << a.features.border << " --window " << a.features.window_m << " --depth-range "
-    << a.features.depth_range_m << " --train-identities " << train_ids << "; "
+    << a.features.depth_range_m << (a.features.hog_mask ? " --hog-mask" : "")
+    << " --identities-per-person " << a.identities_per_person << " --c-grid " << a.c_grid
+    << " --gamma-grid " << a.gamma_grid << " --train-identities " << train_ids << "; "
     << report.train_samples << " + " << report.calibration_samples << " samples";
   for (int i = 0; i < 3; ++i) {
     const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
@@ -192,8 +213,8 @@ int run(int argc, char** argv) {
   require_option(a.train_people >= 4, "--train-people", std::to_string(a.train_people), ">= 4");
   require_option(a.views >= 1, "--views", std::to_string(a.views), ">= 1");
   require_option(a.eval_people >= 0, "--eval-people", std::to_string(a.eval_people), ">= 0");
-  const std::vector<int> tids = parse_ids(train_ids, "--train-identities");
-  const std::vector<int> eids = parse_ids(eval_ids, "--eval-identities");
+  const std::vector<int> tids = parse_identity_list(train_ids, "--train-identities");
+  const std::vector<int> eids = parse_identity_list(eval_ids, "--eval-identities");
   for (int t : tids) {
     for (int e : eids) {
       require_option(t != e, "--eval-identities", eval_ids,
@@ -201,13 +222,16 @@ int run(int argc, char** argv) {
     }
   }
 
-  const HeadLibrary heads = load_head_library(a.heads);
+  const HeadLibrary heads = load_head_library(a.heads, kIctHeadVertices);
   SyntheticTextures textures = load_synthetic_textures(a.textures);
   add_procedural_textures(textures);
   PoseTrainOptions train_options;
   train_options.features = a.features;
   train_options.features.intensity = !a.depth_only;
+  train_options.depth_weight = a.depth_only ? 1.0 : a.depth_weight;
   train_options.pca_components = a.pca;
+  train_options.c_grid = parse_number_list(a.c_grid, "--c-grid");
+  train_options.gamma_factors = parse_number_list(a.gamma_grid, "--gamma-grid");
   train_options.validate();
   const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
 
@@ -215,7 +239,9 @@ int run(int argc, char** argv) {
   data.scene.threads = a.threads;
   data.base_identities = tids;
   data.views_per_person = a.views;
+  data.mirror = !a.no_mirror;
   data.seed = a.seed;
+  data.scene.identities_per_person = a.identities_per_person;
   data.ideal_depth = a.ideal_depth;
   const int calibration_people = std::max(1, a.train_people / 4);
   data.people = a.train_people - calibration_people;
@@ -240,6 +266,7 @@ int run(int argc, char** argv) {
   print_training(a, model, report, fit.dropped + cal.dropped);
   if (a.eval_people > 0) {
     data.base_identities = eids;
+    data.mirror = false;  // the evaluation scores the rendered views only
     data.first_person = 100000;
     data.people = a.eval_people;
     say("rendering " + std::to_string(a.eval_people) + " held-back persons (identities " +

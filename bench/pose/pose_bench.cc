@@ -1,5 +1,5 @@
 // Pose per head: features from a rendered view's disparity and the three regressors of the
-// shipped model (models/pose_default.yml), at 1 and 3 m; the OpenCV peer is cv::HOGDescriptor
+// shipped model (models/pose_default.yml.gz), at 1 and 3 m; the OpenCV peer is cv::HOGDescriptor
 // on the same head window (the classic OpenCV window descriptor), in the same run.
 #include <filesystem>
 #include <map>
@@ -51,7 +51,7 @@ const Frame& frame(double depth_m) {
 }
 
 const PoseModel& shipped() {
-  static const PoseModel m = PoseModel::read(kRoot / "models/pose_default.yml");
+  static const PoseModel m = PoseModel::read(kRoot / "models/pose_default.yml.gz");
   return m;
 }
 

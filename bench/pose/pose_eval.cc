@@ -5,7 +5,9 @@
 // band) of both, of the shipped model (--model) when given, and the time per head.
 #include <algorithm>
 #include <chrono>
+#include <filesystem>
 #include <iostream>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -41,11 +43,21 @@ double predict_ms(const PoseModel& m, const std::vector<PoseSample>& samples) {
   return median(t);
 }
 
+struct EvalModel {
+  const char* key;  // --only
+  const char* name;
+  size_t set;  // feature set index
+  double depth_weight, intensity_weight;
+};
+
 int run(int argc, char** argv) {
-  int train_people = 24, views = 40, eval_people = 12, pca = 24, threads = 2;
+  int train_people = 24, views = 40, eval_people = 12, pca = 24, threads = 2, per_person = 0;
+  int hog_size = 32;
   std::uint64_t seed = 1;
-  bool ideal_depth = false;
-  std::string model_path, heads_dir = "data/heads", textures_dir = "data/faces";
+  bool ideal_depth = false, hog_mask = false, mirror = false;
+  std::string model_path, heads_dir = "data/heads", textures_dir = "data/faces", cache;
+  std::string train_ids = "0,1", eval_ids = "2,3", c_grid = "10,100,1000", gamma_grid = "0.25,1";
+  std::string only;
   po::options_description desc("Options");
   desc.add_options()("train-people", po::value(&train_people)->default_value(train_people),
                      "training persons (the last quarter calibrates)")(
@@ -56,70 +68,152 @@ int run(int argc, char** argv) {
       "headloc-train-pose --seed)")("pca", po::value(&pca)->default_value(pca), "PCA components")(
       "ideal-depth", po::bool_switch(&ideal_depth),
       "features from the renderer's exact disparity (an ideal depth camera)")(
-      "model", po::value(&model_path), "also score this model (e.g. models/pose_default.yml)")(
-      "heads", po::value(&heads_dir)->default_value(heads_dir), "head meshes")(
+      "model", po::value(&model_path), "also score this model (e.g. models/pose_default.yml.gz)")(
+      "heads", po::value(&heads_dir)->default_value(heads_dir),
+      "head meshes (data/heads, or ../shared/data/ict-facekit/FaceXModel for all 30)")(
+      "train-identities", po::value(&train_ids)->default_value(train_ids),
+      "identities the training persons mix, e.g. 0,1,4-25")(
+      "eval-identities", po::value(&eval_ids)->default_value(eval_ids),
+      "identities the held-back persons mix (none of the training ones)")(
+      "identities-per-person", po::value(&per_person)->default_value(per_person),
+      "each person mixes this many of its identities (0: all)")(
+      "hog-size", po::value(&hog_size)->default_value(hog_size),
+      "side of the resampled grey window for the HOG (16, 32, 64)")(
+      "c-grid", po::value(&c_grid)->default_value(c_grid), "SVR C values searched")(
+      "gamma-grid", po::value(&gamma_grid)->default_value(gamma_grid),
+      "SVR gamma factors searched (gamma = factor / components)")(
+      "only", po::value(&only),
+      "train only these models (comma-separated): depth, both, intensity, both-fine, "
+      "intensity-fine (default: all)")(
+      "hog-mask", po::bool_switch(&hog_mask),
+      "paint the background flat before the HOG (PoseFeatureOptions::hog_mask)")(
+      "mirror", po::bool_switch(&mirror),
+      "training and calibration views also give their mirror images (yaw, roll negated)")(
+      "cache", po::value(&cache),
+      "sample file (.yml.gz): read when it exists (no rendering), else written after rendering")(
       "textures", po::value(&textures_dir)->default_value(textures_dir), "scene photos")(
       "threads", po::value(&threads)->default_value(threads), "render and disparity threads");
   po::variables_map vm;
   if (!app::parse_command_line(argc, argv, desc, vm, std::string(kProgram) + " [options]")) {
     return app::kExitSuccess;
   }
-  const HeadLibrary heads = load_head_library(heads_dir);
-  SyntheticTextures textures = load_synthetic_textures(textures_dir);
-  add_procedural_textures(textures);
+  const std::vector<int> tids = parse_identity_list(train_ids, "--train-identities");
+  const std::vector<int> eids = parse_identity_list(eval_ids, "--eval-identities");
+  for (int t : tids) {
+    for (int e : eids) require_option(t != e, "--eval-identities", eval_ids, "not in training");
+  }
   const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
-  PoseFeatureOptions depth_only, with_intensity;
+  PoseFeatureOptions depth_only, with_intensity, fine;
   with_intensity.intensity = true;
-  const std::vector<PoseFeatureOptions> sets{depth_only, with_intensity};
+  with_intensity.hog_size = hog_size;
+  fine = with_intensity;
+  fine.hog_size = 64;
+  fine.hog_cells = 8;
+  fine.hog_mask = hog_mask;
+  with_intensity.hog_mask = hog_mask;
+  const std::vector<PoseFeatureOptions> sets{depth_only, with_intensity, fine};
+  const size_t parts = 3 * sets.size();
 
-  PoseDataOptions d;
-  d.scene.threads = threads;
-  d.views_per_person = views;
-  d.seed = seed;
-  d.ideal_depth = ideal_depth;
-  const int cal_people = std::max(1, train_people / 4);
-  d.people = train_people - cal_people;
-  const PoseDataSet fit = make_pose_data(heads, textures, d, sets, say);
-  d.first_person = d.people;
-  d.people = cal_people;
-  const PoseDataSet cal = make_pose_data(heads, textures, d, sets, say);
-  d.base_identities = {2, 3};
-  d.first_person = 100000;
-  d.people = eval_people;
-  const PoseDataSet ev = make_pose_data(heads, textures, d, sets, say);
+  // sets x {fit, calibration, evaluation}: index 3 * set + part.
+  std::vector<std::vector<PoseSample>> data;
+  if (!cache.empty() && std::filesystem::exists(cache)) {
+    data = read_pose_samples(cache);
+    if (data.size() != parts) throw Error(cache + ": expected " + std::to_string(parts) + " sets");
+    say("read " + cache + " (no rendering; its options are those it was written with)");
+  } else {
+    const HeadLibrary heads = load_head_library(heads_dir, kIctHeadVertices);
+    SyntheticTextures textures = load_synthetic_textures(textures_dir);
+    add_procedural_textures(textures);
+    PoseDataOptions d;
+    d.scene.threads = threads;
+    d.scene.identities_per_person = per_person;
+    d.base_identities = tids;
+    d.views_per_person = views;
+    d.seed = seed;
+    d.ideal_depth = ideal_depth;
+    d.mirror = mirror;
+    const int cal_people = std::max(1, train_people / 4);
+    d.people = train_people - cal_people;
+    const PoseDataSet fit = make_pose_data(heads, textures, d, sets, say);
+    d.first_person = d.people;
+    d.people = cal_people;
+    const PoseDataSet cal = make_pose_data(heads, textures, d, sets, say);
+    d.base_identities = eids;
+    d.mirror = false;
+    d.first_person = 100000;
+    d.people = eval_people;
+    const PoseDataSet ev = make_pose_data(heads, textures, d, sets, say);
+    data.resize(parts);
+    for (size_t s = 0; s < sets.size(); ++s) {
+      data[3 * s] = fit.samples[s];
+      data[3 * s + 1] = cal.samples[s];
+      data[3 * s + 2] = ev.samples[s];
+    }
+    say("rendered " + std::to_string(fit.views + cal.views + ev.views) + " views in " +
+        std::to_string(static_cast<int>(fit.seconds + cal.seconds + ev.seconds)) + " s");
+    if (!cache.empty()) write_pose_samples(cache, data);
+  }
   std::cout << "pose_eval (" << (ideal_depth ? "ideal depth" : "SAD stereo disparity")
-            << "): " << fit.samples[0].size() << " training + " << cal.samples[0].size()
-            << " calibration views (identities 0,1; " << fit.dropped + cal.dropped
-            << " without features), " << ev.samples[0].size()
-            << " held-back views (identities 2,3; " << ev.dropped << " without features)\n";
-  const char* names[2] = {"depth only", "depth + intensity (HOG)"};
-  for (size_t s = 0; s < sets.size(); ++s) {
+            << "): " << data[0].size() << " training + " << data[1].size()
+            << " calibration samples, " << data[2].size() << " held-back ("
+            << (cache.empty() ? "" : cache + "; ") << "identities " << train_ids << " / "
+            << eval_ids << " if rendered now)\n";
+  const auto grid = [](const std::string& text, const char* option) {
+    std::vector<double> v;
+    std::stringstream ss(text);
+    for (std::string item; std::getline(ss, item, ',');) {
+      try {
+        v.push_back(std::stod(item));
+      } catch (const std::exception&) {
+        throw OptionError(std::string(option) + " = '" + text + "': expected numbers like 10,100");
+      }
+    }
+    return v;
+  };
+  const std::vector<EvalModel> models = {
+      {"depth", "depth only", 0, 1.0, 1.0},
+      {"both", "depth + intensity (HOG)", 1, 1.0, 1.0},
+      {"intensity", "intensity only (HOG)", 1, 0.0, 1.0},
+      {"both-fine", "depth + intensity (HOG of 64 px, 8 x 8 cells)", 2, 1.0, 1.0},
+      {"intensity-fine", "intensity only (HOG of 64 px, 8 x 8 cells)", 2, 0.0, 1.0}};
+  for (const EvalModel& em : models) {
+    if (!only.empty() &&
+        ("," + only + ",").find("," + std::string(em.key) + ",") == std::string::npos) {
+      continue;
+    }
     PoseTrainOptions o;
-    o.features = sets[s];
+    o.features = sets[em.set];
     o.pca_components = pca;
+    o.depth_weight = em.depth_weight;
+    o.intensity_weight = em.intensity_weight;
+    o.c_grid = grid(c_grid, "--c-grid");
+    o.gamma_factors = grid(gamma_grid, "--gamma-grid");
     PoseTrainReport r;
-    const PoseModel m = PoseModel::train(fit.samples[s], cal.samples[s], o, &r);
+    const PoseModel m = PoseModel::train(data[3 * em.set], data[3 * em.set + 1], o, &r);
     std::cout << "\n"
-              << names[s] << ": " << pose_feature_count(sets[s]) << " features -> "
+              << em.name << ": " << pose_feature_count(sets[em.set]) << " features -> "
               << m.components() << " components; RBF";
     for (int a = 0; a < 3; ++a) {
       std::cout << " " << to_string(static_cast<PoseAngle>(a)) << " C "
                 << r.chosen[static_cast<size_t>(a)].c << " gamma "
-                << r.chosen[static_cast<size_t>(a)].gamma;
+                << r.chosen[static_cast<size_t>(a)].gamma << " (cal MAE "
+                << r.calibration_mae_deg[static_cast<size_t>(a)] << ")";
     }
-    std::cout << "; trained in " << r.seconds << " s; predict " << predict_ms(m, ev.samples[s])
-              << " ms per head (median)\n"
-              << format_pose_error_table(pose_error_table(m, ev.samples[s]));
+    std::cout << "; trained in " << r.seconds << " s; predict "
+              << predict_ms(m, data[3 * em.set + 2]) << " ms per head (median)\n"
+              << format_pose_error_table(pose_error_table(m, data[3 * em.set + 2]));
   }
   if (!model_path.empty()) {
     const PoseModel m = PoseModel::read(model_path);
-    const size_t s = m.feature_options().intensity ? 1 : 0;
+    const size_t s = !m.feature_options().intensity       ? 0
+                     : m.feature_options().hog_cells == 8 ? 2
+                                                          : 1;
     if (!(m.feature_options() == sets[s])) {
       throw Error(model_path + ": its feature options differ from pose_eval's; not scored");
     }
     std::cout << "\n"
               << model_path << " (" << m.description << "):\n"
-              << format_pose_error_table(pose_error_table(m, ev.samples[s]));
+              << format_pose_error_table(pose_error_table(m, data[3 * s + 2]));
   }
   std::cout << "\nseed (depth-verified-tracking-head-pose.txt, Table I; Kinect range images of "
                "the ETH set, not stereo): yaw 3.7/3.4, pitch 2.6/3.0 deg, 94.9% within 10 deg\n";

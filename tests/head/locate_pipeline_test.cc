@@ -239,7 +239,7 @@ TEST(LocateCommand, PoseModelAddsPoseToEachHead) {
       (f.dir / "skin.yml").string() + " --left " + (f.dir / "left.png").string() + " --right " +
       (f.dir / "right.png").string() + " --json " + (f.dir / "pose.json").string();
   ASSERT_EQ(run(base + " --overlay " + (f.dir / "pose.png").string() + " --pose-model " +
-                (kRoot / "models/pose_default.yml").string()),
+                (kRoot / "models/pose_default.yml.gz").string()),
             0);
   std::ifstream in(f.dir / "pose.json");
   const nlohmann::json j = nlohmann::json::parse(in);

@@ -46,6 +46,15 @@ TEST(PoseFeatures, CountsFollowTheOptions) {
   o.intensity = true;
   EXPECT_EQ(pose_intensity_feature_count(o), 324);
   EXPECT_EQ(pose_feature_count(o), 424);
+  o.hog_size = 64;
+  o.hog_cells = 8;
+  EXPECT_EQ(pose_intensity_feature_count(o), 1764);  // 7 x 7 blocks of 4 cells of 9 bins
+  o.hog_size = 16;
+  EXPECT_THROW(o.validate(), OptionError);  // 2-pixel cells
+  o.hog_size = 64;
+  o.hog_cells = 6;
+  EXPECT_THROW(o.validate(), OptionError);
+  o.hog_cells = 4;
   o.grid = 8;
   o.border = 2;
   EXPECT_EQ(pose_depth_feature_count(o), 16);
@@ -140,6 +149,32 @@ TEST(PoseFeatures, IntensityHistogramsAreAppendedAndDependOnTheImage) {
   const auto g = extract_pose_features(d, {}, grey, camera(), {0, 0, 1.5}, o);
   ASSERT_TRUE(g);
   EXPECT_LT(cv::norm(f->values, g->values, cv::NORM_INF), 1e-6);
+}
+
+TEST(PoseFeatures, MaskedHistogramsIgnoreTheBackgroundTexture) {
+  // A face plane at 1.5 m in the middle of the window, a wall at 3 m around it; two different
+  // wall textures. With hog_mask the histograms do not see the wall; without they do.
+  PoseFeatureOptions o;
+  o.intensity = true;
+  cv::Mat d = plane(3.0, 0.0);
+  const cv::Rect face(135, 95, 50, 50);  // the window is 0.26 m * 500 / 1.5 = 87 px around 160,120
+  plane(1.5, 0.0)(face).copyTo(d(face));
+  cv::Mat wall_a(d.size(), CV_8UC1), wall_b(d.size(), CV_8UC1);
+  cv::randu(wall_a, 0, 255);
+  cv::randu(wall_b, 0, 255);
+  for (cv::Mat* w : {&wall_a, &wall_b}) {
+    (*w)(face).setTo(120);
+    cv::rectangle(*w, {150, 105, 20, 10}, 200, -1);  // something on the face
+  }
+  const auto unmasked_a = extract_pose_features(d, {}, wall_a, camera(), {0, 0, 1.5}, o);
+  const auto unmasked_b = extract_pose_features(d, {}, wall_b, camera(), {0, 0, 1.5}, o);
+  o.hog_mask = true;
+  const auto masked_a = extract_pose_features(d, {}, wall_a, camera(), {0, 0, 1.5}, o);
+  const auto masked_b = extract_pose_features(d, {}, wall_b, camera(), {0, 0, 1.5}, o);
+  ASSERT_TRUE(unmasked_a && unmasked_b && masked_a && masked_b);
+  EXPECT_GT(cv::norm(unmasked_a->values, unmasked_b->values, cv::NORM_INF), 0.05);
+  EXPECT_LT(cv::norm(masked_a->values, masked_b->values, cv::NORM_INF), 1e-6);
+  EXPECT_GT(cv::norm(masked_a->values.colRange(100, 424)), 0.1);  // the face's edges remain
 }
 
 TEST(PoseFeatures, ErrorsNameTheProblem) {

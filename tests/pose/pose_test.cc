@@ -6,6 +6,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <numeric>
 #include <sstream>
 #include <string>
@@ -128,6 +129,117 @@ TEST(PoseData, TruthAnglesFollowTheHeadRotationAndPersonsDiffer) {
   EXPECT_NE(a.angles_deg, c.angles_deg);
 }
 
+TEST(PoseData, PersonsMixTheirOwnSubsetOfTheIdentities) {
+  PoseSceneOptions o;
+  o.sensor_effects = false;
+  o.identities_per_person = 1;
+  // Person 0 mixing one of {0, 1, 2, 3} looks like the same person mixing only that identity:
+  // find it among the four.
+  const PoseView a = render_pose_view(heads(), {0, 1, 2, 3}, 0, 0, 3, textures(), o);
+  int same = 0;
+  for (int i = 0; i < 4; ++i) {
+    const PoseView b = render_pose_view(heads(), {i}, 0, 0, 3, textures(), o);
+    same += cv::norm(a.scene.left, b.scene.left, cv::NORM_INF) == 0.0 ? 1 : 0;
+  }
+  EXPECT_EQ(same, 1);
+  o.identities_per_person = -1;
+  EXPECT_THROW(o.validate(), OptionError);
+}
+
+TEST(PoseData, MirroredViewsNegateYawAndRollAndFlipTheDepthCells) {
+  PoseDataOptions o = tiny({0, 1}, 0, 1, 2);
+  o.scene.max_roll_deg = 20;
+  o.mirror = true;
+  const PoseFeatureOptions f;
+  const auto got = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  ASSERT_EQ(got.size(), 4u);  // view 0, its mirror, view 1, its mirror
+  for (size_t i = 0; i < 4; i += 2) {
+    const PoseSample& a = got[i];
+    const PoseSample& m = got[i + 1];
+    EXPECT_EQ(m.angles_deg[0], -a.angles_deg[0]);
+    EXPECT_EQ(m.angles_deg[1], a.angles_deg[1]);
+    EXPECT_EQ(m.angles_deg[2], -a.angles_deg[2]);
+    EXPECT_NEAR(m.depth_m, a.depth_m, 0.01);
+    // The mirror's 10 x 10 depth cells are the original's flipped left to right (to a pixel of
+    // window placement), and far from the unflipped ones for a turned head.
+    cv::Mat flipped;
+    cv::flip(a.features.reshape(1, 10), flipped, 1);
+    const double to_flipped = cv::norm(m.features.reshape(1, 10), flipped, cv::NORM_L1) / 100;
+    EXPECT_LT(to_flipped, 0.05) << i;
+    if (std::abs(a.angles_deg[0]) > 20) {
+      EXPECT_GT(cv::norm(m.features, a.features, cv::NORM_L1) / 100, 2 * to_flipped) << i;
+    }
+  }
+}
+
+TEST(PoseData, IdentityListsParseAndMalformedOnesAreRejected) {
+  EXPECT_EQ(parse_identity_list("0,1,4-7,29", "--ids"), (std::vector<int>{0, 1, 4, 5, 6, 7, 29}));
+  EXPECT_EQ(parse_identity_list("3", "--ids"), (std::vector<int>{3}));
+  for (const char* bad : {"", ",", "1,", "a", "1-", "-2", "5-3", "1,,2", "1.5", " 1", "1-2-3"}) {
+    try {
+      parse_identity_list(bad, "--ids");
+      ADD_FAILURE() << "'" << bad << "' accepted";
+    } catch (const OptionError& e) {
+      EXPECT_NE(std::string(e.what()).find("--ids"), std::string::npos) << e.what();
+    }
+  }
+}
+
+TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
+  std::vector<std::vector<PoseSample>> sets(2);
+  for (int i = 0; i < 5; ++i) {
+    PoseSample s;
+    s.features = cv::Mat(1, 3 + 2 * (i % 1), CV_32F, cv::Scalar(0.5f * static_cast<float>(i)));
+    s.angles_deg = {10.0 * i, -3.0, 2.5};
+    s.depth_m = 1.0 + i;
+    s.measured_share = 0.1 * i;
+    s.identity = 100 + i;
+    sets[0].push_back(s);
+  }
+  const fs::path dir = temp_dir();
+  const fs::path p = dir / "samples.yml.gz";
+  write_pose_samples(p, sets);
+  const auto r = read_pose_samples(p);
+  ASSERT_EQ(r.size(), 2u);
+  ASSERT_EQ(r[0].size(), 5u);
+  EXPECT_TRUE(r[1].empty());
+  for (size_t i = 0; i < 5; ++i) {
+    EXPECT_EQ(cv::norm(r[0][i].features, sets[0][i].features, cv::NORM_INF), 0.0);
+    EXPECT_EQ(r[0][i].angles_deg, sets[0][i].angles_deg);
+    EXPECT_EQ(r[0][i].depth_m, sets[0][i].depth_m);
+    EXPECT_EQ(r[0][i].measured_share, sets[0][i].measured_share);
+    EXPECT_EQ(r[0][i].identity, sets[0][i].identity);
+  }
+  const fs::path plain = dir / "samples.yml";
+  write_pose_samples(plain, sets);
+  const std::string text = read_text(plain);
+  const auto rejected = [&](const std::string& content, const std::string& says) {
+    const fs::path q = dir / "bad.yml";
+    write_text(q, content);
+    try {
+      read_pose_samples(q);
+      ADD_FAILURE() << content.substr(0, 80) << " accepted";
+    } catch (const FileError& e) {
+      EXPECT_NE(std::string(e.what()).find("bad.yml"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(says), std::string::npos) << e.what();
+    }
+  };
+  const auto replaced = [&](const std::string& from, const std::string& to) {
+    std::string s = text;
+    const size_t at = s.find(from);
+    EXPECT_NE(at, std::string::npos) << from;
+    return s.replace(at, from.size(), to);
+  };
+  rejected("", "");
+  rejected("garbage : [", "");
+  rejected(replaced("headloc-pose-samples", "headloc-pose-model"), "format");
+  rejected(replaced("sets: 2", "sets: 0"), "sets");
+  rejected(replaced("sets: 2", "sets: 3"), "set 2");
+  rejected(replaced("cols: 6", "cols: 5"), "");
+  rejected(text.substr(0, text.size() / 2), "");
+  fs::remove_all(dir);
+}
+
 TEST(PoseModel, TinyModelBeatsAConstantPredictorOnHeldOutIdentities) {
   const Tiny& t = tiny_model();
   ASSERT_GE(t.train.size(), 40u);
@@ -234,24 +346,73 @@ TEST(PoseModel, TrainingRejectsBadInput) {
   EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
 }
 
-TEST(PoseEstimator, ShippedModelIsLessConfidentAboutFarAndPoorlyMeasuredHeads) {
-  const fs::path shipped = kModels / "pose_default.yml";
+// The shipped model on held-back faces (data/heads identities 2 and 3 are never in its
+// training), through the sensor effects and the SAD stereo, at 0.9-1.3 m, over the full angle
+// ranges: far better than the best constant (0, the middle of the symmetric ranges). The bounds
+// (docs/pose.md: the model's yaw and pitch errors are about 0.4 of the constant's at 1 m) fail
+// for a constant predictor and for a model that no longer sees the face.
+TEST(PoseEstimator, ShippedModelBeatsAConstantOnHeldBackFacesNear1m) {
+  const PoseModel model = PoseModel::read(kModels / "pose_default.yml.gz");
+  PoseDataOptions o;
+  o.scene.min_depth_m = 0.9;
+  o.scene.max_depth_m = 1.3;
+  o.base_identities = {2, 3};
+  o.first_person = 5000;
+  o.people = 3;
+  o.views_per_person = 8;
+  o.seed = 11;
+  const auto samples = make_pose_data(heads(), textures(), o, {model.feature_options()}).samples[0];
+  ASSERT_GE(samples.size(), 20u);
+  cv::Vec3d model_err(0, 0, 0), constant_err(0, 0, 0);
+  for (const PoseSample& s : samples) {
+    const PoseEstimate e = model.predict(s.features, s.depth_m, s.measured_share);
+    for (int a = 0; a < 3; ++a) {
+      model_err[a] += std::abs(e.angles_deg[a] - s.angles_deg[a]);
+      constant_err[a] += std::abs(s.angles_deg[a]);
+    }
+  }
+  const double n = static_cast<double>(samples.size());
+  model_err /= n;
+  constant_err /= n;
+  EXPECT_LT(model_err[0], 0.6 * constant_err[0])
+      << "yaw: model " << model_err[0] << " deg, constant " << constant_err[0] << " deg";
+  EXPECT_LT(model_err[1], 0.7 * constant_err[1])
+      << "pitch: model " << model_err[1] << " deg, constant " << constant_err[1] << " deg";
+  EXPECT_LT(model_err[2], 0.9 * constant_err[2])
+      << "roll: model " << model_err[2] << " deg, constant " << constant_err[2] << " deg";
+  std::cout << "shipped model at 0.9-1.3 m, " << samples.size() << " held-back views: |error| yaw "
+            << model_err[0] << " pitch " << model_err[1] << " roll " << model_err[2]
+            << " deg (constant " << constant_err[0] << ", " << constant_err[1] << ", "
+            << constant_err[2] << ")\n";
+}
+
+// The shipped model's confidence (fitted on its calibration persons) falls for a poorly measured
+// head and for a window unlike the training faces (a flat grey image: a large PCA residual). Its
+// errors do not grow with distance on the calibration persons (docs/pose.md), so the depth term
+// is not tested here.
+TEST(PoseEstimator, ShippedModelIsLessConfidentAboutPoorlyMeasuredAndUnfamiliarHeads) {
+  const fs::path shipped = kModels / "pose_default.yml.gz";
   ASSERT_TRUE(fs::exists(shipped));
   const PoseModel model = PoseModel::read(shipped);
-  // The same rendered head's features, said to be at 1 m and at 4 m, and well or poorly measured.
   PoseSceneOptions so;
   so.min_depth_m = so.max_depth_m = 1.2;
   const PoseView v = render_pose_view(heads(), {2, 3}, 4000, 0, 9, textures(), so);
-  const auto f =
-      extract_pose_features(v.scene.disparity, {}, v.scene.left, PoseCamera::from_rig(v.scene.rig),
-                            v.center_true, model.feature_options());
-  ASSERT_TRUE(f);
-  const PoseEstimate near = model.predict(f->values, 1.0, 0.9);
-  const PoseEstimate far = model.predict(f->values, 4.0, 0.9);
-  const PoseEstimate sparse = model.predict(f->values, 1.0, 0.3);
-  EXPECT_LT(far.min_confidence(), near.min_confidence());
-  EXPECT_LE(sparse.min_confidence(), near.min_confidence());
-  for (int a = 0; a < 3; ++a) EXPECT_GT(far.sigma_deg[a], near.sigma_deg[a]) << a;
+  const PoseCamera cam = PoseCamera::from_rig(v.scene.rig);
+  const auto f = extract_pose_features(v.scene.disparity, {}, v.scene.left, cam, v.center_true,
+                                       model.feature_options());
+  const cv::Mat grey(v.scene.left.size(), CV_8UC3, cv::Scalar(128, 128, 128));
+  const auto flat = extract_pose_features(v.scene.disparity, {}, grey, cam, v.center_true,
+                                          model.feature_options());
+  ASSERT_TRUE(f && flat);
+  const PoseEstimate face = model.predict(f->values, 1.2, 0.9);
+  const PoseEstimate sparse = model.predict(f->values, 1.2, 0.3);
+  const PoseEstimate unfamiliar = model.predict(flat->values, 1.2, 0.9);
+  for (int a = 0; a < 3; ++a) {
+    EXPECT_GT(sparse.sigma_deg[a], face.sigma_deg[a]) << a;
+    EXPECT_GT(unfamiliar.sigma_deg[a], face.sigma_deg[a]) << a;
+  }
+  EXPECT_LT(sparse.min_confidence(), face.min_confidence());
+  EXPECT_LT(unfamiliar.min_confidence(), face.min_confidence());
 }
 
 TEST(PoseEstimator, EstimatesFromImagesAndSaysNothingWithoutDepth) {

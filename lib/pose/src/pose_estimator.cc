@@ -98,6 +98,10 @@ void PoseTrainOptions::validate() const {
   for (double g : gamma_factors) require_option(g > 0, "gamma_factors", str(g), "> 0");
   require_option(epsilon_deg >= 0, "epsilon_deg", str(epsilon_deg), ">= 0");
   require_option(intensity_weight >= 0, "intensity_weight", str(intensity_weight), ">= 0");
+  require_option(depth_weight >= 0, "depth_weight", str(depth_weight), ">= 0");
+  require_option(depth_weight > 0 || (features.intensity && intensity_weight > 0),
+                 "depth_weight, intensity_weight", str(depth_weight) + ", " + str(intensity_weight),
+                 "not both zero");
 }
 
 void PoseEstimatorOptions::validate() const {
@@ -172,7 +176,7 @@ double PoseModel::fit_projection(const cv::Mat& x, const PoseTrainOptions& optio
     cv::meanStdDev(x.col(j), mean, sd);
     const bool depth = j < nd;
     const double block = depth ? nd : n - nd;
-    const double weight = depth ? 1.0 : options.intensity_weight;
+    const double weight = depth ? options.depth_weight : options.intensity_weight;
     feature_mean_.at<float>(j) = static_cast<float>(mean.at<double>(0));
     feature_scale_.at<float>(j) =
         static_cast<float>(weight / (std::max(sd.at<double>(0), kMinFeatureSd) * std::sqrt(block)));
@@ -337,7 +341,8 @@ void PoseModel::write(const std::filesystem::path& path) const {
        << "{";
     fs << "grid" << features_.grid << "border" << features_.border << "window_m"
        << features_.window_m << "depth_range_m" << features_.depth_range_m << "intensity"
-       << static_cast<int>(features_.intensity) << "hog_size" << features_.hog_size;
+       << static_cast<int>(features_.intensity) << "hog_size" << features_.hog_size << "hog_mask"
+       << static_cast<int>(features_.hog_mask) << "hog_cells" << features_.hog_cells;
     fs << "}";
     fs << "feature_mean" << feature_mean_ << "feature_scale" << feature_scale_;
     fs << "pca_mean" << pca_mean_ << "eigenvectors" << eigenvectors_;
@@ -383,7 +388,11 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
     f["depth_range_m"] >> m.features_.depth_range_m;
     f["intensity"] >> intensity;
     f["hog_size"] >> m.features_.hog_size;
+    int hog_mask = 0;  // absent in the first models: off
+    if (!f["hog_mask"].empty()) f["hog_mask"] >> hog_mask;
     m.features_.intensity = intensity != 0;
+    m.features_.hog_mask = hog_mask != 0;
+    if (!f["hog_cells"].empty()) f["hog_cells"] >> m.features_.hog_cells;  // absent: 4
     try {
       m.features_.validate();
     } catch (const OptionError& e) {

@@ -19,8 +19,8 @@ constexpr int kMinReferencePixels = 10;
 
 std::string str(double v) { return std::to_string(v); }
 
-cv::HOGDescriptor make_hog(int size) {
-  const int cell = size / 4;
+cv::HOGDescriptor make_hog(int size, int cells) {
+  const int cell = size / cells;
   return cv::HOGDescriptor(cv::Size(size, size), cv::Size(2 * cell, 2 * cell), cv::Size(cell, cell),
                            cv::Size(cell, cell), kHogBins);
 }
@@ -36,6 +36,8 @@ void PoseFeatureOptions::validate() const {
                  "0.02..0.5");
   require_option(hog_size == 16 || hog_size == 32 || hog_size == 64, "hog_size",
                  std::to_string(hog_size), "16, 32 or 64");
+  require_option((hog_cells == 4 || hog_cells == 8) && hog_size / hog_cells >= 4, "hog_cells",
+                 std::to_string(hog_cells), "4 or 8, with hog_size / hog_cells >= 4");
 }
 
 int pose_depth_feature_count(const PoseFeatureOptions& o) {
@@ -44,8 +46,9 @@ int pose_depth_feature_count(const PoseFeatureOptions& o) {
 }
 
 int pose_intensity_feature_count(const PoseFeatureOptions& o) {
-  // 3 x 3 block positions, 2 x 2 cells each, kHogBins bins per cell.
-  return o.intensity ? 3 * 3 * 4 * kHogBins : 0;
+  // (cells - 1)^2 block positions, 2 x 2 cells each, kHogBins bins per cell.
+  const int blocks = o.hog_cells - 1;
+  return o.intensity ? blocks * blocks * 4 * kHogBins : 0;
 }
 
 int pose_feature_count(const PoseFeatureOptions& o) {
@@ -154,11 +157,32 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
                                   static_cast<float>(v0 + side / 2 - 0.5)),
                       patch);
     if (patch.channels() == 3) cv::cvtColor(patch, patch, cv::COLOR_BGR2GRAY);
+    if (options.hog_mask) {
+      // Background: measured pixels deeper than Z_ref + depth_range_m (window pixels outside the
+      // image are not background). A 5 x 5 median cleans the mask of isolated mismatches.
+      cv::Mat bg(patch.size(), CV_8U, cv::Scalar(0));
+      const double far = z_ref + options.depth_range_m;
+      for (int v = inside.y; v < inside.y + inside.height; ++v) {
+        const float* d = disparity.ptr<float>(v);
+        const std::uint8_t* m = measured.empty() ? nullptr : measured.ptr<std::uint8_t>(v);
+        auto* row = bg.ptr<std::uint8_t>(v - window.y);
+        for (int u = inside.x; u < inside.x + inside.width; ++u) {
+          if ((m != nullptr && m[u] == 0) || !std::isfinite(d[u])) continue;
+          if (d[u] <= 0.f || fb / static_cast<double>(d[u]) > far) row[u - window.x] = 255;
+        }
+      }
+      cv::medianBlur(bg, bg, 5);
+      // The patch is resampled at a sub-pixel offset: its pixels next to the background mix in
+      // the wall's grey. Two more pixels of background remove them.
+      cv::dilate(bg, bg, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
+      const cv::Scalar fg_mean = cv::mean(patch, ~bg);
+      patch.setTo(fg_mean, bg);
+    }
     cv::Mat small;
     cv::resize(patch, small, cv::Size(options.hog_size, options.hog_size), 0, 0,
                side > options.hog_size ? cv::INTER_AREA : cv::INTER_LINEAR);
     std::vector<float> hog;
-    make_hog(options.hog_size).compute(small, hog);
+    make_hog(options.hog_size, options.hog_cells).compute(small, hog);
     const int nd = pose_depth_feature_count(options);
     CV_Assert(static_cast<int>(hog.size()) == pose_intensity_feature_count(options));
     std::copy(hog.begin(), hog.end(), values + nd);

@@ -61,6 +61,8 @@ void PoseSceneOptions::validate() const {
                  str(headwear_probability), "0..1");
   require_option(center_error_m >= 0, "center_error_m", str(center_error_m), ">= 0");
   require_option(threads >= 1 && threads <= 64, "threads", std::to_string(threads), "1..64");
+  require_option(identities_per_person >= 0, "identities_per_person",
+                 std::to_string(identities_per_person), ">= 0");
 }
 
 void PoseDataOptions::validate() const {
@@ -80,9 +82,18 @@ PoseView render_pose_view(const HeadLibrary& heads, const std::vector<int>& base
   if (textures.surfaces.empty()) throw Error("pose view: no surface textures loaded");
   // The person: mesh mix, skin, hair, headwear (fixed by seed and person).
   Draw pd(mix(seed, static_cast<std::uint64_t>(person) + 1));
+  std::vector<int> chosen = base_identities;
+  const int per_person = o.identities_per_person;
+  if (per_person > 0 && per_person < static_cast<int>(chosen.size())) {
+    // Its own stream, so that the draws below stay those of a person mixing every identity.
+    Draw pick(mix(mix(seed, 0x1D5ull), static_cast<std::uint64_t>(person) + 1));
+    std::shuffle(chosen.begin(), chosen.end(), pick.rng);
+    chosen.resize(static_cast<size_t>(per_person));
+    std::sort(chosen.begin(), chosen.end());
+  }
   std::vector<const HeadMesh*> ids;
   std::vector<double> w;
-  for (int i : base_identities) {
+  for (int i : chosen) {
     if (i < 0 || i >= static_cast<int>(heads.identities.size())) {
       throw OptionError("base_identities: " + std::to_string(i) + " is not an identity (0.." +
                         std::to_string(heads.identities.size() - 1) + ")");
@@ -225,6 +236,33 @@ PoseDataSet make_pose_data(
       } else {
         ++out.dropped;
       }
+      if (options.mirror) {
+        // u' = W - 1 - u with c_x' = W - 1 - c_x: the centre's x changes sign, y and z stay.
+        PoseCamera mcam = cam;
+        mcam.principal_px.x = view.scene.left.cols - 1 - cam.principal_px.x;
+        const cv::Vec3d mc(-view.center_given[0], view.center_given[1], view.center_given[2]);
+        cv::Mat ml, md, mv;
+        cv::flip(view.scene.left, ml, 1);
+        cv::flip(options.ideal_depth ? view.scene.disparity : dr.disparity, md, 1);
+        if (!options.ideal_depth) cv::flip(dr.valid, mv, 1);
+        std::vector<PoseSample> mirrored;
+        for (const PoseFeatureOptions& fo : feature_sets) {
+          const auto f = extract_pose_features(md, mv, ml, mcam, mc, fo);
+          if (!f) break;
+          PoseSample s;
+          s.features = f->values;
+          s.angles_deg = {-view.angles_deg[0], view.angles_deg[1], -view.angles_deg[2]};
+          s.depth_m = f->reference_depth_m;
+          s.measured_share = f->measured_share;
+          s.identity = person;
+          mirrored.push_back(std::move(s));
+        }
+        if (mirrored.size() == feature_sets.size()) {
+          for (size_t i = 0; i < mirrored.size(); ++i) {
+            out.samples[i].push_back(std::move(mirrored[i]));
+          }
+        }
+      }
       if (progress && (out.views % 50 == 0 || out.views == total)) {
         const double sec =
             std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -235,6 +273,113 @@ PoseDataSet make_pose_data(
     }
   }
   out.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+std::vector<int> parse_identity_list(const std::string& text, const std::string& option) {
+  const auto bad = [&] {
+    return OptionError(option + " = '" + text + "': expected indices like 0,1,4-25");
+  };
+  const auto number = [&](const std::string& item) {
+    if (item.empty() || item.size() > 6 ||
+        !std::all_of(item.begin(), item.end(), [](char c) { return c >= '0' && c <= '9'; })) {
+      throw bad();
+    }
+    return std::stoi(item);
+  };
+  std::vector<int> out;
+  size_t start = 0;
+  while (start <= text.size()) {
+    const size_t end = std::min(text.find(',', start), text.size());
+    const std::string item = text.substr(start, end - start);
+    const size_t dash = item.find('-');
+    if (dash == std::string::npos) {
+      out.push_back(number(item));
+    } else {
+      const int a = number(item.substr(0, dash)), b = number(item.substr(dash + 1));
+      if (b < a) throw bad();
+      for (int i = a; i <= b; ++i) out.push_back(i);
+    }
+    start = end + 1;
+  }
+  if (out.empty()) throw bad();
+  return out;
+}
+
+namespace {
+constexpr const char* kSamplesFormat = "headloc-pose-samples";
+constexpr int kSamplesVersion = 1;
+}  // namespace
+
+void write_pose_samples(const std::filesystem::path& path,
+                        const std::vector<std::vector<PoseSample>>& sets) {
+  cv::FileStorage fs(path.string(), cv::FileStorage::WRITE);
+  if (!fs.isOpened()) throw FileError(path, "cannot be opened for writing");
+  fs << "format" << kSamplesFormat << "version" << kSamplesVersion;
+  fs << "sets" << static_cast<int>(sets.size());
+  for (size_t s = 0; s < sets.size(); ++s) {
+    const std::vector<PoseSample>& v = sets[s];
+    const int n = v.empty() ? 0 : v[0].features.cols;
+    cv::Mat x(static_cast<int>(v.size()), n, CV_32F), meta(static_cast<int>(v.size()), 6, CV_64F);
+    for (size_t i = 0; i < v.size(); ++i) {
+      const int r = static_cast<int>(i);
+      if (v[i].features.type() != CV_32FC1 || v[i].features.cols != n) {
+        throw Error("pose samples: features of different lengths in one set");
+      }
+      v[i].features.copyTo(x.row(r));
+      const double m[6] = {v[i].angles_deg[0], v[i].angles_deg[1],  v[i].angles_deg[2],
+                           v[i].depth_m,       v[i].measured_share, double(v[i].identity)};
+      for (int j = 0; j < 6; ++j) meta.at<double>(r, j) = m[j];
+    }
+    fs << ("features_" + std::to_string(s)) << x << ("meta_" + std::to_string(s)) << meta;
+  }
+  fs.release();
+}
+
+std::vector<std::vector<PoseSample>> read_pose_samples(const std::filesystem::path& path) {
+  const auto bad = [&](const std::string& what) { return FileError(path, what); };
+  std::vector<std::vector<PoseSample>> out;
+  try {
+    cv::FileStorage fs(path.string(), cv::FileStorage::READ);
+    if (!fs.isOpened()) throw bad("cannot be opened as pose samples (OpenCV YAML)");
+    std::string format;
+    fs["format"] >> format;
+    int version = 0, sets = 0;
+    fs["version"] >> version;
+    fs["sets"] >> sets;
+    if (format != kSamplesFormat || version != kSamplesVersion) {
+      throw bad("format '" + format + "' version " + std::to_string(version) + ": expected '" +
+                kSamplesFormat + "' version " + std::to_string(kSamplesVersion));
+    }
+    if (sets < 1 || sets > 16) throw bad("'sets' must be 1..16");
+    for (int s = 0; s < sets; ++s) {
+      cv::Mat x, meta;
+      fs["features_" + std::to_string(s)] >> x;
+      fs["meta_" + std::to_string(s)] >> meta;
+      if (fs["meta_" + std::to_string(s)].empty()) throw bad("has no set " + std::to_string(s));
+      if (x.empty() && meta.empty()) {  // an empty set
+        out.emplace_back();
+        continue;
+      }
+      if (x.type() != CV_32FC1 || meta.type() != CV_64FC1 || meta.cols != 6 ||
+          meta.rows != x.rows || !cv::checkRange(x) || !cv::checkRange(meta)) {
+        throw bad("set " + std::to_string(s) +
+                  ": features and meta must be finite n x k float and n x 6 double matrices");
+      }
+      std::vector<PoseSample> v(static_cast<size_t>(x.rows));
+      for (int r = 0; r < x.rows; ++r) {
+        PoseSample& p = v[static_cast<size_t>(r)];
+        p.features = x.row(r).clone();
+        p.angles_deg = {meta.at<double>(r, 0), meta.at<double>(r, 1), meta.at<double>(r, 2)};
+        p.depth_m = meta.at<double>(r, 3);
+        p.measured_share = meta.at<double>(r, 4);
+        p.identity = static_cast<int>(meta.at<double>(r, 5));
+      }
+      out.push_back(std::move(v));
+    }
+  } catch (const cv::Exception& e) {
+    throw bad(std::string("is not a valid pose sample file: ") + e.what());
+  }
   return out;
 }
 

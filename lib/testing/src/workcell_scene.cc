@@ -205,11 +205,13 @@ cv::Vec3b monk_skin_tone(int tone) {
           static_cast<uchar>(c >> 16)};
 }
 
-HeadLibrary load_head_library(const std::filesystem::path& dir) {
+HeadLibrary load_head_library(const std::filesystem::path& dir, int max_vertices) {
   namespace fs = std::filesystem;
   HeadLibrary lib;
+  HeadMeshLoadOptions lo;
+  lo.max_vertices = max_vertices;
   lib.neutral =
-      std::make_shared<const HeadMesh>(load_head_mesh(dir / "generic_neutral_mesh.obj.gz"));
+      std::make_shared<const HeadMesh>(load_head_mesh(dir / "generic_neutral_mesh.obj.gz", lo));
   std::vector<fs::path> files;
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(dir, ec)) {
@@ -222,7 +224,7 @@ HeadLibrary load_head_library(const std::filesystem::path& dir) {
   std::sort(files.begin(), files.end());
   if (files.empty()) throw FileError(dir, "holds no identity*.obj.gz head mesh");
   for (const auto& f : files)
-    lib.identities.push_back(std::make_shared<const HeadMesh>(load_head_mesh(f)));
+    lib.identities.push_back(std::make_shared<const HeadMesh>(load_head_mesh(f, lo)));
   return lib;
 }
 

@@ -71,6 +71,7 @@ struct PoseTrainOptions {
   // Weight of the intensity block after standardisation, relative to the depth block (each
   // block is scaled to unit total variance first); >= 0.
   double intensity_weight = 1.0;
+  double depth_weight = 1.0;  // the same for the depth block (0: intensity only); >= 0
   void validate() const;
 };
 

@@ -18,6 +18,7 @@
 #pragma once
 
 #include <cstdint>
+#include <filesystem>
 #include <functional>
 #include <string>
 #include <vector>
@@ -45,6 +46,10 @@ struct PoseSceneOptions {
   // error), metres; >= 0. Depth gets twice this.
   double center_error_m = 0.015;
   int threads = 2;  // render and disparity threads; 1..64
+  // Each person mixes this many of the base identities, drawn per person (0: all of them).
+  // With many base identities (e.g. 24 of ../shared/data/ict-facekit) mixing all at N(0, 0.8)
+  // would make faces far from any real one; 0..the number of base identities.
+  int identities_per_person = 0;
   void validate() const;
 };
 
@@ -71,6 +76,10 @@ struct PoseDataOptions {
   // as the seed's Kinect range images) instead of the SAD engine's; separates what the stereo
   // noise costs from what the method can do.
   bool ideal_depth = false;
+  // Each view also gives its mirror image (left image, disparity and mask flipped left to
+  // right, the principal point mirrored): yaw and roll change sign, pitch stays. Doubles the
+  // training samples for the cost of the features only.
+  bool mirror = false;
   void validate() const;
 };
 
@@ -91,6 +100,18 @@ PoseDataSet make_pose_data(
     const std::vector<PoseFeatureOptions>& feature_sets,
     const std::function<void(const std::string&)>& progress = {},
     const std::function<void(const PoseView&, const cv::Mat& measured_disparity)>& on_view = {});
+
+// A list of identity indices as typed on a command line: "0,1,4-25" (ranges inclusive).
+// Throws OptionError naming option for anything else (empty items, a range backwards, negative).
+std::vector<int> parse_identity_list(const std::string& text, const std::string& option);
+
+// Sample sets (PoseDataSet::samples) to a file and back (OpenCV FileStorage, e.g. .yml.gz;
+// `format: headloc-pose-samples`, `version: 1`), so that evaluations can rerun the learning
+// without rendering again. read_pose_samples throws FileError naming the file for an unreadable
+// file, another format, or inconsistent sizes.
+void write_pose_samples(const std::filesystem::path& path,
+                        const std::vector<std::vector<PoseSample>>& sets);
+std::vector<std::vector<PoseSample>> read_pose_samples(const std::filesystem::path& path);
 
 // Errors of a model on samples (e.g. held-back identities), in groups: all, by distance (the
 // nearest of 1, 2, 3, 4 m: 0.7-1.5, 1.5-2.5, 2.5-3.5, 3.5-4.5 m), by |true yaw| band (0-30, 30-60,

@@ -33,7 +33,10 @@ struct HeadLibrary {
   std::vector<std::shared_ptr<const HeadMesh>> identities;
 };
 // Loads dir/generic_neutral_mesh.obj.gz and dir/identity*.obj.gz (sorted); FileError if missing.
-HeadLibrary load_head_library(const std::filesystem::path& dir);
+// max_vertices (HeadMeshLoadOptions::max_vertices) keeps only the head and neck of full ICT
+// FaceKit meshes (kIctHeadVertices, e.g. ../shared/data/ict-facekit/FaceXModel); 0 keeps all.
+inline constexpr int kIctHeadVertices = 11248;
+HeadLibrary load_head_library(const std::filesystem::path& dir, int max_vertices = 0);
 
 // Procedural surfaces appended to the photos: blotchy noise, a repetitive grating and a nearly
 // textureless white wall (the hard cases for stereo matching).
