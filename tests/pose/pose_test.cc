@@ -1,8 +1,9 @@
 // The pose model on rendered heads: a tiny model trained on a few TRAIN-identity views beats a
 // constant predictor on held-out TEST-identity views; the model file reads back to the same
 // predictions; malformed files are rejected with a message naming the file; the shipped model
-// is less confident about far heads than near ones. (Rendering makes this a few-second test in
-// Release: labelled no_asan.)
+// beats a constant on held-back faces near 1 m and is less confident about poorly measured and
+// unfamiliar windows; mirrored views, identity subsets, identity lists and sample files.
+// (Rendering makes this a few-second test in Release: labelled no_asan.)
 #include <cmath>
 #include <filesystem>
 #include <fstream>
