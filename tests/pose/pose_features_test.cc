@@ -105,7 +105,7 @@ TEST(PoseFeatures, BackgroundAndUnmeasuredCellsAreFarAndTheMaskIsRespected) {
   d(cv::Rect(0, 0, x0 + side / 3, 240)).setTo(500 * 0.1 / 5.0);
   auto f = extract_pose_features(d, {}, {}, camera(), {0, 0, 2.0}, o);
   ASSERT_TRUE(f);
-  EXPECT_FLOAT_EQ(f->values.at<float>(0), 1.f);
+  EXPECT_DOUBLE_EQ(static_cast<double>(f->values.at<float>(0)), 1.0);
   EXPECT_NEAR(f->values.at<float>(9), 0.f, kTol);
   // The same pixels unmeasured (mask 0) or +inf: cells without a measurement read +1 as well,
   // and the measured share drops.
@@ -114,9 +114,9 @@ TEST(PoseFeatures, BackgroundAndUnmeasuredCellsAreFarAndTheMaskIsRespected) {
   cv::Mat flat = plane(2.0, 0.0);
   f = extract_pose_features(flat, measured, {}, camera(), {0, 0, 2.0}, o);
   ASSERT_TRUE(f);
-  EXPECT_FLOAT_EQ(f->values.at<float>(0), 1.f);
+  EXPECT_DOUBLE_EQ(static_cast<double>(f->values.at<float>(0)), 1.0);
   EXPECT_LT(f->measured_share, 0.8);
-  flat.setTo(kInf, measured == 0);
+  flat.setTo(static_cast<double>(kInf), measured == 0);
   const auto g = extract_pose_features(flat, {}, {}, camera(), {0, 0, 2.0}, o);
   ASSERT_TRUE(g);
   EXPECT_EQ(cv::norm(f->values, g->values, cv::NORM_INF), 0.0);
@@ -127,7 +127,7 @@ TEST(PoseFeatures, NoFeaturesOutsideTheImageOrWithoutDepth) {
   const cv::Mat d = plane(2.0, 0.0);
   EXPECT_FALSE(extract_pose_features(d, {}, {}, camera(), {5, 0, 2.0}, o));   // far right
   EXPECT_FALSE(extract_pose_features(d, {}, {}, camera(), {0, 0, -1.0}, o));  // behind
-  cv::Mat none(d.size(), CV_32F, cv::Scalar(kInf));
+  cv::Mat none(d.size(), CV_32F, cv::Scalar(static_cast<double>(kInf)));
   EXPECT_FALSE(extract_pose_features(none, {}, {}, camera(), {0, 0, 2.0}, o));
   // Depth 1 m off the given centre: no reference depth near it.
   EXPECT_FALSE(extract_pose_features(d, {}, {}, camera(), {0, 0, 3.0}, o));

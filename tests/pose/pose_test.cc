@@ -101,7 +101,7 @@ const Tiny& small_model() {
 }
 
 fs::path temp_dir() {
-  const fs::path d = fs::temp_directory_path() / ("headloc_pose_test_" + std::to_string(getpid()));
+  fs::path d = fs::temp_directory_path() / ("headloc_pose_test_" + std::to_string(getpid()));
   fs::create_directories(d);
   return d;
 }
@@ -190,7 +190,7 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
   std::vector<std::vector<PoseSample>> sets(2);
   for (int i = 0; i < 5; ++i) {
     PoseSample s;
-    s.features = cv::Mat(1, 3 + 2 * (i % 1), CV_32F, cv::Scalar(0.5f * static_cast<float>(i)));
+    s.features = cv::Mat(1, 3 + 2 * (i % 1), CV_32F, cv::Scalar(0.5 * i));
     s.angles_deg = {10.0 * i, -3.0, 2.5};
     s.depth_m = 1.0 + i;
     s.measured_share = 0.1 * i;
@@ -430,7 +430,7 @@ TEST(PoseEstimator, EstimatesFromImagesAndSaysNothingWithoutDepth) {
   EXPECT_GT(e->measured_share, 0.5);
   EXPECT_GT(e->ms, 0.0);
   const cv::Mat none(v.scene.disparity.size(), CV_32F,
-                     cv::Scalar(std::numeric_limits<float>::infinity()));
+                     cv::Scalar(std::numeric_limits<double>::infinity()));
   EXPECT_FALSE(est.estimate(none, {}, v.scene.left, v.center_true));
 }
 

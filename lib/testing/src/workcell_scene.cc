@@ -198,8 +198,8 @@ void add_poster(const WorkcellDomainSpec& spec, Draw& d, SyntheticSceneOptions& 
 
 cv::Vec3b monk_skin_tone(int tone) {
   require_option(tone >= 1 && tone <= 10, "skin tone", std::to_string(tone), "1..10");
-  static const int kRgb[10] = {0xf6ede4, 0xf3e7db, 0xf7ead0, 0xeadaba, 0xd7bd96,
-                               0xa07e56, 0x825c43, 0x604134, 0x3a312a, 0x292420};
+  static constexpr int kRgb[10] = {0xf6ede4, 0xf3e7db, 0xf7ead0, 0xeadaba, 0xd7bd96,
+                                   0xa07e56, 0x825c43, 0x604134, 0x3a312a, 0x292420};
   const int c = kRgb[tone - 1];
   return {static_cast<uchar>(c & 0xff), static_cast<uchar>((c >> 8) & 0xff),
           static_cast<uchar>(c >> 16)};
