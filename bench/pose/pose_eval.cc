@@ -54,7 +54,7 @@ int run(int argc, char** argv) {
   int train_people = 24, views = 40, eval_people = 12, pca = 24, threads = 2, per_person = 0;
   int hog_size = 32;
   std::uint64_t seed = 1;
-  bool ideal_depth = false, hog_mask = false, mirror = false;
+  bool ideal_depth = false, hog_mask = false, mirror = false, yaw_experts = false;
   std::string model_path, heads_dir = "data/heads", textures_dir = "data/faces", cache;
   std::string train_ids = "0,1", eval_ids = "2,3", c_grid = "10,100,1000", gamma_grid = "0.25,1";
   std::string only;
@@ -87,6 +87,8 @@ int run(int argc, char** argv) {
       "intensity-fine (default: all)")(
       "hog-mask", po::bool_switch(&hog_mask),
       "paint the background flat before the HOG (PoseFeatureOptions::hog_mask)")(
+      "yaw-experts", po::bool_switch(&yaw_experts),
+      "also try a coarse-to-fine yaw (intensity only): one model per side beyond 30 deg")(
       "mirror", po::bool_switch(&mirror),
       "training and calibration views also give their mirror images (yaw, roll negated)")(
       "cache", po::value(&cache),
@@ -214,6 +216,58 @@ int run(int argc, char** argv) {
     std::cout << "\n"
               << model_path << " (" << m.description << "):\n"
               << format_pose_error_table(pose_error_table(m, data[3 * s + 2]));
+  }
+  if (yaw_experts) {
+    // Coarse-to-fine yaw, as an experiment outside the model file: the intensity-only model as
+    // the coarse stage, and one model per side trained on the samples with yaw beyond +-30 deg;
+    // a coarse yaw beyond +-40 deg hands the yaw to that side's model. Fixed a priori (not tuned).
+    PoseTrainOptions o;
+    o.features = sets[1];
+    o.pca_components = pca;
+    o.depth_weight = 0.0;
+    o.c_grid = grid(c_grid, "--c-grid");
+    o.gamma_factors = grid(gamma_grid, "--gamma-grid");
+    const auto side = [](const std::vector<PoseSample>& v, double sign) {
+      std::vector<PoseSample> out;
+      for (const PoseSample& s : v) {
+        if (sign * s.angles_deg[0] >= 30.0) out.push_back(s);
+      }
+      return out;
+    };
+    const PoseModel coarse = PoseModel::train(data[3], data[4], o);
+    const PoseModel pos = PoseModel::train(side(data[3], 1), side(data[4], 1), o);
+    const PoseModel neg = PoseModel::train(side(data[3], -1), side(data[4], -1), o);
+    for (int part = 1; part <= 2; ++part) {
+      const std::vector<PoseSample>& ev = data[3 + static_cast<size_t>(part)];
+      double e_coarse = 0, e_fine = 0;
+      double band_c[3] = {0, 0, 0}, band_f[3] = {0, 0, 0};
+      int band_n[3] = {0, 0, 0}, within_c = 0, within_f = 0;
+      for (const PoseSample& s : ev) {
+        const double g = coarse.predict(s.features, s.depth_m, s.measured_share).angles_deg[0];
+        double y = g;
+        if (g > 40) y = pos.predict(s.features, s.depth_m, s.measured_share).angles_deg[0];
+        if (g < -40) y = neg.predict(s.features, s.depth_m, s.measured_share).angles_deg[0];
+        const double ec = std::abs(g - s.angles_deg[0]), ef = std::abs(y - s.angles_deg[0]);
+        e_coarse += ec;
+        e_fine += ef;
+        within_c += ec < kPoseWithinDeg ? 1 : 0;
+        within_f += ef < kPoseWithinDeg ? 1 : 0;
+        const int b = std::min(2, static_cast<int>(std::abs(s.angles_deg[0]) / 30.0));
+        band_c[b] += ec;
+        band_f[b] += ef;
+        ++band_n[b];
+      }
+      const double n = std::max<double>(1.0, static_cast<double>(ev.size()));
+      std::cout << "\nyaw experts on the " << (part == 1 ? "calibration" : "held-back")
+                << " samples (" << ev.size() << "): yaw |error| coarse " << e_coarse / n << " deg ("
+                << 100 * within_c / n << "% < 10), coarse-to-fine " << e_fine / n << " deg ("
+                << 100 * within_f / n << "% < 10); by |yaw| band 0-30 / 30-60 / 60-90:";
+      for (int b = 0; b < 3; ++b) {
+        std::cout << " " << band_c[b] / std::max(1, band_n[b]) << " -> "
+                  << band_f[b] / std::max(1, band_n[b]);
+      }
+      std::cout << "\n";
+    }
   }
   std::cout << "\nseed (depth-verified-tracking-head-pose.txt, Table I; Kinect range images of "
                "the ETH set, not stereo): yaw 3.7/3.4, pitch 2.6/3.0 deg, 94.9% within 10 deg\n";
