@@ -198,18 +198,20 @@ void add_poster(const WorkcellDomainSpec& spec, Draw& d, SyntheticSceneOptions& 
 
 cv::Vec3b monk_skin_tone(int tone) {
   require_option(tone >= 1 && tone <= 10, "skin tone", std::to_string(tone), "1..10");
-  static const int kRgb[10] = {0xf6ede4, 0xf3e7db, 0xf7ead0, 0xeadaba, 0xd7bd96,
-                               0xa07e56, 0x825c43, 0x604134, 0x3a312a, 0x292420};
+  static constexpr int kRgb[10] = {0xf6ede4, 0xf3e7db, 0xf7ead0, 0xeadaba, 0xd7bd96,
+                                   0xa07e56, 0x825c43, 0x604134, 0x3a312a, 0x292420};
   const int c = kRgb[tone - 1];
   return {static_cast<uchar>(c & 0xff), static_cast<uchar>((c >> 8) & 0xff),
           static_cast<uchar>(c >> 16)};
 }
 
-HeadLibrary load_head_library(const std::filesystem::path& dir) {
+HeadLibrary load_head_library(const std::filesystem::path& dir, int max_vertices) {
   namespace fs = std::filesystem;
   HeadLibrary lib;
+  HeadMeshLoadOptions lo;
+  lo.max_vertices = max_vertices;
   lib.neutral =
-      std::make_shared<const HeadMesh>(load_head_mesh(dir / "generic_neutral_mesh.obj.gz"));
+      std::make_shared<const HeadMesh>(load_head_mesh(dir / "generic_neutral_mesh.obj.gz", lo));
   std::vector<fs::path> files;
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(dir, ec)) {
@@ -222,7 +224,7 @@ HeadLibrary load_head_library(const std::filesystem::path& dir) {
   std::sort(files.begin(), files.end());
   if (files.empty()) throw FileError(dir, "holds no identity*.obj.gz head mesh");
   for (const auto& f : files)
-    lib.identities.push_back(std::make_shared<const HeadMesh>(load_head_mesh(f)));
+    lib.identities.push_back(std::make_shared<const HeadMesh>(load_head_mesh(f, lo)));
   return lib;
 }
 
