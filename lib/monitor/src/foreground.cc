@@ -110,7 +110,7 @@ void write_background(const BackgroundModel& model, const std::filesystem::path&
        << "stride" << model.stride << "frames" << model.frames;
     // +inf is not portable YAML; store unknown as -1.
     cv::Mat stored = model.disparity.clone();
-    stored.setTo(-1.0f, stored == kInvalid);
+    stored.setTo(cv::Scalar(-1.0), stored == static_cast<double>(kInvalid));
     fs << "disparity" << stored;
     fs.release();
   });
@@ -151,7 +151,7 @@ BackgroundModel read_background(const std::filesystem::path& path) {
   if (d.empty() || d.type() != CV_32F || d.rows != rows || d.cols != cols)
     throw FileError(path, "key 'disparity' must be a " + std::to_string(rows) + "x" +
                               std::to_string(cols) + " float matrix");
-  d.setTo(kInvalid, d < 0);
+  d.setTo(cv::Scalar(static_cast<double>(kInvalid)), d < 0);
   m.disparity = d;
   return m;
 }
@@ -202,7 +202,7 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
       if (std::isfinite(bg[c]) &&
           static_cast<double>(dv) <= static_cast<double>(bg[c]) + options.margin_px)
         continue;
-      const cv::Vec4d h = Q * cv::Vec4d(c * s, r * s, dv, 1.0);
+      const cv::Vec4d h = Q * cv::Vec4d(c * s, r * s, static_cast<double>(dv), 1.0);
       if (!(std::abs(h[3]) > 0)) continue;
       const cv::Vec3d p(h[0] / h[3], h[1] / h[3], h[2] / h[3]);
       const double height = height_above_floor(p, floor);

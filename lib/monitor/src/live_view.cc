@@ -39,9 +39,9 @@ bool drawable(const cv::Point2d& p) { return std::abs(p.x) < 1e5 && std::abs(p.y
 
 LiveViewGeometry live_view_geometry(const Monitor& monitor) {
   LiveViewGeometry g;
-  const cv::Matx34d& P = monitor.rig().P1;
-  g.K =
-      cv::Matx33d(P(0, 0), P(0, 1), P(0, 2), P(1, 0), P(1, 1), P(1, 2), P(2, 0), P(2, 1), P(2, 2));
+  const cv::Matx34d& p1 = monitor.rig().P1;
+  g.K = cv::Matx33d(p1(0, 0), p1(0, 1), p1(0, 2), p1(1, 0), p1(1, 1), p1(1, 2), p1(2, 0), p1(2, 1),
+                    p1(2, 2));
   g.floor = monitor.floor_plane();
   g.hazard_left = monitor.config().hazard_left;
   g.zones = monitor.config().zones;
@@ -143,6 +143,7 @@ cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool r
   for (const Zone* z : zones) {
     for (const auto& run : project_zone_outline(g, *z)) {
       std::vector<cv::Point> pts;
+      pts.reserve(run.size());
       for (const cv::Point2d& p : run) pts.push_back(to_pixel(p));
       cv::polylines(view, pts, false, zone_color(z->kind), 2, cv::LINE_8);
     }

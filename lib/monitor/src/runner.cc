@@ -353,7 +353,7 @@ void RunLoop::log_relearn(const MonitorStep& step) {
 ReplayClock::FrameTimes RunLoop::replay_step_times(const StereoFrame& frame) {
   if (!frame.recording_time_s)
     throw Error("replay clock: frame " + frame.name + " has no recording time");
-  const ReplayClock::FrameTimes times = replay_clock_->frame(*frame.recording_time_s);
+  ReplayClock::FrameTimes times = replay_clock_->frame(*frame.recording_time_s);
   for (const double stale_t : times.stale_steps_s) {
     ++summary_.timeouts;
     last_t_ = stale_t;
