@@ -118,132 +118,162 @@ Agreement agreement(const CoverageMap& map, const CoverageMap& truth, int h, con
   return a;
 }
 
+// The command line.
+struct EvalArgs {
+  std::string out, cell = "commissioning", truth_picture;
+  int frames = 3;
+  double tolerance = CoverageOptions{}.occlusion_tolerance_m;
+  bool sweep = false;
+};
+
+// False after --help.
+bool parse_args(int argc, char** argv, EvalArgs& a) {
+  namespace po = boost::program_options;
+  po::options_description desc("options");
+  desc.add_options()("out", po::value(&a.out)->required(), "folder to write (created)")(
+      "cell", po::value(&a.cell)->default_value(a.cell), "commissioning, high or low")(
+      "frames", po::value(&a.frames)->default_value(a.frames), "replay pairs of the empty cell")(
+      "tolerance-m", po::value(&a.tolerance)->default_value(a.tolerance),
+      "the map's occlusion tolerance, metres")("sweep", po::bool_switch(&a.sweep),
+                                               "also report other tolerances")(
+      "truth-picture", po::value(&a.truth_picture), "PNG of the truth's map");
+  po::variables_map vm;
+  if (!app::parse_command_line(argc, argv, desc, vm,
+                               "monitor-coverage-eval --out DIR [--cell NAME] [--frames N] "
+                               "[--tolerance-m M] [--sweep] [--truth-picture F]"))
+    return false;
+  require_option(a.frames >= 1 && a.frames <= 100, "--frames", std::to_string(a.frames), "1..100");
+  return true;
+}
+
+struct RenderedCell {
+  Rig true_rig;
+  cv::Vec3d marker;  // the marker's centre, left rectified frame (the true hazard)
+};
+
+// Step 1: the empty replay, the rig without a floor, the config with a placeholder hazard.
+RenderedCell render_cell(const SyntheticSceneOptions& scene_options, int frames,
+                         const fs::path& dir) {
+  fs::remove_all(dir / "replay");
+  fs::create_directories(dir);
+  ReplayRecorder rec(dir / "replay");
+  RenderedCell cell;
+  for (int i = 0; i < frames; ++i) {
+    SyntheticSceneOptions o = scene_options;
+    o.seed = 100 + static_cast<std::uint64_t>(i);
+    const SyntheticScene s = render_scene(o, textures());
+    cell.true_rig = s.rig;
+    cell.marker = s.posters.back().center_left;
+    rec.write(StereoFrame{s.left, s.right, 1000000000LL + i * 33333333LL,
+                          1000000000LL + i * 33333333LL, "", 0, std::nullopt});
+  }
+  Rig rig = cell.true_rig;
+  rig.floor_plane.reset();
+  rig.camera_height.reset();
+  write_rig(rig, dir / "rig.yml");
+  fs::remove(dir / "rig.yml.bak");
+  fs::remove(dir / "background.yml");
+  std::ofstream(dir / "cell.yml")
+      << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR << "/models/skin_default.yml\n"
+      << "background: background.yml\n"
+      << "hazard: [0, 0, 3]   # step 2 (--locate-hazard-marker) writes it\n"
+      << "zones:\n"
+      << "  - {name: approach, kind: warning, distance_m: 2.6}\n"
+      << "  - {name: near, kind: slow, distance_m: 2.0}\n"
+      << "  - {name: danger, kind: stop, distance_m: 1.6}\n"
+      << "presence: {learn_frames: " << frames << "}\n";
+  return cell;
+}
+
+// Step 2: --locate-hazard-marker, then --learn-background, as the docs run them. Returns the log.
+std::string run_documented_steps(const fs::path& dir, int frames) {
+  MonitorAppOptions mo;
+  mo.config = dir / "cell.yml";
+  mo.replay = dir / "replay";
+  mo.commission.locate_hazard_marker = kMarkerId;
+  mo.commission.marker_side_m = kMarkerSideM;
+  mo.commission.marker_frames = frames;
+  std::ostringstream log;
+  run_monitor_app(mo, log);
+  mo.commission.locate_hazard_marker = -1;
+  mo.learn_background = true;
+  mo.commission.coverage_picture = dir / "coverage.png";
+  run_monitor_app(mo, log);
+  std::ofstream(dir / "steps.txt") << log.str();
+  return log.str();
+}
+
+// Step 4 for one height: the agreement over all cells, the stop zone's and the view-only map's.
+void print_height(const CoverageMap& map, const CoverageMap& view_only, const CoverageMap& truth,
+                  const std::vector<Zone>& zones, const Zone* stop, int h) {
+  const Agreement all = agreement(map, truth, h, nullptr);
+  const Agreement in_stop = agreement(map, truth, h, stop);
+  const Agreement geometric = agreement(view_only, truth, h, nullptr);
+  const std::vector<ZoneCoverage> zm = zone_coverage(map, zones);
+  const std::vector<ZoneCoverage> zt = zone_coverage(truth, zones);
+  double stop_map = 0, stop_truth = 0;
+  for (size_t z = 0; z < zm.size(); ++z)
+    if (zm[z].kind == ZoneKind::kStop)
+      stop_map = zm[z].uncovered_share(h), stop_truth = zt[z].uncovered_share(h);
+  std::cout << "  at " << fixed(map.heights_m[static_cast<size_t>(h)], 1) << " m: agree "
+            << percent(all.share(), 1) << " of " << all.cells << " cells (map seen where truth not "
+            << all.map_seen_truth_not << ", map not where truth seen " << all.map_not_truth_seen
+            << "); stop zone " << percent(in_stop.share(), 1) << " of " << in_stop.cells
+            << " (unseen: map " << percent(stop_map, 1) << ", truth " << percent(stop_truth, 1)
+            << "); view only (no background) " << percent(geometric.share(), 1) << "\n";
+}
+
+// Steps 3 and 4: the map from the files the steps wrote, the truth, and their agreement.
+void compare_with_truth(const EvalArgs& a, const SyntheticSceneOptions& scene_options,
+                        const RenderedCell& cell, const std::string& log) {
+  const fs::path dir = a.out;
+  const MonitorConfig config = read_monitor_config(dir / "cell.yml");
+  const Rig measured_rig = read_rig(dir / "rig.yml");
+  if (!measured_rig.floor_plane) throw Error("the floor was not fitted: " + log);
+  const cv::Vec4d& floor = *measured_rig.floor_plane;
+  const cv::Vec4d& true_floor = *cell.true_rig.floor_plane;
+  const BackgroundModel background = read_background(dir / "background.yml");
+  CoverageOptions options = monitor_coverage_options(config);
+  const SyntheticStaticGeometry geometry(scene_options, textures());
+  const Zone* stop = nullptr;
+  for (const Zone& z : config.zones)
+    if (z.kind == ZoneKind::kStop) stop = &z;
+  std::cout << "cell " << a.cell << ": camera " << fixed(scene_options.camera_height_m, 2)
+            << " m, pitch " << fixed(scene_options.tilt_rad * 180 / CV_PI, 1) << " deg; hazard "
+            << fixed(1000 * cv::norm(config.hazard_left - cell.marker), 1)
+            << " mm off the truth, floor " << fixed(plane_angle_deg(floor, true_floor), 2)
+            << " deg and " << fixed(1000 * (floor[3] - true_floor[3]), 0) << " mm off\n";
+  std::vector<double> tolerances{a.tolerance};
+  if (a.sweep) tolerances = {0.03, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5};
+  for (double tol : tolerances) {
+    options.occlusion_tolerance_m = tol;
+    const CoverageMap map = compute_coverage(measured_rig, floor, config.hazard_left, config.zones,
+                                             &background, options);
+    const CoverageMap view_only =
+        compute_coverage(measured_rig, floor, config.hazard_left, config.zones, nullptr, options);
+    const CoverageMap truth =
+        truth_map(map, cell.true_rig, true_floor, cell.marker, geometry, options);
+    std::cout << "tolerance " << fixed(tol, 2) << " m, " << map.cols << " x " << map.rows
+              << " cells of " << fixed(map.cell_m, 2) << " m (map " << fixed(map.time_ms, 1)
+              << " ms):\n";
+    for (size_t h = 0; h < map.heights_m.size(); ++h)
+      print_height(map, view_only, truth, config.zones, stop, static_cast<int>(h));
+    if (tol == a.tolerance && !a.truth_picture.empty())
+      save_image(a.truth_picture, draw_coverage_map(truth, config.zones));
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   return app::run_main("monitor-coverage-eval", [&] {
-    std::string out, cell = "commissioning", truth_picture;
-    int frames = 3;
-    double tolerance = CoverageOptions{}.occlusion_tolerance_m;
-    bool sweep = false;
-    namespace po = boost::program_options;
-    po::options_description desc("options");
-    desc.add_options()("out", po::value(&out)->required(), "folder to write (created)")(
-        "cell", po::value(&cell)->default_value(cell), "commissioning, high or low")(
-        "frames", po::value(&frames)->default_value(frames), "replay pairs of the empty cell")(
-        "tolerance-m", po::value(&tolerance)->default_value(tolerance),
-        "the map's occlusion tolerance, metres")("sweep", po::bool_switch(&sweep),
-                                                 "also report other tolerances")(
-        "truth-picture", po::value(&truth_picture), "PNG of the truth's map");
-    po::variables_map vm;
-    if (!app::parse_command_line(argc, argv, desc, vm,
-                                 "monitor-coverage-eval --out DIR [--cell NAME] [--frames N] "
-                                 "[--tolerance-m M] [--sweep] [--truth-picture F]"))
-      return 0;
-    require_option(frames >= 1 && frames <= 100, "--frames", std::to_string(frames), "1..100");
-    const SyntheticSceneOptions scene_options = cell_for(cell);
-    const fs::path dir = out;
-    fs::remove_all(dir / "replay");
-    fs::create_directories(dir);
-    // 1. The replay, the rig without a floor, the config.
-    ReplayRecorder rec(dir / "replay");
-    Rig true_rig;
-    cv::Vec3d marker;
-    for (int i = 0; i < frames; ++i) {
-      SyntheticSceneOptions o = scene_options;
-      o.seed = 100 + static_cast<std::uint64_t>(i);
-      const SyntheticScene s = render_scene(o, textures());
-      true_rig = s.rig;
-      marker = s.posters.back().center_left;
-      rec.write(StereoFrame{s.left, s.right, 1000000000LL + i * 33333333LL,
-                            1000000000LL + i * 33333333LL, "", 0, std::nullopt});
-    }
-    Rig rig = true_rig;
-    rig.floor_plane.reset();
-    rig.camera_height.reset();
-    write_rig(rig, dir / "rig.yml");
-    fs::remove(dir / "rig.yml.bak");
-    fs::remove(dir / "background.yml");
-    const fs::path config_file = dir / "cell.yml";
-    std::ofstream(config_file) << "rig: rig.yml\nskin_model: " << HEADLOC_SOURCE_DIR
-                               << "/models/skin_default.yml\n"
-                               << "background: background.yml\n"
-                               << "hazard: [0, 0, 3]   # step 2 (--locate-hazard-marker) writes it\n"
-                               << "zones:\n"
-                               << "  - {name: approach, kind: warning, distance_m: 2.6}\n"
-                               << "  - {name: near, kind: slow, distance_m: 2.0}\n"
-                               << "  - {name: danger, kind: stop, distance_m: 1.6}\n"
-                               << "presence: {learn_frames: " << frames << "}\n";
-    // 2. The documented steps.
-    MonitorAppOptions mo;
-    mo.config = config_file;
-    mo.replay = dir / "replay";
-    mo.commission.locate_hazard_marker = kMarkerId;
-    mo.commission.marker_side_m = kMarkerSideM;
-    mo.commission.marker_frames = frames;
-    std::ostringstream log;
-    run_monitor_app(mo, log);
-    mo.commission.locate_hazard_marker = -1;
-    mo.learn_background = true;
-    mo.commission.coverage_picture = dir / "coverage.png";
-    run_monitor_app(mo, log);
-    std::ofstream(dir / "steps.txt") << log.str();
-    std::cout << log.str();
-    // 3. The map from the files, and the truth.
-    const MonitorConfig config = read_monitor_config(config_file);
-    const Rig measured_rig = read_rig(dir / "rig.yml");
-    if (!measured_rig.floor_plane) throw Error("the floor was not fitted: " + log.str());
-    const BackgroundModel background = read_background(dir / "background.yml");
-    CoverageOptions options = monitor_coverage_options(config);
-    const SyntheticStaticGeometry geometry(scene_options, textures());
-    const Zone* stop = nullptr;
-    for (const Zone& z : config.zones)
-      if (z.kind == ZoneKind::kStop) stop = &z;
-    std::cout << "cell " << cell << ": camera " << fixed(scene_options.camera_height_m, 2)
-              << " m, pitch " << fixed(scene_options.tilt_rad * 180 / CV_PI, 1) << " deg; hazard "
-              << fixed(1000 * cv::norm(config.hazard_left - marker), 1)
-              << " mm off the truth, floor "
-              << fixed(plane_angle_deg(*measured_rig.floor_plane, *true_rig.floor_plane), 2)
-              << " deg and "
-              << fixed(1000 * ((*measured_rig.floor_plane)[3] - (*true_rig.floor_plane)[3]), 0)
-              << " mm off\n";
-    std::vector<double> tolerances{tolerance};
-    if (sweep) tolerances = {0.03, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5};
-    for (double tol : tolerances) {
-      options.occlusion_tolerance_m = tol;
-      const CoverageMap map =
-          compute_coverage(measured_rig, *measured_rig.floor_plane, config.hazard_left,
-                           config.zones, &background, options);
-      const CoverageMap view_only =
-          compute_coverage(measured_rig, *measured_rig.floor_plane, config.hazard_left,
-                           config.zones, nullptr, options);
-      const CoverageMap truth =
-          truth_map(map, true_rig, *true_rig.floor_plane, marker, geometry, options);
-      std::cout << "tolerance " << fixed(tol, 2) << " m, " << map.cols << " x " << map.rows
-                << " cells of " << fixed(map.cell_m, 2) << " m (map " << fixed(map.time_ms, 1)
-                << " ms):\n";
-      for (size_t h = 0; h < map.heights_m.size(); ++h) {
-        const int hi = static_cast<int>(h);
-        const Agreement all = agreement(map, truth, hi, nullptr);
-        const Agreement in_stop = agreement(map, truth, hi, stop);
-        const Agreement geometric = agreement(view_only, truth, hi, nullptr);
-        const std::vector<ZoneCoverage> zm = zone_coverage(map, config.zones);
-        const std::vector<ZoneCoverage> zt = zone_coverage(truth, config.zones);
-        double stop_map = 0, stop_truth = 0;
-        for (size_t z = 0; z < zm.size(); ++z)
-          if (zm[z].kind == ZoneKind::kStop)
-            stop_map = zm[z].uncovered_share(hi), stop_truth = zt[z].uncovered_share(hi);
-        std::cout << "  at " << fixed(map.heights_m[h], 1) << " m: agree "
-                  << percent(all.share(), 1) << " of " << all.cells
-                  << " cells (map seen where truth not " << all.map_seen_truth_not
-                  << ", map not where truth seen " << all.map_not_truth_seen << "); stop zone "
-                  << percent(in_stop.share(), 1) << " of " << in_stop.cells << " (unseen: map "
-                  << percent(stop_map, 1) << ", truth " << percent(stop_truth, 1)
-                  << "); view only (no background) " << percent(geometric.share(), 1) << "\n";
-      }
-      if (tol == tolerance && !truth_picture.empty())
-        save_image(truth_picture, draw_coverage_map(truth, config.zones));
-    }
+    EvalArgs a;
+    if (!parse_args(argc, argv, a)) return 0;
+    const SyntheticSceneOptions scene_options = cell_for(a.cell);
+    const RenderedCell cell = render_cell(scene_options, a.frames, a.out);
+    const std::string log = run_documented_steps(a.out, a.frames);
+    std::cout << log;
+    compare_with_truth(a, scene_options, cell, log);
     return 0;
   });
 }
