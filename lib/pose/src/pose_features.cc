@@ -63,11 +63,10 @@ PoseCamera PoseCamera::from_rig(const Rig& rig) {
   return c;
 }
 
-std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, const cv::Mat& measured,
-                                                  const cv::Mat& left, const PoseCamera& camera,
-                                                  const cv::Vec3d& center_left,
-                                                  const PoseFeatureOptions& options) {
-  options.validate();
+namespace {
+
+void check_inputs(const cv::Mat& disparity, const cv::Mat& measured, const cv::Mat& left,
+                  const PoseFeatureOptions& options) {
   if (disparity.type() != CV_32FC1 || disparity.empty()) {
     throw Error("pose features: the disparity must be a non-empty CV_32FC1 image");
   }
@@ -79,30 +78,56 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
        (left.channels() != 1 && left.channels() != 3))) {
     throw Error("pose features: the left image must be 8-bit grey or BGR of the disparity's size");
   }
+}
+
+// The head window: options.window_m square at the head's depth, centred on its projection.
+struct HeadWindow {
+  double u0 = 0, v0 = 0, side = 0;  // its exact top-left corner and side, pixels
+  cv::Rect rect;                    // rounded
+  cv::Rect inside;                  // its part inside the image
+};
+
+std::optional<HeadWindow> head_window(const cv::Size& image, const PoseCamera& camera,
+                                      const cv::Vec3d& center_left,
+                                      const PoseFeatureOptions& options) {
   const double z = center_left[2];
   if (!(z > 0.05) || !std::isfinite(center_left[0]) || !std::isfinite(center_left[1])) {
     return std::nullopt;
   }
-  const double f = camera.focal_px, fb = camera.focal_px * camera.baseline_m;
-  const double side = options.window_m * f / z;
-  const double u0 = f * center_left[0] / z + camera.principal_px.x - side / 2;
-  const double v0 = f * center_left[1] / z + camera.principal_px.y - side / 2;
-  const cv::Rect window(static_cast<int>(std::lround(u0)), static_cast<int>(std::lround(v0)),
-                        std::max(1, static_cast<int>(std::lround(side))),
-                        std::max(1, static_cast<int>(std::lround(side))));
-  const cv::Rect inside = window & cv::Rect(0, 0, disparity.cols, disparity.rows);
-  if (inside.area() < window.area() / 4 || side < options.grid) return std::nullopt;
+  const double f = camera.focal_px;
+  HeadWindow w;
+  w.side = options.window_m * f / z;
+  w.u0 = f * center_left[0] / z + camera.principal_px.x - w.side / 2;
+  w.v0 = f * center_left[1] / z + camera.principal_px.y - w.side / 2;
+  w.rect = cv::Rect(static_cast<int>(std::lround(w.u0)), static_cast<int>(std::lround(w.v0)),
+                    std::max(1, static_cast<int>(std::lround(w.side))),
+                    std::max(1, static_cast<int>(std::lround(w.side))));
+  w.inside = w.rect & cv::Rect(0, 0, image.width, image.height);
+  if (w.inside.area() < w.rect.area() / 4 || w.side < options.grid) return std::nullopt;
+  return w;
+}
 
-  // Z_ref: median measured depth of the window's middle half near the head's depth.
+// A measured pixel: in the mask (if any) with a finite positive disparity.
+bool measured_at(const float* d, const std::uint8_t* m, int u) {
+  return (m == nullptr || m[u] != 0) && std::isfinite(d[u]) && d[u] > 0.f;
+}
+
+const std::uint8_t* mask_row(const cv::Mat& measured, int v) {
+  return measured.empty() ? nullptr : measured.ptr<std::uint8_t>(v);
+}
+
+// Z_ref: median measured depth of the window's middle half near the head's depth z.
+std::optional<double> reference_depth(const cv::Mat& disparity, const cv::Mat& measured,
+                                      const HeadWindow& w, double fb, double z) {
   std::vector<float> ref;
-  const cv::Rect middle = cv::Rect(window.x + window.width / 4, window.y + window.height / 4,
-                                   window.width / 2, window.height / 2) &
-                          inside;
+  const cv::Rect middle = cv::Rect(w.rect.x + w.rect.width / 4, w.rect.y + w.rect.height / 4,
+                                   w.rect.width / 2, w.rect.height / 2) &
+                          w.inside;
   for (int v = middle.y; v < middle.y + middle.height; ++v) {
     const float* d = disparity.ptr<float>(v);
-    const std::uint8_t* m = measured.empty() ? nullptr : measured.ptr<std::uint8_t>(v);
+    const std::uint8_t* m = mask_row(measured, v);
     for (int u = middle.x; u < middle.x + middle.width; ++u) {
-      if ((m != nullptr && m[u] == 0) || !std::isfinite(d[u]) || d[u] <= 0.f) continue;
+      if (!measured_at(d, m, u)) continue;
       const double depth = fb / static_cast<double>(d[u]);
       if (std::abs(depth - z) < kReferenceBandM) ref.push_back(static_cast<float>(depth));
     }
@@ -110,23 +135,26 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
   if (static_cast<int>(ref.size()) < kMinReferencePixels) return std::nullopt;
   std::nth_element(ref.begin(), ref.begin() + static_cast<std::ptrdiff_t>(ref.size() / 2),
                    ref.end());
-  const double z_ref = static_cast<double>(ref[ref.size() / 2]);
+  return static_cast<double>(ref[ref.size() / 2]);
+}
 
-  // Cell sums over the measured pixels of the inner cells.
+// The seed's features: the mean normalised depth of each inner grid cell over its measured
+// pixels (+1 without any) into values[0 .. inner^2); returns the measured share of the inner cells.
+double depth_cells(const cv::Mat& disparity, const cv::Mat& measured, const HeadWindow& w,
+                   double fb, double z_ref, const PoseFeatureOptions& options, float* values) {
   const int g = options.grid, b = options.border, inner = g - 2 * b;
   std::vector<double> sum(static_cast<size_t>(inner * inner), 0.0);
   std::vector<int> count(sum.size(), 0);
   int inner_measured = 0;
-  const double cell = side / g, inv_range = 1.0 / options.depth_range_m;
-  for (int v = inside.y; v < inside.y + inside.height; ++v) {
-    const int row = static_cast<int>((v + 0.5 - v0) / cell) - b;
+  const double cell = w.side / g, inv_range = 1.0 / options.depth_range_m;
+  for (int v = w.inside.y; v < w.inside.y + w.inside.height; ++v) {
+    const int row = static_cast<int>((v + 0.5 - w.v0) / cell) - b;
     if (row < 0 || row >= inner) continue;
     const float* d = disparity.ptr<float>(v);
-    const std::uint8_t* m = measured.empty() ? nullptr : measured.ptr<std::uint8_t>(v);
-    for (int u = inside.x; u < inside.x + inside.width; ++u) {
-      const int col = static_cast<int>((u + 0.5 - u0) / cell) - b;
-      if (col < 0 || col >= inner) continue;
-      if ((m != nullptr && m[u] == 0) || !std::isfinite(d[u]) || d[u] <= 0.f) continue;
+    const std::uint8_t* m = mask_row(measured, v);
+    for (int u = w.inside.x; u < w.inside.x + w.inside.width; ++u) {
+      const int col = static_cast<int>((u + 0.5 - w.u0) / cell) - b;
+      if (col < 0 || col >= inner || !measured_at(d, m, u)) continue;
       ++inner_measured;
       const double n = std::clamp((fb / static_cast<double>(d[u]) - z_ref) * inv_range, -1.0, 1.0);
       const size_t k =
@@ -135,58 +163,83 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
       ++count[k];
     }
   }
-  // Cells outside the image count as not measured (their pixels are part of the window).
-  const double cell_pixels = cell * cell;
-  const double expected_pixels = cell_pixels * inner * inner;
-
-  PoseFeatures out;
-  out.values.create(1, pose_feature_count(options), CV_32F);
-  auto* values = out.values.ptr<float>(0);
   for (size_t k = 0; k < sum.size(); ++k) {
     values[k] = count[k] > 0 ? static_cast<float>(sum[k] / count[k]) : 1.f;
   }
-  out.window = window;
-  out.reference_depth_m = z_ref;
-  out.measured_share = expected_pixels > 0 ? std::min(1.0, inner_measured / expected_pixels) : 0.0;
+  // Cells outside the image count as not measured (their pixels are part of the window).
+  const double expected_pixels = cell * cell * inner * inner;
+  return expected_pixels > 0 ? std::min(1.0, inner_measured / expected_pixels) : 0.0;
+}
 
-  if (options.intensity) {
-    // Only the window is converted to grey (border pixels repeated where it leaves the image).
-    cv::Mat patch;
-    cv::getRectSubPix(left, cv::Size(window.width, window.height),
-                      cv::Point2f(static_cast<float>(u0 + side / 2 - 0.5),
-                                  static_cast<float>(v0 + side / 2 - 0.5)),
-                      patch);
-    if (patch.channels() == 3) cv::cvtColor(patch, patch, cv::COLOR_BGR2GRAY);
-    if (options.hog_mask) {
-      // Background: measured pixels deeper than Z_ref + depth_range_m (window pixels outside the
-      // image are not background). A 5 x 5 median cleans the mask of isolated mismatches.
-      cv::Mat bg(patch.size(), CV_8U, cv::Scalar(0));
-      const double far = z_ref + options.depth_range_m;
-      for (int v = inside.y; v < inside.y + inside.height; ++v) {
-        const float* d = disparity.ptr<float>(v);
-        const std::uint8_t* m = measured.empty() ? nullptr : measured.ptr<std::uint8_t>(v);
-        auto* row = bg.ptr<std::uint8_t>(v - window.y);
-        for (int u = inside.x; u < inside.x + inside.width; ++u) {
-          if ((m != nullptr && m[u] == 0) || !std::isfinite(d[u])) continue;
-          if (d[u] <= 0.f || fb / static_cast<double>(d[u]) > far) row[u - window.x] = 255;
-        }
-      }
-      cv::medianBlur(bg, bg, 5);
-      // The patch is resampled at a sub-pixel offset: its pixels next to the background mix in
-      // the wall's grey. Two more pixels of background remove them.
-      cv::dilate(bg, bg, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
-      const cv::Scalar fg_mean = cv::mean(patch, ~bg);
-      patch.setTo(fg_mean, bg);
+// Background of the window (255): measured pixels deeper than Z_ref + depth_range_m (window
+// pixels outside the image are not background), cleaned and grown for the resampled patch.
+cv::Mat background_mask(const cv::Mat& disparity, const cv::Mat& measured, const HeadWindow& w,
+                        double fb, double z_ref, const PoseFeatureOptions& options) {
+  cv::Mat bg(w.rect.size(), CV_8U, cv::Scalar(0));
+  const double far = z_ref + options.depth_range_m;
+  for (int v = w.inside.y; v < w.inside.y + w.inside.height; ++v) {
+    const float* d = disparity.ptr<float>(v);
+    const std::uint8_t* m = mask_row(measured, v);
+    auto* row = bg.ptr<std::uint8_t>(v - w.rect.y);
+    for (int u = w.inside.x; u < w.inside.x + w.inside.width; ++u) {
+      if ((m != nullptr && m[u] == 0) || !std::isfinite(d[u])) continue;
+      if (d[u] <= 0.f || fb / static_cast<double>(d[u]) > far) row[u - w.rect.x] = 255;
     }
-    cv::Mat small;
-    cv::resize(patch, small, cv::Size(options.hog_size, options.hog_size), 0, 0,
-               side > options.hog_size ? cv::INTER_AREA : cv::INTER_LINEAR);
-    std::vector<float> hog;
-    make_hog(options.hog_size, options.hog_cells).compute(small, hog);
-    const int nd = pose_depth_feature_count(options);
-    CV_Assert(static_cast<int>(hog.size()) == pose_intensity_feature_count(options));
-    std::copy(hog.begin(), hog.end(), values + nd);
   }
+  // A 5 x 5 median cleans the mask of isolated mismatches.
+  cv::medianBlur(bg, bg, 5);
+  // The patch is resampled at a sub-pixel offset: its pixels next to the background mix in the
+  // wall's grey. Two more pixels of background remove them.
+  cv::dilate(bg, bg, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(5, 5)));
+  return bg;
+}
+
+// Beyond the seed: HOG of the grey window resampled to hog_size, into values.
+void intensity_features(const cv::Mat& disparity, const cv::Mat& measured, const cv::Mat& left,
+                        const HeadWindow& w, double fb, double z_ref,
+                        const PoseFeatureOptions& options, float* values) {
+  // Only the window is converted to grey (border pixels repeated where it leaves the image).
+  cv::Mat patch;
+  cv::getRectSubPix(left, w.rect.size(),
+                    cv::Point2f(static_cast<float>(w.u0 + w.side / 2 - 0.5),
+                                static_cast<float>(w.v0 + w.side / 2 - 0.5)),
+                    patch);
+  if (patch.channels() == 3) cv::cvtColor(patch, patch, cv::COLOR_BGR2GRAY);
+  if (options.hog_mask) {
+    const cv::Mat bg = background_mask(disparity, measured, w, fb, z_ref, options);
+    patch.setTo(cv::mean(patch, ~bg), bg);
+  }
+  cv::Mat small;
+  cv::resize(patch, small, cv::Size(options.hog_size, options.hog_size), 0, 0,
+             w.side > options.hog_size ? cv::INTER_AREA : cv::INTER_LINEAR);
+  std::vector<float> hog;
+  make_hog(options.hog_size, options.hog_cells).compute(small, hog);
+  CV_Assert(static_cast<int>(hog.size()) == pose_intensity_feature_count(options));
+  std::copy(hog.begin(), hog.end(), values);
+}
+
+}  // namespace
+
+std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, const cv::Mat& measured,
+                                                  const cv::Mat& left, const PoseCamera& camera,
+                                                  const cv::Vec3d& center_left,
+                                                  const PoseFeatureOptions& options) {
+  options.validate();
+  check_inputs(disparity, measured, left, options);
+  const std::optional<HeadWindow> w = head_window(disparity.size(), camera, center_left, options);
+  if (!w) return std::nullopt;
+  const double fb = camera.focal_px * camera.baseline_m;
+  const std::optional<double> z_ref = reference_depth(disparity, measured, *w, fb, center_left[2]);
+  if (!z_ref) return std::nullopt;
+  PoseFeatures out;
+  out.values.create(1, pose_feature_count(options), CV_32F);
+  auto* values = out.values.ptr<float>(0);
+  out.window = w->rect;
+  out.reference_depth_m = *z_ref;
+  out.measured_share = depth_cells(disparity, measured, *w, fb, *z_ref, options, values);
+  if (options.intensity)
+    intensity_features(disparity, measured, left, *w, fb, *z_ref, options,
+                       values + pose_depth_feature_count(options));
   return out;
 }
 
