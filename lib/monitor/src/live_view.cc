@@ -122,58 +122,56 @@ std::vector<std::vector<cv::Point2d>> project_zone_outline(const LiveViewGeometr
   return runs;
 }
 
-cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool rectified,
-                         const MonitorStep& step, double latency_ms) {
-  cv::Mat view;
-  if (image.empty())
-    view = cv::Mat(480, 640, CV_8UC3, cv::Scalar(40, 40, 40));
-  else if (image.channels() == 1)
-    cv::cvtColor(image, view, cv::COLOR_GRAY2BGR);
-  else
-    view = image.clone();
-  const double scale = std::max(0.35, view.cols / 1280.0);
-  const FloorFrame frame(g.floor, g.hazard_left);
+namespace {
 
-  // Zones, widest first so that stricter outlines stay on top.
+void draw_runs(cv::Mat& view, const std::vector<std::vector<cv::Point2d>>& runs,
+               const cv::Scalar& color, int thickness) {
+  for (const auto& run : runs) {
+    std::vector<cv::Point> pts;
+    pts.reserve(run.size());
+    for (const cv::Point2d& p : run) pts.push_back(to_pixel(p));
+    cv::polylines(view, pts, false, color, thickness, cv::LINE_8);
+  }
+}
+
+// Where an outline's label goes: its point nearest the camera side (largest image row) inside
+// the view; (-1, -1) when none is.
+cv::Point2d label_point(const std::vector<std::vector<cv::Point2d>>& runs, const cv::Mat& view) {
+  cv::Point2d label(-1, -1);
+  for (const auto& run : runs)
+    for (const cv::Point2d& p : run)
+      if (p.y > label.y && p.x >= 0 && p.x < view.cols && p.y < view.rows - 4) label = p;
+  return label;
+}
+
+// Zones, widest first so that stricter outlines stay on top, each with its name.
+void draw_zones(cv::Mat& view, const LiveViewGeometry& g, double scale) {
   std::vector<const Zone*> zones;
   for (const Zone& z : g.zones) zones.push_back(&z);
   std::sort(zones.begin(), zones.end(), [](const Zone* a, const Zone* b) {
     return strictness(state_of(a->kind)) < strictness(state_of(b->kind));
   });
   for (const Zone* z : zones) {
-    for (const auto& run : project_zone_outline(g, *z)) {
-      std::vector<cv::Point> pts;
-      pts.reserve(run.size());
-      for (const cv::Point2d& p : run) pts.push_back(to_pixel(p));
-      cv::polylines(view, pts, false, zone_color(z->kind), 2, cv::LINE_8);
-    }
-    // The name at the outline's point nearest the camera side (largest image row).
-    const auto runs = project_zone_outline(g, *z, 24);
-    cv::Point2d label(-1, -1);
-    for (const auto& run : runs)
-      for (const cv::Point2d& p : run)
-        if (p.y > label.y && p.x >= 0 && p.x < view.cols && p.y < view.rows - 4) label = p;
+    draw_runs(view, project_zone_outline(g, *z), zone_color(z->kind), 2);
+    const cv::Point2d label = label_point(project_zone_outline(g, *z, 24), view);
     if (label.y >= 0)
       put_text(view, z->name, to_pixel(label) + cv::Point(4, -4), scale, zone_color(z->kind));
   }
-  // Machine volumes: the footprint's outline, magenta while suspect, grey when cleared; the
-  // machine's blobs' cells in grey.
+}
+
+// Machine volumes: the footprint's outline, magenta while suspect, grey when cleared; the
+// machine's blobs' cells in the same colour.
+void draw_machine_volumes(cv::Mat& view, const LiveViewGeometry& g, const MonitorStep& step,
+                          double scale) {
   for (std::size_t k = 0; k < g.machine_volumes.size(); ++k) {
     const MachineVolume& v = g.machine_volumes[k];
     const MachineVolumeStatus* s =
         k < step.machine_volumes.size() ? &step.machine_volumes[k] : nullptr;
     const bool suspect = !s || s->suspect;
     const cv::Scalar color = suspect ? cv::Scalar(255, 0, 255) : cv::Scalar(160, 160, 160);
-    Zone outline{v.name, ZoneKind::kStop, 0, v.box};
-    cv::Point2d label(-1, -1);
-    for (const auto& run : project_zone_outline(g, outline)) {
-      std::vector<cv::Point> pts;
-      pts.reserve(run.size());
-      for (const cv::Point2d& p : run) pts.push_back(to_pixel(p));
-      cv::polylines(view, pts, false, color, 1, cv::LINE_8);
-      for (const cv::Point2d& p : run)
-        if (p.y > label.y && p.x >= 0 && p.x < view.cols && p.y < view.rows - 4) label = p;
-    }
+    const auto runs = project_zone_outline(g, Zone{v.name, ZoneKind::kStop, 0, v.box});
+    draw_runs(view, runs, color, 1);
+    const cv::Point2d label = label_point(runs, view);
     if (label.y >= 0)
       put_text(view, v.name + (suspect ? " (suspect)" : ""), to_pixel(label) + cv::Point(4, 12),
                scale, color);
@@ -182,15 +180,21 @@ cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool r
         if (const auto q = project_left(g, c); q && drawable(*q))
           cv::circle(view, to_pixel(*q), 2, color, cv::FILLED);
   }
-  // Hazard and its floor point.
+}
+
+// The hazard (a cross) joined to its floor point.
+void draw_hazard(cv::Mat& view, const LiveViewGeometry& g, double scale) {
   const auto hazard = project_left(g, g.hazard_left);
-  const auto hazard_floor = project_left(g, frame.origin_left());
+  const auto hazard_floor = project_left(g, FloorFrame(g.floor, g.hazard_left).origin_left());
   if (hazard && hazard_floor && drawable(*hazard) && drawable(*hazard_floor))
     cv::line(view, to_pixel(*hazard), to_pixel(*hazard_floor), kHazardColor, 1);
   if (hazard && drawable(*hazard))
     cv::drawMarker(view, to_pixel(*hazard), kHazardColor, cv::MARKER_CROSS,
                    static_cast<int>(20 * scale / 0.5), 2);
-  // People.
+}
+
+// Each person: footprint cells, box or circle, and "#track distance" or "body distance".
+void draw_people(cv::Mat& view, const LiveViewGeometry& g, const MonitorStep& step, double scale) {
   for (const PersonStatus& p : step.people) {
     for (const cv::Vec3d& c : p.footprint_left)
       if (const auto q = project_left(g, c); q && drawable(*q))
@@ -214,7 +218,12 @@ cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool r
     const cv::Scalar color = p.zone.empty() ? kPersonColor : cv::Scalar(0, 255, 255);
     put_text(view, label, at, scale, color);
   }
-  // Banner: state, nearest distance, faults.
+}
+
+// The banner (state, nearest distance, faults), the fault details under it (FAULT only) and the
+// frame and latency line at the bottom.
+void draw_banner(cv::Mat& view, const MonitorStep& step, bool rectified, double latency_ms,
+                 double scale) {
   const cv::Rect banner = banner_rect(view.size());
   view(banner).setTo(banner_color(step.state));
   std::string text(to_string(step.state));
@@ -229,7 +238,6 @@ cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool r
   cv::putText(view, text, {6, banner.height - std::max(3, banner.height / 4)},
               cv::FONT_HERSHEY_SIMPLEX, banner.height / 36.0, ink, banner.height >= 28 ? 2 : 1,
               cv::LINE_AA);
-  // Fault details under the banner (FAULT only).
   int y = banner.height + static_cast<int>(18 * scale / 0.5);
   if (step.state == SafetyState::kFault)
     for (const Fault& f : step.faults) {
@@ -237,11 +245,29 @@ cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool r
                banner_color(SafetyState::kFault));
       y += static_cast<int>(16 * scale / 0.5);
     }
-  // Frame and latency.
   put_text(view,
            "frame " + (step.frame.empty() ? std::string("-") : step.frame) + "  latency " +
                fixed(latency_ms, 1) + " ms" + (rectified ? "" : "  (raw image: zones approximate)"),
            {6, view.rows - 6}, scale * 0.8, kPersonColor);
+}
+
+}  // namespace
+
+cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool rectified,
+                         const MonitorStep& step, double latency_ms) {
+  cv::Mat view;
+  if (image.empty())
+    view = cv::Mat(480, 640, CV_8UC3, cv::Scalar(40, 40, 40));
+  else if (image.channels() == 1)
+    cv::cvtColor(image, view, cv::COLOR_GRAY2BGR);
+  else
+    view = image.clone();
+  const double scale = std::max(0.35, view.cols / 1280.0);
+  draw_zones(view, g, scale);
+  draw_machine_volumes(view, g, step, scale);
+  draw_hazard(view, g, scale);
+  draw_people(view, g, step, scale);
+  draw_banner(view, step, rectified, latency_ms, scale);
   return view;
 }
 
