@@ -16,25 +16,16 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 namespace {
 
-// [0, return) < pivot, [return, n) >= pivot. Branch-free Lomuto: [i, j) stays >= pivot.
-std::size_t partition_less(double* a, std::size_t n, double pivot) {
+// Moves the elements that are `before` the pivot (x < pivot, or x <= pivot) to the front and
+// returns their count. Branch-free Lomuto: [i, j) stays not-before.
+template <class Before>
+std::size_t partition_by(double* a, std::size_t n, Before before) {
   std::size_t i = 0;
   for (std::size_t j = 0; j < n; ++j) {
     const double x = a[j];
     a[j] = a[i];
     a[i] = x;
-    i += x < pivot ? 1 : 0;
-  }
-  return i;
-}
-
-std::size_t partition_not_greater(double* a, std::size_t n, double pivot) {
-  std::size_t i = 0;
-  for (std::size_t j = 0; j < n; ++j) {
-    const double x = a[j];
-    a[j] = a[i];
-    a[i] = x;
-    i += x <= pivot ? 1 : 0;
+    i += before(x) ? 1 : 0;
   }
   return i;
 }
@@ -49,12 +40,13 @@ double kth_smallest(std::span<double> values, std::size_t k) {
   while (n > kSmall) {
     const double x = a[0], y = a[n / 2], z = a[n - 1];
     const double pivot = std::max(std::min(x, y), std::min(std::max(x, y), z));  // median of 3
-    const std::size_t less = partition_less(a, n, pivot);
+    const std::size_t less = partition_by(a, n, [pivot](double v) { return v < pivot; });
     if (k < less) {
       n = less;
       continue;
     }
-    const std::size_t equal = partition_not_greater(a + less, n - less, pivot);
+    const std::size_t equal =
+        partition_by(a + less, n - less, [pivot](double v) { return v <= pivot; });
     if (equal == 0) {  // a NaN pivot: nothing compares
       std::nth_element(a, a + k, a + n);
       return a[k];

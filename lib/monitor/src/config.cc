@@ -186,6 +186,20 @@ ZoneKind parse_kind(const Reader& r, const YAML::Node& n, const std::string& key
   r.fail(key, n, "warning, slow or stop");
 }
 
+// KEY.box: {x: [min, max], y: [min, max]} in the hazard's floor frame, metres, min < max.
+FloorBox parse_floor_box(const Reader& r, const YAML::Node& b, const std::string& key) {
+  r.only_keys(b, key + ".box", {"x", "y"});
+  for (const char* k : {"x", "y"})
+    if (!b[k])
+      throw FileError(r.file(), key + ".box: missing key '" + k + "'" + r.line_of(b) +
+                                    "; expected {x: [min, max], y: [min, max]} in metres");
+  const cv::Vec2d x = r.vec<2>(b["x"], key + ".box.x");
+  const cv::Vec2d y = r.vec<2>(b["y"], key + ".box.y");
+  if (!(x[0] < x[1])) r.fail(key + ".box.x", b["x"], "[min, max] with min < max, metres");
+  if (!(y[0] < y[1])) r.fail(key + ".box.y", b["y"], "[min, max] with min < max, metres");
+  return FloorBox{x[0], x[1], y[0], y[1]};
+}
+
 // The parse of one zone (zones[i]): a disc or a box, with its own key checks.
 Zone parse_zone(const Reader& r, const YAML::Node& z, const std::string& key) {
   r.only_keys(z, key, {"name", "kind", "distance_m", "box"});
@@ -206,17 +220,7 @@ Zone parse_zone(const Reader& r, const YAML::Node& z, const std::string& key) {
       r.fail(key + ".distance_m", z["distance_m"], "a positive distance in metres");
     return zone;
   }
-  const YAML::Node b = z["box"];
-  r.only_keys(b, key + ".box", {"x", "y"});
-  for (const char* k : {"x", "y"})
-    if (!b[k])
-      throw FileError(r.file(), key + ".box: missing key '" + k + "'" + r.line_of(b) +
-                                    "; expected {x: [min, max], y: [min, max]} in metres");
-  const cv::Vec2d x = r.vec<2>(b["x"], key + ".box.x");
-  const cv::Vec2d y = r.vec<2>(b["y"], key + ".box.y");
-  if (!(x[0] < x[1])) r.fail(key + ".box.x", b["x"], "[min, max] with min < max, metres");
-  if (!(y[0] < y[1])) r.fail(key + ".box.y", b["y"], "[min, max] with min < max, metres");
-  zone.box = FloorBox{x[0], x[1], y[0], y[1]};
+  zone.box = parse_floor_box(r, z["box"], key);
   return zone;
 }
 
@@ -239,21 +243,11 @@ MachineVolume parse_machine_volume(const Reader& r, const YAML::Node& v, const s
   MachineVolume m;
   m.name = r.text(v["name"], key + ".name");
   if (m.name.empty()) r.fail(key + ".name", v["name"], "a name");
-  const YAML::Node b = v["box"];
-  r.only_keys(b, key + ".box", {"x", "y"});
-  for (const char* k : {"x", "y"})
-    if (!b[k])
-      throw FileError(r.file(), key + ".box: missing key '" + k + "'" + r.line_of(b) +
-                                    "; expected {x: [min, max], y: [min, max]} in metres");
-  const cv::Vec2d x = r.vec<2>(b["x"], key + ".box.x");
-  const cv::Vec2d y = r.vec<2>(b["y"], key + ".box.y");
-  if (!(x[0] < x[1])) r.fail(key + ".box.x", b["x"], "[min, max] with min < max, metres");
-  if (!(y[0] < y[1])) r.fail(key + ".box.y", b["y"], "[min, max] with min < max, metres");
+  m.box = parse_floor_box(r, v["box"], key);
   const cv::Vec2d h = r.vec<2>(v["height_m"], key + ".height_m");
   if (!(h[0] >= 0 && h[0] < h[1] && h[1] <= 5))
     r.fail(key + ".height_m", v["height_m"],
            "[lo, hi] metres above the floor with 0 <= lo < hi <= 5");
-  m.box = FloorBox{x[0], x[1], y[0], y[1]};
   m.height_lo_m = h[0];
   m.height_hi_m = h[1];
   return m;
