@@ -104,15 +104,21 @@ TEST(FloorFromBoard, RefusesARigThatDoesNotMatchTheCameras) {
   EXPECT_NE(r.refused.find("px RMS apart in height"), std::string::npos) << r.refused;
 }
 
-TEST(FloorFromBoard, RunWritesTheRigWithBackupReportAndPicture) {
-  const SyntheticScene& s = cell(0);
-  const fs::path dir = fs::temp_directory_path() / "headloc_floor_board_run";
+// A fresh temporary folder holding rig.yml: the rig as a calibration writes it, without a floor.
+fs::path folder_with_rig_without_floor(const std::string& name, const Rig& rig) {
+  const fs::path dir = fs::temp_directory_path() / name;
   fs::remove_all(dir);
   fs::create_directories(dir);
-  Rig no_floor = s.rig;
+  Rig no_floor = rig;
   no_floor.floor_plane.reset();
   no_floor.camera_height.reset();
   write_rig(no_floor, dir / "rig.yml");
+  return dir;
+}
+
+TEST(FloorFromBoard, RunWritesTheRigWithBackupReportAndPicture) {
+  const SyntheticScene& s = cell(0);
+  const fs::path dir = folder_with_rig_without_floor("headloc_floor_board_run", s.rig);
   save_image(dir / "left.png", s.left);
   save_image(dir / "right.png", s.right);
   FloorFromBoardRun run;
@@ -230,13 +236,7 @@ TEST(FloorFromBoardLive, RefusesWithoutABoardOrWhenTheMeasurementsDisagree) {
 
 TEST(FloorFromBoardLive, RunWritesTheRigAndSavesThePairUsed) {
   const SyntheticScene& s = cell(0);
-  const fs::path dir = fs::temp_directory_path() / "headloc_floor_board_live";
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  Rig no_floor = s.rig;
-  no_floor.floor_plane.reset();
-  no_floor.camera_height.reset();
-  write_rig(no_floor, dir / "rig.yml");
+  const fs::path dir = folder_with_rig_without_floor("headloc_floor_board_live", s.rig);
   FloorFromBoardRun run;
   run.rig = dir / "rig.yml";
   run.board = floor_board();
