@@ -106,7 +106,7 @@ TEST(FloorFromBoard, RefusesARigThatDoesNotMatchTheCameras) {
 
 // A fresh temporary folder holding rig.yml: the rig as a calibration writes it, without a floor.
 fs::path folder_with_rig_without_floor(const std::string& name, const Rig& rig) {
-  const fs::path dir = fs::temp_directory_path() / name;
+  fs::path dir = fs::temp_directory_path() / name;
   fs::remove_all(dir);
   fs::create_directories(dir);
   Rig no_floor = rig;
