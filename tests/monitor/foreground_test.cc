@@ -112,6 +112,103 @@ TEST(Foreground, APersonSizedColumnIsOneBlobWithItsVolume) {
   EXPECT_THROW(find_foreground(cv::Mat(10, 10, CV_32F), bg, rig.Q, floor, hazard, o), Error);
 }
 
+// RankedNearest against its reference on random point sets split into random cells, and the
+// fewer-than-rank case.
+TEST(RankedNearest, MatchesTheReferenceOverCellsMergedInAnyOrder) {
+  cv::RNG rng(12);
+  for (int trial = 0; trial < 200; ++trial) {
+    const int rank = 1 + trial % 6;
+    const int n = rng.uniform(1, 60);
+    std::vector<FloorPoint> points;
+    for (int i = 0; i < n; ++i) points.push_back({cv::Vec3d(i, 0, 0), rng.uniform(0.0, 4.0)});
+    std::vector<RankedNearest> cells(4, RankedNearest(rank));
+    for (const FloorPoint& p : points) cells[static_cast<std::size_t>(rng.uniform(0, 4))].add(p);
+    RankedNearest blob(rank);
+    for (const RankedNearest& c : cells) blob.merge(c);
+    const std::optional<FloorPoint> got = blob.ranked(),
+                                    want = ranked_nearest_reference(points, rank);
+    ASSERT_TRUE(got && want);
+    EXPECT_EQ(blob.count(), n);
+    EXPECT_EQ(got->distance_m, want->distance_m) << "trial " << trial;
+    EXPECT_EQ(got->p_left, want->p_left) << "trial " << trial;
+  }
+  RankedNearest few(3);
+  EXPECT_FALSE(few.ranked());
+  few.add({cv::Vec3d(1, 0, 0), 2.0});
+  few.add({cv::Vec3d(2, 0, 0), 1.5});
+  EXPECT_EQ(few.ranked()->distance_m, 1.5);  // fewer than rank: the nearest (stricter)
+  few.add({cv::Vec3d(3, 0, 0), 3.0});
+  EXPECT_EQ(few.ranked()->distance_m, 3.0);
+  EXPECT_THROW(RankedNearest(0), Error);
+}
+
+// What the rank is for (docs/monitor.md, "Sequences"): the blob's distance does not follow one
+// or two points measured too near, but a real near part of nearest_rank points (a hand or an arm
+// reaching towards the hazard) still decides, at the rank-th of its points.
+TEST(RankedNearest, AStrayPointDoesNotDecideButAReachingHandDoes) {
+  constexpr double kBody = 2.0;  // the torso's front, metres from the hazard
+  std::vector<FloorPoint> body;
+  for (int i = 0; i < 300; ++i) body.push_back({cv::Vec3d(0, 0, i), kBody + 0.001 * (i % 50)});
+  for (const int rank : {2, 3, 6}) {
+    std::vector<FloorPoint> with_outlier = body;
+    with_outlier.push_back({cv::Vec3d(9, 9, 9), 0.9});  // one stray disparity 1.1 m nearer
+    EXPECT_EQ(ranked_nearest_reference(with_outlier, rank)->distance_m, kBody) << rank;
+    // A hand of `rank` sampling points 0.5 m ahead of the torso, its nearest at 1.50 m.
+    std::vector<FloorPoint> with_hand = body;
+    for (int i = 0; i < rank; ++i) with_hand.push_back({cv::Vec3d(1, 1, i), 1.50 + 0.01 * i});
+    const FloorPoint got = *ranked_nearest_reference(with_hand, rank);
+    EXPECT_NEAR(got.distance_m, 1.50 + 0.01 * (rank - 1), 1e-12) << rank;
+    EXPECT_LT(got.distance_m, kBody - 0.4) << rank;
+  }
+  // rank 1 is the plain nearest point: the stray one decides.
+  std::vector<FloorPoint> with_outlier = body;
+  with_outlier.push_back({cv::Vec3d(9, 9, 9), 0.9});
+  EXPECT_EQ(ranked_nearest_reference(with_outlier, 1)->distance_m, 0.9);
+}
+
+// The same through find_foreground: a slab 0.98 m from the hazard, one sampling point of it
+// measured 0.06 m nearer (a stray disparity in the same floor cell), then an "arm" of three
+// sampling points as near.
+TEST(Foreground, TheBlobsDistanceIsItsRankedPointNotAStrayOne) {
+  const Rig rig = make_rectified_rig({320, 240}, 240, {160, 120}, 0.12);
+  const cv::Vec4d floor(0, -1, 0, 1.5);
+  const double f = 240, b = 0.12;
+  auto disparity_at = [&](double z) { return static_cast<float>(f * b / z); };
+  const cv::Vec3d hazard(0, 0.5, 4.0);
+  // Floor distance from the hazard of column u at depth z (the floor is y = 1.5, level).
+  auto distance = [&](int u, double z) { return std::hypot((u - 160) * z / f, hazard[2] - z); };
+  cv::Mat bg_d(240, 320, CV_32F, cv::Scalar(disparity_at(6.0)));
+  PresenceOptions o;  // stride 4, nearest_rank 3
+  ASSERT_EQ(o.nearest_rank, 3);
+  BackgroundLearner l(o);
+  l.add(bg_d);
+  const BackgroundModel bg = l.finish();
+  constexpr double kSlabZ = 3.02, kNearZ = 3.08;  // both in the floor cells z 3.0..3.1
+  cv::Mat slab = bg_d.clone();
+  slab(cv::Rect(120, 80, 40, 160)).setTo(disparity_at(kSlabZ));  // columns 120..159
+  const double slab_m = distance(156, kSlabZ);                   // its nearest sampling column
+  constexpr double kTol = 1e-3;                                  // m
+  cv::Mat stray = slab.clone();
+  stray.at<float>(160, 156) = disparity_at(kNearZ);  // a sampling point (multiples of 4)
+  const ForegroundResult r1 = find_foreground(stray, bg, rig.Q, floor, hazard, o);
+  ASSERT_EQ(r1.blobs.size(), 1u);
+  EXPECT_NEAR(r1.blobs[0].nearest_distance_m, slab_m, kTol);
+  EXPECT_NEAR(r1.blobs[0].closest_distance_m, distance(156, kNearZ), kTol);
+  EXPECT_LT(distance(156, kNearZ), slab_m - 0.05);
+  o.nearest_rank = 1;  // the plain nearest point: the stray one
+  EXPECT_NEAR(find_foreground(stray, bg, rig.Q, floor, hazard, o).blobs[0].nearest_distance_m,
+              distance(156, kNearZ), kTol);
+  o.nearest_rank = 3;
+  // An arm: three sampling points in a row (columns 148, 152, 156) as near as the stray one.
+  cv::Mat arm = slab.clone();
+  arm(cv::Rect(148, 160, 9, 1)).setTo(disparity_at(kNearZ));
+  const ForegroundResult r2 = find_foreground(arm, bg, rig.Q, floor, hazard, o);
+  ASSERT_EQ(r2.blobs.size(), 1u);
+  EXPECT_NEAR(r2.blobs[0].nearest_distance_m, distance(148, kNearZ), kTol);  // its 3rd nearest
+  EXPECT_LT(r2.blobs[0].nearest_distance_m, slab_m - 0.04);
+  EXPECT_NEAR(r2.blobs[0].closest_distance_m, distance(156, kNearZ), kTol);
+}
+
 TEST(PresenceOptions, ValidateNamesTheField) {
   PresenceOptions o;
   o.max_height_m = 0.1;
@@ -120,6 +217,15 @@ TEST(PresenceOptions, ValidateNamesTheField) {
     FAIL();
   } catch (const std::exception& e) {
     EXPECT_NE(std::string(e.what()).find("presence.max_height_m = 0.1"), std::string::npos)
+        << e.what();
+  }
+  PresenceOptions rank;
+  rank.nearest_rank = rank.min_points_per_cell + 1;
+  try {
+    rank.validate();
+    FAIL();
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("presence.nearest_rank = 7"), std::string::npos)
         << e.what();
   }
 }

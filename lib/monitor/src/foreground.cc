@@ -54,6 +54,44 @@ void PresenceOptions::validate() const {
                  std::to_string(min_points_per_cell), ">= 1");
   require_option(min_volume_m3 >= 0 && std::isfinite(min_volume_m3), "presence.min_volume_m3",
                  num(min_volume_m3), ">= 0 cubic metres (0 disables presence detection)");
+  // A blob has at least min_points_per_cell points, so its nearest_rank-th always exists.
+  require_option(nearest_rank >= 1 && nearest_rank <= min_points_per_cell, "presence.nearest_rank",
+                 std::to_string(nearest_rank), "1 to presence.min_points_per_cell");
+}
+
+RankedNearest::RankedNearest(int rank) : rank_(rank) {
+  if (rank < 1) throw Error("RankedNearest: rank " + std::to_string(rank) + ", expected >= 1");
+  kept_.reserve(static_cast<std::size_t>(rank));
+}
+
+void RankedNearest::add(const FloorPoint& p) {
+  ++count_;
+  if (static_cast<int>(kept_.size()) == rank_ && !(p.distance_m < kept_.back().distance_m)) return;
+  // After the last kept point of the same distance: ties keep the first seen.
+  const auto at = std::upper_bound(kept_.begin(), kept_.end(), p.distance_m,
+                                   [](double d, const FloorPoint& q) { return d < q.distance_m; });
+  kept_.insert(at, p);
+  if (static_cast<int>(kept_.size()) > rank_) kept_.pop_back();
+}
+
+void RankedNearest::merge(const RankedNearest& other) {
+  const int count = count_ + other.count_;
+  for (const FloorPoint& p : other.kept_) add(p);
+  count_ = count;
+}
+
+std::optional<FloorPoint> RankedNearest::ranked() const {
+  if (kept_.empty()) return std::nullopt;
+  return count_ >= rank_ ? kept_.back() : kept_.front();
+}
+
+std::optional<FloorPoint> ranked_nearest_reference(std::vector<FloorPoint> points, int rank) {
+  if (points.empty()) return std::nullopt;
+  std::stable_sort(points.begin(), points.end(), [](const FloorPoint& a, const FloorPoint& b) {
+    return a.distance_m < b.distance_m;
+  });
+  return static_cast<int>(points.size()) >= rank ? points[static_cast<std::size_t>(rank - 1)]
+                                                 : points.front();
 }
 
 BackgroundLearner::BackgroundLearner(PresenceOptions options) : options_(options) {
@@ -188,8 +226,8 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
     double max_height = 0;
     double min_height = std::numeric_limits<double>::infinity();
     cv::Vec3d sum{0, 0, 0};
-    cv::Vec3d nearest{0, 0, 0};
-    double nearest_distance = std::numeric_limits<double>::infinity();
+    RankedNearest nearest;
+    double closest_distance = std::numeric_limits<double>::infinity();
   };
   std::map<std::pair<int, int>, Cell> cells;
   const int s = background.stride;
@@ -210,16 +248,17 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
       ++out.foreground_points;
       const std::pair<int, int> key{static_cast<int>(std::floor(p.dot(e1) / options.cell_m)),
                                     static_cast<int>(std::floor(p.dot(e2) / options.cell_m))};
-      Cell& cell = cells[key];
+      auto found = cells.find(key);
+      if (found == cells.end())
+        found = cells.emplace(key, Cell{.nearest = RankedNearest(options.nearest_rank)}).first;
+      Cell& cell = found->second;
       cell.points++;
       cell.max_height = std::max(cell.max_height, height);
       cell.min_height = std::min(cell.min_height, height);
       cell.sum += p;
       const double dist = floor_distance(hazard_left, p, floor);
-      if (dist < cell.nearest_distance) {
-        cell.nearest_distance = dist;
-        cell.nearest = p;
-      }
+      cell.nearest.add({p, dist});
+      cell.closest_distance = std::min(cell.closest_distance, dist);
     }
   }
   // 8-connected components of occupied cells.
@@ -231,8 +270,9 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
     if (lab >= 0) continue;
     const int id = static_cast<int>(out.blobs.size());
     ForegroundBlob blob;
-    blob.nearest_distance_m = std::numeric_limits<double>::infinity();
+    blob.closest_distance_m = std::numeric_limits<double>::infinity();
     blob.min_height_m = std::numeric_limits<double>::infinity();
+    RankedNearest nearest(options.nearest_rank);
     cv::Vec3d sum(0, 0, 0);
     std::vector<std::pair<int, int>> stack{key};
     lab = id;
@@ -248,10 +288,8 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
       sum += cell.sum;
       const cv::Vec3d mean = cell.sum / static_cast<double>(cell.points);
       blob.footprint_left.push_back(mean - height_above_floor(mean, floor) * n);
-      if (cell.nearest_distance < blob.nearest_distance_m) {
-        blob.nearest_distance_m = cell.nearest_distance;
-        blob.nearest_left = cell.nearest;
-      }
+      nearest.merge(cell.nearest);
+      blob.closest_distance_m = std::min(blob.closest_distance_m, cell.closest_distance);
       for (int dx = -1; dx <= 1; ++dx)
         for (int dy = -1; dy <= 1; ++dy) {
           const auto it = label.find({k.first + dx, k.second + dy});
@@ -262,6 +300,9 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
         }
     }
     blob.centroid_left = sum / static_cast<double>(blob.points);
+    const FloorPoint ranked = *nearest.ranked();  // a blob has at least one point
+    blob.nearest_left = ranked.p_left;
+    blob.nearest_distance_m = ranked.distance_m;
     out.total_volume_m3 += blob.volume_m3;
     out.blobs.push_back(blob);
   }

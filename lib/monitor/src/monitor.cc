@@ -250,10 +250,10 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
   return out;
 }
 
-// A foreground blob is in a disc zone if its point nearest the hazard is. A box zone is checked
-// against every cell of its footprint: a cell is a square of cell_m around its point (in a basis
-// of its own), so it touches the box if its point is within half a diagonal of it. Both take the
-// person as reaching person_margin_m nearer than measured (config.h).
+// A foreground blob is in a disc zone if its ranked nearest point is (presence.nearest_rank). A
+// box zone is checked against every cell of its footprint: a cell is a square of cell_m around
+// its point (in a basis of its own), so it touches the box if its point is within half a diagonal
+// of it. Both take the person as reaching person_margin_m nearer than measured (config.h).
 ZoneVerdict Monitor::person_verdict(const PersonStatus& p) const {
   const double reach_m = config_.person_margin_m;
   const double cell_margin_m = config_.presence.cell_m * std::sqrt(0.5) + reach_m;

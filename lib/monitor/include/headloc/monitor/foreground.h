@@ -13,6 +13,11 @@
 // with min_points_per_cell points is occupied with the height of its highest point. 8-connected
 // occupied cells form a blob; its volume is sum(cell_m^2 * height). A blob of at least
 // min_volume_m3 is a person-sized intrusion (a standing adult's column is ~0.15-0.4 m^3).
+//
+// A blob's distance to the hazard is that of its nearest_rank-th nearest point (floor distance),
+// not of its single nearest: the nearest of a few hundred noisy disparities is biased towards the
+// hazard (docs/monitor.md, "Sequences"), and one stray point must not decide alone; a real near
+// part of at least nearest_rank sampling points (a hand, an arm) still does.
 #pragma once
 
 #include <filesystem>
@@ -35,6 +40,8 @@ struct PresenceOptions {
   int min_points_per_cell = 6;   // points that make a cell occupied, >= 1 (a person 4 m away
                                  // gives ~35 per cell at 320x240 with stride 4)
   double min_volume_m3 = 0.06;   // blob volume that means a person; 0 disables presence, m^3
+  int nearest_rank = 3;          // a blob's distance is that of its nearest_rank-th nearest
+                                 // point, [1, min_points_per_cell]; 1 = the nearest point
   void validate() const;
 };
 
@@ -67,10 +74,40 @@ class BackgroundLearner {
 void write_background(const BackgroundModel& model, const std::filesystem::path& path);
 BackgroundModel read_background(const std::filesystem::path& path);
 
+// A foreground point and its floor distance from the hazard.
+struct FloorPoint {
+  cv::Vec3d p_left{0, 0, 0};  // metres, left rectified frame
+  double distance_m = 0;      // floor distance from the hazard, metres
+};
+
+// The rank-th nearest of a set of points, kept as they come: the rank points of least distance_m
+// seen so far (ties: the first seen), so a blob's is the merge of its cells'. Costs O(rank) per
+// point; rank >= 1 (checked: Error).
+class RankedNearest {
+ public:
+  explicit RankedNearest(int rank);
+  void add(const FloorPoint& p);
+  void merge(const RankedNearest& other);
+  // The rank-th nearest point; the nearest when fewer than rank were added (the stricter
+  // answer); nullopt when none was.
+  std::optional<FloorPoint> ranked() const;
+  int count() const { return count_; }  // points added (merged ones included)
+
+ private:
+  int rank_;
+  int count_ = 0;
+  std::vector<FloorPoint> kept_;  // ascending distance_m, at most rank_
+};
+
+// Reference for RankedNearest: sorts every point (stable, so ties keep the first) and takes the
+// rank-th, or the nearest when there are fewer.
+std::optional<FloorPoint> ranked_nearest_reference(std::vector<FloorPoint> points, int rank);
+
 struct ForegroundBlob {
   cv::Vec3d centroid_left;        // mean of its points, metres, left rectified frame
-  cv::Vec3d nearest_left;         // its point nearest to the hazard on the floor
+  cv::Vec3d nearest_left;         // its nearest_rank-th point nearest the hazard on the floor
   double nearest_distance_m = 0;  // floor distance from the hazard to nearest_left
+  double closest_distance_m = 0;  // its single nearest point's (<= nearest_distance_m)
   double volume_m3 = 0;
   double max_height_m = 0;  // above the floor
   double min_height_m = 0;  // its lowest point above the floor (>= options.min_height_m)
