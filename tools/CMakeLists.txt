@@ -9,6 +9,14 @@ if(TARGET headloc_testing AND TARGET headloc_io)
   headloc_build_paths(monitor-make-walkin)
 endif()
 
+# One workcell scene with its truth, wearing any head mesh (docs/head.md, "One scene to a folder").
+if(TARGET headloc_testing)
+  headloc_add_app(monitor-make-scene
+    SOURCES make_scene.cc
+    DEPS headloc::testing headloc::core headloc::cli)
+  headloc_build_paths(monitor-make-scene)
+endif()
+
 # The monitor measured as sequences (docs/monitor.md, "Sequences"): monitor-make-sequence renders a
 # scenario family with its truth, monitor_eval scores status logs against it.
 if(TARGET headloc_sequence_eval)

@@ -3,9 +3,10 @@
 // point for the config. `--list` prints the families.
 //
 //   monitor-make-sequence --family walkin --seed 1 --seconds 10 --out DIR [--empty]
-//                         [--ellipsoid-heads]
-// People wear ICT FaceKit mesh heads (data/heads) unless --ellipsoid-heads. Prints the render
-// time per frame (ms, median over the frames) on stderr.
+//                         [--ellipsoid-heads | --head-mesh FILE.obj[.gz] [--head-texture IMG]]
+// People wear ICT FaceKit mesh heads (data/heads) unless --ellipsoid-heads, or every person the
+// one mesh of --head-mesh (any OBJ, e.g. a scanned head; scaled to each person's head height).
+// Prints the render time per frame (ms, median over the frames) on stderr.
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -14,6 +15,7 @@
 #include <vector>
 
 #include "common/cli.h"
+#include "common/head_mesh_args.h"
 #include "headloc/core/error.h"
 #include "headloc/core/stats.h"
 #include "headloc/core/timer.h"
@@ -25,6 +27,7 @@ using namespace headloc;
 int main(int argc, char** argv) {
   try {
     SequenceOptions o;
+    app::HeadMeshArgs mesh_args;
     std::string out, size = "640x480";
     app::po::options_description desc("options");
     desc.add_options()("help,h", "show this help")("list", "print the families and exit")(
@@ -39,6 +42,7 @@ int main(int argc, char** argv) {
         "error, noise, Bayer, JPEG; lib/testing sensor_effects.h)")(
         "ellipsoid-heads", "ellipsoid heads wearing face photos instead of mesh heads")(
         "out", app::po::value(&out), "the replay folder to write (must not exist)");
+    app::add_head_mesh_options(desc, mesh_args);
     app::po::variables_map vm;
     if (!app::parse_command_line(argc, argv, desc, vm,
                                  "monitor-make-sequence --family F --out DIR [options]"))
@@ -58,7 +62,12 @@ int main(int argc, char** argv) {
     const SyntheticTextures tex =
         load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data" / "faces");
     std::optional<HeadLibrary> heads;
-    if (!vm.count("ellipsoid-heads"))
+    const std::shared_ptr<const HeadMesh> mesh = app::load_head_mesh_arg(mesh_args, vm);
+    if (mesh && vm.count("ellipsoid-heads"))
+      throw OptionError("--head-mesh and --ellipsoid-heads: give one of them");
+    if (mesh)
+      heads = single_head_library(mesh);  // every person wears it
+    else if (!vm.count("ellipsoid-heads"))
       heads = load_head_library(fs::path(HEADLOC_SOURCE_DIR) / "data" / "heads");
     const HeadLibrary* lib = heads ? &*heads : nullptr;
     const SequenceRenderer r(o, tex, lib);

@@ -3,6 +3,10 @@
 // depth-only and depth+intensity features of the same views, trains one model on each, and
 // prints the error tables (mean and sd of |error|, share within 10 deg, by distance and yaw
 // band) of both, of the shipped model (--model) when given, and the time per head.
+// --head-mesh FILE.obj[.gz] [--head-texture IMG]: trains nothing; scores --model (default
+// models/pose_default.yml.gz) on views of that one mesh (any scanned head): the held-back
+// persons' views (--eval-people x --views, the same yaw, pitch, roll, distance and camera
+// draws), every person wearing the mesh.
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
@@ -12,9 +16,11 @@
 #include <vector>
 
 #include "common/cli.h"
+#include "common/head_mesh_args.h"
 #include "headloc/core/error.h"
 #include "headloc/pose/pose_estimator.h"
 #include "headloc/testing/pose_data.h"
+#include "headloc/testing/scene_folder.h"
 #include "headloc/testing/workcell_scene.h"
 
 namespace {
@@ -50,6 +56,38 @@ struct EvalModel {
   double depth_weight, intensity_weight;
 };
 
+// --head-mesh: the model on eval_people x views views of the one mesh (persons 100000.., as the
+// held-back persons of the main evaluation, so the views' angles, distances and cameras match).
+int run_head_mesh(const app::HeadMeshArgs& mesh_args, const po::variables_map& vm,
+                  const std::string& model_path, const PoseDataOptions& base,
+                  const std::string& textures_dir) {
+  for (const char* o : {"cache", "train-identities", "eval-identities", "only", "mirror"}) {
+    if (vm.count(o) && !vm[o].defaulted()) {
+      throw OptionError(std::string("--") + o + " does not apply with --head-mesh");
+    }
+  }
+  const std::shared_ptr<const HeadMesh> mesh = app::load_head_mesh_arg(mesh_args, vm);
+  const PoseModel m = PoseModel::read(model_path);
+  SyntheticTextures textures = load_synthetic_textures(textures_dir);
+  add_procedural_textures(textures);
+  PoseDataOptions d = base;
+  d.base_identities = {0};
+  d.scene.identities_per_person = 0;
+  d.first_person = 100000;
+  d.mirror = false;
+  const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
+  const PoseDataSet ev =
+      make_pose_data(single_head_library(mesh), textures, d, {m.feature_options()}, say);
+  std::cout << "pose_eval --head-mesh " << mesh_args.mesh
+            << (mesh_args.texture.empty() ? "" : " (texture " + mesh_args.texture + ")") << ": "
+            << ev.views << " views of " << d.people << " persons (" << ev.dropped
+            << " without features), " << (d.ideal_depth ? "ideal depth" : "SAD stereo disparity")
+            << ", rendered in " << static_cast<int>(ev.seconds) << " s\n"
+            << model_path << " (" << m.description << "):\n"
+            << format_pose_error_table(pose_error_table(m, ev.samples.at(0)));
+  return app::kExitSuccess;
+}
+
 int run(int argc, char** argv) {
   int train_people = 24, views = 40, eval_people = 12, pca = 24, threads = 2, per_person = 0;
   int hog_size = 32;
@@ -58,6 +96,7 @@ int run(int argc, char** argv) {
   std::string model_path, heads_dir = "data/heads", textures_dir = "data/faces", cache;
   std::string train_ids = "0,1", eval_ids = "2,3", c_grid = "10,100,1000", gamma_grid = "0.25,1";
   std::string only;
+  app::HeadMeshArgs mesh_args;
   po::options_description desc("Options");
   desc.add_options()("train-people", po::value(&train_people)->default_value(train_people),
                      "training persons (the last quarter calibrates)")(
@@ -68,7 +107,9 @@ int run(int argc, char** argv) {
       "headloc-train-pose --seed)")("pca", po::value(&pca)->default_value(pca), "PCA components")(
       "ideal-depth", po::bool_switch(&ideal_depth),
       "features from the renderer's exact disparity (an ideal depth camera)")(
-      "model", po::value(&model_path), "also score this model (e.g. models/pose_default.yml.gz)")(
+      "model", po::value(&model_path),
+      "also score this model (e.g. models/pose_default.yml.gz); with --head-mesh the model "
+      "scored (default models/pose_default.yml.gz)")(
       "heads", po::value(&heads_dir)->default_value(heads_dir),
       "head meshes (data/heads, or ../shared/data/ict-facekit/FaceXModel for all 30)")(
       "train-identities", po::value(&train_ids)->default_value(train_ids),
@@ -95,9 +136,21 @@ int run(int argc, char** argv) {
       "sample file (.yml.gz): read when it exists (no rendering), else written after rendering")(
       "textures", po::value(&textures_dir)->default_value(textures_dir), "scene photos")(
       "threads", po::value(&threads)->default_value(threads), "render and disparity threads");
+  app::add_head_mesh_options(desc, mesh_args);
   po::variables_map vm;
   if (!app::parse_command_line(argc, argv, desc, vm, std::string(kProgram) + " [options]")) {
     return app::kExitSuccess;
+  }
+  if (!mesh_args.mesh.empty()) {
+    PoseDataOptions d;
+    d.scene.threads = threads;
+    d.people = eval_people;
+    d.views_per_person = views;
+    d.seed = seed;
+    d.ideal_depth = ideal_depth;
+    return run_head_mesh(mesh_args, vm,
+                         model_path.empty() ? "models/pose_default.yml.gz" : model_path, d,
+                         textures_dir);
   }
   const std::vector<int> tids = parse_identity_list(train_ids, "--train-identities");
   const std::vector<int> eids = parse_identity_list(eval_ids, "--eval-identities");

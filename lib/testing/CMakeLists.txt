@@ -1,12 +1,14 @@
-# tinyobjloader reads the head meshes (OBJ); zlib decompresses the shipped .obj.gz files.
+# tinyobjloader reads the head meshes (OBJ); zlib decompresses the shipped .obj.gz files;
+# nlohmann-json writes and reads a scene folder's truth.json (scene_folder.h).
 find_package(tinyobjloader REQUIRED)
 find_package(ZLIB REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
 headloc_add_library(testing
   SOURCES src/synthetic_scene.cc src/scene_primitives.cc src/scene_people.cc src/scene_bodies.cc
           src/mesh_raster.cc src/head_mesh.cc src/head_truth.cc src/workcell_scene.cc
-          src/sensor_effects.cc
+          src/sensor_effects.cc src/scene_folder.cc
   DEPS headloc::core opencv_core opencv_imgproc opencv_calib3d opencv_imgcodecs Threads::Threads
-  PRIVATE_DEPS tinyobjloader::tinyobjloader ZLIB::ZLIB)
+  PRIVATE_DEPS tinyobjloader::tinyobjloader ZLIB::ZLIB nlohmann_json::nlohmann_json)
 
 # Scoring a monitor run (its status log) against a rendered sequence's truth: monitor_eval and the
 # sequence tests. A library of its own: it needs the monitor's zones and states, the scenes do not.
