@@ -12,6 +12,24 @@ headloc_add_test(oak_import_test
   DEPS headloc::io headloc::stereo headloc::core opencv_features2d opencv_videoio
   LABELS no_asan)
 add_dependencies(oak_import_test headloc)
+# One scene to a folder (scene_folder.h) with a non-ICT mesh the test writes.
+headloc_add_test(scene_folder_test
+  SOURCES scene_folder_test.cc
+  DEPS headloc::testing headloc::core opencv_imgproc)
+# The head mesh options through the built programs (monitor-make-scene, headloc locate,
+# monitor-make-sequence, pose_eval when the benchmarks are built).
+if(TARGET monitor-make-scene AND TARGET monitor-make-sequence)
+  find_package(nlohmann_json 3 REQUIRED)
+  headloc_add_test(make_scene_cli_test
+    SOURCES make_scene_cli_test.cc
+    DEPS headloc::testing headloc::head headloc::stereo headloc::core opencv_imgproc
+         nlohmann_json::nlohmann_json
+    LABELS no_asan)
+  add_dependencies(make_scene_cli_test monitor-make-scene monitor-make-sequence headloc)
+  if(HEADLOC_BUILD_BENCH AND TARGET headloc_pose_data)  # bench/ comes after tests/
+    add_dependencies(make_scene_cli_test pose_eval)
+  endif()
+endif()
 headloc_add_test(sensor_effects_test
   SOURCES sensor_effects_test.cc
   DEPS headloc::testing headloc::core opencv_video)

@@ -58,8 +58,10 @@ namespace {
 
 // tinyobjloader's triangulated faces as vertex-index triangles; uv per vertex where the file
 // gives texture coordinates (a vertex with two uvs keeps the last: enough for a seamless head).
-void convert_shapes(const tinyobj::attrib_t& attrib, const std::vector<tinyobj::shape_t>& shapes,
-                    int max_vertices, HeadMesh& mesh) {
+// A face that names a vertex the file does not have is an error (a truncated or corrupt file);
+// one beyond max_vertices is left out on purpose.
+void convert_shapes(const std::filesystem::path& path, const tinyobj::attrib_t& attrib,
+                    const std::vector<tinyobj::shape_t>& shapes, int max_vertices, HeadMesh& mesh) {
   const int n_all = static_cast<int>(attrib.vertices.size() / 3);
   const int n = max_vertices > 0 ? std::min(n_all, max_vertices) : n_all;
   const bool has_uv = !attrib.texcoords.empty();
@@ -68,6 +70,13 @@ void convert_shapes(const tinyobj::attrib_t& attrib, const std::vector<tinyobj::
     const auto& idx = s.mesh.indices;
     for (size_t f = 0; f + 2 < idx.size(); f += 3) {
       const cv::Vec3i t(idx[f].vertex_index, idx[f + 1].vertex_index, idx[f + 2].vertex_index);
+      for (int k = 0; k < 3; ++k) {
+        if (t[k] < 0 || t[k] >= n_all) {
+          const std::string face = s.name.empty() ? "a face" : "a face of '" + s.name + "'";
+          throw FileError(path, face + " uses vertex " + std::to_string(t[k] + 1) +
+                                    " but the file has " + std::to_string(n_all) + " vertices");
+        }
+      }
       if (t[0] < 0 || t[1] < 0 || t[2] < 0 || t[0] >= n || t[1] >= n || t[2] >= n) continue;
       mesh.triangles.push_back(t);
       for (size_t k = 0; k < 3 && has_uv; ++k) {
@@ -104,7 +113,7 @@ HeadMesh load_head_mesh(const std::filesystem::path& path, const HeadMeshLoadOpt
   if (!ok) throw FileError(path, "not a readable OBJ mesh: " + err);
   HeadMesh mesh;
   mesh.head_height_m = options.head_height_m;
-  convert_shapes(attrib, shapes, options.max_vertices, mesh);
+  convert_shapes(path, attrib, shapes, options.max_vertices, mesh);
   if (mesh.triangles.empty()) throw FileError(path, "no triangle in the OBJ mesh");
   for (cv::Vec3f& v : mesh.vertices) v *= static_cast<float>(options.unit_m);
   if (!options.texture.empty()) {

@@ -175,14 +175,23 @@ std::shared_ptr<const HeadMesh> load_worn_head_mesh(const std::filesystem::path&
     throw FileError(options.texture, "the head texture does not exist or is not a file");
   }
   auto mesh = std::make_shared<HeadMesh>(load_head_mesh(path, options));
+  float lo = mesh->vertices[0][2], hi = lo;
+  for (const cv::Vec3f& v : mesh->vertices) lo = std::min(lo, v[2]), hi = std::max(hi, v[2]);
+  const double height = static_cast<double>(hi - lo);  // the whole mesh, neck included
   const double width = 2 * mesh->skull_half[0], depth = 2 * mesh->skull_half[1];
+  const auto what = "the mesh is " + num(height) + " m high (+y), its skull (within " +
+                    num(options.head_height_m) + " m of the top) " + num(width) + " m wide and " +
+                    num(depth) + " m deep at --mesh-unit-m " + fixed(options.unit_m, 6);
+  if (!(height >= 0.12 && height <= 1.2)) {
+    const double unit = 0.25 / std::max(1e-12, height / options.unit_m);
+    throw OptionError(path.string() + ": " + what +
+                      ": expected a head 0.12..1.2 m high (a unit of about " + fixed(unit, 6) +
+                      " m would make it 0.25 m)");
+  }
   if (!(width >= 0.08 && width <= 0.40 && depth >= 0.08 && depth <= 0.40)) {
-    const double typical = 0.17 / std::max(1e-12, std::max(width, depth) / options.unit_m);
-    throw OptionError(path.string() + ": the skull (the mesh within " + num(options.head_height_m) +
-                      " m of its top, +y up) is " + num(width) + " m wide and " + num(depth) +
-                      " m deep at --mesh-unit-m " + num(options.unit_m) +
-                      ": expected 0.08..0.40 m each (a unit of about " + fixed(typical, 6) +
-                      " m would make it a head; or the mesh is not +y up)");
+    throw OptionError(path.string() + ": " + what +
+                      ": expected a skull 0.08..0.40 m wide and deep (is the mesh +y up, +z "
+                      "forward? is --head-height-m right?)");
   }
   return mesh;
 }
