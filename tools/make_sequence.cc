@@ -86,7 +86,7 @@ int main(int argc, char** argv) {
                  "per frame (render + effects + truth + PNG write): median %.1f ms, max %.1f ms; "
                  "the cell's full ray cast (once): %.1f ms\n",
                  median(ms), summarize(ms).max, r.backdrop_ms());
-    const cv::Vec3d h = r.hazard_left();
+    const cv::Vec3d& h = r.hazard_left();
     std::printf("wrote %d frames to %s\nhazard: [%.4f, %.4f, %.4f]\n", r.frames(), out.c_str(),
                 h[0], h[1], h[2]);
     return 0;

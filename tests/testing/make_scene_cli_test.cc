@@ -138,10 +138,14 @@ TEST(MakeScene, HeadlocLocateFindsTheHeadInTheFolder) {
     const auto r = make_scene("locate_" + head, "--distance-m 2 --camera-pitch-deg 15" + mesh);
     ASSERT_EQ(r.status, 0) << r.output;
     const std::string f = dir() / ("locate_" + head);
-    const auto l =
-        test::run_shell(kBin + "headloc locate --rig " + f + "/rig.yml --skin-model " + kSrc +
-                        "/models/skin_default.yml --left " + f + "/left.png --right " + f +
-                        "/right.png --json " + f + "/heads.json");
+    std::string locate = kBin;
+    for (const std::string& part :
+         {std::string("headloc locate --rig "), f, std::string("/rig.yml --skin-model "), kSrc,
+          std::string("/models/skin_default.yml --left "), f, std::string("/left.png --right "), f,
+          std::string("/right.png --json "), f, std::string("/heads.json")}) {
+      locate += part;
+    }
+    const auto l = test::run_shell(locate);
     ASSERT_EQ(l.status, 0) << l.output;
     const SceneTruth t = read_scene_truth(f + "/truth.json");
     const nlohmann::json j = nlohmann::json::parse(test::read_text(f + "/heads.json"));
@@ -206,7 +210,7 @@ TEST(MakeSequence, HeadMeshIsWornByThePeople) {
     differing += cv::countNonZero(grey > 30);
     for (int v = 0; v < b.rows; ++v) {
       for (int u = 0; u < b.cols; ++u) {
-        const cv::Vec3b p = b.at<cv::Vec3b>(v, u);
+        const cv::Vec3b& p = b.at<cv::Vec3b>(v, u);
         green += p[1] > p[0] + 60 && p[1] > p[2] + 60 ? 1 : 0;
       }
     }

@@ -39,7 +39,7 @@ const SyntheticTextures& textures() {
 }
 
 fs::path temp_dir() {
-  const fs::path d =
+  fs::path d =
       fs::temp_directory_path() / ("headloc_scene_folder_test_" + std::to_string(::getpid()));
   fs::create_directories(d);
   return d;
@@ -126,7 +126,7 @@ TEST(SceneFolder, PoseFollowsTheDesignConvention) {
     int n = 0;
     for (int v = 0; v < scene.left.rows; ++v) {
       for (int u = 0; u < scene.left.cols; ++u) {
-        const cv::Vec3b p = scene.left.at<cv::Vec3b>(v, u);
+        const cv::Vec3b& p = scene.left.at<cv::Vec3b>(v, u);
         if (scene.labels.at<std::uint16_t>(v, u) == make_label(SyntheticLabel::kHead, 0) &&
             p[2] > p[1] + 60) {
           sum += cv::Point2d(u, v), ++n;
