@@ -58,19 +58,24 @@ struct EvalModel {
 
 // --head-mesh: the model on eval_people x views views of the one mesh (persons 100000.., as the
 // held-back persons of the main evaluation, so the views' angles, distances and cameras match).
-int run_head_mesh(const app::HeadMeshArgs& mesh_args, const po::variables_map& vm,
-                  const std::string& model_path, const PoseDataOptions& base,
-                  const std::string& textures_dir) {
+int run_head_mesh(const app::HeadMeshArgs& mesh_args, const po::variables_map& vm) {
   for (const char* o : {"cache", "train-identities", "eval-identities", "only", "mirror"}) {
     if (vm.count(o) && !vm[o].defaulted()) {
       throw OptionError(std::string("--") + o + " does not apply with --head-mesh");
     }
   }
   const std::shared_ptr<const HeadMesh> mesh = app::load_head_mesh_arg(mesh_args, vm);
+  const std::string model_path =
+      vm.count("model") ? vm["model"].as<std::string>() : "models/pose_default.yml.gz";
   const PoseModel m = PoseModel::read(model_path);
-  SyntheticTextures textures = load_synthetic_textures(textures_dir);
+  SyntheticTextures textures = load_synthetic_textures(vm["textures"].as<std::string>());
   add_procedural_textures(textures);
-  PoseDataOptions d = base;
+  PoseDataOptions d;
+  d.scene.threads = vm["threads"].as<int>();
+  d.people = vm["eval-people"].as<int>();
+  d.views_per_person = vm["views"].as<int>();
+  d.seed = vm["eval-seed"].as<std::uint64_t>();
+  d.ideal_depth = vm["ideal-depth"].as<bool>();
   d.base_identities = {0};
   d.scene.identities_per_person = 0;
   d.first_person = 100000;
@@ -141,17 +146,7 @@ int run(int argc, char** argv) {
   if (!app::parse_command_line(argc, argv, desc, vm, std::string(kProgram) + " [options]")) {
     return app::kExitSuccess;
   }
-  if (!mesh_args.mesh.empty()) {
-    PoseDataOptions d;
-    d.scene.threads = threads;
-    d.people = eval_people;
-    d.views_per_person = views;
-    d.seed = seed;
-    d.ideal_depth = ideal_depth;
-    return run_head_mesh(mesh_args, vm,
-                         model_path.empty() ? "models/pose_default.yml.gz" : model_path, d,
-                         textures_dir);
-  }
+  if (!mesh_args.mesh.empty()) return run_head_mesh(mesh_args, vm);
   const std::vector<int> tids = parse_identity_list(train_ids, "--train-identities");
   const std::vector<int> eids = parse_identity_list(eval_ids, "--eval-identities");
   for (int t : tids) {
