@@ -35,7 +35,8 @@ inline void add_head_mesh_options(po::options_description& desc, HeadMeshArgs& a
       "mesh-unit-m", value_with_default(&a.unit_m),
       "metres per OBJ unit: 0.01 centimetres (ICT FaceKit), 0.001 millimetres, 1 metres")(
       "head-height-m", value_with_default(&a.head_height_m),
-      "crown to chin of the mesh, metres (0.1..0.4): vertices lower are the neck; the head "
+      "crown to chin of the mesh, metres (0.1..0.4; monitor-make-scene, which shows the mesh at "
+      "its own size, 0.16..0.30): vertices lower are the neck; the head "
       "centre (the truth) is the centre of the skull's bounding box above it")(
       "mesh-max-vertices", po::value(&a.max_vertices)->default_value(a.max_vertices),
       "keep only the first N vertices (0: all; 11248 keeps the head and neck of a full ICT "
