@@ -51,7 +51,7 @@ SensorEffects lens_with_error(double rot_deg, double offset_px) {
 
 std::vector<Condition> conditions() {
   std::vector<Condition> c;
-  const auto same_for_all = [](SensorEffects e) { return [e](std::uint64_t) { return e; }; };
+  const auto same_for_all = [](const SensorEffects& e) { return [e](std::uint64_t) { return e; }; };
   c.push_back({"none", "the generator's pair (Gaussian noise sigma 1.5)", same_for_all({})});
   c.push_back({"lens", "k1 -0.25, k2 0.08, p 5e-4, rectified with the true calibration",
                same_for_all(lens_with_error(0, 0))});

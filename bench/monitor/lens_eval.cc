@@ -111,9 +111,10 @@ int main(int argc, char** argv) {
         so.seconds = seconds;
         so.realistic_sensor = realistic;
         const SequenceRenderer r(so, tex);
-        const fs::path dir = fs::path(cache) / (family + "-" + seed_text + "-" +
-                                                std::to_string(static_cast<int>(seconds)) +
-                                                (realistic ? "-realistic" : ""));
+        std::string name = family;
+        name += "-" + seed_text + "-" + std::to_string(static_cast<int>(seconds));
+        if (realistic) name += "-realistic";
+        const fs::path dir = fs::path(cache) / name;
         fs::create_directories(dir);
         for (int i = 0; i < r.frames(); i += every) {
           const fs::path lp = dir / (std::to_string(i) + "_l.png");

@@ -271,8 +271,9 @@ BENCHMARK(BM_Presence)->Unit(benchmark::kMicrosecond)->UseRealTime();
 void BM_OpenCvPresencePeer(benchmark::State& state) {
   const Scenes& s = scenes();
   cv::Mat bg = s.empty.disparity.clone(), d = s.person.disparity.clone();
-  bg.setTo(0, bg == std::numeric_limits<float>::infinity());
-  d.setTo(0, d == std::numeric_limits<float>::infinity());
+  const double inf = std::numeric_limits<double>::infinity();
+  bg.setTo(0, bg == inf);
+  d.setTo(0, d == inf);
   cv::Mat mask, labels, stats, centroids;
   int n = 0;
   for (auto _ : state) {
@@ -352,8 +353,8 @@ BENCHMARK(BM_OpenCvLensPeer)->Unit(benchmark::kMicrosecond)->UseRealTime();
 LiveViewGeometry view_geometry() {
   const Scenes& s = scenes();
   LiveViewGeometry g;
-  const cv::Matx34d& P = s.person.rig.P1;
-  g.K = cv::Matx33d(P(0, 0), P(0, 1), P(0, 2), P(1, 0), P(1, 1), P(1, 2), 0, 0, 1);
+  const cv::Matx34d& p1 = s.person.rig.P1;
+  g.K = cv::Matx33d(p1(0, 0), p1(0, 1), p1(0, 2), p1(1, 0), p1(1, 1), p1(1, 2), 0, 0, 1);
   g.floor = s.person.rig.floor_plane ? *s.person.rig.floor_plane : cv::Vec4d(0, -1, 0, 2.0);
   g.hazard_left = s.head_left + cv::Vec3d(0.6, 0.5, 0.4);
   g.zones = {{"approach", ZoneKind::kWarning, 2.6},

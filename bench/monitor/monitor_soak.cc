@@ -104,7 +104,7 @@ class LoopingReplay : public FrameSource {
 // A person 4 m from the hazard walking to 0.5 m and back every 10 s (300 frames).
 class ScriptedPerception : public PerceptionPipeline {
  public:
-  explicit ScriptedPerception(cv::Vec3d hazard) : hazard_(hazard) {}
+  explicit ScriptedPerception(const cv::Vec3d& hazard) : hazard_(hazard) {}
   PerceptionResult process(const StereoFrame& frame, const SearchPlan&) override {
     const double i = static_cast<double>(frame.sequence % 300);
     const double d = 0.5 + 3.5 * std::abs(i - 150.0) / 150.0;
@@ -172,7 +172,7 @@ int main(int argc, char** argv) {
       o.image_size = {640, 480};
       std::vector<SyntheticScene> scenes;
       for (int k = 0; k < 4; ++k) {
-        o.seed = static_cast<std::uint64_t>(k + 1);
+        o.seed = static_cast<std::uint64_t>(k) + 1;
         scenes.push_back(render_scene(o, tex));
       }
       MonitorConfig c;
