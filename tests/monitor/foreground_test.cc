@@ -178,8 +178,9 @@ TEST(Foreground, TheBlobsDistanceIsItsRankedPointNotAStrayOne) {
   // Floor distance from the hazard of column u at depth z (the floor is y = 1.5, level).
   auto distance = [&](int u, double z) { return std::hypot((u - 160) * z / f, hazard[2] - z); };
   cv::Mat bg_d(240, 320, CV_32F, cv::Scalar(disparity_at(6.0)));
-  PresenceOptions o;  // stride 4, nearest_rank 3
-  ASSERT_EQ(o.nearest_rank, 3);
+  PresenceOptions o;             // stride 4
+  EXPECT_EQ(o.nearest_rank, 1);  // the default: the nearest point
+  o.nearest_rank = 3;
   BackgroundLearner l(o);
   l.add(bg_d);
   const BackgroundModel bg = l.finish();
@@ -220,12 +221,12 @@ TEST(PresenceOptions, ValidateNamesTheField) {
         << e.what();
   }
   PresenceOptions rank;
-  rank.nearest_rank = rank.min_points_per_cell + 1;
+  rank.nearest_rank = 65;
   try {
     rank.validate();
     FAIL();
   } catch (const std::exception& e) {
-    EXPECT_NE(std::string(e.what()).find("presence.nearest_rank = 7"), std::string::npos)
+    EXPECT_NE(std::string(e.what()).find("presence.nearest_rank = 65"), std::string::npos)
         << e.what();
   }
 }

@@ -54,9 +54,8 @@ void PresenceOptions::validate() const {
                  std::to_string(min_points_per_cell), ">= 1");
   require_option(min_volume_m3 >= 0 && std::isfinite(min_volume_m3), "presence.min_volume_m3",
                  num(min_volume_m3), ">= 0 cubic metres (0 disables presence detection)");
-  // A blob has at least min_points_per_cell points, so its nearest_rank-th always exists.
-  require_option(nearest_rank >= 1 && nearest_rank <= min_points_per_cell, "presence.nearest_rank",
-                 std::to_string(nearest_rank), "1 to presence.min_points_per_cell");
+  require_option(nearest_rank >= 1 && nearest_rank <= 64, "presence.nearest_rank",
+                 std::to_string(nearest_rank), "1 to 64 points");
 }
 
 RankedNearest::RankedNearest(int rank) : rank_(rank) {

@@ -14,10 +14,12 @@
 // occupied cells form a blob; its volume is sum(cell_m^2 * height). A blob of at least
 // min_volume_m3 is a person-sized intrusion (a standing adult's column is ~0.15-0.4 m^3).
 //
-// A blob's distance to the hazard is that of its nearest_rank-th nearest point (floor distance),
-// not of its single nearest: the nearest of a few hundred noisy disparities is biased towards the
-// hazard (docs/monitor.md, "Sequences"), and one stray point must not decide alone; a real near
-// part of at least nearest_rank sampling points (a hand, an arm) still does.
+// A blob's distance to the hazard is that of its nearest_rank-th nearest point (floor distance;
+// by default 1, its nearest). A rank above 1 is less biased: the nearest of a few hundred noisy
+// disparities is biased towards the hazard, and one stray point does not decide alone, while a
+// real near part of at least nearest_rank sampling points (a hand, an arm) still does. It is not
+// the default because the rank's gain was small and it used up the room person_margin_m leaves
+// over the laxer errors (docs/monitor.md, "Sequences": "A less biased nearest point").
 #pragma once
 
 #include <filesystem>
@@ -40,8 +42,9 @@ struct PresenceOptions {
   int min_points_per_cell = 6;   // points that make a cell occupied, >= 1 (a person 4 m away
                                  // gives ~35 per cell at 320x240 with stride 4)
   double min_volume_m3 = 0.06;   // blob volume that means a person; 0 disables presence, m^3
-  int nearest_rank = 3;          // a blob's distance is that of its nearest_rank-th nearest
-                                 // point, [1, min_points_per_cell]; 1 = the nearest point
+  int nearest_rank = 1;          // a blob's distance is that of its nearest_rank-th nearest
+                                 // point, [1, 64]; 1 = the nearest point (a blob of fewer
+                                 // points: its nearest). 3 measured: docs/monitor.md
   void validate() const;
 };
 
