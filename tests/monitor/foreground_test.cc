@@ -16,7 +16,7 @@ namespace fs = std::filesystem;
 constexpr float kInf = std::numeric_limits<float>::infinity();
 
 fs::path temp_dir() {
-  const fs::path p = fs::temp_directory_path() / ("headloc_fg_" + std::to_string(::getpid()));
+  fs::path p = fs::temp_directory_path() / ("headloc_fg_" + std::to_string(::getpid()));
   fs::remove_all(p);
   fs::create_directories(p);
   return p;
@@ -27,7 +27,7 @@ TEST(BackgroundLearner, MedianPerSampleAndUnknownWhereRarelyValid) {
   o.stride = 2;
   BackgroundLearner l(o);
   for (float v : {10.f, 30.f, 20.f}) {
-    cv::Mat d(4, 4, CV_32F, cv::Scalar(v));
+    cv::Mat d(4, 4, CV_32F, cv::Scalar(static_cast<double>(v)));
     d.at<float>(0, 2) = v == 10.f ? 5.f : kInf;  // valid in 1 of 3 frames
     l.add(d);
   }
@@ -46,7 +46,7 @@ TEST(Background, FileRoundTripAndMalformedFiles) {
   m.image_size = {9, 5};
   m.stride = 4;
   m.frames = 7;
-  m.disparity = cv::Mat(2, 3, CV_32F, cv::Scalar(12.5f));
+  m.disparity = cv::Mat(2, 3, CV_32F, cv::Scalar(12.5));
   m.disparity.at<float>(1, 2) = kInf;
   write_background(m, dir / "bg.yml");
   const BackgroundModel r = read_background(dir / "bg.yml");
@@ -85,7 +85,7 @@ TEST(Foreground, APersonSizedColumnIsOneBlobWithItsVolume) {
   // Camera looking horizontally, floor 1.5 m below (y down): n = (0, -1, 0), d = 1.5.
   const cv::Vec4d floor(0, -1, 0, 1.5);
   const double f = 240, b = 0.12;
-  auto disparity_at = [&](double z) { return static_cast<float>(f * b / z); };
+  auto disparity_at = [&](double z) { return f * b / z; };        // px
   cv::Mat bg_d(240, 320, CV_32F, cv::Scalar(disparity_at(6.0)));  // wall at 6 m
   PresenceOptions o;
   BackgroundLearner l(o);
@@ -120,6 +120,7 @@ TEST(RankedNearest, MatchesTheReferenceOverCellsMergedInAnyOrder) {
     const int rank = 1 + trial % 6;
     const int n = rng.uniform(1, 60);
     std::vector<FloorPoint> points;
+    points.reserve(static_cast<std::size_t>(n));
     for (int i = 0; i < n; ++i) points.push_back({cv::Vec3d(i, 0, 0), rng.uniform(0.0, 4.0)});
     std::vector<RankedNearest> cells(4, RankedNearest(rank));
     for (const FloorPoint& p : points) cells[static_cast<std::size_t>(rng.uniform(0, 4))].add(p);
@@ -148,6 +149,7 @@ TEST(RankedNearest, MatchesTheReferenceOverCellsMergedInAnyOrder) {
 TEST(RankedNearest, AStrayPointDoesNotDecideButAReachingHandDoes) {
   constexpr double kBody = 2.0;  // the torso's front, metres from the hazard
   std::vector<FloorPoint> body;
+  body.reserve(300);
   for (int i = 0; i < 300; ++i) body.push_back({cv::Vec3d(0, 0, i), kBody + 0.001 * (i % 50)});
   for (const int rank : {2, 3, 6}) {
     std::vector<FloorPoint> with_outlier = body;
@@ -173,7 +175,7 @@ TEST(Foreground, TheBlobsDistanceIsItsRankedPointNotAStrayOne) {
   const Rig rig = make_rectified_rig({320, 240}, 240, {160, 120}, 0.12);
   const cv::Vec4d floor(0, -1, 0, 1.5);
   const double f = 240, b = 0.12;
-  auto disparity_at = [&](double z) { return static_cast<float>(f * b / z); };
+  auto disparity_at = [&](double z) { return f * b / z; };  // px
   const cv::Vec3d hazard(0, 0.5, 4.0);
   // Floor distance from the hazard of column u at depth z (the floor is y = 1.5, level).
   auto distance = [&](int u, double z) { return std::hypot((u - 160) * z / f, hazard[2] - z); };
@@ -190,7 +192,8 @@ TEST(Foreground, TheBlobsDistanceIsItsRankedPointNotAStrayOne) {
   const double slab_m = distance(156, kSlabZ);                   // its nearest sampling column
   constexpr double kTol = 1e-3;                                  // m
   cv::Mat stray = slab.clone();
-  stray.at<float>(160, 156) = disparity_at(kNearZ);  // a sampling point (multiples of 4)
+  stray.at<float>(160, 156) =
+      static_cast<float>(disparity_at(kNearZ));  // a sampling point (multiples of 4)
   const ForegroundResult r1 = find_foreground(stray, bg, rig.Q, floor, hazard, o);
   ASSERT_EQ(r1.blobs.size(), 1u);
   EXPECT_NEAR(r1.blobs[0].nearest_distance_m, slab_m, kTol);
