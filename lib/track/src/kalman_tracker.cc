@@ -28,12 +28,58 @@ void TrackerOptions::validate() const {
                  "a positive number of metres");
   require_option(min_hits >= 1, "tracking.min_hits", std::to_string(min_hits), ">= 1");
   require_option(max_missed >= 0, "tracking.max_missed", std::to_string(max_missed), ">= 0");
+  require_option(pose_accel_noise > 0 && pose_accel_noise <= 1e5, "tracking.pose_accel_noise",
+                 std::to_string(pose_accel_noise), "(0, 100000] deg/s^2");
+  require_option(pose_initial_rate_std > 0 && pose_initial_rate_std <= 1e4,
+                 "tracking.pose_initial_rate_std", std::to_string(pose_initial_rate_std),
+                 "(0, 10000] deg/s");
+  require_option(pose_within_deg > 0 && pose_within_deg <= 90, "tracking.pose_within_deg",
+                 std::to_string(pose_within_deg), "(0, 90] degrees");
+  require_option(pose_min_confidence >= 0 && pose_min_confidence < 1,
+                 "tracking.pose_min_confidence", std::to_string(pose_min_confidence), "[0, 1)");
+  require_option(pose_max_unmeasured_s > 0 && std::isfinite(pose_max_unmeasured_s),
+                 "tracking.pose_max_unmeasured_s", std::to_string(pose_max_unmeasured_s),
+                 "a positive number of seconds");
+}
+
+cv::Vec3d TrackPose::sigma_deg() const {
+  return {std::sqrt(P[0](0, 0)), std::sqrt(P[1](0, 0)), std::sqrt(P[2](0, 0))};
+}
+
+double wrap_deg(double a) {
+  if (!std::isfinite(a)) return a;
+  double r = std::fmod(a, 360.0);  // (-360, 360)
+  if (r > 180.0) r -= 360.0;
+  if (r <= -180.0) r += 360.0;
+  return r;
+}
+
+double pose_sigma_from_confidence(double confidence, double within_deg) {
+  const double c = std::clamp(confidence, 1e-6, 1.0 - 1e-9);
+  // erfinv(c) by Newton's method on erf(x) - c from Winitzki's approximation (a = 0.147); erf is
+  // increasing and convex for x > 0, so the iteration converges from either side in a few steps.
+  constexpr double kA = 0.147, kPi = 3.14159265358979323846;
+  const double ln = std::log(1.0 - c * c);
+  const double first = 2.0 / (kPi * kA) + ln / 2.0;
+  double x = std::sqrt(std::sqrt(first * first - ln / kA) - first);
+  for (int i = 0; i < 6; ++i) {
+    const double step = (std::erf(x) - c) / (2.0 / std::sqrt(kPi) * std::exp(-x * x));
+    x -= step;
+    if (std::abs(step) < 1e-14 * std::max(1.0, x)) break;
+  }
+  return within_deg / (std::sqrt(2.0) * x);
 }
 
 std::ostream& operator<<(std::ostream& os, const Track& t) {
-  return os << "track " << t.id << " at [" << t.x(0) << ", " << t.x(1) << ", " << t.x(2) << "] v ["
-            << t.x(3) << ", " << t.x(4) << ", " << t.x(5) << "] hits " << t.hits << " missed "
-            << t.missed << (t.confirmed ? " confirmed" : " tentative");
+  os << "track " << t.id << " at [" << t.x(0) << ", " << t.x(1) << ", " << t.x(2) << "] v ["
+     << t.x(3) << ", " << t.x(4) << ", " << t.x(5) << "] hits " << t.hits << " missed " << t.missed
+     << (t.confirmed ? " confirmed" : " tentative");
+  if (t.pose) {
+    const cv::Vec3d a = t.pose->angles_deg(), s = t.pose->sigma_deg();
+    os << " pose [" << a[0] << ", " << a[1] << ", " << a[2] << "] deg sd [" << s[0] << ", " << s[1]
+       << ", " << s[2] << "]";
+  }
+  return os;
 }
 
 std::vector<int> solve_assignment(const std::vector<std::vector<double>>& cost, double max_cost) {
@@ -127,13 +173,96 @@ void KalmanTracker::correct(Track& t, const cv::Vec3d& z_cv) const {
   t.P = I_KH * t.P * I_KH.transpose() + K * (r * Eigen::Matrix3d::Identity()) * K.transpose();
 }
 
+// Each angle's constant-rate filter over dt (the header's F and Q); a pose not measured for
+// pose_max_unmeasured_s is dropped (its prediction would say more than is known).
+void KalmanTracker::predict_pose(Track& t, double dt, double t_s) const {
+  if (!t.pose) return;
+  if (t_s - t.pose->last_measured_s > options_.pose_max_unmeasured_s) {
+    t.pose.reset();
+    return;
+  }
+  if (dt <= 0) return;
+  Eigen::Matrix2d F = Eigen::Matrix2d::Identity();
+  F(0, 1) = dt;
+  const double q = options_.pose_accel_noise * options_.pose_accel_noise;
+  Eigen::Matrix2d Q;
+  Q << q * dt * dt * dt / 3.0, q * dt * dt / 2.0, q * dt * dt / 2.0, q * dt;
+  for (int a = 0; a < 3; ++a) {
+    Eigen::Vector2d& x = t.pose->x[a];
+    x = F * x;
+    x(0) = wrap_deg(x(0));
+    t.pose->P[a] = F * t.pose->P[a] * F.transpose() + Q;
+  }
+}
+
+// H = [1 0] per angle, R = sigma(confidence)^2, the innovation wrapped.
+void KalmanTracker::correct_pose(Track& t, const PoseMeasurement& z, double t_s) const {
+  bool used = false;
+  for (int a = 0; a < 3; ++a) {
+    const double c = z.confidence[a];
+    if (!(c >= options_.pose_min_confidence) || !std::isfinite(z.angles_deg[a])) continue;
+    const double sigma = pose_sigma_from_confidence(c, options_.pose_within_deg);
+    const double r = sigma * sigma;
+    Eigen::Vector2d& x = t.pose->x[a];
+    Eigen::Matrix2d& P = t.pose->P[a];
+    const double s = P(0, 0) + r;
+    const Eigen::Vector2d k = P.col(0) / s;
+    x += k * wrap_deg(z.angles_deg[a] - x(0));
+    x(0) = wrap_deg(x(0));
+    Eigen::Matrix2d I_KH = Eigen::Matrix2d::Identity();
+    I_KH.col(0) -= k;
+    P = I_KH * P * I_KH.transpose() + r * k * k.transpose();
+    used = true;
+  }
+  if (!used) return;
+  t.pose->last_measured_s = t_s;
+  t.pose->measurements++;
+}
+
+// A first pose: the measured angles with their sigmas, rates 0 +- pose_initial_rate_std; nullopt
+// when no angle is confident enough.
+std::optional<TrackPose> KalmanTracker::new_pose(const PoseMeasurement& z, double t_s) const {
+  TrackPose p;
+  bool any = false;
+  const double rate_var = options_.pose_initial_rate_std * options_.pose_initial_rate_std;
+  for (int a = 0; a < 3; ++a) {
+    const double c = z.confidence[a];
+    const bool usable = c >= options_.pose_min_confidence && std::isfinite(z.angles_deg[a]);
+    // An angle not measured yet starts at 0 with a flat prior (180 deg sd): it says nothing.
+    const double sigma = usable ? pose_sigma_from_confidence(c, options_.pose_within_deg) : 180.0;
+    p.x[a] = Eigen::Vector2d(usable ? wrap_deg(z.angles_deg[a]) : 0.0, 0.0);
+    p.P[a] = Eigen::Vector2d(sigma * sigma, rate_var).asDiagonal();
+    any = any || usable;
+  }
+  if (!any) return std::nullopt;
+  p.last_measured_s = t_s;
+  p.measurements = 1;
+  return p;
+}
+
 TrackerUpdate KalmanTracker::update(double t_s, const std::vector<cv::Vec3d>& measurements) {
+  return update(t_s, measurements, {});
+}
+
+TrackerUpdate KalmanTracker::update(double t_s, const std::vector<cv::Vec3d>& measurements,
+                                    const std::vector<std::optional<PoseMeasurement>>& poses) {
+  if (!poses.empty() && poses.size() != measurements.size())
+    throw Error("KalmanTracker::update: " + std::to_string(poses.size()) + " poses for " +
+                std::to_string(measurements.size()) +
+                " measurements (expected one per "
+                "measurement, or none)");
+  const auto pose_of = [&](std::size_t m) -> const PoseMeasurement* {
+    return poses.empty() || !poses[m] ? nullptr : &*poses[m];
+  };
   Stopwatch watch;
   TrackerUpdate out;
   const double dt = have_time_ ? std::max(0.0, t_s - last_t_s_) : 0.0;
   have_time_ = true;
   last_t_s_ = t_s;
-  for (Track& t : tracks_) predict(t, dt);
+  for (Track& t : tracks_) {
+    predict(t, dt);
+    predict_pose(t, dt, t_s);
+  }
 
   std::vector<std::vector<double>> cost(measurements.size(), std::vector<double>(tracks_.size()));
   for (std::size_t m = 0; m < measurements.size(); ++m)
@@ -147,6 +276,12 @@ TrackerUpdate KalmanTracker::update(double t_s, const std::vector<cv::Vec3d>& me
     if (match[m] < 0) continue;
     Track& t = tracks_[match[m]];
     correct(t, measurements[m]);
+    if (const PoseMeasurement* z = pose_of(m)) {
+      if (t.pose)
+        correct_pose(t, *z, t_s);
+      else
+        t.pose = new_pose(*z, t_s);
+    }
     t.hits++;
     t.missed = 0;
     t.last_update_s = t_s;
@@ -183,6 +318,7 @@ TrackerUpdate KalmanTracker::update(double t_s, const std::vector<cv::Vec3d>& me
     t.hits = 1;
     t.confirmed = options_.min_hits <= 1;
     t.last_update_s = t_s;
+    if (const PoseMeasurement* z = pose_of(m)) t.pose = new_pose(*z, t_s);
     out.measurement_track[m] = static_cast<int>(tracks_.size());
     out.born.push_back(t.id);
     tracks_.push_back(t);
