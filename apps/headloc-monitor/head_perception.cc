@@ -40,6 +40,29 @@ LocatePipelineOptions with_monitor_heads(LocatePipelineOptions options) {
 
 }  // namespace
 
+PoseMeasurement pose_measurement(const PoseEstimate& estimate) {
+  PoseMeasurement m;
+  m.angles_deg = estimate.angles_deg;
+  m.confidence = estimate.confidence;
+  return m;
+}
+
+void estimate_head_poses(const PoseEstimator& estimator, const cv::Mat& disparity,
+                         const cv::Mat& measured, const cv::Mat& left,
+                         std::vector<HeadObservation>& heads, std::vector<std::string>& errors) {
+  for (std::size_t i = 0; i < heads.size(); ++i) {
+    HeadObservation& h = heads[i];
+    h.pose.reset();
+    try {
+      if (const std::optional<PoseEstimate> e =
+              estimator.estimate(disparity, measured, left, h.center_left))
+        h.pose = pose_measurement(*e);
+    } catch (const std::exception& e) {
+      errors.push_back("head " + std::to_string(i) + ": " + e.what());
+    }
+  }
+}
+
 HeadPerception::HeadPerception(const Rig& rig, const SkinModel& skin_model,
                                const LocatePipelineOptions& options)
     : rig_(rig), options_(options), pipeline_(rig, skin_model, with_monitor_heads(options)) {}
@@ -53,10 +76,16 @@ void HeadPerception::warm_up() {
   process(f, SearchPlan{});
 }
 
+void HeadPerception::enable_pose(PoseModel model) {
+  if (!model.trained()) throw Error("HeadPerception::enable_pose: the pose model is not trained");
+  pose_.emplace(std::move(model), PoseCamera::from_rig(rig_));
+}
+
 std::string HeadPerception::describe() const {
   std::ostringstream os;
   os << "rectify + SAD disparity (max " << options_.disparity.max_disparity << ", block "
      << options_.disparity.block << ") + skin model + head locator";
+  if (pose_) os << " + head pose";
   return os.str();
 }
 
@@ -74,7 +103,14 @@ PerceptionResult HeadPerception::process(const StereoFrame& frame, const SearchP
                   {"disparity", r.timing.disparity_ms},
                   {"skin", r.timing.skin_ms},
                   {"heads", r.timing.heads_ms}};
-  for (const HeadDetection& h : r.heads.heads) out.heads.push_back({h.center_left, h.box, h.score});
+  for (const HeadDetection& h : r.heads.heads)
+    out.heads.emplace_back(h.center_left, h.box, h.score);
+  if (pose_) {
+    Stopwatch pose_watch;
+    estimate_head_poses(*pose_, r.disparity, r.disparity_valid, r.left_rectified, out.heads,
+                        out.pose_errors);
+    out.stage_ms.emplace_back("pose", pose_watch.elapsed_ms());
+  }
   // Coverage from the measured (pre-interpolation) disparities: interpolation would hide a
   // collapse (a covered lens gives a dense but meaningless map).
   out.disparity_valid = r.disparity_valid;

@@ -25,6 +25,7 @@
 #include "headloc/monitor/replay_clock.h"
 #include "headloc/monitor/service_notify.h"
 #include "headloc/monitor/view_server.h"
+#include "headloc/pose/pose_estimator.h"
 #include "headloc/skin/skin_model.h"
 #include "setup.h"
 
@@ -475,6 +476,13 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   // The cameras first: a missing device is reported before the pipeline's tables are built.
   const std::unique_ptr<FrameSource> source = open_source(o);
   HeadPerception perception(perception_rig, skin, monitor_pipeline_options(config.heads));
+  if (config.attention) {
+    if (!fs::exists(config.attention->pose_model))
+      throw FileError(
+          config.attention->pose_model,
+          "no such pose model (key 'attention.pose_model' of " + o.config.string() + ")");
+    perception.enable_pose(PoseModel::read(config.attention->pose_model));
+  }
   out << "source: " << source->describe() << "\npipeline: " << perception.describe() << "\n";
   if (o.learn_background) return learn_background(o, config, rig, *source, perception, out, stop);
 

@@ -13,7 +13,7 @@ headloc_add_library(monitor
           src/live_view.cc src/view_server.cc src/replay_clock.cc src/capture_thread.cc
           src/watchdog.cc src/output_fanout.cc src/service_notify.cc src/rig_check.cc
           src/lens_check.cc
-          src/separation.cc src/coverage.cc src/machine_volumes.cc
+          src/separation.cc src/coverage.cc src/machine_volumes.cc src/attention.cc
   DEPS headloc::core headloc::io headloc::track opencv_core opencv_imgproc Threads::Threads
        nlohmann_json::nlohmann_json
   PRIVATE_DEPS opencv_imgcodecs opencv_features2d opencv_calib3d opencv_highgui yaml-cpp

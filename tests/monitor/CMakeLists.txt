@@ -5,7 +5,7 @@ pkg_check_modules(MODBUS REQUIRED IMPORTED_TARGET libmodbus)
 headloc_add_test(monitor_unit_test
   SOURCES config_test.cc state_machine_test.cc faults_test.cc foreground_test.cc zones_test.cc
           metrics_test.cc replay_clock_test.cc lens_check_test.cc coverage_test.cc
-          machine_volumes_test.cc
+          machine_volumes_test.cc attention_test.cc
   DEPS headloc::monitor headloc::core)
 
 # Real mosquitto broker and mbpoll / libmodbus client on 127.0.0.1 (started by the fixtures).
@@ -132,4 +132,13 @@ headloc_add_test(monitor_setup_test
 headloc_add_test(monitor_machine_volumes_run_test
   SOURCES machine_volumes_run_test.cc
   DEPS headloc::monitor headloc::sequence_eval headloc::testing headloc::io headloc::core
+  LABELS no_asan)
+
+# Attention (issue 13 item 4) on rendered held-back faces with the shipped pose model: the
+# program's pose step, the tracker's pose and the judgement. Rendering and the SAD engine are slow
+# under ASan: Release pass only.
+headloc_add_test(monitor_attention_pose_test
+  SOURCES attention_pose_test.cc
+  DEPS headloc_monitor_app headloc::pose headloc::testing headloc::stereo headloc::head
+       headloc::core
   LABELS no_asan)

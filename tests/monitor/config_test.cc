@@ -201,6 +201,58 @@ TEST(MonitorConfig, MalformedYamlAndMissingFileAreClear) {
   }
 }
 
+// Attention (attention.h): off when absent; on with the defaults and a pose model; every value
+// range-checked with the key named; the pose model required and resolved against the config file.
+TEST(MonitorConfig, AttentionIsOffWhenAbsentAndParsedWhenGiven) {
+  EXPECT_FALSE(parse_monitor_config(kGood, "/etc/headloc/cell.yml").attention.has_value());
+  const MonitorConfig c = parse_monitor_config(
+      std::string(kGood) +
+          "attention: {pose_model: models/pose.yml.gz, facing_limit_deg: 25, max_sigma_deg: 15, "
+          "stricter_within_m: 2.2, stricter_steps: 2}\n",
+      "/etc/headloc/cell.yml");
+  ASSERT_TRUE(c.attention.has_value());
+  EXPECT_EQ(c.attention->pose_model, std::filesystem::path("/etc/headloc/models/pose.yml.gz"));
+  EXPECT_NEAR(c.attention->facing_limit_deg, 25, kTol);
+  EXPECT_NEAR(c.attention->max_sigma_deg, 15, kTol);
+  EXPECT_NEAR(c.attention->stricter_within_m, 2.2, kTol);
+  EXPECT_EQ(c.attention->stricter_steps, 2);
+  const MonitorConfig d = parse_monitor_config(
+      std::string(kGood) + "attention: {pose_model: p.yml.gz}\n", "/etc/headloc/cell.yml");
+  ASSERT_TRUE(d.attention.has_value());
+  EXPECT_NEAR(d.attention->facing_limit_deg, 30, kTol);
+  EXPECT_NEAR(d.attention->stricter_within_m, 0, kTol);  // the zone rule is off by default
+  const MonitorConfig t = parse_monitor_config(
+      replace(kGood, "tracking: {gate_m: 0.5,", "tracking: {pose_accel_noise: 150, gate_m: 0.5,"),
+      "/etc/headloc/cell.yml");
+  EXPECT_NEAR(t.tracking.pose_accel_noise, 150, kTol);
+}
+
+TEST(MonitorConfig, MalformedAttentionIsRefusedNamingTheKey) {
+  const std::string base = std::string(kGood) + "attention: ";
+  EXPECT_CONTAINS(error_of(base + "{facing_limit_deg: 30}\n"),
+                  "attention: missing key 'pose_model'");
+  EXPECT_CONTAINS(error_of(base + "\n"), "attention.pose_model");  // `attention:` alone
+  EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, facing_limit_deg: 0}\n"),
+                  "attention.facing_limit_deg = 0");
+  EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, facing_limit_deg: 180}\n"),
+                  "attention.facing_limit_deg = 180");
+  EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, facing_limit_deg: wide}\n"),
+                  "attention.facing_limit_deg");
+  EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, max_sigma_deg: -1}\n"),
+                  "attention.max_sigma_deg = -1");
+  EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, stricter_within_m: -0.5}\n"),
+                  "attention.stricter_within_m = -0.5");
+  EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, stricter_steps: 4}\n"),
+                  "attention.stricter_steps = 4");
+  EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, stricter_steps: 1.5}\n"),
+                  "attention.stricter_steps");
+  EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, facing_limit: 30}\n"), "unknown key");
+  EXPECT_CONTAINS(error_of(base + "[1, 2]\n"), "attention");
+  EXPECT_CONTAINS(error_of(replace(kGood, "tracking: {gate_m: 0.5,",
+                                   "tracking: {pose_min_confidence: 1, gate_m: 0.5,")),
+                  "tracking.pose_min_confidence = 1");
+}
+
 TEST(MonitorConfig, FloorPlaneComesFromTheConfigOrTheRig) {
   MonitorConfig c = parse_monitor_config(kGood, "cell.yml");
   EXPECT_THROW(resolve_floor_plane(c, std::nullopt), Error);
@@ -440,7 +492,9 @@ TEST(MonitorConfigKeys, EveryKeyInTheTableIsAccepted) {
       indent += "  ";
       rest = rest.substr(dot + 1);
     }
-    const std::string line = indent + rest + ": " + k.default_value + "\n";
+    std::string line = indent + rest + ": " + k.default_value + "\n";
+    // The attention section needs its pose model beside any other key.
+    if (k.key.rfind("attention.", 0) == 0) line += indent + "pose_model: p.yml.gz\n";
     EXPECT_NO_THROW(parse_monitor_config(yaml + line, "c.yml")) << yaml + line;
     EXPECT_CONTAINS(error_of(yaml + line + indent + rest + "_typo: 1\n"), "unknown key");
     ++probed;
@@ -482,6 +536,7 @@ std::string config_with(const MonitorConfigKey& k, double v) {
   // Keys whose own check involves a neighbour: move the neighbour out of the way.
   if (k.key == "faults.frame_deadline_ms") extra = ", watchdog_ms: 10000";
   if (k.key == "presence.min_height_m") extra = ", max_height_m: 1000";
+  if (k.key.rfind("attention.", 0) == 0) extra = ", pose_model: p.yml.gz";
   if (dot == std::string::npos) return yaml + k.key + ": " + value.str() + "\n";
   std::string text = leaf + ": " + value.str() + extra;
   for (auto d = section.rfind('.'); d != std::string::npos; d = section.rfind('.')) {

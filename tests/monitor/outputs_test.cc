@@ -742,5 +742,97 @@ TEST(MqttPublisher, MetricsArePublishedOnRequest) {
   EXPECT_NE(m.payload.find("\"state\": \"STOP\""), std::string::npos) << m.payload;
 }
 
+// Attention through the run loop to the PLC and the broker: a person in the slow zone facing away
+// from the hazard (the zone rule on) reads back as Modbus register 7 = 1 (people in a slow or
+// stop zone not facing the hazard), STOP (one level stricter than the slow zone) on register 0,
+// and the MQTT state payload and an "attention" event say "away". Register 7 is 65535 with
+// attention off.
+class AwayPerson : public PerceptionPipeline {
+ public:
+  PerceptionResult process(const StereoFrame&, const SearchPlan&) override {
+    PerceptionResult r;
+    // Straight ahead, 1.3 m behind the hazard (in the slow zone); yaw 180: the back to the camera;
+    // the hazard lies between the camera and the person, so the face points away from it.
+    r.heads.emplace_back(cv::Vec3d(0, 0.25, 3.3), cv::Rect(10, 10, 8, 8), 1.0,
+                         PoseMeasurement{{180, 0, 0}, cv::Vec3d::all(0.95)});
+    return r;
+  }
+  std::string describe() const override { return "a person facing away"; }
+};
+
+TEST(AttentionOutputs, ModbusRegisterAndMqttPayloadReadBack) {
+  const int port = free_port();
+  Broker broker(port);
+  ASSERT_TRUE(broker.ready());
+  MqttPublisher pub(mqtt_options(port));
+  ASSERT_TRUE(wait_for([&] { return pub.connected(); }, 10s));
+  Subscriber sub(port, pub.options().topic_prefix + "/#");
+  ASSERT_TRUE(sub.wait_subscribed(30s));
+  ModbusServer server(loopback_modbus());
+  MonitorConfig c = one_zone_config();  // hazard (0, 0, 2), floor 1.5 m below, stop zone 1 m
+  c.zones.push_back({"near", ZoneKind::kSlow, 1.5});
+  c.state_machine.restart_interlock = false;
+  c.state_machine.hold_time_s = 0;
+  AttentionOptions a;
+  a.pose_model = "pose.yml.gz";  // the perception here brings its own poses
+  a.stricter_within_m = 1.5;
+  c.attention = a;
+  Monitor monitor(c, test_rig(), std::nullopt);
+  MonitorOutputs out;
+  out.mqtt = &pub;
+  out.modbus = &server;
+  std::atomic<bool> stop{false};
+  RunOptions ro;
+  ro.stop = &stop;
+  NoiseSource source(NoiseSource::kEndless, 10ms);
+  AwayPerson perception;
+  std::thread run([&] { run_monitor(monitor, source, perception, out, ro); });
+  Message state, event;
+  const bool got_state = sub.wait_message("/state", "\"attention\": \"away\"", 20s, &state);
+  const bool got_event = sub.wait_message("/event", "\"event\": \"attention\"", 20s, &event);
+  modbus_t* ctx = modbus_new_tcp("127.0.0.1", server.port());
+  ASSERT_NE(ctx, nullptr);
+  modbus_set_slave(ctx, 1);
+  ASSERT_EQ(modbus_connect(ctx), 0);
+  std::uint16_t regs[8] = {};
+  const bool stopped = wait_for(
+      [&] {
+        return modbus_read_registers(ctx, 0, 8, regs) == 8 && regs[modbus_map::kState] == 3 &&
+               regs[modbus_map::kNotFacingInSlowStop] == 1;
+      },
+      20s);
+  modbus_close(ctx);
+  modbus_free(ctx);
+  stop = true;
+  run.join();
+  ASSERT_TRUE(got_state);
+  EXPECT_NE(state.payload.find("\"not_facing_in_slow_stop\": 1"), std::string::npos)
+      << state.payload;
+  ASSERT_TRUE(got_event);
+  EXPECT_NE(event.payload.find("\"to\": \"away\""), std::string::npos) << event.payload;
+  EXPECT_TRUE(stopped) << "state " << regs[0] << ", register 7 " << regs[7];
+  EXPECT_EQ(regs[modbus_map::kPeople], 1);
+}
+
+TEST(AttentionOutputs, RegisterSevenIsUnsetWithAttentionOff) {
+  ModbusServer server(loopback_modbus());
+  ModbusSnapshot s;
+  s.state = SafetyState::kSlow;
+  server.update(s);
+  modbus_t* ctx = modbus_new_tcp("127.0.0.1", server.port());
+  ASSERT_NE(ctx, nullptr);
+  modbus_set_slave(ctx, 1);
+  ASSERT_EQ(modbus_connect(ctx), 0);
+  std::uint16_t reg = 0;
+  ASSERT_EQ(modbus_read_registers(ctx, modbus_map::kNotFacingInSlowStop, 1, &reg), 1);
+  EXPECT_EQ(reg, modbus_map::kNobody);
+  s.not_facing_in_slow_stop = 2;
+  server.update(s);
+  ASSERT_EQ(modbus_read_registers(ctx, modbus_map::kNotFacingInSlowStop, 1, &reg), 1);
+  EXPECT_EQ(reg, 2);
+  modbus_close(ctx);
+  modbus_free(ctx);
+}
+
 }  // namespace
 }  // namespace headloc

@@ -416,6 +416,7 @@ using M = ModbusOptions;
 using R = RigCheckOptions;
 using L = LensCheckOptions;
 using S = SeparationOptions;
+using A = AttentionOptions;
 
 // clang-format off
 constexpr KeySpec kKeys[] = {
@@ -469,6 +470,11 @@ constexpr KeySpec kKeys[] = {
   value<&C::tracking, &T::gate_m>("tracking.gate_m", "number", "> 0", "largest measurement-to-prediction distance matched, metres"),
   value<&C::tracking, &T::min_hits>("tracking.min_hits", "integer", ">= 1", "updates before a track is confirmed"),
   value<&C::tracking, &T::max_missed>("tracking.max_missed", "integer", ">= 0", "frames without a measurement before a track is deleted"),
+  value<&C::tracking, &T::pose_accel_noise>("tracking.pose_accel_noise", "number", "(0, 100000]", "head pose filter (attention): white angular acceleration, deg/s² per √s"),
+  value<&C::tracking, &T::pose_initial_rate_std>("tracking.pose_initial_rate_std", "number", "(0, 10000]", "head pose filter: angular rate std of a new pose, deg/s"),
+  value<&C::tracking, &T::pose_within_deg>("tracking.pose_within_deg", "number", "(0, 90]", "head pose filter: the w of the estimator's confidence P(|error| < w), degrees (10 for PoseEstimator)"),
+  value<&C::tracking, &T::pose_min_confidence>("tracking.pose_min_confidence", "number", "[0, 1)", "head pose filter: an angle estimated with less confidence is not used"),
+  value<&C::tracking, &T::pose_max_unmeasured_s>("tracking.pose_max_unmeasured_s", "number", "> 0", "head pose filter: a track's pose is dropped (attention unknown) after this long without a measured one, s"),
   value<&C::roi, &RoiOptions::head_size_m>("tracking.head_size_m", "number", "(0, 1]", "head height used for the search region's size, metres"),
   value<&C::roi, &RoiOptions::margin>("tracking.roi_margin", "number", "[1, 10]", "extra scale on the search region's size"),
   value<&C::roi, &RoiOptions::full_search_every>("tracking.full_search_every", "integer", ">= 1", "full-frame search period, frames"),
@@ -502,6 +508,12 @@ constexpr KeySpec kKeys[] = {
   value<&C::separation, &S::robot_uncertainty_m>("separation.robot_uncertainty_m", "number", "[0, 1]", "Z_r: the robot's position uncertainty, m"),
   value<&C::separation, &S::slow_margin_m>("separation.slow_margin_m", "number", "[0, 10]", "SLOW within S_p + this, m"),
   value<&C::separation, &S::speed_timeout_s>("separation.speed_timeout_s", "number", "(0, 10]", "the PLC's robot heartbeat (Modbus register 11) must change within this, else v_max is used, s"),
+  optional_section<&C::attention>("attention", "whether each person's head faces the hazard (head pose, attention.h; docs/monitor.md \"Attention\"): an aid, not a safety function (docs/safety.md)"),
+  value<&C::attention, &A::pose_model>("attention.pose_model", "file", "", "the head pose model (headloc-train-pose; models/pose_default.yml.gz)", kRequired),
+  value<&C::attention, &A::facing_limit_deg>("attention.facing_limit_deg", "number", "(0, 180)", "a person faces the hazard when the angle between the face direction and the line to the hazard is under this, degrees"),
+  value<&C::attention, &A::max_sigma_deg>("attention.max_sigma_deg", "number", "(0, 180]", "attention is unknown when the smoothed yaw or pitch sd is above this, degrees"),
+  value<&C::attention, &A::stricter_within_m>("attention.stricter_within_m", "number", "[0, 20]", "zone rule: a person nearer than this floor distance to the hazard who does not face it (away or unknown) makes the demand stricter, metres (0 = off)"),
+  value<&C::attention, &A::stricter_steps>("attention.stricter_steps", "integer", "[1, 3]", "zone rule: by this many levels (CLEAR, WARNING, SLOW, STOP; never beyond STOP)"),
   section("outputs", "the network outputs; each is off unless its section is given"),
   optional_section<&C::mqtt>("outputs.mqtt", "MQTT publisher (see \"MQTT\" below); `mqtt: {}` = on with the defaults"),
   value<&C::mqtt, &Q::host>("outputs.mqtt.host", "text", "not empty", "broker host name or address"),
@@ -576,6 +588,7 @@ std::vector<MonitorConfigKey> monitor_config_keys() {
   defaults.mqtt.emplace();
   defaults.modbus.emplace();
   defaults.separation.emplace();
+  defaults.attention.emplace();
   std::vector<MonitorConfigKey> keys;
   for (const KeySpec& k : kKeys)
     keys.push_back({k.key, k.type, k.range,
@@ -729,6 +742,7 @@ void MonitorConfig::validate() const {
                        std::to_string(iso13855.monitor_response_time_ms / 1000.0) +
                        " s): T_r includes the monitor's response time");
   }
+  if (attention) attention->validate();
   if (mqtt) mqtt->validate();
   if (modbus) modbus->validate();
 }

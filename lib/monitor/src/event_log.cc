@@ -63,6 +63,14 @@ Json json_of(const std::vector<PersonStatus>& people) {
     if (p.coasting) j["predicted"] = true;
     if (!p.zone.empty()) j["zone"] = p.zone;
     if (!p.machine_volume.empty()) j["machine_volume"] = p.machine_volume;
+    if (p.attention) {
+      j["attention"] = to_string(p.attention->attention);
+      j["attention_angle_deg"] =
+          p.attention->angle_deg ? Json(round_to(*p.attention->angle_deg, 1)) : Json(nullptr);
+    }
+    if (p.pose_deg)
+      j["pose_deg"] = {round_to((*p.pose_deg)[0], 1), round_to((*p.pose_deg)[1], 1),
+                       round_to((*p.pose_deg)[2], 1)};
     out.push_back(std::move(j));
   }
   return out;
@@ -96,6 +104,37 @@ Json json_of(const std::vector<MachineVolumeStatus>& volumes) {
   return out;
 }
 
+Json json_of(const AttentionStatus& a, const std::vector<PersonStatus>& people) {
+  Json list = Json::array();
+  for (const PersonStatus& p : people) {
+    if (!p.attention) continue;
+    Json j{{"track", p.track_id},
+           {"attention", to_string(p.attention->attention)},
+           {"angle_deg",
+            p.attention->angle_deg ? Json(round_to(*p.attention->angle_deg, 1)) : Json(nullptr)},
+           {"distance_m", round_to(p.distance_m, 3)}};
+    if (p.pose_deg)
+      j["pose_deg"] = {round_to((*p.pose_deg)[0], 1), round_to((*p.pose_deg)[1], 1),
+                       round_to((*p.pose_deg)[2], 1)};
+    list.push_back(std::move(j));
+  }
+  Json out{{"not_facing_in_slow_stop", a.not_facing_in_slow_stop},
+           {"facing", a.facing},
+           {"away", a.away},
+           {"unknown", a.unknown},
+           {"people", std::move(list)}};
+  if (!a.rule_reason.empty()) out["rule"] = a.rule_reason;
+  return out;
+}
+
+Json json_of(const AttentionStatus::Change& c) {
+  return Json{{"track", c.track_id},
+              {"from", to_string(c.from)},
+              {"to", to_string(c.to)},
+              {"angle_deg", c.angle_deg ? Json(round_to(*c.angle_deg, 1)) : Json(nullptr)},
+              {"distance_m", round_to(c.distance_m, 3)}};
+}
+
 std::string json_string(const std::string& s) { return json_text(Json(s)); }
 std::string json_faults(const std::vector<Fault>& faults) { return json_text(json_of(faults)); }
 std::string json_people(const std::vector<PersonStatus>& people) {
@@ -109,6 +148,7 @@ std::string status_line(const MonitorStep& step) {
             {"faults", json_of(step.faults)}};
   if (step.separation) line["separation"] = json_of(*step.separation);
   if (!step.machine_volumes.empty()) line["machine_volumes"] = json_of(step.machine_volumes);
+  if (step.attention) line["attention"] = json_of(*step.attention, step.people);
   return json_text(line);
 }
 
@@ -216,6 +256,12 @@ void EventLog::log_step(const MonitorStep& step) {
     for (const MachineVolumeStatus::Change& c : v.changes)
       log(step.t_s, "machine_volume_" + c.change,
           Json{{"frame", step.frame}, {"name", v.name}, {"reason", c.reason}});
+  if (step.attention)
+    for (const AttentionStatus::Change& c : step.attention->changes) {
+      Json j{{"frame", step.frame}};
+      j.update(json_of(c));
+      log(step.t_s, "attention", j);
+    }
   if (step.reset_accepted)
     log(step.t_s, "reset",
         Json{{"frame", step.frame},

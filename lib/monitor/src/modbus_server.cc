@@ -141,6 +141,10 @@ void ModbusServer::apply_locked(const ModbusSnapshot& s) {
   r[kFaultsHigh] = static_cast<std::uint16_t>(s.faults >> 16);
   r[kAwaitingReset] = s.awaiting_reset ? 1 : 0;
   r[kPeople] = static_cast<std::uint16_t>(std::clamp(s.people, 0, 65535));
+  r[kNotFacingInSlowStop] =
+      s.not_facing_in_slow_stop
+          ? static_cast<std::uint16_t>(std::clamp(*s.not_facing_in_slow_stop, 0, 65534))
+          : kNobody;
   r[kHeartbeat] = heartbeat_;
   c[kCoilStop] = commands_stop(s.state) ? 1 : 0;
   c[kCoilSlow] = strictness(s.state) >= strictness(SafetyState::kSlow) ? 1 : 0;

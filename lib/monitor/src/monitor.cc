@@ -98,6 +98,99 @@ void Monitor::separation_step(MonitorStep& out, std::string& reason) {
   out.separation = std::move(s);
 }
 
+// Tracking: heads are the measurements; the measurement itself gives the distance of a measured
+// track (no filter lag), the prediction that of a coasting one. With attention on, the heads'
+// poses go to the tracker with them (they never change association or positions).
+void Monitor::track_heads(const PerceptionResult& perception, double t_s, MonitorStep& out) {
+  std::vector<cv::Vec3d> measurements;
+  std::vector<std::optional<PoseMeasurement>> poses;
+  for (const HeadObservation& h : perception.heads) {
+    measurements.push_back(h.center_left);
+    poses.push_back(config_.attention ? h.pose : std::nullopt);
+  }
+  const TrackerUpdate upd = tracker_.update(t_s, measurements, poses);
+  last_tracker_t_s_ = t_s;
+  out.tracks_born = upd.born;
+  out.tracks_died = upd.died;
+  std::vector<char> measured(tracker_.tracks().size(), 0);
+  for (std::size_t m = 0; m < measurements.size(); ++m) {
+    const int k = upd.measurement_track[m];
+    PersonStatus p;
+    p.track_id = k >= 0 ? tracker_.tracks()[k].id : 0;
+    if (k >= 0) measured[k] = 1;
+    p.p_left = measurements[m];
+    p.box = perception.heads[m].box;
+    p.distance_m = floor_distance(config_.hazard_left, p.p_left, floor_);
+    out.people.push_back(p);
+  }
+  for (std::size_t k = 0; k < tracker_.tracks().size(); ++k) {
+    const Track& t = tracker_.tracks()[k];
+    if (measured[k] || !t.confirmed) continue;
+    PersonStatus p;
+    p.track_id = t.id;
+    p.p_left = t.position();
+    p.distance_m = floor_distance(config_.hazard_left, p.p_left, floor_);
+    p.coasting = true;
+    out.people.push_back(p);
+  }
+}
+
+// Attention (attention.h) per person after the zones: the counts, the changes against the last
+// reported attention of each track, and the zone rule. Any exception makes every person unknown
+// (never facing: the rule then applies to all of them).
+void Monitor::attention_step(MonitorStep& out, std::string& reason) {
+  const AttentionOptions& o = *config_.attention;
+  AttentionStatus s;
+  const cv::Vec3d up(floor_[0], floor_[1], floor_[2]);
+  for (PersonStatus& p : out.people) {
+    PersonAttention a;
+    try {
+      const Track* track = nullptr;
+      if (p.from_head && p.track_id)
+        for (const Track& t : tracker_.tracks())
+          if (t.id == p.track_id) track = &t;
+      a = judge_attention(track, config_.hazard_left, up, o);
+      if (track && track->pose) p.pose_deg = track->pose->angles_deg();
+    } catch (const std::exception&) {
+      a = PersonAttention{};
+    }
+    p.attention = a;
+    (a.attention == Attention::kFacing ? s.facing
+     : a.attention == Attention::kAway ? s.away
+                                       : s.unknown)++;
+    const SafetyState zone_state = person_verdict(p).state;
+    if (strictness(zone_state) >= strictness(SafetyState::kSlow) &&
+        a.attention != Attention::kFacing)
+      ++s.not_facing_in_slow_stop;
+    if (p.from_head && p.track_id) {
+      Attention& last = last_attention_[p.track_id];
+      if (last != a.attention)
+        s.changes.push_back({p.track_id, last, a.attention, a.angle_deg, p.distance_m});
+      last = a.attention;
+    }
+    const SafetyState demanded = attention_demand(zone_state, p.distance_m, a.attention, o);
+    if (strictness(demanded) > strictness(out.zone_demand)) {
+      out.zone_demand = demanded;
+      std::ostringstream os;
+      os << std::fixed << std::setprecision(2);
+      if (p.from_head)
+        os << "track " << p.track_id << (p.coasting ? " (predicted)" : "");
+      else
+        os << "person-sized foreground volume";
+      os << " at " << p.distance_m << " m, within attention.stricter_within_m "
+         << o.stricter_within_m << " m, " << to_string(a.attention);
+      if (a.angle_deg)
+        os << " (" << std::setprecision(0) << *a.angle_deg << " deg from the hazard)";
+      os << ": " << o.stricter_steps << (o.stricter_steps == 1 ? " level" : " levels")
+         << " stricter than its zone (attention rule)";
+      reason = os.str();
+      s.rule_reason = reason;
+    }
+  }
+  for (const std::uint64_t id : out.tracks_died) last_attention_.erase(id);
+  out.attention = std::move(s);
+}
+
 SearchPlan Monitor::plan_search(double t_s) const {
   std::uint64_t index = 0;
   {
@@ -190,35 +283,7 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
                measured_disparity.rows))
         out.faults.push_back(std::move(f));
 
-    // Tracking: heads are the measurements; the measurement itself gives the distance of a
-    // measured track (no filter lag), the prediction that of a coasting one.
-    std::vector<cv::Vec3d> measurements;
-    for (const HeadObservation& h : perception->heads) measurements.push_back(h.center_left);
-    const TrackerUpdate upd = tracker_.update(t_s, measurements);
-    last_tracker_t_s_ = t_s;
-    out.tracks_born = upd.born;
-    out.tracks_died = upd.died;
-    std::vector<char> measured(tracker_.tracks().size(), 0);
-    for (std::size_t m = 0; m < measurements.size(); ++m) {
-      const int k = upd.measurement_track[m];
-      PersonStatus p;
-      p.track_id = k >= 0 ? tracker_.tracks()[k].id : 0;
-      if (k >= 0) measured[k] = 1;
-      p.p_left = measurements[m];
-      p.box = perception->heads[m].box;
-      p.distance_m = floor_distance(config_.hazard_left, p.p_left, floor_);
-      out.people.push_back(p);
-    }
-    for (std::size_t k = 0; k < tracker_.tracks().size(); ++k) {
-      const Track& t = tracker_.tracks()[k];
-      if (measured[k] || !t.confirmed) continue;
-      PersonStatus p;
-      p.track_id = t.id;
-      p.p_left = t.position();
-      p.distance_m = floor_distance(config_.hazard_left, p.p_left, floor_);
-      p.coasting = true;
-      out.people.push_back(p);
-    }
+    track_heads(*perception, t_s, out);
     add_foreground_people(*perception, out);
   }
   check_rig(frame, perception, out);
@@ -245,6 +310,7 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
     }
   }
   if (robot_speed_) separation_step(out, reason);
+  if (config_.attention && perception) attention_step(out, reason);
   out.zone_reason = reason;
   out.monitor_ms = watch.elapsed_ms();
   return out;

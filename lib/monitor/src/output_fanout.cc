@@ -23,6 +23,7 @@ std::string mqtt_state_json(const MonitorStep& step) {
          {"frame", step.frame},
          {"t", round_to(step.t_s, 3)}};
   if (step.separation) j["separation"] = json_of(*step.separation);
+  if (step.attention) j["attention"] = json_of(*step.attention, step.people);
   return json_text(j);
 }
 
@@ -56,10 +57,12 @@ void OutputFanout::publish(const MonitorStep& step, const StereoFrame* frame, bo
       snap.faults = fault_bits(step.faults);
       snap.awaiting_reset = step.awaiting_reset;
       snap.people = static_cast<int>(step.people.size());
+      if (step.attention) snap.not_facing_in_slow_stop = step.attention->not_facing_in_slow_stop;
       out_.modbus->update(snap);
     }
   }
-  if (out_.mqtt && (step.transition || step.index == 0) && !superseded())
+  const bool attention_changed = step.attention && !step.attention->changes.empty();
+  if (out_.mqtt && (step.transition || step.index == 0 || attention_changed) && !superseded())
     out_.mqtt->publish_state(mqtt_state_json(step));
   if ((frame || from_watchdog) && out_.status_log) out_.status_log->write(status_line(step));
   {
@@ -73,6 +76,12 @@ void OutputFanout::publish(const MonitorStep& step, const StereoFrame* frame, bo
                                                        {"to", state_text(step.transition->to)},
                                                        {"reason", step.transition->reason}},
                                                   false)));
+  if (out_.mqtt && attention_changed)
+    for (const AttentionStatus::Change& c : step.attention->changes) {
+      Json j{{"frame", step.frame}};
+      j.update(json_of(c));
+      out_.mqtt->publish_event(json_text(event_json(step.t_s, "attention", j, false)));
+    }
   if (step.transition) ++state_changes_;
   if (published) published();
   if (on_step_) on_step_(step, frame);

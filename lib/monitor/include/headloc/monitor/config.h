@@ -23,6 +23,7 @@
 //   iso13855: {machine_stop_time_ms: 300, monitor_response_time_ms: 120, intrusion_distance_mm:
 //   850}
 //   separation: {robot_max_speed_mps: 1.5, ...}   # SeparationOptions (separation.h); absent: off
+//   attention: {pose_model: pose.yml.gz, facing_limit_deg: 30, ...}  # attention.h; absent: off
 //   outputs:
 //     mqtt: {host: 127.0.0.1, port: 1883, topic_prefix: headloc/cell1, qos: 1}
 //     modbus: {bind_address: 127.0.0.1, port: 1502}
@@ -39,6 +40,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "headloc/monitor/attention.h"
 #include "headloc/monitor/coverage.h"
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/foreground.h"
@@ -101,6 +103,10 @@ struct MonitorConfig {
   // Dynamic separation (ISO/TS 15066, separation.h): absent = off (the fixed zones alone). When
   // on, its STOP/SLOW demand joins the zones' (the stricter wins); it never relaxes them.
   std::optional<SeparationOptions> separation;
+  // Attention (attention.h): absent = off. When on, the program estimates each head's pose with
+  // attention->pose_model, the tracker smooths it and each person's attention is reported; its
+  // zone rule (off unless stricter_within_m > 0) may only make the demand stricter.
+  std::optional<AttentionOptions> attention;
   std::optional<MqttOptions> mqtt;      // absent section = MQTT off
   std::optional<ModbusOptions> modbus;  // absent section = Modbus off
 

@@ -7,7 +7,9 @@
 // (nearest_m null when nobody is seen). With dynamic separation on (config.separation) a judged
 // frame's line also has "separation" (json_of(SeparationStatus) below) after "faults"; with machine
 // volumes (config.machine_volumes) an assessed frame's line ends with "machine_volumes": [{"name":
-// "arm", "suspect": false, "machine_blobs": 1}, ...] (one per volume, config order). Also a line
+// "arm", "suspect": false, "machine_blobs": 1}, ...] (one per volume, config order); with attention
+// on (config.attention) a judged frame's line ends with "attention" (json_of(AttentionStatus)
+// below). Also a line
 // per watchdog trip (the frame stuck in the pipeline, FAULT, ["watchdog"]) and one for the error
 // that ends a run (frame "", ["run_error"]).
 //
@@ -27,6 +29,8 @@
 //   {"event": "robot_speed", "reported": true|false, "v_r": 1.5, "why": "..."}
 //                                        (dynamic separation: the first judged frame, and whenever
 //                                         the robot speed becomes reported or v_max)
+//   {"event": "attention", "track": 3, "from": "unknown", "to": "away", "angle_deg": 112.5,
+//    "distance_m": 1.4}           (attention on: a head track's attention changed; attention.h)
 //   {"event": "reset", "accepted": true|false, "reason": "accepted: ..."|"refused: ..."}
 //                                        (every reset request, whatever it came to)
 //   {"event": "reset_request", "source": "modbus"|"replay", ...}   (before the reset it asks for)
@@ -70,6 +74,14 @@ nlohmann::ordered_json json_of(const std::optional<double>& metres);  // 3 decim
 nlohmann::ordered_json json_of(const SeparationStatus& separation);
 // [{"name", "suspect", "machine_blobs"}, ...]
 nlohmann::ordered_json json_of(const std::vector<MachineVolumeStatus>& volumes);
+// {"not_facing_in_slow_stop", "facing", "away", "unknown", "people": [{"track", "attention"
+//  ("facing", "away", "unknown"), "angle_deg" (or null), "distance_m", "pose_deg" ([yaw, pitch,
+//  roll], only with a pose)}, ...] (every person with an attention: head tracks and foreground
+//  volumes, the latter track 0), "rule" (only when the zone rule made the demand stricter)}
+nlohmann::ordered_json json_of(const AttentionStatus& attention,
+                               const std::vector<PersonStatus>& people);
+// {"track", "from", "to", "angle_deg", "distance_m"}
+nlohmann::ordered_json json_of(const AttentionStatus::Change& change);
 
 // Text helpers (through json_text).
 std::string json_string(const std::string& s);  // quoted and escaped

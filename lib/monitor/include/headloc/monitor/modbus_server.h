@@ -10,6 +10,8 @@
 //     4  fault bits 16..31
 //     5  1 while STOP waits for a manual reset (restart interlock)
 //     6  people seen
+//     7  attention (config.attention): people in a slow or stop zone who do not face the hazard
+//        (away or unknown, attention.h); 65535 while attention is off
 //    10  robot speed, mm/s: WRITTEN BY THE PLC (dynamic separation, separation.h)
 //    11  robot heartbeat: WRITTEN BY THE PLC, changed (+1) at least every
 //        separation.speed_timeout_s; unchanged for longer, the robot's maximum speed is used.
@@ -64,8 +66,8 @@ namespace headloc {
 
 namespace modbus_map {
 constexpr int kState = 0, kNearestMm = 1, kFaultsLow = 2, kHeartbeat = 3, kFaultsHigh = 4,
-              kAwaitingReset = 5, kPeople = 6, kRobotSpeedMmS = 10, kRobotHeartbeat = 11,
-              kRegisters = 16;
+              kAwaitingReset = 5, kPeople = 6, kNotFacingInSlowStop = 7, kRobotSpeedMmS = 10,
+              kRobotHeartbeat = 11, kRegisters = 16;
 constexpr int kCoilStop = 0, kCoilSlow = 1, kCoilWarning = 2, kCoilRunPermit = 3, kCoilReset = 8,
               kCoilRelearn = 9, kCoils = 16;
 constexpr std::uint16_t kNobody = 65535;
@@ -77,6 +79,9 @@ struct ModbusSnapshot {
   std::uint32_t faults = 0;
   bool awaiting_reset = false;  // register 5: STOP (or FAULT) waits for a manual reset
   int people = 0;
+  // Register 7: attention on, the people in a slow or stop zone not facing the hazard; nullopt
+  // (65535) while attention is off.
+  std::optional<int> not_facing_in_slow_stop;
 };
 
 // A reset pressed and released on coil 8 (the run loop hands it to the state machine, which

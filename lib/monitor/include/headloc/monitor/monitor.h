@@ -3,12 +3,14 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "headloc/core/rig.h"
+#include "headloc/monitor/attention.h"
 #include "headloc/monitor/config.h"
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/foreground.h"
@@ -35,6 +37,29 @@ struct PersonStatus {
   // Foreground only: the machine volume the blob lies in, which counts it as a person because it
   // is suspect (empty: the blob is not inside any volume).
   std::string machine_volume;
+  // Attention on (config.attention): whether this person faces the hazard (attention.h; a
+  // foreground volume is always unknown), and the track's smoothed pose (yaw, pitch, roll, degrees)
+  // when it has one.
+  std::optional<PersonAttention> attention;
+  std::optional<cv::Vec3d> pose_deg;
+};
+
+// The attention of a step (config.attention on; attention.h).
+struct AttentionStatus {
+  // People in a slow or stop zone who do not face the hazard (away or unknown): Modbus register 7.
+  int not_facing_in_slow_stop = 0;
+  int facing = 0, away = 0, unknown = 0;  // people by attention
+  // A head track's attention changed on this step (from "unknown" for a new track; none is
+  // reported for a track that stays unknown).
+  struct Change {
+    std::uint64_t track_id = 0;
+    Attention from = Attention::kUnknown, to = Attention::kUnknown;
+    std::optional<double> angle_deg;
+    double distance_m = 0;
+  };
+  std::vector<Change> changes;
+  // The zone rule made the demand stricter on this step (why, else empty).
+  std::string rule_reason;
 };
 
 // A machine volume's state on a step (config.machine_volumes; machine_volumes.h).
@@ -72,6 +97,8 @@ struct MonitorStep {
   // Dynamic separation on a judged frame (config.separation on; not on a damaged frame or a step
   // without a frame): the terms of S_p, the robot speed used and the demand (separation.h).
   std::optional<SeparationStatus> separation;
+  // Attention on (config.attention), on a judged frame: per person in people[].attention.
+  std::optional<AttentionStatus> attention;
   double foreground_volume_m3 = 0;
   // One per config.machine_volumes entry, on every assessed step (empty without volumes).
   std::vector<MachineVolumeStatus> machine_volumes;
@@ -169,6 +196,7 @@ class Monitor {
   std::vector<char> volume_suspect_;
   bool volume_reset_requested_ = false;
   bool volume_startup_reported_ = false;
+  std::map<std::uint64_t, Attention> last_attention_;  // per head track, as last reported
 
   void add_foreground_people(const PerceptionResult& perception, MonitorStep& out);
   // Machine volumes on an assessed step: the latch, the reset, and the machine's blobs taken out
@@ -181,6 +209,11 @@ class Monitor {
   void relearn_step(const PerceptionResult* perception, MonitorStep& out);
   // Dynamic separation: S_p per person, the demand joined to out.zone_demand (the stricter).
   void separation_step(MonitorStep& out, std::string& reason);
+  // Tracking of the frame's heads (with their poses when attention is on): the people of out.
+  void track_heads(const PerceptionResult& perception, double t_s, MonitorStep& out);
+  // Attention per person, its changes and the zone rule's demand joined to out.zone_demand (the
+  // stricter). Never throws: a failure makes every person's attention unknown.
+  void attention_step(MonitorStep& out, std::string& reason);
   // A head track's speed towards the hazard on the floor, m/s (none: no confirmed track).
   std::optional<double> speed_towards_hazard(std::uint64_t track_id) const;
 };

@@ -14,14 +14,24 @@
 #include <opencv2/core.hpp>
 
 #include "headloc/io/frame_source.h"
+#include "headloc/track/kalman_tracker.h"
 #include "headloc/track/roi.h"
 
 namespace headloc {
 
 struct HeadObservation {
+  HeadObservation() = default;
+  // (A constructor, not aggregate initialisation: the pose was added later, and {centre, box,
+  // score} stays valid without a warning for the member it leaves out.)
+  HeadObservation(const cv::Vec3d& center, const cv::Rect& head_box, double head_score,
+                  std::optional<PoseMeasurement> head_pose = std::nullopt)
+      : center_left(center), box(head_box), score(head_score), pose(std::move(head_pose)) {}
   cv::Vec3d center_left;  // head centre, metres, left rectified frame
   cv::Rect box;           // left rectified pixels (may be empty)
   double score = 0;       // detector score, higher is better
+  // The head's pose (yaw, pitch, roll with a confidence per angle), when the pipeline estimates
+  // one (attention on: PoseEstimator) and the head window had enough depth; nullopt otherwise.
+  std::optional<PoseMeasurement> pose;
 };
 
 struct PerceptionResult {
@@ -38,6 +48,9 @@ struct PerceptionResult {
   // The left rectified image, if the pipeline makes one (for the live view). It may share the
   // pipeline's buffer: valid until the next process() call.
   cv::Mat left_rectified;
+  // Pose estimation errors of this frame (one line per head whose estimator threw; that head's
+  // pose is then unknown). Empty when every pose was estimated or none was asked for.
+  std::vector<std::string> pose_errors;
   std::vector<std::pair<std::string, double>> stage_ms;  // per-stage latency
   double time_ms = 0;                                    // whole pipeline
 };
