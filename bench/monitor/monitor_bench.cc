@@ -14,6 +14,7 @@
 //                      runs it; rig_features_ms is its cost on the frames where it runs. The
 //                      argument is the thread count of both (ours: DisparityOptions::threads and
 //                      cv::setNumThreads; the peer: cv::setNumThreads).
+//  - MonitorFrameAttention: MonitorFrame with attention on (the shipped pose model per head).
 //  - Presence / OpenCvPresencePeer: our floor-grid foreground volume vs cv::compare against the
 //                      background + cv::connectedComponentsWithStats on the image-domain mask.
 //  - FrameFaults / OpenCvFaultsPeer: our sparse black/saturated/frozen checks vs cv::mean,
@@ -175,13 +176,21 @@ MonitorConfig bench_config(const SyntheticScene& scene) {
 // The monitor as BM_MonitorFrame runs it: the pipeline with monitor_pipeline_options and a
 // Monitor with a background learned from the pipeline's own disparity of the empty cell.
 struct MonitorFrameSetup {
-  explicit MonitorFrameSetup(int threads)
+  // attention: config.attention on with the shipped pose model (each head's pose estimated).
+  explicit MonitorFrameSetup(int threads, bool attention = false)
       : perception(scenes().person.rig,
                    read_skin_model(fs::path(HEADLOC_SOURCE_DIR) / "models/skin_default.yml"),
                    options_for(threads)),
         frame(frame_of(scenes().person)) {
+    MonitorConfig config = bench_config(scenes().person);
+    if (attention) {
+      AttentionOptions a;
+      a.pose_model = fs::path(HEADLOC_SOURCE_DIR) / "models/pose_default.yml.gz";
+      a.stricter_within_m = 2.5;
+      config.attention = a;
+      perception.enable_pose(PoseModel::read(a.pose_model));
+    }
     perception.warm_up();
-    const MonitorConfig config = bench_config(scenes().person);
     BackgroundLearner learner(config.presence);
     const StereoFrame empty = frame_of(scenes().empty);
     for (int i = 0; i < 3; ++i) learner.add(perception.process(empty, SearchPlan{}).disparity);
@@ -206,10 +215,10 @@ struct MonitorFrameSetup {
   double t_s = 0;
 };
 
-void BM_MonitorFrame(benchmark::State& state) {
+void monitor_frames(benchmark::State& state, bool attention) {
   const int threads = static_cast<int>(state.range(0));
   cv::setNumThreads(threads);
-  MonitorFrameSetup setup(threads);
+  MonitorFrameSetup setup(threads, attention);
   double features_ms = 0, perception_ms = 0, monitor_ms = 0;
   int feature_frames = 0;
   std::size_t people = 0;
@@ -234,7 +243,17 @@ void BM_MonitorFrame(benchmark::State& state) {
   state.counters["feature_share"] = feature_frames / n;
   state.counters["people"] = static_cast<double>(people);
 }
+void BM_MonitorFrame(benchmark::State& state) { monitor_frames(state, false); }
 BENCHMARK(BM_MonitorFrame)
+    ->ArgName("threads")
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+// The same with attention on (issue 13 item 4): the pose of each head (the shipped model), the
+// tracker's pose filter and the attention judgement with the zone rule; pose_ms is the pose stage.
+void BM_MonitorFrameAttention(benchmark::State& state) { monitor_frames(state, true); }
+BENCHMARK(BM_MonitorFrameAttention)
     ->ArgName("threads")
     ->Arg(1)
     ->Arg(2)

@@ -137,8 +137,10 @@ headloc_add_test(monitor_machine_volumes_run_test
 # Attention (issue 13 item 4) on rendered held-back faces with the shipped pose model: the
 # program's pose step, the tracker's pose and the judgement. Rendering and the SAD engine are slow
 # under ASan: Release pass only.
-headloc_add_test(monitor_attention_pose_test
-  SOURCES attention_pose_test.cc
-  DEPS headloc_monitor_app headloc::pose headloc::testing headloc::stereo headloc::head
-       headloc::core
-  LABELS no_asan)
+if(TARGET headloc_pose_data)
+  headloc_add_test(monitor_attention_pose_test
+    SOURCES attention_pose_test.cc
+    DEPS headloc_monitor_app headloc::pose headloc::pose_data headloc::testing headloc::stereo
+         headloc::head headloc::core
+    LABELS no_asan)
+endif()
