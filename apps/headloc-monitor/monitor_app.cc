@@ -207,6 +207,16 @@ void print_summary(const RunSummary& s, std::ostream& out) {
       << "; wall " << s.wall_s << " s\n";
 }
 
+// Attention on: each head's pose from the config's pose model (a missing or malformed model is a
+// start-up error naming the file).
+void enable_attention(const AttentionOptions& attention, const fs::path& config_file,
+                      HeadPerception& perception) {
+  if (!fs::exists(attention.pose_model))
+    throw FileError(attention.pose_model, "no such pose model (key 'attention.pose_model' of " +
+                                              config_file.string() + ")");
+  perception.enable_pose(PoseModel::read(attention.pose_model));
+}
+
 SkinModel load_skin_model(const MonitorConfig& config, const fs::path& config_file) {
   if (config.skin_model.empty())
     throw FileError(config_file, "missing key 'skin_model' (the head search needs a skin model)");
@@ -476,13 +486,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   // The cameras first: a missing device is reported before the pipeline's tables are built.
   const std::unique_ptr<FrameSource> source = open_source(o);
   HeadPerception perception(perception_rig, skin, monitor_pipeline_options(config.heads));
-  if (config.attention) {
-    if (!fs::exists(config.attention->pose_model))
-      throw FileError(
-          config.attention->pose_model,
-          "no such pose model (key 'attention.pose_model' of " + o.config.string() + ")");
-    perception.enable_pose(PoseModel::read(config.attention->pose_model));
-  }
+  if (config.attention) enable_attention(*config.attention, o.config, perception);
   out << "source: " << source->describe() << "\npipeline: " << perception.describe() << "\n";
   if (o.learn_background) return learn_background(o, config, rig, *source, perception, out, stop);
 
