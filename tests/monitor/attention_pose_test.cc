@@ -9,14 +9,18 @@
 #include <cmath>
 #include <filesystem>
 #include <iostream>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "head_perception.h"
+#include "headloc/core/timer.h"
 #include "headloc/head/locate_pipeline.h"
 #include "headloc/monitor/attention.h"
+#include "headloc/monitor/monitor.h"
 #include "headloc/stereo/disparity.h"
 #include "headloc/testing/pose_data.h"
+#include "headloc/testing/sensor_effects.h"
 #include "headloc/track/kalman_tracker.h"
 
 namespace headloc {
@@ -94,6 +98,115 @@ TEST(AttentionRendered, ShippedModelTellsFacingFromAwayOnHeldBackFaces) {
   EXPECT_GE(t_any.right, kMinShareRight * t_any.total());
   // Doubt is reported as unknown, never as a confident wrong answer more often than right.
   EXPECT_LE(t_single.wrong, t_single.right + t_single.unknown);
+}
+
+// A rendered replay through the monitor: one held-back person (a mesh of data/heads identities 2
+// and 3) standing 1.6 m in front of a level camera, the hazard 1.2 m from the head in the
+// direction of a head turned 30 deg to the camera's +x; the person either holds the head there
+// (facing) or turns it to -50 deg (80 deg from the hazard: away). Each frame is rendered with its
+// own noise and sensor effects, the SAD disparity computed, the pose estimated by the program's
+// pose step and fed to the monitor with the head (zones: slow 2.5 m, stop 0.4 m; zone rule within
+// 2.0 m, one level). After the tracker has smoothed a few frames the attention is right, and the
+// rule makes the state STOP for the person facing away (or not known to face), SLOW for the one
+// facing the hazard.
+struct RenderedRun {
+  int facing = 0, away = 0, unknown = 0;
+  std::vector<SafetyState> states;
+};
+
+RenderedRun run_rendered_person(double head_yaw_deg, double hazard_yaw_deg, const PoseModel& model,
+                                const HeadLibrary& heads, const SyntheticTextures& textures,
+                                int frames) {
+  constexpr double kDeg = CV_PI / 180.0;
+  SyntheticPerson p;
+  p.head_mesh = 0;
+  p.head_height_m = 0.23;
+  p.height_m = 1.75;
+  p.skin_bgr = {120, 150, 190};
+  p.floor_xy_m = {0.35, 1.6};
+  p.head_yaw_rad = head_yaw_deg * kDeg;  // the body faces the camera; the head turns
+  SyntheticSceneOptions s;
+  s.image_size = {352, 256};
+  s.focal_px = 480;
+  s.baseline_m = 0.12;
+  s.camera_height_m = p.height_m - p.head_height_m / 2;  // level, at the head centre's height
+  s.tilt_rad = 0;
+  s.room_depth_m = 4.0;
+  s.room_half_width_m = 3.0;
+  s.head_meshes = {std::make_shared<const HeadMesh>(mix_head_meshes(
+      *heads.neutral, {heads.identities[2].get(), heads.identities[3].get()}, {0.6, -0.4}))};
+  s.people = {p};
+  s.threads = 2;
+  DisparityEngine engine(LocatePipelineOptions::workcell_defaults().disparity);
+  RenderedRun out;
+  std::optional<Monitor> monitor;
+  for (int i = 0; i < frames; ++i) {
+    s.seed = 100 + static_cast<std::uint64_t>(i);
+    SyntheticScene scene = render_scene(s, textures);
+    const SensorEffectsResult fx =
+        apply_sensor_effects(StereoPair{scene.left, scene.right, {}, {}}, scene.rig,
+                             realistic_sensor_effects(7), static_cast<std::uint64_t>(i));
+    const cv::Vec3d head = scene.heads.at(0).center_left;
+    if (!monitor) {
+      MonitorConfig c;
+      // 1.2 m from the head along the face direction of yaw hazard_yaw_deg (pitch 0).
+      c.hazard_left = head + 1.2 * *face_direction_left(head, hazard_yaw_deg, 0, {0, -1, 0});
+      c.floor_plane = cv::Vec4d(0, -1, 0, s.camera_height_m);
+      c.zones = {{"near", ZoneKind::kSlow, 2.5}, {"danger", ZoneKind::kStop, 0.4}};
+      c.person_margin_m = 0;
+      c.state_machine.restart_interlock = false;
+      c.state_machine.hold_time_s = 0;
+      c.faults.frozen_frames = 0;
+      c.faults.max_processing_ms = 1e4;
+      c.faults.frame_deadline_ms = 5000;
+      c.faults.watchdog_ms = 5000;
+      c.faults.rig_check.enabled = false;
+      c.faults.lens_check.enabled = false;
+      AttentionOptions a;
+      a.pose_model = "shipped";
+      a.stricter_within_m = 2.0;
+      c.attention = a;
+      monitor.emplace(c, scene.rig, std::nullopt);
+    }
+    const DisparityResult& dr = engine.compute(fx.left, fx.right);
+    PerceptionResult r;
+    r.heads.emplace_back(head, scene.heads[0].box_left, 1.0);
+    estimate_head_poses(PoseEstimator(model, PoseCamera::from_rig(scene.rig)), dr.disparity,
+                        dr.valid, fx.left, r.heads, r.pose_errors);
+    StereoFrame f;
+    f.left = fx.left;
+    f.right = fx.right;
+    f.t_left_ns = f.t_right_ns = steady_now_ns();
+    f.name = std::to_string(i);
+    const MonitorStep step = monitor->step(f, &r, "", steady_now_ns(), 1.0 + i / 15.0);
+    out.states.push_back(step.state);
+    if (i < frames / 2 || step.people.empty() || !step.people[0].attention) continue;
+    const Attention a = step.people[0].attention->attention;
+    (a == Attention::kFacing ? out.facing : a == Attention::kAway ? out.away : out.unknown)++;
+  }
+  return out;
+}
+
+TEST(AttentionRendered, AReplayedPersonFacingTheHazardAndOneFacingAway) {
+  constexpr int kFrames = 12;
+  const PoseModel model = PoseModel::read(kModels / "pose_default.yml.gz");
+  SyntheticTextures textures = load_synthetic_textures(kData / "faces");
+  add_procedural_textures(textures);
+  const HeadLibrary heads = load_head_library(kData / "heads");
+  const RenderedRun facing = run_rendered_person(30, 30, model, heads, textures, kFrames);
+  const RenderedRun away = run_rendered_person(-50, 30, model, heads, textures, kFrames);
+  std::cout << "rendered replay, last " << kFrames / 2 << " frames: facing person -> "
+            << facing.facing << " facing, " << facing.away << " away, " << facing.unknown
+            << " unknown; away person -> " << away.facing << " facing, " << away.away << " away, "
+            << away.unknown << " unknown\n";
+  EXPECT_GT(facing.facing, facing.away + facing.unknown);
+  EXPECT_EQ(away.facing, 0);
+  EXPECT_GT(away.away, 0);
+  // The rule: STOP for the person not facing the hazard, the zones' SLOW for the one facing it.
+  for (int i = kFrames / 2; i < kFrames; ++i) {
+    EXPECT_EQ(away.states[static_cast<std::size_t>(i)], SafetyState::kStop) << "frame " << i;
+    EXPECT_EQ(facing.states[static_cast<std::size_t>(i)], SafetyState::kSlow) << "frame " << i;
+  }
 }
 
 // A head whose window has no measured depth gets no pose (the estimator says nothing), and the

@@ -251,8 +251,8 @@ TEST(AttentionMonitor, FacingAndFacingAwayComeOutRightAndTheRuleIsStricterOnlyFo
   }
 }
 
-// A person nearer than the rule's distance but facing the hazard, and one beyond the distance
-// facing away: the rule changes neither.
+// A person beyond the rule's distance facing away: the rule leaves them alone, unless the person
+// margin brings them within it.
 TEST(AttentionMonitor, TheRuleLeavesFacingAndFarPeopleAlone) {
   const MonitorConfig far_rule = attention_cell(1.0);  // the person is 1.5 m away
   const double away_yaw = wrap_deg(yaw_facing(kHead, far_rule.hazard_left) + 180);
@@ -261,6 +261,12 @@ TEST(AttentionMonitor, TheRuleLeavesFacingAndFarPeopleAlone) {
     EXPECT_EQ(r.steps[i].people[0].attention->attention, Attention::kAway);
     EXPECT_EQ(r.steps[i].state, SafetyState::kSlow);
   }
+  // The person margin counts, as for the zones: 1.5 m less 0.6 m is within 1.0 m.
+  MonitorConfig margin = far_rule;
+  margin.person_margin_m = 0.6;
+  margin.zones = {{"near", ZoneKind::kSlow, 2.0}, {"danger", ZoneKind::kStop, 0.3}};
+  const PersonRun m = run_person(margin, away_yaw, 0.9);
+  for (std::size_t i = 1; i < m.steps.size(); ++i) EXPECT_EQ(m.steps[i].state, SafetyState::kStop);
 }
 
 // What the outputs carry: the status line's "attention" (only with attention on), the MQTT state

@@ -168,7 +168,9 @@ void Monitor::attention_step(MonitorStep& out, std::string& reason) {
         s.changes.push_back({p.track_id, last, a.attention, a.angle_deg, p.distance_m});
       last = a.attention;
     }
-    const SafetyState demanded = attention_demand(zone_state, p.distance_m, a.attention, o);
+    // The rule takes the person as reaching person_margin_m nearer, as the zones do.
+    const SafetyState demanded =
+        attention_demand(zone_state, p.distance_m - config_.person_margin_m, a.attention, o);
     if (strictness(demanded) > strictness(out.zone_demand)) {
       out.zone_demand = demanded;
       std::ostringstream os;

@@ -13,10 +13,10 @@
 // one only predicted for a while), or a person without a head (a foreground volume).
 //
 // The optional zone rule (stricter_within_m > 0): a person nearer than stricter_within_m (floor
-// distance to the hazard, as the zones measure it) who does not face it (away or unknown: doubt
-// resolves to the stricter state) makes that person's demand stricter_steps stricter (CLEAR ->
-// WARNING -> SLOW -> STOP, never beyond STOP). It is joined to the zones' demand by the stricter of
-// the two, so it can never make the state laxer.
+// distance to the hazard less person_margin_m, as the zones measure it) who does not face it (away
+// or unknown: doubt resolves to the stricter state) makes that person's demand stricter_steps
+// stricter (CLEAR -> WARNING -> SLOW -> STOP, never beyond STOP). It is joined to the zones' demand
+// by the stricter of the two, so it can never make the state laxer.
 #pragma once
 
 #include <filesystem>
