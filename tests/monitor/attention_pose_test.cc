@@ -214,7 +214,7 @@ TEST(AttentionRendered, AReplayedPersonFacingTheHazardAndOneFacingAway) {
 TEST(AttentionRendered, AHeadWithoutDepthHasNoPoseAndTheFrameGoesOn) {
   const PoseModel model = PoseModel::read(kModels / "pose_default.yml.gz");
   const Rig rig = make_rectified_rig({160, 120}, 150, {80, 60}, 0.12);
-  const cv::Mat disparity(120, 160, CV_32F, cv::Scalar(std::numeric_limits<float>::infinity()));
+  const cv::Mat disparity(120, 160, CV_32F, cv::Scalar(std::numeric_limits<double>::infinity()));
   const cv::Mat valid(120, 160, CV_8U, cv::Scalar(0));
   const cv::Mat left(120, 160, CV_8UC3, cv::Scalar(90, 110, 140));
   std::vector<HeadObservation> obs{{{0, 0, 1.5}, cv::Rect(), 1.0},

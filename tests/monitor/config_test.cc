@@ -492,9 +492,16 @@ TEST(MonitorConfigKeys, EveryKeyInTheTableIsAccepted) {
       indent += "  ";
       rest = rest.substr(dot + 1);
     }
-    std::string line = indent + rest + ": " + k.default_value + "\n";
+    std::string line = indent;
+    line += rest;
+    line += ": ";
+    line += k.default_value;
+    line += "\n";
     // The attention section needs its pose model beside any other key.
-    if (k.key.rfind("attention.", 0) == 0) line += indent + "pose_model: p.yml.gz\n";
+    if (k.key.rfind("attention.", 0) == 0) {
+      line += indent;
+      line += "pose_model: p.yml.gz\n";
+    }
     EXPECT_NO_THROW(parse_monitor_config(yaml + line, "c.yml")) << yaml + line;
     EXPECT_CONTAINS(error_of(yaml + line + indent + rest + "_typo: 1\n"), "unknown key");
     ++probed;

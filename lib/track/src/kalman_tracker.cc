@@ -148,29 +148,29 @@ KalmanTracker::KalmanTracker(TrackerOptions options) : options_(options) { optio
 
 void KalmanTracker::predict(Track& t, double dt) const {
   if (dt <= 0) return;
-  Mat6 F = Mat6::Identity();
-  F.topRightCorner<3, 3>() = dt * Eigen::Matrix3d::Identity();
+  Mat6 f = Mat6::Identity();
+  f.topRightCorner<3, 3>() = dt * Eigen::Matrix3d::Identity();
   const double q = options_.accel_noise * options_.accel_noise;
-  Mat6 Q = Mat6::Zero();
-  Q.topLeftCorner<3, 3>() = q * dt * dt * dt / 3.0 * Eigen::Matrix3d::Identity();
-  Q.topRightCorner<3, 3>() = q * dt * dt / 2.0 * Eigen::Matrix3d::Identity();
-  Q.bottomLeftCorner<3, 3>() = Q.topRightCorner<3, 3>();
-  Q.bottomRightCorner<3, 3>() = q * dt * Eigen::Matrix3d::Identity();
-  t.x = F * t.x;
-  t.P = F * t.P * F.transpose() + Q;
+  Mat6 q_noise = Mat6::Zero();
+  q_noise.topLeftCorner<3, 3>() = q * dt * dt * dt / 3.0 * Eigen::Matrix3d::Identity();
+  q_noise.topRightCorner<3, 3>() = q * dt * dt / 2.0 * Eigen::Matrix3d::Identity();
+  q_noise.bottomLeftCorner<3, 3>() = q_noise.topRightCorner<3, 3>();
+  q_noise.bottomRightCorner<3, 3>() = q * dt * Eigen::Matrix3d::Identity();
+  t.x = f * t.x;
+  t.P = f * t.P * f.transpose() + q_noise;
 }
 
 void KalmanTracker::correct(Track& t, const cv::Vec3d& z_cv) const {
   const Eigen::Vector3d z(z_cv[0], z_cv[1], z_cv[2]);
   const double r = options_.measurement_noise_m * options_.measurement_noise_m;
-  // H = [I 0]: S = P_pp + R, K = P H^T S^-1.
-  const Eigen::Matrix3d S = t.P.topLeftCorner<3, 3>() + r * Eigen::Matrix3d::Identity();
-  const Eigen::Matrix<double, 6, 3> K = t.P.leftCols<3>() * S.inverse();
-  t.x += K * (z - t.x.head<3>());
-  Mat6 I_KH = Mat6::Identity();
-  I_KH.leftCols<3>() -= K;
+  // H = [I 0]: S = P_pp + R, K = P H^T S^-1 (s, k below).
+  const Eigen::Matrix3d s = t.P.topLeftCorner<3, 3>() + r * Eigen::Matrix3d::Identity();
+  const Eigen::Matrix<double, 6, 3> k = t.P.leftCols<3>() * s.inverse();
+  t.x += k * (z - t.x.head<3>());
+  Mat6 i_kh = Mat6::Identity();
+  i_kh.leftCols<3>() -= k;
   // Joseph form keeps P symmetric positive definite.
-  t.P = I_KH * t.P * I_KH.transpose() + K * (r * Eigen::Matrix3d::Identity()) * K.transpose();
+  t.P = i_kh * t.P * i_kh.transpose() + k * (r * Eigen::Matrix3d::Identity()) * k.transpose();
 }
 
 // Each angle's constant-rate filter over dt (the header's F and Q); a pose not measured for
@@ -182,16 +182,16 @@ void KalmanTracker::predict_pose(Track& t, double dt, double t_s) const {
     return;
   }
   if (dt <= 0) return;
-  Eigen::Matrix2d F = Eigen::Matrix2d::Identity();
-  F(0, 1) = dt;
+  Eigen::Matrix2d f = Eigen::Matrix2d::Identity();
+  f(0, 1) = dt;
   const double q = options_.pose_accel_noise * options_.pose_accel_noise;
-  Eigen::Matrix2d Q;
-  Q << q * dt * dt * dt / 3.0, q * dt * dt / 2.0, q * dt * dt / 2.0, q * dt;
+  Eigen::Matrix2d q_noise;
+  q_noise << q * dt * dt * dt / 3.0, q * dt * dt / 2.0, q * dt * dt / 2.0, q * dt;
   for (int a = 0; a < 3; ++a) {
     Eigen::Vector2d& x = t.pose->x[a];
-    x = F * x;
+    x = f * x;
     x(0) = wrap_deg(x(0));
-    t.pose->P[a] = F * t.pose->P[a] * F.transpose() + Q;
+    t.pose->P[a] = f * t.pose->P[a] * f.transpose() + q_noise;
   }
 }
 
@@ -204,14 +204,14 @@ void KalmanTracker::correct_pose(Track& t, const PoseMeasurement& z, double t_s)
     const double sigma = pose_sigma_from_confidence(c, options_.pose_within_deg);
     const double r = sigma * sigma;
     Eigen::Vector2d& x = t.pose->x[a];
-    Eigen::Matrix2d& P = t.pose->P[a];
-    const double s = P(0, 0) + r;
-    const Eigen::Vector2d k = P.col(0) / s;
+    Eigen::Matrix2d& cov = t.pose->P[a];
+    const double s = cov(0, 0) + r;
+    const Eigen::Vector2d k = cov.col(0) / s;
     x += k * wrap_deg(z.angles_deg[a] - x(0));
     x(0) = wrap_deg(x(0));
-    Eigen::Matrix2d I_KH = Eigen::Matrix2d::Identity();
-    I_KH.col(0) -= k;
-    P = I_KH * P * I_KH.transpose() + r * k * k.transpose();
+    Eigen::Matrix2d i_kh = Eigen::Matrix2d::Identity();
+    i_kh.col(0) -= k;
+    cov = i_kh * cov * i_kh.transpose() + r * k * k.transpose();
     used = true;
   }
   if (!used) return;
