@@ -32,6 +32,9 @@ struct Args {
   double depth_weight = 0.0;  // intensity only: chosen on the calibration persons (docs/pose.md)
   int pca = 64, threads = 2, identities_per_person = 3;
   std::string c_grid = "1,3,10", gamma_grid = "0.25,1,4";
+  std::string regressor = "svr", ridge_grid = "0.001,0.01,0.1";
+  int centres = 1000;
+  double epsilon = 1.0;
   PoseFeatureOptions features;
   fs::path dump;
   int dump_views = 12;
@@ -142,7 +145,13 @@ po::options_description describe_options(Args& a, TypedArgs& t) {
       "paint the background (measured depth behind the face) flat before the HOG")(
       "c-grid", po::value(&a.c_grid)->default_value(a.c_grid), "SVR C values searched")(
       "gamma-grid", po::value(&a.gamma_grid)->default_value(a.gamma_grid),
-      "SVR gamma factors searched (gamma = factor / components)")(
+      "RBF gamma factors searched (gamma = factor / components)")(
+      "regressor", po::value(&a.regressor)->default_value(a.regressor),
+      "svr (three EPS-SVRs) or krr (kernel ridge on one shared basis of --centres samples)")(
+      "centres", po::value(&a.centres)->default_value(a.centres), "kernel ridge basis size")(
+      "ridge-grid", po::value(&a.ridge_grid)->default_value(a.ridge_grid),
+      "kernel ridge lambdas searched per angle")("epsilon", app::value_with_default(&a.epsilon),
+                                                 "SVR insensitive tube, degrees")(
       "grid", po::value(&a.features.grid)->default_value(a.features.grid),
       "cells per side of the head window")(
       "border", po::value(&a.features.border)->default_value(a.features.border),
@@ -166,12 +175,18 @@ std::string model_description(const Args& a, const std::string& train_ids,
     << (a.ideal_depth ? " --ideal-depth" : "") << " --grid " << a.features.grid << " --border "
     << a.features.border << " --window " << a.features.window_m << " --depth-range "
     << a.features.depth_range_m << (a.features.hog_mask ? " --hog-mask" : "")
-    << " --identities-per-person " << a.identities_per_person << " --c-grid " << a.c_grid
-    << " --gamma-grid " << a.gamma_grid << " --train-identities " << train_ids << "; "
+    << " --identities-per-person " << a.identities_per_person << " --regressor " << a.regressor;
+  if (a.regressor == "krr") {
+    d << " --centres " << a.centres << " --ridge-grid " << a.ridge_grid;
+  } else {
+    d << " --c-grid " << a.c_grid << " --epsilon " << a.epsilon;
+  }
+  d << " --gamma-grid " << a.gamma_grid << " --train-identities " << train_ids << "; "
     << report.train_samples << " + " << report.calibration_samples << " samples";
   for (int i = 0; i < 3; ++i) {
     const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
-    d << "; " << to_string(static_cast<PoseAngle>(i)) << " C " << p.c << " gamma " << p.gamma;
+    d << "; " << to_string(static_cast<PoseAngle>(i)) << (a.regressor == "krr" ? " lambda " : " C ")
+      << p.c << " gamma " << p.gamma;
   }
   return d.str();
 }
@@ -186,10 +201,12 @@ void print_training(const Args& a, const PoseModel& model, const PoseTrainReport
             << std::lround(report.seconds) << " s to train\n";
   for (int i = 0; i < 3; ++i) {
     const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
-    std::cout << "  " << to_string(static_cast<PoseAngle>(i)) << ": RBF C " << p.c << " gamma "
-              << p.gamma << " epsilon " << p.epsilon_deg << " deg, calibration MAE "
+    std::cout << "  " << to_string(static_cast<PoseAngle>(i)) << ": RBF "
+              << (model.regressor() == PoseRegressor::kKernelRidge ? "lambda " : "C ") << p.c
+              << " gamma " << p.gamma << ", calibration MAE "
               << report.calibration_mae_deg[static_cast<size_t>(i)] << " deg\n";
   }
+  std::cout << "  regressor: " << model.regressor_summary() << "\n";
 }
 
 int run(int argc, char** argv) {
@@ -232,6 +249,13 @@ int run(int argc, char** argv) {
   train_options.pca_components = a.pca;
   train_options.c_grid = parse_number_list(a.c_grid, "--c-grid");
   train_options.gamma_factors = parse_number_list(a.gamma_grid, "--gamma-grid");
+  require_option(a.regressor == "svr" || a.regressor == "krr", "--regressor", a.regressor,
+                 "svr or krr");
+  train_options.regressor =
+      a.regressor == "krr" ? PoseRegressor::kKernelRidge : PoseRegressor::kSvr;
+  train_options.centres = a.centres;
+  train_options.ridge_grid = parse_number_list(a.ridge_grid, "--ridge-grid");
+  train_options.epsilon_deg = a.epsilon;
   train_options.validate();
   const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
 

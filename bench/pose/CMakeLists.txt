@@ -6,6 +6,12 @@ if(TARGET headloc_pose_data)
                                           headloc::core Boost::program_options)
   target_include_directories(pose_eval PRIVATE ${PROJECT_SOURCE_DIR}/apps)
   headloc_common_flags(pose_eval)
+  # The learning curve (renders sample files once, then trains on subsets of persons and views).
+  add_executable(pose_curve pose_curve.cc)
+  target_link_libraries(pose_curve PRIVATE headloc::pose_data headloc::pose headloc::testing
+                                           headloc::core Boost::program_options)
+  target_include_directories(pose_curve PRIVATE ${PROJECT_SOURCE_DIR}/apps)
+  headloc_common_flags(pose_curve)
   headloc_add_bench(pose_bench
     SOURCES pose_bench.cc
     DEPS headloc::pose_data headloc::pose headloc::testing headloc::stereo headloc::head)

@@ -81,9 +81,25 @@ const Tiny& tiny_model() {
   return t;
 }
 
-// A smaller model for the file and input tests (what it predicts does not matter there).
-const Tiny& small_model() {
+// The tiny model's samples with a kernel ridge regressor (one shared basis of 40 centres).
+const Tiny& tiny_ridge_model() {
   static const Tiny t = [] {
+    Tiny x = tiny_model();
+    PoseTrainOptions o;
+    o.regressor = PoseRegressor::kKernelRidge;
+    o.pca_components = 16;
+    o.centres = 40;
+    o.gamma_factors = {0.25, 0.5};
+    o.ridge_grid = {1e-3, 1e-2};
+    x.model = PoseModel::train(x.train, x.calibration, o);
+    return x;
+  }();
+  return t;
+}
+
+// A smaller model for the file and input tests (what it predicts does not matter there).
+const Tiny& small_model(PoseRegressor regressor = PoseRegressor::kSvr) {
+  static const Tiny svr = [] {
     Tiny x;
     const PoseFeatureOptions f;
     x.train = make_pose_data(heads(), textures(), tiny({0, 1}, 0, 2, 8), {f}).samples[0];
@@ -97,7 +113,18 @@ const Tiny& small_model() {
     x.model = PoseModel::train(x.train, x.calibration, o);
     return x;
   }();
-  return t;
+  static const Tiny ridge = [] {
+    Tiny x = svr;
+    PoseTrainOptions o;
+    o.regressor = PoseRegressor::kKernelRidge;
+    o.pca_components = 8;
+    o.centres = 10;
+    o.gamma_factors = {0.5};
+    o.ridge_grid = {1e-2};
+    x.model = PoseModel::train(x.train, x.calibration, o);
+    return x;
+  }();
+  return regressor == PoseRegressor::kSvr ? svr : ridge;
 }
 
 fs::path temp_dir() {
@@ -241,8 +268,7 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
   fs::remove_all(dir);
 }
 
-TEST(PoseModel, TinyModelBeatsAConstantPredictorOnHeldOutIdentities) {
-  const Tiny& t = tiny_model();
+void expect_tiny_beats_a_constant(const Tiny& t) {
   ASSERT_GE(t.train.size(), 40u);
   ASSERT_GE(t.test.size(), 15u);
   double mean_yaw = 0;
@@ -265,7 +291,59 @@ TEST(PoseModel, TinyModelBeatsAConstantPredictorOnHeldOutIdentities) {
       << "model " << model_err << " deg, constant " << constant_err << " deg";
 }
 
+TEST(PoseModel, TinyModelBeatsAConstantPredictorOnHeldOutIdentities) {
+  expect_tiny_beats_a_constant(tiny_model());
+}
+
+TEST(PoseModel, TinyKernelRidgeModelBeatsAConstantPredictorOnHeldOutIdentities) {
+  const Tiny& t = tiny_ridge_model();
+  EXPECT_EQ(t.model.regressor(), PoseRegressor::kKernelRidge);
+  EXPECT_EQ(t.model.basis_size(), 40);
+  expect_tiny_beats_a_constant(t);
+}
+
+void expect_same_predictions(const PoseModel& m, const PoseModel& r,
+                             const std::vector<PoseSample>& samples) {
+  ASSERT_FALSE(samples.empty());
+  for (const PoseSample& s : samples) {
+    const PoseEstimate a = m.predict(s.features, s.depth_m, s.measured_share);
+    const PoseEstimate b = r.predict(s.features, s.depth_m, s.measured_share);
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_NEAR(a.angles_deg[k], b.angles_deg[k], 1e-3);
+      EXPECT_NEAR(a.confidence[k], b.confidence[k], 1e-6);
+    }
+  }
+}
+
 TEST(PoseModel, FileReadsBackToTheSamePredictions) {
+  for (const PoseRegressor reg : {PoseRegressor::kSvr, PoseRegressor::kKernelRidge}) {
+    const Tiny& t = small_model(reg);
+    const fs::path p = temp_dir() / "model.yml";
+    t.model.write(p);
+    const PoseModel r = PoseModel::read(p);
+    EXPECT_EQ(r.regressor(), reg);
+    EXPECT_EQ(r.basis_size(), t.model.basis_size());
+    expect_same_predictions(t.model, r, t.test);
+    fs::remove_all(p.parent_path());
+  }
+}
+
+// A version 1 file (before the kernel ridge: no `regressor` key, always SVR) still reads.
+TEST(PoseModel, Version1FilesStillRead) {
+  const Tiny& t = small_model();
+  const fs::path p = temp_dir() / "v1.yml";
+  t.model.write(p);
+  std::string text = read_text(p);
+  text.replace(text.find("version: 2"), 10, "version: 1");
+  text.replace(text.find("regressor: svr"), 14, "");
+  write_text(p, text);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_EQ(r.regressor(), PoseRegressor::kSvr);
+  expect_same_predictions(t.model, r, t.test);
+  fs::remove_all(p.parent_path());
+}
+
+TEST(PoseModel, FileKeepsTheDescription) {
   const Tiny& t = small_model();
   const fs::path p = temp_dir() / "model.yml";
   PoseModel m = t.model;
@@ -275,14 +353,7 @@ TEST(PoseModel, FileReadsBackToTheSamePredictions) {
   EXPECT_EQ(r.description, "tiny test model");
   EXPECT_EQ(r.components(), m.components());
   EXPECT_TRUE(r.feature_options() == m.feature_options());
-  for (const PoseSample& s : t.test) {
-    const PoseEstimate a = m.predict(s.features, s.depth_m, s.measured_share);
-    const PoseEstimate b = r.predict(s.features, s.depth_m, s.measured_share);
-    for (int k = 0; k < 3; ++k) {
-      EXPECT_NEAR(a.angles_deg[k], b.angles_deg[k], 1e-3);
-      EXPECT_NEAR(a.confidence[k], b.confidence[k], 1e-6);
-    }
-  }
+  expect_same_predictions(m, r, t.test);
   fs::remove_all(p.parent_path());
 }
 
@@ -322,11 +393,46 @@ TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
   expect_rejected("garbage.yml", "this is : not [ a model", "");
   expect_rejected("format.yml", replaced("headloc-pose-model", "headloc-skin-model"),
                   "format 'headloc-skin-model'");
-  expect_rejected("version.yml", replaced("version: 1", "version: 2"), "version 2");
+  expect_rejected("version.yml", replaced("version: 2", "version: 3"), "version 3");
+  expect_rejected("regressor.yml", replaced("regressor: svr", "regressor: tree"),
+                  "regressor 'tree'");
   expect_rejected("truncated.yml", text.substr(0, text.size() / 2), "");
   expect_rejected("grid.yml", replaced("grid: 12", "grid: 10"), "must be a 1 x 64");
   expect_rejected("nosvm.yml", replaced("svm_roll:", "svm_rolls:"), "svm_roll");
   expect_rejected("border.yml", replaced("border: 1", "border: 9"), "features.border");
+  fs::remove_all(dir);
+}
+
+TEST(PoseModel, MalformedKernelRidgeFilesAreRejectedNamingTheFile) {
+  const Tiny& t = small_model(PoseRegressor::kKernelRidge);
+  const fs::path dir = temp_dir();
+  const fs::path good = dir / "good.yml";
+  t.model.write(good);
+  const std::string text = read_text(good);
+  const auto expect_rejected = [&](const std::string& name, const std::string& from,
+                                   const std::string& to, const std::string& says) {
+    std::string s = text;
+    const size_t at = s.find(from);
+    ASSERT_NE(at, std::string::npos) << from;
+    const fs::path p = dir / name;
+    write_text(p, s.replace(at, from.size(), to));
+    try {
+      PoseModel::read(p);
+      ADD_FAILURE() << name << " was accepted";
+    } catch (const FileError& e) {
+      const std::string msg = e.what();
+      EXPECT_NE(msg.find(p.string()), std::string::npos) << msg;
+      EXPECT_NE(msg.find(says), std::string::npos) << name << ": " << msg;
+    }
+  };
+  expect_rejected("gamma.yml", "krr_gamma: ", "krr_gamma: -", "krr_gamma");
+  expect_rejected("centres.yml", "krr_centres:", "krr_centers:", "krr_centres");
+  expect_rejected("weights.yml", "krr_weights:", "krr_weight:", "krr_weights");
+  expect_rejected("rows.yml", "rows: 11", "rows: 12", "");
+  expect_rejected(
+      "nan.yml", "krr_weights: !!opencv-matrix\n   rows: 11\n   cols: 3\n   dt: d\n   data: [ ",
+      "krr_weights: !!opencv-matrix\n   rows: 11\n   cols: 3\n   dt: d\n   data: [ .nan, ",
+      "non-finite");
   fs::remove_all(dir);
 }
 

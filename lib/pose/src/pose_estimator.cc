@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <ostream>
 #include <sstream>
@@ -99,6 +100,9 @@ void PoseTrainOptions::validate() const {
   require_option(epsilon_deg >= 0, "epsilon_deg", str(epsilon_deg), ">= 0");
   require_option(intensity_weight >= 0, "intensity_weight", str(intensity_weight), ">= 0");
   require_option(depth_weight >= 0, "depth_weight", str(depth_weight), ">= 0");
+  require_option(centres >= 1 && centres <= 20000, "centres", std::to_string(centres), "1..20000");
+  require_option(!ridge_grid.empty(), "ridge_grid", "empty", "at least one lambda");
+  for (double r : ridge_grid) require_option(r > 0, "ridge_grid", str(r), "> 0");
   require_option(depth_weight > 0 || (features.intensity && intensity_weight > 0),
                  "depth_weight, intensity_weight", str(depth_weight) + ", " + str(intensity_weight),
                  "not both zero");
@@ -232,6 +236,211 @@ void PoseModel::fit_confidence(int a, const std::vector<PoseSample>& calibration
   confidence_coeffs_.row(a) = coeffs.t();
 }
 
+void PoseModel::train_svr_angles(const cv::Mat& z, const cv::Mat& zc,
+                                 const std::vector<PoseSample>& train,
+                                 const std::vector<PoseSample>& calibration,
+                                 const std::vector<double>& recon_cal,
+                                 const PoseTrainOptions& options, PoseTrainReport& report,
+                                 const std::function<void(const std::string&)>& say) {
+  const auto t0 = std::chrono::steady_clock::now();
+  cv::Mat z_all, y_all;
+  cv::vconcat(z, zc, z_all);
+  for (int a = 0; a < 3; ++a) {
+    const auto angle = static_cast<PoseAngle>(a);
+    const cv::Mat y = angle_targets(train, a, target_scale_deg_);
+    const cv::Mat yc = angle_targets(calibration, a, target_scale_deg_);
+    const SvrChoice best =
+        grid_search_svr(z, y, zc, yc, options, target_scale_deg_, angle, say, t0);
+    report.chosen[static_cast<size_t>(a)] = best.params;
+    report.calibration_mae_deg[static_cast<size_t>(a)] = best.mae_deg;
+    fit_confidence(a, calibration, recon_cal, best.errors_deg);
+
+    // The final regressor: the chosen parameters on training and calibration samples.
+    cv::vconcat(y, yc, y_all);
+    svm_[static_cast<size_t>(a)] = train_svr(z_all, y_all, best.params, target_scale_deg_);
+    say(std::string(to_string(angle)) + ": chosen C " + str(best.params.c) + " gamma " +
+        str(best.params.gamma) + ", " +
+        std::to_string(svm_[static_cast<size_t>(a)]->getSupportVectors().rows) +
+        " support vectors");
+  }
+}
+
+namespace {
+
+// m rows of z taken evenly in their order (all of them when fewer).
+cv::Mat pick_centres(const cv::Mat& z, int m) {
+  const int n = std::min(m, z.rows);
+  cv::Mat c(n, z.cols, CV_32F);
+  for (int i = 0; i < n; ++i) {
+    z.row(static_cast<int>(static_cast<std::int64_t>(i) * z.rows / n)).copyTo(c.row(i));
+  }
+  return c;
+}
+
+// Phi: each row of z against the centres, exp(-gamma |z - c|^2), and a constant 1: rows x (m + 1).
+cv::Mat kernel_matrix(const cv::Mat& z, const cv::Mat& centres, double gamma) {
+  cv::Mat zz, cc, cross;
+  cv::reduce(z.mul(z), zz, 1, cv::REDUCE_SUM, CV_64F);                 // rows x 1
+  cv::reduce(centres.mul(centres), cc, 1, cv::REDUCE_SUM, CV_64F);     // m x 1
+  cv::gemm(z, centres, 1.0, cv::noArray(), 0.0, cross, cv::GEMM_2_T);  // rows x m, float
+  cv::Mat phi(z.rows, centres.rows + 1, CV_64F);
+  for (int i = 0; i < z.rows; ++i) {
+    const float* x = cross.ptr<float>(i);
+    auto* out = phi.ptr<double>(i);
+    for (int j = 0; j < centres.rows; ++j) {
+      const double d2 = zz.at<double>(i) + cc.at<double>(j) - 2.0 * static_cast<double>(x[j]);
+      out[j] = std::exp(-gamma * std::max(d2, 0.0));
+    }
+    out[centres.rows] = 1.0;
+  }
+  return phi;
+}
+
+// Ridge weights for one target column: (Phi' Phi + lambda n I') w = Phi' y, the constant
+// (last) not penalised.
+cv::Mat ridge_solve(const cv::Mat& gram, const cv::Mat& phi_y, double lambda, int n) {
+  cv::Mat a = gram.clone();
+  for (int j = 0; j + 1 < a.rows; ++j) a.at<double>(j, j) += lambda * n;
+  cv::Mat w;
+  if (!cv::solve(a, phi_y, w, cv::DECOMP_CHOLESKY)) cv::solve(a, phi_y, w, cv::DECOMP_SVD);
+  return w;
+}
+
+cv::Mat all_targets(const std::vector<PoseSample>& samples, double scale_deg) {
+  cv::Mat y(static_cast<int>(samples.size()), 3, CV_64F);
+  for (int i = 0; i < y.rows; ++i) {
+    for (int a = 0; a < 3; ++a) {
+      y.at<double>(i, a) = samples[static_cast<size_t>(i)].angles_deg[a] / scale_deg;
+    }
+  }
+  return y;
+}
+
+struct RidgeChoice {
+  double gamma = 0.0, total_mae = std::numeric_limits<double>::infinity();
+  std::array<double, 3> lambda{0, 0, 0}, mae{0, 0, 0};
+  std::array<std::vector<double>, 3> errors_deg;
+};
+
+// For one gamma: the best lambda per angle on the calibration samples.
+RidgeChoice ridge_for_gamma(const cv::Mat& phi, const cv::Mat& y, const cv::Mat& phi_c,
+                            const cv::Mat& yc, const std::vector<double>& ridge_grid,
+                            double scale_deg) {
+  cv::Mat gram, phi_y;
+  cv::mulTransposed(phi, gram, true);
+  cv::gemm(phi, y, 1.0, cv::noArray(), 0.0, phi_y, cv::GEMM_1_T);
+  RidgeChoice best;
+  best.total_mae = 0.0;
+  for (int a = 0; a < 3; ++a) {
+    double best_mae = std::numeric_limits<double>::infinity();
+    for (double lambda : ridge_grid) {
+      const cv::Mat pred = phi_c * ridge_solve(gram, phi_y.col(a), lambda, phi.rows);
+      std::vector<double> err(static_cast<size_t>(yc.rows));
+      double mae = 0.0;
+      for (int i = 0; i < yc.rows; ++i) {
+        err[static_cast<size_t>(i)] = (pred.at<double>(i) - yc.at<double>(i, a)) * scale_deg;
+        mae += std::abs(err[static_cast<size_t>(i)]);
+      }
+      mae /= std::max(1, yc.rows);
+      if (mae < best_mae) {
+        best_mae = mae;
+        best.lambda[static_cast<size_t>(a)] = lambda;
+        best.errors_deg[static_cast<size_t>(a)] = std::move(err);
+      }
+    }
+    best.mae[static_cast<size_t>(a)] = best_mae;
+    best.total_mae += best_mae;
+  }
+  return best;
+}
+
+}  // namespace
+
+void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
+                                   const std::vector<PoseSample>& train,
+                                   const std::vector<PoseSample>& calibration,
+                                   const std::vector<double>& recon_cal,
+                                   const PoseTrainOptions& options, PoseTrainReport& report,
+                                   const std::function<void(const std::string&)>& say) {
+  const cv::Mat y = all_targets(train, target_scale_deg_);
+  const cv::Mat yc = all_targets(calibration, target_scale_deg_);
+  const cv::Mat centres = pick_centres(z, options.centres);
+  RidgeChoice best;
+  for (double gf : options.gamma_factors) {
+    const double gamma = gf / z.cols;
+    RidgeChoice c =
+        ridge_for_gamma(kernel_matrix(z, centres, gamma), y, kernel_matrix(zc, centres, gamma), yc,
+                        options.ridge_grid, target_scale_deg_);
+    c.gamma = gamma;
+    say("kernel ridge gamma " + str(gamma) + ": calibration MAE " + str(c.mae[0]) + " / " +
+        str(c.mae[1]) + " / " + str(c.mae[2]) + " deg");
+    if (c.total_mae < best.total_mae) best = std::move(c);
+  }
+  // The final weights: the chosen gamma and lambdas on training and calibration samples, the
+  // centres taken from both.
+  cv::Mat z_all, y_all;
+  cv::vconcat(z, zc, z_all);
+  cv::vconcat(y, yc, y_all);
+  krr_gamma_ = best.gamma;
+  krr_centres_ = pick_centres(z_all, options.centres);
+  const cv::Mat phi = kernel_matrix(z_all, krr_centres_, krr_gamma_);
+  cv::Mat gram, phi_y;
+  cv::mulTransposed(phi, gram, true);
+  cv::gemm(phi, y_all, 1.0, cv::noArray(), 0.0, phi_y, cv::GEMM_1_T);
+  krr_weights_.create(phi.cols, 3, CV_64F);
+  for (int a = 0; a < 3; ++a) {
+    const size_t i = static_cast<size_t>(a);
+    ridge_solve(gram, phi_y.col(a), best.lambda[i], phi.rows).copyTo(krr_weights_.col(a));
+    report.chosen[i] = {best.lambda[i], best.gamma, 0.0};
+    report.calibration_mae_deg[i] = best.mae[i];
+    fit_confidence(a, calibration, recon_cal, best.errors_deg[i]);
+    say(std::string(to_string(static_cast<PoseAngle>(a))) + ": chosen lambda " +
+        str(best.lambda[i]) + " gamma " + str(best.gamma) + ", " +
+        std::to_string(krr_centres_.rows) + " centres");
+  }
+}
+
+namespace {
+double krr_dot(const cv::Mat& phi, const cv::Mat& weights, int a) {
+  const auto* p = phi.ptr<double>(0);
+  double sum = 0.0;
+  for (int j = 0; j < weights.rows; ++j) sum += p[j] * weights.at<double>(j, a);
+  return sum;
+}
+}  // namespace
+
+cv::Mat PoseModel::kernel_row(const cv::Mat& z) const {
+  const int m = krr_centres_.rows, k = krr_centres_.cols;
+  cv::Mat phi(1, m + 1, CV_64F);
+  const float* x = z.ptr<float>(0);
+  auto* out = phi.ptr<double>(0);
+  for (int j = 0; j < m; ++j) {
+    const float* c = krr_centres_.ptr<float>(j);
+    float d2 = 0.f;
+    for (int i = 0; i < k; ++i) d2 += (x[i] - c[i]) * (x[i] - c[i]);
+    out[j] = std::exp(-krr_gamma_ * static_cast<double>(d2));
+  }
+  out[m] = 1.0;
+  return phi;
+}
+
+int PoseModel::basis_size() const {
+  if (regressor_ == PoseRegressor::kKernelRidge) return krr_centres_.rows;
+  int n = 0;
+  for (const auto& svm : svm_) n += svm.empty() ? 0 : svm->getSupportVectors().rows;
+  return n;
+}
+
+std::string PoseModel::regressor_summary() const {
+  std::ostringstream s;
+  if (regressor_ == PoseRegressor::kKernelRidge) {
+    s << "krr gamma " << krr_gamma_ << ", " << krr_centres_.rows << " centres";
+  } else {
+    s << "svr, " << basis_size() << " support vectors";
+  }
+  return s.str();
+}
+
 PoseModel PoseModel::train(const std::vector<PoseSample>& train,
                            const std::vector<PoseSample>& calibration,
                            const PoseTrainOptions& options, PoseTrainReport* report,
@@ -271,31 +480,20 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
   m.reconstruction_median_ = std::max(recon_train[recon_train.size() / 2], 1e-9);
 
   m.confidence_coeffs_ = cv::Mat::zeros(3, kConfidenceTerms, CV_64F);
-  cv::Mat z_all, y_all;
-  cv::vconcat(z, zc, z_all);
   for (int a = 0; a < 3; ++a) {
-    const auto angle = static_cast<PoseAngle>(a);
     const cv::Mat y = angle_targets(train, a, m.target_scale_deg_);
-    const cv::Mat yc = angle_targets(calibration, a, m.target_scale_deg_);
     cv::Mat y_mean, y_sd;
     cv::meanStdDev(y, y_mean, y_sd);
     if (!(y_sd.at<double>(0) > 1e-6)) {
       throw Error(std::string("pose training: every training sample has the same ") +
-                  to_string(angle) + " (nothing to learn)");
+                  to_string(static_cast<PoseAngle>(a)) + " (nothing to learn)");
     }
-    const SvrChoice best =
-        grid_search_svr(z, y, zc, yc, options, m.target_scale_deg_, angle, say, t0);
-    rep.chosen[static_cast<size_t>(a)] = best.params;
-    rep.calibration_mae_deg[static_cast<size_t>(a)] = best.mae_deg;
-    m.fit_confidence(a, calibration, recon_cal, best.errors_deg);
-
-    // The final regressor: the chosen parameters on training and calibration samples.
-    cv::vconcat(y, yc, y_all);
-    m.svm_[static_cast<size_t>(a)] = train_svr(z_all, y_all, best.params, m.target_scale_deg_);
-    say(std::string(to_string(angle)) + ": chosen C " + str(best.params.c) + " gamma " +
-        str(best.params.gamma) + ", " +
-        std::to_string(m.svm_[static_cast<size_t>(a)]->getSupportVectors().rows) +
-        " support vectors");
+  }
+  m.regressor_ = options.regressor;
+  if (options.regressor == PoseRegressor::kSvr) {
+    m.train_svr_angles(z, zc, train, calibration, recon_cal, options, rep, say);
+  } else {
+    m.train_kernel_ridge(z, zc, train, calibration, recon_cal, options, rep, say);
   }
   rep.seconds = seconds_since(t0);
   if (report != nullptr) *report = rep;
@@ -316,9 +514,13 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m,
   e.depth_m = depth_m;
   e.measured_share = measured_share;
   const auto t = confidence_terms(depth_m, measured_share, recon, reconstruction_median_);
+  cv::Mat phi;
+  if (regressor_ == PoseRegressor::kKernelRidge) phi = kernel_row(z);
   for (int a = 0; a < 3; ++a) {
-    e.angles_deg[a] =
-        static_cast<double>(svm_[static_cast<size_t>(a)]->predict(z)) * target_scale_deg_;
+    e.angles_deg[a] = (regressor_ == PoseRegressor::kKernelRidge
+                           ? krr_dot(phi, krr_weights_, a)
+                           : static_cast<double>(svm_[static_cast<size_t>(a)]->predict(z))) *
+                      target_scale_deg_;
     double ln_sigma = kLnAbsNormal;
     for (int j = 0; j < kConfidenceTerms; ++j) {
       ln_sigma += confidence_coeffs_.at<double>(a, j) * t[static_cast<size_t>(j)];
@@ -350,14 +552,59 @@ void PoseModel::write(const std::filesystem::path& path) const {
     fs << "reconstruction_median" << reconstruction_median_;
     fs << "target_scale_deg" << target_scale_deg_;
     fs << "confidence_coeffs" << confidence_coeffs_;
-    for (size_t a = 0; a < 3; ++a) {
-      fs << kSvmNames[a] << "{";
-      svm_[a]->write(fs);
-      fs << "}";
+    if (regressor_ == PoseRegressor::kKernelRidge) {
+      fs << "regressor"
+         << "krr";
+      fs << "krr_gamma" << krr_gamma_ << "krr_centres" << krr_centres_ << "krr_weights"
+         << krr_weights_;
+    } else {
+      fs << "regressor"
+         << "svr";
+      for (size_t a = 0; a < 3; ++a) {
+        fs << kSvmNames[a] << "{";
+        svm_[a]->write(fs);
+        fs << "}";
+      }
     }
     fs.release();
   } catch (const cv::Exception& e) {
     throw FileError(path, std::string("cannot be written: ") + e.what());
+  }
+}
+
+void PoseModel::read_svr(const cv::FileStorage& fs, int k,
+                         const std::function<FileError(const std::string&)>& bad) {
+  regressor_ = PoseRegressor::kSvr;
+  for (size_t a = 0; a < 3; ++a) {
+    const cv::FileNode node = fs[kSvmNames[a]];
+    if (!node.isMap()) throw bad(std::string("has no '") + kSvmNames[a] + "' map");
+    cv::Ptr<cv::ml::SVM> svm = cv::ml::SVM::create();
+    svm->read(node);
+    if (!svm->isTrained() || svm->getType() != cv::ml::SVM::EPS_SVR || svm->getVarCount() != k) {
+      throw bad(std::string("'") + kSvmNames[a] + "' is not a trained EPS_SVR regressor of " +
+                std::to_string(k) + " inputs");
+    }
+    svm_[a] = svm;
+  }
+}
+
+void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k,
+                                  const std::function<FileError(const std::string&)>& bad) {
+  regressor_ = PoseRegressor::kKernelRidge;
+  fs["krr_gamma"] >> krr_gamma_;
+  fs["krr_centres"] >> krr_centres_;
+  fs["krr_weights"] >> krr_weights_;
+  if (!(krr_gamma_ > 0) || !std::isfinite(krr_gamma_)) throw bad("'krr_gamma' must be > 0");
+  if (krr_centres_.type() != CV_32FC1 || krr_centres_.cols != k || krr_centres_.rows < 1) {
+    throw bad("'krr_centres' must be an m x " + std::to_string(k) + " float matrix");
+  }
+  if (krr_weights_.type() != CV_64FC1 || krr_weights_.rows != krr_centres_.rows + 1 ||
+      krr_weights_.cols != 3) {
+    throw bad("'krr_weights' must be a " + std::to_string(krr_centres_.rows + 1) +
+              " x 3 double matrix");
+  }
+  if (!cv::checkRange(krr_centres_) || !cv::checkRange(krr_weights_)) {
+    throw bad("holds a non-finite number");
   }
 }
 
@@ -374,8 +621,8 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
     }
     int version = 0;
     fs["version"] >> version;
-    if (version != kPoseModelVersion) {
-      throw bad("version " + std::to_string(version) + ": expected " +
+    if (version != 1 && version != kPoseModelVersion) {
+      throw bad("version " + std::to_string(version) + ": expected 1 or " +
                 std::to_string(kPoseModelVersion));
     }
     fs["description"] >> m.description;
@@ -432,16 +679,14 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
                                &m.component_scale_, &m.confidence_coeffs_}) {
       if (!cv::checkRange(*mat)) throw bad("holds a non-finite number");
     }
-    for (size_t a = 0; a < 3; ++a) {
-      const cv::FileNode node = fs[kSvmNames[a]];
-      if (!node.isMap()) throw bad(std::string("has no '") + kSvmNames[a] + "' map");
-      cv::Ptr<cv::ml::SVM> svm = cv::ml::SVM::create();
-      svm->read(node);
-      if (!svm->isTrained() || svm->getType() != cv::ml::SVM::EPS_SVR || svm->getVarCount() != k) {
-        throw bad(std::string("'") + kSvmNames[a] + "' is not a trained EPS_SVR regressor of " +
-                  std::to_string(k) + " inputs");
-      }
-      m.svm_[a] = svm;
+    std::string regressor = "svr";  // version 1: always
+    if (version >= 2) fs["regressor"] >> regressor;
+    if (regressor == "krr") {
+      m.read_kernel_ridge(fs, k, bad);
+    } else if (regressor == "svr") {
+      m.read_svr(fs, k, bad);
+    } else {
+      throw bad("regressor '" + regressor + "': expected svr or krr");
     }
   } catch (const cv::Exception& e) {
     throw bad(std::string("is not a valid pose model: ") + e.what());

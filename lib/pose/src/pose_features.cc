@@ -36,8 +36,9 @@ void PoseFeatureOptions::validate() const {
                  "0.02..0.5");
   require_option(hog_size == 16 || hog_size == 32 || hog_size == 64, "hog_size",
                  std::to_string(hog_size), "16, 32 or 64");
-  require_option((hog_cells == 4 || hog_cells == 8) && hog_size / hog_cells >= 4, "hog_cells",
-                 std::to_string(hog_cells), "4 or 8, with hog_size / hog_cells >= 4");
+  require_option((hog_cells == 2 || hog_cells == 4 || hog_cells == 8) && hog_size / hog_cells >= 4,
+                 "hog_cells", std::to_string(hog_cells),
+                 "2, 4 or 8, with hog_size / hog_cells >= 4");
 }
 
 int pose_depth_feature_count(const PoseFeatureOptions& o) {

@@ -2,7 +2,11 @@
 // section III.B. Features (pose_features.h) -> standardised -> cv::PCA (the seed's "most important
 // features") -> components scaled by one common factor (mean component variance 1; not whitened,
 // which would give the noise components the weight of the main ones) -> three epsilon-support-
-// vector regressors (cv::ml::SVM, EPS_SVR, RBF kernel), one per angle.
+// vector regressors (cv::ml::SVM, EPS_SVR, RBF kernel), one per angle; or (PoseRegressor::
+// kKernelRidge) one kernel ridge regression on a shared basis: m training samples as centres c_j,
+// phi_j(z) = exp(-gamma |z - c_j|^2) and a constant, angle = w_a . phi(z), w_a by ridge least
+// squares (||Phi w - y||^2 + lambda n ||w||^2) on every training sample; one kernel evaluation
+// per centre serves all three angles, so the file and the time grow with m, not with the data.
 //
 // Angles (DESIGN.md), degrees: yaw is the signed horizontal angle from the head-to-camera
 // direction to the face direction (0 = looking at the camera; + = turned towards the camera's +x,
@@ -31,11 +35,14 @@
 #include <opencv2/core.hpp>
 #include <opencv2/ml.hpp>
 
+#include "headloc/core/error.h"
 #include "headloc/pose/pose_features.h"
 
 namespace headloc {
 
-inline constexpr int kPoseModelVersion = 1;
+// Version 2 adds `regressor` (svr or krr) and the kernel ridge fields; version 1 files (SVR) are
+// still read.
+inline constexpr int kPoseModelVersion = 2;
 inline constexpr const char* kPoseModelFormat = "headloc-pose-model";
 inline constexpr double kPoseWithinDeg = 10.0;  // the seed's "correct" threshold
 
@@ -54,13 +61,16 @@ struct PoseSample {
 // Parameters of one regressor (cv::ml::SVM EPS_SVR, RBF kernel K = exp(-gamma |a - b|^2) on the
 // scaled PCA components).
 struct PoseSvrParams {
-  double c = 10.0;           // SVM C; > 0
+  double c = 10.0;           // SVM C; > 0 (kernel ridge: the ridge lambda)
   double gamma = 0.05;       // RBF gamma; > 0 (about 1 / components for the scaled inputs)
-  double epsilon_deg = 1.0;  // insensitive tube, degrees; >= 0
+  double epsilon_deg = 1.0;  // insensitive tube, degrees; >= 0 (kernel ridge: unused)
 };
+
+enum class PoseRegressor { kSvr, kKernelRidge };
 
 struct PoseTrainOptions {
   PoseFeatureOptions features;
+  PoseRegressor regressor = PoseRegressor::kSvr;
   int pca_components = 24;  // 2..feature count
   // The grid the training searches for each angle: every C times every gamma factor (gamma =
   // factor / components); the pair with the lowest mean absolute error on the calibration
@@ -72,6 +82,11 @@ struct PoseTrainOptions {
   // block is scaled to unit total variance first); >= 0.
   double intensity_weight = 1.0;
   double depth_weight = 1.0;  // the same for the depth block (0: intensity only); >= 0
+  // Kernel ridge: the basis size m (training samples taken evenly in their order; all when
+  // fewer), 1..20000, and the ridge values lambda searched per angle (> 0). gamma_factors is
+  // searched too, one gamma for the three angles (the lowest sum of their calibration MAEs).
+  int centres = 1000;
+  std::vector<double> ridge_grid{1e-3, 1e-2, 1e-1};
   void validate() const;
 };
 
@@ -107,7 +122,8 @@ class PoseModel {
                          const PoseTrainOptions& options, PoseTrainReport* report = nullptr,
                          const std::function<void(const std::string&)>& progress = {});
 
-  // File: OpenCV FileStorage YAML, `format: headloc-pose-model`, `version: 1` (docs/pose.md).
+  // File: OpenCV FileStorage YAML, `format: headloc-pose-model`, `version: 2` (1 is read too;
+  // docs/pose.md).
   // read() throws FileError naming the file for an unreadable file, another format or version,
   // or inconsistent sizes; write() throws FileError when it cannot write.
   static PoseModel read(const std::filesystem::path& path);
@@ -116,7 +132,11 @@ class PoseModel {
   bool trained() const { return !pca_mean_.empty(); }
   const PoseFeatureOptions& feature_options() const { return features_; }
   int components() const { return eigenvectors_.rows; }
-  std::string description;  // free text kept in the file (how it was trained)
+  PoseRegressor regressor() const { return regressor_; }
+  // Support vectors (all three SVRs) or basis centres (kernel ridge): what the time grows with.
+  int basis_size() const;
+  std::string regressor_summary() const;  // e.g. "krr gamma 0.0156, 1000 centres"
+  std::string description;                // free text kept in the file (how it was trained)
 
   // Predicts from a feature row (1 x pose_feature_count CV_32F) with its depth and measured share.
   // Throws Error for a row of the wrong length.
@@ -134,6 +154,25 @@ class PoseModel {
   void fit_confidence(int angle, const std::vector<PoseSample>& calibration,
                       const std::vector<double>& reconstruction,
                       const std::vector<double>& errors_deg);
+  // The regressors' training (after the projection): SVR grid search per angle, or the kernel
+  // ridge search; each fills report->chosen / calibration_mae_deg and the confidence.
+  void train_svr_angles(const cv::Mat& z, const cv::Mat& zc, const std::vector<PoseSample>& train,
+                        const std::vector<PoseSample>& calibration,
+                        const std::vector<double>& recon_cal, const PoseTrainOptions& options,
+                        PoseTrainReport& report,
+                        const std::function<void(const std::string&)>& say);
+  void train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc, const std::vector<PoseSample>& train,
+                          const std::vector<PoseSample>& calibration,
+                          const std::vector<double>& recon_cal, const PoseTrainOptions& options,
+                          PoseTrainReport& report,
+                          const std::function<void(const std::string&)>& say);
+  cv::Mat kernel_row(const cv::Mat& z) const;
+  // The regressor part of read(); bad makes the FileError naming the file.
+  void read_svr(const cv::FileStorage& fs, int k,
+                const std::function<FileError(const std::string&)>& bad);
+  void read_kernel_ridge(const cv::FileStorage& fs, int k,
+                         const std::function<FileError(const std::string&)>&
+                             bad);  // 1 x (m + 1) CV_64F: phi(z) and the constant
 
   PoseFeatureOptions features_;
   cv::Mat feature_mean_, feature_scale_;  // 1 x n CV_32F: standardisation (and block weights)
@@ -142,7 +181,11 @@ class PoseModel {
   double reconstruction_median_ = 1.0;    // of the training samples
   double target_scale_deg_ = 30.0;        // the regressors predict angle / this
   cv::Mat confidence_coeffs_;             // 3 x 4 CV_64F, rows yaw, pitch, roll
+  PoseRegressor regressor_ = PoseRegressor::kSvr;
   std::array<cv::Ptr<cv::ml::SVM>, 3> svm_;
+  double krr_gamma_ = 0.0;
+  cv::Mat krr_centres_;  // m x k CV_32F
+  cv::Mat krr_weights_;  // (m + 1) x 3 CV_64F: columns yaw, pitch, roll; last row the constant
 };
 
 struct PoseEstimatorOptions {

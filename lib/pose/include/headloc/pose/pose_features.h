@@ -19,7 +19,7 @@
 // Intensity features (beyond the seed, when `intensity` is on): the grey left window resampled
 // to hog_size x hog_size pixels and described by cv::HOGDescriptor (cells hog_size/hog_cells,
 // blocks of 2 x 2 cells, stride one cell, 9 unsigned orientation bins): 9 * 4 * (hog_cells - 1)^2
-// values (324 with 4 cells, 1764 with 8). With
+// values (36 with 2 cells, 324 with 4, 1764 with 8). With
 // hog_mask the background (measured depth behind the face) is painted flat grey first.
 #pragma once
 
@@ -38,7 +38,7 @@ struct PoseFeatureOptions {
   double depth_range_m = 0.12;  // normalisation of the relative depth, metres; 0.02..0.5
   bool intensity = false;       // append the left image's gradient histograms (HOG)
   int hog_size = 32;            // side of the resampled grey window, pixels; 16, 32 or 64
-  int hog_cells = 4;            // HOG cells per side of it (4 or 8; hog_size / hog_cells >= 4)
+  int hog_cells = 4;            // HOG cells per side of it (2, 4 or 8; hog_size / hog_cells >= 4)
   // Before the HOG, grey pixels measured well behind the face (depth > Z_ref + depth_range_m,
   // the background; the mask cleaned by a 5 x 5 median and grown by 2 pixels) are replaced by
   // the mean grey of the others, so that the wall's texture

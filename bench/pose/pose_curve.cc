@@ -1,0 +1,258 @@
+// pose_curve: the pose model's learning curve (issue 13). Two steps, so that the rendering (the
+// slow part) is done once:
+//   pose_curve --render OUT.yml.gz --identities 0,1,4-25 --people 360 --views 6 [--mirror]
+//     renders persons first-person .. first-person + people - 1 (seed as headloc-train-pose),
+//     computes every feature set of kSets for each view and writes the samples (one set each);
+//   pose_curve --train A.yml.gz[,B.yml.gz] --eval E.yml.gz --people 36,72 --views-per-person 6
+//     takes the first P persons of the training files (the last quarter of them calibrates, as
+//     headloc-train-pose does) with at most V views each, trains a model on feature set --set
+//     and prints one row per P (and per V) of the held-back errors.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+#include <map>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "common/cli.h"
+#include "headloc/core/error.h"
+#include "headloc/pose/pose_estimator.h"
+#include "headloc/testing/pose_data.h"
+#include "headloc/testing/workcell_scene.h"
+
+namespace {
+
+using namespace headloc;
+namespace po = boost::program_options;
+
+constexpr const char* kProgram = "pose_curve";
+
+// The feature sets every render computes (index = --set).
+std::vector<PoseFeatureOptions> feature_sets() {
+  PoseFeatureOptions shipped;  // the shipped model's: HOG of 32 px, 4 x 4 cells, window 0.26 m
+  shipped.intensity = true;
+  PoseFeatureOptions blurred = shipped;  // HOG of 16 px (4 px cells): coarser gradients
+  blurred.hog_size = 16;
+  PoseFeatureOptions wide = shipped;  // window 0.34 m: the whole head's outline and hair
+  wide.window_m = 0.34;
+  PoseFeatureOptions masked = shipped;  // gradients of the head only (background flat)
+  masked.hog_mask = true;
+  PoseFeatureOptions coarse = shipped;  // 2 x 2 cells of 16 px: one block, 36 values
+  coarse.hog_cells = 2;
+  return {shipped, blurred, wide, masked, coarse};
+}
+
+std::vector<double> numbers(const std::string& text, const char* option) {
+  std::vector<double> v;
+  std::stringstream ss(text);
+  for (std::string item; std::getline(ss, item, ',');) {
+    try {
+      v.push_back(std::stod(item));
+    } catch (const std::exception&) {
+      throw OptionError(std::string(option) + " = '" + text + "': expected numbers like 10,100");
+    }
+  }
+  if (v.empty()) throw OptionError(std::string(option) + " = '" + text + "': empty");
+  return v;
+}
+
+// Persons in order of first appearance, each with its samples grouped by view (a view and its
+// mirror, recognised by the same pitch and negated yaw, are one view).
+using Person = std::vector<std::vector<PoseSample>>;
+std::vector<Person> group_by_person(const std::vector<PoseSample>& samples) {
+  std::vector<Person> out;
+  std::map<int, size_t> index;
+  for (const PoseSample& s : samples) {
+    auto [it, fresh] = index.try_emplace(s.identity, out.size());
+    if (fresh) out.emplace_back();
+    Person& p = out[it->second];
+    const bool mirror = !p.empty() && p.back().size() == 1 &&
+                        p.back()[0].angles_deg[1] == s.angles_deg[1] &&
+                        p.back()[0].angles_deg[0] == -s.angles_deg[0];
+    if (mirror) {
+      p.back().push_back(s);
+    } else {
+      p.push_back({s});
+    }
+  }
+  return out;
+}
+
+void append(const Person& p, int views, std::vector<PoseSample>& to) {
+  for (int v = 0; v < std::min<int>(views, static_cast<int>(p.size())); ++v) {
+    to.insert(to.end(), p[static_cast<size_t>(v)].begin(), p[static_cast<size_t>(v)].end());
+  }
+}
+
+struct LearnArgs {
+  std::vector<std::string> train;
+  std::string eval;
+  std::vector<double> people, views;
+  int set = 0, pca = 64, centres = 1000;
+  std::string regressor = "svr", c_grid = "1,3,10", gamma_grid = "1", ridge_grid = "0.01,0.1,1";
+  double epsilon = 1.0;
+  bool table = false, seen_views = false;
+  std::string save;
+};
+
+PoseTrainOptions train_options(const LearnArgs& a) {
+  PoseTrainOptions o;
+  o.features = feature_sets().at(static_cast<size_t>(a.set));
+  o.depth_weight = 0.0;
+  o.pca_components = a.pca;
+  o.c_grid = numbers(a.c_grid, "--c-grid");
+  o.gamma_factors = numbers(a.gamma_grid, "--gamma-grid");
+  o.ridge_grid = numbers(a.ridge_grid, "--ridge-grid");
+  o.epsilon_deg = a.epsilon;
+  o.centres = a.centres;
+  require_option(a.regressor == "svr" || a.regressor == "krr", "--regressor", a.regressor,
+                 "svr or krr");
+  o.regressor = a.regressor == "svr" ? PoseRegressor::kSvr : PoseRegressor::kKernelRidge;
+  return o;
+}
+
+std::vector<Person> read_persons(const std::vector<std::string>& files, size_t set) {
+  std::vector<Person> out;
+  for (const std::string& f : files) {
+    const auto sets = read_pose_samples(f);
+    if (set >= sets.size()) throw Error(f + ": has no feature set " + std::to_string(set));
+    std::vector<Person> p = group_by_person(sets[set]);
+    out.insert(out.end(), p.begin(), p.end());
+  }
+  return out;
+}
+
+// One row: P persons x V views; prints calibration choice and the held-back table's rows.
+void learn_row(const LearnArgs& a, const std::vector<Person>& persons,
+               const std::vector<PoseSample>& eval, int people, int views) {
+  if (people > static_cast<int>(persons.size())) {
+    std::cout << "skip " << people << " persons: only " << persons.size() << "\n";
+    return;
+  }
+  const int cal_people = std::max(1, people / 4);
+  std::vector<PoseSample> fit, cal, seen;
+  for (int i = 0; i < people; ++i) {
+    const Person& p = persons[static_cast<size_t>(i)];
+    if (i < people - cal_people) {
+      // --seen-views: the fit persons' views beyond V are scored as "seen persons, new views".
+      append(p, views, fit);
+      if (a.seen_views) {
+        for (size_t v = static_cast<size_t>(views); v < p.size(); ++v) seen.push_back(p[v][0]);
+      }
+    } else {
+      append(p, views, cal);
+    }
+  }
+  const PoseTrainOptions o = train_options(a);
+  PoseTrainReport r;
+  const auto t0 = std::chrono::steady_clock::now();
+  const PoseModel m = PoseModel::train(fit, cal, o, &r);
+  const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const std::vector<PoseErrorRow> rows = pose_error_table(m, eval);
+  std::printf(
+      "P %4d V %3d  fit %5d cal %5d  cal MAE %.1f/%.1f/%.1f  held-back yaw %.1f/%.1f pitch "
+      "%.1f/%.1f roll %.1f  <10 %.0f%%/%.0f%%  1-2 m yaw %.1f %.1f pitch %.1f %.1f  (%s; %d "
+      "basis; %.0f s)\n",
+      people, views, r.train_samples, r.calibration_samples, r.calibration_mae_deg[0],
+      r.calibration_mae_deg[1], r.calibration_mae_deg[2], rows[0].mean_abs_deg[0],
+      rows[0].sd_abs_deg[0], rows[0].mean_abs_deg[1], rows[0].sd_abs_deg[1],
+      rows[0].mean_abs_deg[2], 100 * rows[0].within_deg[0], 100 * rows[0].within_deg[1],
+      rows[1].mean_abs_deg[0], rows[2].mean_abs_deg[0], rows[1].mean_abs_deg[1],
+      rows[2].mean_abs_deg[1], m.regressor_summary().c_str(), m.basis_size(), sec);
+  if (a.seen_views && !seen.empty()) {
+    const std::vector<PoseErrorRow> s = pose_error_table(m, seen);
+    std::printf("  seen persons, new views (%d): yaw %.1f pitch %.1f roll %.1f\n", s[0].n,
+                s[0].mean_abs_deg[0], s[0].mean_abs_deg[1], s[0].mean_abs_deg[2]);
+  }
+  if (a.table) std::cout << format_pose_error_table(rows);
+  if (!a.save.empty()) m.write(a.save);
+  std::fflush(stdout);
+}
+
+void render(const std::string& out, const std::string& heads_dir, const std::string& ids, int first,
+            int people, int views, bool mirror, std::uint64_t seed, int threads) {
+  const HeadLibrary heads = load_head_library(heads_dir, kIctHeadVertices);
+  SyntheticTextures textures = load_synthetic_textures("data/faces");
+  add_procedural_textures(textures);
+  PoseDataOptions d;
+  d.scene.threads = threads;
+  d.scene.identities_per_person = 3;
+  d.base_identities = parse_identity_list(ids, "--identities");
+  d.first_person = first;
+  d.people = people;
+  d.views_per_person = views;
+  d.mirror = mirror;
+  d.seed = seed;
+  const PoseDataSet s =
+      make_pose_data(heads, textures, d, feature_sets(),
+                     [](const std::string& l) { std::cerr << kProgram << ": " << l << "\n"; });
+  write_pose_samples(out, s.samples);
+  std::cout << out << ": " << s.views << " views (" << s.dropped << " without features), "
+            << s.samples[0].size() << " samples, " << static_cast<int>(s.seconds) << " s\n";
+}
+
+int run(int argc, char** argv) {
+  LearnArgs a;
+  std::string render_out, heads = "../shared/data/ict-facekit/FaceXModel", ids = "0,1,4-25";
+  std::string train, people = "36", views = "1000";
+  int first = 0, render_people = 36, render_views = 6, threads = 2;
+  std::uint64_t seed = 1;
+  bool mirror = false;
+  po::options_description desc("Options");
+  desc.add_options()("render", po::value(&render_out), "render samples into this file")(
+      "heads", po::value(&heads)->default_value(heads), "head meshes")(
+      "identities", po::value(&ids)->default_value(ids), "identities the persons mix")(
+      "first-person", po::value(&first)->default_value(first), "first person index")(
+      "render-people", po::value(&render_people)->default_value(render_people), "persons")(
+      "render-views", po::value(&render_views)->default_value(render_views), "views each")(
+      "mirror", po::bool_switch(&mirror), "add mirror images")(
+      "seed", po::value(&seed)->default_value(seed), "seed")(
+      "threads", po::value(&threads)->default_value(threads), "threads")(
+      "train", po::value(&train), "training sample files, comma-separated")(
+      "eval", po::value(&a.eval), "held-back sample file")(
+      "people", po::value(&people)->default_value(people), "person counts, comma-separated")(
+      "views-per-person", po::value(&views)->default_value(views), "views per person counts")(
+      "set", po::value(&a.set)->default_value(a.set), "feature set (see feature_sets())")(
+      "pca", po::value(&a.pca)->default_value(a.pca), "PCA components")(
+      "regressor", po::value(&a.regressor)->default_value(a.regressor), "svr or krr")(
+      "c-grid", po::value(&a.c_grid)->default_value(a.c_grid), "SVR C values")(
+      "gamma-grid", po::value(&a.gamma_grid)->default_value(a.gamma_grid), "gamma factors")(
+      "ridge-grid", po::value(&a.ridge_grid)->default_value(a.ridge_grid), "KRR ridge values")(
+      "centres", po::value(&a.centres)->default_value(a.centres), "KRR basis size")(
+      "epsilon", po::value(&a.epsilon)->default_value(a.epsilon), "SVR epsilon, deg")(
+      "table", po::bool_switch(&a.table), "print the full held-back table per row")(
+      "seen-views", po::bool_switch(&a.seen_views),
+      "score the fit persons' views beyond --views-per-person")(
+      "save", po::value(&a.save), "write the (last) model to this file");
+  po::variables_map vm;
+  if (!app::parse_command_line(argc, argv, desc, vm, std::string(kProgram) + " [options]")) {
+    return app::kExitSuccess;
+  }
+  if (!render_out.empty()) {
+    render(render_out, heads, ids, first, render_people, render_views, mirror, seed, threads);
+    return app::kExitSuccess;
+  }
+  std::stringstream ss(train);
+  for (std::string f; std::getline(ss, f, ',');) a.train.push_back(f);
+  require_option(!a.train.empty() && !a.eval.empty(), "--train, --eval", train + ", " + a.eval,
+                 "both given");
+  const std::vector<Person> persons = read_persons(a.train, static_cast<size_t>(a.set));
+  const auto eval_sets = read_pose_samples(a.eval);
+  const std::vector<PoseSample>& eval = eval_sets.at(static_cast<size_t>(a.set));
+  std::cout << persons.size() << " training persons, " << eval.size() << " held-back views; set "
+            << a.set << ", " << a.regressor << "\n";
+  for (double p : numbers(people, "--people")) {
+    for (double v : numbers(views, "--views-per-person")) {
+      learn_row(a, persons, eval, static_cast<int>(p), static_cast<int>(v));
+    }
+  }
+  return app::kExitSuccess;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return headloc::app::run_main(kProgram, [&] { return run(argc, argv); });
+}
