@@ -26,14 +26,16 @@ constexpr const char* kProgram = "headloc-train-pose";
 
 struct Args {
   fs::path out, heads = "../shared/data/ict-facekit/FaceXModel", textures = "data/faces";
-  int train_people = 24, views = 50, eval_people = 8;
+  int train_people = 240, views = 12, eval_people = 60;
   std::uint64_t seed = 1;
   bool depth_only = false, ideal_depth = false, no_mirror = false;
   double depth_weight = 0.0;  // intensity only: chosen on the calibration persons (docs/pose.md)
   int pca = 64, threads = 2, identities_per_person = 3;
-  std::string c_grid = "1,3,10", gamma_grid = "0.25,1,4";
-  std::string regressor = "svr", ridge_grid = "0.001,0.01,0.1";
-  int centres = 1000;
+  std::string c_grid = "1,3,10", gamma_grid = "0.5,1,2";
+  // Kernel ridge on 2000 centres: as accurate as the SVRs on the same samples, a fifth of the
+  // file and the time (docs/pose.md); the grids chosen on the calibration persons.
+  std::string regressor = "krr", ridge_grid = "0.00001,0.0001,0.001";
+  int centres = 2000;
   double epsilon = 1.0;
   PoseFeatureOptions features;
   fs::path dump;

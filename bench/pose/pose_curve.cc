@@ -171,14 +171,23 @@ void learn_row(const LearnArgs& a, const std::vector<Person>& persons,
   std::fflush(stdout);
 }
 
+// The nuisances a render can switch off (diagnostics: what the error comes from).
+struct Nuisance {
+  double center_error_m = 0.015;
+  bool sensor_effects = true;
+};
+
 void render(const std::string& out, const std::string& heads_dir, const std::string& ids, int first,
-            int people, int views, bool mirror, std::uint64_t seed, int threads) {
+            int people, int views, bool mirror, std::uint64_t seed, int threads,
+            const Nuisance& nuisance) {
   const HeadLibrary heads = load_head_library(heads_dir, kIctHeadVertices);
   SyntheticTextures textures = load_synthetic_textures("data/faces");
   add_procedural_textures(textures);
   PoseDataOptions d;
   d.scene.threads = threads;
   d.scene.identities_per_person = 3;
+  d.scene.center_error_m = nuisance.center_error_m;
+  d.scene.sensor_effects = nuisance.sensor_effects;
   d.base_identities = parse_identity_list(ids, "--identities");
   d.first_person = first;
   d.people = people;
@@ -200,6 +209,9 @@ int run(int argc, char** argv) {
   int first = 0, render_people = 36, render_views = 6, threads = 2;
   std::uint64_t seed = 1;
   bool mirror = false;
+  std::string score;
+  Nuisance nuisance;
+  bool no_sensor_effects = false;
   po::options_description desc("Options");
   desc.add_options()("render", po::value(&render_out), "render samples into this file")(
       "heads", po::value(&heads)->default_value(heads), "head meshes")(
@@ -208,6 +220,9 @@ int run(int argc, char** argv) {
       "render-people", po::value(&render_people)->default_value(render_people), "persons")(
       "render-views", po::value(&render_views)->default_value(render_views), "views each")(
       "mirror", po::bool_switch(&mirror), "add mirror images")(
+      "center-error", po::value(&nuisance.center_error_m)->default_value(nuisance.center_error_m),
+      "sd of the head centre given to the features, m")(
+      "no-sensor-effects", po::bool_switch(&no_sensor_effects), "no lens, Bayer, JPEG, noise")(
       "seed", po::value(&seed)->default_value(seed), "seed")(
       "threads", po::value(&threads)->default_value(threads), "threads")(
       "train", po::value(&train), "training sample files, comma-separated")(
@@ -225,13 +240,27 @@ int run(int argc, char** argv) {
       "table", po::bool_switch(&a.table), "print the full held-back table per row")(
       "seen-views", po::bool_switch(&a.seen_views),
       "score the fit persons' views beyond --views-per-person")(
-      "save", po::value(&a.save), "write the (last) model to this file");
+      "save", po::value(&a.save), "write the (last) model to this file")(
+      "score", po::value(&score), "only score this model file on --eval (its feature set)");
   po::variables_map vm;
   if (!app::parse_command_line(argc, argv, desc, vm, std::string(kProgram) + " [options]")) {
     return app::kExitSuccess;
   }
   if (!render_out.empty()) {
-    render(render_out, heads, ids, first, render_people, render_views, mirror, seed, threads);
+    nuisance.sensor_effects = !no_sensor_effects;
+    render(render_out, heads, ids, first, render_people, render_views, mirror, seed, threads,
+           nuisance);
+    return app::kExitSuccess;
+  }
+  if (!score.empty()) {
+    const PoseModel m = PoseModel::read(score);
+    const std::vector<PoseFeatureOptions> sets = feature_sets();
+    const auto it = std::find(sets.begin(), sets.end(), m.feature_options());
+    if (it == sets.end()) throw Error(score + ": its feature options are not among the sets");
+    const auto eval_sets = read_pose_samples(a.eval);
+    const std::vector<PoseSample>& eval = eval_sets.at(static_cast<size_t>(it - sets.begin()));
+    std::cout << score << " (" << m.regressor_summary() << "; " << m.description << ")\n"
+              << format_pose_error_table(pose_error_table(m, eval));
     return app::kExitSuccess;
   }
   std::stringstream ss(train);
