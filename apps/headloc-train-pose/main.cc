@@ -34,7 +34,7 @@ struct Args {
   std::string c_grid = "1,3,10", gamma_grid = "0.5,1,2";
   // Kernel ridge on 2000 centres: as accurate as the SVRs on the same samples, a fifth of the
   // file and the time (docs/pose.md); the grids chosen on the calibration persons.
-  std::string regressor = "krr", ridge_grid = "0.00001,0.0001,0.001";
+  std::string regressor = "krr", ridge_grid = "0.0000001,0.000001,0.00001,0.0001";
   int centres = 2000;
   double epsilon = 1.0;
   PoseFeatureOptions features;

@@ -1,6 +1,7 @@
 // Pose per head: features from a rendered view's disparity and the three regressors of the
 // shipped model (models/pose_default.yml.gz), at 1 and 3 m; the OpenCV peer is cv::HOGDescriptor
 // on the same head window (the classic OpenCV window descriptor), in the same run.
+#include <cstdlib>
 #include <filesystem>
 #include <map>
 #include <memory>
@@ -50,8 +51,14 @@ const Frame& frame(double depth_m) {
   return *f;
 }
 
+// HEADLOC_POSE_MODEL (optional) names another model file, e.g. an earlier one, to time it in
+// the same way beside the same peer.
 const PoseModel& shipped() {
-  static const PoseModel m = PoseModel::read(kRoot / "models/pose_default.yml.gz");
+  static const PoseModel m = [] {
+    const char* other = std::getenv("HEADLOC_POSE_MODEL");
+    return PoseModel::read(other != nullptr ? std::filesystem::path(other)
+                                            : kRoot / "models/pose_default.yml.gz");
+  }();
   return m;
 }
 

@@ -92,7 +92,7 @@ struct LearnArgs {
   std::vector<double> people, views;
   int set = 0, pca = 64, centres = 1000;
   std::string regressor = "svr", c_grid = "1,3,10", gamma_grid = "1", ridge_grid = "0.01,0.1,1";
-  double epsilon = 1.0;
+  double epsilon = 1.0, depth_weight = 0.0, intensity_weight = 1.0;
   bool table = false, seen_views = false;
   std::string save;
 };
@@ -100,7 +100,8 @@ struct LearnArgs {
 PoseTrainOptions train_options(const LearnArgs& a) {
   PoseTrainOptions o;
   o.features = feature_sets().at(static_cast<size_t>(a.set));
-  o.depth_weight = 0.0;
+  o.depth_weight = a.depth_weight;
+  o.intensity_weight = a.intensity_weight;
   o.pca_components = a.pca;
   o.c_grid = numbers(a.c_grid, "--c-grid");
   o.gamma_factors = numbers(a.gamma_grid, "--gamma-grid");
@@ -237,6 +238,10 @@ int run(int argc, char** argv) {
       "ridge-grid", po::value(&a.ridge_grid)->default_value(a.ridge_grid), "KRR ridge values")(
       "centres", po::value(&a.centres)->default_value(a.centres), "KRR basis size")(
       "epsilon", po::value(&a.epsilon)->default_value(a.epsilon), "SVR epsilon, deg")(
+      "depth-weight", po::value(&a.depth_weight)->default_value(a.depth_weight),
+      "weight of the depth cells (0: intensity only)")(
+      "intensity-weight", po::value(&a.intensity_weight)->default_value(a.intensity_weight),
+      "weight of the HOG (0 with depth weight 1: the seed's depth only)")(
       "table", po::bool_switch(&a.table), "print the full held-back table per row")(
       "seen-views", po::bool_switch(&a.seen_views),
       "score the fit persons' views beyond --views-per-person")(

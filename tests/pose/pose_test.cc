@@ -429,10 +429,17 @@ TEST(PoseModel, MalformedKernelRidgeFilesAreRejectedNamingTheFile) {
   expect_rejected("centres.yml", "krr_centres:", "krr_centers:", "krr_centres");
   expect_rejected("weights.yml", "krr_weights:", "krr_weight:", "krr_weights");
   expect_rejected("rows.yml", "rows: 11", "rows: 12", "");
-  expect_rejected(
-      "nan.yml", "krr_weights: !!opencv-matrix\n   rows: 11\n   cols: 3\n   dt: d\n   data: [ ",
-      "krr_weights: !!opencv-matrix\n   rows: 11\n   cols: 3\n   dt: d\n   data: [ .nan, ",
-      "non-finite");
+  // The first weight made non-finite.
+  std::string nan_text = text;
+  const size_t data = nan_text.find("data: [ ", nan_text.find("krr_weights:")) + 8;
+  nan_text.replace(data, nan_text.find(',', data) - data, ".nan");
+  write_text(dir / "nan.yml", nan_text);
+  try {
+    PoseModel::read(dir / "nan.yml");
+    ADD_FAILURE() << "nan.yml was accepted";
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find("non-finite"), std::string::npos) << e.what();
+  }
   fs::remove_all(dir);
 }
 
