@@ -54,6 +54,11 @@ TEST(PoseFeatures, CountsFollowTheOptions) {
   o.hog_size = 64;
   o.hog_cells = 6;
   EXPECT_THROW(o.validate(), OptionError);
+  o.hog_size = 32;
+  o.hog_cells = 2;  // one block of 2 x 2 cells of 16 px (the coarsest, docs/pose.md)
+  EXPECT_NO_THROW(o.validate());
+  EXPECT_EQ(pose_intensity_feature_count(o), 36);
+  o.hog_size = 64;
   o.hog_cells = 4;
   o.grid = 8;
   o.border = 2;
@@ -149,6 +154,24 @@ TEST(PoseFeatures, IntensityHistogramsAreAppendedAndDependOnTheImage) {
   const auto g = extract_pose_features(d, {}, grey, camera(), {0, 0, 1.5}, o);
   ASSERT_TRUE(g);
   EXPECT_LT(cv::norm(f->values, g->values, cv::NORM_INF), 1e-6);
+}
+
+// hog_cells 2: one block over the window, 36 values after the depth cells, from the same image.
+TEST(PoseFeatures, CoarsestHistogramsAreOneBlock) {
+  PoseFeatureOptions o;
+  o.intensity = true;
+  o.hog_cells = 2;
+  const cv::Mat d = plane(1.5, 0.0);
+  cv::Mat left(d.size(), CV_8UC3, cv::Scalar(90, 90, 90));
+  cv::rectangle(left, {150, 100, 40, 40}, {220, 220, 220}, -1);
+  const auto f = extract_pose_features(d, {}, left, camera(), {0, 0, 1.5}, o);
+  ASSERT_TRUE(f);
+  ASSERT_EQ(f->values.cols, 136);
+  EXPECT_GT(cv::norm(f->values.colRange(100, 136)), 0.1);
+  const cv::Mat flat(d.size(), CV_8UC3, cv::Scalar(90, 90, 90));
+  const auto g = extract_pose_features(d, {}, flat, camera(), {0, 0, 1.5}, o);
+  ASSERT_TRUE(g);
+  EXPECT_GT(cv::norm(f->values.colRange(100, 136), g->values.colRange(100, 136)), 0.1);
 }
 
 TEST(PoseFeatures, MaskedHistogramsIgnoreTheBackgroundTexture) {
