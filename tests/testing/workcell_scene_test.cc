@@ -260,6 +260,34 @@ TEST(MeshHead, HardHatCoversTheCrownAndCountsAsHead) {
   EXPECT_LT(hat.heads[0].box_left.y, bare.heads[0].box_left.y);  // the hat rises above the crown
 }
 
+// The verifier is trained on TRAIN and judged on TEST: TRAIN's rigs must ask for every disparity
+// range TEST's do (f B from the smallest to the largest), yet no TEST focal length or baseline
+// may lie inside a TRAIN mounting's range (the mountings stay disjoint families).
+TEST(Workcell, TrainMountingsSpanTestDisparityRangesWithOwnFocalsAndBaselines) {
+  const WorkcellDomainSpec tr = workcell_domain(WorkcellDomain::kTrain);
+  const WorkcellDomainSpec te = workcell_domain(WorkcellDomain::kTest);
+  double tr_min = 1e9, tr_max = 0, te_min = 1e9, te_max = 0;
+  for (const auto& m : tr.mountings) {
+    tr_min = std::min(tr_min, m.min_focal_px * m.min_baseline_m);
+    tr_max = std::max(tr_max, m.max_focal_px * m.max_baseline_m);
+  }
+  for (const auto& n : te.mountings) {
+    te_min = std::min(te_min, n.min_focal_px * n.min_baseline_m);
+    te_max = std::max(te_max, n.max_focal_px * n.max_baseline_m);
+    for (const auto& m : tr.mountings) {
+      const bool focal_apart = m.max_focal_px <= n.min_focal_px || m.min_focal_px >= n.max_focal_px;
+      const bool baseline_apart =
+          m.max_baseline_m <= n.min_baseline_m || m.min_baseline_m >= n.max_baseline_m;
+      EXPECT_TRUE(focal_apart) << m.name << " vs " << n.name;
+      EXPECT_TRUE(baseline_apart) << m.name << " vs " << n.name;
+    }
+  }
+  EXPECT_LE(tr_min, te_min);
+  // 0.8 m (headloc locate's nearest head) at 256 disparities is f B = 204.8 px m.
+  EXPECT_GE(tr_max, std::min(te_max, 256 * 0.8));
+  EXPECT_GE(te_max, 256 * 0.8 * 0.75);  // TEST does ask for ranges near the cap (the case above)
+}
+
 TEST(Workcell, DomainsAreDisjointAndScenesDeterministic) {
   const WorkcellDomainSpec tr = workcell_domain(WorkcellDomain::kTrain);
   const WorkcellDomainSpec te = workcell_domain(WorkcellDomain::kTest);

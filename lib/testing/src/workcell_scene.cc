@@ -277,8 +277,12 @@ WorkcellDomainSpec workcell_domain(WorkcellDomain domain) {
     s.skin_tones = {1, 3, 5, 7, 9};
     s.textures = {0, 2, 4, 5};             // aloe, dogs, wood2 (data/faces/textures), blotchy noise
     s.poster_faces = {0, 2, 4, 6, 8, 10};  // dlib_01, 03, ... (never the skin-photo crops)
+    // wide-base: the disparity ranges of large f B rigs (f B / 0.8 m: 176-256 disparities, as
+    // TEST's ceiling rigs need 160-256) with TRAIN's own focal lengths and baselines wider than
+    // any TEST rig's, so no TEST focal length or baseline is used here (issue 11).
     s.mountings = {{"low-level", 1.2, 1.8, 0, 20, 400, 550, 0.06, 0.10, vga},
-                   {"high-steep", 2.6, 3.2, 35, 50, 650, 800, 0.12, 0.16, hd}};
+                   {"high-steep", 2.6, 3.2, 35, 50, 650, 800, 0.12, 0.16, hd},
+                   {"wide-base", 2.8, 3.4, 50, 65, 650, 800, 0.21, 0.26, hd}};
     s.lightings = {{"overhead", {0.2, -0.3, 1.0}, 0.65, 0.8, 0.9, 1.1},
                    {"side-bright", {1.0, -0.2, 0.3}, 0.45, 0.6, 1.2, 1.4}};
     s.places = {WorkcellPlace::kOpen, WorkcellPlace::kWall, WorkcellPlace::kMachineTop};

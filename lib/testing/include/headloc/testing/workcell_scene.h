@@ -2,7 +2,8 @@
 // (ICT FaceKit identities mixed with random weights), skin albedo drawn from a scale of human skin
 // tones (never from the skin training photos), articulated poses, children, caps and hard hats,
 // people in front of walls and shelves, beside machine tops, partly hidden or cut by the image
-// border, camera mountings from 1.2 to 3.5 m high and pitched 0 to 60 degrees.
+// border, camera mountings from 1.2 to 3.5 m high and pitched 0 to 60 degrees (TRAIN's wide-base
+// rigs to 65 degrees, with baselines up to 0.26 m: the disparity ranges of TEST's ceiling rigs).
 //
 // The scenes come in two disjoint domains, TRAIN and TEST: different head identities, skin tones,
 // surface textures, camera mountings, lighting and (except the open floor) places. Choose any
