@@ -35,11 +35,11 @@ const HeadLibrary& heads() {
 }
 
 // A unit tetrahedron-like mesh in OBJ convention (+y up, +z forward), centimetres.
-const char* kTinyObj = "v 0 0 0\nv 10 0 0\nv 0 20 0\nv 0 0 5\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n";
+constexpr const char* kTinyObj =
+    "v 0 0 0\nv 10 0 0\nv 0 20 0\nv 0 0 5\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n";
 
 fs::path temp_dir() {
-  const fs::path d =
-      fs::temp_directory_path() / ("headloc_mesh_test_" + std::to_string(::getpid()));
+  fs::path d = fs::temp_directory_path() / ("headloc_mesh_test_" + std::to_string(::getpid()));
   fs::create_directories(d);
   return d;
 }
