@@ -25,6 +25,7 @@
 #include "headloc/monitor/replay_clock.h"
 #include "headloc/monitor/service_notify.h"
 #include "headloc/monitor/view_server.h"
+#include "headloc/pose/pose_estimator.h"
 #include "headloc/skin/skin_model.h"
 #include "setup.h"
 
@@ -204,6 +205,16 @@ void print_summary(const RunSummary& s, std::ostream& out) {
       << ", max " << s.processing.max_ms << "; capture-to-output ms: median "
       << s.response.median_ms << ", p99 " << s.response.p99_ms << ", max " << s.response.max_ms
       << "; wall " << s.wall_s << " s\n";
+}
+
+// Attention on: each head's pose from the config's pose model (a missing or malformed model is a
+// start-up error naming the file).
+void enable_attention(const AttentionOptions& attention, const fs::path& config_file,
+                      HeadPerception& perception) {
+  if (!fs::exists(attention.pose_model))
+    throw FileError(attention.pose_model, "no such pose model (key 'attention.pose_model' of " +
+                                              config_file.string() + ")");
+  perception.enable_pose(PoseModel::read(attention.pose_model));
 }
 
 SkinModel load_skin_model(const MonitorConfig& config, const fs::path& config_file) {
@@ -475,6 +486,7 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   // The cameras first: a missing device is reported before the pipeline's tables are built.
   const std::unique_ptr<FrameSource> source = open_source(o);
   HeadPerception perception(perception_rig, skin, monitor_pipeline_options(config.heads));
+  if (config.attention) enable_attention(*config.attention, o.config, perception);
   out << "source: " << source->describe() << "\npipeline: " << perception.describe() << "\n";
   if (o.learn_background) return learn_background(o, config, rig, *source, perception, out, stop);
 
