@@ -9,6 +9,7 @@
 #include <set>
 #include <sstream>
 #include <string>
+#include <utility>
 
 #include "headloc/core/error.h"
 #include "headloc/monitor/iso13855.h"
@@ -18,7 +19,7 @@ namespace {
 
 constexpr double kTol = 1e-9;
 
-const char* kGood = R"(
+const char* const kGood = R"(
 rig: rig.yml
 skin_model: models/skin.yml
 background: background.yml
@@ -502,8 +503,13 @@ TEST(MonitorConfigKeys, EveryKeyInTheTableIsAccepted) {
       line += indent;
       line += "pose_model: p.yml.gz\n";
     }
-    EXPECT_NO_THROW(parse_monitor_config(yaml + line, "c.yml")) << yaml + line;
-    EXPECT_CONTAINS(error_of(yaml + line + indent + rest + "_typo: 1\n"), "unknown key");
+    const std::string config = yaml + line;
+    EXPECT_NO_THROW(parse_monitor_config(config, "c.yml")) << config;
+    std::string typo = config;
+    typo += indent;
+    typo += rest;
+    typo += "_typo: 1\n";
+    EXPECT_CONTAINS(error_of(typo), "unknown key");
     ++probed;
   }
   EXPECT_GE(probed, 50);
@@ -544,10 +550,21 @@ std::string config_with(const MonitorConfigKey& k, double v) {
   if (k.key == "faults.frame_deadline_ms") extra = ", watchdog_ms: 10000";
   if (k.key == "presence.min_height_m") extra = ", max_height_m: 1000";
   if (k.key.rfind("attention.", 0) == 0) extra = ", pose_model: p.yml.gz";
-  if (dot == std::string::npos) return yaml + k.key + ": " + value.str() + "\n";
+  if (dot == std::string::npos) {
+    std::string config = yaml;
+    config += k.key;
+    config += ": ";
+    config += value.str();
+    config += "\n";
+    return config;
+  }
   std::string text = leaf + ": " + value.str() + extra;
   for (auto d = section.rfind('.'); d != std::string::npos; d = section.rfind('.')) {
-    text = section.substr(d + 1) + ": {" + text + "}";
+    std::string outer = section.substr(d + 1);
+    outer += ": {";
+    outer += text;
+    outer += "}";
+    text = std::move(outer);
     section = section.substr(0, d);
   }
   return yaml + section + ": {" + text + "}\n";

@@ -30,7 +30,7 @@ using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 
 fs::path temp_dir(const std::string& name) {
-  const fs::path p =
+  fs::path p =
       fs::temp_directory_path() / ("headloc_outputs_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(p);
   fs::create_directories(p);

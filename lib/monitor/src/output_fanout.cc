@@ -102,23 +102,29 @@ void OutputFanout::force_fault(FaultCode code, const MonitorStep* step) noexcept
 void OutputFanout::publish_fatal(const std::optional<MonitorStep>& step, const std::string& what,
                                  double t_s, bool locked) noexcept {
   force_fault(FaultCode::kRunError, step ? &*step : nullptr);
-  const Json fatal{{"error", what}};
+  // FAULT is out above; what follows tells why, each output on its own so that one that throws
+  // does not silence the others. The outer try: building the message or taking the log lock can
+  // throw too (memory, a broken mutex), and nothing may leave this function.
   try {
-    if (out_.mqtt) out_.mqtt->publish_event(json_text(event_json(t_s, "fatal", fatal, false)));
-  } catch (...) {
-  }
-  if (!locked) return;
-  try {
-    if (out_.status_log && step) out_.status_log->write(status_line(*step));
-  } catch (...) {
-  }
-  std::lock_guard<std::mutex> log_lock(log_mutex_);
-  try {
-    if (out_.events && step) out_.events->log_step(*step);
-  } catch (...) {
-  }
-  try {
-    if (out_.events) out_.events->log(t_s, "fatal", fatal);
+    const Json fatal{{"error", what}};
+    try {
+      if (out_.mqtt) out_.mqtt->publish_event(json_text(event_json(t_s, "fatal", fatal, false)));
+    } catch (...) {
+    }
+    if (!locked) return;
+    try {
+      if (out_.status_log && step) out_.status_log->write(status_line(*step));
+    } catch (...) {
+    }
+    const std::lock_guard<std::mutex> log_lock(log_mutex_);
+    try {
+      if (out_.events && step) out_.events->log_step(*step);
+    } catch (...) {
+    }
+    try {
+      if (out_.events) out_.events->log(t_s, "fatal", fatal);
+    } catch (...) {
+    }
   } catch (...) {
   }
 }
