@@ -11,6 +11,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -183,8 +184,9 @@ struct PersonRun {
 };
 
 // Frames of the person with the pose (nullopt: the head has none) at confidence c.
+// error_frames: frames on which the pose estimator "threw" (no pose, one error line).
 PersonRun run_person(const MonitorConfig& c, std::optional<double> yaw_deg, double confidence,
-                     int frames = 12) {
+                     int frames = 12, const std::set<int>& error_frames = {}) {
   Monitor monitor(c, make_rectified_rig({64, 48}, 60, {32, 24}, 0.1), std::nullopt);
   cv::RNG rng(9);
   PersonRun run;
@@ -200,6 +202,10 @@ PersonRun run_person(const MonitorConfig& c, std::optional<double> yaw_deg, doub
     PerceptionResult p;
     std::optional<PoseMeasurement> pose;
     if (yaw_deg) pose = PoseMeasurement{{*yaw_deg, 0, 0}, cv::Vec3d::all(confidence)};
+    if (error_frames.count(i)) {
+      pose.reset();
+      p.pose_errors = {"head 0: the estimator threw"};
+    }
     p.heads.emplace_back(kHead, cv::Rect(10, 10, 8, 8), 1.0, pose);
     run.steps.push_back(monitor.step(f, &p, "", steady_now_ns(), 1.0 + i * kDt));
   }
@@ -309,6 +315,39 @@ TEST(AttentionMonitor, StatusLineMqttPayloadAndEventsCarryIt) {
       EXPECT_CONTAINS(l, "\"track\": 1, \"from\": \"unknown\", \"to\": \"away\", \"angle_deg\": ");
     }
   EXPECT_EQ(attention_events, 1);
+  std::filesystem::remove(events);
+}
+
+// A pose estimator that throws on some frames: the step carries the error, the state machine
+// goes on exactly as without it (the tracker's pose bridges the gap), and the event log reports
+// the error once when it starts and once when it stops, not on every frame.
+TEST(AttentionMonitor, PoseErrorsAreLoggedWhenTheyChangeAndChangeNoState) {
+  const MonitorConfig c = attention_cell(2.0);
+  const double away_yaw = wrap_deg(yaw_facing(kHead, c.hazard_left) + 180);
+  const PersonRun clean = run_person(c, away_yaw, 0.9, 8);
+  const PersonRun r = run_person(c, away_yaw, 0.9, 8, {3, 4, 5});
+  ASSERT_EQ(r.steps.size(), clean.steps.size());
+  for (std::size_t i = 0; i < r.steps.size(); ++i) {
+    EXPECT_EQ(r.steps[i].pose_errors.size(), i >= 3 && i <= 5 ? 1U : 0U) << i;
+    EXPECT_EQ(r.steps[i].state, clean.steps[i].state) << i;
+  }
+  const std::filesystem::path events =
+      std::filesystem::temp_directory_path() /
+      ("headloc_pose_error_events_" + std::to_string(::getpid()) + ".jsonl");
+  std::filesystem::remove(events);
+  {
+    EventLog log(events);
+    for (const MonitorStep& step : r.steps) log.log_step(step);
+  }
+  std::ifstream in(events);
+  std::vector<std::string> lines;
+  for (std::string l; std::getline(in, l);)
+    if (l.find("\"event\": \"pose_error\"") != std::string::npos) lines.push_back(l);
+  ASSERT_EQ(lines.size(), 2U);
+  EXPECT_CONTAINS(lines[0],
+                  "\"frame\": \"3\", \"errors\": [\"head 0: the estimator threw\"], "
+                  "\"active\": true");
+  EXPECT_CONTAINS(lines[1], "\"frame\": \"6\", \"errors\": [], \"active\": false");
   std::filesystem::remove(events);
 }
 

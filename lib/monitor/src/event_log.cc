@@ -262,6 +262,14 @@ void EventLog::log_step(const MonitorStep& step) {
       j.update(json_of(c));
       log(step.t_s, "attention", j);
     }
+  // Pose estimation errors (an aid: those heads' attention is unknown, nothing else changes):
+  // logged when the frame's set of errors changes, so one error repeated every frame is one line,
+  // and once more, empty, when they stop.
+  if (step.pose_errors != pose_errors_) {
+    pose_errors_ = step.pose_errors;
+    log(step.t_s, "pose_error",
+        Json{{"frame", step.frame}, {"errors", pose_errors_}, {"active", !pose_errors_.empty()}});
+  }
   if (step.reset_accepted)
     log(step.t_s, "reset",
         Json{{"frame", step.frame},

@@ -266,6 +266,7 @@ MonitorStep Monitor::assess(const StereoFrame& frame, const PerceptionResult* pe
                                                                           : perception_error)});
   } else {
     out.perception_ms = perception->time_ms;
+    out.pose_errors = perception->pose_errors;
     std::optional<double> coverage = perception->disparity_coverage;
     if (!coverage && !perception->disparity.empty())
       coverage = disparity_coverage(perception->disparity, config_.presence.stride);

@@ -31,6 +31,9 @@
 //                                         the robot speed becomes reported or v_max)
 //   {"event": "attention", "track": 3, "from": "unknown", "to": "away", "angle_deg": 112.5,
 //    "distance_m": 1.4}           (attention on: a head track's attention changed; attention.h)
+//   {"event": "pose_error", "errors": ["head 0: ..."], "active": true|false}   (attention on: the
+//    frame's pose estimation errors changed; those heads' attention is unknown; empty, inactive,
+//    when they stop)
 //   {"event": "reset", "accepted": true|false, "reason": "accepted: ..."|"refused: ..."}
 //                                        (every reset request, whatever it came to)
 //   {"event": "reset_request", "source": "modbus"|"replay", ...}   (before the reset it asks for)
@@ -139,6 +142,7 @@ class EventLog {
  private:
   JsonLinesFile file_;
   std::map<FaultCode, std::string> active_faults_;
+  std::vector<std::string> pose_errors_;      // as last logged (pose_error events)
   std::optional<bool> robot_speed_reported_;  // as last logged (robot_speed events)
 };
 

@@ -99,6 +99,9 @@ struct MonitorStep {
   std::optional<SeparationStatus> separation;
   // Attention on (config.attention), on a judged frame: per person in people[].attention.
   std::optional<AttentionStatus> attention;
+  // The perception's pose estimation errors of this frame (PerceptionResult::pose_errors: those
+  // heads' attention is unknown); the event log reports them when they change.
+  std::vector<std::string> pose_errors;
   double foreground_volume_m3 = 0;
   // One per config.machine_volumes entry, on every assessed step (empty without volumes).
   std::vector<MachineVolumeStatus> machine_volumes;
