@@ -158,6 +158,43 @@ TEST(Rectifier, GreyFirstRightChangesTheDisparityOnFewPixels) {
   EXPECT_LT(differs_1px, n * 0.001);
 }
 
+// The pass-through of an already rectified rig is the remap's own result: both paths, on colour
+// and grey pairs with every grey level, give the same bytes; a rig with distortion or rotation
+// (or a principal point moved by a fraction of a pixel) is remapped.
+TEST(Rectifier, IdentityMapsPassThroughWithTheRemapsBytes) {
+  const cv::Size size(97, 61);  // odd: no row or column is special
+  const Rig rig = make_rectified_rig(size, 300, {48, 30}, 0.1);
+  const Rectifier fast(rig), reference(rig, true);
+  EXPECT_TRUE(fast.passes_through());
+  EXPECT_FALSE(reference.passes_through());
+  cv::RNG rng(5);
+  for (const int type : {CV_8UC3, CV_8UC1}) {
+    cv::Mat left(size, type), right(size, type);
+    rng.fill(left, cv::RNG::UNIFORM, 0, 256);
+    rng.fill(right, cv::RNG::UNIFORM, 0, 256);
+    cv::Mat fl, fr, rl, rr;
+    fast.rectify(left, right, fl, fr);
+    reference.rectify(left, right, rl, rr);
+    EXPECT_EQ(cv::norm(fl, rl, cv::NORM_INF), 0.0) << type;
+    EXPECT_EQ(cv::norm(fr, rr, cv::NORM_INF), 0.0) << type;
+    Rectifier fast2(rig), reference2(rig, true);
+    cv::Mat fc, fg, fgr, rc, rg, rgr;
+    fast2.rectify_colour_and_grey(left, right, fc, fg, fgr);
+    reference2.rectify_colour_and_grey(left, right, rc, rg, rgr);
+    EXPECT_EQ(cv::norm(fc, rc, cv::NORM_INF), 0.0) << type;
+    EXPECT_EQ(cv::norm(fg, rg, cv::NORM_INF), 0.0) << type;
+    EXPECT_EQ(cv::norm(fgr, rgr, cv::NORM_INF), 0.0) << type;
+    EXPECT_EQ(fgr.type(), CV_8UC1);
+    // The outputs are the rectifier's own buffers, not views of the input.
+    EXPECT_NE(fc.data, left.data);
+    EXPECT_NE(fl.data, left.data);
+  }
+  EXPECT_FALSE(Rectifier(distorted_rig()).passes_through());
+  Rig shifted = rig;
+  shifted.P1(0, 2) += 0.25;  // a quarter pixel: the maps have a fraction
+  EXPECT_FALSE(Rectifier(shifted).passes_through());
+}
+
 TEST(Rectifier, RejectsImagesOfAnotherSize) {
   const Rig rig = make_rectified_rig({640, 480}, 400, {320, 240}, 0.1);
   const Rectifier rectifier(rig);

@@ -11,7 +11,15 @@ namespace headloc {
 
 class Rectifier {
  public:
-  explicit Rectifier(const Rig& rig);
+  // remap_identity false (the default): when both fixed-point maps are exactly the identity (every
+  // pixel maps to itself with a zero fraction: a rig whose images arrive rectified, such as an
+  // OAK-D's streams, an imported replay or a rendered cell), the images are copied instead of
+  // remapped. cv::remap with such maps returns its input unchanged, so the outputs are the same
+  // bytes (tests/stereo/rectifier_test.cc compares both paths); true always remaps (the reference).
+  explicit Rectifier(const Rig& rig, bool remap_identity = false);
+
+  // True when the maps are the identity and the images are copied, not remapped.
+  bool passes_through() const { return pass_through_; }
 
   // Rectifies a raw pair of the rig's image size (8-bit grey or BGR). Output buffers are reused
   // between calls. Throws Error on a size mismatch.
@@ -36,6 +44,7 @@ class Rectifier {
   // Fixed-point maps, built once: CV_16SC2 integer positions and CV_16UC1 interpolation indices.
   cv::Mat map_left_x_, map_left_y_, map_right_x_, map_right_y_;
   cv::Mat right_raw_grey_;  // rectify_colour_and_grey's buffer
+  bool pass_through_ = false;
 };
 
 }  // namespace headloc
