@@ -22,6 +22,7 @@
 #include "headloc/testing/pose_data.h"
 #include "headloc/testing/sensor_effects.h"
 #include "headloc/track/kalman_tracker.h"
+#include "test_cell.h"
 
 namespace headloc {
 namespace {
@@ -156,10 +157,7 @@ RenderedRun run_rendered_person(double head_yaw_deg, double hazard_yaw_deg, cons
       c.person_margin_m = 0;
       c.state_machine.restart_interlock = false;
       c.state_machine.hold_time_s = 0;
-      c.faults.frozen_frames = 0;
-      c.faults.max_processing_ms = 1e4;
-      c.faults.frame_deadline_ms = 5000;
-      c.faults.watchdog_ms = 5000;
+      testing_cell::allow_slow_frames(c.faults);
       c.faults.rig_check.enabled = false;
       c.faults.lens_check.enabled = false;
       AttentionOptions a;

@@ -21,6 +21,7 @@
 #include "headloc/monitor/event_log.h"
 #include "headloc/monitor/monitor.h"
 #include "headloc/monitor/runner.h"
+#include "test_cell.h"
 
 namespace headloc {
 namespace {
@@ -166,10 +167,7 @@ MonitorConfig attention_cell(double stricter_within_m) {
   c.person_margin_m = 0;
   c.state_machine.restart_interlock = false;
   c.state_machine.hold_time_s = 0;
-  c.faults.frozen_frames = 0;
-  c.faults.max_processing_ms = 1e4;
-  c.faults.frame_deadline_ms = 5000;
-  c.faults.watchdog_ms = 5000;
+  testing_cell::allow_slow_frames(c.faults);
   AttentionOptions a;
   a.pose_model = "pose.yml.gz";
   a.stricter_within_m = stricter_within_m;
@@ -191,14 +189,7 @@ PersonRun run_person(const MonitorConfig& c, std::optional<double> yaw_deg, doub
   cv::RNG rng(9);
   PersonRun run;
   for (int i = 0; i < frames; ++i) {
-    cv::Mat image(48, 64, CV_8UC3);
-    StereoFrame f;
-    rng.fill(image, cv::RNG::UNIFORM, 30, 220);
-    f.left = image.clone();
-    rng.fill(image, cv::RNG::UNIFORM, 30, 220);
-    f.right = image.clone();
-    f.t_left_ns = f.t_right_ns = steady_now_ns();
-    f.name = std::to_string(i);
+    const StereoFrame f = testing_cell::noise_pair(rng, {64, 48}, std::to_string(i));
     PerceptionResult p;
     std::optional<PoseMeasurement> pose;
     if (yaw_deg) pose = PoseMeasurement{{*yaw_deg, 0, 0}, cv::Vec3d::all(confidence)};

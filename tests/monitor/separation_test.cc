@@ -16,6 +16,7 @@
 #include "headloc/monitor/event_log.h"
 #include "headloc/monitor/monitor.h"
 #include "headloc/monitor/separation.h"
+#include "test_cell.h"
 
 namespace headloc {
 namespace {
@@ -204,10 +205,7 @@ MonitorConfig approach_config() {
              {"danger", ZoneKind::kStop, 0.8}};
   c.state_machine.restart_interlock = false;
   c.state_machine.hold_time_s = 0;
-  c.faults.frozen_frames = 0;
-  c.faults.max_processing_ms = 1e4;
-  c.faults.frame_deadline_ms = 5000;
-  c.faults.watchdog_ms = 5000;
+  testing_cell::allow_slow_frames(c.faults);
   c.tracking.gate_m = 3.0;
   c.separation.emplace();
   c.separation->speed_timeout_s = 0.25;
@@ -232,14 +230,7 @@ SafetyState expected_state(const MonitorConfig& c, double distance_m, double s_p
 // One step with one head at floor distance d from the hazard (straight ahead, 1.75 m above the
 // floor), on a fresh random 64x48 pair.
 MonitorStep step_at(Monitor& monitor, cv::RNG& rng, double d, double t) {
-  cv::Mat image(48, 64, CV_8UC3);
-  StereoFrame f;
-  rng.fill(image, cv::RNG::UNIFORM, 30, 220);
-  f.left = image.clone();
-  rng.fill(image, cv::RNG::UNIFORM, 30, 220);
-  f.right = image.clone();
-  f.t_left_ns = f.t_right_ns = steady_now_ns();
-  f.name = std::to_string(t);
+  const StereoFrame f = testing_cell::noise_pair(rng, {64, 48}, std::to_string(t));
   PerceptionResult p;
   p.heads.push_back({cv::Vec3d(0, 0.25, 3.0 + d), cv::Rect(10, 10, 8, 8), 1.0});
   return monitor.step(f, &p, "", steady_now_ns(), t);

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <string>
 
 #include "headloc/core/error.h"
@@ -11,6 +12,7 @@
 #include "headloc/monitor/iso13855.h"
 #include "headloc/monitor/monitor.h"
 #include "headloc/monitor/zones.h"
+#include "test_cell.h"
 
 namespace headloc {
 namespace {
@@ -95,7 +97,8 @@ TEST(Zones, DegenerateAndMisplacedBoxesAreRefused) {
                   "zones[0] 'b' box x [1, 1] y [0, 1] m: expected a non-empty box");
   EXPECT_CONTAINS(validation_error({box_zone("b", ZoneKind::kStop, 0, 1, 2, -1)}),
                   "expected a non-empty box");
-  EXPECT_CONTAINS(validation_error({box_zone("b", ZoneKind::kStop, 0, NAN, 0, 1)}),
+  EXPECT_CONTAINS(validation_error({box_zone("b", ZoneKind::kStop, 0,
+                                             std::numeric_limits<double>::quiet_NaN(), 0, 1)}),
                   "expected a non-empty box");
   Zone both = box_zone("b", ZoneKind::kStop, 0, 1, 0, 1);
   both.distance_m = 1;
@@ -194,24 +197,14 @@ MonitorConfig box_monitor_config() {
   c.floor_plane = cv::Vec4d(0, -1, 0, 2.0);
   c.state_machine.restart_interlock = false;
   c.state_machine.hold_time_s = 0;
-  c.faults.frozen_frames = 0;
-  c.faults.max_processing_ms = 1e4;
-  c.faults.frame_deadline_ms = 5000;  // the largest allowed
-  c.faults.watchdog_ms = 5000;
+  testing_cell::allow_slow_frames(c.faults);
   c.tracking.gate_m = 3.0;  // one person: every jump below is the same track
   return c;
 }
 
 // One monitor step on a fresh random 64x48 pair with one head at head (left rectified frame).
 MonitorStep step_with_head(Monitor& monitor, cv::RNG& rng, const cv::Vec3d& head, double t) {
-  cv::Mat image(48, 64, CV_8UC3);
-  StereoFrame f;
-  rng.fill(image, cv::RNG::UNIFORM, 30, 220);
-  f.left = image.clone();
-  rng.fill(image, cv::RNG::UNIFORM, 30, 220);
-  f.right = image.clone();
-  f.t_left_ns = f.t_right_ns = steady_now_ns();
-  f.name = std::to_string(t);
+  const StereoFrame f = testing_cell::noise_pair(rng, {64, 48}, std::to_string(t));
   PerceptionResult p;
   p.heads.push_back({head, cv::Rect(10, 10, 8, 8), 1.0});
   return monitor.step(f, &p, "", steady_now_ns(), t);
