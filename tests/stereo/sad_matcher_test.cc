@@ -83,17 +83,20 @@ TEST_P(SadAgreesWithReference, Exactly) {
   EXPECT_GT(cv::countNonZero(measured == measured), measured.total() / 4);
 }
 
-INSTANTIATE_TEST_SUITE_P(Variants, SadAgreesWithReference,
-                         ::testing::Values(Params{"generic", 9, 32, true, 0.0f, 0.0f},
-                                           Params{"avx2", 9, 32, true, 0.0f, 0.0f},
-                                           Params{"avx2", 3, 16, true, 0.0f, 0.0f},
-                                           Params{"avx2", 5, 48, false, 0.0f, 0.0f},
-                                           Params{"avx2", 15, 40, true, 0.0f, 0.0f},
-                                           Params{"avx2", 11, 64, true, 0.0f, 0.0f},
-                                           Params{"avx2", 9, 33, true, 0.1f, 0.0f},
-                                           Params{"generic", 7, 20, true, 0.1f, 3.0f},
-                                           Params{"avx2", 7, 20, true, 0.0f, 3.0f},
-                                           Params{"avx2", 13, 7, true, 0.0f, 0.0f}));
+INSTANTIATE_TEST_SUITE_P(
+    Variants, SadAgreesWithReference,
+    ::testing::Values(
+        Params{"generic", 9, 32, true, 0.0f, 0.0f}, Params{"avx2", 9, 32, true, 0.0f, 0.0f},
+        Params{"avx2", 3, 16, true, 0.0f, 0.0f}, Params{"avx2", 5, 48, false, 0.0f, 0.0f},
+        Params{"avx2", 15, 40, true, 0.0f, 0.0f}, Params{"avx2", 11, 64, true, 0.0f, 0.0f},
+        Params{"avx2", 9, 33, true, 0.1f, 0.0f}, Params{"generic", 7, 20, true, 0.1f, 3.0f},
+        Params{"avx2", 7, 20, true, 0.0f, 3.0f}, Params{"avx2", 13, 7, true, 0.0f, 0.0f},
+        Params{"avx512", 9, 32, true, 0.0f, 0.0f}, Params{"avx512", 3, 16, true, 0.0f, 0.0f},
+        Params{"avx512", 5, 48, false, 0.0f, 0.0f}, Params{"avx512", 15, 40, true, 0.0f, 0.0f},
+        Params{"avx512", 11, 64, true, 0.0f, 0.0f}, Params{"avx512", 9, 64, true, 0.1f, 0.0f},
+        Params{"avx512", 9, 33, true, 0.1f, 0.0f}, Params{"avx512", 9, 96, true, 0.0f, 0.0f},
+        Params{"avx512", 5, 80, true, 0.0f, 0.0f}, Params{"avx512", 7, 20, true, 0.0f, 3.0f},
+        Params{"avx512", 13, 7, true, 0.0f, 0.0f}));
 
 TEST(Confidence, IsTheCostMarginOfMeasuredPixels) {
   const cv::Mat best = (cv::Mat_<uint16_t>(1, 5) << 100, 100, 0, 50, 10);

@@ -55,6 +55,8 @@ void sad_band_generic(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadP
                       SadScratch&, const SadOutput&);
 void sad_band_avx2(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadParams&, int, int,
                    SadScratch&, const SadOutput&);
+void sad_band_avx512(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadParams&, int, int,
+                     SadScratch&, const SadOutput&);
 
 // One row's winner-take-all results, as every kernel produces them (arrays indexed by x; right_d
 // by the right pixel).
@@ -111,7 +113,7 @@ inline void finish_row(const RowWinners& w, const uint8_t* keep, const SadParams
   }
 }
 
-// The best variant this processor runs ("avx2" or "generic"), or the one named by the
+// The best variant this processor runs ("avx512", "avx2" or "generic"), or the one named by the
 // environment variable HEADLOC_SIMD when it is set and supported.
 SadBandFn select_sad_band(const char** name = nullptr);
 

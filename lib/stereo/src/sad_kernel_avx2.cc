@@ -135,9 +135,17 @@ BandShape band_shape(int width, const SadParams& prm) {
           .want_second = prm.uniqueness > 0 || prm.costs};
 }
 
+// The right winners are kept in kRightCopies copies, pixel x updating copy x % kRightCopies, and
+// merged after the row's sweep. With one copy the loads of pixel x + 1 overlap the stores of pixel
+// x at an offset of one lane, which the processor cannot forward from its store queue: every
+// pixel waited for the previous one's stores to reach the cache. Each copy keeps its smallest
+// cost with the smallest d among equal costs, so the lexicographic (cost, d) minimum over the
+// copies is the same winner the single sweep in increasing d gives.
+constexpr int kRightCopies = 4;
+
 // The band's buffers in SadScratch: colsum (W x Dp), the padded right rows (entering, leaving),
 // a row of zeros, the per-pixel left winners with the costs beside them, and the right winners
-// (indexed by the right pixel xr, from -Dp).
+// (indexed by the right pixel xr, from -Dp; copy 0 holds the merged winners).
 struct BandBuffers {
   uint8_t* right_in;
   uint8_t* right_out;
@@ -147,8 +155,8 @@ struct BandBuffers {
   uint16_t* cost_minus;  // the winner's cost at d - 1
   uint16_t* cost_plus;   // and at d + 1
   uint16_t* second;
-  int16_t* right_cost;
-  uint16_t* right_d;
+  int16_t* right_cost[kRightCopies];
+  uint16_t* right_d[kRightCopies];
 };
 
 BandBuffers band_buffers(const BandShape& b, SadScratch& scratch) {
@@ -159,17 +167,57 @@ BandBuffers band_buffers(const BandShape& b, SadScratch& scratch) {
     scratch.rows.create(5, row_len, CV_8UC1);
     scratch.rows.setTo(0);
   }
-  if (scratch.best.cols != b.width + b.dp) scratch.best.create(7, b.width + b.dp, CV_16UC1);
-  return {scratch.rows.ptr<uint8_t>(0),
-          scratch.rows.ptr<uint8_t>(1),
-          scratch.rows.ptr<uint8_t>(4),
-          scratch.best.ptr<uint16_t>(0),
-          scratch.best.ptr<uint16_t>(1),
-          scratch.best.ptr<uint16_t>(2),
-          scratch.best.ptr<uint16_t>(3),
-          scratch.best.ptr<uint16_t>(4),
-          reinterpret_cast<int16_t*>(scratch.best.ptr<uint16_t>(5)) + b.dp,
-          scratch.best.ptr<uint16_t>(6) + b.dp};
+  if (scratch.best.cols != b.width + b.dp)
+    scratch.best.create(5 + 2 * kRightCopies, b.width + b.dp, CV_16UC1);
+  BandBuffers buf{scratch.rows.ptr<uint8_t>(0),
+                  scratch.rows.ptr<uint8_t>(1),
+                  scratch.rows.ptr<uint8_t>(4),
+                  scratch.best.ptr<uint16_t>(0),
+                  scratch.best.ptr<uint16_t>(1),
+                  scratch.best.ptr<uint16_t>(2),
+                  scratch.best.ptr<uint16_t>(3),
+                  scratch.best.ptr<uint16_t>(4),
+                  {},
+                  {}};
+  for (int k = 0; k < kRightCopies; ++k) {
+    buf.right_cost[k] = reinterpret_cast<int16_t*>(scratch.best.ptr<uint16_t>(5 + 2 * k)) + b.dp;
+    buf.right_d[k] = scratch.best.ptr<uint16_t>(6 + 2 * k) + b.dp;
+  }
+  return buf;
+}
+
+// Copy 0 of the right winners becomes the lexicographic (cost, d) minimum over the copies, for
+// the right pixels 0 .. W - 1 (the ones the left-right check reads).
+void merge_right_winners(const BandBuffers& buf, int width) {
+  int16_t* cost0 = buf.right_cost[0];
+  uint16_t* d0 = buf.right_d[0];
+  int x = 0;
+  for (; x + 16 <= width; x += 16) {
+    __m256i c = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(cost0 + x));
+    __m256i d = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(d0 + x));
+    for (int k = 1; k < kRightCopies; ++k) {
+      const __m256i ck =
+          _mm256_loadu_si256(reinterpret_cast<const __m256i*>(buf.right_cost[k] + x));
+      const __m256i dk = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(buf.right_d[k] + x));
+      // d < 1024, so the signed compare orders it.
+      const __m256i take =
+          _mm256_or_si256(_mm256_cmpgt_epi16(c, ck),
+                          _mm256_and_si256(_mm256_cmpeq_epi16(c, ck), _mm256_cmpgt_epi16(d, dk)));
+      c = _mm256_blendv_epi8(c, ck, take);
+      d = _mm256_blendv_epi8(d, dk, take);
+    }
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(d0 + x), d);
+  }
+  for (; x < width; ++x) {
+    for (int k = 1; k < kRightCopies; ++k) {
+      const int16_t ck = buf.right_cost[k][x];
+      const uint16_t dk = buf.right_d[k][x];
+      if (ck < cost0[x] || (ck == cost0[x] && dk < d0[x])) {
+        cost0[x] = ck;
+        d0[x] = dk;
+      }
+    }
+  }
 }
 
 // right_in[k + Dp] = right(y, k): the zeros before it are the lanes outside the right image.
@@ -224,11 +272,12 @@ Rows window_rows(const cv::Mat& left, const cv::Mat& right, int y, bool first, c
 // acc = the window sums of x = r: columns 0 .. 2r slid by one row, then summed.
 template <int P>
 __attribute__((always_inline)) inline void start_window_sums(const Rows& rows, int r, int pairs,
-                                                             SadScratch& scratch, LaneSums& s) {
+                                                             uint16_t* colsum, size_t step,
+                                                             LaneSums& s) {
   const int chunks = 2 * pairs;
   for (int c = 0; c < chunks; ++c) s.acc[c] = _mm256_setzero_si256();
   for (int x = 0; x <= 2 * r; ++x) {
-    slide_column<P>(rows, x, pairs, scratch.colsum.ptr<uint16_t>(x), s.fresh);
+    slide_column<P>(rows, x, pairs, colsum + step * static_cast<size_t>(x), s.fresh);
     for (int c = 0; c < chunks; ++c) s.acc[c] = _mm256_add_epi16(s.acc[c], s.fresh[c]);
   }
 }
@@ -236,11 +285,12 @@ __attribute__((always_inline)) inline void start_window_sums(const Rows& rows, i
 // acc(x) = acc(x - 1) + colsum[x + r] - colsum[x - r - 1], colsum[x + r] slid by one row first.
 template <int P>
 __attribute__((always_inline)) inline void advance_window_sums(const Rows& rows, int x, int r,
-                                                               int pairs, SadScratch& scratch,
-                                                               LaneSums& s) {
+                                                               int pairs, uint16_t* colsum,
+                                                               size_t step, LaneSums& s) {
   const int chunks = 2 * pairs;
-  slide_column<P>(rows, x + r, pairs, scratch.colsum.ptr<uint16_t>(x + r), s.fresh);
-  const __m256i* old = reinterpret_cast<const __m256i*>(scratch.colsum.ptr<uint16_t>(x - r - 1));
+  slide_column<P>(rows, x + r, pairs, colsum + step * static_cast<size_t>(x + r), s.fresh);
+  const __m256i* old =
+      reinterpret_cast<const __m256i*>(colsum + step * static_cast<size_t>(x - r - 1));
   for (int c = 0; c < chunks; ++c)
     s.acc[c] = _mm256_sub_epi16(_mm256_add_epi16(s.acc[c], s.fresh[c]), _mm256_load_si256(old + c));
 }
@@ -275,14 +325,20 @@ __attribute__((always_inline)) inline LeftWinner left_winner(const __m256i* cost
   const __m128i m8 = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
   const uint16_t min_cost = static_cast<uint16_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(m8)));
   const __m256i mv = _mm256_set1_epi16(static_cast<int16_t>(min_cost));
+  // Without branches: which chunk holds the winner depends on the pixel, and a mispredicted
+  // search loop discarded the work of the following pixels already in flight. Two chunks per
+  // 64-bit mask (2 bits per lane); the highest chunk pair with a match decides.
   int lane = 0;
-  for (int c = chunks - 1; c >= 0; --c) {
-    const unsigned mask =
-        static_cast<unsigned>(_mm256_movemask_epi8(_mm256_cmpeq_epi16(cost[c], mv)));
-    if (mask != 0) {
-      lane = 16 * c + (31 - __builtin_clz(mask)) / 2;
-      break;
-    }
+  for (int c = 0; c < chunks; c += 2) {
+    const uint64_t lo =
+        static_cast<uint32_t>(_mm256_movemask_epi8(_mm256_cmpeq_epi16(cost[c], mv)));
+    const uint64_t hi =
+        c + 1 < chunks
+            ? static_cast<uint32_t>(_mm256_movemask_epi8(_mm256_cmpeq_epi16(cost[c + 1], mv)))
+            : 0u;
+    const uint64_t mask = (hi << 32) | lo;
+    const int found = 16 * c + (63 - __builtin_clzll(mask | 1)) / 2;
+    lane = mask != 0 ? found : lane;
   }
   return {lane, min_cost};
 }
@@ -304,9 +360,12 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   alignas(32) uint16_t lane_cost[kMaxPairs * 32];
   LaneSums s;
   __m256i cost[2 * kMaxPairs] = {};
-  start_window_sums<P>(rows, r, pairs, scratch, s);
+  // Hoisted for the same reason.
+  uint16_t* const colsum = scratch.colsum.ptr<uint16_t>(0);
+  const size_t step = scratch.colsum.step1();
+  start_window_sums<P>(rows, r, pairs, colsum, step, s);
   for (int x = r; x < x_end; ++x) {
-    if (x > r) advance_window_sums<P>(rows, x, r, pairs, scratch, s);
+    if (x > r) advance_window_sums<P>(rows, x, r, pairs, colsum, step, s);
     mask_outside_search(s.acc, chunks, std::max(dp - num_d, dp - 1 - (x - r)), lanes.index, cost);
     const LeftWinner w = left_winner(cost, chunks);
     buf.best_d[x] = static_cast<uint16_t>(dp - 1 - w.lane);
@@ -317,9 +376,11 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
     buf.cost_plus[x] = w.lane > 0 ? lane_cost[w.lane - 1] : 0xFFFF;        // d + 1
     if (want_second) buf.second[x] = second_best(cost, chunks, w.lane);
     // Right winners: lane j is a candidate of right pixel x - dp + 1 + j.
-    if (lr)
-      update_right_winners(cost, chunks, lanes.d, buf.right_cost + x - dp + 1,
-                           buf.right_d + x - dp + 1);
+    if (lr) {
+      const int k = x % kRightCopies;
+      update_right_winners(cost, chunks, lanes.d, buf.right_cost[k] + x - dp + 1,
+                           buf.right_d[k] + x - dp + 1);
+    }
   }
 }
 
@@ -332,13 +393,19 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
   first_window_column_sums<P>(left, right, y_begin, b, buf, scratch);
   for (int y = y_begin; y < y_end; ++y) {
     const Rows rows = window_rows(left, right, y, y == y_begin, b, buf);
-    std::fill(buf.right_cost - b.dp, buf.right_cost + b.width, std::numeric_limits<int16_t>::max());
-    std::fill(buf.right_d - b.dp, buf.right_d + b.width, 0);
+    if (b.lr) {
+      for (int k = 0; k < kRightCopies; ++k) {
+        std::fill(buf.right_cost[k] - b.dp, buf.right_cost[k] + b.width,
+                  std::numeric_limits<int16_t>::max());
+        std::fill(buf.right_d[k] - b.dp, buf.right_d[k] + b.width, 0);
+      }
+    }
     sweep_row<P>(rows, b, lanes, buf, scratch);
+    if (b.lr) merge_right_winners(buf, b.width);
     const auto neighbours = [cost_minus = buf.cost_minus, cost_plus = buf.cost_plus](int x, int) {
       return std::pair<float, float>(cost_minus[x], cost_plus[x]);
     };
-    finish_row({buf.best_d, buf.best_cost, buf.second, buf.right_d},
+    finish_row({buf.best_d, buf.best_cost, buf.second, buf.right_d[0]},
                interest.empty() ? nullptr : interest.ptr<uint8_t>(y), prm, b.width, neighbours,
                output, y);
   }

@@ -26,10 +26,14 @@ SadBandFn select_sad_band(const char** name) {
   };
   __builtin_cpu_init();
   const bool has_avx2 = __builtin_cpu_supports("avx2");
+  const bool has_avx512 = has_avx2 && __builtin_cpu_supports("avx512f") &&
+                          __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl");
   if (forced != nullptr) {
     if (std::strcmp(forced, "generic") == 0) return pick(sad_band_generic, "generic");
     if (std::strcmp(forced, "avx2") == 0 && has_avx2) return pick(sad_band_avx2, "avx2");
+    if (std::strcmp(forced, "avx512") == 0 && has_avx512) return pick(sad_band_avx512, "avx512");
   }
+  if (has_avx512) return pick(sad_band_avx512, "avx512");
   if (has_avx2) return pick(sad_band_avx2, "avx2");
   return pick(sad_band_generic, "generic");
 }
