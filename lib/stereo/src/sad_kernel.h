@@ -68,12 +68,10 @@ struct RowWinners {
   const uint16_t* right_d;    // right winner d (left-right check only)
 };
 
-// The checks and the sub-pixel step shared by every kernel and by nothing else: writes row y of
-// the outputs (+inf outside [r, W - r) and where a check fails). neighbours(x, d) returns the costs
-// at d - 1 and d + 1 as floats.
-template <typename Neighbours>
-inline void finish_row(const RowWinners& w, const uint8_t* keep, const SadParams& p, int width,
-                       Neighbours&& neighbours, const SadOutput& o, int y) {
+// Row y's borders (+inf outside [r, W - r)) and, when SadParams::costs, its cost outputs (0 in
+// the border columns); returns the disparity row. Part of finish_row.
+inline float* start_row_outputs(const RowWinners& w, const SadParams& p, int width,
+                                const SadOutput& o, int y) {
   const float inf = std::numeric_limits<float>::infinity();
   const int r = p.radius, x_end = width - r;
   float* out = o.disparity->ptr<float>(y);
@@ -87,7 +85,18 @@ inline void finish_row(const RowWinners& w, const uint8_t* keep, const SadParams
     std::copy(w.best_cost + r, w.best_cost + x_end, best + r);
     std::copy(w.second + r, w.second + x_end, second + r);
   }
-  for (int x = r; x < x_end; ++x) {
+  return out;
+}
+
+// The checks and the sub-pixel step of the pixels [x_begin, x_end) of a row (within [r, W - r)),
+// written to out (+inf where a check fails). neighbours(x, d) returns the costs at d - 1 and
+// d + 1 as floats. The kernels' vector versions do the same float operations in the same order.
+template <typename Neighbours>
+inline void finish_pixels(const RowWinners& w, const uint8_t* keep, const SadParams& p,
+                          Neighbours&& neighbours, float* out, int x_begin, int x_end) {
+  const float inf = std::numeric_limits<float>::infinity();
+  const int r = p.radius;
+  for (int x = x_begin; x < x_end; ++x) {
     const int d = w.best_d[x];
     bool ok = keep == nullptr || keep[x] != 0;
     if (ok && p.lr_tolerance >= 0)
@@ -111,6 +120,15 @@ inline void finish_row(const RowWinners& w, const uint8_t* keep, const SadParams
     }
     out[x] = value;
   }
+}
+
+// The checks and the sub-pixel step shared by every kernel and by nothing else: writes row y of
+// the outputs (+inf outside [r, W - r) and where a check fails).
+template <typename Neighbours>
+inline void finish_row(const RowWinners& w, const uint8_t* keep, const SadParams& p, int width,
+                       Neighbours&& neighbours, const SadOutput& o, int y) {
+  float* out = start_row_outputs(w, p, width, o, y);
+  finish_pixels(w, keep, p, neighbours, out, p.radius, width - p.radius);
 }
 
 // The best variant this processor runs ("avx512", "avx2" or "generic"), or the one named by the

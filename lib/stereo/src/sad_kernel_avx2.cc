@@ -384,6 +384,76 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   }
 }
 
+// finish_row (sad_kernel.h) for 8 pixels at a time, the rest by finish_pixels: the same checks
+// and the same float operations (no fused multiply-add: the file is not compiled with -mfma), so
+// the same values.
+void finish_row_vector(const BandBuffers& buf, const uint8_t* keep, const SadParams& p, int width,
+                       const SadOutput& o, int y) {
+  const RowWinners winners{buf.best_d, buf.best_cost, buf.second, buf.right_d[0]};
+  const int r = p.radius, x_end = width - r;
+  float* out = start_row_outputs(winners, p, width, o, y);
+  const bool lr = p.lr_tolerance >= 0, unique = p.uniqueness > 0;
+  const __m256 v_inf = _mm256_set1_ps(std::numeric_limits<float>::infinity());
+  const __m256 tolerance = _mm256_set1_ps(p.lr_tolerance);
+  const __m256 unique_factor = _mm256_set1_ps(1.0f + p.uniqueness);
+  const __m256 two = _mm256_set1_ps(2.0f), half = _mm256_set1_ps(0.5f);
+  const __m256 minus_half = _mm256_set1_ps(-0.5f);
+  const __m256 sign = _mm256_set1_ps(-0.0f);
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  const __m256i top_d = _mm256_set1_epi32(p.max_disparity - 1);
+  const __m256i low16 = _mm256_set1_epi32(0xFFFF);
+  const auto widen = [](const uint16_t* v) {
+    return _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(v)));
+  };
+  int x = r;
+  for (; x + 8 <= x_end; x += 8) {
+    const __m256i d = widen(buf.best_d + x);
+    const __m256i xs = _mm256_add_epi32(_mm256_set1_epi32(x), lane);
+    const __m256 d_f = _mm256_cvtepi32_ps(d);
+    const __m256 c0 = _mm256_cvtepi32_ps(widen(buf.best_cost + x));
+    __m256 ok = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+    if (keep != nullptr) {
+      const __m256i k =
+          _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(keep + x)));
+      ok = _mm256_castsi256_ps(
+          _mm256_xor_si256(_mm256_cmpeq_epi32(k, _mm256_setzero_si256()), _mm256_set1_epi32(-1)));
+    }
+    if (lr) {
+      // right_d[x - d], x - d >= r: 32-bit gathers of the 16-bit array, low halves kept.
+      const __m256i rd =
+          _mm256_and_si256(_mm256_i32gather_epi32(reinterpret_cast<const int*>(buf.right_d[0]),
+                                                  _mm256_sub_epi32(xs, d), 2),
+                           low16);
+      const __m256 gap = _mm256_andnot_ps(sign, _mm256_sub_ps(_mm256_cvtepi32_ps(rd), d_f));
+      ok = _mm256_and_ps(ok, _mm256_cmp_ps(gap, tolerance, _CMP_LE_OQ));
+    }
+    if (unique) {
+      const __m256 c2 = _mm256_cvtepi32_ps(widen(buf.second + x));
+      ok = _mm256_and_ps(ok, _mm256_cmp_ps(c2, _mm256_mul_ps(unique_factor, c0), _CMP_GE_OQ));
+    }
+    __m256 value = d_f;
+    if (p.subpixel) {
+      const __m256i d_max = _mm256_min_epi32(top_d, _mm256_sub_epi32(xs, _mm256_set1_epi32(r)));
+      const __m256i inside = _mm256_and_si256(_mm256_cmpgt_epi32(d, _mm256_setzero_si256()),
+                                              _mm256_cmpgt_epi32(d_max, d));
+      const __m256 cm = _mm256_cvtepi32_ps(widen(buf.cost_minus + x));
+      const __m256 cp = _mm256_cvtepi32_ps(widen(buf.cost_plus + x));
+      const __m256 denom = _mm256_sub_ps(_mm256_max_ps(cm, cp), c0);
+      const __m256 fit = _mm256_and_ps(_mm256_castsi256_ps(inside),
+                                       _mm256_cmp_ps(denom, _mm256_setzero_ps(), _CMP_GT_OQ));
+      // Lanes without a fit may divide by 0 or a negative number; their result is not used.
+      const __m256 step = _mm256_div_ps(_mm256_sub_ps(cm, cp), _mm256_mul_ps(two, denom));
+      const __m256 clamped = _mm256_min_ps(_mm256_max_ps(step, minus_half), half);
+      value = _mm256_blendv_ps(value, _mm256_add_ps(value, clamped), fit);
+    }
+    _mm256_storeu_ps(out + x, _mm256_blendv_ps(v_inf, value, ok));
+  }
+  const auto neighbours = [cost_minus = buf.cost_minus, cost_plus = buf.cost_plus](int i, int) {
+    return std::pair<float, float>(cost_minus[i], cost_plus[i]);
+  };
+  finish_pixels(winners, keep, p, neighbours, out, x, x_end);
+}
+
 template <int P>
 void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
           int y_begin, int y_end, SadScratch& scratch, const SadOutput& output) {
@@ -402,12 +472,8 @@ void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, co
     }
     sweep_row<P>(rows, b, lanes, buf, scratch);
     if (b.lr) merge_right_winners(buf, b.width);
-    const auto neighbours = [cost_minus = buf.cost_minus, cost_plus = buf.cost_plus](int x, int) {
-      return std::pair<float, float>(cost_minus[x], cost_plus[x]);
-    };
-    finish_row({buf.best_d, buf.best_cost, buf.second, buf.right_d[0]},
-               interest.empty() ? nullptr : interest.ptr<uint8_t>(y), prm, b.width, neighbours,
-               output, y);
+    finish_row_vector(buf, interest.empty() ? nullptr : interest.ptr<uint8_t>(y), prm, b.width,
+                      output, y);
   }
 }
 

@@ -315,22 +315,13 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
 }
 
 // finish_row (sad_kernel.h) for 16 pixels at a time: the same checks and the same float
-// operations in the same order (no fused multiply-add), so the same values.
+// operations (finish_pixels; no fused multiply-add), so the same values.
 void finish_row_vector(const BandBuffers& buf, const uint8_t* keep, const SadParams& p, int width,
                        const SadOutput& o, int y) {
   const float inf = std::numeric_limits<float>::infinity();
   const int r = p.radius, x_end = width - r;
-  float* out = o.disparity->ptr<float>(y);
-  std::fill(out, out + r, inf);
-  std::fill(out + x_end, out + width, inf);
-  if (p.costs) {
-    uint16_t* best = o.best_cost->ptr<uint16_t>(y);
-    uint16_t* second = o.second_cost->ptr<uint16_t>(y);
-    std::fill(best, best + width, 0);
-    std::fill(second, second + width, 0);
-    std::copy(buf.best_cost + r, buf.best_cost + x_end, best + r);
-    std::copy(buf.second + r, buf.second + x_end, second + r);
-  }
+  float* out =
+      start_row_outputs({buf.best_d, buf.best_cost, buf.second, buf.right_d[0]}, p, width, o, y);
   const bool lr = p.lr_tolerance >= 0, unique = p.uniqueness > 0;
   const __m512 v_inf = _mm512_set1_ps(inf);
   const __m512 tolerance = _mm512_set1_ps(p.lr_tolerance);
