@@ -30,7 +30,7 @@ constexpr int kMaxChunks = 32;  // 32 chunks of 32 lanes = 1024 disparities
 
 // See sad_kernel_avx2.cc (kRightCopies): the right winners in copies, pixel x updating copy
 // x % kRightCopies, so that a pixel's loads do not overlap the previous pixel's stores.
-constexpr int kRightCopies = 8;
+constexpr int kRightCopies = 4;
 
 struct Rows {
   const uint8_t* left_in;   // the row entering the window (x indexed)

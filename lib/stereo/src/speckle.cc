@@ -6,6 +6,9 @@
 #include <utility>
 
 #include <opencv2/calib3d.hpp>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "headloc/stereo/disparity.h"
 #include "simd_clones.h"
@@ -26,7 +29,29 @@ inline int16_t to_fixed(float d) {
 // to an integer at all (those pixels are then marked invalid); disparities are below 1024, so
 // v < 16384 and the clamp changes no measured value.
 HEADLOC_AVX2_CLONES void to_fixed_row(const float* __restrict d, int n, int16_t* __restrict out) {
-  for (int x = 0; x < n; ++x) {
+  int x = 0;
+#if defined(__SSE2__)
+  // The same operations 8 pixels a step with SSE2 intrinsics (GCC left the plain loop scalar, with
+  // a branch on the clamp that mispredicts between measured and invalid pixels): min against the
+  // clamp (no NaN in a disparity map), truncation, the rounding step from the exact remainder,
+  // -16 where +inf, and a saturating pack (every value is within int16 already).
+  const __m128 sixteen = _mm_set1_ps(16.0f), clamp = _mm_set1_ps(32767.0f);
+  const __m128 half = _mm_set1_ps(0.5f), invalid = _mm_set1_ps(kInvalidDisparity);
+  const __m128i invalid_fixed = _mm_set1_epi32(kInvalidFixed);
+  const auto four = [&](const float* p) {
+    const __m128 dv = _mm_loadu_ps(p);
+    const __m128 v = _mm_min_ps(_mm_mul_ps(dv, sixteen), clamp);
+    const __m128i t = _mm_cvttps_epi32(v);
+    const __m128 up = _mm_cmpge_ps(_mm_sub_ps(v, _mm_cvtepi32_ps(t)), half);
+    const __m128i q = _mm_sub_epi32(t, _mm_castps_si128(up));  // up is -1 where rounding up
+    const __m128i bad = _mm_castps_si128(_mm_cmpeq_ps(dv, invalid));
+    return _mm_or_si128(_mm_andnot_si128(bad, q), _mm_and_si128(bad, invalid_fixed));
+  };
+  for (; x + 8 <= n; x += 8)
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + x),
+                     _mm_packs_epi32(four(d + x), four(d + x + 4)));
+#endif
+  for (; x < n; ++x) {
     const float v = std::min(d[x] * 16.0f, 32767.0f);
     const int t = static_cast<int>(v);
     const int q = t + (v - static_cast<float>(t) >= 0.5f ? 1 : 0);
