@@ -5,6 +5,9 @@
 #include <optional>
 #include <string>
 #include <vector>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/utility.hpp>
@@ -75,13 +78,39 @@ HEADLOC_AVX2_CLONES void confidence_from_costs(const cv::Mat& best_cost, const c
     const uint16_t* __restrict c2 = second_cost.ptr<uint16_t>(y);
     const uint8_t* __restrict v = valid.ptr<uint8_t>(y);
     float* __restrict out = confidence.ptr<float>(y);
-    // Two plain passes that vectorise: the margin everywhere, then 0 where there is none.
-    for (int x = 0; x < best_cost.cols; ++x) {
-      const float a = static_cast<float>(c1[x]), b = static_cast<float>(c2[x]);
-      out[x] = (b - a) / (b + 1.0f);
+    int x = 0;
+#if defined(__SSE2__)
+    // 8 pixels a step with SSE2 intrinsics: the same float operations as the plain loop below,
+    // and the select without a branch (GCC left the plain select on the narrow types scalar).
+    const __m128i zero = _mm_setzero_si128(),
+                  none = _mm_set1_epi16(static_cast<short>(kNoSecondCost));
+    const __m128 one = _mm_set1_ps(1.0f);
+    for (; x + 8 <= best_cost.cols; x += 8) {
+      const __m128i a16 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(c1 + x));
+      const __m128i b16 = _mm_loadu_si128(reinterpret_cast<const __m128i*>(c2 + x));
+      const __m128i v8 = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(v + x));
+      // 0xFFFF in 16-bit lanes where the pixel keeps its margin.
+      const __m128i keep16 =
+          _mm_andnot_si128(_mm_or_si128(_mm_cmpeq_epi16(_mm_unpacklo_epi8(v8, zero), zero),
+                                        _mm_cmpeq_epi16(b16, none)),
+                           _mm_set1_epi16(-1));
+      for (int half = 0; half < 2; ++half) {
+        const __m128i a32 =
+            half == 0 ? _mm_unpacklo_epi16(a16, zero) : _mm_unpackhi_epi16(a16, zero);
+        const __m128i b32 =
+            half == 0 ? _mm_unpacklo_epi16(b16, zero) : _mm_unpackhi_epi16(b16, zero);
+        const __m128i k32 =
+            half == 0 ? _mm_unpacklo_epi16(keep16, keep16) : _mm_unpackhi_epi16(keep16, keep16);
+        const __m128 a = _mm_cvtepi32_ps(a32), b = _mm_cvtepi32_ps(b32);
+        const __m128 margin = _mm_div_ps(_mm_sub_ps(b, a), _mm_add_ps(b, one));
+        _mm_storeu_ps(out + x + 4 * half, _mm_and_ps(margin, _mm_castsi128_ps(k32)));
+      }
     }
-    for (int x = 0; x < best_cost.cols; ++x)
-      out[x] = v[x] != 0 && c2[x] != kNoSecondCost ? out[x] : 0.0f;
+#endif
+    for (; x < best_cost.cols; ++x) {
+      const float a = static_cast<float>(c1[x]), b = static_cast<float>(c2[x]);
+      out[x] = v[x] != 0 && c2[x] != kNoSecondCost ? (b - a) / (b + 1.0f) : 0.0f;
+    }
   }
 }
 
