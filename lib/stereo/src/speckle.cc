@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <utility>
 
 #include <opencv2/calib3d.hpp>
@@ -69,6 +70,31 @@ HEADLOC_AVX2_CLONES void link_row(const int16_t* __restrict above, const int16_t
   }
 }
 
+// valid[x] = 1 where the pixel is valid; run_break[x] = 1 where no run continues into x from
+// x - 1: x invalid, x - 1 invalid (or x = 0), or the two differ by more than max_diff.
+HEADLOC_AVX2_CLONES void break_row(const int16_t* __restrict f, int n, int max_diff,
+                                   uint8_t* __restrict valid, uint8_t* __restrict run_break) {
+  if (n == 0) return;
+  valid[0] = f[0] != kInvalidFixed ? 1 : 0;
+  run_break[0] = 1;
+  for (int x = 1; x < n; ++x) {
+    const int a = f[x - 1], b = f[x];
+    const int diff = a > b ? a - b : b - a;
+    valid[x] = b != kInvalidFixed ? 1 : 0;
+    run_break[x] = a == kInvalidFixed || b == kInvalidFixed || diff > max_diff ? 1 : 0;
+  }
+}
+
+// The first x >= from with a[x] != 0; a holds 8 sentinel bytes of 1 after its n entries, so the
+// word-wise scan stops at n at the latest.
+inline int next_set(const uint8_t* a, int from, int n) {
+  for (int x = from;; x += 8) {
+    uint64_t word;
+    std::memcpy(&word, a + x, sizeof word);
+    if (word != 0) return std::min(n, x + __builtin_ctzll(word) / 8);  // little endian
+  }
+}
+
 }  // namespace
 
 void reference_filter_speckles(cv::Mat& disparity, int max_size, float range) {
@@ -107,26 +133,25 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
   fixed_above_.assign(static_cast<size_t>(w), kInvalidFixed);
   fixed_here_.assign(static_cast<size_t>(w), kInvalidFixed);
   link_.assign(static_cast<size_t>(w), 0);
+  valid_.assign(static_cast<size_t>(w) + 8, 1);
+  run_break_.assign(static_cast<size_t>(w) + 8, 1);
   for (int y = 0; y < h; ++y) {
     const float* d = disparity.ptr<float>(y);
     to_fixed_row(d, w, fixed_here_.data());
-    // Horizontal runs of connected valid pixels.
-    int x = 0;
-    while (x < w) {
-      if (fixed_here_[static_cast<size_t>(x)] == kInvalidFixed) {
-        run_here_[static_cast<size_t>(x++)] = -1;
-        continue;
-      }
+    // Horizontal runs of connected valid pixels: a run starts at a valid pixel and ends before
+    // the next break (found a word at a time, not a pixel at a time with a branch that
+    // mispredicts at every run's ends). Invalid pixels keep a stale run id: the links below only
+    // read valid ones.
+    break_row(fixed_here_.data(), w, max_diff, valid_.data(), run_break_.data());
+    for (int x = next_set(valid_.data(), 0, w); x < w;) {
       const int id = static_cast<int>(runs_.size());
       const int begin = x;
-      run_here_[static_cast<size_t>(x++)] = id;
-      while (x < w && fixed_here_[static_cast<size_t>(x)] != kInvalidFixed &&
-             std::abs(fixed_here_[static_cast<size_t>(x)] -
-                      fixed_here_[static_cast<size_t>(x - 1)]) <= max_diff)
-        run_here_[static_cast<size_t>(x++)] = id;
+      x = next_set(run_break_.data(), x + 1, w);
+      std::fill(run_here_.begin() + begin, run_here_.begin() + x, id);
       runs_.push_back({y, begin, x});
       parent_.push_back(id);
       size_.push_back(x - begin);
+      x = next_set(valid_.data(), x, w);
     }
     // Vertical links to the row above (a plain pass that vectorises, then the union-find on the
     // linked columns); consecutive pixels of the same pair of runs join once.

@@ -29,9 +29,12 @@ class SpeckleFilter {
   int find(int i);
   std::vector<Run> runs_;
   std::vector<int> parent_, size_;
-  std::vector<int> run_above_, run_here_;  // per column: the run of the pixel, -1 if invalid
+  std::vector<int> run_above_, run_here_;  // per column: the run of a valid pixel
   std::vector<int16_t> fixed_above_, fixed_here_;
   std::vector<uint8_t> link_;  // per column: 1 where the pixel joins the one above
+  // per column, with 8 sentinel bytes of 1 after the row: 1 where the pixel is valid, and 1
+  // where no run continues into it from the left (invalid, or a step of more than the range)
+  std::vector<uint8_t> valid_, run_break_;
 };
 
 }  // namespace headloc
