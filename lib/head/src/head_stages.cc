@@ -29,14 +29,26 @@ cv::Vec3d up_of(const std::optional<cv::Vec4d>& floor) {
   return floor ? cv::Vec3d((*floor)[0], (*floor)[1], (*floor)[2]) : cv::Vec3d(0, -1, 0);
 }
 
+// The score map's value where no window was scored.
+constexpr float kUnscored = -2.0f;
+
 // The local maxima >= threshold of a score map sampled every `st` cells (ties: the first in scan
-// order wins).
-void local_maxima(const cv::Mat& score_map, int st, double threshold, const HeadSlice& sl,
-                  int index, bool depth_only, std::vector<SearchCandidate>* out) {
+// order wins). scored: the box of the entries that hold a score (positions on the stride grid);
+// the others hold kUnscored. Where the threshold is above kUnscored only the box is scanned (the
+// entries outside it are below the threshold): the same maxima in the same order as a scan of
+// the whole map, which the profile showed to be half of the search's time.
+
+void local_maxima(const cv::Mat& score_map, int st, double threshold, const cv::Rect& scored,
+                  const HeadSlice& sl, int index, bool depth_only,
+                  std::vector<SearchCandidate>* out) {
   const int nx = score_map.cols, ny = score_map.rows;
-  for (int iy = 0; iy < ny; iy += st) {
+  const bool box_only = threshold > static_cast<double>(kUnscored);
+  if (box_only && scored.empty()) return;
+  const int iy_begin = box_only ? scored.y : 0, iy_end = box_only ? scored.br().y : ny;
+  const int ix_begin = box_only ? scored.x : 0, ix_end = box_only ? scored.br().x : nx;
+  for (int iy = iy_begin; iy < iy_end; iy += st) {
     const float* srow = score_map.ptr<float>(iy);
-    for (int ix = 0; ix < nx; ix += st) {
+    for (int ix = ix_begin; ix < ix_end; ix += st) {
       const float v = srow[ix];
       if (static_cast<double>(v) < threshold) continue;
       bool is_max = true;
@@ -226,10 +238,11 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
   n.searched = true;
   cv::integral(mask, slice_integral, CV_32S);  // mask is 0/255
   const int nx = sl.x_max - sl.x_min + 1, ny = sl.y_max - sl.y_min + 1, st = o.search_stride;
-  // -2 (below any score) where no window was scored. std::fill on the continuous buffer: the
-  // Scalar constructor's element-wise fill was 14% of the head search (perf, head_bench).
+  // kUnscored (below any score) where no window was scored. std::fill on the continuous buffer:
+  // the Scalar constructor's element-wise fill was 14% of the head search (perf, head_bench).
   cv::Mat score_map(ny, nx, CV_32FC1);
-  std::fill(score_map.ptr<float>(), score_map.ptr<float>() + score_map.total(), -2.0f);
+  std::fill(score_map.ptr<float>(), score_map.ptr<float>() + score_map.total(), kUnscored);
+  int scored_x0 = nx, scored_x1 = -1, scored_y0 = ny, scored_y1 = -1;
   const int ix0 = std::max(0, bbox.x - sl.w + 1 - sl.x_min);
   const int ix1 = std::min(nx - 1, bbox.br().x - 1 - sl.x_min);
   const int iy0 = std::max(0, bbox.y - sl.h + 1 - sl.y_min);
@@ -265,10 +278,15 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
       ++n.windows_scored;
       const double c = model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, area);
       srow[ix] = static_cast<float>(o.t * c + (1 - o.t) * p);
+      scored_x0 = std::min(scored_x0, ix), scored_x1 = std::max(scored_x1, ix);
+      scored_y0 = std::min(scored_y0, iy), scored_y1 = std::max(scored_y1, iy);
     }
   }
   const double threshold = depth_only ? o.depth_only_score_threshold : o.score_threshold;
-  local_maxima(score_map, st, threshold, sl, index, depth_only, out);
+  const cv::Rect scored = scored_x1 < 0 ? cv::Rect()
+                                        : cv::Rect(scored_x0, scored_y0, scored_x1 - scored_x0 + 1,
+                                                   scored_y1 - scored_y0 + 1);
+  local_maxima(score_map, st, threshold, scored, sl, index, depth_only, out);
   return n;
 }
 
