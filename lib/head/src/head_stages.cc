@@ -548,7 +548,10 @@ void measure_level(const MeasureInput& in, const cv::Vec3d& c3, HeadMeasurements
       const cv::Vec3d q = cv::Vec3d((u - c.cx) * z / c.f, (v - c.cy) * z / c.f, z) - c3;
       const double rise = q.dot(up);
       const double r = cv::norm(q - rise * up);
-      level += r >= 0.17 && r <= 0.32 && rise > -0.10 && rise < 0.06 ? 1 : 0;
+      // `&` rather than `&&`: one unpredictable branch on the square root's result (half of
+      // this function's time in the profile) becomes none.
+      level += static_cast<int>(r >= 0.17) & static_cast<int>(r <= 0.32) &
+               static_cast<int>(rise > -0.10) & static_cast<int>(rise < 0.06);
     }
   }
   m.level_share = all > 0 ? static_cast<double>(level) / static_cast<double>(all) : 0.0;
