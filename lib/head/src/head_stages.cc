@@ -65,7 +65,8 @@ void local_maxima(const cv::Mat& score_map, int st, double threshold, const cv::
           }
         }
       }
-      if (is_max) out->push_back({index, sl.x_min + ix, sl.y_min + iy, v, depth_only});
+      if (is_max)
+        out->push_back({index, sl.x_min + ix, sl.y_min + iy, static_cast<double>(v), depth_only});
     }
   }
 }
@@ -173,7 +174,7 @@ GridImages make_grid_images(const cv::Mat& disparity, const cv::Mat& skin, int s
     } else {
       keep = g.skin;
     }
-    g.skin_depth.setTo(0.0f, keep == 0);
+    g.skin_depth.setTo(0.0, keep == 0);
   }
   cv::integral(g.skin, g.skin_integral, CV_32S);
   return g;
