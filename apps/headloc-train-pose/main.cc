@@ -37,6 +37,9 @@ struct Args {
   std::string regressor = "krr", ridge_grid = "0.0000001,0.000001,0.00001,0.0001";
   int centres = 2000;
   double epsilon = 1.0;
+  // Jittered copies of each fit view (its features at other head centres drawn like the
+  // locator's error; calibration and evaluation views get none): docs/pose.md.
+  int jitter = 0;
   PoseFeatureOptions features;
   fs::path dump;
   int dump_views = 12;
@@ -162,6 +165,9 @@ po::options_description describe_options(Args& a, TypedArgs& t) {
       "depth-range", app::value_with_default(&a.features.depth_range_m),
       "relative depth normalisation, metres (clipped at +-1 of it)")(
       "threads", po::value(&a.threads)->default_value(a.threads), "render and disparity threads")(
+      "jitter", po::value(&a.jitter)->default_value(a.jitter),
+      "jittered copies of each training view: its features at other head centres, truth + "
+      "N(0, 1.5 cm) (the locator's error; 0..16); calibration persons get none")(
       "dump-views", po::value<std::string>(),
       "write the first 12 training views (left image, measured disparity) as PNG into this folder");
   return desc;
@@ -178,6 +184,7 @@ std::string model_description(const Args& a, const std::string& train_ids,
     << a.features.border << " --window " << a.features.window_m << " --depth-range "
     << a.features.depth_range_m << (a.features.hog_mask ? " --hog-mask" : "")
     << " --identities-per-person " << a.identities_per_person << " --regressor " << a.regressor;
+  if (a.jitter > 0) d << " --jitter " << a.jitter;
   if (a.regressor == "krr") {
     d << " --centres " << a.centres << " --ridge-grid " << a.ridge_grid;
   } else {
@@ -273,6 +280,7 @@ int run(int argc, char** argv) {
   data.people = a.train_people - calibration_people;
   say("rendering " + std::to_string(data.people) + " training persons x " +
       std::to_string(a.views) + " views (identities " + train_ids + ")");
+  data.jitter_copies = a.jitter;
   int dumped = 0;
   const auto on_view = [&](const PoseView& v, const cv::Mat& measured) {
     if (!a.dump.empty() && dumped < a.dump_views) dump_view(a.dump, dumped++, v, measured);
@@ -281,6 +289,7 @@ int run(int argc, char** argv) {
       make_pose_data(heads, textures, data, {train_options.features}, say, on_view);
   data.first_person = data.people;
   data.people = calibration_people;
+  data.jitter_copies = 0;  // calibration and evaluation score the views as the locator gives them
   say("rendering " + std::to_string(data.people) + " calibration persons x " +
       std::to_string(a.views) + " views");
   const PoseDataSet cal = make_pose_data(heads, textures, data, {train_options.features}, say);

@@ -9,6 +9,7 @@
 //     and prints one row per P (and per V) of the held-back errors.
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <map>
@@ -58,8 +59,9 @@ std::vector<double> numbers(const std::string& text, const char* option) {
   return v;
 }
 
-// Persons in order of first appearance, each with its samples grouped by view (a view and its
-// mirror, recognised by the same pitch and negated yaw, are one view).
+// Persons in order of first appearance, each with its samples grouped by view: a view, its
+// mirror (the same pitch, yaw negated) and its jittered copies (make_pose_data's order: given
+// centre, mirror, then each copy and its mirror) are one view.
 using Person = std::vector<std::vector<PoseSample>>;
 std::vector<Person> group_by_person(const std::vector<PoseSample>& samples) {
   std::vector<Person> out;
@@ -68,10 +70,9 @@ std::vector<Person> group_by_person(const std::vector<PoseSample>& samples) {
     auto [it, fresh] = index.try_emplace(s.identity, out.size());
     if (fresh) out.emplace_back();
     Person& p = out[it->second];
-    const bool mirror = !p.empty() && p.back().size() == 1 &&
-                        p.back()[0].angles_deg[1] == s.angles_deg[1] &&
-                        p.back()[0].angles_deg[0] == -s.angles_deg[0];
-    if (mirror) {
+    const bool same_view = !p.empty() && p.back()[0].angles_deg[1] == s.angles_deg[1] &&
+                           std::abs(p.back()[0].angles_deg[0]) == std::abs(s.angles_deg[0]);
+    if (same_view) {
       p.back().push_back(s);
     } else {
       p.push_back({s});
@@ -80,9 +81,19 @@ std::vector<Person> group_by_person(const std::vector<PoseSample>& samples) {
   return out;
 }
 
-void append(const Person& p, int views, std::vector<PoseSample>& to) {
+// The samples of one view to use: the given centre (and its mirror), then up to `jitter` copies.
+size_t view_samples(const std::vector<PoseSample>& view, int jitter) {
+  const bool mirrored = view.size() >= 2 && view[0].angles_deg[0] != 0.0 &&
+                        view[1].angles_deg[0] == -view[0].angles_deg[0];
+  const size_t per = mirrored ? 2 : 1;
+  return std::min(view.size(), per * static_cast<size_t>(1 + jitter));
+}
+
+void append(const Person& p, int views, int jitter, std::vector<PoseSample>& to) {
   for (int v = 0; v < std::min<int>(views, static_cast<int>(p.size())); ++v) {
-    to.insert(to.end(), p[static_cast<size_t>(v)].begin(), p[static_cast<size_t>(v)].end());
+    const std::vector<PoseSample>& view = p[static_cast<size_t>(v)];
+    to.insert(to.end(), view.begin(),
+              view.begin() + static_cast<std::ptrdiff_t>(view_samples(view, jitter)));
   }
 }
 
@@ -91,6 +102,7 @@ struct LearnArgs {
   std::string eval;
   std::vector<double> people, views;
   int set = 0, pca = 64, centres = 1000;
+  int jitter = 0;  // jittered copies per view used for the fit persons (calibration: none)
   std::string regressor = "svr", c_grid = "1,3,10", gamma_grid = "1", ridge_grid = "0.01,0.1,1";
   double epsilon = 1.0, depth_weight = 0.0, intensity_weight = 1.0;
   bool table = false, seen_views = false;
@@ -138,12 +150,12 @@ void learn_row(const LearnArgs& a, const std::vector<Person>& persons,
     const Person& p = persons[static_cast<size_t>(i)];
     if (i < people - cal_people) {
       // --seen-views: the fit persons' views beyond V are scored as "seen persons, new views".
-      append(p, views, fit);
+      append(p, views, a.jitter, fit);
       if (a.seen_views) {
         for (size_t v = static_cast<size_t>(views); v < p.size(); ++v) seen.push_back(p[v][0]);
       }
     } else {
-      append(p, views, cal);
+      append(p, views, 0, cal);
     }
   }
   const PoseTrainOptions o = train_options(a);
@@ -153,10 +165,10 @@ void learn_row(const LearnArgs& a, const std::vector<Person>& persons,
   const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   const std::vector<PoseErrorRow> rows = pose_error_table(m, eval);
   std::printf(
-      "P %4d V %3d  fit %5d cal %5d  cal MAE %.1f/%.1f/%.1f  held-back yaw %.1f/%.1f pitch "
+      "P %4d V %3d J %d  fit %5d cal %5d  cal MAE %.1f/%.1f/%.1f  held-back yaw %.1f/%.1f pitch "
       "%.1f/%.1f roll %.1f  <10 %.0f%%/%.0f%%  1-2 m yaw %.1f %.1f pitch %.1f %.1f  (%s; %d "
       "basis; %.0f s)\n",
-      people, views, r.train_samples, r.calibration_samples, r.calibration_mae_deg[0],
+      people, views, a.jitter, r.train_samples, r.calibration_samples, r.calibration_mae_deg[0],
       r.calibration_mae_deg[1], r.calibration_mae_deg[2], rows[0].mean_abs_deg[0],
       rows[0].sd_abs_deg[0], rows[0].mean_abs_deg[1], rows[0].sd_abs_deg[1],
       rows[0].mean_abs_deg[2], 100 * rows[0].within_deg[0], 100 * rows[0].within_deg[1],
@@ -176,6 +188,8 @@ void learn_row(const LearnArgs& a, const std::vector<Person>& persons,
 struct Nuisance {
   double center_error_m = 0.015;
   bool sensor_effects = true;
+  int jitter_copies = 0;  // PoseDataOptions::jitter_copies
+  double jitter_sd_m = 0.015;
 };
 
 void render(const std::string& out, const std::string& heads_dir, const std::string& ids, int first,
@@ -194,6 +208,8 @@ void render(const std::string& out, const std::string& heads_dir, const std::str
   d.people = people;
   d.views_per_person = views;
   d.mirror = mirror;
+  d.jitter_copies = nuisance.jitter_copies;
+  d.jitter_sd_m = nuisance.jitter_sd_m;
   d.seed = seed;
   const PoseDataSet s =
       make_pose_data(heads, textures, d, feature_sets(),
@@ -224,6 +240,12 @@ int run(int argc, char** argv) {
       "center-error", po::value(&nuisance.center_error_m)->default_value(nuisance.center_error_m),
       "sd of the head centre given to the features, m")(
       "no-sensor-effects", po::bool_switch(&no_sensor_effects), "no lens, Bayer, JPEG, noise")(
+      "jitter", po::value(&nuisance.jitter_copies)->default_value(0),
+      "render: jittered copies per view (features at other head centres)")(
+      "jitter-sd", po::value(&nuisance.jitter_sd_m)->default_value(nuisance.jitter_sd_m),
+      "render: sd of the jittered centres, m (depth twice this)")(
+      "jitter-use", po::value(&a.jitter)->default_value(0),
+      "train: jittered copies per view of the fit persons to use (calibration: none)")(
       "seed", po::value(&seed)->default_value(seed), "seed")(
       "threads", po::value(&threads)->default_value(threads), "threads")(
       "train", po::value(&train), "training sample files, comma-separated")(

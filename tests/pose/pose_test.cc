@@ -200,6 +200,49 @@ TEST(PoseData, MirroredViewsNegateYawAndRollAndFlipTheDepthCells) {
   }
 }
 
+TEST(PoseData, JitteredCopiesShiftTheWindowOfTheSameViewAndLeaveTheViewsAlone) {
+  PoseDataOptions o = tiny({0, 1}, 0, 1, 2);
+  o.mirror = true;
+  PoseFeatureOptions f;
+  f.intensity = true;
+  const auto plain = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  ASSERT_EQ(plain.size(), 4u);
+  o.jitter_copies = 2;
+  const auto got = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  // Per view: given centre, its mirror, then 2 copies each with its mirror.
+  ASSERT_EQ(got.size(), 12u);
+  for (size_t v = 0; v < 2; ++v) {
+    const PoseSample& given = got[6 * v];
+    // The view and its given centre are those without jitter (the copies draw from their own
+    // stream), bit for bit.
+    EXPECT_EQ(cv::norm(given.features, plain[2 * v].features, cv::NORM_INF), 0.0) << v;
+    EXPECT_EQ(cv::norm(got[6 * v + 1].features, plain[2 * v + 1].features, cv::NORM_INF), 0.0);
+    for (size_t c = 1; c <= 2; ++c) {
+      const PoseSample& copy = got[6 * v + 2 * c];
+      const PoseSample& mirror = got[6 * v + 2 * c + 1];
+      EXPECT_EQ(copy.angles_deg, given.angles_deg) << v << " " << c;
+      EXPECT_EQ(mirror.angles_deg[0], -given.angles_deg[0]);
+      EXPECT_EQ(mirror.angles_deg[2], -given.angles_deg[2]);
+      EXPECT_EQ(copy.identity, given.identity);
+      // Another window of the same view: different features, the same head's depth.
+      EXPECT_GT(cv::norm(copy.features, given.features, cv::NORM_L1), 0.5) << v << " " << c;
+      EXPECT_NEAR(copy.depth_m, given.depth_m, 0.05);
+    }
+    EXPECT_GT(cv::norm(got[6 * v + 2].features, got[6 * v + 4].features, cv::NORM_L1), 0.5);
+  }
+  // Deterministic in (seed, person, view).
+  const auto again = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  ASSERT_EQ(again.size(), got.size());
+  for (size_t i = 0; i < got.size(); ++i) {
+    EXPECT_EQ(cv::norm(again[i].features, got[i].features, cv::NORM_INF), 0.0) << i;
+  }
+  o.jitter_copies = 17;
+  EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
+  o.jitter_copies = 1;
+  o.jitter_sd_m = -0.01;
+  EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
+}
+
 TEST(PoseData, IdentityListsParseAndMalformedOnesAreRejected) {
   EXPECT_EQ(parse_identity_list("0,1,4-7,29", "--ids"), (std::vector<int>{0, 1, 4, 5, 6, 7, 29}));
   EXPECT_EQ(parse_identity_list("3", "--ids"), (std::vector<int>{3}));

@@ -72,6 +72,9 @@ void PoseDataOptions::validate() const {
   require_option(views_per_person >= 1, "views_per_person", std::to_string(views_per_person),
                  ">= 1");
   require_option(first_person >= 0, "first_person", std::to_string(first_person), ">= 0");
+  require_option(jitter_copies >= 0 && jitter_copies <= 16, "jitter_copies",
+                 std::to_string(jitter_copies), "0..16");
+  require_option(jitter_sd_m >= 0 && jitter_sd_m <= 0.1, "jitter_sd_m", str(jitter_sd_m), "0..0.1");
 }
 
 PoseView render_pose_view(const HeadLibrary& heads, const std::vector<int>& base_identities,
@@ -214,33 +217,34 @@ PoseDataSet make_pose_data(
       const DisparityResult& dr = engine.compute(view.scene.left, view.scene.right);
       const PoseCamera cam = PoseCamera::from_rig(view.scene.rig);
       if (on_view) on_view(view, dr.measured);
-      std::vector<PoseSample> got;
-      for (const PoseFeatureOptions& fo : feature_sets) {
-        const auto f = options.ideal_depth
-                           ? extract_pose_features(view.scene.disparity, {}, view.scene.left, cam,
-                                                   view.center_given, fo)
-                           : extract_pose_features(dr.disparity, dr.valid, view.scene.left, cam,
-                                                   view.center_given, fo);
-        if (!f) break;
-        PoseSample s;
-        s.features = f->values;
-        s.angles_deg = view.angles_deg;
-        s.depth_m = f->reference_depth_m;
-        s.measured_share = f->measured_share;
-        s.identity = person;
-        got.push_back(std::move(s));
-      }
-      ++out.views;
-      if (got.size() == feature_sets.size()) {
-        for (size_t i = 0; i < got.size(); ++i) out.samples[i].push_back(std::move(got[i]));
-      } else {
-        ++out.dropped;
-      }
-      if (options.mirror) {
+      // The features of every set at one head centre, and of the view's mirror image; a centre
+      // whose features fail in any set is left out of all (samples[s][i] stay the same view).
+      const auto add_centre = [&](const cv::Vec3d& centre) -> bool {
+        std::vector<PoseSample> got;
+        for (const PoseFeatureOptions& fo : feature_sets) {
+          const auto f =
+              options.ideal_depth
+                  ? extract_pose_features(view.scene.disparity, {}, view.scene.left, cam, centre,
+                                          fo)
+                  : extract_pose_features(dr.disparity, dr.valid, view.scene.left, cam, centre, fo);
+          if (!f) break;
+          PoseSample s;
+          s.features = f->values;
+          s.angles_deg = view.angles_deg;
+          s.depth_m = f->reference_depth_m;
+          s.measured_share = f->measured_share;
+          s.identity = person;
+          got.push_back(std::move(s));
+        }
+        const bool ok = got.size() == feature_sets.size();
+        if (ok) {
+          for (size_t i = 0; i < got.size(); ++i) out.samples[i].push_back(std::move(got[i]));
+        }
+        if (!options.mirror) return ok;
         // u' = W - 1 - u with c_x' = W - 1 - c_x: the centre's x changes sign, y and z stay.
         PoseCamera mcam = cam;
         mcam.principal_px.x = view.scene.left.cols - 1 - cam.principal_px.x;
-        const cv::Vec3d mc(-view.center_given[0], view.center_given[1], view.center_given[2]);
+        const cv::Vec3d mc(-centre[0], centre[1], centre[2]);
         cv::Mat ml, md, mv;
         cv::flip(view.scene.left, ml, 1);
         cv::flip(options.ideal_depth ? view.scene.disparity : dr.disparity, md, 1);
@@ -261,6 +265,22 @@ PoseDataSet make_pose_data(
           for (size_t i = 0; i < mirrored.size(); ++i) {
             out.samples[i].push_back(std::move(mirrored[i]));
           }
+        }
+        return ok;
+      };
+      ++out.views;
+      if (!add_centre(view.center_given)) ++out.dropped;
+      if (options.jitter_copies > 0) {
+        // Jittered copies: the same view at other head centres drawn like the locator's error
+        // (truth + N(0, sd) per axis, depth 2 sd), from their own stream so that the views
+        // themselves do not change.
+        Draw jd(mix(mix(mix(options.seed, 0x717Eull), static_cast<std::uint64_t>(person) + 1),
+                    static_cast<std::uint64_t>(v) + 1));
+        const double e = options.jitter_sd_m;
+        for (int c = 0; c < options.jitter_copies; ++c) {
+          const cv::Vec3d centre =
+              view.center_true + cv::Vec3d(jd.normal(e), jd.normal(e), jd.normal(2 * e));
+          add_centre(centre);
         }
       }
       if (progress && (out.views % 50 == 0 || out.views == total)) {

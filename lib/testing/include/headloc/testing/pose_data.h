@@ -80,6 +80,14 @@ struct PoseDataOptions {
   // right, the principal point mirrored): yaw and roll change sign, pitch stays. Doubles the
   // training samples for the cost of the features only.
   bool mirror = false;
+  // Each view also gives this many jittered copies (training data): its features at other head
+  // centres, truth + N(0, jitter_sd_m) per axis (depth 2 jitter_sd_m), the distribution of the
+  // locator's error that the given centre has too (PoseSceneOptions::center_error_m), each with
+  // its mirror when mirror is on. Teaches the regressor that a shifted or scaled window is the
+  // same pose; costs the features only. Samples of a view: given centre (and its mirror), then
+  // the copies in order (each followed by its mirror). 0..16; jitter_sd_m 0..0.1.
+  int jitter_copies = 0;
+  double jitter_sd_m = 0.015;
   void validate() const;
 };
 
