@@ -40,6 +40,8 @@ struct Args {
   // Jittered copies of each fit view (its features at other head centres drawn like the
   // locator's error; calibration and evaluation views get none): docs/pose.md.
   int jitter = 0;
+  bool yaw_experts = false;  // coarse-to-fine yaw (kernel ridge side experts)
+  std::string takeover_grid = "30,40,50";
   PoseFeatureOptions features;
   fs::path dump;
   int dump_views = 12;
@@ -165,6 +167,10 @@ po::options_description describe_options(Args& a, TypedArgs& t) {
       "depth-range", app::value_with_default(&a.features.depth_range_m),
       "relative depth normalisation, metres (clipped at +-1 of it)")(
       "threads", po::value(&a.threads)->default_value(a.threads), "render and disparity threads")(
+      "yaw-experts", po::bool_switch(&a.yaw_experts),
+      "kernel ridge: coarse-to-fine yaw, one expert per side on the same basis (docs/pose.md)")(
+      "takeover-grid", po::value(&a.takeover_grid)->default_value(a.takeover_grid),
+      "yaw experts: the takeover |yaw| values searched, deg")(
       "jitter", po::value(&a.jitter)->default_value(a.jitter),
       "jittered copies of each training view: its features at other head centres, truth + "
       "N(0, 1.5 cm) (the locator's error; 0..16); calibration persons get none")(
@@ -185,6 +191,7 @@ std::string model_description(const Args& a, const std::string& train_ids,
     << a.features.depth_range_m << (a.features.hog_mask ? " --hog-mask" : "")
     << " --identities-per-person " << a.identities_per_person << " --regressor " << a.regressor;
   if (a.jitter > 0) d << " --jitter " << a.jitter;
+  if (a.yaw_experts) d << " --yaw-experts --takeover-grid " << a.takeover_grid;
   if (a.regressor == "krr") {
     d << " --centres " << a.centres << " --ridge-grid " << a.ridge_grid;
   } else {
@@ -214,6 +221,11 @@ void print_training(const Args& a, const PoseModel& model, const PoseTrainReport
               << (model.regressor() == PoseRegressor::kKernelRidge ? "lambda " : "C ") << p.c
               << " gamma " << p.gamma << ", calibration MAE "
               << report.calibration_mae_deg[static_cast<size_t>(i)] << " deg\n";
+  }
+  if (report.yaw_takeover_deg > 0) {
+    std::cout << "  yaw experts: lambda " << report.yaw_expert_lambda << ", takeover "
+              << report.yaw_takeover_deg << " deg; calibration yaw MAE "
+              << report.coarse_yaw_mae_deg << " deg coarse only\n";
   }
   std::cout << "  regressor: " << model.regressor_summary() << "\n";
 }
@@ -265,6 +277,8 @@ int run(int argc, char** argv) {
   train_options.centres = a.centres;
   train_options.ridge_grid = parse_number_list(a.ridge_grid, "--ridge-grid");
   train_options.epsilon_deg = a.epsilon;
+  train_options.yaw_experts = a.yaw_experts;
+  train_options.yaw_takeover_grid = parse_number_list(a.takeover_grid, "--takeover-grid");
   train_options.validate();
   const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
 

@@ -105,7 +105,8 @@ struct LearnArgs {
   int jitter = 0;  // jittered copies per view used for the fit persons (calibration: none)
   std::string regressor = "svr", c_grid = "1,3,10", gamma_grid = "1", ridge_grid = "0.01,0.1,1";
   double epsilon = 1.0, depth_weight = 0.0, intensity_weight = 1.0;
-  bool table = false, seen_views = false;
+  bool table = false, seen_views = false, yaw_experts = false;
+  std::string takeover_grid = "30,40,50";
   std::string save;
 };
 
@@ -120,6 +121,8 @@ PoseTrainOptions train_options(const LearnArgs& a) {
   o.ridge_grid = numbers(a.ridge_grid, "--ridge-grid");
   o.epsilon_deg = a.epsilon;
   o.centres = a.centres;
+  o.yaw_experts = a.yaw_experts;
+  o.yaw_takeover_grid = numbers(a.takeover_grid, "--takeover-grid");
   require_option(a.regressor == "svr" || a.regressor == "krr", "--regressor", a.regressor,
                  "svr or krr");
   o.regressor = a.regressor == "svr" ? PoseRegressor::kSvr : PoseRegressor::kKernelRidge;
@@ -167,13 +170,14 @@ void learn_row(const LearnArgs& a, const std::vector<Person>& persons,
   std::printf(
       "P %4d V %3d J %d  fit %5d cal %5d  cal MAE %.1f/%.1f/%.1f  held-back yaw %.1f/%.1f pitch "
       "%.1f/%.1f roll %.1f  <10 %.0f%%/%.0f%%  1-2 m yaw %.1f %.1f pitch %.1f %.1f  (%s; %d "
-      "basis; %.0f s)\n",
+      "basis; coarse cal yaw %.1f; %.0f s)\n",
       people, views, a.jitter, r.train_samples, r.calibration_samples, r.calibration_mae_deg[0],
       r.calibration_mae_deg[1], r.calibration_mae_deg[2], rows[0].mean_abs_deg[0],
       rows[0].sd_abs_deg[0], rows[0].mean_abs_deg[1], rows[0].sd_abs_deg[1],
       rows[0].mean_abs_deg[2], 100 * rows[0].within_deg[0], 100 * rows[0].within_deg[1],
       rows[1].mean_abs_deg[0], rows[2].mean_abs_deg[0], rows[1].mean_abs_deg[1],
-      rows[2].mean_abs_deg[1], m.regressor_summary().c_str(), m.basis_size(), sec);
+      rows[2].mean_abs_deg[1], m.regressor_summary().c_str(), m.basis_size(),
+      r.coarse_yaw_mae_deg, sec);
   if (a.seen_views && !seen.empty()) {
     const std::vector<PoseErrorRow> s = pose_error_table(m, seen);
     std::printf("  seen persons, new views (%d): yaw %.1f pitch %.1f roll %.1f\n", s[0].n,
@@ -265,6 +269,9 @@ int run(int argc, char** argv) {
       "intensity-weight", po::value(&a.intensity_weight)->default_value(a.intensity_weight),
       "weight of the HOG (0 with depth weight 1: the seed's depth only)")(
       "table", po::bool_switch(&a.table), "print the full held-back table per row")(
+      "yaw-experts", po::bool_switch(&a.yaw_experts), "krr: coarse-to-fine yaw (side experts)")(
+      "takeover-grid", po::value(&a.takeover_grid)->default_value(a.takeover_grid),
+      "krr yaw experts: takeover |yaw| values searched, deg")(
       "seen-views", po::bool_switch(&a.seen_views),
       "score the fit persons' views beyond --views-per-person")(
       "save", po::value(&a.save), "write the (last) model to this file")(

@@ -103,6 +103,14 @@ void PoseTrainOptions::validate() const {
   require_option(centres >= 1 && centres <= 20000, "centres", std::to_string(centres), "1..20000");
   require_option(!ridge_grid.empty(), "ridge_grid", "empty", "at least one lambda");
   for (double r : ridge_grid) require_option(r > 0, "ridge_grid", str(r), "> 0");
+  require_option(!yaw_experts || regressor == PoseRegressor::kKernelRidge, "yaw_experts", "on",
+                 "with the kernel ridge regressor only");
+  require_option(yaw_expert_split_deg >= 0 && yaw_expert_split_deg <= 80, "yaw_expert_split_deg",
+                 str(yaw_expert_split_deg), "0..80");
+  require_option(!yaw_takeover_grid.empty(), "yaw_takeover_grid", "empty", "at least one");
+  for (double t : yaw_takeover_grid) {
+    require_option(t >= 5 && t <= 85, "yaw_takeover_grid", str(t), "5..85");
+  }
   require_option(depth_weight > 0 || (features.intensity && intensity_weight > 0),
                  "depth_weight, intensity_weight", str(depth_weight) + ", " + str(intensity_weight),
                  "not both zero");
@@ -354,6 +362,72 @@ RidgeChoice ridge_for_gamma(const cv::Mat& phi, const cv::Mat& y, const cv::Mat&
   return best;
 }
 
+
+// The experts' share of the yaw at a coarse |yaw| (deg): 0 below T - blend / 2, 1 above T + blend / 2.
+double expert_share(double abs_coarse_deg, double takeover_deg) {
+  return std::clamp((abs_coarse_deg - (takeover_deg - kYawBlendDeg / 2)) / kYawBlendDeg, 0.0, 1.0);
+}
+
+// Coarse yaw c and the side experts' yaws (negative side, positive side), all in the same unit:
+// the coarse-to-fine yaw.
+double combined_yaw(double coarse, double negative, double positive, double takeover,
+                    double scale_deg) {
+  const double w = expert_share(std::abs(coarse) * scale_deg, takeover);
+  return (1 - w) * coarse + w * (coarse >= 0 ? positive : negative);
+}
+
+// Ridge weights of one side's expert: the rows of phi whose yaw target lies beyond the split on
+// that side (sign -1 or +1); empty when fewer than 10 rows do.
+cv::Mat side_expert(const cv::Mat& phi, const cv::Mat& y, int sign, double split, double lambda) {
+  std::vector<int> rows;
+  for (int i = 0; i < y.rows; ++i) {
+    if (sign * y.at<double>(i, 0) > split) rows.push_back(i);
+  }
+  if (rows.size() < 10) return {};
+  cv::Mat ps(static_cast<int>(rows.size()), phi.cols, CV_64F), ys(ps.rows, 1, CV_64F);
+  for (size_t r = 0; r < rows.size(); ++r) {
+    phi.row(rows[r]).copyTo(ps.row(static_cast<int>(r)));
+    ys.at<double>(static_cast<int>(r)) = y.at<double>(rows[r], 0);
+  }
+  cv::Mat gram, phi_y;
+  cv::mulTransposed(ps, gram, true);
+  cv::gemm(ps, ys, 1.0, cv::noArray(), 0.0, phi_y, cv::GEMM_1_T);
+  return ridge_solve(gram, phi_y, lambda, ps.rows);
+}
+
+struct ExpertChoice {
+  double lambda = 0.0, takeover = 0.0, mae = std::numeric_limits<double>::infinity();
+  std::vector<double> errors_deg;
+};
+
+// The experts' lambda and takeover with the lowest calibration yaw MAE (coarse: the coarse yaw
+// of the calibration samples, target units).
+ExpertChoice choose_yaw_experts(const cv::Mat& phi, const cv::Mat& y, const cv::Mat& phi_c,
+                                const cv::Mat& yc, const cv::Mat& coarse,
+                                const PoseTrainOptions& o, double scale_deg) {
+  ExpertChoice best;
+  const double split = o.yaw_expert_split_deg / scale_deg;
+  for (double lambda : o.ridge_grid) {
+    const cv::Mat wn = side_expert(phi, y, -1, split, lambda);
+    const cv::Mat wp = side_expert(phi, y, +1, split, lambda);
+    if (wn.empty() || wp.empty()) return best;
+    const cv::Mat pn = phi_c * wn, pp = phi_c * wp;
+    for (double t : o.yaw_takeover_grid) {
+      std::vector<double> err(static_cast<size_t>(yc.rows));
+      double mae = 0.0;
+      for (int i = 0; i < yc.rows; ++i) {
+        const double yaw = combined_yaw(coarse.at<double>(i), pn.at<double>(i), pp.at<double>(i),
+                                        t, scale_deg);
+        err[static_cast<size_t>(i)] = (yaw - yc.at<double>(i, 0)) * scale_deg;
+        mae += std::abs(err[static_cast<size_t>(i)]);
+      }
+      mae /= std::max(1, yc.rows);
+      if (mae < best.mae) best = {lambda, t, mae, std::move(err)};
+    }
+  }
+  return best;
+}
+
 }  // namespace
 
 void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
@@ -375,6 +449,27 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
     say("kernel ridge gamma " + str(gamma) + ": calibration MAE " + str(c.mae[0]) + " / " +
         str(c.mae[1]) + " / " + str(c.mae[2]) + " deg");
     if (c.total_mae < best.total_mae) best = std::move(c);
+  }
+  ExpertChoice experts;
+  report.coarse_yaw_mae_deg = best.mae[0];
+  if (options.yaw_experts) {
+    const cv::Mat phi = kernel_matrix(z, centres, best.gamma);
+    const cv::Mat phi_c = kernel_matrix(zc, centres, best.gamma);
+    cv::Mat gram, phi_y;
+    cv::mulTransposed(phi, gram, true);
+    cv::gemm(phi, y.col(0), 1.0, cv::noArray(), 0.0, phi_y, cv::GEMM_1_T);
+    const cv::Mat coarse = phi_c * ridge_solve(gram, phi_y, best.lambda[0], phi.rows);
+    experts = choose_yaw_experts(phi, y, phi_c, yc, coarse, options, target_scale_deg_);
+    if (experts.mae < best.mae[0]) {
+      say("yaw experts: lambda " + str(experts.lambda) + " takeover " + str(experts.takeover) +
+          " deg, calibration yaw MAE " + str(best.mae[0]) + " -> " + str(experts.mae) + " deg");
+      best.mae[0] = experts.mae;
+      best.errors_deg[0] = experts.errors_deg;
+    } else {
+      say("yaw experts: no gain on the calibration samples (best " + str(experts.mae) +
+          " deg against " + str(best.mae[0]) + "), coarse yaw only");
+      experts = {};
+    }
   }
   // The final weights: the chosen gamma and lambdas on training and calibration samples, the
   // centres taken from both.
@@ -398,6 +493,19 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
         str(best.lambda[i]) + " gamma " + str(best.gamma) + ", " +
         std::to_string(krr_centres_.rows) + " centres");
   }
+  yaw_takeover_deg_ = 0.0;
+  krr_yaw_experts_.release();
+  if (experts.takeover > 0) {
+    const double split = options.yaw_expert_split_deg / target_scale_deg_;
+    const cv::Mat wn = side_expert(phi, y_all, -1, split, experts.lambda);
+    const cv::Mat wp = side_expert(phi, y_all, +1, split, experts.lambda);
+    if (!wn.empty() && !wp.empty()) {
+      cv::hconcat(wn, wp, krr_yaw_experts_);
+      yaw_takeover_deg_ = experts.takeover;
+    }
+  }
+  report.yaw_expert_lambda = experts.lambda;
+  report.yaw_takeover_deg = yaw_takeover_deg_;
 }
 
 namespace {
@@ -435,6 +543,7 @@ std::string PoseModel::regressor_summary() const {
   std::ostringstream s;
   if (regressor_ == PoseRegressor::kKernelRidge) {
     s << "krr gamma " << krr_gamma_ << ", " << krr_centres_.rows << " centres";
+    if (yaw_takeover_deg_ > 0) s << ", yaw experts beyond " << yaw_takeover_deg_ << " deg";
   } else {
     s << "svr, " << basis_size() << " support vectors";
   }
@@ -517,10 +626,15 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m,
   cv::Mat phi;
   if (regressor_ == PoseRegressor::kKernelRidge) phi = kernel_row(z);
   for (int a = 0; a < 3; ++a) {
-    e.angles_deg[a] = (regressor_ == PoseRegressor::kKernelRidge
-                           ? krr_dot(phi, krr_weights_, a)
-                           : static_cast<double>(svm_[static_cast<size_t>(a)]->predict(z))) *
-                      target_scale_deg_;
+    double v = regressor_ == PoseRegressor::kKernelRidge
+                   ? krr_dot(phi, krr_weights_, a)
+                   : static_cast<double>(svm_[static_cast<size_t>(a)]->predict(z));
+    if (a == 0 && yaw_takeover_deg_ > 0 &&
+        expert_share(std::abs(v) * target_scale_deg_, yaw_takeover_deg_) > 0) {
+      v = combined_yaw(v, krr_dot(phi, krr_yaw_experts_, 0), krr_dot(phi, krr_yaw_experts_, 1),
+                       yaw_takeover_deg_, target_scale_deg_);
+    }
+    e.angles_deg[a] = v * target_scale_deg_;
     double ln_sigma = kLnAbsNormal;
     for (int j = 0; j < kConfidenceTerms; ++j) {
       ln_sigma += confidence_coeffs_.at<double>(a, j) * t[static_cast<size_t>(j)];
@@ -557,6 +671,9 @@ void PoseModel::write(const std::filesystem::path& path) const {
          << "krr";
       fs << "krr_gamma" << krr_gamma_ << "krr_centres" << krr_centres_ << "krr_weights"
          << krr_weights_;
+      // Version 3: the coarse-to-fine yaw (0 and no matrix: none).
+      fs << "yaw_takeover_deg" << yaw_takeover_deg_;
+      if (yaw_takeover_deg_ > 0) fs << "krr_yaw_experts" << krr_yaw_experts_;
     } else {
       fs << "regressor"
          << "svr";
@@ -591,6 +708,13 @@ void PoseModel::read_svr(const cv::FileStorage& fs, int k,
 void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k,
                                   const std::function<FileError(const std::string&)>& bad) {
   regressor_ = PoseRegressor::kKernelRidge;
+  // Version 3's yaw experts (absent before: none).
+  yaw_takeover_deg_ = 0.0;
+  if (!fs["yaw_takeover_deg"].empty()) fs["yaw_takeover_deg"] >> yaw_takeover_deg_;
+  if (!(yaw_takeover_deg_ == 0 || (yaw_takeover_deg_ >= 5 && yaw_takeover_deg_ <= 85))) {
+    throw bad("'yaw_takeover_deg' must be 0 (no yaw experts) or 5..85");
+  }
+  if (yaw_takeover_deg_ > 0) fs["krr_yaw_experts"] >> krr_yaw_experts_;
   fs["krr_gamma"] >> krr_gamma_;
   fs["krr_centres"] >> krr_centres_;
   fs["krr_weights"] >> krr_weights_;
@@ -603,7 +727,14 @@ void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k,
     throw bad("'krr_weights' must be a " + std::to_string(krr_centres_.rows + 1) +
               " x 3 double matrix");
   }
-  if (!cv::checkRange(krr_centres_) || !cv::checkRange(krr_weights_)) {
+  if (yaw_takeover_deg_ > 0 &&
+      (krr_yaw_experts_.type() != CV_64FC1 || krr_yaw_experts_.rows != krr_centres_.rows + 1 ||
+       krr_yaw_experts_.cols != 2)) {
+    throw bad("'krr_yaw_experts' must be a " + std::to_string(krr_centres_.rows + 1) +
+              " x 2 double matrix");
+  }
+  if (!cv::checkRange(krr_centres_) || !cv::checkRange(krr_weights_) ||
+      (yaw_takeover_deg_ > 0 && !cv::checkRange(krr_yaw_experts_))) {
     throw bad("holds a non-finite number");
   }
 }
@@ -621,8 +752,8 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
     }
     int version = 0;
     fs["version"] >> version;
-    if (version != 1 && version != kPoseModelVersion) {
-      throw bad("version " + std::to_string(version) + ": expected 1 or " +
+    if (version < 1 || version > kPoseModelVersion) {
+      throw bad("version " + std::to_string(version) + ": expected 1.." +
                 std::to_string(kPoseModelVersion));
     }
     fs["description"] >> m.description;

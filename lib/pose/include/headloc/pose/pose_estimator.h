@@ -42,9 +42,10 @@ namespace headloc {
 
 // Version 2 adds `regressor` (svr or krr) and the kernel ridge fields; version 1 files (SVR) are
 // still read.
-inline constexpr int kPoseModelVersion = 2;
+inline constexpr int kPoseModelVersion = 3;
 inline constexpr const char* kPoseModelFormat = "headloc-pose-model";
 inline constexpr double kPoseWithinDeg = 10.0;  // the seed's "correct" threshold
+inline constexpr double kYawBlendDeg = 10.0;    // width of the yaw experts' takeover
 
 enum PoseAngle { kYaw = 0, kPitch = 1, kRoll = 2 };
 const char* to_string(PoseAngle angle);
@@ -87,6 +88,15 @@ struct PoseTrainOptions {
   // searched too, one gamma for the three angles (the lowest sum of their calibration MAEs).
   int centres = 1000;
   std::vector<double> ridge_grid{1e-3, 1e-2, 1e-1};
+  // Kernel ridge only: coarse-to-fine yaw. Two more weight vectors on the same basis (no extra
+  // kernel evaluations), one per side, fitted to the training samples with yaw beyond
+  // +-yaw_expert_split_deg; at prediction the side's expert takes over from the coarse yaw when
+  // |coarse yaw| passes the takeover T (blended linearly over T -+ kYawBlendDeg / 2). Their
+  // lambda (ridge_grid) and T (yaw_takeover_grid, deg) are chosen on the calibration samples;
+  // when no pair beats the coarse yaw there the model keeps the coarse yaw only.
+  bool yaw_experts = false;
+  double yaw_expert_split_deg = 30.0;  // 0..80
+  std::vector<double> yaw_takeover_grid{30.0, 40.0, 50.0};  // each in 5..85
   void validate() const;
 };
 
@@ -95,6 +105,10 @@ struct PoseTrainReport {
   std::array<double, 3> calibration_mae_deg{0, 0, 0};  // of the chosen parameters
   int train_samples = 0, calibration_samples = 0;
   double explained_variance = 0.0;  // share of the standardised feature variance in the PCA
+  // Yaw experts (PoseTrainOptions::yaw_experts): the calibration yaw MAE of the coarse yaw
+  // alone (calibration_mae_deg[0] is the combined one), the chosen lambda and takeover (0: the
+  // experts did not beat the coarse yaw and are not used).
+  double coarse_yaw_mae_deg = 0.0, yaw_expert_lambda = 0.0, yaw_takeover_deg = 0.0;
   double seconds = 0.0;
 };
 
@@ -122,8 +136,8 @@ class PoseModel {
                          const PoseTrainOptions& options, PoseTrainReport* report = nullptr,
                          const std::function<void(const std::string&)>& progress = {});
 
-  // File: OpenCV FileStorage YAML, `format: headloc-pose-model`, `version: 2` (1 is read too;
-  // docs/pose.md).
+  // File: OpenCV FileStorage YAML, `format: headloc-pose-model`, `version: 3` (1 and 2 are
+  // read too; 3 added the kernel ridge's yaw experts; docs/pose.md).
   // read() throws FileError naming the file for an unreadable file, another format or version,
   // or inconsistent sizes; write() throws FileError when it cannot write.
   static PoseModel read(const std::filesystem::path& path);
@@ -135,6 +149,8 @@ class PoseModel {
   PoseRegressor regressor() const { return regressor_; }
   // Support vectors (all three SVRs) or basis centres (kernel ridge): what the time grows with.
   int basis_size() const;
+  // Coarse-to-fine yaw (kernel ridge): the takeover |yaw| in degrees, 0 when there are no experts.
+  double yaw_takeover_deg() const { return yaw_takeover_deg_; }
   std::string regressor_summary() const;  // e.g. "krr gamma 0.0156, 1000 centres"
   std::string description;                // free text kept in the file (how it was trained)
 
@@ -186,6 +202,10 @@ class PoseModel {
   double krr_gamma_ = 0.0;
   cv::Mat krr_centres_;  // m x k CV_32F
   cv::Mat krr_weights_;  // (m + 1) x 3 CV_64F: columns yaw, pitch, roll; last row the constant
+  // Yaw experts on the same basis: (m + 1) x 2 CV_64F, columns negative and positive yaw side;
+  // used when yaw_takeover_deg_ > 0.
+  cv::Mat krr_yaw_experts_;
+  double yaw_takeover_deg_ = 0.0;
 };
 
 struct PoseEstimatorOptions {
