@@ -39,8 +39,8 @@ struct Args {
   double epsilon = 1.0;
   // Jittered copies of each fit view (its features at other head centres drawn like the
   // locator's error; calibration and evaluation views get none): docs/pose.md.
-  int jitter = 0;
-  bool yaw_experts = false;  // coarse-to-fine yaw (kernel ridge side experts)
+  int jitter = 4;
+  bool yaw_experts = true;  // coarse-to-fine yaw (kernel ridge side experts); --no-yaw-experts
   std::string takeover_grid = "30,40,50";
   PoseFeatureOptions features;
   fs::path dump;
@@ -113,12 +113,14 @@ std::vector<double> parse_number_list(const std::string& text, const char* optio
 struct TypedArgs {
   std::string train_ids = "0,1,4-25", eval_ids = "2,3,26-29";
   std::string out;
+  bool no_yaw_experts = false;
 };
 
 po::options_description describe_options(Args& a, TypedArgs& t) {
   std::string& train_ids = t.train_ids;
   std::string& eval_ids = t.eval_ids;
   std::string& out = t.out;
+  bool& no_yaw_experts = t.no_yaw_experts;
   po::options_description desc("Options");
   desc.add_options()("out", po::value(&out)->required(), "model file to write (YAML)")(
       "heads", po::value<std::string>()->default_value(a.heads.string()),
@@ -167,8 +169,9 @@ po::options_description describe_options(Args& a, TypedArgs& t) {
       "depth-range", app::value_with_default(&a.features.depth_range_m),
       "relative depth normalisation, metres (clipped at +-1 of it)")(
       "threads", po::value(&a.threads)->default_value(a.threads), "render and disparity threads")(
-      "yaw-experts", po::bool_switch(&a.yaw_experts),
-      "kernel ridge: coarse-to-fine yaw, one expert per side on the same basis (docs/pose.md)")(
+      "no-yaw-experts", po::bool_switch(&no_yaw_experts),
+      "kernel ridge: no coarse-to-fine yaw (by default one expert per side on the same basis, "
+      "kept when it beats the coarse yaw on the calibration persons; docs/pose.md)")(
       "takeover-grid", po::value(&a.takeover_grid)->default_value(a.takeover_grid),
       "yaw experts: the takeover |yaw| values searched, deg")(
       "jitter", po::value(&a.jitter)->default_value(a.jitter),
@@ -190,8 +193,9 @@ std::string model_description(const Args& a, const std::string& train_ids,
     << a.features.border << " --window " << a.features.window_m << " --depth-range "
     << a.features.depth_range_m << (a.features.hog_mask ? " --hog-mask" : "")
     << " --identities-per-person " << a.identities_per_person << " --regressor " << a.regressor;
-  if (a.jitter > 0) d << " --jitter " << a.jitter;
-  if (a.yaw_experts) d << " --yaw-experts --takeover-grid " << a.takeover_grid;
+  d << " --jitter " << a.jitter;
+  d << (a.yaw_experts && a.regressor == "krr" ? " --takeover-grid " + a.takeover_grid
+                                              : std::string(" --no-yaw-experts"));
   if (a.regressor == "krr") {
     d << " --centres " << a.centres << " --ridge-grid " << a.ridge_grid;
   } else {
@@ -242,6 +246,7 @@ int run(int argc, char** argv) {
     return app::kExitSuccess;
   }
   a.out = typed.out;
+  a.yaw_experts = !typed.no_yaw_experts;
   a.heads = vm["heads"].as<std::string>();
   a.textures = vm["textures"].as<std::string>();
   if (vm.count("dump-views")) {
@@ -277,7 +282,8 @@ int run(int argc, char** argv) {
   train_options.centres = a.centres;
   train_options.ridge_grid = parse_number_list(a.ridge_grid, "--ridge-grid");
   train_options.epsilon_deg = a.epsilon;
-  train_options.yaw_experts = a.yaw_experts;
+  // The experts are a kernel ridge feature; the SVRs keep the coarse yaw.
+  train_options.yaw_experts = a.yaw_experts && a.regressor == "krr";
   train_options.yaw_takeover_grid = parse_number_list(a.takeover_grid, "--takeover-grid");
   train_options.validate();
   const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };

@@ -176,8 +176,8 @@ void learn_row(const LearnArgs& a, const std::vector<Person>& persons,
       rows[0].sd_abs_deg[0], rows[0].mean_abs_deg[1], rows[0].sd_abs_deg[1],
       rows[0].mean_abs_deg[2], 100 * rows[0].within_deg[0], 100 * rows[0].within_deg[1],
       rows[1].mean_abs_deg[0], rows[2].mean_abs_deg[0], rows[1].mean_abs_deg[1],
-      rows[2].mean_abs_deg[1], m.regressor_summary().c_str(), m.basis_size(),
-      r.coarse_yaw_mae_deg, sec);
+      rows[2].mean_abs_deg[1], m.regressor_summary().c_str(), m.basis_size(), r.coarse_yaw_mae_deg,
+      sec);
   if (a.seen_views && !seen.empty()) {
     const std::vector<PoseErrorRow> s = pose_error_table(m, seen);
     std::printf("  seen persons, new views (%d): yaw %.1f pitch %.1f roll %.1f\n", s[0].n,

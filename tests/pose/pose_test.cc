@@ -63,13 +63,23 @@ struct Tiny {
   PoseModel model;
 };
 
-const Tiny& tiny_model() {
+// The tiny models' samples (no model): each model below trains on them.
+const Tiny& tiny_samples() {
   static const Tiny t = [] {
     Tiny x;
     const PoseFeatureOptions f;
     x.train = make_pose_data(heads(), textures(), tiny({0, 1}, 0, 5, 16), {f}).samples[0];
     x.calibration = make_pose_data(heads(), textures(), tiny({0, 1}, 5, 1, 12), {f}).samples[0];
     x.test = make_pose_data(heads(), textures(), tiny({2, 3}, 1000, 2, 12), {f}).samples[0];
+    return x;
+  }();
+  return t;
+}
+
+const Tiny& tiny_model() {
+  static const Tiny t = [] {
+    Tiny x = tiny_samples();
+    const PoseFeatureOptions f;
     PoseTrainOptions o;
     o.features = f;
     o.pca_components = 16;
@@ -84,7 +94,7 @@ const Tiny& tiny_model() {
 // The tiny model's samples with a kernel ridge regressor (one shared basis of 40 centres).
 const Tiny& tiny_ridge_model() {
   static const Tiny t = [] {
-    Tiny x = tiny_model();
+    Tiny x = tiny_samples();
     PoseTrainOptions o;
     o.regressor = PoseRegressor::kKernelRidge;
     o.pca_components = 16;
@@ -377,13 +387,149 @@ TEST(PoseModel, Version1FilesStillRead) {
   const fs::path p = temp_dir() / "v1.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 2"), 10, "version: 1");
+  text.replace(text.find("version: 3"), 10, "version: 1");
   text.replace(text.find("regressor: svr"), 14, "");
   write_text(p, text);
   const PoseModel r = PoseModel::read(p);
   EXPECT_EQ(r.regressor(), PoseRegressor::kSvr);
   expect_same_predictions(t.model, r, t.test);
   fs::remove_all(p.parent_path());
+}
+
+// The tiny kernel ridge model with the coarse-to-fine yaw (side experts on the same basis).
+const Tiny& tiny_expert_model() {
+  static const Tiny t = [] {
+    Tiny x = tiny_samples();
+    PoseTrainOptions o;
+    o.regressor = PoseRegressor::kKernelRidge;
+    o.pca_components = 16;
+    o.centres = 40;
+    o.gamma_factors = {0.25, 0.5};
+    o.ridge_grid = {1e-3, 1e-2};
+    o.yaw_experts = true;
+    o.yaw_takeover_grid = {20.0, 30.0, 40.0};
+    PoseTrainReport r;
+    x.model = PoseModel::train(x.train, x.calibration, o, &r);
+    return x;
+  }();
+  return t;
+}
+
+// The experts change the yaw only where the coarse yaw is beyond the takeover, never pitch or
+// roll, and the coarse part is the model without experts; the file keeps them (version 3).
+TEST(PoseModel, YawExpertsTakeOverOnlyBeyondTheirTakeoverAndReadBack) {
+  const Tiny& coarse = tiny_ridge_model();
+  const Tiny& fine = tiny_expert_model();
+  const double t = fine.model.yaw_takeover_deg();
+  ASSERT_GT(t, 0) << "the experts did not beat the coarse yaw on the calibration persons";
+  EXPECT_EQ(coarse.model.yaw_takeover_deg(), 0.0);
+  EXPECT_NE(fine.model.regressor_summary().find("yaw experts"), std::string::npos);
+  int below = 0, beyond = 0;
+  for (const std::vector<PoseSample>* set : {&fine.train, &fine.test}) {
+    for (const PoseSample& s : *set) {
+      const PoseEstimate a = coarse.model.predict(s.features, s.depth_m, s.measured_share);
+      const PoseEstimate b = fine.model.predict(s.features, s.depth_m, s.measured_share);
+      EXPECT_EQ(a.angles_deg[1], b.angles_deg[1]);
+      EXPECT_EQ(a.angles_deg[2], b.angles_deg[2]);
+      if (std::abs(a.angles_deg[0]) < t - kYawBlendDeg / 2) {
+        EXPECT_EQ(a.angles_deg[0], b.angles_deg[0]);
+        ++below;
+      } else if (std::abs(a.angles_deg[0]) > t + kYawBlendDeg / 2) {
+        EXPECT_NE(a.angles_deg[0], b.angles_deg[0]);
+        ++beyond;
+      }
+    }
+  }
+  EXPECT_GT(below, 5);
+  EXPECT_GT(beyond, 5);
+  const fs::path p = temp_dir() / "experts.yml";
+  fine.model.write(p);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_EQ(r.yaw_takeover_deg(), t);
+  expect_same_predictions(fine.model, r, fine.test);
+  expect_same_predictions(fine.model, r, fine.train);
+  fs::remove_all(p.parent_path());
+}
+
+// A version 2 kernel ridge file (before the yaw experts) still reads, without experts.
+TEST(PoseModel, Version2KernelRidgeFilesStillRead) {
+  const Tiny& t = small_model(PoseRegressor::kKernelRidge);
+  const fs::path p = temp_dir() / "v2.yml";
+  t.model.write(p);
+  std::string text = read_text(p);
+  text.replace(text.find("version: 3"), 10, "version: 2");
+  const size_t at = text.find("yaw_takeover_deg: 0");
+  ASSERT_NE(at, std::string::npos);
+  text.erase(at, text.find('\n', at) + 1 - at);
+  write_text(p, text);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_EQ(r.regressor(), PoseRegressor::kKernelRidge);
+  EXPECT_EQ(r.yaw_takeover_deg(), 0.0);
+  expect_same_predictions(t.model, r, t.test);
+  fs::remove_all(p.parent_path());
+}
+
+TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
+  const Tiny& t = tiny_expert_model();
+  ASSERT_GT(t.model.yaw_takeover_deg(), 0);
+  const fs::path dir = temp_dir();
+  const fs::path good = dir / "good.yml";
+  t.model.write(good);
+  const std::string text = read_text(good);
+  const auto expect_rejected = [&](const std::string& name, const std::string& content,
+                                   const std::string& says) {
+    const fs::path p = dir / name;
+    write_text(p, content);
+    try {
+      PoseModel::read(p);
+      ADD_FAILURE() << name << " was accepted";
+    } catch (const FileError& e) {
+      const std::string msg = e.what();
+      EXPECT_NE(msg.find(p.string()), std::string::npos) << msg;
+      EXPECT_NE(msg.find(says), std::string::npos) << name << ": " << msg;
+    }
+  };
+  const auto replaced = [&](const std::string& from, const std::string& to, size_t start = 0) {
+    std::string s = text;
+    const size_t at = s.find(from, start);
+    EXPECT_NE(at, std::string::npos) << from;
+    return s.replace(at, from.size(), to);
+  };
+  const size_t experts = text.find("krr_yaw_experts:");
+  ASSERT_NE(experts, std::string::npos);
+  expect_rejected("takeover.yml", replaced("yaw_takeover_deg: ", "yaw_takeover_deg: 1"),
+                  "yaw_takeover_deg");
+  expect_rejected("negative.yml", replaced("yaw_takeover_deg: ", "yaw_takeover_deg: -"),
+                  "yaw_takeover_deg");
+  expect_rejected("noexperts.yml", replaced("krr_yaw_experts:", "krr_yaw_expert:"),
+                  "krr_yaw_experts");
+  // The same numbers as (m + 1) * 2 x 1: OpenCV reads it, the shape is wrong.
+  const size_t rows_at = text.find("rows: ", experts) + 6;
+  const std::string rows = text.substr(rows_at, text.find('\n', rows_at) - rows_at);
+  std::string shape = text;
+  shape.replace(shape.find("cols: 2", experts), 7, "cols: 1");
+  shape.replace(rows_at, rows.size(), std::to_string(2 * std::stoi(rows)));
+  expect_rejected("shape.yml", shape, "krr_yaw_experts");
+  std::string nan_text = text;
+  const size_t data = nan_text.find("data: [ ", experts) + 8;
+  nan_text.replace(data, nan_text.find(',', data) - data, ".nan");
+  expect_rejected("nan.yml", nan_text, "non-finite");
+  fs::remove_all(dir);
+}
+
+TEST(PoseModel, TrainingRejectsYawExpertsWithoutKernelRidge) {
+  const Tiny& t = small_model();
+  PoseTrainOptions o;
+  o.yaw_experts = true;  // with the default SVR
+  EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
+  o.regressor = PoseRegressor::kKernelRidge;
+  o.yaw_takeover_grid = {90.0};
+  EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
+  o.yaw_takeover_grid = {};
+  EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
+  o.yaw_takeover_grid = {40.0};
+  o.yaw_expert_split_deg = 85.0;
+  EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
 }
 
 TEST(PoseModel, FileKeepsTheDescription) {
@@ -436,7 +582,8 @@ TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
   expect_rejected("garbage.yml", "this is : not [ a model", "");
   expect_rejected("format.yml", replaced("headloc-pose-model", "headloc-skin-model"),
                   "format 'headloc-skin-model'");
-  expect_rejected("version.yml", replaced("version: 2", "version: 3"), "version 3");
+  expect_rejected("version.yml", replaced("version: 3", "version: 4"), "version 4");
+  expect_rejected("version0.yml", replaced("version: 3", "version: 0"), "version 0");
   expect_rejected("regressor.yml", replaced("regressor: svr", "regressor: tree"),
                   "regressor 'tree'");
   expect_rejected("truncated.yml", text.substr(0, text.size() / 2), "");

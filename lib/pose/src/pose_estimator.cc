@@ -362,8 +362,8 @@ RidgeChoice ridge_for_gamma(const cv::Mat& phi, const cv::Mat& y, const cv::Mat&
   return best;
 }
 
-
-// The experts' share of the yaw at a coarse |yaw| (deg): 0 below T - blend / 2, 1 above T + blend / 2.
+// The experts' share of the yaw at a coarse |yaw| (deg): 0 below T - blend / 2, 1 above T + blend
+// / 2.
 double expert_share(double abs_coarse_deg, double takeover_deg) {
   return std::clamp((abs_coarse_deg - (takeover_deg - kYawBlendDeg / 2)) / kYawBlendDeg, 0.0, 1.0);
 }
@@ -403,8 +403,8 @@ struct ExpertChoice {
 // The experts' lambda and takeover with the lowest calibration yaw MAE (coarse: the coarse yaw
 // of the calibration samples, target units).
 ExpertChoice choose_yaw_experts(const cv::Mat& phi, const cv::Mat& y, const cv::Mat& phi_c,
-                                const cv::Mat& yc, const cv::Mat& coarse,
-                                const PoseTrainOptions& o, double scale_deg) {
+                                const cv::Mat& yc, const cv::Mat& coarse, const PoseTrainOptions& o,
+                                double scale_deg) {
   ExpertChoice best;
   const double split = o.yaw_expert_split_deg / scale_deg;
   for (double lambda : o.ridge_grid) {
@@ -416,8 +416,8 @@ ExpertChoice choose_yaw_experts(const cv::Mat& phi, const cv::Mat& y, const cv::
       std::vector<double> err(static_cast<size_t>(yc.rows));
       double mae = 0.0;
       for (int i = 0; i < yc.rows; ++i) {
-        const double yaw = combined_yaw(coarse.at<double>(i), pn.at<double>(i), pp.at<double>(i),
-                                        t, scale_deg);
+        const double yaw =
+            combined_yaw(coarse.at<double>(i), pn.at<double>(i), pp.at<double>(i), t, scale_deg);
         err[static_cast<size_t>(i)] = (yaw - yc.at<double>(i, 0)) * scale_deg;
         mae += std::abs(err[static_cast<size_t>(i)]);
       }

@@ -95,7 +95,7 @@ struct PoseTrainOptions {
   // lambda (ridge_grid) and T (yaw_takeover_grid, deg) are chosen on the calibration samples;
   // when no pair beats the coarse yaw there the model keeps the coarse yaw only.
   bool yaw_experts = false;
-  double yaw_expert_split_deg = 30.0;  // 0..80
+  double yaw_expert_split_deg = 30.0;                       // 0..80
   std::vector<double> yaw_takeover_grid{30.0, 40.0, 50.0};  // each in 5..85
   void validate() const;
 };
