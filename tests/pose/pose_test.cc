@@ -9,6 +9,7 @@
 #include <fstream>
 #include <iostream>
 #include <numeric>
+#include <random>
 #include <sstream>
 #include <string>
 
@@ -396,39 +397,78 @@ TEST(PoseModel, Version1FilesStillRead) {
   fs::remove_all(p.parent_path());
 }
 
-// The tiny kernel ridge model with the coarse-to-fine yaw (side experts on the same basis).
-const Tiny& tiny_expert_model() {
-  static const Tiny t = [] {
-    Tiny x = tiny_samples();
+// Synthetic samples for the yaw experts' mechanics (no rendering: milliseconds): 100 features
+// that are smooth functions of the angles plus noise, yaw over -90..90.
+std::vector<PoseSample> synthetic_samples(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> yaw(-90, 90), small(-20, 20), unit(0, 1);
+  std::normal_distribution<double> noise(0, 0.1);
+  std::vector<PoseSample> out;
+  for (int i = 0; i < n; ++i) {
+    PoseSample s;
+    s.angles_deg = {yaw(rng), small(rng), small(rng)};
+    s.features.create(1, pose_feature_count(PoseFeatureOptions{}), CV_32F);
+    for (int j = 0; j < s.features.cols; ++j) {
+      const double a = s.angles_deg[j % 3] * 3.14159265358979 / 180.0;
+      s.features.at<float>(j) =
+          static_cast<float>(std::sin(a * (1 + j % 4) + 0.3 * j) + noise(rng));
+    }
+    s.depth_m = 1 + 2 * unit(rng);
+    s.measured_share = 0.5 + 0.5 * unit(rng);
+    s.identity = i / 10;
+    out.push_back(std::move(s));
+  }
+  return out;
+}
+
+struct ExpertPair {
+  std::vector<PoseSample> train, calibration, test;
+  PoseModel coarse, fine;
+};
+
+// The same kernel ridge model without and with the coarse-to-fine yaw (side experts on the
+// same basis).
+const ExpertPair& expert_pair() {
+  static const ExpertPair p = [] {
+    ExpertPair x;
+    x.train = synthetic_samples(300, 1);
+    x.calibration = synthetic_samples(100, 2);
+    x.test = synthetic_samples(100, 3);
     PoseTrainOptions o;
     o.regressor = PoseRegressor::kKernelRidge;
     o.pca_components = 16;
-    o.centres = 40;
+    o.centres = 60;
     o.gamma_factors = {0.25, 0.5};
     o.ridge_grid = {1e-3, 1e-2};
+    x.coarse = PoseModel::train(x.train, x.calibration, o);
     o.yaw_experts = true;
     o.yaw_takeover_grid = {20.0, 30.0, 40.0};
-    PoseTrainReport r;
-    x.model = PoseModel::train(x.train, x.calibration, o, &r);
+    x.fine = PoseModel::train(x.train, x.calibration, o);
     return x;
   }();
-  return t;
+  return p;
 }
 
 // The experts change the yaw only where the coarse yaw is beyond the takeover, never pitch or
 // roll, and the coarse part is the model without experts; the file keeps them (version 3).
 TEST(PoseModel, YawExpertsTakeOverOnlyBeyondTheirTakeoverAndReadBack) {
-  const Tiny& coarse = tiny_ridge_model();
-  const Tiny& fine = tiny_expert_model();
-  const double t = fine.model.yaw_takeover_deg();
-  ASSERT_GT(t, 0) << "the experts did not beat the coarse yaw on the calibration persons";
-  EXPECT_EQ(coarse.model.yaw_takeover_deg(), 0.0);
-  EXPECT_NE(fine.model.regressor_summary().find("yaw experts"), std::string::npos);
+  const ExpertPair& x = expert_pair();
+  const double t = x.fine.yaw_takeover_deg();
+  ASSERT_GT(t, 0) << "the experts did not beat the coarse yaw on the calibration samples";
+  EXPECT_EQ(x.coarse.yaw_takeover_deg(), 0.0);
+  EXPECT_NE(x.fine.regressor_summary().find("yaw experts"), std::string::npos);
   int below = 0, beyond = 0;
-  for (const std::vector<PoseSample>* set : {&fine.train, &fine.test}) {
+  double coarse_extreme = 0, fine_extreme = 0;
+  int extreme = 0;
+  for (const std::vector<PoseSample>* set : {&x.train, &x.test}) {
     for (const PoseSample& s : *set) {
-      const PoseEstimate a = coarse.model.predict(s.features, s.depth_m, s.measured_share);
-      const PoseEstimate b = fine.model.predict(s.features, s.depth_m, s.measured_share);
+      const PoseEstimate a = x.coarse.predict(s.features, s.depth_m, s.measured_share);
+      const PoseEstimate b = x.fine.predict(s.features, s.depth_m, s.measured_share);
+      if (set == &x.test && std::abs(s.angles_deg[0]) > 60) {
+        coarse_extreme += std::abs(a.angles_deg[0] - s.angles_deg[0]);
+        fine_extreme += std::abs(b.angles_deg[0] - s.angles_deg[0]);
+        ++extreme;
+      }
       EXPECT_EQ(a.angles_deg[1], b.angles_deg[1]);
       EXPECT_EQ(a.angles_deg[2], b.angles_deg[2]);
       if (std::abs(a.angles_deg[0]) < t - kYawBlendDeg / 2) {
@@ -442,12 +482,15 @@ TEST(PoseModel, YawExpertsTakeOverOnlyBeyondTheirTakeoverAndReadBack) {
   }
   EXPECT_GT(below, 5);
   EXPECT_GT(beyond, 5);
+  // Where they are for: the extreme yaws of unseen samples come out better.
+  ASSERT_GT(extreme, 10);
+  EXPECT_LT(fine_extreme, coarse_extreme) << extreme << " samples beyond 60 deg";
   const fs::path p = temp_dir() / "experts.yml";
-  fine.model.write(p);
+  x.fine.write(p);
   const PoseModel r = PoseModel::read(p);
   EXPECT_EQ(r.yaw_takeover_deg(), t);
-  expect_same_predictions(fine.model, r, fine.test);
-  expect_same_predictions(fine.model, r, fine.train);
+  expect_same_predictions(x.fine, r, x.test);
+  expect_same_predictions(x.fine, r, x.train);
   fs::remove_all(p.parent_path());
 }
 
@@ -470,11 +513,11 @@ TEST(PoseModel, Version2KernelRidgeFilesStillRead) {
 }
 
 TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
-  const Tiny& t = tiny_expert_model();
-  ASSERT_GT(t.model.yaw_takeover_deg(), 0);
+  const PoseModel& m = expert_pair().fine;
+  ASSERT_GT(m.yaw_takeover_deg(), 0);
   const fs::path dir = temp_dir();
   const fs::path good = dir / "good.yml";
-  t.model.write(good);
+  m.write(good);
   const std::string text = read_text(good);
   const auto expect_rejected = [&](const std::string& name, const std::string& content,
                                    const std::string& says) {
@@ -518,7 +561,7 @@ TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
 }
 
 TEST(PoseModel, TrainingRejectsYawExpertsWithoutKernelRidge) {
-  const Tiny& t = small_model();
+  const ExpertPair& t = expert_pair();
   PoseTrainOptions o;
   o.yaw_experts = true;  // with the default SVR
   EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
