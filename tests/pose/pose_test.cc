@@ -228,6 +228,7 @@ TEST(PoseData, JitteredCopiesShiftTheWindowOfTheSameViewAndLeaveTheViewsAlone) {
     // stream), bit for bit.
     EXPECT_EQ(cv::norm(given.features, plain[2 * v].features, cv::NORM_INF), 0.0) << v;
     EXPECT_EQ(cv::norm(got[6 * v + 1].features, plain[2 * v + 1].features, cv::NORM_INF), 0.0);
+    EXPECT_FALSE(given.jittered || got[6 * v + 1].jittered);
     for (size_t c = 1; c <= 2; ++c) {
       const PoseSample& copy = got[6 * v + 2 * c];
       const PoseSample& mirror = got[6 * v + 2 * c + 1];
@@ -235,6 +236,7 @@ TEST(PoseData, JitteredCopiesShiftTheWindowOfTheSameViewAndLeaveTheViewsAlone) {
       EXPECT_EQ(mirror.angles_deg[0], -given.angles_deg[0]);
       EXPECT_EQ(mirror.angles_deg[2], -given.angles_deg[2]);
       EXPECT_EQ(copy.identity, given.identity);
+      EXPECT_TRUE(copy.jittered && mirror.jittered);
       // Another window of the same view: different features, the same head's depth.
       EXPECT_GT(cv::norm(copy.features, given.features, cv::NORM_L1), 0.5) << v << " " << c;
       EXPECT_NEAR(copy.depth_m, given.depth_m, 0.05);
@@ -557,6 +559,43 @@ TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
   const size_t data = nan_text.find("data: [ ", experts) + 8;
   nan_text.replace(data, nan_text.find(',', data) - data, ".nan");
   expect_rejected("nan.yml", nan_text, "non-finite");
+  fs::remove_all(dir);
+}
+
+// Jittered copies train the regressors only: the standardisation and the PCA (hence the
+// residual of the confidence) are those of the other samples, while the regressors change.
+TEST(PoseModel, JitteredCopiesDoNotChangeTheProjection) {
+  const ExpertPair& x = expert_pair();
+  std::vector<PoseSample> with = x.train;
+  std::vector<PoseSample> extra = synthetic_samples(200, 4);
+  for (PoseSample& s : extra) {
+    s.features = s.features * 3 + 1;  // far from the others: it would move the PCA
+    s.jittered = true;
+  }
+  with.insert(with.end(), extra.begin(), extra.end());
+  PoseTrainOptions o;
+  o.regressor = PoseRegressor::kKernelRidge;
+  o.pca_components = 16;
+  o.centres = 60;
+  o.gamma_factors = {0.5};
+  o.ridge_grid = {1e-2};
+  const PoseModel a = PoseModel::train(x.train, x.calibration, o);
+  const PoseModel b = PoseModel::train(with, x.calibration, o);
+  const fs::path dir = temp_dir();
+  a.write(dir / "a.yml");
+  b.write(dir / "b.yml");
+  const auto block = [](const std::string& text) {
+    const size_t from = text.find("feature_mean:"), to = text.find("target_scale_deg:");
+    EXPECT_NE(from, std::string::npos);
+    EXPECT_NE(to, std::string::npos);
+    return text.substr(from, to - from);
+  };
+  EXPECT_EQ(block(read_text(dir / "a.yml")), block(read_text(dir / "b.yml")));
+  const PoseEstimate pa = a.predict(x.test[0].features, 1.5, 0.8);
+  const PoseEstimate pb = b.predict(x.test[0].features, 1.5, 0.8);
+  EXPECT_NE(pa.angles_deg[0], pb.angles_deg[0]);
+  for (PoseSample& s : with) s.jittered = true;
+  EXPECT_THROW(PoseModel::train(with, x.calibration, o), Error);
   fs::remove_all(dir);
 }
 

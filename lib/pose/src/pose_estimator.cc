@@ -568,7 +568,9 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
                 " calibration samples, expected at least 5");
   }
   const int n = pose_feature_count(options.features);
-  const int k = std::min(options.pca_components, static_cast<int>(train.size()) - 1);
+  const auto plain_count = static_cast<int>(
+      std::count_if(train.begin(), train.end(), [](const PoseSample& s) { return !s.jittered; }));
+  const int k = std::min(options.pca_components, std::max(plain_count, 2) - 1);
   PoseModel m;
   m.features_ = options.features;
   const cv::Mat x = stack_features(train, n, "training");
@@ -578,11 +580,31 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
   PoseTrainReport rep;
   rep.train_samples = x.rows;
   rep.calibration_samples = xc.rows;
-  rep.explained_variance = m.fit_projection(x, options, k);
+  // The projection and the residual's median from the samples as the locator gives them; the
+  // jittered copies (if any) train the regressors only.
+  std::vector<int> plain_rows;
+  for (size_t i = 0; i < train.size(); ++i) {
+    if (!train[i].jittered) plain_rows.push_back(static_cast<int>(i));
+  }
+  if (plain_rows.size() < 10) {
+    throw Error("pose training: " + std::to_string(plain_rows.size()) +
+                " training samples that are not jittered copies, expected at least 10");
+  }
+  cv::Mat plain;
+  if (plain_rows.size() == train.size()) {
+    plain = x;
+  } else {
+    plain.create(static_cast<int>(plain_rows.size()), n, CV_32F);
+    for (size_t r = 0; r < plain_rows.size(); ++r) {
+      x.row(plain_rows[r]).copyTo(plain.row(static_cast<int>(r)));
+    }
+  }
+  rep.explained_variance = m.fit_projection(plain, options, k);
 
-  std::vector<double> recon_train, recon_cal;
-  const cv::Mat z = m.project_rows(x, &recon_train);
+  std::vector<double> recon_all, recon_train, recon_cal;
+  const cv::Mat z = m.project_rows(x, &recon_all);
   const cv::Mat zc = m.project_rows(xc, &recon_cal);
+  for (int r : plain_rows) recon_train.push_back(recon_all[static_cast<size_t>(r)]);
   std::nth_element(recon_train.begin(),
                    recon_train.begin() + static_cast<std::ptrdiff_t>(recon_train.size() / 2),
                    recon_train.end());

@@ -219,7 +219,7 @@ PoseDataSet make_pose_data(
       if (on_view) on_view(view, dr.measured);
       // The features of every set at one head centre, and of the view's mirror image; a centre
       // whose features fail in any set is left out of all (samples[s][i] stay the same view).
-      const auto add_centre = [&](const cv::Vec3d& centre) -> bool {
+      const auto add_centre = [&](const cv::Vec3d& centre, bool jittered) -> bool {
         std::vector<PoseSample> got;
         for (const PoseFeatureOptions& fo : feature_sets) {
           const auto f =
@@ -234,6 +234,7 @@ PoseDataSet make_pose_data(
           s.depth_m = f->reference_depth_m;
           s.measured_share = f->measured_share;
           s.identity = person;
+          s.jittered = jittered;
           got.push_back(std::move(s));
         }
         const bool ok = got.size() == feature_sets.size();
@@ -259,6 +260,7 @@ PoseDataSet make_pose_data(
           s.depth_m = f->reference_depth_m;
           s.measured_share = f->measured_share;
           s.identity = person;
+          s.jittered = jittered;
           mirrored.push_back(std::move(s));
         }
         if (mirrored.size() == feature_sets.size()) {
@@ -269,7 +271,7 @@ PoseDataSet make_pose_data(
         return ok;
       };
       ++out.views;
-      if (!add_centre(view.center_given)) ++out.dropped;
+      if (!add_centre(view.center_given, false)) ++out.dropped;
       if (options.jitter_copies > 0) {
         // Jittered copies: the same view at other head centres drawn like the locator's error
         // (truth + N(0, sd) per axis, depth 2 sd), from their own stream so that the views
@@ -280,7 +282,7 @@ PoseDataSet make_pose_data(
         for (int c = 0; c < options.jitter_copies; ++c) {
           const cv::Vec3d centre =
               view.center_true + cv::Vec3d(jd.normal(e), jd.normal(e), jd.normal(2 * e));
-          add_centre(centre);
+          add_centre(centre, true);
         }
       }
       if (progress && (out.views % 50 == 0 || out.views == total)) {

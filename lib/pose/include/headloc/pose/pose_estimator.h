@@ -57,6 +57,9 @@ struct PoseSample {
   double depth_m = 0.0;           // Z_ref
   double measured_share = 0.0;    // PoseFeatures::measured_share
   int identity = 0;               // which (mixed) person: for splits by identity
+  // A jittered copy (PoseDataOptions::jitter_copies): trains the regressors only; the
+  // standardisation, PCA and the residual's median are fitted on the other samples.
+  bool jittered = false;
 };
 
 // Parameters of one regressor (cv::ml::SVM EPS_SVR, RBF kernel K = exp(-gamma |a - b|^2) on the
