@@ -9,6 +9,7 @@
 #include <fstream>
 #include <iostream>
 #include <numeric>
+#include <random>
 #include <sstream>
 #include <string>
 
@@ -63,13 +64,23 @@ struct Tiny {
   PoseModel model;
 };
 
-const Tiny& tiny_model() {
+// The tiny models' samples (no model): each model below trains on them.
+const Tiny& tiny_samples() {
   static const Tiny t = [] {
     Tiny x;
     const PoseFeatureOptions f;
     x.train = make_pose_data(heads(), textures(), tiny({0, 1}, 0, 5, 16), {f}).samples[0];
     x.calibration = make_pose_data(heads(), textures(), tiny({0, 1}, 5, 1, 12), {f}).samples[0];
     x.test = make_pose_data(heads(), textures(), tiny({2, 3}, 1000, 2, 12), {f}).samples[0];
+    return x;
+  }();
+  return t;
+}
+
+const Tiny& tiny_model() {
+  static const Tiny t = [] {
+    Tiny x = tiny_samples();
+    const PoseFeatureOptions f;
     PoseTrainOptions o;
     o.features = f;
     o.pca_components = 16;
@@ -84,7 +95,7 @@ const Tiny& tiny_model() {
 // The tiny model's samples with a kernel ridge regressor (one shared basis of 40 centres).
 const Tiny& tiny_ridge_model() {
   static const Tiny t = [] {
-    Tiny x = tiny_model();
+    Tiny x = tiny_samples();
     PoseTrainOptions o;
     o.regressor = PoseRegressor::kKernelRidge;
     o.pca_components = 16;
@@ -198,6 +209,51 @@ TEST(PoseData, MirroredViewsNegateYawAndRollAndFlipTheDepthCells) {
       EXPECT_GT(cv::norm(m.features, a.features, cv::NORM_L1) / 100, 2 * to_flipped) << i;
     }
   }
+}
+
+TEST(PoseData, JitteredCopiesShiftTheWindowOfTheSameViewAndLeaveTheViewsAlone) {
+  PoseDataOptions o = tiny({0, 1}, 0, 1, 2);
+  o.mirror = true;
+  PoseFeatureOptions f;
+  f.intensity = true;
+  const auto plain = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  ASSERT_EQ(plain.size(), 4u);
+  o.jitter_copies = 2;
+  const auto got = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  // Per view: given centre, its mirror, then 2 copies each with its mirror.
+  ASSERT_EQ(got.size(), 12u);
+  for (size_t v = 0; v < 2; ++v) {
+    const PoseSample& given = got[6 * v];
+    // The view and its given centre are those without jitter (the copies draw from their own
+    // stream), bit for bit.
+    EXPECT_EQ(cv::norm(given.features, plain[2 * v].features, cv::NORM_INF), 0.0) << v;
+    EXPECT_EQ(cv::norm(got[6 * v + 1].features, plain[2 * v + 1].features, cv::NORM_INF), 0.0);
+    EXPECT_FALSE(given.jittered || got[6 * v + 1].jittered);
+    for (size_t c = 1; c <= 2; ++c) {
+      const PoseSample& copy = got[6 * v + 2 * c];
+      const PoseSample& mirror = got[6 * v + 2 * c + 1];
+      EXPECT_EQ(copy.angles_deg, given.angles_deg) << v << " " << c;
+      EXPECT_EQ(mirror.angles_deg[0], -given.angles_deg[0]);
+      EXPECT_EQ(mirror.angles_deg[2], -given.angles_deg[2]);
+      EXPECT_EQ(copy.identity, given.identity);
+      EXPECT_TRUE(copy.jittered && mirror.jittered);
+      // Another window of the same view: different features, the same head's depth.
+      EXPECT_GT(cv::norm(copy.features, given.features, cv::NORM_L1), 0.5) << v << " " << c;
+      EXPECT_NEAR(copy.depth_m, given.depth_m, 0.05);
+    }
+    EXPECT_GT(cv::norm(got[6 * v + 2].features, got[6 * v + 4].features, cv::NORM_L1), 0.5);
+  }
+  // Deterministic in (seed, person, view).
+  const auto again = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  ASSERT_EQ(again.size(), got.size());
+  for (size_t i = 0; i < got.size(); ++i) {
+    EXPECT_EQ(cv::norm(again[i].features, got[i].features, cv::NORM_INF), 0.0) << i;
+  }
+  o.jitter_copies = 17;
+  EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
+  o.jitter_copies = 1;
+  o.jitter_sd_m = -0.01;
+  EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
 }
 
 TEST(PoseData, IdentityListsParseAndMalformedOnesAreRejected) {
@@ -334,13 +390,228 @@ TEST(PoseModel, Version1FilesStillRead) {
   const fs::path p = temp_dir() / "v1.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 2"), 10, "version: 1");
+  text.replace(text.find("version: 3"), 10, "version: 1");
   text.replace(text.find("regressor: svr"), 14, "");
   write_text(p, text);
   const PoseModel r = PoseModel::read(p);
   EXPECT_EQ(r.regressor(), PoseRegressor::kSvr);
   expect_same_predictions(t.model, r, t.test);
   fs::remove_all(p.parent_path());
+}
+
+// Synthetic samples for the yaw experts' mechanics (no rendering: milliseconds): 100 features
+// that are smooth functions of the angles plus noise, yaw over -90..90.
+std::vector<PoseSample> synthetic_samples(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> yaw(-90, 90), small(-20, 20), unit(0, 1);
+  std::normal_distribution<double> noise(0, 0.1);
+  std::vector<PoseSample> out;
+  for (int i = 0; i < n; ++i) {
+    PoseSample s;
+    s.angles_deg = {yaw(rng), small(rng), small(rng)};
+    s.features.create(1, pose_feature_count(PoseFeatureOptions{}), CV_32F);
+    for (int j = 0; j < s.features.cols; ++j) {
+      const double a = s.angles_deg[j % 3] * 3.14159265358979 / 180.0;
+      s.features.at<float>(j) =
+          static_cast<float>(std::sin(a * (1 + j % 4) + 0.3 * j) + noise(rng));
+    }
+    s.depth_m = 1 + 2 * unit(rng);
+    s.measured_share = 0.5 + 0.5 * unit(rng);
+    s.identity = i / 10;
+    out.push_back(std::move(s));
+  }
+  return out;
+}
+
+struct ExpertPair {
+  std::vector<PoseSample> train, calibration, test;
+  PoseModel coarse, fine;
+};
+
+// The same kernel ridge model without and with the coarse-to-fine yaw (side experts on the
+// same basis).
+const ExpertPair& expert_pair() {
+  static const ExpertPair p = [] {
+    ExpertPair x;
+    x.train = synthetic_samples(300, 1);
+    x.calibration = synthetic_samples(100, 2);
+    x.test = synthetic_samples(100, 3);
+    PoseTrainOptions o;
+    o.regressor = PoseRegressor::kKernelRidge;
+    o.pca_components = 16;
+    o.centres = 60;
+    o.gamma_factors = {0.25, 0.5};
+    o.ridge_grid = {1e-3, 1e-2};
+    x.coarse = PoseModel::train(x.train, x.calibration, o);
+    o.yaw_experts = true;
+    o.yaw_takeover_grid = {20.0, 30.0, 40.0};
+    x.fine = PoseModel::train(x.train, x.calibration, o);
+    return x;
+  }();
+  return p;
+}
+
+// The experts change the yaw only where the coarse yaw is beyond the takeover, never pitch or
+// roll, and the coarse part is the model without experts; the file keeps them (version 3).
+TEST(PoseModel, YawExpertsTakeOverOnlyBeyondTheirTakeoverAndReadBack) {
+  const ExpertPair& x = expert_pair();
+  const double t = x.fine.yaw_takeover_deg();
+  ASSERT_GT(t, 0) << "the experts did not beat the coarse yaw on the calibration samples";
+  EXPECT_EQ(x.coarse.yaw_takeover_deg(), 0.0);
+  EXPECT_NE(x.fine.regressor_summary().find("yaw experts"), std::string::npos);
+  int below = 0, beyond = 0;
+  double coarse_extreme = 0, fine_extreme = 0;
+  int extreme = 0;
+  for (const std::vector<PoseSample>* set : {&x.train, &x.test}) {
+    for (const PoseSample& s : *set) {
+      const PoseEstimate a = x.coarse.predict(s.features, s.depth_m, s.measured_share);
+      const PoseEstimate b = x.fine.predict(s.features, s.depth_m, s.measured_share);
+      if (set == &x.test && std::abs(s.angles_deg[0]) > 60) {
+        coarse_extreme += std::abs(a.angles_deg[0] - s.angles_deg[0]);
+        fine_extreme += std::abs(b.angles_deg[0] - s.angles_deg[0]);
+        ++extreme;
+      }
+      EXPECT_EQ(a.angles_deg[1], b.angles_deg[1]);
+      EXPECT_EQ(a.angles_deg[2], b.angles_deg[2]);
+      if (std::abs(a.angles_deg[0]) < t - kYawBlendDeg / 2) {
+        EXPECT_EQ(a.angles_deg[0], b.angles_deg[0]);
+        ++below;
+      } else if (std::abs(a.angles_deg[0]) > t + kYawBlendDeg / 2) {
+        EXPECT_NE(a.angles_deg[0], b.angles_deg[0]);
+        ++beyond;
+      }
+    }
+  }
+  EXPECT_GT(below, 5);
+  EXPECT_GT(beyond, 5);
+  // Where they are for: the extreme yaws of unseen samples come out better.
+  ASSERT_GT(extreme, 10);
+  EXPECT_LT(fine_extreme, coarse_extreme) << extreme << " samples beyond 60 deg";
+  const fs::path p = temp_dir() / "experts.yml";
+  x.fine.write(p);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_EQ(r.yaw_takeover_deg(), t);
+  expect_same_predictions(x.fine, r, x.test);
+  expect_same_predictions(x.fine, r, x.train);
+  fs::remove_all(p.parent_path());
+}
+
+// A version 2 kernel ridge file (before the yaw experts) still reads, without experts.
+TEST(PoseModel, Version2KernelRidgeFilesStillRead) {
+  const Tiny& t = small_model(PoseRegressor::kKernelRidge);
+  const fs::path p = temp_dir() / "v2.yml";
+  t.model.write(p);
+  std::string text = read_text(p);
+  text.replace(text.find("version: 3"), 10, "version: 2");
+  const size_t at = text.find("yaw_takeover_deg: 0");
+  ASSERT_NE(at, std::string::npos);
+  text.erase(at, text.find('\n', at) + 1 - at);
+  write_text(p, text);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_EQ(r.regressor(), PoseRegressor::kKernelRidge);
+  EXPECT_EQ(r.yaw_takeover_deg(), 0.0);
+  expect_same_predictions(t.model, r, t.test);
+  fs::remove_all(p.parent_path());
+}
+
+TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
+  const PoseModel& m = expert_pair().fine;
+  ASSERT_GT(m.yaw_takeover_deg(), 0);
+  const fs::path dir = temp_dir();
+  const fs::path good = dir / "good.yml";
+  m.write(good);
+  const std::string text = read_text(good);
+  const auto expect_rejected = [&](const std::string& name, const std::string& content,
+                                   const std::string& says) {
+    const fs::path p = dir / name;
+    write_text(p, content);
+    try {
+      PoseModel::read(p);
+      ADD_FAILURE() << name << " was accepted";
+    } catch (const FileError& e) {
+      const std::string msg = e.what();
+      EXPECT_NE(msg.find(p.string()), std::string::npos) << msg;
+      EXPECT_NE(msg.find(says), std::string::npos) << name << ": " << msg;
+    }
+  };
+  const auto replaced = [&](const std::string& from, const std::string& to, size_t start = 0) {
+    std::string s = text;
+    const size_t at = s.find(from, start);
+    EXPECT_NE(at, std::string::npos) << from;
+    return s.replace(at, from.size(), to);
+  };
+  const size_t experts = text.find("krr_yaw_experts:");
+  ASSERT_NE(experts, std::string::npos);
+  expect_rejected("takeover.yml", replaced("yaw_takeover_deg: ", "yaw_takeover_deg: 1"),
+                  "yaw_takeover_deg");
+  expect_rejected("negative.yml", replaced("yaw_takeover_deg: ", "yaw_takeover_deg: -"),
+                  "yaw_takeover_deg");
+  expect_rejected("noexperts.yml", replaced("krr_yaw_experts:", "krr_yaw_expert:"),
+                  "krr_yaw_experts");
+  // The same numbers as (m + 1) * 2 x 1: OpenCV reads it, the shape is wrong.
+  const size_t rows_at = text.find("rows: ", experts) + 6;
+  const std::string rows = text.substr(rows_at, text.find('\n', rows_at) - rows_at);
+  std::string shape = text;
+  shape.replace(shape.find("cols: 2", experts), 7, "cols: 1");
+  shape.replace(rows_at, rows.size(), std::to_string(2 * std::stoi(rows)));
+  expect_rejected("shape.yml", shape, "krr_yaw_experts");
+  std::string nan_text = text;
+  const size_t data = nan_text.find("data: [ ", experts) + 8;
+  nan_text.replace(data, nan_text.find(',', data) - data, ".nan");
+  expect_rejected("nan.yml", nan_text, "non-finite");
+  fs::remove_all(dir);
+}
+
+// Jittered copies train the regressors only: the standardisation and the PCA (hence the
+// residual of the confidence) are those of the other samples, while the regressors change.
+TEST(PoseModel, JitteredCopiesDoNotChangeTheProjection) {
+  const ExpertPair& x = expert_pair();
+  std::vector<PoseSample> with = x.train;
+  std::vector<PoseSample> extra = synthetic_samples(200, 4);
+  for (PoseSample& s : extra) {
+    s.features = s.features * 3 + 1;  // far from the others: it would move the PCA
+    s.jittered = true;
+  }
+  with.insert(with.end(), extra.begin(), extra.end());
+  PoseTrainOptions o;
+  o.regressor = PoseRegressor::kKernelRidge;
+  o.pca_components = 16;
+  o.centres = 60;
+  o.gamma_factors = {0.5};
+  o.ridge_grid = {1e-2};
+  const PoseModel a = PoseModel::train(x.train, x.calibration, o);
+  const PoseModel b = PoseModel::train(with, x.calibration, o);
+  const fs::path dir = temp_dir();
+  a.write(dir / "a.yml");
+  b.write(dir / "b.yml");
+  const auto block = [](const std::string& text) {
+    const size_t from = text.find("feature_mean:"), to = text.find("target_scale_deg:");
+    EXPECT_NE(from, std::string::npos);
+    EXPECT_NE(to, std::string::npos);
+    return text.substr(from, to - from);
+  };
+  EXPECT_EQ(block(read_text(dir / "a.yml")), block(read_text(dir / "b.yml")));
+  const PoseEstimate pa = a.predict(x.test[0].features, 1.5, 0.8);
+  const PoseEstimate pb = b.predict(x.test[0].features, 1.5, 0.8);
+  EXPECT_NE(pa.angles_deg[0], pb.angles_deg[0]);
+  for (PoseSample& s : with) s.jittered = true;
+  EXPECT_THROW(PoseModel::train(with, x.calibration, o), Error);
+  fs::remove_all(dir);
+}
+
+TEST(PoseModel, TrainingRejectsYawExpertsWithoutKernelRidge) {
+  const ExpertPair& t = expert_pair();
+  PoseTrainOptions o;
+  o.yaw_experts = true;  // with the default SVR
+  EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
+  o.regressor = PoseRegressor::kKernelRidge;
+  o.yaw_takeover_grid = {90.0};
+  EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
+  o.yaw_takeover_grid = {};
+  EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
+  o.yaw_takeover_grid = {40.0};
+  o.yaw_expert_split_deg = 85.0;
+  EXPECT_THROW(PoseModel::train(t.train, t.calibration, o), OptionError);
 }
 
 TEST(PoseModel, FileKeepsTheDescription) {
@@ -393,7 +664,8 @@ TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
   expect_rejected("garbage.yml", "this is : not [ a model", "");
   expect_rejected("format.yml", replaced("headloc-pose-model", "headloc-skin-model"),
                   "format 'headloc-skin-model'");
-  expect_rejected("version.yml", replaced("version: 2", "version: 3"), "version 3");
+  expect_rejected("version.yml", replaced("version: 3", "version: 4"), "version 4");
+  expect_rejected("version0.yml", replaced("version: 3", "version: 0"), "version 0");
   expect_rejected("regressor.yml", replaced("regressor: svr", "regressor: tree"),
                   "regressor 'tree'");
   expect_rejected("truncated.yml", text.substr(0, text.size() / 2), "");
