@@ -3,9 +3,13 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <utility>
 
 #include <opencv2/calib3d.hpp>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "headloc/stereo/disparity.h"
 #include "simd_clones.h"
@@ -26,7 +30,29 @@ inline int16_t to_fixed(float d) {
 // to an integer at all (those pixels are then marked invalid); disparities are below 1024, so
 // v < 16384 and the clamp changes no measured value.
 HEADLOC_AVX2_CLONES void to_fixed_row(const float* __restrict d, int n, int16_t* __restrict out) {
-  for (int x = 0; x < n; ++x) {
+  int x = 0;
+#if defined(__SSE2__)
+  // The same operations 8 pixels a step with SSE2 intrinsics (GCC left the plain loop scalar, with
+  // a branch on the clamp that mispredicts between measured and invalid pixels): min against the
+  // clamp (no NaN in a disparity map), truncation, the rounding step from the exact remainder,
+  // -16 where +inf, and a saturating pack (every value is within int16 already).
+  const __m128 sixteen = _mm_set1_ps(16.0f), clamp = _mm_set1_ps(32767.0f);
+  const __m128 half = _mm_set1_ps(0.5f), invalid = _mm_set1_ps(kInvalidDisparity);
+  const __m128i invalid_fixed = _mm_set1_epi32(kInvalidFixed);
+  const auto four = [&](const float* p) {
+    const __m128 dv = _mm_loadu_ps(p);
+    const __m128 v = _mm_min_ps(_mm_mul_ps(dv, sixteen), clamp);
+    const __m128i t = _mm_cvttps_epi32(v);
+    const __m128 up = _mm_cmpge_ps(_mm_sub_ps(v, _mm_cvtepi32_ps(t)), half);
+    const __m128i q = _mm_sub_epi32(t, _mm_castps_si128(up));  // up is -1 where rounding up
+    const __m128i bad = _mm_castps_si128(_mm_cmpeq_ps(dv, invalid));
+    return _mm_or_si128(_mm_andnot_si128(bad, q), _mm_and_si128(bad, invalid_fixed));
+  };
+  for (; x + 8 <= n; x += 8)
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + x),
+                     _mm_packs_epi32(four(d + x), four(d + x + 4)));
+#endif
+  for (; x < n; ++x) {
     const float v = std::min(d[x] * 16.0f, 32767.0f);
     const int t = static_cast<int>(v);
     const int q = t + (v - static_cast<float>(t) >= 0.5f ? 1 : 0);
@@ -41,6 +67,31 @@ HEADLOC_AVX2_CLONES void link_row(const int16_t* __restrict above, const int16_t
     const int a = above[x], b = here[x];
     const int diff = a > b ? a - b : b - a;
     link[x] = a != kInvalidFixed && b != kInvalidFixed && diff <= max_diff ? 1 : 0;
+  }
+}
+
+// valid[x] = 1 where the pixel is valid; run_break[x] = 1 where no run continues into x from
+// x - 1: x invalid, x - 1 invalid (or x = 0), or the two differ by more than max_diff.
+HEADLOC_AVX2_CLONES void break_row(const int16_t* __restrict f, int n, int max_diff,
+                                   uint8_t* __restrict valid, uint8_t* __restrict run_break) {
+  if (n == 0) return;
+  valid[0] = f[0] != kInvalidFixed ? 1 : 0;
+  run_break[0] = 1;
+  for (int x = 1; x < n; ++x) {
+    const int a = f[x - 1], b = f[x];
+    const int diff = a > b ? a - b : b - a;
+    valid[x] = b != kInvalidFixed ? 1 : 0;
+    run_break[x] = a == kInvalidFixed || b == kInvalidFixed || diff > max_diff ? 1 : 0;
+  }
+}
+
+// The first x >= from with a[x] != 0; a holds 8 sentinel bytes of 1 after its n entries, so the
+// word-wise scan stops at n at the latest.
+inline int next_set(const uint8_t* a, int from, int n) {
+  for (int x = from;; x += 8) {
+    uint64_t word;
+    std::memcpy(&word, a + x, sizeof word);
+    if (word != 0) return std::min(n, x + __builtin_ctzll(word) / 8);  // little endian
   }
 }
 
@@ -82,26 +133,25 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
   fixed_above_.assign(static_cast<size_t>(w), kInvalidFixed);
   fixed_here_.assign(static_cast<size_t>(w), kInvalidFixed);
   link_.assign(static_cast<size_t>(w), 0);
+  valid_.assign(static_cast<size_t>(w) + 8, 1);
+  run_break_.assign(static_cast<size_t>(w) + 8, 1);
   for (int y = 0; y < h; ++y) {
     const float* d = disparity.ptr<float>(y);
     to_fixed_row(d, w, fixed_here_.data());
-    // Horizontal runs of connected valid pixels.
-    int x = 0;
-    while (x < w) {
-      if (fixed_here_[static_cast<size_t>(x)] == kInvalidFixed) {
-        run_here_[static_cast<size_t>(x++)] = -1;
-        continue;
-      }
+    // Horizontal runs of connected valid pixels: a run starts at a valid pixel and ends before
+    // the next break (found a word at a time, not a pixel at a time with a branch that
+    // mispredicts at every run's ends). Invalid pixels keep a stale run id: the links below only
+    // read valid ones.
+    break_row(fixed_here_.data(), w, max_diff, valid_.data(), run_break_.data());
+    for (int x = next_set(valid_.data(), 0, w); x < w;) {
       const int id = static_cast<int>(runs_.size());
       const int begin = x;
-      run_here_[static_cast<size_t>(x++)] = id;
-      while (x < w && fixed_here_[static_cast<size_t>(x)] != kInvalidFixed &&
-             std::abs(fixed_here_[static_cast<size_t>(x)] -
-                      fixed_here_[static_cast<size_t>(x - 1)]) <= max_diff)
-        run_here_[static_cast<size_t>(x++)] = id;
+      x = next_set(run_break_.data(), x + 1, w);
+      std::fill(run_here_.begin() + begin, run_here_.begin() + x, id);
       runs_.push_back({y, begin, x});
       parent_.push_back(id);
       size_.push_back(x - begin);
+      x = next_set(valid_.data(), x, w);
     }
     // Vertical links to the row above (a plain pass that vectorises, then the union-find on the
     // linked columns); consecutive pixels of the same pair of runs join once.
