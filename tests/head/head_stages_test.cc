@@ -279,6 +279,91 @@ TEST(HeadStages, MeasurementsOfAHeadAndOfABoard) {
   EXPECT_FALSE(measure_centre(input(nothing, o), box, d_lo, d_hi));
 }
 
+// A person in metric terms before a wall at z_wall: a head (0.18 m wide, 0.24 m tall) whose front
+// is at z_head, centred at pixel c, and a torso 0.44 m wide from 0.25 m below the head centre,
+// 5 cm behind the face.
+cv::Mat person_disparity(const LocatorCamera& cam, cv::Size size, cv::Point2d c, double z_head,
+                         double z_wall) {
+  cv::Mat d(size, CV_32FC1);
+  for (int v = 0; v < d.rows; ++v) {
+    for (int u = 0; u < d.cols; ++u) {
+      const double x = (u - c.x) * z_head / cam.f, y = (v - c.y) * z_head / cam.f;
+      double z = z_wall;
+      if (std::abs(x) < 0.09 && std::abs(y) < 0.12) z = z_head;
+      if (std::abs(x) < 0.22 && y > 0.25) z = z_head + 0.05;
+      d.at<float>(v, u) = static_cast<float>(cam.fb / z);
+    }
+  }
+  return d;
+}
+
+// The shape grid: metric cells (the same values at another focal length and distance), the
+// depths relative to the face, and only measured, in-image, reliable pixels read.
+TEST(HeadStages, ShapeGridIsMetricAndReadsMeasuredPixelsOnly) {
+  constexpr double kDepthTol = 0.02;  // m: the discretisation of the rendered disparity
+  HeadLocatorOptions o;
+  const auto cell = [](int r, int c) { return static_cast<size_t>(r * kShapeCols + c); };
+  HeadMeasurements m;
+  m.centre = {320, 180};
+  m.z_surface = 2.0;
+  const cv::Mat near = person_disparity(kCam, {640, 480}, m.centre, 2.0, 2.8);
+  measure_shape(input(near, o), m);
+  // Row 1 holds the head (centre column) between the wall (outer columns); rows 4-5 the torso.
+  EXPECT_NEAR(m.shape_dz[cell(1, 2)], 0.0, kDepthTol);
+  EXPECT_NEAR(m.shape_dz[cell(1, 0)], 0.8, kDepthTol);
+  EXPECT_NEAR(m.shape_dz[cell(1, 4)], 0.8, kDepthTol);
+  // Row 0's middle: two of its five sample rows hit the crown, the median is the wall's.
+  EXPECT_NEAR(m.shape_dz[cell(0, 2)], 0.8, kDepthTol);
+  EXPECT_NEAR(m.shape_dz[cell(4, 2)], 0.05, kDepthTol);
+  EXPECT_NEAR(m.shape_dz[cell(5, 1)], 0.05, kDepthTol);
+  EXPECT_NEAR(m.shape_dz[cell(3, 0)], 0.8, kDepthTol);  // beside the neck: the wall
+  for (float share : m.shape_measured) EXPECT_EQ(share, 1.0f);
+
+  // Twice the focal length on a larger image, the person 1.5 m farther, the wall as far behind:
+  // the same cells.
+  const Rig wide = make_rectified_rig({1280, 960}, 960, {639.5, 479.5}, 0.12);
+  const LocatorCamera wide_cam = LocatorCamera::of(wide);
+  HeadMeasurements far;
+  far.centre = {700, 400};
+  far.z_surface = 3.5;
+  const cv::Mat far_d = person_disparity(wide_cam, {1280, 960}, far.centre, 3.5, 4.3);
+  measure_shape(MeasureInput{far_d, wide_cam, o, std::nullopt}, far);
+  for (size_t k = 0; k < static_cast<size_t>(kShapeCells); ++k) {
+    EXPECT_NEAR(far.shape_dz[k], m.shape_dz[k], kDepthTol) << "cell " << k;
+    EXPECT_EQ(far.shape_measured[k], m.shape_measured[k]) << "cell " << k;
+  }
+
+  // The wall 5 m behind: clamped to 1 m.
+  HeadMeasurements deep = m;
+  measure_shape(input(person_disparity(kCam, {640, 480}, m.centre, 2.0, 7.0), o), deep);
+  EXPECT_EQ(deep.shape_dz[cell(1, 0)], 1.0f);
+
+  // Unmeasured pixels (the chest rows marked invalid, as locate does with the validity mask) are
+  // not read: the bottom row is unmeasured, its depth 0.
+  cv::Mat holes = near.clone();
+  const int chest_top = static_cast<int>(std::ceil(m.centre.y + 0.4667 * kCam.f / 2.0));
+  holes.rowRange(chest_top, holes.rows).setTo(kInf);
+  HeadMeasurements hm = m;
+  measure_shape(input(holes, o), hm);
+  for (int c = 0; c < kShapeCols; ++c) {
+    EXPECT_EQ(hm.shape_measured[cell(5, c)], 0.0f) << c;
+    EXPECT_EQ(hm.shape_dz[cell(5, c)], 0.0f) << c;
+    EXPECT_EQ(hm.shape_measured[cell(4, c)], 1.0f) << c;
+  }
+
+  // Cut by the image border and the unreliable left columns: those samples are unmeasured.
+  HeadMeasurements edge = m;
+  edge.centre = {60, 180};
+  o.unreliable_left_px = 40;
+  measure_shape(input(person_disparity(kCam, {640, 480}, edge.centre, 2.0, 2.8), o), edge);
+  // Column 0 spans -12..17 px: all left of column 40 (or outside the image).
+  for (int r = 0; r < kShapeRows; ++r) EXPECT_EQ(edge.shape_measured[cell(r, 0)], 0.0f) << r;
+  EXPECT_EQ(edge.shape_measured[cell(1, 2)], 1.0f);
+  EXPECT_NEAR(edge.shape_dz[cell(1, 2)], 0.0, kDepthTol);
+  // Column 1 (17..46 px) straddles column 40: one of its five sample columns is measured.
+  EXPECT_FLOAT_EQ(edge.shape_measured[cell(1, 1)], 0.2f);
+}
+
 // The body strip under a head: full for a head on a body, empty for a face in the air, unknown
 // (1) when unmeasured.
 TEST(HeadStages, BodyStripUnderTheHead) {

@@ -89,6 +89,73 @@ std::vector<VerifierFrame> frames(int n, unsigned seed) {
   return out;
 }
 
+// The shipped model as a format 2 model (a format 1 one padded with the shape features at weight
+// 0: the same probabilities) and as a format 1 one (the first 21 features, without the trees).
+HeadVerifier format2_model() {
+  HeadVerifier m = *shipped_head_verifier();
+  const size_t n = head_verifier_feature_names().size();
+  m.mean.resize(n, 0.0);
+  m.scale.resize(n, 1.0);
+  m.weights.resize(n, 0.0);
+  return m;
+}
+HeadVerifier format1_model() {
+  HeadVerifier m = *shipped_head_verifier();
+  m.mean.resize(HeadVerifier::kFormat1Features);
+  m.scale.resize(HeadVerifier::kFormat1Features);
+  m.weights.resize(HeadVerifier::kFormat1Features);
+  m.trees.clear();
+  return m;
+}
+
+TEST(HeadVerifier, FeaturesAreTheScalarsThenTheShapeGrid) {
+  const std::vector<std::string>& names = head_verifier_feature_names();
+  ASSERT_EQ(names.size(), HeadVerifier::kFormat1Features + 2 * kShapeCells);
+  EXPECT_EQ(names[HeadVerifier::kFormat1Features - 1], "depth_m");
+  EXPECT_EQ(names[HeadVerifier::kFormat1Features], "shape_dz_r0c0");
+  EXPECT_EQ(names.back(), "shape_measured_r" + std::to_string(kShapeRows - 1) + "c" +
+                              std::to_string(kShapeCols - 1));
+  std::mt19937 rng(5);
+  HeadDetection d = candidate(true, rng, {0, 0, 10, 10});
+  d.shape_dz[7] = 0.25f;
+  d.shape_measured[7] = 0.5f;
+  d.shape_dz[8] = 0.0f;  // no measured sample in cell 8
+  d.shape_measured[8] = 0.0f;
+  const std::vector<double> f = head_verifier_features(d);
+  ASSERT_EQ(f.size(), names.size());
+  const size_t dz = HeadVerifier::kFormat1Features, share = dz + kShapeCells;
+  EXPECT_EQ(f[dz + 7], 0.25);
+  EXPECT_EQ(f[share + 7], 0.5);
+  EXPECT_EQ(f[dz + 8], 2.0);  // the "no measured sample" code, beyond the clamped -1..1
+  EXPECT_EQ(f[share + 8], 0.0);
+}
+
+// Format 1 files (the 21 features of the models before the shape grid) are still read and give
+// the same probabilities as the same model padded to format 2 with zero weights.
+TEST(HeadVerifier, Format1FilesAreStillRead) {
+  const HeadVerifier one = format1_model();
+  const std::string text = head_verifier_yaml(one);
+  EXPECT_NE(text.find("format_version: 1\n"), std::string::npos);
+  EXPECT_EQ(text.find("shape_dz"), std::string::npos);
+  const HeadVerifier r = parse_head_verifier(text, "one.yml");
+  EXPECT_EQ(r.weights, one.weights);
+  EXPECT_EQ(head_verifier_yaml(r), text);
+  HeadVerifier padded = one;
+  padded.mean.resize(head_verifier_feature_names().size(), 0.0);
+  padded.scale.resize(head_verifier_feature_names().size(), 1.0);
+  padded.weights.resize(head_verifier_feature_names().size(), 0.0);
+  const std::string text2 = head_verifier_yaml(padded);
+  EXPECT_NE(text2.find("format_version: 2\n"), std::string::npos);
+  const HeadVerifier r2 = parse_head_verifier(text2, "two.yml");
+  std::mt19937 rng(9);
+  for (int k = 0; k < 20; ++k) {
+    HeadDetection d = candidate(k % 2 == 0, rng, {0, 0, 10, 10});
+    d.shape_dz.fill(0.3f);
+    d.shape_measured.fill(0.9f);
+    EXPECT_DOUBLE_EQ(r.probability(d), r2.probability(d));
+  }
+}
+
 TEST(HeadVerifier, ShippedModelIsBuiltInAndIsTheLocatorsDefault) {
   const std::shared_ptr<const HeadVerifier> shipped = shipped_head_verifier();
   ASSERT_NE(shipped, nullptr);
@@ -106,7 +173,13 @@ TEST(HeadVerifier, ShippedModelIsBuiltInAndIsTheLocatorsDefault) {
 }
 
 TEST(HeadVerifier, WritesAndReadsBack) {
-  HeadVerifier m = *shipped_head_verifier();
+  HeadVerifier m = format2_model();
+  m.weights.back() = 0.5;  // a shape feature in use
+  m.trees.push_back(VerifierTree{{static_cast<int>(m.weights.size()) - 1, -1, -1},
+                                 {1, -1, -1},
+                                 {2, -1, -1},
+                                 {0.75, 0, 0},
+                                 {0, -0.25, 0.125}});
   m.threshold = 0.37;
   m.weights[3] = -1.25e-3;
   m.provenance["note"] = "round trip";
@@ -121,20 +194,44 @@ TEST(HeadVerifier, WritesAndReadsBack) {
   EXPECT_EQ(r.platt_b, m.platt_b);
   EXPECT_EQ(r.threshold, m.threshold);
   EXPECT_EQ(r.provenance, m.provenance);
+  ASSERT_EQ(r.trees.size(), m.trees.size());
+  EXPECT_EQ(r.trees.back().feature, m.trees.back().feature);
+  EXPECT_EQ(r.trees.back().value, m.trees.back().value);
   EXPECT_EQ(slurp(p), head_verifier_yaml(r));  // the same bytes again
   std::mt19937 rng(3);
-  const HeadDetection d = candidate(true, rng, {0, 0, 10, 10});
-  EXPECT_EQ(r.probability(d), m.probability(d));
+  HeadDetection d = candidate(true, rng, {0, 0, 10, 10});
+  for (const float share : {0.5f, 1.0f}) {  // both sides of the last tree's split
+    d.shape_measured.fill(share);
+    EXPECT_EQ(r.probability(d), m.probability(d));
+  }
+  d.shape_measured.fill(0.5f);
+  const double p_half = r.probability(d);
+  d.shape_measured.fill(1.0f);
+  EXPECT_NE(r.probability(d), p_half);  // the shape features are read
   std::filesystem::remove(p);
 }
 
 TEST(HeadVerifier, MalformedFilesAreRefusedWithTheReason) {
-  const std::string good = head_verifier_yaml(*shipped_head_verifier());
+  const std::string good = head_verifier_yaml(format2_model());
   EXPECT_EQ(parse_error(good), "");
-  EXPECT_NE(parse_error(replaced(good, "format_version: 1", "format_version: 2"))
-                .find("format version 2, this build reads 1"),
+  EXPECT_NE(parse_error(replaced(good, "format_version: 2", "format_version: 3"))
+                .find("format version 3, this build reads 1 and 2"),
             std::string::npos);
-  EXPECT_NE(parse_error(replaced(good, "format_version: 1\n", "")).find("format_version"),
+  EXPECT_NE(parse_error(replaced(good, "format_version: 2\n", "")).find("format_version"),
+            std::string::npos);
+  // A format 2 file called format 1, and a format 1 file called format 2: their feature lists
+  // are not that format's.
+  EXPECT_NE(parse_error(replaced(good, "format_version: 2", "format_version: 1")).find("format 1"),
+            std::string::npos);
+  EXPECT_NE(parse_error(replaced(head_verifier_yaml(format1_model()), "format_version: 1",
+                                 "format_version: 2"))
+                .find("format 2"),
+            std::string::npos);
+  // A renamed and a missing shape cell.
+  EXPECT_NE(
+      parse_error(replaced(good, "   - shape_dz_r2c3\n", "   - shape_dz_r3c2\n")).find("differ"),
+      std::string::npos);
+  EXPECT_NE(parse_error(replaced(good, "   - shape_measured_r0c0\n", "")).find("differ"),
             std::string::npos);
   EXPECT_NE(
       parse_error(replaced(good, "headloc-head-verifier", "headloc-skin-model")).find("'format'"),
@@ -229,6 +326,49 @@ TEST(HeadVerifierTraining, SeparatesHeadsMeetsTheBudgetAndIsDeterministic) {
 
 // Replay: an accepted head suppresses the candidates overlapping it at its depth, a false one
 // counts, and a second detection of a found head is a false head.
+// Candidates whose scalar features are all head-like, told apart by the shape grid alone: a head
+// over shoulders before a far background, or a head-sized bump on a wall (everything beside it
+// at its depth). The trees grown with the features sorted once are those of the reference.
+TEST(HeadVerifierTraining, LearnsHeadOverShouldersFromTheShapeGrid) {
+  const auto shaped = [](int n, unsigned seed) {
+    std::mt19937 rng(seed);
+    std::normal_distribution<float> noise(0.0f, 0.03f);
+    std::vector<VerifierFrame> out;
+    for (int f = 0; f < n; ++f) {
+      VerifierFrame fr;
+      fr.required = {0};
+      for (int k = 0; k < 4; ++k) {
+        VerifierCandidate c;
+        c.head = candidate(true, rng, cv::Rect(80 * k, 100, 40, 50));
+        c.truth = k == 1 ? 0 : -1;
+        for (int r = 0; r < kShapeRows; ++r) {
+          for (int col = 0; col < kShapeCols; ++col) {
+            const size_t cell = static_cast<size_t>(r * kShapeCols + col);
+            const bool person = col == 2 || (r >= 3 && col >= 1 && col <= 3);
+            c.head.shape_dz[cell] = (c.truth == 0 && !person ? 0.8f : 0.03f) + noise(rng);
+            c.head.shape_measured[cell] = 1.0f;
+          }
+        }
+        fr.candidates.push_back(c);
+      }
+      out.push_back(fr);
+    }
+    return out;
+  };
+  const std::vector<VerifierFrame> fit = shaped(60, 11), val = shaped(40, 12);
+  VerifierTrainingOptions to;
+  to.target_false_heads_per_frame = 0.05;
+  to.trees = 20;
+  const HeadVerifier m = train_head_verifier(fit, val, to);
+  HeadLocatorOptions lo;
+  lo.decision = HeadDecision::kHandCuts;
+  const VerifierReplay r = replay_verifier(shaped(40, 13), m, m.threshold, lo);
+  EXPECT_GE(r.found, 36);
+  EXPECT_LE(r.false_heads, 2);
+  to.presort = false;
+  EXPECT_EQ(head_verifier_yaml(train_head_verifier(fit, val, to)), head_verifier_yaml(m));
+}
+
 TEST(HeadVerifierTraining, ReplayFollowsTheLocatorsSuppression) {
   std::mt19937 rng(5);
   VerifierFrame f;

@@ -348,6 +348,8 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
   det.above_fill = m->above_fill;
   det.below_fill = m->below_fill;
   det.level_share = m->level_share;
+  det.shape_dz = m->shape_dz;
+  det.shape_measured = m->shape_measured;
   const auto rejected = [&](Rejection why) {
     count_rejection(result.rejections, why);
     if (o.keep_rejected || why == Rejection::kMeasured) {

@@ -536,6 +536,46 @@ void measure_level(const MeasureInput& in, const cv::Vec3d& c3, HeadMeasurements
   m.level_share = all > 0 ? static_cast<double>(level) / static_cast<double>(all) : 0.0;
 }
 
+void measure_shape(const MeasureInput& in, HeadMeasurements& m) {
+  m.shape_dz.fill(0.0f);
+  m.shape_measured.fill(0.0f);
+  const cv::Mat& disparity = in.disparity;
+  const LocatorCamera& c = in.cam;
+  if (!(m.z_surface > 0.05)) return;
+  const double px_per_m = c.f / m.z_surface;
+  const double cell_w = kShapeWidthM / kShapeCols * px_per_m;
+  const double cell_h = (kShapeAboveM + kShapeBelowM) / kShapeRows * px_per_m;
+  const double u_left = m.centre.x - 0.5 * kShapeWidthM * px_per_m;
+  const double v_top = m.centre.y - kShapeAboveM * px_per_m;
+  const int u_min = std::max(0, in.options.unreliable_left_px);
+  std::array<float, kShapeSamples * kShapeSamples> dz{};
+  for (int r = 0; r < kShapeRows; ++r) {
+    for (int col = 0; col < kShapeCols; ++col) {
+      int n = 0;
+      for (int i = 0; i < kShapeSamples; ++i) {
+        const int v =
+            static_cast<int>(std::floor(v_top + (r + (i + 0.5) / kShapeSamples) * cell_h));
+        if (v < 0 || v >= disparity.rows) continue;
+        const float* row = disparity.ptr<float>(v);
+        for (int j = 0; j < kShapeSamples; ++j) {
+          const int u =
+              static_cast<int>(std::floor(u_left + (col + (j + 0.5) / kShapeSamples) * cell_w));
+          if (u < u_min || u >= disparity.cols || !valid_disparity(row[u])) continue;
+          dz[static_cast<size_t>(n++)] =
+              static_cast<float>(c.fb / static_cast<double>(row[u]) - m.z_surface);
+        }
+      }
+      const size_t k = static_cast<size_t>(r * kShapeCols + col);
+      m.shape_measured[k] = static_cast<float>(n) / (kShapeSamples * kShapeSamples);
+      if (n == 0) continue;
+      // The median (the (n / 2)-th smallest, 0-based: the upper one of an even n).
+      const auto mid = dz.begin() + n / 2;
+      std::nth_element(dz.begin(), mid, dz.begin() + n);
+      m.shape_dz[k] = std::clamp(*mid, -1.0f, 1.0f);
+    }
+  }
+}
+
 std::optional<HeadMeasurements> measure_head(const MeasureInput& in, const cv::Rect& box,
                                              const HeadSlice& slice) {
   std::optional<HeadMeasurements> m = measure_centre(in, box, slice.d_lo, slice.d_hi);
@@ -553,6 +593,7 @@ std::optional<HeadMeasurements> measure_head(const MeasureInput& in, const cv::R
   measure_above(in, head_box, *m);
   measure_below(in, *m);
   measure_level(in, c3, *m);
+  measure_shape(in, *m);
   return m;
 }
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cassert>
 #include <cmath>
+#include <cstdint>
 #include <fstream>
 #include <set>
 
@@ -23,6 +24,7 @@ const char* shipped_head_verifier_yaml();
 namespace {
 
 constexpr const char* kFormatName = "headloc-head-verifier";
+constexpr double kNoShapeSample = 2.0;  // shape_dz of a cell without a measured sample
 
 double finite_or(double v, double fallback = 0.0) { return std::isfinite(v) ? v : fallback; }
 double clamp_t(double t) { return std::clamp(finite_or(t), -10.0, 40.0); }
@@ -82,34 +84,52 @@ const std::vector<std::string>& head_verifier_feature_names() {
       "measured_fill",   // measured in-slice pixels / ellipse area (disparity confidence)
       "depth_m",         // distance of the head centre
   };
-  return names;
+  static const std::vector<std::string> all = [] {
+    std::vector<std::string> v = names;
+    for (const char* kind : {"shape_dz", "shape_measured"}) {
+      for (int r = 0; r < kShapeRows; ++r) {
+        for (int c = 0; c < kShapeCols; ++c) {
+          v.push_back(std::string(kind) + "_r" + std::to_string(r) + "c" + std::to_string(c));
+        }
+      }
+    }
+    return v;
+  }();
+  return all;
 }
 
 std::vector<double> head_verifier_features(const HeadDetection& h) {
   const double wr = std::log(std::max(finite_or(h.width_ratio), 0.05));
   const bool floor = std::isfinite(h.height_m);
   const double height = floor ? h.height_m : 0.0;
-  return {finite_or(h.correlation),
-          finite_or(h.skin_share),
-          h.depth_only ? 1.0 : 0.0,
-          100 * std::clamp(finite_or(h.relief_m), -0.5, 0.5),
-          clamp_t(h.relief_t),
-          100 * std::clamp(finite_or(h.relief_block_m), -0.5, 0.5),
-          clamp_t(h.relief_block_t),
-          h.relief_fitted ? 1.0 : 0.0,
-          h.relief_photometric ? 1.0 : 0.0,
-          wr,
-          wr * wr,
-          finite_or(h.side_fill),
-          finite_or(h.above_fill),
-          finite_or(h.below_fill, 1.0),
-          finite_or(h.level_share),
-          floor ? 1.0 : 0.0,
-          height,
-          height * height,
-          std::min(finite_or(h.depth_spread_m), 2.0),
-          std::min(finite_or(h.measured_fill), 2.0),
-          finite_or(h.center_left[2])};
+  std::vector<double> f = {finite_or(h.correlation),
+                           finite_or(h.skin_share),
+                           h.depth_only ? 1.0 : 0.0,
+                           100 * std::clamp(finite_or(h.relief_m), -0.5, 0.5),
+                           clamp_t(h.relief_t),
+                           100 * std::clamp(finite_or(h.relief_block_m), -0.5, 0.5),
+                           clamp_t(h.relief_block_t),
+                           h.relief_fitted ? 1.0 : 0.0,
+                           h.relief_photometric ? 1.0 : 0.0,
+                           wr,
+                           wr * wr,
+                           finite_or(h.side_fill),
+                           finite_or(h.above_fill),
+                           finite_or(h.below_fill, 1.0),
+                           finite_or(h.level_share),
+                           floor ? 1.0 : 0.0,
+                           height,
+                           height * height,
+                           std::min(finite_or(h.depth_spread_m), 2.0),
+                           std::min(finite_or(h.measured_fill), 2.0),
+                           finite_or(h.center_left[2])};
+  f.reserve(f.size() + 2 * kShapeCells);
+  for (size_t k = 0; k < static_cast<size_t>(kShapeCells); ++k) {
+    f.push_back(h.shape_measured[k] > 0 ? finite_or(h.shape_dz[k]) : kNoShapeSample);
+  }
+  for (size_t k = 0; k < static_cast<size_t>(kShapeCells); ++k)
+    f.push_back(finite_or(h.shape_measured[k]));
+  return f;
 }
 
 double VerifierTree::evaluate(const std::vector<double>& f) const {
@@ -122,9 +142,9 @@ double VerifierTree::evaluate(const std::vector<double>& f) const {
 }
 
 double HeadVerifier::logit(const std::vector<double>& f) const {
-  assert(f.size() == weights.size());
+  assert(f.size() >= weights.size());
   double z = bias;
-  for (size_t i = 0; i < f.size(); ++i) z += weights[i] * (f[i] - mean[i]) / scale[i];
+  for (size_t i = 0; i < weights.size(); ++i) z += weights[i] * (f[i] - mean[i]) / scale[i];
   for (const VerifierTree& t : trees) z += t.evaluate(f);
   return z;
 }
@@ -138,7 +158,13 @@ double HeadVerifier::probability(const HeadDetection& head) const {
 }
 
 void HeadVerifier::validate() const {
-  const size_t n = head_verifier_feature_names().size();
+  const size_t all = head_verifier_feature_names().size();
+  const size_t n = weights.size();
+  if (n != all && n != kFormat1Features) {
+    throw Error("head verifier: weights holds " + std::to_string(n) + " values, expected " +
+                std::to_string(all) + " (format 2) or " + std::to_string(kFormat1Features) +
+                " (format 1)");
+  }
   const auto check_size = [&](const std::vector<double>& v, const char* name) {
     if (v.size() != n) {
       throw Error(std::string("head verifier: ") + name + " holds " + std::to_string(v.size()) +
@@ -194,14 +220,16 @@ std::string head_verifier_yaml(const HeadVerifier& m) {
   cv::FileStorage fs(
       ".yml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
   fs << "format" << kFormatName;
-  fs << "format_version" << HeadVerifier::kFormatVersion;
+  const size_t n = m.weights.size();
+  fs << "format_version"
+     << (n == HeadVerifier::kFormat1Features ? 1 : HeadVerifier::kFormatVersion);
   fs << "description"
      << "headloc head verifier: logistic regression on standardised candidate features, Platt "
         "scaled; p = 1 / (1 + exp(-(platt_a z + platt_b))), z = bias + sum w_i (f_i - mean_i) / "
         "scale_i; a head when p >= threshold (docs/head.md, docs/file-formats.md)";
   fs << "features"
      << "[";
-  for (const std::string& name : head_verifier_feature_names()) fs << name;
+  for (size_t i = 0; i < n; ++i) fs << head_verifier_feature_names()[i];
   fs << "]";
   const auto list = [&](const char* key, const std::vector<double>& v) {
     fs << key << "[";
@@ -280,9 +308,10 @@ HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem:
     if (version.empty() || !version.isInt()) {
       throw FileError(path, "missing key 'format_version' (an integer)");
     }
-    if (static_cast<int>(version) != HeadVerifier::kFormatVersion) {
-      throw FileError(path, "head verifier format version " +
-                                std::to_string(static_cast<int>(version)) + ", this build reads " +
+    const int format_version = static_cast<int>(version);
+    if (format_version != 1 && format_version != HeadVerifier::kFormatVersion) {
+      throw FileError(path, "head verifier format version " + std::to_string(format_version) +
+                                ", this build reads 1 and " +
                                 std::to_string(HeadVerifier::kFormatVersion));
     }
     const cv::FileNode features = root["features"];
@@ -294,13 +323,18 @@ HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem:
       if (!e.isString()) throw FileError(path, "key 'features' must hold names only");
       names.push_back(static_cast<std::string>(e));
     }
-    const std::vector<std::string>& expected = head_verifier_feature_names();
+    const std::vector<std::string>& all = head_verifier_feature_names();
+    const std::vector<std::string> expected(
+        all.begin(), all.begin() + static_cast<std::ptrdiff_t>(format_version == 1
+                                                                   ? HeadVerifier::kFormat1Features
+                                                                   : all.size()));
     if (names != expected) {
       std::string want;
       for (const std::string& n : expected) want += (want.empty() ? "" : ", ") + n;
       throw FileError(path, "key 'features' lists " + std::to_string(names.size()) +
                                 " features that differ from this build's " +
-                                std::to_string(expected.size()) + " (" + want + ")");
+                                std::to_string(expected.size()) + " of format " +
+                                std::to_string(format_version) + " (" + want + ")");
     }
     m.mean = read_numbers(root, path, "mean", expected.size());
     m.scale = read_numbers(root, path, "scale", expected.size());
@@ -467,11 +501,16 @@ void fit_platt(const std::vector<double>& z, const std::vector<double>& y, doubl
 // largest gain G_L^2/(H_L+l2) + G_R^2/(H_R+l2) - G^2/(H+l2)), grown depth first; nodes are numbered
 // in creation order, so children follow their parent. Ties go to the lower feature, then the
 // lower threshold: the result depends on the data only.
+// sorted[f] holds every sample index ordered by (x[i][f], i), computed once for all trees; a
+// node reads its own samples in that order (in_node), which is the order a sort of the node's
+// samples by the same key gives: the same trees as sorting at every node, at O(samples) a feature.
 struct TreeGrower {
   const std::vector<std::vector<double>>& x;
   const std::vector<double>& g;
   const std::vector<double>& h;
   const VerifierTrainingOptions& o;
+  const std::vector<std::vector<std::uint32_t>>& sorted;
+  std::vector<std::uint8_t>& in_node;  // scratch, all 0 between calls
   VerifierTree tree;
 
   int grow(std::vector<size_t>& idx, int depth) {
@@ -494,11 +533,21 @@ struct TreeGrower {
     double best_gain = 1e-9, best_thr = 0;
     int best_f = -1;
     const size_t nf = x.front().size();
-    std::vector<size_t> order = idx;
+    std::vector<size_t> order;
+    order.reserve(idx.size());
+    for (size_t i : idx) in_node[i] = 1;
     for (size_t f = 0; f < nf; ++f) {
-      std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
-        return x[a][f] < x[b][f] || (x[a][f] == x[b][f] && a < b);
-      });
+      if (sorted.empty()) {  // the reference: sort the node's samples
+        order = idx;
+        std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+          return x[a][f] < x[b][f] || (x[a][f] == x[b][f] && a < b);
+        });
+      } else {
+        order.clear();
+        for (std::uint32_t i : sorted[f]) {
+          if (in_node[i]) order.push_back(i);
+        }
+      }
       double gl = 0, hl = 0;
       for (size_t k = 0; k + 1 < order.size(); ++k) {
         gl += g[order[k]];
@@ -519,6 +568,7 @@ struct TreeGrower {
         }
       }
     }
+    for (size_t i : idx) in_node[i] = 0;
     if (best_f < 0) return node;
     std::vector<size_t> left, right;
     for (size_t i : idx) {
@@ -621,6 +671,15 @@ void fit_boosted_trees(const Samples& s, const VerifierTrainingOptions& o, HeadV
   const size_t n = s.x.size();
   std::vector<double> margin(n), grad(n), hess(n);
   for (size_t i = 0; i < n; ++i) margin[i] = m.logit(s.x[i]);
+  const size_t nf = s.x.empty() || !o.presort ? 0 : s.x.front().size();
+  std::vector<std::vector<std::uint32_t>> sorted(nf, std::vector<std::uint32_t>(n));
+  for (size_t f = 0; f < nf; ++f) {
+    for (size_t i = 0; i < n; ++i) sorted[f][i] = static_cast<std::uint32_t>(i);
+    std::sort(sorted[f].begin(), sorted[f].end(), [&](std::uint32_t a, std::uint32_t b) {
+      return s.x[a][f] < s.x[b][f] || (s.x[a][f] == s.x[b][f] && a < b);
+    });
+  }
+  std::vector<std::uint8_t> in_node(n, 0);
   for (int round = 0; round < o.trees; ++round) {
     for (size_t i = 0; i < n; ++i) {
       const double p = sigmoid(margin[i]);
@@ -629,7 +688,7 @@ void fit_boosted_trees(const Samples& s, const VerifierTrainingOptions& o, HeadV
     }
     std::vector<size_t> all(n);
     for (size_t i = 0; i < n; ++i) all[i] = i;
-    TreeGrower grower{s.x, grad, hess, o, {}};
+    TreeGrower grower{s.x, grad, hess, o, sorted, in_node, {}};
     grower.grow(all, 0);
     if (grower.tree.feature.size() == 1) break;  // no split gains anything
     for (size_t i = 0; i < n; ++i) margin[i] += grower.tree.evaluate(s.x[i]);

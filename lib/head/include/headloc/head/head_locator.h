@@ -73,6 +73,7 @@
 // Each step is a function of head_stages.h with its own test.
 #pragma once
 
+#include <array>
 #include <filesystem>
 #include <iosfwd>
 #include <limits>
@@ -227,6 +228,13 @@ struct HeadLocatorOptions {
   void validate() const;
 };
 
+// The candidate's depth shape for the verifier (measure_shape, head_stages.h): a grid of
+// kShapeRows x kShapeCols cells on a metric window around the head centre, 0.6 m wide and 0.8 m
+// tall (0.2 m above the centre to 0.6 m below it in the image: head, neck, shoulders, chest),
+// so the same cell holds the same part of a person for every focal length, baseline and distance.
+inline constexpr int kShapeCols = 5, kShapeRows = 6, kShapeCells = kShapeCols * kShapeRows;
+inline constexpr double kShapeWidthM = 0.6, kShapeAboveM = 0.2, kShapeBelowM = 0.6;
+
 struct HeadDetection {
   cv::Rect box;            // head box (the model's ellipse a x 0.8b), left rectified pixels
   cv::Vec3d center_left;   // head centre, metres, left rectified frame
@@ -247,10 +255,14 @@ struct HeadDetection {
   double height_m = std::numeric_limits<double>::quiet_NaN();  // above the floor, if known
   int slice = 0;                                               // slice index (0 = farthest)
   bool haar_confirmed = false;                                 // set only when the cascade is used
-  bool depth_only = false;       // found by the search without the skin filter
-  bool relief_fitted = false;    // the block-matching relief fit had enough interior pixels
-  double depth_spread_m = 0;     // p90 - p10 of the in-slice depths in the head ellipse
-  double measured_fill = 0;      // measured in-slice pixels / the ellipse's area
+  bool depth_only = false;     // found by the search without the skin filter
+  bool relief_fitted = false;  // the block-matching relief fit had enough interior pixels
+  double depth_spread_m = 0;   // p90 - p10 of the in-slice depths in the head ellipse
+  double measured_fill = 0;    // measured in-slice pixels / the ellipse's area
+  // Per shape cell (row-major, top row first): the median measured depth minus the head's
+  // surface depth, metres, clamped to -1..1 (0 where shape_measured is 0), and the share of the
+  // cell's samples that are measured (in the image and valid in the disparity's mask).
+  std::array<float, kShapeCells> shape_dz{}, shape_measured{};
   double probability = -1;       // the verifier's calibrated p (-1: not computed)
   const char* rejected_by = "";  // in HeadLocatorResult::rejected: the test it failed
 };

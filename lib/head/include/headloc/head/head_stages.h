@@ -7,6 +7,7 @@
 // The suppression rule (overlaps_kept) is the one rule both passes use.
 #pragma once
 
+#include <array>
 #include <optional>
 #include <vector>
 
@@ -107,6 +108,7 @@ struct HeadMeasurements {
   double width_ratio = 0, side_fill = 0, above_fill = 0;
   double below_fill = 1;  // 1: unknown
   double level_share = 0;
+  std::array<float, kShapeCells> shape_dz{}, shape_measured{};  // measure_shape
 };
 
 // Everything the measurements read.
@@ -131,6 +133,14 @@ void measure_above(const MeasureInput& in, const cv::Rect& box, HeadMeasurements
 void measure_below(const MeasureInput& in, HeadMeasurements& m);
 // A level surface beside the head at its height (needs the floor).
 void measure_level(const MeasureInput& in, const cv::Vec3d& centre_3d, HeadMeasurements& m);
+// The depth shape around the head (HeadDetection::shape_dz, shape_measured): each cell of the
+// metric window (kShapeWidthM x (kShapeAboveM + kShapeBelowM) at the head's surface depth
+// z_surface, centred on m.centre horizontally) is sampled on a kShapeSamples x kShapeSamples
+// grid of pixels; a sample is measured when in the image, right of unreliable_left_px and
+// valid in the disparity; dz is the median of fb / d - z_surface over the measured samples.
+// The cost is the same at every scale: kShapeCells x kShapeSamples^2 pixel reads.
+inline constexpr int kShapeSamples = 5;
+void measure_shape(const MeasureInput& in, HeadMeasurements& m);
 // All of them for the candidate's box (nullopt: too few in-slice pixels).
 std::optional<HeadMeasurements> measure_head(const MeasureInput& in, const cv::Rect& box,
                                              const HeadSlice& slice);

@@ -41,8 +41,12 @@ struct VerifierTree {
 };
 
 struct HeadVerifier {
-  static constexpr int kFormatVersion = 1;
-  std::vector<double> mean, scale, weights;  // one per feature, head_verifier_feature_names order
+  // Format 2: the 81 features of head_verifier_feature_names() (the 21 of format 1, then the 60
+  // depth-shape cells). A format 1 file (the first 21 features) is still read and evaluated.
+  static constexpr int kFormatVersion = 2;
+  static constexpr size_t kFormat1Features = 21;
+  std::vector<double> mean, scale, weights;  // one per feature used, head_verifier_feature_names
+                                             // order: all of them, or the first kFormat1Features
   double bias = 0;
   std::vector<VerifierTree> trees;  // boosting on top of the regression (may be empty)
   double platt_a = 1, platt_b = 0;  // calibration of the logit
@@ -58,13 +62,16 @@ struct HeadVerifier {
   void validate() const;
 };
 
-// The features, in the model's order (names as in the file).
+// The features, in the model's order (names as in the file): the 21 scalar measurements, then
+// shape_dz_rRcC (HeadDetection::shape_dz of cell row R, column C; 2 where the cell has no measured
+// sample: beyond the clamped range, so a tree can split it off) and shape_measured_rRcC.
 const std::vector<std::string>& head_verifier_feature_names();
 // The feature vector of a measured candidate (non-finite measurements become 0).
 std::vector<double> head_verifier_features(const HeadDetection& head);
 
 // File I/O. read_* throws FileError (missing file, not YAML, missing or malformed key, another
-// format version, a different feature list, bad values) naming the path and the key.
+// format version, a feature list other than format 1's or 2's, bad values) naming the path and the
+// key.
 HeadVerifier read_head_verifier(const std::filesystem::path& path);
 HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem::path& source);
 std::string head_verifier_yaml(const HeadVerifier& model);  // what write_head_verifier writes
@@ -100,6 +107,9 @@ struct VerifierTrainingOptions {
   double shrinkage = 0.1;                      // each tree's leaves times this; (0, 1]
   double tree_l2 = 1.0;                        // ridge on the leaf values; >= 0
   int min_leaf_samples = 10;                   // >= 1
+  // Sort the samples by each feature once for all trees (false: at every node, the plain
+  // reference; both give the same trees, bit for bit).
+  bool presort = true;
   void validate() const;
 };
 
