@@ -355,12 +355,33 @@ TEST(HeadLocator, VerifiesOnMeasuredPixelsOnly) {
   }
   HeadLocatorOptions keep;
   keep.keep_rejected = true;
-  const HeadLocatorResult dense = HeadLocator(s.rig, keep).locate(s.left, filled, skin);
-  EXPECT_TRUE(dense.heads.empty()) << dense.heads[0];
   const HeadLocatorResult measured =
       HeadLocator(s.rig, keep).locate(s.left, filled, skin, cv::Mat(), valid);
   ASSERT_EQ(measured.heads.size(), 1u);
-  EXPECT_LT(cv::norm(measured.heads[0].center_left - s.heads[0].center_left), 0.1);
+  const HeadDetection& found = measured.heads[0];
+  EXPECT_LT(cv::norm(found.center_left - s.heads[0].center_left), 0.1);
+  // The same head measured on the dense map: the filled columns halve its width; on measured
+  // pixels only it is the full head's. The shape grid's head cell (row 1, centre column) reads
+  // the mask too: about half its samples are unmeasured, none on the dense map.
+  const HeadLocatorResult dense = HeadLocator(s.rig, keep).locate(s.left, filled, skin);
+  const HeadDetection* same = nullptr;
+  for (const auto* list : {&dense.heads, &dense.rejected}) {
+    for (const HeadDetection& d : *list) {
+      if (cv::norm(d.center_left - s.heads[0].center_left) < 0.1) same = &d;
+    }
+  }
+  ASSERT_NE(same, nullptr);
+  EXPECT_LT(same->width_ratio, 0.75 * found.width_ratio);
+  const size_t head_cell = size_t{kShapeCols} + size_t{kShapeCols} / 2;
+  EXPECT_EQ(same->shape_measured[head_cell], 1.0f);
+  EXPECT_GT(found.shape_measured[head_cell], 0.3f);
+  EXPECT_LT(found.shape_measured[head_cell], 0.7f);
+  // The hand-set cuts reject the half-width head (size) and find the head on measured pixels.
+  HeadLocatorOptions cuts = keep;
+  cuts.decision = HeadDecision::kHandCuts;
+  EXPECT_TRUE(HeadLocator(s.rig, cuts).locate(s.left, filled, skin).heads.empty());
+  EXPECT_EQ(HeadLocator(s.rig, cuts).locate(s.left, filled, skin, cv::Mat(), valid).heads.size(),
+            1u);
   // A mask of another size is an error naming it.
   EXPECT_THROW(locator.locate(s.left, filled, skin, cv::Mat(), cv::Mat::zeros(10, 10, CV_8UC1)),
                Error);

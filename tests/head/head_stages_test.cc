@@ -302,7 +302,9 @@ cv::Mat person_disparity(const LocatorCamera& cam, cv::Size size, cv::Point2d c,
 TEST(HeadStages, ShapeGridIsMetricAndReadsMeasuredPixelsOnly) {
   constexpr double kDepthTol = 0.02;  // m: the discretisation of the rendered disparity
   HeadLocatorOptions o;
-  const auto cell = [](int r, int c) { return static_cast<size_t>(r * kShapeCols + c); };
+  const auto cell = [](int r, int c) {
+    return static_cast<size_t>(r) * kShapeCols + static_cast<size_t>(c);
+  };
   HeadMeasurements m;
   m.centre = {320, 180};
   m.z_surface = 2.0;
@@ -342,7 +344,7 @@ TEST(HeadStages, ShapeGridIsMetricAndReadsMeasuredPixelsOnly) {
   // not read: the bottom row is unmeasured, its depth 0.
   cv::Mat holes = near.clone();
   const int chest_top = static_cast<int>(std::ceil(m.centre.y + 0.4667 * kCam.f / 2.0));
-  holes.rowRange(chest_top, holes.rows).setTo(kInf);
+  holes.rowRange(chest_top, holes.rows).setTo(static_cast<double>(kInf));
   HeadMeasurements hm = m;
   measure_shape(input(holes, o), hm);
   for (int c = 0; c < kShapeCols; ++c) {

@@ -343,7 +343,7 @@ TEST(HeadVerifierTraining, LearnsHeadOverShouldersFromTheShapeGrid) {
         c.truth = k == 1 ? 0 : -1;
         for (int r = 0; r < kShapeRows; ++r) {
           for (int col = 0; col < kShapeCols; ++col) {
-            const size_t cell = static_cast<size_t>(r * kShapeCols + col);
+            const size_t cell = static_cast<size_t>(r) * kShapeCols + static_cast<size_t>(col);
             const bool person = col == 2 || (r >= 3 && col >= 1 && col <= 3);
             c.head.shape_dz[cell] = (c.truth == 0 && !person ? 0.8f : 0.03f) + noise(rng);
             c.head.shape_measured[cell] = 1.0f;

@@ -565,7 +565,7 @@ void measure_shape(const MeasureInput& in, HeadMeasurements& m) {
               static_cast<float>(c.fb / static_cast<double>(row[u]) - m.z_surface);
         }
       }
-      const size_t k = static_cast<size_t>(r * kShapeCols + col);
+      const size_t k = static_cast<size_t>(r) * kShapeCols + static_cast<size_t>(col);
       m.shape_measured[k] = static_cast<float>(n) / (kShapeSamples * kShapeSamples);
       if (n == 0) continue;
       // The median (the (n / 2)-th smallest, 0-based: the upper one of an even n).

@@ -125,10 +125,11 @@ std::vector<double> head_verifier_features(const HeadDetection& h) {
                            finite_or(h.center_left[2])};
   f.reserve(f.size() + 2 * kShapeCells);
   for (size_t k = 0; k < static_cast<size_t>(kShapeCells); ++k) {
-    f.push_back(h.shape_measured[k] > 0 ? finite_or(h.shape_dz[k]) : kNoShapeSample);
+    f.push_back(h.shape_measured[k] > 0 ? finite_or(static_cast<double>(h.shape_dz[k]))
+                                        : kNoShapeSample);
   }
   for (size_t k = 0; k < static_cast<size_t>(kShapeCells); ++k)
-    f.push_back(finite_or(h.shape_measured[k]));
+    f.push_back(finite_or(static_cast<double>(h.shape_measured[k])));
   return f;
 }
 
