@@ -1,6 +1,9 @@
 // monitor-make-sequence: renders one scenario family of the monitor's sequence evaluation
 // (lib/testing sequence_families.h) into a replay folder with truth.csv, and prints the hazard
-// point for the config. `--list` prints the families.
+// point for the config. `--list` prints the families. `--commissioning` prints the YAML a config
+// appends for the family's commissioned cell (its machine volumes from the family's geometry, with
+// the restart interlock they need; nothing for a family without machine parts) and, on stderr,
+// the operator's resets of the start-up procedure (--hold-time-s: the config's hold time).
 //
 //   monitor-make-sequence --family walkin --seed 1 --seconds 10 --out DIR [--empty]
 //                         [--ellipsoid-heads | --head-mesh FILE.obj[.gz] [--head-texture IMG]]
@@ -29,9 +32,20 @@ int main(int argc, char** argv) {
     SequenceOptions o;
     app::HeadMeshArgs mesh_args;
     std::string out, size = "640x480";
+    double margin_m = 0.15, hold_s = 0.3;
     app::po::options_description desc("options");
     desc.add_options()("help,h", "show this help")("list", "print the families and exit")(
         "family", app::po::value(&o.family)->default_value(o.family), "the family to render")(
+        "commissioning",
+        "print the YAML of the family's commissioned cell (machine_volumes and "
+        "restart_interlock; empty without machine parts) and exit")(
+        "margin-m", app::po::value(&margin_m)->default_value(margin_m),
+        "--commissioning: the margin around each part's swept space, metres")(
+        "reset-frames",
+        "print the replay frames of the operator's resets with machine volumes (the first at "
+        "once, the second after the start-up FAULT's hold) and exit")(
+        "hold-time-s", app::po::value(&hold_s)->default_value(hold_s),
+        "--reset-frames: the config's hold_time_s")(
         "seed", app::po::value(&o.seed)->default_value(o.seed),
         "varies paths, faces, clothes, noise, the bump")(
         "seconds", app::po::value(&o.seconds)->default_value(o.seconds), "length at 30 fps")(
@@ -51,6 +65,18 @@ int main(int argc, char** argv) {
       for (const SequenceFamily& f : sequence_families())
         std::printf("%-16s %-5s %s\n", f.name.c_str(), f.safe ? "safe" : (f.faults ? "fault" : ""),
                     f.what.c_str());
+      return 0;
+    }
+    if (vm.count("commissioning")) {
+      std::fputs(family_commissioning_yaml(o.family, margin_m).c_str(), stdout);
+      return 0;
+    }
+    if (vm.count("reset-frames")) {
+      if (family_machine_volumes(o.family).empty()) return 0;  // no volumes: no reset procedure
+      std::string line;
+      for (std::uint64_t f : commissioning_reset_frames(hold_s))
+        line += (line.empty() ? "" : " ") + std::to_string(f);
+      std::printf("%s\n", line.c_str());
       return 0;
     }
     if (out.empty()) throw OptionError("--out is required (see --help)");

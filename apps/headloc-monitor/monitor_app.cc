@@ -52,10 +52,17 @@ void MonitorAppOptions::validate() const {
                  commission.write_floor ? "--write-floor" : "--floor-picture", "given",
                  "only with --learn-background");
   const bool cameras_given = !left_device.empty() || !right_device.empty();
-  require_option(!replay.empty() || cameras_given, "--replay / --left-device", "none",
+  require_option(is_replay() || cameras_given, "--replay / --left-device", "none",
                  "a replay folder, or --left-device and --right-device");
-  require_option(replay.empty() || !cameras_given, "--replay", replay.string(),
+  require_option(!is_replay() || !cameras_given, "--replay", replay.string(),
                  "either --replay or the cameras, not both");
+  require_option(replay.empty() || !memory_replay, "--replay", replay.string(),
+                 "either a replay folder or the tool's own replay, not both");
+  require_option(
+      !memory_replay || (memory_replay_period_ms > 0 && memory_replay_period_ms <= 60000),
+      "memory_replay_period_ms", std::to_string(memory_replay_period_ms), "(0, 60000] ms");
+  require_option(!memory_replay || replay_rate_fps == 0, "--replay-rate",
+                 std::to_string(replay_rate_fps), "max for the tool's own replay");
   if (cameras_given) {
     require_option(!left_device.empty() && !right_device.empty(),
                    left_device.empty() ? "--left-device" : "--right-device", "''",
@@ -74,7 +81,7 @@ void MonitorAppOptions::validate() const {
                  "> 0 seconds");
   // Rehearsal only: a reset at a frame number means something only for a replay whose every
   // frame is processed; live, the operator presses the button.
-  require_option(replay_reset_frames.empty() || (!replay.empty() && replay_rate_fps == 0),
+  require_option(replay_reset_frames.empty() || (is_replay() && replay_rate_fps == 0),
                  "--replay-reset-at",
                  replay_reset_frames.empty() ? "" : std::to_string(replay_reset_frames.front()),
                  "only with --replay DIR and --replay-rate max (rehearsal: live, the operator "
@@ -108,6 +115,7 @@ void MonitorAppOptions::validate() const {
 namespace {
 
 std::unique_ptr<FrameSource> open_source(const MonitorAppOptions& o) {
+  if (o.memory_replay) return o.memory_replay();
   if (!o.replay.empty()) {
     ReplayOptions ro;
     ro.rate_fps = o.replay_rate_fps;
@@ -120,6 +128,7 @@ std::unique_ptr<FrameSource> open_source(const MonitorAppOptions& o) {
 // or the replay's frame period (a machine that just keeps up with the camera).
 double replay_budget_ms(const MonitorAppOptions& o) {
   if (o.replay_budget_ms > 0) return o.replay_budget_ms;
+  if (o.memory_replay) return o.memory_replay_period_ms;
   std::vector<std::optional<std::int64_t>> times;
   for (const ReplayEntry& e : list_replay(o.replay)) times.push_back(e.t_left_ns);
   return 1000.0 * replay_frame_period_s(times, ReplayOptions{}.nominal_fps);
@@ -132,6 +141,7 @@ std::string size_text(cv::Size s) {
 // A rig for another image size would fault every frame (or, rectified anyway, measure wrongly):
 // refused before anything runs. Cameras: the size they are opened at; a replay: its first pair.
 void check_image_size(const MonitorAppOptions& o, const Rig& rig, const fs::path& rig_file) {
+  if (o.memory_replay) return;  // the tool renders at its rig's size (and checks it)
   if (o.replay.empty()) {
     const cv::Size cameras(o.cameras.camera.width, o.cameras.camera.height);
     if (cameras != rig.image_size)
@@ -397,7 +407,7 @@ RunOptions run_options(const MonitorAppOptions& o, const MonitorConfig& config,
                        const std::atomic<bool>* stop, std::atomic<bool>* metrics_request,
                        std::atomic<bool>* relearn_request) {
   RunOptions ro;
-  ro.lossless = !o.replay.empty() && o.replay_rate_fps == 0;
+  ro.lossless = o.is_replay() && o.replay_rate_fps == 0;
   if (ro.lossless) ro.replay_budget_ms = replay_budget_ms(o);
   ro.replay_reset_frames = o.replay_reset_frames;
   ro.max_frames = o.max_frames;
@@ -406,7 +416,7 @@ RunOptions run_options(const MonitorAppOptions& o, const MonitorConfig& config,
   ro.metrics_request = metrics_request;
   ro.relearn_request = relearn_request;
   ro.background_path = config.background;
-  if (o.replay.empty() && !o.exit_on_camera_loss)
+  if (!o.is_replay() && !o.exit_on_camera_loss)
     ro.reopen_source = [&o]() -> std::unique_ptr<FrameSource> {
       return std::make_unique<V4l2PairSource>(o.left_device, o.right_device, o.cameras);
     };

@@ -3,7 +3,9 @@
 
 #include <atomic>
 #include <filesystem>
+#include <functional>
 #include <iosfwd>
+#include <memory>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -18,7 +20,13 @@ namespace headloc {
 struct MonitorAppOptions {
   std::filesystem::path config;  // the monitor config (YAML), required
   std::filesystem::path replay;  // replay folder, or empty for cameras
-  double replay_rate_fps = 0;    // 0 = max (every frame, as fast as possible)
+  // A tool's replay made in memory (monitor-soak --family: a scenario family rendered as it
+  // plays), instead of a folder: played exactly as --replay DIR (--replay-rate as given; with max,
+  // the replay clock and --replay-reset-at). Its frames must carry recording times; the budget
+  // defaults to memory_replay_period_ms. Not with replay or the cameras.
+  std::function<std::unique_ptr<FrameSource>()> memory_replay;
+  double memory_replay_period_ms = 1000.0 / 30.0;
+  double replay_rate_fps = 0;  // 0 = max (every frame, as fast as possible)
   // --replay-rate max judges the time-based faults on the replay clock with this declared
   // per-frame processing time, ms (replay_clock.h); 0 = the replay's frame period.
   double replay_budget_ms = 0;
@@ -53,6 +61,8 @@ struct MonitorAppOptions {
   std::string setup_token;          // the write token (tests); 16 to 256 of [A-Za-z0-9._~-]
   // Throws OptionError naming the option: exactly one source, both devices, and so on.
   void validate() const;
+  // A replay (a folder or memory_replay), not cameras.
+  bool is_replay() const { return !replay.empty() || static_cast<bool>(memory_replay); }
   // The view server's port: view_port, or 8080 for --setup without --view-port (-1: no server).
   int server_port() const { return view_port >= 0 || !setup ? view_port : 8080; }
 };

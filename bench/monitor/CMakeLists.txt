@@ -12,7 +12,7 @@ headloc_add_bench(setup_bench
 # 30 minutes of monitor time through the run loop (memory, no event lost).
 add_executable(monitor-soak monitor_soak.cc)
 target_link_libraries(monitor-soak PRIVATE headloc_monitor_app headloc::monitor headloc::testing
-                                           headloc::cli)
+                                           headloc::sequence_eval headloc::cli)
 headloc_build_paths(monitor-soak)
 headloc_common_flags(monitor-soak)
 

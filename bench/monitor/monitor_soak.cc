@@ -11,6 +11,17 @@
 // With --config and --replay the soak runs the real pipeline (rectify, SAD, skin, heads, presence
 // with the config's learned background) on the replay, played in a loop as one long recording
 // (recording times continue across loops), instead of the scripted perception.
+//
+//   monitor-soak --family machine_parts --config CELL.yml [--seed 2] [--seconds 900]
+//                [--reset-at 0 --reset-at 10] [--cycle-seconds S] [--out DIR] [--json F]
+//
+// With --family (issue 12's false stops per hour): the scenario family rendered in memory as it
+// plays (lib/testing sequence_loop.h: its cycle ray cast once, fresh sensor noise on every frame,
+// nothing written but the logs), run through run_monitor_app exactly as `headloc-monitor --config
+// CELL.yml --replay DIR --replay-rate max [--replay-reset-at N]` runs a rendered replay (the same
+// config loading, start-up checks, perception, Monitor, replay clock and status log), and scored
+// with lib/testing sequence_eval as monitor_eval scores it: false stops and slows per hour with
+// the exact one-sided 95% Poisson bound. Progress on stderr.
 #include <unistd.h>
 
 #include <cmath>
@@ -18,13 +29,26 @@
 #include <fstream>
 #include <iostream>
 
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <map>
+
+#include <nlohmann/json.hpp>
+
 #include "common/cli.h"
 #include "head_perception.h"
+#include "headloc/core/format.h"
+#include "headloc/core/timer.h"
 #include "headloc/io/replay.h"
 #include "headloc/monitor/config.h"
 #include "headloc/monitor/runner.h"
 #include "headloc/skin/skin_model.h"
+#include "headloc/testing/sequence_eval.h"
+#include "headloc/testing/sequence_families.h"
+#include "headloc/testing/sequence_loop.h"
 #include "headloc/testing/synthetic_scene.h"
+#include "monitor_app.h"
 
 namespace fs = std::filesystem;
 using namespace headloc;
@@ -119,11 +143,169 @@ class ScriptedPerception : public PerceptionPipeline {
   cv::Vec3d hazard_;
 };
 
+std::atomic<bool> g_stop{false};
+extern "C" void on_stop_signal(int) { g_stop = true; }
+
+// Forwards to a source the caller keeps (run_monitor_app owns and destroys what it opens), and
+// ends it early (kEnd) after max_wall_s of wall time or on SIGINT/SIGTERM: the frames played until
+// then are scored.
+class BorrowedSource : public FrameSource {
+ public:
+  BorrowedSource(FrameSource& s, double max_wall_s) : s_(s), max_wall_s_(max_wall_s) {}
+  FrameRead read(std::chrono::milliseconds timeout) override {
+    if (g_stop || (max_wall_s_ > 0 && wall_.elapsed_ms() > 1000.0 * max_wall_s_)) {
+      ended_early_ = true;
+      return {ReadStatus::kEnd, {}, ""};
+    }
+    return s_.read(timeout);
+  }
+  SourceStats stats() const override { return s_.stats(); }
+  std::string describe() const override { return s_.describe(); }
+  static bool ended_early() { return ended_early_; }
+
+ private:
+  FrameSource& s_;
+  double max_wall_s_;
+  Stopwatch wall_;
+  static inline std::atomic<bool> ended_early_{false};
+};
+
+constexpr int kExitLaxer = 3;  // a frame less strict than the truth, or a fault frame not FAULT
+
+struct FamilySoak {
+  std::string family;
+  std::uint64_t seed = 1;
+  double seconds = 60;
+  double cycle_seconds = 0;  // 0: family_cycle_seconds(family, 10)
+  double max_wall_s = 0;     // 0: no wall-time limit
+  cv::Size size{640, 480};
+  std::vector<std::uint64_t> resets;
+  fs::path config, out, json;
+};
+
+double per_hour(int n, double hours) { return hours > 0 ? n / hours : 0; }
+
+int run_family_soak(const FamilySoak& o) {
+  SequenceOptions cycle;
+  cycle.family = o.family;
+  cycle.seed = o.seed;
+  cycle.seconds = o.cycle_seconds > 0 ? o.cycle_seconds : family_cycle_seconds(o.family, 10.0);
+  cycle.image_size = o.size;
+  cycle.validate();
+  require_option(std::isfinite(o.seconds) && o.seconds >= 1.0 / 30 && o.seconds <= 1e6, "--seconds",
+                 std::to_string(o.seconds), "1/30 .. 1e6 s of monitor time");
+  const MonitorConfig config = read_monitor_config(o.config);
+  const auto frames = static_cast<std::uint64_t>(std::llround(o.seconds * 30.0));
+  const SyntheticTextures tex =
+      load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
+  const HeadLibrary heads = load_head_library(fs::path(HEADLOC_SOURCE_DIR) / "data/heads");
+  const Stopwatch wall;
+  SequenceLoopSource source(cycle, frames, tex, &heads, [&](std::uint64_t k, std::uint64_t n) {
+    if (k % 900 != 0 && k != n) return;
+    const double s = wall.elapsed_ms() / 1000.0;
+    std::fprintf(stderr,
+                 "monitor-soak: %s seed %llu: frame %llu/%llu (%.1f of %.1f min of monitor "
+                 "time), %.1f s wall, %.1f fps\n",
+                 o.family.c_str(), static_cast<unsigned long long>(o.seed),
+                 static_cast<unsigned long long>(k), static_cast<unsigned long long>(n),
+                 static_cast<double>(k) / 1800.0, static_cast<double>(n) / 1800.0, s,
+                 s > 0 ? static_cast<double>(k) / s : 0.0);
+  });
+  // The config must be this family's cell: its rig's image size and its hazard.
+  const Rig rig = read_rig(config.rig);
+  if (rig.image_size != source.renderer().rig().image_size)
+    throw OptionError("--config " + o.config.string() + ": its rig is for " +
+                      std::to_string(rig.image_size.width) + "x" +
+                      std::to_string(rig.image_size.height) + " images, the family renders " +
+                      std::to_string(cycle.image_size.width) + "x" +
+                      std::to_string(cycle.image_size.height));
+  const double hazard_off = cv::norm(config.hazard_left - source.renderer().hazard_left());
+  if (hazard_off > 0.01)
+    throw OptionError("--config " + o.config.string() + ": its hazard is " + fixed(hazard_off, 3) +
+                      " m from the family's (" + fixed(source.renderer().hazard_left()[0], 4) +
+                      ", " + fixed(source.renderer().hazard_left()[1], 4) + ", " +
+                      fixed(source.renderer().hazard_left()[2], 4) +
+                      "): not this family's cell (scripts/sequences.sh writes one)");
+  fs::create_directories(o.out);
+  MonitorAppOptions app;
+  app.config = o.config;
+  const double max_wall_s = o.max_wall_s;
+  app.memory_replay = [&source, max_wall_s] {
+    return std::make_unique<BorrowedSource>(source, max_wall_s);
+  };
+  app.replay_rate_fps = 0;  // max: the replay clock, as headloc-monitor --replay-rate max
+  app.replay_reset_frames = o.resets;
+  app.status_log = o.out / "status.jsonl";
+  app.events = o.out / "events.jsonl";
+  app.metrics_period_s = 60;
+  std::signal(SIGINT, on_stop_signal);
+  std::signal(SIGTERM, on_stop_signal);
+  int status = 0;
+  try {
+    status = run_monitor_app(app, std::cerr);
+  } catch (const RunFailure& e) {
+    std::cerr << "monitor-soak: the run failed: " << e.what() << "\n";
+    return headloc::app::kExitError;
+  }
+  const double wall_s = wall.elapsed_ms() / 1000.0;
+  const std::map<long, SafetyState> states = read_status_states(app.status_log);
+  // Every frame the source delivered was judged (the lossless mailbox); a frame without a status
+  // line would count as CLEAR (unanswered), so it is reported.
+  const SequenceScore sc = score_sequence(source.truth(), states, config.zones, 1);
+  const double hours = sc.duration_s / 3600.0;
+  std::printf(
+      "family %s seed %llu: %d frames = %.4f h of monitor time (a cycle of %d frames rendered "
+      "once, fresh sensor noise on every frame), %.0f s wall (%.1f fps)\n"
+      "false stops %d (%.2f/h, < %.2f/h at 95%%), false slows %d (%.2f/h, < %.2f/h at 95%%); "
+      "stopped for nothing on %d frames (%.2f%%), slowed for nothing on %d (%.2f%%); laxer frames "
+      "%d, fault frames missed %d/%d, frames without a status line %d%s\n",
+      o.family.c_str(), static_cast<unsigned long long>(o.seed), sc.frames, hours,
+      source.cycle_frames(), wall_s, wall_s > 0 ? sc.frames / wall_s : 0.0, sc.false_stops,
+      per_hour(sc.false_stops, hours), poisson_upper_bound(sc.false_stops) / hours, sc.false_slows,
+      per_hour(sc.false_slows, hours), poisson_upper_bound(sc.false_slows) / hours,
+      sc.unneeded_stop_frames, sc.frames > 0 ? 100.0 * sc.unneeded_stop_frames / sc.frames : 0.0,
+      sc.unneeded_slow_frames, sc.frames > 0 ? 100.0 * sc.unneeded_slow_frames / sc.frames : 0.0,
+      sc.less_strict, sc.fault_frames_missed, sc.fault_frames, sc.unanswered,
+      BorrowedSource::ended_early() ? " (ended early: --max-wall-s or a signal)" : "");
+  if (!o.json.empty()) {
+    nlohmann::ordered_json j;
+    j["family"] = o.family;
+    j["seed"] = o.seed;
+    j["config"] = o.config.string();
+    j["reset_at"] = o.resets;
+    j["cycle_frames"] = source.cycle_frames();
+    j["frames"] = sc.frames;
+    j["hours"] = round_to(hours, 5);
+    j["wall_s"] = round_to(wall_s, 1);
+    j["false_stops"] = sc.false_stops;
+    j["false_slows"] = sc.false_slows;
+    j["false_stops_per_hour"] = round_to(per_hour(sc.false_stops, hours), 3);
+    j["false_slows_per_hour"] = round_to(per_hour(sc.false_slows, hours), 3);
+    j["false_stops_per_hour_upper95"] = round_to(poisson_upper_bound(sc.false_stops) / hours, 3);
+    j["false_slows_per_hour_upper95"] = round_to(poisson_upper_bound(sc.false_slows) / hours, 3);
+    j["unneeded_stop_frames"] = sc.unneeded_stop_frames;
+    j["unneeded_slow_frames"] = sc.unneeded_slow_frames;
+    j["less_strict_frames"] = sc.less_strict;
+    j["fault_frames"] = sc.fault_frames;
+    j["fault_frames_missed"] = sc.fault_frames_missed;
+    j["unanswered_frames"] = sc.unanswered;
+    j["ended_early"] = BorrowedSource::ended_early();
+    j["seconds_asked"] = o.seconds;
+    std::ofstream f(o.json);
+    f << j.dump(2) << "\n";
+    if (!f) throw FileError(o.json, "cannot write");
+  }
+  if (status != 0 || sc.unanswered > 0) return headloc::app::kExitError;
+  return sc.less_strict == 0 && sc.fault_frames_missed == 0 ? 0 : kExitLaxer;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   std::uint64_t frames = 54000;
   std::string out_text = "/tmp/headloc-soak", config_text, replay_text;
+  FamilySoak fam;
+  std::string json_text, size_text;
   try {
     namespace po = boost::program_options;
     po::options_description desc("monitor-soak options");
@@ -132,21 +314,67 @@ int main(int argc, char** argv) {
         "out", po::value(&out_text)->default_value(out_text),
         "folder for the logs (emptied first)")("config", po::value(&config_text),
                                                "monitor config: the real pipeline (with --replay)")(
-        "replay", po::value(&replay_text), "replay folder played in a loop (with --config)");
+        "replay", po::value(&replay_text), "replay folder played in a loop (with --config)")(
+        "family", po::value(&fam.family),
+        "a scenario family rendered in memory (with --config, not --replay): the real pipeline "
+        "as headloc-monitor --replay-rate max, scored against the family's truth")(
+        "seed", po::value(&fam.seed)->default_value(fam.seed), "--family: the family's seed")(
+        "seconds", po::value(&fam.seconds)->default_value(fam.seconds),
+        "--family: monitor time to run, s (30 frames a second)")(
+        "cycle-seconds", po::value(&fam.cycle_seconds)->default_value(0.0),
+        "--family: length of the rendered cycle the frames repeat, s (0: the family's own, "
+        "machine_parts 12 s, the others 10 s)")(
+        "reset-at", po::value(&fam.resets)->composing(),
+        "--family: the operator's reset at this frame (headloc-monitor --replay-reset-at; "
+        "repeatable)")("json", po::value(&json_text), "--family: also write the figures as JSON")(
+        "max-wall-s", po::value(&fam.max_wall_s)->default_value(0.0),
+        "--family: end the run after this much wall time (0: none) and score the frames played "
+        "until then (SIGINT and SIGTERM do the same)")(
+        "size", po::value(&size_text)->default_value("640x480"),
+        "--family: image size WIDTHxHEIGHT (the config's rig must be for it)");
     headloc::app::Program program;
     program.name = "monitor-soak";
     program.usage =
         "monitor-soak [--frames 54000] [--out DIR]\n"
-        "       monitor-soak --config CELL.yml --replay DIR [--frames 54000] [--out DIR]";
+        "       monitor-soak --config CELL.yml --replay DIR [--frames 54000] [--out DIR]\n"
+        "       monitor-soak --config CELL.yml --family F [--seed S] [--seconds T] [--reset-at N "
+        "...] [--out DIR] [--json FILE]";
     program.exit_statuses[1].meaning =
         "bad option or input, or the check failed (a status line or a state event lost)";
+    program.exit_statuses.insert(
+        program.exit_statuses.begin() + 2,
+        {kExitLaxer,
+         "--family: a frame less strict than the truth demands, or a fault frame not in FAULT"});
+    program.exit_statuses.back().meaning =
+        "any other error (--family: the monitor's run failed, or ended other than by the "
+        "source's end)";
     po::variables_map vm;
     if (!headloc::app::parse_command_line(argc, argv, desc, vm, program)) return 0;
-    if (config_text.empty() != replay_text.empty())
+    if (!fam.family.empty()) {
+      if (config_text.empty() || !replay_text.empty())
+        throw headloc::OptionError("--family needs --config and no --replay");
+      fam.config = config_text;
+      fam.out = out_text;
+      fam.json = json_text;
+      if (std::sscanf(size_text.c_str(), "%dx%d", &fam.size.width, &fam.size.height) != 2)
+        throw headloc::OptionError("--size '" + size_text + "': expected WIDTHxHEIGHT");
+    } else if (config_text.empty() != replay_text.empty()) {
       throw headloc::OptionError("--config and --replay go together (or neither: scripted)");
+    }
   } catch (const headloc::Error& e) {
     std::cerr << "monitor-soak: error: " << e.what() << "\n";
     return headloc::app::kExitBadInput;
+  }
+  if (!fam.family.empty()) {
+    try {
+      return run_family_soak(fam);
+    } catch (const headloc::Error& e) {
+      std::cerr << "monitor-soak: error: " << e.what() << "\n";
+      return headloc::app::kExitBadInput;
+    } catch (const std::exception& e) {
+      std::cerr << "monitor-soak: error: " << e.what() << "\n";
+      return headloc::app::kExitError;
+    }
   }
   const fs::path out = out_text, config_path = config_text, replay = replay_text;
   const bool real = !config_path.empty() && !replay.empty();

@@ -15,7 +15,7 @@ headloc_add_library(testing
 if(TARGET headloc_monitor)
   find_package(nlohmann_json REQUIRED)
   headloc_add_library(sequence_eval
-    SOURCES src/sequence_eval.cc src/sequence_families.cc src/static_cell.cc
+    SOURCES src/sequence_eval.cc src/sequence_families.cc src/sequence_loop.cc src/static_cell.cc
     DEPS headloc::testing headloc::monitor headloc::head headloc::stereo headloc::io headloc::core
          opencv_calib3d
     PRIVATE_DEPS nlohmann_json::nlohmann_json)

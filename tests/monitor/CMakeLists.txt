@@ -144,3 +144,14 @@ if(TARGET headloc_pose_data)
          headloc::head headloc::core
     LABELS no_asan)
 endif()
+
+# monitor-soak --family (a scenario family rendered in memory through the real pipeline, scored
+# per hour) through the built programs. bench/ comes after tests/: the dependency is by name.
+if(HEADLOC_BUILD_BENCH AND TARGET headloc_sequence_eval)
+  find_package(nlohmann_json 3 REQUIRED)
+  headloc_add_test(monitor_soak_family_test
+    SOURCES soak_family_test.cc
+    DEPS headloc::sequence_eval headloc::monitor headloc::core nlohmann_json::nlohmann_json
+    LABELS no_asan)
+  add_dependencies(monitor_soak_family_test monitor-soak headloc-monitor monitor-make-sequence)
+endif()

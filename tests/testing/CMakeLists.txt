@@ -36,6 +36,6 @@ headloc_add_test(sensor_effects_test
 
 if(TARGET headloc_sequence_eval)
   headloc_add_test(sequence_eval_test
-    SOURCES sequence_eval_test.cc sequence_families_test.cc
+    SOURCES sequence_eval_test.cc sequence_families_test.cc sequence_loop_test.cc
     DEPS headloc::sequence_eval headloc::testing headloc::io headloc::core opencv_imgproc)
 endif()

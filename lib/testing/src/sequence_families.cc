@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <random>
 
@@ -20,6 +21,10 @@ namespace {
 constexpr double kFps = 30.0;
 constexpr double kPi = 3.14159265358979323846;
 const cv::Point2d kHazard(0.3, 2.2);  // world floor position of the hazard (the demo's)
+// machine_parts: a 0.35 x 0.35 x 1.3 m part 0.3 m beyond the hazard sweeping +-0.5 m across it
+// every 4 s, and a door swinging every 6 s (family_machine_volumes is drawn from these).
+constexpr double kPartSideM = 0.35, kPartHeightM = 1.3, kPartSweepM = 0.5, kPartOffsetYM = 0.3;
+constexpr double kPartPeriodS = 4.0, kDoorPeriodS = 6.0;
 
 const std::vector<SequenceFamily> kFamilies = {
     {"walkin", "one person walks from 3.6 m up to 0.4 m from the hazard and back out", false,
@@ -281,7 +286,7 @@ SequenceRenderer::SequenceRenderer(const SequenceOptions& options,
   rig_ = hz.rig;
 }
 
-SequenceFrame SequenceRenderer::render(int i) const {
+SequenceFrame SequenceRenderer::render_ideal(int i, bool keep_noise_free) const {
   require_option(i >= 0 && i < frames_, "frame", std::to_string(i),
                  "0.." + std::to_string(frames_ - 1));
   const std::string& f = options_.family;
@@ -291,12 +296,13 @@ SequenceFrame SequenceRenderer::render(int i) const {
   std::vector<SyntheticPerson> people = actors(f, s, t, options_.seed);
   if (f == "machine_parts" && !options_.empty) {
     SyntheticBox part;  // a machine part sweeping past the hazard
-    part.floor_xy_m = {kHazard.x + 0.5 * std::sin(2 * kPi * t / 4.0), kHazard.y + 0.3};
-    part.size_m = {0.35, 0.35, 1.3};
+    part.floor_xy_m = {kHazard.x + kPartSweepM * std::sin(2 * kPi * t / kPartPeriodS),
+                       kHazard.y + kPartOffsetYM};
+    part.size_m = {kPartSideM, kPartSideM, kPartHeightM};
     SyntheticBox door;  // a door swinging about its centre at the left wall
     door.floor_xy_m = {-2.2, 5.0};
     door.size_m = {0.9, 0.05, 2.0};
-    door.yaw_rad = 1.0 * std::sin(2 * kPi * t / 6.0);
+    door.yaw_rad = 1.0 * std::sin(2 * kPi * t / kDoorPeriodS);
     o.boxes.push_back(part);
     o.boxes.push_back(door);
   }
@@ -306,31 +312,105 @@ SequenceFrame SequenceRenderer::render(int i) const {
     o.people[k].clothes_tint = {90, 110, 160};
     if (!head_meshes_.empty()) o.people[k].head_mesh = static_cast<int>(k % head_meshes_.size());
   }
-  o.seed = options_.seed * 100003 + static_cast<std::uint64_t>(i);
+  o.seed = noise_seed(i);
+  o.keep_noise_free = keep_noise_free;
 
   SequenceFrame out;
   out.scene = render_scene(o, textures_, backdrop_);
-  out.left = out.scene.left.clone();
-  out.right = out.scene.right.clone();
   for (const SyntheticPerson& p : o.people) {
     out.distances_m.push_back(person_floor_distance(p, kHazard, o, textures_));
     out.feet_m.push_back(cv::norm(p.floor_xy_m - kHazard));
     out.poses.push_back(p.pose);
-  }
-  const SensorEffects effects = family_effects(options_, frames_, i);
-  if (!effects.is_identity()) {
-    StereoPair ideal;
-    ideal.left = out.left;
-    ideal.right = out.right;
-    const SensorEffectsResult r = apply_sensor_effects(ideal, out.scene.rig, effects, o.seed);
-    out.left = r.left;
-    out.right = r.right;
   }
   const int onset = frames_ / 3;
   if (options_.empty) return out;
   if (f == "lens_covered") out.fault = i >= onset;
   if (f == "bumped") out.fault = i >= onset + static_cast<int>(kFps);  // rig_moved due in 1 s
   return out;
+}
+
+void SequenceRenderer::apply_effects(int i, std::uint64_t noise_seed, cv::Mat& left,
+                                     cv::Mat& right) const {
+  const SensorEffects effects = family_effects(options_, frames_, i);
+  if (effects.is_identity()) return;
+  StereoPair ideal;
+  ideal.left = left;
+  ideal.right = right;
+  const SensorEffectsResult r = apply_sensor_effects(ideal, rig_, effects, noise_seed);
+  left = r.left;
+  right = r.right;
+}
+
+SequenceFrame SequenceRenderer::render(int i) const {
+  SequenceFrame out = render_ideal(i, false);
+  out.left = out.scene.left.clone();
+  out.right = out.scene.right.clone();
+  apply_effects(i, noise_seed(i), out.left, out.right);
+  return out;
+}
+
+SequenceFrame SequenceRenderer::render_noise_free(int i) const { return render_ideal(i, true); }
+
+void SequenceRenderer::finish_frame(const cv::Mat& left_f, const cv::Mat& right_f, int i,
+                                    std::uint64_t noise_seed, cv::Mat& left, cv::Mat& right) const {
+  require_option(i >= 0 && i < frames_, "frame", std::to_string(i),
+                 "0.." + std::to_string(frames_ - 1));
+  add_sensor_noise(left_f, right_f, cell_options(options_).noise_sigma, noise_seed, left, right);
+  apply_effects(i, noise_seed, left, right);
+}
+
+std::vector<FamilyMachineVolume> family_machine_volumes(const std::string& family,
+                                                        double margin_m) {
+  sequence_family(family);
+  require_option(std::isfinite(margin_m) && margin_m >= 0 && margin_m <= 1, "margin_m",
+                 std::to_string(margin_m), "0..1 m");
+  if (family != "machine_parts") return {};
+  // The part's centre sweeps x = kPartSweepM sin(), y = kPartOffsetYM from the hazard's foot (the
+  // world's floor axes are the hazard floor frame's: the camera looks along world y, unturned).
+  const double half = kPartSideM / 2 + margin_m;
+  FamilyMachineVolume v;
+  v.name = "part";
+  v.x_m = {-kPartSweepM - half, kPartSweepM + half};
+  v.y_m = {kPartOffsetYM - half, kPartOffsetYM + half};
+  v.height_m = {0.0, kPartHeightM + margin_m};
+  return {v};
+}
+
+std::string family_commissioning_yaml(const std::string& family, double margin_m) {
+  const std::vector<FamilyMachineVolume> volumes = family_machine_volumes(family, margin_m);
+  if (volumes.empty()) return {};
+  const auto num = [](double x) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.4g", std::abs(x) < 5e-10 ? 0.0 : x);
+    return std::string(b);
+  };
+  std::string y = "# The commissioned cell of family " + family +
+                  " (monitor-make-sequence --commissioning): each moving part's swept space "
+                  "over its program plus " +
+                  num(margin_m) +
+                  " m, from the family's geometry (docs/monitor.md, \"Machine volumes\").\n"
+                  "restart_interlock: true\nmachine_volumes:\n";
+  for (const FamilyMachineVolume& v : volumes)
+    y += "  - {name: " + v.name + ", box: {x: [" + num(v.x_m[0]) + ", " + num(v.x_m[1]) +
+         "], y: [" + num(v.y_m[0]) + ", " + num(v.y_m[1]) + "]}, height_m: [" + num(v.height_m[0]) +
+         ", " + num(v.height_m[1]) + "]}\n";
+  return y;
+}
+
+std::vector<std::uint64_t> commissioning_reset_frames(double hold_time_s) {
+  require_option(std::isfinite(hold_time_s) && hold_time_s >= 0 && hold_time_s <= 60, "hold_time_s",
+                 std::to_string(hold_time_s), "0..60 s");
+  // The first press at once (it clears the volumes); the second once the start-up FAULT's hold
+  // has run out on the replay clock (it restarts): the frame after hold_time_s of frames.
+  return {0, static_cast<std::uint64_t>(std::ceil(hold_time_s * kFps - 1e-9)) + 1};
+}
+
+double family_cycle_seconds(const std::string& family, double seconds) {
+  sequence_family(family);
+  // The part (4 s) and the door (6 s) repeat together every 12 s; the other families' scripts
+  // run over their sequence's length.
+  if (family == "machine_parts") return 12.0;
+  return seconds;
 }
 
 void write_sequence(const SequenceOptions& options, const SyntheticTextures& textures,

@@ -218,15 +218,23 @@ void draw_meshes(const SceneParts& parts, const render::Lighting& light, Views& 
   right_thread.join();
 }
 
-void add_noise(const SyntheticSceneOptions& o, Views& views, SyntheticScene& scene) {
-  cv::RNG rng(o.seed);
-  for (cv::Mat* img : {&views.left_f, &views.right_f}) {
-    if (o.noise_sigma > 0) {
-      cv::Mat noise(o.image_size, CV_32FC3);
-      rng.fill(noise, cv::RNG::NORMAL, 0.0, o.noise_sigma);
+void add_noise_in_place(cv::Mat& left_f, cv::Mat& right_f, double sigma, std::uint64_t seed) {
+  cv::RNG rng(seed);
+  for (cv::Mat* img : {&left_f, &right_f}) {
+    if (sigma > 0) {
+      cv::Mat noise(img->size(), CV_32FC3);
+      rng.fill(noise, cv::RNG::NORMAL, 0.0, sigma);
       *img += noise;
     }
   }
+}
+
+void add_noise(const SyntheticSceneOptions& o, Views& views, SyntheticScene& scene) {
+  if (o.keep_noise_free) {
+    scene.left_noise_free = views.left_f.clone();
+    scene.right_noise_free = views.right_f.clone();
+  }
+  add_noise_in_place(views.left_f, views.right_f, o.noise_sigma, o.seed);
   views.left_f.convertTo(scene.left, CV_8UC3);
   views.right_f.convertTo(scene.right, CV_8UC3);
 }
@@ -562,6 +570,17 @@ bool same_static(const SyntheticSceneOptions& a, const SyntheticSceneOptions& b)
 }
 
 }  // namespace
+
+void add_sensor_noise(const cv::Mat& left_f, const cv::Mat& right_f, double sigma,
+                      std::uint64_t seed, cv::Mat& left, cv::Mat& right) {
+  require_option(
+      left_f.type() == CV_32FC3 && right_f.type() == CV_32FC3 && left_f.size() == right_f.size(),
+      "add_sensor_noise views", "", "two CV_32FC3 views of one size");
+  cv::Mat l = left_f.clone(), r = right_f.clone();
+  add_noise_in_place(l, r, sigma, seed);
+  l.convertTo(left, CV_8UC3);
+  r.convertTo(right, CV_8UC3);
+}
 
 SyntheticScene render_scene(const SyntheticSceneOptions& o, const SyntheticTextures& tex) {
   o.validate();

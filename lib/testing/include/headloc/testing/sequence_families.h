@@ -17,6 +17,7 @@
 // each frame only ray casts the pixels its people and moving parts can cover.
 #pragma once
 
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <functional>
@@ -76,6 +77,18 @@ class SequenceRenderer {
   int frames() const { return frames_; }
   // Renders frame i (0 <= i < frames()).
   SequenceFrame render(int i) const;
+  // Frame i without its sensor noise and image effects: left and right are empty, the scene's
+  // left_noise_free and right_noise_free hold the ideal views (CV_32FC3); truth as render's.
+  SequenceFrame render_noise_free(int i) const;
+  // Frame i's images from its ideal views with the sensor noise of noise_seed and the family's
+  // image effects (lighting, cover, bump) for frame i: with noise_seed(i), exactly render(i)'s
+  // left and right; with another seed the same frame under an independent noise draw.
+  void finish_frame(const cv::Mat& left_f, const cv::Mat& right_f, int i, std::uint64_t noise_seed,
+                    cv::Mat& left, cv::Mat& right) const;
+  // The sensor noise seed of frame i in render().
+  std::uint64_t noise_seed(std::int64_t i) const {
+    return options_.seed * 100003 + static_cast<std::uint64_t>(i);
+  }
   // The hazard point in the left rectified camera frame (for the config).
   const cv::Vec3d& hazard_left() const { return hazard_left_; }
   const Rig& rig() const { return rig_; }
@@ -83,6 +96,8 @@ class SequenceRenderer {
   double backdrop_ms() const { return backdrop_ms_; }
 
  private:
+  SequenceFrame render_ideal(int i, bool keep_noise_free) const;
+  void apply_effects(int i, std::uint64_t noise_seed, cv::Mat& left, cv::Mat& right) const;
   SequenceOptions options_;
   const SyntheticTextures& textures_;
   std::vector<std::shared_ptr<const HeadMesh>> head_meshes_;  // one per person slot
@@ -92,6 +107,29 @@ class SequenceRenderer {
   cv::Vec3d hazard_left_;
   Rig rig_;
 };
+
+// A machine volume of a family's commissioned cell (the monitor's machine_volumes key): a box in
+// the hazard's floor frame (x, y, metres) from the floor's height_m[0] to height_m[1].
+struct FamilyMachineVolume {
+  std::string name;
+  std::array<double, 2> x_m{}, y_m{}, height_m{};
+};
+// The family's moving machine parts' swept space over their whole program plus margin_m, from the
+// family's geometry (the same constants the renderer moves them with; no frame is looked at):
+// machine_parts has one, "part"; the other families none. Throws OptionError for an unknown
+// family or a margin outside 0..1 m.
+std::vector<FamilyMachineVolume> family_machine_volumes(const std::string& family,
+                                                        double margin_m = 0.15);
+// The YAML a config appends for the family's commissioned cell: restart_interlock: true and its
+// machine_volumes (docs/monitor.md, "Machine volumes"); empty for a family without machine parts.
+std::string family_commissioning_yaml(const std::string& family, double margin_m = 0.15);
+// The operator's resets of the documented start-up procedure with machine volumes, as replay
+// frames: the first press at once (frame 0, clears the volumes), the second after the start-up
+// FAULT's hold (frame ceil(hold_time_s x 30) + 1, restarts). hold_time_s 0.3 -> {0, 10}.
+std::vector<std::uint64_t> commissioning_reset_frames(double hold_time_s);
+// The length after which the family's script repeats exactly (machine_parts: the part's 4 s and
+// the door's 6 s, 12 s), else its sequence's seconds (its people and lighting script).
+double family_cycle_seconds(const std::string& family, double seconds);
 
 // Renders a whole sequence into a replay folder: frames/, timestamps.csv (30 fps), rig.yml and
 // truth.csv (frame,person,distance_m,fault,feet_m,pose). progress(i, n) after each frame if set.

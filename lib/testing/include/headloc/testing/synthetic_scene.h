@@ -136,7 +136,10 @@ struct SyntheticSceneOptions {
   std::vector<SyntheticPoster> posters;
   std::vector<SyntheticBox> boxes;
   std::uint64_t seed = 1;  // sensor noise seed
-  int threads = 2;         // rows rendered in parallel by this many threads; 1..64
+  // Also keep the shaded views before the sensor noise (SyntheticScene::left_noise_free), so that
+  // the same ideal frame can be finished again with other noise (add_sensor_noise).
+  bool keep_noise_free = false;
+  int threads = 2;  // rows rendered in parallel by this many threads; 1..64
 
   // Throws OptionError naming the field (people[2].height_m = ...) and the value.
   void validate() const;
@@ -187,8 +190,17 @@ struct SyntheticScene {
   cv::Mat labels;       // CV_16UC1 make_label(kind, index) per left pixel, 0 = nothing
   std::vector<SyntheticHead> heads;           // one per person, visible or not
   std::vector<SyntheticPosterTruth> posters;  // one per poster
+  // With options.keep_noise_free: the views before the sensor noise (CV_32FC3); else empty.
+  cv::Mat left_noise_free, right_noise_free;
   double render_ms = 0.0;
 };
+
+// The renderer's sensor noise: Gaussian noise of sigma grey levels drawn from cv::RNG(seed), the
+// left view's first, added to both float views, which are then converted to 8 bits. render_scene
+// finishes every scene with it (options.noise_sigma, options.seed), so noise-free views finished
+// here with the scene's sigma and seed give its left and right images exactly.
+void add_sensor_noise(const cv::Mat& left_f, const cv::Mat& right_f, double sigma,
+                      std::uint64_t seed, cv::Mat& left, cv::Mat& right);
 
 // The photos the renderer tiles and maps; load once, render many scenes.
 struct SyntheticTextures {
