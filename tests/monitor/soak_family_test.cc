@@ -22,18 +22,18 @@ namespace fs = std::filesystem;
 const std::string kBin = std::string(HEADLOC_BINARY_DIR) + "/bin/";
 const std::string kSrc = HEADLOC_SOURCE_DIR;
 
+// The family's cell at an image size: its empty render, config and learned background.
 struct Cell {
   fs::path dir;
   std::string setup_output;
-  Cell() {
-    dir = fs::temp_directory_path() / ("headloc_soak_family_" + std::to_string(::getpid()));
+  explicit Cell(const std::string& size) {
+    dir = fs::temp_directory_path() /
+          ("headloc_soak_family_" + size + "_" + std::to_string(::getpid()));
     fs::remove_all(dir);
     fs::create_directories(dir);
     const test::CommandResult made = test::run_shell(
-        kBin +
-        "monitor-make-sequence --family flicker --seed 1 --seconds 1 --empty --size 320x240 "
-        "--ellipsoid-heads --out " +
-        (dir / "empty").string());
+        kBin + "monitor-make-sequence --family flicker --seed 1 --seconds 1 --empty --size " +
+        size + " --ellipsoid-heads --out " + (dir / "empty").string());
     setup_output = made.output;
     std::smatch m;
     if (made.status != 0 ||
@@ -56,22 +56,25 @@ struct Cell {
   std::string config() const { return (dir / "cell.yml").string(); }
   bool ready() const { return fs::exists(dir / "background.yml"); }
 };
-const Cell& cell() {
-  static const Cell c;
+const Cell& cell() {  // the monitor's size
+  static const Cell c("640x480");
+  return c;
+}
+const Cell& small_cell() {
+  static const Cell c("320x240");
   return c;
 }
 
-std::string soak(const std::string& args) {
-  return kBin + "monitor-soak --config " + cell().config() + " --out " +
-         (cell().dir / "soak").string() + " " + args;
+std::string soak(const std::string& args, const Cell& c = cell()) {
+  return kBin + "monitor-soak --config " + c.config() + " --out " + (c.dir / "soak").string() +
+         " " + args;
 }
 
 TEST(SoakFamily, RunsTheRealPipelineOnTheFamilyAndReportsPerHour) {
   ASSERT_TRUE(cell().ready()) << cell().setup_output;
   const fs::path json = cell().dir / "soak.json";
   const test::CommandResult r = test::run_shell(
-      soak("--family flicker --seed 1 --seconds 2 --cycle-seconds 1 --size 320x240 --json " +
-           json.string()));
+      soak("--family flicker --seed 1 --seconds 2 --cycle-seconds 1 --json " + json.string()));
   ASSERT_EQ(r.status, 0) << r.output;
   // The pipeline of headloc-monitor: its start-up lines and run summary.
   EXPECT_NE(r.output.find("pipeline: rectify + SAD disparity"), std::string::npos) << r.output;
@@ -111,20 +114,32 @@ TEST(SoakFamily, RunsTheRealPipelineOnTheFamilyAndReportsPerHour) {
 
 TEST(SoakFamily, AWallLimitEndsTheRunAndScoresWhatWasPlayed) {
   ASSERT_TRUE(cell().ready()) << cell().setup_output;
-  const test::CommandResult r = test::run_shell(
-      soak("--family flicker --seconds 600 --cycle-seconds 1 --size 320x240 --max-wall-s 1"));
+  const test::CommandResult r =
+      test::run_shell(soak("--family flicker --seconds 600 --cycle-seconds 1 --max-wall-s 1"));
   ASSERT_EQ(r.status, 0) << r.output;
   EXPECT_NE(r.output.find("(ended early: --max-wall-s or a signal)"), std::string::npos)
       << r.output;
   EXPECT_NE(r.output.find("frames without a status line 0"), std::string::npos) << r.output;
 }
 
+// At 320x240 the monitor does not see the person standing 4.7 m from the cameras (the pipeline's
+// pixel thresholds are for 640x480): frames less strict than the truth, exit status 3.
+TEST(SoakFamily, FramesLessStrictThanTheTruthExitWithThree) {
+  ASSERT_TRUE(small_cell().ready()) << small_cell().setup_output;
+  const test::CommandResult r = test::run_shell(
+      soak("--family flicker --seconds 2 --cycle-seconds 1 --size 320x240", small_cell()));
+  EXPECT_EQ(r.status, 3) << r.output;
+  std::smatch m;
+  ASSERT_TRUE(std::regex_search(r.output, m, std::regex(R"(laxer frames (\d+))"))) << r.output;
+  EXPECT_GT(std::stoi(m[1]), 0) << r.output;
+}
+
 TEST(SoakFamily, BadInputIsRefusedNamingIt) {
-  ASSERT_TRUE(cell().ready()) << cell().setup_output;
-  test::CommandResult r = test::run_shell(soak("--family juggling --size 320x240"));
+  ASSERT_TRUE(small_cell().ready()) << small_cell().setup_output;
+  test::CommandResult r = test::run_shell(soak("--family juggling --size 320x240", small_cell()));
   EXPECT_EQ(r.status, 1) << r.output;
   EXPECT_NE(r.output.find("family 'juggling' is not one of"), std::string::npos) << r.output;
-  r = test::run_shell(soak("--family flicker"));  // the rig is for 320x240
+  r = test::run_shell(soak("--family flicker", small_cell()));  // the rig is for 320x240
   EXPECT_EQ(r.status, 1) << r.output;
   EXPECT_NE(r.output.find("its rig is for 320x240 images, the family renders 640x480"),
             std::string::npos)
@@ -132,7 +147,7 @@ TEST(SoakFamily, BadInputIsRefusedNamingIt) {
   r = test::run_shell(kBin + "monitor-soak --family flicker");
   EXPECT_EQ(r.status, 1) << r.output;
   EXPECT_NE(r.output.find("--family needs --config"), std::string::npos) << r.output;
-  r = test::run_shell(soak("--family flicker --size 320x240 --seconds 0"));
+  r = test::run_shell(soak("--family flicker --size 320x240 --seconds 0", small_cell()));
   EXPECT_EQ(r.status, 1) << r.output;
   EXPECT_NE(r.output.find("--seconds"), std::string::npos) << r.output;
   r = test::run_shell(kBin + "monitor-soak --help");
