@@ -10,8 +10,8 @@
 // per-frame seed, continued past the cycle), so no two delivered frames share a noise draw and
 // none is a byte-identical repeat. The first loop's frames are exactly SequenceRenderer::render's;
 // later loops' ideal views are kept as 16-bit fixed point (1/64 grey level, rounding error at most
-// 1/128 of a level before the noise of sigma 1.5 levels) to keep a cycle's memory at ~1.8 MB per
-// 640x480 frame.
+// 1/128 of a level before the noise of sigma 1.5 levels): 3.7 MB per 640x480 frame (both views),
+// 1.1 GB for a 300-frame cycle, 1.3 GB for machine_parts' 360.
 #pragma once
 
 #include <cstdint>
