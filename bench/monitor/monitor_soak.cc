@@ -234,6 +234,8 @@ int run_family_soak(const FamilySoak& o) {
     return std::make_unique<BorrowedSource>(source, max_wall_s);
   };
   app.replay_rate_fps = 0;  // max: the replay clock, as headloc-monitor --replay-rate max
+  // Its budget: a rendered replay's frame period (33333333 ns steps), as headloc-monitor takes it.
+  app.memory_replay_period_ms = 33.333333;
   app.replay_reset_frames = o.resets;
   app.status_log = o.out / "status.jsonl";
   app.events = o.out / "events.jsonl";

@@ -112,6 +112,35 @@ TEST(SoakFamily, RunsTheRealPipelineOnTheFamilyAndReportsPerHour) {
   EXPECT_NEAR(j["false_slows_per_hour"].get<double>(), j["false_slows"].get<int>() / hours, 0.01);
 }
 
+// The first loop is the rendered sequence: its status lines are headloc-monitor's on the replay
+// folder monitor-make-sequence writes, field for field (only the frame's name differs: "0" for
+// "0000").
+TEST(SoakFamily, TheFirstLoopGivesTheStatusLinesOfTheRenderedReplay) {
+  ASSERT_TRUE(cell().ready()) << cell().setup_output;
+  const fs::path seq = cell().dir / "flicker_replay", replay_log = cell().dir / "replay.jsonl";
+  test::CommandResult r =
+      test::run_shell(kBin + "monitor-make-sequence --family flicker --seed 1 --seconds 1 --out " +
+                      seq.string() + " && " + kBin + "headloc-monitor --config " + cell().config() +
+                      " --replay " + seq.string() + " --status-log " + replay_log.string());
+  ASSERT_EQ(r.status, 0) << r.output;
+  r = test::run_shell(soak("--family flicker --seed 1 --seconds 1 --cycle-seconds 1"));
+  ASSERT_EQ(r.status, 0) << r.output;
+  std::ifstream a(replay_log), b(cell().dir / "soak/status.jsonl");
+  std::string la, lb;
+  int lines = 0;
+  while (std::getline(a, la)) {
+    ASSERT_TRUE(std::getline(b, lb)) << "the soak's log is shorter, line " << lines;
+    nlohmann::json ja = nlohmann::json::parse(la), jb = nlohmann::json::parse(lb);
+    EXPECT_EQ(std::stol(ja["frame"].get<std::string>()), std::stol(jb["frame"].get<std::string>()));
+    ja.erase("frame");
+    jb.erase("frame");
+    EXPECT_EQ(ja, jb) << "line " << lines;
+    ++lines;
+  }
+  EXPECT_FALSE(std::getline(b, lb)) << "the soak's log is longer";
+  EXPECT_EQ(lines, 30);
+}
+
 TEST(SoakFamily, AWallLimitEndsTheRunAndScoresWhatWasPlayed) {
   ASSERT_TRUE(cell().ready()) << cell().setup_output;
   const test::CommandResult r =
