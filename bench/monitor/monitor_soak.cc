@@ -144,6 +144,7 @@ class ScriptedPerception : public PerceptionPipeline {
 };
 
 std::atomic<bool> g_stop{false};
+std::atomic<bool> g_ended_early{false};  // the source ended before its frames: a limit or a signal
 extern "C" void on_stop_signal(int) { g_stop = true; }
 
 // Forwards to a source the caller keeps (run_monitor_app owns and destroys what it opens), and
@@ -154,20 +155,19 @@ class BorrowedSource : public FrameSource {
   BorrowedSource(FrameSource& s, double max_wall_s) : s_(s), max_wall_s_(max_wall_s) {}
   FrameRead read(std::chrono::milliseconds timeout) override {
     if (g_stop || (max_wall_s_ > 0 && wall_.elapsed_ms() > 1000.0 * max_wall_s_)) {
-      ended_early_ = true;
+      g_ended_early = true;
       return {ReadStatus::kEnd, {}, ""};
     }
     return s_.read(timeout);
   }
   SourceStats stats() const override { return s_.stats(); }
   std::string describe() const override { return s_.describe(); }
-  static bool ended_early() { return ended_early_; }
+  static bool ended_early() { return g_ended_early; }
 
  private:
   FrameSource& s_;
   double max_wall_s_;
   Stopwatch wall_;
-  static inline std::atomic<bool> ended_early_{false};
 };
 
 constexpr int kExitLaxer = 3;  // a frame less strict than the truth, or a fault frame not FAULT
