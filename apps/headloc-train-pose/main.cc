@@ -37,6 +37,11 @@ struct Args {
   std::string regressor = "krr", ridge_grid = "0.0000001,0.000001,0.00001,0.0001";
   int centres = 2000;
   double epsilon = 1.0;
+  // Jittered copies of each fit view (its features at other head centres drawn like the
+  // locator's error; calibration and evaluation views get none): docs/pose.md.
+  int jitter = 4;
+  bool yaw_experts = true;  // coarse-to-fine yaw (kernel ridge side experts); --no-yaw-experts
+  std::string takeover_grid = "30,40,50";
   PoseFeatureOptions features;
   fs::path dump;
   int dump_views = 12;
@@ -108,12 +113,14 @@ std::vector<double> parse_number_list(const std::string& text, const char* optio
 struct TypedArgs {
   std::string train_ids = "0,1,4-25", eval_ids = "2,3,26-29";
   std::string out;
+  bool no_yaw_experts = false;
 };
 
 po::options_description describe_options(Args& a, TypedArgs& t) {
   std::string& train_ids = t.train_ids;
   std::string& eval_ids = t.eval_ids;
   std::string& out = t.out;
+  bool& no_yaw_experts = t.no_yaw_experts;
   po::options_description desc("Options");
   desc.add_options()("out", po::value(&out)->required(), "model file to write (YAML)")(
       "heads", po::value<std::string>()->default_value(a.heads.string()),
@@ -162,6 +169,14 @@ po::options_description describe_options(Args& a, TypedArgs& t) {
       "depth-range", app::value_with_default(&a.features.depth_range_m),
       "relative depth normalisation, metres (clipped at +-1 of it)")(
       "threads", po::value(&a.threads)->default_value(a.threads), "render and disparity threads")(
+      "no-yaw-experts", po::bool_switch(&no_yaw_experts),
+      "kernel ridge: no coarse-to-fine yaw (by default one expert per side on the same basis, "
+      "kept when it beats the coarse yaw on the calibration persons; docs/pose.md)")(
+      "takeover-grid", po::value(&a.takeover_grid)->default_value(a.takeover_grid),
+      "yaw experts: the takeover |yaw| values searched, deg")(
+      "jitter", po::value(&a.jitter)->default_value(a.jitter),
+      "jittered copies of each training view: its features at other head centres, truth + "
+      "N(0, 1.5 cm) (the locator's error; 0..16); calibration persons get none")(
       "dump-views", po::value<std::string>(),
       "write the first 12 training views (left image, measured disparity) as PNG into this folder");
   return desc;
@@ -178,6 +193,9 @@ std::string model_description(const Args& a, const std::string& train_ids,
     << a.features.border << " --window " << a.features.window_m << " --depth-range "
     << a.features.depth_range_m << (a.features.hog_mask ? " --hog-mask" : "")
     << " --identities-per-person " << a.identities_per_person << " --regressor " << a.regressor;
+  d << " --jitter " << a.jitter;
+  d << (a.yaw_experts && a.regressor == "krr" ? " --takeover-grid " + a.takeover_grid
+                                              : std::string(" --no-yaw-experts"));
   if (a.regressor == "krr") {
     d << " --centres " << a.centres << " --ridge-grid " << a.ridge_grid;
   } else {
@@ -208,6 +226,11 @@ void print_training(const Args& a, const PoseModel& model, const PoseTrainReport
               << " gamma " << p.gamma << ", calibration MAE "
               << report.calibration_mae_deg[static_cast<size_t>(i)] << " deg\n";
   }
+  if (report.yaw_takeover_deg > 0) {
+    std::cout << "  yaw experts: lambda " << report.yaw_expert_lambda << ", takeover "
+              << report.yaw_takeover_deg << " deg; calibration yaw MAE "
+              << report.coarse_yaw_mae_deg << " deg coarse only\n";
+  }
   std::cout << "  regressor: " << model.regressor_summary() << "\n";
 }
 
@@ -223,6 +246,7 @@ int run(int argc, char** argv) {
     return app::kExitSuccess;
   }
   a.out = typed.out;
+  a.yaw_experts = !typed.no_yaw_experts;
   a.heads = vm["heads"].as<std::string>();
   a.textures = vm["textures"].as<std::string>();
   if (vm.count("dump-views")) {
@@ -258,6 +282,9 @@ int run(int argc, char** argv) {
   train_options.centres = a.centres;
   train_options.ridge_grid = parse_number_list(a.ridge_grid, "--ridge-grid");
   train_options.epsilon_deg = a.epsilon;
+  // The experts are a kernel ridge feature; the SVRs keep the coarse yaw.
+  train_options.yaw_experts = a.yaw_experts && a.regressor == "krr";
+  train_options.yaw_takeover_grid = parse_number_list(a.takeover_grid, "--takeover-grid");
   train_options.validate();
   const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
 
@@ -273,6 +300,7 @@ int run(int argc, char** argv) {
   data.people = a.train_people - calibration_people;
   say("rendering " + std::to_string(data.people) + " training persons x " +
       std::to_string(a.views) + " views (identities " + train_ids + ")");
+  data.jitter_copies = a.jitter;
   int dumped = 0;
   const auto on_view = [&](const PoseView& v, const cv::Mat& measured) {
     if (!a.dump.empty() && dumped < a.dump_views) dump_view(a.dump, dumped++, v, measured);
@@ -281,6 +309,7 @@ int run(int argc, char** argv) {
       make_pose_data(heads, textures, data, {train_options.features}, say, on_view);
   data.first_person = data.people;
   data.people = calibration_people;
+  data.jitter_copies = 0;  // calibration and evaluation score the views as the locator gives them
   say("rendering " + std::to_string(data.people) + " calibration persons x " +
       std::to_string(a.views) + " views");
   const PoseDataSet cal = make_pose_data(heads, textures, data, {train_options.features}, say);
