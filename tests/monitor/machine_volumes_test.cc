@@ -15,6 +15,7 @@
 #include "headloc/monitor/config.h"
 #include "headloc/monitor/event_log.h"
 #include "headloc/monitor/monitor.h"
+#include "test_cell.h"
 
 namespace headloc {
 namespace {
@@ -166,14 +167,7 @@ class VolumeCell {
   MonitorStep step(const std::vector<Slab>& slabs, const std::vector<cv::Vec3d>& heads = {},
                    bool reset = false) {
     if (reset) monitor_.request_reset();
-    cv::Mat image(kSize, CV_8UC3);
-    StereoFrame f;
-    rng_.fill(image, cv::RNG::UNIFORM, 30, 220);
-    f.left = image.clone();
-    rng_.fill(image, cv::RNG::UNIFORM, 30, 220);
-    f.right = image.clone();
-    f.t_left_ns = f.t_right_ns = steady_now_ns();
-    f.name = std::to_string(index_);
+    const StereoFrame f = testing_cell::noise_pair(rng_, kSize, std::to_string(index_));
     PerceptionResult p;
     p.disparity = paint(slabs);
     for (const cv::Vec3d& h : heads) p.heads.push_back({h, cv::Rect(150, 40, 20, 20), 1.0});
