@@ -9,7 +9,7 @@
 //   head_eval --workcell [--domain train|test|both] [--scenes N] [--first-seed S]
 //             [--skin-model MODEL] [--threshold S] [--write-scenes DIR]
 //             [--hand-cuts | --verifier MODEL.yml] [--verifier-threshold P]
-//             [--max-disparity N|auto]
+//             [--max-disparity N|auto] [--losses]
 //     The domain-split evaluation (issue 11): mesh heads in workcell scenes of the TRAIN and TEST
 //     domains (lib/testing/workcell_scene.h), the monitor's configuration (workcell defaults, one
 //     head per person off), one table per family (mounting, lighting, place, pose, distance,
@@ -17,7 +17,9 @@
 //     (models/head_verifier.yml, compiled in) unless --hand-cuts (the reference path) or
 //     --verifier names another model file. --max-disparity: the engine's range (the workcell
 //     preset's 64 when not given, the monitor's); auto: each scene's from its rig as `headloc
-//     locate` sizes it (max_disparity_for_rig, nearest head 0.8 m).
+//     locate` sizes it (max_disparity_for_rig, nearest head 0.8 m). --losses adds, per family,
+//     the stage where each missed head was lost (no window, below the search threshold, centre
+//     off, suppressed, verifier, inside), from two measure-only runs of each frame.
 //   head_eval --workcell --train-verifier --out MODEL.yml [--scenes N] [--validation-scenes M]
 //             [--first-seed S] [--skin-model MODEL] [--target-false-heads F]
 //             [--check-scenes C] [--check-first-seed S2] [--max-disparity N|auto]
@@ -444,6 +446,9 @@ struct WorkcellArgs {
   int max_disparity = 0;
   bool auto_disparity = false;
   bool seed_given = false, scenes_given = false;
+  // --losses: where each missed visible head was lost (search, verifier, suppression), from two
+  // more measure-only runs per frame (the configuration's search thresholds and 0.20).
+  bool losses = false;
 };
 
 WorkcellArgs parse_workcell_args(int argc, char** argv) {
@@ -501,6 +506,8 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       a.threshold = std::stod(next());
     } else if (k == "--write-scenes") {
       a.write_scenes = next();
+    } else if (k == "--losses") {
+      a.losses = true;
     } else {
       throw OptionError("unknown option " + k + " (with --workcell)");
     }
@@ -880,6 +887,101 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   return 0;
 }
 
+// --losses: the stage at which a visible head that was not found was lost. Stages, in the order
+// a candidate meets them:
+//   no window      no measured candidate within 10 cm even with both search thresholds at 0.20
+//   below search   a candidate within 10 cm only at 0.20 (its window scored under the threshold)
+//   centre off     a candidate within 25 cm but none within 10 cm at the search threshold
+//   suppressed     a candidate within 10 cm when every candidate is measured, none verified in the
+//                  run: skipped because it overlapped an accepted head (NMS), or past the 400 cap
+//   verifier       a verified candidate within 10 cm, p below the threshold (or a hand cut)
+//   inside         rejected as inside an accepted head
+// The measure-only runs are the same locator with HeadDecision::kMeasureOnly: every candidate that
+// reaches verification is measured (and none accepted, so none suppressed).
+enum class LossStage {
+  kFound,
+  kVerifier,
+  kInside,
+  kSuppressed,
+  kCentreOff,
+  kBelowSearch,
+  kNoWindow
+};
+constexpr int kLossStages = 7;
+const char* loss_name(LossStage s) {
+  static const char* names[kLossStages] = {"found",      "verifier",     "inside",   "suppressed",
+                                           "centre off", "below search", "no window"};
+  return names[static_cast<int>(s)];
+}
+
+struct LossTally {
+  std::array<int, kLossStages> n{};
+  int heads = 0;
+  std::vector<double> best_p;  // of the verifier losses: the best p within 10 cm
+};
+
+struct FrameLossInput {
+  const SyntheticScene* scene = nullptr;
+  const HeadLocatorResult* run = nullptr;           // the evaluated run (keep_rejected)
+  const HeadLocatorResult* measured = nullptr;      // measure-only at the search thresholds
+  const HeadLocatorResult* measured_low = nullptr;  // measure-only at 0.20
+  const HeadMatchResult* match = nullptr;
+};
+
+bool any_within(const std::vector<HeadDetection>& ds, const cv::Vec3d& c, double r,
+                const char* rejected_by = nullptr) {
+  return std::any_of(ds.begin(), ds.end(), [&](const HeadDetection& d) {
+    return cv::norm(d.center_left - c) <= r &&
+           (rejected_by == nullptr || std::strcmp(d.rejected_by, rejected_by) == 0);
+  });
+}
+
+LossStage loss_stage(const FrameLossInput& f, int truth, const HeadVerifier* verifier,
+                     double* best_p) {
+  const auto& found = f.match->truth_of_detection;
+  if (std::find(found.begin(), found.end(), truth) != found.end()) return LossStage::kFound;
+  const cv::Vec3d c = f.scene->heads[static_cast<size_t>(truth)].center_left;
+  *best_p = -1;
+  if (verifier) {
+    for (const HeadDetection& d : f.measured->rejected) {
+      if (cv::norm(d.center_left - c) <= 0.10)
+        *best_p = std::max(*best_p, verifier->probability(d));
+    }
+  }
+  if (any_within(f.run->rejected, c, 0.10, "inside")) return LossStage::kInside;
+  for (const HeadDetection& d : f.run->rejected) {
+    if (cv::norm(d.center_left - c) <= 0.10 && std::strcmp(d.rejected_by, "inside") != 0) {
+      return LossStage::kVerifier;
+    }
+  }
+  // An accepted detection within 10 cm that the matcher gave to another head also counts here.
+  if (any_within(f.measured->rejected, c, 0.10) || any_within(f.run->heads, c, 0.10)) {
+    return LossStage::kSuppressed;
+  }
+  if (any_within(f.measured->rejected, c, 0.25)) return LossStage::kCentreOff;
+  if (any_within(f.measured_low->rejected, c, 0.10)) return LossStage::kBelowSearch;
+  return LossStage::kNoWindow;
+}
+
+void print_loss_table(const std::string& title, const std::map<std::string, LossTally>& rows) {
+  std::cout << "| " << title << " | visible heads";
+  for (int s = 0; s < kLossStages; ++s) std::cout << " | " << loss_name(static_cast<LossStage>(s));
+  std::cout << " | verifier losses: median best p |\n|---";
+  for (int s = 0; s <= kLossStages + 1; ++s) std::cout << "|---";
+  std::cout << "|\n";
+  for (const auto& [name, t] : rows) {
+    std::cout << "| " << name << " | " << t.heads;
+    for (int s = 0; s < kLossStages; ++s) {
+      std::cout << " | " << t.n[static_cast<size_t>(s)] << " ("
+                << (t.heads ? percent(static_cast<double>(t.n[static_cast<size_t>(s)]) / t.heads)
+                            : "-")
+                << ")";
+    }
+    std::cout << " | " << (t.best_p.empty() ? "-" : fixed(median(t.best_p), 3)) << " |\n";
+  }
+  std::cout << "\n";
+}
+
 }  // namespace
 
 int workcell_eval(int argc, char** argv) {
@@ -917,13 +1019,22 @@ int workcell_eval(int argc, char** argv) {
                             significant(ho.verifier_threshold >= 0 ? ho.verifier_threshold
                                                                    : ho.verifier->threshold))
               << "\n\n";
+    if (args.losses) ho.keep_rejected = true;  // decides nothing: the rejected are listed
     SceneRanges ranges(args, po, ho);
+    // --losses: the same locator measuring every candidate, at the search thresholds and at 0.20.
+    HeadLocatorOptions measure_ho = ho, low_ho = ho;
+    measure_ho.decision = low_ho.decision = HeadDecision::kMeasureOnly;
+    low_ho.score_threshold = low_ho.depth_only_score_threshold = 0.20;
+    const HeadVerifier* loss_verifier =
+        ho.decision == HeadDecision::kVerifier ? ho.verifier.get() : nullptr;
     std::cout << "disparity range: " << ranges.describe() << "\n\n";
     const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
     std::vector<double> render_ms, locate_ms;
     for (WorkcellDomain dom : args.domains) {
       const WorkcellDomainSpec spec = workcell_domain(dom);
       std::map<std::string, std::map<std::string, Tally>> tables;
+      std::map<std::string, std::map<std::string, LossTally>> loss_tables;
+      int capped_frames = 0;  // measure-only runs with 400 candidates (the search's cap)
       std::vector<double> skin_scores, depth_only_scores;  // of the found visible heads
       for (int k = 0; k < args.scenes; ++k) {
         const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
@@ -948,6 +1059,18 @@ int workcell_eval(int argc, char** argv) {
         const HeadMatchResult m = match_heads(scene, centers, boxes);
         // A looser match: how many misses are a detection off by 10-25 cm (a centre bias)?
         const HeadMatchResult m25 = match_heads(scene, centers, boxes, {0.25, 0.5});
+        HeadLocatorResult measured, measured_low;
+        if (args.losses) {
+          HeadLocatorOptions o1 = measure_ho, o2 = low_ho;
+          o1.unreliable_left_px = o2.unreliable_left_px =
+              ranges.head_options(scene.rig).unreliable_left_px;
+          measured = HeadLocator(scene.rig, o1)
+                         .locate(scene.left, dr.disparity, mask, scene.right, dr.valid);
+          measured_low = HeadLocator(scene.rig, o2)
+                             .locate(scene.left, dr.disparity, mask, scene.right, dr.valid);
+          capped_frames += measured.rejected.size() + measured.rejections.no_depth >= 400;
+        }
+        const FrameLossInput loss_in{&scene, &r, &measured, &measured_low, &m};
         if (!args.write_scenes.empty()) {
           cv::Mat img = draw_heads(scene.left, r.heads);
           for (const SyntheticHead& h : scene.heads)
@@ -1001,7 +1124,17 @@ int workcell_eval(int argc, char** argv) {
               {"size", info.child ? "child" : "adult"},
               {"headwear", wear[static_cast<int>(p.headwear)]},
               {"skin tone", "Monk " + std::to_string(info.skin_tone)}};
+          double best_p = -1;
+          const LossStage stage =
+              args.losses ? loss_stage(loss_in, static_cast<int>(i), loss_verifier, &best_p)
+                          : LossStage::kFound;
           for (const auto& [table, row] : rows) {
+            if (args.losses) {
+              LossTally& lt = loss_tables[table][row];
+              ++lt.heads;
+              ++lt.n[static_cast<size_t>(stage)];
+              if (stage == LossStage::kVerifier && best_p >= 0) lt.best_p.push_back(best_p);
+            }
             Tally& t = tables[table][row];
             ++t.heads;
             t.found += found;
@@ -1018,6 +1151,15 @@ int workcell_eval(int argc, char** argv) {
       for (const char* t : {"all", "mounting", "lighting", "place", "pose", "distance", "facing",
                             "size", "headwear", "skin tone"}) {
         print_table(t, tables[t]);
+      }
+      if (args.losses) {
+        std::cout << "### where the missed heads were lost (--losses)\n\n";
+        for (const char* t :
+             {"all", "distance", "pose", "mounting", "place", "facing", "size", "headwear"}) {
+          print_loss_table(t, loss_tables[t]);
+        }
+        std::cout << "frames whose measure-only run reached the 400-candidate cap: "
+                  << capped_frames << " of " << args.scenes << "\n\n";
       }
       std::cout << "found visible heads: " << skin_scores.size() << " by the skin-filtered search"
                 << (skin_scores.empty() ? ""
