@@ -449,6 +449,7 @@ struct WorkcellArgs {
   // --losses: where each missed visible head was lost (search, verifier, suppression), from two
   // more measure-only runs per frame (the configuration's search thresholds and 0.20).
   bool losses = false;
+  double centre_front_window_m = -1;  // --centre-front-window M (< 0: the preset's)
 };
 
 WorkcellArgs parse_workcell_args(int argc, char** argv) {
@@ -508,6 +509,8 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       a.write_scenes = next();
     } else if (k == "--losses") {
       a.losses = true;
+    } else if (k == "--centre-front-window") {
+      a.centre_front_window_m = std::stod(next());
     } else {
       throw OptionError("unknown option " + k + " (with --workcell)");
     }
@@ -963,6 +966,57 @@ LossStage loss_stage(const FrameLossInput& f, int truth, const HeadVerifier* ver
   return LossStage::kNoWindow;
 }
 
+// --losses: what a false head (a detection matching no visible head) lies on: "near a head"
+// when within 25 cm of a true head centre (a misplaced centre), else the most frequent truth
+// label in the central half of its box (a body, a neck, a hand, a box or machine, a wall, the
+// floor, a poster, a head that is not required).
+std::string false_head_kind(const SyntheticScene& scene, const HeadDetection& d) {
+  for (const SyntheticHead& h : scene.heads) {
+    if (cv::norm(h.center_left - d.center_left) <= 0.25) return "near a head (10-25 cm)";
+  }
+  const cv::Rect c = cv::Rect(d.box.x + d.box.width / 4, d.box.y + d.box.height / 4,
+                              std::max(1, d.box.width / 2), std::max(1, d.box.height / 2)) &
+                     cv::Rect({0, 0}, scene.labels.size());
+  std::array<int, 9> n{};
+  for (int v = c.y; v < c.br().y; ++v) {
+    for (int u = c.x; u < c.br().x; ++u) {
+      const int k = static_cast<int>(label_kind(scene.labels.at<std::uint16_t>(v, u)));
+      if (k > 0 && k < 9) ++n[static_cast<size_t>(k)];
+    }
+  }
+  const auto best = std::max_element(n.begin() + 1, n.end());
+  if (*best == 0) return "nothing";
+  static const char* names[9] = {"",       "floor",  "wall", "box or machine",
+                                 "poster", "a head", "neck", "body of a person",
+                                 "hand"};
+  return names[best - n.begin()];
+}
+
+// HEAD_EVAL_DUMP=1 with --losses: the best candidate of every visible head to stderr (tuning).
+void dump_best(const FrameLossInput& f, int truth, const HeadVerifier* verifier, LossStage stage,
+               const std::string& pose) {
+  const cv::Vec3d c = f.scene->heads[static_cast<size_t>(truth)].center_left;
+  if (verifier) {
+    const HeadDetection* best = nullptr;
+    double bp = -1;
+    for (const HeadDetection& d : f.measured->rejected) {
+      const double p = verifier->probability(d);
+      if (cv::norm(d.center_left - c) <= 0.10 && p > bp) bp = p, best = &d;
+    }
+    if (!best) std::cerr << "DUMP " << loss_name(stage) << " " << pose << "\n";
+    if (best) {
+      const HeadDetection& d = *best;
+      std::cerr << "DUMP " << loss_name(stage) << " " << pose << " " << d.center_left[2] << " C "
+                << d.correlation << " P " << d.skin_share << " do " << d.depth_only << " rel "
+                << d.relief_m * 100 << " t " << d.relief_t << " brel " << d.relief_block_m * 100
+                << " bt " << d.relief_block_t << " wr " << d.width_ratio << " side " << d.side_fill
+                << " above " << d.above_fill << " below " << d.below_fill << " level "
+                << d.level_share << " h " << d.height_m << " spread " << d.depth_spread_m
+                << " mfill " << d.measured_fill << " p " << bp << "\n";
+    }
+  }
+}
+
 void print_loss_table(const std::string& title, const std::map<std::string, LossTally>& rows) {
   std::cout << "| " << title << " | visible heads";
   for (int s = 0; s < kLossStages; ++s) std::cout << " | " << loss_name(static_cast<LossStage>(s));
@@ -996,6 +1050,7 @@ int workcell_eval(int argc, char** argv) {
     // one head per person off.
     LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
     if (args.max_disparity > 0) po.disparity.max_disparity = args.max_disparity;
+    if (args.centre_front_window_m >= 0) po.head.centre_front_window_m = args.centre_front_window_m;
     if (args.threshold > -2) {
       po.head.score_threshold = args.threshold;  // both search passes
       po.head.depth_only_score_threshold = args.threshold;
@@ -1035,6 +1090,7 @@ int workcell_eval(int argc, char** argv) {
       std::map<std::string, std::map<std::string, Tally>> tables;
       std::map<std::string, std::map<std::string, LossTally>> loss_tables;
       int capped_frames = 0;  // measure-only runs with 400 candidates (the search's cap)
+      std::map<std::string, int> false_kinds;              // --losses: what the false heads lie on
       std::vector<double> skin_scores, depth_only_scores;  // of the found visible heads
       for (int k = 0; k < args.scenes; ++k) {
         const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
@@ -1071,6 +1127,11 @@ int workcell_eval(int argc, char** argv) {
           capped_frames += measured.rejected.size() + measured.rejections.no_depth >= 400;
         }
         const FrameLossInput loss_in{&scene, &r, &measured, &measured_low, &m};
+        if (args.losses) {
+          for (size_t j = 0; j < r.heads.size(); ++j) {
+            if (m.truth_of_detection[j] < 0) ++false_kinds[false_head_kind(scene, r.heads[j])];
+          }
+        }
         if (!args.write_scenes.empty()) {
           cv::Mat img = draw_heads(scene.left, r.heads);
           for (const SyntheticHead& h : scene.heads)
@@ -1128,6 +1189,11 @@ int workcell_eval(int argc, char** argv) {
           const LossStage stage =
               args.losses ? loss_stage(loss_in, static_cast<int>(i), loss_verifier, &best_p)
                           : LossStage::kFound;
+          if (args.losses && std::getenv("HEAD_EVAL_DUMP")) {
+            dump_best(loss_in, static_cast<int>(i), loss_verifier, stage,
+                      std::string(to_string(p.pose)) + " seed " + std::to_string(seed) + " head " +
+                          std::to_string(i) + " " + ws.mounting + " " + to_string(info.place));
+          }
           for (const auto& [table, row] : rows) {
             if (args.losses) {
               LossTally& lt = loss_tables[table][row];
@@ -1159,7 +1225,9 @@ int workcell_eval(int argc, char** argv) {
           print_loss_table(t, loss_tables[t]);
         }
         std::cout << "frames whose measure-only run reached the 400-candidate cap: "
-                  << capped_frames << " of " << args.scenes << "\n\n";
+                  << capped_frames << " of " << args.scenes << "\n\nfalse heads lie on:";
+        for (const auto& [kind, n] : false_kinds) std::cout << " " << kind << " " << n << ";";
+        std::cout << "\n\n";
       }
       std::cout << "found visible heads: " << skin_scores.size() << " by the skin-filtered search"
                 << (skin_scores.empty() ? ""

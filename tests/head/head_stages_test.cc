@@ -279,6 +279,42 @@ TEST(HeadStages, MeasurementsOfAHeadAndOfABoard) {
   EXPECT_FALSE(measure_centre(input(nothing, o), box, d_lo, d_hi));
 }
 
+// A child's head 0.25 m before a wall that lies inside its slice, the candidate window a quarter
+// of a head width off to the side (as the search's coarse grid places it): over the whole slice the
+// wall pulls the centre sideways and the median depth back (the head is then missed by more than
+// 10 cm, head_eval --losses "centre off", or measured on the wall); with centre_front_window_m
+// only the head's own front surface counts.
+TEST(HeadStages, CentreFromTheFrontSurfaceIgnoresAWallInTheSlice) {
+  HeadLocatorOptions o;
+  const double z = 2.0, a_px = kCam.f * o.head_width_m / z, b_px = 0.8 * kCam.f * 0.3 / z;
+  const cv::Point2d c(320, 200);
+  const cv::Rect box(static_cast<int>(c.x - a_px / 4), static_cast<int>(c.y - b_px / 2),
+                     static_cast<int>(a_px), static_cast<int>(b_px));
+  const float d_lo = static_cast<float>(kCam.fb / (z + 0.3)),
+              d_hi = static_cast<float>(kCam.fb / (z - 0.1));
+  // A child's head, 0.6 of the model's size: the wall fills most of the model's ellipse.
+  const cv::Mat head = head_disparity(c, 0.3 * a_px, 0.3 * b_px, z, 0.06, z + 0.25);
+  o.centre_front_window_m = 0;
+  const std::optional<HeadMeasurements> whole = measure_centre(input(head, o), box, d_lo, d_hi);
+  o.centre_front_window_m = 0.15;
+  const std::optional<HeadMeasurements> front = measure_centre(input(head, o), box, d_lo, d_hi);
+  ASSERT_TRUE(whole && front);
+  EXPECT_GT(whole->z_surface, z + 0.12);                // the wall's depth dominates the median
+  EXPECT_NEAR(front->z_surface, z + 0.06 * 0.5, 0.02);  // the head's, as without the wall
+  EXPECT_GT(whole->centre.x - c.x, 0.15 * a_px);        // pulled towards the window's centre
+  EXPECT_LT(std::abs(front->centre.x - c.x), 0.5 * std::abs(whole->centre.x - c.x));
+  // Without anything behind the head the window changes nothing but what is behind it.
+  const cv::Mat alone = head_disparity(c, 0.3 * a_px, 0.3 * b_px, z, 0.06, 6);
+  const std::optional<HeadMeasurements> alone_front =
+      measure_centre(input(alone, o), box, d_lo, d_hi);
+  o.centre_front_window_m = 0;
+  const std::optional<HeadMeasurements> alone_whole =
+      measure_centre(input(alone, o), box, d_lo, d_hi);
+  ASSERT_TRUE(alone_front && alone_whole);
+  EXPECT_NEAR(alone_front->z_surface, alone_whole->z_surface, 0.01);
+  EXPECT_LT(cv::norm(alone_front->centre - alone_whole->centre), 1.0);
+}
+
 // A person in metric terms before a wall at z_wall: a head (0.18 m wide, 0.24 m tall) whose front
 // is at z_head, centred at pixel c, and a torso 0.44 m wide from 0.25 m below the head centre,
 // 5 cm behind the face.

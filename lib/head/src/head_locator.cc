@@ -158,6 +158,8 @@ void HeadLocatorOptions::validate() const {
   } catch (const OptionError& e) {
     throw OptionError(std::string("floor_fit.") + e.what());
   }
+  require_option(centre_front_window_m >= 0 && centre_front_window_m <= 2, "centre_front_window_m",
+                 str(centre_front_window_m), "0..2");
   require_option(same_person_radius_m >= 0 && same_person_radius_m <= 1, "same_person_radius_m",
                  str(same_person_radius_m), "0..1");
   require_option(min_head_gap_m >= 0, "min_head_gap_m", str(min_head_gap_m), ">= 0");

@@ -317,8 +317,15 @@ std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv:
   m.rx = box.width / 2.0;
   m.ry = box.height / 2.0;
   std::vector<double> depths;
+  // The head's own surface: after the first pass, only pixels from the front of the in-slice
+  // depths (their 10th percentile) to centre_front_window_m behind it (0: the whole slice).
+  const double window_m = in.options.centre_front_window_m;
   for (int iter = 0; iter < 2; ++iter) {
     double sum_u = 0, sum_v = 0;
+    if (iter > 0 && window_m > 0 && !depths.empty()) {
+      const double z_front = percentile(depths, 0.1);
+      d_lo = std::max(d_lo, static_cast<float>(in.cam.fb / (z_front + window_m)));
+    }
     m.count = 0;
     depths.clear();
     const cv::Rect r =

@@ -53,6 +53,10 @@ LocatePipelineOptions LocatePipelineOptions::workcell_defaults() {
   // 10 cm, at 0.34 91% (head_eval --workcell --train-verifier, 15 TRAIN scenes, docs/head.md).
   o.head.score_threshold = 0.34;
   o.head.depth_only_score_threshold = 0.34;
+  // The centre from the head's own front surface (head_locator.h): on the 200 TRAIN check scenes
+  // (seeds 8000..8199, each rig's range) 65.6% -> 69.1% of the visible heads found at the same
+  // 0.020 false heads a frame (0.10: 72.0% but 0.035; 0.25: 65.3%; docs/head.md).
+  o.head.centre_front_window_m = 0.15;
   return o;
 }
 

@@ -139,6 +139,11 @@ struct HeadLocatorOptions {
 
   // Centre.
   double center_depth_offset_m = 0.075;  // added to the median surface depth, metres; 0..0.3
+  // The centre's second pass reads only the pixels from the front of the in-slice depths (their
+  // 10th percentile) to this far behind it: a wall, a shelf or the person's own back or arms in
+  // the 0.4 m slice behind the head no longer pull its centre and median depth backwards (and
+  // sideways). 0: the whole slice (before 2026-12-24); metres, 0..2.
+  double centre_front_window_m = 0;
 
   // Geometry (Dixon et al. eqs. 4-7).
   bool use_geometry = true;    // prune windows by head height above the floor
