@@ -19,3 +19,8 @@ headloc_add_test(head_stages_test
 headloc_add_test(head_verifier_test
   SOURCES head_verifier_test.cc
   DEPS headloc::head)
+# Rendered workcell scenes (a second or so each in Release): not under ASan.
+headloc_add_test(head_workcell_test
+  SOURCES head_workcell_test.cc
+  DEPS headloc::head headloc::testing headloc::skin
+  LABELS no_asan)
