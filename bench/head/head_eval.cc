@@ -9,7 +9,7 @@
 //   head_eval --workcell [--domain train|test|both] [--scenes N] [--first-seed S]
 //             [--skin-model MODEL] [--threshold S] [--write-scenes DIR]
 //             [--hand-cuts | --verifier MODEL.yml] [--verifier-threshold P]
-//             [--max-disparity N|auto] [--losses]
+//             [--max-disparity N|auto] [--losses] [--centre-front-window M]
 //     The domain-split evaluation (issue 11): mesh heads in workcell scenes of the TRAIN and TEST
 //     domains (lib/testing/workcell_scene.h), the monitor's configuration (workcell defaults, one
 //     head per person off), one table per family (mounting, lighting, place, pose, distance,
@@ -19,7 +19,9 @@
 //     preset's 64 when not given, the monitor's); auto: each scene's from its rig as `headloc
 //     locate` sizes it (max_disparity_for_rig, nearest head 0.8 m). --losses adds, per family,
 //     the stage where each missed head was lost (no window, below the search threshold, centre
-//     off, suppressed, verifier, inside), from two measure-only runs of each frame.
+//     off, suppressed, verifier, inside), from two measure-only runs of each frame, and what the
+//     false heads lie on; HEAD_EVAL_DUMP=1 also prints each visible head's stage, seed and best
+//     candidate's features to stderr. --centre-front-window M sets centre_front_window_m.
 //   head_eval --workcell --train-verifier --out MODEL.yml [--scenes N] [--validation-scenes M]
 //             [--first-seed S] [--skin-model MODEL] [--target-false-heads F]
 //             [--check-scenes C] [--check-first-seed S2] [--max-disparity N|auto]
