@@ -564,6 +564,51 @@ TEST(HeadLocatorOptions, ValidateNamesTheField) {
   EXPECT_THROW(HeadLocator(rig, o), FileError);
 }
 
+// Skipping the photometric fit of candidates that no fit could make a head keeps every head
+// (all its measurements) and every rejection count of the locator that fits them all.
+TEST(HeadLocator, SkippingFutilePhotometricFitsKeepsTheHeads) {
+  DisparityOptions d;
+  d.max_disparity = 64;
+  d.block = 9;
+  std::vector<SyntheticSceneOptions> scenes = {person_and_poster(), person_before_a_wall()};
+  SyntheticSceneOptions crouch;
+  SyntheticPerson p;
+  p.floor_xy_m = {-0.2, 2.2};
+  p.height_m = 1.0;
+  crouch.people = {p};
+  crouch.seed = 3;
+  scenes.push_back(crouch);
+  int skipped = 0;
+  for (const SyntheticSceneOptions& so : scenes) {
+    const SyntheticScene s = render_scene(so, textures());
+    const cv::Mat disparity = DisparityEngine(d).compute(s.left, s.right).disparity;
+    const cv::Mat skin = rule_skin(s.left);
+    HeadLocatorOptions o;
+    o.unreliable_left_px = d.max_disparity;
+    o.score_threshold = 0.3;  // more candidates to verify
+    HeadLocatorOptions reference = o;
+    reference.skip_futile_photometric = false;
+    const HeadLocatorResult a = HeadLocator(s.rig, o).locate(s.left, disparity, skin, s.right);
+    const HeadLocatorResult b =
+        HeadLocator(s.rig, reference).locate(s.left, disparity, skin, s.right);
+    EXPECT_EQ(b.photometric_skipped, 0);
+    skipped += a.photometric_skipped;
+    ASSERT_EQ(a.heads.size(), b.heads.size());
+    for (size_t i = 0; i < a.heads.size(); ++i) {
+      EXPECT_EQ(a.heads[i].center_left, b.heads[i].center_left);
+      EXPECT_EQ(a.heads[i].box, b.heads[i].box);
+      EXPECT_EQ(a.heads[i].probability, b.heads[i].probability);
+      EXPECT_EQ(a.heads[i].relief_m, b.heads[i].relief_m);
+      EXPECT_EQ(a.heads[i].relief_t, b.heads[i].relief_t);
+    }
+    EXPECT_EQ(a.rejections.verifier, b.rejections.verifier);
+    EXPECT_EQ(a.rejections.no_depth, b.rejections.no_depth);
+    EXPECT_EQ(a.rejections.inside, b.rejections.inside);
+    EXPECT_EQ(a.candidates.size(), b.candidates.size());
+  }
+  EXPECT_GT(skipped, 0);  // the rule did skip fits
+}
+
 }  // namespace
 }  // namespace headloc
 

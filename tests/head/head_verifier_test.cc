@@ -1,5 +1,6 @@
 #include "headloc/head/head_verifier.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -128,6 +129,65 @@ TEST(HeadVerifier, FeaturesAreTheScalarsThenTheShapeGrid) {
   EXPECT_EQ(f[share + 7], 0.5);
   EXPECT_EQ(f[dz + 8], 2.0);  // the "no measured sample" code, beyond the clamped -1..1
   EXPECT_EQ(f[share + 8], 0.0);
+}
+
+// The bound over the photometric fit's outcomes is never below the probability of any outcome
+// (relief_cm, relief_t and photometric anywhere in their clamped ranges, the rest fixed), on the
+// shipped model with its trees, and it is reached where the model allows it.
+TEST(HeadVerifier, PhotometricBoundHoldsForEveryFitOutcome) {
+  const std::vector<std::string>& names = head_verifier_feature_names();
+  ASSERT_EQ(names[3], "relief_cm");
+  ASSERT_EQ(names[4], "relief_t");
+  ASSERT_EQ(names[8], "photometric");
+  const HeadVerifier& model = *shipped_head_verifier();
+  std::mt19937 rng(11);
+  int below_threshold = 0;
+  for (int k = 0; k < 60; ++k) {
+    HeadDetection c = candidate(k % 3 == 0, rng, {0, 0, 9, 9});
+    if (k % 3 == 1) {  // a wall patch: too wide, in a surface, at knee height
+      c.width_ratio = 2.5;
+      c.side_fill = 0.9;
+      c.correlation = 0.3;
+      c.height_m = 0.4;
+    }
+    const std::vector<double> f = head_verifier_features(c);
+    const double bound = model.max_probability_over_photometric(f);
+    if (bound < model.threshold) ++below_threshold;
+    double best = 0;
+    std::vector<double> g = f;
+    for (double cm = -50; cm <= 50; cm += 2.5)
+      for (double t = -10; t <= 40; t += 1.25)
+        for (const double photometric : {0.0, 1.0}) {
+          g[3] = cm;
+          g[4] = t;
+          g[8] = photometric;
+          best = std::max(best, model.probability(g));
+        }
+    EXPECT_LE(best, bound) << "candidate " << k;
+    EXPECT_LE(model.probability(f), bound) << "candidate " << k;
+  }
+  EXPECT_GT(below_threshold, 0);  // some candidates are hopeless whatever the fit says
+  // A model of one tree splitting on relief_t at 5 (and nothing else): the bound is its best
+  // leaf, and with the split on a feature the fit does not set, only that feature's branch.
+  HeadVerifier m = format2_model();
+  std::fill(m.weights.begin(), m.weights.end(), 0.0);
+  m.bias = 0;
+  m.platt_a = 1;
+  m.platt_b = 0;
+  VerifierTree t;
+  t.feature = {4, -1, -1};
+  t.left = {1, -1, -1};
+  t.right = {2, -1, -1};
+  t.threshold = {5, 0, 0};
+  t.value = {0, -3, 2};
+  m.trees = {t};
+  std::vector<double> f(names.size(), 0.0);
+  EXPECT_NEAR(m.max_probability_over_photometric(f), 1 / (1 + std::exp(-2.0)), 1e-8);
+  m.platt_a = -1;  // p falls with the logit: the smallest leaf bounds it
+  EXPECT_NEAR(m.max_probability_over_photometric(f), 1 / (1 + std::exp(-3.0)), 1e-8);
+  m.platt_a = 1;
+  m.trees[0].feature[0] = 0;  // correlation: fixed at 0 <= 5, so the left leaf
+  EXPECT_NEAR(m.max_probability_over_photometric(f), 1 / (1 + std::exp(3.0)), 1e-8);
 }
 
 // Format 1 files (the 21 features of the models before the shape grid) are still read and give

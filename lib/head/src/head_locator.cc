@@ -379,6 +379,15 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     }
     if (why != Rejection::kNone) return rejected(why);
   } else if (o.verify) {
+    // A candidate that no outcome of the fit could lift to the threshold is rejected without it
+    // (only the verdict leaves verify: keep_rejected would report its relief).
+    if (o.decision == HeadDecision::kVerifier && o.skip_futile_photometric && !o.keep_rejected &&
+        o.photometric_relief &&
+        o.verifier->max_probability_over_photometric(head_verifier_features(det)) <
+            verifier_threshold) {
+      ++result.photometric_skipped;
+      return rejected(Rejection::kVerifier);
+    }
     photometric();
     if (o.decision == HeadDecision::kMeasureOnly) return rejected(Rejection::kMeasured);
     det.probability = o.verifier->probability(det);

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdint>
 #include <fstream>
+#include <limits>
 #include <set>
 
 #include <Eigen/Cholesky>
@@ -156,6 +157,66 @@ double HeadVerifier::probability(const std::vector<double>& f) const {
 
 double HeadVerifier::probability(const HeadDetection& head) const {
   return probability(head_verifier_features(head));
+}
+
+namespace {
+
+// The features the photometric fit sets (head_verifier_feature_names) and the ranges
+// head_verifier_features clamps them to.
+struct FreeFeature {
+  size_t index;
+  double lo, hi;
+};
+constexpr FreeFeature kPhotometricFeatures[] = {
+    {3, -50.0, 50.0},  // relief_cm: 100 * clamp(relief_m, -0.5, 0.5)
+    {4, -10.0, 40.0},  // relief_t: clamp_t
+    {8, 0.0, 1.0},     // photometric
+};
+
+// The largest of sign * leaf value of t reachable with f[i] in [lo[i], hi[i]] (lo = hi for the
+// fixed features).
+double max_leaf(const VerifierTree& t, size_t k, double sign, std::vector<double>& lo,
+                std::vector<double>& hi) {
+  const int feature = t.feature[k];
+  if (feature < 0) return sign * t.value[k];
+  const auto i = static_cast<size_t>(feature);
+  const double thr = t.threshold[k];
+  double best = -std::numeric_limits<double>::infinity();
+  if (lo[i] <= thr) {  // some value goes left: f <= thr
+    const double saved = hi[i];
+    hi[i] = std::min(hi[i], thr);
+    best = std::max(best, max_leaf(t, static_cast<size_t>(t.left[k]), sign, lo, hi));
+    hi[i] = saved;
+  }
+  if (hi[i] > thr) {  // some value goes right
+    const double saved = lo[i];
+    lo[i] = std::max(lo[i], std::nextafter(thr, std::numeric_limits<double>::infinity()));
+    best = std::max(best, max_leaf(t, static_cast<size_t>(t.right[k]), sign, lo, hi));
+    lo[i] = saved;
+  }
+  return best;
+}
+
+}  // namespace
+
+double HeadVerifier::max_probability_over_photometric(const std::vector<double>& f) const {
+  assert(f.size() >= weights.size());
+  std::vector<double> lo(f.begin(), f.end()), hi(f.begin(), f.end());
+  for (const FreeFeature& free : kPhotometricFeatures) {
+    lo[free.index] = free.lo;
+    hi[free.index] = free.hi;
+  }
+  // p grows with the logit when platt_a >= 0, so the largest logit bounds it; with platt_a < 0
+  // the smallest one does (the largest of the negated logit).
+  const double sign = platt_a >= 0 ? 1.0 : -1.0;
+  double z = sign * bias;
+  for (size_t i = 0; i < weights.size(); ++i) {
+    const double a = weights[i] * (lo[i] - mean[i]) / scale[i];
+    const double b = weights[i] * (hi[i] - mean[i]) / scale[i];
+    z += std::max(sign * a, sign * b);
+  }
+  for (const VerifierTree& t : trees) z += max_leaf(t, 0, sign, lo, hi);
+  return sigmoid(platt_a * sign * z + platt_b) + kBoundSlack;
 }
 
 void HeadVerifier::validate() const {

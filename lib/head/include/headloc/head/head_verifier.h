@@ -58,6 +58,15 @@ struct HeadVerifier {
   // The calibrated probability of a feature vector (head_verifier_features) or a detection.
   double probability(const std::vector<double>& features) const;
   double probability(const HeadDetection& head) const;
+  // An upper bound of probability() over every outcome of the photometric relief fit: the
+  // features (head_verifier_features) as given, except relief_cm, relief_t and photometric, which
+  // range over all the values head_verifier_features can give them (-50..50 cm, -10..40, 0/1:
+  // any fit, and its failure, which leaves the block-matching relief there). The linear part's
+  // largest value plus each tree's largest reachable leaf, plus kBoundSlack for rounding. When
+  // it is below the threshold, no fit can make the candidate a head, so the locator may skip the
+  // fit (HeadLocatorOptions::skip_futile_photometric) with the same verdict.
+  static constexpr double kBoundSlack = 1e-9;
+  double max_probability_over_photometric(const std::vector<double>& features) const;
   // Throws Error naming the field: sizes, finite values, scale > 0, threshold in 0..1.
   void validate() const;
 };
