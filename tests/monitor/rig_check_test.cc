@@ -226,6 +226,45 @@ TEST(RigCheck, FeatureEvidenceMeasuresTheVerticalOffsetOfAPitch) {
   }
 }
 
+// Starting FAST at a higher threshold finds the same corners: every result of the feature check
+// equals the reference's (fast_threshold only), bit for bit, on a static cell, a light step down
+// to 30% (too few corners at the higher start: detected again) and bumps.
+TEST(RigCheck, AdaptiveFastThresholdGivesTheSameEvidence) {
+  Cell cell(kReportSeeds[1]);
+  RigCheckOptions o;
+  o.feature_every = 1;
+  RigCheckOptions reference_options = o;
+  reference_options.adaptive_fast = false;
+  RigCheck adaptive(cell.rig(), o), reference(cell.rig(), reference_options);
+  int retries = 0, started_higher = 0;
+  for (int i = 0; i < 12; ++i) {
+    const double gain = i == 6 ? 0.3 : 1.0;
+    const int axis = i < 8 ? 0 : i % 3;
+    const double angle = i < 8 ? 0.0 : 1.5;
+    const Frame f = cell.frame(i, gain, axis, angle);
+    for (const int start : adaptive.fast_start()) started_higher += start > o.fast_threshold;
+    adaptive.update(f.left, f.right, f.disparity, &cell.background());
+    reference.update(f.left, f.right, f.disparity, &cell.background());
+    const RigCheckResult& a = adaptive.last();
+    const RigCheckResult& b = reference.last();
+    retries += a.fast_retries;
+    EXPECT_EQ(b.fast_retries, 0);
+    EXPECT_EQ(a.matches, b.matches) << "frame " << i;
+    EXPECT_EQ(a.inliers, b.inliers) << "frame " << i;
+    EXPECT_EQ(a.vertical_px, b.vertical_px) << "frame " << i;
+    EXPECT_EQ(a.dy_offset_px, b.dy_offset_px) << "frame " << i;
+    EXPECT_EQ(a.dy_slope, b.dy_slope) << "frame " << i;
+    EXPECT_EQ(a.median_abs_dy_px, b.median_abs_dy_px) << "frame " << i;
+    EXPECT_EQ(a.feature_compared, b.feature_compared) << "frame " << i;
+    EXPECT_EQ(a.feature_offset_px, b.feature_offset_px) << "frame " << i;
+    EXPECT_EQ(a.feature_support, b.feature_support) << "frame " << i;
+    EXPECT_EQ(a.suspect, b.suspect) << "frame " << i;
+    EXPECT_EQ(a.raised, b.raised) << "frame " << i;
+  }
+  EXPECT_GT(started_higher, 10);  // the higher start was used
+  EXPECT_GT(retries, 0);          // and the fallback too (the dark frame)
+}
+
 TEST(RigCheck, OptionsNameTheBadField) {
   RigCheckOptions o;
   o.raise_k = 11;

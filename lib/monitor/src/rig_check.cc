@@ -50,11 +50,45 @@ struct Features {
   cv::Mat descriptors;                 // CV_8U, one 32-byte row per keypoint
 };
 
-Features detect(const cv::Ptr<cv::ORB>& orb, const cv::Mat& image, const cv::Matx33d& K,
-                const cv::Mat& D, const cv::Matx33d& R, const cv::Matx34d& P) {
+// ORB (one pyramid level) with FAST at `threshold`, or first at the higher `start` when that
+// finds max_features corners: FAST's score of a corner does not depend on the threshold, a corner
+// at a threshold is one whose score reaches it, and non-maximum suppression only drops a corner
+// for a neighbour of at least its score. So the corners of score >= start come out the same at
+// either threshold, and when there are max_features of them ORB keeps the same best ones (with
+// their ties) at both; only fewer candidates are scored. In a different order, which the caller
+// makes canonical. retried: start found too few and `threshold` ran too.
+void detect_orb(const cv::Mat& grey, int max_features, int threshold, int start,
+                std::vector<cv::KeyPoint>& keypoints, cv::Mat& descriptors, bool& retried) {
+  retried = false;
+  for (int t = std::max(threshold, start);; t = threshold) {
+    // The detector is cheap to make; keeping none keeps RigCheck copyable.
+    const cv::Ptr<cv::ORB> orb =
+        cv::ORB::create(max_features, 1.2f, 1, 31, 0, 2, cv::ORB::FAST_SCORE, 31, t);
+    orb->detectAndCompute(grey, cv::noArray(), keypoints, descriptors);
+    if (t == threshold || static_cast<int>(keypoints.size()) >= max_features) return;
+    retried = true;
+  }
+}
+
+// The lowest score ORB kept when it kept max_features (the next frame's start is below it), else
+// the threshold itself.
+int boundary_score(const std::vector<cv::KeyPoint>& keypoints, int max_features, int threshold) {
+  if (static_cast<int>(keypoints.size()) < max_features) return threshold;
+  float lowest = std::numeric_limits<float>::infinity();
+  for (const cv::KeyPoint& k : keypoints) lowest = std::min(lowest, k.response);
+  return std::max(threshold, static_cast<int>(std::floor(lowest)));
+}
+
+Features detect(const cv::Mat& image, const RigCheckOptions& o, int start, const cv::Matx33d& K,
+                const cv::Mat& D, const cv::Matx33d& R, const cv::Matx34d& P, int& boundary,
+                int& retries) {
   Features f;
   std::vector<cv::KeyPoint> keypoints;
-  orb->detectAndCompute(to_grey(image), cv::noArray(), keypoints, f.descriptors);
+  bool retried = false;
+  detect_orb(to_grey(image), o.max_features, o.fast_threshold, start, keypoints, f.descriptors,
+             retried);
+  retries += retried ? 1 : 0;
+  boundary = boundary_score(keypoints, o.max_features, o.fast_threshold);
   if (keypoints.empty()) return f;
   std::vector<cv::Point2f> raw;
   raw.reserve(keypoints.size());
@@ -103,6 +137,12 @@ std::vector<Match> match_in_band(const Features& l, const Features& r, const Rig
     if (second_d < (1 << 20) && best_d >= o.ratio * second_d) continue;
     out.push_back({p, r.rectified[best]});
   }
+  // An accepted match is the unique nearest descriptor, so the set does not depend on the order
+  // of the keypoints; in the left keypoints' raster order the sums of the fits below do not
+  // either (two keypoints never share a pixel).
+  std::sort(out.begin(), out.end(), [](const Match& a, const Match& b) {
+    return a.left.y < b.left.y || (a.left.y == b.left.y && a.left.x < b.left.x);
+  });
   return out;
 }
 
@@ -259,19 +299,31 @@ RigCheck::RigCheck(const Rig& rig, RigCheckOptions options) : rig_(rig), options
 
 void RigCheck::feature_evidence(const cv::Mat& left, const cv::Mat& right,
                                 const BackgroundModel* background, RigCheckResult& result) const {
+  std::array<int, 2> start = {0, 0};
+  feature_evidence(left, right, background, result, start);
+}
+
+void RigCheck::feature_evidence(const cv::Mat& left, const cv::Mat& right,
+                                const BackgroundModel* background, RigCheckResult& result,
+                                std::array<int, 2>& start) const {
   result.features_run = true;
   if (left.empty() || right.empty() || left.depth() != CV_8U || right.depth() != CV_8U) return;
   // One pyramid level: a bump of a few degrees does not change the scale, and level-0 corners are
-  // the most precise. The detector is cheap to make; keeping none keeps RigCheck copyable.
-  // The two images one after the other, on the calling thread: run on OpenCV's pool (TBB) the
-  // ThreadSanitizer pass cannot see the hand-over and fails every threaded test, and the CPU cost
-  // is the same either way.
-  const auto make_orb = [&] {
-    return cv::ORB::create(options_.max_features, 1.2f, 1, 31, 0, 2, cv::ORB::FAST_SCORE, 31,
-                           options_.fast_threshold);
+  // the most precise. The two images one after the other, on the calling thread: run on OpenCV's
+  // pool (TBB) the ThreadSanitizer pass cannot see the hand-over and fails every threaded test,
+  // and the CPU cost is the same either way. start: per image, the FAST threshold to try first
+  // (0: fast_threshold only); on return the next frame's, three quarters of the way from
+  // fast_threshold to the lowest score kept now.
+  std::array<int, 2> boundary = {0, 0};
+  const auto next_start = [&](int b) {
+    return options_.adaptive_fast ? options_.fast_threshold + (b - options_.fast_threshold) * 3 / 4
+                                  : 0;
   };
-  const Features l = detect(make_orb(), left, rig_.K1, rig_.D1, rig_.R1, rig_.P1);
-  const Features r = detect(make_orb(), right, rig_.K2, rig_.D2, rig_.R2, rig_.P2);
+  const Features l = detect(left, options_, start[0], rig_.K1, rig_.D1, rig_.R1, rig_.P1,
+                            boundary[0], result.fast_retries);
+  const Features r = detect(right, options_, start[1], rig_.K2, rig_.D2, rig_.R2, rig_.P2,
+                            boundary[1], result.fast_retries);
+  start = {next_start(boundary[0]), next_start(boundary[1])};
   const std::vector<Match> matches = match_in_band(l, r, options_);
   result.matches = static_cast<int>(matches.size());
   if (result.matches < options_.min_matches) return;
@@ -347,7 +399,7 @@ std::optional<Fault> RigCheck::update(const cv::Mat& left, const cv::Mat& right,
   };
   bool raise = false;
   if (frames_++ % static_cast<std::uint64_t>(options_.feature_every) == 0) {
-    feature_evidence(left, right, background, r);
+    feature_evidence(left, right, background, r, fast_start_);
     if (r.vertical_px || r.feature_offset_px) {
       last_feature_suspect_ =
           r.vertical_px.value_or(0) > options_.max_vertical_px ||

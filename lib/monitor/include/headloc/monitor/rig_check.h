@@ -37,6 +37,7 @@
 // support gives no evidence either way: it is neither suspect nor clean.
 #pragma once
 
+#include <array>
 #include <deque>
 #include <optional>
 #include <string>
@@ -55,7 +56,12 @@ struct RigCheckOptions {
   int feature_every = 3;    // run the feature check (a) on every Nth frame, [1, 30 / raise_n]
   int max_features = 400;   // FAST corners kept per image, [20, 5000]
   int fast_threshold = 20;  // FAST corner threshold, grey levels, [1, 255]
-  double ratio = 0.8;       // nearest / second-nearest descriptor distance, (0, 1]
+  // Look for the corners with a higher FAST threshold first (three quarters of the way to the
+  // lowest score kept on the previous run), falling back to fast_threshold when that finds fewer
+  // than max_features: the same corners (rig_check.cc detect_orb), fewer scored. false: at
+  // fast_threshold only (the reference the tests compare against).
+  bool adaptive_fast = true;
+  double ratio = 0.8;                // nearest / second-nearest descriptor distance, (0, 1]
   int max_descriptor_distance = 64;  // Hamming distance of an accepted match, bits, [1, 256]
   double max_disparity_px = 128;     // epipolar band: -2 <= dx <= this, px, > 0
   double search_dy_px = 32;          // epipolar band: |dy| <= this, px, (0, 200]
@@ -78,9 +84,10 @@ struct RigCheckOptions {
 
 // What one frame showed (for the fault detail, logs and tests).
 struct RigCheckResult {
-  bool features_run = false;          // the feature check ran on this frame
-  int matches = 0;                    // matched keypoints in the band (features_run)
-  int inliers = 0;                    // of those, inliers of the fit
+  bool features_run = false;  // the feature check ran on this frame
+  int fast_retries = 0;       // images of that run detected again at fast_threshold (adaptive_fast)
+  int matches = 0;            // matched keypoints in the band (features_run)
+  int inliers = 0;            // of those, inliers of the fit
   std::optional<double> vertical_px;  // fitted misalignment at the worst corner (verdict of a)
   double dy_offset_px = 0;            // a of the fit: vertical offset at the principal point
   double dy_slope = 0;                // b of the fit: px of dy per px of x (a roll of b radians)
@@ -115,10 +122,17 @@ class RigCheck {
   // offset, may be nullptr).
   void feature_evidence(const cv::Mat& left, const cv::Mat& right,
                         const BackgroundModel* background, RigCheckResult& result) const;
+  // The same with the FAST thresholds to start from (per image; 0: fast_threshold), set on
+  // return to the next run's (options().adaptive_fast).
+  void feature_evidence(const cv::Mat& left, const cv::Mat& right,
+                        const BackgroundModel* background, RigCheckResult& result,
+                        std::array<int, 2>& fast_start) const;
 
   bool raised() const { return raised_; }
   const RigCheckResult& last() const { return last_; }
   const RigCheckOptions& options() const { return options_; }
+  // The FAST thresholds the next feature run starts from, left and right (0: fast_threshold).
+  const std::array<int, 2>& fast_start() const { return fast_start_; }
 
  private:
   std::string detail() const;
@@ -129,6 +143,7 @@ class RigCheck {
   std::deque<char> background_window_;  // and of the last raise_n background verdicts
   RigCheckResult last_features_;        // the latest feature run
   std::uint64_t frames_ = 0;
+  std::array<int, 2> fast_start_ = {0, 0};    // the FAST threshold to start from, per image
   std::optional<bool> last_feature_suspect_;  // (a)'s latest verdict, held between its runs
   int clean_run_ = 0;
   bool raised_ = false;
