@@ -564,8 +564,9 @@ TEST(HeadLocatorOptions, ValidateNamesTheField) {
   EXPECT_THROW(HeadLocator(rig, o), FileError);
 }
 
-// Skipping the photometric fit of candidates that no fit could make a head keeps every head
-// (all its measurements) and every rejection count of the locator that fits them all.
+// Skipping the measurements and the photometric fit of candidates that none could make a head
+// keeps every head (all its measurements) and every rejection count of the locator that takes them
+// all.
 TEST(HeadLocator, SkippingFutilePhotometricFitsKeepsTheHeads) {
   DisparityOptions d;
   d.max_disparity = 64;
@@ -578,7 +579,7 @@ TEST(HeadLocator, SkippingFutilePhotometricFitsKeepsTheHeads) {
   crouch.people = {p};
   crouch.seed = 3;
   scenes.push_back(crouch);
-  int skipped = 0;
+  int skipped = 0, rest_skipped = 0;
   for (const SyntheticSceneOptions& so : scenes) {
     const SyntheticScene s = render_scene(so, textures());
     const cv::Mat disparity = DisparityEngine(d).compute(s.left, s.right).disparity;
@@ -587,12 +588,13 @@ TEST(HeadLocator, SkippingFutilePhotometricFitsKeepsTheHeads) {
     o.unreliable_left_px = d.max_disparity;
     o.score_threshold = 0.3;  // more candidates to verify
     HeadLocatorOptions reference = o;
-    reference.skip_futile_photometric = false;
+    reference.skip_futile_measurements = false;
     const HeadLocatorResult a = HeadLocator(s.rig, o).locate(s.left, disparity, skin, s.right);
     const HeadLocatorResult b =
         HeadLocator(s.rig, reference).locate(s.left, disparity, skin, s.right);
-    EXPECT_EQ(b.photometric_skipped, 0);
+    EXPECT_EQ(b.photometric_skipped + b.rest_skipped, 0);
     skipped += a.photometric_skipped;
+    rest_skipped += a.rest_skipped;
     ASSERT_EQ(a.heads.size(), b.heads.size());
     for (size_t i = 0; i < a.heads.size(); ++i) {
       EXPECT_EQ(a.heads[i].center_left, b.heads[i].center_left);
@@ -600,13 +602,16 @@ TEST(HeadLocator, SkippingFutilePhotometricFitsKeepsTheHeads) {
       EXPECT_EQ(a.heads[i].probability, b.heads[i].probability);
       EXPECT_EQ(a.heads[i].relief_m, b.heads[i].relief_m);
       EXPECT_EQ(a.heads[i].relief_t, b.heads[i].relief_t);
+      EXPECT_EQ(a.heads[i].level_share, b.heads[i].level_share);
+      EXPECT_EQ(a.heads[i].shape_dz, b.heads[i].shape_dz);
     }
     EXPECT_EQ(a.rejections.verifier, b.rejections.verifier);
     EXPECT_EQ(a.rejections.no_depth, b.rejections.no_depth);
     EXPECT_EQ(a.rejections.inside, b.rejections.inside);
     EXPECT_EQ(a.candidates.size(), b.candidates.size());
   }
-  EXPECT_GT(skipped, 0);  // the rule did skip fits
+  EXPECT_GT(skipped, 0);       // the rule did skip fits
+  EXPECT_GT(rest_skipped, 0);  // and measurements
 }
 
 }  // namespace

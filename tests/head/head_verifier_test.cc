@@ -139,6 +139,7 @@ TEST(HeadVerifier, PhotometricBoundHoldsForEveryFitOutcome) {
   ASSERT_EQ(names[3], "relief_cm");
   ASSERT_EQ(names[4], "relief_t");
   ASSERT_EQ(names[8], "photometric");
+  ASSERT_EQ(names[14], "level_share");
   const HeadVerifier& model = *shipped_head_verifier();
   std::mt19937 rng(11);
   int below_threshold = 0;
@@ -164,6 +165,23 @@ TEST(HeadVerifier, PhotometricBoundHoldsForEveryFitOutcome) {
           best = std::max(best, model.probability(g));
         }
     EXPECT_LE(best, bound) << "candidate " << k;
+    // The looser bound with the level share and the shape cells free too.
+    const double deferred = model.max_probability_over_deferred(f);
+    EXPECT_LE(bound, deferred) << "candidate " << k;
+    std::mt19937 pick(static_cast<unsigned>(k));
+    std::uniform_real_distribution<double> u(0, 1);
+    for (int trial = 0; trial < 300; ++trial) {
+      g = f;
+      g[3] = -50 + 100 * u(pick);
+      g[4] = -10 + 50 * u(pick);
+      g[8] = u(pick) < 0.5 ? 0.0 : 1.0;
+      g[14] = u(pick);
+      for (size_t cell = 0; cell < static_cast<size_t>(kShapeCells); ++cell) {
+        g[HeadVerifier::kFormat1Features + cell] = u(pick) < 0.2 ? 2.0 : -1 + 2 * u(pick);
+        g[HeadVerifier::kFormat1Features + kShapeCells + cell] = u(pick);
+      }
+      EXPECT_LE(model.probability(g), deferred) << "candidate " << k << ", trial " << trial;
+    }
     EXPECT_LE(model.probability(f), bound) << "candidate " << k;
   }
   EXPECT_GT(below_threshold, 0);  // some candidates are hopeless whatever the fit says

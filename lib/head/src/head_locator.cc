@@ -313,11 +313,17 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
   const HeadLocatorOptions& o = options;
   const cv::Rect frame({0, 0}, rig.image_size);
   const cv::Rect box = candidate_box(c, sl, geo, s);
-  const std::optional<HeadMeasurements> m = measure_head(in, box, sl);
+  std::optional<HeadMeasurements> m = measure_head_first(in, box, sl);
   if (!m) {
     ++result.rejections.no_depth;
     return std::nullopt;
   }
+  // With the verifier deciding and nothing but the verdict leaving verify (keep_rejected would
+  // report the measurements), a candidate that no value of the remaining measurements could make
+  // a head is rejected before they are taken (HeadLocatorOptions::skip_futile_measurements).
+  const bool defer = o.verify && o.decision == HeadDecision::kVerifier &&
+                     o.skip_futile_measurements && !o.keep_rejected;
+  if (!defer) measure_head_rest(in, *m);
   HeadDetection det;
   det.score = c.score;
   det.slice = c.slice;
@@ -338,18 +344,21 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     det.height_m = pl[0] * det.center_left[0] + pl[1] * det.center_left[1] +
                    pl[2] * det.center_left[2] + pl[3];
   }
-  det.relief_m = det.relief_block_m = m->relief_m;
-  det.relief_t = det.relief_block_t = m->relief_t;
-  det.relief_fitted = m->relief_fitted;
+  const auto take_rest = [&] {
+    det.relief_m = det.relief_block_m = m->relief_m;
+    det.relief_t = det.relief_block_t = m->relief_t;
+    det.relief_fitted = m->relief_fitted;
+    det.level_share = m->level_share;
+    det.shape_dz = m->shape_dz;
+    det.shape_measured = m->shape_measured;
+  };
+  take_rest();
   det.depth_spread_m = m->spread_m;
   det.measured_fill = m->count / std::max(1e-9, M_PI * m->rx * m->ry);
   det.width_ratio = m->width_ratio;
   det.side_fill = m->side_fill;
   det.above_fill = m->above_fill;
   det.below_fill = m->below_fill;
-  det.level_share = m->level_share;
-  det.shape_dz = m->shape_dz;
-  det.shape_measured = m->shape_measured;
   const auto rejected = [&](Rejection why) {
     count_rejection(result.rejections, why);
     if (o.keep_rejected || why == Rejection::kMeasured) {
@@ -379,14 +388,21 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     }
     if (why != Rejection::kNone) return rejected(why);
   } else if (o.verify) {
-    // A candidate that no outcome of the fit could lift to the threshold is rejected without it
-    // (only the verdict leaves verify: keep_rejected would report its relief).
-    if (o.decision == HeadDecision::kVerifier && o.skip_futile_photometric && !o.keep_rejected &&
-        o.photometric_relief &&
-        o.verifier->max_probability_over_photometric(head_verifier_features(det)) <
-            verifier_threshold) {
-      ++result.photometric_skipped;
-      return rejected(Rejection::kVerifier);
+    if (defer) {
+      if (o.verifier->max_probability_over_deferred(head_verifier_features(det)) <
+          verifier_threshold) {
+        ++result.rest_skipped;
+        return rejected(Rejection::kVerifier);
+      }
+      measure_head_rest(in, *m);
+      take_rest();
+      // ... and one that no outcome of the photometric fit could lift to the threshold is
+      // rejected without it.
+      if (o.photometric_relief && o.verifier->max_probability_over_photometric(
+                                      head_verifier_features(det)) < verifier_threshold) {
+        ++result.photometric_skipped;
+        return rejected(Rejection::kVerifier);
+      }
     }
     photometric();
     if (o.decision == HeadDecision::kMeasureOnly) return rejected(Rejection::kMeasured);

@@ -308,6 +308,14 @@ bool overlaps_kept(const cv::Rect& box, double z, const std::vector<HeadDetectio
   });
 }
 
+// The ellipse's box moved to the measured centre (the size of the candidate's box).
+cv::Rect head_box_of(const MeasureInput& in, const cv::Rect& box, const HeadMeasurements& m) {
+  const cv::Rect frame(0, 0, in.disparity.cols, in.disparity.rows);
+  return cv::Rect(static_cast<int>(std::lround(m.centre.x - m.rx)),
+                  static_cast<int>(std::lround(m.centre.y - m.ry)), box.width, box.height) &
+         frame;
+}
+
 std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
                                                float d_lo, float d_hi) {
   const cv::Mat& disparity = in.disparity;
@@ -598,24 +606,31 @@ void measure_shape(const MeasureInput& in, HeadMeasurements& m) {
   }
 }
 
-std::optional<HeadMeasurements> measure_head(const MeasureInput& in, const cv::Rect& box,
-                                             const HeadSlice& slice) {
+std::optional<HeadMeasurements> measure_head_first(const MeasureInput& in, const cv::Rect& box,
+                                                   const HeadSlice& slice) {
   std::optional<HeadMeasurements> m = measure_centre(in, box, slice.d_lo, slice.d_hi);
   if (!m) return m;
-  const cv::Rect frame(0, 0, in.disparity.cols, in.disparity.rows);
-  const cv::Rect head_box =
-      cv::Rect(static_cast<int>(std::lround(m->centre.x - m->rx)),
-               static_cast<int>(std::lround(m->centre.y - m->ry)), box.width, box.height) &
-      frame;
-  const double z_centre = m->z_surface + in.options.center_depth_offset_m;
-  const cv::Vec3d c3((m->centre.x - in.cam.cx) * z_centre / in.cam.f,
-                     (m->centre.y - in.cam.cy) * z_centre / in.cam.f, z_centre);
-  measure_relief(in, head_box, *m);
+  measure_relief(in, head_box_of(in, box, *m), *m);
   measure_width_and_sides(in, *m);
-  measure_above(in, head_box, *m);
+  measure_above(in, head_box_of(in, box, *m), *m);
   measure_below(in, *m);
-  measure_level(in, c3, *m);
-  measure_shape(in, *m);
+  return m;
+}
+
+void measure_head_rest(const MeasureInput& in, HeadMeasurements& m) {
+  const double z_centre = m.z_surface + in.options.center_depth_offset_m;
+  const cv::Vec3d c3((m.centre.x - in.cam.cx) * z_centre / in.cam.f,
+                     (m.centre.y - in.cam.cy) * z_centre / in.cam.f, z_centre);
+  measure_level(in, c3, m);
+  measure_shape(in, m);
+}
+
+std::optional<HeadMeasurements> measure_head(const MeasureInput& in, const cv::Rect& box,
+                                             const HeadSlice& slice) {
+  // The order of the original single pass: centre, relief, width and sides, above, below, level,
+  // shape (each writes its own fields and reads only measure_centre's).
+  std::optional<HeadMeasurements> m = measure_head_first(in, box, slice);
+  if (m) measure_head_rest(in, *m);
   return m;
 }
 

@@ -172,6 +172,14 @@ constexpr FreeFeature kPhotometricFeatures[] = {
     {4, -10.0, 40.0},  // relief_t: clamp_t
     {8, 0.0, 1.0},     // photometric
 };
+// ... and level_share, which measure_head_rest measures (with the shape cells, which
+// max_probability_over_deferred adds).
+constexpr FreeFeature kDeferredFeatures[] = {
+    {3, -50.0, 50.0},  // relief_cm
+    {4, -10.0, 40.0},  // relief_t
+    {8, 0.0, 1.0},     // photometric
+    {14, 0.0, 1.0},    // level_share: a share (0 without a floor)
+};
 
 // The largest of sign * leaf value of t reachable with f[i] in [lo[i], hi[i]] (lo = hi for the
 // fixed features).
@@ -200,12 +208,33 @@ double max_leaf(const VerifierTree& t, size_t k, double sign, std::vector<double
 }  // namespace
 
 double HeadVerifier::max_probability_over_photometric(const std::vector<double>& f) const {
-  assert(f.size() >= weights.size());
   std::vector<double> lo(f.begin(), f.end()), hi(f.begin(), f.end());
   for (const FreeFeature& free : kPhotometricFeatures) {
     lo[free.index] = free.lo;
     hi[free.index] = free.hi;
   }
+  return max_probability_within(lo, hi);
+}
+
+double HeadVerifier::max_probability_over_deferred(const std::vector<double>& f) const {
+  std::vector<double> lo(f.begin(), f.end()), hi(f.begin(), f.end());
+  for (const FreeFeature& free : kDeferredFeatures) {
+    lo[free.index] = free.lo;
+    hi[free.index] = free.hi;
+  }
+  const size_t dz = kFormat1Features, share = dz + static_cast<size_t>(kShapeCells);
+  for (size_t k = 0; k < static_cast<size_t>(kShapeCells) && share + k < lo.size(); ++k) {
+    lo[dz + k] = -1.0;
+    hi[dz + k] = kNoShapeSample;
+    lo[share + k] = 0.0;
+    hi[share + k] = 1.0;
+  }
+  return max_probability_within(lo, hi);
+}
+
+double HeadVerifier::max_probability_within(std::vector<double>& lo,
+                                            std::vector<double>& hi) const {
+  assert(lo.size() >= weights.size() && hi.size() == lo.size());
   // p grows with the logit when platt_a >= 0, so the largest logit bounds it; with platt_a < 0
   // the smallest one does (the largest of the negated logit).
   const double sign = platt_a >= 0 ? 1.0 : -1.0;

@@ -213,11 +213,14 @@ struct HeadLocatorOptions {
                                    // surface_fit.h when the right image is given (else, and
                                    // when that fit fails, from the block-matching disparity)
   SurfaceFitOptions surface_fit;
-  // kVerifier without keep_rejected: skip the photometric fit of a candidate that no outcome of
-  // the fit could make a head (HeadVerifier::max_probability_over_photometric below the
-  // threshold); the same heads and rejection counts, only the rejected candidate's relief is not
-  // measured. false: fit every candidate (the reference the tests compare against).
-  bool skip_futile_photometric = true;
+  // kVerifier without keep_rejected: reject a candidate as soon as no value of the measurements
+  // still to take could make it a head: after measure_head_first when
+  // HeadVerifier::max_probability_over_deferred is below the threshold (no level surface, depth
+  // shape or photometric fit), else after the level and shape ones when
+  // max_probability_over_photometric is (no photometric fit). The same
+  // heads and rejection counts; only a rejected candidate's measurements are not all taken.
+  // false: measure and fit every candidate (the reference the tests compare against).
+  bool skip_futile_measurements = true;
 
   bool keep_rejected = false;  // fill HeadLocatorResult::rejected (evaluation, tuning)
 
@@ -317,10 +320,11 @@ struct HeadLocatorResult {
   std::vector<HeadDetection> candidates;  // after NMS, before verification (for evaluation)
   std::vector<HeadDetection> rejected;    // verified and rejected (options.keep_rejected only)
   HeadRejections rejections;
-  int photometric_skipped = 0;  // of rejections.verifier, rejected without the photometric fit
-                                // (options.skip_futile_photometric)
-  int slices_searched = 0;      // slices with enough skin-and-depth pixels
-  long long windows_total = 0;  // window positions over all slices searched (no pruning)
+  // Of rejections.verifier (options.skip_futile_measurements): rejected before the level and
+  // shape measurements (rest_skipped), and after them without the photometric fit.
+  int rest_skipped = 0, photometric_skipped = 0;
+  int slices_searched = 0;               // slices with enough skin-and-depth pixels
+  long long windows_total = 0;           // window positions over all slices searched (no pruning)
   long long windows_in_geometry = 0;     // of those, inside the geometry look-up table
   long long windows_scored = 0;          // of those, passing the fill test and scored (C, P)
   bool floor_known = false;              // a floor plane was used (rig or fitted)

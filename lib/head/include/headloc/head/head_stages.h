@@ -144,6 +144,13 @@ void measure_shape(const MeasureInput& in, HeadMeasurements& m);
 // All of them for the candidate's box (nullopt: too few in-slice pixels).
 std::optional<HeadMeasurements> measure_head(const MeasureInput& in, const cv::Rect& box,
                                              const HeadSlice& slice);
+// measure_head in two parts, the same measurements: first the centre, the block-matching relief,
+// the width and side strips, above and below, then the level surface and the depth shape (the
+// level surface is the costliest measurement). The locator asks the verifier between them
+// whether the rest could still make a head.
+std::optional<HeadMeasurements> measure_head_first(const MeasureInput& in, const cv::Rect& box,
+                                                   const HeadSlice& slice);
+void measure_head_rest(const MeasureInput& in, HeadMeasurements& m);
 
 // Why a candidate is not a head (kNone: it is).
 enum class Rejection {

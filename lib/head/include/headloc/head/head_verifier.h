@@ -64,9 +64,16 @@ struct HeadVerifier {
   // any fit, and its failure, which leaves the block-matching relief there). The linear part's
   // largest value plus each tree's largest reachable leaf, plus kBoundSlack for rounding. When
   // it is below the threshold, no fit can make the candidate a head, so the locator may skip the
-  // fit (HeadLocatorOptions::skip_futile_photometric) with the same verdict.
+  // fit (HeadLocatorOptions::skip_futile_measurements) with the same verdict.
   static constexpr double kBoundSlack = 1e-9;
   double max_probability_over_photometric(const std::vector<double>& features) const;
+  // The same bound with also the features of measure_head_rest (head_stages.h) free: level_share
+  // (0..1) and the depth-shape cells (shape_dz -1..1 or 2 for no sample, shape_measured 0..1),
+  // so that a candidate can be rejected before they are measured.
+  double max_probability_over_deferred(const std::vector<double>& features) const;
+  // The bound for each feature i anywhere in [lo[i], hi[i]] (both are scratch: restored on
+  // return).
+  double max_probability_within(std::vector<double>& lo, std::vector<double>& hi) const;
   // Throws Error naming the field: sizes, finite values, scale > 0, threshold in 0..1.
   void validate() const;
 };
