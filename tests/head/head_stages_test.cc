@@ -12,6 +12,7 @@ namespace headloc {
 namespace {
 
 constexpr float kInf = std::numeric_limits<float>::infinity();
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 const Rig kRig = make_rectified_rig({640, 480}, 480, {319.5, 239.5}, 0.12);
 const LocatorCamera kCam = LocatorCamera::of(kRig);
 
@@ -166,7 +167,7 @@ TEST(HeadStages, SliceSearchFindsAHeadShapedBlob) {
 TEST(HeadStages, SliceMaskMatchesInRangeAndBoundingRect) {
   cv::RNG rng(7);
   const float lo = 20.0f, hi = 24.5f;
-  for (int trial = 0; trial < 40; ++trial) {
+  for (int trial = 0; trial < 46; ++trial) {
     const int w = 1 + rng.uniform(0, 97), h = 1 + rng.uniform(0, 61);
     cv::Mat d(h, w, CV_32FC1);
     rng.fill(d, cv::RNG::UNIFORM, 0.0, 40.0);
@@ -193,6 +194,11 @@ TEST(HeadStages, SliceMaskMatchesInRangeAndBoundingRect) {
     if (trial == 30) d.at<float>(0, 0) = 22.0f;
     if (trial == 31) d.at<float>(h - 1, w - 1) = 22.0f;
     if (trial == 32) d.at<float>(0, w - 1) = d.at<float>(h - 1, 0) = 22.0f;
+    // Rows wholly outside the slice (beyond it, at its open lower bound, NaN only), which the
+    // row ranges skip.
+    if (trial >= 33)
+      for (int y = 1; y < h; y += 2)
+        d.row(y).setTo(y % 3 == 0 ? 30.0 : y % 3 == 1 ? static_cast<double>(lo) : kNaN);
     cv::Mat expected, got;
     cv::inRange(d, static_cast<double>(std::nextafter(lo, kInf)), static_cast<double>(hi),
                 expected);
@@ -201,6 +207,22 @@ TEST(HeadStages, SliceMaskMatchesInRangeAndBoundingRect) {
     ASSERT_EQ(got.type(), CV_8UC1);
     ASSERT_EQ(cv::norm(got, expected, cv::NORM_INF), 0.0) << "trial " << trial;
     EXPECT_EQ(box, expected_box) << "trial " << trial << " (" << w << "x" << h << ")";
+    // With the rows' value ranges (rows outside the slice skipped): the same mask and box, also
+    // on a mask buffer full of stale values.
+    const std::vector<cv::Vec2f> rows = row_value_ranges(d);
+    for (int y = 0; y < h; ++y) {
+      float row_lo = kInf, row_hi = -kInf;
+      for (int x = 0; x < w; ++x) {
+        const float v = d.at<float>(y, x);
+        if (std::isnan(v)) continue;
+        row_lo = std::min(row_lo, v);
+        row_hi = std::max(row_hi, v);
+      }
+      ASSERT_EQ(rows[static_cast<size_t>(y)], cv::Vec2f(row_lo, row_hi)) << "row " << y;
+    }
+    cv::Mat skipped(h, w, CV_8UC1, cv::Scalar(7));
+    EXPECT_EQ(slice_mask(d, lo, hi, skipped, &rows), expected_box) << "trial " << trial;
+    ASSERT_EQ(cv::norm(skipped, expected, cv::NORM_INF), 0.0) << "trial " << trial;
   }
 }
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 
 #if defined(__SSE2__)
@@ -177,18 +178,60 @@ GridImages make_grid_images(const cv::Mat& disparity, const cv::Mat& skin, int s
     g.skin_depth.setTo(0.0, keep == 0);
   }
   cv::integral(g.skin, g.skin_integral, CV_32S);
+  g.depth_rows = row_value_ranges(g.depth);
+  g.skin_depth_rows = row_value_ranges(g.skin_depth);
   return g;
 }
 
-cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat& mask) {
+std::vector<cv::Vec2f> row_value_ranges(const cv::Mat& depth_image) {
+  CV_Assert(depth_image.type() == CV_32FC1);
+  constexpr float kInf = std::numeric_limits<float>::infinity();
+  std::vector<cv::Vec2f> ranges(static_cast<size_t>(depth_image.rows));
+  for (int y = 0; y < depth_image.rows; ++y) {
+    const float* d = depth_image.ptr<float>(y);
+    float lo = kInf, hi = -kInf;
+    int x = 0;
+#if defined(__SSE2__)
+    __m128 vlo = _mm_set1_ps(kInf), vhi = _mm_set1_ps(-kInf);
+    for (; x + 4 <= depth_image.cols; x += 4) {
+      const __m128 v = _mm_loadu_ps(d + x);
+      const __m128 ordered = _mm_cmpord_ps(v, v);  // not NaN
+      vlo = _mm_min_ps(vlo, _mm_or_ps(_mm_and_ps(ordered, v), _mm_andnot_ps(ordered, vlo)));
+      vhi = _mm_max_ps(vhi, _mm_or_ps(_mm_and_ps(ordered, v), _mm_andnot_ps(ordered, vhi)));
+    }
+    alignas(16) float l4[4], h4[4];
+    _mm_store_ps(l4, vlo);
+    _mm_store_ps(h4, vhi);
+    for (int k = 0; k < 4; ++k) lo = std::min(lo, l4[k]), hi = std::max(hi, h4[k]);
+#endif
+    for (; x < depth_image.cols; ++x) {
+      if (std::isnan(d[x])) continue;
+      lo = std::min(lo, d[x]);
+      hi = std::max(hi, d[x]);
+    }
+    ranges[static_cast<size_t>(y)] = {lo, hi};
+  }
+  return ranges;
+}
+
+cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat& mask,
+                    const std::vector<cv::Vec2f>* row_ranges) {
   CV_Assert(depth_image.type() == CV_32FC1);
   const int w = depth_image.cols, h = depth_image.rows;
+  CV_Assert(!row_ranges || row_ranges->size() == static_cast<size_t>(h));
   mask.create(depth_image.size(), CV_8UC1);
   const float lo = std::nextafter(d_lo, std::numeric_limits<float>::infinity());
   int x0 = w, x1 = -1, y0 = h, y1 = -1;
   for (int y = 0; y < h; ++y) {
     const float* __restrict d = depth_image.ptr<float>(y);
     std::uint8_t* __restrict m = mask.ptr<std::uint8_t>(y);
+    if (row_ranges) {
+      const cv::Vec2f& r = (*row_ranges)[static_cast<size_t>(y)];
+      if (r[1] < lo || r[0] > d_hi) {  // no value of the row in [lo, d_hi]
+        std::memset(m, 0, static_cast<size_t>(w));
+        continue;
+      }
+    }
     int any = 0, x = 0;
 #if defined(__SSE2__)
     // 16 pixels a step: both comparisons (false for NaN, as the scalar tail's), packed to bytes.
@@ -227,13 +270,14 @@ cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat&
 
 SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& depth_image,
                                const cv::Mat& skin_integral, const HeadLocatorOptions& o,
-                               bool depth_only, std::vector<SearchCandidate>* out) {
+                               bool depth_only, std::vector<SearchCandidate>* out,
+                               const std::vector<cv::Vec2f>* row_ranges) {
   SliceSearchCounts n;
   n.windows_total = sl.positions();
   n.windows_in_geometry = sl.admitted.empty() ? n.windows_total : sl.admitted_count;
   cv::Mat mask, slice_integral;
   // Only windows that overlap the slice's pixels can pass the fill test.
-  const cv::Rect bbox = slice_mask(depth_image, sl.d_lo, sl.d_hi, mask);
+  const cv::Rect bbox = slice_mask(depth_image, sl.d_lo, sl.d_hi, mask, row_ranges);
   const double min_pixels = std::max(1.0, o.min_fill * sl.model_area);
   if (bbox.area() < min_pixels) return n;
   n.searched = true;

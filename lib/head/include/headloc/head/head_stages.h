@@ -55,6 +55,8 @@ struct GridImages {
   cv::Mat depth;          // CV_32FC1 disparity, 0 where invalid
   cv::Mat skin_depth;     // the same, 0 also where not near skin (skin_filtered_shape)
   cv::Mat skin_integral;  // CV_32S integral image of skin
+  // row_value_ranges of depth and skin_depth (the slices' masks skip the rows outside them).
+  std::vector<cv::Vec2f> depth_rows, skin_depth_rows;
 };
 GridImages make_grid_images(const cv::Mat& disparity, const cv::Mat& skin, int subsample,
                             const HeadLocatorOptions& options);
@@ -75,14 +77,22 @@ struct SliceSearchCounts {
 // 0; NaN is outside) and the bounding box of its non-zero pixels (empty if none). One pass; the
 // same mask and box as cv::inRange(depth_image, nextafter(d_lo, +inf), d_hi) followed by
 // cv::boundingRect (tests/head/head_stages_test.cc compares them).
-cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat& mask);
+// row_ranges (optional, row_value_ranges of depth_image): a row whose values all lie outside
+// (d_lo, d_hi] is written as zeros without comparing its pixels; the same mask and box.
+cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat& mask,
+                    const std::vector<cv::Vec2f>* row_ranges = nullptr);
+// Per row of depth_image (CV_32FC1), the least and the largest value that is not NaN
+// (+inf, -inf for a row of NaN only).
+std::vector<cv::Vec2f> row_value_ranges(const cv::Mat& depth_image);
 
 // Steps 4-6 on one slice: the score s = t C + (1 - t) P of every admitted window over the slice
 // of depth_image (GridImages::skin_depth or ::depth) with enough slice pixels, and its local
 // maxima >= score_threshold appended to out.
+// row_ranges: as slice_mask's (GridImages::skin_depth_rows or ::depth_rows; may be nullptr).
 SliceSearchCounts search_slice(const HeadSlice& slice, int index, const cv::Mat& depth_image,
                                const cv::Mat& skin_integral, const HeadLocatorOptions& options,
-                               bool depth_only, std::vector<SearchCandidate>* out);
+                               bool depth_only, std::vector<SearchCandidate>* out,
+                               const std::vector<cv::Vec2f>* row_ranges = nullptr);
 
 // The head box (the silhouette's ellipse) of a candidate window, full-resolution pixels.
 cv::Rect candidate_box(const SearchCandidate& c, const HeadSlice& slice,
