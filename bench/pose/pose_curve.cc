@@ -42,7 +42,9 @@ std::vector<PoseFeatureOptions> feature_sets() {
   masked.hog_mask = true;
   PoseFeatureOptions coarse = shipped;  // 2 x 2 cells of 16 px: one block, 36 values
   coarse.hog_cells = 2;
-  return {shipped, blurred, wide, masked, coarse};
+  PoseFeatureOptions symmetric = shipped;  // the shipped HOG and the mirror scores
+  symmetric.symmetry = true;
+  return {shipped, blurred, wide, masked, coarse, symmetric};
 }
 
 std::vector<double> numbers(const std::string& text, const char* option) {
@@ -104,9 +106,11 @@ struct LearnArgs {
   int set = 0, pca = 64, centres = 1000;
   int jitter = 0;  // jittered copies per view used for the fit persons (calibration: none)
   std::string regressor = "svr", c_grid = "1,3,10", gamma_grid = "1", ridge_grid = "0.01,0.1,1";
-  double epsilon = 1.0, depth_weight = 0.0, intensity_weight = 1.0;
+  double epsilon = 1.0, depth_weight = 0.0, intensity_weight = 1.0, symmetry_weight = 1.0;
   bool table = false, seen_views = false, yaw_experts = false;
-  std::string takeover_grid = "30,40,50";
+  std::string takeover_grid = "30,40,50", blend_grid = "10";
+  bool tta = false, yaw_gate = false,
+       offsets = false;  // eval views carry test-time shifts: print each way of combining them
   std::string save;
 };
 
@@ -115,6 +119,7 @@ PoseTrainOptions train_options(const LearnArgs& a) {
   o.features = feature_sets().at(static_cast<size_t>(a.set));
   o.depth_weight = a.depth_weight;
   o.intensity_weight = a.intensity_weight;
+  o.symmetry_weight = a.symmetry_weight;
   o.pca_components = a.pca;
   o.c_grid = numbers(a.c_grid, "--c-grid");
   o.gamma_factors = numbers(a.gamma_grid, "--gamma-grid");
@@ -123,6 +128,8 @@ PoseTrainOptions train_options(const LearnArgs& a) {
   o.centres = a.centres;
   o.yaw_experts = a.yaw_experts;
   o.yaw_takeover_grid = numbers(a.takeover_grid, "--takeover-grid");
+  o.yaw_blend_grid = numbers(a.blend_grid, "--blend-grid");
+  o.yaw_gate = a.yaw_gate;
   require_option(a.regressor == "svr" || a.regressor == "krr", "--regressor", a.regressor,
                  "svr or krr");
   o.regressor = a.regressor == "svr" ? PoseRegressor::kSvr : PoseRegressor::kKernelRidge;
@@ -140,9 +147,146 @@ std::vector<Person> read_persons(const std::vector<std::string>& files, size_t s
   return out;
 }
 
+// Test-time shifts (--tta): the eval file's views hold the given centre and its shifted windows
+// (PoseDataOptions::test_shift_m). Prints the table for the given centre alone and for each way
+// of combining the view's estimates: the mean of the angles, their median, the estimate of the
+// highest min_confidence(), and the mean over the given centre and the two x shifts.
+void print_tta(const PoseModel& m, const std::vector<Person>& eval_persons) {
+  std::vector<PoseSample> views;
+  std::vector<std::vector<PoseEstimate>> est;
+  for (const Person& p : eval_persons) {
+    for (const std::vector<PoseSample>& v : p) {
+      views.push_back(v[0]);
+      est.emplace_back();
+      for (const PoseSample& s : v)
+        est.back().push_back(m.predict(s.features, s.depth_m, s.measured_share));
+    }
+  }
+  const auto combine = [&](const char* name, auto&& f) {
+    std::vector<PoseEstimate> out;
+    for (const auto& e : est) out.push_back(f(e));
+    const std::vector<PoseErrorRow> rows = pose_error_table(views, out);
+    std::printf(
+        "tta %-8s yaw %.1f/%.1f pitch %.1f/%.1f roll %.1f  <10 %.0f%%/%.0f%%  1 m %.1f/%.1f"
+        "  2 m %.1f/%.1f  |yaw| 0-30 %.1f 30-60 %.1f 60-90 %.1f\n",
+        name, rows[0].mean_abs_deg[0], rows[0].sd_abs_deg[0], rows[0].mean_abs_deg[1],
+        rows[0].sd_abs_deg[1], rows[0].mean_abs_deg[2], 100 * rows[0].within_deg[0],
+        100 * rows[0].within_deg[1], rows[1].mean_abs_deg[0], rows[1].mean_abs_deg[1],
+        rows[2].mean_abs_deg[0], rows[2].mean_abs_deg[1], rows[5].mean_abs_deg[0],
+        rows[6].mean_abs_deg[0], rows[7].mean_abs_deg[0]);
+  };
+  const auto mean_of = [](const std::vector<PoseEstimate>& e, size_t n) {
+    PoseEstimate r = e[0];
+    n = std::min(n, e.size());
+    r.angles_deg = {0, 0, 0};
+    for (size_t i = 0; i < n; ++i) r.angles_deg += e[i].angles_deg / static_cast<double>(n);
+    return r;
+  };
+  combine("given", [](const std::vector<PoseEstimate>& e) { return e[0]; });
+  combine("mean", [&](const std::vector<PoseEstimate>& e) { return mean_of(e, e.size()); });
+  combine("mean3", [&](const std::vector<PoseEstimate>& e) { return mean_of(e, 3); });
+  combine("median", [](const std::vector<PoseEstimate>& e) {
+    PoseEstimate r = e[0];
+    for (int a = 0; a < 3; ++a) {
+      std::vector<double> v;
+      for (const PoseEstimate& x : e) v.push_back(x.angles_deg[a]);
+      std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+      r.angles_deg[a] = v[v.size() / 2];
+    }
+    return r;
+  });
+  combine("maxconf", [](const std::vector<PoseEstimate>& e) {
+    return *std::max_element(e.begin(), e.end(), [](const PoseEstimate& x, const PoseEstimate& y) {
+      return x.min_confidence() < y.min_confidence();
+    });
+  });
+  std::fflush(stdout);
+}
+
+// Window alignment by a learned offset (--offsets; sample files of version 2, which carry each
+// window's offset from the true head centre): a second kernel ridge model on the same features,
+// trained on the fit samples (the jittered copies give the offsets their spread) to predict the
+// window's offset (x, y, z in mm as its three "angles"). Each eval view's windows (the given
+// centre and its test-time shifts) are then ranked by it: the pose of the window with the
+// smallest predicted offset, and (a diagnostic, not a method) the window truly nearest the head
+// centre.
+void print_offsets(const LearnArgs& a, const PoseModel& m, const std::vector<PoseSample>& fit,
+                   const std::vector<PoseSample>& cal, const std::vector<Person>& eval_persons) {
+  const auto as_offsets = [](std::vector<PoseSample> v) {
+    for (PoseSample& s : v) s.angles_deg = s.window_offset_m * 1000.0;
+    return v;
+  };
+  PoseTrainOptions o = train_options(a);
+  o.yaw_experts = false;
+  PoseTrainReport r;
+  const PoseModel off = PoseModel::train(as_offsets(fit), as_offsets(cal), o, &r);
+  std::printf("offset model: calibration MAE x %.1f y %.1f z %.1f mm\n", r.calibration_mae_deg[0],
+              r.calibration_mae_deg[1], r.calibration_mae_deg[2]);
+  std::vector<PoseSample> views;
+  std::vector<PoseEstimate> given, oracle, picked, weighted;
+  double err_given = 0, err_picked = 0, pred_err = 0;
+  int n_pred = 0;
+  for (const Person& p : eval_persons) {
+    for (const std::vector<PoseSample>& v : p) {
+      views.push_back(v[0]);
+      std::vector<PoseEstimate> e;
+      std::vector<double> truly, predicted;
+      for (const PoseSample& s : v) {
+        e.push_back(m.predict(s.features, s.depth_m, s.measured_share));
+        const cv::Vec3d t = s.window_offset_m * 1000.0;
+        const cv::Vec3d q = off.predict(s.features, s.depth_m, s.measured_share).angles_deg;
+        truly.push_back(std::hypot(t[0], t[1], t[2] / 2));
+        predicted.push_back(std::hypot(q[0], q[1], q[2] / 2));
+        pred_err += cv::norm(q - t, cv::NORM_L1) / 3;
+        ++n_pred;
+      }
+      const auto at_min = [](const std::vector<double>& x) {
+        return static_cast<size_t>(std::min_element(x.begin(), x.end()) - x.begin());
+      };
+      given.push_back(e[0]);
+      oracle.push_back(e[at_min(truly)]);
+      picked.push_back(e[at_min(predicted)]);
+      err_given += truly[0];
+      err_picked += truly[at_min(predicted)];
+      PoseEstimate w = e[0];
+      w.angles_deg = {0, 0, 0};
+      double sw = 0;
+      for (size_t k = 0; k < e.size(); ++k) {
+        const double wk = std::exp(-0.5 * std::pow(predicted[k] / 15.0, 2));
+        w.angles_deg += wk * e[k].angles_deg;
+        sw += wk;
+      }
+      w.angles_deg /= sw;
+      weighted.push_back(w);
+    }
+  }
+  std::printf(
+      "offset model on eval windows: MAE %.1f mm per axis; mean |offset| of the window "
+      "used: given %.1f mm, picked %.1f mm\n",
+      pred_err / std::max(1, n_pred), err_given / static_cast<double>(views.size()),
+      err_picked / static_cast<double>(views.size()));
+  for (const auto& [name, est] :
+       {std::pair<const char*, const std::vector<PoseEstimate>*>{"given", &given},
+        {"oracle", &oracle},
+        {"picked", &picked},
+        {"weighted", &weighted}}) {
+    const std::vector<PoseErrorRow> rows = pose_error_table(views, *est);
+    std::printf(
+        "align %-8s yaw %.1f/%.1f pitch %.1f/%.1f roll %.1f  <10 %.0f%%/%.0f%%  1 m "
+        "%.1f/%.1f  2 m %.1f/%.1f  |yaw| 0-30 %.1f 30-60 %.1f 60-90 %.1f\n",
+        name, rows[0].mean_abs_deg[0], rows[0].sd_abs_deg[0], rows[0].mean_abs_deg[1],
+        rows[0].sd_abs_deg[1], rows[0].mean_abs_deg[2], 100 * rows[0].within_deg[0],
+        100 * rows[0].within_deg[1], rows[1].mean_abs_deg[0], rows[1].mean_abs_deg[1],
+        rows[2].mean_abs_deg[0], rows[2].mean_abs_deg[1], rows[5].mean_abs_deg[0],
+        rows[6].mean_abs_deg[0], rows[7].mean_abs_deg[0]);
+  }
+  std::fflush(stdout);
+}
+
 // One row: P persons x V views; prints calibration choice and the held-back table's rows.
 void learn_row(const LearnArgs& a, const std::vector<Person>& persons,
-               const std::vector<PoseSample>& eval, int people, int views) {
+               const std::vector<PoseSample>& eval, const std::vector<Person>& eval_persons,
+               int people, int views) {
   if (people > static_cast<int>(persons.size())) {
     std::cout << "skip " << people << " persons: only " << persons.size() << "\n";
     return;
@@ -184,6 +328,8 @@ void learn_row(const LearnArgs& a, const std::vector<Person>& persons,
                 s[0].mean_abs_deg[0], s[0].mean_abs_deg[1], s[0].mean_abs_deg[2]);
   }
   if (a.table) std::cout << format_pose_error_table(rows);
+  if (a.tta) print_tta(m, eval_persons);
+  if (a.offsets) print_offsets(a, m, fit, cal, eval_persons);
   if (!a.save.empty()) m.write(a.save);
   std::fflush(stdout);
 }
@@ -194,6 +340,7 @@ struct Nuisance {
   bool sensor_effects = true;
   int jitter_copies = 0;  // PoseDataOptions::jitter_copies
   double jitter_sd_m = 0.015;
+  double test_shift_m = 0.0;  // PoseDataOptions::test_shift_m
 };
 
 void render(const std::string& out, const std::string& heads_dir, const std::string& ids, int first,
@@ -214,6 +361,7 @@ void render(const std::string& out, const std::string& heads_dir, const std::str
   d.mirror = mirror;
   d.jitter_copies = nuisance.jitter_copies;
   d.jitter_sd_m = nuisance.jitter_sd_m;
+  d.test_shift_m = nuisance.test_shift_m;
   d.seed = seed;
   const PoseDataSet s =
       make_pose_data(heads, textures, d, feature_sets(),
@@ -248,6 +396,15 @@ int run(int argc, char** argv) {
       "render: jittered copies per view (features at other head centres)")(
       "jitter-sd", po::value(&nuisance.jitter_sd_m)->default_value(nuisance.jitter_sd_m),
       "render: sd of the jittered centres, m (depth twice this)")(
+      "test-shift", po::value(&nuisance.test_shift_m)->default_value(0.0),
+      "render: also the features at the given centre +- this (x, y; depth twice), m")(
+      "tta", po::bool_switch(&a.tta),
+      "train: the eval views carry test-time shifts; print each way of combining them")(
+      "offsets", po::bool_switch(&a.offsets),
+      "train: also a window-offset model; rank the eval views' shifted windows by it")(
+      "yaw-gate", po::bool_switch(&a.yaw_gate), "krr yaw experts: the gated soft blend")(
+      "blend-grid", po::value(&a.blend_grid)->default_value(a.blend_grid),
+      "krr yaw experts: blend widths searched, deg")(
       "jitter-use", po::value(&a.jitter)->default_value(0),
       "train: jittered copies per view of the fit persons to use (calibration: none)")(
       "seed", po::value(&seed)->default_value(seed), "seed")(
@@ -268,7 +425,9 @@ int run(int argc, char** argv) {
       "weight of the depth cells (0: intensity only)")(
       "intensity-weight", po::value(&a.intensity_weight)->default_value(a.intensity_weight),
       "weight of the HOG (0 with depth weight 1: the seed's depth only)")(
-      "table", po::bool_switch(&a.table), "print the full held-back table per row")(
+      "symmetry-weight", po::value(&a.symmetry_weight)->default_value(a.symmetry_weight),
+      "weight of the mirror scores (set 5)")("table", po::bool_switch(&a.table),
+                                             "print the full held-back table per row")(
       "yaw-experts", po::bool_switch(&a.yaw_experts), "krr: coarse-to-fine yaw (side experts)")(
       "takeover-grid", po::value(&a.takeover_grid)->default_value(a.takeover_grid),
       "krr yaw experts: takeover |yaw| values searched, deg")(
@@ -303,12 +462,22 @@ int run(int argc, char** argv) {
                  "both given");
   const std::vector<Person> persons = read_persons(a.train, static_cast<size_t>(a.set));
   const auto eval_sets = read_pose_samples(a.eval);
-  const std::vector<PoseSample>& eval = eval_sets.at(static_cast<size_t>(a.set));
+  const std::vector<PoseSample>& all_eval = eval_sets.at(static_cast<size_t>(a.set));
+  // With --tta the table rows score the given centres only (each view's first sample).
+  const std::vector<Person> eval_persons = group_by_person(all_eval);
+  std::vector<PoseSample> eval;
+  if (a.tta) {
+    for (const Person& p : eval_persons) {
+      for (const auto& v : p) eval.push_back(v[0]);
+    }
+  } else {
+    eval = all_eval;
+  }
   std::cout << persons.size() << " training persons, " << eval.size() << " held-back views; set "
             << a.set << ", " << a.regressor << "\n";
   for (double p : numbers(people, "--people")) {
     for (double v : numbers(views, "--views-per-person")) {
-      learn_row(a, persons, eval, static_cast<int>(p), static_cast<int>(v));
+      learn_row(a, persons, eval, eval_persons, static_cast<int>(p), static_cast<int>(v));
     }
   }
   return app::kExitSuccess;

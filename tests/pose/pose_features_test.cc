@@ -2,8 +2,10 @@
 // the measured mask, and the errors users see.
 #include "headloc/pose/pose_features.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
+#include <utility>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -154,6 +156,50 @@ TEST(PoseFeatures, IntensityHistogramsAreAppendedAndDependOnTheImage) {
   const auto g = extract_pose_features(d, {}, grey, camera(), {0, 0, 1.5}, o);
   ASSERT_TRUE(g);
   EXPECT_LT(cv::norm(f->values, g->values, cv::NORM_INF), 1e-6);
+}
+
+// The mirror scores (symmetry): 25 values after the HOG, standardised, lowest at the axis about
+// which the window's grey is symmetric, which moves with the pattern (as the nose line moves
+// with the yaw); another contrast of the same pattern gives the same scores.
+TEST(PoseFeatures, MirrorScoresAreLowestAtTheAxisOfSymmetry) {
+  PoseFeatureOptions o;
+  o.intensity = true;
+  o.symmetry = true;
+  EXPECT_EQ(pose_symmetry_feature_count(o), 25);
+  EXPECT_EQ(pose_intensity_feature_count(o), 324 + 25);
+  const cv::Mat d = plane(1.5, 0.0);
+  const double side = o.window_m * camera().focal_px / 1.5;  // 86.7 px -> 32 px
+  const auto lowest = [&](double axis_small, double contrast) {
+    // A bright ridge on a bowl, symmetric about the image column of small column axis_small
+    // (the axis between pixels axis_small - 1 and axis_small of the 32 px window).
+    const double ua = camera().principal_px.x - side / 2 + axis_small * side / 32 - 0.5;
+    cv::Mat left(d.size(), CV_8UC1);
+    for (int u = 0; u < left.cols; ++u) {
+      const double x = (u - ua) / side;
+      const double g = 40 + contrast * (std::exp(-x * x / 0.004) + 3 * x * x);
+      left.col(u).setTo(static_cast<int>(std::lround(std::clamp(g, 0.0, 255.0))));
+    }
+    const auto f = extract_pose_features(d, {}, left, camera(), {0, 0, 1.5}, o);
+    EXPECT_TRUE(f);
+    if (!f) return std::pair<int, cv::Mat>{-1, cv::Mat()};
+    EXPECT_EQ(f->values.cols, 100 + 324 + 25);
+    const cv::Mat sym = f->values.colRange(100 + 324, 100 + 349).clone();
+    cv::Scalar mean, sd;
+    cv::meanStdDev(sym, mean, sd);
+    EXPECT_NEAR(mean[0], 0.0, 1e-4);
+    EXPECT_NEAR(sd[0], 1.0, 1e-3);
+    cv::Point at;
+    cv::minMaxLoc(sym, nullptr, nullptr, &at);
+    return std::pair<int, cv::Mat>{at.x + 4, sym};  // index 0 is the axis at column 4
+  };
+  EXPECT_NEAR(lowest(16, 120).first, 16, 1);
+  EXPECT_NEAR(lowest(22, 120).first, 22, 1);
+  EXPECT_NEAR(lowest(11, 120).first, 11, 1);
+  const auto strong = lowest(16, 120), weak = lowest(16, 60);
+  EXPECT_EQ(strong.first, weak.first);
+  EXPECT_LT(cv::norm(strong.second, weak.second, cv::NORM_INF), 0.5);
+  o.intensity = false;
+  EXPECT_THROW(o.validate(), OptionError);  // symmetry needs the grey window
 }
 
 // hog_cells 2: one block over the window, 36 values after the depth cells, from the same image.

@@ -256,6 +256,39 @@ TEST(PoseData, JitteredCopiesShiftTheWindowOfTheSameViewAndLeaveTheViewsAlone) {
   EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
 }
 
+// Test-time shifts: after the given centre, its window moved by -+shift in x, y and -+2 shift in
+// depth, the same view (its angles and head depth), marked jittered; the given centre unchanged.
+TEST(PoseData, TestShiftsMoveTheGivenCentresWindow) {
+  PoseDataOptions o = tiny({0, 1}, 0, 1, 2);
+  PoseFeatureOptions f;
+  f.intensity = true;
+  const auto plain = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  ASSERT_EQ(plain.size(), 2u);
+  o.test_shift_m = 0.015;
+  const auto got = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  ASSERT_EQ(got.size(), 14u);
+  for (size_t v = 0; v < 2; ++v) {
+    const PoseSample& given = got[7 * v];
+    EXPECT_EQ(cv::norm(given.features, plain[v].features, cv::NORM_INF), 0.0) << v;
+    EXPECT_FALSE(given.jittered);
+    for (size_t c = 1; c <= 6; ++c) {
+      const PoseSample& s = got[7 * v + c];
+      EXPECT_TRUE(s.jittered);
+      EXPECT_EQ(s.angles_deg, given.angles_deg);
+      EXPECT_GT(cv::norm(s.features, given.features, cv::NORM_L1), 0.5) << v << " " << c;
+      EXPECT_NEAR(s.depth_m, given.depth_m, 0.05);
+      // The offsets: the given centre's (the locator's error) plus the shift.
+      const double e = 0.015;
+      const cv::Vec3d shifts[6] = {{-e, 0, 0}, {e, 0, 0},      {0, -e, 0},
+                                   {0, e, 0},  {0, 0, -2 * e}, {0, 0, 2 * e}};
+      EXPECT_LT(cv::norm(s.window_offset_m - given.window_offset_m - shifts[c - 1]), 1e-12);
+    }
+    EXPECT_GT(cv::norm(given.window_offset_m), 0.0);
+  }
+  o.test_shift_m = 0.2;
+  EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
+}
+
 TEST(PoseData, IdentityListsParseAndMalformedOnesAreRejected) {
   EXPECT_EQ(parse_identity_list("0,1,4-7,29", "--ids"), (std::vector<int>{0, 1, 4, 5, 6, 7, 29}));
   EXPECT_EQ(parse_identity_list("3", "--ids"), (std::vector<int>{3}));
@@ -278,6 +311,7 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
     s.depth_m = 1.0 + i;
     s.measured_share = 0.1 * i;
     s.identity = 100 + i;
+    s.window_offset_m = {0.01 * i, -0.002, 0.03};
     sets[0].push_back(s);
   }
   const fs::path dir = temp_dir();
@@ -293,6 +327,7 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
     EXPECT_EQ(r[0][i].depth_m, sets[0][i].depth_m);
     EXPECT_EQ(r[0][i].measured_share, sets[0][i].measured_share);
     EXPECT_EQ(r[0][i].identity, sets[0][i].identity);
+    EXPECT_EQ(r[0][i].window_offset_m, sets[0][i].window_offset_m);
   }
   const fs::path plain = dir / "samples.yml";
   write_pose_samples(plain, sets);
@@ -319,7 +354,10 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
   rejected(replaced("headloc-pose-samples", "headloc-pose-model"), "format");
   rejected(replaced("sets: 2", "sets: 0"), "sets");
   rejected(replaced("sets: 2", "sets: 3"), "set 2");
-  rejected(replaced("cols: 6", "cols: 5"), "");
+  rejected(replaced("cols: 9", "cols: 5"), "");
+  // A version 1 file has 6 meta columns (no window offset): 9 are wrong there.
+  rejected(replaced("version: 2", "version: 1"), "n x 6 double");
+  rejected(replaced("version: 2", "version: 3"), "version 3");
   rejected(text.substr(0, text.size() / 2), "");
   fs::remove_all(dir);
 }
@@ -390,7 +428,7 @@ TEST(PoseModel, Version1FilesStillRead) {
   const fs::path p = temp_dir() / "v1.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 3"), 10, "version: 1");
+  text.replace(text.find("version: 4"), 10, "version: 1");
   text.replace(text.find("regressor: svr"), 14, "");
   write_text(p, text);
   const PoseModel r = PoseModel::read(p);
@@ -491,6 +529,7 @@ TEST(PoseModel, YawExpertsTakeOverOnlyBeyondTheirTakeoverAndReadBack) {
   x.fine.write(p);
   const PoseModel r = PoseModel::read(p);
   EXPECT_EQ(r.yaw_takeover_deg(), t);
+  EXPECT_EQ(r.yaw_blend_deg(), x.fine.yaw_blend_deg());
   expect_same_predictions(x.fine, r, x.test);
   expect_same_predictions(x.fine, r, x.train);
   fs::remove_all(p.parent_path());
@@ -502,7 +541,7 @@ TEST(PoseModel, Version2KernelRidgeFilesStillRead) {
   const fs::path p = temp_dir() / "v2.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 3"), 10, "version: 2");
+  text.replace(text.find("version: 4"), 10, "version: 2");
   const size_t at = text.find("yaw_takeover_deg: 0");
   ASSERT_NE(at, std::string::npos);
   text.erase(at, text.find('\n', at) + 1 - at);
@@ -512,6 +551,72 @@ TEST(PoseModel, Version2KernelRidgeFilesStillRead) {
   EXPECT_EQ(r.yaw_takeover_deg(), 0.0);
   expect_same_predictions(t.model, r, t.test);
   fs::remove_all(p.parent_path());
+}
+
+// A version 3 file (yaw experts, no blend width) reads with the blend of version 3
+// (kYawBlendDeg) and predicts as the version 4 file with that width.
+TEST(PoseModel, Version3YawExpertFilesStillRead) {
+  const PoseModel& m = expert_pair().fine;
+  ASSERT_GT(m.yaw_takeover_deg(), 0);
+  ASSERT_EQ(m.yaw_blend_deg(), kYawBlendDeg);
+  const fs::path p = temp_dir() / "v3.yml";
+  m.write(p);
+  std::string text = read_text(p);
+  text.replace(text.find("version: 4"), 10, "version: 3");
+  const size_t at = text.find("yaw_blend_deg:");
+  ASSERT_NE(at, std::string::npos);
+  text.erase(at, text.find('\n', at) + 1 - at);
+  write_text(p, text);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_EQ(r.yaw_takeover_deg(), m.yaw_takeover_deg());
+  EXPECT_EQ(r.yaw_blend_deg(), kYawBlendDeg);
+  expect_same_predictions(m, r, expert_pair().test);
+  fs::remove_all(p.parent_path());
+}
+
+// A soft blend (a wide W): the experts get a share from T - W / 2 on, all of the yaw only from
+// T + W / 2; the chosen width is kept in the file (version 4).
+TEST(PoseModel, SoftYawBlendIsChosenAndReadBack) {
+  const ExpertPair& x = expert_pair();
+  PoseTrainOptions o;
+  o.regressor = PoseRegressor::kKernelRidge;
+  o.pca_components = 16;
+  o.centres = 60;
+  o.gamma_factors = {0.25, 0.5};
+  o.ridge_grid = {1e-3, 1e-2};
+  o.yaw_experts = true;
+  o.yaw_takeover_grid = {40.0};
+  o.yaw_blend_grid = {40.0};
+  PoseTrainReport report;
+  const PoseModel soft = PoseModel::train(x.train, x.calibration, o, &report);
+  ASSERT_EQ(soft.yaw_takeover_deg(), 40.0);
+  EXPECT_EQ(soft.yaw_blend_deg(), 40.0);
+  EXPECT_EQ(report.yaw_blend_deg, 40.0);
+  EXPECT_NE(soft.regressor_summary().find("blend 40"), std::string::npos);
+  int below = 0, between = 0;
+  for (const PoseSample& s : x.test) {
+    const double c = x.coarse.predict(s.features, s.depth_m, s.measured_share).angles_deg[0];
+    const double y = soft.predict(s.features, s.depth_m, s.measured_share).angles_deg[0];
+    if (std::abs(c) < 20) {
+      EXPECT_EQ(c, y);
+      ++below;
+    } else if (std::abs(c) > 25 && std::abs(c) < 35) {
+      EXPECT_NE(c, y) << "the hard blend (T -+ 5) would leave this coarse yaw alone";
+      ++between;
+    }
+  }
+  EXPECT_GT(below, 5);
+  EXPECT_GT(between, 2);
+  const fs::path p = temp_dir() / "soft.yml";
+  soft.write(p);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_EQ(r.yaw_blend_deg(), 40.0);
+  expect_same_predictions(soft, r, x.test);
+  fs::remove_all(p.parent_path());
+  o.yaw_blend_grid = {0.5};
+  EXPECT_THROW(PoseModel::train(x.train, x.calibration, o), OptionError);
+  o.yaw_blend_grid = {};
+  EXPECT_THROW(PoseModel::train(x.train, x.calibration, o), OptionError);
 }
 
 TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
@@ -548,6 +653,9 @@ TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
                   "yaw_takeover_deg");
   expect_rejected("noexperts.yml", replaced("krr_yaw_experts:", "krr_yaw_expert:"),
                   "krr_yaw_experts");
+  expect_rejected("noblend.yml", replaced("yaw_blend_deg:", "yaw_blend:"), "yaw_blend_deg");
+  expect_rejected("blend0.yml", replaced("yaw_blend_deg: ", "yaw_blend_deg: -"), "yaw_blend_deg");
+  expect_rejected("blend.yml", replaced("yaw_blend_deg: ", "yaw_blend_deg: 9"), "yaw_blend_deg");
   // The same numbers as (m + 1) * 2 x 1: OpenCV reads it, the shape is wrong.
   const size_t rows_at = text.find("rows: ", experts) + 6;
   const std::string rows = text.substr(rows_at, text.find('\n', rows_at) - rows_at);
@@ -664,8 +772,9 @@ TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
   expect_rejected("garbage.yml", "this is : not [ a model", "");
   expect_rejected("format.yml", replaced("headloc-pose-model", "headloc-skin-model"),
                   "format 'headloc-skin-model'");
-  expect_rejected("version.yml", replaced("version: 3", "version: 4"), "version 4");
-  expect_rejected("version0.yml", replaced("version: 3", "version: 0"), "version 0");
+  expect_rejected("version.yml", replaced("version: 4", "version: 5"), "version 5");
+  expect_rejected("version0.yml", replaced("version: 4", "version: 0"), "version 0");
+  expect_rejected("symmetry.yml", replaced("symmetry: 0", "symmetry: 1"), "features.symmetry");
   expect_rejected("regressor.yml", replaced("regressor: svr", "regressor: tree"),
                   "regressor 'tree'");
   expect_rejected("truncated.yml", text.substr(0, text.size() / 2), "");

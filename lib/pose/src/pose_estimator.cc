@@ -100,6 +100,7 @@ void PoseTrainOptions::validate() const {
   require_option(epsilon_deg >= 0, "epsilon_deg", str(epsilon_deg), ">= 0");
   require_option(intensity_weight >= 0, "intensity_weight", str(intensity_weight), ">= 0");
   require_option(depth_weight >= 0, "depth_weight", str(depth_weight), ">= 0");
+  require_option(symmetry_weight >= 0, "symmetry_weight", str(symmetry_weight), ">= 0");
   require_option(centres >= 1 && centres <= 20000, "centres", std::to_string(centres), "1..20000");
   require_option(!ridge_grid.empty(), "ridge_grid", "empty", "at least one lambda");
   for (double r : ridge_grid) require_option(r > 0, "ridge_grid", str(r), "> 0");
@@ -110,6 +111,10 @@ void PoseTrainOptions::validate() const {
   require_option(!yaw_takeover_grid.empty(), "yaw_takeover_grid", "empty", "at least one");
   for (double t : yaw_takeover_grid) {
     require_option(t >= 5 && t <= 85, "yaw_takeover_grid", str(t), "5..85");
+  }
+  require_option(!yaw_blend_grid.empty(), "yaw_blend_grid", "empty", "at least one");
+  for (double w : yaw_blend_grid) {
+    require_option(w >= 1 && w <= 120, "yaw_blend_grid", str(w), "1..120");
   }
   require_option(depth_weight > 0 || (features.intensity && intensity_weight > 0),
                  "depth_weight, intensity_weight", str(depth_weight) + ", " + str(intensity_weight),
@@ -184,11 +189,14 @@ double PoseModel::fit_projection(const cv::Mat& x, const PoseTrainOptions& optio
   cv::Mat mean, sd;
   feature_mean_.create(1, n, CV_32F);
   feature_scale_.create(1, n, CV_32F);
+  const int ns = pose_symmetry_feature_count(options.features);
   for (int j = 0; j < n; ++j) {
     cv::meanStdDev(x.col(j), mean, sd);
-    const bool depth = j < nd;
-    const double block = depth ? nd : n - nd;
-    const double weight = depth ? options.depth_weight : options.intensity_weight;
+    const bool depth = j < nd, symmetry = j >= n - ns;
+    const double block = depth ? nd : symmetry ? ns : n - nd - ns;
+    const double weight = depth      ? options.depth_weight
+                          : symmetry ? options.symmetry_weight
+                                     : options.intensity_weight;
     feature_mean_.at<float>(j) = static_cast<float>(mean.at<double>(0));
     feature_scale_.at<float>(j) =
         static_cast<float>(weight / (std::max(sd.at<double>(0), kMinFeatureSd) * std::sqrt(block)));
@@ -362,18 +370,41 @@ RidgeChoice ridge_for_gamma(const cv::Mat& phi, const cv::Mat& y, const cv::Mat&
   return best;
 }
 
-// The experts' share of the yaw at a coarse |yaw| (deg): 0 below T - blend / 2, 1 above T + blend
-// / 2.
-double expert_share(double abs_coarse_deg, double takeover_deg) {
-  return std::clamp((abs_coarse_deg - (takeover_deg - kYawBlendDeg / 2)) / kYawBlendDeg, 0.0, 1.0);
+// The experts' share of the yaw at a coarse |yaw| (deg): 0 below T - W / 2, 1 above T + W / 2.
+double expert_share(double abs_coarse_deg, double takeover_deg, double blend_deg) {
+  return std::clamp((abs_coarse_deg - (takeover_deg - blend_deg / 2)) / blend_deg, 0.0, 1.0);
 }
 
 // Coarse yaw c and the side experts' yaws (negative side, positive side), all in the same unit:
 // the coarse-to-fine yaw.
-double combined_yaw(double coarse, double negative, double positive, double takeover,
+double combined_yaw(double coarse, double negative, double positive, double takeover, double blend,
                     double scale_deg) {
-  const double w = expert_share(std::abs(coarse) * scale_deg, takeover);
+  const double w = expert_share(std::abs(coarse) * scale_deg, takeover, blend);
   return (1 - w) * coarse + w * (coarse >= 0 ? positive : negative);
+}
+
+// The gated yaw (PoseTrainOptions::yaw_gate): gate outputs gn, gp (the ridge's estimates of
+// P(yaw below -split) and P(yaw above +split)) clamped to 0..1 and scaled down to sum at most 1;
+// the coarse yaw keeps the rest.
+double gated_yaw(double coarse, double negative, double positive, double gn, double gp) {
+  gn = std::clamp(gn, 0.0, 1.0);
+  gp = std::clamp(gp, 0.0, 1.0);
+  const double sum = gn + gp;
+  if (sum > 1) {
+    gn /= sum;
+    gp /= sum;
+  }
+  return (1 - gn - gp) * coarse + gn * negative + gp * positive;
+}
+
+// The gate's targets: per sample [yaw < -split, yaw > +split] as 0 or 1 (target units).
+cv::Mat gate_targets(const cv::Mat& y, double split) {
+  cv::Mat g(y.rows, 2, CV_64F);
+  for (int i = 0; i < y.rows; ++i) {
+    g.at<double>(i, 0) = y.at<double>(i, 0) < -split ? 1.0 : 0.0;
+    g.at<double>(i, 1) = y.at<double>(i, 0) > split ? 1.0 : 0.0;
+  }
+  return g;
 }
 
 // Ridge weights of one side's expert: the rows of phi whose yaw target lies beyond the split on
@@ -396,7 +427,9 @@ cv::Mat side_expert(const cv::Mat& phi, const cv::Mat& y, int sign, double split
 }
 
 struct ExpertChoice {
-  double lambda = 0.0, takeover = 0.0, mae = std::numeric_limits<double>::infinity();
+  double lambda = 0.0, takeover = 0.0, blend = kYawBlendDeg;
+  double gate_lambda = 0.0;  // > 0: the gated yaw (takeover and blend unused)
+  double mae = std::numeric_limits<double>::infinity();
   std::vector<double> errors_deg;
 };
 
@@ -413,16 +446,51 @@ ExpertChoice choose_yaw_experts(const cv::Mat& phi, const cv::Mat& y, const cv::
     if (wn.empty() || wp.empty()) return best;
     const cv::Mat pn = phi_c * wn, pp = phi_c * wp;
     for (double t : o.yaw_takeover_grid) {
+      for (double w : o.yaw_blend_grid) {
+        std::vector<double> err(static_cast<size_t>(yc.rows));
+        double mae = 0.0;
+        for (int i = 0; i < yc.rows; ++i) {
+          const double yaw = combined_yaw(coarse.at<double>(i), pn.at<double>(i), pp.at<double>(i),
+                                          t, w, scale_deg);
+          err[static_cast<size_t>(i)] = (yaw - yc.at<double>(i, 0)) * scale_deg;
+          mae += std::abs(err[static_cast<size_t>(i)]);
+        }
+        mae /= std::max(1, yc.rows);
+        if (mae < best.mae) best = {lambda, t, w, 0.0, mae, std::move(err)};
+      }
+    }
+  }
+  return best;
+}
+
+// The gated yaw's expert and gate lambdas with the lowest calibration yaw MAE.
+ExpertChoice choose_yaw_gate(const cv::Mat& phi, const cv::Mat& gram, const cv::Mat& y,
+                             const cv::Mat& phi_c, const cv::Mat& yc, const cv::Mat& coarse,
+                             const PoseTrainOptions& o, double scale_deg) {
+  ExpertChoice best;
+  const double split = o.yaw_expert_split_deg / scale_deg;
+  cv::Mat phi_g;
+  cv::gemm(phi, gate_targets(y, split), 1.0, cv::noArray(), 0.0, phi_g, cv::GEMM_1_T);
+  std::vector<cv::Mat> gates;
+  for (double gl : o.ridge_grid) gates.push_back(phi_c * ridge_solve(gram, phi_g, gl, phi.rows));
+  for (double lambda : o.ridge_grid) {
+    const cv::Mat wn = side_expert(phi, y, -1, split, lambda);
+    const cv::Mat wp = side_expert(phi, y, +1, split, lambda);
+    if (wn.empty() || wp.empty()) return best;
+    const cv::Mat pn = phi_c * wn, pp = phi_c * wp;
+    for (size_t g = 0; g < gates.size(); ++g) {
       std::vector<double> err(static_cast<size_t>(yc.rows));
       double mae = 0.0;
       for (int i = 0; i < yc.rows; ++i) {
-        const double yaw =
-            combined_yaw(coarse.at<double>(i), pn.at<double>(i), pp.at<double>(i), t, scale_deg);
+        const double yaw = gated_yaw(coarse.at<double>(i), pn.at<double>(i), pp.at<double>(i),
+                                     gates[g].at<double>(i, 0), gates[g].at<double>(i, 1));
         err[static_cast<size_t>(i)] = (yaw - yc.at<double>(i, 0)) * scale_deg;
         mae += std::abs(err[static_cast<size_t>(i)]);
       }
       mae /= std::max(1, yc.rows);
-      if (mae < best.mae) best = {lambda, t, mae, std::move(err)};
+      if (mae < best.mae) {
+        best = {lambda, o.yaw_expert_split_deg, kYawBlendDeg, o.ridge_grid[g], mae, std::move(err)};
+      }
     }
   }
   return best;
@@ -459,10 +527,13 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
     cv::mulTransposed(phi, gram, true);
     cv::gemm(phi, y.col(0), 1.0, cv::noArray(), 0.0, phi_y, cv::GEMM_1_T);
     const cv::Mat coarse = phi_c * ridge_solve(gram, phi_y, best.lambda[0], phi.rows);
-    experts = choose_yaw_experts(phi, y, phi_c, yc, coarse, options, target_scale_deg_);
+    experts = options.yaw_gate
+                  ? choose_yaw_gate(phi, gram, y, phi_c, yc, coarse, options, target_scale_deg_)
+                  : choose_yaw_experts(phi, y, phi_c, yc, coarse, options, target_scale_deg_);
     if (experts.mae < best.mae[0]) {
       say("yaw experts: lambda " + str(experts.lambda) + " takeover " + str(experts.takeover) +
-          " deg, calibration yaw MAE " + str(best.mae[0]) + " -> " + str(experts.mae) + " deg");
+          " deg, blend " + str(experts.blend) + " deg, gate lambda " + str(experts.gate_lambda) +
+          ", calibration yaw MAE " + str(best.mae[0]) + " -> " + str(experts.mae) + " deg");
       best.mae[0] = experts.mae;
       best.errors_deg[0] = experts.errors_deg;
     } else {
@@ -495,6 +566,13 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
   }
   yaw_takeover_deg_ = 0.0;
   krr_yaw_experts_.release();
+  krr_yaw_gate_.release();
+  if (experts.gate_lambda > 0) {
+    cv::Mat phi_g;
+    cv::gemm(phi, gate_targets(y_all, options.yaw_expert_split_deg / target_scale_deg_), 1.0,
+             cv::noArray(), 0.0, phi_g, cv::GEMM_1_T);
+    krr_yaw_gate_ = ridge_solve(gram, phi_g, experts.gate_lambda, phi.rows);
+  }
   if (experts.takeover > 0) {
     const double split = options.yaw_expert_split_deg / target_scale_deg_;
     const cv::Mat wn = side_expert(phi, y_all, -1, split, experts.lambda);
@@ -502,10 +580,12 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
     if (!wn.empty() && !wp.empty()) {
       cv::hconcat(wn, wp, krr_yaw_experts_);
       yaw_takeover_deg_ = experts.takeover;
+      yaw_blend_deg_ = experts.blend;
     }
   }
   report.yaw_expert_lambda = experts.lambda;
   report.yaw_takeover_deg = yaw_takeover_deg_;
+  report.yaw_blend_deg = yaw_takeover_deg_ > 0 ? yaw_blend_deg_ : 0.0;
 }
 
 namespace {
@@ -543,7 +623,14 @@ std::string PoseModel::regressor_summary() const {
   std::ostringstream s;
   if (regressor_ == PoseRegressor::kKernelRidge) {
     s << "krr gamma " << krr_gamma_ << ", " << krr_centres_.rows << " centres";
-    if (yaw_takeover_deg_ > 0) s << ", yaw experts beyond " << yaw_takeover_deg_ << " deg";
+    if (yaw_takeover_deg_ > 0) {
+      if (krr_yaw_gate_.empty()) {
+        s << ", yaw experts beyond " << yaw_takeover_deg_ << " deg (blend " << yaw_blend_deg_
+          << ")";
+      } else {
+        s << ", gated yaw experts beyond " << yaw_takeover_deg_ << " deg";
+      }
+    }
   } else {
     s << "svr, " << basis_size() << " support vectors";
   }
@@ -651,10 +738,14 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m,
     double v = regressor_ == PoseRegressor::kKernelRidge
                    ? krr_dot(phi, krr_weights_, a)
                    : static_cast<double>(svm_[static_cast<size_t>(a)]->predict(z));
-    if (a == 0 && yaw_takeover_deg_ > 0 &&
-        expert_share(std::abs(v) * target_scale_deg_, yaw_takeover_deg_) > 0) {
+    if (a == 0 && !krr_yaw_gate_.empty()) {
+      v = gated_yaw(v, krr_dot(phi, krr_yaw_experts_, 0), krr_dot(phi, krr_yaw_experts_, 1),
+                    krr_dot(phi, krr_yaw_gate_, 0), krr_dot(phi, krr_yaw_gate_, 1));
+    } else if (a == 0 && yaw_takeover_deg_ > 0 &&
+               expert_share(std::abs(v) * target_scale_deg_, yaw_takeover_deg_, yaw_blend_deg_) >
+                   0) {
       v = combined_yaw(v, krr_dot(phi, krr_yaw_experts_, 0), krr_dot(phi, krr_yaw_experts_, 1),
-                       yaw_takeover_deg_, target_scale_deg_);
+                       yaw_takeover_deg_, yaw_blend_deg_, target_scale_deg_);
     }
     e.angles_deg[a] = v * target_scale_deg_;
     double ln_sigma = kLnAbsNormal;
@@ -680,7 +771,8 @@ void PoseModel::write(const std::filesystem::path& path) const {
     fs << "grid" << features_.grid << "border" << features_.border << "window_m"
        << features_.window_m << "depth_range_m" << features_.depth_range_m << "intensity"
        << static_cast<int>(features_.intensity) << "hog_size" << features_.hog_size << "hog_mask"
-       << static_cast<int>(features_.hog_mask) << "hog_cells" << features_.hog_cells;
+       << static_cast<int>(features_.hog_mask) << "hog_cells" << features_.hog_cells << "symmetry"
+       << static_cast<int>(features_.symmetry);  // version 4
     fs << "}";
     fs << "feature_mean" << feature_mean_ << "feature_scale" << feature_scale_;
     fs << "pca_mean" << pca_mean_ << "eigenvectors" << eigenvectors_;
@@ -696,6 +788,10 @@ void PoseModel::write(const std::filesystem::path& path) const {
       // Version 3: the coarse-to-fine yaw (0 and no matrix: none).
       fs << "yaw_takeover_deg" << yaw_takeover_deg_;
       if (yaw_takeover_deg_ > 0) fs << "krr_yaw_experts" << krr_yaw_experts_;
+      // Version 4: the width of their blend.
+      if (yaw_takeover_deg_ > 0) fs << "yaw_blend_deg" << yaw_blend_deg_;
+      // Version 4: the gated yaw (absent: the takeover).
+      if (yaw_takeover_deg_ > 0 && !krr_yaw_gate_.empty()) fs << "krr_yaw_gate" << krr_yaw_gate_;
     } else {
       fs << "regressor"
          << "svr";
@@ -727,7 +823,7 @@ void PoseModel::read_svr(const cv::FileStorage& fs, int k,
   }
 }
 
-void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k,
+void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k, int version,
                                   const std::function<FileError(const std::string&)>& bad) {
   regressor_ = PoseRegressor::kKernelRidge;
   // Version 3's yaw experts (absent before: none).
@@ -737,6 +833,19 @@ void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k,
     throw bad("'yaw_takeover_deg' must be 0 (no yaw experts) or 5..85");
   }
   if (yaw_takeover_deg_ > 0) fs["krr_yaw_experts"] >> krr_yaw_experts_;
+  // Version 4's blend width (version 3: kYawBlendDeg).
+  yaw_blend_deg_ = kYawBlendDeg;
+  if (yaw_takeover_deg_ > 0 && version >= 4) {
+    if (fs["yaw_blend_deg"].empty()) throw bad("'yaw_blend_deg' is missing (version 4)");
+    fs["yaw_blend_deg"] >> yaw_blend_deg_;
+    if (!(yaw_blend_deg_ >= 1 && yaw_blend_deg_ <= 120)) {
+      throw bad("'yaw_blend_deg' must be 1..120");
+    }
+  }
+  krr_yaw_gate_.release();
+  if (yaw_takeover_deg_ > 0 && version >= 4 && !fs["krr_yaw_gate"].empty()) {
+    fs["krr_yaw_gate"] >> krr_yaw_gate_;
+  }
   fs["krr_gamma"] >> krr_gamma_;
   fs["krr_centres"] >> krr_centres_;
   fs["krr_weights"] >> krr_weights_;
@@ -753,6 +862,12 @@ void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k,
       (krr_yaw_experts_.type() != CV_64FC1 || krr_yaw_experts_.rows != krr_centres_.rows + 1 ||
        krr_yaw_experts_.cols != 2)) {
     throw bad("'krr_yaw_experts' must be a " + std::to_string(krr_centres_.rows + 1) +
+              " x 2 double matrix");
+  }
+  if (!krr_yaw_gate_.empty() &&
+      (krr_yaw_gate_.type() != CV_64FC1 || krr_yaw_gate_.rows != krr_centres_.rows + 1 ||
+       krr_yaw_gate_.cols != 2 || !cv::checkRange(krr_yaw_gate_))) {
+    throw bad("'krr_yaw_gate' must be a finite " + std::to_string(krr_centres_.rows + 1) +
               " x 2 double matrix");
   }
   if (!cv::checkRange(krr_centres_) || !cv::checkRange(krr_weights_) ||
@@ -793,6 +908,9 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
     m.features_.intensity = intensity != 0;
     m.features_.hog_mask = hog_mask != 0;
     if (!f["hog_cells"].empty()) f["hog_cells"] >> m.features_.hog_cells;  // absent: 4
+    int symmetry = 0;  // version 4; absent before: off
+    if (!f["symmetry"].empty()) f["symmetry"] >> symmetry;
+    m.features_.symmetry = symmetry != 0;
     try {
       m.features_.validate();
     } catch (const OptionError& e) {
@@ -835,7 +953,7 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
     std::string regressor = "svr";  // version 1: always
     if (version >= 2) fs["regressor"] >> regressor;
     if (regressor == "krr") {
-      m.read_kernel_ridge(fs, k, bad);
+      m.read_kernel_ridge(fs, k, version, bad);
     } else if (regressor == "svr") {
       m.read_svr(fs, k, bad);
     } else {

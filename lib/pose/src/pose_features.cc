@@ -36,6 +36,7 @@ void PoseFeatureOptions::validate() const {
                  "0.02..0.5");
   require_option(hog_size == 16 || hog_size == 32 || hog_size == 64, "hog_size",
                  std::to_string(hog_size), "16, 32 or 64");
+  require_option(!symmetry || intensity, "symmetry", "on", "with intensity only");
   require_option((hog_cells == 2 || hog_cells == 4 || hog_cells == 8) && hog_size / hog_cells >= 4,
                  "hog_cells", std::to_string(hog_cells),
                  "2, 4 or 8, with hog_size / hog_cells >= 4");
@@ -46,10 +47,14 @@ int pose_depth_feature_count(const PoseFeatureOptions& o) {
   return inner * inner;
 }
 
+int pose_symmetry_feature_count(const PoseFeatureOptions& o) {
+  return o.intensity && o.symmetry ? 3 * o.hog_size / 4 + 1 : 0;
+}
+
 int pose_intensity_feature_count(const PoseFeatureOptions& o) {
   // (cells - 1)^2 block positions, 2 x 2 cells each, kHogBins bins per cell.
   const int blocks = o.hog_cells - 1;
-  return o.intensity ? blocks * blocks * 4 * kHogBins : 0;
+  return o.intensity ? blocks * blocks * 4 * kHogBins + pose_symmetry_feature_count(o) : 0;
 }
 
 int pose_feature_count(const PoseFeatureOptions& o) {
@@ -195,7 +200,35 @@ cv::Mat background_mask(const cv::Mat& disparity, const cv::Mat& measured, const
   return bg;
 }
 
-// Beyond the seed: HOG of the grey window resampled to hog_size, into values.
+// The mirror scores of a grey square (PoseFeatureOptions::symmetry) into values: the axis between
+// columns c - 1 and c for c = s / 8 .. 7 s / 8, the pairs (c - 1 - d, c + d), d < s / 4, inside.
+void symmetry_scores(const cv::Mat& small, float* values) {
+  const int s = small.cols, first = s / 8, last = 7 * s / 8, reach = s / 4;
+  const int n = last - first + 1;
+  std::vector<double> score(static_cast<size_t>(n), 0.0);
+  for (int c = first; c <= last; ++c) {
+    double sum = 0.0;
+    int count = 0;
+    for (int r = s / 8; r < 7 * s / 8; ++r) {
+      const std::uint8_t* row = small.ptr<std::uint8_t>(r);
+      for (int d = 0; d < reach && c - 1 - d >= 0 && c + d < s; ++d) {
+        sum += std::abs(static_cast<int>(row[c - 1 - d]) - static_cast<int>(row[c + d]));
+        ++count;
+      }
+    }
+    score[static_cast<size_t>(c - first)] = count > 0 ? sum / count : 0.0;
+  }
+  double mean = 0.0, var = 0.0;
+  for (double v : score) mean += v / n;
+  for (double v : score) var += (v - mean) * (v - mean) / n;
+  const double inv = var > 1e-12 ? 1.0 / std::sqrt(var) : 0.0;
+  for (int i = 0; i < n; ++i) {
+    values[i] = static_cast<float>((score[static_cast<size_t>(i)] - mean) * inv);
+  }
+}
+
+// Beyond the seed: HOG of the grey window resampled to hog_size (and its mirror scores), into
+// values.
 void intensity_features(const cv::Mat& disparity, const cv::Mat& measured, const cv::Mat& left,
                         const HeadWindow& w, double fb, double z_ref,
                         const PoseFeatureOptions& options, float* values) {
@@ -215,8 +248,10 @@ void intensity_features(const cv::Mat& disparity, const cv::Mat& measured, const
              w.side > options.hog_size ? cv::INTER_AREA : cv::INTER_LINEAR);
   std::vector<float> hog;
   make_hog(options.hog_size, options.hog_cells).compute(small, hog);
-  CV_Assert(static_cast<int>(hog.size()) == pose_intensity_feature_count(options));
+  const int ns = pose_symmetry_feature_count(options);
+  CV_Assert(static_cast<int>(hog.size()) + ns == pose_intensity_feature_count(options));
   std::copy(hog.begin(), hog.end(), values);
+  if (ns > 0) symmetry_scores(small, values + hog.size());
 }
 
 }  // namespace

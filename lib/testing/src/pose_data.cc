@@ -75,6 +75,8 @@ void PoseDataOptions::validate() const {
   require_option(jitter_copies >= 0 && jitter_copies <= 16, "jitter_copies",
                  std::to_string(jitter_copies), "0..16");
   require_option(jitter_sd_m >= 0 && jitter_sd_m <= 0.1, "jitter_sd_m", str(jitter_sd_m), "0..0.1");
+  require_option(test_shift_m >= 0 && test_shift_m <= 0.1, "test_shift_m", str(test_shift_m),
+                 "0..0.1");
 }
 
 PoseView render_pose_view(const HeadLibrary& heads, const std::vector<int>& base_identities,
@@ -235,6 +237,7 @@ PoseDataSet make_pose_data(
           s.measured_share = f->measured_share;
           s.identity = person;
           s.jittered = jittered;
+          s.window_offset_m = centre - view.center_true;
           got.push_back(std::move(s));
         }
         const bool ok = got.size() == feature_sets.size();
@@ -261,6 +264,8 @@ PoseDataSet make_pose_data(
           s.measured_share = f->measured_share;
           s.identity = person;
           s.jittered = jittered;
+          const cv::Vec3d off = centre - view.center_true;
+          s.window_offset_m = {-off[0], off[1], off[2]};
           mirrored.push_back(std::move(s));
         }
         if (mirrored.size() == feature_sets.size()) {
@@ -283,6 +288,14 @@ PoseDataSet make_pose_data(
           const cv::Vec3d centre =
               view.center_true + cv::Vec3d(jd.normal(e), jd.normal(e), jd.normal(2 * e));
           add_centre(centre, true);
+        }
+      }
+      if (options.test_shift_m > 0) {
+        const double e = options.test_shift_m;
+        for (const cv::Vec3d& d :
+             {cv::Vec3d(-e, 0, 0), cv::Vec3d(e, 0, 0), cv::Vec3d(0, -e, 0), cv::Vec3d(0, e, 0),
+              cv::Vec3d(0, 0, -2 * e), cv::Vec3d(0, 0, 2 * e)}) {
+          add_centre(view.center_given + d, true);
         }
       }
       if (progress && (out.views % 50 == 0 || out.views == total)) {
@@ -330,7 +343,7 @@ std::vector<int> parse_identity_list(const std::string& text, const std::string&
 
 namespace {
 constexpr const char* kSamplesFormat = "headloc-pose-samples";
-constexpr int kSamplesVersion = 1;
+constexpr int kSamplesVersion = 2;  // 2 added the window offset (meta columns 6-8)
 }  // namespace
 
 void write_pose_samples(const std::filesystem::path& path,
@@ -342,16 +355,24 @@ void write_pose_samples(const std::filesystem::path& path,
   for (size_t s = 0; s < sets.size(); ++s) {
     const std::vector<PoseSample>& v = sets[s];
     const int n = v.empty() ? 0 : v[0].features.cols;
-    cv::Mat x(static_cast<int>(v.size()), n, CV_32F), meta(static_cast<int>(v.size()), 6, CV_64F);
+    cv::Mat x(static_cast<int>(v.size()), n, CV_32F), meta(static_cast<int>(v.size()), 9, CV_64F);
     for (size_t i = 0; i < v.size(); ++i) {
       const int r = static_cast<int>(i);
       if (v[i].features.type() != CV_32FC1 || v[i].features.cols != n) {
         throw Error("pose samples: features of different lengths in one set");
       }
       v[i].features.copyTo(x.row(r));
-      const double m[6] = {v[i].angles_deg[0], v[i].angles_deg[1],  v[i].angles_deg[2],
-                           v[i].depth_m,       v[i].measured_share, double(v[i].identity)};
-      for (int j = 0; j < 6; ++j) meta.at<double>(r, j) = m[j];
+      const cv::Vec3d& o = v[i].window_offset_m;
+      const double m[9] = {v[i].angles_deg[0],
+                           v[i].angles_deg[1],
+                           v[i].angles_deg[2],
+                           v[i].depth_m,
+                           v[i].measured_share,
+                           double(v[i].identity),
+                           o[0],
+                           o[1],
+                           o[2]};
+      for (int j = 0; j < 9; ++j) meta.at<double>(r, j) = m[j];
     }
     fs << ("features_" + std::to_string(s)) << x << ("meta_" + std::to_string(s)) << meta;
   }
@@ -369,7 +390,7 @@ std::vector<std::vector<PoseSample>> read_pose_samples(const std::filesystem::pa
     int version = 0, sets = 0;
     fs["version"] >> version;
     fs["sets"] >> sets;
-    if (format != kSamplesFormat || version != kSamplesVersion) {
+    if (format != kSamplesFormat || version < 1 || version > kSamplesVersion) {
       throw bad("format '" + format + "' version " + std::to_string(version) + ": expected '" +
                 kSamplesFormat + "' version " + std::to_string(kSamplesVersion));
     }
@@ -383,10 +404,12 @@ std::vector<std::vector<PoseSample>> read_pose_samples(const std::filesystem::pa
         out.emplace_back();
         continue;
       }
-      if (x.type() != CV_32FC1 || meta.type() != CV_64FC1 || meta.cols != 6 ||
+      const int meta_cols = version >= 2 ? 9 : 6;
+      if (x.type() != CV_32FC1 || meta.type() != CV_64FC1 || meta.cols != meta_cols ||
           meta.rows != x.rows || !cv::checkRange(x) || !cv::checkRange(meta)) {
         throw bad("set " + std::to_string(s) +
-                  ": features and meta must be finite n x k float and n x 6 double matrices");
+                  ": features and meta must be finite n x k float and n x " +
+                  std::to_string(meta_cols) + " double matrices");
       }
       std::vector<PoseSample> v(static_cast<size_t>(x.rows));
       for (int r = 0; r < x.rows; ++r) {
@@ -396,6 +419,9 @@ std::vector<std::vector<PoseSample>> read_pose_samples(const std::filesystem::pa
         p.depth_m = meta.at<double>(r, 3);
         p.measured_share = meta.at<double>(r, 4);
         p.identity = static_cast<int>(meta.at<double>(r, 5));
+        if (meta_cols == 9) {
+          p.window_offset_m = {meta.at<double>(r, 6), meta.at<double>(r, 7), meta.at<double>(r, 8)};
+        }
       }
       out.push_back(std::move(v));
     }
@@ -407,6 +433,20 @@ std::vector<std::vector<PoseSample>> read_pose_samples(const std::filesystem::pa
 
 std::vector<PoseErrorRow> pose_error_table(const PoseModel& model,
                                            const std::vector<PoseSample>& samples) {
+  std::vector<PoseEstimate> est;
+  est.reserve(samples.size());
+  for (const PoseSample& s : samples) {
+    est.push_back(model.predict(s.features, s.depth_m, s.measured_share));
+  }
+  return pose_error_table(samples, est);
+}
+
+std::vector<PoseErrorRow> pose_error_table(const std::vector<PoseSample>& samples,
+                                           const std::vector<PoseEstimate>& est) {
+  if (est.size() != samples.size()) {
+    throw Error("pose error table: " + std::to_string(est.size()) + " estimates for " +
+                std::to_string(samples.size()) + " samples");
+  }
   struct Group {
     std::string name;
     std::function<bool(const PoseSample&, const PoseEstimate&)> in;
@@ -433,11 +473,6 @@ std::vector<PoseErrorRow> pose_error_table(const PoseModel& model,
       {"confident (>= 0.8)",
        [](const PoseSample&, const PoseEstimate& e) { return e.min_confidence() >= 0.8; }},
   };
-  std::vector<PoseEstimate> est;
-  est.reserve(samples.size());
-  for (const PoseSample& s : samples) {
-    est.push_back(model.predict(s.features, s.depth_m, s.measured_share));
-  }
   std::vector<PoseErrorRow> rows;
   for (const Group& g : groups) {
     PoseErrorRow r;

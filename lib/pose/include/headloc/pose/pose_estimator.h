@@ -40,12 +40,13 @@
 
 namespace headloc {
 
-// Version 2 adds `regressor` (svr or krr) and the kernel ridge fields; version 1 files (SVR) are
-// still read.
-inline constexpr int kPoseModelVersion = 3;
+// Version 2 adds `regressor` (svr or krr) and the kernel ridge fields, 3 the yaw experts, 4 the
+// width of their blend (`yaw_blend_deg`; version 3 files blend over kYawBlendDeg); versions 1..3
+// are still read.
+inline constexpr int kPoseModelVersion = 4;
 inline constexpr const char* kPoseModelFormat = "headloc-pose-model";
 inline constexpr double kPoseWithinDeg = 10.0;  // the seed's "correct" threshold
-inline constexpr double kYawBlendDeg = 10.0;    // width of the yaw experts' takeover
+inline constexpr double kYawBlendDeg = 10.0;    // version 3's width of the experts' takeover
 
 enum PoseAngle { kYaw = 0, kPitch = 1, kRoll = 2 };
 const char* to_string(PoseAngle angle);
@@ -60,6 +61,9 @@ struct PoseSample {
   // A jittered copy (PoseDataOptions::jitter_copies): trains the regressors only; the
   // standardisation, PCA and the residual's median are fitted on the other samples.
   bool jittered = false;
+  // Where the feature window was centred relative to the true head centre, metres (left
+  // rectified frame; rendered data only, 0 when unknown): the locator's error or a jitter.
+  cv::Vec3d window_offset_m{0, 0, 0};
 };
 
 // Parameters of one regressor (cv::ml::SVM EPS_SVR, RBF kernel K = exp(-gamma |a - b|^2) on the
@@ -86,6 +90,8 @@ struct PoseTrainOptions {
   // block is scaled to unit total variance first); >= 0.
   double intensity_weight = 1.0;
   double depth_weight = 1.0;  // the same for the depth block (0: intensity only); >= 0
+  // The same for the mirror scores (PoseFeatureOptions::symmetry), a block of their own; >= 0.
+  double symmetry_weight = 1.0;
   // Kernel ridge: the basis size m (training samples taken evenly in their order; all when
   // fewer), 1..20000, and the ridge values lambda searched per angle (> 0). gamma_factors is
   // searched too, one gamma for the three angles (the lowest sum of their calibration MAEs).
@@ -94,12 +100,21 @@ struct PoseTrainOptions {
   // Kernel ridge only: coarse-to-fine yaw. Two more weight vectors on the same basis (no extra
   // kernel evaluations), one per side, fitted to the training samples with yaw beyond
   // +-yaw_expert_split_deg; at prediction the side's expert takes over from the coarse yaw when
-  // |coarse yaw| passes the takeover T (blended linearly over T -+ kYawBlendDeg / 2). Their
-  // lambda (ridge_grid) and T (yaw_takeover_grid, deg) are chosen on the calibration samples;
-  // when no pair beats the coarse yaw there the model keeps the coarse yaw only.
+  // |coarse yaw| passes the takeover T (blended linearly over T -+ W / 2, the blend width W).
+  // Their lambda (ridge_grid), T (yaw_takeover_grid, deg) and W (yaw_blend_grid, deg) are chosen
+  // on the calibration samples; when none beats the coarse yaw there the model keeps the coarse
+  // yaw only. A wide W is a soft blend: a coarse yaw near the takeover gets part of the expert.
   bool yaw_experts = false;
   double yaw_expert_split_deg = 30.0;                       // 0..80
   std::vector<double> yaw_takeover_grid{30.0, 40.0, 50.0};  // each in 5..85
+  std::vector<double> yaw_blend_grid{kYawBlendDeg};         // each in 1..120
+  // Instead of the takeover: a gate on the same basis (two more weight vectors, ridge fits to
+  // the indicators yaw < -split and yaw > +split) gives each side expert its share of the yaw,
+  // gn and gp (clamped to 0..1, at most 1 together), the coarse yaw the rest: a soft blend
+  // that does not hinge on the coarse yaw passing a threshold. Its lambda and the experts' are
+  // chosen from ridge_grid on the calibration samples; yaw_takeover_grid and yaw_blend_grid
+  // are unused.
+  bool yaw_gate = false;
   void validate() const;
 };
 
@@ -112,6 +127,7 @@ struct PoseTrainReport {
   // alone (calibration_mae_deg[0] is the combined one), the chosen lambda and takeover (0: the
   // experts did not beat the coarse yaw and are not used).
   double coarse_yaw_mae_deg = 0.0, yaw_expert_lambda = 0.0, yaw_takeover_deg = 0.0;
+  double yaw_blend_deg = 0.0;
   double seconds = 0.0;
 };
 
@@ -154,6 +170,9 @@ class PoseModel {
   int basis_size() const;
   // Coarse-to-fine yaw (kernel ridge): the takeover |yaw| in degrees, 0 when there are no experts.
   double yaw_takeover_deg() const { return yaw_takeover_deg_; }
+  // The width of the experts' blend around the takeover, degrees (version 3 files: kYawBlendDeg).
+  double yaw_blend_deg() const { return yaw_blend_deg_; }
+  bool yaw_gated() const { return !krr_yaw_gate_.empty(); }
   std::string regressor_summary() const;  // e.g. "krr gamma 0.0156, 1000 centres"
   std::string description;                // free text kept in the file (how it was trained)
 
@@ -189,9 +208,8 @@ class PoseModel {
   // The regressor part of read(); bad makes the FileError naming the file.
   void read_svr(const cv::FileStorage& fs, int k,
                 const std::function<FileError(const std::string&)>& bad);
-  void read_kernel_ridge(const cv::FileStorage& fs, int k,
-                         const std::function<FileError(const std::string&)>&
-                             bad);  // 1 x (m + 1) CV_64F: phi(z) and the constant
+  void read_kernel_ridge(const cv::FileStorage& fs, int k, int version,
+                         const std::function<FileError(const std::string&)>& bad);
 
   PoseFeatureOptions features_;
   cv::Mat feature_mean_, feature_scale_;  // 1 x n CV_32F: standardisation (and block weights)
@@ -208,7 +226,11 @@ class PoseModel {
   // Yaw experts on the same basis: (m + 1) x 2 CV_64F, columns negative and positive yaw side;
   // used when yaw_takeover_deg_ > 0.
   cv::Mat krr_yaw_experts_;
+  // The gated yaw (PoseTrainOptions::yaw_gate): (m + 1) x 2 CV_64F, the gates of the negative and
+  // positive side; empty: the takeover.
+  cv::Mat krr_yaw_gate_;
   double yaw_takeover_deg_ = 0.0;
+  double yaw_blend_deg_ = kYawBlendDeg;
 };
 
 struct PoseEstimatorOptions {

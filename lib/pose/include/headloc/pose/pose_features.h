@@ -44,13 +44,22 @@ struct PoseFeatureOptions {
   // the mean grey of the others, so that the wall's texture
   // does not fill the gradient histograms; unmeasured pixels are kept.
   bool hog_mask = false;
+  // Mirror symmetry (with intensity): the grey window resampled to hog_size is compared with its
+  // left-right mirror about kPoseSymmetryAxes vertical axes around its middle (every pixel
+  // column from hog_size / 8 to 7 hog_size / 8 of the middle rows, up to hog_size / 4 columns
+  // either side): the mean absolute difference at each axis, standardised over the axes (mean 0,
+  // sd 1), so that only where the face agrees best with its mirror (its axis: the nose line, which
+  // moves with the yaw) is kept, not its contrast. Appended after the HOG.
+  bool symmetry = false;
   // Throws OptionError naming the field and the value.
   void validate() const;
   bool operator==(const PoseFeatureOptions&) const = default;
 };
 
 int pose_depth_feature_count(const PoseFeatureOptions& options);
-int pose_intensity_feature_count(const PoseFeatureOptions& options);  // 0 when intensity is off
+// The HOG and, with symmetry, the mirror scores: 0 when intensity is off.
+int pose_intensity_feature_count(const PoseFeatureOptions& options);
+int pose_symmetry_feature_count(const PoseFeatureOptions& options);  // the last of them
 int pose_feature_count(const PoseFeatureOptions& options);
 
 // The rectified left camera: focal length f and principal point (pixels), baseline B (metres).
@@ -62,8 +71,8 @@ struct PoseCamera {
 };
 
 struct PoseFeatures {
-  cv::Mat values;            // 1 x pose_feature_count CV_32F: depth cells, then intensity
-  cv::Rect window;           // the head window, left rectified pixels (may reach outside)
+  cv::Mat values;   // 1 x pose_feature_count CV_32F: depth cells, then intensity (HOG, symmetry)
+  cv::Rect window;  // the head window, left rectified pixels (may reach outside)
   double reference_depth_m;  // Z_ref
   double measured_share;     // share of the window's inner cells' pixels that were measured, 0..1
 };

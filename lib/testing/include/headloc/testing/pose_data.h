@@ -88,6 +88,12 @@ struct PoseDataOptions {
   // the copies in order (each followed by its mirror). 0..16; jitter_sd_m 0..0.1.
   int jitter_copies = 0;
   double jitter_sd_m = 0.015;
+  // Test-time shifts (evaluation data): after the given centre (and the jittered copies), the
+  // features at the given centre moved by +-shift_m along x, then y, then +-2 shift_m in depth
+  // (6 samples, marked jittered, each with its mirror when mirror is on), so that an evaluation
+  // can average or choose among shifted windows as an estimator could at run time. 0: none;
+  // 0..0.1.
+  double test_shift_m = 0.0;
   void validate() const;
 };
 
@@ -134,6 +140,9 @@ struct PoseErrorRow {
 };
 std::vector<PoseErrorRow> pose_error_table(const PoseModel& model,
                                            const std::vector<PoseSample>& samples);
+// The same from given estimates (estimates[i] of samples[i], e.g. combined over shifted windows).
+std::vector<PoseErrorRow> pose_error_table(const std::vector<PoseSample>& samples,
+                                           const std::vector<PoseEstimate>& estimates);
 // A fixed-width text table of the rows (one line each, with a header).
 std::string format_pose_error_table(const std::vector<PoseErrorRow>& rows);
 
