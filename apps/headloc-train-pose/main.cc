@@ -41,6 +41,7 @@ struct Args {
   // locator's error; calibration and evaluation views get none): docs/pose.md.
   int jitter = 4;
   bool yaw_experts = true;  // coarse-to-fine yaw (kernel ridge side experts); --no-yaw-experts
+  bool align = true;        // window alignment (kernel ridge); --no-align
   std::string takeover_grid = "30,40,50";
   PoseFeatureOptions features;
   fs::path dump;
@@ -113,7 +114,7 @@ std::vector<double> parse_number_list(const std::string& text, const char* optio
 struct TypedArgs {
   std::string train_ids = "0,1,4-25", eval_ids = "2,3,26-29";
   std::string out;
-  bool no_yaw_experts = false;
+  bool no_yaw_experts = false, no_align = false;
 };
 
 po::options_description describe_options(Args& a, TypedArgs& t) {
@@ -121,6 +122,7 @@ po::options_description describe_options(Args& a, TypedArgs& t) {
   std::string& eval_ids = t.eval_ids;
   std::string& out = t.out;
   bool& no_yaw_experts = t.no_yaw_experts;
+  bool& no_align = t.no_align;
   po::options_description desc("Options");
   desc.add_options()("out", po::value(&out)->required(), "model file to write (YAML)")(
       "heads", po::value<std::string>()->default_value(a.heads.string()),
@@ -172,6 +174,10 @@ po::options_description describe_options(Args& a, TypedArgs& t) {
       "no-yaw-experts", po::bool_switch(&no_yaw_experts),
       "kernel ridge: no coarse-to-fine yaw (by default one expert per side on the same basis, "
       "kept when it beats the coarse yaw on the calibration persons; docs/pose.md)")(
+      "no-align", po::bool_switch(&no_align),
+      "kernel ridge: no window alignment (by default two more weight vectors on the same basis "
+      "predict the window's offset from the head centre and the estimator looks again at the "
+      "moved window; kept when it beats the given centre on the calibration persons)")(
       "takeover-grid", po::value(&a.takeover_grid)->default_value(a.takeover_grid),
       "yaw experts: the takeover |yaw| values searched, deg")(
       "jitter", po::value(&a.jitter)->default_value(a.jitter),
@@ -196,6 +202,7 @@ std::string model_description(const Args& a, const std::string& train_ids,
   d << " --jitter " << a.jitter;
   d << (a.yaw_experts && a.regressor == "krr" ? " --takeover-grid " + a.takeover_grid
                                               : std::string(" --no-yaw-experts"));
+  if (!a.align || a.regressor != "krr") d << " --no-align";
   if (a.regressor == "krr") {
     d << " --centres " << a.centres << " --ridge-grid " << a.ridge_grid;
   } else {
@@ -231,6 +238,10 @@ void print_training(const Args& a, const PoseModel& model, const PoseTrainReport
               << report.yaw_takeover_deg << " deg; calibration yaw MAE "
               << report.coarse_yaw_mae_deg << " deg coarse only\n";
   }
+  if (model.aligns()) {
+    std::cout << "  window alignment: calibration |offset| " << report.offset_given_mm
+              << " mm at the given centre, " << report.offset_aligned_mm << " mm aligned\n";
+  }
   std::cout << "  regressor: " << model.regressor_summary() << "\n";
 }
 
@@ -247,6 +258,7 @@ int run(int argc, char** argv) {
   }
   a.out = typed.out;
   a.yaw_experts = !typed.no_yaw_experts;
+  a.align = !typed.no_align;
   a.heads = vm["heads"].as<std::string>();
   a.textures = vm["textures"].as<std::string>();
   if (vm.count("dump-views")) {
@@ -285,6 +297,7 @@ int run(int argc, char** argv) {
   // The experts are a kernel ridge feature; the SVRs keep the coarse yaw.
   train_options.yaw_experts = a.yaw_experts && a.regressor == "krr";
   train_options.yaw_takeover_grid = parse_number_list(a.takeover_grid, "--takeover-grid");
+  train_options.window_alignment = a.align && a.regressor == "krr";
   train_options.validate();
   const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
 
@@ -326,10 +339,18 @@ int run(int argc, char** argv) {
     data.people = a.eval_people;
     say("rendering " + std::to_string(a.eval_people) + " held-back persons (identities " +
         eval_ids + ")");
-    const PoseDataSet ev = make_pose_data(heads, textures, data, {train_options.features}, say);
-    std::cout << "evaluation on held-back identities " << eval_ids << " (" << ev.samples[0].size()
-              << " views, " << ev.dropped << " without features); mean/sd of |error| in deg:\n"
-              << format_pose_error_table(pose_error_table(model, ev.samples[0]));
+    // The run-time estimator on each view (with a model that aligns: its second look at the
+    // moved window; the first window's figures beside them).
+    const PoseViewScores ev = score_pose_views(model, heads, textures, data, say);
+    std::cout << "evaluation on held-back identities " << eval_ids << " (" << ev.views.size()
+              << " views, " << ev.rendered - static_cast<int>(ev.views.size())
+              << " without features); mean/sd of |error| in deg"
+              << (model.aligns() ? ", aligned window" : "") << ":\n"
+              << format_pose_error_table(pose_error_table(ev.views, ev.aligned));
+    if (model.aligns()) {
+      std::cout << "the same views, first window only (no alignment):\n"
+                << format_pose_error_table(pose_error_table(ev.views, ev.first));
+    }
   }
   return app::kExitSuccess;
 }

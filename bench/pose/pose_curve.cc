@@ -109,8 +109,13 @@ struct LearnArgs {
   double epsilon = 1.0, depth_weight = 0.0, intensity_weight = 1.0, symmetry_weight = 1.0;
   bool table = false, seen_views = false, yaw_experts = false;
   std::string takeover_grid = "30,40,50", blend_grid = "10";
-  bool tta = false, yaw_gate = false,
-       offsets = false;  // eval views carry test-time shifts: print each way of combining them
+  // tta: the eval views carry test-time shifts: print each way of combining them.
+  bool tta = false, yaw_gate = false, offsets = false, align = false;
+  // --score-render: after training, render these views and score the run-time estimator on
+  // them with the window alignment off and on (score_pose_views).
+  bool score_render = false;
+  std::string score_heads, score_ids;
+  int score_first = 0, score_people = 0, score_views = 0;
   std::string save;
 };
 
@@ -130,6 +135,7 @@ PoseTrainOptions train_options(const LearnArgs& a) {
   o.yaw_takeover_grid = numbers(a.takeover_grid, "--takeover-grid");
   o.yaw_blend_grid = numbers(a.blend_grid, "--blend-grid");
   o.yaw_gate = a.yaw_gate;
+  o.window_alignment = a.align;
   require_option(a.regressor == "svr" || a.regressor == "krr", "--regressor", a.regressor,
                  "svr or krr");
   o.regressor = a.regressor == "svr" ? PoseRegressor::kSvr : PoseRegressor::kKernelRidge;
@@ -154,9 +160,17 @@ std::vector<Person> read_persons(const std::vector<std::string>& files, size_t s
 void print_tta(const PoseModel& m, const std::vector<Person>& eval_persons) {
   std::vector<PoseSample> views;
   std::vector<std::vector<PoseEstimate>> est;
+  std::vector<PoseEstimate> feature_mean, feature_mean3;  // one prediction of the mean features
   for (const Person& p : eval_persons) {
     for (const std::vector<PoseSample>& v : p) {
       views.push_back(v[0]);
+      for (const auto& [n, to] :
+           {std::pair<size_t, std::vector<PoseEstimate>*>{v.size(), &feature_mean},
+            {std::min<size_t>(3, v.size()), &feature_mean3}}) {
+        cv::Mat f = cv::Mat::zeros(v[0].features.size(), CV_32F);
+        for (size_t i = 0; i < n; ++i) f += v[i].features / static_cast<double>(n);
+        to->push_back(m.predict(f, v[0].depth_m, v[0].measured_share));
+      }
       est.emplace_back();
       for (const PoseSample& s : v)
         est.back().push_back(m.predict(s.features, s.depth_m, s.measured_share));
@@ -195,6 +209,10 @@ void print_tta(const PoseModel& m, const std::vector<Person>& eval_persons) {
     }
     return r;
   });
+  size_t view = 0;
+  combine("fmean", [&](const std::vector<PoseEstimate>&) { return feature_mean[view++]; });
+  view = 0;
+  combine("fmean3", [&](const std::vector<PoseEstimate>&) { return feature_mean3[view++]; });
   combine("maxconf", [](const std::vector<PoseEstimate>& e) {
     return *std::max_element(e.begin(), e.end(), [](const PoseEstimate& x, const PoseEstimate& y) {
       return x.min_confidence() < y.min_confidence();
@@ -330,6 +348,38 @@ void learn_row(const LearnArgs& a, const std::vector<Person>& persons,
   if (a.table) std::cout << format_pose_error_table(rows);
   if (a.tta) print_tta(m, eval_persons);
   if (a.offsets) print_offsets(a, m, fit, cal, eval_persons);
+  if (a.align) {
+    std::printf("window alignment: calibration |offset| %.1f mm given, %.1f mm aligned%s\n",
+                r.offset_given_mm, r.offset_aligned_mm, m.aligns() ? "" : " (not kept)");
+  }
+  if (a.score_render) {
+    const HeadLibrary heads = load_head_library(a.score_heads, kIctHeadVertices);
+    SyntheticTextures textures = load_synthetic_textures("data/faces");
+    add_procedural_textures(textures);
+    PoseDataOptions d;
+    d.scene.threads = 2;
+    d.scene.identities_per_person = 3;
+    d.base_identities = parse_identity_list(a.score_ids, "--identities");
+    d.first_person = a.score_first;
+    d.people = a.score_people;
+    d.views_per_person = a.score_views;
+    d.seed = 1;
+    const PoseViewScores sc = score_pose_views(m, heads, textures, d);
+    for (const auto& [name, est] :
+         {std::pair<const char*, const std::vector<PoseEstimate>*>{"first", &sc.first},
+          {"aligned", &sc.aligned}}) {
+      const std::vector<PoseErrorRow> er = pose_error_table(sc.views, *est);
+      std::printf(
+          "estimator %-8s n %d yaw %.1f/%.1f pitch %.1f/%.1f roll %.1f  <10 %.0f%%/%.0f%%  "
+          "1 m %.1f/%.1f  2 m %.1f/%.1f  |yaw| 0-30 %.1f 30-60 %.1f 60-90 %.1f\n",
+          name, er[0].n, er[0].mean_abs_deg[0], er[0].sd_abs_deg[0], er[0].mean_abs_deg[1],
+          er[0].sd_abs_deg[1], er[0].mean_abs_deg[2], 100 * er[0].within_deg[0],
+          100 * er[0].within_deg[1], er[1].mean_abs_deg[0], er[1].mean_abs_deg[1],
+          er[2].mean_abs_deg[0], er[2].mean_abs_deg[1], er[5].mean_abs_deg[0],
+          er[6].mean_abs_deg[0], er[7].mean_abs_deg[0]);
+      if (a.table) std::cout << format_pose_error_table(er);
+    }
+  }
   if (!a.save.empty()) m.write(a.save);
   std::fflush(stdout);
 }
@@ -400,6 +450,10 @@ int run(int argc, char** argv) {
       "render: also the features at the given centre +- this (x, y; depth twice), m")(
       "tta", po::bool_switch(&a.tta),
       "train: the eval views carry test-time shifts; print each way of combining them")(
+      "align", po::bool_switch(&a.align), "krr: window alignment (predicted window offset)")(
+      "score-render", po::bool_switch(&a.score_render),
+      "train: then render --identities, --first-person, --render-people x --render-views and "
+      "score the run-time estimator, alignment off and on")(
       "offsets", po::bool_switch(&a.offsets),
       "train: also a window-offset model; rank the eval views' shifted windows by it")(
       "yaw-gate", po::bool_switch(&a.yaw_gate), "krr yaw experts: the gated soft blend")(
@@ -456,6 +510,11 @@ int run(int argc, char** argv) {
               << format_pose_error_table(pose_error_table(m, eval));
     return app::kExitSuccess;
   }
+  a.score_heads = heads;
+  a.score_ids = ids;
+  a.score_first = first;
+  a.score_people = render_people;
+  a.score_views = render_views;
   std::stringstream ss(train);
   for (std::string f; std::getline(ss, f, ',');) a.train.push_back(f);
   require_option(!a.train.empty() && !a.eval.empty(), "--train, --eval", train + ", " + a.eval,

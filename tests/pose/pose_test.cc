@@ -406,6 +406,8 @@ void expect_same_predictions(const PoseModel& m, const PoseModel& r,
       EXPECT_NEAR(a.angles_deg[k], b.angles_deg[k], 1e-3);
       EXPECT_NEAR(a.confidence[k], b.confidence[k], 1e-6);
     }
+    EXPECT_NEAR(a.window_offset_m[0], b.window_offset_m[0], 1e-6);
+    EXPECT_NEAR(a.window_offset_m[1], b.window_offset_m[1], 1e-6);
   }
 }
 
@@ -668,6 +670,109 @@ TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
   nan_text.replace(data, nan_text.find(',', data) - data, ".nan");
   expect_rejected("nan.yml", nan_text, "non-finite");
   fs::remove_all(dir);
+}
+
+// The vectorised basis row against the plain loop: the same up to float rounding, for k with and
+// without a tail of the eight lanes.
+TEST(PoseModel, VectorisedKernelRowMatchesTheReference) {
+  std::mt19937 rng(5);
+  std::normal_distribution<float> g(0.f, 1.f);
+  for (const int k : {64, 13, 3}) {
+    cv::Mat centres(50, k, CV_32F), x(1, k, CV_32F);
+    for (int j = 0; j < centres.rows; ++j) {
+      for (int i = 0; i < k; ++i) centres.at<float>(j, i) = g(rng);
+    }
+    for (int i = 0; i < k; ++i) x.at<float>(i) = g(rng);
+    centres.row(7).copyTo(x);  // one centre at distance 0: exactly 1
+    std::vector<double> fast(50), ref(50);
+    pose_rbf_row(x.ptr<float>(0), centres, 1.0 / k, fast.data());
+    pose_rbf_row_reference(x.ptr<float>(0), centres, 1.0 / k, ref.data());
+    for (size_t j = 0; j < fast.size(); ++j) {
+      EXPECT_NEAR(fast[j], ref[j], 1e-6 * std::max(ref[j], 1e-3)) << k << " " << j;
+      EXPECT_GT(ref[j], 0.0);
+    }
+    EXPECT_EQ(fast[7], 1.0);
+  }
+}
+
+// Synthetic samples whose features also move with a window offset (x, y up to +-3 cm), as a
+// shifted window's HOG does: the alignment's mechanics without rendering.
+std::vector<PoseSample> offset_samples(int n, unsigned seed) {
+  std::vector<PoseSample> out = synthetic_samples(n, seed);
+  std::mt19937 rng(seed + 100);
+  std::normal_distribution<double> off(0, 0.015);
+  for (PoseSample& s : out) {
+    s.window_offset_m = {off(rng), off(rng), 0.0};
+    for (int j = 0; j < 24; ++j) {
+      s.features.at<float>(j) =
+          static_cast<float>(std::sin(s.window_offset_m[j % 2] * (40.0 + 5 * j) + 0.2 * j));
+    }
+  }
+  return out;
+}
+
+// Window alignment: two more weight vectors predict the window offset (much better than 0 on
+// unseen samples); the angles are those of the model without it; the file keeps them.
+TEST(PoseModel, WindowAlignmentPredictsTheOffsetAndReadsBack) {
+  const std::vector<PoseSample> train = offset_samples(300, 11), cal = offset_samples(100, 12),
+                                test = offset_samples(100, 13);
+  PoseTrainOptions o;
+  o.regressor = PoseRegressor::kKernelRidge;
+  o.pca_components = 16;
+  o.centres = 80;
+  o.gamma_factors = {0.25, 0.5};
+  o.ridge_grid = {1e-3, 1e-2};
+  const PoseModel plain = PoseModel::train(train, cal, o);
+  EXPECT_FALSE(plain.aligns());
+  o.window_alignment = true;
+  PoseTrainReport report;
+  const PoseModel m = PoseModel::train(train, cal, o, &report);
+  ASSERT_TRUE(m.aligns());
+  EXPECT_NE(m.regressor_summary().find("window alignment"), std::string::npos);
+  EXPECT_LT(report.offset_aligned_mm, 0.7 * report.offset_given_mm);
+  double given = 0, left = 0;
+  for (const PoseSample& s : test) {
+    const PoseEstimate a = plain.predict(s.features, s.depth_m, s.measured_share);
+    const PoseEstimate b = m.predict(s.features, s.depth_m, s.measured_share);
+    for (int k = 0; k < 3; ++k) EXPECT_EQ(a.angles_deg[k], b.angles_deg[k]);
+    EXPECT_EQ(a.window_offset_m, cv::Vec2d(0, 0));
+    given += std::hypot(s.window_offset_m[0], s.window_offset_m[1]);
+    left += std::hypot(s.window_offset_m[0] - b.window_offset_m[0],
+                       s.window_offset_m[1] - b.window_offset_m[1]);
+  }
+  EXPECT_LT(left, 0.7 * given);
+  const fs::path dir = temp_dir();
+  const fs::path p = dir / "aligned.yml";
+  m.write(p);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_TRUE(r.aligns());
+  expect_same_predictions(m, r, test);
+  // Malformed: the offset weights of the wrong shape or not finite.
+  const std::string text = read_text(p);
+  const size_t at = text.find("krr_window_offset:");
+  ASSERT_NE(at, std::string::npos);
+  std::string shape = text;
+  shape.replace(shape.find("cols: 2", at), 7, "cols: 1");
+  const size_t rows_at = shape.find("rows: ", at) + 6;
+  const std::string rows = shape.substr(rows_at, shape.find('\n', rows_at) - rows_at);
+  shape.replace(rows_at, rows.size(), std::to_string(2 * std::stoi(rows)));
+  std::string nan_text = text;
+  const size_t data = nan_text.find("data: [ ", at) + 8;
+  nan_text.replace(data, nan_text.find(',', data) - data, ".nan");
+  for (const auto& [name, content] :
+       {std::pair<std::string, std::string>{"shape.yml", shape}, {"nan.yml", nan_text}}) {
+    write_text(dir / name, content);
+    try {
+      PoseModel::read(dir / name);
+      ADD_FAILURE() << name << " accepted";
+    } catch (const FileError& e) {
+      EXPECT_NE(std::string(e.what()).find("krr_window_offset"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  }
+  fs::remove_all(dir);
+  o.regressor = PoseRegressor::kSvr;
+  EXPECT_THROW(PoseModel::train(train, cal, o), OptionError);
 }
 
 // Jittered copies train the regressors only: the standardisation and the PCA (hence the

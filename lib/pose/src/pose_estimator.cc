@@ -106,6 +106,8 @@ void PoseTrainOptions::validate() const {
   for (double r : ridge_grid) require_option(r > 0, "ridge_grid", str(r), "> 0");
   require_option(!yaw_experts || regressor == PoseRegressor::kKernelRidge, "yaw_experts", "on",
                  "with the kernel ridge regressor only");
+  require_option(!window_alignment || regressor == PoseRegressor::kKernelRidge, "window_alignment",
+                 "on", "with the kernel ridge regressor only");
   require_option(yaw_expert_split_deg >= 0 && yaw_expert_split_deg <= 80, "yaw_expert_split_deg",
                  str(yaw_expert_split_deg), "0..80");
   require_option(!yaw_takeover_grid.empty(), "yaw_takeover_grid", "empty", "at least one");
@@ -124,6 +126,8 @@ void PoseTrainOptions::validate() const {
 void PoseEstimatorOptions::validate() const {
   require_option(min_measured_share >= 0 && min_measured_share <= 1, "min_measured_share",
                  str(min_measured_share), "0..1");
+  require_option(max_alignment_m >= 0 && max_alignment_m <= 0.2, "max_alignment_m",
+                 str(max_alignment_m), "0..0.2");
 }
 
 cv::Mat PoseModel::project(const cv::Mat& features, double* reconstruction) const {
@@ -370,6 +374,16 @@ RidgeChoice ridge_for_gamma(const cv::Mat& phi, const cv::Mat& y, const cv::Mat&
   return best;
 }
 
+// The window offsets' regression targets: x and y of PoseSample::window_offset_m in cm.
+cv::Mat offset_targets(const std::vector<PoseSample>& samples) {
+  cv::Mat o(static_cast<int>(samples.size()), 2, CV_64F);
+  for (int i = 0; i < o.rows; ++i) {
+    o.at<double>(i, 0) = 100.0 * samples[static_cast<size_t>(i)].window_offset_m[0];
+    o.at<double>(i, 1) = 100.0 * samples[static_cast<size_t>(i)].window_offset_m[1];
+  }
+  return o;
+}
+
 // The experts' share of the yaw at a coarse |yaw| (deg): 0 below T - W / 2, 1 above T + W / 2.
 double expert_share(double abs_coarse_deg, double takeover_deg, double blend_deg) {
   return std::clamp((abs_coarse_deg - (takeover_deg - blend_deg / 2)) / blend_deg, 0.0, 1.0);
@@ -542,6 +556,39 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
       experts = {};
     }
   }
+  // Window alignment: the offset's lambda on the calibration samples (the basis of the chosen
+  // gamma and the training centres).
+  double offset_lambda = 0.0;
+  if (options.window_alignment) {
+    const cv::Mat phi = kernel_matrix(z, centres, best.gamma);
+    const cv::Mat phi_c = kernel_matrix(zc, centres, best.gamma);
+    cv::Mat gram, phi_o;
+    cv::mulTransposed(phi, gram, true);
+    cv::gemm(phi, offset_targets(train), 1.0, cv::noArray(), 0.0, phi_o, cv::GEMM_1_T);
+    const cv::Mat oc = offset_targets(calibration);
+    double given = 0.0;
+    for (int i = 0; i < oc.rows; ++i) given += std::hypot(oc.at<double>(i, 0), oc.at<double>(i, 1));
+    given *= 10.0 / std::max(1, oc.rows);  // cm -> mm
+    double best_mm = given;
+    for (double lambda : options.ridge_grid) {
+      const cv::Mat pred = phi_c * ridge_solve(gram, phi_o, lambda, phi.rows);
+      double left = 0.0;
+      for (int i = 0; i < oc.rows; ++i) {
+        left += std::hypot(oc.at<double>(i, 0) - pred.at<double>(i, 0),
+                           oc.at<double>(i, 1) - pred.at<double>(i, 1));
+      }
+      left *= 10.0 / std::max(1, oc.rows);
+      if (left < best_mm) {
+        best_mm = left;
+        offset_lambda = lambda;
+      }
+    }
+    report.offset_given_mm = given;
+    report.offset_aligned_mm = best_mm;
+    say("window alignment: calibration |offset| " + str(given) + " mm given, " + str(best_mm) +
+        " mm aligned" +
+        (offset_lambda > 0 ? " (lambda " + str(offset_lambda) + ")" : ": not used"));
+  }
   // The final weights: the chosen gamma and lambdas on training and calibration samples, the
   // centres taken from both.
   cv::Mat z_all, y_all;
@@ -563,6 +610,14 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
     say(std::string(to_string(static_cast<PoseAngle>(a))) + ": chosen lambda " +
         str(best.lambda[i]) + " gamma " + str(best.gamma) + ", " +
         std::to_string(krr_centres_.rows) + " centres");
+  }
+  krr_offset_.release();
+  if (offset_lambda > 0) {
+    std::vector<PoseSample> all = train;
+    all.insert(all.end(), calibration.begin(), calibration.end());
+    cv::Mat phi_o;
+    cv::gemm(phi, offset_targets(all), 1.0, cv::noArray(), 0.0, phi_o, cv::GEMM_1_T);
+    krr_offset_ = ridge_solve(gram, phi_o, offset_lambda, phi.rows);
   }
   yaw_takeover_deg_ = 0.0;
   krr_yaw_experts_.release();
@@ -589,27 +644,65 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
 }
 
 namespace {
-double krr_dot(const cv::Mat& phi, const cv::Mat& weights, int a) {
+// out[c] = phi . weights.col(c) for every column (at most 3), each summed in the order of j.
+void krr_dots(const cv::Mat& phi, const cv::Mat& weights, double* out) {
   const auto* p = phi.ptr<double>(0);
-  double sum = 0.0;
-  for (int j = 0; j < weights.rows; ++j) sum += p[j] * weights.at<double>(j, a);
-  return sum;
+  const int cols = weights.cols;
+  CV_Assert(cols <= 3);
+  double sum[3] = {0.0, 0.0, 0.0};
+  for (int j = 0; j < weights.rows; ++j) {
+    const auto* w = weights.ptr<double>(j);
+    for (int c = 0; c < cols; ++c) sum[c] += p[j] * w[c];
+  }
+  for (int c = 0; c < cols; ++c) out[c] = sum[c];
 }
+
 }  // namespace
 
-cv::Mat PoseModel::kernel_row(const cv::Mat& z) const {
-  const int m = krr_centres_.rows, k = krr_centres_.cols;
-  cv::Mat phi(1, m + 1, CV_64F);
-  const float* x = z.ptr<float>(0);
-  auto* out = phi.ptr<double>(0);
-  for (int j = 0; j < m; ++j) {
-    const float* c = krr_centres_.ptr<float>(j);
+void pose_rbf_row_reference(const float* x, const cv::Mat& centres, double gamma, double* out) {
+  const int k = centres.cols;
+  for (int j = 0; j < centres.rows; ++j) {
+    const float* c = centres.ptr<float>(j);
     float d2 = 0.f;
     for (int i = 0; i < k; ++i) d2 += (x[i] - c[i]) * (x[i] - c[i]);
-    out[j] = std::exp(-krr_gamma_ * static_cast<double>(d2));
+    out[j] = std::exp(-gamma * static_cast<double>(d2));
   }
+}
+
+void pose_rbf_row(const float* x, const cv::Mat& centres, double gamma, double* out) {
+  // Eight partial sums per centre (the compiler keeps them in vector registers), then the tail.
+  constexpr int kLanes = 8;
+  const int k = centres.cols, whole = k - k % kLanes;
+  for (int j = 0; j < centres.rows; ++j) {
+    const float* c = centres.ptr<float>(j);
+    float acc[kLanes] = {};
+    for (int i = 0; i < whole; i += kLanes) {
+      for (int l = 0; l < kLanes; ++l) {
+        const float d = x[i + l] - c[i + l];
+        acc[l] += d * d;
+      }
+    }
+    float d2 = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (int i = whole; i < k; ++i) d2 += (x[i] - c[i]) * (x[i] - c[i]);
+    out[j] = std::exp(-gamma * static_cast<double>(d2));
+  }
+}
+
+cv::Mat PoseModel::kernel_row(const cv::Mat& z) const {
+  const int m = krr_centres_.rows;
+  cv::Mat phi(1, m + 1, CV_64F);
+  auto* out = phi.ptr<double>(0);
+  pose_rbf_row(z.ptr<float>(0), krr_centres_, krr_gamma_, out);
   out[m] = 1.0;
   return phi;
+}
+
+bool PoseModel::uses_depth_cells() const {
+  const int nd = pose_depth_feature_count(features_);
+  for (int j = 0; j < nd && j < feature_scale_.cols; ++j) {
+    if (feature_scale_.at<float>(j) != 0.f) return true;
+  }
+  return false;
 }
 
 int PoseModel::basis_size() const {
@@ -623,6 +716,7 @@ std::string PoseModel::regressor_summary() const {
   std::ostringstream s;
   if (regressor_ == PoseRegressor::kKernelRidge) {
     s << "krr gamma " << krr_gamma_ << ", " << krr_centres_.rows << " centres";
+    if (!krr_offset_.empty()) s << ", window alignment";
     if (yaw_takeover_deg_ > 0) {
       if (krr_yaw_gate_.empty()) {
         s << ", yaw experts beyond " << yaw_takeover_deg_ << " deg (blend " << yaw_blend_deg_
@@ -733,21 +827,31 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m,
   e.measured_share = measured_share;
   const auto t = confidence_terms(depth_m, measured_share, recon, reconstruction_median_);
   cv::Mat phi;
-  if (regressor_ == PoseRegressor::kKernelRidge) phi = kernel_row(z);
+  // Kernel ridge: every weight column's dot product with phi, one pass per matrix (each column
+  // summed in the order of j, as krr_dot does).
+  std::array<double, 3> angle{};
+  std::array<double, 2> expert{}, gate{}, offset{};
+  if (regressor_ == PoseRegressor::kKernelRidge) {
+    phi = kernel_row(z);
+    krr_dots(phi, krr_weights_, angle.data());
+    if (yaw_takeover_deg_ > 0) krr_dots(phi, krr_yaw_experts_, expert.data());
+    if (!krr_yaw_gate_.empty()) krr_dots(phi, krr_yaw_gate_, gate.data());
+    if (!krr_offset_.empty()) krr_dots(phi, krr_offset_, offset.data());
+  }
   for (int a = 0; a < 3; ++a) {
     double v = regressor_ == PoseRegressor::kKernelRidge
-                   ? krr_dot(phi, krr_weights_, a)
+                   ? angle[static_cast<size_t>(a)]
                    : static_cast<double>(svm_[static_cast<size_t>(a)]->predict(z));
     if (a == 0 && !krr_yaw_gate_.empty()) {
-      v = gated_yaw(v, krr_dot(phi, krr_yaw_experts_, 0), krr_dot(phi, krr_yaw_experts_, 1),
-                    krr_dot(phi, krr_yaw_gate_, 0), krr_dot(phi, krr_yaw_gate_, 1));
+      v = gated_yaw(v, expert[0], expert[1], gate[0], gate[1]);
     } else if (a == 0 && yaw_takeover_deg_ > 0 &&
                expert_share(std::abs(v) * target_scale_deg_, yaw_takeover_deg_, yaw_blend_deg_) >
                    0) {
-      v = combined_yaw(v, krr_dot(phi, krr_yaw_experts_, 0), krr_dot(phi, krr_yaw_experts_, 1),
-                       yaw_takeover_deg_, yaw_blend_deg_, target_scale_deg_);
+      v = combined_yaw(v, expert[0], expert[1], yaw_takeover_deg_, yaw_blend_deg_,
+                       target_scale_deg_);
     }
     e.angles_deg[a] = v * target_scale_deg_;
+    if (a == 0 && !krr_offset_.empty()) e.window_offset_m = {offset[0] / 100.0, offset[1] / 100.0};
     double ln_sigma = kLnAbsNormal;
     for (int j = 0; j < kConfidenceTerms; ++j) {
       ln_sigma += confidence_coeffs_.at<double>(a, j) * t[static_cast<size_t>(j)];
@@ -792,6 +896,8 @@ void PoseModel::write(const std::filesystem::path& path) const {
       if (yaw_takeover_deg_ > 0) fs << "yaw_blend_deg" << yaw_blend_deg_;
       // Version 4: the gated yaw (absent: the takeover).
       if (yaw_takeover_deg_ > 0 && !krr_yaw_gate_.empty()) fs << "krr_yaw_gate" << krr_yaw_gate_;
+      // Version 4: the window alignment (absent: none).
+      if (!krr_offset_.empty()) fs << "krr_window_offset" << krr_offset_;
     } else {
       fs << "regressor"
          << "svr";
@@ -842,6 +948,8 @@ void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k, int version,
       throw bad("'yaw_blend_deg' must be 1..120");
     }
   }
+  krr_offset_.release();
+  if (version >= 4 && !fs["krr_window_offset"].empty()) fs["krr_window_offset"] >> krr_offset_;
   krr_yaw_gate_.release();
   if (yaw_takeover_deg_ > 0 && version >= 4 && !fs["krr_yaw_gate"].empty()) {
     fs["krr_yaw_gate"] >> krr_yaw_gate_;
@@ -862,6 +970,12 @@ void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k, int version,
       (krr_yaw_experts_.type() != CV_64FC1 || krr_yaw_experts_.rows != krr_centres_.rows + 1 ||
        krr_yaw_experts_.cols != 2)) {
     throw bad("'krr_yaw_experts' must be a " + std::to_string(krr_centres_.rows + 1) +
+              " x 2 double matrix");
+  }
+  if (!krr_offset_.empty() &&
+      (krr_offset_.type() != CV_64FC1 || krr_offset_.rows != krr_centres_.rows + 1 ||
+       krr_offset_.cols != 2 || !cv::checkRange(krr_offset_))) {
+    throw bad("'krr_window_offset' must be a finite " + std::to_string(krr_centres_.rows + 1) +
               " x 2 double matrix");
   }
   if (!krr_yaw_gate_.empty() &&
@@ -979,11 +1093,41 @@ std::optional<PoseEstimate> PoseEstimator::estimate(const cv::Mat& disparity,
                                                     const cv::Mat& measured, const cv::Mat& left,
                                                     const cv::Vec3d& center_left) const {
   const auto t0 = std::chrono::steady_clock::now();
-  const std::optional<PoseFeatures> f = extract_pose_features(
-      disparity, measured, left, camera_, center_left, model_.feature_options());
-  if (!f || f->measured_share < options_.min_measured_share) return std::nullopt;
-  PoseEstimate e = model_.predict(f->values, f->reference_depth_m, f->measured_share);
-  e.ms = seconds_since(t0) * 1e3;
+  const PoseFeatureOptions& fo = model_.feature_options();
+  const auto single = [&]() -> std::optional<PoseEstimate> {
+    const std::optional<PoseFeatures> f =
+        extract_pose_features(disparity, measured, left, camera_, center_left, fo);
+    if (!f || f->measured_share < options_.min_measured_share) return std::nullopt;
+    return model_.predict(f->values, f->reference_depth_m, f->measured_share);
+  };
+  std::optional<PoseEstimate> e;
+  if (model_.aligns() && options_.align) {
+    // The first look only gives the window's offset: without weight on the depth cells it
+    // skips them. The second look is at the window moved back by the offset (at most
+    // max_alignment_m per axis); when that one has too little depth, the first window's
+    // estimate as without alignment.
+    const bool depth = model_.uses_depth_cells();
+    const std::optional<PoseFeatures> f =
+        extract_pose_features(disparity, measured, left, camera_, center_left, fo, depth);
+    if (!f) return std::nullopt;
+    const cv::Vec2d offset =
+        model_.predict(f->values, f->reference_depth_m, f->measured_share).window_offset_m;
+    const double lim = options_.max_alignment_m;
+    const cv::Vec3d moved(center_left[0] - std::clamp(offset[0], -lim, lim),
+                          center_left[1] - std::clamp(offset[1], -lim, lim), center_left[2]);
+    const std::optional<PoseFeatures> g =
+        extract_pose_features(disparity, measured, left, camera_, moved, fo);
+    if (g && g->measured_share >= options_.min_measured_share) {
+      e = model_.predict(g->values, g->reference_depth_m, g->measured_share);
+      e->aligned = true;
+    } else {
+      e = single();
+    }
+    if (e) e->window_offset_m = offset;
+  } else {
+    e = single();
+  }
+  if (e) e->ms = seconds_since(t0) * 1e3;
   return e;
 }
 

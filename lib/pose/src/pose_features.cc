@@ -153,14 +153,20 @@ double depth_cells(const cv::Mat& disparity, const cv::Mat& measured, const Head
   std::vector<int> count(sum.size(), 0);
   int inner_measured = 0;
   const double cell = w.side / g, inv_range = 1.0 / options.depth_range_m;
+  // Each image column's inner cell column (-1: outside), the same expression per pixel as before.
+  std::vector<int> cols(static_cast<size_t>(w.inside.width));
+  for (int u = w.inside.x; u < w.inside.x + w.inside.width; ++u) {
+    const int col = static_cast<int>((u + 0.5 - w.u0) / cell) - b;
+    cols[static_cast<size_t>(u - w.inside.x)] = col >= 0 && col < inner ? col : -1;
+  }
   for (int v = w.inside.y; v < w.inside.y + w.inside.height; ++v) {
     const int row = static_cast<int>((v + 0.5 - w.v0) / cell) - b;
     if (row < 0 || row >= inner) continue;
     const float* d = disparity.ptr<float>(v);
     const std::uint8_t* m = mask_row(measured, v);
     for (int u = w.inside.x; u < w.inside.x + w.inside.width; ++u) {
-      const int col = static_cast<int>((u + 0.5 - w.u0) / cell) - b;
-      if (col < 0 || col >= inner || !measured_at(d, m, u)) continue;
+      const int col = cols[static_cast<size_t>(u - w.inside.x)];
+      if (col < 0 || !measured_at(d, m, u)) continue;
       ++inner_measured;
       const double n = std::clamp((fb / static_cast<double>(d[u]) - z_ref) * inv_range, -1.0, 1.0);
       const size_t k =
@@ -259,7 +265,8 @@ void intensity_features(const cv::Mat& disparity, const cv::Mat& measured, const
 std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, const cv::Mat& measured,
                                                   const cv::Mat& left, const PoseCamera& camera,
                                                   const cv::Vec3d& center_left,
-                                                  const PoseFeatureOptions& options) {
+                                                  const PoseFeatureOptions& options,
+                                                  bool with_depth_cells) {
   options.validate();
   check_inputs(disparity, measured, left, options);
   const std::optional<HeadWindow> w = head_window(disparity.size(), camera, center_left, options);
@@ -272,7 +279,12 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
   auto* values = out.values.ptr<float>(0);
   out.window = w->rect;
   out.reference_depth_m = *z_ref;
-  out.measured_share = depth_cells(disparity, measured, *w, fb, *z_ref, options, values);
+  if (with_depth_cells) {
+    out.measured_share = depth_cells(disparity, measured, *w, fb, *z_ref, options, values);
+  } else {
+    std::fill(values, values + pose_depth_feature_count(options), 0.f);
+    out.measured_share = 0.0;
+  }
   if (options.intensity)
     intensity_features(disparity, measured, left, *w, fb, *z_ref, options,
                        values + pose_depth_feature_count(options));

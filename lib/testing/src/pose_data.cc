@@ -528,4 +528,34 @@ std::string format_pose_error_table(const std::vector<PoseErrorRow>& rows) {
   return out;
 }
 
+PoseViewScores score_pose_views(const PoseModel& model, const HeadLibrary& heads,
+                                const SyntheticTextures& textures, PoseDataOptions data,
+                                const std::function<void(const std::string&)>& progress) {
+  data.mirror = false;
+  data.jitter_copies = 0;
+  data.test_shift_m = 0.0;
+  PoseViewScores out;
+  PoseEstimatorOptions first_options, aligned_options;
+  first_options.min_measured_share = 0.0;
+  first_options.align = false;
+  aligned_options.min_measured_share = 0.0;
+  const auto on_view = [&](const PoseView& v, const cv::Mat& measured) {
+    ++out.rendered;
+    const PoseCamera cam = PoseCamera::from_rig(v.scene.rig);
+    const PoseEstimator first(model, cam, first_options), aligned(model, cam, aligned_options);
+    const auto a = first.estimate(measured, {}, v.scene.left, v.center_given);
+    if (!a) return;
+    const auto b = aligned.estimate(measured, {}, v.scene.left, v.center_given);
+    PoseSample s;
+    s.angles_deg = v.angles_deg;
+    s.depth_m = a->depth_m;
+    s.measured_share = a->measured_share;
+    out.views.push_back(s);
+    out.first.push_back(*a);
+    out.aligned.push_back(b ? *b : *a);
+  };
+  make_pose_data(heads, textures, data, {model.feature_options()}, progress, on_view);
+  return out;
+}
+
 }  // namespace headloc

@@ -115,6 +115,13 @@ struct PoseTrainOptions {
   // chosen from ridge_grid on the calibration samples; yaw_takeover_grid and yaw_blend_grid
   // are unused.
   bool yaw_gate = false;
+  // Kernel ridge only: window alignment. Two more weight vectors on the same basis predict the
+  // window's offset from the true head centre (x, y; PoseSample::window_offset_m, which the
+  // jittered copies spread), lambda chosen from ridge_grid on the calibration samples. The
+  // estimator then extracts the features a second time at the centre moved back by it and
+  // predicts from those (PoseEstimator); the model keeps them only when they predict the
+  // calibration offsets better than 0 (the given centre) does.
+  bool window_alignment = false;
   void validate() const;
 };
 
@@ -128,6 +135,9 @@ struct PoseTrainReport {
   // experts did not beat the coarse yaw and are not used).
   double coarse_yaw_mae_deg = 0.0, yaw_expert_lambda = 0.0, yaw_takeover_deg = 0.0;
   double yaw_blend_deg = 0.0;
+  // Window alignment: the calibration samples' mean |offset| (x and y, mm) of the given centre
+  // and left after the predicted offset is taken off; 0 without alignment.
+  double offset_given_mm = 0.0, offset_aligned_mm = 0.0;
   double seconds = 0.0;
 };
 
@@ -138,7 +148,11 @@ struct PoseEstimate {
   double min_confidence() const;
   double depth_m = 0.0;
   double measured_share = 0.0;
-  double ms = 0.0;  // features + prediction, wall time
+  // With window alignment (PoseModel::aligns): the window's predicted offset from the true head
+  // centre (x, y, metres); the estimator moves the window back by it. 0 otherwise.
+  cv::Vec2d window_offset_m{0, 0};
+  bool aligned = false;  // the estimate is from the second, moved window
+  double ms = 0.0;       // features + prediction, wall time
 };
 std::ostream& operator<<(std::ostream& os, const PoseEstimate& e);
 
@@ -173,6 +187,10 @@ class PoseModel {
   // The width of the experts' blend around the takeover, degrees (version 3 files: kYawBlendDeg).
   double yaw_blend_deg() const { return yaw_blend_deg_; }
   bool yaw_gated() const { return !krr_yaw_gate_.empty(); }
+  // Window alignment (PoseTrainOptions::window_alignment): predict() fills window_offset_m.
+  bool aligns() const { return !krr_offset_.empty(); }
+  // Whether the depth cells enter the prediction (a depth block weight above 0).
+  bool uses_depth_cells() const;
   std::string regressor_summary() const;  // e.g. "krr gamma 0.0156, 1000 centres"
   std::string description;                // free text kept in the file (how it was trained)
 
@@ -229,14 +247,28 @@ class PoseModel {
   // The gated yaw (PoseTrainOptions::yaw_gate): (m + 1) x 2 CV_64F, the gates of the negative and
   // positive side; empty: the takeover.
   cv::Mat krr_yaw_gate_;
+  // Window alignment: (m + 1) x 2 CV_64F, the offset x and y in cm; empty: none.
+  cv::Mat krr_offset_;
   double yaw_takeover_deg_ = 0.0;
   double yaw_blend_deg_ = kYawBlendDeg;
 };
+
+// The kernel ridge basis of one row: out[j] = exp(-gamma |x - c_j|^2) for the rows c_j of centres
+// (m x k CV_32F), x of k floats. pose_rbf_row sums the squares in eight partial sums (vectorised);
+// pose_rbf_row_reference is the plain loop the tests compare it with (they differ by float
+// rounding only).
+void pose_rbf_row(const float* x, const cv::Mat& centres, double gamma, double* out);
+void pose_rbf_row_reference(const float* x, const cv::Mat& centres, double gamma, double* out);
 
 struct PoseEstimatorOptions {
   // Below this measured share of the window's inner cells the estimator answers nothing (the
   // head is too poorly measured to say anything); 0..1.
   double min_measured_share = 0.25;
+  // With a model that aligns (PoseModel::aligns): the second pass at the moved window (off: the
+  // first window's estimate, as a model without alignment). The move is at most
+  // max_alignment_m in x and y.
+  bool align = true;
+  double max_alignment_m = 0.05;  // 0..0.2
   void validate() const;
 };
 

@@ -83,9 +83,12 @@ struct PoseFeatures {
 // Returns nullopt (an expected outcome) when the window lies outside the image or fewer than
 // 10 measured pixels near the head's depth give no reference depth. Throws Error for images of
 // the wrong type or size.
+// depth_cells false (for a model that gives the depth cells no weight, e.g. the estimator's first
+// look before the window alignment): the depth cells are left 0 and measured_share is 0.
 std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, const cv::Mat& measured,
                                                   const cv::Mat& left, const PoseCamera& camera,
                                                   const cv::Vec3d& center_left,
-                                                  const PoseFeatureOptions& options);
+                                                  const PoseFeatureOptions& options,
+                                                  bool depth_cells = true);
 
 }  // namespace headloc

@@ -143,6 +143,21 @@ std::vector<PoseErrorRow> pose_error_table(const PoseModel& model,
 // The same from given estimates (estimates[i] of samples[i], e.g. combined over shifted windows).
 std::vector<PoseErrorRow> pose_error_table(const std::vector<PoseSample>& samples,
                                            const std::vector<PoseEstimate>& estimates);
+// The run-time estimator (PoseEstimator, lib/pose) on rendered views: each view of `data`
+// (mirror, jitter and test shifts are not used) is rendered and its given head centre handed to
+// the estimator, once with the window alignment off and once on (PoseEstimatorOptions::align;
+// the same when the model does not align), min_measured_share 0 as the sample tables. views[i]
+// is the truth of the i-th view with an estimate (depth_m the estimate's), first[i] and
+// aligned[i] its two estimates.
+struct PoseViewScores {
+  std::vector<PoseSample> views;
+  std::vector<PoseEstimate> first, aligned;
+  int rendered = 0;
+};
+PoseViewScores score_pose_views(const PoseModel& model, const HeadLibrary& heads,
+                                const SyntheticTextures& textures, PoseDataOptions data,
+                                const std::function<void(const std::string&)>& progress = {});
+
 // A fixed-width text table of the rows (one line each, with a header).
 std::string format_pose_error_table(const std::vector<PoseErrorRow>& rows);
 
