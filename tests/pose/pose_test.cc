@@ -17,7 +17,9 @@
 #include <unistd.h>
 
 #include "headloc/core/error.h"
+#include "headloc/head/locate_pipeline.h"
 #include "headloc/pose/pose_estimator.h"
+#include "headloc/stereo/disparity.h"
 #include "headloc/testing/pose_data.h"
 #include "headloc/testing/workcell_scene.h"
 
@@ -984,6 +986,47 @@ TEST(PoseEstimator, ShippedModelBeatsAConstantOnHeldBackFacesNear1m) {
             << model_err[0] << " pitch " << model_err[1] << " roll " << model_err[2]
             << " deg (constant " << constant_err[0] << ", " << constant_err[1] << ", "
             << constant_err[2] << ")\n";
+}
+
+// The shipped model aligns its window: on held-back views at 1-2.5 m with a 2 cm centre error
+// the estimator's moved window is nearer the true head centre (x, y) than the given one; with
+// align off it looks once.
+TEST(PoseEstimator, ShippedModelMovesTheWindowTowardsTheHeadCentre) {
+  const PoseModel model = PoseModel::read(kModels / "pose_default.yml.gz");
+  ASSERT_TRUE(model.aligns()) << model.regressor_summary();
+  PoseSceneOptions so;
+  so.min_depth_m = 1.0;
+  so.max_depth_m = 2.5;
+  double given = 0, moved = 0;
+  int n = 0;
+  for (int v = 0; v < 16; ++v) {
+    PoseView view = render_pose_view(heads(), {2, 3}, 6000 + v / 4, v % 4, 13, textures(), so);
+    // A 2 cm error of the locator, alternately left, right, up and down.
+    const double e = 0.02;
+    const cv::Vec3d err[4] = {{e, 0, 0}, {-e, 0, 0}, {0, e, 0}, {0, -e, 0}};
+    view.center_given = view.center_true + err[v % 4];
+    DisparityEngine engine(LocatePipelineOptions::workcell_defaults().disparity);
+    const DisparityResult dr = engine.compute(view.scene.left, view.scene.right);
+    const PoseEstimator est(model, PoseCamera::from_rig(view.scene.rig));
+    const auto a = est.estimate(dr.disparity, dr.valid, view.scene.left, view.center_given);
+    if (!a) continue;
+    EXPECT_TRUE(a->aligned);
+    ++n;
+    const cv::Vec3d off = view.center_given - view.center_true;
+    given += std::hypot(off[0], off[1]);
+    moved += std::hypot(off[0] - a->window_offset_m[0], off[1] - a->window_offset_m[1]);
+    PoseEstimatorOptions no;
+    no.align = false;
+    const auto b = PoseEstimator(model, PoseCamera::from_rig(view.scene.rig), no)
+                       .estimate(dr.disparity, dr.valid, view.scene.left, view.center_given);
+    ASSERT_TRUE(b);
+    EXPECT_FALSE(b->aligned);
+  }
+  ASSERT_GE(n, 12);
+  EXPECT_LT(moved, 0.8 * given) << "mean |x, y offset| " << given / n * 1000 << " mm given, "
+                                << moved / n * 1000 << " mm after the move";
+  std::cout << "shipped model, " << n << " held-back views with a 2 cm centre error: |x, y offset| "
+            << given / n * 1000 << " mm given, " << moved / n * 1000 << " mm after the move\n";
 }
 
 // The shipped model's confidence (fitted on its calibration persons) falls for a poorly measured
