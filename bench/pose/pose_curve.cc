@@ -178,6 +178,7 @@ void print_tta(const PoseModel& m, const std::vector<Person>& eval_persons) {
   }
   const auto combine = [&](const char* name, auto&& f) {
     std::vector<PoseEstimate> out;
+    out.reserve(est.size());
     for (const auto& e : est) out.push_back(f(e));
     const std::vector<PoseErrorRow> rows = pose_error_table(views, out);
     std::printf(
@@ -203,6 +204,7 @@ void print_tta(const PoseModel& m, const std::vector<Person>& eval_persons) {
     PoseEstimate r = e[0];
     for (int a = 0; a < 3; ++a) {
       std::vector<double> v;
+      v.reserve(e.size());
       for (const PoseEstimate& x : e) v.push_back(x.angles_deg[a]);
       std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
       r.angles_deg[a] = v[v.size() / 2];
