@@ -17,7 +17,9 @@
 #include <unistd.h>
 
 #include "headloc/core/error.h"
+#include "headloc/head/locate_pipeline.h"
 #include "headloc/pose/pose_estimator.h"
+#include "headloc/stereo/disparity.h"
 #include "headloc/testing/pose_data.h"
 #include "headloc/testing/workcell_scene.h"
 
@@ -256,6 +258,39 @@ TEST(PoseData, JitteredCopiesShiftTheWindowOfTheSameViewAndLeaveTheViewsAlone) {
   EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
 }
 
+// Test-time shifts: after the given centre, its window moved by -+shift in x, y and -+2 shift in
+// depth, the same view (its angles and head depth), marked jittered; the given centre unchanged.
+TEST(PoseData, TestShiftsMoveTheGivenCentresWindow) {
+  PoseDataOptions o = tiny({0, 1}, 0, 1, 2);
+  PoseFeatureOptions f;
+  f.intensity = true;
+  const auto plain = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  ASSERT_EQ(plain.size(), 2u);
+  o.test_shift_m = 0.015;
+  const auto got = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  ASSERT_EQ(got.size(), 14u);
+  for (size_t v = 0; v < 2; ++v) {
+    const PoseSample& given = got[7 * v];
+    EXPECT_EQ(cv::norm(given.features, plain[v].features, cv::NORM_INF), 0.0) << v;
+    EXPECT_FALSE(given.jittered);
+    for (size_t c = 1; c <= 6; ++c) {
+      const PoseSample& s = got[7 * v + c];
+      EXPECT_TRUE(s.jittered);
+      EXPECT_EQ(s.angles_deg, given.angles_deg);
+      EXPECT_GT(cv::norm(s.features, given.features, cv::NORM_L1), 0.5) << v << " " << c;
+      EXPECT_NEAR(s.depth_m, given.depth_m, 0.05);
+      // The offsets: the given centre's (the locator's error) plus the shift.
+      const double e = 0.015;
+      const cv::Vec3d shifts[6] = {{-e, 0, 0}, {e, 0, 0},      {0, -e, 0},
+                                   {0, e, 0},  {0, 0, -2 * e}, {0, 0, 2 * e}};
+      EXPECT_LT(cv::norm(s.window_offset_m - given.window_offset_m - shifts[c - 1]), 1e-12);
+    }
+    EXPECT_GT(cv::norm(given.window_offset_m), 0.0);
+  }
+  o.test_shift_m = 0.2;
+  EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
+}
+
 TEST(PoseData, IdentityListsParseAndMalformedOnesAreRejected) {
   EXPECT_EQ(parse_identity_list("0,1,4-7,29", "--ids"), (std::vector<int>{0, 1, 4, 5, 6, 7, 29}));
   EXPECT_EQ(parse_identity_list("3", "--ids"), (std::vector<int>{3}));
@@ -278,6 +313,7 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
     s.depth_m = 1.0 + i;
     s.measured_share = 0.1 * i;
     s.identity = 100 + i;
+    s.window_offset_m = {0.01 * i, -0.002, 0.03};
     sets[0].push_back(s);
   }
   const fs::path dir = temp_dir();
@@ -293,6 +329,7 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
     EXPECT_EQ(r[0][i].depth_m, sets[0][i].depth_m);
     EXPECT_EQ(r[0][i].measured_share, sets[0][i].measured_share);
     EXPECT_EQ(r[0][i].identity, sets[0][i].identity);
+    EXPECT_EQ(r[0][i].window_offset_m, sets[0][i].window_offset_m);
   }
   const fs::path plain = dir / "samples.yml";
   write_pose_samples(plain, sets);
@@ -319,7 +356,10 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
   rejected(replaced("headloc-pose-samples", "headloc-pose-model"), "format");
   rejected(replaced("sets: 2", "sets: 0"), "sets");
   rejected(replaced("sets: 2", "sets: 3"), "set 2");
-  rejected(replaced("cols: 6", "cols: 5"), "");
+  rejected(replaced("cols: 9", "cols: 5"), "");
+  // A version 1 file has 6 meta columns (no window offset): 9 are wrong there.
+  rejected(replaced("version: 2", "version: 1"), "n x 6 double");
+  rejected(replaced("version: 2", "version: 3"), "version 3");
   rejected(text.substr(0, text.size() / 2), "");
   fs::remove_all(dir);
 }
@@ -368,6 +408,8 @@ void expect_same_predictions(const PoseModel& m, const PoseModel& r,
       EXPECT_NEAR(a.angles_deg[k], b.angles_deg[k], 1e-3);
       EXPECT_NEAR(a.confidence[k], b.confidence[k], 1e-6);
     }
+    EXPECT_NEAR(a.window_offset_m[0], b.window_offset_m[0], 1e-6);
+    EXPECT_NEAR(a.window_offset_m[1], b.window_offset_m[1], 1e-6);
   }
 }
 
@@ -390,7 +432,7 @@ TEST(PoseModel, Version1FilesStillRead) {
   const fs::path p = temp_dir() / "v1.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 3"), 10, "version: 1");
+  text.replace(text.find("version: 4"), 10, "version: 1");
   text.replace(text.find("regressor: svr"), 14, "");
   write_text(p, text);
   const PoseModel r = PoseModel::read(p);
@@ -491,6 +533,7 @@ TEST(PoseModel, YawExpertsTakeOverOnlyBeyondTheirTakeoverAndReadBack) {
   x.fine.write(p);
   const PoseModel r = PoseModel::read(p);
   EXPECT_EQ(r.yaw_takeover_deg(), t);
+  EXPECT_EQ(r.yaw_blend_deg(), x.fine.yaw_blend_deg());
   expect_same_predictions(x.fine, r, x.test);
   expect_same_predictions(x.fine, r, x.train);
   fs::remove_all(p.parent_path());
@@ -502,7 +545,7 @@ TEST(PoseModel, Version2KernelRidgeFilesStillRead) {
   const fs::path p = temp_dir() / "v2.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 3"), 10, "version: 2");
+  text.replace(text.find("version: 4"), 10, "version: 2");
   const size_t at = text.find("yaw_takeover_deg: 0");
   ASSERT_NE(at, std::string::npos);
   text.erase(at, text.find('\n', at) + 1 - at);
@@ -512,6 +555,72 @@ TEST(PoseModel, Version2KernelRidgeFilesStillRead) {
   EXPECT_EQ(r.yaw_takeover_deg(), 0.0);
   expect_same_predictions(t.model, r, t.test);
   fs::remove_all(p.parent_path());
+}
+
+// A version 3 file (yaw experts, no blend width) reads with the blend of version 3
+// (kYawBlendDeg) and predicts as the version 4 file with that width.
+TEST(PoseModel, Version3YawExpertFilesStillRead) {
+  const PoseModel& m = expert_pair().fine;
+  ASSERT_GT(m.yaw_takeover_deg(), 0);
+  ASSERT_EQ(m.yaw_blend_deg(), kYawBlendDeg);
+  const fs::path p = temp_dir() / "v3.yml";
+  m.write(p);
+  std::string text = read_text(p);
+  text.replace(text.find("version: 4"), 10, "version: 3");
+  const size_t at = text.find("yaw_blend_deg:");
+  ASSERT_NE(at, std::string::npos);
+  text.erase(at, text.find('\n', at) + 1 - at);
+  write_text(p, text);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_EQ(r.yaw_takeover_deg(), m.yaw_takeover_deg());
+  EXPECT_EQ(r.yaw_blend_deg(), kYawBlendDeg);
+  expect_same_predictions(m, r, expert_pair().test);
+  fs::remove_all(p.parent_path());
+}
+
+// A soft blend (a wide W): the experts get a share from T - W / 2 on, all of the yaw only from
+// T + W / 2; the chosen width is kept in the file (version 4).
+TEST(PoseModel, SoftYawBlendIsChosenAndReadBack) {
+  const ExpertPair& x = expert_pair();
+  PoseTrainOptions o;
+  o.regressor = PoseRegressor::kKernelRidge;
+  o.pca_components = 16;
+  o.centres = 60;
+  o.gamma_factors = {0.25, 0.5};
+  o.ridge_grid = {1e-3, 1e-2};
+  o.yaw_experts = true;
+  o.yaw_takeover_grid = {40.0};
+  o.yaw_blend_grid = {40.0};
+  PoseTrainReport report;
+  const PoseModel soft = PoseModel::train(x.train, x.calibration, o, &report);
+  ASSERT_EQ(soft.yaw_takeover_deg(), 40.0);
+  EXPECT_EQ(soft.yaw_blend_deg(), 40.0);
+  EXPECT_EQ(report.yaw_blend_deg, 40.0);
+  EXPECT_NE(soft.regressor_summary().find("blend 40"), std::string::npos);
+  int below = 0, between = 0;
+  for (const PoseSample& s : x.test) {
+    const double c = x.coarse.predict(s.features, s.depth_m, s.measured_share).angles_deg[0];
+    const double y = soft.predict(s.features, s.depth_m, s.measured_share).angles_deg[0];
+    if (std::abs(c) < 20) {
+      EXPECT_EQ(c, y);
+      ++below;
+    } else if (std::abs(c) > 25 && std::abs(c) < 35) {
+      EXPECT_NE(c, y) << "the hard blend (T -+ 5) would leave this coarse yaw alone";
+      ++between;
+    }
+  }
+  EXPECT_GT(below, 5);
+  EXPECT_GT(between, 2);
+  const fs::path p = temp_dir() / "soft.yml";
+  soft.write(p);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_EQ(r.yaw_blend_deg(), 40.0);
+  expect_same_predictions(soft, r, x.test);
+  fs::remove_all(p.parent_path());
+  o.yaw_blend_grid = {0.5};
+  EXPECT_THROW(PoseModel::train(x.train, x.calibration, o), OptionError);
+  o.yaw_blend_grid = {};
+  EXPECT_THROW(PoseModel::train(x.train, x.calibration, o), OptionError);
 }
 
 TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
@@ -548,6 +657,9 @@ TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
                   "yaw_takeover_deg");
   expect_rejected("noexperts.yml", replaced("krr_yaw_experts:", "krr_yaw_expert:"),
                   "krr_yaw_experts");
+  expect_rejected("noblend.yml", replaced("yaw_blend_deg:", "yaw_blend:"), "yaw_blend_deg");
+  expect_rejected("blend0.yml", replaced("yaw_blend_deg: ", "yaw_blend_deg: -"), "yaw_blend_deg");
+  expect_rejected("blend.yml", replaced("yaw_blend_deg: ", "yaw_blend_deg: 9"), "yaw_blend_deg");
   // The same numbers as (m + 1) * 2 x 1: OpenCV reads it, the shape is wrong.
   const size_t rows_at = text.find("rows: ", experts) + 6;
   const std::string rows = text.substr(rows_at, text.find('\n', rows_at) - rows_at);
@@ -560,6 +672,109 @@ TEST(PoseModel, MalformedYawExpertFilesAreRejectedNamingTheFile) {
   nan_text.replace(data, nan_text.find(',', data) - data, ".nan");
   expect_rejected("nan.yml", nan_text, "non-finite");
   fs::remove_all(dir);
+}
+
+// The vectorised basis row against the plain loop: the same up to float rounding, for k with and
+// without a tail of the eight lanes.
+TEST(PoseModel, VectorisedKernelRowMatchesTheReference) {
+  std::mt19937 rng(5);
+  std::normal_distribution<float> g(0.f, 1.f);
+  for (const int k : {64, 13, 3}) {
+    cv::Mat centres(50, k, CV_32F), x(1, k, CV_32F);
+    for (int j = 0; j < centres.rows; ++j) {
+      for (int i = 0; i < k; ++i) centres.at<float>(j, i) = g(rng);
+    }
+    for (int i = 0; i < k; ++i) x.at<float>(i) = g(rng);
+    centres.row(7).copyTo(x);  // one centre at distance 0: exactly 1
+    std::vector<double> fast(50), ref(50);
+    pose_rbf_row(x.ptr<float>(0), centres, 1.0 / k, fast.data());
+    pose_rbf_row_reference(x.ptr<float>(0), centres, 1.0 / k, ref.data());
+    for (size_t j = 0; j < fast.size(); ++j) {
+      EXPECT_NEAR(fast[j], ref[j], 1e-6 * std::max(ref[j], 1e-3)) << k << " " << j;
+      EXPECT_GT(ref[j], 0.0);
+    }
+    EXPECT_EQ(fast[7], 1.0);
+  }
+}
+
+// Synthetic samples whose features also move with a window offset (x, y up to +-3 cm), as a
+// shifted window's HOG does: the alignment's mechanics without rendering.
+std::vector<PoseSample> offset_samples(int n, unsigned seed) {
+  std::vector<PoseSample> out = synthetic_samples(n, seed);
+  std::mt19937 rng(seed + 100);
+  std::normal_distribution<double> off(0, 0.015);
+  for (PoseSample& s : out) {
+    s.window_offset_m = {off(rng), off(rng), 0.0};
+    for (int j = 0; j < 24; ++j) {
+      s.features.at<float>(j) =
+          static_cast<float>(std::sin(s.window_offset_m[j % 2] * (40.0 + 5 * j) + 0.2 * j));
+    }
+  }
+  return out;
+}
+
+// Window alignment: two more weight vectors predict the window offset (much better than 0 on
+// unseen samples); the angles are those of the model without it; the file keeps them.
+TEST(PoseModel, WindowAlignmentPredictsTheOffsetAndReadsBack) {
+  const std::vector<PoseSample> train = offset_samples(300, 11), cal = offset_samples(100, 12),
+                                test = offset_samples(100, 13);
+  PoseTrainOptions o;
+  o.regressor = PoseRegressor::kKernelRidge;
+  o.pca_components = 16;
+  o.centres = 80;
+  o.gamma_factors = {0.25, 0.5};
+  o.ridge_grid = {1e-3, 1e-2};
+  const PoseModel plain = PoseModel::train(train, cal, o);
+  EXPECT_FALSE(plain.aligns());
+  o.window_alignment = true;
+  PoseTrainReport report;
+  const PoseModel m = PoseModel::train(train, cal, o, &report);
+  ASSERT_TRUE(m.aligns());
+  EXPECT_NE(m.regressor_summary().find("window alignment"), std::string::npos);
+  EXPECT_LT(report.offset_aligned_mm, 0.7 * report.offset_given_mm);
+  double given = 0, left = 0;
+  for (const PoseSample& s : test) {
+    const PoseEstimate a = plain.predict(s.features, s.depth_m, s.measured_share);
+    const PoseEstimate b = m.predict(s.features, s.depth_m, s.measured_share);
+    for (int k = 0; k < 3; ++k) EXPECT_EQ(a.angles_deg[k], b.angles_deg[k]);
+    EXPECT_EQ(a.window_offset_m, cv::Vec2d(0, 0));
+    given += std::hypot(s.window_offset_m[0], s.window_offset_m[1]);
+    left += std::hypot(s.window_offset_m[0] - b.window_offset_m[0],
+                       s.window_offset_m[1] - b.window_offset_m[1]);
+  }
+  EXPECT_LT(left, 0.7 * given);
+  const fs::path dir = temp_dir();
+  const fs::path p = dir / "aligned.yml";
+  m.write(p);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_TRUE(r.aligns());
+  expect_same_predictions(m, r, test);
+  // Malformed: the offset weights of the wrong shape or not finite.
+  const std::string text = read_text(p);
+  const size_t at = text.find("krr_window_offset:");
+  ASSERT_NE(at, std::string::npos);
+  std::string shape = text;
+  shape.replace(shape.find("cols: 2", at), 7, "cols: 1");
+  const size_t rows_at = shape.find("rows: ", at) + 6;
+  const std::string rows = shape.substr(rows_at, shape.find('\n', rows_at) - rows_at);
+  shape.replace(rows_at, rows.size(), std::to_string(2 * std::stoi(rows)));
+  std::string nan_text = text;
+  const size_t data = nan_text.find("data: [ ", at) + 8;
+  nan_text.replace(data, nan_text.find(',', data) - data, ".nan");
+  for (const auto& [name, content] :
+       {std::pair<std::string, std::string>{"shape.yml", shape}, {"nan.yml", nan_text}}) {
+    write_text(dir / name, content);
+    try {
+      PoseModel::read(dir / name);
+      ADD_FAILURE() << name << " accepted";
+    } catch (const FileError& e) {
+      EXPECT_NE(std::string(e.what()).find("krr_window_offset"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  }
+  fs::remove_all(dir);
+  o.regressor = PoseRegressor::kSvr;
+  EXPECT_THROW(PoseModel::train(train, cal, o), OptionError);
 }
 
 // Jittered copies train the regressors only: the standardisation and the PCA (hence the
@@ -664,8 +879,9 @@ TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
   expect_rejected("garbage.yml", "this is : not [ a model", "");
   expect_rejected("format.yml", replaced("headloc-pose-model", "headloc-skin-model"),
                   "format 'headloc-skin-model'");
-  expect_rejected("version.yml", replaced("version: 3", "version: 4"), "version 4");
-  expect_rejected("version0.yml", replaced("version: 3", "version: 0"), "version 0");
+  expect_rejected("version.yml", replaced("version: 4", "version: 5"), "version 5");
+  expect_rejected("version0.yml", replaced("version: 4", "version: 0"), "version 0");
+  expect_rejected("symmetry.yml", replaced("symmetry: 0", "symmetry: 1"), "features.symmetry");
   expect_rejected("regressor.yml", replaced("regressor: svr", "regressor: tree"),
                   "regressor 'tree'");
   expect_rejected("truncated.yml", text.substr(0, text.size() / 2), "");
@@ -770,6 +986,47 @@ TEST(PoseEstimator, ShippedModelBeatsAConstantOnHeldBackFacesNear1m) {
             << model_err[0] << " pitch " << model_err[1] << " roll " << model_err[2]
             << " deg (constant " << constant_err[0] << ", " << constant_err[1] << ", "
             << constant_err[2] << ")\n";
+}
+
+// The shipped model aligns its window: on held-back views at 1-2.5 m with a 2 cm centre error
+// the estimator's moved window is nearer the true head centre (x, y) than the given one; with
+// align off it looks once.
+TEST(PoseEstimator, ShippedModelMovesTheWindowTowardsTheHeadCentre) {
+  const PoseModel model = PoseModel::read(kModels / "pose_default.yml.gz");
+  ASSERT_TRUE(model.aligns()) << model.regressor_summary();
+  PoseSceneOptions so;
+  so.min_depth_m = 1.0;
+  so.max_depth_m = 2.5;
+  double given = 0, moved = 0;
+  int n = 0;
+  for (int v = 0; v < 16; ++v) {
+    PoseView view = render_pose_view(heads(), {2, 3}, 6000 + v / 4, v % 4, 13, textures(), so);
+    // A 2 cm error of the locator, alternately left, right, up and down.
+    const double e = 0.02;
+    const cv::Vec3d err[4] = {{e, 0, 0}, {-e, 0, 0}, {0, e, 0}, {0, -e, 0}};
+    view.center_given = view.center_true + err[v % 4];
+    DisparityEngine engine(LocatePipelineOptions::workcell_defaults().disparity);
+    const DisparityResult dr = engine.compute(view.scene.left, view.scene.right);
+    const PoseEstimator est(model, PoseCamera::from_rig(view.scene.rig));
+    const auto a = est.estimate(dr.disparity, dr.valid, view.scene.left, view.center_given);
+    if (!a) continue;
+    EXPECT_TRUE(a->aligned);
+    ++n;
+    const cv::Vec3d off = view.center_given - view.center_true;
+    given += std::hypot(off[0], off[1]);
+    moved += std::hypot(off[0] - a->window_offset_m[0], off[1] - a->window_offset_m[1]);
+    PoseEstimatorOptions no;
+    no.align = false;
+    const auto b = PoseEstimator(model, PoseCamera::from_rig(view.scene.rig), no)
+                       .estimate(dr.disparity, dr.valid, view.scene.left, view.center_given);
+    ASSERT_TRUE(b);
+    EXPECT_FALSE(b->aligned);
+  }
+  ASSERT_GE(n, 12);
+  EXPECT_LT(moved, 0.8 * given) << "mean |x, y offset| " << given / n * 1000 << " mm given, "
+                                << moved / n * 1000 << " mm after the move";
+  std::cout << "shipped model, " << n << " held-back views with a 2 cm centre error: |x, y offset| "
+            << given / n * 1000 << " mm given, " << moved / n * 1000 << " mm after the move\n";
 }
 
 // The shipped model's confidence (fitted on its calibration persons) falls for a poorly measured

@@ -36,6 +36,7 @@ void PoseFeatureOptions::validate() const {
                  "0.02..0.5");
   require_option(hog_size == 16 || hog_size == 32 || hog_size == 64, "hog_size",
                  std::to_string(hog_size), "16, 32 or 64");
+  require_option(!symmetry || intensity, "symmetry", "on", "with intensity only");
   require_option((hog_cells == 2 || hog_cells == 4 || hog_cells == 8) && hog_size / hog_cells >= 4,
                  "hog_cells", std::to_string(hog_cells),
                  "2, 4 or 8, with hog_size / hog_cells >= 4");
@@ -46,10 +47,14 @@ int pose_depth_feature_count(const PoseFeatureOptions& o) {
   return inner * inner;
 }
 
+int pose_symmetry_feature_count(const PoseFeatureOptions& o) {
+  return o.intensity && o.symmetry ? 3 * o.hog_size / 4 + 1 : 0;
+}
+
 int pose_intensity_feature_count(const PoseFeatureOptions& o) {
   // (cells - 1)^2 block positions, 2 x 2 cells each, kHogBins bins per cell.
   const int blocks = o.hog_cells - 1;
-  return o.intensity ? blocks * blocks * 4 * kHogBins : 0;
+  return o.intensity ? blocks * blocks * 4 * kHogBins + pose_symmetry_feature_count(o) : 0;
 }
 
 int pose_feature_count(const PoseFeatureOptions& o) {
@@ -148,14 +153,20 @@ double depth_cells(const cv::Mat& disparity, const cv::Mat& measured, const Head
   std::vector<int> count(sum.size(), 0);
   int inner_measured = 0;
   const double cell = w.side / g, inv_range = 1.0 / options.depth_range_m;
+  // Each image column's inner cell column (-1: outside), the same expression per pixel as before.
+  std::vector<int> cols(static_cast<size_t>(w.inside.width));
+  for (int u = w.inside.x; u < w.inside.x + w.inside.width; ++u) {
+    const int col = static_cast<int>((u + 0.5 - w.u0) / cell) - b;
+    cols[static_cast<size_t>(u - w.inside.x)] = col >= 0 && col < inner ? col : -1;
+  }
   for (int v = w.inside.y; v < w.inside.y + w.inside.height; ++v) {
     const int row = static_cast<int>((v + 0.5 - w.v0) / cell) - b;
     if (row < 0 || row >= inner) continue;
     const float* d = disparity.ptr<float>(v);
     const std::uint8_t* m = mask_row(measured, v);
     for (int u = w.inside.x; u < w.inside.x + w.inside.width; ++u) {
-      const int col = static_cast<int>((u + 0.5 - w.u0) / cell) - b;
-      if (col < 0 || col >= inner || !measured_at(d, m, u)) continue;
+      const int col = cols[static_cast<size_t>(u - w.inside.x)];
+      if (col < 0 || !measured_at(d, m, u)) continue;
       ++inner_measured;
       const double n = std::clamp((fb / static_cast<double>(d[u]) - z_ref) * inv_range, -1.0, 1.0);
       const size_t k =
@@ -195,7 +206,35 @@ cv::Mat background_mask(const cv::Mat& disparity, const cv::Mat& measured, const
   return bg;
 }
 
-// Beyond the seed: HOG of the grey window resampled to hog_size, into values.
+// The mirror scores of a grey square (PoseFeatureOptions::symmetry) into values: the axis between
+// columns c - 1 and c for c = s / 8 .. 7 s / 8, the pairs (c - 1 - d, c + d), d < s / 4, inside.
+void symmetry_scores(const cv::Mat& small, float* values) {
+  const int s = small.cols, first = s / 8, last = 7 * s / 8, reach = s / 4;
+  const int n = last - first + 1;
+  std::vector<double> score(static_cast<size_t>(n), 0.0);
+  for (int c = first; c <= last; ++c) {
+    double sum = 0.0;
+    int count = 0;
+    for (int r = s / 8; r < 7 * s / 8; ++r) {
+      const std::uint8_t* row = small.ptr<std::uint8_t>(r);
+      for (int d = 0; d < reach && c - 1 - d >= 0 && c + d < s; ++d) {
+        sum += std::abs(static_cast<int>(row[c - 1 - d]) - static_cast<int>(row[c + d]));
+        ++count;
+      }
+    }
+    score[static_cast<size_t>(c - first)] = count > 0 ? sum / count : 0.0;
+  }
+  double mean = 0.0, var = 0.0;
+  for (double v : score) mean += v / n;
+  for (double v : score) var += (v - mean) * (v - mean) / n;
+  const double inv = var > 1e-12 ? 1.0 / std::sqrt(var) : 0.0;
+  for (int i = 0; i < n; ++i) {
+    values[i] = static_cast<float>((score[static_cast<size_t>(i)] - mean) * inv);
+  }
+}
+
+// Beyond the seed: HOG of the grey window resampled to hog_size (and its mirror scores), into
+// values.
 void intensity_features(const cv::Mat& disparity, const cv::Mat& measured, const cv::Mat& left,
                         const HeadWindow& w, double fb, double z_ref,
                         const PoseFeatureOptions& options, float* values) {
@@ -215,8 +254,10 @@ void intensity_features(const cv::Mat& disparity, const cv::Mat& measured, const
              w.side > options.hog_size ? cv::INTER_AREA : cv::INTER_LINEAR);
   std::vector<float> hog;
   make_hog(options.hog_size, options.hog_cells).compute(small, hog);
-  CV_Assert(static_cast<int>(hog.size()) == pose_intensity_feature_count(options));
+  const int ns = pose_symmetry_feature_count(options);
+  CV_Assert(static_cast<int>(hog.size()) + ns == pose_intensity_feature_count(options));
   std::copy(hog.begin(), hog.end(), values);
+  if (ns > 0) symmetry_scores(small, values + hog.size());
 }
 
 }  // namespace
@@ -224,7 +265,8 @@ void intensity_features(const cv::Mat& disparity, const cv::Mat& measured, const
 std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, const cv::Mat& measured,
                                                   const cv::Mat& left, const PoseCamera& camera,
                                                   const cv::Vec3d& center_left,
-                                                  const PoseFeatureOptions& options) {
+                                                  const PoseFeatureOptions& options,
+                                                  bool with_depth_cells) {
   options.validate();
   check_inputs(disparity, measured, left, options);
   const std::optional<HeadWindow> w = head_window(disparity.size(), camera, center_left, options);
@@ -237,7 +279,12 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
   auto* values = out.values.ptr<float>(0);
   out.window = w->rect;
   out.reference_depth_m = *z_ref;
-  out.measured_share = depth_cells(disparity, measured, *w, fb, *z_ref, options, values);
+  if (with_depth_cells) {
+    out.measured_share = depth_cells(disparity, measured, *w, fb, *z_ref, options, values);
+  } else {
+    std::fill(values, values + pose_depth_feature_count(options), 0.f);
+    out.measured_share = 0.0;
+  }
   if (options.intensity)
     intensity_features(disparity, measured, left, *w, fb, *z_ref, options,
                        values + pose_depth_feature_count(options));
