@@ -6,9 +6,15 @@ find_package(nlohmann_json 3 REQUIRED)
 headloc_add_library(testing
   SOURCES src/synthetic_scene.cc src/scene_primitives.cc src/scene_people.cc src/scene_bodies.cc
           src/mesh_raster.cc src/head_mesh.cc src/head_truth.cc src/workcell_scene.cc
-          src/sensor_effects.cc src/scene_folder.cc
+          src/sensor_effects.cc src/scene_folder.cc src/fast_noise.cc
   DEPS headloc::core opencv_core opencv_imgproc opencv_calib3d opencv_imgcodecs Threads::Threads
   PRIVATE_DEPS tinyobjloader::tinyobjloader ZLIB::ZLIB nlohmann_json::nlohmann_json)
+# The fast noise's loops vectorise only when sqrt need not set errno (its argument is never
+# negative) and float compares may be if-converted (nothing there reads errno or FP exceptions;
+# the values computed are the same); no FMA contraction, so its AVX-512, AVX2 and baseline clones
+# (and -march=native builds) compute the same floats.
+set_source_files_properties(src/fast_noise.cc PROPERTIES COMPILE_OPTIONS
+                            "-fno-math-errno;-fno-trapping-math;-ffp-contract=off")
 
 # Scoring a monitor run (its status log) against a rendered sequence's truth: monitor_eval and the
 # sequence tests. A library of its own: it needs the monitor's zones and states, the scenes do not.

@@ -30,6 +30,10 @@ if(TARGET monitor-make-scene AND TARGET monitor-make-sequence)
     add_dependencies(make_scene_cli_test pose_eval)
   endif()
 endif()
+# The soak's fast sensor noise against the renderer's model (fast_noise.h).
+headloc_add_test(fast_noise_test
+  SOURCES fast_noise_test.cc
+  DEPS headloc::testing headloc::core)
 headloc_add_test(sensor_effects_test
   SOURCES sensor_effects_test.cc
   DEPS headloc::testing headloc::core opencv_video)

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <optional>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -405,6 +406,67 @@ TEST(SensorEffects, LightingStepFlickerAndDrift) {
   double lo = 0, hi = 0;
   cv::minMaxLoc(rows, &lo, &hi);
   EXPECT_GT(hi - lo, 20);
+}
+
+// Effects that map each value by camera, row and channel (the lighting families' light, exposure,
+// white balance, gain) as a table: byte for byte apply_sensor_effects' images, on a textured pair
+// and at a width under 256 (two probes); anything position-dependent or noisy is no table.
+TEST(SensorEffects, ARowToneMapGivesTheEffectsImagesByteForByte) {
+  std::vector<SensorEffects> tables(4);
+  tables[0].lighting.step_frame = 3;  // a light step, as lights_step
+  tables[0].lighting.step = 0.4;
+  tables[0].frame_index = 5;
+  tables[1].lighting.flicker_depth = 0.25;  // 100 Hz flicker in rolling-shutter bands
+  tables[1].lighting.exposure_ms = 2.0;
+  tables[1].rolling_shutter.readout_ms = 30;
+  tables[1].frame_index = 7;
+  tables[2].lighting.drift_amplitude = 0.45;  // exposure drift
+  tables[2].frame_index = 250;
+  tables[3].left_camera.exposure = 1.3;  // the camera response, per camera and channel
+  tables[3].right_camera.gain = 0.8;
+  tables[3].right_camera.white_balance = {1.1, 1.0, 0.9};
+  tables[3].lighting.step_frame = 0;
+  tables[3].lighting.step = -0.4;
+  const StereoPair pair{texture(5), texture(6), {}, {}};
+  for (std::size_t i = 0; i < tables.size(); ++i) {
+    const SensorEffects& e = tables[i];
+    const std::optional<RowToneMap> map = row_tone_map(rig(), e);
+    ASSERT_TRUE(map) << i;
+    const SensorEffectsResult want = apply_sensor_effects(pair, rig(), e, 11);
+    cv::Mat l = pair.left.clone(), r = pair.right.clone();
+    map->apply(l, r);
+    EXPECT_EQ(cv::norm(l, want.left, cv::NORM_INF), 0.0) << i;
+    EXPECT_EQ(cv::norm(r, want.right, cv::NORM_INF), 0.0) << i;
+    EXPECT_GT(cv::norm(l, pair.left, cv::NORM_INF), 10.0) << i;  // it did change the images
+  }
+  // Narrower than 256 levels: two probes.
+  const Rig narrow = make_rectified_rig({160, 120}, 120.0, {79.5, 59.5}, 0.12);
+  const cv::Mat small_l = texture(7)(cv::Rect(0, 0, 160, 120)).clone();
+  const cv::Mat small_r = texture(8)(cv::Rect(0, 0, 160, 120)).clone();
+  const std::optional<RowToneMap> map = row_tone_map(narrow, tables[1]);
+  ASSERT_TRUE(map);
+  const SensorEffectsResult want =
+      apply_sensor_effects({small_l, small_r, {}, {}}, narrow, tables[1], 3);
+  cv::Mat l = small_l.clone(), r = small_r.clone();
+  map->apply(l, r);
+  EXPECT_EQ(cv::norm(l, want.left, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(r, want.right, cv::NORM_INF), 0.0);
+  cv::Mat big = pair.left.clone();
+  EXPECT_THROW(map->apply(big, r), Error);  // not of the map's size
+  // No table: vignetting, a cover, noise, the lens, a bump, Bayer, JPEG, a shear, motion blur.
+  std::vector<SensorEffects> none(9, tables[0]);
+  none[0].left_camera.vignetting = 0.3;
+  none[1].cover.share = 0.2;
+  none[2].noise.read_sigma = 1.0;
+  none[3].lens.enabled = true;
+  none[4].bump.from_frame = 0;
+  none[4].bump.angle_deg = 1.0;
+  none[5].bayer = true;
+  none[6].jpeg_quality = 90;
+  none[7].rolling_shutter.readout_ms = 30;
+  none[7].rolling_shutter.velocity_px_s = {40, 0};
+  none[8].motion_blur.length_px = 3;
+  for (std::size_t i = 0; i < none.size(); ++i) EXPECT_FALSE(row_tone_map(rig(), none[i])) << i;
 }
 
 TEST(SensorEffects, LensCoverDarkensTheConfiguredShareOfOneCamera) {

@@ -6,10 +6,12 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <set>
 
 #include <opencv2/core.hpp>
 
 #include "headloc/core/error.h"
+#include "headloc/testing/fast_noise.h"
 
 namespace headloc {
 namespace {
@@ -107,6 +109,104 @@ TEST(SequenceLoop, LaterLoopsRepeatTheScriptWithFreshNoise) {
     EXPECT_FALSE(src.truth()[k].fault);
   }
   EXPECT_NEAR(*src.truth()[0].nearest_m, *r.render(0).distances_m.at(0), 1e-12);
+}
+
+std::vector<StereoFrame> play(SequenceLoopSource& src) {
+  std::vector<StereoFrame> got;
+  for (FrameRead f = src.read(std::chrono::milliseconds(0)); f.status == ReadStatus::kFrame;
+       f = src.read(std::chrono::milliseconds(0)))
+    got.push_back(f.frame);
+  return got;
+}
+
+// Later loops' noise (fast_noise.h's generator) against the first loop's (the renderer's cv::RNG)
+// on the same ideal views of a family without image effects: the residual's mean and standard
+// deviation alike (sigma 1.5 rounded: ~1.53 levels), and uncorrelated with the first loop's.
+TEST(SequenceLoop, LaterLoopsDrawTheRenderersNoiseModelAfresh) {
+  const SequenceOptions cycle = small("machine_parts");
+  SequenceLoopSource src(cycle, 60, textures());
+  const std::vector<StereoFrame> got = play(src);
+  ASSERT_EQ(got.size(), 60u);
+  double n = 0, s1 = 0, s2 = 0, t1 = 0, t2 = 0, st = 0;
+  for (int c : {0, 12, 25}) {
+    ASSERT_TRUE(src.renderer().effects(c).is_identity());
+    const cv::Mat ideal = src.renderer().render_noise_free(c).scene.left_noise_free;
+    const cv::Mat& first = got[static_cast<std::size_t>(c)].left;
+    const cv::Mat& later = got[static_cast<std::size_t>(30 + c)].left;
+    for (int v = 0; v < ideal.rows; ++v) {
+      for (int u = 0; u < ideal.cols; ++u) {
+        for (int k = 0; k < 3; ++k) {
+          const double x = ideal.at<cv::Vec3f>(v, u)[k];
+          if (x < 8 || x > 247) continue;  // not saturated by the noise
+          const double a = first.at<cv::Vec3b>(v, u)[k] - x, b = later.at<cv::Vec3b>(v, u)[k] - x;
+          n += 1;
+          s1 += a;
+          s2 += a * a;
+          t1 += b;
+          t2 += b * b;
+          st += a * b;
+        }
+      }
+    }
+  }
+  ASSERT_GT(n, 100000);
+  const double mean_first = s1 / n, mean_later = t1 / n;
+  const double sd_first = std::sqrt(s2 / n - mean_first * mean_first);
+  const double sd_later = std::sqrt(t2 / n - mean_later * mean_later);
+  EXPECT_NEAR(sd_first, std::sqrt(1.5 * 1.5 + 1.0 / 12), 0.03);  // the check passes the renderer
+  EXPECT_NEAR(sd_later, sd_first, 0.03);
+  EXPECT_NEAR(mean_later, mean_first, 0.03);
+  EXPECT_NEAR(mean_later, 0.0, 0.03);
+  const double corr = (st / n - mean_first * mean_later) / (sd_first * sd_later);
+  EXPECT_LT(std::abs(corr), 0.03);  // a fresh draw, not the first loop's again
+}
+
+// Every later-loop frame is fast_noise.h's draw of its own seed (noise_seed(k), left stream 0,
+// right 1) on the kept ideal views, with the family's effects for its cycle position exactly as
+// the renderer applies them (the lighting families' effects through RowToneMap).
+TEST(SequenceLoop, LaterLoopsAreTheFastNoiseWithTheFamilysEffects) {
+  for (const std::string family : {"lights_step", "flicker", "exposure_drift"}) {
+    const SequenceOptions cycle = small(family);
+    SequenceLoopSource src(cycle, 70, textures());
+    const std::vector<StereoFrame> got = play(src);
+    ASSERT_EQ(got.size(), 70u);
+    const SequenceRenderer& r = src.renderer();
+    for (int k : {30, 41, 52, 69}) {
+      const int c = k % 30;
+      ASSERT_FALSE(r.effects(c).is_identity()) << family;
+      const SequenceFrame ideal = r.render_noise_free(c);
+      cv::Mat l16, r16, l, rt;
+      ideal.scene.left_noise_free.convertTo(l16, CV_16UC3, 64.0);
+      ideal.scene.right_noise_free.convertTo(r16, CV_16UC3, 64.0);
+      add_fast_sensor_noise(l16, 64.0, r.noise_sigma(), r.noise_seed(k), 0, l);
+      add_fast_sensor_noise(r16, 64.0, r.noise_sigma(), r.noise_seed(k), 1, rt);
+      r.apply_effects(c, r.noise_seed(k), l, rt);
+      EXPECT_TRUE(identical(got[static_cast<std::size_t>(k)].left, l)) << family << " " << k;
+      EXPECT_TRUE(identical(got[static_cast<std::size_t>(k)].right, rt)) << family << " " << k;
+    }
+    EXPECT_FALSE(identical(got[30].left, got[60].left)) << family;
+  }
+}
+
+// The later loops' buffers are reused once the consumer lets go of a frame, never while it holds
+// one.
+TEST(SequenceLoop, BuffersAreReusedOnlyWhenNoFrameHoldsThem) {
+  SequenceLoopSource src(small("lights_step"), 80, textures());
+  for (int k = 0; k < 30; ++k)
+    ASSERT_EQ(src.read(std::chrono::milliseconds(0)).status, ReadStatus::kFrame);
+  const StereoFrame held = src.read(std::chrono::milliseconds(0)).frame;  // frame 30, kept
+  const cv::Mat held_copy = held.left.clone();
+  std::set<const std::uint8_t*> buffers;
+  for (int k = 31; k < 80; ++k) {
+    const FrameRead f = src.read(std::chrono::milliseconds(0));  // dropped at the loop's end
+    ASSERT_EQ(f.status, ReadStatus::kFrame);
+    EXPECT_NE(f.frame.left.data, held.left.data) << k;
+    EXPECT_NE(f.frame.right.data, held.left.data) << k;
+    buffers.insert(f.frame.left.data);
+    buffers.insert(f.frame.right.data);
+  }
+  EXPECT_TRUE(identical(held.left, held_copy));  // nobody wrote into the frame held
+  EXPECT_LE(buffers.size(), 4u);                 // 98 views in a few reused buffers
 }
 
 TEST(SequenceLoop, RefusesNoFramesAndTheEmptyCell) {

@@ -480,6 +480,79 @@ double lighting_gain(const LightingEffect& l, double t_s) {
   return g;
 }
 
+std::optional<RowToneMap> row_tone_map(const Rig& rig, const SensorEffects& e) {
+  e.validate();
+  const cv::Size size = rig.image_size;
+  const bool per_value = !e.lens.enabled && !bump_active(e, false) && !bump_active(e, true) &&
+                         !shutter_active(e) && e.motion_blur.length_px == 0 &&
+                         e.left_camera.vignetting == 0 && e.right_camera.vignetting == 0 &&
+                         e.noise.shot == 0 && e.noise.read_sigma == 0 && e.cover.share == 0 &&
+                         !e.bayer && e.jpeg_quality == 0;
+  if (!per_value || size.width < 1 || size.height < 1) return std::nullopt;
+  RowToneMap map;
+  map.size = size;
+  map.left.assign(static_cast<std::size_t>(size.height) * 3 * 256, 0);
+  map.right = map.left;
+  // Probes whose columns u hold the levels first + u (mod 256), until every level is read; a level
+  // seen in two columns must map alike, or the effects are not per value after all.
+  std::vector<std::uint8_t> seen(map.left.size() * 2, 0);
+  for (int first = 0; first < 256; first += size.width) {
+    StereoPair probe;
+    probe.left.create(size, CV_8UC3);
+    for (int v = 0; v < size.height; ++v) {
+      auto* p = probe.left.ptr<cv::Vec3b>(v);
+      for (int u = 0; u < size.width; ++u) {
+        const auto level = static_cast<std::uint8_t>((first + u) % 256);
+        p[u] = {level, level, level};
+      }
+    }
+    probe.right = probe.left.clone();
+    const SensorEffectsResult mapped = apply_sensor_effects(probe, rig, e, 0);
+    for (int camera = 0; camera < 2; ++camera) {
+      const cv::Mat& image = camera == 0 ? mapped.left : mapped.right;
+      std::vector<std::uint8_t>& t = camera == 0 ? map.left : map.right;
+      for (int v = 0; v < size.height; ++v) {
+        const auto* p = image.ptr<cv::Vec3b>(v);
+        for (int u = 0; u < size.width; ++u) {
+          for (int k = 0; k < 3; ++k) {
+            const std::size_t i =
+                (static_cast<std::size_t>(v) * 3 + static_cast<std::size_t>(k)) * 256 +
+                static_cast<std::size_t>((first + u) % 256);
+            std::uint8_t& known = seen[static_cast<std::size_t>(camera) * t.size() + i];
+            if (known != 0 && t[i] != p[u][k]) return std::nullopt;
+            t[i] = p[u][k];
+            known = 1;
+          }
+        }
+      }
+    }
+  }
+  return map;
+}
+
+void RowToneMap::apply(cv::Mat& left_image, cv::Mat& right_image) const {
+  for (cv::Mat* image : {&left_image, &right_image}) {
+    if (image->type() != CV_8UC3 || image->size() != size)
+      throw Error("RowToneMap::apply: an image is " + std::to_string(image->cols) + "x" +
+                  std::to_string(image->rows) + " of type " + std::to_string(image->type()) +
+                  ", expected " + std::to_string(size.width) + "x" + std::to_string(size.height) +
+                  " of type " + std::to_string(CV_8UC3));
+  }
+  for (int camera = 0; camera < 2; ++camera) {
+    cv::Mat& image = camera == 0 ? left_image : right_image;
+    const std::vector<std::uint8_t>& t = camera == 0 ? left : right;
+    for (int v = 0; v < size.height; ++v) {
+      auto* p = image.ptr<std::uint8_t>(v);
+      const std::uint8_t* row = t.data() + static_cast<std::size_t>(v) * 3 * 256;
+      for (int u = 0; u < size.width; ++u, p += 3) {
+        p[0] = row[p[0]];
+        p[1] = row[256 + p[1]];
+        p[2] = row[512 + p[2]];
+      }
+    }
+  }
+}
+
 cv::Matx33d bump_homography(const BumpEffect& bump, const cv::Matx33d& K, int frame_index) {
   if (bump.from_frame < 0 || frame_index < bump.from_frame || bump.angle_deg == 0) {
     return cv::Matx33d::eye();

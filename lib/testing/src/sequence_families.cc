@@ -329,9 +329,17 @@ SequenceFrame SequenceRenderer::render_ideal(int i, bool keep_noise_free) const 
   return out;
 }
 
+double SequenceRenderer::noise_sigma() const { return cell_options(options_).noise_sigma; }
+
+SensorEffects SequenceRenderer::effects(int i) const {
+  require_option(i >= 0 && i < frames_, "frame", std::to_string(i),
+                 "0.." + std::to_string(frames_ - 1));
+  return family_effects(options_, frames_, i);
+}
+
 void SequenceRenderer::apply_effects(int i, std::uint64_t noise_seed, cv::Mat& left,
                                      cv::Mat& right) const {
-  const SensorEffects effects = family_effects(options_, frames_, i);
+  const SensorEffects effects = this->effects(i);
   if (effects.is_identity()) return;
   StereoPair ideal;
   ideal.left = left;
@@ -355,7 +363,7 @@ void SequenceRenderer::finish_frame(const cv::Mat& left_f, const cv::Mat& right_
                                     std::uint64_t noise_seed, cv::Mat& left, cv::Mat& right) const {
   require_option(i >= 0 && i < frames_, "frame", std::to_string(i),
                  "0.." + std::to_string(frames_ - 1));
-  add_sensor_noise(left_f, right_f, cell_options(options_).noise_sigma, noise_seed, left, right);
+  add_sensor_noise(left_f, right_f, noise_sigma(), noise_seed, left, right);
   apply_effects(i, noise_seed, left, right);
 }
 

@@ -4,6 +4,7 @@
 #include <utility>
 
 #include "headloc/core/error.h"
+#include "headloc/testing/fast_noise.h"
 
 namespace headloc {
 
@@ -12,7 +13,20 @@ namespace {
 constexpr double kFixedScale = 64.0;  // the ideal views kept as grey level x 64 in 16 bits
 constexpr std::int64_t kFramePeriodNs = 33333333;  // as write_sequence's replays
 
+constexpr std::uint32_t kLeftStream = 0, kRightStream = 1;  // add_fast_sensor_noise's streams
+constexpr std::size_t kMaxPooled = 16;  // frame buffers kept for reuse (a frame takes two)
+
 }  // namespace
+
+cv::Mat SequenceLoopSource::take_buffer() {
+  // A buffer nobody else holds (the frames handed out hold theirs until the monitor drops them;
+  // OpenCV counts the holders atomically, the acquire load orders their last reads before ours).
+  for (const cv::Mat& m : pool_)
+    if (__atomic_load_n(&m.u->refcount, __ATOMIC_ACQUIRE) == 1) return m;
+  cv::Mat m(renderer_.rig().image_size, CV_8UC3);
+  if (pool_.size() < kMaxPooled) pool_.push_back(m);
+  return m;
+}
 
 SequenceLoopSource::SequenceLoopSource(const SequenceOptions& cycle, std::uint64_t frames,
                                        const SyntheticTextures& textures, const HeadLibrary* heads,
@@ -47,12 +61,22 @@ FrameRead SequenceLoopSource::read(std::chrono::milliseconds) {
       if (d && (!p.nearest_m || *d < *p.nearest_m)) p.nearest_m = d;
     p.fault = s.fault;
     p.rendered = true;
-  } else {
-    cv::Mat lf, rf;
-    p.left16.convertTo(lf, CV_32FC3, 1.0 / kFixedScale);
-    p.right16.convertTo(rf, CV_32FC3, 1.0 / kFixedScale);
-    renderer_.finish_frame(lf, rf, c, renderer_.noise_seed(static_cast<std::int64_t>(k)), f.left,
-                           f.right);
+    const SensorEffects effects = renderer_.effects(c);
+    p.identity_effects = effects.is_identity();
+    if (!p.identity_effects) p.tone = row_tone_map(renderer_.rig(), effects);
+  } else {  // later loops: the same noise model from the fast generator, into reused buffers
+    const std::uint64_t seed = renderer_.noise_seed(static_cast<std::int64_t>(k));
+    f.left = take_buffer();
+    f.right = take_buffer();
+    add_fast_sensor_noise(p.left16, kFixedScale, renderer_.noise_sigma(), seed, kLeftStream,
+                          f.left);
+    add_fast_sensor_noise(p.right16, kFixedScale, renderer_.noise_sigma(), seed, kRightStream,
+                          f.right);
+    if (p.tone) {
+      p.tone->apply(f.left, f.right);
+    } else if (!p.identity_effects) {
+      renderer_.apply_effects(c, seed, f.left, f.right);
+    }
   }
   const std::int64_t t_ns = static_cast<std::int64_t>(k) * kFramePeriodNs;
   f.t_left_ns = f.t_right_ns = steady_now_ns();  // rebased to now, as a replay's by default

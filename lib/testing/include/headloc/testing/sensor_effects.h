@@ -39,7 +39,9 @@
 
 #include <cstdint>
 #include <iosfwd>
+#include <optional>
 #include <string>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -183,6 +185,23 @@ struct SensorEffectsResult {
 // images (or masks) and for images not of the rig's size.
 SensorEffectsResult apply_sensor_effects(const StereoPair& ideal, const Rig& rig,
                                          const SensorEffects& effects, std::uint64_t seed);
+
+// The effects as a table, where they allow one: when `effects` change each 8-bit value through a
+// function of its camera, row and channel only (lighting, exposure, white balance and gain: no
+// lens, bump, rolling-shutter shear, motion blur, vignetting, cover, noise, Bayer or JPEG), the
+// table of that function [row][channel][level] per camera, read off apply_sensor_effects itself on
+// probe pairs whose rows hold the levels 0..255 (one probe, or more for images narrower than 256; a
+// level read in two columns must map alike, else nullopt). apply() then gives apply_sensor_effects'
+// images byte for byte (tests/testing/sensor_effects_test.cc) at a look-up a value, without
+// allocating. The soak's later loops use it (sequence_loop.h).
+struct RowToneMap {
+  cv::Size size;
+  std::vector<std::uint8_t> left, right;  // rows x 3 x 256 each
+  // Maps both images in place; they must be CV_8UC3 of `size`.
+  void apply(cv::Mat& left_image, cv::Mat& right_image) const;
+};
+// nullopt when the effects are not such a map.
+std::optional<RowToneMap> row_tone_map(const Rig& rig, const SensorEffects& effects);
 
 // The light gain of the sequence at time t_s for a row whose exposure starts at t_s (flicker
 // integrated over exposure_ms, step and drift as above). Exposed for tests and documentation.

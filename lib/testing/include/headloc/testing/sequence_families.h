@@ -28,6 +28,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "headloc/testing/sensor_effects.h"
 #include "headloc/testing/synthetic_scene.h"
 #include "headloc/testing/workcell_scene.h"
 
@@ -85,6 +86,13 @@ class SequenceRenderer {
   // left and right; with another seed the same frame under an independent noise draw.
   void finish_frame(const cv::Mat& left_f, const cv::Mat& right_f, int i, std::uint64_t noise_seed,
                     cv::Mat& left, cv::Mat& right) const;
+  // The family's image effects of frame i (lighting, cover, bump; the camera chain with
+  // realistic_sensor), as finish_frame applies them.
+  SensorEffects effects(int i) const;
+  // Applies frame i's effects to an 8-bit pair (what finish_frame does after the noise).
+  void apply_effects(int i, std::uint64_t noise_seed, cv::Mat& left, cv::Mat& right) const;
+  // The sensor noise's standard deviation, grey levels (the cell's noise_sigma).
+  double noise_sigma() const;
   // The sensor noise seed of frame i in render().
   std::uint64_t noise_seed(std::int64_t i) const {
     return options_.seed * 100003 + static_cast<std::uint64_t>(i);
@@ -97,7 +105,6 @@ class SequenceRenderer {
 
  private:
   SequenceFrame render_ideal(int i, bool keep_noise_free) const;
-  void apply_effects(int i, std::uint64_t noise_seed, cv::Mat& left, cv::Mat& right) const;
   SequenceOptions options_;
   const SyntheticTextures& textures_;
   std::vector<std::shared_ptr<const HeadMesh>> head_meshes_;  // one per person slot
