@@ -54,13 +54,13 @@ TEST(FastNoise, TheFloatPathIsTheDoublePrecisionReference) {
 
 // 2^22 draws: mean, variance, skewness, kurtosis within 6 standard errors, tails as the Gaussian's.
 TEST(FastNoise, TheDrawsHaveTheGaussiansMomentsAndTails) {
-  constexpr std::size_t kBlocks = 16384, n = kBlocks * kBlockDraws;
-  std::vector<float> z(n);
+  constexpr std::size_t kBlocks = 16384, kDraws = kBlocks * kBlockDraws;
+  std::vector<float> z(kDraws);
   fast_normals(7 * 100003 + 12, 1, 0, kBlocks, z.data());
   double s1 = 0, s2 = 0, s3 = 0, s4 = 0, max_abs = 0;
   std::size_t beyond3 = 0, beyond4 = 0, below_minus1 = 0;
   for (float v : z) {
-    const double x = v;
+    const auto x = static_cast<double>(v);
     s1 += x;
     s2 += x * x;
     s3 += x * x * x;
@@ -70,14 +70,14 @@ TEST(FastNoise, TheDrawsHaveTheGaussiansMomentsAndTails) {
     below_minus1 += x < -1;
     max_abs = std::max(max_abs, std::abs(x));
   }
-  const double N = static_cast<double>(n);
-  const double mean = s1 / N, var = s2 / N - mean * mean;
-  EXPECT_NEAR(mean, 0.0, 6 * std::sqrt(1 / N));
-  EXPECT_NEAR(var, 1.0, 6 * std::sqrt(2 / N));
-  EXPECT_NEAR(s3 / N / std::pow(var, 1.5), 0.0, 6 * std::sqrt(6 / N));
-  EXPECT_NEAR(s4 / N / (var * var), 3.0, 6 * std::sqrt(24 / N));
+  const auto n = static_cast<double>(kDraws);
+  const double mean = s1 / n, var = s2 / n - mean * mean;
+  EXPECT_NEAR(mean, 0.0, 6 * std::sqrt(1 / n));
+  EXPECT_NEAR(var, 1.0, 6 * std::sqrt(2 / n));
+  EXPECT_NEAR(s3 / n / std::pow(var, 1.5), 0.0, 6 * std::sqrt(6 / n));
+  EXPECT_NEAR(s4 / n / (var * var), 3.0, 6 * std::sqrt(24 / n));
   const auto expect_share = [&](std::size_t count, double p, const char* what) {
-    EXPECT_NEAR(static_cast<double>(count), N * p, 6 * std::sqrt(N * p)) << what;
+    EXPECT_NEAR(static_cast<double>(count), n * p, 6 * std::sqrt(n * p)) << what;
   };
   expect_share(beyond3, 2 * normal_cdf(-3), "|z| > 3");
   expect_share(beyond4, 2 * normal_cdf(-4), "|z| > 4");
@@ -151,30 +151,30 @@ TEST(FastNoise, TheRoundedNoiseIsTheRenderersModel) {
 }
 
 TEST(FastNoise, EverySeedAndStreamIsAFreshDraw) {
-  constexpr std::size_t kBlocks = 64, n = kBlocks * kBlockDraws;
+  constexpr std::size_t kBlocks = 64, kDraws = kBlocks * kBlockDraws;
   const std::uint64_t base = 4 * 100003;
   std::vector<std::vector<float>> draws;
   for (std::uint64_t frame : {30, 31, 60, 1000000}) {
     for (std::uint32_t stream : {0u, 1u}) {
-      draws.emplace_back(n);
+      draws.emplace_back(kDraws);
       fast_normals(base + frame, stream, 0, kBlocks, draws.back().data());
     }
   }
-  std::vector<float> later(n);  // the same stream's later blocks are new draws too
+  std::vector<float> later(kDraws);  // the same stream's later blocks are new draws too
   fast_normals(base + 30, 0, kBlocks, kBlocks, later.data());
   draws.push_back(later);
   for (std::size_t a = 0; a < draws.size(); ++a) {
     for (std::size_t b = a + 1; b < draws.size(); ++b) {
       double sab = 0, saa = 0, sbb = 0;
       std::size_t equal = 0;
-      for (std::size_t k = 0; k < n; ++k) {
-        const double x = draws[a][k], y = draws[b][k];
+      for (std::size_t k = 0; k < kDraws; ++k) {
+        const auto x = static_cast<double>(draws[a][k]), y = static_cast<double>(draws[b][k]);
         sab += x * y;
         saa += x * x;
         sbb += y * y;
         equal += draws[a][k] == draws[b][k];
       }
-      EXPECT_LT(std::abs(sab / std::sqrt(saa * sbb)), 6 / std::sqrt(static_cast<double>(n)))
+      EXPECT_LT(std::abs(sab / std::sqrt(saa * sbb)), 6 / std::sqrt(static_cast<double>(kDraws)))
           << a << " " << b;
       EXPECT_LT(equal, 3u) << a << " " << b;
     }

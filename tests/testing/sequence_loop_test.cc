@@ -132,11 +132,11 @@ TEST(SequenceLoop, LaterLoopsDrawTheRenderersNoiseModelAfresh) {
     ASSERT_TRUE(src.renderer().effects(c).is_identity());
     const cv::Mat ideal = src.renderer().render_noise_free(c).scene.left_noise_free;
     const cv::Mat& first = got[static_cast<std::size_t>(c)].left;
-    const cv::Mat& later = got[static_cast<std::size_t>(30 + c)].left;
+    const cv::Mat& later = got[static_cast<std::size_t>(c) + 30].left;
     for (int v = 0; v < ideal.rows; ++v) {
       for (int u = 0; u < ideal.cols; ++u) {
         for (int k = 0; k < 3; ++k) {
-          const double x = ideal.at<cv::Vec3f>(v, u)[k];
+          const auto x = static_cast<double>(ideal.at<cv::Vec3f>(v, u)[k]);
           if (x < 8 || x > 247) continue;  // not saturated by the noise
           const double a = first.at<cv::Vec3b>(v, u)[k] - x, b = later.at<cv::Vec3b>(v, u)[k] - x;
           n += 1;
