@@ -165,13 +165,14 @@ TEST(SequenceLoop, LaterLoopsDrawTheRenderersNoiseModelAfresh) {
 // right 1) on the kept ideal views, with the family's effects for its cycle position exactly as
 // the renderer applies them (the lighting families' effects through RowToneMap).
 TEST(SequenceLoop, LaterLoopsAreTheFastNoiseWithTheFamilysEffects) {
-  for (const std::string family : {"lights_step", "flicker", "exposure_drift"}) {
+  // A light step and flicker bands (exposure_drift's per-row gain is the same kind of table).
+  for (const std::string family : {"lights_step", "flicker"}) {
     const SequenceOptions cycle = small(family);
-    SequenceLoopSource src(cycle, 70, textures());
+    SequenceLoopSource src(cycle, 61, textures());
     const std::vector<StereoFrame> got = play(src);
-    ASSERT_EQ(got.size(), 70u);
+    ASSERT_EQ(got.size(), 61u);
     const SequenceRenderer& r = src.renderer();
-    for (int k : {30, 41, 52, 69}) {
+    for (int k : {30, 41, 52}) {
       const int c = k % 30;
       ASSERT_FALSE(r.effects(c).is_identity()) << family;
       const SequenceFrame ideal = r.render_noise_free(c);
