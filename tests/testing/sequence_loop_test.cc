@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <map>
 #include <set>
 
 #include <opencv2/core.hpp>
@@ -121,18 +122,38 @@ std::vector<StereoFrame> play(SequenceLoopSource& src) {
 
 // Later loops' noise (fast_noise.h's generator) against the first loop's (the renderer's cv::RNG)
 // on the same ideal views of a family without image effects: the residual's mean and standard
-// deviation alike (sigma 1.5 rounded: ~1.53 levels), and uncorrelated with the first loop's.
-TEST(SequenceLoop, LaterLoopsDrawTheRenderersNoiseModelAfresh) {
-  const SequenceOptions cycle = small("machine_parts");
-  SequenceLoopSource src(cycle, 60, textures());
-  const std::vector<StereoFrame> got = play(src);
-  ASSERT_EQ(got.size(), 60u);
+// deviation alike (sigma 1.5 rounded: ~1.53 levels), and uncorrelated with the first loop's. The
+// frames not kept are dropped as they come: their buffers are reused, never those of a frame held.
+TEST(SequenceLoop, LaterLoopsDrawTheRenderersNoiseModelAfreshInReusedBuffers) {
+  SequenceLoopSource src(small("machine_parts"), 60, textures());
+  std::map<int, StereoFrame> kept;  // positions 0, 12, 25 of both loops
+  std::set<const std::uint8_t*> buffers;
+  cv::Mat held_copy;
+  for (int k = 0; k < 60; ++k) {
+    const FrameRead f = src.read(std::chrono::milliseconds(0));
+    ASSERT_EQ(f.status, ReadStatus::kFrame);
+    if (k % 30 == 0 || k % 30 == 12 || k % 30 == 25) {
+      kept[k] = f.frame;
+      if (k == 30) held_copy = f.frame.left.clone();
+    } else if (k > 30) {
+      for (const auto& [n, held] : kept) {
+        EXPECT_NE(f.frame.left.data, held.left.data) << k << " " << n;
+        EXPECT_NE(f.frame.right.data, held.right.data) << k << " " << n;
+      }
+      buffers.insert(f.frame.left.data);
+      buffers.insert(f.frame.right.data);
+    }
+  }
+  EXPECT_TRUE(identical(kept.at(30).left, held_copy));  // nobody wrote into a frame held
+  // 50 dropped later-loop views in three pairs of buffers: frames 42 and 55, kept, took the pair
+  // the dropped frames before them had used, and the next dropped ones a new pair.
+  EXPECT_EQ(buffers.size(), 6u);
   double n = 0, s1 = 0, s2 = 0, t1 = 0, t2 = 0, st = 0;
   for (int c : {0, 12, 25}) {
     ASSERT_TRUE(src.renderer().effects(c).is_identity());
     const cv::Mat ideal = src.renderer().render_noise_free(c).scene.left_noise_free;
-    const cv::Mat& first = got[static_cast<std::size_t>(c)].left;
-    const cv::Mat& later = got[static_cast<std::size_t>(c) + 30].left;
+    const cv::Mat& first = kept.at(c).left;
+    const cv::Mat& later = kept.at(c + 30).left;
     for (int v = 0; v < ideal.rows; ++v) {
       for (int u = 0; u < ideal.cols; ++u) {
         for (int k = 0; k < 3; ++k) {
@@ -187,27 +208,6 @@ TEST(SequenceLoop, LaterLoopsAreTheFastNoiseWithTheFamilysEffects) {
     }
     EXPECT_FALSE(identical(got[30].left, got[60].left)) << family;
   }
-}
-
-// The later loops' buffers are reused once the consumer lets go of a frame, never while it holds
-// one.
-TEST(SequenceLoop, BuffersAreReusedOnlyWhenNoFrameHoldsThem) {
-  SequenceLoopSource src(small("lights_step"), 80, textures());
-  for (int k = 0; k < 30; ++k)
-    ASSERT_EQ(src.read(std::chrono::milliseconds(0)).status, ReadStatus::kFrame);
-  const StereoFrame held = src.read(std::chrono::milliseconds(0)).frame;  // frame 30, kept
-  const cv::Mat held_copy = held.left.clone();
-  std::set<const std::uint8_t*> buffers;
-  for (int k = 31; k < 80; ++k) {
-    const FrameRead f = src.read(std::chrono::milliseconds(0));  // dropped at the loop's end
-    ASSERT_EQ(f.status, ReadStatus::kFrame);
-    EXPECT_NE(f.frame.left.data, held.left.data) << k;
-    EXPECT_NE(f.frame.right.data, held.left.data) << k;
-    buffers.insert(f.frame.left.data);
-    buffers.insert(f.frame.right.data);
-  }
-  EXPECT_TRUE(identical(held.left, held_copy));  // nobody wrote into the frame held
-  EXPECT_LE(buffers.size(), 4u);                 // 98 views in a few reused buffers
 }
 
 TEST(SequenceLoop, RefusesNoFramesAndTheEmptyCell) {
