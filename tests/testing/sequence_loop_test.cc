@@ -186,8 +186,9 @@ TEST(SequenceLoop, LaterLoopsDrawTheRenderersNoiseModelAfreshInReusedBuffers) {
 // right 1) on the kept ideal views, with the family's effects for its cycle position exactly as
 // the renderer applies them (the lighting families' effects through RowToneMap).
 TEST(SequenceLoop, LaterLoopsAreTheFastNoiseWithTheFamilysEffects) {
-  // A light step and flicker bands (exposure_drift's per-row gain is the same kind of table).
-  for (const std::string family : {"lights_step", "flicker"}) {
+  // Flicker bands: a gain per row (the light step's and the drift's tables are checked against
+  // apply_sensor_effects in sensor_effects_test, ARowToneMapGivesTheEffectsImagesByteForByte).
+  for (const std::string family : {"flicker"}) {
     const SequenceOptions cycle = small(family);
     SequenceLoopSource src(cycle, 61, textures());
     const std::vector<StereoFrame> got = play(src);
