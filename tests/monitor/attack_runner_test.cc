@@ -122,6 +122,11 @@ class StatePoller {
     std::lock_guard<std::mutex> lock(mutex_);
     return seen_;
   }
+  // The value of the latest read, -1 before the first.
+  int last() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return seen_.empty() ? -1 : seen_.back();
+  }
 
  private:
   std::atomic<bool> stop_{false};
@@ -147,6 +152,7 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
   ModbusOptions mo;
   mo.port = 0;
   ModbusServer modbus(mo);
+  StatePoller plc(modbus.port());  // the PLC reading register 0 every 5 ms
   const auto status_file = temp_file("wd_status");
   const auto events_file = temp_file("wd_events");
   JsonLinesFile status(status_file, true);
@@ -162,6 +168,7 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
   constexpr int kCycles = 2;
   int cycle = 0;             // trips done
   bool reset_asked = false;  // a reset was requested after this cycle's trip
+  bool stop_seen = false;    // this cycle's trip has reached STOP
   int clear_frames = 0;      // CLEAR frames since the last reset
   bool after_trip = false;   // the stall of this cycle has begun
   double trip_t = -1;        // monitor time of the first watchdog step of this cycle
@@ -189,9 +196,15 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
                       << " without a reset (frame '" << step.frame << "')";
       }
       if (step.state == SafetyState::kStop) {
-        if (!reset_asked) stop_after_trip_s.push_back(trip_t < 0 ? -1 : step.t_s - trip_t);
-        monitor.request_reset();  // after the hold time: the operator presses reset
-        reset_asked = true;
+        if (!stop_seen) stop_after_trip_s.push_back(trip_t < 0 ? -1 : step.t_s - trip_t);
+        stop_seen = true;
+        // After the hold time the operator presses reset, once the PLC shows STOP: on a loaded
+        // machine a STOP of one frame could fall between two of its reads, and the register test
+        // below is about the order the PLC sees, not about the poller's luck.
+        if (reset_asked || plc.last() == 3) {
+          monitor.request_reset();
+          reset_asked = true;
+        }
       }
       if (reset_asked && step.state == SafetyState::kClear && ++clear_frames >= 5) {
         // Back in CLEAR after the reset: the next cycle.
@@ -207,10 +220,10 @@ TEST(AttackRunner, AWatchdogTripWithTheInterlockOnHoldsFaultThenStopUntilAReset)
       perception.arm();  // the next frame hangs in the pipeline
       after_trip = true;
       reset_asked = false;
+      stop_seen = false;
       clear_frames = 0;
     }
   };
-  StatePoller plc(modbus.port());
   const RunSummary s = run_monitor(monitor, source, perception, out, ro);
   plc.stop();
 
