@@ -510,6 +510,40 @@ ExpertChoice choose_yaw_gate(const cv::Mat& phi, const cv::Mat& gram, const cv::
   return best;
 }
 
+// The window offset's ridge on the calibration samples: the lambda of `grid` whose predicted
+// offsets leave the smallest mean |offset| (0: none beats the offsets as given), both means in mm.
+struct OffsetChoice {
+  double lambda = 0.0, given_mm = 0.0, aligned_mm = 0.0;
+};
+OffsetChoice choose_window_offset(const cv::Mat& phi, const cv::Mat& gram, const cv::Mat& phi_c,
+                                  const std::vector<PoseSample>& train,
+                                  const std::vector<PoseSample>& calibration,
+                                  const std::vector<double>& grid) {
+  cv::Mat phi_o;
+  cv::gemm(phi, offset_targets(train), 1.0, cv::noArray(), 0.0, phi_o, cv::GEMM_1_T);
+  const cv::Mat oc = offset_targets(calibration);
+  const auto mean_mm = [&oc](const cv::Mat* pred) {  // cm -> mm
+    double sum = 0.0;
+    for (int i = 0; i < oc.rows; ++i) {
+      const double dx = oc.at<double>(i, 0) - (pred ? pred->at<double>(i, 0) : 0.0);
+      const double dy = oc.at<double>(i, 1) - (pred ? pred->at<double>(i, 1) : 0.0);
+      sum += std::hypot(dx, dy);
+    }
+    return sum * 10.0 / std::max(1, oc.rows);
+  };
+  OffsetChoice best;
+  best.given_mm = best.aligned_mm = mean_mm(nullptr);
+  for (double lambda : grid) {
+    const cv::Mat pred = phi_c * ridge_solve(gram, phi_o, lambda, phi.rows);
+    const double left = mean_mm(&pred);
+    if (left < best.aligned_mm) {
+      best.aligned_mm = left;
+      best.lambda = lambda;
+    }
+  }
+  return best;
+}
+
 }  // namespace
 
 void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
@@ -534,11 +568,15 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
   }
   ExpertChoice experts;
   report.coarse_yaw_mae_deg = best.mae[0];
-  if (options.yaw_experts) {
-    const cv::Mat phi = kernel_matrix(z, centres, best.gamma);
-    const cv::Mat phi_c = kernel_matrix(zc, centres, best.gamma);
-    cv::Mat gram, phi_y;
+  // The basis of the chosen gamma on the training centres, for the experts and the alignment.
+  cv::Mat phi, phi_c, gram;
+  if (options.yaw_experts || options.window_alignment) {
+    phi = kernel_matrix(z, centres, best.gamma);
+    phi_c = kernel_matrix(zc, centres, best.gamma);
     cv::mulTransposed(phi, gram, true);
+  }
+  if (options.yaw_experts) {
+    cv::Mat phi_y;
     cv::gemm(phi, y.col(0), 1.0, cv::noArray(), 0.0, phi_y, cv::GEMM_1_T);
     const cv::Mat coarse = phi_c * ridge_solve(gram, phi_y, best.lambda[0], phi.rows);
     experts = options.yaw_gate
@@ -556,37 +594,16 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
       experts = {};
     }
   }
-  // Window alignment: the offset's lambda on the calibration samples (the basis of the chosen
-  // gamma and the training centres).
+  // Window alignment: the offset's lambda on the calibration samples.
   double offset_lambda = 0.0;
   if (options.window_alignment) {
-    const cv::Mat phi = kernel_matrix(z, centres, best.gamma);
-    const cv::Mat phi_c = kernel_matrix(zc, centres, best.gamma);
-    cv::Mat gram, phi_o;
-    cv::mulTransposed(phi, gram, true);
-    cv::gemm(phi, offset_targets(train), 1.0, cv::noArray(), 0.0, phi_o, cv::GEMM_1_T);
-    const cv::Mat oc = offset_targets(calibration);
-    double given = 0.0;
-    for (int i = 0; i < oc.rows; ++i) given += std::hypot(oc.at<double>(i, 0), oc.at<double>(i, 1));
-    given *= 10.0 / std::max(1, oc.rows);  // cm -> mm
-    double best_mm = given;
-    for (double lambda : options.ridge_grid) {
-      const cv::Mat pred = phi_c * ridge_solve(gram, phi_o, lambda, phi.rows);
-      double left = 0.0;
-      for (int i = 0; i < oc.rows; ++i) {
-        left += std::hypot(oc.at<double>(i, 0) - pred.at<double>(i, 0),
-                           oc.at<double>(i, 1) - pred.at<double>(i, 1));
-      }
-      left *= 10.0 / std::max(1, oc.rows);
-      if (left < best_mm) {
-        best_mm = left;
-        offset_lambda = lambda;
-      }
-    }
-    report.offset_given_mm = given;
-    report.offset_aligned_mm = best_mm;
-    say("window alignment: calibration |offset| " + str(given) + " mm given, " + str(best_mm) +
-        " mm aligned" +
+    const OffsetChoice o =
+        choose_window_offset(phi, gram, phi_c, train, calibration, options.ridge_grid);
+    offset_lambda = o.lambda;
+    report.offset_given_mm = o.given_mm;
+    report.offset_aligned_mm = o.aligned_mm;
+    say("window alignment: calibration |offset| " + str(o.given_mm) + " mm given, " +
+        str(o.aligned_mm) + " mm aligned" +
         (offset_lambda > 0 ? " (lambda " + str(offset_lambda) + ")" : ": not used"));
   }
   // The final weights: the chosen gamma and lambdas on training and calibration samples, the
@@ -596,8 +613,8 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
   cv::vconcat(y, yc, y_all);
   krr_gamma_ = best.gamma;
   krr_centres_ = pick_centres(z_all, options.centres);
-  const cv::Mat phi = kernel_matrix(z_all, krr_centres_, krr_gamma_);
-  cv::Mat gram, phi_y;
+  phi = kernel_matrix(z_all, krr_centres_, krr_gamma_);
+  cv::Mat phi_y;
   cv::mulTransposed(phi, gram, true);
   cv::gemm(phi, y_all, 1.0, cv::noArray(), 0.0, phi_y, cv::GEMM_1_T);
   krr_weights_.create(phi.cols, 3, CV_64F);
