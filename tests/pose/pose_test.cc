@@ -213,6 +213,15 @@ TEST(PoseData, MirroredViewsNegateYawAndRollAndFlipTheDepthCells) {
   }
 }
 
+// `s` is another window of `given`'s view: marked jittered, the same angles, different features,
+// the same head's depth.
+void expect_other_window_of_view(const PoseSample& s, const PoseSample& given) {
+  EXPECT_TRUE(s.jittered);
+  EXPECT_EQ(s.angles_deg, given.angles_deg);
+  EXPECT_GT(cv::norm(s.features, given.features, cv::NORM_L1), 0.5);
+  EXPECT_NEAR(s.depth_m, given.depth_m, 0.05);
+}
+
 TEST(PoseData, JitteredCopiesShiftTheWindowOfTheSameViewAndLeaveTheViewsAlone) {
   PoseDataOptions o = tiny({0, 1}, 0, 1, 2);
   o.mirror = true;
@@ -234,14 +243,11 @@ TEST(PoseData, JitteredCopiesShiftTheWindowOfTheSameViewAndLeaveTheViewsAlone) {
     for (size_t c = 1; c <= 2; ++c) {
       const PoseSample& copy = got[6 * v + 2 * c];
       const PoseSample& mirror = got[6 * v + 2 * c + 1];
-      EXPECT_EQ(copy.angles_deg, given.angles_deg) << v << " " << c;
       EXPECT_EQ(mirror.angles_deg[0], -given.angles_deg[0]);
       EXPECT_EQ(mirror.angles_deg[2], -given.angles_deg[2]);
       EXPECT_EQ(copy.identity, given.identity);
-      EXPECT_TRUE(copy.jittered && mirror.jittered);
-      // Another window of the same view: different features, the same head's depth.
-      EXPECT_GT(cv::norm(copy.features, given.features, cv::NORM_L1), 0.5) << v << " " << c;
-      EXPECT_NEAR(copy.depth_m, given.depth_m, 0.05);
+      EXPECT_TRUE(mirror.jittered);
+      expect_other_window_of_view(copy, given);
     }
     EXPECT_GT(cv::norm(got[6 * v + 2].features, got[6 * v + 4].features, cv::NORM_L1), 0.5);
   }
@@ -275,10 +281,7 @@ TEST(PoseData, TestShiftsMoveTheGivenCentresWindow) {
     EXPECT_FALSE(given.jittered);
     for (size_t c = 1; c <= 6; ++c) {
       const PoseSample& s = got[7 * v + c];
-      EXPECT_TRUE(s.jittered);
-      EXPECT_EQ(s.angles_deg, given.angles_deg);
-      EXPECT_GT(cv::norm(s.features, given.features, cv::NORM_L1), 0.5) << v << " " << c;
-      EXPECT_NEAR(s.depth_m, given.depth_m, 0.05);
+      expect_other_window_of_view(s, given);
       // The offsets: the given centre's (the locator's error) plus the shift.
       const double e = 0.015;
       const cv::Vec3d shifts[6] = {{-e, 0, 0}, {e, 0, 0},      {0, -e, 0},
