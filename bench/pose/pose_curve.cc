@@ -25,6 +25,20 @@
 
 namespace {
 
+// One line of an experiment's figures: the overall, 1 m, 2 m and |yaw| band rows of
+// pose_error_table.
+void print_error_line(const char* experiment, const char* name,
+                      const std::vector<headloc::PoseErrorRow>& rows) {
+  std::printf(
+      "%s %-8s yaw %.1f/%.1f pitch %.1f/%.1f roll %.1f  <10 %.0f%%/%.0f%%  1 m %.1f/%.1f"
+      "  2 m %.1f/%.1f  |yaw| 0-30 %.1f 30-60 %.1f 60-90 %.1f\n",
+      experiment, name, rows[0].mean_abs_deg[0], rows[0].sd_abs_deg[0], rows[0].mean_abs_deg[1],
+      rows[0].sd_abs_deg[1], rows[0].mean_abs_deg[2], 100 * rows[0].within_deg[0],
+      100 * rows[0].within_deg[1], rows[1].mean_abs_deg[0], rows[1].mean_abs_deg[1],
+      rows[2].mean_abs_deg[0], rows[2].mean_abs_deg[1], rows[5].mean_abs_deg[0],
+      rows[6].mean_abs_deg[0], rows[7].mean_abs_deg[0]);
+}
+
 using namespace headloc;
 namespace po = boost::program_options;
 
@@ -180,15 +194,7 @@ void print_tta(const PoseModel& m, const std::vector<Person>& eval_persons) {
     std::vector<PoseEstimate> out;
     out.reserve(est.size());
     for (const auto& e : est) out.push_back(f(e));
-    const std::vector<PoseErrorRow> rows = pose_error_table(views, out);
-    std::printf(
-        "tta %-8s yaw %.1f/%.1f pitch %.1f/%.1f roll %.1f  <10 %.0f%%/%.0f%%  1 m %.1f/%.1f"
-        "  2 m %.1f/%.1f  |yaw| 0-30 %.1f 30-60 %.1f 60-90 %.1f\n",
-        name, rows[0].mean_abs_deg[0], rows[0].sd_abs_deg[0], rows[0].mean_abs_deg[1],
-        rows[0].sd_abs_deg[1], rows[0].mean_abs_deg[2], 100 * rows[0].within_deg[0],
-        100 * rows[0].within_deg[1], rows[1].mean_abs_deg[0], rows[1].mean_abs_deg[1],
-        rows[2].mean_abs_deg[0], rows[2].mean_abs_deg[1], rows[5].mean_abs_deg[0],
-        rows[6].mean_abs_deg[0], rows[7].mean_abs_deg[0]);
+    print_error_line("tta", name, pose_error_table(views, out));
   };
   const auto mean_of = [](const std::vector<PoseEstimate>& e, size_t n) {
     PoseEstimate r = e[0];
@@ -290,15 +296,7 @@ void print_offsets(const LearnArgs& a, const PoseModel& m, const std::vector<Pos
         {"oracle", &oracle},
         {"picked", &picked},
         {"weighted", &weighted}}) {
-    const std::vector<PoseErrorRow> rows = pose_error_table(views, *est);
-    std::printf(
-        "align %-8s yaw %.1f/%.1f pitch %.1f/%.1f roll %.1f  <10 %.0f%%/%.0f%%  1 m "
-        "%.1f/%.1f  2 m %.1f/%.1f  |yaw| 0-30 %.1f 30-60 %.1f 60-90 %.1f\n",
-        name, rows[0].mean_abs_deg[0], rows[0].sd_abs_deg[0], rows[0].mean_abs_deg[1],
-        rows[0].sd_abs_deg[1], rows[0].mean_abs_deg[2], 100 * rows[0].within_deg[0],
-        100 * rows[0].within_deg[1], rows[1].mean_abs_deg[0], rows[1].mean_abs_deg[1],
-        rows[2].mean_abs_deg[0], rows[2].mean_abs_deg[1], rows[5].mean_abs_deg[0],
-        rows[6].mean_abs_deg[0], rows[7].mean_abs_deg[0]);
+    print_error_line("align", name, pose_error_table(views, *est));
   }
   std::fflush(stdout);
 }
