@@ -7,6 +7,8 @@
 // Report the ratios headloc / StereoBM of the same run.
 #include <benchmark/benchmark.h>
 
+#include <cstdlib>
+
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/utility.hpp>
 
@@ -39,9 +41,19 @@ void run_headloc(benchmark::State& state, int prefilter_shift) {
   o.prefilter_shift = prefilter_shift;
   o.threads = static_cast<int>(state.range(1));
   cv::setNumThreads(o.threads);
+  if (std::getenv("X_NOLR") != nullptr) o.left_right_check = false;
   headloc::DisparityEngine engine(o);
-  for (auto _ : state)
-    benchmark::DoNotOptimize(engine.compute(pair().left, pair().right).disparity.data);
+  double sad_ms = 0, rest_ms = 0;
+  for (auto _ : state) {
+    const headloc::DisparityResult& res = engine.compute(pair().left, pair().right);
+    benchmark::DoNotOptimize(res.disparity.data);
+    sad_ms += res.timing.cost_ms;
+    rest_ms += res.timing.total_ms - res.timing.cost_ms;
+  }
+  // Wall time per frame of the SAD kernel with its checks, and of everything else.
+  const double n = static_cast<double>(state.iterations());
+  state.counters["sad_ms"] = sad_ms / n;
+  state.counters["rest_ms"] = rest_ms / n;
   state.SetLabel("dense, 100% coverage");
 }
 

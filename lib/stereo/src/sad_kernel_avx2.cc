@@ -37,8 +37,12 @@ struct Rows {
 };
 
 // colsum[x][j] += |Lin(x) - Rin(x - d)| - |Lout(x) - Rout(x - d)| for every lane of column x.
-// Returns nothing; the updated lanes are also written back to memory.
-template <int P>
+// The updated lanes are also written back to memory. kNarrow: every grey level of both images is
+// at most 127 (the x-Sobel prefilter's 0..2 cap with cap <= 63; checked per band), so both
+// differences are at most 127 and their difference fits a signed byte: one byte subtraction and
+// one sign extension instead of two zero extensions and a 16-bit subtraction per half. Exact:
+// the column sums are modular 16-bit sums either way.
+template <int P, bool kNarrow>
 inline void slide_column(const Rows& rows, int x, int pairs, uint16_t* column, __m256i* updated) {
   const __m256i a = _mm256_set1_epi8(static_cast<char>(rows.left_in[x]));
   const __m256i e = _mm256_set1_epi8(static_cast<char>(rows.left_out[x]));
@@ -51,11 +55,17 @@ inline void slide_column(const Rows& rows, int x, int pairs, uint16_t* column, _
         _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rows.right_out + x + 1 + 32 * p));
     const __m256i din = _mm256_or_si256(_mm256_subs_epu8(a, b), _mm256_subs_epu8(b, a));
     const __m256i dout = _mm256_or_si256(_mm256_subs_epu8(e, f), _mm256_subs_epu8(f, e));
-    const __m256i delta_lo = _mm256_sub_epi16(_mm256_cvtepu8_epi16(_mm256_castsi256_si128(din)),
-                                              _mm256_cvtepu8_epi16(_mm256_castsi256_si128(dout)));
-    const __m256i delta_hi =
-        _mm256_sub_epi16(_mm256_cvtepu8_epi16(_mm256_extracti128_si256(din, 1)),
-                         _mm256_cvtepu8_epi16(_mm256_extracti128_si256(dout, 1)));
+    __m256i delta_lo, delta_hi;
+    if constexpr (kNarrow) {
+      const __m256i delta = _mm256_sub_epi8(din, dout);
+      delta_lo = _mm256_cvtepi8_epi16(_mm256_castsi256_si128(delta));
+      delta_hi = _mm256_cvtepi8_epi16(_mm256_extracti128_si256(delta, 1));
+    } else {
+      delta_lo = _mm256_sub_epi16(_mm256_cvtepu8_epi16(_mm256_castsi256_si128(din)),
+                                  _mm256_cvtepu8_epi16(_mm256_castsi256_si128(dout)));
+      delta_hi = _mm256_sub_epi16(_mm256_cvtepu8_epi16(_mm256_extracti128_si256(din, 1)),
+                                  _mm256_cvtepu8_epi16(_mm256_extracti128_si256(dout, 1)));
+    }
     __m256i* c = reinterpret_cast<__m256i*>(column) + 2 * p;
     const __m256i lo = _mm256_add_epi16(_mm256_load_si256(c), delta_lo);
     const __m256i hi = _mm256_add_epi16(_mm256_load_si256(c + 1), delta_hi);
@@ -84,6 +94,9 @@ constexpr NearLanes kNearLanes = make_near_lanes();
 __attribute__((always_inline)) inline uint16_t second_best(const __m256i* cost, int chunks,
                                                            int lane) {
   const uint16_t* near_mask = kNearLanes.mask + kNearCentre - lane;
+  // Opaque to the compiler: otherwise it recomputed (centre + 16c - lane) for every chunk's load
+  // instead of one base register with constant offsets.
+  __asm__("" : "+r"(near_mask));
   __m256i s = _mm256_set1_epi16(-1);
   for (int c = 0; c < chunks; ++c) {
     const __m256i near = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(near_mask + 16 * c));
@@ -94,23 +107,23 @@ __attribute__((always_inline)) inline uint16_t second_best(const __m256i* cost, 
 }
 
 // Right winners: lane j is a candidate of right pixel rc/rd[j]; candidates arrive in increasing
-// d, so a strict compare keeps the smallest d among equal costs (costs compared signed, biased).
+// d, so a strict compare keeps the smallest d among equal costs: the old winner stays where the
+// unsigned minimum equals it (no bias for a signed compare needed).
 // lane_d[c]: the disparities Dp - 1 - j of the lanes of chunk c (hoisted out of the pixel loop).
 // Tried: the running minima in registers, shifted down one lane per pixel instead of reloaded
 // from memory (no store-to-load forwarding across pixels): 5% more instructions and no faster
 // (CPU time 0.69-0.72x StereoBM against 0.68-0.72x in the same runs).
 __attribute__((always_inline)) inline void update_right_winners(const __m256i* cost, int chunks,
-                                                                const __m256i* lane_d, int16_t* rc,
+                                                                const __m256i* lane_d, uint16_t* rc,
                                                                 uint16_t* rd) {
-  const __m256i bias = _mm256_set1_epi16(static_cast<int16_t>(0x8000));
   for (int c = 0; c < chunks; ++c) {
-    const __m256i biased = _mm256_xor_si256(cost[c], bias);
     __m256i* pc = reinterpret_cast<__m256i*>(rc + 16 * c);
     __m256i* pd = reinterpret_cast<__m256i*>(rd + 16 * c);
     const __m256i old_cost = _mm256_loadu_si256(pc);
-    const __m256i better = _mm256_cmpgt_epi16(old_cost, biased);
-    _mm256_storeu_si256(pc, _mm256_min_epi16(old_cost, biased));
-    _mm256_storeu_si256(pd, _mm256_blendv_epi8(_mm256_loadu_si256(pd), lane_d[c], better));
+    const __m256i lower = _mm256_min_epu16(old_cost, cost[c]);
+    const __m256i keep = _mm256_cmpeq_epi16(lower, old_cost);
+    _mm256_storeu_si256(pc, lower);
+    _mm256_storeu_si256(pd, _mm256_blendv_epi8(lane_d[c], _mm256_loadu_si256(pd), keep));
   }
 }
 
@@ -155,7 +168,7 @@ struct BandBuffers {
   uint16_t* cost_minus;  // the winner's cost at d - 1
   uint16_t* cost_plus;   // and at d + 1
   uint16_t* second;
-  int16_t* right_cost[kRightCopies];
+  uint16_t* right_cost[kRightCopies];
   uint16_t* right_d[kRightCopies];
 };
 
@@ -180,7 +193,7 @@ BandBuffers band_buffers(const BandShape& b, SadScratch& scratch) {
                   {},
                   {}};
   for (int k = 0; k < kRightCopies; ++k) {
-    buf.right_cost[k] = reinterpret_cast<int16_t*>(scratch.best.ptr<uint16_t>(5 + 2 * k)) + b.dp;
+    buf.right_cost[k] = scratch.best.ptr<uint16_t>(5 + 2 * k) + b.dp;
     buf.right_d[k] = scratch.best.ptr<uint16_t>(6 + 2 * k) + b.dp;
   }
   return buf;
@@ -189,7 +202,7 @@ BandBuffers band_buffers(const BandShape& b, SadScratch& scratch) {
 // Copy 0 of the right winners becomes the lexicographic (cost, d) minimum over the copies, for
 // the right pixels 0 .. W - 1 (the ones the left-right check reads).
 void merge_right_winners(const BandBuffers& buf, int width) {
-  int16_t* cost0 = buf.right_cost[0];
+  uint16_t* cost0 = buf.right_cost[0];
   uint16_t* d0 = buf.right_d[0];
   int x = 0;
   for (; x + 16 <= width; x += 16) {
@@ -199,10 +212,12 @@ void merge_right_winners(const BandBuffers& buf, int width) {
       const __m256i ck =
           _mm256_loadu_si256(reinterpret_cast<const __m256i*>(buf.right_cost[k] + x));
       const __m256i dk = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(buf.right_d[k] + x));
-      // d < 1024, so the signed compare orders it.
-      const __m256i take =
-          _mm256_or_si256(_mm256_cmpgt_epi16(c, ck),
-                          _mm256_and_si256(_mm256_cmpeq_epi16(c, ck), _mm256_cmpgt_epi16(d, dk)));
+      // Costs unsigned: ck < c where min(ck, c) = ck and ck != c; d < 1024, so the signed
+      // compare orders it.
+      const __m256i same = _mm256_cmpeq_epi16(c, ck);
+      const __m256i at_most = _mm256_cmpeq_epi16(_mm256_min_epu16(c, ck), ck);
+      const __m256i take = _mm256_or_si256(_mm256_andnot_si256(same, at_most),
+                                           _mm256_and_si256(same, _mm256_cmpgt_epi16(d, dk)));
       c = _mm256_blendv_epi8(c, ck, take);
       d = _mm256_blendv_epi8(d, dk, take);
     }
@@ -210,7 +225,7 @@ void merge_right_winners(const BandBuffers& buf, int width) {
   }
   for (; x < width; ++x) {
     for (int k = 1; k < kRightCopies; ++k) {
-      const int16_t ck = buf.right_cost[k][x];
+      const uint16_t ck = buf.right_cost[k][x];
       const uint16_t dk = buf.right_d[k][x];
       if (ck < cost0[x] || (ck == cost0[x] && dk < d0[x])) {
         cost0[x] = ck;
@@ -246,7 +261,7 @@ struct LaneSums {
 
 // The column sums of the band's first window: its first 2r rows (the last one is added by the
 // first row's sweep).
-template <int P>
+template <int P, bool kNarrow>
 void first_window_column_sums(const cv::Mat& left, const cv::Mat& right, int y_begin,
                               const BandShape& b, const BandBuffers& buf, SadScratch& scratch) {
   __m256i fresh[2 * kMaxPairs];
@@ -255,7 +270,7 @@ void first_window_column_sums(const cv::Mat& left, const cv::Mat& right, int y_b
     pad_right(right, y, b, buf.right_in);
     const Rows rows{left.ptr<uint8_t>(y), buf.right_in, buf.zeros, buf.zeros};
     for (int x = 0; x < b.width; ++x)
-      slide_column<P>(rows, x, b.pairs, scratch.colsum.ptr<uint16_t>(x), fresh);
+      slide_column<P, kNarrow>(rows, x, b.pairs, scratch.colsum.ptr<uint16_t>(x), fresh);
   }
 }
 
@@ -270,25 +285,25 @@ Rows window_rows(const cv::Mat& left, const cv::Mat& right, int y, bool first, c
 }
 
 // acc = the window sums of x = r: columns 0 .. 2r slid by one row, then summed.
-template <int P>
+template <int P, bool kNarrow>
 __attribute__((always_inline)) inline void start_window_sums(const Rows& rows, int r, int pairs,
                                                              uint16_t* colsum, size_t step,
                                                              LaneSums& s) {
   const int chunks = 2 * pairs;
   for (int c = 0; c < chunks; ++c) s.acc[c] = _mm256_setzero_si256();
   for (int x = 0; x <= 2 * r; ++x) {
-    slide_column<P>(rows, x, pairs, colsum + step * static_cast<size_t>(x), s.fresh);
+    slide_column<P, kNarrow>(rows, x, pairs, colsum + step * static_cast<size_t>(x), s.fresh);
     for (int c = 0; c < chunks; ++c) s.acc[c] = _mm256_add_epi16(s.acc[c], s.fresh[c]);
   }
 }
 
 // acc(x) = acc(x - 1) + colsum[x + r] - colsum[x - r - 1], colsum[x + r] slid by one row first.
-template <int P>
+template <int P, bool kNarrow>
 __attribute__((always_inline)) inline void advance_window_sums(const Rows& rows, int x, int r,
                                                                int pairs, uint16_t* colsum,
                                                                size_t step, LaneSums& s) {
   const int chunks = 2 * pairs;
-  slide_column<P>(rows, x + r, pairs, colsum + step * static_cast<size_t>(x + r), s.fresh);
+  slide_column<P, kNarrow>(rows, x + r, pairs, colsum + step * static_cast<size_t>(x + r), s.fresh);
   const __m256i* old =
       reinterpret_cast<const __m256i*>(colsum + step * static_cast<size_t>(x - r - 1));
   for (int c = 0; c < chunks; ++c)
@@ -327,7 +342,9 @@ __attribute__((always_inline)) inline LeftWinner left_winner(const __m256i* cost
   const __m256i mv = _mm256_set1_epi16(static_cast<int16_t>(min_cost));
   // Without branches: which chunk holds the winner depends on the pixel, and a mispredicted
   // search loop discarded the work of the following pixels already in flight. Two chunks per
-  // 64-bit mask (2 bits per lane); the highest chunk pair with a match decides.
+  // 64-bit mask (2 bits per lane); the highest chunk pair with a match decides. The select is
+  // arithmetic: GCC compiled `mask != 0 ? found : lane` into a branch, which mispredicted
+  // whenever the winner moved between chunk pairs (perf, 2026-12-24 14:40).
   int lane = 0;
   for (int c = 0; c < chunks; c += 2) {
     const uint64_t lo =
@@ -338,14 +355,16 @@ __attribute__((always_inline)) inline LeftWinner left_winner(const __m256i* cost
             : 0u;
     const uint64_t mask = (hi << 32) | lo;
     const int found = 16 * c + (63 - __builtin_clzll(mask | 1)) / 2;
-    lane = mask != 0 ? found : lane;
+    const int take = -static_cast<int>(mask != 0);  // all ones where this pair has a match
+    lane ^= (lane ^ found) & take;
   }
   return {lane, min_cost};
 }
 
 // One row of the band: the window sums slid along x, and at each x the left winner with its
-// neighbours' costs (sub-pixel), the second-best cost and the right winners.
-template <int P>
+// neighbours' costs (sub-pixel), the second-best cost (kSecond) and the right winners (kLr). The
+// options are template arguments, not tests at every pixel.
+template <int P, bool kNarrow, bool kLr, bool kSecond>
 void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lanes,
                const BandBuffers& buffers, SadScratch& scratch) {
   // Local copies: the vector stores may alias anything (__m256i is may_alias), so fields read
@@ -356,32 +375,48 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   const int chunks = 2 * pairs;
   const int dp = 32 * pairs;
   const int r = b.r, x_end = b.width - r, num_d = b.num_d;
-  const bool lr = b.lr, want_second = b.want_second;
-  alignas(32) uint16_t lane_cost[kMaxPairs * 32];
+  // The lanes' costs with a sentinel 0xFFFF on either side (lane -1 and lane dp), so that the
+  // winner's neighbours are read without a branch.
+  alignas(32) uint16_t lane_cost_buffer[kMaxPairs * 32 + 32];
+  uint16_t* const lane_cost = lane_cost_buffer + 16;
+  lane_cost[-1] = 0xFFFF;
+  lane_cost[dp] = 0xFFFF;
   LaneSums s;
   __m256i cost[2 * kMaxPairs] = {};
   // Hoisted for the same reason.
   uint16_t* const colsum = scratch.colsum.ptr<uint16_t>(0);
   const size_t step = scratch.colsum.step1();
-  start_window_sums<P>(rows, r, pairs, colsum, step, s);
-  for (int x = r; x < x_end; ++x) {
-    if (x > r) advance_window_sums<P>(rows, x, r, pairs, colsum, step, s);
-    mask_outside_search(s.acc, chunks, std::max(dp - num_d, dp - 1 - (x - r)), lanes.index, cost);
+  start_window_sums<P, kNarrow>(rows, r, pairs, colsum, step, s);
+  static_assert((kRightCopies & (kRightCopies - 1)) == 0);
+  const auto pixel = [&](int x, auto masked) __attribute__((always_inline)) {
+    if constexpr (decltype(masked)::value) {
+      if (x > r) advance_window_sums<P, kNarrow>(rows, x, r, pairs, colsum, step, s);
+      mask_outside_search(s.acc, chunks, std::max(dp - num_d, dp - 1 - (x - r)), lanes.index, cost);
+    } else {
+      advance_window_sums<P, kNarrow>(rows, x, r, pairs, colsum, step, s);
+      for (int c = 0; c < chunks; ++c) cost[c] = s.acc[c];
+    }
     const LeftWinner w = left_winner(cost, chunks);
     buf.best_d[x] = static_cast<uint16_t>(dp - 1 - w.lane);
     buf.best_cost[x] = w.cost;
     for (int c = 0; c < chunks; ++c)
       _mm256_store_si256(reinterpret_cast<__m256i*>(lane_cost) + c, cost[c]);
-    buf.cost_minus[x] = w.lane + 1 < dp ? lane_cost[w.lane + 1] : 0xFFFF;  // d - 1
-    buf.cost_plus[x] = w.lane > 0 ? lane_cost[w.lane - 1] : 0xFFFF;        // d + 1
-    if (want_second) buf.second[x] = second_best(cost, chunks, w.lane);
+    buf.cost_minus[x] = lane_cost[w.lane + 1];  // d - 1 (0xFFFF beyond the last lane)
+    buf.cost_plus[x] = lane_cost[w.lane - 1];   // d + 1 (0xFFFF before lane 0)
+    if constexpr (kSecond) buf.second[x] = second_best(cost, chunks, w.lane);
     // Right winners: lane j is a candidate of right pixel x - dp + 1 + j.
-    if (lr) {
-      const int k = x % kRightCopies;
+    if constexpr (kLr) {
+      const int k = x & (kRightCopies - 1);  // x >= 0
       update_right_winners(cost, chunks, lanes.d, buf.right_cost[k] + x - dp + 1,
                            buf.right_d[k] + x - dp + 1);
     }
-  }
+  };
+  // From x_full on no lane is outside the search: every lane is a searched disparity (D = Dp)
+  // and no window leaves the right image (x - r >= Dp - 1); x_full > r.
+  const int x_full = num_d == dp ? std::min(r + dp - 1, x_end) : x_end;
+  int x = r;
+  for (; x < x_full; ++x) pixel(x, std::true_type{});
+  for (; x < x_end; ++x) pixel(x, std::false_type{});
 }
 
 // finish_row (sad_kernel.h) for 8 pixels at a time, the rest by finish_pixels: the same checks
@@ -454,27 +489,66 @@ void finish_row_vector(const BandBuffers& buf, const uint8_t* keep, const SadPar
   finish_pixels(winners, keep, p, neighbours, out, x, x_end);
 }
 
-template <int P>
-void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
-          int y_begin, int y_end, SadScratch& scratch, const SadOutput& output) {
+// Whether every grey level of rows [y0, y1) of the image is at most 127 (slide_column's kNarrow).
+bool rows_at_most_127(const cv::Mat& image, int y0, int y1) {
+  uint8_t high = 0;
+  for (int y = y0; y < y1; ++y) {
+    const uint8_t* p = image.ptr<uint8_t>(y);
+    uint8_t row_high = 0;
+    for (int x = 0; x < image.cols; ++x) row_high |= p[x];
+    high |= row_high;
+  }
+  return high < 128;
+}
+
+template <int P, bool kNarrow, bool kLr, bool kSecond>
+void band_rows(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
+               const SadParams& prm, int y_begin, int y_end, SadScratch& scratch,
+               const SadOutput& output) {
   const BandShape b = band_shape<P>(left.cols, prm);
   const BandBuffers buf = band_buffers(b, scratch);
   const LaneConstants lanes(b);
-  first_window_column_sums<P>(left, right, y_begin, b, buf, scratch);
+  first_window_column_sums<P, kNarrow>(left, right, y_begin, b, buf, scratch);
   for (int y = y_begin; y < y_end; ++y) {
     const Rows rows = window_rows(left, right, y, y == y_begin, b, buf);
-    if (b.lr) {
+    if constexpr (kLr) {
       for (int k = 0; k < kRightCopies; ++k) {
-        std::fill(buf.right_cost[k] - b.dp, buf.right_cost[k] + b.width,
-                  std::numeric_limits<int16_t>::max());
+        std::fill(buf.right_cost[k] - b.dp, buf.right_cost[k] + b.width, uint16_t{0xFFFF});
         std::fill(buf.right_d[k] - b.dp, buf.right_d[k] + b.width, 0);
       }
     }
-    sweep_row<P>(rows, b, lanes, buf, scratch);
-    if (b.lr) merge_right_winners(buf, b.width);
+    sweep_row<P, kNarrow, kLr, kSecond>(rows, b, lanes, buf, scratch);
+    if constexpr (kLr) merge_right_winners(buf, b.width);
     finish_row_vector(buf, interest.empty() ? nullptr : interest.ptr<uint8_t>(y), prm, b.width,
                       output, y);
   }
+}
+
+template <int P, bool kNarrow>
+void band_narrow(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
+                 const SadParams& prm, int y_begin, int y_end, SadScratch& scratch,
+                 const SadOutput& output) {
+  const bool lr = prm.lr_tolerance >= 0, second = prm.uniqueness > 0 || prm.costs;
+  if (lr && second)
+    band_rows<P, kNarrow, true, true>(left, right, interest, prm, y_begin, y_end, scratch, output);
+  else if (lr)
+    band_rows<P, kNarrow, true, false>(left, right, interest, prm, y_begin, y_end, scratch, output);
+  else if (second)
+    band_rows<P, kNarrow, false, true>(left, right, interest, prm, y_begin, y_end, scratch, output);
+  else
+    band_rows<P, kNarrow, false, false>(left, right, interest, prm, y_begin, y_end, scratch,
+                                        output);
+}
+
+template <int P>
+void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
+          int y_begin, int y_end, SadScratch& scratch, const SadOutput& output) {
+  // The rows the band's windows read.
+  const int y0 = y_begin - prm.radius, y1 = y_end + prm.radius;
+  if (rows_at_most_127(left, y0, y1) && rows_at_most_127(right, y0, y1))
+    band_narrow<P, true>(left, right, interest, prm, y_begin, y_end, scratch, output);
+  else
+    band_narrow<P, false>(left, right, interest, prm, y_begin, y_end, scratch, output);
 }
 
 }  // namespace

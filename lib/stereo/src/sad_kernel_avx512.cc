@@ -41,7 +41,10 @@ struct Rows {
 
 // colsum[x][j] += |Lin(x) - Rin(x - d)| - |Lout(x) - Rout(x - d)| for every lane of column x; the
 // updated chunks are also returned in `updated`.
-template <int P>
+// kNarrow: every grey level of both images is at most 127 (checked per band), so the difference
+// of the two absolute differences fits a signed byte: one byte subtraction and one sign extension
+// instead of two zero extensions and a 16-bit subtraction. Exact: the sums are modular either way.
+template <int P, bool kNarrow>
 inline void slide_column(const Rows& rows, int x, int chunks, uint16_t* column, __m512i* updated) {
   const __m256i a = _mm256_set1_epi8(static_cast<char>(rows.left_in[x]));
   const __m256i e = _mm256_set1_epi8(static_cast<char>(rows.left_out[x]));
@@ -54,7 +57,11 @@ inline void slide_column(const Rows& rows, int x, int chunks, uint16_t* column, 
         _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rows.right_out + x + 1 + 32 * c));
     const __m256i din = _mm256_or_si256(_mm256_subs_epu8(a, b), _mm256_subs_epu8(b, a));
     const __m256i dout = _mm256_or_si256(_mm256_subs_epu8(e, f), _mm256_subs_epu8(f, e));
-    const __m512i delta = _mm512_sub_epi16(_mm512_cvtepu8_epi16(din), _mm512_cvtepu8_epi16(dout));
+    __m512i delta;
+    if constexpr (kNarrow)
+      delta = _mm512_cvtepi8_epi16(_mm256_sub_epi8(din, dout));
+    else
+      delta = _mm512_sub_epi16(_mm512_cvtepu8_epi16(din), _mm512_cvtepu8_epi16(dout));
     uint16_t* p = column + 32 * c;
     const __m512i sum = _mm512_add_epi16(_mm512_loadu_si512(p), delta);
     _mm512_storeu_si512(p, sum);
@@ -62,8 +69,6 @@ inline void slide_column(const Rows& rows, int x, int chunks, uint16_t* column, 
   }
 }
 
-// kNearLanes[kNearCentre + k] = 0xFFFF for k = -1, 0, 1 and 0 elsewhere: read from
-// kNearCentre - lane + j, it is the mask of the lanes j next to the winner's lane.
 constexpr int kNearCentre = kMaxChunks * 32;
 struct NearLanes {
   alignas(64) uint16_t mask[2 * kNearCentre + 32];
@@ -206,7 +211,7 @@ struct LaneSums {
   __m512i fresh[kMaxChunks];
 };
 
-template <int P>
+template <int P, bool kNarrow>
 void first_window_column_sums(const cv::Mat& left, const cv::Mat& right, int y_begin,
                               const BandShape& b, const BandBuffers& buf, SadScratch& scratch) {
   __m512i fresh[kMaxChunks];
@@ -217,7 +222,7 @@ void first_window_column_sums(const cv::Mat& left, const cv::Mat& right, int y_b
     pad_right(right, y, b, buf.right_in);
     const Rows rows{left.ptr<uint8_t>(y), buf.right_in, buf.zeros, buf.zeros};
     for (int x = 0; x < b.width; ++x)
-      slide_column<P>(rows, x, b.chunks, colsum + step * static_cast<size_t>(x), fresh);
+      slide_column<P, kNarrow>(rows, x, b.chunks, colsum + step * static_cast<size_t>(x), fresh);
   }
 }
 
@@ -235,7 +240,7 @@ __attribute__((always_inline)) inline __mmask32 outside_lanes(int first_valid, i
   return n == 32 ? ~__mmask32{0} : (__mmask32{1} << n) - 1;
 }
 
-template <int P>
+template <int P, bool kNarrow, bool kLr, bool kSecond>
 void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lanes,
                const BandBuffers& buffers, SadScratch& scratch) {
   // Local copies: the vector stores may alias anything, so fields read through a reference would
@@ -245,29 +250,35 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   const int chunks = P > 0 ? P : b.chunks;
   const int dp = 32 * chunks;
   const int r = b.r, x_end = b.width - r, num_d = b.num_d;
-  const bool lr = b.lr, want_second = b.want_second;
   uint16_t* const colsum = scratch.colsum.ptr<uint16_t>(0);
   const size_t step = scratch.colsum.step1();
   const __m512i all_ones = _mm512_set1_epi16(-1);
-  alignas(64) uint16_t lane_cost[kMaxChunks * 32];
+  // The lanes' costs with a sentinel 0xFFFF on either side (lane -1 and lane dp), so that the
+  // winner's neighbours are read without a branch.
+  alignas(64) uint16_t lane_cost_buffer[kMaxChunks * 32 + 64];
+  uint16_t* const lane_cost = lane_cost_buffer + 32;
+  lane_cost[-1] = 0xFFFF;
+  lane_cost[dp] = 0xFFFF;
   LaneSums s;
   __m512i cost[kMaxChunks];
   for (int c = 0; c < chunks; ++c) s.acc[c] = _mm512_setzero_si512();
   for (int x = 0; x <= 2 * r; ++x) {
-    slide_column<P>(rows, x, chunks, colsum + step * static_cast<size_t>(x), s.fresh);
+    slide_column<P, kNarrow>(rows, x, chunks, colsum + step * static_cast<size_t>(x), s.fresh);
     for (int c = 0; c < chunks; ++c) s.acc[c] = _mm512_add_epi16(s.acc[c], s.fresh[c]);
   }
-  for (int x = r; x < x_end; ++x) {
-    if (x > r) {
+  static_assert((kRightCopies & (kRightCopies - 1)) == 0);
+  const auto pixel = [&](int x, auto masked) __attribute__((always_inline)) {
+    if (!decltype(masked)::value || x > r) {
       // acc(x) = acc(x - 1) + colsum[x + r] - colsum[x - r - 1], colsum[x + r] slid first.
-      slide_column<P>(rows, x + r, chunks, colsum + step * static_cast<size_t>(x + r), s.fresh);
+      slide_column<P, kNarrow>(rows, x + r, chunks, colsum + step * static_cast<size_t>(x + r),
+                               s.fresh);
       const uint16_t* old = colsum + step * static_cast<size_t>(x - r - 1);
       for (int c = 0; c < chunks; ++c)
         s.acc[c] = _mm512_sub_epi16(_mm512_add_epi16(s.acc[c], s.fresh[c]),
                                     _mm512_loadu_si512(old + 32 * c));
     }
     const int first_valid = std::max(dp - num_d, dp - 1 - (x - r));
-    if (first_valid > 0) {
+    if (decltype(masked)::value && first_valid > 0) {
       for (int c = 0; c < chunks; ++c)
         cost[c] = _mm512_mask_mov_epi16(s.acc[c], outside_lanes(first_valid, c), all_ones);
     } else {
@@ -285,18 +296,22 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
       const uint64_t hi = c + 1 < chunks ? _mm512_cmpeq_epu16_mask(cost[c + 1], mv) : 0u;
       const uint64_t mask = (hi << 32) | lo;
       const int found = 32 * c + 63 - __builtin_clzll(mask | 1);
-      lane = mask != 0 ? found : lane;
+      // An arithmetic select: GCC compiled `mask != 0 ? found : lane` into a branch.
+      const int take = -static_cast<int>(mask != 0);
+      lane ^= (lane ^ found) & take;
     }
     buf.best_d[x] = static_cast<uint16_t>(dp - 1 - lane);
     buf.best_cost[x] = min_cost;
     for (int c = 0; c < chunks; ++c) _mm512_store_si512(lane_cost + 32 * c, cost[c]);
-    buf.cost_minus[x] = lane + 1 < dp ? lane_cost[lane + 1] : 0xFFFF;  // d - 1
-    buf.cost_plus[x] = lane > 0 ? lane_cost[lane - 1] : 0xFFFF;        // d + 1
-    if (want_second) {
+    buf.cost_minus[x] = lane_cost[lane + 1];  // d - 1 (0xFFFF beyond the last lane)
+    buf.cost_plus[x] = lane_cost[lane - 1];   // d + 1 (0xFFFF before lane 0)
+    if constexpr (kSecond) {
       if constexpr (P == 1 || P == 2) {
         // Up to 64 lanes: the lanes next to the winner as a mask register, from a shift (no
         // table load on the path from the winner to its rival).
-        const uint64_t near = lane == 0 ? 0x3u : uint64_t{0x7} << (lane - 1);
+        // Bits lane - 1 .. lane + 1 (lane 0: bits 0, 1; lane 63: bits 62, 63), without a branch.
+        // (The second term keeps bit lane + 1 where lane + 2 would leave the word.)
+        const uint64_t near = ((uint64_t{0x7} << lane) >> 1) | (uint64_t{0x3} << lane);
         __m512i m2 = _mm512_mask_mov_epi16(cost[0], static_cast<__mmask32>(near), all_ones);
         if constexpr (P == 2)
           m2 = _mm512_min_epu16(
@@ -306,12 +321,18 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
         buf.second[x] = second_best(cost, chunks, lane);
       }
     }
-    if (lr) {
-      const int k = x % kRightCopies;
+    if constexpr (kLr) {
+      const int k = x & (kRightCopies - 1);  // x >= 0
       update_right_winners(cost, chunks, lanes.d, buf.right_cost[k] + x - dp + 1,
                            buf.right_d[k] + x - dp + 1);
     }
-  }
+  };
+  // From x_full on no lane is outside the search: every lane is a searched disparity (D = Dp)
+  // and no window leaves the right image (x - r >= Dp - 1); x_full > r.
+  const int x_full = num_d == dp ? std::min(r + dp - 1, x_end) : x_end;
+  int x = r;
+  for (; x < x_full; ++x) pixel(x, std::true_type{});
+  for (; x < x_end; ++x) pixel(x, std::false_type{});
 }
 
 // finish_row (sad_kernel.h) for 16 pixels at a time: the same checks and the same float
@@ -376,26 +397,66 @@ void finish_row_vector(const BandBuffers& buf, const uint8_t* keep, const SadPar
   }
 }
 
-template <int P>
-void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
-          int y_begin, int y_end, SadScratch& scratch, const SadOutput& output) {
+// Whether every grey level of rows [y0, y1) of the image is at most 127 (slide_column's kNarrow).
+bool rows_at_most_127(const cv::Mat& image, int y0, int y1) {
+  uint8_t high = 0;
+  for (int y = y0; y < y1; ++y) {
+    const uint8_t* p = image.ptr<uint8_t>(y);
+    uint8_t row_high = 0;
+    for (int x = 0; x < image.cols; ++x) row_high |= p[x];
+    high |= row_high;
+  }
+  return high < 128;
+}
+
+template <int P, bool kNarrow, bool kLr, bool kSecond>
+void band_rows(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
+               const SadParams& prm, int y_begin, int y_end, SadScratch& scratch,
+               const SadOutput& output) {
   const BandShape b = band_shape<P>(left.cols, prm);
   const BandBuffers buf = band_buffers(b, scratch);
   const LaneConstants lanes(b);
-  first_window_column_sums<P>(left, right, y_begin, b, buf, scratch);
+  first_window_column_sums<P, kNarrow>(left, right, y_begin, b, buf, scratch);
   for (int y = y_begin; y < y_end; ++y) {
     const Rows rows = window_rows(left, right, y, y == y_begin, b, buf);
-    if (b.lr) {
+    if constexpr (kLr) {
       for (int k = 0; k < kRightCopies; ++k) {
         std::fill(buf.right_cost[k] - b.dp, buf.right_cost[k] + b.width, uint16_t{0xFFFF});
         std::fill(buf.right_d[k] - b.dp, buf.right_d[k] + b.width, uint16_t{0});
       }
     }
-    sweep_row<P>(rows, b, lanes, buf, scratch);
-    if (b.lr) merge_right_winners(buf, b.width);
+    sweep_row<P, kNarrow, kLr, kSecond>(rows, b, lanes, buf, scratch);
+    if constexpr (kLr) merge_right_winners(buf, b.width);
     finish_row_vector(buf, interest.empty() ? nullptr : interest.ptr<uint8_t>(y), prm, b.width,
                       output, y);
   }
+}
+
+template <int P, bool kNarrow>
+void band_narrow(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
+                 const SadParams& prm, int y_begin, int y_end, SadScratch& scratch,
+                 const SadOutput& output) {
+  const bool lr = prm.lr_tolerance >= 0, second = prm.uniqueness > 0 || prm.costs;
+  if (lr && second)
+    band_rows<P, kNarrow, true, true>(left, right, interest, prm, y_begin, y_end, scratch, output);
+  else if (lr)
+    band_rows<P, kNarrow, true, false>(left, right, interest, prm, y_begin, y_end, scratch, output);
+  else if (second)
+    band_rows<P, kNarrow, false, true>(left, right, interest, prm, y_begin, y_end, scratch, output);
+  else
+    band_rows<P, kNarrow, false, false>(left, right, interest, prm, y_begin, y_end, scratch,
+                                        output);
+}
+
+template <int P>
+void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
+          int y_begin, int y_end, SadScratch& scratch, const SadOutput& output) {
+  // The rows the band's windows read.
+  const int y0 = y_begin - prm.radius, y1 = y_end + prm.radius;
+  if (rows_at_most_127(left, y0, y1) && rows_at_most_127(right, y0, y1))
+    band_narrow<P, true>(left, right, interest, prm, y_begin, y_end, scratch, output);
+  else
+    band_narrow<P, false>(left, right, interest, prm, y_begin, y_end, scratch, output);
 }
 
 }  // namespace
