@@ -7,7 +7,6 @@
 // Report the ratios headloc / StereoBM of the same run.
 #include <benchmark/benchmark.h>
 
-#include <cstdlib>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/utility.hpp>
@@ -41,7 +40,6 @@ void run_headloc(benchmark::State& state, int prefilter_shift) {
   o.prefilter_shift = prefilter_shift;
   o.threads = static_cast<int>(state.range(1));
   cv::setNumThreads(o.threads);
-  if (std::getenv("X_NOLR") != nullptr) o.left_right_check = false;
   headloc::DisparityEngine engine(o);
   double sad_ms = 0, rest_ms = 0;
   for (auto _ : state) {

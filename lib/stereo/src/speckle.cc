@@ -85,6 +85,19 @@ HEADLOC_AVX2_CLONES void break_row(const int16_t* __restrict f, int n, int max_d
   }
 }
 
+// join[x] = 1 where x is linked (link[x]) and x - 1 is not, or is linked to another pair of runs
+// (run_above, run_here): the linked columns the union-find has to look at.
+HEADLOC_AVX2_CLONES void join_row(const uint8_t* __restrict link, const int* __restrict run_above,
+                                  const int* __restrict run_here, int n, uint8_t* __restrict join) {
+  if (n == 0) return;
+  join[0] = link[0];
+  for (int x = 1; x < n; ++x) {
+    const bool new_pair =
+        link[x - 1] == 0 || run_above[x] != run_above[x - 1] || run_here[x] != run_here[x - 1];
+    join[x] = static_cast<uint8_t>(link[x] & (new_pair ? 1 : 0));
+  }
+}
+
 // The first x >= from with a[x] != 0; a holds 8 sentinel bytes of 1 after its n entries, so the
 // word-wise scan stops at n at the latest.
 inline int next_set(const uint8_t* a, int from, int n) {
@@ -135,6 +148,7 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
   link_.assign(static_cast<size_t>(w), 0);
   valid_.assign(static_cast<size_t>(w) + 8, 1);
   run_break_.assign(static_cast<size_t>(w) + 8, 1);
+  join_.assign(static_cast<size_t>(w) + 8, 1);
   for (int y = 0; y < h; ++y) {
     const float* d = disparity.ptr<float>(y);
     to_fixed_row(d, w, fixed_here_.data());
@@ -155,10 +169,13 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
     }
     // Vertical links to the row above (a plain pass that vectorises, then the union-find on the
     // linked columns); consecutive pixels of the same pair of runs join once.
+    // Only the columns where a pair of linked runs begins (join_row, vectorised; found a word at
+    // a time): the others repeat the pair of the column before them, which the loop skipped
+    // anyway, so the unions are the same, in the same order, as over every linked column.
     link_row(fixed_above_.data(), fixed_here_.data(), w, max_diff, link_.data());
+    join_row(link_.data(), run_above_.data(), run_here_.data(), w, join_.data());
     int last_here = -1, last_above = -1;
-    for (int c = 0; c < w; ++c) {
-      if (!link_[static_cast<size_t>(c)]) continue;
+    for (int c = next_set(join_.data(), 0, w); c < w; c = next_set(join_.data(), c + 1, w)) {
       const int a = run_above_[static_cast<size_t>(c)], b = run_here_[static_cast<size_t>(c)];
       if (a == last_above && b == last_here) continue;
       last_above = a, last_here = b;

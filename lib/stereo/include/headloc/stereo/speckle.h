@@ -32,6 +32,8 @@ class SpeckleFilter {
   std::vector<int> run_above_, run_here_;  // per column: the run of a valid pixel
   std::vector<int16_t> fixed_above_, fixed_here_;
   std::vector<uint8_t> link_;  // per column: 1 where the pixel joins the one above
+  // per column: 1 where a linked column starts a new (run above, run here) pair; 8 sentinels
+  std::vector<uint8_t> join_;
   // per column, with 8 sentinel bytes of 1 after the row: 1 where the pixel is valid, and 1
   // where no run continues into it from the left (invalid, or a step of more than the range)
   std::vector<uint8_t> valid_, run_break_;
