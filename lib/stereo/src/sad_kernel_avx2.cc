@@ -335,11 +335,23 @@ struct LeftWinner {
 // The left winner-take-all: the minimal cost (phminposuw over the lanes' minimum), and the
 // smallest d (the largest lane) that has it.
 __attribute__((always_inline)) inline LeftWinner left_winner(const __m256i* cost, int chunks) {
-  __m256i m = cost[0];
-  for (int c = 1; c < chunks; ++c) m = _mm256_min_epu16(m, cost[c]);
-  const __m128i m8 = _mm_min_epu16(_mm256_castsi256_si128(m), _mm256_extracti128_si256(m, 1));
-  const uint16_t min_cost = static_cast<uint16_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(m8)));
-  const __m256i mv = _mm256_set1_epi16(static_cast<int16_t>(min_cost));
+  // The lanes' minimum as a tree (depth 2 for 4 chunks), then broadcast to every lane by a
+  // butterfly of shuffles and minima, staying in the vector unit: shorter than phminposuw and the
+  // round trip through a general register that the compare needs.
+  __m256i m;
+  if (chunks == 4) {
+    m = _mm256_min_epu16(_mm256_min_epu16(cost[0], cost[1]), _mm256_min_epu16(cost[2], cost[3]));
+  } else {
+    m = cost[0];
+    for (int c = 1; c < chunks; ++c) m = _mm256_min_epu16(m, cost[c]);
+  }
+  m = _mm256_min_epu16(m, _mm256_permute2x128_si256(m, m, 0x01));
+  m = _mm256_min_epu16(m, _mm256_shuffle_epi32(m, _MM_SHUFFLE(1, 0, 3, 2)));
+  m = _mm256_min_epu16(m, _mm256_shuffle_epi32(m, _MM_SHUFFLE(2, 3, 0, 1)));
+  const __m256i swap16 = _mm256_setr_epi8(2, 3, 0, 1, 6, 7, 4, 5, 10, 11, 8, 9, 14, 15, 12, 13, 2,
+                                          3, 0, 1, 6, 7, 4, 5, 10, 11, 8, 9, 14, 15, 12, 13);
+  const __m256i mv = _mm256_min_epu16(m, _mm256_shuffle_epi8(m, swap16));
+  const uint16_t min_cost = static_cast<uint16_t>(_mm256_cvtsi256_si32(mv));
   // Without branches: which chunk holds the winner depends on the pixel, and a mispredicted
   // search loop discarded the work of the following pixels already in flight. Two chunks per
   // 64-bit mask (2 bits per lane); the highest chunk pair with a match decides. The select is
