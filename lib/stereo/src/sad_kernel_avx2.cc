@@ -352,22 +352,24 @@ __attribute__((always_inline)) inline LeftWinner left_winner(const __m256i* cost
                                           3, 0, 1, 6, 7, 4, 5, 10, 11, 8, 9, 14, 15, 12, 13);
   const __m256i mv = _mm256_min_epu16(m, _mm256_shuffle_epi8(m, swap16));
   const uint16_t min_cost = static_cast<uint16_t>(_mm256_cvtsi256_si32(mv));
-  // Without branches: which chunk holds the winner depends on the pixel, and a mispredicted
-  // search loop discarded the work of the following pixels already in flight. Two chunks per
-  // 64-bit mask (2 bits per lane); the highest chunk pair with a match decides. The select is
-  // arithmetic: GCC compiled `mask != 0 ? found : lane` into a branch, which mispredicted
-  // whenever the winner moved between chunk pairs (perf, 2026-12-24 14:40).
+  // The lane: without branches (which chunk holds the winner depends on the pixel, and a
+  // mispredicted search discarded the work of the following pixels already in flight; GCC
+  // compiled `mask != 0 ? found : lane` into such a branch). The compares of a pair of chunks are
+  // packed to bytes, one mask bit per lane: packs interleaves the 8-lane quarters as lanes 0-7,
+  // 16-23, 8-15, 24-31, so bytes 1 and 2 of each 32-bit mask are swapped back (a delta swap in a
+  // general register). Two pairs per 64-bit mask; the highest group with a match decides.
+  const auto pair_mask = [&](int c) {
+    return static_cast<uint64_t>(static_cast<uint32_t>(_mm256_movemask_epi8(
+        _mm256_packs_epi16(_mm256_cmpeq_epi16(cost[c], mv), _mm256_cmpeq_epi16(cost[c + 1], mv)))));
+  };
   int lane = 0;
-  for (int c = 0; c < chunks; c += 2) {
-    const uint64_t lo =
-        static_cast<uint32_t>(_mm256_movemask_epi8(_mm256_cmpeq_epi16(cost[c], mv)));
-    const uint64_t hi =
-        c + 1 < chunks
-            ? static_cast<uint32_t>(_mm256_movemask_epi8(_mm256_cmpeq_epi16(cost[c + 1], mv)))
-            : 0u;
-    const uint64_t mask = (hi << 32) | lo;
-    const int found = 16 * c + (63 - __builtin_clzll(mask | 1)) / 2;
-    const int take = -static_cast<int>(mask != 0);  // all ones where this pair has a match
+  for (int c = 0; c < chunks; c += 4) {
+    uint64_t mask = pair_mask(c);
+    if (c + 2 < chunks) mask |= pair_mask(c + 2) << 32;
+    const uint64_t t = ((mask >> 8) ^ mask) & 0x0000FF000000FF00ULL;
+    mask ^= t | (t << 8);
+    const int found = 16 * c + (63 ^ __builtin_clzll(mask | 1));
+    const int take = -static_cast<int>(mask != 0);  // all ones where this group has a match
     lane ^= (lane ^ found) & take;
   }
   return {lane, min_cost};
