@@ -156,6 +156,11 @@ BandShape band_shape(int width, const SadParams& prm) {
 // copies is the same winner the single sweep in increasing d gives.
 constexpr int kRightCopies = 4;
 
+// The row's costs, pixel-major (SadScratch::cost): pixel x's Dp lanes at base + x * stride +
+// kCostPad, with kCostPad lanes of 0xFFFF before them (the sentinels on either side of every
+// pixel's lanes, so that the winner's neighbours are read without a branch).
+constexpr int kCostPad = 16;
+
 // The band's buffers in SadScratch: colsum (W x Dp), the padded right rows (entering, leaving),
 // a row of zeros, the per-pixel left winners with the costs beside them, and the right winners
 // (indexed by the right pixel xr, from -Dp; copy 0 holds the merged winners).
@@ -175,6 +180,13 @@ struct BandBuffers {
 BandBuffers band_buffers(const BandShape& b, SadScratch& scratch) {
   if (scratch.colsum.rows != b.width || scratch.colsum.cols != b.dp)
     scratch.colsum.create(b.width, b.dp, CV_16UC1);
+  // The row's costs (sweep_row): W + 1 pixels of kCostPad sentinels and Dp lanes, the sentinels
+  // 0xFFFF (the sweep writes only the lanes).
+  const int cost_len = (b.width + 1) * (b.dp + kCostPad);
+  if (scratch.cost.rows != 1 || scratch.cost.cols != cost_len) {
+    scratch.cost.create(1, cost_len, CV_16UC1);
+    scratch.cost.setTo(0xFFFF);
+  }
   const int row_len = b.width + b.dp + 64;
   if (scratch.rows.cols != row_len) {
     scratch.rows.create(5, row_len, CV_8UC1);
@@ -375,9 +387,13 @@ __attribute__((always_inline)) inline LeftWinner left_winner(const __m256i* cost
   return {lane, min_cost};
 }
 
-// One row of the band: the window sums slid along x, and at each x the left winner with its
-// neighbours' costs (sub-pixel), the second-best cost (kSecond) and the right winners (kLr). The
-// options are template arguments, not tests at every pixel.
+// One row of the band in two passes over x. The sweep: the window sums slid along x, written
+// to the row's cost buffer (lanes outside the search 0xFFFF), and the right winners (kLr), whose
+// running minima chain one pixel to the next. Then the winners, pixel by pixel independent of
+// each other: the left winner with its neighbours' costs (sub-pixel) and the second-best cost
+// (kSecond). In one pass the long chain from a pixel's sums through its winner to its rival
+// (about 70 cycles) kept little more than one pixel's vector work in flight; split, the winners
+// of consecutive pixels overlap. The options are template arguments, not tests at every pixel.
 template <int P, bool kNarrow, bool kLr, bool kSecond>
 void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lanes,
                const BandBuffers& buffers, SadScratch& scratch) {
@@ -389,12 +405,8 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   const int chunks = 2 * pairs;
   const int dp = 32 * pairs;
   const int r = b.r, x_end = b.width - r, num_d = b.num_d;
-  // The lanes' costs with a sentinel 0xFFFF on either side (lane -1 and lane dp), so that the
-  // winner's neighbours are read without a branch.
-  alignas(32) uint16_t lane_cost_buffer[kMaxPairs * 32 + 32];
-  uint16_t* const lane_cost = lane_cost_buffer + 16;
-  lane_cost[-1] = 0xFFFF;
-  lane_cost[dp] = 0xFFFF;
+  const size_t cost_stride = static_cast<size_t>(dp + kCostPad);
+  uint16_t* const cost_row = scratch.cost.ptr<uint16_t>(0) + kCostPad;
   LaneSums s;
   __m256i cost[2 * kMaxPairs] = {};
   // Hoisted for the same reason.
@@ -402,22 +414,17 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   const size_t step = scratch.colsum.step1();
   start_window_sums<P, kNarrow>(rows, r, pairs, colsum, step, s);
   static_assert((kRightCopies & (kRightCopies - 1)) == 0);
-  const auto pixel = [&](int x, auto masked) __attribute__((always_inline)) {
+  const auto sweep = [&](int x, auto masked) __attribute__((always_inline)) {
     if constexpr (decltype(masked)::value) {
       if (x > r) advance_window_sums<P, kNarrow>(rows, x, r, pairs, colsum, step, s);
-      mask_outside_search(s.acc, chunks, std::max(dp - num_d, dp - 1 - (x - r)), lanes.index, cost);
+      mask_outside_search(s.acc, chunks, std::max(dp - num_d, dp - 1 - (x - r)), lanes.index,
+                          cost);
     } else {
       advance_window_sums<P, kNarrow>(rows, x, r, pairs, colsum, step, s);
       for (int c = 0; c < chunks; ++c) cost[c] = s.acc[c];
     }
-    const LeftWinner w = left_winner(cost, chunks);
-    buf.best_d[x] = static_cast<uint16_t>(dp - 1 - w.lane);
-    buf.best_cost[x] = w.cost;
-    for (int c = 0; c < chunks; ++c)
-      _mm256_store_si256(reinterpret_cast<__m256i*>(lane_cost) + c, cost[c]);
-    buf.cost_minus[x] = lane_cost[w.lane + 1];  // d - 1 (0xFFFF beyond the last lane)
-    buf.cost_plus[x] = lane_cost[w.lane - 1];   // d + 1 (0xFFFF before lane 0)
-    if constexpr (kSecond) buf.second[x] = second_best(cost, chunks, w.lane);
+    __m256i* out = reinterpret_cast<__m256i*>(cost_row + cost_stride * static_cast<size_t>(x));
+    for (int c = 0; c < chunks; ++c) _mm256_store_si256(out + c, cost[c]);
     // Right winners: lane j is a candidate of right pixel x - dp + 1 + j.
     if constexpr (kLr) {
       const int k = x & (kRightCopies - 1);  // x >= 0
@@ -429,8 +436,21 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   // and no window leaves the right image (x - r >= Dp - 1); x_full > r.
   const int x_full = num_d == dp ? std::min(r + dp - 1, x_end) : x_end;
   int x = r;
-  for (; x < x_full; ++x) pixel(x, std::true_type{});
-  for (; x < x_end; ++x) pixel(x, std::false_type{});
+  for (; x < x_full; ++x) sweep(x, std::true_type{});
+  for (; x < x_end; ++x) sweep(x, std::false_type{});
+
+  for (x = r; x < x_end; ++x) {
+    const uint16_t* lane_cost = cost_row + cost_stride * static_cast<size_t>(x);
+    for (int c = 0; c < chunks; ++c)
+      cost[c] = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_cost) + c);
+    const LeftWinner w = left_winner(cost, chunks);
+    buf.best_d[x] = static_cast<uint16_t>(dp - 1 - w.lane);
+    buf.best_cost[x] = w.cost;
+    // Lane -1 is the sentinel before the pixel's lanes, lane dp the one before the next pixel's.
+    buf.cost_minus[x] = lane_cost[w.lane + 1];  // d - 1
+    buf.cost_plus[x] = lane_cost[w.lane - 1];   // d + 1
+    if constexpr (kSecond) buf.second[x] = second_best(cost, chunks, w.lane);
+  }
 }
 
 // finish_row (sad_kernel.h) for 8 pixels at a time, the rest by finish_pixels: the same checks
