@@ -417,8 +417,7 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   const auto sweep = [&](int x, auto masked) __attribute__((always_inline)) {
     if constexpr (decltype(masked)::value) {
       if (x > r) advance_window_sums<P, kNarrow>(rows, x, r, pairs, colsum, step, s);
-      mask_outside_search(s.acc, chunks, std::max(dp - num_d, dp - 1 - (x - r)), lanes.index,
-                          cost);
+      mask_outside_search(s.acc, chunks, std::max(dp - num_d, dp - 1 - (x - r)), lanes.index, cost);
     } else {
       advance_window_sums<P, kNarrow>(rows, x, r, pairs, colsum, step, s);
       for (int c = 0; c < chunks; ++c) cost[c] = s.acc[c];
