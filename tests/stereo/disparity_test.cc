@@ -352,5 +352,28 @@ TEST(SpeckleFilter, AgreesWithOpenCVsFilterSpecklesExactly) {
   }
 }
 
+// The same on random maps of small and odd widths (the vectorised rows' tails, runs touching the
+// borders, single columns), with a range that links many neighbours and one that links few.
+TEST(SpeckleFilter, AgreesWithOpenCVsFilterSpecklesOnRandomMaps) {
+  cv::RNG rng(7);
+  SpeckleFilter filter;  // reused across sizes, as the engine does
+  for (int trial = 0; trial < 60; ++trial) {
+    const int h = rng.uniform(1, 30), w = rng.uniform(1, 70);
+    cv::Mat d(h, w, CV_32FC1);
+    rng.fill(d, cv::RNG::UNIFORM, 0.0, 6.0);
+    const double hole_share = rng.uniform(0.0, 0.6);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x)
+        if (rng.uniform(0.0, 1.0) < hole_share) d.at<float>(y, x) = kInvalidDisparity;
+    const int size = rng.uniform(1, 40);
+    const float range = trial % 2 == 0 ? 1.0f : 3.0f;
+    cv::Mat ours = d.clone(), reference = d.clone();
+    filter.apply(ours, size, range);
+    reference_filter_speckles(reference, size, range);
+    ASSERT_EQ(cv::countNonZero(ours != reference), 0)
+        << "trial " << trial << ": " << w << "x" << h << " size " << size << " range " << range;
+  }
+}
+
 }  // namespace
 }  // namespace headloc

@@ -98,6 +98,56 @@ INSTANTIATE_TEST_SUITE_P(
         Params{"avx512", 5, 80, true, 0.0f, 0.0f}, Params{"avx512", 7, 20, true, 0.0f, 3.0f},
         Params{"avx512", 13, 7, true, 0.0f, 0.0f}));
 
+// The same on the crop with every grey level halved (0..127): the vector kernels then slide
+// their column sums with byte differences (the x-Sobel prefilter's range with cap <= 63, what the
+// monitor runs), a path of its own; with one pixel of 255 in the right image they do not.
+class SadAgreesWithReferenceNarrow : public ::testing::TestWithParam<Params> {};
+
+TEST_P(SadAgreesWithReferenceNarrow, Exactly) {
+  const auto [simd, block, n, lr, uniqueness, threshold] = GetParam();
+  ScopedSimd scoped(simd);
+  DisparityOptions o;
+  o.block = block;
+  o.max_disparity = n;
+  o.left_right_check = lr;
+  o.uniqueness = uniqueness;
+  o.interest_threshold = threshold;
+  o.interpolate = false;
+  o.prefilter = Prefilter::kNone;
+  o.speckle_size = 0;
+  o.threads = 2;
+  const Crop& c = cones_crop();
+  for (const bool one_bright_pixel : {false, true}) {
+    cv::Mat left = c.left / 2, right = c.right / 2;
+    double high = 0;
+    cv::minMaxLoc(right, nullptr, &high);
+    ASSERT_LE(high, 127.0);
+    if (one_bright_pixel) right.at<uint8_t>(right.rows / 2, right.cols / 3) = 255;
+    DisparityEngine engine(o);
+    const DisparityResult& result = engine.compute(left, right);
+    cv::Mat interest;
+    if (threshold > 0) interest_mask(left, {o.interest_k, threshold, block}, interest);
+    const ReferenceSad reference = reference_sad(left, right, interest, o);
+    EXPECT_EQ(count_differences(result.measured, reference.disparity), 0) << one_bright_pixel;
+    EXPECT_EQ(cv::countNonZero(result.best_cost != reference.best_cost), 0) << one_bright_pixel;
+    EXPECT_EQ(cv::countNonZero(result.second_cost != reference.second_cost), 0) << one_bright_pixel;
+    EXPECT_GT(cv::countNonZero(result.measured == result.measured), result.measured.total() / 4);
+  }
+}
+
+// Disparity ranges that are and are not multiples of the lanes (16 / 32 per vector), blocks
+// whose window reaches the crop's odd borders.
+INSTANTIATE_TEST_SUITE_P(Variants, SadAgreesWithReferenceNarrow,
+                         ::testing::Values(Params{"generic", 9, 32, true, 0.0f, 0.0f},
+                                           Params{"avx2", 9, 64, true, 0.0f, 0.0f},
+                                           Params{"avx2", 5, 33, true, 0.1f, 0.0f},
+                                           Params{"avx2", 15, 20, false, 0.0f, 3.0f},
+                                           Params{"avx2", 3, 80, true, 0.0f, 0.0f},
+                                           Params{"avx512", 9, 64, true, 0.0f, 0.0f},
+                                           Params{"avx512", 5, 33, true, 0.1f, 0.0f},
+                                           Params{"avx512", 15, 20, false, 0.0f, 3.0f},
+                                           Params{"avx512", 3, 80, true, 0.0f, 0.0f}));
+
 TEST(Confidence, IsTheCostMarginOfMeasuredPixels) {
   const cv::Mat best = (cv::Mat_<uint16_t>(1, 5) << 100, 100, 0, 50, 10);
   const cv::Mat second = (cv::Mat_<uint16_t>(1, 5) << 199, 100, 9, kNoSecondCost, 10);
