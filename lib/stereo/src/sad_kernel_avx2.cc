@@ -53,14 +53,17 @@ inline void slide_column(const Rows& rows, int x, int pairs, uint16_t* column, _
         _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rows.right_in + x + 1 + 32 * p));
     const __m256i f =
         _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rows.right_out + x + 1 + 32 * p));
-    const __m256i din = _mm256_or_si256(_mm256_subs_epu8(a, b), _mm256_subs_epu8(b, a));
-    const __m256i dout = _mm256_or_si256(_mm256_subs_epu8(e, f), _mm256_subs_epu8(f, e));
     __m256i delta_lo, delta_hi;
     if constexpr (kNarrow) {
+      // Grey levels <= 127: the differences fit signed bytes, |a - b| = abs(a - b).
+      const __m256i din = _mm256_abs_epi8(_mm256_sub_epi8(a, b));
+      const __m256i dout = _mm256_abs_epi8(_mm256_sub_epi8(e, f));
       const __m256i delta = _mm256_sub_epi8(din, dout);
       delta_lo = _mm256_cvtepi8_epi16(_mm256_castsi256_si128(delta));
       delta_hi = _mm256_cvtepi8_epi16(_mm256_extracti128_si256(delta, 1));
     } else {
+      const __m256i din = _mm256_or_si256(_mm256_subs_epu8(a, b), _mm256_subs_epu8(b, a));
+      const __m256i dout = _mm256_or_si256(_mm256_subs_epu8(e, f), _mm256_subs_epu8(f, e));
       delta_lo = _mm256_sub_epi16(_mm256_cvtepu8_epi16(_mm256_castsi256_si128(din)),
                                   _mm256_cvtepu8_epi16(_mm256_castsi256_si128(dout)));
       delta_hi = _mm256_sub_epi16(_mm256_cvtepu8_epi16(_mm256_extracti128_si256(din, 1)),

@@ -55,13 +55,17 @@ inline void slide_column(const Rows& rows, int x, int chunks, uint16_t* column, 
         _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rows.right_in + x + 1 + 32 * c));
     const __m256i f =
         _mm256_loadu_si256(reinterpret_cast<const __m256i*>(rows.right_out + x + 1 + 32 * c));
-    const __m256i din = _mm256_or_si256(_mm256_subs_epu8(a, b), _mm256_subs_epu8(b, a));
-    const __m256i dout = _mm256_or_si256(_mm256_subs_epu8(e, f), _mm256_subs_epu8(f, e));
     __m512i delta;
-    if constexpr (kNarrow)
+    if constexpr (kNarrow) {
+      // Grey levels <= 127: the differences fit signed bytes, |a - b| = abs(a - b).
+      const __m256i din = _mm256_abs_epi8(_mm256_sub_epi8(a, b));
+      const __m256i dout = _mm256_abs_epi8(_mm256_sub_epi8(e, f));
       delta = _mm512_cvtepi8_epi16(_mm256_sub_epi8(din, dout));
-    else
+    } else {
+      const __m256i din = _mm256_or_si256(_mm256_subs_epu8(a, b), _mm256_subs_epu8(b, a));
+      const __m256i dout = _mm256_or_si256(_mm256_subs_epu8(e, f), _mm256_subs_epu8(f, e));
       delta = _mm512_sub_epi16(_mm512_cvtepu8_epi16(din), _mm512_cvtepu8_epi16(dout));
+    }
     uint16_t* p = column + 32 * c;
     const __m512i sum = _mm512_add_epi16(_mm512_loadu_si512(p), delta);
     _mm512_storeu_si512(p, sum);
