@@ -104,8 +104,9 @@ TEST(DisparityEngine, IsDenseAndReusesBuffers) {
   EXPECT_GT(first.measured_coverage, 0.4);
   EXPECT_LT(first.measured_coverage, 1.0);
   // valid marks exactly the measured pixels.
-  EXPECT_EQ(cv::countNonZero(first.valid), cv::countNonZero((first.measured == first.measured) &
-                                                            (first.measured != kInvalidDisparity)));
+  EXPECT_EQ(cv::countNonZero(first.valid),
+            cv::countNonZero((first.measured == first.measured) &
+                             (first.measured != static_cast<double>(kInvalidDisparity))));
   const DisparityResult& second = engine.compute(left, right);
   EXPECT_EQ(second.disparity.data, disparity_data);
   EXPECT_EQ(second.measured.data, measured_data);
@@ -113,7 +114,7 @@ TEST(DisparityEngine, IsDenseAndReusesBuffers) {
 }
 
 TEST(Interpolation, FillsOcclusionsFromTheBackgroundAndSurfacesLinearly) {
-  cv::Mat d(1, 10, CV_32FC1, cv::Scalar(kInvalidDisparity));
+  cv::Mat d(1, 10, CV_32FC1, cv::Scalar(static_cast<double>(kInvalidDisparity)));
   d.at<float>(0, 0) = 5;   // background
   d.at<float>(0, 4) = 20;  // foreground: the hole 1..3 is next to a 15 px jump
   d.at<float>(0, 5) = 20;
@@ -123,7 +124,7 @@ TEST(Interpolation, FillsOcclusionsFromTheBackgroundAndSurfacesLinearly) {
   for (int x = 1; x <= 3; ++x) EXPECT_FLOAT_EQ(filled.at<float>(0, x), 5.0f);
   EXPECT_FLOAT_EQ(filled.at<float>(0, 6), 20.25f);
   EXPECT_FLOAT_EQ(filled.at<float>(0, 8), 20.75f);
-  cv::Mat rows(3, 4, CV_32FC1, cv::Scalar(kInvalidDisparity));
+  cv::Mat rows(3, 4, CV_32FC1, cv::Scalar(static_cast<double>(kInvalidDisparity)));
   rows.at<float>(1, 2) = 7;  // rows 0 and 2 have no measurement: filled along columns
   fill_disparity_holes(rows, filled);
   EXPECT_EQ(cv::countNonZero(filled == 7), 12);

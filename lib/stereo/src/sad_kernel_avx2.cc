@@ -408,7 +408,7 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   const int chunks = 2 * pairs;
   const int dp = 32 * pairs;
   const int r = b.r, x_end = b.width - r, num_d = b.num_d;
-  const size_t cost_stride = static_cast<size_t>(dp + kCostPad);
+  const size_t cost_stride = static_cast<size_t>(dp) + kCostPad;
   uint16_t* const cost_row = scratch.cost.ptr<uint16_t>(0) + kCostPad;
   LaneSums s;
   __m256i cost[2 * kMaxPairs] = {};
