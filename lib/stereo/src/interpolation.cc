@@ -128,7 +128,10 @@ void fill_disparity_holes(const cv::Mat& measured, cv::Mat& filled,
   measured.copyTo(filled);
   const int h = filled.rows, w = filled.cols;
   if (w == 0 || h == 0) return;
-  std::vector<uint8_t> mask(static_cast<size_t>(w) + 8, 0);
+  // The rows' finite masks, kept per thread so that the engine's frames allocate nothing
+  // (docs/stereo.md, "Memory").
+  thread_local std::vector<uint8_t> mask;
+  if (mask.size() < static_cast<size_t>(w) + 8) mask.resize(static_cast<size_t>(w) + 8);
   for (int y = 0; y < h; ++y) fill_row(filled.ptr<float>(y), w, options.smooth_gap_px, mask.data());
   const auto empty = [&](int y) { return !std::isfinite(filled.ptr<float>(y)[0]); };
   int y = 0;
