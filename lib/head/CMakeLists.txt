@@ -16,7 +16,7 @@ endif()
 configure_file(src/shipped_verifier.cc.in ${CMAKE_CURRENT_BINARY_DIR}/shipped_verifier.cc @ONLY)
 headloc_add_library(head
   SOURCES src/head_locator.cc src/head_stages.cc src/silhouette.cc src/floor_fit.cc
-    src/locate_pipeline.cc src/surface_fit.cc src/head_verifier.cc
+    src/locate_pipeline.cc src/surface_fit.cc src/head_verifier.cc src/head_kernels.cc
     ${CMAKE_CURRENT_BINARY_DIR}/shipped_verifier.cc
   DEPS headloc::core headloc::stereo headloc::skin opencv_core opencv_imgproc opencv_objdetect Eigen3::Eigen
   PRIVATE_DEPS nlohmann_json::nlohmann_json)

@@ -24,3 +24,7 @@ headloc_add_test(head_workcell_test
   SOURCES head_workcell_test.cc
   DEPS headloc::head headloc::testing headloc::skin
   LABELS no_asan)
+# The optimised verification loops against their references (head_kernels.h).
+headloc_add_test(head_kernels_test
+  SOURCES head_kernels_test.cc
+  DEPS headloc::head)

@@ -16,6 +16,7 @@
 #include "headloc/core/format.h"
 #include "headloc/core/image_io.h"
 #include "headloc/core/timer.h"
+#include "headloc/head/head_kernels.h"
 #include "headloc/head/head_stages.h"
 #include "headloc/head/head_verifier.h"
 
@@ -504,10 +505,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
   const GridImages grid = make_grid_images(disparity, skin, m.s, o);
   // Verification reads measured pixels only: interpolated ones are marked invalid.
   cv::Mat measured = disparity;
-  if (!valid.empty()) {
-    measured = disparity.clone();
-    measured.setTo(static_cast<double>(std::numeric_limits<float>::infinity()), valid == 0);
-  }
+  if (!valid.empty()) measured_disparity(disparity, valid, measured);  // head_kernels.h
   result.timing.prepare_ms = watch.elapsed_ms();
   watch.restart();
 

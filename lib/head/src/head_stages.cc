@@ -14,6 +14,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/stats.h"
+#include "headloc/head/head_kernels.h"
 
 namespace headloc {
 namespace {
@@ -597,22 +598,18 @@ void measure_level(const MeasureInput& in, const cv::Vec3d& c3, HeadMeasurements
   const int v0 = static_cast<int>(m.centre.y - 0.55 * px_per_m);
   const int v1 = static_cast<int>(m.centre.y + 0.15 * px_per_m);
   const int step = std::max(2, (u1 - u0) / 64);
-  const int u_first = std::max(0, in.options.unreliable_left_px);
+  LevelRowTest t;
+  t.f = c.f, t.cx = c.cx, t.cy = c.cy, t.fb = c.fb;
+  t.c3 = c3;
+  t.up = up;
+  t.u_first = std::max(0, in.options.unreliable_left_px);
+  t.cols = disparity.cols;
   long long level = 0, all = 0;
   for (int v = v0; v <= v1; v += step) {
     const float* d = v >= 0 && v < disparity.rows ? disparity.ptr<float>(v) : nullptr;
-    for (int u = u0; u <= u1; u += step) {
-      ++all;
-      if (d == nullptr || u < u_first || u >= disparity.cols || !valid_disparity(d[u])) continue;
-      const double z = c.fb / static_cast<double>(d[u]);
-      const cv::Vec3d q = cv::Vec3d((u - c.cx) * z / c.f, (v - c.cy) * z / c.f, z) - c3;
-      const double rise = q.dot(up);
-      const double r = cv::norm(q - rise * up);
-      // `&` rather than `&&`: one unpredictable branch on the square root's result (half of
-      // this function's time in the profile) becomes none.
-      level += static_cast<int>(r >= 0.17) & static_cast<int>(r <= 0.32) &
-               static_cast<int>(rise > -0.10) & static_cast<int>(rise < 0.06);
-    }
+    if (u1 >= u0) all += (u1 - u0) / step + 1;
+    // head_kernels.h: two points a vector, no branch on a point's result.
+    level += count_level_points(d, v, u0, u1, step, t);
   }
   m.level_share = all > 0 ? static_cast<double>(level) / static_cast<double>(all) : 0.0;
 }

@@ -9,6 +9,7 @@
 
 #include "headloc/core/error.h"
 #include "headloc/core/select.h"
+#include "headloc/head/head_kernels.h"
 
 namespace headloc {
 namespace {
@@ -143,25 +144,16 @@ struct NormalEquations {
 
 NormalEquations huber_normal_equations(const FitPixels& s, const Residuals& res, const Theta theta,
                                        double c) {
+  HuberNormalSums sums;  // head_kernels.h; the loop this was is its reference
+  huber_normal_sums(s.phi.data(), res.index.data(), res.r.data(), res.right_value.data(),
+                    res.right_dx.data(), res.r.size(), theta[4], c, sums);
   NormalEquations ne;
-  for (size_t j = 0; j < res.r.size(); ++j) {
-    const cv::Vec4d& f = s.phi[static_cast<size_t>(res.index[j])];
-    const double rj = res.r[j];
-    const double w = std::abs(rj) <= c ? 1.0 : c / std::abs(rj);
-    // d(prediction)/d(theta): prediction = gain R(u - d) + bias.
-    const double gd = -theta[4] * res.right_dx[j];
-    const double jrow[6] = {gd * f[0], gd * f[1], gd * f[2], gd * f[3], res.right_value[j], 1.0};
-    for (int a = 0; a < 6; ++a) {
-      const double wa = w * jrow[a];
-      ne.g[a] += wa * rj;
-      for (int b = a; b < 6; ++b) ne.h(a, b) += wa * jrow[b];
-    }
-    ne.wsum += w;
-    ne.wss += w * rj * rj;
-  }
   for (int a = 0; a < 6; ++a) {
-    for (int b = 0; b < a; ++b) ne.h(a, b) = ne.h(b, a);
+    ne.g[a] = sums.g[a];
+    for (int b = a; b < 6; ++b) ne.h(a, b) = ne.h(b, a) = sums.h[a][b];
   }
+  ne.wsum = sums.wsum;
+  ne.wss = sums.wss;
   return ne;
 }
 

@@ -1,0 +1,54 @@
+// Optimised inner loops of the head locator's verification, each next to the plain reference it
+// replaced; tests/head/head_kernels_test.cc checks that both give the same bits. None of them
+// changes what is measured: the same floating-point operations in the same order per value, only
+// several values at a time (SSE2, the x86-64 baseline; no fused multiply-add) and without the
+// data-dependent branches the profile showed (docs/monitor.md, "Measured 2026-12-24 15:50").
+#pragma once
+
+#include <cstddef>
+
+#include <opencv2/core.hpp>
+
+namespace headloc {
+
+// The disparity the verification reads: `disparity` (CV_32FC1) where `valid` (CV_8UC1, same
+// size) is non-zero, +infinity elsewhere, into `out` (reallocated only when its size or type
+// differs). An empty `valid` copies the disparity. The reference is OpenCV's
+// `out = disparity.clone(); out.setTo(inf, valid == 0)`.
+void measured_disparity(const cv::Mat& disparity, const cv::Mat& valid, cv::Mat& out);
+void measured_disparity_reference(const cv::Mat& disparity, const cv::Mat& valid, cv::Mat& out);
+
+// measure_level's test of one row of its sampling grid (head_stages.h): the points
+// u = u0, u0 + step, ... <= u1 of row v of a disparity row `d` (null: the row is outside the
+// image, no point counts), each back-projected with the camera, taken relative to the head's
+// centre c3 and split along `up` into a rise and a horizontal distance r; the count of the points
+// with a valid disparity (finite, > 0), u_first <= u < cols, 0.17 <= r <= 0.32 m and
+// -0.10 < rise < 0.06 m.
+struct LevelRowTest {
+  double f = 0, cx = 0, cy = 0, fb = 0;  // LocatorCamera
+  cv::Vec3d c3, up;                      // the head's centre (left camera, m), the floor's up
+  int u_first = 0, cols = 0;             // the first reliable column, the image width
+};
+long long count_level_points(const float* d, int v, int u0, int u1, int step,
+                             const LevelRowTest& t);
+long long count_level_points_reference(const float* d, int v, int u0, int u1, int step,
+                                       const LevelRowTest& t);
+
+// The Gauss-Newton normal equations of the photometric surface fit (surface_fit.cc) with Huber
+// weights w = min(1, c / |r|): for each used pixel j (phi[index[j]] its basis functions, r[j]
+// its residual, right_value[j] and right_dx[j] the right image and its x-derivative there),
+// J_j = (-gain R_x phi_0..3, R, 1), h += w J_j^T J_j (upper triangle, b >= a; the rest is left
+// as it was), g += w J_j r_j, wsum += w, wss += w r_j^2; summed in increasing j.
+struct HuberNormalSums {
+  double h[6][6] = {};
+  double g[6] = {};
+  double wsum = 0, wss = 0;
+};
+void huber_normal_sums(const cv::Vec4d* phi, const int* index, const double* r,
+                       const double* right_value, const double* right_dx, std::size_t n,
+                       double gain, double c, HuberNormalSums& out);
+void huber_normal_sums_reference(const cv::Vec4d* phi, const int* index, const double* r,
+                                 const double* right_value, const double* right_dx, std::size_t n,
+                                 double gain, double c, HuberNormalSums& out);
+
+}  // namespace headloc

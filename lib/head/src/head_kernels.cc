@@ -1,0 +1,266 @@
+#include "headloc/head/head_kernels.h"
+
+#include <bit>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+namespace headloc {
+namespace {
+
+constexpr float kInfF = std::numeric_limits<float>::infinity();
+
+void require_measured_inputs(const cv::Mat& disparity, const cv::Mat& valid) {
+  CV_Assert(disparity.type() == CV_32FC1);
+  CV_Assert(valid.empty() || (valid.type() == CV_8UC1 && valid.size() == disparity.size()));
+}
+
+// One point of measure_level's grid, as head_stages.cc computed it before this file: cv::Vec3d's
+// arithmetic (dot and norm sum from 0 in index order), `&` of the four bounds.
+bool level_point(const float* d, int u, int v, const LevelRowTest& t) {
+  if (d == nullptr || u < t.u_first || u >= t.cols) return false;
+  const float dv = d[u];
+  if (!(std::isfinite(dv) && dv > 0.0f)) return false;
+  const double z = t.fb / static_cast<double>(dv);
+  const cv::Vec3d q = cv::Vec3d((u - t.cx) * z / t.f, (v - t.cy) * z / t.f, z) - t.c3;
+  const double rise = q.dot(t.up);
+  const double r = cv::norm(q - rise * t.up);
+  return static_cast<bool>(static_cast<int>(r >= 0.17) & static_cast<int>(r <= 0.32) &
+                           static_cast<int>(rise > -0.10) & static_cast<int>(rise < 0.06));
+}
+
+}  // namespace
+
+void measured_disparity_reference(const cv::Mat& disparity, const cv::Mat& valid, cv::Mat& out) {
+  require_measured_inputs(disparity, valid);
+  out = disparity.clone();
+  if (!valid.empty()) out.setTo(static_cast<double>(kInfF), valid == 0);
+}
+
+void measured_disparity(const cv::Mat& disparity, const cv::Mat& valid, cv::Mat& out) {
+  require_measured_inputs(disparity, valid);
+  // A fresh buffer when out shares the disparity's (the caller's copy must not be overwritten).
+  if (out.data == disparity.data) out.release();
+  out.create(disparity.size(), CV_32FC1);
+  if (valid.empty()) {
+    disparity.copyTo(out);
+    return;
+  }
+  const int cols = disparity.cols;
+  for (int y = 0; y < disparity.rows; ++y) {
+    const float* __restrict d = disparity.ptr<float>(y);
+    const std::uint8_t* __restrict m = valid.ptr<std::uint8_t>(y);
+    float* __restrict o = out.ptr<float>(y);
+    int x = 0;
+#if defined(__SSE2__)
+    const __m128i zero = _mm_setzero_si128();
+    const __m128 inf = _mm_set1_ps(kInfF);
+    for (; x + 16 <= cols; x += 16) {
+      const __m128i bad8 = _mm_cmpeq_epi8(_mm_loadu_si128(reinterpret_cast<const __m128i*>(m + x)),
+                                          zero);  // 0xff: not valid
+      const __m128i lo16 = _mm_unpacklo_epi8(bad8, bad8), hi16 = _mm_unpackhi_epi8(bad8, bad8);
+      const __m128i bad32[4] = {_mm_unpacklo_epi16(lo16, lo16), _mm_unpackhi_epi16(lo16, lo16),
+                                _mm_unpacklo_epi16(hi16, hi16), _mm_unpackhi_epi16(hi16, hi16)};
+      for (int k = 0; k < 4; ++k) {
+        const __m128 bad = _mm_castsi128_ps(bad32[k]);
+        const __m128 v = _mm_loadu_ps(d + x + 4 * k);
+        _mm_storeu_ps(o + x + 4 * k, _mm_or_ps(_mm_and_ps(bad, inf), _mm_andnot_ps(bad, v)));
+      }
+    }
+#endif
+    for (; x < cols; ++x) o[x] = m[x] != 0 ? d[x] : kInfF;
+  }
+}
+
+long long count_level_points_reference(const float* d, int v, int u0, int u1, int step,
+                                       const LevelRowTest& t) {
+  long long level = 0;
+  for (int u = u0; u <= u1; u += step) level += level_point(d, u, v, t) ? 1 : 0;
+  return level;
+}
+
+long long count_level_points(const float* d, int v, int u0, int u1, int step,
+                             const LevelRowTest& t) {
+  if (d == nullptr) return 0;
+  long long level = 0;
+  int u = u0;
+#if defined(__SSE2__)
+  // Two points a vector, every operation of level_point in its order (the sums from 0 as
+  // cv::Vec3d's dot and norm do them); the lanes without a valid disparity are masked, not
+  // branched on.
+  const __m128d fb = _mm_set1_pd(t.fb), f = _mm_set1_pd(t.f), cx = _mm_set1_pd(t.cx);
+  const __m128d c3x = _mm_set1_pd(t.c3[0]), c3y = _mm_set1_pd(t.c3[1]), c3z = _mm_set1_pd(t.c3[2]);
+  const __m128d upx = _mm_set1_pd(t.up[0]), upy = _mm_set1_pd(t.up[1]), upz = _mm_set1_pd(t.up[2]);
+  const __m128d vy = _mm_set1_pd(v - t.cy), zero = _mm_setzero_pd();
+  const __m128d inf = _mm_set1_pd(std::numeric_limits<double>::infinity());
+  const __m128d r_lo = _mm_set1_pd(0.17), r_hi = _mm_set1_pd(0.32);
+  const __m128d rise_lo = _mm_set1_pd(-0.10), rise_hi = _mm_set1_pd(0.06);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const auto lane = [&](int uu) {
+    return uu >= t.u_first && uu < t.cols ? static_cast<double>(d[uu]) : nan;
+  };
+  for (; u + step <= u1; u += 2 * step) {
+    const __m128d dd = _mm_set_pd(lane(u + step), lane(u));
+    const __m128d uu = _mm_set_pd(static_cast<double>(u + step), static_cast<double>(u));
+    const __m128d valid = _mm_and_pd(_mm_cmpgt_pd(dd, zero), _mm_cmplt_pd(dd, inf));
+    const __m128d z = _mm_div_pd(fb, dd);
+    const __m128d qx = _mm_sub_pd(_mm_div_pd(_mm_mul_pd(_mm_sub_pd(uu, cx), z), f), c3x);
+    const __m128d qy = _mm_sub_pd(_mm_div_pd(_mm_mul_pd(vy, z), f), c3y);
+    const __m128d qz = _mm_sub_pd(z, c3z);
+    const __m128d rise =
+        _mm_add_pd(_mm_add_pd(_mm_add_pd(zero, _mm_mul_pd(qx, upx)), _mm_mul_pd(qy, upy)),
+                   _mm_mul_pd(qz, upz));
+    const __m128d wx = _mm_sub_pd(qx, _mm_mul_pd(upx, rise));
+    const __m128d wy = _mm_sub_pd(qy, _mm_mul_pd(upy, rise));
+    const __m128d wz = _mm_sub_pd(qz, _mm_mul_pd(upz, rise));
+    const __m128d r = _mm_sqrt_pd(_mm_add_pd(
+        _mm_add_pd(_mm_add_pd(zero, _mm_mul_pd(wx, wx)), _mm_mul_pd(wy, wy)), _mm_mul_pd(wz, wz)));
+    const __m128d in =
+        _mm_and_pd(_mm_and_pd(_mm_and_pd(valid, _mm_cmpge_pd(r, r_lo)), _mm_cmple_pd(r, r_hi)),
+                   _mm_and_pd(_mm_cmpgt_pd(rise, rise_lo), _mm_cmplt_pd(rise, rise_hi)));
+    level += std::popcount(static_cast<unsigned>(_mm_movemask_pd(in)));
+  }
+#endif
+  for (; u <= u1; u += step) level += level_point(d, u, v, t) ? 1 : 0;
+  return level;
+}
+
+void huber_normal_sums_reference(const cv::Vec4d* phi, const int* index, const double* r,
+                                 const double* right_value, const double* right_dx, std::size_t n,
+                                 double gain, double c, HuberNormalSums& out) {
+  for (std::size_t j = 0; j < n; ++j) {
+    const cv::Vec4d& f = phi[index[j]];
+    const double rj = r[j];
+    const double w = std::abs(rj) <= c ? 1.0 : c / std::abs(rj);
+    // d(prediction)/d(theta): prediction = gain R(u - d) + bias.
+    const double gd = -gain * right_dx[j];
+    const double jrow[6] = {gd * f[0], gd * f[1], gd * f[2], gd * f[3], right_value[j], 1.0};
+    for (int a = 0; a < 6; ++a) {
+      const double wa = w * jrow[a];
+      out.g[a] += wa * rj;
+      for (int b = a; b < 6; ++b) out.h[a][b] += wa * jrow[b];
+    }
+    out.wsum += w;
+    out.wss += w * rj * rj;
+  }
+}
+
+void huber_normal_sums(const cv::Vec4d* phi, const int* index, const double* r,
+                       const double* right_value, const double* right_dx, std::size_t n,
+                       double gain, double c, HuberNormalSums& out) {
+#if defined(__SSE2__)
+  // The reference's sums, two entries of a row a vector ((a, b) and (a, b + 1) both add
+  // w J_a J_{b, b+1}), each entry still summing its terms in increasing j. The reference lost
+  // its time to a mispredicted branch on |r| <= c and to accumulators kept in memory (each add
+  // waiting on the previous pixel's store): here the weights come first without a branch, and
+  // three passes over the pixels keep every accumulator in a register.
+  std::vector<double> weight(n);
+  {
+    const __m128d cv2 = _mm_set1_pd(c), one = _mm_set1_pd(1.0);
+    const __m128d abs_mask = _mm_castsi128_pd(_mm_set1_epi64x(0x7fffffffffffffffLL));
+    std::size_t j = 0;
+    for (; j + 2 <= n; j += 2) {
+      const __m128d a = _mm_and_pd(_mm_loadu_pd(r + j), abs_mask);
+      const __m128d inside = _mm_cmple_pd(a, cv2);
+      const __m128d q = _mm_div_pd(cv2, a);
+      _mm_storeu_pd(weight.data() + j,
+                    _mm_or_pd(_mm_and_pd(inside, one), _mm_andnot_pd(inside, q)));
+    }
+    for (; j < n; ++j) weight[j] = std::abs(r[j]) <= c ? 1.0 : c / std::abs(r[j]);
+  }
+  // J_j = (gd phi_0..3, R, 1), gd = -gain R_x, as the pairs (J0, J1), (J2, J3), (J4, J5); the
+  // pairs (J1, J2) and (J3, J4) by shuffles (not loads from a stored row: those missed the
+  // store forwarding).
+  struct Jacobian {
+    __m128d j01, j23, j45;
+  };
+  const auto jacobian = [&](std::size_t j) {
+    const cv::Vec4d& f = phi[index[j]];
+    const __m128d gd = _mm_set1_pd(-gain * right_dx[j]);
+    return Jacobian{_mm_mul_pd(gd, _mm_loadu_pd(&f[0])), _mm_mul_pd(gd, _mm_loadu_pd(&f[2])),
+                    _mm_set_pd(1.0, right_value[j])};
+  };
+  const auto acc = [](__m128d& s, __m128d wa, __m128d jb) {
+    s = _mm_add_pd(s, _mm_mul_pd(wa, jb));
+  };
+  const auto lo = [](__m128d v) { return _mm_unpacklo_pd(v, v); };
+  const auto hi = [](__m128d v) { return _mm_unpackhi_pd(v, v); };
+  const auto mid = [](__m128d a, __m128d b) { return _mm_shuffle_pd(a, b, 1); };  // (a1, b0)
+  const auto load = [](const double* p) { return _mm_loadu_pd(p); };
+  {  // rows 0 and 1, sum w and sum w r^2
+    __m128d h00 = load(&out.h[0][0]), h02 = load(&out.h[0][2]), h04 = load(&out.h[0][4]);
+    __m128d h11 = load(&out.h[1][1]), h13 = load(&out.h[1][3]);
+    double h15 = out.h[1][5];
+    __m128d sums = _mm_set_pd(out.wss, out.wsum);
+    for (std::size_t j = 0; j < n; ++j) {
+      const Jacobian jr = jacobian(j);
+      const double w = weight[j], rj = r[j];
+      const __m128d wa01 = _mm_mul_pd(_mm_set1_pd(w), jr.j01);
+      const __m128d wa0 = lo(wa01), wa1 = hi(wa01);
+      acc(h00, wa0, jr.j01);
+      acc(h02, wa0, jr.j23);
+      acc(h04, wa0, jr.j45);
+      acc(h11, wa1, mid(jr.j01, jr.j23));
+      acc(h13, wa1, mid(jr.j23, jr.j45));
+      h15 += _mm_cvtsd_f64(wa1) * 1.0;  // J5 = 1
+      sums = _mm_add_pd(sums, _mm_set_pd(w * rj * rj, w));
+    }
+    _mm_storeu_pd(&out.h[0][0], h00);
+    _mm_storeu_pd(&out.h[0][2], h02);
+    _mm_storeu_pd(&out.h[0][4], h04);
+    _mm_storeu_pd(&out.h[1][1], h11);
+    _mm_storeu_pd(&out.h[1][3], h13);
+    out.h[1][5] = h15;
+    out.wsum = _mm_cvtsd_f64(sums);
+    out.wss = _mm_cvtsd_f64(hi(sums));
+  }
+  {  // g and row 2
+    __m128d g01 = load(out.g), g23 = load(out.g + 2), g45 = load(out.g + 4);
+    __m128d h22 = load(&out.h[2][2]), h24 = load(&out.h[2][4]);
+    for (std::size_t j = 0; j < n; ++j) {
+      const Jacobian jr = jacobian(j);
+      const __m128d wv = _mm_set1_pd(weight[j]), rv = _mm_set1_pd(r[j]);
+      const __m128d wa01 = _mm_mul_pd(wv, jr.j01), wa23 = _mm_mul_pd(wv, jr.j23),
+                    wa45 = _mm_mul_pd(wv, jr.j45);
+      acc(g01, wa01, rv);
+      acc(g23, wa23, rv);
+      acc(g45, wa45, rv);
+      const __m128d wa2 = lo(wa23);
+      acc(h22, wa2, jr.j23);
+      acc(h24, wa2, jr.j45);
+    }
+    _mm_storeu_pd(out.g, g01);
+    _mm_storeu_pd(out.g + 2, g23);
+    _mm_storeu_pd(out.g + 4, g45);
+    _mm_storeu_pd(&out.h[2][2], h22);
+    _mm_storeu_pd(&out.h[2][4], h24);
+  }
+  {  // rows 3 to 5
+    __m128d h33 = load(&out.h[3][3]), h44 = load(&out.h[4][4]);
+    double h35 = out.h[3][5], h55 = out.h[5][5];
+    for (std::size_t j = 0; j < n; ++j) {
+      const Jacobian jr = jacobian(j);
+      const __m128d wv = _mm_set1_pd(weight[j]);
+      const __m128d wa23 = _mm_mul_pd(wv, jr.j23), wa45 = _mm_mul_pd(wv, jr.j45);
+      const __m128d wa3 = hi(wa23);
+      acc(h33, wa3, mid(jr.j23, jr.j45));
+      h35 += _mm_cvtsd_f64(wa3) * 1.0;
+      acc(h44, lo(wa45), jr.j45);
+      h55 += _mm_cvtsd_f64(hi(wa45)) * 1.0;
+    }
+    _mm_storeu_pd(&out.h[3][3], h33);
+    out.h[3][5] = h35;
+    _mm_storeu_pd(&out.h[4][4], h44);
+    out.h[5][5] = h55;
+  }
+#else
+  huber_normal_sums_reference(phi, index, r, right_value, right_dx, n, gain, c, out);
+#endif
+}
+
+}  // namespace headloc
