@@ -94,6 +94,14 @@ TEST(HeadKernels, LevelPointsMatchReference) {
     const long long expected = count_level_points_reference(row.data(), v, u0, u1, step, t);
     EXPECT_EQ(count_level_points(row.data(), v, u0, u1, step, t), expected)
         << "trial " << trial << " u " << u0 << ".." << u1 << " step " << step;
+    EXPECT_EQ(detail::count_level_points_sse2(row.data(), v, u0, u1, step, t), expected)
+        << "trial " << trial;
+#if defined(__x86_64__)
+    if (detail::level_points_use_avx()) {
+      EXPECT_EQ(detail::count_level_points_avx(row.data(), v, u0, u1, step, t), expected)
+          << "trial " << trial;
+    }
+#endif
     EXPECT_EQ(count_level_points(row.data(), v, u0, u0 + step, step, t),
               count_level_points_reference(row.data(), v, u0, u0 + step, step, t));
     EXPECT_EQ(count_level_points(nullptr, v, u0, u1, step, t), 0);

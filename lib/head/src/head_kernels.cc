@@ -1,6 +1,5 @@
 #include "headloc/head/head_kernels.h"
 
-#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -8,6 +7,9 @@
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
+#endif
+#if defined(__x86_64__)
+#include <immintrin.h>
 #endif
 
 namespace headloc {
@@ -84,8 +86,10 @@ long long count_level_points_reference(const float* d, int v, int u0, int u1, in
   return level;
 }
 
-long long count_level_points(const float* d, int v, int u0, int u1, int step,
-                             const LevelRowTest& t) {
+namespace detail {
+
+long long count_level_points_sse2(const float* d, int v, int u0, int u1, int step,
+                                  const LevelRowTest& t) {
   if (d == nullptr) return 0;
   long long level = 0;
   int u = u0;
@@ -123,11 +127,89 @@ long long count_level_points(const float* d, int v, int u0, int u1, int step,
     const __m128d in =
         _mm_and_pd(_mm_and_pd(_mm_and_pd(valid, _mm_cmpge_pd(r, r_lo)), _mm_cmple_pd(r, r_hi)),
                    _mm_and_pd(_mm_cmpgt_pd(rise, rise_lo), _mm_cmplt_pd(rise, rise_hi)));
-    level += std::popcount(static_cast<unsigned>(_mm_movemask_pd(in)));
+    const int lanes = _mm_movemask_pd(in);  // a 2-bit mask
+    level += (lanes & 1) + (lanes >> 1);
   }
 #endif
   for (; u <= u1; u += step) level += level_point(d, u, v, t) ? 1 : 0;
   return level;
+}
+
+#if defined(__x86_64__)
+// The same with four points a vector (AVX; no FMA, so no contraction: the same roundings).
+// Divisions and square roots are most of its time, and a 256-bit divide issues four at the
+// rate the 128-bit one issues two on current x86 cores.
+__attribute__((target("avx"))) long long count_level_points_avx(const float* d, int v, int u0,
+                                                                int u1, int step,
+                                                                const LevelRowTest& t) {
+  if (d == nullptr) return 0;
+  long long level = 0;
+  int u = u0;
+  const __m256d fb = _mm256_set1_pd(t.fb), f = _mm256_set1_pd(t.f), cx = _mm256_set1_pd(t.cx);
+  const __m256d c3x = _mm256_set1_pd(t.c3[0]), c3y = _mm256_set1_pd(t.c3[1]),
+                c3z = _mm256_set1_pd(t.c3[2]);
+  const __m256d upx = _mm256_set1_pd(t.up[0]), upy = _mm256_set1_pd(t.up[1]),
+                upz = _mm256_set1_pd(t.up[2]);
+  const __m256d vy = _mm256_set1_pd(v - t.cy), zero = _mm256_setzero_pd();
+  const __m256d inf = _mm256_set1_pd(std::numeric_limits<double>::infinity());
+  const __m256d r_lo = _mm256_set1_pd(0.17), r_hi = _mm256_set1_pd(0.32);
+  const __m256d rise_lo = _mm256_set1_pd(-0.10), rise_hi = _mm256_set1_pd(0.06);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const auto lane = [&](int uu) {
+    return uu >= t.u_first && uu < t.cols ? static_cast<double>(d[uu]) : nan;
+  };
+  for (; u + 3 * step <= u1; u += 4 * step) {
+    const __m256d dd =
+        _mm256_set_pd(lane(u + 3 * step), lane(u + 2 * step), lane(u + step), lane(u));
+    const __m256d uu =
+        _mm256_set_pd(static_cast<double>(u + 3 * step), static_cast<double>(u + 2 * step),
+                      static_cast<double>(u + step), static_cast<double>(u));
+    const __m256d valid =
+        _mm256_and_pd(_mm256_cmp_pd(dd, zero, _CMP_GT_OQ), _mm256_cmp_pd(dd, inf, _CMP_LT_OQ));
+    const __m256d z = _mm256_div_pd(fb, dd);
+    const __m256d qx =
+        _mm256_sub_pd(_mm256_div_pd(_mm256_mul_pd(_mm256_sub_pd(uu, cx), z), f), c3x);
+    const __m256d qy = _mm256_sub_pd(_mm256_div_pd(_mm256_mul_pd(vy, z), f), c3y);
+    const __m256d qz = _mm256_sub_pd(z, c3z);
+    const __m256d rise = _mm256_add_pd(
+        _mm256_add_pd(_mm256_add_pd(zero, _mm256_mul_pd(qx, upx)), _mm256_mul_pd(qy, upy)),
+        _mm256_mul_pd(qz, upz));
+    const __m256d wx = _mm256_sub_pd(qx, _mm256_mul_pd(upx, rise));
+    const __m256d wy = _mm256_sub_pd(qy, _mm256_mul_pd(upy, rise));
+    const __m256d wz = _mm256_sub_pd(qz, _mm256_mul_pd(upz, rise));
+    const __m256d r = _mm256_sqrt_pd(_mm256_add_pd(
+        _mm256_add_pd(_mm256_add_pd(zero, _mm256_mul_pd(wx, wx)), _mm256_mul_pd(wy, wy)),
+        _mm256_mul_pd(wz, wz)));
+    const __m256d in =
+        _mm256_and_pd(_mm256_and_pd(_mm256_and_pd(valid, _mm256_cmp_pd(r, r_lo, _CMP_GE_OQ)),
+                                    _mm256_cmp_pd(r, r_hi, _CMP_LE_OQ)),
+                      _mm256_and_pd(_mm256_cmp_pd(rise, rise_lo, _CMP_GT_OQ),
+                                    _mm256_cmp_pd(rise, rise_hi, _CMP_LT_OQ)));
+    const int lanes = _mm256_movemask_pd(in);  // a 4-bit mask
+    level += (lanes & 1) + ((lanes >> 1) & 1) + ((lanes >> 2) & 1) + (lanes >> 3);
+  }
+  for (; u <= u1; u += step) level += level_point(d, u, v, t) ? 1 : 0;
+  return level;
+}
+#endif
+
+bool level_points_use_avx() {
+#if defined(__x86_64__)
+  static const bool avx = __builtin_cpu_supports("avx");
+  return avx;
+#else
+  return false;
+#endif
+}
+
+}  // namespace detail
+
+long long count_level_points(const float* d, int v, int u0, int u1, int step,
+                             const LevelRowTest& t) {
+#if defined(__x86_64__)
+  if (detail::level_points_use_avx()) return detail::count_level_points_avx(d, v, u0, u1, step, t);
+#endif
+  return detail::count_level_points_sse2(d, v, u0, u1, step, t);
 }
 
 void huber_normal_sums_reference(const cv::Vec4d* phi, const int* index, const double* r,

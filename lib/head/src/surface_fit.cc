@@ -101,11 +101,18 @@ struct Residuals {
   std::vector<int> index;
   void compute(const FitPixels& s, const FitImages& im, const std::vector<double>& left_value,
                const Theta theta) {
-    r.clear();
-    right_value.clear();
-    right_dx.clear();
-    index.clear();
     const int n = static_cast<int>(s.px.size());
+    // Written through pointers into vectors of n, then cut to the pixels used (with push_back
+    // the loop kept its values in memory around the growth path that never runs).
+    r.resize(static_cast<size_t>(n));
+    right_value.resize(static_cast<size_t>(n));
+    right_dx.resize(static_cast<size_t>(n));
+    index.resize(static_cast<size_t>(n));
+    double* __restrict r_out = r.data();
+    double* __restrict value_out = right_value.data();
+    double* __restrict dx_out = right_dx.data();
+    int* __restrict index_out = index.data();
+    size_t used = 0;
     for (int i = 0; i < n; ++i) {
       const double d = model_disparity(theta, s.phi[static_cast<size_t>(i)]);
       const double xr = s.px[static_cast<size_t>(i)].x - d - im.right_box.x;
@@ -119,11 +126,16 @@ struct Residuals {
           (1 - a) * static_cast<double>(rrow[x0]) + a * static_cast<double>(rrow[x0 + 1]);
       const double gv =
           (1 - a) * static_cast<double>(grow[x0]) + a * static_cast<double>(grow[x0 + 1]);
-      r.push_back(left_value[static_cast<size_t>(i)] - (theta[4] * rv + theta[5]));
-      right_value.push_back(rv);
-      right_dx.push_back(gv);
-      index.push_back(i);
+      r_out[used] = left_value[static_cast<size_t>(i)] - (theta[4] * rv + theta[5]);
+      value_out[used] = rv;
+      dx_out[used] = gv;
+      index_out[used] = i;
+      ++used;
     }
+    r.resize(used);
+    right_value.resize(used);
+    right_dx.resize(used);
+    index.resize(used);
   }
 };
 

@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <array>
-#include <bit>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -13,6 +12,7 @@
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "headloc/core/bits.h"
 #include "headloc/core/error.h"
 #include "headloc/core/format.h"
 #include "headloc/core/stats.h"
@@ -40,7 +40,7 @@ int hamming(const std::uint8_t* a, const std::uint8_t* b) {
     std::uint64_t x, y;
     std::memcpy(&x, a + i, 8);
     std::memcpy(&y, b + i, 8);
-    bits += std::popcount(x ^ y);
+    bits += popcount64(x ^ y);  // headloc/core/bits.h: no libgcc call
   }
   return bits;
 }

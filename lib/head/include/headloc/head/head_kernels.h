@@ -33,6 +33,17 @@ long long count_level_points(const float* d, int v, int u0, int u1, int step,
                              const LevelRowTest& t);
 long long count_level_points_reference(const float* d, int v, int u0, int u1, int step,
                                        const LevelRowTest& t);
+namespace detail {
+// What count_level_points runs: the AVX version where the processor has AVX, else SSE2 (two
+// points a vector). Exposed for the test, which compares each with the reference.
+bool level_points_use_avx();
+long long count_level_points_sse2(const float* d, int v, int u0, int u1, int step,
+                                  const LevelRowTest& t);
+#if defined(__x86_64__)
+long long count_level_points_avx(const float* d, int v, int u0, int u1, int step,
+                                 const LevelRowTest& t);
+#endif
+}  // namespace detail
 
 // The Gauss-Newton normal equations of the photometric surface fit (surface_fit.cc) with Huber
 // weights w = min(1, c / |r|): for each used pixel j (phi[index[j]] its basis functions, r[j]
