@@ -160,6 +160,59 @@ TEST(HeadStages, SliceSearchFindsAHeadShapedBlob) {
   EXPECT_TRUE(none.empty());
 }
 
+// The score map is filled only where local_maxima reads it when the threshold is above the
+// unscored value: the candidates at a threshold are those of a scan of the whole (filled) map,
+// at a threshold below every value, that reach it, in the same order. Slices run one after
+// another, so a map's buffer often holds the previous slice's scores where it is not filled.
+TEST(HeadStages, SliceSearchAtAThresholdIsTheFullScanFiltered) {
+  cv::RNG rng(21);
+  for (int trial = 0; trial < 6; ++trial) {
+    HeadLocatorOptions o;
+    o.search_stride = 1 + trial % 3;
+    cv::Mat disparity(480, 640, CV_32FC1, cv::Scalar(0));
+    for (int k = 0; k < 12; ++k) {
+      const double z = rng.uniform(1.0, 5.0);
+      const double a = kCam.f * o.head_width_m / z;
+      cv::ellipse(disparity, cv::Point(rng.uniform(0, 640), rng.uniform(0, 480)),
+                  cv::Size(static_cast<int>(a * rng.uniform(0.3, 1.5)),
+                           static_cast<int>(a * rng.uniform(0.3, 2.0))),
+                  rng.uniform(0.0, 180.0), 0, 360, cv::Scalar(kCam.fb / z), cv::FILLED);
+    }
+    cv::Mat skin = cv::Mat::zeros(480, 640, CV_8UC1);
+    for (int k = 0; k < 6; ++k)
+      cv::circle(skin, cv::Point(rng.uniform(0, 640), rng.uniform(0, 480)), rng.uniform(5, 40), 255,
+                 cv::FILLED);
+    const std::vector<HeadSlice> slices = build_slices(kCam, {320, 240}, 2, o);
+    const GridImages g = make_grid_images(disparity, skin, 2, o);
+    HeadLocatorOptions all = o;
+    all.score_threshold = all.depth_only_score_threshold = -3;  // below kUnscored: every maximum
+    size_t found = 0;
+    for (const bool depth_only : {false, true}) {
+      const cv::Mat& depth = depth_only ? g.depth : g.skin_depth;
+      for (size_t k = 0; k < slices.size(); ++k) {
+        std::vector<SearchCandidate> got, every;
+        const SliceSearchCounts n = search_slice(slices[k], static_cast<int>(k), depth,
+                                                 g.skin_integral, o, depth_only, &got);
+        const SliceSearchCounts n_all = search_slice(slices[k], static_cast<int>(k), depth,
+                                                     g.skin_integral, all, depth_only, &every);
+        EXPECT_EQ(n.windows_scored, n_all.windows_scored);
+        const double threshold = depth_only ? o.depth_only_score_threshold : o.score_threshold;
+        std::vector<SearchCandidate> expected;
+        for (const SearchCandidate& c : every)
+          if (c.score >= threshold) expected.push_back(c);
+        ASSERT_EQ(got.size(), expected.size()) << "trial " << trial << " slice " << k;
+        for (size_t i = 0; i < got.size(); ++i) {
+          EXPECT_EQ(got[i].x, expected[i].x);
+          EXPECT_EQ(got[i].y, expected[i].y);
+          EXPECT_EQ(got[i].score, expected[i].score);
+        }
+        found += got.size();
+      }
+    }
+    EXPECT_GT(found, 0u) << "trial " << trial;
+  }
+}
+
 // The one suppression rule: overlap of the smaller box above nms_overlap AND depth within a slice.
 // slice_mask against the OpenCV reference it replaced (cv::inRange with the open lower bound, then
 // cv::boundingRect): on random depths with 0 (invalid), NaN and values exactly on both bounds, on

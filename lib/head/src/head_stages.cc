@@ -284,15 +284,28 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
   n.searched = true;
   cv::integral(mask, slice_integral, CV_32S);  // mask is 0/255
   const int nx = sl.x_max - sl.x_min + 1, ny = sl.y_max - sl.y_min + 1, st = o.search_stride;
-  // kUnscored (below any score) where no window was scored. std::fill on the continuous buffer:
-  // the Scalar constructor's element-wise fill was 14% of the head search (perf, head_bench).
-  cv::Mat score_map(ny, nx, CV_32FC1);
-  std::fill(score_map.ptr<float>(), score_map.ptr<float>() + score_map.total(), kUnscored);
-  int scored_x0 = nx, scored_x1 = -1, scored_y0 = ny, scored_y1 = -1;
   const int ix0 = std::max(0, bbox.x - sl.w + 1 - sl.x_min);
   const int ix1 = std::min(nx - 1, bbox.br().x - 1 - sl.x_min);
   const int iy0 = std::max(0, bbox.y - sl.h + 1 - sl.y_min);
   const int iy1 = std::min(ny - 1, bbox.br().y - 1 - sl.y_min);
+  const double threshold = depth_only ? o.depth_only_score_threshold : o.score_threshold;
+  // kUnscored (below any score) where no window was scored, std::fill on rows (the Scalar
+  // constructor's element-wise fill was 14% of the head search; perf, head_bench). Where
+  // local_maxima scans only the box of scored windows (the threshold above kUnscored), it reads
+  // that box and one stride around it, all inside the windows' range below and one stride
+  // around: only that is filled (the whole map was a third of search_slice's time, 55 slices of
+  // up to 300 kB a pass).
+  cv::Mat score_map(ny, nx, CV_32FC1);
+  cv::Rect filled(0, 0, nx, ny);
+  if (threshold > static_cast<double>(kUnscored)) {
+    const int fx0 = ix0 - ix0 % st - st, fy0 = iy0 - iy0 % st - st;
+    filled = cv::Rect(fx0, fy0, ix1 + st - fx0 + 1, iy1 + st - fy0 + 1) & filled;
+  }
+  for (int iy = filled.y; iy < filled.br().y; ++iy) {
+    float* row = score_map.ptr<float>(iy);
+    std::fill(row + filled.x, row + filled.br().x, kUnscored);
+  }
+  int scored_x0 = nx, scored_x1 = -1, scored_y0 = ny, scored_y1 = -1;
   const int last_col = slice_integral.cols - 1;
   for (int iy = iy0 - iy0 % st; iy <= iy1; iy += st) {
     const int y = sl.y_min + iy;
@@ -328,7 +341,6 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
       scored_y0 = std::min(scored_y0, iy), scored_y1 = std::max(scored_y1, iy);
     }
   }
-  const double threshold = depth_only ? o.depth_only_score_threshold : o.score_threshold;
   const cv::Rect scored = scored_x1 < 0 ? cv::Rect()
                                         : cv::Rect(scored_x0, scored_y0, scored_x1 - scored_x0 + 1,
                                                    scored_y1 - scored_y0 + 1);
