@@ -109,6 +109,42 @@ TEST(HeadStages, GridImagesKeepDepthNearSkinOnly) {
 
 // The slice search finds the head at its place and slice; without skin the depth-only pass finds
 // it with the lower score t C.
+// make_grid_images' skin-filtered depth in one pass against the OpenCV steps it replaced (copy,
+// dilate, compare, masked setTo), with invalid depths and skin at the borders, for dilations
+// of 0 and more.
+TEST(HeadStages, GridImagesMatchTheOpenCvSteps) {
+  cv::RNG rng(17);
+  for (const double dilation : {0.0, 6.0, 30.0}) {
+    HeadLocatorOptions o;
+    o.skin_filter_dilation_px = dilation;
+    cv::Mat disparity(480, 640, CV_32FC1);
+    rng.fill(disparity, cv::RNG::UNIFORM, -2.0, 60.0);
+    disparity.row(0).setTo(std::numeric_limits<double>::infinity());
+    cv::Mat skin = cv::Mat::zeros(480, 640, CV_8UC1);
+    for (int k = 0; k < 8; ++k)
+      cv::circle(skin, cv::Point(rng.uniform(0, 640), rng.uniform(0, 480)), rng.uniform(1, 50), 255,
+                 cv::FILLED);
+    skin.col(639).setTo(255);
+    const GridImages g = make_grid_images(disparity, skin, 2, o);
+    cv::Mat expected;
+    g.depth.copyTo(expected);
+    cv::Mat keep;
+    const int r = static_cast<int>(std::lround(dilation / 2));
+    if (r > 0) {
+      cv::dilate(g.skin, keep, cv::getStructuringElement(cv::MORPH_RECT, {2 * r + 1, 2 * r + 1}));
+    } else {
+      keep = g.skin;
+    }
+    expected.setTo(0.0, keep == 0);
+    ASSERT_EQ(g.skin_depth.type(), CV_32FC1);
+    EXPECT_EQ(cv::norm(g.skin_depth, expected, cv::NORM_INF), 0.0) << "dilation " << dilation;
+    EXPECT_GT(cv::countNonZero(g.skin_depth), 0);
+    o.skin_filtered_shape = false;
+    const GridImages plain = make_grid_images(disparity, skin, 2, o);
+    EXPECT_EQ(cv::norm(plain.skin_depth, plain.depth, cv::NORM_INF), 0.0);
+  }
+}
+
 TEST(HeadStages, SliceSearchFindsAHeadShapedBlob) {
   HeadLocatorOptions o;
   const cv::Point2d c(320, 200);

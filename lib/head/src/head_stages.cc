@@ -165,10 +165,10 @@ GridImages make_grid_images(const cv::Mat& disparity, const cv::Mat& skin, int s
       dout[x] = valid_disparity(dv) ? dv : 0.0f;
     }
   }
-  g.depth.copyTo(g.skin_depth);
   if (o.skin_filtered_shape) {
     // The seed's skin-filtered depth, with the skin mask grown so that the whole head around the
-    // face (hair, ears, a turned head's side) keeps its depth.
+    // face (hair, ears, a turned head's side) keeps its depth. One pass (it was a copy, a
+    // compare and a masked setTo: the same values, HeadStages.GridImagesMatchTheOpenCvSteps).
     cv::Mat keep;
     const int r = static_cast<int>(std::lround(o.skin_filter_dilation_px / s));
     if (r > 0) {
@@ -176,7 +176,15 @@ GridImages make_grid_images(const cv::Mat& disparity, const cv::Mat& skin, int s
     } else {
       keep = g.skin;
     }
-    g.skin_depth.setTo(0.0, keep == 0);
+    g.skin_depth.create(grid, CV_32FC1);
+    for (int y = 0; y < grid.height; ++y) {
+      const float* __restrict d = g.depth.ptr<float>(y);
+      const std::uint8_t* __restrict k = keep.ptr<std::uint8_t>(y);
+      float* __restrict out = g.skin_depth.ptr<float>(y);
+      for (int x = 0; x < grid.width; ++x) out[x] = k[x] != 0 ? d[x] : 0.0f;
+    }
+  } else {
+    g.depth.copyTo(g.skin_depth);
   }
   cv::integral(g.skin, g.skin_integral, CV_32S);
   g.depth_rows = row_value_ranges(g.depth);
