@@ -3,6 +3,8 @@
 
 #include <gtest/gtest.h>
 
+#include <bit>
+#include <cstdint>
 #include <cstring>
 #include <limits>
 #include <vector>
@@ -20,7 +22,9 @@ bool same_bits(const cv::Mat& a, const cv::Mat& b) {
   return true;
 }
 
-bool same_bits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+bool same_bits(double a, double b) {
+  return std::bit_cast<std::uint64_t>(a) == std::bit_cast<std::uint64_t>(b);
+}
 
 // Random disparities with the values the engine hands over (0, NaN, +-inf, negative, ordinary)
 // and a validity mask of 0, 1 and 255, on odd widths (the vector loop's tails), a view into a
