@@ -14,6 +14,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/stats.h"
+#include "headloc/head/head_kernels.h"
 
 namespace headloc {
 namespace {
@@ -164,10 +165,10 @@ GridImages make_grid_images(const cv::Mat& disparity, const cv::Mat& skin, int s
       dout[x] = valid_disparity(dv) ? dv : 0.0f;
     }
   }
-  g.depth.copyTo(g.skin_depth);
   if (o.skin_filtered_shape) {
     // The seed's skin-filtered depth, with the skin mask grown so that the whole head around the
-    // face (hair, ears, a turned head's side) keeps its depth.
+    // face (hair, ears, a turned head's side) keeps its depth. One pass (it was a copy, a
+    // compare and a masked setTo: the same values, HeadStages.GridImagesMatchTheOpenCvSteps).
     cv::Mat keep;
     const int r = static_cast<int>(std::lround(o.skin_filter_dilation_px / s));
     if (r > 0) {
@@ -175,7 +176,15 @@ GridImages make_grid_images(const cv::Mat& disparity, const cv::Mat& skin, int s
     } else {
       keep = g.skin;
     }
-    g.skin_depth.setTo(0.0, keep == 0);
+    g.skin_depth.create(grid, CV_32FC1);
+    for (int y = 0; y < grid.height; ++y) {
+      const float* __restrict d = g.depth.ptr<float>(y);
+      const std::uint8_t* __restrict k = keep.ptr<std::uint8_t>(y);
+      float* __restrict out = g.skin_depth.ptr<float>(y);
+      for (int x = 0; x < grid.width; ++x) out[x] = k[x] != 0 ? d[x] : 0.0f;
+    }
+  } else {
+    g.depth.copyTo(g.skin_depth);
   }
   cv::integral(g.skin, g.skin_integral, CV_32S);
   g.depth_rows = row_value_ranges(g.depth);
@@ -283,15 +292,28 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
   n.searched = true;
   cv::integral(mask, slice_integral, CV_32S);  // mask is 0/255
   const int nx = sl.x_max - sl.x_min + 1, ny = sl.y_max - sl.y_min + 1, st = o.search_stride;
-  // kUnscored (below any score) where no window was scored. std::fill on the continuous buffer:
-  // the Scalar constructor's element-wise fill was 14% of the head search (perf, head_bench).
-  cv::Mat score_map(ny, nx, CV_32FC1);
-  std::fill(score_map.ptr<float>(), score_map.ptr<float>() + score_map.total(), kUnscored);
-  int scored_x0 = nx, scored_x1 = -1, scored_y0 = ny, scored_y1 = -1;
   const int ix0 = std::max(0, bbox.x - sl.w + 1 - sl.x_min);
   const int ix1 = std::min(nx - 1, bbox.br().x - 1 - sl.x_min);
   const int iy0 = std::max(0, bbox.y - sl.h + 1 - sl.y_min);
   const int iy1 = std::min(ny - 1, bbox.br().y - 1 - sl.y_min);
+  const double threshold = depth_only ? o.depth_only_score_threshold : o.score_threshold;
+  // kUnscored (below any score) where no window was scored, std::fill on rows (the Scalar
+  // constructor's element-wise fill was 14% of the head search; perf, head_bench). Where
+  // local_maxima scans only the box of scored windows (the threshold above kUnscored), it reads
+  // that box and one stride around it, all inside the windows' range below and one stride
+  // around: only that is filled (the whole map was a third of search_slice's time, 55 slices of
+  // up to 300 kB a pass).
+  cv::Mat score_map(ny, nx, CV_32FC1);
+  cv::Rect filled(0, 0, nx, ny);
+  if (threshold > static_cast<double>(kUnscored)) {
+    const int fx0 = ix0 - ix0 % st - st, fy0 = iy0 - iy0 % st - st;
+    filled = cv::Rect(fx0, fy0, ix1 + st - fx0 + 1, iy1 + st - fy0 + 1) & filled;
+  }
+  for (int iy = filled.y; iy < filled.br().y; ++iy) {
+    float* row = score_map.ptr<float>(iy);
+    std::fill(row + filled.x, row + filled.br().x, kUnscored);
+  }
+  int scored_x0 = nx, scored_x1 = -1, scored_y0 = ny, scored_y1 = -1;
   const int last_col = slice_integral.cols - 1;
   for (int iy = iy0 - iy0 % st; iy <= iy1; iy += st) {
     const int y = sl.y_min + iy;
@@ -327,7 +349,6 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
       scored_y0 = std::min(scored_y0, iy), scored_y1 = std::max(scored_y1, iy);
     }
   }
-  const double threshold = depth_only ? o.depth_only_score_threshold : o.score_threshold;
   const cv::Rect scored = scored_x1 < 0 ? cv::Rect()
                                         : cv::Rect(scored_x0, scored_y0, scored_x1 - scored_x0 + 1,
                                                    scored_y1 - scored_y0 + 1);
@@ -597,22 +618,18 @@ void measure_level(const MeasureInput& in, const cv::Vec3d& c3, HeadMeasurements
   const int v0 = static_cast<int>(m.centre.y - 0.55 * px_per_m);
   const int v1 = static_cast<int>(m.centre.y + 0.15 * px_per_m);
   const int step = std::max(2, (u1 - u0) / 64);
-  const int u_first = std::max(0, in.options.unreliable_left_px);
+  LevelRowTest t;
+  t.f = c.f, t.cx = c.cx, t.cy = c.cy, t.fb = c.fb;
+  t.c3 = c3;
+  t.up = up;
+  t.u_first = std::max(0, in.options.unreliable_left_px);
+  t.cols = disparity.cols;
   long long level = 0, all = 0;
   for (int v = v0; v <= v1; v += step) {
     const float* d = v >= 0 && v < disparity.rows ? disparity.ptr<float>(v) : nullptr;
-    for (int u = u0; u <= u1; u += step) {
-      ++all;
-      if (d == nullptr || u < u_first || u >= disparity.cols || !valid_disparity(d[u])) continue;
-      const double z = c.fb / static_cast<double>(d[u]);
-      const cv::Vec3d q = cv::Vec3d((u - c.cx) * z / c.f, (v - c.cy) * z / c.f, z) - c3;
-      const double rise = q.dot(up);
-      const double r = cv::norm(q - rise * up);
-      // `&` rather than `&&`: one unpredictable branch on the square root's result (half of
-      // this function's time in the profile) becomes none.
-      level += static_cast<int>(r >= 0.17) & static_cast<int>(r <= 0.32) &
-               static_cast<int>(rise > -0.10) & static_cast<int>(rise < 0.06);
-    }
+    if (u1 >= u0) all += (u1 - u0) / step + 1;
+    // head_kernels.h: two points a vector, no branch on a point's result.
+    level += count_level_points(d, v, u0, u1, step, t);
   }
   m.level_share = all > 0 ? static_cast<double>(level) / static_cast<double>(all) : 0.0;
 }
