@@ -12,6 +12,11 @@ if(TARGET headloc_pose_data)
                                            headloc::core Boost::program_options)
   target_include_directories(pose_curve PRIVATE ${PROJECT_SOURCE_DIR}/apps)
   headloc_common_flags(pose_curve)
+  # The model-based registration against the mean head on rendered views (an experiment).
+  add_executable(pose_register pose_register.cc)
+  target_link_libraries(pose_register PRIVATE headloc::pose_data headloc::pose headloc::testing
+                                              headloc::core Boost::program_options)
+  headloc_common_flags(pose_register)
   headloc_add_bench(pose_bench
     SOURCES pose_bench.cc
     DEPS headloc::pose_data headloc::pose headloc::testing headloc::stereo headloc::head)

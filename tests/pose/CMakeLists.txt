@@ -5,6 +5,11 @@ if(TARGET headloc_pose_data)
     SOURCES pose_test.cc
     DEPS headloc::pose headloc::pose_data headloc::testing headloc::core
     LABELS no_asan)
+  # The registration against the mean head (renders a few near views: no_asan).
+  headloc_add_test(pose_registration_test
+    SOURCES pose_registration_test.cc
+    DEPS headloc::pose headloc::pose_data headloc::testing headloc::core
+    LABELS no_asan)
   headloc_add_test(pose_features_test
     SOURCES pose_features_test.cc
     DEPS headloc::pose headloc::core)
