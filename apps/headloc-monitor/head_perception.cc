@@ -76,9 +76,9 @@ void HeadPerception::warm_up() {
   process(f, SearchPlan{});
 }
 
-void HeadPerception::enable_pose(PoseModel model) {
+void HeadPerception::enable_pose(PoseModel model, const PoseEstimatorOptions& options) {
   if (!model.trained()) throw Error("HeadPerception::enable_pose: the pose model is not trained");
-  pose_.emplace(std::move(model), PoseCamera::from_rig(rig_));
+  pose_.emplace(std::move(model), PoseCamera::from_rig(rig_), options);
 }
 
 std::string HeadPerception::describe() const {

@@ -53,9 +53,9 @@ class HeadPerception : public PerceptionPipeline {
   // Runs one synthetic frame through every stage, so that buffers, tables and thread pools exist
   // before the first camera frame (whose processing would otherwise take 3-4x longer).
   void warm_up();
-  // Estimates each head's pose with this model from now on (attention on); throws Error for a
-  // model that is not trained.
-  void enable_pose(PoseModel model);
+  // Estimates each head's pose with this model (and estimator options) from now on (attention
+  // on); throws Error for a model that is not trained.
+  void enable_pose(PoseModel model, const PoseEstimatorOptions& options = {});
   bool pose_enabled() const { return pose_.has_value(); }
 
   // The last frame's intermediate images (for the recorder of annotated views and tests).

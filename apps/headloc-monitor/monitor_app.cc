@@ -224,7 +224,9 @@ void enable_attention(const AttentionOptions& attention, const fs::path& config_
   if (!fs::exists(attention.pose_model))
     throw FileError(attention.pose_model, "no such pose model (key 'attention.pose_model' of " +
                                               config_file.string() + ")");
-  perception.enable_pose(PoseModel::read(attention.pose_model));
+  PoseEstimatorOptions pose;
+  pose.align = attention.pose_align;
+  perception.enable_pose(PoseModel::read(attention.pose_model), pose);
 }
 
 SkinModel load_skin_model(const MonitorConfig& config, const fs::path& config_file) {

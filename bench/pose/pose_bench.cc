@@ -13,6 +13,7 @@
 
 #include "headloc/head/locate_pipeline.h"
 #include "headloc/pose/pose_estimator.h"
+#include "headloc/pose/pose_registration.h"
 #include "headloc/stereo/disparity.h"
 #include "headloc/testing/pose_data.h"
 #include "headloc/testing/workcell_scene.h"
@@ -83,6 +84,29 @@ void BM_PoseFeaturesWithIntensity(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_PoseFeaturesWithIntensity)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
+
+// The registration of the measured head points to the mean head (pose_registration.h; not in
+// the estimator: docs/pose.md "Fifth pass"), from the estimator's pose, 300 points, 12 steps;
+// the distance field is built once outside the loop.
+void BM_PoseRegistration(benchmark::State& state) {
+  const Frame& f = frame(static_cast<double>(state.range(0)));
+  static const HeadDistanceField field = [] {
+    const HeadLibrary heads = load_head_library(kRoot / "data/heads");
+    return HeadDistanceField(
+        head_surface_from_mesh(heads.neutral->vertices, heads.neutral->triangles), 0.004, 0.04);
+  }();
+  const PoseCamera cam = PoseCamera::from_rig(f.view.scene.rig);
+  const auto start = PoseEstimator(shipped(), cam)
+                         .estimate(f.disparity, f.measured, f.view.scene.left, f.view.center_given);
+  const cv::Vec3d a = start ? start->angles_deg : cv::Vec3d(0, 0, 0);
+  PoseRegistrationOptions o;
+  o.tukey_m = 0.01;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(
+        register_head_pose(f.disparity, f.measured, cam, f.view.center_given, a, field, o));
+  }
+}
+BENCHMARK(BM_PoseRegistration)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
 
 // Peer: OpenCV's HOG (64 x 64 window, 8 px cells, 16 px blocks) of the grey head window.
 void BM_OpenCV_HogOfHeadWindow(benchmark::State& state) {

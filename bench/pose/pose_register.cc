@@ -69,7 +69,9 @@ int main(int argc, char** argv) {
   std::string tukeys = "0.015", yaw_starts = "", priors = "0", points = "300", iters = "12";
   std::string voxels = "0.004";
   int first = 50000, people = 10, views = 12;
-  double band = 0.04, coarse = 0, window = 0.26, scale = 0.23 / 0.235;
+  double band = 0.04, coarse = 0, window = 0.26, model_weight = 0;
+  int model_stride = 8;
+  double scale = 0.23 / 0.235;
   bool table = false, ideal = false, truth_start = false;
   po::options_description desc("pose_register");
   desc.add_options()("help", "")("heads", po::value(&heads_dir))("identities", po::value(&ids))(
@@ -78,7 +80,8 @@ int main(int argc, char** argv) {
       "yaw-starts", po::value(&yaw_starts))("prior", po::value(&priors))(
       "points", po::value(&points))("iterations", po::value(&iters))("voxel", po::value(&voxels))(
       "band", po::value(&band))("scale", po::value(&scale))("coarse", po::value(&coarse))(
-      "window", po::value(&window))("table", po::bool_switch(&table))(
+      "window", po::value(&window))("model-weight", po::value(&model_weight))(
+      "model-stride", po::value(&model_stride))("table", po::bool_switch(&table))(
       "ideal", po::bool_switch(&ideal))("truth-start", po::bool_switch(&truth_start));
   po::variables_map vm;
   po::store(po::parse_command_line(argc, argv, desc), vm);
@@ -142,6 +145,8 @@ int main(int argc, char** argv) {
     }
     print_line("estimator (aligned): the start", samples, starts, table);
     const HeadMesh& mean = *heads.neutral;
+    const HeadSurface coarse_surface =
+        head_surface_from_mesh(mean.vertices, mean.triangles, model_stride);
     for (double voxel : parse_list(voxels)) {
       const auto tb = std::chrono::steady_clock::now();
       const HeadDistanceField field(head_surface_from_mesh(mean.vertices, mean.triangles), voxel,
@@ -161,6 +166,7 @@ int main(int argc, char** argv) {
               ro.scale = scale;
               ro.coarse_tukey_m = coarse;
               ro.window_m = window;
+              ro.model_cost_weight = model_weight;
               ro.yaw_starts_deg = parse_list(yaw_starts);
               std::vector<PoseEstimate> out = starts;
               int failed = 0;
@@ -175,7 +181,7 @@ int main(int argc, char** argv) {
                                                      s.center_given[2]);
                 const cv::Vec3d a0 = truth_start ? s.truth : s.start.angles_deg;
                 const auto r = register_head_pose(ideal ? s.ideal : s.disparity, {}, s.camera, c0,
-                                                  a0, field, ro);
+                                                  a0, field, ro, &coarse_surface);
                 if (!r) {
                   ++failed;
                   continue;

@@ -209,7 +209,7 @@ TEST(MonitorConfig, AttentionIsOffWhenAbsentAndParsedWhenGiven) {
   const MonitorConfig c = parse_monitor_config(
       std::string(kGood) +
           "attention: {pose_model: models/pose.yml.gz, facing_limit_deg: 25, max_sigma_deg: 15, "
-          "stricter_within_m: 2.2, stricter_steps: 2}\n",
+          "stricter_within_m: 2.2, stricter_steps: 2, pose_align: false}\n",
       "/etc/headloc/cell.yml");
   ASSERT_TRUE(c.attention.has_value());
   EXPECT_EQ(c.attention->pose_model, std::filesystem::path("/etc/headloc/models/pose.yml.gz"));
@@ -217,11 +217,13 @@ TEST(MonitorConfig, AttentionIsOffWhenAbsentAndParsedWhenGiven) {
   EXPECT_NEAR(c.attention->max_sigma_deg, 15, kTol);
   EXPECT_NEAR(c.attention->stricter_within_m, 2.2, kTol);
   EXPECT_EQ(c.attention->stricter_steps, 2);
+  EXPECT_FALSE(c.attention->pose_align);
   const MonitorConfig d = parse_monitor_config(
       std::string(kGood) + "attention: {pose_model: p.yml.gz}\n", "/etc/headloc/cell.yml");
   ASSERT_TRUE(d.attention.has_value());
   EXPECT_NEAR(d.attention->facing_limit_deg, 30, kTol);
   EXPECT_NEAR(d.attention->stricter_within_m, 0, kTol);  // the zone rule is off by default
+  EXPECT_TRUE(d.attention->pose_align);                  // two looks by default
   const MonitorConfig t = parse_monitor_config(
       replace(kGood, "tracking: {gate_m: 0.5,", "tracking: {pose_accel_noise: 150, gate_m: 0.5,"),
       "/etc/headloc/cell.yml");
@@ -247,6 +249,8 @@ TEST(MonitorConfig, MalformedAttentionIsRefusedNamingTheKey) {
                   "attention.stricter_steps = 4");
   EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, stricter_steps: 1.5}\n"),
                   "attention.stricter_steps");
+  EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, pose_align: maybe}\n"),
+                  "attention.pose_align");
   EXPECT_CONTAINS(error_of(base + "{pose_model: p.yml, facing_limit: 30}\n"), "unknown key");
   EXPECT_CONTAINS(error_of(base + "[1, 2]\n"), "attention");
   EXPECT_CONTAINS(error_of(replace(kGood, "tracking: {gate_m: 0.5,",

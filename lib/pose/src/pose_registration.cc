@@ -273,6 +273,8 @@ void PoseRegistrationOptions::validate() const {
   require_option(scale > 0.5 && scale < 2, "registration.scale", std::to_string(scale), "0.5..2");
   require_option(coarse_tukey_m >= 0 && coarse_tukey_m <= 0.2, "registration.coarse_tukey_m",
                  std::to_string(coarse_tukey_m), "0..0.2");
+  require_option(model_cost_weight >= 0, "registration.model_cost_weight",
+                 std::to_string(model_cost_weight), ">= 0");
   require_option(rotation_prior >= 0, "registration.rotation_prior", std::to_string(rotation_prior),
                  ">= 0");
 }
@@ -350,7 +352,7 @@ Fit fit_from(const std::vector<cv::Vec3d>& pts, const std::vector<double>& c_of,
 std::optional<PoseRegistration> register_head_pose(
     const cv::Mat& disparity, const cv::Mat& measured, const PoseCamera& camera,
     const cv::Vec3d& center_left, const cv::Vec3d& start_deg, const HeadDistanceField& field,
-    const PoseRegistrationOptions& o) {
+    const PoseRegistrationOptions& o, const HeadSurface* surface) {
   o.validate();
   if (disparity.type() != CV_32FC1) throw Error("pose registration: disparity must be CV_32FC1");
   if (!measured.empty() && (measured.type() != CV_8UC1 || measured.size() != disparity.size())) {
@@ -402,6 +404,28 @@ std::optional<PoseRegistration> register_head_pose(
   std::vector<double> c_of(pts.size());
   for (size_t i = 0; i < pts.size(); ++i) c_of[i] = o.tukey_m * std::max(1.0, pts[i][2]);
 
+  // The model-to-data check (with a surface): each of its points that faces the camera in the
+  // fitted pose is projected into the disparity; where a depth was measured there, the Tukey
+  // loss of (measured - model depth). A pose that puts head where the background was measured
+  // pays the full loss there.
+  const auto model_cost = [&](const Fit& fit) {
+    double cost = 0;
+    int n = 0;
+    for (size_t i = 0; i < surface->points.size(); ++i) {
+      const cv::Vec3d p = fit.t + o.scale * (fit.rot * cv::Vec3d(surface->points[i]));
+      const cv::Vec3d nrm = fit.rot * cv::Vec3d(surface->normals[i]);
+      if (!(p[2] > 0.1) || nrm.dot(p) > -0.2 * cv::norm(p)) continue;
+      const int u = static_cast<int>(std::lround(camera.principal_px.x + f * p[0] / p[2]));
+      const int v = static_cast<int>(std::lround(camera.principal_px.y + f * p[1] / p[2]));
+      if (u < 0 || v < 0 || u >= disparity.cols || v >= disparity.rows) continue;
+      if (!measured.empty() && measured.at<uchar>(v, u) == 0) continue;
+      const double dv = disparity.at<float>(v, u);
+      if (!(dv > 0) || !std::isfinite(dv)) continue;
+      cost += tukey_loss(fb / dv - p[2], o.tukey_m * std::max(1.0, p[2]));
+      ++n;
+    }
+    return n > 0 ? cost / n : 1.0;
+  };
   Fit best;
   bool have = false;
   std::vector<double> starts{0.0};
@@ -412,8 +436,10 @@ std::optional<PoseRegistration> register_head_pose(
   for (double dy : starts) {
     cv::Vec3d a = start_deg;
     a[0] += dy;
-    const Fit fit =
-        fit_from(pts, c_of, field, o, pose_rotation_in_camera(center_left, a), center_left);
+    Fit fit = fit_from(pts, c_of, field, o, pose_rotation_in_camera(center_left, a), center_left);
+    if (surface != nullptr && o.model_cost_weight > 0) {
+      fit.cost += o.model_cost_weight * model_cost(fit);
+    }
     if (!have || fit.cost < best.cost) {
       best = fit;
       have = true;

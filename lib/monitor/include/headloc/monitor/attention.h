@@ -36,6 +36,9 @@ struct AttentionOptions {
   double max_sigma_deg = 20.0;       // unknown above this smoothed yaw/pitch sd, degrees, (0, 180]
   double stricter_within_m = 0.0;    // zone rule: floor distance, metres, [0, 20] (0 = off)
   int stricter_steps = 1;            // zone rule: levels stricter, [1, 3]
+  // The estimator's window alignment (PoseEstimatorOptions::align): a second look at the moved
+  // window, better by 1-2 deg at about 2.4 times the time per head (docs/pose.md); off: one look.
+  bool pose_align = true;
   void validate() const;
 };
 

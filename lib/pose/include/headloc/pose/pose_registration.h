@@ -72,6 +72,10 @@ struct PoseRegistrationOptions {
   double scale = 0.23 / 0.235;  // the head's size relative to the mean head surface
   // Starts besides the given pose: the given yaw +- each of these (degrees).
   std::vector<double> yaw_starts_deg{};
+  // With a surface given to register_head_pose: the starts are compared by their cost plus this
+  // weight times the model-to-data cost (the mean Tukey loss of the measured minus the model's
+  // depth at the surface points that face the camera); 0: the data-to-model cost alone.
+  double model_cost_weight = 0.0;
   // Weak prior towards the start's rotation (per radian squared, relative to the point term's
   // weight); 0: none.
   double rotation_prior = 0.0;
@@ -87,10 +91,11 @@ struct PoseRegistration {
 
 // Registers the measured points of the window around center_left (disparity CV_32FC1 with +inf
 // or non-positive where not measured; measured CV_8UC1 255 where measured, or empty) starting
-// at (center_left, start_deg). nullopt when too few points are measured.
+// at (center_left, start_deg). nullopt when too few points are measured. surface (optional):
+// the model-to-data check of the starts (PoseRegistrationOptions::model_cost_weight).
 std::optional<PoseRegistration> register_head_pose(
     const cv::Mat& disparity, const cv::Mat& measured, const PoseCamera& camera,
     const cv::Vec3d& center_left, const cv::Vec3d& start_deg, const HeadDistanceField& field,
-    const PoseRegistrationOptions& options);
+    const PoseRegistrationOptions& options, const HeadSurface* surface = nullptr);
 
 }  // namespace headloc
