@@ -4,6 +4,7 @@
 // (Renders a few views: labelled no_asan with the other pose tests.)
 #include <cmath>
 #include <filesystem>
+#include <limits>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -109,6 +110,7 @@ std::vector<PoseView> near_views(int n) {
   o.headwear_probability = 0;
   o.center_error_m = 0;
   std::vector<PoseView> v;
+  v.reserve(static_cast<size_t>(n));
   for (int i = 0; i < n; ++i) v.push_back(render_pose_view(heads(), {2}, i, 0, 11, textures(), o));
   return v;
 }
@@ -138,7 +140,7 @@ TEST(PoseRegistration, RecoversARenderedHeadsYawFromAStartFifteenDegreesOff) {
 TEST(PoseRegistration, TooFewPointsGiveNothingAndBadInputThrows) {
   const HeadDistanceField field(mean_surface(), 0.005, 0.03);
   PoseCamera cam;
-  cv::Mat disp(240, 320, CV_32FC1, cv::Scalar(std::numeric_limits<float>::infinity()));
+  cv::Mat disp(240, 320, CV_32FC1, cv::Scalar(std::numeric_limits<double>::infinity()));
   const cv::Vec3d c(0, 0, 1);
   EXPECT_FALSE(register_head_pose(disp, {}, cam, c, {0, 0, 0}, field, {}).has_value());
   EXPECT_THROW(register_head_pose(cv::Mat(240, 320, CV_8UC1), {}, cam, c, {}, field, {}), Error);

@@ -223,9 +223,10 @@ double HeadDistanceField::distance(const cv::Vec3d& q, cv::Vec3d* gradient) cons
   const int x = static_cast<int>(fx), y = static_cast<int>(fy), z = static_cast<int>(fz);
   const double u = g[0] - fx, v = g[1] - fy, w = g[2] - fz;
   const size_t sy = static_cast<size_t>(nx_), sz = static_cast<size_t>(nx_) * ny_;
-  const float* c = values_.data() + z * sz + y * sy + x;
-  const double c000 = c[0], c100 = c[1], c010 = c[sy], c110 = c[sy + 1];
-  const double c001 = c[sz], c101 = c[sz + 1], c011 = c[sz + sy], c111 = c[sz + sy + 1];
+  const float* cell = values_.data() + z * sz + y * sy + x;
+  const auto c = [cell](size_t i) { return static_cast<double>(cell[i]); };
+  const double c000 = c(0), c100 = c(1), c010 = c(sy), c110 = c(sy + 1);
+  const double c001 = c(sz), c101 = c(sz + 1), c011 = c(sz + sy), c111 = c(sz + sy + 1);
   const double c00 = c000 + u * (c100 - c000), c10 = c010 + u * (c110 - c010);
   const double c01 = c001 + u * (c101 - c001), c11 = c011 + u * (c111 - c011);
   const double c0 = c00 + v * (c10 - c00), c1 = c01 + v * (c11 - c01);
@@ -379,7 +380,7 @@ std::optional<PoseRegistration> register_head_pose(
       const uchar* m = measured.empty() ? nullptr : measured.ptr<uchar>(v);
       for (int u = u0; u <= u1; u += stride) {
         if (m && m[u] == 0) continue;
-        const double dv = d[u];
+        const double dv = static_cast<double>(d[u]);
         if (!(dv > 0) || !std::isfinite(dv)) continue;
         const double z = fb / dv;
         if (std::abs(z - zc) > o.max_depth_gap_m) continue;
@@ -419,7 +420,7 @@ std::optional<PoseRegistration> register_head_pose(
       const int v = static_cast<int>(std::lround(camera.principal_px.y + f * p[1] / p[2]));
       if (u < 0 || v < 0 || u >= disparity.cols || v >= disparity.rows) continue;
       if (!measured.empty() && measured.at<uchar>(v, u) == 0) continue;
-      const double dv = disparity.at<float>(v, u);
+      const double dv = static_cast<double>(disparity.at<float>(v, u));
       if (!(dv > 0) || !std::isfinite(dv)) continue;
       cost += tukey_loss(fb / dv - p[2], o.tukey_m * std::max(1.0, p[2]));
       ++n;
