@@ -72,7 +72,8 @@ int main(int argc, char** argv) {
   double band = 0.04, coarse = 0, window = 0.26, model_weight = 0;
   int model_stride = 8;
   double scale = 0.23 / 0.235;
-  bool table = false, ideal = false, truth_start = false;
+  bool table = false, ideal = false, truth_start = false, truth_angles = false,
+       truth_centre = false;
   po::options_description desc("pose_register");
   desc.add_options()("help", "")("heads", po::value(&heads_dir))("identities", po::value(&ids))(
       "model", po::value(&model_path))("first-person", po::value(&first))(
@@ -82,7 +83,9 @@ int main(int argc, char** argv) {
       "band", po::value(&band))("scale", po::value(&scale))("coarse", po::value(&coarse))(
       "window", po::value(&window))("model-weight", po::value(&model_weight))(
       "model-stride", po::value(&model_stride))("table", po::bool_switch(&table))(
-      "ideal", po::bool_switch(&ideal))("truth-start", po::bool_switch(&truth_start));
+      "ideal", po::bool_switch(&ideal))("truth-start", po::bool_switch(&truth_start))(
+      "truth-angles", po::bool_switch(&truth_angles))("truth-centre",
+                                                      po::bool_switch(&truth_centre));
   po::variables_map vm;
   po::store(po::parse_command_line(argc, argv, desc), vm);
   po::notify(vm);
@@ -174,12 +177,12 @@ int main(int argc, char** argv) {
               double inl = 0, npts = 0;
               for (size_t i = 0; i < stored.size(); ++i) {
                 const StoredView& s = stored[i];
-                const cv::Vec3d c0 = truth_start
+                const cv::Vec3d c0 = truth_start || truth_centre
                                          ? s.center_true
                                          : cv::Vec3d(s.center_given[0] - s.start.window_offset_m[0],
                                                      s.center_given[1] - s.start.window_offset_m[1],
                                                      s.center_given[2]);
-                const cv::Vec3d a0 = truth_start ? s.truth : s.start.angles_deg;
+                const cv::Vec3d a0 = truth_start || truth_angles ? s.truth : s.start.angles_deg;
                 const auto r = register_head_pose(ideal ? s.ideal : s.disparity, {}, s.camera, c0,
                                                   a0, field, ro, &coarse_surface);
                 if (!r) {
