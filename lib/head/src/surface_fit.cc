@@ -9,6 +9,7 @@
 
 #include "headloc/core/error.h"
 #include "headloc/core/select.h"
+#include "headloc/head/head_kernels.h"
 
 namespace headloc {
 namespace {
@@ -100,11 +101,18 @@ struct Residuals {
   std::vector<int> index;
   void compute(const FitPixels& s, const FitImages& im, const std::vector<double>& left_value,
                const Theta theta) {
-    r.clear();
-    right_value.clear();
-    right_dx.clear();
-    index.clear();
     const int n = static_cast<int>(s.px.size());
+    // Written through pointers into vectors of n, then cut to the pixels used (with push_back
+    // the loop kept its values in memory around the growth path that never runs).
+    r.resize(static_cast<size_t>(n));
+    right_value.resize(static_cast<size_t>(n));
+    right_dx.resize(static_cast<size_t>(n));
+    index.resize(static_cast<size_t>(n));
+    double* __restrict r_out = r.data();
+    double* __restrict value_out = right_value.data();
+    double* __restrict dx_out = right_dx.data();
+    int* __restrict index_out = index.data();
+    size_t used = 0;
     for (int i = 0; i < n; ++i) {
       const double d = model_disparity(theta, s.phi[static_cast<size_t>(i)]);
       const double xr = s.px[static_cast<size_t>(i)].x - d - im.right_box.x;
@@ -118,11 +126,16 @@ struct Residuals {
           (1 - a) * static_cast<double>(rrow[x0]) + a * static_cast<double>(rrow[x0 + 1]);
       const double gv =
           (1 - a) * static_cast<double>(grow[x0]) + a * static_cast<double>(grow[x0 + 1]);
-      r.push_back(left_value[static_cast<size_t>(i)] - (theta[4] * rv + theta[5]));
-      right_value.push_back(rv);
-      right_dx.push_back(gv);
-      index.push_back(i);
+      r_out[used] = left_value[static_cast<size_t>(i)] - (theta[4] * rv + theta[5]);
+      value_out[used] = rv;
+      dx_out[used] = gv;
+      index_out[used] = i;
+      ++used;
     }
+    r.resize(used);
+    right_value.resize(used);
+    right_dx.resize(used);
+    index.resize(used);
   }
 };
 
@@ -143,25 +156,16 @@ struct NormalEquations {
 
 NormalEquations huber_normal_equations(const FitPixels& s, const Residuals& res, const Theta theta,
                                        double c) {
+  HuberNormalSums sums;  // head_kernels.h; the loop this was is its reference
+  huber_normal_sums(s.phi.data(), res.index.data(), res.r.data(), res.right_value.data(),
+                    res.right_dx.data(), res.r.size(), theta[4], c, sums);
   NormalEquations ne;
-  for (size_t j = 0; j < res.r.size(); ++j) {
-    const cv::Vec4d& f = s.phi[static_cast<size_t>(res.index[j])];
-    const double rj = res.r[j];
-    const double w = std::abs(rj) <= c ? 1.0 : c / std::abs(rj);
-    // d(prediction)/d(theta): prediction = gain R(u - d) + bias.
-    const double gd = -theta[4] * res.right_dx[j];
-    const double jrow[6] = {gd * f[0], gd * f[1], gd * f[2], gd * f[3], res.right_value[j], 1.0};
-    for (int a = 0; a < 6; ++a) {
-      const double wa = w * jrow[a];
-      ne.g[a] += wa * rj;
-      for (int b = a; b < 6; ++b) ne.h(a, b) += wa * jrow[b];
-    }
-    ne.wsum += w;
-    ne.wss += w * rj * rj;
-  }
   for (int a = 0; a < 6; ++a) {
-    for (int b = 0; b < a; ++b) ne.h(a, b) = ne.h(b, a);
+    ne.g[a] = sums.g[a];
+    for (int b = a; b < 6; ++b) ne.h(a, b) = ne.h(b, a) = sums.h[a][b];
   }
+  ne.wsum = sums.wsum;
+  ne.wss = sums.wss;
   return ne;
 }
 
