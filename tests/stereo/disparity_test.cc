@@ -104,8 +104,9 @@ TEST(DisparityEngine, IsDenseAndReusesBuffers) {
   EXPECT_GT(first.measured_coverage, 0.4);
   EXPECT_LT(first.measured_coverage, 1.0);
   // valid marks exactly the measured pixels.
-  EXPECT_EQ(cv::countNonZero(first.valid), cv::countNonZero((first.measured == first.measured) &
-                                                            (first.measured != kInvalidDisparity)));
+  EXPECT_EQ(cv::countNonZero(first.valid),
+            cv::countNonZero((first.measured == first.measured) &
+                             (first.measured != static_cast<double>(kInvalidDisparity))));
   const DisparityResult& second = engine.compute(left, right);
   EXPECT_EQ(second.disparity.data, disparity_data);
   EXPECT_EQ(second.measured.data, measured_data);
@@ -113,7 +114,7 @@ TEST(DisparityEngine, IsDenseAndReusesBuffers) {
 }
 
 TEST(Interpolation, FillsOcclusionsFromTheBackgroundAndSurfacesLinearly) {
-  cv::Mat d(1, 10, CV_32FC1, cv::Scalar(kInvalidDisparity));
+  cv::Mat d(1, 10, CV_32FC1, cv::Scalar(static_cast<double>(kInvalidDisparity)));
   d.at<float>(0, 0) = 5;   // background
   d.at<float>(0, 4) = 20;  // foreground: the hole 1..3 is next to a 15 px jump
   d.at<float>(0, 5) = 20;
@@ -123,7 +124,7 @@ TEST(Interpolation, FillsOcclusionsFromTheBackgroundAndSurfacesLinearly) {
   for (int x = 1; x <= 3; ++x) EXPECT_FLOAT_EQ(filled.at<float>(0, x), 5.0f);
   EXPECT_FLOAT_EQ(filled.at<float>(0, 6), 20.25f);
   EXPECT_FLOAT_EQ(filled.at<float>(0, 8), 20.75f);
-  cv::Mat rows(3, 4, CV_32FC1, cv::Scalar(kInvalidDisparity));
+  cv::Mat rows(3, 4, CV_32FC1, cv::Scalar(static_cast<double>(kInvalidDisparity)));
   rows.at<float>(1, 2) = 7;  // rows 0 and 2 have no measurement: filled along columns
   fill_disparity_holes(rows, filled);
   EXPECT_EQ(cv::countNonZero(filled == 7), 12);
@@ -349,6 +350,29 @@ TEST(SpeckleFilter, AgreesWithOpenCVsFilterSpecklesExactly) {
           EXPECT_GT(removed, 100) << "the case must remove something";
         }
       }
+  }
+}
+
+// The same on random maps of small and odd widths (the vectorised rows' tails, runs touching the
+// borders, single columns), with a range that links many neighbours and one that links few.
+TEST(SpeckleFilter, AgreesWithOpenCVsFilterSpecklesOnRandomMaps) {
+  cv::RNG rng(7);
+  SpeckleFilter filter;  // reused across sizes, as the engine does
+  for (int trial = 0; trial < 60; ++trial) {
+    const int h = rng.uniform(1, 30), w = rng.uniform(1, 70);
+    cv::Mat d(h, w, CV_32FC1);
+    rng.fill(d, cv::RNG::UNIFORM, 0.0, 6.0);
+    const double hole_share = rng.uniform(0.0, 0.6);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x)
+        if (rng.uniform(0.0, 1.0) < hole_share) d.at<float>(y, x) = kInvalidDisparity;
+    const int size = rng.uniform(1, 40);
+    const float range = trial % 2 == 0 ? 1.0f : 3.0f;
+    cv::Mat ours = d.clone(), reference = d.clone();
+    filter.apply(ours, size, range);
+    reference_filter_speckles(reference, size, range);
+    ASSERT_EQ(cv::countNonZero(ours != reference), 0)
+        << "trial " << trial << ": " << w << "x" << h << " size " << size << " range " << range;
   }
 }
 
