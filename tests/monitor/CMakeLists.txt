@@ -68,7 +68,7 @@ add_dependencies(monitor_replay_determinism_test headloc-monitor)
 # engine; rendering is slow under ASan: Release pass only.
 headloc_add_test(monitor_rig_test
   SOURCES rig_check_test.cc
-  DEPS headloc::sequence_eval headloc::monitor headloc::testing headloc::core
+  DEPS headloc::sequence_eval headloc::monitor headloc::testing headloc::core opencv_features2d
   LABELS no_asan)
 
 # Background re-learning on command: a libmodbus client, a real mosquitto broker, a raised signal.

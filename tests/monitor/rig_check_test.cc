@@ -12,11 +12,13 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <filesystem>
 #include <iostream>
 #include <vector>
 
+#include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
@@ -214,16 +216,90 @@ TEST(RigCheck, OneBadFrameDoesNotRaiseAndARaisedFaultHoldsUntilAClearRun) {
 
 TEST(RigCheck, FeatureEvidenceMeasuresTheVerticalOffsetOfAPitch) {
   Cell cell(kReportSeeds[2]);
-  RigCheck check(cell.rig());
   const double f_px = cell.rig().focal_px();
-  for (const double angle : {0.0, 1.0}) {
-    const Frame fr = cell.frame(7, 1.0, 0, angle);
-    RigCheckResult r;
-    check.feature_evidence(fr.left, fr.right, nullptr, r);
-    ASSERT_TRUE(r.vertical_px) << r;
-    // dy = -f w_x at the principal point (rig_check.h), within a third of a pixel.
-    EXPECT_NEAR(std::abs(r.dy_offset_px), f_px * std::tan(angle * CV_PI / 180), 0.35) << r;
+  // Both descriptors: the upright BRIEF (the default) and ORB's rotated one (the reference).
+  for (const bool upright : {true, false}) {
+    RigCheckOptions o;
+    o.upright_descriptors = upright;
+    RigCheck check(cell.rig(), o);
+    for (const double angle : {0.0, 1.0}) {
+      const Frame fr = cell.frame(7, 1.0, 0, angle);
+      RigCheckResult r;
+      check.feature_evidence(fr.left, fr.right, nullptr, r);
+      ASSERT_TRUE(r.vertical_px) << "upright " << upright << ": " << r;
+      EXPECT_GE(r.inliers, 100) << "upright " << upright << ": " << r;
+      // dy = -f w_x at the principal point (rig_check.h), within a third of a pixel.
+      EXPECT_NEAR(std::abs(r.dy_offset_px), f_px * std::tan(angle * CV_PI / 180), 0.35)
+          << "upright " << upright << ": " << r;
+    }
   }
+}
+
+cv::Mat grey_of(const cv::Mat& image) {
+  cv::Mat grey;
+  cv::cvtColor(image, grey, cv::COLOR_BGR2GRAY);
+  return grey;
+}
+
+// fast_corners keeps the corners ORB (one level, FAST_SCORE) keeps: the same positions and scores.
+TEST(RigCheck, FastCornersAreOrbsCorners) {
+  Cell cell(kReportSeeds[0]);
+  const cv::Mat grey = grey_of(cell.frame(3).left);
+  for (const int threshold : {20, 40}) {
+    for (const int n : {100, 400}) {
+      const cv::Ptr<cv::ORB> orb =
+          cv::ORB::create(n, 1.2f, 1, rig_detail::kEdge, 0, 2, cv::ORB::FAST_SCORE, 31, threshold);
+      std::vector<cv::KeyPoint> expected, got;
+      orb->detect(grey, expected);
+      rig_detail::fast_corners(grey, n, threshold, got);
+      ASSERT_GE(expected.size(), static_cast<std::size_t>(n) / 2);
+      const auto key = [](const std::vector<cv::KeyPoint>& k) {
+        std::vector<std::array<float, 3>> v;
+        for (const cv::KeyPoint& p : k) v.push_back({p.pt.y, p.pt.x, p.response});
+        std::sort(v.begin(), v.end());
+        return v;
+      };
+      EXPECT_EQ(key(got), key(expected)) << "threshold " << threshold << ", " << n << " corners";
+    }
+  }
+}
+
+// The descriptor kernel against its plain reference, bit for bit, on every corner of a frame; the
+// pattern stays in the patch and each bit splits the corners.
+TEST(RigCheck, UprightDescriptorsMatchTheReference) {
+  const auto& pattern = rig_detail::upright_pattern();
+  for (const auto& p : pattern) {
+    for (const std::int8_t c : p) EXPECT_LE(std::abs(static_cast<int>(c)), 15);
+    EXPECT_FALSE(p[0] == p[2] && p[1] == p[3]);
+  }
+  Cell cell(kReportSeeds[1]);
+  for (const int frame : {0, 5}) {
+    const cv::Mat grey = grey_of(cell.frame(frame, 1.0, 2, 1.0).right);
+    std::vector<cv::KeyPoint> keypoints;
+    rig_detail::fast_corners(grey, 400, 20, keypoints);
+    ASSERT_GE(keypoints.size(), 200U);
+    cv::Mat blurred, got, expected;
+    rig_detail::descriptor_blur(grey, blurred);
+    // A view with a row step wider than its width: the kernel's offsets follow the step.
+    cv::Mat padded(blurred.rows, blurred.cols + 24, CV_8U, cv::Scalar(0));
+    blurred.copyTo(padded(cv::Rect(0, 0, blurred.cols, blurred.rows)));
+    const cv::Mat view = padded(cv::Rect(0, 0, blurred.cols, blurred.rows));
+    rig_detail::upright_descriptors(view, keypoints, got);
+    rig_detail::upright_descriptors_reference(blurred, keypoints, expected);
+    ASSERT_EQ(got.size(), expected.size());
+    EXPECT_EQ(cv::norm(got, expected, cv::NORM_HAMMING), 0) << "frame " << frame;
+    // Each bit is set on some corners and clear on others (a bit of two equal points is not).
+    int constant_bits = 0;
+    for (int bit = 0; bit < rig_detail::kPairs; ++bit) {
+      int set = 0;
+      for (int j = 0; j < got.rows; ++j) set += (got.at<std::uint8_t>(j, bit / 8) >> (bit % 8)) & 1;
+      constant_bits += set == 0 || set == got.rows;
+    }
+    EXPECT_LE(constant_bits, 2) << "frame " << frame;
+  }
+  // A corner whose patch leaves the image is refused.
+  cv::Mat small(40, 40, CV_8U, cv::Scalar(0)), d;
+  EXPECT_THROW(rig_detail::upright_descriptors(small, {cv::KeyPoint(5.f, 20.f, 31.f)}, d), Error);
 }
 
 // Starting FAST at a higher threshold finds the same corners: every result of the feature check

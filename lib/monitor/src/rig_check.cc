@@ -79,14 +79,35 @@ int boundary_score(const std::vector<cv::KeyPoint>& keypoints, int max_features,
   return std::max(threshold, static_cast<int>(std::floor(lowest)));
 }
 
+// The FAST corners at `threshold`, or first at the higher `start` (detect_orb's argument holds for
+// fast_corners too: the same corners, fewer scored).
+void detect_upright(const cv::Mat& grey, int max_features, int threshold, int start,
+                    std::vector<cv::KeyPoint>& keypoints, cv::Mat& descriptors, bool& retried) {
+  retried = false;
+  for (int t = std::max(threshold, start);; t = threshold) {
+    rig_detail::fast_corners(grey, max_features, t, keypoints);
+    if (t == threshold || static_cast<int>(keypoints.size()) >= max_features) break;
+    retried = true;
+  }
+  descriptors.release();
+  if (keypoints.empty()) return;
+  cv::Mat blurred;
+  rig_detail::descriptor_blur(grey, blurred);
+  rig_detail::upright_descriptors(blurred, keypoints, descriptors);
+}
+
 Features detect(const cv::Mat& image, const RigCheckOptions& o, int start, const cv::Matx33d& K,
                 const cv::Mat& D, const cv::Matx33d& R, const cv::Matx34d& P, int& boundary,
                 int& retries) {
   Features f;
   std::vector<cv::KeyPoint> keypoints;
   bool retried = false;
-  detect_orb(to_grey(image), o.max_features, o.fast_threshold, start, keypoints, f.descriptors,
-             retried);
+  if (o.upright_descriptors)
+    detect_upright(to_grey(image), o.max_features, o.fast_threshold, start, keypoints,
+                   f.descriptors, retried);
+  else
+    detect_orb(to_grey(image), o.max_features, o.fast_threshold, start, keypoints, f.descriptors,
+               retried);
   retries += retried ? 1 : 0;
   boundary = boundary_score(keypoints, o.max_features, o.fast_threshold);
   if (keypoints.empty()) return f;
@@ -230,6 +251,93 @@ VerticalFit fit_vertical(const std::vector<Match>& m, cv::Point2d centre) {
 }
 
 }  // namespace
+
+namespace rig_detail {
+
+const std::array<std::array<std::int8_t, 4>, kPairs>& upright_pattern() {
+  // Each coordinate the sum of four uniform integers in [-4, 4] (about a Gaussian of sigma 5.2,
+  // BRIEF's "G II" sampling of a 31 px patch), clipped to [-15, 15]; a pair of two equal points
+  // is drawn again. splitmix64 from a fixed seed: the same pattern on every build.
+  static const std::array<std::array<std::int8_t, 4>, kPairs> pattern = [] {
+    std::array<std::array<std::int8_t, 4>, kPairs> p{};
+    std::uint64_t state = 0x5eed0f0b71e5ULL;
+    const auto next = [&state] {
+      std::uint64_t z = (state += 0x9e3779b97f4a7c15ULL);
+      z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+      z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+      return z ^ (z >> 31);
+    };
+    const auto coordinate = [&next] {
+      int sum = 0;
+      for (int k = 0; k < 4; ++k) sum += static_cast<int>(next() % 9) - 4;
+      return static_cast<std::int8_t>(std::clamp(sum, -15, 15));
+    };
+    for (auto& pair : p) {
+      do {
+        for (std::int8_t& c : pair) c = coordinate();
+      } while (pair[0] == pair[2] && pair[1] == pair[3]);
+    }
+    return p;
+  }();
+  return pattern;
+}
+
+void fast_corners(const cv::Mat& grey, int max_features, int threshold,
+                  std::vector<cv::KeyPoint>& keypoints) {
+  keypoints.clear();
+  cv::FAST(grey, keypoints, threshold, true);
+  cv::KeyPointsFilter::runByImageBorder(keypoints, grey.size(), kEdge);
+  cv::KeyPointsFilter::retainBest(keypoints, max_features);
+}
+
+void descriptor_blur(const cv::Mat& grey, cv::Mat& blurred) {
+  cv::GaussianBlur(grey, blurred, cv::Size(7, 7), 2, 2, cv::BORDER_REFLECT_101);
+}
+
+void upright_descriptors(const cv::Mat& blurred, const std::vector<cv::KeyPoint>& keypoints,
+                         cv::Mat& descriptors) {
+  if (blurred.type() != CV_8UC1) throw Error("rig check descriptors need an 8-bit grey image");
+  descriptors.create(static_cast<int>(keypoints.size()), kDescriptorBytes, CV_8U);
+  const auto& pattern = upright_pattern();
+  const std::ptrdiff_t step = static_cast<std::ptrdiff_t>(blurred.step[0]);
+  std::array<std::ptrdiff_t, 2 * kPairs> offset{};
+  for (int i = 0; i < kPairs; ++i) {
+    offset[2 * i] = pattern[i][1] * step + pattern[i][0];
+    offset[2 * i + 1] = pattern[i][3] * step + pattern[i][2];
+  }
+  for (std::size_t j = 0; j < keypoints.size(); ++j) {
+    const int x = cvRound(keypoints[j].pt.x), y = cvRound(keypoints[j].pt.y);
+    if (x < 15 || y < 15 || x >= blurred.cols - 15 || y >= blurred.rows - 15)
+      throw Error("rig check descriptor patch outside the image at (" + std::to_string(x) + ", " +
+                  std::to_string(y) + ")");
+    const std::uint8_t* centre = blurred.ptr<std::uint8_t>(y) + x;
+    std::uint8_t* desc = descriptors.ptr<std::uint8_t>(static_cast<int>(j));
+    const std::ptrdiff_t* o = offset.data();
+    for (int byte = 0; byte < kDescriptorBytes; ++byte, o += 16) {
+      unsigned bits = 0;
+      for (int k = 0; k < 8; ++k)
+        bits |= static_cast<unsigned>(centre[o[2 * k]] < centre[o[2 * k + 1]]) << k;
+      desc[byte] = static_cast<std::uint8_t>(bits);
+    }
+  }
+}
+
+void upright_descriptors_reference(const cv::Mat& blurred,
+                                   const std::vector<cv::KeyPoint>& keypoints,
+                                   cv::Mat& descriptors) {
+  descriptors = cv::Mat::zeros(static_cast<int>(keypoints.size()), kDescriptorBytes, CV_8U);
+  const auto& pattern = upright_pattern();
+  for (std::size_t j = 0; j < keypoints.size(); ++j) {
+    const int x = cvRound(keypoints[j].pt.x), y = cvRound(keypoints[j].pt.y);
+    for (int i = 0; i < kPairs; ++i) {
+      const std::uint8_t a = blurred.at<std::uint8_t>(y + pattern[i][1], x + pattern[i][0]);
+      const std::uint8_t b = blurred.at<std::uint8_t>(y + pattern[i][3], x + pattern[i][2]);
+      if (a < b) descriptors.at<std::uint8_t>(static_cast<int>(j), i / 8) |= 1U << (i % 8);
+    }
+  }
+}
+
+}  // namespace rig_detail
 
 void RigCheckOptions::validate() const {
   require_option(feature_every >= 1 && feature_every <= 30, "rig_check.feature_every",

@@ -38,6 +38,7 @@
 #pragma once
 
 #include <array>
+#include <cstdint>
 #include <deque>
 #include <optional>
 #include <string>
@@ -61,6 +62,11 @@ struct RigCheckOptions {
   // than max_features: the same corners (rig_check.cc detect_orb), fewer scored. false: at
   // fast_threshold only (the reference the tests compare against).
   bool adaptive_fast = true;
+  // Descriptors: true (since 2026-12-24 16:00), an upright BRIEF of 256 fixed point pairs on the
+  // Gaussian-blurred grey image (rig_check.cc; the same FAST corners as ORB's, no orientation: a
+  // bump of a few degrees does not need rotation invariance); false: OpenCV ORB's rotated BRIEF
+  // (detectAndCompute, the check as it was, kept as the reference of the evidence).
+  bool upright_descriptors = true;
   double ratio = 0.8;                // nearest / second-nearest descriptor distance, (0, 1]
   int max_descriptor_distance = 64;  // Hamming distance of an accepted match, bits, [1, 256]
   double max_disparity_px = 128;     // epipolar band: -2 <= dx <= this, px, > 0
@@ -150,5 +156,26 @@ class RigCheck {
   RigCheckResult last_;
   RigCheckResult evidence_;  // the frame that raised the fault (for the detail)
 };
+
+// The feature check's kernels, exposed for tests (rig_check_test.cc).
+namespace rig_detail {
+constexpr int kEdge = 31;    // px: corners nearer an image edge are dropped (ORB's edgeThreshold)
+constexpr int kPairs = 256;  // point pairs of the upright descriptor: 32 bytes, as ORB's
+// The point pairs (dx0, dy0, dx1, dy1), each coordinate in [-15, 15], from a fixed generator.
+const std::array<std::array<std::int8_t, 4>, kPairs>& upright_pattern();
+// FAST corners as ORB (one level, FAST_SCORE) keeps them: non-maximum suppression, none within
+// kEdge of an edge, the max_features best with their ties (cv::KeyPointsFilter).
+void fast_corners(const cv::Mat& grey, int max_features, int threshold,
+                  std::vector<cv::KeyPoint>& keypoints);
+// The blurred image the descriptors compare (7x7 Gaussian, sigma 2, as ORB's).
+void descriptor_blur(const cv::Mat& grey, cv::Mat& blurred);
+// One 32-byte row per keypoint: bit i of the descriptor is blurred(p + a_i) < blurred(p + b_i).
+// The kernel (row offsets precomputed once per image) and its plain reference (cv::Mat::at).
+void upright_descriptors(const cv::Mat& blurred, const std::vector<cv::KeyPoint>& keypoints,
+                         cv::Mat& descriptors);
+void upright_descriptors_reference(const cv::Mat& blurred,
+                                   const std::vector<cv::KeyPoint>& keypoints,
+                                   cv::Mat& descriptors);
+}  // namespace rig_detail
 
 }  // namespace headloc
