@@ -280,6 +280,14 @@ TEST(RigCheck, UprightDescriptorsMatchTheReference) {
     ASSERT_GE(keypoints.size(), 200U);
     cv::Mat blurred, got, expected;
     rig_detail::descriptor_blur(grey, blurred);
+    // The interior is the whole image's Gaussian blur (to a grey level of rounding), the margin 0.
+    cv::Mat whole;
+    cv::GaussianBlur(grey, whole, cv::Size(7, 7), 2, 2, cv::BORDER_REFLECT_101);
+    const int m = rig_detail::kBlurMargin;
+    const cv::Rect inside(m, m, grey.cols - 2 * m, grey.rows - 2 * m);
+    EXPECT_LE(cv::norm(blurred(inside), whole(inside), cv::NORM_INF), 1) << "frame " << frame;
+    EXPECT_EQ(cv::sum(blurred)[0], cv::sum(blurred(inside))[0]) << "frame " << frame;
+    EXPECT_GT(cv::sum(blurred(inside))[0], 0) << "frame " << frame;
     // A view with a row step wider than its width: the kernel's offsets follow the step.
     cv::Mat padded(blurred.rows, blurred.cols + 24, CV_8U, cv::Scalar(0));
     blurred.copyTo(padded(cv::Rect(0, 0, blurred.cols, blurred.rows)));

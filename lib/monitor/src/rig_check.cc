@@ -291,7 +291,17 @@ void fast_corners(const cv::Mat& grey, int max_features, int threshold,
 }
 
 void descriptor_blur(const cv::Mat& grey, cv::Mat& blurred) {
-  cv::GaussianBlur(grey, blurred, cv::Size(7, 7), 2, 2, cv::BORDER_REFLECT_101);
+  // Only the interior the descriptors read: corners are kEdge from an edge, a patch reaches 15 px
+  // from its corner. On a view of the interior OpenCV blurs with the pixels around it (no border
+  // made up) and takes its separable filter, a third cheaper than the bit-exact fixed-point path
+  // it takes for a whole image.
+  blurred.create(grey.size(), CV_8U);
+  blurred.setTo(0);
+  const int m = kBlurMargin;
+  if (grey.cols <= 2 * m || grey.rows <= 2 * m) return;
+  const cv::Rect inside(m, m, grey.cols - 2 * m, grey.rows - 2 * m);
+  cv::Mat out = blurred(inside);
+  cv::GaussianBlur(grey(inside), out, cv::Size(7, 7), 2, 2, cv::BORDER_REFLECT_101);
 }
 
 void upright_descriptors(const cv::Mat& blurred, const std::vector<cv::KeyPoint>& keypoints,

@@ -10,7 +10,8 @@
 // between the rectified images (a calibrated pair has dy = 0 on every row), and a yaw (w_y) as a
 // shift of every disparity of the static cell against the learned background. Two pieces of
 // evidence, each cheap:
-//  (a) Features: FAST corners with rotated-BRIEF descriptors (OpenCV ORB, one pyramid level) in
+//  (a) Features: FAST corners (those OpenCV ORB keeps at one pyramid level) with upright BRIEF
+//      descriptors (upright_descriptors; or ORB's rotated ones) in
 //      both raw images; only the keypoints are rectified (cv::undistortPoints with the rig's K, D,
 //      R, P), not the images. Each left keypoint is matched to the nearest right descriptor among
 //      those in the epipolar search band (|dy| <= search_dy_px, -2 <= dx <= max_disparity_px),
@@ -167,7 +168,9 @@ const std::array<std::array<std::int8_t, 4>, kPairs>& upright_pattern();
 // kEdge of an edge, the max_features best with their ties (cv::KeyPointsFilter).
 void fast_corners(const cv::Mat& grey, int max_features, int threshold,
                   std::vector<cv::KeyPoint>& keypoints);
-// The blurred image the descriptors compare (7x7 Gaussian, sigma 2, as ORB's).
+// The blurred image the descriptors compare (7x7 Gaussian, sigma 2, as ORB's), blurred only more
+// than kBlurMargin px from an edge (0 outside: no patch of a corner reaches there).
+constexpr int kBlurMargin = kEdge - 15 - 4;
 void descriptor_blur(const cv::Mat& grey, cv::Mat& blurred);
 // One 32-byte row per keypoint: bit i of the descriptor is blurred(p + a_i) < blurred(p + b_i).
 // The kernel (row offsets precomputed once per image) and its plain reference (cv::Mat::at).
