@@ -41,6 +41,7 @@ heads:                             # the head search (docs/head.md); all optiona
   min_below_fill: 0.4              # body test: 0 = off (hand-set cuts only; the default
                                    # decision is the learned verifier, docs/head.md)
   max_level_share: 0.012           # level-surface test: 1 = off (heads beside a machine top)
+  centre_front_window_m: 0.15      # head centre from its front surface, m (0 = whole slice)
 
 iso13855:
   machine_stop_time_ms: 300        # from the robot's data sheet / a stop-time measurement

@@ -18,6 +18,7 @@ LocatePipelineOptions monitor_pipeline_options(const HeadSettings& heads) {
   if (heads.score_threshold) o.head.score_threshold = *heads.score_threshold;
   if (heads.min_below_fill) o.head.min_below_fill = *heads.min_below_fill;
   if (heads.max_level_share) o.head.max_level_share = *heads.max_level_share;
+  if (heads.centre_front_window_m) o.head.centre_front_window_m = *heads.centre_front_window_m;
   return o;
 }
 

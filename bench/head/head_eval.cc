@@ -452,7 +452,31 @@ struct WorkcellArgs {
   // more measure-only runs per frame (the configuration's search thresholds and 0.20).
   bool losses = false;
   double centre_front_window_m = -1;  // --centre-front-window M (< 0: the preset's)
+  // --verifier-features N (0 all, 21 format 1) and --exclude-features a,b,...: what the trained
+  // model reads (VerifierTrainingOptions::features, excluded).
+  size_t verifier_features = 0;
+  std::vector<std::string> excluded_features;
+  // --variant FILE:N[:a,b,...] (repeatable): more models trained on the same measured frames.
+  struct Variant {
+    std::string out;
+    size_t features = 0;
+    std::vector<std::string> excluded;
+  };
+  std::vector<Variant> variants;
+  bool family_holdout = false;    // --family-holdout: leave-one-family-out figures per model
+  bool no_border_centre = false;  // --no-border-centre: HeadLocatorOptions::border_centre off
 };
+
+std::vector<std::string> split_names(const std::string& list) {
+  std::vector<std::string> v;
+  size_t start = 0;
+  while (start <= list.size()) {
+    const size_t end = std::min(list.find(',', start), list.size());
+    if (end > start) v.push_back(list.substr(start, end - start));
+    start = end + 1;
+  }
+  return v;
+}
 
 WorkcellArgs parse_workcell_args(int argc, char** argv) {
   WorkcellArgs a;
@@ -513,6 +537,26 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       a.losses = true;
     } else if (k == "--centre-front-window") {
       a.centre_front_window_m = std::stod(next());
+    } else if (k == "--verifier-features") {
+      a.verifier_features = std::stoul(next());
+    } else if (k == "--exclude-features") {
+      a.excluded_features = split_names(next());
+    } else if (k == "--variant") {
+      const std::string v = next();
+      const size_t c1 = v.find(':');
+      if (c1 == std::string::npos || c1 == 0) {
+        throw OptionError("--variant " + v + ": expected FILE:N[:feature,feature,...]");
+      }
+      WorkcellArgs::Variant var;
+      var.out = v.substr(0, c1);
+      const size_t c2 = v.find(':', c1 + 1);
+      var.features = std::stoul(v.substr(c1 + 1, c2 == std::string::npos ? c2 : c2 - c1 - 1));
+      if (c2 != std::string::npos) var.excluded = split_names(v.substr(c2 + 1));
+      a.variants.push_back(var);
+    } else if (k == "--no-border-centre") {
+      a.no_border_centre = true;
+    } else if (k == "--family-holdout") {
+      a.family_holdout = true;
     } else {
       throw OptionError("unknown option " + k + " (with --workcell)");
     }
@@ -682,10 +726,9 @@ VerifierFrame measure_frame(const SyntheticScene& scene, TrainingFloor floor,
 // range of `ranges`), on which model.threshold is raised step by step until at most
 // --target-false-heads false heads per frame are replayed. Returns the provenance line; `from`
 // names where the threshold came from.
-std::string check_threshold(const WorkcellArgs& args, HeadVerifier& model, const std::string& from,
-                            const HeadLocatorOptions& ho, SceneRanges& ranges,
-                            const SkinClassifier& skin, const SyntheticTextures& tex,
-                            const HeadLibrary& lib, double step) {
+std::vector<VerifierFrame> check_frames(const WorkcellArgs& args, const HeadLocatorOptions& ho,
+                                        SceneRanges& ranges, const SkinClassifier& skin,
+                                        const SyntheticTextures& tex, const HeadLibrary& lib) {
   const WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
   std::vector<VerifierFrame> check;
   for (int k = 0; k < args.check_scenes; ++k) {
@@ -696,6 +739,12 @@ std::string check_threshold(const WorkcellArgs& args, HeadVerifier& model, const
     std::cerr << "\rthreshold check scene " << k + 1 << " of " << args.check_scenes << std::flush;
   }
   std::cerr << "\n";
+  return check;
+}
+
+std::string check_threshold(const WorkcellArgs& args, HeadVerifier& model, const std::string& from,
+                            const HeadLocatorOptions& ho, const std::vector<VerifierFrame>& check,
+                            double step) {
   const double chosen = model.threshold;
   VerifierReplay r = replay_verifier(check, model, model.threshold, ho);
   while (r.false_heads_per_frame() > args.target_false_heads && model.threshold + step < 1) {
@@ -714,83 +763,136 @@ std::string check_threshold(const WorkcellArgs& args, HeadVerifier& model, const
 // (--max-disparity), the threshold raised until the budget holds there too; OUT is IN with that
 // threshold and a provenance line per recheck (threshold_check_<range>). So one model meets the
 // budget on TRAIN at both the rig's range (headloc locate) and the preset's 64 (the monitor).
+// IN and OUT may be comma-separated lists of the same length (one set of check frames for all).
 int recheck_verifier(const WorkcellArgs& args, HeadLocatorOptions ho,
                      const LocatePipelineOptions& po, const SyntheticTextures& tex,
                      const HeadLibrary& lib) {
   ho.decision = HeadDecision::kMeasureOnly;
   SceneRanges ranges(args, po, ho);
   const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
-  HeadVerifier model = read_head_verifier(args.recheck);
+  const std::vector<std::string> ins = split_names(args.recheck), outs = split_names(args.out);
+  if (ins.size() != outs.size()) {
+    throw OptionError("--recheck-verifier and --out name different numbers of files");
+  }
+  std::vector<HeadVerifier> models;
+  for (const std::string& in : ins) models.push_back(read_head_verifier(in));
+  const std::vector<VerifierFrame> check = check_frames(args, ho, ranges, skin, tex, lib);
   const std::string range =
       args.auto_disparity ? "auto" : std::to_string(po.disparity.max_disparity);
-  const std::string line = check_threshold(args, model, "the model's", ho, ranges, skin, tex, lib,
-                                           VerifierTrainingOptions{}.threshold_step) +
-                           "; range " + ranges.describe();
-  model.provenance["threshold_check_" + range] = line;
-  model.provenance["recheck_command"] =
-      "head_eval --workcell --recheck-verifier " +
-      std::filesystem::path(args.recheck).filename().string() + " --out " +
-      std::filesystem::path(args.out).filename().string() + " --check-scenes " +
-      std::to_string(args.check_scenes) + " --check-first-seed " +
-      std::to_string(args.check_first_seed) + " --target-false-heads " +
-      significant(args.target_false_heads) + " --max-disparity " + range;
-  write_head_verifier(args.out, model);
-  std::cout << "threshold recheck: " << line << "\nwrote " << args.out << ": threshold "
-            << significant(model.threshold) << "\n";
+  for (size_t i = 0; i < ins.size(); ++i) {
+    HeadVerifier& model = models[i];
+    const std::string line = check_threshold(args, model, "the model's", ho, check,
+                                             VerifierTrainingOptions{}.threshold_step) +
+                             "; range " + ranges.describe();
+    model.provenance["threshold_check_" + range] = line;
+    model.provenance["recheck_command"] =
+        "head_eval --workcell --recheck-verifier " +
+        std::filesystem::path(ins[i]).filename().string() + " --out " +
+        std::filesystem::path(outs[i]).filename().string() + " --check-scenes " +
+        std::to_string(args.check_scenes) + " --check-first-seed " +
+        std::to_string(args.check_first_seed) + " --target-false-heads " +
+        significant(args.target_false_heads) + " --max-disparity " + range;
+    write_head_verifier(outs[i], model);
+    std::cout << "threshold recheck: " << line << "\nwrote " << outs[i] << ": threshold "
+              << significant(model.threshold) << "\n";
+  }
   return 0;
 }
 
-int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const LocatePipelineOptions& po,
-                   const SyntheticTextures& tex, const HeadLibrary& lib) {
-  ho.decision = HeadDecision::kMeasureOnly;
-  SceneRanges ranges(args, po, ho);
-  std::cout << "disparity range: " << ranges.describe() << "\n";
-  const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
-  const WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
-  std::vector<VerifierFrame> fit, validation;
+// The measured TRAIN frames of --train-verifier, with each frame's families and floor.
+struct TrainingFrames {
+  std::vector<VerifierFrame> fit, validation, check;
+  std::vector<std::string> fit_lighting, fit_mounting, validation_lighting, validation_mounting;
   std::vector<TrainingFloor> validation_floor;  // per validation frame
-  const int total = args.scenes + args.validation_scenes;
-  for (int k = 0; k < total; ++k) {
-    const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
-    const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
-    const SyntheticScene scene = render_scene(ws.options, tex);
-    std::vector<TrainingFloor> floors = {TrainingFloor::kRig};
-    if (training_floor(k) != TrainingFloor::kRig) floors.push_back(training_floor(k));
-    for (TrainingFloor fl : floors) {
-      (k < args.scenes ? fit : validation).push_back(measure_frame(scene, fl, ho, ranges, skin));
-      if (k >= args.scenes) validation_floor.push_back(fl);
-    }
-    std::cerr << "\rscene " << k + 1 << " of " << total << std::flush;
+};
+
+std::vector<VerifierFrame> frames_where(const std::vector<VerifierFrame>& frames,
+                                        const std::vector<std::string>& family,
+                                        const std::string& value, bool equal) {
+  std::vector<VerifierFrame> out;
+  for (size_t i = 0; i < frames.size(); ++i) {
+    if ((family[i] == value) == equal) out.push_back(frames[i]);
   }
-  std::cerr << "\n";
-  // How many visible heads the search offers at all (the verifier can only keep those).
-  int required = 0, offered = 0, candidates = 0;
-  for (const auto* set : {&fit, &validation}) {
-    for (const VerifierFrame& f : *set) {
-      required += static_cast<int>(f.required.size());
-      candidates += static_cast<int>(f.candidates.size());
-      for (int t : f.required) {
-        offered += std::any_of(f.candidates.begin(), f.candidates.end(),
-                               [&](const VerifierCandidate& c) { return c.truth == t; });
+  return out;
+}
+
+// --family-holdout: for each family of an axis (lighting, mounting), the model trained (fit,
+// Platt scaling and threshold) on the other families' frames only, replayed on the held-out
+// family's validation frames at that threshold. The found share there is what a change of
+// family costs: a TRAIN-only estimate of how the features generalise (TEST is never used).
+void family_holdout(const TrainingFrames& tf, const VerifierTrainingOptions& to,
+                    const HeadLocatorOptions& ho, const std::string& name) {
+  double found_sum = 0, false_sum = 0, own_sum = 0;
+  int folds = 0;
+  std::cout << "| " << name << ": held-out family | held-in threshold | found | false heads / "
+            << "frame | at its own threshold for the budget: found, false / frame |\n"
+            << "|---|---|---|---|---|\n";
+  for (int axis = 0; axis < 2; ++axis) {
+    const auto& fit_f = axis == 0 ? tf.fit_lighting : tf.fit_mounting;
+    const auto& val_f = axis == 0 ? tf.validation_lighting : tf.validation_mounting;
+    std::vector<std::string> values = val_f;
+    std::sort(values.begin(), values.end());
+    values.erase(std::unique(values.begin(), values.end()), values.end());
+    for (const std::string& v : values) {
+      const HeadVerifier m =
+          train_head_verifier(frames_where(tf.fit, fit_f, v, false),
+                              frames_where(tf.validation, val_f, v, false), to, nullptr);
+      const std::vector<VerifierFrame> held_out = frames_where(tf.validation, val_f, v, true);
+      const VerifierReplay r = replay_verifier(held_out, m, m.threshold, ho);
+      // The held-out family's own threshold for the budget (what the features can tell apart
+      // there, calibration aside).
+      VerifierReplay own = replay_verifier(held_out, m, 1.0, ho);
+      double own_t = 1;
+      for (int i = 1; i * to.threshold_step < 1 - 1e-9; ++i) {
+        const VerifierReplay ri = replay_verifier(held_out, m, i * to.threshold_step, ho);
+        if (ri.false_heads_per_frame() <= to.target_false_heads_per_frame) {
+          own = ri;
+          own_t = i * to.threshold_step;
+          break;
+        }
       }
+      std::cout << "| " << v << " | " << significant(m.threshold) << " | "
+                << percent(r.found_share()) << " of " << r.required << " | "
+                << fixed(r.false_heads_per_frame(), 3) << " | " << significant(own_t) << ": "
+                << percent(own.found_share()) << ", " << fixed(own.false_heads_per_frame(), 3)
+                << " |\n";
+      found_sum += r.found_share();
+      false_sum += r.false_heads_per_frame();
+      own_sum += own.found_share();
+      ++folds;
     }
   }
-  std::cout << "search: " << candidates << " measured candidates in "
-            << fit.size() + validation.size() << " frames of " << total << " scenes; " << offered
-            << " of " << required << " visible heads have a candidate within 10 cm\n";
+  std::cout << "family holdout " << name << ": mean found " << percent(found_sum / folds)
+            << ", mean false heads / frame " << fixed(false_sum / folds, 3)
+            << ", mean found at each family's own threshold " << percent(own_sum / folds)
+            << " over " << folds << " held-out families\n\n";
+}
+
+// One model of --train-verifier from the measured frames: the fit, the threshold check, the file.
+void train_one_verifier(const WorkcellArgs& args, const HeadLocatorOptions& ho,
+                        const SceneRanges& ranges, const TrainingFrames& tf,
+                        const WorkcellArgs::Variant& variant, int offered, int required) {
   VerifierTrainingOptions to;
   to.target_false_heads_per_frame = args.target_false_heads;
+  to.features = variant.features;
+  to.excluded = variant.excluded;
+  std::string excluded_list;
+  for (const std::string& e : variant.excluded)
+    excluded_list += (excluded_list.empty() ? "" : ",") + e;
+  std::cout << "\n== model " << variant.out << ": "
+            << (variant.features ? std::to_string(variant.features) : std::string("all"))
+            << " features" << (excluded_list.empty() ? "" : ", excluded " + excluded_list) << "\n";
   VerifierTrainingSummary sum;
-  HeadVerifier model = train_head_verifier(fit, validation, to, &sum);
+  HeadVerifier model = train_head_verifier(tf.fit, tf.validation, to, &sum);
   // The threshold check: the validation frames chose the threshold from a few false heads (9 in
   // 450 frames at 0.02 a frame), so the budget is checked on TRAIN scenes of their own and the
   // threshold raised, step by step, until it holds there too.
   std::string check_line = "none";
   if (args.check_scenes > 0) {
-    check_line =
-        check_threshold(args, model, "validation's", ho, ranges, skin, tex, lib, to.threshold_step);
+    check_line = check_threshold(args, model, "validation's", ho, tf.check, to.threshold_step);
     std::cout << "threshold check: " << check_line << "\n";
   }
+  const std::vector<VerifierFrame>& validation = tf.validation;
   sum.validation = replay_verifier(validation, model, model.threshold, ho);
   // The threshold is train_head_verifier's (the budget on all validation frames, the floors
   // mixed as above); printed for each floor: the lowest threshold meeting the budget on its
@@ -800,7 +902,7 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   for (int c = 0; c < 4; ++c) {
     std::vector<VerifierFrame> subset;
     for (size_t i = 0; i < validation.size(); ++i) {
-      if (static_cast<int>(validation_floor[i]) == c) subset.push_back(validation[i]);
+      if (static_cast<int>(tf.validation_floor[i]) == c) subset.push_back(validation[i]);
     }
     double t = 1;
     const int steps = static_cast<int>(std::floor((1 - 1e-9) / to.threshold_step));
@@ -820,7 +922,7 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   for (int c = 0; c < 4; ++c) {
     std::vector<VerifierFrame> subset;
     for (size_t i = 0; i < validation.size(); ++i) {
-      if (static_cast<int>(validation_floor[i]) == c) subset.push_back(validation[i]);
+      if (static_cast<int>(tf.validation_floor[i]) == c) subset.push_back(validation[i]);
     }
     const VerifierReplay r = replay_verifier(subset, model, model.threshold, ho);
     per_floor_replay += std::string(c ? "; " : "") + floor_names[c] + " " +
@@ -836,7 +938,7 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   if (skin_name.rfind(src, 0) == 0) skin_name = skin_name.substr(src.size());
   model.provenance["command"] =
       "head_eval --workcell --train-verifier --out " +
-      std::filesystem::path(args.out).filename().string() + " --scenes " +
+      std::filesystem::path(variant.out).filename().string() + " --scenes " +
       std::to_string(args.scenes) + " --validation-scenes " +
       std::to_string(args.validation_scenes) + " --first-seed " + std::to_string(args.first_seed) +
       " --check-scenes " + std::to_string(args.check_scenes) + " --check-first-seed " +
@@ -845,7 +947,11 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
       (args.auto_disparity
            ? " --max-disparity auto"
            : (args.max_disparity > 0 ? " --max-disparity " + std::to_string(args.max_disparity)
-                                     : std::string()));
+                                     : std::string())) +
+      (variant.features ? " --verifier-features " + std::to_string(variant.features)
+                        : std::string()) +
+      (excluded_list.empty() ? std::string() : " --exclude-features " + excluded_list);
+  model.provenance["excluded_features"] = excluded_list.empty() ? "none" : excluded_list;
   model.provenance["disparity_range"] =
       ranges.describe() + " for the fit, the validation and the threshold check";
   model.provenance["threshold_check"] = check_line;
@@ -857,6 +963,7 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   model.provenance["search_score_threshold"] = significant(ho.score_threshold) + " (skin pass), " +
                                                significant(ho.depth_only_score_threshold) +
                                                " (depth-only pass)";
+  model.provenance["centre_front_window_m"] = significant(ho.centre_front_window_m);
   model.provenance["search_offered"] = std::to_string(offered) + " of " + std::to_string(required) +
                                        " visible heads have a candidate within 10 cm";
   model.provenance["configuration"] =
@@ -885,10 +992,65 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
     std::cout << "| " << significant(t) << " | " << percent(r.found_share()) << " of " << r.required
               << " | " << fixed(r.false_heads_per_frame(), 3) << " |\n";
   }
-  write_head_verifier(args.out, model);
-  std::cout << "wrote " << args.out << ": threshold " << significant(model.threshold) << ", "
+  write_head_verifier(variant.out, model);
+  std::cout << "wrote " << variant.out << ": threshold " << significant(model.threshold) << ", "
             << model.provenance["fit_samples"] << "; validation "
             << model.provenance["validation_at_threshold"] << "\n";
+  if (args.family_holdout) family_holdout(tf, to, ho, variant.out);
+}
+
+int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const LocatePipelineOptions& po,
+                   const SyntheticTextures& tex, const HeadLibrary& lib) {
+  ho.decision = HeadDecision::kMeasureOnly;
+  SceneRanges ranges(args, po, ho);
+  std::cout << "disparity range: " << ranges.describe() << "\n";
+  const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
+  const WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
+  // Every model's options first: a bad feature name ends the run before the frames are measured.
+  std::vector<WorkcellArgs::Variant> variants = {
+      {args.out, args.verifier_features, args.excluded_features}};
+  variants.insert(variants.end(), args.variants.begin(), args.variants.end());
+  for (const auto& v : variants) {
+    VerifierTrainingOptions to;
+    to.features = v.features;
+    to.excluded = v.excluded;
+    to.validate();
+  }
+  TrainingFrames tf;
+  const int total = args.scenes + args.validation_scenes;
+  for (int k = 0; k < total; ++k) {
+    const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
+    const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
+    const SyntheticScene scene = render_scene(ws.options, tex);
+    std::vector<TrainingFloor> floors = {TrainingFloor::kRig};
+    if (training_floor(k) != TrainingFloor::kRig) floors.push_back(training_floor(k));
+    for (TrainingFloor fl : floors) {
+      const bool in_fit = k < args.scenes;
+      (in_fit ? tf.fit : tf.validation).push_back(measure_frame(scene, fl, ho, ranges, skin));
+      (in_fit ? tf.fit_lighting : tf.validation_lighting).push_back(ws.lighting);
+      (in_fit ? tf.fit_mounting : tf.validation_mounting).push_back(ws.mounting);
+      if (!in_fit) tf.validation_floor.push_back(fl);
+    }
+    std::cerr << "\rscene " << k + 1 << " of " << total << std::flush;
+  }
+  std::cerr << "\n";
+  // How many visible heads the search offers at all (the verifier can only keep those).
+  int required = 0, offered = 0, candidates = 0;
+  for (const auto* set : {&tf.fit, &tf.validation}) {
+    for (const VerifierFrame& f : *set) {
+      required += static_cast<int>(f.required.size());
+      candidates += static_cast<int>(f.candidates.size());
+      for (int t : f.required) {
+        offered += std::any_of(f.candidates.begin(), f.candidates.end(),
+                               [&](const VerifierCandidate& c) { return c.truth == t; });
+      }
+    }
+  }
+  std::cout << "search: " << candidates << " measured candidates in "
+            << tf.fit.size() + tf.validation.size() << " frames of " << total << " scenes; "
+            << offered << " of " << required << " visible heads have a candidate within 10 cm\n";
+  if (args.check_scenes > 0) tf.check = check_frames(args, ho, ranges, skin, tex, lib);
+  for (const auto& v : variants) train_one_verifier(args, ho, ranges, tf, v, offered, required);
   return 0;
 }
 
@@ -1053,6 +1215,7 @@ int workcell_eval(int argc, char** argv) {
     LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
     if (args.max_disparity > 0) po.disparity.max_disparity = args.max_disparity;
     if (args.centre_front_window_m >= 0) po.head.centre_front_window_m = args.centre_front_window_m;
+    if (args.no_border_centre) po.head.border_centre = false;
     if (args.threshold > -2) {
       po.head.score_threshold = args.threshold;  // both search passes
       po.head.depth_only_score_threshold = args.threshold;

@@ -337,6 +337,60 @@ TEST(HeadStages, CentreFromTheFrontSurfaceIgnoresAWallInTheSlice) {
   EXPECT_LT(cv::norm(alone_front->centre - alone_whole->centre), 1.0);
 }
 
+// A head cut by the image border: on the left by the columns the right camera does not see
+// (unreliable_left_px, here holding a nearer surface that must not be read), on the right by the
+// image's edge. The candidate window lies on the visible part, against the border. The
+// centroid of the measured pixels alone lies a fifth of a head width or more inside the image
+// and the measured width is half the head's; with border_centre the centre is put one half axis
+// from the visible part's far edge, and the width is twice that of the visible half.
+TEST(HeadStages, AHeadCutByTheBorderKeepsItsCentreAndWidth) {
+  HeadLocatorOptions o;
+  o.border_centre = true;  // the workcell preset's
+  const double z = 2.0, a_px = kCam.f * o.head_width_m / z, b_px = 0.8 * kCam.f * 0.3 / z;
+  const float d_lo = static_cast<float>(kCam.fb / (z + 0.3)),
+              d_hi = static_cast<float>(kCam.fb / (z - 0.2));
+  // The same head inside the image: the reference width.
+  const cv::Point2d inside(320, 200);
+  const cv::Rect inside_box(static_cast<int>(inside.x - a_px / 2),
+                            static_cast<int>(inside.y - b_px / 2), static_cast<int>(a_px),
+                            static_cast<int>(b_px));
+  const cv::Mat whole_head = head_disparity(inside, a_px / 2, b_px / 2, z, 0.06, 6);
+  std::optional<HeadMeasurements> ref =
+      measure_centre(input(whole_head, o), inside_box, d_lo, d_hi);
+  ASSERT_TRUE(ref);
+  EXPECT_EQ(ref->visible_share, 1.0);
+  measure_width_and_sides(input(whole_head, o), *ref);
+  for (const bool left : {true, false}) {
+    SCOPED_TRACE(left ? "left: unreliable columns" : "right: the image's edge");
+    HeadLocatorOptions oc = o;
+    const int border = left ? 64 : 640;
+    if (left) oc.unreliable_left_px = border;
+    const cv::Point2d c(border - 0.05 * a_px, 200);
+    cv::Mat d = head_disparity(c, a_px / 2, b_px / 2, z, 0.06, 6);
+    // Left of the measurable columns: something nearer inside the slice (never to be read).
+    if (left) d(cv::Rect(0, 0, border, d.rows)).setTo(static_cast<float>(kCam.fb / (z - 0.1)));
+    // The model's window, inside the image against the border.
+    const int x0 = left ? border : border - static_cast<int>(a_px);
+    const cv::Rect box(x0, static_cast<int>(c.y - b_px / 2), static_cast<int>(a_px),
+                       static_cast<int>(b_px));
+    std::optional<HeadMeasurements> m = measure_centre(input(d, oc), box, d_lo, d_hi);
+    ASSERT_TRUE(m);
+    EXPECT_GT(m->visible_share, 0.3);
+    EXPECT_LT(m->visible_share, 0.7);
+    EXPECT_LT(std::abs(m->centre.x - c.x), 0.08 * a_px) << m->centre.x << " vs " << c.x;
+    EXPECT_LT(std::abs(m->centre.y - c.y), 0.05 * b_px);
+    EXPECT_NEAR(m->z_surface, ref->z_surface, 0.01);
+    measure_width_and_sides(input(d, oc), *m);
+    EXPECT_NEAR(m->width_ratio, ref->width_ratio, 0.15 * ref->width_ratio);
+    // Without it (the library's default): the centroid of the visible part, well inside.
+    oc.border_centre = false;
+    std::optional<HeadMeasurements> plain = measure_centre(input(d, oc), box, d_lo, d_hi);
+    ASSERT_TRUE(plain);
+    EXPECT_GT(std::abs(plain->centre.x - c.x), 0.15 * a_px);
+    EXPECT_EQ(plain->visible_share, 1.0);
+  }
+}
+
 // A person in metric terms before a wall at z_wall: a head (0.18 m wide, 0.24 m tall) whose front
 // is at z_head, centred at pixel c, and a torso 0.44 m wide from 0.25 m below the head centre,
 // 5 cm behind the face.

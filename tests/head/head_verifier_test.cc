@@ -402,6 +402,53 @@ TEST(HeadVerifierTraining, SeparatesHeadsMeetsTheBudgetAndIsDeterministic) {
   EXPECT_THROW(train_head_verifier(none, val, to), Error);
 }
 
+// A format 1 model (the 21 scalar features) without the appearance features it is told to leave
+// out: 21 weights, 0 for the excluded ones, no tree splits on them, so p does not change with
+// them; written as format 1 and read back the same. A name the model does not read is refused.
+TEST(HeadVerifierTraining, TrainsAFormat1ModelWithoutExcludedFeatures) {
+  const std::vector<VerifierFrame> fit = frames(60, 1), val = frames(40, 2);
+  VerifierTrainingOptions to;
+  to.target_false_heads_per_frame = 0.05;
+  to.features = HeadVerifier::kFormat1Features;
+  to.excluded = {"skin_share", "relief_t"};
+  const HeadVerifier m = train_head_verifier(fit, val, to);
+  ASSERT_EQ(m.weights.size(), HeadVerifier::kFormat1Features);
+  const std::vector<std::string>& names = head_verifier_feature_names();
+  const auto index = [&](const char* name) {
+    return static_cast<int>(std::find(names.begin(), names.end(), name) - names.begin());
+  };
+  EXPECT_EQ(m.weights[static_cast<size_t>(index("skin_share"))], 0.0);
+  EXPECT_EQ(m.weights[static_cast<size_t>(index("relief_t"))], 0.0);
+  EXPECT_NE(m.weights[static_cast<size_t>(index("correlation"))], 0.0);
+  ASSERT_FALSE(m.trees.empty());
+  for (const VerifierTree& t : m.trees) {
+    for (int f : t.feature) {
+      EXPECT_NE(f, index("skin_share"));
+      EXPECT_NE(f, index("relief_t"));
+      EXPECT_LT(f, static_cast<int>(HeadVerifier::kFormat1Features));
+    }
+  }
+  std::mt19937 rng(7);
+  HeadDetection h = candidate(true, rng, cv::Rect(0, 0, 40, 50));
+  const double z = m.logit(head_verifier_features(h));
+  h.skin_share = 0.0;
+  h.relief_t = -5;
+  EXPECT_EQ(m.logit(head_verifier_features(h)), z);
+  h.correlation = 0.2;  // a feature it reads
+  EXPECT_NE(m.logit(head_verifier_features(h)), z);
+  EXPECT_GE(replay_verifier(val, m, m.threshold, HeadLocatorOptions{}).found_share(), 0.9);
+  const std::string yaml = head_verifier_yaml(m);
+  EXPECT_NE(yaml.find("format_version: 1"), std::string::npos);
+  EXPECT_EQ(head_verifier_yaml(parse_head_verifier(yaml, "m.yml")), yaml);
+  to.excluded = {"skin"};
+  EXPECT_THROW(train_head_verifier(fit, val, to), Error);
+  to.excluded = {"shape_dz_r0c0"};  // not among the 21
+  EXPECT_THROW(train_head_verifier(fit, val, to), Error);
+  to.excluded.clear();
+  to.features = 30;
+  EXPECT_THROW(train_head_verifier(fit, val, to), Error);
+}
+
 // Replay: an accepted head suppresses the candidates overlapping it at its depth, a false one
 // counts, and a second detection of a found head is a false head.
 // Candidates whose scalar features are all head-like, told apart by the shape grid alone: a head

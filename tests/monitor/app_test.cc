@@ -301,14 +301,17 @@ TEST(MonitorHeadOptions, TheConfigsHeadSettingsReachTheLocator) {
   EXPECT_EQ(defaults.head.score_threshold, workcell.head.score_threshold);
   EXPECT_EQ(defaults.head.min_below_fill, workcell.head.min_below_fill);
   EXPECT_EQ(defaults.head.max_level_share, workcell.head.max_level_share);
+  EXPECT_EQ(defaults.head.centre_front_window_m, workcell.head.centre_front_window_m);
   HeadSettings s;
   s.score_threshold = 0.5;
   s.min_below_fill = 0;
   s.max_level_share = 1;
+  s.centre_front_window_m = 0.25;
   const HeadLocatorOptions m = monitor_head_options(monitor_pipeline_options(s));
   EXPECT_EQ(m.score_threshold, 0.5);
   EXPECT_EQ(m.min_below_fill, 0.0);
   EXPECT_EQ(m.max_level_share, 1.0);
+  EXPECT_EQ(m.centre_front_window_m, 0.25);
   EXPECT_NO_THROW(m.validate());
 }
 

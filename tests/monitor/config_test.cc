@@ -34,7 +34,7 @@ faults: {frame_deadline_ms: 200, max_skew_ms: 8, frozen_frames: 10}
 tracking: {gate_m: 0.5, full_search_every: 5}
 presence: {min_volume_m3: 0.08}
 iso13855: {machine_stop_time_ms: 250, monitor_response_time_ms: 100, intrusion_distance_mm: 850}
-heads: {score_threshold: 0.5, max_level_share: 1}
+heads: {score_threshold: 0.5, max_level_share: 1, centre_front_window_m: 0.2}
 outputs:
   mqtt: {host: 127.0.0.1, port: 1884, topic_prefix: plant/cell7, qos: 2}
   modbus: {port: 1503}
@@ -78,6 +78,8 @@ TEST(MonitorConfig, ParsesEveryKeyAndResolvesPathsAgainstTheConfigFile) {
   EXPECT_FALSE(c.heads.min_below_fill);  // not given: headloc's default
   ASSERT_TRUE(c.heads.max_level_share);
   EXPECT_NEAR(*c.heads.max_level_share, 1.0, kTol);
+  ASSERT_TRUE(c.heads.centre_front_window_m);
+  EXPECT_NEAR(*c.heads.centre_front_window_m, 0.2, kTol);
   ASSERT_TRUE(c.mqtt);
   EXPECT_EQ(c.mqtt->port, 1884);
   EXPECT_EQ(c.mqtt->qos, 2);
@@ -188,6 +190,15 @@ TEST(MonitorConfig, OutOfRangeValuesNameTheField) {
                   "heads.score_threshold = high");
   EXPECT_CONTAINS(error_of(replace(kGood, "score_threshold: 0.5", "min_below_fill: -0.5")),
                   "heads.min_below_fill");
+  EXPECT_CONTAINS(
+      error_of(replace(kGood, "centre_front_window_m: 0.2", "centre_front_window_m: 3")),
+      "heads.centre_front_window_m");
+  EXPECT_CONTAINS(
+      error_of(replace(kGood, "centre_front_window_m: 0.2", "centre_front_window_m: -0.1")),
+      "heads.centre_front_window_m");
+  EXPECT_CONTAINS(
+      error_of(replace(kGood, "centre_front_window_m: 0.2", "centre_front_window_m: deep")),
+      "heads.centre_front_window_m");
 }
 
 TEST(MonitorConfig, MalformedYamlAndMissingFileAreClear) {

@@ -356,7 +356,10 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
   };
   take_rest();
   det.depth_spread_m = m->spread_m;
-  det.measured_fill = m->count / std::max(1e-9, M_PI * m->rx * m->ry);
+  // Of the ellipse's visible part (a head cut by the border is not less measured for it).
+  det.measured_fill =
+      m->count / std::max(1e-9, M_PI * m->rx * m->ry *
+                                    (m->visible_share < 1 ? std::max(m->visible_share, 0.5) : 1.0));
   det.width_ratio = m->width_ratio;
   det.side_fill = m->side_fill;
   det.above_fill = m->above_fill;

@@ -360,6 +360,84 @@ cv::Rect head_box_of(const MeasureInput& in, const cv::Rect& box, const HeadMeas
          frame;
 }
 
+cv::Rect visible_region(const MeasureInput& in) {
+  const int u0 = std::clamp(in.options.unreliable_left_px, 0, in.disparity.cols);
+  return {u0, 0, in.disparity.cols - u0, in.disparity.rows};
+}
+
+namespace {
+
+// The ellipse's share inside the measurable region (1 when it lies inside: not counted then).
+double visible_share_of(const HeadMeasurements& m, const cv::Rect& visible) {
+  const cv::Rect whole(static_cast<int>(m.centre.x - m.rx), static_cast<int>(m.centre.y - m.ry),
+                       static_cast<int>(2 * m.rx) + 1, static_cast<int>(2 * m.ry) + 1);
+  if ((whole & visible) == whole) return 1.0;
+  double all = 0, seen = 0;
+  for (int v = whole.y; v < whole.br().y; ++v) {
+    const double dv = (v - m.centre.y) / m.ry;
+    for (int u = whole.x; u < whole.br().x; ++u) {
+      const double du = (u - m.centre.x) / m.rx;
+      if (du * du + dv * dv > 1.0) continue;
+      ++all;
+      seen += visible.contains(cv::Point(u, v)) ? 1 : 0;
+    }
+  }
+  return all > 0 ? seen / all : 0.0;
+}
+
+// A head cut by the left or right border of the measurable region: its in-slice pixels reach
+// that border on most rows of the face's band (|v - centre| <= 0.3 ry), so their centroid lies
+// inside by the cut part. The far edge is measured instead (per row, the end of the in-slice run
+// from the border, holes of unmeasured pixels bridged; their median) and the centre put one half
+// axis from it. Only measured pixels are read; the centre may then lie outside the region.
+void centre_from_the_far_edge(const MeasureInput& in, const cv::Rect& visible, float d_lo,
+                              float d_hi, HeadMeasurements& m) {
+  const cv::Mat& disparity = in.disparity;
+  const auto in_slice = [&](const float* row, int u) {
+    return valid_disparity(row[u]) && row[u] > d_lo && row[u] <= d_hi;
+  };
+  const int v0 = std::max(visible.y, static_cast<int>(std::ceil(m.centre.y - 0.3 * m.ry)));
+  const int v1 =
+      std::min(visible.br().y - 1, static_cast<int>(std::floor(m.centre.y + 0.3 * m.ry)));
+  for (int side = 0; side < 2; ++side) {  // 0: cut on the left, 1: on the right
+    const int border = side == 0 ? visible.x : visible.br().x - 1;
+    const int step = side == 0 ? 1 : -1;
+    // Only an ellipse within one axis of the border can be cut by it.
+    if (std::abs(m.centre.x - border) > 1.0 * m.rx) continue;
+    const int limit = static_cast<int>(std::lround(2.2 * m.rx));
+    std::vector<double> edges;
+    int rows = 0;
+    for (int v = v0; v <= v1; ++v) {
+      ++rows;
+      const float* row = disparity.ptr<float>(v);
+      if (!in_slice(row, border) && !in_slice(row, border + step)) continue;
+      int last = border, gap = 0;
+      for (int k = 0, u = border; k <= limit && u >= visible.x && u < visible.br().x;
+           ++k, u += step) {
+        if (in_slice(row, u)) {
+          last = u;
+          gap = 0;
+        } else if (!valid_disparity(row[u]) && gap < 3) {
+          ++gap;  // a hole inside the head
+        } else {
+          break;
+        }
+      }
+      edges.push_back(last);
+    }
+    if (rows == 0 || static_cast<double>(edges.size()) < 0.6 * rows) continue;
+    const double edge = median(edges);
+    // A run as wide as the whole head is not cut.
+    if (std::abs(edge - border) >= 1.8 * m.rx) continue;
+    const double cx = edge - step * (m.rx - 0.5);
+    // Outwards only: the centroid can only be pulled inwards by the cut.
+    if ((cx - m.centre.x) * step < 0) m.centre.x = cx;
+    return;
+  }
+}
+
+}  // namespace
+
 std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
                                                float d_lo, float d_hi) {
   const cv::Mat& disparity = in.disparity;
@@ -372,6 +450,9 @@ std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv:
   // The head's own surface: after the first pass, only pixels from the front of the in-slice
   // depths (their 10th percentile) to centre_front_window_m behind it (0: the whole slice).
   const double window_m = in.options.centre_front_window_m;
+  // What can be measured: the image right of the unreliable left columns (the right camera does
+  // not see them); nothing left of it is read.
+  const cv::Rect visible = visible_region(in);
   for (int iter = 0; iter < 2; ++iter) {
     double sum_u = 0, sum_v = 0;
     if (iter > 0 && window_m > 0 && !depths.empty()) {
@@ -383,7 +464,7 @@ std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv:
     const cv::Rect r =
         cv::Rect(static_cast<int>(m.centre.x - m.rx), static_cast<int>(m.centre.y - m.ry),
                  static_cast<int>(2 * m.rx) + 1, static_cast<int>(2 * m.ry) + 1) &
-        frame;
+        visible;
     for (int v = r.y; v < r.br().y; ++v) {
       const float* d = disparity.ptr<float>(v);
       const double dv = (v - m.centre.y) / m.ry;
@@ -400,7 +481,11 @@ std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv:
     if (m.count == 0) break;
     m.centre = {sum_u / m.count, sum_v / m.count};
   }
-  const double ellipse_area = M_PI * m.rx * m.ry;
+  if (m.count > 0 && in.options.border_centre) centre_from_the_far_edge(in, visible, d_lo, d_hi, m);
+  m.visible_share = in.options.border_centre ? visible_share_of(m, visible) : 1.0;
+  // Enough measured pixels in the ellipse's visible part (at least half the ellipse is asked
+  // for: a sliver at the border is not a head's worth of evidence either way).
+  const double ellipse_area = M_PI * m.rx * m.ry * std::max(m.visible_share, 0.5);
   if (m.count < std::max(12.0, 0.2 * ellipse_area)) return std::nullopt;
   m.z_surface = median(depths);
   m.spread_m = percentile(depths, 0.9) - percentile(depths, 0.1);
@@ -478,6 +563,12 @@ void measure_width_and_sides(const MeasureInput& in, HeadMeasurements& m) {
   const int band1 = static_cast<int>(m.centre.y + 0.2 * m.ry);
   const int u0 = std::max(0, static_cast<int>(m.centre.x - 1.1 * a_px));
   const int u1 = std::min(disparity.cols - 1, static_cast<int>(m.centre.x + 1.1 * a_px));
+  // A head cut by the border (or by the unreliable left columns): its width is twice that of
+  // its visible half, measured from the centre outwards (the cut half is not read).
+  const cv::Rect visible = visible_region(in);
+  const bool cut_left = m.centre.x - 0.8 * a_px < visible.x;
+  const bool cut_right = m.centre.x + 0.8 * a_px > visible.br().x - 1;
+  const bool half_only = in.options.border_centre && cut_left != cut_right;
   for (int v = std::max(band0, 0); v <= std::min(band1, disparity.rows - 1); ++v) {
     const float* d = disparity.ptr<float>(v);
     // The row's width: its in-depth pixels plus the unmeasured ones between them (a hole inside
@@ -487,7 +578,8 @@ void measure_width_and_sides(const MeasureInput& in, HeadMeasurements& m) {
       const double off = std::abs(u - m.centre.x);
       const bool valid = valid_disparity(d[u]);
       const bool in_depth = valid && d[u] >= d_far && d[u] <= d_near;
-      if (off <= 0.8 * a_px) {
+      const bool counted = !half_only || (cut_left ? u >= m.centre.x : u <= m.centre.x);
+      if (off <= 0.8 * a_px && counted) {
         measured += valid ? 1 : 0;
         if (in_depth) {
           ++in_width;
@@ -504,7 +596,9 @@ void measure_width_and_sides(const MeasureInput& in, HeadMeasurements& m) {
         side_in[side] += in_depth ? 1 : 0;
       }
     }
-    if (measured > 0) widths.push_back(in_width + holes_at_last);  // an unmeasured row: no width
+    if (measured > 0) {  // an unmeasured row: no width
+      widths.push_back((in_width + holes_at_last) * (half_only ? 2 : 1));
+    }
   }
   m.width_ratio = widths.empty() ? 0.0 : median(widths) / (0.9 * a_px);
   // The fuller of the two sides (a box corner or a poster edge has one full side).

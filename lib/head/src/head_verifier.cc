@@ -533,6 +533,18 @@ void VerifierTrainingOptions::validate() const {
   require_option(tree_l2 >= 0, "tree_l2", significant(tree_l2), ">= 0");
   require_option(min_leaf_samples >= 1, "min_leaf_samples", std::to_string(min_leaf_samples),
                  ">= 1");
+  const std::vector<std::string>& names = head_verifier_feature_names();
+  require_option(
+      features == 0 || features == HeadVerifier::kFormat1Features || features == names.size(),
+      "features", std::to_string(features),
+      "0, " + std::to_string(HeadVerifier::kFormat1Features) + " or " +
+          std::to_string(names.size()));
+  const size_t used = features == 0 ? names.size() : features;
+  for (const std::string& e : excluded) {
+    const auto it = std::find(names.begin(), names.end(), e);
+    require_option(it != names.end() && static_cast<size_t>(it - names.begin()) < used, "excluded",
+                   e, "a feature name the model reads");
+  }
 }
 
 namespace {
@@ -601,7 +613,8 @@ struct TreeGrower {
   const std::vector<double>& h;
   const VerifierTrainingOptions& o;
   const std::vector<std::vector<std::uint32_t>>& sorted;
-  std::vector<std::uint8_t>& in_node;  // scratch, all 0 between calls
+  std::vector<std::uint8_t>& in_node;       // scratch, all 0 between calls
+  const std::vector<std::uint8_t>& usable;  // per feature: a split may use it
   VerifierTree tree;
 
   int grow(std::vector<size_t>& idx, int depth) {
@@ -623,11 +636,12 @@ struct TreeGrower {
     const double parent = g_sum * g_sum / (h_sum + o.tree_l2);
     double best_gain = 1e-9, best_thr = 0;
     int best_f = -1;
-    const size_t nf = x.front().size();
+    const size_t nf = usable.size();
     std::vector<size_t> order;
     order.reserve(idx.size());
     for (size_t i : idx) in_node[i] = 1;
     for (size_t f = 0; f < nf; ++f) {
+      if (!usable[f]) continue;
       if (sorted.empty()) {  // the reference: sort the node's samples
         order = idx;
         std::sort(order.begin(), order.end(), [&](size_t a, size_t b) {
@@ -698,8 +712,8 @@ void require_both_kinds(const Samples& s, const char* which) {
 
 // Each feature's mean and standard deviation over the fit samples (1 for a constant feature: its
 // weight then stays ~0).
-void fit_standardisation(const Samples& s, HeadVerifier& m) {
-  const size_t n = s.x.size(), k = head_verifier_feature_names().size();
+void fit_standardisation(const Samples& s, size_t k, HeadVerifier& m) {
+  const size_t n = s.x.size();
   m.mean.assign(k, 0);
   m.scale.assign(k, 0);
   for (const auto& x : s.x) {
@@ -717,15 +731,17 @@ void fit_standardisation(const Samples& s, HeadVerifier& m) {
 
 // L2-regularised logistic regression on the standardised features by Newton's method (the bias
 // unregularised); returns the iterations taken.
-int fit_logistic(const Samples& s, const VerifierTrainingOptions& o, HeadVerifier& m) {
+int fit_logistic(const Samples& s, const VerifierTrainingOptions& o,
+                 const std::vector<std::uint8_t>& usable, HeadVerifier& m) {
   const size_t n = s.x.size(), k = m.mean.size();
   // Standardised design matrix with the bias column last.
   Eigen::MatrixXd design(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(k + 1));
   Eigen::VectorXd y(static_cast<Eigen::Index>(n));
   for (size_t i = 0; i < n; ++i) {
     for (size_t j = 0; j < k; ++j) {
+      // An excluded feature's column is 0: its gradient is 0, so its weight stays 0.
       design(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(j)) =
-          (s.x[i][j] - m.mean[j]) / m.scale[j];
+          usable[j] ? (s.x[i][j] - m.mean[j]) / m.scale[j] : 0.0;
     }
     design(static_cast<Eigen::Index>(i), static_cast<Eigen::Index>(k)) = 1;
     y[static_cast<Eigen::Index>(i)] = s.y[i];
@@ -758,13 +774,16 @@ int fit_logistic(const Samples& s, const VerifierTrainingOptions& o, HeadVerifie
 }
 
 // Gradient-boosted regression trees on the logistic loss, starting from the regression's logit.
-void fit_boosted_trees(const Samples& s, const VerifierTrainingOptions& o, HeadVerifier& m) {
+void fit_boosted_trees(const Samples& s, const VerifierTrainingOptions& o,
+                       const std::vector<std::uint8_t>& usable, HeadVerifier& m) {
   const size_t n = s.x.size();
   std::vector<double> margin(n), grad(n), hess(n);
   for (size_t i = 0; i < n; ++i) margin[i] = m.logit(s.x[i]);
-  const size_t nf = s.x.empty() || !o.presort ? 0 : s.x.front().size();
-  std::vector<std::vector<std::uint32_t>> sorted(nf, std::vector<std::uint32_t>(n));
+  const size_t nf = s.x.empty() || !o.presort ? 0 : usable.size();
+  std::vector<std::vector<std::uint32_t>> sorted(nf);
   for (size_t f = 0; f < nf; ++f) {
+    if (!usable[f]) continue;
+    sorted[f].resize(n);
     for (size_t i = 0; i < n; ++i) sorted[f][i] = static_cast<std::uint32_t>(i);
     std::sort(sorted[f].begin(), sorted[f].end(), [&](std::uint32_t a, std::uint32_t b) {
       return s.x[a][f] < s.x[b][f] || (s.x[a][f] == s.x[b][f] && a < b);
@@ -779,7 +798,7 @@ void fit_boosted_trees(const Samples& s, const VerifierTrainingOptions& o, HeadV
     }
     std::vector<size_t> all(n);
     for (size_t i = 0; i < n; ++i) all[i] = i;
-    TreeGrower grower{s.x, grad, hess, o, sorted, in_node, {}};
+    TreeGrower grower{s.x, grad, hess, o, sorted, in_node, usable, {}};
     grower.grow(all, 0);
     if (grower.tree.feature.size() == 1) break;  // no split gains anything
     for (size_t i = 0; i < n; ++i) margin[i] += grower.tree.evaluate(s.x[i]);
@@ -827,9 +846,15 @@ HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
   require_both_kinds(s, "fit");
   HeadVerifier m;
   m.target_false_heads_per_frame = o.target_false_heads_per_frame;
-  fit_standardisation(s, m);
-  const int iterations = fit_logistic(s, o, m);
-  fit_boosted_trees(s, o, m);
+  const std::vector<std::string>& names = head_verifier_feature_names();
+  const size_t k = o.features == 0 ? names.size() : o.features;
+  std::vector<std::uint8_t> usable(k, 1);
+  for (const std::string& e : o.excluded) {
+    usable[static_cast<size_t>(std::find(names.begin(), names.end(), e) - names.begin())] = 0;
+  }
+  fit_standardisation(s, k, m);
+  const int iterations = fit_logistic(s, o, usable, m);
+  fit_boosted_trees(s, o, usable, m);
   const Samples v = samples_of(validation);
   require_both_kinds(v, "validation");
   fit_calibration(v, m);

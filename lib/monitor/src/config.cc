@@ -493,6 +493,7 @@ constexpr KeySpec kKeys[] = {
   value<&C::heads, &HeadSettings::score_threshold>("heads.score_threshold", "number", "[-1, 1]", "score a head candidate of the skin-filtered search needs", kOptional, "0.34"),
   value<&C::heads, &HeadSettings::min_below_fill>("heads.min_below_fill", "number", "[0, 1]", "body test: measured share below the head (0 = off). Read by the hand-set cuts only: the monitor decides with the learned verifier (docs/head.md), where the below fill is one of its features", kOptional, "0.4"),
   value<&C::heads, &HeadSettings::max_level_share>("heads.max_level_share", "number", "[0, 1]", "level-surface test (1 = off, for cells where people work with their heads beside a machine top: docs/safety.md). Read by the hand-set cuts only, as `heads.min_below_fill`", kOptional, "0.012"),
+  value<&C::heads, &HeadSettings::centre_front_window_m>("heads.centre_front_window_m", "number", "[0, 2]", "the head centre's second pass reads the head's front surface: pixels from the 10th percentile of the slice's depths to this far behind it, metres (0 = the whole 0.4 m slice; docs/head.md step 7). The shipped verifier was trained at 0.15", kOptional, "0.15"),
   section("iso13855", "the ISO 13855 minimum distance S the stop zone must reach (--print-iso13855)"),
   value<&C::iso13855, &Iso13855Options::machine_stop_time_ms>("iso13855.machine_stop_time_ms", "number", ">= 0", "robot stopping time after the stop signal, ms"),
   value<&C::iso13855, &Iso13855Options::monitor_response_time_ms>("iso13855.monitor_response_time_ms", "number", "> 0", "detection to output, ms (measure it: \"Measured\" below)"),
@@ -715,6 +716,9 @@ void HeadSettings::validate() const {
   if (max_level_share)
     require_option(*max_level_share >= 0 && *max_level_share <= 1, "heads.max_level_share",
                    std::to_string(*max_level_share), "0..1");
+  if (centre_front_window_m)
+    require_option(*centre_front_window_m >= 0 && *centre_front_window_m <= 2,
+                   "heads.centre_front_window_m", std::to_string(*centre_front_window_m), "0..2");
 }
 
 void MonitorConfig::validate() const {

@@ -109,6 +109,7 @@ struct HeadMeasurements {
   cv::Point2d centre;          // centroid of the in-slice pixels of the head ellipse, px
   double rx = 0, ry = 0;       // the ellipse's half axes, px
   int count = 0;               // in-slice measured pixels in the ellipse
+  double visible_share = 1;    // share of the ellipse in the measurable image (visible_region)
   double z_surface = 0;        // their median depth, metres
   double spread_m = 0;         // p90 - p10 of their depths, metres
   bool relief_fitted = false;  // the block-matching relief fit had enough interior pixels
@@ -129,8 +130,13 @@ struct MeasureInput {
   std::optional<cv::Vec4d> floor;  // n.x + d = 0, n up
 };
 
+// The part of the image a head can be measured in: right of unreliable_left_px.
+cv::Rect visible_region(const MeasureInput& in);
 // The centroid and depths of the in-slice pixels (disparity in (d_lo, d_hi]) of the ellipse of
-// box, recentred twice. nullopt when fewer than max(12, 0.2 x the ellipse's area) are measured.
+// box, recentred twice. An ellipse cut by visible_region's border is recentred by the centroid
+// of its measured pixels plus the offset of its visible part's centroid from its centre (a head
+// cut by the border keeps its centre; only measured pixels are read). nullopt when fewer than
+// max(12, 0.2 x the ellipse's visible area, at least half the ellipse's) are measured.
 std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
                                                float d_lo, float d_hi);
 // Relief: least squares d = a0 + a1 du + a2 dv + k rho^2 over rho < 0.85, away from depth edges.

@@ -126,6 +126,13 @@ struct VerifierTrainingOptions {
   // Sort the samples by each feature once for all trees (false: at every node, the plain
   // reference; both give the same trees, bit for bit).
   bool presort = true;
+  // How many of head_verifier_feature_names() the model reads: 0 all (format 2), or
+  // HeadVerifier::kFormat1Features (the 21 scalar measurements: a format 1 model).
+  size_t features = 0;
+  // Features the model may not use (names of head_verifier_feature_names()): their weight is 0
+  // and no tree splits on them, so p does not depend on them (e.g. the appearance-dependent ones:
+  // skin share, relief significance). The file keeps their mean and scale (same format).
+  std::vector<std::string> excluded;
   void validate() const;
 };
 

@@ -65,9 +65,11 @@ struct Iso13855Options {
 
 // Head-search settings a cell may change (docs/head.md, step 9); unset = headloc's default.
 struct HeadSettings {
-  std::optional<double> score_threshold;  // s a candidate needs, -1..1 (0.48)
-  std::optional<double> min_below_fill;   // body test, 0..1 (0.4; 0 = off)
-  std::optional<double> max_level_share;  // level-surface test, 0..1 (0.012; 1 = off)
+  std::optional<double> score_threshold;        // s a candidate needs, -1..1 (0.48)
+  std::optional<double> min_below_fill;         // body test, 0..1 (0.4; 0 = off)
+  std::optional<double> max_level_share;        // level-surface test, 0..1 (0.012; 1 = off)
+  std::optional<double> centre_front_window_m;  // head centre from the front surface, 0..2 m
+                                                // (the workcell preset's 0.15; 0 = whole slice)
   void validate() const;
 };
 
