@@ -10,6 +10,7 @@
 //             [--skin-model MODEL] [--threshold S] [--write-scenes DIR]
 //             [--hand-cuts | --verifier MODEL.yml] [--verifier-threshold P]
 //             [--max-disparity N|auto] [--losses] [--centre-front-window M]
+//             [--no-border-centre]
 //     The domain-split evaluation (issue 11): mesh heads in workcell scenes of the TRAIN and TEST
 //     domains (lib/testing/workcell_scene.h), the monitor's configuration (workcell defaults, one
 //     head per person off), one table per family (mounting, lighting, place, pose, distance,
@@ -21,21 +22,29 @@
 //     the stage where each missed head was lost (no window, below the search threshold, centre
 //     off, suppressed, verifier, inside), from two measure-only runs of each frame, and what the
 //     false heads lie on; HEAD_EVAL_DUMP=1 also prints each visible head's stage, seed and best
-//     candidate's features to stderr. --centre-front-window M sets centre_front_window_m.
+//     candidate's features to stderr. --centre-front-window M sets centre_front_window_m,
+//     --no-border-centre turns HeadLocatorOptions::border_centre off (on in the preset).
 //   head_eval --workcell --train-verifier --out MODEL.yml [--scenes N] [--validation-scenes M]
 //             [--first-seed S] [--skin-model MODEL] [--target-false-heads F]
 //             [--check-scenes C] [--check-first-seed S2] [--max-disparity N|auto]
+//             [--verifier-features 21] [--exclude-features NAME,NAME,...]
+//             [--variant FILE:N[:NAME,...]]... [--family-holdout]
 //     Trains the head verifier (lib/head/include/headloc/head/head_verifier.h) on TRAIN-domain
 //     scenes only: the regression on seeds S..S+N-1, Platt scaling and the threshold (at most F
 //     false heads per frame, 0.02 by default) on seeds S+N..S+N+M-1, then the threshold check on
 //     seeds S2..S2+C-1. Defaults: N 600, M 300, S 7000, C 200, S2 8000 (disjoint from the
 //     evaluation's 5000..), the shipped skin_default.yml, the preset's 64 disparities (auto: every
 //     frame of the fit, the validation and the check measured with its rig's range). The same
-//     arguments write the same bytes.
+//     arguments write the same bytes. --verifier-features 21: a format 1 model (the 21 scalar
+//     features; default all 81); --exclude-features: features the model may not use (weight 0,
+//     no tree split). --variant FILE:N[:NAME,...] trains one more model (N features, 0 = all,
+//     without NAMEs) on the same measured frames. --family-holdout prints, per model, the
+//     leave-one-family-out figures (each TRAIN lighting and mounting held out in turn).
 //   head_eval --workcell --recheck-verifier IN.yml --out OUT.yml [--max-disparity N|auto]
 //             [--check-scenes C] [--check-first-seed S2] [--target-false-heads F]
 //     The threshold check of IN repeated at another range: OUT is IN with the threshold raised
-//     until the budget holds on the check scenes at that range too (TRAIN only).
+//     until the budget holds on the check scenes at that range too (TRAIN only). IN and OUT may
+//     be comma-separated lists of as many files (one measurement of the check scenes for all).
 #include <algorithm>
 #include <array>
 #include <cmath>

@@ -337,12 +337,11 @@ TEST(HeadStages, CentreFromTheFrontSurfaceIgnoresAWallInTheSlice) {
   EXPECT_LT(cv::norm(alone_front->centre - alone_whole->centre), 1.0);
 }
 
-// A head cut by the image border: on the left by the columns the right camera does not see
-// (unreliable_left_px, here holding a nearer surface that must not be read), on the right by the
-// image's edge. The candidate window lies on the visible part, against the border. The
-// centroid of the measured pixels alone lies a fifth of a head width or more inside the image
-// and the measured width is half the head's; with border_centre the centre is put one half axis
-// from the visible part's far edge, and the width is twice that of the visible half.
+// A head cut by the image border, on the left and on the right, the candidate window inside the
+// image against the border (as the search places it). The centroid of the measured pixels alone
+// lies a fifth of a head width or more inside the image and the measured width is half the
+// head's; with border_centre the centre is put one half axis from the visible part's far edge,
+// and the width is twice that of the visible half.
 TEST(HeadStages, AHeadCutByTheBorderKeepsItsCentreAndWidth) {
   HeadLocatorOptions o;
   o.border_centre = true;  // the workcell preset's
@@ -361,14 +360,11 @@ TEST(HeadStages, AHeadCutByTheBorderKeepsItsCentreAndWidth) {
   EXPECT_EQ(ref->visible_share, 1.0);
   measure_width_and_sides(input(whole_head, o), *ref);
   for (const bool left : {true, false}) {
-    SCOPED_TRACE(left ? "left: unreliable columns" : "right: the image's edge");
+    SCOPED_TRACE(left ? "left edge" : "right edge");
     HeadLocatorOptions oc = o;
-    const int border = left ? 64 : 640;
-    if (left) oc.unreliable_left_px = border;
-    const cv::Point2d c(border - 0.05 * a_px, 200);
-    cv::Mat d = head_disparity(c, a_px / 2, b_px / 2, z, 0.06, 6);
-    // Left of the measurable columns: something nearer inside the slice (never to be read).
-    if (left) d(cv::Rect(0, 0, border, d.rows)).setTo(static_cast<float>(kCam.fb / (z - 0.1)));
+    const int border = left ? 0 : 640;
+    const cv::Point2d c(border + (left ? 0.05 : -0.05) * a_px, 200);
+    const cv::Mat d = head_disparity(c, a_px / 2, b_px / 2, z, 0.06, 6);
     // The model's window, inside the image against the border.
     const int x0 = left ? border : border - static_cast<int>(a_px);
     const cv::Rect box(x0, static_cast<int>(c.y - b_px / 2), static_cast<int>(a_px),

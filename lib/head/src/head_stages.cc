@@ -361,8 +361,10 @@ cv::Rect head_box_of(const MeasureInput& in, const cv::Rect& box, const HeadMeas
 }
 
 cv::Rect visible_region(const MeasureInput& in) {
-  const int u0 = std::clamp(in.options.unreliable_left_px, 0, in.disparity.cols);
-  return {u0, 0, in.disparity.cols - u0, in.disparity.rows};
+  // The unreliable left columns (unreliable_left_px) are not cut off: the engine measures there
+  // the disparities up to the column's own index, so a head's pixels there are measured ones
+  // (leaving them out lost 15 of 346 TRAIN heads, "no window", on the first try).
+  return {0, 0, in.disparity.cols, in.disparity.rows};
 }
 
 namespace {
@@ -450,8 +452,7 @@ std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv:
   // The head's own surface: after the first pass, only pixels from the front of the in-slice
   // depths (their 10th percentile) to centre_front_window_m behind it (0: the whole slice).
   const double window_m = in.options.centre_front_window_m;
-  // What can be measured: the image right of the unreliable left columns (the right camera does
-  // not see them); nothing left of it is read.
+  // What can be measured (visible_region: the image); nothing outside it is read.
   const cv::Rect visible = visible_region(in);
   for (int iter = 0; iter < 2; ++iter) {
     double sum_u = 0, sum_v = 0;

@@ -144,10 +144,10 @@ struct HeadLocatorOptions {
   // the 0.4 m slice behind the head no longer pull its centre and median depth backwards (and
   // sideways). 0: the whole slice (before 2026-12-24); metres, 0..2.
   double centre_front_window_m = 0;
-  // A head cut by the border of the measurable image (its edges, the unreliable left columns):
+  // A head cut by the image's border:
   // its centre from the far edge of its visible part (one half axis inside it), its width from
   // its visible half, its measured fill and pixel count over its visible part (head_stages.h
-  // measure_centre). Nothing outside the measurable image is read. false: the centroid of the
+  // measure_centre). Only measured pixels are read. false: the centroid of the
   // visible part, which lies inside by the cut (before 2026-12-24 15:00 UTC).
   bool border_centre = false;
 

@@ -130,7 +130,8 @@ struct MeasureInput {
   std::optional<cv::Vec4d> floor;  // n.x + d = 0, n up
 };
 
-// The part of the image a head can be measured in: right of unreliable_left_px.
+// The part of the image a head can be measured in: the image (the unreliable left columns hold
+// the disparities the engine could measure there, up to the column's index).
 cv::Rect visible_region(const MeasureInput& in);
 // The centroid and depths of the in-slice pixels (disparity in (d_lo, d_hi]) of the ellipse of
 // box, recentred twice. An ellipse cut by visible_region's border is recentred by the centroid
