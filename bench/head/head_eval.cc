@@ -10,7 +10,7 @@
 //             [--skin-model MODEL] [--threshold S] [--write-scenes DIR]
 //             [--hand-cuts | --verifier MODEL.yml] [--verifier-threshold P]
 //             [--max-disparity N|auto] [--losses] [--centre-front-window M]
-//             [--no-border-centre]
+//             [--border-centre]
 //     The domain-split evaluation (issue 11): mesh heads in workcell scenes of the TRAIN and TEST
 //     domains (lib/testing/workcell_scene.h), the monitor's configuration (workcell defaults, one
 //     head per person off), one table per family (mounting, lighting, place, pose, distance,
@@ -23,7 +23,7 @@
 //     off, suppressed, verifier, inside), from two measure-only runs of each frame, and what the
 //     false heads lie on; HEAD_EVAL_DUMP=1 also prints each visible head's stage, seed and best
 //     candidate's features to stderr. --centre-front-window M sets centre_front_window_m,
-//     --no-border-centre turns HeadLocatorOptions::border_centre off (on in the preset).
+//     --border-centre turns HeadLocatorOptions::border_centre on (off in the preset).
 //   head_eval --workcell --train-verifier --out MODEL.yml [--scenes N] [--validation-scenes M]
 //             [--first-seed S] [--skin-model MODEL] [--target-false-heads F]
 //             [--check-scenes C] [--check-first-seed S2] [--max-disparity N|auto]
@@ -473,7 +473,7 @@ struct WorkcellArgs {
   };
   std::vector<Variant> variants;
   bool family_holdout = false;    // --family-holdout: leave-one-family-out figures per model
-  bool no_border_centre = false;  // --no-border-centre: HeadLocatorOptions::border_centre off
+  bool border_centre = false;  // --border-centre: HeadLocatorOptions::border_centre on
 };
 
 std::vector<std::string> split_names(const std::string& list) {
@@ -562,8 +562,8 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       var.features = std::stoul(v.substr(c1 + 1, c2 == std::string::npos ? c2 : c2 - c1 - 1));
       if (c2 != std::string::npos) var.excluded = split_names(v.substr(c2 + 1));
       a.variants.push_back(var);
-    } else if (k == "--no-border-centre") {
-      a.no_border_centre = true;
+    } else if (k == "--border-centre") {
+      a.border_centre = true;
     } else if (k == "--family-holdout") {
       a.family_holdout = true;
     } else {
@@ -1224,7 +1224,7 @@ int workcell_eval(int argc, char** argv) {
     LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
     if (args.max_disparity > 0) po.disparity.max_disparity = args.max_disparity;
     if (args.centre_front_window_m >= 0) po.head.centre_front_window_m = args.centre_front_window_m;
-    if (args.no_border_centre) po.head.border_centre = false;
+    if (args.border_centre) po.head.border_centre = true;
     if (args.threshold > -2) {
       po.head.score_threshold = args.threshold;  // both search passes
       po.head.depth_only_score_threshold = args.threshold;

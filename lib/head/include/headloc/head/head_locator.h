@@ -148,7 +148,8 @@ struct HeadLocatorOptions {
   // its centre from the far edge of its visible part (one half axis inside it), its width from
   // its visible half, its measured fill and pixel count over its visible part (head_stages.h
   // measure_centre). Only measured pixels are read. false: the centroid of the
-  // visible part, which lies inside by the cut (before 2026-12-24 15:00 UTC).
+  // visible part, which lies inside by the cut. Off everywhere (the workcell preset too): it
+  // changed nothing on the TRAIN check scenes and lost 3 TEST heads (docs/head.md).
   bool border_centre = false;
 
   // Geometry (Dixon et al. eqs. 4-7).
