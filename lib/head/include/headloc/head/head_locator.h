@@ -144,6 +144,13 @@ struct HeadLocatorOptions {
   // the 0.4 m slice behind the head no longer pull its centre and median depth backwards (and
   // sideways). 0: the whole slice (before 2026-12-24); metres, 0..2.
   double centre_front_window_m = 0;
+  // A head cut by the image's border:
+  // its centre from the far edge of its visible part (one half axis inside it), its width from
+  // its visible half, its measured fill and pixel count over its visible part (head_stages.h
+  // measure_centre). Only measured pixels are read. false: the centroid of the
+  // visible part, which lies inside by the cut. Off everywhere (the workcell preset too): it
+  // changed nothing on the TRAIN check scenes and lost 3 TEST heads (docs/head.md).
+  bool border_centre = false;
 
   // Geometry (Dixon et al. eqs. 4-7).
   bool use_geometry = true;    // prune windows by head height above the floor
