@@ -255,6 +255,7 @@ TEST(RigCheck, FastCornersAreOrbsCorners) {
       ASSERT_GE(expected.size(), static_cast<std::size_t>(n) / 2);
       const auto key = [](const std::vector<cv::KeyPoint>& k) {
         std::vector<std::array<float, 3>> v;
+        v.reserve(k.size());
         for (const cv::KeyPoint& p : k) v.push_back({p.pt.y, p.pt.x, p.response});
         std::sort(v.begin(), v.end());
         return v;
@@ -454,7 +455,7 @@ TEST(Relearn, LearnsTheCellAsItIsNowAndIsRefusedWhileRigMoved) {
     frame.t_left_ns = frame.t_right_ns = now_ns;
     PerceptionResult p;
     p.disparity = f.disparity;
-    const MonitorStep s = monitor.step(frame, &p, "", now_ns, frame_no / kFps);
+    MonitorStep s = monitor.step(frame, &p, "", now_ns, frame_no / kFps);
     now_ns += static_cast<std::int64_t>(1e9 / kFps);
     ++frame_no;
     return s;

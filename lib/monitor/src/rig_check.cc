@@ -131,7 +131,8 @@ std::vector<Match> match_in_band(const Features& l, const Features& r, const Rig
   std::sort(order.begin(), order.end(),
             [&](int a, int b) { return r.rectified[a].y < r.rectified[b].y; });
   std::vector<double> ys(order.size());
-  for (std::size_t i = 0; i < order.size(); ++i) ys[i] = r.rectified[order[i]].y;
+  for (std::size_t i = 0; i < order.size(); ++i)
+    ys[i] = static_cast<double>(r.rectified[order[i]].y);
   for (std::size_t i = 0; i < l.rectified.size(); ++i) {
     const cv::Point2f p = l.rectified[i];
     const auto lo =
