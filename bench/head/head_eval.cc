@@ -472,8 +472,8 @@ struct WorkcellArgs {
     std::vector<std::string> excluded;
   };
   std::vector<Variant> variants;
-  bool family_holdout = false;    // --family-holdout: leave-one-family-out figures per model
-  bool border_centre = false;  // --border-centre: HeadLocatorOptions::border_centre on
+  bool family_holdout = false;  // --family-holdout: leave-one-family-out figures per model
+  bool border_centre = false;   // --border-centre: HeadLocatorOptions::border_centre on
 };
 
 std::vector<std::string> split_names(const std::string& list) {

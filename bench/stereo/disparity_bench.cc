@@ -7,7 +7,6 @@
 // Report the ratios headloc / StereoBM of the same run.
 #include <benchmark/benchmark.h>
 
-
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/utility.hpp>
 
