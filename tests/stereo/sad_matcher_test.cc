@@ -54,9 +54,10 @@ using Params = std::tuple<const char*, int, int, bool, float, float>;  // simd, 
 
 class SadAgreesWithReference : public ::testing::TestWithParam<Params> {};
 
-TEST_P(SadAgreesWithReference, Exactly) {
-  const auto [simd, block, n, lr, uniqueness, threshold] = GetParam();
-  ScopedSimd scoped(simd);
+// The engine's options for a kernel test: the kernel sees exactly the images the reference sees
+// (no prefilter), and its output is compared before any post-processing.
+DisparityOptions kernel_options(const Params& params) {
+  const auto [simd, block, n, lr, uniqueness, threshold] = params;
   DisparityOptions o;
   o.block = block;
   o.max_disparity = n;
@@ -64,9 +65,16 @@ TEST_P(SadAgreesWithReference, Exactly) {
   o.uniqueness = uniqueness;
   o.interest_threshold = threshold;
   o.interpolate = false;
-  o.prefilter = Prefilter::kNone;  // the kernel sees exactly the images the reference sees
-  o.speckle_size = 0;              // and its output is compared before any post-processing
+  o.prefilter = Prefilter::kNone;
+  o.speckle_size = 0;
   o.threads = 2;
+  return o;
+}
+
+TEST_P(SadAgreesWithReference, Exactly) {
+  const auto [simd, block, n, lr, uniqueness, threshold] = GetParam();
+  ScopedSimd scoped(simd);
+  const DisparityOptions o = kernel_options(GetParam());
   DisparityEngine engine(o);
   const Crop& c = cones_crop();
   const DisparityResult& result = engine.compute(c.left, c.right);
@@ -106,16 +114,7 @@ class SadAgreesWithReferenceNarrow : public ::testing::TestWithParam<Params> {};
 TEST_P(SadAgreesWithReferenceNarrow, Exactly) {
   const auto [simd, block, n, lr, uniqueness, threshold] = GetParam();
   ScopedSimd scoped(simd);
-  DisparityOptions o;
-  o.block = block;
-  o.max_disparity = n;
-  o.left_right_check = lr;
-  o.uniqueness = uniqueness;
-  o.interest_threshold = threshold;
-  o.interpolate = false;
-  o.prefilter = Prefilter::kNone;
-  o.speckle_size = 0;
-  o.threads = 2;
+  const DisparityOptions o = kernel_options(GetParam());
   const Crop& c = cones_crop();
   for (const bool one_bright_pixel : {false, true}) {
     cv::Mat left = c.left / 2, right = c.right / 2;

@@ -139,6 +139,9 @@ HeadDistanceField::HeadDistanceField(const HeadSurface& surface, double voxel_m,
   ny_ = cells(1);
   nz_ = cells(2);
   const size_t total = static_cast<size_t>(nx_) * ny_ * nz_;
+  const auto cell_index = [this](int x, int y, int z) {
+    return (static_cast<size_t>(z) * ny_ + y) * nx_ + x;
+  };
   std::vector<float> best(total, std::numeric_limits<float>::infinity());
   std::vector<int> nearest(total, -1);
   const int reach = static_cast<int>(std::ceil(band_m / voxel_m));
@@ -153,7 +156,7 @@ HeadDistanceField::HeadDistanceField(const HeadSurface& surface, double voxel_m,
         for (int x = std::max(0, cx - reach); x <= std::min(nx_ - 1, cx + reach); ++x) {
           const cv::Vec3d q = origin_ + voxel_ * cv::Vec3d(x, y, z);
           const double d2 = (q - p).dot(q - p);
-          const size_t idx = (static_cast<size_t>(z) * ny_ + y) * nx_ + x;
+          const size_t idx = cell_index(x, y, z);
           if (d2 <= band2 && d2 < static_cast<double>(best[idx])) {
             best[idx] = static_cast<float>(d2);
             nearest[idx] = static_cast<int>(i);
@@ -166,12 +169,12 @@ HeadDistanceField::HeadDistanceField(const HeadSurface& surface, double voxel_m,
   // through such cells, inside otherwise.
   values_.assign(total, 0.0f);
   std::vector<char> outside(total, 0);
-  std::deque<size_t> todo;
+  std::deque<size_t> frontier;  // breadth-first flood fill of the outside cells
   const auto seed = [&](int x, int y, int z) {
-    const size_t idx = (static_cast<size_t>(z) * ny_ + y) * nx_ + x;
+    const size_t idx = cell_index(x, y, z);
     if (nearest[idx] < 0 && !outside[idx]) {
       outside[idx] = 1;
-      todo.push_back(idx);
+      frontier.push_back(idx);
     }
   };
   for (int z = 0; z < nz_; ++z) {
@@ -183,9 +186,9 @@ HeadDistanceField::HeadDistanceField(const HeadSurface& surface, double voxel_m,
       }
     }
   }
-  while (!todo.empty()) {
-    const size_t idx = todo.front();
-    todo.pop_front();
+  while (!frontier.empty()) {
+    const size_t idx = frontier.front();
+    frontier.pop_front();
     const int x = static_cast<int>(idx % nx_), y = static_cast<int>((idx / nx_) % ny_);
     const int z = static_cast<int>(idx / (static_cast<size_t>(nx_) * ny_));
     if (x > 0) seed(x - 1, y, z);
@@ -198,7 +201,7 @@ HeadDistanceField::HeadDistanceField(const HeadSurface& surface, double voxel_m,
   for (int z = 0; z < nz_; ++z) {
     for (int y = 0; y < ny_; ++y) {
       for (int x = 0; x < nx_; ++x) {
-        const size_t idx = (static_cast<size_t>(z) * ny_ + y) * nx_ + x;
+        const size_t idx = cell_index(x, y, z);
         const int i = nearest[idx];
         if (i < 0) {
           values_[idx] = static_cast<float>(outside[idx] != 0 ? band_m : -band_m);

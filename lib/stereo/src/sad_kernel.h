@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <type_traits>
 #include <utility>
 
 #include <opencv2/core.hpp>
@@ -57,6 +58,40 @@ void sad_band_avx2(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadPara
                    SadScratch&, const SadOutput&);
 void sad_band_avx512(const cv::Mat&, const cv::Mat&, const cv::Mat&, const SadParams&, int, int,
                      SadScratch&, const SadOutput&);
+
+// Whether every grey level of rows [y0, y1) of the image is at most 127 (the vector kernels then
+// slide their column sums with byte differences). Defined in sad_scratch.cc, compiled for the
+// baseline instruction set: an inline copy in the AVX translation units could be the one the
+// linker keeps for all.
+bool rows_at_most_127(const cv::Mat& image, int y0, int y1);
+
+// Calls band_rows(narrow, lr, second), each a std::bool_constant, so that the vector kernels get
+// a band's options as template arguments of their row loop: narrow, every grey level the band's
+// windows read (rows y_begin - r to y_end + r) is at most 127; lr, the left-right check; second,
+// the second-best cost (uniqueness or the cost maps).
+template <typename BandRows>
+void with_band_options(const cv::Mat& left, const cv::Mat& right, const SadParams& prm, int y_begin,
+                       int y_end, BandRows&& band_rows) {
+  const int y0 = y_begin - prm.radius, y1 = y_end + prm.radius;
+  const bool narrow = rows_at_most_127(left, y0, y1) && rows_at_most_127(right, y0, y1);
+  const bool lr = prm.lr_tolerance >= 0, second = prm.uniqueness > 0 || prm.costs;
+  const auto with_second = [&](auto n, auto l) {
+    if (second)
+      band_rows(n, l, std::true_type{});
+    else
+      band_rows(n, l, std::false_type{});
+  };
+  const auto with_lr = [&](auto n) {
+    if (lr)
+      with_second(n, std::true_type{});
+    else
+      with_second(n, std::false_type{});
+  };
+  if (narrow)
+    with_lr(std::true_type{});
+  else
+    with_lr(std::false_type{});
+}
 
 // One row's winner-take-all results, as every kernel produces them (arrays indexed by x; right_d
 // by the right pixel).

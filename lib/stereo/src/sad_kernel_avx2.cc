@@ -525,18 +525,6 @@ void finish_row_vector(const BandBuffers& buf, const uint8_t* keep, const SadPar
   finish_pixels(winners, keep, p, neighbours, out, x, x_end);
 }
 
-// Whether every grey level of rows [y0, y1) of the image is at most 127 (slide_column's kNarrow).
-bool rows_at_most_127(const cv::Mat& image, int y0, int y1) {
-  uint8_t high = 0;
-  for (int y = y0; y < y1; ++y) {
-    const uint8_t* p = image.ptr<uint8_t>(y);
-    uint8_t row_high = 0;
-    for (int x = 0; x < image.cols; ++x) row_high |= p[x];
-    high |= row_high;
-  }
-  return high < 128;
-}
-
 template <int P, bool kNarrow, bool kLr, bool kSecond>
 void band_rows(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
                const SadParams& prm, int y_begin, int y_end, SadScratch& scratch,
@@ -560,31 +548,13 @@ void band_rows(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interes
   }
 }
 
-template <int P, bool kNarrow>
-void band_narrow(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest,
-                 const SadParams& prm, int y_begin, int y_end, SadScratch& scratch,
-                 const SadOutput& output) {
-  const bool lr = prm.lr_tolerance >= 0, second = prm.uniqueness > 0 || prm.costs;
-  if (lr && second)
-    band_rows<P, kNarrow, true, true>(left, right, interest, prm, y_begin, y_end, scratch, output);
-  else if (lr)
-    band_rows<P, kNarrow, true, false>(left, right, interest, prm, y_begin, y_end, scratch, output);
-  else if (second)
-    band_rows<P, kNarrow, false, true>(left, right, interest, prm, y_begin, y_end, scratch, output);
-  else
-    band_rows<P, kNarrow, false, false>(left, right, interest, prm, y_begin, y_end, scratch,
-                                        output);
-}
-
 template <int P>
 void band(const cv::Mat& left, const cv::Mat& right, const cv::Mat& interest, const SadParams& prm,
           int y_begin, int y_end, SadScratch& scratch, const SadOutput& output) {
-  // The rows the band's windows read.
-  const int y0 = y_begin - prm.radius, y1 = y_end + prm.radius;
-  if (rows_at_most_127(left, y0, y1) && rows_at_most_127(right, y0, y1))
-    band_narrow<P, true>(left, right, interest, prm, y_begin, y_end, scratch, output);
-  else
-    band_narrow<P, false>(left, right, interest, prm, y_begin, y_end, scratch, output);
+  with_band_options(left, right, prm, y_begin, y_end, [&](auto narrow, auto lr, auto second) {
+    band_rows<P, decltype(narrow)::value, decltype(lr)::value, decltype(second)::value>(
+        left, right, interest, prm, y_begin, y_end, scratch, output);
+  });
 }
 
 }  // namespace

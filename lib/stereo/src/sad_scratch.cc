@@ -1,3 +1,4 @@
+#include <cstdint>
 #include <cstdlib>
 #include <cstring>
 
@@ -16,6 +17,17 @@ void SadScratch::ensure(int width, int max_disparity) {
   if (row_pad.cols != width + max_disparity + 1)
     row_pad.create(2, width + max_disparity + 1, CV_8UC1);
   if (best.cols != padded) best.create(5, padded, CV_16UC1);
+}
+
+bool rows_at_most_127(const cv::Mat& image, int y0, int y1) {
+  uint8_t high = 0;
+  for (int y = y0; y < y1; ++y) {
+    const uint8_t* p = image.ptr<uint8_t>(y);
+    uint8_t row_high = 0;
+    for (int x = 0; x < image.cols; ++x) row_high |= p[x];
+    high |= row_high;
+  }
+  return high < 128;
 }
 
 SadBandFn select_sad_band(const char** name) {
