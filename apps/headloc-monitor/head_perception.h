@@ -61,6 +61,8 @@ class HeadPerception : public PerceptionPipeline {
   // The last frame's intermediate images (for the recorder of annotated views and tests).
   const cv::Mat& left_rectified() const { return last_ ? last_->left_rectified : empty_; }
   const cv::Mat& skin() const { return last_ ? last_->skin : empty_; }
+  // The last frame's stage times (disparity_stages: the disparity engine's breakdown).
+  LocateTiming last_timing() const { return last_ ? last_->timing : LocateTiming{}; }
 
  private:
   Rig rig_;

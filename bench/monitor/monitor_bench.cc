@@ -228,6 +228,18 @@ void monitor_frames(benchmark::State& state, bool attention) {
     const MonitorStep step = setup.step(r);
     perception_ms += r.time_ms;
     for (const auto& [stage, ms] : r.stage_ms) stage_ms[stage] += ms;
+    // The disparity stage's breakdown (DisparityTiming). disp_other_ms: what the stage's timer
+    // counts outside the engine's steps (the checks of the pair, the result's headers); with
+    // threads > 1 confidence and fill overlap, so it is only meaningful at threads:1.
+    const LocateTiming t = setup.perception.last_timing();
+    const DisparityTiming& d = t.disparity_stages;
+    stage_ms["disp_prefilter_interest"] += d.interest_ms;
+    stage_ms["disp_cost"] += d.cost_ms;
+    stage_ms["disp_refine"] += d.refine_ms;
+    stage_ms["disp_confidence"] += d.confidence_ms;
+    stage_ms["disp_fill"] += d.interpolate_ms;
+    stage_ms["disp_other"] += t.disparity_ms - d.interest_ms - d.cost_ms - d.refine_ms -
+                              d.confidence_ms - d.interpolate_ms;
     monitor_ms += step.monitor_ms;
     people = step.people.size();
     if (step.rig_check.features_run) {

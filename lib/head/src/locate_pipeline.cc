@@ -101,6 +101,7 @@ const LocateResult& LocatePipeline::run(const cv::Mat& left, const cv::Mat& righ
   r.disparity = d.disparity;
   r.disparity_valid = d.valid;
   r.timing.disparity_ms = watch.elapsed_ms();
+  r.timing.disparity_stages = d.timing;
   watch.restart();
   skin_.classify(r.left_rectified, r.skin);
   if (search_rois) {

@@ -21,48 +21,32 @@
 #include "headloc/stereo/speckle.h"
 #include "sad_kernel.h"
 #include "simd_clones.h"
+#include "stage_kernels.h"
 
 namespace headloc {
 namespace {
 
-double finite_share(const cv::Mat& disparity) {
-  size_t finite = 0;
-  for (int y = 0; y < disparity.rows; ++y) {
-    const float* p = disparity.ptr<float>(y);
-    for (int x = 0; x < disparity.cols; ++x) finite += p[x] != kInvalidDisparity ? 1 : 0;
-  }
-  return static_cast<double>(finite) / static_cast<double>(disparity.total());
+// The share of pixels other than +inf.
+double measured_share(const cv::Mat& disparity, const detail::StageKernels& kernels) {
+  size_t measured = 0;
+  for (int y = 0; y < disparity.rows; ++y)
+    measured +=
+        static_cast<size_t>(kernels.measured_count(disparity.ptr<float>(y), disparity.cols));
+  return static_cast<double>(measured) / static_cast<double>(disparity.total());
 }
 
-// clamp(Sobel_x, -cap, cap) + cap as 8-bit, borders replicated (StereoBM's x-Sobel prefilter). One
-// pass, no temporary; the inner loop vectorises. An earlier version divided by 8 first (Sobel's
-// gain on a ramp); that quantises weak texture away: on the pixels both call measured, its bad-1px
-// was 4.4% against StereoBM's 3.4% on Cones, 3.6% without the division.
-HEADLOC_AVX2_CLONES void x_sobel(const cv::Mat& gray, int cap, int shift, cv::Mat& out) {
+// clamp(Sobel_x, -cap, cap) + cap as 8-bit, borders replicated (StereoBM's x-Sobel prefilter), a
+// row at a time (stage_kernels.h). An earlier version divided by 8 first (Sobel's gain on a ramp);
+// that quantises weak texture away: on the pixels both call measured, its bad-1px was 4.4% against
+// StereoBM's 3.4% on Cones, 3.6% without the division.
+void x_sobel(const cv::Mat& gray, int cap, int shift, const detail::StageKernels& kernels,
+             cv::Mat& out) {
   const int w = gray.cols, h = gray.rows;
   out.create(gray.size(), CV_8UC1);
-  for (int y = 0; y < h; ++y) {
-    const uint8_t* up = gray.ptr<uint8_t>(std::max(y - 1, 0));
-    const uint8_t* mid = gray.ptr<uint8_t>(y);
-    const uint8_t* down = gray.ptr<uint8_t>(std::min(y + 1, h - 1));
-    uint8_t* o = out.ptr<uint8_t>(y);
-    const auto at = [&](int x) {
-      const int xm = std::max(x - 1, 0), xp = std::min(x + 1, w - 1);
-      const int s = (up[xp] - up[xm]) + 2 * (mid[xp] - mid[xm]) + (down[xp] - down[xm]);
-      return static_cast<uint8_t>(std::clamp(s >> shift, -cap, cap) + cap);
-    };
-    if (w < 3) {
-      for (int x = 0; x < w; ++x) o[x] = at(x);
-      continue;
-    }
-    o[0] = at(0);
-    for (int x = 1; x < w - 1; ++x) {
-      const int s =
-          (up[x + 1] - up[x - 1]) + 2 * (mid[x + 1] - mid[x - 1]) + (down[x + 1] - down[x - 1]);
-      o[x] = static_cast<uint8_t>(std::clamp(s >> shift, -cap, cap) + cap);
-    }
-    o[w - 1] = at(w - 1);
-  }
+  for (int y = 0; y < h; ++y)
+    kernels.x_sobel_row(gray.ptr<uint8_t>(std::max(y - 1, 0)), gray.ptr<uint8_t>(y),
+                        gray.ptr<uint8_t>(std::min(y + 1, h - 1)), w, cap, shift,
+                        out.ptr<uint8_t>(y));
 }
 
 }  // namespace
@@ -185,6 +169,7 @@ struct DisparityEngine::Buffers {
   SpeckleFilter speckle;
   std::vector<detail::SadScratch> scratch;
   detail::SadBandFn band = nullptr;
+  const detail::StageKernels* kernels = nullptr;  // the other row kernels (stage_kernels.h)
   DisparityResult result;
 
   // The interest mask of the left image and, side by side, the x-Sobel prefilter of both.
@@ -208,8 +193,8 @@ void DisparityEngine::Buffers::interest_and_prefilter(const cv::Mat& left, const
         interest.release();
       }
     } else if (o.prefilter == Prefilter::kXSobel) {
-      x_sobel(left, o.prefilter_cap, o.prefilter_shift, left_filtered);
-      x_sobel(right, o.prefilter_cap, o.prefilter_shift, right_filtered);
+      x_sobel(left, o.prefilter_cap, o.prefilter_shift, *kernels, left_filtered);
+      x_sobel(right, o.prefilter_cap, o.prefilter_shift, *kernels, right_filtered);
     }
   });
 }
@@ -251,9 +236,13 @@ void DisparityEngine::Buffers::match(const cv::Mat& left, const cv::Mat& right,
 void DisparityEngine::Buffers::refine(const DisparityOptions& o) {
   DisparityResult& res = result;
   if (o.speckle_size > 0) speckle.apply(res.measured, o.speckle_size, o.speckle_range);
-  cv::compare(res.measured, static_cast<double>(kInvalidDisparity), res.valid, cv::CMP_NE);
-  res.measured_coverage =
-      static_cast<double>(cv::countNonZero(res.valid)) / static_cast<double>(res.valid.total());
+  // The mask and its count in one pass (cv::compare against +inf and cv::countNonZero).
+  res.valid.create(res.measured.size(), CV_8UC1);
+  size_t measured = 0;
+  for (int y = 0; y < res.measured.rows; ++y)
+    measured += static_cast<size_t>(kernels->valid_row(
+        res.measured.ptr<float>(y), res.measured.cols, res.valid.ptr<uint8_t>(y)));
+  res.measured_coverage = static_cast<double>(measured) / static_cast<double>(res.valid.total());
 }
 
 void DisparityEngine::Buffers::confidence_and_fill(const DisparityOptions& o) {
@@ -262,17 +251,23 @@ void DisparityEngine::Buffers::confidence_and_fill(const DisparityOptions& o) {
   run_jobs(o.threads, 2, [&](int i) {
     Stopwatch job_watch;
     if (i == 0) {
-      confidence_from_costs(res.best_cost, res.second_cost, res.valid, res.confidence);
-      cv::compare(res.confidence, static_cast<double>(o.confidence_threshold), res.confident,
-                  cv::CMP_GE);
-      cv::bitwise_and(res.confident, res.valid, res.confident);
-      res.confident_coverage = static_cast<double>(cv::countNonZero(res.confident)) /
-                               static_cast<double>(res.valid.total());
+      // confidence_from_costs, the confident mask (confidence >= threshold, and measured) and its
+      // count in one pass.
+      res.confidence.create(res.best_cost.size(), CV_32FC1);
+      res.confident.create(res.best_cost.size(), CV_8UC1);
+      size_t confident = 0;
+      for (int y = 0; y < res.best_cost.rows; ++y)
+        confident += static_cast<size_t>(kernels->confidence_row(
+            res.best_cost.ptr<uint16_t>(y), res.second_cost.ptr<uint16_t>(y),
+            res.valid.ptr<uint8_t>(y), res.best_cost.cols, o.confidence_threshold,
+            res.confidence.ptr<float>(y), res.confident.ptr<uint8_t>(y)));
+      res.confident_coverage =
+          static_cast<double>(confident) / static_cast<double>(res.valid.total());
       res.timing.confidence_ms = job_watch.elapsed_ms();
     } else {
       if (o.interpolate) {
         fill_disparity_holes(res.measured, res.disparity);
-        res.coverage = finite_share(res.disparity);
+        res.coverage = measured_share(res.disparity, *kernels);
       } else {
         res.measured.copyTo(res.disparity);
         res.coverage = res.measured_coverage;
@@ -286,6 +281,7 @@ DisparityEngine::DisparityEngine(const DisparityOptions& options)
     : options_(options), buffers_(std::make_unique<Buffers>()) {
   options_.validate();
   buffers_->band = detail::select_sad_band();
+  buffers_->kernels = &detail::select_stage_kernels();
   buffers_->scratch.resize(static_cast<size_t>(options_.threads));
   if (options_.interest_threshold > 0)
     buffers_->interest_operator.emplace(

@@ -9,6 +9,7 @@
 
 #include "headloc/core/error.h"
 #include "simd_clones.h"
+#include "stage_kernels.h"
 
 namespace headloc {
 
@@ -77,27 +78,6 @@ void interest_mask(const cv::Mat& gray, const InterestOptions& o, cv::Mat& mask)
 
 namespace {
 
-// out[x] = sum_{k < b} q[x + k] (q holds w + b - 1 values). By doubling: run[x] holds the sum of
-// `len` values from x, len = 1, 2, 4, ...; the set bits of b are added to out from the left. About
-// 2 log2(b) passes instead of b. run: w + b values of scratch.
-HEADLOC_AVX2_CLONES void box_row(const uint8_t* __restrict q, int w, int b,
-                                 uint16_t* __restrict out, uint16_t* __restrict run) {
-  const int n = w + b - 1;
-  for (int x = 0; x < n; ++x) run[x] = q[x];
-  for (int x = 0; x < w; ++x) out[x] = 0;
-  int len = 1, offset = 0;  // out[x] sums q[x .. x + offset)
-  while (true) {
-    if (b & len) {
-      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(out[x] + run[x + offset]);
-      offset += len;
-    }
-    if (2 * len > b) break;
-    // run[x] = run[x] + run[x + len]: sums of 2 len values, valid for x + 2 len <= n.
-    for (int x = 0; x + 2 * len <= n; ++x) run[x] = static_cast<uint16_t>(run[x] + run[x + len]);
-    len *= 2;
-  }
-}
-
 HEADLOC_AVX2_CLONES void absdiff_row(const uint8_t* __restrict a, const uint8_t* __restrict c,
                                      int x0, int x1, uint8_t* __restrict p) {
   for (int x = x0; x < x1; ++x) {
@@ -106,94 +86,86 @@ HEADLOC_AVX2_CLONES void absdiff_row(const uint8_t* __restrict a, const uint8_t*
   }
 }
 
-HEADLOC_AVX2_CLONES void slide(uint16_t* __restrict c, const uint16_t* __restrict in,
-                               const uint16_t* __restrict out, int w) {
+// c[x] += in[x] - out[x]: the running column sum moved down one row (16-bit modular arithmetic,
+// exact since a column sum is at most 15 * 255).
+HEADLOC_AVX2_CLONES void slide(uint16_t* __restrict c, const uint8_t* __restrict in,
+                               const uint8_t* __restrict out, int w) {
   for (int x = 0; x < w; ++x) c[x] = static_cast<uint16_t>(c[x] + in[x] - out[x]);
 }
 
 }  // namespace
 
-// Row y of the keep-mask from the four column sums. A direction whose taps leave the image does
-// not count: W1..W3 need rows y - 1 and y + 1, W1, W3 and W4 columns x - 1 and x + 1.
-HEADLOC_AVX2_CLONES void InterestOperator::min_row(int y, int keep_above,
-                                                   uint8_t* __restrict m) const {
-  const int w = colsum_.cols, h = rows_;
-  const uint16_t* __restrict c0 = colsum_.ptr<uint16_t>(0);
-  const uint16_t* __restrict c1 = colsum_.ptr<uint16_t>(1);
-  const uint16_t* __restrict c2 = colsum_.ptr<uint16_t>(2);
-  const uint16_t* __restrict c3 = colsum_.ptr<uint16_t>(3);
-  const int keep = keep_above;
-  if (y >= 1 && y < h - 1) {
-    for (int x = 1; x < w - 1; ++x) {
-      const uint16_t s = std::min(std::min(c0[x], c1[x]), std::min(c2[x], c3[x]));
-      m[x] = static_cast<int>(s) > keep ? 255 : 0;
-    }
-    for (const int x : {0, w - 1}) m[x] = static_cast<int>(c1[x]) > keep ? 255 : 0;
-  } else {
-    for (int x = 1; x < w - 1; ++x) m[x] = static_cast<int>(c3[x]) > keep ? 255 : 0;
-    for (const int x : {0, w - 1}) m[x] = 65535 > keep ? 255 : 0;
-  }
-}
-
-InterestOperator::InterestOperator(const InterestOptions& options) : options_(options) {
+InterestOperator::InterestOperator(const InterestOptions& options)
+    : options_(options), kernels_(&detail::select_stage_kernels()) {
   options_.validate();
 }
 
 // k = 1 in one pass over the rows: for each direction the row of |I * W_j| (0 where a tap leaves
-// the image) is summed along x on a border-replicated copy, kept in a ring of the last B + 1 rows,
-// and summed along y as a running column sum (add the entering row, subtract the leaving one; exact
-// in 16-bit modular arithmetic since a window sum is at most 225 * 255). The same sums as the
-// absdiff + boxFilter(BORDER_REPLICATE) formulation, without four full-image passes.
+// the image) is kept in a ring of the last B + 1 rows and summed along y as a running column sum
+// (add the entering row, subtract the leaving one), held with B / 2 border-replicated columns on
+// each side; the row kernel then sums each along x and takes the minimum over the directions
+// (stage_kernels.h). The window sums are those of absdiff + boxFilter(BORDER_REPLICATE): the
+// replicated box filter is separable in either order, and every sum is exact (at most 225 * 255).
 void InterestOperator::compute_k1(const cv::Mat& gray, cv::Mat& mask) {
   const int w = gray.cols, h = gray.rows, b = options_.window, r = b / 2;
-  rows_ = h;
   // Taps of W1..W4 for k = 1, as (dx0, dy0, dx1, dy1).
   constexpr int kTaps[4][4] = {{-1, -1, 1, 1}, {0, -1, 0, 1}, {1, -1, -1, 1}, {1, 0, -1, 0}};
   const int ring = b + 1;
-  hsum_.create(4 * ring, w, CV_16UC1);
-  colsum_.create(4, w, CV_16UC1);
+  diff_ring_.create(4 * ring, w, CV_8UC1);
+  colsum_.create(4, w + 2 * r, CV_16UC1);
   colsum_.setTo(0);
-  padded_.resize(static_cast<size_t>(w + 2 * r));
-  run_.resize(static_cast<size_t>(w + b));
   const double limit = static_cast<double>(options_.threshold) * b * b;
   const int keep_above = limit >= 65535 ? 65535 : static_cast<int>(std::floor(limit));
   const auto clamp_row = [&](int y) { return std::clamp(y, 0, h - 1); };
-  // Row y of the horizontal sums of direction j into the ring.
-  const auto horizontal = [&](int j, int y) {
+  const auto ring_row = [&](int j, int y) { return diff_ring_.ptr<uint8_t>(j * ring + y % ring); };
+  // Row y of the differences of direction j: the two taps' rows, and the columns [x0, x1) where
+  // both lie inside the image (none where a row leaves it).
+  struct Taps {
+    const uint8_t* a;
+    const uint8_t* c;
+    int x0, x1;
+  };
+  const auto taps = [&](int j, int y) {
     const int* t = kTaps[j];
     const bool row_inside = y + std::min(t[1], t[3]) >= 0 && y + std::max(t[1], t[3]) < h;
-    const int x0 = std::max(0, -std::min(t[0], t[2])), x1 = std::min(w, w - std::max(t[0], t[2]));
-    uint8_t* p = padded_.data() + r;
+    if (!row_inside) return Taps{nullptr, nullptr, 0, 0};
+    return Taps{gray.ptr<uint8_t>(y + t[1]) + t[0], gray.ptr<uint8_t>(y + t[3]) + t[2],
+                std::max(0, -std::min(t[0], t[2])), std::min(w, w - std::max(t[0], t[2]))};
+  };
+  const auto difference = [&](int j, int y) {
+    const Taps t = taps(j, y);
+    uint8_t* p = ring_row(j, y);
     std::fill(p, p + w, uint8_t{0});
-    if (row_inside)
-      absdiff_row(gray.ptr<uint8_t>(y + t[1]) + t[0], gray.ptr<uint8_t>(y + t[3]) + t[2], x0, x1,
-                  p);
-    std::fill(padded_.data(), p, p[0]);
-    std::fill(p + w, p + w + r, p[w - 1]);
-    box_row(padded_.data(), w, b, hsum_.ptr<uint16_t>(j * ring + y % ring), run_.data());
+    if (t.x1 > t.x0) absdiff_row(t.a, t.c, t.x0, t.x1, p);
   };
   // Prime with the window of row -1, rows -r-1 .. r-1 (clamped): row 0 then adds row r and
   // subtracts row -r-1.
+  const uint16_t* sums[4];
   for (int j = 0; j < 4; ++j) {
-    for (int y = 0; y <= std::min(r, h - 1); ++y) horizontal(j, y);
-    uint16_t* c = colsum_.ptr<uint16_t>(j);
+    for (int y = 0; y <= std::min(r, h - 1); ++y) difference(j, y);
+    uint16_t* c = colsum_.ptr<uint16_t>(j) + r;
+    sums[j] = c;
     for (int dy = -r - 1; dy < r; ++dy) {
-      const uint16_t* row = hsum_.ptr<uint16_t>(j * ring + clamp_row(dy) % ring);
+      const uint8_t* row = ring_row(j, clamp_row(dy));
       for (int x = 0; x < w; ++x) c[x] = static_cast<uint16_t>(c[x] + row[x]);
     }
   }
   mask.create(gray.size(), CV_8UC1);
   for (int y = 0; y < h; ++y) {
-    uint8_t* m = mask.ptr<uint8_t>(y);
     const int enter = clamp_row(y + r), leave = clamp_row(y - r - 1);
     for (int j = 0; j < 4; ++j) {
-      if (y + r < h && y + r > r) horizontal(j, enter);
-      uint16_t* c = colsum_.ptr<uint16_t>(j);
-      const uint16_t* in = hsum_.ptr<uint16_t>(j * ring + enter % ring);
-      const uint16_t* out = hsum_.ptr<uint16_t>(j * ring + leave % ring);
-      slide(c, in, out, w);
+      uint16_t* c = colsum_.ptr<uint16_t>(j) + r;
+      if (y + r < h && y + r > r) {  // a row not yet in the ring: computed and added at once
+        const Taps t = taps(j, enter);
+        kernels_->difference_slide(t.a, t.c, t.x0, t.x1, w, ring_row(j, leave), ring_row(j, enter),
+                                   c);
+      } else {
+        slide(c, ring_row(j, enter), ring_row(j, leave), w);
+      }
+      std::fill(c - r, c, c[0]);
+      std::fill(c + w, c + w + r, c[w - 1]);
     }
-    min_row(y, keep_above, m);
+    kernels_->interest_row(sums, w, r, y == 0 || y == h - 1, keep_above, mask.ptr<uint8_t>(y));
   }
 }
 

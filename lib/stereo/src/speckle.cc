@@ -13,6 +13,7 @@
 
 #include "headloc/stereo/disparity.h"
 #include "simd_clones.h"
+#include "stage_kernels.h"
 
 namespace headloc {
 namespace {
@@ -148,15 +149,24 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
   link_.assign(static_cast<size_t>(w), 0);
   valid_.assign(static_cast<size_t>(w) + 8, 1);
   run_break_.assign(static_cast<size_t>(w) + 8, 1);
+  run_break_above_.assign(static_cast<size_t>(w) + 8, 1);
   join_.assign(static_cast<size_t>(w) + 8, 1);
+  // The fused row kernel (stage_kernels.h) where there is one, else the plain loops below.
+  const detail::SpeckleRowFn fused =
+      max_diff < 32767 ? detail::select_stage_kernels().speckle_row : nullptr;
   for (int y = 0; y < h; ++y) {
     const float* d = disparity.ptr<float>(y);
-    to_fixed_row(d, w, fixed_here_.data());
+    if (fused != nullptr) {
+      fused(d, fixed_above_.data(), run_break_above_.data(), w, max_diff, fixed_here_.data(),
+            valid_.data(), run_break_.data(), join_.data());
+    } else {
+      to_fixed_row(d, w, fixed_here_.data());
+      break_row(fixed_here_.data(), w, max_diff, valid_.data(), run_break_.data());
+    }
     // Horizontal runs of connected valid pixels: a run starts at a valid pixel and ends before
     // the next break (found a word at a time, not a pixel at a time with a branch that
     // mispredicts at every run's ends). Invalid pixels keep a stale run id: the links below only
     // read valid ones.
-    break_row(fixed_here_.data(), w, max_diff, valid_.data(), run_break_.data());
     for (int x = next_set(valid_.data(), 0, w); x < w;) {
       const int id = static_cast<int>(runs_.size());
       const int begin = x;
@@ -172,8 +182,12 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
     // Only the columns where a pair of linked runs begins (join_row, vectorised; found a word at
     // a time): the others repeat the pair of the column before them, which the loop skipped
     // anyway, so the unions are the same, in the same order, as over every linked column.
-    link_row(fixed_above_.data(), fixed_here_.data(), w, max_diff, link_.data());
-    join_row(link_.data(), run_above_.data(), run_here_.data(), w, join_.data());
+    // (The fused kernel found the same columns from the breaks of both rows: between two linked
+    // columns the pair of runs changes exactly where either row breaks.)
+    if (fused == nullptr) {
+      link_row(fixed_above_.data(), fixed_here_.data(), w, max_diff, link_.data());
+      join_row(link_.data(), run_above_.data(), run_here_.data(), w, join_.data());
+    }
     int last_here = -1, last_above = -1;
     for (int c = next_set(join_.data(), 0, w); c < w; c = next_set(join_.data(), c + 1, w)) {
       const int a = run_above_[static_cast<size_t>(c)], b = run_here_[static_cast<size_t>(c)];
@@ -189,6 +203,7 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
     }
     std::swap(run_above_, run_here_);
     std::swap(fixed_above_, fixed_here_);
+    std::swap(run_break_above_, run_break_);
   }
   for (size_t i = 0; i < runs_.size(); ++i) {
     if (size_[static_cast<size_t>(find(static_cast<int>(i)))] > max_size) continue;

@@ -47,6 +47,7 @@ int max_disparity_for_rig(const Rig& rig, double nearest_m);
 
 struct LocateTiming {
   double rectify_ms = 0, disparity_ms = 0, skin_ms = 0, heads_ms = 0, total_ms = 0;
+  DisparityTiming disparity_stages;  // the disparity engine's own breakdown of disparity_ms
 };
 
 struct LocateResult {

@@ -11,12 +11,12 @@
 // and keep p when interest(p) > t. Pixels whose masks leave the image are kept (no evidence).
 #pragma once
 
-#include <cstdint>
-#include <vector>
-
 #include <opencv2/core.hpp>
 
 namespace headloc {
+namespace detail {
+struct StageKernels;
+}
 
 struct InterestOptions {
   int k = 1;            // block side of the masks; a power of 3: 1, 3, 9 or 27
@@ -41,13 +41,11 @@ class InterestOperator {
 
  private:
   void compute_k1(const cv::Mat& gray, cv::Mat& mask);
-  void min_row(int y, int keep_above, uint8_t* mask_row) const;
-  int rows_ = 0;
   InterestOptions options_;
+  const detail::StageKernels* kernels_;  // the row kernel (AVX2 or plain, stage_kernels.h)
   cv::Mat block_, diff_, sum_, min_sum_;
-  cv::Mat hsum_, colsum_;        // k = 1: ring of horizontal window sums, running column sums
-  std::vector<uint8_t> padded_;  // k = 1: one border-replicated row of differences
-  std::vector<uint16_t> run_;    // k = 1: scratch of the horizontal sums
+  // k = 1: ring of the rows of differences, running column sums (border-replicated columns)
+  cv::Mat diff_ring_, colsum_;
 };
 
 }  // namespace headloc

@@ -37,6 +37,7 @@ class SpeckleFilter {
   // per column, with 8 sentinel bytes of 1 after the row: 1 where the pixel is valid, and 1
   // where no run continues into it from the left (invalid, or a step of more than the range)
   std::vector<uint8_t> valid_, run_break_;
+  std::vector<uint8_t> run_break_above_;  // run_break_ of the row above (the fused kernel)
 };
 
 }  // namespace headloc
