@@ -34,22 +34,27 @@ uint8_t interest_pixel(const uint16_t* const v[4], int w, int radius, bool edge_
   return s > keep_above ? 255 : 0;
 }
 
-// Sums below 2^16 (the window sums are), so the wrapping 16-bit adds are exact.
+// Sums below 2^16 (the window sums are), so the wrapping 16-bit adds are exact. kRadius > 0: that
+// radius, unrolled (the SAD block of 9 and its neighbours); 0: `radius` at run time.
+template <int kRadius>
 inline __m256i window16(const uint16_t* v, int x, int radius) {
-  const uint16_t* p = v + x - radius;
+  const int r = kRadius > 0 ? kRadius : radius;
+  const uint16_t* p = v + x - r;
   __m256i s = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p));
-  for (int i = 1; i <= 2 * radius; ++i)
+  for (int i = 1; i <= 2 * r; ++i)
     s = _mm256_add_epi16(s, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p + i)));
   return s;
 }
 
 // Mask bytes of the interior columns x .. x + 15.
+template <int kRadius>
 inline void interest_chunk(const uint16_t* const v[4], int radius, bool edge_row, __m256i keep,
                            int x, uint8_t* mask) {
-  __m256i m = window16(v[3], x, radius);
+  __m256i m = window16<kRadius>(v[3], x, radius);
   if (!edge_row)
-    m = _mm256_min_epu16(_mm256_min_epu16(window16(v[0], x, radius), window16(v[1], x, radius)),
-                         _mm256_min_epu16(window16(v[2], x, radius), m));
+    m = _mm256_min_epu16(
+        _mm256_min_epu16(window16<kRadius>(v[0], x, radius), window16<kRadius>(v[1], x, radius)),
+        _mm256_min_epu16(window16<kRadius>(v[2], x, radius), m));
   // m > keep (unsigned) <=> the saturating m - keep is not 0; 0xFFFF lanes where kept.
   const __m256i rejected = _mm256_cmpeq_epi16(_mm256_subs_epu16(m, keep), _mm256_setzero_si256());
   const __m256i kept = _mm256_andnot_si256(rejected, _mm256_set1_epi16(-1));
@@ -58,19 +63,34 @@ inline void interest_chunk(const uint16_t* const v[4], int radius, bool edge_row
       _mm_packs_epi16(_mm256_castsi256_si128(kept), _mm256_extracti128_si256(kept, 1)));
 }
 
+template <int kRadius>
 void interest_row_avx2(const uint16_t* const v[4], int w, int radius, bool edge_row, int keep_above,
                        uint8_t* mask) {
   const __m256i keep = _mm256_set1_epi16(static_cast<short>(keep_above));
   int x = 1;
-  for (; x + 16 <= w - 1; x += 16) interest_chunk(v, radius, edge_row, keep, x, mask);
+  for (; x + 16 <= w - 1; x += 16) interest_chunk<kRadius>(v, radius, edge_row, keep, x, mask);
   // The last interior columns as one more step ending at w - 2 (it recomputes some columns, with
   // the same values), where the row holds a step.
   if (x < w - 1 && w >= 18) {
-    interest_chunk(v, radius, edge_row, keep, w - 17, mask);
+    interest_chunk<kRadius>(v, radius, edge_row, keep, w - 17, mask);
     x = w - 1;
   }
   for (; x < w; ++x) mask[x] = interest_pixel(v, w, radius, edge_row, keep_above, x);
   if (w > 0) mask[0] = interest_pixel(v, w, radius, edge_row, keep_above, 0);
+}
+
+void interest_row_any_avx2(const uint16_t* const v[4], int w, int radius, bool edge_row,
+                           int keep_above, uint8_t* mask) {
+  switch (radius) {
+    case 3:
+      return interest_row_avx2<3>(v, w, radius, edge_row, keep_above, mask);
+    case 4:
+      return interest_row_avx2<4>(v, w, radius, edge_row, keep_above, mask);
+    case 5:
+      return interest_row_avx2<5>(v, w, radius, edge_row, keep_above, mask);
+    default:
+      return interest_row_avx2<0>(v, w, radius, edge_row, keep_above, mask);
+  }
 }
 
 void difference_slide_avx2(const uint8_t* a, const uint8_t* c, int x0, int x1, int w,
@@ -81,6 +101,21 @@ void difference_slide_avx2(const uint8_t* a, const uint8_t* c, int x0, int x1, i
   };
   for (int x = 0; x < std::min(x0, w); ++x) scalar(x, 0);
   int x = x0;
+  const auto add_words = [&](int at, __m128i entering, __m128i leaving) {
+    __m256i* p = reinterpret_cast<__m256i*>(sum + at);
+    _mm256_storeu_si256(
+        p, _mm256_sub_epi16(_mm256_add_epi16(_mm256_loadu_si256(p), _mm256_cvtepu8_epi16(entering)),
+                            _mm256_cvtepu8_epi16(leaving)));
+  };
+  for (; x + 32 <= x1; x += 32) {
+    const __m256i u = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(a + x));
+    const __m256i v = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(c + x));
+    const __m256i d = _mm256_sub_epi8(_mm256_max_epu8(u, v), _mm256_min_epu8(u, v));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(enter + x), d);
+    const __m256i out = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(leave + x));
+    add_words(x, _mm256_castsi256_si128(d), _mm256_castsi256_si128(out));
+    add_words(x + 16, _mm256_extracti128_si256(d, 1), _mm256_extracti128_si256(out, 1));
+  }
   for (; x + 16 <= x1; x += 16) {
     const __m128i u = _mm_loadu_si128(reinterpret_cast<const __m128i*>(a + x));
     const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(c + x));
@@ -299,8 +334,8 @@ void speckle_row_avx2(const float* d, const int16_t* fixed_above, const uint8_t*
 
 const StageKernels& avx2_stage_kernels() {
   static const StageKernels k{
-      interest_row_avx2,   difference_slide_avx2, x_sobel_row_avx2, valid_row_avx2,
-      confidence_row_avx2, measured_count_avx2,   speckle_row_avx2, "avx2"};
+      interest_row_any_avx2, difference_slide_avx2, x_sobel_row_avx2, valid_row_avx2,
+      confidence_row_avx2,   measured_count_avx2,   speckle_row_avx2, "avx2"};
   return k;
 }
 
