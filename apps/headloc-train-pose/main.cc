@@ -278,8 +278,7 @@ int run(int argc, char** argv) {
   }
 
   const HeadLibrary heads = load_head_library(a.heads, kIctHeadVertices);
-  SyntheticTextures textures = load_synthetic_textures(a.textures);
-  add_procedural_textures(textures);
+  const SyntheticTextures textures = load_workcell_textures(a.textures);
   PoseTrainOptions train_options;
   train_options.features = a.features;
   train_options.features.intensity = !a.depth_only;

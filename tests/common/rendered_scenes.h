@@ -11,6 +11,7 @@
 #include <opencv2/core.hpp>
 
 #include "headloc/testing/synthetic_scene.h"
+#include "headloc/testing/workcell_scene.h"
 
 namespace headloc::testing_scenes {
 
@@ -19,6 +20,21 @@ inline const SyntheticTextures& face_textures() {
   static const SyntheticTextures t =
       load_synthetic_textures(std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/faces");
   return t;
+}
+
+// data/faces with the procedural surfaces (load_workcell_textures), loaded once per test program:
+// what workcell scenes and pose views render with.
+inline const SyntheticTextures& workcell_textures() {
+  static const SyntheticTextures t =
+      load_workcell_textures(std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/faces");
+  return t;
+}
+
+// data/heads (the bundled ICT FaceKit head meshes), loaded once per test program.
+inline const HeadLibrary& bundled_heads() {
+  static const HeadLibrary h =
+      load_head_library(std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/heads");
+  return h;
 }
 
 // <temp>/<prefix>_<name>_<pid>, empty (removed first if it was there).

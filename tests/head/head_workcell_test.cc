@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/rendered_scenes.h"
 #include "headloc/head/head_locator.h"
 #include "headloc/head/locate_pipeline.h"
 #include "headloc/skin/skin_model.h"
@@ -24,9 +25,8 @@ struct Rendered {
 };
 
 Rendered render_train_scene(int k, std::uint64_t seed) {
-  SyntheticTextures tex = load_synthetic_textures(kSource / "data/faces");
-  add_procedural_textures(tex);
-  const HeadLibrary lib = load_head_library(kSource / "data/heads");
+  const SyntheticTextures& tex = testing_scenes::workcell_textures();
+  const HeadLibrary& lib = testing_scenes::bundled_heads();
   Rendered r{random_workcell_scene(workcell_domain(WorkcellDomain::kTrain), k, seed, tex, lib), {}};
   r.scene = render_scene(r.ws.options, tex);
   return r;

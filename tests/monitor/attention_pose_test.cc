@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "../common/rendered_scenes.h"
 #include "head_perception.h"
 #include "headloc/core/timer.h"
 #include "headloc/head/locate_pipeline.h"
@@ -28,7 +29,6 @@ namespace headloc {
 namespace {
 
 namespace fs = std::filesystem;
-const fs::path kData = fs::path(HEADLOC_SOURCE_DIR) / "data";
 const fs::path kModels = fs::path(HEADLOC_SOURCE_DIR) / "models";
 
 // The rotation of v about the unit axis u by angle a (Rodrigues).
@@ -45,9 +45,8 @@ TEST(AttentionRendered, ShippedModelTellsFacingFromAwayOnHeldBackFaces) {
   constexpr int kViews = 32;
   constexpr double kMinShareRight = 0.65;  // a constant answer gets 0.5 (half face the hazard)
   const PoseModel model = PoseModel::read(kModels / "pose_default.yml.gz");
-  SyntheticTextures textures = load_synthetic_textures(kData / "faces");
-  add_procedural_textures(textures);
-  const HeadLibrary heads = load_head_library(kData / "heads");
+  const SyntheticTextures& textures = testing_scenes::workcell_textures();
+  const HeadLibrary& heads = testing_scenes::bundled_heads();
   PoseSceneOptions so;
   so.min_depth_m = 1.0;
   so.max_depth_m = 2.5;
@@ -188,9 +187,8 @@ RenderedRun run_rendered_person(double head_yaw_deg, double hazard_yaw_deg, cons
 TEST(AttentionRendered, AReplayedPersonFacingTheHazardAndOneFacingAway) {
   constexpr int kFrames = 12;
   const PoseModel model = PoseModel::read(kModels / "pose_default.yml.gz");
-  SyntheticTextures textures = load_synthetic_textures(kData / "faces");
-  add_procedural_textures(textures);
-  const HeadLibrary heads = load_head_library(kData / "heads");
+  const SyntheticTextures& textures = testing_scenes::workcell_textures();
+  const HeadLibrary& heads = testing_scenes::bundled_heads();
   const RenderedRun facing = run_rendered_person(30, 30, model, heads, textures, kFrames);
   const RenderedRun away = run_rendered_person(-50, 30, model, heads, textures, kFrames);
   std::cout << "rendered replay, last " << kFrames / 2 << " frames: facing person -> "

@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/rendered_scenes.h"
 #include "headloc/core/error.h"
 #include "headloc/pose/pose_registration.h"
 #include "headloc/testing/head_mesh.h"
@@ -18,24 +19,14 @@
 namespace headloc {
 namespace {
 
-namespace fs = std::filesystem;
-const fs::path kData = fs::path(HEADLOC_SOURCE_DIR) / "data";
+using testing_scenes::bundled_heads;
+using testing_scenes::workcell_textures;
 
-const HeadLibrary& heads() {
-  static const HeadLibrary h = load_head_library(kData / "heads");
-  return h;
-}
-const SyntheticTextures& textures() {
-  static const SyntheticTextures t = [] {
-    SyntheticTextures x = load_synthetic_textures(kData / "faces");
-    add_procedural_textures(x);
-    return x;
-  }();
-  return t;
-}
+namespace fs = std::filesystem;
+
 const HeadSurface& mean_surface() {
   static const HeadSurface s =
-      head_surface_from_mesh(heads().neutral->vertices, heads().neutral->triangles);
+      head_surface_from_mesh(bundled_heads().neutral->vertices, bundled_heads().neutral->triangles);
   return s;
 }
 
@@ -111,7 +102,8 @@ std::vector<PoseView> near_views(int n) {
   o.center_error_m = 0;
   std::vector<PoseView> v;
   v.reserve(static_cast<size_t>(n));
-  for (int i = 0; i < n; ++i) v.push_back(render_pose_view(heads(), {2}, i, 0, 11, textures(), o));
+  for (int i = 0; i < n; ++i)
+    v.push_back(render_pose_view(bundled_heads(), {2}, i, 0, 11, workcell_textures(), o));
   return v;
 }
 

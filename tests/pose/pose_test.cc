@@ -16,6 +16,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include "../common/rendered_scenes.h"
 #include "headloc/core/error.h"
 #include "headloc/head/locate_pipeline.h"
 #include "headloc/pose/pose_estimator.h"
@@ -26,22 +27,11 @@
 namespace headloc {
 namespace {
 
-namespace fs = std::filesystem;
-const fs::path kData = fs::path(HEADLOC_SOURCE_DIR) / "data";
-const fs::path kModels = fs::path(HEADLOC_SOURCE_DIR) / "models";
+using testing_scenes::bundled_heads;
+using testing_scenes::workcell_textures;
 
-const SyntheticTextures& textures() {
-  static const SyntheticTextures t = [] {
-    SyntheticTextures x = load_synthetic_textures(kData / "faces");
-    add_procedural_textures(x);
-    return x;
-  }();
-  return t;
-}
-const HeadLibrary& heads() {
-  static const HeadLibrary h = load_head_library(kData / "heads");
-  return h;
-}
+namespace fs = std::filesystem;
+const fs::path kModels = fs::path(HEADLOC_SOURCE_DIR) / "models";
 
 // Near heads, yaw over the whole range, little pitch and roll, ideal depth (the renderer's exact
 // disparity: the learning itself is under test here; what stereo noise does to it is pose_eval's
@@ -71,9 +61,13 @@ const Tiny& tiny_samples() {
   static const Tiny t = [] {
     Tiny x;
     const PoseFeatureOptions f;
-    x.train = make_pose_data(heads(), textures(), tiny({0, 1}, 0, 5, 16), {f}).samples[0];
-    x.calibration = make_pose_data(heads(), textures(), tiny({0, 1}, 5, 1, 12), {f}).samples[0];
-    x.test = make_pose_data(heads(), textures(), tiny({2, 3}, 1000, 2, 12), {f}).samples[0];
+    x.train = make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 0, 5, 16), {f})
+                  .samples[0];
+    x.calibration =
+        make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 5, 1, 12), {f})
+            .samples[0];
+    x.test = make_pose_data(bundled_heads(), workcell_textures(), tiny({2, 3}, 1000, 2, 12), {f})
+                 .samples[0];
     return x;
   }();
   return t;
@@ -115,9 +109,12 @@ const Tiny& small_model(PoseRegressor regressor = PoseRegressor::kSvr) {
   static const Tiny svr = [] {
     Tiny x;
     const PoseFeatureOptions f;
-    x.train = make_pose_data(heads(), textures(), tiny({0, 1}, 0, 2, 8), {f}).samples[0];
-    x.calibration = make_pose_data(heads(), textures(), tiny({0, 1}, 2, 1, 6), {f}).samples[0];
-    x.test = make_pose_data(heads(), textures(), tiny({2, 3}, 1000, 1, 4), {f}).samples[0];
+    x.train =
+        make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 0, 2, 8), {f}).samples[0];
+    x.calibration =
+        make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 2, 1, 6), {f}).samples[0];
+    x.test = make_pose_data(bundled_heads(), workcell_textures(), tiny({2, 3}, 1000, 1, 4), {f})
+                 .samples[0];
     PoseTrainOptions o;
     o.features = f;
     o.pca_components = 8;
@@ -157,8 +154,8 @@ void write_text(const fs::path& p, const std::string& text) { std::ofstream(p) <
 TEST(PoseData, TruthAnglesFollowTheHeadRotationAndPersonsDiffer) {
   PoseSceneOptions o;
   o.sensor_effects = false;
-  const PoseView a = render_pose_view(heads(), {0, 1}, 0, 0, 3, textures(), o);
-  const PoseView b = render_pose_view(heads(), {0, 1}, 0, 0, 3, textures(), o);
+  const PoseView a = render_pose_view(bundled_heads(), {0, 1}, 0, 0, 3, workcell_textures(), o);
+  const PoseView b = render_pose_view(bundled_heads(), {0, 1}, 0, 0, 3, workcell_textures(), o);
   EXPECT_EQ(cv::norm(a.scene.left, b.scene.left, cv::NORM_INF), 0.0);  // deterministic
   EXPECT_LE(std::abs(a.angles_deg[0]), 90.0);
   EXPECT_LE(std::abs(a.angles_deg[1]), 45.0 + 3.0);  // + the camera's elevation
@@ -166,7 +163,7 @@ TEST(PoseData, TruthAnglesFollowTheHeadRotationAndPersonsDiffer) {
   EXPECT_GE(a.center_true[2], 0.7 - 0.2);
   EXPECT_LE(a.center_true[2], 4.0 + 0.2);
   EXPECT_GT(a.scene.heads[0].visible_pixels, 100);
-  const PoseView c = render_pose_view(heads(), {0, 1}, 1, 0, 3, textures(), o);
+  const PoseView c = render_pose_view(bundled_heads(), {0, 1}, 1, 0, 3, workcell_textures(), o);
   EXPECT_NE(a.angles_deg, c.angles_deg);
 }
 
@@ -176,10 +173,11 @@ TEST(PoseData, PersonsMixTheirOwnSubsetOfTheIdentities) {
   o.identities_per_person = 1;
   // Person 0 mixing one of {0, 1, 2, 3} looks like the same person mixing only that identity:
   // find it among the four.
-  const PoseView a = render_pose_view(heads(), {0, 1, 2, 3}, 0, 0, 3, textures(), o);
+  const PoseView a =
+      render_pose_view(bundled_heads(), {0, 1, 2, 3}, 0, 0, 3, workcell_textures(), o);
   int same = 0;
   for (int i = 0; i < 4; ++i) {
-    const PoseView b = render_pose_view(heads(), {i}, 0, 0, 3, textures(), o);
+    const PoseView b = render_pose_view(bundled_heads(), {i}, 0, 0, 3, workcell_textures(), o);
     same += cv::norm(a.scene.left, b.scene.left, cv::NORM_INF) == 0.0 ? 1 : 0;
   }
   EXPECT_EQ(same, 1);
@@ -192,7 +190,7 @@ TEST(PoseData, MirroredViewsNegateYawAndRollAndFlipTheDepthCells) {
   o.scene.max_roll_deg = 20;
   o.mirror = true;
   const PoseFeatureOptions f;
-  const auto got = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  const auto got = make_pose_data(bundled_heads(), workcell_textures(), o, {f}).samples[0];
   ASSERT_EQ(got.size(), 4u);  // view 0, its mirror, view 1, its mirror
   for (size_t i = 0; i < 4; i += 2) {
     const PoseSample& a = got[i];
@@ -227,10 +225,10 @@ TEST(PoseData, JitteredCopiesShiftTheWindowOfTheSameViewAndLeaveTheViewsAlone) {
   o.mirror = true;
   PoseFeatureOptions f;
   f.intensity = true;
-  const auto plain = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  const auto plain = make_pose_data(bundled_heads(), workcell_textures(), o, {f}).samples[0];
   ASSERT_EQ(plain.size(), 4u);
   o.jitter_copies = 2;
-  const auto got = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  const auto got = make_pose_data(bundled_heads(), workcell_textures(), o, {f}).samples[0];
   // Per view: given centre, its mirror, then 2 copies each with its mirror.
   ASSERT_EQ(got.size(), 12u);
   for (size_t v = 0; v < 2; ++v) {
@@ -252,16 +250,16 @@ TEST(PoseData, JitteredCopiesShiftTheWindowOfTheSameViewAndLeaveTheViewsAlone) {
     EXPECT_GT(cv::norm(got[6 * v + 2].features, got[6 * v + 4].features, cv::NORM_L1), 0.5);
   }
   // Deterministic in (seed, person, view).
-  const auto again = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  const auto again = make_pose_data(bundled_heads(), workcell_textures(), o, {f}).samples[0];
   ASSERT_EQ(again.size(), got.size());
   for (size_t i = 0; i < got.size(); ++i) {
     EXPECT_EQ(cv::norm(again[i].features, got[i].features, cv::NORM_INF), 0.0) << i;
   }
   o.jitter_copies = 17;
-  EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
+  EXPECT_THROW(make_pose_data(bundled_heads(), workcell_textures(), o, {f}), OptionError);
   o.jitter_copies = 1;
   o.jitter_sd_m = -0.01;
-  EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
+  EXPECT_THROW(make_pose_data(bundled_heads(), workcell_textures(), o, {f}), OptionError);
 }
 
 // Test-time shifts: after the given centre, its window moved by -+shift in x, y and -+2 shift in
@@ -270,10 +268,10 @@ TEST(PoseData, TestShiftsMoveTheGivenCentresWindow) {
   PoseDataOptions o = tiny({0, 1}, 0, 1, 2);
   PoseFeatureOptions f;
   f.intensity = true;
-  const auto plain = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  const auto plain = make_pose_data(bundled_heads(), workcell_textures(), o, {f}).samples[0];
   ASSERT_EQ(plain.size(), 2u);
   o.test_shift_m = 0.015;
-  const auto got = make_pose_data(heads(), textures(), o, {f}).samples[0];
+  const auto got = make_pose_data(bundled_heads(), workcell_textures(), o, {f}).samples[0];
   ASSERT_EQ(got.size(), 14u);
   for (size_t v = 0; v < 2; ++v) {
     const PoseSample& given = got[7 * v];
@@ -291,7 +289,7 @@ TEST(PoseData, TestShiftsMoveTheGivenCentresWindow) {
     EXPECT_GT(cv::norm(given.window_offset_m), 0.0);
   }
   o.test_shift_m = 0.2;
-  EXPECT_THROW(make_pose_data(heads(), textures(), o, {f}), OptionError);
+  EXPECT_THROW(make_pose_data(bundled_heads(), workcell_textures(), o, {f}), OptionError);
 }
 
 TEST(PoseData, IdentityListsParseAndMalformedOnesAreRejected) {
@@ -966,7 +964,8 @@ TEST(PoseEstimator, ShippedModelBeatsAConstantOnHeldBackFacesNear1m) {
   o.people = 3;
   o.views_per_person = 8;
   o.seed = 11;
-  const auto samples = make_pose_data(heads(), textures(), o, {model.feature_options()}).samples[0];
+  const auto samples =
+      make_pose_data(bundled_heads(), workcell_textures(), o, {model.feature_options()}).samples[0];
   ASSERT_GE(samples.size(), 20u);
   cv::Vec3d model_err(0, 0, 0), constant_err(0, 0, 0);
   for (const PoseSample& s : samples) {
@@ -1003,7 +1002,8 @@ TEST(PoseEstimator, ShippedModelMovesTheWindowTowardsTheHeadCentre) {
   double given = 0, moved = 0;
   int n = 0;
   for (int v = 0; v < 16; ++v) {
-    PoseView view = render_pose_view(heads(), {2, 3}, 6000 + v / 4, v % 4, 13, textures(), so);
+    PoseView view =
+        render_pose_view(bundled_heads(), {2, 3}, 6000 + v / 4, v % 4, 13, workcell_textures(), so);
     // A 2 cm error of the locator, alternately left, right, up and down.
     const double e = 0.02;
     const cv::Vec3d err[4] = {{e, 0, 0}, {-e, 0, 0}, {0, e, 0}, {0, -e, 0}};
@@ -1042,7 +1042,7 @@ TEST(PoseEstimator, ShippedModelIsLessConfidentAboutPoorlyMeasuredAndUnfamiliarH
   const PoseModel model = PoseModel::read(shipped);
   PoseSceneOptions so;
   so.min_depth_m = so.max_depth_m = 1.2;
-  const PoseView v = render_pose_view(heads(), {2, 3}, 4000, 0, 9, textures(), so);
+  const PoseView v = render_pose_view(bundled_heads(), {2, 3}, 4000, 0, 9, workcell_textures(), so);
   const PoseCamera cam = PoseCamera::from_rig(v.scene.rig);
   const auto f = extract_pose_features(v.scene.disparity, {}, v.scene.left, cam, v.center_true,
                                        model.feature_options());
@@ -1066,7 +1066,7 @@ TEST(PoseEstimator, EstimatesFromImagesAndSaysNothingWithoutDepth) {
   PoseSceneOptions so;
   so.min_depth_m = 1.0;
   so.max_depth_m = 1.4;
-  const PoseView v = render_pose_view(heads(), {2, 3}, 3000, 0, 5, textures(), so);
+  const PoseView v = render_pose_view(bundled_heads(), {2, 3}, 3000, 0, 5, workcell_textures(), so);
   const PoseCamera cam = PoseCamera::from_rig(v.scene.rig);
   const PoseEstimator est(t.model, cam);
   // The true disparity (every pixel measured) of the rendered view.

@@ -16,6 +16,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "../common/egg_head.h"
+#include "../common/rendered_scenes.h"
 #include "headloc/core/error.h"
 #include "headloc/core/pfm.h"
 #include "headloc/core/rig.h"
@@ -23,20 +24,13 @@
 namespace headloc {
 namespace {
 
+using testing_scenes::workcell_textures;
+
 namespace fs = std::filesystem;
 const fs::path kData = fs::path(HEADLOC_SOURCE_DIR) / "data";
 constexpr double kPlaceTolM = 1e-3;   // single_scene_options' promise
 constexpr double kPoseTolDeg = 0.02;  // 0.01 promised, printed values rounded
 constexpr double kNoseShiftPx = 3.0;  // the nose's image offset at 1.2 m, 40 deg of yaw
-
-const SyntheticTextures& textures() {
-  static const SyntheticTextures t = [] {
-    SyntheticTextures x = load_synthetic_textures(kData / "faces");
-    add_procedural_textures(x);
-    return x;
-  }();
-  return t;
-}
 
 fs::path temp_dir() {
   fs::path d =
@@ -87,9 +81,9 @@ TEST(SceneFolder, PlacesTheHeadWhereAskedWithThePoseAsked) {
     o.roll_deg = c.roll;
     o.camera_pitch_deg = c.camera_pitch;
     o.camera_height_m = c.camera_height;
-    const SyntheticSceneOptions s = single_scene_options(o, egg(), textures());
-    const SyntheticScene scene = render_scene(s, textures());
-    const SceneTruth t = scene_truth(scene, s, textures());
+    const SyntheticSceneOptions s = single_scene_options(o, egg(), workcell_textures());
+    const SyntheticScene scene = render_scene(s, workcell_textures());
+    const SceneTruth t = scene_truth(scene, s, workcell_textures());
     ASSERT_EQ(t.heads.size(), 1u);
     const SceneHeadTruth& h = t.heads[0];
     EXPECT_NEAR(h.center_left[0], c.lateral, kPlaceTolM) << to_string(c.posture);
@@ -120,8 +114,8 @@ TEST(SceneFolder, PoseFollowsTheDesignConvention) {
     o.camera_height_m = 1.8;
     o.yaw_deg = yaw;
     o.pitch_deg = pitch;
-    const SyntheticSceneOptions s = single_scene_options(o, mesh, textures());
-    const SyntheticScene scene = render_scene(s, textures());
+    const SyntheticSceneOptions s = single_scene_options(o, mesh, workcell_textures());
+    const SyntheticScene scene = render_scene(s, workcell_textures());
     cv::Point2d sum(0, 0);
     int n = 0;
     for (int v = 0; v < scene.left.rows; ++v) {
@@ -158,13 +152,14 @@ TEST(SceneFolder, RejectsWhatCannotBeRenderedNamingTheOption) {
   o = {};
   o.body_yaw_deg = 0;
   o.yaw_deg = 150;  // the head 150 deg from the body
-  EXPECT_NE(error_of([&] { single_scene_options(o, egg(), textures()); }).find("would turn"),
-            std::string::npos);
+  EXPECT_NE(
+      error_of([&] { single_scene_options(o, egg(), workcell_textures()); }).find("would turn"),
+      std::string::npos);
   o = {};
   o.camera_pitch_deg = 70;
   o.camera_height_m = 4;
   o.distance_m = 0.5;  // straight below the camera: the feet behind its foot
-  EXPECT_NE(error_of([&] { single_scene_options(o, egg(), textures()); }).find("feet"),
+  EXPECT_NE(error_of([&] { single_scene_options(o, egg(), workcell_textures()); }).find("feet"),
             std::string::npos);
   EXPECT_NE(error_of([] {
               parse_synthetic_pose("flying", "--posture");
@@ -219,9 +214,9 @@ TEST(SceneFolder, WritesTheFolderAndReadsTheTruthBack) {
   o.image_size = {160, 120};
   o.focal_px = 150;
   o.yaw_deg = 20;
-  const SyntheticSceneOptions s = single_scene_options(o, egg(), textures());
-  const SyntheticScene scene = render_single_scene(o, s, textures());
-  SceneTruth t = scene_truth(scene, s, textures());
+  const SyntheticSceneOptions s = single_scene_options(o, egg(), workcell_textures());
+  const SyntheticScene scene = render_single_scene(o, s, workcell_textures());
+  SceneTruth t = scene_truth(scene, s, workcell_textures());
   t.head_mesh = "egg.obj";
   const fs::path dir = temp_dir() / "folder";
   fs::remove_all(dir);

@@ -13,26 +13,17 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/rendered_scenes.h"
 #include "headloc/core/error.h"
 
 namespace headloc {
 namespace {
 
+using testing_scenes::bundled_heads;
+using testing_scenes::workcell_textures;
+
 namespace fs = std::filesystem;
 const fs::path kData = fs::path(HEADLOC_SOURCE_DIR) / "data";
-
-const SyntheticTextures& textures() {
-  static const SyntheticTextures t = [] {
-    SyntheticTextures x = load_synthetic_textures(kData / "faces");
-    add_procedural_textures(x);
-    return x;
-  }();
-  return t;
-}
-const HeadLibrary& heads() {
-  static const HeadLibrary h = load_head_library(kData / "heads");
-  return h;
-}
 
 // A unit tetrahedron-like mesh in OBJ convention (+y up, +z forward), centimetres.
 constexpr const char* kTinyObj =
@@ -99,7 +90,7 @@ TEST(HeadMesh, RejectsMissingMalformedAndUntexturedInput) {
 }
 
 TEST(HeadMesh, IctHeadsAreHeadSizedAndMixOnOneTopology) {
-  const HeadLibrary& lib = heads();
+  const HeadLibrary& lib = bundled_heads();
   ASSERT_GE(lib.identities.size(), 4u);
   const HeadMesh& n = *lib.neutral;
   EXPECT_EQ(n.vertices.size(), 11248u);
@@ -127,7 +118,7 @@ SyntheticSceneOptions mesh_person_scene(SyntheticPose pose) {
   o.image_size = {320, 240};
   o.focal_px = 240;
   o.noise_sigma = 0;
-  o.head_meshes.push_back(heads().neutral);
+  o.head_meshes.push_back(bundled_heads().neutral);
   SyntheticPerson p;
   p.floor_xy_m = {0.1, 3.0};
   p.pose = pose;
@@ -138,7 +129,8 @@ SyntheticSceneOptions mesh_person_scene(SyntheticPose pose) {
 }
 
 TEST(MeshHead, TruthCentreDepthAndBothViewsAgree) {
-  const SyntheticScene s = render_scene(mesh_person_scene(SyntheticPose::kClassic), textures());
+  const SyntheticScene s =
+      render_scene(mesh_person_scene(SyntheticPose::kClassic), workcell_textures());
   ASSERT_EQ(s.heads.size(), 1u);
   const SyntheticHead& h = s.heads[0];
   EXPECT_TRUE(h.in_image);
@@ -204,9 +196,9 @@ TEST(MeshHead, RasterisedSphereMatchesRayCastSphere) {
   o.head_meshes = {sphere};
   o.people[0].head_width_m = o.people[0].head_depth_m = o.people[0].head_height_m = 2 * kR;
   o.people[0].hair = false;
-  const SyntheticScene mesh = render_scene(o, textures());
+  const SyntheticScene mesh = render_scene(o, workcell_textures());
   o.people[0].head_mesh = -1;
-  const SyntheticScene ray = render_scene(o, textures());
+  const SyntheticScene ray = render_scene(o, workcell_textures());
   EXPECT_LT(cv::norm(mesh.heads[0].center_left - ray.heads[0].center_left), 1e-6);
   int both = 0, only_one = 0;
   std::vector<double> diff;
@@ -236,7 +228,7 @@ TEST(MeshHead, PosesPutTheHeadWhereThePoseSays) {
     const auto pose = static_cast<SyntheticPose>(k);
     SyntheticSceneOptions o = mesh_person_scene(pose);
     o.people[0].height_m = 1.75;
-    const SyntheticScene s = render_scene(o, textures());
+    const SyntheticScene s = render_scene(o, workcell_textures());
     ASSERT_EQ(s.heads.size(), 1u);
     EXPECT_GT(s.heads[0].visible_pixels, 50) << to_string(pose);
     const cv::Vec4d fl = *s.rig.floor_plane;
@@ -253,9 +245,9 @@ TEST(MeshHead, PosesPutTheHeadWhereThePoseSays) {
 
 TEST(MeshHead, HardHatCoversTheCrownAndCountsAsHead) {
   SyntheticSceneOptions o = mesh_person_scene(SyntheticPose::kStanding);
-  const SyntheticScene bare = render_scene(o, textures());
+  const SyntheticScene bare = render_scene(o, workcell_textures());
   o.people[0].headwear = SyntheticHeadwear::kHardHat;
-  const SyntheticScene hat = render_scene(o, textures());
+  const SyntheticScene hat = render_scene(o, workcell_textures());
   EXPECT_GT(hat.heads[0].visible_pixels, bare.heads[0].visible_pixels);
   EXPECT_LT(hat.heads[0].box_left.y, bare.heads[0].box_left.y);  // the hat rises above the crown
 }
@@ -307,14 +299,15 @@ TEST(Workcell, DomainsAreDisjointAndScenesDeterministic) {
   for (int i : te.poster_faces) EXPECT_LT(i, 11);
   WorkcellSceneOptions wo;
   wo.max_people = 2;
-  const WorkcellScene a = random_workcell_scene(te, 0, 7, textures(), heads(), wo);
-  const WorkcellScene b = random_workcell_scene(te, 0, 7, textures(), heads(), wo);
+  const WorkcellScene a = random_workcell_scene(te, 0, 7, workcell_textures(), bundled_heads(), wo);
+  const WorkcellScene b = random_workcell_scene(te, 0, 7, workcell_textures(), bundled_heads(), wo);
   ASSERT_FALSE(a.options.people.empty());
   ASSERT_EQ(a.options.people.size(), b.options.people.size());
   SyntheticSceneOptions sa = a.options, sb = b.options;
   sa.image_size = sb.image_size = {320, 180};
   sa.focal_px = sb.focal_px = a.options.focal_px / 4;
-  const SyntheticScene ra = render_scene(sa, textures()), rb = render_scene(sb, textures());
+  const SyntheticScene ra = render_scene(sa, workcell_textures()),
+                       rb = render_scene(sb, workcell_textures());
   EXPECT_EQ(cv::norm(ra.left, rb.left, cv::NORM_INF), 0.0);
   for (const SyntheticPerson& p : a.options.people) {
     EXPECT_GE(p.head_mesh, 0);
@@ -323,7 +316,8 @@ TEST(Workcell, DomainsAreDisjointAndScenesDeterministic) {
   EXPECT_THROW(monk_skin_tone(0), OptionError);
   WorkcellSceneOptions bad;
   bad.min_people = 0;
-  EXPECT_THROW(random_workcell_scene(te, 0, 7, textures(), heads(), bad), OptionError);
+  EXPECT_THROW(random_workcell_scene(te, 0, 7, workcell_textures(), bundled_heads(), bad),
+               OptionError);
 }
 
 }  // namespace

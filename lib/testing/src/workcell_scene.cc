@@ -248,6 +248,12 @@ void add_procedural_textures(SyntheticTextures& t) {
   t.surfaces.push_back(white + faint);
 }
 
+SyntheticTextures load_workcell_textures(const std::filesystem::path& dir) {
+  SyntheticTextures t = load_synthetic_textures(dir);
+  add_procedural_textures(t);
+  return t;
+}
+
 const char* to_string(WorkcellDomain d) { return d == WorkcellDomain::kTrain ? "train" : "test"; }
 
 const char* to_string(WorkcellPlace p) {

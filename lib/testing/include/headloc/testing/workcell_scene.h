@@ -42,6 +42,9 @@ HeadLibrary load_head_library(const std::filesystem::path& dir, int max_vertices
 // Procedural surfaces appended to the photos: blotchy noise, a repetitive grating and a nearly
 // textureless white wall (the hard cases for stereo matching).
 void add_procedural_textures(SyntheticTextures& textures);
+// load_synthetic_textures(dir) with add_procedural_textures: the textures random_workcell_scene
+// and the pose data render with (dir: data/faces or another folder of face photos).
+SyntheticTextures load_workcell_textures(const std::filesystem::path& dir);
 
 enum class WorkcellDomain { kTrain, kTest };
 const char* to_string(WorkcellDomain domain);
