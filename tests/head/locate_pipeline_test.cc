@@ -103,6 +103,10 @@ TEST(LocatePipeline, FindsBothPeopleOnRenderedPair) {
   EXPECT_EQ(m.false_heads, 0);
   EXPECT_GT(r.timing.disparity_ms, 0.0);
   EXPECT_GE(r.timing.total_ms, r.timing.heads_ms);
+  // The disparity engine's own breakdown comes with the stage's time, and lies within it.
+  EXPECT_GT(r.timing.disparity_stages.cost_ms, 0.0);
+  EXPECT_GT(r.timing.disparity_stages.total_ms, 0.0);
+  EXPECT_LE(r.timing.disparity_stages.total_ms, r.timing.disparity_ms);
 }
 
 // The disparity range follows the rig (docs/head.md "Near heads beyond the disparity range").
