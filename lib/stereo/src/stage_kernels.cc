@@ -12,34 +12,38 @@ namespace {
 
 constexpr float kInf = std::numeric_limits<float>::infinity();
 
+// The window sums slide along the row (add the entering column, subtract the leaving one).
 void interest_row_generic(const uint16_t* const v[4], int w, int radius, bool edge_row,
                           int keep_above, uint8_t* mask) {
-  const auto window = [&](int j, int x) {
-    int s = 0;
-    for (int i = -radius; i <= radius; ++i) s += v[j][x + i];
-    return s;
-  };
+  int sum[4] = {0, 0, 0, 0};
+  for (int j = 0; j < 4; ++j)
+    for (int i = -radius; i <= radius; ++i) sum[j] += v[j][i];
   for (int x = 0; x < w; ++x) {
+    if (x > 0)
+      for (int j = 0; j < 4; ++j) sum[j] += v[j][x + radius] - v[j][x - radius - 1];
     const bool edge_column = x == 0 || x == w - 1;
     int s = 65535;
     if (edge_row) {
-      if (!edge_column) s = window(3, x);
+      if (!edge_column) s = sum[3];
     } else if (edge_column) {
-      s = window(1, x);
+      s = sum[1];
     } else {
-      s = std::min(std::min(window(0, x), window(1, x)), std::min(window(2, x), window(3, x)));
+      s = std::min(std::min(sum[0], sum[1]), std::min(sum[2], sum[3]));
     }
     mask[x] = s > keep_above ? 255 : 0;
   }
 }
 
-void difference_slide_generic(const uint8_t* a, const uint8_t* c, int x0, int x1, int w,
-                              const uint8_t* leave, uint8_t* enter, uint16_t* sum) {
-  for (int x = 0; x < w; ++x) {
-    const int d = x >= x0 && x < x1 ? std::max(a[x], c[x]) - std::min(a[x], c[x]) : 0;
+void difference_slide_generic(const uint8_t* __restrict a, const uint8_t* __restrict c, int x0,
+                              int x1, int w, const uint8_t* __restrict leave,
+                              uint8_t* __restrict enter, uint16_t* __restrict sum) {
+  const auto add = [&](int x, int d) {
     enter[x] = static_cast<uint8_t>(d);
     sum[x] = static_cast<uint16_t>(sum[x] + d - leave[x]);
-  }
+  };
+  for (int x = 0; x < std::min(x0, w); ++x) add(x, 0);
+  for (int x = x0; x < x1; ++x) add(x, std::max(a[x], c[x]) - std::min(a[x], c[x]));
+  for (int x = std::max(x0, x1); x < w; ++x) add(x, 0);
 }
 
 void x_sobel_row_generic(const uint8_t* up, const uint8_t* mid, const uint8_t* down, int w, int cap,
