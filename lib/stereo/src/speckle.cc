@@ -109,6 +109,17 @@ inline int next_set(const uint8_t* a, int from, int n) {
   }
 }
 
+// The same on a bit mask (bit x % 16 of element x / 16) with its bits from n on set and 64 more
+// bits of ones after it, 64 columns at a time.
+inline int next_bit(const uint16_t* a, int from, int n) {
+  int word = from >> 6;
+  uint64_t bits = 0;
+  std::memcpy(&bits, a + 4 * word, sizeof bits);
+  bits &= ~uint64_t{0} << (from & 63);
+  while (bits == 0) std::memcpy(&bits, a + 4 * ++word, sizeof bits);  // little endian
+  return std::min(n, word * 64 + __builtin_ctzll(bits));
+}
+
 }  // namespace
 
 void reference_filter_speckles(cv::Mat& disparity, int max_size, float range) {
@@ -149,47 +160,38 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
   link_.assign(static_cast<size_t>(w), 0);
   valid_.assign(static_cast<size_t>(w) + 8, 1);
   run_break_.assign(static_cast<size_t>(w) + 8, 1);
-  run_break_above_.assign(static_cast<size_t>(w) + 8, 1);
   join_.assign(static_cast<size_t>(w) + 8, 1);
-  // The fused row kernel (stage_kernels.h) where there is one, else the plain loops below.
+  // The fused row kernel (stage_kernels.h) where there is one, with bit masks, else the plain
+  // loops below with byte masks.
   const detail::SpeckleRowFn fused =
       max_diff < 32767 ? detail::select_stage_kernels().speckle_row : nullptr;
-  for (int y = 0; y < h; ++y) {
-    const float* d = disparity.ptr<float>(y);
-    if (fused != nullptr) {
-      fused(d, fixed_above_.data(), run_break_above_.data(), w, max_diff, fixed_here_.data(),
-            valid_.data(), run_break_.data(), join_.data());
-    } else {
-      to_fixed_row(d, w, fixed_here_.data());
-      break_row(fixed_here_.data(), w, max_diff, valid_.data(), run_break_.data());
-    }
+  const size_t elements = 4 * (static_cast<size_t>(w + 63) / 64 + 1);
+  for (std::vector<uint16_t>* bits : {&valid_bits_, &break_bits_, &break_above_bits_, &join_bits_})
+    bits->assign(elements, 0xFFFF);
+  // Row y's runs from its masks: `next(mask, from)` finds the next set column (or w).
+  const auto find_runs = [&](int y, const auto& next, const auto& valid, const auto& run_break) {
     // Horizontal runs of connected valid pixels: a run starts at a valid pixel and ends before
     // the next break (found a word at a time, not a pixel at a time with a branch that
     // mispredicts at every run's ends). Invalid pixels keep a stale run id: the links below only
     // read valid ones.
-    for (int x = next_set(valid_.data(), 0, w); x < w;) {
+    for (int x = next(valid, 0); x < w;) {
       const int id = static_cast<int>(runs_.size());
       const int begin = x;
-      x = next_set(run_break_.data(), x + 1, w);
+      x = next(run_break, x + 1);
       std::fill(run_here_.begin() + begin, run_here_.begin() + x, id);
       runs_.push_back({y, begin, x});
       parent_.push_back(id);
       size_.push_back(x - begin);
-      x = next_set(valid_.data(), x, w);
+      x = next(valid, x);
     }
-    // Vertical links to the row above (a plain pass that vectorises, then the union-find on the
-    // linked columns); consecutive pixels of the same pair of runs join once.
-    // Only the columns where a pair of linked runs begins (join_row, vectorised; found a word at
-    // a time): the others repeat the pair of the column before them, which the loop skipped
-    // anyway, so the unions are the same, in the same order, as over every linked column.
-    // (The fused kernel found the same columns from the breaks of both rows: between two linked
-    // columns the pair of runs changes exactly where either row breaks.)
-    if (fused == nullptr) {
-      link_row(fixed_above_.data(), fixed_here_.data(), w, max_diff, link_.data());
-      join_row(link_.data(), run_above_.data(), run_here_.data(), w, join_.data());
-    }
+  };
+  const auto join_runs = [&](const auto& next, const auto& join) {
+    // Vertical links to the row above: the union-find on the columns where a pair of linked runs
+    // begins (join_row, or the fused kernel's join); the others repeat the pair of the column
+    // before them, so the unions are the same, in the same order, as over every linked column.
+    // Consecutive pixels of the same pair of runs join once.
     int last_here = -1, last_above = -1;
-    for (int c = next_set(join_.data(), 0, w); c < w; c = next_set(join_.data(), c + 1, w)) {
+    for (int c = next(join, 0); c < w; c = next(join, c + 1)) {
       const int a = run_above_[static_cast<size_t>(c)], b = run_here_[static_cast<size_t>(c)];
       if (a == last_above && b == last_here) continue;
       last_above = a, last_here = b;
@@ -201,9 +203,27 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
       parent_[static_cast<size_t>(small)] = big;
       size_[static_cast<size_t>(big)] += size_[static_cast<size_t>(small)];
     }
+  };
+  const auto next_byte = [&](const uint8_t* mask, int from) { return next_set(mask, from, w); };
+  const auto next_in_bits = [&](const uint16_t* mask, int from) { return next_bit(mask, from, w); };
+  for (int y = 0; y < h; ++y) {
+    const float* d = disparity.ptr<float>(y);
+    if (fused != nullptr) {
+      fused(d, fixed_above_.data(), break_above_bits_.data(), w, max_diff, fixed_here_.data(),
+            valid_bits_.data(), break_bits_.data(), join_bits_.data());
+      find_runs(y, next_in_bits, valid_bits_.data(), break_bits_.data());
+      join_runs(next_in_bits, join_bits_.data());
+      std::swap(break_above_bits_, break_bits_);
+    } else {
+      to_fixed_row(d, w, fixed_here_.data());
+      break_row(fixed_here_.data(), w, max_diff, valid_.data(), run_break_.data());
+      find_runs(y, next_byte, valid_.data(), run_break_.data());
+      link_row(fixed_above_.data(), fixed_here_.data(), w, max_diff, link_.data());
+      join_row(link_.data(), run_above_.data(), run_here_.data(), w, join_.data());
+      join_runs(next_byte, join_.data());
+    }
     std::swap(run_above_, run_here_);
     std::swap(fixed_above_, fixed_here_);
-    std::swap(run_break_above_, run_break_);
   }
   for (size_t i = 0; i < runs_.size(); ++i) {
     if (size_[static_cast<size_t>(find(static_cast<int>(i)))] > max_size) continue;

@@ -43,15 +43,16 @@ using ConfidenceRowFn = int (*)(const uint16_t* best, const uint16_t* second, co
 using MeasuredCountFn = int (*)(const float* p, int w);
 
 // One row of the speckle filter's labelling, fused (speckle.cc; its plain loops are the
-// reference): fixed[x] = round(16 d[x]) (-16 where +inf), valid[x] = 1 where valid,
-// run_break[x] = 1 where no run continues into x from x - 1 (x = 0, either invalid, or the fixed
-// values differ by more than max_diff), and join[x] = 1 where x links to the row above (both
-// valid, within max_diff) and x - 1 does not, or a run ends between x - 1 and x in either row
-// (run_break_above, run_break): the columns where the plain loops' join_row finds a new pair of
-// runs. For max_diff < 32767 (the plain loops run otherwise); null where they always run.
+// reference), as bit masks (bit x % 16 of element x / 16; the bits of columns >= w in the last
+// element written are set): fixed[x] = round(16 d[x]) (-16 where +inf), valid: x is valid,
+// run_break: no run continues into x from x - 1 (x = 0, either invalid, or the fixed values differ
+// by more than max_diff), join: x links to the row above (both valid, within max_diff) and x - 1
+// does not, or a run ends between x - 1 and x in either row (run_break_above, run_break): the
+// columns where the plain loops' join_row finds a new pair of runs. For max_diff < 32767 (the
+// plain loops run otherwise); null where they always run.
 using SpeckleRowFn = void (*)(const float* d, const int16_t* fixed_above,
-                              const uint8_t* run_break_above, int w, int max_diff, int16_t* fixed,
-                              uint8_t* valid, uint8_t* run_break, uint8_t* join);
+                              const uint16_t* run_break_above, int w, int max_diff, int16_t* fixed,
+                              uint16_t* valid, uint16_t* run_break, uint16_t* join);
 
 struct StageKernels {
   InterestRowFn interest_row;

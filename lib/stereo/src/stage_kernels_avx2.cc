@@ -264,15 +264,24 @@ inline __m256i apart(__m256i a, __m256i b, __m256i max_diff) {
                          _mm256_cmpgt_epi16(_mm256_subs_epi16(b, a), max_diff));
 }
 
-inline __m128i bytes_of_words(__m256i words) {
-  return _mm_and_si128(
-      _mm_packs_epi16(_mm256_castsi256_si128(words), _mm256_extracti128_si256(words, 1)),
-      _mm_set1_epi8(1));
+// 16 bits, one per 16-bit lane (0 or all ones), in lane order.
+inline uint16_t bits_of_words(__m256i words) {
+  return static_cast<uint16_t>(_mm_movemask_epi8(
+      _mm_packs_epi16(_mm256_castsi256_si128(words), _mm256_extracti128_si256(words, 1))));
 }
 
-void speckle_row_avx2(const float* d, const int16_t* fixed_above, const uint8_t* run_break_above,
-                      int w, int max_diff, int16_t* fixed, uint8_t* valid, uint8_t* run_break,
-                      uint8_t* join) {
+// All ones in the 16-bit lanes whose bit of `bits` is set.
+inline __m256i words_of_bits(uint16_t bits) {
+  const __m256i select =
+      _mm256_setr_epi16(1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096, 8192,
+                        static_cast<short>(16384), static_cast<short>(-32768));
+  return _mm256_cmpeq_epi16(_mm256_and_si256(_mm256_set1_epi16(static_cast<short>(bits)), select),
+                            select);
+}
+
+void speckle_row_avx2(const float* d, const int16_t* fixed_above, const uint16_t* run_break_above,
+                      int w, int max_diff, int16_t* fixed, uint16_t* valid, uint16_t* run_break,
+                      uint16_t* join) {
   constexpr int16_t kInvalid = -16;
   const __m256i invalid = _mm256_set1_epi16(kInvalid), limit = _mm256_set1_epi16(max_diff);
   const __m256i zero = _mm256_setzero_si256();
@@ -292,42 +301,46 @@ void speckle_row_avx2(const float* d, const int16_t* fixed_above, const uint8_t*
         _mm256_or_si256(_mm256_or_si256(bad, _mm256_cmpeq_epi16(fa, invalid)), apart(f, fa, limit));
     const __m256i link = _mm256_andnot_si256(unlinked, _mm256_set1_epi16(-1));
     const __m256i link_before = shifted_by_one(previous_link, link);
-    const __m256i brk_above = _mm256_cmpgt_epi16(
-        _mm256_cvtepu8_epi16(
-            _mm_loadu_si128(reinterpret_cast<const __m128i*>(run_break_above + x))),
-        zero);
     const __m256i new_pair =
-        _mm256_or_si256(_mm256_or_si256(brk_above, brk), _mm256_cmpeq_epi16(link_before, zero));
-    _mm_storeu_si128(reinterpret_cast<__m128i*>(valid + x),
-                     bytes_of_words(_mm256_cmpeq_epi16(bad, zero)));
-    _mm_storeu_si128(reinterpret_cast<__m128i*>(run_break + x), bytes_of_words(brk));
-    _mm_storeu_si128(reinterpret_cast<__m128i*>(join + x),
-                     bytes_of_words(_mm256_and_si256(link, new_pair)));
+        _mm256_or_si256(_mm256_or_si256(words_of_bits(run_break_above[x / 16]), brk),
+                        _mm256_cmpeq_epi16(link_before, zero));
+    valid[x / 16] = static_cast<uint16_t>(~bits_of_words(bad));
+    run_break[x / 16] = bits_of_words(brk);
+    join[x / 16] = bits_of_words(_mm256_and_si256(link, new_pair));
     previous_fixed = f;
     previous_link = link;
   }
+  if (x == w) return;
   const auto linked = [&](int i) {
     const int a = fixed_above[i], b = fixed[i];
     const int diff = a > b ? a - b : b - a;
     return a != kInvalid && b != kInvalid && diff <= max_diff;
   };
+  // The last, partial element; the bits of columns >= w set.
+  const int first = x;
+  uint16_t valid_bits = 0xFFFF, break_bits = 0xFFFF, join_bits = 0xFFFF;
   for (; x < w; ++x) {
     const float v = std::min(d[x] * 16.0f, 32767.0f);
     const int t = static_cast<int>(v);
     const int q = t + (v - static_cast<float>(t) >= 0.5f ? 1 : 0);
     fixed[x] = d[x] == kInf ? kInvalid : static_cast<int16_t>(q);
     const int b = fixed[x];
-    valid[x] = b != kInvalid ? 1 : 0;
-    if (x == 0) {
-      run_break[x] = 1;
-    } else {
+    bool brk = true;
+    if (x > 0) {
       const int a = fixed[x - 1];
       const int diff = a > b ? a - b : b - a;
-      run_break[x] = a == kInvalid || b == kInvalid || diff > max_diff ? 1 : 0;
+      brk = a == kInvalid || b == kInvalid || diff > max_diff;
     }
-    const bool new_pair = x == 0 || !linked(x - 1) || run_break_above[x] != 0 || run_break[x] != 0;
-    join[x] = linked(x) && new_pair ? 1 : 0;
+    const bool break_above = ((run_break_above[x / 16] >> (x % 16)) & 1) != 0;
+    const bool new_pair = x == 0 || !linked(x - 1) || break_above || brk;
+    const auto bit = static_cast<uint16_t>(1u << (x - first));
+    if (b == kInvalid) valid_bits = static_cast<uint16_t>(valid_bits & ~bit);
+    if (!brk) break_bits = static_cast<uint16_t>(break_bits & ~bit);
+    if (!(linked(x) && new_pair)) join_bits = static_cast<uint16_t>(join_bits & ~bit);
   }
+  valid[first / 16] = valid_bits;
+  run_break[first / 16] = break_bits;
+  join[first / 16] = join_bits;
 }
 
 }  // namespace

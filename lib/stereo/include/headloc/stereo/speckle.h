@@ -37,7 +37,9 @@ class SpeckleFilter {
   // per column, with 8 sentinel bytes of 1 after the row: 1 where the pixel is valid, and 1
   // where no run continues into it from the left (invalid, or a step of more than the range)
   std::vector<uint8_t> valid_, run_break_;
-  std::vector<uint8_t> run_break_above_;  // run_break_ of the row above (the fused kernel)
+  // The same three masks as bits (16 columns an element) for the fused kernel (stage_kernels.h),
+  // and run_break of the row above; the bits from the width on set, and 64 more of ones
+  std::vector<uint16_t> valid_bits_, break_bits_, break_above_bits_, join_bits_;
 };
 
 }  // namespace headloc
