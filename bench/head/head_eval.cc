@@ -10,7 +10,7 @@
 //             [--skin-model MODEL] [--threshold S] [--write-scenes DIR]
 //             [--hand-cuts | --verifier MODEL.yml] [--verifier-threshold P]
 //             [--max-disparity N|auto] [--losses] [--centre-front-window M]
-//             [--border-centre]
+//             [--border-centre] [--place NAME] [--head-depth MIN:MAX]
 //     The domain-split evaluation (issue 11): mesh heads in workcell scenes of the TRAIN and TEST
 //     domains (lib/testing/workcell_scene.h), the monitor's configuration (workcell defaults, one
 //     head per person off), one table per family (mounting, lighting, place, pose, distance,
@@ -24,6 +24,11 @@
 //     false heads lie on; HEAD_EVAL_DUMP=1 also prints each visible head's stage, seed and best
 //     candidate's features to stderr. --centre-front-window M sets centre_front_window_m,
 //     --border-centre turns HeadLocatorOptions::border_centre on (off in the preset).
+//     --place NAME (open, wall, shelf, machine-top, hidden, border) draws every person of the
+//     domain at that place only, --head-depth MIN:MAX the heads' distance range (default
+//     0.9:4.5): a development set, e.g. `--domain train --place border --head-depth 0.7:2
+//     --first-seed 9000` (TRAIN's faces, textures, mountings and lighting; without the two
+//     options the domains render as before).
 //   head_eval --workcell --train-verifier --out MODEL.yml [--scenes N] [--validation-scenes M]
 //             [--first-seed S] [--skin-model MODEL] [--target-false-heads F]
 //             [--check-scenes C] [--check-first-seed S2] [--max-disparity N|auto]
@@ -474,7 +479,21 @@ struct WorkcellArgs {
   std::vector<Variant> variants;
   bool family_holdout = false;  // --family-holdout: leave-one-family-out figures per model
   bool border_centre = false;   // --border-centre: HeadLocatorOptions::border_centre on
+  // --place NAME: every person at that place (a development set); --head-depth MIN:MAX.
+  std::vector<WorkcellPlace> places;
+  WorkcellSceneOptions scene_options;
 };
+
+WorkcellPlace parse_place(const std::string& n) {
+  const std::vector<std::pair<std::string, WorkcellPlace>> names = {
+      {"open", WorkcellPlace::kOpen},     {"wall", WorkcellPlace::kWall},
+      {"shelf", WorkcellPlace::kShelf},   {"machine-top", WorkcellPlace::kMachineTop},
+      {"hidden", WorkcellPlace::kHidden}, {"border", WorkcellPlace::kBorder}};
+  for (const auto& [name, place] : names) {
+    if (name == n) return place;
+  }
+  throw OptionError("--place " + n + ": expected open, wall, shelf, machine-top, hidden or border");
+}
 
 std::vector<std::string> split_names(const std::string& list) {
   std::vector<std::string> v;
@@ -566,6 +585,15 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       a.border_centre = true;
     } else if (k == "--family-holdout") {
       a.family_holdout = true;
+    } else if (k == "--place") {
+      a.places = {parse_place(next())};
+    } else if (k == "--head-depth") {
+      const std::string v = next();
+      const size_t c = v.find(':');
+      if (c == std::string::npos) throw OptionError("--head-depth " + v + ": expected MIN:MAX");
+      a.scene_options.min_head_depth_m = std::stod(v.substr(0, c));
+      a.scene_options.max_head_depth_m = std::stod(v.substr(c + 1));
+      a.scene_options.validate();
     } else {
       throw OptionError("unknown option " + k + " (with --workcell)");
     }
@@ -1165,6 +1193,24 @@ std::string false_head_kind(const SyntheticScene& scene, const HeadDetection& d)
   return names[best - n.begin()];
 }
 
+// The share of a head's visible left-view pixels that the right camera sees, as the engine can
+// match them: true disparity at most u - r (r: the SAD block's radius; at column u the engine
+// searches disparities up to u - r). A head at the left border of a wide rig can lie wholly
+// outside the right camera's view: stereo measures nothing of it.
+double right_view_share(const SyntheticScene& scene, int head, int r) {
+  const SyntheticHead& h = scene.heads[static_cast<size_t>(head)];
+  const std::uint16_t label = make_label(SyntheticLabel::kHead, head);
+  int all = 0, seen = 0;
+  for (int v = h.box_left.y; v < h.box_left.br().y; ++v) {
+    for (int u = h.box_left.x; u < h.box_left.br().x; ++u) {
+      if (scene.labels.at<std::uint16_t>(v, u) != label) continue;
+      ++all;
+      seen += scene.disparity.at<float>(v, u) <= static_cast<float>(u - r) ? 1 : 0;
+    }
+  }
+  return all > 0 ? static_cast<double>(seen) / all : 0.0;
+}
+
 // HEAD_EVAL_DUMP=1 with --losses: the best candidate of every visible head to stderr (tuning).
 void dump_best(const FrameLossInput& f, int truth, const HeadVerifier* verifier, LossStage stage,
                const std::string& pose) {
@@ -1176,7 +1222,29 @@ void dump_best(const FrameLossInput& f, int truth, const HeadVerifier* verifier,
       const double p = verifier->probability(d);
       if (cv::norm(d.center_left - c) <= 0.10 && p > bp) bp = p, best = &d;
     }
-    if (!best) std::cerr << "DUMP " << loss_name(stage) << " " << pose << "\n";
+    if (!best) {
+      // Centre off / no window: where the truth is, and the nearest measured candidate (any
+      // score) with its offset from the truth (x, y, z in cm) and its pixel centre.
+      const SyntheticHead& h = f.scene->heads[static_cast<size_t>(truth)];
+      const Rig& rig = f.scene->rig;
+      const double u = rig.principal_point().x + rig.focal_px() * c[0] / c[2];
+      const double v = rig.principal_point().y + rig.focal_px() * c[1] / c[2];
+      const HeadDetection* near = nullptr;
+      for (const HeadDetection& d : f.measured_low->rejected) {
+        if (!near || cv::norm(d.center_left - c) < cv::norm(near->center_left - c)) near = &d;
+      }
+      std::cerr << "DUMP " << loss_name(stage) << " " << pose << " truth z " << c[2] << " px ("
+                << std::lround(u) << "," << std::lround(v) << ") box " << h.box_left << " of "
+                << f.scene->left.cols << "x" << f.scene->left.rows << " vis " << h.visible_fraction
+                << " d " << rig.focal_px() * rig.baseline_m() / c[2];
+      if (near) {
+        const cv::Vec3d e = (near->center_left - c) * 100.0;
+        std::cerr << " nearest off (" << std::lround(e[0]) << "," << std::lround(e[1]) << ","
+                  << std::lround(e[2]) << ") cm box " << near->box << " s " << near->score << " do "
+                  << near->depth_only;
+      }
+      std::cerr << "\n";
+    }
     if (best) {
       const HeadDetection& d = *best;
       std::cerr << "DUMP " << loss_name(stage) << " " << pose << " " << d.center_left[2] << " C "
@@ -1260,7 +1328,8 @@ int workcell_eval(int argc, char** argv) {
     const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
     std::vector<double> render_ms, locate_ms;
     for (WorkcellDomain dom : args.domains) {
-      const WorkcellDomainSpec spec = workcell_domain(dom);
+      WorkcellDomainSpec spec = workcell_domain(dom);
+      if (!args.places.empty()) spec.places = args.places;
       std::map<std::string, std::map<std::string, Tally>> tables;
       std::map<std::string, std::map<std::string, LossTally>> loss_tables;
       int capped_frames = 0;  // measure-only runs with 400 candidates (the search's cap)
@@ -1268,7 +1337,7 @@ int workcell_eval(int argc, char** argv) {
       std::vector<double> skin_scores, depth_only_scores;  // of the found visible heads
       for (int k = 0; k < args.scenes; ++k) {
         const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
-        const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
+        const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib, args.scene_options);
         const SyntheticScene scene = render_scene(ws.options, tex);
         render_ms.push_back(scene.render_ms);
         Stopwatch w;
@@ -1358,7 +1427,11 @@ int workcell_eval(int argc, char** argv) {
               {"facing", info.facing},
               {"size", info.child ? "child" : "adult"},
               {"headwear", wear[static_cast<int>(p.headwear)]},
-              {"skin tone", "Monk " + std::to_string(info.skin_tone)}};
+              {"skin tone", "Monk " + std::to_string(info.skin_tone)},
+              {"right camera",
+               right_view_share(scene, static_cast<int>(i), po.disparity.block / 2) >= 0.5
+                   ? "sees at least half of it"
+                   : "sees less than half of it"}};
           double best_p = -1;
           const LossStage stage =
               args.losses ? loss_stage(loss_in, static_cast<int>(i), loss_verifier, &best_p)
@@ -1387,15 +1460,22 @@ int workcell_eval(int argc, char** argv) {
       }
       std::cout << "## domain " << to_string(dom) << ": " << args.scenes << " scenes (seeds "
                 << args.first_seed << ".." << args.first_seed + args.scenes - 1 << "), skin model "
-                << args.skin_model << "\n\n";
+                << args.skin_model;
+      if (!args.places.empty()) std::cout << ", every person " << to_string(args.places[0]);
+      if (args.scene_options.min_head_depth_m != WorkcellSceneOptions{}.min_head_depth_m ||
+          args.scene_options.max_head_depth_m != WorkcellSceneOptions{}.max_head_depth_m) {
+        std::cout << ", heads " << args.scene_options.min_head_depth_m << "-"
+                  << args.scene_options.max_head_depth_m << " m away";
+      }
+      std::cout << "\n\n";
       for (const char* t : {"all", "mounting", "lighting", "place", "pose", "distance", "facing",
-                            "size", "headwear", "skin tone"}) {
+                            "size", "headwear", "skin tone", "right camera"}) {
         print_table(t, tables[t]);
       }
       if (args.losses) {
         std::cout << "### where the missed heads were lost (--losses)\n\n";
-        for (const char* t :
-             {"all", "distance", "pose", "mounting", "place", "facing", "size", "headwear"}) {
+        for (const char* t : {"all", "distance", "pose", "mounting", "place", "facing", "size",
+                              "headwear", "right camera"}) {
           print_loss_table(t, loss_tables[t]);
         }
         std::cout << "frames whose measure-only run reached the 400-candidate cap: "

@@ -448,12 +448,17 @@ TEST(HeadStages, AHeadCutByTheBorderKeepsItsCentreAndWidth) {
   ASSERT_TRUE(ref);
   EXPECT_EQ(ref->visible_share, 1.0);
   measure_width_and_sides(input(whole_head, o), *ref);
+  EXPECT_EQ(ref->centre_offset_share, 1.0);
+  o.matching_radius_px = 4;  // a 9 px block
   for (const bool left : {true, false}) {
     SCOPED_TRACE(left ? "left edge" : "right edge");
     HeadLocatorOptions oc = o;
-    const int border = left ? 0 : 640;
+    // On the left the head is cut where the right camera's view of it begins (column d + r:
+    // the engine measures nothing left of it), on the right by the image's edge.
+    const int border = left ? static_cast<int>(std::ceil(d_hi)) + oc.matching_radius_px : 640;
     const cv::Point2d c(border + (left ? 0.05 : -0.05) * a_px, 200);
-    const cv::Mat d = head_disparity(c, a_px / 2, b_px / 2, z, 0.06, 6);
+    cv::Mat d = head_disparity(c, a_px / 2, b_px / 2, z, 0.06, 6);
+    if (left) d.colRange(0, border).setTo(kInf);
     // The model's window, inside the image against the border.
     const int x0 = left ? border : border - static_cast<int>(a_px);
     const cv::Rect box(x0, static_cast<int>(c.y - b_px / 2), static_cast<int>(a_px),
@@ -465,6 +470,8 @@ TEST(HeadStages, AHeadCutByTheBorderKeepsItsCentreAndWidth) {
     EXPECT_LT(std::abs(m->centre.x - c.x), 0.08 * a_px) << m->centre.x << " vs " << c.x;
     EXPECT_LT(std::abs(m->centre.y - c.y), 0.05 * b_px);
     EXPECT_NEAR(m->z_surface, ref->z_surface, 0.01);
+    // Cut through its centre: its visible half lies at the whole head's mean depth offset.
+    EXPECT_NEAR(m->centre_offset_share, 1.0, 0.1);
     measure_width_and_sides(input(d, oc), *m);
     EXPECT_NEAR(m->width_ratio, ref->width_ratio, 0.15 * ref->width_ratio);
     // Without it (the library's default): the centroid of the visible part, well inside.
@@ -473,7 +480,22 @@ TEST(HeadStages, AHeadCutByTheBorderKeepsItsCentreAndWidth) {
     ASSERT_TRUE(plain);
     EXPECT_GT(std::abs(plain->centre.x - c.x), 0.15 * a_px);
     EXPECT_EQ(plain->visible_share, 1.0);
+    EXPECT_EQ(plain->centre_offset_share, 1.0);
   }
+  // Cut beyond its centre where the right camera's view begins: only its rim is measured, which
+  // lies nearer its centre's depth (the offset shrinks), and the centre is still found.
+  const int cut = static_cast<int>(std::ceil(d_hi)) + o.matching_radius_px;
+  const cv::Point2d c(cut - 0.3 * a_px, 200);
+  cv::Mat d = head_disparity(c, a_px / 2, b_px / 2, z, 0.06, 6);
+  d.colRange(0, cut).setTo(kInf);
+  const cv::Rect box(cut, static_cast<int>(c.y - b_px / 2), static_cast<int>(a_px),
+                     static_cast<int>(b_px));
+  std::optional<HeadMeasurements> rim = measure_centre(input(d, o), box, d_lo, d_hi);
+  ASSERT_TRUE(rim);
+  EXPECT_LT(rim->visible_share, 0.4);
+  EXPECT_LT(std::abs(rim->centre.x - c.x), 0.1 * a_px) << rim->centre.x << " vs " << c.x;
+  EXPECT_LT(rim->centre_offset_share, 0.8);
+  EXPECT_GT(rim->centre_offset_share, 0.2);
 }
 
 // A person in metric terms before a wall at z_wall: a head (0.18 m wide, 0.24 m tall) whose front

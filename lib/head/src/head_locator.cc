@@ -164,6 +164,8 @@ void HeadLocatorOptions::validate() const {
   require_option(same_person_radius_m >= 0 && same_person_radius_m <= 1, "same_person_radius_m",
                  str(same_person_radius_m), "0..1");
   require_option(min_head_gap_m >= 0, "min_head_gap_m", str(min_head_gap_m), ">= 0");
+  require_option(matching_radius_px >= 0, "matching_radius_px", std::to_string(matching_radius_px),
+                 ">= 0");
   require_option(unreliable_left_px >= 0, "unreliable_left_px", std::to_string(unreliable_left_px),
                  ">= 0");
   require_option(verifier_threshold <= 1, "verifier_threshold", str(verifier_threshold),
@@ -331,7 +333,7 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
   det.score = c.score;
   det.slice = c.slice;
   det.depth_only = c.depth_only;
-  const double z_centre = m->z_surface + o.center_depth_offset_m;
+  const double z_centre = m->z_surface + o.center_depth_offset_m * m->centre_offset_share;
   det.center_left = cv::Vec3d((m->centre.x - cam.cx) * z_centre / cam.f,
                               (m->centre.y - cam.cy) * z_centre / cam.f, z_centre);
   det.box = cv::Rect(static_cast<int>(std::lround(m->centre.x - m->rx)),

@@ -381,11 +381,16 @@ cv::Rect head_box_of(const MeasureInput& in, const cv::Rect& box, const HeadMeas
          frame;
 }
 
-cv::Rect visible_region(const MeasureInput& in) {
-  // The unreliable left columns (unreliable_left_px) are not cut off: the engine measures there
-  // the disparities up to the column's own index, so a head's pixels there are measured ones
-  // (leaving them out lost 15 of 346 TRAIN heads, "no window", on the first try).
-  return {0, 0, in.disparity.cols, in.disparity.rows};
+cv::Rect visible_region(const MeasureInput& in, double d_max) {
+  // The unreliable left columns (unreliable_left_px, the whole search range) are not cut off: the
+  // engine measures there the disparities up to the column's own index, so a near head's pixels
+  // there are measured ones (leaving them out lost 15 of 346 TRAIN heads, "no window", on the
+  // first try). A head of disparity d is seen by the right camera from column d + r on only.
+  const cv::Rect image(0, 0, in.disparity.cols, in.disparity.rows);
+  if (!in.options.border_centre || !(d_max > 0)) return image;
+  const int x0 = std::clamp(static_cast<int>(std::ceil(d_max)) + in.options.matching_radius_px, 0,
+                            in.disparity.cols - 1);
+  return cv::Rect(x0, 0, in.disparity.cols - x0, in.disparity.rows);
 }
 
 namespace {
@@ -459,6 +464,33 @@ void centre_from_the_far_edge(const MeasureInput& in, const cv::Rect& visible, f
   }
 }
 
+// A head cut by the border shows the part of its surface away from its centre (near the rim),
+// which lies deeper than the whole visible front: the centre is not center_depth_offset_m
+// behind its median depth but less. For an ellipsoid the surface at normalised radius rho lies
+// sqrt(1 - rho^2) of the half depth in front of the centre, 2/3 of it on average over the whole
+// ellipse: the offset is scaled by the mean of sqrt(1 - rho^2) over the measured pixels, around
+// the moved centre, over 2/3.
+void centre_offset_of_a_cut_head(const MeasureInput& in, const cv::Rect& visible, float d_lo,
+                                 float d_hi, HeadMeasurements& m) {
+  const cv::Rect r =
+      cv::Rect(static_cast<int>(m.centre.x - m.rx), static_cast<int>(m.centre.y - m.ry),
+               static_cast<int>(2 * m.rx) + 1, static_cast<int>(2 * m.ry) + 1) &
+      visible;
+  double sum = 0;
+  int n = 0;
+  for (int v = r.y; v < r.br().y; ++v) {
+    const float* d = in.disparity.ptr<float>(v);
+    const double dv = (v - m.centre.y) / m.ry;
+    for (int u = r.x; u < r.br().x; ++u) {
+      const double du = (u - m.centre.x) / m.rx, rho2 = du * du + dv * dv;
+      if (rho2 > 1.0 || !valid_disparity(d[u]) || d[u] <= d_lo || d[u] > d_hi) continue;
+      sum += std::sqrt(1.0 - rho2);
+      ++n;
+    }
+  }
+  if (n > 0) m.centre_offset_share = std::clamp(sum / n / (2.0 / 3.0), 0.0, 1.5);
+}
+
 }  // namespace
 
 std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
@@ -473,8 +505,9 @@ std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv:
   // The head's own surface: after the first pass, only pixels from the front of the in-slice
   // depths (their 10th percentile) to centre_front_window_m behind it (0: the whole slice).
   const double window_m = in.options.centre_front_window_m;
-  // What can be measured (visible_region: the image); nothing outside it is read.
-  const cv::Rect visible = visible_region(in);
+  // What can be measured (visible_region: the image, with border_centre the columns the right
+  // camera sees at the slice's nearest depth); nothing outside it is read.
+  const cv::Rect visible = visible_region(in, d_hi);
   for (int iter = 0; iter < 2; ++iter) {
     double sum_u = 0, sum_v = 0;
     if (iter > 0 && window_m > 0 && !depths.empty()) {
@@ -511,6 +544,7 @@ std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv:
   if (m.count < std::max(12.0, 0.2 * ellipse_area)) return std::nullopt;
   m.z_surface = median(depths);
   m.spread_m = percentile(depths, 0.9) - percentile(depths, 0.1);
+  if (m.visible_share < 1) centre_offset_of_a_cut_head(in, visible, d_lo, d_hi, m);
   return m;
 }
 
@@ -587,7 +621,8 @@ void measure_width_and_sides(const MeasureInput& in, HeadMeasurements& m) {
   const int u1 = std::min(disparity.cols - 1, static_cast<int>(m.centre.x + 1.1 * a_px));
   // A head cut by the border (or by the unreliable left columns): its width is twice that of
   // its visible half, measured from the centre outwards (the cut half is not read).
-  const cv::Rect visible = visible_region(in);
+  const cv::Rect visible =
+      visible_region(in, in.cam.fb / std::max(m.z_surface - 0.5 * o.slice_thickness_m, 0.05));
   const bool cut_left = m.centre.x - 0.8 * a_px < visible.x;
   const bool cut_right = m.centre.x + 0.8 * a_px > visible.br().x - 1;
   const bool half_only = in.options.border_centre && cut_left != cut_right;
@@ -781,7 +816,7 @@ std::optional<HeadMeasurements> measure_head_first(const MeasureInput& in, const
 }
 
 void measure_head_rest(const MeasureInput& in, HeadMeasurements& m) {
-  const double z_centre = m.z_surface + in.options.center_depth_offset_m;
+  const double z_centre = m.z_surface + in.options.center_depth_offset_m * m.centre_offset_share;
   const cv::Vec3d c3((m.centre.x - in.cam.cx) * z_centre / in.cam.f,
                      (m.centre.y - in.cam.cy) * z_centre / in.cam.f, z_centre);
   measure_level(in, c3, m);

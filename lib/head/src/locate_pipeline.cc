@@ -29,6 +29,7 @@ void prefix_errors(const std::string& prefix, const std::function<void()>& fn) {
 HeadLocatorOptions head_options_for(const HeadLocatorOptions& head, const DisparityOptions& disp) {
   HeadLocatorOptions o = head;
   o.unreliable_left_px = std::max(o.unreliable_left_px, disp.max_disparity);
+  o.matching_radius_px = std::max(o.matching_radius_px, disp.block / 2);
   return o;
 }
 

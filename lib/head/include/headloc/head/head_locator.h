@@ -151,6 +151,12 @@ struct HeadLocatorOptions {
   // visible part, which lies inside by the cut. Off everywhere (the workcell preset too): it
   // changed nothing on the TRAIN check scenes and lost 3 TEST heads (docs/head.md).
   bool border_centre = false;
+  // With border_centre: the disparity engine's block radius. A left pixel at column u is matched
+  // at disparities up to u - r only (the right camera sees a point of disparity d from column
+  // d + r on), so a head of disparity d is cut at column d + r, not at the image's edge: its
+  // pixels left of that are unmeasured, or measured wrong (capped). head_options_for sets it to
+  // the engine's block / 2; pixels, >= 0.
+  int matching_radius_px = 0;
 
   // Geometry (Dixon et al. eqs. 4-7).
   bool use_geometry = true;    // prune windows by head height above the floor

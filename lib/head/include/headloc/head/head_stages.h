@@ -106,10 +106,13 @@ bool overlaps_kept(const cv::Rect& box, double z, const std::vector<HeadDetectio
 // What verification measures of a candidate, on measured disparities only (invalid pixels of the
 // disparity handed in are skipped everywhere).
 struct HeadMeasurements {
-  cv::Point2d centre;          // centroid of the in-slice pixels of the head ellipse, px
-  double rx = 0, ry = 0;       // the ellipse's half axes, px
-  int count = 0;               // in-slice measured pixels in the ellipse
-  double visible_share = 1;    // share of the ellipse in the measurable image (visible_region)
+  cv::Point2d centre;        // centroid of the in-slice pixels of the head ellipse, px
+  double rx = 0, ry = 0;     // the ellipse's half axes, px
+  int count = 0;             // in-slice measured pixels in the ellipse
+  double visible_share = 1;  // share of the ellipse in the measurable image (visible_region)
+  // The share of center_depth_offset_m behind z_surface the centre lies (1 unless the head is
+  // cut by visible_region's border: its measured part lies nearer its rim; border_centre only).
+  double centre_offset_share = 1;
   double z_surface = 0;        // their median depth, metres
   double spread_m = 0;         // p90 - p10 of their depths, metres
   bool relief_fitted = false;  // the block-matching relief fit had enough interior pixels
@@ -130,9 +133,10 @@ struct MeasureInput {
   std::optional<cv::Vec4d> floor;  // n.x + d = 0, n up
 };
 
-// The part of the image a head can be measured in: the image (the unreliable left columns hold
-// the disparities the engine could measure there, up to the column's index).
-cv::Rect visible_region(const MeasureInput& in);
+// The part of the image a head of disparity up to d_max can be measured in: the image, and with
+// border_centre only the columns from d_max + matching_radius_px on (what the right camera sees
+// of a surface at that disparity; left of it the engine measures nothing, or a capped value).
+cv::Rect visible_region(const MeasureInput& in, double d_max);
 // The centroid and depths of the in-slice pixels (disparity in (d_lo, d_hi]) of the ellipse of
 // box, recentred twice. An ellipse cut by visible_region's border is recentred by the centroid
 // of its measured pixels plus the offset of its visible part's centroid from its centre (a head
