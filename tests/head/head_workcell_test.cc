@@ -23,22 +23,31 @@ struct Rendered {
   SyntheticScene scene;
 };
 
-Rendered render_train_scene(int k, std::uint64_t seed) {
+// places: empty for TRAIN's own; {kBorder} for head_eval's development set (--place border).
+Rendered render_train_scene(int k, std::uint64_t seed, std::vector<WorkcellPlace> places = {}) {
   SyntheticTextures tex = load_synthetic_textures(kSource / "data/faces");
   add_procedural_textures(tex);
   const HeadLibrary lib = load_head_library(kSource / "data/heads");
-  Rendered r{random_workcell_scene(workcell_domain(WorkcellDomain::kTrain), k, seed, tex, lib), {}};
+  WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
+  if (!places.empty()) spec.places = places;
+  Rendered r{random_workcell_scene(spec, k, seed, tex, lib), {}};
   r.scene = render_scene(r.ws.options, tex);
   return r;
 }
 
 // Whether head `truth` of the scene is found within 10 cm with the preset's locator and the given
-// centre_front_window_m.
-bool head_found(const SyntheticScene& scene, size_t truth, double front_window_m) {
+// centre_front_window_m; valid_share: the share of the head's pixels the engine measured.
+bool head_found(const SyntheticScene& scene, size_t truth, double front_window_m,
+                double* valid_share = nullptr) {
   LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
   po.disparity.max_disparity = max_disparity_for_rig(scene.rig, 0.8);
   DisparityEngine engine(po.disparity);
   const DisparityResult& dr = engine.compute(scene.left, scene.right);
+  if (valid_share) {
+    const cv::Mat head = scene.labels == make_label(SyntheticLabel::kHead, static_cast<int>(truth));
+    *valid_share = static_cast<double>(cv::countNonZero(head & dr.valid)) /
+                   std::max(1, cv::countNonZero(head));
+  }
   const SkinClassifier skin(read_skin_model(kSource / "models/skin_default.yml"), po.skin);
   cv::Mat mask;
   skin.classify(scene.left, mask);
@@ -69,6 +78,47 @@ TEST(HeadWorkcell, NearHeadBeforeAWallFoundFromItsFrontSurface) {
   EXPECT_FALSE(head_found(r.scene, 2, 0.0));
   EXPECT_TRUE(head_found(r.scene, 2, 0.15));
   EXPECT_DOUBLE_EQ(LocatePipelineOptions::workcell_defaults().head.centre_front_window_m, 0.15);
+}
+
+// The share of a head's pixels the right camera sees (true disparity at most u - r, the engine's
+// search limit at column u with a 9 px block): as head_eval's "right camera" family.
+double right_view_share(const SyntheticScene& scene, size_t head) {
+  const std::uint16_t label = make_label(SyntheticLabel::kHead, static_cast<int>(head));
+  int all = 0, seen = 0;
+  for (int v = 0; v < scene.labels.rows; ++v) {
+    for (int u = 0; u < scene.labels.cols; ++u) {
+      if (scene.labels.at<std::uint16_t>(v, u) != label) continue;
+      ++all;
+      seen += scene.disparity.at<float>(v, u) <= static_cast<float>(u - 4) ? 1 : 0;
+    }
+  }
+  return all > 0 ? static_cast<double>(seen) / all : 0.0;
+}
+
+// head_eval's development set (TRAIN families, every person cut by the image border: --place
+// border, seeds 9000..): scene 9011 (k 11, wide-base, 1280x720). Head 0, 2.1 m away, cut by the
+// border, is found within 10 cm. Head 1, 2.0 m away at the left border (true disparity 99 px,
+// its pixels in columns 0..85), lies outside the right camera's view: the engine measures
+// almost none of its pixels and no candidate is near it ("no window"). Heads cut at the left
+// border of wide rigs are this: on the development set all "no window" losses (10 of 86 heads)
+// see less than half of them in the right camera (docs/head.md, 2026-12-24 18:00 UTC).
+TEST(HeadWorkcell, BorderHeadsFoundUnlessOutsideTheRightCamerasView) {
+  const Rendered r = render_train_scene(11, 9011, {WorkcellPlace::kBorder});
+  ASSERT_GT(r.scene.heads.size(), 1u);
+  for (size_t i = 0; i < 2; ++i) {
+    const SyntheticHead& h = r.scene.heads[i];
+    ASSERT_TRUE(h.in_image && h.visible_fraction >= 0.5) << i;
+    EXPECT_EQ(r.ws.info[i].place, WorkcellPlace::kBorder);
+    EXPECT_TRUE(h.box_left.x == 0 || h.box_left.br().x == r.scene.left.cols) << h.box_left;
+  }
+  double seen_valid = 0, unseen_valid = 0;
+  EXPECT_GT(right_view_share(r.scene, 0), 0.9);
+  EXPECT_TRUE(head_found(r.scene, 0, 0.15, &seen_valid));
+  EXPECT_GT(seen_valid, 0.5);
+  EXPECT_EQ(r.scene.heads[1].box_left.x, 0);
+  EXPECT_LT(right_view_share(r.scene, 1), 0.05);
+  EXPECT_FALSE(head_found(r.scene, 1, 0.15, &unseen_valid));
+  EXPECT_LT(unseen_valid, 0.05);
 }
 
 }  // namespace
