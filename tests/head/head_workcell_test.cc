@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/rendered_scenes.h"
 #include "headloc/head/head_locator.h"
 #include "headloc/head/locate_pipeline.h"
 #include "headloc/skin/skin_model.h"
@@ -25,9 +26,8 @@ struct Rendered {
 
 // places: empty for TRAIN's own; {kBorder} for head_eval's development set (--place border).
 Rendered render_train_scene(int k, std::uint64_t seed, std::vector<WorkcellPlace> places = {}) {
-  SyntheticTextures tex = load_synthetic_textures(kSource / "data/faces");
-  add_procedural_textures(tex);
-  const HeadLibrary lib = load_head_library(kSource / "data/heads");
+  const SyntheticTextures& tex = testing_scenes::workcell_textures();
+  const HeadLibrary& lib = testing_scenes::bundled_heads();
   WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
   if (!places.empty()) spec.places = places;
   Rendered r{random_workcell_scene(spec, k, seed, tex, lib), {}};
