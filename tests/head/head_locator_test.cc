@@ -12,6 +12,7 @@
 
 #include "headloc/core/error.h"
 #include "headloc/head/head_verifier.h"
+#include "headloc/head/locate_pipeline.h"
 #include "headloc/skin/skin_model.h"
 #include "headloc/stereo/disparity.h"
 #include "headloc/testing/head_truth.h"
@@ -558,6 +559,16 @@ TEST(HeadLocatorOptions, ValidateNamesTheField) {
   o = HeadLocatorOptions{};
   o.photometric_veto_se = -1;
   EXPECT_THROW(o.validate(), OptionError);
+  o = HeadLocatorOptions{};
+  o.matching_radius_px = -1;
+  EXPECT_THROW(o.validate(), OptionError);
+  // head_options_for: the engine's block radius and search range.
+  DisparityOptions dopt;
+  dopt.block = 9;
+  dopt.max_disparity = 96;
+  const HeadLocatorOptions fo = head_options_for(HeadLocatorOptions{}, dopt);
+  EXPECT_EQ(fo.matching_radius_px, 4);
+  EXPECT_EQ(fo.unreliable_left_px, 96);
   o = HeadLocatorOptions{};
   o.haar_cascade = "/nonexistent/cascade.xml";
   const Rig rig = make_rectified_rig({640, 480}, 480, {319.5, 239.5}, 0.12);

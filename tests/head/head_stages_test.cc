@@ -433,7 +433,7 @@ TEST(HeadStages, CentreFromTheFrontSurfaceIgnoresAWallInTheSlice) {
 // and the width is twice that of the visible half.
 TEST(HeadStages, AHeadCutByTheBorderKeepsItsCentreAndWidth) {
   HeadLocatorOptions o;
-  o.border_centre = true;  // the workcell preset's
+  o.border_centre = true;  // off in the workcell preset (head_eval --border-centre)
   const double z = 2.0, a_px = kCam.f * o.head_width_m / z, b_px = 0.8 * kCam.f * 0.3 / z;
   const float d_lo = static_cast<float>(kCam.fb / (z + 0.3)),
               d_hi = static_cast<float>(kCam.fb / (z - 0.2));

@@ -59,7 +59,8 @@ LocatePipelineOptions LocatePipelineOptions::workcell_defaults() {
   // 0.020 false heads a frame (0.10: 72.0% but 0.035; 0.25: 65.3%; docs/head.md).
   o.head.centre_front_window_m = 0.15;
   // border_centre (a head cut by the image border) stays off: on the TRAIN check scenes it
-  // changed nothing, on TEST it found 3 heads fewer (docs/head.md, 2026-12-24 15:30 UTC).
+  // changed nothing, on TEST it found 3 heads fewer (docs/head.md, 2026-12-24 15:30 UTC); cut at
+  // the right camera's view, on the TRAIN-family border development set 41.9% -> 37.2% (18:00).
   return o;
 }
 

@@ -144,12 +144,16 @@ struct HeadLocatorOptions {
   // the 0.4 m slice behind the head no longer pull its centre and median depth backwards (and
   // sideways). 0: the whole slice (before 2026-12-24); metres, 0..2.
   double centre_front_window_m = 0;
-  // A head cut by the image's border:
+  // A head cut by the border of what the cameras measure (the image's right edge, and on the
+  // left column d + matching_radius_px, where the right camera's view of its depth begins):
   // its centre from the far edge of its visible part (one half axis inside it), its width from
-  // its visible half, its measured fill and pixel count over its visible part (head_stages.h
-  // measure_centre). Only measured pixels are read. false: the centroid of the
-  // visible part, which lies inside by the cut. Off everywhere (the workcell preset too): it
-  // changed nothing on the TRAIN check scenes and lost 3 TEST heads (docs/head.md).
+  // its visible half, its measured fill and pixel count over its visible part, the centre
+  // offset of a head cut beyond its centre scaled (head_stages.h measure_centre). Only measured
+  // pixels are read. false: the centroid of the visible part, which lies inside by the cut. Off
+  // everywhere (the workcell preset too): cut at the image's edges it changed nothing on the
+  // TRAIN check scenes and lost 3 TEST heads; cut at d + r, on the TRAIN-family border
+  // development set it found 37.2% of the heads against 41.9% off, with more false heads (the
+  // verifier never saw a cut head; docs/head.md).
   bool border_centre = false;
   // With border_centre: the disparity engine's block radius. A left pixel at column u is matched
   // at disparities up to u - r only (the right camera sees a point of disparity d from column
