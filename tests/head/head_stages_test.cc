@@ -458,7 +458,7 @@ TEST(HeadStages, AHeadCutByTheBorderKeepsItsCentreAndWidth) {
     const int border = left ? static_cast<int>(std::ceil(d_hi)) + oc.matching_radius_px : 640;
     const cv::Point2d c(border + (left ? 0.05 : -0.05) * a_px, 200);
     cv::Mat d = head_disparity(c, a_px / 2, b_px / 2, z, 0.06, 6);
-    if (left) d.colRange(0, border).setTo(kInf);
+    if (left) d.colRange(0, border).setTo(static_cast<double>(kInf));
     // The model's window, inside the image against the border.
     const int x0 = left ? border : border - static_cast<int>(a_px);
     const cv::Rect box(x0, static_cast<int>(c.y - b_px / 2), static_cast<int>(a_px),
@@ -487,7 +487,7 @@ TEST(HeadStages, AHeadCutByTheBorderKeepsItsCentreAndWidth) {
   const int cut = static_cast<int>(std::ceil(d_hi)) + o.matching_radius_px;
   const cv::Point2d c(cut - 0.3 * a_px, 200);
   cv::Mat d = head_disparity(c, a_px / 2, b_px / 2, z, 0.06, 6);
-  d.colRange(0, cut).setTo(kInf);
+  d.colRange(0, cut).setTo(static_cast<double>(kInf));
   const cv::Rect box(cut, static_cast<int>(c.y - b_px / 2), static_cast<int>(a_px),
                      static_cast<int>(b_px));
   std::optional<HeadMeasurements> rim = measure_centre(input(d, o), box, d_lo, d_hi);

@@ -25,7 +25,8 @@ struct Rendered {
 };
 
 // places: empty for TRAIN's own; {kBorder} for head_eval's development set (--place border).
-Rendered render_train_scene(int k, std::uint64_t seed, std::vector<WorkcellPlace> places = {}) {
+Rendered render_train_scene(int k, std::uint64_t seed,
+                            const std::vector<WorkcellPlace>& places = {}) {
   const SyntheticTextures& tex = testing_scenes::workcell_textures();
   const HeadLibrary& lib = testing_scenes::bundled_heads();
   WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);

@@ -507,7 +507,7 @@ std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv:
   const double window_m = in.options.centre_front_window_m;
   // What can be measured (visible_region: the image, with border_centre the columns the right
   // camera sees at the slice's nearest depth); nothing outside it is read.
-  const cv::Rect visible = visible_region(in, d_hi);
+  const cv::Rect visible = visible_region(in, static_cast<double>(d_hi));
   for (int iter = 0; iter < 2; ++iter) {
     double sum_u = 0, sum_v = 0;
     if (iter > 0 && window_m > 0 && !depths.empty()) {
