@@ -29,6 +29,7 @@ void prefix_errors(const std::string& prefix, const std::function<void()>& fn) {
 HeadLocatorOptions head_options_for(const HeadLocatorOptions& head, const DisparityOptions& disp) {
   HeadLocatorOptions o = head;
   o.unreliable_left_px = std::max(o.unreliable_left_px, disp.max_disparity);
+  o.matching_radius_px = std::max(o.matching_radius_px, disp.block / 2);
   return o;
 }
 
@@ -58,7 +59,8 @@ LocatePipelineOptions LocatePipelineOptions::workcell_defaults() {
   // 0.020 false heads a frame (0.10: 72.0% but 0.035; 0.25: 65.3%; docs/head.md).
   o.head.centre_front_window_m = 0.15;
   // border_centre (a head cut by the image border) stays off: on the TRAIN check scenes it
-  // changed nothing, on TEST it found 3 heads fewer (docs/head.md, 2026-12-24 15:30 UTC).
+  // changed nothing, on TEST it found 3 heads fewer (docs/head.md, 2026-12-24 15:30 UTC); cut at
+  // the right camera's view, on the TRAIN-family border development set 41.9% -> 37.2% (18:00).
   return o;
 }
 
