@@ -13,4 +13,8 @@ if(TARGET headloc_pose_data)
   headloc_add_test(pose_features_test
     SOURCES pose_features_test.cc
     DEPS headloc::pose headloc::core)
+  # The fast kernels against their references, to the bit (no rendering).
+  headloc_add_test(pose_kernels_test
+    SOURCES pose_kernels_test.cc
+    DEPS headloc::pose headloc::core)
 endif()

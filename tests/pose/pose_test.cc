@@ -1032,6 +1032,59 @@ TEST(PoseEstimator, ShippedModelMovesTheWindowTowardsTheHeadCentre) {
             << given / n * 1000 << " mm given, " << moved / n * 1000 << " mm after the move\n";
 }
 
+// The fast kernels (pose_kernels.h) answer as the references do, to the bit, with the shipped
+// model on rendered held-back views at 0.7-4 m, each at 9 given centres (the view's and 8 more
+// shifted by up to 1.5 cm: windows at other sub-pixel positions and sizes): the features of both
+// looks and every field of the estimate.
+TEST(PoseEstimator, FastKernelsGiveTheShippedModelsAnswersToTheBit) {
+  const PoseModel model = PoseModel::read(kModels / "pose_default.yml.gz");
+  PoseSceneOptions so;
+  int compared = 0, aligned = 0;
+  for (int v = 0; v < 16; ++v) {
+    so.min_depth_m = 0.7 + 0.2 * v;
+    so.max_depth_m = so.min_depth_m + 0.2;
+    const PoseView view = render_pose_view(heads(), {2, 3}, 7000 + v, 0, 17, textures(), so);
+    DisparityEngine engine(LocatePipelineOptions::workcell_defaults().disparity);
+    const DisparityResult dr = engine.compute(view.scene.left, view.scene.right);
+    const PoseCamera cam = PoseCamera::from_rig(view.scene.rig);
+    PoseEstimatorOptions ref_options;
+    ref_options.kernels = PoseKernels::kReference;
+    const PoseEstimator fast(model, cam), ref(model, cam, ref_options);
+    for (int s = 0; s < 9; ++s) {
+      const cv::Vec3d shift(0.0075 * (s % 3 - 1), 0.0075 * (s / 3 - 1), 0.01 * (s % 2));
+      const cv::Vec3d c = view.center_given + shift * (1 + s % 2);
+      const auto ff = extract_pose_features(dr.disparity, dr.valid, view.scene.left, cam, c,
+                                            model.feature_options(), true, PoseKernels::kFast);
+      const auto fr = extract_pose_features(dr.disparity, dr.valid, view.scene.left, cam, c,
+                                            model.feature_options(), true, PoseKernels::kReference);
+      ASSERT_EQ(ff.has_value(), fr.has_value());
+      if (ff) {
+        ASSERT_EQ(cv::norm(ff->values, fr->values, cv::NORM_INF), 0.0) << v << " " << s;
+      }
+      const auto a = fast.estimate(dr.disparity, dr.valid, view.scene.left, c);
+      const auto b = ref.estimate(dr.disparity, dr.valid, view.scene.left, c);
+      ASSERT_EQ(a.has_value(), b.has_value()) << v << " " << s;
+      if (!a) continue;
+      ++compared;
+      aligned += a->aligned ? 1 : 0;
+      EXPECT_EQ(a->aligned, b->aligned);
+      for (int k = 0; k < 3; ++k) {
+        EXPECT_EQ(a->angles_deg[k], b->angles_deg[k]) << v << " " << s << " angle " << k;
+        EXPECT_EQ(a->sigma_deg[k], b->sigma_deg[k]) << v << " " << s << " angle " << k;
+        EXPECT_EQ(a->confidence[k], b->confidence[k]) << v << " " << s << " angle " << k;
+      }
+      EXPECT_EQ(a->window_offset_m[0], b->window_offset_m[0]);
+      EXPECT_EQ(a->window_offset_m[1], b->window_offset_m[1]);
+      EXPECT_EQ(a->depth_m, b->depth_m);
+      EXPECT_EQ(a->measured_share, b->measured_share);
+    }
+  }
+  EXPECT_GE(compared, 100);
+  EXPECT_GE(aligned, 80);
+  std::cout << compared << " estimates (" << aligned << " from the moved window) the same with "
+            << "the fast and the reference kernels\n";
+}
+
 // The shipped model's confidence (fitted on its calibration persons) falls for a poorly measured
 // head and for a window unlike the training faces (a flat grey image: a large PCA residual). Its
 // errors do not grow with distance on the calibration persons (docs/pose.md), so the depth term

@@ -660,51 +660,6 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
   report.yaw_blend_deg = yaw_takeover_deg_ > 0 ? yaw_blend_deg_ : 0.0;
 }
 
-namespace {
-// out[c] = phi . weights.col(c) for every column (at most 3), each summed in the order of j.
-void krr_dots(const cv::Mat& phi, const cv::Mat& weights, double* out) {
-  const auto* p = phi.ptr<double>(0);
-  const int cols = weights.cols;
-  CV_Assert(cols <= 3);
-  double sum[3] = {0.0, 0.0, 0.0};
-  for (int j = 0; j < weights.rows; ++j) {
-    const auto* w = weights.ptr<double>(j);
-    for (int c = 0; c < cols; ++c) sum[c] += p[j] * w[c];
-  }
-  for (int c = 0; c < cols; ++c) out[c] = sum[c];
-}
-
-}  // namespace
-
-void pose_rbf_row_reference(const float* x, const cv::Mat& centres, double gamma, double* out) {
-  const int k = centres.cols;
-  for (int j = 0; j < centres.rows; ++j) {
-    const float* c = centres.ptr<float>(j);
-    float d2 = 0.f;
-    for (int i = 0; i < k; ++i) d2 += (x[i] - c[i]) * (x[i] - c[i]);
-    out[j] = std::exp(-gamma * static_cast<double>(d2));
-  }
-}
-
-void pose_rbf_row(const float* x, const cv::Mat& centres, double gamma, double* out) {
-  // Eight partial sums per centre (the compiler keeps them in vector registers), then the tail.
-  constexpr int kLanes = 8;
-  const int k = centres.cols, whole = k - k % kLanes;
-  for (int j = 0; j < centres.rows; ++j) {
-    const float* c = centres.ptr<float>(j);
-    float acc[kLanes] = {};
-    for (int i = 0; i < whole; i += kLanes) {
-      for (int l = 0; l < kLanes; ++l) {
-        const float d = x[i + l] - c[i + l];
-        acc[l] += d * d;
-      }
-    }
-    float d2 = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
-    for (int i = whole; i < k; ++i) d2 += (x[i] - c[i]) * (x[i] - c[i]);
-    out[j] = std::exp(-gamma * static_cast<double>(d2));
-  }
-}
-
 cv::Mat PoseModel::kernel_row(const cv::Mat& z) const {
   const int m = krr_centres_.rows;
   cv::Mat phi(1, m + 1, CV_64F);
@@ -824,19 +779,57 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
   } else {
     m.train_kernel_ridge(z, zc, train, calibration, recon_cal, options, rep, say);
   }
+  m.build_basis_layout();
   rep.seconds = seconds_since(t0);
   if (report != nullptr) *report = rep;
   return m;
 }
 
-PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m,
-                                double measured_share) const {
+void PoseModel::check_feature_row(const cv::Mat& features) const {
   CV_Assert(trained());
   const int n = feature_mean_.cols;
   if (features.type() != CV_32FC1 || features.rows != 1 || features.cols != n) {
     throw Error("pose model: " + std::to_string(features.total()) + " features, expected " +
                 std::to_string(n));
   }
+}
+
+void PoseModel::build_basis_layout() {
+  krr_all_.release();
+  all_experts_ = all_gate_ = all_offset_ = -1;
+  if (regressor_ != PoseRegressor::kKernelRidge || krr_weights_.empty()) return;
+  std::vector<cv::Mat> parts{krr_weights_};
+  int col = krr_weights_.cols;
+  const auto add = [&](const cv::Mat& w, int& at) {
+    if (w.empty()) return;
+    at = col;
+    col += w.cols;
+    parts.push_back(w);
+  };
+  if (yaw_takeover_deg_ > 0) add(krr_yaw_experts_, all_experts_);
+  add(krr_yaw_gate_, all_gate_);
+  add(krr_offset_, all_offset_);
+  cv::Mat all;
+  cv::hconcat(parts, all);
+  krr_all_ = pose_pad_basis_weights(all);
+}
+
+cv::Vec2d PoseModel::predict_window_offset(const cv::Mat& features) const {
+  check_feature_row(features);
+  if (krr_offset_.empty() || krr_all_.empty()) {
+    return predict(features, 0.0, 0.0, PoseKernels::kReference).window_offset_m;
+  }
+  const cv::Mat phi = kernel_row(project(features, nullptr));
+  std::array<double, 16> all{};
+  CV_Assert(krr_all_.cols <= static_cast<int>(all.size()));
+  pose_basis_dots(phi.ptr<double>(0), krr_all_, all.data());
+  const auto at = static_cast<size_t>(all_offset_);
+  return {all[at] / 100.0, all[at + 1] / 100.0};
+}
+
+PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m, double measured_share,
+                                PoseKernels kernels) const {
+  check_feature_row(features);
   double recon = 0.0;
   const cv::Mat z = project(features, &recon);
   PoseEstimate e;
@@ -850,10 +843,24 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m,
   std::array<double, 2> expert{}, gate{}, offset{};
   if (regressor_ == PoseRegressor::kKernelRidge) {
     phi = kernel_row(z);
-    krr_dots(phi, krr_weights_, angle.data());
-    if (yaw_takeover_deg_ > 0) krr_dots(phi, krr_yaw_experts_, expert.data());
-    if (!krr_yaw_gate_.empty()) krr_dots(phi, krr_yaw_gate_, gate.data());
-    if (!krr_offset_.empty()) krr_dots(phi, krr_offset_, offset.data());
+    const double* p = phi.ptr<double>(0);
+    if (kernels == PoseKernels::kReference || krr_all_.empty()) {
+      pose_basis_dots_reference(p, krr_weights_, angle.data());
+      if (yaw_takeover_deg_ > 0) pose_basis_dots_reference(p, krr_yaw_experts_, expert.data());
+      if (!krr_yaw_gate_.empty()) pose_basis_dots_reference(p, krr_yaw_gate_, gate.data());
+      if (!krr_offset_.empty()) pose_basis_dots_reference(p, krr_offset_, offset.data());
+    } else {
+      std::array<double, 16> all{};
+      CV_Assert(krr_all_.cols <= static_cast<int>(all.size()));
+      pose_basis_dots(p, krr_all_, all.data());
+      const auto take = [&](int at, double* out, int cols) {
+        for (int c = 0; c < cols; ++c) out[c] = all[static_cast<size_t>(at + c)];
+      };
+      take(0, angle.data(), 3);
+      if (all_experts_ >= 0) take(all_experts_, expert.data(), 2);
+      if (all_gate_ >= 0) take(all_gate_, gate.data(), 2);
+      if (all_offset_ >= 0) take(all_offset_, offset.data(), 2);
+    }
   }
   for (int a = 0; a < 3; ++a) {
     double v = regressor_ == PoseRegressor::kKernelRidge
@@ -1093,6 +1100,7 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
   } catch (const cv::Exception& e) {
     throw bad(std::string("is not a valid pose model: ") + e.what());
   }
+  m.build_basis_layout();
   return m;
 }
 
@@ -1111,11 +1119,12 @@ std::optional<PoseEstimate> PoseEstimator::estimate(const cv::Mat& disparity,
                                                     const cv::Vec3d& center_left) const {
   const auto t0 = std::chrono::steady_clock::now();
   const PoseFeatureOptions& fo = model_.feature_options();
+  const PoseKernels kernels = options_.kernels;
   const auto single = [&]() -> std::optional<PoseEstimate> {
     const std::optional<PoseFeatures> f =
-        extract_pose_features(disparity, measured, left, camera_, center_left, fo);
+        extract_pose_features(disparity, measured, left, camera_, center_left, fo, true, kernels);
     if (!f || f->measured_share < options_.min_measured_share) return std::nullopt;
-    return model_.predict(f->values, f->reference_depth_m, f->measured_share);
+    return model_.predict(f->values, f->reference_depth_m, f->measured_share, kernels);
   };
   std::optional<PoseEstimate> e;
   if (model_.aligns() && options_.align) {
@@ -1125,17 +1134,20 @@ std::optional<PoseEstimate> PoseEstimator::estimate(const cv::Mat& disparity,
     // estimate as without alignment.
     const bool depth = model_.uses_depth_cells();
     const std::optional<PoseFeatures> f =
-        extract_pose_features(disparity, measured, left, camera_, center_left, fo, depth);
+        extract_pose_features(disparity, measured, left, camera_, center_left, fo, depth, kernels);
     if (!f) return std::nullopt;
     const cv::Vec2d offset =
-        model_.predict(f->values, f->reference_depth_m, f->measured_share).window_offset_m;
+        kernels == PoseKernels::kReference
+            ? model_.predict(f->values, f->reference_depth_m, f->measured_share, kernels)
+                  .window_offset_m
+            : model_.predict_window_offset(f->values);
     const double lim = options_.max_alignment_m;
     const cv::Vec3d moved(center_left[0] - std::clamp(offset[0], -lim, lim),
                           center_left[1] - std::clamp(offset[1], -lim, lim), center_left[2]);
     const std::optional<PoseFeatures> g =
-        extract_pose_features(disparity, measured, left, camera_, moved, fo);
+        extract_pose_features(disparity, measured, left, camera_, moved, fo, true, kernels);
     if (g && g->measured_share >= options_.min_measured_share) {
-      e = model_.predict(g->values, g->reference_depth_m, g->measured_share);
+      e = model_.predict(g->values, g->reference_depth_m, g->measured_share, kernels);
       e->aligned = true;
     } else {
       e = single();

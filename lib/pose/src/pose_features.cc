@@ -9,6 +9,7 @@
 #include <opencv2/objdetect.hpp>
 
 #include "headloc/core/error.h"
+#include "headloc/pose/pose_kernels.h"
 
 namespace headloc {
 namespace {
@@ -237,21 +238,29 @@ void symmetry_scores(const cv::Mat& small, float* values) {
 // values.
 void intensity_features(const cv::Mat& disparity, const cv::Mat& measured, const cv::Mat& left,
                         const HeadWindow& w, double fb, double z_ref,
-                        const PoseFeatureOptions& options, float* values) {
+                        const PoseFeatureOptions& options, PoseKernels kernels, float* values) {
   // Only the window is converted to grey (border pixels repeated where it leaves the image).
   cv::Mat patch;
-  cv::getRectSubPix(left, w.rect.size(),
-                    cv::Point2f(static_cast<float>(w.u0 + w.side / 2 - 0.5),
-                                static_cast<float>(w.v0 + w.side / 2 - 0.5)),
-                    patch);
-  if (patch.channels() == 3) cv::cvtColor(patch, patch, cv::COLOR_BGR2GRAY);
+  const cv::Point2f centre(static_cast<float>(w.u0 + w.side / 2 - 0.5),
+                           static_cast<float>(w.v0 + w.side / 2 - 0.5));
+  if (kernels == PoseKernels::kReference) {
+    pose_grey_window_reference(left, w.rect.size(), centre, patch);
+  } else {
+    pose_grey_window(left, w.rect.size(), centre, patch);
+  }
   if (options.hog_mask) {
     const cv::Mat bg = background_mask(disparity, measured, w, fb, z_ref, options);
     patch.setTo(cv::mean(patch, ~bg), bg);
   }
   cv::Mat small;
-  cv::resize(patch, small, cv::Size(options.hog_size, options.hog_size), 0, 0,
-             w.side > options.hog_size ? cv::INTER_AREA : cv::INTER_LINEAR);
+  const cv::Size small_size(options.hog_size, options.hog_size);
+  if (w.side <= options.hog_size) {
+    cv::resize(patch, small, small_size, 0, 0, cv::INTER_LINEAR);
+  } else if (kernels == PoseKernels::kReference) {
+    pose_resize_area_reference(patch, small_size, small);
+  } else {
+    pose_resize_area(patch, small_size, small);
+  }
   std::vector<float> hog;
   make_hog(options.hog_size, options.hog_cells).compute(small, hog);
   const int ns = pose_symmetry_feature_count(options);
@@ -266,7 +275,7 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
                                                   const cv::Mat& left, const PoseCamera& camera,
                                                   const cv::Vec3d& center_left,
                                                   const PoseFeatureOptions& options,
-                                                  bool with_depth_cells) {
+                                                  bool with_depth_cells, PoseKernels kernels) {
   options.validate();
   check_inputs(disparity, measured, left, options);
   const std::optional<HeadWindow> w = head_window(disparity.size(), camera, center_left, options);
@@ -286,7 +295,7 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
     out.measured_share = 0.0;
   }
   if (options.intensity)
-    intensity_features(disparity, measured, left, *w, fb, *z_ref, options,
+    intensity_features(disparity, measured, left, *w, fb, *z_ref, options, kernels,
                        values + pose_depth_feature_count(options));
   return out;
 }

@@ -37,6 +37,7 @@
 
 #include "headloc/core/error.h"
 #include "headloc/pose/pose_features.h"
+#include "headloc/pose/pose_kernels.h"
 
 namespace headloc {
 
@@ -195,12 +196,22 @@ class PoseModel {
   std::string description;                // free text kept in the file (how it was trained)
 
   // Predicts from a feature row (1 x pose_feature_count CV_32F) with its depth and measured share.
-  // Throws Error for a row of the wrong length.
-  PoseEstimate predict(const cv::Mat& features, double depth_m, double measured_share) const;
+  // Throws Error for a row of the wrong length. kernels: the kernel ridge's basis dot products
+  // in one pass over the weights padded at load (pose_basis_dots) or column by column
+  // (pose_basis_dots_reference): the same sums, the same answers to the bit.
+  PoseEstimate predict(const cv::Mat& features, double depth_m, double measured_share,
+                       PoseKernels kernels = PoseKernels::kFast) const;
+  // predict(features, ...).window_offset_m alone (the estimator's first look), without the
+  // PCA residual, the angles and the confidence; 0 for a model that does not align.
+  cv::Vec2d predict_window_offset(const cv::Mat& features) const;
 
  private:
   // Standardise, project, scale: 1 x k CV_32F; reconstruction (optional): the PCA residual.
   cv::Mat project(const cv::Mat& features, double* reconstruction) const;
+  void check_feature_row(const cv::Mat& features) const;
+  // The run-time layout of the kernel ridge weights (built by read() and train(), not stored):
+  // krr_weights_, the experts, the gate and the offset side by side, padded to 8 columns.
+  void build_basis_layout();
   // Each row of raw projected (rows x k); reconstruction (optional): each row's PCA residual.
   cv::Mat project_rows(const cv::Mat& raw, std::vector<double>* reconstruction) const;
   // Training steps: the standardisation, block weights and PCA of the training features (k
@@ -251,14 +262,11 @@ class PoseModel {
   cv::Mat krr_offset_;
   double yaw_takeover_deg_ = 0.0;
   double yaw_blend_deg_ = kYawBlendDeg;
+  // build_basis_layout(): (m + 1) x 8 (or 16) CV_64F, and where each matrix starts in it (-1:
+  // absent).
+  cv::Mat krr_all_;
+  int all_experts_ = -1, all_gate_ = -1, all_offset_ = -1;
 };
-
-// The kernel ridge basis of one row: out[j] = exp(-gamma |x - c_j|^2) for the rows c_j of centres
-// (m x k CV_32F), x of k floats. pose_rbf_row sums the squares in eight partial sums (vectorised);
-// pose_rbf_row_reference is the plain loop the tests compare it with (they differ by float
-// rounding only).
-void pose_rbf_row(const float* x, const cv::Mat& centres, double gamma, double* out);
-void pose_rbf_row_reference(const float* x, const cv::Mat& centres, double gamma, double* out);
 
 struct PoseEstimatorOptions {
   // Below this measured share of the window's inner cells the estimator answers nothing (the
@@ -269,6 +277,9 @@ struct PoseEstimatorOptions {
   // max_alignment_m in x and y.
   bool align = true;
   double max_alignment_m = 0.05;  // 0..0.2
+  // The fast kernels (pose_kernels.h) or the plain references they are tested against: the same
+  // answers to the bit, the references slower (tests/pose/pose_kernels_test.cc).
+  PoseKernels kernels = PoseKernels::kFast;
   void validate() const;
 };
 

@@ -85,10 +85,14 @@ struct PoseFeatures {
 // the wrong type or size.
 // depth_cells false (for a model that gives the depth cells no weight, e.g. the estimator's first
 // look before the window alignment): the depth cells are left 0 and measured_share is 0.
+// kernels: the fast grey window and area resize of pose_kernels.h (the default) or their OpenCV
+// references; the features are the same to the bit (tests/pose/pose_kernels_test.cc).
+enum class PoseKernels { kFast, kReference };
 std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, const cv::Mat& measured,
                                                   const cv::Mat& left, const PoseCamera& camera,
                                                   const cv::Vec3d& center_left,
                                                   const PoseFeatureOptions& options,
-                                                  bool depth_cells = true);
+                                                  bool depth_cells = true,
+                                                  PoseKernels kernels = PoseKernels::kFast);
 
 }  // namespace headloc

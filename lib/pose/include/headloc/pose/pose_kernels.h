@@ -1,0 +1,44 @@
+// The per-head kernels of the pose estimator (docs/pose.md, "Speed"), each beside the plain
+// reference it must agree with *exactly* (tests/pose/pose_kernels_test.cc): the fast versions
+// repeat the references' integer and float operations in the same order, only without their
+// overheads (OpenCV's getRectSubPix computes every pixel of a window inside the image twice;
+// resize's area path scatters into a buffer, in a thread pool), so the shipped model's answers
+// do not change by a bit.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+namespace headloc {
+
+// The grey head window: size pixels around centre (the left image's pixels, bilinear, border
+// pixels repeated where it leaves the image) as cv::getRectSubPix on the 8-bit image followed by
+// cv::cvtColor(BGR2GRAY) for a BGR image. left: CV_8UC1 or CV_8UC3. Windows that reach outside
+// the image take the reference (OpenCV) path.
+void pose_grey_window(const cv::Mat& left, cv::Size size, cv::Point2f centre, cv::Mat& grey);
+void pose_grey_window_reference(const cv::Mat& left, cv::Size size, cv::Point2f centre,
+                                cv::Mat& grey);
+
+// cv::resize(src, dst, size, 0, 0, cv::INTER_AREA) of an 8-bit grey image: OpenCV's general area
+// path (float weights per source pixel and row, summed in its order, rounded to nearest even)
+// on one thread. Integer scales (OpenCV's fast area path), enlargements and other types call
+// cv::resize.
+void pose_resize_area(const cv::Mat& src, cv::Size size, cv::Mat& dst);
+void pose_resize_area_reference(const cv::Mat& src, cv::Size size, cv::Mat& dst);
+
+// The kernel ridge basis of one row: out[j] = exp(-gamma |x - c_j|^2) for the rows c_j of centres
+// (m x k CV_32F), x of k floats. pose_rbf_row sums the squares in eight partial sums (one AVX2
+// register where the processor has it, the same sums in the same order otherwise);
+// pose_rbf_row_reference is the plain loop (they differ by float rounding only).
+void pose_rbf_row(const float* x, const cv::Mat& centres, double gamma, double* out);
+void pose_rbf_row_reference(const float* x, const cv::Mat& centres, double gamma, double* out);
+
+// Dot products of a basis row phi (weights.rows doubles) with every column of weights (CV_64F),
+// each column summed in the order of j from 0: out[c] = sum_j phi[j] w[j][c].
+// pose_basis_dots_reference goes column by column; pose_basis_dots takes weights whose column
+// count is a multiple of 8 (pose_pad_basis_weights: zero columns appended) and sums eight columns
+// in one pass (vector lanes), each column's sum in the same order.
+void pose_basis_dots_reference(const double* phi, const cv::Mat& weights, double* out);
+cv::Mat pose_pad_basis_weights(const cv::Mat& weights);
+void pose_basis_dots(const double* phi, const cv::Mat& padded, double* out);
+
+}  // namespace headloc

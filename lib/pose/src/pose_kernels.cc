@@ -1,0 +1,298 @@
+#include "headloc/pose/pose_kernels.h"
+
+#include <algorithm>
+#include <cfloat>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include <opencv2/imgproc.hpp>
+
+// HEADLOC_POSE_CLONES compiles a plain loop twice, for AVX2 and for the baseline x86-64, and the
+// loader picks the clone this processor runs (as lib/stereo/src/simd_clones.h; not under
+// ThreadSanitizer, whose runtime is not ready when the ifunc resolver runs). The file is compiled
+// with -ffp-contract=off (lib/pose/CMakeLists.txt): no multiply-add may fuse, so every clone
+// rounds as the references do.
+#if defined(__SANITIZE_THREAD__)
+#define HEADLOC_POSE_NO_IFUNC 1
+#elif defined(__has_feature)
+#if __has_feature(thread_sanitizer)
+#define HEADLOC_POSE_NO_IFUNC 1
+#endif
+#endif
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && \
+    !defined(HEADLOC_POSE_NO_IFUNC)
+#define HEADLOC_POSE_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define HEADLOC_POSE_CLONES
+#endif
+
+namespace headloc {
+namespace {
+
+// cv::getRectSubPix's fixed point for 8-bit images: weights scaled by 2^16.
+constexpr int kSubpixShift = 16;
+// cv::cvtColor BGR2GRAY for 8-bit images (OpenCV 4.6's RGB2Gray<uchar>, 15-bit coefficients):
+// (B 3735 + G 19235 + R 9798 + 2^14) >> 15; tests/pose checks every colour against cvtColor.
+constexpr int kGreyShift = 15;
+constexpr int kBlueToGrey = 3735, kGreenToGrey = 19235, kRedToGrey = 9798;
+
+// One row of getRectSubPix's inside case: n = width * channels values, cn the channel step.
+HEADLOC_POSE_CLONES
+void subpix_row(const std::uint8_t* r0, const std::uint8_t* r1, int n, int cn, int a11, int a12,
+                int a21, int a22, std::uint8_t* out) {
+  for (int j = 0; j < n; ++j) {
+    const int s = r0[j] * a11 + r0[j + cn] * a12 + r1[j] * a21 + r1[j + cn] * a22;
+    out[j] = static_cast<std::uint8_t>((s + (1 << (kSubpixShift - 1))) >> kSubpixShift);
+  }
+}
+
+HEADLOC_POSE_CLONES
+void bgr_row_to_grey(const std::uint8_t* bgr, int width, std::uint8_t* grey) {
+  for (int j = 0; j < width; ++j) {
+    const int y = bgr[3 * j] * kBlueToGrey + bgr[3 * j + 1] * kGreenToGrey +
+                  bgr[3 * j + 2] * kRedToGrey + (1 << (kGreyShift - 1));
+    grey[j] = static_cast<std::uint8_t>(y >> kGreyShift);
+  }
+}
+
+// cv::saturate_cast<uchar>(float): round to nearest even, then clamp.
+std::uint8_t round_to_u8(float v) {
+  const long r = std::lrint(v);
+  return static_cast<std::uint8_t>(std::clamp(r, 0L, 255L));
+}
+
+// OpenCV's computeResizeAreaTab for one channel, grouped by destination index: the taps of
+// destination d are first[d] .. first[d + 1] - 1, in the table's order.
+struct AreaTaps {
+  std::vector<int> first, source;
+  std::vector<float> alpha;
+};
+
+AreaTaps area_taps(int ssize, int dsize, double scale) {
+  AreaTaps t;
+  t.first.reserve(static_cast<size_t>(dsize) + 1);
+  for (int dx = 0; dx < dsize; ++dx) {
+    t.first.push_back(static_cast<int>(t.source.size()));
+    const double fsx1 = dx * scale;
+    const double fsx2 = fsx1 + scale;
+    const double cell_width = std::min(scale, ssize - fsx1);
+    int sx1 = static_cast<int>(std::ceil(fsx1)), sx2 = static_cast<int>(std::floor(fsx2));
+    sx2 = std::min(sx2, ssize - 1);
+    sx1 = std::min(sx1, sx2);
+    if (sx1 - fsx1 > 1e-3) {
+      t.source.push_back(sx1 - 1);
+      t.alpha.push_back(static_cast<float>((sx1 - fsx1) / cell_width));
+    }
+    for (int sx = sx1; sx < sx2; ++sx) {
+      t.source.push_back(sx);
+      t.alpha.push_back(static_cast<float>(1.0 / cell_width));
+    }
+    if (fsx2 - sx2 > 1e-3) {
+      t.source.push_back(sx2);
+      t.alpha.push_back(
+          static_cast<float>(std::min(std::min(fsx2 - sx2, 1.), cell_width) / cell_width));
+    }
+  }
+  t.first.push_back(static_cast<int>(t.source.size()));
+  return t;
+}
+
+// One source row through the horizontal taps: buf[d] = ((0 + S[s0] a0) + S[s1] a1) + ...
+void area_row(const std::uint8_t* s, const AreaTaps& x, float* buf) {
+  const int dsize = static_cast<int>(x.first.size()) - 1;
+  for (int d = 0; d < dsize; ++d) {
+    float acc = 0.f;
+    for (int k = x.first[static_cast<size_t>(d)]; k < x.first[static_cast<size_t>(d) + 1]; ++k) {
+      acc +=
+          static_cast<float>(s[x.source[static_cast<size_t>(k)]]) * x.alpha[static_cast<size_t>(k)];
+    }
+    buf[d] = acc;
+  }
+}
+
+HEADLOC_POSE_CLONES
+void scaled_row(const float* buf, float beta, int n, float* sum) {
+  for (int d = 0; d < n; ++d) sum[d] = beta * buf[d];
+}
+
+HEADLOC_POSE_CLONES
+void add_scaled_row(const float* buf, float beta, int n, float* sum) {
+  for (int d = 0; d < n; ++d) sum[d] += beta * buf[d];
+}
+
+}  // namespace
+
+void pose_grey_window_reference(const cv::Mat& left, cv::Size size, cv::Point2f centre,
+                                cv::Mat& grey) {
+  cv::Mat patch;
+  cv::getRectSubPix(left, size, centre, patch);
+  if (patch.channels() == 3) {
+    cv::cvtColor(patch, grey, cv::COLOR_BGR2GRAY);
+  } else {
+    grey = patch;
+  }
+}
+
+void pose_grey_window(const cv::Mat& left, cv::Size size, cv::Point2f centre, cv::Mat& grey) {
+  const int cn = left.channels();
+  CV_Assert(left.depth() == CV_8U && (cn == 1 || cn == 3));
+  // getRectSubPix's corner, fraction and weights, in its float operations.
+  cv::Point2f c = centre;
+  c.x -= static_cast<float>(size.width - 1) * 0.5f;
+  c.y -= static_cast<float>(size.height - 1) * 0.5f;
+  const int ix = cvFloor(c.x), iy = cvFloor(c.y);
+  if (!(0 <= ix && ix < left.cols - size.width && 0 <= iy && iy < left.rows - size.height) ||
+      size.width <= 0 || size.height <= 0) {
+    pose_grey_window_reference(left, size, centre, grey);
+    return;
+  }
+  const float a = c.x - static_cast<float>(ix), b = c.y - static_cast<float>(iy);
+  const auto fixed = [](float w) { return cvRound(w * static_cast<float>(1 << kSubpixShift)); };
+  const int a11 = fixed((1.f - a) * (1.f - b)), a12 = fixed(a * (1.f - b));
+  const int a21 = fixed((1.f - a) * b), a22 = fixed(a * b);
+  grey.create(size, CV_8UC1);
+  std::vector<std::uint8_t> row(static_cast<size_t>(size.width) * static_cast<size_t>(cn));
+  for (int i = 0; i < size.height; ++i) {
+    const std::uint8_t* r0 = left.ptr<std::uint8_t>(iy + i) + static_cast<ptrdiff_t>(ix) * cn;
+    const std::uint8_t* r1 = left.ptr<std::uint8_t>(iy + i + 1) + static_cast<ptrdiff_t>(ix) * cn;
+    std::uint8_t* out = cn == 3 ? row.data() : grey.ptr<std::uint8_t>(i);
+    subpix_row(r0, r1, size.width * cn, cn, a11, a12, a21, a22, out);
+    if (cn == 3) bgr_row_to_grey(row.data(), size.width, grey.ptr<std::uint8_t>(i));
+  }
+}
+
+void pose_resize_area_reference(const cv::Mat& src, cv::Size size, cv::Mat& dst) {
+  cv::resize(src, dst, size, 0, 0, cv::INTER_AREA);
+}
+
+void pose_resize_area(const cv::Mat& src, cv::Size size, cv::Mat& dst) {
+  // cv::resize's choice of path (hal::resize): the scale from the sizes, the fast (integer) area
+  // path within DBL_EPSILON of an integer.
+  if (src.type() != CV_8UC1 || src.empty() || size.width <= 0 || size.height <= 0 ||
+      src.size() == size) {
+    pose_resize_area_reference(src, size, dst);
+    return;
+  }
+  const double inv_x = static_cast<double>(size.width) / src.cols;
+  const double inv_y = static_cast<double>(size.height) / src.rows;
+  const double scale_x = 1. / inv_x, scale_y = 1. / inv_y;
+  const int iscale_x = cv::saturate_cast<int>(scale_x), iscale_y = cv::saturate_cast<int>(scale_y);
+  const bool fast =
+      std::abs(scale_x - iscale_x) < DBL_EPSILON && std::abs(scale_y - iscale_y) < DBL_EPSILON;
+  if (fast || scale_x < 1 || scale_y < 1) {
+    pose_resize_area_reference(src, size, dst);
+    return;
+  }
+  const AreaTaps x = area_taps(src.cols, size.width, scale_x);
+  const AreaTaps y = area_taps(src.rows, size.height, scale_y);
+  dst.create(size, CV_8UC1);
+  const int w = size.width;
+  std::vector<float> buf(static_cast<size_t>(w)), sum(static_cast<size_t>(w));
+  int buf_row = -1;
+  // ResizeArea_Invoker: rows of the destination in order, each the beta-weighted sum of its
+  // source rows' horizontal sums (a source row shared by two destination rows is summed once:
+  // the same values).
+  for (int dy = 0; dy < size.height; ++dy) {
+    for (int k = y.first[static_cast<size_t>(dy)]; k < y.first[static_cast<size_t>(dy) + 1]; ++k) {
+      const int sy = y.source[static_cast<size_t>(k)];
+      if (sy != buf_row) {
+        area_row(src.ptr<std::uint8_t>(sy), x, buf.data());
+        buf_row = sy;
+      }
+      const float beta = y.alpha[static_cast<size_t>(k)];
+      if (k == y.first[static_cast<size_t>(dy)]) {
+        scaled_row(buf.data(), beta, w, sum.data());
+      } else {
+        add_scaled_row(buf.data(), beta, w, sum.data());
+      }
+    }
+    auto* d = dst.ptr<std::uint8_t>(dy);
+    for (int i = 0; i < w; ++i) d[i] = round_to_u8(sum[static_cast<size_t>(i)]);
+  }
+}
+
+void pose_rbf_row_reference(const float* x, const cv::Mat& centres, double gamma, double* out) {
+  const int k = centres.cols;
+  for (int j = 0; j < centres.rows; ++j) {
+    const float* c = centres.ptr<float>(j);
+    float d2 = 0.f;
+    for (int i = 0; i < k; ++i) d2 += (x[i] - c[i]) * (x[i] - c[i]);
+    out[j] = std::exp(-gamma * static_cast<double>(d2));
+  }
+}
+
+namespace {
+
+// The squared distances of pose_rbf_row: eight partial sums per centre (lane l takes the
+// components i = l mod 8), combined as ((0+4) + (1+5)) + ((2+6) + (3+7)), then the tail.
+HEADLOC_POSE_CLONES
+void rbf_distances(const float* x, const float* centres, size_t step, int rows, int k, float* d2) {
+  constexpr int kLanes = 8;
+  const int whole = k - k % kLanes;
+  for (int j = 0; j < rows; ++j) {
+    const float* c = centres + static_cast<size_t>(j) * step;
+    float acc[kLanes] = {};
+    for (int i = 0; i < whole; i += kLanes) {
+      for (int l = 0; l < kLanes; ++l) {
+        const float d = x[i + l] - c[i + l];
+        acc[l] += d * d;
+      }
+    }
+    float s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (int i = whole; i < k; ++i) s += (x[i] - c[i]) * (x[i] - c[i]);
+    d2[j] = s;
+  }
+}
+
+}  // namespace
+
+void pose_rbf_row(const float* x, const cv::Mat& centres, double gamma, double* out) {
+  CV_Assert(centres.type() == CV_32FC1);
+  std::vector<float> d2(static_cast<size_t>(centres.rows));
+  rbf_distances(x, centres.ptr<float>(0), centres.step1(), centres.rows, centres.cols, d2.data());
+  for (int j = 0; j < centres.rows; ++j) {
+    out[j] = std::exp(-gamma * static_cast<double>(d2[static_cast<size_t>(j)]));
+  }
+}
+
+void pose_basis_dots_reference(const double* phi, const cv::Mat& weights, double* out) {
+  CV_Assert(weights.type() == CV_64FC1);
+  for (int c = 0; c < weights.cols; ++c) {
+    double sum = 0.0;
+    for (int j = 0; j < weights.rows; ++j) sum += phi[j] * weights.at<double>(j, c);
+    out[c] = sum;
+  }
+}
+
+cv::Mat pose_pad_basis_weights(const cv::Mat& weights) {
+  CV_Assert(weights.type() == CV_64FC1);
+  const int cols = (weights.cols + 7) / 8 * 8;
+  cv::Mat padded = cv::Mat::zeros(weights.rows, std::max(cols, 8), CV_64F);
+  weights.copyTo(padded.colRange(0, weights.cols));
+  return padded;
+}
+
+namespace {
+
+HEADLOC_POSE_CLONES
+void basis_dots8(const double* phi, const double* w, size_t step, int rows, double* out) {
+  constexpr int kLanes = 8;
+  double sum[kLanes] = {};
+  for (int j = 0; j < rows; ++j) {
+    const double* r = w + static_cast<size_t>(j) * step;
+    for (int c = 0; c < kLanes; ++c) sum[c] += phi[j] * r[c];
+  }
+  for (int c = 0; c < kLanes; ++c) out[c] = sum[c];
+}
+
+}  // namespace
+
+void pose_basis_dots(const double* phi, const cv::Mat& padded, double* out) {
+  CV_Assert(padded.type() == CV_64FC1 && padded.cols % 8 == 0);
+  for (int b = 0; b < padded.cols; b += 8) {
+    basis_dots8(phi, padded.ptr<double>(0) + b, padded.step1(), padded.rows, out + b);
+  }
+}
+
+}  // namespace headloc
