@@ -178,5 +178,32 @@ TEST(PoseKernels, BasisDotsMatchTheColumnByColumnSumsToTheBit) {
   }
 }
 
+TEST(PoseKernels, ProjectionMatchesCvGemmToTheBit) {
+  std::mt19937 rng(8);
+  std::normal_distribution<float> g(0.f, 1.f);
+  for (const int n : {324, 13, 1}) {
+    for (const int k : {64, 5, 8}) {
+      cv::Mat ev(k, n, CV_32F), xs(1, n, CV_32F);
+      for (int i = 0; i < k; ++i) {
+        for (int j = 0; j < n; ++j) ev.at<float>(i, j) = g(rng) / std::sqrt(static_cast<float>(n));
+      }
+      const cv::Mat evt = pose_transpose_eigenvectors(ev);
+      for (int t = 0; t < 20; ++t) {
+        for (int j = 0; j < n; ++j) xs.at<float>(j) = 3.f * g(rng);
+        cv::Mat ref, back_ref;
+        pose_project_row_reference(xs, ev, ref);
+        std::vector<float> fast(static_cast<size_t>(k)), back(static_cast<size_t>(n));
+        pose_project_row(xs.ptr<float>(0), evt, k, fast.data());
+        ASSERT_EQ(std::memcmp(fast.data(), ref.ptr<float>(0), sizeof(float) * fast.size()), 0)
+            << n << " x " << k;
+        pose_back_project_row_reference(ref, ev, back_ref);
+        pose_back_project_row(ref.ptr<float>(0), ev, back.data());
+        ASSERT_EQ(std::memcmp(back.data(), back_ref.ptr<float>(0), sizeof(float) * back.size()), 0)
+            << n << " x " << k;
+      }
+    }
+  }
+}
+
 }  // namespace
 }  // namespace headloc

@@ -130,7 +130,28 @@ void PoseEstimatorOptions::validate() const {
                  str(max_alignment_m), "0..0.2");
 }
 
-cv::Mat PoseModel::project(const cv::Mat& features, double* reconstruction) const {
+cv::Mat PoseModel::project(const cv::Mat& features, double* reconstruction,
+                           PoseKernels kernels) const {
+  if (kernels == PoseKernels::kFast && !eigenvectors_t_.empty()) {
+    const int n = features.cols, k = eigenvectors_.rows;
+    cv::Mat xs(1, n, CV_32F), coeffs(1, k, CV_32F);
+    const float *f = features.ptr<float>(0), *mean = feature_mean_.ptr<float>(0);
+    const float *scale = feature_scale_.ptr<float>(0), *pca_mean = pca_mean_.ptr<float>(0);
+    auto* x = xs.ptr<float>(0);
+    for (int j = 0; j < n; ++j) x[j] = (f[j] - mean[j]) * scale[j] - pca_mean[j];
+    auto* c = coeffs.ptr<float>(0);
+    pose_project_row(x, eigenvectors_t_, k, c);
+    if (reconstruction != nullptr) {
+      cv::Mat diff(1, n, CV_32F);
+      pose_back_project_row(c, eigenvectors_, diff.ptr<float>(0));
+      auto* d = diff.ptr<float>(0);
+      for (int j = 0; j < n; ++j) d[j] = x[j] - d[j];
+      *reconstruction = cv::norm(diff, cv::NORM_L2SQR) / std::max(1, n);
+    }
+    const float* cs = component_scale_.ptr<float>(0);
+    for (int j = 0; j < k; ++j) c[j] *= cs[j];
+    return coeffs;
+  }
   cv::Mat xs = (features - feature_mean_).mul(feature_scale_) - pca_mean_;
   cv::Mat coeffs = xs * eigenvectors_.t();  // 1 x k
   if (reconstruction != nullptr) {
@@ -779,7 +800,7 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
   } else {
     m.train_kernel_ridge(z, zc, train, calibration, recon_cal, options, rep, say);
   }
-  m.build_basis_layout();
+  m.build_run_time_layout();
   rep.seconds = seconds_since(t0);
   if (report != nullptr) *report = rep;
   return m;
@@ -794,7 +815,8 @@ void PoseModel::check_feature_row(const cv::Mat& features) const {
   }
 }
 
-void PoseModel::build_basis_layout() {
+void PoseModel::build_run_time_layout() {
+  eigenvectors_t_ = pose_transpose_eigenvectors(eigenvectors_);
   krr_all_.release();
   all_experts_ = all_gate_ = all_offset_ = -1;
   if (regressor_ != PoseRegressor::kKernelRidge || krr_weights_.empty()) return;
@@ -819,7 +841,7 @@ cv::Vec2d PoseModel::predict_window_offset(const cv::Mat& features) const {
   if (krr_offset_.empty() || krr_all_.empty()) {
     return predict(features, 0.0, 0.0, PoseKernels::kReference).window_offset_m;
   }
-  const cv::Mat phi = kernel_row(project(features, nullptr));
+  const cv::Mat phi = kernel_row(project(features, nullptr, PoseKernels::kFast));
   std::array<double, 16> all{};
   CV_Assert(krr_all_.cols <= static_cast<int>(all.size()));
   pose_basis_dots(phi.ptr<double>(0), krr_all_, all.data());
@@ -831,7 +853,7 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m, double 
                                 PoseKernels kernels) const {
   check_feature_row(features);
   double recon = 0.0;
-  const cv::Mat z = project(features, &recon);
+  const cv::Mat z = project(features, &recon, kernels);
   PoseEstimate e;
   e.depth_m = depth_m;
   e.measured_share = measured_share;
@@ -1100,7 +1122,7 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
   } catch (const cv::Exception& e) {
     throw bad(std::string("is not a valid pose model: ") + e.what());
   }
-  m.build_basis_layout();
+  m.build_run_time_layout();
   return m;
 }
 

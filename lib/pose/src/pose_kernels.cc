@@ -295,4 +295,82 @@ void pose_basis_dots(const double* phi, const cv::Mat& padded, double* out) {
   }
 }
 
+cv::Mat pose_transpose_eigenvectors(const cv::Mat& eigenvectors) {
+  CV_Assert(eigenvectors.type() == CV_32FC1);
+  const int k = eigenvectors.rows, padded = (k + 7) / 8 * 8;
+  cv::Mat t = cv::Mat::zeros(eigenvectors.cols, std::max(padded, 8), CV_32F);
+  cv::Mat(eigenvectors.t()).copyTo(t.colRange(0, k));
+  return t;
+}
+
+namespace {
+
+// Eight components of the projection: GEMMSingleMul's A * B' sums for j .. j + 7.
+HEADLOC_POSE_CLONES
+void project_block8(const float* xs, const float* evt, size_t step, int n, double* out) {
+  constexpr int kLanes = 8;
+  double s0[kLanes] = {}, s1[kLanes] = {}, s2[kLanes] = {}, s3[kLanes] = {};
+  int i = 0;
+  for (; i <= n - 4; i += 4) {
+    const float* r0 = evt + static_cast<size_t>(i) * step;
+    const float* r1 = r0 + step;
+    const float* r2 = r1 + step;
+    const float* r3 = r2 + step;
+    const double a0 = xs[i], a1 = xs[i + 1], a2 = xs[i + 2], a3 = xs[i + 3];
+    for (int c = 0; c < kLanes; ++c) {
+      s0[c] += a0 * static_cast<double>(r0[c]);
+      s1[c] += a1 * static_cast<double>(r1[c]);
+      s2[c] += a2 * static_cast<double>(r2[c]);
+      s3[c] += a3 * static_cast<double>(r3[c]);
+    }
+  }
+  for (; i < n; ++i) {
+    const float* r = evt + static_cast<size_t>(i) * step;
+    const double a = xs[i];
+    for (int c = 0; c < kLanes; ++c) s0[c] += a * static_cast<double>(r[c]);
+  }
+  for (int c = 0; c < kLanes; ++c) out[c] = s0[c] + s1[c] + s2[c] + s3[c];
+}
+
+HEADLOC_POSE_CLONES
+void back_project(const float* coeffs, int k, const float* ev, size_t step, int n, double* acc) {
+  for (int j = 0; j < n; ++j) acc[j] = 0.0;
+  for (int i = 0; i < k; ++i) {
+    const double a = coeffs[i];
+    const float* r = ev + static_cast<size_t>(i) * step;
+    for (int j = 0; j < n; ++j) acc[j] += a * static_cast<double>(r[j]);
+  }
+}
+
+}  // namespace
+
+void pose_project_row(const float* xs, const cv::Mat& eigenvectors_t, int k, float* out) {
+  CV_Assert(eigenvectors_t.type() == CV_32FC1 && eigenvectors_t.cols % 8 == 0 &&
+            k <= eigenvectors_t.cols);
+  double block[8];
+  for (int j = 0; j < k; j += 8) {
+    project_block8(xs, eigenvectors_t.ptr<float>(0) + j, eigenvectors_t.step1(),
+                   eigenvectors_t.rows, block);
+    for (int c = 0; c < 8 && j + c < k; ++c) out[j + c] = static_cast<float>(block[c]);
+  }
+}
+
+void pose_back_project_row(const float* coeffs, const cv::Mat& eigenvectors, float* out) {
+  CV_Assert(eigenvectors.type() == CV_32FC1);
+  std::vector<double> acc(static_cast<size_t>(eigenvectors.cols));
+  back_project(coeffs, eigenvectors.rows, eigenvectors.ptr<float>(0), eigenvectors.step1(),
+               eigenvectors.cols, acc.data());
+  for (int j = 0; j < eigenvectors.cols; ++j)
+    out[j] = static_cast<float>(acc[static_cast<size_t>(j)]);
+}
+
+void pose_project_row_reference(const cv::Mat& xs, const cv::Mat& eigenvectors, cv::Mat& out) {
+  out = xs * eigenvectors.t();
+}
+
+void pose_back_project_row_reference(const cv::Mat& coeffs, const cv::Mat& eigenvectors,
+                                     cv::Mat& out) {
+  out = coeffs * eigenvectors;
+}
+
 }  // namespace headloc

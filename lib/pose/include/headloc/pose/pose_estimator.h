@@ -207,11 +207,14 @@ class PoseModel {
 
  private:
   // Standardise, project, scale: 1 x k CV_32F; reconstruction (optional): the PCA residual.
-  cv::Mat project(const cv::Mat& features, double* reconstruction) const;
+  // kFast: the same float and double operations in loops (pose_project_row) instead of OpenCV's
+  // matrix expressions and cv::gemm.
+  cv::Mat project(const cv::Mat& features, double* reconstruction,
+                  PoseKernels kernels = PoseKernels::kReference) const;
   void check_feature_row(const cv::Mat& features) const;
-  // The run-time layout of the kernel ridge weights (built by read() and train(), not stored):
-  // krr_weights_, the experts, the gate and the offset side by side, padded to 8 columns.
-  void build_basis_layout();
+  // The run-time layouts (built by read() and train(), not stored): the transposed eigenvectors,
+  // and the kernel ridge weights, experts, gate and offset side by side, padded to 8 columns.
+  void build_run_time_layout();
   // Each row of raw projected (rows x k); reconstruction (optional): each row's PCA residual.
   cv::Mat project_rows(const cv::Mat& raw, std::vector<double>* reconstruction) const;
   // Training steps: the standardisation, block weights and PCA of the training features (k
@@ -262,8 +265,9 @@ class PoseModel {
   cv::Mat krr_offset_;
   double yaw_takeover_deg_ = 0.0;
   double yaw_blend_deg_ = kYawBlendDeg;
-  // build_basis_layout(): (m + 1) x 8 (or 16) CV_64F, and where each matrix starts in it (-1:
-  // absent).
+  // build_run_time_layout(): n x k' CV_32F (pose_transpose_eigenvectors); (m + 1) x 8 (or 16)
+  // CV_64F, and where each matrix starts in it (-1: absent).
+  cv::Mat eigenvectors_t_;
   cv::Mat krr_all_;
   int all_experts_ = -1, all_gate_ = -1, all_offset_ = -1;
 };

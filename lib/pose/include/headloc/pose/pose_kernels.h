@@ -41,4 +41,19 @@ void pose_basis_dots_reference(const double* phi, const cv::Mat& weights, double
 cv::Mat pose_pad_basis_weights(const cv::Mat& weights);
 void pose_basis_dots(const double* phi, const cv::Mat& padded, double* out);
 
+// The PCA projection of one standardised row xs (n floats) on the k eigenvectors, as
+// cv::gemm(xs, eigenvectors, 1, noArray(), 0, out, GEMM_2_T) computes it for one row (OpenCV's
+// GEMMSingleMul: each component a double sum in four partial sums over i mod 4, ((s0 + s1) + s2)
+// + s3, then float). eigenvectors_t: the n x k' transposed eigenvectors, k' = k rounded up to 8
+// (pose_transpose_eigenvectors: zero columns appended); out: k floats.
+cv::Mat pose_transpose_eigenvectors(const cv::Mat& eigenvectors);
+void pose_project_row(const float* xs, const cv::Mat& eigenvectors_t, int k, float* out);
+// The back projection coeffs * eigenvectors (k x n CV_32F) as cv::gemm computes it for one row:
+// each of the n values a double sum over the k components in order, then float.
+void pose_back_project_row(const float* coeffs, const cv::Mat& eigenvectors, float* out);
+// The references: cv::gemm itself.
+void pose_project_row_reference(const cv::Mat& xs, const cv::Mat& eigenvectors, cv::Mat& out);
+void pose_back_project_row_reference(const cv::Mat& coeffs, const cv::Mat& eigenvectors,
+                                     cv::Mat& out);
+
 }  // namespace headloc
