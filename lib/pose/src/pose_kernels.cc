@@ -32,11 +32,6 @@ namespace {
 
 // cv::getRectSubPix's fixed point for 8-bit images: weights scaled by 2^16.
 constexpr int kSubpixShift = 16;
-// cv::cvtColor BGR2GRAY for 8-bit images (OpenCV 4.6's RGB2Gray<uchar>, 15-bit coefficients):
-// (B 3735 + G 19235 + R 9798 + 2^14) >> 15; tests/pose checks every colour against cvtColor.
-constexpr int kGreyShift = 15;
-constexpr int kBlueToGrey = 3735, kGreenToGrey = 19235, kRedToGrey = 9798;
-
 // One row of getRectSubPix's inside case: n = width * channels values, cn the channel step.
 HEADLOC_POSE_CLONES
 void subpix_row(const std::uint8_t* r0, const std::uint8_t* r1, int n, int cn, int a11, int a12,
@@ -44,15 +39,6 @@ void subpix_row(const std::uint8_t* r0, const std::uint8_t* r1, int n, int cn, i
   for (int j = 0; j < n; ++j) {
     const int s = r0[j] * a11 + r0[j + cn] * a12 + r1[j] * a21 + r1[j + cn] * a22;
     out[j] = static_cast<std::uint8_t>((s + (1 << (kSubpixShift - 1))) >> kSubpixShift);
-  }
-}
-
-HEADLOC_POSE_CLONES
-void bgr_row_to_grey(const std::uint8_t* bgr, int width, std::uint8_t* grey) {
-  for (int j = 0; j < width; ++j) {
-    const int y = bgr[3 * j] * kBlueToGrey + bgr[3 * j + 1] * kGreenToGrey +
-                  bgr[3 * j + 2] * kRedToGrey + (1 << (kGreyShift - 1));
-    grey[j] = static_cast<std::uint8_t>(y >> kGreyShift);
   }
 }
 
@@ -151,14 +137,17 @@ void pose_grey_window(const cv::Mat& left, cv::Size size, cv::Point2f centre, cv
   const auto fixed = [](float w) { return cvRound(w * static_cast<float>(1 << kSubpixShift)); };
   const int a11 = fixed((1.f - a) * (1.f - b)), a12 = fixed(a * (1.f - b));
   const int a21 = fixed((1.f - a) * b), a22 = fixed(a * b);
-  grey.create(size, CV_8UC1);
-  std::vector<std::uint8_t> row(static_cast<size_t>(size.width) * static_cast<size_t>(cn));
+  // The bilinear patch, then OpenCV's own grey conversion of it (exactly the reference's).
+  cv::Mat patch(size, left.type());
   for (int i = 0; i < size.height; ++i) {
     const std::uint8_t* r0 = left.ptr<std::uint8_t>(iy + i) + static_cast<ptrdiff_t>(ix) * cn;
     const std::uint8_t* r1 = left.ptr<std::uint8_t>(iy + i + 1) + static_cast<ptrdiff_t>(ix) * cn;
-    std::uint8_t* out = cn == 3 ? row.data() : grey.ptr<std::uint8_t>(i);
-    subpix_row(r0, r1, size.width * cn, cn, a11, a12, a21, a22, out);
-    if (cn == 3) bgr_row_to_grey(row.data(), size.width, grey.ptr<std::uint8_t>(i));
+    subpix_row(r0, r1, size.width * cn, cn, a11, a12, a21, a22, patch.ptr<std::uint8_t>(i));
+  }
+  if (cn == 3) {
+    cv::cvtColor(patch, grey, cv::COLOR_BGR2GRAY);
+  } else {
+    grey = patch;
   }
 }
 

@@ -2,8 +2,8 @@
 // reference it must agree with *exactly* (tests/pose/pose_kernels_test.cc): the fast versions
 // repeat the references' integer and float operations in the same order, only without their
 // overheads (OpenCV's getRectSubPix computes every pixel of a window inside the image twice;
-// resize's area path scatters into a buffer, in a thread pool), so the shipped model's answers
-// do not change by a bit.
+// resize's area path goes through a table per source pixel; the matrix expressions allocate),
+// so the shipped model's answers do not change by a bit.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -12,8 +12,9 @@ namespace headloc {
 
 // The grey head window: size pixels around centre (the left image's pixels, bilinear, border
 // pixels repeated where it leaves the image) as cv::getRectSubPix on the 8-bit image followed by
-// cv::cvtColor(BGR2GRAY) for a BGR image. left: CV_8UC1 or CV_8UC3. Windows that reach outside
-// the image take the reference (OpenCV) path.
+// cv::cvtColor(BGR2GRAY) for a BGR image. left: CV_8UC1 or CV_8UC3. The fast one computes the
+// bilinear patch in getRectSubPix's fixed point (weights rounded to 2^-16) once per pixel, then
+// calls cvtColor; windows that reach outside the image take the reference path.
 void pose_grey_window(const cv::Mat& left, cv::Size size, cv::Point2f centre, cv::Mat& grey);
 void pose_grey_window_reference(const cv::Mat& left, cv::Size size, cv::Point2f centre,
                                 cv::Mat& grey);
