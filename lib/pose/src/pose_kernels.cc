@@ -8,6 +8,11 @@
 
 #include <opencv2/imgproc.hpp>
 
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#define HEADLOC_POSE_AREA_AVX2 1
+#endif
+
 // HEADLOC_POSE_CLONES compiles a plain loop twice, for AVX2 and for the baseline x86-64, and the
 // loader picks the clone this processor runs (as lib/stereo/src/simd_clones.h; not under
 // ThreadSanitizer, whose runtime is not ready when the ifunc resolver runs). The file is compiled
@@ -43,10 +48,7 @@ void subpix_row(const std::uint8_t* r0, const std::uint8_t* r1, int n, int cn, i
 }
 
 // cv::saturate_cast<uchar>(float): round to nearest even, then clamp.
-std::uint8_t round_to_u8(float v) {
-  const long r = std::lrint(v);
-  return static_cast<std::uint8_t>(std::clamp(r, 0L, 255L));
-}
+std::uint8_t round_to_u8(float v) { return cv::saturate_cast<std::uint8_t>(v); }
 
 // OpenCV's computeResizeAreaTab for one channel, grouped by destination index: the taps of
 // destination d are first[d] .. first[d + 1] - 1, in the table's order.
@@ -94,6 +96,81 @@ void area_row(const std::uint8_t* s, const AreaTaps& x, float* buf) {
           static_cast<float>(s[x.source[static_cast<size_t>(k)]]) * x.alpha[static_cast<size_t>(k)];
     }
     buf[d] = acc;
+  }
+}
+
+#if defined(HEADLOC_POSE_AREA_AVX2)
+// area_row for eight source rows r0 .. r0 + 7 at once, a row per vector lane: the rows are
+// transposed (8 x 8 blocks) into columns of eight floats, so that each tap is one vector
+// multiply and add, the same products and sums per row and destination as area_row.
+// out: 8 rows of dsize floats.
+__attribute__((target("avx2"))) void area_rows8_avx2(const cv::Mat& src, int r0, const AreaTaps& x,
+                                                     float* columns, float* out) {
+  const int cols = src.cols, dsize = static_cast<int>(x.first.size()) - 1;
+  int c0 = 0;
+  for (; c0 + 8 <= cols; c0 += 8) {
+    __m256 v[8];
+    for (int l = 0; l < 8; ++l) {
+      const __m128i bytes =
+          _mm_loadl_epi64(reinterpret_cast<const __m128i*>(src.ptr<std::uint8_t>(r0 + l) + c0));
+      v[l] = _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(bytes));
+    }
+    const __m256 t0 = _mm256_unpacklo_ps(v[0], v[1]), t1 = _mm256_unpackhi_ps(v[0], v[1]);
+    const __m256 t2 = _mm256_unpacklo_ps(v[2], v[3]), t3 = _mm256_unpackhi_ps(v[2], v[3]);
+    const __m256 t4 = _mm256_unpacklo_ps(v[4], v[5]), t5 = _mm256_unpackhi_ps(v[4], v[5]);
+    const __m256 t6 = _mm256_unpacklo_ps(v[6], v[7]), t7 = _mm256_unpackhi_ps(v[6], v[7]);
+    const __m256 u0 = _mm256_shuffle_ps(t0, t2, 0x44), u1 = _mm256_shuffle_ps(t0, t2, 0xEE);
+    const __m256 u2 = _mm256_shuffle_ps(t1, t3, 0x44), u3 = _mm256_shuffle_ps(t1, t3, 0xEE);
+    const __m256 u4 = _mm256_shuffle_ps(t4, t6, 0x44), u5 = _mm256_shuffle_ps(t4, t6, 0xEE);
+    const __m256 u6 = _mm256_shuffle_ps(t5, t7, 0x44), u7 = _mm256_shuffle_ps(t5, t7, 0xEE);
+    float* at = columns + static_cast<size_t>(c0) * 8;
+    _mm256_storeu_ps(at + 0, _mm256_permute2f128_ps(u0, u4, 0x20));
+    _mm256_storeu_ps(at + 8, _mm256_permute2f128_ps(u1, u5, 0x20));
+    _mm256_storeu_ps(at + 16, _mm256_permute2f128_ps(u2, u6, 0x20));
+    _mm256_storeu_ps(at + 24, _mm256_permute2f128_ps(u3, u7, 0x20));
+    _mm256_storeu_ps(at + 32, _mm256_permute2f128_ps(u0, u4, 0x31));
+    _mm256_storeu_ps(at + 40, _mm256_permute2f128_ps(u1, u5, 0x31));
+    _mm256_storeu_ps(at + 48, _mm256_permute2f128_ps(u2, u6, 0x31));
+    _mm256_storeu_ps(at + 56, _mm256_permute2f128_ps(u3, u7, 0x31));
+  }
+  for (; c0 < cols; ++c0) {
+    for (int l = 0; l < 8; ++l) {
+      columns[static_cast<size_t>(c0) * 8 + static_cast<size_t>(l)] =
+          static_cast<float>(src.ptr<std::uint8_t>(r0 + l)[c0]);
+    }
+  }
+  alignas(32) float lanes[8];
+  for (int d = 0; d < dsize; ++d) {
+    __m256 acc = _mm256_setzero_ps();
+    for (int k = x.first[static_cast<size_t>(d)]; k < x.first[static_cast<size_t>(d) + 1]; ++k) {
+      const __m256 column =
+          _mm256_loadu_ps(columns + static_cast<size_t>(x.source[static_cast<size_t>(k)]) * 8);
+      acc = _mm256_add_ps(acc,
+                          _mm256_mul_ps(column, _mm256_set1_ps(x.alpha[static_cast<size_t>(k)])));
+    }
+    _mm256_store_ps(lanes, acc);
+    for (int l = 0; l < 8; ++l) {
+      out[static_cast<size_t>(l) * static_cast<size_t>(dsize) + static_cast<size_t>(d)] = lanes[l];
+    }
+  }
+}
+#endif
+
+// Every source row through the horizontal taps: src.rows x dsize floats.
+void area_rows(const cv::Mat& src, const AreaTaps& x, std::vector<float>& out) {
+  const auto dsize = static_cast<size_t>(x.first.size() - 1);
+  out.resize(static_cast<size_t>(src.rows) * dsize);
+  int r = 0;
+#if defined(HEADLOC_POSE_AREA_AVX2)
+  if (__builtin_cpu_supports("avx2")) {
+    std::vector<float> columns(static_cast<size_t>(src.cols) * 8);
+    for (; r + 8 <= src.rows; r += 8) {
+      area_rows8_avx2(src, r, x, columns.data(), out.data() + static_cast<size_t>(r) * dsize);
+    }
+  }
+#endif
+  for (; r < src.rows; ++r) {
+    area_row(src.ptr<std::uint8_t>(r), x, out.data() + static_cast<size_t>(r) * dsize);
   }
 }
 
@@ -177,23 +254,20 @@ void pose_resize_area(const cv::Mat& src, cv::Size size, cv::Mat& dst) {
   const AreaTaps y = area_taps(src.rows, size.height, scale_y);
   dst.create(size, CV_8UC1);
   const int w = size.width;
-  std::vector<float> buf(static_cast<size_t>(w)), sum(static_cast<size_t>(w));
-  int buf_row = -1;
+  std::vector<float> rows, sum(static_cast<size_t>(w));
+  area_rows(src, x, rows);
   // ResizeArea_Invoker: rows of the destination in order, each the beta-weighted sum of its
-  // source rows' horizontal sums (a source row shared by two destination rows is summed once:
-  // the same values).
+  // source rows' horizontal sums (each source row's sums computed once: a row shared by two
+  // destination rows has the same values in both).
   for (int dy = 0; dy < size.height; ++dy) {
     for (int k = y.first[static_cast<size_t>(dy)]; k < y.first[static_cast<size_t>(dy) + 1]; ++k) {
-      const int sy = y.source[static_cast<size_t>(k)];
-      if (sy != buf_row) {
-        area_row(src.ptr<std::uint8_t>(sy), x, buf.data());
-        buf_row = sy;
-      }
+      const auto sy = static_cast<size_t>(y.source[static_cast<size_t>(k)]);
+      const float* buf = rows.data() + sy * static_cast<size_t>(w);
       const float beta = y.alpha[static_cast<size_t>(k)];
       if (k == y.first[static_cast<size_t>(dy)]) {
-        scaled_row(buf.data(), beta, w, sum.data());
+        scaled_row(buf, beta, w, sum.data());
       } else {
-        add_scaled_row(buf.data(), beta, w, sum.data());
+        add_scaled_row(buf, beta, w, sum.data());
       }
     }
     auto* d = dst.ptr<std::uint8_t>(dy);
