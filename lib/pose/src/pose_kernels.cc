@@ -28,8 +28,12 @@
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && \
     !defined(HEADLOC_POSE_NO_IFUNC)
 #define HEADLOC_POSE_CLONES __attribute__((target_clones("avx2", "default")))
+// Also an AVX-512 clone (x86-64-v4) where it measured faster (the grey window's rows, the back
+// projection); the others lost with it.
+#define HEADLOC_POSE_CLONES_V4 __attribute__((target_clones("arch=x86-64-v4", "avx2", "default")))
 #else
 #define HEADLOC_POSE_CLONES
+#define HEADLOC_POSE_CLONES_V4
 #endif
 
 namespace headloc {
@@ -38,7 +42,7 @@ namespace {
 // cv::getRectSubPix's fixed point for 8-bit images: weights scaled by 2^16.
 constexpr int kSubpixShift = 16;
 // One row of getRectSubPix's inside case: n = width * channels values, cn the channel step.
-HEADLOC_POSE_CLONES
+HEADLOC_POSE_CLONES_V4
 void subpix_row(const std::uint8_t* r0, const std::uint8_t* r1, int n, int cn, int a11, int a12,
                 int a21, int a22, std::uint8_t* out) {
   for (int j = 0; j < n; ++j) {
@@ -395,7 +399,7 @@ void project_block8(const float* xs, const float* evt, size_t step, int n, doubl
   for (int c = 0; c < kLanes; ++c) out[c] = s0[c] + s1[c] + s2[c] + s3[c];
 }
 
-HEADLOC_POSE_CLONES
+HEADLOC_POSE_CLONES_V4
 void back_project(const float* coeffs, int k, const float* ev, size_t step, int n, double* acc) {
   for (int j = 0; j < n; ++j) acc[j] = 0.0;
   for (int i = 0; i < k; ++i) {
