@@ -1060,6 +1060,8 @@ TEST(PoseEstimator, FastKernelsGiveTheShippedModelsAnswersToTheBit) {
       ASSERT_EQ(ff.has_value(), fr.has_value());
       if (ff) {
         ASSERT_EQ(cv::norm(ff->values, fr->values, cv::NORM_INF), 0.0) << v << " " << s;
+        EXPECT_EQ(ff->measured_share, fr->measured_share);
+        EXPECT_EQ(ff->reference_depth_m, fr->reference_depth_m);
       }
       const auto a = fast.estimate(dr.disparity, dr.valid, view.scene.left, c);
       const auto b = ref.estimate(dr.disparity, dr.valid, view.scene.left, c);

@@ -148,7 +148,8 @@ std::optional<double> reference_depth(const cv::Mat& disparity, const cv::Mat& m
 // The seed's features: the mean normalised depth of each inner grid cell over its measured
 // pixels (+1 without any) into values[0 .. inner^2); returns the measured share of the inner cells.
 double depth_cells(const cv::Mat& disparity, const cv::Mat& measured, const HeadWindow& w,
-                   double fb, double z_ref, const PoseFeatureOptions& options, float* values) {
+                   double fb, double z_ref, const PoseFeatureOptions& options, PoseKernels kernels,
+                   float* values) {
   const int g = options.grid, b = options.border, inner = g - 2 * b;
   std::vector<double> sum(static_cast<size_t>(inner * inner), 0.0);
   std::vector<int> count(sum.size(), 0);
@@ -160,20 +161,55 @@ double depth_cells(const cv::Mat& disparity, const cv::Mat& measured, const Head
     const int col = static_cast<int>((u + 0.5 - w.u0) / cell) - b;
     cols[static_cast<size_t>(u - w.inside.x)] = col >= 0 && col < inner ? col : -1;
   }
-  for (int v = w.inside.y; v < w.inside.y + w.inside.height; ++v) {
+  if (kernels == PoseKernels::kReference) {
+    // One pixel at a time, each addition through memory.
+    for (int v = w.inside.y; v < w.inside.y + w.inside.height; ++v) {
+      const int row = static_cast<int>((v + 0.5 - w.v0) / cell) - b;
+      if (row < 0 || row >= inner) continue;
+      const float* d = disparity.ptr<float>(v);
+      const std::uint8_t* m = mask_row(measured, v);
+      for (int u = w.inside.x; u < w.inside.x + w.inside.width; ++u) {
+        const int col = cols[static_cast<size_t>(u - w.inside.x)];
+        if (col < 0 || !measured_at(d, m, u)) continue;
+        ++inner_measured;
+        const double n =
+            std::clamp((fb / static_cast<double>(d[u]) - z_ref) * inv_range, -1.0, 1.0);
+        const size_t k =
+            static_cast<size_t>(row) * static_cast<size_t>(inner) + static_cast<size_t>(col);
+        sum[k] += n;
+        ++count[k];
+      }
+    }
+  }
+  // The fast loop: the runs of image columns in one cell column, each cell's sum kept in a
+  // register along its run (the same additions in the same order as one pixel at a time).
+  std::vector<int> run_end(cols.size());
+  for (size_t i = cols.size(); i-- > 0;) {
+    run_end[i] =
+        i + 1 < cols.size() && cols[i + 1] == cols[i] ? run_end[i + 1] : static_cast<int>(i) + 1;
+  }
+  for (int v = w.inside.y; v < w.inside.y + w.inside.height && kernels == PoseKernels::kFast; ++v) {
     const int row = static_cast<int>((v + 0.5 - w.v0) / cell) - b;
     if (row < 0 || row >= inner) continue;
-    const float* d = disparity.ptr<float>(v);
-    const std::uint8_t* m = mask_row(measured, v);
-    for (int u = w.inside.x; u < w.inside.x + w.inside.width; ++u) {
-      const int col = cols[static_cast<size_t>(u - w.inside.x)];
-      if (col < 0 || !measured_at(d, m, u)) continue;
-      ++inner_measured;
-      const double n = std::clamp((fb / static_cast<double>(d[u]) - z_ref) * inv_range, -1.0, 1.0);
-      const size_t k =
-          static_cast<size_t>(row) * static_cast<size_t>(inner) + static_cast<size_t>(col);
-      sum[k] += n;
-      ++count[k];
+    const float* d = disparity.ptr<float>(v) + w.inside.x;
+    const std::uint8_t* m = measured.empty() ? nullptr : mask_row(measured, v) + w.inside.x;
+    for (int i = 0; i < w.inside.width;) {
+      const int col = cols[static_cast<size_t>(i)], end = run_end[static_cast<size_t>(i)];
+      if (col >= 0) {
+        const size_t k =
+            static_cast<size_t>(row) * static_cast<size_t>(inner) + static_cast<size_t>(col);
+        double s = sum[k];
+        int c = count[k];
+        for (int u = i; u < end; ++u) {
+          if (!measured_at(d, m, u)) continue;
+          s += std::clamp((fb / static_cast<double>(d[u]) - z_ref) * inv_range, -1.0, 1.0);
+          ++c;
+        }
+        inner_measured += c - count[k];
+        sum[k] = s;
+        count[k] = c;
+      }
+      i = end;
     }
   }
   for (size_t k = 0; k < sum.size(); ++k) {
@@ -289,7 +325,7 @@ std::optional<PoseFeatures> extract_pose_features(const cv::Mat& disparity, cons
   out.window = w->rect;
   out.reference_depth_m = *z_ref;
   if (with_depth_cells) {
-    out.measured_share = depth_cells(disparity, measured, *w, fb, *z_ref, options, values);
+    out.measured_share = depth_cells(disparity, measured, *w, fb, *z_ref, options, kernels, values);
   } else {
     std::fill(values, values + pose_depth_feature_count(options), 0.f);
     out.measured_share = 0.0;
