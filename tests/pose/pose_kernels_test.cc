@@ -3,7 +3,9 @@
 // INTER_AREA, the basis row against its eight partial sums written out as before, the basis dot
 // products against the column-by-column sums. (The shipped model end to end, fast against
 // reference kernels on rendered views: tests/pose/pose_test.cc.)
+#include <bit>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <random>
 #include <vector>
@@ -146,7 +148,7 @@ TEST(PoseKernels, BasisRowMatchesItsEightPartialSumsToTheBit) {
     rbf_row_eight_sums(x.ptr<float>(0), centres, 1.0 / k, lanes.data());
     pose_rbf_row_reference(x.ptr<float>(0), centres, 1.0 / k, ref.data());
     for (size_t j = 0; j < fast.size(); ++j) {
-      ASSERT_EQ(std::memcmp(&fast[j], &lanes[j], sizeof(double)), 0)
+      ASSERT_EQ(std::bit_cast<std::uint64_t>(fast[j]), std::bit_cast<std::uint64_t>(lanes[j]))
           << k << " " << j << ": " << fast[j] << " against " << lanes[j];
       EXPECT_NEAR(fast[j], ref[j], 1e-6 * std::max(ref[j], 1e-3));
     }
@@ -169,9 +171,8 @@ TEST(PoseKernels, BasisDotsMatchTheColumnByColumnSumsToTheBit) {
     pose_basis_dots(phi.data(), padded, fast.data());
     pose_basis_dots_reference(phi.data(), w, ref.data());
     for (int c = 0; c < cols; ++c) {
-      EXPECT_EQ(
-          std::memcmp(&fast[static_cast<size_t>(c)], &ref[static_cast<size_t>(c)], sizeof(double)),
-          0)
+      EXPECT_EQ(std::bit_cast<std::uint64_t>(fast[static_cast<size_t>(c)]),
+                std::bit_cast<std::uint64_t>(ref[static_cast<size_t>(c)]))
           << cols << " columns, column " << c;
     }
     for (int c = cols; c < padded.cols; ++c) EXPECT_EQ(fast[static_cast<size_t>(c)], 0.0);

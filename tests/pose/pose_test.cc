@@ -1051,7 +1051,8 @@ TEST(PoseEstimator, FastKernelsGiveTheShippedModelsAnswersToTheBit) {
     ref_options.kernels = PoseKernels::kReference;
     const PoseEstimator fast(model, cam), ref(model, cam, ref_options);
     for (int s = 0; s < 9; ++s) {
-      const cv::Vec3d shift(0.0075 * (s % 3 - 1), 0.0075 * (s / 3 - 1), 0.01 * (s % 2));
+      const int sx = s % 3 - 1, sy = s / 3 - 1, sz = s % 2;  // a 3 x 3 grid, every other deeper
+      const cv::Vec3d shift(0.0075 * sx, 0.0075 * sy, 0.01 * sz);
       const cv::Vec3d c = view.center_given + shift * (1 + s % 2);
       const auto ff = extract_pose_features(dr.disparity, dr.valid, view.scene.left, cam, c,
                                             model.feature_options(), true, PoseKernels::kFast);

@@ -876,7 +876,8 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m, double 
       CV_Assert(krr_all_.cols <= static_cast<int>(all.size()));
       pose_basis_dots(p, krr_all_, all.data());
       const auto take = [&](int at, double* out, int cols) {
-        for (int c = 0; c < cols; ++c) out[c] = all[static_cast<size_t>(at + c)];
+        for (int c = 0; c < cols; ++c)
+          out[c] = all[static_cast<size_t>(at) + static_cast<size_t>(c)];
       };
       take(0, angle.data(), 3);
       if (all_experts_ >= 0) take(all_experts_, expert.data(), 2);

@@ -383,7 +383,8 @@ void project_block8(const float* xs, const float* evt, size_t step, int n, doubl
     const float* r1 = r0 + step;
     const float* r2 = r1 + step;
     const float* r3 = r2 + step;
-    const double a0 = xs[i], a1 = xs[i + 1], a2 = xs[i + 2], a3 = xs[i + 3];
+    const double a0 = static_cast<double>(xs[i]), a1 = static_cast<double>(xs[i + 1]);
+    const double a2 = static_cast<double>(xs[i + 2]), a3 = static_cast<double>(xs[i + 3]);
     for (int c = 0; c < kLanes; ++c) {
       s0[c] += a0 * static_cast<double>(r0[c]);
       s1[c] += a1 * static_cast<double>(r1[c]);
@@ -393,7 +394,7 @@ void project_block8(const float* xs, const float* evt, size_t step, int n, doubl
   }
   for (; i < n; ++i) {
     const float* r = evt + static_cast<size_t>(i) * step;
-    const double a = xs[i];
+    const double a = static_cast<double>(xs[i]);
     for (int c = 0; c < kLanes; ++c) s0[c] += a * static_cast<double>(r[c]);
   }
   for (int c = 0; c < kLanes; ++c) out[c] = s0[c] + s1[c] + s2[c] + s3[c];
@@ -403,7 +404,7 @@ HEADLOC_POSE_CLONES_V4
 void back_project(const float* coeffs, int k, const float* ev, size_t step, int n, double* acc) {
   for (int j = 0; j < n; ++j) acc[j] = 0.0;
   for (int i = 0; i < k; ++i) {
-    const double a = coeffs[i];
+    const double a = static_cast<double>(coeffs[i]);
     const float* r = ev + static_cast<size_t>(i) * step;
     for (int j = 0; j < n; ++j) acc[j] += a * static_cast<double>(r[j]);
   }
