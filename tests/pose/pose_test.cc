@@ -1043,7 +1043,8 @@ TEST(PoseEstimator, FastKernelsGiveTheShippedModelsAnswersToTheBit) {
   for (int v = 0; v < 16; ++v) {
     so.min_depth_m = 0.7 + 0.2 * v;
     so.max_depth_m = so.min_depth_m + 0.2;
-    const PoseView view = render_pose_view(heads(), {2, 3}, 7000 + v, 0, 17, textures(), so);
+    const PoseView view =
+        render_pose_view(bundled_heads(), {2, 3}, 7000 + v, 0, 17, workcell_textures(), so);
     DisparityEngine engine(LocatePipelineOptions::workcell_defaults().disparity);
     const DisparityResult dr = engine.compute(view.scene.left, view.scene.right);
     const PoseCamera cam = PoseCamera::from_rig(view.scene.rig);
