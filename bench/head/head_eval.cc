@@ -34,6 +34,7 @@
 //             [--check-scenes C] [--check-first-seed S2] [--max-disparity N|auto]
 //             [--verifier-features 21] [--exclude-features NAME,NAME,...]
 //             [--variant FILE:N[:NAME,...]]... [--family-holdout]
+//             [--train-mix border:B,near:N]
 //     Trains the head verifier (lib/head/include/headloc/head/head_verifier.h) on TRAIN-domain
 //     scenes only: the regression on seeds S..S+N-1, Platt scaling and the threshold (at most F
 //     false heads per frame, 0.02 by default) on seeds S+N..S+N+M-1, then the threshold check on
@@ -45,6 +46,9 @@
 //     no tree split). --variant FILE:N[:NAME,...] trains one more model (N features, 0 = all,
 //     without NAMEs) on the same measured frames. --family-holdout prints, per model, the
 //     leave-one-family-out figures (each TRAIN lighting and mounting held out in turn).
+//     --train-mix border:B,near:N draws a share B of the fit and validation scenes (by a hash of
+//     the seed) with every person at the border place and a share N with heads 0.7-2 m away
+//     (TRAIN's families all the same; the threshold check scenes are not mixed).
 //   head_eval --workcell --recheck-verifier IN.yml --out OUT.yml [--max-disparity N|auto]
 //             [--check-scenes C] [--check-first-seed S2] [--target-false-heads F]
 //     The threshold check of IN repeated at another range: OUT is IN with the threshold raised
@@ -482,7 +486,24 @@ struct WorkcellArgs {
   // --place NAME: every person at that place (a development set); --head-depth MIN:MAX.
   std::vector<WorkcellPlace> places;
   WorkcellSceneOptions scene_options;
+  // --train-mix border:B,near:N (with --train-verifier): a share B of the fit and validation
+  // scenes drawn with every person at the border place, a share N with heads 0.7-2 m away (TRAIN
+  // places), the rest as before; the threshold check scenes are never mixed.
+  double mix_border = 0, mix_near = 0;
 };
+
+// Which of the mixed kinds training scene seed is: 0 as before, 1 border, 2 near. A hash of the
+// seed alone (splitmix64), independent of the floor variant (k mod 4) and of the scene's draw.
+int training_mix_kind(std::uint64_t seed, double border, double near) {
+  std::uint64_t z = seed + 0x9E3779B97F4A7C15ULL * 0x6D1Dull;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  z ^= z >> 31;
+  const double u = static_cast<double>(z >> 11) * 0x1.0p-53;
+  if (u < border) return 1;
+  if (u < border + near) return 2;
+  return 0;
+}
 
 WorkcellPlace parse_place(const std::string& n) {
   const std::vector<std::pair<std::string, WorkcellPlace>> names = {
@@ -594,6 +615,23 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       a.scene_options.min_head_depth_m = std::stod(v.substr(0, c));
       a.scene_options.max_head_depth_m = std::stod(v.substr(c + 1));
       a.scene_options.validate();
+    } else if (k == "--train-mix") {
+      for (const std::string& item : split_names(next())) {
+        const size_t c = item.find(':');
+        if (c == std::string::npos)
+          throw OptionError("--train-mix " + item + ": expected KIND:SHARE");
+        const std::string kind = item.substr(0, c);
+        const double share = std::stod(item.substr(c + 1));
+        if (!(share >= 0 && share <= 1))
+          throw OptionError("--train-mix " + item + ": share in 0..1");
+        if (kind == "border")
+          a.mix_border = share;
+        else if (kind == "near")
+          a.mix_near = share;
+        else
+          throw OptionError("--train-mix " + item + ": expected border or near");
+      }
+      if (a.mix_border + a.mix_near > 1) throw OptionError("--train-mix: shares sum above 1");
     } else {
       throw OptionError("unknown option " + k + " (with --workcell)");
     }
@@ -603,6 +641,8 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
     if (!a.seed_given) a.first_seed = 7000;
     if (!a.scenes_given) a.scenes = 600;
     a.domains = {WorkcellDomain::kTrain};  // never the TEST families
+  } else if (a.mix_border > 0 || a.mix_near > 0) {
+    throw OptionError("--train-mix needs --train-verifier");
   }
   if (!a.recheck.empty()) {
     if (a.train) throw OptionError("--recheck-verifier and --train-verifier exclude each other");
@@ -987,7 +1027,11 @@ void train_one_verifier(const WorkcellArgs& args, const HeadLocatorOptions& ho,
                                      : std::string())) +
       (variant.features ? " --verifier-features " + std::to_string(variant.features)
                         : std::string()) +
-      (excluded_list.empty() ? std::string() : " --exclude-features " + excluded_list);
+      (excluded_list.empty() ? std::string() : " --exclude-features " + excluded_list) +
+      (args.mix_border > 0 || args.mix_near > 0
+           ? " --train-mix border:" + significant(args.mix_border) +
+                 ",near:" + significant(args.mix_near)
+           : std::string());
   model.provenance["excluded_features"] = excluded_list.empty() ? "none" : excluded_list;
   model.provenance["disparity_range"] =
       ranges.describe() + " for the fit, the validation and the threshold check";
@@ -1055,9 +1099,16 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   }
   TrainingFrames tf;
   const int total = args.scenes + args.validation_scenes;
+  std::array<int, 3> mixed_scenes{};  // as before, border, near
   for (int k = 0; k < total; ++k) {
     const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
-    const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
+    const int mix = training_mix_kind(seed, args.mix_border, args.mix_near);
+    WorkcellDomainSpec mixed = spec;
+    WorkcellSceneOptions so;
+    if (mix == 1) mixed.places = {WorkcellPlace::kBorder};
+    if (mix == 2) so.min_head_depth_m = 0.7, so.max_head_depth_m = 2.0;
+    mixed_scenes[mix] += 1;
+    const WorkcellScene ws = random_workcell_scene(mixed, k, seed, tex, lib, so);
     const SyntheticScene scene = render_scene(ws.options, tex);
     std::vector<TrainingFloor> floors = {TrainingFloor::kRig};
     if (training_floor(k) != TrainingFloor::kRig) floors.push_back(training_floor(k));
@@ -1071,6 +1122,10 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
     std::cerr << "\rscene " << k + 1 << " of " << total << std::flush;
   }
   std::cerr << "\n";
+  if (args.mix_border > 0 || args.mix_near > 0) {
+    std::cout << "training mix: " << mixed_scenes[0] << " scenes as before, " << mixed_scenes[1]
+              << " at the border place, " << mixed_scenes[2] << " with heads 0.7-2 m away\n";
+  }
   // How many visible heads the search offers at all (the verifier can only keep those).
   int required = 0, offered = 0, candidates = 0;
   for (const auto* set : {&tf.fit, &tf.validation}) {
