@@ -852,6 +852,7 @@ int recheck_verifier(const WorkcellArgs& args, HeadLocatorOptions ho,
     throw OptionError("--recheck-verifier and --out name different numbers of files");
   }
   std::vector<HeadVerifier> models;
+  models.reserve(ins.size());
   for (const std::string& in : ins) models.push_back(read_head_verifier(in));
   const std::vector<VerifierFrame> check = check_frames(args, ho, ranges, skin, tex, lib);
   const std::string range =
