@@ -421,6 +421,104 @@ void render(const std::string& out, const std::string& heads_dir, const std::str
             << s.samples[0].size() << " samples, " << static_cast<int>(s.seconds) << " s\n";
 }
 
+// --score-views M --alignment-variants 1,2,3,2a,3s2: the run-time estimator with model M (no
+// training) on rendered views, one row per estimator variant: N alignment steps
+// (PoseEstimatorOptions::alignment_steps), "a" the mean of the moved windows' angles
+// (average_aligned), "sX" no further step once the predicted offset is under X mm
+// (alignment_stop_m); "0" the first window alone (align off).
+std::vector<std::pair<std::string, PoseEstimatorOptions>> alignment_variants(
+    const std::string& text) {
+  std::vector<std::pair<std::string, PoseEstimatorOptions>> out;
+  std::stringstream ss(text);
+  for (std::string item; std::getline(ss, item, ',');) {
+    PoseEstimatorOptions o;
+    size_t at = 0;
+    try {
+      o.alignment_steps = std::stoi(item, &at);
+    } catch (const std::exception&) {
+      at = 0;
+    }
+    if (at == 0) {
+      throw OptionError("--alignment-variants '" + item + "': expected e.g. 1, 2, 3a, 3s2");
+    }
+    if (o.alignment_steps == 0) {
+      o.align = false;
+      o.alignment_steps = 1;
+    }
+    while (at < item.size()) {
+      if (item[at] == 'a') {
+        o.average_aligned = true;
+        ++at;
+      } else if (item[at] == 's' && at + 1 < item.size()) {
+        size_t used = 0;
+        o.alignment_stop_m = std::stod(item.substr(at + 1), &used) / 1000.0;
+        at += 1 + used;
+      } else {
+        throw OptionError("--alignment-variants '" + item + "': expected e.g. 1, 2, 3a, 3s2");
+      }
+    }
+    o.validate();
+    out.emplace_back(item, o);
+  }
+  if (out.empty()) throw OptionError("--alignment-variants: empty");
+  return out;
+}
+
+void score_views(const std::string& model_path, const std::string& variants_text,
+                 const std::string& heads_dir, const std::string& ids, int first, int people,
+                 int views, std::uint64_t seed, int threads, bool table) {
+  const PoseModel m = PoseModel::read(model_path);
+  const auto variants = alignment_variants(variants_text);
+  const HeadLibrary heads = load_head_library(heads_dir, kIctHeadVertices);
+  const SyntheticTextures textures = load_workcell_textures("data/faces");
+  PoseDataOptions d;
+  d.scene.threads = threads;
+  d.scene.identities_per_person = 3;
+  d.base_identities = parse_identity_list(ids, "--identities");
+  d.first_person = first;
+  d.people = people;
+  d.views_per_person = views;
+  d.seed = seed;
+  std::vector<PoseEstimatorOptions> options;
+  for (const auto& v : variants) options.push_back(v.second);
+  const auto t0 = std::chrono::steady_clock::now();
+  const PoseViewScores sc = score_pose_views(
+      m, heads, textures, d,
+      [](const std::string& l) { std::cerr << kProgram << ": " << l << "\n"; }, options);
+  std::printf(
+      "%s on identities %s, persons %d..%d x %d views, seed %llu: %zu views with "
+      "features of %d, %.0f s\n",
+      model_path.c_str(), ids.c_str(), first, first + people - 1, views,
+      static_cast<unsigned long long>(seed), sc.views.size(), sc.rendered,
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  for (size_t i = 0; i < variants.size(); ++i) {
+    const std::vector<PoseEstimate>& est = sc.variant_estimates[i];
+    double looks = 0.0, left_mm = 0.0, given_mm = 0.0;
+    for (size_t j = 0; j < est.size(); ++j) {
+      looks += est[j].alignment_looks;
+      const cv::Vec3d& o = sc.views[j].window_offset_m;
+      // The window the angles came from: moved by the estimate's offset (clamped as the
+      // estimator does) when it looked at a moved window.
+      const double lim = options[i].max_alignment_m;
+      const cv::Vec2d mv = est[j].aligned
+                               ? cv::Vec2d(std::clamp(est[j].window_offset_m[0], -lim, lim),
+                                           std::clamp(est[j].window_offset_m[1], -lim, lim))
+                               : cv::Vec2d(0, 0);
+      given_mm += 1000.0 * std::hypot(o[0], o[1]);
+      left_mm += 1000.0 * std::hypot(o[0] - mv[0], o[1] - mv[1]);
+    }
+    const double count = est.empty() ? 1.0 : static_cast<double>(est.size());
+    const std::vector<PoseErrorRow> er = pose_error_table(sc.views, est);
+    std::printf("steps %-6s looks %.2f |x,y offset| %.1f -> %.1f mm ", variants[i].first.c_str(),
+                1.0 + looks / count, given_mm / count, left_mm / count);
+    print_error_line("", "", er);
+    if (table) {
+      std::cout << format_pose_error_table(er);
+    }
+  }
+  std::fflush(stdout);
+}
+
 int run(int argc, char** argv) {
   LearnArgs a;
   std::string render_out, heads = "../shared/data/ict-facekit/FaceXModel", ids = "0,1,4-25";
@@ -428,7 +526,7 @@ int run(int argc, char** argv) {
   int first = 0, render_people = 36, render_views = 6, threads = 2;
   std::uint64_t seed = 1;
   bool mirror = false;
-  std::string score;
+  std::string score, score_model, variants = "0,1,2,3";
   Nuisance nuisance;
   bool no_sensor_effects = false;
   po::options_description desc("Options");
@@ -488,7 +586,14 @@ int run(int argc, char** argv) {
       "seen-views", po::bool_switch(&a.seen_views),
       "score the fit persons' views beyond --views-per-person")(
       "save", po::value(&a.save), "write the (last) model to this file")(
-      "score", po::value(&score), "only score this model file on --eval (its feature set)");
+      "score", po::value(&score), "only score this model file on --eval (its feature set)")(
+      "score-views", po::value(&score_model),
+      "only score this model file with the run-time estimator on rendered views (--heads, "
+      "--identities, --first-person, --render-people x --render-views, --seed), one row per "
+      "--alignment-variants")(
+      "alignment-variants", po::value(&variants)->default_value(variants),
+      "with --score-views: estimator variants, e.g. 0,1,2,3,2a,3s2 (0: no alignment; N steps; "
+      "a: mean of the moved windows' angles; sX: stop under X mm)");
   po::variables_map vm;
   if (!app::parse_command_line(argc, argv, desc, vm, std::string(kProgram) + " [options]")) {
     return app::kExitSuccess;
@@ -497,6 +602,11 @@ int run(int argc, char** argv) {
     nuisance.sensor_effects = !no_sensor_effects;
     render(render_out, heads, ids, first, render_people, render_views, mirror, seed, threads,
            nuisance);
+    return app::kExitSuccess;
+  }
+  if (!score_model.empty()) {
+    score_views(score_model, variants, heads, ids, first, render_people, render_views, seed,
+                threads, a.table);
     return app::kExitSuccess;
   }
   if (!score.empty()) {

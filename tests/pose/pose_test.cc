@@ -1032,6 +1032,92 @@ TEST(PoseEstimator, ShippedModelMovesTheWindowTowardsTheHeadCentre) {
             << given / n * 1000 << " mm given, " << moved / n * 1000 << " mm after the move\n";
 }
 
+// The iterated alignment (PoseEstimatorOptions::alignment_steps, docs/pose.md "Sixth pass") on
+// rendered held-back views with a 2 cm centre error: 1 step is the fourth pass's estimator to the
+// bit (written out here: the offset of the given window, one move clamped to max_alignment_m, the
+// look there); 2 steps move again by the offset that look predicts and answer differently; the
+// mean of the moved windows' angles is the mean of those two looks; a stop threshold above every
+// predicted offset leaves 1 step. Bad options are rejected.
+TEST(PoseEstimator, IteratedAlignmentStepsAgainAndOneStepIsTheFourthPassToTheBit) {
+  const PoseModel model = PoseModel::read(kModels / "pose_default.yml.gz");
+  ASSERT_TRUE(model.aligns());
+  PoseSceneOptions so;
+  so.min_depth_m = 1.0;
+  so.max_depth_m = 2.5;
+  int n = 0, changed = 0;
+  for (int v = 0; v < 8; ++v) {
+    PoseView view =
+        render_pose_view(bundled_heads(), {2, 3}, 6100 + v / 4, v % 4, 19, workcell_textures(), so);
+    const double d = 0.02;
+    const cv::Vec3d err[4] = {{d, 0, 0}, {-d, 0, 0}, {0, d, 0}, {0, -d, 0}};
+    view.center_given = view.center_true + err[v % 4];
+    DisparityEngine engine(LocatePipelineOptions::workcell_defaults().disparity);
+    const DisparityResult dr = engine.compute(view.scene.left, view.scene.right);
+    const PoseCamera cam = PoseCamera::from_rig(view.scene.rig);
+    const cv::Mat& left = view.scene.left;
+    const cv::Vec3d c = view.center_given;
+    PoseEstimatorOptions one, two, two_mean, stop;
+    two.alignment_steps = two_mean.alignment_steps = 2;
+    two_mean.average_aligned = true;
+    stop.alignment_steps = 3;
+    stop.alignment_stop_m = 0.05;
+    const auto e1 = PoseEstimator(model, cam, one).estimate(dr.disparity, dr.valid, left, c);
+    if (!e1) continue;
+    ASSERT_TRUE(e1->aligned);
+    ++n;
+    // The fourth pass's two looks, written out.
+    const auto f = extract_pose_features(dr.disparity, dr.valid, left, cam, c,
+                                         model.feature_options(), model.uses_depth_cells());
+    ASSERT_TRUE(f);
+    const cv::Vec2d off = model.predict_window_offset(f->values);
+    const double lim = one.max_alignment_m;
+    const cv::Vec3d moved(c[0] - std::clamp(off[0], -lim, lim),
+                          c[1] - std::clamp(off[1], -lim, lim), c[2]);
+    const auto g =
+        extract_pose_features(dr.disparity, dr.valid, left, cam, moved, model.feature_options());
+    ASSERT_TRUE(g);
+    const PoseEstimate before = model.predict(g->values, g->reference_depth_m, g->measured_share);
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_EQ(e1->angles_deg[k], before.angles_deg[k]) << v << " angle " << k;
+      EXPECT_EQ(e1->sigma_deg[k], before.sigma_deg[k]) << v << " angle " << k;
+      EXPECT_EQ(e1->confidence[k], before.confidence[k]) << v << " angle " << k;
+    }
+    EXPECT_EQ(e1->window_offset_m, off);
+    EXPECT_EQ(e1->alignment_looks, 1);
+    // Two steps: the window moved again by the offset the first moved look predicts.
+    const auto e2 = PoseEstimator(model, cam, two).estimate(dr.disparity, dr.valid, left, c);
+    ASSERT_TRUE(e2);
+    EXPECT_EQ(e2->alignment_looks, 2);
+    const cv::Vec2d second(std::clamp(off[0], -lim, lim) + before.window_offset_m[0],
+                           std::clamp(off[1], -lim, lim) + before.window_offset_m[1]);
+    EXPECT_EQ(e2->window_offset_m, second);
+    changed += e2->angles_deg != e1->angles_deg ? 1 : 0;
+    const auto m2 = PoseEstimator(model, cam, two_mean).estimate(dr.disparity, dr.valid, left, c);
+    ASSERT_TRUE(m2);
+    EXPECT_EQ(m2->angles_deg, (e1->angles_deg + e2->angles_deg) * 0.5);
+    EXPECT_EQ(m2->sigma_deg, e2->sigma_deg);
+    // A stop threshold of 5 cm: no second move unless the first moved look predicts more.
+    const auto s3 = PoseEstimator(model, cam, stop).estimate(dr.disparity, dr.valid, left, c);
+    ASSERT_TRUE(s3);
+    if (std::abs(before.window_offset_m[0]) < 0.05 && std::abs(before.window_offset_m[1]) < 0.05) {
+      EXPECT_EQ(s3->alignment_looks, 1);
+      EXPECT_EQ(s3->angles_deg, e1->angles_deg);
+    }
+  }
+  ASSERT_GE(n, 6);
+  EXPECT_GE(changed, n - 1) << "2 steps changed the angles of " << changed << " of " << n;
+  PoseEstimatorOptions bad;
+  bad.alignment_steps = 0;
+  EXPECT_THROW(bad.validate(), OptionError);
+  bad.alignment_steps = 4;
+  EXPECT_THROW(bad.validate(), OptionError);
+  bad.alignment_steps = 2;
+  bad.alignment_stop_m = -0.001;
+  EXPECT_THROW(bad.validate(), OptionError);
+  bad.alignment_stop_m = 0.06;
+  EXPECT_THROW(bad.validate(), OptionError);
+}
+
 // The fast kernels (pose_kernels.h) answer as the references do, to the bit, with the shipped
 // model on rendered held-back views at 0.7-4 m, each at 9 given centres (the view's and 8 more
 // shifted by up to 1.5 cm: windows at other sub-pixel positions and sizes): the features of both

@@ -128,6 +128,10 @@ void PoseEstimatorOptions::validate() const {
                  str(min_measured_share), "0..1");
   require_option(max_alignment_m >= 0 && max_alignment_m <= 0.2, "max_alignment_m",
                  str(max_alignment_m), "0..0.2");
+  require_option(alignment_steps >= 1 && alignment_steps <= 3, "alignment_steps",
+                 std::to_string(alignment_steps), "1..3");
+  require_option(alignment_stop_m >= 0 && alignment_stop_m <= 0.05, "alignment_stop_m",
+                 str(alignment_stop_m), "0..0.05");
 }
 
 cv::Mat PoseModel::project(const cv::Mat& features, double* reconstruction,
@@ -1153,8 +1157,8 @@ std::optional<PoseEstimate> PoseEstimator::estimate(const cv::Mat& disparity,
   if (model_.aligns() && options_.align) {
     // The first look only gives the window's offset: without weight on the depth cells it
     // skips them. The second look is at the window moved back by the offset (at most
-    // max_alignment_m per axis); when that one has too little depth, the first window's
-    // estimate as without alignment.
+    // max_alignment_m per axis), and with alignment_steps > 1 each further look at the window
+    // moved again by the offset the last one predicted.
     const bool depth = model_.uses_depth_cells();
     const std::optional<PoseFeatures> f =
         extract_pose_features(disparity, measured, left, camera_, center_left, fo, depth, kernels);
@@ -1164,18 +1168,39 @@ std::optional<PoseEstimate> PoseEstimator::estimate(const cv::Mat& disparity,
             ? model_.predict(f->values, f->reference_depth_m, f->measured_share, kernels)
                   .window_offset_m
             : model_.predict_window_offset(f->values);
+    // Step k looks at the window moved back by the sum of the offsets predicted so far (each
+    // look at a moved window predicts the offset left), at most max_alignment_m per axis from
+    // the given centre; a moved window with too little depth ends the steps (none: the first
+    // window's estimate as without alignment).
     const double lim = options_.max_alignment_m;
-    const cv::Vec3d moved(center_left[0] - std::clamp(offset[0], -lim, lim),
-                          center_left[1] - std::clamp(offset[1], -lim, lim), center_left[2]);
-    const std::optional<PoseFeatures> g =
-        extract_pose_features(disparity, measured, left, camera_, moved, fo, true, kernels);
-    if (g && g->measured_share >= options_.min_measured_share) {
+    cv::Vec2d total = offset, next = offset;
+    cv::Vec3d angle_sum(0, 0, 0);
+    for (int step = 1; step <= options_.alignment_steps; ++step) {
+      if (step > 1 && std::abs(next[0]) < options_.alignment_stop_m &&
+          std::abs(next[1]) < options_.alignment_stop_m) {
+        break;
+      }
+      const cv::Vec2d move = step == 1 ? offset
+                                       : cv::Vec2d(std::clamp(total[0], -lim, lim) + next[0],
+                                                   std::clamp(total[1], -lim, lim) + next[1]);
+      const cv::Vec3d moved(center_left[0] - std::clamp(move[0], -lim, lim),
+                            center_left[1] - std::clamp(move[1], -lim, lim), center_left[2]);
+      const std::optional<PoseFeatures> g =
+          extract_pose_features(disparity, measured, left, camera_, moved, fo, true, kernels);
+      if (!g || g->measured_share < options_.min_measured_share) break;
       e = model_.predict(g->values, g->reference_depth_m, g->measured_share, kernels);
+      total = move;
+      next = e->window_offset_m;
+      angle_sum += e->angles_deg;
       e->aligned = true;
-    } else {
-      e = single();
+      e->alignment_looks = step;
     }
-    if (e) e->window_offset_m = offset;
+    if (!e) {
+      e = single();
+    } else if (options_.average_aligned && e->alignment_looks > 1) {
+      e->angles_deg = angle_sum * (1.0 / e->alignment_looks);
+    }
+    if (e) e->window_offset_m = total;
   } else {
     e = single();
   }

@@ -530,7 +530,8 @@ std::string format_pose_error_table(const std::vector<PoseErrorRow>& rows) {
 
 PoseViewScores score_pose_views(const PoseModel& model, const HeadLibrary& heads,
                                 const SyntheticTextures& textures, PoseDataOptions data,
-                                const std::function<void(const std::string&)>& progress) {
+                                const std::function<void(const std::string&)>& progress,
+                                std::vector<PoseEstimatorOptions> variants) {
   data.mirror = false;
   data.jitter_copies = 0;
   data.test_shift_m = 0.0;
@@ -539,6 +540,8 @@ PoseViewScores score_pose_views(const PoseModel& model, const HeadLibrary& heads
   first_options.min_measured_share = 0.0;
   first_options.align = false;
   aligned_options.min_measured_share = 0.0;
+  for (PoseEstimatorOptions& o : variants) o.min_measured_share = 0.0;
+  out.variant_estimates.resize(variants.size());
   const auto on_view = [&](const PoseView& v, const cv::Mat& measured) {
     ++out.rendered;
     const PoseCamera cam = PoseCamera::from_rig(v.scene.rig);
@@ -550,9 +553,15 @@ PoseViewScores score_pose_views(const PoseModel& model, const HeadLibrary& heads
     s.angles_deg = v.angles_deg;
     s.depth_m = a->depth_m;
     s.measured_share = a->measured_share;
+    s.window_offset_m = v.center_given - v.center_true;
     out.views.push_back(s);
     out.first.push_back(*a);
     out.aligned.push_back(b ? *b : *a);
+    for (size_t i = 0; i < variants.size(); ++i) {
+      const auto c = PoseEstimator(model, cam, variants[i])
+                         .estimate(measured, {}, v.scene.left, v.center_given);
+      out.variant_estimates[i].push_back(c ? *c : *a);
+    }
   };
   make_pose_data(heads, textures, data, {model.feature_options()}, progress, on_view);
   return out;

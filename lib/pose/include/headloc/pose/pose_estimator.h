@@ -150,10 +150,12 @@ struct PoseEstimate {
   double depth_m = 0.0;
   double measured_share = 0.0;
   // With window alignment (PoseModel::aligns): the window's predicted offset from the true head
-  // centre (x, y, metres); the estimator moves the window back by it. 0 otherwise.
+  // centre (x, y, metres; with PoseEstimatorOptions::alignment_steps > 1 the sum of the steps'
+  // predictions); the estimator moves the window back by it. 0 otherwise.
   cv::Vec2d window_offset_m{0, 0};
-  bool aligned = false;  // the estimate is from the second, moved window
-  double ms = 0.0;       // features + prediction, wall time
+  bool aligned = false;     // the estimate is from a moved window
+  int alignment_looks = 0;  // looks at moved windows that gave the estimate (0: none)
+  double ms = 0.0;          // features + prediction, wall time
 };
 std::ostream& operator<<(std::ostream& os, const PoseEstimate& e);
 
@@ -281,6 +283,17 @@ struct PoseEstimatorOptions {
   // max_alignment_m in x and y.
   bool align = true;
   double max_alignment_m = 0.05;  // 0..0.2
+  // Iterated alignment (docs/pose.md, "Sixth pass"): each look at a moved window also predicts
+  // that window's offset; with alignment_steps n the window is moved n times (n + 1 looks), the
+  // total move at most max_alignment_m per axis. 1: one move, two looks (the fourth pass's
+  // estimator, to the bit). 1..3.
+  int alignment_steps = 1;
+  // With alignment_steps > 1: no further move once the last predicted offset is under this in
+  // both x and y (metres; 0: always alignment_steps moves). 0..0.05.
+  double alignment_stop_m = 0.0;
+  // With alignment_steps > 1: the angles are the mean of the moved windows' looks (false: the
+  // last look's). The sigma and confidence are the last look's.
+  bool average_aligned = false;
   // The fast kernels (pose_kernels.h) or the plain references they are tested against: the same
   // answers to the bit, the references slower (tests/pose/pose_kernels_test.cc).
   PoseKernels kernels = PoseKernels::kFast;

@@ -147,16 +147,21 @@ std::vector<PoseErrorRow> pose_error_table(const std::vector<PoseSample>& sample
 // (mirror, jitter and test shifts are not used) is rendered and its given head centre handed to
 // the estimator, once with the window alignment off and once on (PoseEstimatorOptions::align;
 // the same when the model does not align), min_measured_share 0 as the sample tables. views[i]
-// is the truth of the i-th view with an estimate (depth_m the estimate's), first[i] and
-// aligned[i] its two estimates.
+// is the truth of the i-th view with an estimate (depth_m the estimate's, window_offset_m the
+// given centre's offset from the true one), first[i] and
+// aligned[i] its two estimates. variants (optional): more estimator options scored on the same
+// views (min_measured_share is set to 0), variant_estimates[v][i] the estimate of variants[v] (the
+// first window's where that variant gives none).
 struct PoseViewScores {
   std::vector<PoseSample> views;
   std::vector<PoseEstimate> first, aligned;
+  std::vector<std::vector<PoseEstimate>> variant_estimates;
   int rendered = 0;
 };
 PoseViewScores score_pose_views(const PoseModel& model, const HeadLibrary& heads,
                                 const SyntheticTextures& textures, PoseDataOptions data,
-                                const std::function<void(const std::string&)>& progress = {});
+                                const std::function<void(const std::string&)>& progress = {},
+                                std::vector<PoseEstimatorOptions> variants = {});
 
 // A fixed-width text table of the rows (one line each, with a header).
 std::string format_pose_error_table(const std::vector<PoseErrorRow>& rows);
