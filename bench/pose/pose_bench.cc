@@ -73,6 +73,21 @@ void BM_PoseEstimate(benchmark::State& state) {
 }
 BENCHMARK(BM_PoseEstimate)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
 
+// The sixth pass's best variant (docs/pose.md, not the default): 2 alignment steps, the angles
+// the mean of the two moved looks (three looks per head).
+void BM_PoseEstimateTwoStepsMean(benchmark::State& state) {
+  const Frame& f = frame(static_cast<double>(state.range(0)));
+  PoseEstimatorOptions o;
+  o.alignment_steps = 2;
+  o.average_aligned = true;
+  const PoseEstimator est(shipped(), PoseCamera::from_rig(f.view.scene.rig), o);
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(
+        est.estimate(f.disparity, f.measured, f.view.scene.left, f.view.center_given));
+  }
+}
+BENCHMARK(BM_PoseEstimateTwoStepsMean)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
+
 void BM_PoseFeaturesWithIntensity(benchmark::State& state) {
   const Frame& f = frame(static_cast<double>(state.range(0)));
   PoseFeatureOptions o;
