@@ -7,6 +7,9 @@
 //     takes the first P persons of the training files (the last quarter of them calibrates, as
 //     headloc-train-pose does) with at most V views each, trains a model on feature set --set
 //     and prints one row per P (and per V) of the held-back errors.
+//   pose_curve --score-views MODEL --alignment-variants 0,1,2,2a --identities ... --first-person
+//     --render-people --render-views: trains nothing; renders the views and scores the run-time
+//     estimator with MODEL, one row per alignment variant (docs/pose.md, "Sixth pass").
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -480,6 +483,7 @@ void score_views(const std::string& model_path, const std::string& variants_text
   d.views_per_person = views;
   d.seed = seed;
   std::vector<PoseEstimatorOptions> options;
+  options.reserve(variants.size());
   for (const auto& v : variants) options.push_back(v.second);
   const auto t0 = std::chrono::steady_clock::now();
   const PoseViewScores sc = score_pose_views(
