@@ -100,10 +100,17 @@ __attribute__((always_inline)) inline uint16_t second_best(const __m256i* cost, 
   // Opaque to the compiler: otherwise it recomputed (centre + 16c - lane) for every chunk's load
   // instead of one base register with constant offsets.
   __asm__("" : "+r"(near_mask));
-  __m256i s = _mm256_set1_epi16(-1);
-  for (int c = 0; c < chunks; ++c) {
-    const __m256i near = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(near_mask + 16 * c));
-    s = _mm256_min_epu16(s, _mm256_or_si256(cost[c], near));
+  const auto outside = [&](int c) {
+    return _mm256_or_si256(
+        cost[c], _mm256_loadu_si256(reinterpret_cast<const __m256i*>(near_mask + 16 * c)));
+  };
+  __m256i s;
+  if (chunks == 4) {  // a tree: depth 2
+    s = _mm256_min_epu16(_mm256_min_epu16(outside(0), outside(1)),
+                         _mm256_min_epu16(outside(2), outside(3)));
+  } else {
+    s = outside(0);
+    for (int c = 1; c < chunks; ++c) s = _mm256_min_epu16(s, outside(c));
   }
   const __m128i s8 = _mm_min_epu16(_mm256_castsi256_si128(s), _mm256_extracti128_si256(s, 1));
   return static_cast<uint16_t>(_mm_cvtsi128_si32(_mm_minpos_epu16(s8)));
@@ -130,6 +137,41 @@ __attribute__((always_inline)) inline void update_right_winners(const __m256i* c
   }
 }
 
+// The right winners of two neighbouring pixels x (costs a) and x + 1 (costs b) in one update of
+// memory. Lane j of a and lane j - 1 of b are candidates of the same right pixel x - Dp + 1 + j,
+// at d = Dp - 1 - j and d + 1: b is moved up one lane (lane 0 gets 0xFFFF, no candidate) and
+// merged with a in registers, a winning ties (the smaller d), then the merged candidates update
+// rc/rd as update_right_winners does (the old winner, of a smaller d still, winning ties). The
+// candidate left over, b's last lane (d = 0), is the first of right pixel x + 1: rc/rd[Dp].
+// Half the loads and stores of two single updates, which bounded the sweep.
+// lane_d_next[c]: lane_d[c] + 1.
+__attribute__((always_inline)) inline void update_right_winners_pair(const __m256i* a,
+                                                                     const __m256i* b, int chunks,
+                                                                     const __m256i* lane_d,
+                                                                     const __m256i* lane_d_next,
+                                                                     uint16_t* rc, uint16_t* rd) {
+  __m256i prev = _mm256_set1_epi16(-1);
+  for (int c = 0; c < chunks; ++c) {
+    const __m256i cur = b[c];
+    // Lanes 16c - 1 .. 16c + 14 of b: the last lane of chunk c - 1, then lanes 0 .. 14 of c.
+    const __m256i moved = _mm256_alignr_epi8(cur, _mm256_permute2x128_si256(prev, cur, 0x21), 14);
+    prev = cur;
+    const __m256i merged = _mm256_min_epu16(a[c], moved);
+    const __m256i from_a = _mm256_cmpeq_epi16(merged, a[c]);
+    const __m256i merged_d = _mm256_blendv_epi8(lane_d_next[c], lane_d[c], from_a);
+    __m256i* pc = reinterpret_cast<__m256i*>(rc + 16 * c);
+    __m256i* pd = reinterpret_cast<__m256i*>(rd + 16 * c);
+    const __m256i old_cost = _mm256_loadu_si256(pc);
+    const __m256i lower = _mm256_min_epu16(old_cost, merged);
+    const __m256i keep = _mm256_cmpeq_epi16(lower, old_cost);
+    _mm256_storeu_si256(pc, lower);
+    _mm256_storeu_si256(pd, _mm256_blendv_epi8(merged_d, _mm256_loadu_si256(pd), keep));
+  }
+  const int dp = 16 * chunks;
+  rc[dp] = static_cast<uint16_t>(_mm256_extract_epi16(prev, 15));
+  rd[dp] = 0;
+}
+
 // The sizes of one band's search: D disparities in `pairs` pairs of 16-bit lane chunks (Dp =
 // 32 pairs lanes), the window radius r, and which of the optional outputs are wanted.
 struct BandShape {
@@ -151,13 +193,15 @@ BandShape band_shape(int width, const SadParams& prm) {
           .want_second = prm.uniqueness > 0 || prm.costs};
 }
 
-// The right winners are kept in kRightCopies copies, pixel x updating copy x % kRightCopies, and
-// merged after the row's sweep. With one copy the loads of pixel x + 1 overlap the stores of pixel
-// x at an offset of one lane, which the processor cannot forward from its store queue: every
-// pixel waited for the previous one's stores to reach the cache. Each copy keeps its smallest
-// cost with the smallest d among equal costs, so the lexicographic (cost, d) minimum over the
-// copies is the same winner the single sweep in increasing d gives.
-constexpr int kRightCopies = 4;
+// The right winners are kept in kRightCopies copies, the n-th update of a row (a pair of pixels,
+// update_right_winners_pair, or a lone one) updating copy n % kRightCopies, and merged after the
+// row's sweep. With one copy the loads of an update overlap the stores of the one before at an
+// offset of a lane or two, which the processor cannot forward from its store queue: every update
+// waited for the previous one's stores to reach the cache. Each copy keeps its smallest cost with
+// the smallest d among equal costs, so the lexicographic (cost, d) minimum over the copies is the
+// same winner the single sweep in increasing d gives. (4 copies, when each pixel updated on its
+// own, ran no faster than 2 with pairs.)
+constexpr int kRightCopies = 2;
 
 // The row's costs, pixel-major (SadScratch::cost): pixel x's Dp lanes at base + x * stride +
 // kCostPad, with kCostPad lanes of 0xFFFF before them (the sentinels on either side of every
@@ -259,11 +303,14 @@ void pad_right(const cv::Mat& right, int y, const BandShape& b, uint8_t* dst) {
 struct LaneConstants {
   alignas(32) uint16_t index[kMaxPairs * 32];
   __m256i d[2 * kMaxPairs];
+  __m256i d_next[2 * kMaxPairs];  // d + 1
   explicit LaneConstants(const BandShape& b) {
     for (int j = 0; j < b.dp; ++j) index[j] = static_cast<uint16_t>(j);
-    for (int c = 0; c < b.chunks; ++c)
+    for (int c = 0; c < b.chunks; ++c) {
       d[c] = _mm256_sub_epi16(_mm256_set1_epi16(static_cast<int16_t>(b.dp - 1)),
                               _mm256_load_si256(reinterpret_cast<const __m256i*>(index) + c));
+      d_next[c] = _mm256_add_epi16(d[c], _mm256_set1_epi16(1));
+    }
   }
 };
 
@@ -347,56 +394,40 @@ struct LeftWinner {
   uint16_t cost;
 };
 
-// The left winner-take-all: the minimal cost (phminposuw over the lanes' minimum), and the
-// smallest d (the largest lane) that has it.
-__attribute__((always_inline)) inline LeftWinner left_winner(const __m256i* cost, int chunks) {
-  // The lanes' minimum as a tree (depth 2 for 4 chunks), then broadcast to every lane by a
-  // butterfly of shuffles and minima, staying in the vector unit: shorter than phminposuw and the
-  // round trip through a general register that the compare needs.
-  __m256i m;
-  if (chunks == 4) {
-    m = _mm256_min_epu16(_mm256_min_epu16(cost[0], cost[1]), _mm256_min_epu16(cost[2], cost[3]));
-  } else {
-    m = cost[0];
-    for (int c = 1; c < chunks; ++c) m = _mm256_min_epu16(m, cost[c]);
-  }
-  m = _mm256_min_epu16(m, _mm256_permute2x128_si256(m, m, 0x01));
-  m = _mm256_min_epu16(m, _mm256_shuffle_epi32(m, _MM_SHUFFLE(1, 0, 3, 2)));
-  m = _mm256_min_epu16(m, _mm256_shuffle_epi32(m, _MM_SHUFFLE(2, 3, 0, 1)));
-  const __m256i swap16 = _mm256_setr_epi8(2, 3, 0, 1, 6, 7, 4, 5, 10, 11, 8, 9, 14, 15, 12, 13, 2,
-                                          3, 0, 1, 6, 7, 4, 5, 10, 11, 8, 9, 14, 15, 12, 13);
-  const __m256i mv = _mm256_min_epu16(m, _mm256_shuffle_epi8(m, swap16));
-  const uint16_t min_cost = static_cast<uint16_t>(_mm256_cvtsi256_si32(mv));
-  // The lane: without branches (which chunk holds the winner depends on the pixel, and a
-  // mispredicted search discarded the work of the following pixels already in flight; GCC
-  // compiled `mask != 0 ? found : lane` into such a branch). The compares of a pair of chunks are
-  // packed to bytes, one mask bit per lane: packs interleaves the 8-lane quarters as lanes 0-7,
-  // 16-23, 8-15, 24-31, so bytes 1 and 2 of each 32-bit mask are swapped back (a delta swap in a
-  // general register). Two pairs per 64-bit mask; the highest group with a match decides.
-  const auto pair_mask = [&](int c) {
-    return static_cast<uint64_t>(static_cast<uint32_t>(_mm256_movemask_epi8(
-        _mm256_packs_epi16(_mm256_cmpeq_epi16(cost[c], mv), _mm256_cmpeq_epi16(cost[c + 1], mv)))));
+// The left winner-take-all: the minimal cost, and the smallest d (the largest lane) that has it,
+// as the minimum of 32-bit keys cost << 16 | d (lane_d[c]: the d of chunk c's lanes), which
+// orders by cost and then by d: the winner's cost and d come out of one reduction. Tried before
+// it: the 16-bit minimum broadcast back to the lanes, a compare of each chunk with it and the
+// highest set bit of the packed masks (35 operations a pixel, 14 of them scalar, against 22).
+__attribute__((always_inline)) inline LeftWinner left_winner(const __m256i* cost, int chunks,
+                                                             const __m256i* lane_d) {
+  const auto chunk_keys = [&](int c) {
+    return _mm256_min_epu32(_mm256_unpacklo_epi16(lane_d[c], cost[c]),
+                            _mm256_unpackhi_epi16(lane_d[c], cost[c]));
   };
-  int lane = 0;
-  for (int c = 0; c < chunks; c += 4) {
-    uint64_t mask = pair_mask(c);
-    if (c + 2 < chunks) mask |= pair_mask(c + 2) << 32;
-    const uint64_t t = ((mask >> 8) ^ mask) & 0x0000FF000000FF00ULL;
-    mask ^= t | (t << 8);
-    const int found = 16 * c + (63 ^ __builtin_clzll(mask | 1));
-    const int take = -static_cast<int>(mask != 0);  // all ones where this group has a match
-    lane ^= (lane ^ found) & take;
+  __m256i k;
+  if (chunks == 4) {
+    k = _mm256_min_epu32(_mm256_min_epu32(chunk_keys(0), chunk_keys(1)),
+                         _mm256_min_epu32(chunk_keys(2), chunk_keys(3)));
+  } else {
+    k = chunk_keys(0);
+    for (int c = 1; c < chunks; ++c) k = _mm256_min_epu32(k, chunk_keys(c));
   }
-  return {lane, min_cost};
+  k = _mm256_min_epu32(k, _mm256_permute2x128_si256(k, k, 0x01));
+  k = _mm256_min_epu32(k, _mm256_shuffle_epi32(k, _MM_SHUFFLE(1, 0, 3, 2)));
+  k = _mm256_min_epu32(k, _mm256_shuffle_epi32(k, _MM_SHUFFLE(2, 3, 0, 1)));
+  const auto key = static_cast<uint32_t>(_mm256_cvtsi256_si32(k));
+  return {16 * chunks - 1 - static_cast<int>(key & 0xFFFF), static_cast<uint16_t>(key >> 16)};
 }
 
 // One row of the band in two passes over x. The sweep: the window sums slid along x, written
 // to the row's cost buffer (lanes outside the search 0xFFFF), and the right winners (kLr), whose
-// running minima chain one pixel to the next. Then the winners, pixel by pixel independent of
-// each other: the left winner with its neighbours' costs (sub-pixel) and the second-best cost
-// (kSecond). In one pass the long chain from a pixel's sums through its winner to its rival
-// (about 70 cycles) kept little more than one pixel's vector work in flight; split, the winners
-// of consecutive pixels overlap. The options are template arguments, not tests at every pixel.
+// running minima chain one pixel to the next (updated a pair of pixels at a time). Then the
+// winners, pixel by pixel independent of each other: the left winner with its neighbours' costs
+// (sub-pixel) and the second-best cost (kSecond). In one pass the long chain from a pixel's sums
+// through its winner to its rival (about 70 cycles) kept little more than one pixel's vector work
+// in flight; split, the winners of consecutive pixels overlap. The options are template arguments,
+// not tests at every pixel.
 template <int P, bool kNarrow, bool kLr, bool kSecond>
 void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lanes,
                const BandBuffers& buffers, SadScratch& scratch) {
@@ -412,40 +443,66 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   uint16_t* const cost_row = scratch.cost.ptr<uint16_t>(0) + kCostPad;
   LaneSums s;
   __m256i cost[2 * kMaxPairs] = {};
+  __m256i next_cost[2 * kMaxPairs] = {};
   // Hoisted for the same reason.
   uint16_t* const colsum = scratch.colsum.ptr<uint16_t>(0);
   const size_t step = scratch.colsum.step1();
   start_window_sums<P, kNarrow>(rows, r, pairs, colsum, step, s);
   static_assert((kRightCopies & (kRightCopies - 1)) == 0);
-  const auto sweep = [&](int x, auto masked) __attribute__((always_inline)) {
+  // The costs of pixel x into c, and to the row's cost buffer.
+  const auto pixel_costs = [&](int x, auto masked, __m256i* c_out) __attribute__((always_inline)) {
     if constexpr (decltype(masked)::value) {
       if (x > r) advance_window_sums<P, kNarrow>(rows, x, r, pairs, colsum, step, s);
-      mask_outside_search(s.acc, chunks, std::max(dp - num_d, dp - 1 - (x - r)), lanes.index, cost);
+      mask_outside_search(s.acc, chunks, std::max(dp - num_d, dp - 1 - (x - r)), lanes.index,
+                          c_out);
     } else {
       advance_window_sums<P, kNarrow>(rows, x, r, pairs, colsum, step, s);
-      for (int c = 0; c < chunks; ++c) cost[c] = s.acc[c];
+      for (int c = 0; c < chunks; ++c) c_out[c] = s.acc[c];
     }
     __m256i* out = reinterpret_cast<__m256i*>(cost_row + cost_stride * static_cast<size_t>(x));
-    for (int c = 0; c < chunks; ++c) _mm256_store_si256(out + c, cost[c]);
-    // Right winners: lane j is a candidate of right pixel x - dp + 1 + j.
+    for (int c = 0; c < chunks; ++c) _mm256_store_si256(out + c, c_out[c]);
+  };
+  // Right winners: lane j is a candidate of right pixel x - dp + 1 + j. Pixels come in pairs
+  // (update_right_winners_pair); pair (or lone pixel) n updates copy n % kRightCopies.
+  int update = 0;
+  const auto single = [&](int x, auto masked) __attribute__((always_inline)) {
+    pixel_costs(x, masked, cost);
     if constexpr (kLr) {
-      const int k = x & (kRightCopies - 1);  // x >= 0
+      const int k = update++ & (kRightCopies - 1);
       update_right_winners(cost, chunks, lanes.d, buf.right_cost[k] + x - dp + 1,
                            buf.right_d[k] + x - dp + 1);
+    }
+  };
+  const auto pair = [&](int x, auto masked, auto next_masked) __attribute__((always_inline)) {
+    pixel_costs(x, masked, cost);
+    pixel_costs(x + 1, next_masked, next_cost);
+    if constexpr (kLr) {
+      const int k = update++ & (kRightCopies - 1);
+      update_right_winners_pair(cost, next_cost, chunks, lanes.d, lanes.d_next,
+                                buf.right_cost[k] + x - dp + 1, buf.right_d[k] + x - dp + 1);
     }
   };
   // From x_full on no lane is outside the search: every lane is a searched disparity (D = Dp)
   // and no window leaves the right image (x - r >= Dp - 1); x_full > r.
   const int x_full = num_d == dp ? std::min(r + dp - 1, x_end) : x_end;
   int x = r;
-  for (; x < x_full; ++x) sweep(x, std::true_type{});
-  for (; x < x_end; ++x) sweep(x, std::false_type{});
+  for (; x + 1 < x_full; x += 2) pair(x, std::true_type{}, std::true_type{});
+  if (x < x_full) {
+    if (x + 1 < x_end) {
+      pair(x, std::true_type{}, std::false_type{});
+      x += 2;
+    } else {
+      single(x++, std::true_type{});
+    }
+  }
+  for (; x + 1 < x_end; x += 2) pair(x, std::false_type{}, std::false_type{});
+  if (x < x_end) single(x, std::false_type{});
 
   for (x = r; x < x_end; ++x) {
     const uint16_t* lane_cost = cost_row + cost_stride * static_cast<size_t>(x);
     for (int c = 0; c < chunks; ++c)
       cost[c] = _mm256_load_si256(reinterpret_cast<const __m256i*>(lane_cost) + c);
-    const LeftWinner w = left_winner(cost, chunks);
+    const LeftWinner w = left_winner(cost, chunks, lanes.d);
     buf.best_d[x] = static_cast<uint16_t>(dp - 1 - w.lane);
     buf.best_cost[x] = w.cost;
     // Lane -1 is the sentinel before the pixel's lanes, lane dp the one before the next pixel's.
