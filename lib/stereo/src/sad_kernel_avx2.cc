@@ -394,25 +394,42 @@ struct LeftWinner {
   uint16_t cost;
 };
 
-// The left winner-take-all: the minimal cost, and the smallest d (the largest lane) that has it,
-// as the minimum of 32-bit keys cost << 16 | d (lane_d[c]: the d of chunk c's lanes), which
-// orders by cost and then by d: the winner's cost and d come out of one reduction. Tried before
-// it: the 16-bit minimum broadcast back to the lanes, a compare of each chunk with it and the
-// highest set bit of the packed masks (35 operations a pixel, 14 of them scalar, against 22).
+// The left winner-take-all: the minimal cost, and the smallest d (the largest lane) that has it.
+// First per lane position across the chunks, in 16 bits: a tree of minima, each carrying the d of
+// its winner (the higher chunk's, of smaller d, on a tie); then across the 16 positions as the
+// minimum of 32-bit keys cost << 16 | d, which orders by cost and then by d, so that the winner's
+// cost and d come out of one reduction. (lane_d[c]: the d of chunk c's lanes.) Tried before it:
+// the 16-bit minimum broadcast back to the lanes, a compare of each chunk with it and the highest
+// set bit of the packed masks (35 operations a pixel for 4 chunks, 14 of them scalar); keys of
+// every lane (8 unpacks, 22 operations, 11 of them shuffles).
 __attribute__((always_inline)) inline LeftWinner left_winner(const __m256i* cost, int chunks,
                                                              const __m256i* lane_d) {
-  const auto chunk_keys = [&](int c) {
-    return _mm256_min_epu32(_mm256_unpacklo_epi16(lane_d[c], cost[c]),
-                            _mm256_unpackhi_epi16(lane_d[c], cost[c]));
-  };
-  __m256i k;
-  if (chunks == 4) {
-    k = _mm256_min_epu32(_mm256_min_epu32(chunk_keys(0), chunk_keys(1)),
-                         _mm256_min_epu32(chunk_keys(2), chunk_keys(3)));
-  } else {
-    k = chunk_keys(0);
-    for (int c = 1; c < chunks; ++c) k = _mm256_min_epu32(k, chunk_keys(c));
+  __m256i m[kMaxPairs], dd[kMaxPairs];
+  // Pairs of chunks (2c, 2c + 1); a last odd chunk as it is.
+  int n = 0;
+  for (int c = 0; c + 1 < chunks; c += 2, ++n) {
+    m[n] = _mm256_min_epu16(cost[c], cost[c + 1]);
+    dd[n] = _mm256_blendv_epi8(lane_d[c], lane_d[c + 1], _mm256_cmpeq_epi16(cost[c + 1], m[n]));
   }
+  if (chunks & 1) {
+    m[n] = cost[chunks - 1];
+    dd[n] = lane_d[chunks - 1];
+    ++n;
+  }
+  for (; n > 1; n = (n + 1) / 2) {
+    int k = 0;
+    for (int i = 0; i + 1 < n; i += 2, ++k) {
+      const __m256i low = m[i];
+      m[k] = _mm256_min_epu16(low, m[i + 1]);
+      dd[k] = _mm256_blendv_epi8(dd[i], dd[i + 1], _mm256_cmpeq_epi16(m[i + 1], m[k]));
+    }
+    if (n & 1) {
+      m[k] = m[n - 1];
+      dd[k] = dd[n - 1];
+    }
+  }
+  __m256i k =
+      _mm256_min_epu32(_mm256_unpacklo_epi16(dd[0], m[0]), _mm256_unpackhi_epi16(dd[0], m[0]));
   k = _mm256_min_epu32(k, _mm256_permute2x128_si256(k, k, 0x01));
   k = _mm256_min_epu32(k, _mm256_shuffle_epi32(k, _MM_SHUFFLE(1, 0, 3, 2)));
   k = _mm256_min_epu32(k, _mm256_shuffle_epi32(k, _MM_SHUFFLE(2, 3, 0, 1)));
