@@ -28,9 +28,10 @@ namespace {
 
 constexpr int kMaxChunks = 32;  // 32 chunks of 32 lanes = 1024 disparities
 
-// See sad_kernel_avx2.cc (kRightCopies): the right winners in copies, pixel x updating copy
-// x % kRightCopies, so that a pixel's loads do not overlap the previous pixel's stores.
-constexpr int kRightCopies = 4;
+// See sad_kernel_avx2.cc (kRightCopies): the right winners in copies, the n-th update of a row
+// (a pair of pixels or a lone one) updating copy n % kRightCopies, so that an update's loads do
+// not overlap the previous update's stores.
+constexpr int kRightCopies = 2;
 
 struct Rows {
   const uint8_t* left_in;   // the row entering the window (x indexed)
@@ -117,6 +118,39 @@ __attribute__((always_inline)) inline void update_right_winners(const __m512i* c
   }
 }
 
+// The right winners of two neighbouring pixels x (costs a) and x + 1 (costs b) in one update of
+// memory, as in the AVX2 kernel (update_right_winners_pair there): b moved up one lane (one
+// two-source permute per chunk) and merged with a in registers, a winning ties; b's last lane
+// (d = 0) is the first candidate of right pixel x + 1.
+__attribute__((always_inline)) inline void update_right_winners_pair(const __m512i* a,
+                                                                     const __m512i* b, int chunks,
+                                                                     const __m512i* lane_d,
+                                                                     const __m512i* lane_d_next,
+                                                                     uint16_t* rc, uint16_t* rd) {
+  // Lane 0 from lane 31 of the first source (the chunk before), lane i from lane i - 1 of the
+  // second.
+  const __m512i up_one =
+      _mm512_set_epi16(62, 61, 60, 59, 58, 57, 56, 55, 54, 53, 52, 51, 50, 49, 48, 47, 46, 45, 44,
+                       43, 42, 41, 40, 39, 38, 37, 36, 35, 34, 33, 32, 31);
+  __m512i prev = _mm512_set1_epi16(-1);
+  for (int c = 0; c < chunks; ++c) {
+    const __m512i moved = _mm512_permutex2var_epi16(prev, up_one, b[c]);
+    prev = b[c];
+    const __m512i merged = _mm512_min_epu16(a[c], moved);
+    const __mmask32 from_b = _mm512_cmplt_epu16_mask(moved, a[c]);
+    const __m512i merged_d = _mm512_mask_mov_epi16(lane_d[c], from_b, lane_d_next[c]);
+    uint16_t* pc = rc + 32 * c;
+    uint16_t* pd = rd + 32 * c;
+    const __m512i old_cost = _mm512_loadu_si512(pc);
+    const __mmask32 better = _mm512_cmplt_epu16_mask(merged, old_cost);
+    _mm512_storeu_si512(pc, _mm512_min_epu16(old_cost, merged));
+    _mm512_storeu_si512(pd, _mm512_mask_mov_epi16(_mm512_loadu_si512(pd), better, merged_d));
+  }
+  const int dp = 32 * chunks;
+  rc[dp] = static_cast<uint16_t>(_mm_extract_epi16(_mm512_extracti32x4_epi32(prev, 3), 7));
+  rd[dp] = 0;
+}
+
 struct BandShape {
   int width, num_d, r, chunks, dp;
   bool lr;           // the left-right check needs the right winners
@@ -201,11 +235,13 @@ void pad_right(const cv::Mat& right, int y, const BandShape& b, uint8_t* dst) {
 // Per chunk c the disparities Dp - 1 - j of its lanes j.
 struct LaneConstants {
   __m512i d[kMaxChunks];
+  __m512i d_next[kMaxChunks];  // d + 1
   explicit LaneConstants(const BandShape& b) {
     alignas(64) uint16_t lane_d[32];
     for (int c = 0; c < b.chunks; ++c) {
       for (int k = 0; k < 32; ++k) lane_d[k] = static_cast<uint16_t>(b.dp - 1 - (32 * c + k));
       d[c] = _mm512_load_si512(lane_d);
+      d_next[c] = _mm512_add_epi16(d[c], _mm512_set1_epi16(1));
     }
   }
 };
@@ -264,14 +300,14 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   lane_cost[-1] = 0xFFFF;
   lane_cost[dp] = 0xFFFF;
   LaneSums s;
-  __m512i cost[kMaxChunks];
+  __m512i cost_a[kMaxChunks], cost_b[kMaxChunks];
   for (int c = 0; c < chunks; ++c) s.acc[c] = _mm512_setzero_si512();
   for (int x = 0; x <= 2 * r; ++x) {
     slide_column<P, kNarrow>(rows, x, chunks, colsum + step * static_cast<size_t>(x), s.fresh);
     for (int c = 0; c < chunks; ++c) s.acc[c] = _mm512_add_epi16(s.acc[c], s.fresh[c]);
   }
   static_assert((kRightCopies & (kRightCopies - 1)) == 0);
-  const auto pixel = [&](int x, auto masked) __attribute__((always_inline)) {
+  const auto pixel = [&](int x, auto masked, __m512i* cost) __attribute__((always_inline)) {
     if (!decltype(masked)::value || x > r) {
       // acc(x) = acc(x - 1) + colsum[x + r] - colsum[x - r - 1], colsum[x + r] slid first.
       slide_column<P, kNarrow>(rows, x + r, chunks, colsum + step * static_cast<size_t>(x + r),
@@ -325,18 +361,42 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
         buf.second[x] = second_best(cost, chunks, lane);
       }
     }
+  };
+  // Right winners: lane j is a candidate of right pixel x - dp + 1 + j. Pixels come in pairs
+  // (update_right_winners_pair); pair (or lone pixel) n updates copy n % kRightCopies.
+  int update = 0;
+  const auto single = [&](int x, auto masked) __attribute__((always_inline)) {
+    pixel(x, masked, cost_a);
     if constexpr (kLr) {
-      const int k = x & (kRightCopies - 1);  // x >= 0
-      update_right_winners(cost, chunks, lanes.d, buf.right_cost[k] + x - dp + 1,
+      const int k = update++ & (kRightCopies - 1);
+      update_right_winners(cost_a, chunks, lanes.d, buf.right_cost[k] + x - dp + 1,
                            buf.right_d[k] + x - dp + 1);
+    }
+  };
+  const auto pair = [&](int x, auto masked, auto next_masked) __attribute__((always_inline)) {
+    pixel(x, masked, cost_a);
+    pixel(x + 1, next_masked, cost_b);
+    if constexpr (kLr) {
+      const int k = update++ & (kRightCopies - 1);
+      update_right_winners_pair(cost_a, cost_b, chunks, lanes.d, lanes.d_next,
+                                buf.right_cost[k] + x - dp + 1, buf.right_d[k] + x - dp + 1);
     }
   };
   // From x_full on no lane is outside the search: every lane is a searched disparity (D = Dp)
   // and no window leaves the right image (x - r >= Dp - 1); x_full > r.
   const int x_full = num_d == dp ? std::min(r + dp - 1, x_end) : x_end;
   int x = r;
-  for (; x < x_full; ++x) pixel(x, std::true_type{});
-  for (; x < x_end; ++x) pixel(x, std::false_type{});
+  for (; x + 1 < x_full; x += 2) pair(x, std::true_type{}, std::true_type{});
+  if (x < x_full) {
+    if (x + 1 < x_end) {
+      pair(x, std::true_type{}, std::false_type{});
+      x += 2;
+    } else {
+      single(x++, std::true_type{});
+    }
+  }
+  for (; x + 1 < x_end; x += 2) pair(x, std::false_type{}, std::false_type{});
+  if (x < x_end) single(x, std::false_type{});
 }
 
 // finish_row (sad_kernel.h) for 16 pixels at a time: the same checks and the same float
