@@ -106,6 +106,31 @@ INSTANTIATE_TEST_SUITE_P(
         Params{"avx512", 5, 80, true, 0.0f, 0.0f}, Params{"avx512", 7, 20, true, 0.0f, 3.0f},
         Params{"avx512", 13, 7, true, 0.0f, 0.0f}));
 
+// The vector kernels update the right winners two pixels at a time, with a lone pixel where a
+// run of columns has an odd count: the 97-wide crop has one at the end of each row, this 96-wide
+// one none (with block 9: 88 columns, all in pairs; with 64 disparities the pair that crosses
+// into the columns without masked lanes).
+TEST(SadAgreesWithReferenceEvenWidth, Exactly) {
+  const Crop& c = cones_crop();
+  const cv::Mat left = c.left(cv::Rect(0, 0, 96, c.left.rows)).clone();
+  const cv::Mat right = c.right(cv::Rect(0, 0, 96, c.right.rows)).clone();
+  for (const char* simd : {"avx2", "avx512"}) {
+    for (const int n : {20, 64}) {
+      ScopedSimd scoped(simd);
+      const DisparityOptions o = kernel_options(Params{simd, 9, n, true, 0.1f, 0.0f});
+      DisparityEngine engine(o);
+      const DisparityResult& result = engine.compute(left, right);
+      const ReferenceSad reference = reference_sad(left, right, cv::Mat(), o);
+      EXPECT_EQ(count_differences(result.measured, reference.disparity), 0) << simd << " " << n;
+      EXPECT_EQ(cv::countNonZero(result.best_cost != reference.best_cost), 0) << simd << " " << n;
+      EXPECT_EQ(cv::countNonZero(result.second_cost != reference.second_cost), 0)
+          << simd << " " << n;
+      EXPECT_GT(cv::countNonZero(result.measured == result.measured), result.measured.total() / 4)
+          << simd << " " << n;
+    }
+  }
+}
+
 // The same on the crop with every grey level halved (0..127): the vector kernels then slide
 // their column sums with byte differences (the x-Sobel prefilter's range with cap <= 63, what the
 // monitor runs), a path of its own; with one pixel of 255 in the right image they do not.
