@@ -9,7 +9,7 @@
 //    acc(x) = acc(x - 1) + colsum[x + r] - colsum[x - r - 1], with colsum[x + r] slid by one row
 //    in the same step,
 //  - the right image's winner-take-all is a contiguous min-update of an array indexed by the
-//    right pixel, and the left one a horizontal minimum (phminposuw) of the lanes.
+//    right pixel (two pixels per update), and the left one a minimum of 32-bit keys cost << 16 | d.
 // Costs are uint16 (B^2 * 255 <= 57375 for B <= 15); modular arithmetic keeps the running sums
 // exact. Lanes outside the search (d >= D, or a window leaving the right image) are forced to
 // 0xFFFF, above every real cost, and never win. For the signed compares of AVX2 the right
