@@ -516,7 +516,7 @@ constexpr KeySpec kKeys[] = {
   value<&C::attention, &A::max_sigma_deg>("attention.max_sigma_deg", "number", "(0, 180]", "attention is unknown when the smoothed yaw or pitch sd is above this, degrees"),
   value<&C::attention, &A::stricter_within_m>("attention.stricter_within_m", "number", "[0, 20]", "zone rule: a person nearer than this floor distance to the hazard (less person_margin_m) who does not face it (away or unknown) makes the demand stricter, metres (0 = off)"),
   value<&C::attention, &A::stricter_steps>("attention.stricter_steps", "integer", "[1, 3]", "zone rule: by this many levels (CLEAR, WARNING, SLOW, STOP; never beyond STOP)"),
-  value<&C::attention, &A::pose_align>("attention.pose_align", "true/false", "", "the pose estimator's window alignment: a second look at the moved head window (more accurate, about 2.4 times the pose time per head; docs/pose.md); false: one look"),
+  value<&C::attention, &A::pose_align>("attention.pose_align", "true/false", "", "the pose estimator's window alignment: a second look at the moved head window (more accurate, one more look per head: docs/pose.md, 'Speed'); false: one look"),
   section("outputs", "the network outputs; each is off unless its section is given"),
   optional_section<&C::mqtt>("outputs.mqtt", "MQTT publisher (see \"MQTT\" below); `mqtt: {}` = on with the defaults"),
   value<&C::mqtt, &Q::host>("outputs.mqtt.host", "text", "not empty", "broker host name or address"),
