@@ -93,6 +93,28 @@ void with_band_options(const cv::Mat& left, const cv::Mat& right, const SadParam
     with_lr(std::false_type{});
 }
 
+// The columns r .. x_end - 1 of a row in the order both vector kernels take them: two at a time
+// (pair(x, masked, next_masked): x and x + 1), one alone (single(x, masked)) where no partner is
+// left; masked (std::true_type) for the columns before x_full, whose lanes need the search's mask.
+// Instantiated with each kernel's own lambdas, so no code compiled for one instruction set is
+// shared with another.
+template <typename Pair, typename Single>
+__attribute__((always_inline)) inline void for_each_column_pair(int r, int x_full, int x_end,
+                                                                Pair&& pair, Single&& single) {
+  int x = r;
+  for (; x + 1 < x_full; x += 2) pair(x, std::true_type{}, std::true_type{});
+  if (x < x_full) {
+    if (x + 1 < x_end) {
+      pair(x, std::true_type{}, std::false_type{});
+      x += 2;
+    } else {
+      single(x++, std::true_type{});
+    }
+  }
+  for (; x + 1 < x_end; x += 2) pair(x, std::false_type{}, std::false_type{});
+  if (x < x_end) single(x, std::false_type{});
+}
+
 // One row's winner-take-all results, as every kernel produces them (arrays indexed by x; right_d
 // by the right pixel).
 struct RowWinners {

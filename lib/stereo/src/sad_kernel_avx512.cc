@@ -385,18 +385,7 @@ void sweep_row(const Rows& window, const BandShape& b, const LaneConstants& lane
   // From x_full on no lane is outside the search: every lane is a searched disparity (D = Dp)
   // and no window leaves the right image (x - r >= Dp - 1); x_full > r.
   const int x_full = num_d == dp ? std::min(r + dp - 1, x_end) : x_end;
-  int x = r;
-  for (; x + 1 < x_full; x += 2) pair(x, std::true_type{}, std::true_type{});
-  if (x < x_full) {
-    if (x + 1 < x_end) {
-      pair(x, std::true_type{}, std::false_type{});
-      x += 2;
-    } else {
-      single(x++, std::true_type{});
-    }
-  }
-  for (; x + 1 < x_end; x += 2) pair(x, std::false_type{}, std::false_type{});
-  if (x < x_end) single(x, std::false_type{});
+  for_each_column_pair(r, x_full, x_end, pair, single);
 }
 
 // finish_row (sad_kernel.h) for 16 pixels at a time: the same checks and the same float

@@ -218,15 +218,9 @@ int confidence_row_avx2(const uint16_t* best, const uint16_t* second, const uint
     _mm_storeu_si128(reinterpret_cast<__m128i*>(confident + x), bytes);
     n += __builtin_popcount(static_cast<unsigned>(_mm_movemask_epi8(bytes)));
   }
-  for (; x < w; ++x) {
-    const float a = static_cast<float>(best[x]), b = static_cast<float>(second[x]);
-    const float c = valid[x] != 0 && second[x] != 0xFFFF ? (b - a) / (b + 1.0f) : 0.0f;
-    confidence[x] = c;
-    const bool keep = valid[x] != 0 && c >= threshold;
-    confident[x] = keep ? 255 : 0;
-    n += keep ? 1 : 0;
-  }
-  return n;
+  // The last w % 16 columns by the plain loop (the same float operations).
+  return n + generic_stage_kernels().confidence_row(best + x, second + x, valid + x, w - x,
+                                                    threshold, confidence + x, confident + x);
 }
 
 int measured_count_avx2(const float* p, int w) {
