@@ -13,6 +13,7 @@
 #include "headloc/stereo/evaluation.h"
 #include "headloc/stereo/interpolation.h"
 #include "headloc/stereo/speckle.h"
+#include "stereo_test_util.h"
 
 namespace headloc {
 namespace {
@@ -360,12 +361,7 @@ TEST(SpeckleFilter, AgreesWithOpenCVsFilterSpecklesOnRandomMaps) {
   SpeckleFilter filter;  // reused across sizes, as the engine does
   for (int trial = 0; trial < 60; ++trial) {
     const int h = rng.uniform(1, 30), w = rng.uniform(1, 70);
-    cv::Mat d(h, w, CV_32FC1);
-    rng.fill(d, cv::RNG::UNIFORM, 0.0, 6.0);
-    const double hole_share = rng.uniform(0.0, 0.6);
-    for (int y = 0; y < h; ++y)
-      for (int x = 0; x < w; ++x)
-        if (rng.uniform(0.0, 1.0) < hole_share) d.at<float>(y, x) = kInvalidDisparity;
+    const cv::Mat d = stereo_test::random_disparity_with_holes(rng, h, w, 6.0);
     const int size = rng.uniform(1, 40);
     const float range = trial % 2 == 0 ? 1.0f : 3.0f;
     cv::Mat ours = d.clone(), reference = d.clone();

@@ -11,6 +11,7 @@
 #include "headloc/stereo/disparity.h"
 #include "headloc/stereo/interest.h"
 #include "headloc/stereo/sad_reference.h"
+#include "stereo_test_util.h"
 
 namespace headloc {
 namespace {
@@ -42,13 +43,7 @@ int count_differences(const cv::Mat& a, const cv::Mat& b) {
   return n;
 }
 
-class ScopedSimd {
- public:
-  explicit ScopedSimd(const char* name) { setenv("HEADLOC_SIMD", name, 1); }
-  ~ScopedSimd() { unsetenv("HEADLOC_SIMD"); }
-  ScopedSimd(const ScopedSimd&) = delete;
-  ScopedSimd& operator=(const ScopedSimd&) = delete;
-};
+using stereo_test::ScopedSimd;
 
 using Params = std::tuple<const char*, int, int, bool, float, float>;  // simd, block, N, lr, u, t
 

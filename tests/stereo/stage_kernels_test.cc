@@ -12,17 +12,12 @@
 #include "headloc/stereo/disparity.h"
 #include "headloc/stereo/interest.h"
 #include "headloc/stereo/speckle.h"
+#include "stereo_test_util.h"
 
 namespace headloc {
 namespace {
 
-class ScopedSimd {
- public:
-  explicit ScopedSimd(const char* name) { setenv("HEADLOC_SIMD", name, 1); }
-  ~ScopedSimd() { unsetenv("HEADLOC_SIMD"); }
-  ScopedSimd(const ScopedSimd&) = delete;
-  ScopedSimd& operator=(const ScopedSimd&) = delete;
-};
+using stereo_test::ScopedSimd;
 
 // Bytes that differ between two images of the same size and type (+inf == +inf).
 int differing_bytes(const cv::Mat& a, const cv::Mat& b) {
@@ -78,12 +73,8 @@ TEST(StageKernels, SpeckleFilterAgreesWithOpenCVBothWays) {
   SpeckleFilter filter;
   for (int trial = 0; trial < 60; ++trial) {
     const int h = rng.uniform(1, 25), w = rng.uniform(1, 120);
-    cv::Mat d(h, w, CV_32FC1);
-    rng.fill(d, cv::RNG::UNIFORM, 0.0, trial % 3 == 0 ? 200.0 : 6.0);
-    const double hole_share = rng.uniform(0.0, 0.6);
-    for (int y = 0; y < h; ++y)
-      for (int x = 0; x < w; ++x)
-        if (rng.uniform(0.0, 1.0) < hole_share) d.at<float>(y, x) = kInvalidDisparity;
+    const cv::Mat d =
+        stereo_test::random_disparity_with_holes(rng, h, w, trial % 3 == 0 ? 200.0 : 6.0);
     const int size = rng.uniform(1, 40);
     const float range = trial % 2 == 0 ? 1.0f : 3.0f;
     cv::Mat plain = d.clone(), vector = d.clone(), reference = d.clone();
