@@ -17,4 +17,6 @@ if(TARGET headloc_pose_data)
   headloc_add_test(pose_kernels_test
     SOURCES pose_kernels_test.cc
     DEPS headloc::pose headloc::core)
+  # Its plain sums are the references of bit-exact kernels: no fused multiply-add here either.
+  set_source_files_properties(pose_kernels_test.cc PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 endif()

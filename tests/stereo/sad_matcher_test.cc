@@ -68,6 +68,7 @@ DisparityOptions kernel_options(const Params& params) {
 
 TEST_P(SadAgreesWithReference, Exactly) {
   const auto [simd, block, n, lr, uniqueness, threshold] = GetParam();
+  if (!stereo_test::cpu_runs(simd)) GTEST_SKIP() << simd << " does not run on this processor";
   ScopedSimd scoped(simd);
   const DisparityOptions o = kernel_options(GetParam());
   DisparityEngine engine(o);
@@ -82,8 +83,10 @@ TEST_P(SadAgreesWithReference, Exactly) {
   EXPECT_EQ(cv::countNonZero(result.best_cost != reference.best_cost), 0);
   EXPECT_EQ(cv::countNonZero(result.second_cost != reference.second_cost), 0);
   EXPECT_GT(cv::countNonZero(reference.second_cost), static_cast<int>(measured.total() / 2));
-  // The test is only meaningful if a good share of pixels was measured.
-  EXPECT_GT(cv::countNonZero(measured == measured), measured.total() / 4);
+  // The test is only meaningful if pixels were measured (with uniqueness 0.1 and the interest
+  // threshold, 14-16% of these crops are; inf == inf made the old check count every pixel).
+  EXPECT_GT(cv::countNonZero(measured != static_cast<double>(kInvalidDisparity)),
+            measured.total() / 10);
 }
 
 INSTANTIATE_TEST_SUITE_P(
@@ -109,7 +112,9 @@ TEST(SadAgreesWithReferenceEvenWidth, Exactly) {
   const Crop& c = cones_crop();
   const cv::Mat left = c.left(cv::Rect(0, 0, 96, c.left.rows)).clone();
   const cv::Mat right = c.right(cv::Rect(0, 0, 96, c.right.rows)).clone();
+  if (!stereo_test::cpu_runs("avx2")) GTEST_SKIP() << "avx2 does not run on this processor";
   for (const char* simd : {"avx2", "avx512"}) {
+    if (!stereo_test::cpu_runs(simd)) continue;  // avx512 where the processor has it
     for (const int n : {20, 64}) {
       ScopedSimd scoped(simd);
       const DisparityOptions o = kernel_options(Params{simd, 9, n, true, 0.1f, 0.0f});
@@ -120,7 +125,8 @@ TEST(SadAgreesWithReferenceEvenWidth, Exactly) {
       EXPECT_EQ(cv::countNonZero(result.best_cost != reference.best_cost), 0) << simd << " " << n;
       EXPECT_EQ(cv::countNonZero(result.second_cost != reference.second_cost), 0)
           << simd << " " << n;
-      EXPECT_GT(cv::countNonZero(result.measured == result.measured), result.measured.total() / 4)
+      EXPECT_GT(cv::countNonZero(result.measured != static_cast<double>(kInvalidDisparity)),
+                result.measured.total() / 10)
           << simd << " " << n;
     }
   }
@@ -133,6 +139,7 @@ class SadAgreesWithReferenceNarrow : public ::testing::TestWithParam<Params> {};
 
 TEST_P(SadAgreesWithReferenceNarrow, Exactly) {
   const auto [simd, block, n, lr, uniqueness, threshold] = GetParam();
+  if (!stereo_test::cpu_runs(simd)) GTEST_SKIP() << simd << " does not run on this processor";
   ScopedSimd scoped(simd);
   const DisparityOptions o = kernel_options(GetParam());
   const Crop& c = cones_crop();
@@ -150,7 +157,8 @@ TEST_P(SadAgreesWithReferenceNarrow, Exactly) {
     EXPECT_EQ(count_differences(result.measured, reference.disparity), 0) << one_bright_pixel;
     EXPECT_EQ(cv::countNonZero(result.best_cost != reference.best_cost), 0) << one_bright_pixel;
     EXPECT_EQ(cv::countNonZero(result.second_cost != reference.second_cost), 0) << one_bright_pixel;
-    EXPECT_GT(cv::countNonZero(result.measured == result.measured), result.measured.total() / 4);
+    EXPECT_GT(cv::countNonZero(result.measured != static_cast<double>(kInvalidDisparity)),
+              result.measured.total() / 10);
   }
 }
 
@@ -242,6 +250,16 @@ TEST(InterestOperator, AgreesOnImagesSmallerThanTheWindow) {
       op.compute(crop, fast);
       EXPECT_EQ(cv::countNonZero(plain != fast), 0) << size << " t " << t;
     }
+}
+
+// An empty image gives an empty mask (the row kernels are not run on zero columns).
+TEST(InterestOperator, AnEmptyImageGivesAnEmptyMask) {
+  for (const int k : {1, 3}) {
+    InterestOperator op(InterestOptions{k, 2.0f, 9});
+    cv::Mat mask(4, 4, CV_8UC1, cv::Scalar(7));
+    op.compute(cv::Mat(), mask);
+    EXPECT_TRUE(mask.empty()) << "k " << k;
+  }
 }
 
 // Wider than 128 disparities: the kernel's general (non-specialised) path.

@@ -93,6 +93,7 @@ TEST(StageKernels, SpeckleFilterAgreesWithOpenCVBothWays) {
 // (the SAD kernel is then the generic one too: it agrees with the others exactly,
 // sad_matcher_test).
 TEST(StageKernels, EngineOutputsAreByteIdenticalToThePlainLoops) {
+  if (!stereo_test::cpu_runs("avx2")) GTEST_SKIP() << "avx2 does not run on this processor";
   cv::RNG rng(3);
   int measured_trials = 0;
   for (int trial = 0; trial < 16; ++trial) {
@@ -128,6 +129,8 @@ TEST(StageKernels, EngineOutputsAreByteIdenticalToThePlainLoops) {
     EXPECT_EQ(differing_bytes(vector.valid, plain.valid), 0) << what;
     EXPECT_EQ(differing_bytes(vector.confidence, plain.confidence), 0) << what;
     EXPECT_EQ(differing_bytes(vector.confident, plain.confident), 0) << what;
+    EXPECT_EQ(differing_bytes(vector.best_cost, plain.best_cost), 0) << what;
+    EXPECT_EQ(differing_bytes(vector.second_cost, plain.second_cost), 0) << what;
     EXPECT_EQ(vector.measured_coverage, plain.measured_coverage) << what;
     EXPECT_EQ(vector.confident_coverage, plain.confident_coverage) << what;
     EXPECT_EQ(vector.coverage, plain.coverage) << what;

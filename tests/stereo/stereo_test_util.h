@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdlib>
+#include <string>
 
 #include <opencv2/core.hpp>
 
@@ -18,6 +19,22 @@ class ScopedSimd {
   ScopedSimd(const ScopedSimd&) = delete;
   ScopedSimd& operator=(const ScopedSimd&) = delete;
 };
+
+// Whether this processor runs the kernels HEADLOC_SIMD=name asks for (the library's dispatch
+// falls back to another kernel otherwise, and a comparison would then test that one twice):
+// avx2 needs AVX2, BMI2 and POPCNT (the flags the AVX2 files are built with), avx512 also
+// AVX-512 F, BW and VL.
+inline bool cpu_runs(const char* name) {
+  __builtin_cpu_init();
+  const std::string n = name;
+  const bool avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("bmi2") &&
+                    __builtin_cpu_supports("popcnt");
+  if (n == "avx2") return avx2;
+  if (n == "avx512")
+    return avx2 && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+           __builtin_cpu_supports("avx512vl");
+  return true;
+}
 
 // An h x w CV_32FC1 map of uniform values in [0, max_value) with a random share (0-60%) of its
 // pixels kInvalidDisparity.

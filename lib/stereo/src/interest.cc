@@ -176,6 +176,10 @@ void InterestOperator::compute_k1(const cv::Mat& gray, cv::Mat& mask) {
 void InterestOperator::compute(const cv::Mat& gray, cv::Mat& mask) {
   CV_Assert(gray.type() == CV_8UC1);
   const InterestOptions& o = options_;
+  if (gray.empty()) {  // nothing to measure (the row kernels need a pixel)
+    mask.create(gray.size(), CV_8UC1);
+    return;
+  }
   if (o.threshold <= 0) {
     mask.create(gray.size(), CV_8UC1);
     mask.setTo(255);

@@ -126,9 +126,11 @@ struct RowWinners {
 };
 
 // Row y's borders (+inf outside [r, W - r)) and, when SadParams::costs, its cost outputs (0 in
-// the border columns); returns the disparity row. Part of finish_row.
-inline float* start_row_outputs(const RowWinners& w, const SadParams& p, int width,
-                                const SadOutput& o, int y) {
+// the border columns); returns the disparity row. Part of finish_row. static: the generic, AVX2
+// and AVX-512 files each keep their own copy (an inline one could be merged into one built for
+// another instruction set).
+static inline float* start_row_outputs(const RowWinners& w, const SadParams& p, int width,
+                                       const SadOutput& o, int y) {
   const float inf = std::numeric_limits<float>::infinity();
   const int r = p.radius, x_end = width - r;
   float* out = o.disparity->ptr<float>(y);

@@ -37,7 +37,8 @@ SadBandFn select_sad_band(const char** name) {
     return fn;
   };
   __builtin_cpu_init();
-  const bool has_avx2 = __builtin_cpu_supports("avx2");
+  // The vector kernels are built with -mbmi2 as well: a virtual machine can hide it.
+  const bool has_avx2 = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("bmi2");
   const bool has_avx512 = has_avx2 && __builtin_cpu_supports("avx512f") &&
                           __builtin_cpu_supports("avx512bw") && __builtin_cpu_supports("avx512vl");
   if (forced != nullptr) {

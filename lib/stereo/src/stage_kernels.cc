@@ -115,7 +115,10 @@ const StageKernels& select_stage_kernels() {
   if (forced != nullptr && std::strcmp(forced, "generic") == 0) return generic_stage_kernels();
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
   __builtin_cpu_init();
-  if (__builtin_cpu_supports("avx2")) return avx2_stage_kernels();
+  // stage_kernels_avx2.cc is built with -mavx2 -mpopcnt: both must be there (a virtual machine
+  // can hide either).
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("popcnt"))
+    return avx2_stage_kernels();
 #endif
   return generic_stage_kernels();
 }

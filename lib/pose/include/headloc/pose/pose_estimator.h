@@ -150,8 +150,9 @@ struct PoseEstimate {
   double depth_m = 0.0;
   double measured_share = 0.0;
   // With window alignment (PoseModel::aligns): the window's predicted offset from the true head
-  // centre (x, y, metres; with PoseEstimatorOptions::alignment_steps > 1 the sum of the steps'
-  // predictions); the estimator moves the window back by it. 0 otherwise.
+  // centre (x, y, metres; with PoseEstimatorOptions::alignment_steps > 1 the total move so far,
+  // each step's prediction added and the total clamped to max_alignment_m); the estimator moves
+  // the window back by it. 0 otherwise.
   cv::Vec2d window_offset_m{0, 0};
   bool aligned = false;     // the estimate is from a moved window
   int alignment_looks = 0;  // looks at moved windows that gave the estimate (0: none)
