@@ -1249,24 +1249,6 @@ std::string false_head_kind(const SyntheticScene& scene, const HeadDetection& d)
   return names[best - n.begin()];
 }
 
-// The share of a head's visible left-view pixels that the right camera sees, as the engine can
-// match them: true disparity at most u - r (r: the SAD block's radius; at column u the engine
-// searches disparities up to u - r). A head at the left border of a wide rig can lie wholly
-// outside the right camera's view: stereo measures nothing of it.
-double right_view_share(const SyntheticScene& scene, int head, int r) {
-  const SyntheticHead& h = scene.heads[static_cast<size_t>(head)];
-  const std::uint16_t label = make_label(SyntheticLabel::kHead, head);
-  int all = 0, seen = 0;
-  for (int v = h.box_left.y; v < h.box_left.br().y; ++v) {
-    for (int u = h.box_left.x; u < h.box_left.br().x; ++u) {
-      if (scene.labels.at<std::uint16_t>(v, u) != label) continue;
-      ++all;
-      seen += scene.disparity.at<float>(v, u) <= static_cast<float>(u - r) ? 1 : 0;
-    }
-  }
-  return all > 0 ? static_cast<double>(seen) / all : 0.0;
-}
-
 // HEAD_EVAL_DUMP=1 with --losses: the best candidate of every visible head to stderr (tuning).
 void dump_best(const FrameLossInput& f, int truth, const HeadVerifier* verifier, LossStage stage,
                const std::string& pose) {
@@ -1485,7 +1467,7 @@ int workcell_eval(int argc, char** argv) {
               {"headwear", wear[static_cast<int>(p.headwear)]},
               {"skin tone", "Monk " + std::to_string(info.skin_tone)},
               {"right camera",
-               right_view_share(scene, static_cast<int>(i), po.disparity.block / 2) >= 0.5
+               right_camera_share(scene, static_cast<int>(i), po.disparity.block / 2) >= 0.5
                    ? "sees at least half of it"
                    : "sees less than half of it"}};
           double best_p = -1;

@@ -81,20 +81,8 @@ TEST(HeadWorkcell, NearHeadBeforeAWallFoundFromItsFrontSurface) {
   EXPECT_DOUBLE_EQ(LocatePipelineOptions::workcell_defaults().head.centre_front_window_m, 0.15);
 }
 
-// The share of a head's pixels the right camera sees (true disparity at most u - r, the engine's
-// search limit at column u with a 9 px block): as head_eval's "right camera" family.
-double right_view_share(const SyntheticScene& scene, size_t head) {
-  const std::uint16_t label = make_label(SyntheticLabel::kHead, static_cast<int>(head));
-  int all = 0, seen = 0;
-  for (int v = 0; v < scene.labels.rows; ++v) {
-    for (int u = 0; u < scene.labels.cols; ++u) {
-      if (scene.labels.at<std::uint16_t>(v, u) != label) continue;
-      ++all;
-      seen += scene.disparity.at<float>(v, u) <= static_cast<float>(u - 4) ? 1 : 0;
-    }
-  }
-  return all > 0 ? static_cast<double>(seen) / all : 0.0;
-}
+// The SAD window radius of the preset's disparity (right_camera_share: what the engine can match).
+const int kBlockRadius = LocatePipelineOptions::workcell_defaults().disparity.block / 2;
 
 // head_eval's development set (TRAIN families, every person cut by the image border: --place
 // border, seeds 9000..): scene 9011 (k 11, wide-base, 1280x720). Head 0, 2.1 m away, cut by the
@@ -113,11 +101,11 @@ TEST(HeadWorkcell, BorderHeadsFoundUnlessOutsideTheRightCamerasView) {
     EXPECT_TRUE(h.box_left.x == 0 || h.box_left.br().x == r.scene.left.cols) << h.box_left;
   }
   double seen_valid = 0, unseen_valid = 0;
-  EXPECT_GT(right_view_share(r.scene, 0), 0.9);
+  EXPECT_GT(right_camera_share(r.scene, 0, kBlockRadius), 0.9);
   EXPECT_TRUE(head_found(r.scene, 0, 0.15, &seen_valid));
   EXPECT_GT(seen_valid, 0.5);
   EXPECT_EQ(r.scene.heads[1].box_left.x, 0);
-  EXPECT_LT(right_view_share(r.scene, 1), 0.05);
+  EXPECT_LT(right_camera_share(r.scene, 1, kBlockRadius), 0.05);
   EXPECT_FALSE(head_found(r.scene, 1, 0.15, &unseen_valid));
   EXPECT_LT(unseen_valid, 0.05);
 }

@@ -70,7 +70,11 @@ TEST(StageKernels, InterestMaskAgreesWithThePlainLoopsAndTheFloatVersion) {
 // vector step, with tails of every length.
 TEST(StageKernels, SpeckleFilterAgreesWithOpenCVBothWays) {
   cv::RNG rng(5);
-  SpeckleFilter filter;
+  SpeckleFilter filter;              // the default kernel (AVX2 where the processor has it)
+  SpeckleFilter plain_filter = [] {  // the plain loops: the choice is made when it is made
+    const ScopedSimd generic("generic");
+    return SpeckleFilter();
+  }();
   for (int trial = 0; trial < 60; ++trial) {
     const int h = rng.uniform(1, 25), w = rng.uniform(1, 120);
     const cv::Mat d =
@@ -78,10 +82,7 @@ TEST(StageKernels, SpeckleFilterAgreesWithOpenCVBothWays) {
     const int size = rng.uniform(1, 40);
     const float range = trial % 2 == 0 ? 1.0f : 3.0f;
     cv::Mat plain = d.clone(), vector = d.clone(), reference = d.clone();
-    {
-      const ScopedSimd generic("generic");
-      filter.apply(plain, size, range);
-    }
+    plain_filter.apply(plain, size, range);
     filter.apply(vector, size, range);
     reference_filter_speckles(reference, size, range);
     ASSERT_EQ(differing_bytes(plain, reference), 0) << "trial " << trial;

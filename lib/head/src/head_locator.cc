@@ -333,9 +333,8 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
   det.score = c.score;
   det.slice = c.slice;
   det.depth_only = c.depth_only;
-  const double z_centre = m->z_surface + o.center_depth_offset_m * m->centre_offset_share;
-  det.center_left = cv::Vec3d((m->centre.x - cam.cx) * z_centre / cam.f,
-                              (m->centre.y - cam.cy) * z_centre / cam.f, z_centre);
+  det.center_left = head_centre_left(*m, cam, o);
+  const double z_centre = det.center_left[2];
   det.box = cv::Rect(static_cast<int>(std::lround(m->centre.x - m->rx)),
                      static_cast<int>(std::lround(m->centre.y - m->ry)), box.width, box.height) &
             frame;

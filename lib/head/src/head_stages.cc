@@ -815,11 +815,15 @@ std::optional<HeadMeasurements> measure_head_first(const MeasureInput& in, const
   return m;
 }
 
+cv::Vec3d head_centre_left(const HeadMeasurements& m, const LocatorCamera& cam,
+                           const HeadLocatorOptions& options) {
+  const double z_centre = m.z_surface + options.center_depth_offset_m * m.centre_offset_share;
+  return {(m.centre.x - cam.cx) * z_centre / cam.f, (m.centre.y - cam.cy) * z_centre / cam.f,
+          z_centre};
+}
+
 void measure_head_rest(const MeasureInput& in, HeadMeasurements& m) {
-  const double z_centre = m.z_surface + in.options.center_depth_offset_m * m.centre_offset_share;
-  const cv::Vec3d c3((m.centre.x - in.cam.cx) * z_centre / in.cam.f,
-                     (m.centre.y - in.cam.cy) * z_centre / in.cam.f, z_centre);
-  measure_level(in, c3, m);
+  measure_level(in, head_centre_left(m, in.cam, in.options), m);
   measure_shape(in, m);
 }
 

@@ -57,17 +57,25 @@ struct Features {
 // either threshold, and when there are max_features of them ORB keeps the same best ones (with
 // their ties) at both; only fewer candidates are scored. In a different order, which the caller
 // makes canonical. retried: start found too few and `threshold` ran too.
+// Runs detect_at(t) (returning how many corners it kept) at the higher `start` first and again at
+// `threshold` when that kept fewer than max_features; returns whether it ran again.
+template <typename DetectAt>
+bool detect_adaptive(int max_features, int threshold, int start, const DetectAt& detect_at) {
+  const int first = std::max(threshold, start);
+  if (detect_at(first) >= max_features || first == threshold) return false;
+  detect_at(threshold);
+  return true;
+}
+
 void detect_orb(const cv::Mat& grey, int max_features, int threshold, int start,
                 std::vector<cv::KeyPoint>& keypoints, cv::Mat& descriptors, bool& retried) {
-  retried = false;
-  for (int t = std::max(threshold, start);; t = threshold) {
+  retried = detect_adaptive(max_features, threshold, start, [&](int t) {
     // The detector is cheap to make; keeping none keeps RigCheck copyable.
     const cv::Ptr<cv::ORB> orb =
         cv::ORB::create(max_features, 1.2f, 1, 31, 0, 2, cv::ORB::FAST_SCORE, 31, t);
     orb->detectAndCompute(grey, cv::noArray(), keypoints, descriptors);
-    if (t == threshold || static_cast<int>(keypoints.size()) >= max_features) return;
-    retried = true;
-  }
+    return static_cast<int>(keypoints.size());
+  });
 }
 
 // The lowest score ORB kept when it kept max_features (the next frame's start is below it), else
@@ -83,12 +91,10 @@ int boundary_score(const std::vector<cv::KeyPoint>& keypoints, int max_features,
 // fast_corners too: the same corners, fewer scored).
 void detect_upright(const cv::Mat& grey, int max_features, int threshold, int start,
                     std::vector<cv::KeyPoint>& keypoints, cv::Mat& descriptors, bool& retried) {
-  retried = false;
-  for (int t = std::max(threshold, start);; t = threshold) {
+  retried = detect_adaptive(max_features, threshold, start, [&](int t) {
     rig_detail::fast_corners(grey, max_features, t, keypoints);
-    if (t == threshold || static_cast<int>(keypoints.size()) >= max_features) break;
-    retried = true;
-  }
+    return static_cast<int>(keypoints.size());
+  });
   descriptors.release();
   if (keypoints.empty()) return;
   cv::Mat blurred;

@@ -180,36 +180,37 @@ double depth_cells(const cv::Mat& disparity, const cv::Mat& measured, const Head
         ++count[k];
       }
     }
-  }
-  // The fast loop: the runs of image columns in one cell column, each cell's sum kept in a
-  // register along its run (the same additions in the same order as one pixel at a time).
-  std::vector<int> run_end(cols.size());
-  for (size_t i = cols.size(); i-- > 0;) {
-    run_end[i] =
-        i + 1 < cols.size() && cols[i + 1] == cols[i] ? run_end[i + 1] : static_cast<int>(i) + 1;
-  }
-  for (int v = w.inside.y; v < w.inside.y + w.inside.height && kernels == PoseKernels::kFast; ++v) {
-    const int row = static_cast<int>((v + 0.5 - w.v0) / cell) - b;
-    if (row < 0 || row >= inner) continue;
-    const float* d = disparity.ptr<float>(v) + w.inside.x;
-    const std::uint8_t* m = measured.empty() ? nullptr : mask_row(measured, v) + w.inside.x;
-    for (int i = 0; i < w.inside.width;) {
-      const int col = cols[static_cast<size_t>(i)], end = run_end[static_cast<size_t>(i)];
-      if (col >= 0) {
-        const size_t k =
-            static_cast<size_t>(row) * static_cast<size_t>(inner) + static_cast<size_t>(col);
-        double s = sum[k];
-        int c = count[k];
-        for (int u = i; u < end; ++u) {
-          if (!measured_at(d, m, u)) continue;
-          s += std::clamp((fb / static_cast<double>(d[u]) - z_ref) * inv_range, -1.0, 1.0);
-          ++c;
+  } else {
+    // The runs of image columns in one cell column, each cell's sum kept in a register along its
+    // run (the same additions in the same order as one pixel at a time).
+    std::vector<int> run_end(cols.size());
+    for (size_t i = cols.size(); i-- > 0;) {
+      run_end[i] =
+          i + 1 < cols.size() && cols[i + 1] == cols[i] ? run_end[i + 1] : static_cast<int>(i) + 1;
+    }
+    for (int v = w.inside.y; v < w.inside.y + w.inside.height; ++v) {
+      const int row = static_cast<int>((v + 0.5 - w.v0) / cell) - b;
+      if (row < 0 || row >= inner) continue;
+      const float* d = disparity.ptr<float>(v) + w.inside.x;
+      const std::uint8_t* m = measured.empty() ? nullptr : mask_row(measured, v) + w.inside.x;
+      for (int i = 0; i < w.inside.width;) {
+        const int col = cols[static_cast<size_t>(i)], end = run_end[static_cast<size_t>(i)];
+        if (col >= 0) {
+          const size_t k =
+              static_cast<size_t>(row) * static_cast<size_t>(inner) + static_cast<size_t>(col);
+          double s = sum[k];
+          int c = count[k];
+          for (int u = i; u < end; ++u) {
+            if (!measured_at(d, m, u)) continue;
+            s += std::clamp((fb / static_cast<double>(d[u]) - z_ref) * inv_range, -1.0, 1.0);
+            ++c;
+          }
+          inner_measured += c - count[k];
+          sum[k] = s;
+          count[k] = c;
         }
-        inner_measured += c - count[k];
-        sum[k] = s;
-        count[k] = c;
+        i = end;
       }
-      i = end;
     }
   }
   for (size_t k = 0; k < sum.size(); ++k) {

@@ -135,6 +135,8 @@ void reference_filter_speckles(cv::Mat& disparity, int max_size, float range) {
         disparity.at<float>(y, x) = kInvalidDisparity;
 }
 
+SpeckleFilter::SpeckleFilter() : kernels_(&detail::select_stage_kernels()) {}
+
 int SpeckleFilter::find(int i) {
   while (parent_[static_cast<size_t>(i)] != i) {
     const int up = parent_[static_cast<size_t>(parent_[static_cast<size_t>(i)])];
@@ -163,8 +165,7 @@ void SpeckleFilter::apply(cv::Mat& disparity, int max_size, float range) {
   join_.assign(static_cast<size_t>(w) + 8, 1);
   // The fused row kernel (stage_kernels.h) where there is one, with bit masks, else the plain
   // loops below with byte masks.
-  const detail::SpeckleRowFn fused =
-      max_diff < 32767 ? detail::select_stage_kernels().speckle_row : nullptr;
+  const detail::SpeckleRowFn fused = max_diff < 32767 ? kernels_->speckle_row : nullptr;
   const size_t elements = 4 * (static_cast<size_t>(w + 63) / 64 + 1);
   for (std::vector<uint16_t>* bits : {&valid_bits_, &break_bits_, &break_above_bits_, &join_bits_})
     bits->assign(elements, 0xFFFF);

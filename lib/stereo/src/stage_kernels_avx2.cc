@@ -181,12 +181,8 @@ int valid_row_avx2(const float* disparity, int w, uint8_t* valid) {
     _mm_storeu_si128(reinterpret_cast<__m128i*>(valid + x), bytes);
     n += __builtin_popcount(static_cast<unsigned>(_mm_movemask_epi8(bytes)));
   }
-  for (; x < w; ++x) {
-    const bool measured = disparity[x] != kInf;
-    valid[x] = measured ? 255 : 0;
-    n += measured ? 1 : 0;
-  }
-  return n;
+  // The last w % 16 columns by the plain loop.
+  return n + generic_stage_kernels().valid_row(disparity + x, w - x, valid + x);
 }
 
 int confidence_row_avx2(const uint16_t* best, const uint16_t* second, const uint8_t* valid, int w,
@@ -228,8 +224,7 @@ int measured_count_avx2(const float* p, int w) {
   for (; x + 8 <= w; x += 8)
     n += __builtin_popcount(
         static_cast<unsigned>(_mm256_movemask_ps(_mm256_castsi256_ps(measured8(p + x)))));
-  for (; x < w; ++x) n += p[x] != kInf ? 1 : 0;
-  return n;
+  return n + generic_stage_kernels().measured_count(p + x, w - x);
 }
 
 // speckle.cc's to_fixed_row, 8 pixels: the same operations as its SSE2 step.

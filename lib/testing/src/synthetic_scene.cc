@@ -598,6 +598,20 @@ SyntheticScene render_scene(const SyntheticSceneOptions& o, const SyntheticTextu
   return scene;
 }
 
+double right_camera_share(const SyntheticScene& scene, int head, int radius_px) {
+  const SyntheticHead& h = scene.heads.at(static_cast<size_t>(head));
+  const std::uint16_t label = make_label(SyntheticLabel::kHead, head);
+  int all = 0, seen = 0;
+  for (int v = h.box_left.y; v < h.box_left.br().y; ++v) {
+    for (int u = h.box_left.x; u < h.box_left.br().x; ++u) {
+      if (scene.labels.at<std::uint16_t>(v, u) != label) continue;
+      ++all;
+      seen += scene.disparity.at<float>(v, u) <= static_cast<float>(u - radius_px) ? 1 : 0;
+    }
+  }
+  return all > 0 ? static_cast<double>(seen) / all : 0.0;
+}
+
 double person_floor_distance(const SyntheticPerson& person, cv::Point2d floor_xy_m,
                              const SyntheticSceneOptions& o, const SyntheticTextures& tex) {
   require_textures(tex);

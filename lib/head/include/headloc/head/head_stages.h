@@ -172,6 +172,10 @@ std::optional<HeadMeasurements> measure_head(const MeasureInput& in, const cv::R
 std::optional<HeadMeasurements> measure_head_first(const MeasureInput& in, const cv::Rect& box,
                                                    const HeadSlice& slice);
 void measure_head_rest(const MeasureInput& in, HeadMeasurements& m);
+// The head's centre in the left camera frame (metres): the measured image centre at the surface
+// depth plus center_depth_offset_m (scaled by centre_offset_share for a head cut by the border).
+cv::Vec3d head_centre_left(const HeadMeasurements& m, const LocatorCamera& cam,
+                           const HeadLocatorOptions& options);
 
 // Why a candidate is not a head (kNone: it is).
 enum class Rejection {

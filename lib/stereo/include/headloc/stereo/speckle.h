@@ -10,6 +10,9 @@
 #include <opencv2/core.hpp>
 
 namespace headloc {
+namespace detail {
+struct StageKernels;
+}
 
 // The reference: OpenCV's cv::filterSpeckles on the fixed-point copy. disparity: CV_32FC1, +inf
 // invalid, changed in place.
@@ -17,9 +20,11 @@ void reference_filter_speckles(cv::Mat& disparity, int max_size, float range);
 
 // The per-frame version: one pass over the pixels labels horizontal runs and joins vertically
 // touching runs with a union-find, a second pass over the runs clears the small regions. Keeps its
-// buffers between calls. Agrees exactly with reference_filter_speckles (tests).
+// buffers between calls. Agrees exactly with reference_filter_speckles (tests). Its row kernel
+// (AVX2 or the plain loops, HEADLOC_SIMD) is chosen when it is made, as the engine's.
 class SpeckleFilter {
  public:
+  SpeckleFilter();
   void apply(cv::Mat& disparity, int max_size, float range);
 
  private:
@@ -27,6 +32,7 @@ class SpeckleFilter {
     int y, x_begin, x_end;  // [x_begin, x_end)
   };
   int find(int i);
+  const detail::StageKernels* kernels_;  // the fused row kernel's choice (stage_kernels.h)
   std::vector<Run> runs_;
   std::vector<int> parent_, size_;
   std::vector<int> run_above_, run_here_;  // per column: the run of a valid pixel

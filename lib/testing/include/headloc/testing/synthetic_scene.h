@@ -226,6 +226,11 @@ SyntheticScene render_scene(const SyntheticSceneOptions& options,
 double person_floor_distance(const SyntheticPerson& person, cv::Point2d floor_xy_m,
                              const SyntheticSceneOptions& o, const SyntheticTextures& textures);
 
+// The share of head `head`'s visible left pixels that the right camera sees too: true disparity d
+// at most u - radius_px at column u (a block matcher of that window radius searches no further
+// there); 0 for a head without visible pixels.
+double right_camera_share(const SyntheticScene& scene, int head, int radius_px);
+
 // The static part of a scene rendered once (floor, walls, the boxes and posters of the options it
 // was made from, with their ray-cast colour, depth and labels), for sequences in which only people
 // and boxes appended after those move: render_scene with a backdrop ray casts only the pixels the
