@@ -13,3 +13,9 @@ target_link_libraries(sensor_effects_eval PRIVATE headloc::head headloc::testing
 target_include_directories(sensor_effects_eval PRIVATE ${PROJECT_SOURCE_DIR}/apps)
 headloc_build_paths(sensor_effects_eval)
 headloc_common_flags(sensor_effects_eval)
+# Every output of the head locator in hexadecimal floats, to diff two builds (speed changes).
+add_executable(head_fingerprint head_fingerprint.cc)
+target_link_libraries(head_fingerprint PRIVATE headloc::head headloc::testing headloc::stereo
+                                               headloc::skin)
+headloc_build_paths(head_fingerprint)
+headloc_common_flags(head_fingerprint)
