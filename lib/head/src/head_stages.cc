@@ -1,6 +1,7 @@
 #include "headloc/head/head_stages.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -343,7 +344,12 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
       // The depth-only pass is for windows without skin; the others the skin pass searched.
       if (depth_only && p > o.depth_only_max_skin_share) continue;
       ++n.windows_scored;
-      const double c = model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, area);
+      // Inside the image (most windows): the sums without clamping (silhouette.h).
+      const bool inside =
+          x >= 0 && y >= 0 && x + sl.w <= last_col && y + sl.h <= slice_integral.rows - 1;
+      const double c = inside ? model_correlation_inside(slice_integral, 255.0, sl.model, x, y, s_i,
+                                                         area, sl.model_area)
+                              : model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, area);
       srow[ix] = static_cast<float>(o.t * c + (1 - o.t) * p);
       scored_x0 = std::min(scored_x0, ix), scored_x1 = std::max(scored_x1, ix);
       scored_y0 = std::min(scored_y0, iy), scored_y1 = std::max(scored_y1, iy);
@@ -493,44 +499,137 @@ void centre_offset_of_a_cut_head(const MeasureInput& in, const cv::Rect& visible
 
 }  // namespace
 
-std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
-                                               float d_lo, float d_hi) {
+namespace {
+
+// The columns u of [x0, x1) with du * du + dv2 <= limit, du = (u - cx) / rx, as the per-pixel
+// ellipse tests compute it: into [*first, *last]; false when there are none. The test is
+// monotone in |u - cx| (rounding to nearest is monotone and symmetric), so they are one interval
+// around the column nearest cx; its ends are found from the analytic ones, each checked and moved
+// with the per-pixel test itself (a few divisions a row instead of one a pixel).
+bool ellipse_row_span(double cx, double rx, double dv2, double limit, int x0, int x1, int* first,
+                      int* last) {
+  if (x0 >= x1) return false;
+  const auto inside = [&](int u) {
+    const double du = (u - cx) / rx;
+    return du * du + dv2 <= limit;
+  };
+  // The column of [x0, x1) nearest cx: one of the two around it, clamped.
+  const double c = std::clamp(cx, static_cast<double>(x0), static_cast<double>(x1 - 1));
+  const int c0 = static_cast<int>(std::floor(c)), c1 = std::min(c0 + 1, x1 - 1);
+  int p = -1;
+  if (inside(c0)) {
+    p = c0;
+  } else if (inside(c1)) {
+    p = c1;
+  } else {
+    return false;
+  }
+  const double half = rx * std::sqrt(std::max(0.0, limit - dv2));
+  int a = std::clamp(static_cast<int>(std::ceil(cx - half)), x0, p);
+  if (inside(a)) {
+    while (a > x0 && inside(a - 1)) --a;
+  } else {
+    while (!inside(a)) ++a;  // ends at p at the latest
+  }
+  int b = std::clamp(static_cast<int>(std::floor(cx + half)), p, x1 - 1);
+  if (inside(b)) {
+    while (b < x1 - 1 && inside(b + 1)) ++b;
+  } else {
+    while (!inside(b)) --b;
+  }
+  *first = a;
+  *last = b;
+  return true;
+}
+
+// 0-based rank of the nearest-rank q-percentile of n values (percentile() in core/stats.h).
+size_t nearest_rank(double q, size_t n) {
+  const double nd = static_cast<double>(n);
+  const double rank = std::max(1.0, std::ceil(q * nd));
+  return static_cast<size_t>(std::min(rank, nd) - 1);
+}
+
+// Puts at each of `ranks` (0-based, any order) the value std::nth_element would put there, each
+// selection over the part above the previous (smaller) rank only.
+template <size_t N>
+void select_ranks(std::vector<float>& v, std::array<size_t, N> ranks) {
+  std::sort(ranks.begin(), ranks.end());
+  size_t start = 0;
+  for (const size_t r : ranks) {
+    if (r < start) continue;  // a repeated rank: in place already
+    std::nth_element(v.begin() + static_cast<std::ptrdiff_t>(start),
+                     v.begin() + static_cast<std::ptrdiff_t>(r), v.end());
+    start = r + 1;
+  }
+}
+
+// measure_centre with the plain pixel loops (the reference) or the fast ones. The fast loops
+// visit each row's ellipse span (ellipse_row_span) and keep the in-slice disparities, as floats,
+// instead of their depths: the k-th smallest depth fb / d is fb over the (n - 1 - k)-th smallest
+// disparity (fb / d falls with d, and rounding keeps it monotone), so only the order statistics
+// that are read are divided out. The same pixels in the same order, the same sums and values.
+std::optional<HeadMeasurements> measure_centre_impl(const MeasureInput& in, const cv::Rect& box,
+                                                    float d_lo, float d_hi, bool plain) {
   const cv::Mat& disparity = in.disparity;
-  const cv::Rect frame(0, 0, disparity.cols, disparity.rows);
   HeadMeasurements m;
   m.centre = (box.tl() + box.br()) * 0.5;
   m.rx = box.width / 2.0;
   m.ry = box.height / 2.0;
+  // The spans need a proper ellipse (a degenerate one takes the plain loops).
+  plain = plain || !(m.rx > 0 && m.ry > 0);
   std::vector<double> depths;
+  std::vector<float> disparities;  // the fast loops: the in-slice pixels' disparities
   // The head's own surface: after the first pass, only pixels from the front of the in-slice
   // depths (their 10th percentile) to centre_front_window_m behind it (0: the whole slice).
   const double window_m = in.options.centre_front_window_m;
+  const double fb = in.cam.fb;
   // What can be measured (visible_region: the image, with border_centre the columns the right
   // camera sees at the slice's nearest depth); nothing outside it is read.
   const cv::Rect visible = visible_region(in, static_cast<double>(d_hi));
   for (int iter = 0; iter < 2; ++iter) {
     double sum_u = 0, sum_v = 0;
-    if (iter > 0 && window_m > 0 && !depths.empty()) {
-      const double z_front = percentile(depths, 0.1);
-      d_lo = std::max(d_lo, static_cast<float>(in.cam.fb / (z_front + window_m)));
+    if (iter > 0 && window_m > 0 && (plain ? !depths.empty() : !disparities.empty())) {
+      double z_front = 0;
+      if (plain) {
+        z_front = percentile(depths, 0.1);
+      } else {
+        const size_t n = disparities.size(), k = n - 1 - nearest_rank(0.1, n);
+        select_ranks<1>(disparities, {k});
+        z_front = fb / static_cast<double>(disparities[k]);
+      }
+      d_lo = std::max(d_lo, static_cast<float>(fb / (z_front + window_m)));
     }
     m.count = 0;
     depths.clear();
+    disparities.clear();
     const cv::Rect r =
         cv::Rect(static_cast<int>(m.centre.x - m.rx), static_cast<int>(m.centre.y - m.ry),
                  static_cast<int>(2 * m.rx) + 1, static_cast<int>(2 * m.ry) + 1) &
         visible;
+    if (!plain) disparities.reserve(static_cast<size_t>(std::max(0, r.area())));
     for (int v = r.y; v < r.br().y; ++v) {
       const float* d = disparity.ptr<float>(v);
       const double dv = (v - m.centre.y) / m.ry;
-      for (int u = r.x; u < r.br().x; ++u) {
-        const double du = (u - m.centre.x) / m.rx;
-        if (du * du + dv * dv > 1.0) continue;
+      if (plain) {
+        for (int u = r.x; u < r.br().x; ++u) {
+          const double du = (u - m.centre.x) / m.rx;
+          if (du * du + dv * dv > 1.0) continue;
+          if (!valid_disparity(d[u]) || d[u] <= d_lo || d[u] > d_hi) continue;
+          sum_u += u;
+          sum_v += v;
+          ++m.count;
+          depths.push_back(fb / static_cast<double>(d[u]));
+        }
+        continue;
+      }
+      int ua = 0, ub = -1;
+      if (!ellipse_row_span(m.centre.x, m.rx, dv * dv, 1.0, r.x, r.br().x, &ua, &ub)) continue;
+      for (int u = ua; u <= ub; ++u) {
         if (!valid_disparity(d[u]) || d[u] <= d_lo || d[u] > d_hi) continue;
         sum_u += u;
         sum_v += v;
         ++m.count;
-        depths.push_back(in.cam.fb / static_cast<double>(d[u]));
+        disparities.push_back(d[u]);
       }
     }
     if (m.count == 0) break;
@@ -542,13 +641,46 @@ std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv:
   // for: a sliver at the border is not a head's worth of evidence either way).
   const double ellipse_area = M_PI * m.rx * m.ry * std::max(m.visible_share, 0.5);
   if (m.count < std::max(12.0, 0.2 * ellipse_area)) return std::nullopt;
-  m.z_surface = median(depths);
-  m.spread_m = percentile(depths, 0.9) - percentile(depths, 0.1);
+  if (plain) {
+    m.z_surface = median(depths);
+    m.spread_m = percentile(depths, 0.9) - percentile(depths, 0.1);
+  } else {
+    // Depth ranks k -> disparity ranks n - 1 - k; median() of an even count averages the
+    // (n/2 - 1)-th and (n/2)-th smallest depths, lower + upper.
+    const size_t n = disparities.size(), mid = n / 2;
+    const size_t r10 = n - 1 - nearest_rank(0.1, n), r90 = n - 1 - nearest_rank(0.9, n);
+    const size_t r_upper = n - 1 - mid, r_lower = n % 2 == 1 ? r_upper : n - mid;
+    select_ranks<4>(disparities, {r10, r90, r_upper, r_lower});
+    const auto depth = [&](size_t rank) { return fb / static_cast<double>(disparities[rank]); };
+    const double upper = depth(r_upper);
+    m.z_surface = n % 2 == 1 ? upper : 0.5 * (depth(r_lower) + upper);
+    m.spread_m = depth(r90) - depth(r10);
+  }
   if (m.visible_share < 1) centre_offset_of_a_cut_head(in, visible, d_lo, d_hi, m);
   return m;
 }
 
-void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m) {
+}  // namespace
+
+std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
+                                               float d_lo, float d_hi) {
+  return measure_centre_impl(in, box, d_lo, d_hi, false);
+}
+
+std::optional<HeadMeasurements> measure_centre_reference(const MeasureInput& in,
+                                                         const cv::Rect& box, float d_lo,
+                                                         float d_hi) {
+  return measure_centre_impl(in, box, d_lo, d_hi, true);
+}
+
+namespace {
+
+// measure_relief with the plain pixel loop (the reference) or the fast one. The fast one takes
+// the fit pixels and the interior by row spans (ellipse_row_span), and the surface test of each
+// pixel once, from a mask of the box grown by the edge margin, instead of five times; du, dv and
+// rho^2 only where all five pass. The same pixels in the same order, the same sums.
+void measure_relief_impl(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m,
+                         bool plain) {
   const cv::Mat& disparity = in.disparity;
   const HeadLocatorOptions& o = in.options;
   Eigen::Matrix4d ata = Eigen::Matrix4d::Zero();
@@ -564,26 +696,72 @@ void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurement
     return valid_disparity(dd) && std::abs(static_cast<double>(dd) - d_surface) <= d_tol;
   };
   const int e = o.relief_edge_margin_px;
-  for (int v = box.y; v < box.br().y; ++v) {
-    const float* d = disparity.ptr<float>(v);
-    const double dv = (v - m.centre.y) / m.ry;
-    for (int u = box.x; u < box.br().x; ++u) {
-      const double du = (u - m.centre.x) / m.rx;
-      const double rho2 = du * du + dv * dv;
-      if (rho2 <= 0.95 * 0.95) m.fit_pixels.emplace_back(u, v);
-      if (rho2 > 0.85 * 0.85) continue;
-      // Interior pixels only: block matching blurs depth edges over half a block, which would
-      // make a flat board look convex.
-      if (!in_surface(u, v) || !in_surface(u - e, v) || !in_surface(u + e, v) ||
-          !in_surface(u, v - e) || !in_surface(u, v + e)) {
+  const auto add = [&](const float* d, int u, double du, double dv) {
+    const double rho2 = du * du + dv * dv;
+    const Eigen::Vector4d row(1.0, du, dv, rho2);
+    const double dd = static_cast<double>(d[u]);
+    ata.noalias() += row * row.transpose();
+    atb += row * dd;
+    sum_dd += dd * dd;
+    ++fit_n;
+  };
+  plain = plain || !(m.rx > 0 && m.ry > 0) || box.empty();
+  if (plain) {
+    for (int v = box.y; v < box.br().y; ++v) {
+      const float* d = disparity.ptr<float>(v);
+      const double dv = (v - m.centre.y) / m.ry;
+      for (int u = box.x; u < box.br().x; ++u) {
+        const double du = (u - m.centre.x) / m.rx;
+        const double rho2 = du * du + dv * dv;
+        if (rho2 <= 0.95 * 0.95) m.fit_pixels.emplace_back(u, v);
+        if (rho2 > 0.85 * 0.85) continue;
+        // Interior pixels only: block matching blurs depth edges over half a block, which would
+        // make a flat board look convex.
+        if (!in_surface(u, v) || !in_surface(u - e, v) || !in_surface(u + e, v) ||
+            !in_surface(u, v - e) || !in_surface(u, v + e)) {
+          continue;
+        }
+        add(d, u, du, dv);
+      }
+    }
+  } else {
+    // The surface test over the box grown by e (0 outside the image).
+    const int gx = box.x - e, gy = box.y - e, gw = box.width + 2 * e, gh = box.height + 2 * e;
+    std::vector<std::uint8_t> surface(static_cast<size_t>(gw) * static_cast<size_t>(gh), 0);
+    for (int y = std::max(gy, 0); y < std::min(gy + gh, disparity.rows); ++y) {
+      const float* __restrict d = disparity.ptr<float>(y);
+      std::uint8_t* __restrict srow =
+          &surface[static_cast<size_t>(y - gy) * static_cast<size_t>(gw)];
+      for (int u = std::max(gx, 0); u < std::min(gx + gw, disparity.cols); ++u) {
+        const float dd = d[u];
+        srow[u - gx] =
+            valid_disparity(dd) && std::abs(static_cast<double>(dd) - d_surface) <= d_tol;
+      }
+    }
+    const auto at = [&](int u, int v) {
+      return surface[static_cast<size_t>(v - gy) * static_cast<size_t>(gw) +
+                     static_cast<size_t>(u - gx)] != 0;
+    };
+    m.fit_pixels.reserve(static_cast<size_t>(box.area()));
+    for (int v = box.y; v < box.br().y; ++v) {
+      const float* d = disparity.ptr<float>(v);
+      const double dv = (v - m.centre.y) / m.ry;
+      const double dv2 = dv * dv;
+      int fa = 0, fb = -1;
+      if (!ellipse_row_span(m.centre.x, m.rx, dv2, 0.95 * 0.95, box.x, box.br().x, &fa, &fb)) {
+        continue;  // the interior lies inside the fit span
+      }
+      for (int u = fa; u <= fb; ++u) m.fit_pixels.emplace_back(u, v);
+      int ia = 0, ib = -1;
+      if (!ellipse_row_span(m.centre.x, m.rx, dv2, 0.85 * 0.85, box.x, box.br().x, &ia, &ib)) {
         continue;
       }
-      const Eigen::Vector4d row(1.0, du, dv, rho2);
-      const double dd = static_cast<double>(d[u]);
-      ata.noalias() += row * row.transpose();
-      atb += row * dd;
-      sum_dd += dd * dd;
-      ++fit_n;
+      for (int u = ia; u <= ib; ++u) {
+        if (!at(u, v) || !at(u - e, v) || !at(u + e, v) || !at(u, v - e) || !at(u, v + e)) {
+          continue;
+        }
+        add(d, u, (u - m.centre.x) / m.rx, dv);
+      }
     }
   }
   m.relief_fitted = false;
@@ -604,6 +782,16 @@ void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurement
   const double ssr = sum_dd - coef.dot(atb);
   const double sigma2 = std::max(ssr, 0.0) / std::max(1, fit_n - 4);
   m.relief_t = relief_px / std::sqrt(std::max(sigma2 * inv33, 1e-12));
+}
+
+}  // namespace
+
+void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m) {
+  measure_relief_impl(in, box, m, false);
+}
+
+void measure_relief_reference(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m) {
+  measure_relief_impl(in, box, m, true);
 }
 
 void measure_width_and_sides(const MeasureInput& in, HeadMeasurements& m) {
@@ -777,17 +965,29 @@ void measure_shape(const MeasureInput& in, HeadMeasurements& m) {
   const double v_top = m.centre.y - kShapeAboveM * px_per_m;
   const int u_min = std::max(0, in.options.unreliable_left_px);
   std::array<float, kShapeSamples * kShapeSamples> dz{};
+  // The sample rows and columns (each depends on its cell row or column only).
+  int sample_v[kShapeRows][kShapeSamples], sample_u[kShapeCols][kShapeSamples];
+  for (int r = 0; r < kShapeRows; ++r) {
+    for (int i = 0; i < kShapeSamples; ++i) {
+      sample_v[r][i] =
+          static_cast<int>(std::floor(v_top + (r + (i + 0.5) / kShapeSamples) * cell_h));
+    }
+  }
+  for (int col = 0; col < kShapeCols; ++col) {
+    for (int j = 0; j < kShapeSamples; ++j) {
+      sample_u[col][j] =
+          static_cast<int>(std::floor(u_left + (col + (j + 0.5) / kShapeSamples) * cell_w));
+    }
+  }
   for (int r = 0; r < kShapeRows; ++r) {
     for (int col = 0; col < kShapeCols; ++col) {
       int n = 0;
       for (int i = 0; i < kShapeSamples; ++i) {
-        const int v =
-            static_cast<int>(std::floor(v_top + (r + (i + 0.5) / kShapeSamples) * cell_h));
+        const int v = sample_v[r][i];
         if (v < 0 || v >= disparity.rows) continue;
         const float* row = disparity.ptr<float>(v);
         for (int j = 0; j < kShapeSamples; ++j) {
-          const int u =
-              static_cast<int>(std::floor(u_left + (col + (j + 0.5) / kShapeSamples) * cell_w));
+          const int u = sample_u[col][j];
           if (u < u_min || u >= disparity.cols || !valid_disparity(row[u])) continue;
           dz[static_cast<size_t>(n++)] =
               static_cast<float>(c.fb / static_cast<double>(row[u]) - m.z_surface);

@@ -65,6 +65,18 @@ double model_correlation(const cv::Mat& integral, double unit, const std::vector
   return pearson_binary(s_i, s_m, s_im / unit, n);
 }
 
+double model_correlation_inside(const cv::Mat& integral, double unit,
+                                const std::vector<ModelRect>& model, int x, int y, double s_i,
+                                int n, int model_area) {
+  long long s_im = 0;
+  for (const ModelRect& r : model) {
+    const int* r0 = integral.ptr<int>(y + r.y0);
+    const int* r1 = integral.ptr<int>(y + r.y1);
+    s_im += r1[x + r.x1] - r1[x + r.x0] - r0[x + r.x1] + r0[x + r.x0];
+  }
+  return pearson_binary(s_i, static_cast<double>(model_area), static_cast<double>(s_im) / unit, n);
+}
+
 cv::Mat head_silhouette(int width, int height, const HeadLocatorOptions& options) {
   cv::Mat m = cv::Mat::zeros(height, width, CV_8UC1);
   for (const ModelRect& r : silhouette_rects(width, height, options)) {

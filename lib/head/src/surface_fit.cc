@@ -90,6 +90,15 @@ std::optional<FitImages> crop_images(const cv::Mat& left, const cv::Mat& right, 
   return im;
 }
 
+// std::floor(x) as an int without the library call (baseline x86-64 has no rounding
+// instruction): truncation, one less for a negative non-integer; outside +-2^30 (and for NaN)
+// std::floor itself, so every input gives what static_cast<int>(std::floor(x)) gives.
+int floor_to_int(double x) {
+  if (!(std::abs(x) < 1073741824.0)) return static_cast<int>(std::floor(x));
+  const int t = static_cast<int>(x);
+  return static_cast<double>(t) > x ? t - 1 : t;
+}
+
 // theta: a0, a1, a2, k, gain, bias.
 using Theta = double[6];
 
@@ -117,7 +126,7 @@ struct Residuals {
       const double d = model_disparity(theta, s.phi[static_cast<size_t>(i)]);
       const double xr = s.px[static_cast<size_t>(i)].x - d - im.right_box.x;
       const int yr = s.px[static_cast<size_t>(i)].y - im.right_box.y;
-      const int x0 = static_cast<int>(std::floor(xr));
+      const int x0 = floor_to_int(xr);
       if (x0 < 0 || x0 + 1 >= im.right_grey.cols || yr < 0 || yr >= im.right_grey.rows) continue;
       const double a = xr - x0;
       const float* rrow = im.right_grey.ptr<float>(yr);

@@ -144,8 +144,14 @@ cv::Rect visible_region(const MeasureInput& in, double d_max);
 // max(12, 0.2 x the ellipse's visible area, at least half the ellipse's) are measured.
 std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
                                                float d_lo, float d_hi);
+// The same with the plain pixel loop measure_centre's faster one replaced (tests compare them).
+std::optional<HeadMeasurements> measure_centre_reference(const MeasureInput& in,
+                                                         const cv::Rect& box, float d_lo,
+                                                         float d_hi);
 // Relief: least squares d = a0 + a1 du + a2 dv + k rho^2 over rho < 0.85, away from depth edges.
 void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m);
+// The same with the plain pixel loop measure_relief's faster one replaced (tests compare them).
+void measure_relief_reference(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m);
 // Width ratio and the fuller side strip at the head's depth.
 void measure_width_and_sides(const MeasureInput& in, HeadMeasurements& m);
 // The strip above the head: not farther than the head.

@@ -56,6 +56,14 @@ double pearson_binary(double s_i, double s_m, double s_im, double n);
 // the integral image of the binary slice (values 0 / unit), given S_I and the in-image area n.
 double model_correlation(const cv::Mat& integral, double unit, const std::vector<ModelRect>& model,
                          int x, int y, double s_i, int n);
+// The same for a window wholly inside the image (x, y >= 0, x + width <= integral.cols - 1,
+// y + height <= integral.rows - 1; the window's model rects inside it): nothing to clamp, S_M is
+// model_area (the rects' total area), and the box sums are added as integers, which in double
+// (model_correlation's sums, exact integers far below 2^53) give the same value; the search's
+// fast path, compared with model_correlation in tests/head/head_kernels_test.cc.
+double model_correlation_inside(const cv::Mat& integral, double unit,
+                                const std::vector<ModelRect>& model, int x, int y, double s_i,
+                                int n, int model_area);
 
 // The binary silhouette for a window of width x height pixels (CV_8UC1, 1 inside), as the search
 // uses it (bands of constant runs). For tests and figures.
