@@ -1,7 +1,9 @@
 #include "headloc/head/head_kernels.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <vector>
 
@@ -210,6 +212,80 @@ long long count_level_points(const float* d, int v, int u0, int u1, int step,
   if (detail::level_points_use_avx()) return detail::count_level_points_avx(d, v, u0, u1, step, t);
 #endif
   return detail::count_level_points_sse2(d, v, u0, u1, step, t);
+}
+
+void select_positive_ranks_reference(const float* v, std::size_t n, const std::size_t* ranks,
+                                     std::size_t count, float* out) {
+  std::vector<float> copy(v, v + n);
+  for (std::size_t i = 0; i < count; ++i) {
+    const auto at = copy.begin() + static_cast<std::ptrdiff_t>(ranks[i]);
+    std::nth_element(copy.begin(), at, copy.end());
+    out[i] = *at;
+  }
+}
+
+namespace {
+
+std::uint32_t float_bits(float x) {
+  std::uint32_t b = 0;
+  std::memcpy(&b, &x, sizeof b);
+  return b;
+}
+
+}  // namespace
+
+void select_positive_ranks(const float* v, std::size_t n, float lo, float hi,
+                           const std::size_t* ranks, std::size_t count, float* out,
+                           std::vector<std::uint32_t>& scratch) {
+  constexpr std::size_t kSmall = 64, kMaxRanks = 8;
+  constexpr std::uint32_t kMaxBuckets = 2048;
+  if (n < kSmall || count > kMaxRanks || !(lo >= 0.0f && lo < hi && std::isfinite(hi))) {
+    select_positive_ranks_reference(v, n, ranks, count, out);
+    return;
+  }
+  // Keys: the bits above lo's; every value in (lo, hi] has a key in [1, span].
+  const std::uint32_t base = float_bits(lo), span = float_bits(hi) - base;
+  int shift = 0;
+  while ((span >> shift) >= kMaxBuckets) ++shift;
+  const std::size_t buckets = (span >> shift) + 1;
+  scratch.assign(buckets, 0);
+  std::uint32_t* hist = scratch.data();
+  for (std::size_t i = 0; i < n; ++i) ++hist[(float_bits(v[i]) - base) >> shift];
+  // The bucket of each rank and its rank inside it, ranks taken in increasing order.
+  std::size_t order[kMaxRanks], bucket[kMaxRanks], inner[kMaxRanks];
+  for (std::size_t i = 0; i < count; ++i) order[i] = i;
+  std::sort(order, order + count,
+            [&](std::size_t a, std::size_t b) { return ranks[a] < ranks[b]; });
+  std::size_t b = 0, below = 0;  // values in the buckets before b
+  for (std::size_t k = 0; k < count; ++k) {
+    const std::size_t i = order[k], r = ranks[i];
+    while (below + hist[b] <= r) below += hist[b++];
+    bucket[i] = b;
+    inner[i] = r - below;
+  }
+  // Each wanted bucket's values, gathered once, and the ranks inside it selected in increasing
+  // order (each over the part above the previous).
+  std::vector<float> values;
+  for (std::size_t k = 0; k < count; ++k) {
+    const std::size_t i = order[k];
+    if (k > 0 && bucket[order[k - 1]] == bucket[i]) continue;  // gathered with the previous
+    const std::uint32_t want = static_cast<std::uint32_t>(bucket[i]);
+    values.clear();
+    values.reserve(hist[want]);
+    for (std::size_t j = 0; j < n; ++j) {
+      if (((float_bits(v[j]) - base) >> shift) == want) values.push_back(v[j]);
+    }
+    std::size_t start = 0;
+    for (std::size_t q = k; q < count && bucket[order[q]] == want; ++q) {
+      const std::size_t at = inner[order[q]];
+      if (at >= start) {
+        std::nth_element(values.begin() + static_cast<std::ptrdiff_t>(start),
+                         values.begin() + static_cast<std::ptrdiff_t>(at), values.end());
+        start = at + 1;
+      }
+      out[order[q]] = values[at];
+    }
+  }
 }
 
 void huber_normal_sums_reference(const cv::Vec4d* phi, const int* index, const double* r,

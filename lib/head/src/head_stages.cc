@@ -549,20 +549,6 @@ size_t nearest_rank(double q, size_t n) {
   return static_cast<size_t>(std::min(rank, nd) - 1);
 }
 
-// Puts at each of `ranks` (0-based, any order) the value std::nth_element would put there, each
-// selection over the part above the previous (smaller) rank only.
-template <size_t N>
-void select_ranks(std::vector<float>& v, std::array<size_t, N> ranks) {
-  std::sort(ranks.begin(), ranks.end());
-  size_t start = 0;
-  for (const size_t r : ranks) {
-    if (r < start) continue;  // a repeated rank: in place already
-    std::nth_element(v.begin() + static_cast<std::ptrdiff_t>(start),
-                     v.begin() + static_cast<std::ptrdiff_t>(r), v.end());
-    start = r + 1;
-  }
-}
-
 // measure_centre with the plain pixel loops (the reference) or the fast ones. The fast loops
 // visit each row's ellipse span (ellipse_row_span) and keep the in-slice disparities, as floats,
 // instead of their depths: the k-th smallest depth fb / d is fb over the (n - 1 - k)-th smallest
@@ -579,6 +565,7 @@ std::optional<HeadMeasurements> measure_centre_impl(const MeasureInput& in, cons
   plain = plain || !(m.rx > 0 && m.ry > 0);
   std::vector<double> depths;
   std::vector<float> disparities;  // the fast loops: the in-slice pixels' disparities
+  std::vector<std::uint32_t> scratch;
   // The head's own surface: after the first pass, only pixels from the front of the in-slice
   // depths (their 10th percentile) to centre_front_window_m behind it (0: the whole slice).
   const double window_m = in.options.centre_front_window_m;
@@ -594,8 +581,10 @@ std::optional<HeadMeasurements> measure_centre_impl(const MeasureInput& in, cons
         z_front = percentile(depths, 0.1);
       } else {
         const size_t n = disparities.size(), k = n - 1 - nearest_rank(0.1, n);
-        select_ranks<1>(disparities, {k});
-        z_front = fb / static_cast<double>(disparities[k]);
+        float front = 0;
+        select_positive_ranks(disparities.data(), n, std::max(d_lo, 0.0f), d_hi, &k, 1, &front,
+                              scratch);
+        z_front = fb / static_cast<double>(front);
       }
       d_lo = std::max(d_lo, static_cast<float>(fb / (z_front + window_m)));
     }
@@ -606,7 +595,11 @@ std::optional<HeadMeasurements> measure_centre_impl(const MeasureInput& in, cons
         cv::Rect(static_cast<int>(m.centre.x - m.rx), static_cast<int>(m.centre.y - m.ry),
                  static_cast<int>(2 * m.rx) + 1, static_cast<int>(2 * m.ry) + 1) &
         visible;
-    if (!plain) disparities.reserve(static_cast<size_t>(std::max(0, r.area())));
+    // The fast loops: integer sums (the double sums of integers are exact: the same values),
+    // every visited disparity written and the count advanced by the test (no branch on it).
+    long long sum_u_fast = 0, sum_v_fast = 0;
+    if (!plain) disparities.resize(static_cast<size_t>(std::max(0, r.area())));
+    float* kept = disparities.data();
     for (int v = r.y; v < r.br().y; ++v) {
       const float* d = disparity.ptr<float>(v);
       const double dv = (v - m.centre.y) / m.ry;
@@ -624,13 +617,23 @@ std::optional<HeadMeasurements> measure_centre_impl(const MeasureInput& in, cons
       }
       int ua = 0, ub = -1;
       if (!ellipse_row_span(m.centre.x, m.rx, dv * dv, 1.0, r.x, r.br().x, &ua, &ub)) continue;
+      int row_count = 0;
       for (int u = ua; u <= ub; ++u) {
-        if (!valid_disparity(d[u]) || d[u] <= d_lo || d[u] > d_hi) continue;
-        sum_u += u;
-        sum_v += v;
-        ++m.count;
-        disparities.push_back(d[u]);
+        const float x = d[u];
+        // valid_disparity(x) && x > d_lo && x <= d_hi
+        const int keep = static_cast<int>(std::isfinite(x)) & static_cast<int>(x > 0.0f) &
+                         static_cast<int>(x > d_lo) & static_cast<int>(x <= d_hi);
+        kept[m.count + row_count] = x;
+        row_count += keep;
+        sum_u_fast += keep * u;
       }
+      m.count += row_count;
+      sum_v_fast += static_cast<long long>(row_count) * v;
+    }
+    if (!plain) {
+      disparities.resize(static_cast<size_t>(m.count));
+      sum_u = static_cast<double>(sum_u_fast);
+      sum_v = static_cast<double>(sum_v_fast);
     }
     if (m.count == 0) break;
     m.centre = {sum_u / m.count, sum_v / m.count};
@@ -650,11 +653,13 @@ std::optional<HeadMeasurements> measure_centre_impl(const MeasureInput& in, cons
     const size_t n = disparities.size(), mid = n / 2;
     const size_t r10 = n - 1 - nearest_rank(0.1, n), r90 = n - 1 - nearest_rank(0.9, n);
     const size_t r_upper = n - 1 - mid, r_lower = n % 2 == 1 ? r_upper : n - mid;
-    select_ranks<4>(disparities, {r10, r90, r_upper, r_lower});
-    const auto depth = [&](size_t rank) { return fb / static_cast<double>(disparities[rank]); };
-    const double upper = depth(r_upper);
-    m.z_surface = n % 2 == 1 ? upper : 0.5 * (depth(r_lower) + upper);
-    m.spread_m = depth(r90) - depth(r10);
+    const size_t ranks[4] = {r10, r90, r_upper, r_lower};
+    float at[4];
+    select_positive_ranks(disparities.data(), n, std::max(d_lo, 0.0f), d_hi, ranks, 4, at, scratch);
+    const auto depth = [&](int i) { return fb / static_cast<double>(at[i]); };
+    const double upper = depth(2);
+    m.z_surface = n % 2 == 1 ? upper : 0.5 * (depth(3) + upper);
+    m.spread_m = depth(1) - depth(0);
   }
   if (m.visible_share < 1) centre_offset_of_a_cut_head(in, visible, d_lo, d_hi, m);
   return m;

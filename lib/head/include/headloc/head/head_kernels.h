@@ -6,6 +6,8 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -44,6 +46,19 @@ long long count_level_points_avx(const float* d, int v, int u0, int u1, int step
                                  const LevelRowTest& t);
 #endif
 }  // namespace detail
+
+// Order statistics of n positive floats (the in-slice disparities of measure_centre): for each
+// of the `count` 0-based ranks (each < n, any order), out[i] = the value std::nth_element would
+// put at ranks[i]. Every value must lie in (lo, hi] with 0 <= lo < hi finite (else the
+// reference runs). The values are bucketed by their bits (for positive floats the bits order as
+// the values do): one counting pass, then only the buckets that hold a wanted rank are gathered
+// and selected in. v is not changed; scratch is reused between calls. The reference: a copy and
+// std::nth_element for each rank.
+void select_positive_ranks(const float* v, std::size_t n, float lo, float hi,
+                           const std::size_t* ranks, std::size_t count, float* out,
+                           std::vector<std::uint32_t>& scratch);
+void select_positive_ranks_reference(const float* v, std::size_t n, const std::size_t* ranks,
+                                     std::size_t count, float* out);
 
 // The Gauss-Newton normal equations of the photometric surface fit (surface_fit.cc) with Huber
 // weights w = min(1, c / |r|): for each used pixel j (phi[index[j]] its basis functions, r[j]
