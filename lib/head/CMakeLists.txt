@@ -20,3 +20,7 @@ headloc_add_library(head
     ${CMAKE_CURRENT_BINARY_DIR}/shipped_verifier.cc
   DEPS headloc::core headloc::stereo headloc::skin opencv_core opencv_imgproc opencv_objdetect Eigen3::Eigen
   PRIVATE_DEPS nlohmann_json::nlohmann_json)
+# The fast loops round as their references do (head_kernels.h, head_stages.h, silhouette.h): no
+# fused multiply-add, also where -march=native (HEADLOC_NATIVE) allows one.
+set_source_files_properties(src/head_stages.cc src/head_kernels.cc src/surface_fit.cc
+                            src/silhouette.cc PROPERTIES COMPILE_OPTIONS -ffp-contract=off)

@@ -739,8 +739,10 @@ void measure_relief_impl(const MeasureInput& in, const cv::Rect& box, HeadMeasur
           &surface[static_cast<size_t>(y - gy) * static_cast<size_t>(gw)];
       for (int u = std::max(gx, 0); u < std::min(gx + gw, disparity.cols); ++u) {
         const float dd = d[u];
-        srow[u - gx] =
-            valid_disparity(dd) && std::abs(static_cast<double>(dd) - d_surface) <= d_tol;
+        // valid_disparity(dd) && |dd - d_surface| <= d_tol, without a branch
+        srow[u - gx] = static_cast<std::uint8_t>(
+            static_cast<int>(std::isfinite(dd)) & static_cast<int>(dd > 0.0f) &
+            static_cast<int>(std::abs(static_cast<double>(dd) - d_surface) <= d_tol));
       }
     }
     const auto at = [&](int u, int v) {
@@ -748,6 +750,10 @@ void measure_relief_impl(const MeasureInput& in, const cv::Rect& box, HeadMeasur
                      static_cast<size_t>(u - gx)] != 0;
     };
     m.fit_pixels.reserve(static_cast<size_t>(box.area()));
+    // add()'s sums in registers (Eigen's outer product kept them in memory, each pixel's adds
+    // waiting on the previous stores): the same products row_i row_j added in the same order.
+    double a00 = 0, a01 = 0, a02 = 0, a03 = 0, a11 = 0, a12 = 0, a13 = 0, a22 = 0, a23 = 0, a33 = 0,
+           b0 = 0, b1 = 0, b2 = 0, b3 = 0;
     for (int v = box.y; v < box.br().y; ++v) {
       const float* d = disparity.ptr<float>(v);
       const double dv = (v - m.centre.y) / m.ry;
@@ -765,9 +771,29 @@ void measure_relief_impl(const MeasureInput& in, const cv::Rect& box, HeadMeasur
         if (!at(u, v) || !at(u - e, v) || !at(u + e, v) || !at(u, v - e) || !at(u, v + e)) {
           continue;
         }
-        add(d, u, (u - m.centre.x) / m.rx, dv);
+        const double du = (u - m.centre.x) / m.rx;
+        const double rho2 = du * du + dv * dv;
+        const double dd = static_cast<double>(d[u]);
+        a00 += 1.0;  // row_0 = 1
+        a01 += du;
+        a02 += dv;
+        a03 += rho2;
+        a11 += du * du;
+        a12 += du * dv;
+        a13 += du * rho2;
+        a22 += dv * dv;
+        a23 += dv * rho2;
+        a33 += rho2 * rho2;
+        b0 += dd;
+        b1 += du * dd;
+        b2 += dv * dd;
+        b3 += rho2 * dd;
+        sum_dd += dd * dd;
+        ++fit_n;
       }
     }
+    ata << a00, a01, a02, a03, a01, a11, a12, a13, a02, a12, a22, a23, a03, a13, a23, a33;
+    atb << b0, b1, b2, b3;
   }
   m.relief_fitted = false;
   if (fit_n < 12) return;
