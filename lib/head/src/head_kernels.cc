@@ -238,7 +238,7 @@ void select_positive_ranks(const float* v, std::size_t n, float lo, float hi,
                            const std::size_t* ranks, std::size_t count, float* out,
                            std::vector<std::uint32_t>& scratch) {
   constexpr std::size_t kSmall = 64, kMaxRanks = 8;
-  constexpr std::uint32_t kMaxBuckets = 2048;
+  constexpr std::uint32_t kMaxBuckets = 1024;
   if (n < kSmall || count > kMaxRanks || !(lo >= 0.0f && lo < hi && std::isfinite(hi))) {
     select_positive_ranks_reference(v, n, ranks, count, out);
     return;
@@ -248,33 +248,51 @@ void select_positive_ranks(const float* v, std::size_t n, float lo, float hi,
   int shift = 0;
   while ((span >> shift) >= kMaxBuckets) ++shift;
   const std::size_t buckets = (span >> shift) + 1;
-  scratch.assign(buckets, 0);
-  std::uint32_t* hist = scratch.data();
-  for (std::size_t i = 0; i < n; ++i) ++hist[(float_bits(v[i]) - base) >> shift];
+  // Two histograms, the even and the odd values (neighbouring pixels often share a bucket: one
+  // histogram's increments would wait on each other), then summed.
+  scratch.assign(2 * buckets, 0);
+  std::uint32_t* __restrict even = scratch.data();
+  std::uint32_t* __restrict odd = even + buckets;
+  std::size_t i = 0;
+  for (; i + 2 <= n; i += 2) {
+    ++even[(float_bits(v[i]) - base) >> shift];
+    ++odd[(float_bits(v[i + 1]) - base) >> shift];
+  }
+  if (i < n) ++even[(float_bits(v[i]) - base) >> shift];
+  for (std::size_t k = 0; k < buckets; ++k) even[k] += odd[k];
+  const std::uint32_t* hist = even;
   // The bucket of each rank and its rank inside it, ranks taken in increasing order.
   std::size_t order[kMaxRanks], bucket[kMaxRanks], inner[kMaxRanks];
-  for (std::size_t i = 0; i < count; ++i) order[i] = i;
-  std::sort(order, order + count,
-            [&](std::size_t a, std::size_t b) { return ranks[a] < ranks[b]; });
+  for (std::size_t k = 0; k < count; ++k) order[k] = k;
+  std::sort(order, order + count, [&](std::size_t a, std::size_t b) { return ranks[a] < ranks[b]; });
   std::size_t b = 0, below = 0;  // values in the buckets before b
   for (std::size_t k = 0; k < count; ++k) {
-    const std::size_t i = order[k], r = ranks[i];
+    const std::size_t r = ranks[order[k]];
     while (below + hist[b] <= r) below += hist[b++];
-    bucket[i] = b;
-    inner[i] = r - below;
+    bucket[order[k]] = b;
+    inner[order[k]] = r - below;
   }
-  // Each wanted bucket's values, gathered once, and the ranks inside it selected in increasing
-  // order (each over the part above the previous).
+  // Each wanted bucket's values, gathered once (bucket q holds the values whose bits lie in
+  // [base + q << shift, base + (q + 1) << shift): a range of floats, as bits and values order
+  // alike), and the ranks inside it selected in increasing order (each over the part above the
+  // previous).
   std::vector<float> values;
   for (std::size_t k = 0; k < count; ++k) {
-    const std::size_t i = order[k];
-    if (k > 0 && bucket[order[k - 1]] == bucket[i]) continue;  // gathered with the previous
-    const std::uint32_t want = static_cast<std::uint32_t>(bucket[i]);
-    values.clear();
-    values.reserve(hist[want]);
+    const std::size_t first = order[k];
+    if (k > 0 && bucket[order[k - 1]] == bucket[first]) continue;  // gathered with the previous
+    const std::uint32_t want = static_cast<std::uint32_t>(bucket[first]);
+    const std::uint32_t from = base + (want << shift);
+    const std::uint64_t to = static_cast<std::uint64_t>(base) +
+                             (static_cast<std::uint64_t>(want + 1) << shift);  // exclusive
+    values.resize(hist[want] + 1);  // one more: every value is written, the kept ones advance
+    float* __restrict kept = values.data();
+    std::size_t m = 0;
     for (std::size_t j = 0; j < n; ++j) {
-      if (((float_bits(v[j]) - base) >> shift) == want) values.push_back(v[j]);
+      const std::uint32_t bits = float_bits(v[j]);
+      kept[m] = v[j];
+      m += static_cast<std::size_t>(bits >= from) & static_cast<std::size_t>(bits < to);
     }
+    values.resize(m);
     std::size_t start = 0;
     for (std::size_t q = k; q < count && bucket[order[q]] == want; ++q) {
       const std::size_t at = inner[order[q]];
@@ -286,6 +304,36 @@ void select_positive_ranks(const float* v, std::size_t n, float lo, float hi,
       out[order[q]] = values[at];
     }
   }
+}
+
+float small_kth_smallest_reference(const float* values, int n, int k) {
+  std::vector<float> copy(values, values + n);
+  std::nth_element(copy.begin(), copy.begin() + k, copy.end());
+  return copy[static_cast<std::size_t>(k)];
+}
+
+float small_kth_smallest(const float* values, int n, int k) {
+  float result = values[0];
+  for (int i = 0; i < n; ++i) {
+    const float x = values[i];
+    int below = 0, at_or_below = 0;
+    for (int j = 0; j < n; ++j) {
+      below += static_cast<int>(values[j] < x);
+      at_or_below += static_cast<int>(values[j] <= x);
+    }
+    result = below <= k && k < at_or_below ? x : result;
+  }
+  return result;
+}
+
+double next_up(double x) {
+  if (std::isnan(x) || x == std::numeric_limits<double>::infinity()) return x;
+  if (x == 0) return std::numeric_limits<double>::denorm_min();  // from +0 and -0
+  std::uint64_t b = 0;
+  std::memcpy(&b, &x, sizeof b);
+  b = x > 0 ? b + 1 : b - 1;  // away from 0 above it, towards 0 below
+  std::memcpy(&x, &b, sizeof x);
+  return x;
 }
 
 void huber_normal_sums_reference(const cv::Vec4d* phi, const int* index, const double* r,

@@ -314,6 +314,13 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
     float* row = score_map.ptr<float>(iy);
     std::fill(row + filled.x, row + filled.br().x, kUnscored);
   }
+  // The fill test s_i = sum / 255.0 >= min_pixels as a test of the integer sum: s_i grows with
+  // the sum (rounding included), so it passes from the least sum that reaches min_pixels on,
+  // found with the test itself (most windows fail it; they now skip the division).
+  const auto below_fill = [&](int sum) { return sum / 255.0 < min_pixels; };
+  int min_sum = static_cast<int>(std::min(std::ceil(min_pixels * 255.0), 2e9));
+  while (min_sum > 0 && !below_fill(min_sum - 1)) --min_sum;
+  while (below_fill(min_sum)) ++min_sum;
   int scored_x0 = nx, scored_x1 = -1, scored_y0 = ny, scored_y1 = -1;
   const int last_col = slice_integral.cols - 1;
   for (int iy = iy0 - iy0 % st; iy <= iy1; iy += st) {
@@ -336,8 +343,9 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
       if (adm && !adm[ix]) continue;
       const int x = sl.x_min + ix;
       int area = 0;
-      const double s_i = box_sum(slice_integral, x, y, x + sl.w, y + sl.h, &area) / 255.0;
-      if (s_i < min_pixels || area == 0) continue;
+      const int slice_sum = box_sum(slice_integral, x, y, x + sl.w, y + sl.h, &area);
+      if (slice_sum < min_sum || area == 0) continue;  // s_i < min_pixels: the fill test
+      const double s_i = slice_sum / 255.0;
       int n_skin = 0;
       const double skin_pixels = box_sum(skin_integral, x, y, x + sl.w, y + sl.h, &n_skin);
       const double p = n_skin > 0 ? skin_pixels / n_skin : 0.0;
@@ -1028,9 +1036,7 @@ void measure_shape(const MeasureInput& in, HeadMeasurements& m) {
       m.shape_measured[k] = static_cast<float>(n) / (kShapeSamples * kShapeSamples);
       if (n == 0) continue;
       // The median (the (n / 2)-th smallest, 0-based: the upper one of an even n).
-      const auto mid = dz.begin() + n / 2;
-      std::nth_element(dz.begin(), mid, dz.begin() + n);
-      m.shape_dz[k] = std::clamp(*mid, -1.0f, 1.0f);
+      m.shape_dz[k] = std::clamp(small_kth_smallest(dz.data(), n, n / 2), -1.0f, 1.0f);
     }
   }
 }

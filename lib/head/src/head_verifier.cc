@@ -15,6 +15,7 @@
 #include "headloc/core/atomic_file.h"
 #include "headloc/core/error.h"
 #include "headloc/core/format.h"
+#include "headloc/head/head_kernels.h"
 #include "headloc/head/head_stages.h"
 
 namespace headloc {
@@ -198,7 +199,7 @@ double max_leaf(const VerifierTree& t, size_t k, double sign, std::vector<double
   }
   if (hi[i] > thr) {  // some value goes right
     const double saved = lo[i];
-    lo[i] = std::max(lo[i], std::nextafter(thr, std::numeric_limits<double>::infinity()));
+    lo[i] = std::max(lo[i], next_up(thr));
     best = std::max(best, max_leaf(t, static_cast<size_t>(t.right[k]), sign, lo, hi));
     lo[i] = saved;
   }

@@ -60,6 +60,18 @@ void select_positive_ranks(const float* v, std::size_t n, float lo, float hi,
 void select_positive_ranks_reference(const float* v, std::size_t n, const std::size_t* ranks,
                                      std::size_t count, float* out);
 
+// The k-th smallest (0-based, k < n) of a few values (measure_shape's cell samples, n <= 25),
+// the value std::nth_element puts at k: the one with at most k values below it and more than k
+// at or below it, found by counting (no branch on the data; nth_element's mispredicted ones were
+// most of measure_shape's time). NaN-free input. The reference: a copy and std::nth_element.
+float small_kth_smallest(const float* values, int n, int k);
+float small_kth_smallest_reference(const float* values, int n, int k);
+
+// std::nextafter(x, +infinity) from the bits, without the library call (the verifier's bound,
+// head_verifier.cc, takes it at every right branch of every tree; the call was a tenth of its
+// time). The reference is std::nextafter.
+double next_up(double x);
+
 // The Gauss-Newton normal equations of the photometric surface fit (surface_fit.cc) with Huber
 // weights w = min(1, c / |r|): for each used pixel j (phi[index[j]] its basis functions, r[j]
 // its residual, right_value[j] and right_dx[j] the right image and its x-derivative there),
