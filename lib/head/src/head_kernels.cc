@@ -264,7 +264,8 @@ void select_positive_ranks(const float* v, std::size_t n, float lo, float hi,
   // The bucket of each rank and its rank inside it, ranks taken in increasing order.
   std::size_t order[kMaxRanks], bucket[kMaxRanks], inner[kMaxRanks];
   for (std::size_t k = 0; k < count; ++k) order[k] = k;
-  std::sort(order, order + count, [&](std::size_t a, std::size_t b) { return ranks[a] < ranks[b]; });
+  std::sort(order, order + count,
+            [&](std::size_t a, std::size_t b) { return ranks[a] < ranks[b]; });
   std::size_t b = 0, below = 0;  // values in the buckets before b
   for (std::size_t k = 0; k < count; ++k) {
     const std::size_t r = ranks[order[k]];

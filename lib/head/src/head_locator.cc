@@ -239,13 +239,14 @@ std::vector<SearchCandidate> HeadLocator::Impl::search(const std::vector<HeadSli
   const HeadLocatorOptions& o = options;
   std::vector<SearchCandidate> cands;
   const bool second_pass = o.depth_only_search && o.skin_filtered_shape;
+  SliceSearchScratch scratch;  // one set of buffers for every slice of the frame
   for (size_t k = 0; k < sl.size(); ++k) {
     const int index = static_cast<int>(k);
     SliceSearchCounts n = search_slice(sl[k], index, g.skin_depth, g.skin_integral, o, false,
-                                       &cands, &g.skin_depth_rows);
+                                       &cands, &g.skin_depth_rows, &scratch);
     if (second_pass) {
-      const SliceSearchCounts d =
-          search_slice(sl[k], index, g.depth, g.skin_integral, o, true, &cands, &g.depth_rows);
+      const SliceSearchCounts d = search_slice(sl[k], index, g.depth, g.skin_integral, o, true,
+                                               &cands, &g.depth_rows, &scratch);
       n.searched = n.searched || d.searched;
       n.windows_scored += d.windows_scored;
     }

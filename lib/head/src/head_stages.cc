@@ -281,11 +281,15 @@ cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat&
 SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& depth_image,
                                const cv::Mat& skin_integral, const HeadLocatorOptions& o,
                                bool depth_only, std::vector<SearchCandidate>* out,
-                               const std::vector<cv::Vec2f>* row_ranges) {
+                               const std::vector<cv::Vec2f>* row_ranges,
+                               SliceSearchScratch* scratch) {
   SliceSearchCounts n;
   n.windows_total = sl.positions();
   n.windows_in_geometry = sl.admitted.empty() ? n.windows_total : sl.admitted_count;
-  cv::Mat mask, slice_integral;
+  SliceSearchScratch local;
+  SliceSearchScratch& buffers = scratch != nullptr ? *scratch : local;
+  cv::Mat& mask = buffers.mask;
+  cv::Mat& slice_integral = buffers.integral;
   // Only windows that overlap the slice's pixels can pass the fill test.
   const cv::Rect bbox = slice_mask(depth_image, sl.d_lo, sl.d_hi, mask, row_ranges);
   const double min_pixels = std::max(1.0, o.min_fill * sl.model_area);
@@ -304,7 +308,9 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
   // that box and one stride around it, all inside the windows' range below and one stride
   // around: only that is filled (the whole map was a third of search_slice's time, 55 slices of
   // up to 300 kB a pass).
-  cv::Mat score_map(ny, nx, CV_32FC1);
+  buffers.score_map.resize(
+      std::max(buffers.score_map.size(), static_cast<size_t>(nx) * static_cast<size_t>(ny)));
+  cv::Mat score_map(ny, nx, CV_32FC1, buffers.score_map.data());
   cv::Rect filled(0, 0, nx, ny);
   if (threshold > static_cast<double>(kUnscored)) {
     const int fx0 = ix0 - ix0 % st - st, fy0 = iy0 - iy0 % st - st;

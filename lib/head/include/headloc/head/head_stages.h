@@ -85,14 +85,23 @@ cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat&
 // (+inf, -inf for a row of NaN only).
 std::vector<cv::Vec2f> row_value_ranges(const cv::Mat& depth_image);
 
+// search_slice's buffers, kept from one slice to the next (the slices of a frame have the grid's
+// size: no allocation, no fresh pages for each slice).
+struct SliceSearchScratch {
+  cv::Mat mask, integral;
+  std::vector<float> score_map;
+};
+
 // Steps 4-6 on one slice: the score s = t C + (1 - t) P of every admitted window over the slice
 // of depth_image (GridImages::skin_depth or ::depth) with enough slice pixels, and its local
 // maxima >= score_threshold appended to out.
 // row_ranges: as slice_mask's (GridImages::skin_depth_rows or ::depth_rows; may be nullptr).
+// scratch (optional): buffers to reuse; the results do not depend on it.
 SliceSearchCounts search_slice(const HeadSlice& slice, int index, const cv::Mat& depth_image,
                                const cv::Mat& skin_integral, const HeadLocatorOptions& options,
                                bool depth_only, std::vector<SearchCandidate>* out,
-                               const std::vector<cv::Vec2f>* row_ranges = nullptr);
+                               const std::vector<cv::Vec2f>* row_ranges = nullptr,
+                               SliceSearchScratch* scratch = nullptr);
 
 // The head box (the silhouette's ellipse) of a candidate window, full-resolution pixels.
 cv::Rect candidate_box(const SearchCandidate& c, const HeadSlice& slice,
