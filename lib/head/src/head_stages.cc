@@ -329,6 +329,7 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
   while (below_fill(min_sum)) ++min_sum;
   int scored_x0 = nx, scored_x1 = -1, scored_y0 = ny, scored_y1 = -1;
   const int last_col = slice_integral.cols - 1;
+  buffers.band.resize(static_cast<size_t>(slice_integral.cols));
   for (int iy = iy0 - iy0 % st; iy <= iy1; iy += st) {
     const int y = sl.y_min + iy;
     // The whole band of rows [y, y + h) must hold enough slice pixels.
@@ -345,12 +346,26 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
       row_ix0 = std::max(row_ix0, sl.row_first[static_cast<size_t>(iy)]);
       row_ix1 = std::min(row_ix1, sl.row_last[static_cast<size_t>(iy)]);
     }
+    // The band's column sums: box_sum of a window of this row is band[x1] - band[x0] over its
+    // columns clamped to the image (the same integers), its area their width times the band's
+    // rows in the image.
+    const int band_y0 = std::max(y, 0), band_y1 = std::min(y + sl.h, slice_integral.rows - 1);
+    const int band_rows = std::max(0, band_y1 - band_y0);
+    {
+      const int* __restrict r0 = slice_integral.ptr<int>(band_y0);
+      const int* __restrict r1 = slice_integral.ptr<int>(std::max(band_y0, band_y1));
+      int* __restrict b = buffers.band.data();
+      for (int c = 0; c <= last_col; ++c) b[c] = r1[c] - r0[c];
+    }
+    const int* band = buffers.band.data();
     for (int ix = row_ix0 - row_ix0 % st; ix <= row_ix1; ix += st) {
       if (adm && !adm[ix]) continue;
       const int x = sl.x_min + ix;
-      int area = 0;
-      const int slice_sum = box_sum(slice_integral, x, y, x + sl.w, y + sl.h, &area);
-      if (slice_sum < min_sum || area == 0) continue;  // s_i < min_pixels: the fill test
+      const int wx0 = std::max(x, 0), wx1 = std::min(x + sl.w, last_col);
+      const int area = wx1 > wx0 ? (wx1 - wx0) * band_rows : 0;
+      if (area == 0) continue;
+      const int slice_sum = band[wx1] - band[wx0];
+      if (slice_sum < min_sum) continue;  // s_i < min_pixels: the fill test
       const double s_i = slice_sum / 255.0;
       int n_skin = 0;
       const double skin_pixels = box_sum(skin_integral, x, y, x + sl.w, y + sl.h, &n_skin);
@@ -515,6 +530,20 @@ void centre_offset_of_a_cut_head(const MeasureInput& in, const cv::Rect& visible
 
 namespace {
 
+// static_cast<int>(std::floor(x)) and std::ceil's, without the library calls (baseline x86-64
+// has no rounding instruction): truncation, moved by one for a non-integer on the other side;
+// outside +-2^30 and for NaN the library functions themselves.
+int floor_int(double x) {
+  if (!(std::abs(x) < 1073741824.0)) return static_cast<int>(std::floor(x));
+  const int t = static_cast<int>(x);
+  return static_cast<double>(t) > x ? t - 1 : t;
+}
+int ceil_int(double x) {
+  if (!(std::abs(x) < 1073741824.0)) return static_cast<int>(std::ceil(x));
+  const int t = static_cast<int>(x);
+  return static_cast<double>(t) < x ? t + 1 : t;
+}
+
 // The columns u of [x0, x1) with du * du + dv2 <= limit, du = (u - cx) / rx, as the per-pixel
 // ellipse tests compute it: into [*first, *last]; false when there are none. The test is
 // monotone in |u - cx| (rounding to nearest is monotone and symmetric), so they are one interval
@@ -527,29 +556,36 @@ bool ellipse_row_span(double cx, double rx, double dv2, double limit, int x0, in
     const double du = (u - cx) / rx;
     return du * du + dv2 <= limit;
   };
-  // The column of [x0, x1) nearest cx: one of the two around it, clamped.
-  const double c = std::clamp(cx, static_cast<double>(x0), static_cast<double>(x1 - 1));
-  const int c0 = static_cast<int>(std::floor(c)), c1 = std::min(c0 + 1, x1 - 1);
-  int p = -1;
-  if (inside(c0)) {
-    p = c0;
-  } else if (inside(c1)) {
-    p = c1;
-  } else {
-    return false;
-  }
   const double half = rx * std::sqrt(std::max(0.0, limit - dv2));
-  int a = std::clamp(static_cast<int>(std::ceil(cx - half)), x0, p);
-  if (inside(a)) {
+  int a = std::clamp(ceil_int(cx - half), x0, x1 - 1);
+  if (inside(a)) {  // the usual case: the analytic end is inside, or one off
     while (a > x0 && inside(a - 1)) --a;
   } else {
-    while (!inside(a)) ++a;  // ends at p at the latest
+    // The column of [x0, x1) nearest cx (one of the two around it, clamped) is inside when any
+    // is; the span then lies between a and it.
+    const double c = std::clamp(cx, static_cast<double>(x0), static_cast<double>(x1 - 1));
+    const int c0 = floor_int(c), c1 = std::min(c0 + 1, x1 - 1);
+    int p = -1;
+    if (inside(c0)) {
+      p = c0;
+    } else if (inside(c1)) {
+      p = c1;
+    } else {
+      return false;
+    }
+    a = std::min(a, p);
+    if (inside(a)) {
+      while (a > x0 && inside(a - 1)) --a;
+    } else {
+      while (!inside(a)) ++a;  // ends at p at the latest
+    }
   }
-  int b = std::clamp(static_cast<int>(std::floor(cx + half)), p, x1 - 1);
+  // a is inside: the right end lies at or after it.
+  int b = std::clamp(floor_int(cx + half), a, x1 - 1);
   if (inside(b)) {
     while (b < x1 - 1 && inside(b + 1)) ++b;
   } else {
-    while (!inside(b)) --b;
+    while (!inside(b)) --b;  // ends at a at the latest
   }
   *first = a;
   *last = b;

@@ -90,6 +90,7 @@ std::vector<cv::Vec2f> row_value_ranges(const cv::Mat& depth_image);
 struct SliceSearchScratch {
   cv::Mat mask, integral;
   std::vector<float> score_map;
+  std::vector<int> band;  // a window row's column sums of the slice
 };
 
 // Steps 4-6 on one slice: the score s = t C + (1 - t) P of every admitted window over the slice
