@@ -93,15 +93,20 @@ void BM_Locate(benchmark::State& state) {
   options.disparity.threads = threads;
   LocatePipeline pipeline(f.scene.rig, f.model, options);
   pipeline.run(f.scene.left, f.scene.right);  // buffers and tables exist before the timing
-  double disparity_ms = 0, heads_ms = 0;
+  double disparity_ms = 0, heads_ms = 0, search_ms = 0, verify_ms = 0;
   for (auto _ : state) {
     const LocateResult& r = pipeline.run(f.scene.left, f.scene.right);
     disparity_ms += r.timing.disparity_ms;
     heads_ms += r.timing.heads_ms;
+    search_ms += r.heads.timing.search_ms;
+    verify_ms += r.heads.timing.verify_ms;
     benchmark::DoNotOptimize(r.heads.heads.size());
   }
-  state.counters["disparity_ms"] = disparity_ms / static_cast<double>(state.iterations());
-  state.counters["heads_ms"] = heads_ms / static_cast<double>(state.iterations());
+  const double n = static_cast<double>(state.iterations());
+  state.counters["disparity_ms"] = disparity_ms / n;
+  state.counters["heads_ms"] = heads_ms / n;  // of which:
+  state.counters["search_ms"] = search_ms / n;
+  state.counters["verify_ms"] = verify_ms / n;
 }
 
 void BM_HaarFullFrame(benchmark::State& state) {

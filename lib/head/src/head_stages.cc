@@ -351,11 +351,13 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
     // rows in the image.
     const int band_y0 = std::max(y, 0), band_y1 = std::min(y + sl.h, slice_integral.rows - 1);
     const int band_rows = std::max(0, band_y1 - band_y0);
-    {
+    {  // the columns this row's windows read
+      const int c_first = std::clamp(sl.x_min + row_ix0 - row_ix0 % st, 0, last_col);
+      const int c_last = std::clamp(sl.x_min + row_ix1 + sl.w, 0, last_col);
       const int* __restrict r0 = slice_integral.ptr<int>(band_y0);
       const int* __restrict r1 = slice_integral.ptr<int>(std::max(band_y0, band_y1));
       int* __restrict b = buffers.band.data();
-      for (int c = 0; c <= last_col; ++c) b[c] = r1[c] - r0[c];
+      for (int c = c_first; c <= c_last; ++c) b[c] = r1[c] - r0[c];
     }
     const int* band = buffers.band.data();
     for (int ix = row_ix0 - row_ix0 % st; ix <= row_ix1; ix += st) {
