@@ -337,6 +337,158 @@ double next_up(double x) {
   return x;
 }
 
+namespace {
+
+// std::floor(x) as an int (surface_fit.cc's floor_to_int): truncation, one less for a negative
+// non-integer; outside +-2^30 and for NaN std::floor itself.
+int floor_to_int(double x) {
+  if (!(std::abs(x) < 1073741824.0)) return static_cast<int>(std::floor(x));
+  const int t = static_cast<int>(x);
+  return static_cast<double>(t) > x ? t - 1 : t;
+}
+
+// One pixel of surface_residuals; false when its match leaves the crop.
+inline bool residual_of(const SurfaceResidualInput& in, int i, double* r, double* value,
+                        double* dx) {
+  const double* theta = in.theta;
+  const cv::Vec4d& phi = in.phi[i];
+  double d = 0;
+  for (int a = 0; a < 4; ++a) d += theta[a] * phi[a];
+  const double xr = in.px[i].x - d - in.origin.x;
+  const int yr = in.px[i].y - in.origin.y;
+  const int x0 = floor_to_int(xr);
+  if (x0 < 0 || x0 + 1 >= in.right_grey->cols || yr < 0 || yr >= in.right_grey->rows) {
+    return false;
+  }
+  const double a = xr - x0;
+  const float* rrow = in.right_grey->ptr<float>(yr);
+  const float* grow = in.right_dx->ptr<float>(yr);
+  const double rv = (1 - a) * static_cast<double>(rrow[x0]) + a * static_cast<double>(rrow[x0 + 1]);
+  const double gv = (1 - a) * static_cast<double>(grow[x0]) + a * static_cast<double>(grow[x0 + 1]);
+  *r = in.left_value[i] - (theta[4] * rv + theta[5]);
+  *value = rv;
+  *dx = gv;
+  return true;
+}
+
+}  // namespace
+
+int surface_residuals_reference(const SurfaceResidualInput& in, const SurfaceResidualOutput& out) {
+  int used = 0;
+  for (int i = 0; i < in.n; ++i) {
+    if (!residual_of(in, i, out.r + used, out.right_value + used, out.right_dx + used)) continue;
+    out.index[used] = i;
+    ++used;
+  }
+  return used;
+}
+
+namespace detail {
+
+#if defined(__x86_64__)
+__attribute__((target("avx2"))) int surface_residuals_avx2(const SurfaceResidualInput& in,
+                                                           const SurfaceResidualOutput& out) {
+  CV_Assert(in.right_grey->type() == CV_32FC1 && in.right_dx->type() == CV_32FC1 &&
+            in.right_grey->size() == in.right_dx->size());
+  const int cols = in.right_grey->cols, rows = in.right_grey->rows;
+  const int grey_stride = static_cast<int>(in.right_grey->step1());
+  const int dx_stride = static_cast<int>(in.right_dx->step1());
+  const float* grey = in.right_grey->ptr<float>(0);
+  const float* deriv = in.right_dx->ptr<float>(0);
+  const double* t = in.theta;
+  const __m256d t0 = _mm256_set1_pd(t[0]), t1 = _mm256_set1_pd(t[1]), t2 = _mm256_set1_pd(t[2]);
+  const __m256d t3 = _mm256_set1_pd(t[3]), gain = _mm256_set1_pd(t[4]);
+  const __m256d bias = _mm256_set1_pd(t[5]), zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1);
+  const __m256d ox = _mm256_set1_pd(static_cast<double>(in.origin.x));
+  const __m128i oy = _mm_set1_epi32(in.origin.y);
+  const __m128i col_limit = _mm_set1_epi32(cols - 1), row_limit = _mm_set1_epi32(rows);
+  const __m128i minus_one = _mm_set1_epi32(-1), one_i = _mm_set1_epi32(1);
+  const __m128i vgrey_stride = _mm_set1_epi32(grey_stride), vdx_stride = _mm_set1_epi32(dx_stride);
+  const __m256i split = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);  // x of 4 points, then y
+  int used = 0, i = 0;
+  for (; i + 4 <= in.n; i += 4) {
+    // phi of the 4 pixels, transposed: p_a holds phi[a] of each.
+    const __m256d q0 = _mm256_loadu_pd(&in.phi[i][0]), q1 = _mm256_loadu_pd(&in.phi[i + 1][0]);
+    const __m256d q2 = _mm256_loadu_pd(&in.phi[i + 2][0]), q3 = _mm256_loadu_pd(&in.phi[i + 3][0]);
+    const __m256d l01 = _mm256_unpacklo_pd(q0, q1), h01 = _mm256_unpackhi_pd(q0, q1);
+    const __m256d l23 = _mm256_unpacklo_pd(q2, q3), h23 = _mm256_unpackhi_pd(q2, q3);
+    const __m256d p0 = _mm256_permute2f128_pd(l01, l23, 0x20);
+    const __m256d p1 = _mm256_permute2f128_pd(h01, h23, 0x20);
+    const __m256d p2 = _mm256_permute2f128_pd(l01, l23, 0x31);
+    const __m256d p3 = _mm256_permute2f128_pd(h01, h23, 0x31);
+    // d = ((((0 + t0 p0) + t1 p1) + t2 p2) + t3 p3), as the reference's loop adds.
+    __m256d d = _mm256_add_pd(zero, _mm256_mul_pd(t0, p0));
+    d = _mm256_add_pd(d, _mm256_mul_pd(t1, p1));
+    d = _mm256_add_pd(d, _mm256_mul_pd(t2, p2));
+    d = _mm256_add_pd(d, _mm256_mul_pd(t3, p3));
+    const __m256i xy = _mm256_permutevar8x32_epi32(
+        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(&in.px[i])), split);
+    const __m128i px_x = _mm256_castsi256_si128(xy), px_y = _mm256_extracti128_si256(xy, 1);
+    const __m256d xr = _mm256_sub_pd(_mm256_sub_pd(_mm256_cvtepi32_pd(px_x), d), ox);
+    const __m128i yr = _mm_sub_epi32(px_y, oy);
+    // floor, then the int: exact for |x| < 2^31; beyond it (and NaN) INT_MIN, as the reference's
+    // conversion gives, which fails x0 >= 0.
+    const __m128i x0 = _mm256_cvttpd_epi32(_mm256_floor_pd(xr));
+    const __m128i ok = _mm_and_si128(
+        _mm_and_si128(_mm_cmpgt_epi32(x0, minus_one),
+                      _mm_cmpgt_epi32(col_limit, _mm_add_epi32(x0, one_i))),
+        _mm_and_si128(_mm_cmpgt_epi32(yr, minus_one), _mm_cmpgt_epi32(row_limit, yr)));
+    if (_mm_movemask_ps(_mm_castsi128_ps(ok)) != 0xf) {  // a pixel leaves the crop: one by one
+      for (int k = i; k < i + 4; ++k) {
+        if (!residual_of(in, k, out.r + used, out.right_value + used, out.right_dx + used)) {
+          continue;
+        }
+        out.index[used] = k;
+        ++used;
+      }
+      continue;
+    }
+    const __m256d a = _mm256_sub_pd(xr, _mm256_cvtepi32_pd(x0));
+    const __m256d one_minus_a = _mm256_sub_pd(one, a);
+    const __m128i gi = _mm_add_epi32(_mm_mullo_epi32(yr, vgrey_stride), x0);
+    const __m128i di = _mm_add_epi32(_mm_mullo_epi32(yr, vdx_stride), x0);
+    const __m256d r0 = _mm256_cvtps_pd(_mm_i32gather_ps(grey, gi, 4));
+    const __m256d r1 = _mm256_cvtps_pd(_mm_i32gather_ps(grey + 1, gi, 4));
+    const __m256d g0 = _mm256_cvtps_pd(_mm_i32gather_ps(deriv, di, 4));
+    const __m256d g1 = _mm256_cvtps_pd(_mm_i32gather_ps(deriv + 1, di, 4));
+    const __m256d rv = _mm256_add_pd(_mm256_mul_pd(one_minus_a, r0), _mm256_mul_pd(a, r1));
+    const __m256d gv = _mm256_add_pd(_mm256_mul_pd(one_minus_a, g0), _mm256_mul_pd(a, g1));
+    const __m256d left = _mm256_loadu_pd(in.left_value + i);
+    const __m256d r = _mm256_sub_pd(left, _mm256_add_pd(_mm256_mul_pd(gain, rv), bias));
+    _mm256_storeu_pd(out.r + used, r);
+    _mm256_storeu_pd(out.right_value + used, rv);
+    _mm256_storeu_pd(out.right_dx + used, gv);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out.index + used),
+                     _mm_add_epi32(_mm_set1_epi32(i), _mm_setr_epi32(0, 1, 2, 3)));
+    used += 4;
+  }
+  for (; i < in.n; ++i) {
+    if (!residual_of(in, i, out.r + used, out.right_value + used, out.right_dx + used)) continue;
+    out.index[used] = i;
+    ++used;
+  }
+  return used;
+}
+#endif
+
+bool surface_residuals_use_avx2() {
+#if defined(__x86_64__)
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  return avx2;
+#else
+  return false;
+#endif
+}
+
+}  // namespace detail
+
+int surface_residuals(const SurfaceResidualInput& in, const SurfaceResidualOutput& out) {
+#if defined(__x86_64__)
+  if (detail::surface_residuals_use_avx2()) return detail::surface_residuals_avx2(in, out);
+#endif
+  return surface_residuals_reference(in, out);
+}
+
 void huber_normal_sums_reference(const cv::Vec4d* phi, const int* index, const double* r,
                                  const double* right_value, const double* right_dx, std::size_t n,
                                  double gain, double c, HuberNormalSums& out) {

@@ -90,15 +90,6 @@ std::optional<FitImages> crop_images(const cv::Mat& left, const cv::Mat& right, 
   return im;
 }
 
-// std::floor(x) as an int without the library call (baseline x86-64 has no rounding
-// instruction): truncation, one less for a negative non-integer; outside +-2^30 (and for NaN)
-// std::floor itself, so every input gives what static_cast<int>(std::floor(x)) gives.
-int floor_to_int(double x) {
-  if (!(std::abs(x) < 1073741824.0)) return static_cast<int>(std::floor(x));
-  const int t = static_cast<int>(x);
-  return static_cast<double>(t) > x ? t - 1 : t;
-}
-
 // theta: a0, a1, a2, k, gain, bias.
 using Theta = double[6];
 
@@ -111,36 +102,21 @@ struct Residuals {
   void compute(const FitPixels& s, const FitImages& im, const std::vector<double>& left_value,
                const Theta theta) {
     const int n = static_cast<int>(s.px.size());
-    // Written through pointers into vectors of n, then cut to the pixels used (with push_back
-    // the loop kept its values in memory around the growth path that never runs).
     r.resize(static_cast<size_t>(n));
     right_value.resize(static_cast<size_t>(n));
     right_dx.resize(static_cast<size_t>(n));
     index.resize(static_cast<size_t>(n));
-    double* __restrict r_out = r.data();
-    double* __restrict value_out = right_value.data();
-    double* __restrict dx_out = right_dx.data();
-    int* __restrict index_out = index.data();
-    size_t used = 0;
-    for (int i = 0; i < n; ++i) {
-      const double d = model_disparity(theta, s.phi[static_cast<size_t>(i)]);
-      const double xr = s.px[static_cast<size_t>(i)].x - d - im.right_box.x;
-      const int yr = s.px[static_cast<size_t>(i)].y - im.right_box.y;
-      const int x0 = floor_to_int(xr);
-      if (x0 < 0 || x0 + 1 >= im.right_grey.cols || yr < 0 || yr >= im.right_grey.rows) continue;
-      const double a = xr - x0;
-      const float* rrow = im.right_grey.ptr<float>(yr);
-      const float* grow = im.right_dx.ptr<float>(yr);
-      const double rv =
-          (1 - a) * static_cast<double>(rrow[x0]) + a * static_cast<double>(rrow[x0 + 1]);
-      const double gv =
-          (1 - a) * static_cast<double>(grow[x0]) + a * static_cast<double>(grow[x0 + 1]);
-      r_out[used] = left_value[static_cast<size_t>(i)] - (theta[4] * rv + theta[5]);
-      value_out[used] = rv;
-      dx_out[used] = gv;
-      index_out[used] = i;
-      ++used;
-    }
+    SurfaceResidualInput in;  // head_kernels.h
+    in.px = s.px.data();
+    in.phi = s.phi.data();
+    in.left_value = left_value.data();
+    in.n = n;
+    in.right_grey = &im.right_grey;
+    in.right_dx = &im.right_dx;
+    in.origin = im.right_box.tl();
+    in.theta = theta;
+    const size_t used = static_cast<size_t>(
+        surface_residuals(in, {r.data(), right_value.data(), right_dx.data(), index.data()}));
     r.resize(used);
     right_value.resize(used);
     right_dx.resize(used);

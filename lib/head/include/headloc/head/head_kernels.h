@@ -72,6 +72,39 @@ float small_kth_smallest_reference(const float* values, int n, int k);
 // time). The reference is std::nextafter.
 double next_up(double x);
 
+// The residuals of the photometric surface fit (surface_fit.cc) at theta = (a0, a1, a2, k, gain,
+// bias): for each pixel i of px (its basis functions phi[i] = (1, du, dv, rho^2), its left value
+// left_value[i]), d = a . phi, the match x = px.x - d - origin.x on row px.y - origin.y of the
+// right crop (CV_32FC1 right_grey and its x-derivative right_dx, same size); pixels whose
+// x0 = floor(x) or x0 + 1 leaves the crop, or whose row does, are skipped. For the j-th used
+// pixel: right_value[j] and right_dx[j] bilinear at x, r[j] = left_value[i] - (gain
+// right_value[j] + bias), index[j] = i. Returns the count used. The AVX2 version (4 pixels a
+// step, runtime dispatch) computes every value with the reference's operations in its order.
+struct SurfaceResidualInput {
+  const cv::Point* px = nullptr;
+  const cv::Vec4d* phi = nullptr;
+  const double* left_value = nullptr;
+  int n = 0;
+  const cv::Mat* right_grey = nullptr;
+  const cv::Mat* right_dx = nullptr;
+  cv::Point origin;               // the right crop's top-left in the image
+  const double* theta = nullptr;  // 6 values
+};
+struct SurfaceResidualOutput {
+  double* r = nullptr;
+  double* right_value = nullptr;
+  double* right_dx = nullptr;
+  int* index = nullptr;  // each of n entries (at most n are written)
+};
+int surface_residuals(const SurfaceResidualInput& in, const SurfaceResidualOutput& out);
+int surface_residuals_reference(const SurfaceResidualInput& in, const SurfaceResidualOutput& out);
+namespace detail {
+bool surface_residuals_use_avx2();
+#if defined(__x86_64__)
+int surface_residuals_avx2(const SurfaceResidualInput& in, const SurfaceResidualOutput& out);
+#endif
+}  // namespace detail
+
 // The Gauss-Newton normal equations of the photometric surface fit (surface_fit.cc) with Huber
 // weights w = min(1, c / |r|): for each used pixel j (phi[index[j]] its basis functions, r[j]
 // its residual, right_value[j] and right_dx[j] the right image and its x-derivative there),
