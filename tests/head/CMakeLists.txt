@@ -28,3 +28,7 @@ headloc_add_test(head_workcell_test
 headloc_add_test(head_kernels_test
   SOURCES head_kernels_test.cc
   DEPS headloc::head)
+# The faster measurement and search paths against their plain references (bit for bit).
+headloc_add_test(head_fast_paths_test
+  SOURCES head_fast_paths_test.cc
+  DEPS headloc::head)
