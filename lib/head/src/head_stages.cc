@@ -10,6 +10,9 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 #include <Eigen/Cholesky>
 #include <opencv2/imgproc.hpp>
@@ -224,8 +227,47 @@ std::vector<cv::Vec2f> row_value_ranges(const cv::Mat& depth_image) {
   return ranges;
 }
 
+#if defined(__x86_64__)
+namespace {
+
+// slice_mask's comparisons 32 pixels a step (AVX2): the same bytes as the SSE2 loop and the
+// scalar tail (both comparisons false for NaN), packed in order; returns the first column left.
+__attribute__((target("avx2"))) int slice_mask_row_avx2(const float* __restrict d, int w, float lo,
+                                                        float hi, std::uint8_t* __restrict m,
+                                                        int* any) {
+  const __m256 vlo = _mm256_set1_ps(lo), vhi = _mm256_set1_ps(hi);
+  const __m256i order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+  int x = 0, seen = 0;
+  for (; x + 32 <= w; x += 32) {
+    __m256i b[4];
+    for (int k = 0; k < 4; ++k) {
+      const __m256 v = _mm256_loadu_ps(d + x + 8 * k);
+      b[k] = _mm256_castps_si256(
+          _mm256_and_ps(_mm256_cmp_ps(v, vlo, _CMP_GE_OQ), _mm256_cmp_ps(v, vhi, _CMP_LE_OQ)));
+    }
+    // The packs work within 128-bit lanes: dwords (0..3, 8..11, ...) | (4..7, ...), put back.
+    const __m256i bytes = _mm256_permutevar8x32_epi32(
+        _mm256_packs_epi16(_mm256_packs_epi32(b[0], b[1]), _mm256_packs_epi32(b[2], b[3])), order);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(m + x), bytes);
+    seen |= _mm256_movemask_epi8(bytes);
+  }
+  *any |= seen;
+  return x;
+}
+
+bool slice_mask_uses_avx2() {
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  return avx2;
+}
+
+}  // namespace
+#endif
+
 cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat& mask,
                     const std::vector<cv::Vec2f>* row_ranges) {
+#if defined(__x86_64__)
+  const bool use_avx2 = slice_mask_uses_avx2();
+#endif
   CV_Assert(depth_image.type() == CV_32FC1);
   const int w = depth_image.cols, h = depth_image.rows;
   CV_Assert(!row_ranges || row_ranges->size() == static_cast<size_t>(h));
@@ -243,6 +285,9 @@ cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat&
       }
     }
     int any = 0, x = 0;
+#if defined(__x86_64__)
+    if (use_avx2) x = slice_mask_row_avx2(d, w, lo, d_hi, m, &any);
+#endif
 #if defined(__SSE2__)
     // 16 pixels a step: both comparisons (false for NaN, as the scalar tail's), packed to bytes.
     const __m128 vlo = _mm_set1_ps(lo), vhi = _mm_set1_ps(d_hi);
