@@ -186,9 +186,19 @@ constexpr FreeFeature kDeferredFeatures[] = {
 // fixed features).
 double max_leaf(const VerifierTree& t, size_t k, double sign, std::vector<double>& lo,
                 std::vector<double>& hi) {
-  const int feature = t.feature[k];
-  if (feature < 0) return sign * t.value[k];
-  const auto i = static_cast<size_t>(feature);
+  // Down the nodes where only one side is reachable (every fixed feature's): that side's bound
+  // is already within [lo, hi] (hi <= thr, or lo > thr, so lo >= next_up(thr)), nothing to set
+  // or restore; a loop instead of a call per node.
+  for (;;) {
+    const int f = t.feature[k];
+    if (f < 0) return sign * t.value[k];
+    const auto j = static_cast<size_t>(f);
+    const bool left = lo[j] <= t.threshold[k], right = hi[j] > t.threshold[k];
+    if (left && right) break;
+    if (!left && !right) return -std::numeric_limits<double>::infinity();  // NaN bounds
+    k = static_cast<size_t>(left ? t.left[k] : t.right[k]);
+  }
+  const auto i = static_cast<size_t>(t.feature[k]);
   const double thr = t.threshold[k];
   double best = -std::numeric_limits<double>::infinity();
   if (lo[i] <= thr) {  // some value goes left: f <= thr
