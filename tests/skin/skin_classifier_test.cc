@@ -1,9 +1,6 @@
 // The classifier against slow references: the rule over every colour, the look-up table against
 // per-pixel bucket scores, the in-place dilation against cv::dilate, Gray-World, buffer reuse.
 #include <gtest/gtest.h>
-
-#include <cstdlib>
-
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
@@ -63,31 +60,6 @@ TEST(SkinClassifier, LookUpTableMatchesPerPixelBucketScores) {
     }
   EXPECT_GT(skin, 0);
   EXPECT_LT(skin, img.rows * img.cols);
-}
-
-// The AVX2 table rows (where the processor has AVX2) against the plain loop (HEADLOC_SIMD=generic
-// when the classifier is made): every table size, widths below, at and past the vector step, a
-// view into a wider image (row padding), and colours at every byte value.
-TEST(SkinClassifier, VectorTableRowsMatchThePlainLoop) {
-  const SkinModel m = random_model(31);
-  for (int bits = 5; bits <= 8; ++bits) {
-    SkinClassifierOptions o;
-    o.lut_bits = bits;
-    ASSERT_EQ(setenv("HEADLOC_SIMD", "generic", 1), 0);
-    const SkinClassifier plain(m, o);
-    ASSERT_EQ(unsetenv("HEADLOC_SIMD"), 0);
-    const SkinClassifier fast(m, o);
-    for (int cols : {1, 8, 9, 10, 17, 64, 131, 640}) {
-      const cv::Mat wide = random_bgr(7, cols + 5, static_cast<uint64_t>(bits * 1000 + cols));
-      for (const cv::Mat& img : {wide(cv::Rect(2, 0, cols, 7)), wide.colRange(0, cols).clone()}) {
-        cv::Mat expected, got;
-        plain.classify_pixels(img, expected, ChannelGains{});
-        fast.classify_pixels(img, got, ChannelGains{});
-        ASSERT_EQ(cv::norm(got, expected, cv::NORM_INF), 0.0)
-            << "lut_bits " << bits << ", " << cols << " columns";
-      }
-    }
-  }
 }
 
 TEST(SkinClassifier, CoarseTableUsesTheCellCentreScore) {

@@ -1,10 +1,5 @@
 #include <algorithm>
-#include <cstdlib>
 #include <cstring>
-
-#if defined(__x86_64__)
-#include <immintrin.h>
-#endif
 
 #include "channel_tables.h"
 #include "headloc/core/error.h"
@@ -83,14 +78,9 @@ SkinClassifier::SkinClassifier(const SkinModel& model, const SkinClassifierOptio
   const double threshold = model.decision == SkinDecision::kNonEmptyBucket ? 0.0
                            : options_.override_threshold                   ? options_.threshold
                                                                            : model.threshold;
-  lut_.assign(scores.size() + 3, 0);
+  lut_.resize(scores.size());
   for (size_t i = 0; i < scores.size(); ++i)
     lut_[i] = static_cast<double>(scores[i]) > threshold ? 255 : 0;
-#if defined(__x86_64__)
-  const char* forced = std::getenv("HEADLOC_SIMD");
-  lut_rows_avx2_ =
-      __builtin_cpu_supports("avx2") && !(forced != nullptr && std::strcmp(forced, "generic") == 0);
-#endif
 }
 
 SkinClassifier SkinClassifier::rule_based(SkinClassifierOptions options) {
@@ -109,58 +99,18 @@ void SkinClassifier::classify(const cv::Mat& bgr, cv::Mat& mask) const {
 
 namespace {
 
-#if defined(__x86_64__)
-// The model table's row with unit gains, 8 pixels a step: each pixel's B, G, R read as the low
-// three bytes of a 32-bit word (a gather), the index formed as the plain loop forms it, and the
-// table entry read as the low byte of the word there (the table is padded by 3 bytes). The
-// words of the last pixel would pass the row's end: the vector loop leaves the last 9 pixels or
-// more to the plain loop. Returns the first column it left.
-__attribute__((target("avx2"))) int lut_row_avx2(const uint8_t* __restrict p, uint8_t* __restrict m,
-                                                 int cols, const uint8_t* lut, int k) {
-  const __m128i shift = _mm_cvtsi32_si128(8 - k), k1 = _mm_cvtsi32_si128(k),
-                k2 = _mm_cvtsi32_si128(2 * k);
-  const __m256i byte = _mm256_set1_epi32(0xff);
-  const __m256i offsets = _mm256_setr_epi32(0, 3, 6, 9, 12, 15, 18, 21);
-  // Byte 0 of each word to the lane's first four bytes.
-  const __m256i low_bytes =
-      _mm256_setr_epi8(0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, 0, 4, 8, 12, -1,
-                       -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1);
-  int x = 0;
-  for (; x + 9 <= cols; x += 8) {
-    const __m256i px = _mm256_i32gather_epi32(reinterpret_cast<const int*>(p + 3 * x), offsets, 1);
-    const __m256i b = _mm256_srl_epi32(_mm256_and_si256(px, byte), shift);
-    const __m256i g = _mm256_srl_epi32(_mm256_and_si256(_mm256_srli_epi32(px, 8), byte), shift);
-    const __m256i r = _mm256_srl_epi32(_mm256_and_si256(_mm256_srli_epi32(px, 16), byte), shift);
-    const __m256i idx =
-        _mm256_or_si256(_mm256_or_si256(_mm256_sll_epi32(b, k2), _mm256_sll_epi32(g, k1)), r);
-    const __m256i entries = _mm256_i32gather_epi32(reinterpret_cast<const int*>(lut), idx, 1);
-    const __m256i packed = _mm256_shuffle_epi8(entries, low_bytes);
-    const int lo = _mm256_cvtsi256_si32(packed);
-    const int hi = _mm256_extract_epi32(packed, 4);
-    std::memcpy(m + x, &lo, 4);
-    std::memcpy(m + x + 4, &hi, 4);
-  }
-  return x;
-}
-#endif
-
 // Classifies one row of pixels (the per-pixel decision, no dilation).
 struct RowClassifier {
   const uint8_t* lut = nullptr;  // null: the rule
   int k = 6;
   bool plain = true;
-  bool avx2 = false;  // the table's plain rows by lut_row_avx2
   skin_detail::ChannelTables tables;
 
   void operator()(const uint8_t* __restrict p, uint8_t* __restrict m, int cols) const {
     if (lut != nullptr) {
       const int shift = 8 - k;
       if (plain) {
-        int x0 = 0;
-#if defined(__x86_64__)
-        if (avx2) x0 = lut_row_avx2(p, m, cols, lut, k);
-#endif
-        for (int x = x0; x < cols; ++x) {
+        for (int x = 0; x < cols; ++x) {
           const uint32_t idx = (static_cast<uint32_t>(p[3 * x] >> shift) << (2 * k)) |
                                (static_cast<uint32_t>(p[3 * x + 1] >> shift) << k) |
                                static_cast<uint32_t>(p[3 * x + 2] >> shift);
@@ -183,14 +133,12 @@ struct RowClassifier {
 
 // The row classifier for these options, model table and channel gains.
 RowClassifier make_row_classifier(const SkinClassifierOptions& options,
-                                  const std::vector<uint8_t>& lut, const ChannelGains& gains,
-                                  bool avx2) {
+                                  const std::vector<uint8_t>& lut, const ChannelGains& gains) {
   RowClassifier row;
   row.plain = skin_detail::unit_gains(gains);
   if (options.method == SkinMethod::kModel) {
     row.lut = lut.data();
     row.k = options.lut_bits;
-    row.avx2 = avx2;
   }
   if (!row.plain) skin_detail::make_channel_tables(gains, row.lut ? row.k : 8, row.tables);
   return row;
@@ -212,7 +160,7 @@ void SkinClassifier::classify(const cv::Mat& bgr, cv::Mat& mask, const ChannelGa
   }
   require_bgr(bgr);
   mask.create(bgr.size(), CV_8UC1);
-  const RowClassifier row = make_row_classifier(options_, lut_, gains, lut_rows_avx2_);
+  const RowClassifier row = make_row_classifier(options_, lut_, gains);
   const int rows = bgr.rows, cols = bgr.cols, r = size / 2;
   uint8_t raw[kFusedMaxCols + 2 * kMaxDilation];  // one classified row with zero margins
   uint8_t ring[kFusedRingBytes];                  // horizontally dilated rows, slot yi % size
@@ -244,7 +192,7 @@ void SkinClassifier::classify_pixels(const cv::Mat& bgr, cv::Mat& mask,
                                      const ChannelGains& gains) const {
   require_bgr(bgr);
   mask.create(bgr.size(), CV_8UC1);
-  const RowClassifier row = make_row_classifier(options_, lut_, gains, lut_rows_avx2_);
+  const RowClassifier row = make_row_classifier(options_, lut_, gains);
   for (int y = 0; y < bgr.rows; ++y) row(bgr.ptr<uint8_t>(y), mask.ptr<uint8_t>(y), bgr.cols);
 }
 

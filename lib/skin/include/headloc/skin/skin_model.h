@@ -193,13 +193,7 @@ class SkinClassifier {
   SkinClassifier() = default;
   SkinClassifierOptions options_;
   bool use_gray_world_ = false;
-  // 2^(3*lut_bits) entries, 255 = skin, and 3 bytes of padding (the AVX2 rows read each entry
-  // as the low byte of a 32-bit word); empty for kRule.
-  std::vector<uint8_t> lut_;
-  // The model table's rows (unit gains) 8 pixels a step with AVX2 gathers, chosen when made:
-  // where the processor has AVX2 and HEADLOC_SIMD is not "generic" (the plain loop, which tests
-  // compare it with).
-  bool lut_rows_avx2_ = false;
+  std::vector<uint8_t> lut_;  // 2^(3*lut_bits) entries, 255 = skin; empty for kRule
 };
 
 // Dilates a CV_8UC1 0/255 mask in place with a size x size square (size odd, 3..31), exactly as
