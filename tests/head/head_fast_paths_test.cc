@@ -140,15 +140,13 @@ TEST(HeadFastPaths, InsideCorrelationMatchesClamped) {
     cv::integral(mask, integral, CV_32S);
     const int w = 3 + trial, h = 4 + (trial * 5) / 4;
     const std::vector<ModelRect> model = silhouette_rects(w, h, o);
-    int area_model = 0;
-    for (const ModelRect& r : model) area_model += (r.x1 - r.x0) * (r.y1 - r.y0);
+    const InsideModel inside = InsideModel::of(model, w, h, integral);
     for (int y = 0; y + h <= slice.rows; y += 3) {
       for (int x = 0; x + w <= slice.cols; x += 2) {
         int n = 0;
         const double s_i = box_sum(integral, x, y, x + w, y + h, &n) / 255.0;
         const double expected = model_correlation(integral, 255.0, model, x, y, s_i, n);
-        const double got =
-            model_correlation_inside(integral, 255.0, model, x, y, s_i, n, area_model);
+        const double got = model_correlation_inside(integral, 255.0, inside, x, y, s_i);
         ASSERT_TRUE(same_bits(got, expected)) << "trial " << trial << " at " << x << "," << y;
       }
     }

@@ -375,6 +375,7 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
   int scored_x0 = nx, scored_x1 = -1, scored_y0 = ny, scored_y1 = -1;
   const int last_col = slice_integral.cols - 1;
   buffers.band.resize(static_cast<size_t>(slice_integral.cols));
+  const InsideModel inside_model = InsideModel::of(sl.model, sl.w, sl.h, slice_integral);
   for (int iy = iy0 - iy0 % st; iy <= iy1; iy += st) {
     const int y = sl.y_min + iy;
     // The whole band of rows [y, y + h) must hold enough slice pixels.
@@ -423,9 +424,9 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
       // Inside the image (most windows): the sums without clamping (silhouette.h).
       const bool inside =
           x >= 0 && y >= 0 && x + sl.w <= last_col && y + sl.h <= slice_integral.rows - 1;
-      const double c = inside ? model_correlation_inside(slice_integral, 255.0, sl.model, x, y, s_i,
-                                                         area, sl.model_area)
-                              : model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, area);
+      const double c =
+          inside ? model_correlation_inside(slice_integral, 255.0, inside_model, x, y, s_i)
+                 : model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, area);
       srow[ix] = static_cast<float>(o.t * c + (1 - o.t) * p);
       scored_x0 = std::min(scored_x0, ix), scored_x1 = std::max(scored_x1, ix);
       scored_y0 = std::min(scored_y0, iy), scored_y1 = std::max(scored_y1, iy);

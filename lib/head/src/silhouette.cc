@@ -65,16 +65,35 @@ double model_correlation(const cv::Mat& integral, double unit, const std::vector
   return pearson_binary(s_i, s_m, s_im / unit, n);
 }
 
-double model_correlation_inside(const cv::Mat& integral, double unit,
-                                const std::vector<ModelRect>& model, int x, int y, double s_i,
-                                int n, int model_area) {
-  long long s_im = 0;
+InsideModel InsideModel::of(const std::vector<ModelRect>& model, int width, int height,
+                            const cv::Mat& integral) {
+  CV_Assert(integral.type() == CV_32SC1);
+  InsideModel m;
+  const int stride = static_cast<int>(integral.step1());
+  int area = 0;
   for (const ModelRect& r : model) {
-    const int* r0 = integral.ptr<int>(y + r.y0);
-    const int* r1 = integral.ptr<int>(y + r.y1);
-    s_im += r1[x + r.x1] - r1[x + r.x0] - r0[x + r.x1] + r0[x + r.x0];
+    m.corners.push_back(
+        {r.y1 * stride + r.x1, r.y1 * stride + r.x0, r.y0 * stride + r.x1, r.y0 * stride + r.x0});
+    area += (r.x1 - r.x0) * (r.y1 - r.y0);
   }
-  return pearson_binary(s_i, static_cast<double>(model_area), static_cast<double>(s_im) / unit, n);
+  m.s_m = static_cast<double>(area);
+  m.n = static_cast<double>(width * height);
+  m.var_m = m.s_m - m.s_m * m.s_m / m.n;  // pearson_binary's
+  return m;
+}
+
+double model_correlation_inside(const cv::Mat& integral, double unit, const InsideModel& model,
+                                int x, int y, double s_i) {
+  const int* base = integral.ptr<int>(y) + x;
+  long long s_im = 0;
+  for (const std::array<int, 4>& c : model.corners)
+    s_im += base[c[0]] - base[c[1]] - base[c[2]] + base[c[3]];
+  // pearson_binary(s_i, s_m, s_im / unit, n), its operations in its order.
+  const double n = model.n, s_m = model.s_m;
+  if (n <= 0) return 0.0;
+  const double var_i = s_i - s_i * s_i / n;
+  if (var_i <= 1e-9 || model.var_m <= 1e-9) return 0.0;
+  return (static_cast<double>(s_im) / unit - s_i * s_m / n) / std::sqrt(var_i * model.var_m);
 }
 
 cv::Mat head_silhouette(int width, int height, const HeadLocatorOptions& options) {

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -58,12 +59,20 @@ double model_correlation(const cv::Mat& integral, double unit, const std::vector
                          int x, int y, double s_i, int n);
 // The same for a window wholly inside the image (x, y >= 0, x + width <= integral.cols - 1,
 // y + height <= integral.rows - 1; the window's model rects inside it): nothing to clamp, S_M is
-// model_area (the rects' total area), and the box sums are added as integers, which in double
-// (model_correlation's sums, exact integers far below 2^53) give the same value; the search's
-// fast path, compared with model_correlation in tests/head/head_kernels_test.cc.
-double model_correlation_inside(const cv::Mat& integral, double unit,
-                                const std::vector<ModelRect>& model, int x, int y, double s_i,
-                                int n, int model_area);
+// the rects' total area and n the window's, and the box sums are added as integers, which in
+// double (model_correlation's sums, exact integers far below 2^53) give the same value. The
+// search's fast path: InsideModel holds, for one slice's model and one integral image's row
+// stride, each rect's four corners as offsets from the window's top-left entry, and the terms of
+// pearson_binary that do not change from window to window (computed as it computes them).
+// Compared with model_correlation in tests/head/head_fast_paths_test.cc.
+struct InsideModel {
+  std::vector<std::array<int, 4>> corners;  // (y1, x1), (y1, x0), (y0, x1), (y0, x0) offsets
+  double s_m = 0, n = 0, var_m = 0;
+  static InsideModel of(const std::vector<ModelRect>& model, int width, int height,
+                        const cv::Mat& integral);
+};
+double model_correlation_inside(const cv::Mat& integral, double unit, const InsideModel& model,
+                                int x, int y, double s_i);
 
 // The binary silhouette for a window of width x height pixels (CV_8UC1, 1 inside), as the search
 // uses it (bands of constant runs). For tests and figures.
