@@ -3,8 +3,6 @@
 // point (a hazard "at head height"). Header-only; each test program loads the photos once.
 #pragma once
 
-#include <unistd.h>
-
 #include <filesystem>
 #include <string>
 
@@ -12,6 +10,7 @@
 
 #include "headloc/testing/synthetic_scene.h"
 #include "headloc/testing/workcell_scene.h"
+#include "temp_dir.h"
 
 namespace headloc::testing_scenes {
 
@@ -37,13 +36,10 @@ inline const HeadLibrary& bundled_heads() {
   return h;
 }
 
-// <temp>/<prefix>_<name>_<pid>, empty (removed first if it was there).
+// <temp>/<prefix>_<name>_<pid>, empty (removed first if it was there), removed when the test
+// program ends (temp_dir.h).
 inline std::filesystem::path fresh_temp_dir(const std::string& prefix, const std::string& name) {
-  const std::filesystem::path p = std::filesystem::temp_directory_path() /
-                                  (prefix + "_" + name + "_" + std::to_string(::getpid()));
-  std::filesystem::remove_all(p);
-  std::filesystem::create_directories(p);
-  return p;
+  return test::process_temp_dir(prefix + "_" + name);
 }
 
 // The small camera of the walk-in tests: 320x240, f 240 px, the renderer's default mounting;

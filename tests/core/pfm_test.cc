@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/temp_dir.h"
 #include "headloc/core/error.h"
 #include "headloc/core/pfm.h"
 
@@ -14,7 +15,8 @@ namespace {
 namespace fs = std::filesystem;
 
 fs::path temp(const std::string& name) {
-  return fs::temp_directory_path() / ("headloc_pfm_" + name);
+  static const fs::path dir = test::process_temp_dir("headloc_pfm");
+  return dir / name;
 }
 
 std::string error_reading(const std::string& bytes) {

@@ -10,6 +10,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../common/temp_dir.h"
 #include "headloc/core/error.h"
 
 namespace headloc {
@@ -19,8 +20,8 @@ const std::filesystem::path kShippedFile =
     std::filesystem::path(HEADLOC_SOURCE_DIR) / "models/head_verifier.yml";
 
 std::filesystem::path temp_path(const std::string& name) {
-  return std::filesystem::temp_directory_path() /
-         ("headloc_verifier_test_" + std::to_string(::getpid()) + "_" + name);
+  static const std::filesystem::path dir = test::process_temp_dir("headloc_verifier_test");
+  return dir / name;
 }
 
 std::string slurp(const std::filesystem::path& p) {

@@ -11,6 +11,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "../common/temp_dir.h"
 #include "head_perception.h"
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
@@ -40,9 +41,7 @@ struct Cell {
 const Cell& cell() {
   static const Cell made = [] {
     Cell c;
-    c.dir = fs::temp_directory_path() / ("headloc_app_" + std::to_string(::getpid()));
-    fs::remove_all(c.dir);
-    fs::create_directories(c.dir);
+    c.dir = test::process_temp_dir("headloc_app");
     const SyntheticTextures tex =
         load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
     SyntheticSceneOptions o;
@@ -84,8 +83,7 @@ const Cell& cell() {
 const Cell& config_only() {
   static const Cell made = [] {
     Cell c;
-    c.dir = fs::temp_directory_path() / ("headloc_app_cfg_" + std::to_string(::getpid()));
-    fs::remove_all(c.dir);
+    c.dir = test::process_temp_dir("headloc_app_cfg");
     fs::create_directories(c.dir / "replay" / "frames");
     Rig rig = make_rectified_rig({640, 480}, 480, {320, 240}, 0.12);
     rig.floor_plane = cv::Vec4d(0, -1, 0, 2.0);

@@ -18,6 +18,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "../common/temp_dir.h"
 #include "headloc/core/rig.h"
 #include "headloc/io/replay.h"
 #include "headloc/testing/synthetic_scene.h"
@@ -59,9 +60,7 @@ std::string replace(std::string text, const std::string& from, const std::string
 const Cell& cell() {
   static const Cell made = [] {
     Cell c;
-    c.dir = fs::temp_directory_path() / ("headloc_attack_config_" + std::to_string(::getpid()));
-    fs::remove_all(c.dir);
-    fs::create_directories(c.dir);
+    c.dir = test::process_temp_dir("headloc_attack_config");
     Rig rig = make_rectified_rig({640, 480}, 480, {320, 240}, 0.12);
     rig.floor_plane = cv::Vec4d(0, -1, 0, 2.0);
     c.rig = c.dir / "rig.yml";

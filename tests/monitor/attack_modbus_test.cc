@@ -23,6 +23,7 @@
 #include <thread>
 #include <vector>
 
+#include "../common/temp_dir.h"
 #include "headloc/monitor/event_log.h"
 #include "headloc/monitor/modbus_server.h"
 #include "headloc/monitor/runner.h"
@@ -289,8 +290,8 @@ TEST(AttackModbus, TheRunLoopKeepsFlowingUnderANeverReadingClient) {
   testing_sources::NoiseSource source(150, 10ms, ReadStatus::kEnd);
   EmptyCell perception;
   ModbusServer modbus(loopback_modbus());
-  const std::filesystem::path status_file = std::filesystem::temp_directory_path() /
-                                            ("headloc_attack_modbus_" + std::to_string(getpid()));
+  const std::filesystem::path status_file =
+      test::process_temp_dir("headloc_attack_modbus") / "status.jsonl";
   JsonLinesFile status(status_file, true);
   MonitorOutputs out;
   out.modbus = &modbus;

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "../common/command.h"
+#include "../common/temp_dir.h"
 #include "headloc/core/error.h"
 #include "headloc/monitor/runner.h"
 #include "noise_source.h"
@@ -56,8 +57,8 @@ class HangingPerception : public PerceptionPipeline {
 };
 
 std::filesystem::path temp_file(const std::string& name) {
-  const auto p = std::filesystem::temp_directory_path() /
-                 ("headloc_attack_runner_" + name + "_" + std::to_string(::getpid()));
+  static const std::filesystem::path dir = test::process_temp_dir("headloc_attack_runner");
+  const auto p = dir / name;
   std::filesystem::remove(p);
   return p;
 }

@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "../common/temp_dir.h"
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
 #include "headloc/core/timer.h"
@@ -291,9 +292,7 @@ TEST(AttentionMonitor, StatusLineMqttPayloadAndEventsCarryIt) {
   EXPECT_FALSE(o.steps.back().people[0].attention);
 
   const std::filesystem::path events =
-      std::filesystem::temp_directory_path() /
-      ("headloc_attention_events_" + std::to_string(::getpid()) + ".jsonl");
-  std::filesystem::remove(events);
+      test::process_temp_dir("headloc_attention_events") / "events.jsonl";
   {
     EventLog log(events);
     for (const MonitorStep& step : r.steps) log.log_step(step);
@@ -323,9 +322,7 @@ TEST(AttentionMonitor, PoseErrorsAreLoggedWhenTheyChangeAndChangeNoState) {
     EXPECT_EQ(r.steps[i].state, clean.steps[i].state) << i;
   }
   const std::filesystem::path events =
-      std::filesystem::temp_directory_path() /
-      ("headloc_pose_error_events_" + std::to_string(::getpid()) + ".jsonl");
-  std::filesystem::remove(events);
+      test::process_temp_dir("headloc_pose_error_events") / "events.jsonl";
   {
     EventLog log(events);
     for (const MonitorStep& step : r.steps) log.log_step(step);

@@ -20,6 +20,7 @@
 #include <fstream>
 #include <map>
 
+#include "../common/temp_dir.h"
 #include "headloc/io/replay.h"
 #include "headloc/monitor/runner.h"
 #include "headloc/testing/sequence_families.h"
@@ -33,11 +34,7 @@ const MachineVolume kPartVolume{"part", {-0.825, 0.825, -0.025, 0.625}, 0.0, 1.4
 constexpr int kRestartFrame = 12;  // the second reset: after the start-up hold (0.3 s)
 
 fs::path temp_dir(const std::string& name) {
-  fs::path p =
-      fs::temp_directory_path() / ("headloc_mvol_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p;
+  return test::process_temp_dir("headloc_mvol_" + name);
 }
 
 class TruthDisparity : public PerceptionPipeline {

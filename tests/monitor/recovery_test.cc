@@ -13,6 +13,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "../common/temp_dir.h"
 #include "../io/fake_v4l2.h"
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
@@ -189,8 +190,8 @@ std::string read_text(const std::filesystem::path& p) {
 }
 
 std::filesystem::path temp_file(const std::string& name) {
-  const auto p = std::filesystem::temp_directory_path() /
-                 ("headloc_recovery_" + name + "_" + std::to_string(::getpid()));
+  static const std::filesystem::path dir = test::process_temp_dir("headloc_recovery");
+  const auto p = dir / name;
   std::filesystem::remove(p);
   return p;
 }

@@ -17,6 +17,7 @@
 #include <thread>
 #include <vector>
 
+#include "../common/temp_dir.h"
 #include "headloc/monitor/runner.h"
 #include "noise_source.h"
 #include "test_cell.h"
@@ -50,11 +51,7 @@ class WallPerception : public PerceptionPipeline {
 };
 
 fs::path temp_dir(const std::string& name) {
-  const fs::path p =
-      fs::temp_directory_path() / ("headloc_relearn_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(p);
-  fs::create_directories(p);
-  return p;
+  return test::process_temp_dir("headloc_relearn_" + name);
 }
 
 std::string read_text(const fs::path& p) {

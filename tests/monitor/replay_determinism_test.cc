@@ -16,6 +16,7 @@
 #include <thread>
 #include <vector>
 
+#include "../common/temp_dir.h"
 #include "headloc/core/rig.h"
 #include "headloc/io/replay.h"
 #include "headloc/testing/synthetic_scene.h"
@@ -38,9 +39,7 @@ struct Cell {
 const Cell& cell() {
   static const Cell made = [] {
     Cell c;
-    c.dir = fs::temp_directory_path() / ("headloc_determinism_" + std::to_string(::getpid()));
-    fs::remove_all(c.dir);
-    fs::create_directories(c.dir);
+    c.dir = test::process_temp_dir("headloc_determinism");
     c.replay = c.dir / "replay";
     const SyntheticTextures tex =
         load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");

@@ -13,6 +13,7 @@
 #include <thread>
 #include <vector>
 
+#include "../common/temp_dir.h"
 #include "headloc/core/rig.h"
 #include "headloc/monitor/runner.h"
 #include "noise_source.h"
@@ -133,9 +134,7 @@ TEST(RunMonitor, TheWatchdogSetsFaultWhileThePipelineIsStuck) {
   ModbusOptions mo;
   mo.port = 0;
   ModbusServer modbus(mo);
-  const std::filesystem::path events_file =
-      std::filesystem::temp_directory_path() / ("headloc_wd_" + std::to_string(::getpid()));
-  std::filesystem::remove(events_file);
+  const std::filesystem::path events_file = test::process_temp_dir("headloc_wd") / "events";
   EventLog events(events_file);
   MonitorOutputs out;
   out.modbus = &modbus;
@@ -228,9 +227,7 @@ TEST(RunMonitor, ModbusShowsWaitingForResetAndEveryResetIsLoggedWithItsReason) {
   ModbusOptions mo;
   mo.port = 0;
   ModbusServer modbus(mo);
-  const std::filesystem::path events_file =
-      std::filesystem::temp_directory_path() / ("headloc_reset_" + std::to_string(::getpid()));
-  std::filesystem::remove(events_file);
+  const std::filesystem::path events_file = test::process_temp_dir("headloc_reset") / "events";
   EventLog events(events_file);
   MonitorOutputs out;
   out.modbus = &modbus;
@@ -291,9 +288,7 @@ TEST(RunMonitor, AnExceptionFromAnOutputPublishesFaultLogsItAndIsRethrown) {
   ModbusOptions mo;
   mo.port = 0;
   ModbusServer modbus(mo);
-  const std::filesystem::path events_file =
-      std::filesystem::temp_directory_path() / ("headloc_fatal_" + std::to_string(::getpid()));
-  std::filesystem::remove(events_file);
+  const std::filesystem::path events_file = test::process_temp_dir("headloc_fatal") / "events";
   EventLog events(events_file);
   MonitorOutputs out;
   out.modbus = &modbus;

@@ -23,6 +23,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "../common/temp_dir.h"
 #include "headloc/core/error.h"
 #include "headloc/core/rig.h"
 #include "headloc/monitor/live_view.h"
@@ -296,9 +297,7 @@ TEST(ViewServer, TheRunLoopFeedsTheViewAndTheMetrics) {
   content.metrics_json = [&metrics] { return metrics_json(metrics.snapshot()); };
   content.state = [&metrics] { return std::string(to_string(metrics.snapshot().state)); };
   ViewServer server(loopback(), &view, content);
-  const std::filesystem::path events_file =
-      std::filesystem::temp_directory_path() / ("headloc_view_" + std::to_string(::getpid()));
-  std::filesystem::remove(events_file);
+  const std::filesystem::path events_file = test::process_temp_dir("headloc_view") / "events";
   EventLog events(events_file);
   MonitorOutputs out;
   out.metrics = &metrics;

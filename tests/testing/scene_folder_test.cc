@@ -17,6 +17,7 @@
 
 #include "../common/egg_head.h"
 #include "../common/rendered_scenes.h"
+#include "../common/temp_dir.h"
 #include "headloc/core/error.h"
 #include "headloc/core/pfm.h"
 #include "headloc/core/rig.h"
@@ -33,9 +34,7 @@ constexpr double kPoseTolDeg = 0.02;  // 0.01 promised, printed values rounded
 constexpr double kNoseShiftPx = 3.0;  // the nose's image offset at 1.2 m, 40 deg of yaw
 
 fs::path temp_dir() {
-  fs::path d =
-      fs::temp_directory_path() / ("headloc_scene_folder_test_" + std::to_string(::getpid()));
-  fs::create_directories(d);
+  static const fs::path d = test::process_temp_dir("headloc_scene_folder_test");
   return d;
 }
 
