@@ -1320,9 +1320,8 @@ void print_loss_table(const std::string& title, const std::map<std::string, Loss
 int workcell_eval(int argc, char** argv) {
   try {
     const WorkcellArgs args = parse_workcell_args(argc, argv);
-    SyntheticTextures tex =
-        load_synthetic_textures(std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/faces");
-    add_procedural_textures(tex);
+    const SyntheticTextures tex =
+        load_workcell_textures(std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/faces");
     const HeadLibrary lib =
         load_head_library(std::filesystem::path(HEADLOC_SOURCE_DIR) / "data/heads");
     // The monitor's configuration (apps/headloc-monitor/head_perception.cc): workcell defaults,

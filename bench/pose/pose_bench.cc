@@ -33,11 +33,7 @@ const Frame& frame(double depth_m) {
   auto& f = cache[depth_m];
   if (!f) {
     static const HeadLibrary heads = load_head_library(kRoot / "data/heads");
-    static const SyntheticTextures tex = [] {
-      SyntheticTextures t = load_synthetic_textures(kRoot / "data/faces");
-      add_procedural_textures(t);
-      return t;
-    }();
+    static const SyntheticTextures tex = load_workcell_textures(kRoot / "data/faces");
     PoseSceneOptions o;
     o.min_depth_m = o.max_depth_m = depth_m;
     f = std::make_unique<Frame>();

@@ -68,8 +68,7 @@ int run_head_mesh(const app::HeadMeshArgs& mesh_args, const po::variables_map& v
   const std::string model_path =
       vm.count("model") ? vm["model"].as<std::string>() : "models/pose_default.yml.gz";
   const PoseModel m = PoseModel::read(model_path);
-  SyntheticTextures textures = load_synthetic_textures(vm["textures"].as<std::string>());
-  add_procedural_textures(textures);
+  const SyntheticTextures textures = load_workcell_textures(vm["textures"].as<std::string>());
   PoseDataOptions d;
   d.scene.threads = vm["threads"].as<int>();
   d.people = vm["eval-people"].as<int>();
@@ -172,8 +171,7 @@ int run(int argc, char** argv) {
     say("read " + cache + " (no rendering; its options are those it was written with)");
   } else {
     const HeadLibrary heads = load_head_library(heads_dir, kIctHeadVertices);
-    SyntheticTextures textures = load_synthetic_textures(textures_dir);
-    add_procedural_textures(textures);
+    const SyntheticTextures textures = load_workcell_textures(textures_dir);
     PoseDataOptions d;
     d.scene.threads = threads;
     d.scene.identities_per_person = per_person;

@@ -96,8 +96,7 @@ int main(int argc, char** argv) {
   try {
     const auto t0 = std::chrono::steady_clock::now();
     const HeadLibrary heads = load_head_library(heads_dir, kIctHeadVertices);
-    SyntheticTextures textures = load_synthetic_textures("data/faces");
-    add_procedural_textures(textures);
+    const SyntheticTextures textures = load_workcell_textures("data/faces");
     const PoseModel model = PoseModel::read(model_path);
     PoseDataOptions d;
     d.scene.threads = 2;

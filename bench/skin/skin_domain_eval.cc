@@ -351,8 +351,8 @@ int main(int argc, char** argv) {
       }
     }
     if (photos_only) return 0;
-    SyntheticTextures tex = load_synthetic_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
-    add_procedural_textures(tex);
+    const SyntheticTextures tex =
+        load_workcell_textures(fs::path(HEADLOC_SOURCE_DIR) / "data/faces");
     const HeadLibrary lib = load_head_library(fs::path(HEADLOC_SOURCE_DIR) / "data/heads");
     std::vector<SkinClassifier> classifiers;
     classifiers.reserve(all.size());
