@@ -77,7 +77,7 @@ TEST(HeadFastPaths, SelectPositiveRanksMatchesNthElement) {
 TEST(HeadFastPaths, SmallKthSmallestMatchesNthElement) {
   cv::RNG rng(6);
   for (int trial = 0; trial < 2000; ++trial) {
-    const int n = 1 + trial % 25;
+    const int n = 1 + trial % 40;  // the vector path to 32, the plain loop above
     std::vector<float> v(static_cast<size_t>(n));
     for (float& x : v) {
       const double u = rng.uniform(0.0, 1.0);

@@ -314,6 +314,34 @@ float small_kth_smallest_reference(const float* values, int n, int k) {
 }
 
 float small_kth_smallest(const float* values, int n, int k) {
+#if defined(__SSE2__)
+  // Four comparisons a step, the values padded with NaN (no comparison with it holds: the
+  // padding is never counted); the same counts, so the same value.
+  constexpr int kMax = 32;
+  if (n <= kMax) {
+    alignas(16) float v[kMax];
+    const int padded = (n + 3) & ~3;
+    for (int j = 0; j < padded; ++j) {
+      v[j] = j < n ? values[j] : std::numeric_limits<float>::quiet_NaN();
+    }
+    float result = values[0];
+    for (int i = 0; i < n; ++i) {
+      const __m128 x = _mm_set1_ps(v[i]);
+      __m128i below = _mm_setzero_si128(), at_or_below = _mm_setzero_si128();
+      for (int j = 0; j < padded; j += 4) {
+        const __m128 w = _mm_load_ps(v + j);
+        below = _mm_sub_epi32(below, _mm_castps_si128(_mm_cmplt_ps(w, x)));
+        at_or_below = _mm_sub_epi32(at_or_below, _mm_castps_si128(_mm_cmple_ps(w, x)));
+      }
+      alignas(16) int b[4], a[4];
+      _mm_store_si128(reinterpret_cast<__m128i*>(b), below);
+      _mm_store_si128(reinterpret_cast<__m128i*>(a), at_or_below);
+      const int nb = b[0] + b[1] + b[2] + b[3], na = a[0] + a[1] + a[2] + a[3];
+      result = nb <= k && k < na ? v[i] : result;
+    }
+    return result;
+  }
+#endif
   float result = values[0];
   for (int i = 0; i < n; ++i) {
     const float x = values[i];
