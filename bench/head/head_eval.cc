@@ -490,6 +490,13 @@ struct WorkcellArgs {
   // scenes drawn with every person at the border place, a share N with heads 0.7-2 m away (TRAIN
   // places), the rest as before; the threshold check scenes are never mixed.
   double mix_border = 0, mix_near = 0;
+  // --band-thresholds IN (with --out OUT): distance-banded thresholds for IN's model, chosen on
+  // the validation frames (greedy allocation of the budget) and raised on the check scenes at
+  // this run's range and at the preset's 64; --bands E,E,.../E,...: the bands' upper depths (one
+  // set per output file); --dev-scenes N: the near and border development sets replayed too.
+  std::string band_in;
+  std::vector<std::vector<double>> band_sets{{1.5, 2.5, 3.5}};
+  int dev_scenes = 60;
 };
 
 // Which of the mixed kinds training scene seed is: 0 as before, 1 border, 2 near. A hash of the
@@ -602,6 +609,26 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       var.features = std::stoul(v.substr(c1 + 1, c2 == std::string::npos ? c2 : c2 - c1 - 1));
       if (c2 != std::string::npos) var.excluded = split_names(v.substr(c2 + 1));
       a.variants.push_back(var);
+    } else if (k == "--band-thresholds") {
+      a.band_in = next();
+    } else if (k == "--bands") {
+      a.band_sets.clear();
+      const std::string v = next();
+      size_t from = 0;
+      for (;;) {
+        const size_t slash = v.find('/', from);
+        std::vector<double> edges;
+        for (const std::string& e :
+             split_names(v.substr(from, slash == std::string::npos ? slash : slash - from))) {
+          edges.push_back(std::stod(e));
+        }
+        if (edges.empty()) throw OptionError("--bands " + v + ": an empty set of band edges");
+        a.band_sets.push_back(edges);
+        if (slash == std::string::npos) break;
+        from = slash + 1;
+      }
+    } else if (k == "--dev-scenes") {
+      a.dev_scenes = std::stoi(next());
     } else if (k == "--border-centre") {
       a.border_centre = true;
     } else if (k == "--family-holdout") {
@@ -647,6 +674,19 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
   if (!a.recheck.empty()) {
     if (a.train) throw OptionError("--recheck-verifier and --train-verifier exclude each other");
     if (a.out.empty()) throw OptionError("--recheck-verifier needs --out MODEL.yml");
+    a.domains = {WorkcellDomain::kTrain};
+  }
+  if (!a.band_in.empty()) {
+    if (a.train || !a.recheck.empty())
+      throw OptionError("--band-thresholds excludes --train-verifier and --recheck-verifier");
+    if (a.out.empty()) throw OptionError("--band-thresholds needs --out MODEL.yml");
+    if (split_names(a.out).size() != a.band_sets.size()) {
+      throw OptionError("--band-thresholds: --out names " +
+                        std::to_string(split_names(a.out).size()) + " files for " +
+                        std::to_string(a.band_sets.size()) + " sets of --bands");
+    }
+    if (!a.seed_given) a.first_seed = 7000;
+    if (!a.scenes_given) a.scenes = 600;
     a.domains = {WorkcellDomain::kTrain};
   }
   if (a.hand_cuts && !a.verifier.empty())
@@ -780,7 +820,10 @@ VerifierFrame measure_frame(const SyntheticScene& scene, TrainingFloor floor,
   VerifierFrame f;
   for (size_t t = 0; t < scene.heads.size(); ++t) {
     const SyntheticHead& h = scene.heads[t];
-    if (h.in_image && h.visible_fraction >= 0.5) f.required.push_back(static_cast<int>(t));
+    if (h.in_image && h.visible_fraction >= 0.5) {
+      f.required.push_back(static_cast<int>(t));
+      f.required_depth_m.push_back(h.center_left[2]);
+    }
   }
   for (const HeadDetection& d : r.rejected) {
     VerifierCandidate c;
@@ -873,6 +916,204 @@ int recheck_verifier(const WorkcellArgs& args, HeadLocatorOptions ho,
     write_head_verifier(outs[i], model);
     std::cout << "threshold recheck: " << line << "\nwrote " << outs[i] << ": threshold "
               << significant(model.threshold) << "\n";
+  }
+  return 0;
+}
+
+// --band-thresholds IN --out OUT[,OUT2...] [--bands E,.../E,...]: distance-banded thresholds for
+// IN's model (its trees and calibration unchanged), TRAIN only: the validation frames of
+// --train-verifier (seeds S+N..S+N+M-1, the same floor repeats), the greedy allocation of the
+// budget over the bands on them (allocate_band_thresholds), then the threshold check per band on
+// the check scenes at this run's range and at the preset's 64 (raise_band_thresholds). Prints the
+// replays per band of IN's single threshold and of each banded model on every set, the near and
+// border development sets (seeds 9000.., --dev-scenes) included.
+std::string band_line(const std::vector<double>& edges, const std::vector<double>& t) {
+  std::string s;
+  for (size_t b = 0; b < t.size(); ++b) {
+    if (b > 0) s += ", ";
+    s += (b == 0 ? "< " + significant(edges[0])
+                 : (b == edges.size() ? ">= " + significant(edges[b - 1])
+                                      : significant(edges[b - 1]) + "-" + significant(edges[b]))) +
+         " m: " + significant(t[b]);
+  }
+  return s;
+}
+
+// The heads nearer than `edge` found by m's decisions: the same thresholds with `edge` added to
+// the bands' edges (the band it splits keeps its threshold on both sides).
+std::pair<int, int> found_nearer(const std::vector<VerifierFrame>& frames, const HeadVerifier& m,
+                                 const HeadLocatorOptions& ho, double edge) {
+  HeadVerifier p = m;
+  std::vector<double> up = m.banded() ? m.band_upper_depth_m : std::vector<double>{};
+  std::vector<double> thr = m.banded() ? m.band_thresholds : std::vector<double>{m.threshold};
+  const size_t k = static_cast<size_t>(std::lower_bound(up.begin(), up.end(), edge) - up.begin());
+  if (k == up.size() || up[k] != edge) {
+    up.insert(up.begin() + static_cast<std::ptrdiff_t>(k), edge);
+    thr.insert(thr.begin() + static_cast<std::ptrdiff_t>(k), thr[k]);
+  }
+  p.band_upper_depth_m = up;
+  p.band_thresholds = thr;
+  std::vector<VerifierReplay> bands;
+  replay_verifier_banded(frames, p, ho, nullptr, &bands);
+  int found = 0, required = 0;
+  for (size_t b = 0; b <= k; ++b) found += bands[b].found, required += bands[b].required;
+  return {found, required};
+}
+
+void print_band_replay(const std::string& set, const std::string& model,
+                       const std::vector<VerifierFrame>& frames, const HeadVerifier& m,
+                       const HeadLocatorOptions& ho) {
+  std::vector<VerifierReplay> bands;
+  const VerifierReplay r = replay_verifier_banded(frames, m, ho, nullptr, &bands);
+  const auto [near_found, near_required] = found_nearer(frames, m, ho, 2.0);
+  std::cout << "| " << set << " | " << model << " | " << r.found << " of " << r.required << " ("
+            << percent(r.found_share()) << ") | " << near_found << " of " << near_required << " | "
+            << r.false_heads << " in " << r.frames << " (" << fixed(r.false_heads_per_frame(), 3)
+            << ") |";
+  for (const VerifierReplay& b : bands) {
+    std::cout << " " << b.found << "/" << b.required << ", " << b.false_heads << " |";
+  }
+  std::cout << "\n";
+}
+
+std::vector<VerifierFrame> dev_frames(const WorkcellArgs& args, const HeadLocatorOptions& ho,
+                                      SceneRanges& ranges, const SkinClassifier& skin,
+                                      const SyntheticTextures& tex, const HeadLibrary& lib,
+                                      bool border) {
+  WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
+  WorkcellSceneOptions so;
+  if (border) {
+    spec.places = {WorkcellPlace::kBorder};
+  } else {
+    so.min_head_depth_m = 0.7;
+    so.max_head_depth_m = 2.0;
+  }
+  std::vector<VerifierFrame> out;
+  for (int k = 0; k < args.dev_scenes; ++k) {
+    const std::uint64_t seed = 9000 + static_cast<std::uint64_t>(k);
+    const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib, so);
+    out.push_back(
+        measure_frame(render_scene(ws.options, tex), TrainingFloor::kRig, ho, ranges, skin));
+    std::cerr << "\r" << (border ? "border" : "near") << " development scene " << k + 1 << " of "
+              << args.dev_scenes << std::flush;
+  }
+  std::cerr << "\n";
+  return out;
+}
+
+int band_thresholds(const WorkcellArgs& args, HeadLocatorOptions ho,
+                    const LocatePipelineOptions& po, const SyntheticTextures& tex,
+                    const HeadLibrary& lib) {
+  ho.decision = HeadDecision::kMeasureOnly;
+  const HeadVerifier in = read_head_verifier(args.band_in);
+  SceneRanges ranges(args, po, ho);
+  WorkcellArgs args64 = args;
+  args64.auto_disparity = false;
+  LocatePipelineOptions po64 = po;
+  po64.disparity.max_disparity = LocatePipelineOptions::workcell_defaults().disparity.max_disparity;
+  HeadLocatorOptions ho64 = head_options_for(po.head, po64.disparity);
+  ho64.same_person_radius_m = 0;
+  ho64.decision = HeadDecision::kMeasureOnly;
+  ho64.verifier = ho.verifier;
+  SceneRanges ranges64(args64, po64, ho64);
+  const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
+  const WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
+  std::vector<VerifierFrame> validation;
+  for (int j = 0; j < args.validation_scenes; ++j) {
+    const int k = args.scenes + j;  // as --train-verifier numbers its scenes
+    const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
+    const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib);
+    const SyntheticScene scene = render_scene(ws.options, tex);
+    std::vector<TrainingFloor> floors = {TrainingFloor::kRig};
+    if (training_floor(k) != TrainingFloor::kRig) floors.push_back(training_floor(k));
+    for (TrainingFloor fl : floors)
+      validation.push_back(measure_frame(scene, fl, ho, ranges, skin));
+    std::cerr << "\rvalidation scene " << j + 1 << " of " << args.validation_scenes << std::flush;
+  }
+  std::cerr << "\n";
+  const std::vector<VerifierFrame> check = check_frames(args, ho, ranges, skin, tex, lib);
+  const std::vector<VerifierFrame> check64 = check_frames(args64, ho64, ranges64, skin, tex, lib);
+  std::vector<VerifierFrame> near, border;
+  if (args.dev_scenes > 0) {
+    near = dev_frames(args, ho, ranges, skin, tex, lib, false);
+    border = dev_frames(args, ho, ranges, skin, tex, lib, true);
+  }
+  const std::vector<std::string> outs = split_names(args.out);
+  std::vector<HeadVerifier> models;
+  const std::string range =
+      args.auto_disparity ? "auto" : std::to_string(po.disparity.max_disparity);
+  for (size_t i = 0; i < outs.size(); ++i) {
+    BandThresholdOptions bo;
+    bo.band_upper_depth_m = args.band_sets[i];
+    bo.target_false_heads_per_frame = args.target_false_heads;
+    VerifierReplay rv, rc, rc64;
+    const std::vector<double> chosen = allocate_band_thresholds(validation, in, bo, ho, &rv);
+    const std::vector<double> raised = raise_band_thresholds(check, in, chosen, bo, ho, &rc);
+    const std::vector<double> raised64 =
+        raise_band_thresholds(check64, in, raised, bo, ho64, &rc64);
+    HeadVerifier m = in;
+    m.band_upper_depth_m = bo.band_upper_depth_m;
+    m.band_thresholds = raised64;
+    const auto seeds = [](std::uint64_t a, int n) {
+      return std::to_string(a) + ".." + std::to_string(a + static_cast<std::uint64_t>(n) - 1);
+    };
+    const auto replay_line = [](const VerifierReplay& r) {
+      return std::to_string(r.found) + " of " + std::to_string(r.required) + " found, " +
+             std::to_string(r.false_heads) + " false heads in " + std::to_string(r.frames) +
+             " frames (replayed)";
+    };
+    m.provenance["band_thresholds"] =
+        "validation seeds " +
+        seeds(args.first_seed + static_cast<std::uint64_t>(args.scenes), args.validation_scenes) +
+        " (the training's floor repeats), greedy allocation of " +
+        significant(args.target_false_heads) +
+        " false heads / frame: " + band_line(bo.band_upper_depth_m, chosen) + "; " +
+        replay_line(rv) + "; check seeds " + seeds(args.check_first_seed, args.check_scenes) +
+        " at range " + range + ": " + band_line(bo.band_upper_depth_m, raised) + ", " +
+        replay_line(rc) + "; at 64: " + band_line(bo.band_upper_depth_m, raised64) + ", " +
+        replay_line(rc64);
+    m.provenance["band_command"] =
+        "head_eval --workcell --band-thresholds " +
+        std::filesystem::path(args.band_in).filename().string() + " --out " +
+        std::filesystem::path(outs[i]).filename().string() + " --bands " +
+        [&] {
+          std::string e;
+          for (double d : bo.band_upper_depth_m) {
+            if (!e.empty()) e += ',';
+            e += significant(d);
+          }
+          return e;
+        }() +
+        " --scenes " + std::to_string(args.scenes) + " --validation-scenes " +
+        std::to_string(args.validation_scenes) + " --first-seed " +
+        std::to_string(args.first_seed) + " --check-scenes " + std::to_string(args.check_scenes) +
+        " --check-first-seed " + std::to_string(args.check_first_seed) + " --target-false-heads " +
+        significant(args.target_false_heads) + " --max-disparity " + range;
+    write_head_verifier(outs[i], m);
+    std::cout << "wrote " << outs[i] << ": " << m.provenance["band_thresholds"] << "\n";
+    models.push_back(m);
+  }
+  std::cout
+      << "\n| set | model | found | near (< 2 m) found | false heads | per band (found/visible, "
+         "false heads) |\n|---|---|---|---|---|---|\n";
+  const std::vector<std::pair<std::string, const std::vector<VerifierFrame>*>> sets = {
+      {"validation", &validation},
+      {"check " + range, &check},
+      {"check 64", &check64},
+      {"near dev", &near},
+      {"border dev", &border}};
+  for (const auto& [name, frames] : sets) {
+    if (frames->empty()) continue;
+    const bool at64 = name == "check 64";
+    // IN's single threshold in every band of the first set (the same decisions, counted by band).
+    HeadVerifier flat = in;
+    flat.band_upper_depth_m = args.band_sets[0];
+    flat.band_thresholds.assign(args.band_sets[0].size() + 1, in.threshold);
+    print_band_replay(name, "single " + significant(in.threshold), *frames, flat, at64 ? ho64 : ho);
+    for (size_t i = 0; i < models.size(); ++i) {
+      print_band_replay(name, std::filesystem::path(outs[i]).filename().string(), *frames,
+                        models[i], at64 ? ho64 : ho);
+    }
   }
   return 0;
 }
@@ -1344,6 +1585,7 @@ int workcell_eval(int argc, char** argv) {
     ho.verifier_threshold = args.verifier_threshold;
     if (args.train) return train_verifier(args, ho, po, tex, lib);
     if (!args.recheck.empty()) return recheck_verifier(args, ho, po, tex, lib);
+    if (!args.band_in.empty()) return band_thresholds(args, ho, po, tex, lib);
     ho.validate();  // names a missing verifier
     std::cout << "decision: "
               << (ho.decision == HeadDecision::kHandCuts

@@ -578,6 +578,47 @@ TEST(HeadLocatorOptions, ValidateNamesTheField) {
 // Skipping the measurements and the photometric fit of candidates that none could make a head
 // keeps every head (all its measurements) and every rejection count of the locator that takes them
 // all.
+// A model with thresholds per depth band decides each candidate by its centre's depth: a band at
+// 1 takes nothing, a band at the model's single threshold takes what the single threshold takes
+// there (with and without skipping futile measurements); verifier_threshold overrides the bands.
+TEST(HeadLocator, BandedThresholdsDecideByTheCandidatesDepth) {
+  const SyntheticScene s = render_scene(person_and_poster(), textures());
+  const cv::Mat skin = rule_skin(s.left);
+  const HeadLocatorOptions flat;
+  const HeadLocatorResult r0 = HeadLocator(s.rig, flat).locate(s.left, s.disparity, skin);
+  ASSERT_EQ(r0.heads.size(), 1u);
+  const double z = r0.heads[0].center_left[2];
+  ASSERT_GT(z, 2.0);
+  ASSERT_LT(z, 3.2);
+  const double single = flat.verifier->threshold;
+  const auto banded = [&](std::vector<double> t) {
+    HeadVerifier m = *flat.verifier;
+    m.band_upper_depth_m = {2.0, 3.2};
+    m.band_thresholds = std::move(t);
+    HeadLocatorOptions o;
+    o.verifier = std::make_shared<const HeadVerifier>(m);
+    return o;
+  };
+  // The person's band closed: no head there (nor anywhere else in this scene).
+  const HeadLocatorOptions closed = banded({single, 1.0, single});
+  EXPECT_TRUE(HeadLocator(s.rig, closed).locate(s.left, s.disparity, skin).heads.empty());
+  // Only the person's band open, at the single threshold: the same head.
+  HeadLocatorOptions open = banded({1.0, single, 1.0});
+  for (const bool skip : {true, false}) {
+    open.skip_futile_measurements = skip;
+    const HeadLocatorResult r = HeadLocator(s.rig, open).locate(s.left, s.disparity, skin);
+    ASSERT_EQ(r.heads.size(), 1u) << "skip " << skip;
+    EXPECT_EQ(r.heads[0].center_left, r0.heads[0].center_left);
+    EXPECT_EQ(r.heads[0].probability, r0.heads[0].probability);
+  }
+  // A threshold of the options overrides the bands.
+  HeadLocatorOptions overridden = closed;
+  overridden.verifier_threshold = single;
+  const HeadLocatorResult ro = HeadLocator(s.rig, overridden).locate(s.left, s.disparity, skin);
+  ASSERT_EQ(ro.heads.size(), 1u);
+  EXPECT_EQ(ro.heads[0].center_left, r0.heads[0].center_left);
+}
+
 TEST(HeadLocator, SkippingFutilePhotometricFitsKeepsTheHeads) {
   DisparityOptions d;
   d.max_disparity = 64;

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <random>
 #include <sstream>
 #include <string>
@@ -292,8 +293,11 @@ TEST(HeadVerifier, WritesAndReadsBack) {
 TEST(HeadVerifier, MalformedFilesAreRefusedWithTheReason) {
   const std::string good = head_verifier_yaml(format2_model());
   EXPECT_EQ(parse_error(good), "");
-  EXPECT_NE(parse_error(replaced(good, "format_version: 2", "format_version: 3"))
-                .find("format version 3, this build reads 1 and 2"),
+  EXPECT_NE(parse_error(replaced(good, "format_version: 2", "format_version: 4"))
+                .find("format version 4, this build reads 1 to 3"),
+            std::string::npos);
+  EXPECT_NE(parse_error(replaced(good, "format_version: 2", "format_version: 0"))
+                .find("format version 0"),
             std::string::npos);
   EXPECT_NE(parse_error(replaced(good, "format_version: 2\n", "")).find("format_version"),
             std::string::npos);
@@ -344,6 +348,90 @@ TEST(HeadVerifier, MalformedFilesAreRefusedWithTheReason) {
   } catch (const FileError& e) {
     EXPECT_NE(std::string(e.what()).find("no such file"), std::string::npos);
   }
+}
+
+// A model with thresholds per depth band: format 3, either feature list; threshold_at picks the
+// band of the candidate's depth (the lower edge belongs to the band above it).
+HeadVerifier banded_model(const HeadVerifier& base) {
+  HeadVerifier m = base;
+  m.band_upper_depth_m = {1.5, 2.5, 3.5};
+  m.band_thresholds = {0.62, 0.9, 0.95, 0.985};
+  return m;
+}
+
+TEST(HeadVerifier, BandedThresholdsWriteAndReadBack) {
+  for (const HeadVerifier& base : {format1_model(), format2_model()}) {
+    const HeadVerifier m = banded_model(base);
+    EXPECT_DOUBLE_EQ(m.threshold_at(0.9), 0.62);
+    EXPECT_DOUBLE_EQ(m.threshold_at(1.5), 0.9);
+    EXPECT_DOUBLE_EQ(m.threshold_at(2.49), 0.9);
+    EXPECT_DOUBLE_EQ(m.threshold_at(3.0), 0.95);
+    EXPECT_DOUBLE_EQ(m.threshold_at(7.0), 0.985);
+    EXPECT_DOUBLE_EQ(m.threshold_at(std::numeric_limits<double>::quiet_NaN()), m.threshold);
+    const std::filesystem::path p = temp_path("banded.yml");
+    write_head_verifier(p, m);
+    const std::string text = slurp(p);
+    EXPECT_NE(text.find("format_version: 3\n"), std::string::npos);
+    EXPECT_NE(text.find("band_upper_depth_m"), std::string::npos);
+    const HeadVerifier r = read_head_verifier(p);
+    EXPECT_EQ(r.band_upper_depth_m, m.band_upper_depth_m);
+    EXPECT_EQ(r.band_thresholds, m.band_thresholds);
+    EXPECT_EQ(r.threshold, m.threshold);
+    EXPECT_EQ(r.weights, m.weights);
+    EXPECT_EQ(r.trees.size(), m.trees.size());
+    EXPECT_EQ(head_verifier_yaml(r), text);  // the same bytes again
+    std::mt19937 rng(4);
+    const HeadDetection d = candidate(true, rng, {0, 0, 10, 10});
+    EXPECT_EQ(r.probability(d), m.probability(d));
+    std::filesystem::remove(p);
+  }
+  // Without bands the file is the format of its feature list, as before format 3.
+  EXPECT_NE(head_verifier_yaml(format1_model()).find("format_version: 1\n"), std::string::npos);
+  EXPECT_EQ(head_verifier_yaml(format2_model()).find("band_"), std::string::npos);
+}
+
+TEST(HeadVerifier, MalformedBandsAreRefusedWithTheReason) {
+  const std::string good = head_verifier_yaml(banded_model(format1_model()));
+  EXPECT_EQ(parse_error(good), "");
+  // Bands in a file of an older format, a format 3 file without them.
+  EXPECT_NE(parse_error(replaced(good, "format_version: 3", "format_version: 1"))
+                .find("need format_version 3"),
+            std::string::npos);
+  std::string no_bands = good;
+  const size_t a = no_bands.find("band_upper_depth_m");
+  const size_t b = no_bands.find("target_false_heads_per_frame");
+  ASSERT_LT(a, b);
+  no_bands.erase(a, b - a);
+  EXPECT_NE(parse_error(no_bands).find("'band_thresholds'"), std::string::npos);
+  // One edge too many or too few, edges not ascending, a threshold outside 0..1, not numbers.
+  const std::string edges = "band_upper_depth_m:\n   - 1.5";
+  EXPECT_NE(parse_error(replaced(good, edges, "band_upper_depth_m:\n   - 1.\n   - 1.5"))
+                .find("'band_upper_depth_m' holds 4 numbers, expected 3"),
+            std::string::npos);
+  std::string short_edges = good;
+  const size_t e0 = short_edges.find(edges) + std::string("band_upper_depth_m:\n").size();
+  short_edges.erase(e0, short_edges.find('\n', e0) + 1 - e0);
+  EXPECT_NE(parse_error(short_edges).find("'band_upper_depth_m' holds 2 numbers"),
+            std::string::npos);
+  EXPECT_NE(parse_error(replaced(good, edges, "band_upper_depth_m:\n   - 2.6")).find("ascending"),
+            std::string::npos);
+  const std::string thresholds = "band_thresholds:\n   - 6.2";
+  std::string above_one = good;  // the first threshold's whole line replaced by 1.62
+  const size_t t0 = above_one.find(thresholds) + std::string("band_thresholds:\n").size();
+  above_one.replace(t0, above_one.find('\n', t0) - t0, "   - 1.62");
+  EXPECT_NE(parse_error(above_one).find("band_thresholds[0] = 1.62"), std::string::npos);
+  EXPECT_NE(parse_error(replaced(good, thresholds, "band_thresholds:\n   - near\n   - 6.2"))
+                .find("'band_thresholds'"),
+            std::string::npos);
+  EXPECT_NE(parse_error(replaced(good, "band_thresholds:\n", "band_thresholds: 0.5\nold:\n"))
+                .find("'band_thresholds'"),
+            std::string::npos);
+  for (const double share : {0.93, 0.96}) {  // cut inside the bands
+    EXPECT_NE(parse_error(good.substr(0, static_cast<size_t>(share * good.size()))), "");
+  }
+  HeadVerifier m = banded_model(format1_model());
+  m.band_thresholds.pop_back();
+  EXPECT_THROW(m.validate(), Error);
 }
 
 TEST(HeadVerifier, ModelsOfAnotherFeatureCountAreRefused) {
@@ -492,6 +580,114 @@ TEST(HeadVerifierTraining, LearnsHeadOverShouldersFromTheShapeGrid) {
   EXPECT_LE(r.false_heads, 2);
   to.presort = false;
   EXPECT_EQ(head_verifier_yaml(train_head_verifier(fit, val, to)), head_verifier_yaml(m));
+}
+
+// A model whose p is sigmoid(correlation): candidates with any chosen probability.
+HeadVerifier probability_of_correlation() {
+  HeadVerifier m = format1_model();
+  std::fill(m.mean.begin(), m.mean.end(), 0.0);
+  std::fill(m.scale.begin(), m.scale.end(), 1.0);
+  std::fill(m.weights.begin(), m.weights.end(), 0.0);
+  m.weights[0] = 1;  // correlation
+  m.bias = 0;
+  m.platt_a = 1;
+  m.platt_b = 0;
+  m.threshold = 0.5;
+  return m;
+}
+
+VerifierCandidate candidate_with(double p, double depth_m, int truth, int column) {
+  VerifierCandidate c;
+  c.head.correlation = std::log(p / (1 - p));
+  c.head.center_left = {0, 0, depth_m};
+  c.head.box = cv::Rect(80 * column, 100, 40, 50);
+  c.truth = truth;
+  return c;
+}
+
+// Near heads (1.2 m) the model is unsure of (p 0.6) beside far false heads it is surer of (p 0.8
+// in every 10th frame): one threshold within 0.02 false heads a frame must lie above 0.8 and
+// loses every near head; a band of its own for them finds them all with no false head.
+std::vector<VerifierFrame> near_and_far_frames(int n, double far_false_p, int false_every) {
+  std::vector<VerifierFrame> frames;
+  for (int f = 0; f < n; ++f) {
+    VerifierFrame fr;
+    fr.required = {0, 1};
+    fr.required_depth_m = {1.2, 3.0};
+    fr.candidates.push_back(candidate_with(0.97, 3.0, 1, 0));
+    if (f % false_every == 0) fr.candidates.push_back(candidate_with(far_false_p, 3.2, -1, 1));
+    fr.candidates.push_back(candidate_with(0.6, 1.2, 0, 2));
+    if (f % 10 == 5) fr.candidates.push_back(candidate_with(0.3, 1.1, -1, 3));
+    frames.push_back(fr);
+  }
+  return frames;
+}
+
+TEST(HeadVerifierBands, AllocationSpendsTheBudgetWhereItFindsHeads) {
+  const HeadVerifier m = probability_of_correlation();
+  const std::vector<VerifierFrame> frames = near_and_far_frames(100, 0.8, 10);
+  const HeadLocatorOptions lo;
+  BandThresholdOptions o;
+  o.band_upper_depth_m = {2.0};
+  VerifierReplay r;
+  const std::vector<double> t = allocate_band_thresholds(frames, m, o, lo, &r);
+  ASSERT_EQ(t.size(), 2u);
+  // The near band at the highest grid value that takes the near heads (p 0.6), the far band above
+  // its false heads (0.8) and at or below its heads (0.97).
+  EXPECT_GE(t[0], 0.595 - 1e-12);
+  EXPECT_LE(t[0], 0.6 + 1e-12);
+  EXPECT_GT(t[1], 0.8);
+  EXPECT_LE(t[1], 0.97);
+  EXPECT_EQ(r.found, 200);
+  EXPECT_EQ(r.false_heads, 0);
+  // The replay of the model with those bands says the same, per band too.
+  HeadVerifier banded = m;
+  banded.band_upper_depth_m = o.band_upper_depth_m;
+  banded.band_thresholds = t;
+  std::vector<VerifierReplay> per_band;
+  const VerifierReplay rb = replay_verifier_banded(frames, banded, lo, nullptr, &per_band);
+  EXPECT_EQ(rb.found, r.found);
+  EXPECT_EQ(rb.false_heads, r.false_heads);
+  ASSERT_EQ(per_band.size(), 2u);
+  EXPECT_EQ(per_band[0].found, 100);
+  EXPECT_EQ(per_band[0].required, 100);
+  EXPECT_EQ(per_band[1].found, 100);
+  // One threshold (no bands) within the same budget finds only the far heads.
+  BandThresholdOptions one;
+  one.band_upper_depth_m = {};
+  VerifierReplay r1;
+  const std::vector<double> t1 = allocate_band_thresholds(frames, m, one, lo, &r1);
+  ASSERT_EQ(t1.size(), 1u);
+  EXPECT_GT(t1[0], 0.8);
+  EXPECT_EQ(r1.found, 100);
+  EXPECT_EQ(replay_verifier(frames, m, t1[0], lo).found, 100);
+  // A budget that pays for the far false heads (10 in 100 frames) buys the near heads with them.
+  one.target_false_heads_per_frame = 0.1;
+  EXPECT_EQ(replay_verifier(frames, m, allocate_band_thresholds(frames, m, one, lo)[0], lo).found,
+            200);
+}
+
+TEST(HeadVerifierBands, TheCheckRaisesOnlyTheBandThatMakesFalseHeads) {
+  const HeadVerifier m = probability_of_correlation();
+  const HeadLocatorOptions lo;
+  BandThresholdOptions o;
+  o.band_upper_depth_m = {2.0};
+  // Check frames where the far false heads reach p 0.9 in 5 frames of 100: over the budget.
+  const std::vector<VerifierFrame> check = near_and_far_frames(100, 0.9, 20);
+  VerifierReplay r;
+  const std::vector<double> t = raise_band_thresholds(check, m, {0.6, 0.85}, o, lo, &r);
+  ASSERT_EQ(t.size(), 2u);
+  EXPECT_DOUBLE_EQ(t[0], 0.6);  // the near band made no false head
+  EXPECT_GE(t[1], 0.9 - 1e-9);  // the grid value at the false heads' p 0.9 (which rounds below)
+  EXPECT_LE(t[1], 0.97);        // and the far heads are kept
+  EXPECT_EQ(r.false_heads, 0);
+  EXPECT_EQ(r.found, 200);
+  // Within the budget already: unchanged.
+  EXPECT_EQ(raise_band_thresholds(check, m, t, o, lo), t);
+  // Mismatched sizes and bad options are refused.
+  EXPECT_THROW(raise_band_thresholds(check, m, {0.5}, o, lo), Error);
+  o.band_upper_depth_m = {2.0, 1.0};
+  EXPECT_THROW(allocate_band_thresholds(check, m, o, lo), OptionError);
 }
 
 TEST(HeadVerifierTraining, ReplayFollowsTheLocatorsSuppression) {

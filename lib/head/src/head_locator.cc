@@ -194,6 +194,11 @@ struct HeadLocator::Impl {
   mutable cv::CascadeClassifier cascade;
   bool use_cascade = false;
   double verifier_threshold = 0.5;  // kVerifier: the option's or the model's
+  bool banded_threshold = false;    // kVerifier: the model's thresholds per depth band
+  // The verifier's threshold for a candidate whose centre lies at depth_m.
+  double verifier_threshold_at(double depth_m) const {
+    return banded_threshold ? options.verifier->threshold_at(depth_m) : verifier_threshold;
+  }
 
   // The floor of this frame (the rig's or fitted, if the fit accepts one) and the slices with
   // its geometry tables: the precomputed ones for the rig floor, else a copy in *storage.
@@ -335,6 +340,7 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
   det.depth_only = c.depth_only;
   det.center_left = head_centre_left(*m, cam, o);
   const double z_centre = det.center_left[2];
+  const double threshold = verifier_threshold_at(z_centre);
   det.box = cv::Rect(static_cast<int>(std::lround(m->centre.x - m->rx)),
                      static_cast<int>(std::lround(m->centre.y - m->ry)), box.width, box.height) &
             frame;
@@ -396,8 +402,7 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     if (why != Rejection::kNone) return rejected(why);
   } else if (o.verify) {
     if (defer) {
-      if (o.verifier->max_probability_over_deferred(head_verifier_features(det)) <
-          verifier_threshold) {
+      if (o.verifier->max_probability_over_deferred(head_verifier_features(det)) < threshold) {
         ++result.rest_skipped;
         return rejected(Rejection::kVerifier);
       }
@@ -405,8 +410,8 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
       take_rest();
       // ... and one that no outcome of the photometric fit could lift to the threshold is
       // rejected without it.
-      if (o.photometric_relief && o.verifier->max_probability_over_photometric(
-                                      head_verifier_features(det)) < verifier_threshold) {
+      if (o.photometric_relief &&
+          o.verifier->max_probability_over_photometric(head_verifier_features(det)) < threshold) {
         ++result.photometric_skipped;
         return rejected(Rejection::kVerifier);
       }
@@ -414,7 +419,7 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     photometric();
     if (o.decision == HeadDecision::kMeasureOnly) return rejected(Rejection::kMeasured);
     det.probability = o.verifier->probability(det);
-    if (det.probability < verifier_threshold) return rejected(Rejection::kVerifier);
+    if (det.probability < threshold) return rejected(Rejection::kVerifier);
     if (inside_an_accepted_head(m->centre, z_centre, result.heads)) {
       return rejected(Rejection::kInside);
     }
@@ -449,6 +454,7 @@ HeadLocator::HeadLocator(const Rig& rig, const HeadLocatorOptions& options)
   if (options.decision == HeadDecision::kVerifier) {
     m.verifier_threshold =
         options.verifier_threshold >= 0 ? options.verifier_threshold : options.verifier->threshold;
+    m.banded_threshold = options.verifier_threshold < 0 && options.verifier->banded();
   }
   if (!options.haar_cascade.empty()) {
     if (!m.cascade.load(options.haar_cascade.string())) {

@@ -41,7 +41,7 @@ double read_number(const cv::FileNode& parent, const std::filesystem::path& path
 }
 
 std::vector<double> read_numbers(const cv::FileNode& parent, const std::filesystem::path& path,
-                                 const char* key, size_t n) {
+                                 const char* key, size_t n, const char* what = "one per feature") {
   const cv::FileNode node = parent[key];
   if (node.empty()) throw FileError(path, std::string("missing key '") + key + "'");
   if (!node.isSeq()) throw FileError(path, std::string("key '") + key + "' must be a list");
@@ -54,7 +54,7 @@ std::vector<double> read_numbers(const cv::FileNode& parent, const std::filesyst
   }
   if (v.size() != n) {
     throw FileError(path, std::string("key '") + key + "' holds " + std::to_string(v.size()) +
-                              " numbers, expected " + std::to_string(n) + " (one per feature)");
+                              " numbers, expected " + std::to_string(n) + " (" + what + ")");
   }
   return v;
 }
@@ -248,6 +248,13 @@ double HeadVerifier::max_probability_within(std::vector<double>& lo,
   return sigmoid(platt_a * sign * z + platt_b) + kBoundSlack;
 }
 
+double HeadVerifier::threshold_at(double depth_m) const {
+  if (band_thresholds.empty() || !std::isfinite(depth_m)) return threshold;
+  size_t k = 0;
+  while (k < band_upper_depth_m.size() && depth_m >= band_upper_depth_m[k]) ++k;
+  return band_thresholds[k];
+}
+
 void HeadVerifier::validate() const {
   const size_t all = head_verifier_feature_names().size();
   const size_t n = weights.size();
@@ -283,6 +290,26 @@ void HeadVerifier::validate() const {
   if (!(threshold >= 0 && threshold <= 1)) {
     throw Error("head verifier: threshold = " + significant(threshold) + ": expected 0..1");
   }
+  if (!band_thresholds.empty() || !band_upper_depth_m.empty()) {
+    if (band_thresholds.size() != band_upper_depth_m.size() + 1) {
+      throw Error("head verifier: band_thresholds holds " + std::to_string(band_thresholds.size()) +
+                  " values, expected one more than " + "band_upper_depth_m's " +
+                  std::to_string(band_upper_depth_m.size()));
+    }
+    for (size_t k = 0; k < band_thresholds.size(); ++k) {
+      if (!(band_thresholds[k] >= 0 && band_thresholds[k] <= 1)) {
+        throw Error("head verifier: band_thresholds[" + std::to_string(k) +
+                    "] = " + significant(band_thresholds[k]) + ": expected 0..1");
+      }
+    }
+    for (size_t k = 0; k < band_upper_depth_m.size(); ++k) {
+      const double d = band_upper_depth_m[k];
+      if (!(std::isfinite(d) && d > 0 && (k == 0 || d > band_upper_depth_m[k - 1]))) {
+        throw Error("head verifier: band_upper_depth_m[" + std::to_string(k) +
+                    "] = " + significant(d) + ": expected finite, > 0 and ascending");
+      }
+    }
+  }
   for (size_t t = 0; t < trees.size(); ++t) {
     const VerifierTree& tr = trees[t];
     const size_t nodes = tr.feature.size();
@@ -312,8 +339,9 @@ std::string head_verifier_yaml(const HeadVerifier& m) {
       ".yml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_YAML);
   fs << "format" << kFormatName;
   const size_t n = m.weights.size();
+  // Without bands the format of the feature list (the bytes of files written before format 3).
   fs << "format_version"
-     << (n == HeadVerifier::kFormat1Features ? 1 : HeadVerifier::kFormatVersion);
+     << (m.banded() ? HeadVerifier::kFormatVersion : (n == HeadVerifier::kFormat1Features ? 1 : 2));
   fs << "description"
      << "headloc head verifier: logistic regression on standardised candidate features, Platt "
         "scaled; p = 1 / (1 + exp(-(platt_a z + platt_b))), z = bias + sum w_i (f_i - mean_i) / "
@@ -361,6 +389,10 @@ std::string head_verifier_yaml(const HeadVerifier& m) {
   fs << "]";
   fs << "platt_a" << m.platt_a << "platt_b" << m.platt_b;
   fs << "threshold" << m.threshold;
+  if (m.banded()) {
+    list("band_upper_depth_m", m.band_upper_depth_m);
+    list("band_thresholds", m.band_thresholds);
+  }
   fs << "target_false_heads_per_frame" << m.target_false_heads_per_frame;
   fs << "provenance"
      << "{";
@@ -400,9 +432,9 @@ HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem:
       throw FileError(path, "missing key 'format_version' (an integer)");
     }
     const int format_version = static_cast<int>(version);
-    if (format_version != 1 && format_version != HeadVerifier::kFormatVersion) {
+    if (format_version < 1 || format_version > HeadVerifier::kFormatVersion) {
       throw FileError(path, "head verifier format version " + std::to_string(format_version) +
-                                ", this build reads 1 and " +
+                                ", this build reads 1 to " +
                                 std::to_string(HeadVerifier::kFormatVersion));
     }
     const cv::FileNode features = root["features"];
@@ -415,10 +447,12 @@ HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem:
       names.push_back(static_cast<std::string>(e));
     }
     const std::vector<std::string>& all = head_verifier_feature_names();
+    // Format 3 takes either list (the bands are what it adds).
+    const bool short_list = format_version == 1 ||
+                            (format_version == 3 && names.size() == HeadVerifier::kFormat1Features);
     const std::vector<std::string> expected(
-        all.begin(), all.begin() + static_cast<std::ptrdiff_t>(format_version == 1
-                                                                   ? HeadVerifier::kFormat1Features
-                                                                   : all.size()));
+        all.begin(), all.begin() + static_cast<std::ptrdiff_t>(
+                                       short_list ? HeadVerifier::kFormat1Features : all.size()));
     if (names != expected) {
       std::string want;
       for (const std::string& n : expected) want += (want.empty() ? "" : ", ") + n;
@@ -476,6 +510,20 @@ HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem:
     m.platt_b = read_number(root, path, "platt_b");
     m.threshold = read_number(root, path, "threshold");
     m.target_false_heads_per_frame = read_number(root, path, "target_false_heads_per_frame");
+    const bool has_bands = !root["band_upper_depth_m"].empty() || !root["band_thresholds"].empty();
+    if (format_version < 3 && has_bands) {
+      throw FileError(path, "keys 'band_upper_depth_m' and 'band_thresholds' need format_version " +
+                                std::to_string(HeadVerifier::kFormatVersion));
+    }
+    if (format_version == 3) {
+      const cv::FileNode t = root["band_thresholds"];
+      if (t.empty() || !t.isSeq() || t.size() < 2) {
+        throw FileError(path, "key 'band_thresholds' must be a list of at least 2 numbers");
+      }
+      m.band_thresholds = read_numbers(root, path, "band_thresholds", t.size(), "one per band");
+      m.band_upper_depth_m = read_numbers(root, path, "band_upper_depth_m",
+                                          m.band_thresholds.size() - 1, "one fewer than bands");
+    }
     const cv::FileNode prov = root["provenance"];
     if (!prov.empty() && prov.isMap()) {
       for (const cv::FileNode& e : prov) {
@@ -896,6 +944,231 @@ VerifierReplay replay_verifier(const std::vector<VerifierFrame>& frames, const H
     }
   }
   return r;
+}
+
+// ---- Distance-banded thresholds -----------------------------------------------------------------
+
+void BandThresholdOptions::validate() const {
+  for (size_t k = 0; k < band_upper_depth_m.size(); ++k) {
+    const double d = band_upper_depth_m[k];
+    require_option(std::isfinite(d) && d > 0 && (k == 0 || d > band_upper_depth_m[k - 1]),
+                   "band_upper_depth_m", significant(d), "finite, > 0 and ascending");
+  }
+  require_option(target_false_heads_per_frame >= 0, "target_false_heads_per_frame",
+                 significant(target_false_heads_per_frame), ">= 0");
+  require_option(threshold_step > 0 && threshold_step <= 0.5, "threshold_step",
+                 significant(threshold_step), "(0, 0.5]");
+}
+
+namespace {
+
+size_t band_of(const std::vector<double>& upper, double depth_m) {
+  size_t k = 0;
+  if (!std::isfinite(depth_m)) return upper.size();  // as threshold_at: counted in the last band
+  while (k < upper.size() && depth_m >= upper[k]) ++k;
+  return k;
+}
+
+// The frames with each candidate's p and band computed once, replayed for many thresholds.
+struct PreparedFrames {
+  const std::vector<VerifierFrame>* frames = nullptr;
+  std::vector<std::vector<double>> p;
+  std::vector<std::vector<std::uint8_t>> band;
+  std::vector<double> upper;
+};
+
+PreparedFrames prepare(const std::vector<VerifierFrame>& frames, const HeadVerifier& model,
+                       const std::vector<double>& upper) {
+  PreparedFrames pf;
+  pf.frames = &frames;
+  pf.upper = upper;
+  for (const VerifierFrame& f : frames) {
+    std::vector<double> p;
+    std::vector<std::uint8_t> b;
+    for (const VerifierCandidate& c : f.candidates) {
+      p.push_back(model.probability(c.head));
+      b.push_back(static_cast<std::uint8_t>(band_of(upper, c.head.center_left[2])));
+    }
+    pf.p.push_back(std::move(p));
+    pf.band.push_back(std::move(b));
+  }
+  return pf;
+}
+
+// The replay of replay_verifier with thresholds[band of the candidate] (one per band).
+VerifierReplay replay_prepared(const PreparedFrames& pf, const std::vector<double>& thresholds,
+                               const HeadLocatorOptions& options,
+                               std::vector<VerifierReplay>* bands = nullptr) {
+  VerifierReplay r;
+  if (bands != nullptr) bands->assign(thresholds.size(), VerifierReplay{});
+  const std::vector<VerifierFrame>& frames = *pf.frames;
+  std::vector<HeadDetection> accepted;
+  for (size_t i = 0; i < frames.size(); ++i) {
+    const VerifierFrame& f = frames[i];
+    ++r.frames;
+    r.required += static_cast<int>(f.required.size());
+    const bool depths = f.required_depth_m.size() == f.required.size();
+    if (bands != nullptr) {
+      for (VerifierReplay& b : *bands) ++b.frames;
+      for (size_t j = 0; depths && j < f.required.size(); ++j) {
+        ++(*bands)[band_of(pf.upper, f.required_depth_m[j])].required;
+      }
+    }
+    accepted.clear();
+    std::set<int> found;
+    for (size_t j = 0; j < f.candidates.size(); ++j) {
+      const size_t b = pf.band[i][j];
+      if (pf.p[i][j] < thresholds[b]) continue;
+      const VerifierCandidate& c = f.candidates[j];
+      const HeadDetection& h = c.head;
+      if (overlaps_kept(h.box, h.center_left[2], accepted, options)) continue;
+      const cv::Point2d centre(h.box.x + 0.5 * h.box.width, h.box.y + 0.5 * h.box.height);
+      if (inside_an_accepted_head(centre, h.center_left[2], accepted)) continue;
+      accepted.push_back(h);
+      ++r.accepted;
+      if (bands != nullptr) ++(*bands)[b].accepted;
+      if (c.truth >= 0 && found.insert(c.truth).second) {
+        const auto it = std::find(f.required.begin(), f.required.end(), c.truth);
+        if (it != f.required.end()) {
+          ++r.found;
+          const size_t j_req = static_cast<size_t>(it - f.required.begin());
+          if (bands != nullptr && depths) {
+            ++(*bands)[band_of(pf.upper, f.required_depth_m[j_req])].found;
+          }
+        }
+      } else {
+        ++r.false_heads;
+        if (bands != nullptr) ++(*bands)[b].false_heads;
+      }
+    }
+  }
+  return r;
+}
+
+// A greedy move's merit: heads gained (or false heads removed) per unit of the other, a move
+// costing nothing first, then the larger gain, then the smaller move.
+struct Move {
+  bool valid = false;
+  bool free = false;
+  double ratio = 0;
+  int gain = 0, distance = 0;
+  size_t band = 0;
+  int index = 0;
+  bool better_than(const Move& o) const {
+    if (!o.valid) return true;
+    if (free != o.free) return free;
+    if (!free && ratio != o.ratio) return ratio > o.ratio;
+    if (gain != o.gain) return gain > o.gain;
+    return distance < o.distance;  // then the lower band (visited first)
+  }
+};
+
+int grid_top(double step) { return static_cast<int>(std::floor((1 - 1e-9) / step)) + 1; }
+double grid_value(int index, double step) { return index >= grid_top(step) ? 1.0 : index * step; }
+
+}  // namespace
+
+VerifierReplay replay_verifier_banded(const std::vector<VerifierFrame>& frames,
+                                      const HeadVerifier& model, const HeadLocatorOptions& options,
+                                      const std::vector<double>* thresholds,
+                                      std::vector<VerifierReplay>* bands) {
+  const std::vector<double> flat = {model.threshold};
+  const std::vector<double>& t =
+      thresholds != nullptr ? *thresholds : (model.banded() ? model.band_thresholds : flat);
+  const std::vector<double> none;
+  const std::vector<double>& upper = t.size() > 1 ? model.band_upper_depth_m : none;
+  if (upper.size() + 1 != t.size()) {
+    throw Error("replay_verifier_banded: " + std::to_string(t.size()) + " thresholds for " +
+                std::to_string(upper.size() + 1) + " bands");
+  }
+  return replay_prepared(prepare(frames, model, upper), t, options, bands);
+}
+
+std::vector<double> allocate_band_thresholds(const std::vector<VerifierFrame>& frames,
+                                             const HeadVerifier& model,
+                                             const BandThresholdOptions& o,
+                                             const HeadLocatorOptions& lo, VerifierReplay* replay) {
+  o.validate();
+  const PreparedFrames pf = prepare(frames, model, o.band_upper_depth_m);
+  const size_t bands = o.band_upper_depth_m.size() + 1;
+  const int top = grid_top(o.threshold_step);
+  std::vector<int> index(bands, top);
+  std::vector<double> t(bands, 1.0);
+  VerifierReplay current = replay_prepared(pf, t, lo);
+  for (;;) {
+    Move best;
+    for (size_t b = 0; b < bands; ++b) {
+      std::vector<double> trial = t;
+      for (int g = index[b] - 1; g >= 1; --g) {
+        trial[b] = grid_value(g, o.threshold_step);
+        const VerifierReplay r = replay_prepared(pf, trial, lo);
+        if (r.false_heads_per_frame() > o.target_false_heads_per_frame) continue;
+        Move m;
+        m.gain = r.found - current.found;
+        if (m.gain <= 0) continue;
+        const int added = r.false_heads - current.false_heads;
+        m.valid = true;
+        m.free = added <= 0;
+        m.ratio = m.free ? 0 : double(m.gain) / added;
+        m.distance = index[b] - g;
+        m.band = b;
+        m.index = g;
+        if (m.better_than(best)) best = m;
+      }
+    }
+    if (!best.valid) break;
+    index[best.band] = best.index;
+    t[best.band] = grid_value(best.index, o.threshold_step);
+    current = replay_prepared(pf, t, lo);
+  }
+  if (replay != nullptr) *replay = current;
+  return t;
+}
+
+std::vector<double> raise_band_thresholds(const std::vector<VerifierFrame>& frames,
+                                          const HeadVerifier& model, std::vector<double> t,
+                                          const BandThresholdOptions& o,
+                                          const HeadLocatorOptions& lo, VerifierReplay* replay) {
+  o.validate();
+  const size_t bands = o.band_upper_depth_m.size() + 1;
+  if (t.size() != bands) {
+    throw Error("raise_band_thresholds: " + std::to_string(t.size()) + " thresholds for " +
+                std::to_string(bands) + " bands");
+  }
+  const PreparedFrames pf = prepare(frames, model, o.band_upper_depth_m);
+  const int top = grid_top(o.threshold_step);
+  std::vector<int> index(bands);
+  for (size_t b = 0; b < bands; ++b) {
+    index[b] = std::min(top, static_cast<int>(std::ceil(t[b] / o.threshold_step - 1e-6)));
+  }
+  VerifierReplay current = replay_prepared(pf, t, lo);
+  while (current.false_heads_per_frame() > o.target_false_heads_per_frame) {
+    Move best;
+    for (size_t b = 0; b < bands; ++b) {
+      std::vector<double> trial = t;
+      for (int g = index[b] + 1; g <= top; ++g) {
+        trial[b] = grid_value(g, o.threshold_step);
+        const VerifierReplay r = replay_prepared(pf, trial, lo);
+        Move m;
+        m.gain = current.false_heads - r.false_heads;
+        if (m.gain <= 0) continue;
+        const int lost = current.found - r.found;
+        m.valid = true;
+        m.free = lost <= 0;
+        m.ratio = m.free ? 0 : double(m.gain) / lost;
+        m.distance = g - index[b];
+        m.band = b;
+        m.index = g;
+        if (m.better_than(best)) best = m;
+      }
+    }
+    if (!best.valid) break;  // every band at 1: nothing left to raise
+    index[best.band] = best.index;
+    t[best.band] = grid_value(best.index, o.threshold_step);
+    current = replay_prepared(pf, t, lo);
+  }
+  if (replay != nullptr) *replay = current;
+  return t;
 }
 
 }  // namespace headloc

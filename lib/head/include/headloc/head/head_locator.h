@@ -181,7 +181,9 @@ struct HeadLocatorOptions {
   // The verifier of kVerifier (the shipped one by default; must be set for kVerifier).
   std::shared_ptr<const HeadVerifier> verifier = shipped_head_verifier();
   double verifier_threshold = -1;  // p of a head at least this; < 0: the model's own threshold
-                                   // (chosen for its stated false-head rate); -1..1
+                                   // (chosen for its stated false-head rate; with a banded
+                                   // model, HeadVerifier::threshold_at the candidate centre's
+                                   // depth); >= 0: this one for every candidate; -1..1
   // The hand-set cuts of the reference path (kHandCuts) follow; with kVerifier the search and
   // suppression options above still apply, and these are not used.
   double min_relief_m = 0.012;  // centre-to-rim relief, metres: flatter is a poster; >= 0

@@ -43,7 +43,9 @@ struct VerifierTree {
 struct HeadVerifier {
   // Format 2: the 81 features of head_verifier_feature_names() (the 21 of format 1, then the 60
   // depth-shape cells). A format 1 file (the first 21 features) is still read and evaluated.
-  static constexpr int kFormatVersion = 2;
+  // Format 3 (kFormatVersion): either feature list, with thresholds per depth band (below); a
+  // model without bands is written as format 1 or 2, as before.
+  static constexpr int kFormatVersion = 3;
   static constexpr size_t kFormat1Features = 21;
   std::vector<double> mean, scale, weights;  // one per feature used, head_verifier_feature_names
                                              // order: all of them, or the first kFormat1Features
@@ -52,8 +54,20 @@ struct HeadVerifier {
   double platt_a = 1, platt_b = 0;  // calibration of the logit
   double logit(const std::vector<double>& features) const;  // z, before calibration
   double threshold = 0.5;                                   // p of a head at least this; 0..1
-  double target_false_heads_per_frame = 0.02;               // what the threshold was chosen for
-  std::map<std::string, std::string> provenance;            // how it was trained (free text values)
+  // Distance-banded thresholds (format 3; empty: `threshold` for every candidate). Band k holds
+  // the candidates whose centre depth (HeadDetection::center_left[2], m) is below
+  // band_upper_depth_m[k] and not below band_upper_depth_m[k-1]; the last band everything
+  // farther. band_upper_depth_m ascending, > 0, one fewer than band_thresholds (each 0..1).
+  // `threshold` stays the single threshold the model was chosen with (what a caller gets that
+  // asks for one, e.g. HeadLocatorOptions::verifier_threshold overrides both).
+  std::vector<double> band_upper_depth_m;
+  std::vector<double> band_thresholds;
+  // The threshold of a candidate at depth_m: its band's, or `threshold` without bands or when
+  // depth_m is not finite.
+  double threshold_at(double depth_m) const;
+  bool banded() const { return !band_thresholds.empty(); }
+  double target_false_heads_per_frame = 0.02;     // what the threshold was chosen for
+  std::map<std::string, std::string> provenance;  // how it was trained (free text values)
 
   // The calibrated probability of a feature vector (head_verifier_features) or a detection.
   double probability(const std::vector<double>& features) const;
@@ -86,8 +100,8 @@ const std::vector<std::string>& head_verifier_feature_names();
 std::vector<double> head_verifier_features(const HeadDetection& head);
 
 // File I/O. read_* throws FileError (missing file, not YAML, missing or malformed key, another
-// format version, a feature list other than format 1's or 2's, bad values) naming the path and the
-// key.
+// format version, a feature list other than format 1's or 2's, bad values, depth bands outside
+// format 3 or malformed ones) naming the path and the key.
 HeadVerifier read_head_verifier(const std::filesystem::path& path);
 HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem::path& source);
 std::string head_verifier_yaml(const HeadVerifier& model);  // what write_head_verifier writes
@@ -111,6 +125,7 @@ struct VerifierCandidate {
 struct VerifierFrame {
   std::vector<VerifierCandidate> candidates;  // in verification order (score, best first)
   std::vector<int> required;                  // the true heads that must be found (visible)
+  std::vector<double> required_depth_m;  // their centres' depths (m), for the bands; may be empty
 };
 
 struct VerifierTrainingOptions {
@@ -162,5 +177,43 @@ HeadVerifier train_head_verifier(const std::vector<VerifierFrame>& fit,
 // head not yet found, else a false head.
 VerifierReplay replay_verifier(const std::vector<VerifierFrame>& frames, const HeadVerifier& model,
                                double threshold, const HeadLocatorOptions& options);
+// The same with thresholds per depth band (HeadVerifier::band_upper_depth_m, band_thresholds:
+// the model's own when `thresholds` is null), as the locator decides with a banded model. `bands`
+// (when not null) gets one replay per band: required and found by the true head's depth
+// (VerifierFrame::required_depth_m; none counted without it), accepted and false heads by the
+// candidate's.
+VerifierReplay replay_verifier_banded(const std::vector<VerifierFrame>& frames,
+                                      const HeadVerifier& model, const HeadLocatorOptions& options,
+                                      const std::vector<double>* thresholds = nullptr,
+                                      std::vector<VerifierReplay>* bands = nullptr);
+
+// Distance-banded thresholds for a trained model (its trees and calibration unchanged).
+struct BandThresholdOptions {
+  std::vector<double> band_upper_depth_m = {1.5, 2.5, 3.5};  // the bands' edges, m; ascending
+  double target_false_heads_per_frame = 0.02;                // the budget; >= 0
+  double threshold_step = 0.005;  // the grid: step, 2 step, ...; (0, 0.5]
+  void validate() const;
+};
+// The greedy allocation of the false-head budget over the bands on (validation) frames: every
+// band starts at 1 (accepting nothing); each step lowers one band's threshold to a lower grid
+// value, the move (over every band and every lower value) that gains the most found heads per
+// false head added (a move adding none first, then the most heads, then the smallest move),
+// among the moves that keep the replay (replay_verifier_banded, suppression included) within the
+// budget; it stops when no such move finds more heads. Deterministic. Returns the thresholds, one
+// per band.
+std::vector<double> allocate_band_thresholds(const std::vector<VerifierFrame>& frames,
+                                             const HeadVerifier& model,
+                                             const BandThresholdOptions& options,
+                                             const HeadLocatorOptions& locator_options,
+                                             VerifierReplay* replay = nullptr);
+// The threshold check per band: while the replay of `frames` exceeds the budget, raises one band's
+// threshold to a higher grid value (at most 1), the move that removes the most false heads per
+// found head lost (a move losing none first, then the most false heads removed, then the smallest
+// move). Returns the raised thresholds (unchanged when the budget already holds).
+std::vector<double> raise_band_thresholds(const std::vector<VerifierFrame>& frames,
+                                          const HeadVerifier& model, std::vector<double> thresholds,
+                                          const BandThresholdOptions& options,
+                                          const HeadLocatorOptions& locator_options,
+                                          VerifierReplay* replay = nullptr);
 
 }  // namespace headloc
