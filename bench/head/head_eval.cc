@@ -54,6 +54,16 @@
 //     The threshold check of IN repeated at another range: OUT is IN with the threshold raised
 //     until the budget holds on the check scenes at that range too (TRAIN only). IN and OUT may
 //     be comma-separated lists of as many files (one measurement of the check scenes for all).
+//   head_eval --workcell --band-thresholds IN.yml --out OUT.yml[,OUT2.yml...]
+//             [--bands E,E,...[/E,...]] [--max-disparity N|auto] [--dev-scenes D]
+//             [--scenes N] [--validation-scenes M] [--first-seed S] [--check-scenes C]
+//             [--check-first-seed S2] [--target-false-heads F]
+//     Distance-banded thresholds for IN's model (trees and calibration unchanged; TRAIN only):
+//     the validation frames of --train-verifier (seeds S+N..S+N+M-1, the floor repeats) measured,
+//     the budget allocated greedily over the bands (upper depths E, m; default 1.5,2.5,3.5; one
+//     set per output, sets separated by '/'), then raised per band on the check scenes at this
+//     run's range and at the preset's 64. Prints the replays per band on every set and on the
+//     near and border development sets (seeds 9000.., D scenes each, default 60; 0: none).
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -1593,8 +1603,12 @@ int workcell_eval(int argc, char** argv) {
                       : "verifier " +
                             (args.verifier.empty() ? std::string("(shipped)") : args.verifier) +
                             ", threshold " +
-                            significant(ho.verifier_threshold >= 0 ? ho.verifier_threshold
-                                                                   : ho.verifier->threshold))
+                            (ho.verifier_threshold < 0 && ho.verifier->banded()
+                                 ? "s by depth band " + band_line(ho.verifier->band_upper_depth_m,
+                                                                  ho.verifier->band_thresholds)
+                                 : significant(ho.verifier_threshold >= 0
+                                                   ? ho.verifier_threshold
+                                                   : ho.verifier->threshold)))
               << "\n\n";
     if (args.losses) ho.keep_rejected = true;  // decides nothing: the rejected are listed
     SceneRanges ranges(args, po, ho);
