@@ -1,7 +1,7 @@
 %YAML:1.0
 ---
 format: headloc-head-verifier
-format_version: 1
+format_version: 3
 description: "headloc head verifier: logistic regression on standardised candidate features, Platt scaled; p = 1 / (1 + exp(-(platt_a z + platt_b))), z = bias + sum w_i (f_i - mean_i) / scale_i; a head when p >= threshold (docs/head.md, docs/file-formats.md)"
 features:
    - correlation
@@ -2438,8 +2438,17 @@ trees:
 platt_a: 1.0099142162998700e+00
 platt_b: 1.0309785600726835e-01
 threshold: 9.5000000000000007e-01
+band_upper_depth_m:
+   - 2.
+   - 3.
+band_thresholds:
+   - 9.3500000000000005e-01
+   - 9.5999999999999996e-01
+   - 9.0500000000000003e-01
 target_false_heads_per_frame: 2.0000000000000000e-02
 provenance:
+   band_command: "head_eval --workcell --band-thresholds head_verifier.yml --out head_verifier.yml --bands 2,3 --scenes 600 --validation-scenes 300 --first-seed 7000 --check-scenes 200 --check-first-seed 8000 --target-false-heads 0.02 --max-disparity auto"
+   band_thresholds: "validation seeds 7600..7899 (the training\'s floor repeats), greedy allocation of 0.02 false heads / frame: < 2 m: 0.93, 2-3 m: 0.96, >= 3 m: 0.9; 615 of 951 found, 10 false heads in 525 frames (replayed); check seeds 8000..8199 at range auto: < 2 m: 0.935, 2-3 m: 0.96, >= 3 m: 0.905, 249 of 346 found, 4 false heads in 200 frames (replayed); at 64: < 2 m: 0.935, 2-3 m: 0.96, >= 3 m: 0.905, 174 of 346 found, 4 false heads in 200 frames (replayed)"
    command: "head_eval --workcell --train-verifier --out head_verifier.yml --scenes 600 --validation-scenes 300 --first-seed 7000 --check-scenes 200 --check-first-seed 8000 --target-false-heads 0.02 --max-disparity auto"
    configuration: "LocatePipelineOptions::workcell_defaults, one head per person off (the monitor\'s)"
    disparity_range: "each scene\'s rig\'s (max_disparity_for_rig, nearest head 0.8 m) for the fit, the validation and the threshold check"
