@@ -507,6 +507,11 @@ struct WorkcellArgs {
   std::string band_in;
   std::vector<std::vector<double>> band_sets{{1.5, 2.5, 3.5}};
   int dev_scenes = 60;
+  // --near-search T,T,...:D (with --band-thresholds): the frames measured at the lowest T (both
+  // passes), each T replayed as the search threshold of candidates nearer than D m (the rest at
+  // the preset's), the bands chosen again for each (the first set of --bands).
+  std::vector<double> near_search;
+  double near_search_depth_m = 2.0;
 };
 
 // Which of the mixed kinds training scene seed is: 0 as before, 1 border, 2 near. A hash of the
@@ -637,6 +642,13 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
         if (slash == std::string::npos) break;
         from = slash + 1;
       }
+    } else if (k == "--near-search") {
+      const std::string v = next();
+      const size_t c = v.find(':');
+      if (c == std::string::npos) throw OptionError("--near-search " + v + ": expected T,T,...:D");
+      for (const std::string& t : split_names(v.substr(0, c)))
+        a.near_search.push_back(std::stod(t));
+      a.near_search_depth_m = std::stod(v.substr(c + 1));
     } else if (k == "--dev-scenes") {
       a.dev_scenes = std::stoi(next());
     } else if (k == "--border-centre") {
@@ -1016,6 +1028,12 @@ int band_thresholds(const WorkcellArgs& args, HeadLocatorOptions ho,
                     const HeadLibrary& lib) {
   ho.decision = HeadDecision::kMeasureOnly;
   const HeadVerifier in = read_head_verifier(args.band_in);
+  // --near-search: measure at the lowest threshold asked for; the preset's stays the filter.
+  const double search_skin = ho.score_threshold, search_depth_only = ho.depth_only_score_threshold;
+  double lowest = std::min(search_skin, search_depth_only);
+  for (double t : args.near_search) lowest = std::min(lowest, t);
+  ho.score_threshold = std::min(ho.score_threshold, lowest);
+  ho.depth_only_score_threshold = std::min(ho.depth_only_score_threshold, lowest);
   SceneRanges ranges(args, po, ho);
   WorkcellArgs args64 = args;
   args64.auto_disparity = false;
@@ -1025,6 +1043,8 @@ int band_thresholds(const WorkcellArgs& args, HeadLocatorOptions ho,
   ho64.same_person_radius_m = 0;
   ho64.decision = HeadDecision::kMeasureOnly;
   ho64.verifier = ho.verifier;
+  ho64.score_threshold = ho.score_threshold;
+  ho64.depth_only_score_threshold = ho.depth_only_score_threshold;
   SceneRanges ranges64(args64, po64, ho64);
   const SkinClassifier skin(read_skin_model(args.skin_model), po.skin);
   const WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
@@ -1043,11 +1063,32 @@ int band_thresholds(const WorkcellArgs& args, HeadLocatorOptions ho,
   std::cerr << "\n";
   const std::vector<VerifierFrame> check = check_frames(args, ho, ranges, skin, tex, lib);
   const std::vector<VerifierFrame> check64 = check_frames(args64, ho64, ranges64, skin, tex, lib);
-  std::vector<VerifierFrame> near, border;
+  std::vector<VerifierFrame> near_all, border_all;
   if (args.dev_scenes > 0) {
-    near = dev_frames(args, ho, ranges, skin, tex, lib, false);
-    border = dev_frames(args, ho, ranges, skin, tex, lib, true);
+    near_all = dev_frames(args, ho, ranges, skin, tex, lib, false);
+    border_all = dev_frames(args, ho, ranges, skin, tex, lib, true);
   }
+  // The candidates the locator would search at near threshold t (nearer than the depth; the
+  // candidate centre's depth stands for its slice's): t = 2 keeps the preset's search alone.
+  const auto searched = [&](const std::vector<VerifierFrame>& frames, double t) {
+    std::vector<VerifierFrame> out = frames;
+    for (VerifierFrame& f : out) {
+      std::vector<VerifierCandidate> kept;
+      for (const VerifierCandidate& c : f.candidates) {
+        const double preset = c.head.depth_only ? search_depth_only : search_skin;
+        if (c.head.score >= preset ||
+            (c.head.center_left[2] < args.near_search_depth_m && c.head.score >= t)) {
+          kept.push_back(c);
+        }
+      }
+      f.candidates = std::move(kept);
+    }
+    return out;
+  };
+  const std::vector<VerifierFrame> validation_all = std::move(validation);
+  validation = searched(validation_all, 2);
+  const std::vector<VerifierFrame> near = searched(near_all, 2), border = searched(border_all, 2);
+  const std::vector<VerifierFrame> check_p = searched(check, 2), check64_p = searched(check64, 2);
   const std::vector<std::string> outs = split_names(args.out);
   std::vector<HeadVerifier> models;
   const std::string range =
@@ -1058,9 +1099,9 @@ int band_thresholds(const WorkcellArgs& args, HeadLocatorOptions ho,
     bo.target_false_heads_per_frame = args.target_false_heads;
     VerifierReplay rv, rc, rc64;
     const std::vector<double> chosen = allocate_band_thresholds(validation, in, bo, ho, &rv);
-    const std::vector<double> raised = raise_band_thresholds(check, in, chosen, bo, ho, &rc);
+    const std::vector<double> raised = raise_band_thresholds(check_p, in, chosen, bo, ho, &rc);
     const std::vector<double> raised64 =
-        raise_band_thresholds(check64, in, raised, bo, ho64, &rc64);
+        raise_band_thresholds(check64_p, in, raised, bo, ho64, &rc64);
     HeadVerifier m = in;
     m.band_upper_depth_m = bo.band_upper_depth_m;
     m.band_thresholds = raised64;
@@ -1108,8 +1149,8 @@ int band_thresholds(const WorkcellArgs& args, HeadLocatorOptions ho,
          "false heads) |\n|---|---|---|---|---|---|\n";
   const std::vector<std::pair<std::string, const std::vector<VerifierFrame>*>> sets = {
       {"validation", &validation},
-      {"check " + range, &check},
-      {"check 64", &check64},
+      {"check " + range, &check_p},
+      {"check 64", &check64_p},
       {"near dev", &near},
       {"border dev", &border}};
   for (const auto& [name, frames] : sets) {
@@ -1123,6 +1164,38 @@ int band_thresholds(const WorkcellArgs& args, HeadLocatorOptions ho,
     for (size_t i = 0; i < models.size(); ++i) {
       print_band_replay(name, std::filesystem::path(outs[i]).filename().string(), *frames,
                         models[i], at64 ? ho64 : ho);
+    }
+  }
+  // --near-search: for each near search threshold, the bands of the first set chosen again on
+  // the frames that search offers, and their replays.
+  for (const double t : args.near_search) {
+    BandThresholdOptions bo;
+    bo.band_upper_depth_m = args.band_sets[0];
+    bo.target_false_heads_per_frame = args.target_false_heads;
+    const std::vector<VerifierFrame> v = searched(validation_all, t), c = searched(check, t),
+                                     c64 = searched(check64, t), n = searched(near_all, t),
+                                     b = searched(border_all, t);
+    const std::vector<double> chosen = allocate_band_thresholds(v, in, bo, ho);
+    const std::vector<double> raised = raise_band_thresholds(c, in, chosen, bo, ho);
+    HeadVerifier m = in;
+    m.band_upper_depth_m = bo.band_upper_depth_m;
+    m.band_thresholds = raise_band_thresholds(c64, in, raised, bo, ho64);
+    const std::string name = "near search " + significant(t) + " (< " +
+                             significant(args.near_search_depth_m) +
+                             " m): " + band_line(bo.band_upper_depth_m, m.band_thresholds);
+    std::cout << "\n"
+              << name << " (validation " << band_line(bo.band_upper_depth_m, chosen) << ")\n";
+    for (const auto& [set, frames] :
+         std::vector<std::pair<std::string, const std::vector<VerifierFrame>*>>{
+             {"validation", &v},
+             {"check " + range, &c},
+             {"check 64", &c64},
+             {"near dev", &n},
+             {"border dev", &b}}) {
+      if (!frames->empty()) {
+        print_band_replay(set, "near search " + significant(t), *frames, m,
+                          set == "check 64" ? ho64 : ho);
+      }
     }
   }
   return 0;

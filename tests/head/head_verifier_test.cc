@@ -92,9 +92,12 @@ std::vector<VerifierFrame> frames(int n, unsigned seed) {
 }
 
 // The shipped model as a format 2 model (a format 1 one padded with the shape features at weight
-// 0: the same probabilities) and as a format 1 one (the first 21 features, without the trees).
+// 0: the same probabilities) and as a format 1 one (the first 21 features, without the trees),
+// both with its single threshold and no depth bands.
 HeadVerifier format2_model() {
   HeadVerifier m = *shipped_head_verifier();
+  m.band_upper_depth_m.clear();  // one threshold (the shipped model's bands are format 3)
+  m.band_thresholds.clear();
   const size_t n = head_verifier_feature_names().size();
   m.mean.resize(n, 0.0);
   m.scale.resize(n, 1.0);
@@ -103,6 +106,8 @@ HeadVerifier format2_model() {
 }
 HeadVerifier format1_model() {
   HeadVerifier m = *shipped_head_verifier();
+  m.band_upper_depth_m.clear();
+  m.band_thresholds.clear();
   m.mean.resize(HeadVerifier::kFormat1Features);
   m.scale.resize(HeadVerifier::kFormat1Features);
   m.weights.resize(HeadVerifier::kFormat1Features);
@@ -387,7 +392,7 @@ TEST(HeadVerifier, BandedThresholdsWriteAndReadBack) {
   }
   // Without bands the file is the format of its feature list, as before format 3.
   EXPECT_NE(head_verifier_yaml(format1_model()).find("format_version: 1\n"), std::string::npos);
-  EXPECT_EQ(head_verifier_yaml(format2_model()).find("band_"), std::string::npos);
+  EXPECT_EQ(head_verifier_yaml(format2_model()).find("\nband_thresholds:"), std::string::npos);
 }
 
 TEST(HeadVerifier, MalformedBandsAreRefusedWithTheReason) {
