@@ -1,7 +1,9 @@
 #include "headloc/head/head_kernels.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <vector>
 
@@ -210,6 +212,309 @@ long long count_level_points(const float* d, int v, int u0, int u1, int step,
   if (detail::level_points_use_avx()) return detail::count_level_points_avx(d, v, u0, u1, step, t);
 #endif
   return detail::count_level_points_sse2(d, v, u0, u1, step, t);
+}
+
+void select_positive_ranks_reference(const float* v, std::size_t n, const std::size_t* ranks,
+                                     std::size_t count, float* out) {
+  std::vector<float> copy(v, v + n);
+  for (std::size_t i = 0; i < count; ++i) {
+    const auto at = copy.begin() + static_cast<std::ptrdiff_t>(ranks[i]);
+    std::nth_element(copy.begin(), at, copy.end());
+    out[i] = *at;
+  }
+}
+
+namespace {
+
+std::uint32_t float_bits(float x) {
+  std::uint32_t b = 0;
+  std::memcpy(&b, &x, sizeof b);
+  return b;
+}
+
+}  // namespace
+
+void select_positive_ranks(const float* v, std::size_t n, float lo, float hi,
+                           const std::size_t* ranks, std::size_t count, float* out,
+                           std::vector<std::uint32_t>& scratch) {
+  constexpr std::size_t kSmall = 64, kMaxRanks = 8;
+  constexpr std::uint32_t kMaxBuckets = 1024;
+  if (n < kSmall || count > kMaxRanks || !(lo >= 0.0f && lo < hi && std::isfinite(hi))) {
+    select_positive_ranks_reference(v, n, ranks, count, out);
+    return;
+  }
+  // Keys: the bits above lo's; every value in (lo, hi] has a key in [1, span].
+  const std::uint32_t base = float_bits(lo), span = float_bits(hi) - base;
+  int shift = 0;
+  while ((span >> shift) >= kMaxBuckets) ++shift;
+  const std::size_t buckets = (span >> shift) + 1;
+  // Two histograms, the even and the odd values (neighbouring pixels often share a bucket: one
+  // histogram's increments would wait on each other), then summed.
+  scratch.assign(2 * buckets, 0);
+  std::uint32_t* __restrict even = scratch.data();
+  std::uint32_t* __restrict odd = even + buckets;
+  std::size_t i = 0;
+  for (; i + 2 <= n; i += 2) {
+    ++even[(float_bits(v[i]) - base) >> shift];
+    ++odd[(float_bits(v[i + 1]) - base) >> shift];
+  }
+  if (i < n) ++even[(float_bits(v[i]) - base) >> shift];
+  for (std::size_t k = 0; k < buckets; ++k) even[k] += odd[k];
+  const std::uint32_t* hist = even;
+  // The bucket of each rank and its rank inside it, ranks taken in increasing order.
+  std::size_t order[kMaxRanks], bucket[kMaxRanks], inner[kMaxRanks];
+  for (std::size_t k = 0; k < count; ++k) order[k] = k;
+  std::sort(order, order + count,
+            [&](std::size_t a, std::size_t b) { return ranks[a] < ranks[b]; });
+  std::size_t b = 0, below = 0;  // values in the buckets before b
+  for (std::size_t k = 0; k < count; ++k) {
+    const std::size_t r = ranks[order[k]];
+    while (below + hist[b] <= r) below += hist[b++];
+    bucket[order[k]] = b;
+    inner[order[k]] = r - below;
+  }
+  // Each wanted bucket's values, gathered once (bucket q holds the values whose bits lie in
+  // [base + q << shift, base + (q + 1) << shift): a range of floats, as bits and values order
+  // alike), and the ranks inside it selected in increasing order (each over the part above the
+  // previous).
+  std::vector<float> values;
+  for (std::size_t k = 0; k < count; ++k) {
+    const std::size_t first = order[k];
+    if (k > 0 && bucket[order[k - 1]] == bucket[first]) continue;  // gathered with the previous
+    const std::uint32_t want = static_cast<std::uint32_t>(bucket[first]);
+    const std::uint32_t from = base + (want << shift);
+    const std::uint64_t to = static_cast<std::uint64_t>(base) +
+                             (static_cast<std::uint64_t>(want + 1) << shift);  // exclusive
+    values.resize(hist[want] + 1);  // one more: every value is written, the kept ones advance
+    float* __restrict kept = values.data();
+    std::size_t m = 0;
+    for (std::size_t j = 0; j < n; ++j) {
+      const std::uint32_t bits = float_bits(v[j]);
+      kept[m] = v[j];
+      m += static_cast<std::size_t>(bits >= from) & static_cast<std::size_t>(bits < to);
+    }
+    values.resize(m);
+    std::size_t start = 0;
+    for (std::size_t q = k; q < count && bucket[order[q]] == want; ++q) {
+      const std::size_t at = inner[order[q]];
+      if (at >= start) {
+        std::nth_element(values.begin() + static_cast<std::ptrdiff_t>(start),
+                         values.begin() + static_cast<std::ptrdiff_t>(at), values.end());
+        start = at + 1;
+      }
+      out[order[q]] = values[at];
+    }
+  }
+}
+
+float small_kth_smallest_reference(const float* values, int n, int k) {
+  std::vector<float> copy(values, values + n);
+  std::nth_element(copy.begin(), copy.begin() + k, copy.end());
+  return copy[static_cast<std::size_t>(k)];
+}
+
+float small_kth_smallest(const float* values, int n, int k) {
+#if defined(__SSE2__)
+  // Four comparisons a step, the values padded with NaN (no comparison with it holds: the
+  // padding is never counted); the same counts, so the same value.
+  constexpr int kMax = 32;
+  if (n <= kMax) {
+    alignas(16) float v[kMax];
+    const int padded = (n + 3) & ~3;
+    for (int j = 0; j < padded; ++j) {
+      v[j] = j < n ? values[j] : std::numeric_limits<float>::quiet_NaN();
+    }
+    float result = values[0];
+    for (int i = 0; i < n; ++i) {
+      const __m128 x = _mm_set1_ps(v[i]);
+      __m128i below = _mm_setzero_si128(), at_or_below = _mm_setzero_si128();
+      for (int j = 0; j < padded; j += 4) {
+        const __m128 w = _mm_load_ps(v + j);
+        below = _mm_sub_epi32(below, _mm_castps_si128(_mm_cmplt_ps(w, x)));
+        at_or_below = _mm_sub_epi32(at_or_below, _mm_castps_si128(_mm_cmple_ps(w, x)));
+      }
+      alignas(16) int b[4], a[4];
+      _mm_store_si128(reinterpret_cast<__m128i*>(b), below);
+      _mm_store_si128(reinterpret_cast<__m128i*>(a), at_or_below);
+      const int nb = b[0] + b[1] + b[2] + b[3], na = a[0] + a[1] + a[2] + a[3];
+      result = nb <= k && k < na ? v[i] : result;
+    }
+    return result;
+  }
+#endif
+  float result = values[0];
+  for (int i = 0; i < n; ++i) {
+    const float x = values[i];
+    int below = 0, at_or_below = 0;
+    for (int j = 0; j < n; ++j) {
+      below += static_cast<int>(values[j] < x);
+      at_or_below += static_cast<int>(values[j] <= x);
+    }
+    result = below <= k && k < at_or_below ? x : result;
+  }
+  return result;
+}
+
+double next_up(double x) {
+  if (std::isnan(x) || x == std::numeric_limits<double>::infinity()) return x;
+  if (x == 0) return std::numeric_limits<double>::denorm_min();  // from +0 and -0
+  std::uint64_t b = 0;
+  std::memcpy(&b, &x, sizeof b);
+  b = x > 0 ? b + 1 : b - 1;  // away from 0 above it, towards 0 below
+  std::memcpy(&x, &b, sizeof x);
+  return x;
+}
+
+namespace {
+
+// std::floor(x) as an int (surface_fit.cc's floor_to_int): truncation, one less for a negative
+// non-integer; outside +-2^30 and for NaN std::floor itself.
+int floor_to_int(double x) {
+  if (!(std::abs(x) < 1073741824.0)) return static_cast<int>(std::floor(x));
+  const int t = static_cast<int>(x);
+  return static_cast<double>(t) > x ? t - 1 : t;
+}
+
+// One pixel of surface_residuals; false when its match leaves the crop.
+inline bool residual_of(const SurfaceResidualInput& in, int i, double* r, double* value,
+                        double* dx) {
+  const double* theta = in.theta;
+  const cv::Vec4d& phi = in.phi[i];
+  double d = 0;
+  for (int a = 0; a < 4; ++a) d += theta[a] * phi[a];
+  const double xr = in.px[i].x - d - in.origin.x;
+  const int yr = in.px[i].y - in.origin.y;
+  const int x0 = floor_to_int(xr);
+  if (x0 < 0 || x0 + 1 >= in.right_grey->cols || yr < 0 || yr >= in.right_grey->rows) {
+    return false;
+  }
+  const double a = xr - x0;
+  const float* rrow = in.right_grey->ptr<float>(yr);
+  const float* grow = in.right_dx->ptr<float>(yr);
+  const double rv = (1 - a) * static_cast<double>(rrow[x0]) + a * static_cast<double>(rrow[x0 + 1]);
+  const double gv = (1 - a) * static_cast<double>(grow[x0]) + a * static_cast<double>(grow[x0 + 1]);
+  *r = in.left_value[i] - (theta[4] * rv + theta[5]);
+  *value = rv;
+  *dx = gv;
+  return true;
+}
+
+}  // namespace
+
+int surface_residuals_reference(const SurfaceResidualInput& in, const SurfaceResidualOutput& out) {
+  int used = 0;
+  for (int i = 0; i < in.n; ++i) {
+    if (!residual_of(in, i, out.r + used, out.right_value + used, out.right_dx + used)) continue;
+    out.index[used] = i;
+    ++used;
+  }
+  return used;
+}
+
+namespace detail {
+
+#if defined(__x86_64__)
+__attribute__((target("avx2"))) int surface_residuals_avx2(const SurfaceResidualInput& in,
+                                                           const SurfaceResidualOutput& out) {
+  CV_Assert(in.right_grey->type() == CV_32FC1 && in.right_dx->type() == CV_32FC1 &&
+            in.right_grey->size() == in.right_dx->size());
+  const int cols = in.right_grey->cols, rows = in.right_grey->rows;
+  const int grey_stride = static_cast<int>(in.right_grey->step1());
+  const int dx_stride = static_cast<int>(in.right_dx->step1());
+  const float* grey = in.right_grey->ptr<float>(0);
+  const float* deriv = in.right_dx->ptr<float>(0);
+  const double* t = in.theta;
+  const __m256d t0 = _mm256_set1_pd(t[0]), t1 = _mm256_set1_pd(t[1]), t2 = _mm256_set1_pd(t[2]);
+  const __m256d t3 = _mm256_set1_pd(t[3]), gain = _mm256_set1_pd(t[4]);
+  const __m256d bias = _mm256_set1_pd(t[5]), zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1);
+  const __m256d ox = _mm256_set1_pd(static_cast<double>(in.origin.x));
+  const __m128i oy = _mm_set1_epi32(in.origin.y);
+  const __m128i col_limit = _mm_set1_epi32(cols - 1), row_limit = _mm_set1_epi32(rows);
+  const __m128i minus_one = _mm_set1_epi32(-1), one_i = _mm_set1_epi32(1);
+  const __m128i vgrey_stride = _mm_set1_epi32(grey_stride), vdx_stride = _mm_set1_epi32(dx_stride);
+  const __m256i split = _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7);  // x of 4 points, then y
+  int used = 0, i = 0;
+  for (; i + 4 <= in.n; i += 4) {
+    // phi of the 4 pixels, transposed: p_a holds phi[a] of each.
+    const __m256d q0 = _mm256_loadu_pd(&in.phi[i][0]), q1 = _mm256_loadu_pd(&in.phi[i + 1][0]);
+    const __m256d q2 = _mm256_loadu_pd(&in.phi[i + 2][0]), q3 = _mm256_loadu_pd(&in.phi[i + 3][0]);
+    const __m256d l01 = _mm256_unpacklo_pd(q0, q1), h01 = _mm256_unpackhi_pd(q0, q1);
+    const __m256d l23 = _mm256_unpacklo_pd(q2, q3), h23 = _mm256_unpackhi_pd(q2, q3);
+    const __m256d p0 = _mm256_permute2f128_pd(l01, l23, 0x20);
+    const __m256d p1 = _mm256_permute2f128_pd(h01, h23, 0x20);
+    const __m256d p2 = _mm256_permute2f128_pd(l01, l23, 0x31);
+    const __m256d p3 = _mm256_permute2f128_pd(h01, h23, 0x31);
+    // d = ((((0 + t0 p0) + t1 p1) + t2 p2) + t3 p3), as the reference's loop adds.
+    __m256d d = _mm256_add_pd(zero, _mm256_mul_pd(t0, p0));
+    d = _mm256_add_pd(d, _mm256_mul_pd(t1, p1));
+    d = _mm256_add_pd(d, _mm256_mul_pd(t2, p2));
+    d = _mm256_add_pd(d, _mm256_mul_pd(t3, p3));
+    const __m256i xy = _mm256_permutevar8x32_epi32(
+        _mm256_loadu_si256(reinterpret_cast<const __m256i*>(&in.px[i])), split);
+    const __m128i px_x = _mm256_castsi256_si128(xy), px_y = _mm256_extracti128_si256(xy, 1);
+    const __m256d xr = _mm256_sub_pd(_mm256_sub_pd(_mm256_cvtepi32_pd(px_x), d), ox);
+    const __m128i yr = _mm_sub_epi32(px_y, oy);
+    // floor, then the int: exact for |x| < 2^31; beyond it (and NaN) INT_MIN, as the reference's
+    // conversion gives, which fails x0 >= 0.
+    const __m128i x0 = _mm256_cvttpd_epi32(_mm256_floor_pd(xr));
+    const __m128i ok = _mm_and_si128(
+        _mm_and_si128(_mm_cmpgt_epi32(x0, minus_one),
+                      _mm_cmpgt_epi32(col_limit, _mm_add_epi32(x0, one_i))),
+        _mm_and_si128(_mm_cmpgt_epi32(yr, minus_one), _mm_cmpgt_epi32(row_limit, yr)));
+    if (_mm_movemask_ps(_mm_castsi128_ps(ok)) != 0xf) {  // a pixel leaves the crop: one by one
+      for (int k = i; k < i + 4; ++k) {
+        if (!residual_of(in, k, out.r + used, out.right_value + used, out.right_dx + used)) {
+          continue;
+        }
+        out.index[used] = k;
+        ++used;
+      }
+      continue;
+    }
+    const __m256d a = _mm256_sub_pd(xr, _mm256_cvtepi32_pd(x0));
+    const __m256d one_minus_a = _mm256_sub_pd(one, a);
+    const __m128i gi = _mm_add_epi32(_mm_mullo_epi32(yr, vgrey_stride), x0);
+    const __m128i di = _mm_add_epi32(_mm_mullo_epi32(yr, vdx_stride), x0);
+    const __m256d r0 = _mm256_cvtps_pd(_mm_i32gather_ps(grey, gi, 4));
+    const __m256d r1 = _mm256_cvtps_pd(_mm_i32gather_ps(grey + 1, gi, 4));
+    const __m256d g0 = _mm256_cvtps_pd(_mm_i32gather_ps(deriv, di, 4));
+    const __m256d g1 = _mm256_cvtps_pd(_mm_i32gather_ps(deriv + 1, di, 4));
+    const __m256d rv = _mm256_add_pd(_mm256_mul_pd(one_minus_a, r0), _mm256_mul_pd(a, r1));
+    const __m256d gv = _mm256_add_pd(_mm256_mul_pd(one_minus_a, g0), _mm256_mul_pd(a, g1));
+    const __m256d left = _mm256_loadu_pd(in.left_value + i);
+    const __m256d r = _mm256_sub_pd(left, _mm256_add_pd(_mm256_mul_pd(gain, rv), bias));
+    _mm256_storeu_pd(out.r + used, r);
+    _mm256_storeu_pd(out.right_value + used, rv);
+    _mm256_storeu_pd(out.right_dx + used, gv);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out.index + used),
+                     _mm_add_epi32(_mm_set1_epi32(i), _mm_setr_epi32(0, 1, 2, 3)));
+    used += 4;
+  }
+  for (; i < in.n; ++i) {
+    if (!residual_of(in, i, out.r + used, out.right_value + used, out.right_dx + used)) continue;
+    out.index[used] = i;
+    ++used;
+  }
+  return used;
+}
+#endif
+
+bool surface_residuals_use_avx2() {
+#if defined(__x86_64__)
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  return avx2;
+#else
+  return false;
+#endif
+}
+
+}  // namespace detail
+
+int surface_residuals(const SurfaceResidualInput& in, const SurfaceResidualOutput& out) {
+#if defined(__x86_64__)
+  if (detail::surface_residuals_use_avx2()) return detail::surface_residuals_avx2(in, out);
+#endif
+  return surface_residuals_reference(in, out);
 }
 
 void huber_normal_sums_reference(const cv::Vec4d* phi, const int* index, const double* r,

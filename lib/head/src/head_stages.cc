@@ -1,6 +1,7 @@
 #include "headloc/head/head_stages.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -8,6 +9,9 @@
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
+#endif
+#if defined(__x86_64__)
+#include <immintrin.h>
 #endif
 
 #include <Eigen/Cholesky>
@@ -223,8 +227,47 @@ std::vector<cv::Vec2f> row_value_ranges(const cv::Mat& depth_image) {
   return ranges;
 }
 
+#if defined(__x86_64__)
+namespace {
+
+// slice_mask's comparisons 32 pixels a step (AVX2): the same bytes as the SSE2 loop and the
+// scalar tail (both comparisons false for NaN), packed in order; returns the first column left.
+__attribute__((target("avx2"))) int slice_mask_row_avx2(const float* __restrict d, int w, float lo,
+                                                        float hi, std::uint8_t* __restrict m,
+                                                        int* any) {
+  const __m256 vlo = _mm256_set1_ps(lo), vhi = _mm256_set1_ps(hi);
+  const __m256i order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+  int x = 0, seen = 0;
+  for (; x + 32 <= w; x += 32) {
+    __m256i b[4];
+    for (int k = 0; k < 4; ++k) {
+      const __m256 v = _mm256_loadu_ps(d + x + 8 * k);
+      b[k] = _mm256_castps_si256(
+          _mm256_and_ps(_mm256_cmp_ps(v, vlo, _CMP_GE_OQ), _mm256_cmp_ps(v, vhi, _CMP_LE_OQ)));
+    }
+    // The packs work within 128-bit lanes: dwords (0..3, 8..11, ...) | (4..7, ...), put back.
+    const __m256i bytes = _mm256_permutevar8x32_epi32(
+        _mm256_packs_epi16(_mm256_packs_epi32(b[0], b[1]), _mm256_packs_epi32(b[2], b[3])), order);
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(m + x), bytes);
+    seen |= _mm256_movemask_epi8(bytes);
+  }
+  *any |= seen;
+  return x;
+}
+
+bool slice_mask_uses_avx2() {
+  static const bool avx2 = __builtin_cpu_supports("avx2");
+  return avx2;
+}
+
+}  // namespace
+#endif
+
 cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat& mask,
                     const std::vector<cv::Vec2f>* row_ranges) {
+#if defined(__x86_64__)
+  const bool use_avx2 = slice_mask_uses_avx2();
+#endif
   CV_Assert(depth_image.type() == CV_32FC1);
   const int w = depth_image.cols, h = depth_image.rows;
   CV_Assert(!row_ranges || row_ranges->size() == static_cast<size_t>(h));
@@ -242,6 +285,9 @@ cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat&
       }
     }
     int any = 0, x = 0;
+#if defined(__x86_64__)
+    if (use_avx2) x = slice_mask_row_avx2(d, w, lo, d_hi, m, &any);
+#endif
 #if defined(__SSE2__)
     // 16 pixels a step: both comparisons (false for NaN, as the scalar tail's), packed to bytes.
     const __m128 vlo = _mm_set1_ps(lo), vhi = _mm_set1_ps(d_hi);
@@ -280,11 +326,15 @@ cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat&
 SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& depth_image,
                                const cv::Mat& skin_integral, const HeadLocatorOptions& o,
                                bool depth_only, std::vector<SearchCandidate>* out,
-                               const std::vector<cv::Vec2f>* row_ranges) {
+                               const std::vector<cv::Vec2f>* row_ranges,
+                               SliceSearchScratch* scratch) {
   SliceSearchCounts n;
   n.windows_total = sl.positions();
   n.windows_in_geometry = sl.admitted.empty() ? n.windows_total : sl.admitted_count;
-  cv::Mat mask, slice_integral;
+  SliceSearchScratch local;
+  SliceSearchScratch& buffers = scratch != nullptr ? *scratch : local;
+  cv::Mat& mask = buffers.mask;
+  cv::Mat& slice_integral = buffers.integral;
   // Only windows that overlap the slice's pixels can pass the fill test.
   const cv::Rect bbox = slice_mask(depth_image, sl.d_lo, sl.d_hi, mask, row_ranges);
   const double min_pixels = std::max(1.0, o.min_fill * sl.model_area);
@@ -303,7 +353,9 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
   // that box and one stride around it, all inside the windows' range below and one stride
   // around: only that is filled (the whole map was a third of search_slice's time, 55 slices of
   // up to 300 kB a pass).
-  cv::Mat score_map(ny, nx, CV_32FC1);
+  buffers.score_map.resize(
+      std::max(buffers.score_map.size(), static_cast<size_t>(nx) * static_cast<size_t>(ny)));
+  cv::Mat score_map(ny, nx, CV_32FC1, buffers.score_map.data());
   cv::Rect filled(0, 0, nx, ny);
   if (threshold > static_cast<double>(kUnscored)) {
     const int fx0 = ix0 - ix0 % st - st, fy0 = iy0 - iy0 % st - st;
@@ -313,8 +365,17 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
     float* row = score_map.ptr<float>(iy);
     std::fill(row + filled.x, row + filled.br().x, kUnscored);
   }
+  // The fill test s_i = sum / 255.0 >= min_pixels as a test of the integer sum: s_i grows with
+  // the sum (rounding included), so it passes from the least sum that reaches min_pixels on,
+  // found with the test itself (most windows fail it; they now skip the division).
+  const auto below_fill = [&](int sum) { return sum / 255.0 < min_pixels; };
+  int min_sum = static_cast<int>(std::min(std::ceil(min_pixels * 255.0), 2e9));
+  while (min_sum > 0 && !below_fill(min_sum - 1)) --min_sum;
+  while (below_fill(min_sum)) ++min_sum;
   int scored_x0 = nx, scored_x1 = -1, scored_y0 = ny, scored_y1 = -1;
   const int last_col = slice_integral.cols - 1;
+  buffers.band.resize(static_cast<size_t>(slice_integral.cols));
+  const InsideModel inside_model = InsideModel::of(sl.model, sl.w, sl.h, slice_integral);
   for (int iy = iy0 - iy0 % st; iy <= iy1; iy += st) {
     const int y = sl.y_min + iy;
     // The whole band of rows [y, y + h) must hold enough slice pixels.
@@ -331,19 +392,41 @@ SliceSearchCounts search_slice(const HeadSlice& sl, int index, const cv::Mat& de
       row_ix0 = std::max(row_ix0, sl.row_first[static_cast<size_t>(iy)]);
       row_ix1 = std::min(row_ix1, sl.row_last[static_cast<size_t>(iy)]);
     }
+    // The band's column sums: box_sum of a window of this row is band[x1] - band[x0] over its
+    // columns clamped to the image (the same integers), its area their width times the band's
+    // rows in the image.
+    const int band_y0 = std::max(y, 0), band_y1 = std::min(y + sl.h, slice_integral.rows - 1);
+    const int band_rows = std::max(0, band_y1 - band_y0);
+    {  // the columns this row's windows read
+      const int c_first = std::clamp(sl.x_min + row_ix0 - row_ix0 % st, 0, last_col);
+      const int c_last = std::clamp(sl.x_min + row_ix1 + sl.w, 0, last_col);
+      const int* __restrict r0 = slice_integral.ptr<int>(band_y0);
+      const int* __restrict r1 = slice_integral.ptr<int>(std::max(band_y0, band_y1));
+      int* __restrict b = buffers.band.data();
+      for (int c = c_first; c <= c_last; ++c) b[c] = r1[c] - r0[c];
+    }
+    const int* band = buffers.band.data();
     for (int ix = row_ix0 - row_ix0 % st; ix <= row_ix1; ix += st) {
       if (adm && !adm[ix]) continue;
       const int x = sl.x_min + ix;
-      int area = 0;
-      const double s_i = box_sum(slice_integral, x, y, x + sl.w, y + sl.h, &area) / 255.0;
-      if (s_i < min_pixels || area == 0) continue;
+      const int wx0 = std::max(x, 0), wx1 = std::min(x + sl.w, last_col);
+      const int area = wx1 > wx0 ? (wx1 - wx0) * band_rows : 0;
+      if (area == 0) continue;
+      const int slice_sum = band[wx1] - band[wx0];
+      if (slice_sum < min_sum) continue;  // s_i < min_pixels: the fill test
+      const double s_i = slice_sum / 255.0;
       int n_skin = 0;
       const double skin_pixels = box_sum(skin_integral, x, y, x + sl.w, y + sl.h, &n_skin);
       const double p = n_skin > 0 ? skin_pixels / n_skin : 0.0;
       // The depth-only pass is for windows without skin; the others the skin pass searched.
       if (depth_only && p > o.depth_only_max_skin_share) continue;
       ++n.windows_scored;
-      const double c = model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, area);
+      // Inside the image (most windows): the sums without clamping (silhouette.h).
+      const bool inside =
+          x >= 0 && y >= 0 && x + sl.w <= last_col && y + sl.h <= slice_integral.rows - 1;
+      const double c =
+          inside ? model_correlation_inside(slice_integral, 255.0, inside_model, x, y, s_i)
+                 : model_correlation(slice_integral, 255.0, sl.model, x, y, s_i, area);
       srow[ix] = static_cast<float>(o.t * c + (1 - o.t) * p);
       scored_x0 = std::min(scored_x0, ix), scored_x1 = std::max(scored_x1, ix);
       scored_y0 = std::min(scored_y0, iy), scored_y1 = std::max(scored_y1, iy);
@@ -493,45 +576,162 @@ void centre_offset_of_a_cut_head(const MeasureInput& in, const cv::Rect& visible
 
 }  // namespace
 
-std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
-                                               float d_lo, float d_hi) {
+namespace {
+
+// static_cast<int>(std::floor(x)) and std::ceil's, without the library calls (baseline x86-64
+// has no rounding instruction): truncation, moved by one for a non-integer on the other side;
+// outside +-2^30 and for NaN the library functions themselves.
+int floor_int(double x) {
+  if (!(std::abs(x) < 1073741824.0)) return static_cast<int>(std::floor(x));
+  const int t = static_cast<int>(x);
+  return static_cast<double>(t) > x ? t - 1 : t;
+}
+int ceil_int(double x) {
+  if (!(std::abs(x) < 1073741824.0)) return static_cast<int>(std::ceil(x));
+  const int t = static_cast<int>(x);
+  return static_cast<double>(t) < x ? t + 1 : t;
+}
+
+// The columns u of [x0, x1) with du * du + dv2 <= limit, du = (u - cx) / rx, as the per-pixel
+// ellipse tests compute it: into [*first, *last]; false when there are none. The test is
+// monotone in |u - cx| (rounding to nearest is monotone and symmetric), so they are one interval
+// around the column nearest cx; its ends are found from the analytic ones, each checked and moved
+// with the per-pixel test itself (a few divisions a row instead of one a pixel).
+bool ellipse_row_span(double cx, double rx, double dv2, double limit, int x0, int x1, int* first,
+                      int* last) {
+  if (x0 >= x1) return false;
+  const auto inside = [&](int u) {
+    const double du = (u - cx) / rx;
+    return du * du + dv2 <= limit;
+  };
+  const double half = rx * std::sqrt(std::max(0.0, limit - dv2));
+  int a = std::clamp(ceil_int(cx - half), x0, x1 - 1);
+  if (inside(a)) {  // the usual case: the analytic end is inside, or one off
+    while (a > x0 && inside(a - 1)) --a;
+  } else {
+    // The column of [x0, x1) nearest cx (one of the two around it, clamped) is inside when any
+    // is; the span then lies between a and it.
+    const double c = std::clamp(cx, static_cast<double>(x0), static_cast<double>(x1 - 1));
+    const int c0 = floor_int(c), c1 = std::min(c0 + 1, x1 - 1);
+    int p = -1;
+    if (inside(c0)) {
+      p = c0;
+    } else if (inside(c1)) {
+      p = c1;
+    } else {
+      return false;
+    }
+    a = std::min(a, p);
+    if (inside(a)) {
+      while (a > x0 && inside(a - 1)) --a;
+    } else {
+      while (!inside(a)) ++a;  // ends at p at the latest
+    }
+  }
+  // a is inside: the right end lies at or after it.
+  int b = std::clamp(floor_int(cx + half), a, x1 - 1);
+  if (inside(b)) {
+    while (b < x1 - 1 && inside(b + 1)) ++b;
+  } else {
+    while (!inside(b)) --b;  // ends at a at the latest
+  }
+  *first = a;
+  *last = b;
+  return true;
+}
+
+// 0-based rank of the nearest-rank q-percentile of n values (percentile() in core/stats.h).
+size_t nearest_rank(double q, size_t n) {
+  const double nd = static_cast<double>(n);
+  const double rank = std::max(1.0, std::ceil(q * nd));
+  return static_cast<size_t>(std::min(rank, nd) - 1);
+}
+
+// measure_centre with the plain pixel loops (the reference) or the fast ones. The fast loops
+// visit each row's ellipse span (ellipse_row_span) and keep the in-slice disparities, as floats,
+// instead of their depths: the k-th smallest depth fb / d is fb over the (n - 1 - k)-th smallest
+// disparity (fb / d falls with d, and rounding keeps it monotone), so only the order statistics
+// that are read are divided out. The same pixels in the same order, the same sums and values.
+std::optional<HeadMeasurements> measure_centre_impl(const MeasureInput& in, const cv::Rect& box,
+                                                    float d_lo, float d_hi, bool plain) {
   const cv::Mat& disparity = in.disparity;
-  const cv::Rect frame(0, 0, disparity.cols, disparity.rows);
   HeadMeasurements m;
   m.centre = (box.tl() + box.br()) * 0.5;
   m.rx = box.width / 2.0;
   m.ry = box.height / 2.0;
+  // The spans need a proper ellipse (a degenerate one takes the plain loops).
+  plain = plain || !(m.rx > 0 && m.ry > 0);
   std::vector<double> depths;
+  std::vector<float> disparities;  // the fast loops: the in-slice pixels' disparities
+  std::vector<std::uint32_t> scratch;
   // The head's own surface: after the first pass, only pixels from the front of the in-slice
   // depths (their 10th percentile) to centre_front_window_m behind it (0: the whole slice).
   const double window_m = in.options.centre_front_window_m;
+  const double fb = in.cam.fb;
   // What can be measured (visible_region: the image, with border_centre the columns the right
   // camera sees at the slice's nearest depth); nothing outside it is read.
   const cv::Rect visible = visible_region(in, static_cast<double>(d_hi));
   for (int iter = 0; iter < 2; ++iter) {
     double sum_u = 0, sum_v = 0;
-    if (iter > 0 && window_m > 0 && !depths.empty()) {
-      const double z_front = percentile(depths, 0.1);
-      d_lo = std::max(d_lo, static_cast<float>(in.cam.fb / (z_front + window_m)));
+    if (iter > 0 && window_m > 0 && (plain ? !depths.empty() : !disparities.empty())) {
+      double z_front = 0;
+      if (plain) {
+        z_front = percentile(depths, 0.1);
+      } else {
+        const size_t n = disparities.size(), k = n - 1 - nearest_rank(0.1, n);
+        float front = 0;
+        select_positive_ranks(disparities.data(), n, std::max(d_lo, 0.0f), d_hi, &k, 1, &front,
+                              scratch);
+        z_front = fb / static_cast<double>(front);
+      }
+      d_lo = std::max(d_lo, static_cast<float>(fb / (z_front + window_m)));
     }
     m.count = 0;
     depths.clear();
+    disparities.clear();
     const cv::Rect r =
         cv::Rect(static_cast<int>(m.centre.x - m.rx), static_cast<int>(m.centre.y - m.ry),
                  static_cast<int>(2 * m.rx) + 1, static_cast<int>(2 * m.ry) + 1) &
         visible;
+    // The fast loops: integer sums (the double sums of integers are exact: the same values),
+    // every visited disparity written and the count advanced by the test (no branch on it).
+    long long sum_u_fast = 0, sum_v_fast = 0;
+    if (!plain) disparities.resize(static_cast<size_t>(std::max(0, r.area())));
+    float* kept = disparities.data();
     for (int v = r.y; v < r.br().y; ++v) {
       const float* d = disparity.ptr<float>(v);
       const double dv = (v - m.centre.y) / m.ry;
-      for (int u = r.x; u < r.br().x; ++u) {
-        const double du = (u - m.centre.x) / m.rx;
-        if (du * du + dv * dv > 1.0) continue;
-        if (!valid_disparity(d[u]) || d[u] <= d_lo || d[u] > d_hi) continue;
-        sum_u += u;
-        sum_v += v;
-        ++m.count;
-        depths.push_back(in.cam.fb / static_cast<double>(d[u]));
+      if (plain) {
+        for (int u = r.x; u < r.br().x; ++u) {
+          const double du = (u - m.centre.x) / m.rx;
+          if (du * du + dv * dv > 1.0) continue;
+          if (!valid_disparity(d[u]) || d[u] <= d_lo || d[u] > d_hi) continue;
+          sum_u += u;
+          sum_v += v;
+          ++m.count;
+          depths.push_back(fb / static_cast<double>(d[u]));
+        }
+        continue;
       }
+      int ua = 0, ub = -1;
+      if (!ellipse_row_span(m.centre.x, m.rx, dv * dv, 1.0, r.x, r.br().x, &ua, &ub)) continue;
+      int row_count = 0;
+      for (int u = ua; u <= ub; ++u) {
+        const float x = d[u];
+        // valid_disparity(x) && x > d_lo && x <= d_hi
+        const int keep = static_cast<int>(std::isfinite(x)) & static_cast<int>(x > 0.0f) &
+                         static_cast<int>(x > d_lo) & static_cast<int>(x <= d_hi);
+        kept[m.count + row_count] = x;
+        row_count += keep;
+        sum_u_fast += keep * u;
+      }
+      m.count += row_count;
+      sum_v_fast += static_cast<long long>(row_count) * v;
+    }
+    if (!plain) {
+      disparities.resize(static_cast<size_t>(m.count));
+      sum_u = static_cast<double>(sum_u_fast);
+      sum_v = static_cast<double>(sum_v_fast);
     }
     if (m.count == 0) break;
     m.centre = {sum_u / m.count, sum_v / m.count};
@@ -542,13 +742,48 @@ std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv:
   // for: a sliver at the border is not a head's worth of evidence either way).
   const double ellipse_area = M_PI * m.rx * m.ry * std::max(m.visible_share, 0.5);
   if (m.count < std::max(12.0, 0.2 * ellipse_area)) return std::nullopt;
-  m.z_surface = median(depths);
-  m.spread_m = percentile(depths, 0.9) - percentile(depths, 0.1);
+  if (plain) {
+    m.z_surface = median(depths);
+    m.spread_m = percentile(depths, 0.9) - percentile(depths, 0.1);
+  } else {
+    // Depth ranks k -> disparity ranks n - 1 - k; median() of an even count averages the
+    // (n/2 - 1)-th and (n/2)-th smallest depths, lower + upper.
+    const size_t n = disparities.size(), mid = n / 2;
+    const size_t r10 = n - 1 - nearest_rank(0.1, n), r90 = n - 1 - nearest_rank(0.9, n);
+    const size_t r_upper = n - 1 - mid, r_lower = n % 2 == 1 ? r_upper : n - mid;
+    const size_t ranks[4] = {r10, r90, r_upper, r_lower};
+    float at[4];
+    select_positive_ranks(disparities.data(), n, std::max(d_lo, 0.0f), d_hi, ranks, 4, at, scratch);
+    const auto depth = [&](int i) { return fb / static_cast<double>(at[i]); };
+    const double upper = depth(2);
+    m.z_surface = n % 2 == 1 ? upper : 0.5 * (depth(3) + upper);
+    m.spread_m = depth(1) - depth(0);
+  }
   if (m.visible_share < 1) centre_offset_of_a_cut_head(in, visible, d_lo, d_hi, m);
   return m;
 }
 
-void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m) {
+}  // namespace
+
+std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
+                                               float d_lo, float d_hi) {
+  return measure_centre_impl(in, box, d_lo, d_hi, false);
+}
+
+std::optional<HeadMeasurements> measure_centre_reference(const MeasureInput& in,
+                                                         const cv::Rect& box, float d_lo,
+                                                         float d_hi) {
+  return measure_centre_impl(in, box, d_lo, d_hi, true);
+}
+
+namespace {
+
+// measure_relief with the plain pixel loop (the reference) or the fast one. The fast one takes
+// the fit pixels and the interior by row spans (ellipse_row_span), and the surface test of each
+// pixel once, from a mask of the box grown by the edge margin, instead of five times; du, dv and
+// rho^2 only where all five pass. The same pixels in the same order, the same sums.
+void measure_relief_impl(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m,
+                         bool plain) {
   const cv::Mat& disparity = in.disparity;
   const HeadLocatorOptions& o = in.options;
   Eigen::Matrix4d ata = Eigen::Matrix4d::Zero();
@@ -564,27 +799,99 @@ void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurement
     return valid_disparity(dd) && std::abs(static_cast<double>(dd) - d_surface) <= d_tol;
   };
   const int e = o.relief_edge_margin_px;
-  for (int v = box.y; v < box.br().y; ++v) {
-    const float* d = disparity.ptr<float>(v);
-    const double dv = (v - m.centre.y) / m.ry;
-    for (int u = box.x; u < box.br().x; ++u) {
-      const double du = (u - m.centre.x) / m.rx;
-      const double rho2 = du * du + dv * dv;
-      if (rho2 <= 0.95 * 0.95) m.fit_pixels.emplace_back(u, v);
-      if (rho2 > 0.85 * 0.85) continue;
-      // Interior pixels only: block matching blurs depth edges over half a block, which would
-      // make a flat board look convex.
-      if (!in_surface(u, v) || !in_surface(u - e, v) || !in_surface(u + e, v) ||
-          !in_surface(u, v - e) || !in_surface(u, v + e)) {
+  const auto add = [&](const float* d, int u, double du, double dv) {
+    const double rho2 = du * du + dv * dv;
+    const Eigen::Vector4d row(1.0, du, dv, rho2);
+    const double dd = static_cast<double>(d[u]);
+    ata.noalias() += row * row.transpose();
+    atb += row * dd;
+    sum_dd += dd * dd;
+    ++fit_n;
+  };
+  plain = plain || !(m.rx > 0 && m.ry > 0) || box.empty();
+  if (plain) {
+    for (int v = box.y; v < box.br().y; ++v) {
+      const float* d = disparity.ptr<float>(v);
+      const double dv = (v - m.centre.y) / m.ry;
+      for (int u = box.x; u < box.br().x; ++u) {
+        const double du = (u - m.centre.x) / m.rx;
+        const double rho2 = du * du + dv * dv;
+        if (rho2 <= 0.95 * 0.95) m.fit_pixels.emplace_back(u, v);
+        if (rho2 > 0.85 * 0.85) continue;
+        // Interior pixels only: block matching blurs depth edges over half a block, which would
+        // make a flat board look convex.
+        if (!in_surface(u, v) || !in_surface(u - e, v) || !in_surface(u + e, v) ||
+            !in_surface(u, v - e) || !in_surface(u, v + e)) {
+          continue;
+        }
+        add(d, u, du, dv);
+      }
+    }
+  } else {
+    // The surface test over the box grown by e (0 outside the image).
+    const int gx = box.x - e, gy = box.y - e, gw = box.width + 2 * e, gh = box.height + 2 * e;
+    std::vector<std::uint8_t> surface(static_cast<size_t>(gw) * static_cast<size_t>(gh), 0);
+    for (int y = std::max(gy, 0); y < std::min(gy + gh, disparity.rows); ++y) {
+      const float* __restrict d = disparity.ptr<float>(y);
+      std::uint8_t* __restrict srow =
+          &surface[static_cast<size_t>(y - gy) * static_cast<size_t>(gw)];
+      for (int u = std::max(gx, 0); u < std::min(gx + gw, disparity.cols); ++u) {
+        const float dd = d[u];
+        // valid_disparity(dd) && |dd - d_surface| <= d_tol, without a branch
+        srow[u - gx] = static_cast<std::uint8_t>(
+            static_cast<int>(std::isfinite(dd)) & static_cast<int>(dd > 0.0f) &
+            static_cast<int>(std::abs(static_cast<double>(dd) - d_surface) <= d_tol));
+      }
+    }
+    const auto at = [&](int u, int v) {
+      return surface[static_cast<size_t>(v - gy) * static_cast<size_t>(gw) +
+                     static_cast<size_t>(u - gx)] != 0;
+    };
+    m.fit_pixels.reserve(static_cast<size_t>(box.area()));
+    // add()'s sums in registers (Eigen's outer product kept them in memory, each pixel's adds
+    // waiting on the previous stores): the same products row_i row_j added in the same order.
+    double a00 = 0, a01 = 0, a02 = 0, a03 = 0, a11 = 0, a12 = 0, a13 = 0, a22 = 0, a23 = 0, a33 = 0,
+           b0 = 0, b1 = 0, b2 = 0, b3 = 0;
+    for (int v = box.y; v < box.br().y; ++v) {
+      const float* d = disparity.ptr<float>(v);
+      const double dv = (v - m.centre.y) / m.ry;
+      const double dv2 = dv * dv;
+      int fa = 0, fb = -1;
+      if (!ellipse_row_span(m.centre.x, m.rx, dv2, 0.95 * 0.95, box.x, box.br().x, &fa, &fb)) {
+        continue;  // the interior lies inside the fit span
+      }
+      for (int u = fa; u <= fb; ++u) m.fit_pixels.emplace_back(u, v);
+      int ia = 0, ib = -1;
+      if (!ellipse_row_span(m.centre.x, m.rx, dv2, 0.85 * 0.85, box.x, box.br().x, &ia, &ib)) {
         continue;
       }
-      const Eigen::Vector4d row(1.0, du, dv, rho2);
-      const double dd = static_cast<double>(d[u]);
-      ata.noalias() += row * row.transpose();
-      atb += row * dd;
-      sum_dd += dd * dd;
-      ++fit_n;
+      for (int u = ia; u <= ib; ++u) {
+        if (!at(u, v) || !at(u - e, v) || !at(u + e, v) || !at(u, v - e) || !at(u, v + e)) {
+          continue;
+        }
+        const double du = (u - m.centre.x) / m.rx;
+        const double rho2 = du * du + dv * dv;
+        const double dd = static_cast<double>(d[u]);
+        a00 += 1.0;  // row_0 = 1
+        a01 += du;
+        a02 += dv;
+        a03 += rho2;
+        a11 += du * du;
+        a12 += du * dv;
+        a13 += du * rho2;
+        a22 += dv * dv;
+        a23 += dv * rho2;
+        a33 += rho2 * rho2;
+        b0 += dd;
+        b1 += du * dd;
+        b2 += dv * dd;
+        b3 += rho2 * dd;
+        sum_dd += dd * dd;
+        ++fit_n;
+      }
     }
+    ata << a00, a01, a02, a03, a01, a11, a12, a13, a02, a12, a22, a23, a03, a13, a23, a33;
+    atb << b0, b1, b2, b3;
   }
   m.relief_fitted = false;
   if (fit_n < 12) return;
@@ -604,6 +911,16 @@ void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurement
   const double ssr = sum_dd - coef.dot(atb);
   const double sigma2 = std::max(ssr, 0.0) / std::max(1, fit_n - 4);
   m.relief_t = relief_px / std::sqrt(std::max(sigma2 * inv33, 1e-12));
+}
+
+}  // namespace
+
+void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m) {
+  measure_relief_impl(in, box, m, false);
+}
+
+void measure_relief_reference(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m) {
+  measure_relief_impl(in, box, m, true);
 }
 
 void measure_width_and_sides(const MeasureInput& in, HeadMeasurements& m) {
@@ -777,17 +1094,29 @@ void measure_shape(const MeasureInput& in, HeadMeasurements& m) {
   const double v_top = m.centre.y - kShapeAboveM * px_per_m;
   const int u_min = std::max(0, in.options.unreliable_left_px);
   std::array<float, kShapeSamples * kShapeSamples> dz{};
+  // The sample rows and columns (each depends on its cell row or column only).
+  int sample_v[kShapeRows][kShapeSamples], sample_u[kShapeCols][kShapeSamples];
+  for (int r = 0; r < kShapeRows; ++r) {
+    for (int i = 0; i < kShapeSamples; ++i) {
+      sample_v[r][i] =
+          static_cast<int>(std::floor(v_top + (r + (i + 0.5) / kShapeSamples) * cell_h));
+    }
+  }
+  for (int col = 0; col < kShapeCols; ++col) {
+    for (int j = 0; j < kShapeSamples; ++j) {
+      sample_u[col][j] =
+          static_cast<int>(std::floor(u_left + (col + (j + 0.5) / kShapeSamples) * cell_w));
+    }
+  }
   for (int r = 0; r < kShapeRows; ++r) {
     for (int col = 0; col < kShapeCols; ++col) {
       int n = 0;
       for (int i = 0; i < kShapeSamples; ++i) {
-        const int v =
-            static_cast<int>(std::floor(v_top + (r + (i + 0.5) / kShapeSamples) * cell_h));
+        const int v = sample_v[r][i];
         if (v < 0 || v >= disparity.rows) continue;
         const float* row = disparity.ptr<float>(v);
         for (int j = 0; j < kShapeSamples; ++j) {
-          const int u =
-              static_cast<int>(std::floor(u_left + (col + (j + 0.5) / kShapeSamples) * cell_w));
+          const int u = sample_u[col][j];
           if (u < u_min || u >= disparity.cols || !valid_disparity(row[u])) continue;
           dz[static_cast<size_t>(n++)] =
               static_cast<float>(c.fb / static_cast<double>(row[u]) - m.z_surface);
@@ -797,9 +1126,7 @@ void measure_shape(const MeasureInput& in, HeadMeasurements& m) {
       m.shape_measured[k] = static_cast<float>(n) / (kShapeSamples * kShapeSamples);
       if (n == 0) continue;
       // The median (the (n / 2)-th smallest, 0-based: the upper one of an even n).
-      const auto mid = dz.begin() + n / 2;
-      std::nth_element(dz.begin(), mid, dz.begin() + n);
-      m.shape_dz[k] = std::clamp(*mid, -1.0f, 1.0f);
+      m.shape_dz[k] = std::clamp(small_kth_smallest(dz.data(), n, n / 2), -1.0f, 1.0f);
     }
   }
 }

@@ -15,6 +15,7 @@
 #include "headloc/core/atomic_file.h"
 #include "headloc/core/error.h"
 #include "headloc/core/format.h"
+#include "headloc/head/head_kernels.h"
 #include "headloc/head/head_stages.h"
 
 namespace headloc {
@@ -185,9 +186,19 @@ constexpr FreeFeature kDeferredFeatures[] = {
 // fixed features).
 double max_leaf(const VerifierTree& t, size_t k, double sign, std::vector<double>& lo,
                 std::vector<double>& hi) {
-  const int feature = t.feature[k];
-  if (feature < 0) return sign * t.value[k];
-  const auto i = static_cast<size_t>(feature);
+  // Down the nodes where only one side is reachable (every fixed feature's): that side's bound
+  // is already within [lo, hi] (hi <= thr, or lo > thr, so lo >= next_up(thr)), nothing to set
+  // or restore; a loop instead of a call per node.
+  for (;;) {
+    const int f = t.feature[k];
+    if (f < 0) return sign * t.value[k];
+    const auto j = static_cast<size_t>(f);
+    const bool left = lo[j] <= t.threshold[k], right = hi[j] > t.threshold[k];
+    if (left && right) break;
+    if (!left && !right) return -std::numeric_limits<double>::infinity();  // NaN bounds
+    k = static_cast<size_t>(left ? t.left[k] : t.right[k]);
+  }
+  const auto i = static_cast<size_t>(t.feature[k]);
   const double thr = t.threshold[k];
   double best = -std::numeric_limits<double>::infinity();
   if (lo[i] <= thr) {  // some value goes left: f <= thr
@@ -198,7 +209,7 @@ double max_leaf(const VerifierTree& t, size_t k, double sign, std::vector<double
   }
   if (hi[i] > thr) {  // some value goes right
     const double saved = lo[i];
-    lo[i] = std::max(lo[i], std::nextafter(thr, std::numeric_limits<double>::infinity()));
+    lo[i] = std::max(lo[i], next_up(thr));
     best = std::max(best, max_leaf(t, static_cast<size_t>(t.right[k]), sign, lo, hi));
     lo[i] = saved;
   }

@@ -6,6 +6,8 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -42,6 +44,64 @@ long long count_level_points_sse2(const float* d, int v, int u0, int u1, int ste
 #if defined(__x86_64__)
 long long count_level_points_avx(const float* d, int v, int u0, int u1, int step,
                                  const LevelRowTest& t);
+#endif
+}  // namespace detail
+
+// Order statistics of n positive floats (the in-slice disparities of measure_centre): for each
+// of the `count` 0-based ranks (each < n, any order), out[i] = the value std::nth_element would
+// put at ranks[i]. Every value must lie in (lo, hi] with 0 <= lo < hi finite (else the
+// reference runs). The values are bucketed by their bits (for positive floats the bits order as
+// the values do): one counting pass, then only the buckets that hold a wanted rank are gathered
+// and selected in. v is not changed; scratch is reused between calls. The reference: a copy and
+// std::nth_element for each rank.
+void select_positive_ranks(const float* v, std::size_t n, float lo, float hi,
+                           const std::size_t* ranks, std::size_t count, float* out,
+                           std::vector<std::uint32_t>& scratch);
+void select_positive_ranks_reference(const float* v, std::size_t n, const std::size_t* ranks,
+                                     std::size_t count, float* out);
+
+// The k-th smallest (0-based, k < n) of a few values (measure_shape's cell samples, n <= 25),
+// the value std::nth_element puts at k: the one with at most k values below it and more than k
+// at or below it, found by counting (no branch on the data; nth_element's mispredicted ones were
+// most of measure_shape's time). NaN-free input. The reference: a copy and std::nth_element.
+float small_kth_smallest(const float* values, int n, int k);
+float small_kth_smallest_reference(const float* values, int n, int k);
+
+// std::nextafter(x, +infinity) from the bits, without the library call (the verifier's bound,
+// head_verifier.cc, takes it at every right branch of every tree; the call was a tenth of its
+// time). The reference is std::nextafter.
+double next_up(double x);
+
+// The residuals of the photometric surface fit (surface_fit.cc) at theta = (a0, a1, a2, k, gain,
+// bias): for each pixel i of px (its basis functions phi[i] = (1, du, dv, rho^2), its left value
+// left_value[i]), d = a . phi, the match x = px.x - d - origin.x on row px.y - origin.y of the
+// right crop (CV_32FC1 right_grey and its x-derivative right_dx, same size); pixels whose
+// x0 = floor(x) or x0 + 1 leaves the crop, or whose row does, are skipped. For the j-th used
+// pixel: right_value[j] and right_dx[j] bilinear at x, r[j] = left_value[i] - (gain
+// right_value[j] + bias), index[j] = i. Returns the count used. The AVX2 version (4 pixels a
+// step, runtime dispatch) computes every value with the reference's operations in its order.
+struct SurfaceResidualInput {
+  const cv::Point* px = nullptr;
+  const cv::Vec4d* phi = nullptr;
+  const double* left_value = nullptr;
+  int n = 0;
+  const cv::Mat* right_grey = nullptr;
+  const cv::Mat* right_dx = nullptr;
+  cv::Point origin;               // the right crop's top-left in the image
+  const double* theta = nullptr;  // 6 values
+};
+struct SurfaceResidualOutput {
+  double* r = nullptr;
+  double* right_value = nullptr;
+  double* right_dx = nullptr;
+  int* index = nullptr;  // each of n entries (at most n are written)
+};
+int surface_residuals(const SurfaceResidualInput& in, const SurfaceResidualOutput& out);
+int surface_residuals_reference(const SurfaceResidualInput& in, const SurfaceResidualOutput& out);
+namespace detail {
+bool surface_residuals_use_avx2();
+#if defined(__x86_64__)
+int surface_residuals_avx2(const SurfaceResidualInput& in, const SurfaceResidualOutput& out);
 #endif
 }  // namespace detail
 

@@ -85,14 +85,24 @@ cv::Rect slice_mask(const cv::Mat& depth_image, float d_lo, float d_hi, cv::Mat&
 // (+inf, -inf for a row of NaN only).
 std::vector<cv::Vec2f> row_value_ranges(const cv::Mat& depth_image);
 
+// search_slice's buffers, kept from one slice to the next (the slices of a frame have the grid's
+// size: no allocation, no fresh pages for each slice).
+struct SliceSearchScratch {
+  cv::Mat mask, integral;
+  std::vector<float> score_map;
+  std::vector<int> band;  // a window row's column sums of the slice
+};
+
 // Steps 4-6 on one slice: the score s = t C + (1 - t) P of every admitted window over the slice
 // of depth_image (GridImages::skin_depth or ::depth) with enough slice pixels, and its local
 // maxima >= score_threshold appended to out.
 // row_ranges: as slice_mask's (GridImages::skin_depth_rows or ::depth_rows; may be nullptr).
+// scratch (optional): buffers to reuse; the results do not depend on it.
 SliceSearchCounts search_slice(const HeadSlice& slice, int index, const cv::Mat& depth_image,
                                const cv::Mat& skin_integral, const HeadLocatorOptions& options,
                                bool depth_only, std::vector<SearchCandidate>* out,
-                               const std::vector<cv::Vec2f>* row_ranges = nullptr);
+                               const std::vector<cv::Vec2f>* row_ranges = nullptr,
+                               SliceSearchScratch* scratch = nullptr);
 
 // The head box (the silhouette's ellipse) of a candidate window, full-resolution pixels.
 cv::Rect candidate_box(const SearchCandidate& c, const HeadSlice& slice,
@@ -144,8 +154,14 @@ cv::Rect visible_region(const MeasureInput& in, double d_max);
 // max(12, 0.2 x the ellipse's visible area, at least half the ellipse's) are measured.
 std::optional<HeadMeasurements> measure_centre(const MeasureInput& in, const cv::Rect& box,
                                                float d_lo, float d_hi);
+// The same with the plain pixel loop measure_centre's faster one replaced (tests compare them).
+std::optional<HeadMeasurements> measure_centre_reference(const MeasureInput& in,
+                                                         const cv::Rect& box, float d_lo,
+                                                         float d_hi);
 // Relief: least squares d = a0 + a1 du + a2 dv + k rho^2 over rho < 0.85, away from depth edges.
 void measure_relief(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m);
+// The same with the plain pixel loop measure_relief's faster one replaced (tests compare them).
+void measure_relief_reference(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m);
 // Width ratio and the fuller side strip at the head's depth.
 void measure_width_and_sides(const MeasureInput& in, HeadMeasurements& m);
 // The strip above the head: not farther than the head.
