@@ -26,6 +26,9 @@ constexpr const char* kProgram = "headloc-train-pose";
 
 struct Args {
   fs::path out, heads = "../shared/data/ict-facekit/FaceXModel", textures = "data/faces";
+  // 240 persons. The seventh pass's 960 (and 3000 centres) were more accurate on the development
+  // persons but lost the confidence's rise for an unfamiliar window: measured, not shipped
+  // (docs/pose.md, "Seventh pass").
   int train_people = 240, views = 12, eval_people = 60;
   std::uint64_t seed = 1;
   bool depth_only = false, ideal_depth = false, no_mirror = false;

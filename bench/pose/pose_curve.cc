@@ -15,6 +15,7 @@
 #include <cmath>
 #include <cstdio>
 #include <iostream>
+#include <iterator>
 #include <map>
 #include <sstream>
 #include <string>
@@ -101,7 +102,14 @@ std::vector<Person> group_by_person(const std::vector<PoseSample>& samples) {
 }
 
 // The samples of one view to use: the given centre (and its mirror), then up to `jitter` copies.
+// Sample files of version 3 mark the copies (PoseSample::jittered): with jitter 0 only the
+// unmarked samples are used, and when the view holds no more copies than asked for, all of them
+// (as headloc-train-pose uses them: a view whose given centre or mirror had no features keeps
+// its copies, a calibration person none).
 size_t view_samples(const std::vector<PoseSample>& view, int jitter) {
+  const auto copies = static_cast<size_t>(
+      std::count_if(view.begin(), view.end(), [](const PoseSample& s) { return s.jittered; }));
+  if (copies > 0 && copies <= 2 * static_cast<size_t>(jitter)) return view.size();
   const bool mirrored = view.size() >= 2 && view[0].angles_deg[0] != 0.0 &&
                         view[1].angles_deg[0] == -view[0].angles_deg[0];
   const size_t per = mirrored ? 2 : 1;
@@ -111,6 +119,13 @@ size_t view_samples(const std::vector<PoseSample>& view, int jitter) {
 void append(const Person& p, int views, int jitter, std::vector<PoseSample>& to) {
   for (int v = 0; v < std::min<int>(views, static_cast<int>(p.size())); ++v) {
     const std::vector<PoseSample>& view = p[static_cast<size_t>(v)];
+    const bool marked =
+        std::any_of(view.begin(), view.end(), [](const PoseSample& s) { return s.jittered; });
+    if (jitter == 0 && marked) {
+      std::copy_if(view.begin(), view.end(), std::back_inserter(to),
+                   [](const PoseSample& s) { return !s.jittered; });
+      continue;
+    }
     to.insert(to.end(), view.begin(),
               view.begin() + static_cast<std::ptrdiff_t>(view_samples(view, jitter)));
   }
@@ -398,7 +413,7 @@ struct Nuisance {
 
 void render(const std::string& out, const std::string& heads_dir, const std::string& ids, int first,
             int people, int views, bool mirror, std::uint64_t seed, int threads,
-            const Nuisance& nuisance) {
+            const Nuisance& nuisance, int sets) {
   const HeadLibrary heads = load_head_library(heads_dir, kIctHeadVertices);
   SyntheticTextures textures = load_synthetic_textures("data/faces");
   add_procedural_textures(textures);
@@ -416,9 +431,12 @@ void render(const std::string& out, const std::string& heads_dir, const std::str
   d.jitter_sd_m = nuisance.jitter_sd_m;
   d.test_shift_m = nuisance.test_shift_m;
   d.seed = seed;
-  const PoseDataSet s =
-      make_pose_data(heads, textures, d, feature_sets(),
-                     [](const std::string& l) { std::cerr << kProgram << ": " << l << "\n"; });
+  std::vector<PoseFeatureOptions> computed = feature_sets();
+  if (sets > 0 && sets < static_cast<int>(computed.size()))
+    computed.resize(static_cast<size_t>(sets));
+  const PoseDataSet s = make_pose_data(heads, textures, d, computed, [](const std::string& l) {
+    std::cerr << kProgram << ": " << l << "\n";
+  });
   write_pose_samples(out, s.samples);
   std::cout << out << ": " << s.views << " views (" << s.dropped << " without features), "
             << s.samples[0].size() << " samples, " << static_cast<int>(s.seconds) << " s\n";
@@ -527,7 +545,7 @@ int run(int argc, char** argv) {
   LearnArgs a;
   std::string render_out, heads = "../shared/data/ict-facekit/FaceXModel", ids = "0,1,4-25";
   std::string train, people = "36", views = "1000";
-  int first = 0, render_people = 36, render_views = 6, threads = 2;
+  int first = 0, render_people = 36, render_views = 6, threads = 2, render_sets = 0;
   std::uint64_t seed = 1;
   bool mirror = false;
   std::string score, score_model, variants = "0,1,2,3";
@@ -541,6 +559,8 @@ int run(int argc, char** argv) {
       "render-people", po::value(&render_people)->default_value(render_people), "persons")(
       "render-views", po::value(&render_views)->default_value(render_views), "views each")(
       "mirror", po::bool_switch(&mirror), "add mirror images")(
+      "sets", po::value(&render_sets)->default_value(0),
+      "render: compute only the first N feature sets (1: the shipped features; 0: all)")(
       "center-error", po::value(&nuisance.center_error_m)->default_value(nuisance.center_error_m),
       "sd of the head centre given to the features, m")(
       "no-sensor-effects", po::bool_switch(&no_sensor_effects), "no lens, Bayer, JPEG, noise")(
@@ -605,7 +625,7 @@ int run(int argc, char** argv) {
   if (!render_out.empty()) {
     nuisance.sensor_effects = !no_sensor_effects;
     render(render_out, heads, ids, first, render_people, render_views, mirror, seed, threads,
-           nuisance);
+           nuisance, render_sets);
     return app::kExitSuccess;
   }
   if (!score_model.empty()) {

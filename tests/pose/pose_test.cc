@@ -315,6 +315,7 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
     s.measured_share = 0.1 * i;
     s.identity = 100 + i;
     s.window_offset_m = {0.01 * i, -0.002, 0.03};
+    s.jittered = i % 2 == 1;
     sets[0].push_back(s);
   }
   const fs::path dir = temp_dir();
@@ -331,6 +332,7 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
     EXPECT_EQ(r[0][i].measured_share, sets[0][i].measured_share);
     EXPECT_EQ(r[0][i].identity, sets[0][i].identity);
     EXPECT_EQ(r[0][i].window_offset_m, sets[0][i].window_offset_m);
+    EXPECT_EQ(r[0][i].jittered, sets[0][i].jittered);
   }
   const fs::path plain = dir / "samples.yml";
   write_pose_samples(plain, sets);
@@ -357,10 +359,12 @@ TEST(PoseData, SampleFilesReadBackAndMalformedOnesAreRejected) {
   rejected(replaced("headloc-pose-samples", "headloc-pose-model"), "format");
   rejected(replaced("sets: 2", "sets: 0"), "sets");
   rejected(replaced("sets: 2", "sets: 3"), "set 2");
-  rejected(replaced("cols: 9", "cols: 5"), "");
-  // A version 1 file has 6 meta columns (no window offset): 9 are wrong there.
-  rejected(replaced("version: 2", "version: 1"), "n x 6 double");
-  rejected(replaced("version: 2", "version: 3"), "version 3");
+  rejected(replaced("cols: 10", "cols: 5"), "");
+  // A version 1 file has 6 meta columns (no window offset), version 2 nine (no jittered flag):
+  // 10 are wrong there.
+  rejected(replaced("version: 3", "version: 1"), "n x 6 double");
+  rejected(replaced("version: 3", "version: 2"), "n x 9 double");
+  rejected(replaced("version: 3", "version: 4"), "version 4");
   rejected(text.substr(0, text.size() / 2), "");
   fs::remove_all(dir);
 }

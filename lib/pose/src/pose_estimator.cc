@@ -368,11 +368,13 @@ struct RidgeChoice {
 };
 
 // For one gamma: the best lambda per angle on the calibration samples.
+// gram_out (if given) receives Phi' Phi.
 RidgeChoice ridge_for_gamma(const cv::Mat& phi, const cv::Mat& y, const cv::Mat& phi_c,
                             const cv::Mat& yc, const std::vector<double>& ridge_grid,
-                            double scale_deg) {
+                            double scale_deg, cv::Mat* gram_out = nullptr) {
   cv::Mat gram, phi_y;
   cv::mulTransposed(phi, gram, true);
+  if (gram_out != nullptr) *gram_out = gram;
   cv::gemm(phi, y, 1.0, cv::noArray(), 0.0, phi_y, cv::GEMM_1_T);
   RidgeChoice best;
   best.total_mae = 0.0;
@@ -581,25 +583,35 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
   const cv::Mat yc = all_targets(calibration, target_scale_deg_);
   const cv::Mat centres = pick_centres(z, options.centres);
   RidgeChoice best;
+  // The basis of the chosen gamma on the training centres, kept from the search for the experts
+  // and the alignment (the same matrices as computing them again: the training is unchanged).
+  const bool keep_basis = options.yaw_experts || options.window_alignment;
+  cv::Mat phi, phi_c, gram;
   for (double gf : options.gamma_factors) {
     const double gamma = gf / z.cols;
-    RidgeChoice c =
-        ridge_for_gamma(kernel_matrix(z, centres, gamma), y, kernel_matrix(zc, centres, gamma), yc,
-                        options.ridge_grid, target_scale_deg_);
+    cv::Mat phi_g = kernel_matrix(z, centres, gamma), phi_cg = kernel_matrix(zc, centres, gamma);
+    cv::Mat gram_g;
+    RidgeChoice c = ridge_for_gamma(phi_g, y, phi_cg, yc, options.ridge_grid, target_scale_deg_,
+                                    keep_basis ? &gram_g : nullptr);
     c.gamma = gamma;
     say("kernel ridge gamma " + str(gamma) + ": calibration MAE " + str(c.mae[0]) + " / " +
         str(c.mae[1]) + " / " + str(c.mae[2]) + " deg");
-    if (c.total_mae < best.total_mae) best = std::move(c);
+    if (c.total_mae < best.total_mae) {
+      best = std::move(c);
+      if (keep_basis) {
+        phi = phi_g;
+        phi_c = phi_cg;
+        gram = gram_g;
+      }
+    }
   }
-  ExpertChoice experts;
-  report.coarse_yaw_mae_deg = best.mae[0];
-  // The basis of the chosen gamma on the training centres, for the experts and the alignment.
-  cv::Mat phi, phi_c, gram;
-  if (options.yaw_experts || options.window_alignment) {
+  if (keep_basis && phi.empty()) {  // no gamma scored (non-finite errors): as before the cache
     phi = kernel_matrix(z, centres, best.gamma);
     phi_c = kernel_matrix(zc, centres, best.gamma);
     cv::mulTransposed(phi, gram, true);
   }
+  ExpertChoice experts;
+  report.coarse_yaw_mae_deg = best.mae[0];
   if (options.yaw_experts) {
     cv::Mat phi_y;
     cv::gemm(phi, y.col(0), 1.0, cv::noArray(), 0.0, phi_y, cv::GEMM_1_T);

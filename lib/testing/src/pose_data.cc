@@ -343,7 +343,7 @@ std::vector<int> parse_identity_list(const std::string& text, const std::string&
 
 namespace {
 constexpr const char* kSamplesFormat = "headloc-pose-samples";
-constexpr int kSamplesVersion = 2;  // 2 added the window offset (meta columns 6-8)
+constexpr int kSamplesVersion = 3;  // 2 added the window offset (meta columns 6-8), 3 jittered (9)
 }  // namespace
 
 void write_pose_samples(const std::filesystem::path& path,
@@ -355,7 +355,7 @@ void write_pose_samples(const std::filesystem::path& path,
   for (size_t s = 0; s < sets.size(); ++s) {
     const std::vector<PoseSample>& v = sets[s];
     const int n = v.empty() ? 0 : v[0].features.cols;
-    cv::Mat x(static_cast<int>(v.size()), n, CV_32F), meta(static_cast<int>(v.size()), 9, CV_64F);
+    cv::Mat x(static_cast<int>(v.size()), n, CV_32F), meta(static_cast<int>(v.size()), 10, CV_64F);
     for (size_t i = 0; i < v.size(); ++i) {
       const int r = static_cast<int>(i);
       if (v[i].features.type() != CV_32FC1 || v[i].features.cols != n) {
@@ -363,16 +363,17 @@ void write_pose_samples(const std::filesystem::path& path,
       }
       v[i].features.copyTo(x.row(r));
       const cv::Vec3d& o = v[i].window_offset_m;
-      const double m[9] = {v[i].angles_deg[0],
-                           v[i].angles_deg[1],
-                           v[i].angles_deg[2],
-                           v[i].depth_m,
-                           v[i].measured_share,
-                           double(v[i].identity),
-                           o[0],
-                           o[1],
-                           o[2]};
-      for (int j = 0; j < 9; ++j) meta.at<double>(r, j) = m[j];
+      const double m[10] = {v[i].angles_deg[0],
+                            v[i].angles_deg[1],
+                            v[i].angles_deg[2],
+                            v[i].depth_m,
+                            v[i].measured_share,
+                            double(v[i].identity),
+                            o[0],
+                            o[1],
+                            o[2],
+                            v[i].jittered ? 1.0 : 0.0};
+      for (int j = 0; j < 10; ++j) meta.at<double>(r, j) = m[j];
     }
     fs << ("features_" + std::to_string(s)) << x << ("meta_" + std::to_string(s)) << meta;
   }
@@ -404,7 +405,7 @@ std::vector<std::vector<PoseSample>> read_pose_samples(const std::filesystem::pa
         out.emplace_back();
         continue;
       }
-      const int meta_cols = version >= 2 ? 9 : 6;
+      const int meta_cols = version >= 3 ? 10 : version >= 2 ? 9 : 6;
       if (x.type() != CV_32FC1 || meta.type() != CV_64FC1 || meta.cols != meta_cols ||
           meta.rows != x.rows || !cv::checkRange(x) || !cv::checkRange(meta)) {
         throw bad("set " + std::to_string(s) +
@@ -419,8 +420,15 @@ std::vector<std::vector<PoseSample>> read_pose_samples(const std::filesystem::pa
         p.depth_m = meta.at<double>(r, 3);
         p.measured_share = meta.at<double>(r, 4);
         p.identity = static_cast<int>(meta.at<double>(r, 5));
-        if (meta_cols == 9) {
+        if (meta_cols >= 9) {
           p.window_offset_m = {meta.at<double>(r, 6), meta.at<double>(r, 7), meta.at<double>(r, 8)};
+        }
+        if (meta_cols >= 10) {
+          const double j = meta.at<double>(r, 9);
+          if (j != 0.0 && j != 1.0) {
+            throw bad("set " + std::to_string(s) + ": the jittered column (meta 9) must be 0 or 1");
+          }
+          p.jittered = j == 1.0;
         }
       }
       out.push_back(std::move(v));

@@ -120,8 +120,9 @@ PoseDataSet make_pose_data(
 std::vector<int> parse_identity_list(const std::string& text, const std::string& option);
 
 // Sample sets (PoseDataSet::samples) to a file and back (OpenCV FileStorage, e.g. .yml.gz;
-// `format: headloc-pose-samples`, `version: 1`), so that evaluations can rerun the learning
-// without rendering again. read_pose_samples throws FileError naming the file for an unreadable
+// `format: headloc-pose-samples`, `version: 3`; 1 and 2 are read too), so that evaluations can
+// rerun the learning without rendering again. Version 3 keeps PoseSample::jittered (so a model
+// trained from a file fits its PCA without the copies, as headloc-train-pose does). read_pose_samples throws FileError naming the file for an unreadable
 // file, another format, or inconsistent sizes.
 void write_pose_samples(const std::filesystem::path& path,
                         const std::vector<std::vector<PoseSample>>& sets);
