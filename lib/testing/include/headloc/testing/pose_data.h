@@ -122,8 +122,9 @@ std::vector<int> parse_identity_list(const std::string& text, const std::string&
 // Sample sets (PoseDataSet::samples) to a file and back (OpenCV FileStorage, e.g. .yml.gz;
 // `format: headloc-pose-samples`, `version: 3`; 1 and 2 are read too), so that evaluations can
 // rerun the learning without rendering again. Version 3 keeps PoseSample::jittered (so a model
-// trained from a file fits its PCA without the copies, as headloc-train-pose does). read_pose_samples throws FileError naming the file for an unreadable
-// file, another format, or inconsistent sizes.
+// trained from a file fits its PCA without the copies, as headloc-train-pose does).
+// read_pose_samples throws FileError naming the file for an unreadable file, another format, or
+// inconsistent sizes.
 void write_pose_samples(const std::filesystem::path& path,
                         const std::vector<std::vector<PoseSample>>& sets);
 std::vector<std::vector<PoseSample>> read_pose_samples(const std::filesystem::path& path);
