@@ -1074,6 +1074,20 @@ struct Move {
   }
 };
 
+// Band `band` moved `distance` grid steps to `index`, gaining `gain` (> 0: heads found when
+// lowering, false heads removed when raising) for `cost` (false heads added, heads lost).
+Move band_move(int gain, int cost, int distance, size_t band, int index) {
+  Move m;
+  m.valid = true;
+  m.gain = gain;
+  m.free = cost <= 0;
+  m.ratio = m.free ? 0 : double(gain) / cost;
+  m.distance = distance;
+  m.band = band;
+  m.index = index;
+  return m;
+}
+
 int grid_top(double step) { return static_cast<int>(std::floor((1 - 1e-9) / step)) + 1; }
 double grid_value(int index, double step) { return index >= grid_top(step) ? 1.0 : index * step; }
 
@@ -1114,16 +1128,9 @@ std::vector<double> allocate_band_thresholds(const std::vector<VerifierFrame>& f
         trial[b] = grid_value(g, o.threshold_step);
         const VerifierReplay r = replay_prepared(pf, trial, lo);
         if (r.false_heads_per_frame() > o.target_false_heads_per_frame) continue;
-        Move m;
-        m.gain = r.found - current.found;
-        if (m.gain <= 0) continue;
-        const int added = r.false_heads - current.false_heads;
-        m.valid = true;
-        m.free = added <= 0;
-        m.ratio = m.free ? 0 : double(m.gain) / added;
-        m.distance = index[b] - g;
-        m.band = b;
-        m.index = g;
+        const int gain = r.found - current.found;
+        if (gain <= 0) continue;
+        const Move m = band_move(gain, r.false_heads - current.false_heads, index[b] - g, b, g);
         if (m.better_than(best)) best = m;
       }
     }
@@ -1160,16 +1167,9 @@ std::vector<double> raise_band_thresholds(const std::vector<VerifierFrame>& fram
       for (int g = index[b] + 1; g <= top; ++g) {
         trial[b] = grid_value(g, o.threshold_step);
         const VerifierReplay r = replay_prepared(pf, trial, lo);
-        Move m;
-        m.gain = current.false_heads - r.false_heads;
-        if (m.gain <= 0) continue;
-        const int lost = current.found - r.found;
-        m.valid = true;
-        m.free = lost <= 0;
-        m.ratio = m.free ? 0 : double(m.gain) / lost;
-        m.distance = g - index[b];
-        m.band = b;
-        m.index = g;
+        const int gain = current.false_heads - r.false_heads;
+        if (gain <= 0) continue;
+        const Move m = band_move(gain, current.found - r.found, g - index[b], b, g);
         if (m.better_than(best)) best = m;
       }
     }
