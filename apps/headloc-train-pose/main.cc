@@ -26,19 +26,20 @@ constexpr const char* kProgram = "headloc-train-pose";
 
 struct Args {
   fs::path out, heads = "../shared/data/ict-facekit/FaceXModel", textures = "data/faces";
-  // 240 persons. The seventh pass's 960 (and 3000 centres) were more accurate on the development
-  // persons but lost the confidence's rise for an unfamiliar window: measured, not shipped
-  // (docs/pose.md, "Seventh pass").
-  int train_people = 240, views = 12, eval_people = 60;
+  // 960 persons (seventh pass): 720 fit + 240 calibration persons, 4 times the fourth pass's 240,
+  // chosen on the development persons of TRAIN identities (docs/pose.md, "Seventh pass"); shipped
+  // with the unfamiliar-window floor (file version 5).
+  int train_people = 960, views = 12, eval_people = 60;
   std::uint64_t seed = 1;
   bool depth_only = false, ideal_depth = false, no_mirror = false;
   double depth_weight = 0.0;  // intensity only: chosen on the calibration persons (docs/pose.md)
   int pca = 64, threads = 2, identities_per_person = 3;
   std::string c_grid = "1,3,10", gamma_grid = "0.5,1,2";
-  // Kernel ridge on 2000 centres: as accurate as the SVRs on the same samples, a fifth of the
-  // file and the time (docs/pose.md); the grids chosen on the calibration persons.
+  // Kernel ridge on 3000 centres (2000 until the seventh pass): as accurate as the SVRs on the
+  // same samples, a fraction of the file and the time (docs/pose.md); the grids chosen on the
+  // calibration persons, the basis size on the development persons.
   std::string regressor = "krr", ridge_grid = "0.0000001,0.000001,0.00001,0.0001";
-  int centres = 2000;
+  int centres = 3000;
   double epsilon = 1.0;
   // Jittered copies of each fit view (its features at other head centres drawn like the
   // locator's error; calibration and evaluation views get none): docs/pose.md.

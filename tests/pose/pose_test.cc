@@ -17,6 +17,7 @@
 #include <unistd.h>
 
 #include "../common/rendered_scenes.h"
+#include "../common/temp_dir.h"
 #include "headloc/core/error.h"
 #include "headloc/head/locate_pipeline.h"
 #include "headloc/pose/pose_estimator.h"
@@ -137,8 +138,9 @@ const Tiny& small_model(PoseRegressor regressor = PoseRegressor::kSvr) {
   return regressor == PoseRegressor::kSvr ? svr : ridge;
 }
 
+// Made again after a test removed it; removed at the program's end (temp_dir.h).
 fs::path temp_dir() {
-  fs::path d = fs::temp_directory_path() / ("headloc_pose_test_" + std::to_string(getpid()));
+  static const fs::path d = test::process_temp_dir("headloc_pose_test");
   fs::create_directories(d);
   return d;
 }
@@ -437,7 +439,7 @@ TEST(PoseModel, Version1FilesStillRead) {
   const fs::path p = temp_dir() / "v1.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 4"), 10, "version: 1");
+  text.replace(text.find("version: 5"), 10, "version: 1");
   text.replace(text.find("regressor: svr"), 14, "");
   write_text(p, text);
   const PoseModel r = PoseModel::read(p);
@@ -550,7 +552,7 @@ TEST(PoseModel, Version2KernelRidgeFilesStillRead) {
   const fs::path p = temp_dir() / "v2.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 4"), 10, "version: 2");
+  text.replace(text.find("version: 5"), 10, "version: 2");
   const size_t at = text.find("yaw_takeover_deg: 0");
   ASSERT_NE(at, std::string::npos);
   text.erase(at, text.find('\n', at) + 1 - at);
@@ -571,7 +573,7 @@ TEST(PoseModel, Version3YawExpertFilesStillRead) {
   const fs::path p = temp_dir() / "v3.yml";
   m.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 4"), 10, "version: 3");
+  text.replace(text.find("version: 5"), 10, "version: 3");
   const size_t at = text.find("yaw_blend_deg:");
   ASSERT_NE(at, std::string::npos);
   text.erase(at, text.find('\n', at) + 1 - at);
@@ -884,8 +886,20 @@ TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
   expect_rejected("garbage.yml", "this is : not [ a model", "");
   expect_rejected("format.yml", replaced("headloc-pose-model", "headloc-skin-model"),
                   "format 'headloc-skin-model'");
-  expect_rejected("version.yml", replaced("version: 4", "version: 5"), "version 5");
-  expect_rejected("version0.yml", replaced("version: 4", "version: 0"), "version 0");
+  expect_rejected("version.yml", replaced("version: 5", "version: 6"), "version 6");
+  expect_rejected("version0.yml", replaced("version: 5", "version: 0"), "version 0");
+  {
+    const size_t at = text.find("unfamiliar_kernel:");
+    ASSERT_NE(at, std::string::npos);
+    const size_t end = text.find('\n', at) + 1;
+    std::string none = text, high = text, negative = text;
+    none.erase(at, end - at);
+    high.replace(at, end - at, "unfamiliar_kernel: 1.5\n");
+    negative.replace(at, end - at, "unfamiliar_kernel: -0.1\n");
+    expect_rejected("unfamiliar_none.yml", none, "unfamiliar_kernel");
+    expect_rejected("unfamiliar_high.yml", high, "unfamiliar_kernel");
+    expect_rejected("unfamiliar_negative.yml", negative, "unfamiliar_kernel");
+  }
   expect_rejected("symmetry.yml", replaced("symmetry: 0", "symmetry: 1"), "features.symmetry");
   expect_rejected("regressor.yml", replaced("regressor: svr", "regressor: tree"),
                   "regressor 'tree'");
@@ -1224,6 +1238,60 @@ TEST(PoseEstimator, EstimatesFromImagesAndSaysNothingWithoutDepth) {
   const cv::Mat none(v.scene.disparity.size(), CV_32F,
                      cv::Scalar(std::numeric_limits<double>::infinity()));
   EXPECT_FALSE(est.estimate(none, {}, v.scene.left, v.center_true));
+}
+
+}  // namespace
+}  // namespace headloc
+
+namespace headloc {
+namespace {
+
+// The floor of the nearest centre's kernel (file version 5): the calibration faces are at or
+// above it; a window under it gets the largest sigma in every angle, its angles unchanged (the
+// shipped model's flat grey window:
+// ShippedModelIsLessConfidentAboutPoorlyMeasuredAndUnfamiliarHeads). Version 4 files have no floor.
+TEST(PoseModel, AWindowUnlikeEveryCalibrationFaceGetsTheLargestSigma) {
+  const Tiny& t = small_model(PoseRegressor::kKernelRidge);
+  const double floor = t.model.unfamiliar_kernel();
+  ASSERT_GT(floor, 0.0);
+  ASSERT_LT(floor, 1.0);
+  const PoseSample* ordinary = nullptr;  // a calibration sample that is not a centre
+  for (const PoseSample& s : t.calibration) {
+    const double k = t.model.nearest_centre_kernel(s.features);
+    EXPECT_GE(k, floor * (1 - 1e-4));
+    if (k < 0.99 && ordinary == nullptr) ordinary = &s;
+  }
+  ASSERT_NE(ordinary, nullptr);
+  const PoseEstimate e =
+      t.model.predict(ordinary->features, ordinary->depth_m, ordinary->measured_share);
+  const fs::path p = temp_dir() / "floor.yml";
+  t.model.write(p);
+  const std::string text = read_text(p);
+  const size_t at = text.find("unfamiliar_kernel:");
+  ASSERT_NE(at, std::string::npos);
+  const size_t end = text.find('\n', at) + 1;
+  std::string raised = text;
+  raised.replace(at, end - at, "unfamiliar_kernel: 0.995\n");
+  write_text(p, raised);
+  const PoseModel strict = PoseModel::read(p);
+  const PoseEstimate es =
+      strict.predict(ordinary->features, ordinary->depth_m, ordinary->measured_share);
+  std::string v4_text = text;
+  v4_text.erase(at, end - at);
+  v4_text.replace(v4_text.find("version: 5"), 10, "version: 4");
+  write_text(p, v4_text);
+  const PoseModel v4 = PoseModel::read(p);
+  EXPECT_EQ(v4.unfamiliar_kernel(), 0.0);
+  const PoseEstimate e4 =
+      v4.predict(ordinary->features, ordinary->depth_m, ordinary->measured_share);
+  for (int a = 0; a < 3; ++a) {
+    EXPECT_LT(e.sigma_deg[a], 180.0) << a;
+    EXPECT_EQ(es.sigma_deg[a], 180.0) << a;  // under the raised floor
+    EXPECT_LT(es.confidence[a], 0.05) << a;
+    EXPECT_EQ(es.angles_deg[a], e.angles_deg[a]) << a;
+    EXPECT_EQ(e4.sigma_deg[a], e.sigma_deg[a]) << a;  // above the floor: no change
+    EXPECT_EQ(e4.angles_deg[a], e.angles_deg[a]) << a;
+  }
 }
 
 }  // namespace

@@ -341,6 +341,24 @@ cv::Mat kernel_matrix(const cv::Mat& z, const cv::Mat& centres, double gamma) {
   return phi;
 }
 
+// The smallest largest-kernel-value of the rows from `first` on (the calibration samples of
+// [training; calibration]) against the m centres that pick_centres took from all the rows, leaving
+// out the rows that are centres themselves (their own kernel is 1).
+double calibration_kernel_floor(const cv::Mat& phi, int first, int m) {
+  std::vector<bool> centre(static_cast<size_t>(phi.rows), false);
+  const int n = std::min(m, phi.rows);
+  for (int i = 0; i < n; ++i) {
+    centre[static_cast<size_t>(static_cast<std::int64_t>(i) * phi.rows / n)] = true;
+  }
+  double floor = 1.0;
+  for (int r = first; r < phi.rows; ++r) {
+    if (centre[static_cast<size_t>(r)]) continue;
+    const double* v = phi.ptr<double>(r);
+    floor = std::min(floor, *std::max_element(v, v + m));
+  }
+  return floor < 1.0 ? floor : 0.0;
+}
+
 // Ridge weights for one target column: (Phi' Phi + lambda n I') w = Phi' y, the constant
 // (last) not penalised.
 cv::Mat ridge_solve(const cv::Mat& gram, const cv::Mat& phi_y, double lambda, int n) {
@@ -651,6 +669,9 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
   krr_gamma_ = best.gamma;
   krr_centres_ = pick_centres(z_all, options.centres);
   phi = kernel_matrix(z_all, krr_centres_, krr_gamma_);
+  unfamiliar_kernel_ = calibration_kernel_floor(phi, z.rows, krr_centres_.rows);
+  say("unfamiliar window: nearest centre's kernel under " + str(unfamiliar_kernel_) +
+      " (the least of the calibration samples)");
   cv::Mat phi_y;
   cv::mulTransposed(phi, gram, true);
   cv::gemm(phi, y_all, 1.0, cv::noArray(), 0.0, phi_y, cv::GEMM_1_T);
@@ -704,6 +725,14 @@ cv::Mat PoseModel::kernel_row(const cv::Mat& z) const {
   pose_rbf_row(z.ptr<float>(0), krr_centres_, krr_gamma_, out);
   out[m] = 1.0;
   return phi;
+}
+
+double PoseModel::nearest_centre_kernel(const cv::Mat& features) const {
+  check_feature_row(features);
+  if (regressor_ != PoseRegressor::kKernelRidge || krr_centres_.empty()) return 1.0;
+  const cv::Mat phi = kernel_row(project(features, nullptr, PoseKernels::kFast));
+  const auto* v = phi.ptr<double>(0);
+  return *std::max_element(v, v + krr_centres_.rows);
 }
 
 bool PoseModel::uses_depth_cells() const {
@@ -901,6 +930,12 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m, double 
       if (all_offset_ >= 0) take(all_offset_, offset.data(), 2);
     }
   }
+  // A window farther from every centre than any calibration face: the model does not know it.
+  bool unfamiliar = false;
+  if (unfamiliar_kernel_ > 0 && !phi.empty()) {
+    const double* p = phi.ptr<double>(0);
+    unfamiliar = *std::max_element(p, p + krr_centres_.rows) < unfamiliar_kernel_;
+  }
   for (int a = 0; a < 3; ++a) {
     double v = regressor_ == PoseRegressor::kKernelRidge
                    ? angle[static_cast<size_t>(a)]
@@ -919,7 +954,8 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m, double 
     for (int j = 0; j < kConfidenceTerms; ++j) {
       ln_sigma += confidence_coeffs_.at<double>(a, j) * t[static_cast<size_t>(j)];
     }
-    const double sigma = std::clamp(std::exp(ln_sigma), kMinSigmaDeg, kMaxSigmaDeg);
+    const double sigma =
+        unfamiliar ? kMaxSigmaDeg : std::clamp(std::exp(ln_sigma), kMinSigmaDeg, kMaxSigmaDeg);
     e.sigma_deg[a] = sigma;
     e.confidence[a] = std::erf(kPoseWithinDeg / (sigma * std::sqrt(2.0)));
   }
@@ -947,6 +983,7 @@ void PoseModel::write(const std::filesystem::path& path) const {
     fs << "reconstruction_median" << reconstruction_median_;
     fs << "target_scale_deg" << target_scale_deg_;
     fs << "confidence_coeffs" << confidence_coeffs_;
+    fs << "unfamiliar_kernel" << unfamiliar_kernel_;  // version 5
     if (regressor_ == PoseRegressor::kKernelRidge) {
       fs << "regressor"
          << "krr";
@@ -1122,6 +1159,13 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
     }
     if (!(m.reconstruction_median_ > 0) || !(m.target_scale_deg_ > 0)) {
       throw bad("'reconstruction_median' and 'target_scale_deg' must be > 0");
+    }
+    if (version >= 5) {
+      if (fs["unfamiliar_kernel"].empty()) throw bad("has no 'unfamiliar_kernel' (version 5)");
+      fs["unfamiliar_kernel"] >> m.unfamiliar_kernel_;
+      if (!(m.unfamiliar_kernel_ >= 0 && m.unfamiliar_kernel_ < 1)) {
+        throw bad("'unfamiliar_kernel' must be in [0, 1)");
+      }
     }
     for (const cv::Mat* mat : {&m.feature_mean_, &m.feature_scale_, &m.pca_mean_, &m.eigenvectors_,
                                &m.component_scale_, &m.confidence_coeffs_}) {

@@ -44,7 +44,7 @@ namespace headloc {
 // Version 2 adds `regressor` (svr or krr) and the kernel ridge fields, 3 the yaw experts, 4 the
 // width of their blend (`yaw_blend_deg`; version 3 files blend over kYawBlendDeg); versions 1..3
 // are still read.
-inline constexpr int kPoseModelVersion = 4;
+inline constexpr int kPoseModelVersion = 5;
 inline constexpr const char* kPoseModelFormat = "headloc-pose-model";
 inline constexpr double kPoseWithinDeg = 10.0;  // the seed's "correct" threshold
 inline constexpr double kYawBlendDeg = 10.0;    // version 3's width of the experts' takeover
@@ -190,6 +190,8 @@ class PoseModel {
   double yaw_takeover_deg() const { return yaw_takeover_deg_; }
   // The width of the experts' blend around the takeover, degrees (version 3 files: kYawBlendDeg).
   double yaw_blend_deg() const { return yaw_blend_deg_; }
+  // Windows whose nearest_centre_kernel is under this get the largest sigma (0: no such floor).
+  double unfamiliar_kernel() const { return unfamiliar_kernel_; }
   bool yaw_gated() const { return !krr_yaw_gate_.empty(); }
   // Window alignment (PoseTrainOptions::window_alignment): predict() fills window_offset_m.
   bool aligns() const { return !krr_offset_.empty(); }
@@ -207,6 +209,10 @@ class PoseModel {
   // predict(features, ...).window_offset_m alone (the estimator's first look), without the
   // PCA residual, the angles and the confidence; 0 for a model that does not align.
   cv::Vec2d predict_window_offset(const cv::Mat& features) const;
+  // The largest kernel value exp(-gamma |z - c_j|^2) over the kernel ridge's centres for a feature
+  // row: near 1 for a window like a training sample, near 0 for one unlike all of them; 1 for a
+  // model without centres (SVR).
+  double nearest_centre_kernel(const cv::Mat& features) const;
 
  private:
   // Standardise, project, scale: 1 x k CV_32F; reconstruction (optional): the PCA residual.
@@ -251,8 +257,12 @@ class PoseModel {
   cv::Mat pca_mean_, eigenvectors_;       // 1 x n, k x n CV_32F
   cv::Mat component_scale_;               // 1 x k CV_32F: 1 / sqrt(mean kept eigenvalue)
   double reconstruction_median_ = 1.0;    // of the training samples
-  double target_scale_deg_ = 30.0;        // the regressors predict angle / this
-  cv::Mat confidence_coeffs_;             // 3 x 4 CV_64F, rows yaw, pitch, roll
+  // The smallest nearest_centre_kernel of the calibration samples that are not centres (file
+  // version 5; 0: none, as version 1-4 files): a window below it is unlike every calibration face,
+  // and its angles get the largest sigma (confidence near 0).
+  double unfamiliar_kernel_ = 0.0;
+  double target_scale_deg_ = 30.0;  // the regressors predict angle / this
+  cv::Mat confidence_coeffs_;       // 3 x 4 CV_64F, rows yaw, pitch, roll
   PoseRegressor regressor_ = PoseRegressor::kSvr;
   std::array<cv::Ptr<cv::ml::SVM>, 3> svm_;
   double krr_gamma_ = 0.0;
