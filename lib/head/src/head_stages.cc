@@ -778,129 +778,148 @@ std::optional<HeadMeasurements> measure_centre_reference(const MeasureInput& in,
 
 namespace {
 
-// measure_relief with the plain pixel loop (the reference) or the fast one. The fast one takes
-// the fit pixels and the interior by row spans (ellipse_row_span), and the surface test of each
-// pixel once, from a mask of the box grown by the edge margin, instead of five times; du, dv and
-// rho^2 only where all five pass. The same pixels in the same order, the same sums.
-void measure_relief_impl(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m,
-                         bool plain) {
-  const cv::Mat& disparity = in.disparity;
-  const HeadLocatorOptions& o = in.options;
+// The normal equations of the relief fit, d = c0 + c1 du + c2 dv + c3 rho^2, over the interior
+// pixels of the surface, and sum d^2 for the residual.
+struct ReliefSums {
   Eigen::Matrix4d ata = Eigen::Matrix4d::Zero();
   Eigen::Vector4d atb = Eigen::Vector4d::Zero();
   double sum_dd = 0;
-  int fit_n = 0;
-  m.fit_pixels.clear();
-  const double d_surface = in.cam.fb / m.z_surface;
-  const double d_tol = d_surface - in.cam.fb / (m.z_surface + 0.5 * o.slice_thickness_m);
+  int n = 0;
+};
+
+// The surface of the relief fit: measured disparities within half a slice of the face's.
+struct ReliefSurface {
+  double d_surface = 0, d_tol = 0;
+  ReliefSurface(const MeasureInput& in, const HeadMeasurements& m)
+      : d_surface(in.cam.fb / m.z_surface),
+        d_tol(d_surface - in.cam.fb / (m.z_surface + 0.5 * in.options.slice_thickness_m)) {}
+};
+
+// The plain pixel loop (the reference): fit pixels and the interior by rho^2 per pixel, the
+// surface test five times per interior pixel.
+ReliefSums relief_sums_plain(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m) {
+  const cv::Mat& disparity = in.disparity;
+  const ReliefSurface sf(in, m);
   const auto in_surface = [&](int uu, int vv) {
     if (uu < 0 || vv < 0 || uu >= disparity.cols || vv >= disparity.rows) return false;
     const float dd = disparity.at<float>(vv, uu);
-    return valid_disparity(dd) && std::abs(static_cast<double>(dd) - d_surface) <= d_tol;
+    return valid_disparity(dd) && std::abs(static_cast<double>(dd) - sf.d_surface) <= sf.d_tol;
   };
-  const int e = o.relief_edge_margin_px;
-  const auto add = [&](const float* d, int u, double du, double dv) {
-    const double rho2 = du * du + dv * dv;
-    const Eigen::Vector4d row(1.0, du, dv, rho2);
-    const double dd = static_cast<double>(d[u]);
-    ata.noalias() += row * row.transpose();
-    atb += row * dd;
-    sum_dd += dd * dd;
-    ++fit_n;
-  };
-  plain = plain || !(m.rx > 0 && m.ry > 0) || box.empty();
-  if (plain) {
-    for (int v = box.y; v < box.br().y; ++v) {
-      const float* d = disparity.ptr<float>(v);
-      const double dv = (v - m.centre.y) / m.ry;
-      for (int u = box.x; u < box.br().x; ++u) {
-        const double du = (u - m.centre.x) / m.rx;
-        const double rho2 = du * du + dv * dv;
-        if (rho2 <= 0.95 * 0.95) m.fit_pixels.emplace_back(u, v);
-        if (rho2 > 0.85 * 0.85) continue;
-        // Interior pixels only: block matching blurs depth edges over half a block, which would
-        // make a flat board look convex.
-        if (!in_surface(u, v) || !in_surface(u - e, v) || !in_surface(u + e, v) ||
-            !in_surface(u, v - e) || !in_surface(u, v + e)) {
-          continue;
-        }
-        add(d, u, du, dv);
-      }
-    }
-  } else {
-    // The surface test over the box grown by e (0 outside the image).
-    const int gx = box.x - e, gy = box.y - e, gw = box.width + 2 * e, gh = box.height + 2 * e;
-    std::vector<std::uint8_t> surface(static_cast<size_t>(gw) * static_cast<size_t>(gh), 0);
-    for (int y = std::max(gy, 0); y < std::min(gy + gh, disparity.rows); ++y) {
-      const float* __restrict d = disparity.ptr<float>(y);
-      std::uint8_t* __restrict srow =
-          &surface[static_cast<size_t>(y - gy) * static_cast<size_t>(gw)];
-      for (int u = std::max(gx, 0); u < std::min(gx + gw, disparity.cols); ++u) {
-        const float dd = d[u];
-        // valid_disparity(dd) && |dd - d_surface| <= d_tol, without a branch
-        srow[u - gx] = static_cast<std::uint8_t>(
-            static_cast<int>(std::isfinite(dd)) & static_cast<int>(dd > 0.0f) &
-            static_cast<int>(std::abs(static_cast<double>(dd) - d_surface) <= d_tol));
-      }
-    }
-    const auto at = [&](int u, int v) {
-      return surface[static_cast<size_t>(v - gy) * static_cast<size_t>(gw) +
-                     static_cast<size_t>(u - gx)] != 0;
-    };
-    m.fit_pixels.reserve(static_cast<size_t>(box.area()));
-    // add()'s sums in registers (Eigen's outer product kept them in memory, each pixel's adds
-    // waiting on the previous stores): the same products row_i row_j added in the same order.
-    double a00 = 0, a01 = 0, a02 = 0, a03 = 0, a11 = 0, a12 = 0, a13 = 0, a22 = 0, a23 = 0, a33 = 0,
-           b0 = 0, b1 = 0, b2 = 0, b3 = 0;
-    for (int v = box.y; v < box.br().y; ++v) {
-      const float* d = disparity.ptr<float>(v);
-      const double dv = (v - m.centre.y) / m.ry;
-      const double dv2 = dv * dv;
-      int fa = 0, fb = -1;
-      if (!ellipse_row_span(m.centre.x, m.rx, dv2, 0.95 * 0.95, box.x, box.br().x, &fa, &fb)) {
-        continue;  // the interior lies inside the fit span
-      }
-      for (int u = fa; u <= fb; ++u) m.fit_pixels.emplace_back(u, v);
-      int ia = 0, ib = -1;
-      if (!ellipse_row_span(m.centre.x, m.rx, dv2, 0.85 * 0.85, box.x, box.br().x, &ia, &ib)) {
+  const int e = in.options.relief_edge_margin_px;
+  ReliefSums r;
+  for (int v = box.y; v < box.br().y; ++v) {
+    const float* d = disparity.ptr<float>(v);
+    const double dv = (v - m.centre.y) / m.ry;
+    for (int u = box.x; u < box.br().x; ++u) {
+      const double du = (u - m.centre.x) / m.rx;
+      const double rho2 = du * du + dv * dv;
+      if (rho2 <= 0.95 * 0.95) m.fit_pixels.emplace_back(u, v);
+      if (rho2 > 0.85 * 0.85) continue;
+      // Interior pixels only: block matching blurs depth edges over half a block, which would
+      // make a flat board look convex.
+      if (!in_surface(u, v) || !in_surface(u - e, v) || !in_surface(u + e, v) ||
+          !in_surface(u, v - e) || !in_surface(u, v + e)) {
         continue;
       }
-      for (int u = ia; u <= ib; ++u) {
-        if (!at(u, v) || !at(u - e, v) || !at(u + e, v) || !at(u, v - e) || !at(u, v + e)) {
-          continue;
-        }
-        const double du = (u - m.centre.x) / m.rx;
-        const double rho2 = du * du + dv * dv;
-        const double dd = static_cast<double>(d[u]);
-        a00 += 1.0;  // row_0 = 1
-        a01 += du;
-        a02 += dv;
-        a03 += rho2;
-        a11 += du * du;
-        a12 += du * dv;
-        a13 += du * rho2;
-        a22 += dv * dv;
-        a23 += dv * rho2;
-        a33 += rho2 * rho2;
-        b0 += dd;
-        b1 += du * dd;
-        b2 += dv * dd;
-        b3 += rho2 * dd;
-        sum_dd += dd * dd;
-        ++fit_n;
-      }
+      const Eigen::Vector4d row(1.0, du, dv, rho2);
+      const double dd = static_cast<double>(d[u]);
+      r.ata.noalias() += row * row.transpose();
+      r.atb += row * dd;
+      r.sum_dd += dd * dd;
+      ++r.n;
     }
-    ata << a00, a01, a02, a03, a01, a11, a12, a13, a02, a12, a22, a23, a03, a13, a23, a33;
-    atb << b0, b1, b2, b3;
   }
+  return r;
+}
+
+// The fast loop: the fit pixels and the interior by row spans (ellipse_row_span), and the surface
+// test of each pixel once, from a mask of the box grown by the edge margin; du, dv and rho^2 only
+// where all five pass. The same pixels in the same order, the same sums. Needs rx, ry > 0.
+ReliefSums relief_sums_fast(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m) {
+  const cv::Mat& disparity = in.disparity;
+  const ReliefSurface sf(in, m);
+  const int e = in.options.relief_edge_margin_px;
+  // The surface test over the box grown by e (0 outside the image).
+  const int gx = box.x - e, gy = box.y - e, gw = box.width + 2 * e, gh = box.height + 2 * e;
+  std::vector<std::uint8_t> surface(static_cast<size_t>(gw) * static_cast<size_t>(gh), 0);
+  for (int y = std::max(gy, 0); y < std::min(gy + gh, disparity.rows); ++y) {
+    const float* __restrict d = disparity.ptr<float>(y);
+    std::uint8_t* __restrict srow = &surface[static_cast<size_t>(y - gy) * static_cast<size_t>(gw)];
+    for (int u = std::max(gx, 0); u < std::min(gx + gw, disparity.cols); ++u) {
+      const float dd = d[u];
+      // valid_disparity(dd) && |dd - d_surface| <= d_tol, without a branch
+      srow[u - gx] = static_cast<std::uint8_t>(
+          static_cast<int>(std::isfinite(dd)) & static_cast<int>(dd > 0.0f) &
+          static_cast<int>(std::abs(static_cast<double>(dd) - sf.d_surface) <= sf.d_tol));
+    }
+  }
+  const auto at = [&](int u, int v) {
+    return surface[static_cast<size_t>(v - gy) * static_cast<size_t>(gw) +
+                   static_cast<size_t>(u - gx)] != 0;
+  };
+  m.fit_pixels.reserve(static_cast<size_t>(box.area()));
+  // The plain loop's sums in registers (Eigen's outer product kept them in memory, each pixel's
+  // adds waiting on the previous stores): the same products row_i row_j added in the same order.
+  double a00 = 0, a01 = 0, a02 = 0, a03 = 0, a11 = 0, a12 = 0, a13 = 0, a22 = 0, a23 = 0, a33 = 0,
+         b0 = 0, b1 = 0, b2 = 0, b3 = 0;
+  ReliefSums r;
+  for (int v = box.y; v < box.br().y; ++v) {
+    const float* d = disparity.ptr<float>(v);
+    const double dv = (v - m.centre.y) / m.ry;
+    const double dv2 = dv * dv;
+    int fa = 0, fb = -1;
+    if (!ellipse_row_span(m.centre.x, m.rx, dv2, 0.95 * 0.95, box.x, box.br().x, &fa, &fb)) {
+      continue;  // the interior lies inside the fit span
+    }
+    for (int u = fa; u <= fb; ++u) m.fit_pixels.emplace_back(u, v);
+    int ia = 0, ib = -1;
+    if (!ellipse_row_span(m.centre.x, m.rx, dv2, 0.85 * 0.85, box.x, box.br().x, &ia, &ib)) {
+      continue;
+    }
+    for (int u = ia; u <= ib; ++u) {
+      if (!at(u, v) || !at(u - e, v) || !at(u + e, v) || !at(u, v - e) || !at(u, v + e)) {
+        continue;
+      }
+      const double du = (u - m.centre.x) / m.rx;
+      const double rho2 = du * du + dv * dv;
+      const double dd = static_cast<double>(d[u]);
+      a00 += 1.0;  // row_0 = 1
+      a01 += du;
+      a02 += dv;
+      a03 += rho2;
+      a11 += du * du;
+      a12 += du * dv;
+      a13 += du * rho2;
+      a22 += dv * dv;
+      a23 += dv * rho2;
+      a33 += rho2 * rho2;
+      b0 += dd;
+      b1 += du * dd;
+      b2 += dv * dd;
+      b3 += rho2 * dd;
+      r.sum_dd += dd * dd;
+      ++r.n;
+    }
+  }
+  r.ata << a00, a01, a02, a03, a01, a11, a12, a13, a02, a12, a22, a23, a03, a13, a23, a33;
+  r.atb << b0, b1, b2, b3;
+  return r;
+}
+
+// measure_relief with the plain pixel loop (the reference) or the fast one, then the fit.
+void measure_relief_impl(const MeasureInput& in, const cv::Rect& box, HeadMeasurements& m,
+                         bool plain) {
+  m.fit_pixels.clear();
+  plain = plain || !(m.rx > 0 && m.ry > 0) || box.empty();
+  const ReliefSums r = plain ? relief_sums_plain(in, box, m) : relief_sums_fast(in, box, m);
   m.relief_fitted = false;
-  if (fit_n < 12) return;
-  const Eigen::LDLT<Eigen::Matrix4d> ldlt(ata);
+  if (r.n < 12) return;
+  const Eigen::LDLT<Eigen::Matrix4d> ldlt(r.ata);
   if (ldlt.info() != Eigen::Success || !ldlt.isPositive() ||
       ldlt.vectorD().minCoeff() <= 1e-12 * std::max(1.0, ldlt.vectorD().maxCoeff())) {
     return;  // singular normal equations (a line of pixels, a degenerate ellipse)
   }
-  const Eigen::Vector4d coef = ldlt.solve(atb);
+  const Eigen::Vector4d coef = ldlt.solve(r.atb);
   const double inv33 = ldlt.solve(Eigen::Vector4d(0, 0, 0, 1))[3];
   m.relief_fitted = true;
   for (int i = 0; i < 4; ++i) m.coef[i] = coef[i];
@@ -908,8 +927,8 @@ void measure_relief_impl(const MeasureInput& in, const cv::Rect& box, HeadMeasur
   const double relief_px = -coef[3];
   m.relief_m = relief_px * m.z_surface * m.z_surface / in.cam.fb;
   // Its significance: k over its standard error (residual variance times (A^T A)^-1_33).
-  const double ssr = sum_dd - coef.dot(atb);
-  const double sigma2 = std::max(ssr, 0.0) / std::max(1, fit_n - 4);
+  const double ssr = r.sum_dd - coef.dot(r.atb);
+  const double sigma2 = std::max(ssr, 0.0) / std::max(1, r.n - 4);
   m.relief_t = relief_px / std::sqrt(std::max(sigma2 * inv33, 1e-12));
 }
 

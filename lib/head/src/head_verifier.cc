@@ -421,6 +421,90 @@ void write_head_verifier(const std::filesystem::path& path, const HeadVerifier& 
   });
 }
 
+namespace {
+
+// One tree of the boosted part: its node lists (integers or numbers, each a list).
+VerifierTree read_tree(const cv::FileNode& tn, const std::filesystem::path& path) {
+  if (!tn.isMap()) throw FileError(path, "key 'trees' must hold maps");
+  const auto list = [&](const char* key, bool integers) {
+    std::vector<double> v;
+    const cv::FileNode l = tn[key];
+    if (l.empty() || !l.isSeq()) {
+      throw FileError(path, std::string("a tree misses its list '") + key + "'");
+    }
+    for (const cv::FileNode& e : l) {
+      if (integers ? !e.isInt() : (!e.isReal() && !e.isInt())) {
+        throw FileError(path, std::string("tree '") + key + "' must hold " +
+                                  (integers ? "integers" : "numbers"));
+      }
+      v.push_back(static_cast<double>(e));
+    }
+    return v;
+  };
+  const auto ints = [&](const char* key) {
+    const std::vector<double> v = list(key, true);
+    return std::vector<int>(v.begin(), v.end());
+  };
+  VerifierTree t;
+  t.feature = ints("feature");
+  t.left = ints("left");
+  t.right = ints("right");
+  t.threshold = list("threshold", false);
+  t.value = list("value", false);
+  return t;
+}
+
+// The 'features' list checked against this build's names for the format; returns their count.
+size_t read_feature_count(const cv::FileNode& root, const std::filesystem::path& path,
+                          int format_version) {
+  const cv::FileNode features = root["features"];
+  if (features.empty() || !features.isSeq()) {
+    throw FileError(path, "missing key 'features' (the list of feature names)");
+  }
+  std::vector<std::string> names;
+  for (const cv::FileNode& e : features) {
+    if (!e.isString()) throw FileError(path, "key 'features' must hold names only");
+    names.push_back(static_cast<std::string>(e));
+  }
+  const std::vector<std::string>& all = head_verifier_feature_names();
+  // Format 3 takes either list (the bands are what it adds).
+  const bool short_list = format_version == 1 ||
+                          (format_version == 3 && names.size() == HeadVerifier::kFormat1Features);
+  const std::vector<std::string> expected(
+      all.begin(), all.begin() + static_cast<std::ptrdiff_t>(
+                                     short_list ? HeadVerifier::kFormat1Features : all.size()));
+  if (names != expected) {
+    std::string want;
+    for (const std::string& n : expected) want += (want.empty() ? "" : ", ") + n;
+    throw FileError(path, "key 'features' lists " + std::to_string(names.size()) +
+                              " features that differ from this build's " +
+                              std::to_string(expected.size()) + " of format " +
+                              std::to_string(format_version) + " (" + want + ")");
+  }
+  return expected.size();
+}
+
+// Format 3's thresholds per depth band (refused in older formats).
+void read_bands(const cv::FileNode& root, const std::filesystem::path& path, int format_version,
+                HeadVerifier& m) {
+  const bool has_bands = !root["band_upper_depth_m"].empty() || !root["band_thresholds"].empty();
+  if (format_version < 3 && has_bands) {
+    throw FileError(path, "keys 'band_upper_depth_m' and 'band_thresholds' need format_version " +
+                              std::to_string(HeadVerifier::kFormatVersion));
+  }
+  if (format_version == 3) {
+    const cv::FileNode t = root["band_thresholds"];
+    if (t.empty() || !t.isSeq() || t.size() < 2) {
+      throw FileError(path, "key 'band_thresholds' must be a list of at least 2 numbers");
+    }
+    m.band_thresholds = read_numbers(root, path, "band_thresholds", t.size(), "one per band");
+    m.band_upper_depth_m = read_numbers(root, path, "band_upper_depth_m",
+                                        m.band_thresholds.size() - 1, "one fewer than bands");
+  }
+}
+
+}  // namespace
+
 HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem::path& path) {
   HeadVerifier m;
   cv::FileStorage fs;
@@ -448,93 +532,21 @@ HeadVerifier parse_head_verifier(const std::string& yaml, const std::filesystem:
                                 ", this build reads 1 to " +
                                 std::to_string(HeadVerifier::kFormatVersion));
     }
-    const cv::FileNode features = root["features"];
-    if (features.empty() || !features.isSeq()) {
-      throw FileError(path, "missing key 'features' (the list of feature names)");
-    }
-    std::vector<std::string> names;
-    for (const cv::FileNode& e : features) {
-      if (!e.isString()) throw FileError(path, "key 'features' must hold names only");
-      names.push_back(static_cast<std::string>(e));
-    }
-    const std::vector<std::string>& all = head_verifier_feature_names();
-    // Format 3 takes either list (the bands are what it adds).
-    const bool short_list = format_version == 1 ||
-                            (format_version == 3 && names.size() == HeadVerifier::kFormat1Features);
-    const std::vector<std::string> expected(
-        all.begin(), all.begin() + static_cast<std::ptrdiff_t>(
-                                       short_list ? HeadVerifier::kFormat1Features : all.size()));
-    if (names != expected) {
-      std::string want;
-      for (const std::string& n : expected) want += (want.empty() ? "" : ", ") + n;
-      throw FileError(path, "key 'features' lists " + std::to_string(names.size()) +
-                                " features that differ from this build's " +
-                                std::to_string(expected.size()) + " of format " +
-                                std::to_string(format_version) + " (" + want + ")");
-    }
-    m.mean = read_numbers(root, path, "mean", expected.size());
-    m.scale = read_numbers(root, path, "scale", expected.size());
-    m.weights = read_numbers(root, path, "weights", expected.size());
+    const size_t n_features = read_feature_count(root, path, format_version);
+    m.mean = read_numbers(root, path, "mean", n_features);
+    m.scale = read_numbers(root, path, "scale", n_features);
+    m.weights = read_numbers(root, path, "weights", n_features);
     m.bias = read_number(root, path, "bias");
     const cv::FileNode trees = root["trees"];
     if (trees.empty() || !trees.isSeq()) {
       throw FileError(path, "missing key 'trees' (a list, empty for none)");
     }
-    for (const cv::FileNode& tn : trees) {
-      if (!tn.isMap()) throw FileError(path, "key 'trees' must hold maps");
-      VerifierTree t;
-      const auto ints = [&](const char* key) {
-        std::vector<int> v;
-        const cv::FileNode l = tn[key];
-        if (l.empty() || !l.isSeq()) {
-          throw FileError(path, std::string("a tree misses its list '") + key + "'");
-        }
-        for (const cv::FileNode& e : l) {
-          if (!e.isInt())
-            throw FileError(path, std::string("tree '") + key + "' must hold integers");
-          v.push_back(static_cast<int>(e));
-        }
-        return v;
-      };
-      const auto reals = [&](const char* key) {
-        std::vector<double> v;
-        const cv::FileNode l = tn[key];
-        if (l.empty() || !l.isSeq()) {
-          throw FileError(path, std::string("a tree misses its list '") + key + "'");
-        }
-        for (const cv::FileNode& e : l) {
-          if (!e.isReal() && !e.isInt()) {
-            throw FileError(path, std::string("tree '") + key + "' must hold numbers");
-          }
-          v.push_back(static_cast<double>(e));
-        }
-        return v;
-      };
-      t.feature = ints("feature");
-      t.left = ints("left");
-      t.right = ints("right");
-      t.threshold = reals("threshold");
-      t.value = reals("value");
-      m.trees.push_back(std::move(t));
-    }
+    for (const cv::FileNode& tn : trees) m.trees.push_back(read_tree(tn, path));
     m.platt_a = read_number(root, path, "platt_a");
     m.platt_b = read_number(root, path, "platt_b");
     m.threshold = read_number(root, path, "threshold");
     m.target_false_heads_per_frame = read_number(root, path, "target_false_heads_per_frame");
-    const bool has_bands = !root["band_upper_depth_m"].empty() || !root["band_thresholds"].empty();
-    if (format_version < 3 && has_bands) {
-      throw FileError(path, "keys 'band_upper_depth_m' and 'band_thresholds' need format_version " +
-                                std::to_string(HeadVerifier::kFormatVersion));
-    }
-    if (format_version == 3) {
-      const cv::FileNode t = root["band_thresholds"];
-      if (t.empty() || !t.isSeq() || t.size() < 2) {
-        throw FileError(path, "key 'band_thresholds' must be a list of at least 2 numbers");
-      }
-      m.band_thresholds = read_numbers(root, path, "band_thresholds", t.size(), "one per band");
-      m.band_upper_depth_m = read_numbers(root, path, "band_upper_depth_m",
-                                          m.band_thresholds.size() - 1, "one fewer than bands");
-    }
+    read_bands(root, path, format_version, m);
     const cv::FileNode prov = root["provenance"];
     if (!prov.empty() && prov.isMap()) {
       for (const cv::FileNode& e : prov) {

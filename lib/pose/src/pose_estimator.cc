@@ -589,6 +589,48 @@ OffsetChoice choose_window_offset(const cv::Mat& phi, const cv::Mat& gram, const
   return best;
 }
 
+// The gamma search of the kernel ridge on the training centres: the best gamma and its lambdas
+// by the sum of the angles' calibration MAEs; with the experts or the alignment, also that gamma's
+// basis of the training and calibration samples and its Gram matrix, kept from the search (the
+// same matrices as computing them again).
+struct GammaSearch {
+  RidgeChoice best;
+  cv::Mat phi, phi_c, gram;
+};
+
+GammaSearch search_gamma(const cv::Mat& z, const cv::Mat& zc, const cv::Mat& y, const cv::Mat& yc,
+                         const PoseTrainOptions& options, double scale_deg,
+                         const std::function<void(const std::string&)>& say) {
+  const cv::Mat centres = pick_centres(z, options.centres);
+  GammaSearch r;
+  RidgeChoice& best = r.best;
+  const bool keep_basis = options.yaw_experts || options.window_alignment;
+  for (double gf : options.gamma_factors) {
+    const double gamma = gf / z.cols;
+    cv::Mat phi_g = kernel_matrix(z, centres, gamma), phi_cg = kernel_matrix(zc, centres, gamma);
+    cv::Mat gram_g;
+    RidgeChoice c = ridge_for_gamma(phi_g, y, phi_cg, yc, options.ridge_grid, scale_deg,
+                                    keep_basis ? &gram_g : nullptr);
+    c.gamma = gamma;
+    say("kernel ridge gamma " + str(gamma) + ": calibration MAE " + str(c.mae[0]) + " / " +
+        str(c.mae[1]) + " / " + str(c.mae[2]) + " deg");
+    if (c.total_mae < best.total_mae) {
+      best = std::move(c);
+      if (keep_basis) {
+        r.phi = phi_g;
+        r.phi_c = phi_cg;
+        r.gram = gram_g;
+      }
+    }
+  }
+  if (keep_basis && r.phi.empty()) {  // no gamma scored (non-finite errors): as before the cache
+    r.phi = kernel_matrix(z, centres, best.gamma);
+    r.phi_c = kernel_matrix(zc, centres, best.gamma);
+    cv::mulTransposed(r.phi, r.gram, true);
+  }
+  return r;
+}
+
 }  // namespace
 
 void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
@@ -599,35 +641,11 @@ void PoseModel::train_kernel_ridge(const cv::Mat& z, const cv::Mat& zc,
                                    const std::function<void(const std::string&)>& say) {
   const cv::Mat y = all_targets(train, target_scale_deg_);
   const cv::Mat yc = all_targets(calibration, target_scale_deg_);
-  const cv::Mat centres = pick_centres(z, options.centres);
-  RidgeChoice best;
-  // The basis of the chosen gamma on the training centres, kept from the search for the experts
-  // and the alignment (the same matrices as computing them again: the training is unchanged).
-  const bool keep_basis = options.yaw_experts || options.window_alignment;
-  cv::Mat phi, phi_c, gram;
-  for (double gf : options.gamma_factors) {
-    const double gamma = gf / z.cols;
-    cv::Mat phi_g = kernel_matrix(z, centres, gamma), phi_cg = kernel_matrix(zc, centres, gamma);
-    cv::Mat gram_g;
-    RidgeChoice c = ridge_for_gamma(phi_g, y, phi_cg, yc, options.ridge_grid, target_scale_deg_,
-                                    keep_basis ? &gram_g : nullptr);
-    c.gamma = gamma;
-    say("kernel ridge gamma " + str(gamma) + ": calibration MAE " + str(c.mae[0]) + " / " +
-        str(c.mae[1]) + " / " + str(c.mae[2]) + " deg");
-    if (c.total_mae < best.total_mae) {
-      best = std::move(c);
-      if (keep_basis) {
-        phi = phi_g;
-        phi_c = phi_cg;
-        gram = gram_g;
-      }
-    }
-  }
-  if (keep_basis && phi.empty()) {  // no gamma scored (non-finite errors): as before the cache
-    phi = kernel_matrix(z, centres, best.gamma);
-    phi_c = kernel_matrix(zc, centres, best.gamma);
-    cv::mulTransposed(phi, gram, true);
-  }
+  GammaSearch search = search_gamma(z, zc, y, yc, options, target_scale_deg_, say);
+  RidgeChoice& best = search.best;
+  cv::Mat& phi = search.phi;
+  const cv::Mat& phi_c = search.phi_c;
+  cv::Mat& gram = search.gram;
   ExpertChoice experts;
   report.coarse_yaw_mae_deg = best.mae[0];
   if (options.yaw_experts) {
