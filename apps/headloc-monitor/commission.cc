@@ -16,6 +16,7 @@
 #include "headloc/core/floor_geometry.h"
 #include "headloc/core/format.h"
 #include "headloc/core/image_io.h"
+#include "headloc/stereo/disparity_image.h"
 #include "headloc/stereo/rectifier.h"
 
 namespace headloc {
@@ -104,6 +105,32 @@ BackgroundFloor fit_background_floor(const Rig& rig, const BackgroundModel& back
   b.nearest_floor_m = percentile(distances, 0.02);
   b.farthest_floor_m = percentile(distances, 0.98);
   return b;
+}
+
+cv::Mat draw_background_picture(const Rig& rig, const BackgroundModel& background,
+                                const cv::Mat& left_rectified) {
+  cv::Mat full;
+  cv::resize(background.disparity, full, rig.image_size, 0, 0, cv::INTER_NEAREST);
+  float max_d = 0;
+  for (int y = 0; y < background.disparity.rows; ++y) {
+    const float* d = background.disparity.ptr<float>(y);
+    for (int x = 0; x < background.disparity.cols; ++x)
+      if (std::isfinite(d[x])) max_d = std::max(max_d, d[x]);
+  }
+  const float scale = std::max(1.0f, std::ceil(max_d));
+  cv::Mat map = colorize_disparity(full, scale);
+  const double font = std::max(0.5, rig.image_size.width / 1280.0);
+  const std::string label = "learned background from " + std::to_string(background.frames) +
+                            " frames: disparity 0-" + fixed(scale, 0) + " px, black: unknown";
+  cv::putText(map, label, cv::Point(10, static_cast<int>(30 * font)), cv::FONT_HERSHEY_SIMPLEX,
+              font, cv::Scalar(255, 255, 255), 2, cv::LINE_AA);
+  if (left_rectified.empty()) return map;
+  cv::Mat left = left_rectified;
+  if (left.channels() == 1) cv::cvtColor(left, left, cv::COLOR_GRAY2BGR);
+  if (left.size() != map.size()) cv::resize(left, left, map.size());
+  cv::Mat both;
+  cv::hconcat(left, map, both);
+  return both;
 }
 
 bool propose_background_floor(const CommissionOptions& options, const MonitorConfig& config,

@@ -24,6 +24,9 @@ struct CommissionOptions {
   // or the config has one (without it, only a rig with no floor anywhere gets it written).
   bool write_floor = false;
   std::filesystem::path floor_picture;  // the left image with the fitted floor's grid; empty: none
+  // --learn-background: the last learned left image beside the learned background disparity in
+  // colour (unknown points black); empty: none
+  std::filesystem::path background_picture;
   // --learn-background / --print-coverage: the bird's-eye coverage map (coverage.h); empty: none
   std::filesystem::path coverage_picture;
   int locate_hazard_marker = -1;  // marker id, 0..; -1: off
@@ -52,6 +55,12 @@ struct BackgroundFloor {
 BackgroundFloor fit_background_floor(
     const Rig& rig, const BackgroundModel& background,
     const FloorFitOptions& options = background_floor_fit_options());
+
+// The picture of --background-picture: left_rectified (grey or BGR; empty: the map alone) and the
+// background's disparity upsampled to the rig's size, colour-mapped from 0 to the largest known
+// background disparity (written on it), side by side.
+cv::Mat draw_background_picture(const Rig& rig, const BackgroundModel& background,
+                                const cv::Mat& left_rectified);
 
 // After --learn-background: fits, reports, and writes the floor into the rig (with rig.yml.bak)
 // when the rig and the config have none, or with write_floor; else prints the comparison and the

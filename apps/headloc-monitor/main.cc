@@ -84,6 +84,9 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
       "(rig.yml.bak kept)")("floor-picture", po::value<std::string>(),
                             "with --learn-background: PNG of the left image with the fitted "
                             "floor's grid")(
+      "background-picture", po::value<std::string>(),
+      "with --learn-background: PNG of the last learned left image beside the learned "
+      "background disparity in colour")(
       "coverage-picture", po::value<std::string>(),
       "with --learn-background or --print-coverage: PNG of the bird's-eye coverage map (floor "
       "cells seen by both cameras at 0.3, 1.0, 1.8 m, zones, hazard)")(
@@ -122,6 +125,10 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
       "(16 to 256 of A-Z a-z 0-9 . _ ~ -; visible in the process list: prefer "
       "--view-token-file)")("view-token-file", po::value<std::string>(),
                             "a file whose first line is the live view's token")(
+      "view-folder", po::value<std::string>(),
+      "write each live view picture (zones, people, presence footprints, state) as "
+      "DIR/<frame>.jpg; with --view-fps 0 every frame (one handed over while the last is still "
+      "being written is skipped: the names tell)")(
       "view-fps", po::value<double>(&o.view_fps)->default_value(15),
       "live view frames per second at most (0: every frame)")(
       "setup", po::bool_switch(&o.setup),
@@ -146,9 +153,12 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
   if (vm.count("events")) o.events = vm["events"].as<std::string>();
   if (vm.count("record")) o.record = vm["record"].as<std::string>();
   if (vm.count("floor-picture")) o.commission.floor_picture = vm["floor-picture"].as<std::string>();
+  if (vm.count("background-picture"))
+    o.commission.background_picture = vm["background-picture"].as<std::string>();
   if (vm.count("coverage-picture"))
     o.commission.coverage_picture = vm["coverage-picture"].as<std::string>();
   if (vm.count("view-token-file")) o.view_token_file = vm["view-token-file"].as<std::string>();
+  if (vm.count("view-folder")) o.view_folder = vm["view-folder"].as<std::string>();
   if (vm.count("setup-dir")) o.setup_dir = vm["setup-dir"].as<std::string>();
   o.replay_rate_fps = parse_replay_rate(rate);
   o.cameras.camera.format = parse_format(format);

@@ -18,6 +18,7 @@
 #include "coverage_check.h"
 #include "head_perception.h"
 #include "headloc/core/error.h"
+#include "headloc/core/image_io.h"
 #include "headloc/io/replay.h"
 #include "headloc/monitor/config.h"
 #include "headloc/monitor/iso13855.h"
@@ -48,6 +49,8 @@ void MonitorAppOptions::validate() const {
   require_option(commission.locate_hazard_marker < 0 || !learn_background, "--locate-hazard-marker",
                  std::to_string(commission.locate_hazard_marker),
                  "either --locate-hazard-marker or --learn-background, not both");
+  require_option(learn_background || commission.background_picture.empty(), "--background-picture",
+                 commission.background_picture.string(), "only with --learn-background");
   require_option(learn_background || (!commission.write_floor && commission.floor_picture.empty()),
                  commission.write_floor ? "--write-floor" : "--floor-picture", "given",
                  "only with --learn-background");
@@ -87,6 +90,9 @@ void MonitorAppOptions::validate() const {
                  "only with --replay DIR and --replay-rate max (rehearsal: live, the operator "
                  "resets with the Modbus reset coil)");
   require_option(view == "none" || view == "window", "--view", view, "none or window");
+  require_option(view_folder.empty() ||
+                     (!learn_background && !print_coverage && commission.locate_hazard_marker < 0),
+                 "--view-folder", view_folder.string(), "only while the monitor runs");
   LiveViewOptions lo;
   lo.max_fps = view_fps;
   lo.validate();
@@ -252,7 +258,7 @@ int learn_background(const MonitorAppOptions& o, const MonitorConfig& config, co
     if (!r.frame.damage.empty()) continue;  // a damaged frame must not shape the background
     const PerceptionResult p = perception.process(r.frame, SearchPlan{});
     heads_seen += p.heads.size();
-    learner.add(p.disparity);
+    learner.add(presence_disparity(p.disparity, p.disparity_valid, config.presence));
   }
   if (learner.frames() == 0) throw Error("learning the background: no frame was read");
   if (heads_seen > 0)
@@ -263,6 +269,11 @@ int learn_background(const MonitorAppOptions& o, const MonitorConfig& config, co
   write_background(background, config.background);
   out << "background learned from " << learner.frames() << " frames: " << config.background.string()
       << "\n";
+  if (!o.commission.background_picture.empty()) {
+    save_image(o.commission.background_picture,
+               draw_background_picture(rig, background, perception.left_rectified()));
+    out << "background picture: " << o.commission.background_picture.string() << "\n";
+  }
   // The floor from the same depth (commission.h): written into a rig that has none.
   std::unique_ptr<EventLog> events;
   if (!o.events.empty()) events = std::make_unique<EventLog>(o.events);
@@ -316,10 +327,11 @@ struct AppOutputs {
 
 void start_view(const MonitorAppOptions& o, const Monitor& monitor, AppOutputs& a,
                 std::ostream& out) {
-  if (o.view == "window" || o.server_port() >= 0) {
+  if (o.view == "window" || o.server_port() >= 0 || !o.view_folder.empty()) {
     LiveViewOptions lo;
     lo.window = o.view == "window";
     lo.max_fps = o.view_fps;
+    lo.folder = o.view_folder;
     a.view = std::make_unique<LiveView>(live_view_geometry(monitor), lo);
     a.outputs.view = a.view.get();
   }
@@ -544,6 +556,10 @@ int run_monitor_app(const MonitorAppOptions& o, std::ostream& out, const std::at
   if (a.server) a.server->stop();
   if (a.view) a.view->stop();
   print_summary(summary, out);
+  if (a.view && !o.view_folder.empty())
+    out << "live view pictures: " << a.view->written() << " written to " << o.view_folder.string()
+        << " (" << a.view->folder_failures() << " failed, "
+        << a.view->submitted() - a.view->rendered() << " not rendered: replaced by a newer one)\n";
   return summary.camera_lost ? kExitCameraLost : kExitOk;
 }
 

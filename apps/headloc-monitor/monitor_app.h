@@ -51,6 +51,7 @@ struct MonitorAppOptions {
   std::string view_token;                 // the live view's token (--view-token)
   std::filesystem::path view_token_file;  // ... or a file holding it (--view-token-file)
   double view_fps = 15;                   // live view frames per second at most; 0 = every frame
+  std::filesystem::path view_folder;      // write each live view picture there (<frame>.jpg)
   bool exit_on_camera_loss = false;       // a lost camera ends the run (exit 2) instead of
                                           // FAULT and reopening in the process
   // --setup: the setup page (setup.h) on the view server (view_port, or 8080 when -1); the server

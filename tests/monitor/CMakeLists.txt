@@ -84,6 +84,15 @@ headloc_add_test(monitor_commission_test
   DEPS headloc_monitor_app headloc::calib headloc::testing headloc::io headloc::core
   LABELS no_asan)
 
+# The monitor on a real camera (data/oak, docs/monitor.md "A real camera: the OAK-D recording"):
+# the learned background and presence on measured disparities, through run_monitor_app and the
+# real pipeline at 1280x800 (Release pass only).
+headloc_add_test(monitor_oak_test
+  SOURCES oak_monitor_test.cc
+  DEPS headloc_monitor_app headloc::monitor headloc::core opencv_imgcodecs
+       nlohmann_json::nlohmann_json
+  LABELS no_asan)
+
 # The coverage map (issue 15 item 5): on a rendered cell against the renderer's truth, through
 # run_monitor_app (the real pipeline: Release pass only), and the start-up check.
 headloc_add_test(monitor_coverage_test

@@ -213,6 +213,39 @@ TEST(Foreground, TheBlobsDistanceIsItsRankedPointNotAStrayOne) {
   EXPECT_NEAR(r2.blobs[0].closest_distance_m, distance(156, kNearZ), kTol);
 }
 
+TEST(PresenceDisparity, MeasuredOnlyMakesTheInterpolatedPixelsUnknown) {
+  cv::Mat d(3, 4, CV_32F, cv::Scalar(12));
+  cv::Mat valid(3, 4, CV_8U, cv::Scalar(255));
+  valid.at<uchar>(1, 2) = 0;  // filled by the interpolation
+  PresenceOptions o;
+  const cv::Mat plain = presence_disparity(d, valid, o);
+  EXPECT_EQ(plain.data, d.data) << "off: the disparity itself, no copy";
+  o.measured_only = true;
+  const cv::Mat m = presence_disparity(d, valid, o);
+  EXPECT_NE(m.data, d.data) << "the pipeline's buffer is not written";
+  EXPECT_EQ(m.at<float>(1, 2), kInf);
+  EXPECT_EQ(m.at<float>(1, 1), 12.f);
+  EXPECT_EQ(d.at<float>(1, 2), 12.f);
+  EXPECT_EQ(cv::countNonZero(m == kInf), 1);
+  // No mask (a pipeline without one): the disparity as it is.
+  EXPECT_EQ(presence_disparity(d, cv::Mat(), o).data, d.data);
+  EXPECT_THROW(presence_disparity(d, cv::Mat(3, 5, CV_8U, cv::Scalar(1)), o), Error);
+  EXPECT_THROW(presence_disparity(d, cv::Mat(3, 4, CV_32F, cv::Scalar(1)), o), Error);
+  // Learned from measured pixels, a point measured in one frame of three is unknown (the
+  // default min_valid_share 0.5) and one measured in two is known.
+  o.stride = 1;
+  BackgroundLearner l(o);
+  for (int i = 0; i < 3; ++i) {
+    cv::Mat v(3, 4, CV_8U, cv::Scalar(255));
+    if (i > 0) v.at<uchar>(0, 0) = 0;
+    if (i == 0) v.at<uchar>(2, 3) = 0;
+    l.add(presence_disparity(d, v, o));
+  }
+  const BackgroundModel b = l.finish();
+  EXPECT_EQ(b.disparity.at<float>(0, 0), kInf);
+  EXPECT_EQ(b.disparity.at<float>(2, 3), 12.f);
+}
+
 TEST(PresenceOptions, ValidateNamesTheField) {
   PresenceOptions o;
   o.max_height_m = 0.1;

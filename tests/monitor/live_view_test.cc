@@ -6,10 +6,13 @@
 #include <gtest/gtest.h>
 
 #include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <string>
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "../common/temp_dir.h"
 #include "headloc/core/error.h"
 
 namespace headloc {
@@ -195,6 +198,57 @@ TEST(LiveViewThread, FramesBeyondTheRateCapAreSkippedBeforeAnyCopy) {
   EXPECT_THROW(o.validate(), Error);
   o.max_fps = 0;  // every frame
   EXPECT_NO_THROW(o.validate());
+}
+
+TEST(LiveViewFolder, PlainFrameNamesNameThePicturesAndNoNameLeavesTheFolder) {
+  EXPECT_EQ(live_view_file_name("0007", 3), "0007.jpg");
+  EXPECT_EQ(live_view_file_name("cam_2026-12-25.1", 3), "cam_2026-12-25.1.jpg");
+  EXPECT_EQ(live_view_file_name("", 3), "step3.jpg");  // a step without a frame
+  EXPECT_EQ(live_view_file_name("../../etc/passwd", 4), "step4.jpg");
+  EXPECT_EQ(live_view_file_name("a/b", 5), "step5.jpg");
+  EXPECT_EQ(live_view_file_name(".hidden", 6), "step6.jpg");
+  EXPECT_EQ(live_view_file_name("frame 1", 7), "step7.jpg");
+  EXPECT_EQ(live_view_file_name(std::string(65, 'x'), 8), "step8.jpg");
+}
+
+TEST(LiveViewFolder, EveryRenderedPictureIsWrittenTheLastOneAtTheStop) {
+  const std::filesystem::path dir = test::process_temp_dir("live_view_folder") / "views";
+  LiveViewOptions o;
+  o.max_fps = 0;
+  o.folder = dir;  // made by the view
+  LiveView view(geometry(), o);
+  ASSERT_TRUE(view.wants_frames()) << "a folder watches every frame";
+  MonitorStep s = step_in(SafetyState::kStop);
+  s.frame = "0003";
+  view.submit(s, background(), true, 1);
+  view.stop();  // the frame still waiting is written before the thread ends
+  EXPECT_EQ(view.written(), 1u);
+  EXPECT_EQ(view.folder_failures(), 0u);
+  const cv::Mat picture = cv::imread((dir / "0003.jpg").string(), cv::IMREAD_COLOR);
+  ASSERT_EQ(picture.size(), cv::Size(640, 480));
+  const cv::Vec3b banner = picture.at<cv::Vec3b>(5, 630);
+  const cv::Vec3b want = bgr(banner_color(SafetyState::kStop));
+  for (int c = 0; c < 3; ++c) EXPECT_NEAR(banner[c], want[c], 40);
+  EXPECT_FALSE(std::filesystem::exists(dir / "0003.jpg.part"));
+}
+
+TEST(LiveViewFolder, AFolderThatCannotBeMadeIsAClearErrorAndAFailedWriteIsCounted) {
+  const std::filesystem::path base = test::process_temp_dir("live_view_folder_bad");
+  std::ofstream(base / "file") << "not a folder";
+  LiveViewOptions o;
+  o.folder = base / "file";
+  EXPECT_THROW(LiveView(geometry(), o), FileError);
+  o.folder = base / "file" / "below";
+  EXPECT_THROW(LiveView(geometry(), o), FileError);
+  // The folder removed under a running view: the write fails, is counted, the view goes on.
+  o.folder = base / "gone";
+  o.max_fps = 0;
+  LiveView view(geometry(), o);
+  std::filesystem::remove_all(o.folder);
+  view.submit(step_in(SafetyState::kClear), background(), true, 1);
+  view.stop();
+  EXPECT_EQ(view.written(), 0u);
+  EXPECT_EQ(view.folder_failures(), 1u);
 }
 
 TEST(LiveViewThread, AWindowWithoutADisplayIsAClearError) {

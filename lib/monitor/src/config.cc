@@ -489,6 +489,7 @@ constexpr KeySpec kKeys[] = {
   value<&C::presence, &P::min_points_per_cell>("presence.min_points_per_cell", "integer", ">= 1", "points that make a floor cell occupied"),
   value<&C::presence, &P::min_volume_m3>("presence.min_volume_m3", "number", ">= 0", "blob volume that means a person, m³ (0 = presence off)"),
   value<&C::presence, &P::nearest_rank>("presence.nearest_rank", "integer", "[1, 64]", "a blob's distance is that of its nearest_rank-th point nearest the hazard (1 = its nearest point; a blob of fewer points: its nearest)"),
+  value<&C::presence, &P::measured_only>("presence.measured_only", "true/false", "", "learn the background from and find the foreground on measured disparities only, not interpolated ones (off: the sequences' figures; a real outdoor camera needs it, docs/monitor.md)"),
   section("heads", "the head search (docs/head.md step 9); unset keys keep headloc's defaults"),
   value<&C::heads, &HeadSettings::score_threshold>("heads.score_threshold", "number", "[-1, 1]", "score a head candidate of the skin-filtered search needs", kOptional, "0.34"),
   value<&C::heads, &HeadSettings::min_below_fill>("heads.min_below_fill", "number", "[0, 1]", "body test: measured share below the head (0 = off). Read by the hand-set cuts only: the monitor decides with the learned verifier (docs/head.md), where the below fill is one of its features", kOptional, "0.4"),

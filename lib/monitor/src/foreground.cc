@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <sstream>
 
@@ -91,6 +92,18 @@ std::optional<FloorPoint> ranked_nearest_reference(std::vector<FloorPoint> point
   });
   return static_cast<int>(points.size()) >= rank ? points[static_cast<std::size_t>(rank - 1)]
                                                  : points.front();
+}
+
+cv::Mat presence_disparity(const cv::Mat& disparity, const cv::Mat& valid,
+                           const PresenceOptions& options) {
+  if (!options.measured_only || valid.empty() || disparity.empty()) return disparity;
+  if (valid.size() != disparity.size() || valid.type() != CV_8UC1)
+    throw Error("presence: the validity mask is " + std::to_string(valid.cols) + "x" +
+                std::to_string(valid.rows) + ", the disparity " + std::to_string(disparity.cols) +
+                "x" + std::to_string(disparity.rows));
+  cv::Mat measured = disparity.clone();
+  measured.setTo(std::numeric_limits<float>::infinity(), valid == 0);
+  return measured;
 }
 
 BackgroundLearner::BackgroundLearner(PresenceOptions options) : options_(options) {

@@ -1,8 +1,11 @@
 #include "headloc/monitor/live_view.h"
 #include "headloc/core/format.h"
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdlib>
+#include <fstream>
 #include <future>
 #include <iomanip>
 #include <sstream>
@@ -282,6 +285,13 @@ void LiveViewOptions::validate() const {
 LiveView::LiveView(LiveViewGeometry geometry, LiveViewOptions options)
     : geometry_(std::move(geometry)), options_(std::move(options)) {
   options_.validate();
+  if (!options_.folder.empty()) {
+    std::error_code ec;
+    std::filesystem::create_directories(options_.folder, ec);
+    if (ec || !std::filesystem::is_directory(options_.folder))
+      throw FileError(options_.folder, "cannot make the live view's folder (--view-folder)" +
+                                           (ec ? ": " + ec.message() : std::string()));
+  }
   std::promise<std::string> window_result;
   std::future<std::string> window_ready = window_result.get_future();
   if (options_.window) {
@@ -360,6 +370,42 @@ LiveJpeg LiveView::wait_jpeg(std::uint64_t after, std::chrono::milliseconds time
   return jpeg_;
 }
 
+// The file name: the frame's name when it is a plain one (letters, digits, '.', '_', '-'; a
+// replay's "0007"), else the step's index ("step12"), so no name can leave the folder.
+std::string live_view_file_name(const std::string& frame, std::uint64_t index) {
+  const bool plain =
+      !frame.empty() && frame.size() <= 64 && frame.front() != '.' &&
+      std::all_of(frame.begin(), frame.end(), [](char c) {
+        return std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-';
+      });
+  return (plain ? frame : "step" + std::to_string(index)) + ".jpg";
+}
+
+void LiveView::write_to_folder(const cv::Mat& view, const std::string& frame,
+                               const std::vector<int>& params) {
+  // Written beside and renamed, so a reader never sees half a picture.
+  const std::filesystem::path file = options_.folder / live_view_file_name(frame, rendered_.load());
+  std::filesystem::path part = file;
+  part += ".part";
+  try {
+    std::vector<std::uint8_t> bytes;
+    if (!cv::imencode(".jpg", view, bytes, params)) throw Error("JPEG encoding failed");
+    {
+      std::ofstream out(part, std::ios::binary | std::ios::trunc);
+      out.write(reinterpret_cast<const char*>(bytes.data()),
+                static_cast<std::streamsize>(bytes.size()));
+      if (!out.flush()) throw Error("cannot write " + part.string());
+    }
+    std::filesystem::rename(part, file);
+    ++written_;
+  } catch (const std::exception&) {
+    // The view is an aid: a full disk must not end the monitor. Counted; the next one is tried.
+    std::error_code ec;
+    std::filesystem::remove(part, ec);
+    ++folder_failures_;
+  }
+}
+
 LiveJpeg LiveView::latest_jpeg() const {
   std::lock_guard<std::mutex> lock(mutex_);
   return jpeg_;
@@ -369,14 +415,18 @@ void LiveView::run() {
   const std::vector<int> params = {cv::IMWRITE_JPEG_QUALITY, options_.jpeg_quality};
   cv::Mat last_image;
   bool last_rectified = false;
-  while (true) {
+  bool last = false;
+  while (!last) {
     std::optional<Pending> p;
     {
       std::unique_lock<std::mutex> lock(mutex_);
       // A window needs its event loop turned even without frames (30 ms: responsive enough).
       wake_.wait_for(lock, std::chrono::milliseconds(window_open_ ? 30 : 1000),
                      [&] { return stop_ || pending_.has_value(); });
-      if (stop_) break;
+      // At the stop a picture still waiting for the folder is written first (a replay's last
+      // frame); nothing else is.
+      if (stop_ && !(pending_ && !options_.folder.empty())) break;
+      last = stop_;
       p = std::exchange(pending_, std::nullopt);
     }
     if (p) {
@@ -393,6 +443,7 @@ void LiveView::run() {
           render_live_view(geometry_, p->image, p->rectified, p->step, p->latency_ms);
       ++rendered_;
       if (window_open_) cv::imshow(options_.window_title, view);
+      if (!options_.folder.empty()) write_to_folder(view, p->step.frame, params);
       if (viewers_ > 0) {
         auto bytes = std::make_shared<std::vector<std::uint8_t>>();
         cv::imencode(".jpg", view, *bytes, params);

@@ -45,8 +45,20 @@ struct PresenceOptions {
   int nearest_rank = 1;          // a blob's distance is that of its nearest_rank-th nearest
                                  // point, [1, 64]; 1 = the nearest point (a blob of fewer
                                  // points: its nearest). 3 measured: docs/monitor.md
+  // Learn the background from, and find the foreground on, measured disparities only
+  // (PerceptionResult::disparity_valid; the interpolated ones are treated as unknown). Off by
+  // default: the synthetic sequences' safety figures are measured without it. On a real outdoor
+  // camera the interpolation across textureless and overexposed ground makes person-sized
+  // foreground in empty frames (docs/monitor.md, "A real camera: the OAK-D recording").
+  bool measured_only = false;
   void validate() const;
 };
+
+// The disparity presence reads (the learner and find_foreground): disparity itself, or with
+// measured_only a copy with +inf wherever valid is 0 (valid: CV_8U of its size; empty: the
+// disparity as it is).
+cv::Mat presence_disparity(const cv::Mat& disparity, const cv::Mat& valid,
+                           const PresenceOptions& options);
 
 struct BackgroundModel {
   cv::Size image_size;  // the left rectified image size it was learned on

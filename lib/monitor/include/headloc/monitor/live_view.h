@@ -25,6 +25,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
+#include <filesystem>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -68,12 +69,22 @@ std::vector<std::vector<cv::Point2d>> project_zone_outline(const LiveViewGeometr
 cv::Mat render_live_view(const LiveViewGeometry& g, const cv::Mat& image, bool rectified,
                          const MonitorStep& step, double latency_ms);
 
+// The name a picture of frame gets in LiveViewOptions::folder: "<frame>.jpg" when frame is a plain
+// name (1-64 of letters, digits, '.', '_', '-', not starting with '.'), else "step<index>.jpg".
+std::string live_view_file_name(const std::string& frame, std::uint64_t index);
+
 struct LiveViewOptions {
   bool window = false;                           // show the view in a HighGUI window
   std::string window_title = "headloc-monitor";  // the window's title
   int jpeg_quality = 80;                         // JPEG quality for the stream, [10, 100]
   double max_fps = 15;  // views per second at most (frames in between are skipped on the
                         // processing thread, before any copy); 0 = every frame; [0, 240]
+  // Non-empty: every rendered picture is also written there as <frame name>.jpg (an existing
+  // folder, or one that can be made; checked at construction: Error). The view thread writes
+  // it, so a slow disk delays the next picture, never processing; a frame handed over while the
+  // previous one is still being written replaces it in the mailbox and is not written (the
+  // file names tell). A failed write is counted (folder_failures) and the view goes on.
+  std::filesystem::path folder;
   void validate() const;
 };
 
@@ -95,7 +106,9 @@ class LiveView {
   LiveView& operator=(const LiveView&) = delete;
 
   // True while somebody watches (cheap: one atomic load).
-  bool wants_frames() const { return viewers_.load(std::memory_order_relaxed) > 0 || window_open_; }
+  bool wants_frames() const {
+    return viewers_.load(std::memory_order_relaxed) > 0 || window_open_ || !options_.folder.empty();
+  }
   // Hands a processed frame to the view thread (copies the image; never waits). Skipped when the
   // previous accepted frame is less than 1 / max_fps old. One calling thread (the processing one).
   // An empty image (a step without a frame: stale or lost camera) is drawn on the last image.
@@ -112,6 +125,8 @@ class LiveView {
   std::uint64_t rendered() const { return rendered_; }
   std::uint64_t encoded() const { return encoded_; }
   std::uint64_t submitted() const { return submitted_; }
+  std::uint64_t written() const { return written_; }  // pictures written to options.folder
+  std::uint64_t folder_failures() const { return folder_failures_; }
   bool window_open() const { return window_open_; }
   // Stops the thread and wakes every waiter (the destructor calls it).
   void stop();
@@ -124,12 +139,15 @@ class LiveView {
     double latency_ms = 0;
   };
   void run();
+  void write_to_folder(const cv::Mat& view, const std::string& frame,
+                       const std::vector<int>& params);
 
   LiveViewGeometry geometry_;
   LiveViewOptions options_;
   std::atomic<int> viewers_{0};
   std::atomic<bool> window_open_{false};
-  std::atomic<std::uint64_t> rendered_{0}, encoded_{0}, submitted_{0};
+  std::atomic<std::uint64_t> rendered_{0}, encoded_{0}, submitted_{0}, written_{0},
+      folder_failures_{0};
   std::int64_t next_submit_ns_ = 0;  // submit() only
   mutable std::mutex mutex_;
   std::condition_variable wake_;      // a frame pending, or stop
