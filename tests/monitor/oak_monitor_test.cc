@@ -102,8 +102,8 @@ TEST(OakMonitor, MeasuredOnlyPresenceSeesNobodyInTheEmptyPassageAndFollowsThePer
   for (const Line& l : run(config, kData / "empty", dir / "empty.jsonl"))
     EXPECT_FALSE(l.nearest_m) << "frame " << l.frame << ": a person at " << *l.nearest_m << " m";
 
-  // The walk: frame 0 before he enters (he is at the bottom-left corner, outside presence's
-  // view of the floor there), then seen in every frame; under the hazard in frame 3 (STOP).
+  // The walk: frame 0 before he enters (nobody), then seen in every frame as he walks in at the
+  // left, under the hazard in frame 3 (STOP) and out at the right.
   const std::vector<Line> walk = run(config, kData / "walk", dir / "walk.jsonl", dir / "views");
   ASSERT_EQ(walk.size(), 7u);
   EXPECT_FALSE(walk[0].nearest_m);
