@@ -24,7 +24,8 @@
 //     false heads lie on; HEAD_EVAL_DUMP=1 also prints each visible head's stage, seed and best
 //     candidate's features to stderr. --centre-front-window M sets centre_front_window_m,
 //     --border-centre turns HeadLocatorOptions::border_centre on (off in the preset).
-//     --place NAME (open, wall, shelf, machine-top, hidden, border) draws every person of the
+//     --place NAME (open, wall, shelf, machine-top, hidden, border, and the TRAIN-only pillar,
+//     beam and clutter of workcell_scene.h) draws every person of the
 //     domain at that place only, --head-depth MIN:MAX the heads' distance range (default
 //     0.9:4.5): a development set, e.g. `--domain train --place border --head-depth 0.7:2
 //     --first-seed 9000` (TRAIN's faces, textures, mountings and lighting; without the two
@@ -34,7 +35,7 @@
 //             [--check-scenes C] [--check-first-seed S2] [--max-disparity N|auto]
 //             [--verifier-features 21] [--exclude-features NAME,NAME,...]
 //             [--variant FILE:N[:NAME,...]]... [--family-holdout]
-//             [--train-mix border:B,near:N]
+//             [--train-mix KIND:SHARE,...]
 //     Trains the head verifier (lib/head/include/headloc/head/head_verifier.h) on TRAIN-domain
 //     scenes only: the regression on seeds S..S+N-1, Platt scaling and the threshold (at most F
 //     false heads per frame, 0.02 by default) on seeds S+N..S+N+M-1, then the threshold check on
@@ -46,9 +47,11 @@
 //     no tree split). --variant FILE:N[:NAME,...] trains one more model (N features, 0 = all,
 //     without NAMEs) on the same measured frames. --family-holdout prints, per model, the
 //     leave-one-family-out figures (each TRAIN lighting and mounting held out in turn).
-//     --train-mix border:B,near:N draws a share B of the fit and validation scenes (by a hash of
-//     the seed) with every person at the border place and a share N with heads 0.7-2 m away
-//     (TRAIN's families all the same; the threshold check scenes are not mixed).
+//     --train-mix border:B,near:N,pillar:P,beam:Q,clutter:C (any of them) draws a share B of the
+//     fit and validation scenes (by a hash of the seed) with every person at the border place, a
+//     share N with heads 0.7-2 m away, P, Q and C with every person at the TRAIN-only pillar,
+//     beam or clutter place (TRAIN's families all the same; the threshold check scenes are not
+//     mixed).
 //   head_eval --workcell --recheck-verifier IN.yml --out OUT.yml [--max-disparity N|auto]
 //             [--check-scenes C] [--check-first-seed S2] [--target-false-heads F]
 //     The threshold check of IN repeated at another range: OUT is IN with the threshold raised
@@ -496,10 +499,11 @@ struct WorkcellArgs {
   // --place NAME: every person at that place (a development set); --head-depth MIN:MAX.
   std::vector<WorkcellPlace> places;
   WorkcellSceneOptions scene_options;
-  // --train-mix border:B,near:N (with --train-verifier): a share B of the fit and validation
-  // scenes drawn with every person at the border place, a share N with heads 0.7-2 m away (TRAIN
-  // places), the rest as before; the threshold check scenes are never mixed.
-  double mix_border = 0, mix_near = 0;
+  // --train-mix KIND:SHARE,... (with --train-verifier; parse_workcell_mix): shares of the fit and
+  // validation scenes drawn with every person at the border, pillar, beam or clutter place, or
+  // (near) with heads 0.7-2 m away at TRAIN's places, the rest as before; the threshold check
+  // scenes are never mixed.
+  WorkcellMix mix;
   // --band-thresholds IN (with --out OUT): distance-banded thresholds for IN's model, chosen on
   // the validation frames (greedy allocation of the budget) and raised on the check scenes at
   // this run's range and at the preset's 64; --bands E,E,.../E,...: the bands' upper depths (one
@@ -514,28 +518,27 @@ struct WorkcellArgs {
   double near_search_depth_m = 2.0;
 };
 
-// Which of the mixed kinds training scene seed is: 0 as before, 1 border, 2 near. A hash of the
-// seed alone (splitmix64), independent of the floor variant (k mod 4) and of the scene's draw.
-int training_mix_kind(std::uint64_t seed, double border, double near) {
+// Which of the mixed kinds training scene seed is: 0 as before, else 1 + its index in
+// kWorkcellMixKinds (1 border, 2 near, 3 pillar, 4 beam, 5 clutter). A hash of the seed alone
+// (splitmix64), independent of the floor variant (k mod 4) and of the scene's draw.
+int training_mix_kind(std::uint64_t seed, const WorkcellMix& mix) {
   std::uint64_t z = seed + 0x9E3779B97F4A7C15ULL * 0x6D1Dull;
   z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
   z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
   z ^= z >> 31;
   const double u = static_cast<double>(z >> 11) * 0x1.0p-53;
-  if (u < border) return 1;
-  if (u < border + near) return 2;
-  return 0;
+  return mix.kind_at(u);
 }
 
-WorkcellPlace parse_place(const std::string& n) {
-  const std::vector<std::pair<std::string, WorkcellPlace>> names = {
-      {"open", WorkcellPlace::kOpen},     {"wall", WorkcellPlace::kWall},
-      {"shelf", WorkcellPlace::kShelf},   {"machine-top", WorkcellPlace::kMachineTop},
-      {"hidden", WorkcellPlace::kHidden}, {"border", WorkcellPlace::kBorder}};
-  for (const auto& [name, place] : names) {
-    if (name == n) return place;
-  }
-  throw OptionError("--place " + n + ": expected open, wall, shelf, machine-top, hidden or border");
+// The --train-mix part of a model's command provenance: border and near alone as before
+// ("border:B,near:N"), else the kinds with a share.
+std::string mix_provenance(const WorkcellMix& mix) {
+  if (mix.empty()) return {};
+  const bool old_kinds = std::all_of(mix.shares + 2, mix.shares + kWorkcellMixKindCount,
+                                     [](double s) { return s == 0; });
+  if (!old_kinds) return " --train-mix " + mix.describe();
+  return " --train-mix border:" + significant(mix.shares[0]) +
+         ",near:" + significant(mix.shares[1]);
 }
 
 std::vector<std::string> split_names(const std::string& list) {
@@ -656,7 +659,7 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
     } else if (k == "--family-holdout") {
       a.family_holdout = true;
     } else if (k == "--place") {
-      a.places = {parse_place(next())};
+      a.places = {parse_workcell_place(next())};
     } else if (k == "--head-depth") {
       const std::string v = next();
       const size_t c = v.find(':');
@@ -665,22 +668,7 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       a.scene_options.max_head_depth_m = std::stod(v.substr(c + 1));
       a.scene_options.validate();
     } else if (k == "--train-mix") {
-      for (const std::string& item : split_names(next())) {
-        const size_t c = item.find(':');
-        if (c == std::string::npos)
-          throw OptionError("--train-mix " + item + ": expected KIND:SHARE");
-        const std::string kind = item.substr(0, c);
-        const double share = std::stod(item.substr(c + 1));
-        if (!(share >= 0 && share <= 1))
-          throw OptionError("--train-mix " + item + ": share in 0..1");
-        if (kind == "border")
-          a.mix_border = share;
-        else if (kind == "near")
-          a.mix_near = share;
-        else
-          throw OptionError("--train-mix " + item + ": expected border or near");
-      }
-      if (a.mix_border + a.mix_near > 1) throw OptionError("--train-mix: shares sum above 1");
+      a.mix = parse_workcell_mix(next());
     } else {
       throw OptionError("unknown option " + k + " (with --workcell)");
     }
@@ -690,7 +678,7 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
     if (!a.seed_given) a.first_seed = 7000;
     if (!a.scenes_given) a.scenes = 600;
     a.domains = {WorkcellDomain::kTrain};  // never the TEST families
-  } else if (a.mix_border > 0 || a.mix_near > 0) {
+  } else if (!a.mix.empty()) {
     throw OptionError("--train-mix needs --train-verifier");
   }
   if (!a.recheck.empty()) {
@@ -1353,10 +1341,7 @@ void train_one_verifier(const WorkcellArgs& args, const HeadLocatorOptions& ho,
       (variant.features ? " --verifier-features " + std::to_string(variant.features)
                         : std::string()) +
       (excluded_list.empty() ? std::string() : " --exclude-features " + excluded_list) +
-      (args.mix_border > 0 || args.mix_near > 0
-           ? " --train-mix border:" + significant(args.mix_border) +
-                 ",near:" + significant(args.mix_near)
-           : std::string());
+      mix_provenance(args.mix);
   model.provenance["excluded_features"] = excluded_list.empty() ? "none" : excluded_list;
   model.provenance["disparity_range"] =
       ranges.describe() + " for the fit, the validation and the threshold check";
@@ -1424,13 +1409,16 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   }
   TrainingFrames tf;
   const int total = args.scenes + args.validation_scenes;
-  std::array<int, 3> mixed_scenes{};  // as before, border, near
+  std::array<int, 1 + kWorkcellMixKindCount> mixed_scenes{};  // as before, then per kind
   for (int k = 0; k < total; ++k) {
     const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
-    const int mix = training_mix_kind(seed, args.mix_border, args.mix_near);
+    const int mix = training_mix_kind(seed, args.mix);
     WorkcellDomainSpec mixed = spec;
     WorkcellSceneOptions so;
-    if (mix == 1) mixed.places = {WorkcellPlace::kBorder};
+    const WorkcellPlace mix_places[] = {WorkcellPlace::kOpen, WorkcellPlace::kBorder,
+                                        WorkcellPlace::kOpen, WorkcellPlace::kPillar,
+                                        WorkcellPlace::kBeam, WorkcellPlace::kClutter};
+    if (mix != 0 && mix != 2) mixed.places = {mix_places[mix]};
     if (mix == 2) so.min_head_depth_m = 0.7, so.max_head_depth_m = 2.0;
     mixed_scenes[mix] += 1;
     const WorkcellScene ws = random_workcell_scene(mixed, k, seed, tex, lib, so);
@@ -1447,9 +1435,13 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
     std::cerr << "\rscene " << k + 1 << " of " << total << std::flush;
   }
   std::cerr << "\n";
-  if (args.mix_border > 0 || args.mix_near > 0) {
-    std::cout << "training mix: " << mixed_scenes[0] << " scenes as before, " << mixed_scenes[1]
-              << " at the border place, " << mixed_scenes[2] << " with heads 0.7-2 m away\n";
+  if (!args.mix.empty()) {
+    std::cout << "training mix: " << mixed_scenes[0] << " scenes as before";
+    for (int i = 0; i < kWorkcellMixKindCount; ++i) {
+      if (args.mix.shares[i] > 0)
+        std::cout << ", " << mixed_scenes[1 + i] << " " << kWorkcellMixKinds[i];
+    }
+    std::cout << "\n";
   }
   // How many visible heads the search offers at all (the verifier can only keep those).
   int required = 0, offered = 0, candidates = 0;

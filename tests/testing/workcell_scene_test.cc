@@ -320,5 +320,184 @@ TEST(Workcell, DomainsAreDisjointAndScenesDeterministic) {
                OptionError);
 }
 
+// The TRAIN-only places (a pillar, a beam, clutter) are reached only by name (head_eval --place,
+// --train-mix): neither domain draws them, and the domains' own places are those of the docs.
+TEST(Workcell, TrainOnlyPlacesStayOutOfBothDomainsAndParse) {
+  using P = WorkcellPlace;
+  EXPECT_EQ(workcell_domain(WorkcellDomain::kTrain).places,
+            (std::vector<P>{P::kOpen, P::kWall, P::kMachineTop}));
+  EXPECT_EQ(workcell_domain(WorkcellDomain::kTest).places,
+            (std::vector<P>{P::kOpen, P::kShelf, P::kHidden, P::kBorder}));
+  EXPECT_EQ(parse_workcell_place("pillar"), P::kPillar);
+  EXPECT_EQ(parse_workcell_place("beam"), P::kBeam);
+  EXPECT_EQ(parse_workcell_place("clutter"), P::kClutter);
+  EXPECT_EQ(parse_workcell_place("machine-top"), P::kMachineTop);
+  EXPECT_THROW(parse_workcell_place("Pillar"), OptionError);
+  EXPECT_THROW(parse_workcell_place(""), OptionError);
+}
+
+TEST(Workcell, TrainingMixParsesItsKindsAndRejectsMalformedOnes) {
+  const WorkcellMix m = parse_workcell_mix("pillar:0.15,beam:0.1,border:0.2");
+  EXPECT_DOUBLE_EQ(m.shares[0], 0.2);
+  EXPECT_DOUBLE_EQ(m.shares[1], 0.0);
+  EXPECT_DOUBLE_EQ(m.shares[2], 0.15);
+  EXPECT_DOUBLE_EQ(m.shares[3], 0.1);
+  EXPECT_DOUBLE_EQ(m.shares[4], 0.0);
+  EXPECT_EQ(m.describe(), "border:0.2,pillar:0.15,beam:0.1");
+  // Shares summed in kWorkcellMixKinds' order, border and near first (the old --train-mix).
+  EXPECT_EQ(m.kind_at(0.0), 1);
+  EXPECT_EQ(m.kind_at(0.19), 1);
+  EXPECT_EQ(m.kind_at(0.21), 3);
+  EXPECT_EQ(m.kind_at(0.36), 4);
+  EXPECT_EQ(m.kind_at(0.46), 0);
+  const WorkcellMix old = parse_workcell_mix("near:0.1,border:0.2");
+  EXPECT_EQ(old.kind_at(0.19), 1);
+  EXPECT_EQ(old.kind_at(0.25), 2);
+  EXPECT_EQ(old.kind_at(0.31), 0);
+  EXPECT_TRUE(WorkcellMix{}.empty());
+  EXPECT_FALSE(parse_workcell_mix("clutter:0.5").empty());
+  for (const char* bad :
+       {"", "pillar", "pillar:", "pillar:x", "pillar:0.1x", "pillar:-0.1", "pillar:1.5", "post:0.1",
+        "pillar:0.1,pillar:0.2", "border:0.6,beam:0.5", ":0.1", "pillar:nan"}) {
+    EXPECT_THROW(parse_workcell_mix(bad), OptionError) << bad;
+  }
+}
+
+// One person at a TRAIN-only place, rendered at half size with the place's boxes and without
+// them: the boxes stand where the place says, and the head's visibility labels stay right (the
+// projection is the same, every head pixel the occluder takes is the occluder's, visible_pixels
+// counts the label image).
+struct PlaceCase {
+  WorkcellScene ws;
+  SyntheticScene with, without;
+};
+
+PlaceCase render_place(WorkcellPlace place, std::uint64_t seed) {
+  WorkcellDomainSpec spec = workcell_domain(WorkcellDomain::kTrain);
+  spec.places = {place};
+  WorkcellSceneOptions wo;
+  wo.min_people = wo.max_people = 1;
+  wo.max_head_depth_m = 2.5;
+  wo.poster_probability = 0;
+  PlaceCase c{random_workcell_scene(spec, static_cast<int>(seed % 6), seed, workcell_textures(),
+                                    bundled_heads(), wo),
+              {},
+              {}};
+  SyntheticSceneOptions o = c.ws.options;
+  o.image_size = {o.image_size.width / 2, o.image_size.height / 2};
+  o.focal_px /= 2;
+  c.with = render_scene(o, workcell_textures());
+  o.boxes.clear();
+  c.without = render_scene(o, workcell_textures());
+  return c;
+}
+
+// The share of the head's unoccluded pixels that the place's boxes take; checks the labels.
+double covered_share(const PlaceCase& c) {
+  EXPECT_EQ(c.with.heads.size(), 1u);
+  EXPECT_EQ(c.without.heads.size(), 1u);
+  if (c.with.heads.size() != 1 || c.without.heads.size() != 1) return 0;
+  const SyntheticHead &a = c.with.heads[0], &b = c.without.heads[0];
+  EXPECT_EQ(a.projected_pixels, b.projected_pixels);
+  const cv::Mat head_a = c.with.labels == make_label(SyntheticLabel::kHead, 0);
+  const cv::Mat head_b = c.without.labels == make_label(SyntheticLabel::kHead, 0);
+  EXPECT_EQ(a.visible_pixels, cv::countNonZero(head_a));
+  EXPECT_EQ(b.visible_pixels, cv::countNonZero(head_b));
+  cv::Mat box_a(c.with.labels.size(), CV_8U, cv::Scalar(0));
+  for (int v = 0; v < box_a.rows; ++v) {
+    for (int u = 0; u < box_a.cols; ++u) {
+      box_a.at<uchar>(v, u) =
+          label_kind(c.with.labels.at<std::uint16_t>(v, u)) == SyntheticLabel::kBox ? 255 : 0;
+    }
+  }
+  // Where the head was and is no longer, the place's box is (nothing else moved).
+  EXPECT_EQ(cv::countNonZero(head_b & ~head_a & ~box_a), 0);
+  EXPECT_EQ(cv::countNonZero(head_a & ~head_b), 0);
+  EXPECT_LE(a.visible_pixels, b.visible_pixels);
+  return b.visible_pixels > 0 ? 1.0 - static_cast<double>(a.visible_pixels) / b.visible_pixels
+                              : 0.0;
+}
+
+TEST(Workcell, TrainOnlyPlacesPutTheirOccludersBesideOrBeforeTheHead) {
+  int pillars_in_front = 0, beams_in_front = 0;
+  double most_covered = 0;
+  for (std::uint64_t seed = 9000; seed < 9008; ++seed) {
+    for (WorkcellPlace place :
+         {WorkcellPlace::kPillar, WorkcellPlace::kBeam, WorkcellPlace::kClutter}) {
+      const PlaceCase c = render_place(place, seed);
+      ASSERT_EQ(c.ws.options.people.size(), 1u) << seed;
+      EXPECT_EQ(c.ws.info[0].place, place);
+      const SyntheticPerson& p = c.ws.options.people[0];
+      // A pillar and a beam stand against the head (its centre on the floor: the left camera
+      // is at the world's (0, 0, height), pitched down by tilt_rad), clutter beside the feet.
+      const cv::Vec3d h = c.without.heads[0].center_left;
+      const double ct = std::cos(c.ws.options.tilt_rad), st = std::sin(c.ws.options.tilt_rad);
+      const cv::Point2d xy = place == WorkcellPlace::kClutter
+                                 ? p.floor_xy_m
+                                 : cv::Point2d(h[0], -st * h[1] + ct * h[2]);
+      const cv::Point2d dir = xy * (1.0 / cv::norm(xy));
+      const double h_z = c.ws.options.camera_height_m - ct * h[1] - st * h[2];
+      constexpr double kTol = 0.03;  // the skull box's centre against the renderer's head centre
+      const cv::Point2d side(-dir.y, dir.x);
+      const auto& boxes = c.ws.options.boxes;
+      const double covered = covered_share(c);
+      for (const SyntheticBox& b : boxes) {
+        const cv::Point2d rel = b.floor_xy_m - xy;
+        const double along = rel.dot(dir), across = std::abs(rel.dot(side));
+        if (place == WorkcellPlace::kPillar) {
+          EXPECT_GE(b.size_m[0], 0.1);
+          EXPECT_LE(b.size_m[0], 0.3);
+          EXPECT_GE(b.size_m[2], 2.4);  // above every head
+          EXPECT_EQ(b.bottom_m, 0.0);
+          const bool beside = std::abs(along) <= 0.15 + kTol;
+          if (beside) {
+            EXPECT_GE(across - b.size_m[0] / 2, 0.1 - kTol);
+            EXPECT_LE(across - b.size_m[0] / 2, 0.6 + kTol);
+          } else {
+            EXPECT_LE(along, -0.15) << seed;  // nearer the camera
+            EXPECT_GE(along, -0.7 - kTol) << seed;
+            EXPECT_LE(across, 0.08 + b.size_m[0] / 2 + kTol) << seed;
+            ++pillars_in_front;
+            most_covered = std::max(most_covered, covered);
+            // It hides a part of the head, never most of it (the head stays a visible one).
+            EXPECT_LT(covered, 0.5) << seed;
+          }
+        } else if (place == WorkcellPlace::kBeam) {
+          EXPECT_GT(b.bottom_m, 0.29);  // held in the air
+          EXPECT_LE(b.bottom_m + b.size_m[2], p.height_m + 0.3);
+          EXPECT_GE(b.size_m[0], 1.2);
+          EXPECT_LE(b.size_m[1], 0.1);
+          EXPECT_LE(across, 0.4 + kTol);
+          EXPECT_GE(b.bottom_m + b.size_m[2] / 2, h_z - 0.3 - kTol);
+          EXPECT_LE(b.bottom_m + b.size_m[2] / 2, h_z + 0.25 + kTol);
+          if (along < 0) {
+            EXPECT_LE(b.size_m[2], 0.06);
+            ++beams_in_front;
+            EXPECT_LT(covered, 0.5) << seed;
+          } else {
+            EXPECT_GE(along, 0.15 - kTol);
+            EXPECT_LT(covered, 0.5) << seed;  // behind the person (a bent head may reach it)
+          }
+        } else {
+          EXPECT_GE(across - b.size_m[0] / 2, 0.2 + 0.05 - 1e-9);  // beside the body
+          EXPECT_LE(std::abs(along), 0.25 + 1e-9);
+          EXPECT_LE(b.size_m[2], p.height_m + 0.15);
+        }
+      }
+      const size_t expected_min = place == WorkcellPlace::kClutter ? 2 : 1;
+      const size_t expected_max = place == WorkcellPlace::kClutter ? 3 : 1;
+      EXPECT_GE(boxes.size(), expected_min);
+      EXPECT_LE(boxes.size(), expected_max);
+    }
+  }
+  EXPECT_GT(pillars_in_front, 0);
+  EXPECT_GT(beams_in_front, 0);
+  EXPECT_GT(most_covered, 0.05);  // a pillar in front does hide part of a head
+  // Deterministic: the same seed draws the same boxes.
+  const PlaceCase a = render_place(WorkcellPlace::kPillar, 9003);
+  const PlaceCase b = render_place(WorkcellPlace::kPillar, 9003);
+  EXPECT_EQ(cv::norm(a.with.left, b.with.left, cv::NORM_INF), 0.0);
+}
+
 }  // namespace
 }  // namespace headloc

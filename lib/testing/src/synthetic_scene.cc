@@ -78,10 +78,10 @@ void add_boxes(const SyntheticSceneOptions& o, const SyntheticTextures& tex, siz
     const cv::Mat& image = surf[static_cast<size_t>(b.texture_index) % surf.size()];
     const std::uint16_t label = make_label(SyntheticLabel::kBox, static_cast<int>(i));
     if (!b.shelf) {
-      prims.push_back(
-          tiled(make_prim(Shape::kBox, {b.floor_xy_m.x, b.floor_xy_m.y, b.size_m[2] / 2}, b.yaw_rad,
-                          b.size_m * 0.5, label),
-                image, {1, 1, 1}, 0.7, {0, 0, 0}));
+      prims.push_back(tiled(
+          make_prim(Shape::kBox, {b.floor_xy_m.x, b.floor_xy_m.y, b.bottom_m + b.size_m[2] / 2},
+                    b.yaw_rad, b.size_m * 0.5, label),
+          image, {1, 1, 1}, 0.7, {0, 0, 0}));
       continue;
     }
     // An open shelf: back board, two sides, a plank every 0.4 m; local +y is the back.
@@ -475,6 +475,8 @@ void SyntheticSceneOptions::validate() const {
     }
     require_option(b.texture_index >= 0, n + "texture_index", std::to_string(b.texture_index),
                    ">= 0");
+    require_option(b.bottom_m >= 0 && b.bottom_m <= 10 && (!b.shelf || b.bottom_m == 0),
+                   n + "bottom_m", str(b.bottom_m), "0..10 (0 for a shelf)");
   }
 }
 
@@ -545,7 +547,7 @@ SyntheticScene finish_scene(const SyntheticSceneOptions& o, const SceneParts& pa
 bool same_static(const SyntheticSceneOptions& a, const SyntheticSceneOptions& b) {
   const auto same_box = [](const SyntheticBox& x, const SyntheticBox& y) {
     return x.floor_xy_m == y.floor_xy_m && x.size_m == y.size_m && x.yaw_rad == y.yaw_rad &&
-           x.texture_index == y.texture_index && x.shelf == y.shelf;
+           x.texture_index == y.texture_index && x.shelf == y.shelf && x.bottom_m == y.bottom_m;
   };
   const auto same_poster = [](const SyntheticPoster& x, const SyntheticPoster& y) {
     return x.floor_xy_m == y.floor_xy_m && x.bottom_m == y.bottom_m && x.width_m == y.width_m &&

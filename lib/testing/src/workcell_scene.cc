@@ -3,10 +3,13 @@
 #include <algorithm>
 #include <cmath>
 #include <random>
+#include <sstream>
 
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
+#include "headloc/core/format.h"
+#include "people_internal.h"
 #include "render_internal.h"
 
 namespace headloc {
@@ -114,6 +117,63 @@ SyntheticPerson draw_person(const WorkcellDomainSpec& spec, const WorkcellSceneO
   return p;
 }
 
+// The TRAIN-only places (workcell_scene.h: kPillar, kBeam, kClutter). xy: the floor point below
+// the head's centre (pillar, beam) or the person's (clutter), dir: the unit floor vector from the
+// camera's foot to it, head_z: the head centre's height; b has its yaw (local x across dir) and
+// texture.
+constexpr double kHeadHalfWidthM = 0.08;  // what a pillar in front covers a share of
+
+// A post 0.1-0.3 m wide, 2.4-3.2 m high: beside the person (near face 0.1-0.6 m from the head's
+// centre) or 0.3-0.7 m nearer the camera, its inner edge on the ray through the head at a share
+// 0.05-0.4 of the head's width from one side (so it hides about that share of the head).
+void add_pillar(cv::Point2d xy, cv::Point2d dir, Draw& d, SyntheticBox& b) {
+  const cv::Point2d side(-dir.y, dir.x);
+  const double w = d.uni(0.1, 0.3), s = d.uni(0, 1) < 0.5 ? -1.0 : 1.0;
+  b.size_m = {w, d.uni(0.1, 0.3), d.uni(2.4, 3.2)};
+  if (d.uni(0, 1) < 0.5) {
+    b.floor_xy_m = xy + side * (s * (d.uni(0.1, 0.6) + w / 2)) + dir * d.uni(-0.15, 0.15);
+    return;
+  }
+  const double r = cv::norm(xy), g = std::min(d.uni(0.3, 0.7), 0.5 * r);
+  const double covered = d.uni(0.05, 0.4);
+  // At the pillar's distance r - g the head's half width subtends kHeadHalfWidthM (r - g) / r.
+  const double edge = s * kHeadHalfWidthM * (1 - 2 * covered) * (r - g) / r;
+  b.floor_xy_m = xy * ((r - g) / r) + side * (edge + s * w / 2);
+}
+
+// A horizontal bar 1.2-2.5 m long across dir, its centre 0.3 m below to 0.25 m above the head's
+// centre, 0.15-0.5 m behind the person (4-10 cm thick) or 0.3-0.6 m in front (at most 30% of
+// the distance; 3-6 cm thick), shifted sideways by up to 0.4 m.
+void add_beam(cv::Point2d xy, cv::Point2d dir, double head_z, Draw& d, SyntheticBox& b) {
+  const cv::Point2d side(-dir.y, dir.x);
+  const bool front = d.uni(0, 1) < 0.5;
+  const double thick = front ? d.uni(0.03, 0.06) : d.uni(0.04, 0.1);
+  b.size_m = {d.uni(1.2, 2.5), thick, thick};
+  b.bottom_m = std::max(0.3, head_z + d.uni(-0.3, 0.25) - thick / 2);
+  const double along =
+      front ? -std::min(d.uni(0.3, 0.6), 0.3 * cv::norm(xy)) : d.uni(0.15, 0.5) + thick / 2;
+  b.floor_xy_m = xy + dir * along + side * d.uni(-0.4, 0.4);
+}
+
+// 2-3 crates or carts 0.25-0.5 m wide and deep, 0.4 m to 0.15 m above the head's centre high,
+// beside the body (0.2 m half width) with a gap of 0.05-0.3 m, each further out than the last on
+// its side, up to 0.25 m before or behind the person.
+void add_clutter(cv::Point2d xy, cv::Point2d dir, double head_z, const WorkcellDomainSpec& spec,
+                 Draw& d, SyntheticBox b, SyntheticSceneOptions& o) {
+  const cv::Point2d side(-dir.y, dir.x);
+  double reach[2] = {0.2, 0.2};  // the outer edge taken so far on each side
+  const int n = d.pick(2, 3);
+  for (int i = 0; i < n; ++i) {
+    const int s = d.uni(0, 1) < 0.5 ? 0 : 1;
+    if (i > 0) b.texture_index = d.from(spec.textures);
+    b.size_m = {d.uni(0.25, 0.5), d.uni(0.25, 0.5), std::max(0.4, d.uni(0.4, head_z + 0.15))};
+    const double centre = reach[s] + d.uni(0.05, 0.3) + b.size_m[0] / 2;
+    reach[s] = centre + b.size_m[0] / 2;
+    b.floor_xy_m = xy + side * ((s ? 1.0 : -1.0) * centre) + dir * d.uni(-0.25, 0.25);
+    o.boxes.push_back(b);
+  }
+}
+
 // The furniture that makes a place around the person at floor xy (dir: unit floor vector from the
 // camera's foot to the person), with the person's head centre at height head_z.
 void add_place(WorkcellPlace place, cv::Point2d xy, cv::Point2d dir, double head_z,
@@ -142,6 +202,15 @@ void add_place(WorkcellPlace place, cv::Point2d xy, cv::Point2d dir, double head
       b.size_m = {d.uni(0.5, 0.9), d.uni(0.3, 0.6), std::max(0.3, head_z + d.uni(-0.45, 0.05))};
       b.floor_xy_m = xy - dir * d.uni(0.45, 0.8) + side * d.uni(-0.3, 0.3);
       break;
+    case WorkcellPlace::kPillar:
+      add_pillar(xy, dir, d, b);
+      break;
+    case WorkcellPlace::kBeam:
+      add_beam(xy, dir, head_z, d, b);
+      break;
+    case WorkcellPlace::kClutter:
+      add_clutter(xy, dir, head_z, spec, d, b, o);
+      return;
     default:
       return;
   }
@@ -256,6 +325,84 @@ SyntheticTextures load_workcell_textures(const std::filesystem::path& dir) {
 
 const char* to_string(WorkcellDomain d) { return d == WorkcellDomain::kTrain ? "train" : "test"; }
 
+bool WorkcellMix::empty() const {
+  return std::all_of(std::begin(shares), std::end(shares), [](double s) { return s == 0; });
+}
+
+std::string WorkcellMix::describe() const {
+  std::string out;
+  for (int i = 0; i < kWorkcellMixKindCount; ++i) {
+    if (shares[i] == 0) continue;
+    if (!out.empty()) out.push_back(',');
+    out.append(kWorkcellMixKinds[i]).push_back(':');
+    out.append(significant(shares[i]));
+  }
+  return out;
+}
+
+int WorkcellMix::kind_at(double u) const {
+  double sum = 0;
+  for (int i = 0; i < kWorkcellMixKindCount; ++i) {
+    sum += shares[i];
+    if (shares[i] > 0 && u < sum) return i + 1;
+  }
+  return 0;
+}
+
+WorkcellMix parse_workcell_mix(const std::string& text) {
+  WorkcellMix mix;
+  bool given[kWorkcellMixKindCount] = {};
+  std::istringstream in(text);
+  std::string item;
+  int items = 0;
+  while (std::getline(in, item, ',')) {
+    ++items;
+    const size_t c = item.find(':');
+    const auto bad = [&](const std::string& why) {
+      return OptionError("--train-mix " + item + ": " + why);
+    };
+    if (c == std::string::npos) throw bad("expected KIND:SHARE");
+    const std::string kind = item.substr(0, c), value = item.substr(c + 1);
+    const auto* k = std::find_if(std::begin(kWorkcellMixKinds), std::end(kWorkcellMixKinds),
+                                 [&](const char* n) { return kind == n; });
+    if (k == std::end(kWorkcellMixKinds))
+      throw bad("expected border, near, pillar, beam or clutter");
+    const auto i = static_cast<size_t>(k - std::begin(kWorkcellMixKinds));
+    if (given[i]) throw bad("the kind is given twice");
+    given[i] = true;
+    size_t used = 0;
+    double share = -1;
+    try {
+      share = std::stod(value, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used == 0 || used != value.size() || !(share >= 0 && share <= 1))
+      throw bad("share in 0..1");
+    mix.shares[i] = share;
+  }
+  if (items == 0) throw OptionError("--train-mix " + text + ": expected KIND:SHARE,...");
+  double sum = 0;
+  for (double s : mix.shares) sum += s;
+  if (sum > 1) throw OptionError("--train-mix " + text + ": shares sum above 1");
+  return mix;
+}
+
+WorkcellPlace parse_workcell_place(const std::string& n) {
+  const std::pair<const char*, WorkcellPlace> names[] = {
+      {"open", WorkcellPlace::kOpen},      {"wall", WorkcellPlace::kWall},
+      {"shelf", WorkcellPlace::kShelf},    {"machine-top", WorkcellPlace::kMachineTop},
+      {"hidden", WorkcellPlace::kHidden},  {"border", WorkcellPlace::kBorder},
+      {"pillar", WorkcellPlace::kPillar},  {"beam", WorkcellPlace::kBeam},
+      {"clutter", WorkcellPlace::kClutter}};
+  for (const auto& [name, place] : names) {
+    if (n == name) return place;
+  }
+  throw OptionError("--place " + n +
+                    ": expected open, wall, shelf, machine-top, hidden, border, pillar, beam or "
+                    "clutter");
+}
+
 const char* to_string(WorkcellPlace p) {
   switch (p) {
     case WorkcellPlace::kOpen:
@@ -270,6 +417,12 @@ const char* to_string(WorkcellPlace p) {
       return "partly hidden";
     case WorkcellPlace::kBorder:
       return "cut by the border";
+    case WorkcellPlace::kPillar:
+      return "by a pillar";
+    case WorkcellPlace::kBeam:
+      return "by a beam";
+    case WorkcellPlace::kClutter:
+      return "beside clutter";
   }
   return "?";
 }
@@ -343,8 +496,19 @@ WorkcellScene random_workcell_scene(const WorkcellDomainSpec& spec, int k, std::
     if (!place_person(p, info, wo, d, taken, o)) continue;
     p.head_mesh = static_cast<int>(o.head_meshes.size());
     o.head_meshes.push_back(draw_head(spec, heads, d));
-    const cv::Point2d dir = p.floor_xy_m * (1.0 / std::max(1e-6, cv::norm(p.floor_xy_m)));
-    add_place(info.place, p.floor_xy_m, dir, p.height_m * head_height_share(p.pose), spec, d, o);
+    cv::Point2d xy = p.floor_xy_m;
+    double head_z = p.height_m * head_height_share(p.pose);
+    if (info.place == WorkcellPlace::kPillar || info.place == WorkcellPlace::kBeam) {
+      // These two are placed against the head itself (a bent or crouching head is not above the
+      // feet): where the renderer puts it.
+      render::SceneParts parts;
+      render::add_person(p, 0, o, tex, parts);
+      const cv::Vec3d head = parts.heads.at(0).center;
+      xy = {head[0], head[1]};
+      head_z = head[2];
+    }
+    const cv::Point2d dir = xy * (1.0 / std::max(1e-6, cv::norm(xy)));
+    add_place(info.place, xy, dir, head_z, spec, d, o);
     o.people.push_back(p);
     ws.info.push_back(info);
   }

@@ -111,8 +111,10 @@ struct SyntheticBox {
   cv::Vec3d size_m{0.6, 0.6, 0.9};    // width (x), depth (y), height (z), metres; each 0.01..20
   double yaw_rad = 0.0;               // rotation about z, radians
   int texture_index = 0;              // which photo of textures/; >= 0
-  bool shelf = false;  // an open shelf (back board, sides, planks) instead of a solid block; its
-                       // open side faces -y (towards the camera's foot when yaw_rad = 0)
+  bool shelf = false;     // an open shelf (back board, sides, planks) instead of a solid block; its
+                          // open side faces -y (towards the camera's foot when yaw_rad = 0)
+  double bottom_m = 0.0;  // a solid block's underside above the floor, metres (a beam, a hanging
+                          // bar); 0..10; a shelf stands on the floor (0)
 };
 
 struct SyntheticSceneOptions {

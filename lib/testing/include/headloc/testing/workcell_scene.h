@@ -49,8 +49,49 @@ SyntheticTextures load_workcell_textures(const std::filesystem::path& dir);
 enum class WorkcellDomain { kTrain, kTest };
 const char* to_string(WorkcellDomain domain);
 
-enum class WorkcellPlace { kOpen, kWall, kShelf, kMachineTop, kHidden, kBorder };
+// kPillar, kBeam and kClutter are TRAIN-only places outside both domains' `places` lists (a
+// development set or a training mix names them: head_eval --place, --train-mix), each disjoint
+// in geometry from every TEST place: a post 0.1-0.3 m wide and 2.4-3.2 m high beside the person
+// (its near face 0.1-0.6 m from the head's centre) or 0.3-0.7 m in front of it covering 5-40% of
+// the head's width from one side (TEST's machine part in front is 0.5-0.9 m wide and ends below
+// the crown); a horizontal bar 1.2-2.5 m long crossing 0.3 m below to 0.25 m above the head's
+// centre, 0.15-0.5 m behind the person or 0.3-0.6 m in front (then at most 6 cm thick), held in
+// the air; 2-3 crates or carts 0.25-0.5 m wide, 0.4 m up to 0.15 m above the head's centre high,
+// standing 0.05-0.3 m beside the body.
+enum class WorkcellPlace {
+  kOpen,
+  kWall,
+  kShelf,
+  kMachineTop,
+  kHidden,
+  kBorder,
+  kPillar,
+  kBeam,
+  kClutter
+};
 const char* to_string(WorkcellPlace place);
+// head_eval's names: open, wall, shelf, machine-top, hidden, border, pillar, beam, clutter;
+// OptionError for another.
+WorkcellPlace parse_workcell_place(const std::string& name);
+
+// A training mix (head_eval --train-mix KIND:SHARE,...): the share of the fit and validation
+// scenes drawn with every person at one place, or ("near") with heads 0.7-2 m away at the
+// domain's own places. KIND is one of kWorkcellMixKinds; a scene's kind is taken from a hash of
+// its seed against the shares summed in that order (border and near first, as before).
+inline constexpr const char* kWorkcellMixKinds[] = {"border", "near", "pillar", "beam", "clutter"};
+inline constexpr int kWorkcellMixKindCount = 5;
+struct WorkcellMix {
+  double shares[kWorkcellMixKindCount] = {};  // per kWorkcellMixKinds entry, 0..1, sum <= 1
+  bool empty() const;
+  // "border:0.2,pillar:0.15" (only the kinds with a share), "" when empty.
+  std::string describe() const;
+  // The kind (1..kWorkcellMixKindCount: kWorkcellMixKinds[kind - 1]) or 0 (none) that u (0..1)
+  // falls in.
+  int kind_at(double u) const;
+};
+// "KIND:SHARE,KIND:SHARE,...": OptionError naming the item for an unknown kind, a kind given twice,
+// a share outside 0..1 or not a number, an item without ':', or shares summing above 1.
+WorkcellMix parse_workcell_mix(const std::string& text);
 
 struct WorkcellMounting {
   std::string name;
