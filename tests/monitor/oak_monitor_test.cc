@@ -60,9 +60,7 @@ fs::path write_config(const fs::path& dir, bool measured_only) {
                         << "  - {name: approach, kind: warning, distance_m: 2.5}\n"
                         << "  - {name: danger, kind: stop, distance_m: 1.6}\n"
                         << "presence: {learn_frames: 6"
-                        << (measured_only ? ", measured_only: true, min_valid_share: 0.0625, "
-                                            "margin_px: 3"
-                                          : "")
+                        << (measured_only ? ", measured_only: true, min_valid_share: 0.0625" : "")
                         << "}\n"
                         << "faults: {frame_deadline_ms: 1000, watchdog_ms: 1500}\n"
                         << "coverage: {warn_only: true}\n";
