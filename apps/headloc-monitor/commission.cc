@@ -121,7 +121,8 @@ cv::Mat draw_background_picture(const Rig& rig, const BackgroundModel& backgroun
   cv::Mat map = colorize_disparity(full, scale);
   const double font = std::max(0.5, rig.image_size.width / 1280.0);
   const std::string label = "learned background from " + std::to_string(background.frames) +
-                            " frames: disparity 0-" + fixed(scale, 0) + " px, black: unknown";
+                            " frames: disparity 0-" + fixed(static_cast<double>(scale), 0) +
+                            " px, black: unknown";
   cv::putText(map, label, cv::Point(10, static_cast<int>(30 * font)), cv::FONT_HERSHEY_SIMPLEX,
               font, cv::Scalar(255, 255, 255), 2, cv::LINE_AA);
   if (left_rectified.empty()) return map;

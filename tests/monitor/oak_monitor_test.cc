@@ -50,7 +50,7 @@ std::vector<Line> read_status(const fs::path& file) {
 // floor taken as level 2.7 m below it (the passage's ground at about 25 px), the clip's frames
 // 0.5 s apart (every 15th), so the frame deadline is 1 s.
 fs::path write_config(const fs::path& dir, bool measured_only) {
-  const fs::path config = dir / "oak.yml";
+  fs::path config = dir / "oak.yml";
   std::ofstream(config) << "rig: " << (kData / "walk" / "rig.yml").string() << "\n"
                         << "skin_model: " << HEADLOC_SOURCE_DIR << "/models/skin_default.yml\n"
                         << "background: background.yml\n"

@@ -102,7 +102,7 @@ cv::Mat presence_disparity(const cv::Mat& disparity, const cv::Mat& valid,
                 std::to_string(valid.rows) + ", the disparity " + std::to_string(disparity.cols) +
                 "x" + std::to_string(disparity.rows));
   cv::Mat measured = disparity.clone();
-  measured.setTo(std::numeric_limits<float>::infinity(), valid == 0);
+  measured.setTo(std::numeric_limits<double>::infinity(), valid == 0);
   return measured;
 }
 

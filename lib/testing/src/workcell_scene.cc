@@ -359,7 +359,9 @@ WorkcellMix parse_workcell_mix(const std::string& text) {
     ++items;
     const size_t c = item.find(':');
     const auto bad = [&](const std::string& why) {
-      return OptionError("--train-mix " + item + ": " + why);
+      std::string message = "--train-mix ";
+      message.append(item).append(": ").append(why);
+      return OptionError(message);
     };
     if (c == std::string::npos) throw bad("expected KIND:SHARE");
     const std::string kind = item.substr(0, c), value = item.substr(c + 1);
