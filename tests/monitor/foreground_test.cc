@@ -226,7 +226,7 @@ TEST(PresenceDisparity, MeasuredOnlyMakesTheInterpolatedPixelsUnknown) {
   EXPECT_EQ(m.at<float>(1, 2), kInf);
   EXPECT_EQ(m.at<float>(1, 1), 12.f);
   EXPECT_EQ(d.at<float>(1, 2), 12.f);
-  EXPECT_EQ(cv::countNonZero(m == kInf), 1);
+  EXPECT_EQ(cv::countNonZero(m == static_cast<double>(kInf)), 1);
   // No mask (a pipeline without one): the disparity as it is.
   EXPECT_EQ(presence_disparity(d, cv::Mat(), o).data, d.data);
   EXPECT_THROW(presence_disparity(d, cv::Mat(3, 5, CV_8U, cv::Scalar(1)), o), Error);
