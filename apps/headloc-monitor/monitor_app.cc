@@ -258,7 +258,7 @@ int learn_background(const MonitorAppOptions& o, const MonitorConfig& config, co
     if (!r.frame.damage.empty()) continue;  // a damaged frame must not shape the background
     const PerceptionResult p = perception.process(r.frame, SearchPlan{});
     heads_seen += p.heads.size();
-    learner.add(presence_disparity(p.disparity, p.disparity_valid, config.presence));
+    learner.add(p.disparity, p.disparity_valid);
   }
   if (learner.frames() == 0) throw Error("learning the background: no frame was read");
   if (heads_seen > 0)

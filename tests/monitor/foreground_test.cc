@@ -246,6 +246,47 @@ TEST(PresenceDisparity, MeasuredOnlyMakesTheInterpolatedPixelsUnknown) {
   EXPECT_EQ(b.disparity.at<float>(2, 3), 12.f);
 }
 
+// The mask applied at the sampling points (what the monitor runs) against presence_disparity's
+// whole masked map (the plain reference): the same background, the same blobs.
+TEST(PresenceDisparity, TheMaskAtTheSamplesIsTheMaskedMap) {
+  const Rig rig = make_rectified_rig({320, 240}, 240, {160, 120}, 0.12);
+  const cv::Vec4d floor(0, -1, 0, 1.5);
+  const cv::Vec3d hazard(0, 0.5, 4.0);
+  PresenceOptions o;
+  o.measured_only = true;
+  o.stride = 2;
+  cv::RNG rng(7);
+  cv::Mat bg_d(240, 320, CV_32F, cv::Scalar(4.8));  // a wall at 6 m
+  BackgroundLearner masked(o), reference(o);
+  for (int i = 0; i < 3; ++i) {
+    cv::Mat v(240, 320, CV_8U);
+    rng.fill(v, cv::RNG::UNIFORM, 0, 2);  // half the pixels interpolated
+    v *= 255;
+    masked.add(bg_d, v);
+    reference.add(presence_disparity(bg_d, v, o));
+  }
+  const BackgroundModel a = masked.finish(), b = reference.finish();
+  ASSERT_EQ(cv::norm(a.disparity != b.disparity, cv::NORM_L1), 0);
+  // A slab at 3 m, its upper half interpolated.
+  cv::Mat d = bg_d.clone(), v(240, 320, CV_8U, cv::Scalar(255));
+  d(cv::Rect(140, 96, 40, 144)).setTo(9.6);
+  v(cv::Rect(140, 96, 40, 60)).setTo(0);
+  const ForegroundResult fm = find_foreground(d, a, rig.Q, floor, hazard, o, v);
+  const ForegroundResult fr =
+      find_foreground(presence_disparity(d, v, o), a, rig.Q, floor, hazard, o);
+  ASSERT_FALSE(fm.blobs.empty());
+  ASSERT_EQ(fm.blobs.size(), fr.blobs.size());
+  EXPECT_EQ(fm.foreground_points, fr.foreground_points);
+  for (size_t i = 0; i < fm.blobs.size(); ++i) {
+    EXPECT_EQ(fm.blobs[i].volume_m3, fr.blobs[i].volume_m3) << i;
+    EXPECT_EQ(fm.blobs[i].nearest_distance_m, fr.blobs[i].nearest_distance_m) << i;
+    EXPECT_EQ(fm.blobs[i].points, fr.blobs[i].points) << i;
+  }
+  EXPECT_LT(fm.foreground_points, find_foreground(d, a, rig.Q, floor, hazard, o).foreground_points)
+      << "the interpolated half is not read";
+  EXPECT_THROW(find_foreground(d, a, rig.Q, floor, hazard, o, cv::Mat(10, 10, CV_8U)), Error);
+}
+
 TEST(PresenceOptions, ValidateNamesTheField) {
   PresenceOptions o;
   o.max_height_m = 0.1;

@@ -18,16 +18,30 @@ namespace {
 
 constexpr float kInvalid = std::numeric_limits<float>::infinity();
 
-cv::Mat sample_disparity(const cv::Mat& disparity, int stride) {
+// The validity mask presence applies (measured_only with a mask), checked against the
+// disparity's size; nullptr when none applies.
+const cv::Mat* presence_mask(const cv::Mat& disparity, const cv::Mat& valid,
+                             const PresenceOptions& options) {
+  if (!options.measured_only || valid.empty() || disparity.empty()) return nullptr;
+  if (valid.size() != disparity.size() || valid.type() != CV_8UC1)
+    throw Error("presence: the validity mask is " + std::to_string(valid.cols) + "x" +
+                std::to_string(valid.rows) + ", the disparity " + std::to_string(disparity.cols) +
+                "x" + std::to_string(disparity.rows));
+  return &valid;
+}
+
+// mask: presence_mask's (nullptr: none); a masked-out point is invalid.
+cv::Mat sample_disparity(const cv::Mat& disparity, int stride, const cv::Mat* mask) {
   const int rows = (disparity.rows + stride - 1) / stride;
   const int cols = (disparity.cols + stride - 1) / stride;
   cv::Mat out(rows, cols, CV_32F);
   for (int r = 0; r < rows; ++r) {
     const float* src = disparity.ptr<float>(r * stride);
+    const uchar* m = mask ? mask->ptr<uchar>(r * stride) : nullptr;
     float* dst = out.ptr<float>(r);
     for (int c = 0; c < cols; ++c) {
       const float d = src[c * stride];
-      dst[c] = (std::isfinite(d) && d > 0) ? d : kInvalid;
+      dst[c] = (std::isfinite(d) && d > 0 && !(m && m[c * stride] == 0)) ? d : kInvalid;
     }
   }
   return out;
@@ -96,11 +110,8 @@ std::optional<FloorPoint> ranked_nearest_reference(std::vector<FloorPoint> point
 
 cv::Mat presence_disparity(const cv::Mat& disparity, const cv::Mat& valid,
                            const PresenceOptions& options) {
-  if (!options.measured_only || valid.empty() || disparity.empty()) return disparity;
-  if (valid.size() != disparity.size() || valid.type() != CV_8UC1)
-    throw Error("presence: the validity mask is " + std::to_string(valid.cols) + "x" +
-                std::to_string(valid.rows) + ", the disparity " + std::to_string(disparity.cols) +
-                "x" + std::to_string(disparity.rows));
+  const cv::Mat* mask = presence_mask(disparity, valid, options);
+  if (!mask) return disparity;
   cv::Mat measured = disparity.clone();
   measured.setTo(std::numeric_limits<double>::infinity(), valid == 0);
   return measured;
@@ -110,7 +121,7 @@ BackgroundLearner::BackgroundLearner(PresenceOptions options) : options_(options
   options_.validate();
 }
 
-void BackgroundLearner::add(const cv::Mat& disparity) {
+void BackgroundLearner::add(const cv::Mat& disparity, const cv::Mat& valid) {
   if (disparity.type() != CV_32F)
     throw Error("background learning: the disparity map must be float (CV_32F)");
   if (samples_.empty()) size_ = disparity.size();
@@ -118,7 +129,8 @@ void BackgroundLearner::add(const cv::Mat& disparity) {
     throw Error("background learning: disparity maps change size (" + std::to_string(size_.width) +
                 "x" + std::to_string(size_.height) + " then " + std::to_string(disparity.cols) +
                 "x" + std::to_string(disparity.rows) + ")");
-  samples_.push_back(sample_disparity(disparity, options_.stride));
+  samples_.push_back(
+      sample_disparity(disparity, options_.stride, presence_mask(disparity, valid, options_)));
 }
 
 BackgroundModel BackgroundLearner::finish() const {
@@ -219,7 +231,8 @@ double disparity_coverage(const cv::Mat& disparity, int stride) {
 
 ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel& background,
                                  const cv::Matx44d& Q, const cv::Vec4d& floor,
-                                 const cv::Vec3d& hazard_left, const PresenceOptions& options) {
+                                 const cv::Vec3d& hazard_left, const PresenceOptions& options,
+                                 const cv::Mat& valid) {
   Stopwatch watch;
   ForegroundResult out;
   if (disparity.type() != CV_32F || disparity.size() != background.image_size)
@@ -227,6 +240,7 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
                 std::to_string(disparity.rows) + ", the background was learned at " +
                 std::to_string(background.image_size.width) + "x" +
                 std::to_string(background.image_size.height));
+  const cv::Mat* mask = presence_mask(disparity, valid, options);
   // Floor basis: e1, e2 orthonormal, perpendicular to n.
   const cv::Vec3d n(floor[0], floor[1], floor[2]);
   const cv::Vec3d helper = std::abs(n[0]) < 0.9 ? cv::Vec3d(1, 0, 0) : cv::Vec3d(0, 1, 0);
@@ -246,9 +260,10 @@ ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel
   for (int r = 0; r < background.disparity.rows; ++r) {
     const float* bg = background.disparity.ptr<float>(r);
     const float* d = disparity.ptr<float>(r * s);
+    const uchar* m = mask ? mask->ptr<uchar>(r * s) : nullptr;
     for (int c = 0; c < background.disparity.cols; ++c) {
       const float dv = d[c * s];
-      if (!(std::isfinite(dv) && dv > 0)) continue;
+      if (!(std::isfinite(dv) && dv > 0) || (m && m[c * s] == 0)) continue;
       if (std::isfinite(bg[c]) &&
           static_cast<double>(dv) <= static_cast<double>(bg[c]) + options.margin_px)
         continue;

@@ -381,15 +381,13 @@ std::string live_view_file_name(const std::string& frame, std::uint64_t index) {
   return (plain ? frame : "step" + std::to_string(index)) + ".jpg";
 }
 
-void LiveView::write_to_folder(const cv::Mat& view, const std::string& frame,
-                               const std::vector<int>& params) {
+void LiveView::write_to_folder(const std::vector<std::uint8_t>& bytes, const std::string& frame) {
   // Written beside and renamed, so a reader never sees half a picture.
   const std::filesystem::path file = options_.folder / live_view_file_name(frame, rendered_.load());
   std::filesystem::path part = file;
   part += ".part";
   try {
-    std::vector<std::uint8_t> bytes;
-    if (!cv::imencode(".jpg", view, bytes, params)) throw Error("JPEG encoding failed");
+    if (bytes.empty()) throw Error("JPEG encoding failed");
     {
       std::ofstream out(part, std::ios::binary | std::ios::trunc);
       out.write(reinterpret_cast<const char*>(bytes.data()),
@@ -443,10 +441,12 @@ void LiveView::run() {
           render_live_view(geometry_, p->image, p->rectified, p->step, p->latency_ms);
       ++rendered_;
       if (window_open_) cv::imshow(options_.window_title, view);
-      if (!options_.folder.empty()) write_to_folder(view, p->step.frame, params);
-      if (viewers_ > 0) {
-        auto bytes = std::make_shared<std::vector<std::uint8_t>>();
-        cv::imencode(".jpg", view, *bytes, params);
+      // One JPEG for the folder and the stream's viewers.
+      const bool to_folder = !options_.folder.empty(), to_viewers = viewers_ > 0;
+      auto bytes = std::make_shared<std::vector<std::uint8_t>>();
+      if ((to_folder || to_viewers) && !cv::imencode(".jpg", view, *bytes, params)) bytes->clear();
+      if (to_folder) write_to_folder(*bytes, p->step.frame);
+      if (to_viewers) {
         {
           std::lock_guard<std::mutex> lock(mutex_);
           jpeg_.bytes = std::move(bytes);

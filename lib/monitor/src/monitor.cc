@@ -212,9 +212,9 @@ MonitorStep Monitor::step(const StereoFrame& frame, const PerceptionResult* perc
 void Monitor::add_foreground_people(const PerceptionResult& perception, MonitorStep& out) {
   if (background_ && config_.presence.min_volume_m3 > 0 && !perception.disparity.empty()) {
     try {
-      const ForegroundResult fg = find_foreground(
-          presence_disparity(perception.disparity, perception.disparity_valid, config_.presence),
-          *background_, rig_.Q, floor_, config_.hazard_left, config_.presence);
+      const ForegroundResult fg =
+          find_foreground(perception.disparity, *background_, rig_.Q, floor_, config_.hazard_left,
+                          config_.presence, perception.disparity_valid);
       out.foreground_volume_m3 = fg.total_volume_m3;
       for (const ForegroundBlob& b : fg.blobs) {
         if (b.volume_m3 < config_.presence.min_volume_m3) continue;
@@ -513,8 +513,7 @@ void Monitor::relearn_step(const PerceptionResult* perception, MonitorStep& out)
   // frame is no picture of the empty cell).
   if (perception && !perception->disparity.empty() && out.faults.empty()) {
     try {
-      learner_->add(
-          presence_disparity(perception->disparity, perception->disparity_valid, config_.presence));
+      learner_->add(perception->disparity, perception->disparity_valid);
     } catch (const Error& e) {
       out.relearn = {"refused", relearn_source_, std::string("learning failed: ") + e.what()};
       out.faults.push_back({FaultCode::kPerceptionError, std::string("relearn: ") + e.what()});

@@ -54,9 +54,10 @@ struct PresenceOptions {
   void validate() const;
 };
 
-// The disparity presence reads (the learner and find_foreground): disparity itself, or with
-// measured_only a copy with +inf wherever valid is 0 (valid: CV_8U of its size; empty: the
-// disparity as it is).
+// What presence reads of a frame, as a whole map: disparity itself, or with measured_only a copy
+// with +inf wherever valid is 0 (valid: CV_8U of its size, else Error; empty: the disparity as it
+// is). The plain reference: BackgroundLearner::add and find_foreground take the mask and apply it
+// at their sampling points only, with the same result (tests/monitor/foreground_test.cc).
 cv::Mat presence_disparity(const cv::Mat& disparity, const cv::Mat& valid,
                            const PresenceOptions& options);
 
@@ -71,8 +72,10 @@ struct BackgroundModel {
 class BackgroundLearner {
  public:
   explicit BackgroundLearner(PresenceOptions options = {});
-  // disparity: CV_32F left rectified, +inf (or NaN) invalid. All maps must share one size.
-  void add(const cv::Mat& disparity);
+  // disparity: CV_32F left rectified, +inf (or NaN) invalid. All maps must share one size. valid
+  // (with options.measured_only; empty: none): CV_8U, 0 where the disparity was interpolated,
+  // read as invalid (as presence_disparity makes it).
+  void add(const cv::Mat& disparity, const cv::Mat& valid = {});
   int frames() const { return static_cast<int>(samples_.size()); }
   bool done() const { return frames() >= options_.learn_frames; }
   // Median per sampling point. Throws Error if no frame was added.
@@ -141,11 +144,13 @@ struct ForegroundResult {
 };
 
 // Finds the foreground of one disparity map against the background. disparity must have the
-// background's image size (checked: Error). Q is the rig's disparity-to-depth matrix, floor the
-// plane (n.x + d = 0, n up), hazard_left the point distances are measured from.
+// background's image size (checked: Error); valid as for BackgroundLearner::add. Q is the rig's
+// disparity-to-depth matrix, floor the plane (n.x + d = 0, n up), hazard_left the point distances
+// are measured from.
 ForegroundResult find_foreground(const cv::Mat& disparity, const BackgroundModel& background,
                                  const cv::Matx44d& Q, const cv::Vec4d& floor,
-                                 const cv::Vec3d& hazard_left, const PresenceOptions& options);
+                                 const cv::Vec3d& hazard_left, const PresenceOptions& options,
+                                 const cv::Mat& valid = {});
 
 // Share of finite disparities on the sampling grid (for the coverage fault).
 double disparity_coverage(const cv::Mat& disparity, int stride);

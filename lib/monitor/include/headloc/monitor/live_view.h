@@ -139,8 +139,8 @@ class LiveView {
     double latency_ms = 0;
   };
   void run();
-  void write_to_folder(const cv::Mat& view, const std::string& frame,
-                       const std::vector<int>& params);
+  // The picture's JPEG (empty: its encoding failed) as options_.folder / <frame>.jpg.
+  void write_to_folder(const std::vector<std::uint8_t>& bytes, const std::string& frame);
 
   LiveViewGeometry geometry_;
   LiveViewOptions options_;
