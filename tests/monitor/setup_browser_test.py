@@ -302,8 +302,11 @@ def test(args, procs, tmp):
              "--window-size=%d,%d" % WINDOW, "about:blank"]
     if os.geteuid() == 0:
         flags.insert(0, "--no-sandbox")  # chromium refuses to run as root with its sandbox
+    # Chromium makes its singleton socket in a directory of its own under TMPDIR, whatever the
+    # profile: inside tmp, it goes with tmp (under /tmp it stayed behind after every run).
+    env = dict(os.environ, TMPDIR=tmp)
     with open(browser_err, "w") as err:
-        procs.start([args.chromium] + flags, stdout=subprocess.DEVNULL, stderr=err)
+        procs.start([args.chromium] + flags, stdout=subprocess.DEVNULL, stderr=err, env=env)
     browser = procs.procs[-1]
     bindir = os.path.join(args.build, "bin")
     monitor = os.path.join(bindir, "headloc-monitor")
