@@ -1,4 +1,5 @@
 // headloc-monitor: the workcell safety monitor (docs/monitor.md).
+#include <malloc.h>
 #include <pthread.h>
 #include <signal.h>
 
@@ -165,9 +166,23 @@ int run(int argc, char** argv, const std::atomic<bool>* stop, std::atomic<bool>*
   return run_monitor_app(o, std::cout, stop, metrics_request, relearn_request);
 }
 
+// The frames' images and disparities (1.2 MB at 640x480 as floats, 4 MB at 1280x800) are larger
+// than glibc's threshold for serving an allocation by its own mapping: each was mapped, faulted
+// in page by page and unmapped again on every frame, by every thread, a fifth to two fifths of
+// the processing time at 1280x800 (docs/monitor.md, "A real camera"). With the threshold at its
+// largest (32 MB) and freed memory kept in the heap up to 256 MB, the pages are faulted once and
+// reused; the resident memory stays what the largest frame needs. glibc only (a no-op elsewhere).
+void keep_frame_buffers_in_heap() {
+#ifdef M_MMAP_THRESHOLD
+  mallopt(M_MMAP_THRESHOLD, 32 * 1024 * 1024);
+  mallopt(M_TRIM_THRESHOLD, 256 * 1024 * 1024);
+#endif
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
+  keep_frame_buffers_in_heap();
   // SIGINT/SIGTERM/SIGUSR1 are taken by a thread with sigwait (no global flag): blocked here,
   // before any thread starts, so that every thread inherits the mask.
   sigset_t signals;
