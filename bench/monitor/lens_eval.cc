@@ -5,7 +5,9 @@
 // on the frame as rendered ("clean", or "family_cover" on a lens_covered fault frame) and, for
 // frames of the other families, again with a random cover of its own drawn from the frame's seed
 // (camera, share 0.05-0.45 of the image, centre, dark or bright, opacity 0.8-0.98, blur 5-40 px:
-// lib/testing LensCoverEffect applied on top). One CSV line per judged pair goes to --csv.
+// lib/testing LensCoverEffect applied on top). One CSV line per judged pair goes to --csv. The
+// check runs on the sequence rig's rectified grid, as the monitor runs it (--raw-grid 1: on the
+// raw images' grid, as before 2026-12-25).
 //
 //   monitor-lens-eval --families walkin,flicker --seeds 1,2 --seconds 4 --every 6
 //       --cache /tmp/lens_cache --csv out.csv [--texture-ratio R] [--dark-ratio R] [--min-share S]
@@ -67,7 +69,7 @@ int main(int argc, char** argv) {
     int every = 6;
     std::string cache = "/tmp/lens_eval_cache", csv_path = "lens_eval.csv";
     LensCheckOptions o;
-    bool realistic = false;
+    bool realistic = false, raw_grid = false;
     for (int i = 1; i + 1 < argc; i += 2) {
       const std::string k = argv[i], v = argv[i + 1];
       if (k == "--families")
@@ -90,6 +92,8 @@ int main(int argc, char** argv) {
         o.min_share = std::stod(v);
       else if (k == "--realistic")
         realistic = v == "1";
+      else if (k == "--raw-grid")  // 1: the raw images' grid (before 2026-12-25), not the rig's
+        raw_grid = v == "1";
       else if (k == "--tile-px")
         o.tile_px = std::stoi(v);
       else if (k == "--max-shift-px")
@@ -111,6 +115,7 @@ int main(int argc, char** argv) {
         so.seconds = seconds;
         so.realistic_sensor = realistic;
         const SequenceRenderer r(so, tex);
+        const LensGrid grid = rectified_lens_grid(r.rig(), o.stride);  // as the monitor does
         std::string name = family;
         name += "-" + seed_text + "-" + std::to_string(static_cast<int>(seconds));
         if (realistic) name += "-realistic";
@@ -138,7 +143,7 @@ int main(int argc, char** argv) {
           auto judge = [&](const cv::Mat& l, const cv::Mat& rr, const std::string& kind,
                            const std::string& camera, int bright, double share_set,
                            double share_covered, double opacity) {
-            const LensObstruction ob = find_lens_obstruction(l, rr, o);
+            const LensObstruction ob = find_lens_obstruction(l, rr, o, raw_grid ? nullptr : &grid);
             const bool raised = std::max(ob.share[0], ob.share[1]) >= o.min_share;
             csv << family << ',' << seed_text << ',' << i << ',' << kind << ',' << camera << ','
                 << bright << ',' << share_set << ',' << share_covered << ',' << ob.share[0] << ','

@@ -19,7 +19,8 @@
 //                      background + cv::connectedComponentsWithStats on the image-domain mask.
 //  - FrameFaults / OpenCvFaultsPeer: our sparse black/saturated/frozen checks vs cv::mean,
 //                      cv::countNonZero and cv::absdiff on the full grey images.
-//  - LensCheck / OpenCvLensPeer: the partly-covered-lens check (sparse grid, column sums, every
+//  - LensCheck / LensCheckRectifiedGrid / OpenCvLensPeer: the partly-covered-lens check (sparse
+//    grid, raw or the rig's rectified one, column sums, every
 //                      tile against the other camera at every shift up to 128 px) vs the dense
 //                      per-tile texture and grey of both images with OpenCV (cvtColor, Sobel,
 //                      resize INTER_AREA to the tile grid), without any search over shifts.
@@ -358,6 +359,21 @@ void BM_LensCheck(benchmark::State& state) {
   state.counters["obstructed"] = obstructed;
 }
 BENCHMARK(BM_LensCheck)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+// The same on the rig's rectified grid (what the monitor runs since 2026-12-25): each sample read
+// through the grid's map instead of at a fixed stride.
+void BM_LensCheckRectifiedGrid(benchmark::State& state) {
+  const Scenes& s = scenes();
+  const LensCheckOptions o;
+  const LensGrid grid = rectified_lens_grid(s.person.rig, o.stride);
+  int obstructed = 0;
+  for (auto _ : state) {
+    const LensObstruction r = find_lens_obstruction(s.person.left, s.person.right, o, &grid);
+    obstructed = r.obstructed[0] + r.obstructed[1];
+  }
+  state.counters["obstructed"] = obstructed;
+}
+BENCHMARK(BM_LensCheckRectifiedGrid)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 void BM_OpenCvLensPeer(benchmark::State& state) {
   const Scenes& s = scenes();

@@ -10,9 +10,11 @@
 #include <random>
 #include <vector>
 
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
+#include "headloc/core/rig.h"
 #include "headloc/monitor/faults.h"
 #include "headloc/monitor/lens_check.h"
 
@@ -85,7 +87,7 @@ void cover(cv::Mat& image, double share, double cx, double cy, cv::Scalar colour
   cv::GaussianBlur(alpha, alpha, cv::Size(), blur_px);
   for (int y = 0; y < image.rows; ++y)
     for (int x = 0; x < image.cols; ++x) {
-      const double w = alpha.at<float>(y, x);
+      const double w = static_cast<double>(alpha.at<float>(y, x));
       cv::Vec3b& p = image.at<cv::Vec3b>(y, x);
       for (int k = 0; k < 3; ++k)
         p[k] = cv::saturate_cast<std::uint8_t>((1 - w) * p[k] + w * colour[k]);
@@ -232,6 +234,151 @@ TEST(LensCheck, TheFrameDetectorReportsItAndLeavesABlackCameraToTheBlackCheck) {
   o.lens_check.enabled = false;
   FrameFaultDetector off(o);
   EXPECT_EQ(fault_bits(off.check_frame(in)), 0u);
+}
+
+// A rig whose cameras are turned about their optical axes by a1 and a2 (radians) before
+// rectification: the rectified images are the scene as the tests above draw it; the raw ones
+// each camera's image turned, as a real rig's are (the OAK-D of docs/monitor.md: 1.1 deg).
+struct TurnedRig {
+  Rig rig;
+  Pair raw;
+};
+
+cv::Matx33d turn(double a) {
+  return {std::cos(a), -std::sin(a), 0, std::sin(a), std::cos(a), 0, 0, 0, 1};
+}
+
+// The raw image whose rectification (K, no distortion, R, P) is `rectified`: raw pixel x shows
+// rectified pixel P R K^-1 x.
+cv::Mat raw_from_rectified(const cv::Mat& rectified, const Rig& rig, int side) {
+  const cv::Matx33d camera = side == 0 ? rig.K1 : rig.K2;
+  const cv::Matx33d rotation = side == 0 ? rig.R1 : rig.R2;
+  cv::Mat mx, my, out;
+  cv::initUndistortRectifyMap(cv::Mat((side == 0 ? rig.P1 : rig.P2).get_minor<3, 3>(0, 0)),
+                              cv::noArray(), cv::Mat(rotation.t()), cv::Mat(camera),
+                              rectified.size(), CV_32FC1, mx, my);
+  cv::remap(rectified, out, mx, my, cv::INTER_LINEAR, cv::BORDER_REFLECT);
+  return out;
+}
+
+TurnedRig turned(const Pair& rectified, double a1, double a2) {
+  TurnedRig t;
+  t.rig = make_rectified_rig({kWidth, kHeight}, 480, {kWidth / 2.0, kHeight / 2.0}, 0.12);
+  t.rig.R1 = turn(a1);
+  t.rig.R2 = turn(a2);
+  t.raw = {raw_from_rectified(rectified.left, t.rig, 0),
+           raw_from_rectified(rectified.right, t.rig, 1)};
+  return t;
+}
+
+// The far cell in bands of tile height, textured and flat by turns: where the raw rows of the
+// two cameras part, a flat band of one camera meets the textured edge of the other's.
+Pair banded_cell(std::uint64_t seed) {
+  Layer far = far_cell(seed);
+  for (int y = 40; y < kHeight; y += 80)
+    far.picture.rowRange(y, y + 40).setTo(cv::Scalar::all(120));
+  return render({far});
+}
+
+constexpr double kDeg = CV_PI / 180;
+
+// The right camera turned by 1.2 deg against the left (up to 6.7 rows apart at the edges):
+// compared on the raw rows, the flat bands near the edges read as covers; on the rig's rectified
+// grid nothing does, and a real cover is still found.
+TEST(LensCheck, ARigTurnedBetweenItsCamerasIsComparedOnItsRectifiedRows) {
+  const LensCheckOptions o;
+  for (std::uint64_t seed : {21, 22}) {
+    const TurnedRig t = turned(banded_cell(seed), 0.0, 1.2 * kDeg);
+    const LensGrid grid = rectified_lens_grid(t.rig, o.stride);
+    const LensObstruction raw = find_lens_obstruction(t.raw.left, t.raw.right, o);
+    const LensObstruction rect = find_lens_obstruction(t.raw.left, t.raw.right, o, &grid);
+    EXPECT_GE(std::max(raw.share[0], raw.share[1]), o.min_share) << "seed " << seed << ": " << raw;
+    EXPECT_EQ(rect.obstructed[0] + rect.obstructed[1], 0) << "seed " << seed << ": " << rect;
+
+    Pair covered = banded_cell(seed);
+    cover(covered.left, 0.15, 0.35, 0.5, kDark);
+    const TurnedRig c = turned(covered, 0.0, 1.2 * kDeg);
+    const LensObstruction found = find_lens_obstruction(c.raw.left, c.raw.right, o, &grid);
+    EXPECT_GE(found.share[0], o.min_share) << "seed " << seed << ": " << found;
+    // (the cover lowers the left camera's grey in the gain, so a tile or two of the right's may
+    // read darker; the fault names the left)
+    EXPECT_LT(found.share[1], o.min_share) << "seed " << seed << ": " << found;
+  }
+}
+
+// On the rectified grid of an untouched rig the samples are the raw grid's: the same verdicts.
+TEST(LensCheck, TheGridOfARigWithoutTurnOrDistortionIsTheRawGrid) {
+  const LensCheckOptions o;
+  const Rig rig = make_rectified_rig({kWidth, kHeight}, 480, {kWidth / 2.0, kHeight / 2.0}, 0.12);
+  const LensGrid grid = rectified_lens_grid(rig, o.stride);
+  Pair p = cell(23);
+  cover(p.right, 0.2, 0.6, 0.5, kDark);
+  const LensObstruction a = find_lens_obstruction(p.left, p.right, o);
+  const LensObstruction b = find_lens_obstruction(p.left, p.right, o, &grid);
+  for (int side = 0; side < 2; ++side) {
+    EXPECT_EQ(a.obstructed[side], b.obstructed[side]);
+    EXPECT_EQ(a.least_texture_ratio[side], b.least_texture_ratio[side]);
+    EXPECT_EQ(a.gain[side], b.gain[side]);
+  }
+  EXPECT_GT(b.share[1], o.min_share);
+}
+
+// The right camera turned by 4 deg: the corners of its rectified view come from outside its raw
+// image. Those samples are unmeasured, so its corner tiles are not judged (read as black they
+// would be darker than the left camera's), and they are no candidate for the left's tiles.
+TEST(LensCheck, SamplesFromOutsideTheRawImageAreNotJudged) {
+  const LensCheckOptions o;
+  const TurnedRig t = turned(cell(24), 0.0, 4 * kDeg);
+  const LensGrid grid = rectified_lens_grid(t.rig, o.stride);
+  int outside = 0;
+  for (int r = 0; r < grid.map[1].rows; ++r)
+    for (int c = 0; c < grid.map[1].cols; ++c) {
+      outside += grid.map[1].at<cv::Point>(r, c).x < 0;
+    }
+  EXPECT_GT(outside, 100);  // the test needs a view that reaches outside
+  const LensObstruction r = find_lens_obstruction(t.raw.left, t.raw.right, o, &grid);
+  EXPECT_EQ(r.obstructed[0] + r.obstructed[1], 0) << r;
+  for (int trial = 0; trial < 3; ++trial) {  // and the kernel agrees with the reference there
+    Pair p = cell(30 + trial);
+    cover(trial % 2 ? p.right : p.left, 0.1 + 0.05 * trial, 0.3 + 0.2 * trial, 0.5, kDark);
+    const TurnedRig q = turned(p, -0.3 * kDeg * trial, 2 * kDeg);
+    const LensGrid g = rectified_lens_grid(q.rig, o.stride);
+    const LensObstruction a = find_lens_obstruction(q.raw.left, q.raw.right, o, &g);
+    const LensObstruction b = find_lens_obstruction_reference(q.raw.left, q.raw.right, o, &g);
+    for (int side = 0; side < 2; ++side) {
+      EXPECT_EQ(a.obstructed[side], b.obstructed[side]) << "trial " << trial;
+      EXPECT_EQ(a.least_texture_ratio[side], b.least_texture_ratio[side]) << "trial " << trial;
+      EXPECT_EQ(a.gain[side], b.gain[side]) << "trial " << trial;
+    }
+  }
+}
+
+// LensCheck and the frame detector take the rig; a pair of another size falls back to the raw
+// grid (the frame checks name it), a grid of another stride or size is refused.
+TEST(LensCheck, TheCheckUsesTheRigsGridWhereThePairFitsIt) {
+  const LensCheckOptions o;
+  Pair covered = banded_cell(25);
+  const TurnedRig clean = turned(covered, 0.0, 1.2 * kDeg);
+  LensCheck with_rig(o, &clean.rig), without(o);
+  EXPECT_FALSE(with_rig.update(clean.raw.left, clean.raw.right));
+  EXPECT_TRUE(without.update(clean.raw.left, clean.raw.right));
+  FaultOptions fo;
+  fo.frozen_frames = 0;
+  FrameFaultDetector detector(fo, &clean.rig);
+  FrameFaultDetector::Input in{&clean.raw.left, &clean.raw.right, 0, 0, 0};
+  EXPECT_EQ(
+      fault_bits(detector.check_frame(in)) & static_cast<std::uint32_t>(FaultCode::kLensObstructed),
+      0u);
+  cv::Mat small_l, small_r;
+  cv::resize(clean.raw.left, small_l, {kWidth / 2, kHeight / 2});
+  cv::resize(clean.raw.right, small_r, {kWidth / 2, kHeight / 2});
+  EXPECT_NO_THROW(with_rig.update(small_l, small_r));
+  const LensGrid grid = rectified_lens_grid(clean.rig, o.stride);
+  EXPECT_THROW(find_lens_obstruction(small_l, small_r, o, &grid), Error);
+  LensCheckOptions other = o;
+  other.stride = 2;
+  EXPECT_THROW(find_lens_obstruction(clean.raw.left, clean.raw.right, other, &grid), Error);
+  EXPECT_THROW(rectified_lens_grid(clean.rig, 0), OptionError);
 }
 
 TEST(LensCheck, FaultCodeBitAndName) {

@@ -119,8 +119,8 @@ void FaultOptions::validate() const {
   lens_check.validate();
 }
 
-FrameFaultDetector::FrameFaultDetector(FaultOptions options)
-    : options_(options), lens_(options.lens_check) {
+FrameFaultDetector::FrameFaultDetector(FaultOptions options, const Rig* rig)
+    : options_(options), lens_(options.lens_check, rig) {
   options_.validate();
 }
 

@@ -1,11 +1,14 @@
 #include "headloc/monitor/lens_check.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <limits>
 #include <ostream>
 #include <vector>
+
+#include <opencv2/calib3d.hpp>
 
 #include "headloc/core/error.h"
 #include "headloc/core/format.h"
@@ -17,44 +20,68 @@ namespace {
 
 std::string num(double v) { return significant(v, 3); }
 
-// The grey grid of one image: every stride-th pixel of every stride-th row (BT.601 luma in integer
-// arithmetic, as the other image checks in faults.cc), and the texture of each sample.
+// The grey grid of one image: every stride-th pixel of every stride-th row, or with a map the
+// raw pixels it names (BT.601 luma in integer arithmetic, as the other image checks in
+// faults.cc), the texture of each sample, and which samples are unmeasured (with a map: read from
+// outside the image, or with such a neighbour).
 struct Grid {
   int rows = 0, cols = 0;
-  std::vector<int> grey, texture;  // row-major, rows x cols
+  std::vector<int> grey, texture, unmeasured;  // row-major, rows x cols
 };
 
-Grid sample_grid(const cv::Mat& image, int stride) {
+int luma(const cv::Mat& image, int y, int x) {
+  const std::uint8_t* p =
+      image.ptr<std::uint8_t>(y) + static_cast<std::ptrdiff_t>(x) * image.channels();
+  return image.channels() >= 3 ? (29 * p[0] + 150 * p[1] + 77 * p[2] + 128) >> 8 : p[0];
+}
+
+Grid sample_grid(const cv::Mat& image, int stride, const cv::Mat& map) {
   Grid g;
   g.rows = (image.rows + stride - 1) / stride;
   g.cols = (image.cols + stride - 1) / stride;
   g.grey.resize(static_cast<std::size_t>(g.rows) * g.cols);
   g.texture.assign(g.grey.size(), 0);
-  const int channels = image.channels();
+  g.unmeasured.assign(g.grey.size(), 0);
   for (int r = 0; r < g.rows; ++r) {
-    const std::uint8_t* src = image.ptr<std::uint8_t>(r * stride);
     int* dst = &g.grey[static_cast<std::size_t>(r) * g.cols];
+    int* out = &g.unmeasured[static_cast<std::size_t>(r) * g.cols];
+    if (map.empty()) {
+      for (int c = 0; c < g.cols; ++c) dst[c] = luma(image, r * stride, c * stride);
+      continue;
+    }
+    const cv::Point* at = map.ptr<cv::Point>(r);
     for (int c = 0; c < g.cols; ++c) {
-      const std::uint8_t* p = src + static_cast<std::ptrdiff_t>(c) * stride * channels;
-      dst[c] = channels >= 3 ? (29 * p[0] + 150 * p[1] + 77 * p[2] + 128) >> 8 : p[0];
+      if (at[c].x < 0) {
+        dst[c] = 0;
+        out[c] = 1;
+      } else {
+        dst[c] = luma(image, at[c].y, at[c].x);
+      }
     }
   }
+  std::vector<int> flag(static_cast<std::size_t>(g.cols), 0);
   for (int r = 0; r < g.rows; ++r) {
-    const int* row = &g.grey[static_cast<std::size_t>(r) * g.cols];
+    const std::size_t o = static_cast<std::size_t>(r) * g.cols;
+    const int* row = &g.grey[o];
     const int* below = r + 1 < g.rows ? row + g.cols : nullptr;
-    int* t = &g.texture[static_cast<std::size_t>(r) * g.cols];
+    int* t = &g.texture[o];
+    const int* out = &g.unmeasured[o];
+    const int* out_below = below ? out + g.cols : nullptr;
     for (int c = 0; c < g.cols; ++c) {
       int v = c + 1 < g.cols ? std::abs(row[c + 1] - row[c]) : 0;
       if (below) v += std::abs(below[c] - row[c]);
       t[c] = v;
+      flag[static_cast<std::size_t>(c)] =
+          out[c] || (c + 1 < g.cols && out[c + 1]) || (out_below && out_below[c]);
     }
+    std::copy(flag.begin(), flag.end(), g.unmeasured.begin() + static_cast<std::ptrdiff_t>(o));
   }
   return g;
 }
 
 // Sums of grey and texture over a window of the grid.
 struct WindowSums {
-  std::int64_t grey = 0, texture = 0;
+  std::int64_t grey = 0, texture = 0, unmeasured = 0;
 };
 
 // Window sums per tile row from column sums and their prefix sums: O(1) per window.
@@ -64,33 +91,35 @@ class BandSums {
     const int bands = g.rows / tile;
     grey_.assign(static_cast<std::size_t>(bands) * (cols_ + 1), 0);
     texture_.assign(grey_.size(), 0);
+    unmeasured_.assign(grey_.size(), 0);
     for (int b = 0; b < bands; ++b) {
-      std::int64_t* pg = &grey_[static_cast<std::size_t>(b) * (cols_ + 1)];
-      std::int64_t* pt = &texture_[static_cast<std::size_t>(b) * (cols_ + 1)];
-      std::vector<std::int64_t> col_grey(cols_, 0), col_texture(cols_, 0);
+      const std::size_t o = static_cast<std::size_t>(b) * (cols_ + 1);
+      std::vector<std::int64_t> col_grey(cols_, 0), col_texture(cols_, 0), col_out(cols_, 0);
       for (int r = b * tile; r < (b + 1) * tile; ++r) {
-        const int* gr = &g.grey[static_cast<std::size_t>(r) * cols_];
-        const int* tr = &g.texture[static_cast<std::size_t>(r) * cols_];
+        const std::size_t ro = static_cast<std::size_t>(r) * cols_;
         for (int c = 0; c < cols_; ++c) {
-          col_grey[c] += gr[c];
-          col_texture[c] += tr[c];
+          col_grey[c] += g.grey[ro + c];
+          col_texture[c] += g.texture[ro + c];
+          col_out[c] += g.unmeasured[ro + c];
         }
       }
       for (int c = 0; c < cols_; ++c) {
-        pg[c + 1] = pg[c] + col_grey[c];
-        pt[c + 1] = pt[c] + col_texture[c];
+        grey_[o + c + 1] = grey_[o + c] + col_grey[c];
+        texture_[o + c + 1] = texture_[o + c] + col_texture[c];
+        unmeasured_[o + c + 1] = unmeasured_[o + c] + col_out[c];
       }
     }
   }
   // The window of tile x tile samples in band b from column c0.
   WindowSums at(int b, int c0) const {
     const std::size_t o = static_cast<std::size_t>(b) * (cols_ + 1);
-    return {grey_[o + c0 + tile_] - grey_[o + c0], texture_[o + c0 + tile_] - texture_[o + c0]};
+    return {grey_[o + c0 + tile_] - grey_[o + c0], texture_[o + c0 + tile_] - texture_[o + c0],
+            unmeasured_[o + c0 + tile_] - unmeasured_[o + c0]};
   }
 
  private:
   int tile_, cols_;
-  std::vector<std::int64_t> grey_, texture_;  // per band: prefix sums over the columns
+  std::vector<std::int64_t> grey_, texture_, unmeasured_;  // per band: prefix sums over columns
 };
 
 // The same window by plain summation (the reference the tests compare with).
@@ -100,6 +129,7 @@ WindowSums direct_sums(const Grid& g, int tile, int b, int c0) {
     for (int c = c0; c < c0 + tile; ++c) {
       s.grey += g.grey[static_cast<std::size_t>(r) * g.cols + c];
       s.texture += g.texture[static_cast<std::size_t>(r) * g.cols + c];
+      s.unmeasured += g.unmeasured[static_cast<std::size_t>(r) * g.cols + c];
     }
   return s;
 }
@@ -137,9 +167,10 @@ LensObstruction compare(const Grid* grids, const LensCheckOptions& o, const Sums
   std::vector<double> ratios[2];
   for (int b = 0; b < bands; ++b)
     for (int j = 0; j < tiles_x; ++j) {
-      const double m0 = static_cast<double>(sums(0, b, j * tile).grey);
-      const double m1 = static_cast<double>(sums(1, b, j * tile).grey);
-      if (m0 >= area && m1 >= area) {  // mean grey >= 1 in both
+      const WindowSums s0 = sums(0, b, j * tile), s1 = sums(1, b, j * tile);
+      const double m0 = static_cast<double>(s0.grey), m1 = static_cast<double>(s1.grey);
+      // mean grey >= 1 in both, every sample measured
+      if (m0 >= area && m1 >= area && s0.unmeasured == 0 && s1.unmeasured == 0) {
         ratios[0].push_back(m1 / m0);
         ratios[1].push_back(m0 / m1);
       }
@@ -153,17 +184,22 @@ LensObstruction compare(const Grid* grids, const LensCheckOptions& o, const Sums
       for (int j = 0; j < tiles_x; ++j) {
         const int c0 = j * tile;
         const WindowSums own = sums(side, b, c0);
+        if (own.unmeasured > 0) continue;  // not judged
         // Left pixel x is right pixel x - d: the right camera sees a left tile further left, the
         // left camera a right tile further right.
         std::int64_t least_texture = std::numeric_limits<std::int64_t>::max();
         std::int64_t least_grey = least_texture;
+        int candidates = 0;
         for (int k = 0; k <= shifts; ++k) {
           const int c = side == 0 ? c0 - k : c0 + k;
           if (c < 0 || c + tile > cols) break;
           const WindowSums s = sums(other, b, c);
+          if (s.unmeasured > 0) continue;
+          ++candidates;
           least_texture = std::min(least_texture, s.texture);
           least_grey = std::min(least_grey, s.grey);
         }
+        if (candidates == 0) continue;  // nothing of the other camera to judge it by
         const double ref_texture = static_cast<double>(least_texture) / area;
         const double ref_grey = static_cast<double>(least_grey) / area;
         const double texture = out.gain[side] * static_cast<double>(own.texture) / area;
@@ -222,33 +258,96 @@ std::ostream& operator<<(std::ostream& os, const LensObstruction& r) {
             << num(r.gain[1]) << ")}";
 }
 
-LensObstruction find_lens_obstruction(const cv::Mat& left, const cv::Mat& right,
-                                      const LensCheckOptions& options) {
-  Stopwatch watch;
+LensGrid rectified_lens_grid(const Rig& rig, int stride) {
+  require_option(stride >= 1 && stride <= 16, "lens_check.stride", std::to_string(stride),
+                 "1 to 16 px");
+  LensGrid g;
+  g.stride = stride;
+  g.image_size = rig.image_size;
+  const int rows = (rig.image_size.height + stride - 1) / stride;
+  const int cols = (rig.image_size.width + stride - 1) / stride;
+  for (int side = 0; side < 2; ++side) {
+    const cv::Matx34d& projection = side == 0 ? rig.P1 : rig.P2;
+    const cv::Matx33d& rotation = side == 0 ? rig.R1 : rig.R2;
+    const cv::Matx33d back = rotation.t() * projection.get_minor<3, 3>(0, 0).inv();
+    std::vector<cv::Point3d> rays;
+    rays.reserve(static_cast<std::size_t>(rows) * cols);
+    std::vector<char> ahead(static_cast<std::size_t>(rows) * cols, 1);
+    for (int r = 0; r < rows; ++r)
+      for (int c = 0; c < cols; ++c) {
+        const cv::Vec3d ray = back * cv::Vec3d(c * stride, r * stride, 1.0);
+        if (!(ray[2] > 1e-9)) ahead[rays.size()] = 0;
+        rays.emplace_back(ray[0] / std::max(ray[2], 1e-9), ray[1] / std::max(ray[2], 1e-9), 1.0);
+      }
+    std::vector<cv::Point2d> raw;
+    cv::projectPoints(rays, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0),
+                      cv::Mat(side == 0 ? rig.K1 : rig.K2), side == 0 ? rig.D1 : rig.D2, raw);
+    cv::Mat map(rows, cols, CV_32SC2);
+    for (int r = 0; r < rows; ++r) {
+      auto* m = map.ptr<cv::Point>(r);
+      for (int c = 0; c < cols; ++c) {
+        const std::size_t i = static_cast<std::size_t>(r) * cols + c;
+        const double x = std::round(raw[i].x), y = std::round(raw[i].y);
+        const bool inside = ahead[i] && std::isfinite(x) && std::isfinite(y) && x >= 0 && y >= 0 &&
+                            x < rig.image_size.width && y < rig.image_size.height;
+        m[c] = inside ? cv::Point(static_cast<int>(x), static_cast<int>(y)) : cv::Point(-1, -1);
+      }
+    }
+    g.map[side] = map;
+  }
+  return g;
+}
+
+namespace {
+
+// The two grids of a pair: the raw ones, or the rectified ones of a grid that fits.
+std::array<Grid, 2> sample_pair(const cv::Mat& left, const cv::Mat& right,
+                                const LensCheckOptions& options, const LensGrid* grid) {
   check_images(left, right);
-  const Grid grids[2] = {sample_grid(left, options.stride), sample_grid(right, options.stride)};
+  const bool rectified = grid != nullptr && !grid->empty();
+  if (rectified && (grid->image_size != left.size() || grid->stride != options.stride))
+    throw Error("lens check: the rectified grid is for " + std::to_string(grid->image_size.width) +
+                "x" + std::to_string(grid->image_size.height) + " images at stride " +
+                std::to_string(grid->stride) + ", the pair is " + std::to_string(left.cols) + "x" +
+                std::to_string(left.rows) + " at stride " + std::to_string(options.stride));
+  const cv::Mat none;
+  return {sample_grid(left, options.stride, rectified ? grid->map[0] : none),
+          sample_grid(right, options.stride, rectified ? grid->map[1] : none)};
+}
+
+}  // namespace
+
+LensObstruction find_lens_obstruction(const cv::Mat& left, const cv::Mat& right,
+                                      const LensCheckOptions& options, const LensGrid* grid) {
+  Stopwatch watch;
+  const std::array<Grid, 2> grids = sample_pair(left, right, options, grid);
   const int tile = options.tile_px / options.stride;
   const BandSums band_sums[2] = {BandSums(grids[0], tile), BandSums(grids[1], tile)};
-  LensObstruction out =
-      compare(grids, options, [&](int side, int b, int c0) { return band_sums[side].at(b, c0); });
+  LensObstruction out = compare(grids.data(), options,
+                                [&](int side, int b, int c0) { return band_sums[side].at(b, c0); });
   out.time_ms = watch.elapsed_ms();
   return out;
 }
 
 LensObstruction find_lens_obstruction_reference(const cv::Mat& left, const cv::Mat& right,
-                                                const LensCheckOptions& options) {
-  check_images(left, right);
-  const Grid grids[2] = {sample_grid(left, options.stride), sample_grid(right, options.stride)};
+                                                const LensCheckOptions& options,
+                                                const LensGrid* grid) {
+  const std::array<Grid, 2> grids = sample_pair(left, right, options, grid);
   const int tile = options.tile_px / options.stride;
-  return compare(grids, options,
+  return compare(grids.data(), options,
                  [&](int side, int b, int c0) { return direct_sums(grids[side], tile, b, c0); });
 }
 
-LensCheck::LensCheck(LensCheckOptions options) : options_(options) { options_.validate(); }
+LensCheck::LensCheck(LensCheckOptions options, const Rig* rig) : options_(options) {
+  options_.validate();
+  if (rig != nullptr && options_.enabled) grid_ = rectified_lens_grid(*rig, options_.stride);
+}
 
 std::optional<Fault> LensCheck::update(const cv::Mat& left, const cv::Mat& right) {
   if (!options_.enabled) return std::nullopt;
-  last_ = find_lens_obstruction(left, right, options_);
+  const bool fits =
+      !grid_.empty() && left.size() == grid_.image_size && right.size() == grid_.image_size;
+  last_ = find_lens_obstruction(left, right, options_, fits ? &grid_ : nullptr);
   const bool over = std::max(last_.share[0], last_.share[1]) >= options_.min_share;
   if (over) {
     evidence_ = last_;

@@ -21,7 +21,7 @@ Monitor::Monitor(const MonitorConfig& config, const Rig& rig,
       floor_(resolve_floor_plane(config, rig.floor_plane)),
       floor_frame_(floor_, config.hazard_left),
       background_(std::move(background)),
-      faults_(config.faults),
+      faults_(config.faults, &rig_),
       rig_check_(rig, config.faults.rig_check),
       tracker_(config.tracking),
       machine_(config.state_machine) {

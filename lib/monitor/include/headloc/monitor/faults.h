@@ -76,7 +76,9 @@ struct ImageStats {
 // Stateful (it remembers the previous frame of each camera for the frozen check).
 class FrameFaultDetector {
  public:
-  explicit FrameFaultDetector(FaultOptions options = {});
+  // rig: the lens check compares the cameras on its rectified grid (LensCheck); nullptr: on
+  // the raw images' grid.
+  explicit FrameFaultDetector(FaultOptions options = {}, const Rig* rig = nullptr);
 
   struct Input {
     const cv::Mat* left = nullptr;  // BGR or grey; nullptr = missing

@@ -6,8 +6,16 @@
 // a light switched on, flicker) is seen by both cameras alike, only shifted horizontally by the
 // disparity. So each camera is compared, tile by tile, with the other one:
 //
-//  - Both raw images are sampled on a grid (every stride-th pixel of every stride-th row, grey).
+//  - Both images are sampled on a grid (every stride-th pixel of every stride-th row, grey).
 //    Per sample, texture t = |g(x + s, y) - g(x, y)| + |g(x, y + s) - g(x, y)| (s = stride).
+//    With the rig (LensGrid, what the monitor uses) the grid is the rectified images' (each
+//    sample read at the raw pixel the rectification takes it from, nearest), so the two cameras'
+//    rows are the same rows of the scene, as the comparison below assumes; without one, the raw
+//    images' grid (only right for cameras whose raw rows agree: a real rig turned 1.1 deg between
+//    its cameras, docs/monitor.md's OAK-D, parts them by up to 13 px at the edges, and the edges
+//    of flat and textured parts then read as covers). A sample the rectification takes from
+//    outside the raw image, or whose texture would need one, is unmeasured: a tile with one is
+//    not judged, and a window of the other camera with one is not a candidate.
 //  - The image is cut into square tiles of tile_px. For a tile T of camera A, its content is seen
 //    by camera B shifted horizontally by the disparity d in [0, max_shift_px] (left pixel x is
 //    right pixel x - d): B's windows of T's size at every shift (in steps of stride) are the
@@ -31,12 +39,14 @@
 // monitor_bench BM_LensCheck).
 #pragma once
 
+#include <array>
 #include <iosfwd>
 #include <optional>
 #include <string>
 
 #include <opencv2/core.hpp>
 
+#include "headloc/core/rig.h"
 #include "headloc/monitor/safety_state.h"
 
 namespace headloc {
@@ -68,20 +78,38 @@ struct LensObstruction {
 };
 std::ostream& operator<<(std::ostream& os, const LensObstruction& r);
 
-// One pair of raw images (8-bit BGR or grey, same size). Throws Error for empty, non-8-bit or
-// mismatched images. Stateless.
+// Where each camera's grid samples are read in its raw image: for the sample (r, c) of the
+// rectified grid (pixel (c * stride, r * stride) of the rectified image), the raw pixel
+// K R_i^T P_i^-1 (x, y, 1) with the camera's distortion (cv::projectPoints: the rectifier's own
+// mapping), to the nearest pixel. map[i]: CV_32SC2 (x, y), grid rows x cols, (-1, -1) where the
+// rectification reads from outside the raw image; empty: the raw grid.
+struct LensGrid {
+  int stride = 0;
+  cv::Size image_size;
+  std::array<cv::Mat, 2> map;
+  bool empty() const { return map[0].empty(); }
+};
+LensGrid rectified_lens_grid(const Rig& rig, int stride);
+
+// One pair of raw images (8-bit BGR or grey, same size), on the raw grid or, with a grid of the
+// images' size and the options' stride, on the rectified one. Throws Error for empty, non-8-bit or
+// mismatched images, or a grid of another size or stride. Stateless.
 LensObstruction find_lens_obstruction(const cv::Mat& left, const cv::Mat& right,
-                                      const LensCheckOptions& options);
+                                      const LensCheckOptions& options,
+                                      const LensGrid* grid = nullptr);
 // The same by plain summation of every window (no column sums): the reference the tests compare
 // find_lens_obstruction with (equal counts and ratios; time_ms is not set).
 LensObstruction find_lens_obstruction_reference(const cv::Mat& left, const cv::Mat& right,
-                                                const LensCheckOptions& options);
+                                                const LensCheckOptions& options,
+                                                const LensGrid* grid = nullptr);
 
 // The stateful check: raises lens_obstructed on the first pair with a camera over min_share and
 // holds it for clear_frames.
 class LensCheck {
  public:
-  explicit LensCheck(LensCheckOptions options = {});
+  // rig: compare the cameras on its rectified grid (pairs of another size fall back to the raw
+  // grid); nullptr: on the raw grid.
+  explicit LensCheck(LensCheckOptions options = {}, const Rig* rig = nullptr);
   // Returns the fault while it is active (nullopt when disabled).
   std::optional<Fault> update(const cv::Mat& left, const cv::Mat& right);
   const LensObstruction& last() const { return last_; }
@@ -90,6 +118,7 @@ class LensCheck {
 
  private:
   LensCheckOptions options_;
+  LensGrid grid_;
   LensObstruction last_;
   LensObstruction evidence_;  // the latest pair over the share (for the detail)
   int clean_run_ = 0;
