@@ -62,7 +62,12 @@ std::vector<PoseFeatureOptions> feature_sets() {
   coarse.hog_cells = 2;
   PoseFeatureOptions symmetric = shipped;  // the shipped HOG and the mirror scores
   symmetric.symmetry = true;
-  return {shipped, blurred, wide, masked, coarse, symmetric};
+  PoseFeatureOptions fine = shipped;  // HOG of 64 px, 8 x 8 cells of 8 px: 1764 values
+  fine.hog_size = 64;
+  fine.hog_cells = 8;
+  PoseFeatureOptions small_cells = shipped;  // HOG of 32 px, 8 x 8 cells of 4 px: 1764 values
+  small_cells.hog_cells = 8;
+  return {shipped, blurred, wide, masked, coarse, symmetric, fine, small_cells};
 }
 
 std::vector<double> numbers(const std::string& text, const char* option) {
