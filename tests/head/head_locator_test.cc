@@ -287,7 +287,7 @@ TEST(HeadLocator, NoSkinOrNoDisparity) {
   const cv::Mat skin = rule_skin(s.left);
   const HeadLocatorResult with_skin = locator.locate(s.left, s.disparity, skin);
   ASSERT_EQ(with_skin.heads.size(), 1u);
-  const cv::Mat holes(s.left.size(), CV_32FC1, cv::Scalar(std::numeric_limits<float>::infinity()));
+  const cv::Mat holes(s.left.size(), CV_32FC1, cv::Scalar(std::numeric_limits<double>::infinity()));
   EXPECT_TRUE(locator.locate(s.left, holes, skin).heads.empty());
   const cv::Mat no_skin = cv::Mat::zeros(s.left.size(), CV_8UC1);
   const HeadLocatorResult r = locator.locate(s.left, s.disparity, no_skin);
@@ -351,7 +351,7 @@ TEST(HeadLocator, VerifiesOnMeasuredPixelsOnly) {
   // Odd columns: the search grid (every second pixel) reads the even ones, so the candidates are
   // the same in both runs and only the verification differs.
   for (int u = region.x | 1; u < region.br().x; u += 2) {
-    filled(cv::Rect(u, region.y, 1, region.height)).setTo(background);
+    filled(cv::Rect(u, region.y, 1, region.height)).setTo(static_cast<double>(background));
     valid(cv::Rect(u, region.y, 1, region.height)).setTo(0);
   }
   HeadLocatorOptions keep;
@@ -672,7 +672,7 @@ TEST(HeadLocator, SkippingFutilePhotometricFitsKeepsTheHeads) {
 namespace headloc {
 namespace {
 
-HeadDetection head_at(cv::Vec3d c, double score) {
+HeadDetection head_at(const cv::Vec3d& c, double score) {
   HeadDetection h;
   h.center_left = c;
   h.score = score;
