@@ -17,6 +17,15 @@ if(TARGET headloc_pose_data)
   target_link_libraries(pose_register PRIVATE headloc::pose_data headloc::pose headloc::testing
                                               headloc::core Boost::program_options)
   headloc_common_flags(pose_register)
+  # A learned descriptor on the grey window (an experiment, docs/pose.md "Ninth pass"): only where
+  # dlib is installed (Debian's libdlib-dev; not a dependency of the product).
+  find_package(dlib QUIET)
+  if(dlib_FOUND)
+    add_executable(pose_cnn pose_cnn.cc)
+    target_link_libraries(pose_cnn PRIVATE headloc::pose_data headloc::pose headloc::testing
+                                           headloc::core Boost::program_options dlib::dlib)
+    headloc_common_flags(pose_cnn)
+  endif()
   headloc_add_bench(pose_bench
     SOURCES pose_bench.cc
     DEPS headloc::pose_data headloc::pose headloc::testing headloc::stereo headloc::head)

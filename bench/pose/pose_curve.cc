@@ -67,7 +67,9 @@ std::vector<PoseFeatureOptions> feature_sets() {
   fine.hog_cells = 8;
   PoseFeatureOptions small_cells = shipped;  // HOG of 32 px, 8 x 8 cells of 4 px: 1764 values
   small_cells.hog_cells = 8;
-  return {shipped, blurred, wide, masked, coarse, symmetric, fine, small_cells};
+  PoseFeatureOptions pixels = shipped;  // the 32 x 32 grey window itself, standardised
+  pixels.pixels = true;
+  return {shipped, blurred, wide, masked, coarse, symmetric, fine, small_cells, pixels};
 }
 
 std::vector<double> numbers(const std::string& text, const char* option) {

@@ -203,6 +203,43 @@ TEST(PoseFeatures, MirrorScoresAreLowestAtTheAxisOfSymmetry) {
 }
 
 // hog_cells 2: one block over the window, 36 values after the depth cells, from the same image.
+// pixels: the 32 x 32 grey window itself after the depth cells, standardised per window (so the
+// same pattern at another contrast gives the same values, a flat window all 0); the bright square
+// is in the middle of the window, brighter than its surround.
+TEST(PoseFeatures, PixelsAreTheStandardisedGreyWindow) {
+  PoseFeatureOptions o;
+  o.intensity = true;
+  o.pixels = true;
+  EXPECT_EQ(pose_intensity_feature_count(o), 1024);
+  const cv::Mat d = plane(1.5, 0.0);
+  cv::Mat left(d.size(), CV_8UC3, cv::Scalar(90, 90, 90));
+  cv::rectangle(left, {145, 105, 30, 30}, {220, 220, 220}, -1);
+  const auto f = extract_pose_features(d, {}, left, camera(), {0, 0, 1.5}, o);
+  ASSERT_TRUE(f);
+  ASSERT_EQ(f->values.cols, 100 + 1024);
+  const cv::Mat px = f->values.colRange(100, 1124);
+  cv::Scalar mean, sd;
+  cv::meanStdDev(px, mean, sd);
+  EXPECT_NEAR(mean[0], 0.0, 1e-4);
+  EXPECT_NEAR(sd[0], 1.0, 1e-3);
+  EXPECT_GT(px.at<float>(0, 16 * 32 + 16), 1.0f);  // the square, at the window's middle
+  EXPECT_LT(px.at<float>(0, 0), 0.0f);             // the surround, in its corner
+  cv::Mat dimmer(d.size(), CV_8UC3, cv::Scalar(60, 60, 60));
+  cv::rectangle(dimmer, {145, 105, 30, 30}, {190, 190, 190}, -1);
+  const auto g = extract_pose_features(d, {}, dimmer, camera(), {0, 0, 1.5}, o);
+  ASSERT_TRUE(g);
+  EXPECT_LT(cv::norm(px, g->values.colRange(100, 1124), cv::NORM_INF), 0.05);
+  const cv::Mat flat(d.size(), CV_8UC3, cv::Scalar(90, 90, 90));
+  const auto h = extract_pose_features(d, {}, flat, camera(), {0, 0, 1.5}, o);
+  ASSERT_TRUE(h);
+  EXPECT_EQ(cv::norm(h->values.colRange(100, 1124), cv::NORM_INF), 0.0);
+  o.symmetry = true;
+  EXPECT_THROW(o.validate(), OptionError);
+  o.symmetry = false;
+  o.intensity = false;
+  EXPECT_THROW(o.validate(), OptionError);
+}
+
 TEST(PoseFeatures, CoarsestHistogramsAreOneBlock) {
   PoseFeatureOptions o;
   o.intensity = true;

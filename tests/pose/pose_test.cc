@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <iterator>
 #include <numeric>
 #include <random>
 #include <sstream>
@@ -431,6 +432,47 @@ TEST(PoseModel, FileReadsBackToTheSamePredictions) {
     expect_same_predictions(t.model, r, t.test);
     fs::remove_all(p.parent_path());
   }
+}
+
+// A model on the grey window's pixels (PoseFeatureOptions::pixels) writes the flag and reads back
+// with it and the same predictions; a HOG model's file has no such key.
+TEST(PoseModel, PixelModelsReadBackWithTheirFeatures) {
+  PoseFeatureOptions f;
+  f.intensity = true;
+  f.pixels = true;
+  Tiny x;
+  x.train =
+      make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 0, 2, 8), {f}).samples[0];
+  x.calibration =
+      make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 2, 1, 6), {f}).samples[0];
+  x.test = make_pose_data(bundled_heads(), workcell_textures(), tiny({2, 3}, 1000, 1, 4), {f})
+               .samples[0];
+  ASSERT_FALSE(x.train.empty());
+  ASSERT_EQ(x.train[0].features.cols, pose_feature_count(f));
+  PoseTrainOptions o;
+  o.features = f;
+  o.regressor = PoseRegressor::kKernelRidge;
+  o.pca_components = 8;
+  o.centres = 10;
+  o.gamma_factors = {0.5};
+  o.ridge_grid = {1e-2};
+  const PoseModel m = PoseModel::train(x.train, x.calibration, o);
+  const fs::path p = temp_dir() / "pixels.yml";
+  m.write(p);
+  std::ifstream in(p);
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("pixels: 1"), std::string::npos);
+  const PoseModel r = PoseModel::read(p);
+  EXPECT_TRUE(r.feature_options().pixels);
+  expect_same_predictions(m, r, x.test);
+  const fs::path q = temp_dir() / "hog.yml";
+  small_model(PoseRegressor::kKernelRidge).model.write(q);
+  std::ifstream hog(q);
+  const std::string hog_text((std::istreambuf_iterator<char>(hog)),
+                             std::istreambuf_iterator<char>());
+  EXPECT_EQ(hog_text.find("pixels"), std::string::npos);
+  fs::remove_all(p.parent_path());
+  fs::remove_all(q.parent_path());
 }
 
 // A version 1 file (before the kernel ridge: no `regressor` key, always SVR) still reads.

@@ -994,6 +994,7 @@ void PoseModel::write(const std::filesystem::path& path) const {
        << static_cast<int>(features_.intensity) << "hog_size" << features_.hog_size << "hog_mask"
        << static_cast<int>(features_.hog_mask) << "hog_cells" << features_.hog_cells << "symmetry"
        << static_cast<int>(features_.symmetry);  // version 4
+    if (features_.pixels) fs << "pixels" << 1;   // optional: absent, the HOG
     fs << "}";
     fs << "feature_mean" << feature_mean_ << "feature_scale" << feature_scale_;
     fs << "pca_mean" << pca_mean_ << "eigenvectors" << eigenvectors_;
@@ -1143,6 +1144,9 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
     int symmetry = 0;  // version 4; absent before: off
     if (!f["symmetry"].empty()) f["symmetry"] >> symmetry;
     m.features_.symmetry = symmetry != 0;
+    int pixels = 0;
+    if (!f["pixels"].empty()) f["pixels"] >> pixels;
+    m.features_.pixels = pixels != 0;
     try {
       m.features_.validate();
     } catch (const OptionError& e) {

@@ -38,6 +38,8 @@ void PoseFeatureOptions::validate() const {
   require_option(hog_size == 16 || hog_size == 32 || hog_size == 64, "hog_size",
                  std::to_string(hog_size), "16, 32 or 64");
   require_option(!symmetry || intensity, "symmetry", "on", "with intensity only");
+  require_option(!pixels || (intensity && !symmetry), "pixels", "on",
+                 "with intensity and without symmetry only");
   require_option((hog_cells == 2 || hog_cells == 4 || hog_cells == 8) && hog_size / hog_cells >= 4,
                  "hog_cells", std::to_string(hog_cells),
                  "2, 4 or 8, with hog_size / hog_cells >= 4");
@@ -55,6 +57,7 @@ int pose_symmetry_feature_count(const PoseFeatureOptions& o) {
 int pose_intensity_feature_count(const PoseFeatureOptions& o) {
   // (cells - 1)^2 block positions, 2 x 2 cells each, kHogBins bins per cell.
   const int blocks = o.hog_cells - 1;
+  if (o.intensity && o.pixels) return o.hog_size * o.hog_size;
   return o.intensity ? blocks * blocks * 4 * kHogBins + pose_symmetry_feature_count(o) : 0;
 }
 
@@ -285,7 +288,7 @@ void intensity_features(const cv::Mat& disparity, const cv::Mat& measured, const
   } else {
     pose_grey_window(left, w.rect.size(), centre, patch);
   }
-  if (options.hog_mask) {
+  if (options.hog_mask && !options.pixels) {
     const cv::Mat bg = background_mask(disparity, measured, w, fb, z_ref, options);
     patch.setTo(cv::mean(patch, ~bg), bg);
   }
@@ -297,6 +300,18 @@ void intensity_features(const cv::Mat& disparity, const cv::Mat& measured, const
     pose_resize_area_reference(patch, small_size, small);
   } else {
     pose_resize_area(patch, small_size, small);
+  }
+  if (options.pixels) {
+    cv::Mat f;
+    small.convertTo(f, CV_32F);
+    cv::Scalar mean, sd;
+    cv::meanStdDev(f, mean, sd);
+    const double inv = sd[0] > 1e-6 ? 1.0 / sd[0] : 0.0;
+    f = (f - mean[0]) * inv;
+    CV_Assert(f.isContinuous() &&
+              static_cast<int>(f.total()) == pose_intensity_feature_count(options));
+    std::copy(f.ptr<float>(0), f.ptr<float>(0) + f.total(), values);
+    return;
   }
   std::vector<float> hog;
   make_hog(options.hog_size, options.hog_cells).compute(small, hog);

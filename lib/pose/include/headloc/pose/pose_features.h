@@ -19,7 +19,7 @@
 // Intensity features (beyond the seed, when `intensity` is on): the grey left window resampled
 // to hog_size x hog_size pixels and described by cv::HOGDescriptor (cells hog_size/hog_cells,
 // blocks of 2 x 2 cells, stride one cell, 9 unsigned orientation bins): 9 * 4 * (hog_cells - 1)^2
-// values (36 with 2 cells, 324 with 4, 1764 with 8). With
+// values (36 with 2 cells, 324 with 4, 1764 with 8), or with `pixels` the window's pixels. With
 // hog_mask the background (measured depth behind the face) is painted flat grey first.
 #pragma once
 
@@ -51,6 +51,10 @@ struct PoseFeatureOptions {
   // sd 1), so that only where the face agrees best with its mirror (its axis: the nose line, which
   // moves with the yaw) is kept, not its contrast. Appended after the HOG.
   bool symmetry = false;
+  // Instead of the HOG (with intensity): the resampled grey window's own pixels, standardised per
+  // window (mean 0, sd 1; a flat window all 0), hog_size^2 values in rows: the input of a learned
+  // descriptor (bench/pose/pose_cnn). hog_cells and hog_mask do not apply; not with symmetry.
+  bool pixels = false;
   // Throws OptionError naming the field and the value.
   void validate() const;
   bool operator==(const PoseFeatureOptions&) const = default;
