@@ -106,17 +106,36 @@ const Tiny& tiny_ridge_model() {
   return t;
 }
 
+// The small models' samples with features f (no model): 2 + 1 training and calibration persons
+// of identities 0 and 1, one test person of identities 2 and 3.
+Tiny small_samples(const PoseFeatureOptions& f) {
+  Tiny x;
+  x.train =
+      make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 0, 2, 8), {f}).samples[0];
+  x.calibration =
+      make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 2, 1, 6), {f}).samples[0];
+  x.test = make_pose_data(bundled_heads(), workcell_textures(), tiny({2, 3}, 1000, 1, 4), {f})
+               .samples[0];
+  return x;
+}
+
+// The small kernel ridge model's training options, on features f.
+PoseTrainOptions small_ridge_options(const PoseFeatureOptions& f) {
+  PoseTrainOptions o;
+  o.features = f;
+  o.regressor = PoseRegressor::kKernelRidge;
+  o.pca_components = 8;
+  o.centres = 10;
+  o.gamma_factors = {0.5};
+  o.ridge_grid = {1e-2};
+  return o;
+}
+
 // A smaller model for the file and input tests (what it predicts does not matter there).
 const Tiny& small_model(PoseRegressor regressor = PoseRegressor::kSvr) {
   static const Tiny svr = [] {
-    Tiny x;
     const PoseFeatureOptions f;
-    x.train =
-        make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 0, 2, 8), {f}).samples[0];
-    x.calibration =
-        make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 2, 1, 6), {f}).samples[0];
-    x.test = make_pose_data(bundled_heads(), workcell_textures(), tiny({2, 3}, 1000, 1, 4), {f})
-                 .samples[0];
+    Tiny x = small_samples(f);
     PoseTrainOptions o;
     o.features = f;
     o.pca_components = 8;
@@ -127,13 +146,7 @@ const Tiny& small_model(PoseRegressor regressor = PoseRegressor::kSvr) {
   }();
   static const Tiny ridge = [] {
     Tiny x = svr;
-    PoseTrainOptions o;
-    o.regressor = PoseRegressor::kKernelRidge;
-    o.pca_components = 8;
-    o.centres = 10;
-    o.gamma_factors = {0.5};
-    o.ridge_grid = {1e-2};
-    x.model = PoseModel::train(x.train, x.calibration, o);
+    x.model = PoseModel::train(x.train, x.calibration, small_ridge_options({}));
     return x;
   }();
   return regressor == PoseRegressor::kSvr ? svr : ridge;
@@ -440,23 +453,10 @@ TEST(PoseModel, PixelModelsReadBackWithTheirFeatures) {
   PoseFeatureOptions f;
   f.intensity = true;
   f.pixels = true;
-  Tiny x;
-  x.train =
-      make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 0, 2, 8), {f}).samples[0];
-  x.calibration =
-      make_pose_data(bundled_heads(), workcell_textures(), tiny({0, 1}, 2, 1, 6), {f}).samples[0];
-  x.test = make_pose_data(bundled_heads(), workcell_textures(), tiny({2, 3}, 1000, 1, 4), {f})
-               .samples[0];
+  const Tiny x = small_samples(f);
   ASSERT_FALSE(x.train.empty());
   ASSERT_EQ(x.train[0].features.cols, pose_feature_count(f));
-  PoseTrainOptions o;
-  o.features = f;
-  o.regressor = PoseRegressor::kKernelRidge;
-  o.pca_components = 8;
-  o.centres = 10;
-  o.gamma_factors = {0.5};
-  o.ridge_grid = {1e-2};
-  const PoseModel m = PoseModel::train(x.train, x.calibration, o);
+  const PoseModel m = PoseModel::train(x.train, x.calibration, small_ridge_options(f));
   const fs::path p = temp_dir() / "pixels.yml";
   m.write(p);
   std::ifstream in(p);
