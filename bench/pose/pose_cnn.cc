@@ -6,7 +6,7 @@
 // of yaw, pitch and roll on the evaluation file, overall and by distance (docs/pose.md, "Ninth
 // pass").
 //
-//   pose_cnn --train A.yml.gz --eval dev.yml.gz [--set 8] [--epochs 30] [--batch 64]
+//   pose_cnn --train A.yml.gz[,B.yml.gz] --eval dev.yml.gz [--set 8] [--epochs 30] [--batch 64]
 //            [--rate 0.001] [--threads 2] [--seed 1]
 //
 // The last quarter of the training persons validates: the epoch with the lowest validation yaw
@@ -20,6 +20,7 @@
 #include <iostream>
 #include <map>
 #include <random>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -110,7 +111,8 @@ int main(int argc, char** argv) {
     unsigned seed = 1;
     po::options_description desc("pose_cnn options");
     desc.add_options()("help,h", "print this help and exit")(
-        "train", po::value(&train_path)->required(), "training sample file (pose_curve --render)")(
+        "train", po::value(&train_path)->required(),
+        "training sample files, comma-separated (pose_curve --render)")(
         "eval", po::value(&eval_path)->required(), "evaluation sample file")(
         "set", po::value(&set)->default_value(set), "feature set of the files (8: pixels)")(
         "epochs", po::value(&epochs)->default_value(epochs), "passes over the training samples")(
@@ -125,11 +127,19 @@ int main(int argc, char** argv) {
       return 0;
     }
     po::notify(vm);
-    const auto train_sets = headloc::read_pose_samples(train_path);
-    const auto eval_sets = headloc::read_pose_samples(eval_path);
     const auto s = static_cast<std::size_t>(set);
-    if (s >= train_sets.size() || s >= eval_sets.size())
-      throw headloc::Error("pose_cnn: the files have no feature set " + std::to_string(set));
+    // --train A,B: the files' samples of the set, in turn (persons in order of appearance).
+    std::vector<std::vector<PoseSample>> train_sets(s + 1);
+    std::stringstream files(train_path);
+    for (std::string file; std::getline(files, file, ',');) {
+      auto sets = headloc::read_pose_samples(file);
+      if (s >= sets.size())
+        throw headloc::Error("pose_cnn: " + file + " has no feature set " + std::to_string(set));
+      train_sets[s].insert(train_sets[s].end(), sets[s].begin(), sets[s].end());
+    }
+    const auto eval_sets = headloc::read_pose_samples(eval_path);
+    if (s >= eval_sets.size())
+      throw headloc::Error("pose_cnn: " + eval_path + " has no feature set " + std::to_string(set));
     // Persons in order of first appearance; the last quarter validates (no jittered copies).
     std::vector<int> persons;
     for (const PoseSample& p : train_sets[s])
