@@ -348,30 +348,26 @@ void BM_OpenCvFaultsPeer(benchmark::State& state) {
 }
 BENCHMARK(BM_OpenCvFaultsPeer)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
-void BM_LensCheck(benchmark::State& state) {
+// The lens check on the person scene, on the raw grid (nullptr) or the rig's rectified one.
+void run_lens_check(benchmark::State& state, const LensGrid* grid) {
   const Scenes& s = scenes();
   const LensCheckOptions o;
   int obstructed = 0;
   for (auto _ : state) {
-    const LensObstruction r = find_lens_obstruction(s.person.left, s.person.right, o);
+    const LensObstruction r = find_lens_obstruction(s.person.left, s.person.right, o, grid);
     obstructed = r.obstructed[0] + r.obstructed[1];
   }
   state.counters["obstructed"] = obstructed;
 }
+
+void BM_LensCheck(benchmark::State& state) { run_lens_check(state, nullptr); }
 BENCHMARK(BM_LensCheck)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 // The same on the rig's rectified grid (what the monitor runs since 2026-12-25): each sample read
 // through the grid's map instead of at a fixed stride.
 void BM_LensCheckRectifiedGrid(benchmark::State& state) {
-  const Scenes& s = scenes();
-  const LensCheckOptions o;
-  const LensGrid grid = rectified_lens_grid(s.person.rig, o.stride);
-  int obstructed = 0;
-  for (auto _ : state) {
-    const LensObstruction r = find_lens_obstruction(s.person.left, s.person.right, o, &grid);
-    obstructed = r.obstructed[0] + r.obstructed[1];
-  }
-  state.counters["obstructed"] = obstructed;
+  const LensGrid grid = rectified_lens_grid(scenes().person.rig, LensCheckOptions{}.stride);
+  run_lens_check(state, &grid);
 }
 BENCHMARK(BM_LensCheckRectifiedGrid)->Unit(benchmark::kMicrosecond)->UseRealTime();
 

@@ -7,7 +7,7 @@
 // pass").
 //
 //   pose_cnn --train A.yml.gz[,B.yml.gz] --eval dev.yml.gz [--set 8] [--epochs 30] [--batch 64]
-//            [--rate 0.001] [--threads 2] [--seed 1]
+//            [--rate 0.001] [--seed 1]
 //
 // The last quarter of the training persons validates: the epoch with the lowest validation yaw
 // + pitch MAE is the one scored (early stopping; nothing is chosen on the evaluation file).
@@ -106,7 +106,7 @@ std::map<int, Errors> score(Net& net, const Data& d) {
 int main(int argc, char** argv) {
   try {
     std::string train_path, eval_path;
-    int set = 8, epochs = 30, batch = 64, threads = 2;
+    int set = 8, epochs = 30, batch = 64;
     double rate = 1e-3;
     unsigned seed = 1;
     po::options_description desc("pose_cnn options");
@@ -118,7 +118,6 @@ int main(int argc, char** argv) {
         "epochs", po::value(&epochs)->default_value(epochs), "passes over the training samples")(
         "batch", po::value(&batch)->default_value(batch), "mini-batch size")(
         "rate", po::value(&rate)->default_value(rate), "Adam's learning rate")(
-        "threads", po::value(&threads)->default_value(threads), "unused: dlib's own")(
         "seed", po::value(&seed)->default_value(seed), "shuffling seed");
     po::variables_map vm;
     po::store(po::parse_command_line(argc, argv, desc), vm);

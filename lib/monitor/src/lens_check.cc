@@ -59,22 +59,20 @@ Grid sample_grid(const cv::Mat& image, int stride, const cv::Mat& map) {
       }
     }
   }
-  std::vector<int> flag(static_cast<std::size_t>(g.cols), 0);
   for (int r = 0; r < g.rows; ++r) {
     const std::size_t o = static_cast<std::size_t>(r) * g.cols;
     const int* row = &g.grey[o];
     const int* below = r + 1 < g.rows ? row + g.cols : nullptr;
     int* t = &g.texture[o];
-    const int* out = &g.unmeasured[o];
+    // In place: column c + 1 and the row below are read before they are written.
+    int* out = &g.unmeasured[o];
     const int* out_below = below ? out + g.cols : nullptr;
     for (int c = 0; c < g.cols; ++c) {
       int v = c + 1 < g.cols ? std::abs(row[c + 1] - row[c]) : 0;
       if (below) v += std::abs(below[c] - row[c]);
       t[c] = v;
-      flag[static_cast<std::size_t>(c)] =
-          out[c] || (c + 1 < g.cols && out[c + 1]) || (out_below && out_below[c]);
+      out[c] = out[c] || (c + 1 < g.cols && out[c + 1]) || (out_below && out_below[c]);
     }
-    std::copy(flag.begin(), flag.end(), g.unmeasured.begin() + static_cast<std::ptrdiff_t>(o));
   }
   return g;
 }
@@ -267,29 +265,22 @@ LensGrid rectified_lens_grid(const Rig& rig, int stride) {
   const int rows = (rig.image_size.height + stride - 1) / stride;
   const int cols = (rig.image_size.width + stride - 1) / stride;
   for (int side = 0; side < 2; ++side) {
-    const cv::Matx34d& projection = side == 0 ? rig.P1 : rig.P2;
-    const cv::Matx33d& rotation = side == 0 ? rig.R1 : rig.R2;
-    const cv::Matx33d back = rotation.t() * projection.get_minor<3, 3>(0, 0).inv();
-    std::vector<cv::Point3d> rays;
-    rays.reserve(static_cast<std::size_t>(rows) * cols);
-    std::vector<char> ahead(static_cast<std::size_t>(rows) * cols, 1);
-    for (int r = 0; r < rows; ++r)
-      for (int c = 0; c < cols; ++c) {
-        const cv::Vec3d ray = back * cv::Vec3d(c * stride, r * stride, 1.0);
-        if (!(ray[2] > 1e-9)) ahead[rays.size()] = 0;
-        rays.emplace_back(ray[0] / std::max(ray[2], 1e-9), ray[1] / std::max(ray[2], 1e-9), 1.0);
-      }
-    std::vector<cv::Point2d> raw;
-    cv::projectPoints(rays, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0),
-                      cv::Mat(side == 0 ? rig.K1 : rig.K2), side == 0 ? rig.D1 : rig.D2, raw);
+    // The rectifier's own mapping (Rectifier), full size once, read at the grid's points.
+    cv::Mat map_x, map_y;
+    cv::initUndistortRectifyMap(cv::Mat(side == 0 ? rig.K1 : rig.K2), side == 0 ? rig.D1 : rig.D2,
+                                cv::Mat(side == 0 ? rig.R1 : rig.R2),
+                                cv::Mat(side == 0 ? rig.P1 : rig.P2), rig.image_size, CV_32FC1,
+                                map_x, map_y);
     cv::Mat map(rows, cols, CV_32SC2);
     for (int r = 0; r < rows; ++r) {
+      const float* mx = map_x.ptr<float>(r * stride);
+      const float* my = map_y.ptr<float>(r * stride);
       auto* m = map.ptr<cv::Point>(r);
       for (int c = 0; c < cols; ++c) {
-        const std::size_t i = static_cast<std::size_t>(r) * cols + c;
-        const double x = std::round(raw[i].x), y = std::round(raw[i].y);
-        const bool inside = ahead[i] && std::isfinite(x) && std::isfinite(y) && x >= 0 && y >= 0 &&
-                            x < rig.image_size.width && y < rig.image_size.height;
+        const float x = std::round(mx[c * stride]), y = std::round(my[c * stride]);
+        const bool inside = std::isfinite(x) && std::isfinite(y) && x >= 0 && y >= 0 &&
+                            x < static_cast<float>(rig.image_size.width) &&
+                            y < static_cast<float>(rig.image_size.height);
         m[c] = inside ? cv::Point(static_cast<int>(x), static_cast<int>(y)) : cv::Point(-1, -1);
       }
     }

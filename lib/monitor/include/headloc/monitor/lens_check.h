@@ -80,9 +80,9 @@ std::ostream& operator<<(std::ostream& os, const LensObstruction& r);
 
 // Where each camera's grid samples are read in its raw image: for the sample (r, c) of the
 // rectified grid (pixel (c * stride, r * stride) of the rectified image), the raw pixel
-// K R_i^T P_i^-1 (x, y, 1) with the camera's distortion (cv::projectPoints: the rectifier's own
-// mapping), to the nearest pixel. map[i]: CV_32SC2 (x, y), grid rows x cols, (-1, -1) where the
-// rectification reads from outside the raw image; empty: the raw grid.
+// K R_i^T P_i^-1 (x, y, 1) with the camera's distortion (cv::initUndistortRectifyMap, as the
+// rectifier maps), to the nearest pixel. map[i]: CV_32SC2 (x, y), grid rows x cols, (-1, -1) where
+// the rectification reads from outside the raw image; empty: the raw grid.
 struct LensGrid {
   int stride = 0;
   cv::Size image_size;
