@@ -11,6 +11,7 @@ packages=(
   libopencv-contrib-dev  # opencv2/aruco.hpp: the hazard marker (lib/calib/marker.h)
   libyaml-cpp-dev libmosquitto-dev libmodbus-dev nlohmann-json3-dev libjpeg-dev
   libtinyobjloader-dev zlib1g-dev  # head meshes of the synthetic scenes (lib/testing)
+  libdlib-dev      # trains the pose network (headloc-train-pose --regressor cnn; lib/pose pose_net_train.h)
   libsystemd-dev   # sd_notify: READY=1 and WATCHDOG=1 for the Type=notify unit
   libgtest-dev     # GoogleTest (no GoogleMock: nothing uses it)
   libbenchmark-dev # bench/ (HEADLOC_BUILD_BENCH, on in the Release pass)

@@ -13,6 +13,9 @@
 #include "common/cli.h"
 #include "headloc/core/error.h"
 #include "headloc/pose/pose_estimator.h"
+#if HEADLOC_HAVE_DLIB
+#include "headloc/pose/pose_net_train.h"
+#endif
 #include "headloc/testing/pose_data.h"
 #include "headloc/testing/workcell_scene.h"
 
@@ -38,7 +41,16 @@ struct Args {
   // Kernel ridge on 3000 centres (2000 until the seventh pass): as accurate as the SVRs on the
   // same samples, a fraction of the file and the time (docs/pose.md); the grids chosen on the
   // calibration persons, the basis size on the development persons.
-  std::string regressor = "krr", ridge_grid = "0.0000001,0.000001,0.00001,0.0001";
+  // The network on the grey window (tenth pass, docs/pose.md) where the build has dlib to train
+  // it; kernel ridge otherwise.
+#if HEADLOC_HAVE_DLIB
+  std::string regressor = "cnn";
+#else
+  std::string regressor = "krr";
+#endif
+  int epochs = 16, batch = 64;  // 16: the cost of 960 persons (docs/pose.md, "Tenth pass")
+  double rate = 0.001;
+  std::string ridge_grid = "0.0000001,0.000001,0.00001,0.0001";
   int centres = 3000;
   double epsilon = 1.0;
   // Jittered copies of each fit view (its features at other head centres drawn like the
@@ -162,7 +174,13 @@ po::options_description describe_options(Args& a, TypedArgs& t) {
       "gamma-grid", po::value(&a.gamma_grid)->default_value(a.gamma_grid),
       "RBF gamma factors searched (gamma = factor / components)")(
       "regressor", po::value(&a.regressor)->default_value(a.regressor),
-      "svr (three EPS-SVRs) or krr (kernel ridge on one shared basis of --centres samples)")(
+      "cnn (a small network on the 32 x 32 grey window, trained with dlib; the default where "
+      "the build has dlib), krr (kernel ridge on one shared basis of --centres samples on the "
+      "window's gradient histograms) or svr (three EPS-SVRs)")(
+      "epochs", po::value(&a.epochs)->default_value(a.epochs),
+      "cnn: passes over the training views (the epoch best on the calibration persons is kept)")(
+      "batch", po::value(&a.batch)->default_value(a.batch), "cnn: mini-batch size")(
+      "rate", app::value_with_default(&a.rate), "cnn: Adam's initial learning rate")(
       "centres", po::value(&a.centres)->default_value(a.centres), "kernel ridge basis size")(
       "ridge-grid", po::value(&a.ridge_grid)->default_value(a.ridge_grid),
       "kernel ridge lambdas searched per angle")("epsilon", app::value_with_default(&a.epsilon),
@@ -206,15 +224,17 @@ std::string model_description(const Args& a, const std::string& train_ids,
   d << " --jitter " << a.jitter;
   d << (a.yaw_experts && a.regressor == "krr" ? " --takeover-grid " + a.takeover_grid
                                               : std::string(" --no-yaw-experts"));
-  if (!a.align || a.regressor != "krr") d << " --no-align";
-  if (a.regressor == "krr") {
+  if (a.regressor == "svr" || (a.regressor == "krr" && !a.align)) d << " --no-align";
+  if (a.regressor == "cnn") {
+    d << " --epochs " << a.epochs << " --batch " << a.batch << " --rate " << a.rate;
+  } else if (a.regressor == "krr") {
     d << " --centres " << a.centres << " --ridge-grid " << a.ridge_grid;
   } else {
     d << " --c-grid " << a.c_grid << " --epsilon " << a.epsilon;
   }
   d << " --gamma-grid " << a.gamma_grid << " --train-identities " << train_ids << "; "
     << report.train_samples << " + " << report.calibration_samples << " samples";
-  for (int i = 0; i < 3; ++i) {
+  for (int i = 0; i < 3 && a.regressor != "cnn"; ++i) {
     const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
     d << "; " << to_string(static_cast<PoseAngle>(i)) << (a.regressor == "krr" ? " lambda " : " C ")
       << p.c << " gamma " << p.gamma;
@@ -232,10 +252,13 @@ void print_training(const Args& a, const PoseModel& model, const PoseTrainReport
             << std::lround(report.seconds) << " s to train\n";
   for (int i = 0; i < 3; ++i) {
     const PoseSvrParams& p = report.chosen[static_cast<size_t>(i)];
-    std::cout << "  " << to_string(static_cast<PoseAngle>(i)) << ": RBF "
-              << (model.regressor() == PoseRegressor::kKernelRidge ? "lambda " : "C ") << p.c
-              << " gamma " << p.gamma << ", calibration MAE "
-              << report.calibration_mae_deg[static_cast<size_t>(i)] << " deg\n";
+    std::cout << "  " << to_string(static_cast<PoseAngle>(i)) << ": ";
+    if (model.regressor() != PoseRegressor::kCnn) {
+      std::cout << "RBF " << (model.regressor() == PoseRegressor::kKernelRidge ? "lambda " : "C ")
+                << p.c << " gamma " << p.gamma << ", ";
+    }
+    std::cout << "calibration MAE " << report.calibration_mae_deg[static_cast<size_t>(i)]
+              << " deg\n";
   }
   if (report.yaw_takeover_deg > 0) {
     std::cout << "  yaw experts: lambda " << report.yaw_expert_lambda << ", takeover "
@@ -290,10 +313,22 @@ int run(int argc, char** argv) {
   train_options.pca_components = a.pca;
   train_options.c_grid = parse_number_list(a.c_grid, "--c-grid");
   train_options.gamma_factors = parse_number_list(a.gamma_grid, "--gamma-grid");
-  require_option(a.regressor == "svr" || a.regressor == "krr", "--regressor", a.regressor,
-                 "svr or krr");
-  train_options.regressor =
-      a.regressor == "krr" ? PoseRegressor::kKernelRidge : PoseRegressor::kSvr;
+  require_option(a.regressor == "svr" || a.regressor == "krr" || a.regressor == "cnn",
+                 "--regressor", a.regressor, "cnn, krr or svr");
+#if !HEADLOC_HAVE_DLIB
+  require_option(a.regressor != "cnn", "--regressor", a.regressor,
+                 "krr or svr: this build has no dlib to train a network (apt-get install "
+                 "libdlib-dev, then configure again)");
+#endif
+  train_options.regressor = a.regressor == "krr"   ? PoseRegressor::kKernelRidge
+                            : a.regressor == "cnn" ? PoseRegressor::kCnn
+                                                   : PoseRegressor::kSvr;
+  if (a.regressor == "cnn") {
+    // The network reads the window's pixels; the gradient histograms are not computed.
+    train_options.features.intensity = true;
+    train_options.features.pixels = true;
+    train_options.features.hog_size = 32;
+  }
   train_options.centres = a.centres;
   train_options.ridge_grid = parse_number_list(a.ridge_grid, "--ridge-grid");
   train_options.epsilon_deg = a.epsilon;
@@ -301,7 +336,12 @@ int run(int argc, char** argv) {
   train_options.yaw_experts = a.yaw_experts && a.regressor == "krr";
   train_options.yaw_takeover_grid = parse_number_list(a.takeover_grid, "--takeover-grid");
   train_options.window_alignment = a.align && a.regressor == "krr";
-  train_options.validate();
+  {
+    // Everything but the network (trained after the rendering) is checked before it.
+    PoseTrainOptions early = train_options;
+    if (early.regressor == PoseRegressor::kCnn) early.regressor = PoseRegressor::kKernelRidge;
+    early.validate();
+  }
   const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
 
   PoseDataOptions data;
@@ -331,6 +371,25 @@ int run(int argc, char** argv) {
   const PoseDataSet cal = make_pose_data(heads, textures, data, {train_options.features}, say);
 
   PoseTrainReport report;
+  PoseNet net;
+#if HEADLOC_HAVE_DLIB
+  if (a.regressor == "cnn") {
+    PoseNetTrainOptions net_options;
+    net_options.epochs = a.epochs;
+    net_options.batch = a.batch;
+    net_options.rate = a.rate;
+    net_options.seed = static_cast<unsigned>(a.seed);
+    net_options.validate();
+    say("training the network on " + std::to_string(fit.samples[0].size()) +
+        " views, the calibration persons' " + std::to_string(cal.samples[0].size()) +
+        " validating");
+    PoseNetTrainReport net_report;
+    net = train_pose_net(fit.samples[0], cal.samples[0], net_options, &net_report, say);
+    say("best epoch " + std::to_string(net_report.best_epoch + 1));
+    train_options.network = &net;
+  }
+#endif
+  train_options.validate();
   PoseModel model = PoseModel::train(fit.samples[0], cal.samples[0], train_options, &report, say);
   model.description = model_description(a, train_ids, report);
   model.write(a.out);

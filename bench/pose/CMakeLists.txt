@@ -17,16 +17,16 @@ if(TARGET headloc_pose_data)
   target_link_libraries(pose_register PRIVATE headloc::pose_data headloc::pose headloc::testing
                                               headloc::core Boost::program_options)
   headloc_common_flags(pose_register)
-  # A learned descriptor on the grey window (an experiment, docs/pose.md "Ninth pass"): only where
-  # dlib is installed (Debian's libdlib-dev; not a dependency of the product).
-  find_package(dlib QUIET)
-  if(dlib_FOUND)
+  # The pose network trained on sample files (docs/pose.md "Ninth pass", "Tenth pass"): where
+  # the build has dlib (lib/pose's headloc_pose_train).
+  if(TARGET headloc_pose_train)
     add_executable(pose_cnn pose_cnn.cc)
-    target_link_libraries(pose_cnn PRIVATE headloc::pose_data headloc::pose headloc::testing
-                                           headloc::core Boost::program_options dlib::dlib)
+    target_link_libraries(pose_cnn PRIVATE headloc::pose_data headloc::pose_train headloc::pose
+                                           headloc::testing headloc::core Boost::program_options)
     headloc_common_flags(pose_cnn)
   endif()
   headloc_add_bench(pose_bench
     SOURCES pose_bench.cc
-    DEPS headloc::pose_data headloc::pose headloc::testing headloc::stereo headloc::head)
+    DEPS headloc::pose_data headloc::pose headloc::testing headloc::stereo headloc::head
+         opencv_dnn)  # the network's peer
 endif()

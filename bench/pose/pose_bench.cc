@@ -1,6 +1,8 @@
-// Pose per head: features from a rendered view's disparity and the three regressors of the
-// shipped model (models/pose_default.yml.gz), at 1 and 3 m; the OpenCV peer is cv::HOGDescriptor
-// on the same head window (the classic OpenCV window descriptor), in the same run.
+// Pose per head: features from a rendered view's disparity and the regressor of the shipped model
+// (models/pose_default.yml.gz), at 1 and 3 m; the OpenCV peer is cv::HOGDescriptor on the same
+// head window (the classic OpenCV window descriptor), in the same run. The network regressor's
+// forward pass alone (BM_PoseNetForward, and its plain reference) has its own peer: the same
+// weights run by OpenCV's dnn module (BM_OpenCV_DnnForward), both on one thread.
 #include <cstdlib>
 #include <filesystem>
 #include <map>
@@ -8,6 +10,7 @@
 #include <vector>
 
 #include <benchmark/benchmark.h>
+#include <opencv2/dnn.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/objdetect.hpp>
 
@@ -68,6 +71,19 @@ void BM_PoseEstimate(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_PoseEstimate)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
+
+// With the mirror mean (network models: each look's angles averaged with the mirrored window's).
+void BM_PoseEstimateMirror(benchmark::State& state) {
+  const Frame& f = frame(static_cast<double>(state.range(0)));
+  PoseEstimatorOptions o;
+  o.mirror_average = true;
+  const PoseEstimator est(shipped(), PoseCamera::from_rig(f.view.scene.rig), o);
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(
+        est.estimate(f.disparity, f.measured, f.view.scene.left, f.view.center_given));
+  }
+}
+BENCHMARK(BM_PoseEstimateMirror)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
 
 // The sixth pass's best variant (docs/pose.md, not the default): 2 alignment steps, the angles
 // the mean of the two moved looks (three looks per head).
@@ -137,6 +153,116 @@ void BM_OpenCV_HogOfHeadWindow(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_OpenCV_HogOfHeadWindow)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
+
+// The network of the shipped model (a network model), or one of the same shape with weights
+// drawn at random for any other model; and a standardised grey window to run it on.
+const PoseNet& bench_net() {
+  static const PoseNet net = [] {
+    if (shipped().regressor() == PoseRegressor::kCnn) return shipped().network();
+    PoseNet n(32, {{16, 5}, {32, 3}, {64, 3}}, {128, 5});
+    cv::RNG rng(1);
+    for (PoseNetConv& l : n.conv()) rng.fill(l.weights, cv::RNG::NORMAL, 0.0, 0.1);
+    for (PoseNetDense& d : n.dense()) rng.fill(d.weights, cv::RNG::NORMAL, 0.0, 0.05);
+    n.prepare();
+    return n;
+  }();
+  return net;
+}
+
+std::vector<float> bench_window() {
+  const Frame& f = frame(1.0);
+  PoseFeatureOptions o;
+  o.intensity = o.pixels = true;
+  const auto feat =
+      extract_pose_features(f.disparity, f.measured, f.view.scene.left,
+                            PoseCamera::from_rig(f.view.scene.rig), f.view.center_given, o);
+  const float* p = feat->values.ptr<float>(0) + (feat->values.cols - 32 * 32);
+  return {p, p + 32 * 32};
+}
+
+void BM_PoseNetForward(benchmark::State& state) {
+  const PoseNet& net = bench_net();
+  const std::vector<float> in = bench_window();
+  std::vector<float> out(static_cast<size_t>(net.outputs()));
+  for (auto _ : state) {
+    if (state.range(0) == 0) {
+      net.forward(in.data(), out.data());
+    } else {
+      net.forward_reference(in.data(), out.data());
+    }
+    benchmark::DoNotOptimize(out.data());
+  }
+  state.SetLabel(state.range(0) == 0 ? "fast" : "reference");
+}
+BENCHMARK(BM_PoseNetForward)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+
+// Peer: the same layers and weights as a cv::dnn::Net (Convolution, ReLU, Pooling, InnerProduct;
+// OpenCV's own backend on the CPU), one thread, on the same window. Its outputs are checked
+// against ours before timing.
+void BM_OpenCV_DnnForward(benchmark::State& state) {
+  const PoseNet& n = bench_net();
+  cv::dnn::Net net;
+  int c = 1;
+  for (size_t i = 0; i < n.conv().size(); ++i) {
+    const PoseNetConv& l = n.conv()[i];
+    cv::dnn::LayerParams p;
+    p.set("kernel_size", l.size);
+    p.set("pad", l.size / 2);
+    p.set("stride", 1);
+    p.set("num_output", l.filters);
+    p.set("bias_term", true);
+    const int shape[] = {l.filters, c, l.size, l.size};
+    p.blobs = {cv::Mat(4, shape, CV_32F, const_cast<float*>(l.weights.ptr<float>(0))).clone(),
+               l.bias.clone()};
+    net.addLayerToPrev("conv" + std::to_string(i), "Convolution", p);
+    cv::dnn::LayerParams relu;
+    net.addLayerToPrev("relu" + std::to_string(i), "ReLU", relu);
+    cv::dnn::LayerParams pool;
+    pool.set("pool", "max");
+    pool.set("kernel_size", 2);
+    pool.set("stride", 2);
+    net.addLayerToPrev("pool" + std::to_string(i), "Pooling", pool);
+    c = l.filters;
+  }
+  for (size_t i = 0; i < n.dense().size(); ++i) {
+    const PoseNetDense& d = n.dense()[i];
+    cv::dnn::LayerParams p;
+    p.set("num_output", d.weights.rows);
+    p.set("bias_term", true);
+    p.set("axis", 1);
+    p.blobs = {d.weights.clone(), d.bias.clone()};
+    net.addLayerToPrev("fc" + std::to_string(i), "InnerProduct", p);
+    if (i + 1 < n.dense().size()) {
+      cv::dnn::LayerParams relu;
+      net.addLayerToPrev("fcrelu" + std::to_string(i), "ReLU", relu);
+    }
+  }
+  net.setPreferableBackend(cv::dnn::DNN_BACKEND_OPENCV);
+  net.setPreferableTarget(cv::dnn::DNN_TARGET_CPU);
+  const int threads = cv::getNumThreads();
+  cv::setNumThreads(1);
+  std::vector<float> in = bench_window();
+  const int shape[] = {1, 1, 32, 32};
+  const cv::Mat blob(4, shape, CV_32F, in.data());
+  std::vector<float> ours(static_cast<size_t>(n.outputs()));
+  n.forward(in.data(), ours.data());
+  net.setInput(blob);
+  const cv::Mat check = net.forward();
+  for (int o = 0; o < n.outputs(); ++o) {
+    if (std::abs(check.ptr<float>(0)[o] - ours[static_cast<size_t>(o)]) > 1e-3f) {
+      state.SkipWithError("OpenCV's dnn and the pose network disagree");
+      cv::setNumThreads(threads);
+      return;
+    }
+  }
+  for (auto _ : state) {
+    net.setInput(blob);
+    cv::Mat out = net.forward();
+    benchmark::DoNotOptimize(out.data);
+  }
+  cv::setNumThreads(threads);
+}
+BENCHMARK(BM_OpenCV_DnnForward)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 

@@ -453,7 +453,8 @@ void render(const std::string& out, const std::string& heads_dir, const std::str
 // training) on rendered views, one row per estimator variant: N alignment steps
 // (PoseEstimatorOptions::alignment_steps), "a" the mean of the moved windows' angles
 // (average_aligned), "sX" no further step once the predicted offset is under X mm
-// (alignment_stop_m); "0" the first window alone (align off).
+// (alignment_stop_m), "m" each look's angles the mean of the window's and its mirror's (network
+// models: mirror_average); "0" the first window alone (align off).
 std::vector<std::pair<std::string, PoseEstimatorOptions>> alignment_variants(
     const std::string& text) {
   std::vector<std::pair<std::string, PoseEstimatorOptions>> out;
@@ -476,6 +477,9 @@ std::vector<std::pair<std::string, PoseEstimatorOptions>> alignment_variants(
     while (at < item.size()) {
       if (item[at] == 'a') {
         o.average_aligned = true;
+        ++at;
+      } else if (item[at] == 'm') {
+        o.mirror_average = true;
         ++at;
       } else if (item[at] == 's' && at + 1 < item.size()) {
         size_t used = 0;
@@ -621,10 +625,11 @@ int run(int argc, char** argv) {
       "score-views", po::value(&score_model),
       "only score this model file with the run-time estimator on rendered views (--heads, "
       "--identities, --first-person, --render-people x --render-views, --seed), one row per "
-      "--alignment-variants")(
-      "alignment-variants", po::value(&variants)->default_value(variants),
-      "with --score-views: estimator variants, e.g. 0,1,2,3,2a,3s2 (0: no alignment; N steps; "
-      "a: mean of the moved windows' angles; sX: stop under X mm)");
+      "--alignment-variants")("alignment-variants", po::value(&variants)->default_value(variants),
+                              "with --score-views: estimator variants, e.g. 0,1,2,3,2a,3s2,1m (0: "
+                              "no alignment; N steps; m: "
+                              "the mean with the mirrored window (network models); "
+                              "a: mean of the moved windows' angles; sX: stop under X mm)");
   po::variables_map vm;
   if (!app::parse_command_line(argc, argv, desc, vm, std::string(kProgram) + " [options]")) {
     return app::kExitSuccess;

@@ -20,3 +20,10 @@ if(TARGET headloc_pose_data)
   # Its plain sums are the references of bit-exact kernels: no fused multiply-add here either.
   set_source_files_properties(pose_kernels_test.cc PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 endif()
+
+# The pose network: forward passes, its file map, the network model; with dlib, the training.
+set(pose_net_test_deps headloc::pose headloc::core)
+if(TARGET headloc_pose_train)
+  list(APPEND pose_net_test_deps headloc::pose_train)
+endif()
+headloc_add_test(pose_net_test SOURCES pose_net_test.cc DEPS ${pose_net_test_deps})

@@ -481,7 +481,7 @@ TEST(PoseModel, Version1FilesStillRead) {
   const fs::path p = temp_dir() / "v1.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 5"), 10, "version: 1");
+  text.replace(text.find("version: 6"), 10, "version: 1");
   text.replace(text.find("regressor: svr"), 14, "");
   write_text(p, text);
   const PoseModel r = PoseModel::read(p);
@@ -594,7 +594,7 @@ TEST(PoseModel, Version2KernelRidgeFilesStillRead) {
   const fs::path p = temp_dir() / "v2.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 5"), 10, "version: 2");
+  text.replace(text.find("version: 6"), 10, "version: 2");
   const size_t at = text.find("yaw_takeover_deg: 0");
   ASSERT_NE(at, std::string::npos);
   text.erase(at, text.find('\n', at) + 1 - at);
@@ -615,7 +615,7 @@ TEST(PoseModel, Version3YawExpertFilesStillRead) {
   const fs::path p = temp_dir() / "v3.yml";
   m.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 5"), 10, "version: 3");
+  text.replace(text.find("version: 6"), 10, "version: 3");
   const size_t at = text.find("yaw_blend_deg:");
   ASSERT_NE(at, std::string::npos);
   text.erase(at, text.find('\n', at) + 1 - at);
@@ -928,8 +928,8 @@ TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
   expect_rejected("garbage.yml", "this is : not [ a model", "");
   expect_rejected("format.yml", replaced("headloc-pose-model", "headloc-skin-model"),
                   "format 'headloc-skin-model'");
-  expect_rejected("version.yml", replaced("version: 5", "version: 6"), "version 6");
-  expect_rejected("version0.yml", replaced("version: 5", "version: 0"), "version 0");
+  expect_rejected("version.yml", replaced("version: 6", "version: 7"), "version 7");
+  expect_rejected("version0.yml", replaced("version: 6", "version: 0"), "version 0");
   {
     const size_t at = text.find("unfamiliar_kernel:");
     ASSERT_NE(at, std::string::npos);
@@ -1178,12 +1178,20 @@ TEST(PoseEstimator, IteratedAlignmentStepsAgainAndOneStepIsTheFourthPassToTheBit
   EXPECT_THROW(bad.validate(), OptionError);
 }
 
-// The fast kernels (pose_kernels.h) answer as the references do, to the bit, with the shipped
-// model on rendered held-back views at 0.7-4 m, each at 9 given centres (the view's and 8 more
-// shifted by up to 1.5 cm: windows at other sub-pixel positions and sizes): the features of both
-// looks and every field of the estimate.
-TEST(PoseEstimator, FastKernelsGiveTheShippedModelsAnswersToTheBit) {
+// The fast kernels (pose_kernels.h) answer as the references do with the shipped model on
+// rendered held-back views at 0.7-4 m, each at 9 given centres (the view's and 8 more shifted by
+// up to 1.5 cm: windows at other sub-pixel positions and sizes): the features of the first look
+// to the bit, and every field of the estimate to the bit for the kernel ridge and SVR models; a
+// network model's forward pass (pose_net.h) sums in another order than its reference, so its
+// offsets agree within float rounding (1 um); the moved window then lies a rounding apart, which
+// can change a grey level by one, so its angles agree within 0.1 deg (the largest difference
+// seen: 0.026 deg) and its sigma within 1e-3 relative.
+TEST(PoseEstimator, FastKernelsGiveTheShippedModelsAnswers) {
   const PoseModel model = PoseModel::read(kModels / "pose_default.yml.gz");
+  const bool exact = model.regressor() != PoseRegressor::kCnn;
+  const auto same = [&](double x, double y, double tolerance) {
+    return exact ? x == y : std::abs(x - y) <= tolerance;
+  };
   PoseSceneOptions so;
   int compared = 0, aligned = 0;
   for (int v = 0; v < 16; ++v) {
@@ -1219,20 +1227,25 @@ TEST(PoseEstimator, FastKernelsGiveTheShippedModelsAnswersToTheBit) {
       aligned += a->aligned ? 1 : 0;
       EXPECT_EQ(a->aligned, b->aligned);
       for (int k = 0; k < 3; ++k) {
-        EXPECT_EQ(a->angles_deg[k], b->angles_deg[k]) << v << " " << s << " angle " << k;
-        EXPECT_EQ(a->sigma_deg[k], b->sigma_deg[k]) << v << " " << s << " angle " << k;
-        EXPECT_EQ(a->confidence[k], b->confidence[k]) << v << " " << s << " angle " << k;
+        EXPECT_TRUE(same(a->angles_deg[k], b->angles_deg[k], 0.1))
+            << v << " " << s << " angle " << k << ": " << a->angles_deg[k] << " "
+            << b->angles_deg[k];
+        EXPECT_TRUE(same(a->sigma_deg[k], b->sigma_deg[k], 1e-3 * b->sigma_deg[k]))
+            << v << " " << s << " angle " << k;
+        EXPECT_TRUE(same(a->confidence[k], b->confidence[k], 1e-3))
+            << v << " " << s << " angle " << k;
       }
-      EXPECT_EQ(a->window_offset_m[0], b->window_offset_m[0]);
-      EXPECT_EQ(a->window_offset_m[1], b->window_offset_m[1]);
-      EXPECT_EQ(a->depth_m, b->depth_m);
-      EXPECT_EQ(a->measured_share, b->measured_share);
+      EXPECT_TRUE(same(a->window_offset_m[0], b->window_offset_m[0], 1e-6));
+      EXPECT_TRUE(same(a->window_offset_m[1], b->window_offset_m[1], 1e-6));
+      EXPECT_TRUE(same(a->depth_m, b->depth_m, 1e-9));
+      EXPECT_TRUE(same(a->measured_share, b->measured_share, 1e-9));
     }
   }
   EXPECT_GE(compared, 100);
   EXPECT_GE(aligned, 80);
   std::cout << compared << " estimates (" << aligned << " from the moved window) the same with "
-            << "the fast and the reference kernels\n";
+            << "the fast and the reference kernels" << (exact ? "" : " (within float rounding)")
+            << "\n";
 }
 
 // The shipped model's confidence (fitted on its calibration persons) falls for a poorly measured
@@ -1320,7 +1333,7 @@ TEST(PoseModel, AWindowUnlikeEveryCalibrationFaceGetsTheLargestSigma) {
       strict.predict(ordinary->features, ordinary->depth_m, ordinary->measured_share);
   std::string v4_text = text;
   v4_text.erase(at, end - at);
-  v4_text.replace(v4_text.find("version: 5"), 10, "version: 4");
+  v4_text.replace(v4_text.find("version: 6"), 10, "version: 4");
   write_text(p, v4_text);
   const PoseModel v4 = PoseModel::read(p);
   EXPECT_EQ(v4.unfamiliar_kernel(), 0.0);

@@ -118,6 +118,17 @@ void PoseTrainOptions::validate() const {
   for (double w : yaw_blend_grid) {
     require_option(w >= 1 && w <= 120, "yaw_blend_grid", str(w), "1..120");
   }
+  if (regressor == PoseRegressor::kCnn) {
+    require_option(features.intensity && features.pixels, "features.pixels", "off",
+                   "on (the network reads the grey window's pixels)");
+    require_option(network != nullptr && !network->empty(), "network", "none",
+                   "a trained network (train_pose_net)");
+    require_option(
+        network->input_side() == features.hog_size &&
+            (network->outputs() == 3 || network->outputs() == 5),
+        "network", network->summary(),
+        "input side hog_size (" + std::to_string(features.hog_size) + "), 3 or 5 outputs");
+  }
   require_option(depth_weight > 0 || (features.intensity && intensity_weight > 0),
                  "depth_weight, intensity_weight", str(depth_weight) + ", " + str(intensity_weight),
                  "not both zero");
@@ -761,8 +772,72 @@ bool PoseModel::uses_depth_cells() const {
   return false;
 }
 
+void PoseModel::train_network(const std::vector<PoseSample>& calibration,
+                              const std::vector<double>& recon_cal, const PoseTrainOptions& options,
+                              PoseTrainReport& report,
+                              const std::function<void(const std::string&)>& say) {
+  net_ = *options.network;
+  net_.prepare();
+  // The residual floor: no calibration window lies above it.
+  unfamiliar_residual_ = *std::max_element(recon_cal.begin(), recon_cal.end());
+  say("network " + net_.summary() + "; unfamiliar window: PCA residual above " +
+      str(unfamiliar_residual_));
+  std::array<std::vector<double>, 3> errors;
+  double given_mm = 0.0, aligned_mm = 0.0;
+  for (const PoseSample& s : calibration) {
+    const std::array<double, 5> v = network_outputs(s.features, PoseKernels::kFast);
+    for (size_t a = 0; a < 3; ++a) {
+      errors[a].push_back(v[a] * target_scale_deg_ - s.angles_deg[static_cast<int>(a)]);
+    }
+    for (int a = 0; a < 2; ++a) {
+      given_mm += 1000.0 * std::abs(s.window_offset_m[a]);
+      aligned_mm += 1000.0 * std::abs(s.window_offset_m[a] - v[3 + static_cast<size_t>(a)]);
+    }
+  }
+  const auto n_cal = static_cast<double>(2 * calibration.size());
+  if (net_.outputs() == 5) {
+    report.offset_given_mm = given_mm / n_cal;
+    report.offset_aligned_mm = aligned_mm / n_cal;
+    say("window offset on the calibration persons: " + str(report.offset_given_mm) +
+        " mm at the given centre, " + str(report.offset_aligned_mm) + " mm aligned");
+    if (!(aligned_mm < given_mm)) {
+      // Not better than the given centre: the offset outputs are dropped.
+      PoseNetDense& last = net_.dense().back();
+      last.weights = last.weights.rowRange(0, 3).clone();
+      last.bias = last.bias.colRange(0, 3).clone();
+      net_.prepare();
+      report.offset_given_mm = report.offset_aligned_mm = 0.0;
+    }
+  }
+  for (int a = 0; a < 3; ++a) {
+    const auto ai = static_cast<size_t>(a);
+    double mae = 0.0;
+    for (double e : errors[ai]) mae += std::abs(e);
+    report.calibration_mae_deg[ai] = mae / static_cast<double>(errors[ai].size());
+    report.chosen[ai] = {};
+    fit_confidence(a, calibration, recon_cal, errors[ai]);
+  }
+}
+
+std::array<double, 5> PoseModel::network_outputs(const cv::Mat& features,
+                                                 PoseKernels kernels) const {
+  const int n = net_.input_side() * net_.input_side();
+  CV_Assert(features.type() == CV_32FC1 && features.cols >= n && net_.outputs() <= 5);
+  const float* in = features.ptr<float>(0) + (features.cols - n);
+  std::array<float, 5> out{};
+  if (kernels == PoseKernels::kReference) {
+    net_.forward_reference(in, out.data());
+  } else {
+    net_.forward(in, out.data());
+  }
+  const double m = kPoseNetOffsetScaleCm / 100.0;
+  return {static_cast<double>(out[0]), static_cast<double>(out[1]), static_cast<double>(out[2]),
+          static_cast<double>(out[3]) * m, static_cast<double>(out[4]) * m};
+}
+
 int PoseModel::basis_size() const {
   if (regressor_ == PoseRegressor::kKernelRidge) return krr_centres_.rows;
+  if (regressor_ == PoseRegressor::kCnn) return 0;
   int n = 0;
   for (const auto& svm : svm_) n += svm.empty() ? 0 : svm->getSupportVectors().rows;
   return n;
@@ -781,6 +856,8 @@ std::string PoseModel::regressor_summary() const {
         s << ", gated yaw experts beyond " << yaw_takeover_deg_ << " deg";
       }
     }
+  } else if (regressor_ == PoseRegressor::kCnn) {
+    s << "cnn " << net_.summary() << ", " << net_.multiply_adds() << " multiply-adds";
   } else {
     s << "svr, " << basis_size() << " support vectors";
   }
@@ -860,6 +937,8 @@ PoseModel PoseModel::train(const std::vector<PoseSample>& train,
   m.regressor_ = options.regressor;
   if (options.regressor == PoseRegressor::kSvr) {
     m.train_svr_angles(z, zc, train, calibration, recon_cal, options, rep, say);
+  } else if (options.regressor == PoseRegressor::kCnn) {
+    m.train_network(calibration, recon_cal, options, rep, say);
   } else {
     m.train_kernel_ridge(z, zc, train, calibration, recon_cal, options, rep, say);
   }
@@ -901,6 +980,11 @@ void PoseModel::build_run_time_layout() {
 
 cv::Vec2d PoseModel::predict_window_offset(const cv::Mat& features) const {
   check_feature_row(features);
+  if (regressor_ == PoseRegressor::kCnn) {
+    if (net_.outputs() != 5) return {0, 0};
+    const std::array<double, 5> v = network_outputs(features, PoseKernels::kFast);
+    return {v[3], v[4]};
+  }
   if (krr_offset_.empty() || krr_all_.empty()) {
     return predict(features, 0.0, 0.0, PoseKernels::kReference).window_offset_m;
   }
@@ -913,7 +997,7 @@ cv::Vec2d PoseModel::predict_window_offset(const cv::Mat& features) const {
 }
 
 PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m, double measured_share,
-                                PoseKernels kernels) const {
+                                PoseKernels kernels, bool mirror) const {
   check_feature_row(features);
   double recon = 0.0;
   const cv::Mat z = project(features, &recon, kernels);
@@ -954,8 +1038,32 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m, double 
     const double* p = phi.ptr<double>(0);
     unfamiliar = *std::max_element(p, p + krr_centres_.rows) < unfamiliar_kernel_;
   }
+  if (regressor_ == PoseRegressor::kCnn) {
+    std::array<double, 5> v = network_outputs(features, kernels);
+    if (mirror) {
+      // The window's mirror image: its pixels flipped left-right (the depth cells are not read).
+      const int side = net_.input_side(), n = features.cols;
+      cv::Mat flipped = features.clone();
+      cv::Mat pixels(side, side, CV_32F, flipped.ptr<float>(0) + (n - side * side));
+      cv::flip(cv::Mat(side, side, CV_32F,
+                       const_cast<float*>(features.ptr<float>(0)) + (n - side * side)),
+               pixels, 1);
+      const std::array<double, 5> w = network_outputs(flipped, kernels);
+      v = {(v[0] - w[0]) / 2, (v[1] + w[1]) / 2, (v[2] - w[2]) / 2, (v[3] - w[3]) / 2,
+           (v[4] + w[4]) / 2};
+    }
+    angle = {v[0], v[1], v[2]};
+    if (net_.outputs() == 5) e.window_offset_m = {v[3], v[4]};
+    // A window without contrast (a flat image: pose_features writes its standardised pixels
+    // as 0) shows no face, whatever its PCA residual: unfamiliar too.
+    const int side = net_.input_side(), n = features.cols;
+    const cv::Mat px(1, side * side, CV_32F,
+                     const_cast<float*>(features.ptr<float>(0)) + (n - side * side));
+    unfamiliar =
+        (unfamiliar_residual_ > 0 && recon > unfamiliar_residual_) || cv::countNonZero(px) == 0;
+  }
   for (int a = 0; a < 3; ++a) {
-    double v = regressor_ == PoseRegressor::kKernelRidge
+    double v = regressor_ != PoseRegressor::kSvr
                    ? angle[static_cast<size_t>(a)]
                    : static_cast<double>(svm_[static_cast<size_t>(a)]->predict(z));
     if (a == 0 && !krr_yaw_gate_.empty()) {
@@ -983,7 +1091,11 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m, double 
 void PoseModel::write(const std::filesystem::path& path) const {
   CV_Assert(trained());
   try {
-    cv::FileStorage fs(path.string(), cv::FileStorage::WRITE | cv::FileStorage::FORMAT_YAML);
+    // A network model's matrices (about 230 000 floats) in base64 (a quarter of the text's size;
+    // cv::FileStorage reads either); the other models' as text, as before.
+    const int base64 = regressor_ == PoseRegressor::kCnn ? cv::FileStorage::BASE64 : 0;
+    cv::FileStorage fs(path.string(),
+                       cv::FileStorage::WRITE | cv::FileStorage::FORMAT_YAML | base64);
     if (!fs.isOpened()) throw FileError(path, "cannot be opened for writing");
     fs << "format" << kPoseModelFormat << "version" << kPoseModelVersion;
     fs << "description" << description;
@@ -1017,6 +1129,14 @@ void PoseModel::write(const std::filesystem::path& path) const {
       if (yaw_takeover_deg_ > 0 && !krr_yaw_gate_.empty()) fs << "krr_yaw_gate" << krr_yaw_gate_;
       // Version 4: the window alignment (absent: none).
       if (!krr_offset_.empty()) fs << "krr_window_offset" << krr_offset_;
+    } else if (regressor_ == PoseRegressor::kCnn) {
+      fs << "regressor"
+         << "cnn";
+      fs << "unfamiliar_residual" << unfamiliar_residual_;
+      fs << "network"
+         << "{";
+      net_.write(fs);
+      fs << "}";
     } else {
       fs << "regressor"
          << "svr";
@@ -1106,6 +1226,23 @@ void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k, int version,
   if (!cv::checkRange(krr_centres_) || !cv::checkRange(krr_weights_) ||
       (yaw_takeover_deg_ > 0 && !cv::checkRange(krr_yaw_experts_))) {
     throw bad("holds a non-finite number");
+  }
+}
+
+void PoseModel::read_network(const cv::FileStorage& fs,
+                             const std::function<FileError(const std::string&)>& bad) {
+  regressor_ = PoseRegressor::kCnn;
+  if (!features_.pixels) throw bad("regressor 'cnn' needs 'features.pixels: 1'");
+  if (fs["unfamiliar_residual"].empty()) throw bad("has no 'unfamiliar_residual'");
+  fs["unfamiliar_residual"] >> unfamiliar_residual_;
+  if (!(unfamiliar_residual_ >= 0) || !std::isfinite(unfamiliar_residual_)) {
+    throw bad("'unfamiliar_residual' must be a number >= 0");
+  }
+  net_ = PoseNet::read(fs["network"],
+                       [&](const std::string& what) { return bad("network: " + what); });
+  if (net_.input_side() != features_.hog_size || (net_.outputs() != 3 && net_.outputs() != 5)) {
+    throw bad("network " + net_.summary() + ": expected input side " +
+              std::to_string(features_.hog_size) + " and 3 or 5 outputs");
   }
 }
 
@@ -1199,8 +1336,10 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
       m.read_kernel_ridge(fs, k, version, bad);
     } else if (regressor == "svr") {
       m.read_svr(fs, k, bad);
+    } else if (regressor == "cnn" && version >= 6) {
+      m.read_network(fs, bad);
     } else {
-      throw bad("regressor '" + regressor + "': expected svr or krr");
+      throw bad("regressor '" + regressor + "': expected svr, krr or (version 6) cnn");
     }
   } catch (const cv::Exception& e) {
     throw bad(std::string("is not a valid pose model: ") + e.what());
@@ -1229,7 +1368,8 @@ std::optional<PoseEstimate> PoseEstimator::estimate(const cv::Mat& disparity,
     const std::optional<PoseFeatures> f =
         extract_pose_features(disparity, measured, left, camera_, center_left, fo, true, kernels);
     if (!f || f->measured_share < options_.min_measured_share) return std::nullopt;
-    return model_.predict(f->values, f->reference_depth_m, f->measured_share, kernels);
+    return model_.predict(f->values, f->reference_depth_m, f->measured_share, kernels,
+                          options_.mirror_average);
   };
   std::optional<PoseEstimate> e;
   if (model_.aligns() && options_.align) {
@@ -1266,7 +1406,8 @@ std::optional<PoseEstimate> PoseEstimator::estimate(const cv::Mat& disparity,
       const std::optional<PoseFeatures> g =
           extract_pose_features(disparity, measured, left, camera_, moved, fo, true, kernels);
       if (!g || g->measured_share < options_.min_measured_share) break;
-      e = model_.predict(g->values, g->reference_depth_m, g->measured_share, kernels);
+      e = model_.predict(g->values, g->reference_depth_m, g->measured_share, kernels,
+                         options_.mirror_average);
       total = move;
       next = e->window_offset_m;
       angle_sum += e->angles_deg;

@@ -38,13 +38,15 @@
 #include "headloc/core/error.h"
 #include "headloc/pose/pose_features.h"
 #include "headloc/pose/pose_kernels.h"
+#include "headloc/pose/pose_net.h"
 
 namespace headloc {
 
 // Version 2 adds `regressor` (svr or krr) and the kernel ridge fields, 3 the yaw experts, 4 the
-// width of their blend (`yaw_blend_deg`; version 3 files blend over kYawBlendDeg); versions 1..3
-// are still read.
-inline constexpr int kPoseModelVersion = 5;
+// width of their blend (`yaw_blend_deg`; version 3 files blend over kYawBlendDeg), 5 the
+// unfamiliar-window floor, 6 the network regressor (`regressor: cnn`, `network`,
+// `unfamiliar_residual`); versions 1..5 are still read.
+inline constexpr int kPoseModelVersion = 6;
 inline constexpr const char* kPoseModelFormat = "headloc-pose-model";
 inline constexpr double kPoseWithinDeg = 10.0;  // the seed's "correct" threshold
 inline constexpr double kYawBlendDeg = 10.0;    // version 3's width of the experts' takeover
@@ -75,7 +77,11 @@ struct PoseSvrParams {
   double epsilon_deg = 1.0;  // insensitive tube, degrees; >= 0 (kernel ridge: unused)
 };
 
-enum class PoseRegressor { kSvr, kKernelRidge };
+// kCnn: a small network on the grey window's pixels (pose_net.h; PoseFeatureOptions::pixels),
+// trained beforehand (pose_net_train.h) and handed to PoseModel::train in
+// PoseTrainOptions::network; the standardisation and PCA are still fitted, for the confidence's
+// residual term and the unfamiliar-window floor only.
+enum class PoseRegressor { kSvr, kKernelRidge, kCnn };
 
 struct PoseTrainOptions {
   PoseFeatureOptions features;
@@ -123,6 +129,11 @@ struct PoseTrainOptions {
   // predicts from those (PoseEstimator); the model keeps them only when they predict the
   // calibration offsets better than 0 (the given centre) does.
   bool window_alignment = false;
+  // kCnn: the trained network (its input side the features' hog_size, 3 outputs: the angles / 30
+  // deg, or 5: and the window's offset, pose_net.h); the model keeps a copy, and drops the
+  // offset outputs when they do not predict the calibration offsets better than 0. Unused
+  // otherwise.
+  const PoseNet* network = nullptr;
   void validate() const;
 };
 
@@ -192,9 +203,15 @@ class PoseModel {
   double yaw_blend_deg() const { return yaw_blend_deg_; }
   // Windows whose nearest_centre_kernel is under this get the largest sigma (0: no such floor).
   double unfamiliar_kernel() const { return unfamiliar_kernel_; }
+  // kCnn: windows whose PCA residual is above this get the largest sigma (0: no such floor), and
+  // so do windows without contrast (every standardised pixel 0: a flat image).
+  double unfamiliar_residual() const { return unfamiliar_residual_; }
+  const PoseNet& network() const { return net_; }
   bool yaw_gated() const { return !krr_yaw_gate_.empty(); }
   // Window alignment (PoseTrainOptions::window_alignment): predict() fills window_offset_m.
-  bool aligns() const { return !krr_offset_.empty(); }
+  bool aligns() const {
+    return !krr_offset_.empty() || (regressor_ == PoseRegressor::kCnn && net_.outputs() == 5);
+  }
   // Whether the depth cells enter the prediction (a depth block weight above 0).
   bool uses_depth_cells() const;
   std::string regressor_summary() const;  // e.g. "krr gamma 0.0156, 1000 centres"
@@ -204,8 +221,11 @@ class PoseModel {
   // Throws Error for a row of the wrong length. kernels: the kernel ridge's basis dot products
   // in one pass over the weights padded at load (pose_basis_dots) or column by column
   // (pose_basis_dots_reference): the same sums, the same answers to the bit.
+  // mirror (network models only; others ignore it): the angles and offset are the mean of the
+  // window's and its left-right mirror's (yaw, roll and the offset's x negated back): one more
+  // forward pass.
   PoseEstimate predict(const cv::Mat& features, double depth_m, double measured_share,
-                       PoseKernels kernels = PoseKernels::kFast) const;
+                       PoseKernels kernels = PoseKernels::kFast, bool mirror = false) const;
   // predict(features, ...).window_offset_m alone (the estimator's first look), without the
   // PCA residual, the angles and the confidence; 0 for a model that does not align.
   cv::Vec2d predict_window_offset(const cv::Mat& features) const;
@@ -245,12 +265,20 @@ class PoseModel {
                           const std::vector<double>& recon_cal, const PoseTrainOptions& options,
                           PoseTrainReport& report,
                           const std::function<void(const std::string&)>& say);
+  void train_network(const std::vector<PoseSample>& calibration,
+                     const std::vector<double>& recon_cal, const PoseTrainOptions& options,
+                     PoseTrainReport& report, const std::function<void(const std::string&)>& say);
+  // The network's outputs from a feature row (its last input_side^2 values): angles /
+  // target_scale_deg_, then the window offset (x, y, metres; 0 without it).
+  std::array<double, 5> network_outputs(const cv::Mat& features, PoseKernels kernels) const;
   cv::Mat kernel_row(const cv::Mat& z) const;
   // The regressor part of read(); bad makes the FileError naming the file.
   void read_svr(const cv::FileStorage& fs, int k,
                 const std::function<FileError(const std::string&)>& bad);
   void read_kernel_ridge(const cv::FileStorage& fs, int k, int version,
                          const std::function<FileError(const std::string&)>& bad);
+  void read_network(const cv::FileStorage& fs,
+                    const std::function<FileError(const std::string&)>& bad);
 
   PoseFeatureOptions features_;
   cv::Mat feature_mean_, feature_scale_;  // 1 x n CV_32F: standardisation (and block weights)
@@ -261,6 +289,9 @@ class PoseModel {
   // version 5; 0: none, as version 1-4 files): a window below it is unlike every calibration face,
   // and its angles get the largest sigma (confidence near 0).
   double unfamiliar_kernel_ = 0.0;
+  // kCnn (file version 6): the largest PCA residual of the calibration samples.
+  double unfamiliar_residual_ = 0.0;
+  PoseNet net_;
   double target_scale_deg_ = 30.0;  // the regressors predict angle / this
   cv::Mat confidence_coeffs_;       // 3 x 4 CV_64F, rows yaw, pitch, roll
   PoseRegressor regressor_ = PoseRegressor::kSvr;
@@ -305,6 +336,9 @@ struct PoseEstimatorOptions {
   // With alignment_steps > 1: the angles are the mean of the moved windows' looks (false: the
   // last look's). The sigma and confidence are the last look's.
   bool average_aligned = false;
+  // Network models: each look's angles the mean of the window's and its mirror image's
+  // (PoseModel::predict's mirror; twice the network's passes). Off by default.
+  bool mirror_average = false;
   // The fast kernels (pose_kernels.h) or the plain references they are tested against: the same
   // answers to the bit, the references slower (tests/pose/pose_kernels_test.cc).
   PoseKernels kernels = PoseKernels::kFast;
