@@ -165,27 +165,10 @@ TEST(PoseNet, RejectsMalformedNetworks) {
   // A network whose dense layer does not take the pool's output.
   PoseNet other = random_net(8, {{8, 3}}, {4, 3}, 5);
   other.dense()[0].weights = cv::Mat::zeros(4, 100, CV_32F);
-  std::string text;
-  {
-    cv::FileStorage fs(".yml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
-    fs << "network"
-       << "{";
-    other.write(fs);
-    fs << "}";
-    text = fs.releaseAndGetString();
-  }
-  expect_rejected(text, "dense layer 1 weights");
+  expect_rejected(written(other), "dense layer 1 weights");
   PoseNet nan_net = random_net(8, {{8, 3}}, {4, 3}, 5);
   nan_net.conv()[0].bias.at<float>(2) = std::nanf("");
-  {
-    cv::FileStorage fs(".yml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
-    fs << "network"
-       << "{";
-    nan_net.write(fs);
-    fs << "}";
-    text = fs.releaseAndGetString();
-  }
-  expect_rejected(text, "non-finite");
+  expect_rejected(written(nan_net), "non-finite");
 }
 
 // Synthetic samples for a network model: 1 x (depth cells + 32^2 pixels) features; the truth is
