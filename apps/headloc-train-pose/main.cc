@@ -29,10 +29,10 @@ constexpr const char* kProgram = "headloc-train-pose";
 
 struct Args {
   fs::path out, heads = "../shared/data/ict-facekit/FaceXModel", textures = "data/faces";
-  // 960 persons (seventh pass): 720 fit + 240 calibration persons, 4 times the fourth pass's 240,
-  // chosen on the development persons of TRAIN identities (docs/pose.md, "Seventh pass"); shipped
-  // with the unfamiliar-window floor (file version 5).
-  int train_people = 960, views = 12, eval_people = 60;
+  // 1440 persons (tenth pass, the network: 1080 fit + 360 calibration persons; 960 since the
+  // seventh pass), chosen on the development persons of TRAIN identities (docs/pose.md, "Tenth
+  // pass").
+  int train_people = 1440, views = 12, eval_people = 60;
   std::uint64_t seed = 1;
   bool depth_only = false, ideal_depth = false, no_mirror = false;
   double depth_weight = 0.0;  // intensity only: chosen on the calibration persons (docs/pose.md)
