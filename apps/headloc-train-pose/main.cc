@@ -2,6 +2,7 @@
 // (lib/pose), prints its evaluation on held-back identities and writes the model file.
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <iostream>
 #include <sstream>
 #include <string>
@@ -272,6 +273,86 @@ void print_training(const Args& a, const PoseModel& model, const PoseTrainReport
   std::cout << "  regressor: " << model.regressor_summary() << "\n";
 }
 
+// The training options from the command line; everything but the network (trained after the
+// rendering) is checked here, before it.
+PoseTrainOptions train_options_from(const Args& a) {
+  PoseTrainOptions train_options;
+  train_options.features = a.features;
+  train_options.features.intensity = !a.depth_only;
+  train_options.depth_weight = a.depth_only ? 1.0 : a.depth_weight;
+  train_options.pca_components = a.pca;
+  train_options.c_grid = parse_number_list(a.c_grid, "--c-grid");
+  train_options.gamma_factors = parse_number_list(a.gamma_grid, "--gamma-grid");
+  require_option(a.regressor == "svr" || a.regressor == "krr" || a.regressor == "cnn",
+                 "--regressor", a.regressor, "cnn, krr or svr");
+#if !HEADLOC_HAVE_DLIB
+  require_option(a.regressor != "cnn", "--regressor", a.regressor,
+                 "krr or svr: this build has no dlib to train a network (apt-get install "
+                 "libdlib-dev, then configure again)");
+#endif
+  train_options.regressor = a.regressor == "krr"   ? PoseRegressor::kKernelRidge
+                            : a.regressor == "cnn" ? PoseRegressor::kCnn
+                                                   : PoseRegressor::kSvr;
+  if (a.regressor == "cnn") {
+    // The network reads the window's pixels; the gradient histograms are not computed.
+    train_options.features.intensity = true;
+    train_options.features.pixels = true;
+    train_options.features.hog_size = 32;
+  }
+  train_options.centres = a.centres;
+  train_options.ridge_grid = parse_number_list(a.ridge_grid, "--ridge-grid");
+  train_options.epsilon_deg = a.epsilon;
+  // The experts are a kernel ridge feature; the SVRs keep the coarse yaw.
+  train_options.yaw_experts = a.yaw_experts && a.regressor == "krr";
+  train_options.yaw_takeover_grid = parse_number_list(a.takeover_grid, "--takeover-grid");
+  train_options.window_alignment = a.align && a.regressor == "krr";
+  PoseTrainOptions early = train_options;
+  if (early.regressor == PoseRegressor::kCnn) early.regressor = PoseRegressor::kKernelRidge;
+  early.validate();
+  return train_options;
+}
+
+using Say = std::function<void(const std::string&)>;
+
+// --regressor cnn: the network on the fit views, the calibration persons validating.
+PoseNet train_network(const Args& a, const std::vector<PoseSample>& fit,
+                      const std::vector<PoseSample>& cal, const Say& say) {
+#if HEADLOC_HAVE_DLIB
+  PoseNetTrainOptions net_options;
+  net_options.epochs = a.epochs;
+  net_options.batch = a.batch;
+  net_options.rate = a.rate;
+  net_options.seed = static_cast<unsigned>(a.seed);
+  net_options.validate();
+  say("training the network on " + std::to_string(fit.size()) +
+      " views, the calibration persons' " + std::to_string(cal.size()) + " validating");
+  PoseNetTrainReport net_report;
+  PoseNet net = train_pose_net(fit, cal, net_options, &net_report, say);
+  say("best epoch " + std::to_string(net_report.best_epoch + 1));
+  return net;
+#else
+  (void)a, (void)fit, (void)cal, (void)say;
+  throw OptionError("--regressor cnn needs a build with dlib");  // train_options_from refused it
+#endif
+}
+
+// The run-time estimator on each held-back view (with a model that aligns: its second look at
+// the moved window; the first window's figures beside them), printed as tables.
+void print_held_back(const PoseModel& model, const HeadLibrary& heads,
+                     const SyntheticTextures& textures, const PoseDataOptions& data,
+                     const std::string& eval_ids, const Say& say) {
+  const PoseViewScores ev = score_pose_views(model, heads, textures, data, say);
+  std::cout << "evaluation on held-back identities " << eval_ids << " (" << ev.views.size()
+            << " views, " << ev.rendered - static_cast<int>(ev.views.size())
+            << " without features); mean/sd of |error| in deg"
+            << (model.aligns() ? ", aligned window" : "") << ":\n"
+            << format_pose_error_table(pose_error_table(ev.views, ev.aligned));
+  if (model.aligns()) {
+    std::cout << "the same views, first window only (no alignment):\n"
+              << format_pose_error_table(pose_error_table(ev.views, ev.first));
+  }
+}
+
 int run(int argc, char** argv) {
   Args a;
   TypedArgs typed;
@@ -306,42 +387,7 @@ int run(int argc, char** argv) {
 
   const HeadLibrary heads = load_head_library(a.heads, kIctHeadVertices);
   const SyntheticTextures textures = load_workcell_textures(a.textures);
-  PoseTrainOptions train_options;
-  train_options.features = a.features;
-  train_options.features.intensity = !a.depth_only;
-  train_options.depth_weight = a.depth_only ? 1.0 : a.depth_weight;
-  train_options.pca_components = a.pca;
-  train_options.c_grid = parse_number_list(a.c_grid, "--c-grid");
-  train_options.gamma_factors = parse_number_list(a.gamma_grid, "--gamma-grid");
-  require_option(a.regressor == "svr" || a.regressor == "krr" || a.regressor == "cnn",
-                 "--regressor", a.regressor, "cnn, krr or svr");
-#if !HEADLOC_HAVE_DLIB
-  require_option(a.regressor != "cnn", "--regressor", a.regressor,
-                 "krr or svr: this build has no dlib to train a network (apt-get install "
-                 "libdlib-dev, then configure again)");
-#endif
-  train_options.regressor = a.regressor == "krr"   ? PoseRegressor::kKernelRidge
-                            : a.regressor == "cnn" ? PoseRegressor::kCnn
-                                                   : PoseRegressor::kSvr;
-  if (a.regressor == "cnn") {
-    // The network reads the window's pixels; the gradient histograms are not computed.
-    train_options.features.intensity = true;
-    train_options.features.pixels = true;
-    train_options.features.hog_size = 32;
-  }
-  train_options.centres = a.centres;
-  train_options.ridge_grid = parse_number_list(a.ridge_grid, "--ridge-grid");
-  train_options.epsilon_deg = a.epsilon;
-  // The experts are a kernel ridge feature; the SVRs keep the coarse yaw.
-  train_options.yaw_experts = a.yaw_experts && a.regressor == "krr";
-  train_options.yaw_takeover_grid = parse_number_list(a.takeover_grid, "--takeover-grid");
-  train_options.window_alignment = a.align && a.regressor == "krr";
-  {
-    // Everything but the network (trained after the rendering) is checked before it.
-    PoseTrainOptions early = train_options;
-    if (early.regressor == PoseRegressor::kCnn) early.regressor = PoseRegressor::kKernelRidge;
-    early.validate();
-  }
+  PoseTrainOptions train_options = train_options_from(a);
   const auto say = [](const std::string& s) { std::cerr << kProgram << ": " << s << "\n"; };
 
   PoseDataOptions data;
@@ -371,24 +417,11 @@ int run(int argc, char** argv) {
   const PoseDataSet cal = make_pose_data(heads, textures, data, {train_options.features}, say);
 
   PoseTrainReport report;
-  PoseNet net;
-#if HEADLOC_HAVE_DLIB
+  PoseNet net;  // --regressor cnn: outlives train_options.network
   if (a.regressor == "cnn") {
-    PoseNetTrainOptions net_options;
-    net_options.epochs = a.epochs;
-    net_options.batch = a.batch;
-    net_options.rate = a.rate;
-    net_options.seed = static_cast<unsigned>(a.seed);
-    net_options.validate();
-    say("training the network on " + std::to_string(fit.samples[0].size()) +
-        " views, the calibration persons' " + std::to_string(cal.samples[0].size()) +
-        " validating");
-    PoseNetTrainReport net_report;
-    net = train_pose_net(fit.samples[0], cal.samples[0], net_options, &net_report, say);
-    say("best epoch " + std::to_string(net_report.best_epoch + 1));
+    net = train_network(a, fit.samples[0], cal.samples[0], say);
     train_options.network = &net;
   }
-#endif
   train_options.validate();
   PoseModel model = PoseModel::train(fit.samples[0], cal.samples[0], train_options, &report, say);
   model.description = model_description(a, train_ids, report);
@@ -401,18 +434,7 @@ int run(int argc, char** argv) {
     data.people = a.eval_people;
     say("rendering " + std::to_string(a.eval_people) + " held-back persons (identities " +
         eval_ids + ")");
-    // The run-time estimator on each view (with a model that aligns: its second look at the
-    // moved window; the first window's figures beside them).
-    const PoseViewScores ev = score_pose_views(model, heads, textures, data, say);
-    std::cout << "evaluation on held-back identities " << eval_ids << " (" << ev.views.size()
-              << " views, " << ev.rendered - static_cast<int>(ev.views.size())
-              << " without features); mean/sd of |error| in deg"
-              << (model.aligns() ? ", aligned window" : "") << ":\n"
-              << format_pose_error_table(pose_error_table(ev.views, ev.aligned));
-    if (model.aligns()) {
-      std::cout << "the same views, first window only (no alignment):\n"
-                << format_pose_error_table(pose_error_table(ev.views, ev.first));
-    }
+    print_held_back(model, heads, textures, data, eval_ids, say);
   }
   return app::kExitSuccess;
 }

@@ -62,41 +62,34 @@ const PoseModel& shipped() {
   return m;
 }
 
-void BM_PoseEstimate(benchmark::State& state) {
+// One head's estimate, the view at state.range(0) metres, with the estimator options given.
+void time_estimate(benchmark::State& state, const PoseEstimatorOptions& options) {
   const Frame& f = frame(static_cast<double>(state.range(0)));
-  const PoseEstimator est(shipped(), PoseCamera::from_rig(f.view.scene.rig));
+  const PoseEstimator est(shipped(), PoseCamera::from_rig(f.view.scene.rig), options);
   for (auto _ : state) {
     benchmark::DoNotOptimize(
         est.estimate(f.disparity, f.measured, f.view.scene.left, f.view.center_given));
   }
 }
+
+void BM_PoseEstimate(benchmark::State& state) { time_estimate(state, {}); }
 BENCHMARK(BM_PoseEstimate)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
 
 // With the mirror mean (network models: each look's angles averaged with the mirrored window's).
 void BM_PoseEstimateMirror(benchmark::State& state) {
-  const Frame& f = frame(static_cast<double>(state.range(0)));
   PoseEstimatorOptions o;
   o.mirror_average = true;
-  const PoseEstimator est(shipped(), PoseCamera::from_rig(f.view.scene.rig), o);
-  for (auto _ : state) {
-    benchmark::DoNotOptimize(
-        est.estimate(f.disparity, f.measured, f.view.scene.left, f.view.center_given));
-  }
+  time_estimate(state, o);
 }
 BENCHMARK(BM_PoseEstimateMirror)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
 
 // The sixth pass's best variant (docs/pose.md, not the default): 2 alignment steps, the angles
 // the mean of the two moved looks (three looks per head).
 void BM_PoseEstimateTwoStepsMean(benchmark::State& state) {
-  const Frame& f = frame(static_cast<double>(state.range(0)));
   PoseEstimatorOptions o;
   o.alignment_steps = 2;
   o.average_aligned = true;
-  const PoseEstimator est(shipped(), PoseCamera::from_rig(f.view.scene.rig), o);
-  for (auto _ : state) {
-    benchmark::DoNotOptimize(
-        est.estimate(f.disparity, f.measured, f.view.scene.left, f.view.center_given));
-  }
+  time_estimate(state, o);
 }
 BENCHMARK(BM_PoseEstimateTwoStepsMean)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
 

@@ -1039,15 +1039,16 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m, double 
     unfamiliar = *std::max_element(p, p + krr_centres_.rows) < unfamiliar_kernel_;
   }
   if (regressor_ == PoseRegressor::kCnn) {
+    // The window's pixels (the last input_side^2 features; the depth cells before them).
+    const int side = net_.input_side(), n = features.cols;
+    const cv::Mat px(side, side, CV_32F,
+                     const_cast<float*>(features.ptr<float>(0)) + (n - side * side));
     std::array<double, 5> v = network_outputs(features, kernels);
     if (mirror) {
-      // The window's mirror image: its pixels flipped left-right (the depth cells are not read).
-      const int side = net_.input_side(), n = features.cols;
+      // The window's mirror image: its pixels flipped left-right.
       cv::Mat flipped = features.clone();
-      cv::Mat pixels(side, side, CV_32F, flipped.ptr<float>(0) + (n - side * side));
-      cv::flip(cv::Mat(side, side, CV_32F,
-                       const_cast<float*>(features.ptr<float>(0)) + (n - side * side)),
-               pixels, 1);
+      cv::Mat flipped_px(side, side, CV_32F, flipped.ptr<float>(0) + (n - side * side));
+      cv::flip(px, flipped_px, 1);
       const std::array<double, 5> w = network_outputs(flipped, kernels);
       v = {(v[0] - w[0]) / 2, (v[1] + w[1]) / 2, (v[2] - w[2]) / 2, (v[3] - w[3]) / 2,
            (v[4] + w[4]) / 2};
@@ -1056,9 +1057,6 @@ PoseEstimate PoseModel::predict(const cv::Mat& features, double depth_m, double 
     if (net_.outputs() == 5) e.window_offset_m = {v[3], v[4]};
     // A window without contrast (a flat image: pose_features writes its standardised pixels
     // as 0) shows no face, whatever its PCA residual: unfamiliar too.
-    const int side = net_.input_side(), n = features.cols;
-    const cv::Mat px(1, side * side, CV_32F,
-                     const_cast<float*>(features.ptr<float>(0)) + (n - side * side));
     unfamiliar =
         (unfamiliar_residual_ > 0 && recon > unfamiliar_residual_) || cv::countNonZero(px) == 0;
   }

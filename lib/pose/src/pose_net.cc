@@ -218,6 +218,13 @@ void pool_hwc(const float* in, int c, int side, int pad, float* out) {
   }
 }
 
+// A 1 x n bias row zero-padded to `padded` values.
+std::vector<float> padded_bias(const cv::Mat& bias, int padded) {
+  std::vector<float> out(static_cast<size_t>(padded), 0.0f);
+  std::copy(bias.ptr<float>(0), bias.ptr<float>(0) + bias.cols, out.begin());
+  return out;
+}
+
 void check_matrix(const cv::Mat& m, int rows, int cols, const std::string& what) {
   if (m.type() != CV_32FC1 || m.rows != rows || m.cols != cols) {
     throw Error("pose network: " + what + " must be a " + std::to_string(rows) + " x " +
@@ -288,7 +295,7 @@ void PoseNet::prepare() {
   if (dense_.empty()) throw Error("pose network: no dense layer");
   int c = 1, side = input_side_;
   conv_rt_.clear();
-  conv_out_padded_.clear();
+  conv_bias_rt_.clear();
   for (size_t li = 0; li < conv_.size(); ++li) {
     const PoseNetConv& l = conv_[li];
     const std::string name = "convolution " + std::to_string(li + 1);
@@ -305,12 +312,12 @@ void PoseNet::prepare() {
           for (int dx = 0; dx < k; ++dx)
             w[at(((dy * k + dx) * c + i) * fp + o)] = l.weights.at<float>(o, (i * k + dy) * k + dx);
     conv_rt_.push_back(std::move(w));
-    conv_out_padded_.push_back(fp);
+    conv_bias_rt_.push_back(padded_bias(l.bias, fp));
     c = l.filters;
     side /= 2;
   }
   dense_rt_.clear();
-  dense_out_padded_.clear();
+  dense_bias_rt_.clear();
   int n = c * side * side;
   for (size_t li = 0; li < dense_.size(); ++li) {
     const PoseNetDense& d = dense_[li];
@@ -335,7 +342,7 @@ void PoseNet::prepare() {
       }
     }
     dense_rt_.push_back(std::move(w));
-    dense_out_padded_.push_back(op);
+    dense_bias_rt_.push_back(padded_bias(d.bias, op));
     n = outputs;
   }
 }
@@ -368,7 +375,7 @@ void PoseNet::forward(const float* in, float* out) const {
   CV_Assert(!empty() && conv_rt_.size() == conv_.size() && dense_rt_.size() == dense_.size());
   // The padded input of each convolution, its output, the padded biases (per call: a few
   // allocations of at most 64 KB, no state shared between callers).
-  std::vector<float> padded, conv_out, bias_padded;
+  std::vector<float> padded, conv_out;
   int c = 1, side = input_side_;
   if (!conv_.empty()) {
     const int pad = conv_[0].size / 2, wp = side + 2 * pad;
@@ -380,21 +387,20 @@ void PoseNet::forward(const float* in, float* out) const {
   }
   for (size_t li = 0; li < conv_.size(); ++li) {
     const PoseNetConv& l = conv_[li];
-    const int fp = conv_out_padded_[li];
-    bias_padded.assign(static_cast<size_t>(fp), 0.0f);
-    std::copy(l.bias.ptr<float>(0), l.bias.ptr<float>(0) + l.filters, bias_padded.begin());
+    const std::vector<float>& bias = conv_bias_rt_[li];
+    const int fp = static_cast<int>(bias.size());
     conv_out.resize(at(side * side * l.filters));
     bool done = false;
 #if HEADLOC_POSE_NET_AVX2
     if (ConvFn fn = conv_avx2_for(fp / 8)) {
-      fn(padded.data(), c, side, l.size, conv_rt_[li].data(), bias_padded.data(), l.filters,
+      fn(padded.data(), c, side, l.size, conv_rt_[li].data(), bias.data(), l.filters,
          conv_out.data());
       done = true;
     }
 #endif
     if (!done) {
-      conv_hwc_plain(padded.data(), c, side, l.size, conv_rt_[li].data(), bias_padded.data(),
-                     l.filters, fp, conv_out.data());
+      conv_hwc_plain(padded.data(), c, side, l.size, conv_rt_[li].data(), bias.data(), l.filters,
+                     fp, conv_out.data());
     }
     const int next_pad = li + 1 < conv_.size() ? conv_[li + 1].size / 2 : 0;
     const int h = side / 2, wp = h + 2 * next_pad;
@@ -408,21 +414,19 @@ void PoseNet::forward(const float* in, float* out) const {
   std::vector<float>& b = conv_out;
   for (size_t li = 0; li < dense_.size(); ++li) {
     const PoseNetDense& d = dense_[li];
-    const int op = dense_out_padded_[li], outputs = d.weights.rows, n = d.weights.cols;
+    const std::vector<float>& bias = dense_bias_rt_[li];
+    const int op = static_cast<int>(bias.size()), outputs = d.weights.rows, n = d.weights.cols;
     const bool relu = li + 1 < dense_.size();
-    bias_padded.assign(static_cast<size_t>(op), 0.0f);
-    std::copy(d.bias.ptr<float>(0), d.bias.ptr<float>(0) + outputs, bias_padded.begin());
     b.resize(static_cast<size_t>(outputs));
     bool done = false;
 #if HEADLOC_POSE_NET_AVX2
     if (DenseFn fn = dense_avx2_for(op / 8)) {
-      fn(a.data(), n, dense_rt_[li].data(), bias_padded.data(), outputs, relu, b.data());
+      fn(a.data(), n, dense_rt_[li].data(), bias.data(), outputs, relu, b.data());
       done = true;
     }
 #endif
     if (!done) {
-      dense_plain(a.data(), n, dense_rt_[li].data(), bias_padded.data(), outputs, op, relu,
-                  b.data());
+      dense_plain(a.data(), n, dense_rt_[li].data(), bias.data(), outputs, op, relu, b.data());
     }
     a.swap(b);
   }

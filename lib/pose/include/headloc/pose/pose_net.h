@@ -86,9 +86,9 @@ class PoseNet {
   std::vector<PoseNetDense> dense_;
   // Run-time layout (prepare()): per convolution [row][column][input][filter] with the filters
   // padded to a multiple of 8; per dense layer [input][output] padded likewise, the first one's
-  // inputs in the channels-last order of the last pool.
-  std::vector<std::vector<float>> conv_rt_, dense_rt_;
-  std::vector<int> conv_out_padded_, dense_out_padded_;
+  // inputs in the channels-last order of the last pool; the biases padded likewise (their size
+  // is the padded count).
+  std::vector<std::vector<float>> conv_rt_, dense_rt_, conv_bias_rt_, dense_bias_rt_;
 };
 
 }  // namespace headloc
