@@ -345,10 +345,11 @@ void print_held_back(const PoseModel& model, const HeadLibrary& heads,
   std::cout << "evaluation on held-back identities " << eval_ids << " (" << ev.views.size()
             << " views, " << ev.rendered - static_cast<int>(ev.views.size())
             << " without features); mean/sd of |error| in deg"
-            << (model.aligns() ? ", aligned window" : "") << ":\n"
+            << (model.aligns() ? ", aligned window" : "")
+            << (model.regressor() == PoseRegressor::kCnn ? ", mirror mean" : "") << ":\n"
             << format_pose_error_table(pose_error_table(ev.views, ev.aligned));
   if (model.aligns()) {
-    std::cout << "the same views, first window only (no alignment):\n"
+    std::cout << "the same views, first window only (no alignment, no mirror mean):\n"
               << format_pose_error_table(pose_error_table(ev.views, ev.first));
   }
 }

@@ -72,16 +72,17 @@ void time_estimate(benchmark::State& state, const PoseEstimatorOptions& options)
   }
 }
 
+// The default estimator (network models: the mirror mean on the moved window, three passes).
 void BM_PoseEstimate(benchmark::State& state) { time_estimate(state, {}); }
 BENCHMARK(BM_PoseEstimate)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
 
-// With the mirror mean (network models: each look's angles averaged with the mirrored window's).
-void BM_PoseEstimateMirror(benchmark::State& state) {
+// Without the mirror mean (the default until 2026-12-25: two network passes a head).
+void BM_PoseEstimateNoMirror(benchmark::State& state) {
   PoseEstimatorOptions o;
-  o.mirror_average = true;
+  o.mirror_average = false;
   time_estimate(state, o);
 }
-BENCHMARK(BM_PoseEstimateMirror)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PoseEstimateNoMirror)->Arg(1)->Arg(3)->Unit(benchmark::kMicrosecond);
 
 // The sixth pass's best variant (docs/pose.md, not the default): 2 alignment steps, the angles
 // the mean of the two moved looks (three looks per head).
@@ -177,17 +178,24 @@ void BM_PoseNetForward(benchmark::State& state) {
   const PoseNet& net = bench_net();
   const std::vector<float> in = bench_window();
   std::vector<float> out(static_cast<size_t>(net.outputs()));
+  // 0: the best kernels this processor has (AVX-512 where it has it), 1: the plain reference,
+  // 2: AVX2 + FMA only (what a processor without AVX-512 runs), 3: plain loops, run-time layout.
+  const int mode = static_cast<int>(state.range(0));
+  const PoseNetSimd simd = mode == 2   ? PoseNetSimd::kAvx2
+                           : mode == 3 ? PoseNetSimd::kPlain
+                                       : PoseNetSimd::kBest;
   for (auto _ : state) {
-    if (state.range(0) == 0) {
-      net.forward(in.data(), out.data());
-    } else {
+    if (mode == 1) {
       net.forward_reference(in.data(), out.data());
+    } else {
+      net.forward(in.data(), out.data(), simd);
     }
     benchmark::DoNotOptimize(out.data());
   }
-  state.SetLabel(state.range(0) == 0 ? "fast" : "reference");
+  static const char* const kLabels[] = {"best", "reference", "avx2", "plain"};
+  state.SetLabel(kLabels[mode]);
 }
-BENCHMARK(BM_PoseNetForward)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_PoseNetForward)->DenseRange(0, 3)->Unit(benchmark::kMicrosecond);
 
 // Peer: the same layers and weights as a cv::dnn::Net (Convolution, ReLU, Pooling, InnerProduct;
 // OpenCV's own backend on the CPU), one thread, on the same window. Its outputs are checked

@@ -461,6 +461,7 @@ std::vector<std::pair<std::string, PoseEstimatorOptions>> alignment_variants(
   std::stringstream ss(text);
   for (std::string item; std::getline(ss, item, ',');) {
     PoseEstimatorOptions o;
+    o.mirror_average = false;  // only with "m" (the estimator's default has it on)
     size_t at = 0;
     try {
       o.alignment_steps = std::stoi(item, &at);

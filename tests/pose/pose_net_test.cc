@@ -60,20 +60,27 @@ TEST(PoseNet, FastForwardAgreesWithTheReference) {
       {32, {{16, 5}, {32, 3}, {64, 3}}, {128, 5}},  // the trained network's
       {32, {{16, 5}, {32, 3}, {64, 3}}, {128, 3}},
       {20, {{6, 3}, {10, 5}}, {7, 2}},  // filters not a multiple of 8; pools of odd sides
+      {24, {{48, 3}, {16, 1}}, {9}},    // AVX-512 with 3 vectors and with 1 (24: pixel tails)
       {9, {{3, 1}}, {4}},
       {8, {}, {9, 3}},  // dense layers only
   };
   for (size_t s = 0; s < shapes.size(); ++s) {
     const Shape& sh = shapes[s];
     const PoseNet net = random_net(sh.side, sh.conv, sh.dense, 7U + static_cast<unsigned>(s));
-    std::vector<float> fast(static_cast<size_t>(net.outputs())), ref(fast.size());
+    std::vector<float> fast(static_cast<size_t>(net.outputs())), ref(fast.size()),
+        avx2(fast.size()), plain(fast.size());
     for (unsigned t = 0; t < 20; ++t) {
       const std::vector<float> in = random_input(sh.side, 100U * static_cast<unsigned>(s) + t);
       net.forward(in.data(), fast.data());
+      net.forward(in.data(), avx2.data(), PoseNetSimd::kAvx2);
+      net.forward(in.data(), plain.data(), PoseNetSimd::kPlain);
       net.forward_reference(in.data(), ref.data());
       for (size_t o = 0; o < ref.size(); ++o) {
-        ASSERT_NEAR(fast[o], ref[o], 1e-4 * (1.0 + std::abs(static_cast<double>(ref[o]))))
-            << net.summary() << " input " << t << " output " << o;
+        const double tol = 1e-4 * (1.0 + std::abs(static_cast<double>(ref[o])));
+        ASSERT_NEAR(fast[o], ref[o], tol) << net.summary() << " input " << t << " output " << o;
+        ASSERT_NEAR(plain[o], ref[o], tol) << net.summary() << " input " << t << " output " << o;
+        // AVX-512 and AVX2 sum each output in the same order: the same float.
+        ASSERT_EQ(fast[o], avx2[o]) << net.summary() << " input " << t << " output " << o;
       }
     }
   }

@@ -1116,7 +1116,8 @@ TEST(PoseEstimator, IteratedAlignmentStepsAgainAndOneStepIsTheFourthPassToTheBit
     const PoseCamera cam = PoseCamera::from_rig(view.scene.rig);
     const cv::Mat& left = view.scene.left;
     const cv::Vec3d c = view.center_given;
-    PoseEstimatorOptions one, two, two_mean, stop;
+    PoseEstimatorOptions one, two, two_mean, stop, mirrored;
+    one.mirror_average = two.mirror_average = two_mean.mirror_average = stop.mirror_average = false;
     two.alignment_steps = two_mean.alignment_steps = 2;
     two_mean.average_aligned = true;
     stop.alignment_steps = 3;
@@ -1144,6 +1145,15 @@ TEST(PoseEstimator, IteratedAlignmentStepsAgainAndOneStepIsTheFourthPassToTheBit
     }
     EXPECT_EQ(e1->window_offset_m, off);
     EXPECT_EQ(e1->alignment_looks, 1);
+    // The default estimator (the mirror mean): the same move, the moved window's look with its
+    // mirror image.
+    ASSERT_TRUE(mirrored.mirror_average);
+    const auto em = PoseEstimator(model, cam, mirrored).estimate(dr.disparity, dr.valid, left, c);
+    ASSERT_TRUE(em);
+    const PoseEstimate both =
+        model.predict(g->values, g->reference_depth_m, g->measured_share, PoseKernels::kFast, true);
+    EXPECT_EQ(em->angles_deg, both.angles_deg) << v;
+    EXPECT_EQ(em->window_offset_m, off) << v;
     // Two steps: the window moved again by the offset the first moved look predicts.
     const auto e2 = PoseEstimator(model, cam, two).estimate(dr.disparity, dr.valid, left, c);
     ASSERT_TRUE(e2);

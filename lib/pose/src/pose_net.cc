@@ -1,6 +1,7 @@
 #include "headloc/pose/pose_net.h"
 
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
 #include <sstream>
 
@@ -114,7 +115,9 @@ __attribute__((target("avx2,fma"))) inline void conv_pixels_avx2(const float* in
                                                                  int x, float* out, int side) {
   constexpr int kFp = 8 * NV;
   __m256 acc[P][NV];
+#pragma GCC unroll 8
   for (int p = 0; p < P; ++p)
+#pragma GCC unroll 8
     for (int v = 0; v < NV; ++v) acc[p][v] = _mm256_loadu_ps(bias + 8 * v);
   for (int dy = 0; dy < k; ++dy) {
     for (int dx = 0; dx < k; ++dx) {
@@ -122,24 +125,88 @@ __attribute__((target("avx2,fma"))) inline void conv_pixels_avx2(const float* in
       const float* wr = w + static_cast<size_t>((dy * k + dx) * c * kFp);
       for (int i = 0; i < c; ++i) {
         const float* wi = wr + static_cast<size_t>(i * kFp);
-        __m256 b[P];
+        if constexpr (NV * (P + 1) + 1 <= 16) {
+          // The weights in registers, then one broadcast per pixel.
+          __m256 wv[NV];
 #pragma GCC unroll 8
-        for (int p = 0; p < P; ++p) b[p] = _mm256_broadcast_ss(ip + p * c + i);
+          for (int v = 0; v < NV; ++v) wv[v] = _mm256_loadu_ps(wi + 8 * v);
 #pragma GCC unroll 8
-        for (int v = 0; v < NV; ++v) {
-          const __m256 wv = _mm256_loadu_ps(wi + 8 * v);
+          for (int p = 0; p < P; ++p) {
+            const __m256 b = _mm256_broadcast_ss(ip + p * c + i);
 #pragma GCC unroll 8
-          for (int p = 0; p < P; ++p) acc[p][v] = _mm256_fmadd_ps(b[p], wv, acc[p][v]);
+            for (int v = 0; v < NV; ++v) acc[p][v] = _mm256_fmadd_ps(b, wv[v], acc[p][v]);
+          }
+        } else {
+          // Too few of the 16 registers for the weights too: each read by its multiply-add.
+          __m256 b[P];
+#pragma GCC unroll 8
+          for (int p = 0; p < P; ++p) b[p] = _mm256_broadcast_ss(ip + p * c + i);
+#pragma GCC unroll 8
+          for (int v = 0; v < NV; ++v) {
+            const __m256 wv = _mm256_loadu_ps(wi + 8 * v);
+#pragma GCC unroll 8
+            for (int p = 0; p < P; ++p) acc[p][v] = _mm256_fmadd_ps(b[p], wv, acc[p][v]);
+          }
         }
       }
     }
   }
   const __m256 zero = _mm256_setzero_ps();
+  if (f == kFp) {
+#pragma GCC unroll 8
+    for (int p = 0; p < P; ++p) {
+      float* o = out + static_cast<size_t>((y * side + x + p) * f);
+#pragma GCC unroll 8
+      for (int v = 0; v < NV; ++v) _mm256_storeu_ps(o + 8 * v, _mm256_max_ps(acc[p][v], zero));
+    }
+    return;
+  }
   alignas(32) float tmp[kFp];
+#pragma GCC unroll 8
   for (int p = 0; p < P; ++p) {
+#pragma GCC unroll 8
     for (int v = 0; v < NV; ++v) _mm256_store_ps(tmp + 8 * v, _mm256_max_ps(acc[p][v], zero));
     std::memcpy(out + static_cast<size_t>((y * side + x + p) * f), tmp,
                 sizeof(float) * static_cast<size_t>(f));
+  }
+}
+
+// The same with AVX-512 (F): 16 filters a vector, NV vectors (f = 16 NV exactly), P pixels;
+// 32 vector registers hold more accumulators. Each output's sum is taken in the same order as
+// conv_pixels_avx2's (dy, dx, input channel), so both give the same floats.
+template <int NV, int P>
+__attribute__((target("avx512f"))) inline void conv_pixels_avx512(const float* in, int c, int wp,
+                                                                  int k, const float* w,
+                                                                  const float* bias, int y, int x,
+                                                                  float* out, int side) {
+  constexpr int kF = 16 * NV;
+  __m512 acc[P][NV];
+  for (int p = 0; p < P; ++p)
+    for (int v = 0; v < NV; ++v) acc[p][v] = _mm512_loadu_ps(bias + 16 * v);
+  for (int dy = 0; dy < k; ++dy) {
+    for (int dx = 0; dx < k; ++dx) {
+      const float* ip = in + static_cast<size_t>(((y + dy) * wp + x + dx) * c);
+      const float* wr = w + static_cast<size_t>((dy * k + dx) * c * kF);
+      for (int i = 0; i < c; ++i) {
+        const float* wi = wr + static_cast<size_t>(i * kF);
+        __m512 wv[NV];
+#pragma GCC unroll 8
+        for (int v = 0; v < NV; ++v) wv[v] = _mm512_loadu_ps(wi + 16 * v);
+#pragma GCC unroll 16
+        for (int p = 0; p < P; ++p) {
+          const __m512 b = _mm512_set1_ps(ip[p * c + i]);
+#pragma GCC unroll 8
+          for (int v = 0; v < NV; ++v) acc[p][v] = _mm512_fmadd_ps(b, wv[v], acc[p][v]);
+        }
+      }
+    }
+  }
+  // (maskz: GCC 12's _mm512_max_ps reads an "undefined" vector and -Werror rejects that.)
+  const __m512 zero = _mm512_setzero_ps();
+  for (int p = 0; p < P; ++p) {
+    float* o = out + static_cast<size_t>((y * side + x + p) * kF);
+    for (int v = 0; v < NV; ++v)
+      _mm512_storeu_ps(o + 16 * v, _mm512_maskz_max_ps(0xFFFF, acc[p][v], zero));
   }
 }
 
@@ -158,6 +225,22 @@ __attribute__((target("avx2,fma"))) void conv_hwc_avx2(const float* in, int c, i
     for (; x + kPixels <= side; x += kPixels)
       conv_pixels_avx2<NV, kPixels>(in, c, wp, k, w, bias, f, y, x, out, side);
     for (; x < side; ++x) conv_pixels_avx2<NV, 1>(in, c, wp, k, w, bias, f, y, x, out, side);
+  }
+}
+
+// Pixels per call of conv_pixels_avx512: about 16 accumulators for every filter count.
+template <int NV>
+__attribute__((target("avx512f"))) void conv_hwc_avx512(const float* in, int c, int side, int k,
+                                                        const float* w, const float* bias, int f,
+                                                        float* out) {
+  constexpr int kPixels = NV >= 4 ? 4 : 16 / NV / 2 * 2;
+  const int wp = side + k - 1;
+  (void)f;
+  for (int y = 0; y < side; ++y) {
+    int x = 0;
+    for (; x + kPixels <= side; x += kPixels)
+      conv_pixels_avx512<NV, kPixels>(in, c, wp, k, w, bias, y, x, out, side);
+    for (; x < side; ++x) conv_pixels_avx512<NV, 1>(in, c, wp, k, w, bias, y, x, out, side);
   }
 }
 
@@ -184,6 +267,21 @@ bool has_avx2_fma() {
   static const bool yes = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
   return yes;
 }
+bool has_avx512f() {
+  static const bool yes = has_avx2_fma() && __builtin_cpu_supports("avx512f");
+  return yes;
+}
+
+// PoseNetSimd::kBest as HEADLOC_SIMD (generic, avx2; as the SAD engine reads it) narrows it.
+PoseNetSimd best_simd() {
+  static const PoseNetSimd simd = [] {
+    const char* forced = std::getenv("HEADLOC_SIMD");
+    if (forced != nullptr && std::strcmp(forced, "generic") == 0) return PoseNetSimd::kPlain;
+    if (forced != nullptr && std::strcmp(forced, "avx2") == 0) return PoseNetSimd::kAvx2;
+    return PoseNetSimd::kBest;
+  }();
+  return simd;
+}
 
 using ConvFn = void (*)(const float*, int, int, int, const float*, const float*, int, float*);
 using DenseFn = void (*)(const float*, int, const float*, const float*, int, bool, float*);
@@ -192,6 +290,12 @@ ConvFn conv_avx2_for(int nv) {
                                       conv_hwc_avx2<3>, conv_hwc_avx2<4>, conv_hwc_avx2<5>,
                                       conv_hwc_avx2<6>, conv_hwc_avx2<7>, conv_hwc_avx2<8>};
   return nv >= 1 && nv <= 8 && has_avx2_fma() ? kTable[nv] : nullptr;
+}
+// For filters in 16s (f = 16 nv, 16..64).
+ConvFn conv_avx512_for(int f) {
+  static constexpr ConvFn kTable[] = {nullptr, conv_hwc_avx512<1>, conv_hwc_avx512<2>,
+                                      conv_hwc_avx512<3>, conv_hwc_avx512<4>};
+  return f % 16 == 0 && f / 16 <= 4 && has_avx512f() ? kTable[f / 16] : nullptr;
 }
 DenseFn dense_avx2_for(int nv) {
   static constexpr DenseFn kTable[] = {
@@ -371,8 +475,11 @@ void PoseNet::forward_reference(const float* in, float* out) const {
   std::copy(a.begin(), a.end(), out);
 }
 
-void PoseNet::forward(const float* in, float* out) const {
+void PoseNet::forward(const float* in, float* out, PoseNetSimd simd) const {
   CV_Assert(!empty() && conv_rt_.size() == conv_.size() && dense_rt_.size() == dense_.size());
+#if HEADLOC_POSE_NET_AVX2
+  if (simd == PoseNetSimd::kBest) simd = best_simd();
+#endif
   // The padded input of each convolution, its output, the padded biases (per call: a few
   // allocations of at most 64 KB, no state shared between callers).
   std::vector<float> padded, conv_out;
@@ -392,7 +499,10 @@ void PoseNet::forward(const float* in, float* out) const {
     conv_out.resize(at(side * side * l.filters));
     bool done = false;
 #if HEADLOC_POSE_NET_AVX2
-    if (ConvFn fn = conv_avx2_for(fp / 8)) {
+    ConvFn fn = nullptr;
+    if (simd == PoseNetSimd::kBest) fn = conv_avx512_for(l.filters);
+    if (fn == nullptr && simd != PoseNetSimd::kPlain) fn = conv_avx2_for(fp / 8);
+    if (fn != nullptr) {
       fn(padded.data(), c, side, l.size, conv_rt_[li].data(), bias.data(), l.filters,
          conv_out.data());
       done = true;
@@ -420,7 +530,7 @@ void PoseNet::forward(const float* in, float* out) const {
     b.resize(static_cast<size_t>(outputs));
     bool done = false;
 #if HEADLOC_POSE_NET_AVX2
-    if (DenseFn fn = dense_avx2_for(op / 8)) {
+    if (DenseFn fn = simd != PoseNetSimd::kPlain ? dense_avx2_for(op / 8) : nullptr) {
       fn(a.data(), n, dense_rt_[li].data(), bias.data(), outputs, relu, b.data());
       done = true;
     }

@@ -547,6 +547,7 @@ PoseViewScores score_pose_views(const PoseModel& model, const HeadLibrary& heads
   PoseEstimatorOptions first_options, aligned_options;
   first_options.min_measured_share = 0.0;
   first_options.align = false;
+  first_options.mirror_average = false;  // the first window as it is (the aligned: the default)
   aligned_options.min_measured_share = 0.0;
   for (PoseEstimatorOptions& o : variants) o.min_measured_share = 0.0;
   out.variant_estimates.resize(variants.size());

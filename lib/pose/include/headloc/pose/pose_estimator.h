@@ -336,9 +336,11 @@ struct PoseEstimatorOptions {
   // With alignment_steps > 1: the angles are the mean of the moved windows' looks (false: the
   // last look's). The sigma and confidence are the last look's.
   bool average_aligned = false;
-  // Network models: each look's angles the mean of the window's and its mirror image's
-  // (PoseModel::predict's mirror; twice the network's passes). Off by default.
-  bool mirror_average = false;
+  // Network models: each look at the moved window gives the mean of the window's and its mirror
+  // image's angles (PoseModel::predict's mirror; one more network pass a head). On by default
+  // since 2026-12-25 (docs/pose.md, "Eleventh pass"); the first look, which only moves the
+  // window, is never mirrored.
+  bool mirror_average = true;
   // The fast kernels (pose_kernels.h) or the plain references they are tested against: the same
   // answers to the bit, the references slower (tests/pose/pose_kernels_test.cc).
   PoseKernels kernels = PoseKernels::kFast;

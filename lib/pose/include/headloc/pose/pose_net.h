@@ -44,6 +44,9 @@ struct PoseNetDense {
   cv::Mat bias;     // 1 x outputs CV_32F
 };
 
+// Which vector instructions PoseNet::forward may use (tests compare each with the reference).
+enum class PoseNetSimd { kBest, kAvx2, kPlain };
+
 class PoseNet {
  public:
   PoseNet() = default;
@@ -72,7 +75,12 @@ class PoseNet {
 
   // in: input_side^2 floats, row-major; out: outputs() floats.
   void forward_reference(const float* in, float* out) const;
-  void forward(const float* in, float* out) const;
+  // simd: kBest takes AVX-512 for convolutions of 16, 32, 48 or 64 filters, else AVX2 + FMA,
+  // where the processor has them (run-time check; HEADLOC_SIMD=avx2 or generic in the
+  // environment narrows it to kAvx2 or kPlain); kAvx2 never AVX-512; kPlain neither (plain
+  // loops on the run-time layout). AVX-512 and AVX2 give the same floats (the same order of
+  // fused multiply-adds); kPlain's differ by rounding.
+  void forward(const float* in, float* out, PoseNetSimd simd = PoseNetSimd::kBest) const;
 
   // FileStorage: the map this writes inside an open FileStorage ("{" ... "}" by the caller's key).
   void write(cv::FileStorage& fs) const;

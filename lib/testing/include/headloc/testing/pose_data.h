@@ -147,8 +147,9 @@ std::vector<PoseErrorRow> pose_error_table(const std::vector<PoseSample>& sample
                                            const std::vector<PoseEstimate>& estimates);
 // The run-time estimator (PoseEstimator, lib/pose) on rendered views: each view of `data`
 // (mirror, jitter and test shifts are not used) is rendered and its given head centre handed to
-// the estimator, once with the window alignment off and once on (PoseEstimatorOptions::align;
-// the same when the model does not align), min_measured_share 0 as the sample tables. views[i]
+// the estimator, once with the window alignment and the mirror mean off and once with the
+// estimator's defaults (alignment on, PoseEstimatorOptions::align; the mirror mean on for network
+// models), min_measured_share 0 as the sample tables. views[i]
 // is the truth of the i-th view with an estimate (depth_m the estimate's, window_offset_m the
 // given centre's offset from the true one), first[i] and
 // aligned[i] its two estimates. variants (optional): more estimator options scored on the same
