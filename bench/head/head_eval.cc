@@ -11,6 +11,7 @@
 //             [--hand-cuts | --verifier MODEL.yml] [--verifier-threshold P]
 //             [--max-disparity N|auto] [--losses] [--centre-front-window M]
 //             [--border-centre] [--place NAME] [--head-depth MIN:MAX]
+//             [--sensor-effects none|realistic|realistic-exact-rig]
 //     The domain-split evaluation (issue 11): mesh heads in workcell scenes of the TRAIN and TEST
 //     domains (lib/testing/workcell_scene.h), the monitor's configuration (workcell defaults, one
 //     head per person off), one table per family (mounting, lighting, place, pose, distance,
@@ -29,13 +30,18 @@
 //     domain at that place only, --head-depth MIN:MAX the heads' distance range (default
 //     0.9:4.5): a development set, e.g. `--domain train --place border --head-depth 0.7:2
 //     --first-seed 9000` (TRAIN's faces, textures, mountings and lighting; without the two
-//     options the domains render as before).
+//     options the domains render as before). --sensor-effects realistic passes every rendered
+//     pair through realistic_sensor_effects(scene seed) (lib/testing sensor_effects.h: webcam
+//     lens rectified with a slightly wrong rig, gain, white balance, vignetting, blur, rolling
+//     shutter, noise, Bayer, JPEG) before the disparity; realistic-exact-rig the same with the
+//     rig's rotation error and row offset at 0; only-lens|cameras|motion|noise|bayer|jpeg one
+//     part of the same draw alone (the lens with the exact rig).
 //   head_eval --workcell --train-verifier --out MODEL.yml [--scenes N] [--validation-scenes M]
 //             [--first-seed S] [--skin-model MODEL] [--target-false-heads F]
 //             [--check-scenes C] [--check-first-seed S2] [--max-disparity N|auto]
 //             [--verifier-features 21] [--exclude-features NAME,NAME,...]
 //             [--variant FILE:N[:NAME,...]]... [--family-holdout]
-//             [--train-mix KIND:SHARE,...]
+//             [--train-mix KIND:SHARE,...] [--train-sensor-effects S]
 //     Trains the head verifier (lib/head/include/headloc/head/head_verifier.h) on TRAIN-domain
 //     scenes only: the regression on seeds S..S+N-1, Platt scaling and the threshold (at most F
 //     false heads per frame, 0.02 by default) on seeds S+N..S+N+M-1, then the threshold check on
@@ -51,7 +57,9 @@
 //     fit and validation scenes (by a hash of the seed) with every person at the border place, a
 //     share N with heads 0.7-2 m away, P, Q and C with every person at the TRAIN-only pillar,
 //     beam or clutter place (TRAIN's families all the same; the threshold check scenes are not
-//     mixed).
+//     mixed). --train-sensor-effects S passes a share S of the fit and validation scenes (by a
+//     hash of the seed) through realistic_sensor_effects(seed) (webcam strength, the rig's
+//     calibration error included; S:exact-rig without it); the threshold check scenes stay ideal.
 //   head_eval --workcell --recheck-verifier IN.yml --out OUT.yml [--max-disparity N|auto]
 //             [--check-scenes C] [--check-first-seed S2] [--target-false-heads F]
 //     The threshold check of IN repeated at another range: OUT is IN with the threshold raised
@@ -95,6 +103,7 @@
 #include "headloc/skin/skin_model.h"
 #include "headloc/stereo/disparity.h"
 #include "headloc/testing/head_truth.h"
+#include "headloc/testing/sensor_effects.h"
 #include "headloc/testing/synthetic_scene.h"
 #include "headloc/testing/workcell_scene.h"
 
@@ -499,6 +508,16 @@ struct WorkcellArgs {
   // --place NAME: every person at that place (a development set); --head-depth MIN:MAX.
   std::vector<WorkcellPlace> places;
   WorkcellSceneOptions scene_options;
+  // --sensor-effects: "none", "realistic" or "realistic-exact-rig" (the evaluation's pairs).
+  std::string sensor_effects = "none";
+  // --train-sensor-effects S (with --train-verifier): a share S of the fit and validation scenes
+  // (by a hash of the seed of their own) passed through realistic_sensor_effects(seed); the
+  // threshold check scenes never.
+  double train_sensor_effects = 0.0;
+  bool train_sensor_effects_exact_rig = false;  // S:exact-rig: without the calibration error
+  // --presmooth SIGMA (an experiment): both views Gaussian-blurred (sigma px) before the disparity
+  // and the skin model, after any sensor effects; 0 off.
+  double presmooth = 0.0;
   // --train-mix KIND:SHARE,... (with --train-verifier; parse_workcell_mix): shares of the fit and
   // validation scenes drawn with every person at the border, pillar, beam or clutter place, or
   // (near) with heads 0.7-2 m away at TRAIN's places, the rest as before; the threshold check
@@ -528,6 +547,43 @@ int training_mix_kind(std::uint64_t seed, const WorkcellMix& mix) {
   z ^= z >> 31;
   const double u = static_cast<double>(z >> 11) * 0x1.0p-53;
   return mix.kind_at(u);
+}
+
+// Whether a training scene's pair gets the sensor effects (--train-sensor-effects): a hash of
+// its seed of its own (not training_mix_kind's), below the share.
+bool training_sensor_effects(std::uint64_t seed, double share) {
+  std::uint64_t z = seed * 0xD1B54A32D192ED03ULL + 0x8CB92BA72F3D8DD7ULL;
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+  z ^= z >> 31;
+  return static_cast<double>(z >> 11) * 0x1.0p-53 < share;
+}
+
+// The pair through the sensor chain (sensor_effects.h) in place: realistic_sensor_effects(seed),
+// with the rig's rotation error and row offset at 0 when exact_rig. The truth stays the ideal
+// scene's.
+// only (--sensor-effects only-NAME): every other effect of the draw off (lens: with the exact
+// rig; cameras: exposure, gain, white balance and vignetting; motion: blur and rolling shutter).
+void apply_realistic_effects(SyntheticScene& scene, std::uint64_t seed, bool exact_rig,
+                             const std::string& only = {}) {
+  SensorEffects e = realistic_sensor_effects(seed);
+  if (exact_rig || !only.empty()) {
+    e.lens.rotation_error_deg = {0, 0, 0};
+    e.lens.vertical_offset_px = 0;
+  }
+  if (!only.empty()) {
+    const SensorEffects off;
+    if (only != "lens") e.lens = off.lens;
+    if (only != "cameras") e.left_camera = e.right_camera = off.left_camera;
+    if (only != "motion") e.motion_blur = off.motion_blur, e.rolling_shutter = off.rolling_shutter;
+    if (only != "noise") e.noise = off.noise;
+    if (only != "bayer") e.bayer = false;
+    if (only != "jpeg") e.jpeg_quality = 0;
+  }
+  const SensorEffectsResult r =
+      apply_sensor_effects({scene.left, scene.right, {}, {}}, scene.rig, e, seed);
+  scene.left = r.left;
+  scene.right = r.right;
 }
 
 // The --train-mix part of a model's command provenance: border and near alone as before
@@ -669,6 +725,30 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       a.scene_options.validate();
     } else if (k == "--train-mix") {
       a.mix = parse_workcell_mix(next());
+    } else if (k == "--train-sensor-effects") {
+      std::string v = next();
+      const std::string exact = ":exact-rig";
+      if (v.size() > exact.size() && v.compare(v.size() - exact.size(), exact.size(), exact) == 0) {
+        a.train_sensor_effects_exact_rig = true;
+        v.resize(v.size() - exact.size());
+      }
+      a.train_sensor_effects = std::stod(v);
+      if (!(a.train_sensor_effects >= 0 && a.train_sensor_effects <= 1)) {
+        throw OptionError("--train-sensor-effects: expected a share 0..1 (S or S:exact-rig)");
+      }
+    } else if (k == "--presmooth") {
+      a.presmooth = std::stod(next());
+      if (!(a.presmooth >= 0 && a.presmooth <= 5)) throw OptionError("--presmooth: 0..5 px");
+    } else if (k == "--sensor-effects") {
+      a.sensor_effects = next();
+      const std::string& e = a.sensor_effects;
+      const bool only = e == "only-lens" || e == "only-cameras" || e == "only-motion" ||
+                        e == "only-noise" || e == "only-bayer" || e == "only-jpeg";
+      if (e != "none" && e != "realistic" && e != "realistic-exact-rig" && !only) {
+        throw OptionError("--sensor-effects " + e +
+                          ": expected none, realistic, realistic-exact-rig or only-lens, "
+                          "only-cameras, only-motion, only-noise, only-bayer, only-jpeg");
+      }
     } else {
       throw OptionError("unknown option " + k + " (with --workcell)");
     }
@@ -1341,7 +1421,11 @@ void train_one_verifier(const WorkcellArgs& args, const HeadLocatorOptions& ho,
       (variant.features ? " --verifier-features " + std::to_string(variant.features)
                         : std::string()) +
       (excluded_list.empty() ? std::string() : " --exclude-features " + excluded_list) +
-      mix_provenance(args.mix);
+      mix_provenance(args.mix) +
+      (args.train_sensor_effects > 0
+           ? " --train-sensor-effects " + significant(args.train_sensor_effects) +
+                 (args.train_sensor_effects_exact_rig ? ":exact-rig" : "")
+           : std::string());
   model.provenance["excluded_features"] = excluded_list.empty() ? "none" : excluded_list;
   model.provenance["disparity_range"] =
       ranges.describe() + " for the fit, the validation and the threshold check";
@@ -1410,6 +1494,7 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
   TrainingFrames tf;
   const int total = args.scenes + args.validation_scenes;
   std::array<int, 1 + kWorkcellMixKindCount> mixed_scenes{};  // as before, then per kind
+  int effect_scenes = 0;                                      // --train-sensor-effects
   for (int k = 0; k < total; ++k) {
     const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
     const int mix = training_mix_kind(seed, args.mix);
@@ -1422,7 +1507,11 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
     if (mix == 2) so.min_head_depth_m = 0.7, so.max_head_depth_m = 2.0;
     mixed_scenes[mix] += 1;
     const WorkcellScene ws = random_workcell_scene(mixed, k, seed, tex, lib, so);
-    const SyntheticScene scene = render_scene(ws.options, tex);
+    SyntheticScene scene = render_scene(ws.options, tex);
+    if (training_sensor_effects(seed, args.train_sensor_effects)) {
+      apply_realistic_effects(scene, seed, args.train_sensor_effects_exact_rig);
+      ++effect_scenes;
+    }
     std::vector<TrainingFloor> floors = {TrainingFloor::kRig};
     if (training_floor(k) != TrainingFloor::kRig) floors.push_back(training_floor(k));
     for (TrainingFloor fl : floors) {
@@ -1442,6 +1531,10 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
         std::cout << ", " << mixed_scenes[1 + i] << " " << kWorkcellMixKinds[i];
     }
     std::cout << "\n";
+  }
+  if (args.train_sensor_effects > 0) {
+    std::cout << "training sensor effects: " << effect_scenes << " of " << total
+              << " scenes through realistic_sensor_effects\n";
   }
   // How many visible heads the search offers at all (the verifier can only keep those).
   int required = 0, offered = 0, candidates = 0;
@@ -1696,8 +1789,18 @@ int workcell_eval(int argc, char** argv) {
       for (int k = 0; k < args.scenes; ++k) {
         const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
         const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib, args.scene_options);
-        const SyntheticScene scene = render_scene(ws.options, tex);
+        SyntheticScene scene = render_scene(ws.options, tex);
         render_ms.push_back(scene.render_ms);
+        // What a webcam pair delivers after our rectification; the truth is the ideal scene's.
+        if (args.sensor_effects != "none") {
+          const std::string only =
+              args.sensor_effects.rfind("only-", 0) == 0 ? args.sensor_effects.substr(5) : "";
+          apply_realistic_effects(scene, seed, args.sensor_effects == "realistic-exact-rig", only);
+        }
+        if (args.presmooth > 0) {
+          cv::GaussianBlur(scene.left, scene.left, {0, 0}, args.presmooth);
+          cv::GaussianBlur(scene.right, scene.right, {0, 0}, args.presmooth);
+        }
         Stopwatch w;
         HeadLocator locator(scene.rig, ranges.head_options(scene.rig));
         // As the monitor's pipeline: verification on the measured pixels (the validity mask).
@@ -1820,6 +1923,8 @@ int workcell_eval(int argc, char** argv) {
                 << args.first_seed << ".." << args.first_seed + args.scenes - 1 << "), skin model "
                 << args.skin_model;
       if (!args.places.empty()) std::cout << ", every person " << to_string(args.places[0]);
+      if (args.sensor_effects != "none") std::cout << ", sensor effects " << args.sensor_effects;
+      if (args.presmooth > 0) std::cout << ", presmooth " << args.presmooth << " px";
       if (args.scene_options.min_head_depth_m != WorkcellSceneOptions{}.min_head_depth_m ||
           args.scene_options.max_head_depth_m != WorkcellSceneOptions{}.max_head_depth_m) {
         std::cout << ", heads " << args.scene_options.min_head_depth_m << "-"

@@ -192,7 +192,7 @@ void BM_PoseNetForward(benchmark::State& state) {
     }
     benchmark::DoNotOptimize(out.data());
   }
-  static const char* const kLabels[] = {"best", "reference", "avx2", "plain"};
+  static constexpr const char* kLabels[] = {"best", "reference", "avx2", "plain"};
   state.SetLabel(kLabels[mode]);
 }
 BENCHMARK(BM_PoseNetForward)->DenseRange(0, 3)->Unit(benchmark::kMicrosecond);
