@@ -30,10 +30,10 @@ constexpr const char* kProgram = "headloc-train-pose";
 
 struct Args {
   fs::path out, heads = "../shared/data/ict-facekit/FaceXModel", textures = "data/faces";
-  // 1440 persons (tenth pass, the network: 1080 fit + 360 calibration persons; 960 since the
-  // seventh pass), chosen on the development persons of TRAIN identities (docs/pose.md, "Tenth
-  // pass").
-  int train_people = 1440, views = 12, eval_people = 60;
+  // 2880 persons (eleventh pass: 2160 fit + 720 calibration persons; 1440 in the tenth pass, 960
+  // since the seventh), chosen on the development persons of TRAIN identities (docs/pose.md,
+  // "Eleventh pass").
+  int train_people = 2880, views = 12, eval_people = 60;
   std::uint64_t seed = 1;
   bool depth_only = false, ideal_depth = false, no_mirror = false;
   double depth_weight = 0.0;  // intensity only: chosen on the calibration persons (docs/pose.md)
@@ -49,7 +49,8 @@ struct Args {
 #else
   std::string regressor = "krr";
 #endif
-  int epochs = 16, batch = 64;  // 16: the cost of 960 persons (docs/pose.md, "Tenth pass")
+  // 8 epochs of 2880 persons: the steps of the tenth pass's 16 epochs of 1440 (docs/pose.md).
+  int epochs = 8, batch = 64;
   double rate = 0.001;
   std::string ridge_grid = "0.0000001,0.000001,0.00001,0.0001";
   int centres = 3000;
