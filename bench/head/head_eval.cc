@@ -462,6 +462,13 @@ struct Tally {
       posters = 0, poster_hits = 0;
 };
 
+// Which sensor effects a pair gets (--sensor-effects, --train-sensor-effects).
+struct EffectsChoice {
+  bool on = false;
+  bool exact_rig = false;  // the rig's rotation error and row offset at 0
+  std::string only;        // one part of the draw alone: lens, cameras, motion, noise, bayer, jpeg
+};
+
 struct WorkcellArgs {
   std::vector<WorkcellDomain> domains{WorkcellDomain::kTrain, WorkcellDomain::kTest};
   int scenes = 40;
@@ -508,8 +515,10 @@ struct WorkcellArgs {
   // --place NAME: every person at that place (a development set); --head-depth MIN:MAX.
   std::vector<WorkcellPlace> places;
   WorkcellSceneOptions scene_options;
-  // --sensor-effects: "none", "realistic" or "realistic-exact-rig" (the evaluation's pairs).
+  // --sensor-effects NAME (the evaluation's pairs: none, realistic, realistic-exact-rig or
+  // only-PART) and what it chooses.
   std::string sensor_effects = "none";
+  EffectsChoice eval_effects;
   // --train-sensor-effects S (with --train-verifier): a share S of the fit and validation scenes
   // (by a hash of the seed of their own) passed through realistic_sensor_effects(seed); the
   // threshold check scenes never.
@@ -540,34 +549,32 @@ struct WorkcellArgs {
 // Which of the mixed kinds training scene seed is: 0 as before, else 1 + its index in
 // kWorkcellMixKinds (1 border, 2 near, 3 pillar, 4 beam, 5 clutter). A hash of the seed alone
 // (splitmix64), independent of the floor variant (k mod 4) and of the scene's draw.
-int training_mix_kind(std::uint64_t seed, const WorkcellMix& mix) {
-  std::uint64_t z = seed + 0x9E3779B97F4A7C15ULL * 0x6D1Dull;
+// splitmix64's finaliser of z as a number in [0, 1).
+double unit_hash(std::uint64_t z) {
   z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
   z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
   z ^= z >> 31;
-  const double u = static_cast<double>(z >> 11) * 0x1.0p-53;
-  return mix.kind_at(u);
+  return static_cast<double>(z >> 11) * 0x1.0p-53;
+}
+
+int training_mix_kind(std::uint64_t seed, const WorkcellMix& mix) {
+  return mix.kind_at(unit_hash(seed + 0x9E3779B97F4A7C15ULL * 0x6D1Dull));
 }
 
 // Whether a training scene's pair gets the sensor effects (--train-sensor-effects): a hash of
 // its seed of its own (not training_mix_kind's), below the share.
 bool training_sensor_effects(std::uint64_t seed, double share) {
-  std::uint64_t z = seed * 0xD1B54A32D192ED03ULL + 0x8CB92BA72F3D8DD7ULL;
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-  z ^= z >> 31;
-  return static_cast<double>(z >> 11) * 0x1.0p-53 < share;
+  return unit_hash(seed * 0xD1B54A32D192ED03ULL + 0x8CB92BA72F3D8DD7ULL) < share;
 }
 
 // The pair through the sensor chain (sensor_effects.h) in place: realistic_sensor_effects(seed),
 // with the rig's rotation error and row offset at 0 when exact_rig. The truth stays the ideal
-// scene's.
-// only (--sensor-effects only-NAME): every other effect of the draw off (lens: with the exact
-// rig; cameras: exposure, gain, white balance and vignetting; motion: blur and rolling shutter).
-void apply_realistic_effects(SyntheticScene& scene, std::uint64_t seed, bool exact_rig,
-                             const std::string& only = {}) {
+// scene's. only: every other effect of the draw off (lens: with the exact rig; cameras:
+// exposure, gain, white balance and vignetting; motion: blur and rolling shutter).
+void apply_realistic_effects(SyntheticScene& scene, std::uint64_t seed, const EffectsChoice& c) {
   SensorEffects e = realistic_sensor_effects(seed);
-  if (exact_rig || !only.empty()) {
+  const std::string& only = c.only;
+  if (c.exact_rig || !only.empty()) {
     e.lens.rotation_error_deg = {0, 0, 0};
     e.lens.vertical_offset_px = 0;
   }
@@ -749,6 +756,7 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
                           ": expected none, realistic, realistic-exact-rig or only-lens, "
                           "only-cameras, only-motion, only-noise, only-bayer, only-jpeg");
       }
+      a.eval_effects = {e != "none", e == "realistic-exact-rig", only ? e.substr(5) : ""};
     } else {
       throw OptionError("unknown option " + k + " (with --workcell)");
     }
@@ -1509,7 +1517,7 @@ int train_verifier(const WorkcellArgs& args, HeadLocatorOptions ho, const Locate
     const WorkcellScene ws = random_workcell_scene(mixed, k, seed, tex, lib, so);
     SyntheticScene scene = render_scene(ws.options, tex);
     if (training_sensor_effects(seed, args.train_sensor_effects)) {
-      apply_realistic_effects(scene, seed, args.train_sensor_effects_exact_rig);
+      apply_realistic_effects(scene, seed, {true, args.train_sensor_effects_exact_rig, ""});
       ++effect_scenes;
     }
     std::vector<TrainingFloor> floors = {TrainingFloor::kRig};
@@ -1792,11 +1800,7 @@ int workcell_eval(int argc, char** argv) {
         SyntheticScene scene = render_scene(ws.options, tex);
         render_ms.push_back(scene.render_ms);
         // What a webcam pair delivers after our rectification; the truth is the ideal scene's.
-        if (args.sensor_effects != "none") {
-          const std::string only =
-              args.sensor_effects.rfind("only-", 0) == 0 ? args.sensor_effects.substr(5) : "";
-          apply_realistic_effects(scene, seed, args.sensor_effects == "realistic-exact-rig", only);
-        }
+        if (args.eval_effects.on) apply_realistic_effects(scene, seed, args.eval_effects);
         if (args.presmooth > 0) {
           cv::GaussianBlur(scene.left, scene.left, {0, 0}, args.presmooth);
           cv::GaussianBlur(scene.right, scene.right, {0, 0}, args.presmooth);

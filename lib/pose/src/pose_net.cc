@@ -480,8 +480,8 @@ void PoseNet::forward(const float* in, float* out, PoseNetSimd simd) const {
 #if HEADLOC_POSE_NET_AVX2
   if (simd == PoseNetSimd::kBest) simd = best_simd();
 #endif
-  // The padded input of each convolution, its output, the padded biases (per call: a few
-  // allocations of at most 64 KB, no state shared between callers).
+  // The padded input of each convolution and its output (per call: a few allocations of at
+  // most 64 KB, no state shared between callers; the padded biases are prepare()'s).
   std::vector<float> padded, conv_out;
   int c = 1, side = input_side_;
   if (!conv_.empty()) {
