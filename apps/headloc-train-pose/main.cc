@@ -1,5 +1,6 @@
 // headloc-train-pose: renders heads of the TRAIN identities at known poses, trains the pose model
 // (lib/pose), prints its evaluation on held-back identities and writes the model file.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <functional>
@@ -52,6 +53,15 @@ struct Args {
   // 8 epochs of 2880 persons: the steps of the tenth pass's 16 epochs of 1440 (docs/pose.md).
   int epochs = 8, batch = 64;
   double rate = 0.001;
+  // cnn: Huber's delta per network, degrees (0: the squared error; the last value holds for the
+  // networks after it).
+  std::string huber = "0";
+  std::vector<double> huber_deg;
+  // cnn: networks averaged (network k trained on the persons of seed + k - 1, each like a run
+  // with that --seed). Two since the twelfth pass, chosen on the development persons of TRAIN
+  // identities (docs/pose.md, "Twelfth pass").
+  int networks = 2;
+  std::string combine;  // model files whose networks are joined without training
   std::string ridge_grid = "0.0000001,0.000001,0.00001,0.0001";
   int centres = 3000;
   double epsilon = 1.0;
@@ -182,7 +192,17 @@ po::options_description describe_options(Args& a, TypedArgs& t) {
       "epochs", po::value(&a.epochs)->default_value(a.epochs),
       "cnn: passes over the training views (the epoch best on the calibration persons is kept)")(
       "batch", po::value(&a.batch)->default_value(a.batch), "cnn: mini-batch size")(
+      "huber", po::value(&a.huber)->default_value(a.huber),
+      "cnn: D1,D2,...: network k's loss: 0 the mean squared error, > 0 Huber's loss, squared "
+      "under Dk degrees and linear beyond (the last value holds for the networks after it)")(
       "rate", app::value_with_default(&a.rate), "cnn: Adam's initial learning rate")(
+      "networks", po::value(&a.networks)->default_value(a.networks),
+      "cnn: networks whose outputs are averaged; network k is trained on the persons and views "
+      "of --seed + k - 1 (the same network as a run with that seed), the first one alone gives "
+      "the confidence and the window's first move")(
+      "combine", po::value(&a.combine),
+      "A,B,...: no training; write to --out model A with the networks of B, ... added (all "
+      "network models of the same window), as --networks does")(
       "centres", po::value(&a.centres)->default_value(a.centres), "kernel ridge basis size")(
       "ridge-grid", po::value(&a.ridge_grid)->default_value(a.ridge_grid),
       "kernel ridge lambdas searched per angle")("epsilon", app::value_with_default(&a.epsilon),
@@ -229,6 +249,10 @@ std::string model_description(const Args& a, const std::string& train_ids,
   if (a.regressor == "svr" || (a.regressor == "krr" && !a.align)) d << " --no-align";
   if (a.regressor == "cnn") {
     d << " --epochs " << a.epochs << " --batch " << a.batch << " --rate " << a.rate;
+    if (a.networks > 1) d << " --networks " << a.networks;
+    if (std::any_of(a.huber_deg.begin(), a.huber_deg.end(), [](double h) { return h > 0; })) {
+      d << " --huber " << a.huber;
+    }
   } else if (a.regressor == "krr") {
     d << " --centres " << a.centres << " --ridge-grid " << a.ridge_grid;
   } else {
@@ -316,14 +340,18 @@ PoseTrainOptions train_options_from(const Args& a) {
 using Say = std::function<void(const std::string&)>;
 
 // --regressor cnn: the network on the fit views, the calibration persons validating.
-PoseNet train_network(const Args& a, const std::vector<PoseSample>& fit,
-                      const std::vector<PoseSample>& cal, const Say& say) {
+// network: 1..--networks (its loss).
+PoseNet train_network(const Args& a, int network, std::uint64_t seed,
+                      const std::vector<PoseSample>& fit, const std::vector<PoseSample>& cal,
+                      const Say& say) {
 #if HEADLOC_HAVE_DLIB
   PoseNetTrainOptions net_options;
   net_options.epochs = a.epochs;
   net_options.batch = a.batch;
   net_options.rate = a.rate;
-  net_options.seed = static_cast<unsigned>(a.seed);
+  net_options.huber_delta_deg =
+      a.huber_deg.at(std::min(a.huber_deg.size(), static_cast<size_t>(network)) - 1);
+  net_options.seed = static_cast<unsigned>(seed);
   net_options.validate();
   say("training the network on " + std::to_string(fit.size()) +
       " views, the calibration persons' " + std::to_string(cal.size()) + " validating");
@@ -332,9 +360,36 @@ PoseNet train_network(const Args& a, const std::vector<PoseSample>& fit,
   say("best epoch " + std::to_string(net_report.best_epoch + 1));
   return net;
 #else
-  (void)a, (void)fit, (void)cal, (void)say;
+  (void)a, (void)network, (void)seed, (void)fit, (void)cal, (void)say;
   throw OptionError("--regressor cnn needs a build with dlib");  // train_options_from refused it
 #endif
+}
+
+// The fit persons (with their jittered copies) and the calibration persons of one seed.
+struct TrainingViews {
+  PoseDataSet fit, cal;
+};
+
+TrainingViews render_training_views(
+    const Args& a, std::uint64_t seed, const HeadLibrary& heads, const SyntheticTextures& textures,
+    const PoseFeatureOptions& features, PoseDataOptions data, const Say& say,
+    const std::function<void(const PoseView&, const cv::Mat&)>& on_view) {
+  data.seed = seed;
+  const int calibration_people = std::max(1, a.train_people / 4);
+  data.first_person = 0;
+  data.people = a.train_people - calibration_people;
+  data.jitter_copies = a.jitter;
+  say("rendering " + std::to_string(data.people) + " training persons x " +
+      std::to_string(a.views) + " views (seed " + std::to_string(seed) + ")");
+  TrainingViews v;
+  v.fit = make_pose_data(heads, textures, data, {features}, say, on_view);
+  data.first_person = data.people;
+  data.people = calibration_people;
+  data.jitter_copies = 0;  // calibration and evaluation score the views as the locator gives them
+  say("rendering " + std::to_string(data.people) + " calibration persons x " +
+      std::to_string(a.views) + " views");
+  v.cal = make_pose_data(heads, textures, data, {features}, say);
+  return v;
 }
 
 // The run-time estimator on each held-back view (with a model that aligns: its second look at
@@ -353,6 +408,32 @@ void print_held_back(const PoseModel& model, const HeadLibrary& heads,
     std::cout << "the same views, first window only (no alignment, no mirror mean):\n"
               << format_pose_error_table(pose_error_table(ev.views, ev.first));
   }
+}
+
+// --combine A,B,...: model A with the networks of the others added, written to --out.
+int combine_models(const Args& a) {
+  std::vector<std::string> files;
+  std::stringstream list(a.combine);
+  for (std::string f; std::getline(list, f, ',');) {
+    if (!f.empty()) files.push_back(f);
+  }
+  require_option(files.size() >= 2, "--combine", a.combine, "two or more model files, A,B,...");
+  PoseModel model = PoseModel::read(files[0]);
+  require_option(model.regressor() == PoseRegressor::kCnn, "--combine", files[0],
+                 "a network model (regressor cnn)");
+  std::string description = model.description;
+  for (size_t i = 1; i < files.size(); ++i) {
+    const PoseModel more = PoseModel::read(files[i]);
+    require_option(more.regressor() == PoseRegressor::kCnn, "--combine", files[i],
+                   "a network model (regressor cnn)");
+    for (int k = 0; k < more.networks(); ++k) model.add_network(more.network_at(k));
+    description += "; with the networks of (" + more.description + ")";
+  }
+  model.description = description;
+  model.write(a.out);
+  std::cout << "model: " << a.out.string() << ", " << model.networks() << " networks\n"
+            << "  regressor: " << model.regressor_summary() << "\n";
+  return app::kExitSuccess;
 }
 
 int run(int argc, char** argv) {
@@ -378,6 +459,16 @@ int run(int argc, char** argv) {
   require_option(a.train_people >= 4, "--train-people", std::to_string(a.train_people), ">= 4");
   require_option(a.views >= 1, "--views", std::to_string(a.views), ">= 1");
   require_option(a.eval_people >= 0, "--eval-people", std::to_string(a.eval_people), ">= 0");
+  // The ensemble is the network's: the other regressors train one model unless told otherwise.
+  if (a.regressor != "cnn" && vm["networks"].defaulted()) a.networks = 1;
+  require_option(a.networks >= 1 && (a.networks == 1 || a.regressor == "cnn"), "--networks",
+                 std::to_string(a.networks), ">= 1, and 1 unless --regressor cnn");
+  a.huber_deg = parse_number_list(a.huber, "--huber");
+  for (double h : a.huber_deg) {
+    require_option(h >= 0 && std::isfinite(h), "--huber", a.huber,
+                   "values >= 0 (0: the mean squared error)");
+  }
+  if (!a.combine.empty()) return combine_models(a);
   const std::vector<int> tids = parse_identity_list(train_ids, "--train-identities");
   const std::vector<int> eids = parse_identity_list(eval_ids, "--eval-identities");
   for (int t : tids) {
@@ -397,40 +488,43 @@ int run(int argc, char** argv) {
   data.base_identities = tids;
   data.views_per_person = a.views;
   data.mirror = !a.no_mirror;
-  data.seed = a.seed;
   data.scene.identities_per_person = a.identities_per_person;
   data.ideal_depth = a.ideal_depth;
-  const int calibration_people = std::max(1, a.train_people / 4);
-  data.people = a.train_people - calibration_people;
-  say("rendering " + std::to_string(data.people) + " training persons x " +
-      std::to_string(a.views) + " views (identities " + train_ids + ")");
-  data.jitter_copies = a.jitter;
   int dumped = 0;
   const auto on_view = [&](const PoseView& v, const cv::Mat& measured) {
     if (!a.dump.empty() && dumped < a.dump_views) dump_view(a.dump, dumped++, v, measured);
   };
-  const PoseDataSet fit =
-      make_pose_data(heads, textures, data, {train_options.features}, say, on_view);
-  data.first_person = data.people;
-  data.people = calibration_people;
-  data.jitter_copies = 0;  // calibration and evaluation score the views as the locator gives them
-  say("rendering " + std::to_string(data.people) + " calibration persons x " +
-      std::to_string(a.views) + " views");
-  const PoseDataSet cal = make_pose_data(heads, textures, data, {train_options.features}, say);
+  TrainingViews views =
+      render_training_views(a, a.seed, heads, textures, train_options.features, data, say, on_view);
 
   PoseTrainReport report;
   PoseNet net;  // --regressor cnn: outlives train_options.network
   if (a.regressor == "cnn") {
-    net = train_network(a, fit.samples[0], cal.samples[0], say);
+    net = train_network(a, 1, a.seed, views.fit.samples[0], views.cal.samples[0], say);
     train_options.network = &net;
   }
   train_options.validate();
-  PoseModel model = PoseModel::train(fit.samples[0], cal.samples[0], train_options, &report, say);
+  PoseModel model =
+      PoseModel::train(views.fit.samples[0], views.cal.samples[0], train_options, &report, say);
+  const int dropped = views.fit.dropped + views.cal.dropped;
+  views = {};  // the next network's views replace these
+  for (int k = 2; k <= a.networks; ++k) {
+    // Network k: the persons, views and initial weights of --seed + k - 1, as a run with that
+    // seed would train it.
+    const std::uint64_t seed = a.seed + static_cast<std::uint64_t>(k - 1);
+    say("network " + std::to_string(k) + " of " + std::to_string(a.networks) + " (seed " +
+        std::to_string(seed) + ")");
+    const TrainingViews more =
+        render_training_views(a, seed, heads, textures, train_options.features, data, say, {});
+    model.add_network(train_network(a, k, seed, more.fit.samples[0], more.cal.samples[0], say));
+  }
   model.description = model_description(a, train_ids, report);
   model.write(a.out);
-  print_training(a, model, report, fit.dropped + cal.dropped);
+  print_training(a, model, report, dropped);
   if (a.eval_people > 0) {
     data.base_identities = eids;
+    data.seed = a.seed;
+    data.jitter_copies = 0;
     data.mirror = false;  // the evaluation scores the rendered views only
     data.first_person = 100000;
     data.people = a.eval_people;

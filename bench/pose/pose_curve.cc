@@ -14,6 +14,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
 #include <iterator>
 #include <map>
@@ -497,9 +498,32 @@ std::vector<std::pair<std::string, PoseEstimatorOptions>> alignment_variants(
   return out;
 }
 
+// --views-csv: one row per view and variant, the truth beside the estimate (for a look at the
+// views that fail).
+void write_views_csv(const std::string& path,
+                     const std::vector<std::pair<std::string, PoseEstimatorOptions>>& variants,
+                     const PoseViewScores& sc) {
+  std::ofstream out(path);
+  if (!out) throw FileError(path, "cannot be opened for writing");
+  out << "variant,view,person,depth_m,yaw,pitch,roll,yaw_est,pitch_est,roll_est,"
+         "confidence_yaw,confidence_pitch\n";
+  for (size_t i = 0; i < variants.size(); ++i) {
+    const std::vector<PoseEstimate>& est = sc.variant_estimates[i];
+    for (size_t j = 0; j < est.size(); ++j) {
+      const PoseSample& v = sc.views[j];
+      out << variants[i].first << ',' << j << ',' << v.identity << ',' << v.depth_m;
+      for (int a = 0; a < 3; ++a) out << ',' << v.angles_deg[a];
+      for (int a = 0; a < 3; ++a) out << ',' << est[j].angles_deg[a];
+      out << ',' << est[j].confidence[0] << ',' << est[j].confidence[1] << '\n';
+    }
+  }
+  if (!out) throw FileError(path, "could not be written");
+}
+
 void score_views(const std::string& model_path, const std::string& variants_text,
                  const std::string& heads_dir, const std::string& ids, int first, int people,
-                 int views, std::uint64_t seed, int threads, bool table) {
+                 int views, std::uint64_t seed, int threads, bool table,
+                 const std::string& views_csv) {
   const PoseModel m = PoseModel::read(model_path);
   const auto variants = alignment_variants(variants_text);
   const HeadLibrary heads = load_head_library(heads_dir, kIctHeadVertices);
@@ -551,12 +575,13 @@ void score_views(const std::string& model_path, const std::string& variants_text
     }
   }
   std::fflush(stdout);
+  if (!views_csv.empty()) write_views_csv(views_csv, variants, sc);
 }
 
 int run(int argc, char** argv) {
   LearnArgs a;
   std::string render_out, heads = "../shared/data/ict-facekit/FaceXModel", ids = "0,1,4-25";
-  std::string train, people = "36", views = "1000";
+  std::string train, people = "36", views = "1000", views_csv;
   int first = 0, render_people = 36, render_views = 6, threads = 2, render_sets = 0;
   std::uint64_t seed = 1;
   bool mirror = false;
@@ -623,6 +648,8 @@ int run(int argc, char** argv) {
       "score the fit persons' views beyond --views-per-person")(
       "save", po::value(&a.save), "write the (last) model to this file")(
       "score", po::value(&score), "only score this model file on --eval (its feature set)")(
+      "views-csv", po::value(&views_csv),
+      "with --score-views: write each view's truth and estimate per variant to this CSV file")(
       "score-views", po::value(&score_model),
       "only score this model file with the run-time estimator on rendered views (--heads, "
       "--identities, --first-person, --render-people x --render-views, --seed), one row per "
@@ -643,7 +670,7 @@ int run(int argc, char** argv) {
   }
   if (!score_model.empty()) {
     score_views(score_model, variants, heads, ids, first, render_people, render_views, seed,
-                threads, a.table);
+                threads, a.table, views_csv);
     return app::kExitSuccess;
   }
   if (!score.empty()) {

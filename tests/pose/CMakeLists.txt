@@ -27,3 +27,12 @@ if(TARGET headloc_pose_train)
   list(APPEND pose_net_test_deps headloc::pose_train)
 endif()
 headloc_add_test(pose_net_test SOURCES pose_net_test.cc DEPS ${pose_net_test_deps})
+
+# headloc-train-pose end to end on a few persons (--networks, --combine, --huber): needs dlib.
+if(TARGET headloc_pose_train AND TARGET headloc-train-pose)
+  headloc_add_test(pose_train_cli_test
+    SOURCES pose_train_cli_test.cc
+    DEPS headloc::pose headloc::core
+    LABELS no_asan)
+  add_dependencies(pose_train_cli_test headloc-train-pose)
+endif()

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <random>
 #include <string>
 #include <vector>
@@ -345,11 +346,137 @@ TEST(PoseModel, NetworkModelsNeedPixelsANetworkAndVersion6) {
       EXPECT_NE(std::string(e.what()).find(says), std::string::npos) << e.what();
     }
   };
-  rejected("version: 6", "version: 5", "expected svr, krr or (version 6) cnn");
+  rejected("version: 7", "version: 5", "expected svr, krr or (version 6) cnn");
   rejected("pixels: 1", "pixels: 0", "'feature_mean' must be");  // the HOG's length
   rejected("unfamiliar_residual:", "unfamiliar_residua:", "no 'unfamiliar_residual'");
   rejected("network:", "networks:", "no 'network' map");
   rejected("input_side: 32", "input_side: 16", "network");
+}
+
+TEST(PoseModel, EnsembleAveragesItsNetworksAndReadsBack) {
+  const PoseNet net = random_net(32, {{16, 5}, {32, 3}, {64, 3}}, {128, 5}, 21);
+  const PoseNet other = random_net(32, {{16, 5}, {32, 3}, {64, 3}}, {128, 5}, 22);
+  const PoseTrainOptions o = network_options(net);
+  const std::vector<PoseSample> train = synthetic_samples(net, o.features, 120, 7);
+  const std::vector<PoseSample> cal = synthetic_samples(net, o.features, 40, 8);
+  const PoseModel single = PoseModel::train(train, cal, o);
+  ASSERT_TRUE(single.aligns());
+  PoseModel m = single;
+  m.add_network(other);
+  EXPECT_EQ(single.networks(), 1);
+  EXPECT_EQ(m.networks(), 2);
+  EXPECT_NE(m.regressor_summary().find("the mean of 2 networks"), std::string::npos);
+  const int n = pose_feature_count(o.features);
+  for (int i = 0; i < 6; ++i) {
+    const PoseSample& s = cal[static_cast<size_t>(i)];
+    float a[5], b[5];
+    net.forward(s.features.ptr<float>(0) + (n - 32 * 32), a);
+    other.forward(s.features.ptr<float>(0) + (n - 32 * 32), b);
+    for (const bool mirror : {false, true}) {
+      const PoseEstimate one =
+          single.predict(s.features, s.depth_m, s.measured_share, PoseKernels::kFast, mirror);
+      const PoseEstimate e =
+          m.predict(s.features, s.depth_m, s.measured_share, PoseKernels::kFast, mirror);
+      // The confidence is the first network's; the angles the mean of both.
+      EXPECT_EQ(e.sigma_deg, one.sigma_deg);
+      if (mirror) continue;
+      for (int k = 0; k < 3; ++k) {
+        const double mean = (static_cast<double>(a[k]) + static_cast<double>(b[k])) / 2;
+        EXPECT_NEAR(e.angles_deg[k], mean * 30.0, 1e-4) << k;
+        EXPECT_GT(std::abs(e.angles_deg[k] - one.angles_deg[k]), 1e-3) << k;
+      }
+      EXPECT_NEAR(e.window_offset_m[0],
+                  (static_cast<double>(a[3]) + static_cast<double>(b[3])) / 2 * 0.02, 1e-7);
+    }
+    // The first look (the window's move) asks the first network alone: one forward pass.
+    EXPECT_EQ(m.predict_window_offset(s.features), single.predict_window_offset(s.features));
+  }
+  const fs::path path = fs::path(testing::TempDir()) / "pose_ensemble_model.yml.gz";
+  m.write(path);
+  const PoseModel back = PoseModel::read(path);
+  ASSERT_EQ(back.networks(), 2);
+  for (int i = 0; i < 6; ++i) {
+    const PoseSample& s = cal[static_cast<size_t>(i)];
+    for (const bool mirror : {false, true}) {
+      const PoseEstimate x =
+          m.predict(s.features, s.depth_m, s.measured_share, PoseKernels::kFast, mirror);
+      const PoseEstimate y =
+          back.predict(s.features, s.depth_m, s.measured_share, PoseKernels::kFast, mirror);
+      EXPECT_EQ(x.angles_deg, y.angles_deg);
+      EXPECT_EQ(x.sigma_deg, y.sigma_deg);
+      EXPECT_EQ(x.window_offset_m, y.window_offset_m);
+    }
+  }
+  // A network that reads another window or answers otherwise is refused.
+  EXPECT_THROW(m.add_network(random_net(16, {{8, 3}}, {5}, 23)), Error);
+  EXPECT_THROW(m.add_network(random_net(32, {{16, 5}, {32, 3}, {64, 3}}, {128, 3}, 24)), Error);
+  EXPECT_EQ(m.networks(), 2);
+  // A model without the offsets keeps an added network's angles and drops its offsets.
+  PoseTrainOptions o3 = o;
+  const PoseNet net3 = random_net(32, {{16, 5}, {32, 3}, {64, 3}}, {128, 3}, 27);
+  o3.network = &net3;
+  PoseModel three = PoseModel::train(train, cal, o3);
+  ASSERT_EQ(three.network().outputs(), 3);
+  three.add_network(other);
+  EXPECT_EQ(three.network_at(1).outputs(), 3);
+  {
+    const PoseSample& s = cal[0];
+    float a[5], b[5];
+    net3.forward(s.features.ptr<float>(0) + (n - 32 * 32), a);
+    other.forward(s.features.ptr<float>(0) + (n - 32 * 32), b);
+    const PoseEstimate e = three.predict(s.features, s.depth_m, s.measured_share);
+    EXPECT_NEAR(e.angles_deg[1], (static_cast<double>(a[1]) + static_cast<double>(b[1])) / 2 * 30.0,
+                1e-4);
+    EXPECT_EQ(e.window_offset_m, cv::Vec2d(0, 0));
+  }
+}
+
+TEST(PoseModel, MalformedEnsemblesAreRejectedNamingTheFile) {
+  const PoseNet net = random_net(32, {{16, 5}, {32, 3}, {64, 3}}, {128, 5}, 25);
+  const PoseTrainOptions o = network_options(net);
+  PoseModel m = PoseModel::train(synthetic_samples(net, o.features, 40, 9),
+                                 synthetic_samples(net, o.features, 20, 10), o);
+  m.add_network(random_net(32, {{16, 5}, {32, 3}, {64, 3}}, {128, 5}, 26));
+  const fs::path path = fs::path(testing::TempDir()) / "pose_ensemble.yml";
+  m.write(path);
+  std::string text;
+  {
+    std::ifstream in(path);
+    text.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  const auto rejected = [&](const std::string& from, const std::string& to,
+                            const std::string& says) {
+    std::string t = text;
+    const size_t at = t.find(from);
+    ASSERT_NE(at, std::string::npos) << from;
+    t.replace(at, from.size(), to);
+    const fs::path bad = fs::path(testing::TempDir()) / "pose_ensemble_bad.yml";
+    std::ofstream(bad) << t;
+    try {
+      PoseModel::read(bad);
+      ADD_FAILURE() << "accepted: " << says;
+    } catch (const FileError& e) {
+      EXPECT_NE(std::string(e.what()).find(says), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("pose_ensemble_bad.yml"), std::string::npos);
+    }
+  };
+  rejected("version: 7", "version: 6", "'ensemble' needs version 7");
+  rejected("ensemble:", "ensemble: 3\nensemble_:", "'ensemble' must be a list");
+  // The ensemble's network is the second "input_side" in the file.
+  const size_t first = text.find("input_side: 32");
+  ASSERT_NE(first, std::string::npos);
+  const size_t second = text.find("input_side: 32", first + 1);
+  ASSERT_NE(second, std::string::npos);
+  std::string t = text;
+  t.replace(second, 14, "input_side: 16");
+  const fs::path bad = fs::path(testing::TempDir()) / "pose_ensemble_side.yml";
+  std::ofstream(bad) << t;
+  try {
+    PoseModel::read(bad);
+    ADD_FAILURE() << "accepted an ensemble network of another side";
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find("ensemble network 1"), std::string::npos) << e.what();
+  }
 }
 
 #if HEADLOC_HAVE_DLIB
@@ -375,6 +502,39 @@ std::vector<PoseSample> learnable_samples(int count, unsigned seed) {
     out.push_back(s);
   }
   return out;
+}
+
+// A fifth of the training yaws wrong by +60 deg: the squared error follows the wrong labels (its
+// minimiser is their mean, 12 deg off), Huber's loss much less (its minimiser is near the
+// median); both are validated on clean labels.
+TEST(PoseNetTrain, HuberLossIsLessPulledByWrongLabels) {
+  std::vector<PoseSample> fit = learnable_samples(512, 3);
+  const std::vector<PoseSample> val = learnable_samples(64, 4);
+  for (size_t i = 0; i < fit.size(); i += 5) fit[i].angles_deg[0] += 60.0;
+  PoseNetTrainOptions o;
+  o.epochs = 3;
+  o.batch = 32;
+  PoseNetTrainReport squared, huber;
+  train_pose_net(fit, val, o, &squared);
+  o.huber_delta_deg = 5.0;
+  train_pose_net(fit, val, o, &huber);
+  // The mean signed yaw error on the clean validation labels (the wrong ones pull it up).
+  const auto bias = [&](const PoseNetTrainReport& r) {
+    double b = 0.0;
+    for (size_t i = 0; i < val.size(); ++i) {
+      b += static_cast<double>(r.validation_outputs[i][0]) * 30.0 - val[i].angles_deg[0];
+    }
+    return b / static_cast<double>(val.size());
+  };
+  const double bs = bias(squared), bh = bias(huber);
+  std::cout << "validation yaw bias: squared error " << bs << " deg, Huber " << bh << " deg\n";
+  EXPECT_GT(bs, 6.0);  // about 12 deg: a fifth of +60
+  EXPECT_LT(bh, 0.5 * bs) << bs << " " << bh;
+  EXPECT_LT(huber.validation_mae_deg[static_cast<size_t>(huber.best_epoch)][0],
+            squared.validation_mae_deg[static_cast<size_t>(squared.best_epoch)][0]);
+  PoseNetTrainOptions bad = o;
+  bad.huber_delta_deg = -1.0;
+  EXPECT_THROW(bad.validate(), OptionError);
 }
 
 TEST(PoseNetTrain, ConvertedNetworkGivesDlibsOutputsAndTrainingRepeats) {

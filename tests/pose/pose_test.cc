@@ -481,7 +481,7 @@ TEST(PoseModel, Version1FilesStillRead) {
   const fs::path p = temp_dir() / "v1.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 6"), 10, "version: 1");
+  text.replace(text.find("version: 7"), 10, "version: 1");
   text.replace(text.find("regressor: svr"), 14, "");
   write_text(p, text);
   const PoseModel r = PoseModel::read(p);
@@ -594,7 +594,7 @@ TEST(PoseModel, Version2KernelRidgeFilesStillRead) {
   const fs::path p = temp_dir() / "v2.yml";
   t.model.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 6"), 10, "version: 2");
+  text.replace(text.find("version: 7"), 10, "version: 2");
   const size_t at = text.find("yaw_takeover_deg: 0");
   ASSERT_NE(at, std::string::npos);
   text.erase(at, text.find('\n', at) + 1 - at);
@@ -615,7 +615,7 @@ TEST(PoseModel, Version3YawExpertFilesStillRead) {
   const fs::path p = temp_dir() / "v3.yml";
   m.write(p);
   std::string text = read_text(p);
-  text.replace(text.find("version: 6"), 10, "version: 3");
+  text.replace(text.find("version: 7"), 10, "version: 3");
   const size_t at = text.find("yaw_blend_deg:");
   ASSERT_NE(at, std::string::npos);
   text.erase(at, text.find('\n', at) + 1 - at);
@@ -928,8 +928,8 @@ TEST(PoseModel, MalformedFilesAreRejectedNamingTheFile) {
   expect_rejected("garbage.yml", "this is : not [ a model", "");
   expect_rejected("format.yml", replaced("headloc-pose-model", "headloc-skin-model"),
                   "format 'headloc-skin-model'");
-  expect_rejected("version.yml", replaced("version: 6", "version: 7"), "version 7");
-  expect_rejected("version0.yml", replaced("version: 6", "version: 0"), "version 0");
+  expect_rejected("version.yml", replaced("version: 7", "version: 8"), "version 8");
+  expect_rejected("version0.yml", replaced("version: 7", "version: 0"), "version 0");
   {
     const size_t at = text.find("unfamiliar_kernel:");
     ASSERT_NE(at, std::string::npos);
@@ -1343,7 +1343,7 @@ TEST(PoseModel, AWindowUnlikeEveryCalibrationFaceGetsTheLargestSigma) {
       strict.predict(ordinary->features, ordinary->depth_m, ordinary->measured_share);
   std::string v4_text = text;
   v4_text.erase(at, end - at);
-  v4_text.replace(v4_text.find("version: 6"), 10, "version: 4");
+  v4_text.replace(v4_text.find("version: 7"), 10, "version: 4");
   write_text(p, v4_text);
   const PoseModel v4 = PoseModel::read(p);
   EXPECT_EQ(v4.unfamiliar_kernel(), 0.0);

@@ -819,20 +819,48 @@ void PoseModel::train_network(const std::vector<PoseSample>& calibration,
   }
 }
 
-std::array<double, 5> PoseModel::network_outputs(const cv::Mat& features,
-                                                 PoseKernels kernels) const {
+std::array<double, 5> PoseModel::network_outputs(const cv::Mat& features, PoseKernels kernels,
+                                                 bool all) const {
   const int n = net_.input_side() * net_.input_side();
   CV_Assert(features.type() == CV_32FC1 && features.cols >= n && net_.outputs() <= 5);
   const float* in = features.ptr<float>(0) + (features.cols - n);
-  std::array<float, 5> out{};
-  if (kernels == PoseKernels::kReference) {
-    net_.forward_reference(in, out.data());
-  } else {
-    net_.forward(in, out.data());
+  std::array<double, 5> sum{};
+  const auto run = [&](const PoseNet& net) {
+    std::array<float, 5> out{};
+    if (kernels == PoseKernels::kReference) {
+      net.forward_reference(in, out.data());
+    } else {
+      net.forward(in, out.data());
+    }
+    for (size_t i = 0; i < out.size(); ++i) sum[i] += static_cast<double>(out[i]);
+  };
+  run(net_);
+  int count = 1;
+  if (all) {
+    for (const PoseNet& net : ensemble_) run(net);
+    count += static_cast<int>(ensemble_.size());
   }
-  const double m = kPoseNetOffsetScaleCm / 100.0;
-  return {static_cast<double>(out[0]), static_cast<double>(out[1]), static_cast<double>(out[2]),
-          static_cast<double>(out[3]) * m, static_cast<double>(out[4]) * m};
+  const double m = kPoseNetOffsetScaleCm / 100.0, w = 1.0 / count;
+  return {sum[0] * w, sum[1] * w, sum[2] * w, sum[3] * w * m, sum[4] * w * m};
+}
+
+void PoseModel::add_network(PoseNet net) {
+  if (regressor_ != PoseRegressor::kCnn) {
+    throw Error("pose model: only a network model takes more networks");
+  }
+  if (net.input_side() == net_.input_side() && net.outputs() == 5 && net_.outputs() == 3) {
+    // The model dropped its offsets (they did not beat the given centre): so does the ensemble.
+    PoseNetDense& last = net.dense().back();
+    last.weights = last.weights.rowRange(0, 3).clone();
+    last.bias = last.bias.colRange(0, 3).clone();
+  }
+  if (net.input_side() != net_.input_side() || net.outputs() != net_.outputs()) {
+    throw Error("pose model: the added network " + net.summary() +
+                " does not read and answer as the model's " + net_.summary() +
+                " (the same input side, and its outputs or more, are needed)");
+  }
+  net.prepare();
+  ensemble_.push_back(std::move(net));
 }
 
 int PoseModel::basis_size() const {
@@ -858,6 +886,7 @@ std::string PoseModel::regressor_summary() const {
     }
   } else if (regressor_ == PoseRegressor::kCnn) {
     s << "cnn " << net_.summary() << ", " << net_.multiply_adds() << " multiply-adds";
+    if (!ensemble_.empty()) s << ", the mean of " << networks() << " networks";
   } else {
     s << "svr, " << basis_size() << " support vectors";
   }
@@ -978,14 +1007,14 @@ void PoseModel::build_run_time_layout() {
   krr_all_ = pose_pad_basis_weights(all);
 }
 
-cv::Vec2d PoseModel::predict_window_offset(const cv::Mat& features) const {
+cv::Vec2d PoseModel::predict_window_offset(const cv::Mat& features, PoseKernels kernels) const {
   check_feature_row(features);
   if (regressor_ == PoseRegressor::kCnn) {
     if (net_.outputs() != 5) return {0, 0};
-    const std::array<double, 5> v = network_outputs(features, PoseKernels::kFast);
+    const std::array<double, 5> v = network_outputs(features, kernels, false);
     return {v[3], v[4]};
   }
-  if (krr_offset_.empty() || krr_all_.empty()) {
+  if (kernels == PoseKernels::kReference || krr_offset_.empty() || krr_all_.empty()) {
     return predict(features, 0.0, 0.0, PoseKernels::kReference).window_offset_m;
   }
   const cv::Mat phi = kernel_row(project(features, nullptr, PoseKernels::kFast));
@@ -1135,6 +1164,17 @@ void PoseModel::write(const std::filesystem::path& path) const {
          << "{";
       net_.write(fs);
       fs << "}";
+      // Version 7: the ensemble (absent: one network).
+      if (!ensemble_.empty()) {
+        fs << "ensemble"
+           << "[";
+        for (const PoseNet& net : ensemble_) {
+          fs << "{";
+          net.write(fs);
+          fs << "}";
+        }
+        fs << "]";
+      }
     } else {
       fs << "regressor"
          << "svr";
@@ -1227,7 +1267,7 @@ void PoseModel::read_kernel_ridge(const cv::FileStorage& fs, int k, int version,
   }
 }
 
-void PoseModel::read_network(const cv::FileStorage& fs,
+void PoseModel::read_network(const cv::FileStorage& fs, int version,
                              const std::function<FileError(const std::string&)>& bad) {
   regressor_ = PoseRegressor::kCnn;
   if (!features_.pixels) throw bad("regressor 'cnn' needs 'features.pixels: 1'");
@@ -1241,6 +1281,22 @@ void PoseModel::read_network(const cv::FileStorage& fs,
   if (net_.input_side() != features_.hog_size || (net_.outputs() != 3 && net_.outputs() != 5)) {
     throw bad("network " + net_.summary() + ": expected input side " +
               std::to_string(features_.hog_size) + " and 3 or 5 outputs");
+  }
+  const cv::FileNode ensemble = fs["ensemble"];
+  if (ensemble.empty()) return;
+  if (version < 7) throw bad("'ensemble' needs version 7");
+  if (!ensemble.isSeq() || ensemble.size() == 0) {
+    throw bad("'ensemble' must be a list of networks");
+  }
+  for (size_t i = 0; i < ensemble.size(); ++i) {
+    const std::string which = "ensemble network " + std::to_string(i + 1);
+    PoseNet net = PoseNet::read(ensemble[static_cast<int>(i)],
+                                [&](const std::string& what) { return bad(which + ": " + what); });
+    if (net.input_side() != net_.input_side() || net.outputs() != net_.outputs()) {
+      throw bad(which + " " + net.summary() + ": expected the first network's input side and " +
+                "outputs (" + net_.summary() + ")");
+    }
+    ensemble_.push_back(std::move(net));
   }
 }
 
@@ -1335,7 +1391,7 @@ PoseModel PoseModel::read(const std::filesystem::path& path) {
     } else if (regressor == "svr") {
       m.read_svr(fs, k, bad);
     } else if (regressor == "cnn" && version >= 6) {
-      m.read_network(fs, bad);
+      m.read_network(fs, version, bad);
     } else {
       throw bad("regressor '" + regressor + "': expected svr, krr or (version 6) cnn");
     }
@@ -1379,11 +1435,7 @@ std::optional<PoseEstimate> PoseEstimator::estimate(const cv::Mat& disparity,
     const std::optional<PoseFeatures> f =
         extract_pose_features(disparity, measured, left, camera_, center_left, fo, depth, kernels);
     if (!f) return std::nullopt;
-    const cv::Vec2d offset =
-        kernels == PoseKernels::kReference
-            ? model_.predict(f->values, f->reference_depth_m, f->measured_share, kernels)
-                  .window_offset_m
-            : model_.predict_window_offset(f->values);
+    const cv::Vec2d offset = model_.predict_window_offset(f->values, kernels);
     // Step k looks at the window moved back by the sum of the offsets predicted so far (each
     // look at a moved window predicts the offset left), at most max_alignment_m per axis from
     // the given centre; a moved window with too little depth ends the steps (none: the first

@@ -18,22 +18,84 @@ namespace {
 constexpr double kScaleDeg = kPoseNetAngleScaleDeg;
 constexpr int kOutputs = 5;
 
-// The network of pose_net_train.h, top (loss) first.
-using Net = dlib::loss_mean_squared_multioutput<dlib::fc<
-    kOutputs,
-    dlib::relu<dlib::fc<
-        128,
-        dlib::max_pool<
-            2, 2, 2, 2,
-            dlib::relu<dlib::con<
-                64, 3, 3, 1, 1,
-                dlib::max_pool<2, 2, 2, 2,
-                               dlib::relu<dlib::con<
-                                   32, 3, 3, 1, 1,
-                                   dlib::max_pool<2, 2, 2, 2,
-                                                  dlib::relu<dlib::con<
-                                                      16, 5, 5, 1, 1,
-                                                      dlib::input<dlib::matrix<float>>>>>>>>>>>>>>>;
+// Huber's loss on every output (squared under delta, linear beyond it: the mean squared error's
+// pull of a few large errors cut to delta), averaged over the mini-batch like dlib's
+// loss_mean_squared_multioutput_ (whose interface this follows).
+class loss_huber_multioutput_ {
+ public:
+  using training_label_type = dlib::matrix<float>;
+  using output_label_type = dlib::matrix<float>;
+
+  template <typename SubType, typename LabelIterator>
+  void to_label(const dlib::tensor& input_tensor, const SubType& sub, LabelIterator iter) const {
+    const dlib::tensor& out = sub.get_output();
+    DLIB_CASSERT(out.nr() == 1 && out.nc() == 1 && input_tensor.num_samples() == out.num_samples());
+    const float* p = out.host();
+    for (long i = 0; i < out.num_samples(); ++i, p += out.k()) *iter++ = dlib::mat(p, out.k(), 1);
+  }
+
+  template <typename ConstLabelIterator, typename Subnet>
+  double compute_loss_value_and_gradient(const dlib::tensor& input_tensor, ConstLabelIterator truth,
+                                         Subnet& sub) const {
+    const dlib::tensor& out = sub.get_output();
+    dlib::tensor& grad = sub.get_gradient_input();
+    DLIB_CASSERT(input_tensor.num_samples() == out.num_samples() && out.nr() == 1 &&
+                 out.nc() == 1 && grad.k() == out.k());
+    const double scale = 1.0 / static_cast<double>(out.num_samples());
+    const auto d = static_cast<float>(delta);
+    double loss = 0.0;
+    float* g = grad.host_write_only();
+    const float* o = out.host();
+    for (long i = 0; i < out.num_samples(); ++i, ++truth) {
+      const dlib::matrix<float>& y = *truth;
+      DLIB_CASSERT(y.nr() == out.k() && y.nc() == 1);
+      for (long j = 0; j < out.k(); ++j) {
+        const float r = *o++ - y(j, 0);
+        const float a = std::abs(r);
+        loss += scale * (a <= d ? 0.5 * static_cast<double>(r * r)
+                                : static_cast<double>(d) *
+                                      (static_cast<double>(a) - 0.5 * static_cast<double>(d)));
+        *g++ = static_cast<float>(scale) * std::clamp(r, -d, d);
+      }
+    }
+    return loss;
+  }
+
+  // The threshold in output units (angles / 30 deg, offsets / 2 cm).
+  double delta = 1.0;
+
+  friend void serialize(const loss_huber_multioutput_& l, std::ostream& out) {
+    dlib::serialize("loss_huber_multioutput_", out);
+    dlib::serialize(l.delta, out);
+  }
+  friend void deserialize(loss_huber_multioutput_& l, std::istream& in) {
+    std::string version;
+    dlib::deserialize(version, in);
+    if (version != "loss_huber_multioutput_") {
+      throw dlib::serialization_error("unexpected version: " + version);
+    }
+    dlib::deserialize(l.delta, in);
+  }
+  friend std::ostream& operator<<(std::ostream& out, const loss_huber_multioutput_& l) {
+    return out << "loss_huber_multioutput (delta " << l.delta << ")";
+  }
+  friend void to_xml(const loss_huber_multioutput_& l, std::ostream& out) {
+    out << "<loss_huber_multioutput delta='" << l.delta << "'/>";
+  }
+};
+
+// The layers of pose_net_train.h below the loss, top first.
+template <typename Input>
+using Conv1 = dlib::max_pool<2, 2, 2, 2, dlib::relu<dlib::con<16, 5, 5, 1, 1, Input>>>;
+template <typename Input>
+using Conv2 = dlib::max_pool<2, 2, 2, 2, dlib::relu<dlib::con<32, 3, 3, 1, 1, Conv1<Input>>>>;
+template <typename Input>
+using Conv3 = dlib::max_pool<2, 2, 2, 2, dlib::relu<dlib::con<64, 3, 3, 1, 1, Conv2<Input>>>>;
+template <typename Input>
+using Body = dlib::fc<kOutputs, dlib::relu<dlib::fc<128, Conv3<Input>>>>;
+using SquaredNet = dlib::loss_mean_squared_multioutput<Body<dlib::input<dlib::matrix<float>>>>;
+using HuberNet =
+    dlib::add_loss_layer<loss_huber_multioutput_, Body<dlib::input<dlib::matrix<float>>>>;
 
 struct Samples {
   std::vector<dlib::matrix<float>> x;
@@ -87,6 +149,7 @@ void copy_params(const dlib::tensor& params, int rows, int cols, bool transpose,
   }
 }
 
+template <typename Net>
 PoseNet convert(Net& net, int side) {
   PoseNet out(side, {{16, 5}, {32, 3}, {64, 3}}, {128, kOutputs});
   auto& conv = out.conv();
@@ -112,26 +175,23 @@ void PoseNetTrainOptions::validate() const {
   require_option(epochs >= 1 && epochs <= 1000, "epochs", std::to_string(epochs), "1..1000");
   require_option(batch >= 1 && batch <= 4096, "batch", std::to_string(batch), "1..4096");
   require_option(rate > 0 && std::isfinite(rate), "rate", std::to_string(rate), "> 0");
+  require_option(huber_delta_deg >= 0 && std::isfinite(huber_delta_deg), "huber_delta_deg",
+                 std::to_string(huber_delta_deg), ">= 0 (0: mean squared error)");
   require_option(input_side == 32, "input_side", std::to_string(input_side),
                  "32 (the trained network's input)");
 }
 
-PoseNet train_pose_net(const std::vector<PoseSample>& fit,
-                       const std::vector<PoseSample>& validation,
-                       const PoseNetTrainOptions& options, PoseNetTrainReport* report,
-                       const std::function<void(const std::string&)>& progress) {
-  options.validate();
-  const auto t0 = std::chrono::steady_clock::now();
-  if (fit.empty() || validation.empty()) {
-    throw Error("pose network training: " + std::to_string(fit.size()) + " training and " +
-                std::to_string(validation.size()) + " validation samples, expected some of each");
-  }
-  const int side = options.input_side;
-  const Samples train = to_dlib(fit, side, "training");
-  const Samples val = to_dlib(validation, side, "validation");
+namespace {
 
+template <typename Net>
+PoseNet train_epochs(Net& net, const Samples& train, const Samples& val,
+                     const std::vector<PoseSample>& validation, const PoseNetTrainOptions& options,
+                     PoseNetTrainReport* report,
+                     const std::function<void(const std::string&)>& progress) {
+  const auto t0 = std::chrono::steady_clock::now();
+  const int side = options.input_side;
   std::srand(options.seed);  // dlib draws its initial weights from std::rand()
-  Net net;
+  // (at the first step: the net's layers are set up then, not at construction)
   dlib::dnn_trainer<Net, dlib::adam> trainer(net, dlib::adam(0.0005, 0.9, 0.999));
   trainer.set_learning_rate(options.rate);
   trainer.set_min_learning_rate(options.rate / 100);
@@ -195,6 +255,29 @@ PoseNet train_pose_net(const std::vector<PoseSample>& fit,
   rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (report != nullptr) *report = rep;
   return best;
+}
+
+}  // namespace
+
+PoseNet train_pose_net(const std::vector<PoseSample>& fit,
+                       const std::vector<PoseSample>& validation,
+                       const PoseNetTrainOptions& options, PoseNetTrainReport* report,
+                       const std::function<void(const std::string&)>& progress) {
+  options.validate();
+  if (fit.empty() || validation.empty()) {
+    throw Error("pose network training: " + std::to_string(fit.size()) + " training and " +
+                std::to_string(validation.size()) + " validation samples, expected some of each");
+  }
+  const int side = options.input_side;
+  const Samples train = to_dlib(fit, side, "training");
+  const Samples val = to_dlib(validation, side, "validation");
+  if (options.huber_delta_deg > 0) {
+    HuberNet net;
+    net.loss_details().delta = options.huber_delta_deg / kScaleDeg;
+    return train_epochs(net, train, val, validation, options, report, progress);
+  }
+  SquaredNet net;
+  return train_epochs(net, train, val, validation, options, report, progress);
 }
 
 }  // namespace headloc

@@ -45,8 +45,9 @@ namespace headloc {
 // Version 2 adds `regressor` (svr or krr) and the kernel ridge fields, 3 the yaw experts, 4 the
 // width of their blend (`yaw_blend_deg`; version 3 files blend over kYawBlendDeg), 5 the
 // unfamiliar-window floor, 6 the network regressor (`regressor: cnn`, `network`,
-// `unfamiliar_residual`); versions 1..5 are still read.
-inline constexpr int kPoseModelVersion = 6;
+// `unfamiliar_residual`), 7 more networks averaged with the first (`ensemble`: a list of maps like
+// `network`; absent: one network); versions 1..6 are still read.
+inline constexpr int kPoseModelVersion = 7;
 inline constexpr const char* kPoseModelFormat = "headloc-pose-model";
 inline constexpr double kPoseWithinDeg = 10.0;  // the seed's "correct" threshold
 inline constexpr double kYawBlendDeg = 10.0;    // version 3's width of the experts' takeover
@@ -206,7 +207,20 @@ class PoseModel {
   // kCnn: windows whose PCA residual is above this get the largest sigma (0: no such floor), and
   // so do windows without contrast (every standardised pixel 0: a flat image).
   double unfamiliar_residual() const { return unfamiliar_residual_; }
+  // kCnn: the first network (the one trained with the model: the confidence and the window's
+  // first move are its), and how many networks predict the angles (1 + ensemble).
   const PoseNet& network() const { return net_; }
+  int networks() const { return 1 + static_cast<int>(ensemble_.size()); }
+  // Network k of networks() (0: network()).
+  const PoseNet& network_at(int k) const {
+    return k == 0 ? net_ : ensemble_.at(static_cast<size_t>(k - 1));
+  }
+  // kCnn: one more network whose outputs predict() averages with the others' (an ensemble;
+  // version 7 files). It must read the same window (input side) and give the same outputs as
+  // the first (a network with the offsets added to a model that dropped them loses them too);
+  // the confidence stays the first network's (fitted on its errors alone: with the
+  // ensemble's smaller errors it is conservative). Throws Error otherwise.
+  void add_network(PoseNet net);
   bool yaw_gated() const { return !krr_yaw_gate_.empty(); }
   // Window alignment (PoseTrainOptions::window_alignment): predict() fills window_offset_m.
   bool aligns() const {
@@ -223,12 +237,16 @@ class PoseModel {
   // (pose_basis_dots_reference): the same sums, the same answers to the bit.
   // mirror (network models only; others ignore it): the angles and offset are the mean of the
   // window's and its left-right mirror's (yaw, roll and the offset's x negated back): one more
-  // forward pass.
+  // forward pass. A model with several networks (add_network) averages all of them (each with
+  // its mirror).
   PoseEstimate predict(const cv::Mat& features, double depth_m, double measured_share,
                        PoseKernels kernels = PoseKernels::kFast, bool mirror = false) const;
-  // predict(features, ...).window_offset_m alone (the estimator's first look), without the
-  // PCA residual, the angles and the confidence; 0 for a model that does not align.
-  cv::Vec2d predict_window_offset(const cv::Mat& features) const;
+  // The estimator's first look: the window offset alone, without the PCA residual, the angles
+  // and the confidence; 0 for a model that does not align. A network model asks its first
+  // network only (one forward pass, whatever the ensemble).
+  // kernels: as predict()'s (kReference: the offset predict() gives with them).
+  cv::Vec2d predict_window_offset(const cv::Mat& features,
+                                  PoseKernels kernels = PoseKernels::kFast) const;
   // The largest kernel value exp(-gamma |z - c_j|^2) over the kernel ridge's centres for a feature
   // row: near 1 for a window like a training sample, near 0 for one unlike all of them; 1 for a
   // model without centres (SVR).
@@ -269,15 +287,17 @@ class PoseModel {
                      const std::vector<double>& recon_cal, const PoseTrainOptions& options,
                      PoseTrainReport& report, const std::function<void(const std::string&)>& say);
   // The network's outputs from a feature row (its last input_side^2 values): angles /
-  // target_scale_deg_, then the window offset (x, y, metres; 0 without it).
-  std::array<double, 5> network_outputs(const cv::Mat& features, PoseKernels kernels) const;
+  // target_scale_deg_, then the window offset (x, y, metres; 0 without it). all: the mean over
+  // the first network and the ensemble's, else the first network's alone.
+  std::array<double, 5> network_outputs(const cv::Mat& features, PoseKernels kernels,
+                                        bool all = true) const;
   cv::Mat kernel_row(const cv::Mat& z) const;
   // The regressor part of read(); bad makes the FileError naming the file.
   void read_svr(const cv::FileStorage& fs, int k,
                 const std::function<FileError(const std::string&)>& bad);
   void read_kernel_ridge(const cv::FileStorage& fs, int k, int version,
                          const std::function<FileError(const std::string&)>& bad);
-  void read_network(const cv::FileStorage& fs,
+  void read_network(const cv::FileStorage& fs, int version,
                     const std::function<FileError(const std::string&)>& bad);
 
   PoseFeatureOptions features_;
@@ -292,6 +312,7 @@ class PoseModel {
   // kCnn (file version 6): the largest PCA residual of the calibration samples.
   double unfamiliar_residual_ = 0.0;
   PoseNet net_;
+  std::vector<PoseNet> ensemble_;   // kCnn, version 7: networks averaged with net_
   double target_scale_deg_ = 30.0;  // the regressors predict angle / this
   cv::Mat confidence_coeffs_;       // 3 x 4 CV_64F, rows yaw, pitch, roll
   PoseRegressor regressor_ = PoseRegressor::kSvr;

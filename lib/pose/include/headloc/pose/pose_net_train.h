@@ -4,7 +4,8 @@
 //
 // The network: 32 x 32 grey window -> conv 5x5x16 -> pool -> conv 3x3x32 -> pool -> conv 3x3x64
 // -> pool -> fc 128 -> fc 5 (yaw, pitch, roll / 30 deg and the window's offset from the true head
-// centre, x and y / 2 cm: PoseSample::window_offset_m), mean squared error, Adam (beta 0.9,
+// centre, x and y / 2 cm: PoseSample::window_offset_m), mean squared error (or Huber's loss:
+// PoseNetTrainOptions::huber_delta_deg), Adam (beta 0.9,
 // 0.999, weight decay 5e-4), mini-batches in an order shuffled by the seed, the learning rate
 // divided by 10 after half the epochs. After each epoch the validation samples (held-out
 // persons) are scored; the weights of the epoch with the lowest validation yaw + pitch mean
@@ -29,6 +30,9 @@ struct PoseNetTrainOptions {
   double rate = 1e-3;   // Adam's initial learning rate, > 0
   unsigned seed = 1;    // the shuffle's and the initialisation's
   int input_side = 32;  // the window's side (PoseFeatureOptions::hog_size with pixels)
+  // 0: the mean squared error (the shipped models'); > 0: Huber's loss, squared under this many
+  // degrees (and its share of the offsets' 2 cm unit: delta / 30 deg of it), linear beyond.
+  double huber_delta_deg = 0.0;
   void validate() const;
 };
 
