@@ -221,6 +221,32 @@ PoseTrainOptions network_options(const PoseNet& net) {
   return o;
 }
 
+// A model file's text.
+std::string file_text(const fs::path& path) {
+  std::ifstream in(path);
+  return {std::istreambuf_iterator<char>(in), {}};
+}
+
+// The model text with its first `from` replaced by `to`, written to `name` in the test's temporary
+// folder, must be refused with a FileError that says `says` and names the file.
+void expect_edited_model_rejected(const std::string& text, const std::string& from,
+                                  const std::string& to, const std::string& says,
+                                  const std::string& name) {
+  std::string t = text;
+  const size_t at = t.find(from);
+  ASSERT_NE(at, std::string::npos) << from;
+  t.replace(at, from.size(), to);
+  const fs::path bad = fs::path(testing::TempDir()) / name;
+  std::ofstream(bad) << t;
+  try {
+    PoseModel::read(bad);
+    ADD_FAILURE() << "accepted: " << says;
+  } catch (const FileError& e) {
+    EXPECT_NE(std::string(e.what()).find(says), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+  }
+}
+
 TEST(PoseModel, NetworkModelPredictsAsItsNetworkAndReadsBack) {
   const PoseNet net = random_net(32, {{16, 5}, {32, 3}, {64, 3}}, {128, 5}, 11);
   const PoseTrainOptions o = network_options(net);
@@ -326,25 +352,10 @@ TEST(PoseModel, NetworkModelsNeedPixelsANetworkAndVersion6) {
   const PoseModel m = PoseModel::train(train, cal, o);
   const fs::path path = fs::path(testing::TempDir()) / "pose_net_model.yml";
   m.write(path);
-  std::string text;
-  {
-    std::ifstream in(path);
-    text.assign(std::istreambuf_iterator<char>(in), {});
-  }
+  const std::string text = file_text(path);
   const auto rejected = [&](const std::string& from, const std::string& to,
                             const std::string& says) {
-    std::string t = text;
-    const size_t at = t.find(from);
-    ASSERT_NE(at, std::string::npos) << from;
-    t.replace(at, from.size(), to);
-    const fs::path bad = fs::path(testing::TempDir()) / "pose_net_bad.yml";
-    std::ofstream(bad) << t;
-    try {
-      PoseModel::read(bad);
-      ADD_FAILURE() << "accepted: " << says;
-    } catch (const FileError& e) {
-      EXPECT_NE(std::string(e.what()).find(says), std::string::npos) << e.what();
-    }
+    expect_edited_model_rejected(text, from, to, says, "pose_net_bad.yml");
   };
   rejected("version: 7", "version: 5", "expected svr, krr or (version 6) cnn");
   rejected("pixels: 1", "pixels: 0", "'feature_mean' must be");  // the HOG's length
@@ -439,26 +450,10 @@ TEST(PoseModel, MalformedEnsemblesAreRejectedNamingTheFile) {
   m.add_network(random_net(32, {{16, 5}, {32, 3}, {64, 3}}, {128, 5}, 26));
   const fs::path path = fs::path(testing::TempDir()) / "pose_ensemble.yml";
   m.write(path);
-  std::string text;
-  {
-    std::ifstream in(path);
-    text.assign(std::istreambuf_iterator<char>(in), {});
-  }
+  const std::string text = file_text(path);
   const auto rejected = [&](const std::string& from, const std::string& to,
                             const std::string& says) {
-    std::string t = text;
-    const size_t at = t.find(from);
-    ASSERT_NE(at, std::string::npos) << from;
-    t.replace(at, from.size(), to);
-    const fs::path bad = fs::path(testing::TempDir()) / "pose_ensemble_bad.yml";
-    std::ofstream(bad) << t;
-    try {
-      PoseModel::read(bad);
-      ADD_FAILURE() << "accepted: " << says;
-    } catch (const FileError& e) {
-      EXPECT_NE(std::string(e.what()).find(says), std::string::npos) << e.what();
-      EXPECT_NE(std::string(e.what()).find("pose_ensemble_bad.yml"), std::string::npos);
-    }
+    expect_edited_model_rejected(text, from, to, says, "pose_ensemble_bad.yml");
   };
   rejected("version: 7", "version: 6", "'ensemble' needs version 7");
   rejected("ensemble:", "ensemble: 3\nensemble_:", "'ensemble' must be a list");

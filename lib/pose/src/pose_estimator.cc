@@ -1290,11 +1290,17 @@ void PoseModel::read_network(const cv::FileStorage& fs, int version,
   }
   for (size_t i = 0; i < ensemble.size(); ++i) {
     const std::string which = "ensemble network " + std::to_string(i + 1);
-    PoseNet net = PoseNet::read(ensemble[static_cast<int>(i)],
-                                [&](const std::string& what) { return bad(which + ": " + what); });
+    PoseNet net = PoseNet::read(ensemble[static_cast<int>(i)], [&](const std::string& what) {
+      std::string message = which;
+      message += ": ";
+      message += what;
+      return bad(message);
+    });
     if (net.input_side() != net_.input_side() || net.outputs() != net_.outputs()) {
-      throw bad(which + " " + net.summary() + ": expected the first network's input side and " +
-                "outputs (" + net_.summary() + ")");
+      std::string what = which;
+      what += " " + net.summary() + ": expected the first network's input side and outputs (";
+      what += net_.summary() + ")";
+      throw bad(what);
     }
     ensemble_.push_back(std::move(net));
   }

@@ -21,7 +21,7 @@ constexpr int kOutputs = 5;
 // Huber's loss on every output (squared under delta, linear beyond it: the mean squared error's
 // pull of a few large errors cut to delta), averaged over the mini-batch like dlib's
 // loss_mean_squared_multioutput_ (whose interface this follows).
-class loss_huber_multioutput_ {
+class HuberMultioutputLoss {
  public:
   using training_label_type = dlib::matrix<float>;
   using output_label_type = dlib::matrix<float>;
@@ -64,23 +64,17 @@ class loss_huber_multioutput_ {
   // The threshold in output units (angles / 30 deg, offsets / 2 cm).
   double delta = 1.0;
 
-  friend void serialize(const loss_huber_multioutput_& l, std::ostream& out) {
-    dlib::serialize("loss_huber_multioutput_", out);
+  friend void serialize(const HuberMultioutputLoss& l, std::ostream& out) {
+    dlib::serialize("HuberMultioutputLoss", out);
     dlib::serialize(l.delta, out);
   }
-  friend void deserialize(loss_huber_multioutput_& l, std::istream& in) {
+  friend void deserialize(HuberMultioutputLoss& l, std::istream& in) {
     std::string version;
     dlib::deserialize(version, in);
-    if (version != "loss_huber_multioutput_") {
+    if (version != "HuberMultioutputLoss") {
       throw dlib::serialization_error("unexpected version: " + version);
     }
     dlib::deserialize(l.delta, in);
-  }
-  friend std::ostream& operator<<(std::ostream& out, const loss_huber_multioutput_& l) {
-    return out << "loss_huber_multioutput (delta " << l.delta << ")";
-  }
-  friend void to_xml(const loss_huber_multioutput_& l, std::ostream& out) {
-    out << "<loss_huber_multioutput delta='" << l.delta << "'/>";
   }
 };
 
@@ -94,8 +88,7 @@ using Conv3 = dlib::max_pool<2, 2, 2, 2, dlib::relu<dlib::con<64, 3, 3, 1, 1, Co
 template <typename Input>
 using Body = dlib::fc<kOutputs, dlib::relu<dlib::fc<128, Conv3<Input>>>>;
 using SquaredNet = dlib::loss_mean_squared_multioutput<Body<dlib::input<dlib::matrix<float>>>>;
-using HuberNet =
-    dlib::add_loss_layer<loss_huber_multioutput_, Body<dlib::input<dlib::matrix<float>>>>;
+using HuberNet = dlib::add_loss_layer<HuberMultioutputLoss, Body<dlib::input<dlib::matrix<float>>>>;
 
 struct Samples {
   std::vector<dlib::matrix<float>> x;
