@@ -118,10 +118,17 @@ void dump_view(const fs::path& dir, int index, const PoseView& v, const cv::Mat&
   cv::imwrite((dir / name).string(), both);
 }
 
+// The items of a comma-separated list, as typed.
+std::vector<std::string> split_list(const std::string& text) {
+  std::vector<std::string> items;
+  std::stringstream ss(text);
+  for (std::string item; std::getline(ss, item, ',');) items.push_back(item);
+  return items;
+}
+
 std::vector<double> parse_number_list(const std::string& text, const char* option) {
   std::vector<double> v;
-  std::stringstream ss(text);
-  for (std::string item; std::getline(ss, item, ',');) {
+  for (const std::string& item : split_list(text)) {
     size_t used = 0;
     double x = 0;
     try {
@@ -412,11 +419,8 @@ void print_held_back(const PoseModel& model, const HeadLibrary& heads,
 
 // --combine A,B,...: model A with the networks of the others added, written to --out.
 int combine_models(const Args& a) {
-  std::vector<std::string> files;
-  std::stringstream list(a.combine);
-  for (std::string f; std::getline(list, f, ',');) {
-    if (!f.empty()) files.push_back(f);
-  }
+  std::vector<std::string> files = split_list(a.combine);
+  std::erase(files, std::string());
   require_option(files.size() >= 2, "--combine", a.combine, "two or more model files, A,B,...");
   PoseModel model = PoseModel::read(files[0]);
   require_option(model.regressor() == PoseRegressor::kCnn, "--combine", files[0],
@@ -488,6 +492,7 @@ int run(int argc, char** argv) {
   data.base_identities = tids;
   data.views_per_person = a.views;
   data.mirror = !a.no_mirror;
+  data.seed = a.seed;  // each network's rendering sets its own
   data.scene.identities_per_person = a.identities_per_person;
   data.ideal_depth = a.ideal_depth;
   int dumped = 0;
@@ -523,8 +528,6 @@ int run(int argc, char** argv) {
   print_training(a, model, report, dropped);
   if (a.eval_people > 0) {
     data.base_identities = eids;
-    data.seed = a.seed;
-    data.jitter_copies = 0;
     data.mirror = false;  // the evaluation scores the rendered views only
     data.first_person = 100000;
     data.people = a.eval_people;

@@ -178,6 +178,14 @@ cv::Mat PoseModel::project(const cv::Mat& features, double* reconstruction,
 
 namespace {
 
+// A network's last layer cut to the three angles (the offset outputs dropped); prepare() again
+// before running it.
+void drop_offset_outputs(PoseNet& net) {
+  PoseNetDense& last = net.dense().back();
+  last.weights = last.weights.rowRange(0, 3).clone();
+  last.bias = last.bias.colRange(0, 3).clone();
+}
+
 // One angle's regression target, angle / scale_deg, as a column.
 cv::Mat angle_targets(const std::vector<PoseSample>& samples, int a, double scale_deg) {
   cv::Mat y(static_cast<int>(samples.size()), 1, CV_32F);
@@ -802,9 +810,7 @@ void PoseModel::train_network(const std::vector<PoseSample>& calibration,
         " mm at the given centre, " + str(report.offset_aligned_mm) + " mm aligned");
     if (!(aligned_mm < given_mm)) {
       // Not better than the given centre: the offset outputs are dropped.
-      PoseNetDense& last = net_.dense().back();
-      last.weights = last.weights.rowRange(0, 3).clone();
-      last.bias = last.bias.colRange(0, 3).clone();
+      drop_offset_outputs(net_);
       net_.prepare();
       report.offset_given_mm = report.offset_aligned_mm = 0.0;
     }
@@ -850,11 +856,9 @@ void PoseModel::add_network(PoseNet net) {
   }
   if (net.input_side() == net_.input_side() && net.outputs() == 5 && net_.outputs() == 3) {
     // The model dropped its offsets (they did not beat the given centre): so does the ensemble.
-    PoseNetDense& last = net.dense().back();
-    last.weights = last.weights.rowRange(0, 3).clone();
-    last.bias = last.bias.colRange(0, 3).clone();
+    drop_offset_outputs(net);
   }
-  if (net.input_side() != net_.input_side() || net.outputs() != net_.outputs()) {
+  if (!fits_ensemble(net)) {
     throw Error("pose model: the added network " + net.summary() +
                 " does not read and answer as the model's " + net_.summary() +
                 " (the same input side, and its outputs or more, are needed)");
@@ -1296,7 +1300,7 @@ void PoseModel::read_network(const cv::FileStorage& fs, int version,
       message += what;
       return bad(message);
     });
-    if (net.input_side() != net_.input_side() || net.outputs() != net_.outputs()) {
+    if (!fits_ensemble(net)) {
       std::string what = which;
       what += " " + net.summary() + ": expected the first network's input side and outputs (";
       what += net_.summary() + ")";

@@ -292,6 +292,10 @@ class PoseModel {
   std::array<double, 5> network_outputs(const cv::Mat& features, PoseKernels kernels,
                                         bool all = true) const;
   cv::Mat kernel_row(const cv::Mat& z) const;
+  // Whether a network reads and answers as net_ (the ensemble's condition).
+  bool fits_ensemble(const PoseNet& net) const {
+    return net.input_side() == net_.input_side() && net.outputs() == net_.outputs();
+  }
   // The regressor part of read(); bad makes the FileError naming the file.
   void read_svr(const cv::FileStorage& fs, int k,
                 const std::function<FileError(const std::string&)>& bad);
