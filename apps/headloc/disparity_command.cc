@@ -26,6 +26,8 @@ void add_disparity_options(po::options_description& desc, DisparityOptions& o) {
       "max-disparity", po::value(&o.max_disparity)->required(),
       "N: disparities 0..N-1 are searched (1..1024, below the image width)")(
       "block", po::value(&o.block)->default_value(o.block), "SAD window side B (odd, 3..15)")(
+      "presmooth", po::value(&o.presmooth_sigma)->default_value(o.presmooth_sigma),
+      "Gaussian blur sigma of both grey views before matching, px (0 = off, else 0.3..3)")(
       "interest-k", po::value(&o.interest_k)->default_value(o.interest_k),
       "interest operator block size k (1, 3, 9, 27)")(
       "interest-threshold", po::value(&o.interest_threshold)->default_value(o.interest_threshold),

@@ -112,6 +112,9 @@ void add_locate_options(po::options_description& desc, LocateArgs& a) {
       "nearest-head", po::value(&a.nearest_head_m)->default_value(a.nearest_head_m),
       "with --max-disparity auto: the nearest head distance measured, metres")(
       "block", po::value(&o.disparity.block)->default_value(o.disparity.block), "SAD block side")(
+      "presmooth",
+      po::value(&o.disparity.presmooth_sigma)->default_value(o.disparity.presmooth_sigma),
+      "Gaussian blur sigma of both grey views before matching, px (0 = off, else 0.3..3)")(
       "slice-thickness", value_with_default(&o.head.slice_thickness_m),
       "depth slice thickness, metres")("slice-step", value_with_default(&o.head.slice_step_m),
                                        "between slice centres, metres")(

@@ -35,7 +35,15 @@
 //     lens rectified with a slightly wrong rig, gain, white balance, vignetting, blur, rolling
 //     shutter, noise, Bayer, JPEG) before the disparity; realistic-exact-rig the same with the
 //     rig's rotation error and row offset at 0; only-lens|cameras|motion|noise|bayer|jpeg one
-//     part of the same draw alone (the lens with the exact rig).
+//     part of the same draw alone (the lens with the exact rig). Every --workcell mode takes
+//     --block B and --disparity-presmooth SIGMA (DisparityOptions::block and presmooth_sigma,
+//     else the preset's) and --presmooth SIGMA (an experiment: both colour views blurred before
+//     everything, the skin model included).
+//   head_eval --workcell --disparity-study [--scenes N] [--first-seed S] [--domain train|test]
+//             [--sensor-effects ...]
+//     The disparity engine's variants (block, presmoothing, speckle filter, left-right check,
+//     prefilter) on the visible heads' pixels: the share measured and confident, and bad-1px among
+//     them against the true disparity. No head is located.
 //   head_eval --workcell --train-verifier --out MODEL.yml [--scenes N] [--validation-scenes M]
 //             [--first-seed S] [--skin-model MODEL] [--target-false-heads F]
 //             [--check-scenes C] [--check-first-seed S2] [--max-disparity N|auto]
@@ -82,6 +90,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <limits>
 #include <map>
@@ -527,6 +536,10 @@ struct WorkcellArgs {
   // --presmooth SIGMA (an experiment): both views Gaussian-blurred (sigma px) before the disparity
   // and the skin model, after any sensor effects; 0 off.
   double presmooth = 0.0;
+  // --disparity-presmooth SIGMA: DisparityOptions::presmooth_sigma (only the matching is blurred)
+  double disparity_presmooth = -1.0;  // < 0: the preset's
+  int block = 0;                      // --block B: the SAD window (0: the preset's)
+  bool disparity_study = false;       // --disparity-study: the engine variants on the heads' pixels
   // --train-mix KIND:SHARE,... (with --train-verifier; parse_workcell_mix): shares of the fit and
   // validation scenes drawn with every person at the border, pillar, beam or clutter place, or
   // (near) with heads 0.7-2 m away at TRAIN's places, the rest as before; the threshold check
@@ -743,6 +756,12 @@ WorkcellArgs parse_workcell_args(int argc, char** argv) {
       if (!(a.train_sensor_effects >= 0 && a.train_sensor_effects <= 1)) {
         throw OptionError("--train-sensor-effects: expected a share 0..1 (S or S:exact-rig)");
       }
+    } else if (k == "--disparity-presmooth") {
+      a.disparity_presmooth = std::stod(next());
+    } else if (k == "--disparity-study") {
+      a.disparity_study = true;
+    } else if (k == "--block") {
+      a.block = std::stoi(next());
     } else if (k == "--presmooth") {
       a.presmooth = std::stod(next());
       if (!(a.presmooth >= 0 && a.presmooth <= 5)) throw OptionError("--presmooth: 0..5 px");
@@ -1734,6 +1753,81 @@ void print_loss_table(const std::string& title, const std::map<std::string, Loss
 
 }  // namespace
 
+// --disparity-study: over the visible heads' pixels of the scenes, the share each engine variant
+// measures and its bad-1px among them, against the scene's true disparity (what the verifier's
+// measured_fill and relief read).
+void disparity_study(const WorkcellArgs& args, const LocatePipelineOptions& po,
+                     const SyntheticTextures& tex, const HeadLibrary& lib) {
+  struct Variant {
+    std::string name;
+    std::function<void(DisparityOptions&)> set;
+  };
+  const std::vector<Variant> variants = {
+      {"block 9 (before 2026-12-25)",
+       [](DisparityOptions& d) { d.block = 9, d.presmooth_sigma = 0; }},
+      {"block 9, no speckle filter",
+       [](DisparityOptions& d) { d.block = 9, d.presmooth_sigma = 0, d.speckle_size = 0; }},
+      {"block 9, no left-right check",
+       [](DisparityOptions& d) { d.block = 9, d.presmooth_sigma = 0, d.left_right_check = false; }},
+      {"block 9, prefilter_shift 0",
+       [](DisparityOptions& d) { d.block = 9, d.presmooth_sigma = 0, d.prefilter_shift = 0; }},
+      {"block 9, presmooth 1", [](DisparityOptions& d) { d.block = 9, d.presmooth_sigma = 1; }},
+      {"block 9, presmooth 1.5", [](DisparityOptions& d) { d.block = 9, d.presmooth_sigma = 1.5; }},
+      {"block 11", [](DisparityOptions& d) { d.block = 11, d.presmooth_sigma = 0; }},
+      {"block 13", [](DisparityOptions& d) { d.block = 13, d.presmooth_sigma = 0; }},
+      {"block 11, presmooth 1", [](DisparityOptions& d) { d.block = 11, d.presmooth_sigma = 1; }},
+      {"block 13, presmooth 1", [](DisparityOptions& d) { d.block = 13, d.presmooth_sigma = 1; }},
+      {"block 11, presmooth 1.5",
+       [](DisparityOptions& d) { d.block = 11, d.presmooth_sigma = 1.5; }},
+  };
+
+  std::vector<double> measured(variants.size()), bad(variants.size()), conf(variants.size()),
+      conf_bad(variants.size());
+  double total_px = 0;
+  const WorkcellDomainSpec spec = workcell_domain(args.domains[0]);
+  for (int k = 0; k < args.scenes; ++k) {
+    const std::uint64_t seed = args.first_seed + static_cast<std::uint64_t>(k);
+    const WorkcellScene ws = random_workcell_scene(spec, k, seed, tex, lib, args.scene_options);
+    SyntheticScene scene = render_scene(ws.options, tex);
+    if (args.eval_effects.on) apply_realistic_effects(scene, seed, args.eval_effects);
+    cv::Mat heads = cv::Mat::zeros(scene.labels.size(), CV_8U);
+    for (size_t i = 0; i < scene.heads.size(); ++i) {
+      const SyntheticHead& h = scene.heads[i];
+      if (!h.in_image || h.visible_fraction < 0.5) continue;
+      heads |= scene.labels == make_label(SyntheticLabel::kHead, static_cast<int>(i));
+    }
+    const int n = cv::countNonZero(heads);
+    total_px += n;
+    for (size_t v = 0; v < variants.size(); ++v) {
+      DisparityOptions d = po.disparity;
+      d.max_disparity = max_disparity_for_rig(scene.rig, 0.8);
+      variants[v].set(d);
+      DisparityEngine engine(d);
+      const DisparityResult& r = engine.compute(scene.left, scene.right);
+      for (int y = 0; y < heads.rows; ++y) {
+        for (int x = 0; x < heads.cols; ++x) {
+          if (!heads.at<uint8_t>(y, x) || !r.valid.at<uint8_t>(y, x)) continue;
+          const float t = scene.disparity.at<float>(y, x);
+          const bool wrong = !(std::abs(r.measured.at<float>(y, x) - t) <= 1.0f);
+          measured[v] += 1;
+          bad[v] += wrong;
+          if (r.confident.at<uint8_t>(y, x)) conf[v] += 1, conf_bad[v] += wrong;
+        }
+      }
+    }
+    std::cerr << "\rscene " << k + 1 << " of " << args.scenes << std::flush;
+  }
+  std::cerr << "\n";
+  std::cout << "| variant | head pixels measured | bad-1px of measured | confident | bad-1px of "
+               "confident |\n|---|---|---|---|---|\n";
+  for (size_t v = 0; v < variants.size(); ++v) {
+    std::cout << "| " << variants[v].name << " | " << percent(measured[v] / total_px) << " | "
+              << percent(bad[v] / std::max(1.0, measured[v])) << " | "
+              << percent(conf[v] / total_px) << " | "
+              << percent(conf_bad[v] / std::max(1.0, conf[v])) << " |\n";
+  }
+}
+
 int workcell_eval(int argc, char** argv) {
   try {
     const WorkcellArgs args = parse_workcell_args(argc, argv);
@@ -1745,6 +1839,14 @@ int workcell_eval(int argc, char** argv) {
     // one head per person off.
     LocatePipelineOptions po = LocatePipelineOptions::workcell_defaults();
     if (args.max_disparity > 0) po.disparity.max_disparity = args.max_disparity;
+    if (args.disparity_presmooth >= 0)
+      po.disparity.presmooth_sigma = static_cast<float>(args.disparity_presmooth);
+    if (args.block > 0) po.disparity.block = args.block;
+    po.validate();
+    if (args.disparity_study) {
+      disparity_study(args, po, tex, lib);
+      return 0;
+    }
     if (args.centre_front_window_m >= 0) po.head.centre_front_window_m = args.centre_front_window_m;
     if (args.border_centre) po.head.border_centre = true;
     if (args.threshold > -2) {
@@ -1929,6 +2031,9 @@ int workcell_eval(int argc, char** argv) {
       if (!args.places.empty()) std::cout << ", every person " << to_string(args.places[0]);
       if (args.sensor_effects != "none") std::cout << ", sensor effects " << args.sensor_effects;
       if (args.presmooth > 0) std::cout << ", presmooth " << args.presmooth << " px";
+      if (args.disparity_presmooth >= 0)
+        std::cout << ", disparity presmooth " << args.disparity_presmooth << " px";
+      if (args.block > 0) std::cout << ", block " << args.block;
       if (args.scene_options.min_head_depth_m != WorkcellSceneOptions{}.min_head_depth_m ||
           args.scene_options.max_head_depth_m != WorkcellSceneOptions{}.max_head_depth_m) {
         std::cout << ", heads " << args.scene_options.min_head_depth_m << "-"

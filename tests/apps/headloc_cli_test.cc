@@ -164,6 +164,8 @@ TEST_F(HeadlocCli, BadInputIsAClearErrorAndNoOutput) {
        "expected less than the image width 450"},
       {"disparity " + kPair + " --max-disparity 64 --block 8" + out, "block = 8"},
       {"disparity " + kPair + " --max-disparity 64 --block 31" + out, "block = 31"},
+      {"disparity " + kPair + " --max-disparity 64 --presmooth 0.1" + out, "presmooth_sigma"},
+      {"disparity " + kPair + " --max-disparity 64 --presmooth 4" + out, "presmooth_sigma"},
       {"disparity " + kPair + " --max-disparity 64 --rig " + path("rig640.yml") + out,
        "the rig is for 640x480 images, --left"},
       {"disparity " + kPair + " --max-disparity 64 --gt " + path("trunc.pfm") + out,

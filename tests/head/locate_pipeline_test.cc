@@ -323,6 +323,12 @@ TEST(LocateCommand, BadInputGivesClearMessages) {
                 err.find("nearest head") != std::string::npos)
         << bad << ": " << err;
   }
+  // A presmoothing outside 0 / 0.3..3 px names the option's field.
+  EXPECT_NE(run("locate --rig " + (f.dir / "rig.yml").string() + " --skin-model " +
+                    (f.dir / "skin.yml").string() + pair + " --presmooth 9",
+                &err),
+            0);
+  EXPECT_NE(err.find("disparity.presmooth_sigma = 9"), std::string::npos) << err;
 }
 
 }  // namespace

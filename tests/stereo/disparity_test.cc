@@ -6,6 +6,7 @@
 #include <utility>
 
 #include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
 
 #include "headloc/core/error.h"
 #include "headloc/core/image_io.h"
@@ -48,6 +49,45 @@ TEST(DisparityOptions, ValidateNamesTheField) {
   o = {};
   o.prefilter_shift = 5;
   EXPECT_NE(error_of([&] { o.validate(); }).find("prefilter_shift = 5"), std::string::npos);
+  for (float sigma : {0.1f, 3.5f, -1.0f}) {
+    o = {};
+    o.presmooth_sigma = sigma;
+    EXPECT_NE(error_of([&] { o.validate(); }).find("presmooth_sigma"), std::string::npos) << sigma;
+  }
+}
+
+// The presmoothing blurs what is matched, and only that: the engine with presmooth_sigma gives
+// the plain engine's result on the pair blurred beforehand, leaves the caller's images as they
+// were, and on a noisy real pair measures more of it (the workcell preset's reason, docs/head.md).
+TEST(DisparityEngine, PresmoothBlursOnlyWhatIsMatched) {
+  cv::Mat left = load_image(kData + "cones/im2.png", ImageMode::kGray);
+  cv::Mat right = load_image(kData + "cones/im6.png", ImageMode::kGray);
+  cv::RNG rng(7);
+  for (cv::Mat* m : {&left, &right}) {
+    cv::Mat noise(m->size(), CV_16SC1);
+    rng.fill(noise, cv::RNG::NORMAL, 0, 8);
+    cv::Mat sum;
+    cv::add(*m, noise, sum, cv::noArray(), CV_16SC1);
+    sum.convertTo(*m, CV_8UC1);
+  }
+  const cv::Mat left_before = left.clone();
+  DisparityOptions o;
+  o.max_disparity = 64;
+  o.prefilter_shift = 3;
+  DisparityEngine plain(o);
+  o.presmooth_sigma = 1.0f;
+  DisparityEngine smoothed(o);
+  const DisparityResult a = smoothed.compute(left, right);
+  EXPECT_EQ(cv::countNonZero(left != left_before), 0);
+  cv::Mat left_blurred, right_blurred;
+  cv::GaussianBlur(left, left_blurred, {0, 0}, 1.0, 1.0, cv::BORDER_REPLICATE);
+  cv::GaussianBlur(right, right_blurred, {0, 0}, 1.0, 1.0, cv::BORDER_REPLICATE);
+  const DisparityResult b = plain.compute(left_blurred, right_blurred);
+  EXPECT_EQ(cv::countNonZero(a.valid != b.valid), 0);
+  EXPECT_EQ(cv::norm(a.measured, b.measured, cv::NORM_INF, a.valid), 0.0);
+  const DisparityResult c = plain.compute(left, right);
+  EXPECT_GT(a.measured_coverage, c.measured_coverage + 0.03)
+      << a.measured_coverage << " vs " << c.measured_coverage;
 }
 
 // The divided x-derivative (the workcell pipeline's) measures a real pair about as well as

@@ -115,6 +115,8 @@ void DisparityOptions::validate() const {
                  std::to_string(prefilter_shift), "0..4");
   require_option(prefilter_cap >= 1 && prefilter_cap <= 127, "prefilter_cap",
                  std::to_string(prefilter_cap), "1..127");
+  require_option(presmooth_sigma == 0 || (presmooth_sigma >= 0.3f && presmooth_sigma <= 3),
+                 "presmooth_sigma", std::to_string(presmooth_sigma), "0 (off) or 0.3..3 pixels");
   require_option(speckle_size >= 0, "speckle_size", std::to_string(speckle_size), ">= 0 pixels");
   require_option(speckle_range > 0, "speckle_range", std::to_string(speckle_range), "> 0 pixels");
   require_option(threads >= 1 && threads <= 64, "threads", std::to_string(threads), "1..64");
@@ -164,7 +166,7 @@ void run_jobs(int threads, int jobs, const Job& job) {
 
 // The engine's buffers, reused from frame to frame, and the steps of compute() that fill them.
 struct DisparityEngine::Buffers {
-  cv::Mat left_gray, right_gray, interest, left_filtered, right_filtered;
+  cv::Mat left_gray, right_gray, left_smooth, right_smooth, interest, left_filtered, right_filtered;
   std::optional<InterestOperator> interest_operator;
   SpeckleFilter speckle;
   std::vector<detail::SadScratch> scratch;
@@ -297,12 +299,21 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   const DisparityOptions& o = options_;
   check_pair(left, right, o);
   Buffers& b = *buffers_;
-  const cv::Mat& left_grey = grey_of(left, b.left_gray);
-  const cv::Mat& right_grey = grey_of(right, b.right_gray);
+  const cv::Mat* left_ptr = &grey_of(left, b.left_gray);
+  const cv::Mat* right_ptr = &grey_of(right, b.right_gray);
   DisparityResult& res = b.result;
   res.timing = {};
 
   Stopwatch watch;
+  if (o.presmooth_sigma > 0) {
+    const double s = o.presmooth_sigma;
+    cv::GaussianBlur(*left_ptr, b.left_smooth, {0, 0}, s, s, cv::BORDER_REPLICATE);
+    cv::GaussianBlur(*right_ptr, b.right_smooth, {0, 0}, s, s, cv::BORDER_REPLICATE);
+    left_ptr = &b.left_smooth;
+    right_ptr = &b.right_smooth;
+  }
+  const cv::Mat& left_grey = *left_ptr;
+  const cv::Mat& right_grey = *right_ptr;
   b.interest_and_prefilter(left_grey, right_grey, o);
   const bool prefilter = o.prefilter == Prefilter::kXSobel;
   res.timing.interest_ms = watch.elapsed_ms();

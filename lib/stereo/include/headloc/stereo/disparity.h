@@ -37,6 +37,10 @@ struct DisparityOptions {
   // step of -40% the unscaled derivative made the empty cell look occupied and a person small
   // (tests/monitor/rig_check_test.cc, Presence.*), the divided one does not.
   int prefilter_shift = 0;
+  // Sigma of a Gaussian blur of both grey views before the interest operator and the prefilter,
+  // pixels; 0 (off) or 0.3..3. Only the matching sees it: the result's costs are of the blurred
+  // views, the caller's images are not changed.
+  float presmooth_sigma = 0.0f;
   int interest_k = 1;               // k of eq. 7 (block side of the W_j masks); 1, 3, 9 or 27
   float interest_threshold = 0.5f;  // t of eq. 7, grey levels; a pixel is kept if min_j|I*W_j|/k^2
                                     // > t averaged over the SAD window; 0 disables the operator
