@@ -306,7 +306,7 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
 
   Stopwatch watch;
   if (o.presmooth_sigma > 0) {
-    const double s = o.presmooth_sigma;
+    const double s = static_cast<double>(o.presmooth_sigma);
     cv::GaussianBlur(*left_ptr, b.left_smooth, {0, 0}, s, s, cv::BORDER_REPLICATE);
     cv::GaussianBlur(*right_ptr, b.right_smooth, {0, 0}, s, s, cv::BORDER_REPLICATE);
     left_ptr = &b.left_smooth;
