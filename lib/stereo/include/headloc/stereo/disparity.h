@@ -65,7 +65,7 @@ struct DisparityOptions {
 
 struct DisparityTiming {
   double cost_ms = 0;      // SAD volume and winner-take-all
-  double interest_ms = 0;  // interest operator and prefilter (side by side with threads > 1)
+  double interest_ms = 0;  // presmoothing, then interest operator and prefilter (side by side)
   double refine_ms = 0;    // speckle filter, validity mask
   // With threads > 1 these two run side by side; each is its own job's time.
   double confidence_ms = 0;   // confidence map and confident mask
