@@ -2,6 +2,7 @@
 // full frame as the peer in the same run (the seeds compare their pipeline with it).
 //   BM_HeadSearch:            HeadLocator::locate on a precomputed disparity and skin mask
 //   BM_HeadSearchNoGeometry:  the same without the floor look-up table (work saved by eq. 4)
+//   BM_HeadSearchThreads/N:   the same with the slices searched on N threads
 //   BM_Locate:                rectify + disparity + skin + heads (LocatePipeline::run)
 //   BM_HaarFullFrame:         cv::CascadeClassifier::detectMultiScale on the whole grey frame
 //   BM_StereoBMAlone:         cv::StereoBM(64, 9) alone on the rectified grey pair: the peer of
@@ -60,9 +61,14 @@ const Frame& frame() {
   return f;
 }
 
-void head_search(benchmark::State& state, bool geometry, bool photometric) {
+// threads > 0: HeadLocatorOptions::threads and OpenCV's pool (else as they are).
+void head_search(benchmark::State& state, bool geometry, bool photometric, int threads = 0) {
   const Frame& f = frame();
   HeadLocatorOptions o;
+  if (threads > 0) {
+    cv::setNumThreads(threads);
+    o.threads = threads;
+  }
   o.use_geometry = geometry;
   o.unreliable_left_px = LocatePipelineOptions::workcell_defaults().disparity.max_disparity;
   const HeadLocator locator(f.scene.rig, o);
@@ -82,6 +88,11 @@ void head_search(benchmark::State& state, bool geometry, bool photometric) {
 
 // As the pipeline runs it: with the right image (the photometric relief fit).
 void BM_HeadSearch(benchmark::State& state) { head_search(state, true, true); }
+// The slices searched side by side (HeadLocatorOptions::threads, what the pipeline runs with its
+// disparity engine's thread count).
+void BM_HeadSearchThreads(benchmark::State& state) {
+  head_search(state, true, true, static_cast<int>(state.range(0)));
+}
 void BM_HeadSearchBlockRelief(benchmark::State& state) { head_search(state, true, false); }
 void BM_HeadSearchNoGeometry(benchmark::State& state) { head_search(state, false, true); }
 
@@ -133,6 +144,12 @@ void BM_StereoBMAlone(benchmark::State& state) {
 }
 
 BENCHMARK(BM_HeadSearch)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_HeadSearchThreads)
+    ->ArgName("threads")
+    ->Arg(1)
+    ->Arg(2)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 BENCHMARK(BM_HeadSearchBlockRelief)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_HeadSearchNoGeometry)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_Locate)

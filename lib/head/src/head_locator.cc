@@ -9,6 +9,7 @@
 #include <string>
 #include <tuple>
 
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/objdetect.hpp>
 
@@ -102,6 +103,7 @@ void HeadLocatorOptions::validate() const {
                  std::to_string(search_subsample), "1..4");
   require_option(skin_filter_dilation_px >= 0 && skin_filter_dilation_px <= 200,
                  "skin_filter_dilation_px", str(skin_filter_dilation_px), "0..200");
+  require_option(threads >= 1 && threads <= 64, "threads", std::to_string(threads), "1..64");
   require_option(search_stride >= 1 && search_stride <= 8, "search_stride",
                  std::to_string(search_stride), "1..8");
   require_option(min_fill >= 0 && min_fill <= 1, "min_fill", str(min_fill), "0..1");
@@ -242,23 +244,47 @@ std::vector<SearchCandidate> HeadLocator::Impl::search(const std::vector<HeadSli
                                                        const GridImages& g,
                                                        HeadLocatorResult& result) const {
   const HeadLocatorOptions& o = options;
-  std::vector<SearchCandidate> cands;
   const bool second_pass = o.depth_only_search && o.skin_filtered_shape;
-  SliceSearchScratch scratch;  // one set of buffers for every slice of the frame
-  for (size_t k = 0; k < sl.size(); ++k) {
-    const int index = static_cast<int>(k);
-    SliceSearchCounts n = search_slice(sl[k], index, g.skin_depth, g.skin_integral, o, false,
-                                       &cands, &g.skin_depth_rows, &scratch);
-    if (second_pass) {
-      const SliceSearchCounts d = search_slice(sl[k], index, g.depth, g.skin_integral, o, true,
-                                               &cands, &g.depth_rows, &scratch);
-      n.searched = n.searched || d.searched;
-      n.windows_scored += d.windows_scored;
+  // Each slice's candidates and counts on their own, then joined in slice order: the same list
+  // whichever thread searched which slice.
+  std::vector<std::vector<SearchCandidate>> found(sl.size());
+  std::vector<SliceSearchCounts> counts(sl.size());
+  const int n_slices = static_cast<int>(sl.size());
+  // Slices first, first + step, ... with one set of buffers.
+  const auto search_slices = [&](int first, int step) {
+    SliceSearchScratch scratch;
+    for (int index = first; index < n_slices; index += step) {
+      const size_t k = static_cast<size_t>(index);
+      SliceSearchCounts n = search_slice(sl[k], index, g.skin_depth, g.skin_integral, o, false,
+                                         &found[k], &g.skin_depth_rows, &scratch);
+      if (second_pass) {
+        const SliceSearchCounts d = search_slice(sl[k], index, g.depth, g.skin_integral, o, true,
+                                                 &found[k], &g.depth_rows, &scratch);
+        n.searched = n.searched || d.searched;
+        n.windows_scored += d.windows_scored;
+      }
+      counts[k] = n;
     }
-    result.windows_total += n.windows_total;
-    result.windows_in_geometry += n.windows_in_geometry;
-    result.windows_scored += n.windows_scored;
-    result.slices_searched += n.searched ? 1 : 0;
+  };
+  // Interleaved slices per job: near and far slices differ in cost by 10x and more.
+  const int jobs = std::min(o.threads, n_slices);
+  if (jobs > 1) {
+    cv::parallel_for_(
+        cv::Range(0, jobs),
+        [&](const cv::Range& r) {
+          for (int j = r.start; j < r.end; ++j) search_slices(j, jobs);
+        },
+        jobs);
+  } else {
+    search_slices(0, 1);
+  }
+  std::vector<SearchCandidate> cands;
+  for (size_t k = 0; k < sl.size(); ++k) {
+    cands.insert(cands.end(), found[k].begin(), found[k].end());
+    result.windows_total += counts[k].windows_total;
+    result.windows_in_geometry += counts[k].windows_in_geometry;
+    result.windows_scored += counts[k].windows_scored;
+    result.slices_searched += counts[k].searched ? 1 : 0;
   }
   // Best first; at equal score the skin-filtered candidate first (it saw the face).
   std::stable_sort(

@@ -30,6 +30,7 @@ HeadLocatorOptions head_options_for(const HeadLocatorOptions& head, const Dispar
   HeadLocatorOptions o = head;
   o.unreliable_left_px = std::max(o.unreliable_left_px, disp.max_disparity);
   o.matching_radius_px = std::max(o.matching_radius_px, disp.block / 2);
+  o.threads = std::max(o.threads, disp.threads);
   return o;
 }
 

@@ -247,6 +247,9 @@ struct HeadLocatorOptions {
   bool skip_futile_measurements = true;
 
   bool keep_rejected = false;  // fill HeadLocatorResult::rejected (evaluation, tuning)
+  // The slices are searched side by side on this many of OpenCV's threads (the same candidates in
+  // the same order as with 1); 1..64. head_options_for takes the disparity engine's count.
+  int threads = 1;
 
   // Haar confirmation (OpenCV frontal-face cascade inside the head box); empty = off.
   std::filesystem::path haar_cascade;
