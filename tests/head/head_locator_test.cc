@@ -666,42 +666,58 @@ TEST(HeadLocator, SkippingFutilePhotometricFitsKeepsTheHeads) {
   EXPECT_GT(rest_skipped, 0);  // and measurements
 }
 
-// The slices searched side by side (HeadLocatorOptions::threads) give the one-thread result: the
-// same candidates in the same order, the same counts, heads and rejected candidates.
-TEST(HeadLocator, SlicesSearchedSideBySideGiveTheSameResult) {
+// The slices searched and the candidates measured side by side (HeadLocatorOptions::threads)
+// give the one-thread result: the same candidates in the same order, the same counts, heads and
+// rejected candidates, for the verifier and the hand-set cuts.
+TEST(HeadLocator, SearchedAndVerifiedSideBySideGiveTheSameResult) {
   DisparityOptions d;
   d.max_disparity = 64;
   for (const SyntheticSceneOptions& so : {person_and_poster(), person_before_a_wall()}) {
     const SyntheticScene s = render_scene(so, textures());
     const cv::Mat disparity = DisparityEngine(d).compute(s.left, s.right).disparity;
     const cv::Mat skin = rule_skin(s.left);
-    HeadLocatorOptions o;
-    o.unreliable_left_px = d.max_disparity;
-    o.score_threshold = o.depth_only_score_threshold = 0.3;  // many candidates
-    o.keep_rejected = true;
-    const HeadLocatorResult a = HeadLocator(s.rig, o).locate(s.left, disparity, skin, s.right);
-    for (const int threads : {2, 3}) {
-      o.threads = threads;
-      const HeadLocatorResult b = HeadLocator(s.rig, o).locate(s.left, disparity, skin, s.right);
-      EXPECT_EQ(a.windows_total, b.windows_total);
-      EXPECT_EQ(a.windows_in_geometry, b.windows_in_geometry);
-      EXPECT_EQ(a.windows_scored, b.windows_scored);
-      EXPECT_EQ(a.slices_searched, b.slices_searched);
-      ASSERT_EQ(a.candidates.size(), b.candidates.size()) << threads;
-      ASSERT_GT(a.candidates.size(), 5u);
-      for (size_t i = 0; i < a.candidates.size(); ++i) {
-        EXPECT_EQ(a.candidates[i].box, b.candidates[i].box) << i;
-        EXPECT_EQ(a.candidates[i].score, b.candidates[i].score) << i;
-        EXPECT_EQ(a.candidates[i].slice, b.candidates[i].slice) << i;
+    for (const HeadDecision decision : {HeadDecision::kVerifier, HeadDecision::kHandCuts}) {
+      for (const bool keep : {true, false}) {
+        HeadLocatorOptions o;
+        o.unreliable_left_px = d.max_disparity;
+        o.score_threshold = o.depth_only_score_threshold = 0.3;  // many candidates
+        o.decision = decision;
+        o.keep_rejected = keep;
+        const HeadLocatorResult a = HeadLocator(s.rig, o).locate(s.left, disparity, skin, s.right);
+        for (const int threads : {2, 3}) {
+          o.threads = threads;
+          const HeadLocatorResult b =
+              HeadLocator(s.rig, o).locate(s.left, disparity, skin, s.right);
+          EXPECT_EQ(a.windows_total, b.windows_total);
+          EXPECT_EQ(a.windows_in_geometry, b.windows_in_geometry);
+          EXPECT_EQ(a.windows_scored, b.windows_scored);
+          EXPECT_EQ(a.slices_searched, b.slices_searched);
+          ASSERT_EQ(a.candidates.size(), b.candidates.size()) << threads;
+          ASSERT_GT(a.candidates.size(), 5u);
+          for (size_t i = 0; i < a.candidates.size(); ++i) {
+            EXPECT_EQ(a.candidates[i].box, b.candidates[i].box) << i;
+            EXPECT_EQ(a.candidates[i].score, b.candidates[i].score) << i;
+          }
+          ASSERT_EQ(a.heads.size(), b.heads.size());
+          for (size_t i = 0; i < a.heads.size(); ++i) {
+            EXPECT_EQ(a.heads[i].center_left, b.heads[i].center_left);
+            EXPECT_EQ(a.heads[i].probability, b.heads[i].probability);
+            EXPECT_EQ(a.heads[i].relief_m, b.heads[i].relief_m);
+          }
+          ASSERT_EQ(a.rejected.size(), b.rejected.size());
+          for (size_t i = 0; i < a.rejected.size(); ++i) {
+            EXPECT_EQ(a.rejected[i].center_left, b.rejected[i].center_left) << i;
+            EXPECT_STREQ(a.rejected[i].rejected_by, b.rejected[i].rejected_by) << i;
+          }
+          EXPECT_EQ(a.rejections.verifier, b.rejections.verifier);
+          EXPECT_EQ(a.rejections.inside, b.rejections.inside);
+          EXPECT_EQ(a.rejections.no_depth, b.rejections.no_depth);
+          EXPECT_EQ(a.rejections.flat, b.rejections.flat);
+          EXPECT_EQ(a.rejections.on_surface, b.rejections.on_surface);
+          EXPECT_EQ(a.rest_skipped, b.rest_skipped);
+          EXPECT_EQ(a.photometric_skipped, b.photometric_skipped);
+        }
       }
-      ASSERT_EQ(a.heads.size(), b.heads.size());
-      for (size_t i = 0; i < a.heads.size(); ++i) {
-        EXPECT_EQ(a.heads[i].center_left, b.heads[i].center_left);
-        EXPECT_EQ(a.heads[i].probability, b.heads[i].probability);
-      }
-      ASSERT_EQ(a.rejected.size(), b.rejected.size());
-      for (size_t i = 0; i < a.rejected.size(); ++i)
-        EXPECT_EQ(a.rejected[i].center_left, b.rejected[i].center_left) << i;
     }
   }
   HeadLocatorOptions bad;

@@ -215,10 +215,21 @@ struct HeadLocator::Impl {
   void list_candidates(const std::vector<SearchCandidate>& cands,
                        const std::vector<HeadSlice>& slices, HeadLocatorResult& result) const;
   // One candidate through measurement and the decision; the detection if it is a head.
+  // Measures and decides one candidate; counts and lists its rejection in result. With
+  // check_inside false the test against result.heads (the last one) is left to the caller, and
+  // centre_out receives the measured centre it needs.
   std::optional<HeadDetection> verify(const SearchCandidate& c, const HeadSlice& slice,
                                       const MeasureInput& in, const GridImages& g,
                                       const cv::Mat& left_bgr, const cv::Mat& right_bgr,
-                                      HeadLocatorResult& result) const;
+                                      HeadLocatorResult& result, bool check_inside = true,
+                                      cv::Point2d* centre_out = nullptr) const;
+  // Every candidate in score order: verify, accepted heads suppressing the rest. With
+  // options.threads > 1 (and no Haar cascade), batches of candidates are measured side by side
+  // and their outcomes taken in order, each as the one-thread loop would: the same heads, counts
+  // and rejected list (a candidate a head of its own batch suppresses was measured for nothing).
+  void verify_all(const std::vector<SearchCandidate>& cands, const std::vector<HeadSlice>& sl,
+                  const MeasureInput& in, const GridImages& g, const cv::Mat& left_bgr,
+                  const cv::Mat& right_bgr, HeadLocatorResult& result) const;
   bool haar_confirms(const cv::Mat& left_bgr, const cv::Rect& box) const;
 };
 
@@ -245,46 +256,48 @@ std::vector<SearchCandidate> HeadLocator::Impl::search(const std::vector<HeadSli
                                                        HeadLocatorResult& result) const {
   const HeadLocatorOptions& o = options;
   const bool second_pass = o.depth_only_search && o.skin_filtered_shape;
-  // Each slice's candidates and counts on their own, then joined in slice order: the same list
-  // whichever thread searched which slice.
-  std::vector<std::vector<SearchCandidate>> found(sl.size());
-  std::vector<SliceSearchCounts> counts(sl.size());
   const int n_slices = static_cast<int>(sl.size());
+  const int jobs = std::min(o.threads, n_slices);
+  // With one job every slice appends to cands; with more, each slice's candidates and counts are
+  // kept on their own and joined in slice order: the same list whichever job searched a slice.
+  std::vector<SearchCandidate> cands;
+  std::vector<std::vector<SearchCandidate>> found(jobs > 1 ? sl.size() : 0);
+  std::vector<SliceSearchCounts> counts(sl.size());
   // Slices first, first + step, ... with one set of buffers.
   const auto search_slices = [&](int first, int step) {
     SliceSearchScratch scratch;
     for (int index = first; index < n_slices; index += step) {
       const size_t k = static_cast<size_t>(index);
-      SliceSearchCounts n = search_slice(sl[k], index, g.skin_depth, g.skin_integral, o, false,
-                                         &found[k], &g.skin_depth_rows, &scratch);
+      std::vector<SearchCandidate>* out = jobs > 1 ? &found[k] : &cands;
+      SliceSearchCounts n = search_slice(sl[k], index, g.skin_depth, g.skin_integral, o, false, out,
+                                         &g.skin_depth_rows, &scratch);
       if (second_pass) {
         const SliceSearchCounts d = search_slice(sl[k], index, g.depth, g.skin_integral, o, true,
-                                                 &found[k], &g.depth_rows, &scratch);
+                                                 out, &g.depth_rows, &scratch);
         n.searched = n.searched || d.searched;
         n.windows_scored += d.windows_scored;
       }
       counts[k] = n;
     }
   };
-  // Interleaved slices per job: near and far slices differ in cost by 10x and more.
-  const int jobs = std::min(o.threads, n_slices);
   if (jobs > 1) {
+    // Interleaved slices per job: near and far slices differ in cost by 10x and more.
     cv::parallel_for_(
         cv::Range(0, jobs),
         [&](const cv::Range& r) {
           for (int j = r.start; j < r.end; ++j) search_slices(j, jobs);
         },
         jobs);
+    for (const std::vector<SearchCandidate>& f : found)
+      cands.insert(cands.end(), f.begin(), f.end());
   } else {
     search_slices(0, 1);
   }
-  std::vector<SearchCandidate> cands;
-  for (size_t k = 0; k < sl.size(); ++k) {
-    cands.insert(cands.end(), found[k].begin(), found[k].end());
-    result.windows_total += counts[k].windows_total;
-    result.windows_in_geometry += counts[k].windows_in_geometry;
-    result.windows_scored += counts[k].windows_scored;
-    result.slices_searched += counts[k].searched ? 1 : 0;
+  for (const SliceSearchCounts& n : counts) {
+    result.windows_total += n.windows_total;
+    result.windows_in_geometry += n.windows_in_geometry;
+    result.windows_scored += n.windows_scored;
+    result.slices_searched += n.searched ? 1 : 0;
   }
   // Best first; at equal score the skin-filtered candidate first (it saw the face).
   std::stable_sort(
@@ -346,7 +359,8 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
                                                        const HeadSlice& sl, const MeasureInput& in,
                                                        const GridImages& g, const cv::Mat& left_bgr,
                                                        const cv::Mat& right_bgr,
-                                                       HeadLocatorResult& result) const {
+                                                       HeadLocatorResult& result, bool check_inside,
+                                                       cv::Point2d* centre_out) const {
   const HeadLocatorOptions& o = options;
   const cv::Rect frame({0, 0}, rig.image_size);
   const cv::Rect box = candidate_box(c, sl, geo, s);
@@ -355,6 +369,7 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     ++result.rejections.no_depth;
     return std::nullopt;
   }
+  if (centre_out) *centre_out = m->centre;
   // With the verifier deciding and nothing but the verdict leaving verify (keep_rejected would
   // report the measurements), a candidate that no value of the remaining measurements could make
   // a head is rejected before they are taken (HeadLocatorOptions::skip_futile_measurements).
@@ -423,7 +438,8 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     if (why != Rejection::kNone) return rejected(why);
     photometric();  // last: only for candidates that passed the cheaper tests
     why = decide_relief(det, m->relief_fitted, m->spread_m, o);
-    if (why == Rejection::kNone && inside_an_accepted_head(m->centre, z_centre, result.heads)) {
+    if (why == Rejection::kNone && check_inside &&
+        inside_an_accepted_head(m->centre, z_centre, result.heads)) {
       why = Rejection::kInside;
     }
     if (why != Rejection::kNone) return rejected(why);
@@ -447,7 +463,7 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     if (o.decision == HeadDecision::kMeasureOnly) return rejected(Rejection::kMeasured);
     det.probability = o.verifier->probability(det);
     if (det.probability < threshold) return rejected(Rejection::kVerifier);
-    if (inside_an_accepted_head(m->centre, z_centre, result.heads)) {
+    if (check_inside && inside_an_accepted_head(m->centre, z_centre, result.heads)) {
       return rejected(Rejection::kInside);
     }
   }
@@ -459,6 +475,86 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     }
   }
   return det;
+}
+
+namespace {
+
+void add_rejections(HeadRejections& a, const HeadRejections& b) {
+  for (auto f : {&HeadRejections::score, &HeadRejections::flat, &HeadRejections::too_deep,
+                 &HeadRejections::size, &HeadRejections::on_surface, &HeadRejections::covered,
+                 &HeadRejections::inside, &HeadRejections::below, &HeadRejections::no_body,
+                 &HeadRejections::level, &HeadRejections::height, &HeadRejections::haar,
+                 &HeadRejections::no_depth, &HeadRejections::verifier})
+    a.*f += b.*f;
+}
+
+}  // namespace
+
+void HeadLocator::Impl::verify_all(const std::vector<SearchCandidate>& cands,
+                                   const std::vector<HeadSlice>& sl, const MeasureInput& in,
+                                   const GridImages& g, const cv::Mat& left_bgr,
+                                   const cv::Mat& right_bgr, HeadLocatorResult& result) const {
+  const HeadLocatorOptions& o = options;
+  const auto suppressed = [&](const SearchCandidate& c) {
+    // Only accepted heads suppress: a rejected candidate does not hide a good neighbour.
+    const HeadSlice& slice = sl[static_cast<size_t>(c.slice)];
+    return overlaps_kept(candidate_box(c, slice, geo, s), slice.z, result.heads, o);
+  };
+  if (o.threads <= 1 || use_cascade) {
+    for (const SearchCandidate& c : cands) {
+      if (suppressed(c)) continue;
+      std::optional<HeadDetection> det =
+          verify(c, sl[static_cast<size_t>(c.slice)], in, g, left_bgr, right_bgr, result);
+      if (det) result.heads.push_back(*det);
+    }
+    return;
+  }
+  struct Outcome {
+    bool verified = false;
+    HeadLocatorResult local;  // its counts and rejected list
+    std::optional<HeadDetection> det;
+    cv::Point2d centre;
+  };
+  const size_t batch = 4 * static_cast<size_t>(o.threads);
+  std::vector<Outcome> out;
+  for (size_t first = 0; first < cands.size(); first += batch) {
+    const size_t n = std::min(batch, cands.size() - first);
+    out.assign(n, Outcome{});
+    // Measured side by side against the heads accepted before the batch (read only).
+    cv::parallel_for_(
+        cv::Range(0, static_cast<int>(n)),
+        [&](const cv::Range& r) {
+          for (int j = r.start; j < r.end; ++j) {
+            const SearchCandidate& c = cands[first + static_cast<size_t>(j)];
+            Outcome& x = out[static_cast<size_t>(j)];
+            if (suppressed(c)) continue;  // the heads only grow: suppressed in order too
+            x.verified = true;
+            x.det = verify(c, sl[static_cast<size_t>(c.slice)], in, g, left_bgr, right_bgr, x.local,
+                           false, &x.centre);
+          }
+        },
+        static_cast<double>(n));
+    // Taken in order, as the one-thread loop takes them.
+    for (size_t j = 0; j < n; ++j) {
+      Outcome& x = out[j];
+      if (!x.verified || suppressed(cands[first + j])) continue;
+      add_rejections(result.rejections, x.local.rejections);
+      result.rest_skipped += x.local.rest_skipped;
+      result.photometric_skipped += x.local.photometric_skipped;
+      result.rejected.insert(result.rejected.end(), x.local.rejected.begin(),
+                             x.local.rejected.end());
+      if (!x.det) continue;
+      if (inside_an_accepted_head(x.centre, x.det->center_left[2], result.heads)) {
+        count_rejection(result.rejections, Rejection::kInside);
+        if (o.keep_rejected) {
+          x.det->rejected_by = rejection_name(Rejection::kInside);
+          result.rejected.push_back(*x.det);
+        }
+        continue;
+      }
+      result.heads.push_back(*x.det);
+    }
+  }
 }
 
 HeadLocator::HeadLocator(const Rig& rig, const HeadLocatorOptions& options)
@@ -552,13 +648,7 @@ HeadLocatorResult HeadLocator::locate(const cv::Mat& left_bgr, const cv::Mat& di
 
   m.list_candidates(cands, slices, result);
   const MeasureInput in{measured, m.cam, o, result.floor_plane};
-  for (const SearchCandidate& c : cands) {
-    const HeadSlice& sl = slices[static_cast<size_t>(c.slice)];
-    // Only accepted heads suppress: a rejected candidate does not hide a good neighbour.
-    if (overlaps_kept(candidate_box(c, sl, m.geo, m.s), sl.z, result.heads, o)) continue;
-    std::optional<HeadDetection> det = m.verify(c, sl, in, grid, left_bgr, right_bgr, result);
-    if (det) result.heads.push_back(*det);
-  }
+  m.verify_all(cands, slices, in, grid, left_bgr, right_bgr, result);
   if (o.verify && result.floor_plane && o.same_person_radius_m > 0) {
     const std::vector<HeadDetection> dropped =
         drop_lower_heads_of_same_person(result.heads, *result.floor_plane, o);

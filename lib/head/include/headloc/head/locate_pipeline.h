@@ -33,8 +33,9 @@ struct LocatePipelineOptions {
 };
 
 // head with unreliable_left_px raised to the engine's max_disparity (the columns at the left edge
-// that the right view does not see); every pipeline that feeds the engine's output to a
-// HeadLocator builds the locator's options with it.
+// that the right view does not see), matching_radius_px to its block / 2 and threads to its
+// thread count; every pipeline that feeds the engine's output to a HeadLocator builds the
+// locator's options with it.
 HeadLocatorOptions head_options_for(const HeadLocatorOptions& head, const DisparityOptions& disp);
 
 // The disparity range that measures a head as near as nearest_m: f B / nearest_m rounded up to
