@@ -668,7 +668,7 @@ TEST(HeadLocator, SkippingFutilePhotometricFitsKeepsTheHeads) {
 
 // The slices searched and the candidates measured side by side (HeadLocatorOptions::threads)
 // give the one-thread result: the same candidates in the same order, the same counts, heads and
-// rejected candidates, for the verifier and the hand-set cuts.
+// rejected candidates, for the verifier, the hand-set cuts and no verification.
 TEST(HeadLocator, SearchedAndVerifiedSideBySideGiveTheSameResult) {
   DisparityOptions d;
   d.max_disparity = 64;
@@ -676,12 +676,13 @@ TEST(HeadLocator, SearchedAndVerifiedSideBySideGiveTheSameResult) {
     const SyntheticScene s = render_scene(so, textures());
     const cv::Mat disparity = DisparityEngine(d).compute(s.left, s.right).disparity;
     const cv::Mat skin = rule_skin(s.left);
-    for (const HeadDecision decision : {HeadDecision::kVerifier, HeadDecision::kHandCuts}) {
+    for (const int decision : {0, 1, 2}) {  // verifier, hand-set cuts, no verification
       for (const bool keep : {true, false}) {
         HeadLocatorOptions o;
+        o.decision = decision == 1 ? HeadDecision::kHandCuts : HeadDecision::kVerifier;
+        o.verify = decision != 2;
         o.unreliable_left_px = d.max_disparity;
         o.score_threshold = o.depth_only_score_threshold = 0.3;  // many candidates
-        o.decision = decision;
         o.keep_rejected = keep;
         const HeadLocatorResult a = HeadLocator(s.rig, o).locate(s.left, disparity, skin, s.right);
         for (const int threads : {2, 3}) {

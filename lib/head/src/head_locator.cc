@@ -214,19 +214,19 @@ struct HeadLocator::Impl {
   // The candidates after plain suppression (no verification), for evaluation.
   void list_candidates(const std::vector<SearchCandidate>& cands,
                        const std::vector<HeadSlice>& slices, HeadLocatorResult& result) const;
-  // One candidate through measurement and the decision; the detection if it is a head.
-  // Measures and decides one candidate; counts and lists its rejection in result. With
-  // check_inside false the test against result.heads (the last one) is left to the caller, and
-  // centre_out receives the measured centre it needs.
+  // One candidate through measurement and the decision: the detection if it passes them, its
+  // rejection counted (and listed) in result otherwise. It reads nothing of result, so candidates
+  // can be verified side by side; centre_out gets the measured centre (pixels) that verify_all's
+  // test against the accepted heads needs.
   std::optional<HeadDetection> verify(const SearchCandidate& c, const HeadSlice& slice,
                                       const MeasureInput& in, const GridImages& g,
                                       const cv::Mat& left_bgr, const cv::Mat& right_bgr,
-                                      HeadLocatorResult& result, bool check_inside = true,
-                                      cv::Point2d* centre_out = nullptr) const;
-  // Every candidate in score order: verify, accepted heads suppressing the rest. With
-  // options.threads > 1 (and no Haar cascade), batches of candidates are measured side by side
-  // and their outcomes taken in order, each as the one-thread loop would: the same heads, counts
-  // and rejected list (a candidate a head of its own batch suppresses was measured for nothing).
+                                      HeadLocatorResult& result, cv::Point2d* centre_out) const;
+  // Every candidate in score order: suppressed by an accepted head, or verified, then (in order)
+  // tested against the heads accepted before it (inside one) and confirmed by the Haar cascade.
+  // With options.threads > 1, batches of candidates are verified side by side and their outcomes
+  // taken in order, each as the one-thread loop takes it: the same heads, counts and rejected
+  // list (a candidate a head of its own batch suppresses was measured for nothing).
   void verify_all(const std::vector<SearchCandidate>& cands, const std::vector<HeadSlice>& sl,
                   const MeasureInput& in, const GridImages& g, const cv::Mat& left_bgr,
                   const cv::Mat& right_bgr, HeadLocatorResult& result) const;
@@ -359,7 +359,7 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
                                                        const HeadSlice& sl, const MeasureInput& in,
                                                        const GridImages& g, const cv::Mat& left_bgr,
                                                        const cv::Mat& right_bgr,
-                                                       HeadLocatorResult& result, bool check_inside,
+                                                       HeadLocatorResult& result,
                                                        cv::Point2d* centre_out) const {
   const HeadLocatorOptions& o = options;
   const cv::Rect frame({0, 0}, rig.image_size);
@@ -369,7 +369,7 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     ++result.rejections.no_depth;
     return std::nullopt;
   }
-  if (centre_out) *centre_out = m->centre;
+  *centre_out = m->centre;
   // With the verifier deciding and nothing but the verdict leaving verify (keep_rejected would
   // report the measurements), a candidate that no value of the remaining measurements could make
   // a head is rejected before they are taken (HeadLocatorOptions::skip_futile_measurements).
@@ -438,10 +438,6 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     if (why != Rejection::kNone) return rejected(why);
     photometric();  // last: only for candidates that passed the cheaper tests
     why = decide_relief(det, m->relief_fitted, m->spread_m, o);
-    if (why == Rejection::kNone && check_inside &&
-        inside_an_accepted_head(m->centre, z_centre, result.heads)) {
-      why = Rejection::kInside;
-    }
     if (why != Rejection::kNone) return rejected(why);
   } else if (o.verify) {
     if (defer) {
@@ -463,32 +459,9 @@ std::optional<HeadDetection> HeadLocator::Impl::verify(const SearchCandidate& c,
     if (o.decision == HeadDecision::kMeasureOnly) return rejected(Rejection::kMeasured);
     det.probability = o.verifier->probability(det);
     if (det.probability < threshold) return rejected(Rejection::kVerifier);
-    if (check_inside && inside_an_accepted_head(m->centre, z_centre, result.heads)) {
-      return rejected(Rejection::kInside);
-    }
-  }
-  if (use_cascade) {
-    det.haar_confirmed = haar_confirms(left_bgr, det.box);
-    if (!det.haar_confirmed) {
-      ++result.rejections.haar;
-      return std::nullopt;
-    }
   }
   return det;
 }
-
-namespace {
-
-void add_rejections(HeadRejections& a, const HeadRejections& b) {
-  for (auto f : {&HeadRejections::score, &HeadRejections::flat, &HeadRejections::too_deep,
-                 &HeadRejections::size, &HeadRejections::on_surface, &HeadRejections::covered,
-                 &HeadRejections::inside, &HeadRejections::below, &HeadRejections::no_body,
-                 &HeadRejections::level, &HeadRejections::height, &HeadRejections::haar,
-                 &HeadRejections::no_depth, &HeadRejections::verifier})
-    a.*f += b.*f;
-}
-
-}  // namespace
 
 void HeadLocator::Impl::verify_all(const std::vector<SearchCandidate>& cands,
                                    const std::vector<HeadSlice>& sl, const MeasureInput& in,
@@ -500,12 +473,34 @@ void HeadLocator::Impl::verify_all(const std::vector<SearchCandidate>& cands,
     const HeadSlice& slice = sl[static_cast<size_t>(c.slice)];
     return overlaps_kept(candidate_box(c, slice, geo, s), slice.z, result.heads, o);
   };
-  if (o.threads <= 1 || use_cascade) {
+  // In score order: a verified head inside an accepted one is rejected (verification on), the
+  // cascade confirms the rest, and they are accepted.
+  const auto take = [&](std::optional<HeadDetection>& det, const cv::Point2d& centre) {
+    if (!det) return;
+    if (o.verify && inside_an_accepted_head(centre, det->center_left[2], result.heads)) {
+      count_rejection(result.rejections, Rejection::kInside);
+      if (o.keep_rejected) {
+        det->rejected_by = rejection_name(Rejection::kInside);
+        result.rejected.push_back(*det);
+      }
+      return;
+    }
+    if (use_cascade) {
+      det->haar_confirmed = haar_confirms(left_bgr, det->box);
+      if (!det->haar_confirmed) {
+        ++result.rejections.haar;
+        return;
+      }
+    }
+    result.heads.push_back(*det);
+  };
+  if (o.threads <= 1) {
     for (const SearchCandidate& c : cands) {
       if (suppressed(c)) continue;
+      cv::Point2d centre;
       std::optional<HeadDetection> det =
-          verify(c, sl[static_cast<size_t>(c.slice)], in, g, left_bgr, right_bgr, result);
-      if (det) result.heads.push_back(*det);
+          verify(c, sl[static_cast<size_t>(c.slice)], in, g, left_bgr, right_bgr, result, &centre);
+      take(det, centre);
     }
     return;
   }
@@ -530,7 +525,7 @@ void HeadLocator::Impl::verify_all(const std::vector<SearchCandidate>& cands,
             if (suppressed(c)) continue;  // the heads only grow: suppressed in order too
             x.verified = true;
             x.det = verify(c, sl[static_cast<size_t>(c.slice)], in, g, left_bgr, right_bgr, x.local,
-                           false, &x.centre);
+                           &x.centre);
           }
         },
         static_cast<double>(n));
@@ -538,21 +533,12 @@ void HeadLocator::Impl::verify_all(const std::vector<SearchCandidate>& cands,
     for (size_t j = 0; j < n; ++j) {
       Outcome& x = out[j];
       if (!x.verified || suppressed(cands[first + j])) continue;
-      add_rejections(result.rejections, x.local.rejections);
+      add_rejection_counts(result.rejections, x.local.rejections);
       result.rest_skipped += x.local.rest_skipped;
       result.photometric_skipped += x.local.photometric_skipped;
       result.rejected.insert(result.rejected.end(), x.local.rejected.begin(),
                              x.local.rejected.end());
-      if (!x.det) continue;
-      if (inside_an_accepted_head(x.centre, x.det->center_left[2], result.heads)) {
-        count_rejection(result.rejections, Rejection::kInside);
-        if (o.keep_rejected) {
-          x.det->rejected_by = rejection_name(Rejection::kInside);
-          result.rejected.push_back(*x.det);
-        }
-        continue;
-      }
-      result.heads.push_back(*x.det);
+      take(x.det, x.centre);
     }
   }
 }

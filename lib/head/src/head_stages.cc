@@ -1220,6 +1220,18 @@ const char* rejection_name(Rejection r) {
   return "";
 }
 
+void add_rejection_counts(HeadRejections& a, const HeadRejections& b) {
+  // A field added to HeadRejections must be added here too.
+  static_assert(sizeof(HeadRejections) == 14 * sizeof(int));
+  for (int HeadRejections::*f :
+       {&HeadRejections::score, &HeadRejections::flat, &HeadRejections::too_deep,
+        &HeadRejections::size, &HeadRejections::on_surface, &HeadRejections::covered,
+        &HeadRejections::inside, &HeadRejections::below, &HeadRejections::no_body,
+        &HeadRejections::level, &HeadRejections::height, &HeadRejections::haar,
+        &HeadRejections::no_depth, &HeadRejections::verifier})
+    a.*f += b.*f;
+}
+
 void count_rejection(HeadRejections& c, Rejection r) {
   switch (r) {
     case Rejection::kNone:

@@ -146,6 +146,14 @@ const cv::Mat& grey_of(const cv::Mat& image, cv::Mat& buffer) {
   return buffer;
 }
 
+// grey itself without presmoothing (sigma 0), else its Gaussian blur in `buffer`.
+const cv::Mat& presmoothed(const cv::Mat& grey, float sigma, cv::Mat& buffer) {
+  if (sigma <= 0) return grey;
+  const double s = static_cast<double>(sigma);
+  cv::GaussianBlur(grey, buffer, {0, 0}, s, s, cv::BORDER_REPLICATE);
+  return buffer;
+}
+
 // Runs job(0) .. job(jobs - 1), side by side on OpenCV's pool when threads > 1; each job writes
 // its own buffers.
 template <typename Job>
@@ -299,21 +307,14 @@ const DisparityResult& DisparityEngine::compute(const cv::Mat& left, const cv::M
   const DisparityOptions& o = options_;
   check_pair(left, right, o);
   Buffers& b = *buffers_;
-  const cv::Mat* left_ptr = &grey_of(left, b.left_gray);
-  const cv::Mat* right_ptr = &grey_of(right, b.right_gray);
   DisparityResult& res = b.result;
   res.timing = {};
 
+  const cv::Mat& left_in = grey_of(left, b.left_gray);
+  const cv::Mat& right_in = grey_of(right, b.right_gray);
   Stopwatch watch;
-  if (o.presmooth_sigma > 0) {
-    const double s = static_cast<double>(o.presmooth_sigma);
-    cv::GaussianBlur(*left_ptr, b.left_smooth, {0, 0}, s, s, cv::BORDER_REPLICATE);
-    cv::GaussianBlur(*right_ptr, b.right_smooth, {0, 0}, s, s, cv::BORDER_REPLICATE);
-    left_ptr = &b.left_smooth;
-    right_ptr = &b.right_smooth;
-  }
-  const cv::Mat& left_grey = *left_ptr;
-  const cv::Mat& right_grey = *right_ptr;
+  const cv::Mat& left_grey = presmoothed(left_in, o.presmooth_sigma, b.left_smooth);
+  const cv::Mat& right_grey = presmoothed(right_in, o.presmooth_sigma, b.right_smooth);
   b.interest_and_prefilter(left_grey, right_grey, o);
   const bool prefilter = o.prefilter == Prefilter::kXSobel;
   res.timing.interest_ms = watch.elapsed_ms();

@@ -214,6 +214,8 @@ enum class Rejection {
 };
 const char* rejection_name(Rejection r);  // "score", "no body", ... as HeadDetection::rejected_by
 void count_rejection(HeadRejections& counts, Rejection r);
+// Every count of b added to a's (the rejections of candidates verified apart, taken together).
+void add_rejection_counts(HeadRejections& a, const HeadRejections& b);
 
 // The decision, cheapest tests first, on a detection with its measurements filled in:
 // score terms, size, side strips, body, above, height (only with a floor), level surface ...
