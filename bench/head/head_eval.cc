@@ -111,6 +111,7 @@
 #include "headloc/head/locate_pipeline.h"
 #include "headloc/skin/skin_model.h"
 #include "headloc/stereo/disparity.h"
+#include "headloc/stereo/evaluation.h"
 #include "headloc/testing/head_truth.h"
 #include "headloc/testing/sensor_effects.h"
 #include "headloc/testing/synthetic_scene.h"
@@ -1796,24 +1797,26 @@ void disparity_study(const WorkcellArgs& args, const LocatePipelineOptions& po,
       if (!h.in_image || h.visible_fraction < 0.5) continue;
       heads |= scene.labels == make_label(SyntheticLabel::kHead, static_cast<int>(i));
     }
-    const int n = cv::countNonZero(heads);
-    total_px += n;
+    // The true disparity on the visible heads only (+inf elsewhere: not scored).
+    cv::Mat truth(scene.disparity.size(), CV_32FC1,
+                  cv::Scalar(static_cast<double>(kInvalidDisparity)));
+    scene.disparity.copyTo(truth, heads);
+    // Pixels taken and bad-1px among them, as counts (score_disparity gives shares of known).
+    const auto add = [](const DisparityScore& sc, double& taken, double& wrong) {
+      const double n = sc.coverage * static_cast<double>(sc.known);
+      taken += n;
+      wrong += sc.bad1_measured * n;
+    };
     for (size_t v = 0; v < variants.size(); ++v) {
       DisparityOptions d = po.disparity;
       d.max_disparity = max_disparity_for_rig(scene.rig, 0.8);
       variants[v].set(d);
       DisparityEngine engine(d);
       const DisparityResult& r = engine.compute(scene.left, scene.right);
-      for (int y = 0; y < heads.rows; ++y) {
-        for (int x = 0; x < heads.cols; ++x) {
-          if (!heads.at<uint8_t>(y, x) || !r.valid.at<uint8_t>(y, x)) continue;
-          const float t = scene.disparity.at<float>(y, x);
-          const bool wrong = !(std::abs(r.measured.at<float>(y, x) - t) <= 1.0f);
-          measured[v] += 1;
-          bad[v] += wrong;
-          if (r.confident.at<uint8_t>(y, x)) conf[v] += 1, conf_bad[v] += wrong;
-        }
-      }
+      const DisparityScore all = score_disparity(r.measured, r.valid, truth);
+      add(all, measured[v], bad[v]);
+      add(score_disparity(r.measured, r.confident, truth), conf[v], conf_bad[v]);
+      if (v == 0) total_px += static_cast<double>(all.known);
     }
     std::cerr << "\rscene " << k + 1 << " of " << args.scenes << std::flush;
   }
